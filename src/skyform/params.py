@@ -1,0 +1,62 @@
+"""Planner parameters: the paper's table as defaults, frozen and validated.
+
+The paper's simulation table (Section "simulation") gives K_att = 1, K_obs = 10, K_rep = 10,
+rho_obs = 3 m, rho_rep = 3 m, step d = 0.1 m and the tuning coefficient Re = 0.7; the
+attractive exponent m = 2 is the paper's "typical" value.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Method(StrEnum):
+    """Which APF variant to plan with."""
+
+    traditional = "traditional"
+    improved = "improved"
+
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Params(BaseModel):
+    """Gains, thresholds and switches of the planner.
+
+    Every quantity has its unit beside it. Unknown keys are rejected (``extra="forbid"``) so a typo
+    in a scenario file is an error rather than a silently ignored setting.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    k_att: FiniteFloat = Field(1.0, gt=0, le=1e6, description="attraction gain K_att")
+    k_obs: FiniteFloat = Field(10.0, ge=0, le=1e6, description="obstacle repulsion gain K_obs")
+    k_rep: FiniteFloat = Field(10.0, ge=0, le=1e6, description="inter-drone repulsion gain K_rep")
+    rho_obs: FiniteFloat = Field(
+        3.0, gt=0, le=1e3, description="obstacle influence distance rho_obs [m]"
+    )
+    rho_rep: FiniteFloat = Field(
+        3.0, gt=0, le=1e3, description="inter-drone influence distance rho_rep [m]"
+    )
+    step: FiniteFloat = Field(0.1, gt=0, le=10, description="distance moved per iteration d [m]")
+    re: FiniteFloat = Field(
+        0.7, gt=0, lt=1, description="tuning coefficient Re in (0, 1) of the improved repulsion"
+    )
+    m: FiniteFloat = Field(2.0, ge=1, le=4, description="attractive potential exponent m")
+    # --- local minima (ours where the paper is silent; see docs/method.md) ---
+    u_min: FiniteFloat = Field(
+        1e-3,
+        gt=0,
+        le=1e3,
+        description="stuck threshold U_min on |U_all(t+1) - U_all(t)| [potential units]",
+    )
+    escape: bool = Field(True, description="apply the Type 1 escape force (improved method only)")
+    weighted: bool = Field(
+        True, description="apply the Type 2 weighted repulsion (improved method only)"
+    )
+    goal_scaled: bool = Field(
+        True, description="use the goal-distance-scaled obstacle repulsion (improved method only)"
+    )

@@ -1,0 +1,431 @@
+"""Scenario files: pydantic models, loading (YAML/TOML/JSON), and validation with one-line errors.
+
+A scenario is either a formation (``leader`` + ``followers``) or a set of independent ``drones``
+(each planned as a leader of its own). Lengths in metres, angles in degrees.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .formation import slot_offsets
+from .obstacles import Cone, Cylinder, ObstacleArrays, clearance
+from .params import FiniteFloat, Method, Params
+
+# --- documented limits that protect memory (docs/method.md, "Limits") ---
+MAX_DRONES = 20_000
+MAX_OBSTACLES = 1_000
+MAX_ITERATIONS = 1_000_000
+MAX_TRAJECTORY_BYTES = 4 * 2**30  # (iterations + 1) x drones x 3 x 8 bytes
+MAX_FILE_BYTES = 20 * 2**20
+MAX_COORD = 1e5  # [m] |x|, |y|, z of any start, goal or obstacle
+SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
+
+Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
+Vec3 = tuple[Coord, Coord, Coord]
+Color = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$", description="#rrggbb")]
+Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+
+
+class ScenarioError(Exception):
+    """A scenario that cannot be planned. ``str()`` is one line: file: field: reason."""
+
+    def __init__(self, reason: str, field: str = "", source: str | None = None):
+        self.reason, self.field, self.source = reason, field, source
+        super().__init__(self.line())
+
+    def line(self) -> str:
+        parts = [p for p in (self.source, self.field) if p]
+        return ": ".join([*parts, self.reason])
+
+    def at(self, source: str) -> ScenarioError:
+        return ScenarioError(self.reason, self.field, source)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LeaderSpec(_Model):
+    start: Vec3 = Field(description="start position [m]")
+    goal: Vec3 = Field(description="goal position [m]")
+    name: Name | None = None
+    color: Color | None = None
+
+
+class FollowerSpec(_Model):
+    l: FiniteFloat = Field(gt=0, le=1e4, description="desired distance to the leader [m]")
+    alpha_deg: FiniteFloat = Field(0.0, ge=-360, le=360, description="horizontal angle [deg]")
+    beta_deg: FiniteFloat = Field(0.0, ge=-90, le=90, description="vertical angle [deg]")
+    start: Vec3 | None = Field(
+        None, description="start [m]; default: its slot at the leader's start"
+    )
+    name: Name | None = None
+    color: Color | None = None
+
+
+class DroneSpec(_Model):
+    start: Vec3
+    goal: Vec3
+    name: Name | None = None
+    color: Color | None = None
+
+
+class ObstacleSpec(_Model):
+    type: Literal["cylinder", "cone"]
+    x: Coord
+    y: Coord
+    radius: FiniteFloat = Field(gt=0, le=1e4, description="base radius [m]")
+    height: FiniteFloat = Field(gt=0, le=1e4, description="height of the top [m]")
+    name: Name | None = None
+
+    def to_obstacle(self) -> Cylinder | Cone:
+        cls = Cylinder if self.type == "cylinder" else Cone
+        return cls(self.x, self.y, self.radius, self.height)
+
+
+class StopSpec(_Model):
+    goal_tolerance: FiniteFloat = Field(0.1, gt=0, le=100, description="arrival radius [m]")
+    max_iterations: int = Field(5000, ge=1, le=MAX_ITERATIONS)
+
+
+class LimitsSpec(_Model):
+    """Flight limits used when the plan is timed (m/s, m/s^2)."""
+
+    max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=50)
+    max_speed_z: FiniteFloat = Field(3.0, gt=0, le=50)
+    max_acceleration: FiniteFloat = Field(4.0, gt=0, le=100)
+
+
+class Scenario(_Model):
+    """A validated scenario. Build with :func:`load_scenario` or ``Scenario.model_validate``."""
+
+    name: Name = "scenario"
+    description: str = Field("", max_length=2000)
+    method: Method = Method.improved
+    params: Params = Field(default_factory=Params)
+    leader: LeaderSpec | None = None
+    followers: list[FollowerSpec] = Field(default_factory=list)
+    drones: list[DroneSpec] | None = None
+    obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
+    stop: StopSpec = Field(default_factory=StopSpec)
+    limits: LimitsSpec = Field(default_factory=LimitsSpec)
+
+    @model_validator(mode="after")
+    def _semantics(self) -> Scenario:
+        check_semantics(self)
+        return self
+
+    # --- derived arrays -------------------------------------------------------------------
+    @property
+    def is_formation(self) -> bool:
+        return self.leader is not None
+
+    @property
+    def n_drones(self) -> int:
+        return 1 + len(self.followers) if self.leader is not None else len(self.drones or [])
+
+    def obstacle_list(self) -> list[Cylinder | Cone]:
+        return [o.to_obstacle() for o in self.obstacles]
+
+    def setup(self) -> Setup:
+        """The arrays the planner works on."""
+        return _setup(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json", exclude_none=True)
+
+
+@dataclass(frozen=True)
+class Setup:
+    """A scenario as arrays: drone 0 is the leader of a formation; followers follow it."""
+
+    starts: np.ndarray  # (n, 3) [m]
+    goals: np.ndarray  # (n, 3) final goals [m]
+    leader_of: np.ndarray  # (n,) int: index of the drone's leader, -1 for a leader
+    offsets: np.ndarray  # (n, 3) slot offset from the leader (zeros for leaders) [m]
+    names: tuple[str, ...]
+    colors: tuple[str, ...]
+    obstacles: ObstacleArrays
+
+
+DEFAULT_COLOR = "#ffffff"
+
+
+def _setup(s: Scenario) -> Setup:
+    if s.leader is not None:
+        lead = np.array(s.leader.goal, dtype=np.float64)
+        off = np.vstack([np.zeros((1, 3)), _offsets(s.followers)])
+        start0 = np.array(s.leader.start, dtype=np.float64)
+        starts = start0 + off
+        for i, f in enumerate(s.followers, start=1):
+            if f.start is not None:
+                starts[i] = f.start
+        goals = lead + off
+        leader_of = np.array([-1] + [0] * len(s.followers), dtype=np.intp)
+        specs = [s.leader, *s.followers]
+        default_names = ["leader"] + [f"f{i:03d}" for i in range(1, len(specs))]
+    else:
+        ds = s.drones or []
+        starts = np.array([d.start for d in ds], dtype=np.float64).reshape(-1, 3)
+        goals = np.array([d.goal for d in ds], dtype=np.float64).reshape(-1, 3)
+        off = np.zeros_like(starts)
+        leader_of = np.full(len(ds), -1, dtype=np.intp)
+        specs = ds
+        default_names = [f"d{i:04d}" for i in range(1, len(ds) + 1)]
+    names = tuple(sp.name or dn for sp, dn in zip(specs, default_names, strict=True))
+    colors = tuple(sp.color or DEFAULT_COLOR for sp in specs)
+    return Setup(starts, goals, leader_of, off, names, colors, ObstacleArrays.of(s.obstacle_list()))
+
+
+def _offsets(followers: list[FollowerSpec]) -> np.ndarray:
+    if not followers:
+        return np.zeros((0, 3))
+    return slot_offsets(
+        [f.l for f in followers], [f.alpha_deg for f in followers], [f.beta_deg for f in followers]
+    )
+
+
+def _closest_pair(points: np.ndarray) -> tuple[float, int, int]:
+    from scipy.spatial import KDTree
+
+    if points.shape[0] < 2:
+        return np.inf, -1, -1
+    d, idx = KDTree(points).query(points, k=2)
+    i = int(np.argmin(d[:, 1]))
+    j = int(idx[i, 1]) if int(idx[i, 1]) != i else int(idx[i, 0])  # duplicates: either order
+    return float(d[i, 1]), min(i, j), max(i, j)
+
+
+def check_semantics(s: Scenario) -> None:
+    """Checks that need more than one field. Raises ScenarioError naming the field."""
+    if (s.leader is None) == (s.drones is None):
+        raise ScenarioError(
+            "give either a formation (leader, followers) or independent drones, not both/neither",
+            "leader" if s.leader is not None else "drones",
+        )
+    if s.drones is not None and s.followers:
+        raise ScenarioError("followers need a leader; independent drones have none", "followers")
+    n = s.n_drones
+    if n == 0:
+        raise ScenarioError("no drones: give at least one", "drones")
+    if n > MAX_DRONES:
+        raise ScenarioError(f"{n} drones is more than the limit of {MAX_DRONES}", "drones")
+    iters = s.stop.max_iterations
+    need = (iters + 1) * n * 3 * 8
+    if need > MAX_TRAJECTORY_BYTES:
+        raise ScenarioError(
+            f"{iters} iterations x {n} drones needs {need / 2**30:.1f} GiB of trajectory "
+            f"(limit {MAX_TRAJECTORY_BYTES / 2**30:.0f} GiB); lower max_iterations",
+            "stop.max_iterations",
+        )
+    setup = _setup(s)
+    if s.leader is not None:
+        where = ["leader"] + [f"followers[{i}]" for i in range(len(s.followers))]
+    else:
+        where = [f"drones[{i}]" for i in range(n)]
+    p = s.params
+    for what, pts in (("start", setup.starts), ("goal", setup.goals)):
+        low = np.nonzero(pts[:, 2] < 0)[0]
+        if low.size:
+            i = int(low[0])
+            raise ScenarioError(
+                f"{what} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
+            )
+        if s.obstacles:
+            c = clearance(pts, setup.obstacles)
+            bad = np.argwhere(c <= 0)
+            if bad.size:
+                i, j = (int(v) for v in bad[0])
+                raise ScenarioError(
+                    f"{what} {_fmt(pts[i])} lies inside obstacles[{j}] ({s.obstacles[j].type})",
+                    _f(where[i], what, s),
+                )
+    d, i, j = _closest_pair(setup.starts)
+    if d < SAME_POINT:
+        raise ScenarioError(
+            f"starts at the same point as {where[i]} ({_fmt(setup.starts[i])}); drones need "
+            f"distinct starts",
+            _f(where[j], "start", s),
+        )
+    d, i, j = _closest_pair(setup.goals)
+    if d < p.rho_rep:
+        kind = "formation slots" if s.leader is not None else "goals"
+        raise ScenarioError(
+            f"{kind} of {where[i]} and {where[j]} are {d:.3g} m apart, closer than "
+            f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
+            _f(where[j], "goal" if s.leader is None else "l", s),
+        )
+
+
+def _f(where: str, what: str, s: Scenario) -> str:
+    # A follower's goal is its slot (l, alpha, beta); a defaulted start is its slot too.
+    if where.startswith("followers") and what == "goal":
+        return f"{where}.l"
+    if where.startswith("followers") and what == "start":
+        idx = int(where[len("followers[") : -1])
+        if s.followers[idx].start is None:
+            return f"{where}.l"
+    return f"{where}.{what}"
+
+
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+
+def builtin_names() -> list[str]:
+    files = resources.files("skyform") / "scenarios"
+    return sorted(p.name[: -len(".yaml")] for p in files.iterdir() if p.name.endswith(".yaml"))
+
+
+def builtin_text(name: str) -> str:
+    return (resources.files("skyform") / "scenarios" / f"{name}.yaml").read_text("utf-8")
+
+
+def _loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _model_at(loc: tuple) -> type[BaseModel] | None:
+    """The model class a location points into (for listing allowed keys)."""
+    model: Any = Scenario
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        field = getattr(model, "model_fields", {}).get(part)
+        if field is None:
+            return None
+        ann = field.annotation
+        for cand in (ann, *getattr(ann, "__args__", ())):
+            for inner in (cand, *getattr(cand, "__args__", ())):
+                if isinstance(inner, type) and issubclass(inner, BaseModel):
+                    model = inner
+                    break
+            else:
+                continue
+            break
+        else:
+            return None
+    return model
+
+
+def format_validation_error(err: ValidationError) -> tuple[str, str]:
+    """(field, reason) of the first error, in words a user can act on."""
+    e = err.errors(include_url=False)[0]
+    loc = tuple(e.get("loc", ()))
+    # Tagged unions put the member's name into the location; drop it.
+    loc = tuple(p for p in loc if p not in ("tuple[float, float, float]",))
+    field = _loc(loc)
+    typ, msg = e.get("type", ""), e.get("msg", "invalid")
+    inp = e.get("input")
+    if typ == "extra_forbidden":
+        model = _model_at(loc[:-1])
+        allowed = ", ".join(model.model_fields) if model else ""
+        reason = f"unknown key {loc[-1]!r}" + (f" (allowed: {allowed})" if allowed else "")
+    elif typ == "missing":
+        reason = "required key is missing"
+    elif typ in ("finite_number",):
+        reason = f"must be a finite number, got {inp!r}"
+    else:
+        shown = repr(inp)
+        if len(shown) > 60:
+            shown = shown[:57] + "..."
+        reason = f"{msg[0].lower()}{msg[1:]}" + (
+            "" if isinstance(inp, dict | list) else f", got {shown}"
+        )
+    return field, reason
+
+
+def _parse(text: str, suffix: str, source: str) -> Any:
+    try:
+        if suffix in (".yaml", ".yml"):
+            return yaml.safe_load(text)
+        if suffix == ".toml":
+            return tomllib.loads(text)
+        if suffix == ".json":
+            return json.loads(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ScenarioError(f"{where}not valid YAML ({problem})", source=source) from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"not valid TOML ({e})", source=source) from None
+    except json.JSONDecodeError as e:
+        raise ScenarioError(f"line {e.lineno}: not valid JSON ({e.msg})", source=source) from None
+    raise ScenarioError(
+        f"unknown file type {suffix!r} (allowed: .yaml, .yml, .toml, .json)", source=source
+    )
+
+
+def scenario_from_data(data: Any, source: str = "<scenario>") -> Scenario:
+    """Validate parsed data into a Scenario, raising ScenarioError with a one-line message."""
+    if data is None:
+        raise ScenarioError("file is empty", source=source)
+    if not isinstance(data, dict):
+        raise ScenarioError(
+            f"top level must be a mapping of keys, got {type(data).__name__}", source=source
+        )
+    try:
+        return Scenario.model_validate(data)
+    except ScenarioError as e:
+        raise e.at(source) from None
+    except ValidationError as e:
+        field, reason = format_validation_error(e)
+        raise ScenarioError(reason, field, source) from None
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario from a file (.yaml, .yml, .toml, .json) or a built-in name.
+
+    Raises
+    ------
+    ScenarioError
+        With a one-line message naming the file, the field and the reason.
+    """
+    text, suffix, source = read_scenario_text(name_or_path)
+    return scenario_from_data(_parse(text, suffix, source), source)
+
+
+def read_scenario_text(name_or_path: str | Path) -> tuple[str, str, str]:
+    """The text, file type and display name of a scenario file or built-in."""
+    s = str(name_or_path)
+    path = Path(s)
+    if path.is_file():
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ScenarioError(f"file is larger than {MAX_FILE_BYTES // 2**20} MiB", source=s)
+        raw = path.read_bytes()
+        if b"\x00" in raw:
+            raise ScenarioError("not a text file (contains NUL bytes)", source=s)
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ScenarioError(f"not UTF-8 text (byte {e.start})", source=s) from None
+        return text, path.suffix.lower(), s
+    if path.exists():
+        raise ScenarioError("not a regular file", source=s)
+    names = builtin_names()
+    if s in names:
+        return builtin_text(s), ".yaml", f"<built-in {s}>"
+    if re.search(r"[/\\.]", s):
+        raise ScenarioError("no such file", source=s)
+    raise ScenarioError(f"unknown built-in scenario (known: {', '.join(names)})", source=s)

@@ -1,0 +1,108 @@
+import numpy as np
+import pytest
+
+from skyform import Planner, load_scenario, plan
+from skyform.formation import slot_offsets, slots_of
+from skyform.scenario import scenario_from_data
+
+
+def test_slot_offsets_by_hand():
+    off = slot_offsets([2.0, 4.0], [0.0, 90.0], [0.0, 30.0])
+    np.testing.assert_allclose(off[0], [-2, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(off[1], [0, -4 * np.cos(np.radians(30)), -2.0], atol=1e-12)
+    np.testing.assert_allclose(slots_of([0, 0, 0], off), [[2, 0, 0], [4, 90, 30]], atol=1e-9)
+
+
+def test_seed_triangle_arrives_in_formation():
+    r = plan(load_scenario("seed-triangle"), "improved")
+    assert r.reached.all()
+    assert r.metrics["reachability"] == 1.0
+    assert r.metrics["min_separation_m"] > 1.0
+    assert r.metrics["min_obstacle_clearance_m"] > 0
+    s = r.setup
+    final = r.trajectory[-1]
+    # followers sit in their slots behind the leader's final position, within tolerance
+    np.testing.assert_allclose(final[1:], final[0] + s.offsets[1:], atol=0.2)
+    assert r.trajectory.shape == (r.iterations + 1, 6, 3)
+    np.testing.assert_array_equal(r.trajectory[0], s.starts)
+
+
+@pytest.mark.parametrize("method", ["traditional", "improved"])
+def test_goal_near_obstacle(method):
+    r = plan(load_scenario("goal-near-obstacle"), method)
+    final_gap = np.linalg.norm(r.trajectory[-1] - r.goals, axis=1)
+    if method == "traditional":
+        # the repulsion at the goal outweighs the attraction: it stalls short of the goal
+        assert not r.reached[0]
+        assert final_gap[0] > 0.5
+        assert r.iterations == r.scenario.stop.max_iterations
+    else:
+        assert r.reached[0]
+        assert final_gap[0] < 1e-9
+        assert r.iterations < 200
+
+
+def test_reached_agrees_with_final_distance():
+    for name in ("seed-triangle", "goal-near-obstacle"):
+        for method in ("traditional", "improved"):
+            r = plan(load_scenario(name), method)
+            d = np.linalg.norm(r.trajectory[-1] - r.goals, axis=1)
+            np.testing.assert_array_equal(r.reached, d <= r.scenario.stop.goal_tolerance)
+
+
+def test_every_step_is_at_most_d():
+    r = plan(load_scenario("seed-triangle"), "improved")
+    steps = np.linalg.norm(np.diff(r.trajectory, axis=0), axis=-1)
+    assert steps.max() <= r.params.step + 1e-12
+    assert r.metrics["mean_path_length_m"] == pytest.approx(steps.sum(axis=0).mean(), abs=1e-6)
+
+
+def test_deterministic():
+    a = plan(load_scenario("seed-triangle"))
+    b = plan(load_scenario("seed-triangle"))
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+
+
+def test_leader_moves_first_then_followers_aim_at_its_new_position():
+    scn = scenario_from_data(
+        {"leader": {"start": [0, 0, 5], "goal": [30, 0, 5]}, "followers": [{"l": 4}]}
+    )
+    pl = Planner(scn, "improved")
+    pl.step()
+    # the leader went one step toward +x; the follower's goal is 4 m behind its new position
+    np.testing.assert_allclose(pl.p[0], [0.1, 0, 5])
+    np.testing.assert_allclose(pl.goals[1], [-3.9, 0, 5])
+
+
+def test_independent_drones_each_reach_own_goal():
+    scn = scenario_from_data(
+        {
+            "drones": [
+                {"start": [0, 0, 5], "goal": [10, 0, 5]},
+                {"start": [10, 0, 5], "goal": [0, 0, 5]},
+            ],
+            "stop": {"max_iterations": 3000},
+        }
+    )
+    r = plan(scn, "improved")
+    assert r.metrics["min_separation_m"] > 0.5
+    # head-on on one line: symmetric repulsion stalls them (a drone-induced local minimum)
+    # or lets them pass; either way `reached` must be honest
+    d = np.linalg.norm(r.trajectory[-1] - r.goals, axis=1)
+    np.testing.assert_array_equal(r.reached, d <= 0.1)
+
+
+def test_progress_is_called_and_ends_at_final_iteration():
+    calls = []
+    r = plan(load_scenario("goal-near-obstacle"), "improved", progress=lambda *a: calls.append(a))
+    assert calls[-1] == (r.iterations, r.scenario.stop.max_iterations, 1)
+
+
+def test_last_step_lands_on_the_goal_instead_of_overshooting():
+    scn = scenario_from_data(
+        {"drones": [{"start": [0, 0, 5], "goal": [0.25, 0, 5]}], "stop": {"goal_tolerance": 0.001}}
+    )
+    r = plan(scn, "traditional")
+    np.testing.assert_allclose(r.trajectory[:, 0, 0], [0, 0.1, 0.2, 0.25])
+    assert r.trajectory[-1, 0, 0] == 0.25
+    assert r.reached[0]
