@@ -25,6 +25,9 @@ from .obstacles import ObstacleArrays, paper_distance
 from .params import Method, Params
 from .types import Forces, Positions, Potentials, as_positions
 
+DENSE_MAX_ENTRIES = 2048
+"""drones x obstacles up to which :class:`ObstacleField` uses its dense layout."""
+
 RHO_FLOOR = 1e-6
 """[m] Distances at or below this are clamped to it (the paper's potentials are undefined at
 rho <= 0). Only reached on or inside a surface, which a valid plan never does."""
@@ -101,6 +104,186 @@ def obstacle_repulsion(
     # -(Re/2) K_obs (1/rho - 1/rho_obs)^2 = -Re * U_obs(traditional)
     f2 = -(params.re * u)[..., None] * (s1[:, None] * grad_g)[:, None, :]
     return u * s[:, None], f1 + f2
+
+
+class ObstacleField:
+    """The planner's obstacle terms for all ``n`` drones, fast at any ``n``.
+
+    One iteration calls :meth:`update` once with the drones' positions (the paper's distance
+    rho and the *goal-independent* parts of (E5)/(E7) for every drone x obstacle), then
+    :meth:`terms` once per pass (the leaders', then the followers' after the leader moved and their
+    goals changed), which applies the goal-dependent factors of (E7) to that pass's rows.
+
+    The improved method's per-drone sums factor exactly::
+
+        sum_j U_obs^{i,j} = rho_g^Re sum_j U5^{i,j}
+        sum_j F_obs^{i,j} = rho_g^Re sum_j F5^{i,j} - Re rho_g^(Re-1) (sum_j U5^{i,j}) d rho_g/dX
+
+    with U5, F5 the traditional (E5) terms, so the goal-independent sums are computed once.
+
+    Two equivalent layouts (``tests/test_speed.py`` checks that they agree to 1e-12):
+
+    * *dense* (``n x m <= DENSE_MAX_ENTRIES``): every term as an (n, m) or (n, m, 3) array, the
+      fewest numpy calls, which is what costs at small sizes;
+    * *sparse*: only the (drone, obstacle) entries with rho <= rho_obs are worked on (few: most
+      drones are far from every obstacle most of the time) and the per-drone sums come from
+      ``np.bincount``. The (n, m, 3) arrays handed to the local-minimum code (``grad``, ``f_obs``)
+      are views of preallocated zero buffers in which only the active entries are written (and
+      cleared on the next update).
+
+    Either way ``grad`` and ``f_obs`` are zero where rho > rho_obs (no influence), read-only, and
+    valid until the next :meth:`update`.
+    """
+
+    def __init__(self, obstacles, params: Params, n: int, dense: bool | None = None):
+        self.obs = ObstacleArrays.of(obstacles)
+        self.params = params
+        self.n = n
+        m = self.obs.m
+        self.m = m
+        self.dense = (n * m <= DENSE_MAX_ENTRIES) if dense is None else bool(dense)
+        o = self.obs
+        self._ox, self._oy, self._r, self._h = o.x, o.y, o.r, o.h
+        self._slope = np.where(o.cone, o.r / o.h, 0.0)  # d rho / dZ of a cone, 0 for a cylinder
+        self._inv_rho0 = 1.0 / params.rho_obs
+        self._zeros_nm3 = np.zeros((n, m, 3))
+        self._zeros_nm3.flags.writeable = False
+        self._zeros_n = np.zeros(n)
+        self._zeros_n3 = np.zeros((n, 3))
+        self._zeros_n.flags.writeable = False
+        self._zeros_n3.flags.writeable = False
+        if not self.dense:
+            self._grad = np.zeros((n, m, 3))
+            self._fobs = np.zeros((n, m, 3))
+            self._grad_ro = self._grad.view()
+            self._grad_ro.flags.writeable = False
+            self._fobs_ro = self._fobs.view()
+            self._fobs_ro.flags.writeable = False
+            self._written = (np.empty(0, np.intp), np.empty(0, np.intp))
+
+    # --- per iteration -----------------------------------------------------------------------
+    def update(self, p: Positions) -> None:
+        """Geometry and goal-independent obstacle terms at positions ``p`` (n, 3)."""
+        prm = self.params
+        n, m = p.shape[0], self.m
+        self.any_active = False
+        if m == 0:
+            self.rho = np.empty((n, 0))
+            return
+        z = p[:, 2:3]
+        dx = p[:, 0:1] - self._ox
+        dy = p[:, 1:2] - self._oy
+        d = np.hypot(dx, dy)
+        rho = d - (self._r - self._slope * z)
+        above = z > self._h
+        if above.any():
+            rho[above] = np.inf
+        self.rho = rho
+        k_obs = prm.k_obs
+        if self.dense:
+            act = rho <= prm.rho_obs
+            if not act.any():
+                return
+            self.any_active = True
+            rc = np.maximum(rho, RHO_FLOOR)
+            inv = (1.0 / rc - self._inv_rho0) * act
+            self.u5_e = u5 = (0.5 * k_obs) * inv * inv
+            coef = (k_obs * inv) / (rc * rc)
+            inv_d = np.divide(act, d, out=np.zeros((n, m)), where=d > 0)
+            grad = np.empty((n, m, 3))
+            grad[..., 0] = dx * inv_d
+            grad[..., 1] = dy * inv_d
+            grad[..., 2] = self._slope * act
+            self.grad = grad
+            self.cg = cg = grad * coef[..., None]
+            self.u5 = u5.sum(axis=1)
+            self.f5 = cg.sum(axis=1)
+            return
+        # sparse: clear what the previous update wrote, then work on active entries only
+        wi, wj = self._written
+        if wi.size:
+            self._grad[wi, wj] = 0.0
+            self._fobs[wi, wj] = 0.0
+        ai, aj = np.nonzero(rho <= prm.rho_obs)
+        self._written = (ai, aj)
+        self.ai, self.aj = ai, aj
+        if ai.size == 0:
+            return
+        self.any_active = True
+        r_a = rho[ai, aj]
+        d_a = d[ai, aj]
+        rc = np.maximum(r_a, RHO_FLOOR)
+        inv = 1.0 / rc - self._inv_rho0
+        self.u5_e = u5 = (0.5 * k_obs) * inv * inv
+        coef = (k_obs * inv) / (rc * rc)
+        inv_d = np.divide(1.0, d_a, out=np.zeros(ai.size), where=d_a > 0)
+        g = np.empty((ai.size, 3))
+        g[:, 0] = dx[ai, aj] * inv_d
+        g[:, 1] = dy[ai, aj] * inv_d
+        g[:, 2] = self._slope[aj]
+        self._grad[ai, aj] = g
+        self.cg = cg = g * coef[:, None]
+        self.u5 = np.bincount(ai, u5, n)
+        f5 = np.empty((n, 3))
+        for c in range(3):
+            f5[:, c] = np.bincount(ai, cg[:, c], n)
+        self.f5 = f5
+
+    def terms(self, rows, s: np.ndarray | None, pull: np.ndarray | None):
+        """Obstacle terms of drones ``rows`` (a slice or an index array) for one pass.
+
+        Parameters
+        ----------
+        rows : slice or (k,) int array
+        s : (k,) rho_g^Re of those drones, or None for the traditional (E5) terms
+        pull : (k, 3) Re rho_g^(Re-1) d rho_g/dX of those drones (with ``s``)
+
+        Returns
+        -------
+        u : (k,) sum_j U_obs^{i,j};  f : (k, 3) sum_j F_obs^{i,j};
+        rho : (k, m);  grad : (k, m, 3) d rho/dX;  f_obs : (k, m, 3) each obstacle's force
+        """
+        rho = self.rho[rows]
+        k = rho.shape[0]
+        if not self.any_active:
+            z3 = self._zeros_nm3[rows]
+            return self._zeros_n[:k], self._zeros_n3[:k], rho, z3, z3
+        u5, f5 = self.u5[rows], self.f5[rows]
+        if s is not None:
+            u = s * u5
+            f = s[:, None] * f5 - u5[:, None] * pull
+        else:
+            u, f = u5, f5
+        if self.dense:
+            cg = self.cg[rows]
+            if s is not None:
+                f_obs = cg * s[:, None, None] - self.u5_e[rows][..., None] * pull[:, None, :]
+            else:
+                f_obs = cg
+            grad = self.grad[rows]
+            for a in (grad, f_obs):
+                a.flags.writeable = False
+            return u, f, rho, grad, f_obs
+        # sparse: write this pass's active entries into the f_obs buffer
+        ai, aj = self.ai, self.aj
+        if isinstance(rows, slice):
+            r0 = rows.start or 0
+            r1 = self.n if rows.stop is None else rows.stop
+            lo, hi = np.searchsorted(ai, [r0, r1])
+            e = slice(int(lo), int(hi))
+            li = ai[e] - r0
+        else:
+            local = np.full(self.n, -1, dtype=np.intp)
+            local[rows] = np.arange(len(rows))
+            li = local[ai]
+            e = np.nonzero(li >= 0)[0]
+            li = li[e]
+        if s is not None:
+            fe = self.cg[e] * s[li, None] - self.u5_e[e, None] * pull[li]
+        else:
+            fe = self.cg[e]
+        self._fobs[ai[e], aj[e]] = fe
+        return u, f, rho, self._grad_ro[rows], self._fobs_ro[rows]
 
 
 def drone_pairs(p: Positions, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

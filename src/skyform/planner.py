@@ -19,13 +19,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import KDTree
 
-from .field import attraction, method_of, obstacle_repulsion
+from .field import RHO_FLOOR, ObstacleField, method_of
 from .minima import Event, MinimaTracker
-from .obstacles import paper_distance
 from .params import Method, Params
 from .scenario import Scenario, Setup
 
@@ -87,10 +87,78 @@ class PlanResult:
         return np.linalg.norm(self.trajectory - self.goal_trajectory(), axis=-1)
 
 
+def _as_rows(idx: np.ndarray) -> slice | np.ndarray:
+    """A contiguous ascending index array as a slice (views instead of copies), else itself."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
+class Pairs(NamedTuple):
+    """Drone pairs within rho_rep: ``i < k`` (q,) int, ``diff = p_i - p_k`` (q, 3) [m],
+    ``dist`` (q,) [m]."""
+
+    i: np.ndarray
+    k: np.ndarray
+    diff: np.ndarray
+    dist: np.ndarray
+
+
+def _no_pairs() -> Pairs:
+    return Pairs(np.empty(0, np.intp), np.empty(0, np.intp), np.empty((0, 3)), np.empty(0))
+
+
+class NeighbourList:
+    """Exact drone pairs within ``radius``, from a k-d tree that is rebuilt only when needed.
+
+    The tree is queried with ``radius + skin`` (a Verlet list). While no drone is more than
+    ``skin / 2`` from where it was at that query, every pair now within ``radius`` is among those
+    candidates (|p_i - p_k| <= radius implies their distance then was <= radius + skin), so each
+    iteration only measures the candidates and keeps those within ``radius``: exactly the pairs
+    ``KDTree(p).query_pairs(radius)`` gives, in another order.
+    """
+
+    def __init__(self, radius: float, skin: float):
+        self.radius, self.skin = float(radius), float(skin)
+        self._ref: np.ndarray | None = None
+        self._limit2 = (0.5 * self.skin) ** 2 * (1.0 - 1e-9)
+        self.rebuilds = 0
+
+    def pairs(self, p: np.ndarray) -> Pairs:
+        """The pairs (i < k) within ``radius`` at positions ``p`` (n, 3)."""
+        if p.shape[0] < 2:
+            return _no_pairs()
+        ref = self._ref
+        if ref is not None:
+            moved = p - ref
+            if (moved * moved).sum(axis=1).max() > self._limit2:
+                ref = None
+        if ref is None:
+            cand = KDTree(p).query_pairs(self.radius + self.skin, output_type="ndarray")
+            cand = cand.reshape(-1, 2)
+            self._ci, self._ck = cand[:, 0].copy(), cand[:, 1].copy()
+            self._ref = p.copy()
+            self.rebuilds += 1
+        ci, ck = self._ci, self._ck
+        if ci.size == 0:
+            return _no_pairs()
+        diff = p[ci] - p[ck]
+        dist = np.sqrt((diff * diff).sum(axis=1))
+        near = dist <= self.radius
+        if near.all():
+            return Pairs(ci, ck, diff, dist)
+        return Pairs(ci[near], ck[near], diff[near], dist[near])
+
+
 class Planner:
     """Step-by-step planner; :func:`plan` runs it to the end.
 
     ``Planner(scenario, method).step()`` performs one iteration (used by the benchmarks).
+
+    The work of one iteration is O(n + pairs + active drone-obstacle entries) plus an O(n x m)
+    distance pass: neighbours from a k-d tree (:class:`NeighbourList`), obstacle terms from
+    :class:`~skyform.field.ObstacleField` (dense arrays for small n x m, active entries only for
+    large), pair sums by ``np.bincount``; no Python loop over drones.
     """
 
     def __init__(self, scenario: Scenario, method: str | Method | None = None):
@@ -99,117 +167,223 @@ class Planner:
         self.params = scenario.params
         self.setup = scenario.setup()
         s = self.setup
-        self.n = s.starts.shape[0]
+        self.n = n = s.starts.shape[0]
         self.obs = s.obstacles
         self.tol = scenario.stop.goal_tolerance
         self.max_iterations = scenario.stop.max_iterations
         self.leaders = np.nonzero(s.leader_of < 0)[0]
         self.followers = np.nonzero(s.leader_of >= 0)[0]
         self.follower_leader = s.leader_of[self.followers]
+        self._rows = {"l": _as_rows(self.leaders), "f": _as_rows(self.followers)}
+        self._is_leader = s.leader_of < 0
+        # "drones": all leaders; "formation": drone 0 leads drones 1..n-1; else the general path
+        if self.followers.size == 0:
+            self._mode = "drones"
+        elif self.leaders.size == 1 and self.leaders[0] == 0 and self._rows["f"] == slice(1, n):
+            self._mode = "formation"
+        else:
+            self._mode = "general"
+        self._local = {}
+        for name, idx in (("l", self.leaders), ("f", self.followers)):
+            local = np.full(n, -1, dtype=np.intp)
+            local[idx] = np.arange(idx.size)
+            self._local[name] = local
+        self._offsets_f = s.offsets[self.followers]
+        self._final = {"l": s.goals[self.leaders], "f": s.goals[self.followers]}
         self.goal_scaled = self.method is Method.improved and self.params.goal_scaled
         self.p = s.starts.copy()
         self.goals = s.goals.copy()
         self._update_follower_goals()
         self.iteration = 0
-        self.path_length = np.zeros(self.n)
+        self.path_length = np.zeros(n)
+        self.obstacle_field = ObstacleField(self.obs, self.params, n)
+        self.neighbours = NeighbourList(self.params.rho_rep, self._skin())
         self.minima = MinimaTracker(self)
         self._last_min_sep = np.inf
+
+    def _skin(self) -> float:
+        """Verlet skin [m]: about ten steps of motion between k-d tree rebuilds."""
+        return min(10.0 * self.params.step, 0.5 * self.params.rho_rep)
 
     # --- the pieces of one iteration ---------------------------------------------------------
     def _update_follower_goals(self) -> None:
         if self.followers.size:
-            self.goals[self.followers] = (
-                self.p[self.follower_leader] + self.setup.offsets[self.followers]
-            )
+            if self._mode == "formation":
+                lp = self.p[0]
+            else:
+                lp = self.p[self.follower_leader]
+            self.goals[self._rows["f"]] = lp + self._offsets_f
 
-    def _forces(self, idx: np.ndarray, pairs: np.ndarray, diff: np.ndarray, dist: np.ndarray):
-        """Net force and potential on drones ``idx`` given neighbour pairs (global indices)."""
+    def _pair_values(self, pr: Pairs):
+        """(E6) for each pair: U_rep^{i,k} (q,) and the force on i (q, 3) (on k: its negative)."""
         prm = self.params
-        p, g = self.p[idx], self.goals[idx]
-        rho_g, grad_g, u_att, f_att = attraction(p, g, prm)
-        rho, grad = paper_distance(p, self.obs)
-        u_obs, f_obs = obstacle_repulsion(rho, grad, rho_g, grad_g, prm, self.goal_scaled)
-        u = u_att + u_obs.sum(axis=1)
-        f = f_att + f_obs.sum(axis=1)
-        if pairs.shape[0]:
-            # map global -> local rows; pairs not touching idx are dropped
-            local = np.full(self.n, -1, dtype=np.intp)
-            local[idx] = np.arange(idx.size)
-            dc = np.maximum(dist, 1e-6)
-            inv = 1.0 / dc - 1.0 / prm.rho_rep
-            u_pair = 0.5 * prm.k_rep * inv * inv
-            fp = (prm.k_rep * inv / (dc * dc * dc))[:, None] * diff
-            m = idx.size
-            for col, sign in ((0, 1.0), (1, -1.0)):
-                rows = local[pairs[:, col]]
-                ok = rows >= 0
-                if ok.any():
-                    u += np.bincount(rows[ok], u_pair[ok], m)
-                    for c in range(3):
-                        f[:, c] += sign * np.bincount(rows[ok], fp[ok, c], m)
+        dc = np.maximum(pr.dist, RHO_FLOOR)
+        inv = 1.0 / dc - 1.0 / prm.rho_rep
+        u = (0.5 * prm.k_rep) * inv * inv
+        fp = ((prm.k_rep * inv) / (dc * dc * dc))[:, None] * pr.diff
+        return u, fp
+
+    @staticmethod
+    def _scatter(k: int, i, kk, u, fp):
+        """Sum pair terms onto k rows: +fp on row i, -fp on row kk, u on both."""
+        ur = np.bincount(i, u, k) + np.bincount(kk, u, k)
+        fr = np.empty((k, 3))
+        for c in range(3):
+            fr[:, c] = np.bincount(i, fp[:, c], k) - np.bincount(kk, fp[:, c], k)
+        return ur, fr
+
+    def _pair_terms(self, which: str, k: int, pr: Pairs):
+        """Sum of (E6) over the pairs ``pr`` for the k drones of ``which``: U_rep, F_rep or
+        (None, None) when no pair touches them."""
+        if pr.i.size == 0:
+            return None, None
+        u, fp = self._pair_values(pr)
+        if self._mode == "drones":
+            return self._scatter(k, pr.i, pr.k, u, fp)
+        if self._mode == "formation" and which == "f":
+            m0 = pr.i == 0  # pairs with the leader (drone 0): only the follower's side counts
+            if not m0.any():
+                return self._scatter(k, pr.i - 1, pr.k - 1, u, fp)
+            ff = ~m0
+            ur, fr = self._scatter(k, pr.i[ff] - 1, pr.k[ff] - 1, u[ff], fp[ff])
+            kk = pr.k[m0] - 1  # each follower at most once
+            ur[kk] += u[m0]
+            fr[kk] -= fp[m0]
+            return ur, fr
+        if self._mode == "formation":  # the leader, drone 0, is always the smaller index
+            m0 = pr.i == 0
+            if not m0.any():
+                return None, None
+            return u[m0].sum(keepdims=True), fp[m0].sum(axis=0, keepdims=True)
+        local = self._local[which]
+        rows = np.concatenate([local[pr.i], local[pr.k]])
+        ok = rows >= 0
+        if not ok.any():
+            return None, None
+        fp2 = np.concatenate([fp, -fp])[ok]
+        u2 = np.concatenate([u, u])[ok]
+        rows = rows[ok]
+        ur = np.bincount(rows, u2, k)
+        fr = np.empty((k, 3))
+        for c in range(3):
+            fr[:, c] = np.bincount(rows, fp2[:, c], k)
+        return ur, fr
+
+    def _forces(self, which: str, pairs: Pairs):
+        """Net force and potential on the leaders ('l') or the followers ('f') given neighbour
+        pairs (global indices); the obstacle geometry comes from this iteration's update.
+
+        Returns U (k,), F (k, 3) and the parts (rho, grad, f_obs, rho_g) for the local-minimum
+        code (see :class:`~skyform.field.ObstacleField` for their shapes and lifetime).
+        """
+        prm = self.params
+        rows = self._rows[which]
+        diff = self.p[rows] - self.goals[rows]  # X - X_g
+        r2 = (diff * diff).sum(axis=1)
+        rho_g = np.sqrt(r2)
+        self._pass = (diff, rho_g)  # reused by _move: the drones have not moved in between
+        # (E4) attraction
+        if prm.m == 2.0:
+            u = (0.5 * prm.k_att) * r2
+            f = (-prm.k_att) * diff
+        else:
+            u = (0.5 * prm.k_att) * rho_g**prm.m
+            w = np.divide(
+                (0.5 * prm.m * prm.k_att) * rho_g ** (prm.m - 1.0),
+                rho_g,
+                out=np.zeros_like(rho_g),
+                where=rho_g > 0,
+            )
+            f = (-w)[:, None] * diff
+        # (E5) / (E7) obstacles
+        if self.goal_scaled:
+            s = rho_g**prm.re
+            # Re rho_g^(Re-1) d rho_g/dX = Re rho_g^Re / rho_g^2 (X - X_g); 0 at the goal
+            w = np.divide(prm.re * s, r2, out=np.zeros_like(r2), where=r2 > 0)
+            pull = w[:, None] * diff
+        else:
+            s = pull = None
+        u_obs, f_obs_sum, rho, grad, f_obs = self.obstacle_field.terms(rows, s, pull)
+        if self.obstacle_field.any_active:
+            u = u + u_obs
+            f = f + f_obs_sum
+        # (E6) inter-drone
+        u_rep, f_rep = self._pair_terms(which, diff.shape[0], pairs)
+        if u_rep is not None:
+            u = u + u_rep
+            f = f + f_rep
         return u, f, (rho, grad, f_obs, rho_g)
 
-    def _move(self, idx: np.ndarray, f: np.ndarray) -> None:
-        """Move drones ``idx`` one step along ``f``; land exactly on a static goal within a step."""
+    def _move(self, which: str, f: np.ndarray) -> None:
+        """Move the leaders or followers one step along ``f``; land exactly on a static goal
+        within a step."""
         step = self.params.step
-        p, g = self.p[idx], self.goals[idx]
-        to_goal = g - p
-        rho_g = np.linalg.norm(to_goal, axis=1)
-        norm = np.linalg.norm(f, axis=1)
+        rows = self._rows[which]
+        diff, rho_g = self._pass
+        norm = np.sqrt((f * f).sum(axis=1))
         moving = np.isfinite(norm) & (norm > 0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            delta = np.where(moving[:, None], f * (step / norm)[:, None], 0.0)
-        static = np.all(g == self.setup.goals[idx], axis=1)
-        land = static & (rho_g <= step) & (np.einsum("ij,ij->i", f, to_goal) > 0)
-        land |= static & (rho_g <= step) & ~moving
-        delta[land] = to_goal[land]
-        self.path_length[idx] += np.linalg.norm(delta, axis=1)
-        self.p[idx] = p + delta
+        scale = np.divide(step, norm, out=np.zeros_like(norm), where=moving)
+        delta = f * scale[:, None]
+        if not moving.all():
+            delta[~moving] = 0.0  # f may hold inf or nan there
+        length = step * moving
+        near = rho_g <= step
+        if near.any():
+            to_goal = -diff
+            static = np.all(self.goals[rows] == self._final[which], axis=1)
+            land = static & near & (((f * to_goal).sum(axis=1) > 0) | ~moving)
+            if land.any():
+                delta[land] = to_goal[land]
+                length[land] = rho_g[land]
+        self.path_length[rows] += length
+        self.p[rows] += delta
 
-    def _pairs(self, p: np.ndarray):
-        if self.n < 2:
-            return np.empty((0, 2), dtype=np.intp), np.empty((0, 3)), np.empty(0)
-        pairs = KDTree(p).query_pairs(self.params.rho_rep, output_type="ndarray")
-        pairs = pairs.reshape(-1, 2)
-        diff = p[pairs[:, 0]] - p[pairs[:, 1]]
-        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        return pairs, diff, dist
+    def _pairs(self, p: np.ndarray) -> Pairs:
+        return self.neighbours.pairs(p)
 
-    def _leader_pairs(self, pairs, diff, dist):
+    def _leader_pairs(self, pairs: Pairs) -> Pairs:
         """Replace every pair that involves a leader by one recomputed at the current positions
         (the leaders have just moved); O(n x leaders), used for formations (one leader)."""
-        is_l = np.zeros(self.n, dtype=bool)
-        is_l[self.leaders] = True
-        keep = ~(is_l[pairs[:, 0]] | is_l[pairs[:, 1]])
-        new_pairs, new_diff, new_dist = [pairs[keep]], [diff[keep]], [dist[keep]]
-        others = np.nonzero(~is_l)[0]
+        is_l = self._is_leader
+        if pairs.i.size:
+            keep = ~(is_l[pairs.i] | is_l[pairs.k])
+            parts = [Pairs(pairs.i[keep], pairs.k[keep], pairs.diff[keep], pairs.dist[keep])]
+        else:
+            parts = []
+        others = self.followers
         for li in self.leaders:
             d = self.p[li] - self.p[others]
-            r = np.sqrt(np.einsum("ij,ij->i", d, d))
+            r = np.sqrt((d * d).sum(axis=1))
             near = r <= self.params.rho_rep
-            k = others[near]
-            new_pairs.append(np.stack([np.full(k.size, li), k], axis=1))
-            new_diff.append(d[near])
-            new_dist.append(r[near])
-        return np.concatenate(new_pairs), np.concatenate(new_diff), np.concatenate(new_dist)
+            if near.any():
+                k = others[near]
+                parts.append(Pairs(np.full(k.size, li), k, d[near], r[near]))
+        if not parts:
+            return _no_pairs()
+        if len(parts) == 1:
+            return parts[0]
+        return Pairs(*(np.concatenate(c) for c in zip(*parts, strict=True)))
 
     def step(self) -> float:
         """One iteration of the five-step loop. Returns the smallest pair distance at the
         positions the iteration started from (``inf`` if none was within rho_rep)."""
-        pairs, diff, dist = self._pairs(self.p)
-        min_sep = float(dist.min()) if dist.size else np.inf
+        pairs = self._pairs(self.p)
+        min_sep = float(pairs.dist.min()) if pairs.dist.size else np.inf
+        # obstacle geometry at the positions the iteration starts from: the leaders' force uses
+        # it, and the followers have not moved when theirs is computed
+        self.obstacle_field.update(self.p)
         # steps 1-2: the leaders
-        u_l, f_l, parts_l = self._forces(self.leaders, pairs, diff, dist)
+        u_l, f_l, parts_l = self._forces("l", pairs)
         f_l = self.minima.adjust(self.leaders, u_l, f_l, parts_l)
-        self._move(self.leaders, f_l)
+        self._move("l", f_l)
         if self.followers.size:
             # step 3: followers' goals from the leader's new position
             self._update_follower_goals()
             # step 4: followers against the positions after the leader moved
-            pairs, diff, dist = self._leader_pairs(pairs, diff, dist)
-            u_f, f_f, parts_f = self._forces(self.followers, pairs, diff, dist)
+            pairs = self._leader_pairs(pairs)
+            u_f, f_f, parts_f = self._forces("f", pairs)
             f_f = self.minima.adjust(self.followers, u_f, f_f, parts_f)
-            self._move(self.followers, f_f)
+            self._move("f", f_f)
         self.iteration += 1
         return min_sep
 
@@ -239,7 +413,7 @@ class Planner:
                     last_report = now
         elapsed = time.perf_counter() - t0
         t = self.iteration
-        _, _, dist = self._pairs(self.p)
+        dist = self._pairs(self.p).dist
         min_sep[t] = float(dist.min()) if dist.size else np.inf
         traj = traj[: t + 1].copy() if t < t_max else traj
         min_sep = min_sep[: t + 1]
