@@ -42,13 +42,13 @@ def atomic_file(path: str | Path, mode: str = "w", **kw) -> Iterator:
         raise
 
 
-def check_result_target(out: str | Path) -> Path:
+def check_result_target(out: str | Path, marker: str = RESULT_MARKER) -> Path:
     """Refuse an output folder we must not replace: a file, or a non-empty folder that is not
-    a skyform result."""
+    a skyform result (holds no ``marker`` file)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / RESULT_MARKER).is_file():
+    if out.is_dir() and any(out.iterdir()) and not (out / marker).is_file():
         raise OutputError(
             f"{out}: folder is not empty and holds no skyform result; not replacing it"
         )
@@ -59,10 +59,10 @@ def check_result_target(out: str | Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_dir(out: str | Path) -> Iterator[Path]:
+def atomic_dir(out: str | Path, marker: str = RESULT_MARKER) -> Iterator[Path]:
     """Yield a temporary folder; on success it replaces ``out`` (the previous result, if any,
     is removed only after the new one is complete)."""
-    out = check_result_target(out)
+    out = check_result_target(out, marker)
     parent = out.parent if str(out.parent) else Path(".")
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
     try:

@@ -152,6 +152,7 @@ class ObstacleField:
         self._zeros_n3 = np.zeros((n, 3))
         self._zeros_n.flags.writeable = False
         self._zeros_n3.flags.writeable = False
+        self.zeros_row = self._zeros_nm3[0:1]
         if not self.dense:
             self._grad = np.zeros((n, m, 3))
             self._fobs = np.zeros((n, m, 3))
@@ -181,7 +182,7 @@ class ObstacleField:
         self.rho = rho
         k_obs = prm.k_obs
         if self.dense:
-            act = rho <= prm.rho_obs
+            self.act = act = rho <= prm.rho_obs
             if not act.any():
                 return
             self.any_active = True
@@ -228,6 +229,15 @@ class ObstacleField:
         for c in range(3):
             f5[:, c] = np.bincount(ai, cg[:, c], n)
         self.f5 = f5
+
+    def row_active(self, i: int) -> bool:
+        """Whether drone ``i`` is within rho_obs of any obstacle (after :meth:`update`)."""
+        if not self.any_active:
+            return False
+        if self.dense:
+            return bool(self.act[i].any())
+        lo, hi = np.searchsorted(self.ai, [i, i + 1])
+        return bool(hi > lo)
 
     def terms(self, rows, s: np.ndarray | None, pull: np.ndarray | None):
         """Obstacle terms of drones ``rows`` (a slice or an index array) for one pass.

@@ -1,4 +1,4 @@
-"""Metrics of a plan: reachability, path length, separation, clearance, timing.
+"""Metrics of a plan: reachability, path length, oscillation, separation, clearance, timing.
 
 The keys of :func:`compute_metrics` are the contract of ``skyform run --json``: keys may be
 added, never renamed or dropped.
@@ -11,7 +11,7 @@ import math
 import numpy as np
 from scipy.spatial import KDTree
 
-from .obstacles import clearance
+from .obstacles import clearance, clearance_to
 
 # Frames per chunk when scanning a whole trajectory (bounds temporary memory).
 _CHUNK_POINTS = 2_000_000
@@ -40,17 +40,113 @@ def separation_series(result) -> np.ndarray:
     return exact
 
 
-def min_clearance(trajectory: np.ndarray, obstacles) -> float:
-    """Smallest true 3D distance from any drone, at any frame, to any solid obstacle [m]."""
+def _windows(frames: int, window: int):
+    for t0 in range(0, frames, window):
+        yield t0, min(frames, t0 + window)
+
+
+def _max_displacement(block: np.ndarray) -> np.ndarray:
+    """(n,) how far each drone gets from where it is in ``block[0]`` over the block [m]."""
+    dev = block - block[0]
+    return np.sqrt((dev * dev).sum(axis=-1)).max(axis=0)
+
+
+def _sample_frames(frames: int, k: int = 9) -> np.ndarray:
+    return np.unique(np.linspace(0, frames - 1, min(k, frames)).astype(np.intp))
+
+
+def min_clearance(trajectory: np.ndarray, obstacles, window: int = 16) -> float:
+    """Smallest true 3D distance from any drone, at any frame, to any solid obstacle [m].
+
+    Exact, without evaluating every (frame, drone, obstacle): each solid lies inside its bounding
+    cylinder (radius r, height h), so a drone's clearance is at least max(d - r, z - h), a
+    1-Lipschitz bound. Over a window of frames a drone moves at most its largest displacement D
+    from the window's first frame; entries whose bound minus D is not below the best clearance
+    found so far cannot hold the minimum and are skipped; the rest are measured exactly at every
+    frame of the window.
+    """
     if obstacles.m == 0:
         return math.inf
     frames, n, _ = trajectory.shape
-    per = max(1, _CHUNK_POINTS // max(1, n * obstacles.m))
-    best = math.inf
-    for t0 in range(0, frames, per):
-        pts = trajectory[t0 : t0 + per].reshape(-1, 3)
-        best = min(best, float(clearance(pts, obstacles).min()))
+    m = obstacles.m
+    if frames * n * m <= _CHUNK_POINTS:
+        return float(clearance(trajectory.reshape(-1, 3), obstacles).min())
+    best = min(float(clearance(trajectory[t], obstacles).min()) for t in _sample_frames(frames))
+    ox, oy, r, h = obstacles.x, obstacles.y, obstacles.r, obstacles.h
+    for t0, t1 in _windows(frames, window):
+        block = trajectory[t0:t1]
+        ref = block[0]
+        d = np.hypot(ref[:, 0:1] - ox, ref[:, 1:2] - oy)
+        bound = np.maximum(d - r, ref[:, 2:3] - h) - _max_displacement(block)[:, None]
+        ci, cj = np.nonzero(bound < best + 1e-9)
+        if ci.size == 0:
+            continue
+        pts = block[:, ci].reshape(-1, 3)
+        c = clearance_to(pts, obstacles, np.tile(cj, t1 - t0))
+        best = min(best, float(c.min()))
     return best
+
+
+def min_pair_distance(trajectory: np.ndarray, window: int = 8) -> float:
+    """Smallest distance between two drones over all frames [m], exact; inf with one drone.
+
+    Like :func:`min_clearance`: over a window where no drone moves more than D from the window's
+    first frame, only the pairs (from a k-d tree) closer than best + 2 D there can come closer
+    than the best distance found so far; those are measured at every frame of the window.
+    """
+    frames, n, _ = trajectory.shape
+    if n < 2:
+        return math.inf
+    best = math.inf
+    for t in _sample_frames(frames):
+        dist, _ = KDTree(trajectory[t]).query(trajectory[t], k=2)
+        best = min(best, float(dist[:, 1].min()))
+    for t0, t1 in _windows(frames, window):
+        block = trajectory[t0:t1]
+        reach = best + 2.0 * float(_max_displacement(block).max()) + 1e-9
+        pairs = KDTree(block[0]).query_pairs(reach, output_type="ndarray")
+        if pairs.size == 0:
+            continue
+        diff = block[:, pairs[:, 0]] - block[:, pairs[:, 1]]
+        best = min(best, float(np.sqrt((diff * diff).sum(axis=-1)).min()))
+    return best
+
+
+def oscillation(trajectory: np.ndarray, min_step: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Heading reversals and total turning angle of each drone's path.
+
+    The heading of a step is the direction of ``trajectory[t + 1] - trajectory[t]``; steps
+    shorter than ``min_step`` [m] (a drone standing still) have none and are skipped, so a pause
+    between two steps does not hide a turn. For each pair of consecutive steps of a drone the
+    turning angle is atan2(|a x b|, a . b) in [0, pi].
+
+    Returns
+    -------
+    reversals : (n,) int
+        Consecutive step pairs that turn by more than 90 degrees (a . b < 0).
+    turning : (n,) float
+        Sum of the turning angles [rad].
+    """
+    frames, n, _ = trajectory.shape
+    reversals = np.zeros(n, dtype=np.int64)
+    turning = np.zeros(n)
+    if frames < 3 or n == 0:
+        return reversals, turning
+    per = max(1, _CHUNK_POINTS // frames)
+    for a in range(0, n, per):
+        steps = np.diff(trajectory[:, a : a + per], axis=0).transpose(1, 0, 2)  # (c, T, 3)
+        c = steps.shape[0]
+        length = np.sqrt((steps * steps).sum(axis=-1))
+        di, ti = np.nonzero(length > min_step)  # drone-major, time ascending within a drone
+        v = steps[di, ti]
+        same = di[1:] == di[:-1]
+        u, w, owner = v[:-1][same], v[1:][same], di[1:][same]
+        dot = (u * w).sum(axis=1)
+        cr = np.cross(u, w)
+        ang = np.arctan2(np.sqrt((cr * cr).sum(axis=1)), dot)
+        reversals[a : a + c] = np.bincount(owner, dot < 0, c).astype(np.int64)
+        turning[a : a + c] = np.bincount(owner, ang, c)
+    return reversals, turning
 
 
 def _num(x: float) -> float | None:
@@ -63,8 +159,10 @@ def compute_metrics(result) -> dict:
     reached = int(np.count_nonzero(result.reached))
     min_sep = float(np.min(result.min_separation)) if iters >= 0 else math.inf
     if not math.isfinite(min_sep) and n >= 2:
-        min_sep = float(nearest_neighbour_series(result.trajectory).min())
+        # no pair ever came within rho_rep: scan every frame (exact, see min_pair_distance)
+        min_sep = min_pair_distance(result.trajectory)
     final_d = np.linalg.norm(result.trajectory[-1] - result.goals, axis=1)
+    rev, turn = oscillation(result.trajectory)
     return {
         "scenario": result.scenario.name,
         "method": result.method.value,
@@ -80,4 +178,6 @@ def compute_metrics(result) -> dict:
         "min_obstacle_clearance_m": _num(min_clearance(result.trajectory, result.setup.obstacles)),
         "max_final_goal_distance_m": _num(float(final_d.max())),
         "local_minima": len(result.events),
+        "reversals_per_drone": _num(float(rev.mean())) if n else 0.0,
+        "turning_rad": _num(float(turn.mean())) if n else 0.0,
     }

@@ -178,8 +178,21 @@ def clearance(positions: Positions, obstacles) -> np.ndarray:
     if m == 0:
         return np.empty((n, 0))
     d = np.hypot(p[:, 0:1] - obs.x, p[:, 1:2] - obs.y)
-    z = p[:, 2:3]
-    r, h = obs.r, obs.h
+    return _clearance_dz(d, p[:, 2:3], obs.r, obs.h, obs.cone)
+
+
+def clearance_to(positions: Positions, obstacles, j: np.ndarray) -> np.ndarray:
+    """:func:`clearance` of each point ``positions[k]`` to the one obstacle ``j[k]`` only, (k,)."""
+    obs = ObstacleArrays.of(obstacles)
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    j = np.asarray(j, dtype=np.intp)
+    d = np.hypot(p[:, 0] - obs.x[j], p[:, 1] - obs.y[j])
+    return _clearance_dz(d, p[:, 2], obs.r[j], obs.h[j], obs.cone[j])
+
+
+def _clearance_dz(d, z, r, h, cone):
+    """Signed distance in the (d, z) half-plane to a cylinder's rectangle or a cone's triangle
+    (broadcasting)."""
     # Cylinder: signed distance to a box of half-extents (r, h/2) centred at (0, h/2).
     qx = d - r
     qz = np.abs(z - h / 2) - h / 2
@@ -190,4 +203,4 @@ def clearance(positions: Positions, obstacles) -> np.ndarray:
     dist = np.minimum(base, side)
     inside = (z >= 0) & (z <= h) & (d <= r * (h - z) / h)
     con = np.where(inside, -dist, dist)
-    return np.where(obs.cone, con, cyl)
+    return np.where(cone, con, cyl)

@@ -16,10 +16,10 @@ drone moves at once. Inter-drone neighbours come from one k-d tree per iteration
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import KDTree
@@ -94,14 +94,33 @@ def _as_rows(idx: np.ndarray) -> slice | np.ndarray:
     return idx
 
 
-class Pairs(NamedTuple):
-    """Drone pairs within rho_rep: ``i < k`` (q,) int, ``diff = p_i - p_k`` (q, 3) [m],
-    ``dist`` (q,) [m]."""
+class Pairs:
+    """Drone pairs within rho_rep: ``i < k`` (q,) int, ``diff = p_i - p_k`` (q, 3) [m] and
+    ``dist`` (q,) [m]; their (E6) values are computed once, on demand (:meth:`values`).
 
-    i: np.ndarray
-    k: np.ndarray
-    diff: np.ndarray
-    dist: np.ndarray
+    ``lead`` holds, for a formation's follower pass, the pairs between the leader and the
+    followers recomputed after the leader moved (``i`` the leader, ``k`` the follower).
+    """
+
+    __slots__ = ("diff", "dist", "fp", "i", "k", "lead", "u")
+
+    def __init__(self, i, k, diff, dist, u=None, fp=None, lead: Pairs | None = None):
+        self.i, self.k, self.diff, self.dist = i, k, diff, dist
+        self.u, self.fp, self.lead = u, fp, lead
+
+    def values(self, prm: Params) -> tuple[np.ndarray, np.ndarray]:
+        """U_rep^{i,k} (q,) and the force on drone i (q, 3) (on drone k it is the negative)."""
+        if self.u is None:
+            dc = np.maximum(self.dist, RHO_FLOOR)
+            inv = 1.0 / dc - 1.0 / prm.rho_rep
+            self.u = (0.5 * prm.k_rep) * inv * inv
+            self.fp = ((prm.k_rep * inv) / (dc * dc * dc))[:, None] * self.diff
+        return self.u, self.fp
+
+    def subset(self, mask: np.ndarray) -> Pairs:
+        u = None if self.u is None else self.u[mask]
+        fp = None if self.fp is None else self.fp[mask]
+        return Pairs(self.i[mask], self.k[mask], self.diff[mask], self.dist[mask], u, fp)
 
 
 def _no_pairs() -> Pairs:
@@ -150,15 +169,25 @@ class NeighbourList:
         return Pairs(ci[near], ck[near], diff[near], dist[near])
 
 
+def _scatter(k: int, i, kk, u, fp):
+    """Sum pair terms onto k rows: +fp on row i, -fp on row kk, u on both."""
+    ur = np.bincount(i, u, k) + np.bincount(kk, u, k)
+    fr = np.empty((k, 3))
+    for c in range(3):
+        fr[:, c] = np.bincount(i, fp[:, c], k) - np.bincount(kk, fp[:, c], k)
+    return ur, fr
+
+
 class Planner:
     """Step-by-step planner; :func:`plan` runs it to the end.
 
     ``Planner(scenario, method).step()`` performs one iteration (used by the benchmarks).
 
-    The work of one iteration is O(n + pairs + active drone-obstacle entries) plus an O(n x m)
-    distance pass: neighbours from a k-d tree (:class:`NeighbourList`), obstacle terms from
+    One iteration costs O(n + pairs + active drone-obstacle entries) plus one O(n x m) distance
+    pass: neighbours from a k-d tree (:class:`NeighbourList`), obstacle terms from
     :class:`~skyform.field.ObstacleField` (dense arrays for small n x m, active entries only for
-    large), pair sums by ``np.bincount``; no Python loop over drones.
+    large), pair sums by ``np.bincount``; no Python loop over drones. A formation's leader (one
+    drone) is computed with plain floats, where numpy's per-call cost would dominate.
     """
 
     def __init__(self, scenario: Scenario, method: str | Method | None = None):
@@ -214,42 +243,29 @@ class Planner:
                 lp = self.p[self.follower_leader]
             self.goals[self._rows["f"]] = lp + self._offsets_f
 
-    def _pair_values(self, pr: Pairs):
-        """(E6) for each pair: U_rep^{i,k} (q,) and the force on i (q, 3) (on k: its negative)."""
-        prm = self.params
-        dc = np.maximum(pr.dist, RHO_FLOOR)
-        inv = 1.0 / dc - 1.0 / prm.rho_rep
-        u = (0.5 * prm.k_rep) * inv * inv
-        fp = ((prm.k_rep * inv) / (dc * dc * dc))[:, None] * pr.diff
-        return u, fp
-
-    @staticmethod
-    def _scatter(k: int, i, kk, u, fp):
-        """Sum pair terms onto k rows: +fp on row i, -fp on row kk, u on both."""
-        ur = np.bincount(i, u, k) + np.bincount(kk, u, k)
-        fr = np.empty((k, 3))
-        for c in range(3):
-            fr[:, c] = np.bincount(i, fp[:, c], k) - np.bincount(kk, fp[:, c], k)
-        return ur, fr
-
     def _pair_terms(self, which: str, k: int, pr: Pairs):
-        """Sum of (E6) over the pairs ``pr`` for the k drones of ``which``: U_rep, F_rep or
+        """Sum of (E6) over the pairs ``pr`` for the k drones of ``which``: U_rep, F_rep, or
         (None, None) when no pair touches them."""
+        prm = self.params
+        if self._mode == "formation" and which == "f":
+            if pr.i.size:
+                u, fp = pr.values(prm)
+                ur, fr = _scatter(k, pr.i - 1, pr.k - 1, u, fp)
+            else:
+                ur = fr = None
+            if pr.lead is not None:  # leader-follower pairs: only the follower's side
+                u, fp = pr.lead.values(prm)
+                kk = pr.lead.k - 1  # each follower at most once
+                if ur is None:
+                    ur, fr = np.zeros(k), np.zeros((k, 3))
+                ur[kk] += u
+                fr[kk] -= fp
+            return ur, fr
         if pr.i.size == 0:
             return None, None
-        u, fp = self._pair_values(pr)
+        u, fp = pr.values(prm)
         if self._mode == "drones":
-            return self._scatter(k, pr.i, pr.k, u, fp)
-        if self._mode == "formation" and which == "f":
-            m0 = pr.i == 0  # pairs with the leader (drone 0): only the follower's side counts
-            if not m0.any():
-                return self._scatter(k, pr.i - 1, pr.k - 1, u, fp)
-            ff = ~m0
-            ur, fr = self._scatter(k, pr.i[ff] - 1, pr.k[ff] - 1, u[ff], fp[ff])
-            kk = pr.k[m0] - 1  # each follower at most once
-            ur[kk] += u[m0]
-            fr[kk] -= fp[m0]
-            return ur, fr
+            return _scatter(k, pr.i, pr.k, u, fp)
         if self._mode == "formation":  # the leader, drone 0, is always the smaller index
             m0 = pr.i == 0
             if not m0.any():
@@ -276,6 +292,8 @@ class Planner:
         Returns U (k,), F (k, 3) and the parts (rho, grad, f_obs, rho_g) for the local-minimum
         code (see :class:`~skyform.field.ObstacleField` for their shapes and lifetime).
         """
+        if which == "l" and self._mode == "formation":
+            return self._leader_forces(pairs)
         prm = self.params
         rows = self._rows[which]
         diff = self.p[rows] - self.goals[rows]  # X - X_g
@@ -296,7 +314,7 @@ class Planner:
             )
             f = (-w)[:, None] * diff
         # (E5) / (E7) obstacles
-        if self.goal_scaled:
+        if self.goal_scaled and self.obstacle_field.any_active:
             s = rho_g**prm.re
             # Re rho_g^(Re-1) d rho_g/dX = Re rho_g^Re / rho_g^2 (X - X_g); 0 at the goal
             w = np.divide(prm.re * s, r2, out=np.zeros_like(r2), where=r2 > 0)
@@ -314,19 +332,59 @@ class Planner:
             f = f + f_rep
         return u, f, (rho, grad, f_obs, rho_g)
 
+    def _leader_forces(self, pairs: Pairs):
+        """:meth:`_forces` for a formation's single leader (drone 0), in plain floats."""
+        prm = self.params
+        px, py, pz = self.p[0].tolist()
+        gx, gy, gz = self.goals[0].tolist()
+        dx, dy, dz = px - gx, py - gy, pz - gz
+        r2 = dx * dx + dy * dy + dz * dz
+        rho_g = math.sqrt(r2)
+        self._lead_pass = ((dx, dy, dz), rho_g)
+        if prm.m == 2.0:
+            u = 0.5 * prm.k_att * r2
+            w = prm.k_att
+        else:
+            u = 0.5 * prm.k_att * rho_g**prm.m
+            w = 0.5 * prm.m * prm.k_att * rho_g ** (prm.m - 1.0) / rho_g if rho_g > 0 else 0.0
+        f = np.array([[-w * dx, -w * dy, -w * dz]])
+        of = self.obstacle_field
+        if of.row_active(0):
+            if self.goal_scaled:
+                s = rho_g**prm.re
+                w = prm.re * s / r2 if r2 > 0 else 0.0
+                s_arr, pull = np.array([s]), np.array([[w * dx, w * dy, w * dz]])
+            else:
+                s_arr = pull = None
+            u_obs, f_obs_sum, rho, grad, f_obs = of.terms(slice(0, 1), s_arr, pull)
+            u += float(u_obs[0])
+            f += f_obs_sum
+        else:
+            rho, grad, f_obs = of.rho[0:1], of.zeros_row, of.zeros_row
+        u_rep, f_rep = self._pair_terms("l", 1, pairs)
+        if u_rep is not None:
+            u += float(u_rep[0])
+            f += f_rep
+        return np.array([u]), f, (rho, grad, f_obs, np.array([rho_g]))
+
     def _move(self, which: str, f: np.ndarray) -> None:
         """Move the leaders or followers one step along ``f``; land exactly on a static goal
         within a step."""
+        if which == "l" and self._mode == "formation":
+            return self._move_leader(f)
         step = self.params.step
         rows = self._rows[which]
         diff, rho_g = self._pass
         norm = np.sqrt((f * f).sum(axis=1))
-        moving = np.isfinite(norm) & (norm > 0)
-        scale = np.divide(step, norm, out=np.zeros_like(norm), where=moving)
-        delta = f * scale[:, None]
-        if not moving.all():
+        moving = (norm > 0) & (norm < np.inf)  # False for nan too
+        if moving.all():
+            delta = f * (step / norm)[:, None]
+            length = step
+        else:
+            scale = np.divide(step, norm, out=np.zeros_like(norm), where=moving)
+            delta = f * scale[:, None]
             delta[~moving] = 0.0  # f may hold inf or nan there
-        length = step * moving
+            length = step * moving
         near = rho_g <= step
         if near.any():
             to_goal = -diff
@@ -334,9 +392,27 @@ class Planner:
             land = static & near & (((f * to_goal).sum(axis=1) > 0) | ~moving)
             if land.any():
                 delta[land] = to_goal[land]
-                length[land] = rho_g[land]
+                length = np.where(land, rho_g, length)
         self.path_length[rows] += length
         self.p[rows] += delta
+
+    def _move_leader(self, f: np.ndarray) -> None:
+        """:meth:`_move` for a formation's leader (its goal is static), in plain floats."""
+        step = self.params.step
+        (dx, dy, dz), rho_g = self._lead_pass
+        fx, fy, fz = f[0].tolist()
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        moving = 0.0 < norm < math.inf
+        if rho_g <= step and (not moving or -(fx * dx + fy * dy + fz * dz) > 0):
+            delta, length = (-dx, -dy, -dz), rho_g  # land on the goal
+        elif moving:
+            sc = step / norm
+            delta, length = (fx * sc, fy * sc, fz * sc), step
+        else:
+            return
+        p = self.p[0]
+        p += delta
+        self.path_length[0] += length
 
     def _pairs(self, p: np.ndarray) -> Pairs:
         return self.neighbours.pairs(p)
@@ -344,17 +420,25 @@ class Planner:
     def _leader_pairs(self, pairs: Pairs) -> Pairs:
         """Replace every pair that involves a leader by one recomputed at the current positions
         (the leaders have just moved); O(n x leaders), used for formations (one leader)."""
+        rho_rep = self.params.rho_rep
+        if self._mode == "formation":
+            ff = pairs.subset(pairs.i != 0) if pairs.i.size else pairs
+            d = self.p[0] - self.p[1:]
+            r = np.sqrt((d * d).sum(axis=1))
+            near = r <= rho_rep
+            if near.any():
+                k = np.nonzero(near)[0] + 1
+                ff.lead = Pairs(np.zeros(k.size, np.intp), k, d[near], r[near])
+            return ff
         is_l = self._is_leader
+        parts = []
         if pairs.i.size:
-            keep = ~(is_l[pairs.i] | is_l[pairs.k])
-            parts = [Pairs(pairs.i[keep], pairs.k[keep], pairs.diff[keep], pairs.dist[keep])]
-        else:
-            parts = []
+            parts.append(pairs.subset(~(is_l[pairs.i] | is_l[pairs.k])))
         others = self.followers
         for li in self.leaders:
             d = self.p[li] - self.p[others]
             r = np.sqrt((d * d).sum(axis=1))
-            near = r <= self.params.rho_rep
+            near = r <= rho_rep
             if near.any():
                 k = others[near]
                 parts.append(Pairs(np.full(k.size, li), k, d[near], r[near]))
@@ -362,7 +446,8 @@ class Planner:
             return _no_pairs()
         if len(parts) == 1:
             return parts[0]
-        return Pairs(*(np.concatenate(c) for c in zip(*parts, strict=True)))
+        cat = [np.concatenate([getattr(q, a) for q in parts]) for a in ("i", "k", "diff", "dist")]
+        return Pairs(*cat)
 
     def step(self) -> float:
         """One iteration of the five-step loop. Returns the smallest pair distance at the

@@ -224,10 +224,10 @@ def large_formation(
     off = lattice_offsets(n - 1, spacing)
     lo = off.min(axis=0) if n > 1 else np.zeros(3)
     hi = off.max(axis=0) if n > 1 else np.zeros(3)
-    z0 = 10.0 - lo[2]
-    depth = -lo[0]
-    top = z0 + hi[2]
-    field_len = max(30.0, 0.6 * (hi[1] - lo[1]))
+    z0 = float(10.0 - lo[2])
+    depth = float(-lo[0])
+    top = z0 + float(hi[2])
+    field_len = max(30.0, 0.6 * float(hi[1] - lo[1]))
     goal_x = 2.0 + field_len + depth + 20.0
     obstacles = []
     for kind in _kinds(rng, n_obstacles) if n_obstacles >= 2 else ["cylinder"] * n_obstacles:
