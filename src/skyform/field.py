@@ -145,6 +145,8 @@ class ObstacleField:
         o = self.obs
         self._ox, self._oy, self._r, self._h = o.x, o.y, o.r, o.h
         self._slope = np.where(o.cone, o.r / o.h, 0.0)  # d rho / dZ of a cone, 0 for a cylinder
+        self._any_cone = bool(o.cone.any())
+        self._h_min = float(o.h.min()) if m else np.inf
         self._inv_rho0 = 1.0 / params.rho_obs
         self._zeros_nm3 = np.zeros((n, m, 3))
         self._zeros_nm3.flags.writeable = False
@@ -153,6 +155,7 @@ class ObstacleField:
         self._zeros_n.flags.writeable = False
         self._zeros_n3.flags.writeable = False
         self.zeros_row = self._zeros_nm3[0:1]
+        self.zeros_nm3 = self._zeros_nm3
         if not self.dense:
             self._grad = np.zeros((n, m, 3))
             self._fobs = np.zeros((n, m, 3))
@@ -174,31 +177,42 @@ class ObstacleField:
         z = p[:, 2:3]
         dx = p[:, 0:1] - self._ox
         dy = p[:, 1:2] - self._oy
-        d = np.hypot(dx, dy)
-        rho = d - (self._r - self._slope * z)
-        above = z > self._h
-        if above.any():
-            rho[above] = np.inf
+        if self.dense:  # few elements: the fewest calls
+            d = np.hypot(dx, dy)
+            rho = d - self._r
+        else:  # many: the fewest passes over memory
+            d = dx * dx
+            d += dy * dy
+            np.sqrt(d, out=d)  # horizontal distance to each axis
+            rho = d - self._r
+        if self._any_cone:
+            rho += self._slope * z  # d - r (h - Z) / h for a cone
+        if float(np.maximum.reduce(z, axis=None)) > self._h_min:
+            rho[z > self._h] = np.inf
         self.rho = rho
         k_obs = prm.k_obs
         if self.dense:
-            self.act = act = rho <= prm.rho_obs
-            if not act.any():
+            if float(np.minimum.reduce(rho, axis=None)) > prm.rho_obs:
                 return
             self.any_active = True
+            self.act = act = rho <= prm.rho_obs
             rc = np.maximum(rho, RHO_FLOOR)
-            inv = (1.0 / rc - self._inv_rho0) * act
-            self.u5_e = u5 = (0.5 * k_obs) * inv * inv
-            coef = (k_obs * inv) / (rc * rc)
-            inv_d = np.divide(act, d, out=np.zeros((n, m)), where=d > 0)
+            inv = 1.0 / rc
+            inv -= self._inv_rho0
+            inv *= act
+            kinv = k_obs * inv
+            self.u5_e = u5 = (0.5 * kinv) * inv
+            rc *= rc
+            coef = kinv / rc
+            inv_d = act / np.maximum(d, 1e-300)  # 0 on an axis (d = 0: dx = dy = 0)
             grad = np.empty((n, m, 3))
-            grad[..., 0] = dx * inv_d
-            grad[..., 1] = dy * inv_d
-            grad[..., 2] = self._slope * act
+            np.multiply(dx, inv_d, out=grad[..., 0])
+            np.multiply(dy, inv_d, out=grad[..., 1])
+            np.multiply(self._slope, act, out=grad[..., 2])
             self.grad = grad
-            self.cg = cg = grad * coef[..., None]
-            self.u5 = u5.sum(axis=1)
-            self.f5 = cg.sum(axis=1)
+            self.cg = grad * coef[..., None]
+            self.u5 = np.add.reduce(u5, 1)
+            self.f5 = None  # summed per pass, from the (goal-scaled) per-obstacle forces
             return
         # sparse: clear what the previous update wrote, then work on active entries only
         wi, wj = self._written
@@ -235,9 +249,41 @@ class ObstacleField:
         if not self.any_active:
             return False
         if self.dense:
-            return bool(self.act[i].any())
+            return bool(np.count_nonzero(self.act[i]))
         lo, hi = np.searchsorted(self.ai, [i, i + 1])
         return bool(hi > lo)
+
+    def f5_row(self, i: int) -> list[float]:
+        """sum_j F5^{i,j} of drone ``i``, the traditional (E5) force, as [x, y, z]."""
+        if self.dense:
+            return np.add.reduce(self.cg[i], 0).tolist()
+        return self.f5[i].tolist()
+
+    def grad_row(self, i: int) -> np.ndarray:
+        """``grad`` of drone ``i`` alone, (1, m, 3), read-only."""
+        g = (self.grad if self.dense else self._grad_ro)[i : i + 1]
+        g.flags.writeable = False
+        return g
+
+    def row_forces(self, i: int, s: float | None, pull) -> np.ndarray:
+        """``f_obs`` (1, m, 3) of drone ``i`` alone, given its rho_g^Re and pull (see
+        :meth:`terms`), or None, None for (E5)."""
+        if self.dense:
+            cg = self.cg[i : i + 1]
+            if s is None:
+                out = cg
+            else:
+                out = cg * s - self.u5_e[i : i + 1, :, None] * np.asarray(pull)
+            out.flags.writeable = False
+            return out
+        lo, hi = np.searchsorted(self.ai, [i, i + 1])
+        e = slice(int(lo), int(hi))
+        if s is None:
+            fe = self.cg[e]
+        else:
+            fe = self.cg[e] * s - self.u5_e[e, None] * np.asarray(pull)
+        self._fobs[i, self.aj[e]] = fe
+        return self._fobs_ro[i : i + 1]
 
     def terms(self, rows, s: np.ndarray | None, pull: np.ndarray | None):
         """Obstacle terms of drones ``rows`` (a slice or an index array) for one pass.
@@ -258,22 +304,26 @@ class ObstacleField:
         if not self.any_active:
             z3 = self._zeros_nm3[rows]
             return self._zeros_n[:k], self._zeros_n3[:k], rho, z3, z3
-        u5, f5 = self.u5[rows], self.f5[rows]
+        u5 = self.u5[rows]
+        if self.dense:
+            cg = self.cg[rows]
+            if s is not None:
+                f_obs = cg * s[:, None, None]
+                f_obs -= self.u5_e[rows][..., None] * pull[:, None, :]
+                u = s * u5
+            else:
+                f_obs, u = cg, u5
+            f = np.add.reduce(f_obs, 1)
+            grad = self.grad[rows]
+            for a in (grad, f_obs):
+                a.flags.writeable = False
+            return u, f, rho, grad, f_obs
+        f5 = self.f5[rows]
         if s is not None:
             u = s * u5
             f = s[:, None] * f5 - u5[:, None] * pull
         else:
             u, f = u5, f5
-        if self.dense:
-            cg = self.cg[rows]
-            if s is not None:
-                f_obs = cg * s[:, None, None] - self.u5_e[rows][..., None] * pull[:, None, :]
-            else:
-                f_obs = cg
-            grad = self.grad[rows]
-            for a in (grad, f_obs):
-                a.flags.writeable = False
-            return u, f, rho, grad, f_obs
         # sparse: write this pass's active entries into the f_obs buffer
         ai, aj = self.ai, self.aj
         if isinstance(rows, slice):

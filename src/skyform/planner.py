@@ -135,42 +135,75 @@ class NeighbourList:
     candidates (|p_i - p_k| <= radius implies their distance then was <= radius + skin), so each
     iteration only measures the candidates and keeps those within ``radius``: exactly the pairs
     ``KDTree(p).query_pairs(radius)`` gives, in another order.
+
+    How far the drones have got is measured from the positions, or, when the caller passes
+    ``moved`` (an upper bound on how far any drone moved since the previous call: the planner's
+    step d), added up from those bounds.
     """
 
     def __init__(self, radius: float, skin: float):
         self.radius, self.skin = float(radius), float(skin)
         self._ref: np.ndarray | None = None
-        self._limit2 = (0.5 * self.skin) ** 2 * (1.0 - 1e-9)
+        self._limit = 0.5 * self.skin * (1.0 - 1e-9) - 1e-9
+        self._drift = 0.0
         self.rebuilds = 0
 
-    def pairs(self, p: np.ndarray) -> Pairs:
+    def pairs(self, p: np.ndarray, moved: float | None = None) -> Pairs:
         """The pairs (i < k) within ``radius`` at positions ``p`` (n, 3)."""
         if p.shape[0] < 2:
             return _no_pairs()
-        ref = self._ref
-        if ref is not None:
-            moved = p - ref
-            if (moved * moved).sum(axis=1).max() > self._limit2:
-                ref = None
-        if ref is None:
+        if self._ref is not None:
+            if moved is None:
+                dev = p - self._ref
+                self._drift = math.sqrt(float(_max(_sum1(dev * dev), axis=None)))
+            else:
+                self._drift += moved
+        if self._ref is None or self._drift > self._limit:
             cand = KDTree(p).query_pairs(self.radius + self.skin, output_type="ndarray")
             cand = cand.reshape(-1, 2)
             self._ci, self._ck = cand[:, 0].copy(), cand[:, 1].copy()
             self._ref = p.copy()
+            self._drift = 0.0
             self.rebuilds += 1
         ci, ck = self._ci, self._ck
         if ci.size == 0:
             return _no_pairs()
         diff = p[ci] - p[ck]
-        dist = np.sqrt((diff * diff).sum(axis=1))
-        near = dist <= self.radius
-        if near.all():
+        dist = _norm(diff)
+        near = (dist <= self.radius).nonzero()[0]
+        if near.size == ci.size:
             return Pairs(ci, ck, diff, dist)
         return Pairs(ci[near], ck[near], diff[near], dist[near])
 
 
+_SIGNS = np.array([1.0, -1.0, -1.0, -1.0])
+# ufunc reductions called directly: the ndarray methods add a Python-level wrapper, which is
+# what costs at small sizes
+_min, _max, _sum0 = np.minimum.reduce, np.maximum.reduce, np.add.reduce
+
+
+def _sum1(a):
+    return np.add.reduce(a, 1)
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """Row norms of (k, 3) vectors (two hypot calls: fewer than square, sum, sqrt)."""
+    return np.hypot(np.hypot(v[:, 0], v[:, 1]), v[:, 2])
+
+
+_ADD_AT_MAX = 64  # pairs up to which np.add.at beats eight np.bincount calls
+
+
 def _scatter(k: int, i, kk, u, fp):
     """Sum pair terms onto k rows: +fp on row i, -fp on row kk, u on both."""
+    if i.size <= _ADD_AT_MAX:
+        w = np.empty((i.size, 4))
+        w[:, 0] = u
+        w[:, 1:] = fp
+        out = np.zeros((k, 4))
+        np.add.at(out, i, w)
+        np.add.at(out, kk, w * _SIGNS)
+        return out[:, 0], out[:, 1:]
     ur = np.bincount(i, u, k) + np.bincount(kk, u, k)
     fr = np.empty((k, 3))
     for c in range(3):
@@ -227,12 +260,14 @@ class Planner:
         self.path_length = np.zeros(n)
         self.obstacle_field = ObstacleField(self.obs, self.params, n)
         self.neighbours = NeighbourList(self.params.rho_rep, self._skin())
+        self._moved = 0.0  # bound on any drone's displacement since the last neighbour query
+        self._m0 = np.zeros(0, dtype=bool)
         self.minima = MinimaTracker(self)
         self._last_min_sep = np.inf
 
     def _skin(self) -> float:
-        """Verlet skin [m]: about ten steps of motion between k-d tree rebuilds."""
-        return min(10.0 * self.params.step, 0.5 * self.params.rho_rep)
+        """Verlet skin [m]: at least 7 steps of motion between k-d tree rebuilds."""
+        return min(15.0 * self.params.step, 0.5 * self.params.rho_rep)
 
     # --- the pieces of one iteration ---------------------------------------------------------
     def _update_follower_goals(self) -> None:
@@ -267,14 +302,14 @@ class Planner:
         if self._mode == "drones":
             return _scatter(k, pr.i, pr.k, u, fp)
         if self._mode == "formation":  # the leader, drone 0, is always the smaller index
-            m0 = pr.i == 0
-            if not m0.any():
+            m0 = self._m0 = pr.i == 0
+            if not np.count_nonzero(m0):
                 return None, None
-            return u[m0].sum(keepdims=True), fp[m0].sum(axis=0, keepdims=True)
+            return _sum0(u[m0], keepdims=True), _sum0(fp[m0], keepdims=True)
         local = self._local[which]
         rows = np.concatenate([local[pr.i], local[pr.k]])
         ok = rows >= 0
-        if not ok.any():
+        if not np.count_nonzero(ok):
             return None, None
         fp2 = np.concatenate([fp, -fp])[ok]
         u2 = np.concatenate([u, u])[ok]
@@ -297,8 +332,8 @@ class Planner:
         prm = self.params
         rows = self._rows[which]
         diff = self.p[rows] - self.goals[rows]  # X - X_g
-        r2 = (diff * diff).sum(axis=1)
-        rho_g = np.sqrt(r2)
+        rho_g = _norm(diff)
+        r2 = rho_g * rho_g
         self._pass = (diff, rho_g)  # reused by _move: the drones have not moved in between
         # (E4) attraction
         if prm.m == 2.0:
@@ -314,22 +349,28 @@ class Planner:
             )
             f = (-w)[:, None] * diff
         # (E5) / (E7) obstacles
-        if self.goal_scaled and self.obstacle_field.any_active:
-            s = rho_g**prm.re
-            # Re rho_g^(Re-1) d rho_g/dX = Re rho_g^Re / rho_g^2 (X - X_g); 0 at the goal
-            w = np.divide(prm.re * s, r2, out=np.zeros_like(r2), where=r2 > 0)
-            pull = w[:, None] * diff
+        of = self.obstacle_field
+        if of.any_active:
+            if self.goal_scaled:
+                s = rho_g**prm.re
+                # Re rho_g^(Re-1) d rho_g/dX = Re rho_g^Re / rho_g^2 (X - X_g); 0 at the goal
+                if float(_min(r2, axis=None)) > 0:
+                    w = (prm.re * s) / r2
+                else:
+                    w = np.divide(prm.re * s, r2, out=np.zeros_like(r2), where=r2 > 0)
+                pull = w[:, None] * diff
+            else:
+                s = pull = None
+            u_obs, f_obs_sum, rho, grad, f_obs = of.terms(rows, s, pull)
+            u += u_obs
+            f += f_obs_sum
         else:
-            s = pull = None
-        u_obs, f_obs_sum, rho, grad, f_obs = self.obstacle_field.terms(rows, s, pull)
-        if self.obstacle_field.any_active:
-            u = u + u_obs
-            f = f + f_obs_sum
+            rho, grad, f_obs = of.rho[rows], of.zeros_nm3[rows], of.zeros_nm3[rows]
         # (E6) inter-drone
         u_rep, f_rep = self._pair_terms(which, diff.shape[0], pairs)
         if u_rep is not None:
-            u = u + u_rep
-            f = f + f_rep
+            u += u_rep
+            f += f_rep
         return u, f, (rho, grad, f_obs, rho_g)
 
     def _leader_forces(self, pairs: Pairs):
@@ -340,27 +381,34 @@ class Planner:
         dx, dy, dz = px - gx, py - gy, pz - gz
         r2 = dx * dx + dy * dy + dz * dz
         rho_g = math.sqrt(r2)
-        self._lead_pass = ((dx, dy, dz), rho_g)
+        self._lead_pass = (dx, dy, dz, rho_g)
         if prm.m == 2.0:
             u = 0.5 * prm.k_att * r2
             w = prm.k_att
         else:
             u = 0.5 * prm.k_att * rho_g**prm.m
             w = 0.5 * prm.m * prm.k_att * rho_g ** (prm.m - 1.0) / rho_g if rho_g > 0 else 0.0
-        f = np.array([[-w * dx, -w * dy, -w * dz]])
+        fx, fy, fz = -w * dx, -w * dy, -w * dz
         of = self.obstacle_field
         if of.row_active(0):
+            u5, (f5x, f5y, f5z) = float(of.u5[0]), of.f5_row(0)
             if self.goal_scaled:
                 s = rho_g**prm.re
                 w = prm.re * s / r2 if r2 > 0 else 0.0
-                s_arr, pull = np.array([s]), np.array([[w * dx, w * dy, w * dz]])
+                qx, qy, qz = w * dx, w * dy, w * dz  # the pull Re rho_g^(Re-1) d rho_g/dX
+                u += s * u5
+                fx += s * f5x - u5 * qx
+                fy += s * f5y - u5 * qy
+                fz += s * f5z - u5 * qz
+                f_obs = of.row_forces(0, s, (qx, qy, qz))
             else:
-                s_arr = pull = None
-            u_obs, f_obs_sum, rho, grad, f_obs = of.terms(slice(0, 1), s_arr, pull)
-            u += float(u_obs[0])
-            f += f_obs_sum
+                u += u5
+                fx, fy, fz = fx + f5x, fy + f5y, fz + f5z
+                f_obs = of.row_forces(0, None, None)
+            rho, grad = of.rho[0:1], of.grad_row(0)
         else:
             rho, grad, f_obs = of.rho[0:1], of.zeros_row, of.zeros_row
+        f = np.array([[fx, fy, fz]])
         u_rep, f_rep = self._pair_terms("l", 1, pairs)
         if u_rep is not None:
             u += float(u_rep[0])
@@ -375,22 +423,24 @@ class Planner:
         step = self.params.step
         rows = self._rows[which]
         diff, rho_g = self._pass
-        norm = np.sqrt((f * f).sum(axis=1))
-        moving = (norm > 0) & (norm < np.inf)  # False for nan too
-        if moving.all():
+        norm = _norm(f)
+        if _min(norm, axis=None) > 0 and math.isfinite(_sum0(norm, axis=None)):
+            moving = None  # all
             delta = f * (step / norm)[:, None]
             length = step
         else:
+            moving = (norm > 0) & (norm < np.inf)  # False for nan too
             scale = np.divide(step, norm, out=np.zeros_like(norm), where=moving)
             delta = f * scale[:, None]
             delta[~moving] = 0.0  # f may hold inf or nan there
             length = step * moving
-        near = rho_g <= step
-        if near.any():
+        if float(_min(rho_g, axis=None)) <= step:
+            near = rho_g <= step
             to_goal = -diff
             static = np.all(self.goals[rows] == self._final[which], axis=1)
-            land = static & near & (((f * to_goal).sum(axis=1) > 0) | ~moving)
-            if land.any():
+            toward = _sum1(f * to_goal) > 0
+            land = static & near & (toward if moving is None else toward | ~moving)
+            if np.count_nonzero(land):
                 delta[land] = to_goal[land]
                 length = np.where(land, rho_g, length)
         self.path_length[rows] += length
@@ -399,7 +449,7 @@ class Planner:
     def _move_leader(self, f: np.ndarray) -> None:
         """:meth:`_move` for a formation's leader (its goal is static), in plain floats."""
         step = self.params.step
-        (dx, dy, dz), rho_g = self._lead_pass
+        dx, dy, dz, rho_g = self._lead_pass
         fx, fy, fz = f[0].tolist()
         norm = math.sqrt(fx * fx + fy * fy + fz * fz)
         moving = 0.0 < norm < math.inf
@@ -415,20 +465,25 @@ class Planner:
         self.path_length[0] += length
 
     def _pairs(self, p: np.ndarray) -> Pairs:
-        return self.neighbours.pairs(p)
+        moved, self._moved = self._moved, 0.0
+        return self.neighbours.pairs(p, moved)
 
     def _leader_pairs(self, pairs: Pairs) -> Pairs:
         """Replace every pair that involves a leader by one recomputed at the current positions
         (the leaders have just moved); O(n x leaders), used for formations (one leader)."""
         rho_rep = self.params.rho_rep
         if self._mode == "formation":
-            ff = pairs.subset(pairs.i != 0) if pairs.i.size else pairs
+            ff = pairs
+            if pairs.i.size:
+                m0 = self._m0  # pairs of the leader (drone 0), from its pass
+                if np.count_nonzero(m0):
+                    ff = pairs.subset(~m0)
             d = self.p[0] - self.p[1:]
-            r = np.sqrt((d * d).sum(axis=1))
-            near = r <= rho_rep
-            if near.any():
-                k = np.nonzero(near)[0] + 1
-                ff.lead = Pairs(np.zeros(k.size, np.intp), k, d[near], r[near])
+            r = _norm(d)
+            if float(_min(r, axis=None)) <= rho_rep:
+                near = (r <= rho_rep).nonzero()[0]
+                ff = Pairs(ff.i, ff.k, ff.diff, ff.dist, ff.u, ff.fp)  # not the step's object
+                ff.lead = Pairs(np.zeros(near.size, np.intp), near + 1, d[near], r[near])
             return ff
         is_l = self._is_leader
         parts = []
@@ -437,9 +492,9 @@ class Planner:
         others = self.followers
         for li in self.leaders:
             d = self.p[li] - self.p[others]
-            r = np.sqrt((d * d).sum(axis=1))
+            r = _norm(d)
             near = r <= rho_rep
-            if near.any():
+            if np.count_nonzero(near):
                 k = others[near]
                 parts.append(Pairs(np.full(k.size, li), k, d[near], r[near]))
         if not parts:
@@ -453,7 +508,7 @@ class Planner:
         """One iteration of the five-step loop. Returns the smallest pair distance at the
         positions the iteration started from (``inf`` if none was within rho_rep)."""
         pairs = self._pairs(self.p)
-        min_sep = float(pairs.dist.min()) if pairs.dist.size else np.inf
+        min_sep = float(_min(pairs.dist, axis=None)) if pairs.dist.size else np.inf
         # obstacle geometry at the positions the iteration starts from: the leaders' force uses
         # it, and the followers have not moved when theirs is computed
         self.obstacle_field.update(self.p)
@@ -470,6 +525,7 @@ class Planner:
             f_f = self.minima.adjust(self.followers, u_f, f_f, parts_f)
             self._move("f", f_f)
         self.iteration += 1
+        self._moved = self.params.step  # no drone moved further this iteration
         return min_sep
 
     def arrived(self) -> np.ndarray:

@@ -216,9 +216,10 @@ def large_formation(
 
     The block (see :func:`lattice_offsets`) starts with its lowest layer at 10 m or more. The
     obstacles stand in a field that begins 2 m ahead of the block's front and is as wide as the
-    block, tall enough to reach into it; the leader's goal lies 20 m past the field's end plus the
-    block's depth, so the whole block ends clear of the obstacles. Slots are rounded to
-    ``digits`` decimals (a compact file); the spacing is validated like any scenario's.
+    block, taller than the block (no drone passes over a top); the leader's goal lies 20 m past
+    the field's end plus the block's depth, so the whole block ends clear of the obstacles.
+    Slots are rounded to ``digits`` decimals (a compact file); the spacing is validated like any
+    scenario's.
     """
     rng = np.random.default_rng(seed)
     off = lattice_offsets(n - 1, spacing)
@@ -233,10 +234,12 @@ def large_formation(
     for kind in _kinds(rng, n_obstacles) if n_obstacles >= 2 else ["cylinder"] * n_obstacles:
         x = rng.uniform(2.0, 2.0 + field_len)
         y = rng.uniform(lo[1], hi[1])
+        # taller than the block: no drone flies over a top, where the paper's distance is
+        # blind (docs/method.md, E1-E2)
         if kind == "cylinder":
-            r, h = rng.uniform(1.5, 4.0), rng.uniform(0.5, 1.1) * top
+            r, h = rng.uniform(1.5, 4.0), top + rng.uniform(5.0, 25.0)
         else:
-            r, h = rng.uniform(3.0, 8.0), rng.uniform(0.6, 1.3) * top
+            r, h = rng.uniform(3.0, 8.0), top + rng.uniform(10.0, 40.0)
         obstacles.append(
             {
                 "type": kind,

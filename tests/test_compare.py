@@ -1,0 +1,144 @@
+"""skyform compare: aggregation by hand, configurations, and the command end to end."""
+
+import json
+
+import pytest
+
+from skyform import load_scenario, plan
+from skyform.compare import CONFIGS, aggregate, configured, run_record
+from skyform.params import Method
+from skyform.suites import generate
+
+
+def rec(**kw):
+    base = {
+        "scenario": "x",
+        "drones": 10,
+        "reached": 10,
+        "iterations": 100,
+        "planning_time_s": 0.01,
+        "local_minima": 0,
+        "local_minima_type1": 0,
+        "local_minima_type2": 0,
+        "mean_path_length_m": 80.0,
+        "path_length_arrived_sum_m": 800.0,
+        "reversals_per_drone": 1.0,
+        "turning_rad": 2.0,
+        "min_separation_m": 2.0,
+        "collision": False,
+        "min_obstacle_clearance_m": 0.5,
+        "inside_obstacle": False,
+    }
+    return {**base, **kw}
+
+
+def test_aggregate_by_hand():
+    a = rec()
+    b = rec(
+        reached=3,
+        iterations=300,
+        planning_time_s=0.05,
+        local_minima=4,
+        local_minima_type1=3,
+        mean_path_length_m=120.0,
+        path_length_arrived_sum_m=210.0,
+        reversals_per_drone=5.0,
+        turning_rad=6.0,
+        min_separation_m=0.8,
+        collision=True,
+        min_obstacle_clearance_m=-0.1,
+        inside_obstacle=True,
+    )
+    g = aggregate([a, b])
+    assert g["reachability"] == pytest.approx(13 / 20)
+    assert g["local_minima_per_show"] == 2.0 and g["type1_minima_per_show"] == 1.5
+    assert g["mean_path_length_m"] == 100.0
+    assert g["mean_path_length_arrived_m"] == pytest.approx(1010 / 13, abs=1e-6)
+    assert g["step_time_ms"] == pytest.approx(1e3 * 0.06 / 400)
+    assert g["reversals_per_drone"] == 3.0 and g["turning_rad"] == 4.0
+    assert g["min_separation_m"] == 0.8 and g["shows_with_collision"] == 1
+    assert g["shows"] == 2 and g["shows_all_arrived"] == 1
+    assert g["min_obstacle_clearance_m"] == -0.1 and g["shows_inside_obstacle"] == 1
+
+
+def test_configurations_change_only_method_and_switches():
+    scn = generate("seed-10x5", 0, 1)
+    by = {c.key: c for c in CONFIGS}
+    assert configured(scn, by["traditional"]) is scn
+    only = configured(scn, by["repulsion_only"])
+    assert only.params.goal_scaled and not only.params.escape and not only.params.weighted
+    assert only.model_copy(update={"params": scn.params}) == scn
+    full = configured(scn, by["improved"])
+    assert full.params == scn.params  # the paper's table with every part on: the default
+    assert [c.method for c in CONFIGS] == [Method.traditional] + [Method.improved] * 3
+
+
+def test_run_record_from_a_plan():
+    r = plan(load_scenario("seed-triangle"), "improved")
+    x = run_record(r, collision_distance=1.0)
+    assert x["drones"] == 6 and x["reached"] == 6 and not x["collision"]
+    assert x["min_separation_m"] == r.metrics["min_separation_m"]
+    y = run_record(r, collision_distance=x["min_separation_m"] + 1e-6)
+    assert y["collision"]  # strictly closer than the collision distance
+
+
+def test_compare_command_json_saves_and_reruns(cli, tmp_path):
+    scn_dir, out = tmp_path / "scn", tmp_path / "cmp"
+    r = cli(
+        "compare", "--suite", "seed-10x5", "--runs", "2", "--seed", "3", "--json",
+        "--no-ablation", "--save-scenarios", str(scn_dir), "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1
+    m = json.loads(lines[0])
+    assert (m["suite"], m["runs"], m["seed"]) == ("seed-10x5", 2, 3)
+    keys = {
+        "reachability",
+        "local_minima_per_show",
+        "mean_path_length_m",
+        "step_time_ms",
+        "reversals_per_drone",
+        "turning_rad",
+        "min_separation_m",
+        "shows_with_collision",
+    }
+    assert set(m["methods"]) == {"traditional", "improved"}
+    for v in m["methods"].values():
+        assert keys <= set(v) and v["shows"] == 2
+        assert 0.0 <= v["reachability"] <= 1.0
+    # the saved scenarios are the generated ones, and rerun to the same result
+    files = sorted(scn_dir.glob("*.yaml"))
+    assert [f.name for f in files] == ["seed-10x5-s3-000.yaml", "seed-10x5-s3-001.yaml"]
+    assert load_scenario(files[1]) == generate("seed-10x5", 3, 1)
+    saved = json.loads((out / "compare.json").read_text())
+    assert saved["methods"] == m["methods"]
+    one = json.loads(cli("run", str(files[1]), "--method", "traditional", "--json").stdout)
+    rec1 = saved["records"]["traditional"][1]
+    assert one["reached"] == rec1["reached"] and one["iterations"] == rec1["iterations"]
+    assert (out / "runs.csv").read_text().count("\n") == 1 + 2 * 2
+
+
+@pytest.mark.parametrize(
+    "args, where",
+    [
+        (["--suite", "seed-11"], "--suite"),
+        (["--collision-distance", "0"], "--collision-distance"),
+        (["--collision-distance", "nan"], "--collision-distance"),
+        (["--runs", "0"], "--runs"),
+    ],
+)
+def test_compare_bad_options_one_line_exit_2(cli, args, where):
+    r = cli("compare", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and where in lines[0] and "Traceback" not in r.stderr
+
+
+def test_compare_refuses_a_foreign_out_folder(cli, tmp_path):
+    keep = tmp_path / "mine"
+    keep.mkdir()
+    (keep / "notes.txt").write_text("precious")
+    r = cli("compare", "--runs", "1", "--out", str(keep))
+    assert r.returncode == 2 and "not replacing" in r.stderr
+    assert (keep / "notes.txt").read_text() == "precious"
