@@ -71,6 +71,22 @@ class LazyProgress:
         self.close()
 
 
+def with_switches(scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool):
+    """The scenario with the improved method's parts switched off as asked."""
+    off = {
+        k: False
+        for k, flag in (
+            ("escape", no_escape),
+            ("weighted", no_weighted),
+            ("goal_scaled", no_goal_scaled),
+        )
+        if flag
+    }
+    if not off:
+        return scn
+    return scn.model_copy(update={"params": scn.params.model_copy(update=off)})
+
+
 MethodOpt = Annotated[
     Method | None,
     typer.Option("--method", "-m", help="traditional or improved (default: the scenario's)"),
@@ -85,12 +101,22 @@ def run(
         Path | None, typer.Option("--out", "-o", help="write the result to this folder")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    no_escape: Annotated[
+        bool, typer.Option("--no-escape", help="improved method without the Type 1 escape")
+    ] = False,
+    no_weighted: Annotated[
+        bool, typer.Option("--no-weighted", help="improved method without the Type 2 weighting")
+    ] = False,
+    no_goal_scaled: Annotated[
+        bool,
+        typer.Option("--no-goal-scaled", help="improved method with the traditional repulsion"),
+    ] = False,
 ) -> None:
     """Plan a scenario and report its metrics."""
     from .planner import plan
     from .results import save_result
 
-    scn = load_scenario(scenario)
+    scn = with_switches(load_scenario(scenario), no_escape, no_weighted, no_goal_scaled)
     if out_dir is not None:
         check_result_target(out_dir)
     with LazyProgress(f"planning {scn.name}") as bar:

@@ -80,4 +80,7 @@ def compute_metrics(result) -> dict:
         "min_obstacle_clearance_m": _num(min_clearance(result.trajectory, result.setup.obstacles)),
         "max_final_goal_distance_m": _num(float(final_d.max())),
         "local_minima": len(result.events),
+        "local_minima_by_type": {
+            str(k): sum(1 for e in result.events if e.type == k) for k in (1, 2, 3)
+        },
     }

@@ -57,7 +57,7 @@ def write_events_csv(path: Path, events: list[Event], names) -> None:
                     e.iteration,
                     e.drone,
                     names[e.drone],
-                    *(round(v, 6) for v in e.position),
+                    *e.position,
                     e.type,
                     " ".join(str(j) for j in e.obstacles),
                     e.escape,

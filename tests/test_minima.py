@@ -1,0 +1,181 @@
+"""Local minima: detection, counting, the Type 1 escape, the Type 2 weighting, their safety."""
+
+import numpy as np
+import pytest
+
+from skyform import Planner, load_scenario, plan
+from skyform.metrics import separation_series
+from skyform.minima import TYPE_DRONES
+from skyform.obstacles import clearance
+from skyform.scenario import scenario_from_data
+
+
+def with_params(scn, **kw):
+    return scn.model_copy(update={"params": scn.params.model_copy(update=kw)})
+
+
+@pytest.mark.parametrize("name", ["trap-type1", "trap-type2"])
+def test_traditional_stalls_improved_arrives(name):
+    scn = load_scenario(name)
+    t = plan(scn, "traditional")
+    i = plan(scn, "improved")
+    assert t.metrics["local_minima"] >= 1 and t.metrics["reachability"] < 1
+    assert i.metrics["reachability"] == 1.0
+    # the traditional drone never escapes: counted once, not once per stuck iteration
+    assert t.metrics["local_minima"] == 1
+    assert t.iterations == scn.stop.max_iterations
+
+
+@pytest.mark.parametrize("name", ["trap-type1", "trap-type2"])
+@pytest.mark.parametrize("method", ["traditional", "improved"])
+def test_escape_never_drives_into_an_obstacle(name, method):
+    r = plan(load_scenario(name), method)
+    c = clearance(r.trajectory.reshape(-1, 3), r.setup.obstacles)
+    assert c.min() > 0.3  # true 3D clearance along the whole path
+
+
+def test_event_classification_and_contents():
+    r1 = plan(load_scenario("trap-type1"), "improved")
+    (e,) = r1.events
+    assert e.type == 1 and e.obstacles == (0,) and e.escape == "tangent-left"
+    # it stalled on the line in front of the cylinder, within rho_obs of its surface
+    x, y, z = e.position
+    assert y == 0.0 and z == 5.0 and 15 - 2 - 3 <= x < 15 - 2
+    r2 = plan(load_scenario("trap-type2"), "improved")
+    assert [ev.type for ev in r2.events] == [2, 2]
+    assert r2.events[0].obstacles == (0, 1)
+    # the weighting alone is tried first; stuck again at the same gap, the tangent is added
+    assert r2.events[0].escape == "weighted"
+    assert r2.events[1].escape.startswith("weighted+tangent")
+    assert r2.metrics["local_minima_by_type"] == {"1": 0, "2": 2, "3": 0}
+
+
+def test_type1_escape_force_by_hand():
+    """During the escape the force gains |F_obs| along the horizontal line of sight to the axis
+    turned by theta = arcsin(r / distance-to-axis) to the left (the goal was dead ahead: a tie)."""
+    import reference as ref
+
+    pl = Planner(load_scenario("trap-type1"), "improved")
+    while not pl.minima.events and pl.iteration < 1000:
+        pl.step()
+    assert pl.minima.events, "no stall"
+    u, f, parts = pl._forces(pl.leaders, *pl._pairs(pl.p))
+    out = pl.minima.adjust(pl.leaders, u, f, parts)
+    p, g = pl.p[0].tolist(), [30.0, 0.0, 5.0]
+    cx, cy = 15.0 - p[0], 0.0 - p[1]
+    d_axis = np.hypot(cx, cy)
+    theta = np.arcsin(2.0 / d_axis)
+    rho = ref.rho_cylinder(p, 15, 0, 2, 20)
+    f_obs = ref.f_obs_improved(
+        rho,
+        ref.grad_rho(p, 15, 0, 2, 20, False),
+        ref.rho_goal(p, g),
+        ref.grad_rho_goal(p, g),
+        10,
+        3,
+        0.7,
+    )
+    mag = np.linalg.norm(f_obs)
+    ux, uy = cx / d_axis, cy / d_axis
+    e = [np.cos(theta) * ux - np.sin(theta) * uy, np.sin(theta) * ux + np.cos(theta) * uy, 0]
+    np.testing.assert_allclose(out[0] - f[0], mag * np.array(e), rtol=1e-9, atol=1e-9)
+
+
+def test_type1_uses_the_cone_radius_at_height():
+    scn = scenario_from_data(
+        {
+            "drones": [{"start": [0, 0, 2], "goal": [30, 0, 2]}],
+            "obstacles": [{"type": "cone", "x": 15, "y": 0, "radius": 4, "height": 40}],
+        }
+    )
+    pl = Planner(scn, "improved")
+    while not pl.minima.events and pl.iteration < 1000:
+        pl.step()
+    assert pl.minima.events, "no stall"
+    u, f, parts = pl._forces(pl.leaders, *pl._pairs(pl.p))
+    out = pl.minima.adjust(pl.leaders, u, f, parts)
+    add = out[0] - f[0]
+    x, y, z = pl.p[0]
+    r_here = 4 * (40 - z) / 40  # the cone's radius at the drone's height
+    theta = np.arcsin(r_here / np.hypot(15 - x, y))
+    assert np.arctan2(add[1], add[0]) - np.arctan2(-y, 15 - x) == pytest.approx(theta)
+    assert add[2] == 0.0  # the escape is horizontal
+    assert plan(scn, "improved").reached.all()
+    assert not plan(scn, "traditional").reached.any()
+
+
+def test_type2_weights_by_hand():
+    """Weights 1/rho normalised: obstacles at rho = 1 and 3 get 3/4 and 1/4."""
+    scn = load_scenario("trap-type2")
+    pl = Planner(scn, "improved")
+    mt = pl.minima
+    mt.stuck[0], mt.kind[0] = True, 2
+    rho = np.array([[1.0, 3.0]])
+    f_obs = np.array([[[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]]])
+    f = np.array([[5.0, 5.0, 0.0]])  # plain force: includes the plain sum (1, 2, 0)
+    out = mt._escape_forces(pl.leaders, f, pl.p[pl.leaders], rho, f_obs)
+    np.testing.assert_allclose(out[0], [5 - 1 + 0.75, 5 - 2 + 0.5, 0])
+
+
+def test_paper_detection_threshold():
+    """|U(t+1) - U(t)| < U_min flags a drone held still by the balance of forces; a drone
+    flying freely changes U by about d * rho_g, far above the default U_min."""
+    t = plan(load_scenario("goal-near-obstacle"), "traditional")
+    (e,) = t.events
+    assert e.type == 1 and e.escape == "none"
+    # a free flight of 10 m has no event at all
+    free = scenario_from_data({"drones": [{"start": [0, 0, 5], "goal": [10, 0, 5]}]})
+    assert plan(free, "traditional").events == []
+
+
+def test_oscillation_is_detected_without_the_u_test():
+    # With U_min tiny, the paper's test never fires; the oscillation test still catches the stall.
+    scn = with_params(load_scenario("trap-type1"), u_min=1e-300)
+    r = plan(scn, "traditional")
+    assert len(r.events) == 1
+
+
+def test_switches_tell_which_part_earns_what():
+    t1 = load_scenario("trap-type1")
+    assert not plan(with_params(t1, escape=False), "improved").reached.any()
+    t2 = load_scenario("trap-type2")
+    assert not plan(with_params(t2, weighted=False), "improved").reached.any()
+    # on the traditional repulsion the weighting alone gets the drone through the gap
+    r = plan(with_params(t2, goal_scaled=False, escape=False), "improved")
+    assert r.reached.all() and [e.escape for e in r.events] == ["weighted"]
+
+
+def test_head_on_drones_keep_right():
+    scn = scenario_from_data(
+        {
+            "drones": [
+                {"start": [0, 0, 5], "goal": [20, 0, 5]},
+                {"start": [20, 0, 5], "goal": [0, 0, 5]},
+            ],
+            "stop": {"max_iterations": 2000},
+        }
+    )
+    t = plan(scn, "traditional")
+    i = plan(scn, "improved")
+    assert not t.reached.any() and {e.type for e in t.events} == {TYPE_DRONES}
+    assert i.reached.all()
+    assert {e.escape for e in i.events} == {"keep-right"}
+    # they pass to each other's right: drone 0 (flying +x) goes to -y
+    assert i.trajectory[:, 0, 1].min() < -0.5
+    assert separation_series(i).min() > 0.5
+
+
+def test_followers_keeping_pace_are_not_stuck():
+    r = plan(load_scenario("seed-triangle"), "improved")
+    assert r.metrics["local_minima"] == 0
+
+
+def test_events_are_written(tmp_path):
+    from skyform import load_result, save_result
+
+    r = plan(load_scenario("trap-type2"), "improved")
+    save_result(r, tmp_path / "R")
+    lines = (tmp_path / "R" / "events.csv").read_text().splitlines()
+    assert lines[0] == "iteration,drone,name,x,y,z,type,obstacles,escape"
+    assert len(lines) == 1 + len(r.events)
+    assert load_result(tmp_path / "R").events == r.events
