@@ -108,7 +108,9 @@ SCENARIOS = {
 @pytest.mark.parametrize("method", ["traditional", "improved"])
 @pytest.mark.parametrize("kind", sorted(SCENARIOS))
 def test_fast_step_matches_plain_step(kind, method, dense):
-    scn = scenario_from_data(SCENARIOS[kind])
+    # the escapes off: this compares the field and the motion (tests/test_minima.py the escapes)
+    data = {**SCENARIOS[kind], "params": {"escape": False, "weighted": False}}
+    scn = scenario_from_data(data)
     pl = Planner(scn, method)
     pl.obstacle_field = ObstacleField(pl.obs, pl.params, pl.n, dense=dense)
     checked_active = checked_pairs = 0

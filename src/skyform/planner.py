@@ -108,6 +108,10 @@ class Pairs:
         self.i, self.k, self.diff, self.dist = i, k, diff, dist
         self.u, self.fp, self.lead = u, fp, lead
 
+    def __iter__(self):
+        """``pairs (q, 2), diff, dist``: unpacks like the foundation's ``_pairs`` result."""
+        return iter((np.stack([self.i, self.k], axis=1), self.diff, self.dist))
+
     def values(self, prm: Params) -> tuple[np.ndarray, np.ndarray]:
         """U_rep^{i,k} (q,) and the force on drone i (q, 3) (on drone k it is the negative)."""
         if self.u is None:
@@ -320,13 +324,28 @@ class Planner:
             fr[:, c] = np.bincount(rows, fp2[:, c], k)
         return ur, fr
 
-    def _forces(self, which: str, pairs: Pairs):
+    def _foundation_call(self, idx, pairs, diff, dist) -> tuple[str, Pairs]:
+        """``_forces(idx, pairs, diff, dist)``, the foundation's form (tests use it), at the
+        current positions: which group ``idx`` is, and its pairs."""
+        which = "l" if np.array_equal(idx, self.leaders) else "f"
+        if diff is not None:
+            pairs = np.asarray(pairs).reshape(-1, 2)
+            pairs = Pairs(pairs[:, 0], pairs[:, 1], np.asarray(diff), np.asarray(dist))
+        self.obstacle_field.update(self.p)
+        if which == "f":
+            self._m0 = pairs.i == 0
+            pairs = self._leader_pairs(pairs)
+        return which, pairs
+
+    def _forces(self, which: str, pairs: Pairs, diff=None, dist=None):
         """Net force and potential on the leaders ('l') or the followers ('f') given neighbour
         pairs (global indices); the obstacle geometry comes from this iteration's update.
 
         Returns U (k,), F (k, 3) and the parts (rho, grad, f_obs, rho_g) for the local-minimum
         code (see :class:`~skyform.field.ObstacleField` for their shapes and lifetime).
         """
+        if not isinstance(which, str):
+            which, pairs = self._foundation_call(which, pairs, diff, dist)
         if which == "l" and self._mode == "formation":
             return self._leader_forces(pairs)
         prm = self.params
