@@ -6,9 +6,14 @@
 The scene is :func:`skyform.suites.large_formation` (seed 0): a leader and n - 1 followers in a
 block (slots 3.2 m apart) flying into a field of 20 cylinders and cones that begins 2 m ahead of
 the block, method ``improved``, the paper's parameters. After a warm-up of 20 iterations (into the
-obstacle field), the time of one iteration is the median over repeats of blocks of 10 iterations
-(each block's time / 10): a block spans the k-d tree rebuilds of the Verlet neighbour list, so
-their cost is counted, amortised, not hidden by the median.
+obstacle field, where the front drones already feel the obstacles), the planner is copied; each
+repeat times the same 10 iterations from that copy, and the time of one iteration is the median
+over repeats of (block time / 10). A block spans a k-d tree rebuild of the Verlet neighbour list,
+so its cost is counted, amortised, not hidden by the median. (What the local-minimum escapes
+cost over a whole show, stuck drones and all, is the ``step_time_ms`` of ``skyform compare``.)
+Beside the wall-clock median (``step_ms``) each row has the median CPU time of this process
+(``cpu_step_ms``, less sensitive to other processes on the machine) and the fastest block
+(``best_step_ms``).
 
 The scalar reference (``tests/reference.py``, plain Python, imported by path) is timed in the same
 run at n = 10 and 100: a reference step computes ``reference.total`` for every drone (at the
@@ -24,6 +29,7 @@ Other processes on the machine change the figures; quote medians from one run, a
 from __future__ import annotations
 
 import argparse
+import copy
 import gc
 import importlib.util
 import json
@@ -49,6 +55,7 @@ SIZES = (10, 100, 1000, 10000)
 REFERENCE_SIZES = (10, 100)
 OBSTACLES = 20
 BLOCK = 10
+WARMUP = 20
 TARGETS = {"n10_ms": 0.1, "n10000_ms": 25.0, "per_drone_ratio_10000_1000": 1.5}
 
 
@@ -65,21 +72,26 @@ def scenario(n: int):
 
 def time_planner(n: int, repeats: int) -> dict:
     pl = Planner(scenario(n), "improved")
-    for _ in range(20):
+    for _ in range(WARMUP):
         pl.step()
-    times = []
+    snapshot = copy.deepcopy(pl)  # every repeat times the same BLOCK iterations from here
+    times, cpu = [], []
     gc.disable()
     try:
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            pl = copy.deepcopy(snapshot)
+            t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(BLOCK):
                 pl.step()
             times.append((time.perf_counter() - t0) / BLOCK)
+            cpu.append((time.process_time() - c0) / BLOCK)
     finally:
         gc.enable()
     rho = pl.obstacle_field.rho
     return {
         "step_ms": 1e3 * statistics.median(times),
+        "cpu_step_ms": 1e3 * statistics.median(cpu),
+        "best_step_ms": 1e3 * min(times),
         "active_entries": int(np.count_nonzero(rho <= pl.params.rho_obs)),
         "pairs": int(pl.neighbours.pairs(pl.p).i.size),
         "layout": "dense" if pl.obstacle_field.dense else "sparse",
@@ -149,7 +161,7 @@ def run() -> list[dict]:
         rows.append(row)
     rows[-1].update(peak_memory(SIZES[-1]))
     for r in rows:
-        for k in ("step_ms", "reference_step_ms", "per_drone_us"):
+        for k in ("step_ms", "cpu_step_ms", "best_step_ms", "reference_step_ms", "per_drone_us"):
             if r[k] is not None:
                 r[k] = round(r[k], 4)
     return rows
@@ -165,13 +177,14 @@ def main(argv=None) -> None:
         return
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
     print(
-        f"{'n':>6} {'step ms':>10} {'us/drone':>9} {'reference ms':>13} {'active':>7} {'pairs':>6}"
+        f"{'n':>6} {'step ms':>10} {'cpu ms':>9} {'best ms':>9} {'us/drone':>9} "
+        f"{'reference ms':>13} {'active':>7} {'pairs':>6}"
     )
     for r in rows:
         ref = "-" if r["reference_step_ms"] is None else f"{r['reference_step_ms']:.3f}"
         print(
-            f"{r['n']:>6} {r['step_ms']:>10.4f} {r['per_drone_us']:>9.3f} {ref:>13} "
-            f"{r['active_entries']:>7} {r['pairs']:>6}"
+            f"{r['n']:>6} {r['step_ms']:>10.4f} {r['cpu_step_ms']:>9.4f} {r['best_step_ms']:>9.4f} "
+            f"{r['per_drone_us']:>9.3f} {ref:>13} {r['active_entries']:>7} {r['pairs']:>6}"
         )
     by_n = {r["n"]: r for r in rows}
     ratio = by_n[10000]["per_drone_us"] / by_n[1000]["per_drone_us"]

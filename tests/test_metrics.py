@@ -1,5 +1,6 @@
 """Oscillation by hand, and the pruned whole-trajectory scans against brute force."""
 
+import itertools
 import math
 
 import numpy as np
@@ -44,6 +45,23 @@ def test_oscillation_chunks_agree(monkeypatch):
     got = M.oscillation(traj)
     np.testing.assert_array_equal(got[0], want[0])
     np.testing.assert_allclose(got[1], want[1], rtol=1e-12)
+
+
+def test_oscillation_against_a_plain_loop():
+    rng = np.random.default_rng(4)
+    steps = rng.normal(size=(60, 9, 3))
+    steps[rng.random((60, 9)) < 0.3] = 0.0  # pauses, some of several steps
+    traj = np.concatenate([np.zeros((1, 9, 3)), np.cumsum(steps, axis=0)])
+    rev, turn = M.oscillation(traj)
+    for i in range(9):
+        moves = [s for s in np.diff(traj[:, i], axis=0) if np.linalg.norm(s) > 1e-9]
+        r = t = 0
+        for a, b in itertools.pairwise(moves):
+            cos = a @ b / (np.linalg.norm(a) * np.linalg.norm(b))
+            r += cos < 0
+            t += math.acos(min(1.0, max(-1.0, cos)))
+        assert rev[i] == r
+        assert turn[i] == pytest.approx(t, abs=1e-9)
 
 
 OBS = ObstacleArrays.of([Cylinder(0, 0, 2, 6), Cone(9, 3, 3, 9), Cylinder(-8, 6, 1, 20)])

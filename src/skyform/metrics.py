@@ -132,21 +132,44 @@ def oscillation(trajectory: np.ndarray, min_step: float = 1e-9) -> tuple[np.ndar
     turning = np.zeros(n)
     if frames < 3 or n == 0:
         return reversals, turning
-    per = max(1, _CHUNK_POINTS // frames)
+    per = max(1, _CHUNK_POINTS // (4 * frames))
     for a in range(0, n, per):
-        steps = np.diff(trajectory[:, a : a + per], axis=0).transpose(1, 0, 2)  # (c, T, 3)
-        c = steps.shape[0]
-        length = np.sqrt((steps * steps).sum(axis=-1))
-        di, ti = np.nonzero(length > min_step)  # drone-major, time ascending within a drone
-        v = steps[di, ti]
-        same = di[1:] == di[:-1]
-        u, w, owner = v[:-1][same], v[1:][same], di[1:][same]
-        dot = (u * w).sum(axis=1)
-        cr = np.cross(u, w)
-        ang = np.arctan2(np.sqrt((cr * cr).sum(axis=1)), dot)
-        reversals[a : a + c] = np.bincount(owner, dot < 0, c).astype(np.int64)
-        turning[a : a + c] = np.bincount(owner, ang, c)
+        steps = np.diff(trajectory[:, a : a + per], axis=0)  # (T, c, 3)
+        c = steps.shape[1]
+        moving = _norm3(steps) > min_step
+        # consecutive steps of a drone that both move
+        both = moving[:-1] & moving[1:]
+        dot, ang = _turn(steps[:-1], steps[1:])
+        rev = np.count_nonzero((dot < 0) & both, axis=0)
+        turn = np.add.reduce(np.where(both, ang, 0.0), axis=0)
+        # a pause between two moving steps (rare): pair the steps either side of it
+        resume = moving[1:] & ~moving[:-1]
+        if resume.any():
+            t_idx = np.arange(moving.shape[0])[:, None]
+            last = np.maximum.accumulate(np.where(moving, t_idx, -1), axis=0)
+            ti, ci = np.nonzero(resume)
+            before = last[ti, ci]  # the last moving step before step ti + 1
+            ok = before >= 0
+            ti, ci, before = ti[ok] + 1, ci[ok], before[ok]
+            d2, a2 = _turn(steps[before, ci], steps[ti, ci])
+            rev += np.bincount(ci, d2 < 0, c).astype(rev.dtype)
+            turn += np.bincount(ci, a2, c)
+        reversals[a : a + c] = rev
+        turning[a : a + c] = turn
     return reversals, turning
+
+
+def _norm3(v: np.ndarray) -> np.ndarray:
+    return np.hypot(np.hypot(v[..., 0], v[..., 1]), v[..., 2])
+
+
+def _turn(u: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """u . w and the angle atan2(|u x w|, u . w) between vectors (..., 3)."""
+    ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    dot = ux * wx + uy * wy + uz * wz
+    cross = np.hypot(np.hypot(uy * wz - uz * wy, uz * wx - ux * wz), ux * wy - uy * wx)
+    return dot, np.arctan2(cross, dot)
 
 
 def _num(x: float) -> float | None:

@@ -575,7 +575,8 @@ class Planner:
         t = self.iteration
         dist = self._pairs(self.p).dist
         min_sep[t] = float(dist.min()) if dist.size else np.inf
-        traj = traj[: t + 1].copy() if t < t_max else traj
+        # a view, not a copy: the frames never filled were never touched, so they cost no memory
+        traj = traj[: t + 1]
         min_sep = min_sep[: t + 1]
         if progress is not None:
             progress(t, t_max, int(self.arrived().sum()))
