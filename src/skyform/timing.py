@@ -1,0 +1,487 @@
+"""From iterations to seconds: timed trajectories under speed and acceleration limits.
+
+The planner gives positions per *iteration*. A drone flies *time*. :func:`time_result` turns a
+:class:`~skyform.planner.PlanResult` into a :class:`TimedShow` in four steps (docs/method.md,
+"Timing"):
+
+1. **Smoothing, re-checked.** Every drone's sequence of iteration positions is smoothed by a
+   Gaussian along the iterations (APF paths zig-zag at the scale of one step). The smoothed
+   frames are checked against the raw ones, frame by frame: no pair of drones within the guard
+   distance and no drone-obstacle clearance within it may get worse than the raw plan's by more
+   than ``tolerance_m``. Where it would, that drone is put back on its raw path over a window
+   around the offending frames (with a linear blend at the window's edges), and the check is
+   repeated until nothing is worse.
+2. **A common path parameter.** All drones share one parameter ``s`` (the iteration index, made
+   continuous by a Catmull-Rom cubic through each drone's frames), so every iteration takes the
+   same time for every drone and the spacing the planner had at each iteration holds in time.
+3. **A speed profile ``s(t)``** as fast as the limits allow: per iteration, the largest
+   horizontal and vertical rate of any drone caps ``ds/dt``; the acceleration
+   ``P'' (ds/dt)^2 + P' d2s/dt2`` of every drone stays within the limit by a forward and a
+   backward pass over the iterations (time-optimal path parameterisation with a conservative
+   split of the acceleration budget). The show starts and ends at rest.
+4. **Samples** at ``rate_hz``; what flies between samples is the C2 cubic spline through them
+   (:mod:`skyform.curve`). Its speeds and accelerations are measured, and if they exceed a limit
+   the profile is recomputed with that limit scaled down, so the output respects the limits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.spatial import KDTree
+
+from . import curve
+from .obstacles import ObstacleArrays, clearance
+from .scenario import LimitsSpec
+
+Progress = Callable[..., None]
+"""progress(done, total)"""
+
+# Points per chunk when scanning frames (bounds temporary memory).
+_CHUNK_POINTS = 1_000_000
+
+
+@dataclass(frozen=True)
+class TimedShow:
+    """Timed trajectories: what the drones fly.
+
+    Attributes
+    ----------
+    times : (k,) sample times [s], strictly increasing, ``times[0] == 0``.
+    positions : (k, n, 3) positions at the samples [m].
+    names : drone names, (n,).
+    colors : ``"#rrggbb"`` per drone, (n,).
+    duration : the show's length [s] (``times[-1]``).
+    velocities : (k, n, 3) [m/s] of the flown curve at the samples, or None: then the velocities
+        of the clamped C2 cubic spline through the samples (:func:`skyform.curve.spline_velocities`)
+        are used. Between samples each drone flies the cubic Hermite piece of its positions and
+        these velocities.
+    info : how the show was timed (limits, smoothing, iterations); JSON-able.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    names: tuple[str, ...]
+    colors: tuple[str, ...]
+    duration: float
+    velocities: np.ndarray | None = None
+    info: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.times)
+        p = np.asarray(self.positions)
+        if t.ndim != 1 or t.size < 1 or t[0] != 0 or np.any(np.diff(t) <= 0):
+            raise ValueError("times must be 1-D, start at 0 and increase strictly")
+        if p.ndim != 3 or p.shape[0] != t.size or p.shape[2] != 3:
+            raise ValueError(f"positions must have shape ({t.size}, n, 3), got {p.shape}")
+        if len(self.names) != p.shape[1] or len(self.colors) != p.shape[1]:
+            raise ValueError("names and colors need one entry per drone")
+        if self.velocities is not None and np.shape(self.velocities) != p.shape:
+            raise ValueError("velocities must have the shape of positions")
+        if not np.isfinite(p).all():
+            raise ValueError("positions must be finite")
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.times.shape[0])
+
+    def curve_velocities(self) -> np.ndarray:
+        """(k, n, 3) velocities of the flown curve at the samples [m/s]."""
+        if self.velocities is not None:
+            return np.asarray(self.velocities, dtype=np.float64)
+        return curve.spline_velocities(self.times, self.positions)
+
+    def at(self, t) -> np.ndarray:
+        """Positions on the flown curve at times ``t`` (clipped to [0, duration]), (k, n, 3)."""
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=np.float64)), 0.0, self.times[-1])
+        if self.n_samples == 1:
+            return np.repeat(self.positions[:1], t.size, axis=0)
+        v = self.curve_velocities()
+        i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.n_samples - 2)
+        h = (self.times[i + 1] - self.times[i])[:, None, None]
+        u = (t - self.times[i])[:, None, None] / h
+        p = self.positions
+        return curve.hermite(p[i], p[i + 1], v[i], v[i + 1], h, u)
+
+
+# --- 1. smoothing with a re-check ------------------------------------------------------------
+
+
+def _gaussian_frames(raw: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing along axis 0 with odd reflection at both ends, so that a straight
+    line stays straight and the first and last frame stay where they are."""
+    f = raw.shape[0]
+    pad = min(math.ceil(4 * sigma), f - 1)
+    head = 2 * raw[0] - raw[pad:0:-1]
+    tail = 2 * raw[-1] - raw[-2 : -pad - 2 : -1]
+    padded = np.concatenate([head, raw, tail], axis=0)
+    out = gaussian_filter1d(padded, sigma, axis=0, mode="nearest", truncate=4.0)[pad : pad + f]
+    out[0], out[-1] = raw[0], raw[-1]
+    return out
+
+
+def _distance_to_true(mask: np.ndarray) -> np.ndarray:
+    """(F, n): frames from each entry to the nearest True in its column (inf if none)."""
+    f = mask.shape[0]
+    idx = np.arange(f, dtype=np.float64)[:, None]
+    last = np.maximum.accumulate(np.where(mask, idx, -np.inf), axis=0)
+    nxt = np.minimum.accumulate(np.where(mask, idx, np.inf)[::-1], axis=0)[::-1]
+    return np.minimum(idx - last, nxt - idx)
+
+
+def _worse_than_raw(
+    q: np.ndarray,
+    raw: np.ndarray,
+    obstacles: ObstacleArrays,
+    tol: float,
+    guard_sep: float,
+    guard_obs: float,
+    progress: Progress | None = None,
+) -> np.ndarray:
+    """(F, n) bool: drone and frame where ``q`` is closer to another drone or an obstacle than
+    ``raw`` by more than ``tol`` (only distances below the guards count)."""
+    frames, n, _ = q.shape
+    bad = np.zeros((frames, n), dtype=bool)
+    disp = curve.norm(q - raw)
+    # An obstacle clearance is 1-Lipschitz: it can only drop by more than tol where disp > tol.
+    if obstacles.m:
+        fi, di = np.nonzero(disp > tol)
+        for s in range(0, fi.size, max(1, _CHUNK_POINTS // obstacles.m)):
+            sl = slice(s, s + max(1, _CHUNK_POINTS // obstacles.m))
+            cq = clearance(q[fi[sl], di[sl]], obstacles)
+            cr = clearance(raw[fi[sl], di[sl]], obstacles)
+            worse = (cq < np.minimum(cr, guard_obs) - tol).any(axis=1)
+            bad[fi[sl][worse], di[sl][worse]] = True
+    # A pair's distance can only drop by more than tol if one of the two moved by more than tol/2.
+    if n >= 2:
+        moved = disp > tol / 2
+        frames_to_check = np.nonzero(moved.any(axis=1))[0]
+        for c, fr in enumerate(frames_to_check):
+            cand = np.nonzero(moved[fr])[0]
+            tree_all = KDTree(q[fr])
+            tree_c = KDTree(q[fr, cand])
+            sd = tree_c.sparse_distance_matrix(tree_all, guard_sep - tol, output_type="ndarray")
+            i = cand[sd["i"]]
+            j = sd["j"].astype(np.intp)
+            keep = i != j
+            i, j, dq = i[keep], j[keep], sd["v"][keep]
+            if i.size:
+                dr = curve.norm(raw[fr, i] - raw[fr, j])
+                worse = dq < np.minimum(dr, guard_sep) - tol
+                bad[fr, i[worse]] = True
+                bad[fr, j[worse]] = True
+            if progress is not None and c % 50 == 0:
+                progress(c, frames_to_check.size)
+    return bad
+
+
+def smooth_frames(
+    raw: np.ndarray,
+    sigma: float,
+    obstacles: ObstacleArrays,
+    tolerance_m: float = 0.02,
+    guard_sep: float = 5.0,
+    guard_obs: float = 5.0,
+    progress: Progress | None = None,
+) -> tuple[np.ndarray, dict]:
+    """Smooth a (frames, n, 3) path along the frames, never closer than the raw one.
+
+    Returns the smoothed frames and a dict of what happened. Guarantee, at every frame: every
+    pair of drones is at least ``min(raw distance, guard_sep) - tolerance_m`` apart and every
+    drone at least ``min(raw clearance, guard_obs) - tolerance_m`` from every obstacle.
+    """
+    frames, n, _ = raw.shape
+    stats = {"sigma_iterations": float(sigma), "rounds": 0, "raw_fraction": 0.0}
+    if sigma <= 0 or frames < 3:
+        stats["raw_fraction"] = 1.0
+        return raw.copy(), stats
+    s = _gaussian_frames(raw, sigma)
+    w = np.ones((frames, n))
+    ramp = max(3.0 * sigma, 1.0)
+    core_r = math.ceil(2 * sigma)
+    q = s
+    for rnd in range(1, 40):
+        q = raw + w[..., None] * (s - raw)
+        bad = _worse_than_raw(q, raw, obstacles, tolerance_m, guard_sep, guard_obs, progress)
+        stats["rounds"] = rnd
+        if not bad.any():
+            break
+        if rnd <= 3:
+            # back to the raw path over a window around each offending frame, blended at its edges
+            dist = _distance_to_true(bad)
+            w = np.minimum(w, np.clip((dist - core_r) / ramp, 0.0, 1.0))
+        elif rnd < 39:
+            w[bad] = 0.0
+        else:
+            w[bad.any(axis=1)] = 0.0
+    q = raw + w[..., None] * (s - raw)
+    stats["raw_fraction"] = float((w == 0).mean())
+    stats["max_shift_m"] = float(curve.norm(q - raw).max())
+    return q, stats
+
+
+# --- 2./3. the common path parameter and the speed profile -----------------------------------
+
+
+def _tangents(q: np.ndarray) -> np.ndarray:
+    """Catmull-Rom tangents dP/ds at the frames (s = iteration) [m per iteration]."""
+    m = np.empty_like(q)
+    m[1:-1] = 0.5 * (q[2:] - q[:-2])
+    m[0] = q[1] - q[0]
+    m[-1] = q[-1] - q[-2]
+    return m
+
+
+def _knot_bounds(q: np.ndarray, m: np.ndarray):
+    """Per iteration segment, over all drones: the largest |dP/ds| horizontally, vertically and in
+    3D (bounds from the control points), and the largest |d2P/ds2| (exact: it is linear)."""
+    segs = q.shape[0] - 1
+    n = q.shape[1]
+    bxy, bz, b3, a = (np.empty(segs) for _ in range(4))
+    per = max(1, _CHUNK_POINTS // max(1, n))
+    for k0 in range(0, segs, per):
+        k1 = min(segs, k0 + per)
+        pa, pb, va, vb = q[k0:k1], q[k0 + 1 : k1 + 1], m[k0:k1], m[k0 + 1 : k1 + 1]
+        c = curve.velocity_controls(pa, pb, va, vb, 1.0)
+        bxy[k0:k1] = np.max([np.hypot(x[..., 0], x[..., 1]).max(axis=1) for x in c], axis=0)
+        bz[k0:k1] = np.max([np.abs(x[..., 2]).max(axis=1) for x in c], axis=0)
+        b3[k0:k1] = np.max([curve.norm(x).max(axis=1) for x in c], axis=0)
+        a0, a1 = curve.end_accelerations(pa, pb, va, vb, 1.0)
+        a[k0:k1] = np.maximum(curve.norm(a0).max(axis=1), curve.norm(a1).max(axis=1))
+    return bxy, bz, b3, a
+
+
+def _div(num: float, den: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.inf)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A speed profile over the path parameter: ``x = (ds/dt)^2`` at grid nodes ``s_j = j ds``,
+    linear in ``s`` between nodes (constant ``d2s/dt2``), and the node times."""
+
+    ds: float
+    x: np.ndarray  # (J,) [1/s^2]
+    t: np.ndarray  # (J,) [s]
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    def s_at(self, times: np.ndarray) -> np.ndarray:
+        """Path parameter at the given times (clipped to the path)."""
+        times = np.asarray(times, dtype=np.float64)
+        j = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.t.size - 2)
+        dt = np.clip(times - self.t[j], 0.0, self.t[j + 1] - self.t[j])
+        sd = np.sqrt(self.x[j])
+        acc = (self.x[j + 1] - self.x[j]) / (2 * self.ds)
+        s = j * self.ds + sd * dt + 0.5 * acc * dt * dt
+        return np.clip(s, j * self.ds, (j + 1) * self.ds)
+
+
+def speed_profile(
+    bxy: np.ndarray,
+    bz: np.ndarray,
+    b3: np.ndarray,
+    a: np.ndarray,
+    max_speed_xy: float,
+    max_speed_z: float,
+    max_acceleration: float,
+    curve_share: float = 0.5,
+    sub: int = 2,
+) -> Profile:
+    """Fastest ``s(t)`` under the limits, from the per-segment bounds of :func:`_knot_bounds`.
+
+    On segment k every drone's velocity is ``P' ds/dt`` and its acceleration
+    ``P'' (ds/dt)^2 + P' d2s/dt2``, so with ``x = (ds/dt)^2`` and ``w = d2s/dt2`` it suffices that
+    ``sqrt(x) bxy <= v_xy``, ``sqrt(x) bz <= v_z`` and ``a x + b3 |w| <= a_max``. ``x`` is capped
+    at ``curve_share * a_max / a`` so that some acceleration is always left to change speed. A
+    forward pass (accelerating from rest) and a backward pass (braking to rest) over ``sub`` grid
+    nodes per segment give the fastest such profile.
+    """
+    segs = bxy.size
+    if segs == 0:
+        return Profile(1.0, np.zeros(1), np.zeros(1))
+    cap = np.minimum(
+        np.minimum(_div(max_speed_xy, bxy) ** 2, _div(max_speed_z, bz) ** 2),
+        _div(curve_share * max_acceleration, a),
+    )
+    ds = 1.0 / sub
+    seg_of = np.repeat(np.arange(segs), sub)  # grid interval -> segment
+    node_cap = np.empty(segs * sub + 1)
+    node_cap[:-1] = cap[seg_of]
+    node_cap[-1] = cap[-1]
+    knots = np.arange(sub, segs * sub, sub)
+    node_cap[knots] = np.minimum(cap[:-1], cap[1:])
+    bi = b3[seg_of] / (2 * ds)
+    ai = a[seg_of]
+    amax = float(max_acceleration)
+    # x_{j+1} <= (amax + bi x_j) / (ai + bi): the bound while speeding up over one interval
+    bi_l, den_l, cap_l = bi.tolist(), (ai + bi).tolist(), node_cap.tolist()
+    nodes = len(cap_l)
+    x = [0.0] * nodes
+    for j in range(nodes - 1):
+        x[j + 1] = min(cap_l[j + 1], (amax + bi_l[j] * x[j]) / den_l[j])
+    x[-1] = 0.0
+    for j in range(nodes - 2, -1, -1):
+        x[j] = min(x[j], (amax + bi_l[j] * x[j + 1]) / den_l[j])
+    x[0] = 0.0
+    xa = np.asarray(x)
+    r = np.sqrt(xa)
+    with np.errstate(divide="ignore"):
+        dt = 2 * ds / (r[:-1] + r[1:])
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    return Profile(ds, xa, t)
+
+
+def _sample_path(q, m, profile: Profile, times: np.ndarray) -> np.ndarray:
+    s = profile.s_at(times)
+    segs = q.shape[0] - 1
+    k = np.clip(np.floor(s).astype(np.intp), 0, segs - 1)
+    lam = (s - k)[:, None, None]
+    return curve.hermite(q[k], q[k + 1], m[k], m[k + 1], 1.0, lam)
+
+
+def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarray):
+    """Largest horizontal speed, vertical speed and acceleration on the flown curve
+    (bounds, see :func:`skyform.curve.segment_bounds`)."""
+    k, n, _ = positions.shape
+    if k < 2:
+        return 0.0, 0.0, 0.0
+    h_all = np.diff(times)
+    per = max(1, _CHUNK_POINTS // max(1, n))
+    sxy = sz = acc = 0.0
+    for s0 in range(0, k - 1, per):
+        s1 = min(k - 1, s0 + per)
+        h = h_all[s0:s1, None, None]
+        b = curve.segment_bounds(
+            positions[s0:s1], positions[s0 + 1 : s1 + 1], velocities[s0:s1],
+            velocities[s0 + 1 : s1 + 1], h,
+        )  # fmt: skip
+        sxy, sz, acc = (
+            max(sxy, float(b[0].max())),
+            max(sz, float(b[1].max())),
+            max(acc, float(b[2].max())),
+        )
+    return sxy, sz, acc
+
+
+def time_result(
+    result,
+    limits: LimitsSpec | None = None,
+    rate_hz: float = 5.0,
+    progress: Progress | None = None,
+    *,
+    smooth_m: float = 1.0,
+    tolerance_m: float = 0.02,
+    guard_m: float = 5.0,
+    fill: float = 0.97,
+) -> TimedShow:
+    """Time a plan: trajectories in seconds within the flight limits.
+
+    Parameters
+    ----------
+    result : PlanResult
+        From :func:`skyform.plan` or :func:`skyform.load_result`.
+    limits : LimitsSpec, optional
+        ``max_speed_xy`` [m/s], ``max_speed_z`` [m/s], ``max_acceleration`` [m/s^2];
+        default: the scenario's ``limits``.
+    rate_hz : float
+        Samples per second of the output [Hz] (default 5, as show designers export).
+    progress : callable, optional
+        Called as ``progress(done, total)`` during the long steps.
+    smooth_m : float
+        Standard deviation of the Gaussian smoothing along each path [m] (converted to
+        iterations with the planner's step); 0 disables smoothing.
+    tolerance_m : float
+        How much closer than the raw plan the smoothing may bring two drones, or a drone and an
+        obstacle, at any iteration [m].
+    guard_m : float
+        Distances above ``max(guard_m, rho_rep)`` between drones and ``max(guard_m, rho_obs)``
+        to obstacles are not protected by the re-check [m].
+    fill : float
+        Fraction of each limit the profile aims at (the spline between samples may exceed the
+        profile slightly; a measured excess lowers the fraction further).
+
+    Returns
+    -------
+    TimedShow
+    """
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
+    if not (0 < fill <= 1):
+        raise ValueError(f"fill must be in (0, 1], got {fill!r}")
+    lim = limits if limits is not None else result.scenario.limits
+    prm = result.params
+    setup = result.setup
+    raw = np.asarray(result.trajectory, dtype=np.float64)
+    sigma = smooth_m / prm.step if smooth_m > 0 else 0.0
+    q, smooth_stats = smooth_frames(
+        raw,
+        sigma,
+        setup.obstacles,
+        tolerance_m,
+        max(guard_m, prm.rho_rep),
+        max(guard_m, prm.rho_obs),
+        progress,
+    )
+    # drop frames where no drone moves: they take no time
+    if q.shape[0] > 1:
+        step = curve.norm(np.diff(q, axis=0)).max(axis=1)
+        keep = np.concatenate([[True], step > 1e-9])
+        q = q[keep]
+    m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
+    bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
+    f_xy = f_z = f_a = float(fill)
+    info = {
+        "limits": lim.model_dump(),
+        "rate_hz": float(rate_hz),
+        "iterations": int(raw.shape[0] - 1),
+        "smoothing": {**smooth_stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m},
+    }
+    for rnd in range(1, 8):
+        prof = speed_profile(
+            *bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, lim.max_acceleration * f_a
+        )
+        k = math.ceil(prof.duration * rate_hz - 1e-9) + 1
+        times = np.arange(k, dtype=np.float64) / rate_hz
+        if q.shape[0] > 1:
+            pos = _sample_path(q, m, prof, times)
+        else:
+            pos = q[:1].copy()
+        vel = curve.spline_velocities(times, pos)
+        sxy, sz, acc = curve_maxima(times, pos, vel)
+        r_xy, r_z, r_a = sxy / lim.max_speed_xy, sz / lim.max_speed_z, acc / lim.max_acceleration
+        info["profile"] = {
+            "rounds": rnd,
+            "fill_xy": f_xy,
+            "fill_z": f_z,
+            "fill_acceleration": f_a,
+            "profile_duration_s": prof.duration,
+            "max_speed_xy": sxy,
+            "max_speed_z": sz,
+            "max_acceleration": acc,
+        }
+        if max(r_xy, r_z, r_a) <= 1.0:
+            break
+        f_xy = f_xy / r_xy * 0.995 if r_xy > 1 else f_xy
+        f_z = f_z / r_z * 0.995 if r_z > 1 else f_z
+        f_a = f_a / r_a * 0.99 if r_a > 1 else f_a
+    return TimedShow(
+        times=times,
+        positions=pos,
+        names=tuple(setup.names),
+        colors=tuple(setup.colors),
+        duration=float(times[-1]),
+        velocities=vel,
+        info=info,
+    )
