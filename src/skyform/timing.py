@@ -137,6 +137,12 @@ def _distance_to_true(mask: np.ndarray) -> np.ndarray:
     return np.minimum(idx - last, nxt - idx)
 
 
+def _window_min_pairs(raw: np.ndarray, fr: int, i: np.ndarray, j: np.ndarray, w: int):
+    """Smallest raw distance of pairs (i, j) over frames fr - w .. fr + w [m]."""
+    lo, hi = max(0, fr - w), min(raw.shape[0], fr + w + 1)
+    return curve.norm(raw[lo:hi, i] - raw[lo:hi, j]).min(axis=0)
+
+
 def _worse_than_raw(
     q: np.ndarray,
     raw: np.ndarray,
@@ -144,27 +150,41 @@ def _worse_than_raw(
     tol: float,
     guard_sep: float,
     guard_obs: float,
+    window: int = 0,
     progress: Progress | None = None,
 ) -> np.ndarray:
-    """(F, n) bool: drone and frame where ``q`` is closer to another drone or an obstacle than
-    ``raw`` by more than ``tol`` (only distances below the guards count)."""
+    """(F, n) bool: drone and frame where ``q`` is closer to another drone, or to an obstacle,
+    than the raw plan ever is within ``window`` frames, by more than ``tol``.
+
+    Only distances below the guards count: a pair (or a drone and an obstacle) is protected
+    down to ``min(raw local minimum, guard) - tol``.
+    """
     frames, n, _ = q.shape
     bad = np.zeros((frames, n), dtype=bool)
     disp = curve.norm(q - raw)
-    # An obstacle clearance is 1-Lipschitz: it can only drop by more than tol where disp > tol.
+    # A clearance is 1-Lipschitz: it can only drop by more than tol where a drone moved by more.
     if obstacles.m:
         fi, di = np.nonzero(disp > tol)
-        for s in range(0, fi.size, max(1, _CHUNK_POINTS // obstacles.m)):
-            sl = slice(s, s + max(1, _CHUNK_POINTS // obstacles.m))
-            cq = clearance(q[fi[sl], di[sl]], obstacles)
-            cr = clearance(raw[fi[sl], di[sl]], obstacles)
-            worse = (cq < np.minimum(cr, guard_obs) - tol).any(axis=1)
-            bad[fi[sl][worse], di[sl][worse]] = True
+        per = max(1, _CHUNK_POINTS // obstacles.m)
+        for s in range(0, fi.size, per):
+            f, d = fi[s : s + per], di[s : s + per]
+            cq = clearance(q[f, d], obstacles)
+            cr = clearance(raw[f, d], obstacles)
+            cand = np.nonzero((cq < np.minimum(cr, guard_obs) - tol).any(axis=1))[0]
+            if cand.size and window > 0:
+                # the raw plan's smallest clearance near that frame
+                off = np.arange(-window, window + 1)
+                fw = np.clip(f[cand, None] + off, 0, frames - 1)
+                crw = clearance(raw[fw, d[cand, None]].reshape(-1, 3), obstacles)
+                crw = crw.reshape(cand.size, off.size, -1).min(axis=1)
+                worse = (cq[cand] < np.minimum(crw, guard_obs) - tol).any(axis=1)
+                cand = cand[worse]
+            bad[f[cand], d[cand]] = True
     # A pair's distance can only drop by more than tol if one of the two moved by more than tol/2.
     if n >= 2:
         moved = disp > tol / 2
         frames_to_check = np.nonzero(moved.any(axis=1))[0]
-        for c, fr in enumerate(frames_to_check):
+        for c, fr in enumerate(frames_to_check.tolist()):
             cand = np.nonzero(moved[fr])[0]
             tree_all = KDTree(q[fr])
             tree_c = KDTree(q[fr, cand])
@@ -176,8 +196,13 @@ def _worse_than_raw(
             if i.size:
                 dr = curve.norm(raw[fr, i] - raw[fr, j])
                 worse = dq < np.minimum(dr, guard_sep) - tol
-                bad[fr, i[worse]] = True
-                bad[fr, j[worse]] = True
+                i, j, dq = i[worse], j[worse], dq[worse]
+            if i.size and window > 0:
+                dr = _window_min_pairs(raw, fr, i, j, window)
+                worse = dq < np.minimum(dr, guard_sep) - tol
+                i, j = i[worse], j[worse]
+            bad[fr, i] = True
+            bad[fr, j] = True
             if progress is not None and c % 50 == 0:
                 progress(c, frames_to_check.size)
     return bad
@@ -205,12 +230,15 @@ def smooth_frames(
         return raw.copy(), stats
     s = _gaussian_frames(raw, sigma)
     w = np.ones((frames, n))
-    ramp = max(3.0 * sigma, 1.0)
-    core_r = math.ceil(2 * sigma)
+    ramp = max(1.0 * sigma, 1.0)
+    core_r = math.ceil(0.5 * sigma)
+    window = math.ceil(2 * sigma)
     q = s
     for rnd in range(1, 40):
         q = raw + w[..., None] * (s - raw)
-        bad = _worse_than_raw(q, raw, obstacles, tolerance_m, guard_sep, guard_obs, progress)
+        bad = _worse_than_raw(
+            q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, progress
+        )
         stats["rounds"] = rnd
         if not bad.any():
             break
@@ -383,7 +411,7 @@ def time_result(
     *,
     smooth_m: float = 1.0,
     tolerance_m: float = 0.02,
-    guard_m: float = 5.0,
+    guard_m: float | None = None,
     fill: float = 0.97,
 ) -> TimedShow:
     """Time a plan: trajectories in seconds within the flight limits.
@@ -405,9 +433,10 @@ def time_result(
     tolerance_m : float
         How much closer than the raw plan the smoothing may bring two drones, or a drone and an
         obstacle, at any iteration [m].
-    guard_m : float
-        Distances above ``max(guard_m, rho_rep)`` between drones and ``max(guard_m, rho_obs)``
-        to obstacles are not protected by the re-check [m].
+    guard_m : float, optional
+        Distances above it are not protected by the re-check [m]; default: the planner's
+        ``rho_rep`` between drones and ``rho_obs`` to obstacles (beyond them the planner itself
+        does not look).
     fill : float
         Fraction of each limit the profile aims at (the spline between samples may exceed the
         profile slightly; a measured excess lowers the fraction further).
@@ -430,8 +459,8 @@ def time_result(
         sigma,
         setup.obstacles,
         tolerance_m,
-        max(guard_m, prm.rho_rep),
-        max(guard_m, prm.rho_obs),
+        prm.rho_rep if guard_m is None else guard_m,
+        prm.rho_obs if guard_m is None else guard_m,
         progress,
     )
     # drop frames where no drone moves: they take no time
