@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -113,6 +114,178 @@ def run(
     )
     if out_dir is not None:
         out.print(f"  wrote {out_dir}")
+
+
+# --- check and export (timing, safety, export) ----------------------------------------------
+
+ResultArg = Annotated[Path, typer.Argument(help="a result folder written by skyform run --out")]
+_LIMIT_OPTS = {
+    "min_distance": "--min-distance",
+    "min_clearance": "--min-clearance",
+    "max_altitude": "--max-altitude",
+    "max_speed_xy": "--max-speed-xy",
+    "max_speed_z": "--max-speed-z",
+    "max_acceleration": "--max-acceleration",
+}
+MinDistanceOpt = Annotated[
+    float | None, typer.Option("--min-distance", help="smallest drone-drone distance [m] (2)")
+]
+MinClearanceOpt = Annotated[
+    float | None,
+    typer.Option("--min-clearance", help="smallest distance to an obstacle's solid [m] (0.2)"),
+]
+MaxAltitudeOpt = Annotated[float | None, typer.Option("--max-altitude", help="[m] (150)")]
+MaxSpeedXYOpt = Annotated[
+    float | None, typer.Option("--max-speed-xy", help="[m/s] (the scenario's limits, 8)")
+]
+MaxSpeedZOpt = Annotated[
+    float | None, typer.Option("--max-speed-z", help="[m/s] (the scenario's limits, 3)")
+]
+MaxAccelerationOpt = Annotated[
+    float | None, typer.Option("--max-acceleration", help="[m/s^2] (the scenario's limits, 4)")
+]
+RateOpt = Annotated[float, typer.Option("--rate", help="samples per second of the timed show")]
+
+
+def _limit_overrides(**values) -> dict:
+    """Validate the limit options one by one, so an error names the option."""
+    from pydantic import ValidationError
+
+    from .safety import SafetyLimits
+
+    for key, v in values.items():
+        if v is None:
+            continue
+        try:
+            SafetyLimits(**{key: v})
+        except ValidationError as e:
+            msg = e.errors(include_url=False)[0]["msg"]
+            raise UserError(f"{_LIMIT_OPTS[key]}: {msg[0].lower()}{msg[1:]}, got {v!r}") from None
+    return values
+
+
+def _check_rate(rate: float) -> None:
+    if not (rate > 0 and rate <= 100):
+        raise UserError(f"--rate: must be > 0 and <= 100 samples per second, got {rate!r}")
+
+
+def _print_report(report, console: Console) -> None:
+    from rich.table import Table
+
+    from .safety import _where
+
+    verdict = "[bold green]SAFE[/]" if report.safe else "[bold red]UNSAFE[/]"
+    console.print(
+        f"{verdict}: {report.drones} drones, {report.duration:.1f} s, {report.samples} samples "
+        f"(checked in {report.elapsed_s:.2f} s)"
+    )
+    table = Table(show_edge=False)
+    for col in ("check", "", "worst", "limit", "where"):
+        table.add_column(col)
+    for c in report.checks:
+        worst = "-" if c.worst is None else f"{c.worst:.3f} {c.unit}"
+        op = ">=" if c.kind == "min" else "<="
+        table.add_row(
+            c.name,
+            "[green]ok[/]" if c.ok else "[red]FAIL[/]",
+            worst,
+            f"{op} {c.limit:g} {c.unit}",
+            _where(c) + (f" [{c.violations} intervals]" if c.violations else ""),
+        )
+    console.print(table)
+    units = {c.name: c.unit for c in report.checks}
+    shown = report.violations[:20]
+    for v in shown:
+        console.print("  " + v.line(units.get(v.check, "")), markup=False, highlight=False)
+    if report.total_violations > len(shown):
+        console.print(f"  ... and {report.total_violations - len(shown)} more (see --json)")
+
+
+@app.command()
+def check(
+    result_dir: ResultArg,
+    min_distance: MinDistanceOpt = None,
+    min_clearance: MinClearanceOpt = None,
+    max_altitude: MaxAltitudeOpt = None,
+    max_speed_xy: MaxSpeedXYOpt = None,
+    max_speed_z: MaxSpeedZOpt = None,
+    max_acceleration: MaxAccelerationOpt = None,
+    rate: RateOpt = 5.0,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+) -> None:
+    """Time a result and check what would fly. Exit 0 when safe, 1 when not."""
+    from .safety import check_folder
+
+    _check_rate(rate)
+    overrides = _limit_overrides(
+        min_distance=min_distance,
+        min_clearance=min_clearance,
+        max_altitude=max_altitude,
+        max_speed_xy=max_speed_xy,
+        max_speed_z=max_speed_z,
+        max_acceleration=max_acceleration,
+    )
+    with LazyProgress(f"checking {result_dir}") as bar:
+        _, report = check_folder(result_dir, rate_hz=rate, progress=bar, **overrides)
+    if as_json:
+        print(json.dumps(report.to_dict()))
+    else:
+        _print_report(report, out)
+    raise typer.Exit(0 if report.safe else 1)
+
+
+class ExportFormat(StrEnum):
+    skyc = "skyc"
+    csv = "csv"
+
+
+@app.command()
+def export(
+    result_dir: ResultArg,
+    fmt: Annotated[ExportFormat, typer.Option("--format", "-f", help="skyc or csv")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="file to write (.skyc, or .zip for csv)")
+    ],
+    force: Annotated[
+        bool, typer.Option("--force", help="write even if the show fails the safety check")
+    ] = False,
+    min_distance: MinDistanceOpt = None,
+    min_clearance: MinClearanceOpt = None,
+    max_altitude: MaxAltitudeOpt = None,
+    max_speed_xy: MaxSpeedXYOpt = None,
+    max_speed_z: MaxSpeedZOpt = None,
+    max_acceleration: MaxAccelerationOpt = None,
+    rate: RateOpt = 5.0,
+) -> None:
+    """Write a checked show as a Skybrush .skyc or a ZIP of per-drone CSV files.
+
+    A show that fails the safety check is refused (exit 1, nothing written) unless --force.
+    """
+    from .export import ExportError, UnsafeShowError, export_folder
+
+    _check_rate(rate)
+    overrides = _limit_overrides(
+        min_distance=min_distance,
+        min_clearance=min_clearance,
+        max_altitude=max_altitude,
+        max_speed_xy=max_speed_xy,
+        max_speed_z=max_speed_z,
+        max_acceleration=max_acceleration,
+    )
+    try:
+        with LazyProgress(f"exporting {result_dir}") as bar:
+            report = export_folder(
+                result_dir, fmt.value, output, force=force, rate_hz=rate, progress=bar, **overrides
+            )
+    except ExportError as e:
+        raise UserError(str(e)) from None
+    except UnsafeShowError as e:
+        for line in e.report.summary_lines(max_violations=10)[1:]:
+            print(line, file=sys.stderr)
+        print(f"skyform: refused: {e} (use --force to write it anyway)", file=sys.stderr)
+        raise typer.Exit(1) from None
+    state = "safe" if report.safe else "UNSAFE, written because of --force"
+    out.print(f"wrote {output} ({report.drones} drones, {report.duration:.1f} s, {state})")
 
 
 @app.command()

@@ -371,6 +371,32 @@ def speed_profile(
     return Profile(ds, xa, t)
 
 
+def moving_frames(q: np.ndarray) -> np.ndarray:
+    """The frames without those where no drone moved since the previous one (they take no
+    time and would make the path parameter stand still)."""
+    if q.shape[0] < 2:
+        return q
+    step = curve.norm(np.diff(q, axis=0)).max(axis=1)
+    return q[np.concatenate([[True], step > 1e-9])]
+
+
+def path_profile(
+    frames: np.ndarray,
+    max_speed_xy: float,
+    max_speed_z: float,
+    max_acceleration: float,
+    curve_share: float = 0.5,
+) -> Profile:
+    """The fastest common speed profile of (F, n, 3) frames (no smoothing, no sampling)."""
+    q = moving_frames(np.asarray(frames, dtype=np.float64))
+    if q.shape[0] < 2:
+        return speed_profile(*(np.empty(0),) * 4, max_speed_xy, max_speed_z, max_acceleration)
+    bounds = _knot_bounds(q, _tangents(q))
+    return speed_profile(
+        *bounds, max_speed_xy, max_speed_z, max_acceleration, curve_share=curve_share
+    )
+
+
 def _sample_path(q, m, profile: Profile, times: np.ndarray) -> np.ndarray:
     s = profile.s_at(times)
     segs = q.shape[0] - 1
@@ -463,11 +489,7 @@ def time_result(
         prm.rho_obs if guard_m is None else guard_m,
         progress,
     )
-    # drop frames where no drone moves: they take no time
-    if q.shape[0] > 1:
-        step = curve.norm(np.diff(q, axis=0)).max(axis=1)
-        keep = np.concatenate([[True], step > 1e-9])
-        q = q[keep]
+    q = moving_frames(q)
     m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
     bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
     f_xy = f_z = f_a = float(fill)

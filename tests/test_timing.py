@@ -1,0 +1,153 @@
+"""Timing: durations by hand, limits respected, one time base for all drones, safe smoothing."""
+
+import numpy as np
+import pytest
+
+from flight_helpers import hand_result, line
+from skyform import curve, load_scenario, plan, timing
+from skyform.obstacles import Cylinder, ObstacleArrays, clearance
+from skyform.scenario import LimitsSpec
+
+
+def test_straight_line_duration_by_hand():
+    # 100 m at <= 8 m/s with 4 m/s^2: 2 s to speed up over 8 m, 84 m at 8 m/s, 2 s to brake
+    q = line([0, 0, 10], [100, 0, 10], 1001)[:, None]
+    assert timing.path_profile(q, 8, 3, 4).duration == pytest.approx(2 + 84 / 8 + 2, abs=1e-9)
+    # 30 m straight up at <= 3 m/s: 0.75 s over 1.125 m each way, 27.75 m at 3 m/s
+    q = line([0, 0, 10], [0, 0, 40], 301)[:, None]
+    assert timing.path_profile(q, 8, 3, 4).duration == pytest.approx(
+        0.75 + 27.75 / 3 + 0.75, rel=1e-4
+    )
+    # too short to reach the speed limit: a triangle, 2 sqrt(L / a)
+    q = line([0, 0, 10], [4, 0, 10], 41)[:, None]
+    assert timing.path_profile(q, 8, 3, 4).duration == pytest.approx(2.0, abs=1e-9)
+
+
+def test_timed_line_is_as_fast_as_the_margin_allows():
+    res = hand_result(line([0, 0, 10], [100, 0, 10], 1001)[:, None])
+    show = timing.time_result(res)
+    assert show.times[0] == 0 and np.all(np.diff(show.times) > 0)
+    assert show.duration == show.times[-1]
+    # at most 3 % of each limit given away (fill 0.97), and one sample period of rounding
+    assert 14.5 <= show.duration <= 14.5 / 0.97**1 + 2 / 0.97 + 0.2 + 1e-9
+    np.testing.assert_allclose(show.positions[0, 0], [0, 0, 10])
+    np.testing.assert_allclose(show.positions[-1, 0], [100, 0, 10], atol=1e-9)
+    assert np.abs(show.velocities[[0, -1]]).max() == 0.0
+
+
+def _sampled_maxima(show):
+    dt = np.diff(show.times)[:, None]
+    d = np.diff(show.positions, axis=0)
+    vxy = np.hypot(d[..., 0], d[..., 1]) / dt
+    vz = np.abs(d[..., 2]) / dt
+    v = d / dt[..., None]
+    acc = curve.norm(np.diff(v, axis=0)) / (0.5 * (dt[1:] + dt[:-1]))
+    return vxy.max(), vz.max(), acc.max()
+
+
+@pytest.fixture(scope="module")
+def seed_plan():
+    return plan(load_scenario("seed-triangle"))
+
+
+def test_limits_respected_on_the_samples_and_the_curve(seed_plan):
+    lim = LimitsSpec(max_speed_xy=6.0, max_speed_z=1.0, max_acceleration=2.0)
+    show = timing.time_result(seed_plan, lim)
+    vxy, vz, acc = _sampled_maxima(show)
+    assert vxy <= 6.0 and vz <= 1.0 and acc <= 2.0
+    # and between samples, on the cubic that flies (bounds)
+    bxy, bz, bacc = timing.curve_maxima(show.times, show.positions, show.velocities)
+    assert bxy <= 6.0 + 1e-9 and bz <= 1.0 + 1e-9 and bacc <= 2.0 + 1e-9
+    # the limits bite: the drones are not dawdling
+    assert bxy > 0.8 * 6.0
+
+
+def test_scenario_limits_are_the_default(seed_plan):
+    show = timing.time_result(seed_plan)
+    assert show.info["limits"] == seed_plan.scenario.limits.model_dump()
+    assert show.names == seed_plan.names and len(show.colors) == 6
+
+
+def test_one_time_base_for_all_drones():
+    # drone 0 flies 0.1 m per iteration along x, drone 1 0.05 m per iteration along y: at every
+    # instant both are at the same iteration, so x0 / 0.1 == y1 / 0.05, and drone 0 sets the pace
+    frames = 801
+    a = line([0, 0, 10], [80, 0, 10], frames)
+    b = line([0, 20, 10], [0, 60, 10], frames)
+    res = hand_result(np.stack([a, b], axis=1))
+    show = timing.time_result(res, smooth_m=0.0)
+    it0 = show.positions[:, 0, 0] / 0.1
+    it1 = (show.positions[:, 1, 1] - 20) / 0.05
+    np.testing.assert_allclose(it0, it1, atol=1e-6)
+    alone = timing.time_result(hand_result(a[:, None]), smooth_m=0.0)
+    assert show.duration == alone.duration
+    # make drone 1 the fast one (0.2 m per iteration): now it sets the pace, and drone 0 waits
+    b2 = line([0, 20, 10], [0, 180, 10], frames)
+    slow = timing.time_result(hand_result(np.stack([a, b2], axis=1)), smooth_m=0.0)
+    assert slow.duration > 1.8 * alone.duration
+
+
+def test_smoothing_shortens_a_zigzag():
+    frames = 601
+    base = line([0, 0, 10], [60, 0, 10], frames)
+    zig = base.copy()
+    zig[1:-1:2, 1] += 0.05  # 5 cm zig-zag every other iteration
+    res = hand_result(zig[:, None])
+    raw = timing.time_result(res, smooth_m=0.0)
+    smooth = timing.time_result(res, smooth_m=1.0)
+    assert smooth.duration < 0.5 * raw.duration
+    assert smooth.info["smoothing"]["raw_fraction"] == 0.0
+
+
+def _arc(radius, frames, z=5.0):
+    ang = np.linspace(-np.pi / 2, np.pi / 2, frames)
+    return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full(frames, z)], axis=1)
+
+
+def test_smoothing_never_cuts_into_an_obstacle():
+    # a path hugging a cylinder 0.3 m off its surface: a Gaussian cuts the corner (inward)
+    cyl = ObstacleArrays.of([Cylinder(0.0, 0.0, 3.0, 20.0)])
+    raw = _arc(3.3, 160)[:, None]
+    tol = 0.02
+    free = timing._gaussian_frames(raw, 10.0)
+    c_raw = clearance(raw.reshape(-1, 3), cyl).min()
+    assert clearance(free.reshape(-1, 3), cyl).min() < c_raw - tol  # would cut in: test can fail
+    q, stats = timing.smooth_frames(raw, 10.0, cyl, tol, 3.0, 3.0)
+    assert clearance(q.reshape(-1, 3), cyl).min() >= c_raw - tol - 1e-12
+    assert stats["raw_fraction"] > 0
+
+
+def test_smoothing_never_brings_two_drones_closer():
+    # drone 0 circles drone 1 (hovering) at 3 m: a Gaussian would shrink the circle
+    arc = _arc(3.0, 160)
+    raw = np.stack([arc, np.zeros_like(arc) + np.array([0.0, 0.0, 5.0])], axis=1)
+    none = ObstacleArrays.of([])
+    free = timing._gaussian_frames(raw, 10.0)
+    assert curve.norm(free[:, 0] - free[:, 1]).min() < 3.0 - 0.05  # would cut in: test can fail
+    q, stats = timing.smooth_frames(raw, 10.0, none, 0.02, 3.0, 3.0)
+    assert curve.norm(q[:, 0] - q[:, 1]).min() >= 3.0 - 0.02 - 1e-12
+    assert stats["raw_fraction"] > 0
+    # beyond the guard distance the pair is not protected (the planner does not look there)
+    q, stats = timing.smooth_frames(raw, 10.0, none, 0.02, 2.0, 2.0)
+    assert stats["raw_fraction"] == 0.0
+
+
+def test_one_frame_plan_is_a_still_show():
+    res = hand_result(np.array([[[0.0, 0.0, 5.0], [10.0, 0.0, 5.0]]]))
+    show = timing.time_result(res)
+    assert show.duration == 0.0 and show.positions.shape == (1, 2, 3)
+
+
+def test_at_interpolates_the_flown_curve(seed_plan):
+    show = timing.time_result(seed_plan)
+    np.testing.assert_allclose(show.at(show.times), show.positions, atol=1e-12)
+    mid = 0.5 * (show.times[:-1] + show.times[1:])
+    d = curve.norm(show.at(mid) - 0.5 * (show.positions[:-1] + show.positions[1:]))
+    assert d.max() < 0.05  # between samples the curve stays near the chord
+
+
+def test_timed_show_rejects_bad_arrays():
+    with pytest.raises(ValueError, match="times"):
+        timing.TimedShow(np.array([0.0, 0.0]), np.zeros((2, 1, 3)), ("a",), ("#ffffff",), 0.0)
+    with pytest.raises(ValueError, match="positions"):
+        timing.TimedShow(np.array([0.0, 1.0]), np.zeros((3, 1, 3)), ("a",), ("#ffffff",), 1.0)
