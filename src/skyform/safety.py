@@ -308,8 +308,10 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None):
         e = hh * hh / 8.0 * acc_max[s]  # (n,) deviation of each drone from its chord
         mid = 0.5 * (pa + pb)
         rad = 0.5 * curve.norm(pb - pa) + e
-        r = REPORT_FACTOR * limit + 2.0 * float(rad.max())
-        pairs = KDTree(mid).query_pairs(r, output_type="ndarray").reshape(-1, 2)
+        # pairs that could be too close, or closer than the closest so far (for the report)
+        r = max(limit, min(REPORT_FACTOR * limit, best[0])) + 2.0 * float(rad.max())
+        tree = KDTree(mid, balanced_tree=False, compact_nodes=False)
+        pairs = tree.query_pairs(r, output_type="ndarray").reshape(-1, 2)
         i, j = pairs[:, 0], pairs[:, 1]
         if i.size:
             ra, rb = pa[i] - pa[j], pb[i] - pb[j]
@@ -448,6 +450,19 @@ def _clearance_diag(points: np.ndarray, obstacle: np.ndarray, obs: ObstacleArray
     return out
 
 
+def _sample_clearance(points: np.ndarray, obs: ObstacleArrays, near: float) -> np.ndarray:
+    """(k, n, m) lower bounds of the clearance at sample points [m]: exact where the cheap bound
+    (horizontal distance to the obstacle's footprint, the solid lies inside the vertical
+    cylinder over it) is below ``near``, the cheap bound elsewhere."""
+    k, n, _ = points.shape
+    flat = points.reshape(-1, 3)
+    cheap = np.hypot(flat[:, 0:1] - obs.x, flat[:, 1:2] - obs.y) - obs.r
+    rows = np.nonzero((cheap < near).any(axis=1))[0]
+    if rows.size:
+        cheap[rows] = clearance(flat[rows], obs)
+    return cheap.reshape(k, n, obs.m)
+
+
 # --- grouping into intervals --------------------------------------------------------------
 
 
@@ -559,10 +574,11 @@ def check_show(
                 rr, cc = np.nonzero(bad)
                 rows[name].append((cc, rr + s0, val[rr, cc], mid_t[rr, cc]))
         if obs.m:
-            ca = clearance(pa.reshape(-1, 3), obs).reshape(s1 - s0, n, obs.m)
-            cb = clearance(pb.reshape(-1, 3), obs).reshape(s1 - s0, n, obs.m)
             length = curve.norm(pb - pa)[..., None]
             e = (h * h / 8.0) * acc[..., None]
+            near = REPORT_FACTOR * lim.min_clearance + float(length.max() + e.max()) + 1.0
+            c_all = _sample_clearance(pc.p[s0 : s1 + 1], obs, near)
+            ca, cb = c_all[:-1], c_all[1:]
             lb = np.minimum(0.5 * (ca + cb - length) - e, np.minimum(ca, cb))
             u = np.where(ca <= cb, 0.0, 1.0)
             undecided = (lb < lim.min_clearance) & (np.minimum(ca, cb) >= lim.min_clearance)

@@ -1,0 +1,90 @@
+"""How long timing and the safety check take for big shows. Prints one JSON object.
+
+    PYTHONPATH=src python benchmarks/check_scale.py [--drones 10000] [--seconds 60]
+
+The show: drones on a square grid (3 m spacing) at 20 m fly to a grid rotated by 90 degrees
+and lifted to 40 m, each along a straight line with a smooth start and stop; three cylinders
+stand beside the grid. The planned trajectory for the timing benchmark is the same motion
+at 0.1 m per iteration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+
+def grid_show(n: int, seconds: float, rate: float = 5.0):
+    from skyform.timing import TimedShow
+
+    side = int(np.ceil(np.sqrt(n)))
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 3.0
+    start = np.column_stack([g, np.full(n, 20.0)])
+    c = g.mean(axis=0)
+    rot = np.column_stack([c[0] - (g[:, 1] - c[1]), c[1] + (g[:, 0] - c[0])])
+    goal = np.column_stack([rot, np.full(n, 40.0)])
+    t = np.arange(round(seconds * rate) + 1) / rate
+    u = t / t[-1]
+    s = u * u * u * (10 - 15 * u + 6 * u * u)  # smooth start and stop
+    pos = start[None] + s[:, None, None] * (goal - start)[None]
+    return TimedShow(t, pos, tuple(f"d{i:05d}" for i in range(n)), ("#ffffff",) * n, t[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--drones", type=int, default=10_000)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--timing", action="store_true", help="also time time_result on a plan")
+    args = ap.parse_args()
+    from skyform.obstacles import Cylinder
+    from skyform.safety import SafetyLimits, check_show
+
+    show = grid_show(args.drones, args.seconds)
+    side = np.sqrt(args.drones) * 3
+    obs = [Cylinder(-10, side / 2, 3, 30), Cylinder(side + 10, side / 2, 3, 30),
+           Cylinder(side / 2, -10, 3, 60)]  # fmt: skip
+    lim = SafetyLimits(max_speed_xy=20, max_speed_z=5, max_acceleration=10)
+    t0 = time.perf_counter()
+    rep = check_show(show, obs, lim)
+    out = {
+        "drones": args.drones,
+        "samples": int(show.n_samples),
+        "show_s": float(show.duration),
+        "check_s": round(time.perf_counter() - t0, 3),
+        "safe": rep.safe,
+        "failed": [c.name for c in rep.failed()],
+        "min_separation_m": next(c.worst for c in rep.checks if c.name == "separation"),
+    }
+    if args.timing:
+        from flight_helpers import hand_result
+        from skyform.timing import time_result
+
+        longest = float(np.linalg.norm(show.positions[-1] - show.positions[0], axis=1).max())
+        frames = round(longest / 0.1) + 1
+        u = np.linspace(0, 1, frames)[:, None, None]
+        traj = show.positions[0][None] + u * (show.positions[-1] - show.positions[0])[None]
+        res = hand_result(traj, obstacles=[
+            {"type": "cylinder", "x": o.x, "y": o.y, "radius": o.radius, "height": o.height}
+            for o in obs
+        ])  # fmt: skip
+        t0 = time.perf_counter()
+        timed = time_result(res)
+        out["timing_frames"] = frames
+        out["timing_s"] = round(time.perf_counter() - t0, 3)
+        out["timed_duration_s"] = timed.duration
+        t0 = time.perf_counter()
+        rep2 = check_show(timed, obs, SafetyLimits())
+        out["timed_check_s"] = round(time.perf_counter() - t0, 3)
+        out["timed_safe"] = rep2.safe
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
