@@ -2,7 +2,7 @@
 
     PYTHONPATH=src python benchmarks/check_scale.py [--drones 10000] [--seconds 60]
 
-The show: drones on a square grid (3 m spacing) at 20 m fly to a grid rotated by 90 degrees
+The show: drones on a square grid (3.5 m spacing) at 20 m fly to a grid rotated by 90 degrees
 and lifted to 40 m, each along a straight line with a smooth start and stop; three cylinders
 stand beside the grid. The planned trajectory for the timing benchmark is the same motion
 at 0.1 m per iteration.
@@ -25,7 +25,7 @@ def grid_show(n: int, seconds: float, rate: float = 5.0):
     from skyform.timing import TimedShow
 
     side = int(np.ceil(np.sqrt(n)))
-    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 3.0
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 3.5
     start = np.column_stack([g, np.full(n, 20.0)])
     c = g.mean(axis=0)
     rot = np.column_stack([c[0] - (g[:, 1] - c[1]), c[1] + (g[:, 0] - c[0])])
@@ -47,7 +47,7 @@ def main() -> None:
     from skyform.safety import SafetyLimits, check_show
 
     show = grid_show(args.drones, args.seconds)
-    side = np.sqrt(args.drones) * 3
+    side = np.sqrt(args.drones) * 3.5
     obs = [Cylinder(-10, side / 2, 3, 30), Cylinder(side + 10, side / 2, 3, 30),
            Cylinder(side / 2, -10, 3, 60)]  # fmt: skip
     lim = SafetyLimits(max_speed_xy=20, max_speed_z=5, max_acceleration=10)

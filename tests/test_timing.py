@@ -151,3 +151,14 @@ def test_timed_show_rejects_bad_arrays():
         timing.TimedShow(np.array([0.0, 0.0]), np.zeros((2, 1, 3)), ("a",), ("#ffffff",), 0.0)
     with pytest.raises(ValueError, match="positions"):
         timing.TimedShow(np.array([0.0, 1.0]), np.zeros((3, 1, 3)), ("a",), ("#ffffff",), 1.0)
+
+
+def test_progress_is_reported_in_order(seed_plan):
+    from skyform.safety import check_show
+
+    calls = []
+    show = timing.time_result(seed_plan, progress=lambda d, t, *a: calls.append((d, t)))
+    check_show(show, seed_plan.setup.obstacles, progress=lambda d, t, *a: calls.append((d, t)))
+    assert calls and all(t == 100 and 0 <= d <= 100 for d, t in calls)
+    timing_calls = calls[: calls.index((100, 100)) + 1]
+    assert [d for d, _ in timing_calls] == sorted(d for d, _ in timing_calls)

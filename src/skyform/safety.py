@@ -33,7 +33,7 @@ from scipy.spatial import KDTree
 
 from . import curve
 from .obstacles import ObstacleArrays, clearance
-from .timing import TimedShow
+from .timing import TimedShow, scaled_progress
 
 Progress = Callable[..., None]
 
@@ -551,6 +551,8 @@ def check_show(
     cl_rows = []
     cl_best = (math.inf, -1, -1, 0.0)
     for s0 in range(0, segs, per):
+        if progress is not None:
+            progress(round(30 * s0 / segs), 100)
         s1 = min(segs, s0 + per)
         pa, pb, va, vb, h = pc.chunk(s0, s1)
         sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
@@ -597,7 +599,9 @@ def check_show(
             if bad.any():
                 rr, cc, oo = np.nonzero(bad)
                 cl_rows.append((cc, oo, rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo])))
-    pair_rows, pair_best = _separation(pc, acc_all, lim.min_distance, progress)
+    pair_rows, pair_best = _separation(
+        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100)
+    )
 
     checks: list[Check] = []
     violations: list[Violation] = []

@@ -41,6 +41,18 @@ from .scenario import LimitsSpec
 Progress = Callable[..., None]
 """progress(done, total)"""
 
+
+def scaled_progress(progress: Progress | None, lo: float, hi: float) -> Progress | None:
+    """A progress callback that maps its own (done, total) onto lo..hi of 100 on ``progress``."""
+    if progress is None:
+        return None
+
+    def cb(done, total, *_):
+        progress(round(lo + (hi - lo) * min(done, total) / max(total, 1)), 100)
+
+    return cb
+
+
 # Points per chunk when scanning frames (bounds temporary memory).
 _CHUNK_POINTS = 1_000_000
 
@@ -137,12 +149,6 @@ def _distance_to_true(mask: np.ndarray) -> np.ndarray:
     return np.minimum(idx - last, nxt - idx)
 
 
-def _window_min_pairs(raw: np.ndarray, fr: int, i: np.ndarray, j: np.ndarray, w: int):
-    """Smallest raw distance of pairs (i, j) over frames fr - w .. fr + w [m]."""
-    lo, hi = max(0, fr - w), min(raw.shape[0], fr + w + 1)
-    return curve.norm(raw[lo:hi, i] - raw[lo:hi, j]).min(axis=0)
-
-
 def _worse_than_raw(
     q: np.ndarray,
     raw: np.ndarray,
@@ -182,30 +188,57 @@ def _worse_than_raw(
             bad[f[cand], d[cand]] = True
     # A pair's distance can only drop by more than tol if one of the two moved by more than tol/2.
     if n >= 2:
-        moved = disp > tol / 2
-        frames_to_check = np.nonzero(moved.any(axis=1))[0]
-        for c, fr in enumerate(frames_to_check.tolist()):
-            cand = np.nonzero(moved[fr])[0]
-            tree_all = KDTree(q[fr])
-            tree_c = KDTree(q[fr, cand])
-            sd = tree_c.sparse_distance_matrix(tree_all, guard_sep - tol, output_type="ndarray")
-            i = cand[sd["i"]]
-            j = sd["j"].astype(np.intp)
-            keep = i != j
-            i, j, dq = i[keep], j[keep], sd["v"][keep]
-            if i.size:
-                dr = curve.norm(raw[fr, i] - raw[fr, j])
-                worse = dq < np.minimum(dr, guard_sep) - tol
-                i, j, dq = i[worse], j[worse], dq[worse]
-            if i.size and window > 0:
-                dr = _window_min_pairs(raw, fr, i, j, window)
-                worse = dq < np.minimum(dr, guard_sep) - tol
-                i, j = i[worse], j[worse]
-            bad[fr, i] = True
-            bad[fr, j] = True
-            if progress is not None and c % 50 == 0:
-                progress(c, frames_to_check.size)
+        _pairs_worse(q, raw, disp > tol / 2, tol, guard_sep, window, bad, progress)
     return bad
+
+
+PAIR_BLOCK = 8  # frames that share one k-d tree in the pair re-check
+
+
+def _pairs_worse(q, raw, moved, tol, guard, window, bad, progress=None) -> None:
+    """Mark in ``bad`` both drones of every pair that ``q`` brings closer than the raw plan.
+
+    One k-d tree serves a block of PAIR_BLOCK frames: a pair within ``guard - tol`` at some
+    frame of the block is within ``guard - tol + 2 x (largest per-frame move) x block`` at the
+    block's first frame, so that radius finds every candidate; the distances are then exact at
+    every frame of the block.
+    """
+    frames = q.shape[0]
+    active = np.nonzero(moved.any(axis=1))[0]
+    blocks = np.unique(active // PAIR_BLOCK)
+    off = np.arange(-window, window + 1) if window > 0 else np.zeros(1, dtype=np.intp)
+    for c, blk in enumerate(blocks.tolist()):
+        f0, f1 = blk * PAIR_BLOCK, min(frames, (blk + 1) * PAIR_BLOCK)
+        mv = moved[f0:f1].any(axis=0)
+        span = f1 - f0
+        if span > 1:
+            step = curve.norm(np.diff(q[f0:f1], axis=0)).max()
+        else:
+            step = 0.0
+        r = guard - tol + 2.0 * step * (span - 1)
+        pairs = KDTree(q[f0]).query_pairs(r, output_type="ndarray").reshape(-1, 2)
+        pairs = pairs[mv[pairs[:, 0]] | mv[pairs[:, 1]]]
+        if pairs.shape[0] == 0:
+            continue
+        i, j = pairs[:, 0], pairs[:, 1]
+        dq = curve.norm(q[f0:f1, i] - q[f0:f1, j])  # (span, pairs)
+        dr = curve.norm(raw[f0:f1, i] - raw[f0:f1, j])
+        ff, pp = np.nonzero(dq < np.minimum(dr, guard) - tol)
+        if ff.size and window > 0:
+            # against the raw plan's smallest distance of that pair nearby
+            keep = np.zeros(ff.size, dtype=bool)
+            for s0 in range(0, ff.size, 20_000):
+                fw = np.clip(ff[s0 : s0 + 20_000, None] + f0 + off, 0, frames - 1)
+                ii, jj = i[pp[s0 : s0 + 20_000]], j[pp[s0 : s0 + 20_000]]
+                dmin = curve.norm(raw[fw, ii[:, None]] - raw[fw, jj[:, None]]).min(axis=1)
+                keep[s0 : s0 + 20_000] = dq[ff[s0 : s0 + 20_000], pp[s0 : s0 + 20_000]] < (
+                    np.minimum(dmin, guard) - tol
+                )
+            ff, pp = ff[keep], pp[keep]
+        bad[ff + f0, i[pp]] = True
+        bad[ff + f0, j[pp]] = True
+        if progress is not None and c % 20 == 0:
+            progress(c, blocks.size)
 
 
 def smooth_frames(
@@ -236,9 +269,8 @@ def smooth_frames(
     q = s
     for rnd in range(1, 40):
         q = raw + w[..., None] * (s - raw)
-        bad = _worse_than_raw(
-            q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, progress
-        )
+        part = scaled_progress(progress, 100 * (1 - 0.5 ** (rnd - 1)), 100 * (1 - 0.5**rnd))
+        bad = _worse_than_raw(q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part)
         stats["rounds"] = rnd
         if not bad.any():
             break
@@ -487,8 +519,10 @@ def time_result(
         tolerance_m,
         prm.rho_rep if guard_m is None else guard_m,
         prm.rho_obs if guard_m is None else guard_m,
-        progress,
+        scaled_progress(progress, 0, 60),
     )
+    if progress is not None:
+        progress(60, 100)
     q = moving_frames(q)
     m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
     bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
@@ -499,7 +533,11 @@ def time_result(
         "iterations": int(raw.shape[0] - 1),
         "smoothing": {**smooth_stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m},
     }
+    if progress is not None:
+        progress(70, 100)
     for rnd in range(1, 8):
+        if progress is not None:
+            progress(70 + 4 * rnd, 100)
         prof = speed_profile(
             *bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, lim.max_acceleration * f_a
         )
@@ -527,6 +565,8 @@ def time_result(
         f_xy = f_xy / r_xy * 0.995 if r_xy > 1 else f_xy
         f_z = f_z / r_z * 0.995 if r_z > 1 else f_z
         f_a = f_a / r_a * 0.99 if r_a > 1 else f_a
+    if progress is not None:
+        progress(100, 100)
     return TimedShow(
         times=times,
         positions=pos,
