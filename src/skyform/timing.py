@@ -96,6 +96,8 @@ class TimedShow:
             raise ValueError("velocities must have the shape of positions")
         if not np.isfinite(p).all():
             raise ValueError("positions must be finite")
+        if self.velocities is not None and not np.isfinite(self.velocities).all():
+            raise ValueError("velocities must be finite")
 
     @property
     def n_drones(self) -> int:
