@@ -154,21 +154,27 @@ _LIMIT_OPTS = {
     "max_acceleration": "--max-acceleration",
 }
 MinDistanceOpt = Annotated[
-    float | None, typer.Option("--min-distance", help="smallest drone-drone distance [m] (2)")
+    float | None,
+    typer.Option("--min-distance", help="smallest drone-drone distance, m (default 2)"),
 ]
 MinClearanceOpt = Annotated[
     float | None,
-    typer.Option("--min-clearance", help="smallest distance to an obstacle's solid [m] (0.2)"),
+    typer.Option(
+        "--min-clearance", help="smallest distance to an obstacle's solid, m (default 0.2)"
+    ),
 ]
-MaxAltitudeOpt = Annotated[float | None, typer.Option("--max-altitude", help="[m] (150)")]
+MaxAltitudeOpt = Annotated[
+    float | None, typer.Option("--max-altitude", help="highest Z, m (default 150)")
+]
 MaxSpeedXYOpt = Annotated[
-    float | None, typer.Option("--max-speed-xy", help="[m/s] (the scenario's limits, 8)")
+    float | None, typer.Option("--max-speed-xy", help="m/s (default: the scenario's limits, 8)")
 ]
 MaxSpeedZOpt = Annotated[
-    float | None, typer.Option("--max-speed-z", help="[m/s] (the scenario's limits, 3)")
+    float | None, typer.Option("--max-speed-z", help="m/s (default: the scenario's limits, 3)")
 ]
 MaxAccelerationOpt = Annotated[
-    float | None, typer.Option("--max-acceleration", help="[m/s^2] (the scenario's limits, 4)")
+    float | None,
+    typer.Option("--max-acceleration", help="m/s^2 (default: the scenario's limits, 4)"),
 ]
 RateOpt = Annotated[float, typer.Option("--rate", help="samples per second of the timed show")]
 

@@ -281,6 +281,11 @@ def export_folder(
     out = Path(out)
     if out.suffix.lower() != SUFFIX[fmt]:
         raise ExportError(f"{out}: a {fmt} export must be named *{SUFFIX[fmt]}")
+    if out.is_dir():
+        raise ExportError(f"{out}: is a folder, expected a file name")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise ExportError(f"{out}: folder {parent} does not exist")
     n = _peek_drones(folder) if fmt == "skyc" else None  # refuse before the slow loading
     if n is None or n <= SKYC_MAX_DRONES:
         result = load_result(folder)
