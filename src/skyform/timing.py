@@ -137,7 +137,10 @@ def _gaussian_frames(raw: np.ndarray, sigma: float) -> np.ndarray:
     head = 2 * raw[0] - raw[pad:0:-1]
     tail = 2 * raw[-1] - raw[-2 : -pad - 2 : -1]
     padded = np.concatenate([head, raw, tail], axis=0)
-    out = gaussian_filter1d(padded, sigma, axis=0, mode="nearest", truncate=4.0)[pad : pad + f]
+    del head, tail
+    out = gaussian_filter1d(padded, sigma, axis=0, mode="nearest", truncate=4.0)
+    del padded
+    out = out[pad : pad + f]
     out[0], out[-1] = raw[0], raw[-1]
     return out
 
@@ -160,6 +163,7 @@ def _worse_than_raw(
     guard_obs: float,
     window: int = 0,
     progress: Progress | None = None,
+    disp: np.ndarray | None = None,
 ) -> np.ndarray:
     """(F, n) bool: drone and frame where ``q`` is closer to another drone, or to an obstacle,
     than the raw plan ever is within ``window`` frames, by more than ``tol``.
@@ -169,7 +173,8 @@ def _worse_than_raw(
     """
     frames, n, _ = q.shape
     bad = np.zeros((frames, n), dtype=bool)
-    disp = curve.norm(q - raw)
+    if disp is None:
+        disp = _shift(q, raw)
     # A clearance is 1-Lipschitz: it can only drop by more than tol where a drone moved by more.
     if obstacles.m:
         fi, di = np.nonzero(disp > tol)
@@ -243,6 +248,25 @@ def _pairs_worse(q, raw, moved, tol, guard, window, bad, progress=None) -> None:
             progress(c, blocks.size)
 
 
+def _shift(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(F, n) distances |a - b| frame by frame, in chunks (no full-size temporary)."""
+    out = np.empty(a.shape[:2])
+    per = max(1, _CHUNK_POINTS // max(1, a.shape[1]))
+    for f0 in range(0, a.shape[0], per):
+        out[f0 : f0 + per] = curve.norm(a[f0 : f0 + per] - b[f0 : f0 + per])
+    return out
+
+
+def _blend(raw: np.ndarray, s: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """raw + w (s - raw) per drone and frame (s itself where w is all ones)."""
+    if np.all(w == 1.0):
+        return s
+    q = s - raw
+    q *= w[..., None]
+    q += raw
+    return q
+
+
 def smooth_frames(
     raw: np.ndarray,
     sigma: float,
@@ -255,24 +279,28 @@ def smooth_frames(
     """Smooth a (frames, n, 3) path along the frames, never closer than the raw one.
 
     Returns the smoothed frames and a dict of what happened. Guarantee, at every frame: every
-    pair of drones is at least ``min(raw distance, guard_sep) - tolerance_m`` apart and every
-    drone at least ``min(raw clearance, guard_obs) - tolerance_m`` from every obstacle.
+    pair of drones is at least ``min(m, guard_sep) - tolerance_m`` apart, where ``m`` is the
+    pair's smallest raw distance within 2 sigma frames, and every drone is as far from every
+    obstacle in the same sense (``guard_obs``). The result may be ``raw`` itself (do not modify).
     """
     frames, n, _ = raw.shape
     stats = {"sigma_iterations": float(sigma), "rounds": 0, "raw_fraction": 0.0}
     if sigma <= 0 or frames < 3:
         stats["raw_fraction"] = 1.0
-        return raw.copy(), stats
+        return raw, stats
     s = _gaussian_frames(raw, sigma)
+    shift = _shift(s, raw)  # how far the full smoothing moves each drone at each frame [m]
     w = np.ones((frames, n))
     ramp = max(1.0 * sigma, 1.0)
     core_r = math.ceil(0.5 * sigma)
     window = math.ceil(2 * sigma)
     q = s
     for rnd in range(1, 40):
-        q = raw + w[..., None] * (s - raw)
+        q = _blend(raw, s, w)
         part = scaled_progress(progress, 100 * (1 - 0.5 ** (rnd - 1)), 100 * (1 - 0.5**rnd))
-        bad = _worse_than_raw(q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part)
+        bad = _worse_than_raw(
+            q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift
+        )
         stats["rounds"] = rnd
         if not bad.any():
             break
@@ -284,9 +312,10 @@ def smooth_frames(
             w[bad] = 0.0
         else:
             w[bad.any(axis=1)] = 0.0
-    q = raw + w[..., None] * (s - raw)
+    del q
+    q = _blend(raw, s, w)
     stats["raw_fraction"] = float((w == 0).mean())
-    stats["max_shift_m"] = float(curve.norm(q - raw).max())
+    stats["max_shift_m"] = float((w * shift).max())
     return q, stats
 
 
@@ -410,8 +439,8 @@ def moving_frames(q: np.ndarray) -> np.ndarray:
     time and would make the path parameter stand still)."""
     if q.shape[0] < 2:
         return q
-    step = curve.norm(np.diff(q, axis=0)).max(axis=1)
-    return q[np.concatenate([[True], step > 1e-9])]
+    keep = np.concatenate([[True], _shift(q[1:], q[:-1]).max(axis=1) > 1e-9])
+    return q if keep.all() else q[keep]
 
 
 def path_profile(
