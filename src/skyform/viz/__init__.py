@@ -1,0 +1,13 @@
+"""Pictures, animation and the interactive viewer: the ``viz`` extra (matplotlib, plotly, pillow).
+
+Nothing in the math layers imports this package; matplotlib and plotly are imported inside the
+functions that need them, and a missing one raises :class:`VizDependencyError` (one line naming
+the ``viz`` extra).
+"""
+
+from ._common import VizDependencyError
+from .animate import animate_result
+from .plots import plot_result
+from .viewer import write_viewer
+
+__all__ = ["VizDependencyError", "animate_result", "plot_result", "write_viewer"]

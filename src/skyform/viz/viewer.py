@@ -1,0 +1,419 @@
+"""The interactive viewer: one self-contained HTML file (plotly, its JavaScript embedded).
+
+The page holds the show's name, description and the safety verdict (every string from a file
+passes through :func:`html.escape`), then a plotly 3D scene: obstacles as solid meshes, each
+drone a lit point in its colour (a bright core and a faint halo), a trail behind it, the
+planned paths, and play / pause buttons with a time slider over plotly frames. Frames come from
+the timed trajectory and are bounded (``max_frames``), as are the drones drawn (``max_drones``)
+and the trails (``max_trails``); the page says when a show was thinned. Nothing is loaded from
+the network: the file works offline.
+"""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+
+import numpy as np
+
+from ._common import atomic_path, drawn, obstacle_mesh, obstacles_of, require, resample, spread
+from .frames import show_frames
+
+SKY = "#05070d"
+OBSTACLE_COLOR = "#8793ad"
+DIV_ID = "skyform-show"
+
+
+def viewer_times(duration: float, samples: int, max_frames: int) -> np.ndarray:
+    """At most ``max_frames`` frame times evenly spaced over [0, duration] [s]."""
+    k = max(2, min(int(samples), int(max_frames)))
+    return np.linspace(0.0, max(duration, 0.0), k)
+
+
+def _trail_lines(pos: np.ndarray, k0: int, k1: int, cols: np.ndarray) -> np.ndarray:
+    """(len(cols) * (k1 - k0 + 1), 3) polylines of drones ``cols`` over frames k0..k1, each
+    followed by a NaN row that breaks the line before the next drone."""
+    seg = pos[k0 : k1 + 1][:, cols]  # (L, c, 3)
+    seg = np.concatenate([seg, np.full((1, seg.shape[1], 3), np.nan)], axis=0)
+    return seg.transpose(1, 0, 2).reshape(-1, 3)
+
+
+def _xyz(a: np.ndarray) -> dict:
+    a = np.asarray(a, dtype=np.float32)
+    return {"x": a[:, 0], "y": a[:, 1], "z": a[:, 2]}
+
+
+def _verdict(report) -> tuple[str, str, list[str]]:
+    """(css class, headline, lines) of the safety check."""
+    if report is None:
+        return "unchecked", "safety: NOT CHECKED", ["the safety check was not run for this page"]
+    lines = [str(s) for s in report.summary_lines()]
+    if bool(report.safe):
+        return "safe", "safety check: SAFE", lines
+    return "unsafe", "safety check: NOT SAFE", lines
+
+
+def build_figure(
+    result,
+    *,
+    show=None,
+    max_frames: int = 120,
+    max_drones: int = 1000,
+    max_trails: int = 200,
+    trail_s: float = 3.0,
+):
+    """The plotly Figure of the viewer (see :func:`write_viewer`); returns (figure, notes)."""
+    require("plotly")
+    import plotly.graph_objects as go
+
+    fr = show_frames(result, show)
+    n = fr.positions.shape[1]
+    who = drawn(n, max_drones)
+    trail_cols = spread(who.idx.size, max_trails)
+    if fr.timed:
+        t = viewer_times(fr.duration, fr.times.size, max_frames)
+        pos = resample(fr.times, fr.positions[:, who.idx], t)
+    else:
+        t = fr.times[spread(fr.times.size, max_frames)]
+        pos = fr.positions[t.astype(np.intp)][:, who.idx]
+    colors = [result.setup.colors[i] for i in who.idx]
+    names = [html.escape(result.names[i]) for i in who.idx]
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    if fr.timed:
+        trail_frames = max(1, round(trail_s / dt)) if dt > 0 else 1
+    else:
+        trail_frames = 5
+
+    traces = []
+    for j, x, y, r, h, cone in obstacles_of(result):
+        v, f = obstacle_mesh(x, y, r, h, cone)
+        kind = "cone" if cone else "cylinder"
+        traces.append(
+            go.Mesh3d(
+                **_xyz(v),
+                i=f[:, 0],
+                j=f[:, 1],
+                k=f[:, 2],
+                color=OBSTACLE_COLOR,
+                opacity=1.0,
+                flatshading=False,
+                lighting={"ambient": 0.45, "diffuse": 0.8, "specular": 0.25, "roughness": 0.6},
+                lightposition={"x": 1000, "y": 500, "z": 2000},
+                name="obstacles",
+                hovertemplate=(
+                    f"obstacle {j}: {kind}, radius {r:g} m, height {h:g} m<extra></extra>"
+                ),
+                showlegend=j == 0,
+                legendgroup="obstacles",
+            )
+        )
+    path_cols = trail_cols
+    paths = _trail_lines(pos, 0, pos.shape[0] - 1, path_cols)
+    traces.append(
+        go.Scatter3d(
+            **_xyz(paths),
+            mode="lines",
+            line={"color": "rgba(160,170,190,0.35)", "width": 1},
+            name="planned paths" + ("" if path_cols.size == n else f" ({path_cols.size})"),
+            hoverinfo="skip",
+        )
+    )
+    i_trail = len(traces)
+    trail_style, trail_values = _trail_style(colors, trail_cols)
+    if trail_values is not None:
+        trail_style["color"] = trail_values(2)
+    traces.append(
+        go.Scatter3d(
+            **_xyz(_trail_lines(pos, 0, 0, trail_cols)),
+            mode="lines",
+            line={"width": 3, **trail_style},
+            opacity=0.7,
+            name="trails",
+            hoverinfo="skip",
+        )
+    )
+    size = float(np.clip(60.0 / np.sqrt(max(who.idx.size, 1)), 2.5, 7.0))
+    traces.append(
+        go.Scatter3d(
+            **_xyz(pos[0]),
+            mode="markers",
+            marker={"size": size * 3.2, "color": colors, "opacity": 0.22, "line": {"width": 0}},
+            hoverinfo="skip",
+            showlegend=False,
+        )
+    )
+    traces.append(
+        go.Scatter3d(
+            **_xyz(pos[0]),
+            mode="markers",
+            marker={"size": size, "color": colors, "opacity": 1.0, "line": {"width": 0}},
+            hovertext=names,
+            hoverinfo="text",
+            name="drones" + ("" if who.all else f" ({who.idx.size} of {n})"),
+        )
+    )
+    moving = [i_trail, i_trail + 1, i_trail + 2]
+    frames = []
+    for k in range(t.size):
+        p = _xyz(pos[k])
+        k0 = max(0, k - trail_frames)
+        tr = _xyz(_trail_lines(pos, k0, k, trail_cols))
+        if trail_values is not None:
+            tr["line"] = {"color": trail_values(k - k0 + 2)}
+        frames.append(
+            go.Frame(
+                name=str(k),
+                data=[go.Scatter3d(**tr), go.Scatter3d(**p), go.Scatter3d(**p)],
+                traces=moving,
+            )
+        )
+    unit = "s" if fr.timed else ""
+    labels = [f"{v:.1f}" if fr.timed else f"{int(v)}" for v in t]
+    play_ms = max(40, round(1000 * dt)) if fr.timed else 60
+    fig = go.Figure(data=traces, frames=frames)
+    axis = {
+        "backgroundcolor": "#0c111c",
+        "gridcolor": "#2a3142",
+        "zerolinecolor": "#3a4256",
+        "color": "#9aa4b8",
+        "showbackground": True,
+    }
+    fig.update_layout(
+        paper_bgcolor=SKY,
+        plot_bgcolor=SKY,
+        font={"color": "#d8dce6"},
+        margin={"l": 0, "r": 0, "t": 10, "b": 0},
+        height=720,
+        legend={"x": 0.01, "y": 0.98, "bgcolor": "rgba(0,0,0,0.3)"},
+        scene={
+            "aspectmode": "data",
+            "xaxis": {**axis, "title": {"text": "X [m]"}},
+            "yaxis": {**axis, "title": {"text": "Y [m]"}},
+            "zaxis": {**axis, "title": {"text": "Z [m]"}},
+            "camera": {"eye": {"x": 0.75, "y": -2.0, "z": 1.0}},
+            "bgcolor": SKY,
+        },
+        updatemenus=[
+            {
+                "type": "buttons",
+                "direction": "left",
+                "x": 0.01,
+                "y": 0.02,
+                "xanchor": "left",
+                "yanchor": "bottom",
+                "pad": {"r": 10, "t": 10},
+                "bgcolor": "#c8cedb",
+                "bordercolor": "#5a6275",
+                "font": {"color": "#05070d"},
+                "buttons": [
+                    {
+                        "label": "▶ play",
+                        "method": "animate",
+                        "args": [
+                            None,
+                            {
+                                "frame": {"duration": play_ms, "redraw": True},
+                                "fromcurrent": True,
+                                "transition": {"duration": 0},
+                            },
+                        ],
+                    },
+                    {
+                        "label": "❚❚ pause",
+                        "method": "animate",
+                        "args": [
+                            [None],
+                            {
+                                "mode": "immediate",
+                                "frame": {"duration": 0, "redraw": False},
+                                "transition": {"duration": 0},
+                            },
+                        ],
+                    },
+                ],
+            }
+        ],
+        sliders=[
+            {
+                "active": 0,
+                "x": 0.18,
+                "len": 0.8,
+                "y": 0.02,
+                "yanchor": "bottom",
+                "currentvalue": {
+                    "prefix": "t = " if fr.timed else "iteration ",
+                    "suffix": f" {unit}",
+                    "visible": True,
+                    "font": {"color": "#d8dce6", "size": 14},
+                },
+                "font": {"color": "rgba(0,0,0,0)"},  # no label under every tick
+                "bgcolor": "#c8cedb",
+                "activebgcolor": "#ffffff",
+                "tickcolor": "#5a6275",
+                "pad": {"t": 10},
+                "steps": [
+                    {
+                        "label": lab,
+                        "method": "animate",
+                        "args": [
+                            [str(k)],
+                            {
+                                "mode": "immediate",
+                                "frame": {"duration": 0, "redraw": True},
+                                "transition": {"duration": 0},
+                            },
+                        ],
+                    }
+                    for k, lab in enumerate(labels)
+                ],
+            }
+        ],
+    )
+    notes = {
+        "drones": n,
+        "drones_drawn": int(who.idx.size),
+        "trails_drawn": int(trail_cols.size),
+        "frames": int(t.size),
+        "duration": float(fr.duration),
+        "timed": fr.timed,
+    }
+    return fig, notes
+
+
+def _trail_style(colors: list[str], cols: np.ndarray):
+    """Line style of the trails and a function giving the per-vertex colour values of a trail
+    polyline of ``L`` points per drone: each drone's colour through a stepped colour scale, or
+    one colour when all are alike (or too many differ to make a scale)."""
+    sel = [colors[c] for c in cols]
+    uniq = sorted(set(sel))
+    if len(uniq) == 1 or len(uniq) > 64:
+        one = uniq[0] if len(uniq) == 1 else "#d8dce6"
+        return {"color": one}, None
+    code = np.array([uniq.index(c) for c in sel], dtype=np.float32)
+    top = len(uniq) - 1
+    scale = []
+    for i, c in enumerate(uniq):  # flat steps of width 1 around each integer code
+        lo, hi = max(i - 0.5, 0) / top, min(i + 0.5, top) / top
+        scale += [[lo, c], [hi, c]]
+
+    def values(points_per_drone: int) -> np.ndarray:
+        return np.repeat(code, points_per_drone)
+
+    style = {"colorscale": scale, "cmin": 0, "cmax": top, "color": values(2)}
+    return style, values
+
+
+PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<meta name="generator" content="skyform">
+<title>{title}</title>
+<style>
+  html, body {{ margin: 0; background: {sky}; color: #d8dce6;
+    font-family: system-ui, -apple-system, "Segoe UI", sans-serif; }}
+  header {{ padding: 12px 20px 4px 20px; }}
+  h1 {{ margin: 0 0 4px 0; font-size: 20px; }}
+  .desc {{ margin: 0 0 8px 0; color: #aab2c3; max-width: 70em; white-space: pre-wrap; }}
+  .meta {{ margin: 0 0 6px 0; color: #8d96a8; font-size: 13px; }}
+  .verdict {{ display: inline-block; padding: 3px 10px; border-radius: 4px; font-weight: 700; }}
+  .verdict.safe {{ background: #1f6f3a; color: #ffffff; }}
+  .verdict.unsafe {{ background: #a32020; color: #ffffff; }}
+  .verdict.unchecked {{ background: #7a5b00; color: #ffffff; }}
+  details {{ margin: 6px 0; }}
+  pre.summary {{ margin: 4px 0 0 0; font-size: 12px; color: #c5cbd8; white-space: pre-wrap; }}
+  main {{ padding: 0 8px 8px 8px; }}
+</style>
+</head>
+<body>
+<header>
+<h1>{name}</h1>
+<p class="desc">{description}</p>
+<p class="meta">{meta}</p>
+<div id="safety" class="verdict {verdict_class}">{verdict}</div>
+<details {open}><summary>safety check details</summary>
+<pre class="summary">{summary}</pre>
+</details>
+</header>
+<main>
+{plot}
+</main>
+</body>
+</html>
+"""
+
+
+def render_page(result, fig, notes: dict, report=None) -> str:
+    """The viewer's HTML text: the page around the plotly figure, JavaScript embedded."""
+    s = result.scenario
+    cls, headline, lines = _verdict(report)
+    bits = [f"{notes['drones']} drones", f"method {result.method.value}"]
+    if notes["timed"]:
+        bits.append(f"duration {notes['duration']:.1f} s")
+    else:
+        bits.append(f"{int(notes['duration'])} iterations (not timed)")
+    bits.append(f"{notes['frames']} frames")
+    if notes["drones_drawn"] < notes["drones"]:
+        bits.append(f"{notes['drones_drawn']} of {notes['drones']} drones drawn")
+    if notes["trails_drawn"] < notes["drones_drawn"]:
+        bits.append(f"{notes['trails_drawn']} trails drawn")
+    plot = fig.to_html(
+        full_html=False,
+        include_plotlyjs=True,
+        include_mathjax=False,
+        auto_play=False,
+        div_id=DIV_ID,
+        config={"displaylogo": False, "responsive": True},
+    )
+    return PAGE.format(
+        title=html.escape(f"{s.name} - skyform viewer"),
+        sky=SKY,
+        name=html.escape(s.name),
+        description=html.escape(" ".join(s.description.split())),
+        meta=html.escape(" · ".join(bits)),
+        verdict_class=cls,
+        verdict=html.escape(headline),
+        open="open" if cls != "safe" else "",
+        summary=html.escape("\n".join(lines)),
+        plot=plot,
+    )
+
+
+def write_viewer(
+    result,
+    out: str | Path,
+    *,
+    show=None,
+    report=None,
+    check: bool = True,
+    max_frames: int = 120,
+    max_drones: int = 1000,
+    max_trails: int = 200,
+) -> Path:
+    """Write the interactive viewer of ``result`` to the HTML file ``out``.
+
+    Parameters
+    ----------
+    result : PlanResult
+    out : file name of the page
+    show : the timed show; default :func:`skyform.timing.time_result` of ``result``
+    report : the safety report shown on the page; default the safety check of ``show`` with
+        the default limits (when ``check``)
+    check : run the safety check when no ``report`` is given; if False the page says
+        "NOT CHECKED"
+    max_frames, max_drones, max_trails : bounds on what the page animates and draws
+
+    Returns
+    -------
+    ``out`` as a Path.
+    """
+    require("plotly")
+    out = Path(out)
+    fig, notes = build_figure(
+        result, show=show, max_frames=max_frames, max_drones=max_drones, max_trails=max_trails
+    )
+    text = render_page(result, fig, notes, report)
+    with atomic_path(out) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return out
