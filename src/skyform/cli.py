@@ -14,6 +14,7 @@ from rich.console import Console
 from .atomic import OutputError, check_result_target
 from .params import Method
 from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario
+from .viz._common import VizDependencyError
 
 app = typer.Typer(
     add_completion=False,
@@ -126,12 +127,118 @@ def scenarios() -> None:
         print(f"{name:<20} {first}")
 
 
+ResultArg = Annotated[Path, typer.Argument(help="a result folder written by `skyform run --out`")]
+
+
+def _timed(result, label: str = "timing"):
+    from .timing import time_result
+
+    with LazyProgress(f"{label} {result.scenario.name}") as bar:
+        return time_result(result, progress=bar)
+
+
+@app.command()
+def plot(
+    result_dir: ResultArg,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", "-o", help="folder for the PNGs (default RESULT/plots)")
+    ] = None,
+    min_distance: Annotated[
+        float | None,
+        typer.Option("--min-distance", min=0.0, help="separation limit drawn [m] (default 2)"),
+    ] = None,
+    max_paths: Annotated[
+        int, typer.Option("--max-paths", min=1, help="draw at most this many drones' paths")
+    ] = 300,
+) -> None:
+    """Write PNG pictures: 3D view, top view, distance to goal, minimum separation."""
+    from .results import load_result
+    from .viz import plot_result
+
+    result = load_result(result_dir)
+    target = out_dir if out_dir is not None else result_dir / "plots"
+    if target.exists() and not target.is_dir():
+        raise UserError(f"{target}: exists and is not a folder")
+    for path in plot_result(result, target, min_distance=min_distance, max_paths=max_paths):
+        print(path)
+
+
+@app.command()
+def animate(
+    result_dir: ResultArg,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="the GIF (default RESULT/show.gif)")
+    ] = None,
+    fps: Annotated[int, typer.Option("--fps", min=1, max=50, help="frames per second")] = 10,
+    max_frames: Annotated[
+        int, typer.Option("--max-frames", min=2, max=5000, help="at most this many frames")
+    ] = 150,
+    max_drones: Annotated[
+        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
+    ] = 3000,
+    mp4: Annotated[
+        bool, typer.Option("--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed")
+    ] = True,
+) -> None:
+    """Write an animated GIF of the timed show (and an MP4 where ffmpeg is installed)."""
+    from .results import load_result
+    from .viz import animate_result
+
+    target = out if out is not None else result_dir / "show.gif"
+    if target.suffix.lower() != ".gif":
+        raise UserError(f"{target}: the animation's file name must end in .gif")
+    result = load_result(result_dir)
+    show = _timed(result)
+    with LazyProgress(f"animating {result.scenario.name}") as bar:
+        written = animate_result(
+            result,
+            target,
+            fps=fps,
+            max_frames=max_frames,
+            max_drones=max_drones,
+            mp4=mp4,
+            show=show,
+            progress=bar,
+        )
+    for path in written:
+        print(path)
+    if mp4 and len(written) == 1:
+        print("no MP4: ffmpeg is not installed", file=sys.stderr)
+
+
+@app.command()
+def view(
+    result_dir: ResultArg,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="the HTML page (default RESULT/show.html)")
+    ] = None,
+    max_frames: Annotated[
+        int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
+    ] = 120,
+    max_drones: Annotated[
+        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
+    ] = 1000,
+) -> None:
+    """Write the interactive viewer: one HTML file that works offline."""
+    from .results import load_result
+    from .viz import write_viewer
+
+    target = out if out is not None else result_dir / "show.html"
+    result = load_result(result_dir)
+    show = _timed(result)
+    report = None
+    path = write_viewer(
+        result, target, show=show, report=report, max_frames=max_frames, max_drones=max_drones
+    )
+    print(path)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every user error is one line on stderr and exit status 2."""
     args = sys.argv[1:] if argv is None else argv
     try:
         rv = app(args=args, prog_name="skyform", standalone_mode=False)
-    except (ScenarioError, OutputError, UserError) as e:
+    except (ScenarioError, OutputError, UserError, VizDependencyError) as e:
         print(f"skyform: error: {e}", file=sys.stderr)
         sys.exit(2)
     except _UsageError as e:

@@ -21,7 +21,6 @@ from ._common import (
     obstacle_grid,
     obstacles_of,
     require,
-    resample,
     rgb,
     spread,
 )
@@ -90,16 +89,11 @@ def animate_result(
     if fps <= 0 or max_frames < 2:
         raise ValueError("fps must be > 0 and max_frames >= 2")
     fr = show_frames(result, show)
-    n = fr.positions.shape[1]
+    n = fr.n
     who = drawn(n, max_drones)
     trail_cols = spread(who.idx.size, max_trails)  # columns of the drawn drones with a trail
-    if fr.timed:
-        t, speed = animation_times(fr.duration, fps, max_frames)
-        pos = resample(fr.times, fr.positions[:, who.idx], t)
-    else:  # no timing available: one frame per block of iterations
-        t = fr.times[spread(fr.times.size, max_frames)]
-        pos = fr.positions[t.astype(np.intp)][:, who.idx]
-        speed = 1.0
+    t, speed = animation_times(fr.duration, fps, max_frames)
+    pos = fr.sample(t, who.idx)
     colors = rgb([result.setup.colors[i] for i in who.idx])
 
     fig = agg_figure(figsize=(8, 6), facecolor=SKY)
@@ -107,7 +101,7 @@ def animate_result(
     for _, x, y, r, h, cone in obstacles_of(result):
         for X, Y, Z in obstacle_grid(x, y, r, h, cone, sides=32):
             ax.plot_surface(X, Y, Z, color=OBSTACLE_COLOR, alpha=0.6, linewidth=0, shade=True)
-    allp = fr.positions[:, who.idx].reshape(-1, 3)
+    allp = pos.reshape(-1, 3)
     lo, hi = allp.min(axis=0), allp.max(axis=0)
     for _, x, y, r, h, _ in obstacles_of(result):
         lo = np.minimum(lo, [x - r, y - r, 0.0])
@@ -118,7 +112,7 @@ def animate_result(
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(hi - lo), zoom=1.35)
+    ax.set_box_aspect(tuple(hi - lo), zoom=1.2)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.95)
     ax.view_init(elev=25, azim=-60)
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
@@ -142,17 +136,10 @@ def animate_result(
         p = pos[k]
         for art in (glow, dots):
             art._offsets3d = (p[:, 0], p[:, 1], p[:, 2])
-        if fr.timed:
-            k0 = int(np.searchsorted(t, t[k] - trail_s))
-        else:
-            k0 = max(0, k - 20)
+        k0 = int(np.searchsorted(t, t[k] - trail_s))
         seg = pos[k0 : k + 1][:, trail_cols]
         trail.set_segments([seg[:, i] for i in range(seg.shape[1])] if k > k0 else [])
-        title.set_text(
-            f"{result.scenario.name}: t = {t[k]:.1f} / {fr.duration:.1f} s{fast}{note}"
-            if fr.timed
-            else f"{result.scenario.name}: iteration {int(t[k])} / {int(fr.duration)}{note}"
-        )
+        title.set_text(f"{result.scenario.name}: t = {t[k]:.1f} / {fr.duration:.1f} s{fast}{note}")
 
     writers = [(animation.PillowWriter(fps=fps), out)]
     mp4_path = out.with_suffix(".mp4")

@@ -1,4 +1,4 @@
-"""The frames a moving picture is drawn from: the timed show where timing is available."""
+"""The frames a moving picture is drawn from: the timed show (what would fly)."""
 
 from __future__ import annotations
 
@@ -9,26 +9,46 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Frames:
-    times: np.ndarray  # (k,) [s], or iteration numbers when not timed
-    positions: np.ndarray  # (k, n, 3) [m]
-    duration: float  # [s] (or iterations)
-    timed: bool
+    """A timed show seen as frames to draw.
+
+    ``times`` (k,) [s] and ``positions`` (k, n, 3) [m] are the show's samples; :meth:`sample`
+    gives positions at any times on the flown curve.
+    """
+
+    show: object  # skyform.timing.TimedShow
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.asarray(self.show.times, dtype=np.float64)
+
+    @property
+    def positions(self) -> np.ndarray:
+        return np.asarray(self.show.positions, dtype=np.float64)
+
+    @property
+    def duration(self) -> float:
+        return float(self.show.duration)
+
+    @property
+    def n(self) -> int:
+        return int(np.shape(self.show.positions)[1])
+
+    def sample(self, t: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """(len(t), len(idx), 3) positions of drones ``idx`` at times ``t`` [s] on the flown
+        curve (:meth:`skyform.timing.TimedShow.at`; linear between samples without it)."""
+        at = getattr(self.show, "at", None)
+        if at is not None:
+            return np.asarray(at(t), dtype=np.float64)[:, idx]
+        from ._common import resample
+
+        return resample(self.times, self.positions[:, idx], t)
 
 
-def show_frames(result, show=None) -> Frames:
-    """Frames of ``result``: its timed trajectory (``show``, default
-    :func:`skyform.timing.time_result`), or its iterations where timing is not available."""
+def show_frames(result, show=None, progress=None) -> Frames:
+    """Frames of ``result``'s timed trajectory: ``show``, or :func:`skyform.timing.time_result`
+    of ``result`` with the scenario's limits."""
     if show is None:
-        try:
-            from ..timing import time_result
-        except ImportError:
-            traj = result.trajectory
-            it = np.arange(traj.shape[0], dtype=np.float64)
-            return Frames(it, traj, float(it[-1]), False)
-        show = time_result(result)
-    return Frames(
-        np.asarray(show.times, dtype=np.float64),
-        np.asarray(show.positions, dtype=np.float64),
-        float(show.duration),
-        True,
-    )
+        from ..timing import time_result
+
+        show = time_result(result, progress=progress)
+    return Frames(show)

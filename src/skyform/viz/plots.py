@@ -27,7 +27,8 @@ from ._common import (
 
 DEFAULT_MIN_DISTANCE = 2.0  # [m], the safety check's default (skyform.safety.SafetyLimits)
 MAX_EVENTS_DRAWN = 2000
-EVENT_STYLE = {1: ("X", "#d62728", "local minimum, type 1"), 2: ("D", "#ff7f0e", "type 2")}
+# event colours outside the tab10 cycle the paths use, so a marker is never mistaken for a path
+EVENT_STYLE = {1: ("X", "#ff00ff", "local minimum, type 1"), 2: ("D", "#ffb000", "type 2")}
 OBSTACLE_COLOR = "#8a94a6"
 FILES = ("3d.png", "top.png", "distance.png", "separation.png")
 
@@ -40,6 +41,28 @@ def default_min_distance() -> float:
         return float(SafetyLimits().min_distance)
     except (ImportError, AttributeError):
         return DEFAULT_MIN_DISTANCE
+
+
+def figures(
+    result,
+    *,
+    min_distance: float | None = None,
+    max_paths: int = 300,
+    max_points: int = 2000,
+) -> dict:
+    """The four pictures of ``result`` as matplotlib Figures, keyed by file name (``FILES``).
+
+    See :func:`plot_result` for the parameters.
+    """
+    require("matplotlib")
+    limit = default_min_distance() if min_distance is None else float(min_distance)
+    ctx = _Context(result, max_paths, max_points)
+    return {
+        "3d.png": _plot_3d(ctx),
+        "top.png": _plot_top(ctx),
+        "distance.png": _plot_distance(ctx),
+        "separation.png": _plot_separation(ctx, limit),
+    }
 
 
 def plot_result(
@@ -67,18 +90,14 @@ def plot_result(
     -------
     The paths written, in the order of ``FILES``.
     """
-    require("matplotlib")
+    figs = figures(result, min_distance=min_distance, max_paths=max_paths, max_points=max_points)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    limit = default_min_distance() if min_distance is None else float(min_distance)
-    ctx = _Context(result, max_paths, max_points)
-    writers = (_plot_3d, _plot_top, _plot_distance, _plot_separation)
     paths = []
-    for name, draw in zip(FILES, writers, strict=True):
-        fig = draw(ctx, limit) if draw is _plot_separation else draw(ctx)
+    for name in FILES:
         path = out_dir / name
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=dpi)
+            figs[name].savefig(tmp, format="png", dpi=dpi)
         paths.append(path)
     return paths
 
@@ -246,7 +265,7 @@ def _plot_distance(ctx: _Context):
     ax.set_xlabel("iteration")
     ax.set_ylabel("distance to current goal [m] (symlog)")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
     arrived = int(np.count_nonzero(r.reached))
     ax.set_title(
         f"{ctx.title}\ndistance to goal per drone{ctx.drawn.note('drones')}; "

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import atomic_path, drawn, obstacle_mesh, obstacles_of, require, resample, spread
+from ._common import atomic_path, drawn, obstacle_mesh, obstacles_of, require, spread
 from .frames import show_frames
 
 SKY = "#05070d"
@@ -67,22 +67,15 @@ def build_figure(
     import plotly.graph_objects as go
 
     fr = show_frames(result, show)
-    n = fr.positions.shape[1]
+    n = fr.n
     who = drawn(n, max_drones)
     trail_cols = spread(who.idx.size, max_trails)
-    if fr.timed:
-        t = viewer_times(fr.duration, fr.times.size, max_frames)
-        pos = resample(fr.times, fr.positions[:, who.idx], t)
-    else:
-        t = fr.times[spread(fr.times.size, max_frames)]
-        pos = fr.positions[t.astype(np.intp)][:, who.idx]
+    t = viewer_times(fr.duration, fr.times.size, max_frames)
+    pos = fr.sample(t, who.idx)
     colors = [result.setup.colors[i] for i in who.idx]
     names = [html.escape(result.names[i]) for i in who.idx]
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
-    if fr.timed:
-        trail_frames = max(1, round(trail_s / dt)) if dt > 0 else 1
-    else:
-        trail_frames = 5
+    trail_frames = max(1, round(trail_s / dt)) if dt > 0 else 1
 
     traces = []
     for j, x, y, r, h, cone in obstacles_of(result):
@@ -114,7 +107,7 @@ def build_figure(
             **_xyz(paths),
             mode="lines",
             line={"color": "rgba(160,170,190,0.35)", "width": 1},
-            name="planned paths" + ("" if path_cols.size == n else f" ({path_cols.size})"),
+            name="paths" + ("" if path_cols.size == n else f" ({path_cols.size})"),
             hoverinfo="skip",
         )
     )
@@ -130,6 +123,7 @@ def build_figure(
             opacity=0.7,
             name="trails",
             hoverinfo="skip",
+            showlegend=False,
         )
     )
     size = float(np.clip(60.0 / np.sqrt(max(who.idx.size, 1)), 2.5, 7.0))
@@ -167,9 +161,8 @@ def build_figure(
                 traces=moving,
             )
         )
-    unit = "s" if fr.timed else ""
-    labels = [f"{v:.1f}" if fr.timed else f"{int(v)}" for v in t]
-    play_ms = max(40, round(1000 * dt)) if fr.timed else 60
+    labels = [f"{v:.1f}" for v in t]
+    play_ms = max(40, round(1000 * dt))  # real time, unless frames come faster than 25 a second
     fig = go.Figure(data=traces, frames=frames)
     axis = {
         "backgroundcolor": "#0c111c",
@@ -241,8 +234,8 @@ def build_figure(
                 "y": 0.02,
                 "yanchor": "bottom",
                 "currentvalue": {
-                    "prefix": "t = " if fr.timed else "iteration ",
-                    "suffix": f" {unit}",
+                    "prefix": "t = ",
+                    "suffix": " s",
                     "visible": True,
                     "font": {"color": "#d8dce6", "size": 14},
                 },
@@ -275,7 +268,6 @@ def build_figure(
         "trails_drawn": int(trail_cols.size),
         "frames": int(t.size),
         "duration": float(fr.duration),
-        "timed": fr.timed,
     }
     return fig, notes
 
@@ -349,10 +341,7 @@ def render_page(result, fig, notes: dict, report=None) -> str:
     s = result.scenario
     cls, headline, lines = _verdict(report)
     bits = [f"{notes['drones']} drones", f"method {result.method.value}"]
-    if notes["timed"]:
-        bits.append(f"duration {notes['duration']:.1f} s")
-    else:
-        bits.append(f"{int(notes['duration'])} iterations (not timed)")
+    bits.append(f"duration {notes['duration']:.1f} s")
     bits.append(f"{notes['frames']} frames")
     if notes["drones_drawn"] < notes["drones"]:
         bits.append(f"{notes['drones_drawn']} of {notes['drones']} drones drawn")
