@@ -63,6 +63,18 @@ def test_spread_and_stride_by_hand():
     assert set(np.diff(idx[:-1])) == {11}
 
 
+def test_drawn_sample_is_uniform_and_repeatable():
+    d = common.drawn(10_000, 400)
+    assert d.idx.size == 400 and np.unique(d.idx).size == 400 and np.all(np.diff(d.idx) > 0)
+    np.testing.assert_array_equal(d.idx, common.drawn(10_000, 400).idx)
+    assert d.note() == " (400 of 10000 paths drawn)"
+    assert common.drawn(7, 400).all and common.drawn(7, 400).note() == ""
+    # on a 100 x 100 grid (index = 100 row + column) each quadrant gets about a quarter
+    row, col = d.idx // 100, d.idx % 100
+    quads = np.bincount(2 * (row >= 50) + (col >= 50), minlength=4)
+    assert quads.min() > 70, quads
+
+
 def test_block_min_keeps_the_dip():
     s = np.full(10_000, 5.0)
     s[4321] = 0.4  # one frame below any limit
@@ -494,3 +506,23 @@ def test_cli_missing_extra(result_dir, tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "skyform[viz]" in proc.stderr
     assert not (tmp_path / "v.html").exists()
+
+
+def test_viewer_shows_the_safety_check_by_default(seed, seed_show, tmp_path):
+    from skyform.safety import SafetyLimits, check_show
+
+    out = write_viewer(seed, tmp_path / "v.html", show=seed_show, max_frames=4)
+    text = out.read_text("utf-8")
+    rep = check_show(
+        seed_show, seed.setup.obstacles, SafetyLimits.from_scenario(seed.scenario.limits)
+    )
+    cls = "safe" if rep.safe else "unsafe"
+    assert f'class="verdict {cls}"' in text
+    assert html.escape(rep.summary_lines()[0]) in text
+    # a stricter limit than the plan's closest approach turns the verdict
+    sep = next(c for c in rep.checks if c.name == "separation")
+    strict = SafetyLimits(min_distance=sep.worst + 0.5)
+    text = write_viewer(
+        seed, tmp_path / "w.html", show=seed_show, max_frames=4, limits=strict
+    ).read_text("utf-8")
+    assert 'class="verdict unsafe"' in text and "failed separation" in text

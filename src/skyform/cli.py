@@ -212,6 +212,12 @@ def view(
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="the HTML page (default RESULT/show.html)")
     ] = None,
+    min_distance: Annotated[
+        float | None, typer.Option("--min-distance", help="for the verdict [m] (default 2)")
+    ] = None,
+    max_altitude: Annotated[
+        float | None, typer.Option("--max-altitude", help="for the verdict [m] (default 150)")
+    ] = None,
     max_frames: Annotated[
         int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
     ] = 120,
@@ -219,18 +225,31 @@ def view(
         int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
     ] = 1000,
 ) -> None:
-    """Write the interactive viewer: one HTML file that works offline."""
+    """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
+    from pydantic import ValidationError
+
     from .results import load_result
+    from .safety import SafetyLimits
     from .viz import write_viewer
+    from .viz.viewer import safety_report
 
     target = out if out is not None else result_dir / "show.html"
     result = load_result(result_dir)
+    try:
+        limits = SafetyLimits.from_scenario(
+            result.scenario.limits, min_distance=min_distance, max_altitude=max_altitude
+        )
+    except ValidationError as e:
+        err0 = e.errors(include_url=False)[0]
+        raise UserError(f"--{str(err0['loc'][0]).replace('_', '-')}: {err0['msg']}") from None
     show = _timed(result)
-    report = None
+    with LazyProgress(f"checking {result.scenario.name}") as bar:
+        report = safety_report(result, show, limits, progress=bar)
     path = write_viewer(
         result, target, show=show, report=report, max_frames=max_frames, max_drones=max_drones
     )
     print(path)
+    print(report.summary_lines()[0], file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> None:

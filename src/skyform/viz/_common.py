@@ -128,19 +128,22 @@ TAB10 = (
 
 def rgb(hex_colors) -> np.ndarray:
     """(n, 3) floats in [0, 1] from '#rrggbb' strings."""
-    h = [c.lstrip("#") for c in hex_colors]
-    return (
-        np.array([[int(c[k : k + 2], 16) for k in (0, 2, 4)] for c in h], float).reshape(-1, 3)
-        / 255.0
-    )
+    if len(hex_colors) == 0:
+        return np.zeros((0, 3))
+    v = np.array([int(h[1:7], 16) for h in hex_colors], dtype=np.int64)
+    return np.stack([(v >> 16) & 255, (v >> 8) & 255, v & 255], axis=1) / 255.0
 
 
-def path_colors(hex_colors) -> list[str]:
+def path_colors(hex_colors, index=None) -> list[str]:
     """Colours for drawing paths on a white page: the scenario's colour unless it is too light
-    to see (relative luminance > 0.8, e.g. the default white), then a tab10 colour."""
+    to see (relative luminance > 0.8, e.g. the default white), then the tab10 colour of the
+    drone's index (``index[i]``, default ``i``)."""
     c = rgb(hex_colors)
     lum = c @ np.array([0.2126, 0.7152, 0.0722])
-    return [TAB10[i % len(TAB10)] if lum[i] > 0.8 else hx for i, hx in enumerate(hex_colors)]
+    index = np.arange(len(hex_colors)) if index is None else np.asarray(index)
+    return [
+        TAB10[int(index[i]) % len(TAB10)] if lum[i] > 0.8 else hx for i, hx in enumerate(hex_colors)
+    ]
 
 
 # --- which drones to draw -------------------------------------------------------------------
@@ -148,9 +151,9 @@ def path_colors(hex_colors) -> list[str]:
 
 @dataclass(frozen=True)
 class Drawn:
-    """The drones a picture draws: all of them, or an even spread of a big show."""
+    """The drones a picture draws: all of them, or a sample of a big show."""
 
-    idx: np.ndarray  # (k,) drone indices
+    idx: np.ndarray  # (k,) drone indices, increasing
     total: int
 
     @property
@@ -162,8 +165,18 @@ class Drawn:
         return "" if self.all else f" ({self.idx.size} of {self.total} {what} drawn)"
 
 
-def drawn(n: int, limit: int) -> Drawn:
-    return Drawn(spread(n, max(1, limit)), n)
+def drawn(n: int, limit: int, seed: int = 0) -> Drawn:
+    """All ``n`` drones, or ``limit`` of them drawn uniformly without replacement.
+
+    A uniform sample (a fixed ``seed``, so the same drones every time) rather than every k-th
+    index: drone indices often follow a grid, and a stride over them draws stripes that are not
+    in the show.
+    """
+    limit = max(1, int(limit))
+    if n <= limit:
+        return Drawn(np.arange(n), n)
+    idx = np.random.default_rng(seed).choice(n, size=limit, replace=False)
+    return Drawn(np.sort(idx), n)
 
 
 # --- obstacle geometry ----------------------------------------------------------------------

@@ -28,6 +28,7 @@ from .frames import show_frames
 
 SKY = "#05070d"
 OBSTACLE_COLOR = "#6b7890"
+MAX_HALOS = 500
 
 
 def animation_times(duration: float, fps: float, max_frames: int) -> tuple[np.ndarray, float]:
@@ -124,8 +125,12 @@ def animate_result(
     ax.set_ylabel("Y [m]")
     ax.set_zlabel("Z [m]")
     size = float(np.clip(30.0 / np.sqrt(max(who.idx.size, 1)) * 6, 2.0, 30.0))
-    glow = ax.scatter(*pos[0].T, c=colors, s=size * 5, alpha=0.18, depthshade=False, lw=0)
-    dots = ax.scatter(*pos[0].T, c=colors, s=size, alpha=1.0, depthshade=False, lw=0)
+    lights = []
+    if who.idx.size <= MAX_HALOS:  # a faint halo around each light; too costly for a crowd
+        lights.append(
+            ax.scatter(*pos[0].T, c=colors, s=size * 5, alpha=0.18, depthshade=False, lw=0)
+        )
+    lights.append(ax.scatter(*pos[0].T, c=colors, s=size, alpha=1.0, depthshade=False, lw=0))
     trail = Line3DCollection([], colors=colors[trail_cols], linewidths=1.0, alpha=0.55)
     ax.add_collection3d(trail, autolim=False)
     note = who.note("drones")
@@ -134,7 +139,7 @@ def animate_result(
 
     def draw(k: int) -> None:
         p = pos[k]
-        for art in (glow, dots):
+        for art in lights:
             art._offsets3d = (p[:, 0], p[:, 1], p[:, 2])
         k0 = int(np.searchsorted(t, t[k] - trail_s))
         seg = pos[k0 : k + 1][:, trail_cols]

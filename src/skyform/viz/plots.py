@@ -25,7 +25,6 @@ from ._common import (
     spread,
 )
 
-DEFAULT_MIN_DISTANCE = 2.0  # [m], the safety check's default (skyform.safety.SafetyLimits)
 MAX_EVENTS_DRAWN = 2000
 # event colours outside the tab10 cycle the paths use, so a marker is never mistaken for a path
 EVENT_STYLE = {1: ("X", "#ff00ff", "local minimum, type 1"), 2: ("D", "#ffb000", "type 2")}
@@ -35,12 +34,9 @@ FILES = ("3d.png", "top.png", "distance.png", "separation.png")
 
 def default_min_distance() -> float:
     """The safety check's default minimum distance between drones [m]."""
-    try:
-        from ..safety import SafetyLimits
+    from ..safety import SafetyLimits
 
-        return float(SafetyLimits().min_distance)
-    except (ImportError, AttributeError):
-        return DEFAULT_MIN_DISTANCE
+    return float(SafetyLimits().min_distance)
 
 
 def figures(
@@ -114,7 +110,7 @@ class _Context:
         self.frame_idx = frame_stride(frames, max_points)
         idx = self.drawn.idx
         self.paths = traj[self.frame_idx][:, idx]  # (k, d, 3)
-        self.colors = [path_colors(result.setup.colors)[i] for i in idx]
+        self.colors = path_colors([result.setup.colors[i] for i in idx], idx)
         self.names = [result.names[i] for i in idx]
         ev = list(result.events)
         self.n_events = len(ev)

@@ -369,6 +369,16 @@ def render_page(result, fig, notes: dict, report=None) -> str:
     )
 
 
+def safety_report(result, show, limits=None, progress=None):
+    """The safety check of ``show`` (``result``'s timed trajectory) against ``limits``
+    (default: :meth:`skyform.safety.SafetyLimits.from_scenario` of the scenario's limits, as
+    ``skyform check`` uses)."""
+    from ..safety import SafetyLimits, check_show
+
+    lim = limits if limits is not None else SafetyLimits.from_scenario(result.scenario.limits)
+    return check_show(show, result.setup.obstacles, lim, progress=progress)
+
+
 def write_viewer(
     result,
     out: str | Path,
@@ -376,6 +386,7 @@ def write_viewer(
     show=None,
     report=None,
     check: bool = True,
+    limits=None,
     max_frames: int = 120,
     max_drones: int = 1000,
     max_trails: int = 200,
@@ -387,10 +398,11 @@ def write_viewer(
     result : PlanResult
     out : file name of the page
     show : the timed show; default :func:`skyform.timing.time_result` of ``result``
-    report : the safety report shown on the page; default the safety check of ``show`` with
-        the default limits (when ``check``)
+    report : the safety report shown on the page; default :func:`safety_report` of ``show``
+        (when ``check``)
     check : run the safety check when no ``report`` is given; if False the page says
-        "NOT CHECKED"
+        "NOT CHECKED" (it never says safe without a check)
+    limits : :class:`skyform.safety.SafetyLimits` for that check
     max_frames, max_drones, max_trails : bounds on what the page animates and draws
 
     Returns
@@ -399,8 +411,15 @@ def write_viewer(
     """
     require("plotly")
     out = Path(out)
+    frames = show_frames(result, show)
+    if report is None and check:
+        report = safety_report(result, frames.show, limits)
     fig, notes = build_figure(
-        result, show=show, max_frames=max_frames, max_drones=max_drones, max_trails=max_trails
+        result,
+        show=frames.show,
+        max_frames=max_frames,
+        max_drones=max_drones,
+        max_trails=max_trails,
     )
     text = render_page(result, fig, notes, report)
     with atomic_path(out) as tmp:
