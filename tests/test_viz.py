@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import json
 import os
 import re
 import subprocess
@@ -187,8 +188,8 @@ def test_plot_marks_local_minimum_events(seed, tmp_path):
         Event(500, 3, tuple(seed.trajectory[500, 3]), 2, (1,), "virtual"),
     ]
     with_events = dataclasses.replace(seed, events=ev)
-    before = plot_result(seed, tmp_path / "a", dpi=60)
-    after = plot_result(with_events, tmp_path / "b", dpi=60)
+    before = plot_result(seed, tmp_path / "a", dpi=80)
+    after = plot_result(with_events, tmp_path / "b", dpi=80)
     for name_idx in (0, 1, 2):  # 3D, top and distance views mark them
         for t, (_, color, _) in EVENT_STYLE.items():
             assert _count(_pixels(before[name_idx]), color, tol=6) == 0
@@ -196,7 +197,7 @@ def test_plot_marks_local_minimum_events(seed, tmp_path):
     figs = figures(with_events)
     assert "2 local-minimum events" in figs["top.png"].axes[0].get_title()
     labels = figs["distance.png"].axes[0].get_legend_handles_labels()[1]
-    assert "local minimum, type 1 (1)" in labels and "type 2 (1)" in labels
+    assert "local minimum, type 1 (1)" in labels and "local minimum, type 2 (1)" in labels
 
 
 def _grid_result(n: int, iterations: int = 3):
@@ -526,3 +527,41 @@ def test_viewer_shows_the_safety_check_by_default(seed, seed_show, tmp_path):
         seed, tmp_path / "w.html", show=seed_show, max_frames=4, limits=strict
     ).read_text("utf-8")
     assert 'class="verdict unsafe"' in text and "failed separation" in text
+
+
+# --- end to end --------------------------------------------------------------------------------
+
+
+def test_run_check_plot_view_seed_triangle(cli, tmp_path):
+    r_dir = tmp_path / "R"
+    assert cli("run", "seed-triangle", "--out", str(r_dir)).returncode == 0
+    r = cli("check", str(r_dir), "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    verdict = json.loads(r.stdout)
+    r = cli("plot", str(r_dir))
+    assert r.returncode == 0, r.stderr
+    pngs = [Path(p) for p in r.stdout.split()]
+    assert [p.parent for p in pngs] == [r_dir / "plots"] * 4
+    for p in pngs:
+        assert _distinct(_pixels(p)) > 50
+    page = r_dir / "show.html"
+    r = cli("view", str(r_dir), "-o", str(page))
+    assert r.returncode == 0, r.stderr
+    text = page.read_text("utf-8")
+    # the page's verdict is the one `skyform check` gives, on the same timed show
+    assert verdict["safe"] is True and 'class="verdict safe"' in text
+    assert f"{verdict['duration_s']:.1f} s" in text
+    assert "seed-triangle" in text
+    assert "obstacle 0: cylinder, radius 3 m, height 20 m" in text
+    assert "obstacle 1: cone, radius 6 m, height 25 m" in text
+
+
+def test_view_of_an_unsafe_show_names_the_pair(tmp_path):
+    from flight_helpers import crossing_result
+
+    r = crossing_result(gap=0.5)
+    text = write_viewer(r, tmp_path / "v.html", max_frames=6).read_text("utf-8")
+    assert 'class="verdict unsafe"' in text and "failed separation" in text
+    details = text[text.index('<pre class="summary">') :]
+    details = details[: details.index("</pre>")]
+    assert "alpha" in details and "bravo" in details and "t = " in details

@@ -27,7 +27,10 @@ from ._common import (
 
 MAX_EVENTS_DRAWN = 2000
 # event colours outside the tab10 cycle the paths use, so a marker is never mistaken for a path
-EVENT_STYLE = {1: ("X", "#ff00ff", "local minimum, type 1"), 2: ("D", "#ffb000", "type 2")}
+EVENT_STYLE = {
+    1: ("X", "#ff00ff", "local minimum, type 1"),
+    2: ("D", "#ffb000", "local minimum, type 2"),
+}
 OBSTACLE_COLOR = "#8a94a6"
 FILES = ("3d.png", "top.png", "distance.png", "separation.png")
 
@@ -154,15 +157,21 @@ def _plot_3d(ctx: _Context):
 
     fig = agg_figure(figsize=(10, 7.5))
     ax = fig.add_subplot(projection="3d")
+    # Fixed drawing order (solids, then paths, then markers) instead of matplotlib's per-artist
+    # depth sort, which hides whole paths and event markers behind a translucent solid.
+    ax.computed_zorder = False
     for _, x, y, r, h, cone in obstacles_of(ctx.result):
         for X, Y, Z in obstacle_grid(x, y, r, h, cone):
-            ax.plot_surface(X, Y, Z, color=OBSTACLE_COLOR, alpha=0.45, linewidth=0, shade=True)
+            ax.plot_surface(
+                X, Y, Z, color=OBSTACLE_COLOR, alpha=0.45, linewidth=0, shade=True, zorder=1
+            )
     segs = [ctx.paths[:, i] for i in range(ctx.paths.shape[1])]
-    ax.add_collection3d(Line3DCollection(segs, colors=ctx.colors, linewidths=1.2))
-    ax.scatter(*ctx.paths[0].T, c=ctx.colors, marker="o", s=18, label="start", depthshade=False)
-    ax.scatter(*ctx.paths[-1].T, c=ctx.colors, marker="*", s=40, label="end", depthshade=False)
+    ax.add_collection3d(Line3DCollection(segs, colors=ctx.colors, linewidths=1.2, zorder=2))
+    kw = {"depthshade": False, "zorder": 3}
+    ax.scatter(*ctx.paths[0].T, c=ctx.colors, marker="o", s=18, label="start", **kw)
+    ax.scatter(*ctx.paths[-1].T, c=ctx.colors, marker="*", s=40, label="end", **kw)
     for _, pos, marker, color, label in ctx.events_by_type():
-        ax.scatter(*pos.T, marker=marker, c=color, s=60, label=label, depthshade=False)
+        ax.scatter(*pos.T, marker=marker, c=color, s=60, label=label, edgecolors="k", **kw)
     lo, hi = _bounds(ctx)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
