@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from skyform import load_scenario, plan
 from skyform.minima import Event
@@ -21,9 +22,6 @@ from skyform.viz import _common as common
 from skyform.viz.animate import animate_result, animation_times
 from skyform.viz.plots import EVENT_STYLE, block_min, figures, plot_result
 from skyform.viz.viewer import build_figure, render_page, write_viewer
-
-PIL = pytest.importorskip("PIL.Image")
-from PIL import Image  # noqa: E402
 
 
 @pytest.fixture(scope="module")
