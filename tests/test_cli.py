@@ -105,3 +105,17 @@ def test_refuses_to_replace_a_foreign_folder(cli, tmp_path):
     r = cli("run", "goal-near-obstacle", "--out", str(keep))
     assert r.returncode == 2 and "not replacing" in r.stderr
     assert (keep / "notes.txt").read_text() == "precious"
+
+
+def test_outputs_get_ordinary_permissions(cli, tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        r = cli("run", "goal-near-obstacle", "--out", str(tmp_path / "R"))
+    finally:
+        os.umask(old)
+    assert r.returncode == 0, r.stderr
+    assert stat.S_IMODE((tmp_path / "R").stat().st_mode) == 0o755
+    assert stat.S_IMODE((tmp_path / "R" / "metrics.json").stat().st_mode) == 0o644

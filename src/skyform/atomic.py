@@ -20,21 +20,53 @@ class OutputError(Exception):
     """An output location that cannot be used. ``str()`` is one line."""
 
 
-@contextlib.contextmanager
-def atomic_file(path: str | Path, mode: str = "w", **kw) -> Iterator:
-    """Open a temporary file beside ``path``; rename it onto ``path`` on success."""
-    path = Path(path)
+def _umask_mode(mode: int) -> int:
+    """``mode`` less the process umask: what a plain ``open``/``mkdir`` would have given
+    (mkstemp / mkdtemp create 0600 / 0700, meant for the temporary name only)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return mode & ~umask
+
+
+def _file_target(path: Path) -> Path:
     if path.is_dir():
         raise OutputError(f"{path}: is a folder, expected a file name")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"{path}: folder {parent} does not exist")
+    return parent
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` with the same suffix; rename it onto ``path`` when
+    the block succeeds, remove it otherwise (for writers that want a file name, not a handle)."""
+    path = Path(path)
+    parent = _file_target(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, _umask_mode(0o666))
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | Path, mode: str = "w", **kw) -> Iterator:
+    """Open a temporary file beside ``path``; rename it onto ``path`` on success."""
+    path = Path(path)
+    parent = _file_target(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
     try:
         with os.fdopen(fd, mode, **kw) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _umask_mode(0o666))
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -67,6 +99,7 @@ def atomic_dir(out: str | Path) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
     try:
         yield tmp
+        os.chmod(tmp, _umask_mode(0o777))
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
             os.rmdir(old)

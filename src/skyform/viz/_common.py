@@ -6,17 +6,10 @@ Only numpy here; matplotlib, plotly and pillow are imported inside the functions
 
 from __future__ import annotations
 
-import contextlib
 import importlib
-import os
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-
-from ..atomic import OutputError
 
 EXTRA_HINT = "install the viz extra: pip install 'skyform[viz]'"
 
@@ -43,30 +36,6 @@ def agg_figure(**kw):
     fig = Figure(**kw)
     FigureCanvasAgg(fig)
     return fig
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path`` with the same suffix; rename it onto ``path`` when
-    the block succeeds, remove it otherwise (for writers that want a file name, not a handle)."""
-    path = Path(path)
-    if path.is_dir():
-        raise OutputError(f"{path}: is a folder, expected a file name")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise OutputError(f"{path}: folder {parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is for the temporary name only
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def spread(n: int, k: int) -> np.ndarray:

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ._common import (
     agg_figure,
-    atomic_path,
     drawn,
     obstacle_grid,
     obstacles_of,

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ._common import (
     agg_figure,
-    atomic_path,
     distance_to_goal,
     drawn,
     frame_stride,

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import atomic_path, drawn, obstacle_mesh, obstacles_of, require, spread
+from ..atomic import atomic_path
+from ._common import drawn, obstacle_mesh, obstacles_of, require, spread
 from .frames import show_frames
 
 SKY = "#05070d"
