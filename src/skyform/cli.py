@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -14,6 +15,7 @@ from rich.console import Console
 from .atomic import OutputError, check_result_target
 from .params import Method
 from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario
+from .viz._common import VizDependencyError
 
 app = typer.Typer(
     add_completion=False,
@@ -349,6 +351,184 @@ def _top_level_description(text: str, yaml) -> str:
     return ""
 
 
+# --- check and export (timing, safety, export) ----------------------------------------------
+
+ResultArg = Annotated[Path, typer.Argument(help="a result folder written by skyform run --out")]
+_LIMIT_OPTS = {
+    "min_distance": "--min-distance",
+    "min_clearance": "--min-clearance",
+    "max_altitude": "--max-altitude",
+    "max_speed_xy": "--max-speed-xy",
+    "max_speed_z": "--max-speed-z",
+    "max_acceleration": "--max-acceleration",
+}
+MinDistanceOpt = Annotated[
+    float | None,
+    typer.Option("--min-distance", help="smallest drone-drone distance, m (default 2)"),
+]
+MinClearanceOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--min-clearance", help="smallest distance to an obstacle's solid, m (default 0.2)"
+    ),
+]
+MaxAltitudeOpt = Annotated[
+    float | None, typer.Option("--max-altitude", help="highest Z, m (default 150)")
+]
+MaxSpeedXYOpt = Annotated[
+    float | None, typer.Option("--max-speed-xy", help="m/s (default: the scenario's limits, 8)")
+]
+MaxSpeedZOpt = Annotated[
+    float | None, typer.Option("--max-speed-z", help="m/s (default: the scenario's limits, 3)")
+]
+MaxAccelerationOpt = Annotated[
+    float | None,
+    typer.Option("--max-acceleration", help="m/s^2 (default: the scenario's limits, 4)"),
+]
+RateOpt = Annotated[float, typer.Option("--rate", help="samples per second of the timed show")]
+
+
+def _limit_overrides(**values) -> dict:
+    """Validate the limit options one by one, so an error names the option."""
+    from pydantic import ValidationError
+
+    from .safety import SafetyLimits
+
+    for key, v in values.items():
+        if v is None:
+            continue
+        try:
+            SafetyLimits(**{key: v})
+        except ValidationError as e:
+            msg = e.errors(include_url=False)[0]["msg"]
+            raise UserError(f"{_LIMIT_OPTS[key]}: {msg[0].lower()}{msg[1:]}, got {v!r}") from None
+    return values
+
+
+def _check_rate(rate: float) -> None:
+    if not (rate > 0 and rate <= 100):
+        raise UserError(f"--rate: must be > 0 and <= 100 samples per second, got {rate!r}")
+
+
+def _print_report(report, console: Console) -> None:
+    from rich.table import Table
+
+    from .safety import _where
+
+    verdict = "[bold green]SAFE[/]" if report.safe else "[bold red]UNSAFE[/]"
+    console.print(
+        f"{verdict}: {report.drones} drones, {report.duration:.1f} s, {report.samples} samples "
+        f"(checked in {report.elapsed_s:.2f} s)"
+    )
+    table = Table(show_edge=False)
+    for col in ("check", "", "worst", "limit", "where"):
+        table.add_column(col)
+    for c in report.checks:
+        worst = "-" if c.worst is None else f"{c.worst:.3f} {c.unit}"
+        op = ">=" if c.kind == "min" else "<="
+        table.add_row(
+            c.name,
+            "[green]ok[/]" if c.ok else "[red]FAIL[/]",
+            worst,
+            f"{op} {c.limit:g} {c.unit}",
+            _where(c) + (f" [{c.violations} intervals]" if c.violations else ""),
+        )
+    console.print(table)
+    units = {c.name: c.unit for c in report.checks}
+    shown = report.violations[:20]
+    for v in shown:
+        console.print("  " + v.line(units.get(v.check, "")), markup=False, highlight=False)
+    if report.total_violations > len(shown):
+        console.print(f"  ... and {report.total_violations - len(shown)} more (see --json)")
+
+
+@app.command()
+def check(
+    result_dir: ResultArg,
+    min_distance: MinDistanceOpt = None,
+    min_clearance: MinClearanceOpt = None,
+    max_altitude: MaxAltitudeOpt = None,
+    max_speed_xy: MaxSpeedXYOpt = None,
+    max_speed_z: MaxSpeedZOpt = None,
+    max_acceleration: MaxAccelerationOpt = None,
+    rate: RateOpt = 5.0,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+) -> None:
+    """Time a result and check what would fly. Exit 0 when safe, 1 when not."""
+    from .safety import check_folder
+
+    _check_rate(rate)
+    overrides = _limit_overrides(
+        min_distance=min_distance,
+        min_clearance=min_clearance,
+        max_altitude=max_altitude,
+        max_speed_xy=max_speed_xy,
+        max_speed_z=max_speed_z,
+        max_acceleration=max_acceleration,
+    )
+    with LazyProgress(f"checking {result_dir}") as bar:
+        _, report = check_folder(result_dir, rate_hz=rate, progress=bar, **overrides)
+    if as_json:
+        print(json.dumps(report.to_dict()))
+    else:
+        _print_report(report, out)
+    raise typer.Exit(0 if report.safe else 1)
+
+
+class ExportFormat(StrEnum):
+    skyc = "skyc"
+    csv = "csv"
+
+
+@app.command()
+def export(
+    result_dir: ResultArg,
+    fmt: Annotated[ExportFormat, typer.Option("--format", "-f", help="skyc or csv")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="file to write (.skyc, or .zip for csv)")
+    ],
+    force: Annotated[
+        bool, typer.Option("--force", help="write even if the show fails the safety check")
+    ] = False,
+    min_distance: MinDistanceOpt = None,
+    min_clearance: MinClearanceOpt = None,
+    max_altitude: MaxAltitudeOpt = None,
+    max_speed_xy: MaxSpeedXYOpt = None,
+    max_speed_z: MaxSpeedZOpt = None,
+    max_acceleration: MaxAccelerationOpt = None,
+    rate: RateOpt = 5.0,
+) -> None:
+    """Write a checked show as a Skybrush .skyc or a ZIP of per-drone CSV files.
+
+    A show that fails the safety check is refused (exit 1, nothing written) unless --force.
+    """
+    from .export import ExportError, UnsafeShowError, export_folder
+
+    _check_rate(rate)
+    overrides = _limit_overrides(
+        min_distance=min_distance,
+        min_clearance=min_clearance,
+        max_altitude=max_altitude,
+        max_speed_xy=max_speed_xy,
+        max_speed_z=max_speed_z,
+        max_acceleration=max_acceleration,
+    )
+    try:
+        with LazyProgress(f"exporting {result_dir}") as bar:
+            report = export_folder(
+                result_dir, fmt.value, output, force=force, rate_hz=rate, progress=bar, **overrides
+            )
+    except ExportError as e:
+        raise UserError(str(e)) from None
+    except UnsafeShowError as e:
+        for line in e.report.summary_lines(max_violations=10)[1:]:
+            print(line, file=sys.stderr)
+        print(f"skyform: refused: {e} (use --force to write it anyway)", file=sys.stderr)
+        raise typer.Exit(1) from None
+    state = "safe" if report.safe else "UNSAFE, written because of --force"
+    out.print(f"wrote {output} ({report.drones} drones, {report.duration:.1f} s, {state})")
+
+
 @app.command()
 def scenarios() -> None:
     """List the built-in scenarios."""
@@ -360,12 +540,137 @@ def scenarios() -> None:
         print(f"{name:<20} {first}")
 
 
+ResultArg = Annotated[Path, typer.Argument(help="a result folder written by `skyform run --out`")]
+
+
+def _timed(result, label: str = "timing"):
+    from .timing import time_result
+
+    with LazyProgress(f"{label} {result.scenario.name}") as bar:
+        return time_result(result, progress=bar)
+
+
+@app.command()
+def plot(
+    result_dir: ResultArg,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", "-o", help="folder for the PNGs (default RESULT/plots)")
+    ] = None,
+    min_distance: Annotated[
+        float | None,
+        typer.Option("--min-distance", min=0.0, help="separation limit drawn [m] (default 2)"),
+    ] = None,
+    max_paths: Annotated[
+        int, typer.Option("--max-paths", min=1, help="draw at most this many drones' paths")
+    ] = 300,
+) -> None:
+    """Write PNG pictures: 3D view, top view, distance to goal, minimum separation."""
+    from .results import load_result
+    from .viz import plot_result
+
+    result = load_result(result_dir)
+    target = out_dir if out_dir is not None else result_dir / "plots"
+    if target.exists() and not target.is_dir():
+        raise UserError(f"{target}: exists and is not a folder")
+    for path in plot_result(result, target, min_distance=min_distance, max_paths=max_paths):
+        print(path)
+
+
+@app.command()
+def animate(
+    result_dir: ResultArg,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="the GIF (default RESULT/show.gif)")
+    ] = None,
+    fps: Annotated[int, typer.Option("--fps", min=1, max=50, help="frames per second")] = 10,
+    max_frames: Annotated[
+        int, typer.Option("--max-frames", min=2, max=5000, help="at most this many frames")
+    ] = 150,
+    max_drones: Annotated[
+        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
+    ] = 3000,
+    mp4: Annotated[
+        bool, typer.Option("--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed")
+    ] = True,
+) -> None:
+    """Write an animated GIF of the timed show (and an MP4 where ffmpeg is installed)."""
+    from .results import load_result
+    from .viz import animate_result
+
+    target = out if out is not None else result_dir / "show.gif"
+    if target.suffix.lower() != ".gif":
+        raise UserError(f"{target}: the animation's file name must end in .gif")
+    result = load_result(result_dir)
+    show = _timed(result)
+    with LazyProgress(f"animating {result.scenario.name}") as bar:
+        written = animate_result(
+            result,
+            target,
+            fps=fps,
+            max_frames=max_frames,
+            max_drones=max_drones,
+            mp4=mp4,
+            show=show,
+            progress=bar,
+        )
+    for path in written:
+        print(path)
+    if mp4 and len(written) == 1:
+        print("no MP4: ffmpeg is not installed", file=sys.stderr)
+
+
+@app.command()
+def view(
+    result_dir: ResultArg,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="the HTML page (default RESULT/show.html)")
+    ] = None,
+    min_distance: Annotated[
+        float | None, typer.Option("--min-distance", help="for the verdict [m] (default 2)")
+    ] = None,
+    max_altitude: Annotated[
+        float | None, typer.Option("--max-altitude", help="for the verdict [m] (default 150)")
+    ] = None,
+    max_frames: Annotated[
+        int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
+    ] = 120,
+    max_drones: Annotated[
+        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
+    ] = 1000,
+) -> None:
+    """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
+    from pydantic import ValidationError
+
+    from .results import load_result
+    from .safety import SafetyLimits
+    from .viz import write_viewer
+    from .viz.viewer import safety_report
+
+    target = out if out is not None else result_dir / "show.html"
+    result = load_result(result_dir)
+    try:
+        limits = SafetyLimits.from_scenario(
+            result.scenario.limits, min_distance=min_distance, max_altitude=max_altitude
+        )
+    except ValidationError as e:
+        err0 = e.errors(include_url=False)[0]
+        raise UserError(f"--{str(err0['loc'][0]).replace('_', '-')}: {err0['msg']}") from None
+    show = _timed(result)
+    with LazyProgress(f"checking {result.scenario.name}") as bar:
+        report = safety_report(result, show, limits, progress=bar)
+    path = write_viewer(
+        result, target, show=show, report=report, max_frames=max_frames, max_drones=max_drones
+    )
+    print(path)
+    print(report.summary_lines()[0], file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every user error is one line on stderr and exit status 2."""
     args = sys.argv[1:] if argv is None else argv
     try:
         rv = app(args=args, prog_name="skyform", standalone_mode=False)
-    except (ScenarioError, OutputError, UserError) as e:
+    except (ScenarioError, OutputError, UserError, VizDependencyError) as e:
         print(f"skyform: error: {e}", file=sys.stderr)
         sys.exit(2)
     except _UsageError as e:
