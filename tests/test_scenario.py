@@ -36,8 +36,16 @@ def test_builtins_load():
         (with_(["leader", "colour"], "#fff"), "leader.colour", "unknown key"),
         (with_(["params"], {"k_att": "strong"}), "params.k_att", "valid number"),
         (with_(["params"], {"k_atr": 1}), "params.k_atr", "allowed: k_att"),
-        (with_(["obstacles", 0, "radius"], 0), "obstacles[0].radius", "greater than 0"),
-        (with_(["obstacles", 0, "height"], -3), "obstacles[0].height", "greater than 0"),
+        (
+            with_(["obstacles", 0, "radius"], 0),
+            "obstacles[0].radius",
+            "greater than or equal to 0.001",
+        ),
+        (
+            with_(["obstacles", 0, "height"], -3),
+            "obstacles[0].height",
+            "greater than or equal to 0.001",
+        ),
         (with_(["obstacles", 0, "x"], float("nan")), "obstacles[0].x", "finite"),
         (with_(["leader", "goal"], [20, 0, float("inf")]), "leader.goal[2]", "finite"),
         (with_(["leader", "start"], [10, 10, 3]), "leader.start", "inside obstacles[0]"),

@@ -30,7 +30,9 @@ MAX_TRAJECTORY_BYTES = 4 * 2**30  # (iterations + 1) x drones x 3 x 8 bytes
 MAX_FILE_BYTES = 20 * 2**20
 MAX_COORD = 1e5  # [m] |x|, |y|, z of any start, goal or obstacle
 SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
-
+# [m] smallest obstacle radius and height: a cone's slope r / h overflows to inf for a subnormal h,
+# and its force becomes NaN (found by tests/test_properties.py); nothing real is smaller than 1 mm.
+MIN_OBSTACLE_SIZE = 1e-3
 Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
 Vec3 = tuple[Coord, Coord, Coord]
 Color = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$", description="#rrggbb")]
@@ -85,8 +87,10 @@ class ObstacleSpec(_Model):
     type: Literal["cylinder", "cone"]
     x: Coord
     y: Coord
-    radius: FiniteFloat = Field(gt=0, le=1e4, description="base radius [m]")
-    height: FiniteFloat = Field(gt=0, le=1e4, description="height of the top [m]")
+    radius: FiniteFloat = Field(ge=MIN_OBSTACLE_SIZE, le=1e4, description="base radius [m]")
+    height: FiniteFloat = Field(
+        ge=MIN_OBSTACLE_SIZE, le=1e4, description="height of the top above the ground [m]"
+    )
     name: Name | None = None
 
     def to_obstacle(self) -> Cylinder | Cone:

@@ -1,0 +1,40 @@
+"""Regression tests for the fixes the property tests and the bad-input catalogue led to."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skyform import Cone, Cylinder, Params, ScenarioError, field
+from skyform.scenario import scenario_from_data
+
+ONE = {"drones": [{"start": [0, 0, 1], "goal": [5, 0, 1]}]}
+
+
+def bad(data, source="f.yaml") -> ScenarioError:
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_data(data, source)
+    line = e.value.line()
+    assert "\n" not in line and line.startswith(source + ": ")
+    return e.value
+
+
+# --- obstacles of at least 1 mm ------------------------------------------------------------
+
+
+def test_subnormal_obstacle_height_is_refused():
+    # A cone 5e-324 m high has slope r / h = inf: its force was NaN and froze the drone beside it
+    # (found by test_plan_properties). Now refused at the file.
+    obs = {"type": "cone", "x": 0, "y": 0, "radius": 0.45, "height": 5e-324}
+    e = bad({**ONE, "obstacles": [obs]})
+    assert e.field == "obstacles[0].height" and "greater than or equal to 0.001" in e.reason
+
+
+def test_smallest_valid_obstacles_give_a_finite_field():
+    # the extreme valid shapes: slope r / h = 1e4 / 1e-3 = 1e7, and a 1 mm needle
+    obstacles = [Cone(0, 0, 1e4, 1e-3), Cylinder(30, 0, 1e-3, 1e-3), Cone(-30, 0, 1e-3, 1e4)]
+    pts = np.array([[0, 1.5e4, 0], [30, 0.5, 0.0005], [-30, 0.2, 5], [3, 1, 0]], dtype=float)
+    goals = pts + 10.0
+    for method in ("traditional", "improved"):
+        u, f = field(pts, goals, obstacles, Params(), method)
+        assert np.isfinite(u).all() and np.isfinite(f).all()
