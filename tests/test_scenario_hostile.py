@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skyform import Cone, Cylinder, Params, ScenarioError, field
+from skyform import Cone, Cylinder, Params, ScenarioError, field, load_scenario
 from skyform.scenario import scenario_from_data
 
 ONE = {"drones": [{"start": [0, 0, 1], "goal": [5, 0, 1]}]}
@@ -38,3 +38,31 @@ def test_smallest_valid_obstacles_give_a_finite_field():
     for method in ("traditional", "improved"):
         u, f = field(pts, goals, obstacles, Params(), method)
         assert np.isfinite(u).all() and np.isfinite(f).all()
+
+
+# --- booleans are not numbers ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("data", "where"),
+    [
+        ({**ONE, "params": {"k_rep": False}}, "params.k_rep"),
+        ({"drones": [{"start": [0, True, 1], "goal": [5, 0, 1]}]}, "drones[0].start[1]"),
+        ({**ONE, "stop": {"max_iterations": True}}, "stop.max_iterations"),
+        (
+            {"leader": {"start": [0, 0, 5], "goal": [9, 0, 5]}, "followers": [{"l": True}]},
+            "followers[0].l",
+        ),
+    ],
+)
+def test_true_false_are_not_numbers(data, where):
+    # YAML reads yes/no/on/off as booleans; pydantic would take them as 1 and 0
+    e = bad(data)
+    assert e.field == where and "not true/false" in e.reason
+
+
+def test_yaml_off_is_not_zero(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("drones: [{start: [0, 0, 1], goal: [5, 0, 1]}]\nparams: {k_rep: off}\n")
+    with pytest.raises(ScenarioError, match=r"params\.k_rep: must be a number, not true/false"):
+        load_scenario(f)

@@ -10,7 +10,8 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic_core import PydanticCustomError
 
 
 class Method(StrEnum):
@@ -20,7 +21,15 @@ class Method(StrEnum):
     improved = "improved"
 
 
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+def not_bool(v):
+    """Refuse true/false where a number is expected: pydantic would read them as 1 and 0, and YAML
+    reads ``yes``, ``no``, ``on``, ``off`` as booleans, so ``k_rep: off`` would silently be 0."""
+    if isinstance(v, bool):
+        raise PydanticCustomError("bool_not_number", "must be a number, not true/false")
+    return v
+
+
+FiniteFloat = Annotated[float, BeforeValidator(not_bool), Field(allow_inf_nan=False)]
 
 
 class Params(BaseModel):

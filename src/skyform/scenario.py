@@ -16,11 +16,18 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from .formation import slot_offsets
 from .obstacles import Cone, Cylinder, ObstacleArrays, clearance
-from .params import FiniteFloat, Method, Params
+from .params import FiniteFloat, Method, Params, not_bool
 
 # --- documented limits that protect memory (docs/method.md, "Limits") ---
 MAX_DRONES = 20_000
@@ -33,7 +40,7 @@ SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
 # [m] smallest obstacle radius and height: a cone's slope r / h overflows to inf for a subnormal h,
 # and its force becomes NaN (found by tests/test_properties.py); nothing real is smaller than 1 mm.
 MIN_OBSTACLE_SIZE = 1e-3
-Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
+Coord = Annotated[FiniteFloat, Field(ge=-MAX_COORD, le=MAX_COORD)]
 Vec3 = tuple[Coord, Coord, Coord]
 Color = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$", description="#rrggbb")]
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
@@ -100,7 +107,7 @@ class ObstacleSpec(_Model):
 
 class StopSpec(_Model):
     goal_tolerance: FiniteFloat = Field(0.1, gt=0, le=100, description="arrival radius [m]")
-    max_iterations: int = Field(5000, ge=1, le=MAX_ITERATIONS)
+    max_iterations: Annotated[int, BeforeValidator(not_bool)] = Field(5000, ge=1, le=MAX_ITERATIONS)
 
 
 class LimitsSpec(_Model):
