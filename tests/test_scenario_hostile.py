@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skyform import Cone, Cylinder, Params, ScenarioError, field, load_scenario
+from skyform import Cone, Cylinder, Params, ScenarioError, field, load_scenario, plan
 from skyform.scenario import scenario_from_data
 
 ONE = {"drones": [{"start": [0, 0, 1], "goal": [5, 0, 1]}]}
@@ -66,3 +66,29 @@ def test_yaml_off_is_not_zero(tmp_path):
     f.write_text("drones: [{start: [0, 0, 1], goal: [5, 0, 1]}]\nparams: {k_rep: off}\n")
     with pytest.raises(ScenarioError, match=r"params\.k_rep: must be a number, not true/false"):
         load_scenario(f)
+
+
+# --- lower bounds where the field underflows or flips sign ---------------------------------
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), [("k_att", 5e-324), ("k_att", 1e-7), ("rho_rep", 1e-7), ("rho_obs", 1e-9)]
+)
+def test_degenerate_gains_and_thresholds_are_refused(key, value):
+    e = bad({**ONE, "params": {key: value}})
+    assert e.field == f"params.{key}" and "greater than or equal to" in e.reason
+
+
+def test_smallest_k_att_still_moves_a_free_drone():
+    # with K_att = 5e-324 the attraction underflowed to 0 and the drone never left its start
+    s = scenario_from_data({**ONE, "params": {"k_att": 1e-6}, "stop": {"max_iterations": 3}})
+    r = plan(s, "traditional")
+    np.testing.assert_allclose(r.trajectory[:, 0, 0], [0, 0.1, 0.2, 0.3], atol=1e-12)
+
+
+def test_smallest_rho_rep_still_repels():
+    # at rho_rep < RHO_FLOOR the clamped distance made (1/rho - 1/rho_rep) negative: attraction
+    prm = Params(rho_rep=1e-3, k_att=1e-6)
+    pts = np.array([[0.0, 0, 5], [2e-4, 0, 5]])
+    _, f = field(pts, pts + np.array([0.0, 50, 0]), [], prm, "traditional")
+    assert f[0, 0] < 0 < f[1, 0]  # pushed apart along x

@@ -41,14 +41,18 @@ class Params(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    k_att: FiniteFloat = Field(1.0, gt=0, le=1e6, description="attraction gain K_att")
+    # Lower bounds (ours, docs/method.md "Robustness"): with K_att below 1e-6 the attraction
+    # K_att * (X - X_g) underflows (to 0 at K_att = 5e-324) and a free drone no longer moves;
+    # with rho below RHO_FLOOR = 1e-6 m the clamped distance makes 1/rho - 1/rho_obs negative and
+    # the repulsion attracts. 1 mm is far below any drone's size.
+    k_att: FiniteFloat = Field(1.0, ge=1e-6, le=1e6, description="attraction gain K_att")
     k_obs: FiniteFloat = Field(10.0, ge=0, le=1e6, description="obstacle repulsion gain K_obs")
     k_rep: FiniteFloat = Field(10.0, ge=0, le=1e6, description="inter-drone repulsion gain K_rep")
     rho_obs: FiniteFloat = Field(
-        3.0, gt=0, le=1e3, description="obstacle influence distance rho_obs [m]"
+        3.0, ge=1e-3, le=1e3, description="obstacle influence distance rho_obs [m]"
     )
     rho_rep: FiniteFloat = Field(
-        3.0, gt=0, le=1e3, description="inter-drone influence distance rho_rep [m]"
+        3.0, ge=1e-3, le=1e3, description="inter-drone influence distance rho_rep [m]"
     )
     step: FiniteFloat = Field(0.1, gt=0, le=10, description="distance moved per iteration d [m]")
     re: FiniteFloat = Field(
