@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -92,3 +94,59 @@ def test_smallest_rho_rep_still_repels():
     pts = np.array([[0.0, 0, 5], [2e-4, 0, 5]])
     _, f = field(pts, pts + np.array([0.0, 50, 0]), [], prm, "traditional")
     assert f[0, 0] < 0 < f[1, 0]  # pushed apart along x
+
+
+# --- messages a user can act on --------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("start", "got"),
+    [([0, 0], "a list of 2"), ([0, 0, 1, 2], "a list of 4"), ("0,0,1", "the text '0,0,1'")],
+)
+def test_a_bad_vector_is_named_as_a_vector(start, got):
+    # pydantic said "start[2]: required key is missing" and "valid tuple"
+    e = bad({"drones": [{"start": start, "goal": [5, 0, 1]}]})
+    assert e.field == "drones[0].start"
+    assert e.reason == f"must be a list of three numbers [x, y, z] (metres), got {got}"
+
+
+def test_name_pattern_is_explained():
+    e = bad({**ONE, "name": "../../evil"})
+    assert e.field == "name" and "no '/'" in e.reason and "'../../evil'" in e.reason
+    assert "^[A-Za-z0-9]" not in e.reason  # no regular expression thrown at the user
+
+
+def test_whole_number_message_says_got_once():
+    e = bad({**ONE, "stop": {"max_iterations": 10.5}})
+    assert e.reason == "must be a whole number, got 10.5"
+
+
+def test_list_limits_are_counted():
+    obs = [
+        {"type": "cone", "x": 900 + i, "y": 900, "radius": 0.1, "height": 1} for i in range(1001)
+    ]
+    e = bad({**ONE, "obstacles": obs})
+    assert (e.field, e.reason) == ("obstacles", "1001 obstacles is more than the limit of 1000")
+
+
+def test_a_huge_drone_list_fails_fast():
+    # 20,001 drones are refused by their count before 20,001 specs are validated one by one
+    t = time.perf_counter()
+    e = bad({"drones": [{"start": [0, 0, 1], "goal": [5, 0, 1]}] * 20_001})
+    assert e.field == "drones" and "20001 drones is more than the limit of 20000" in e.reason
+    assert time.perf_counter() - t < 2.0
+
+
+def test_alias_bomb_is_reported_in_bounded_time(tmp_path):
+    # nine levels of nine YAML aliases: 9^9 references to one list. The error message used
+    # repr() of the input, which never finished; now it is shortened.
+    lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for i in range(1, 9):
+        lines.append(f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]")
+    f = tmp_path / "bomb.yaml"
+    f.write_text("\n".join(lines) + "\ndescription: *a8\n")
+    t = time.perf_counter()
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(f)
+    assert time.perf_counter() - t < 5.0
+    assert e.value.field == "description" and len(e.value.line()) < 300

@@ -7,7 +7,9 @@ A scenario is either a formation (``leader`` + ``followers``) or a set of indepe
 from __future__ import annotations
 
 import json
+import math
 import re
+import reprlib
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -42,8 +44,11 @@ SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
 MIN_OBSTACLE_SIZE = 1e-3
 Coord = Annotated[FiniteFloat, Field(ge=-MAX_COORD, le=MAX_COORD)]
 Vec3 = tuple[Coord, Coord, Coord]
-Color = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$", description="#rrggbb")]
-Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+COLOR_PATTERN = r"^#[0-9a-fA-F]{6}$"
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+Color = Annotated[str, Field(pattern=COLOR_PATTERN, description="#rrggbb")]
+# A name may become part of a file name (exports): no '/', no leading '.', at most 64 characters.
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
 
 
 class ScenarioError(Exception):
@@ -126,8 +131,8 @@ class Scenario(_Model):
     method: Method = Method.improved
     params: Params = Field(default_factory=Params)
     leader: LeaderSpec | None = None
-    followers: list[FollowerSpec] = Field(default_factory=list)
-    drones: list[DroneSpec] | None = None
+    followers: list[FollowerSpec] = Field(default_factory=list, max_length=MAX_DRONES - 1)
+    drones: list[DroneSpec] | None = Field(None, max_length=MAX_DRONES)
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     stop: StopSpec = Field(default_factory=StopSpec)
     limits: LimitsSpec = Field(default_factory=LimitsSpec)
@@ -339,30 +344,88 @@ def _model_at(loc: tuple) -> type[BaseModel] | None:
     return model
 
 
+_VEC_FIELDS = ("start", "goal")
+_shorten = reprlib.Repr()
+_shorten.maxstring = _shorten.maxother = 40
+_shorten.maxlist = _shorten.maxtuple = 4
+_shorten.maxdict, _shorten.maxlevel = 3, 2
+
+
+def _shown(value: Any) -> str:
+    """A short, safe rendering of an input value: bounded in length whatever its size (a YAML
+    alias bomb holds billions of references), ``true``/``false``/``null`` as YAML writes them."""
+    if value is None or isinstance(value, bool):
+        return {None: "null", True: "true", False: "false"}[value]
+    return _shorten.repr(value)
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list | tuple):
+        return f"a list of {len(value)}"
+    if isinstance(value, str):
+        return f"the text {_shorten.repr(value)}"
+    return _shown(value)
+
+
 def format_validation_error(err: ValidationError) -> tuple[str, str]:
     """(field, reason) of the first error, in words a user can act on."""
     e = err.errors(include_url=False)[0]
     loc = tuple(e.get("loc", ()))
     # Tagged unions put the member's name into the location; drop it.
     loc = tuple(p for p in loc if p not in ("tuple[float, float, float]",))
-    field = _loc(loc)
     typ, msg = e.get("type", ""), e.get("msg", "invalid")
+    ctx = e.get("ctx") or {}
     inp = e.get("input")
+    # [x, y, z] vectors: report the vector, not pydantic's tuple item ("start[2]: missing")
+    names = [p for p in loc if isinstance(p, str)]
+    if names and names[-1] in _VEC_FIELDS:
+        at = max(i for i, p in enumerate(loc) if p == names[-1])
+        tail = loc[at + 1 :]
+        if (typ in ("too_long", "too_short", "tuple_type") and not tail) or (
+            typ == "missing" and len(tail) == 1
+        ):
+            return _loc(loc[: at + 1]), (
+                f"must be a list of three numbers [x, y, z] (metres), got {_kind(inp)}"
+            )
+    field = _loc(loc)
     if typ == "extra_forbidden":
         model = _model_at(loc[:-1])
         allowed = ", ".join(model.model_fields) if model else ""
         reason = f"unknown key {loc[-1]!r}" + (f" (allowed: {allowed})" if allowed else "")
-    elif typ == "missing":
-        reason = "required key is missing"
-    elif typ in ("finite_number",):
-        reason = f"must be a finite number, got {inp!r}"
-    else:
-        shown = repr(inp)
-        if len(shown) > 60:
-            shown = shown[:57] + "..."
-        reason = f"{msg[0].lower()}{msg[1:]}" + (
-            "" if isinstance(inp, dict | list) else f", got {shown}"
+        if model is ObstacleSpec and loc[-1] in ("z", "base", "bottom", "z_base"):
+            reason += "; obstacles stand on the ground (z = 0) and have no base height"
+        return field, reason
+    if typ == "missing":
+        return field, "required key is missing"
+    if typ == "finite_number" or (isinstance(inp, float) and not math.isfinite(inp)):
+        return field, f"must be a finite number, got {_shown(inp)}"
+    if typ == "too_long" and ctx.get("field_type") == "List":
+        what = {"drones": "drones", "followers": "followers", "obstacles": "obstacles"}.get(
+            str(loc[-1]) if loc else "", "items"
         )
+        n, limit = ctx.get("actual_length"), ctx.get("max_length")
+        return field, f"{n} {what} is more than the limit of {limit}"
+    if typ == "string_pattern_mismatch" and ctx.get("pattern") == NAME_PATTERN:
+        return field, (
+            "a name must be 1 to 64 letters, digits, '_', '.' or '-', starting with a letter "
+            f"or a digit (no '/', no spaces), got {_shown(inp)}"
+        )
+    if typ == "string_pattern_mismatch" and ctx.get("pattern") == COLOR_PATTERN:
+        return field, f"a colour must be #rrggbb (six hex digits), got {_shown(inp)}"
+    if typ in ("model_type", "dict_type"):
+        return field, f"must be a mapping of keys (key: value), got {_kind(inp)}"
+    if typ in ("list_type", "tuple_type"):
+        return field, f"must be a list, got {_kind(inp)}"
+    if typ == "int_from_float":
+        return field, f"must be a whole number, got {_shown(inp)}"
+    reason = msg[0].lower() + msg[1:]
+    for old, new in (("input should be", "must be"), ("string should", "must")):
+        if reason.startswith(old):
+            reason = new + reason[len(old) :]
+    if not isinstance(inp, dict | list | tuple):
+        reason += f", got {_shown(inp)}"
     return field, reason
 
 
