@@ -150,3 +150,73 @@ def test_alias_bomb_is_reported_in_bounded_time(tmp_path):
         load_scenario(f)
     assert time.perf_counter() - t < 5.0
     assert e.value.field == "description" and len(e.value.line()) < 300
+
+
+# --- loading: nesting, duplicate keys, unreadable files --------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("suffix", "text"),
+    [
+        (".json", '{"drones": ' + "[" * 100_000 + "]" * 100_000 + "}"),
+        (".toml", "drones = " + "[" * 5000 + "]" * 5000),
+    ],
+    ids=["json", "toml"],
+)
+def test_deep_nesting_is_one_line_not_a_recursion_error(tmp_path, suffix, text):
+    # json and tomllib recurse, and raised RecursionError (a traceback) on these
+    f = tmp_path / f"deep{suffix}"
+    f.write_text(text)
+    with pytest.raises(ScenarioError, match="nested too deeply"):
+        load_scenario(f)
+
+
+def test_deep_yaml_is_one_line(tmp_path):
+    f = tmp_path / "deep.yaml"
+    f.write_text("drones: " + "[" * 5000 + "]" * 5000)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(f)
+    assert e.value.field == "drones[0]" and "mapping" in e.value.reason
+
+
+def test_yaml_duplicate_key_is_refused(tmp_path):
+    f = tmp_path / "dup.yaml"
+    f.write_text(
+        "drones:\n  - {start: [0, 0, 1], goal: [5, 0, 1]}\n"
+        "obstacles:\n  - type: cylinder\n    x: 9\n    y: 9\n    radius: 2\n    height: 3\n"
+        "    radius: 20\n"
+    )
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(f)
+    assert "line 9" in e.value.reason and "'radius' given twice (first on line 7)" in e.value.reason
+
+
+def test_yaml_merge_keys_may_still_override(tmp_path):
+    f = tmp_path / "merge.yaml"
+    f.write_text(
+        "base: &b {type: cylinder, x: 9, y: 9, radius: 2, height: 3}\n"
+        "drones: [{start: [0, 0, 1], goal: [5, 0, 1]}]\n"
+        "obstacles:\n  - {<<: *b, radius: 1}\n"
+    )
+    with pytest.raises(ScenarioError, match="unknown key 'base'"):
+        load_scenario(f)  # the merge itself was accepted; only the helper key is unknown
+
+
+def test_json_duplicate_key_is_refused(tmp_path):
+    f = tmp_path / "dup.json"
+    f.write_text('{"drones": [{"start": [0, 0, 1], "goal": [5, 0, 1]}], "name": "a", "name": "b"}')
+    with pytest.raises(ScenarioError, match="key 'name' given twice"):
+        load_scenario(f)
+
+
+def test_unreadable_file_is_one_line(tmp_path, monkeypatch):
+    f = tmp_path / "s.yaml"
+    f.write_text("drones: []\n")
+    from pathlib import Path
+
+    def denied(self):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "read_bytes", denied)
+    with pytest.raises(ScenarioError, match=r"s\.yaml: cannot be read \(Permission denied\)"):
+        load_scenario(f)

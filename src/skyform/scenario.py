@@ -429,14 +429,56 @@ def format_validation_error(err: ValidationError) -> tuple[str, str]:
     return field, reason
 
 
+_YamlBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser when present
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+class _StrictLoader(_YamlBase):  # type: ignore[misc, valid-type]
+    """yaml's safe loader (no tags that build Python objects) that refuses a key given twice in
+    one mapping: YAML would silently keep the last one, so a hand edit could be ignored."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:
+                    continue  # unhashable: the base class reports it
+                if first is not None:
+                    raise yaml.constructor.ConstructorError(
+                        None,
+                        None,
+                        f"key {key!r} given twice (first on line {first + 1})",
+                        key_node.start_mark,
+                    )
+                seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
+
+
+def _json_pairs(pairs: list[tuple[str, Any]]) -> dict:
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
 def _parse(text: str, suffix: str, source: str) -> Any:
     try:
         if suffix in (".yaml", ".yml"):
-            return yaml.safe_load(text)
+            return yaml.load(text, Loader=_StrictLoader)  # a safe loader, see above
         if suffix == ".toml":
             return tomllib.loads(text)
         if suffix == ".json":
-            return json.loads(text)
+            return json.loads(text, object_pairs_hook=_json_pairs)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
@@ -446,6 +488,15 @@ def _parse(text: str, suffix: str, source: str) -> Any:
         raise ScenarioError(f"not valid TOML ({e})", source=source) from None
     except json.JSONDecodeError as e:
         raise ScenarioError(f"line {e.lineno}: not valid JSON ({e.msg})", source=source) from None
+    except _DuplicateKey as e:
+        raise ScenarioError(
+            f"not valid JSON (key {e.args[0]!r} given twice)", source=source
+        ) from None
+    except RecursionError:
+        raise ScenarioError(
+            "nested too deeply to be a scenario (lists or mappings inside each other)",
+            source=source,
+        ) from None
     raise ScenarioError(
         f"unknown file type {suffix!r} (allowed: .yaml, .yml, .toml, .json)", source=source
     )
@@ -487,7 +538,10 @@ def read_scenario_text(name_or_path: str | Path) -> tuple[str, str, str]:
     if path.is_file():
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ScenarioError(f"file is larger than {MAX_FILE_BYTES // 2**20} MiB", source=s)
-        raw = path.read_bytes()
+        try:
+            raw = path.read_bytes()
+        except OSError as e:
+            raise ScenarioError(f"cannot be read ({e.strerror or e})", source=s) from None
         if b"\x00" in raw:
             raise ScenarioError("not a text file (contains NUL bytes)", source=s)
         try:
