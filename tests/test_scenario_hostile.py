@@ -220,3 +220,39 @@ def test_unreadable_file_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setattr(Path, "read_bytes", denied)
     with pytest.raises(ScenarioError, match=r"s\.yaml: cannot be read \(Permission denied\)"):
         load_scenario(f)
+
+
+# --- validation order and memory --------------------------------------------------------------
+
+
+def test_equal_slots_are_reported_as_slots_not_starts():
+    e = bad({"leader": {"start": [0, 0, 5], "goal": [9, 0, 5]}, "followers": [{"l": 4}, {"l": 4}]})
+    assert e.field == "followers[1].l" and "coincide" in e.reason and "rho_rep" in e.reason
+
+
+def test_clearance_check_is_chunked_and_exact():
+    from skyform.obstacles import ObstacleArrays, clearance
+    from skyform.scenario import _first_inside
+
+    rng = np.random.default_rng(7)
+    m = 1000  # 2,000 points per chunk: 2,500 points cross a chunk boundary
+    obs = ObstacleArrays.of([Cylinder(float(x), 0.0, 0.5, 2.0) for x in rng.uniform(100, 900, m)])
+    pts = rng.uniform([0, 5, 0], [1000, 10, 10], (2500, 3))
+    assert _first_inside(pts, obs) is None
+    pts[2100] = [obs.x[37], 0.0, 1.0]  # inside obstacle 37, in the second chunk
+    assert _first_inside(pts, obs) == (2100, 37)
+    assert (clearance(pts[2100:2101], obs)[0, 37]) < 0
+
+
+def test_nan_clearance_counts_as_inside():
+    from skyform.obstacles import ObstacleArrays
+    from skyform.scenario import _first_inside
+
+    nan_obs = ObstacleArrays(
+        x=np.array([0.0]),
+        y=np.array([0.0]),
+        r=np.array([np.nan]),
+        h=np.array([1.0]),
+        cone=np.array([False]),
+    )
+    assert _first_inside(np.array([[50.0, 0, 0]]), nan_obs) == (0, 0)

@@ -42,6 +42,7 @@ SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
 # [m] smallest obstacle radius and height: a cone's slope r / h overflows to inf for a subnormal h,
 # and its force becomes NaN (found by tests/test_properties.py); nothing real is smaller than 1 mm.
 MIN_OBSTACLE_SIZE = 1e-3
+
 Coord = Annotated[FiniteFloat, Field(ge=-MAX_COORD, le=MAX_COORD)]
 Vec3 = tuple[Coord, Coord, Coord]
 COLOR_PATTERN = r"^#[0-9a-fA-F]{6}$"
@@ -223,12 +224,33 @@ def _closest_pair(points: np.ndarray) -> tuple[float, int, int]:
     return float(d[i, 1]), min(i, j), max(i, j)
 
 
+def _first_inside(points: np.ndarray, obstacles: ObstacleArrays) -> tuple[int, int] | None:
+    """(point, obstacle) of the first point not strictly outside an obstacle, or None.
+
+    Chunked so that 20,000 points x 1,000 obstacles never holds more than ~2e6 distances at once
+    (an unchunked (n, m) clearance and its temporaries took 1.8 GB at the limits). A NaN
+    clearance counts as inside: what cannot be shown to be outside is refused."""
+    m = obstacles.m
+    per = max(1, 2_000_000 // max(m, 1))
+    for a in range(0, points.shape[0], per):
+        c = clearance(points[a : a + per], obstacles)
+        bad = np.argwhere(~(c > 0))
+        if bad.size:
+            return a + int(bad[0, 0]), int(bad[0, 1])
+    return None
+
+
 def check_semantics(s: Scenario) -> None:
     """Checks that need more than one field. Raises ScenarioError naming the field."""
-    if (s.leader is None) == (s.drones is None):
+    if s.leader is not None and s.drones is not None:
         raise ScenarioError(
-            "give either a formation (leader, followers) or independent drones, not both/neither",
-            "leader" if s.leader is not None else "drones",
+            "give either a formation (leader, followers) or independent drones, not both",
+            "drones",
+        )
+    if s.leader is None and s.drones is None:
+        raise ScenarioError(
+            "no drones: give a formation (leader, followers) or independent drones (drones)",
+            "drones",
         )
     if s.drones is not None and s.followers:
         raise ScenarioError("followers need a leader; independent drones have none", "followers")
@@ -255,32 +277,35 @@ def check_semantics(s: Scenario) -> None:
         low = np.nonzero(pts[:, 2] < 0)[0]
         if low.size:
             i = int(low[0])
+            at = "slot at the leader's goal" if what == "goal" and i and s.leader else what
             raise ScenarioError(
-                f"{what} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
+                f"{at} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
             )
         if s.obstacles:
-            c = clearance(pts, setup.obstacles)
-            bad = np.argwhere(c <= 0)
-            if bad.size:
-                i, j = (int(v) for v in bad[0])
+            hit = _first_inside(pts, setup.obstacles)
+            if hit is not None:
+                i, j = hit
                 raise ScenarioError(
                     f"{what} {_fmt(pts[i])} lies inside obstacles[{j}] ({s.obstacles[j].type})",
                     _f(where[i], what, s),
                 )
+    # Goals before starts: a follower's start defaults to its slot, so two equal slots would
+    # otherwise be reported as equal starts.
+    d, i, j = _closest_pair(setup.goals)
+    if d < p.rho_rep:
+        kind = "formation slots" if s.leader is not None else "goals"
+        how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
+        raise ScenarioError(
+            f"{kind} of {where[i]} and {where[j]} {how}, closer than "
+            f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
+            _f(where[j], "goal" if s.leader is None else "l", s),
+        )
     d, i, j = _closest_pair(setup.starts)
     if d < SAME_POINT:
         raise ScenarioError(
             f"starts at the same point as {where[i]} ({_fmt(setup.starts[i])}); drones need "
             f"distinct starts",
             _f(where[j], "start", s),
-        )
-    d, i, j = _closest_pair(setup.goals)
-    if d < p.rho_rep:
-        kind = "formation slots" if s.leader is not None else "goals"
-        raise ScenarioError(
-            f"{kind} of {where[i]} and {where[j]} are {d:.3g} m apart, closer than "
-            f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
-            _f(where[j], "goal" if s.leader is None else "l", s),
         )
 
 
