@@ -28,3 +28,25 @@ def run_cli(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProce
 @pytest.fixture
 def cli():
     return run_cli
+
+
+# --- hypothesis profiles (tests/test_properties.py) ---------------------------------------
+# "default": modest, for every test run and CI. "long": HYPOTHESIS_PROFILE=long python -m pytest
+# tests/test_properties.py (see README, "Robustness"). No deadline: the machine is shared.
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+settings.register_profile(
+    "default",
+    max_examples=150,
+    deadline=None,
+    print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+settings.register_profile(
+    "long",
+    max_examples=5000,
+    deadline=None,
+    print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))

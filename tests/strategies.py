@@ -1,0 +1,197 @@
+"""Hypothesis strategies that build *valid* scenario dicts (fed to ``scenario_from_data``).
+
+The generator is built so that almost everything it draws passes validation, keeping the filter
+rate low:
+
+* goals (independent drones) and formation slots sit on a grid whose spacing is at least
+  ``rho_rep`` (plus a margin that also absorbs a per-drone jitter), so no two goals are closer
+  than ``rho_rep``;
+* starts sit on their own grid with a spacing of at least 1 cm (>> ``SAME_POINT``), lifted so that
+  every start and goal (a follower's defaulted start and its slot included) has z >= 0;
+* an obstacle whose solid contains a start or a goal is dropped rather than filtered.
+
+Parameters are drawn anywhere in the ranges ``skyform.params.Params`` documents, with the paper's
+table and a few typical values mixed in so both the extremes and ordinary shows are covered.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import strategies as st
+
+from skyform.formation import slot_offsets
+from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance
+from skyform.params import Params
+from skyform.scenario import MAX_COORD, MIN_OBSTACLE_SIZE, StopSpec
+
+MAX_TEST_DRONES = 60
+MAX_TEST_OBSTACLES = 10
+
+
+def ranged(lo, hi, *, default, typical=None, exclude_min=False, exclude_max=False):
+    """A float anywhere in [lo, hi] (hypothesis favours the ends), the default, or typical."""
+    full = st.floats(lo, hi, exclude_min=exclude_min, exclude_max=exclude_max, allow_nan=False)
+    opts = [st.just(default), full]
+    if typical is not None:
+        opts.append(st.floats(*typical, allow_nan=False))
+    return st.one_of(*opts)
+
+
+def documented(model, name: str, typical=None):
+    """A float anywhere in the range ``model`` documents for field ``name`` (its ge/gt/le/lt),
+    so the strategy follows the library when a bound changes."""
+    f = model.model_fields[name]
+    b = {}
+    for meta in f.metadata:
+        for k in ("ge", "gt", "le", "lt"):
+            if getattr(meta, k, None) is not None:
+                b[k] = getattr(meta, k)
+    lo = b.get("ge", b.get("gt"))
+    hi = b.get("le", b.get("lt"))
+    return ranged(
+        lo, hi, default=f.default, typical=typical, exclude_min="gt" in b, exclude_max="lt" in b
+    )
+
+
+@st.composite
+def params(draw) -> dict:
+    """A ``params`` mapping anywhere in the documented ranges (see skyform.params.Params)."""
+    typical = {
+        "k_att": (0.1, 10),
+        "k_obs": (0, 100),
+        "k_rep": (0, 100),
+        "rho_obs": (0.5, 10),
+        "rho_rep": (0.5, 10),
+        "step": (0.01, 1),
+        "re": None,
+        "m": None,
+        "u_min": (1e-6, 1),
+    }
+    out = {k: draw(documented(Params, k, t), label=k) for k, t in typical.items()}
+    for k in ("escape", "weighted", "goal_scaled"):
+        out[k] = draw(st.booleans(), label=k)
+    return out
+
+
+def _grid(draw, n: int, spacing: float, label: str) -> np.ndarray:
+    """n distinct cells of a small 3D grid (a flat layer or a block), times ``spacing``."""
+    flat = draw(st.booleans(), label=f"{label} flat")
+    side = math.ceil(math.sqrt(n)) if flat else math.ceil(n ** (1 / 3))
+    nz = 1 if flat else side
+    cells = np.array(
+        [(i, j, k) for k in range(nz) for j in range(side) for i in range(side)], dtype=float
+    )
+    order = draw(st.permutations(range(len(cells))), label=f"{label} order")
+    return cells[list(order[:n])] * spacing
+
+
+def _place(draw, rel: np.ndarray, label: str) -> np.ndarray:
+    """Translate the points ``rel`` (k, 3) so that all of them lie within +-MAX_COORD and at or
+    above the ground: near the origin and low most of the time, anywhere some of the time."""
+    lo, hi = rel.min(axis=0), rel.max(axis=0)
+    room = MAX_COORD - (hi - lo)
+    ox = draw(st.one_of(st.floats(-200, 200), st.floats(-MAX_COORD, room[0])), label=label + "x")
+    oy = draw(st.one_of(st.floats(-200, 200), st.floats(-MAX_COORD, room[1])), label=label + "y")
+    oz = draw(
+        st.one_of(st.just(0.0), st.floats(0, 50), st.floats(0, room[2])),
+        label=label + "z",
+    )
+    box = np.array([min(ox, room[0]), min(oy, room[1]), min(oz, room[2])])
+    return rel - lo + box
+
+
+@st.composite
+def obstacles(draw, points: np.ndarray, scale: float) -> list[dict]:
+    """0..10 cylinders and cones around ``points``; any whose solid holds a point is dropped."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    pad = 2 * scale
+    k = draw(st.integers(0, MAX_TEST_OBSTACLES), label="obstacles")
+    out = []
+    for _ in range(k):
+        kind = draw(st.sampled_from(["cylinder", "cone"]))
+        x = draw(st.floats(lo[0] - pad, hi[0] + pad))
+        y = draw(st.floats(lo[1] - pad, hi[1] + pad))
+        radius = draw(
+            st.one_of(
+                st.floats(max(0.1 * scale, MIN_OBSTACLE_SIZE), 2 * scale),
+                st.floats(MIN_OBSTACLE_SIZE, 1e4),
+            )
+        )
+        height = draw(
+            st.one_of(
+                st.floats(0.5 * scale, min(hi[2] + 2 * scale, 1e4)),
+                st.floats(MIN_OBSTACLE_SIZE, 1e4),
+            )
+        )
+        if abs(x) > MAX_COORD or abs(y) > MAX_COORD:
+            continue
+        cls = Cylinder if kind == "cylinder" else Cone
+        if (clearance(points, ObstacleArrays.of([cls(x, y, radius, height)])) > 0).all():
+            out.append({"type": kind, "x": x, "y": y, "radius": radius, "height": height})
+    return out
+
+
+@st.composite
+def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int = 40) -> dict:
+    """A scenario dict that is valid by construction (nearly always; see the module doc)."""
+    prm = draw(params())
+    n = draw(st.integers(1, max_drones), label="drones")
+    formation = draw(st.booleans(), label="formation") if n > 1 else draw(st.booleans())
+    rho_rep = prm["rho_rep"]
+    # Goal spacing: >= rho_rep (1 % margin for rounding) and >= 1 cm so goals stay resolvable.
+    margin = draw(st.floats(0.02, 1.0), label="goal margin")
+    spacing = max(rho_rep, 0.01) * (1 + margin)
+    # jitter per axis keeps every pair >= spacing - 2 sqrt(3) jitter >= rho_rep (1 % to spare)
+    jit = (spacing - max(rho_rep, 0.01) * 1.01) / (2 * math.sqrt(3))
+    start_spacing = draw(
+        st.one_of(st.floats(0.01, 2 * spacing), st.just(spacing)), label="start spacing"
+    )
+    offs = _grid(draw, n, spacing, "goals")
+    if jit > 0:
+        js = draw(st.lists(st.floats(-jit, jit), min_size=3 * n, max_size=3 * n), label="jitter")
+        offs = offs + np.array(js).reshape(n, 3)
+    starts_rel = _grid(draw, n, start_spacing, "starts")
+    stop = {
+        "goal_tolerance": draw(documented(StopSpec, "goal_tolerance", (0.01, 1))),
+        "max_iterations": draw(st.integers(1, max_iterations), label="max_iterations"),
+    }
+    data: dict = {"name": "prop", "params": prm, "stop": stop}
+    if draw(st.booleans(), label="method given"):
+        data["method"] = draw(st.sampled_from(["traditional", "improved"]))
+    if formation:
+        # the leader takes the first cell; the followers' slots are the others relative to it
+        slots = offs[1:] - offs[0]
+        l = np.linalg.norm(slots, axis=1)
+        beta = np.degrees(np.arcsin(np.clip(-slots[:, 2] / l, -1, 1)))
+        alpha = np.degrees(np.arctan2(-slots[:, 1], -slots[:, 0]))
+        back = np.vstack([np.zeros((1, 3)), slot_offsets(l, alpha, beta)])  # as validation does
+        goals = _place(draw, back, "goal")
+        own = draw(st.lists(st.booleans(), min_size=n - 1, max_size=n - 1), label="own start")
+        # defaulted starts are the slots at the leader's start; explicit ones come from a grid
+        starts = _place(draw, np.vstack([back, starts_rel]), "start")
+        starts, grid = starts[:n], starts[n:]
+        # an explicit start is kept only if it is >= 1 cm from every slot at the leader's start
+        # (the defaulted starts), so that no two starts coincide
+        for i in range(1, n):
+            if own[i - 1] and np.linalg.norm(starts - grid[i], axis=1).min() >= 0.01:
+                starts[i] = grid[i]
+            else:
+                own[i - 1] = False
+        data["leader"] = {"start": starts[0].tolist(), "goal": goals[0].tolist()}
+        data["followers"] = [
+            {"l": float(l[i - 1]), "alpha_deg": float(alpha[i - 1]), "beta_deg": float(beta[i - 1])}
+            | ({"start": starts[i].tolist()} if own[i - 1] else {})
+            for i in range(1, n)
+        ]
+    else:
+        goals = _place(draw, offs, "goal")
+        starts = _place(draw, starts_rel, "start")
+        data["drones"] = [
+            {"start": starts[i].tolist(), "goal": goals[i].tolist()} for i in range(n)
+        ]
+    points = np.vstack([starts, goals])
+    scale = max(prm["rho_obs"], spacing, 1.0)
+    data["obstacles"] = draw(obstacles(points, min(scale, 1e3)))
+    return data

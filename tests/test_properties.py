@@ -1,0 +1,176 @@
+"""Property-based tests: the planner over random *valid* scenarios (see tests/strategies.py).
+
+What must hold for every valid scenario and both methods (docs/method.md, "Robustness"):
+
+* ``plan`` returns (never raises), every position is finite;
+* each drone moves at most ``step`` per iteration, and its path length is the sum of its moves,
+  so it stays within ``iterations * step`` of its start;
+* a drone with no obstacle within rho_obs and no drone within rho_rep flies straight at a static
+  goal, exactly ``step`` per iteration (or lands on it);
+* ``reached`` is exactly "final distance to the final goal <= goal_tolerance"; the run stops
+  early only when every drone has arrived, and never runs past ``max_iterations``;
+* the metrics agree with the trajectory (separation, clearance, counts);
+* the same input gives bit-identical output.
+
+The example count comes from the hypothesis profile (tests/conftest.py): modest by default,
+``HYPOTHESIS_PROFILE=long`` for a long run.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import yaml
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from scipy.spatial.distance import pdist
+
+from skyform import plan
+from skyform.obstacles import clearance, paper_distance
+from skyform.scenario import MAX_COORD, Scenario, ScenarioError, scenario_from_data
+from strategies import scenario_data
+
+EXAMPLES = settings().max_examples  # from the loaded profile
+TIMING_KEYS = {"planning_time_s", "step_time_ms"}
+
+
+def _scenario(data: dict) -> Scenario:
+    try:
+        return scenario_from_data(data, "<generated>")
+    except ScenarioError:
+        assume(False)  # the generator avoids this; the filter rate is checked by hypothesis
+        raise
+
+
+def check_plan(s: Scenario, method: str):
+    r = plan(s, method)
+    setup = s.setup()
+    n = s.n_drones
+    T = r.iterations
+    traj = r.trajectory
+    tol = s.stop.goal_tolerance
+    step = s.params.step
+    # shape, finiteness, start
+    assert traj.shape == (T + 1, n, 3) and traj.dtype == np.float64
+    assert 0 <= T <= s.stop.max_iterations
+    assert np.isfinite(traj).all(), "NaN or infinity in the trajectory"
+    np.testing.assert_array_equal(traj[0], setup.starts)
+    # each drone moves at most `step` per iteration (rounding: a few ulps of the coordinates)
+    moves = np.linalg.norm(np.diff(traj, axis=0), axis=-1)  # (T, n)
+    ulps = 4 * np.spacing(np.abs(traj).max() + 1.0)
+    assert (moves <= step * (1 + 1e-12) + ulps).all(), f"moved {moves.max()!r} > step {step!r}"
+    np.testing.assert_allclose(r.path_length, moves.sum(axis=0), rtol=1e-9, atol=T * ulps)
+    span = np.linalg.norm(traj - traj[0], axis=-1).max(axis=0)
+    assert (span <= T * step * (1 + 1e-9) + (T + 1) * ulps).all()
+    # the documented absolute bound: |coordinate| <= MAX_COORD + iterations * step
+    assert np.abs(traj).max() <= MAX_COORD + T * step * (1 + 1e-9) + ulps
+    # reached is exactly "within goal_tolerance of the final goal at the end"
+    final = np.linalg.norm(traj[-1] - setup.goals, axis=1)
+    np.testing.assert_array_equal(r.reached, final <= tol)
+    # stop rule: early only when everyone has arrived, never before
+    if T < s.stop.max_iterations:
+        assert r.reached.all()
+    if T:
+        before = np.linalg.norm(traj[:-1] - setup.goals, axis=-1) <= tol  # (T, n)
+        assert not before.all(axis=1).any(), "ran on after every drone had arrived"
+    check_metrics(r, s, final)
+    return r
+
+
+def check_metrics(r, s: Scenario, final: np.ndarray) -> None:
+    m = r.metrics
+    n, T = s.n_drones, r.iterations
+    assert m["drones"] == n and m["iterations"] == T
+    assert m["reached"] == int(r.reached.sum())
+    assert m["max_iterations"] == s.stop.max_iterations
+    assert m["local_minima"] == len(r.events)
+    for e in r.events:
+        assert 0 <= e.iteration <= T and 0 <= e.drone < n
+        assert all(math.isfinite(v) for v in e.position)
+    for k, v in m.items():
+        assert not (isinstance(v, float) and not math.isfinite(v)), (k, v)
+    # separation: per-iteration values are exact where a pair is within rho_rep, inf otherwise
+    rho_rep = s.params.rho_rep
+    if n >= 2:
+        exact = np.array([pdist(f).min() for f in r.trajectory])
+        sep = r.min_separation
+        near = np.isfinite(sep)
+        np.testing.assert_allclose(sep[near], exact[near], rtol=1e-9, atol=1e-9)
+        assert (exact[~near] >= rho_rep * (1 - 1e-9)).all()
+        assert math.isclose(m["min_separation_m"], round(exact.min(), 6), abs_tol=2e-6)
+    else:
+        assert m["min_separation_m"] is None
+    obs = r.setup.obstacles
+    if obs.m:
+        c = min(clearance(f, obs).min() for f in r.trajectory)
+        assert math.isclose(m["min_obstacle_clearance_m"], round(c, 6), abs_tol=2e-6)
+    else:
+        assert m["min_obstacle_clearance_m"] is None
+    assert math.isclose(m["max_final_goal_distance_m"], round(final.max(), 6), abs_tol=2e-6)
+
+
+def check_free_flight(r, s: Scenario) -> None:
+    """Where nothing repels a drone whose goal is static, it flies straight at the goal."""
+    setup, prm = r.setup, s.params
+    lead = np.nonzero(setup.leader_of < 0)[0]  # static goals; leaders move first, from traj[t]
+    traj = r.trajectory
+    escaped = {(e.iteration, e.drone) for e in r.events}
+    g = setup.goals[lead]
+    for t in range(r.iterations):
+        p = traj[t]
+        free = np.ones(lead.size, dtype=bool)
+        if s.n_drones > 1:
+            d = np.linalg.norm(p[lead][:, None, :] - p[None, :, :], axis=-1)
+            d[np.arange(lead.size), lead] = np.inf
+            free &= d.min(axis=1) > prm.rho_rep * (1 + 1e-9)
+        if setup.obstacles.m:
+            rho, _ = paper_distance(p[lead], setup.obstacles)
+            free &= (rho > prm.rho_obs * (1 + 1e-9)).all(axis=1)
+        to_goal = g - p[lead]
+        dist = np.linalg.norm(to_goal, axis=1)
+        for k in np.nonzero(free)[0]:
+            i = lead[k]
+            if (t, i) in escaped or dist[k] == 0:
+                continue
+            moved = traj[t + 1, i] - p[i]
+            scale = 8 * np.spacing(np.abs(p[i]).max() + np.abs(g[k]).max() + 1.0)
+            if dist[k] <= prm.step:
+                np.testing.assert_allclose(traj[t + 1, i], g[k], rtol=0, atol=scale)
+            else:
+                want = to_goal[k] * (prm.step / dist[k])
+                np.testing.assert_allclose(moved, want, rtol=1e-6, atol=scale + 1e-9 * prm.step)
+
+
+@settings(max_examples=EXAMPLES)
+@given(scenario_data(), st.sampled_from(["traditional", "improved"]))
+def test_plan_properties(data, method):
+    s = _scenario(data)
+    r = check_plan(s, method)
+    check_free_flight(r, s)
+
+
+@settings(max_examples=max(10, EXAMPLES // 3))
+@given(scenario_data(max_drones=20, max_iterations=20))
+def test_same_input_bit_identical_output(data):
+    s = _scenario(data)
+    for method in ("traditional", "improved"):
+        a, b = plan(s, method), plan(scenario_from_data(data), method)
+        assert a.trajectory.tobytes() == b.trajectory.tobytes()
+        assert a.reached.tobytes() == b.reached.tobytes()
+        assert a.min_separation.tobytes() == b.min_separation.tobytes()
+        assert a.path_length.tobytes() == b.path_length.tobytes()
+        assert a.events == b.events
+        strip = lambda m: {k: v for k, v in m.items() if k not in TIMING_KEYS}  # noqa: E731
+        assert strip(a.metrics) == strip(b.metrics)
+
+
+@settings(max_examples=max(10, EXAMPLES // 2))
+@given(scenario_data(max_iterations=1))
+def test_scenario_round_trips_through_yaml(data):
+    """The scenario.yaml of a result folder loads back to the very same scenario."""
+    s = _scenario(data)
+    text = yaml.safe_dump(s.to_dict(), sort_keys=False)
+    back = scenario_from_data(yaml.safe_load(text), "scenario.yaml")
+    assert back == s
+    np.testing.assert_array_equal(back.setup().goals, s.setup().goals)
