@@ -285,8 +285,9 @@ def check_semantics(s: Scenario) -> None:
             hit = _first_inside(pts, setup.obstacles)
             if hit is not None:
                 i, j = hit
+                at = "slot at the leader's goal" if what == "goal" and i and s.leader else what
                 raise ScenarioError(
-                    f"{what} {_fmt(pts[i])} lies inside obstacles[{j}] ({s.obstacles[j].type})",
+                    f"{at} {_fmt(pts[i])} lies inside obstacles[{j}] ({s.obstacles[j].type})",
                     _f(where[i], what, s),
                 )
     # Goals before starts: a follower's start defaults to its slot, so two equal slots would
@@ -431,7 +432,8 @@ def format_validation_error(err: ValidationError) -> tuple[str, str]:
             str(loc[-1]) if loc else "", "items"
         )
         n, limit = ctx.get("actual_length"), ctx.get("max_length")
-        return field, f"{n} {what} is more than the limit of {limit}"
+        extra = f" (with the leader, {MAX_DRONES} drones)" if what == "followers" else ""
+        return field, f"{n} {what} is more than the limit of {limit}{extra}"
     if typ == "string_pattern_mismatch" and ctx.get("pattern") == NAME_PATTERN:
         return field, (
             "a name must be 1 to 64 letters, digits, '_', '.' or '-', starting with a letter "
@@ -449,8 +451,7 @@ def format_validation_error(err: ValidationError) -> tuple[str, str]:
     for old, new in (("input should be", "must be"), ("string should", "must")):
         if reason.startswith(old):
             reason = new + reason[len(old) :]
-    if not isinstance(inp, dict | list | tuple):
-        reason += f", got {_shown(inp)}"
+    reason += f", got {_kind(inp) if isinstance(inp, dict | list | tuple) else _shown(inp)}"
     return field, reason
 
 
@@ -508,6 +509,9 @@ def _parse(text: str, suffix: str, source: str) -> Any:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        context = getattr(e, "context", None) or ""
+        if context.startswith("expected"):  # "expected a single document ... but found another"
+            problem = f"{context} {problem}"
         raise ScenarioError(f"{where}not valid YAML ({problem})", source=source) from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"not valid TOML ({e})", source=source) from None

@@ -1,0 +1,2 @@
+drones:
+  - {start: [0, 0, 1], goal: [10, 0, 5], color: red}

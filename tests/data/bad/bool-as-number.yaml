@@ -1,0 +1,4 @@
+drones:
+  - {start: [0, 0, 1], goal: [10, 0, 5]}
+  - {start: [0, 4, 1], goal: [10, 4, 5]}
+params: {k_rep: off}

@@ -1,0 +1,3 @@
+# a scenario still to be written
+
+# name: tonight

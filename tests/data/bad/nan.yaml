@@ -1,0 +1,2 @@
+drones:
+  - {start: [.nan, 0, 1], goal: [10, 0, 5]}

@@ -1,0 +1,4 @@
+# an unclosed flow list
+drones:
+  - {start: [0, 0, 1], goal: [10, 0, 5]
+name: broken

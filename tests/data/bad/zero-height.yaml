@@ -1,0 +1,5 @@
+drones:
+  - {start: [0, 0, 1], goal: [10, 0, 5]}
+  - {start: [0, 4, 1], goal: [10, 4, 5]}
+obstacles:
+  - {type: cone, x: 5, y: 20, radius: 2, height: 0}
