@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Annotated
@@ -42,7 +44,9 @@ class LazyProgress:
 
     def __call__(self, done: int, total: int, extra: int | None = None) -> None:
         if self.bar is None:
-            if time.perf_counter() - self.t0 < self.delay:
+            # Not on a terminal (a pipe, a log file) the bar cannot redraw; rich would only
+            # leave an empty line on stderr when it stops.
+            if time.perf_counter() - self.t0 < self.delay or not err.is_terminal:
                 return
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -126,9 +130,34 @@ def scenarios() -> None:
         print(f"{name:<20} {first}")
 
 
+class Interrupted(BaseException):
+    """SIGINT, SIGTERM or SIGHUP, raised by our handler. Not a KeyboardInterrupt: typer turns
+    that into a silent exit status 130 before :func:`main` could say anything. A BaseException,
+    so that every ``except Exception`` lets it through and every clean-up runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _interrupt(signum, frame):
+    # one is enough: a second Ctrl-C must not cut short the clean-up of the first
+    for sig in _STOPS:
+        signal.signal(sig, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+_STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: every user error is one line on stderr and exit status 2."""
+    """Entry point: every user error is one line on stderr and exit status 2; SIGINT (Ctrl-C)
+    exits 130, SIGTERM 143, SIGHUP 129, each with one line, after removing temporary output."""
     args = sys.argv[1:] if argv is None else argv
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in _STOPS:
+            previous[sig] = signal.signal(sig, _interrupt)
     try:
         rv = app(args=args, prog_name="skyform", standalone_mode=False)
     except (ScenarioError, OutputError, UserError) as e:
@@ -144,9 +173,20 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     except typer.Exit as e:
         sys.exit(e.exit_code)
+    except Interrupted as e:
+        how = (
+            "interrupted"
+            if e.signum == signal.SIGINT
+            else f"stopped by {signal.Signals(e.signum).name}"
+        )
+        print(f"skyform: {how}; nothing half-written was left behind", file=sys.stderr)
+        sys.exit(128 + e.signum)
     except (KeyboardInterrupt, typer.Abort):
         print("skyform: interrupted; nothing half-written was left behind", file=sys.stderr)
         sys.exit(130)
     except BrokenPipeError:
         sys.exit(1)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     sys.exit(rv if isinstance(rv, int) else 0)
