@@ -1,7 +1,14 @@
 """Writing outputs so that nothing half-written is ever left behind.
 
 Every file goes to a temporary name in the same folder and is renamed when complete; a result
-folder is assembled under a temporary name and swapped into place.
+folder is assembled under a temporary name and swapped into place. Interrupts (SIGINT, SIGTERM,
+SIGHUP) are held back during the swap and the clean-up, so Ctrl-C can never land between "the
+old result moved aside" and "the new one in place". Contents are fsynced before the rename and
+the parent folder after it, so a power cut leaves the old result or the new one, not an empty
+file under a final name. Permissions follow the umask, as for any file the user creates.
+
+What cannot be covered: SIGKILL (or a crash of the machine) during the write leaves the
+temporary ``.NAME.*.tmp`` beside the output; the output itself is still the previous result.
 """
 
 from __future__ import annotations
@@ -9,15 +16,77 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
 RESULT_MARKER = "metrics.json"
+_HELD = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class OutputError(Exception):
     """An output location that cannot be used. ``str()`` is one line."""
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT, SIGTERM and SIGHUP back for the duration: one that arrives is recorded and
+    delivered (to the handler in place before) when the block ends.
+
+    Done with Python handlers, not ``pthread_sigmask``: numpy's BLAS threads do not block the
+    signal, so the kernel hands it to one of them and Python runs the handler in the main thread
+    at once. Python runs signal handlers only in the main thread; elsewhere this is a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+
+    def hold(signum, frame):
+        pending.append(signum)
+
+    before = {sig: signal.signal(sig, hold) for sig in _HELD}
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        if pending:
+            signal.raise_signal(pending[0])
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_tree(folder: Path) -> None:
+    """fsync every file under ``folder`` and the folders themselves."""
+    for root, _dirs, files in os.walk(folder):
+        for name in files:
+            _fsync_path(Path(root) / name)
+        _fsync_path(Path(root))
+
+
+def _remove(path: Path) -> None:
+    if path.is_symlink() or path.is_file():
+        path.unlink(missing_ok=True)
+    elif path.exists():
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def _write_error(path: Path, e: OSError) -> OutputError:
+    return OutputError(f"{path}: cannot write ({e.strerror or e})")
 
 
 @contextlib.contextmanager
@@ -29,52 +98,99 @@ def atomic_file(path: str | Path, mode: str = "w", **kw) -> Iterator:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"{path}: folder {parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+    except OSError as e:
+        raise _write_error(path, e) from None
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600
         with os.fdopen(fd, mode, **kw) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        with signals_held():
+            os.replace(tmp, path)
+        _fsync_path(parent)
+    except BaseException as e:
+        with signals_held():
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise _write_error(path, e) from None
         raise
 
 
 def check_result_target(out: str | Path) -> Path:
-    """Refuse an output folder we must not replace: a file, or a non-empty folder that is not
-    a skyform result."""
+    """Refuse an output folder we must not replace: a file, a non-empty folder that is not a
+    skyform result, the current folder (or one holding it), or one in a folder we cannot write.
+
+    Called before planning, so that an hour of planning is not lost to a bad ``--out``."""
     out = Path(out)
+    full = Path(os.path.abspath(out))
+    here = Path.cwd()
+    if full == here or full in here.parents:
+        raise OutputError(f"{out}: is the current folder or holds it; give a new folder name")
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not (out / RESULT_MARKER).is_file():
         raise OutputError(
             f"{out}: folder is not empty and holds no skyform result; not replacing it"
         )
-    parent = out.parent if str(out.parent) else Path(".")
+    parent = full.parent
     if not parent.is_dir():
-        raise OutputError(f"{out}: parent folder {parent} does not exist")
+        raise OutputError(f"{out}: parent folder {out.parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{out}: parent folder {out.parent} is not writable")
     return out
 
 
 @contextlib.contextmanager
 def atomic_dir(out: str | Path) -> Iterator[Path]:
     """Yield a temporary folder; on success it replaces ``out`` (the previous result, if any,
-    is removed only after the new one is complete)."""
+    is removed only after the new one is in place).
+
+    Raises
+    ------
+    OutputError
+        For a target :func:`check_result_target` refuses, and for any OSError while writing
+        (disk full, permissions); the previous result is then untouched.
+    """
     out = check_result_target(out)
-    parent = out.parent if str(out.parent) else Path(".")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
+    full = Path(os.path.abspath(out))
+    parent = full.parent
     try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{full.name}.", suffix=".tmp", dir=parent))
+    except OSError as e:
+        raise _write_error(out, e) from None
+    old: Path | None = None
+    swapped = False
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
         yield tmp
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
-            os.rmdir(old)
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        _fsync_tree(tmp)
+        with signals_held():
+            if full.exists() or full.is_symlink():
+                old = Path(tempfile.mkdtemp(prefix=f".{full.name}.", suffix=".old", dir=parent))
+                os.rmdir(old)
+                os.replace(full, old)
+            try:
+                os.replace(tmp, full)
+            except BaseException:
+                if old is not None:
+                    os.replace(old, full)  # put the previous result back
+                    old = None
+                raise
+            swapped = True
+        _fsync_path(parent)
+        if old is not None:
+            with signals_held():
+                _remove(old)
+    except BaseException as e:
+        with signals_held():
+            if not swapped:
+                shutil.rmtree(tmp, ignore_errors=True)
+            if old is not None and swapped:
+                _remove(old)
+        if isinstance(e, OSError):
+            raise _write_error(out, e) from None
         raise
