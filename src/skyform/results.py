@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -101,8 +102,62 @@ def _read_events(path: Path) -> list[Event]:
     return out
 
 
+def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """Shape and dtype of every array in an .npz, read from the .npy headers alone (no data)."""
+    out = {}
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with z.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+                elif version == (2, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+                else:
+                    raise ValueError(f"{info.filename}: unsupported .npy version {version}")
+            out[info.filename[: -len(".npy")]] = (shape, dtype)
+    return out
+
+
+def _check_npz(path: Path, n: int, max_iterations: int) -> None:
+    """Refuse, before any data is read, arrays of the wrong shape or kind: an object array (it
+    would need pickle), or a header that declares more than the scenario can hold (a few bytes
+    could otherwise ask for terabytes, or a compressed member inflate to fill the memory)."""
+    heads = _npz_headers(path)
+    frames = None
+    for key in NPZ_KEYS:
+        if key not in heads:
+            raise ValueError(f"no array {key!r}")
+        shape, dtype = heads[key]
+        if dtype.hasobject or dtype.kind not in "fb":
+            raise ValueError(f"{key} holds {dtype} data, expected numbers (no objects, no pickle)")
+        if key == "trajectory":
+            if len(shape) != 3 or shape[1:] != (n, 3) or not 1 <= shape[0] <= max_iterations + 1:
+                raise ValueError(
+                    f"trajectory has shape {shape}, expected (1..{max_iterations + 1}, {n}, 3)"
+                )
+            frames = shape[0]
+    for key, want in (("reached", (n,)), ("path_length", (n,)), ("min_separation", (frames,))):
+        if heads[key][0] != want:
+            raise ValueError(f"{key} has shape {heads[key][0]}, expected {want}")
+
+
 def load_result(folder: str | Path) -> PlanResult:
-    """Read a result folder written by :func:`save_result` (or ``skyform run --out``)."""
+    """Read a result folder written by :func:`save_result` (or ``skyform run --out``).
+
+    Little in the folder is trusted: ``scenario.yaml`` is validated like any scenario file, the
+    arrays are checked against it from their headers before they are read (and read with
+    ``allow_pickle=False``), ``reached`` and the metrics are recomputed from the trajectory. Not
+    verified: the stored per-iteration ``min_separation`` series (a safety check must compute
+    its own from the trajectory).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the folder (or the file) and what is wrong.
+    """
     folder = Path(folder)
     src = str(folder)
     if not folder.is_dir():
@@ -112,16 +167,29 @@ def load_result(folder: str | Path) -> PlanResult:
             raise ScenarioError(f"missing {name}: not a skyform result folder", source=src)
     scenario = load_scenario(folder / "scenario.yaml")
     try:
+        if (folder / "metrics.json").stat().st_size > 2**20:
+            raise ValueError("larger than 1 MiB")
         metrics = json.loads((folder / "metrics.json").read_text())
         method = Method(metrics["method"])
-    except (ValueError, KeyError, TypeError) as e:
+        planning_time_s = float(metrics.get("planning_time_s") or 0.0)
+    except (ValueError, KeyError, TypeError, AttributeError, OSError) as e:
         raise ScenarioError(f"metrics.json: unreadable ({e})", source=src) from None
+    setup = scenario.setup()
+    n = setup.starts.shape[0]
     try:
+        _check_npz(folder / "trajectory.npz", n, scenario.stop.max_iterations)
         with np.load(folder / "trajectory.npz", allow_pickle=False) as z:
             arrays = {k: z[k] for k in NPZ_KEYS}
-    except (ValueError, KeyError, OSError) as e:
+    except (ValueError, KeyError, OSError, zipfile.BadZipFile, EOFError) as e:
         raise ScenarioError(f"trajectory.npz: unreadable ({e})", source=src) from None
-    setup = scenario.setup()
+    try:
+        events = _read_events(folder / "events.csv")
+        frames = arrays["trajectory"].shape[0]
+        for e in events:
+            if not (0 <= e.drone < n and 0 <= e.iteration < frames):
+                raise ValueError(f"event at iteration {e.iteration} of drone {e.drone}")
+    except (ValueError, KeyError, TypeError, AttributeError, csv.Error, OSError) as e:
+        raise ScenarioError(f"events.csv: unreadable ({e})", source=src) from None
     traj = np.asarray(arrays["trajectory"], dtype=np.float64)
     if traj.ndim != 3 or traj.shape[1:] != (setup.starts.shape[0], 3):
         raise ScenarioError(
@@ -130,7 +198,7 @@ def load_result(folder: str | Path) -> PlanResult:
         )
     if not np.isfinite(traj).all():
         raise ScenarioError("trajectory.npz: trajectory holds NaN or infinity", source=src)
-    return PlanResult(
+    result = PlanResult(
         scenario=scenario,
         method=method,
         params=scenario.params,
@@ -140,7 +208,14 @@ def load_result(folder: str | Path) -> PlanResult:
         reached=np.linalg.norm(traj[-1] - setup.goals, axis=1) <= scenario.stop.goal_tolerance,
         min_separation=np.asarray(arrays["min_separation"], dtype=np.float64),
         path_length=np.asarray(arrays["path_length"], dtype=np.float64),
-        events=_read_events(folder / "events.csv"),
-        planning_time_s=float(metrics.get("planning_time_s") or 0.0),
+        events=events,
+        planning_time_s=planning_time_s,
         metrics=metrics,
     )
+    # the metrics that judge the plan are recomputed from the trajectory, not read from the
+    # file (a hand-edited metrics.json must not make drones arrive); min_separation_m still
+    # comes from the stored per-iteration series
+    from .metrics import compute_metrics
+
+    result.metrics = {**metrics, **compute_metrics(result)}
+    return result
