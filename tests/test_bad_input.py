@@ -23,7 +23,7 @@ import yaml
 
 from conftest import run_cli
 from skyform.cli import main
-from skyform.scenario import MAX_DRONES, MAX_FILE_BYTES, MAX_OBSTACLES
+from skyform.scenario import MAX_DRONES, MAX_FILE_BYTES, MAX_OBSTACLES, one_line
 
 BAD = Path(__file__).parent / "data" / "bad"
 TABLE = yaml.safe_load((BAD / "EXPECTED.yaml").read_text())
@@ -42,6 +42,7 @@ IN_A_PROCESS = [
     "wrong-extension.txt",
     "a-folder.yaml",
     "too-many-drones.yaml",
+    "control-characters.yaml",  # one line whatever the file holds
 ]
 
 
@@ -69,6 +70,7 @@ def _generate(folder: Path) -> dict[str, Path]:
     d = out["a-folder.yaml"] = folder / "a-folder.yaml"
     d.mkdir()
     out["missing.yaml"] = folder / "missing.yaml"
+    out["new\nline.yaml"] = folder / "new\nline.yaml"  # printed as new\x0aline.yaml
     return out
 
 
@@ -135,7 +137,7 @@ def check(result, want) -> None:
     lines = r.stderr.splitlines()
     assert len(lines) == 1, r.stderr
     line = lines[0]
-    head = f"skyform: error: {path}: "
+    head = f"skyform: error: {one_line(str(path))}: "
     assert line.startswith(head), line
     if want["field"]:
         assert line.startswith(f"{head}{want['field']}: "), line

@@ -15,7 +15,7 @@ from rich.console import Console
 
 from .atomic import OutputError, check_result_target
 from .params import Method
-from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario
+from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario, one_line
 
 app = typer.Typer(
     add_completion=False,
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         rv = app(args=args, prog_name="skyform", standalone_mode=False)
     except (ScenarioError, OutputError, UserError) as e:
-        print(f"skyform: error: {e}", file=sys.stderr)
+        print(f"skyform: error: {one_line(str(e))}", file=sys.stderr)
         sys.exit(2)
     except _UsageError as e:
         msg = e.format_message().replace("\n", " ")

@@ -52,6 +52,15 @@ Color = Annotated[str, Field(pattern=COLOR_PATTERN, description="#rrggbb")]
 Name = Annotated[str, Field(pattern=NAME_PATTERN)]
 
 
+_CONTROL = {c: f"\\x{c:02x}" for c in (*range(32), 127)}
+
+
+def one_line(text: str) -> str:
+    """``text`` with every control character (newline, ESC, ...) escaped: one line, and
+    nothing that a terminal would act on."""
+    return text.translate(_CONTROL)
+
+
 class ScenarioError(Exception):
     """A scenario that cannot be planned. ``str()`` is one line: file: field: reason."""
 
@@ -61,7 +70,7 @@ class ScenarioError(Exception):
 
     def line(self) -> str:
         parts = [p for p in (self.source, self.field) if p]
-        return ": ".join([*parts, self.reason])
+        return one_line(": ".join([*parts, self.reason]))
 
     def at(self, source: str) -> ScenarioError:
         return ScenarioError(self.reason, self.field, source)
@@ -343,7 +352,11 @@ def _loc(loc: tuple) -> str:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + str(part)
+            # a key from the file may hold anything (a newline, a terminal escape): quote it
+            text = str(part)
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,63}", text):
+                text = _shorten.repr(text)
+            out += ("." if out else "") + text
     return out
 
 

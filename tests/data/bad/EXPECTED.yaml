@@ -55,6 +55,7 @@ files:
   tab-indent.yaml:              {field: null, reason: "line 2: not valid YAML"}
   alias-bomb.yaml:              {field: description, reason: "must be a valid string, got a list of 9"}
   deep-nesting.json:            {field: null, reason: "nested too deeply"}
+  control-characters.yaml:      {field: '''evil\nkey\x1b[2J''', reason: 'unknown key ''evil\nkey\x1b[2J'''}
 generated:
   too-many-drones.yaml:         {field: drones, reason: "20001 drones is more than the limit of 20000"}
   too-many-followers.yaml:      {field: followers, reason: "20000 followers is more than the limit of 19999 (with the leader, 20000 drones)"}
@@ -62,3 +63,4 @@ generated:
   too-large.yaml:               {field: null, reason: "file is larger than 20 MiB"}
   a-folder.yaml:                {field: null, reason: "not a regular file"}
   missing.yaml:                 {field: null, reason: "no such file"}
+  "new\nline.yaml":              {field: null, reason: "no such file"}
