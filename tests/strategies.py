@@ -138,7 +138,7 @@ def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int =
     """A scenario dict that is valid by construction (nearly always; see the module doc)."""
     prm = draw(params())
     n = draw(st.integers(1, max_drones), label="drones")
-    formation = draw(st.booleans(), label="formation") if n > 1 else draw(st.booleans())
+    formation = draw(st.booleans(), label="formation")  # n = 1: a leader without followers
     rho_rep = prm["rho_rep"]
     # Goal spacing: >= rho_rep (1 % margin for rounding) and >= 1 cm so goals stay resolvable.
     margin = draw(st.floats(0.02, 1.0), label="goal margin")
