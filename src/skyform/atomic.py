@@ -56,10 +56,12 @@ def signals_held() -> Iterator[None]:
             signal.raise_signal(pending[0])
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def _umask_mode(mode: int) -> int:
+    """``mode`` less the process umask: what a plain ``open``/``mkdir`` would have given
+    (mkstemp / mkdtemp create 0600 / 0700, meant for the temporary name only)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return mode & ~umask
 
 
 def _fsync_path(path: Path) -> None:
@@ -89,21 +91,53 @@ def _write_error(path: Path, e: OSError) -> OutputError:
     return OutputError(f"{path}: cannot write ({e.strerror or e})")
 
 
-@contextlib.contextmanager
-def atomic_file(path: str | Path, mode: str = "w", **kw) -> Iterator:
-    """Open a temporary file beside ``path``; rename it onto ``path`` on success."""
-    path = Path(path)
+def _file_target(path: Path) -> Path:
     if path.is_dir():
         raise OutputError(f"{path}: is a folder, expected a file name")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"{path}: folder {parent} does not exist")
+    return parent
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` with the same suffix; rename it onto ``path`` when
+    the block succeeds, remove it otherwise (for writers that want a file name, not a handle)."""
+    path = Path(path)
+    parent = _file_target(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=parent)
+        os.close(fd)
+    except OSError as e:
+        raise _write_error(path, e) from None
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, _umask_mode(0o666))
+        _fsync_path(Path(tmp))
+        with signals_held():
+            os.replace(tmp, path)
+        _fsync_path(parent)
+    except BaseException as e:
+        with signals_held():
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise _write_error(path, e) from None
+        raise
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | Path, mode: str = "w", **kw) -> Iterator:
+    """Open a temporary file beside ``path``; rename it onto ``path`` on success."""
+    path = Path(path)
+    parent = _file_target(path)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
     except OSError as e:
         raise _write_error(path, e) from None
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600
+        os.fchmod(fd, _umask_mode(0o666))  # mkstemp makes 0600
         with os.fdopen(fd, mode, **kw) as fh:
             yield fh
             fh.flush()
@@ -165,7 +199,7 @@ def atomic_dir(out: str | Path) -> Iterator[Path]:
     old: Path | None = None
     swapped = False
     try:
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
+        os.chmod(tmp, _umask_mode(0o777))  # mkdtemp makes 0700
         yield tmp
         _fsync_tree(tmp)
         with signals_held():
