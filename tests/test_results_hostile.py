@@ -144,3 +144,48 @@ def test_hand_edited_metrics_do_not_make_drones_arrive(good, copy, tmp_path):
     assert not back.reached.any()
     assert back.metrics["reached"] == 0 and back.metrics["reachability"] == 0.0
     assert back.metrics["max_final_goal_distance_m"] > 0.1
+
+
+def _object_array_folder(folder):
+    a = _arrays(folder)
+    a["trajectory"] = np.array([object()] * 3, dtype=object)
+    np.savez(folder / "trajectory.npz", **a, allow_pickle=True)
+    return folder
+
+
+def test_check_refuses_a_pickled_result_in_one_line(cli, copy):
+    r = cli("check", str(_object_array_folder(copy)))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.splitlines() == [
+        f"skyform: error: {copy}: trajectory.npz: unreadable (trajectory holds object data, "
+        "expected numbers (no objects, no pickle))"
+    ]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["export", "{R}", "--format", "skyc", "--output", "{T}/show.skyc"],
+        ["export", "{R}", "--format", "csv", "--output", "{T}/show.zip"],
+        ["plot", "{R}", "--out", "{T}/plots"],
+        ["animate", "{R}", "--out", "{T}/show.gif"],
+        ["view", "{R}", "--out", "{T}/show.html"],
+    ],
+    ids=lambda a: " ".join(a[:3]),
+)
+def test_every_command_that_reads_a_result_refuses_pickle(copy, tmp_path, argv, capsys):
+    from skyform.cli import main
+
+    target = tmp_path / "target"
+    target.mkdir()
+    folder = _object_array_folder(copy)
+    args = [a.format(R=folder, T=target) for a in argv]
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    err = capsys.readouterr().err
+    assert e.value.code == 2, err
+    assert err.splitlines() == [
+        f"skyform: error: {copy}: trajectory.npz: unreadable (trajectory holds object data, "
+        "expected numbers (no objects, no pickle))"
+    ]
+    assert list(target.iterdir()) == []
