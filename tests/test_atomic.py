@@ -124,3 +124,13 @@ def test_cli_unwritable_out_is_one_line(cli, tmp_path):
     r = cli("run", "goal-near-obstacle", "--out", str(tmp_path / "file" / "R"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.splitlines()) == 1 and "does not exist" in r.stderr
+
+
+def test_any_file_system_error_is_one_line(cli, tmp_path):
+    # plot makes its folder itself; under a regular file that fails with NotADirectoryError
+    r = cli("run", "goal-near-obstacle", "--out", str(tmp_path / "R"))
+    assert r.returncode == 0
+    bad = tmp_path / "R" / "metrics.json" / "plots"
+    r = cli("plot", str(tmp_path / "R"), "--out", str(bad))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.splitlines() == [f"skyform: error: {bad}: Not a directory"]

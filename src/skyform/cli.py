@@ -517,6 +517,12 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(130)
     except BrokenPipeError:
         sys.exit(1)
+    except OSError as e:
+        # the safety net for every command: a file-system error (a folder that cannot be made,
+        # permissions, a full disk) is one line naming the path, not a traceback
+        where = e.filename if e.filename is not None else "skyform"
+        print(f"skyform: error: {one_line(str(where))}: {e.strerror or e}", file=sys.stderr)
+        sys.exit(2)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
