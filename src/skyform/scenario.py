@@ -7,7 +7,9 @@ A scenario is either a formation (``leader`` + ``followers``) or a set of indepe
 from __future__ import annotations
 
 import json
+import math
 import re
+import reprlib
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -16,11 +18,18 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from .formation import slot_offsets
 from .obstacles import Cone, Cylinder, ObstacleArrays, clearance
-from .params import FiniteFloat, Method, Params
+from .params import FiniteFloat, Method, Params, not_bool
 
 # --- documented limits that protect memory (docs/method.md, "Limits") ---
 MAX_DRONES = 20_000
@@ -30,11 +39,26 @@ MAX_TRAJECTORY_BYTES = 4 * 2**30  # (iterations + 1) x drones x 3 x 8 bytes
 MAX_FILE_BYTES = 20 * 2**20
 MAX_COORD = 1e5  # [m] |x|, |y|, z of any start, goal or obstacle
 SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
+# [m] smallest obstacle radius and height: a cone's slope r / h overflows to inf for a subnormal h,
+# and its force becomes NaN (found by tests/test_properties.py); nothing real is smaller than 1 mm.
+MIN_OBSTACLE_SIZE = 1e-3
 
-Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
+Coord = Annotated[FiniteFloat, Field(ge=-MAX_COORD, le=MAX_COORD)]
 Vec3 = tuple[Coord, Coord, Coord]
-Color = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$", description="#rrggbb")]
-Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+COLOR_PATTERN = r"^#[0-9a-fA-F]{6}$"
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+Color = Annotated[str, Field(pattern=COLOR_PATTERN, description="#rrggbb")]
+# A name may become part of a file name (exports): no '/', no leading '.', at most 64 characters.
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
+
+
+_CONTROL = {c: f"\\x{c:02x}" for c in (*range(32), 127)}
+
+
+def one_line(text: str) -> str:
+    """``text`` with every control character (newline, ESC, ...) escaped: one line, and
+    nothing that a terminal would act on."""
+    return text.translate(_CONTROL)
 
 
 class ScenarioError(Exception):
@@ -46,7 +70,7 @@ class ScenarioError(Exception):
 
     def line(self) -> str:
         parts = [p for p in (self.source, self.field) if p]
-        return ": ".join([*parts, self.reason])
+        return one_line(": ".join([*parts, self.reason]))
 
     def at(self, source: str) -> ScenarioError:
         return ScenarioError(self.reason, self.field, source)
@@ -85,8 +109,10 @@ class ObstacleSpec(_Model):
     type: Literal["cylinder", "cone"]
     x: Coord
     y: Coord
-    radius: FiniteFloat = Field(gt=0, le=1e4, description="base radius [m]")
-    height: FiniteFloat = Field(gt=0, le=1e4, description="height of the top [m]")
+    radius: FiniteFloat = Field(ge=MIN_OBSTACLE_SIZE, le=1e4, description="base radius [m]")
+    height: FiniteFloat = Field(
+        ge=MIN_OBSTACLE_SIZE, le=1e4, description="height of the top above the ground [m]"
+    )
     name: Name | None = None
 
     def to_obstacle(self) -> Cylinder | Cone:
@@ -96,7 +122,7 @@ class ObstacleSpec(_Model):
 
 class StopSpec(_Model):
     goal_tolerance: FiniteFloat = Field(0.1, gt=0, le=100, description="arrival radius [m]")
-    max_iterations: int = Field(5000, ge=1, le=MAX_ITERATIONS)
+    max_iterations: Annotated[int, BeforeValidator(not_bool)] = Field(5000, ge=1, le=MAX_ITERATIONS)
 
 
 class LimitsSpec(_Model):
@@ -115,8 +141,8 @@ class Scenario(_Model):
     method: Method = Method.improved
     params: Params = Field(default_factory=Params)
     leader: LeaderSpec | None = None
-    followers: list[FollowerSpec] = Field(default_factory=list)
-    drones: list[DroneSpec] | None = None
+    followers: list[FollowerSpec] = Field(default_factory=list, max_length=MAX_DRONES - 1)
+    drones: list[DroneSpec] | None = Field(None, max_length=MAX_DRONES)
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     stop: StopSpec = Field(default_factory=StopSpec)
     limits: LimitsSpec = Field(default_factory=LimitsSpec)
@@ -207,12 +233,33 @@ def _closest_pair(points: np.ndarray) -> tuple[float, int, int]:
     return float(d[i, 1]), min(i, j), max(i, j)
 
 
+def _first_inside(points: np.ndarray, obstacles: ObstacleArrays) -> tuple[int, int] | None:
+    """(point, obstacle) of the first point not strictly outside an obstacle, or None.
+
+    Chunked so that 20,000 points x 1,000 obstacles never holds more than ~2e6 distances at once
+    (an unchunked (n, m) clearance and its temporaries took 1.8 GB at the limits). A NaN
+    clearance counts as inside: what cannot be shown to be outside is refused."""
+    m = obstacles.m
+    per = max(1, 2_000_000 // max(m, 1))
+    for a in range(0, points.shape[0], per):
+        c = clearance(points[a : a + per], obstacles)
+        bad = np.argwhere(~(c > 0))
+        if bad.size:
+            return a + int(bad[0, 0]), int(bad[0, 1])
+    return None
+
+
 def check_semantics(s: Scenario) -> None:
     """Checks that need more than one field. Raises ScenarioError naming the field."""
-    if (s.leader is None) == (s.drones is None):
+    if s.leader is not None and s.drones is not None:
         raise ScenarioError(
-            "give either a formation (leader, followers) or independent drones, not both/neither",
-            "leader" if s.leader is not None else "drones",
+            "give either a formation (leader, followers) or independent drones, not both",
+            "drones",
+        )
+    if s.leader is None and s.drones is None:
+        raise ScenarioError(
+            "no drones: give a formation (leader, followers) or independent drones (drones)",
+            "drones",
         )
     if s.drones is not None and s.followers:
         raise ScenarioError("followers need a leader; independent drones have none", "followers")
@@ -239,32 +286,36 @@ def check_semantics(s: Scenario) -> None:
         low = np.nonzero(pts[:, 2] < 0)[0]
         if low.size:
             i = int(low[0])
+            at = "slot at the leader's goal" if what == "goal" and i and s.leader else what
             raise ScenarioError(
-                f"{what} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
+                f"{at} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
             )
         if s.obstacles:
-            c = clearance(pts, setup.obstacles)
-            bad = np.argwhere(c <= 0)
-            if bad.size:
-                i, j = (int(v) for v in bad[0])
+            hit = _first_inside(pts, setup.obstacles)
+            if hit is not None:
+                i, j = hit
+                at = "slot at the leader's goal" if what == "goal" and i and s.leader else what
                 raise ScenarioError(
-                    f"{what} {_fmt(pts[i])} lies inside obstacles[{j}] ({s.obstacles[j].type})",
+                    f"{at} {_fmt(pts[i])} lies inside obstacles[{j}] ({s.obstacles[j].type})",
                     _f(where[i], what, s),
                 )
+    # Goals before starts: a follower's start defaults to its slot, so two equal slots would
+    # otherwise be reported as equal starts.
+    d, i, j = _closest_pair(setup.goals)
+    if d < p.rho_rep:
+        kind = "formation slots" if s.leader is not None else "goals"
+        how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
+        raise ScenarioError(
+            f"{kind} of {where[i]} and {where[j]} {how}, closer than "
+            f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
+            _f(where[j], "goal" if s.leader is None else "l", s),
+        )
     d, i, j = _closest_pair(setup.starts)
     if d < SAME_POINT:
         raise ScenarioError(
             f"starts at the same point as {where[i]} ({_fmt(setup.starts[i])}); drones need "
             f"distinct starts",
             _f(where[j], "start", s),
-        )
-    d, i, j = _closest_pair(setup.goals)
-    if d < p.rho_rep:
-        kind = "formation slots" if s.leader is not None else "goals"
-        raise ScenarioError(
-            f"{kind} of {where[i]} and {where[j]} are {d:.3g} m apart, closer than "
-            f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
-            _f(where[j], "goal" if s.leader is None else "l", s),
         )
 
 
@@ -301,7 +352,11 @@ def _loc(loc: tuple) -> str:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + str(part)
+            # a key from the file may hold anything (a newline, a terminal escape): quote it
+            text = str(part)
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,63}", text):
+                text = _shorten.repr(text)
+            out += ("." if out else "") + text
     return out
 
 
@@ -328,50 +383,162 @@ def _model_at(loc: tuple) -> type[BaseModel] | None:
     return model
 
 
+_VEC_FIELDS = ("start", "goal")
+_shorten = reprlib.Repr()
+_shorten.maxstring = _shorten.maxother = 40
+_shorten.maxlist = _shorten.maxtuple = 4
+_shorten.maxdict, _shorten.maxlevel = 3, 2
+
+
+def _shown(value: Any) -> str:
+    """A short, safe rendering of an input value: bounded in length whatever its size (a YAML
+    alias bomb holds billions of references), ``true``/``false``/``null`` as YAML writes them."""
+    if value is None or isinstance(value, bool):
+        return {None: "null", True: "true", False: "false"}[value]
+    return _shorten.repr(value)
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list | tuple):
+        return f"a list of {len(value)}"
+    if isinstance(value, str):
+        return f"the text {_shorten.repr(value)}"
+    return _shown(value)
+
+
 def format_validation_error(err: ValidationError) -> tuple[str, str]:
     """(field, reason) of the first error, in words a user can act on."""
     e = err.errors(include_url=False)[0]
     loc = tuple(e.get("loc", ()))
     # Tagged unions put the member's name into the location; drop it.
     loc = tuple(p for p in loc if p not in ("tuple[float, float, float]",))
-    field = _loc(loc)
     typ, msg = e.get("type", ""), e.get("msg", "invalid")
+    ctx = e.get("ctx") or {}
     inp = e.get("input")
+    # [x, y, z] vectors: report the vector, not pydantic's tuple item ("start[2]: missing")
+    names = [p for p in loc if isinstance(p, str)]
+    if names and names[-1] in _VEC_FIELDS:
+        at = max(i for i, p in enumerate(loc) if p == names[-1])
+        tail = loc[at + 1 :]
+        if (typ in ("too_long", "too_short", "tuple_type") and not tail) or (
+            typ == "missing" and len(tail) == 1
+        ):
+            return _loc(loc[: at + 1]), (
+                f"must be a list of three numbers [x, y, z] (metres), got {_kind(inp)}"
+            )
+    field = _loc(loc)
     if typ == "extra_forbidden":
         model = _model_at(loc[:-1])
         allowed = ", ".join(model.model_fields) if model else ""
         reason = f"unknown key {loc[-1]!r}" + (f" (allowed: {allowed})" if allowed else "")
-    elif typ == "missing":
-        reason = "required key is missing"
-    elif typ in ("finite_number",):
-        reason = f"must be a finite number, got {inp!r}"
-    else:
-        shown = repr(inp)
-        if len(shown) > 60:
-            shown = shown[:57] + "..."
-        reason = f"{msg[0].lower()}{msg[1:]}" + (
-            "" if isinstance(inp, dict | list) else f", got {shown}"
+        if model is ObstacleSpec and loc[-1] in ("z", "base", "bottom", "z_base"):
+            reason += "; obstacles stand on the ground (z = 0) and have no base height"
+        return field, reason
+    if typ == "missing":
+        return field, "required key is missing"
+    if typ == "finite_number" or (isinstance(inp, float) and not math.isfinite(inp)):
+        return field, f"must be a finite number, got {_shown(inp)}"
+    if typ == "too_long" and ctx.get("field_type") == "List":
+        what = {"drones": "drones", "followers": "followers", "obstacles": "obstacles"}.get(
+            str(loc[-1]) if loc else "", "items"
         )
+        n, limit = ctx.get("actual_length"), ctx.get("max_length")
+        extra = f" (with the leader, {MAX_DRONES} drones)" if what == "followers" else ""
+        return field, f"{n} {what} is more than the limit of {limit}{extra}"
+    if typ == "string_pattern_mismatch" and ctx.get("pattern") == NAME_PATTERN:
+        return field, (
+            "a name must be 1 to 64 letters, digits, '_', '.' or '-', starting with a letter "
+            f"or a digit (no '/', no spaces), got {_shown(inp)}"
+        )
+    if typ == "string_pattern_mismatch" and ctx.get("pattern") == COLOR_PATTERN:
+        return field, f"a colour must be #rrggbb (six hex digits), got {_shown(inp)}"
+    if typ in ("model_type", "dict_type"):
+        return field, f"must be a mapping of keys (key: value), got {_kind(inp)}"
+    if typ in ("list_type", "tuple_type"):
+        return field, f"must be a list, got {_kind(inp)}"
+    if typ == "int_from_float":
+        return field, f"must be a whole number, got {_shown(inp)}"
+    reason = msg[0].lower() + msg[1:]
+    for old, new in (("input should be", "must be"), ("string should", "must")):
+        if reason.startswith(old):
+            reason = new + reason[len(old) :]
+    reason += f", got {_kind(inp) if isinstance(inp, dict | list | tuple) else _shown(inp)}"
     return field, reason
+
+
+_YamlBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser when present
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+class _StrictLoader(_YamlBase):  # type: ignore[misc, valid-type]
+    """yaml's safe loader (no tags that build Python objects) that refuses a key given twice in
+    one mapping: YAML would silently keep the last one, so a hand edit could be ignored."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:
+                    continue  # unhashable: the base class reports it
+                if first is not None:
+                    raise yaml.constructor.ConstructorError(
+                        None,
+                        None,
+                        f"key {key!r} given twice (first on line {first + 1})",
+                        key_node.start_mark,
+                    )
+                seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
+
+
+def _json_pairs(pairs: list[tuple[str, Any]]) -> dict:
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
 
 
 def _parse(text: str, suffix: str, source: str) -> Any:
     try:
         if suffix in (".yaml", ".yml"):
-            return yaml.safe_load(text)
+            return yaml.load(text, Loader=_StrictLoader)  # a safe loader, see above
         if suffix == ".toml":
             return tomllib.loads(text)
         if suffix == ".json":
-            return json.loads(text)
+            return json.loads(text, object_pairs_hook=_json_pairs)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        context = getattr(e, "context", None) or ""
+        if context.startswith("expected"):  # "expected a single document ... but found another"
+            problem = f"{context} {problem}"
         raise ScenarioError(f"{where}not valid YAML ({problem})", source=source) from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"not valid TOML ({e})", source=source) from None
     except json.JSONDecodeError as e:
         raise ScenarioError(f"line {e.lineno}: not valid JSON ({e.msg})", source=source) from None
+    except _DuplicateKey as e:
+        raise ScenarioError(
+            f"not valid JSON (key {e.args[0]!r} given twice)", source=source
+        ) from None
+    except RecursionError:
+        raise ScenarioError(
+            "nested too deeply to be a scenario (lists or mappings inside each other)",
+            source=source,
+        ) from None
     raise ScenarioError(
         f"unknown file type {suffix!r} (allowed: .yaml, .yml, .toml, .json)", source=source
     )
@@ -413,7 +580,10 @@ def read_scenario_text(name_or_path: str | Path) -> tuple[str, str, str]:
     if path.is_file():
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ScenarioError(f"file is larger than {MAX_FILE_BYTES // 2**20} MiB", source=s)
-        raw = path.read_bytes()
+        try:
+            raw = path.read_bytes()
+        except OSError as e:
+            raise ScenarioError(f"cannot be read ({e.strerror or e})", source=s) from None
         if b"\x00" in raw:
             raise ScenarioError("not a text file (contains NUL bytes)", source=s)
         try:
