@@ -97,3 +97,15 @@ def test_unknown_builtin_lists_known():
 def test_follower_start_defaults_to_its_slot():
     s = scenario_from_data(BASE).setup()
     assert s.starts[1] == pytest.approx([-4 * 0.8660254, -2.0, 5.0])
+
+
+def test_duplicate_drone_names_are_refused():
+    d = {
+        "drones": [
+            {"start": [0, 0, 1], "goal": [10, 0, 1], "name": "Alpha"},
+            {"start": [0, 5, 1], "goal": [10, 5, 1], "name": "alpha"},
+        ]
+    }
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_data(d, "f.yaml")
+    assert e.value.field == "drones[1].name" and "drones[0]" in e.value.reason

@@ -4,12 +4,15 @@ The paper's artificial potential field planner (traditional and improved) with l
 formation control. See ``docs/method.md`` for every equation and where it lives.
 """
 
+from .export import write_csv_zip, write_skyc
 from .field import field, field_terms
 from .obstacles import Cone, Cylinder, clearance, paper_distance
 from .params import Method, Params
 from .planner import Planner, PlanResult, plan
 from .results import load_result, save_result
+from .safety import SafetyLimits, SafetyReport, check_show
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
+from .timing import TimedShow, time_result
 
 __version__ = "0.1.0"
 
@@ -20,9 +23,13 @@ __all__ = [
     "Params",
     "PlanResult",
     "Planner",
+    "SafetyLimits",
+    "SafetyReport",
     "Scenario",
     "ScenarioError",
+    "TimedShow",
     "builtin_names",
+    "check_show",
     "clearance",
     "field",
     "field_terms",
@@ -31,4 +38,7 @@ __all__ = [
     "paper_distance",
     "plan",
     "save_result",
+    "time_result",
+    "write_csv_zip",
+    "write_skyc",
 ]

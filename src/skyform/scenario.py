@@ -281,6 +281,15 @@ def check_semantics(s: Scenario) -> None:
         where = ["leader"] + [f"followers[{i}]" for i in range(len(s.followers))]
     else:
         where = [f"drones[{i}]" for i in range(n)]
+    seen: dict[str, int] = {}
+    for i, name in enumerate(setup.names):
+        first = seen.setdefault(name.lower(), i)
+        if first != i:
+            raise ScenarioError(
+                f"name {name!r} is already used by {where[first]} (names are compared ignoring "
+                "case; each drone needs its own, show files are keyed by it)",
+                f"{where[i]}.name",
+            )
     p = s.params
     for what, pts in (("start", setup.starts), ("goal", setup.goals)):
         low = np.nonzero(pts[:, 2] < 0)[0]
