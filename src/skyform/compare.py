@@ -216,6 +216,11 @@ def compare(
         "seed": seed,
         "collision_distance_m": collision_distance,
         "methods": {k: summary[k] for k in METHODS if k in summary},
-        "ablations": {k: summary[k] for k in ABLATIONS if k in summary},
+        # the improved method part by part (its last step is the full improved method)
+        "ablations": (
+            {k: summary[k] for k in ABLATIONS if k in summary}
+            if "repulsion_only" in summary
+            else {}
+        ),
         "records": records,
     }
