@@ -47,7 +47,7 @@ def test_event_classification_and_contents():
     # the weighting alone is tried first; stuck again at the same gap, the tangent is added
     assert r2.events[0].escape == "weighted"
     assert r2.events[1].escape.startswith("weighted+tangent")
-    assert r2.metrics["local_minima_by_type"] == {"1": 0, "2": 2, "3": 0}
+    assert r2.metrics["local_minima_by_type"] == {"0": 0, "1": 0, "2": 2, "3": 0}
 
 
 def test_type1_escape_force_by_hand():
@@ -179,3 +179,52 @@ def test_events_are_written(tmp_path):
     assert lines[0] == "iteration,drone,name,x,y,z,type,obstacles,escape"
     assert len(lines) == 1 + len(r.events)
     assert load_result(tmp_path / "R").events == r.events
+
+
+LID = {
+    "drones": [{"start": [0, 0, 12], "goal": [20, 0, 8]}],
+    "obstacles": [{"type": "cylinder", "x": 10, "y": 0, "radius": 3, "height": 10.5}],
+}
+
+
+@pytest.mark.parametrize("method", ["traditional", "improved"])
+def test_guard_keeps_drones_out_of_the_blind_spot_above_a_lid(method):
+    """The paper's distance is infinite above a top, so a drone descending across a lid meets no
+    repulsion and cuts into it; the guard (ours) makes it slide across instead."""
+    blind = plan(scenario_from_data({**LID, "params": {"guard": False}}), method)
+    assert blind.metrics["min_obstacle_clearance_m"] < 0  # the paper's model alone goes in
+    r = plan(scenario_from_data(LID), method)
+    c = clearance(r.trajectory.reshape(-1, 3), r.setup.obstacles)
+    assert c.min() > 0
+    assert r.metrics["guard_stops"] > 0 and r.reached.all()
+
+
+def test_guard_keeps_drones_above_the_ground():
+    d = {
+        "drones": [
+            {"start": [0, 0, 0.2], "goal": [10, 0, 0.0]},
+            {"start": [0, 0, 2.0], "goal": [10, 0, 3.2]},
+        ]
+    }
+    free = plan(scenario_from_data({**d, "params": {"guard": False}}), "improved")
+    assert free.metrics["min_altitude_m"] < 0  # the repulsion from above pushes it underground
+    r = plan(scenario_from_data(d), "improved")
+    assert r.trajectory[..., 2].min() == 0.0 and r.reached.all()
+
+
+def test_escape_does_not_push_toward_another_obstacle_or_drone():
+    """_keep_clear removes the parts of an escape force that point at another obstacle within
+    rho_obs or at a drone within rho_rep, and leaves the rest."""
+    pl = Planner(load_scenario("trap-type2"), "improved")
+    mt = pl.minima
+    p = np.array([[10.0, 0.0, 5.0]])
+    rho = np.array([[1.0, 2.0]])
+    grad = np.array([[[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])  # obstacle 1 lies toward -y
+    add = np.array([[3.0, -4.0, 0.0]])
+    mt._keep_clear(add, p, rho, grad, own=np.array([0]))
+    np.testing.assert_allclose(add, [[3.0, 0.0, 0.0]])  # the -y part (into obstacle 1) is gone
+    # the obstacle escaped around is exempt (the tangent leans toward it); obstacle 0, toward
+    # +x, is now the other one
+    add = np.array([[3.0, -4.0, 0.0]])
+    mt._keep_clear(add, p, rho, grad, own=np.array([1]))
+    np.testing.assert_allclose(add, [[0.0, -4.0, 0.0]])

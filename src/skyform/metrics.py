@@ -202,8 +202,10 @@ def compute_metrics(result) -> dict:
         "max_final_goal_distance_m": _num(float(final_d.max())),
         "local_minima": len(result.events),
         "local_minima_by_type": {
-            str(k): sum(1 for e in result.events if e.type == k) for k in (1, 2, 3)
+            str(k): sum(1 for e in result.events if e.type == k) for k in (0, 1, 2, 3)
         },
         "reversals_per_drone": _num(float(rev.mean())) if n else 0.0,
         "turning_rad": _num(float(turn.mean())) if n else 0.0,
+        "min_altitude_m": _num(float(result.trajectory[..., 2].min())),
+        "guard_stops": int(getattr(result, "guard_stops", 0)),
     }

@@ -34,7 +34,7 @@ from .params import Method
 OSC_WINDOW = 8  # [iterations] window of the oscillation test
 NEGLIGIBLE = 0.05  # an obstacle's repulsion below this fraction of the largest one is ignored
 TYPE_DRONES = 3
-ESCAPE_NAMES = {0: "none", 1: "tangent", 2: "weighted", TYPE_DRONES: "keep-right"}
+TYPE_OTHER = 0  # stuck, but no obstacle within rho_obs and no drone within rho_rep
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class MinimaTracker:
     # -----------------------------------------------------------------------------------------
     def adjust(self, idx: np.ndarray, u: np.ndarray, f: np.ndarray, parts) -> np.ndarray:
         """Detect, count and (improved method) escape. Returns the force to move along."""
-        rho, _grad, f_obs, rho_g = parts
+        rho, grad, f_obs, rho_g = parts
         pl = self.planner
         p = pl.p[idx]
         prm = self.params
@@ -112,7 +112,7 @@ class MinimaTracker:
         new = away & ~active & stalled
         if new.any():
             self._enter(idx, np.nonzero(new)[0], rho, f_obs)
-        return self._escape_forces(idx, f, p, rho, f_obs)
+        return self._escape_forces(idx, f, p, rho, f_obs, grad)
 
     # -----------------------------------------------------------------------------------------
     def _enter(self, idx, rows, rho, f_obs) -> None:
@@ -128,11 +128,13 @@ class MinimaTracker:
             obs = tuple(int(j) for j in np.nonzero(inv[k])[0])
             if c == 0:
                 # no obstacle: a stall between drones, or nothing to escape from
-                neighbours = self._has_neighbour(i)
-                if not neighbours:
-                    continue
-                kind, escape = TYPE_DRONES, "keep-right" if self.use_tangent else "none"
-                self.budget[i] = OSC_WINDOW * prm.step
+                if self._has_neighbour(i):
+                    kind, escape = TYPE_DRONES, "keep-right" if self.use_tangent else "none"
+                    self.budget[i] = OSC_WINDOW * prm.step
+                else:
+                    # stuck with nothing in range (e.g. held on a lid by the guard): counted,
+                    # nothing to escape from
+                    kind, escape = TYPE_OTHER, "none"
             else:
                 kind = 1 if c == 1 else 2
                 j = min(obs, key=lambda jj: (rho[r, jj], jj))  # nearest, ties -> lowest index
@@ -221,7 +223,7 @@ class MinimaTracker:
             # restart the oscillation window so the escape's own path is not judged
             self.history[:, ended] = np.nan
 
-    def _escape_forces(self, idx, f, p, rho, f_obs) -> np.ndarray:
+    def _escape_forces(self, idx, f, p, rho, f_obs, grad=None) -> np.ndarray:
         rows = np.nonzero(self.stuck[idx])[0]
         if rows.size == 0:
             return f
@@ -248,6 +250,8 @@ class MinimaTracker:
             add = np.zeros((t1.size, 3))
             add[:, 0] = np.where(live, mag * ex, 0.0)
             add[:, 1] = np.where(live, mag * ey, 0.0)
+            if grad is not None:
+                self._keep_clear(add, p[t1], rho[t1], grad[t1], own=j)
             f[t1] += add
         # Type 2: the weighted repulsion replaces the plain sum
         t2 = rows[(kind == 2) & self.use_weighted]
@@ -270,9 +274,35 @@ class MinimaTracker:
                 rx, ry = np.where(h > 0, gy / h, 1.0), np.where(h > 0, -gx / h, 0.0)
             f_rep = self._repulsion(t3, idx, f, f_obs)
             mag = np.linalg.norm(f_rep, axis=1)
-            f[t3, 0] += mag * rx
-            f[t3, 1] += mag * ry
+            add = np.zeros((t3.size, 3))
+            add[:, 0], add[:, 1] = mag * rx, mag * ry
+            if grad is not None:
+                self._keep_clear(add, p[t3], rho[t3], grad[t3], own=np.full(t3.size, -1))
+            f[t3] += add
         return f
+
+    def _keep_clear(self, add, p, rho, grad, own) -> None:
+        """Remove, in place, every component of the escape forces ``add`` (k, 3) that points
+        toward another obstacle within rho_obs (not the one escaped around, ``own``) or toward a
+        drone within rho_rep: an escape may turn a drone, never push it at something else.
+        A loop over the escaping drones only (a few at a time)."""
+        prm = self.params
+        allp = self.planner.p
+        for k in range(add.shape[0]):
+            a = add[k]
+            for j in np.nonzero(rho[k] <= prm.rho_obs)[0]:
+                if j == own[k]:
+                    continue
+                nrm = grad[k, j]
+                nn = float(nrm @ nrm)
+                if nn > 0 and float(a @ nrm) < 0:
+                    a -= (float(a @ nrm) / nn) * nrm
+            d = allp - p[k]
+            r = np.sqrt(np.einsum("ij,ij->i", d, d))
+            near = (r <= prm.rho_rep) & (r > 0)
+            for u in d[near] / r[near, None]:
+                if float(a @ u) > 0:
+                    a -= float(a @ u) * u
 
     def _repulsion(self, rows, idx, f, f_obs) -> np.ndarray:
         """The inter-drone part of the plain force for ``rows`` (f - F_att - sum F_obs)."""

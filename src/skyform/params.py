@@ -73,3 +73,8 @@ class Params(BaseModel):
     goal_scaled: bool = Field(
         True, description="use the goal-distance-scaled obstacle repulsion (improved method only)"
     )
+    guard: bool = Field(
+        True,
+        description="ours, both methods: a step that would end inside a solid obstacle (true 3D) "
+        "is not taken, and none goes below the ground (z = 0)",
+    )

@@ -60,6 +60,7 @@ class PlanResult:
     events: list[Event]
     planning_time_s: float
     metrics: dict = field(default_factory=dict)
+    guard_stops: int = 0  # drone-steps the guard undid (ours; see Params.guard)
 
     @property
     def iterations(self) -> int:
@@ -267,6 +268,7 @@ class Planner:
         self._moved = 0.0  # bound on any drone's displacement since the last neighbour query
         self._m0 = np.zeros(0, dtype=bool)
         self.minima = MinimaTracker(self)
+        self.guard_stops = 0  # drone-steps undone by the guard
         self._last_min_sep = np.inf
 
     def _skin(self) -> float:
@@ -534,7 +536,10 @@ class Planner:
         # steps 1-2: the leaders
         u_l, f_l, parts_l = self._forces("l", pairs)
         f_l = self.minima.adjust(self.leaders, u_l, f_l, parts_l)
+        before = self.p[self._rows["l"]].copy() if self.params.guard else None
         self._move("l", f_l)
+        if before is not None:
+            self._guard(self._rows["l"], before)
         if self.followers.size:
             # step 3: followers' goals from the leader's new position
             self._update_follower_goals()
@@ -542,10 +547,59 @@ class Planner:
             pairs = self._leader_pairs(pairs)
             u_f, f_f, parts_f = self._forces("f", pairs)
             f_f = self.minima.adjust(self.followers, u_f, f_f, parts_f)
+            before = self.p[self._rows["f"]].copy() if self.params.guard else None
             self._move("f", f_f)
+            if before is not None:
+                self._guard(self._rows["f"], before)
         self.iteration += 1
         self._moved = self.params.step  # no drone moved further this iteration
         return min_sep
+
+    def _inside(self, p: np.ndarray) -> np.ndarray:
+        """(k,) bool: the point is inside, or on the surface of, some solid obstacle."""
+        o = self.obs
+        d = np.hypot(p[:, 0:1] - o.x, p[:, 1:2] - o.y)
+        z = p[:, 2:3]
+        r_at = np.where(o.cone, o.r * (o.h - z) / o.h, o.r)
+        return ((z <= o.h) & (d <= r_at)).any(axis=1)
+
+    def _guard(self, rows, before: np.ndarray) -> None:
+        """Ours (``Params.guard``): undo a step that ended inside a solid obstacle, or on its
+        surface, by the true 3D geometry (the paper's distance is blind above a top, and a step
+        of d can jump into a crack narrower than d); lift a step that went below the ground to
+        z = 0. An undone step slides instead where it can: its horizontal part alone (across a
+        lid), else its vertical part alone (along a wall), else the drone stays. Vectorised over
+        the group; the cost is one n x m pass."""
+        p = self.p[rows]
+        after = p.copy()
+        low = p[:, 2] < 0.0
+        if np.count_nonzero(low):
+            p[low, 2] = 0.0
+        if self.obs.m:
+            inside = self._inside(p)
+            if np.count_nonzero(inside):
+                # slide: keep the horizontal part of the step, else the vertical part, else stay
+                k = np.nonzero(inside)[0]
+                step = p[k] - before[k]
+                for keep in ((1.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)):
+                    trial = before[k] + step * np.array(keep)
+                    trial[:, 2] = np.maximum(trial[:, 2], 0.0)
+                    bad = self._inside(trial)
+                    ok = ~bad
+                    p[k[ok]] = trial[ok]
+                    k, step = k[bad], step[bad]
+                    if k.size == 0:
+                        break
+                p[k] = before[k]  # (the starting point is outside, so this always holds)
+                self.guard_stops += int(np.count_nonzero(inside))
+        changed = np.any(p != after, axis=1)
+        if np.count_nonzero(changed):
+            self.p[rows] = p
+            pl = self.path_length[rows]
+            pl[changed] += np.linalg.norm(p[changed] - before[changed], axis=1) - np.linalg.norm(
+                after[changed] - before[changed], axis=1
+            )
+            self.path_length[rows] = pl
 
     def arrived(self) -> np.ndarray:
         """(n,) bool: within goal_tolerance of the *final* goal."""
@@ -591,6 +645,7 @@ class Planner:
             path_length=self.path_length.copy(),
             events=list(self.minima.events),
             planning_time_s=elapsed,
+            guard_stops=self.guard_stops,
         )
         from .metrics import compute_metrics
 

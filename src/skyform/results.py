@@ -144,6 +144,11 @@ def _check_npz(path: Path, n: int, max_iterations: int) -> None:
             raise ValueError(f"{key} has shape {heads[key][0]}, expected {want}")
 
 
+def _count(v) -> int:
+    """A non-negative count from metrics.json (informational; 0 when absent or malformed)."""
+    return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else 0
+
+
 def load_result(folder: str | Path) -> PlanResult:
     """Read a result folder written by :func:`save_result` (or ``skyform run --out``).
 
@@ -211,6 +216,7 @@ def load_result(folder: str | Path) -> PlanResult:
         events=events,
         planning_time_s=planning_time_s,
         metrics=metrics,
+        guard_stops=_count(metrics.get("guard_stops")),
     )
     # the metrics that judge the plan are recomputed from the trajectory, not read from the
     # file (a hand-edited metrics.json must not make drones arrive); min_separation_m still
