@@ -269,6 +269,8 @@ class Planner:
         self._m0 = np.zeros(0, dtype=bool)
         self.minima = MinimaTracker(self)
         self.guard_stops = 0  # drone-steps undone by the guard
+        self._guard_near: np.ndarray | None = None
+        self._guard_until = 0
         self._last_min_sep = np.inf
 
     def _skin(self) -> float:
@@ -555,6 +557,20 @@ class Planner:
         self._moved = self.params.step  # no drone moved further this iteration
         return min_sep
 
+    GUARD_REFRESH = 5  # [iterations] between refreshes of the guard's candidate list
+
+    def _near_obstacles(self) -> np.ndarray:
+        """(n,) bool: drones that may be inside some solid after their next step. Refreshed every
+        GUARD_REFRESH iterations with a margin of 2 GUARD_REFRESH steps: no drone moves more than
+        one step an iteration, so a drone left out cannot reach a solid before the refresh."""
+        if self._guard_near is None or self.iteration >= self._guard_until:
+            o = self.obs
+            margin = 2 * self.GUARD_REFRESH * self.params.step
+            d = np.hypot(self.p[:, 0:1] - o.x, self.p[:, 1:2] - o.y)
+            self._guard_near = ((d - o.r <= margin) & (self.p[:, 2:3] - o.h <= margin)).any(axis=1)
+            self._guard_until = self.iteration + self.GUARD_REFRESH
+        return self._guard_near
+
     def _inside(self, p: np.ndarray) -> np.ndarray:
         """(k,) bool: the point is inside, or on the surface of, some solid obstacle."""
         o = self.obs
@@ -576,7 +592,11 @@ class Planner:
         if np.count_nonzero(low):
             p[low, 2] = 0.0
         if self.obs.m:
-            inside = self._inside(p)
+            near = self._near_obstacles()[rows]
+            inside = np.zeros(p.shape[0], dtype=bool)
+            if np.count_nonzero(near):
+                kn = np.nonzero(near)[0]
+                inside[kn] = self._inside(p[kn])
             if np.count_nonzero(inside):
                 # slide: keep the horizontal part of the step, else the vertical part, else stay
                 k = np.nonzero(inside)[0]
