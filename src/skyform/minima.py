@@ -131,6 +131,9 @@ class MinimaTracker:
                 if self._has_neighbour(i):
                     kind, escape = TYPE_DRONES, "keep-right" if self.use_tangent else "none"
                     self.budget[i] = OSC_WINDOW * prm.step
+                elif np.any(pl.goals[i] != pl.setup.goals[i]):
+                    # a follower echoing its leader's stall: the leader is the one counted
+                    continue
                 else:
                     # stuck with nothing in range (e.g. held on a lid by the guard): counted,
                     # nothing to escape from
