@@ -129,29 +129,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 @contextlib.contextmanager
 def atomic_file(path: str | Path, mode: str = "w", **kw) -> Iterator:
-    """Open a temporary file beside ``path``; rename it onto ``path`` on success."""
-    path = Path(path)
-    parent = _file_target(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    except OSError as e:
-        raise _write_error(path, e) from None
-    try:
-        os.fchmod(fd, _umask_mode(0o666))  # mkstemp makes 0600
-        with os.fdopen(fd, mode, **kw) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        with signals_held():
-            os.replace(tmp, path)
-        _fsync_path(parent)
-    except BaseException as e:
-        with signals_held():
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-        if isinstance(e, OSError):
-            raise _write_error(path, e) from None
-        raise
+    """Open a temporary file beside ``path``; rename it onto ``path`` on success
+    (:func:`atomic_path` with the file opened for you)."""
+    with atomic_path(path) as tmp, open(tmp, mode, **kw) as fh:
+        yield fh
 
 
 def check_result_target(out: str | Path, marker: str = RESULT_MARKER) -> Path:

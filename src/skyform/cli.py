@@ -544,7 +544,6 @@ def scenarios() -> None:
         print(f"{name:<20} {first}")
 
 
-ResultArg = Annotated[Path, typer.Argument(help="a result folder written by `skyform run --out`")]
 
 
 def _timed(result, label: str = "timing"):
