@@ -176,7 +176,11 @@ def test_deep_yaml_is_one_line(tmp_path):
     f.write_text("drones: " + "[" * 5000 + "]" * 5000)
     with pytest.raises(ScenarioError) as e:
         load_scenario(f)
-    assert e.value.field == "drones[0]" and "mapping" in e.value.reason
+    # PyYAML >= 6.0.4 stops at its own depth limit; older ones parse it and the schema refuses
+    # it. Either way: one line, naming the place.
+    line = e.value.line()
+    assert "\n" not in line
+    assert "nesting depth" in line or (e.value.field == "drones[0]" and "mapping" in line)
 
 
 def test_yaml_duplicate_key_is_refused(tmp_path):
