@@ -71,7 +71,9 @@ def test_ctrl_c_during_the_swap_waits_until_it_is_done(tmp_path, monkeypatch):
     def replace_then_ctrl_c(src, dst):
         real(src, dst)
         if str(dst).endswith(".old"):  # R has just been moved aside
-            os.kill(os.getpid(), signal.SIGINT)
+            # raise_signal delivers to this thread at once (os.kill may reach another thread,
+            # and Python then runs the handler a little later: a race in the test, not the code)
+            signal.raise_signal(signal.SIGINT)
 
     monkeypatch.setattr(atomic.os, "replace", replace_then_ctrl_c)
     with pytest.raises(KeyboardInterrupt):
