@@ -289,8 +289,11 @@ class MinimaTracker:
         toward another obstacle within rho_obs (not the one escaped around, ``own``) or toward a
         drone within rho_rep: an escape may turn a drone, never push it at something else.
         A loop over the escaping drones only (a few at a time)."""
+        from scipy.spatial import KDTree
+
         prm = self.params
         allp = self.planner.p
+        near_drones = KDTree(allp).query_ball_point(p, prm.rho_rep) if allp.shape[0] > 1 else None
         for k in range(add.shape[0]):
             a = add[k]
             for j in np.nonzero(rho[k] <= prm.rho_obs)[0]:
@@ -300,9 +303,11 @@ class MinimaTracker:
                 nn = float(nrm @ nrm)
                 if nn > 0 and float(a @ nrm) < 0:
                     a -= (float(a @ nrm) / nn) * nrm
-            d = allp - p[k]
+            if near_drones is None:
+                continue
+            d = allp[near_drones[k]] - p[k]
             r = np.sqrt(np.einsum("ij,ij->i", d, d))
-            near = (r <= prm.rho_rep) & (r > 0)
+            near = r > 0  # (the drone itself is at distance 0)
             for u in d[near] / r[near, None]:
                 if float(a @ u) > 0:
                     a -= float(a @ u) * u
