@@ -131,8 +131,12 @@ class MinimaTracker:
                 if self._has_neighbour(i):
                     kind, escape = TYPE_DRONES, "keep-right" if self.use_tangent else "none"
                     self.budget[i] = OSC_WINDOW * prm.step
-                elif np.any(pl.goals[i] != pl.setup.goals[i]):
-                    # a follower echoing its leader's stall: the leader is the one counted
+                elif np.any(pl.goals[i] != pl.setup.goals[i]) or (
+                    np.linalg.norm(pl.p[i] - pl.goals[i]) <= 2 * prm.step
+                ):
+                    # a follower echoing its leader's stall (the leader is the one counted), or
+                    # a drone with nothing in range hopping within two steps of a goal that its
+                    # leader's settling moves: not a local minimum
                     continue
                 else:
                     # stuck with nothing in range (e.g. held on a lid by the guard): counted,
