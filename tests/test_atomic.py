@@ -71,16 +71,24 @@ def test_ctrl_c_during_the_swap_waits_until_it_is_done(tmp_path, monkeypatch):
     def replace_then_ctrl_c(src, dst):
         real(src, dst)
         if str(dst).endswith(".old"):  # R has just been moved aside
-            # raise_signal delivers to this thread at once (os.kill may reach another thread,
-            # and Python then runs the handler a little later: a race in the test, not the code)
-            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # delivered to this thread, at once
 
     monkeypatch.setattr(atomic.os, "replace", replace_then_ctrl_c)
+    # Python's own Ctrl-C handler, whatever this process inherited (a shell starts background
+    # jobs with SIGINT ignored, and Python then keeps it ignored)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _swap_with_ctrl_c(out)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert (out / "metrics.json").read_text() == "new"
+    assert [p.name for p in tmp_path.iterdir()] == ["R"]
+
+
+def _swap_with_ctrl_c(out):
     with pytest.raises(KeyboardInterrupt):
         with atomic_dir(out) as tmp:
             (tmp / "metrics.json").write_text("new")
-    assert (out / "metrics.json").read_text() == "new"
-    assert [p.name for p in tmp_path.iterdir()] == ["R"]
 
 
 def test_contents_are_synced_before_the_rename(tmp_path, monkeypatch):
