@@ -544,8 +544,6 @@ def scenarios() -> None:
         print(f"{name:<20} {first}")
 
 
-
-
 def _timed(result, label: str = "timing"):
     from .timing import time_result
 
