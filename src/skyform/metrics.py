@@ -207,5 +207,5 @@ def compute_metrics(result) -> dict:
         "reversals_per_drone": _num(float(rev.mean())) if n else 0.0,
         "turning_rad": _num(float(turn.mean())) if n else 0.0,
         "min_altitude_m": _num(float(result.trajectory[..., 2].min())),
-        "guard_stops": int(getattr(result, "guard_stops", 0)),
+        "guard_stops": int(result.guard_stops),
     }

@@ -271,7 +271,6 @@ class Planner:
         self.guard_stops = 0  # drone-steps undone by the guard
         self._guard_near: np.ndarray | None = None
         self._guard_until = 0
-        self._last_min_sep = np.inf
 
     def _skin(self) -> float:
         """Verlet skin [m]: at least 7 steps of motion between k-d tree rebuilds."""
