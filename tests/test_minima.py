@@ -5,7 +5,7 @@ import pytest
 
 from skyform import Planner, load_scenario, plan
 from skyform.metrics import separation_series
-from skyform.minima import TYPE_DRONES
+from skyform.minima import TYPE_DRONES, keep_clear_drones, keep_clear_obstacles, weighted_add
 from skyform.obstacles import clearance
 from skyform.scenario import scenario_from_data
 
@@ -41,13 +41,18 @@ def test_event_classification_and_contents():
     # it stalled on the line in front of the cylinder, within rho_obs of its surface
     x, y, z = e.position
     assert y == 0.0 and z == 5.0 and 15 - 2 - 3 <= x < 15 - 2
+    # Type 2: the weighting alone is tried first; stuck again at the same gap, the tangent is
+    # added; both detections are one episode (the drone never left the gap's neighbourhood)
+    pl = Planner(load_scenario("trap-type2"), "improved")
+    while not pl.events and pl.iteration < 1000:
+        pl.step()
+    (first,) = pl.events
+    assert first.type == 2 and first.obstacles == (0, 1) and first.escape == "weighted"
     r2 = plan(load_scenario("trap-type2"), "improved")
-    assert [ev.type for ev in r2.events] == [2, 2]
-    assert r2.events[0].obstacles == (0, 1)
-    # the weighting alone is tried first; stuck again at the same gap, the tangent is added
-    assert r2.events[0].escape == "weighted"
-    assert r2.events[1].escape.startswith("weighted+tangent")
-    assert r2.metrics["local_minima_by_type"] == {"0": 0, "1": 0, "2": 2, "3": 0}
+    (e2,) = r2.events
+    assert e2.type == 2 and e2.obstacles == (0, 1) and e2.detections == 2
+    assert e2.escape.startswith("weighted+tangent")
+    assert r2.metrics["local_minima_by_type"] == {"0": 0, "1": 0, "2": 1, "3": 0}
 
 
 def test_type1_escape_force_by_hand():
@@ -56,11 +61,10 @@ def test_type1_escape_force_by_hand():
     import reference as ref
 
     pl = Planner(load_scenario("trap-type1"), "improved")
-    while not pl.minima.events and pl.iteration < 1000:
+    while not pl.events and pl.iteration < 1000:
         pl.step()
-    assert pl.minima.events, "no stall"
-    u, f, parts = pl._forces(pl.leaders, *pl._pairs(pl.p))
-    out = pl.minima.adjust(pl.leaders, u, f, parts)
+    assert pl.events, "no stall"
+    esc = pl.force_parts().escape
     p, g = pl.p[0].tolist(), [30.0, 0.0, 5.0]
     cx, cy = 15.0 - p[0], 0.0 - p[1]
     d_axis = np.hypot(cx, cy)
@@ -78,7 +82,7 @@ def test_type1_escape_force_by_hand():
     mag = np.linalg.norm(f_obs)
     ux, uy = cx / d_axis, cy / d_axis
     e = [np.cos(theta) * ux - np.sin(theta) * uy, np.sin(theta) * ux + np.cos(theta) * uy, 0]
-    np.testing.assert_allclose(out[0] - f[0], mag * np.array(e), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(esc[0], mag * np.array(e), rtol=1e-9, atol=1e-9)
 
 
 def test_type1_uses_the_cone_radius_at_height():
@@ -89,12 +93,10 @@ def test_type1_uses_the_cone_radius_at_height():
         }
     )
     pl = Planner(scn, "improved")
-    while not pl.minima.events and pl.iteration < 1000:
+    while not pl.events and pl.iteration < 1000:
         pl.step()
-    assert pl.minima.events, "no stall"
-    u, f, parts = pl._forces(pl.leaders, *pl._pairs(pl.p))
-    out = pl.minima.adjust(pl.leaders, u, f, parts)
-    add = out[0] - f[0]
+    assert pl.events, "no stall"
+    add = pl.force_parts().escape[0]
     x, y, z = pl.p[0]
     r_here = 4 * (40 - z) / 40  # the cone's radius at the drone's height
     theta = np.arcsin(r_here / np.hypot(15 - x, y))
@@ -106,15 +108,11 @@ def test_type1_uses_the_cone_radius_at_height():
 
 def test_type2_weights_by_hand():
     """Weights 1/rho normalised: obstacles at rho = 1 and 3 get 3/4 and 1/4."""
-    scn = load_scenario("trap-type2")
-    pl = Planner(scn, "improved")
-    mt = pl.minima
-    mt.stuck[0], mt.kind[0] = True, 2
-    rho = np.array([[1.0, 3.0]])
-    f_obs = np.array([[[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]]])
-    f = np.array([[5.0, 5.0, 0.0]])  # plain force: includes the plain sum (1, 2, 0)
-    out = mt._escape_forces(pl.leaders, f, pl.p[pl.leaders], rho, f_obs)
-    np.testing.assert_allclose(out[0], [5 - 1 + 0.75, 5 - 2 + 0.5, 0])
+    rho = np.array([1.0, 3.0])
+    f_obs = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    out = np.array([5.0, 5.0, 0.0])  # plain force: includes the plain sum (1, 2, 0)
+    weighted_add(rho, f_obs, 3.0, out)
+    np.testing.assert_allclose(out, [5 - 1 + 0.75, 5 - 2 + 0.5, 0])
 
 
 def test_paper_detection_threshold():
@@ -176,7 +174,7 @@ def test_events_are_written(tmp_path):
     r = plan(load_scenario("trap-type2"), "improved")
     save_result(r, tmp_path / "R")
     lines = (tmp_path / "R" / "events.csv").read_text().splitlines()
-    assert lines[0] == "iteration,drone,name,x,y,z,type,obstacles,escape"
+    assert lines[0] == "iteration,drone,name,x,y,z,type,obstacles,escape,duration,detections"
     assert len(lines) == 1 + len(r.events)
     assert load_result(tmp_path / "R").events == r.events
 
@@ -215,16 +213,18 @@ def test_guard_keeps_drones_above_the_ground():
 def test_escape_does_not_push_toward_another_obstacle_or_drone():
     """_keep_clear removes the parts of an escape force that point at another obstacle within
     rho_obs or at a drone within rho_rep, and leaves the rest."""
-    pl = Planner(load_scenario("trap-type2"), "improved")
-    mt = pl.minima
-    p = np.array([[10.0, 0.0, 5.0]])
-    rho = np.array([[1.0, 2.0]])
-    grad = np.array([[[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])  # obstacle 1 lies toward -y
-    add = np.array([[3.0, -4.0, 0.0]])
-    mt._keep_clear(add, p, rho, grad, own=np.array([0]))
-    np.testing.assert_allclose(add, [[3.0, 0.0, 0.0]])  # the -y part (into obstacle 1) is gone
+    rho = np.array([1.0, 2.0])
+    grad = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # obstacle 1 lies toward -y
+    add = np.array([3.0, -4.0, 0.0])
+    keep_clear_obstacles(add, rho, grad, 0, 3.0)
+    np.testing.assert_allclose(add, [3.0, 0.0, 0.0])  # the -y part (into obstacle 1) is gone
     # the obstacle escaped around is exempt (the tangent leans toward it); obstacle 0, toward
     # +x, is now the other one
-    add = np.array([[3.0, -4.0, 0.0]])
-    mt._keep_clear(add, p, rho, grad, own=np.array([1]))
-    np.testing.assert_allclose(add, [[0.0, -4.0, 0.0]])
+    add = np.array([3.0, -4.0, 0.0])
+    keep_clear_obstacles(add, rho, grad, 1, 3.0)
+    np.testing.assert_allclose(add, [0.0, -4.0, 0.0])
+    # and a drone within rho_rep: the part toward it goes, the rest stays
+    P = np.array([[10.0, 0.0, 5.0], [12.0, 0.0, 5.0]])
+    add = np.array([3.0, -4.0, 0.0])
+    keep_clear_drones(add, 0, P, np.array([1]), np.array([2.0]), 1)
+    np.testing.assert_allclose(add, [0.0, -4.0, 0.0])

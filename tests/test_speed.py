@@ -1,140 +1,129 @@
-"""The fast planner against a plain transcription of one iteration, the two obstacle layouts
-against each other, and the Verlet neighbour list against a fresh k-d tree."""
+"""The compiled planner against an independent transcription, and the cell grid against a k-d tree.
+
+There is one implementation of each equation (``skyform.kernels``, ``skyform.obstacles``); what is
+checked here is that implementation, as the compiled step runs it, against the scalar reference of
+``tests/reference.py`` (plain Python, written from the paper), one iteration at a time, guard
+included.
+"""
 
 import numpy as np
 import pytest
 from scipy.spatial import KDTree
 
-from skyform import Cone, Cylinder, Params, field_terms
-from skyform.field import ObstacleField
-from skyform.obstacles import clearance
-from skyform.planner import NeighbourList, Planner
+import reference as ref
+from skyform.neighbours import pairs_within
+from skyform.obstacles import inside
+from skyform.planner import Planner
 from skyform.scenario import scenario_from_data
 from skyform.suites import large_formation
 
-OBS = [Cylinder(2.0, 1.0, 1.5, 9.0), Cone(-3.0, -2.0, 3.0, 12.0), Cylinder(6, -5, 1.0, 4.0)]
+
+def _spec(setup):
+    """The scenario's obstacles in the reference's tuple form."""
+    out = []
+    for o in setup.obstacles.shapes:
+        if o.kind == "prism":
+            out.append(("prism", [tuple(v) for v in o.vertices], o.height))
+        else:
+            out.append((o.kind, o.x, o.y, o.radius, o.height))
+    return out
 
 
-def random_state(rng, n):
-    pts = []
-    while len(pts) < n:
-        p = rng.uniform([-7, -8, 0], [9, 5, 13])
-        if clearance([p], OBS).min() > 0.05:
-            pts.append(p)
-    return np.array(pts), rng.uniform([-7, -8, 0], [9, 5, 11], size=(n, 3))
-
-
-@pytest.mark.parametrize("goal_scaled", [False, True])
-def test_dense_and_sparse_obstacle_layouts_agree(goal_scaled):
-    rng = np.random.default_rng(11)
-    prm = Params()
-    for _ in range(20):
-        n = int(rng.integers(1, 30))
-        p, g = random_state(rng, n)
-        dense = ObstacleField(OBS, prm, n, dense=True)
-        sparse = ObstacleField(OBS, prm, n, dense=False)
-        diff = p - g
-        r2 = (diff * diff).sum(axis=1)
-        s = np.sqrt(r2) ** prm.re if goal_scaled else None
-        pull = (prm.re * s / r2)[:, None] * diff if goal_scaled else None
-        for of in (dense, sparse):
-            of.update(np.ones((n, 3)) * 100.0)  # a previous iteration's entries must not leak
-            of.update(p)
-        for rows in (slice(0, n), slice(1, n), np.arange(0, n, 2)):
-            if isinstance(rows, slice):
-                ss = None if s is None else s[rows]
-                pp = None if pull is None else pull[rows]
-            else:
-                ss = None if s is None else s[rows]
-                pp = None if pull is None else pull[rows]
-            a = dense.terms(rows, ss, pp)
-            b = sparse.terms(rows, ss, pp)
-            for x, y in zip(a, b, strict=True):
-                np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
-        # and against the plain dense field (the tested reference of tests/test_field.py)
-        t = field_terms(p, g, OBS, prm, "improved" if goal_scaled else "traditional")
-        u, f, rho, grad, f_obs = sparse.terms(slice(0, n), s, pull)
-        np.testing.assert_allclose(u, t.u_obs.sum(axis=1), rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(f, t.f_obs.sum(axis=1), rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(f_obs, t.f_obs, rtol=1e-12, atol=1e-12)
-        act = t.rho_obs <= prm.rho_obs
-        np.testing.assert_allclose(rho, t.rho_obs, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(grad[act], t.grad_obs[act], rtol=1e-12, atol=1e-12)
-        assert not grad[~act].any()
-
-
-def plain_step(pl: Planner) -> np.ndarray:
-    """One iteration as the paper's five steps read, on the plain dense field: the positions
-    after it (the planner's state is not touched)."""
+def reference_step(pl: Planner) -> np.ndarray:
+    """One iteration as the paper's five steps read, by the scalar reference: leaders' forces,
+    leaders move d (landing on a static goal within a step), followers' goals from the leaders'
+    new positions, followers' forces, followers move; the guard (ours) as documented: below the
+    ground -> z = 0, inside a solid -> the horizontal part, else the vertical part, else stay.
+    Returns the positions after it (the planner is not touched)."""
     s, prm = pl.setup, pl.params
     p, goals = pl.p.copy(), pl.goals.copy()
+    spec = _spec(s)
+    d = prm.model_dump()
 
-    def move(rows, f):
-        step = prm.step
-        to_goal = goals[rows] - p[rows]
-        rg = np.linalg.norm(to_goal, axis=1)
-        nf = np.linalg.norm(f, axis=1)
-        delta = np.where((nf > 0)[:, None], f * (step / np.where(nf > 0, nf, 1))[:, None], 0)
-        static = np.all(goals[rows] == s.goals[rows], axis=1)
-        land = static & (rg <= step) & ((np.einsum("ij,ij->i", f, to_goal) > 0) | (nf == 0))
-        delta[land] = to_goal[land]
-        p[rows] += delta
+    def move(rows):
+        pos, gl = p.tolist(), goals.tolist()
+        forces = [ref.total(i, pos, gl, spec, d, pl.method.value)[1] for i in rows]
+        for i, f in zip(rows, forces, strict=True):
+            f = np.array(f)
+            to_goal = goals[i] - p[i]
+            rg = np.linalg.norm(to_goal)
+            nf = np.linalg.norm(f)
+            delta = f * (prm.step / nf) if nf > 0 else np.zeros(3)
+            static = np.array_equal(goals[i], s.goals[i])
+            if static and rg <= prm.step and (nf == 0 or (rg > 0 and f @ to_goal > 0)):
+                delta = to_goal
+            before = p[i].copy()
+            q = before + delta
+            q[2] = max(q[2], 0.0)
+            if inside([q], s.obstacles)[0]:
+                step = q - before
+                for keep in ((1.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)):
+                    t = before + step * np.array(keep)
+                    t[2] = max(t[2], 0.0)
+                    if not inside([t], s.obstacles)[0]:
+                        break
+                q = t
+            p[i] = q
 
-    lead = s.leader_of < 0
-    t = field_terms(p, goals, s.obstacles, prm, pl.method)
-    move(lead, t.f[lead])
-    if (~lead).any():
-        fol = ~lead
+    lead = np.nonzero(s.leader_of < 0)[0]
+    move(lead)
+    fol = np.nonzero(s.leader_of >= 0)[0]
+    if fol.size:
         goals[fol] = p[s.leader_of[fol]] + s.offsets[fol]
-        t = field_terms(p, goals, s.obstacles, prm, pl.method)
-        move(fol, t.f[fol])
+        move(fol)
     return p
 
 
+PRISM = {"type": "prism", "vertices": [[8, -9], [12, -9], [11, -5], [8, -6]], "height": 20}
 SCENARIOS = {
-    "formation": large_formation(40, 6, seed=3),
+    "formation": {
+        **large_formation(16, 4, seed=3),
+        "obstacles": [*large_formation(16, 4, seed=3)["obstacles"], PRISM],
+    },
     "drones": {
         "drones": [
             {"start": [0, 0, 5], "goal": [12, 1, 5]},
             {"start": [12, 0, 5], "goal": [0, -1, 5]},
             {"start": [6, 3, 4], "goal": [6, -4, 6]},
+            {"start": [3, 0.5, 6.5], "goal": [9.5, 4.5, 2]},  # over the prism's lid
         ],
-        "obstacles": [{"type": "cone", "x": 6, "y": 0.5, "radius": 1.5, "height": 9}],
+        "obstacles": [
+            {"type": "cone", "x": 6, "y": 4.5, "radius": 1.5, "height": 9},
+            {"type": "prism", "vertices": [[5, -1], [8, -1], [8, 2], [5, 2]], "height": 6},
+        ],
     },
 }
 
 
-@pytest.mark.parametrize("dense", [True, False])
 @pytest.mark.parametrize("method", ["traditional", "improved"])
 @pytest.mark.parametrize("kind", sorted(SCENARIOS))
-def test_fast_step_matches_plain_step(kind, method, dense):
-    # the escapes off: this compares the field and the motion (tests/test_minima.py the escapes)
+def test_compiled_step_matches_reference_step(kind, method):
+    # the escapes off: this compares the field, the motion and the guard (the escapes are in
+    # tests/test_minima.py)
     data = {**SCENARIOS[kind], "params": {"escape": False, "weighted": False}}
     scn = scenario_from_data(data)
     pl = Planner(scn, method)
-    pl.obstacle_field = ObstacleField(pl.obs, pl.params, pl.n, dense=dense)
-    checked_active = checked_pairs = 0
-    for _ in range(150):
-        want = plain_step(pl)
-        pairs = pl.neighbours.pairs(pl.p)
-        checked_pairs += pairs.i.size
+    pairs = active = 0
+    if kind == "formation":
+        for _ in range(70):  # fly up to the obstacles (slots 3.2 m apart: no pair in range yet)
+            pl.step()
+    for _ in range(120):
+        want = reference_step(pl)
         pl.step()
-        checked_active += int(pl.obstacle_field.any_active)
-        np.testing.assert_allclose(pl.p, want, rtol=0, atol=1e-12)
+        pairs += pl.last_stats[1]
+        active += pl.last_stats[2]
+        np.testing.assert_allclose(pl.p, want, rtol=0, atol=1e-9)
         pl.p[:] = want  # no drift between the two: compare one iteration at a time
-        pl._update_follower_goals()
-    assert checked_active > 0 and checked_pairs > 0  # both terms were exercised
+    assert active > 0 and pairs > 0  # both terms were exercised
 
 
-def test_verlet_list_gives_exactly_the_kd_tree_pairs():
+def test_grid_pairs_are_the_kd_tree_pairs():
     rng = np.random.default_rng(5)
-    p = rng.uniform(0, 12, size=(300, 3))
-    nl = NeighbourList(3.0, 1.0)
-    for _ in range(60):
-        pr = nl.pairs(p)
-        want = KDTree(p).query_pairs(3.0, output_type="ndarray")
-        got = np.stack([pr.i, pr.k], axis=1)
+    for scale, radius, n in ((12, 3.0, 300), (1e4, 3.0, 400), (5, 0.2, 500), (40, 7.5, 200)):
+        p = rng.uniform(-scale, scale, size=(n, 3))
+        p[: n // 4] = p[0] + rng.normal(size=(n // 4, 3))  # a dense clump
+        got, dist = pairs_within(p, radius)
+        want = KDTree(p).query_pairs(radius, output_type="ndarray")
         assert {tuple(r) for r in got} == {tuple(r) for r in want}
-        np.testing.assert_allclose(pr.dist, np.linalg.norm(p[pr.i] - p[pr.k], axis=1))
-        p = p + rng.normal(size=p.shape) * 0.08  # random moves, some > step
-    assert 1 < nl.rebuilds < 60  # the tree is reused, and rebuilt when drones moved enough
+        assert len(got) == len(want) > 0
+        np.testing.assert_allclose(dist, np.linalg.norm(p[got[:, 0]] - p[got[:, 1]], axis=1))

@@ -6,9 +6,10 @@ formation control. See ``docs/method.md`` for every equation and where it lives.
 
 from .export import write_csv_zip, write_skyc
 from .field import field, field_terms
-from .obstacles import Cone, Cylinder, clearance, paper_distance
+from .obstacles import Cone, Cylinder, Prism, clearance, clearance_normal, paper_distance
 from .params import Method, Params
-from .planner import Planner, PlanResult, plan
+from .planner import ForceParts, Planner, PlanResult, plan
+from .records import Event, EventType
 from .results import load_result, save_result
 from .safety import SafetyLimits, SafetyReport, check_show
 from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
@@ -19,10 +20,14 @@ __version__ = "0.1.0"
 __all__ = [
     "Cone",
     "Cylinder",
+    "Event",
+    "EventType",
+    "ForceParts",
     "Method",
     "Params",
     "PlanResult",
     "Planner",
+    "Prism",
     "SafetyLimits",
     "SafetyReport",
     "Scenario",
@@ -31,6 +36,7 @@ __all__ = [
     "builtin_names",
     "check_show",
     "clearance",
+    "clearance_normal",
     "field",
     "field_terms",
     "load_result",

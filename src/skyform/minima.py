@@ -1,326 +1,403 @@
-"""Local minima: detection, classification, and the escapes (docs/method.md, E9-E11).
+"""Local minima: detection, episodes, classification and the escapes (docs/method.md, E9-E11).
+
+Compiled per-drone kernels, called by the planner's compiled step (:mod:`skyform.stepper`) for
+each drone of a pass after its force is computed and before it moves; their state is
+:class:`MinimaState` (arrays only, no reference to the planner).
 
 Detection (the paper): a drone that is not at its goal is *stuck* when
-``|U_all(t+1) - U_all(t)| < U_min``. Ours beside it: a drone is also stuck when it *oscillates*,
-i.e. after ``OSC_WINDOW`` steps of length d it is less than one step d from where it was.
+``|U_all(t+1) - U_all(t)| < U_min`` (for a drone whose goal is static; a follower keeping pace
+with its slot has a constant U_all without being stuck). Ours beside it: a drone is also stuck
+when it *oscillates*, i.e. after ``OSC_WINDOW`` steps it is less than one step d from where it was.
 
 Classification from the obstacles within rho_obs whose repulsion is not negligible:
 
-* one such obstacle: **Type 1** -> the paper's escape force: magnitude |F_obs^{i,j}|, horizontal,
-  at theta = arcsin(r_j / (rho + r_j)) from the line of sight to the obstacle's axis (a tangent to
-  the obstacle's circle at the drone's height), turning to the side of the goal;
-* two or more: **Type 2** -> the weighted repulsion: sum_j w_j F_obs^{i,j} with normalised
-  inverse-distance weights w_j = (1/rho_j) / sum_k (1/rho_k), so the nearest obstacle dominates
-  and several repulsions can no longer add up to cancel the attraction;
-* none, but other drones within rho_rep: **Type 3** (ours; a stall between drones) -> a sidestep
-  to the drone's right of its goal direction, magnitude |F_rep| (two drones head on both keep
-  right and pass).
+* one such obstacle: **Type 1** -> the paper's escape force (E9): magnitude |F_obs^{i,j}|,
+  horizontal, along a tangent from the drone to the obstacle's cross-section
+  (:func:`skyform.obstacles.tangent_one`), turning to the side of the goal;
+* two or more: **Type 2** -> the weighted repulsion (E10/E11): sum_j w_j F_obs^{i,j} with
+  normalised inverse-distance weights w_j = (1/rho_j) / sum_k (1/rho_k);
+* none, but other drones within rho_rep: **Type 3** (ours) -> keep right of the goal direction,
+  magnitude |F_rep|;
+* nothing in range: type 0, counted, nothing to escape from.
 
-An escape lasts until the drone arrives, or every obstacle involved is behind it (the horizontal
-direction to the obstacle's axis points away from the goal), or it has flown
-pi (r_j + rho_obs) of path (half a turn around the obstacle's influence circle); Type 3 lasts
-``OSC_WINDOW`` steps. One occurrence is counted each time a drone *enters* the stuck state.
+An escape lasts until the drone arrives, or every obstacle involved is behind it, or it has flown
+pi (r_j + rho_obs) of path; Type 3 lasts ``OSC_WINDOW`` steps; with no escape the drone is
+released when it moves on by itself.
+
+**Episodes** (counting, the same rule for every method): an episode begins when a drone is
+detected stuck while not already in one, and ends only on real progress: the drone arrives within
+the goal tolerance of its current goal, or it leaves the ball of radius rho_obs around the point
+where the episode began. One :class:`Event` per episode, with its duration and how often the drone
+was detected stuck during it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 
-from .obstacles import radius_at_height
-from .params import Method
+from ._jit import njit
+from .kernels import (
+    P_EP_BALL,
+    P_RHO_OBS,
+    P_STEP,
+    P_TOL,
+    P_U_MIN,
+    S_ESCALATE,
+    S_KEEP_CLEAR,
+    S_KEEP_RIGHT,
+    S_TANGENT,
+    S_WEIGHTED,
+    norm3,
+)
+from .obstacles import tangent_one
+from .records import Event, EventType
 
 OSC_WINDOW = 8  # [iterations] window of the oscillation test
 NEGLIGIBLE = 0.05  # an obstacle's repulsion below this fraction of the largest one is ignored
-TYPE_DRONES = 3
-TYPE_OTHER = 0  # stuck, but no obstacle within rho_obs and no drone within rho_rep
+TYPE_DRONES = int(EventType.drones)
+TYPE_OTHER = int(EventType.other)
+
+# escape codes (bits), in the order they are named
+ESC_WEIGHTED, ESC_LEFT, ESC_RIGHT, ESC_KEEP_RIGHT = 1, 2, 4, 8
+_ESC_NAMES = ((ESC_WEIGHTED, "weighted"), (ESC_LEFT, "tangent-left"),
+              (ESC_RIGHT, "tangent-right"), (ESC_KEEP_RIGHT, "keep-right"))  # fmt: skip
+
+# event table columns (int64)
+E_IT, E_DRONE, E_TYPE, E_ESC, E_DUR, E_DET = range(6)
+
+__all__ = ["OSC_WINDOW", "TYPE_DRONES", "TYPE_OTHER", "Event", "EventType", "MinimaState"]
 
 
-@dataclass(frozen=True)
-class Event:
-    """One local-minimum occurrence: a drone entering the stuck state.
-
-    ``type`` is 1 or 2 (the paper's), or 3 for a stall between drones; ``obstacles`` lists the
-    indices of the obstacles involved; ``escape`` names the response applied (``none`` for the
-    traditional method or with that escape switched off), e.g. ``tangent-left``.
-    """
-
-    iteration: int
-    drone: int
-    position: tuple[float, float, float]
-    type: int
-    obstacles: tuple[int, ...]
-    escape: str
+def escape_name(code: int) -> str:
+    return "+".join(name for bit, name in _ESC_NAMES if code & bit) or "none"
 
 
-class MinimaTracker:
-    """Per-drone stuck state, updated by the planner once per group and iteration."""
+class MinimaState:
+    """Every drone's local-minimum state, and the episodes found so far (arrays for the
+    compiled step; :attr:`events` turns the episode table into :class:`Event` records)."""
 
-    def __init__(self, planner) -> None:
-        self.planner = planner
-        n = planner.n
-        prm = planner.params
-        self.params = prm
-        improved = planner.method is Method.improved
-        self.use_tangent = improved and prm.escape
-        self.use_weighted = improved and prm.weighted
-        self.events: list[Event] = []
+    def __init__(self, n: int, m: int, capacity: int = 64):
         self.prev_u = np.full(n, np.nan)
         self.history = np.full((OSC_WINDOW, n, 3), np.nan)  # ring buffer of positions
-        self.calls = np.zeros(n, dtype=np.int64)
-        self.stuck = np.zeros(n, dtype=bool)
-        self.kind = np.zeros(n, dtype=np.int8)  # 0 none, 1, 2, 3
-        self.obstacle = np.full(n, -1, dtype=np.intp)  # prioritised obstacle (Type 1/2)
+        self.calls = np.zeros(n, np.int64)
+        self.stuck = np.zeros(n, np.bool_)
+        self.kind = np.zeros(n, np.int64)  # 0 none / other, 1, 2, 3
+        self.obstacle = np.full(n, -1, np.int64)  # prioritised obstacle (Type 1/2)
         self.side = np.zeros(n)  # +1 turn left (counter-clockwise), -1 right
         self.budget = np.zeros(n)  # path left before the escape ends [m]
-        self.involved: dict[int, tuple[int, ...]] = {}
-        self.tangent = np.zeros(n, dtype=bool)  # the tangent escape is on for this drone
+        self.tangent = np.zeros(n, np.bool_)  # the tangent escape is on for this drone
         self.last_stuck = np.full((n, 3), np.nan)  # where the drone last got stuck [m]
+        self.involved = np.zeros((n, max(m, 1)), np.bool_)
+        self.episode = np.full(n, -1, np.int64)  # open episode's row in the table, or -1
+        self.ep_pos = np.zeros((n, 3))
+        self.ev_int = np.zeros((capacity, 6), np.int64)
+        self.ev_pos = np.zeros((capacity, 3))
+        self.ev_obs = np.zeros((capacity, max(m, 1)), np.bool_)
+        self.count = np.zeros(1, np.int64)  # rows used
 
-    # -----------------------------------------------------------------------------------------
-    def adjust(self, idx: np.ndarray, u: np.ndarray, f: np.ndarray, parts) -> np.ndarray:
-        """Detect, count and (improved method) escape. Returns the force to move along."""
-        rho, grad, f_obs, rho_g = parts
-        pl = self.planner
-        p = pl.p[idx]
-        prm = self.params
-        tol = pl.tol
-        slot = self.calls[idx] % OSC_WINDOW
-        past = self.history[slot, idx]  # position OSC_WINDOW calls ago (NaN early on)
-        self.history[slot, idx] = p
-        self.calls[idx] += 1
+    def arrays(self) -> tuple:
+        return (self.prev_u, self.history, self.calls, self.stuck, self.kind, self.obstacle,
+                self.side, self.budget, self.tangent, self.last_stuck, self.involved,
+                self.episode, self.ep_pos)  # fmt: skip
 
-        du = np.abs(u - self.prev_u[idx])
-        self.prev_u[idx] = u
-        moved = np.linalg.norm(p - past, axis=1)
-        # the two tests; NaN (no history yet) compares False
-        # the paper's test needs a static goal: a follower keeping pace with its moving slot has
-        # a constant U_all without being stuck, so followers chasing a slot get the second only
-        static = np.all(pl.goals[idx] == pl.setup.goals[idx], axis=1)
-        stalled = (static & (du < prm.u_min)) | (moved < prm.step)
-        away = rho_g > tol
+    def table(self) -> tuple:
+        return self.ev_int, self.ev_pos, self.ev_obs, self.count
 
-        # End escapes that are over (arrival, obstacles behind, path budget spent), and release
-        # drones that were stuck with no escape once they move on by themselves.
-        active = self.stuck[idx]
-        if active.any():
-            self._end_escapes(idx, active, p, rho_g, tol, stalled)
-            active = self.stuck[idx]
+    def room(self, need: int) -> None:
+        """Make room for ``need`` more episodes."""
+        cap = self.ev_int.shape[0]
+        used = int(self.count[0])
+        if used + need <= cap:
+            return
+        new = max(2 * cap, used + need)
+        for name in ("ev_int", "ev_pos", "ev_obs"):
+            a = getattr(self, name)
+            b = np.zeros((new, *a.shape[1:]), a.dtype)
+            b[:used] = a[:used]
+            setattr(self, name, b)
 
-        # Detection, only for drones not already stuck and not at their goal.
-        new = away & ~active & stalled
-        if new.any():
-            self._enter(idx, np.nonzero(new)[0], rho, f_obs)
-        return self._escape_forces(idx, f, p, rho, f_obs, grad)
-
-    # -----------------------------------------------------------------------------------------
-    def _enter(self, idx, rows, rho, f_obs) -> None:
-        pl = self.planner
-        prm = self.params
-        mag = np.linalg.norm(f_obs[rows], axis=-1)  # (k, m)
-        near = rho[rows] <= prm.rho_obs
-        big = mag >= NEGLIGIBLE * np.max(mag, axis=1, initial=0.0)[:, None]
-        inv = near & big & (mag > 0)
-        count = inv.sum(axis=1)
-        for k, (r, c) in enumerate(zip(rows.tolist(), count.tolist(), strict=True)):
-            i = int(idx[r])
-            obs = tuple(int(j) for j in np.nonzero(inv[k])[0])
-            if c == 0:
-                # no obstacle: a stall between drones, or nothing to escape from
-                if self._has_neighbour(i):
-                    kind, escape = TYPE_DRONES, "keep-right" if self.use_tangent else "none"
-                    self.budget[i] = OSC_WINDOW * prm.step
-                elif np.any(pl.goals[i] != pl.setup.goals[i]) or (
-                    np.linalg.norm(pl.p[i] - pl.goals[i]) <= 2 * prm.step
-                ):
-                    # a follower echoing its leader's stall (the leader is the one counted), or
-                    # a drone with nothing in range hopping within two steps of a goal that its
-                    # leader's settling moves: not a local minimum
-                    continue
-                else:
-                    # stuck with nothing in range (e.g. held on a lid by the guard): counted,
-                    # nothing to escape from
-                    kind, escape = TYPE_OTHER, "none"
-            else:
-                kind = 1 if c == 1 else 2
-                j = min(obs, key=lambda jj: (rho[r, jj], jj))  # nearest, ties -> lowest index
-                self.obstacle[i] = j
-                others = [jj for jj in obs if jj != j]
-                self.side[i] = self._side(i, j, others)
-                # Type 2 stuck again within rho_obs of where it last got stuck: the weighting
-                # alone did not get it out, so the tangent escape is added (ours)
-                again = np.linalg.norm(pl.p[i] - self.last_stuck[i]) <= prm.rho_obs
-                self.tangent[i] = self.use_tangent and (kind == 1 or bool(again))
-                turn = "tangent-left" if self.side[i] > 0 else "tangent-right"
-                parts = []
-                if kind == 2 and self.use_weighted:
-                    parts.append("weighted")
-                if self.tangent[i]:
-                    parts.append(turn)
-                escape = "+".join(parts) or "none"
-                r_j = float(pl.obs.r[j])
-                self.budget[i] = np.pi * (r_j + prm.rho_obs)
-            self.events.append(
+    def events(self, iterations: int) -> list[Event]:
+        """The episodes as :class:`Event` records; an open one's duration runs to
+        ``iterations`` (the end of the plan)."""
+        out = []
+        for r in range(int(self.count[0])):
+            it, drone, typ, esc, dur, det = (int(v) for v in self.ev_int[r])
+            out.append(
                 Event(
-                    iteration=pl.iteration,
-                    drone=i,
-                    position=tuple(float(v) for v in pl.p[i]),
-                    type=kind,
-                    obstacles=obs,
-                    escape=escape,
+                    iteration=it,
+                    drone=drone,
+                    position=tuple(float(v) for v in self.ev_pos[r]),
+                    type=typ,
+                    obstacles=tuple(int(j) for j in np.nonzero(self.ev_obs[r])[0]),
+                    escape=escape_name(esc),
+                    duration=dur if dur >= 0 else iterations - it,
+                    detections=det,
                 )
             )
-            self.stuck[i] = True
-            self.last_stuck[i] = pl.p[i]
-            self.kind[i] = kind
-            self.involved[i] = obs
-            if escape == "none":
-                # Nothing will get it out: it stays counted as stuck until it moves on by itself.
-                self.budget[i] = np.inf
+        return out
 
-    def _has_neighbour(self, i: int) -> bool:
-        pl = self.planner
-        d = np.linalg.norm(pl.p - pl.p[i], axis=1)
-        d[i] = np.inf
-        return bool((d <= self.params.rho_rep).any())
 
-    def _side(self, i: int, j: int, others: list[int]) -> float:
-        """+1: turn left (counter-clockwise seen from above) around obstacle j; -1: right.
+# --- compiled pieces ---------------------------------------------------------------------------
 
-        With other obstacles involved (Type 2), away from their centroid; otherwise to the side
-        the goal lies on relative to the line of sight to j's axis. A tie (goal straight behind
-        the obstacle) -> left, so the choice is deterministic and kept for the whole escape."""
-        pl = self.planner
-        c = np.array([pl.obs.x[j] - pl.p[i, 0], pl.obs.y[j] - pl.p[i, 1]])
-        if others:
-            o = np.array([pl.obs.x[others].mean(), pl.obs.y[others].mean()]) - pl.p[i, :2]
-            cross = c[0] * o[1] - c[1] * o[0]  # > 0: the others lie to the left
-            return -1.0 if cross > 0 else 1.0
-        g = pl.goals[i, :2] - pl.p[i, :2]
-        cross = c[0] * g[1] - c[1] * g[0]
-        scale = np.linalg.norm(c) * np.linalg.norm(g)
-        return 1.0 if cross >= -1e-9 * max(scale, 1e-300) else -1.0
 
-    def _end_escapes(self, idx, active, p, rho_g, tol, stalled) -> None:
-        pl = self.planner
-        rows = np.nonzero(active)[0]
-        drones = idx[rows]
-        self.budget[drones] -= self.params.step
-        done = (rho_g[rows] <= tol) | (self.budget[drones] <= 0)
-        done |= np.isinf(self.budget[drones]) & ~stalled[rows]
-        # obstacles involved now behind the drone (relative to its goal direction)
-        g = pl.goals[drones, :2] - p[rows, :2]
-        for k, i in enumerate(drones.tolist()):
-            if done[k] or self.kind[i] == TYPE_DRONES:
-                continue
-            obs = self.involved.get(i, ())
-            if obs:
-                c = np.stack([pl.obs.x[list(obs)], pl.obs.y[list(obs)]], axis=1) - p[rows[k], :2]
-                if np.all(c @ g[k] < 0):
-                    done[k] = True
-        if done.any():
-            ended = drones[done]
-            self.stuck[ended] = False
-            self.kind[ended] = 0
-            self.obstacle[ended] = -1
-            self.tangent[ended] = False
-            for i in ended.tolist():
-                self.involved.pop(i, None)
-            # restart the oscillation window so the escape's own path is not judged
-            self.history[:, ended] = np.nan
+@njit
+def weighted_add(rho_row, fobs_row, rho_obs, out):
+    """(E10/E11) The Type 2 correction: sum_j (w_j - 1) F_obs^{i,j} with w_j = (1/rho_j) /
+    sum_k (1/rho_k) over the obstacles within rho_obs, added to ``out`` (3,): the plain sum in the
+    force becomes the weighted sum."""
+    tot = 0.0
+    m = rho_row.shape[0]
+    for j in range(m):
+        if rho_row[j] <= rho_obs:
+            tot += 1.0 / max(rho_row[j], 1e-6)
+    if tot <= 0.0:
+        return
+    for j in range(m):
+        w = (1.0 / max(rho_row[j], 1e-6)) / tot if rho_row[j] <= rho_obs else 0.0
+        for c in range(3):
+            out[c] += (w - 1.0) * fobs_row[j, c]
 
-    def _escape_forces(self, idx, f, p, rho, f_obs, grad=None) -> np.ndarray:
-        rows = np.nonzero(self.stuck[idx])[0]
-        if rows.size == 0:
-            return f
-        pl = self.planner
-        f = f.copy()
-        drones = idx[rows]
-        kind = self.kind[drones]
-        # Type 1: the tangent escape
-        t1 = rows[(kind <= 2) & self.tangent[drones]]
-        if t1.size:
-            i = idx[t1]
-            j = self.obstacle[i]
-            cx, cy = pl.obs.x[j] - p[t1, 0], pl.obs.y[j] - p[t1, 1]
-            dist_axis = np.hypot(cx, cy)
-            r_j = radius_at_height(p[t1, 2], pl.obs)[np.arange(t1.size), j]
-            live = (dist_axis > 0) & (r_j > 0) & np.isfinite(rho[t1, j])
-            with np.errstate(invalid="ignore", divide="ignore"):
-                theta = np.arcsin(np.clip(r_j / dist_axis, 0.0, 1.0))
-                ux, uy = cx / dist_axis, cy / dist_axis
-            ang = self.side[i] * theta
-            ex = np.cos(ang) * ux - np.sin(ang) * uy
-            ey = np.sin(ang) * ux + np.cos(ang) * uy
-            mag = np.linalg.norm(f_obs[t1, j], axis=-1)
-            add = np.zeros((t1.size, 3))
-            add[:, 0] = np.where(live, mag * ex, 0.0)
-            add[:, 1] = np.where(live, mag * ey, 0.0)
-            if grad is not None:
-                self._keep_clear(add, p[t1], rho[t1], grad[t1], own=j)
-            f[t1] += add
-        # Type 2: the weighted repulsion replaces the plain sum
-        t2 = rows[(kind == 2) & self.use_weighted]
-        if t2.size:
-            r = rho[t2]
-            near = r <= self.params.rho_obs
-            with np.errstate(divide="ignore"):
-                inv = np.where(near, 1.0 / np.maximum(r, 1e-6), 0.0)
-            tot = inv.sum(axis=1, keepdims=True)
-            w = np.where(tot > 0, inv / np.where(tot > 0, tot, 1.0), 0.0)
-            f[t2] += np.einsum("km,kmc->kc", w - 1.0, f_obs[t2])
-        # Type 3: keep right of the goal direction, as strong as the drones' repulsion
-        t3 = rows[(kind == TYPE_DRONES) & self.use_tangent]
-        if t3.size:
-            i = idx[t3]
-            g = pl.goals[i] - p[t3]
-            gx, gy = g[:, 0], g[:, 1]
-            h = np.hypot(gx, gy)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                rx, ry = np.where(h > 0, gy / h, 1.0), np.where(h > 0, -gx / h, 0.0)
-            f_rep = self._repulsion(t3, idx, f, f_obs)
-            mag = np.linalg.norm(f_rep, axis=1)
-            add = np.zeros((t3.size, 3))
-            add[:, 0], add[:, 1] = mag * rx, mag * ry
-            if grad is not None:
-                self._keep_clear(add, p[t3], rho[t3], grad[t3], own=np.full(t3.size, -1))
-            f[t3] += add
-        return f
 
-    def _keep_clear(self, add, p, rho, grad, own) -> None:
-        """Remove, in place, every component of the escape forces ``add`` (k, 3) that points
-        toward another obstacle within rho_obs (not the one escaped around, ``own``) or toward a
-        drone within rho_rep: an escape may turn a drone, never push it at something else.
-        A loop over the escaping drones only (a few at a time)."""
-        from scipy.spatial import KDTree
+@njit
+def keep_clear_obstacles(add, rho_row, grad_row, own, rho_obs):
+    """Remove, in place, every component of the escape force ``add`` (3,) that points toward an
+    obstacle within rho_obs other than ``own`` (ours): against d rho/dX of that obstacle."""
+    for j in range(rho_row.shape[0]):
+        if j == own or not rho_row[j] <= rho_obs:
+            continue
+        nx, ny, nz = grad_row[j, 0], grad_row[j, 1], grad_row[j, 2]
+        nn = nx * nx + ny * ny + nz * nz
+        a = add[0] * nx + add[1] * ny + add[2] * nz
+        if nn > 0.0 and a < 0.0:
+            add[0] -= a / nn * nx
+            add[1] -= a / nn * ny
+            add[2] -= a / nn * nz
 
-        prm = self.params
-        allp = self.planner.p
-        near_drones = KDTree(allp).query_ball_point(p, prm.rho_rep) if allp.shape[0] > 1 else None
-        for k in range(add.shape[0]):
-            a = add[k]
-            for j in np.nonzero(rho[k] <= prm.rho_obs)[0]:
-                if j == own[k]:
-                    continue
-                nrm = grad[k, j]
-                nn = float(nrm @ nrm)
-                if nn > 0 and float(a @ nrm) < 0:
-                    a -= (float(a @ nrm) / nn) * nrm
-            if near_drones is None:
-                continue
-            d = allp[near_drones[k]] - p[k]
-            r = np.sqrt(np.einsum("ij,ij->i", d, d))
-            near = r > 0  # (the drone itself is at distance 0)
-            for u in d[near] / r[near, None]:
-                if float(a @ u) > 0:
-                    a -= float(a @ u) * u
 
-    def _repulsion(self, rows, idx, f, f_obs) -> np.ndarray:
-        """The inter-drone part of the plain force for ``rows`` (f - F_att - sum F_obs)."""
-        from .field import attraction
+@njit
+def keep_clear_drones(add, i, P, kk, dd, cnt):
+    """Remove, in place, every component of ``add`` that points toward one of the ``cnt``
+    neighbours ``kk`` of drone i (at distances ``dd``)."""
+    for t in range(cnt):
+        d = dd[t]
+        if d <= 0.0:
+            continue
+        k = kk[t]
+        ux = (P[k, 0] - P[i, 0]) / d
+        uy = (P[k, 1] - P[i, 1]) / d
+        uz = (P[k, 2] - P[i, 2]) / d
+        a = add[0] * ux + add[1] * uy + add[2] * uz
+        if a > 0.0:
+            add[0] -= a * ux
+            add[1] -= a * uy
+            add[2] -= a * uz
 
-        pl = self.planner
-        i = idx[rows]
-        _, _, _, f_att = attraction(pl.p[i], pl.goals[i], self.params)
-        return f[rows] - f_att - f_obs[rows].sum(axis=1)
+
+@njit
+def _side(i, j, P, G, of, inv_row):
+    """+1: turn left (counter-clockwise seen from above) around obstacle j; -1: right. With other
+    obstacles involved (Type 2), away from their centroid; otherwise to the side the goal lies on
+    relative to the line of sight to j's centre (a tie -> left)."""
+    cx = of[j, 0] - P[i, 0]
+    cy = of[j, 1] - P[i, 1]
+    sx = 0.0
+    sy = 0.0
+    cnt = 0
+    for jj in range(inv_row.shape[0]):
+        if inv_row[jj] and jj != j:
+            sx += of[jj, 0]
+            sy += of[jj, 1]
+            cnt += 1
+    if cnt > 0:
+        ox = sx / cnt - P[i, 0]
+        oy = sy / cnt - P[i, 1]
+        return -1.0 if cx * oy - cy * ox > 0.0 else 1.0
+    gx = G[i, 0] - P[i, 0]
+    gy = G[i, 1] - P[i, 1]
+    cross = cx * gy - cy * gx
+    scale = math.hypot(cx, cy) * math.hypot(gx, gy)
+    return 1.0 if cross >= -1e-9 * max(scale, 1e-300) else -1.0
+
+
+@njit
+def escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, frep, kk, dd, cnt, out):
+    """The escape force of a stuck drone i, added to ``out`` (3,): Type 1 (and escalated Type 2)
+    tangent, Type 2 weighting, Type 3 keep-right; ``rho_row, grad_row, fobs_row`` are its
+    per-obstacle rho, d rho/dX and F_obs^{i,j}; ``frep`` its F_rep; ``kk, dd, cnt`` its neighbours
+    within rho_rep."""
+    oi, of, poly = geo
+    stuck, kind, obstacle, side, tangent = ms[3], ms[4], ms[5], ms[6], ms[8]
+    if not stuck[i]:
+        return
+    k = kind[i]
+    add = np.zeros(3)
+    if k <= 2 and k >= 1 and tangent[i]:
+        j = obstacle[i]
+        ex, ey, live = tangent_one(oi, of, poly, j, P[i, 0], P[i, 1], P[i, 2], side[i])
+        if live and math.isfinite(rho_row[j]):
+            mag = norm3(fobs_row[j, 0], fobs_row[j, 1], fobs_row[j, 2])
+            add[0] = mag * ex
+            add[1] = mag * ey
+            if sw[S_KEEP_CLEAR]:
+                keep_clear_obstacles(add, rho_row, grad_row, j, prm[P_RHO_OBS])
+                keep_clear_drones(add, i, P, kk, dd, cnt)
+            for c in range(3):
+                out[c] += add[c]
+    if k == 2 and sw[S_WEIGHTED]:
+        weighted_add(rho_row, fobs_row, prm[P_RHO_OBS], out)
+    if k == TYPE_DRONES and sw[S_KEEP_RIGHT]:
+        gx = G[i, 0] - P[i, 0]
+        gy = G[i, 1] - P[i, 1]
+        h = math.hypot(gx, gy)
+        rx = gy / h if h > 0.0 else 1.0
+        ry = -gx / h if h > 0.0 else 0.0
+        mag = norm3(frep[0], frep[1], frep[2])
+        add[0] = mag * rx
+        add[1] = mag * ry
+        add[2] = 0.0
+        if sw[S_KEEP_CLEAR]:
+            keep_clear_obstacles(add, rho_row, grad_row, -1, prm[P_RHO_OBS])
+            keep_clear_drones(add, i, P, kk, dd, cnt)
+        for c in range(3):
+            out[c] += add[c]
+
+
+@njit
+def track(i, it, u, rho_g, P, G, final, geo, prm, sw, ms, ev, rho_row, fobs_row, n_near):
+    """Detection, episodes and escape state of drone i at iteration ``it`` (before its move),
+    with U_all ``u`` and distance to its current goal ``rho_g``; ``n_near`` its neighbours within
+    rho_rep. Returns nothing; the state in ``ms`` and the episode table ``ev`` change."""
+    oi, of = geo[0], geo[1]
+    (prev_u, hist, calls, stuck, kind, obstacle, side, budget, tangent, last_stuck, involved,
+     episode, ep_pos) = ms  # fmt: skip
+    ev_int, ev_pos, ev_obs, count = ev
+    step = prm[P_STEP]
+    tol = prm[P_TOL]
+    m = oi.shape[0]
+    px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+    W = hist.shape[0]
+    slot = calls[i] % W
+    qx, qy, qz = hist[slot, i, 0], hist[slot, i, 1], hist[slot, i, 2]
+    hist[slot, i, 0] = px
+    hist[slot, i, 1] = py
+    hist[slot, i, 2] = pz
+    calls[i] += 1
+    du = abs(u - prev_u[i])
+    prev_u[i] = u
+    moved = math.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2)
+    static = G[i, 0] == final[i, 0] and G[i, 1] == final[i, 1] and G[i, 2] == final[i, 2]
+    stalled = (static and du < prm[P_U_MIN]) or moved < step
+    away = rho_g > tol
+
+    # the episode ends on real progress: arrival, or out of the ball around where it began
+    e = episode[i]
+    if e >= 0:
+        dx = px - ep_pos[i, 0]
+        dy = py - ep_pos[i, 1]
+        dz = pz - ep_pos[i, 2]
+        if rho_g <= tol or dx * dx + dy * dy + dz * dz > prm[P_EP_BALL] ** 2:
+            ev_int[e, E_DUR] = it - ev_int[e, E_IT]
+            episode[i] = -1
+
+    # escapes that are over
+    if stuck[i]:
+        budget[i] -= step
+        done = rho_g <= tol or budget[i] <= 0.0 or (math.isinf(budget[i]) and not stalled)
+        if not done and kind[i] != TYPE_DRONES:
+            gx = G[i, 0] - px
+            gy = G[i, 1] - py
+            anyinv = False
+            allbehind = True
+            for j in range(m):
+                if involved[i, j]:
+                    anyinv = True
+                    if (of[j, 0] - px) * gx + (of[j, 1] - py) * gy >= 0.0:
+                        allbehind = False
+            if anyinv and allbehind:
+                done = True
+        if done:
+            stuck[i] = False
+            kind[i] = 0
+            obstacle[i] = -1
+            tangent[i] = False
+            involved[i, :] = False
+            hist[:, i, :] = np.nan  # the escape's own path is not judged
+
+    if not (away and stalled and not stuck[i]):
+        return
+    # detection: classify by the obstacles whose repulsion is not negligible
+    big = 0.0
+    for j in range(m):
+        if rho_row[j] <= prm[P_RHO_OBS]:
+            big = max(big, norm3(fobs_row[j, 0], fobs_row[j, 1], fobs_row[j, 2]))
+    c = 0
+    jbest = -1
+    for j in range(m):
+        involved[i, j] = False
+        if rho_row[j] <= prm[P_RHO_OBS]:
+            mag = norm3(fobs_row[j, 0], fobs_row[j, 1], fobs_row[j, 2])
+            if mag > 0.0 and mag >= 0.05 * big:
+                involved[i, j] = True
+                c += 1
+                if jbest < 0 or rho_row[j] < rho_row[jbest]:
+                    jbest = j
+    esc = 0
+    if c == 0:
+        if n_near > 0:
+            k = TYPE_DRONES
+            if sw[S_KEEP_RIGHT]:
+                esc = ESC_KEEP_RIGHT
+            budget[i] = W * step
+        elif (not static) or norm3(px - G[i, 0], py - G[i, 1], pz - G[i, 2]) <= 2 * step:
+            # a follower echoing its leader's stall (the leader is the one counted), or a drone
+            # with nothing in range hopping within two steps of a goal its leader's settling
+            # moves: not a local minimum
+            return
+        else:
+            k = TYPE_OTHER
+    else:
+        k = 1 if c == 1 else 2
+        obstacle[i] = jbest
+        side[i] = _side(i, jbest, P, G, of, involved[i])
+        again = (
+            (px - last_stuck[i, 0]) ** 2 + (py - last_stuck[i, 1]) ** 2
+            + (pz - last_stuck[i, 2]) ** 2 <= prm[P_RHO_OBS] ** 2
+        )  # fmt: skip
+        tangent[i] = sw[S_TANGENT] != 0 and (k == 1 or (again and sw[S_ESCALATE] != 0))
+        if k == 2 and sw[S_WEIGHTED]:
+            esc |= ESC_WEIGHTED
+        if tangent[i]:
+            esc |= ESC_LEFT if side[i] > 0 else ESC_RIGHT
+        budget[i] = math.pi * (of[jbest, 2] + prm[P_RHO_OBS])
+    stuck[i] = True
+    last_stuck[i, 0] = px
+    last_stuck[i, 1] = py
+    last_stuck[i, 2] = pz
+    kind[i] = k
+    if esc == 0:
+        budget[i] = math.inf  # nothing will get it out: stuck until it moves on by itself
+    # the episode: a new one, or one more detection of the open one
+    e = episode[i]
+    if e >= 0:
+        ev_int[e, E_DET] += 1
+        ev_int[e, E_ESC] |= esc
+        return
+    e = count[0]
+    count[0] += 1
+    episode[i] = e
+    ep_pos[i, 0] = px
+    ep_pos[i, 1] = py
+    ep_pos[i, 2] = pz
+    ev_int[e, E_IT] = it
+    ev_int[e, E_DRONE] = i
+    ev_int[e, E_TYPE] = k
+    ev_int[e, E_ESC] = esc
+    ev_int[e, E_DUR] = -1
+    ev_int[e, E_DET] = 1
+    ev_pos[e, 0] = px
+    ev_pos[e, 1] = py
+    ev_pos[e, 2] = pz
+    for j in range(m):
+        ev_obs[e, j] = involved[i, j]

@@ -78,3 +78,15 @@ class Params(BaseModel):
         description="ours, both methods: a step that would end inside a solid obstacle (true 3D) "
         "is not taken, and none goes below the ground (z = 0)",
     )
+    paper_only: bool = Field(
+        False,
+        description="the paper's loop exactly: every addition of ours off (guard, safety layer, "
+        "keep-right, Type 2 -> tangent escalation, keep-clear, follower catch-up, sub-goals)",
+    )
+    catch_up: FiniteFloat = Field(
+        1.0,
+        ge=1.0,
+        le=10.0,
+        description="ours: a follower whose slot error exceeds rho_rep may step up to this "
+        "multiple of d (1: off; off under paper_only)",
+    )

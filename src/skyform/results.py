@@ -45,7 +45,8 @@ def write_trajectory_csv(path: Path, trajectory: np.ndarray, names) -> None:
             fh.writelines(f"{a},{b},{c},{x!r},{y!r},{z!r}\n" for a, b, c, x, y, z in rows)
 
 
-EVENT_FIELDS = ("iteration", "drone", "name", "x", "y", "z", "type", "obstacles", "escape")
+EVENT_FIELDS = ("iteration", "drone", "name", "x", "y", "z", "type", "obstacles", "escape",
+                "duration", "detections")  # fmt: skip
 
 
 def write_events_csv(path: Path, events: list[Event], names) -> None:
@@ -62,6 +63,8 @@ def write_events_csv(path: Path, events: list[Event], names) -> None:
                     e.type,
                     " ".join(str(j) for j in e.obstacles),
                     e.escape,
+                    e.duration,
+                    e.detections,
                 ]
             )
 
@@ -97,6 +100,8 @@ def _read_events(path: Path) -> list[Event]:
                     type=int(row["type"]),
                     obstacles=tuple(int(v) for v in row["obstacles"].split()),
                     escape=row["escape"],
+                    duration=int(row.get("duration") or 0),
+                    detections=int(row.get("detections") or 1),
                 )
             )
     return out

@@ -32,7 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import KDTree
 
 from . import curve
-from .obstacles import ObstacleArrays, clearance
+from .obstacles import ObstacleArrays, clearance, clearance_to
 from .timing import TimedShow, scaled_progress
 
 Progress = Callable[..., None]
@@ -438,16 +438,8 @@ def _refine_clearance(pc: _Pieces, seg, drone, obs_idx, acc, obstacles: Obstacle
 
 
 def _clearance_diag(points: np.ndarray, obstacle: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
-    """Clearance of point k from obstacle ``obstacle[k]``, (k,) [m] (a loop over obstacles)."""
-    out = np.empty(points.shape[0])
-    for j in np.unique(obstacle):
-        sel = obstacle == j
-        one = ObstacleArrays(
-            x=obs.x[j : j + 1], y=obs.y[j : j + 1], r=obs.r[j : j + 1], h=obs.h[j : j + 1],
-            cone=obs.cone[j : j + 1],
-        )  # fmt: skip
-        out[sel] = clearance(points[sel], one)[:, 0]
-    return out
+    """Clearance of point k from obstacle ``obstacle[k]``, (k,) [m]."""
+    return clearance_to(points, obs, obstacle)
 
 
 def _sample_clearance(points: np.ndarray, obs: ObstacleArrays, near: float) -> np.ndarray:

@@ -24,16 +24,19 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    field_validator,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 from .formation import slot_offsets
-from .obstacles import Cone, Cylinder, ObstacleArrays, clearance
+from .obstacles import Cone, Cylinder, Obstacle, ObstacleArrays, Prism, clearance, polygon_problem
 from .params import FiniteFloat, Method, Params, not_bool
 
 # --- documented limits that protect memory (docs/method.md, "Limits") ---
 MAX_DRONES = 20_000
 MAX_OBSTACLES = 1_000
+MAX_PRISM_VERTICES = 256
 MAX_ITERATIONS = 1_000_000
 MAX_TRAJECTORY_BYTES = 4 * 2**30  # (iterations + 1) x drones x 3 x 8 bytes
 MAX_FILE_BYTES = 20 * 2**20
@@ -106,16 +109,55 @@ class DroneSpec(_Model):
 
 
 class ObstacleSpec(_Model):
-    type: Literal["cylinder", "cone"]
-    x: Coord
-    y: Coord
-    radius: FiniteFloat = Field(ge=MIN_OBSTACLE_SIZE, le=1e4, description="base radius [m]")
+    """One obstacle: ``{type: cylinder | cone, x, y, radius, height}`` or
+    ``{type: prism, vertices: [[x, y], ...], height}`` (convex, counter-clockwise, >= 3)."""
+
+    type: Literal["cylinder", "cone", "prism"]
+    x: Coord | None = None
+    y: Coord | None = None
+    radius: FiniteFloat | None = Field(
+        None, ge=MIN_OBSTACLE_SIZE, le=1e4, description="base radius [m]"
+    )
+    vertices: list[tuple[Coord, Coord]] | None = Field(
+        None, max_length=MAX_PRISM_VERTICES, description="prism footprint [[x, y], ...] [m]"
+    )
     height: FiniteFloat = Field(
         ge=MIN_OBSTACLE_SIZE, le=1e4, description="height of the top above the ground [m]"
     )
     name: Name | None = None
 
-    def to_obstacle(self) -> Cylinder | Cone:
+    @field_validator("vertices")
+    @classmethod
+    def _convex(cls, v):
+        if v is not None:
+            why = polygon_problem(v)
+            if why:
+                raise PydanticCustomError("obstacle_shape", why)
+        return v
+
+    @model_validator(mode="after")
+    def _shape_keys(self) -> ObstacleSpec:
+        if self.type == "prism":
+            for key in ("x", "y", "radius"):
+                if getattr(self, key) is not None:
+                    raise PydanticCustomError(
+                        "obstacle_shape", f"a prism has no {key!r}; give its vertices [[x, y], ...]"
+                    )
+            if self.vertices is None:
+                raise PydanticCustomError("obstacle_shape", "a prism needs vertices [[x, y], ...]")
+        else:
+            if self.vertices is not None:
+                raise PydanticCustomError(
+                    "obstacle_shape", f"a {self.type} has no vertices (only a prism has)"
+                )
+            for key in ("x", "y", "radius"):
+                if getattr(self, key) is None:
+                    raise PydanticCustomError("obstacle_shape", f"a {self.type} needs {key!r}")
+        return self
+
+    def to_obstacle(self) -> Obstacle:
+        if self.type == "prism":
+            return Prism(tuple(self.vertices), self.height)
         cls = Cylinder if self.type == "cylinder" else Cone
         return cls(self.x, self.y, self.radius, self.height)
 
@@ -161,7 +203,7 @@ class Scenario(_Model):
     def n_drones(self) -> int:
         return 1 + len(self.followers) if self.leader is not None else len(self.drones or [])
 
-    def obstacle_list(self) -> list[Cylinder | Cone]:
+    def obstacle_list(self) -> list[Obstacle]:
         return [o.to_obstacle() for o in self.obstacles]
 
     def setup(self) -> Setup:
@@ -447,6 +489,8 @@ def format_validation_error(err: ValidationError) -> tuple[str, str]:
         return field, reason
     if typ == "missing":
         return field, "required key is missing"
+    if typ == "obstacle_shape":
+        return field, msg
     if typ == "finite_number" or (isinstance(inp, float) and not math.isfinite(inp)):
         return field, f"must be a finite number, got {_shown(inp)}"
     if typ == "too_long" and ctx.get("field_type") == "List":

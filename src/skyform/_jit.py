@@ -1,0 +1,75 @@
+"""``njit``: numba's ``njit(cache=True)`` with a cache keyed by the compiled modules' sources.
+
+numba invalidates a cached function when *its own* file changes, not when a function it calls
+(and inlined) from another file does: after an edit of ``kernels.py`` the cached step of
+``stepper.py`` would still run the old kernels. So every compiled function of skyform is cached
+in one folder named after a hash of all the files that hold compiled code (``__pycache__`` of the
+package, or the user's cache folder where that is read-only). ``NUMBA_CACHE_DIR``, when set,
+wins. The first call after an install or an edit compiles (see README "Speed"); later processes
+load the machine code from the cache.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+import numba
+from numba.core import config
+
+_SOURCES = (
+    "_jit.py",
+    "obstacles.py",
+    "neighbours.py",
+    "kernels.py",
+    "minima.py",
+    "stepper.py",
+    "field.py",
+)
+
+
+def _writable(d: Path) -> bool:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=d):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+@functools.cache
+def cache_dir() -> str | None:
+    """The folder of skyform's compiled code, or None for numba's default."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in _SOURCES:
+        try:
+            h.update((here / name).read_bytes())
+        except OSError:
+            return None
+    tag = f"numba-{numba.__version__}-{h.hexdigest()[:16]}"
+    for base in (
+        here / "__pycache__",
+        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "skyform",
+    ):
+        if _writable(base / tag):
+            return str(base / tag)
+    return None
+
+
+def njit(fn):
+    """``numba.njit(cache=True)(fn)``, cached in :func:`cache_dir`."""
+    d = cache_dir()
+    old = config.CACHE_DIR
+    if d:
+        config.CACHE_DIR = d
+    try:
+        return numba.njit(cache=True)(fn)
+    finally:
+        config.CACHE_DIR = old

@@ -1,0 +1,202 @@
+"""The planner's compiled iteration: the paper's five-step loop for all drones, no Python per drone.
+
+One iteration (:func:`iterate`):
+
+1. bin the drones into a cell grid (:mod:`skyform.neighbours`);
+2. **leaders**: each leader's net force (E4 + E5/E7 + E6, :func:`drone_force`) at the positions
+   the iteration starts from, its local-minimum tracking and escape (:mod:`skyform.minima`), then
+   every leader moves one step d along its force (:func:`move`, the guard inside it);
+3. the followers' goals from their leaders' new positions (E8);
+4. **followers**: the same against the positions after the leaders moved, then all move at once;
+5. the **motion filter** hook: ``P0`` holds P(t), ``P`` the desired P(t + 1) of every drone (both
+   groups); a filter (the safety layer) may change ``P`` here, before the iteration commits;
+6. commit: path lengths from the displacements.
+
+:func:`run` repeats :func:`iterate` until every drone has arrived, ``t_max`` is reached, a given
+number of iterations was done, or the episode table may fill up (then the caller makes room and
+calls again).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+from .kernels import P_STEP, P_TOL, S_GOAL_SCALED, S_GUARD, drone_force, norm3
+from .minima import escape_add, track
+from .neighbours import build_grid
+from .obstacles import inside_one
+
+# stats columns per iteration
+ST_MIN_SEP, ST_PAIRS, ST_ACTIVE = 0, 1, 2
+
+
+@njit
+def inside_any(geo, X, Y, Z):
+    oi, of, poly = geo
+    for j in range(oi.shape[0]):
+        if inside_one(oi, of, poly, j, X, Y, Z):
+            return True
+    return False
+
+
+@njit
+def move(i, f, P, G, final, geo, prm, guard, counters):
+    """Drone i's step: d along the force ``f`` (3,), landing exactly on a static goal within a
+    step when the force points toward it (or vanishes); then the guard (ours): a step ending below
+    the ground is lifted to z = 0, and one ending inside or on a solid slides (its horizontal
+    part, else its vertical part) or is not taken. Writes P[i]."""
+    step = prm[P_STEP]
+    bx, by, bz = P[i, 0], P[i, 1], P[i, 2]
+    norm = norm3(f[0], f[1], f[2])
+    moving = norm > 0.0 and norm < math.inf
+    if moving:
+        s = step / norm
+        mx, my, mz = f[0] * s, f[1] * s, f[2] * s
+    else:
+        mx, my, mz = 0.0, 0.0, 0.0
+    dx, dy, dz = bx - G[i, 0], by - G[i, 1], bz - G[i, 2]
+    rho_g = norm3(dx, dy, dz)
+    if (
+        rho_g <= step
+        and G[i, 0] == final[i, 0]
+        and G[i, 1] == final[i, 1]
+        and G[i, 2] == final[i, 2]
+    ):
+        # toward the goal: the cosine of unit vectors (a dot product of the raw vectors underflows
+        # to 0 near a goal with m > 2: F_att ~ rho_g^(m-1))
+        toward = (
+            moving
+            and rho_g > 0.0
+            and (f[0] / norm) * (-dx / rho_g)
+            + (f[1] / norm) * (-dy / rho_g)
+            + (f[2] / norm) * (-dz / rho_g)
+            > 0.0
+        )
+        if toward or not moving:
+            mx, my, mz = -dx, -dy, -dz
+    qx, qy, qz = bx + mx, by + my, bz + mz
+    if guard:
+        if qz < 0.0:
+            qz = 0.0
+        if inside_any(geo, qx, qy, qz):
+            sx, sy, sz = qx - bx, qy - by, qz - bz
+            tx, ty, tz = bx + sx, by + sy, max(bz, 0.0)  # the horizontal part
+            if inside_any(geo, tx, ty, tz):
+                tx, ty, tz = bx, by, max(bz + sz, 0.0)  # the vertical part
+                if inside_any(geo, tx, ty, tz):
+                    tx, ty, tz = bx, by, bz  # stay (the starting point is outside)
+            qx, qy, qz = tx, ty, tz
+            counters[0] += 1
+    P[i, 0] = qx
+    P[i, 1] = qy
+    P[i, 2] = qz
+
+
+@njit
+def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid, ms, ev, scr, st):
+    kk, dd, rho_row, grad_row, fobs_row, parts, F = (
+        scr[0],
+        scr[1],
+        scr[2],
+        scr[3],
+        scr[4],
+        scr[5],
+        scr[6],
+    )
+    goal_scaled = sw[S_GOAL_SCALED] != 0
+    for t in range(group.shape[0]):
+        i = group[t]
+        u, rho_g, cnt, active = drone_force(
+            i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row, fobs_row, parts
+        )
+        st[ST_PAIRS] += cnt
+        st[ST_ACTIVE] += active
+        for s in range(cnt):  # the smallest pair distance at the iteration's start
+            if not followers_pass or not is_leader[kk[s]]:
+                st[ST_MIN_SEP] = min(st[ST_MIN_SEP], dd[s])
+        track(i, it, u, rho_g, P, G, final, geo, prm, sw, ms, ev, rho_row, fobs_row, cnt)
+        f = F[i]
+        f[0], f[1], f[2] = parts[3, 0], parts[3, 1], parts[3, 2]
+        escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, parts[2], kk, dd, cnt, f)
+    guard = sw[S_GUARD] != 0
+    counters = scr[8]
+    for t in range(group.shape[0]):
+        i = group[t]
+        move(i, F[i], P, G, final, geo, prm, guard, counters)
+
+
+@njit
+def no_filter(P0, P):
+    """The motion filter that changes nothing (the hook of the safety layer)."""
+    return None
+
+
+@njit
+def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, path_len,
+            geo, prm, sw, grid, cell, ms, ev, scr, st):  # fmt: skip
+    """One iteration of the five-step loop (see the module's docstring). ``st`` (3,) receives the
+    smallest pair distance at the start (inf: none within rho_rep), the neighbour count (each
+    pair seen from both sides) and the active drone-obstacle entries."""
+    cells, head, order = grid
+    build_grid(P, cell, cells, head, order)
+    n = P.shape[0]
+    for i in range(n):
+        for c in range(3):
+            P0[i, c] = P[i, c]
+    st[0] = math.inf
+    st[1] = 0.0
+    st[2] = 0.0
+    _pass(leaders, False, it, P, G, final, is_leader, geo, prm, sw, grid, ms, ev, scr, st)
+    if followers.shape[0]:
+        for t in range(followers.shape[0]):
+            i = followers[t]
+            ld = leader_of[i]
+            for c in range(3):
+                G[i, c] = P[ld, c] + offsets[i, c]
+        _pass(followers, True, it, P, G, final, is_leader, geo, prm, sw, grid, ms, ev, scr, st)
+    # motion filter hook: P0 = P(t), P = desired P(t + 1) of all drones (see the docstring)
+    no_filter(P0, P)
+    for i in range(n):
+        path_len[i] += norm3(P[i, 0] - P0[i, 0], P[i, 1] - P0[i, 1], P[i, 2] - P0[i, 2])
+
+
+@njit
+def all_arrived(P, final, tol):
+    for i in range(P.shape[0]):
+        if norm3(P[i, 0] - final[i, 0], P[i, 1] - final[i, 1], P[i, 2] - final[i, 2]) > tol:
+            return False
+    return True
+
+
+@njit
+def run(it, t_max, k, traj, min_sep, stats, P, P0, G, final, leader_of, offsets, leaders,
+        followers, is_leader, path_len, geo, prm, sw, grid, cell, ms, ev, scr):  # fmt: skip
+    """Up to ``k`` iterations from iteration ``it``; records P into ``traj[it + 1]`` (when ``traj``
+    has rows), the smallest pair distance into ``min_sep[it]`` and the stats into ``stats[it]``.
+    Returns (iteration reached, status): 0 = k done, 1 = all arrived, 2 = t_max, 3 = the
+    episode table needs room."""
+    n = P.shape[0]
+    ev_int, count = ev[0], ev[3]
+    done = 0
+    record = traj.shape[0] > 0
+    while True:
+        if all_arrived(P, final, prm[P_TOL]):
+            return it, 1
+        if it >= t_max:
+            return it, 2
+        if done >= k:
+            return it, 0
+        if count[0] + n > ev_int.shape[0]:
+            return it, 3
+        st = stats[it] if stats.shape[0] > it else scr[7]
+        iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader,
+                path_len, geo, prm, sw, grid, cell, ms, ev, scr, st)  # fmt: skip
+        if min_sep.shape[0] > it:
+            min_sep[it] = st[0]
+        it += 1
+        done += 1
+        if record:
+            for i in range(n):
+                for c in range(3):
+                    traj[it, i, c] = P[i, c]
