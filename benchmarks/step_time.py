@@ -1,27 +1,32 @@
 """Time one planning iteration at n = 10, 100, 1000, 10000 drones (and the scalar reference).
 
     python benchmarks/step_time.py            # a table and the targets
-    python benchmarks/step_time.py --json     # a JSON list, one object per n
+    python benchmarks/step_time.py --json     # one JSON object: machine, versions, rows, targets
 
 The scene is :func:`skyform.suites.large_formation` (seed 0): a leader and n - 1 followers in a
-block (slots 3.2 m apart) flying into a field of 20 cylinders and cones that begins 2 m ahead of
-the block, method ``improved``, the paper's parameters. After a warm-up of 20 iterations (into the
-obstacle field, where the front drones already feel the obstacles), the planner is copied; each
-repeat times the same 10 iterations from that copy, and the time of one iteration is the median
-over repeats of (block time / 10). A block spans a k-d tree rebuild of the Verlet neighbour list,
-so its cost is counted, amortised, not hidden by the median. (What the local-minimum escapes
-cost over a whole show, stuck drones and all, is the ``step_time_ms`` of ``skyform compare``.)
-Beside the wall-clock median (``step_ms``) each row has the median CPU time of this process
-(``cpu_step_ms``, less sensitive to other processes on the machine) and the fastest block
-(``best_step_ms``).
+block (slots 3.2 m apart) flying into a field of 20 cylinders and cones, method ``improved``, the
+paper's parameters. Two windows per n:
 
-The scalar reference (``tests/reference.py``, plain Python, imported by path) is timed in the same
-run at n = 10 and 100: a reference step computes ``reference.total`` for every drone (at the
-current positions, toward the final goals) and moves each drone ``d`` along its force.
+* **interacting** (the figure the targets are about): the planner first flies until the block is
+  among the obstacles and deformed by them (until at least 5 % of the drones have a neighbour
+  within rho_rep and some drone an obstacle within rho_obs, at most 3000 iterations), then each
+  repeat times BLOCK iterations from a copy of that state; beside the time, the mean neighbour
+  pairs (within rho_rep) and active drone-obstacle entries (rho <= rho_obs) over the timed
+  iterations, both > 0 at n >= 100;
+* **free flight**: the first BLOCK iterations from the start (no pair, no obstacle in range).
 
-Peak memory at n = 10000 is measured in a separate pass (tracemalloc slows numpy down): the peak
-of Python/numpy allocations traced by ``tracemalloc`` while the planner is built and runs 10
-iterations, and the process's maximum resident set size (``resource.getrusage``).
+Each is timed both ways: ``step_ms`` by ``Planner.step()`` (one compiled call per iteration,
+what the benchmark of earlier versions timed) and ``run_ms`` by ``Planner._run`` (BLOCK
+iterations in one compiled call, what ``plan`` does). The time of one iteration is the median
+over repeats of (block time / BLOCK).
+
+The scalar reference (``tests/reference.py``, plain Python, imported by path) is timed at n = 10
+and 100 at the interacting state: a reference step computes ``reference.total`` for every drone
+and moves each drone ``d`` along its force.
+
+``compile_s`` is the first call's cost in a fresh process with an empty cache (a subprocess with
+NUMBA_CACHE_DIR pointing at a new temporary folder); ``cached_import_s`` the same with the cache
+filled (what every later process pays). Peak memory at n = 10000 is measured in a separate pass.
 
 Other processes on the machine change the figures; quote medians from one run, and ratios.
 """
@@ -34,10 +39,13 @@ import gc
 import importlib.util
 import json
 import math
+import os
 import platform
 import resource
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
@@ -55,8 +63,7 @@ SIZES = (10, 100, 1000, 10000)
 REFERENCE_SIZES = (10, 100)
 OBSTACLES = 20
 BLOCK = 10
-WARMUP = 20
-TARGETS = {"n10_ms": 0.1, "n10000_ms": 25.0, "per_drone_ratio_10000_1000": 1.5}
+TARGETS = {"n10_ms": 0.02, "n10000_ms": 5.0, "per_drone_ratio_10000_1000": 1.3}
 
 
 def load_reference():
@@ -70,44 +77,71 @@ def scenario(n: int):
     return scenario_from_data(large_formation(n, OBSTACLES, seed=0), f"<formation {n}>")
 
 
-def time_planner(n: int, repeats: int) -> dict:
+def interacting(n: int) -> Planner:
+    """A planner flown until the block interacts (see the module's docstring)."""
     pl = Planner(scenario(n), "improved")
-    for _ in range(WARMUP):
+    need = max(1, int(0.05 * n)) if n > 1 else 0
+    for _ in range(3000):
         pl.step()
-    snapshot = copy.deepcopy(pl)  # every repeat times the same BLOCK iterations from here
-    times, cpu = [], []
+        _, pairs, active = pl.last_stats
+        if pairs / 2 >= need and active > 0:
+            break
+    return pl
+
+
+def _time(snapshot: Planner, repeats: int, compiled_block: bool) -> dict:
+    times, cpu, pairs, active = [], [], [], []
     gc.disable()
     try:
         for _ in range(repeats):
             pl = copy.deepcopy(snapshot)
-            t0, c0 = time.perf_counter(), time.process_time()
-            for _ in range(BLOCK):
-                pl.step()
-            times.append((time.perf_counter() - t0) / BLOCK)
-            cpu.append((time.process_time() - c0) / BLOCK)
+            if compiled_block:
+                stats = np.zeros((pl.iteration + BLOCK, 3))
+                t0, c0 = time.perf_counter(), time.process_time()
+                pl._run(BLOCK, np.empty((0, pl.n, 3)), np.empty(0), stats)
+                dt, dc = time.perf_counter() - t0, time.process_time() - c0
+                st = stats[snapshot.iteration : pl.iteration]
+                pairs.append(st[:, 1].mean() / 2)
+                active.append(st[:, 2].mean())
+            else:
+                t0, c0 = time.perf_counter(), time.process_time()
+                for _ in range(BLOCK):
+                    pl.step()
+                dt, dc = time.perf_counter() - t0, time.process_time() - c0
+            times.append(dt / BLOCK)
+            cpu.append(dc / BLOCK)
     finally:
         gc.enable()
-    rho = pl.obstacle_field.rho
+    out = {"ms": 1e3 * statistics.median(times), "cpu_ms": 1e3 * statistics.median(cpu)}
+    if compiled_block:
+        out["pairs"] = statistics.mean(pairs)
+        out["active"] = statistics.mean(active)
+    return out
+
+
+def time_planner(n: int, repeats: int) -> dict:
+    snap = interacting(n)
+    run = _time(snap, repeats, True)
+    step = _time(snap, repeats, False)
+    free = Planner(scenario(n), "improved")
+    free_run = _time(free, repeats, True)
     return {
-        "step_ms": 1e3 * statistics.median(times),
-        "cpu_step_ms": 1e3 * statistics.median(cpu),
-        "best_step_ms": 1e3 * min(times),
-        "active_entries": int(np.count_nonzero(rho <= pl.params.rho_obs)),
-        "pairs": int(pl.neighbours.pairs(pl.p).i.size),
-        "layout": "dense" if pl.obstacle_field.dense else "sparse",
+        "run_ms": run["ms"],
+        "cpu_run_ms": run["cpu_ms"],
+        "step_ms": step["ms"],
+        "mean_pairs": round(run["pairs"], 2),
+        "mean_active_entries": round(run["active"], 2),
+        "window_start_iteration": snap.iteration,
+        "free_flight_run_ms": free_run["ms"],
+        "free_flight_pairs": round(free_run["pairs"], 2),
+        "free_flight_active_entries": round(free_run["active"], 2),
     }
 
 
 def time_reference(n: int, ref, repeats: int) -> float:
-    pl = Planner(scenario(n), "improved")
-    for _ in range(20):
-        pl.step()
+    pl = interacting(n)
     prm = pl.params.model_dump()
-    o = pl.obs
-    spec = [
-        ("cone" if c else "cylinder", float(x), float(y), float(r), float(h))
-        for x, y, r, h, c in zip(o.x, o.y, o.r, o.h, o.cone, strict=True)
-    ]
+    spec = [(o.kind, o.x, o.y, o.radius, o.height) for o in pl.obs.shapes]
     # final goals: a follower sits exactly on its moving slot at the end of an iteration, and the
     # reference (like the paper) has no d rho_g/dX at rho_g = 0
     pos, goals = pl.p.tolist(), pl.setup.goals.tolist()
@@ -148,52 +182,95 @@ def peak_memory(n: int) -> dict:
     }
 
 
-def run() -> list[dict]:
+def compile_times() -> dict:
+    """First-call cost with an empty numba cache, then with the cache filled (subprocesses)."""
+    code = (
+        "import time; t = time.perf_counter();"
+        "from skyform import load_scenario, plan; plan(load_scenario('seed-triangle'));"
+        "print(time.perf_counter() - t)"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    with tempfile.TemporaryDirectory() as d:
+        env["NUMBA_CACHE_DIR"] = d
+        out = []
+        for _ in range(2):
+            r = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True
+            )
+            out.append(float(r.stdout.strip().splitlines()[-1]))
+    return {"compile_s": round(out[0], 2), "cached_import_s": round(out[1], 2)}
+
+
+def run() -> dict:
     ref = load_reference()
     rows = []
     for n in SIZES:
-        repeats = {10: 200, 100: 100, 1000: 30, 10000: 10}[n]
+        repeats = {10: 200, 100: 100, 1000: 30, 10000: 7}[n]
         row = {"n": n, **time_planner(n, repeats)}
         row["reference_step_ms"] = (
             time_reference(n, ref, 5 if n <= 10 else 3) if n in REFERENCE_SIZES else None
         )
-        row["per_drone_us"] = 1e3 * row["step_ms"] / n
+        row["per_drone_us"] = 1e3 * row["run_ms"] / n
         rows.append(row)
     rows[-1].update(peak_memory(SIZES[-1]))
     for r in rows:
-        for k in ("step_ms", "cpu_step_ms", "best_step_ms", "reference_step_ms", "per_drone_us"):
-            if r[k] is not None:
-                r[k] = round(r[k], 4)
-    return rows
+        for k, v in r.items():
+            if isinstance(v, float):
+                r[k] = round(v, 5)
+    by_n = {r["n"]: r for r in rows}
+    ratio = by_n[10000]["per_drone_us"] / by_n[1000]["per_drone_us"]
+    import numba
+
+    return {
+        "machine": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "numba": numba.__version__,
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(),
+            "load_average": os.getloadavg(),
+        },
+        **compile_times(),
+        "rows": rows,
+        "targets": {
+            "n10_ms": [by_n[10]["run_ms"], TARGETS["n10_ms"]],
+            "n10000_ms": [by_n[10000]["run_ms"], TARGETS["n10000_ms"]],
+            "per_drone_ratio_10000_1000": [round(ratio, 3), TARGETS["per_drone_ratio_10000_1000"]],
+        },
+    }
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print a JSON list")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
-    rows = run()
+    res = run()
     if args.json:
-        print(json.dumps(rows))
+        print(json.dumps(res))
         return
-    print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
+    m = res["machine"]
     print(
-        f"{'n':>6} {'step ms':>10} {'cpu ms':>9} {'best ms':>9} {'us/drone':>9} "
-        f"{'reference ms':>13} {'active':>7} {'pairs':>6}"
+        f"python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, {m['processor']}, "
+        f"{m['cpus']} cpus, load {m['load_average']}"
     )
-    for r in rows:
+    print(
+        f"first call (empty cache) {res['compile_s']} s, later processes {res['cached_import_s']} s"
+    )
+    print(
+        f"{'n':>6} {'run ms':>9} {'step ms':>9} {'us/drone':>9} {'pairs':>9} {'active':>8} "
+        f"{'free ms':>9} {'reference ms':>13}"
+    )
+    for r in res["rows"]:
         ref = "-" if r["reference_step_ms"] is None else f"{r['reference_step_ms']:.3f}"
         print(
-            f"{r['n']:>6} {r['step_ms']:>10.4f} {r['cpu_step_ms']:>9.4f} {r['best_step_ms']:>9.4f} "
-            f"{r['per_drone_us']:>9.3f} {ref:>13} {r['active_entries']:>7} {r['pairs']:>6}"
+            f"{r['n']:>6} {r['run_ms']:>9.4f} {r['step_ms']:>9.4f} {r['per_drone_us']:>9.3f} "
+            f"{r['mean_pairs']:>9.1f} {r['mean_active_entries']:>8.1f} "
+            f"{r['free_flight_run_ms']:>9.4f} {ref:>13}"
         )
-    by_n = {r["n"]: r for r in rows}
-    ratio = by_n[10000]["per_drone_us"] / by_n[1000]["per_drone_us"]
-    print(
-        f"targets: n=10 {by_n[10]['step_ms']:.4f} ms (<= {TARGETS['n10_ms']}), "
-        f"n=10000 {by_n[10000]['step_ms']:.2f} ms (<= {TARGETS['n10000_ms']}), "
-        f"per-drone 10000/1000 {ratio:.2f} (<= {TARGETS['per_drone_ratio_10000_1000']})"
-    )
-    last = rows[-1]
+    for k, (got, want) in res["targets"].items():
+        print(f"target {k}: {got} (<= {want})")
+    last = res["rows"][-1]
     print(
         f"peak memory at n=10000: {last['peak_memory_mib']} MiB traced, "
         f"{last['max_rss_mib']} MiB max RSS"

@@ -71,7 +71,7 @@ def grad_rho_prism(p, verts, h):
         return (0.0, 0.0, 0.0)
     k = len(verts)
     best = min(
-        (_seg_dist(X, Y, *verts[e], *verts[(e + 1) % k]) + (e,) for e in range(k)),
+        ((*_seg_dist(X, Y, *verts[e], *verts[(e + 1) % k]), e) for e in range(k)),
         key=lambda t: t[0],
     )
     d, (cx, cy), e = best

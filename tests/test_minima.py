@@ -211,7 +211,7 @@ def test_guard_keeps_drones_above_the_ground():
 
 
 def test_escape_does_not_push_toward_another_obstacle_or_drone():
-    """_keep_clear removes the parts of an escape force that point at another obstacle within
+    """keep_clear_* remove the parts of an escape force that point at another obstacle within
     rho_obs or at a drone within rho_rep, and leaves the rest."""
     rho = np.array([1.0, 2.0])
     grad = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # obstacle 1 lies toward -y
@@ -228,3 +228,85 @@ def test_escape_does_not_push_toward_another_obstacle_or_drone():
     add = np.array([3.0, -4.0, 0.0])
     keep_clear_drones(add, 0, P, np.array([1]), np.array([2.0]), 1)
     np.testing.assert_allclose(add, [0.0, -4.0, 0.0])
+
+
+FOLLOWER_TRAP = {
+    # the second drone's slot (6 m to the left of the leader) runs into a cylinder
+    "leader": {"start": [0, 0, 5], "goal": [40, 0, 5]},
+    "followers": [{"l": 6, "alpha_deg": -90}, {"l": 4}],
+    "obstacles": [{"type": "cylinder", "x": 30, "y": 6, "radius": 2, "height": 20}],
+    "stop": {"max_iterations": 3000},
+}
+
+
+def test_a_follower_stuck_for_good_is_one_episode():
+    """Traditional: the follower is detected stuck again and again behind the cylinder (its
+    goal moves, then rests beyond it) and never gets out: one event, open to the end of the plan,
+    however many detections; the improved method escapes it with one tangent episode."""
+    t = plan(scenario_from_data(FOLLOWER_TRAP), "traditional")
+    assert not t.reached[1] and t.reached[[0, 2]].all()
+    (e,) = t.events
+    assert e.drone == 1 and e.type == 1 and e.escape == "none"
+    assert e.detections > 1  # re-detected, still one episode
+    assert e.duration == t.iterations - e.iteration
+    # it never left the ball of rho_obs around where the episode began
+    d = np.linalg.norm(t.trajectory[e.iteration :, 1] - np.array(e.position), axis=1)
+    assert d.max() <= t.params.rho_obs
+    i = plan(scenario_from_data(FOLLOWER_TRAP), "improved")
+    assert i.reached.all()
+    (e,) = i.events
+    assert e.drone == 1 and e.escape == "tangent-left" and 0 < e.duration < i.iterations
+
+
+def test_an_episode_ends_on_progress_and_records_its_duration():
+    r = plan(load_scenario("trap-type1"), "improved")
+    (e,) = r.events
+    # it ended when the drone left the ball of rho_obs around where it got stuck
+    d = np.linalg.norm(r.trajectory[:, 0] - np.array(e.position), axis=1)
+    left = e.iteration + int(np.argmax(d[e.iteration :] > r.params.rho_obs))
+    assert e.duration == left - e.iteration > 0
+
+
+def test_paper_only_is_the_papers_loop():
+    """paper_only: the improved method with the paper's two escapes and none of ours. On the
+    Type 2 trap the weighting alone never gets the drone through (the tangent escalation is
+    ours); head-on drones have no keep-right; the guard does not act."""
+    po = with_params(load_scenario("trap-type2"), paper_only=True)
+    r = plan(po, "improved")
+    assert not r.reached.any()
+    (e,) = r.events
+    assert e.escape == "weighted" and e.detections > 1
+    assert plan(load_scenario("trap-type2"), "improved").reached.all()
+    # the Type 1 escape is the paper's: unchanged
+    t1 = plan(with_params(load_scenario("trap-type1"), paper_only=True), "improved")
+    assert t1.reached.all() and [ev.escape for ev in t1.events] == ["tangent-left"]
+    heads = {
+        "drones": [
+            {"start": [0, 0, 5], "goal": [20, 0, 5]},
+            {"start": [20, 0, 5], "goal": [0, 0, 5]},
+        ],
+        "stop": {"max_iterations": 2000},
+        "params": {"paper_only": True},
+    }
+    h = plan(scenario_from_data(heads), "improved")
+    assert not h.reached.any() and {ev.escape for ev in h.events} == {"none"}
+    lid = plan(scenario_from_data({**LID, "params": {"paper_only": True}}), "improved")
+    assert lid.metrics["guard_stops"] == 0 and lid.metrics["min_obstacle_clearance_m"] < 0
+
+
+def test_no_underflow_step_next_to_the_goal():
+    """With m = 4 a drone 2e-82 m from its goal feels F_att ~ 1e-246: the dot product of force
+    and direction to the goal underflows to 0. It must land on its goal and stay, not step d
+    away and back."""
+    d = {
+        "drones": [
+            {"start": [2e-82, 0, 5], "goal": [0, 0, 5]},
+            {"start": [0, 10, 5], "goal": [20, 10, 5]},  # keeps the plan running
+        ],
+        "params": {"m": 4},
+    }
+    pl = Planner(scenario_from_data(d), "improved")
+    for _ in range(5):
+        pl.step()
+        assert np.linalg.norm(pl.p[0] - [0, 0, 5]) <= 2e-82
+    assert pl.path_length[0] <= 2e-82

@@ -63,13 +63,17 @@ def cache_dir() -> str | None:
     return None
 
 
-def njit(fn):
-    """``numba.njit(cache=True)(fn)``, cached in :func:`cache_dir`."""
+def njit(fn=None, *, inline: bool = False):
+    """``numba.njit(cache=True)(fn)``, cached in :func:`cache_dir`. ``inline=True``: numba inlines
+    the function into its compiled callers (``inline="always"``): a per-drone call then costs
+    nothing (a call passing many arrays costs about a microsecond in reference counting)."""
+    if fn is None:
+        return functools.partial(njit, inline=inline)
     d = cache_dir()
     old = config.CACHE_DIR
     if d:
         config.CACHE_DIR = d
     try:
-        return numba.njit(cache=True)(fn)
+        return numba.njit(cache=True, inline="always" if inline else "never")(fn)
     finally:
         config.CACHE_DIR = old

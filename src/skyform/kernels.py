@@ -141,7 +141,7 @@ def repulsion_e6(dist, k_rep, rho_rep):
     return 0.5 * k_rep * inv * inv, k_rep * inv / (dc * dc * dc)
 
 
-@njit
+@njit(inline=True)
 def drone_force(i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row, fobs_row, parts):
     """U_all^i and F_all^i = F_att + sum_j F_obs^{i,j} + sum_k F_rep^{i,k} of drone i at the
     current positions ``P`` toward its goal ``G[i]``.

@@ -221,7 +221,7 @@ def _side(i, j, P, G, of, inv_row):
     return 1.0 if cross >= -1e-9 * max(scale, 1e-300) else -1.0
 
 
-@njit
+@njit(inline=True)
 def escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, frep, kk, dd, cnt, out):
     """The escape force of a stuck drone i, added to ``out`` (3,): Type 1 (and escalated Type 2)
     tangent, Type 2 weighting, Type 3 keep-right; ``rho_row, grad_row, fobs_row`` are its
@@ -264,7 +264,7 @@ def escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, frep, kk,
             out[c] += add[c]
 
 
-@njit
+@njit(inline=True)
 def track(i, it, u, rho_g, P, G, final, geo, prm, sw, ms, ev, rho_row, fobs_row, n_near):
     """Detection, episodes and escape state of drone i at iteration ``it`` (before its move),
     with U_all ``u`` and distance to its current goal ``rho_g``; ``n_near`` its neighbours within

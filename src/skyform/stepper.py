@@ -35,12 +35,17 @@ ST_MIN_SEP, ST_PAIRS, ST_ACTIVE = 0, 1, 2
 def inside_any(geo, X, Y, Z):
     oi, of, poly = geo
     for j in range(oi.shape[0]):
+        # outside the bounding cylinder (x, y, r, h): outside (without the call)
+        dx = X - of[j, 0]
+        dy = Y - of[j, 1]
+        if Z < 0.0 or Z > of[j, 3] or dx * dx + dy * dy > of[j, 2] * of[j, 2]:
+            continue
         if inside_one(oi, of, poly, j, X, Y, Z):
             return True
     return False
 
 
-@njit
+@njit(inline=True)
 def move(i, f, P, G, final, geo, prm, guard, counters):
     """Drone i's step: d along the force ``f`` (3,), landing exactly on a static goal within a
     step when the force points toward it (or vanishes); then the guard (ours): a step ending below
