@@ -4,13 +4,20 @@ import numpy as np
 import pytest
 
 import reference as ref
-from skyform import Cone, Cylinder, Params, field, field_terms
+from skyform import Cone, Cylinder, Params, Prism, field, field_terms
 
-OBS = [Cylinder(2.0, 1.0, 1.5, 9.0), Cone(-3.0, -2.0, 3.0, 12.0), Cylinder(6, -5, 1.0, 4.0)]
+PRISM_V = ((4.0, 2.0), (7.0, 3.0), (6.0, 5.0), (3.5, 4.0))
+OBS = [
+    Cylinder(2.0, 1.0, 1.5, 9.0),
+    Cone(-3.0, -2.0, 3.0, 12.0),
+    Cylinder(6, -5, 1.0, 4.0),
+    Prism(PRISM_V, 7.0),
+]
 SPEC = [
     ("cylinder", 2.0, 1.0, 1.5, 9.0),
     ("cone", -3.0, -2.0, 3.0, 12.0),
     ("cylinder", 6, -5, 1.0, 4.0),
+    ("prism", list(PRISM_V), 7.0),
 ]
 
 
@@ -36,6 +43,9 @@ def test_vectorised_agrees_with_scalar_reference(method, m):
     for _ in range(40):
         p, g = random_state(rng)
         U, F = field(p, g, OBS, prm, method)
+        t = field_terms(p, g, OBS, prm, method)  # the per-term form of the same kernels
+        np.testing.assert_allclose(t.u, U, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(t.f, F, rtol=1e-12, atol=1e-12)
         for i in range(p.shape[0]):
             u_ref, f_ref = ref.total(i, p.tolist(), g.tolist(), SPEC, d, method)
             assert U[i] == pytest.approx(u_ref, rel=1e-9, abs=1e-9)

@@ -74,6 +74,9 @@ def njit(fn=None, *, inline: bool = False):
     if d:
         config.CACHE_DIR = d
     try:
-        return numba.njit(cache=True, inline="always" if inline else "never")(fn)
+        inl = "always" if inline else "never"
+        # error_model="numpy": x / 0 gives inf or nan as in numpy (every division the kernels
+        # rely on is guarded); the default "python" model checks every division for zero
+        return numba.njit(cache=True, error_model="numpy", inline=inl)(fn)
     finally:
         config.CACHE_DIR = old

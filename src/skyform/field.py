@@ -167,7 +167,7 @@ def field(
     prm, sw = pack_params(params, method is Method.improved, 0.0)
     grid = Grid(p.shape[0], params.rho_rep)
     grid.build(p)
-    return _totals(p, g, obs.table, prm, bool(sw[0]), (grid.cells, grid.head, grid.order))
+    return _totals(p, g, obs.table, prm, bool(sw[0]), grid.arrays)
 
 
 @njit

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from ._jit import njit
-from .neighbours import ball
+from .neighbours import near
 from .obstacles import rho_grad_one
 
 RHO_FLOOR = 1e-6
@@ -151,7 +151,6 @@ def drone_force(i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row,
     (rho = inf where the obstacle is out of reach); its neighbours within rho_rep into ``kk, dd``.
     Returns (U_all, rho_g, neighbours, active obstacle entries)."""
     oi, of, poly = geo
-    cells, head, order = grid
     m = oi.shape[0]
     X, Y, Z = P[i, 0], P[i, 1], P[i, 2]
     dx, dy, dz = X - G[i, 0], Y - G[i, 1], Z - G[i, 2]
@@ -187,7 +186,7 @@ def drone_force(i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row,
             oy += fy
             oz += fz
     parts[1, 0], parts[1, 1], parts[1, 2] = ox, oy, oz
-    cnt = ball(i, P, prm[P_RHO_REP], cells, head, order, kk, dd)
+    cnt = near(i, P, prm[P_RHO_REP], grid, kk, dd)
     rx = 0.0
     ry = 0.0
     rz = 0.0

@@ -95,17 +95,67 @@ def ball(i, P, radius, cells, head, order, out_k, out_d):
     return cnt
 
 
+@njit(inline=True)
+def near(i, P, radius, grid, out_k, out_d):
+    """:func:`ball` through the Verlet candidate lists of ``grid`` = (cells, head, order, nb,
+    nbc): drone i's candidates ``nb[i, :nbc[i]]`` (every drone within radius + skin when they
+    were built), or the cells themselves where ``nbc[i] < 0`` (too many candidates)."""
+    cells, head, order, nb, nbc = grid
+    c = nbc[i]
+    if c < 0:
+        return ball(i, P, radius, cells, head, order, out_k, out_d)
+    px = P[i, 0]
+    py = P[i, 1]
+    pz = P[i, 2]
+    r2 = radius * radius
+    cnt = 0
+    for t in range(c):
+        k = nb[i, t]
+        dx = px - P[k, 0]
+        dy = py - P[k, 1]
+        dz = pz - P[k, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 <= r2:
+            out_k[cnt] = k
+            out_d[cnt] = math.sqrt(d2)
+            cnt += 1
+    return cnt
+
+
+@njit
+def verlet_build(P, reach, grid, out_k, out_d):
+    """Bin P into the grid (cell ``reach``) and list each drone's candidates within ``reach``."""
+    cells, head, order, nb, nbc = grid
+    build_grid(P, reach, cells, head, order)
+    cap = nb.shape[1]
+    for i in range(P.shape[0]):
+        c = ball(i, P, reach, cells, head, order, out_k, out_d)
+        if c > cap:
+            nbc[i] = -1
+        else:
+            nbc[i] = c
+            for t in range(c):
+                nb[i, t] = out_k[t]
+
+
 class Grid:
     """Buffers of a cell grid for n drones (reused every iteration)."""
 
-    def __init__(self, n: int, cell: float):
+    def __init__(self, n: int, cell: float, candidates: int = 0):
         self.cell = float(cell)
         self.cells = np.zeros((n, 3), np.int64)
         self.head = np.zeros(table_size(n) + 1, np.int64)
         self.order = np.zeros(n, np.int64)
+        self.nb = np.zeros((n, candidates), np.int64)  # Verlet candidates
+        self.nbc = np.full(n, -1, np.int64)  # their counts (-1: search the cells)
 
     def build(self, P: np.ndarray) -> None:
         build_grid(P, self.cell, self.cells, self.head, self.order)
+        self.nbc[:] = -1
+
+    @property
+    def arrays(self) -> tuple:
+        return self.cells, self.head, self.order, self.nb, self.nbc
 
 
 @njit

@@ -84,12 +84,15 @@ class Planner:
         self._geo = self.obs.table
         m = self.obs.m
         self.minima = MinimaState(n, m, capacity=max(64, 2 * n))
-        self._counters = np.zeros(1, np.int64)  # guard stops
-        # the grid's cell: every pair within rho_rep after any drone moved (at most
-        # catch_up * d, guard slides are shorter) was in neighbouring cells at the start
+        # Verlet lists: candidates within rho_rep + skin, rebuilt every VERLET_K iterations; no
+        # drone moves more than ``reach`` (catch_up * d; guard slides are shorter) an iteration,
+        # so while the lists are at most K iterations old every pair within rho_rep is among them
         reach = prm.step * float(self._prm[11])
-        self._cell = prm.rho_rep + 2.0 * reach * (1.0 + 1e-9) + 1e-9
-        self._grid = Grid(n, self._cell)
+        skin = 2.0 * self.VERLET_K * reach * (1.0 + 1e-9) + 1e-9
+        self._cell = prm.rho_rep + skin
+        self._grid = Grid(n, self._cell, candidates=self.VERLET_CANDIDATES)
+        # guard stops, iterations since the lists were built, K, rebuilds
+        self._counters = np.array([0, self.VERLET_K, self.VERLET_K, 0], np.int64)
         self._P0 = np.empty((n, 3))
         self._scr = (
             np.empty(n, np.int64),  # neighbour indices
@@ -109,9 +112,16 @@ class Planner:
         """Drone-steps the guard slid or undid so far (ours; see Params.guard)."""
         return int(self._counters[0])
 
+    VERLET_K = 5  # [iterations] between rebuilds of the neighbour candidate lists
+    VERLET_CANDIDATES = 48  # per drone; a drone with more searches the cells each iteration
+
     def _grid_arrays(self):
-        g = self._grid
-        return g.cells, g.head, g.order
+        return self._grid.arrays
+
+    def reset_neighbours(self) -> None:
+        """Rebuild the neighbour lists at the next iteration (call after moving drones by hand
+        by more than a tiny amount)."""
+        self._counters[1] = self._counters[2]
 
     def _run(self, k: int, traj, min_sep, stats) -> int:
         """Up to k compiled iterations; returns the status of :func:`skyform.stepper.run`."""
@@ -173,7 +183,7 @@ class Planner:
         for i in range(n):
             u, _, cnt, _ = drone_force(
                 i, self.p, self.goals, self._geo, self._prm, gs,
-                (grid.cells, grid.head, grid.order), kk, dd, rho_row, grad_row, fobs_row, parts,
+                grid.arrays, kk, dd, rho_row, grad_row, fobs_row, parts,
             )  # fmt: skip
             out[0][i] = u
             for r in range(4):

@@ -24,7 +24,7 @@ import math
 from ._jit import njit
 from .kernels import P_STEP, P_TOL, S_GOAL_SCALED, S_GUARD, drone_force, norm3
 from .minima import escape_add, track
-from .neighbours import build_grid
+from .neighbours import verlet_build
 from .obstacles import inside_one
 
 # stats columns per iteration
@@ -143,8 +143,12 @@ def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_lead
     """One iteration of the five-step loop (see the module's docstring). ``st`` (3,) receives the
     smallest pair distance at the start (inf: none within rho_rep), the neighbour count (each
     pair seen from both sides) and the active drone-obstacle entries."""
-    cells, head, order = grid
-    build_grid(P, cell, cells, head, order)
+    counters = scr[8]
+    if counters[1] >= counters[2]:  # the Verlet lists are K iterations old: rebuild
+        verlet_build(P, cell, grid, scr[0], scr[1])
+        counters[1] = 0
+        counters[3] += 1
+    counters[1] += 1
     n = P.shape[0]
     for i in range(n):
         for c in range(3):

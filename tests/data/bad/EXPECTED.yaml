@@ -28,6 +28,10 @@ files:
   start-inside-cylinder.yaml:   {field: "drones[1].start", reason: "lies inside obstacles[0] (cylinder)"}
   goal-inside-cone.yaml:        {field: "followers[0].l", reason: "slot at the leader's goal (36.5359, -2, 10) lies inside obstacles[0] (cone)"}
   same-start.yaml:              {field: "drones[1].start", reason: "starts at the same point as drones[0]"}
+  prism-clockwise.yaml:         {field: "obstacles[0].vertices", reason: "vertices must be in counter-clockwise order"}
+  prism-not-convex.yaml:        {field: "obstacles[0].vertices", reason: "polygon is not convex: the boundary at vertex 2 is a right turn"}
+  prism-two-vertices.yaml:      {field: "obstacles[0].vertices", reason: "a polygon needs at least 3 vertices, got 2"}
+  prism-with-radius.yaml:       {field: "obstacles[0]", reason: "a prism has no 'x'; give its vertices"}
   follower-slot-collision.yaml: {field: "followers[1].l", reason: "slots of followers[0] and followers[1] coincide"}
   spacing-below-rho-rep.yaml:   {field: "followers[0].l", reason: "2.5 m apart, closer than params.rho_rep = 3 m"}
   max-iterations-zero.yaml:     {field: stop.max_iterations, reason: "greater than or equal to 1, got 0"}
