@@ -200,3 +200,33 @@ def test_bad_polygons_are_refused(vertices, why):
     assert why in polygon_problem(vertices)
     with pytest.raises(ValueError, match=why):
         Prism(vertices, 5.0)
+
+
+def test_a_prism_wall_traps_traditional_and_the_tangent_escape_gets_round_it():
+    from skyform import plan
+    from skyform.scenario import scenario_from_data
+
+    d = {
+        "drones": [{"start": [0, 0, 5], "goal": [30, 0, 5]}],
+        "obstacles": [
+            {"type": "prism", "vertices": [[13, -3], [17, -3], [17, 3], [13, 3]], "height": 20}
+        ],
+        "stop": {"max_iterations": 3000},
+    }
+    t = plan(scenario_from_data(d), "traditional")
+    assert not t.reached.any() and [(e.type, e.escape) for e in t.events] == [(1, "none")]
+    i = plan(scenario_from_data(d), "improved")
+    assert i.reached.all() and [e.escape for e in i.events] == ["tangent-left"]
+    assert clearance(i.trajectory.reshape(-1, 3), i.setup.obstacles).min() > 0.3
+
+
+def test_the_buildings_example_plans_and_clears_every_solid():
+    from pathlib import Path
+
+    from skyform import load_scenario, plan
+
+    scn = load_scenario(Path(__file__).parents[1] / "examples" / "buildings.yaml")
+    assert [o.type for o in scn.obstacles] == ["prism", "prism", "cylinder"]
+    r = plan(scn)
+    assert r.reached.all()
+    assert clearance(r.trajectory.reshape(-1, 3), r.setup.obstacles).min() > 0.2

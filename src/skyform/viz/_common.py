@@ -151,12 +151,38 @@ def drawn(n: int, limit: int, seed: int = 0) -> Drawn:
 # --- obstacle geometry ----------------------------------------------------------------------
 
 
+class ShapeTag(int):
+    """The ``is_cone`` flag :func:`obstacles_of` yields (1 for a cone, else 0), carrying the shape
+    (``.shape``, ``.kind``) so that meshes and grids can draw any shape of
+    :mod:`skyform.obstacles` (a prism: its polygon)."""
+
+    def __new__(cls, shape):
+        tag = super().__new__(cls, 1 if shape.kind == "cone" else 0)
+        tag.shape = shape
+        tag.kind = shape.kind
+        return tag
+
+
+def _prism_grid(shape):
+    v = np.array(shape.vertices + shape.vertices[:1])
+    c = v[:-1].mean(axis=0)
+    h = float(shape.height)
+    walls = (np.stack([v[:, 0], v[:, 0]]), np.stack([v[:, 1], v[:, 1]]),
+             np.stack([np.zeros(len(v)), np.full(len(v), h)]))  # fmt: skip
+    s = np.array([0.0, 1.0])[:, None]
+    lid = (c[0] + s * (v[:, 0] - c[0]), c[1] + s * (v[:, 1] - c[1]), np.full((2, len(v)), h))
+    return [walls, lid]
+
+
 def obstacle_grid(x, y, r, h, cone: bool, sides: int = 48):
     """Surfaces of a solid obstacle as (X, Y, Z) grids for a surface plot.
 
     A cylinder gives its side (r at every height up to h) and its lid (a disc at z = h); a cone
-    gives its side, narrowing from r at z = 0 to the apex at z = h. Returns a list of grids.
+    gives its side, narrowing from r at z = 0 to the apex at z = h; a prism (``cone`` a
+    :class:`ShapeTag` of one) its walls and lid. Returns a list of grids.
     """
+    if getattr(cone, "kind", None) == "prism":
+        return _prism_grid(cone.shape)
     th = np.linspace(0.0, 2.0 * np.pi, sides + 1)
     s = np.linspace(0.0, 1.0, 2 if not cone else 12)
     T, S = np.meshgrid(th, s)
@@ -174,8 +200,10 @@ def obstacle_mesh(x, y, r, h, cone: bool, sides: int = 48):
     """A closed triangle mesh of a solid obstacle: vertices (v, 3) and faces (f, 3) int.
 
     Cylinder: a ring at z = 0 and at z = h, their centres, side quads and both caps.
-    Cone: a ring at z = 0, its centre and the apex.
+    Cone: a ring at z = 0, its centre and the apex. Other shapes: their own ``mesh()``.
     """
+    if getattr(cone, "kind", None) not in (None, "cylinder", "cone"):
+        return cone.shape.mesh()
     th = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
     ring = np.stack([x + r * np.cos(th), y + r * np.sin(th), np.zeros(sides)], axis=1)
     k = np.arange(sides)
@@ -205,10 +233,12 @@ def obstacle_mesh(x, y, r, h, cone: bool, sides: int = 48):
 
 
 def obstacles_of(result):
-    """Iterate (index, x, y, r, h, is_cone) over the result's obstacles."""
+    """Iterate (index, x, y, r, h, is_cone) over the result's obstacles; x, y, r: the bounding
+    circle; is_cone: a :class:`ShapeTag` (truthy for a cone) that carries the shape."""
     o = result.setup.obstacles
     for j in range(o.m):
-        yield j, float(o.x[j]), float(o.y[j]), float(o.r[j]), float(o.h[j]), bool(o.cone[j])
+        tag = ShapeTag(o.shapes[j]) if o.shapes else bool(o.cone[j])
+        yield j, float(o.x[j]), float(o.y[j]), float(o.r[j]), float(o.h[j]), tag
 
 
 def distance_to_goal(result, idx: np.ndarray) -> np.ndarray:

@@ -189,14 +189,19 @@ def _plot_3d(ctx: _Context):
 
 def _plot_top(ctx: _Context):
     from matplotlib.collections import LineCollection
-    from matplotlib.patches import Circle
+    from matplotlib.patches import Circle, Polygon
 
     lo, hi = _bounds(ctx)
     aspect = (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-9)
     fig = agg_figure(figsize=(10, float(np.clip(9 * aspect + 1.4, 4.0, 10.0))))
     ax = fig.add_subplot()
     for j, x, y, r, h, cone in obstacles_of(ctx.result):
-        kind = "cone" if cone else "cylinder"
+        kind = getattr(cone, "kind", "cone" if cone else "cylinder")
+        if kind == "prism":  # its polygon, not its bounding circle
+            ax.add_patch(Polygon(cone.shape.vertices, facecolor=OBSTACLE_COLOR, alpha=0.6,
+                                 edgecolor="#4a5366", zorder=1))  # fmt: skip
+            ax.annotate(f"{j}: {kind}, h {h:g} m", (x, y + r), ha="center", va="bottom", fontsize=8)
+            continue
         ax.add_patch(
             Circle(
                 (x, y),

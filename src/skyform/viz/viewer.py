@@ -81,7 +81,7 @@ def build_figure(
     traces = []
     for j, x, y, r, h, cone in obstacles_of(result):
         v, f = obstacle_mesh(x, y, r, h, cone)
-        kind = "cone" if cone else "cylinder"
+        kind = getattr(cone, "kind", "cone" if cone else "cylinder")
         traces.append(
             go.Mesh3d(
                 **_xyz(v),
