@@ -310,3 +310,24 @@ def test_no_underflow_step_next_to_the_goal():
         pl.step()
         assert np.linalg.norm(pl.p[0] - [0, 0, 5]) <= 2e-82
     assert pl.path_length[0] <= 2e-82
+
+
+def test_catch_up_lets_a_follower_that_fell_behind_close_in():
+    """Ours: a follower far behind its moving slot may step up to catch_up d; with the default
+    (1, off) or under paper_only it steps d and trails its slot for most of the flight."""
+    d = {
+        "leader": {"start": [0, 0, 5], "goal": [60, 0, 5]},
+        "followers": [{"l": 4, "start": [-30, 0, 5]}],
+        "stop": {"max_iterations": 4000},
+    }
+    runs = {}
+    for name, prm in (("off", {}), ("on", {"catch_up": 3.0}),
+                      ("paper", {"catch_up": 3.0, "paper_only": True})):  # fmt: skip
+        r = plan(scenario_from_data({**d, "params": prm}))
+        assert r.reached.all()
+        steps = np.linalg.norm(np.diff(r.trajectory[:, 1], axis=0), axis=1)
+        runs[name] = (int(np.argmax(r.distance_to_goal()[:, 1] < 3.5)), steps.max())
+    assert runs["off"][1] <= 0.1 + 1e-12 and runs["paper"][1] <= 0.1 + 1e-12
+    assert 0.1 < runs["on"][1] <= 0.3 + 1e-12
+    assert runs["on"][0] < runs["off"][0] / 3  # in its slot's neighbourhood far sooner
+    assert runs["paper"][0] == runs["off"][0]

@@ -22,7 +22,17 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .kernels import P_STEP, P_TOL, S_GOAL_SCALED, S_GUARD, drone_force, norm3
+from .kernels import (
+    P_CATCHUP,
+    P_RHO_REP,
+    P_STEP,
+    P_TOL,
+    S_CATCHUP,
+    S_GOAL_SCALED,
+    S_GUARD,
+    drone_force,
+    norm3,
+)
 from .minima import escape_add, track
 from .neighbours import verlet_build
 from .obstacles import inside_one
@@ -46,11 +56,14 @@ def inside_any(geo, X, Y, Z):
 
 
 @njit(inline=True)
-def move(i, f, P, G, final, geo, prm, guard, counters):
+def move(i, f, P, G, final, geo, prm, guard, catch_up, counters):
     """Drone i's step: d along the force ``f`` (3,), landing exactly on a static goal within a
     step when the force points toward it (or vanishes); then the guard (ours): a step ending below
     the ground is lifted to z = 0, and one ending inside or on a solid slides (its horizontal
-    part, else its vertical part) or is not taken. Writes P[i]."""
+    part, else its vertical part) or is not taken. Writes P[i].
+
+    Catch-up (ours, ``catch_up`` > 1): a drone chasing a moving goal (a follower) more than
+    rho_rep from it steps d min(catch_up, rho_g / rho_rep) instead of d."""
     step = prm[P_STEP]
     bx, by, bz = P[i, 0], P[i, 1], P[i, 2]
     norm = norm3(f[0], f[1], f[2])
@@ -62,12 +75,11 @@ def move(i, f, P, G, final, geo, prm, guard, counters):
         mx, my, mz = 0.0, 0.0, 0.0
     dx, dy, dz = bx - G[i, 0], by - G[i, 1], bz - G[i, 2]
     rho_g = norm3(dx, dy, dz)
-    if (
-        rho_g <= step
-        and G[i, 0] == final[i, 0]
-        and G[i, 1] == final[i, 1]
-        and G[i, 2] == final[i, 2]
-    ):
+    static = G[i, 0] == final[i, 0] and G[i, 1] == final[i, 1] and G[i, 2] == final[i, 2]
+    if catch_up > 1.0 and moving and not static and rho_g > prm[P_RHO_REP]:
+        k = min(catch_up, rho_g / prm[P_RHO_REP])
+        mx, my, mz = mx * k, my * k, mz * k
+    if rho_g <= step and static:
         # toward the goal: the cosine of unit vectors (a dot product of the raw vectors underflows
         # to 0 near a goal with m > 2: F_att ~ rho_g^(m-1))
         toward = (
@@ -125,10 +137,11 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
         f[0], f[1], f[2] = parts[3, 0], parts[3, 1], parts[3, 2]
         escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, parts[2], kk, dd, cnt, f)
     guard = sw[S_GUARD] != 0
+    catch_up = prm[P_CATCHUP] if sw[S_CATCHUP] != 0 else 1.0
     counters = scr[8]
     for t in range(group.shape[0]):
         i = group[t]
-        move(i, F[i], P, G, final, geo, prm, guard, counters)
+        move(i, F[i], P, G, final, geo, prm, guard, catch_up, counters)
 
 
 @njit
