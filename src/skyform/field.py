@@ -173,8 +173,10 @@ def field(
 @njit
 def _totals(P, G, geo, prm, goal_scaled, grid):
     """U_all and F_all of every drone by :func:`skyform.kernels.drone_force`, the planner's."""
+    oi, of, poly = geo
+    cells, head, order, nb, nbc = grid
     n = P.shape[0]
-    m = geo[0].shape[0]
+    m = oi.shape[0]
     kk = np.empty(n, np.int64)
     dd = np.empty(n)
     rho_row = np.empty(m)
@@ -185,7 +187,8 @@ def _totals(P, G, geo, prm, goal_scaled, grid):
     f = np.empty((n, 3))
     for i in range(n):
         u[i] = drone_force(
-            i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row, fobs_row, parts
-        )[0]
+            i, P, G, oi, of, poly, prm, goal_scaled, cells, head, order, nb, nbc, kk, dd,
+            rho_row, grad_row, fobs_row, parts,
+        )[0]  # fmt: skip
         f[i, 0], f[i, 1], f[i, 2] = parts[3, 0], parts[3, 1], parts[3, 2]
     return u, f

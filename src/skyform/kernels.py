@@ -141,16 +141,19 @@ def repulsion_e6(dist, k_rep, rho_rep):
     return 0.5 * k_rep * inv * inv, k_rep * inv / (dc * dc * dc)
 
 
-@njit(inline=True)
-def drone_force(i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row, fobs_row, parts):
+@njit
+def drone_force(i, P, G, oi, of, poly, prm, goal_scaled, cells, head, order, nb, nbc, kk, dd,
+                rho_row, grad_row, fobs_row, parts):  # fmt: skip
     """U_all^i and F_all^i = F_att + sum_j F_obs^{i,j} + sum_k F_rep^{i,k} of drone i at the
     current positions ``P`` toward its goal ``G[i]``.
 
     Writes ``parts`` (4, 3): rows F_att, F_obs (summed), F_rep (summed), F_all; the per-obstacle
     rho, d rho/dX and F_obs^{i,j} into ``rho_row`` (m,), ``grad_row`` (m, 3), ``fobs_row`` (m, 3)
     (rho = inf where the obstacle is out of reach); its neighbours within rho_rep into ``kk, dd``.
-    Returns (U_all, rho_g, neighbours, active obstacle entries)."""
-    oi, of, poly = geo
+    Returns (U_all, rho_g, neighbours, active obstacle entries).
+
+    (Arrays are passed one by one, not in tuples, and no view is made: taking an array out of a
+    tuple or a view costs an atomic reference count, which dominated the step's time.)"""
     m = oi.shape[0]
     X, Y, Z = P[i, 0], P[i, 1], P[i, 2]
     dx, dy, dz = X - G[i, 0], Y - G[i, 1], Z - G[i, 2]
@@ -186,7 +189,7 @@ def drone_force(i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row,
             oy += fy
             oz += fz
     parts[1, 0], parts[1, 1], parts[1, 2] = ox, oy, oz
-    cnt = near(i, P, prm[P_RHO_REP], grid, kk, dd)
+    cnt = near(i, P, prm[P_RHO_REP], cells, head, order, nb, nbc, kk, dd)
     rx = 0.0
     ry = 0.0
     rz = 0.0

@@ -221,14 +221,13 @@ def _side(i, j, P, G, of, inv_row):
     return 1.0 if cross >= -1e-9 * max(scale, 1e-300) else -1.0
 
 
-@njit(inline=True)
-def escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, frep, kk, dd, cnt, out):
-    """The escape force of a stuck drone i, added to ``out`` (3,): Type 1 (and escalated Type 2)
+@njit
+def escape_add(i, P, G, oi, of, poly, prm, sw, stuck, kind, obstacle, side, tangent, rho_row,
+               grad_row, fobs_row, parts, kk, dd, cnt, F):  # fmt: skip
+    """The escape force of a stuck drone i, added to ``F[i]``: Type 1 (and escalated Type 2)
     tangent, Type 2 weighting, Type 3 keep-right; ``rho_row, grad_row, fobs_row`` are its
-    per-obstacle rho, d rho/dX and F_obs^{i,j}; ``frep`` its F_rep; ``kk, dd, cnt`` its neighbours
-    within rho_rep."""
-    oi, of, poly = geo
-    stuck, kind, obstacle, side, tangent = ms[3], ms[4], ms[5], ms[6], ms[8]
+    per-obstacle rho, d rho/dX and F_obs^{i,j}; ``parts[2]`` its F_rep; ``kk, dd, cnt`` its
+    neighbours within rho_rep."""
     if not stuck[i]:
         return
     k = kind[i]
@@ -244,16 +243,19 @@ def escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, frep, kk,
                 keep_clear_obstacles(add, rho_row, grad_row, j, prm[P_RHO_OBS])
                 keep_clear_drones(add, i, P, kk, dd, cnt)
             for c in range(3):
-                out[c] += add[c]
+                F[i, c] += add[c]
     if k == 2 and sw[S_WEIGHTED]:
-        weighted_add(rho_row, fobs_row, prm[P_RHO_OBS], out)
+        w = np.zeros(3)
+        weighted_add(rho_row, fobs_row, prm[P_RHO_OBS], w)
+        for c in range(3):
+            F[i, c] += w[c]
     if k == TYPE_DRONES and sw[S_KEEP_RIGHT]:
         gx = G[i, 0] - P[i, 0]
         gy = G[i, 1] - P[i, 1]
         h = math.hypot(gx, gy)
         rx = gy / h if h > 0.0 else 1.0
         ry = -gx / h if h > 0.0 else 0.0
-        mag = norm3(frep[0], frep[1], frep[2])
+        mag = norm3(parts[2, 0], parts[2, 1], parts[2, 2])
         add[0] = mag * rx
         add[1] = mag * ry
         add[2] = 0.0
@@ -261,21 +263,15 @@ def escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, frep, kk,
             keep_clear_obstacles(add, rho_row, grad_row, -1, prm[P_RHO_OBS])
             keep_clear_drones(add, i, P, kk, dd, cnt)
         for c in range(3):
-            out[c] += add[c]
+            F[i, c] += add[c]
 
 
 @njit(inline=True)
-def track(i, it, u, rho_g, P, G, final, geo, prm, sw, ms, ev, rho_row, fobs_row, n_near):
-    """Detection, episodes and escape state of drone i at iteration ``it`` (before its move),
-    with U_all ``u`` and distance to its current goal ``rho_g``; ``n_near`` its neighbours within
-    rho_rep. Returns nothing; the state in ``ms`` and the episode table ``ev`` change."""
-    oi, of = geo[0], geo[1]
-    (prev_u, hist, calls, stuck, kind, obstacle, side, budget, tangent, last_stuck, involved,
-     episode, ep_pos) = ms  # fmt: skip
-    ev_int, ev_pos, ev_obs, count = ev
-    step = prm[P_STEP]
-    tol = prm[P_TOL]
-    m = oi.shape[0]
+def stalled_test(i, u, P, G, final, prm, prev_u, hist, calls):
+    """(E9) The two stall tests of drone i with U_all ``u`` (before its move), updating their
+    memory (the last U_all, the ring of the last OSC_WINDOW positions): the paper's
+    |U(t+1) - U(t)| < U_min for a static goal, or ours, less than d from where it was
+    OSC_WINDOW calls ago. Returns (stalled, static goal)."""
     px, py, pz = P[i, 0], P[i, 1], P[i, 2]
     W = hist.shape[0]
     slot = calls[i] % W
@@ -288,7 +284,23 @@ def track(i, it, u, rho_g, P, G, final, geo, prm, sw, ms, ev, rho_row, fobs_row,
     prev_u[i] = u
     moved = math.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2)
     static = G[i, 0] == final[i, 0] and G[i, 1] == final[i, 1] and G[i, 2] == final[i, 2]
-    stalled = (static and du < prm[P_U_MIN]) or moved < step
+    return (static and du < prm[P_U_MIN]) or moved < prm[P_STEP], static
+
+
+@njit
+def track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, obstacle, side,
+          budget, tangent, last_stuck, involved, episode, ep_pos, ev_int, ev_pos, ev_obs, count,
+          rho_row, fobs_row, n_near):  # fmt: skip
+    """Episodes, escape state and detection of drone i at iteration ``it`` (before its move),
+    given its stall tests (:func:`stalled_test`) and distance to its current goal ``rho_g``;
+    ``n_near`` its neighbours within rho_rep. The state and the episode table change. Only
+    needed for a drone stuck, in an episode, or stalled away from its goal (the step calls it
+    for those alone: a call with many arrays costs reference counts)."""
+    step = prm[P_STEP]
+    tol = prm[P_TOL]
+    m = of.shape[0]
+    W = hist.shape[0]
+    px, py, pz = P[i, 0], P[i, 1], P[i, 2]
     away = rho_g > tol
 
     # the episode ends on real progress: arrival, or out of the ball around where it began

@@ -95,12 +95,11 @@ def ball(i, P, radius, cells, head, order, out_k, out_d):
     return cnt
 
 
-@njit(inline=True)
-def near(i, P, radius, grid, out_k, out_d):
-    """:func:`ball` through the Verlet candidate lists of ``grid`` = (cells, head, order, nb,
-    nbc): drone i's candidates ``nb[i, :nbc[i]]`` (every drone within radius + skin when they
-    were built), or the cells themselves where ``nbc[i] < 0`` (too many candidates)."""
-    cells, head, order, nb, nbc = grid
+@njit
+def near(i, P, radius, cells, head, order, nb, nbc, out_k, out_d):
+    """:func:`ball` through the Verlet candidate lists: drone i's candidates ``nb[i, :nbc[i]]``
+    (every drone within radius + skin when they were built), or the cells themselves where
+    ``nbc[i] < 0`` (too many candidates)."""
     c = nbc[i]
     if c < 0:
         return ball(i, P, radius, cells, head, order, out_k, out_d)

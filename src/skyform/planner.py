@@ -178,18 +178,20 @@ class Planner:
         kk, dd = np.empty(n, np.int64), np.empty(n)
         rho_row, grad_row, fobs_row = np.empty(m), np.empty((m, 3)), np.empty((m, 3))
         parts = np.empty((4, 3))
-        ms = self.minima.arrays()
+        ms = self.minima
         gs = bool(self._sw[0])
+        esc = out[5]
         for i in range(n):
             u, _, cnt, _ = drone_force(
-                i, self.p, self.goals, self._geo, self._prm, gs,
-                grid.arrays, kk, dd, rho_row, grad_row, fobs_row, parts,
+                i, self.p, self.goals, *self._geo, self._prm, gs, *grid.arrays, kk, dd,
+                rho_row, grad_row, fobs_row, parts,
             )  # fmt: skip
             out[0][i] = u
             for r in range(4):
                 out[r + 1][i] = parts[r]
-            escape_add(i, self.p, self.goals, self._geo, self._prm, self._sw, ms, rho_row,
-                       grad_row, fobs_row, parts[2], kk, dd, cnt, out[5][i])  # fmt: skip
+            escape_add(i, self.p, self.goals, *self._geo, self._prm, self._sw, ms.stuck, ms.kind,
+                       ms.obstacle, ms.side, ms.tangent, rho_row, grad_row, fobs_row, parts, kk,
+                       dd, cnt, esc)  # fmt: skip
         return ForceParts(*out)
 
     def run(self, progress: Progress | None = None) -> PlanResult:

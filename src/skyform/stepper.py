@@ -33,7 +33,7 @@ from .kernels import (
     drone_force,
     norm3,
 )
-from .minima import escape_add, track
+from .minima import escape_add, stalled_test, track
 from .neighbours import verlet_build
 from .obstacles import inside_one
 
@@ -42,8 +42,7 @@ ST_MIN_SEP, ST_PAIRS, ST_ACTIVE = 0, 1, 2
 
 
 @njit
-def inside_any(geo, X, Y, Z):
-    oi, of, poly = geo
+def inside_any(oi, of, poly, X, Y, Z):
     for j in range(oi.shape[0]):
         # outside the bounding cylinder (x, y, r, h): outside (without the call)
         dx = X - of[j, 0]
@@ -55,9 +54,9 @@ def inside_any(geo, X, Y, Z):
     return False
 
 
-@njit(inline=True)
-def move(i, f, P, G, final, geo, prm, guard, catch_up, counters):
-    """Drone i's step: d along the force ``f`` (3,), landing exactly on a static goal within a
+@njit
+def move(i, fx, fy, fz, P, G, final, oi, of, poly, prm, guard, catch_up, counters):
+    """Drone i's step: d along the force (fx, fy, fz), landing exactly on a static goal within a
     step when the force points toward it (or vanishes); then the guard (ours): a step ending below
     the ground is lifted to z = 0, and one ending inside or on a solid slides (its horizontal
     part, else its vertical part) or is not taken. Writes P[i].
@@ -66,11 +65,11 @@ def move(i, f, P, G, final, geo, prm, guard, catch_up, counters):
     rho_rep from it steps d min(catch_up, rho_g / rho_rep) instead of d."""
     step = prm[P_STEP]
     bx, by, bz = P[i, 0], P[i, 1], P[i, 2]
-    norm = norm3(f[0], f[1], f[2])
+    norm = norm3(fx, fy, fz)
     moving = norm > 0.0 and norm < math.inf
     if moving:
         s = step / norm
-        mx, my, mz = f[0] * s, f[1] * s, f[2] * s
+        mx, my, mz = fx * s, fy * s, fz * s
     else:
         mx, my, mz = 0.0, 0.0, 0.0
     dx, dy, dz = bx - G[i, 0], by - G[i, 1], bz - G[i, 2]
@@ -82,26 +81,21 @@ def move(i, f, P, G, final, geo, prm, guard, catch_up, counters):
     if rho_g <= step and static:
         # toward the goal: the cosine of unit vectors (a dot product of the raw vectors underflows
         # to 0 near a goal with m > 2: F_att ~ rho_g^(m-1))
-        toward = (
-            moving
-            and rho_g > 0.0
-            and (f[0] / norm) * (-dx / rho_g)
-            + (f[1] / norm) * (-dy / rho_g)
-            + (f[2] / norm) * (-dz / rho_g)
-            > 0.0
-        )
+        ux, uy, uz = fx / norm, fy / norm, fz / norm
+        cos = ux * (-dx / rho_g) + uy * (-dy / rho_g) + uz * (-dz / rho_g) if rho_g > 0.0 else 0.0
+        toward = moving and cos > 0.0
         if toward or not moving:
             mx, my, mz = -dx, -dy, -dz
     qx, qy, qz = bx + mx, by + my, bz + mz
     if guard:
         if qz < 0.0:
             qz = 0.0
-        if inside_any(geo, qx, qy, qz):
+        if inside_any(oi, of, poly, qx, qy, qz):
             sx, sy, sz = qx - bx, qy - by, qz - bz
             tx, ty, tz = bx + sx, by + sy, max(bz, 0.0)  # the horizontal part
-            if inside_any(geo, tx, ty, tz):
+            if inside_any(oi, of, poly, tx, ty, tz):
                 tx, ty, tz = bx, by, max(bz + sz, 0.0)  # the vertical part
-                if inside_any(geo, tx, ty, tz):
+                if inside_any(oi, of, poly, tx, ty, tz):
                     tx, ty, tz = bx, by, bz  # stay (the starting point is outside)
             qx, qy, qz = tx, ty, tz
             counters[0] += 1
@@ -112,36 +106,44 @@ def move(i, f, P, G, final, geo, prm, guard, catch_up, counters):
 
 @njit
 def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid, ms, ev, scr, st):
+    # every array out of its tuple once per pass (not per drone: see kernels.drone_force)
+    oi, of, poly = geo
+    cells, head, order, nb, nbc = grid
     kk, dd, rho_row, grad_row, fobs_row, parts, F = (
-        scr[0],
-        scr[1],
-        scr[2],
-        scr[3],
-        scr[4],
-        scr[5],
-        scr[6],
-    )
+        scr[0], scr[1], scr[2], scr[3], scr[4], scr[5], scr[6],
+    )  # fmt: skip
+    counters = scr[8]
+    (prev_u, hist, calls, stuck, kind, obstacle, side, budget, tangent, last_stuck, involved,
+     episode, ep_pos) = ms  # fmt: skip
+    ev_int, ev_pos, ev_obs, count = ev
     goal_scaled = sw[S_GOAL_SCALED] != 0
+    tol = prm[P_TOL]
     for t in range(group.shape[0]):
         i = group[t]
         u, rho_g, cnt, active = drone_force(
-            i, P, G, geo, prm, goal_scaled, grid, kk, dd, rho_row, grad_row, fobs_row, parts
-        )
+            i, P, G, oi, of, poly, prm, goal_scaled, cells, head, order, nb, nbc, kk, dd,
+            rho_row, grad_row, fobs_row, parts,
+        )  # fmt: skip
         st[ST_PAIRS] += cnt
         st[ST_ACTIVE] += active
         for s in range(cnt):  # the smallest pair distance at the iteration's start
             if not followers_pass or not is_leader[kk[s]]:
                 st[ST_MIN_SEP] = min(st[ST_MIN_SEP], dd[s])
-        track(i, it, u, rho_g, P, G, final, geo, prm, sw, ms, ev, rho_row, fobs_row, cnt)
-        f = F[i]
-        f[0], f[1], f[2] = parts[3, 0], parts[3, 1], parts[3, 2]
-        escape_add(i, P, G, geo, prm, sw, ms, rho_row, grad_row, fobs_row, parts[2], kk, dd, cnt, f)
+        stalled, static = stalled_test(i, u, P, G, final, prm, prev_u, hist, calls)
+        if stuck[i] or episode[i] >= 0 or (stalled and rho_g > tol):
+            track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, obstacle,
+                  side, budget, tangent, last_stuck, involved, episode, ep_pos, ev_int, ev_pos,
+                  ev_obs, count, rho_row, fobs_row, cnt)  # fmt: skip
+        F[i, 0], F[i, 1], F[i, 2] = parts[3, 0], parts[3, 1], parts[3, 2]
+        if stuck[i]:
+            escape_add(i, P, G, oi, of, poly, prm, sw, stuck, kind, obstacle, side, tangent,
+                       rho_row, grad_row, fobs_row, parts, kk, dd, cnt, F)  # fmt: skip
     guard = sw[S_GUARD] != 0
     catch_up = prm[P_CATCHUP] if sw[S_CATCHUP] != 0 else 1.0
-    counters = scr[8]
     for t in range(group.shape[0]):
         i = group[t]
-        move(i, F[i], P, G, final, geo, prm, guard, catch_up, counters)
+        move(i, F[i, 0], F[i, 1], F[i, 2], P, G, final, oi, of, poly, prm, guard, catch_up,
+             counters)  # fmt: skip
 
 
 @njit
