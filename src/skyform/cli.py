@@ -16,7 +16,7 @@ from rich.console import Console
 
 from .atomic import OutputError, check_result_target
 from .params import Method
-from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario, one_line
+from .scenario import ScenarioError, builtin_names, builtin_text, one_line
 from .viz._common import VizDependencyError
 
 app = typer.Typer(
@@ -118,11 +118,20 @@ def run(
         typer.Option("--no-goal-scaled", help="improved method with the traditional repulsion"),
     ] = False,
 ) -> None:
-    """Plan a scenario and report its metrics."""
+    """Plan a scenario (or a show: a file with a `scenes` key) and report its metrics."""
     from .planner import plan
     from .results import save_result
+    from .scenario import scenario_from_data
+    from .show.model import is_show_data, read_show_or_scenario
 
-    scn = with_switches(load_scenario(scenario), no_escape, no_weighted, no_goal_scaled)
+    data, source, base = read_show_or_scenario(scenario)
+    if is_show_data(data):
+        from .show.run import run_show
+
+        run_show(data, source, base, method, out_dir, as_json, no_escape, no_weighted,
+                 no_goal_scaled, out, LazyProgress)  # fmt: skip
+        return
+    scn = with_switches(scenario_from_data(data, source), no_escape, no_weighted, no_goal_scaled)
     if out_dir is not None:
         check_result_target(out_dir)
     with LazyProgress(f"planning {scn.name}") as bar:

@@ -85,6 +85,15 @@ def lights_program(color: str, duration_s: float) -> bytes:
     return bytes([OP_SET_COLOR, r, g, b]) + leb128(ticks) + bytes([OP_END])
 
 
+def _lights(show: TimedShow, i: int) -> bytes:
+    lights = getattr(show, "lights", None)
+    if lights is None:
+        return lights_program(show.colors[i], show.duration)
+    from .show.lights import program  # merge: flight's export writes TimedShow.lights
+
+    return program(lights[0], lights[1][:, i])
+
+
 # --- trajectories --------------------------------------------------------------------------
 
 
@@ -121,17 +130,24 @@ def _points_json(times, p, c1, c2, straight) -> str:
 def skyc_document_head(show: TimedShow, limits: SafetyLimits, title: str) -> dict:
     """Everything in ``show.json`` except the drones."""
     t_end = round(float(show.duration), 3)
+    segments = {"takeoff": [0.0, 0.0], "show": [0.0, t_end], "landing": [t_end, t_end]}
+    cues = [{"name": "show start", "time": 0.0}]
+    for name, a, b in getattr(show, "segments", ()):  # merge: flight's meta.segments / cues
+        if name in segments:
+            segments[name] = [round(a, 3), round(b, 3)]
+        else:
+            cues.append({"name": name.removeprefix("scene:"), "time": round(a, 3)})
     return {
         "version": 1,
         "environment": {"type": "outdoor"},
         "meta": {
             "title": title,
             "generator": "skyform",
-            "segments": {"takeoff": [0.0, 0.0], "show": [0.0, t_end], "landing": [t_end, t_end]},
+            "segments": segments,
         },
         "settings": {
             "validation": limits.skyc_validation(),
-            "cues": {"version": 1, "items": [{"name": "show start", "time": 0.0}]},
+            "cues": {"version": 1, "items": cues},
         },
     }
 
@@ -174,9 +190,7 @@ def write_skyc(
                         "home": [round(float(x), 3) for x in p[0, i]],
                         "lights": {
                             "version": 1,
-                            "data": base64.b64encode(
-                                lights_program(show.colors[i], show.duration)
-                            ).decode("ascii"),
+                            "data": base64.b64encode(_lights(show, i)).decode("ascii"),
                         },
                     }
                     body = json.dumps(settings, separators=(",", ":"))[:-1]

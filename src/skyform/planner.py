@@ -61,6 +61,9 @@ class PlanResult:
     planning_time_s: float
     metrics: dict = field(default_factory=dict)
     guard_stops: int = 0  # drone-steps the guard undid (ours; see Params.guard)
+    # a show (skyform.show): one record per phase (takeoff, each scene, landing), saved as
+    # scenes.json in a result folder; None for a single plan
+    scenes: list | None = None
 
     @property
     def iterations(self) -> int:

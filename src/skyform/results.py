@@ -2,7 +2,8 @@
 
 A result folder holds ``trajectory.csv`` (iteration, drone, x, y, z), ``trajectory.npz``,
 ``metrics.json``, ``events.csv`` and ``scenario.yaml`` (the validated scenario, so every later
-command works from the folder alone).
+command works from the folder alone); a show's folder also holds ``scenes.json`` (one record per
+phase: takeoff, each scene, landing; see :mod:`skyform.show.plan`).
 """
 
 from __future__ import annotations
@@ -80,6 +81,8 @@ def save_result(result: PlanResult, out: str | Path) -> Path:
         )
         write_events_csv(tmp / "events.csv", result.events, result.names)
         write_trajectory_csv(tmp / "trajectory.csv", result.trajectory, result.names)
+        if result.scenes is not None:
+            (tmp / "scenes.json").write_text(json.dumps(result.scenes, indent=1) + "\n")
     return Path(out)
 
 
@@ -221,6 +224,13 @@ def load_result(folder: str | Path) -> PlanResult:
     # the metrics that judge the plan are recomputed from the trajectory, not read from the
     # file (a hand-edited metrics.json must not make drones arrive); min_separation_m still
     # comes from the stored per-iteration series
+    if (folder / "scenes.json").exists():
+        from .show.records import read_scenes
+
+        try:
+            result.scenes = read_scenes(folder / "scenes.json", n, traj.shape[0])
+        except ValueError as e:
+            raise ScenarioError(f"scenes.json: unreadable ({e})", source=src) from None
     from .metrics import compute_metrics
 
     result.metrics = {**metrics, **compute_metrics(result)}

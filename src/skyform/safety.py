@@ -684,4 +684,8 @@ def check_folder(
     report = check_show(show, result.setup.obstacles, lim, progress=progress)
     report.extra["result"] = str(folder)
     report.extra["scenario"] = result.scenario.name
+    if getattr(result, "scenes", None) and getattr(show, "segments", None):
+        from .show.timed import scene_worst  # a show: the worst moment of each scene
+
+        report.extra["scenes"] = scene_worst(show, result.setup.obstacles)
     return show, report

@@ -131,6 +131,9 @@ class LimitsSpec(_Model):
     max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=50)
     max_speed_z: FiniteFloat = Field(3.0, gt=0, le=50)
     max_acceleration: FiniteFloat = Field(4.0, gt=0, le=100)
+    # contracts.md item 2 (flight owns the one limits model; the lead resolves the conflict)
+    min_distance: FiniteFloat = Field(2.0, gt=0, le=1000, description="drone-drone [m]")
+    min_clearance: FiniteFloat = Field(0.2, ge=0, le=1000, description="to an obstacle [m]")
 
 
 class Scenario(_Model):

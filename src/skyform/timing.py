@@ -536,6 +536,10 @@ def time_result(
     """
     if not (rate_hz > 0 and math.isfinite(rate_hz)):
         raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
+    if getattr(result, "scenes", None):  # merge: the pipeline's time step dispatches on scenes
+        from .show.timed import time_show
+
+        return time_show(result, limits, rate_hz=rate_hz, progress=progress)
     if not (0 < fill <= 1):
         raise ValueError(f"fill must be in (0, 1], got {fill!r}")
     lim = limits if limits is not None else result.scenario.limits

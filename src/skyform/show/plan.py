@@ -1,0 +1,260 @@
+"""The whole show as one plan: takeoff, every transition and hold, landing.
+
+:func:`plan_show` returns a :class:`~skyform.planner.PlanResult` whose ``trajectory`` holds every
+moving phase's frames one after the other (consecutive phases share their boundary frame) and
+whose ``scenes`` lists one record per phase (takeoff, each scene, landing): its frames, how it was
+flown (straight lines or the planner), its hold and the colour of every drone. Holds take no
+frames: they are time, added when the show is timed (:func:`time_show`).
+
+Phases:
+
+- **takeoff**: every drone climbs vertically from its home on the ground (z = 0) to its standby
+  point ``standby_altitude`` above it (parallel vertical lines at the same speed: the homes'
+  spacing holds throughout);
+- **a formation scene**: the drones are assigned to the formation's points (minimum sum of
+  squared distances, :func:`skyform.show.assign.assign`); spare drones go to (or stay at) their
+  standby points, lights off; the transition is straight lines where they are safe, else the
+  planner; then the hold;
+- **a fly_to scene**: the drones of the current formation fly as one leader-follower formation
+  (the planner's formation mode, the paper's case); spare drones stay at standby;
+- **landing**: every drone back to its standby point (straight lines where safe, else the
+  planner), then vertically down to its home.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..metrics import nearest_neighbour_series
+from ..minima import Event
+from ..params import Method
+from . import transitions as tr
+from .assign import assign
+from .model import Show
+
+OFF = (0, 0, 0)
+DEFAULT_RGB = (255, 255, 255)
+
+
+def _hex(rgb) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*(int(x) for x in rgb))
+
+
+def _hexes(colors: np.ndarray) -> list[str]:
+    return [_hex(c) for c in colors]
+
+
+class _Builder:
+    def __init__(self, show: Show, progress=None):
+        self.show = show
+        self.progress = progress
+        self.chunks: list[np.ndarray] = []  # frames of each phase, the first frame dropped after #0
+        self.seps: list[np.ndarray] = []
+        self.events: list[Event] = []
+        self.frames = 0
+        self.records: list[dict] = []
+        self.pos = show.homes.copy()
+        self.colors = np.tile(np.array(OFF, dtype=np.uint8), (show.n, 1))
+        self.path = np.zeros(show.n)
+        self.guard_stops = 0
+
+    def _append(self, frames: np.ndarray, sep: np.ndarray | None = None) -> tuple[int, int]:
+        if sep is None:
+            sep = nearest_neighbour_series(frames)
+        f0 = max(self.frames - 1, 0)
+        if self.chunks:
+            frames, sep = frames[1:], sep[1:]
+        self.chunks.append(frames)
+        self.seps.append(sep)
+        self.frames += frames.shape[0]
+        steps = np.diff(np.concatenate([self.pos[None], frames]), axis=0)
+        self.path += np.sqrt((steps**2).sum(axis=-1)).sum(axis=0)
+        self.pos = frames[-1].copy()
+        return f0, self.frames - 1
+
+    def move(self, target: np.ndarray, moving: np.ndarray | None = None) -> dict:
+        """Move every drone to ``target``: straight if safe, else the planner."""
+        spec = self.show.spec
+        lim = spec.limits
+        verdict = tr.straight_verdict(
+            self.pos, target, self.show.obstacles, lim.min_distance, lim.min_clearance
+        )
+        how: dict = {"straight_check": verdict}
+        if verdict["safe"]:
+            f0, f1 = self._append(tr.straight_frames(self.pos, target))
+            how.update(transition="straight", reached=self.show.n)
+        else:
+            frames, res = tr.planned(spec, self.pos, target, progress=self.progress)
+            start = max(self.frames - 1, 0)
+            for e in res.events:
+                self.events.append(
+                    Event(e.iteration + start, e.drone, e.position, e.type, e.obstacles, e.escape)
+                )
+            self.guard_stops += res.guard_stops
+            f0, f1 = self._append(frames, np.asarray(res.min_separation, dtype=np.float64))
+            how.update(
+                transition=f"planned ({res.method.value})",
+                reached=int(res.reached.sum()),
+                iterations=res.iterations,
+                local_minima=len(res.events),
+            )
+        how["frames"] = [f0, f1]
+        return how
+
+    def fly(self, active: np.ndarray, target: np.ndarray) -> dict:
+        spec = self.show.spec
+        idx = np.nonzero(active)[0]
+        frames_k, res, lead, order = tr.formation_flight(
+            spec, self.pos[idx], target, progress=self.progress
+        )
+        frames = np.repeat(self.pos[None], frames_k.shape[0], axis=0)
+        frames[:, idx] = frames_k
+        start = max(self.frames - 1, 0)
+        for e in res.events:
+            self.events.append(
+                Event(
+                    e.iteration + start,
+                    int(idx[order[e.drone]]),
+                    e.position,
+                    e.type,
+                    e.obstacles,
+                    e.escape,
+                )
+            )
+        self.guard_stops += res.guard_stops
+        f0, f1 = self._append(frames)
+        return {
+            "transition": f"formation ({res.method.value}, leader-follower)",
+            "leader": int(idx[lead]),
+            "reached": int(res.reached.sum()),
+            "iterations": res.iterations,
+            "local_minima": len(res.events),
+            "frames": [f0, f1],
+        }
+
+
+def plan_show(show: Show, progress=None):
+    """Plan a whole show; see the module's docstring. Returns a PlanResult with ``scenes``."""
+    from ..planner import PlanResult
+
+    t0 = time.perf_counter()
+    spec = show.spec
+    n = show.n
+    b = _Builder(show, progress)
+    # takeoff: vertical climbs
+    f0, f1 = b._append(np.linspace(show.homes, show.standby, 2 + int(spec.standby_altitude / 0.5)))
+    b.records.append(
+        {
+            "kind": "takeoff",
+            "name": "takeoff",
+            "frames": [f0, f1],
+            "transition": "straight",
+            "reached": n,
+            "hold_s": 0.0,
+            "colors": _hexes(b.colors),
+        }
+    )
+    active = np.zeros(n, dtype=bool)
+    for sc in show.scenes:
+        rec: dict = {"kind": "formation" if sc.points is not None else "fly_to", "name": sc.name}
+        if sc.points is not None:
+            x = assign(b.pos, sc.points, info=(ainfo := {}))
+            active = x >= 0
+            target = show.standby.copy()
+            target[active] = sc.points[x[active]]
+            colors = np.tile(np.array(OFF, dtype=np.uint8), (n, 1))
+            if sc.colors is not None:
+                colors[active] = sc.colors[x[active]]
+            else:
+                colors[active] = DEFAULT_RGB
+            rec.update(b.move(target))
+            rec.update(
+                points=int(sc.points.shape[0]),
+                parked=int(n - active.sum()),
+                assignment=ainfo,
+                arrival_error_m=float(np.sqrt(((b.pos - target) ** 2).sum(axis=1)).max()),
+            )
+            b.colors = colors
+        else:
+            if sc.color is not None:
+                b.colors = b.colors.copy()
+                b.colors[active] = np.array(
+                    [int(sc.color[k : k + 2], 16) for k in (1, 3, 5)], dtype=np.uint8
+                )
+            rec.update(b.fly(active, sc.target))
+            rec.update(points=int(active.sum()), parked=int(n - active.sum()))
+        rec.update(hold_s=float(sc.hold_s), colors=_hexes(b.colors))
+        b.records.append(rec)
+    # landing: back above the homes, then down
+    rec = {"kind": "landing", "name": "landing"}
+    rec.update(b.move(show.standby))
+    down_from = b.pos.copy()
+    ground = down_from.copy()
+    ground[:, 2] = 0.0
+    f0, f1 = b._append(np.linspace(down_from, ground, 2 + int(spec.standby_altitude / 0.5)))
+    rec["frames"] = [rec["frames"][0], f1]
+    rec["descent_frames"] = [f0, f1]
+    rec.update(hold_s=0.0, colors=_hexes(b.colors))
+    b.records.append(rec)
+    traj = np.concatenate(b.chunks)
+    sep = np.concatenate(b.seps)
+    elapsed = time.perf_counter() - t0
+    scn = envelope_scenario(show, traj.shape[0] - 1)
+    res = PlanResult(
+        scenario=scn,
+        method=Method(spec.method),
+        params=scn.params,
+        setup=scn.setup(),
+        trajectory=traj,
+        reached=np.linalg.norm(traj[-1] - show.homes, axis=1) <= scn.stop.goal_tolerance,
+        min_separation=sep,
+        path_length=b.path,
+        events=b.events,
+        planning_time_s=elapsed,
+        guard_stops=b.guard_stops,
+    )
+    res.scenes = b.records
+    from ..metrics import compute_metrics
+
+    res.metrics = compute_metrics(res)
+    res.metrics["show"] = show_summary(res.scenes)
+    return res
+
+
+def show_summary(records: list[dict]) -> list[dict]:
+    return [
+        {
+            k: r[k]
+            for k in ("name", "kind", "transition", "reached", "hold_s", "points", "parked")
+            if k in r
+        }
+        for r in records
+    ]
+
+
+def envelope_scenario(show: Show, iterations: int):
+    """The Scenario a show's result folder carries: independent drones from home to home (the
+    show lands where it took off), the show's obstacles, limits and method; ``rho_rep`` at most
+    0.95 x the homes' spacing (the scenario check's rule for goals)."""
+    from ..scenario import Scenario
+
+    spec = show.spec
+    rho = tr._rho(show.homes, spec.params.rho_rep)
+    homes = show.homes.tolist()
+    return Scenario.model_validate(
+        {
+            "name": spec.name,
+            "description": spec.description,
+            "method": spec.method.value,
+            "params": spec.params.model_copy(update={"rho_rep": rho}).model_dump(),
+            "drones": [{"start": h, "goal": h} for h in homes],
+            "obstacles": [o.model_dump() for o in spec.obstacles],
+            "stop": {
+                "goal_tolerance": spec.stop.goal_tolerance,
+                "max_iterations": max(1, iterations),
+            },
+            "limits": spec.limits.model_dump(),
+        }
+    )

@@ -1,0 +1,74 @@
+"""``skyform run SHOW``: plan a show file, save it, print a summary (one library call for the CLI)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from .model import show_from_data
+from .plan import plan_show
+
+
+def run_show(
+    data,
+    source: str,
+    base: Path,
+    method=None,
+    out_dir: Path | None = None,
+    as_json: bool = False,
+    no_escape: bool = False,
+    no_weighted: bool = False,
+    no_goal_scaled: bool = False,
+    console=None,
+    progress_cls=None,
+):
+    from ..atomic import check_result_target
+    from ..results import save_result
+
+    show = show_from_data(data, source, base)
+    off = {
+        k: False
+        for k, flag in (
+            ("escape", no_escape),
+            ("weighted", no_weighted),
+            ("goal_scaled", no_goal_scaled),
+        )
+        if flag
+    }
+    upd: dict = {}
+    if off:
+        upd["params"] = show.spec.params.model_copy(update=off)
+    if method is not None:
+        upd["method"] = method
+    if upd:
+        show = dataclasses.replace(show, spec=show.spec.model_copy(update=upd))
+    if out_dir is not None:
+        check_result_target(out_dir)
+    if progress_cls is not None:
+        with progress_cls(f"planning show {show.spec.name}") as bar:
+            result = plan_show(show, progress=bar)
+    else:
+        result = plan_show(show)
+    if out_dir is not None:
+        save_result(result, out_dir)
+    m = result.metrics
+    if as_json:
+        print(json.dumps(m))
+        return result
+    p = console.print if console is not None else print
+    arrived = all(r.get("reached", 0) == m["drones"] or r.get("kind") == "fly_to"
+                  for r in result.scenes)  # fmt: skip
+    p(
+        f"{m['scenario']}: show of {m['drones']} drones, {len(result.scenes) - 2} scenes, "
+        f"{m['iterations']} frames, planned in {m['planning_time_s']:.1f} s"
+    )
+    for r in result.scenes:
+        extra = f", {r['parked']} parked at standby" if r.get("parked") else ""
+        hold = f", hold {r['hold_s']:g} s" if r.get("hold_s") else ""
+        p(f"  {r['kind']:9} {r['name']:16} {r['transition']}: {r['reached']} arrived{extra}{hold}")
+    if not arrived:
+        p("  NOT every drone reached every formation (see scenes.json)")
+    if out_dir is not None:
+        p(f"  wrote {out_dir}")
+    return result

@@ -1,0 +1,178 @@
+"""Timing a planned show, its lights and segments, and the worst moment of each scene.
+
+Each moving phase (takeoff climb, every transition, landing) is timed rest to rest under the
+show's limits (``time_frames``); the phases are joined with the holds (``concat``). Planned
+phases (the planner's frames zig-zag at its step) are smoothed first, never closer than the raw
+plan; straight lines are timed as they are (the common progress keeps them synchronised).
+
+Lights: every phase record carries each drone's colour during its scene. The transition into a
+scene fades from the previous colours to the scene's (a keyframe at its start and one at its
+end), the hold keeps them, so ``TimedShow.lights`` is (keyframe times (K,), colours (K, n, 3)).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import KDTree
+
+from ..obstacles import clearance
+from ._timing import ShowTimed, concat, time_frames
+
+
+def _rgb(colors: list[str]) -> np.ndarray:
+    return np.array(
+        [[int(c[1:3], 16), int(c[3:5], 16), int(c[5:7], 16)] for c in colors], dtype=np.uint8
+    )
+
+
+def _phases(records: list[dict]):
+    """(kind, record index, f0, f1, smooth) of each moving phase in order."""
+    out = []
+    for k, r in enumerate(records):
+        f0, f1 = r["frames"]
+        planned = not str(r.get("transition", "straight")).startswith("straight")
+        if r["kind"] == "landing" and "descent_frames" in r:
+            d0, _ = r["descent_frames"]
+            out.append((k, f0, d0, planned))
+            out.append((k, d0, f1, False))
+        else:
+            out.append((k, f0, f1, planned))
+    return out
+
+
+def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> ShowTimed:
+    """Time a show's PlanResult (``result.scenes`` set) into one ShowTimed."""
+    lim = limits if limits is not None else result.scenario.limits
+    traj = np.asarray(result.trajectory, dtype=np.float64)
+    records = result.scenes
+    prm = result.params
+    setup = result.setup
+    shows, holds, owner = [], [], []
+    phases = _phases(records)
+    for c, (k, f0, f1, planned) in enumerate(phases):
+        if progress is not None:
+            progress(c, len(phases))
+        frames = traj[f0 : f1 + 1]
+        sh = time_frames(
+            frames,
+            lim,
+            rate_hz,
+            obstacles=setup.obstacles,
+            smooth_sigma=(1.0 / prm.step) if planned else 0.0,
+            guard_m=max(prm.rho_rep, 3.0),
+            names=setup.names,
+            colors=setup.colors,
+        )
+        shows.append(sh)
+        last = c + 1 == len(phases) or phases[c + 1][0] != k
+        holds.append(float(records[k].get("hold_s", 0.0)) if last else 0.0)
+        owner.append(k)
+    whole = concat(shows, holds)
+    # phase boundaries in time
+    t = 0.0
+    spans: dict[int, list[float]] = {}
+    moving_end: dict[int, float] = {}
+    for sh, h, k in zip(shows, holds, owner, strict=True):
+        spans.setdefault(k, [t, t])
+        t += float(sh.times[-1])
+        moving_end[k] = t
+        t += h
+        spans[k][1] = t
+    key_t, key_c = [], []
+    prev = _rgb(records[0]["colors"])
+    for k, r in enumerate(records):
+        t0, t1 = spans[k]
+        cols = _rgb(r["colors"])
+        key_t += [t0, moving_end[k]]
+        key_c += [prev, cols]
+        if t1 > moving_end[k]:
+            key_t.append(t1)
+            key_c.append(cols)
+        prev = cols
+    kt = np.asarray(key_t)
+    kc = np.stack(key_c)
+    keep = np.append(np.diff(kt) > 1e-9, True)  # equal times: a jump, keep the later colour
+    kt, kc = kt[keep], kc[keep]
+    segments = [
+        (r["name"], round(spans[k][0], 3), round(spans[k][1], 3)) for k, r in enumerate(records)
+    ]
+    first = spans[0][1]
+    last = spans[len(records) - 1][0]
+    segments = [
+        ("takeoff", 0.0, round(first, 3)),
+        ("show", round(first, 3), round(last, 3)),
+        ("landing", round(last, 3), round(whole.duration, 3)),
+    ] + [(f"scene:{name}", a, b) for name, a, b in segments[1:-1]]
+    info = {
+        "show": True,
+        "limits": lim.model_dump(),
+        "rate_hz": float(rate_hz),
+        "phases": len(shows),
+    }
+    return ShowTimed(
+        times=whole.times,
+        positions=whole.positions,
+        names=tuple(setup.names),
+        colors=tuple(setup.colors),
+        duration=whole.duration,
+        velocities=whole.velocities,
+        info=info,
+        lights=(kt, kc),
+        segments=tuple(segments),
+    )
+
+
+def colors_at(show, t) -> np.ndarray:
+    """The lights at times ``t``: (k, n, 3) uint8 (linear between keyframes)."""
+    t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    kt, kc = show.lights
+    j = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, kt.size - 1)
+    j1 = np.minimum(j + 1, kt.size - 1)
+    span = kt[j1] - kt[j]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(span > 0, (t - kt[j]) / np.where(span > 0, span, 1.0), 0.0)
+    w = np.clip(w, 0.0, 1.0)[:, None, None]
+    return np.round(kc[j] * (1 - w) + kc[j1] * w).astype(np.uint8)
+
+
+def scene_worst(show, obstacles) -> list[dict]:
+    """Per segment of the show (takeoff, each scene, landing): the smallest distance between two
+    drones and to an obstacle at the samples, and when. (The safety check itself covers the whole
+    curve between samples; this says *where in the show* the tight moments are.)"""
+    out = []
+    times = np.asarray(show.times)
+    pos = np.asarray(show.positions)
+    for name, t0, t1 in show.segments:
+        if name == "show":
+            continue
+        s = np.nonzero((times >= t0 - 1e-9) & (times <= t1 + 1e-9))[0]
+        best = (math.inf, None, None)
+        cl_best = (math.inf, None, None, None)
+        step = max(1, s.size // 400)  # at most ~400 samples per scene
+        for k in s[::step]:
+            d, j = KDTree(pos[k]).query(pos[k], k=2)
+            i = int(np.argmin(d[:, 1]))
+            if d[i, 1] < best[0]:
+                best = (float(d[i, 1]), float(times[k]), (show.names[i], show.names[int(j[i, 1])]))
+            if obstacles.m:
+                c = clearance(pos[k], obstacles)
+                a = np.unravel_index(int(np.argmin(c)), c.shape)
+                if c[a] < cl_best[0]:
+                    cl_best = (float(c[a]), float(times[k]), show.names[a[0]], int(a[1]))
+        out.append(
+            {
+                "segment": name.removeprefix("scene:"),
+                "start_s": t0,
+                "end_s": t1,
+                "min_separation_m": None if not math.isfinite(best[0]) else round(best[0], 3),
+                "separation_time_s": best[1],
+                "separation_drones": list(best[2]) if best[2] else [],
+                "min_clearance_m": None if not math.isfinite(cl_best[0]) else round(cl_best[0], 3),
+                "clearance_time_s": cl_best[1],
+                "clearance_drone": cl_best[2],
+                "clearance_obstacle": cl_best[3],
+            }
+        )
+    return out

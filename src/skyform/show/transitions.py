@@ -1,0 +1,182 @@
+"""Transitions between formations: synchronised straight lines where they are safe, the paper's
+planner where they are not, and leader-follower formation flight for ``fly_to`` scenes.
+
+Straight lines (docs/method.md, "Shows: transitions"): every drone flies the segment from its
+position a_i to its point b_i with one common progress s in [0, 1]. Drone i and k are then
+d(s) = (a_i - a_k) + s ((b_i - a_i) - (b_k - a_k)) apart, a linear function of s, so their closest
+approach over the segment has a closed form. The lines are used only if every pair's closest
+approach is at least ``min_distance + margin`` and every point of every segment has at least
+``min_clearance + margin`` clearance from every solid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import KDTree
+
+from ..formation import slots_of
+from ..obstacles import ObstacleArrays, clearance
+
+MARGIN = 0.05  # [m] kept beyond the limits by straight lines (the timed spline's rounding)
+STRAIGHT_STEP = 0.5  # [m] largest distance a drone moves between two frames of a straight line
+
+
+def straight_frames(a: np.ndarray, b: np.ndarray, step: float = STRAIGHT_STEP) -> np.ndarray:
+    """(k, n, 3) frames of the synchronised straight lines from a to b, equally spaced in s."""
+    longest = float(np.sqrt(((b - a) ** 2).sum(axis=1)).max()) if a.size else 0.0
+    k = max(2, math.ceil(longest / step) + 1)
+    s = np.linspace(0.0, 1.0, k)[:, None, None]
+    return a[None] + s * (b - a)[None]
+
+
+def closest_approach(a: np.ndarray, b: np.ndarray, radius: float):
+    """Pairs (q, 2) whose synchronised straight lines come within ``radius`` of each other, and
+    their closest distances (q,) and progress s (q,), exactly (candidates from k-d trees at
+    progress steps small enough that no pair can be missed)."""
+    n = a.shape[0]
+    if n < 2:
+        return np.empty((0, 2), np.intp), np.empty(0), np.empty(0)
+    d = b - a
+    longest = float(np.sqrt((d * d).sum(axis=1)).max())
+    # between two probes each drone moves <= radius / 2, so a pair closer than radius at some s
+    # is within 1.5 radius at the nearest probe
+    k = max(2, math.ceil(longest / (0.5 * radius)) + 1)
+    found = []
+    for s in np.linspace(0.0, 1.0, k):
+        p = a + s * d
+        found.append(KDTree(p).query_pairs(1.5 * radius, output_type="ndarray"))
+    pairs = np.concatenate(found).reshape(-1, 2)
+    if pairs.shape[0] == 0:
+        return np.empty((0, 2), np.intp), np.empty(0), np.empty(0)
+    pairs = np.unique(np.sort(pairs, axis=1), axis=0)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d0 = a[i] - a[j]
+    dv = d[i] - d[j]
+    vv = (dv * dv).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(vv > 0, -(d0 * dv).sum(axis=1) / np.where(vv > 0, vv, 1.0), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    dist = np.sqrt(((d0 + s[:, None] * dv) ** 2).sum(axis=1))
+    keep = dist < radius
+    return pairs[keep], dist[keep], s[keep]
+
+
+def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, step: float = 0.5):
+    """A lower bound of the smallest clearance along every segment a_i -> b_i, (n,) [m], and
+    the obstacle of it (-1 without obstacles). Clearance is 1-Lipschitz: probes ``step`` apart,
+    minus step / 2."""
+    n = a.shape[0]
+    if obstacles.m == 0 or n == 0:
+        return np.full(n, np.inf), np.full(n, -1)
+    length = np.sqrt(((b - a) ** 2).sum(axis=1))
+    k = max(2, math.ceil(float(length.max()) / step) + 1)
+    h = length / (k - 1)  # the probe spacing of each drone
+    best = np.full(n, np.inf)
+    which = np.full(n, -1)
+    per = max(1, 2_000_000 // max(1, n * obstacles.m))
+    ss = np.linspace(0.0, 1.0, k)
+    for c0 in range(0, k, per):
+        s = ss[c0 : c0 + per]
+        p = (a[None] + s[:, None, None] * (b - a)[None]).reshape(-1, 3)
+        c = clearance(p, obstacles).reshape(s.size, n, obstacles.m)
+        cm = c.min(axis=2)
+        arg = c.argmin(axis=2)
+        f = cm.argmin(axis=0)
+        v = cm[f, np.arange(n)]
+        better = v < best
+        best[better] = v[better]
+        which[better] = arg[f, np.arange(n)][better]
+    return best - 0.5 * h, which
+
+
+def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_clearance: float):
+    """Whether straight synchronised lines a -> b are safe, and why not (a dict)."""
+    pairs, dist, s = closest_approach(a, b, min_distance + MARGIN)
+    cl, which = segment_clearance(a, b, obstacles)
+    out = {
+        "min_pair_distance_m": float(dist.min()) if dist.size else None,
+        "pairs_too_close": int(pairs.shape[0]),
+        "min_clearance_m": float(cl.min()) if np.isfinite(cl).any() else None,
+        "drones_too_close_to_obstacles": int((cl < min_clearance + MARGIN).sum()),
+    }
+    out["safe"] = out["pairs_too_close"] == 0 and out["drones_too_close_to_obstacles"] == 0
+    if pairs.shape[0]:
+        k = int(np.argmin(dist))
+        out["closest_pair"] = [int(pairs[k, 0]), int(pairs[k, 1])]
+    bad = np.nonzero(cl < min_clearance + MARGIN)[0]
+    if bad.size:
+        out["obstacle"] = int(which[bad[np.argmin(cl[bad])]])
+    return out
+
+
+def _rho(points: np.ndarray, rho_rep: float) -> float:
+    """The planner's rho_rep for a transition: at most 0.95 x the closest two goals (ours: the
+    scenario check needs goals rho_rep apart, and show formations may be denser than 3 m)."""
+    from ..scenario import _closest_pair
+
+    d, _, _ = _closest_pair(points)
+    return float(min(rho_rep, 0.95 * d)) if math.isfinite(d) else rho_rep
+
+
+def _scenario(spec, data: dict, rho: float):
+    from ..scenario import Scenario
+
+    prm = spec.params.model_copy(update={"rho_rep": rho})
+    return Scenario.model_validate(
+        {
+            **data,
+            "name": spec.name,
+            "method": spec.method.value,
+            "params": prm.model_dump(),
+            "obstacles": [o.model_dump() for o in spec.obstacles],
+            "stop": spec.stop.model_dump(),
+            "limits": spec.limits.model_dump(),
+        }
+    )
+
+
+def planned(spec, a: np.ndarray, b: np.ndarray, progress=None):
+    """The paper's planner (the show's method) for independent drones a -> b: (frames, result)."""
+    from ..planner import plan
+
+    rho = _rho(b, spec.params.rho_rep)
+    drones = [{"start": a[i].tolist(), "goal": b[i].tolist()} for i in range(a.shape[0])]
+    scn = _scenario(spec, {"drones": drones}, rho)
+    res = plan(scn, progress=progress)
+    return res.trajectory, res
+
+
+def formation_flight(spec, pos: np.ndarray, target: np.ndarray, progress=None):
+    """A ``fly_to``: the drones ``pos`` (k, 3) fly as one leader-follower formation (the paper's
+    case) so that their centroid ends at ``target``. The leader is the drone nearest the
+    centroid; each follower's slot (l, alpha, beta) is its offset from the leader now
+    (:func:`skyform.formation.slots_of`). Returns (frames (F, k, 3) in the order of ``pos``,
+    result, leader index)."""
+    from ..planner import plan
+
+    centroid = pos.mean(axis=0)
+    lead = int(np.argmin(((pos - centroid) ** 2).sum(axis=1)))
+    others = np.array([i for i in range(pos.shape[0]) if i != lead], dtype=np.intp)
+    shift = np.asarray(target, dtype=np.float64) - centroid
+    slots = slots_of(pos[lead][None, :], pos[others])
+    followers = [
+        {
+            "l": float(slots[k, 0]),
+            "alpha_deg": float(slots[k, 1]),
+            "beta_deg": float(slots[k, 2]),
+            "start": pos[others[k]].tolist(),
+        }
+        for k in range(others.size)
+    ]
+    rho = _rho(pos, spec.params.rho_rep)
+    data = {
+        "leader": {"start": pos[lead].tolist(), "goal": (pos[lead] + shift).tolist()},
+        "followers": followers,
+    }
+    res = plan(_scenario(spec, data, rho), progress=progress)
+    order = np.concatenate([[lead], others])  # the planner's drone k is pos[order[k]]
+    frames = np.empty_like(res.trajectory)
+    frames[:, order] = res.trajectory
+    return frames, res, lead, order
