@@ -453,6 +453,17 @@ def _print_report(report, console: Console) -> None:
         console.print("  " + v.line(units.get(v.check, "")), markup=False, highlight=False)
     if report.total_violations > len(shown):
         console.print(f"  ... and {report.total_violations - len(shown)} more (see --json)")
+    for s in report.extra.get("scenes", []):  # a show: the tightest moment of each scene
+        sep = s["min_separation_m"]
+        cl = s["min_clearance_m"]
+        console.print(
+            f"  {s['segment']:16} {s['start_s']:7.1f}-{s['end_s']:7.1f} s  closest pair "
+            + (f"{sep:.2f} m ({' and '.join(s['separation_drones'])}, t = "
+               f"{s['separation_time_s']:.1f} s)" if sep is not None else "-")
+            + (f", obstacle clearance {cl:.2f} m ({s['clearance_drone']}, t = "
+               f"{s['clearance_time_s']:.1f} s)" if cl is not None else ""),
+            markup=False, highlight=False,
+        )  # fmt: skip
 
 
 @app.command()

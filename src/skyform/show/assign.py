@@ -7,7 +7,8 @@ collision-free when starts and goals are far enough apart (Turpin, Michael and K
 Speed (docs/method.md, "Shows: assignment"): the dense cost matrix is reduced (row minima, then
 column minima subtracted; neither changes the optimum) and held as float32 above
 :data:`FLOAT32_ABOVE` drones, then solved by lapx's Jonker-Volgenant ``lapjv`` when installed
-(its ``lapjvh``, measured faster, ``benchmarks/assignment.py``) or scipy's ``linear_sum_assignment``.
+(its ``lapjvh``,
+measured faster, ``benchmarks/assignment.py``) or scipy's ``linear_sum_assignment``.
 """
 
 from __future__ import annotations

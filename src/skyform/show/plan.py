@@ -23,6 +23,7 @@ Phases:
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -74,17 +75,49 @@ class _Builder:
         self.pos = frames[-1].copy()
         return f0, self.frames - 1
 
+    def _straight_plan(self, target: np.ndarray):
+        """The first safe way of straight legs to ``target``, or None, and the verdicts.
+
+        Tried in order (ours, docs/method.md "Shows: transitions"): one synchronised straight
+        line each; level first (horizontally at the current altitude to above or below the
+        point, then vertically); vertical first (to the point's altitude, then horizontally).
+        Every leg is checked on its own (all drones move together on a leg, rest between legs)."""
+        lim = self.show.spec.limits
+        a = self.pos
+        mid_level = np.column_stack([target[:, :2], a[:, 2]])
+        mid_vertical = np.column_stack([a[:, :2], target[:, 2]])
+        ways = {
+            "straight": [a, target],
+            "straight (level, then vertical)": [a, mid_level, target],
+            "straight (vertical, then level)": [a, mid_vertical, target],
+        }
+        verdicts = {}
+        for name, pts in ways.items():
+            vs = [
+                tr.straight_verdict(p, q, self.show.obstacles, lim.min_distance, lim.min_clearance)
+                for p, q in itertools.pairwise(pts)
+            ]
+            verdicts[name] = vs[0] if len(vs) == 1 else {"legs": vs}
+            if all(v["safe"] for v in vs):
+                return name, pts, verdicts
+        return None, None, verdicts
+
     def move(self, target: np.ndarray, moving: np.ndarray | None = None) -> dict:
-        """Move every drone to ``target``: straight if safe, else the planner."""
+        """Move every drone to ``target``: straight legs if safe, else the planner."""
         spec = self.show.spec
-        lim = spec.limits
-        verdict = tr.straight_verdict(
-            self.pos, target, self.show.obstacles, lim.min_distance, lim.min_clearance
-        )
-        how: dict = {"straight_check": verdict}
-        if verdict["safe"]:
-            f0, f1 = self._append(tr.straight_frames(self.pos, target))
-            how.update(transition="straight", reached=self.show.n)
+        name, pts, verdicts = self._straight_plan(target)
+        how: dict = {"straight_check": verdicts}
+        if name is not None:
+            legs = []
+            for p, q in itertools.pairwise(pts):
+                if np.abs(q - p).max() < 1e-9:
+                    continue
+                legs.append(list(self._append(tr.straight_frames(p, q))))
+            if not legs:
+                legs = [[max(self.frames - 1, 0)] * 2]
+            how.update(transition=name, reached=self.show.n, legs=legs)
+            how["frames"] = [legs[0][0], legs[-1][1]]
+            return how
         else:
             frames, res = tr.planned(spec, self.pos, target, progress=self.progress)
             start = max(self.frames - 1, 0)
@@ -95,6 +128,7 @@ class _Builder:
             self.guard_stops += res.guard_stops
             f0, f1 = self._append(frames, np.asarray(res.min_separation, dtype=np.float64))
             how.update(
+                legs=[[f0, f1]],
                 transition=f"planned ({res.method.value})",
                 reached=int(res.reached.sum()),
                 iterations=res.iterations,
@@ -126,6 +160,7 @@ class _Builder:
         self.guard_stops += res.guard_stops
         f0, f1 = self._append(frames)
         return {
+            "legs": [[f0, f1]],
             "transition": f"formation ({res.method.value}, leader-follower)",
             "leader": int(idx[lead]),
             "reached": int(res.reached.sum()),
@@ -150,6 +185,7 @@ def plan_show(show: Show, progress=None):
             "kind": "takeoff",
             "name": "takeoff",
             "frames": [f0, f1],
+            "legs": [[f0, f1]],
             "transition": "straight",
             "reached": n,
             "hold_s": 0.0,
@@ -195,7 +231,7 @@ def plan_show(show: Show, progress=None):
     ground[:, 2] = 0.0
     f0, f1 = b._append(np.linspace(down_from, ground, 2 + int(spec.standby_altitude / 0.5)))
     rec["frames"] = [rec["frames"][0], f1]
-    rec["descent_frames"] = [f0, f1]
+    rec["legs"] = [*rec["legs"], [f0, f1]]
     rec.update(hold_s=0.0, colors=_hexes(b.colors))
     b.records.append(rec)
     traj = np.concatenate(b.chunks)

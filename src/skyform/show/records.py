@@ -44,10 +44,17 @@ def read_scenes(path: Path, n: int, frames: int) -> list[dict]:
         if f0 != prev_end:
             raise ValueError(f"{at}: frames start at {f0}, the previous phase ended at {prev_end}")
         prev_end = f1
-        if "descent_frames" in r:
-            d0, d1 = _frames(r["descent_frames"], frames, f"{at}: descent_frames")
-            if not (f0 <= d0 and d1 == f1):
-                raise ValueError(f"{at}: descent_frames outside the phase")
+        legs = r.get("legs", [[f0, f1]])
+        if not isinstance(legs, list) or not legs or len(legs) > 10:
+            raise ValueError(f"{at}: legs must be a list of 1 to 10 frame spans")
+        at_frame = f0
+        for leg in legs:
+            a, b = _frames(leg, frames, f"{at}: legs")
+            if a != at_frame:
+                raise ValueError(f"{at}: legs must follow each other within the phase")
+            at_frame = b
+        if at_frame != f1:
+            raise ValueError(f"{at}: legs end at {at_frame}, the phase at {f1}")
         h = r.get("hold_s", 0.0)
         if not isinstance(h, int | float) or isinstance(h, bool) or not (0 <= h <= 3600):
             raise ValueError(f"{at}: hold_s must be 0..3600 s")

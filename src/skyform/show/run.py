@@ -1,4 +1,4 @@
-"""``skyform run SHOW``: plan a show file, save it, print a summary (one library call for the CLI)."""
+"""``skyform run SHOW``: plan a show file, save it, print a summary (one call for the CLI)."""
 
 from __future__ import annotations
 

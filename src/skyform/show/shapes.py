@@ -121,7 +121,9 @@ def image_points(path: Path, center, width: float, count: int, plane: str, thres
     try:
         from PIL import Image, UnidentifiedImageError
     except ImportError:  # pragma: no cover - pillow is in the viz and test extras
-        raise ShapeError("file", "the image shape needs pillow (pip install 'skyform[viz]')")
+        raise ShapeError(
+            "file", "the image shape needs pillow (pip install 'skyform[viz]')"
+        ) from None
     try:
         if path.stat().st_size > MAX_IMAGE_BYTES:
             raise ShapeError("file", f"{path.name}: larger than {MAX_IMAGE_BYTES // 2**20} MiB")
@@ -146,7 +148,9 @@ def text_points(text: str, center, height: float, count: int, plane: str) -> np.
     try:
         from PIL import Image, ImageDraw, ImageFont
     except ImportError:  # pragma: no cover
-        raise ShapeError("text", "the text shape needs pillow (pip install 'skyform[viz]')")
+        raise ShapeError(
+            "text", "the text shape needs pillow (pip install 'skyform[viz]')"
+        ) from None
     try:
         font = ImageFont.load_default(size=48)
     except TypeError:  # pillow < 10.1: the fixed bitmap font

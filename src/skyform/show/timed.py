@@ -31,14 +31,12 @@ def _phases(records: list[dict]):
     """(kind, record index, f0, f1, smooth) of each moving phase in order."""
     out = []
     for k, r in enumerate(records):
-        f0, f1 = r["frames"]
         planned = not str(r.get("transition", "straight")).startswith("straight")
-        if r["kind"] == "landing" and "descent_frames" in r:
-            d0, _ = r["descent_frames"]
-            out.append((k, f0, d0, planned))
-            out.append((k, d0, f1, False))
-        else:
-            out.append((k, f0, f1, planned))
+        legs = r.get("legs") or [r["frames"]]
+        for j, (f0, f1) in enumerate(legs):
+            # a landing's last leg is the vertical descent (straight whatever came before)
+            smooth = planned and not (r["kind"] == "landing" and j == len(legs) - 1 and j > 0)
+            out.append((k, f0, f1, smooth))
     return out
 
 

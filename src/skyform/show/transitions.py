@@ -93,7 +93,7 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, s
 
 def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_clearance: float):
     """Whether straight synchronised lines a -> b are safe, and why not (a dict)."""
-    pairs, dist, s = closest_approach(a, b, min_distance + MARGIN)
+    pairs, dist, _ = closest_approach(a, b, min_distance + MARGIN)
     cl, which = segment_clearance(a, b, obstacles)
     out = {
         "min_pair_distance_m": float(dist.min()) if dist.size else None,
