@@ -329,7 +329,7 @@ def test_hello_runs_checks_and_exports_a_skyc_that_reads_back(hello):
             t += dur
         assert [op for op in ops if op[0] == "fade"]  # fades during transitions
 
-        def colour_at(time):
+        def colour_at(time, timeline=timeline):
             for a, b, op, rgb in timeline:
                 if a <= time < b and op == "set":
                     return rgb
@@ -372,7 +372,7 @@ def test_hello_result_folder_round_trips_and_scenes_are_checked(hello, tmp_path)
     recs = json.loads((bad / "scenes.json").read_text())
     recs[1]["frames"] = [5, 99999]
     (bad / "scenes.json").write_text(json.dumps(recs))
-    with pytest.raises(ScenarioError, match="scenes.json: unreadable"):
+    with pytest.raises(ScenarioError, match=r"scenes\.json: unreadable"):
         load_result(bad)
 
 
