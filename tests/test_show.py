@@ -230,12 +230,14 @@ BAD = {
         "scenes[0].formation.file",
         "cannot be read as an image",
     ),
-    "text too small": (
-        {
-            **_with(
-                "scenes.0.formation",
-                {"shape": "text", "text": ".", "center": [0, 0, 60], "height": 90},
-            ),
+    "text with nothing to light": (
+        _with(
+            "scenes.0.formation",
+            {"shape": "text", "text": "  ", "center": [0, 0, 60], "height": 20},
+        ),
+        "scenes[0].formation.text",
+        "renders to no lit pixels",
+    ),
             "fleet": 200,
         },
         "scenes[0].formation.text",

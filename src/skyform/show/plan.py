@@ -91,6 +91,17 @@ class _Builder:
             "straight (level, then vertical)": [a, mid_level, target],
             "straight (vertical, then level)": [a, mid_vertical, target],
         }
+        layer = tr.layer_of(a, target, lim.min_distance)
+        obs = self.show.obstacles
+        top = float((obs.h).max()) + lim.min_clearance + 1.0 if obs.m else 0.0
+        base = max(top, float(min(a[:, 2].min(), target[:, 2].min())))
+        alt = base + layer * (lim.min_distance + 2 * tr.MARGIN)
+        ways[f"straight (layered: {int(layer.max()) + 1} altitudes)"] = [
+            a,
+            np.column_stack([a[:, :2], alt]),
+            np.column_stack([target[:, :2], alt]),
+            target,
+        ]
         verdicts = {}
         for name, pts in ways.items():
             vs = [

@@ -17,6 +17,7 @@ import numpy as np
 
 MAX_IMAGE_SIDE = 160  # [px] an image or rendered text is resampled to at most this side
 MAX_IMAGE_BYTES = 20 * 2**20
+MAX_FONT_PX = 240  # [px] largest font size text is rendered at
 
 
 class ShapeError(ValueError):
@@ -151,17 +152,22 @@ def text_points(text: str, center, height: float, count: int, plane: str) -> np.
         raise ShapeError(
             "text", "the text shape needs pillow (pip install 'skyform[viz]')"
         ) from None
-    try:
-        font = ImageFont.load_default(size=48)
-    except TypeError:  # pillow < 10.1: the fixed bitmap font
-        font = ImageFont.load_default()
-    probe = ImageDraw.Draw(Image.new("L", (1, 1)))
-    left, top, right, bottom = probe.textbbox((0, 0), text, font=font)
-    w, h = max(1, right - left), max(1, bottom - top)
-    img = Image.new("L", (w + 4, h + 4), 0)
-    ImageDraw.Draw(img).text((2 - left, 2 - top), text, fill=255, font=font)
-    a = np.asarray(img)
-    r, c = np.nonzero(a >= 128)
+    size = 48
+    for _ in range(2):  # at 48 px, then larger if that gives fewer than 4 pixels per point
+        try:
+            font = ImageFont.load_default(size=size)
+        except TypeError:  # pillow < 10.1: the fixed bitmap font
+            font = ImageFont.load_default()
+        probe = ImageDraw.Draw(Image.new("L", (1, 1)))
+        left, top, right, bottom = probe.textbbox((0, 0), text, font=font)
+        w, h = max(1, right - left), max(1, bottom - top)
+        img = Image.new("L", (w + 4, h + 4), 0)
+        ImageDraw.Draw(img).text((2 - left, 2 - top), text, fill=255, font=font)
+        a = np.asarray(img)
+        r, c = np.nonzero(a >= 128)
+        if r.size >= 4 * count or r.size == 0:
+            break
+        size = min(MAX_FONT_PX, math.ceil(size * math.sqrt(4 * count / r.size)))
     if r.size == 0:
         raise ShapeError("text", f"{text!r} renders to no lit pixels (only spaces?)")
     ink_h = r.max() - r.min() + 1

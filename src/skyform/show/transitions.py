@@ -111,6 +111,30 @@ def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_c
     return out
 
 
+def layer_of(a: np.ndarray, b: np.ndarray, min_distance: float) -> np.ndarray:
+    """A layer (0, 1, ...) per drone such that no two drones of one layer come closer than
+    ``min_distance + MARGIN`` horizontally when all fly level, synchronised, from a to b
+    (greedy colouring of the conflict graph, most-conflicted drones first)."""
+    n = a.shape[0]
+    flat_a = np.column_stack([a[:, :2], np.zeros(n)])
+    flat_b = np.column_stack([b[:, :2], np.zeros(n)])
+    pairs, _, _ = closest_approach(flat_a, flat_b, min_distance + MARGIN)
+    layer = np.zeros(n, dtype=np.intp)
+    if pairs.shape[0] == 0:
+        return layer
+    both = np.concatenate([pairs, pairs[:, ::-1]])
+    both = both[np.argsort(both[:, 0], kind="stable")]
+    start = np.searchsorted(both[:, 0], np.arange(n + 1))
+    degree = np.diff(start)
+    layer[:] = -1
+    for i in np.argsort(-degree, kind="stable").tolist():  # one pass per drone, not a hot path
+        nb = layer[both[start[i] : start[i + 1], 1]]
+        used = np.unique(nb[nb >= 0])
+        free = np.nonzero(np.arange(used.size + 1) != np.append(used, -1)[: used.size + 1])[0]
+        layer[i] = int(free[0]) if free.size else used.size
+    return layer
+
+
 def _rho(points: np.ndarray, rho_rep: float) -> float:
     """The planner's rho_rep for a transition: at most 0.95 x the closest two goals (ours: the
     scenario check needs goals rho_rep apart, and show formations may be denser than 3 m)."""
