@@ -21,7 +21,7 @@ import numpy as np
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from skyform.show.assign import assign, available_solvers  # noqa: E402
+from skyform.show.assign import assign, available_solvers
 
 
 def instance(n: int, seed: int = 0):

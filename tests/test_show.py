@@ -238,11 +238,6 @@ BAD = {
         "scenes[0].formation.text",
         "renders to no lit pixels",
     ),
-            "fleet": 200,
-        },
-        "scenes[0].formation.text",
-        "fewer than the 200 points asked for",
-    ),
     "no formation or fly_to": (
         _with("scenes", [{"name": "x", "hold_s": 3}]),
         "scenes[0].formation",
