@@ -389,3 +389,39 @@ def test_light_program_round_trips():
 def test_load_show_refuses_a_scenario():
     with pytest.raises(ScenarioError, match="not a show file"):
         load_show("seed-triangle")
+
+
+def test_hello_pictures_label_the_scenes_and_play_the_lights(hello, tmp_path):
+    from skyform.results import load_result
+    from skyform.viz.plots import figures
+    from skyform.viz.viewer import build_figure
+
+    res = load_result(hello)
+    figs = figures(res)
+    axes = figs["scenes.png"].axes
+    assert [a.get_title().split("\n")[0] for a in axes] == [
+        "1. ring (formation): 80 lit",
+        "2. ball (formation): 100 lit",
+        "3. move (fly_to): 100 lit",
+        "4. hi (formation): 100 lit",
+    ]
+    fig, notes = build_figure(res, max_frames=60)
+    bands = notes["scenes"]
+    assert [(b["name"], b["color"]) for b in bands] == [
+        ("ring", "#ff3030"),
+        ("ball", "#3080ff"),
+        ("move", "#3080ff"),
+        ("hi", "#ffd040"),
+    ]
+    # the cores' colours differ between a frame in the ring's hold and one in the hi's hold
+    labels = [s["label"] for s in fig.layout.sliders[0].steps]
+    ring = next(k for k, lab in enumerate(labels) if lab.endswith("· ring"))
+    hi = max(k for k, lab in enumerate(labels) if lab.endswith("· hi"))
+    c_ring = set(fig.frames[ring].data[2].marker.color) if ring else set()
+    c_hi = set(fig.frames[hi].data[2].marker.color)
+    assert "rgb(255,208,64)" in c_hi and "rgb(255,208,64)" not in c_ring
+    out = tmp_path / "v.html"
+    r = _cli("view", str(hello), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    page = out.read_text()
+    assert 'id="timeline"' in page and 'title="hi: ' in page

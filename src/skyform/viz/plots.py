@@ -1,4 +1,5 @@
-"""PNG pictures of a plan: 3D view, top view, distance to goal, minimum separation.
+"""PNG pictures of a plan: 3D view, top view, distance to goal, minimum separation; and for a
+show, one panel per scene (``scenes.png``).
 
 Everything is drawn on matplotlib's Agg canvas (headless, no pyplot). Big shows are bounded: at
 most ``max_paths`` drones' paths and ``max_points`` points per curve are drawn, and the figure's
@@ -56,12 +57,53 @@ def figures(
     require("matplotlib")
     limit = default_min_distance() if min_distance is None else float(min_distance)
     ctx = _Context(result, max_paths, max_points)
-    return {
+    out = {
         "3d.png": _plot_3d(ctx),
         "top.png": _plot_top(ctx),
         "distance.png": _plot_distance(ctx),
         "separation.png": _plot_separation(ctx, limit),
     }
+    if getattr(result, "scenes", None):
+        out[SCENES_FILE] = _plot_scenes(result)
+    return out
+
+
+SCENES_FILE = "scenes.png"
+OFF_COLOR = "#3a4050"  # a drone whose lights are off
+
+
+def _plot_scenes(result):
+    """A show: one panel per scene, the drones where the scene's formation is formed (the end
+    of its transition), in the scene's lights (drones with lights off small and grey)."""
+    recs = [r for r in result.scenes if r["kind"] in ("formation", "fly_to")]
+    k = len(recs)
+    cols = min(k, 4)
+    rows = -(-k // cols)
+    fig = agg_figure(figsize=(4.2 * cols, 4.0 * rows + 0.6), layout="constrained")
+    traj = result.trajectory
+    obst = list(obstacles_of(result))
+    for j, r in enumerate(recs):
+        ax = fig.add_subplot(rows, cols, j + 1, projection="3d")
+        p = traj[r["frames"][1]]
+        colors = np.array(r["colors"])
+        off = colors == "#000000"
+        if (~off).any():
+            ax.scatter(*p[~off].T, s=6, c=list(colors[~off]), depthshade=False)
+        if off.any():
+            ax.scatter(*p[off].T, s=2, c=OFF_COLOR, depthshade=False)
+        for _, x, y, rad, h, cone in obst:
+            for X, Y, Z in obstacle_grid(x, y, rad, h, cone):
+                ax.plot_surface(X, Y, Z, color=OBSTACLE_COLOR, alpha=0.5, linewidth=0)
+        lit = int((~off).sum())
+        ax.set_title(
+            f"{j + 1}. {r['name']} ({r['kind']}): {lit} lit\n{r['transition']}", fontsize=9
+        )
+        ax.set_facecolor("#0c111c")
+        ax.set_box_aspect(None, zoom=0.9)
+        ax.tick_params(labelsize=6)
+    s = result.scenario
+    fig.suptitle(f"{s.name}: {result.trajectory.shape[1]} drones, {k} scenes")
+    return fig
 
 
 def plot_result(
@@ -93,7 +135,7 @@ def plot_result(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name in FILES:
+    for name in [*FILES, *([SCENES_FILE] if SCENES_FILE in figs else [])]:
         path = out_dir / name
         with atomic_path(path) as tmp:
             figs[name].savefig(tmp, format="png", dpi=dpi)

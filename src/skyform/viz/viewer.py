@@ -74,6 +74,9 @@ def build_figure(
     t = viewer_times(fr.duration, fr.times.size, max_frames)
     pos = fr.sample(t, who.idx)
     colors = [result.setup.colors[i] for i in who.idx]
+    lit = _show_lights(fr.show, t, who.idx)  # a show: the lights per frame, else None
+    if lit is not None:
+        colors = lit[0]
     names = [html.escape(result.names[i]) for i in who.idx]
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
     trail_frames = max(1, round(trail_s / dt)) if dt > 0 else 1
@@ -155,14 +158,19 @@ def build_figure(
         tr = _xyz(_trail_lines(pos, k0, k, trail_cols))
         if trail_values is not None:
             tr["line"] = {"color": trail_values(k - k0 + 2)}
+        halo, core = dict(p), dict(p)
+        if lit is not None:  # the lights play: each frame's colours
+            halo["marker"] = {"size": size * 3.2, "color": lit[k], "opacity": 0.22}
+            core["marker"] = {"size": size, "color": lit[k], "opacity": 1.0}
         frames.append(
             go.Frame(
                 name=str(k),
-                data=[go.Scatter3d(**tr), go.Scatter3d(**p), go.Scatter3d(**p)],
+                data=[go.Scatter3d(**tr), go.Scatter3d(**halo), go.Scatter3d(**core)],
                 traces=moving,
             )
         )
-    labels = [f"{v:.1f}" for v in t]
+    scenes = _scene_bands(fr.show)
+    labels = [f"{v:.1f}" + _scene_label(scenes, v) for v in t]
     play_ms = max(40, round(1000 * dt))  # real time, unless frames come faster than 25 a second
     fig = go.Figure(data=traces, frames=frames)
     axis = {
@@ -236,7 +244,7 @@ def build_figure(
                 "yanchor": "bottom",
                 "currentvalue": {
                     "prefix": "t = ",
-                    "suffix": " s",
+                    "suffix": "" if scenes else " s",
                     "visible": True,
                     "font": {"color": "#d8dce6", "size": 14},
                 },
@@ -269,8 +277,73 @@ def build_figure(
         "trails_drawn": int(trail_cols.size),
         "frames": int(t.size),
         "duration": float(fr.duration),
+        "scenes": scenes,
     }
     return fig, notes
+
+
+OFF_COLOR = "#2a2f3a"  # a drone with its lights off, still visible against the sky
+
+
+def _show_lights(show, t: np.ndarray, idx: np.ndarray):
+    """Per frame the drawn drones' colours as css strings, or None (not a show)."""
+    if getattr(show, "lights", None) is None:
+        return None
+    from ..show.timed import colors_at
+
+    rgb = colors_at(show, t)[:, idx]  # (k, d, 3) uint8
+    off = (rgb == 0).all(axis=-1)
+    r, g, b = (rgb[..., c].astype(str) for c in range(3))
+    css = np.char.add(np.char.add(np.char.add("rgb(", r), ","), np.char.add(g, ","))
+    css = np.char.add(css, np.char.add(b, ")"))
+    css[off] = OFF_COLOR
+    return [list(row) for row in css]
+
+
+def _scene_bands(show) -> list[dict]:
+    """A show's scenes on the timeline: name, start, end [s] and the colour most drones show at
+    the scene's end (the lights off are not counted)."""
+    segs = [s for s in getattr(show, "segments", ()) if s[0].startswith("scene:")]
+    if not segs or getattr(show, "lights", None) is None:
+        return []
+    from ..show.timed import colors_at
+
+    out = []
+    for name, a, b in segs:
+        rgb = colors_at(show, [b - 1e-6])[0]
+        on = rgb[(rgb != 0).any(axis=1)]
+        if on.size:
+            vals, counts = np.unique(on, axis=0, return_counts=True)
+            c = vals[int(np.argmax(counts))]
+            color = "#{:02x}{:02x}{:02x}".format(*(int(x) for x in c))
+        else:
+            color = OFF_COLOR
+        out.append({"name": name.removeprefix("scene:"), "start": a, "end": b, "color": color})
+    return out
+
+
+def _scene_label(scenes: list[dict], t: float) -> str:
+    for s in scenes:
+        if s["start"] <= t < s["end"] or (t == s["end"] and s is scenes[-1]):
+            return f" s · {s['name']}"
+    return " s" if scenes else ""
+
+
+def _timeline_html(scenes: list[dict], duration: float) -> str:
+    """A strip under the plot: one coloured band per scene, labelled, at its place in time."""
+    if not scenes or duration <= 0:
+        return ""
+    parts = []
+    for s in scenes:
+        left = 100 * s["start"] / duration
+        width = max(0.3, 100 * (s["end"] - s["start"]) / duration)
+        name = html.escape(s["name"])
+        parts.append(
+            f'<div class="band" style="left:{left:.3f}%;width:{width:.3f}%;'
+            f'background:{s["color"]}" title="{name}: {s["start"]:.1f}-{s["end"]:.1f} s">'
+            f"<span>{name}</span></div>"
+        )
+    return '<div id="timeline" class="timeline">' + "".join(parts) + "</div>"
 
 
 def _trail_style(colors: list[str], cols: np.ndarray):
@@ -317,6 +390,12 @@ PAGE = """<!DOCTYPE html>
   details {{ margin: 6px 0; }}
   pre.summary {{ margin: 4px 0 0 0; font-size: 12px; color: #c5cbd8; white-space: pre-wrap; }}
   main {{ padding: 0 8px 8px 8px; }}
+  .timeline {{ position: relative; height: 26px; margin: 4px 20px 14px 20px;
+    background: #0c111c; border-radius: 3px; }}
+  .band {{ position: absolute; top: 0; height: 26px; border-radius: 3px; overflow: hidden;
+    box-shadow: inset 0 0 0 1px rgba(0,0,0,0.4); }}
+  .band span {{ display: block; padding: 4px 6px; font-size: 12px; color: #05070d;
+    font-weight: 600; white-space: nowrap; text-shadow: 0 0 3px rgba(255,255,255,0.6); }}
 </style>
 </head>
 <body>
@@ -331,6 +410,7 @@ PAGE = """<!DOCTYPE html>
 </header>
 <main>
 {plot}
+{timeline}
 </main>
 </body>
 </html>
@@ -367,6 +447,7 @@ def render_page(result, fig, notes: dict, report=None) -> str:
         open="open" if cls != "safe" else "",
         summary=html.escape("\n".join(lines)),
         plot=plot,
+        timeline=_timeline_html(notes.get("scenes") or [], notes["duration"]),
     )
 
 
