@@ -425,3 +425,19 @@ def test_hello_pictures_label_the_scenes_and_play_the_lights(hello, tmp_path):
     assert r.returncode == 0, r.stderr
     page = out.read_text()
     assert 'id="timeline"' in page and 'title="hi: ' in page
+
+
+def test_the_builtin_show_hello_is_the_example():
+    from skyform.scenario import builtin_text
+
+    assert builtin_text("show-hello") == HELLO.read_text()
+
+
+@pytest.mark.slow
+def test_show_1k_passes_the_check():
+    from skyform.safety import SafetyLimits, check_show
+
+    res = plan_show(load_show("show-1k"))
+    assert res.trajectory.shape[1] == 1000 and len(res.scenes) == 6
+    report = check_show(time_show(res), res.setup.obstacles, SafetyLimits())
+    assert report.safe, [c.name for c in report.failed()]

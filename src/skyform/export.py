@@ -91,7 +91,7 @@ def _lights(show: TimedShow, i: int) -> bytes:
         return lights_program(show.colors[i], show.duration)
     from .show.lights import program  # merge: flight's export writes TimedShow.lights
 
-    return program(lights[0], lights[1][:, i])
+    return program(lights.times, lights.colors[:, i])
 
 
 # --- trajectories --------------------------------------------------------------------------

@@ -29,11 +29,19 @@ from ..timing import (
 
 
 @dataclass(frozen=True)
-class ShowTimed(TimedShow):
-    """A TimedShow with ``lights`` = (keyframe times (K,) [s], colours (K, n, 3) uint8; a linear
-    fade between keyframes) and ``segments`` = ((name, t0, t1), ...)."""
+class Lights:
+    """Light keyframes: ``times`` (K,) [s] strictly increasing, ``colors`` (K, n, 3) uint8; a
+    linear fade between keyframes (flight's ``timing.Lights``)."""
 
-    lights: tuple | None = None
+    times: np.ndarray
+    colors: np.ndarray
+
+
+@dataclass(frozen=True)
+class ShowTimed(TimedShow):
+    """A TimedShow with ``lights`` (:class:`Lights`) and ``segments`` ((name, t0, t1), ...)."""
+
+    lights: Lights | None = None
     segments: tuple = ()
 
 
@@ -110,13 +118,12 @@ def time_frames(
     return TimedShow(times, pos, names, colors, float(times[-1]), vel)
 
 
-def concat(shows: list[TimedShow], holds) -> TimedShow:
-    """Phases one after the other; after phase i every drone hovers ``holds[i]`` seconds.
-
-    Consecutive phases must meet (the end positions of one are the start of the next)."""
+def concat(shows: list[TimedShow], holds=()) -> TimedShow:
+    """Phases one after the other, hovering ``holds[k]`` seconds between phase k and k + 1
+    (flight's signature). Consecutive phases must meet (one ends where the next starts)."""
     if not shows:
         raise ValueError("no phases")
-    holds = list(holds) + [0.0] * (len(shows) - len(holds))
+    holds = [*list(holds), *[0.0] * (len(shows) - len(holds))]
     ts, ps, vs = [], [], []
     t0 = 0.0
     for k, sh in enumerate(shows):

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from ..obstacles import clearance
-from ._timing import ShowTimed, concat, time_frames
+from ._timing import Lights, ShowTimed, concat, time_frames
 
 
 def _rgb(colors: list[str]) -> np.ndarray:
@@ -67,7 +67,7 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> ShowT
         last = c + 1 == len(phases) or phases[c + 1][0] != k
         holds.append(float(records[k].get("hold_s", 0.0)) if last else 0.0)
         owner.append(k)
-    whole = concat(shows, holds)
+    whole = concat(shows, holds[:-1])  # the last phase (landing) has no hold after it
     # phase boundaries in time
     t = 0.0
     spans: dict[int, list[float]] = {}
@@ -117,7 +117,7 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> ShowT
         duration=whole.duration,
         velocities=whole.velocities,
         info=info,
-        lights=(kt, kc),
+        lights=Lights(kt, kc),
         segments=tuple(segments),
     )
 
@@ -125,7 +125,7 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> ShowT
 def colors_at(show, t) -> np.ndarray:
     """The lights at times ``t``: (k, n, 3) uint8 (linear between keyframes)."""
     t = np.atleast_1d(np.asarray(t, dtype=np.float64))
-    kt, kc = show.lights
+    kt, kc = show.lights.times, show.lights.colors
     j = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, kt.size - 1)
     j1 = np.minimum(j + 1, kt.size - 1)
     span = kt[j1] - kt[j]
