@@ -441,3 +441,20 @@ def test_show_1k_passes_the_check():
     assert res.trajectory.shape[1] == 1000 and len(res.scenes) == 6
     report = check_show(time_show(res), res.setup.obstacles, SafetyLimits())
     assert report.safe, [c.name for c in report.failed()]
+
+
+def test_head_on_swap_fails_straight_and_flies_in_two_layers():
+    from skyform.show.plan import _Builder
+
+    show = show_from_data(_with("fleet", 2) | {"homes": {"points": [[0, 0], [10, 0]]}})
+    b = _Builder(show)
+    b.pos = np.array([[0.0, 0, 20], [10.0, 0, 20]])
+    how = b.move(np.array([[10.0, 0, 20], [0.0, 0, 20]]))
+    straight = how["straight_check"]["straight"]
+    assert not straight["safe"] and straight["min_pair_distance_m"] == pytest.approx(0.0)
+    assert how["transition"] == "straight (layered: 2 altitudes)"
+    traj = np.concatenate(b.chunks)
+    d = np.linalg.norm(traj[:, 0] - traj[:, 1], axis=1)
+    # level flight 2.1 m apart in altitude (2 m + 2 x 5 cm margin): never closer
+    assert d.min() == pytest.approx(2.1)
+    np.testing.assert_allclose(b.pos, [[10, 0, 20], [0, 0, 20]])
