@@ -458,3 +458,22 @@ def test_head_on_swap_fails_straight_and_flies_in_two_layers():
     # level flight 2.1 m apart in altitude (2 m + 2 x 5 cm margin): never closer
     assert d.min() == pytest.approx(2.1)
     np.testing.assert_allclose(b.pos, [[10, 0, 20], [0, 0, 20]])
+
+
+def test_csv_colours_light_the_drones_and_json_shows_load(tmp_path):
+    (tmp_path / "pts.csv").write_text(
+        "x,y,z,r,g,b\n0,0,20,255,0,0\n5,0,20,0,255,0\n10,0,20,0,0,255\n15,0,20,9,9,9\n"
+    )
+    data = {
+        "fleet": 4,
+        "homes": {"points": [[0, 0], [5, 0], [10, 0], [15, 0]]},
+        "scenes": [{"name": "dots", "formation": {"shape": "csv", "file": "pts.csv"}}],
+    }
+    (tmp_path / "show.json").write_text(json.dumps(data))
+    res = plan_show(load_show(tmp_path / "show.json"))
+    rec = res.scenes[1]
+    # every drone straight up to the point above its home: its colour is that point's
+    assert rec["transition"].startswith("straight")
+    assert rec["colors"] == ["#ff0000", "#00ff00", "#0000ff", "#090909"]
+    f1 = rec["frames"][1]
+    np.testing.assert_allclose(res.trajectory[f1, :, 0], [0, 5, 10, 15])
