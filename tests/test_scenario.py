@@ -26,8 +26,14 @@ def with_(path, value):
 def test_builtins_load():
     names = builtin_names()
     assert {"seed-triangle", "goal-near-obstacle"} <= set(names)
+    from skyform.scenario import builtin_text
+    from skyform.show import load_show
+
     for n in names:
-        assert load_scenario(n).name == n
+        if "\nscenes:" in builtin_text(n):  # a show file (issue 12)
+            assert load_show(n).spec.name == n
+        else:
+            assert load_scenario(n).name == n
 
 
 @pytest.mark.parametrize(
