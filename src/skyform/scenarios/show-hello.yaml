@@ -2,7 +2,7 @@
 # as one leader-follower formation (the paper's method), spell "HI" and land where they started.
 #   skyform run examples/show-hello.yaml --out S && skyform check S
 #   skyform export S --format skyc -o S/show.skyc && skyform view S -o S/show.html
-name: hello
+name: show-hello
 description: 100 drones, ring to sphere to text, past two trees
 fleet: 100
 homes: {grid: {spacing: 3, origin: [40, -45]}}  # 10 x 10 on the ground, 3 m apart
