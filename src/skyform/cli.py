@@ -16,7 +16,7 @@ from rich.console import Console
 
 from .atomic import OutputError, check_result_target
 from .params import Method
-from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario, one_line
+from .scenario import ScenarioError, builtin_names, builtin_text, one_line
 from .viz._common import VizDependencyError
 
 app = typer.Typer(
@@ -118,11 +118,20 @@ def run(
         typer.Option("--no-goal-scaled", help="improved method with the traditional repulsion"),
     ] = False,
 ) -> None:
-    """Plan a scenario and report its metrics."""
+    """Plan a scenario (or a show: a file with a `scenes` key) and report its metrics."""
     from .planner import plan
     from .results import save_result
+    from .scenario import scenario_from_data
+    from .show.model import is_show_data, read_show_or_scenario
 
-    scn = with_switches(load_scenario(scenario), no_escape, no_weighted, no_goal_scaled)
+    data, source, base = read_show_or_scenario(scenario)
+    if is_show_data(data):
+        from .show.run import run_show
+
+        run_show(data, source, base, method, out_dir, as_json, no_escape, no_weighted,
+                 no_goal_scaled, out, LazyProgress)  # fmt: skip
+        return
+    scn = with_switches(scenario_from_data(data, source), no_escape, no_weighted, no_goal_scaled)
     if out_dir is not None:
         check_result_target(out_dir)
     with LazyProgress(f"planning {scn.name}") as bar:
@@ -444,6 +453,17 @@ def _print_report(report, console: Console) -> None:
         console.print("  " + v.line(units.get(v.check, "")), markup=False, highlight=False)
     if report.total_violations > len(shown):
         console.print(f"  ... and {report.total_violations - len(shown)} more (see --json)")
+    for s in report.extra.get("scenes", []):  # a show: the tightest moment of each scene
+        sep = s["min_separation_m"]
+        cl = s["min_clearance_m"]
+        console.print(
+            f"  {s['segment']:16} {s['start_s']:7.1f}-{s['end_s']:7.1f} s  closest pair "
+            + (f"{sep:.2f} m ({' and '.join(s['separation_drones'])}, t = "
+               f"{s['separation_time_s']:.1f} s)" if sep is not None else "-")
+            + (f", obstacle clearance {cl:.2f} m ({s['clearance_drone']}, t = "
+               f"{s['clearance_time_s']:.1f} s)" if cl is not None else ""),
+            markup=False, highlight=False,
+        )  # fmt: skip
 
 
 @app.command()
