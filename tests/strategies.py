@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from skyform.formation import slot_offsets
 from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance
 from skyform.params import Params
-from skyform.scenario import MAX_COORD, MIN_OBSTACLE_SIZE, StopSpec
+from skyform.scenario import MAX_COORD, MIN_OBSTACLE_SIZE, StopSpec, scenario_from_data
 
 MAX_TEST_DRONES = 60
 MAX_TEST_OBSTACLES = 10
@@ -194,4 +194,78 @@ def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int =
     points = np.vstack([starts, goals])
     scale = max(prm["rho_obs"], spacing, 1.0)
     data["obstacles"] = draw(obstacles(points, min(scale, 1e3)))
+    return data
+
+
+# --- small scenarios built to hit obstacles (the guard, the escapes, re-counting) -----------
+@st.composite
+def obstacle_course(draw, max_drones: int = 4, escapes_off: bool = False) -> dict:
+    """1..max_drones independent drones (or a small formation) flying a few hundred iterations
+    through 1..4 cylinders and cones placed on their straight paths: some beside the line
+    (tangent and weighted escapes), some just below a drone's height with its goal low beside
+    the obstacle (the drone comes down onto the lid: the guard slides it). Valid by
+    construction: obstacles holding a start or a goal are dropped."""
+    step = draw(st.one_of(st.sampled_from([0.1, 0.25, 0.5]), st.floats(0.05, 0.6)), label="d")
+    rho = draw(st.one_of(st.just(3.0), st.floats(1.0, 4.0)), label="rho")
+    prm = {
+        "step": step,
+        "rho_obs": rho,
+        "rho_rep": rho,
+        "k_obs": draw(st.one_of(st.just(20.0), st.floats(1.0, 60.0)), label="k_obs"),
+        "escape": draw(st.booleans(), label="escape"),
+        "weighted": draw(st.booleans(), label="weighted"),
+        "goal_scaled": draw(st.booleans(), label="goal_scaled"),
+    }
+    if escapes_off:
+        prm |= {"escape": False, "weighted": False}
+    n = draw(st.integers(1, max_drones), label="drones")
+    formation = n > 1 and draw(st.booleans(), label="formation")
+    length = draw(st.floats(6.0, 16.0), label="length")
+    lane = rho * 1.2
+    z0 = draw(st.floats(0.5, 8.0), label="z")
+    starts = np.array([[0.0, i * lane, z0] for i in range(n)])
+    dz = draw(st.one_of(st.floats(-6.0, -0.5), st.floats(-6.0, 1.0)), label="dz")
+    goals = starts + np.array([length, 0.0, 0.0])
+    goals[:, 2] = np.maximum(z0 + dz, 0.0)
+    # (rounded: a goal a denormal away from a lane would test float underflow, not the guard)
+    goals[:, 1] += round(draw(st.floats(-1.0, 1.0), label="goal y"), 3)
+    k = draw(st.integers(1, 4), label="obstacles")
+    obs = []
+    for _ in range(k):
+        i = draw(st.integers(0, n - 1), label="on lane")
+        t = draw(st.floats(0.2, 0.8), label="along")
+        c = starts[i] + t * (goals[i] - starts[i])
+        radius = draw(st.floats(0.3, 2.5), label="radius")
+        lid = draw(st.sampled_from([True, True, False]), label="lid")
+        # a lid is a cylinder's, under the line (a cone's top is a point); walls beside it too
+        off = draw(st.floats(-0.6, 0.6) if lid else st.floats(-1.3, 1.3), label="beside") * radius
+        kind = "cylinder" if lid else draw(st.sampled_from(["cylinder", "cone"]), label="kind")
+        # a lid just below the drone's line there (it descends onto it), or a tall wall
+        height = max(0.2, c[2] - draw(st.floats(0.0, 0.4))) if lid else c[2] + 5.0
+        obs.append({"type": kind, "x": c[0], "y": c[1] + off, "radius": radius, "height": height})
+    data: dict = {
+        "name": "course",
+        "params": prm,
+        "stop": {"goal_tolerance": 0.1, "max_iterations": draw(st.integers(150, 400))},
+    }
+    if formation:
+        # the leader in lane 0; followers behind it at distinct slots l >= 1.2 rho apart
+        data["leader"] = {"start": starts[0].tolist(), "goal": goals[0].tolist()}
+        data["followers"] = [
+            {"l": float(lane * i), "alpha_deg": float(draw(st.sampled_from([0, 90, -90, 45])))}
+            for i in range(1, n)
+        ]
+    else:
+        data["drones"] = [
+            {"start": starts[i].tolist(), "goal": goals[i].tolist()} for i in range(n)
+        ]
+    setup = scenario_from_data(data).setup()  # where the followers' starts and slots are
+    pts = np.vstack([setup.starts, setup.goals])
+    keep = []
+    for o in obs:
+        cls = Cylinder if o["type"] == "cylinder" else Cone
+        solid = ObstacleArrays.of([cls(o["x"], o["y"], o["radius"], o["height"])])
+        if (clearance(pts, solid) > 1e-6).all():
+            keep.append(o)
+    data["obstacles"] = keep
     return data

@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from scipy.spatial.distance import pdist
 
 from skyform import load_scenario, plan
 from skyform.compare import CONFIGS, aggregate, configured, run_record
@@ -77,7 +78,9 @@ def test_run_record_from_a_plan():
     r = plan(load_scenario("seed-triangle"), "improved")
     x = run_record(r, collision_distance=1.0)
     assert x["drones"] == 6 and x["reached"] == 6 and not x["collision"]
-    assert x["min_separation_m"] == r.metrics["min_separation_m"]
+    # recomputed here from the trajectory, every frame, every pair
+    want = min(pdist(f).min() for f in r.trajectory)
+    assert x["min_separation_m"] == pytest.approx(want, abs=1e-6)
     y = run_record(r, collision_distance=x["min_separation_m"] + 1e-6)
     assert y["collision"]  # strictly closer than the collision distance
 

@@ -1,5 +1,8 @@
+from importlib import resources
+
 import numpy as np
 import pytest
+import yaml
 
 from skyform import Planner, load_scenario, plan
 from skyform.formation import slot_offsets, slots_of
@@ -42,12 +45,26 @@ def test_goal_near_obstacle(method):
         assert r.iterations < 200
 
 
-def test_reached_agrees_with_final_distance():
-    for name in ("seed-triangle", "goal-near-obstacle"):
-        for method in ("traditional", "improved"):
-            r = plan(load_scenario(name), method)
-            d = np.linalg.norm(r.trajectory[-1] - r.goals, axis=1)
-            np.testing.assert_array_equal(r.reached, d <= r.scenario.stop.goal_tolerance)
+def test_seed_triangle_arrives_at_goals_computed_from_the_file():
+    """Independent of the planner's own bookkeeping: the goals come from the YAML text and the
+    slot formula (E8) written out here, the arrival from the trajectory."""
+    text = (resources.files("skyform") / "scenarios" / "seed-triangle.yaml").read_text("utf-8")
+    data = yaml.safe_load(text)
+    lead = np.array(data["leader"]["goal"], dtype=float)
+    goals = [lead]
+    for f in data["followers"]:
+        a, b = np.radians(f.get("alpha_deg", 0.0)), np.radians(f.get("beta_deg", 0.0))
+        back = np.array([-np.cos(b) * np.cos(a), -np.cos(b) * np.sin(a), -np.sin(b)])
+        goals.append(lead + f["l"] * back)
+    goals = np.array(goals)
+    tol = data["stop"]["goal_tolerance"]
+    r = plan(load_scenario("seed-triangle"), "improved")
+    final = np.linalg.norm(r.trajectory[-1] - goals, axis=1)
+    assert (final <= tol).all(), final
+    # it stopped at the first frame where every drone was within tolerance, not later
+    each = np.linalg.norm(r.trajectory - goals, axis=-1).max(axis=1)
+    assert np.argmax(each <= tol) == r.iterations
+    assert r.iterations < r.scenario.stop.max_iterations
 
 
 def test_every_step_is_at_most_d():
@@ -74,22 +91,32 @@ def test_leader_moves_first_then_followers_aim_at_its_new_position():
     np.testing.assert_allclose(pl.goals[1], [-3.9, 0, 5])
 
 
-def test_independent_drones_each_reach_own_goal():
+@pytest.mark.parametrize("method", ["traditional", "improved"])
+def test_head_on_drones_pass_with_keep_right_and_stall_without(method):
+    """Two drones head on along one line: the symmetric repulsion stalls the traditional method
+    for good; the improved method's keep-right (ours, Type 3) takes both past each other."""
+    goals = np.array([[10.0, 0, 5], [0.0, 0, 5]])
     scn = scenario_from_data(
         {
             "drones": [
-                {"start": [0, 0, 5], "goal": [10, 0, 5]},
-                {"start": [10, 0, 5], "goal": [0, 0, 5]},
+                {"start": [0, 0, 5], "goal": goals[0].tolist()},
+                {"start": [10, 0, 5], "goal": goals[1].tolist()},
             ],
             "stop": {"max_iterations": 3000},
         }
     )
-    r = plan(scn, "improved")
-    assert r.metrics["min_separation_m"] > 0.5
-    # head-on on one line: symmetric repulsion stalls them (a drone-induced local minimum)
-    # or lets them pass; either way `reached` must be honest
-    d = np.linalg.norm(r.trajectory[-1] - r.goals, axis=1)
-    np.testing.assert_array_equal(r.reached, d <= 0.1)
+    r = plan(scn, method)
+    final = np.linalg.norm(r.trajectory[-1] - goals, axis=1)
+    sep = np.linalg.norm(r.trajectory[:, 0] - r.trajectory[:, 1], axis=1)
+    assert sep.min() > 0.5
+    if method == "improved":
+        assert (final <= 0.1).all(), final
+        assert r.iterations < 300  # 10 m at 0.1 m per step, plus the sidestep
+        assert {e.escape for e in r.events} == {"keep-right"}
+    else:
+        # stuck face to face: each still more than 5 m from its goal after 3000 iterations
+        assert (final > 5.0).all(), final
+        assert r.iterations == 3000 and not r.reached.any()
 
 
 def test_progress_is_called_and_ends_at_final_iteration():

@@ -6,13 +6,21 @@ What must hold for every valid scenario and both methods (docs/method.md, "Robus
 * each drone moves at most ``step`` per iteration, and its path length is the sum of its moves,
   so it stays within ``iterations * step`` of its start;
 * a drone with no obstacle within rho_obs and no drone within rho_rep flies straight at a static
-  goal, exactly ``step`` per iteration (or lands on it);
+  goal, exactly ``step`` per iteration (or lands on it), unless that step would end inside a
+  solid or below the ground: then it does what the guard's rule says (tests/guard_ref.py; e.g.
+  a drone 6 cm above a lid heading down is slid sideways, since the paper's distance is blind
+  above a top);
+* the guard's promises: no position after the start inside a solid or below the ground, no step
+  longer than d, and ``guard_stops`` exactly the number of steps that ended inside a solid
+  (against a plain transcription of the loop, escapes off);
 * ``reached`` is exactly "final distance to the final goal <= goal_tolerance"; the run stops
   early only when every drone has arrived, and never runs past ``max_iterations``;
 * the metrics agree with the trajectory (separation, clearance, counts);
 * the same input gives bit-identical output.
 
-The example count comes from the hypothesis profile (tests/conftest.py): modest by default,
+``test_course_properties`` runs the same checks on small scenarios built to hit obstacles for a
+few hundred iterations, so escapes, re-counting and the guard are exercised. The example count
+comes from the hypothesis profile (tests/conftest.py): modest by default,
 ``HYPOTHESIS_PROFILE=long`` for a long run.
 """
 
@@ -21,15 +29,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import yaml
-from hypothesis import assume, given, settings
+from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.distance import pdist
 
-from skyform import plan
+from guard_ref import guarded, plain_step
+from skyform import Planner, plan
 from skyform.obstacles import clearance, paper_distance
 from skyform.scenario import MAX_COORD, Scenario, ScenarioError, scenario_from_data
-from strategies import scenario_data
+from strategies import obstacle_course, scenario_data
 
 EXAMPLES = settings().max_examples  # from the loaded profile
 TIMING_KEYS = {"planning_time_s", "step_time_ms"}
@@ -110,13 +120,30 @@ def check_metrics(r, s: Scenario, final: np.ndarray) -> None:
     assert math.isclose(m["max_final_goal_distance_m"], round(final.max(), 6), abs_tol=2e-6)
 
 
-def check_free_flight(r, s: Scenario) -> None:
-    """Where nothing repels a drone whose goal is static, it flies straight at the goal."""
+def _near_surface(q: np.ndarray, obs, tol: float) -> bool:
+    """True where the guard's inside test at ``q`` could go either way by rounding: q is within
+    ``tol`` of a solid's surface (or of the ground)."""
+    if abs(q[2]) <= tol:
+        return True
+    if not obs.m:
+        return False
+    d = np.hypot(q[0] - obs.x, q[1] - obs.y)
+    r_at = np.where(obs.cone, obs.r * (obs.h - q[2]) / obs.h, obs.r)
+    edge = np.maximum(q[2] - obs.h, d - r_at)  # <= 0 exactly where the inside test holds
+    return bool((np.abs(edge) <= tol).any())
+
+
+def check_free_flight(r, s: Scenario) -> int:
+    """Where nothing repels a drone whose goal is static, it flies straight at the goal, except
+    where that step would end inside a solid or below the ground: then the guard's documented
+    slide (tests/guard_ref.py) is what it does. Returns how many such steps were guarded."""
     setup, prm = r.setup, s.params
     lead = np.nonzero(setup.leader_of < 0)[0]  # static goals; leaders move first, from traj[t]
     traj = r.trajectory
     escaped = {(e.iteration, e.drone) for e in r.events}
     g = setup.goals[lead]
+    obs = setup.obstacles
+    guarded_steps = 0
     for t in range(r.iterations):
         p = traj[t]
         free = np.ones(lead.size, dtype=bool)
@@ -124,8 +151,8 @@ def check_free_flight(r, s: Scenario) -> None:
             d = np.linalg.norm(p[lead][:, None, :] - p[None, :, :], axis=-1)
             d[np.arange(lead.size), lead] = np.inf
             free &= d.min(axis=1) > prm.rho_rep * (1 + 1e-9)
-        if setup.obstacles.m:
-            rho, _ = paper_distance(p[lead], setup.obstacles)
+        if obs.m:
+            rho, _ = paper_distance(p[lead], obs)
             free &= (rho > prm.rho_obs * (1 + 1e-9)).all(axis=1)
         to_goal = g - p[lead]
         dist = np.linalg.norm(to_goal, axis=1)
@@ -133,13 +160,39 @@ def check_free_flight(r, s: Scenario) -> None:
             i = lead[k]
             if (t, i) in escaped or dist[k] == 0:
                 continue
-            moved = traj[t + 1, i] - p[i]
             scale = 8 * np.spacing(np.abs(p[i]).max() + np.abs(g[k]).max() + 1.0)
             if dist[k] <= prm.step:
+                # lands on its goal, which lies outside every solid and above the ground
                 np.testing.assert_allclose(traj[t + 1, i], g[k], rtol=0, atol=scale)
-            else:
-                want = to_goal[k] * (prm.step / dist[k])
-                np.testing.assert_allclose(moved, want, rtol=1e-6, atol=scale + 1e-9 * prm.step)
+                continue
+            want = p[i] + to_goal[k] * (prm.step / dist[k])
+            if prm.guard:
+                if _near_surface(want, obs, 1e-9 * (1 + np.abs(want).max())):
+                    continue  # the guard's inside test may go either way by rounding
+                q, stopped = guarded(p[i], want, obs)
+                if (q[0] != want).any():
+                    guarded_steps += 1
+                    if stopped[0]:
+                        assert r.guard_stops > 0
+                want = q[0]
+            np.testing.assert_allclose(
+                traj[t + 1, i], want, rtol=1e-6, atol=scale + 1e-9 * prm.step
+            )
+    return guarded_steps
+
+
+def check_guard_promises(r, s: Scenario) -> None:
+    """The guard's own promises (Params.guard): no position after the start is inside a solid
+    (true 3D clearance) or below the ground. (Each step <= d is checked by check_plan.)"""
+    if not s.params.guard:
+        return
+    traj = r.trajectory[1:]
+    assert (traj[..., 2] >= 0).all(), "a guarded step ended below the ground"
+    obs = r.setup.obstacles
+    if obs.m and traj.size:
+        c = clearance(traj.reshape(-1, 3), obs)
+        tol = 1e-9 * (1 + np.abs(traj).max())
+        assert c.min() > -tol, f"a guarded step ended inside a solid (clearance {c.min()!r})"
 
 
 @settings(max_examples=EXAMPLES)
@@ -148,6 +201,75 @@ def test_plan_properties(data, method):
     s = _scenario(data)
     r = check_plan(s, method)
     check_free_flight(r, s)
+    check_guard_promises(r, s)
+
+
+def _course(data, method):
+    s = _scenario(data)
+    r = check_plan(s, method)
+    guarded_steps = check_free_flight(r, s)
+    check_guard_promises(r, s)
+    event(f"events > 0: {len(r.events) > 0}")
+    event(f"escapes: {any(e.escape != 'none' for e in r.events)}")
+    event(f"guard stops > 0: {r.guard_stops > 0}")
+    event(f"free steps guarded: {guarded_steps > 0}")
+
+
+@settings(max_examples=max(20, EXAMPLES // 3))
+@given(obstacle_course(), st.sampled_from(["traditional", "improved"]))
+def test_course_properties(data, method):
+    """Small scenarios built to hit obstacles, run a few hundred iterations: the same facts as
+    test_plan_properties where escapes, re-counting and the guard actually happen."""
+    _course(data, method)
+
+
+@pytest.mark.slow
+@settings(max_examples=600)
+@given(obstacle_course(max_drones=6), st.sampled_from(["traditional", "improved"]))
+def test_course_properties_long(data, method):
+    _course(data, method)
+
+
+def _guard_count(data, method):
+    """Every iteration against a plain transcription of the loop with the documented guard
+    (tests/guard_ref.py; the escapes are off, they change the force): the same positions, and
+    guard_stops is exactly the number of steps that ended inside a solid."""
+    s = _scenario(data)
+    pl = Planner(s, method)
+    want_stops = unsure_steps = 0
+    for _ in range(s.stop.max_iterations):
+        if pl.arrived().all():
+            break  # where the planner's run stops
+        want, stops, unsure = plain_step(pl)
+        before = pl.guard_stops
+        pl.step()
+        sure = ~unsure
+        np.testing.assert_allclose(pl.p[sure], want[sure], rtol=0, atol=1e-9)
+        # a drone on a decision boundary may or may not have been stopped by the guard
+        assert stops <= pl.guard_stops - before <= stops + int(unsure.sum())
+        want_stops += stops
+        unsure_steps += int(unsure.sum())
+        want[unsure] = pl.p[unsure]  # compare one iteration at a time, from the same state
+        pl.p[:] = want
+        pl._update_follower_goals()
+    assert want_stops <= pl.guard_stops <= want_stops + unsure_steps
+    event(f"guard stops > 0: {want_stops > 0}")
+    event(f"boundary steps: {unsure_steps > 0}")
+
+
+@settings(max_examples=max(20, EXAMPLES // 4))
+@given(obstacle_course(escapes_off=True), st.sampled_from(["traditional", "improved"]))
+def test_guard_stops_count_the_changed_steps(data, method):
+    _guard_count(data, method)
+
+
+@pytest.mark.slow
+@settings(max_examples=300)
+@given(
+    obstacle_course(max_drones=6, escapes_off=True), st.sampled_from(["traditional", "improved"])
+)
+def test_guard_stops_count_the_changed_steps_long(data, method):
+    _guard_count(data, method)
 
 
 @settings(max_examples=max(10, EXAMPLES // 3))

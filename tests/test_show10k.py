@@ -4,9 +4,10 @@ is a benchmark, not a test)."""
 from importlib import resources
 
 import numpy as np
+import pytest
 
 from skyform.planner import Planner
-from skyform.scenario import scenario_from_data
+from skyform.scenario import MAX_TRAJECTORY_BYTES, ScenarioError, scenario_from_data
 from skyform.suites import SHOW_10K, large_formation, show_10k_yaml
 
 
@@ -16,9 +17,20 @@ def test_file_is_the_generators_output():
     assert sum(1 for line in text.splitlines() if line.startswith("- {l: ")) == 9_999
 
 
-def test_trajectory_fits_in_memory():
-    frames = SHOW_10K["max_iterations"] + 1
-    assert frames * SHOW_10K["n"] * 3 * 8 < 2 * 10**9
+def test_validation_admits_show_10k_and_refuses_a_longer_trajectory():
+    """show-10k's trajectory (max_iterations + 1 frames x 10,000 drones) is within validation's
+    memory limit; the first max_iterations whose trajectory is over it is refused, by field."""
+    data = large_formation(**SHOW_10K, name="show-10k")
+    scenario_from_data(data)  # does not raise
+    frame = 10_000 * 3 * 8
+    over = MAX_TRAJECTORY_BYTES // frame  # (over + 1) frames exceed the limit
+    assert SHOW_10K["max_iterations"] < over
+    data["stop"] = {**data["stop"], "max_iterations": over}
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_data(data)
+    assert e.value.field == "stop.max_iterations"
+    data["stop"]["max_iterations"] = over - 1
+    scenario_from_data(data)  # the longest trajectory within the limit: admitted
 
 
 def test_a_few_iterations_of_show_10k():
