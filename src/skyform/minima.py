@@ -30,6 +30,7 @@ import numpy as np
 
 from .obstacles import radius_at_height
 from .params import Method
+from .subgoal import SubgoalEscape
 
 OSC_WINDOW = 8  # [iterations] window of the oscillation test
 NEGLIGIBLE = 0.05  # an obstacle's repulsion below this fraction of the largest one is ignored
@@ -77,6 +78,9 @@ class MinimaTracker:
         self.involved: dict[int, tuple[int, ...]] = {}
         self.tangent = np.zeros(n, dtype=bool)  # the tangent escape is on for this drone
         self.last_stuck = np.full((n, 3), np.nan)  # where the drone last got stuck [m]
+        # ours: the complete escape (sub-goals from a global path, skyform.subgoal)
+        on = self.use_tangent and prm.subgoal and not getattr(prm, "paper_only", False)
+        self.subgoal = SubgoalEscape(self) if on else None
 
     # -----------------------------------------------------------------------------------------
     def adjust(self, idx: np.ndarray, u: np.ndarray, f: np.ndarray, parts) -> np.ndarray:
@@ -112,6 +116,8 @@ class MinimaTracker:
         new = away & ~active & stalled
         if new.any():
             self._enter(idx, np.nonzero(new)[0], rho, f_obs)
+        if self.subgoal is not None:
+            self.subgoal.update(idx)  # stuck twice in the same place: a sub-goal (ours)
         return self._escape_forces(idx, f, p, rho, f_obs, grad)
 
     # -----------------------------------------------------------------------------------------

@@ -73,6 +73,11 @@ class Params(BaseModel):
     goal_scaled: bool = Field(
         True, description="use the goal-distance-scaled obstacle repulsion (improved method only)"
     )
+    subgoal: bool = Field(
+        True,
+        description="ours, improved method with escape on: a drone stuck twice in the same place "
+        "follows sub-goals from a coarse global path (skyform.subgoal)",
+    )
     guard: bool = Field(
         True,
         description="ours, both methods: a step that would end inside a solid obstacle (true 3D) "
