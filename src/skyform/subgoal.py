@@ -37,18 +37,28 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .obstacles import ObstacleArrays, radius_at_height
 
-MAX_CELLS = 4096  # grid size limit; the cell grows beyond it
-CELL = 0.4  # [m] default cell side
+MAX_CELLS = 2048  # grid size limit; the cell grows beyond it
+CELL = 0.5  # [m] default cell side
 SOFT_COST = 4.0  # extra cost per metre at a footprint's edge, falling to 0 at the margin
 AVOID_COST = 30.0  # extra cost per metre within avoid_radius of a visited minimum
-_NEIGHBOURS = tuple(
-    (di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj
-)
+_NEIGHBOURS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+# positions in a flattened 3 x 3 window: the neighbour, and the two cells beside a diagonal move
+_NB = np.array([(1 + di) * 3 + 1 + dj for di, dj in _NEIGHBOURS])
+_SIDE1 = np.array([(1 + di) * 3 + 1 for di, dj in _NEIGHBOURS])
+_SIDE2 = np.array([4 + dj for di, dj in _NEIGHBOURS])
+_LEN = np.array([math.hypot(di, dj) for di, dj in _NEIGHBOURS])
+
+
+def _SHIFT(nx: int) -> np.ndarray:
+    return np.array([di * nx + dj for di, dj in _NEIGHBOURS])
+
+
 GROW = 4  # box sizes tried (the pad doubles each time) before there is no path
 PULL_WINDOW = 48  # path points tried ahead of each corner by string pulling
 
@@ -125,9 +135,9 @@ class Grid:
     def index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(row, column) of the cells holding the points ``xy`` (..., 2), clipped to the grid."""
         ny, nx = self.cost.shape
-        j = np.clip(((xy[..., 0] - self.x0) / self.cell).astype(np.int64), 0, nx - 1)
-        i = np.clip(((xy[..., 1] - self.y0) / self.cell).astype(np.int64), 0, ny - 1)
-        return i, j
+        j = ((xy[..., 0] - self.x0) * (1.0 / self.cell)).astype(np.int64)
+        i = ((xy[..., 1] - self.y0) * (1.0 / self.cell)).astype(np.int64)
+        return np.minimum(np.maximum(i, 0), ny - 1), np.minimum(np.maximum(j, 0), nx - 1)
 
     def centre(self, i, j) -> np.ndarray:
         return np.stack([self.x0 + (j + 0.5) * self.cell, self.y0 + (i + 0.5) * self.cell], axis=-1)
@@ -144,15 +154,20 @@ def cost_grid(
     avoid: np.ndarray | None = None,
     avoid_radius: float = 1.0,
     pad: float | None = None,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Grid:
     """The grid over the box around ``start`` and ``goal`` (2,), padded by ``pad`` (default: a
     quarter of their distance, at least 3 margins and 2 m): blocked within ``clear`` + half a
     cell diagonal of a footprint, cost 1 + SOFT_COST (1 - c / margin) in the band c < margin,
-    plus AVOID_COST within ``avoid_radius`` of each point of ``avoid`` (k, 2)."""
-    span = float(np.hypot(*(goal - start)))
-    pad = max(0.25 * span, 3.0 * margin, 2.0) if pad is None else pad
-    lo = np.minimum(start, goal) - pad
-    hi = np.maximum(start, goal) + pad
+    plus AVOID_COST within ``avoid_radius`` of each point of ``avoid`` (k, 2). ``box`` (lo, hi)
+    replaces the padded box."""
+    if box is None:
+        span = float(np.hypot(*(goal - start)))
+        pad = max(0.25 * span, 3.0 * margin, 2.0) if pad is None else pad
+        lo = np.minimum(start, goal) - pad
+        hi = np.maximum(start, goal) + pad
+    else:
+        lo, hi = (np.asarray(v, dtype=np.float64) for v in box)
     size = hi - lo
     cell = max(cell, math.sqrt(size[0] * size[1] / MAX_CELLS))
     nx, ny = (int(v) for v in np.maximum(np.ceil(size / cell), 1))
@@ -193,24 +208,23 @@ def grid_path(grid: Grid, start: np.ndarray, goal: np.ndarray):
         if not np.isfinite(cost[i, j]):
             cost[i, j] = 1.0 + SOFT_COST
     free = np.isfinite(cost)
-    # the 8 neighbours of every cell as one (ny, nx, 8) table, in CSR order (both directions)
+    # the 8 neighbours of every cell as one (ny, nx, 8) table, in CSR order (both directions):
+    # 3 x 3 windows of the padded grids, the centre dropped
     fpad = np.zeros((ny + 2, nx + 2), dtype=bool)
     fpad[1:-1, 1:-1] = free
     cost0 = np.where(free, cost, 0.0)
     cpad = np.zeros((ny + 2, nx + 2))
     cpad[1:-1, 1:-1] = cost0
-    ids = np.arange(ny * nx).reshape(ny, nx)
-    nb = np.empty((ny, nx, 8), dtype=np.int64)
-    ok = np.empty((ny, nx, 8), dtype=bool)
-    w = np.empty((ny, nx, 8))
-    for q, (di, dj, length) in enumerate(_NEIGHBOURS):
-        o = fpad[1 + di : 1 + di + ny, 1 + dj : 1 + dj + nx] & free
-        if di and dj:  # no corner cutting
-            o &= fpad[1 + di : 1 + di + ny, 1 : 1 + nx] & fpad[1 : 1 + ny, 1 + dj : 1 + dj + nx]
-        ok[..., q] = o
-        nb[..., q] = ids + (di * nx + dj)
-        there = cpad[1 + di : 1 + di + ny, 1 + dj : 1 + dj + nx]
-        w[..., q] = (0.5 * length * grid.cell) * (cost0 + there)
+    fw = sliding_window_view(fpad, (3, 3))  # (ny, nx, 3, 3) views, no copy
+    cw = sliding_window_view(cpad, (3, 3))
+    ok = fw[:, :, _NB // 3, _NB % 3]
+    ok &= fw[:, :, _SIDE1 // 3, _SIDE1 % 3]  # no corner cutting
+    ok &= fw[:, :, _SIDE2 // 3, _SIDE2 % 3]
+    ok &= free[..., None]
+    w = cw[:, :, _NB // 3, _NB % 3]
+    w += cost0[..., None]
+    w *= (0.5 * grid.cell) * _LEN
+    nb = np.arange(ny * nx).reshape(ny, nx, 1) + _SHIFT(nx)
     indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=2).ravel())])
     g = csr_matrix((w[ok], nb[ok], indptr), shape=(ny * nx, ny * nx))
     s, t = si * nx + sj, gi * nx + gj
@@ -227,8 +241,8 @@ def grid_path(grid: Grid, start: np.ndarray, goal: np.ndarray):
 
 def _segments_ok(grid: Grid, a: np.ndarray, b: np.ndarray, budget: np.ndarray) -> np.ndarray:
     """(k,) bool: the straight segments a -> b[k] cross no blocked cell (the cell holding ``a``
-    excepted) and cost at most ``budget[k]`` (the grid path's cost between them) plus half a
-    cell (sampling)."""
+    excepted) and cost at most ``budget[k]`` (the grid path's cost between them) plus 1.5 cells
+    (sampling, and ends anywhere in their cells)."""
     length = np.hypot(*(b - a).T)
     ns = max(2, int(np.ceil(length.max(initial=0.0) / (0.75 * grid.cell))) + 1)
     t = np.linspace(0.0, 1.0, ns)
@@ -238,7 +252,8 @@ def _segments_ok(grid: Grid, a: np.ndarray, b: np.ndarray, budget: np.ndarray) -
     ai, aj = grid.index(a)
     c = np.where((i == ai) & (j == aj), 1.0, c)
     seg_cost = c.mean(axis=1) * length
-    return np.isfinite(c).all(axis=1) & (seg_cost <= budget + 0.5 * grid.cell)
+    # slack: sampling, and the ends (start, goal) that lie anywhere in their cells
+    return np.isfinite(c).all(axis=1) & (seg_cost <= budget + 1.5 * grid.cell)
 
 
 def string_pull(grid: Grid, pts: np.ndarray, cum: np.ndarray) -> np.ndarray:
@@ -258,6 +273,24 @@ def string_pull(grid: Grid, pts: np.ndarray, cum: np.ndarray) -> np.ndarray:
     return np.array(out).reshape(-1, 2)
 
 
+def _box(s, g, fp: Footprints, pad: float, reach: float):
+    """The box around s and g padded by ``pad``, grown (twice) to hold, with ``pad`` around
+    them, the footprints it touches: room to go round a cluster that blocks the way."""
+    lo, hi = np.minimum(s, g) - pad, np.maximum(s, g) + pad
+    flo = np.stack([fp.cx - fp.r, fp.cy - fp.r], axis=1) - reach
+    fhi = np.stack([fp.cx + fp.r, fp.cy + fp.r], axis=1) + reach
+    if fp.polygons:
+        flo = np.vstack([flo, [v.min(axis=0) - reach for v in fp.polygons]])
+        fhi = np.vstack([fhi, [v.max(axis=0) + reach for v in fp.polygons]])
+    for _ in range(2):
+        touch = (fhi >= lo).all(axis=1) & (flo <= hi).all(axis=1)
+        if not touch.any():
+            break
+        lo = np.minimum(lo, flo[touch].min(axis=0) - pad)
+        hi = np.maximum(hi, fhi[touch].max(axis=0) + pad)
+    return lo, hi
+
+
 def global_path(
     start,
     goal,
@@ -273,16 +306,16 @@ def global_path(
 ) -> np.ndarray | None:
     """A coarse collision-free path in the horizontal plane at height ``z`` [m] from ``start`` to
     ``goal`` (their x, y are used): the corners where it turns, (k, 2) [m], ending at the goal;
-    None when the grid has no path. The grid covers the box around start and goal padded by a
-    quarter of their distance (at least 3 margins); without a path there, the pad doubles, up to
-    ``GROW`` boxes. ``avoid`` (k, 2 or 3): points the path should keep
-    ``avoid_radius`` from where it can (the minima already visited). See the module doc."""
+    None when the grid has no path. The grid covers the box around start and goal padded by
+    ``pad`` = 3 margins (at least 2 m), grown to hold the footprints it touches with ``pad``
+    around them; without a path there, the pad doubles, up to ``GROW`` boxes. ``avoid`` (k, 2
+    or 3): points the path should keep ``avoid_radius`` from where it can (the minima already
+    visited). See the module doc."""
     s = np.asarray(start, dtype=np.float64)[:2]
     g = np.asarray(goal, dtype=np.float64)[:2]
     fp = footprints(obstacles, z, polygons)
     av = None if avoid is None else np.asarray(avoid, dtype=np.float64).reshape(len(avoid), -1)
-    span = float(np.hypot(*(g - s)))
-    pad = max(0.25 * span, 3.0 * margin, 2.0)
+    pad = max(3.0 * margin, 2.0)
     for _ in range(GROW):  # a box too small for the detour: grow it
         grid = cost_grid(
             s,
@@ -293,7 +326,7 @@ def global_path(
             cell=cell,
             avoid=None if av is None else av[:, :2],
             avoid_radius=avoid_radius,
-            pad=pad,
+            box=_box(s, g, fp, pad, margin + clear),
         )
         found = grid_path(grid, s, g)
         if found is not None:
