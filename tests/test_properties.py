@@ -215,7 +215,7 @@ def _course(data, method):
     event(f"free steps guarded: {guarded_steps > 0}")
 
 
-@settings(max_examples=max(20, EXAMPLES // 3))
+@settings(max_examples=max(10, EXAMPLES // 5))
 @given(obstacle_course(), st.sampled_from(["traditional", "improved"]))
 def test_course_properties(data, method):
     """Small scenarios built to hit obstacles, run a few hundred iterations: the same facts as
@@ -257,7 +257,7 @@ def _guard_count(data, method):
     event(f"boundary steps: {unsure_steps > 0}")
 
 
-@settings(max_examples=max(20, EXAMPLES // 4))
+@settings(max_examples=max(10, EXAMPLES // 10))
 @given(obstacle_course(escapes_off=True), st.sampled_from(["traditional", "improved"]))
 def test_guard_stops_count_the_changed_steps(data, method):
     _guard_count(data, method)

@@ -1,6 +1,7 @@
 """The complete escape (ours, skyform.subgoal): the global path by itself against hand-built
 layouts, and end to end on the pocket traps, where the local escapes re-enter one minimum."""
 
+import functools
 import itertools
 import math
 
@@ -132,8 +133,13 @@ def without_subgoal(name):
     return s.model_copy(update={"params": s.params.model_copy(update={"subgoal": False})})
 
 
+@functools.cache
+def trapped_run(name):
+    return plan(without_subgoal(name), "improved")
+
+
 def _trapped(name):
-    r = plan(without_subgoal(name), "improved")
+    r = trapped_run(name)
     goal = np.array([30.0, 0.0, 5.0])  # from the file
     assert np.linalg.norm(r.trajectory[-1, 0] - goal) > 10
     assert r.iterations == r.scenario.stop.max_iterations and not r.reached.any()
@@ -168,7 +174,7 @@ def test_the_subgoal_escape_gets_out_of_the_pocket(name):
 
 
 def test_the_global_path_from_the_trap_leaves_the_pocket():
-    r = plan(without_subgoal("pocket-arc3"), "improved")
+    r = trapped_run("pocket-arc3")
     stuck = np.array(r.events[-1].position)
     obs = r.setup.obstacles
     path = global_path(stuck, [30, 0, 5], obs, z=5.0, margin=1.5, clear=0.2)
