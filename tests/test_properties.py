@@ -9,7 +9,8 @@ What must hold for every valid scenario and both methods (docs/method.md, "Robus
   goal, exactly ``step`` per iteration (or lands on it), unless that step would end inside a
   solid or below the ground: then it does what the guard's rule says (tests/guard_ref.py; e.g.
   a drone 6 cm above a lid heading down is slid sideways, since the paper's distance is blind
-  above a top);
+  above a top); with the complete escape on, up to the drone's first event (after it, the drone
+  may fly toward a sub-goal; tests/test_subgoal.py);
 * the guard's promises: no position after the start inside a solid or below the ground, no step
   longer than d, and ``guard_stops`` exactly the number of steps that ended inside a solid
   (against a plain transcription of the loop, escapes off);
@@ -133,6 +134,20 @@ def _near_surface(q: np.ndarray, obs, tol: float) -> bool:
     return bool((np.abs(edge) <= tol).any())
 
 
+T_NEVER = 1 << 62
+
+
+def _subgoal_on(r) -> bool:
+    """The complete escape is on for this run (improved, escape, subgoal, not paper_only)."""
+    prm = r.params
+    return (
+        r.method == "improved"
+        and prm.escape
+        and getattr(prm, "subgoal", False)
+        and not getattr(prm, "paper_only", False)
+    )
+
+
 def check_free_flight(r, s: Scenario) -> int:
     """Where nothing repels a drone whose goal is static, it flies straight at the goal, except
     where that step would end inside a solid or below the ground: then the guard's documented
@@ -141,6 +156,12 @@ def check_free_flight(r, s: Scenario) -> int:
     lead = np.nonzero(setup.leader_of < 0)[0]  # static goals; leaders move first, from traj[t]
     traj = r.trajectory
     escaped = {(e.iteration, e.drone) for e in r.events}
+    # the complete escape (ours) may point a drone at a sub-goal once it has been stuck (twice):
+    # its straight flight at the final goal is checked up to its first event only
+    sub = _subgoal_on(r)
+    first = {}
+    for e in r.events:
+        first.setdefault(e.drone, e.iteration)
     g = setup.goals[lead]
     obs = setup.obstacles
     guarded_steps = 0
@@ -158,7 +179,7 @@ def check_free_flight(r, s: Scenario) -> int:
         dist = np.linalg.norm(to_goal, axis=1)
         for k in np.nonzero(free)[0]:
             i = lead[k]
-            if (t, i) in escaped or dist[k] == 0:
+            if (t, i) in escaped or dist[k] == 0 or (sub and t >= first.get(i, T_NEVER)):
                 continue
             scale = 8 * np.spacing(np.abs(p[i]).max() + np.abs(g[k]).max() + 1.0)
             if dist[k] <= prm.step:

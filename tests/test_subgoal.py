@@ -198,7 +198,7 @@ def test_memory_and_plans_are_bounded():
     r = pl.run()
     sg = pl.minima.subgoal
     assert r.reached.all()
-    assert len(sg.memory[0]) == len(r.events)  # every event remembered
+    assert len(sg.memory[0]) == len(r.events)  # every detection remembered (one event each)
     assert 1 <= sg.plans[0] <= sg.MAX_PLANS
     assert not sg.path  # the phase ended
     np.testing.assert_array_equal(pl.goals[0], r.goals[0])  # the goal is the final goal again

@@ -116,8 +116,8 @@ class MinimaTracker:
         new = away & ~active & stalled
         if new.any():
             self._enter(idx, np.nonzero(new)[0], rho, f_obs)
-        if self.subgoal is not None:
-            self.subgoal.update(idx)  # stuck twice in the same place: a sub-goal (ours)
+        if self.subgoal is not None:  # ours: stuck twice in the same place -> a sub-goal
+            self.subgoal.update(idx, idx[new & self.stuck[idx]])
         return self._escape_forces(idx, f, p, rho, f_obs, grad)
 
     # -----------------------------------------------------------------------------------------

@@ -382,7 +382,9 @@ def subgoal(position, goal, obstacles, *, margin: float, **kw) -> np.ndarray | N
 class SubgoalEscape:
     """Per-drone state of the complete escape, driven by the planner's minima tracker.
 
-    * every local-minimum event of a drone with a static goal is remembered (the memory);
+    * every detection of a drone with a static goal as stuck is remembered (the memory of
+      visited minima) — detections, not counted events, so the rule does not depend on how
+      episodes are counted;
     * when a drone is stuck again within ``same`` of a minimum it visited before ("stuck twice in
       the same place"), a global path is planned from it to its goal that keeps away from all
       its visited minima; its corners become the drone's sub-goals: ``planner.goals[i]`` points
@@ -415,26 +417,25 @@ class SubgoalEscape:
         self.path: dict[int, list[np.ndarray]] = {}
         self.left = np.zeros(pl.n)  # iterations left on the current leg
         self.plans = np.zeros(pl.n, dtype=np.int64)
-        self.seen = 0  # events already looked at
 
     def active(self) -> np.ndarray:
         return np.array(sorted(self.path), dtype=np.intp)
 
-    def update(self, idx: np.ndarray) -> None:
-        """Once per group and iteration, after detection: remember new minima, plan where a
-        drone is stuck twice in the same place, and move the sub-goals on."""
-        t = self.tracker
-        for e in t.events[self.seen :]:
-            i = e.drone
+    def update(self, idx: np.ndarray, entered: np.ndarray) -> None:
+        """Once per group and iteration, after detection. ``entered``: the drones (global
+        indices) that have just been detected stuck (each detection, whatever the event count
+        makes of it). Remembers their positions, plans for a drone stuck again within ``same``
+        of a minimum it visited before, and moves the sub-goals of the drones of ``idx`` on."""
+        pl = self.planner
+        for i in entered.tolist():
             if not self.static[i]:
                 continue
-            p = np.array(e.position)
+            p = pl.p[i].copy()
             mem = self.memory.setdefault(i, [])
             again = any(np.linalg.norm(p - q) <= self.same for q in mem)
             mem.append(p)
             if again and self.plans[i] < self.MAX_PLANS:
                 self._plan(i)
-        self.seen = len(t.events)
         if self.path:
             for i in [i for i in idx.tolist() if i in self.path]:
                 self._advance(i)
