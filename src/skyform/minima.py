@@ -80,7 +80,12 @@ class MinimaTracker:
         self.last_stuck = np.full((n, 3), np.nan)  # where the drone last got stuck [m]
         # ours: the complete escape (sub-goals from a global path, skyform.subgoal)
         on = self.use_tangent and prm.subgoal and not getattr(prm, "paper_only", False)
-        self.subgoal = SubgoalEscape(self) if on else None
+        s = planner.setup
+        self.subgoal = (
+            SubgoalEscape(prm, s.goals, s.leader_of < 0, planner.obs, self._end_escape)
+            if on
+            else None
+        )
 
     # -----------------------------------------------------------------------------------------
     def adjust(self, idx: np.ndarray, u: np.ndarray, f: np.ndarray, parts) -> np.ndarray:
@@ -117,7 +122,7 @@ class MinimaTracker:
         if new.any():
             self._enter(idx, np.nonzero(new)[0], rho, f_obs)
         if self.subgoal is not None:  # ours: stuck twice in the same place -> a sub-goal
-            self.subgoal.update(idx, idx[new & self.stuck[idx]])
+            self.subgoal.update(pl.p, pl.goals, idx, idx[new & self.stuck[idx]])
         return self._escape_forces(idx, f, p, rho, f_obs, grad)
 
     # -----------------------------------------------------------------------------------------
@@ -184,6 +189,15 @@ class MinimaTracker:
             if escape == "none":
                 # Nothing will get it out: it stays counted as stuck until it moves on by itself.
                 self.budget[i] = np.inf
+
+    def _end_escape(self, i: int) -> None:
+        """End drone i's escape now (its sub-goals start: it flies the plain field to them)."""
+        self.stuck[i] = False
+        self.kind[i] = 0
+        self.tangent[i] = False
+        self.obstacle[i] = -1
+        self.involved.pop(i, None)
+        self.history[:, i] = np.nan
 
     def _has_neighbour(self, i: int) -> bool:
         pl = self.planner

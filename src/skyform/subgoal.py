@@ -380,102 +380,101 @@ def subgoal(position, goal, obstacles, *, margin: float, **kw) -> np.ndarray | N
 
 
 class SubgoalEscape:
-    """Per-drone state of the complete escape, driven by the planner's minima tracker.
+    """Per-drone state of the complete escape: the planner drives it with its arrays.
 
     * every detection of a drone with a static goal as stuck is remembered (the memory of
       visited minima) — detections, not counted events, so the rule does not depend on how
       episodes are counted;
-    * when a drone is stuck again within ``same`` of a minimum it visited before ("stuck twice in
-      the same place"), a global path is planned from it to its goal that keeps away from all
-      its visited minima; its corners become the drone's sub-goals: ``planner.goals[i]`` points
-      at the current one (so the attraction, and the goal-scaled repulsion, use it) and the
-      local escape under way ends;
+    * when a drone is detected stuck again within ``same`` (= rho_obs) of a minimum it visited
+      before ("stuck twice in the same place"), a global path is planned from it to its goal that
+      keeps away from all its visited minima; its corners become the drone's sub-goals: its row
+      of the goals array ``G`` is the current one (so the attraction, and the goal-scaled
+      repulsion, use it), and ``end_escape(i)`` ends the local escape under way;
     * a sub-goal is passed when the drone is within ``reach`` of it; the phase ends (the goal is
-      the final goal again) when the final goal is in plain view, the last corner is reached, or
+      the final goal again) when the final goal is in plain view, the last corner is passed, or
       the drone spent more than its budget (2 x the leg's length / d + 50 iterations) on one
       leg; a drone is planned for at most ``MAX_PLANS`` times, after which it keeps the local
       escapes only. So every phase ends, and a drone has finitely many.
 
-    Followers are not handled (their goal is their slot, recomputed from the leader every
-    iteration); a formation's leader is.
+    Parameters: ``params`` (step, rho_obs), ``final`` (n, 3) final goals, ``static`` (n,) bool
+    (drones whose goal is fixed: independent drones and leaders; followers chase their slot and
+    are left alone), ``obstacles`` (cylinders and cones), ``polygons`` ((vertices, height)
+    pairs: prisms), ``end_escape`` (called with a drone's index when its sub-goals start).
     """
 
     MAX_PLANS = 6
 
-    def __init__(self, tracker) -> None:
-        pl = tracker.planner
-        prm = tracker.params
-        self.tracker = tracker
-        self.planner = pl
-        self.final = pl.setup.goals
-        self.static = pl.setup.leader_of < 0
-        self.margin = 0.5 * prm.rho_obs
-        self.same = prm.rho_obs
-        self.reach = max(2.0 * prm.step, 0.5)
-        self.clear = 0.2  # merge: scenario.limits.min_clearance
+    def __init__(
+        self,
+        params,
+        final: np.ndarray,
+        static: np.ndarray,
+        obstacles,
+        end_escape=None,
+        polygons: Sequence = (),
+        clear: float = 0.2,  # merge: scenario.limits.min_clearance
+    ) -> None:
+        n = final.shape[0]
+        self.final = final
+        self.static = static
+        self.obstacles = obstacles
+        self.polygons = tuple(polygons)
+        self.end_escape = end_escape
+        self.step = float(params.step)
+        self.margin = 0.5 * params.rho_obs
+        self.same = float(params.rho_obs)
+        self.reach = max(2.0 * params.step, 0.5)
+        self.clear = clear
         self.memory: dict[int, list[np.ndarray]] = {}
         self.path: dict[int, list[np.ndarray]] = {}
-        self.left = np.zeros(pl.n)  # iterations left on the current leg
-        self.plans = np.zeros(pl.n, dtype=np.int64)
+        self.left = np.zeros(n)  # iterations left on the current leg
+        self.plans = np.zeros(n, dtype=np.int64)
 
-    def active(self) -> np.ndarray:
-        return np.array(sorted(self.path), dtype=np.intp)
-
-    def update(self, idx: np.ndarray, entered: np.ndarray) -> None:
-        """Once per group and iteration, after detection. ``entered``: the drones (global
-        indices) that have just been detected stuck (each detection, whatever the event count
-        makes of it). Remembers their positions, plans for a drone stuck again within ``same``
-        of a minimum it visited before, and moves the sub-goals of the drones of ``idx`` on."""
-        pl = self.planner
-        for i in entered.tolist():
+    def update(self, P: np.ndarray, G: np.ndarray, idx, entered) -> None:
+        """Once per group and iteration, after detection, with the positions ``P`` (n, 3) and the
+        goals ``G`` (n, 3, written). ``entered``: the drones just detected stuck. Remembers
+        their positions, plans for a drone stuck again within ``same`` of a minimum it visited
+        before, and moves the sub-goals of the drones of ``idx`` on."""
+        for i in np.asarray(entered).tolist():
             if not self.static[i]:
                 continue
-            p = pl.p[i].copy()
+            p = P[i].copy()
             mem = self.memory.setdefault(i, [])
             again = any(np.linalg.norm(p - q) <= self.same for q in mem)
             mem.append(p)
             if again and self.plans[i] < self.MAX_PLANS:
-                self._plan(i)
+                self._plan(i, P, G)
         if self.path:
-            for i in [i for i in idx.tolist() if i in self.path]:
-                self._advance(i)
+            for i in [i for i in np.asarray(idx).tolist() if i in self.path]:
+                self._advance(i, P, G)
 
-    def _plan(self, i: int) -> None:
-        pl = self.planner
-        p = pl.p[i]
+    def _plan(self, i: int, P, G) -> None:
+        p = P[i]
         self.plans[i] += 1
         path = global_path(
             p,
             self.final[i],
-            pl.obs,
+            self.obstacles,
             z=float(p[2]),
             margin=self.margin,
             clear=self.clear,
             avoid=np.array(self.memory[i]),
             avoid_radius=self.same / 2,
+            polygons=self.polygons,
         )
         if path is None or len(path) < 2:  # no path, or the goal is the first corner
             return
-        corners = [np.array([x, y, p[2]]) for x, y in path[:-1]]
-        self.path[i] = corners
-        self._leg(i, p)
-        # the local escape under way ends: the drone flies the plain field to its sub-goal
-        t = self.tracker
-        t.stuck[i] = False
-        t.kind[i] = 0
-        t.tangent[i] = False
-        t.obstacle[i] = -1
-        t.involved.pop(i, None)
-        t.history[:, i] = np.nan
+        self.path[i] = [np.array([x, y, p[2]]) for x, y in path[:-1]]
+        self._leg(i, p, G)
+        if self.end_escape is not None:
+            self.end_escape(i)  # the drone flies the plain field to its sub-goal
 
-    def _leg(self, i: int, p: np.ndarray) -> None:
-        step = self.planner.params.step
-        self.left[i] = 2.0 * np.linalg.norm(self.path[i][0] - p) / step + 50
-        self.planner.goals[i] = self.path[i][0]
+    def _leg(self, i: int, p: np.ndarray, G) -> None:
+        self.left[i] = 2.0 * np.linalg.norm(self.path[i][0] - p) / self.step + 50
+        G[i] = self.path[i][0]
 
-    def _advance(self, i: int) -> None:
-        pl = self.planner
-        p = pl.p[i]
+    def _advance(self, i: int, P, G) -> None:
+        p = P[i]
         self.left[i] -= 1
         corners = self.path[i]
         passed = np.linalg.norm(p[:2] - corners[0][:2]) <= self.reach
@@ -483,9 +482,10 @@ class SubgoalEscape:
             corners.pop(0)
         done = not corners or self.left[i] <= 0
         if not done:
-            done = segment_clear(p, self.final[i], footprints(pl.obs, p[2]), self.margin)
+            fp = footprints(self.obstacles, p[2], self.polygons)
+            done = segment_clear(p, self.final[i], fp, self.margin)
         if done:
             del self.path[i]
-            pl.goals[i] = self.final[i]
+            G[i] = self.final[i]
         elif passed:
-            self._leg(i, p)
+            self._leg(i, p, G)
