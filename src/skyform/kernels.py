@@ -40,7 +40,8 @@ N_P = 12
 # switches
 S_GOAL_SCALED, S_TANGENT, S_WEIGHTED, S_GUARD, S_KEEP_RIGHT, S_ESCALATE, S_KEEP_CLEAR = range(7)
 S_CATCHUP = 7
-N_S = 8
+S_SUBGOAL = 8  # ours: the complete escape (skyform.subgoal), driven from Python
+N_S = 9
 
 
 def pack_params(params, improved: bool, tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -66,6 +67,7 @@ def pack_params(params, improved: bool, tol: float) -> tuple[np.ndarray, np.ndar
     s[S_ESCALATE] = ours
     s[S_KEEP_CLEAR] = ours
     s[S_CATCHUP] = ours and params.catch_up > 1.0
+    s[S_SUBGOAL] = tangent and ours and params.subgoal
     return p, s
 
 

@@ -47,6 +47,7 @@ from .kernels import (
     S_ESCALATE,
     S_KEEP_CLEAR,
     S_KEEP_RIGHT,
+    S_SUBGOAL,
     S_TANGENT,
     S_WEIGHTED,
     norm3,
@@ -96,11 +97,22 @@ class MinimaState:
         self.ev_pos = np.zeros((capacity, 3))
         self.ev_obs = np.zeros((capacity, max(m, 1)), np.bool_)
         self.count = np.zeros(1, np.int64)  # rows used
+        self.detected = np.zeros(n, np.bool_)  # just detected stuck (for the complete escape)
 
     def arrays(self) -> tuple:
         return (self.prev_u, self.history, self.calls, self.stuck, self.kind, self.obstacle,
                 self.side, self.budget, self.tangent, self.last_stuck, self.involved,
-                self.episode, self.ep_pos)  # fmt: skip
+                self.episode, self.ep_pos, self.detected)  # fmt: skip
+
+    def end_escape(self, i: int) -> None:
+        """End drone i's escape now (its sub-goals start: it flies the plain field to them; the
+        open episode stays open until the drone makes real progress)."""
+        self.stuck[i] = False
+        self.kind[i] = 0
+        self.tangent[i] = False
+        self.obstacle[i] = -1
+        self.involved[i, :] = False
+        self.history[:, i, :] = np.nan
 
     def table(self) -> tuple:
         return self.ev_int, self.ev_pos, self.ev_obs, self.count
@@ -290,12 +302,13 @@ def stalled_test(i, u, P, G, final, prm, prev_u, hist, calls):
 @njit
 def track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, obstacle, side,
           budget, tangent, last_stuck, involved, episode, ep_pos, ev_int, ev_pos, ev_obs, count,
-          rho_row, fobs_row, n_near):  # fmt: skip
+          rho_row, fobs_row, n_near, detected):  # fmt: skip
     """Episodes, escape state and detection of drone i at iteration ``it`` (before its move),
     given its stall tests (:func:`stalled_test`) and distance to its current goal ``rho_g``;
-    ``n_near`` its neighbours within rho_rep. The state and the episode table change. Only
-    needed for a drone stuck, in an episode, or stalled away from its goal (the step calls it
-    for those alone: a call with many arrays costs reference counts)."""
+    ``n_near`` its neighbours within rho_rep; ``detected[i]`` is set at a detection when the
+    complete escape is on (the planner hands those drones to it). The state and the episode
+    table change. Only needed for a drone stuck, in an episode, or stalled away from its goal
+    (the step calls it for those alone: a call with many arrays costs reference counts)."""
     step = prm[P_STEP]
     tol = prm[P_TOL]
     m = of.shape[0]
@@ -384,6 +397,8 @@ def track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, o
             esc |= ESC_LEFT if side[i] > 0 else ESC_RIGHT
         budget[i] = math.pi * (of[jbest, 2] + prm[P_RHO_OBS])
     stuck[i] = True
+    if sw[S_SUBGOAL]:
+        detected[i] = True  # the complete escape (skyform.subgoal) is told of every detection
     last_stuck[i, 0] = px
     last_stuck[i, 1] = py
     last_stuck[i, 2] = pz

@@ -26,12 +26,13 @@ import numpy as np
 
 from . import stepper
 from .field import method_of
-from .kernels import drone_force, pack_params
+from .kernels import S_SUBGOAL, drone_force, pack_params
 from .minima import MinimaState, escape_add
 from .neighbours import Grid
 from .params import Method
 from .records import Event, PlanResult
 from .scenario import Scenario
+from .subgoal import SubgoalEscape
 
 __all__ = ["Event", "ForceParts", "PlanResult", "Planner", "Progress", "plan"]
 
@@ -91,8 +92,16 @@ class Planner:
         skin = 2.0 * self.VERLET_K * reach * (1.0 + 1e-9) + 1e-9
         self._cell = prm.rho_rep + skin
         self._grid = Grid(n, self._cell, candidates=self.VERLET_CANDIDATES)
-        # guard stops, iterations since the lists were built, K, rebuilds
-        self._counters = np.array([0, self.VERLET_K, self.VERLET_K, 0], np.int64)
+        # guard stops, iterations since the lists were built, K, rebuilds, drones just detected
+        # stuck for the complete escape
+        self._counters = np.array([0, self.VERLET_K, self.VERLET_K, 0, 0], np.int64)
+        # ours: the complete escape (sub-goals from a coarse global path), for static goals
+        self.subgoal: SubgoalEscape | None = None
+        if self._sw[S_SUBGOAL]:
+            self.subgoal = SubgoalEscape(
+                prm, self._final, self._is_leader, self.obs.shapes, self.minima.end_escape,
+                clear=scenario.limits.min_clearance,
+            )  # fmt: skip
         self._P0 = np.empty((n, 3))
         self._scr = (
             np.empty(n, np.int64),  # neighbour indices
@@ -127,6 +136,8 @@ class Planner:
         """Up to k compiled iterations; returns the status of :func:`skyform.stepper.run`."""
         while True:
             self.minima.room(self.n)
+            if self.subgoal is not None and self.subgoal.path:
+                k = min(k, 1)  # sub-goals move on after every iteration
             it, status = stepper.run(
                 self.iteration, self.max_iterations, k, traj, min_sep, stats,
                 self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
@@ -136,8 +147,20 @@ class Planner:
             )  # fmt: skip
             k -= it - self.iteration
             self.iteration = it
-            if status != 3:
+            if self.subgoal is not None and (status == 4 or self.subgoal.path):
+                self._subgoals()
+                if status == 4 or (status == 0 and k > 0):
+                    continue
+            if status not in (3, 4):
                 return status
+
+    def _subgoals(self) -> None:
+        """Hand the drones just detected stuck to the complete escape, and move sub-goals on."""
+        det = self.minima.detected
+        flagged = np.nonzero(det)[0]
+        det[:] = False
+        self._counters[4] = 0
+        self.subgoal.update(self.p, self.goals, self.leaders, flagged)
 
     def step(self) -> float:
         """One iteration of the five-step loop. Returns the smallest pair distance at the
@@ -155,6 +178,8 @@ class Planner:
         )  # fmt: skip
         self.iteration = it0 + 1
         self.last_stats = st.copy()
+        if self.subgoal is not None and (self._counters[4] or self.subgoal.path):
+            self._subgoals()
         return float(st[0])
 
     def arrived(self) -> np.ndarray:

@@ -114,7 +114,7 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
     )  # fmt: skip
     counters = scr[8]
     (prev_u, hist, calls, stuck, kind, obstacle, side, budget, tangent, last_stuck, involved,
-     episode, ep_pos) = ms  # fmt: skip
+     episode, ep_pos, detected) = ms  # fmt: skip
     ev_int, ev_pos, ev_obs, count = ev
     goal_scaled = sw[S_GOAL_SCALED] != 0
     tol = prm[P_TOL]
@@ -133,7 +133,9 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
         if stuck[i] or episode[i] >= 0 or (stalled and rho_g > tol):
             track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, obstacle,
                   side, budget, tangent, last_stuck, involved, episode, ep_pos, ev_int, ev_pos,
-                  ev_obs, count, rho_row, fobs_row, cnt)  # fmt: skip
+                  ev_obs, count, rho_row, fobs_row, cnt, detected)  # fmt: skip
+            if detected[i]:  # for the complete escape (Planner, skyform.subgoal)
+                counters[4] += 1
         F[i, 0], F[i, 1], F[i, 2] = parts[3, 0], parts[3, 1], parts[3, 2]
         if stuck[i]:
             escape_add(i, P, G, oi, of, poly, prm, sw, stuck, kind, obstacle, side, tangent,
@@ -199,7 +201,9 @@ def run(it, t_max, k, traj, min_sep, stats, P, P0, G, final, leader_of, offsets,
     """Up to ``k`` iterations from iteration ``it``; records P into ``traj[it + 1]`` (when ``traj``
     has rows), the smallest pair distance into ``min_sep[it]`` and the stats into ``stats[it]``.
     Returns (iteration reached, status): 0 = k done, 1 = all arrived, 2 = t_max, 3 = the
-    episode table needs room."""
+    episode table needs room, 4 = drones were just detected stuck and the complete escape is on
+    (the caller hands them to :class:`skyform.subgoal.SubgoalEscape`, clears the flags and calls
+    again)."""
     n = P.shape[0]
     ev_int, count = ev[0], ev[3]
     done = 0
@@ -213,6 +217,8 @@ def run(it, t_max, k, traj, min_sep, stats, P, P0, G, final, leader_of, offsets,
             return it, 0
         if count[0] + n > ev_int.shape[0]:
             return it, 3
+        if scr[8][4] > 0:
+            return it, 4
         st = stats[it] if stats.shape[0] > it else scr[7]
         iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader,
                 path_len, geo, prm, sw, grid, cell, ms, ev, scr, st)  # fmt: skip
