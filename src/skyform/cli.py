@@ -15,6 +15,7 @@ import typer
 from rich.console import Console
 
 from .atomic import OutputError, check_result_target
+from .parallel import ClusterError
 from .params import Method
 from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario, one_line
 from .viz._common import VizDependencyError
@@ -147,101 +148,19 @@ def run(
         out.print(f"  wrote {out_dir}")
 
 
-_COMPARE_ROWS = (
-    # key, label, format, paper claim (traditional -> improved)
-    ("reachability", "target reachability", lambda v: f"{100 * v:.1f} %", "70 % -> 98 %"),
-    ("local_minima_per_show", "local minima per show", "{:.2f}".format, "15 -> 2"),
-    ("type1_minima_per_show", "  of which Type 1", "{:.2f}".format, ""),
-    ("type2_minima_per_show", "  of which Type 2", "{:.2f}".format, ""),
-    ("mean_path_length_m", "mean path length", "{:.1f} m".format, "120 -> 110 m"),
-    ("mean_path_length_arrived_m", "  of the drones that arrived", "{:.1f} m".format, ""),
-    ("step_time_ms", "computation time per step", "{:.3f} ms".format, "5 -> 6 ms"),
-    ("reversals_per_drone", "heading reversals per drone", "{:.2f}".format, "oscillation -30 %"),
-    ("turning_rad", "total turning per drone", "{:.2f} rad".format, "oscillation -30 %"),
-    ("min_separation_m", "min separation (any show)", "{:.2f} m".format, ""),
-    ("shows_with_collision", "shows with a pair < {cd:g} m", None, ""),
-    ("shows_all_arrived", "shows where all arrived", None, ""),
-    ("min_obstacle_clearance_m", "min obstacle clearance", "{:.2f} m".format, ""),
-    ("shows_inside_obstacle", "shows entering a solid", None, ""),
-)
-
-
-def _change(key: str, a, b) -> str:
-    if a is None or b is None:
-        return ""
-    if key == "reachability":
-        return f"{100 * (b - a):+.1f} pp"
-    if key in ("shows_with_collision", "shows_all_arrived", "shows_inside_obstacle"):
-        return f"{b - a:+d}"
-    if key in ("min_separation_m", "min_obstacle_clearance_m"):
-        return f"{b - a:+.2f} m"
-    return f"{100 * (b - a) / a:+.0f} %" if a else ""
-
-
-def compare_table(summary: dict):
-    """A rich Table of a :func:`skyform.compare.compare` summary."""
-    from rich.table import Table
-
-    from .compare import CONFIGS
-
-    cols = {**summary.get("ablations", {}), **summary["methods"]}
-    order = [c for c in CONFIGS if c.key in cols]
-    parts = "repulsion_only" in cols  # the improved method part by part
-    t = Table(
-        title=f"{summary['suite']}: {summary['runs']} shows, seed {summary['seed']}",
-        title_justify="left",
-    )
-    t.add_column("metric")
-    for c in order:
-        t.add_column(c.label if parts or c.key != "improved" else "improved", justify="right")
-    t.add_column("improved vs traditional", justify="right")
-    t.add_column("paper", justify="right")
-    cd = summary["collision_distance_m"]
-    for key, label, fmt, paper in _COMPARE_ROWS:
-        cells = []
-        for c in order:
-            v = cols[c.key].get(key)
-            if v is None:
-                cells.append("-")
-            elif fmt is None:
-                cells.append(f"{v} / {cols[c.key]['shows']}")
-            else:
-                cells.append(fmt(v))
-        m = summary["methods"]
-        ch = ""
-        if "traditional" in m and "improved" in m:
-            ch = _change(key, m["traditional"].get(key), m["improved"].get(key))
-        t.add_row(label.format(cd=cd), *cells, ch, paper)
-    return t
-
-
-def _compare_progress():
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(
-        TextColumn("[bold]comparing"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TextColumn("{task.fields[what]}"),
-        TimeElapsedColumn(),
-        console=err,
-        transient=True,
-    )
-
-
-def _write_compare(out_dir: Path, summary: dict) -> None:
-    import csv
-
-    from .atomic import atomic_dir
-
-    with atomic_dir(out_dir, marker="compare.json") as tmp:
-        (tmp / "compare.json").write_text(json.dumps(summary, indent=2) + "\n")
-        rows = [{"config": key, **rec} for key, recs in summary["records"].items() for rec in recs]
-        with open(tmp / "runs.csv", "w", newline="") as fh:
-            if rows:
-                w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-                w.writeheader()
-                w.writerows(rows)
+WorkersOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--workers",
+        min=1,
+        help="plan on a local Dask cluster of N processes (1: in this process; default: this "
+        "process for a handful of plans, else one worker per core)",
+    ),
+]
+SchedulerOpt = Annotated[
+    str | None,
+    typer.Option("--scheduler", help="plan on a running Dask cluster: tcp://HOST:PORT"),
+]
 
 
 @app.command()
@@ -268,65 +187,20 @@ def compare(
             help="also the improved method part by part (repulsion only; + Type 1 escape)",
         ),
     ] = True,
+    check: Annotated[
+        bool,
+        typer.Option("--check/--no-check", help="time and check every show (skyform check)"),
+    ] = True,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
 ) -> None:
     """Plan traditional and improved on the same generated scenarios; print the paper's table."""
-    import math
+    from .compare import run_compare_command
 
-    import yaml
-
-    from .atomic import atomic_file
-    from .compare import CONFIGS, METHODS
-    from .compare import compare as run_compare
-    from .suites import suite_names
-
-    if suite not in suite_names():
-        raise UserError(f"--suite: unknown suite {suite!r} (known: {', '.join(suite_names())})")
-    if not (math.isfinite(collision_distance) and collision_distance > 0):
-        raise UserError(f"--collision-distance: must be > 0 m, got {collision_distance:g}")
-    if out_dir is not None:
-        check_result_target(out_dir, marker="compare.json")
-    if save_scenarios is not None:
-        if save_scenarios.exists() and not save_scenarios.is_dir():
-            raise UserError(f"--save-scenarios: {save_scenarios}: exists and is not a folder")
-        parent = save_scenarios.parent if str(save_scenarios.parent) else Path(".")
-        if not parent.is_dir():
-            raise UserError(f"--save-scenarios: {save_scenarios}: folder {parent} does not exist")
-        save_scenarios.mkdir(exist_ok=True)
-
-    def save(scn) -> None:
-        if save_scenarios is None:
-            return
-        head = (
-            f"# skyform compare --suite {suite} --seed {seed}: {scn.name}\n"
-            f"# rerun: skyform run {scn.name}.yaml --method traditional|improved\n"
-        )
-        with atomic_file(save_scenarios / f"{scn.name}.yaml") as fh:
-            fh.write(head + yaml.safe_dump(scn.to_dict(), sort_keys=False, default_flow_style=None))
-
-    configs = CONFIGS if ablation else tuple(c for c in CONFIGS if c.key in METHODS)
-    with _compare_progress() as bar:
-        task = bar.add_task("compare", total=runs * len(configs), what="")
-
-        def progress(done: int, total: int, what: str) -> None:
-            bar.update(task, completed=done, total=total, what=what)
-
-        summary = run_compare(suite, runs, seed, collision_distance, configs, progress, save)
-    if out_dir is not None:
-        _write_compare(out_dir, summary)
-    if as_json:
-        print(json.dumps({k: v for k, v in summary.items() if k != "records"}))
-        return
-    # a pipe or a file gets the whole table on one line per row; a terminal gets its width
-    wide = out if out.is_terminal else Console(width=160)
-    wide.print(compare_table(summary))
-    out.print(
-        f"same scenarios and the same Params (the paper's table) for every column; "
-        f"reproduce: skyform compare --suite {suite} --runs {runs} --seed {seed}"
-    )
-    if out_dir is not None:
-        out.print(f"  wrote {out_dir}")
-    if save_scenarios is not None:
-        out.print(f"  scenarios in {save_scenarios}")
+    run_compare_command(
+        suite, runs, seed, collision_distance, ablation, check, workers, scheduler,
+        out_dir, save_scenarios, as_json, out,
+    )  # fmt: skip
 
 
 def _top_level_description(text: str, yaml) -> str:
@@ -696,7 +570,7 @@ def main(argv: list[str] | None = None) -> None:
             previous[sig] = signal.signal(sig, _interrupt)
     try:
         rv = app(args=args, prog_name="skyform", standalone_mode=False)
-    except (ScenarioError, OutputError, UserError, VizDependencyError) as e:
+    except (ScenarioError, OutputError, UserError, VizDependencyError, ClusterError) as e:
         print(f"skyform: error: {one_line(str(e))}", file=sys.stderr)
         sys.exit(2)
     except _UsageError as e:

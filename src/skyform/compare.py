@@ -21,20 +21,33 @@ a drone stuck for the rest of the run adds a step per iteration to the plain mea
 ``min_obstacle_clearance_m`` (smallest true 3D distance to a solid, any show) and
 ``shows_inside_obstacle`` (shows in which a drone's path entered a solid).
 
+With ``check=True`` (the default) every show is also timed and checked as ``skyform check``
+would (:func:`skyform.timing.time_result` under the scenario's ``limits``, then
+:func:`skyform.safety.check_show` against them): ``shows_passing_check`` counts the shows that
+pass, ``median_duration_s`` / ``max_duration_s`` are the timed shows' lengths.
+
 Every configuration plans the very same Scenario; only ``method`` and the improved method's
-switches (``Params.goal_scaled``, ``escape``, ``weighted``) differ, applied with
+switches (``Params.goal_scaled``, ``escape``, ``weighted``, ``paper_only``) differ, applied with
 ``params.model_copy(update=...)`` on the scenario's own parameters (the paper's table).
+
+The plans are independent: :func:`compare` hands them to :func:`skyform.parallel.run_tasks`
+(in this process, a local Dask cluster, or a running one) and gathers them in order, so the
+figures do not depend on where they ran; only the timings (``planning_time_s``,
+``step_time_ms``) do.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .params import Method
+from .params import Method, Params
 from .planner import PlanResult, plan
 from .scenario import Scenario
 from .suites import generate
@@ -72,8 +85,22 @@ CONFIGS: tuple[Config, ...] = (
 """The columns: the two methods, and the improved method built up part by part (its last step
 is the full improved method)."""
 
+_PAPER = {"paper_only": True}
+PAPER_ONLY_CONFIGS: tuple[Config, ...] = (
+    Config(
+        "traditional_paper", "traditional, paper only", Method.traditional, {"paper_only": True}
+    ),
+    Config("improved_paper", "improved, paper only", Method.improved, {"paper_only": True}),
+)
+"""The paper's bare loop, every addition of ours off (contracts: ``Params.paper_only``)."""
+
+if "paper_only" in Params.model_fields:  # once core's Params has the switch, the columns appear
+    CONFIGS = CONFIGS + PAPER_ONLY_CONFIGS
+
 METHODS = ("traditional", "improved")
 ABLATIONS = ("repulsion_only", "plus_type1", "improved")
+PAPER_ONLY = ("traditional_paper", "improved_paper")
+CONFIG_BY_KEY = {c.key: c for c in (*CONFIGS, *PAPER_ONLY_CONFIGS)}
 
 PAPER = {
     "reachability": (0.70, 0.98),
@@ -132,6 +159,60 @@ def run_record(result: PlanResult, collision_distance: float) -> dict:
     }
 
 
+FLIGHT_KEYS = (
+    "duration_s",
+    "ideal_duration_s",
+    "duration_ratio",
+    "path_time_ratio",
+    "formation_error_rms_m",
+    "formation_error_max_m",
+)
+"""Per-show figures of the timed show (issue 11); a record has those its timing gave."""
+
+
+def check_limits(scenario: Scenario):
+    """The limits ``skyform check`` uses for this scenario (its ``limits``, defaults else)."""
+    from .safety import SafetyLimits
+
+    # merge: once flight's one limits model lands (contracts item 2), this is the scenario's
+    # own limits (min_distance, min_clearance included) - the same object check/export use.
+    return SafetyLimits.from_scenario(scenario.limits)
+
+
+def flight_metrics(result: PlanResult, show) -> dict:
+    """``duration_s`` and the other :data:`FLIGHT_KEYS` of a timed show."""
+    # merge: flight's metrics function (issue 11 item 2: duration_s, ideal_duration_s,
+    # duration_ratio, path_time_ratio, formation_error_rms_m / _max_m) replaces this body;
+    # aggregate() and the table pick up whichever FLIGHT_KEYS the dict has.
+    return {"duration_s": float(show.duration)}
+
+
+def check_record(result: PlanResult) -> dict:
+    """Time the plan under the scenario's limits and check it as ``skyform check`` does."""
+    from .safety import check_show
+    from .timing import time_result
+
+    show = time_result(result, result.scenario.limits)
+    report = check_show(show, result.setup.obstacles, check_limits(result.scenario))
+    sep = next((c.worst for c in report.checks if c.name == "separation"), None)
+    return {
+        "passes_check": bool(report.safe),
+        "failed_checks": " ".join(c.name for c in report.failed()),
+        # continuous time, over the timed curve; inf when no pair came within 1.5 x the limit
+        "check_min_separation_m": math.inf if sep is None else float(sep),
+        **flight_metrics(result, show),
+    }
+
+
+def plan_case(scenario: Scenario, method: str, collision_distance: float, check: bool) -> dict:
+    """One show: plan, record and (``check``) time and check it. The task a worker runs."""
+    res = plan(scenario, method)
+    rec = run_record(res, collision_distance)
+    if check:
+        rec.update(check_record(res))
+    return rec
+
+
 def aggregate(records: list[dict]) -> dict:
     """The comparison's figures for one configuration from its per-show records."""
     if not records:
@@ -167,11 +248,27 @@ def aggregate(records: list[dict]) -> dict:
         "mean_iterations": round(iters / len(records), 3),
         "min_obstacle_clearance_m": num(clear),
         "shows_inside_obstacle": sum(r["inside_obstacle"] for r in records),
+        **_check_aggregate(records, num),
     }
 
 
-Progress = Callable[[int, int, str], None]
-"""progress(done, total, label)"""
+def _check_aggregate(records: list[dict], num) -> dict:
+    if not all("passes_check" in r for r in records):
+        return {}
+    out: dict[str, Any] = {
+        "shows_passing_check": sum(bool(r["passes_check"]) for r in records),
+        "min_separation_check_m": num(min(r["check_min_separation_m"] for r in records)),
+    }
+    for key in FLIGHT_KEYS:
+        vals = [r[key] for r in records if r.get(key) is not None]
+        if len(vals) == len(records):
+            out[f"median_{key}"] = round(float(np.median(vals)), 6)
+            out[f"max_{key}"] = round(float(np.max(vals)), 6)
+    return out
+
+
+Progress = Callable[[int, int], None]
+"""progress(done, total)"""
 
 
 def compare(
@@ -182,39 +279,45 @@ def compare(
     configs: Iterable[Config] = CONFIGS,
     progress: Progress | None = None,
     on_scenario: Callable[[Scenario], None] | None = None,
+    *,
+    check: bool = True,
+    engine=None,
 ) -> dict:
     """Plan ``runs`` cases of ``suite`` (seed ``seed``) with every configuration.
+
+    ``engine`` (:class:`skyform.parallel.Engine`, default :func:`skyform.parallel.choose`) says
+    where the plans run; the result is the same wherever they ran (timings aside).
 
     Returns
     -------
     dict
-        ``{"suite", "runs", "seed", "collision_distance_m", "methods": {"traditional": {...},
-        "improved": {...}}, "ablations": {"repulsion_only": ..., "plus_type1": ...,
-        "improved": ...}, "records": {config key: [per-show records]}}``; the metric keys are
-        :data:`METRIC_KEYS` (plus the extras listed in the module docstring).
+        ``{"suite", "runs", "seed", "collision_distance_m", "check", "methods": {"traditional":
+        {...}, "improved": {...}}, "ablations": {"repulsion_only": ..., "plus_type1": ...,
+        "improved": ...}, "paper_only": {"traditional": ..., "improved": ...}, "records":
+        {config key: [per-show records]}}``; the metric keys are :data:`METRIC_KEYS` (plus the
+        extras listed in the module docstring). ``paper_only`` is empty until ``Params`` has the
+        switch.
     """
+    from .parallel import choose, run_tasks
+
     configs = tuple(configs)
-    records: dict[str, list[dict]] = {c.key: [] for c in configs}
-    total = runs * len(configs)
-    done = 0
+    tasks = []
     for i in range(runs):
         scn = generate(suite, seed, i)
         if on_scenario is not None:
             on_scenario(scn)
         for cfg in configs:
-            if progress is not None:
-                progress(done, total, f"{scn.name} {cfg.key}")
-            res = plan(configured(scn, cfg), cfg.method)
-            records[cfg.key].append(run_record(res, collision_distance))
-            done += 1
-    if progress is not None:
-        progress(done, total, "done")
+            tasks.append((configured(scn, cfg), cfg.method.value, collision_distance, check))
+    engine = engine or choose(len(tasks))
+    flat = run_tasks(plan_case, tasks, engine, progress=progress, label="compare")
+    records: dict[str, list[dict]] = {c.key: flat[j :: len(configs)] for j, c in enumerate(configs)}
     summary = {c.key: aggregate(records[c.key]) for c in configs}
     return {
         "suite": suite,
         "runs": runs,
         "seed": seed,
         "collision_distance_m": collision_distance,
+        "check": check,
         "methods": {k: summary[k] for k in METHODS if k in summary},
         # the improved method part by part (its last step is the full improved method)
         "ablations": (
@@ -222,5 +325,187 @@ def compare(
             if "repulsion_only" in summary
             else {}
         ),
+        # the paper's bare loop (Params.paper_only), keyed by method
+        "paper_only": {k.removesuffix("_paper"): summary[k] for k in PAPER_ONLY if k in summary},
         "records": records,
     }
+
+
+# --- the table and the output folder ----------------------------------------------------------
+
+_ROWS = (
+    # key, label, format (None: a count "k / shows"), paper claim (traditional -> improved)
+    ("reachability", "target reachability", lambda v: f"{100 * v:.1f} %", "70 % -> 98 %"),
+    ("local_minima_per_show", "local minima per show", "{:.2f}".format, "15 -> 2"),
+    ("type1_minima_per_show", "  of which Type 1", "{:.2f}".format, ""),
+    ("type2_minima_per_show", "  of which Type 2", "{:.2f}".format, ""),
+    ("mean_path_length_m", "mean path length", "{:.1f} m".format, "120 -> 110 m"),
+    ("mean_path_length_arrived_m", "  of the drones that arrived", "{:.1f} m".format, ""),
+    ("step_time_ms", "computation time per step", "{:.3f} ms".format, "5 -> 6 ms"),
+    ("reversals_per_drone", "heading reversals per drone", "{:.2f}".format, "oscillation -30 %"),
+    ("turning_rad", "total turning per drone", "{:.2f} rad".format, "oscillation -30 %"),
+    ("min_separation_m", "min separation (any show)", "{:.2f} m".format, ""),
+    ("shows_with_collision", "shows with a pair < {cd:g} m", None, ""),
+    ("shows_all_arrived", "shows where all arrived", None, ""),
+    ("min_obstacle_clearance_m", "min obstacle clearance", "{:.2f} m".format, ""),
+    ("shows_inside_obstacle", "shows entering a solid", None, ""),
+    ("shows_passing_check", "shows passing skyform check", None, ""),
+    ("min_separation_check_m", "  min separation, timed show", "{:.2f} m".format, ""),
+    ("median_duration_s", "median show duration", "{:.1f} s".format, ""),
+    ("max_duration_s", "  longest", "{:.1f} s".format, ""),
+    ("median_duration_ratio", "median duration / ideal", "{:.2f}".format, ""),
+    ("max_duration_ratio", "  largest", "{:.2f}".format, ""),
+    ("median_path_time_ratio", "median duration / own path's", "{:.2f}".format, ""),
+    ("median_formation_error_rms_m", "median formation error (rms)", "{:.2f} m".format, ""),
+    ("max_formation_error_max_m", "largest formation error", "{:.2f} m".format, ""),
+)
+_COUNTS = {k for k, _, fmt, _ in _ROWS if fmt is None}
+
+
+def _change(key: str, a, b) -> str:
+    if a is None or b is None:
+        return ""
+    if key == "reachability":
+        return f"{100 * (b - a):+.1f} pp"
+    if key in _COUNTS:
+        return f"{b - a:+d}"
+    if key.endswith("_m") and ("separation" in key or "clearance" in key):
+        return f"{b - a:+.2f} m"
+    return f"{100 * (b - a) / a:+.0f} %" if a else ""
+
+
+def _columns(summary: dict) -> list[tuple[Config, dict]]:
+    cols = {**summary.get("ablations", {}), **summary["methods"]}
+    cols.update({f"{k}_paper": v for k, v in summary.get("paper_only", {}).items()})
+    return [(c, cols[c.key]) for c in CONFIG_BY_KEY.values() if c.key in cols]
+
+
+def compare_table(summary: dict):
+    """A rich Table of a :func:`compare` summary: a row per figure, a column per
+    configuration, the change from traditional to improved and the paper's claim."""
+    from rich.table import Table
+
+    order = _columns(summary)
+    parts = bool(summary.get("ablations"))  # the improved method part by part
+    t = Table(
+        title=f"{summary['suite']}: {summary['runs']} shows, seed {summary['seed']}",
+        title_justify="left",
+    )
+    t.add_column("metric")
+    for c, _ in order:
+        t.add_column(c.label if parts or c.key != "improved" else "improved", justify="right")
+    t.add_column("improved vs traditional", justify="right")
+    t.add_column("paper", justify="right")
+    cd = summary["collision_distance_m"]
+    m = summary["methods"]
+    for key, label, fmt, paper in _ROWS:
+        if not any(key in col for _, col in order):
+            continue  # e.g. the check's rows with --no-check
+        cells = []
+        for _, col in order:
+            v = col.get(key)
+            if v is None:
+                cells.append("-")
+            elif fmt is None:
+                cells.append(f"{v} / {col['shows']}")
+            else:
+                cells.append(fmt(v))
+        ch = ""
+        if "traditional" in m and "improved" in m:
+            ch = _change(key, m["traditional"].get(key), m["improved"].get(key))
+        t.add_row(label.format(cd=cd), *cells, ch, paper)
+    return t
+
+
+def write_compare(out_dir: str | Path, summary: dict) -> None:
+    """``compare.json`` (the summary with its records) and ``runs.csv`` (a row per show and
+    configuration), written as one folder that replaces ``out_dir`` whole (atomic)."""
+    import csv
+
+    from .atomic import atomic_dir
+
+    with atomic_dir(out_dir, marker="compare.json") as tmp:
+        (tmp / "compare.json").write_text(json.dumps(summary, indent=2) + "\n")
+        rows = [{"config": key, **rec} for key, recs in summary["records"].items() for rec in recs]
+        with open(tmp / "runs.csv", "w", newline="") as fh:
+            if rows:
+                names = list(dict.fromkeys(k for r in rows for k in r))
+                w = csv.DictWriter(fh, fieldnames=names)
+                w.writeheader()
+                w.writerows(rows)
+
+
+def run_compare_command(
+    suite: str,
+    runs: int,
+    seed: int,
+    collision_distance: float,
+    ablation: bool,
+    check: bool,
+    workers: int | None,
+    scheduler: str | None,
+    out_dir: Path | None,
+    save_scenarios: Path | None,
+    as_json: bool,
+    console,
+) -> dict:
+    """``skyform compare``: validate the options, plan (with a progress bar on stderr), write
+    ``out_dir`` and ``save_scenarios``, print the JSON or the table. Bad options raise
+    :class:`skyform.parallel.ClusterError` (one line) before anything is planned or written."""
+    import yaml
+    from rich.console import Console
+
+    from .atomic import atomic_file, check_result_target
+    from .parallel import ClusterError, choose, progress_bar
+    from .suites import suite_names
+
+    if suite not in suite_names():
+        raise ClusterError(f"--suite: unknown suite {suite!r} (known: {', '.join(suite_names())})")
+    if not (math.isfinite(collision_distance) and collision_distance > 0):
+        raise ClusterError(f"--collision-distance: must be > 0 m, got {collision_distance:g}")
+    configs = CONFIGS if ablation else tuple(c for c in CONFIGS if c.key not in ABLATIONS[:-1])
+    engine = choose(runs * len(configs), workers, scheduler)
+    if out_dir is not None:
+        check_result_target(out_dir, marker="compare.json")
+    if save_scenarios is not None:
+        if save_scenarios.exists() and not save_scenarios.is_dir():
+            raise ClusterError(f"--save-scenarios: {save_scenarios}: exists and is not a folder")
+        parent = save_scenarios.parent if str(save_scenarios.parent) else Path(".")
+        if not parent.is_dir():
+            raise ClusterError(
+                f"--save-scenarios: {save_scenarios}: folder {parent} does not exist"
+            )
+        save_scenarios.mkdir(exist_ok=True)
+
+    def save(scn: Scenario) -> None:
+        if save_scenarios is None:
+            return
+        head = (
+            f"# skyform compare --suite {suite} --seed {seed}: {scn.name}\n"
+            f"# rerun: skyform run {scn.name}.yaml --method traditional|improved\n"
+        )
+        with atomic_file(save_scenarios / f"{scn.name}.yaml") as fh:
+            fh.write(head + yaml.safe_dump(scn.to_dict(), sort_keys=False, default_flow_style=None))
+
+    with progress_bar("comparing") as bar:
+        summary = compare(
+            suite, runs, seed, collision_distance, configs, bar, save, check=check, engine=engine
+        )
+    if out_dir is not None:
+        write_compare(out_dir, summary)
+    if as_json:
+        print(json.dumps({k: v for k, v in summary.items() if k != "records"}))
+        return summary
+    # a pipe or a file gets the whole table on one line per row; a terminal gets its width
+    wide = console if console.is_terminal else Console(width=200)
+    wide.print(compare_table(summary))
+    console.print(
+        f"same scenarios and the same Params (the paper's table) for every column; planned in "
+        f"{engine.describe()}; reproduce: skyform compare --suite {suite} --runs {runs} "
+        f"--seed {seed}"
+    )
+    if out_dir is not None:
+        console.print(f"  wrote {out_dir}")
+    if save_scenarios is not None:
+        console.print(f"  scenarios in {save_scenarios}")
+    return summary
