@@ -203,6 +203,22 @@ def compare(
     )  # fmt: skip
 
 
+@app.command()
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="a sweep file (YAML): suite, methods, axes")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", help="the sweep's folder")],
+    resume: Annotated[
+        bool, typer.Option("--resume", help="continue the sweep this folder holds")
+    ] = False,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
+) -> None:
+    """Plan a suite at every point of a parameter grid; rows, a summary per point, heat maps."""
+    from .sweep import run_sweep_command
+
+    run_sweep_command(sweep_file, out_dir, resume, workers, scheduler, out)
+
+
 def _top_level_description(text: str, yaml) -> str:
     """The top-level ``description`` of a scenario file, read from the parser's event stream
     (nothing is constructed), stopping there: a 10,000-drone file need not be parsed whole."""
