@@ -145,6 +145,8 @@ def _client(engine: Engine, connect_timeout: float = 10.0):
                 processes=True,
                 dashboard_address=None,
                 silence_logs=logging.CRITICAL,
+                # the workers ignore the terminal's Ctrl-C: this process handles it
+                preload=["skyform._dask_worker"],
             )
             client = Client(cluster, set_as_default=False)
         else:
