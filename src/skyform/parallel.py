@@ -79,6 +79,7 @@ class Engine:
     kind: str
     workers: int = 1
     address: str | None = None
+    timeout: float = 10.0  # seconds to reach a scheduler
 
     def describe(self) -> str:
         if self.kind == "local":
@@ -133,7 +134,7 @@ def _quiet_distributed() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _client(engine: Engine, connect_timeout: float = 10.0):
+def _client(engine: Engine):
     from distributed import Client, LocalCluster
 
     cluster = None
@@ -151,7 +152,7 @@ def _client(engine: Engine, connect_timeout: float = 10.0):
             client = Client(cluster, set_as_default=False)
         else:
             try:
-                client = Client(engine.address, timeout=connect_timeout, set_as_default=False)
+                client = Client(engine.address, timeout=engine.timeout, set_as_default=False)
             except (OSError, TimeoutError) as e:
                 raise ClusterError(
                     f"--scheduler: cannot reach {engine.address} ({one_line_error(e)})"
