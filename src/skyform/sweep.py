@@ -49,7 +49,14 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .atomic import OutputError, atomic_file, atomic_path, check_result_target, signals_held
 from .compare import CONFIG_BY_KEY, CONFIGS, aggregate, configured, plan_case
@@ -89,9 +96,6 @@ class SweepError(ScenarioError):
 
 class _Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-Value = float | int | bool
 
 
 class Range(_Spec):
@@ -134,10 +138,41 @@ class SweepSpec(_Spec):
     runs: Annotated[int, Field(ge=1, le=100_000)] | None = None
     seed: Annotated[int, Field(ge=0)] = 0
     methods: list[str] = Field(default_factory=lambda: ["improved"], min_length=1)
-    axes: dict[str, list[Value] | Range] = Field(default_factory=dict)
+    axes: dict[str, Any] = Field(default_factory=dict)  # values: a list, or a Range
     check: bool = True
     collision_distance: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
     heatmap: HeatmapSpec | None = None
+
+    @field_validator("axes", mode="before")
+    @classmethod
+    def _axes(cls, axes: Any) -> Any:
+        if not isinstance(axes, dict):
+            return axes  # pydantic says it must be a mapping
+        out = {}
+        for key, vals in axes.items():
+            where = f"axes.{key}"
+            if isinstance(vals, dict):
+                try:
+                    out[key] = Range.model_validate(vals)
+                except ValidationError as e:
+                    err = e.errors(include_url=False)[0]
+                    loc = ".".join(str(x) for x in err["loc"])
+                    msg = err["msg"].removeprefix("Value error, ")
+                    raise _FieldError(where + (f".{loc}" if loc else ""), msg) from None
+            elif isinstance(vals, list):
+                for j, v in enumerate(vals):
+                    if not isinstance(v, int | float) or (
+                        isinstance(v, float) and not math.isfinite(v)
+                    ):
+                        raise _FieldError(
+                            f"{where}[{j}]", f"must be a finite number or true/false, got {v!r}"
+                        )
+                out[key] = list(vals)
+            else:
+                raise _FieldError(
+                    where, "must be a list of values or a range {start, stop, num or step}"
+                )
+        return out
 
     @model_validator(mode="after")
     def _meaning(self) -> SweepSpec:
@@ -455,8 +490,10 @@ def run_sweep(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    source: str | None = None,
 ) -> SweepOutcome:
     """Plan every (point, show) not yet in ``out/runs.csv`` and write the sweep's files.
+    ``source`` (the sweep file) is named in errors.
 
     Raises
     ------
@@ -473,11 +510,18 @@ def run_sweep(
         raise missing_extra("skyform sweep")
     out = Path(out)
     check_target(out, resume)
-    pts = points(spec)
-    scns = shows(spec, base)
-    if len(pts) * len(scns) > MAX_TASKS:
-        raise SweepError(f"{len(pts)} points x {len(scns)} shows is more than {MAX_TASKS} plans")
-    grid = {(p.index, s): at_point(scn, p) for p in pts for s, scn in enumerate(scns)}
+    try:
+        pts = points(spec)
+        scns = shows(spec, base)
+        if len(pts) * len(scns) > MAX_TASKS:
+            raise SweepError(
+                f"{len(pts)} points x {len(scns)} shows is more than {MAX_TASKS} plans"
+            )
+        grid = {(p.index, s): at_point(scn, p) for p in pts for s, scn in enumerate(scns)}
+    except SweepError as e:
+        if e.source or source is None:
+            raise
+        raise SweepError(e.reason, e.field, source) from None
     info = describe(spec, pts, scns)
 
     out.mkdir(exist_ok=True)
@@ -676,13 +720,10 @@ def run_sweep_command(
     from .parallel import progress_bar
 
     spec, base = load_sweep(sweep_file)
-    try:
-        with progress_bar(f"sweep {spec.name}") as bar:
-            res = run_sweep(spec, base, out, resume, workers, scheduler, progress=bar)
-    except SweepError as e:
-        if e.source:
-            raise
-        raise SweepError(e.reason, e.field, str(sweep_file)) from None
+    with progress_bar(f"sweep {spec.name}") as bar:
+        res = run_sweep(
+            spec, base, out, resume, workers, scheduler, progress=bar, source=str(sweep_file)
+        )
     console.print(
         f"{spec.name}: {res.points} points x {res.shows} shows; planned {res.planned} in "
         f"{res.engine}" + (f", {res.resumed} from before" if res.resumed else "")
