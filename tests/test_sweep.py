@@ -364,11 +364,11 @@ def _interrupt_then_resume(tmp_path: Path, engine: tuple[str, ...]) -> None:
             assert x["iterations"] == "1500"
 
 
+@pytest.mark.slow
 def test_sweep_interrupted_and_resumed_in_process(tmp_path):
     _interrupt_then_resume(tmp_path, ("--workers", "1"))
 
 
-@pytest.mark.slow
 def test_sweep_interrupted_and_resumed_on_two_workers(tmp_path):
     _interrupt_then_resume(tmp_path, ("--workers", "2"))
 
@@ -396,7 +396,8 @@ def test_without_the_cluster_extra_sweep_stops_compare_runs(tmp_path):
     ]
     assert not (tmp_path / "o").exists()
     r = subprocess.run(
-        [sys.executable, "-m", "skyform", "compare", "--runs", "1", "--no-ablation", "--no-check", "--json"],
+        [sys.executable, "-m", "skyform", "compare", "--runs", "1", "--no-ablation",
+         "--no-check", "--json"],
         capture_output=True, text=True, env=env, timeout=300,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
