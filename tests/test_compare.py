@@ -142,3 +142,85 @@ def test_compare_refuses_a_foreign_out_folder(cli, tmp_path):
     r = cli("compare", "--runs", "1", "--out", str(keep))
     assert r.returncode == 2 and "not replacing" in r.stderr
     assert (keep / "notes.txt").read_text() == "precious"
+
+
+# --- the check columns, the paper-only columns, the table ----------------------------------
+
+
+def _scn(data):
+    from skyform.scenario import scenario_from_data
+
+    return scenario_from_data(data)
+
+
+def test_check_record_passes_a_lone_drone_and_fails_a_close_pass():
+    from skyform.compare import check_record
+
+    lone = _scn({"name": "lone", "drones": [{"start": [0, 0, 5], "goal": [8, 0, 5]}]})
+    x = check_record(plan(lone, "improved"))
+    assert x["passes_check"] and x["failed_checks"] == ""
+    assert x["check_min_separation_m"] == float("inf")  # no pair at all
+    # rest to rest over 8 m at <= 8 m/s and 4 m/s^2 takes at least 2 * sqrt(8 / 4) s
+    assert x["duration_s"] >= 2 * (8 / 4) ** 0.5
+    # two drones flying side by side 1.2 m apart: below the 2 m the check asks for
+    pair = _scn(
+        {
+            "name": "pair",
+            "params": {"k_rep": 0.0, "rho_rep": 1.0},
+            "drones": [
+                {"start": [0, 0, 5], "goal": [8, 0, 5]},
+                {"start": [0, 1.2, 5], "goal": [8, 1.2, 5]},
+            ],
+        }
+    )
+    y = check_record(plan(pair, "traditional"))
+    assert not y["passes_check"] and "separation" in y["failed_checks"].split()
+    assert y["check_min_separation_m"] == pytest.approx(1.2, abs=0.05)
+
+
+def test_aggregate_counts_shows_passing_check_by_hand():
+    a = rec(passes_check=True, check_min_separation_m=2.5, duration_s=30.0)
+    b = rec(passes_check=False, check_min_separation_m=1.5, duration_s=50.0)
+    c = rec(passes_check=True, check_min_separation_m=float("inf"), duration_s=40.0)
+    g = aggregate([a, b, c])
+    assert g["shows_passing_check"] == 2 and g["min_separation_check_m"] == 1.5
+    assert g["median_duration_s"] == 40.0 and g["max_duration_s"] == 50.0
+    assert "median_duration_ratio" not in g  # not measured: not claimed
+    assert "shows_passing_check" not in aggregate([rec(), rec()])  # --no-check
+
+
+def test_paper_only_columns_are_the_bare_loop_of_each_method():
+    from skyform.compare import CONFIG_BY_KEY, PAPER_ONLY_CONFIGS
+    from skyform.params import Params
+
+    assert [(c.key, c.method, c.switches) for c in PAPER_ONLY_CONFIGS] == [
+        ("traditional_paper", Method.traditional, {"paper_only": True}),
+        ("improved_paper", Method.improved, {"paper_only": True}),
+    ]
+    # they are columns exactly when the planner has the switch (contracts item 1)
+    has = "paper_only" in Params.model_fields
+    assert all((c in CONFIGS) == has for c in PAPER_ONLY_CONFIGS)
+    assert set(CONFIG_BY_KEY) >= {"traditional_paper", "improved_paper", "improved"}
+
+
+def test_table_shows_every_column_given_and_only_rows_measured():
+    from rich.console import Console
+
+    from skyform.compare import compare_table
+
+    col = aggregate([rec(passes_check=True, check_min_separation_m=2.5, duration_s=30.0)])
+    summary = {
+        "suite": "seed-10x5",
+        "runs": 1,
+        "seed": 0,
+        "collision_distance_m": 1.0,
+        "methods": {"traditional": col, "improved": col},
+        "ablations": {},
+        "paper_only": {"traditional": col, "improved": col},
+    }
+    con = Console(width=250, record=True)
+    con.print(compare_table(summary))
+    text = con.export_text()
+    assert "traditional, paper only" in text and "improved, paper only" in text
+    assert "shows passing skyform check" in text and "1 / 1" in text
+    assert "duration / ideal" not in text  # no duration_ratio measured, no row
