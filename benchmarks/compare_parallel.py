@@ -1,0 +1,116 @@
+"""``skyform compare`` in one process and on a local Dask cluster. Prints one JSON object.
+
+    PYTHONPATH=src python benchmarks/compare_parallel.py [--runs 40] [--workers 2]
+
+Runs ``skyform compare --suite seed-10x5 --runs N --json`` as a user would (a fresh process
+each time, so interpreter start, imports and the cluster's start are in the figures) with
+``--workers 1`` (in this process) and ``--workers W``, checks both print the same figures
+(timings aside), and reports the wall times, the speed-up, and the parallel efficiency
+(speed-up / W).
+
+From the in-process run it also predicts how many workers a 16-core machine needs to finish
+``--runs 1000`` within 10 minutes: the work is 1000 x the seconds per show measured in process
+(every column, timing and check included; start-up and imports counted in, so it errs long),
+shared by W workers at the parallel efficiency measured here: wall = work / (W x efficiency).
+A shared machine makes every figure noisy: ``uptime`` before and after is in the output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMINGS = {"step_time_ms", "planning_time_s"}
+
+
+def uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def strip(x):
+    """The figures without the timings (which depend on where they ran)."""
+    if isinstance(x, dict):
+        return {k: strip(v) for k, v in x.items() if k not in TIMINGS}
+    return x
+
+
+def compare(runs: int, workers: int, suite: str) -> tuple[float, dict]:
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
+    }
+    cmd = [sys.executable, "-m", "skyform", "compare", "--suite", suite, "--runs", str(runs),
+           "--workers", str(workers), "--json"]  # fmt: skip
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed: {r.stderr.strip()}")
+    return wall, json.loads(r.stdout)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=40)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--suite", default="seed-10x5")
+    ap.add_argument("--target-runs", type=int, default=1000)
+    ap.add_argument("--target-minutes", type=float, default=10.0)
+    ap.add_argument("--target-cores", type=int, default=16)
+    a = ap.parse_args()
+
+    load_before = uptime()
+    t_one, s_one = compare(a.runs, 1, a.suite)
+    t_par, s_par = compare(a.runs, a.workers, a.suite)
+    load_after = uptime()
+
+    columns = (
+        len(s_one["methods"])
+        + len(set(s_one.get("ablations", {})) - set(s_one["methods"]))
+        + len(s_one.get("paper_only", {}))
+    )
+    per_show = t_one / a.runs  # every column of one show, start-up included [s]
+    speedup = t_one / t_par
+    efficiency = speedup / a.workers
+    work = a.target_runs * per_show
+    eff = min(1.0, efficiency)
+    need = math.ceil(work / (eff * 60 * a.target_minutes))
+    out = {
+        "command": f"skyform compare --suite {a.suite} --runs {a.runs} --json",
+        "columns": columns,
+        "in_process_s": round(t_one, 2),
+        f"workers_{a.workers}_s": round(t_par, 2),
+        "speedup": round(speedup, 3),
+        "target_speedup": 1.7,
+        "efficiency": round(efficiency, 3),
+        "same_figures": strip(s_one) == strip(s_par),
+        "per_show_s": round(per_show, 4),
+        "per_plan_s": round(per_show / max(columns, 1), 4),
+        "prediction": {
+            "runs": a.target_runs,
+            "minutes": a.target_minutes,
+            "cpu_seconds": round(work, 1),
+            "workers_needed": need,
+            "fits_on_cores": need <= a.target_cores,
+            "cores": a.target_cores,
+            "assumes": "wall = runs x per_show_s / (workers x efficiency), both measured here",
+        },
+        "cores_here": os.cpu_count(),
+        "uptime_before": load_before,
+        "uptime_after": load_after,
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
