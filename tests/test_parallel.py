@@ -207,6 +207,32 @@ def test_compare_on_a_cluster_equals_in_process_small(dask_cluster, tmp_path):
     assert here["methods"]["improved"]["shows"] == 2  # something was compared
 
 
+def test_sweep_on_a_cluster_writes_the_rows_of_an_in_process_sweep(dask_cluster, tmp_path):
+    import csv
+
+    import yaml
+
+    shows = tmp_path / "shows"
+    shows.mkdir()
+    for name, dx in (("a", 0.0), ("b", 3.0)):
+        (shows / f"{name}.yaml").write_text(
+            yaml.safe_dump(
+                {"name": name, "drones": [{"start": [0, 0, 5], "goal": [8 + dx, 0, 5]}],
+                 "obstacles": [{"type": "cylinder", "x": 4, "y": 0.2, "radius": 1, "height": 9}]}
+            )
+        )  # fmt: skip
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump({"suite": "shows", "axes": {"params.k_obs": [5, 20]}}))
+    rows = {}
+    for out, eng in (("here", ("--workers", "1")), ("there", ("--scheduler", dask_cluster))):
+        r = run_cli("sweep", str(f), "--out", str(tmp_path / out), *eng, timeout=300)
+        assert r.returncode == 0, r.stderr
+        with open(tmp_path / out / "runs.csv", newline="") as fh:
+            rows[out] = [_without_timings(x) for x in csv.DictReader(fh)]
+    assert len(rows["here"]) == 4 and rows["there"] == rows["here"]
+    assert "the Dask cluster at tcp://127.0.0.1:" in r.stdout
+
+
 @pytest.mark.slow
 def test_compare_runs_6_on_a_cluster_equals_in_process(dask_cluster):
     """The issue's command, exactly: seed-10x5, 6 runs, every column, checked."""
