@@ -174,33 +174,52 @@ def check_limits(scenario: Scenario):
     """The limits ``skyform check`` uses for this scenario (its ``limits``, defaults else)."""
     from .safety import SafetyLimits
 
-    # merge: once flight's one limits model lands (contracts item 2), this is the scenario's
-    # own limits (min_distance, min_clearance included) - the same object check/export use.
+    # merge: once flight's one limits model lands (contracts item 2) this is unused:
+    # pipeline.fly checks against the scenario's own limits (min_distance, min_clearance in it).
     return SafetyLimits.from_scenario(scenario.limits)
 
 
 def flight_metrics(result: PlanResult, show) -> dict:
-    """``duration_s`` and the other :data:`FLIGHT_KEYS` of a timed show."""
-    # merge: flight's metrics function (issue 11 item 2: duration_s, ideal_duration_s,
-    # duration_ratio, path_time_ratio, formation_error_rms_m / _max_m) replaces this body;
-    # aggregate() and the table pick up whichever FLIGHT_KEYS the dict has.
+    """``duration_s`` of a timed show: the part of :data:`FLIGHT_KEYS` this module can measure
+    without flight's metrics (used only where :mod:`skyform.pipeline` is absent)."""
     return {"duration_s": float(show.duration)}
 
 
-def check_record(result: PlanResult) -> dict:
-    """Time the plan under the scenario's limits and check it as ``skyform check`` does."""
-    from .safety import check_show
-    from .timing import time_result
+def _pipeline_fly():
+    """flight's ``pipeline.fly`` (load -> time -> check, contracts item 6), if present."""
+    try:
+        from .pipeline import fly  # type: ignore[import-not-found]
+    except ImportError:
+        return None
+    return fly
 
-    show = time_result(result, result.scenario.limits)
-    report = check_show(show, result.setup.obstacles, check_limits(result.scenario))
+
+def check_record(result: PlanResult) -> dict:
+    """Time the plan under the scenario's limits and check it as ``skyform check`` does.
+
+    With flight's pipeline (``pipeline.fly``: takeoff and landing, the fitted curve, the one
+    limits model) the record carries its verdict and every flight metric
+    (``report.extra["flight"]``); without it, ``timing.time_result`` and ``safety.check_show``
+    with :func:`check_limits`, and only ``duration_s``."""
+    fly = _pipeline_fly()
+    if fly is not None:
+        flight = fly(result)
+        report = flight.report
+        metrics = {k: report.extra.get("flight", {}).get(k) for k in FLIGHT_KEYS}
+    else:
+        from .safety import check_show
+        from .timing import time_result
+
+        show = time_result(result, result.scenario.limits)
+        report = check_show(show, result.setup.obstacles, check_limits(result.scenario))
+        metrics = flight_metrics(result, show)
     sep = next((c.worst for c in report.checks if c.name == "separation"), None)
     return {
         "passes_check": bool(report.safe),
         "failed_checks": " ".join(c.name for c in report.failed()),
         # continuous time, over the timed curve; inf when no pair came within 1.5 x the limit
         "check_min_separation_m": math.inf if sep is None else float(sep),
-        **flight_metrics(result, show),
+        **metrics,
     }
 
 
