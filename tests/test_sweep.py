@@ -106,6 +106,15 @@ def test_points_are_the_product_methods_outermost(tmp_path):
     at = S.at_point(scn, pts[11])
     assert at.params.k_rep == 10 and at.limits.max_speed_xy == 8
     assert at.params.model_copy(update={"k_rep": scn.params.k_rep}) == scn.params
+    # an axis over a switch the method's configuration sets wins over the configuration
+    f2 = write_sweep(
+        tmp_path / "sw.yaml", suite="seed-10x5", runs=1, methods=["repulsion_only"],
+        axes={"params.escape": [True, False]},
+    )  # fmt: skip
+    s2, _ = S.load_sweep(f2)
+    on, off = (S.at_point(scn, p) for p in S.points(s2))
+    assert on.params.escape and not off.params.escape
+    assert on.params.goal_scaled and not on.params.weighted  # the rest of repulsion_only
     hm = spec.heatmap_spec()
     assert hm.axes == ["params.k_rep", "limits.max_speed_xy"]
     assert hm.metrics == ["reachability", "shows_passing_check"]

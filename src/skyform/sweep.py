@@ -352,20 +352,22 @@ def shows(spec: SweepSpec, base: Path) -> list[Scenario]:
 
 
 def at_point(scn: Scenario, point: Point) -> Scenario:
-    """The scenario with the point's values set (validated again: a value may make the
-    scenario invalid, e.g. slots closer than a larger ``rho_rep``) and its method's
-    configuration applied."""
-    if point.values:
-        data = scn.to_dict()
-        for key, v in point.values.items():
-            section, _, name = key.partition(".")
-            data.setdefault(section, {})[name] = v
-        try:
-            scn = scenario_from_data(data, f"<{scn.name}>")
-        except ScenarioError as e:
-            where = ", ".join(f"{k} = {v!r}" for k, v in point.values.items())
-            raise SweepError(f"{scn.name} at {where}: {e.reason}", e.field) from None
-    return configured(scn, CONFIG_BY_KEY[point.method])
+    """The scenario with its method's configuration applied, then the point's values set (an
+    axis over a switch the configuration sets, e.g. ``params.escape``, wins: it is what the
+    sweep asks for). Validated again: a value may make the scenario invalid, e.g. slots closer
+    than a larger ``rho_rep``."""
+    scn = configured(scn, CONFIG_BY_KEY[point.method])
+    if not point.values:
+        return scn
+    data = scn.to_dict()
+    for key, v in point.values.items():
+        section, _, name = key.partition(".")
+        data.setdefault(section, {})[name] = v
+    try:
+        return scenario_from_data(data, f"<{scn.name}>")
+    except ScenarioError as e:
+        where = ", ".join(f"{k} = {v!r}" for k, v in point.values.items())
+        raise SweepError(f"{scn.name} at {where}: {e.reason}", e.field) from None
 
 
 # --- rows on disk ---------------------------------------------------------------------------
