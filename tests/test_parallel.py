@@ -267,3 +267,51 @@ def test_worker_preload_ignores_terminal_signals():
     finally:
         for s, h in before.items():
             signal.signal(s, h)
+
+
+@pytest.mark.slow
+def test_a_cluster_without_skyform_is_one_line(tmp_path):
+    """A scheduler and worker whose Python cannot import skyform (shadowed by a package that
+    refuses to import): one line naming the cluster, exit 2."""
+    from distributed import Client
+
+    shadow = tmp_path / "shadow" / "skyform"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("raise ImportError('no skyform here (test)')\n")
+    env = {**os.environ, "PYTHONPATH": str(shadow.parent)}
+    info = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(
+            subprocess.Popen(
+                [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                 "--port", "0", "--no-dashboard", "--scheduler-file", str(info)],
+                env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        )  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not (info.is_file() and info.stat().st_size > 0):
+            assert procs[0].poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        procs.append(
+            subprocess.Popen(
+                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
+                 "--nthreads", "1", "--no-dashboard", "--local-directory", str(tmp_path)],
+                env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        )  # fmt: skip
+        with Client(address, timeout=30) as c:
+            c.wait_for_workers(1, timeout=90)
+        r = run_cli(
+            "compare", "--runs", "1", "--no-ablation", "--no-check", "--scheduler", address,
+            timeout=300,
+        )  # fmt: skip
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"the cluster at {address} cannot load skyform" in lines[0]
+    finally:
+        for p in reversed(procs):
+            _stop(p)

@@ -221,12 +221,26 @@ def run_tasks(
                 done += 1
                 if progress is not None:
                     progress(done, total)
-        except BaseException:
+        except BaseException as e:
             # Ctrl-C, a failed task, a lost scheduler: nothing more is computed for us
             with contextlib.suppress(Exception):
                 client.cancel(futures, force=True)
+            if engine.kind == "scheduler" and _foreign_environment(e):
+                first = " ".join(str(e).split()).split(". ")[0] or type(e).__name__
+                raise ClusterError(
+                    f"--scheduler: the cluster at {engine.address} cannot load skyform's tasks "
+                    f"({first.rstrip('.')}); install the same skyform where its scheduler and "
+                    "workers run"
+                ) from None
             raise
     return results
+
+
+def _foreign_environment(e: BaseException) -> bool:
+    """A scheduler or worker that cannot import skyform (another environment)."""
+    if isinstance(e, ImportError):
+        return True
+    return isinstance(e, RuntimeError) and "deserializ" in str(e)
 
 
 @contextlib.contextmanager
