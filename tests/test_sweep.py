@@ -158,6 +158,16 @@ def test_points_are_the_product_methods_outermost(tmp_path):
             "heatmap.metrics[0]",
             "unknown 'beauty'",
         ),
+        (
+            {
+                "suite": "seed-10x5",
+                "axes": {"params.k_rep": [5]},
+                "check": False,
+                "heatmap": {"axes": ["params.k_rep"], "metrics": ["shows_passing_check"]},
+            },
+            "heatmap.metrics[0]",
+            "only with check: true",
+        ),
         ({"suite": "seed-10x5", "runs": 0}, "runs", "greater"),
         ({"suite": "seed-10x5", "axes": {"params.k_rep": ["a"]}}, "params.k_rep[0]", "number"),
         ({"suite": "seed-10x5", "axes": {"params.k_rep": 5}}, "axes.params.k_rep", "a range"),

@@ -85,6 +85,14 @@ HEATMAP_METRICS = (
     "mean_iterations",
 )
 """What a heat map may show: per-point figures of :func:`summarise`."""
+CHECK_METRICS = {
+    "shows_passing_check",
+    "min_separation_check_m",
+    "median_duration_s",
+    "median_duration_ratio",
+    "median_path_time_ratio",
+}
+"""Measured only with ``check: true``."""
 COUNTS = {"shows_passing_check", "shows_all_arrived", "shows_with_collision"}
 """Counts, drawn as fractions of the point's shows."""
 STR_COLUMNS = {"method", "scenario", "failed_checks"}
@@ -217,6 +225,10 @@ class SweepSpec(_Spec):
                     raise _FieldError(
                         f"heatmap.metrics[{i}]",
                         f"unknown {m!r} (known: {', '.join(HEATMAP_METRICS)})",
+                    )
+                if m in CHECK_METRICS and not self.check:
+                    raise _FieldError(
+                        f"heatmap.metrics[{i}]", f"{m!r} is measured only with check: true"
                     )
         return self
 
