@@ -8,10 +8,14 @@ each time, so interpreter start, imports and the cluster's start are in the figu
 (timings aside), and reports the wall times, the speed-up, and the parallel efficiency
 (speed-up / W).
 
-From the in-process run it also predicts how many workers a 16-core machine needs to finish
-``--runs 1000`` within 10 minutes: the work is 1000 x the seconds per show measured in process
-(every column, timing and check included; start-up and imports counted in, so it errs long),
-shared by W workers at the parallel efficiency measured here: wall = work / (W x efficiency).
+It also predicts how many workers a 16-core machine needs to finish ``--runs 1000`` within 10
+minutes: wall = 1000 x (seconds per show, every column, timing and check, start-up counted in)
+/ (W x efficiency), twice: ``from_wall`` with the wall time per show and the speed-up measured
+here (on a busy machine both are inflated by other work, so it errs high), and ``from_cpu``
+with the CPU seconds per show (what a dedicated core takes) and the CPU efficiency (in-process
+CPU / W-worker CPU: what the workers spend beyond the plans - start-up, imports, moving tasks).
+On a quiet machine the two agree. ``cores_used_*`` (CPU seconds / wall seconds) tell how busy
+the machine was: about 1 in process and W with W workers when it is idle.
 A shared machine makes every figure noisy: ``uptime`` before and after is in the output.
 """
 
@@ -21,6 +25,7 @@ import argparse
 import json
 import math
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -28,6 +33,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMINGS = {"step_time_ms", "planning_time_s"}
+CPU: dict[int, float] = {}
 
 
 def uptime() -> str:
@@ -51,11 +57,16 @@ def compare(runs: int, workers: int, suite: str) -> tuple[float, dict]:
     }
     cmd = [sys.executable, "-m", "skyform", "compare", "--suite", suite, "--runs", str(runs),
            "--workers", str(workers), "--json"]  # fmt: skip
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed: {r.stderr.strip()}")
+    # the worker processes are reaped by skyform, so their CPU time is in its children's
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    CPU[workers] = cpu
     return wall, json.loads(r.stdout)
 
 
@@ -82,9 +93,16 @@ def main() -> None:
     per_show = t_one / a.runs  # every column of one show, start-up included [s]
     speedup = t_one / t_par
     efficiency = speedup / a.workers
-    work = a.target_runs * per_show
-    eff = min(1.0, efficiency)
-    need = math.ceil(work / (eff * 60 * a.target_minutes))
+    budget = 60 * a.target_minutes
+
+    def needed(per_show_s: float, eff: float) -> int:
+        return math.ceil(a.target_runs * per_show_s / (min(1.0, eff) * budget))
+
+    # from the wall clock (this machine's load included: errs high on a busy machine) and from
+    # the CPU time (what dedicated cores take: the extra CPU the workers spend - start-up,
+    # imports, moving tasks - counted as lost efficiency)
+    cpu_per_show = CPU[1] / a.runs
+    cpu_eff = CPU[1] / CPU[a.workers] if CPU[a.workers] > 0 else 0.0
     out = {
         "command": f"skyform compare --suite {a.suite} --runs {a.runs} --json",
         "columns": columns,
@@ -94,16 +112,29 @@ def main() -> None:
         "target_speedup": 1.7,
         "efficiency": round(efficiency, 3),
         "same_figures": strip(s_one) == strip(s_par),
+        # CPU seconds used / wall seconds: about 1 in process and about W with W workers on an
+        # idle machine; less means the machine's cores were busy with other work
+        "cores_used_in_process": round(CPU[1] / t_one, 2),
+        f"cores_used_workers_{a.workers}": round(CPU[a.workers] / t_par, 2),
+        "cpu_s_in_process": round(CPU[1], 1),
+        f"cpu_s_workers_{a.workers}": round(CPU[a.workers], 1),
         "per_show_s": round(per_show, 4),
         "per_plan_s": round(per_show / max(columns, 1), 4),
         "prediction": {
             "runs": a.target_runs,
             "minutes": a.target_minutes,
-            "cpu_seconds": round(work, 1),
-            "workers_needed": need,
-            "fits_on_cores": need <= a.target_cores,
             "cores": a.target_cores,
-            "assumes": "wall = runs x per_show_s / (workers x efficiency), both measured here",
+            "from_wall": {
+                "per_show_s": round(per_show, 4),
+                "efficiency": round(min(1.0, efficiency), 3),
+                "workers_needed": needed(per_show, efficiency),
+            },
+            "from_cpu": {
+                "per_show_cpu_s": round(cpu_per_show, 4),
+                "efficiency": round(min(1.0, cpu_eff), 3),
+                "workers_needed": needed(cpu_per_show, cpu_eff),
+            },
+            "assumes": "wall = runs x per-show seconds / (workers x efficiency)",
         },
         "cores_here": os.cpu_count(),
         "uptime_before": load_before,
