@@ -71,7 +71,10 @@ def test_configurations_change_only_method_and_switches():
     assert only.model_copy(update={"params": scn.params}) == scn
     full = configured(scn, by["improved"])
     assert full.params == scn.params  # the paper's table with every part on: the default
-    assert [c.method for c in CONFIGS] == [Method.traditional] + [Method.improved] * 3
+    methods = [Method.traditional] + [Method.improved] * 3 + [Method.traditional, Method.improved]
+    assert [c.method for c in CONFIGS] == methods
+    for c in CONFIGS[-2:]:  # the paper's bare loop: every addition of ours off
+        assert configured(scn, c).params.paper_only
 
 
 def test_run_record_from_a_plan():
@@ -119,7 +122,9 @@ def test_compare_command_json_saves_and_reruns(cli, tmp_path):
     one = json.loads(cli("run", str(files[1]), "--method", "traditional", "--json").stdout)
     rec1 = saved["records"]["traditional"][1]
     assert one["reached"] == rec1["reached"] and one["iterations"] == rec1["iterations"]
-    assert (out / "runs.csv").read_text().count("\n") == 1 + 2 * 2
+    # a header and one row per (column, show): traditional, improved and their paper-only twins
+    assert (out / "runs.csv").read_text().count("\n") == 1 + 4 * 2
+    assert set(m["paper_only"]) == {"traditional", "improved"}
 
 
 @pytest.mark.parametrize(

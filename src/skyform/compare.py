@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from .params import Method, Params
+from .params import Method
 from .planner import PlanResult, plan
 from .scenario import Scenario
 from .suites import generate
@@ -85,7 +85,6 @@ CONFIGS: tuple[Config, ...] = (
 """The columns: the two methods, and the improved method built up part by part (its last step
 is the full improved method)."""
 
-_PAPER = {"paper_only": True}
 PAPER_ONLY_CONFIGS: tuple[Config, ...] = (
     Config(
         "traditional_paper", "traditional, paper only", Method.traditional, {"paper_only": True}
@@ -94,8 +93,7 @@ PAPER_ONLY_CONFIGS: tuple[Config, ...] = (
 )
 """The paper's bare loop, every addition of ours off (contracts: ``Params.paper_only``)."""
 
-if "paper_only" in Params.model_fields:  # once core's Params has the switch, the columns appear
-    CONFIGS = CONFIGS + PAPER_ONLY_CONFIGS
+CONFIGS = CONFIGS + PAPER_ONLY_CONFIGS
 
 METHODS = ("traditional", "improved")
 ABLATIONS = ("repulsion_only", "plus_type1", "improved")
@@ -314,8 +312,7 @@ def compare(
         {...}, "improved": {...}}, "ablations": {"repulsion_only": ..., "plus_type1": ...,
         "improved": ...}, "paper_only": {"traditional": ..., "improved": ...}, "records":
         {config key: [per-show records]}}``; the metric keys are :data:`METRIC_KEYS` (plus the
-        extras listed in the module docstring). ``paper_only`` is empty until ``Params`` has the
-        switch.
+        extras listed in the module docstring).
     """
     from .parallel import choose, run_tasks
 
