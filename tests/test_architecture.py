@@ -9,7 +9,7 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "skyform"
 LAYERS = {
     "model": ["types", "params", "records", "formation", "curve", "atomic", "_jit"],
     "geometry": ["obstacles", "neighbours", "scenario"],
-    "apf": ["kernels", "field", "minima"],
+    "apf": ["kernels", "field", "minima", "subgoal"],
     "flight": ["stepper", "planner", "metrics", "timing", "suites"],
     "io": ["results", "safety", "export", "compare", "viz"],
     "cli": ["cli", "__main__", "__init__"],
