@@ -162,3 +162,49 @@ def test_progress_is_reported_in_order(seed_plan):
     assert calls and all(t == 100 and 0 <= d <= 100 for d, t in calls)
     timing_calls = calls[: calls.index((100, 100)) + 1]
     assert [d for d, _ in timing_calls] == sorted(d for d, _ in timing_calls)
+
+
+def test_time_frames_is_rest_to_rest_and_skips_still_frames():
+    q = line([0, 0, 10], [4, 0, 10], 41)[:, None]
+    still = np.repeat(q[:1], 30, axis=0)  # 30 frames where nothing moves take no time
+    show = timing.time_frames(np.concatenate([still, q]), LimitsSpec(), rate_hz=10)
+    # 4 m, triangle profile at 4 m/s^2: 2 s at the fill of the acceleration limit used
+    fill = show.info["profile"]["fill_acceleration"]
+    assert 0.5 < fill <= 0.97
+    assert 2.0 <= show.duration <= 2.0 / fill**0.5 + 0.1 + 1e-9
+    assert show.segments == (("show", 0.0, show.duration),)
+    np.testing.assert_allclose(show.positions[[0, -1], 0], [[0, 0, 10], [4, 0, 10]], atol=1e-9)
+    assert np.abs(show.curve_velocities()[[0, -1]]).max() == 0.0
+
+
+def test_concat_holds_and_shifts_segments_and_lights():
+    a = timing.time_frames(line([0, 0, 10], [4, 0, 10], 41)[:, None], rate_hz=10)
+    b = timing.time_frames(line([4, 0, 10], [4, 4, 10], 41)[:, None], rate_hz=10, segment="b")
+    rgb = np.array([[[255, 0, 0]], [[0, 0, 255]]], np.uint8)
+    b = b.with_(lights=timing.Lights(np.array([0.0, 1.0]), rgb))
+    show = timing.concat([a, b], [3.0])
+    assert show.duration == pytest.approx(a.duration + 3.0 + b.duration)
+    assert np.all(np.diff(show.times) > 0)
+    t_b = a.duration + 3.0
+    assert show.segment("b") == pytest.approx((t_b, t_b + b.duration))
+    # hovering during the hold: the flown curve stays at the end of a
+    mid = show.at([a.duration + 0.5, a.duration + 2.5])
+    np.testing.assert_allclose(mid[:, 0], [[4, 0, 10]] * 2, atol=1e-9)
+    # lights: a's constant white, then b's keyframes shifted by a + hold
+    np.testing.assert_allclose(show.lights.times, [0.0, t_b, t_b + 1.0])
+    assert show.lights.colors[0, 0].tolist() == [255, 255, 255]
+    with pytest.raises(ValueError, match="starts"):
+        timing.concat([a, a], [1.0])
+
+
+def test_one_limits_model_validates_overrides():
+    from pydantic import ValidationError
+
+    from skyform.safety import SafetyLimits
+
+    assert SafetyLimits is LimitsSpec
+    lim = LimitsSpec(min_distance=3.0).with_overrides(min_clearance=0.5, max_speed_xy=None)
+    assert (lim.min_distance, lim.min_clearance, lim.max_speed_xy) == (3.0, 0.5, 8.0)
+    with pytest.raises(ValidationError):
+        lim.with_overrides(min_distance=-1.0)
+    assert lim.skyc_validation()["minDistance"] == 3.0

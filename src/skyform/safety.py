@@ -28,11 +28,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import KDTree
 
 from . import curve
 from .obstacles import ObstacleArrays, clearance
+from .scenario import LimitsSpec
 from .timing import TimedShow, scaled_progress
 
 Progress = Callable[..., None]
@@ -46,55 +46,9 @@ REFINE_PARTS = 8
 REPORT_FACTOR = 1.5
 
 
-class SafetyLimits(BaseModel):
-    """The limits a show is checked against. Frozen; unknown keys are errors."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    min_distance: float = Field(
-        2.0, gt=0, le=1000, allow_inf_nan=False, description="smallest drone-drone distance [m]"
-    )
-    min_clearance: float = Field(
-        0.2,
-        ge=0,
-        le=1000,
-        allow_inf_nan=False,
-        description="smallest true 3D distance from a drone's centre to an obstacle's solid [m]",
-    )
-    max_altitude: float = Field(150.0, gt=0, le=1e5, allow_inf_nan=False, description="[m]")
-    min_altitude: float = Field(
-        0.0, ge=-1e5, le=1e5, allow_inf_nan=False, description="the ground, Z [m]"
-    )
-    max_speed_xy: float = Field(8.0, gt=0, le=100, allow_inf_nan=False, description="[m/s]")
-    max_speed_z: float = Field(3.0, gt=0, le=100, allow_inf_nan=False, description="[m/s]")
-    max_acceleration: float = Field(
-        4.0, gt=0, le=1000, allow_inf_nan=False, description="norm of the 3D acceleration [m/s^2]"
-    )
-
-    @classmethod
-    def from_scenario(cls, limits=None, **overrides) -> SafetyLimits:
-        """Defaults, then a scenario's ``limits`` (speeds, acceleration), then the overrides
-        that are not None."""
-        data = {}
-        if limits is not None:
-            data.update(
-                max_speed_xy=limits.max_speed_xy,
-                max_speed_z=limits.max_speed_z,
-                max_acceleration=limits.max_acceleration,
-            )
-        data.update({k: v for k, v in overrides.items() if v is not None})
-        return cls(**data)
-
-    def skyc_validation(self) -> dict:
-        """The limits as Skybrush's ``settings.validation``."""
-        return {
-            "maxAltitude": self.max_altitude,
-            "maxVelocityXY": self.max_speed_xy,
-            "maxVelocityZ": self.max_speed_z,
-            "maxAccelerationXY": self.max_acceleration,
-            "maxAccelerationZ": self.max_acceleration,
-            "minDistance": self.min_distance,
-        }
+SafetyLimits = LimitsSpec
+"""The limits a show is checked against: the one limits model, :class:`skyform.scenario.LimitsSpec`
+(kept under this name for the public API)."""
 
 
 @dataclass(frozen=True)
@@ -679,7 +633,7 @@ def check_folder(
     from .timing import time_result
 
     result = load_result(folder)
-    lim = limits or SafetyLimits.from_scenario(result.scenario.limits, **overrides)
+    lim = limits or result.scenario.limits.with_overrides(**overrides)
     show = time_result(result, result.scenario.limits, rate_hz=rate_hz, progress=progress)
     report = check_show(show, result.setup.obstacles, lim, progress=progress)
     report.extra["result"] = str(folder)

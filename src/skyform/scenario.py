@@ -126,11 +126,54 @@ class StopSpec(_Model):
 
 
 class LimitsSpec(_Model):
-    """Flight limits used when the plan is timed (m/s, m/s^2)."""
+    """The one limits model: what planning keeps (``min_distance``, ``min_clearance``), what
+    timing obeys (speeds, acceleration), and what ``check``, ``export`` and the viewer judge.
 
-    max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=50)
-    max_speed_z: FiniteFloat = Field(3.0, gt=0, le=50)
-    max_acceleration: FiniteFloat = Field(4.0, gt=0, le=100)
+    One set of defaults and bounds for all of them; the CLI's limit options override single
+    fields for checking (:meth:`with_overrides`). ``skyform.safety.SafetyLimits`` is this class.
+    """
+
+    max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=100, description="horizontal speed [m/s]")
+    max_speed_z: FiniteFloat = Field(3.0, gt=0, le=100, description="vertical speed [m/s]")
+    max_acceleration: FiniteFloat = Field(
+        4.0, gt=0, le=1000, description="norm of the 3D acceleration [m/s^2]"
+    )
+    min_distance: FiniteFloat = Field(
+        2.0, gt=0, le=1000, description="smallest drone-drone distance [m]"
+    )
+    min_clearance: FiniteFloat = Field(
+        0.2,
+        ge=0,
+        le=1000,
+        description="smallest true 3D distance from a drone's centre to an obstacle's solid [m]",
+    )
+    max_altitude: FiniteFloat = Field(150.0, gt=0, le=1e5, description="highest Z [m]")
+    min_altitude: FiniteFloat = Field(0.0, ge=-1e5, le=1e5, description="the ground, Z [m]")
+
+    @classmethod
+    def from_scenario(cls, limits: LimitsSpec | None = None, **overrides) -> LimitsSpec:
+        """``limits`` (default: the defaults) with the overrides that are not None."""
+        base = limits if limits is not None else cls()
+        return base.with_overrides(**overrides)
+
+    def with_overrides(self, **overrides) -> LimitsSpec:
+        """A copy with the given fields replaced (None values are ignored), validated."""
+        upd = {k: v for k, v in overrides.items() if v is not None}
+        if not upd:
+            return self
+        return type(self).model_validate({**self.model_dump(), **upd})
+
+    def skyc_validation(self) -> dict:
+        """The limits as Skybrush's ``settings.validation``."""
+        return {
+            "maxAltitude": self.max_altitude,
+            "maxVelocityXY": self.max_speed_xy,
+            "maxVelocityZ": self.max_speed_z,
+            "maxAccelerationXY": self.max_acceleration,
+            "maxAccelerationZ": self.max_acceleration,
+            "minDistance": self.min_distance,
+            "minClearance": self.min_clearance,
+        }
 
 
 class Scenario(_Model):

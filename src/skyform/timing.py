@@ -58,6 +58,37 @@ _CHUNK_POINTS = 1_000_000
 
 
 @dataclass(frozen=True)
+class Lights:
+    """Light keyframes: at ``times[k]`` drone ``i`` shows ``colors[k, i]``; linear fade between
+    keyframes, the last colour held to the end.
+
+    times : (K,) [s], strictly increasing, K >= 1.
+    colors : (K, n, 3) uint8 RGB.
+    """
+
+    times: np.ndarray
+    colors: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.times, dtype=np.float64)
+        c = np.asarray(self.colors)
+        if t.ndim != 1 or t.size < 1 or np.any(np.diff(t) <= 0) or not np.isfinite(t).all():
+            raise ValueError("light keyframe times must be 1-D, finite, strictly increasing")
+        if c.ndim != 3 or c.shape[0] != t.size or c.shape[2] != 3 or c.dtype != np.uint8:
+            raise ValueError(f"light colours must be uint8 of shape ({t.size}, n, 3)")
+        object.__setattr__(self, "times", t)
+
+    @classmethod
+    def constant(cls, colors: tuple[str, ...] | list[str]) -> Lights:
+        """One keyframe at t = 0 with the ``#rrggbb`` colour of each drone."""
+        rgb = np.array([[int(c[k : k + 2], 16) for k in (1, 3, 5)] for c in colors], np.uint8)
+        return cls(np.zeros(1), rgb[None])
+
+    def shifted(self, dt: float) -> Lights:
+        return Lights(self.times + dt, self.colors)
+
+
+@dataclass(frozen=True)
 class TimedShow:
     """Timed trajectories: what the drones fly.
 
@@ -73,6 +104,9 @@ class TimedShow:
         are used. Between samples each drone flies the cubic Hermite piece of its positions and
         these velocities.
     info : how the show was timed (limits, smoothing, iterations); JSON-able.
+    lights : :class:`Lights` keyframes, or None: the constant colour of ``colors`` per drone.
+    segments : ``(name, t0, t1)`` spans [s]: ``takeoff``, ``show``, ``landing`` and, for shows,
+        one per scene; empty means the whole show is one ``show`` segment.
     """
 
     times: np.ndarray
@@ -82,6 +116,8 @@ class TimedShow:
     duration: float
     velocities: np.ndarray | None = None
     info: dict = field(default_factory=dict, compare=False)
+    lights: Lights | None = None
+    segments: tuple[tuple[str, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         t = np.asarray(self.times)
@@ -98,6 +134,24 @@ class TimedShow:
             raise ValueError("positions must be finite")
         if self.velocities is not None and not np.isfinite(self.velocities).all():
             raise ValueError("velocities must be finite")
+        if self.lights is not None and self.lights.colors.shape[1] != p.shape[1]:
+            raise ValueError("lights need one colour per drone")
+        for name, t0, t1 in self.segments:
+            if not (0 <= t0 <= t1 <= t[-1] + 1e-9):
+                raise ValueError(f"segment {name!r} ({t0}, {t1}) is outside the show")
+
+    def segment(self, name: str) -> tuple[float, float] | None:
+        """(t0, t1) of the first segment called ``name``, or None."""
+        for nm, t0, t1 in self.segments:
+            if nm == name:
+                return float(t0), float(t1)
+        return None
+
+    def with_(self, **changes) -> TimedShow:
+        """A copy with some fields replaced (validated again)."""
+        from dataclasses import replace
+
+        return replace(self, **changes)
 
     @property
     def n_drones(self) -> int:
@@ -492,6 +546,158 @@ def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarra
     return sxy, sz, acc
 
 
+def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float):
+    """Rest-to-rest timing of (F, n, 3) frames along one common path parameter: sample times,
+    positions and velocities within the limits, and a dict of how (the fill rounds)."""
+    q = moving_frames(q)
+    m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
+    bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
+    f_xy = f_z = f_a = float(fill)
+    info: dict = {}
+    for rnd in range(1, 8):
+        prof = speed_profile(
+            *bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, lim.max_acceleration * f_a
+        )
+        k = math.ceil(prof.duration * rate_hz - 1e-9) + 1
+        times = np.arange(k, dtype=np.float64) / rate_hz
+        if q.shape[0] > 1:
+            pos = _sample_path(q, m, prof, times)
+        else:
+            pos = q[:1].copy()
+        vel = curve.spline_velocities(times, pos)
+        sxy, sz, acc = curve_maxima(times, pos, vel)
+        r_xy, r_z, r_a = sxy / lim.max_speed_xy, sz / lim.max_speed_z, acc / lim.max_acceleration
+        info = {
+            "rounds": rnd,
+            "fill_xy": f_xy,
+            "fill_z": f_z,
+            "fill_acceleration": f_a,
+            "profile_duration_s": prof.duration,
+            "max_speed_xy": sxy,
+            "max_speed_z": sz,
+            "max_acceleration": acc,
+        }
+        if max(r_xy, r_z, r_a) <= 1.0:
+            break
+        f_xy = f_xy / r_xy * 0.995 if r_xy > 1 else f_xy
+        f_z = f_z / r_z * 0.995 if r_z > 1 else f_z
+        f_a = f_a / r_a * 0.99 if r_a > 1 else f_a
+    return times, pos, vel, info
+
+
+def time_frames(
+    frames: np.ndarray,
+    limits: LimitsSpec | None = None,
+    *,
+    names: tuple[str, ...] | list[str] | None = None,
+    colors: tuple[str, ...] | list[str] | None = None,
+    rate_hz: float = 5.0,
+    fill: float = 0.97,
+    segment: str | None = "show",
+) -> TimedShow:
+    """Rest-to-rest timing of one moving phase.
+
+    Parameters
+    ----------
+    frames : (k, n, 3) positions [m] that every drone passes in order (e.g. a plan's
+        iterations, or a transition's key frames); all drones share one path parameter, so the
+        spacing of any frame holds at the same instant for every drone.
+    limits : LimitsSpec, optional
+        Speeds and acceleration to keep (default: the defaults).
+    names, colors : per drone (default ``d0, d1, ...`` and white).
+    rate_hz : samples per second.
+    fill : fraction of each limit aimed at.
+    segment : the name of the one segment covering the phase (None: no segment).
+
+    Returns
+    -------
+    TimedShow
+        Starting and ending at rest at ``frames[0]`` and ``frames[-1]``; frames where no drone
+        moves take no time.
+    """
+    q = np.asarray(frames, dtype=np.float64)
+    if q.ndim != 3 or q.shape[2] != 3 or q.shape[0] < 1:
+        raise ValueError(f"frames must have shape (k, n, 3), got {q.shape}")
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
+    lim = limits if limits is not None else LimitsSpec()
+    n = q.shape[1]
+    times, pos, vel, prof = _time_path(q, lim, rate_hz, fill)
+    return TimedShow(
+        times=times,
+        positions=pos,
+        names=tuple(names) if names is not None else tuple(f"d{i}" for i in range(n)),
+        colors=tuple(colors) if colors is not None else ("#ffffff",) * n,
+        duration=float(times[-1]),
+        velocities=vel,
+        info={"profile": prof, "rate_hz": float(rate_hz)},
+        segments=((segment, 0.0, float(times[-1])),) if segment else (),
+    )
+
+
+def concat(shows: list[TimedShow], holds: list[float] | tuple[float, ...] = ()) -> TimedShow:
+    """Phases one after the other, hovering ``holds[k]`` seconds between phase k and k + 1.
+
+    Each phase must end where the next begins (to 1 mm) and at rest (as :func:`time_frames`
+    makes them). Names, colours and the info of the first phase are kept; lights keyframes and
+    segments are shifted to the new times (a phase without lights shows its constant colours).
+    """
+    if not shows:
+        raise ValueError("concat needs at least one show")
+    holds = list(holds) if holds else [0.0] * (len(shows) - 1)
+    if len(holds) != len(shows) - 1 or any(not (h >= 0 and math.isfinite(h)) for h in holds):
+        raise ValueError("concat needs one finite hold >= 0 s between each two shows")
+    n = shows[0].n_drones
+    ts, ps, vs, lt, lc, segs = [], [], [], [], [], []
+    t0 = 0.0
+    any_lights = any(s.lights is not None for s in shows)
+    for k, sh in enumerate(shows):
+        if sh.n_drones != n:
+            raise ValueError("every show in concat needs the same drones")
+        v = sh.curve_velocities()
+        if k:
+            gap = float(np.abs(sh.positions[0] - ps[-1][-1]).max())
+            if gap > 1e-3:
+                raise ValueError(f"show {k} starts {gap:.3f} m from where show {k - 1} ends")
+            h = holds[k - 1]
+            if h > 0:
+                ts.append(np.array([t0 + h]))
+                ps.append(ps[-1][-1:].copy())
+                vs.append(np.zeros((1, n, 3)))
+                t0 += h
+            ts.append(sh.times[1:] + t0)
+            ps.append(sh.positions[1:])
+            vs.append(v[1:])
+        else:
+            ts.append(sh.times.copy())
+            ps.append(sh.positions)
+            vs.append(v)
+        if any_lights:
+            li = sh.lights if sh.lights is not None else Lights.constant(sh.colors)
+            lt.append(li.times + t0)
+            lc.append(li.colors)
+        for nm, a, b in sh.segments:
+            segs.append((nm, a + t0, b + t0))
+        t0 += sh.duration
+    times = np.concatenate(ts)
+    lights = None
+    if any_lights:
+        lti, lco = np.concatenate(lt), np.concatenate(lc)
+        keep = np.append(np.diff(lti) > 0, True)  # a later phase's keyframe wins a tie
+        lights = Lights(lti[keep], lco[keep])
+    return TimedShow(
+        times=times,
+        positions=np.concatenate(ps),
+        names=shows[0].names,
+        colors=shows[0].colors,
+        duration=float(times[-1]),
+        velocities=np.concatenate(vs),
+        info=dict(shows[0].info),
+        lights=lights,
+        segments=tuple(segs),
+    )
+
+
 def time_result(
     result,
     limits: LimitsSpec | None = None,
@@ -554,10 +760,6 @@ def time_result(
     )
     if progress is not None:
         progress(60, 100)
-    q = moving_frames(q)
-    m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
-    bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
-    f_xy = f_z = f_a = float(fill)
     info = {
         "limits": lim.model_dump(),
         "rate_hz": float(rate_hz),
@@ -566,36 +768,7 @@ def time_result(
     }
     if progress is not None:
         progress(70, 100)
-    for rnd in range(1, 8):
-        if progress is not None:
-            progress(70 + 4 * rnd, 100)
-        prof = speed_profile(
-            *bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, lim.max_acceleration * f_a
-        )
-        k = math.ceil(prof.duration * rate_hz - 1e-9) + 1
-        times = np.arange(k, dtype=np.float64) / rate_hz
-        if q.shape[0] > 1:
-            pos = _sample_path(q, m, prof, times)
-        else:
-            pos = q[:1].copy()
-        vel = curve.spline_velocities(times, pos)
-        sxy, sz, acc = curve_maxima(times, pos, vel)
-        r_xy, r_z, r_a = sxy / lim.max_speed_xy, sz / lim.max_speed_z, acc / lim.max_acceleration
-        info["profile"] = {
-            "rounds": rnd,
-            "fill_xy": f_xy,
-            "fill_z": f_z,
-            "fill_acceleration": f_a,
-            "profile_duration_s": prof.duration,
-            "max_speed_xy": sxy,
-            "max_speed_z": sz,
-            "max_acceleration": acc,
-        }
-        if max(r_xy, r_z, r_a) <= 1.0:
-            break
-        f_xy = f_xy / r_xy * 0.995 if r_xy > 1 else f_xy
-        f_z = f_z / r_z * 0.995 if r_z > 1 else f_z
-        f_a = f_a / r_a * 0.99 if r_a > 1 else f_a
+    times, pos, vel, info["profile"] = _time_path(q, lim, rate_hz, fill)
     if progress is not None:
         progress(100, 100)
     return TimedShow(
