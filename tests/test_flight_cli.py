@@ -60,9 +60,10 @@ def test_check_two_drones_half_a_metre_apart(cli, tmp_path):
     (pair,) = [v for v in rep["violations"] if v["check"] == "separation"]
     assert pair["drones"] == ["alpha", "bravo"]
     assert abs(pair["worst"] - 0.5) < 0.01
-    mid = rep["duration_s"] / 2  # head-on at the same speed: they pass half-way through
+    # head-on at the same speed: they pass half-way through the show (after the takeoff)
+    mid = rep["show_start_s"] + rep["duration_s"] / 2
     assert abs(pair["time_s"] - mid) < 0.05 and pair["start_s"] < mid < pair["end_s"]
-    assert f"t = {pair['time_s']:.2f} s" in line
+    assert abs(float(line.split(" at t = ")[-1].split()[0]) - pair["time_s"]) < 0.006
     # a smaller minimum distance makes the same show safe
     assert cli("check", str(tmp_path / "R"), "--min-distance", "0.4").returncode == 0
 

@@ -6,7 +6,6 @@ import json
 import signal
 import sys
 import threading
-import time
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -15,8 +14,10 @@ import typer
 from rich.console import Console
 
 from .atomic import OutputError, check_result_target
+from .console import LazyProgress, err
 from .params import Method
-from .scenario import ScenarioError, builtin_names, builtin_text, load_scenario, one_line
+from .pipeline import PipelineError
+from .scenario import ScenarioError, load_scenario, one_line
 from .viz._common import VizDependencyError
 
 app = typer.Typer(
@@ -28,53 +29,11 @@ app = typer.Typer(
 # typer >= 0.24 vendors its own click; reach its exception classes through typer's names.
 _UsageError = typer.BadParameter.__mro__[1]
 _ClickException = _UsageError.__mro__[1]
-err = Console(stderr=True)
 out = Console(soft_wrap=True)
 
 
 class UserError(Exception):
     """Bad input from the user: printed as one line, exit status 2."""
-
-
-class LazyProgress:
-    """A rich progress bar on stderr that only appears once work has taken over a second."""
-
-    def __init__(self, label: str, delay: float = 1.0):
-        self.label, self.delay, self.t0 = label, delay, time.perf_counter()
-        self.bar = None
-        self.task = None
-
-    def __call__(self, done: int, total: int, extra: int | None = None) -> None:
-        if self.bar is None:
-            # Not on a terminal (a pipe, a log file) the bar cannot redraw; rich would only
-            # leave an empty line on stderr when it stops.
-            if time.perf_counter() - self.t0 < self.delay or not err.is_terminal:
-                return
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self.bar = Progress(
-                TextColumn("[bold]{task.description}"),
-                BarColumn(),
-                TextColumn("{task.completed}/{task.total}"),
-                TextColumn("{task.fields[extra]}"),
-                TimeElapsedColumn(),
-                console=err,
-                transient=True,
-            )
-            self.bar.start()
-            self.task = self.bar.add_task(self.label, total=total, extra="")
-        label = f"arrived {extra}" if extra is not None else ""
-        self.bar.update(self.task, completed=done, total=total, extra=label)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def with_switches(scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool):
@@ -329,121 +288,26 @@ def compare(
         out.print(f"  scenarios in {save_scenarios}")
 
 
-def _top_level_description(text: str, yaml) -> str:
-    """The top-level ``description`` of a scenario file, read from the parser's event stream
-    (nothing is constructed), stopping there: a 10,000-drone file need not be parsed whole."""
-    depth, is_key, want = 0, False, False
-    for ev in yaml.parse(text, Loader=yaml.SafeLoader):
-        if isinstance(ev, yaml.ScalarEvent) and depth == 1:
-            if want:
-                return ev.value
-            if is_key and ev.value == "description":
-                want = True
-            is_key = not is_key
-        elif isinstance(ev, yaml.CollectionStartEvent):
-            if want:
-                return ""
-            if depth == 1:
-                is_key = True  # the collection is a value; a key comes next
-            depth += 1
-        elif isinstance(ev, yaml.CollectionEndEvent):
-            depth -= 1
-            if depth == 0:
-                break
-        if depth == 1 and isinstance(ev, yaml.MappingStartEvent):
-            is_key = True
-    return ""
-
-
-# --- check and export (timing, safety, export) ----------------------------------------------
+# --- check, export, view: one pipeline (load -> time -> check -> write) -----------------------
 
 ResultArg = Annotated[Path, typer.Argument(help="a result folder written by skyform run --out")]
-_LIMIT_OPTS = {
-    "min_distance": "--min-distance",
-    "min_clearance": "--min-clearance",
-    "max_altitude": "--max-altitude",
-    "max_speed_xy": "--max-speed-xy",
-    "max_speed_z": "--max-speed-z",
-    "max_acceleration": "--max-acceleration",
-}
-MinDistanceOpt = Annotated[
-    float | None,
-    typer.Option("--min-distance", help="smallest drone-drone distance, m (default 2)"),
-]
-MinClearanceOpt = Annotated[
-    float | None,
-    typer.Option(
-        "--min-clearance", help="smallest distance to an obstacle's solid, m (default 0.2)"
-    ),
-]
-MaxAltitudeOpt = Annotated[
-    float | None, typer.Option("--max-altitude", help="highest Z, m (default 150)")
-]
-MaxSpeedXYOpt = Annotated[
-    float | None, typer.Option("--max-speed-xy", help="m/s (default: the scenario's limits, 8)")
-]
-MaxSpeedZOpt = Annotated[
-    float | None, typer.Option("--max-speed-z", help="m/s (default: the scenario's limits, 3)")
-]
-MaxAccelerationOpt = Annotated[
-    float | None,
-    typer.Option("--max-acceleration", help="m/s^2 (default: the scenario's limits, 4)"),
-]
+
+
+def _limit(opt: str, what: str):
+    return Annotated[float | None, typer.Option(opt, help=f"{what} (default: the scenario's)")]
+
+
+MinDistanceOpt = _limit("--min-distance", "smallest drone-drone distance [m]")
+MinClearanceOpt = _limit("--min-clearance", "smallest distance to an obstacle's solid [m]")
+MaxAltitudeOpt = _limit("--max-altitude", "highest Z [m]")
+MaxSpeedXYOpt = _limit("--max-speed-xy", "horizontal speed [m/s]")
+MaxSpeedZOpt = _limit("--max-speed-z", "vertical speed [m/s]")
+MaxAccelerationOpt = _limit("--max-acceleration", "acceleration [m/s^2]")
 RateOpt = Annotated[float, typer.Option("--rate", help="samples per second of the timed show")]
-
-
-def _limit_overrides(**values) -> dict:
-    """Validate the limit options one by one, so an error names the option."""
-    from pydantic import ValidationError
-
-    from .safety import SafetyLimits
-
-    for key, v in values.items():
-        if v is None:
-            continue
-        try:
-            SafetyLimits(**{key: v})
-        except ValidationError as e:
-            msg = e.errors(include_url=False)[0]["msg"]
-            raise UserError(f"{_LIMIT_OPTS[key]}: {msg[0].lower()}{msg[1:]}, got {v!r}") from None
-    return values
-
-
-def _check_rate(rate: float) -> None:
-    if not (rate > 0 and rate <= 100):
-        raise UserError(f"--rate: must be > 0 and <= 100 samples per second, got {rate!r}")
-
-
-def _print_report(report, console: Console) -> None:
-    from rich.table import Table
-
-    from .safety import _where
-
-    verdict = "[bold green]SAFE[/]" if report.safe else "[bold red]UNSAFE[/]"
-    console.print(
-        f"{verdict}: {report.drones} drones, {report.duration:.1f} s, {report.samples} samples "
-        f"(checked in {report.elapsed_s:.2f} s)"
-    )
-    table = Table(show_edge=False)
-    for col in ("check", "", "worst", "limit", "where"):
-        table.add_column(col)
-    for c in report.checks:
-        worst = "-" if c.worst is None else f"{c.worst:.3f} {c.unit}"
-        op = ">=" if c.kind == "min" else "<="
-        table.add_row(
-            c.name,
-            "[green]ok[/]" if c.ok else "[red]FAIL[/]",
-            worst,
-            f"{op} {c.limit:g} {c.unit}",
-            _where(c) + (f" [{c.violations} intervals]" if c.violations else ""),
-        )
-    console.print(table)
-    units = {c.name: c.unit for c in report.checks}
-    shown = report.violations[:20]
-    for v in shown:
-        console.print("  " + v.line(units.get(v.check, "")), markup=False, highlight=False)
-    if report.total_violations > len(shown):
-        console.print(f"  ... and {report.total_violations - len(shown)} more (see --json)")
+ToleranceOpt = Annotated[
+    float,
+    typer.Option("--tolerance", min=0.001, max=1.0, help="Bézier fit tolerance [m]"),
+]
 
 
 @app.command()
@@ -456,26 +320,28 @@ def check(
     max_speed_z: MaxSpeedZOpt = None,
     max_acceleration: MaxAccelerationOpt = None,
     rate: RateOpt = 5.0,
+    tolerance: ToleranceOpt = 0.05,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
-    """Time a result and check what would fly. Exit 0 when safe, 1 when not."""
-    from .safety import check_folder
+    """Time a result and check what would fly (takeoff to landing, the exported curve).
+    Exit 0 when safe, 1 when not."""
+    from . import pipeline
 
-    _check_rate(rate)
-    overrides = _limit_overrides(
-        min_distance=min_distance,
-        min_clearance=min_clearance,
-        max_altitude=max_altitude,
-        max_speed_xy=max_speed_xy,
-        max_speed_z=max_speed_z,
-        max_acceleration=max_acceleration,
-    )
+    lim = dict(min_distance=min_distance, min_clearance=min_clearance, max_altitude=max_altitude)
+    lim.update(max_speed_xy=max_speed_xy, max_speed_z=max_speed_z)
+    pipeline.check_overrides(**lim, max_acceleration=max_acceleration)
+    pipeline.check_rate(rate)
     with LazyProgress(f"checking {result_dir}") as bar:
-        _, report = check_folder(result_dir, rate_hz=rate, progress=bar, **overrides)
+        flight = pipeline.fly(
+            result_dir, rate_hz=rate, progress=bar, fit_tolerance_m=tolerance,
+            max_acceleration=max_acceleration, **lim,
+        )  # fmt: skip
+    report = flight.report
     if as_json:
-        print(json.dumps(report.to_dict()))
+        print(json.dumps({**report.to_dict(), **report.extra.get("flight", {})}))
     else:
-        _print_report(report, out)
+        for line in report.summary_lines():
+            out.print(line, markup=False, highlight=False)
     raise typer.Exit(0 if report.safe else 1)
 
 
@@ -492,7 +358,8 @@ def export(
         Path, typer.Option("--output", "-o", help="file to write (.skyc, or .zip for csv)")
     ],
     force: Annotated[
-        bool, typer.Option("--force", help="write even if the show fails the safety check")
+        bool,
+        typer.Option("--force", help="write even if unsafe or over Skybrush's size limit"),
     ] = False,
     min_distance: MinDistanceOpt = None,
     min_clearance: MinClearanceOpt = None,
@@ -501,32 +368,32 @@ def export(
     max_speed_z: MaxSpeedZOpt = None,
     max_acceleration: MaxAccelerationOpt = None,
     rate: RateOpt = 5.0,
+    tolerance: ToleranceOpt = 0.05,
 ) -> None:
     """Write a checked show as a Skybrush .skyc or a ZIP of per-drone CSV files.
 
-    A show that fails the safety check is refused (exit 1, nothing written) unless --force.
+    A show that fails the safety check, or a .skyc drone over 65,535 bytes in Skybrush's binary
+    trajectory encoding, is refused (exit 1, nothing written) unless --force.
     """
-    from .export import ExportError, UnsafeShowError, export_folder
+    from . import pipeline
+    from .export import ExportError, TooLargeError, UnsafeShowError
 
-    _check_rate(rate)
-    overrides = _limit_overrides(
-        min_distance=min_distance,
-        min_clearance=min_clearance,
-        max_altitude=max_altitude,
-        max_speed_xy=max_speed_xy,
-        max_speed_z=max_speed_z,
-        max_acceleration=max_acceleration,
-    )
+    lim = dict(min_distance=min_distance, min_clearance=min_clearance, max_altitude=max_altitude)
+    lim.update(max_speed_xy=max_speed_xy, max_speed_z=max_speed_z)
     try:
         with LazyProgress(f"exporting {result_dir}") as bar:
-            report = export_folder(
-                result_dir, fmt.value, output, force=force, rate_hz=rate, progress=bar, **overrides
-            )
+            report = pipeline.export(
+                result_dir, fmt.value, output, force=force, rate_hz=rate, progress=bar,
+                fit_tolerance_m=tolerance, max_acceleration=max_acceleration, **lim,
+            )  # fmt: skip
     except ExportError as e:
         raise UserError(str(e)) from None
     except UnsafeShowError as e:
         for line in e.report.summary_lines(max_violations=10)[1:]:
             print(line, file=sys.stderr)
+        print(f"skyform: refused: {e} (use --force to write it anyway)", file=sys.stderr)
+        raise typer.Exit(1) from None
+    except TooLargeError as e:
         print(f"skyform: refused: {e} (use --force to write it anyway)", file=sys.stderr)
         raise typer.Exit(1) from None
     state = "safe" if report.safe else "UNSAFE, written because of --force"
@@ -536,19 +403,17 @@ def export(
 @app.command()
 def scenarios() -> None:
     """List the built-in scenarios."""
-    import yaml
+    from .catalog import builtin_summaries
 
-    for name in builtin_names():
-        desc = _top_level_description(builtin_text(name), yaml)
-        first = " ".join(desc.split()).split(": ")[0].split(". ")[0]
+    for name, first in builtin_summaries():
         print(f"{name:<20} {first}")
 
 
 def _timed(result, label: str = "timing"):
-    from .timing import time_result
+    from .pipeline import time_plan
 
     with LazyProgress(f"{label} {result.scenario.name}") as bar:
-        return time_result(result, progress=bar)
+        return time_plan(result, progress=bar)
 
 
 @app.command()
@@ -573,6 +438,8 @@ def plot(
     target = out_dir if out_dir is not None else result_dir / "plots"
     if target.exists() and not target.is_dir():
         raise UserError(f"{target}: exists and is not a folder")
+    if min_distance is None:
+        min_distance = result.scenario.limits.min_distance
     for path in plot_result(result, target, min_distance=min_distance, max_paths=max_paths):
         print(path)
 
@@ -605,15 +472,9 @@ def animate(
     show = _timed(result)
     with LazyProgress(f"animating {result.scenario.name}") as bar:
         written = animate_result(
-            result,
-            target,
-            fps=fps,
-            max_frames=max_frames,
-            max_drones=max_drones,
-            mp4=mp4,
-            show=show,
-            progress=bar,
-        )
+            result, target, fps=fps, max_frames=max_frames, max_drones=max_drones, mp4=mp4,
+            show=show, progress=bar,
+        )  # fmt: skip
     for path in written:
         print(path)
     if mp4 and len(written) == 1:
@@ -626,12 +487,8 @@ def view(
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="the HTML page (default RESULT/show.html)")
     ] = None,
-    min_distance: Annotated[
-        float | None, typer.Option("--min-distance", help="for the verdict [m] (default 2)")
-    ] = None,
-    max_altitude: Annotated[
-        float | None, typer.Option("--max-altitude", help="for the verdict [m] (default 150)")
-    ] = None,
+    min_distance: MinDistanceOpt = None,
+    max_altitude: MaxAltitudeOpt = None,
     max_frames: Annotated[
         int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
     ] = 120,
@@ -640,28 +497,14 @@ def view(
     ] = 1000,
 ) -> None:
     """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
-    from pydantic import ValidationError
+    from . import pipeline
 
-    from .results import load_result
-    from .safety import SafetyLimits
-    from .viz import write_viewer
-    from .viz.viewer import safety_report
-
-    target = out if out is not None else result_dir / "show.html"
-    result = load_result(result_dir)
-    try:
-        limits = SafetyLimits.from_scenario(
-            result.scenario.limits, min_distance=min_distance, max_altitude=max_altitude
-        )
-    except ValidationError as e:
-        err0 = e.errors(include_url=False)[0]
-        raise UserError(f"--{str(err0['loc'][0]).replace('_', '-')}: {err0['msg']}") from None
-    show = _timed(result)
-    with LazyProgress(f"checking {result.scenario.name}") as bar:
-        report = safety_report(result, show, limits, progress=bar)
-    path = write_viewer(
-        result, target, show=show, report=report, max_frames=max_frames, max_drones=max_drones
-    )
+    pipeline.check_overrides(min_distance=min_distance, max_altitude=max_altitude)
+    with LazyProgress(f"viewing {result_dir}") as bar:
+        path, report = pipeline.view(
+            result_dir, out, max_frames=max_frames, max_drones=max_drones, progress=bar,
+            min_distance=min_distance, max_altitude=max_altitude,
+        )  # fmt: skip
     print(path)
     print(report.summary_lines()[0], file=sys.stderr)
 
@@ -696,7 +539,7 @@ def main(argv: list[str] | None = None) -> None:
             previous[sig] = signal.signal(sig, _interrupt)
     try:
         rv = app(args=args, prog_name="skyform", standalone_mode=False)
-    except (ScenarioError, OutputError, UserError, VizDependencyError) as e:
+    except (ScenarioError, OutputError, UserError, PipelineError, VizDependencyError) as e:
         print(f"skyform: error: {one_line(str(e))}", file=sys.stderr)
         sys.exit(2)
     except _UsageError as e:

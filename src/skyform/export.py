@@ -20,17 +20,15 @@ import io
 import json
 import math
 import zipfile
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from . import curve
 from .atomic import atomic_file
-from .safety import SafetyLimits, SafetyReport, check_show
+from .safety import SafetyLimits, SafetyReport
 from .timing import TimedShow
-
-Progress = Callable[..., None]
+from .types import Progress
 
 SKYC_MAX_DRONES = 5000  # the Skybrush loader accepts at most this many drones per file
 TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
@@ -50,6 +48,65 @@ class UnsafeShowError(Exception):
         self.report = report
         names = ", ".join(c.name for c in report.failed())
         super().__init__(f"the show fails the safety check ({names}); nothing was written")
+
+
+class TooLargeError(Exception):
+    """A drone's trajectory is over Skybrush's size limit and ``force`` was not given."""
+
+
+# --- the size of a trajectory in Skybrush's binary encoding ---------------------------------
+#
+# Read from Skybrush's public trajectory decoder (libskybrush, src/trajectory/trajectory.c): a
+# header byte (yaw flag and coordinate scale) and the start point as four 16-bit integers (x, y,
+# z, yaw); then per segment one format byte (2 bits per axis: constant, linear, Bézier or 7-point
+# polynomial), its duration as an unsigned 16-bit count of milliseconds, and per axis the
+# segment's control points after the start as 16-bit integers: none for a constant axis, 1 for a
+# linear one, 3 for a cubic Bézier. So a cubic segment costs 3 + 3 x 3 x 2 = 21 bytes, a
+# straight one 9, a hover 3, and a segment lasts at most 65.535 s.
+
+SKYBRUSH_MAX_TRAJECTORY_BYTES = 65_535
+_HEADER_BYTES = 1 + 4 * 2
+_SEGMENT_BYTES = 1 + 2
+_MAX_SEGMENT_S = 65.535
+
+
+def _axis_coords(pa, c1, c2, pb, eps: float = 5e-4) -> np.ndarray:
+    """(..., 3) control points per axis that the encoding needs: 0 constant, 1 linear, 3 cubic
+    (to ``eps`` m, half the 1 mm resolution of the encoding at its finest scale)."""
+    const = (np.abs(c1 - pa) < eps) & (np.abs(c2 - pa) < eps) & (np.abs(pb - pa) < eps)
+    d = pb - pa
+    lin = (np.abs(c1 - (pa + d / 3)) < eps) & (np.abs(c2 - (pa + 2 * d / 3)) < eps)
+    return np.where(const, 0, np.where(lin, 1, 3))
+
+
+def trajectory_sizes(show: TimedShow) -> np.ndarray:
+    """(n,) bytes of each drone's trajectory in Skybrush's binary encoding (see above)."""
+    p = np.asarray(show.positions, dtype=np.float64)
+    if p.shape[0] < 2:
+        return np.full(p.shape[1], _HEADER_BYTES)
+    v = show.curve_velocities()
+    h = np.diff(show.times)
+    c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
+    coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, n)
+    # a piece longer than the longest encodable segment is split (a hover or a line: exact)
+    parts = np.ceil(h / _MAX_SEGMENT_S).astype(np.int64)[:, None]
+    seg_bytes = parts * (_SEGMENT_BYTES + 2 * coords)
+    return _HEADER_BYTES + seg_bytes.sum(axis=0)
+
+
+def check_sizes(show: TimedShow, force: bool = False) -> np.ndarray:
+    """The sizes of :func:`trajectory_sizes`; raises :class:`TooLargeError` naming the largest
+    drone over the limit unless ``force``."""
+    sizes = trajectory_sizes(show)
+    over = np.nonzero(sizes > SKYBRUSH_MAX_TRAJECTORY_BYTES)[0]
+    if over.size and not force:
+        w = int(over[np.argmax(sizes[over])])
+        more = f" (and {over.size - 1} more drones)" if over.size > 1 else ""
+        raise TooLargeError(
+            f"drone {show.names[w]}: trajectory of {int(sizes[w]):,} bytes in Skybrush's binary "
+            f"encoding, over its limit of {SKYBRUSH_MAX_TRAJECTORY_BYTES:,} bytes per drone{more}"
+        )
+    return sizes
 
 
 # --- lights --------------------------------------------------------------------------------
@@ -254,28 +311,9 @@ def _peek_drones(folder: str | Path) -> int | None:
         return None
 
 
-def export_folder(
-    folder: str | Path,
-    fmt: str,
-    out: str | Path,
-    force: bool = False,
-    rate_hz: float = 5.0,
-    progress: Progress | None = None,
-    **limit_overrides,
-) -> SafetyReport:
-    """Time and check the result in ``folder``, then write it as ``fmt`` to ``out``.
-
-    Raises
-    ------
-    ExportError
-        Unknown format, a file name without the format's suffix, or too many drones for .skyc
-        (checked before anything is computed).
-    UnsafeShowError
-        The show fails the safety check and ``force`` is False; nothing is written.
-    """
-    from .results import load_result
-    from .timing import time_result
-
+def check_target(folder, fmt: str, out: str | Path) -> Path:
+    """Refuse, before anything is computed, an unknown format, a file name without the
+    format's suffix, a missing folder, or a result with more drones than a .skyc may hold."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r} (allowed: {', '.join(FORMATS)})")
     out = Path(out)
@@ -286,23 +324,30 @@ def export_folder(
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise ExportError(f"{out}: folder {parent} does not exist")
-    n = _peek_drones(folder) if fmt == "skyc" else None  # refuse before the slow loading
-    if n is None or n <= SKYC_MAX_DRONES:
-        result = load_result(folder)
-        n = result.setup.starts.shape[0]
-    if fmt == "skyc" and n > SKYC_MAX_DRONES:
-        raise ExportError(
-            f"{folder}: {n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may hold; "
-            f"use --format csv or split the show"
-        )
-    limits = SafetyLimits.from_scenario(result.scenario.limits, **limit_overrides)
-    show = time_result(result, result.scenario.limits, rate_hz=rate_hz, progress=progress)
-    report = check_show(show, result.setup.obstacles, limits, progress=progress)
-    if not report.safe and not force:
-        raise UnsafeShowError(report)
     if fmt == "skyc":
-        write_skyc(show, out, limits, title=result.scenario.name, progress=progress)
-    else:
-        write_csv_zip(show, out, progress=progress)
-    report.extra["written"] = str(out)
-    return report
+        if isinstance(folder, str | Path):
+            n = _peek_drones(folder)  # from the array header: refuse before the slow loading
+        else:
+            n = folder.setup.starts.shape[0]
+        if n is not None and n > SKYC_MAX_DRONES:
+            raise ExportError(
+                f"{folder}: {n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may "
+                f"hold; use --format csv or split the show"
+            )
+    return out
+
+
+def export_folder(
+    folder: str | Path,
+    fmt: str,
+    out: str | Path,
+    force: bool = False,
+    rate_hz: float = 5.0,
+    progress: Progress | None = None,
+    **options,
+) -> SafetyReport:
+    """Time and check the result in ``folder``, then write it as ``fmt`` to ``out``
+    (:func:`skyform.pipeline.export`)."""
+    from .pipeline import export
+
+    return export(folder, fmt, out, force=force, rate_hz=rate_hz, progress=progress, **options)

@@ -23,7 +23,6 @@ worst value is that bound (a lower bound of a distance, an upper bound of a spee
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,8 +33,7 @@ from . import curve
 from .obstacles import ObstacleArrays, clearance
 from .scenario import LimitsSpec
 from .timing import TimedShow, scaled_progress
-
-Progress = Callable[..., None]
+from .types import Progress
 
 _CHUNK_POINTS = 1_000_000
 MAX_LISTED = 100_000  # violation intervals kept in a report (the count is always exact)
@@ -272,7 +270,8 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None):
             dmin, u = _chord_closest(ra, rb)
             eij = e[i] + e[j]
             lb = dmin - eij
-            undecided = (lb < limit) & (dmin + eij >= limit)
+            # refine every piece below the limit: undecided ones, and violations (a tight worst)
+            undecided = lb < limit
             if undecided.any():
                 k = np.nonzero(undecided)[0]
                 lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc_max[s], i[k], j[k], limit)
@@ -625,17 +624,10 @@ def check_folder(
     progress: Progress | None = None,
     **overrides,
 ) -> tuple[TimedShow, SafetyReport]:
-    """Load a result folder, time it under the scenario's limits, and check it.
+    """Load a result folder, time it under the scenario's limits, and check it
+    (:func:`skyform.pipeline.fly`). ``overrides`` (``min_distance=...``) replace single limits;
+    None values are ignored."""
+    from .pipeline import fly
 
-    ``overrides`` (``min_distance=...``, ...) replace single limits; None values are ignored.
-    """
-    from .results import load_result
-    from .timing import time_result
-
-    result = load_result(folder)
-    lim = limits or result.scenario.limits.with_overrides(**overrides)
-    show = time_result(result, result.scenario.limits, rate_hz=rate_hz, progress=progress)
-    report = check_show(show, result.setup.obstacles, lim, progress=progress)
-    report.extra["result"] = str(folder)
-    report.extra["scenario"] = result.scenario.name
-    return show, report
+    f = fly(folder, limits, rate_hz=rate_hz, progress=progress, **overrides)
+    return f.show, f.report

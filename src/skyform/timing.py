@@ -27,7 +27,6 @@ The planner gives positions per *iteration*. A drone flies *time*. :func:`time_r
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,9 +36,7 @@ from scipy.spatial import KDTree
 from . import curve
 from .obstacles import ObstacleArrays, clearance
 from .scenario import LimitsSpec
-
-Progress = Callable[..., None]
-"""progress(done, total)"""
+from .types import Progress
 
 
 def scaled_progress(progress: Progress | None, lo: float, hi: float) -> Progress | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TypeAlias
 
 import numpy as np
@@ -15,6 +16,9 @@ Forces: TypeAlias = npt.NDArray[np.float64]
 
 Potentials: TypeAlias = npt.NDArray[np.float64]
 """(n,) total potential U_all of each drone [potential units]."""
+
+Progress: TypeAlias = Callable[..., None]
+"""``progress(done, total, *extra)``: called during long work (the one progress type)."""
 
 Trajectory: TypeAlias = npt.NDArray[np.float64]
 """(iterations + 1, n, 3) positions at every iteration [m]."""

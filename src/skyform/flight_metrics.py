@@ -1,0 +1,168 @@
+"""How well a plan flies: duration against the kinematic minimum, and how formations hold.
+
+Metrics (docs/method.md, "Timing"):
+
+- ``duration_s``: the length of the show segment (takeoff and landing excluded) [s];
+- ``ideal_duration_s``: the largest, over drones, of the rest-to-rest minimum time of the
+  straight line from its start to its final goal: the horizontal and the vertical part each
+  under its own speed limit and the shared acceleration limit, the larger of the two;
+- ``duration_ratio`` = duration / ideal;
+- ``path_time_ratio`` = duration / the largest, over drones, of the time to fly that drone's own
+  planned path alone at the limits (the same smoothing and speed profile as the timing, but one
+  drone at a time): what synchronising the drones costs;
+- ``formation_error_rms_m`` / ``_max_m``: follower distance to its slot (its leader's position
+  plus its offset) over the show samples; None without followers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import curve
+from .scenario import LimitsSpec
+from .timing import TimedShow, _gaussian_frames, _tangents
+
+
+def rest_to_rest_time(distance, v_max: float, a_max: float) -> np.ndarray:
+    """Minimum time to cover ``distance`` from rest to rest at <= v_max, |a| <= a_max [s]:
+    ``D / v + v / a`` when the cruise speed is reached (D >= v^2 / a), else ``2 sqrt(D / a)``."""
+    d = np.asarray(distance, dtype=np.float64)
+    return np.where(d >= v_max * v_max / a_max, d / v_max + v_max / a_max, 2 * np.sqrt(d / a_max))
+
+
+def ideal_duration(starts: np.ndarray, goals: np.ndarray, limits: LimitsSpec) -> float:
+    """The largest straight-line rest-to-rest minimum time over drones [s]."""
+    d = np.asarray(goals, dtype=np.float64) - np.asarray(starts, dtype=np.float64)
+    if d.size == 0:
+        return 0.0
+    a = limits.max_acceleration
+    txy = rest_to_rest_time(np.hypot(d[:, 0], d[:, 1]), limits.max_speed_xy, a)
+    tz = rest_to_rest_time(np.abs(d[:, 2]), limits.max_speed_z, a)
+    return float(np.maximum(txy, tz).max())
+
+
+def own_path_times(
+    frames: np.ndarray, limits: LimitsSpec, sigma: float = 0.0, fill: float = 1.0
+) -> np.ndarray:
+    """(n,) time for each drone to fly its own path alone, rest to rest at the limits [s].
+
+    The path of each drone is its frames (Gaussian-smoothed along them by ``sigma`` frames),
+    parameterised by the frame index with Catmull-Rom tangents as in the timing; the speed
+    profile is the forward/backward pass of :func:`skyform.timing.speed_profile`, run for all
+    drones at once (a loop over the path's nodes, vectorised over drones).
+    """
+    q = np.asarray(frames, dtype=np.float64)
+    if q.shape[0] < 2:
+        return np.zeros(q.shape[1])
+    if sigma > 0 and q.shape[0] >= 3:
+        q = _gaussian_frames(q, sigma)
+    m = _tangents(q)
+    pa, pb, va, vb = q[:-1], q[1:], m[:-1], m[1:]
+    c = curve.velocity_controls(pa, pb, va, vb, 1.0)
+    bxy = np.max([np.hypot(x[..., 0], x[..., 1]) for x in c], axis=0)  # (segs, n)
+    bz = np.max([np.abs(x[..., 2]) for x in c], axis=0)
+    b3 = np.max([curve.norm(x) for x in c], axis=0)
+    a0, a1 = curve.end_accelerations(pa, pb, va, vb, 1.0)
+    acc = np.maximum(curve.norm(a0), curve.norm(a1))
+    vxy, vz, amax = (
+        limits.max_speed_xy * fill,
+        limits.max_speed_z * fill,
+        limits.max_acceleration * fill,
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap = np.minimum(
+            np.minimum(
+                np.where(bxy > 0, (vxy / bxy) ** 2, np.inf),
+                np.where(bz > 0, (vz / bz) ** 2, np.inf),
+            ),
+            np.where(acc > 0, 0.5 * amax / acc, np.inf),
+        )
+    segs, n = bxy.shape
+    # nodes at the frames and the segment midpoints (two grid intervals per segment, ds = 1/2)
+    ds = 0.5
+    seg_of = np.repeat(np.arange(segs), 2)
+    node_cap = np.empty((2 * segs + 1, n))
+    node_cap[:-1] = cap[seg_of]
+    node_cap[-1] = cap[-1]
+    node_cap[2:-1:2] = np.minimum(cap[:-1], cap[1:])
+    bi = b3[seg_of] / (2 * ds)
+    den = acc[seg_of] + bi
+    x = np.zeros((2 * segs + 1, n))
+    for j in range(2 * segs):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            nxt = np.where(den[j] > 0, (amax + bi[j] * x[j]) / den[j], np.inf)
+        x[j + 1] = np.minimum(node_cap[j + 1], nxt)
+    x[-1] = 0.0
+    for j in range(2 * segs - 1, -1, -1):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            nxt = np.where(den[j] > 0, (amax + bi[j] * x[j + 1]) / den[j], np.inf)
+        x[j] = np.minimum(x[j], nxt)
+    x[0] = 0.0
+    r = np.sqrt(x)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt = np.where(r[:-1] + r[1:] > 0, 2 * ds / (r[:-1] + r[1:]), 0.0)
+    # an interval at rest at both ends with a non-zero step cannot be flown at x = 0: such
+    # intervals only occur where the drone stands still (zero step), which takes no time
+    return dt.sum(axis=0)
+
+
+def formation_error(result, show: TimedShow, t0: float = 0.0, t1: float | None = None):
+    """(rms, max) follower distance to its slot over the samples in [t0, t1] [m]; (None, None)
+    without followers."""
+    s = result.setup
+    f = np.nonzero(s.leader_of >= 0)[0]
+    if f.size == 0:
+        return None, None
+    t1 = show.duration if t1 is None else t1
+    sel = (show.times >= t0 - 1e-9) & (show.times <= t1 + 1e-9)
+    p = show.positions[sel]
+    err = curve.norm(p[:, f] - (p[:, s.leader_of[f]] + s.offsets[f]))
+    return float(np.sqrt(np.mean(err * err))), float(err.max())
+
+
+def formation_error_series(result, show: TimedShow) -> np.ndarray | None:
+    """(k,) the largest follower distance to its slot at each sample [m]; None without
+    followers (the viewer draws it over time)."""
+    s = result.setup
+    f = np.nonzero(s.leader_of >= 0)[0]
+    if f.size == 0:
+        return None
+    p = show.positions
+    return curve.norm(p[:, f] - (p[:, s.leader_of[f]] + s.offsets[f])).max(axis=1)
+
+
+def _round(x, nd: int = 4):
+    return None if x is None or not math.isfinite(x) else round(float(x), nd)
+
+
+def flight_metrics(result, show: TimedShow, limits: LimitsSpec | None = None) -> dict:
+    """The flight metrics of ``show``, the timed ``result`` (module docstring)."""
+    lim = limits if limits is not None else result.scenario.limits
+    seg = show.segment("show") or (0.0, show.duration)
+    duration = seg[1] - seg[0]
+    ideal = ideal_duration(result.setup.starts, result.setup.goals, lim)
+    smooth = show.info.get("smoothing", {}).get("sigma_iterations", 0.0) if show.info else 0.0
+    own = own_path_times(result.trajectory, lim, sigma=smooth)
+    own_max = float(own.max()) if own.size else 0.0
+    rms, mx = formation_error(result, show, *seg)
+    return {
+        "duration_s": _round(duration, 3),
+        "ideal_duration_s": _round(ideal, 3),
+        "duration_ratio": _round(duration / ideal) if ideal > 0 else None,
+        "path_time_ratio": _round(duration / own_max) if own_max > 0 else None,
+        "formation_error_rms_m": _round(rms),
+        "formation_error_max_m": _round(mx),
+        "show_start_s": _round(seg[0], 3),
+        "flight_duration_s": _round(show.duration, 3),
+    }
+
+
+def plan_flight_metrics(result, limits: LimitsSpec | None = None, rate_hz: float = 5.0) -> dict:
+    """Time ``result`` (the show part: no takeoff, landing or fit) and return its
+    :func:`flight_metrics`. One call per plan, for ``run --json`` and ``compare``."""
+    from .timing import time_result
+
+    show = time_result(result, limits, rate_hz=rate_hz)
+    return flight_metrics(result, show, limits)
