@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import json
-import signal
 import sys
-import threading
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -17,7 +15,7 @@ from .atomic import OutputError, check_result_target
 from .console import LazyProgress, err
 from .params import Method
 from .pipeline import PipelineError
-from .scenario import ScenarioError, load_scenario, one_line
+from .scenario import ScenarioError, load_scenario
 from .viz._common import VizDependencyError
 
 app = typer.Typer(
@@ -26,9 +24,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Collision-free 3D paths for formation drone light shows (improved APF).",
 )
-# typer >= 0.24 vendors its own click; reach its exception classes through typer's names.
-_UsageError = typer.BadParameter.__mro__[1]
-_ClickException = _UsageError.__mro__[1]
 out = Console(soft_wrap=True)
 
 
@@ -509,69 +504,10 @@ def view(
     print(report.summary_lines()[0], file=sys.stderr)
 
 
-class Interrupted(BaseException):
-    """SIGINT, SIGTERM or SIGHUP, raised by our handler. Not a KeyboardInterrupt: typer turns
-    that into a silent exit status 130 before :func:`main` could say anything. A BaseException,
-    so that every ``except Exception`` lets it through and every clean-up runs."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _interrupt(signum, frame):
-    # one is enough: a second Ctrl-C must not cut short the clean-up of the first
-    for sig in _STOPS:
-        signal.signal(sig, signal.SIG_IGN)
-    raise Interrupted(signum)
-
-
-_STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every user error is one line on stderr and exit status 2; SIGINT (Ctrl-C)
     exits 130, SIGTERM 143, SIGHUP 129, each with one line, after removing temporary output."""
-    args = sys.argv[1:] if argv is None else argv
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in _STOPS:
-            previous[sig] = signal.signal(sig, _interrupt)
-    try:
-        rv = app(args=args, prog_name="skyform", standalone_mode=False)
-    except (ScenarioError, OutputError, UserError, PipelineError, VizDependencyError) as e:
-        print(f"skyform: error: {one_line(str(e))}", file=sys.stderr)
-        sys.exit(2)
-    except _UsageError as e:
-        msg = e.format_message().replace("\n", " ")
-        cmd = e.ctx.command_path if getattr(e, "ctx", None) else "skyform"
-        print(f"{cmd}: error: {msg}", file=sys.stderr)
-        sys.exit(2)
-    except _ClickException as e:
-        print(f"skyform: error: {e.format_message()}", file=sys.stderr)
-        sys.exit(2)
-    except typer.Exit as e:
-        sys.exit(e.exit_code)
-    except Interrupted as e:
-        how = (
-            "interrupted"
-            if e.signum == signal.SIGINT
-            else f"stopped by {signal.Signals(e.signum).name}"
-        )
-        print(f"skyform: {how}; nothing half-written was left behind", file=sys.stderr)
-        sys.exit(128 + e.signum)
-    except (KeyboardInterrupt, typer.Abort):
-        print("skyform: interrupted; nothing half-written was left behind", file=sys.stderr)
-        sys.exit(130)
-    except BrokenPipeError:
-        sys.exit(1)
-    except OSError as e:
-        # the safety net for every command: a file-system error (a folder that cannot be made,
-        # permissions, a full disk) is one line naming the path, not a traceback
-        where = e.filename if e.filename is not None else "skyform"
-        print(f"skyform: error: {one_line(str(where))}: {e.strerror or e}", file=sys.stderr)
-        sys.exit(2)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    sys.exit(rv if isinstance(rv, int) else 0)
+    from .console import run_guarded
+
+    errors = (ScenarioError, OutputError, UserError, PipelineError, VizDependencyError)
+    run_guarded(app, sys.argv[1:] if argv is None else argv, errors)
