@@ -96,7 +96,10 @@ def test_smoothing_shortens_a_zigzag():
     raw = timing.time_result(res, smooth_m=0.0)
     smooth = timing.time_result(res, smooth_m=1.0)
     assert smooth.duration < 0.5 * raw.duration
-    assert smooth.info["smoothing"]["raw_fraction"] == 0.0
+    assert smooth.info["smoothing"]["within_corridor"]
+    legacy = timing.time_result(res, smooth_m=1.0, corridor=False)
+    assert legacy.duration < 0.5 * raw.duration
+    assert legacy.info["smoothing"]["raw_fraction"] == 0.0
 
 
 def _arc(radius, frames, z=5.0):
@@ -208,3 +211,74 @@ def test_one_limits_model_validates_overrides():
     with pytest.raises(ValidationError):
         lim.with_overrides(min_distance=-1.0)
     assert lim.skyc_validation()["minDistance"] == 3.0
+
+
+def _segment_min(a0, a1, b0, b1):
+    """Closest approach of two straight motions, per segment (hand formula)."""
+    ra, d = a0 - b0, (a1 - b1) - (a0 - b0)
+    dd = np.einsum("ij,ij->i", d, d)
+    u = np.clip(-np.einsum("ij,ij->i", ra, d) / np.where(dd > 0, dd, 1.0), 0, 1)
+    return np.linalg.norm(ra + u[:, None] * d, axis=1)
+
+
+def test_corridor_smoothing_keeps_the_limits_on_every_straight_segment():
+    from skyform.corridor import corridor_radii, corridor_smooth
+
+    rng = np.random.default_rng(3)
+    frames = 300
+    # three drones zig-zagging past each other and a cylinder, 2.0-2.6 m apart at places
+    t = np.linspace(0, 1, frames)[:, None]
+    base = np.stack(
+        [
+            np.hstack([30 * t, 0 * t, 10 + 0 * t]),
+            np.hstack([30 * t, 2.3 + 0 * t, 10 + 0 * t]),
+            np.hstack([30 - 30 * t, 4.6 + 0 * t, 10 + 0 * t]),
+        ],
+        axis=1,
+    )
+    raw = base + rng.normal(0, 0.05, base.shape) * [1, 1, 0]
+    raw[0], raw[-1] = base[0], base[-1]
+    obs = ObstacleArrays.of([Cylinder(15.0, -2.0, 1.5, 20.0)])
+    radii = corridor_radii(raw, obs, 2.0, 0.2, r_max=2.0, margin=0.1)
+    q, stats = corridor_smooth(raw, radii, 10.0)
+    assert stats["within_corridor"] and stats["max_shift_m"] > 0.02  # it did smooth
+    for i, j in ((0, 1), (1, 2), (0, 2)):
+        m_raw = _segment_min(raw[:-1, i], raw[1:, i], raw[:-1, j], raw[1:, j])
+        m_new = _segment_min(q[:-1, i], q[1:, i], q[:-1, j], q[1:, j])
+        # never below the limit + margin where the plan was above it, never worse elsewhere
+        assert np.all(m_new >= np.minimum(m_raw, 2.1) - 1e-9)
+    # clearance: 1-Lipschitz bound on each segment
+    c = clearance(q.reshape(-1, 3), obs).reshape(frames, 3)
+    length = np.linalg.norm(np.diff(q, axis=0), axis=2)
+    assert (0.5 * (c[:-1] + c[1:] - length)).min() >= 0.2
+
+
+def test_grouped_time_laws_beat_a_shared_one_and_stay_checked():
+    from skyform import retime
+    from skyform.safety import check_show
+
+    # two independent drones 40 m apart: one flies straight, the other stops halfway for
+    # 300 iterations (stalled) and zig-zags: alone each needs its own time only
+    frames = 801
+    a = line([0, 0, 10], [80, 0, 10], frames)
+    b = np.concatenate([line([0, 40, 10], [40, 40, 10], 401), np.repeat([[40, 40, 10]], 300, 0)])
+    b = np.concatenate([b, line([40, 40, 10], [80, 40, 10], frames - b.shape[0] + 1)[1:]])
+    b[401:700:2, 0] += 0.05  # jitter while stalled
+    res = hand_result(np.stack([a, b], axis=1))
+    sync = timing.time_result(res, smooth_m=0.0)
+    fast = retime.time_plan_fast(res)
+    assert fast.info["method"] == "grouped" and fast.info["groups"] == 2
+    assert fast.duration < 0.9 * sync.duration
+    assert check_show(fast, None, res.scenario.limits).safe
+    # a crossing that the plan keeps apart (the second drone waits 400 iterations, then passes
+    # 10 m behind the first): the result passes the check whatever the grouping
+    c = np.concatenate([np.repeat([[40, -20, 10]], 400, 0), line([40, -20, 10], [40, 60, 10], 401)])
+    res2 = hand_result(np.stack([a, c], axis=1))
+    fast2 = retime.time_plan_fast(res2)
+    assert check_show(fast2, None, res2.scenario.limits).safe
+
+
+def test_followers_keep_their_leader_s_time_law():
+    from skyform.retime import formation_groups
+
+    assert formation_groups(np.array([-1, 0, 0, -1, 3, -1])).tolist() == [0, 0, 0, 1, 1, 2]

@@ -143,9 +143,13 @@ def flight_metrics(result, show: TimedShow, limits: LimitsSpec | None = None) ->
     seg = show.segment("show") or (0.0, show.duration)
     duration = seg[1] - seg[0]
     ideal = ideal_duration(result.setup.starts, result.setup.goals, lim)
-    smooth = show.info.get("smoothing", {}).get("sigma_iterations", 0.0) if show.info else 0.0
-    own = own_path_times(result.trajectory, lim, sigma=smooth)
-    own_max = float(own.max()) if own.size else 0.0
+    own_max = show.info.get("own_path_time_s") if show.info else None
+    if own_max is None:
+        from .timing import smoothed_frames
+
+        q, _ = smoothed_frames(result, lim)
+        own = own_path_times(q, lim, fill=0.97)
+        own_max = float(own.max()) if own.size else 0.0
     rms, mx = formation_error(result, show, *seg)
     return {
         "duration_s": _round(duration, 3),
@@ -162,7 +166,7 @@ def flight_metrics(result, show: TimedShow, limits: LimitsSpec | None = None) ->
 def plan_flight_metrics(result, limits: LimitsSpec | None = None, rate_hz: float = 5.0) -> dict:
     """Time ``result`` (the show part: no takeoff, landing or fit) and return its
     :func:`flight_metrics`. One call per plan, for ``run --json`` and ``compare``."""
-    from .timing import time_result
+    from .retime import time_plan_fast
 
-    show = time_result(result, limits, rate_hz=rate_hz)
+    show = time_plan_fast(result, limits, rate_hz=rate_hz)
     return flight_metrics(result, show, limits)

@@ -115,9 +115,9 @@ def time_plan(
 
         show = time_show(result, lim, rate_hz=rate_hz, progress=progress)
     else:
-        from .timing import time_result
+        from .retime import time_plan_fast
 
-        show = time_result(result, lim, rate_hz=rate_hz, progress=progress)
+        show = time_plan_fast(result, lim, rate_hz=rate_hz, progress=progress)
     if ground:
         from .takeoff import with_takeoff_and_landing
 

@@ -695,6 +695,42 @@ def concat(shows: list[TimedShow], holds: list[float] | tuple[float, ...] = ()) 
     )
 
 
+def smoothed_frames(
+    result,
+    limits: LimitsSpec,
+    smooth_m: float = 1.0,
+    tolerance_m: float = 0.02,
+    guard_m: float | None = None,
+    progress: Progress | None = None,
+    corridor: bool = True,
+) -> tuple[np.ndarray, dict]:
+    """The plan's frames smoothed for flying: within the safe corridor
+    (:mod:`skyform.corridor`, default) or, with ``corridor=False``, by the re-checked Gaussian
+    of :func:`smooth_frames` (never closer than the raw plan by more than ``tolerance_m``)."""
+    prm = result.params
+    raw = np.asarray(result.trajectory, dtype=np.float64)
+    sigma = smooth_m / prm.step if smooth_m > 0 else 0.0
+    if corridor:
+        from .corridor import corridor_radii, corridor_smooth
+
+        radii = corridor_radii(
+            raw, result.setup.obstacles, limits.min_distance, limits.min_clearance,
+            limits.min_altitude, limits.max_altitude,
+        )  # fmt: skip
+        q, stats = corridor_smooth(raw, radii, sigma)
+    else:
+        q, stats = smooth_frames(
+            raw,
+            sigma,
+            result.setup.obstacles,
+            tolerance_m,
+            prm.rho_rep if guard_m is None else guard_m,
+            prm.rho_obs if guard_m is None else guard_m,
+            progress,
+        )
+    return q, {**stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m}
+
+
 def time_result(
     result,
     limits: LimitsSpec | None = None,
@@ -705,8 +741,9 @@ def time_result(
     tolerance_m: float = 0.02,
     guard_m: float | None = None,
     fill: float = 0.97,
+    corridor: bool = True,
 ) -> TimedShow:
-    """Time a plan: trajectories in seconds within the flight limits.
+    """Time a plan synchronously: one path parameter for all drones, within the flight limits.
 
     Parameters
     ----------
@@ -722,13 +759,15 @@ def time_result(
     smooth_m : float
         Standard deviation of the Gaussian smoothing along each path [m] (converted to
         iterations with the planner's step); 0 disables smoothing.
+    corridor : bool
+        Smooth within the safe corridor of :mod:`skyform.corridor` (default); False: the older
+        re-checked Gaussian, with
     tolerance_m : float
-        How much closer than the raw plan the smoothing may bring two drones, or a drone and an
-        obstacle, at any iteration [m].
+        how much closer than the raw plan the smoothing may bring two drones, or a drone and an
+        obstacle, at any iteration [m], and
     guard_m : float, optional
-        Distances above it are not protected by the re-check [m]; default: the planner's
-        ``rho_rep`` between drones and ``rho_obs`` to obstacles (beyond them the planner itself
-        does not look).
+        distances above which nothing is protected by the re-check [m]; default: the planner's
+        ``rho_rep`` between drones and ``rho_obs`` to obstacles.
     fill : float
         Fraction of each limit the profile aims at (the spline between samples may exceed the
         profile slightly; a measured excess lowers the fraction further).
@@ -742,26 +781,18 @@ def time_result(
     if not (0 < fill <= 1):
         raise ValueError(f"fill must be in (0, 1], got {fill!r}")
     lim = limits if limits is not None else result.scenario.limits
-    prm = result.params
-    setup = result.setup
-    raw = np.asarray(result.trajectory, dtype=np.float64)
-    sigma = smooth_m / prm.step if smooth_m > 0 else 0.0
-    q, smooth_stats = smooth_frames(
-        raw,
-        sigma,
-        setup.obstacles,
-        tolerance_m,
-        prm.rho_rep if guard_m is None else guard_m,
-        prm.rho_obs if guard_m is None else guard_m,
-        scaled_progress(progress, 0, 60),
+    q, smooth_stats = smoothed_frames(
+        result, lim, smooth_m, tolerance_m, guard_m, scaled_progress(progress, 0, 60), corridor
     )
+    raw = result.trajectory
     if progress is not None:
         progress(60, 100)
     info = {
         "limits": lim.model_dump(),
         "rate_hz": float(rate_hz),
         "iterations": int(raw.shape[0] - 1),
-        "smoothing": {**smooth_stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m},
+        "smoothing": smooth_stats,
+        "method": "synchronous",
     }
     if progress is not None:
         progress(70, 100)
@@ -771,8 +802,8 @@ def time_result(
     return TimedShow(
         times=times,
         positions=pos,
-        names=tuple(setup.names),
-        colors=tuple(setup.colors),
+        names=tuple(result.setup.names),
+        colors=tuple(result.setup.colors),
         duration=float(times[-1]),
         velocities=vel,
         info=info,

@@ -1,0 +1,83 @@
+"""Flight timing of the seeded suites: duration against the kinematic minimum (issue 11).
+
+Plans each show of a suite with the improved method, times it (:func:`skyform.pipeline.fly`,
+takeoff, landing and the exported fit included, then checked), and prints one JSON object:
+per suite the median and max of ``duration_ratio``, the median ``path_time_ratio``, how many
+shows pass ``check``, and the same for ``seed-triangle``.
+
+    python benchmarks/flight_timing.py --suite seed-10x5 --runs 100
+    python benchmarks/flight_timing.py --suite seed-50 --runs 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+
+
+def one(scn, method: str = "improved") -> dict:
+    from skyform.pipeline import fly
+    from skyform.planner import plan
+
+    res = plan(scn, method)
+    t0 = time.perf_counter()
+    f = fly(res)
+    m = f.report.extra["flight"]
+    return {
+        "name": scn.name,
+        "arrived": int(res.reached.sum()),
+        "drones": int(res.reached.size),
+        "iterations": res.iterations,
+        "safe": f.report.safe,
+        "timing_s": round(time.perf_counter() - t0, 3),
+        "timing": f.show.info.get("method"),
+        **m,
+    }
+
+
+def summary(rows: list[dict]) -> dict:
+    dr = [r["duration_ratio"] for r in rows if r["duration_ratio"] is not None]
+    pr = [r["path_time_ratio"] for r in rows if r["path_time_ratio"] is not None]
+    return {
+        "shows": len(rows),
+        "median_duration_ratio": round(statistics.median(dr), 3) if dr else None,
+        "max_duration_ratio": round(max(dr), 3) if dr else None,
+        "median_path_time_ratio": round(statistics.median(pr), 3) if pr else None,
+        "max_path_time_ratio": round(max(pr), 3) if pr else None,
+        "shows_passing_check": sum(r["safe"] for r in rows),
+        "median_duration_s": round(statistics.median(r["duration_s"] for r in rows), 2),
+        "median_timing_wall_s": round(statistics.median(r["timing_s"] for r in rows), 3),
+    }
+
+
+def main() -> None:
+    from skyform import load_scenario
+    from skyform.suites import suite
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", default="seed-10x5")
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rows", action="store_true", help="also print every show")
+    a = ap.parse_args()
+    tri = one(load_scenario("seed-triangle"))
+    rows = [one(s) for s in suite(a.suite, a.runs, a.seed)]
+    out = {
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "load": os.getloadavg(),
+        "seed-triangle": tri,
+        a.suite: summary(rows),
+        "args": vars(a),
+    }
+    if a.rows:
+        out["rows"] = rows
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,165 @@
+"""Per-drone time laws, synchronised only where drones interact (docs/method.md, "Timing").
+
+Synchronous timing (:func:`skyform.timing.time_result`) gives every drone the same path
+parameter, so a drone that zig-zags, reverses or crawls at some iteration slows every other
+drone at that iteration. :func:`time_plan_fast` instead starts from **independent time laws**:
+each drone flies its own smoothed path (the same corridor-smoothed frames) rest to rest as fast
+as the limits allow, its frames where it does not move taking no time. Drones are then
+**synchronised in groups**: every group shares one path parameter (the synchronous timing of
+its columns). A formation (a leader and its followers) is always one group, so that its slots
+hold as planned; an independent drone starts as a group of one.
+
+Whether desynchronising is safe is not argued but verified: the show is checked
+(:func:`skyform.safety.check_show`, continuous time, the whole curve) and compared with the
+synchronous timing's check. Every pair that comes closer than ``min_distance`` in the grouped
+show but not in the synchronous one has its two groups merged (connected components), and the
+show is timed again; after ``rounds`` merges without success, or for more than ``max_drones``
+drones, the synchronous timing is used. So the result never fails a check that the synchronous
+timing passes: separation, clearance, speeds, acceleration, altitude, over the whole curve.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .safety import SafetyReport, check_show
+from .scenario import LimitsSpec
+from .timing import TimedShow, _time_path, scaled_progress, smoothed_frames, time_result
+from .types import Progress
+
+MAX_DRONES = 2000  # larger shows are timed synchronously (each round costs a full check)
+# (smoothing as a multiple of smooth_m, corridor?) tried for the synchronous timing
+SYNC_CANDIDATES = ((0.35, False), (1.0, False), (1.0, True))
+
+
+def time_groups(
+    frames: np.ndarray,
+    labels: np.ndarray,
+    limits: LimitsSpec,
+    rate_hz: float,
+    names,
+    colors,
+    fill: float = 0.97,
+) -> tuple[TimedShow, np.ndarray]:
+    """Time every group of drones (same label) on its own path parameter; all groups on one
+    sample clock, a group that is done hovering at its end. Returns the show and (n,) each
+    drone's own end time [s]."""
+    n = frames.shape[1]
+    parts = []
+    for c in np.unique(labels):
+        g = np.nonzero(labels == c)[0]
+        t, p, v, _ = _time_path(frames[:, g], limits, rate_hz, fill)
+        parts.append((g, t, p, v))
+    k = max(t.size for _, t, _, _ in parts)
+    pos = np.empty((k, n, 3))
+    vel = np.zeros((k, n, 3))
+    ends = np.zeros(n)
+    for g, t, p, v in parts:
+        pos[: t.size, g] = p
+        pos[t.size :, g] = p[-1]
+        vel[: t.size, g] = v
+        ends[g] = t[-1]
+    times = np.arange(k, dtype=np.float64) / rate_hz
+    show = TimedShow(
+        times=times,
+        positions=pos,
+        names=tuple(names),
+        colors=tuple(colors),
+        duration=float(times[-1]),
+        velocities=vel,
+    )
+    return show, ends
+
+
+def formation_groups(leader_of: np.ndarray) -> np.ndarray:
+    """(n,) group labels: every follower in its leader's group (a formation flies on one path
+    parameter, so its slots hold as planned), every independent drone alone."""
+    n = leader_of.size
+    f = np.nonzero(leader_of >= 0)[0]
+    graph = coo_matrix((np.ones(f.size), (f, leader_of[f])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def _new_pairs(report: SafetyReport, baseline: SafetyReport, index: dict) -> np.ndarray:
+    """(p, 2) drone pairs too close in ``report`` but not in ``baseline``."""
+    old = {tuple(v.drones) for v in baseline.pairs}
+    new = {tuple(v.drones) for v in report.pairs} - old
+    return np.array([[index[a], index[b]] for a, b in sorted(new)], dtype=np.intp).reshape(-1, 2)
+
+
+def _no_worse(report: SafetyReport, baseline: SafetyReport) -> bool:
+    ok = {c.name: c.ok for c in baseline.checks}
+    return all(c.ok or not ok.get(c.name, True) for c in report.checks)
+
+
+def time_plan_fast(
+    result,
+    limits: LimitsSpec | None = None,
+    rate_hz: float = 5.0,
+    progress: Progress | None = None,
+    *,
+    smooth_m: float = 1.0,
+    rounds: int = 6,
+    max_drones: int = MAX_DRONES,
+    fill: float = 0.97,
+) -> TimedShow:
+    """Time a plan with per-drone time laws, synchronised in groups where drones interact
+    (module docstring). ``info["method"]`` says what was used: ``"grouped"`` (with the number
+    of groups) or ``"synchronous"`` (and why)."""
+    lim = limits if limits is not None else result.scenario.limits
+    n = result.setup.starts.shape[0]
+    obstacles = result.setup.obstacles
+    if n > max_drones:
+        sync = time_result(result, lim, rate_hz, progress, smooth_m=smooth_m, corridor=False)
+        sync.info["why"] = f"over {max_drones} drones: one synchronous timing"
+        return sync
+    # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
+    # corridor smoothing; the shortest of those that fail least
+    best = None
+    for k, (sm, corr) in enumerate(SYNC_CANDIDATES):
+        part = scaled_progress(progress, 10 * k, 10 * k + 10)
+        show = time_result(result, lim, rate_hz, part, smooth_m=sm * smooth_m, corridor=corr)
+        rep = check_show(show, obstacles, lim)
+        key = (not rep.safe, rep.total_violations, show.duration)
+        if best is None or key < best[0]:
+            best = (key, show, rep, corr, sm * smooth_m)
+    _, sync, base, corr, sm = best
+    sync.info["candidates"] = len(SYNC_CANDIDATES)
+    q, _ = smoothed_frames(result, lim, sm, corridor=corr)
+    own = time_groups(q, np.arange(n), lim, rate_hz, result.setup.names, result.setup.colors)[1]
+    sync.info["own_path_time_s"] = float(own.max()) if own.size else 0.0
+    if n < 2 or q.shape[0] < 3:
+        sync.info["why"] = "one drone" if n < 2 else "no motion"
+        return sync
+    index = {nm: i for i, nm in enumerate(result.setup.names)}
+    labels = formation_groups(result.setup.leader_of)
+    for rnd in range(1, rounds + 1):
+        if progress is not None:
+            progress(round(30 + 70 * rnd / (rounds + 1)), 100)
+        show, _ = time_groups(q, labels, lim, rate_hz, result.setup.names, result.setup.colors)
+        if show.duration >= sync.duration:
+            break
+        report = check_show(show, obstacles, lim)
+        new = _new_pairs(report, base, index)
+        if new.size == 0 and _no_worse(report, base):
+            groups = int(np.unique(labels).size)
+            return show.with_(
+                info={
+                    **sync.info,
+                    "method": "grouped",
+                    "groups": groups,
+                    "merge_rounds": rnd - 1,
+                    "synchronous_duration_s": sync.duration,
+                }
+            )
+        if new.size == 0:
+            break  # worse in a check that merging pairs cannot fix
+        m = int(labels.max()) + 1
+        a, b = labels[new[:, 0]], labels[new[:, 1]]
+        graph = coo_matrix((np.ones(a.size), (a, b)), shape=(m, m))
+        _, comp = connected_components(graph, directed=False)
+        labels = comp[labels]
+    sync.info["why"] = "grouped timing was not shorter or not as safe"
+    return sync
