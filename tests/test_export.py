@@ -4,6 +4,7 @@ the CSV ZIP, refusal of unsafe shows, and the drone limit of .skyc."""
 import base64
 import csv
 import io
+import itertools
 import json
 import zipfile
 
@@ -152,3 +153,106 @@ def test_a_still_show_exports(tmp_path):
     path = export.write_skyc(show, tmp_path / "s.skyc", SafetyLimits())
     doc = json.loads(zipfile.ZipFile(path).read("show.json"))
     assert doc["swarm"]["drones"][0]["settings"]["trajectory"]["points"] == [[0.0, [0, 0, 0], []]]
+
+
+def test_size_estimate_by_hand():
+    # one drone: hover 0-1 s (3 bytes), a straight climb 1-2 s (x, y constant: 3 + 2 = 5),
+    # then a cubic in x and z (3 + 2 x 3 + 2 x 3 = 15); header 9 bytes
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    p = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 3], [4, 0, 5]], dtype=float)[:, None]
+    v = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 3], [0, 0, 0]], dtype=float)[:, None]
+    show = TimedShow(t, p, ("a",), ("#ffffff",), 3.0, velocities=v)
+    # the climb 1-2 s has v = 0 then 3 m/s: not straight, a cubic in z only (3 + 6)
+    assert export.trajectory_sizes(show).tolist() == [9 + 3 + 9 + 15]
+    # a hover longer than 65.535 s needs two segments
+    long = TimedShow(np.array([0.0, 100.0]), np.zeros((2, 1, 3)), ("a",), ("#fff000",), 100.0)
+    assert export.trajectory_sizes(long).tolist() == [9 + 2 * 3]
+
+
+def test_keyframe_lights_by_hand():
+    # red held 1 s (50 ticks = 32 hex), fade to blue over 2 s (100 = 64), hold to 4 s, END
+    prog = export.keyframe_program(
+        np.array([1.0, 3.0]), np.array([[255, 0, 0], [0, 0, 255]], np.uint8), 4.0
+    )
+    assert prog.hex() == "04ff0000" + "32" + "080000ff" + "64" + "040000ff" + "32" + "00"
+
+
+def test_a_twenty_minute_show_fits_skybrush_size_limit():
+    from flight_helpers import hand_result
+    from skyform.pipeline import fly
+
+    # 20 minutes on circles of 10 m at 1 m/s: 12,000 iterations of 0.1 m
+    frames = 12_001
+    ang = np.arange(frames) * 0.1 / 10.0
+    path = np.stack([10 * np.cos(ang), 10 * np.sin(ang), 10 + 2 * np.sin(ang / 7)], axis=1)
+    lim = {"max_speed_xy": 1.0, "max_speed_z": 1.0, "max_acceleration": 1.0}
+    res = hand_result(path[:, None], limits=lim)
+    f = fly(res)
+    assert f.report.safe
+    assert f.report.extra["flight"]["duration_s"] >= 1200.0
+    size = int(export.check_sizes(f.show).max())
+    assert size < export.SKYBRUSH_MAX_TRAJECTORY_BYTES
+    # unfitted, one cubic every 0.2 s would not fit: the test can fail
+    unfitted = fly(res, fit_tolerance_m=None)
+    assert export.trajectory_sizes(unfitted.show).max() > export.SKYBRUSH_MAX_TRAJECTORY_BYTES
+    with pytest.raises(export.TooLargeError, match=r"drone d0001: trajectory of [\d,]+ bytes"):
+        export.check_sizes(unfitted.show)
+    # the fit stays within its tolerance of the timed curve
+    from skyform.fit import deviation
+
+    assert deviation(f.show, unfitted.show) <= 0.05 + 1e-9
+
+
+def _z_at(points, t):
+    """Altitude of a .skyc trajectory at time t (evaluating its segments as Skybrush does)."""
+    for (t0, p0, _), (t1, p1, c) in itertools.pairwise(points):
+        if t0 <= t <= t1:
+            return float(_bezier(p0, c, p1, (t - t0) / (t1 - t0))[2])
+    return float(points[-1][1][2])
+
+
+def test_exported_skyc_flies_from_the_ground_to_the_ground(tmp_path):
+    from flight_helpers import hand_result, line
+
+    # three drones in a row at 10-14 m, 3 m apart, flying 40 m; and two stacked above each
+    # other (homes below them would clash: they get takeoff grid homes)
+    frames = 401
+    a = line([0, 0, 10], [40, 0, 10], frames)
+    b = line([0, 3, 12], [40, 3, 12], frames)
+    c = line([0, 6, 14], [40, 6, 14], frames)
+    d = line([0, 20, 10], [40, 20, 10], frames)
+    e = line([0, 20, 13], [40, 20, 13], frames)
+    res = hand_result(np.stack([a, b, c, d, e], axis=1))
+    save_result(res, tmp_path / "R")
+    out = tmp_path / "show.skyc"
+    rep = export.export_folder(tmp_path / "R", "skyc", out)
+    assert rep.safe
+    doc = json.loads(zipfile.ZipFile(out).read("show.json"))
+    seg = doc["meta"]["segments"]
+    assert seg["takeoff"][0] == 0.0 and seg["takeoff"][1] < seg["show"][0]
+    assert seg["show"][1] < seg["landing"][0] <= seg["landing"][1]
+    homes = []
+    for drone in doc["swarm"]["drones"]:
+        s = drone["settings"]
+        tr = s["trajectory"]
+        pts = tr["points"]
+        times = [p[0] for p in pts]
+        assert all(t1 > t0 for t0, t1 in itertools.pairwise(times))
+        assert all(len(p[2]) <= 2 for p in pts) and pts[0][2] == []
+        # first point on the ground at the home; last point on the ground
+        assert pts[0][1] == s["home"] and s["home"][2] == 0.0
+        assert pts[-1][1][2] == 0.0 and times[-1] == seg["landing"][1]
+        homes.append(s["home"])
+        # the first 2.5 m of climb start at the takeoff time
+        t_off = tr["takeoffTime"]
+        assert t_off == seg["takeoff"][0] and _z_at(pts, t_off) == 0.0
+        ts = np.linspace(t_off, t_off + 3.0, 301)
+        z = np.array([_z_at(pts, t) for t in ts])
+        reach = ts[np.argmax(z >= 2.5)]
+        assert z[1] > 0.0 and reach < t_off + 1.6 and np.all(np.diff(z[ts <= reach]) > 0)
+        assert tr["landingTime"] == seg["landing"][0]
+    homes = np.array(homes)
+    assert np.linalg.norm(homes[:3, :2] - np.array([[0, 0], [0, 3], [0, 6]]), axis=1).max() == 0
+    # the stacked pair: at least one of them on the takeoff grid, homes 2 m apart at least
+    assert np.linalg.norm(homes[3, :2] - homes[4, :2]) >= 2.0
+    assert doc["settings"]["validation"]["minDistance"] == 2.0

@@ -32,8 +32,12 @@ def test_run_check_export_seed_triangle(cli, tmp_path):
     assert doc["version"] == 1 and len(drones) == 6
     assert drones[0]["settings"]["name"] == "leader"
     pts = drones[0]["settings"]["trajectory"]["points"]
-    assert pts[0][1] == [0.0, 0.0, 10.0] and pts[-1][1] == [80.0, 0.0, 10.0]
-    assert pts[-1][0] == rep["duration_s"]
+    # from the ground below the start to the ground below the goal
+    assert pts[0][1] == [0.0, 0.0, 0.0] and pts[-1][1] == [80.0, 0.0, 0.0]
+    assert drones[0]["settings"]["home"] == [0.0, 0.0, 0.0]
+    assert pts[-1][0] == rep["flight_duration_s"]
+    show_t0, show_t1 = doc["meta"]["segments"]["show"]
+    assert show_t0 == rep["show_start_s"] and abs(show_t1 - show_t0 - rep["duration_s"]) < 2e-3
     zpath = r_dir / "show.zip"
     r = cli("export", str(r_dir), "--format", "csv", "-o", str(zpath))
     assert r.returncode == 0, r.stderr
@@ -41,7 +45,7 @@ def test_run_check_export_seed_triangle(cli, tmp_path):
         assert len(zf.namelist()) == 6 and "leader.csv" in zf.namelist()
         rows = zf.read("leader.csv").decode().splitlines()
     assert rows[0] == "time_s,x_m,y_m,z_m,r,g,b"
-    assert rows[1] == "0.000,0.000,0.000,10.000,255,255,255"
+    assert rows[1] == "0.000,0.000,0.000,0.000,255,255,255"
     # a re-run replaces the whole result folder, exported files included
     assert cli("run", "seed-triangle", "--out", str(r_dir)).returncode == 0
     assert not skyc.exists()

@@ -548,7 +548,7 @@ def test_run_check_plot_view_seed_triangle(cli, tmp_path):
     text = page.read_text("utf-8")
     # the page's verdict is the one `skyform check` gives, on the same timed show
     assert verdict["safe"] is True and 'class="verdict safe"' in text
-    assert f"{verdict['duration_s']:.1f} s" in text
+    assert f"{verdict['flight_duration_s']:.1f} s" in text  # takeoff to landing
     assert "seed-triangle" in text
     assert "obstacle 0: cylinder, radius 3 m, height 20 m" in text
     assert "obstacle 1: cone, radius 6 m, height 25 m" in text

@@ -83,7 +83,10 @@ def run(
         result = plan(scn, method, progress=bar)
     if out_dir is not None:
         save_result(result, out_dir)
-    m = result.metrics
+    from .flight_metrics import plan_flight_metrics
+
+    with LazyProgress(f"timing {scn.name}") as bar:
+        m = {**result.metrics, **plan_flight_metrics(result, progress=bar)}
     if as_json:
         print(json.dumps(m))
         return
@@ -96,6 +99,10 @@ def run(
         f"  mean path {m['mean_path_length_m']} m, min separation {m['min_separation_m']} m, "
         f"min obstacle clearance {m['min_obstacle_clearance_m']} m, "
         f"local minima {m['local_minima']}, {m['step_time_ms']} ms/step"
+    )
+    out.print(
+        f"  flies in {m['duration_s']} s, {m['duration_ratio']} x the straight-line minimum "
+        f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
     )
     if out_dir is not None:
         out.print(f"  wrote {out_dir}")

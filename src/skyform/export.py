@@ -2,11 +2,17 @@
 
 ``.skyc`` (Skybrush's compiled show, version 1) is a ZIP with ``show.json`` at its root. Each
 drone's trajectory is written as timed points with cubic Bézier segments — exactly the pieces of
-the flown curve (:mod:`skyform.curve`) that the safety check judged — or a straight segment
-where the piece is one. The lights program is one constant colour (the scenario's ``color``, or
-white) for the whole show::
+the flown curve (:mod:`skyform.curve`, after the fit of :mod:`skyform.fit`) that the safety
+check judged — or a straight segment where the piece is one. Each drone's ``home`` is its first
+point (on the ground after the takeoff is added), ``takeoffTime`` and ``landingTime`` the starts
+of the ``takeoff`` and ``landing`` segments, ``meta.segments`` their spans. The lights program
+is the show's keyframes, or one constant colour (the scenario's ``color``, or white)::
 
-    SET_COLOR (opcode 4), r, g, b, duration as unsigned LEB128 in 20 ms ticks; END (opcode 0)
+    SET_COLOR (opcode 4), r, g, b, duration; FADE_TO_COLOR (8), r, g, b, duration; END (0)
+
+with durations as unsigned LEB128 in 20 ms ticks. Before writing, each drone's size in
+Skybrush's binary trajectory encoding is estimated (:func:`trajectory_sizes`); a show over
+65,535 bytes per drone is refused (:class:`TooLargeError`) unless ``force``.
 
 A show that fails the safety check is refused (:class:`UnsafeShowError`) unless ``force``.
 Every file is written under a temporary name and renamed when complete.
@@ -32,7 +38,7 @@ from .types import Progress
 
 SKYC_MAX_DRONES = 5000  # the Skybrush loader accepts at most this many drones per file
 TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
-OP_END, OP_SET_COLOR = 0, 4
+OP_END, OP_SET_COLOR, OP_FADE_TO_COLOR = 0, 4, 8
 FORMATS = ("skyc", "csv")
 SUFFIX = {"skyc": ".skyc", "csv": ".zip"}
 
@@ -142,6 +148,32 @@ def lights_program(color: str, duration_s: float) -> bytes:
     return bytes([OP_SET_COLOR, r, g, b]) + leb128(ticks) + bytes([OP_END])
 
 
+def _ticks(t: float) -> int:
+    return max(0, round(t * TICKS_PER_SECOND))
+
+
+def keyframe_program(times: np.ndarray, colors: np.ndarray, duration_s: float) -> bytes:
+    """Bytecode of light keyframes of one drone: the first colour held until the first
+    keyframe (SET_COLOR), a linear FADE_TO_COLOR to each next one, the last colour held to the
+    end (SET_COLOR), END. Durations are differences of times rounded to 20 ms ticks, so the
+    rounding never accumulates."""
+    c = np.asarray(colors, dtype=np.uint8)
+    out = bytearray([OP_SET_COLOR, *c[0].tolist()]) + leb128(_ticks(times[0]))
+    for k in range(1, len(times)):
+        out += bytes([OP_FADE_TO_COLOR, *c[k].tolist()])
+        out += leb128(_ticks(times[k]) - _ticks(times[k - 1]))
+    out += bytes([OP_SET_COLOR, *c[-1].tolist()])
+    out += leb128(max(0, _ticks(duration_s) - _ticks(times[-1])))
+    return bytes(out) + bytes([OP_END])
+
+
+def drone_lights(show: TimedShow, i: int) -> bytes:
+    """The lights bytecode of drone ``i``: its keyframes, or its constant colour."""
+    if show.lights is None:
+        return lights_program(show.colors[i], show.duration)
+    return keyframe_program(show.lights.times, show.lights.colors[:, i], show.duration)
+
+
 # --- trajectories --------------------------------------------------------------------------
 
 
@@ -175,20 +207,35 @@ def _points_json(times, p, c1, c2, straight) -> str:
     return "[" + ",".join(parts) + "]"
 
 
+def show_spans(show: TimedShow) -> dict[str, tuple[float, float]]:
+    """(t0, t1) of ``takeoff``, ``show`` and ``landing`` [s] (empty spans where absent)."""
+    t_end = float(show.duration)
+    sh = show.segment("show") or (0.0, t_end)
+    return {
+        "takeoff": show.segment("takeoff") or (0.0, 0.0),
+        "show": sh,
+        "landing": show.segment("landing") or (sh[1], sh[1]),
+    }
+
+
 def skyc_document_head(show: TimedShow, limits: SafetyLimits, title: str) -> dict:
     """Everything in ``show.json`` except the drones."""
-    t_end = round(float(show.duration), 3)
+    spans = show_spans(show)
+    cues = [{"name": "show start", "time": round(spans["show"][0], 3)}]
+    for name, t0, _ in show.segments:
+        if name not in spans:  # scenes of a show
+            cues.append({"name": name, "time": round(float(t0), 3)})
     return {
         "version": 1,
         "environment": {"type": "outdoor"},
         "meta": {
             "title": title,
             "generator": "skyform",
-            "segments": {"takeoff": [0.0, 0.0], "show": [0.0, t_end], "landing": [t_end, t_end]},
+            "segments": {k: [round(a, 3), round(b, 3)] for k, (a, b) in spans.items()},
         },
         "settings": {
             "validation": limits.skyc_validation(),
-            "cues": {"version": 1, "items": [{"name": "show start", "time": 0.0}]},
+            "cues": {"version": 1, "items": cues},
         },
     }
 
@@ -217,7 +264,8 @@ def write_skyc(
     p = np.asarray(show.positions, dtype=np.float64)
     c1, c2, straight = bezier_pieces(show)
     head = skyc_document_head(show, limits, title)
-    t_end = round(float(show.duration), 3)
+    spans = show_spans(show)
+    t_takeoff, t_landing = round(spans["takeoff"][0], 3), round(spans["landing"][0], 3)
     path = Path(path)
     with atomic_file(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -231,16 +279,14 @@ def write_skyc(
                         "home": [round(float(x), 3) for x in p[0, i]],
                         "lights": {
                             "version": 1,
-                            "data": base64.b64encode(
-                                lights_program(show.colors[i], show.duration)
-                            ).decode("ascii"),
+                            "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
                         },
                     }
                     body = json.dumps(settings, separators=(",", ":"))[:-1]
                     traj = (
                         f'"trajectory":{{"version":1,"points":'
                         f"{_points_json(times, p[:, i], c1[:, i], c2[:, i], straight[:, i])},"
-                        f'"takeoffTime":0.0,"landingTime":{t_end}}}'
+                        f'"takeoffTime":{t_takeoff},"landingTime":{t_landing}}}'
                     )
                     out.write(("," if i else "") + '{"type":"generic","settings":')
                     out.write(body + "," + traj + "}}")
@@ -264,11 +310,23 @@ def csv_member_names(names) -> list[str]:
 CSV_HEADER = ("time_s", "x_m", "y_m", "z_m", "r", "g", "b")
 
 
-def write_csv_zip(show: TimedShow, path: str | Path, progress: Progress | None = None) -> Path:
-    """A ZIP of one CSV per drone: ``time_s,x_m,y_m,z_m,r,g,b`` per sample (atomically)."""
+def write_csv_zip(
+    show: TimedShow,
+    path: str | Path,
+    progress: Progress | None = None,
+    rate_hz: float | None = None,
+) -> Path:
+    """A ZIP of one CSV per drone: ``time_s,x_m,y_m,z_m,r,g,b`` per sample (atomically);
+    with ``rate_hz`` the flown curve is sampled at that rate (the last sample at the end)."""
     path = Path(path)
     times = np.asarray(show.times, dtype=np.float64)
-    p = np.asarray(show.positions, dtype=np.float64)
+    if rate_hz is not None and show.duration > 0:
+        k = math.ceil(show.duration * rate_hz - 1e-9)
+        times = np.append(np.arange(k, dtype=np.float64) / rate_hz, show.duration)
+        times = np.unique(np.round(times, 9))
+        p = show.at(times)
+    else:
+        p = np.asarray(show.positions, dtype=np.float64)
     n = show.n_drones
     with atomic_file(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:

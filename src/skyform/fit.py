@@ -9,8 +9,9 @@ interval is accepted when, for every drone,
 
 - its distance from the timed curve is at most ``tolerance_m``, measured at every sample between
   the knots and at the quarter, half and three-quarter points of every timed piece between them;
-- and, when ``limits`` are given, its speed (horizontal, vertical) and acceleration bounds
-  (:func:`skyform.curve.segment_bounds`) stay within those limits;
+- and, when ``limits`` are given, its speed (horizontal, vertical), acceleration and altitude
+  bounds (:func:`skyform.curve.segment_bounds`) stay within those limits (never below the
+  ground);
 
 and is made as long as possible greedily (doubling, then bisection). The knots are shared by all
 drones, so the result is again a :class:`~skyform.timing.TimedShow` with one time base: the
@@ -46,11 +47,13 @@ def _interval_ok(p, v, t, a: int, b: int, tol: float, limits) -> bool:
     if float(curve.norm(fit - ref).max()) > tol:
         return False
     if limits is not None:
-        sxy, sz, acc, _, _ = curve.segment_bounds(pa, pb, va, vb, h)
+        sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
         if (
             sxy.max() > limits.max_speed_xy
             or sz.max() > limits.max_speed_z
             or acc.max() > limits.max_acceleration
+            or zmin.min() < min(limits.min_altitude, float(np.minimum(pa[:, 2], pb[:, 2]).min()))
+            or zmax.max() > limits.max_altitude
         ):
             return False
     return True

@@ -158,15 +158,16 @@ def flight_metrics(result, show: TimedShow, limits: LimitsSpec | None = None) ->
         "path_time_ratio": _round(duration / own_max) if own_max > 0 else None,
         "formation_error_rms_m": _round(rms),
         "formation_error_max_m": _round(mx),
-        "show_start_s": _round(seg[0], 3),
-        "flight_duration_s": _round(show.duration, 3),
     }
 
 
-def plan_flight_metrics(result, limits: LimitsSpec | None = None, rate_hz: float = 5.0) -> dict:
-    """Time ``result`` (the show part: no takeoff, landing or fit) and return its
-    :func:`flight_metrics`. One call per plan, for ``run --json`` and ``compare``."""
+def plan_flight_metrics(
+    result, limits: LimitsSpec | None = None, rate_hz: float = 5.0, progress=None
+) -> dict:
+    """Time ``result`` as the pipeline does (the show part: takeoff, landing and the export
+    fit do not change it) and return its :func:`flight_metrics`. One call per plan, for
+    ``run --json`` and ``compare``."""
     from .retime import time_plan_fast
 
-    show = time_plan_fast(result, limits, rate_hz=rate_hz)
+    show = time_plan_fast(result, limits, rate_hz=rate_hz, progress=progress)
     return flight_metrics(result, show, limits)

@@ -97,8 +97,8 @@ def time_plan(
     rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
     *,
-    ground: bool = False,
-    fit_tolerance_m: float | None = None,
+    ground: bool = True,
+    fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
 ) -> TimedShow:
     """The time step: a plan's iterations as the show that flies.
 
@@ -135,8 +135,8 @@ def fly(
     rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
     *,
-    ground: bool = False,
-    fit_tolerance_m: float | None = None,
+    ground: bool = True,
+    fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
     **overrides,
 ) -> Flight:
     """load -> time -> check: a result folder (or a PlanResult) as a checked :class:`Flight`.
@@ -163,7 +163,12 @@ def fly(
     report.extra["scenario"] = result.scenario.name
     from .flight_metrics import flight_metrics
 
-    report.extra["flight"] = flight_metrics(result, show)
+    report.extra["flight"] = {
+        **flight_metrics(result, show),
+        "show_start_s": round((show.segment("show") or (0.0, 0.0))[0], 3),
+        "flight_duration_s": round(show.duration, 3),
+        "pieces": int(show.n_samples - 1),
+    }
     return Flight(result, show, report, check_lim)
 
 
@@ -201,7 +206,7 @@ def export(
     rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
     *,
-    fit_tolerance_m: float | None = None,
+    fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
     **overrides,
 ) -> SafetyReport:
     """load -> time -> check -> write ``fmt`` (``skyc`` or ``csv``) to ``out``.
@@ -238,7 +243,7 @@ def export(
             progress=scaled_progress(progress, 80, 100),
         )
     else:
-        ex.write_csv_zip(flight.show, out, progress=scaled_progress(progress, 80, 100))
+        ex.write_csv_zip(flight.show, out, scaled_progress(progress, 80, 100), rate_hz)
     report.extra["written"] = str(out)
     return report
 

@@ -42,6 +42,7 @@ def time_groups(
     names,
     colors,
     fill: float = 0.97,
+    exact: bool = False,
 ) -> tuple[TimedShow, np.ndarray]:
     """Time every group of drones (same label) on its own path parameter; all groups on one
     sample clock, a group that is done hovering at its end. Returns the show and (n,) each
@@ -50,7 +51,7 @@ def time_groups(
     parts = []
     for c in np.unique(labels):
         g = np.nonzero(labels == c)[0]
-        t, p, v, _ = _time_path(frames[:, g], limits, rate_hz, fill)
+        t, p, v, _ = _time_path(frames[:, g], limits, rate_hz, fill, exact)
         parts.append((g, t, p, v))
     k = max(t.size for _, t, _, _ in parts)
     pos = np.empty((k, n, 3))

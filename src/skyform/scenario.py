@@ -176,6 +176,23 @@ class LimitsSpec(_Model):
         }
 
 
+class TakeoffSpec(_Model):
+    """Where the drones stand on the ground before the show (their ``.skyc`` homes).
+
+    Default: below each drone's start, or on a takeoff grid (``grid_spacing`` apart, default
+    1.25 x ``limits.min_distance``) for those drones whose homes would stand closer than
+    ``limits.min_distance``. ``homes`` gives every drone's home explicitly ([x, y] on the
+    ground, one per drone in the order of the drones).
+    """
+
+    homes: list[tuple[Coord, Coord]] | None = Field(
+        None, max_length=MAX_DRONES, description="[x, y] of every drone's home [m]"
+    )
+    grid_spacing: FiniteFloat | None = Field(
+        None, gt=0, le=1000, description="spacing of the takeoff grid [m]"
+    )
+
+
 class Scenario(_Model):
     """A validated scenario. Build with :func:`load_scenario` or ``Scenario.model_validate``."""
 
@@ -189,6 +206,7 @@ class Scenario(_Model):
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     stop: StopSpec = Field(default_factory=StopSpec)
     limits: LimitsSpec = Field(default_factory=LimitsSpec)
+    takeoff: TakeoffSpec = Field(default_factory=TakeoffSpec)
 
     @model_validator(mode="after")
     def _semantics(self) -> Scenario:
@@ -318,6 +336,11 @@ def check_semantics(s: Scenario) -> None:
             f"{iters} iterations x {n} drones needs {need / 2**30:.1f} GiB of trajectory "
             f"(limit {MAX_TRAJECTORY_BYTES / 2**30:.0f} GiB); lower max_iterations",
             "stop.max_iterations",
+        )
+    if s.takeoff.homes is not None and len(s.takeoff.homes) != n:
+        raise ScenarioError(
+            f"{len(s.takeoff.homes)} homes for {n} drones; give one [x, y] per drone",
+            "takeoff.homes",
         )
     setup = _setup(s)
     if s.leader is not None:

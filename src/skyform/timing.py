@@ -429,6 +429,15 @@ class Profile:
         s = j * self.ds + sd * dt + 0.5 * acc * dt * dt
         return np.clip(s, j * self.ds, (j + 1) * self.ds)
 
+    def sdot_at(self, times: np.ndarray) -> np.ndarray:
+        """ds/dt at the given times (0 outside the path)."""
+        times = np.asarray(times, dtype=np.float64)
+        j = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.t.size - 2)
+        dt = np.clip(times - self.t[j], 0.0, self.t[j + 1] - self.t[j])
+        acc = (self.x[j + 1] - self.x[j]) / (2 * self.ds)
+        out = np.sqrt(self.x[j]) + acc * dt
+        return np.where((times <= 0) | (times >= self.t[-1]), 0.0, np.maximum(out, 0.0))
+
 
 def speed_profile(
     bxy: np.ndarray,
@@ -519,6 +528,17 @@ def _sample_path(q, m, profile: Profile, times: np.ndarray) -> np.ndarray:
     return curve.hermite(q[k], q[k + 1], m[k], m[k + 1], 1.0, lam)
 
 
+def _sample_velocity(q, m, profile: Profile, times: np.ndarray, stretch: float) -> np.ndarray:
+    """dP/ds ds/dt of the profile at the (stretched) times [m/s]."""
+    ts = times * stretch
+    s = profile.s_at(ts)
+    segs = q.shape[0] - 1
+    k = np.clip(np.floor(s).astype(np.intp), 0, segs - 1)
+    lam = (s - k)[:, None, None]
+    dp = curve.hermite_velocity(q[k], q[k + 1], m[k], m[k + 1], 1.0, lam)
+    return dp * (profile.sdot_at(ts) * stretch)[:, None, None]
+
+
 def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarray):
     """Largest horizontal speed, vertical speed and acceleration on the flown curve
     (bounds, see :func:`skyform.curve.segment_bounds`)."""
@@ -543,9 +563,12 @@ def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarra
     return sxy, sz, acc
 
 
-def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float):
+def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float, exact: bool = False):
     """Rest-to-rest timing of (F, n, 3) frames along one common path parameter: sample times,
-    positions and velocities within the limits, and a dict of how (the fill rounds)."""
+    positions and velocities within the limits, and a dict of how (the fill rounds).
+
+    Velocities are the clamped C2 spline's through the samples, or with ``exact`` those of the
+    profile itself (C1 pieces; used where a motion must end exactly at rest, as a landing)."""
     q = moving_frames(q)
     m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
     bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
@@ -558,10 +581,18 @@ def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float):
         k = math.ceil(prof.duration * rate_hz - 1e-9) + 1
         times = np.arange(k, dtype=np.float64) / rate_hz
         if q.shape[0] > 1:
-            pos = _sample_path(q, m, prof, times)
+            # the profile slowed by less than one sample period so that it ends on a sample:
+            # the motion then ends at rest exactly where the clamped spline does
+            stretch = prof.duration / times[-1] if k > 1 else 0.0
+            pos = _sample_path(q, m, prof, times * stretch)
         else:
+            stretch = 0.0
             pos = q[:1].copy()
-        vel = curve.spline_velocities(times, pos)
+        if exact and q.shape[0] > 1 and k > 1:
+            vel = _sample_velocity(q, m, prof, times, stretch)
+            vel[0] = vel[-1] = 0.0
+        else:
+            vel = curve.spline_velocities(times, pos)
         sxy, sz, acc = curve_maxima(times, pos, vel)
         r_xy, r_z, r_a = sxy / lim.max_speed_xy, sz / lim.max_speed_z, acc / lim.max_acceleration
         info = {
