@@ -282,3 +282,20 @@ def test_followers_keep_their_leader_s_time_law():
     from skyform.retime import formation_groups
 
     assert formation_groups(np.array([-1, 0, 0, -1, 3, -1])).tolist() == [0, 0, 0, 1, 1, 2]
+
+
+def test_viewer_shows_the_formation_error_over_time(seed_plan, tmp_path):
+    pytest.importorskip("plotly")
+    from skyform.flight_metrics import formation_error_series
+    from skyform.viz import write_viewer
+
+    show = timing.time_result(seed_plan)
+    err = formation_error_series(seed_plan, show)
+    # by hand at one sample: the largest follower distance to leader + offset
+    s = seed_plan.setup
+    k = show.n_samples // 2
+    p = show.positions[k]
+    hand = max(np.linalg.norm(p[i] - p[s.leader_of[i]] - s.offsets[i]) for i in range(1, 6))
+    assert err[k] == pytest.approx(hand)
+    text = write_viewer(seed_plan, tmp_path / "v.html", show=show, check=False).read_text()
+    assert 'id="formation-error"' in text and f"max {err.max():.2f} m" in text

@@ -171,3 +171,37 @@ def plan_flight_metrics(
 
     show = time_plan_fast(result, limits, rate_hz=rate_hz, progress=progress)
     return flight_metrics(result, show, limits)
+
+
+def formation_error_svg(result, show: TimedShow, width: int = 640, height: int = 120) -> str:
+    """An inline SVG of the largest follower distance to its slot over the flight (the
+    viewer's formation panel); "" without followers. Only numbers go into it."""
+    err = formation_error_series(result, show)
+    if err is None or show.n_samples < 2:
+        return ""
+    t = np.asarray(show.times, dtype=np.float64)
+    top = max(float(err.max()), 0.5)
+    pad = 30
+    x = pad + (width - 2 * pad) * t / max(float(t[-1]), 1e-9)
+    y = height - pad + (2 * pad - height) * err / top
+    pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(x.tolist(), y.tolist(), strict=True))
+    rms = float(np.sqrt(np.mean(err * err)))
+    spans = ""
+    for name, t0, t1 in show.segments:
+        if name in ("takeoff", "landing"):
+            x0 = pad + (width - 2 * pad) * t0 / t[-1]
+            x1 = pad + (width - 2 * pad) * t1 / t[-1]
+            spans += (
+                f'<rect x="{x0:.1f}" y="{pad / 2:.1f}" width="{max(x1 - x0, 0):.1f}" '
+                f'height="{height - 1.5 * pad:.1f}" fill="#ffffff" opacity="0.06"/>'
+            )
+    return (
+        f'<figure class="formation" id="formation-error"><figcaption>formation error: largest '
+        f"follower distance to its slot, max {float(err.max()):.2f} m, rms {rms:.2f} m "
+        f"(0 to {top:.2f} m over {float(t[-1]):.1f} s)</figcaption>"
+        f'<svg width="{width}" height="{height}" viewBox="0 0 {width} {height}" '
+        f'role="img" aria-label="formation error over time">{spans}'
+        f'<line x1="{pad}" y1="{height - pad}" x2="{width - pad}" y2="{height - pad}" '
+        f'stroke="#8793ad"/><polyline fill="none" stroke="#f2c14e" stroke-width="1.5" '
+        f'points="{pts}"/></svg></figure>'
+    )

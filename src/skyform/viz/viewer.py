@@ -328,6 +328,7 @@ PAGE = """<!DOCTYPE html>
 <details {open}><summary>safety check details</summary>
 <pre class="summary">{summary}</pre>
 </details>
+{formation}
 </header>
 <main>
 {plot}
@@ -367,6 +368,7 @@ def render_page(result, fig, notes: dict, report=None) -> str:
         open="open" if cls != "safe" else "",
         summary=html.escape("\n".join(lines)),
         plot=plot,
+        formation=notes.get("formation_svg", ""),
     )
 
 
@@ -422,6 +424,9 @@ def write_viewer(
         max_drones=max_drones,
         max_trails=max_trails,
     )
+    from ..flight_metrics import formation_error_svg
+
+    notes["formation_svg"] = formation_error_svg(result, frames.show)
     text = render_page(result, fig, notes, report)
     with atomic_path(out) as tmp:
         tmp.write_text(text, encoding="utf-8")
