@@ -14,7 +14,7 @@ from rich.console import Console
 from .atomic import OutputError, check_result_target
 from .console import LazyProgress, err
 from .params import Method
-from .pipeline import PipelineError
+from .pipeline import PipelineError, limit_options, with_switches
 from .scenario import ScenarioError, load_scenario
 from .viz._common import VizDependencyError
 
@@ -29,22 +29,6 @@ out = Console(soft_wrap=True)
 
 class UserError(Exception):
     """Bad input from the user: printed as one line, exit status 2."""
-
-
-def with_switches(scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool):
-    """The scenario with the improved method's parts switched off as asked."""
-    off = {
-        k: False
-        for k, flag in (
-            ("escape", no_escape),
-            ("weighted", no_weighted),
-            ("goal_scaled", no_goal_scaled),
-        )
-        if flag
-    }
-    if not off:
-        return scn
-    return scn.model_copy(update={"params": scn.params.model_copy(update=off)})
 
 
 MethodOpt = Annotated[
@@ -329,15 +313,9 @@ def check(
     Exit 0 when safe, 1 when not."""
     from . import pipeline
 
-    lim = dict(min_distance=min_distance, min_clearance=min_clearance, max_altitude=max_altitude)
-    lim.update(max_speed_xy=max_speed_xy, max_speed_z=max_speed_z)
-    pipeline.check_overrides(**lim, max_acceleration=max_acceleration)
-    pipeline.check_rate(rate)
+    lim = pipeline.check_overrides(**limit_options(locals()))
     with LazyProgress(f"checking {result_dir}") as bar:
-        flight = pipeline.fly(
-            result_dir, rate_hz=rate, progress=bar, fit_tolerance_m=tolerance,
-            max_acceleration=max_acceleration, **lim,
-        )  # fmt: skip
+        flight = pipeline.fly(result_dir, None, rate, bar, fit_tolerance_m=tolerance, **lim)
     report = flight.report
     if as_json:
         print(json.dumps({**report.to_dict(), **report.extra.get("flight", {})}))
@@ -380,23 +358,18 @@ def export(
     from . import pipeline
     from .export import ExportError, TooLargeError, UnsafeShowError
 
-    lim = dict(min_distance=min_distance, min_clearance=min_clearance, max_altitude=max_altitude)
-    lim.update(max_speed_xy=max_speed_xy, max_speed_z=max_speed_z)
+    lim = limit_options(locals())
     try:
         with LazyProgress(f"exporting {result_dir}") as bar:
             report = pipeline.export(
-                result_dir, fmt.value, output, force=force, rate_hz=rate, progress=bar,
-                fit_tolerance_m=tolerance, max_acceleration=max_acceleration, **lim,
-            )  # fmt: skip
+                result_dir, fmt.value, output, force, rate, bar, fit_tolerance_m=tolerance, **lim
+            )
     except ExportError as e:
         raise UserError(str(e)) from None
-    except UnsafeShowError as e:
-        for line in e.report.summary_lines(max_violations=10)[1:]:
-            print(line, file=sys.stderr)
-        print(f"skyform: refused: {e} (use --force to write it anyway)", file=sys.stderr)
-        raise typer.Exit(1) from None
-    except TooLargeError as e:
-        print(f"skyform: refused: {e} (use --force to write it anyway)", file=sys.stderr)
+    except (UnsafeShowError, TooLargeError) as e:
+        lines = e.report.summary_lines(max_violations=10)[1:] if hasattr(e, "report") else []
+        print(*lines, f"skyform: refused: {e} (use --force to write it anyway)", sep="\n",
+              file=sys.stderr)  # fmt: skip
         raise typer.Exit(1) from None
     state = "safe" if report.safe else "UNSAFE, written because of --force"
     out.print(f"wrote {output} ({report.drones} drones, {report.duration:.1f} s, {state})")
@@ -409,13 +382,6 @@ def scenarios() -> None:
 
     for name, first in builtin_summaries():
         print(f"{name:<20} {first}")
-
-
-def _timed(result, label: str = "timing"):
-    from .pipeline import time_plan
-
-    with LazyProgress(f"{label} {result.scenario.name}") as bar:
-        return time_plan(result, progress=bar)
 
 
 @app.command()
@@ -464,6 +430,7 @@ def animate(
     ] = True,
 ) -> None:
     """Write an animated GIF of the timed show (and an MP4 where ffmpeg is installed)."""
+    from .pipeline import time_plan
     from .results import load_result
     from .viz import animate_result
 
@@ -471,7 +438,8 @@ def animate(
     if target.suffix.lower() != ".gif":
         raise UserError(f"{target}: the animation's file name must end in .gif")
     result = load_result(result_dir)
-    show = _timed(result)
+    with LazyProgress(f"timing {result.scenario.name}") as bar:
+        show = time_plan(result, progress=bar)
     with LazyProgress(f"animating {result.scenario.name}") as bar:
         written = animate_result(
             result, target, fps=fps, max_frames=max_frames, max_drones=max_drones, mp4=mp4,
@@ -501,12 +469,11 @@ def view(
     """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
     from . import pipeline
 
-    pipeline.check_overrides(min_distance=min_distance, max_altitude=max_altitude)
+    lim = pipeline.check_overrides(**limit_options(locals()))
     with LazyProgress(f"viewing {result_dir}") as bar:
         path, report = pipeline.view(
-            result_dir, out, max_frames=max_frames, max_drones=max_drones, progress=bar,
-            min_distance=min_distance, max_altitude=max_altitude,
-        )  # fmt: skip
+            result_dir, out, max_frames=max_frames, max_drones=max_drones, progress=bar, **lim
+        )
     print(path)
     print(report.summary_lines()[0], file=sys.stderr)
 

@@ -73,6 +73,27 @@ def check_overrides(**values) -> dict:
     return out
 
 
+def with_switches(scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool):
+    """The scenario with the improved method's parts switched off as asked."""
+    off = {
+        k: False
+        for k, flag in (
+            ("escape", no_escape),
+            ("weighted", no_weighted),
+            ("goal_scaled", no_goal_scaled),
+        )
+        if flag
+    }
+    if not off:
+        return scn
+    return scn.model_copy(update={"params": scn.params.model_copy(update=off)})
+
+
+def limit_options(values: dict) -> dict:
+    """The limit options among ``values`` (e.g. a command's ``locals()``), None ones dropped."""
+    return {k: v for k, v in values.items() if k in LIMIT_OPTIONS and v is not None}
+
+
 def check_rate(rate_hz: float) -> float:
     if not (isinstance(rate_hz, int | float) and math.isfinite(rate_hz) and 0 < rate_hz <= 100):
         raise PipelineError(f"--rate: must be > 0 and <= 100 samples per second, got {rate_hz!r}")
