@@ -41,7 +41,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--drones", type=int, default=10_000)
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--timing", action="store_true", help="also time time_result on a plan")
+    ap.add_argument(
+        "--timing", action="store_true", help="also time time_result and the pipeline on a plan"
+    )
     args = ap.parse_args()
     from skyform.obstacles import Cylinder
     from skyform.safety import SafetyLimits, check_show
@@ -83,6 +85,16 @@ def main() -> None:
         rep2 = check_show(timed, obs, SafetyLimits())
         out["timed_check_s"] = round(time.perf_counter() - t0, 3)
         out["timed_safe"] = rep2.safe
+        # the whole pipeline of `skyform check`: timing, takeoff and landing, fit, check
+        from skyform.pipeline import fly
+
+        t0 = time.perf_counter()
+        f = fly(res)
+        out["pipeline_s"] = round(time.perf_counter() - t0, 3)
+        out["pipeline_safe"] = f.report.safe
+        out["pipeline_failed"] = [c.name for c in f.report.failed()]
+        out["pipeline_pieces"] = int(f.show.n_samples - 1)
+        out["pipeline_flight_s"] = f.show.duration
     print(json.dumps(out))
 
 

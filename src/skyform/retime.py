@@ -24,12 +24,14 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .flight_metrics import own_path_times
 from .safety import SafetyReport, check_show
 from .scenario import LimitsSpec
 from .timing import TimedShow, _time_path, scaled_progress, smoothed_frames, time_result
 from .types import Progress
 
-MAX_DRONES = 2000  # larger shows are timed synchronously (each round costs a full check)
+MAX_DRONES = 500  # larger shows are timed synchronously (each round costs a full check and
+# one profile per group)
 # (smoothing as a multiple of smooth_m, corridor?) tried for the synchronous timing
 SYNC_CANDIDATES = ((0.35, False), (1.0, False), (1.0, True))
 
@@ -129,7 +131,7 @@ def time_plan_fast(
     _, sync, base, corr, sm = best
     sync.info["candidates"] = len(SYNC_CANDIDATES)
     q, _ = smoothed_frames(result, lim, sm, corridor=corr)
-    own = time_groups(q, np.arange(n), lim, rate_hz, result.setup.names, result.setup.colors)[1]
+    own = own_path_times(q, lim, fill=fill)
     sync.info["own_path_time_s"] = float(own.max()) if own.size else 0.0
     if n < 2 or q.shape[0] < 3:
         sync.info["why"] = "one drone" if n < 2 else "no motion"

@@ -17,7 +17,9 @@ timed show and a landing after it:
   where two would stand too close); all start at the end of the show.
 
 Each phase is timed rest to rest per drone (:func:`skyform.retime.time_groups`, one group per
-drone) and joined with :func:`skyform.timing.concat`; ``segments`` name ``takeoff``, ``show``
+drone; above :data:`skyform.retime.MAX_DRONES` drones one group for all, the longest climb at
+the limits and the others slower, all arriving together) and joined with
+:func:`skyform.timing.concat`; ``segments`` name ``takeoff``, ``show``
 and ``landing``. The safety check then covers the whole flight, ground to ground.
 """
 
@@ -139,12 +141,16 @@ def with_takeoff_and_landing(
         getattr(getattr(result.scenario, "takeoff", None), "grid_spacing", None),
     )
     spots = np.concatenate([xy_land, np.full((n, 1), limits.min_altitude)], axis=1)
+    # each drone on its own time law (each climbs at the limits); a big fleet shares one
+    from .retime import MAX_DRONES
+
+    labels = np.arange(n) if n <= MAX_DRONES else np.zeros(n, dtype=np.intp)
     up, _ = time_groups(
-        _legs(homes, first, vertical_first=True), np.arange(n), limits, rate_hz, show.names,
+        _legs(homes, first, vertical_first=True), labels, limits, rate_hz, show.names,
         show.colors, exact=True,
     )  # fmt: skip
     down, _ = time_groups(
-        _legs(last, spots, vertical_first=False), np.arange(n), limits, rate_hz, show.names,
+        _legs(last, spots, vertical_first=False), labels, limits, rate_hz, show.names,
         show.colors, exact=True,
     )  # fmt: skip
     middle = show if show.segments else show.with_(segments=(("show", 0.0, show.duration),))
