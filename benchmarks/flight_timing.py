@@ -5,8 +5,8 @@ takeoff, landing and the exported fit included, then checked), and prints one JS
 per suite the median and max of ``duration_ratio``, the median ``path_time_ratio``, how many
 shows pass ``check``, and the same for ``seed-triangle``.
 
-    python benchmarks/flight_timing.py --suite seed-10x5 --runs 100
-    python benchmarks/flight_timing.py --suite seed-50 --runs 20
+    python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --baseline
+    python benchmarks/flight_timing.py --suite seed-50 --runs 20 --baseline
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import statistics
 import time
 
 
-def one(scn, method: str = "improved") -> dict:
+def one(scn, method: str = "improved", baseline: bool = False) -> dict:
     from skyform.pipeline import fly
     from skyform.planner import plan
 
@@ -27,6 +27,13 @@ def one(scn, method: str = "improved") -> dict:
     t0 = time.perf_counter()
     f = fly(res)
     m = f.report.extra["flight"]
+    if baseline:
+        # the timing before issue 11: one shared time law, the re-checked Gaussian of 1 m
+        from skyform.flight_metrics import flight_metrics
+        from skyform.timing import time_result
+
+        old = flight_metrics(res, time_result(res, corridor=False))
+        m = {**m, "baseline_duration_ratio": old["duration_ratio"]}
     return {
         "name": scn.name,
         "arrived": int(res.reached.sum()),
@@ -42,7 +49,15 @@ def one(scn, method: str = "improved") -> dict:
 def summary(rows: list[dict]) -> dict:
     dr = [r["duration_ratio"] for r in rows if r["duration_ratio"] is not None]
     pr = [r["path_time_ratio"] for r in rows if r["path_time_ratio"] is not None]
+    base = [r["baseline_duration_ratio"] for r in rows if r.get("baseline_duration_ratio")]
+    extra = {}
+    if base:
+        extra = {
+            "baseline_median_duration_ratio": round(statistics.median(base), 3),
+            "baseline_max_duration_ratio": round(max(base), 3),
+        }
     return {
+        **extra,
         "shows": len(rows),
         "median_duration_ratio": round(statistics.median(dr), 3) if dr else None,
         "max_duration_ratio": round(max(dr), 3) if dr else None,
@@ -63,9 +78,12 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rows", action="store_true", help="also print every show")
+    ap.add_argument(
+        "--baseline", action="store_true", help="also the timing before issue 11 (one time law)"
+    )
     a = ap.parse_args()
-    tri = one(load_scenario("seed-triangle"))
-    rows = [one(s) for s in suite(a.suite, a.runs, a.seed)]
+    tri = one(load_scenario("seed-triangle"), baseline=a.baseline)
+    rows = [one(s, baseline=a.baseline) for s in suite(a.suite, a.runs, a.seed)]
     out = {
         "machine": platform.machine(),
         "python": platform.python_version(),
