@@ -131,15 +131,16 @@ def time_plan(
     lim = limits if limits is not None else result.scenario.limits
     scenes = getattr(result, "scenes", None)
     if scenes:
-        # merge: a show file's scenes are timed phase by phase by the "show" owner's function
-        from .shows import time_show  # type: ignore[import-not-found]
+        # a show file's scenes (issue 12) are timed phase by phase by skyform.show.time_show,
+        # its own takeoff and landing included
+        from .show import time_show  # type: ignore[import-not-found]
 
         show = time_show(result, lim, rate_hz=rate_hz, progress=progress)
     else:
         from .retime import time_plan_fast
 
         show = time_plan_fast(result, lim, rate_hz=rate_hz, progress=progress)
-    if ground:
+    if ground and show.segment("takeoff") is None:
         from .takeoff import with_takeoff_and_landing
 
         show = with_takeoff_and_landing(show, result, lim, rate_hz=rate_hz)
