@@ -222,7 +222,7 @@ def _segment_min(a0, a1, b0, b1):
 
 
 def test_corridor_smoothing_keeps_the_limits_on_every_straight_segment():
-    from skyform.corridor import corridor_radii, corridor_smooth
+    from skyform.corridor import corridor_radii, corridor_smooth, corridor_smooth_multiscale
 
     rng = np.random.default_rng(3)
     frames = 300
@@ -240,17 +240,18 @@ def test_corridor_smoothing_keeps_the_limits_on_every_straight_segment():
     raw[0], raw[-1] = base[0], base[-1]
     obs = ObstacleArrays.of([Cylinder(15.0, -2.0, 1.5, 20.0)])
     radii = corridor_radii(raw, obs, 2.0, 0.2, r_max=2.0, margin=0.1)
-    q, stats = corridor_smooth(raw, radii, 10.0)
-    assert stats["within_corridor"] and stats["max_shift_m"] > 0.02  # it did smooth
-    for i, j in ((0, 1), (1, 2), (0, 2)):
-        m_raw = _segment_min(raw[:-1, i], raw[1:, i], raw[:-1, j], raw[1:, j])
-        m_new = _segment_min(q[:-1, i], q[1:, i], q[:-1, j], q[1:, j])
-        # never below the limit + margin where the plan was above it, never worse elsewhere
-        assert np.all(m_new >= np.minimum(m_raw, 2.1) - 1e-9)
-    # clearance: 1-Lipschitz bound on each segment
-    c = clearance(q.reshape(-1, 3), obs).reshape(frames, 3)
-    length = np.linalg.norm(np.diff(q, axis=0), axis=2)
-    assert (0.5 * (c[:-1] + c[1:] - length)).min() >= 0.2
+    for smooth in (corridor_smooth, corridor_smooth_multiscale):
+        q, stats = smooth(raw, radii, 10.0)
+        assert stats["within_corridor"] and stats["max_shift_m"] > 0.02  # it did smooth
+        for i, j in ((0, 1), (1, 2), (0, 2)):
+            m_raw = _segment_min(raw[:-1, i], raw[1:, i], raw[:-1, j], raw[1:, j])
+            m_new = _segment_min(q[:-1, i], q[1:, i], q[:-1, j], q[1:, j])
+            # never below the limit + margin where the plan was above it, never worse elsewhere
+            assert np.all(m_new >= np.minimum(m_raw, 2.1) - 1e-9)
+        # clearance: 1-Lipschitz bound on each segment
+        c = clearance(q.reshape(-1, 3), obs).reshape(frames, 3)
+        length = np.linalg.norm(np.diff(q, axis=0), axis=2)
+        assert (0.5 * (c[:-1] + c[1:] - length)).min() >= 0.2
 
 
 def test_grouped_time_laws_beat_a_shared_one_and_stay_checked():

@@ -23,9 +23,10 @@ c_b`` it is at least ``(c_a + c_b - L) / 2``; the radius is capped at that minus
 ``min_clearance + margin``; the ground and the ceiling likewise. The first and last frames do
 not move. Pairs are found by k-d trees over blocks of frames, never an n x n matrix.
 
-The smoothing itself is repeated Gaussian filtering along the frames, each time projected back
-into the balls (a projection onto a convex set per frame), so a drone jittering in place inside
-a wide corridor flies straight, and one squeezed between neighbours keeps its planned path.
+The smoothing itself is Gaussian filtering along the frames with a smooth share of the
+displacement that never leaves the balls (:func:`corridor_smooth`), at growing scales
+(:func:`corridor_smooth_multiscale`), so a drone jittering in place inside a wide corridor flies
+straight, and one squeezed between neighbours keeps its planned path.
 """
 
 from __future__ import annotations
@@ -153,6 +154,28 @@ def corridor_smooth(raw: np.ndarray, radii: np.ndarray, sigma: float) -> tuple[n
     q = raw + d * w[..., None]
     shift = curve.norm(q - raw)
     stats["max_shift_m"] = float(shift.max())
+    stats["within_corridor"] = bool((shift <= radii + 1e-9).all())
+    stats["pinned_fraction"] = float((radii == 0).mean())
+    return q, stats
+
+
+SCALES = (0.2, 0.4, 0.8, 1.6)  # multiples of sigma, finest first
+
+
+def corridor_smooth_multiscale(
+    raw: np.ndarray, radii: np.ndarray, sigma: float, scales=SCALES
+) -> tuple[np.ndarray, dict]:
+    """:func:`corridor_smooth` at growing scales (``sigma`` x ``scales``), each within what the
+    previous left of the corridor (``radii - |q - raw|``), so the total move stays within the
+    corridor. The fine scales remove a step-scale zig-zag fully (it needs little room) before a
+    coarse one, scaled down by a narrow corridor, could keep part of it."""
+    q = raw
+    stats: dict = {"sigma_iterations": float(sigma), "corridor": True, "scales": list(scales)}
+    for sc in scales:
+        left = np.maximum(radii - curve.norm(q - raw), 0.0)
+        q, _ = corridor_smooth(q, left, sigma * sc)
+    shift = curve.norm(q - raw)
+    stats["max_shift_m"] = float(shift.max()) if shift.size else 0.0
     stats["within_corridor"] = bool((shift <= radii + 1e-9).all())
     stats["pinned_fraction"] = float((radii == 0).mean())
     return q, stats

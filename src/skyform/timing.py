@@ -742,13 +742,13 @@ def smoothed_frames(
     raw = np.asarray(result.trajectory, dtype=np.float64)
     sigma = smooth_m / prm.step if smooth_m > 0 else 0.0
     if corridor:
-        from .corridor import corridor_radii, corridor_smooth
+        from .corridor import corridor_radii, corridor_smooth_multiscale
 
         radii = corridor_radii(
             raw, result.setup.obstacles, limits.min_distance, limits.min_clearance,
             limits.min_altitude, limits.max_altitude,
         )  # fmt: skip
-        q, stats = corridor_smooth(raw, radii, sigma)
+        q, stats = corridor_smooth_multiscale(raw, radii, sigma)
     else:
         q, stats = smooth_frames(
             raw,
