@@ -84,10 +84,11 @@ def run(
         f"min obstacle clearance {m['min_obstacle_clearance_m']} m, "
         f"local minima {m['local_minima']}, {m['step_time_ms']} ms/step"
     )
-    out.print(
-        f"  flies in {m['duration_s']} s, {m['duration_ratio']} x the straight-line minimum "
-        f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
-    )
+    if m["duration_s"] is not None:
+        out.print(
+            f"  flies in {m['duration_s']} s, {m['duration_ratio']} x the straight-line minimum "
+            f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
+        )
     if out_dir is not None:
         out.print(f"  wrote {out_dir}")
 

@@ -25,6 +25,16 @@ from .scenario import LimitsSpec
 from .timing import TimedShow, _gaussian_frames, _tangents
 
 
+FLIGHT_KEYS = (
+    "duration_s",
+    "ideal_duration_s",
+    "duration_ratio",
+    "path_time_ratio",
+    "formation_error_rms_m",
+    "formation_error_max_m",
+)
+
+
 def rest_to_rest_time(distance, v_max: float, a_max: float) -> np.ndarray:
     """Minimum time to cover ``distance`` from rest to rest at <= v_max, |a| <= a_max [s]:
     ``D / v + v / a`` when the cruise speed is reached (D >= v^2 / a), else ``2 sqrt(D / a)``."""
@@ -162,13 +172,21 @@ def flight_metrics(result, show: TimedShow, limits: LimitsSpec | None = None) ->
 
 
 def plan_flight_metrics(
-    result, limits: LimitsSpec | None = None, rate_hz: float = 5.0, progress=None
+    result,
+    limits: LimitsSpec | None = None,
+    rate_hz: float = 5.0,
+    progress=None,
+    max_drones: int | None = None,
 ) -> dict:
     """Time ``result`` as the pipeline does (the show part: takeoff, landing and the export
     fit do not change it) and return its :func:`flight_metrics`. One call per plan, for
-    ``run --json`` and ``compare``."""
-    from .retime import time_plan_fast
+    ``run --json`` and ``compare``. Above ``max_drones`` (default
+    :data:`skyform.retime.MAX_DRONES`) every value is None: timing a big show costs more time and
+    memory than planning it (``skyform check`` measures it)."""
+    from .retime import MAX_DRONES, time_plan_fast
 
+    if result.setup.starts.shape[0] > (MAX_DRONES if max_drones is None else max_drones):
+        return dict.fromkeys(FLIGHT_KEYS)
     show = time_plan_fast(result, limits, rate_hz=rate_hz, progress=progress)
     return flight_metrics(result, show, limits)
 
