@@ -24,7 +24,6 @@ from . import curve
 from .scenario import LimitsSpec
 from .timing import TimedShow, _gaussian_frames, _tangents
 
-
 FLIGHT_KEYS = (
     "duration_s",
     "ideal_duration_s",
