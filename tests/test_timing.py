@@ -300,3 +300,16 @@ def test_viewer_shows_the_formation_error_over_time(seed_plan, tmp_path):
     assert err[k] == pytest.approx(hand)
     text = write_viewer(seed_plan, tmp_path / "v.html", show=show, check=False).read_text()
     assert 'id="formation-error"' in text and f"max {err.max():.2f} m" in text
+
+
+def test_a_plan_that_never_moves_still_takes_off_and_lands():
+    from skyform.pipeline import fly
+
+    res = hand_result(np.array([[[0.0, 0.0, 5.0], [10.0, 0.0, 5.0]]]))
+    f = fly(res)
+    assert f.report.safe and f.show.segment("show")[1] == f.show.segment("show")[0]
+    np.testing.assert_allclose(f.show.positions[[0, -1], :, 2], 0.0)
+    # 5 m up at 3 m/s, 4 m/s^2: 0.75 s (1.125 m) to speed up and to brake, 2.75 m at 3 m/s;
+    # at most 3 % slower (fill 0.97) and one sample period of rounding
+    t_up = f.show.segment("takeoff")[1]
+    assert 0.75 * 2 + 2.75 / 3 <= t_up <= (0.75 * 2 + 2.75 / 3) / 0.97 + 0.2 + 1e-9

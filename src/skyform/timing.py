@@ -678,19 +678,20 @@ def concat(shows: list[TimedShow], holds: list[float] | tuple[float, ...] = ()) 
     n = shows[0].n_drones
     ts, ps, vs, lt, lc, segs = [], [], [], [], [], []
     t0 = 0.0
+    last = np.asarray(shows[0].positions[0])
     any_lights = any(s.lights is not None for s in shows)
     for k, sh in enumerate(shows):
         if sh.n_drones != n:
             raise ValueError("every show in concat needs the same drones")
         v = sh.curve_velocities()
         if k:
-            gap = float(np.abs(sh.positions[0] - ps[-1][-1]).max())
+            gap = float(np.abs(sh.positions[0] - last).max())
             if gap > 1e-3:
                 raise ValueError(f"show {k} starts {gap:.3f} m from where show {k - 1} ends")
             h = holds[k - 1]
             if h > 0:
                 ts.append(np.array([t0 + h]))
-                ps.append(ps[-1][-1:].copy())
+                ps.append(last[None].copy())
                 vs.append(np.zeros((1, n, 3)))
                 t0 += h
             ts.append(sh.times[1:] + t0)
@@ -705,8 +706,9 @@ def concat(shows: list[TimedShow], holds: list[float] | tuple[float, ...] = ()) 
             lt.append(li.times + t0)
             lc.append(li.colors)
         for nm, a, b in sh.segments:
-            segs.append((nm, a + t0, b + t0))
+            segs.append((nm, round(a + t0, 9), round(b + t0, 9)))
         t0 += sh.duration
+        last = np.asarray(sh.positions[-1])
     times = np.concatenate(ts)
     lights = None
     if any_lights:
