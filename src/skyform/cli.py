@@ -385,20 +385,23 @@ def scenarios() -> None:
         print(f"{name:<20} {first}")
 
 
+def _o(kind, *names: str, **kw):
+    return Annotated[kind, typer.Option(*names, **kw)]
+
+
+# fmt: off
+FramesOpt = _o(int, "--max-frames", min=2, max=5000, help="at most this many frames")
+DronesOpt = _o(int, "--max-drones", min=1, help="draw at most this many drones")
+# fmt: on
+
+
 @app.command()
 def plot(
     result_dir: ResultArg,
-    out_dir: Annotated[
-        Path | None, typer.Option("--out", "-o", help="folder for the PNGs (default RESULT/plots)")
-    ] = None,
-    min_distance: Annotated[
-        float | None,
-        typer.Option("--min-distance", min=0.0, help="separation limit drawn [m] (default 2)"),
-    ] = None,
-    max_paths: Annotated[
-        int, typer.Option("--max-paths", min=1, help="draw at most this many drones' paths")
-    ] = 300,
-) -> None:
+    out_dir: _o(Path | None, "--out", "-o", help="folder for the PNGs (default RESULT/plots)") = None,  # noqa: E501
+    min_distance: _o(float | None, "--min-distance", min=0.0, help="limit drawn [m]") = None,
+    max_paths: _o(int, "--max-paths", min=1, help="draw at most this many paths") = 300,
+) -> None:  # fmt: skip
     """Write PNG pictures: 3D view, top view, distance to goal, minimum separation."""
     from .results import load_result
     from .viz import plot_result
@@ -416,20 +419,12 @@ def plot(
 @app.command()
 def animate(
     result_dir: ResultArg,
-    out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="the GIF (default RESULT/show.gif)")
-    ] = None,
-    fps: Annotated[int, typer.Option("--fps", min=1, max=50, help="frames per second")] = 10,
-    max_frames: Annotated[
-        int, typer.Option("--max-frames", min=2, max=5000, help="at most this many frames")
-    ] = 150,
-    max_drones: Annotated[
-        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
-    ] = 3000,
-    mp4: Annotated[
-        bool, typer.Option("--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed")
-    ] = True,
-) -> None:
+    out: _o(Path | None, "--out", "-o", help="the GIF (default RESULT/show.gif)") = None,
+    fps: _o(int, "--fps", min=1, max=50, help="frames per second") = 10,
+    max_frames: FramesOpt = 150,
+    max_drones: DronesOpt = 3000,
+    mp4: _o(bool, "--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed") = True,
+) -> None:  # fmt: skip
     """Write an animated GIF of the timed show (and an MP4 where ffmpeg is installed)."""
     from .pipeline import time_plan
     from .results import load_result
@@ -446,8 +441,7 @@ def animate(
             result, target, fps=fps, max_frames=max_frames, max_drones=max_drones, mp4=mp4,
             show=show, progress=bar,
         )  # fmt: skip
-    for path in written:
-        print(path)
+    print(*written, sep="\n")
     if mp4 and len(written) == 1:
         print("no MP4: ffmpeg is not installed", file=sys.stderr)
 
@@ -455,18 +449,12 @@ def animate(
 @app.command()
 def view(
     result_dir: ResultArg,
-    out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="the HTML page (default RESULT/show.html)")
-    ] = None,
+    out: _o(Path | None, "--out", "-o", help="the HTML page (default RESULT/show.html)") = None,
     min_distance: MinDistanceOpt = None,
     max_altitude: MaxAltitudeOpt = None,
-    max_frames: Annotated[
-        int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
-    ] = 120,
-    max_drones: Annotated[
-        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
-    ] = 1000,
-) -> None:
+    max_frames: _o(int, "--max-frames", min=2, max=2000, help="at most this many frames") = 120,
+    max_drones: DronesOpt = 1000,
+) -> None:  # fmt: skip
     """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
     from . import pipeline
 
