@@ -32,8 +32,8 @@ from .types import Progress
 
 MAX_DRONES = 500  # larger shows are timed synchronously (each round costs a full check and
 # one profile per group)
-# (smoothing as a multiple of smooth_m, corridor?) tried for the synchronous timing
-SYNC_CANDIDATES = ((0.35, False), (1.0, False), (1.0, True))
+# (smoothing, corridor?, then within the corridor around that [all x smooth_m])
+SYNC_CANDIDATES = ((0.35, False, 2.0), (0.35, False, 0.0), (1.0, False, 0.0), (1.0, True, 0.0))
 
 
 def time_groups(
@@ -121,16 +121,19 @@ def time_plan_fast(
     # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
     # corridor smoothing; the shortest of those that fail least
     best = None
-    for k, (sm, corr) in enumerate(SYNC_CANDIDATES):
-        part = scaled_progress(progress, 10 * k, 10 * k + 10)
-        show = time_result(result, lim, rate_hz, part, smooth_m=sm * smooth_m, corridor=corr)
+    for k, (sm, corr, then) in enumerate(SYNC_CANDIDATES):
+        part = scaled_progress(progress, 8 * k, 8 * k + 8)
+        show = time_result(
+            result, lim, rate_hz, part, smooth_m=sm * smooth_m, corridor=corr,
+            then_corridor_m=then * smooth_m,
+        )  # fmt: skip
         rep = check_show(show, obstacles, lim)
         key = (not rep.safe, rep.total_violations, show.duration)
         if best is None or key < best[0]:
-            best = (key, show, rep, corr, sm * smooth_m)
-    _, sync, base, corr, sm = best
+            best = (key, show, rep, corr, sm * smooth_m, then * smooth_m)
+    _, sync, base, corr, sm, then = best
     sync.info["candidates"] = len(SYNC_CANDIDATES)
-    q, _ = smoothed_frames(result, lim, sm, corridor=corr)
+    q, _ = smoothed_frames(result, lim, sm, corridor=corr, then_corridor_m=then)
     own = own_path_times(q, lim, fill=fill)
     sync.info["own_path_time_s"] = float(own.max()) if own.size else 0.0
     if n < 2 or q.shape[0] < 3:

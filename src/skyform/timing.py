@@ -736,10 +736,12 @@ def smoothed_frames(
     guard_m: float | None = None,
     progress: Progress | None = None,
     corridor: bool = True,
+    then_corridor_m: float = 0.0,
 ) -> tuple[np.ndarray, dict]:
     """The plan's frames smoothed for flying: within the safe corridor
     (:mod:`skyform.corridor`, default) or, with ``corridor=False``, by the re-checked Gaussian
-    of :func:`smooth_frames` (never closer than the raw plan by more than ``tolerance_m``)."""
+    of :func:`smooth_frames` (never closer than the raw plan by more than ``tolerance_m``);
+    with ``then_corridor_m`` > 0 the result is smoothed again within the corridor around it."""
     prm = result.params
     raw = np.asarray(result.trajectory, dtype=np.float64)
     sigma = smooth_m / prm.step if smooth_m > 0 else 0.0
@@ -761,6 +763,15 @@ def smoothed_frames(
             prm.rho_obs if guard_m is None else guard_m,
             progress,
         )
+    if then_corridor_m > 0:
+        from .corridor import corridor_radii, corridor_smooth_multiscale
+
+        radii = corridor_radii(
+            q, result.setup.obstacles, limits.min_distance, limits.min_clearance,
+            limits.min_altitude, limits.max_altitude,
+        )  # fmt: skip
+        q, st2 = corridor_smooth_multiscale(q, radii, then_corridor_m / prm.step)
+        stats = {**stats, "then_corridor": st2}
     return q, {**stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m}
 
 
@@ -775,6 +786,7 @@ def time_result(
     guard_m: float | None = None,
     fill: float = 0.97,
     corridor: bool = True,
+    then_corridor_m: float = 0.0,
 ) -> TimedShow:
     """Time a plan synchronously: one path parameter for all drones, within the flight limits.
 
@@ -815,8 +827,9 @@ def time_result(
         raise ValueError(f"fill must be in (0, 1], got {fill!r}")
     lim = limits if limits is not None else result.scenario.limits
     q, smooth_stats = smoothed_frames(
-        result, lim, smooth_m, tolerance_m, guard_m, scaled_progress(progress, 0, 60), corridor
-    )
+        result, lim, smooth_m, tolerance_m, guard_m, scaled_progress(progress, 0, 60), corridor,
+        then_corridor_m,
+    )  # fmt: skip
     raw = result.trajectory
     if progress is not None:
         progress(60, 100)
