@@ -804,6 +804,8 @@ def time_result(
     smooth_m : float
         Standard deviation of the Gaussian smoothing along each path [m] (converted to
         iterations with the planner's step); 0 disables smoothing.
+    then_corridor_m : float
+        If > 0, smooth the result again within the corridor around it (sigma in m).
     corridor : bool
         Smooth within the safe corridor of :mod:`skyform.corridor` (default); False: the older
         re-checked Gaussian, with
