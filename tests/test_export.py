@@ -181,8 +181,9 @@ def test_a_twenty_minute_show_fits_skybrush_size_limit():
     from flight_helpers import hand_result
     from skyform.pipeline import fly
 
-    # 20 minutes on circles of 10 m at 1 m/s: 12,000 iterations of 0.1 m
-    frames = 12_001
+    # over 20 minutes on circles of 10 m at 1 m/s: 13,500 iterations of 0.1 m (the smoothing
+    # may cut the circles a little inside)
+    frames = 13_501
     ang = np.arange(frames) * 0.1 / 10.0
     path = np.stack([10 * np.cos(ang), 10 * np.sin(ang), 10 + 2 * np.sin(ang / 7)], axis=1)
     lim = {"max_speed_xy": 1.0, "max_speed_z": 1.0, "max_acceleration": 1.0}
