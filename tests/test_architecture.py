@@ -10,7 +10,7 @@ LAYERS = {
     "model": ["types", "params", "records", "formation", "curve", "atomic", "_jit"],
     "geometry": ["obstacles", "neighbours", "scenario"],
     "apf": ["kernels", "field", "minima", "subgoal"],
-    "flight": ["stepper", "planner", "metrics", "timing", "suites"],
+    "flight": ["stepper", "planner", "metrics", "timing", "corridor", "fit", "suites"],
     "io": ["results", "safety", "export", "compare", "viz"],
     "cli": ["cli", "__main__", "__init__"],
 }

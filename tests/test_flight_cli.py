@@ -32,8 +32,12 @@ def test_run_check_export_seed_triangle(cli, tmp_path):
     assert doc["version"] == 1 and len(drones) == 6
     assert drones[0]["settings"]["name"] == "leader"
     pts = drones[0]["settings"]["trajectory"]["points"]
-    assert pts[0][1] == [0.0, 0.0, 10.0] and pts[-1][1] == [80.0, 0.0, 10.0]
-    assert pts[-1][0] == rep["duration_s"]
+    # from the ground below the start to the ground below the goal
+    assert pts[0][1] == [0.0, 0.0, 0.0] and pts[-1][1] == [80.0, 0.0, 0.0]
+    assert drones[0]["settings"]["home"] == [0.0, 0.0, 0.0]
+    assert pts[-1][0] == rep["flight_duration_s"]
+    show_t0, show_t1 = doc["meta"]["segments"]["show"]
+    assert show_t0 == rep["show_start_s"] and abs(show_t1 - show_t0 - rep["duration_s"]) < 2e-3
     zpath = r_dir / "show.zip"
     r = cli("export", str(r_dir), "--format", "csv", "-o", str(zpath))
     assert r.returncode == 0, r.stderr
@@ -41,7 +45,7 @@ def test_run_check_export_seed_triangle(cli, tmp_path):
         assert len(zf.namelist()) == 6 and "leader.csv" in zf.namelist()
         rows = zf.read("leader.csv").decode().splitlines()
     assert rows[0] == "time_s,x_m,y_m,z_m,r,g,b"
-    assert rows[1] == "0.000,0.000,0.000,10.000,255,255,255"
+    assert rows[1] == "0.000,0.000,0.000,0.000,255,255,255"
     # a re-run replaces the whole result folder, exported files included
     assert cli("run", "seed-triangle", "--out", str(r_dir)).returncode == 0
     assert not skyc.exists()
@@ -60,9 +64,10 @@ def test_check_two_drones_half_a_metre_apart(cli, tmp_path):
     (pair,) = [v for v in rep["violations"] if v["check"] == "separation"]
     assert pair["drones"] == ["alpha", "bravo"]
     assert abs(pair["worst"] - 0.5) < 0.01
-    mid = rep["duration_s"] / 2  # head-on at the same speed: they pass half-way through
+    # head-on at the same speed: they pass half-way through the show (after the takeoff)
+    mid = rep["show_start_s"] + rep["duration_s"] / 2
     assert abs(pair["time_s"] - mid) < 0.05 and pair["start_s"] < mid < pair["end_s"]
-    assert f"t = {pair['time_s']:.2f} s" in line
+    assert abs(float(line.split(" at t = ")[-1].split()[0]) - pair["time_s"]) < 0.006
     # a smaller minimum distance makes the same show safe
     assert cli("check", str(tmp_path / "R"), "--min-distance", "0.4").returncode == 0
 

@@ -18,9 +18,10 @@ import pytest
 import yaml
 
 from skyform.cli import main
+from skyform.export import keyframe_program
 from skyform.scenario import ScenarioError, _closest_pair
 from skyform.show import assign, load_show, plan_show, shapes, show_from_data, time_show
-from skyform.show.lights import decode, program
+from skyform.show.lights import decode
 from skyform.show.transitions import closest_approach, segment_clearance, straight_verdict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -320,15 +321,18 @@ def test_hello_runs_checks_and_exports_a_skyc_that_reads_back(hello):
         assert _estimated_binary_bytes(pts) <= 65_535
         # the lights: the colour held during each scene's hold is the scene's
         ops = decode(base64.b64decode(st["lights"]["data"]))
-        t, timeline = 0.0, []
+        t, timeline, prev = 0.0, [], None
         for op, rgb, dur in ops:
-            timeline.append((t, t + dur, op, rgb))
+            # a fade to the colour it already shows is a hold of that colour
+            held = op == "set" or (op == "fade" and rgb == prev)
+            timeline.append((t, t + dur, held, rgb))
             t += dur
+            prev = rgb
         assert [op for op in ops if op[0] == "fade"]  # fades during transitions
 
         def colour_at(time, timeline=timeline):
-            for a, b, op, rgb in timeline:
-                if a <= time < b and op == "set":
+            for a, b, held, rgb in timeline:
+                if a <= time < b and held:
                     return rgb
             return None
 
@@ -376,13 +380,14 @@ def test_hello_result_folder_round_trips_and_scenes_are_checked(hello, tmp_path)
 def test_light_program_round_trips():
     t = np.array([0.0, 2.0, 5.0, 5.0001, 9.0])
     c = np.array([[0, 0, 0], [0, 0, 0], [255, 0, 0], [255, 0, 0], [0, 0, 255]], dtype=np.uint8)
-    ops = decode(program(t, c))
+    ops = decode(keyframe_program(t, c, 10.0))
     assert ops == [
-        ("set", (0, 0, 0), 0.0),
-        ("set", (0, 0, 0), 2.0),
+        ("set", (0, 0, 0), 0.0),  # the first colour until the first keyframe
+        ("fade", (0, 0, 0), 2.0),  # to the same colour: a hold
         ("fade", (255, 0, 0), 3.0),
-        ("set", (255, 0, 0), 0.0),
+        ("fade", (255, 0, 0), 0.0),  # 0.1 ms apart: the same 20 ms tick
         ("fade", (0, 0, 255), 4.0),
+        ("set", (0, 0, 255), 1.0),  # the last colour held to the end of the show
     ]
 
 

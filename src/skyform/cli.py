@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import json
-import signal
 import sys
-import threading
-import time
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -15,9 +12,11 @@ import typer
 from rich.console import Console
 
 from .atomic import OutputError, check_result_target
+from .console import LazyProgress
 from .parallel import ClusterError
 from .params import Method
-from .scenario import ScenarioError, builtin_names, builtin_text, one_line
+from .pipeline import PipelineError, limit_options, with_switches
+from .scenario import ScenarioError
 from .viz._common import VizDependencyError
 
 app = typer.Typer(
@@ -26,72 +25,11 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Collision-free 3D paths for formation drone light shows (improved APF).",
 )
-# typer >= 0.24 vendors its own click; reach its exception classes through typer's names.
-_UsageError = typer.BadParameter.__mro__[1]
-_ClickException = _UsageError.__mro__[1]
-err = Console(stderr=True)
 out = Console(soft_wrap=True)
 
 
 class UserError(Exception):
     """Bad input from the user: printed as one line, exit status 2."""
-
-
-class LazyProgress:
-    """A rich progress bar on stderr that only appears once work has taken over a second."""
-
-    def __init__(self, label: str, delay: float = 1.0):
-        self.label, self.delay, self.t0 = label, delay, time.perf_counter()
-        self.bar = None
-        self.task = None
-
-    def __call__(self, done: int, total: int, extra: int | None = None) -> None:
-        if self.bar is None:
-            # Not on a terminal (a pipe, a log file) the bar cannot redraw; rich would only
-            # leave an empty line on stderr when it stops.
-            if time.perf_counter() - self.t0 < self.delay or not err.is_terminal:
-                return
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self.bar = Progress(
-                TextColumn("[bold]{task.description}"),
-                BarColumn(),
-                TextColumn("{task.completed}/{task.total}"),
-                TextColumn("{task.fields[extra]}"),
-                TimeElapsedColumn(),
-                console=err,
-                transient=True,
-            )
-            self.bar.start()
-            self.task = self.bar.add_task(self.label, total=total, extra="")
-        label = f"arrived {extra}" if extra is not None else ""
-        self.bar.update(self.task, completed=done, total=total, extra=label)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
-def with_switches(scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool):
-    """The scenario with the improved method's parts switched off as asked."""
-    off = {
-        k: False
-        for k, flag in (
-            ("escape", no_escape),
-            ("weighted", no_weighted),
-            ("goal_scaled", no_goal_scaled),
-        )
-        if flag
-    }
-    if not off:
-        return scn
-    return scn.model_copy(update={"params": scn.params.model_copy(update=off)})
 
 
 MethodOpt = Annotated[
@@ -139,7 +77,10 @@ def run(
         result = plan(scn, method, progress=bar)
     if out_dir is not None:
         save_result(result, out_dir)
-    m = result.metrics
+    from .flight_metrics import plan_flight_metrics
+
+    with LazyProgress(f"timing {scn.name}") as bar:
+        m = {**result.metrics, **plan_flight_metrics(result, progress=bar)}
     if as_json:
         print(json.dumps(m))
         return
@@ -153,6 +94,11 @@ def run(
         f"min obstacle clearance {m['min_obstacle_clearance_m']} m, "
         f"local minima {m['local_minima']}, {m['step_time_ms']} ms/step"
     )
+    if m["duration_s"] is not None:
+        out.print(
+            f"  flies in {m['duration_s']} s, {m['duration_ratio']} x the straight-line minimum "
+            f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
+        )
     if out_dir is not None:
         out.print(f"  wrote {out_dir}")
 
@@ -228,132 +174,26 @@ def sweep(
     run_sweep_command(sweep_file, out_dir, resume, workers, scheduler, out)
 
 
-def _top_level_description(text: str, yaml) -> str:
-    """The top-level ``description`` of a scenario file, read from the parser's event stream
-    (nothing is constructed), stopping there: a 10,000-drone file need not be parsed whole."""
-    depth, is_key, want = 0, False, False
-    for ev in yaml.parse(text, Loader=yaml.SafeLoader):
-        if isinstance(ev, yaml.ScalarEvent) and depth == 1:
-            if want:
-                return ev.value
-            if is_key and ev.value == "description":
-                want = True
-            is_key = not is_key
-        elif isinstance(ev, yaml.CollectionStartEvent):
-            if want:
-                return ""
-            if depth == 1:
-                is_key = True  # the collection is a value; a key comes next
-            depth += 1
-        elif isinstance(ev, yaml.CollectionEndEvent):
-            depth -= 1
-            if depth == 0:
-                break
-        if depth == 1 and isinstance(ev, yaml.MappingStartEvent):
-            is_key = True
-    return ""
-
-
-# --- check and export (timing, safety, export) ----------------------------------------------
+# --- check, export, view: one pipeline (load -> time -> check -> write) -----------------------
 
 ResultArg = Annotated[Path, typer.Argument(help="a result folder written by skyform run --out")]
-_LIMIT_OPTS = {
-    "min_distance": "--min-distance",
-    "min_clearance": "--min-clearance",
-    "max_altitude": "--max-altitude",
-    "max_speed_xy": "--max-speed-xy",
-    "max_speed_z": "--max-speed-z",
-    "max_acceleration": "--max-acceleration",
-}
-MinDistanceOpt = Annotated[
-    float | None,
-    typer.Option("--min-distance", help="smallest drone-drone distance, m (default 2)"),
-]
-MinClearanceOpt = Annotated[
-    float | None,
-    typer.Option(
-        "--min-clearance", help="smallest distance to an obstacle's solid, m (default 0.2)"
-    ),
-]
-MaxAltitudeOpt = Annotated[
-    float | None, typer.Option("--max-altitude", help="highest Z, m (default 150)")
-]
-MaxSpeedXYOpt = Annotated[
-    float | None, typer.Option("--max-speed-xy", help="m/s (default: the scenario's limits, 8)")
-]
-MaxSpeedZOpt = Annotated[
-    float | None, typer.Option("--max-speed-z", help="m/s (default: the scenario's limits, 3)")
-]
-MaxAccelerationOpt = Annotated[
-    float | None,
-    typer.Option("--max-acceleration", help="m/s^2 (default: the scenario's limits, 4)"),
-]
+
+
+def _limit(opt: str, what: str):
+    return Annotated[float | None, typer.Option(opt, help=f"{what} (default: the scenario's)")]
+
+
+MinDistanceOpt = _limit("--min-distance", "smallest drone-drone distance [m]")
+MinClearanceOpt = _limit("--min-clearance", "smallest distance to an obstacle's solid [m]")
+MaxAltitudeOpt = _limit("--max-altitude", "highest Z [m]")
+MaxSpeedXYOpt = _limit("--max-speed-xy", "horizontal speed [m/s]")
+MaxSpeedZOpt = _limit("--max-speed-z", "vertical speed [m/s]")
+MaxAccelerationOpt = _limit("--max-acceleration", "acceleration [m/s^2]")
 RateOpt = Annotated[float, typer.Option("--rate", help="samples per second of the timed show")]
-
-
-def _limit_overrides(**values) -> dict:
-    """Validate the limit options one by one, so an error names the option."""
-    from pydantic import ValidationError
-
-    from .safety import SafetyLimits
-
-    for key, v in values.items():
-        if v is None:
-            continue
-        try:
-            SafetyLimits(**{key: v})
-        except ValidationError as e:
-            msg = e.errors(include_url=False)[0]["msg"]
-            raise UserError(f"{_LIMIT_OPTS[key]}: {msg[0].lower()}{msg[1:]}, got {v!r}") from None
-    return values
-
-
-def _check_rate(rate: float) -> None:
-    if not (rate > 0 and rate <= 100):
-        raise UserError(f"--rate: must be > 0 and <= 100 samples per second, got {rate!r}")
-
-
-def _print_report(report, console: Console) -> None:
-    from rich.table import Table
-
-    from .safety import _where
-
-    verdict = "[bold green]SAFE[/]" if report.safe else "[bold red]UNSAFE[/]"
-    console.print(
-        f"{verdict}: {report.drones} drones, {report.duration:.1f} s, {report.samples} samples "
-        f"(checked in {report.elapsed_s:.2f} s)"
-    )
-    table = Table(show_edge=False)
-    for col in ("check", "", "worst", "limit", "where"):
-        table.add_column(col)
-    for c in report.checks:
-        worst = "-" if c.worst is None else f"{c.worst:.3f} {c.unit}"
-        op = ">=" if c.kind == "min" else "<="
-        table.add_row(
-            c.name,
-            "[green]ok[/]" if c.ok else "[red]FAIL[/]",
-            worst,
-            f"{op} {c.limit:g} {c.unit}",
-            _where(c) + (f" [{c.violations} intervals]" if c.violations else ""),
-        )
-    console.print(table)
-    units = {c.name: c.unit for c in report.checks}
-    shown = report.violations[:20]
-    for v in shown:
-        console.print("  " + v.line(units.get(v.check, "")), markup=False, highlight=False)
-    if report.total_violations > len(shown):
-        console.print(f"  ... and {report.total_violations - len(shown)} more (see --json)")
-    for s in report.extra.get("scenes", []):  # a show: the tightest moment of each scene
-        sep = s["min_separation_m"]
-        cl = s["min_clearance_m"]
-        console.print(
-            f"  {s['segment']:16} {s['start_s']:7.1f}-{s['end_s']:7.1f} s  closest pair "
-            + (f"{sep:.2f} m ({' and '.join(s['separation_drones'])}, t = "
-               f"{s['separation_time_s']:.1f} s)" if sep is not None else "-")
-            + (f", obstacle clearance {cl:.2f} m ({s['clearance_drone']}, t = "
-               f"{s['clearance_time_s']:.1f} s)" if cl is not None else ""),
-            markup=False, highlight=False,
-        )  # fmt: skip
+ToleranceOpt = Annotated[
+    float,
+    typer.Option("--tolerance", min=0.001, max=1.0, help="Bézier fit tolerance [m]"),
+]
 
 
 @app.command()
@@ -366,26 +206,22 @@ def check(
     max_speed_z: MaxSpeedZOpt = None,
     max_acceleration: MaxAccelerationOpt = None,
     rate: RateOpt = 5.0,
+    tolerance: ToleranceOpt = 0.05,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
-    """Time a result and check what would fly. Exit 0 when safe, 1 when not."""
-    from .safety import check_folder
+    """Time a result and check what would fly (takeoff to landing, the exported curve).
+    Exit 0 when safe, 1 when not."""
+    from . import pipeline
 
-    _check_rate(rate)
-    overrides = _limit_overrides(
-        min_distance=min_distance,
-        min_clearance=min_clearance,
-        max_altitude=max_altitude,
-        max_speed_xy=max_speed_xy,
-        max_speed_z=max_speed_z,
-        max_acceleration=max_acceleration,
-    )
+    lim = pipeline.check_overrides(**limit_options(locals()))
     with LazyProgress(f"checking {result_dir}") as bar:
-        _, report = check_folder(result_dir, rate_hz=rate, progress=bar, **overrides)
+        flight = pipeline.fly(result_dir, None, rate, bar, fit_tolerance_m=tolerance, **lim)
+    report = flight.report
     if as_json:
-        print(json.dumps(report.to_dict()))
+        print(json.dumps({**report.to_dict(), **report.extra.get("flight", {})}))
     else:
-        _print_report(report, out)
+        for line in report.summary_lines():
+            out.print(line, markup=False, highlight=False)
     raise typer.Exit(0 if report.safe else 1)
 
 
@@ -402,7 +238,8 @@ def export(
         Path, typer.Option("--output", "-o", help="file to write (.skyc, or .zip for csv)")
     ],
     force: Annotated[
-        bool, typer.Option("--force", help="write even if the show fails the safety check")
+        bool,
+        typer.Option("--force", help="write even if unsafe or over Skybrush's size limit"),
     ] = False,
     min_distance: MinDistanceOpt = None,
     min_clearance: MinClearanceOpt = None,
@@ -411,33 +248,28 @@ def export(
     max_speed_z: MaxSpeedZOpt = None,
     max_acceleration: MaxAccelerationOpt = None,
     rate: RateOpt = 5.0,
+    tolerance: ToleranceOpt = 0.05,
 ) -> None:
     """Write a checked show as a Skybrush .skyc or a ZIP of per-drone CSV files.
 
-    A show that fails the safety check is refused (exit 1, nothing written) unless --force.
+    A show that fails the safety check, or a .skyc drone over 65,535 bytes in Skybrush's binary
+    trajectory encoding, is refused (exit 1, nothing written) unless --force.
     """
-    from .export import ExportError, UnsafeShowError, export_folder
+    from . import pipeline
+    from .export import ExportError, TooLargeError, UnsafeShowError
 
-    _check_rate(rate)
-    overrides = _limit_overrides(
-        min_distance=min_distance,
-        min_clearance=min_clearance,
-        max_altitude=max_altitude,
-        max_speed_xy=max_speed_xy,
-        max_speed_z=max_speed_z,
-        max_acceleration=max_acceleration,
-    )
+    lim = limit_options(locals())
     try:
         with LazyProgress(f"exporting {result_dir}") as bar:
-            report = export_folder(
-                result_dir, fmt.value, output, force=force, rate_hz=rate, progress=bar, **overrides
+            report = pipeline.export(
+                result_dir, fmt.value, output, force, rate, bar, fit_tolerance_m=tolerance, **lim
             )
     except ExportError as e:
         raise UserError(str(e)) from None
-    except UnsafeShowError as e:
-        for line in e.report.summary_lines(max_violations=10)[1:]:
-            print(line, file=sys.stderr)
-        print(f"skyform: refused: {e} (use --force to write it anyway)", file=sys.stderr)
+    except (UnsafeShowError, TooLargeError) as e:
+        lines = e.report.summary_lines(max_violations=10)[1:] if hasattr(e, "report") else []
+        print(*lines, f"skyform: refused: {e} (use --force to write it anyway)", sep="\n",
+              file=sys.stderr)  # fmt: skip
         raise typer.Exit(1) from None
     state = "safe" if report.safe else "UNSAFE, written because of --force"
     out.print(f"wrote {output} ({report.drones} drones, {report.duration:.1f} s, {state})")
@@ -446,35 +278,29 @@ def export(
 @app.command()
 def scenarios() -> None:
     """List the built-in scenarios."""
-    import yaml
+    from .catalog import builtin_summaries
 
-    for name in builtin_names():
-        desc = _top_level_description(builtin_text(name), yaml)
-        first = " ".join(desc.split()).split(": ")[0].split(". ")[0]
+    for name, first in builtin_summaries():
         print(f"{name:<20} {first}")
 
 
-def _timed(result, label: str = "timing"):
-    from .timing import time_result
+def _o(kind, *names: str, **kw):
+    return Annotated[kind, typer.Option(*names, **kw)]
 
-    with LazyProgress(f"{label} {result.scenario.name}") as bar:
-        return time_result(result, progress=bar)
+
+# fmt: off
+FramesOpt = _o(int, "--max-frames", min=2, max=5000, help="at most this many frames")
+DronesOpt = _o(int, "--max-drones", min=1, help="draw at most this many drones")
+# fmt: on
 
 
 @app.command()
 def plot(
     result_dir: ResultArg,
-    out_dir: Annotated[
-        Path | None, typer.Option("--out", "-o", help="folder for the PNGs (default RESULT/plots)")
-    ] = None,
-    min_distance: Annotated[
-        float | None,
-        typer.Option("--min-distance", min=0.0, help="separation limit drawn [m] (default 2)"),
-    ] = None,
-    max_paths: Annotated[
-        int, typer.Option("--max-paths", min=1, help="draw at most this many drones' paths")
-    ] = 300,
-) -> None:
+    out_dir: _o(Path | None, "--out", "-o", help="folder for the PNGs (default RESULT/plots)") = None,  # noqa: E501
+    min_distance: _o(float | None, "--min-distance", min=0.0, help="limit drawn [m]") = None,
+    max_paths: _o(int, "--max-paths", min=1, help="draw at most this many paths") = 300,
+) -> None:  # fmt: skip
     """Write PNG pictures: 3D view, top view, distance to goal, minimum separation."""
     from .results import load_result
     from .viz import plot_result
@@ -483,6 +309,8 @@ def plot(
     target = out_dir if out_dir is not None else result_dir / "plots"
     if target.exists() and not target.is_dir():
         raise UserError(f"{target}: exists and is not a folder")
+    if min_distance is None:
+        min_distance = result.scenario.limits.min_distance
     for path in plot_result(result, target, min_distance=min_distance, max_paths=max_paths):
         print(path)
 
@@ -490,21 +318,14 @@ def plot(
 @app.command()
 def animate(
     result_dir: ResultArg,
-    out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="the GIF (default RESULT/show.gif)")
-    ] = None,
-    fps: Annotated[int, typer.Option("--fps", min=1, max=50, help="frames per second")] = 10,
-    max_frames: Annotated[
-        int, typer.Option("--max-frames", min=2, max=5000, help="at most this many frames")
-    ] = 150,
-    max_drones: Annotated[
-        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
-    ] = 3000,
-    mp4: Annotated[
-        bool, typer.Option("--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed")
-    ] = True,
-) -> None:
+    out: _o(Path | None, "--out", "-o", help="the GIF (default RESULT/show.gif)") = None,
+    fps: _o(int, "--fps", min=1, max=50, help="frames per second") = 10,
+    max_frames: FramesOpt = 150,
+    max_drones: DronesOpt = 3000,
+    mp4: _o(bool, "--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed") = True,
+) -> None:  # fmt: skip
     """Write an animated GIF of the timed show (and an MP4 where ffmpeg is installed)."""
+    from .pipeline import time_plan
     from .results import load_result
     from .viz import animate_result
 
@@ -512,20 +333,14 @@ def animate(
     if target.suffix.lower() != ".gif":
         raise UserError(f"{target}: the animation's file name must end in .gif")
     result = load_result(result_dir)
-    show = _timed(result)
+    with LazyProgress(f"timing {result.scenario.name}") as bar:
+        show = time_plan(result, progress=bar)
     with LazyProgress(f"animating {result.scenario.name}") as bar:
         written = animate_result(
-            result,
-            target,
-            fps=fps,
-            max_frames=max_frames,
-            max_drones=max_drones,
-            mp4=mp4,
-            show=show,
-            progress=bar,
-        )
-    for path in written:
-        print(path)
+            result, target, fps=fps, max_frames=max_frames, max_drones=max_drones, mp4=mp4,
+            show=show, progress=bar,
+        )  # fmt: skip
+    print(*written, sep="\n")
     if mp4 and len(written) == 1:
         print("no MP4: ffmpeg is not installed", file=sys.stderr)
 
@@ -533,112 +348,30 @@ def animate(
 @app.command()
 def view(
     result_dir: ResultArg,
-    out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="the HTML page (default RESULT/show.html)")
-    ] = None,
-    min_distance: Annotated[
-        float | None, typer.Option("--min-distance", help="for the verdict [m] (default 2)")
-    ] = None,
-    max_altitude: Annotated[
-        float | None, typer.Option("--max-altitude", help="for the verdict [m] (default 150)")
-    ] = None,
-    max_frames: Annotated[
-        int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
-    ] = 120,
-    max_drones: Annotated[
-        int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
-    ] = 1000,
-) -> None:
+    out: _o(Path | None, "--out", "-o", help="the HTML page (default RESULT/show.html)") = None,
+    min_distance: MinDistanceOpt = None,
+    max_altitude: MaxAltitudeOpt = None,
+    max_frames: _o(int, "--max-frames", min=2, max=2000, help="at most this many frames") = 120,
+    max_drones: DronesOpt = 1000,
+) -> None:  # fmt: skip
     """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
-    from pydantic import ValidationError
+    from . import pipeline
 
-    from .results import load_result
-    from .safety import SafetyLimits
-    from .viz import write_viewer
-    from .viz.viewer import safety_report
-
-    target = out if out is not None else result_dir / "show.html"
-    result = load_result(result_dir)
-    try:
-        limits = SafetyLimits.from_scenario(
-            result.scenario.limits, min_distance=min_distance, max_altitude=max_altitude
+    lim = pipeline.check_overrides(**limit_options(locals()))
+    with LazyProgress(f"viewing {result_dir}") as bar:
+        path, report = pipeline.view(
+            result_dir, out, max_frames=max_frames, max_drones=max_drones, progress=bar, **lim
         )
-    except ValidationError as e:
-        err0 = e.errors(include_url=False)[0]
-        raise UserError(f"--{str(err0['loc'][0]).replace('_', '-')}: {err0['msg']}") from None
-    show = _timed(result)
-    with LazyProgress(f"checking {result.scenario.name}") as bar:
-        report = safety_report(result, show, limits, progress=bar)
-    path = write_viewer(
-        result, target, show=show, report=report, max_frames=max_frames, max_drones=max_drones
-    )
     print(path)
     print(report.summary_lines()[0], file=sys.stderr)
-
-
-class Interrupted(BaseException):
-    """SIGINT, SIGTERM or SIGHUP, raised by our handler. Not a KeyboardInterrupt: typer turns
-    that into a silent exit status 130 before :func:`main` could say anything. A BaseException,
-    so that every ``except Exception`` lets it through and every clean-up runs."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _interrupt(signum, frame):
-    # one is enough: a second Ctrl-C must not cut short the clean-up of the first
-    for sig in _STOPS:
-        signal.signal(sig, signal.SIG_IGN)
-    raise Interrupted(signum)
-
-
-_STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every user error is one line on stderr and exit status 2; SIGINT (Ctrl-C)
     exits 130, SIGTERM 143, SIGHUP 129, each with one line, after removing temporary output."""
-    args = sys.argv[1:] if argv is None else argv
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in _STOPS:
-            previous[sig] = signal.signal(sig, _interrupt)
-    try:
-        rv = app(args=args, prog_name="skyform", standalone_mode=False)
-    except (ScenarioError, OutputError, UserError, VizDependencyError, ClusterError) as e:
-        print(f"skyform: error: {one_line(str(e))}", file=sys.stderr)
-        sys.exit(2)
-    except _UsageError as e:
-        msg = e.format_message().replace("\n", " ")
-        cmd = e.ctx.command_path if getattr(e, "ctx", None) else "skyform"
-        print(f"{cmd}: error: {msg}", file=sys.stderr)
-        sys.exit(2)
-    except _ClickException as e:
-        print(f"skyform: error: {e.format_message()}", file=sys.stderr)
-        sys.exit(2)
-    except typer.Exit as e:
-        sys.exit(e.exit_code)
-    except Interrupted as e:
-        how = (
-            "interrupted"
-            if e.signum == signal.SIGINT
-            else f"stopped by {signal.Signals(e.signum).name}"
-        )
-        print(f"skyform: {how}; nothing half-written was left behind", file=sys.stderr)
-        sys.exit(128 + e.signum)
-    except (KeyboardInterrupt, typer.Abort):
-        print("skyform: interrupted; nothing half-written was left behind", file=sys.stderr)
-        sys.exit(130)
-    except BrokenPipeError:
-        sys.exit(1)
-    except OSError as e:
-        # the safety net for every command: a file-system error (a folder that cannot be made,
-        # permissions, a full disk) is one line naming the path, not a traceback
-        where = e.filename if e.filename is not None else "skyform"
-        print(f"skyform: error: {one_line(str(where))}: {e.strerror or e}", file=sys.stderr)
-        sys.exit(2)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    sys.exit(rv if isinstance(rv, int) else 0)
+    from .console import run_guarded
+
+    errors = (
+        ScenarioError, OutputError, UserError, PipelineError, VizDependencyError, ClusterError,
+    )  # fmt: skip
+    run_guarded(app, sys.argv[1:] if argv is None else argv, errors)

@@ -22,8 +22,8 @@ a drone stuck for the rest of the run adds a step per iteration to the plain mea
 ``shows_inside_obstacle`` (shows in which a drone's path entered a solid).
 
 With ``check=True`` (the default) every show is also timed and checked as ``skyform check``
-would (:func:`skyform.timing.time_result` under the scenario's ``limits``, then
-:func:`skyform.safety.check_show` against them): ``shows_passing_check`` counts the shows that
+would (:func:`skyform.pipeline.fly`: timed under the scenario's ``limits`` with takeoff and
+landing, fitted, and checked against them): ``shows_passing_check`` counts the shows that
 pass, ``median_duration_s`` / ``max_duration_s`` are the timed shows' lengths.
 
 Every configuration plans the very same Scenario; only ``method`` and the improved method's
@@ -168,49 +168,14 @@ FLIGHT_KEYS = (
 """Per-show figures of the timed show (issue 11); a record has those its timing gave."""
 
 
-def check_limits(scenario: Scenario):
-    """The limits ``skyform check`` uses for this scenario (its ``limits``, defaults else)."""
-    from .safety import SafetyLimits
-
-    # merge: once flight's one limits model lands (contracts item 2) this is unused:
-    # pipeline.fly checks against the scenario's own limits (min_distance, min_clearance in it).
-    return SafetyLimits.from_scenario(scenario.limits)
-
-
-def flight_metrics(result: PlanResult, show) -> dict:
-    """``duration_s`` of a timed show: the part of :data:`FLIGHT_KEYS` this module can measure
-    without flight's metrics (used only where :mod:`skyform.pipeline` is absent)."""
-    return {"duration_s": float(show.duration)}
-
-
-def _pipeline_fly():
-    """flight's ``pipeline.fly`` (load -> time -> check, contracts item 6), if present."""
-    try:
-        from .pipeline import fly  # type: ignore[import-not-found]
-    except ImportError:
-        return None
-    return fly
-
-
 def check_record(result: PlanResult) -> dict:
-    """Time the plan under the scenario's limits and check it as ``skyform check`` does.
+    """Time the plan under the scenario's limits and check it as ``skyform check`` does
+    (:func:`skyform.pipeline.fly`: takeoff and landing, the fitted curve, the scenario's limits);
+    the record carries its verdict and every flight metric (``report.extra["flight"]``)."""
+    from .pipeline import fly
 
-    With flight's pipeline (``pipeline.fly``: takeoff and landing, the fitted curve, the one
-    limits model) the record carries its verdict and every flight metric
-    (``report.extra["flight"]``); without it, ``timing.time_result`` and ``safety.check_show``
-    with :func:`check_limits`, and only ``duration_s``."""
-    fly = _pipeline_fly()
-    if fly is not None:
-        flight = fly(result)
-        report = flight.report
-        metrics = {k: report.extra.get("flight", {}).get(k) for k in FLIGHT_KEYS}
-    else:
-        from .safety import check_show
-        from .timing import time_result
-
-        show = time_result(result, result.scenario.limits)
-        report = check_show(show, result.setup.obstacles, check_limits(result.scenario))
-        metrics = flight_metrics(result, show)
+    report = fly(result).report
+    metrics = {k: report.extra.get("flight", {}).get(k) for k in FLIGHT_KEYS}
     sep = next((c.worst for c in report.checks if c.name == "separation"), None)
     return {
         "passes_check": bool(report.safe),

@@ -2,11 +2,17 @@
 
 ``.skyc`` (Skybrush's compiled show, version 1) is a ZIP with ``show.json`` at its root. Each
 drone's trajectory is written as timed points with cubic Bézier segments — exactly the pieces of
-the flown curve (:mod:`skyform.curve`) that the safety check judged — or a straight segment
-where the piece is one. The lights program is one constant colour (the scenario's ``color``, or
-white) for the whole show::
+the flown curve (:mod:`skyform.curve`, after the fit of :mod:`skyform.fit`) that the safety
+check judged — or a straight segment where the piece is one. Each drone's ``home`` is its first
+point (on the ground after the takeoff is added), ``takeoffTime`` and ``landingTime`` the starts
+of the ``takeoff`` and ``landing`` segments, ``meta.segments`` their spans. The lights program
+is the show's keyframes, or one constant colour (the scenario's ``color``, or white)::
 
-    SET_COLOR (opcode 4), r, g, b, duration as unsigned LEB128 in 20 ms ticks; END (opcode 0)
+    SET_COLOR (opcode 4), r, g, b, duration; FADE_TO_COLOR (8), r, g, b, duration; END (0)
+
+with durations as unsigned LEB128 in 20 ms ticks. Before writing, each drone's size in
+Skybrush's binary trajectory encoding is estimated (:func:`trajectory_sizes`); a show over
+65,535 bytes per drone is refused (:class:`TooLargeError`) unless ``force``.
 
 A show that fails the safety check is refused (:class:`UnsafeShowError`) unless ``force``.
 Every file is written under a temporary name and renamed when complete.
@@ -20,21 +26,19 @@ import io
 import json
 import math
 import zipfile
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from . import curve
 from .atomic import atomic_file
-from .safety import SafetyLimits, SafetyReport, check_show
+from .safety import SafetyLimits, SafetyReport
 from .timing import TimedShow
-
-Progress = Callable[..., None]
+from .types import Progress
 
 SKYC_MAX_DRONES = 5000  # the Skybrush loader accepts at most this many drones per file
 TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
-OP_END, OP_SET_COLOR = 0, 4
+OP_END, OP_SET_COLOR, OP_FADE_TO_COLOR = 0, 4, 8
 FORMATS = ("skyc", "csv")
 SUFFIX = {"skyc": ".skyc", "csv": ".zip"}
 
@@ -50,6 +54,65 @@ class UnsafeShowError(Exception):
         self.report = report
         names = ", ".join(c.name for c in report.failed())
         super().__init__(f"the show fails the safety check ({names}); nothing was written")
+
+
+class TooLargeError(Exception):
+    """A drone's trajectory is over Skybrush's size limit and ``force`` was not given."""
+
+
+# --- the size of a trajectory in Skybrush's binary encoding ---------------------------------
+#
+# Read from Skybrush's public trajectory decoder (libskybrush, src/trajectory/trajectory.c): a
+# header byte (yaw flag and coordinate scale) and the start point as four 16-bit integers (x, y,
+# z, yaw); then per segment one format byte (2 bits per axis: constant, linear, Bézier or 7-point
+# polynomial), its duration as an unsigned 16-bit count of milliseconds, and per axis the
+# segment's control points after the start as 16-bit integers: none for a constant axis, 1 for a
+# linear one, 3 for a cubic Bézier. So a cubic segment costs 3 + 3 x 3 x 2 = 21 bytes, a
+# straight one 9, a hover 3, and a segment lasts at most 65.535 s.
+
+SKYBRUSH_MAX_TRAJECTORY_BYTES = 65_535
+_HEADER_BYTES = 1 + 4 * 2
+_SEGMENT_BYTES = 1 + 2
+_MAX_SEGMENT_S = 65.535
+
+
+def _axis_coords(pa, c1, c2, pb, eps: float = 5e-4) -> np.ndarray:
+    """(..., 3) control points per axis that the encoding needs: 0 constant, 1 linear, 3 cubic
+    (to ``eps`` m, half the 1 mm resolution of the encoding at its finest scale)."""
+    const = (np.abs(c1 - pa) < eps) & (np.abs(c2 - pa) < eps) & (np.abs(pb - pa) < eps)
+    d = pb - pa
+    lin = (np.abs(c1 - (pa + d / 3)) < eps) & (np.abs(c2 - (pa + 2 * d / 3)) < eps)
+    return np.where(const, 0, np.where(lin, 1, 3))
+
+
+def trajectory_sizes(show: TimedShow) -> np.ndarray:
+    """(n,) bytes of each drone's trajectory in Skybrush's binary encoding (see above)."""
+    p = np.asarray(show.positions, dtype=np.float64)
+    if p.shape[0] < 2:
+        return np.full(p.shape[1], _HEADER_BYTES)
+    v = show.curve_velocities()
+    h = np.diff(show.times)
+    c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
+    coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, n)
+    # a piece longer than the longest encodable segment is split (a hover or a line: exact)
+    parts = np.ceil(h / _MAX_SEGMENT_S).astype(np.int64)[:, None]
+    seg_bytes = parts * (_SEGMENT_BYTES + 2 * coords)
+    return _HEADER_BYTES + seg_bytes.sum(axis=0)
+
+
+def check_sizes(show: TimedShow, force: bool = False) -> np.ndarray:
+    """The sizes of :func:`trajectory_sizes`; raises :class:`TooLargeError` naming the largest
+    drone over the limit unless ``force``."""
+    sizes = trajectory_sizes(show)
+    over = np.nonzero(sizes > SKYBRUSH_MAX_TRAJECTORY_BYTES)[0]
+    if over.size and not force:
+        w = int(over[np.argmax(sizes[over])])
+        more = f" (and {over.size - 1} more drones)" if over.size > 1 else ""
+        raise TooLargeError(
+            f"drone {show.names[w]}: trajectory of {int(sizes[w]):,} bytes in Skybrush's binary "
+            f"encoding, over its limit of {SKYBRUSH_MAX_TRAJECTORY_BYTES:,} bytes per drone{more}"
+        )
+    return sizes
 
 
 # --- lights --------------------------------------------------------------------------------
@@ -85,13 +148,30 @@ def lights_program(color: str, duration_s: float) -> bytes:
     return bytes([OP_SET_COLOR, r, g, b]) + leb128(ticks) + bytes([OP_END])
 
 
-def _lights(show: TimedShow, i: int) -> bytes:
-    lights = getattr(show, "lights", None)
-    if lights is None:
-        return lights_program(show.colors[i], show.duration)
-    from .show.lights import program  # merge: flight's export writes TimedShow.lights
+def _ticks(t: float) -> int:
+    return max(0, round(t * TICKS_PER_SECOND))
 
-    return program(lights.times, lights.colors[:, i])
+
+def keyframe_program(times: np.ndarray, colors: np.ndarray, duration_s: float) -> bytes:
+    """Bytecode of light keyframes of one drone: the first colour held until the first
+    keyframe (SET_COLOR), a linear FADE_TO_COLOR to each next one, the last colour held to the
+    end (SET_COLOR), END. Durations are differences of times rounded to 20 ms ticks, so the
+    rounding never accumulates."""
+    c = np.asarray(colors, dtype=np.uint8)
+    out = bytearray([OP_SET_COLOR, *c[0].tolist()]) + leb128(_ticks(times[0]))
+    for k in range(1, len(times)):
+        out += bytes([OP_FADE_TO_COLOR, *c[k].tolist()])
+        out += leb128(_ticks(times[k]) - _ticks(times[k - 1]))
+    out += bytes([OP_SET_COLOR, *c[-1].tolist()])
+    out += leb128(max(0, _ticks(duration_s) - _ticks(times[-1])))
+    return bytes(out) + bytes([OP_END])
+
+
+def drone_lights(show: TimedShow, i: int) -> bytes:
+    """The lights bytecode of drone ``i``: its keyframes, or its constant colour."""
+    if show.lights is None:
+        return lights_program(show.colors[i], show.duration)
+    return keyframe_program(show.lights.times, show.lights.colors[:, i], show.duration)
 
 
 # --- trajectories --------------------------------------------------------------------------
@@ -127,23 +207,31 @@ def _points_json(times, p, c1, c2, straight) -> str:
     return "[" + ",".join(parts) + "]"
 
 
+def show_spans(show: TimedShow) -> dict[str, tuple[float, float]]:
+    """(t0, t1) of ``takeoff``, ``show`` and ``landing`` [s] (empty spans where absent)."""
+    t_end = float(show.duration)
+    sh = show.segment("show") or (0.0, t_end)
+    return {
+        "takeoff": show.segment("takeoff") or (0.0, 0.0),
+        "show": sh,
+        "landing": show.segment("landing") or (sh[1], sh[1]),
+    }
+
+
 def skyc_document_head(show: TimedShow, limits: SafetyLimits, title: str) -> dict:
     """Everything in ``show.json`` except the drones."""
-    t_end = round(float(show.duration), 3)
-    segments = {"takeoff": [0.0, 0.0], "show": [0.0, t_end], "landing": [t_end, t_end]}
-    cues = [{"name": "show start", "time": 0.0}]
-    for name, a, b in getattr(show, "segments", ()):  # merge: flight's meta.segments / cues
-        if name in segments:
-            segments[name] = [round(a, 3), round(b, 3)]
-        else:
-            cues.append({"name": name.removeprefix("scene:"), "time": round(a, 3)})
+    spans = show_spans(show)
+    cues = [{"name": "show start", "time": round(spans["show"][0], 3)}]
+    for name, t0, _ in show.segments:
+        if name not in spans:  # scenes of a show
+            cues.append({"name": name.removeprefix("scene:"), "time": round(float(t0), 3)})
     return {
         "version": 1,
         "environment": {"type": "outdoor"},
         "meta": {
             "title": title,
             "generator": "skyform",
-            "segments": segments,
+            "segments": {k: [round(a, 3), round(b, 3)] for k, (a, b) in spans.items()},
         },
         "settings": {
             "validation": limits.skyc_validation(),
@@ -176,7 +264,8 @@ def write_skyc(
     p = np.asarray(show.positions, dtype=np.float64)
     c1, c2, straight = bezier_pieces(show)
     head = skyc_document_head(show, limits, title)
-    t_end = round(float(show.duration), 3)
+    spans = show_spans(show)
+    t_takeoff, t_landing = round(spans["takeoff"][0], 3), round(spans["landing"][0], 3)
     path = Path(path)
     with atomic_file(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -190,14 +279,14 @@ def write_skyc(
                         "home": [round(float(x), 3) for x in p[0, i]],
                         "lights": {
                             "version": 1,
-                            "data": base64.b64encode(_lights(show, i)).decode("ascii"),
+                            "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
                         },
                     }
                     body = json.dumps(settings, separators=(",", ":"))[:-1]
                     traj = (
                         f'"trajectory":{{"version":1,"points":'
                         f"{_points_json(times, p[:, i], c1[:, i], c2[:, i], straight[:, i])},"
-                        f'"takeoffTime":0.0,"landingTime":{t_end}}}'
+                        f'"takeoffTime":{t_takeoff},"landingTime":{t_landing}}}'
                     )
                     out.write(("," if i else "") + '{"type":"generic","settings":')
                     out.write(body + "," + traj + "}}")
@@ -221,11 +310,23 @@ def csv_member_names(names) -> list[str]:
 CSV_HEADER = ("time_s", "x_m", "y_m", "z_m", "r", "g", "b")
 
 
-def write_csv_zip(show: TimedShow, path: str | Path, progress: Progress | None = None) -> Path:
-    """A ZIP of one CSV per drone: ``time_s,x_m,y_m,z_m,r,g,b`` per sample (atomically)."""
+def write_csv_zip(
+    show: TimedShow,
+    path: str | Path,
+    progress: Progress | None = None,
+    rate_hz: float | None = None,
+) -> Path:
+    """A ZIP of one CSV per drone: ``time_s,x_m,y_m,z_m,r,g,b`` per sample (atomically);
+    with ``rate_hz`` the flown curve is sampled at that rate (the last sample at the end)."""
     path = Path(path)
     times = np.asarray(show.times, dtype=np.float64)
-    p = np.asarray(show.positions, dtype=np.float64)
+    if rate_hz is not None and show.duration > 0:
+        k = math.ceil(show.duration * rate_hz - 1e-9)
+        times = np.append(np.arange(k, dtype=np.float64) / rate_hz, show.duration)
+        times = np.unique(np.round(times, 9))
+        p = show.at(times)
+    else:
+        p = np.asarray(show.positions, dtype=np.float64)
     n = show.n_drones
     with atomic_file(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -268,28 +369,9 @@ def _peek_drones(folder: str | Path) -> int | None:
         return None
 
 
-def export_folder(
-    folder: str | Path,
-    fmt: str,
-    out: str | Path,
-    force: bool = False,
-    rate_hz: float = 5.0,
-    progress: Progress | None = None,
-    **limit_overrides,
-) -> SafetyReport:
-    """Time and check the result in ``folder``, then write it as ``fmt`` to ``out``.
-
-    Raises
-    ------
-    ExportError
-        Unknown format, a file name without the format's suffix, or too many drones for .skyc
-        (checked before anything is computed).
-    UnsafeShowError
-        The show fails the safety check and ``force`` is False; nothing is written.
-    """
-    from .results import load_result
-    from .timing import time_result
-
+def check_target(folder, fmt: str, out: str | Path) -> Path:
+    """Refuse, before anything is computed, an unknown format, a file name without the
+    format's suffix, a missing folder, or a result with more drones than a .skyc may hold."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r} (allowed: {', '.join(FORMATS)})")
     out = Path(out)
@@ -300,23 +382,30 @@ def export_folder(
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise ExportError(f"{out}: folder {parent} does not exist")
-    n = _peek_drones(folder) if fmt == "skyc" else None  # refuse before the slow loading
-    if n is None or n <= SKYC_MAX_DRONES:
-        result = load_result(folder)
-        n = result.setup.starts.shape[0]
-    if fmt == "skyc" and n > SKYC_MAX_DRONES:
-        raise ExportError(
-            f"{folder}: {n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may hold; "
-            f"use --format csv or split the show"
-        )
-    limits = SafetyLimits.from_scenario(result.scenario.limits, **limit_overrides)
-    show = time_result(result, result.scenario.limits, rate_hz=rate_hz, progress=progress)
-    report = check_show(show, result.setup.obstacles, limits, progress=progress)
-    if not report.safe and not force:
-        raise UnsafeShowError(report)
     if fmt == "skyc":
-        write_skyc(show, out, limits, title=result.scenario.name, progress=progress)
-    else:
-        write_csv_zip(show, out, progress=progress)
-    report.extra["written"] = str(out)
-    return report
+        if isinstance(folder, str | Path):
+            n = _peek_drones(folder)  # from the array header: refuse before the slow loading
+        else:
+            n = folder.setup.starts.shape[0]
+        if n is not None and n > SKYC_MAX_DRONES:
+            raise ExportError(
+                f"{folder}: {n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may "
+                f"hold; use --format csv or split the show"
+            )
+    return out
+
+
+def export_folder(
+    folder: str | Path,
+    fmt: str,
+    out: str | Path,
+    force: bool = False,
+    rate_hz: float = 5.0,
+    progress: Progress | None = None,
+    **options,
+) -> SafetyReport:
+    """Time and check the result in ``folder``, then write it as ``fmt`` to ``out``
+    (:func:`skyform.pipeline.export`)."""
+    from .pipeline import export
+
+    return export(folder, fmt, out, force=force, rate_hz=rate_hz, progress=progress, **options)

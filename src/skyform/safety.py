@@ -23,19 +23,17 @@ worst value is that bound (a lower bound of a distance, an upper bound of a spee
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import KDTree
 
 from . import curve
 from .obstacles import ObstacleArrays, clearance, clearance_to
+from .scenario import LimitsSpec
 from .timing import TimedShow, scaled_progress
-
-Progress = Callable[..., None]
+from .types import Progress
 
 _CHUNK_POINTS = 1_000_000
 MAX_LISTED = 100_000  # violation intervals kept in a report (the count is always exact)
@@ -46,55 +44,9 @@ REFINE_PARTS = 8
 REPORT_FACTOR = 1.5
 
 
-class SafetyLimits(BaseModel):
-    """The limits a show is checked against. Frozen; unknown keys are errors."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    min_distance: float = Field(
-        2.0, gt=0, le=1000, allow_inf_nan=False, description="smallest drone-drone distance [m]"
-    )
-    min_clearance: float = Field(
-        0.2,
-        ge=0,
-        le=1000,
-        allow_inf_nan=False,
-        description="smallest true 3D distance from a drone's centre to an obstacle's solid [m]",
-    )
-    max_altitude: float = Field(150.0, gt=0, le=1e5, allow_inf_nan=False, description="[m]")
-    min_altitude: float = Field(
-        0.0, ge=-1e5, le=1e5, allow_inf_nan=False, description="the ground, Z [m]"
-    )
-    max_speed_xy: float = Field(8.0, gt=0, le=100, allow_inf_nan=False, description="[m/s]")
-    max_speed_z: float = Field(3.0, gt=0, le=100, allow_inf_nan=False, description="[m/s]")
-    max_acceleration: float = Field(
-        4.0, gt=0, le=1000, allow_inf_nan=False, description="norm of the 3D acceleration [m/s^2]"
-    )
-
-    @classmethod
-    def from_scenario(cls, limits=None, **overrides) -> SafetyLimits:
-        """Defaults, then a scenario's ``limits`` (speeds, acceleration), then the overrides
-        that are not None."""
-        data = {}
-        if limits is not None:
-            data.update(
-                max_speed_xy=limits.max_speed_xy,
-                max_speed_z=limits.max_speed_z,
-                max_acceleration=limits.max_acceleration,
-            )
-        data.update({k: v for k, v in overrides.items() if v is not None})
-        return cls(**data)
-
-    def skyc_validation(self) -> dict:
-        """The limits as Skybrush's ``settings.validation``."""
-        return {
-            "maxAltitude": self.max_altitude,
-            "maxVelocityXY": self.max_speed_xy,
-            "maxVelocityZ": self.max_speed_z,
-            "maxAccelerationXY": self.max_acceleration,
-            "maxAccelerationZ": self.max_acceleration,
-            "minDistance": self.min_distance,
-        }
+SafetyLimits = LimitsSpec
+"""The limits a show is checked against: the one limits model, :class:`skyform.scenario.LimitsSpec`
+(kept under this name for the public API)."""
 
 
 @dataclass(frozen=True)
@@ -225,6 +177,20 @@ class SafetyReport:
         more = self.total_violations - min(max_violations, len(self.violations))
         if more > 0:
             lines.append(f"  ... and {more} more (see --json)")
+        for sc in self.extra.get("scenes", []):  # a show: the tightest moment of each scene
+            sep, cl = sc["min_separation_m"], sc["min_clearance_m"]
+            line = f"  {sc['segment']:16} {sc['start_s']:7.1f}-{sc['end_s']:7.1f} s  closest pair "
+            if sep is not None:
+                who = " and ".join(sc["separation_drones"])
+                line += f"{sep:.2f} m ({who}, t = {sc['separation_time_s']:.1f} s)"
+            else:
+                line += "-"
+            if cl is not None:
+                line += (
+                    f", obstacle clearance {cl:.2f} m "
+                    f"({sc['clearance_drone']}, t = {sc['clearance_time_s']:.1f} s)"
+                )
+            lines.append(line)
         return lines
 
 
@@ -318,7 +284,8 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None):
             dmin, u = _chord_closest(ra, rb)
             eij = e[i] + e[j]
             lb = dmin - eij
-            undecided = (lb < limit) & (dmin + eij >= limit)
+            # refine every piece below the limit: undecided ones, and violations (a tight worst)
+            undecided = lb < limit
             if undecided.any():
                 k = np.nonzero(undecided)[0]
                 lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc_max[s], i[k], j[k], limit)
@@ -663,21 +630,10 @@ def check_folder(
     progress: Progress | None = None,
     **overrides,
 ) -> tuple[TimedShow, SafetyReport]:
-    """Load a result folder, time it under the scenario's limits, and check it.
+    """Load a result folder, time it under the scenario's limits, and check it
+    (:func:`skyform.pipeline.fly`). ``overrides`` (``min_distance=...``) replace single limits;
+    None values are ignored."""
+    from .pipeline import fly
 
-    ``overrides`` (``min_distance=...``, ...) replace single limits; None values are ignored.
-    """
-    from .results import load_result
-    from .timing import time_result
-
-    result = load_result(folder)
-    lim = limits or SafetyLimits.from_scenario(result.scenario.limits, **overrides)
-    show = time_result(result, result.scenario.limits, rate_hz=rate_hz, progress=progress)
-    report = check_show(show, result.setup.obstacles, lim, progress=progress)
-    report.extra["result"] = str(folder)
-    report.extra["scenario"] = result.scenario.name
-    if getattr(result, "scenes", None) and getattr(show, "segments", None):
-        from .show.timed import scene_worst  # a show: the worst moment of each scene
-
-        report.extra["scenes"] = scene_worst(show, result.setup.obstacles)
-    return show, report
+    f = fly(folder, limits, rate_hz=rate_hz, progress=progress, **overrides)
+    return f.show, f.report

@@ -168,14 +168,71 @@ class StopSpec(_Model):
 
 
 class LimitsSpec(_Model):
-    """Flight limits used when the plan is timed (m/s, m/s^2)."""
+    """The one limits model: what planning keeps (``min_distance``, ``min_clearance``), what
+    timing obeys (speeds, acceleration), and what ``check``, ``export`` and the viewer judge.
 
-    max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=50)
-    max_speed_z: FiniteFloat = Field(3.0, gt=0, le=50)
-    max_acceleration: FiniteFloat = Field(4.0, gt=0, le=100)
-    # contracts.md item 2 (flight owns the one limits model; the lead resolves the conflict)
-    min_distance: FiniteFloat = Field(2.0, gt=0, le=1000, description="drone-drone [m]")
-    min_clearance: FiniteFloat = Field(0.2, ge=0, le=1000, description="to an obstacle [m]")
+    One set of defaults and bounds for all of them; the CLI's limit options override single
+    fields for checking (:meth:`with_overrides`). ``skyform.safety.SafetyLimits`` is this class.
+    """
+
+    max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=100, description="horizontal speed [m/s]")
+    max_speed_z: FiniteFloat = Field(3.0, gt=0, le=100, description="vertical speed [m/s]")
+    max_acceleration: FiniteFloat = Field(
+        4.0, gt=0, le=1000, description="norm of the 3D acceleration [m/s^2]"
+    )
+    min_distance: FiniteFloat = Field(
+        2.0, gt=0, le=1000, description="smallest drone-drone distance [m]"
+    )
+    min_clearance: FiniteFloat = Field(
+        0.2,
+        ge=0,
+        le=1000,
+        description="smallest true 3D distance from a drone's centre to an obstacle's solid [m]",
+    )
+    max_altitude: FiniteFloat = Field(150.0, gt=0, le=1e5, description="highest Z [m]")
+    min_altitude: FiniteFloat = Field(0.0, ge=-1e5, le=1e5, description="the ground, Z [m]")
+
+    @classmethod
+    def from_scenario(cls, limits: LimitsSpec | None = None, **overrides) -> LimitsSpec:
+        """``limits`` (default: the defaults) with the overrides that are not None."""
+        base = limits if limits is not None else cls()
+        return base.with_overrides(**overrides)
+
+    def with_overrides(self, **overrides) -> LimitsSpec:
+        """A copy with the given fields replaced (None values are ignored), validated."""
+        upd = {k: v for k, v in overrides.items() if v is not None}
+        if not upd:
+            return self
+        return type(self).model_validate({**self.model_dump(), **upd})
+
+    def skyc_validation(self) -> dict:
+        """The limits as Skybrush's ``settings.validation``."""
+        return {
+            "maxAltitude": self.max_altitude,
+            "maxVelocityXY": self.max_speed_xy,
+            "maxVelocityZ": self.max_speed_z,
+            "maxAccelerationXY": self.max_acceleration,
+            "maxAccelerationZ": self.max_acceleration,
+            "minDistance": self.min_distance,
+            "minClearance": self.min_clearance,
+        }
+
+
+class TakeoffSpec(_Model):
+    """Where the drones stand on the ground before the show (their ``.skyc`` homes).
+
+    Default: below each drone's start, or on a takeoff grid (``grid_spacing`` apart, default
+    1.25 x ``limits.min_distance``) for those drones whose homes would stand closer than
+    ``limits.min_distance``. ``homes`` gives every drone's home explicitly ([x, y] on the
+    ground, one per drone in the order of the drones).
+    """
+
+    homes: list[tuple[Coord, Coord]] | None = Field(
+        None, max_length=MAX_DRONES, description="[x, y] of every drone's home [m]"
+    )
+    grid_spacing: FiniteFloat | None = Field(
+        None, gt=0, le=1000, description="spacing of the takeoff grid [m]"
+    )
 
 
 class Scenario(_Model):
@@ -191,6 +248,7 @@ class Scenario(_Model):
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     stop: StopSpec = Field(default_factory=StopSpec)
     limits: LimitsSpec = Field(default_factory=LimitsSpec)
+    takeoff: TakeoffSpec = Field(default_factory=TakeoffSpec)
 
     @model_validator(mode="after")
     def _semantics(self) -> Scenario:
@@ -320,6 +378,11 @@ def check_semantics(s: Scenario) -> None:
             f"{iters} iterations x {n} drones needs {need / 2**30:.1f} GiB of trajectory "
             f"(limit {MAX_TRAJECTORY_BYTES / 2**30:.0f} GiB); lower max_iterations",
             "stop.max_iterations",
+        )
+    if s.takeoff.homes is not None and len(s.takeoff.homes) != n:
+        raise ScenarioError(
+            f"{len(s.takeoff.homes)} homes for {n} drones; give one [x, y] per drone",
+            "takeoff.homes",
         )
     setup = _setup(s)
     if s.leader is not None:

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from ..obstacles import clearance
-from ._timing import Lights, ShowTimed, concat, time_frames
+from ..timing import Lights, TimedShow, concat, smooth_frames, time_frames
 
 
 def _rgb(colors: list[str]) -> np.ndarray:
@@ -40,8 +40,9 @@ def _phases(records: list[dict]):
     return out
 
 
-def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> ShowTimed:
-    """Time a show's PlanResult (``result.scenes`` set) into one ShowTimed."""
+def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> TimedShow:
+    """Time a show's PlanResult (``result.scenes`` set) into one TimedShow (with lights and
+    segments)."""
     lim = limits if limits is not None else result.scenario.limits
     traj = np.asarray(result.trajectory, dtype=np.float64)
     records = result.scenes
@@ -53,15 +54,11 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> ShowT
         if progress is not None:
             progress(c, len(phases))
         frames = traj[f0 : f1 + 1]
+        if planned:  # the planner's zig-zags, smoothed never closer than the raw frames
+            guard = max(prm.rho_rep, 3.0)
+            frames, _ = smooth_frames(frames, 1.0 / prm.step, setup.obstacles, 0.02, guard, guard)
         sh = time_frames(
-            frames,
-            lim,
-            rate_hz,
-            obstacles=setup.obstacles,
-            smooth_sigma=(1.0 / prm.step) if planned else 0.0,
-            guard_m=max(prm.rho_rep, 3.0),
-            names=setup.names,
-            colors=setup.colors,
+            frames, lim, names=setup.names, colors=setup.colors, rate_hz=rate_hz, segment=None
         )
         shows.append(sh)
         last = c + 1 == len(phases) or phases[c + 1][0] != k
@@ -109,7 +106,7 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> ShowT
         "rate_hz": float(rate_hz),
         "phases": len(shows),
     }
-    return ShowTimed(
+    return TimedShow(
         times=whole.times,
         positions=whole.positions,
         names=tuple(setup.names),

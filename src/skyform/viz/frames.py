@@ -45,10 +45,11 @@ class Frames:
 
 
 def show_frames(result, show=None, progress=None) -> Frames:
-    """Frames of ``result``'s timed trajectory: ``show``, or :func:`skyform.timing.time_result`
-    of ``result`` with the scenario's limits."""
+    """Frames of ``result``'s timed trajectory: ``show``, or what flies
+    (:func:`skyform.pipeline.time_plan`: the scenario's limits, takeoff and landing; a show's
+    scenes timed as a show)."""
     if show is None:
-        from ..timing import time_result
+        from ..pipeline import time_plan
 
-        show = time_result(result, progress=progress)
+        show = time_plan(result, progress=progress)
     return Frames(show)

@@ -407,6 +407,7 @@ PAGE = """<!DOCTYPE html>
 <details {open}><summary>safety check details</summary>
 <pre class="summary">{summary}</pre>
 </details>
+{formation}
 </header>
 <main>
 {plot}
@@ -448,6 +449,7 @@ def render_page(result, fig, notes: dict, report=None) -> str:
         summary=html.escape("\n".join(lines)),
         plot=plot,
         timeline=_timeline_html(notes.get("scenes") or [], notes["duration"]),
+        formation=notes.get("formation_svg", ""),
     )
 
 
@@ -503,6 +505,9 @@ def write_viewer(
         max_drones=max_drones,
         max_trails=max_trails,
     )
+    from ..flight_metrics import formation_error_svg
+
+    notes["formation_svg"] = formation_error_svg(result, frames.show)
     text = render_page(result, fig, notes, report)
     with atomic_path(out) as tmp:
         tmp.write_text(text, encoding="utf-8")
