@@ -77,14 +77,18 @@ class LazyProgress:
         self.close()
 
 
-def with_switches(scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool):
-    """The scenario with the improved method's parts switched off as asked."""
+def with_switches(
+    scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool, no_safety: bool = False
+):
+    """The scenario with the improved method's parts (and the safety layer) switched off as
+    asked."""
     off = {
         k: False
         for k, flag in (
             ("escape", no_escape),
             ("weighted", no_weighted),
             ("goal_scaled", no_goal_scaled),
+            ("safety", no_safety),
         )
         if flag
     }
@@ -117,12 +121,15 @@ def run(
         bool,
         typer.Option("--no-goal-scaled", help="improved method with the traditional repulsion"),
     ] = False,
+    no_safety: Annotated[
+        bool, typer.Option("--no-safety", help="without the safety layer (the paper's bare loop)")
+    ] = False,
 ) -> None:
     """Plan a scenario and report its metrics."""
     from .planner import plan
     from .results import save_result
 
-    scn = with_switches(load_scenario(scenario), no_escape, no_weighted, no_goal_scaled)
+    scn = with_switches(load_scenario(scenario), no_escape, no_weighted, no_goal_scaled, no_safety)
     if out_dir is not None:
         check_result_target(out_dir)
     with LazyProgress(f"planning {scn.name}") as bar:
@@ -143,6 +150,29 @@ def run(
         f"min obstacle clearance {m['min_obstacle_clearance_m']} m, "
         f"local minima {m['local_minima']}, {m['step_time_ms']} ms/step"
     )
+    lim = f"{m['min_distance_limit_m']:g} m apart, {m['min_clearance_limit_m']:g} m from solids"
+    if m["safe"]:
+        out.print(
+            f"  [green]safe[/] as planned ({lim}): closest approach "
+            f"{m['min_separation_continuous_m']} m between iterations, "
+            f"layer interventions {m['safety_interventions']}"
+        )
+    else:
+        wp, wc = m["worst_pair"], m["worst_clearance"]
+        why = []
+        if wp is not None and (m["min_separation_continuous_m"] or 0) < m["min_distance_limit_m"]:
+            why.append(
+                f"{wp[0]} and {wp[1]} come within {m['min_separation_continuous_m']} m "
+                f"after iteration {wp[2]}"
+            )
+        clr = m["min_clearance_continuous_m"]
+        if wc is not None and clr is not None and clr < m["min_clearance_limit_m"]:
+            why.append(
+                f"{wc[0]} comes within {clr} m of obstacles[{wc[1]}] after iteration {wc[2]}"
+            )
+        if m["min_altitude_m"] is not None and m["min_altitude_m"] < 0:
+            why.append(f"a drone goes below the ground (z = {m['min_altitude_m']} m)")
+        out.print(f"  [red]NOT safe[/] as planned ({lim}): " + "; ".join(why))
     if out_dir is not None:
         out.print(f"  wrote {out_dir}")
 

@@ -208,4 +208,18 @@ def compute_metrics(result) -> dict:
         "turning_rad": _num(float(turn.mean())) if n else 0.0,
         "min_altitude_m": _num(float(result.trajectory[..., 2].min())),
         "guard_stops": int(result.guard_stops),
+        **_safety_metrics(result),
     }
+
+
+def _safety_metrics(result) -> dict:
+    """The plan's continuous-time verdict (skyform.separation.plan_safety) and the layer's
+    counters."""
+    from .separation import plan_safety
+
+    lim = result.scenario.limits
+    out = plan_safety(result, lim.min_distance, lim.min_clearance)
+    out["safety_interventions"] = int(getattr(result, "safety_interventions", 0))
+    out["safety_deflections"] = int(getattr(result, "safety_deflections", 0))
+    out["safety_held"] = int(getattr(result, "safety_held", 0))
+    return out

@@ -78,3 +78,8 @@ class Params(BaseModel):
         description="ours, both methods: a step that would end inside a solid obstacle (true 3D) "
         "is not taken, and none goes below the ground (z = 0)",
     )
+    safety: bool = Field(
+        True,
+        description="ours, both methods: the safety layer keeps every pair >= limits.min_distance "
+        "and every drone >= limits.min_clearance from solids, in continuous time",
+    )

@@ -61,6 +61,9 @@ class PlanResult:
     planning_time_s: float
     metrics: dict = field(default_factory=dict)
     guard_stops: int = 0  # drone-steps the guard undid (ours; see Params.guard)
+    safety_interventions: int = 0  # drone-steps the safety layer changed (skyform.separation)
+    safety_deflections: int = 0  # drone-steps the layer turned right (anticipation, held back)
+    safety_held: int = 0  # drone-steps the layer held back to under half their length
 
     @property
     def iterations(self) -> int:
@@ -271,6 +274,11 @@ class Planner:
         self.guard_stops = 0  # drone-steps undone by the guard
         self._guard_near: np.ndarray | None = None
         self._guard_until = 0
+        self.layer = None  # the safety layer's counters (ours; see skyform.separation)
+        if self.params.safety and not getattr(self.params, "paper_only", False):
+            from .separation import LayerState
+
+            self.layer = LayerState()
 
     def _skin(self) -> float:
         """Verlet skin [m]: at least 7 steps of motion between k-d tree rebuilds."""
@@ -531,6 +539,7 @@ class Planner:
         positions the iteration started from (``inf`` if none was within rho_rep)."""
         pairs = self._pairs(self.p)
         min_sep = float(_min(pairs.dist, axis=None)) if pairs.dist.size else np.inf
+        p_now = self.p.copy() if self.layer is not None else None
         # obstacle geometry at the positions the iteration starts from: the leaders' force uses
         # it, and the followers have not moved when theirs is computed
         self.obstacle_field.update(self.p)
@@ -552,9 +561,19 @@ class Planner:
             self._move("f", f_f)
             if before is not None:
                 self._guard(self._rows["f"], before)
+        if p_now is not None:  # the safety layer: one call on all next positions (ours)
+            self._safety_layer(p_now)
         self.iteration += 1
         self._moved = self.params.step  # no drone moved further this iteration
         return min_sep
+
+    def _safety_layer(self, p_now: np.ndarray) -> None:
+        from .separation import constrain
+
+        lim = self.scenario.limits
+        q, _ = constrain(p_now, self.p, self.obs, lim.min_distance, lim.min_clearance, self.layer)
+        self.path_length += _norm(q - p_now) - _norm(self.p - p_now)
+        self.p[:] = q
 
     GUARD_REFRESH = 5  # [iterations] between refreshes of the guard's candidate list
 
@@ -665,6 +684,9 @@ class Planner:
             events=list(self.minima.events),
             planning_time_s=elapsed,
             guard_stops=self.guard_stops,
+            safety_interventions=self.layer.interventions if self.layer is not None else 0,
+            safety_deflections=self.layer.deflections if self.layer is not None else 0,
+            safety_held=self.layer.held_steps if self.layer is not None else 0,
         )
         from .metrics import compute_metrics
 

@@ -131,6 +131,12 @@ class LimitsSpec(_Model):
     max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=50)
     max_speed_z: FiniteFloat = Field(3.0, gt=0, le=50)
     max_acceleration: FiniteFloat = Field(4.0, gt=0, le=100)
+    min_distance: FiniteFloat = Field(
+        2.0, gt=0, le=1000, description="smallest drone-drone distance, kept while planning [m]"
+    )
+    min_clearance: FiniteFloat = Field(
+        0.2, ge=0, le=1000, description="smallest distance from a drone to a solid [m]"
+    )
 
 
 class Scenario(_Model):
@@ -233,8 +239,11 @@ def _closest_pair(points: np.ndarray) -> tuple[float, int, int]:
     return float(d[i, 1]), min(i, j), max(i, j)
 
 
-def _first_inside(points: np.ndarray, obstacles: ObstacleArrays) -> tuple[int, int] | None:
-    """(point, obstacle) of the first point not strictly outside an obstacle, or None.
+def _first_inside(
+    points: np.ndarray, obstacles: ObstacleArrays, margin: float = 0.0
+) -> tuple[int, int, float] | None:
+    """(point, obstacle, clearance) of the first point not more than ``margin`` outside an
+    obstacle (not strictly outside for margin 0), or None.
 
     Chunked so that 20,000 points x 1,000 obstacles never holds more than ~2e6 distances at once
     (an unchunked (n, m) clearance and its temporaries took 1.8 GB at the limits). A NaN
@@ -243,9 +252,10 @@ def _first_inside(points: np.ndarray, obstacles: ObstacleArrays) -> tuple[int, i
     per = max(1, 2_000_000 // max(m, 1))
     for a in range(0, points.shape[0], per):
         c = clearance(points[a : a + per], obstacles)
-        bad = np.argwhere(~(c > 0))
+        bad = np.argwhere(~(c > 0) | ~(c >= margin))
         if bad.size:
-            return a + int(bad[0, 0]), int(bad[0, 1])
+            i, j = int(bad[0, 0]), int(bad[0, 1])
+            return a + i, j, float(c[i, j])
     return None
 
 
@@ -300,17 +310,31 @@ def check_semantics(s: Scenario) -> None:
                 f"{at} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
             )
         if s.obstacles:
-            hit = _first_inside(pts, setup.obstacles)
+            hit = _first_inside(pts, setup.obstacles, s.limits.min_clearance)
             if hit is not None:
-                i, j = hit
+                i, j, c = hit
                 at = "slot at the leader's goal" if what == "goal" and i and s.leader else what
-                raise ScenarioError(
-                    f"{at} {_fmt(pts[i])} lies inside obstacles[{j}] ({s.obstacles[j].type})",
-                    _f(where[i], what, s),
-                )
+                o = f"obstacles[{j}] ({s.obstacles[j].type})"
+                if not c > 0:
+                    why = f"lies inside {o}"
+                else:  # infeasible for the safety layer and the check (issue 10 item 7)
+                    why = (
+                        f"is {c:.3g} m from the solid of {o}, closer than "
+                        f"limits.min_clearance = {s.limits.min_clearance:g} m"
+                    )
+                raise ScenarioError(f"{at} {_fmt(pts[i])} {why}", _f(where[i], what, s))
     # Goals before starts: a follower's start defaults to its slot, so two equal slots would
     # otherwise be reported as equal starts.
     d, i, j = _closest_pair(setup.goals)
+    md = s.limits.min_distance
+    if d < md and md > p.rho_rep:  # (issue 10 item 7; else the rho_rep check below covers it)
+        kind = "formation slots" if s.leader is not None else "goals"
+        how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
+        raise ScenarioError(
+            f"{kind} of {where[i]} and {where[j]} {how}, closer than "
+            f"limits.min_distance = {md:g} m",
+            _f(where[j], "goal" if s.leader is None else "l", s),
+        )
     if d < p.rho_rep:
         kind = "formation slots" if s.leader is not None else "goals"
         how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
@@ -324,6 +348,11 @@ def check_semantics(s: Scenario) -> None:
         raise ScenarioError(
             f"starts at the same point as {where[i]} ({_fmt(setup.starts[i])}); drones need "
             f"distinct starts",
+            _f(where[j], "start", s),
+        )
+    if d < md:  # (issue 10 item 7)
+        raise ScenarioError(
+            f"starts {d:.3g} m from {where[i]}'s start, closer than limits.min_distance = {md:g} m",
             _f(where[j], "start", s),
         )
 

@@ -1,0 +1,226 @@
+"""The safety layer (skyform.separation): geometry by hand, the layer's guarantees in continuous
+time (hypothesis), the continuous-time metrics against hand-computed cases, and plans."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from skyform import plan
+from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance
+from skyform.scenario import scenario_from_data
+from skyform.separation import (
+    LayerState,
+    clearance_normal,
+    constrain,
+    min_clearance_continuous,
+    min_separation_continuous,
+)
+
+CYL = ObstacleArrays.of([Cylinder(0.0, 0.0, 1.0, 10.0)])
+CONE = ObstacleArrays.of([Cone(0.0, 0.0, 3.0, 4.0)])  # slant side of length 5
+NONE = ObstacleArrays.of([])
+
+
+def cn(points, obs):
+    return clearance_normal(np.asarray(points, float), obs.x, obs.y, obs.r, obs.h, obs.cone)
+
+
+# --- clearance and normal ----------------------------------------------------------------------
+def test_clearance_normal_cylinder_by_hand():
+    c, n = cn([[3, 0, 5], [0, 0, 12], [2, 0, 11], [0, 0.5, 5]], CYL)
+    np.testing.assert_allclose(c[:, 0], [2, 2, math.sqrt(2), -0.5], atol=1e-12)
+    np.testing.assert_allclose(n[0, 0], [1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(n[1, 0], [0, 0, 1], atol=1e-12)  # above the lid, on the axis
+    np.testing.assert_allclose(n[2, 0], [1 / math.sqrt(2), 0, 1 / math.sqrt(2)], atol=1e-12)
+    np.testing.assert_allclose(n[3, 0], [0, 1, 0], atol=1e-12)  # inside: the nearest face
+
+
+def test_clearance_normal_cone_by_hand():
+    # 1 m out from the middle of the slant side (1.5, 2) along its normal (4/5, 3/5)
+    c, n = cn([[2.3, 0, 2.6], [0, 0, 6], [0, -5, 0]], CONE)
+    np.testing.assert_allclose(c[:, 0], [1, 2, 2], atol=1e-12)
+    np.testing.assert_allclose(n[0, 0], [0.8, 0, 0.6], atol=1e-12)
+    np.testing.assert_allclose(n[1, 0], [0, 0, 1], atol=1e-12)  # above the apex
+    np.testing.assert_allclose(n[2, 0], [0, -1, 0], atol=1e-12)  # beside the base rim
+
+
+def test_clearance_agrees_with_obstacles_and_normal_is_its_gradient():
+    rng = np.random.default_rng(3)
+    obs = ObstacleArrays.of([Cylinder(1.0, -2.0, 2.0, 6.0), Cone(-3.0, 4.0, 3.0, 5.0)])
+    p = rng.uniform([-8, -8, 0], [8, 8, 10], (400, 3))
+    c, n = cn(p, obs)
+    np.testing.assert_allclose(c, clearance(p, obs), atol=1e-9)
+    out = c > 0.05  # the distance is smooth outside the solid: compare with finite differences
+    h = 1e-6
+    for axis in range(3):
+        e = np.zeros(3)
+        e[axis] = h
+        fd = (clearance(p + e, obs) - clearance(p - e, obs)) / (2 * h)
+        np.testing.assert_allclose(n[..., axis][out], fd[out], atol=1e-5)
+
+
+# --- the layer by hand ---------------------------------------------------------------------------
+def test_head_on_pair_stops_at_the_buffered_bisector():
+    p = np.array([[0.0, 0, 10], [2.05, 0, 10]])
+    q = p + np.array([[0.1, 0, 0], [-0.1, 0, 0]])
+    out, changed = constrain(p, q, NONE, 2.0, 0.2, anticipate=False)
+    assert changed == 2
+    # each may go to 1 m from the midpoint 1.025: x = 0.025 and 2.025
+    np.testing.assert_allclose(out[:, 0], [0.025, 2.025], atol=1e-6)
+    assert np.linalg.norm(out[0] - out[1]) >= 2.0
+
+
+def test_blocked_step_slides_along_the_plane():
+    # b is fixed; a moves diagonally toward it: the component into the plane is removed
+    p = np.array([[0.0, 0, 10], [2.0, 0, 10]])
+    s = 0.1 / math.sqrt(2)
+    q = p + np.array([[s, s, 0], [0, 0, 0]])
+    out, _ = constrain(p, q, NONE, 2.0, 0.2, anticipate=False)
+    np.testing.assert_allclose(out[0], [0, s, 10], atol=1e-6)
+    np.testing.assert_array_equal(out[1], p[1])
+
+
+def test_wall_and_ground():
+    p = np.array([[1.25, 0, 5], [5, 5, 0.05]])
+    q = np.array([[1.15, 0, 5], [5, 5, -0.05]])
+    out, changed = constrain(p, q, CYL, 2.0, 0.2, anticipate=False)
+    assert changed == 2
+    np.testing.assert_allclose(out[0], [1.2, 0, 5], atol=1e-6)  # 0.2 m from the wall
+    np.testing.assert_allclose(out[1], [5, 5, 0], atol=1e-12)  # on the ground
+
+
+def test_free_steps_untouched_and_counted():
+    p = np.array([[5.0, 0, 10], [15.0, 0, 10]])
+    q = p + np.array([[0, 0.1, 0], [0, -0.1, 0]])
+    st_ = LayerState()
+    out, changed = constrain(p, q, CYL, 2.0, 0.2, st_, anticipate=False)
+    assert changed == 0 and st_.interventions == 0
+    np.testing.assert_array_equal(out, q)
+
+
+def test_anticipation_turns_oncoming_drones_right():
+    # heading +x and -x on one line, 8 m apart: both turn right (a to -y, b to +y)
+    p = np.array([[0.0, 0, 10], [8.0, 0, 10]])
+    q = p + np.array([[0.1, 0, 0], [-0.1, 0, 0]])
+    st_ = LayerState()
+    out, _ = constrain(p, q, NONE, 2.0, 0.2, st_)
+    assert st_.deflections == 2
+    d = out - p
+    assert d[0, 1] < 0 < d[1, 1]
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 0.1, atol=1e-12)  # same step length
+
+
+# --- continuous-time measurements by hand ------------------------------------------------------
+def test_min_separation_continuous_by_hand():
+    # a passes b: frames 1.414 m apart, the closest approach 1.0 m at the middle of the segment
+    traj = np.array([[[-1.0, 0, 5], [0, 1, 5]], [[1.0, 0, 5], [0, 1, 5]]])
+    d, i, k, t = min_separation_continuous(traj)
+    assert d == pytest.approx(1.0, abs=1e-12) and (i, k, t) == (0, 1, 0)
+    # crossing through the same point
+    traj = np.array([[[0.0, 0, 5], [1, -1, 5]], [[2.0, 0, 5], [1, 1, 5]]])
+    assert min_separation_continuous(traj)[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_min_separation_continuous_matches_dense_sampling():
+    rng = np.random.default_rng(5)
+    traj = np.cumsum(rng.normal(0, 0.3, (40, 30, 3)), axis=0) + rng.uniform(0, 15, (1, 30, 3))
+    d = min_separation_continuous(traj, window=7)[0]
+    u = np.linspace(0, 1, 201)[:, None, None, None]
+    fine = (traj[:-1][None] * (1 - u) + traj[1:][None] * u).reshape(-1, 30, 3)
+    diff = fine[:, :, None] - fine[:, None, :]
+    dist = np.linalg.norm(diff, axis=-1)
+    dist[:, np.arange(30), np.arange(30)] = np.inf
+    sampled = dist.min()
+    assert d <= sampled + 1e-12
+    assert d >= sampled - 0.3 * 2 * 4 / 200  # within the sampling resolution
+
+
+def test_min_clearance_continuous_over_a_lid():
+    # endpoints sqrt(2) m from the lid's rim, the middle exactly 1 m above the lid
+    traj = np.array([[[-2.0, 0, 11]], [[2.0, 0, 11]]])
+    c, i, j, t = min_clearance_continuous(traj, CYL, floor=5.0)
+    assert 1.0 - 1e-6 <= c <= 1.0
+    assert (i, j, t) == (0, 0, 0)
+
+
+# --- property: the layer's guarantee on random inputs ------------------------------------------
+D, C, S = 2.0, 0.2, 0.3
+OBS = ObstacleArrays.of(
+    [Cylinder(0.0, 0.0, 1.5, 6.0), Cone(6.0, 2.0, 2.5, 5.0), Cylinder(-4.0, 5.0, 1.0, 12.0)]
+)
+
+
+def _feasible(p: np.ndarray) -> np.ndarray:
+    """Drop points (in order) that break the limits with the ones kept before."""
+    keep = []
+    c = clearance(p, OBS).min(axis=1)
+    for i in range(p.shape[0]):
+        if c[i] < C or p[i, 2] < 0:
+            continue
+        if all(np.linalg.norm(p[i] - p[k]) >= D for k in keep):
+            keep.append(i)
+    return p[keep]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(2, 40),
+    anticipate=st.booleans(),
+)
+def test_layer_guarantee_continuous(seed, n, anticipate):
+    rng = np.random.default_rng(seed)
+    # crowded: points in a small box around the obstacles, many near their limits
+    p = _feasible(rng.uniform([-6, -4, 0], [9, 8, 8], (n * 3, 3)))
+    v = rng.normal(size=p.shape)
+    v *= (rng.uniform(0, S, p.shape[0]) / np.linalg.norm(v, axis=1))[:, None]
+    out, _ = constrain(p, p + v, OBS, D, C, anticipate=anticipate)
+    traj = np.stack([p, out])
+    assert np.all(np.linalg.norm(out - p, axis=1) <= S + 1e-12)
+    if p.shape[0] >= 2:
+        assert min_separation_continuous(traj)[0] >= D - 1e-9
+    assert min_clearance_continuous(traj, OBS, floor=C)[0] >= C - 1e-9
+    assert out[:, 2].min() >= 0.0
+
+
+# --- plans ----------------------------------------------------------------------------------------
+def _swap(n: int, radius: float, safety: bool, z: float = 20.0):
+    a = 2 * np.pi * np.arange(n) / n
+    s = np.stack([radius * np.cos(a), radius * np.sin(a), np.full(n, z)], axis=1)
+    g = s * [-1, -1, 1]
+    return scenario_from_data(
+        {
+            "name": "swap",
+            "drones": [
+                {"start": x.tolist(), "goal": y.tolist()} for x, y in zip(s, g, strict=True)
+            ],
+            "params": {"safety": safety},
+            "stop": {"max_iterations": 3000},
+        }
+    )
+
+
+def test_swap_unsafe_bare_safe_with_layer():
+    bare = plan(_swap(16, 15.0, safety=False))
+    assert bare.metrics["safe"] is False
+    assert bare.metrics["min_separation_continuous_m"] < 2.0
+    r = plan(_swap(16, 15.0, safety=True))
+    m = r.metrics
+    assert m["safe"] is True and m["reached"] == 16
+    assert m["min_separation_continuous_m"] >= 2.0
+    assert min_separation_continuous(r.trajectory)[0] >= 2.0
+    assert m["safety_interventions"] + m["safety_deflections"] > 0
+    assert bare.metrics["safety_interventions"] == 0
+
+
+def test_paper_only_switches_the_layer_off():
+    from skyform.params import Params
+
+    if "paper_only" not in Params.model_fields:
+        pytest.skip("Params.paper_only is core's (not on this branch yet)")
+    s = _swap(16, 15.0, safety=True)
+    s = s.model_copy(update={"params": s.params.model_copy(update={"paper_only": True})})
+    assert plan(s).metrics["safety_interventions"] == 0
