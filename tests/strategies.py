@@ -194,4 +194,32 @@ def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int =
     points = np.vstack([starts, goals])
     scale = max(prm["rho_obs"], spacing, 1.0)
     data["obstacles"] = draw(obstacles(points, min(scale, 1e3)))
+    # the limits the starts and goals keep (issue 10 item 7 refuses closer ones): the defaults
+    # where they hold, else just below what was drawn
+    near = min(_closest(starts), _closest(goals))
+    limits = {}
+    if near < 2.0:
+        limits["min_distance"] = 0.99 * near
+    if data["obstacles"]:
+        obs = ObstacleArrays.of(
+            [
+                (Cylinder if o["type"] == "cylinder" else Cone)(
+                    o["x"], o["y"], o["radius"], o["height"]
+                )
+                for o in data["obstacles"]
+            ]
+        )
+        c = float(clearance(points, obs).min())
+        if c < 0.2:
+            limits["min_clearance"] = 0.99 * c
+    if limits:
+        data["limits"] = limits
     return data
+
+
+def _closest(p: np.ndarray) -> float:
+    if p.shape[0] < 2:
+        return math.inf
+    from scipy.spatial import KDTree
+
+    return float(KDTree(p).query(p, k=2)[0][:, 1].min())

@@ -241,9 +241,9 @@ def _closest_pair(points: np.ndarray) -> tuple[float, int, int]:
 
 def _first_inside(
     points: np.ndarray, obstacles: ObstacleArrays, margin: float = 0.0
-) -> tuple[int, int, float] | None:
-    """(point, obstacle, clearance) of the first point not more than ``margin`` outside an
-    obstacle (not strictly outside for margin 0), or None.
+) -> tuple[int, int] | None:
+    """(point, obstacle) of the first point not more than ``margin`` outside an obstacle (not
+    strictly outside for margin 0), or None.
 
     Chunked so that 20,000 points x 1,000 obstacles never holds more than ~2e6 distances at once
     (an unchunked (n, m) clearance and its temporaries took 1.8 GB at the limits). A NaN
@@ -254,8 +254,7 @@ def _first_inside(
         c = clearance(points[a : a + per], obstacles)
         bad = np.argwhere(~(c > 0) | ~(c >= margin))
         if bad.size:
-            i, j = int(bad[0, 0]), int(bad[0, 1])
-            return a + i, j, float(c[i, j])
+            return a + int(bad[0, 0]), int(bad[0, 1])
     return None
 
 
@@ -312,7 +311,8 @@ def check_semantics(s: Scenario) -> None:
         if s.obstacles:
             hit = _first_inside(pts, setup.obstacles, s.limits.min_clearance)
             if hit is not None:
-                i, j, c = hit
+                i, j = hit
+                c = float(clearance(pts[i : i + 1], setup.obstacles)[0, j])
                 at = "slot at the leader's goal" if what == "goal" and i and s.leader else what
                 o = f"obstacles[{j}] ({s.obstacles[j].type})"
                 if not c > 0:

@@ -27,6 +27,11 @@ files:
   start-below-ground.yaml:      {field: "drones[0].start", reason: "start z = -1 is below the ground"}
   start-inside-cylinder.yaml:   {field: "drones[1].start", reason: "lies inside obstacles[0] (cylinder)"}
   goal-inside-cone.yaml:        {field: "followers[0].l", reason: "slot at the leader's goal (36.5359, -2, 10) lies inside obstacles[0] (cone)"}
+  starts-too-close.yaml:        {field: "drones[1].start", reason: "starts 1.5 m from drones[0]'s start, closer than limits.min_distance = 2 m"}
+  start-near-solid.yaml:        {field: "drones[1].start", reason: "start (0, 4, 5) is 0.1 m from the solid of obstacles[0] (cylinder), closer than limits.min_clearance = 0.2 m"}
+  goal-near-solid.yaml:         {field: "drones[1].goal", reason: "goal (10, 4, 12.1) is 0.1 m from the solid of obstacles[0] (cylinder), closer than limits.min_clearance = 0.2 m"}
+  goals-below-min-distance.yaml: {field: "drones[1].goal", reason: "goals of drones[0] and drones[1] are 4 m apart, closer than limits.min_distance = 5 m"}
+  slots-below-min-distance.yaml: {field: "followers[0].l", reason: "formation slots of leader and followers[0] are 3.5 m apart, closer than limits.min_distance = 4 m"}
   same-start.yaml:              {field: "drones[1].start", reason: "starts at the same point as drones[0]"}
   follower-slot-collision.yaml: {field: "followers[1].l", reason: "slots of followers[0] and followers[1] coincide"}
   spacing-below-rho-rep.yaml:   {field: "followers[0].l", reason: "2.5 m apart, closer than params.rho_rep = 3 m"}
