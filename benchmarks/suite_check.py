@@ -22,9 +22,10 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--methods", default="traditional,improved")
+    ap.add_argument("--layer-only", action="store_true", help="skip the bare loop")
     a = ap.parse_args()
     out = {"suite": a.suite, "runs": a.runs, "seed": a.seed, "load": os.getloadavg()[0]}
-    for safety in (True, False):
+    for safety in (True,) if a.layer_only else (True, False):
         for method in a.methods.split(","):
             rows = []
             for scn in suite(a.suite, a.runs, a.seed):

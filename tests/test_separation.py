@@ -224,3 +224,98 @@ def test_paper_only_switches_the_layer_off():
     s = _swap(16, 15.0, safety=True)
     s = s.model_copy(update={"params": s.params.model_copy(update={"paper_only": True})})
     assert plan(s).metrics["safety_interventions"] == 0
+
+
+# --- property: whole plans keep the limits in continuous time ----------------------------------
+def _random_scenario(rng: np.random.Generator, iterations: int) -> dict:
+    """Drones or a formation among a few solids, starts and goals valid for the limits."""
+    k = int(rng.integers(0, 4))
+    obstacles = []
+    for _ in range(k):
+        obstacles.append(
+            {
+                "type": str(rng.choice(["cylinder", "cone"])),
+                "x": float(rng.uniform(8, 32)),
+                "y": float(rng.uniform(-8, 8)),
+                "radius": float(rng.uniform(0.5, 3)),
+                "height": float(rng.uniform(3, 25)),
+            }
+        )
+    obs = ObstacleArrays.of(
+        [
+            (Cylinder if o["type"] == "cylinder" else Cone)(
+                o["x"], o["y"], o["radius"], o["height"]
+            )
+            for o in obstacles
+        ]
+    )
+
+    def ok(p):
+        return obs.m == 0 or clearance(np.atleast_2d(p), obs).min() >= 0.5
+
+    data: dict = {"name": "prop-layer", "obstacles": obstacles}
+    data["stop"] = {"max_iterations": iterations}
+    data["method"] = str(rng.choice(["traditional", "improved"]))
+    if rng.random() < 0.5:
+        n = int(rng.integers(2, 12))
+        fl = []
+        for i in range(n - 1):
+            fl.append(
+                {
+                    "l": float(3.5 * (1 + i // 4)),
+                    "alpha_deg": float(-90 + 60 * (i % 4)),
+                    "beta_deg": float(rng.uniform(-5, 5)),
+                }
+            )
+        lead_s = [0.0, rng.uniform(-4, 4), rng.uniform(8, 15)]
+        lead_g = [40.0, rng.uniform(-4, 4), rng.uniform(8, 15)]
+        data |= {"leader": {"start": lead_s, "goal": lead_g}, "followers": fl}
+    else:
+        n = int(rng.integers(2, 30))
+        # two groups heading at each other through the obstacle field
+        drones = []
+        for i in range(n):
+            side = i % 2
+            y, z = (i // 2) % 5 * 3.5 - 7, 5 + (i // 10) * 3.5
+            a = [0.0 if side == 0 else 40.0, y, z]
+            b = [(40.0 if side == 0 else 0.0) + rng.uniform(-1, 1), y, z]
+            drones.append({"start": a, "goal": b})
+        data["drones"] = drones
+    return data
+
+
+def _assert_plan_safe(r):
+    lim = r.scenario.limits
+    traj = r.trajectory
+    if traj.shape[1] >= 2:
+        assert min_separation_continuous(traj)[0] >= lim.min_distance - 1e-9
+    c = min_clearance_continuous(traj, r.setup.obstacles, floor=lim.min_clearance)[0]
+    assert c >= lim.min_clearance - 1e-9
+    assert traj[..., 2].min() >= 0.0
+    assert r.metrics["safe"] is True
+
+
+def _plans(seeds, iterations):
+    done = layered = 0
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        data = _random_scenario(rng, iterations)
+        try:
+            s = scenario_from_data(data)
+        except Exception:  # a start or slot drawn in a solid: skip, the others are enough
+            continue
+        r = plan(s)
+        _assert_plan_safe(r)
+        layered += r.safety_interventions > 0
+        done += 1
+    assert layered, "no plan where the layer acted: the test would not test it"
+    return done
+
+
+def test_random_plans_keep_the_limits():
+    assert _plans(range(6), 300) >= 4
+
+
+@pytest.mark.slow
+def test_random_plans_keep_the_limits_long():
+    assert _plans(range(100, 160), 1500) >= 40

@@ -568,10 +568,17 @@ class Planner:
         return min_sep
 
     def _safety_layer(self, p_now: np.ndarray) -> None:
-        from .separation import constrain
+        from .separation import PLAN_MARGIN, constrain
 
         lim = self.scenario.limits
-        q, _ = constrain(p_now, self.p, self.obs, lim.min_distance, lim.min_clearance, self.layer)
+        q, _ = constrain(
+            p_now,
+            self.p,
+            self.obs,
+            lim.min_distance + PLAN_MARGIN,
+            lim.min_clearance + PLAN_MARGIN,
+            self.layer,
+        )
         self.path_length += _norm(q - p_now) - _norm(self.p - p_now)
         self.p[:] = q
 

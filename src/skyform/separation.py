@@ -43,6 +43,9 @@ from scipy.spatial import KDTree
 
 from .obstacles import ObstacleArrays
 
+# [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
+# the iterations, a few centimetres off their chords) still passes `skyform check` at the limits
+PLAN_MARGIN = 0.1
 ANTICIPATION_RADIUS = 12.0  # [m] drones ahead within this make a drone keep right
 MAX_DEFLECTION = math.radians(75.0)  # [rad] right turn of the desired step when one is close
 CLOSING = 0.5  # closing speed, as a fraction of the step, from which a drone counts as oncoming
