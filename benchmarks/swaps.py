@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -102,7 +101,23 @@ def scenario(name: str, starts, goals, max_iterations: int, safety: bool = True)
 
 def run_case(name: str, starts, goals, max_iterations: int, safety: bool = True) -> dict:
     scn = scenario(name, starts, goals, max_iterations, safety)
-    r = plan(scn)
+    from skyform import separation
+
+    spent = [0.0]
+    inner = separation.constrain
+
+    def timed(*args, **kw):  # the layer's share of the planning time
+        t = time.perf_counter()
+        try:
+            return inner(*args, **kw)
+        finally:
+            spent[0] += time.perf_counter() - t
+
+    separation.constrain = timed
+    try:
+        r = plan(scn)
+    finally:
+        separation.constrain = inner
     d, *_ = min_separation_continuous(r.trajectory)
     straight = np.linalg.norm(goals - starts, axis=1)
     return {
@@ -112,6 +127,7 @@ def run_case(name: str, starts, goals, max_iterations: int, safety: bool = True)
         "path_over_straight": round(float(r.path_length.sum() / straight.sum()), 4),
         "iterations": r.iterations,
         "wall_s": round(r.planning_time_s, 3),
+        "layer_s": round(spent[0], 3),
         "safety_interventions": r.safety_interventions,
         "safety_deflections": r.safety_deflections,
         "safety_held": r.safety_held,
@@ -127,7 +143,11 @@ def _positions(sim, n: int) -> np.ndarray:
 
 
 def orca_circle(starts, goals) -> dict:
-    """RVO2 (pyrvo) with its Circle example's settings."""
+    """RVO2 (pyrvo) with its Circle example's settings (time step 0.25 s, neighbour distance
+    15 m, 10 neighbours, horizons 10 s, radius 1.5 m, max speed 2 m/s; preferred velocity toward
+    the goal, unit length beyond 1 m). Runs until every agent is within 0.1 m of its goal
+    (skyform's default tolerance); ``wall_s`` is that, ``wall_example_s`` the time until all are
+    within the radius (the example's own stop), ``do_step_s`` the part spent in ``do_step``."""
     from pyrvo import RVOSimulator
 
     sim = RVOSimulator(0.25, 15.0, 10, 10.0, 10.0, 1.5, 2.0)
@@ -135,27 +155,27 @@ def orca_circle(starts, goals) -> dict:
     for p in starts:
         sim.add_agent([float(p[0]), float(p[1])])
     g = goals[:, :2]
-    prev = starts[:, :2].copy()
-    length = np.zeros(n)
-    best = math.inf
     t0 = time.perf_counter()
-    steps = 0
-    traj = [prev.copy()]
+    steps, in_step, t_example = 0, 0.0, None
+    traj = [starts[:, :2].copy()]
     while steps < 20000:
         pos = _positions(sim, n)
         to = g - pos
         dist = np.linalg.norm(to, axis=1)
+        if t_example is None and np.all(dist < 1.5):
+            t_example = time.perf_counter() - t0
         if np.all(dist < 0.1):
             break
         v = np.where(dist[:, None] > 1.0, to / np.maximum(dist, 1e-12)[:, None], to)
         for i in range(n):
             sim.set_agent_pref_velocity(i, [float(v[i, 0]), float(v[i, 1])])
+        a = time.perf_counter()
         sim.do_step()
+        in_step += time.perf_counter() - a
         steps += 1
-        traj.append(pos)
+        traj.append(_positions(sim, n))
     wall = time.perf_counter() - t0
     pos = _positions(sim, n)
-    traj.append(pos)
     tr = np.array(traj)
     length = np.linalg.norm(np.diff(tr, axis=0), axis=-1).sum(axis=0)
     tr3 = np.concatenate([tr, np.zeros((*tr.shape[:2], 1))], axis=-1)
@@ -168,6 +188,8 @@ def orca_circle(starts, goals) -> dict:
         "path_over_straight": round(float(length.sum() / straight.sum()), 4),
         "steps": steps,
         "wall_s": round(wall, 3),
+        "wall_example_s": None if t_example is None else round(t_example, 3),
+        "do_step_s": round(in_step, 3),
     }
 
 
@@ -197,6 +219,11 @@ def main() -> None:
         out["orca_circle-250"] = o
         ratio = out["cases"]["circle-250"]["wall_s"] / o["wall_s"]
         out["circle-250_wall_over_orca"] = round(ratio, 3)
+        ex = o["wall_example_s"]
+        if ex:
+            out["circle-250_wall_over_orca_example_stop"] = round(
+                out["cases"]["circle-250"]["wall_s"] / ex, 3
+            )
     print(json.dumps(out, indent=1))
 
 

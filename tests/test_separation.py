@@ -319,3 +319,30 @@ def test_random_plans_keep_the_limits():
 @pytest.mark.slow
 def test_random_plans_keep_the_limits_long():
     assert _plans(range(100, 160), 1500) >= 40
+
+
+def test_oncoming_filter_loses_no_deflection():
+    """The candidate pairs of the anticipation (odd drones, drones at rest) turn exactly the
+    drones that all pairs within the radius would."""
+    from scipy.spatial import KDTree
+
+    from skyform import separation as sp
+
+    rng = np.random.default_rng(11)
+    for case in range(20):
+        n = 200
+        p = rng.uniform(0, 40, (n, 3))
+        v = np.tile([0.1, 0.0, 0.0], (n, 1)) + rng.normal(0, 0.02 * (case % 4), (n, 3))
+        v[rng.random(n) < 0.1] = 0.0  # some at rest
+        flip = rng.random(n) < 0.05 * (case % 3)
+        v[flip] *= -1  # some oncoming
+        q = p + v
+        vlen = np.linalg.norm(v, axis=1)
+        ai, ak = sp._oncoming_candidates(p, v, vlen, KDTree(p))
+        full = KDTree(p).query_pairs(sp.ANTICIPATION_RADIUS, output_type="ndarray")
+        args = (sp.ANTICIPATION_RADIUS, sp.MAX_DEFLECTION, sp.CLOSING, sp.MISS, np.zeros(n), 2.0)
+        a, b = np.empty_like(q), np.empty_like(q)
+        na = sp._deflect(p, q, ai, ak, *args, a)
+        nb = sp._deflect(p, q, full[:, 0].astype(np.int64), full[:, 1].astype(np.int64), *args, b)
+        assert na == nb
+        np.testing.assert_array_equal(a, b)

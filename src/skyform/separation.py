@@ -351,11 +351,44 @@ def _constrain_kernel(P, Q, pi, pk, D, C, ox, oy, orad, oh, ocone, sweeps, out):
 _EMPTY_I = np.empty(0, np.int64)
 
 
-def _pairs(P: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    if P.shape[0] < 2 or radius <= 0:
+def _oncoming_candidates(P, v, vlen, tree) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs within ANTICIPATION_RADIUS that can pass the closing test of :func:`_deflect`.
+
+    That test needs ``|v_i - v_k| >= CLOSING max(|v_i|, |v_k|) > 0``. With ``c`` the median
+    desired step, a moving drone is *odd* when ``|v_i - c| >= CLOSING / 2 |v_i|``. Two moving
+    drones that are not odd have ``|v_i - v_k| < CLOSING / 2 (|v_i| + |v_k|)`` and fail the test;
+    two drones at rest have ``v_i - v_k = 0``. So only the pairs of an odd drone with any other,
+    and of a moving drone with one at rest, are searched: in a formation flying together, few.
+    Pairs may come twice; :func:`_deflect` is idempotent for them."""
+    n = P.shape[0]
+    c = np.median(v, axis=0)
+    dv = v - c
+    moving = vlen > 0
+    odd = moving & (np.sqrt(np.einsum("ij,ij->i", dv, dv)) >= 0.5 * CLOSING * vlen)
+    rest = ~moving
+    plain = moving & ~odd
+    n_odd, n_rest, n_plain = (int(np.count_nonzero(x)) for x in (odd, rest, plain))
+    if n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd):
+        pr = tree.query_pairs(ANTICIPATION_RADIUS, output_type="ndarray").reshape(-1, 2)
+        return pr[:, 0].astype(np.int64), pr[:, 1].astype(np.int64)
+    out_i, out_k = [], []
+    if n_odd:
+        idx = np.nonzero(odd)[0]
+        m = KDTree(P[idx]).sparse_distance_matrix(tree, ANTICIPATION_RADIUS, output_type="ndarray")
+        i, j = idx[m["i"]], m["j"]
+        keep = i != j
+        out_i.append(i[keep])
+        out_k.append(j[keep])
+    if n_rest and n_plain:
+        a_idx, b_idx = np.nonzero(plain)[0], np.nonzero(rest)[0]
+        m = KDTree(P[a_idx]).sparse_distance_matrix(
+            KDTree(P[b_idx]), ANTICIPATION_RADIUS, output_type="ndarray"
+        )
+        out_i.append(a_idx[m["i"]])
+        out_k.append(b_idx[m["j"]])
+    if not out_i:
         return _EMPTY_I, _EMPTY_I
-    pr = KDTree(P).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
-    return pr[:, 0].astype(np.int64), pr[:, 1].astype(np.int64)
+    return np.concatenate(out_i).astype(np.int64), np.concatenate(out_k).astype(np.int64)
 
 
 def constrain(
@@ -385,27 +418,41 @@ def constrain(
     out = np.empty_like(Q)
     if n == 0:
         return out, 0
-    step = np.sqrt(np.max(np.einsum("ij,ij->i", Q - P, Q - P)))
+    v = Q - P
+    vlen = np.sqrt(np.einsum("ij,ij->i", v, v))
+    step = float(vlen.max())
     pair_radius = min_distance + 2.0 * step + 2 * BUFFER
-    radius = max(pair_radius, ANTICIPATION_RADIUS) if anticipate else pair_radius
-    pi, pk = _pairs(P, radius)
+    tree = KDTree(P) if n >= 2 else None
     deflected = 0
     held = None
     if anticipate and state is not None:
         if state.held is None or state.held.shape[0] != n:
             state.held = np.zeros(n)
         held = state.held
-    if anticipate and (pi.size or (held is not None and held.any())):
-        want = np.empty_like(Q)
-        extra = HELD_ANGLE * held if held is not None else np.zeros(n)
-        deflected = _deflect(
-            P, Q, pi, pk, ANTICIPATION_RADIUS, MAX_DEFLECTION, CLOSING, MISS, extra, MAX_TURN, want
-        )
-        Q = want
-    if radius > pair_radius and pi.size:
-        d = P[pi] - P[pk]
-        keep = np.einsum("ij,ij->i", d, d) <= pair_radius * pair_radius
-        pi, pk = pi[keep], pk[keep]
+    if anticipate and tree is not None:
+        ai, ak = _oncoming_candidates(P, v, vlen, tree)
+        if ai.size or (held is not None and held.any()):
+            want = np.empty_like(Q)
+            extra = HELD_ANGLE * held if held is not None else np.zeros(n)
+            deflected = _deflect(
+                P,
+                Q,
+                ai,
+                ak,
+                ANTICIPATION_RADIUS,
+                MAX_DEFLECTION,
+                CLOSING,
+                MISS,
+                extra,
+                MAX_TURN,
+                want,
+            )
+            Q = want
+    if tree is not None:
+        pr = tree.query_pairs(pair_radius, output_type="ndarray").reshape(-1, 2)
+        pi, pk = pr[:, 0].astype(np.int64), pr[:, 1].astype(np.int64)
+    else:
+        pi = pk = _EMPTY_I
     o = ObstacleArrays.of(obstacles)
     changed = _constrain_kernel(
         P,
