@@ -53,6 +53,7 @@ HELD_ANGLE = math.radians(90.0)  # [rad] extra right turn of a drone held back f
 HELD_RISE, HELD_DECAY = 0.1, 0.05  # per iteration held back / free
 MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
+VERLET_SKIN = 2.0  # [m] extra radius of the cached anticipation pairs
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
 DYKSTRA_SWEEPS = 12
 
@@ -65,6 +66,8 @@ class LayerState:
     deflections: int = 0  # drone-steps turned right (anticipation or held back)
     held_steps: int = 0  # drone-steps the constraints held back to under half their length
     held: np.ndarray | None = None  # (n,) in [0, 1]: how long each drone has been held back
+    verlet_ref: np.ndarray | None = None  # positions at the last anticipation pair query
+    verlet_pairs: tuple | None = None  # the pairs found then (within radius + VERLET_SKIN)
 
 
 # --- obstacle geometry -------------------------------------------------------------------------
@@ -351,7 +354,26 @@ def _constrain_kernel(P, Q, pi, pk, D, C, ox, oy, orad, oh, ocone, sweeps, out):
 _EMPTY_I = np.empty(0, np.int64)
 
 
-def _oncoming_candidates(P, v, vlen, tree) -> tuple[np.ndarray, np.ndarray]:
+def _all_within(P, tree, state: LayerState | None) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs within ANTICIPATION_RADIUS (and some beyond): a Verlet list kept in ``state``,
+    queried at the radius + VERLET_SKIN and reused while no drone has moved more than half the
+    skin from where it was then (a pair now within the radius was within radius + skin then)."""
+    if state is not None and state.verlet_ref is not None:
+        ref = state.verlet_ref
+        if ref.shape == P.shape:
+            d = P - ref
+            if float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d)))) <= 0.5 * VERLET_SKIN:
+                return state.verlet_pairs
+    r = ANTICIPATION_RADIUS + (VERLET_SKIN if state is not None else 0.0)
+    pr = tree.query_pairs(r, output_type="ndarray").reshape(-1, 2)
+    out = pr[:, 0].astype(np.int64), pr[:, 1].astype(np.int64)
+    if state is not None:
+        state.verlet_ref = P.copy()
+        state.verlet_pairs = out
+    return out
+
+
+def _oncoming_candidates(P, v, vlen, tree, state=None) -> tuple[np.ndarray, np.ndarray]:
     """Pairs within ANTICIPATION_RADIUS that can pass the closing test of :func:`_deflect`.
 
     That test needs ``|v_i - v_k| >= CLOSING max(|v_i|, |v_k|) > 0``. With ``c`` the median
@@ -369,8 +391,7 @@ def _oncoming_candidates(P, v, vlen, tree) -> tuple[np.ndarray, np.ndarray]:
     plain = moving & ~odd
     n_odd, n_rest, n_plain = (int(np.count_nonzero(x)) for x in (odd, rest, plain))
     if n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd):
-        pr = tree.query_pairs(ANTICIPATION_RADIUS, output_type="ndarray").reshape(-1, 2)
-        return pr[:, 0].astype(np.int64), pr[:, 1].astype(np.int64)
+        return _all_within(P, tree, state)
     out_i, out_k = [], []
     if n_odd:
         idx = np.nonzero(odd)[0]
@@ -430,7 +451,7 @@ def constrain(
             state.held = np.zeros(n)
         held = state.held
     if anticipate and tree is not None:
-        ai, ak = _oncoming_candidates(P, v, vlen, tree)
+        ai, ak = _oncoming_candidates(P, v, vlen, tree, state)
         if ai.size or (held is not None and held.any()):
             want = np.empty_like(Q)
             extra = HELD_ANGLE * held if held is not None else np.zeros(n)
