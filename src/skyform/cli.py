@@ -163,12 +163,13 @@ def run(
         if wp is not None and (m["min_separation_continuous_m"] or 0) < m["min_distance_limit_m"]:
             why.append(
                 f"{wp[0]} and {wp[1]} come within {m['min_separation_continuous_m']} m "
-                f"after iteration {wp[2]}"
+                f"between iterations {wp[2]} and {wp[2] + 1}"
             )
         clr = m["min_clearance_continuous_m"]
         if wc is not None and clr is not None and clr < m["min_clearance_limit_m"]:
             why.append(
-                f"{wc[0]} comes within {clr} m of obstacles[{wc[1]}] after iteration {wc[2]}"
+                f"{wc[0]} comes within {clr} m of obstacles[{wc[1]}] between iterations "
+                f"{wc[2]} and {wc[2] + 1}"
             )
         if m["min_altitude_m"] is not None and m["min_altitude_m"] < 0:
             why.append(f"a drone goes below the ground (z = {m['min_altitude_m']} m)")

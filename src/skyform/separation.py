@@ -354,6 +354,30 @@ def _constrain_kernel(P, Q, pi, pk, D, C, ox, oy, orad, oh, ocone, sweeps, out):
 _EMPTY_I = np.empty(0, np.int64)
 
 
+@nb.njit(cache=True)
+def _flow_flags(v, vlen, closing):
+    """odd, at rest, plain (moving, not odd) flags and their counts; see _oncoming_candidates."""
+    n = v.shape[0]
+    c0, c1, c2 = np.median(v[:, 0]), np.median(v[:, 1]), np.median(v[:, 2])
+    odd = np.zeros(n, np.bool_)
+    rest = np.zeros(n, np.bool_)
+    plain = np.zeros(n, np.bool_)
+    no = nr = npl = 0
+    for i in range(n):
+        if vlen[i] <= 0.0:
+            rest[i] = True
+            nr += 1
+            continue
+        d = math.sqrt((v[i, 0] - c0) ** 2 + (v[i, 1] - c1) ** 2 + (v[i, 2] - c2) ** 2)
+        if d >= 0.5 * closing * vlen[i]:
+            odd[i] = True
+            no += 1
+        else:
+            plain[i] = True
+            npl += 1
+    return odd, rest, plain, no, nr, npl
+
+
 def _all_within(P, tree, state: LayerState | None) -> tuple[np.ndarray, np.ndarray]:
     """Pairs within ANTICIPATION_RADIUS (and some beyond): a Verlet list kept in ``state``,
     queried at the radius + VERLET_SKIN and reused while no drone has moved more than half the
@@ -383,13 +407,7 @@ def _oncoming_candidates(P, v, vlen, tree, state=None) -> tuple[np.ndarray, np.n
     and of a moving drone with one at rest, are searched: in a formation flying together, few.
     Pairs may come twice; :func:`_deflect` is idempotent for them."""
     n = P.shape[0]
-    c = np.median(v, axis=0)
-    dv = v - c
-    moving = vlen > 0
-    odd = moving & (np.sqrt(np.einsum("ij,ij->i", dv, dv)) >= 0.5 * CLOSING * vlen)
-    rest = ~moving
-    plain = moving & ~odd
-    n_odd, n_rest, n_plain = (int(np.count_nonzero(x)) for x in (odd, rest, plain))
+    odd, rest, plain, n_odd, n_rest, n_plain = _flow_flags(v, vlen, CLOSING)
     if n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd):
         return _all_within(P, tree, state)
     out_i, out_k = [], []
