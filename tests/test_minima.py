@@ -153,6 +153,7 @@ def test_head_on_drones_keep_right():
                 {"start": [20, 0, 5], "goal": [0, 0, 5]},
             ],
             "stop": {"max_iterations": 2000},
+            "params": {"safety": False},  # the minima code alone (the layer keeps right itself)
         }
     )
     t = plan(scn, "traditional")
@@ -191,9 +192,9 @@ LID = {
 def test_guard_keeps_drones_out_of_the_blind_spot_above_a_lid(method):
     """The paper's distance is infinite above a top, so a drone descending across a lid meets no
     repulsion and cuts into it; the guard (ours) makes it slide across instead."""
-    blind = plan(scenario_from_data({**LID, "params": {"guard": False}}), method)
+    blind = plan(scenario_from_data({**LID, "params": {"guard": False, "safety": False}}), method)
     assert blind.metrics["min_obstacle_clearance_m"] < 0  # the paper's model alone goes in
-    r = plan(scenario_from_data(LID), method)
+    r = plan(scenario_from_data({**LID, "params": {"safety": False}}), method)  # the guard alone
     c = clearance(r.trajectory.reshape(-1, 3), r.setup.obstacles)
     assert c.min() > 0
     assert r.metrics["guard_stops"] > 0 and r.reached.all()
@@ -204,11 +205,12 @@ def test_guard_keeps_drones_above_the_ground():
         "drones": [
             {"start": [0, 0, 0.2], "goal": [10, 0, 0.0]},
             {"start": [0, 0, 2.0], "goal": [10, 0, 3.2]},
-        ]
+        ],
+        "limits": {"min_distance": 1.5},  # the starts are 1.8 m apart
     }
-    free = plan(scenario_from_data({**d, "params": {"guard": False}}), "improved")
+    free = plan(scenario_from_data({**d, "params": {"guard": False, "safety": False}}), "improved")
     assert free.metrics["min_altitude_m"] < 0  # the repulsion from above pushes it underground
-    r = plan(scenario_from_data(d), "improved")
+    r = plan(scenario_from_data({**d, "params": {"safety": False}}), "improved")  # the guard alone
     assert r.trajectory[..., 2].min() == 0.0 and r.reached.all()
 
 

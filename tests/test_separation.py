@@ -346,3 +346,22 @@ def test_oncoming_filter_loses_no_deflection():
         nb = sp._deflect(p, q, full[:, 0].astype(np.int64), full[:, 1].astype(np.int64), *args, b)
         assert na == nb
         np.testing.assert_array_equal(a, b)
+
+
+def test_head_on_pair_bare_traditional_stalls_layer_passes():
+    """Head on, the paper's traditional loop stalls for good; with the layer both methods
+    arrive, keeping right (drone 0, flying +x, passes at -y) and 2 m apart at every instant."""
+    data = {
+        "drones": [
+            {"start": [0, 0, 5], "goal": [20, 0, 5]},
+            {"start": [20, 0, 5], "goal": [0, 0, 5]},
+        ],
+        "stop": {"max_iterations": 2000},
+    }
+    bare = plan(scenario_from_data(data | {"params": {"safety": False}}), "traditional")
+    assert not bare.reached.any()
+    for method in ("traditional", "improved"):
+        r = plan(scenario_from_data(data), method)
+        assert r.reached.all()
+        assert r.trajectory[:, 0, 1].min() < -0.5
+        assert min_separation_continuous(r.trajectory)[0] >= 2.0

@@ -585,7 +585,7 @@ def min_separation_continuous(traj: np.ndarray, window: int = 16) -> tuple[float
 
 
 @nb.njit(cache=True)
-def _segment_clearance(traj, ox, oy, orad, oh, ocone, floor, best, bi, bj, bt):
+def _segment_clearance(traj, ox, oy, orad, oh, ocone, floor, best, bi, bj, bt, loose):
     """Lower bound of the clearance of every drone's straight segment from every solid; only
     segments whose Lipschitz bound falls below ``floor`` are minimised (golden section: the
     distance to a convex solid is convex along a line; the result is the bracket's value minus
@@ -606,6 +606,9 @@ def _segment_clearance(traj, ox, oy, orad, oh, ocone, floor, best, bi, bj, bt):
                 )[0]
                 low = 0.5 * (ca + cb - L)
                 if low >= min(floor, best[0]):
+                    if low < loose[0]:  # not resolved: its chord bound stands for it
+                        loose[0] = low
+                        loose[1], loose[2], loose[3] = i, j, t
                     continue
                 lo, hi = 0.0, 1.0
                 x1 = hi - gr * (hi - lo)
@@ -666,9 +669,10 @@ def min_clearance_continuous(
         c, _ = clearance_normal(traj[0], o.x, o.y, o.r, o.h, o.cone)
         idx = np.unravel_index(int(np.argmin(c)), c.shape)
         return float(c[idx]), int(idx[0]), int(idx[1]), 0
-    _segment_clearance(traj, o.x, o.y, o.r, o.h, o.cone, float(floor), best, bi, bj, bt)
-    if not math.isfinite(best[0]):  # every bound above floor: report the smallest frame value
-        best[0] = floor
+    loose = np.array([math.inf, -1.0, -1.0, -1.0])
+    _segment_clearance(traj, o.x, o.y, o.r, o.h, o.cone, float(floor), best, bi, bj, bt, loose)
+    if loose[0] < best[0]:  # nothing resolved (all above floor): the smallest chord bound
+        return float(loose[0]), int(loose[1]), int(loose[2]), int(loose[3])
     return float(best[0]), int(bi[0]), int(bj[0]), int(bt[0])
 
 
