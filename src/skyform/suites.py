@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from .formation import slots_of
+from .obstacles import Cone, Cylinder, ObstacleArrays, clearance
 from .scenario import Scenario, ScenarioError, scenario_from_data
 
 MAX_DRAWS = 1000
@@ -231,6 +232,7 @@ def large_formation(
     field_len = max(30.0, 0.6 * float(hi[1] - lo[1]))
     goal_x = 2.0 + field_len + depth + 20.0
     obstacles = []
+    starts = np.vstack([np.zeros((1, 3)), off]) + np.array([0.0, 0.0, z0])
     for kind in _kinds(rng, n_obstacles) if n_obstacles >= 2 else ["cylinder"] * n_obstacles:
         x = rng.uniform(2.0, 2.0 + field_len)
         y = rng.uniform(lo[1], hi[1])
@@ -240,6 +242,14 @@ def large_formation(
             r, h = rng.uniform(1.5, 4.0), top + rng.uniform(5.0, 25.0)
         else:
             r, h = rng.uniform(3.0, 8.0), top + rng.uniform(10.0, 40.0)
+        # a start within the default limits.min_clearance of it is refused (issue 10 item 7):
+        # move it along the field (draws nothing more where no start is that close)
+        for _ in range(50):
+            cls = Cylinder if kind == "cylinder" else Cone
+            obs = ObstacleArrays.of([cls(round(float(x), 3), round(float(y), 3), r, h)])
+            if float(clearance(starts, obs).min()) >= 0.2 + 1e-3:
+                break
+            x = rng.uniform(2.0, 2.0 + field_len)
         obstacles.append(
             {
                 "type": kind,
