@@ -342,8 +342,9 @@ def test_oncoming_filter_loses_no_deflection():
         full = KDTree(p).query_pairs(sp.ANTICIPATION_RADIUS, output_type="ndarray")
         args = (sp.ANTICIPATION_RADIUS, sp.MAX_DEFLECTION, sp.CLOSING, sp.MISS, np.zeros(n), 2.0)
         a, b = np.empty_like(q), np.empty_like(q)
-        na = sp._deflect(p, q, ai, ak, *args, a)
-        nb = sp._deflect(p, q, full[:, 0].astype(np.int64), full[:, 1].astype(np.int64), *args, b)
+        na = sp._deflect(p, q, v, ai, ak, *args, a)
+        fi, fk = full[:, 0].astype(np.int64), full[:, 1].astype(np.int64)
+        nb = sp._deflect(p, q, v, fi, fk, *args, b)
         assert na == nb
         np.testing.assert_array_equal(a, b)
 

@@ -108,8 +108,9 @@ SCENARIOS = {
 @pytest.mark.parametrize("method", ["traditional", "improved"])
 @pytest.mark.parametrize("kind", sorted(SCENARIOS))
 def test_fast_step_matches_plain_step(kind, method, dense):
-    # the escapes off: this compares the field and the motion (tests/test_minima.py the escapes)
-    data = {**SCENARIOS[kind], "params": {"escape": False, "weighted": False}}
+    # the escapes off: this compares the field and the motion (tests/test_minima.py the escapes);
+    # the safety layer off too (tests/test_separation.py)
+    data = {**SCENARIOS[kind], "params": {"escape": False, "weighted": False, "safety": False}}
     scn = scenario_from_data(data)
     pl = Planner(scn, method)
     pl.obstacle_field = ObstacleField(pl.obs, pl.params, pl.n, dense=dense)

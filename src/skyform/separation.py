@@ -143,7 +143,7 @@ def clearance_normal(points, ox, oy, r, h, cone):
 
 # --- the layer's kernels -----------------------------------------------------------------------
 @nb.njit(cache=True)
-def _deflect(P, Q, pi, pk, radius, max_angle, closing_min, miss_max, extra, cap, out):
+def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, miss_max, extra, cap, out):
     """Anticipation: turn each drone's desired step right when another drone within ``radius``
     is ahead on a collision course. Writes the desired points to ``out``; returns the count."""
     n = P.shape[0]
@@ -156,21 +156,17 @@ def _deflect(P, Q, pi, pk, radius, max_angle, closing_min, miss_max, extra, cap,
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dist >= radius or dist <= 0.0:
             continue
-        # relative velocity of k seen from i (per iteration)
-        wx = (Q[k, 0] - P[k, 0]) - (Q[i, 0] - P[i, 0])
-        wy = (Q[k, 1] - P[k, 1]) - (Q[i, 1] - P[i, 1])
-        wz = (Q[k, 2] - P[k, 2]) - (Q[i, 2] - P[i, 2])
+        # relative intended velocity (V: the goal directions, or the desired steps)
+        wx = V[k, 0] - V[i, 0]
+        wy = V[k, 1] - V[i, 1]
+        wz = V[k, 2] - V[i, 2]
         w2 = wx * wx + wy * wy + wz * wz
         closing = -(dx * wx + dy * wy + dz * wz)
         if w2 <= 0.0 or closing <= 0.0:
             continue
         # only drones closing fast (head-on or crossing; not formation peers flying together)
-        sa = math.sqrt(
-            (Q[i, 0] - P[i, 0]) ** 2 + (Q[i, 1] - P[i, 1]) ** 2 + (Q[i, 2] - P[i, 2]) ** 2
-        )
-        sb = math.sqrt(
-            (Q[k, 0] - P[k, 0]) ** 2 + (Q[k, 1] - P[k, 1]) ** 2 + (Q[k, 2] - P[k, 2]) ** 2
-        )
+        sa = math.sqrt(V[i, 0] ** 2 + V[i, 1] ** 2 + V[i, 2] ** 2)
+        sb = math.sqrt(V[k, 0] ** 2 + V[k, 1] ** 2 + V[k, 2] ** 2)
         if closing / dist < closing_min * max(sa, sb):
             continue
         tc = closing / w2
@@ -438,6 +434,7 @@ def constrain(
     min_clearance: float,
     state: LayerState | None = None,
     anticipate: bool = True,
+    goals: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Next positions ``Q'`` (n, 3) and the number of drones the constraints changed.
 
@@ -450,6 +447,9 @@ def constrain(
     min_distance, min_clearance : the limits [m].
     state : counters updated in place (optional).
     anticipate : turn steps right ahead of oncoming drones (see the module docstring).
+    goals : (n, 3) each drone's current goal [m], optional. When given, "oncoming" is judged
+        from the directions to the goals (at the desired step's length) instead of the desired
+        steps themselves: drones of a formation bending round a solid together do not count.
     """
     P = np.ascontiguousarray(P, dtype=np.float64)
     Q = np.ascontiguousarray(Q, dtype=np.float64)
@@ -469,13 +469,22 @@ def constrain(
             state.held = np.zeros(n)
         held = state.held
     if anticipate and tree is not None:
-        ai, ak = _oncoming_candidates(P, v, vlen, tree, state)
+        if goals is None:
+            vi, vi_len = v, vlen
+        else:  # intent: toward the goal, at the desired step's length
+            gd = np.asarray(goals, dtype=np.float64) - P
+            gl = np.sqrt(np.einsum("ij,ij->i", gd, gd))
+            vi = gd * np.divide(vlen, gl, out=np.zeros_like(gl), where=gl > 1e-9)[:, None]
+            vi_len = np.where(gl > 1e-9, vlen, 0.0)
+            vi = np.ascontiguousarray(vi)
+        ai, ak = _oncoming_candidates(P, vi, vi_len, tree, state)
         if ai.size or (held is not None and held.any()):
             want = np.empty_like(Q)
             extra = HELD_ANGLE * held if held is not None else np.zeros(n)
             deflected = _deflect(
                 P,
                 Q,
+                vi,
                 ai,
                 ak,
                 ANTICIPATION_RADIUS,
