@@ -90,3 +90,8 @@ class Params(BaseModel):
         description="ours: a follower whose slot error exceeds rho_rep may step up to this "
         "multiple of d (1: off; off under paper_only)",
     )
+    safety: bool = Field(
+        True,
+        description="ours, both methods: the safety layer keeps every pair >= limits.min_distance "
+        "and every drone >= limits.min_clearance from solids, in continuous time",
+    )

@@ -79,6 +79,9 @@ class PlanResult:
     planning_time_s: float
     metrics: dict = field(default_factory=dict)
     guard_stops: int = 0  # drone-steps the guard undid or slid (ours; see Params.guard)
+    safety_interventions: int = 0  # drone-steps the safety layer changed (skyform.separation)
+    safety_deflections: int = 0  # drone-steps the layer turned right (anticipation, held back)
+    safety_held: int = 0  # drone-steps the layer held back to under half their length
     # a show (skyform.show): one record per phase (takeoff, each scene, landing), saved as
     # scenes.json in a result folder; None for a single plan
     scenes: list | None = None

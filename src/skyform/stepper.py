@@ -153,11 +153,12 @@ def no_filter(P0, P):
 
 
 @njit
-def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, path_len,
-            geo, prm, sw, grid, cell, ms, ev, scr, st):  # fmt: skip
-    """One iteration of the five-step loop (see the module's docstring). ``st`` (3,) receives the
-    smallest pair distance at the start (inf: none within rho_rep), the neighbour count (each
-    pair seen from both sides) and the active drone-obstacle entries."""
+def propose(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, geo, prm, sw,
+            grid, cell, ms, ev, scr, st):  # fmt: skip
+    """Steps 1-4 of one iteration: copies P(t) into ``P0`` and leaves the desired P(t + 1) of
+    every drone in ``P`` (the guard applied), uncommitted. ``st`` (3,) receives the smallest pair
+    distance at the start (inf: none within rho_rep), the neighbour count (each pair seen from
+    both sides) and the active drone-obstacle entries."""
     counters = scr[8]
     if counters[1] >= counters[2]:  # the Verlet lists are K iterations old: rebuild
         verlet_build(P, cell, grid, scr[0], scr[1])
@@ -179,10 +180,38 @@ def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_lead
             for c in range(3):
                 G[i, c] = P[ld, c] + offsets[i, c]
         _pass(followers, True, it, P, G, final, is_leader, geo, prm, sw, grid, ms, ev, scr, st)
+
+
+@njit
+def commit(P, P0, path_len):
+    """Step 6: path lengths from the committed displacements P(t + 1) - P(t)."""
+    for i in range(P.shape[0]):
+        path_len[i] += norm3(P[i, 0] - P0[i, 0], P[i, 1] - P0[i, 1], P[i, 2] - P0[i, 2])
+
+
+@njit
+def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, path_len,
+            geo, prm, sw, grid, cell, ms, ev, scr, st):  # fmt: skip
+    """One iteration of the five-step loop (see the module's docstring): :func:`propose`, the
+    motion filter hook, :func:`commit`. ``st`` as in :func:`propose`."""
+    propose(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, geo, prm, sw,
+            grid, cell, ms, ev, scr, st)  # fmt: skip
     # motion filter hook: P0 = P(t), P = desired P(t + 1) of all drones (see the docstring)
     no_filter(P0, P)
-    for i in range(n):
-        path_len[i] += norm3(P[i, 0] - P0[i, 0], P[i, 1] - P0[i, 1], P[i, 2] - P0[i, 2])
+    commit(P, P0, path_len)
+
+
+@njit
+def ready(it, t_max, P, final, prm, ev):
+    """Whether :func:`run` would do another iteration: -1 yes, else its status (1 all arrived,
+    2 t_max, 3 the episode table needs room)."""
+    if all_arrived(P, final, prm[P_TOL]):
+        return 1
+    if it >= t_max:
+        return 2
+    if ev[3][0] + P.shape[0] > ev[0].shape[0]:
+        return 3
+    return -1
 
 
 @njit

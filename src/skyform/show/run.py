@@ -22,6 +22,7 @@ def run_show(
     no_goal_scaled: bool = False,
     console=None,
     progress_cls=None,
+    no_safety: bool = False,
 ):
     from ..atomic import check_result_target
     from ..results import save_result
@@ -33,6 +34,7 @@ def run_show(
             ("escape", no_escape),
             ("weighted", no_weighted),
             ("goal_scaled", no_goal_scaled),
+            ("safety", no_safety),
         )
         if flag
     }
