@@ -337,7 +337,7 @@ def test_oncoming_filter_loses_no_deflection():
         v[flip] *= -1  # some oncoming
         q = p + v
         vlen = np.linalg.norm(v, axis=1)
-        ai, ak = sp._oncoming_candidates(p, v, vlen, KDTree(p))
+        ai, ak = sp._candidates(p, v, vlen, sp.CLOSING, sp.ANTICIPATION_RADIUS)
         full = KDTree(p).query_pairs(sp.ANTICIPATION_RADIUS, output_type="ndarray")
         args = (sp.ANTICIPATION_RADIUS, sp.MAX_DEFLECTION, sp.CLOSING, sp.MISS, np.zeros(n), 2.0)
         a, b = np.empty_like(q), np.empty_like(q)
@@ -365,3 +365,34 @@ def test_head_on_pair_bare_traditional_stalls_layer_passes():
         assert r.reached.all()
         assert r.trajectory[:, 0, 1].min() < -0.5
         assert min_separation_continuous(r.trajectory)[0] >= 2.0
+
+
+def test_compiled_hook_runs_the_same_layer_as_python(monkeypatch):
+    """The layer inside the compiled step (stepper.motion_filter) plans exactly what the layer
+    called from Python between the compiled propose and commit plans (Planner.PYTHON_HOOK)."""
+    from skyform.planner import Planner
+
+    data = {
+        "drones": [
+            {"start": [0, 0, 5], "goal": [20, 0, 5]},
+            {"start": [20, 0, 5], "goal": [0, 0, 5]},
+            {"start": [10, -10, 5], "goal": [10, 10, 5]},
+            {"start": [10, 12, 5], "goal": [10, -12, 5]},
+        ],
+        "obstacles": [{"type": "prism", "vertices": [[4, 4], [6, 4], [5, 6]], "height": 8}],
+        "stop": {"max_iterations": 1500},
+    }
+    runs = []
+    for python in (False, True):
+        monkeypatch.setattr(Planner, "PYTHON_HOOK", python)
+        r = plan(scenario_from_data(data))
+        runs.append(r)
+    a, b = runs
+    assert a.reached.all() and a.safety_interventions + a.safety_deflections > 0
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    np.testing.assert_array_equal(a.path_length, b.path_length)
+    assert (a.safety_interventions, a.safety_deflections, a.safety_held) == (
+        b.safety_interventions, b.safety_deflections, b.safety_held,
+    )  # fmt: skip
+    assert min_separation_continuous(a.trajectory)[0] >= 2.0
+    assert min_clearance_continuous(a.trajectory, a.setup.obstacles, floor=0.2)[0] >= 0.2

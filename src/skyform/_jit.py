@@ -28,6 +28,7 @@ _SOURCES = (
     "minima.py",
     "stepper.py",
     "field.py",
+    "separation.py",
 )
 
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import stepper
+from . import separation, stepper
 from .field import method_of
 from .kernels import drone_force, pack_params
 from .minima import MinimaState, escape_add
@@ -32,7 +32,7 @@ from .neighbours import Grid
 from .params import Method
 from .records import Event, PlanResult
 from .scenario import Scenario
-from .separation import PLAN_MARGIN, LayerState, constrain
+from .separation import PLAN_MARGIN, LayerState
 
 __all__ = ["Event", "ForceParts", "PlanResult", "Planner", "Progress", "plan"]
 
@@ -110,13 +110,22 @@ class Planner:
         # the safety layer (ours; skyform.separation): on unless params.safety is off or
         # paper_only; it runs at the motion filter hook, between propose and commit
         self.layer: LayerState | None = None
+        lim = scenario.limits
+        lprm = np.zeros(3)
         if prm.safety and not prm.paper_only:
-            self.layer = LayerState()
+            self.layer = LayerState(n)
+            lprm[:] = (1.0, lim.min_distance + PLAN_MARGIN, lim.min_clearance + PLAN_MARGIN)
+        st = self.layer if self.layer is not None else LayerState(n)
+        self._lay = (lprm, st.held, st.counters)
 
     @property
     def guard_stops(self) -> int:
         """Drone-steps the guard slid or undid so far (ours; see Params.guard)."""
         return int(self._counters[0])
+
+    # the safety layer through Python between the compiled propose and commit, one iteration per
+    # call (the reference the compiled hook is tested against; False: the compiled hook)
+    PYTHON_HOOK = False
 
     VERLET_K = 5  # [iterations] between rebuilds of the neighbour candidate lists
     VERLET_CANDIDATES = 48  # per drone; a drone with more searches the cells each iteration
@@ -133,7 +142,7 @@ class Planner:
         """The motion filter hook with the safety layer on: ``_P0`` holds P(t), ``p`` the desired
         P(t + 1) of every drone; the layer replaces ``p`` by safe next positions."""
         lim = self.scenario.limits
-        q, _ = constrain(
+        q, _ = separation.constrain(
             self._P0, self.p, self.obs, lim.min_distance + PLAN_MARGIN,
             lim.min_clearance + PLAN_MARGIN, self.layer, goals=self.goals,
         )  # fmt: skip
@@ -173,7 +182,7 @@ class Planner:
 
     def _run(self, k: int, traj, min_sep, stats) -> int:
         """Up to k compiled iterations; returns the status of :func:`skyform.stepper.run`."""
-        if self.layer is not None:
+        if self.PYTHON_HOOK and self.layer is not None:
             return self._run_layered(k, traj, min_sep, stats)
         while True:
             self.minima.room(self.n)
@@ -182,7 +191,7 @@ class Planner:
                 self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
                 self.leaders, self.followers, self._is_leader, self.path_length, self._geo,
                 self._prm, self._sw, self._grid_arrays(), self._cell, self.minima.arrays(),
-                self.minima.table(), self._scr,
+                self.minima.table(), self._scr, self._lay,
             )  # fmt: skip
             k -= it - self.iteration
             self.iteration = it
@@ -197,7 +206,7 @@ class Planner:
         st = self._scr[7]
         st[:] = (np.inf, 0.0, 0.0)
         # one iteration regardless of arrival (as a step() always was)
-        if self.layer is not None:
+        if self.PYTHON_HOOK and self.layer is not None:
             self._iterate_layered(st)
             self.iteration = it0 + 1
             self.last_stats = st.copy()
@@ -206,7 +215,7 @@ class Planner:
             it0, self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
             self.leaders, self.followers, self._is_leader, self.path_length, self._geo,
             self._prm, self._sw, self._grid_arrays(), self._cell, self.minima.arrays(),
-            self.minima.table(), self._scr, st,
+            self.minima.table(), self._scr, self._lay, st,
         )  # fmt: skip
         self.iteration = it0 + 1
         self.last_stats = st.copy()

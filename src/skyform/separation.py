@@ -35,12 +35,12 @@ clearance along each segment, :func:`min_clearance_continuous`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from scipy.spatial import KDTree
 
+from ._jit import njit
+from .neighbours import ball, build_grid
 from .obstacles import ObstacleArrays, clearance, clearance_normal_one
 
 # [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
@@ -53,25 +53,38 @@ HELD_ANGLE = math.radians(90.0)  # [rad] extra right turn of a drone held back f
 HELD_RISE, HELD_DECAY = 0.1, 0.05  # per iteration held back / free
 MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
-VERLET_SKIN = 2.0  # [m] extra radius of the cached anticipation pairs
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
 DYKSTRA_SWEEPS = 12
 
 
-@dataclass
 class LayerState:
-    """Counters kept across iterations (the planner holds one)."""
+    """What the layer keeps across iterations (the planner holds one): ``counters`` (3,) int64 =
+    interventions, deflections, held steps; ``held`` (n,) in [0, 1], how long each drone has been
+    held back (sized on first use)."""
 
-    interventions: int = 0  # drone-steps the constraints changed (shortened or slid)
-    deflections: int = 0  # drone-steps turned right (anticipation or held back)
-    held_steps: int = 0  # drone-steps the constraints held back to under half their length
-    held: np.ndarray | None = None  # (n,) in [0, 1]: how long each drone has been held back
-    verlet_ref: np.ndarray | None = None  # positions at the last anticipation pair query
-    verlet_pairs: tuple | None = None  # the pairs found then (within radius + VERLET_SKIN)
+    def __init__(self, n: int = 0):
+        self.counters = np.zeros(3, np.int64)
+        self.held = np.zeros(n)
+
+    @property
+    def interventions(self) -> int:
+        """Drone-steps the constraints changed (shortened or slid)."""
+        return int(self.counters[0])
+
+    @property
+    def deflections(self) -> int:
+        """Drone-steps turned right (anticipation or held back)."""
+        return int(self.counters[1])
+
+    @property
+    def held_steps(self) -> int:
+        """Drone-steps the constraints held back to under a quarter of their length^2 (half
+        their length)."""
+        return int(self.counters[2])
 
 
 # --- the layer's kernels -----------------------------------------------------------------------
-@nb.njit(cache=True)
+@njit
 def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, miss_max, extra, cap, out):
     """Anticipation: turn each drone's desired step right when another drone within ``radius``
     is ahead on a collision course. Writes the desired points to ``out``; returns the count."""
@@ -139,7 +152,7 @@ def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, miss_max, extra, c
     return count
 
 
-@nb.njit(cache=True)
+@njit
 def _constrain_kernel(P, Q, pi, pk, D, C, oi, of, poly, sweeps, out):
     """Constraints, projection and exact line search (see the module's docstring). Returns the
     number of drones whose step was changed."""
@@ -277,9 +290,9 @@ def _constrain_kernel(P, Q, pi, pk, D, C, oi, of, poly, sweeps, out):
 _EMPTY_I = np.empty(0, np.int64)
 
 
-@nb.njit(cache=True)
+@njit
 def _flow_flags(v, vlen, closing):
-    """odd, at rest, plain (moving, not odd) flags and their counts; see _oncoming_candidates."""
+    """odd, at rest, plain (moving, not odd) flags and their counts; see _candidates."""
     n = v.shape[0]
     c0, c1, c2 = np.median(v[:, 0]), np.median(v[:, 1]), np.median(v[:, 2])
     odd = np.zeros(n, np.bool_)
@@ -301,56 +314,166 @@ def _flow_flags(v, vlen, closing):
     return odd, rest, plain, no, nr, npl
 
 
-def _all_within(P, tree, state: LayerState | None) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs within ANTICIPATION_RADIUS (and some beyond): a Verlet list kept in ``state``,
-    queried at the radius + VERLET_SKIN and reused while no drone has moved more than half the
-    skin from where it was then (a pair now within the radius was within radius + skin then)."""
-    if state is not None and state.verlet_ref is not None:
-        ref = state.verlet_ref
-        if ref.shape == P.shape:
-            d = P - ref
-            if float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d)))) <= 0.5 * VERLET_SKIN:
-                return state.verlet_pairs
-    r = ANTICIPATION_RADIUS + (VERLET_SKIN if state is not None else 0.0)
-    pr = tree.query_pairs(r, output_type="ndarray").reshape(-1, 2)
-    out = pr[:, 0].astype(np.int64), pr[:, 1].astype(np.int64)
-    if state is not None:
-        state.verlet_ref = P.copy()
-        state.verlet_pairs = out
-    return out
+@njit
+def _grid(P, cell):
+    """A cell grid of P (cell side ``cell``): (cells, head, order) for neighbours.ball."""
+    n = P.shape[0]
+    cells = np.empty((n, 3), np.int64)
+    t = 16  # buckets: a power of two >= 2 n (neighbours.table_size)
+    while t < 2 * n:
+        t *= 2
+    head = np.empty(t + 1, np.int64)
+    order = np.empty(n, np.int64)
+    build_grid(P, cell, cells, head, order)
+    return cells, head, order
 
 
-def _oncoming_candidates(P, v, vlen, tree, state=None) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs within ANTICIPATION_RADIUS that can pass the closing test of :func:`_deflect`.
+@njit
+def _candidates(P, v, vlen, closing, radius):
+    """Pairs (i, k) within ``radius`` that can pass the closing test of :func:`_deflect`.
 
     That test needs ``|v_i - v_k| >= CLOSING max(|v_i|, |v_k|) > 0``. With ``c`` the median
     desired step, a moving drone is *odd* when ``|v_i - c| >= CLOSING / 2 |v_i|``. Two moving
     drones that are not odd have ``|v_i - v_k| < CLOSING / 2 (|v_i| + |v_k|)`` and fail the test;
     two drones at rest have ``v_i - v_k = 0``. So only the pairs of an odd drone with any other,
-    and of a moving drone with one at rest, are searched: in a formation flying together, few.
-    Pairs may come twice; :func:`_deflect` is idempotent for them."""
+    and of a drone at rest with a moving one that is not odd, are listed (in a formation flying
+    together, few), from a cell grid of side ``radius``. Pairs may come twice; :func:`_deflect`
+    is idempotent for them."""
     n = P.shape[0]
-    odd, rest, plain, n_odd, n_rest, n_plain = _flow_flags(v, vlen, CLOSING)
-    if n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd):
-        return _all_within(P, tree, state)
-    out_i, out_k = [], []
-    if n_odd:
-        idx = np.nonzero(odd)[0]
-        m = KDTree(P[idx]).sparse_distance_matrix(tree, ANTICIPATION_RADIUS, output_type="ndarray")
-        i, j = idx[m["i"]], m["j"]
-        keep = i != j
-        out_i.append(i[keep])
-        out_k.append(j[keep])
-    if n_rest and n_plain:
-        a_idx, b_idx = np.nonzero(plain)[0], np.nonzero(rest)[0]
-        m = KDTree(P[a_idx]).sparse_distance_matrix(
-            KDTree(P[b_idx]), ANTICIPATION_RADIUS, output_type="ndarray"
-        )
-        out_i.append(a_idx[m["i"]])
-        out_k.append(b_idx[m["j"]])
-    if not out_i:
-        return _EMPTY_I, _EMPTY_I
-    return np.concatenate(out_i).astype(np.int64), np.concatenate(out_k).astype(np.int64)
+    odd, rest, plain, n_odd, n_rest, n_plain = _flow_flags(v, vlen, closing)
+    every = n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd > 0)
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    if n_odd == 0 and (n_rest == 0 or n_plain == 0):
+        return pi, pk
+    cells, head, order = _grid(P, radius)
+    kk = np.empty(n, np.int64)
+    dd = np.empty(n)
+    total = 0
+    for sweep in range(2):  # count, then fill
+        if sweep == 1:
+            pi = np.empty(total, np.int64)
+            pk = np.empty(total, np.int64)
+        q = 0
+        for i in range(n):
+            if not (every or odd[i] or (rest[i] and n_plain > 0)):
+                continue
+            c = ball(i, P, radius, cells, head, order, kk, dd)
+            for t in range(c):
+                k = kk[t]
+                if every:
+                    if k < i:
+                        continue
+                elif not odd[i] and not plain[k]:
+                    continue
+                if sweep == 1:
+                    pi[q] = i
+                    pk[q] = k
+                q += 1
+        total = q
+    return pi, pk
+
+
+@njit
+def _pairs_within(P, radius):
+    """Pairs (i < k) within ``radius`` from a cell grid, sorted by i."""
+    n = P.shape[0]
+    cells, head, order = _grid(P, radius)
+    kk = np.empty(n, np.int64)
+    dd = np.empty(n)
+    total = 0
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            pi = np.empty(total, np.int64)
+            pk = np.empty(total, np.int64)
+        q = 0
+        for i in range(n):
+            c = ball(i, P, radius, cells, head, order, kk, dd)
+            for t in range(c):
+                if kk[t] > i:
+                    if sweep == 1:
+                        pi[q] = i
+                        pk[q] = kk[t]
+                    q += 1
+        total = q
+    return pi, pk
+
+
+@njit
+def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, held, counters):
+    """The safety layer at the planner's motion filter hook (compiled; :func:`constrain` is its
+    array interface). ``P0`` (n, 3) the positions now, feasible; ``P`` the desired next
+    positions, replaced in place by safe ones; ``G`` each drone's current goal (the intent of
+    the anticipation when ``use_goals``, else the desired steps). ``held`` (n,) and
+    ``counters`` (3,) = interventions, deflections, held steps are updated (``held`` only when
+    ``use_held``). Returns the number of drones whose step the constraints changed."""
+    n = P.shape[0]
+    if n == 0:
+        return 0
+    v = np.empty((n, 3))
+    vlen = np.empty(n)
+    step = 0.0
+    for i in range(n):
+        a0, a1, a2 = P[i, 0] - P0[i, 0], P[i, 1] - P0[i, 1], P[i, 2] - P0[i, 2]
+        v[i, 0], v[i, 1], v[i, 2] = a0, a1, a2
+        vlen[i] = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        step = max(step, vlen[i])
+    Q = P.copy()
+    deflected = 0
+    if anticipate and n >= 2:
+        if use_goals:  # intent: toward the goal, at the desired step's length
+            vi = np.zeros((n, 3))
+            vi_len = np.zeros(n)
+            for i in range(n):
+                g0, g1, g2 = G[i, 0] - P0[i, 0], G[i, 1] - P0[i, 1], G[i, 2] - P0[i, 2]
+                gl = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+                if gl > 1e-9:
+                    f = vlen[i] / gl
+                    vi[i, 0], vi[i, 1], vi[i, 2] = g0 * f, g1 * f, g2 * f
+                    vi_len[i] = vlen[i]
+        else:
+            vi, vi_len = v, vlen
+        ai, ak = _candidates(P0, vi, vi_len, CLOSING, ANTICIPATION_RADIUS)
+        any_held = False
+        if use_held:
+            for i in range(n):
+                if held[i] > 0.0:
+                    any_held = True
+                    break
+        if ai.shape[0] or any_held:
+            extra = np.zeros(n)
+            if use_held:
+                for i in range(n):
+                    extra[i] = HELD_ANGLE * held[i]
+            deflected = _deflect(P0, P, vi, ai, ak, ANTICIPATION_RADIUS, MAX_DEFLECTION, CLOSING,
+                                 MISS, extra, MAX_TURN, Q)  # fmt: skip
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    if n >= 2:
+        pi, pk = _pairs_within(P0, D + 2.0 * step + 2 * BUFFER)
+    changed = _constrain_kernel(P0, Q, pi, pk, D, C, oi, of, poly, DYKSTRA_SWEEPS, P)
+    counters[0] += changed
+    counters[1] += deflected
+    if use_held and anticipate:
+        if changed:
+            for i in range(n):
+                w2 = 0.0
+                g2 = 0.0
+                for c in range(3):
+                    w2 += (Q[i, c] - P0[i, c]) ** 2
+                    g2 += (P[i, c] - P0[i, c]) ** 2
+                blocked = w2 > 0.0 and g2 < 0.25 * w2  # held back: under half its length
+                if blocked:
+                    counters[2] += 1
+                    held[i] = min(held[i] + HELD_RISE, 1.0)
+                else:
+                    held[i] = max(held[i] - HELD_DECAY, 0.0)
+        else:
+            for i in range(n):
+                held[i] = max(held[i] - HELD_DECAY, 0.0)
+    return changed
 
 
 def constrain(
@@ -363,102 +486,43 @@ def constrain(
     anticipate: bool = True,
     goals: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
-    """Next positions ``Q'`` (n, 3) and the number of drones the constraints changed.
+    """Next positions ``Q'`` (n, 3) and the number of drones the constraints changed: the array
+    interface of :func:`filter_step`, the function the planner's compiled step runs.
 
     Parameters
     ----------
     P : (n, 3) positions now [m], feasible (pairs >= min_distance, clearances >= min_clearance,
         z >= 0).
     Q : (n, 3) desired next positions [m].
-    obstacles : the solids (vertical cylinders and cones standing on z = 0).
+    obstacles : the solids (any shape of :mod:`skyform.obstacles`; convex).
     min_distance, min_clearance : the limits [m].
-    state : counters updated in place (optional).
+    state : counters and held-back state, updated in place (optional; without it no drone is
+        turned for being held back).
     anticipate : turn steps right ahead of oncoming drones (see the module docstring).
     goals : (n, 3) each drone's current goal [m], optional. When given, "oncoming" is judged
         from the directions to the goals (at the desired step's length) instead of the desired
         steps themselves: drones of a formation bending round a solid together do not count.
     """
     P = np.ascontiguousarray(P, dtype=np.float64)
-    Q = np.ascontiguousarray(Q, dtype=np.float64)
+    out = np.array(Q, dtype=np.float64, order="C", copy=True)
     n = P.shape[0]
-    out = np.empty_like(Q)
-    if n == 0:
-        return out, 0
-    v = Q - P
-    vlen = np.sqrt(np.einsum("ij,ij->i", v, v))
-    step = float(vlen.max())
-    pair_radius = min_distance + 2.0 * step + 2 * BUFFER
-    tree = KDTree(P) if n >= 2 else None
-    deflected = 0
-    held = None
-    if anticipate and state is not None:
-        if state.held is None or state.held.shape[0] != n:
-            state.held = np.zeros(n)
-        held = state.held
-    if anticipate and tree is not None:
-        if goals is None:
-            vi, vi_len = v, vlen
-        else:  # intent: toward the goal, at the desired step's length
-            gd = np.asarray(goals, dtype=np.float64) - P
-            gl = np.sqrt(np.einsum("ij,ij->i", gd, gd))
-            vi = gd * np.divide(vlen, gl, out=np.zeros_like(gl), where=gl > 1e-9)[:, None]
-            vi_len = np.where(gl > 1e-9, vlen, 0.0)
-            vi = np.ascontiguousarray(vi)
-        ai, ak = _oncoming_candidates(P, vi, vi_len, tree, state)
-        if ai.size or (held is not None and held.any()):
-            want = np.empty_like(Q)
-            extra = HELD_ANGLE * held if held is not None else np.zeros(n)
-            deflected = _deflect(
-                P,
-                Q,
-                vi,
-                ai,
-                ak,
-                ANTICIPATION_RADIUS,
-                MAX_DEFLECTION,
-                CLOSING,
-                MISS,
-                extra,
-                MAX_TURN,
-                want,
-            )
-            Q = want
-    if tree is not None:
-        pr = tree.query_pairs(pair_radius, output_type="ndarray").reshape(-1, 2)
-        pi, pk = pr[:, 0].astype(np.int64), pr[:, 1].astype(np.int64)
+    if state is None:
+        held, counters, use_held = np.zeros(n), np.zeros(3, np.int64), False
     else:
-        pi = pk = _EMPTY_I
+        if state.held.shape[0] != n:
+            state.held = np.zeros(n)
+        held, counters, use_held = state.held, state.counters, True
+    G = P if goals is None else np.ascontiguousarray(goals, dtype=np.float64)
     o = ObstacleArrays.of(obstacles)
-    changed = _constrain_kernel(
-        P,
-        Q,
-        pi,
-        pk,
-        float(min_distance),
-        float(min_clearance),
-        *o.table,
-        DYKSTRA_SWEEPS,
-        out,
-    )
-    if state is not None:
-        state.interventions += int(changed)
-        state.deflections += int(deflected)
-        if held is not None and changed:
-            # held back: the step kept under half its desired length
-            want2 = np.einsum("ij,ij->i", Q - P, Q - P)
-            got2 = np.einsum("ij,ij->i", out - P, out - P)
-            blocked = (want2 > 0) & (got2 < 0.25 * want2)
-            state.held_steps += int(np.count_nonzero(blocked))
-            held += np.where(blocked, HELD_RISE, -HELD_DECAY)
-            np.clip(held, 0.0, 1.0, out=held)
-        elif held is not None and held.any():
-            held -= HELD_DECAY
-            np.clip(held, 0.0, 1.0, out=held)
+    changed = filter_step(
+        P, out, G, goals is not None, float(min_distance), float(min_clearance), *o.table,
+        bool(anticipate), use_held, held, counters,
+    )  # fmt: skip
     return out, int(changed)
 
 
 # --- continuous-time measurements --------------------------------------------------------------
-@nb.njit(cache=True)
+@njit
 def _closest_linear(traj, t0, t1, ci, ck, best, bi, bk, bt):
     """Closest approach of drones ci[e], ck[e] moving linearly between consecutive frames
     t0..t1 (segments t0 -> t0+1, ..., t1-1 -> t1); updates best (1,) and its pair/frame."""
@@ -516,7 +580,7 @@ def min_separation_continuous(traj: np.ndarray, window: int = 16) -> tuple[float
     return float(best[0]), int(bi[0]), int(bk[0]), int(bt[0])
 
 
-@nb.njit(cache=True)
+@njit
 def _segment_clearance(traj, oi, of, poly, floor, best, bi, bj, bt, loose):
     """Lower bound of the clearance of every drone's straight segment from every solid; only
     segments whose Lipschitz bound falls below ``floor`` are minimised (golden section: the

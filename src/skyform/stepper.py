@@ -36,6 +36,7 @@ from .kernels import (
 from .minima import escape_add, stalled_test, track
 from .neighbours import verlet_build
 from .obstacles import inside_one
+from .separation import filter_step
 
 # stats columns per iteration
 ST_MIN_SEP, ST_PAIRS, ST_ACTIVE = 0, 1, 2
@@ -148,8 +149,22 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
 
 @njit
 def no_filter(P0, P):
-    """The motion filter that changes nothing (the hook of the safety layer)."""
+    """The motion filter that changes nothing (the hook with the safety layer off)."""
     return None
+
+
+@njit
+def motion_filter(P0, P, G, geo, lay):
+    """The motion filter hook: with ``lay = (lprm, held, counters)``, ``lprm`` = [on, D, C]
+    (the limits with the planning margin), the safety layer
+    (:func:`skyform.separation.filter_step`, goals as the intent, held-back turns) replaces the
+    desired P(t + 1) in ``P`` by safe next positions; off, nothing."""
+    lprm, held, counters = lay
+    if lprm[0] != 0.0:
+        oi, of, poly = geo
+        filter_step(P0, P, G, True, lprm[1], lprm[2], oi, of, poly, True, True, held, counters)
+    else:
+        no_filter(P0, P)
 
 
 @njit
@@ -191,13 +206,14 @@ def commit(P, P0, path_len):
 
 @njit
 def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, path_len,
-            geo, prm, sw, grid, cell, ms, ev, scr, st):  # fmt: skip
+            geo, prm, sw, grid, cell, ms, ev, scr, lay, st):  # fmt: skip
     """One iteration of the five-step loop (see the module's docstring): :func:`propose`, the
-    motion filter hook, :func:`commit`. ``st`` as in :func:`propose`."""
+    motion filter hook (:func:`motion_filter`, ``lay``), :func:`commit`. ``st`` as in
+    :func:`propose`."""
     propose(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, geo, prm, sw,
             grid, cell, ms, ev, scr, st)  # fmt: skip
     # motion filter hook: P0 = P(t), P = desired P(t + 1) of all drones (see the docstring)
-    no_filter(P0, P)
+    motion_filter(P0, P, G, geo, lay)
     commit(P, P0, path_len)
 
 
@@ -224,7 +240,7 @@ def all_arrived(P, final, tol):
 
 @njit
 def run(it, t_max, k, traj, min_sep, stats, P, P0, G, final, leader_of, offsets, leaders,
-        followers, is_leader, path_len, geo, prm, sw, grid, cell, ms, ev, scr):  # fmt: skip
+        followers, is_leader, path_len, geo, prm, sw, grid, cell, ms, ev, scr, lay):  # fmt: skip
     """Up to ``k`` iterations from iteration ``it``; records P into ``traj[it + 1]`` (when ``traj``
     has rows), the smallest pair distance into ``min_sep[it]`` and the stats into ``stats[it]``.
     Returns (iteration reached, status): 0 = k done, 1 = all arrived, 2 = t_max, 3 = the
@@ -244,7 +260,7 @@ def run(it, t_max, k, traj, min_sep, stats, P, P0, G, final, leader_of, offsets,
             return it, 3
         st = stats[it] if stats.shape[0] > it else scr[7]
         iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader,
-                path_len, geo, prm, sw, grid, cell, ms, ev, scr, st)  # fmt: skip
+                path_len, geo, prm, sw, grid, cell, ms, ev, scr, lay, st)  # fmt: skip
         if min_sep.shape[0] > it:
             min_sep[it] = st[0]
         it += 1
