@@ -101,23 +101,9 @@ def scenario(name: str, starts, goals, max_iterations: int, safety: bool = True)
 
 def run_case(name: str, starts, goals, max_iterations: int, safety: bool = True) -> dict:
     scn = scenario(name, starts, goals, max_iterations, safety)
-    from skyform import separation
-
-    spent = [0.0]
-    inner = separation.constrain
-
-    def timed(*args, **kw):  # the layer's share of the planning time
-        t = time.perf_counter()
-        try:
-            return inner(*args, **kw)
-        finally:
-            spent[0] += time.perf_counter() - t
-
-    separation.constrain = timed
-    try:
-        r = plan(scn)
-    finally:
-        separation.constrain = inner
+    # the layer runs inside the compiled step (stepper.motion_filter): its share of the wall time
+    # is not separable; compare with --no-safety for the bare loop's time
+    r = plan(scn)
     d, *_ = min_separation_continuous(r.trajectory)
     straight = np.linalg.norm(goals - starts, axis=1)
     return {
@@ -127,7 +113,6 @@ def run_case(name: str, starts, goals, max_iterations: int, safety: bool = True)
         "path_over_straight": round(float(r.path_length.sum() / straight.sum()), 4),
         "iterations": r.iterations,
         "wall_s": round(r.planning_time_s, 3),
-        "layer_s": round(spent[0], 3),
         "safety_interventions": r.safety_interventions,
         "safety_deflections": r.safety_deflections,
         "safety_held": r.safety_held,

@@ -337,7 +337,9 @@ def test_oncoming_filter_loses_no_deflection():
         v[flip] *= -1  # some oncoming
         q = p + v
         vlen = np.linalg.norm(v, axis=1)
-        ai, ak = sp._candidates(p, v, vlen, sp.CLOSING, sp.ANTICIPATION_RADIUS)
+        ai, ak = sp._candidates(
+            p, v, vlen, sp.CLOSING, sp.ANTICIPATION_RADIUS, *sp.verlet_cache(n, 100 * n)
+        )
         full = KDTree(p).query_pairs(sp.ANTICIPATION_RADIUS, output_type="ndarray")
         args = (sp.ANTICIPATION_RADIUS, sp.MAX_DEFLECTION, sp.CLOSING, sp.MISS, np.zeros(n), 2.0)
         a, b = np.empty_like(q), np.empty_like(q)

@@ -116,7 +116,8 @@ class Planner:
             self.layer = LayerState(n)
             lprm[:] = (1.0, lim.min_distance + PLAN_MARGIN, lim.min_clearance + PLAN_MARGIN)
         st = self.layer if self.layer is not None else LayerState(n)
-        self._lay = (lprm, st.held, st.counters)
+        cap = 64 * n if self.layer is not None else 0
+        self._lay = (lprm, st.held, st.counters, *separation.verlet_cache(n, cap))
 
     @property
     def guard_stops(self) -> int:
@@ -137,6 +138,14 @@ class Planner:
         """Rebuild the neighbour lists at the next iteration (call after moving drones by hand
         by more than a tiny amount)."""
         self._counters[1] = self._counters[2]
+
+    def _room_for_layer(self) -> None:
+        """Grow the anticipation's Verlet list when the layer asked for room (ameta[2])."""
+        lay = self._lay
+        need = int(lay[6][2])
+        if need > lay[4].shape[0]:
+            self._lay = (*lay[:4], np.zeros(2 * need, np.int64), np.zeros(2 * need, np.int64),
+                         lay[6])  # fmt: skip
 
     def _filter(self) -> None:
         """The motion filter hook with the safety layer on: ``_P0`` holds P(t), ``p`` the desired
@@ -195,6 +204,7 @@ class Planner:
             )  # fmt: skip
             k -= it - self.iteration
             self.iteration = it
+            self._room_for_layer()
             if status != 3:
                 return status
 
@@ -211,6 +221,7 @@ class Planner:
             self.iteration = it0 + 1
             self.last_stats = st.copy()
             return float(st[0])
+        self._room_for_layer()
         stepper.iterate(
             it0, self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
             self.leaders, self.followers, self._is_leader, self.path_length, self._geo,

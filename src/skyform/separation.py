@@ -40,7 +40,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from ._jit import njit
-from .neighbours import ball, build_grid
+from .neighbours import ball, build_grid, near
 from .obstacles import ObstacleArrays, clearance, clearance_normal_one
 
 # [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
@@ -52,6 +52,7 @@ CLOSING = 0.5  # closing speed, as a fraction of the step, from which a drone co
 HELD_ANGLE = math.radians(90.0)  # [rad] extra right turn of a drone held back for a while
 HELD_RISE, HELD_DECAY = 0.1, 0.05  # per iteration held back / free
 MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
+VERLET_SKIN = 2.0  # [m] extra radius of the anticipation's Verlet list (swaps)
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
 DYKSTRA_SWEEPS = 12
@@ -329,7 +330,43 @@ def _grid(P, cell):
 
 
 @njit
-def _candidates(P, v, vlen, closing, radius):
+def _verlet_pairs(P, radius, aref, abi, abk, ameta):
+    """All pairs within ``radius``, from a Verlet list: pairs within ``radius + VERLET_SKIN``
+    kept in ``abi, abk`` (capacity) with ``ameta`` = [count, valid, needed, rebuilds] and the
+    positions then in ``aref``, reused while no drone has moved more than half the skin since (a
+    pair now within the radius was within radius + skin then). When the capacity is short the
+    pairs are found directly and ``ameta[2]`` asks the caller for room."""
+    n = P.shape[0]
+    if ameta[1] == 1 and aref.shape[0] == n:
+        far = False
+        lim = (0.5 * VERLET_SKIN) ** 2
+        for i in range(n):
+            d2 = 0.0
+            for c in range(3):
+                d2 += (P[i, c] - aref[i, c]) ** 2
+            if d2 > lim:
+                far = True
+                break
+        if not far:
+            c = ameta[0]
+            return abi[:c].copy(), abk[:c].copy()
+    pi, pk = _pairs_within(P, radius + VERLET_SKIN)
+    c = pi.shape[0]
+    if c <= abi.shape[0] and aref.shape[0] == n:
+        abi[:c] = pi
+        abk[:c] = pk
+        aref[:, :] = P
+        ameta[0] = c
+        ameta[1] = 1
+        ameta[3] += 1
+    else:
+        ameta[1] = 0
+        ameta[2] = max(ameta[2], c)
+    return pi, pk
+
+
+@njit
+def _candidates(P, v, vlen, closing, radius, aref, abi, abk, ameta):
     """Pairs (i, k) within ``radius`` that can pass the closing test of :func:`_deflect`.
 
     That test needs ``|v_i - v_k| >= CLOSING max(|v_i|, |v_k|) > 0``. With ``c`` the median
@@ -344,6 +381,8 @@ def _candidates(P, v, vlen, closing, radius):
     every = n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd > 0)
     pi = np.empty(0, np.int64)
     pk = np.empty(0, np.int64)
+    if every:  # a swap: every pair within the radius, from the Verlet list
+        return _verlet_pairs(P, radius, aref, abi, abk, ameta)
     if n_odd == 0 and (n_rest == 0 or n_plain == 0):
         return pi, pk
     cells, head, order = _grid(P, radius)
@@ -375,6 +414,26 @@ def _candidates(P, v, vlen, closing, radius):
 
 
 @njit
+def _sort_runs(pi, pk):
+    """Sort pk within each run of equal pi (pi ascending already): one order of the constraints
+    whichever search found them (Dykstra's projection depends on the order)."""
+    a = 0
+    m = pi.shape[0]
+    while a < m:
+        b = a
+        while b + 1 < m and pi[b + 1] == pi[a]:
+            b += 1
+        for x in range(a + 1, b + 1):
+            v = pk[x]
+            y = x - 1
+            while y >= a and pk[y] > v:
+                pk[y + 1] = pk[y]
+                y -= 1
+            pk[y + 1] = v
+        a = b + 1
+
+
+@njit
 def _pairs_within(P, radius):
     """Pairs (i < k) within ``radius`` from a cell grid, sorted by i."""
     n = P.shape[0]
@@ -398,17 +457,49 @@ def _pairs_within(P, radius):
                         pk[q] = kk[t]
                     q += 1
         total = q
+    _sort_runs(pi, pk)
     return pi, pk
 
 
 @njit
-def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, held, counters):
+def _pairs_near(P, radius, grid, kk, dd):
+    """Pairs (i < k) within ``radius`` from the planner's Verlet neighbour lists."""
+    cells, head, order, nb, nbc = grid
+    n = P.shape[0]
+    total = 0
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            pi = np.empty(total, np.int64)
+            pk = np.empty(total, np.int64)
+        q = 0
+        for i in range(n):
+            c = near(i, P, radius, cells, head, order, nb, nbc, kk, dd)
+            for t in range(c):
+                if kk[t] > i:
+                    if sweep == 1:
+                        pi[q] = i
+                        pk[q] = kk[t]
+                    q += 1
+        total = q
+    _sort_runs(pi, pk)
+    return pi, pk
+
+
+@njit
+def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, held, counters,
+                grid, kk, dd, rmax, aref, abi, abk, ameta):  # fmt: skip
     """The safety layer at the planner's motion filter hook (compiled; :func:`constrain` is its
     array interface). ``P0`` (n, 3) the positions now, feasible; ``P`` the desired next
     positions, replaced in place by safe ones; ``G`` each drone's current goal (the intent of
     the anticipation when ``use_goals``, else the desired steps). ``held`` (n,) and
     ``counters`` (3,) = interventions, deflections, held steps are updated (``held`` only when
-    ``use_held``). Returns the number of drones whose step the constraints changed."""
+    ``use_held``). ``grid`` (cells, head, order, nb, nbc) are the planner's neighbour lists,
+    valid for pairs within ``rmax`` at ``P0`` (``kk``, ``dd`` (n,) scratch); the constraint pairs
+    come from them when their radius is within ``rmax``, else from a grid of their own.
+    ``aref, abi, abk, ameta``: the Verlet list of the anticipation (:func:`_verlet_pairs`).
+    Returns the number of drones whose step the constraints changed."""
     n = P.shape[0]
     if n == 0:
         return 0
@@ -435,7 +526,7 @@ def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, h
                     vi_len[i] = vlen[i]
         else:
             vi, vi_len = v, vlen
-        ai, ak = _candidates(P0, vi, vi_len, CLOSING, ANTICIPATION_RADIUS)
+        ai, ak = _candidates(P0, vi, vi_len, CLOSING, ANTICIPATION_RADIUS, aref, abi, abk, ameta)
         any_held = False
         if use_held:
             for i in range(n):
@@ -451,8 +542,11 @@ def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, h
                                  MISS, extra, MAX_TURN, Q)  # fmt: skip
     pi = np.empty(0, np.int64)
     pk = np.empty(0, np.int64)
-    if n >= 2:
-        pi, pk = _pairs_within(P0, D + 2.0 * step + 2 * BUFFER)
+    radius = D + 2.0 * step + 2 * BUFFER
+    if n >= 2 and radius <= rmax:
+        pi, pk = _pairs_near(P0, radius, grid, kk, dd)
+    elif n >= 2:
+        pi, pk = _pairs_within(P0, radius)
     changed = _constrain_kernel(P0, Q, pi, pk, D, C, oi, of, poly, DYKSTRA_SWEEPS, P)
     counters[0] += changed
     counters[1] += deflected
@@ -474,6 +568,12 @@ def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, h
             for i in range(n):
                 held[i] = max(held[i] - HELD_DECAY, 0.0)
     return changed
+
+
+def verlet_cache(n: int, capacity: int = 0) -> tuple:
+    """Buffers of the anticipation's Verlet list for n drones (capacity 0: none kept)."""
+    return (np.zeros((n, 3)), np.zeros(capacity, np.int64), np.zeros(capacity, np.int64),
+            np.zeros(4, np.int64))  # fmt: skip
 
 
 def constrain(
@@ -514,9 +614,12 @@ def constrain(
         held, counters, use_held = state.held, state.counters, True
     G = P if goals is None else np.ascontiguousarray(goals, dtype=np.float64)
     o = ObstacleArrays.of(obstacles)
+    grid = (np.zeros((n, 3), np.int64), np.zeros(2, np.int64), np.zeros(n, np.int64),
+            np.zeros((n, 0), np.int64), np.full(n, -1, np.int64))  # fmt: skip
     changed = filter_step(
         P, out, G, goals is not None, float(min_distance), float(min_clearance), *o.table,
-        bool(anticipate), use_held, held, counters,
+        bool(anticipate), use_held, held, counters, grid, np.empty(n, np.int64), np.empty(n),
+        -1.0, *verlet_cache(0),
     )  # fmt: skip
     return out, int(changed)
 

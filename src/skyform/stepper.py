@@ -154,15 +154,17 @@ def no_filter(P0, P):
 
 
 @njit
-def motion_filter(P0, P, G, geo, lay):
-    """The motion filter hook: with ``lay = (lprm, held, counters)``, ``lprm`` = [on, D, C]
-    (the limits with the planning margin), the safety layer
+def motion_filter(P0, P, G, geo, grid, scr, rmax, lay):
+    """The motion filter hook: with ``lay = (lprm, held, counters, *verlet)``, ``lprm`` =
+    [on, D, C] (the limits with the planning margin), the safety layer
     (:func:`skyform.separation.filter_step`, goals as the intent, held-back turns) replaces the
-    desired P(t + 1) in ``P`` by safe next positions; off, nothing."""
-    lprm, held, counters = lay
+    desired P(t + 1) in ``P`` by safe next positions, its constraint pairs from the step's own
+    neighbour lists (valid within ``rmax`` = rho_rep at P(t)); off, nothing."""
+    lprm, held, counters, aref, abi, abk, ameta = lay
     if lprm[0] != 0.0:
         oi, of, poly = geo
-        filter_step(P0, P, G, True, lprm[1], lprm[2], oi, of, poly, True, True, held, counters)
+        filter_step(P0, P, G, True, lprm[1], lprm[2], oi, of, poly, True, True, held, counters,
+                    grid, scr[0], scr[1], rmax, aref, abi, abk, ameta)  # fmt: skip
     else:
         no_filter(P0, P)
 
@@ -213,7 +215,7 @@ def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_lead
     propose(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, geo, prm, sw,
             grid, cell, ms, ev, scr, st)  # fmt: skip
     # motion filter hook: P0 = P(t), P = desired P(t + 1) of all drones (see the docstring)
-    motion_filter(P0, P, G, geo, lay)
+    motion_filter(P0, P, G, geo, grid, scr, prm[P_RHO_REP], lay)
     commit(P, P0, path_len)
 
 
