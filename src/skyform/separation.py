@@ -17,7 +17,7 @@ induction). How (proof in docs/method.md, "Safety layer"):
    flows pass each other and a crowd form a roundabout before it jams.
 2. **Constraints** from ``P`` only, so every drone's are its own (they never involve another
    drone's next position): for each pair within ``min_distance + 2 s`` (``s`` the longest step,
-   pairs from a k-d tree) the buffered Voronoi half-space ``n . (x - m) >= min_distance / 2``
+   pairs from the planner's neighbour lists or a cell grid) the buffered Voronoi half-space ``n . (x - m) >= min_distance / 2``
    (``n`` the unit vector from the other drone, ``m`` the midpoint); for each solid within
    ``min_clearance + s`` the half-space beyond the supporting plane at the closest point,
    buffered by ``min_clearance``; the ground ``z >= 0``.
@@ -27,7 +27,9 @@ induction). How (proof in docs/method.md, "Safety layer"):
    projected point that satisfies every half-space exactly. The result is feasible whatever the
    projection achieved; the projection only makes it slide instead of stop.
 
-Everything is a pure function of arrays: :func:`constrain`. The plan's verdict is
+It runs compiled, inside the planner's compiled iteration at its motion filter hook
+(:func:`filter_step`, called by ``stepper.motion_filter``); :func:`constrain` is the same for
+plain arrays. The plan's verdict is
 :func:`plan_safety` (closest approach of linear motions, :func:`min_separation_continuous`, and
 clearance along each segment, :func:`min_clearance_continuous`).
 """
