@@ -17,7 +17,8 @@ induction). How (proof in docs/method.md, "Safety layer"):
    flows pass each other and a crowd form a roundabout before it jams.
 2. **Constraints** from ``P`` only, so every drone's are its own (they never involve another
    drone's next position): for each pair within ``min_distance + 2 s`` (``s`` the longest step,
-   pairs from the planner's neighbour lists or a cell grid) the buffered Voronoi half-space ``n . (x - m) >= min_distance / 2``
+   pairs from the planner's neighbour lists or a cell grid) the buffered Voronoi half-space
+   ``n . (x - m) >= min_distance / 2``
    (``n`` the unit vector from the other drone, ``m`` the midpoint); for each solid within
    ``min_clearance + s`` the half-space beyond the supporting plane at the closest point,
    buffered by ``min_clearance``; the ground ``z >= 0``.
