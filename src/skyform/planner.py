@@ -578,7 +578,6 @@ class Planner:
             lim.min_distance + PLAN_MARGIN,
             lim.min_clearance + PLAN_MARGIN,
             self.layer,
-            goals=self.goals,
         )
         self.path_length += _norm(q - p_now) - _norm(self.p - p_now)
         self.p[:] = q
