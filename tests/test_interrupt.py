@@ -155,6 +155,7 @@ def test_sigint_while_writing_keeps_the_previous_result(tmp_path, previous):
                 "method": "traditional",
                 "drones": drones,
                 "stop": {"max_iterations": 1000},
+                "params": {"safety": False},  # planning time is not what this tests
             },
             default_flow_style=None,
         )
