@@ -29,7 +29,6 @@ from scipy.spatial.distance import pdist
 from skyform import plan
 from skyform.obstacles import clearance, paper_distance
 from skyform.scenario import MAX_COORD, Scenario, ScenarioError, scenario_from_data
-from skyform.separation import ANTICIPATION_RADIUS
 from strategies import scenario_data
 
 EXAMPLES = settings().max_examples  # from the loaded profile
@@ -118,30 +117,16 @@ def check_free_flight(r, s: Scenario) -> None:
     traj = r.trajectory
     escaped = {(e.iteration, e.drone) for e in r.events}
     g = setup.goals[lead]
-    # with the safety layer on (ours), "nothing near" also means no drone within its
-    # anticipation radius or constraint reach, and no solid within its constraint reach
-    layer = prm.safety and not getattr(prm, "paper_only", False)
-    lim = s.limits
-    reach_d = (
-        max(prm.rho_rep, ANTICIPATION_RADIUS, lim.min_distance + 2 * prm.step)
-        if layer
-        else prm.rho_rep
-    )
     for t in range(r.iterations):
         p = traj[t]
         free = np.ones(lead.size, dtype=bool)
         if s.n_drones > 1:
             d = np.linalg.norm(p[lead][:, None, :] - p[None, :, :], axis=-1)
             d[np.arange(lead.size), lead] = np.inf
-            free &= d.min(axis=1) > reach_d * (1 + 1e-9)
+            free &= d.min(axis=1) > prm.rho_rep * (1 + 1e-9)
         if setup.obstacles.m:
             rho, _ = paper_distance(p[lead], setup.obstacles)
             free &= (rho > prm.rho_obs * (1 + 1e-9)).all(axis=1)
-            if layer:
-                c = clearance(p[lead], setup.obstacles)
-                free &= (c > (lim.min_clearance + prm.step) * (1 + 1e-9)).all(axis=1)
-        if layer:
-            free &= p[lead][:, 2] > prm.step  # the ground constraint cannot act
         to_goal = g - p[lead]
         dist = np.linalg.norm(to_goal, axis=1)
         for k in np.nonzero(free)[0]:
@@ -162,6 +147,11 @@ def check_free_flight(r, s: Scenario) -> None:
 def test_plan_properties(data, method):
     s = _scenario(data)
     r = check_plan(s, method)
+    # free flight is the paper's loop: with the safety layer on (ours; it turns and holds drones
+    # back, with a memory), check it on the same scenario planned without the layer
+    if s.params.safety:
+        s = s.model_copy(update={"params": s.params.model_copy(update={"safety": False})})
+        r = plan(s, method)
     check_free_flight(r, s)
 
 
