@@ -153,7 +153,7 @@ class Planner:
         lim = self.scenario.limits
         q, _ = separation.constrain(
             self._P0, self.p, self.obs, lim.min_distance + PLAN_MARGIN,
-            lim.min_clearance + PLAN_MARGIN, self.layer, goals=self.goals,
+            lim.min_clearance + PLAN_MARGIN, self.layer,
         )  # fmt: skip
         self.p[:] = q
 
