@@ -221,6 +221,11 @@ def check_guard_promises(r, s: Scenario) -> None:
 def test_plan_properties(data, method):
     s = _scenario(data)
     r = check_plan(s, method)
+    # free flight is the paper's loop: with the safety layer on (ours; it turns and holds drones
+    # back, with a memory), check it on the same scenario planned without the layer
+    if s.params.safety:
+        s = s.model_copy(update={"params": s.params.model_copy(update={"safety": False})})
+        r = plan(s, method)
     check_free_flight(r, s)
     check_guard_promises(r, s)
 

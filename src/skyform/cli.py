@@ -56,8 +56,16 @@ def run(
         bool,
         typer.Option("--no-goal-scaled", help="improved method with the traditional repulsion"),
     ] = False,
+    no_safety: Annotated[
+        bool, typer.Option("--no-safety", help="without the safety layer (ours)")
+    ] = False,
+    paper_only: Annotated[
+        bool, typer.Option("--paper-only", help="the paper's bare loop: every addition of ours off")
+    ] = False,
 ) -> None:
     """Plan a scenario (or a show: a file with a `scenes` key) and report its metrics."""
+    from .flight_metrics import plan_flight_metrics
+    from .pipeline import run_summary
     from .planner import plan
     from .results import save_result
     from .scenario import scenario_from_data
@@ -68,37 +76,25 @@ def run(
         from .show.run import run_show
 
         run_show(data, source, base, method, out_dir, as_json, no_escape, no_weighted,
-                 no_goal_scaled, out, LazyProgress)  # fmt: skip
+                 no_goal_scaled, out, LazyProgress, no_safety, paper_only)  # fmt: skip
         return
-    scn = with_switches(scenario_from_data(data, source), no_escape, no_weighted, no_goal_scaled)
+    scn = with_switches(
+        scenario_from_data(data, source), no_escape=no_escape, no_weighted=no_weighted,
+        no_goal_scaled=no_goal_scaled, no_safety=no_safety, paper_only=paper_only,
+    )  # fmt: skip
     if out_dir is not None:
         check_result_target(out_dir)
     with LazyProgress(f"planning {scn.name}") as bar:
         result = plan(scn, method, progress=bar)
     if out_dir is not None:
         save_result(result, out_dir)
-    from .flight_metrics import plan_flight_metrics
-
     with LazyProgress(f"timing {scn.name}") as bar:
         m = {**result.metrics, **plan_flight_metrics(result, progress=bar)}
     if as_json:
         print(json.dumps(m))
         return
-    verdict = "all arrived" if m["reached"] == m["drones"] else "NOT all arrived"
-    out.print(
-        f"[bold]{m['scenario']}[/] ({m['method']}): {m['reached']}/{m['drones']} drones "
-        f"reached their goals ({verdict}) in {m['iterations']} iterations"
-    )
-    out.print(
-        f"  mean path {m['mean_path_length_m']} m, min separation {m['min_separation_m']} m, "
-        f"min obstacle clearance {m['min_obstacle_clearance_m']} m, "
-        f"local minima {m['local_minima']}, {m['step_time_ms']} ms/step"
-    )
-    if m["duration_s"] is not None:
-        out.print(
-            f"  flies in {m['duration_s']} s, {m['duration_ratio']} x the straight-line minimum "
-            f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
-        )
+    for line in run_summary(m):
+        out.print(line)
     if out_dir is not None:
         out.print(f"  wrote {out_dir}")
 

@@ -73,20 +73,48 @@ def check_overrides(**values) -> dict:
     return out
 
 
-def with_switches(scn, no_escape: bool, no_weighted: bool, no_goal_scaled: bool):
-    """The scenario with the improved method's parts switched off as asked."""
-    off = {
-        k: False
-        for k, flag in (
-            ("escape", no_escape),
-            ("weighted", no_weighted),
-            ("goal_scaled", no_goal_scaled),
-        )
-        if flag
-    }
-    if not off:
+SWITCHES = {
+    "no_escape": ("escape", False),
+    "no_weighted": ("weighted", False),
+    "no_goal_scaled": ("goal_scaled", False),
+    "no_safety": ("safety", False),
+    "paper_only": ("paper_only", True),
+}
+"""The command line's switches: flag -> (``Params`` field, the value the flag sets)."""
+
+
+def switch_updates(**flags: bool) -> dict:
+    """The ``Params`` updates of the command line's switches that are set (see SWITCHES)."""
+    return {SWITCHES[k][0]: SWITCHES[k][1] for k, on in flags.items() if on}
+
+
+def with_switches(scn, **flags: bool):
+    """The scenario with the switches that are set applied to its ``params``."""
+    upd = switch_updates(**flags)
+    if not upd:
         return scn
-    return scn.model_copy(update={"params": scn.params.model_copy(update=off)})
+    return scn.model_copy(update={"params": scn.params.model_copy(update=upd)})
+
+
+def run_summary(m: dict) -> list[str]:
+    """``skyform run``'s lines (rich markup) from a plan's metrics."""
+    from .separation import safety_verdict
+
+    verdict = "all arrived" if m["reached"] == m["drones"] else "NOT all arrived"
+    lines = [
+        f"[bold]{m['scenario']}[/] ({m['method']}): {m['reached']}/{m['drones']} drones "
+        f"reached their goals ({verdict}) in {m['iterations']} iterations",
+        f"  mean path {m['mean_path_length_m']} m, min separation {m['min_separation_m']} m, "
+        f"min obstacle clearance {m['min_obstacle_clearance_m']} m, "
+        f"local minima {m['local_minima']}, {m['step_time_ms']} ms/step",
+    ]
+    if m["duration_s"] is not None:
+        lines.append(
+            f"  flies in {m['duration_s']} s, {m['duration_ratio']} x the straight-line minimum "
+            f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
+        )
+    lines.append("  " + safety_verdict(m))
+    return lines
 
 
 def limit_options(values: dict) -> dict:

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import stepper
+from . import separation, stepper
 from .field import method_of
 from .kernels import S_SUBGOAL, drone_force, pack_params
 from .minima import MinimaState, escape_add
@@ -32,6 +32,7 @@ from .neighbours import Grid
 from .params import Method
 from .records import Event, PlanResult
 from .scenario import Scenario
+from .separation import PLAN_MARGIN, LayerState
 from .subgoal import SubgoalEscape
 
 __all__ = ["Event", "ForceParts", "PlanResult", "Planner", "Progress", "plan"]
@@ -115,11 +116,26 @@ class Planner:
             self._counters,
         )
         self.last_stats = np.full(3, np.nan)  # of the last step(): min sep, neighbours, active
+        # the safety layer (ours; skyform.separation): on unless params.safety is off or
+        # paper_only; it runs at the motion filter hook, between propose and commit
+        self.layer: LayerState | None = None
+        lim = scenario.limits
+        lprm = np.zeros(3)
+        if prm.safety and not prm.paper_only:
+            self.layer = LayerState(n)
+            lprm[:] = (1.0, lim.min_distance + PLAN_MARGIN, lim.min_clearance + PLAN_MARGIN)
+        st = self.layer if self.layer is not None else LayerState(n)
+        cap = 64 * n if self.layer is not None else 0
+        self._lay = (lprm, st.held, st.counters, *separation.verlet_cache(n, cap))
 
     @property
     def guard_stops(self) -> int:
         """Drone-steps the guard slid or undid so far (ours; see Params.guard)."""
         return int(self._counters[0])
+
+    # the safety layer through Python between the compiled propose and commit, one iteration per
+    # call (the reference the compiled hook is tested against; False: the compiled hook)
+    PYTHON_HOOK = False
 
     VERLET_K = 5  # [iterations] between rebuilds of the neighbour candidate lists
     VERLET_CANDIDATES = 48  # per drone; a drone with more searches the cells each iteration
@@ -132,8 +148,62 @@ class Planner:
         by more than a tiny amount)."""
         self._counters[1] = self._counters[2]
 
+    def _room_for_layer(self) -> None:
+        """Grow the anticipation's Verlet list when the layer asked for room (ameta[2])."""
+        lay = self._lay
+        need = int(lay[6][2])
+        if need > lay[4].shape[0]:
+            self._lay = (*lay[:4], np.zeros(2 * need, np.int64), np.zeros(2 * need, np.int64),
+                         lay[6])  # fmt: skip
+
+    def _filter(self) -> None:
+        """The motion filter hook with the safety layer on: ``_P0`` holds P(t), ``p`` the desired
+        P(t + 1) of every drone; the layer replaces ``p`` by safe next positions."""
+        lim = self.scenario.limits
+        q, _ = separation.constrain(
+            self._P0, self.p, self.obs, lim.min_distance + PLAN_MARGIN,
+            lim.min_clearance + PLAN_MARGIN, self.layer,
+        )  # fmt: skip
+        self.p[:] = q
+
+    def _iterate_layered(self, st) -> None:
+        """One iteration with the safety layer: compiled propose, the layer, compiled commit."""
+        stepper.propose(
+            self.iteration, self.p, self._P0, self.goals, self._final, self._leader_of,
+            self._offsets, self.leaders, self.followers, self._is_leader, self._geo, self._prm,
+            self._sw, self._grid_arrays(), self._cell, self.minima.arrays(), self.minima.table(),
+            self._scr, st,
+        )  # fmt: skip
+        self._filter()
+        stepper.commit(self.p, self._P0, self.path_length)
+
+    def _run_layered(self, k: int, traj, min_sep, stats) -> int:
+        """:meth:`_run` with the safety layer: one compiled iteration per call, the layer between
+        its proposal and its commit (same statuses, same records)."""
+        for _ in range(k):
+            self.minima.room(self.n)
+            it = self.iteration
+            status = stepper.ready(
+                it, self.max_iterations, self.p, self._final, self._prm, self.minima.table()
+            )
+            if status >= 0:
+                return status
+            st = stats[it] if stats.shape[0] > it else self._scr[7]
+            st[:] = (np.inf, 0.0, 0.0)
+            self._iterate_layered(st)
+            if min_sep.shape[0] > it:
+                min_sep[it] = st[0]
+            self.iteration = it + 1
+            if traj.shape[0]:
+                traj[it + 1] = self.p
+            if self.subgoal is not None and (self._counters[4] or self.subgoal.path):
+                self._subgoals()
+        return 0
+
     def _run(self, k: int, traj, min_sep, stats) -> int:
         """Up to k compiled iterations; returns the status of :func:`skyform.stepper.run`."""
+        if self.PYTHON_HOOK and self.layer is not None:
+            return self._run_layered(k, traj, min_sep, stats)
         while True:
             self.minima.room(self.n)
             if self.subgoal is not None and self.subgoal.path:
@@ -143,10 +213,11 @@ class Planner:
                 self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
                 self.leaders, self.followers, self._is_leader, self.path_length, self._geo,
                 self._prm, self._sw, self._grid_arrays(), self._cell, self.minima.arrays(),
-                self.minima.table(), self._scr,
+                self.minima.table(), self._scr, self._lay,
             )  # fmt: skip
             k -= it - self.iteration
             self.iteration = it
+            self._room_for_layer()
             if self.subgoal is not None and (status == 4 or self.subgoal.path):
                 self._subgoals()
                 if status == 4 or (status == 0 and k > 0):
@@ -170,12 +241,16 @@ class Planner:
         st = self._scr[7]
         st[:] = (np.inf, 0.0, 0.0)
         # one iteration regardless of arrival (as a step() always was)
-        stepper.iterate(
-            it0, self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
-            self.leaders, self.followers, self._is_leader, self.path_length, self._geo,
-            self._prm, self._sw, self._grid_arrays(), self._cell, self.minima.arrays(),
-            self.minima.table(), self._scr, st,
-        )  # fmt: skip
+        if self.PYTHON_HOOK and self.layer is not None:
+            self._iterate_layered(st)
+        else:
+            self._room_for_layer()
+            stepper.iterate(
+                it0, self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
+                self.leaders, self.followers, self._is_leader, self.path_length, self._geo,
+                self._prm, self._sw, self._grid_arrays(), self._cell, self.minima.arrays(),
+                self.minima.table(), self._scr, self._lay, st,
+            )  # fmt: skip
         self.iteration = it0 + 1
         self.last_stats = st.copy()
         if self.subgoal is not None and (self._counters[4] or self.subgoal.path):
@@ -264,6 +339,9 @@ class Planner:
             events=self.events,
             planning_time_s=elapsed,
             guard_stops=self.guard_stops,
+            safety_interventions=self.layer.interventions if self.layer is not None else 0,
+            safety_deflections=self.layer.deflections if self.layer is not None else 0,
+            safety_held=self.layer.held_steps if self.layer is not None else 0,
         )
         from .metrics import compute_metrics
 

@@ -36,6 +36,7 @@ from .kernels import (
 from .minima import escape_add, stalled_test, track
 from .neighbours import verlet_build
 from .obstacles import inside_one
+from .separation import filter_step
 
 # stats columns per iteration
 ST_MIN_SEP, ST_PAIRS, ST_ACTIVE = 0, 1, 2
@@ -150,16 +151,33 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
 
 @njit
 def no_filter(P0, P):
-    """The motion filter that changes nothing (the hook of the safety layer)."""
+    """The motion filter that changes nothing (the hook with the safety layer off)."""
     return None
 
 
 @njit
-def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, path_len,
-            geo, prm, sw, grid, cell, ms, ev, scr, st):  # fmt: skip
-    """One iteration of the five-step loop (see the module's docstring). ``st`` (3,) receives the
-    smallest pair distance at the start (inf: none within rho_rep), the neighbour count (each
-    pair seen from both sides) and the active drone-obstacle entries."""
+def motion_filter(P0, P, G, geo, grid, scr, rmax, lay):
+    """The motion filter hook: with ``lay = (lprm, held, counters, *verlet)``, ``lprm`` =
+    [on, D, C] (the limits with the planning margin), the safety layer
+    (:func:`skyform.separation.filter_step`, the desired steps as the intent, held-back turns)
+    replaces the desired P(t + 1) in ``P`` by safe next positions, its constraint pairs from the
+    step's own neighbour lists (valid within ``rmax`` = rho_rep at P(t)); off, nothing."""
+    lprm, held, counters, aref, abi, abk, ameta = lay
+    if lprm[0] != 0.0:
+        oi, of, poly = geo
+        filter_step(P0, P, G, False, lprm[1], lprm[2], oi, of, poly, True, True, held, counters,
+                    grid, scr[0], scr[1], rmax, aref, abi, abk, ameta)  # fmt: skip
+    else:
+        no_filter(P0, P)
+
+
+@njit
+def propose(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, geo, prm, sw,
+            grid, cell, ms, ev, scr, st):  # fmt: skip
+    """Steps 1-4 of one iteration: copies P(t) into ``P0`` and leaves the desired P(t + 1) of
+    every drone in ``P`` (the guard applied), uncommitted. ``st`` (3,) receives the smallest pair
+    distance at the start (inf: none within rho_rep), the neighbour count (each pair seen from
+    both sides) and the active drone-obstacle entries."""
     counters = scr[8]
     if counters[1] >= counters[2]:  # the Verlet lists are K iterations old: rebuild
         verlet_build(P, cell, grid, scr[0], scr[1])
@@ -181,10 +199,39 @@ def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_lead
             for c in range(3):
                 G[i, c] = P[ld, c] + offsets[i, c]
         _pass(followers, True, it, P, G, final, is_leader, geo, prm, sw, grid, ms, ev, scr, st)
-    # motion filter hook: P0 = P(t), P = desired P(t + 1) of all drones (see the docstring)
-    no_filter(P0, P)
-    for i in range(n):
+
+
+@njit
+def commit(P, P0, path_len):
+    """Step 6: path lengths from the committed displacements P(t + 1) - P(t)."""
+    for i in range(P.shape[0]):
         path_len[i] += norm3(P[i, 0] - P0[i, 0], P[i, 1] - P0[i, 1], P[i, 2] - P0[i, 2])
+
+
+@njit
+def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, path_len,
+            geo, prm, sw, grid, cell, ms, ev, scr, lay, st):  # fmt: skip
+    """One iteration of the five-step loop (see the module's docstring): :func:`propose`, the
+    motion filter hook (:func:`motion_filter`, ``lay``), :func:`commit`. ``st`` as in
+    :func:`propose`."""
+    propose(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, geo, prm, sw,
+            grid, cell, ms, ev, scr, st)  # fmt: skip
+    # motion filter hook: P0 = P(t), P = desired P(t + 1) of all drones (see the docstring)
+    motion_filter(P0, P, G, geo, grid, scr, prm[P_RHO_REP], lay)
+    commit(P, P0, path_len)
+
+
+@njit
+def ready(it, t_max, P, final, prm, ev):
+    """Whether :func:`run` would do another iteration: -1 yes, else its status (1 all arrived,
+    2 t_max, 3 the episode table needs room)."""
+    if all_arrived(P, final, prm[P_TOL]):
+        return 1
+    if it >= t_max:
+        return 2
+    if ev[3][0] + P.shape[0] > ev[0].shape[0]:
+        return 3
+    return -1
 
 
 @njit
@@ -197,7 +244,7 @@ def all_arrived(P, final, tol):
 
 @njit
 def run(it, t_max, k, traj, min_sep, stats, P, P0, G, final, leader_of, offsets, leaders,
-        followers, is_leader, path_len, geo, prm, sw, grid, cell, ms, ev, scr):  # fmt: skip
+        followers, is_leader, path_len, geo, prm, sw, grid, cell, ms, ev, scr, lay):  # fmt: skip
     """Up to ``k`` iterations from iteration ``it``; records P into ``traj[it + 1]`` (when ``traj``
     has rows), the smallest pair distance into ``min_sep[it]`` and the stats into ``stats[it]``.
     Returns (iteration reached, status): 0 = k done, 1 = all arrived, 2 = t_max, 3 = the
@@ -221,7 +268,7 @@ def run(it, t_max, k, traj, min_sep, stats, P, P0, G, final, leader_of, offsets,
             return it, 4
         st = stats[it] if stats.shape[0] > it else scr[7]
         iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader,
-                path_len, geo, prm, sw, grid, cell, ms, ev, scr, st)  # fmt: skip
+                path_len, geo, prm, sw, grid, cell, ms, ev, scr, lay, st)  # fmt: skip
         if min_sep.shape[0] > it:
             min_sep[it] = st[0]
         it += 1

@@ -22,20 +22,19 @@ def run_show(
     no_goal_scaled: bool = False,
     console=None,
     progress_cls=None,
+    no_safety: bool = False,
+    paper_only: bool = False,
 ):
     from ..atomic import check_result_target
     from ..results import save_result
 
     show = show_from_data(data, source, base)
-    off = {
-        k: False
-        for k, flag in (
-            ("escape", no_escape),
-            ("weighted", no_weighted),
-            ("goal_scaled", no_goal_scaled),
-        )
-        if flag
-    }
+    from ..pipeline import switch_updates
+
+    off = switch_updates(
+        no_escape=no_escape, no_weighted=no_weighted, no_goal_scaled=no_goal_scaled,
+        no_safety=no_safety, paper_only=paper_only,
+    )  # fmt: skip
     upd: dict = {}
     if off:
         upd["params"] = show.spec.params.model_copy(update=off)

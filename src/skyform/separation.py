@@ -1,0 +1,808 @@
+"""The safety layer (ours): every iteration's motion keeps its distances in continuous time.
+
+The planner computes every drone's desired next position ``Q`` from its positions ``P``; the
+layer returns next positions ``Q'`` such that, with all drones moving together along the
+straight segments ``P_i -> Q'_i`` over the same interval,
+
+- every pair stays >= ``min_distance`` apart at every instant of the interval, and
+- every drone stays >= ``min_clearance`` from every solid and at or above the ground (z >= 0)
+  at every instant,
+
+provided ``P`` itself satisfies both (true at the start by the scenario checks, and then by
+induction). How (proof in docs/method.md, "Safety layer"):
+
+1. **Anticipation** (the way out of gridlock): a drone with another drone within
+   ``ANTICIPATION_RADIUS`` ahead of it on a collision course turns its desired step to the right
+   (about the vertical), by more the closer that drone is. Everyone keeping right makes opposed
+   flows pass each other and a crowd form a roundabout before it jams.
+2. **Constraints** from ``P`` only, so every drone's are its own (they never involve another
+   drone's next position): for each pair within ``min_distance + 2 s`` (``s`` the longest step,
+   pairs from the planner's neighbour lists or a cell grid) the buffered Voronoi half-space
+   ``n . (x - m) >= min_distance / 2``
+   (``n`` the unit vector from the other drone, ``m`` the midpoint); for each solid within
+   ``min_clearance + s`` the half-space beyond the supporting plane at the closest point,
+   buffered by ``min_clearance``; the ground ``z >= 0``.
+3. **Projection**: the desired point is projected onto the intersection of its half-spaces by a
+   few sweeps of Dykstra's algorithm, then pulled back to at most the desired step's length.
+4. **Exact line search** from ``P_i`` (feasible): the largest fraction of the step toward the
+   projected point that satisfies every half-space exactly. The result is feasible whatever the
+   projection achieved; the projection only makes it slide instead of stop.
+
+It runs compiled, inside the planner's compiled iteration at its motion filter hook
+(:func:`filter_step`, called by ``stepper.motion_filter``); :func:`constrain` is the same for
+plain arrays. The plan's verdict is
+:func:`plan_safety` (closest approach of linear motions, :func:`min_separation_continuous`, and
+clearance along each segment, :func:`min_clearance_continuous`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import KDTree
+
+from ._jit import njit
+from .neighbours import ball, build_grid, near
+from .obstacles import ObstacleArrays, clearance, clearance_normal_one
+
+# [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
+# the iterations, a few centimetres off their chords) still passes `skyform check` at the limits
+PLAN_MARGIN = 0.1
+ANTICIPATION_RADIUS = 12.0  # [m] drones ahead within this make a drone keep right
+MAX_DEFLECTION = math.radians(75.0)  # [rad] right turn of the desired step when one is close
+CLOSING = 0.5  # closing speed, as a fraction of the step, from which a drone counts as oncoming
+HELD_ANGLE = math.radians(90.0)  # [rad] extra right turn of a drone held back for a while
+HELD_RISE, HELD_DECAY = 0.1, 0.05  # per iteration held back / free
+MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
+VERLET_SKIN = 2.0  # [m] extra radius of the anticipation's Verlet list (swaps)
+MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
+BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
+DYKSTRA_SWEEPS = 12
+
+
+class LayerState:
+    """What the layer keeps across iterations (the planner holds one): ``counters`` (3,) int64 =
+    interventions, deflections, held steps; ``held`` (n,) in [0, 1], how long each drone has been
+    held back (sized on first use)."""
+
+    def __init__(self, n: int = 0):
+        self.counters = np.zeros(3, np.int64)
+        self.held = np.zeros(n)
+
+    @property
+    def interventions(self) -> int:
+        """Drone-steps the constraints changed (shortened or slid)."""
+        return int(self.counters[0])
+
+    @property
+    def deflections(self) -> int:
+        """Drone-steps turned right (anticipation or held back)."""
+        return int(self.counters[1])
+
+    @property
+    def held_steps(self) -> int:
+        """Drone-steps the constraints held back to under a quarter of their length^2 (half
+        their length)."""
+        return int(self.counters[2])
+
+
+# --- the layer's kernels -----------------------------------------------------------------------
+@njit
+def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, miss_max, extra, cap, out):
+    """Anticipation: turn each drone's desired step right when another drone within ``radius``
+    is ahead on a collision course. Writes the desired points to ``out``; returns the count."""
+    n = P.shape[0]
+    w = np.zeros(n)
+    for e in range(pi.shape[0]):
+        i, k = pi[e], pk[e]
+        dx = P[k, 0] - P[i, 0]
+        dy = P[k, 1] - P[i, 1]
+        dz = P[k, 2] - P[i, 2]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if dist >= radius or dist <= 0.0:
+            continue
+        # relative intended velocity (V: the goal directions, or the desired steps)
+        wx = V[k, 0] - V[i, 0]
+        wy = V[k, 1] - V[i, 1]
+        wz = V[k, 2] - V[i, 2]
+        w2 = wx * wx + wy * wy + wz * wz
+        closing = -(dx * wx + dy * wy + dz * wz)
+        if w2 <= 0.0 or closing <= 0.0:
+            continue
+        # only drones closing fast (head-on or crossing; not formation peers flying together)
+        sa = math.sqrt(V[i, 0] ** 2 + V[i, 1] ** 2 + V[i, 2] ** 2)
+        sb = math.sqrt(V[k, 0] ** 2 + V[k, 1] ** 2 + V[k, 2] ** 2)
+        if closing / dist < closing_min * max(sa, sb):
+            continue
+        tc = closing / w2
+        mx, my, mz = dx + tc * wx, dy + tc * wy, dz + tc * wz
+        miss = math.sqrt(mx * mx + my * my + mz * mz)
+        if miss >= miss_max:
+            continue
+        f = 1.0 - dist / radius
+        for a, sgn in ((i, 1.0), (k, -1.0)):
+            # "ahead" of a: the other is in front of a's own motion
+            vx = Q[a, 0] - P[a, 0]
+            vy = Q[a, 1] - P[a, 1]
+            vz = Q[a, 2] - P[a, 2]
+            if sgn * (dx * vx + dy * vy + dz * vz) > 0.0 and f > w[a]:
+                w[a] = f
+    count = 0
+    for i in range(n):
+        vx = Q[i, 0] - P[i, 0]
+        vy = Q[i, 1] - P[i, 1]
+        vz = Q[i, 2] - P[i, 2]
+        out[i, 0], out[i, 1], out[i, 2] = Q[i, 0], Q[i, 1], Q[i, 2]
+        if w[i] <= 0.0 and extra[i] <= 0.0:
+            continue
+        s = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if s <= 0.0:
+            continue
+        ux, uy, uz = vx / s, vy / s, vz / s
+        hz = math.sqrt(ux * ux + uy * uy)
+        if hz > 1e-3:  # right of the motion, horizontal: u x z
+            rx, ry, rz = uy / hz, -ux / hz, 0.0
+        else:  # (almost) vertical motion: u x x
+            rx, ry, rz = 0.0, uz, -uy
+            rn = math.sqrt(ry * ry + rz * rz)
+            rx, ry, rz = 0.0, ry / rn, rz / rn
+        th = min(max_angle * w[i] + extra[i], cap)
+        c, sn = math.cos(th), math.sin(th)
+        out[i, 0] = P[i, 0] + s * (c * ux + sn * rx)
+        out[i, 1] = P[i, 1] + s * (c * uy + sn * ry)
+        out[i, 2] = P[i, 2] + s * (c * uz + sn * rz)
+        count += 1
+    return count
+
+
+@njit
+def _constrain_kernel(P, Q, pi, pk, D, C, oi, of, poly, sweeps, out):
+    """Constraints, projection and exact line search (see the module's docstring). Returns the
+    number of drones whose step was changed."""
+    n = P.shape[0]
+    m = oi.shape[0]
+    # longest step, for the obstacle candidates
+    s = 0.0
+    for i in range(n):
+        dd = 0.0
+        for c in range(3):
+            dd += (Q[i, c] - P[i, c]) ** 2
+        s = max(s, math.sqrt(dd))
+    # constraint counts per drone: pairs, obstacles, ground
+    cnt = np.ones(n, np.int64)
+    for e in range(pi.shape[0]):
+        cnt[pi[e]] += 1
+        cnt[pk[e]] += 1
+    near = np.zeros((n, m), np.bool_)
+    cl = np.empty((n, m))
+    nr = np.empty((n, m, 3))
+    for i in range(n):
+        for j in range(m):
+            # bounding test before the exact geometry
+            hx = P[i, 0] - of[j, 0]
+            hy = P[i, 1] - of[j, 1]
+            if math.sqrt(hx * hx + hy * hy) - of[j, 2] > C + s + 1e-9:
+                continue
+            if P[i, 2] - of[j, 3] > C + s + 1e-9:
+                continue
+            v, a, b, g = clearance_normal_one(oi, of, poly, j, P[i, 0], P[i, 1], P[i, 2])
+            if v <= C + s + 1e-9:
+                near[i, j] = True
+                cl[i, j] = v
+                nr[i, j, 0], nr[i, j, 1], nr[i, j, 2] = a, b, g
+                cnt[i] += 1
+    start = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        start[i + 1] = start[i] + cnt[i]
+    A = np.empty((start[n], 3))
+    B = np.empty(start[n])
+    fill = start[:n].copy()
+    for i in range(n):  # the ground z >= 0
+        f = fill[i]
+        A[f, 0], A[f, 1], A[f, 2] = 0.0, 0.0, 1.0
+        B[f] = 0.0
+        fill[i] += 1
+    half = 0.5 * D + BUFFER
+    for e in range(pi.shape[0]):
+        i, k = pi[e], pk[e]
+        ex = P[i, 0] - P[k, 0]
+        ey = P[i, 1] - P[k, 1]
+        ez = P[i, 2] - P[k, 2]
+        L = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if L > 0.0:
+            ex, ey, ez = ex / L, ey / L, ez / L
+        else:
+            ex, ey, ez = 1.0, 0.0, 0.0
+        mx = 0.5 * (P[i, 0] + P[k, 0])
+        my = 0.5 * (P[i, 1] + P[k, 1])
+        mz = 0.5 * (P[i, 2] + P[k, 2])
+        nm = ex * mx + ey * my + ez * mz
+        f = fill[i]
+        A[f, 0], A[f, 1], A[f, 2] = ex, ey, ez
+        B[f] = nm + half
+        fill[i] += 1
+        f = fill[k]
+        A[f, 0], A[f, 1], A[f, 2] = -ex, -ey, -ez
+        B[f] = -nm + half
+        fill[k] += 1
+    for i in range(n):
+        for j in range(m):
+            if near[i, j]:
+                f = fill[i]
+                a, b, g = nr[i, j, 0], nr[i, j, 1], nr[i, j, 2]
+                # closest point c = P - cl * normal; half-space normal . (x - c) >= C
+                cx = P[i, 0] - cl[i, j] * a
+                cy = P[i, 1] - cl[i, j] * b
+                cz = P[i, 2] - cl[i, j] * g
+                A[f, 0], A[f, 1], A[f, 2] = a, b, g
+                B[f] = a * cx + b * cy + g * cz + C + BUFFER
+                fill[i] += 1
+    changed = 0
+    for i in range(n):
+        a0, a1 = start[i], start[i + 1]
+        qx, qy, qz = Q[i, 0], Q[i, 1], Q[i, 2]
+        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+        step = math.sqrt((qx - px) ** 2 + (qy - py) ** 2 + (qz - pz) ** 2)
+        ok = True
+        for f in range(a0, a1):
+            if A[f, 0] * qx + A[f, 1] * qy + A[f, 2] * qz < B[f]:
+                ok = False
+                break
+        if ok:
+            out[i, 0], out[i, 1], out[i, 2] = qx, qy, qz
+            continue
+        changed += 1
+        # Dykstra's projection onto the intersection of the half-spaces
+        nc = a1 - a0
+        inc = np.zeros((nc, 3))
+        x0, x1, x2 = qx, qy, qz
+        for _ in range(sweeps):
+            for f in range(a0, a1):
+                g = f - a0
+                y0, y1, y2 = x0 + inc[g, 0], x1 + inc[g, 1], x2 + inc[g, 2]
+                v = A[f, 0] * y0 + A[f, 1] * y1 + A[f, 2] * y2 - B[f]
+                if v < 0.0:
+                    z0, z1, z2 = y0 - v * A[f, 0], y1 - v * A[f, 1], y2 - v * A[f, 2]
+                else:
+                    z0, z1, z2 = y0, y1, y2
+                inc[g, 0], inc[g, 1], inc[g, 2] = y0 - z0, y1 - z1, y2 - z2
+                x0, x1, x2 = z0, z1, z2
+        # no longer than the desired step (keeps the neighbour radius argument)
+        dx, dy, dz = x0 - px, x1 - py, x2 - pz
+        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if ln > step and ln > 0.0:
+            sc = step / ln
+            dx, dy, dz = dx * sc, dy * sc, dz * sc
+        # exact line search from P (feasible) toward P + (dx, dy, dz)
+        alpha = 1.0
+        for f in range(a0, a1):
+            slack = A[f, 0] * px + A[f, 1] * py + A[f, 2] * pz - B[f]  # >= 0 when P is feasible
+            rate = A[f, 0] * dx + A[f, 1] * dy + A[f, 2] * dz
+            if rate >= 0.0:
+                continue
+            if slack <= 0.0:
+                alpha = 0.0  # (P on or, by rounding, past the buffer: do not go further in)
+                break
+            alpha = min(alpha, slack / -rate)
+        out[i, 0] = px + alpha * dx
+        out[i, 1] = py + alpha * dy
+        out[i, 2] = pz + alpha * dz
+    return changed
+
+
+_EMPTY_I = np.empty(0, np.int64)
+
+
+@njit
+def _flow_flags(v, vlen, closing):
+    """odd, at rest, plain (moving, not odd) flags and their counts; see _candidates."""
+    n = v.shape[0]
+    c0, c1, c2 = np.median(v[:, 0]), np.median(v[:, 1]), np.median(v[:, 2])
+    odd = np.zeros(n, np.bool_)
+    rest = np.zeros(n, np.bool_)
+    plain = np.zeros(n, np.bool_)
+    no = nr = npl = 0
+    for i in range(n):
+        if vlen[i] <= 0.0:
+            rest[i] = True
+            nr += 1
+            continue
+        d = math.sqrt((v[i, 0] - c0) ** 2 + (v[i, 1] - c1) ** 2 + (v[i, 2] - c2) ** 2)
+        if d >= 0.5 * closing * vlen[i]:
+            odd[i] = True
+            no += 1
+        else:
+            plain[i] = True
+            npl += 1
+    return odd, rest, plain, no, nr, npl
+
+
+@njit
+def _grid(P, cell):
+    """A cell grid of P (cell side ``cell``): (cells, head, order) for neighbours.ball."""
+    n = P.shape[0]
+    cells = np.empty((n, 3), np.int64)
+    t = 16  # buckets: a power of two >= 2 n (neighbours.table_size)
+    while t < 2 * n:
+        t *= 2
+    head = np.empty(t + 1, np.int64)
+    order = np.empty(n, np.int64)
+    build_grid(P, cell, cells, head, order)
+    return cells, head, order
+
+
+@njit
+def _verlet_pairs(P, radius, aref, abi, abk, ameta):
+    """All pairs within ``radius``, from a Verlet list: pairs within ``radius + VERLET_SKIN``
+    kept in ``abi, abk`` (capacity) with ``ameta`` = [count, valid, needed, rebuilds] and the
+    positions then in ``aref``, reused while no drone has moved more than half the skin since (a
+    pair now within the radius was within radius + skin then). When the capacity is short the
+    pairs are found directly and ``ameta[2]`` asks the caller for room."""
+    n = P.shape[0]
+    if ameta[1] == 1 and aref.shape[0] == n:
+        far = False
+        lim = (0.5 * VERLET_SKIN) ** 2
+        for i in range(n):
+            d2 = 0.0
+            for c in range(3):
+                d2 += (P[i, c] - aref[i, c]) ** 2
+            if d2 > lim:
+                far = True
+                break
+        if not far:
+            c = ameta[0]
+            return abi[:c].copy(), abk[:c].copy()
+    pi, pk = _pairs_within(P, radius + VERLET_SKIN)
+    c = pi.shape[0]
+    if c <= abi.shape[0] and aref.shape[0] == n:
+        abi[:c] = pi
+        abk[:c] = pk
+        aref[:, :] = P
+        ameta[0] = c
+        ameta[1] = 1
+        ameta[3] += 1
+    else:
+        ameta[1] = 0
+        ameta[2] = max(ameta[2], c)
+    return pi, pk
+
+
+@njit
+def _candidates(P, v, vlen, closing, radius, aref, abi, abk, ameta):
+    """Pairs (i, k) within ``radius`` that can pass the closing test of :func:`_deflect`.
+
+    That test needs ``|v_i - v_k| >= CLOSING max(|v_i|, |v_k|) > 0``. With ``c`` the median
+    desired step, a moving drone is *odd* when ``|v_i - c| >= CLOSING / 2 |v_i|``. Two moving
+    drones that are not odd have ``|v_i - v_k| < CLOSING / 2 (|v_i| + |v_k|)`` and fail the test;
+    two drones at rest have ``v_i - v_k = 0``. So only the pairs of an odd drone with any other,
+    and of a drone at rest with a moving one that is not odd, are listed (in a formation flying
+    together, few), from a cell grid of side ``radius``. Pairs may come twice; :func:`_deflect`
+    is idempotent for them."""
+    n = P.shape[0]
+    odd, rest, plain, n_odd, n_rest, n_plain = _flow_flags(v, vlen, closing)
+    every = n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd > 0)
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    if every:  # a swap: every pair within the radius, from the Verlet list
+        return _verlet_pairs(P, radius, aref, abi, abk, ameta)
+    if n_odd == 0 and (n_rest == 0 or n_plain == 0):
+        return pi, pk
+    cells, head, order = _grid(P, radius)
+    kk = np.empty(n, np.int64)
+    dd = np.empty(n)
+    total = 0
+    for sweep in range(2):  # count, then fill
+        if sweep == 1:
+            pi = np.empty(total, np.int64)
+            pk = np.empty(total, np.int64)
+        q = 0
+        for i in range(n):
+            if not (every or odd[i] or (rest[i] and n_plain > 0)):
+                continue
+            c = ball(i, P, radius, cells, head, order, kk, dd)
+            for t in range(c):
+                k = kk[t]
+                if every:
+                    if k < i:
+                        continue
+                elif not odd[i] and not plain[k]:
+                    continue
+                if sweep == 1:
+                    pi[q] = i
+                    pk[q] = k
+                q += 1
+        total = q
+    return pi, pk
+
+
+@njit
+def _sort_runs(pi, pk):
+    """Sort pk within each run of equal pi (pi ascending already): one order of the constraints
+    whichever search found them (Dykstra's projection depends on the order)."""
+    a = 0
+    m = pi.shape[0]
+    while a < m:
+        b = a
+        while b + 1 < m and pi[b + 1] == pi[a]:
+            b += 1
+        for x in range(a + 1, b + 1):
+            v = pk[x]
+            y = x - 1
+            while y >= a and pk[y] > v:
+                pk[y + 1] = pk[y]
+                y -= 1
+            pk[y + 1] = v
+        a = b + 1
+
+
+@njit
+def _pairs_within(P, radius):
+    """Pairs (i < k) within ``radius`` from a cell grid, sorted by i."""
+    n = P.shape[0]
+    cells, head, order = _grid(P, radius)
+    kk = np.empty(n, np.int64)
+    dd = np.empty(n)
+    total = 0
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            pi = np.empty(total, np.int64)
+            pk = np.empty(total, np.int64)
+        q = 0
+        for i in range(n):
+            c = ball(i, P, radius, cells, head, order, kk, dd)
+            for t in range(c):
+                if kk[t] > i:
+                    if sweep == 1:
+                        pi[q] = i
+                        pk[q] = kk[t]
+                    q += 1
+        total = q
+    _sort_runs(pi, pk)
+    return pi, pk
+
+
+@njit
+def _pairs_near(P, radius, grid, kk, dd):
+    """Pairs (i < k) within ``radius`` from the planner's Verlet neighbour lists."""
+    cells, head, order, nb, nbc = grid
+    n = P.shape[0]
+    total = 0
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            pi = np.empty(total, np.int64)
+            pk = np.empty(total, np.int64)
+        q = 0
+        for i in range(n):
+            c = near(i, P, radius, cells, head, order, nb, nbc, kk, dd)
+            for t in range(c):
+                if kk[t] > i:
+                    if sweep == 1:
+                        pi[q] = i
+                        pk[q] = kk[t]
+                    q += 1
+        total = q
+    _sort_runs(pi, pk)
+    return pi, pk
+
+
+@njit
+def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, held, counters,
+                grid, kk, dd, rmax, aref, abi, abk, ameta):  # fmt: skip
+    """The safety layer at the planner's motion filter hook (compiled; :func:`constrain` is its
+    array interface). ``P0`` (n, 3) the positions now, feasible; ``P`` the desired next
+    positions, replaced in place by safe ones; ``G`` each drone's current goal (the intent of
+    the anticipation when ``use_goals``, else the desired steps). ``held`` (n,) and
+    ``counters`` (3,) = interventions, deflections, held steps are updated (``held`` only when
+    ``use_held``). ``grid`` (cells, head, order, nb, nbc) are the planner's neighbour lists,
+    valid for pairs within ``rmax`` at ``P0`` (``kk``, ``dd`` (n,) scratch); the constraint pairs
+    come from them when their radius is within ``rmax``, else from a grid of their own.
+    ``aref, abi, abk, ameta``: the Verlet list of the anticipation (:func:`_verlet_pairs`).
+    Returns the number of drones whose step the constraints changed."""
+    n = P.shape[0]
+    if n == 0:
+        return 0
+    v = np.empty((n, 3))
+    vlen = np.empty(n)
+    step = 0.0
+    for i in range(n):
+        a0, a1, a2 = P[i, 0] - P0[i, 0], P[i, 1] - P0[i, 1], P[i, 2] - P0[i, 2]
+        v[i, 0], v[i, 1], v[i, 2] = a0, a1, a2
+        vlen[i] = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        step = max(step, vlen[i])
+    Q = P.copy()
+    deflected = 0
+    if anticipate and n >= 2:
+        if use_goals:  # intent: toward the goal, at the desired step's length
+            vi = np.zeros((n, 3))
+            vi_len = np.zeros(n)
+            for i in range(n):
+                g0, g1, g2 = G[i, 0] - P0[i, 0], G[i, 1] - P0[i, 1], G[i, 2] - P0[i, 2]
+                gl = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+                if gl > 1e-9:
+                    f = vlen[i] / gl
+                    vi[i, 0], vi[i, 1], vi[i, 2] = g0 * f, g1 * f, g2 * f
+                    vi_len[i] = vlen[i]
+        else:
+            vi, vi_len = v, vlen
+        ai, ak = _candidates(P0, vi, vi_len, CLOSING, ANTICIPATION_RADIUS, aref, abi, abk, ameta)
+        any_held = False
+        if use_held:
+            for i in range(n):
+                if held[i] > 0.0:
+                    any_held = True
+                    break
+        if ai.shape[0] or any_held:
+            extra = np.zeros(n)
+            if use_held:
+                for i in range(n):
+                    extra[i] = HELD_ANGLE * held[i]
+            deflected = _deflect(P0, P, vi, ai, ak, ANTICIPATION_RADIUS, MAX_DEFLECTION, CLOSING,
+                                 MISS, extra, MAX_TURN, Q)  # fmt: skip
+    pi = np.empty(0, np.int64)
+    pk = np.empty(0, np.int64)
+    radius = D + 2.0 * step + 2 * BUFFER
+    if n >= 2 and radius <= rmax:
+        pi, pk = _pairs_near(P0, radius, grid, kk, dd)
+    elif n >= 2:
+        pi, pk = _pairs_within(P0, radius)
+    changed = _constrain_kernel(P0, Q, pi, pk, D, C, oi, of, poly, DYKSTRA_SWEEPS, P)
+    counters[0] += changed
+    counters[1] += deflected
+    if use_held and anticipate:
+        if changed:
+            for i in range(n):
+                w2 = 0.0
+                g2 = 0.0
+                for c in range(3):
+                    w2 += (Q[i, c] - P0[i, c]) ** 2
+                    g2 += (P[i, c] - P0[i, c]) ** 2
+                blocked = w2 > 0.0 and g2 < 0.25 * w2  # held back: under half its length
+                if blocked:
+                    counters[2] += 1
+                    held[i] = min(held[i] + HELD_RISE, 1.0)
+                else:
+                    held[i] = max(held[i] - HELD_DECAY, 0.0)
+        else:
+            for i in range(n):
+                held[i] = max(held[i] - HELD_DECAY, 0.0)
+    return changed
+
+
+def verlet_cache(n: int, capacity: int = 0) -> tuple:
+    """Buffers of the anticipation's Verlet list for n drones (capacity 0: none kept)."""
+    return (np.zeros((n, 3)), np.zeros(capacity, np.int64), np.zeros(capacity, np.int64),
+            np.zeros(4, np.int64))  # fmt: skip
+
+
+def constrain(
+    P: np.ndarray,
+    Q: np.ndarray,
+    obstacles: ObstacleArrays,
+    min_distance: float,
+    min_clearance: float,
+    state: LayerState | None = None,
+    anticipate: bool = True,
+    goals: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """Next positions ``Q'`` (n, 3) and the number of drones the constraints changed: the array
+    interface of :func:`filter_step`, the function the planner's compiled step runs.
+
+    Parameters
+    ----------
+    P : (n, 3) positions now [m], feasible (pairs >= min_distance, clearances >= min_clearance,
+        z >= 0).
+    Q : (n, 3) desired next positions [m].
+    obstacles : the solids (any shape of :mod:`skyform.obstacles`; convex).
+    min_distance, min_clearance : the limits [m].
+    state : counters and held-back state, updated in place (optional; without it no drone is
+        turned for being held back).
+    anticipate : turn steps right ahead of oncoming drones (see the module docstring).
+    goals : (n, 3) each drone's current goal [m], optional. When given, "oncoming" is judged
+        from the directions to the goals (at the desired step's length) instead of the desired
+        steps themselves: drones of a formation bending round a solid together do not count.
+    """
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    out = np.array(Q, dtype=np.float64, order="C", copy=True)
+    n = P.shape[0]
+    if state is None:
+        held, counters, use_held = np.zeros(n), np.zeros(3, np.int64), False
+    else:
+        if state.held.shape[0] != n:
+            state.held = np.zeros(n)
+        held, counters, use_held = state.held, state.counters, True
+    G = P if goals is None else np.ascontiguousarray(goals, dtype=np.float64)
+    o = ObstacleArrays.of(obstacles)
+    grid = (np.zeros((n, 3), np.int64), np.zeros(2, np.int64), np.zeros(n, np.int64),
+            np.zeros((n, 0), np.int64), np.full(n, -1, np.int64))  # fmt: skip
+    changed = filter_step(
+        P, out, G, goals is not None, float(min_distance), float(min_clearance), *o.table,
+        bool(anticipate), use_held, held, counters, grid, np.empty(n, np.int64), np.empty(n),
+        -1.0, *verlet_cache(0),
+    )  # fmt: skip
+    return out, int(changed)
+
+
+# --- continuous-time measurements --------------------------------------------------------------
+@njit
+def _closest_linear(traj, t0, t1, ci, ck, best, bi, bk, bt):
+    """Closest approach of drones ci[e], ck[e] moving linearly between consecutive frames
+    t0..t1 (segments t0 -> t0+1, ..., t1-1 -> t1); updates best (1,) and its pair/frame."""
+    for t in range(t0, t1):
+        for e in range(ci.shape[0]):
+            i, k = ci[e], ck[e]
+            r0x = traj[t, i, 0] - traj[t, k, 0]
+            r0y = traj[t, i, 1] - traj[t, k, 1]
+            r0z = traj[t, i, 2] - traj[t, k, 2]
+            vx = (traj[t + 1, i, 0] - traj[t + 1, k, 0]) - r0x
+            vy = (traj[t + 1, i, 1] - traj[t + 1, k, 1]) - r0y
+            vz = (traj[t + 1, i, 2] - traj[t + 1, k, 2]) - r0z
+            v2 = vx * vx + vy * vy + vz * vz
+            u = 0.0
+            if v2 > 0.0:
+                u = -(r0x * vx + r0y * vy + r0z * vz) / v2
+                u = min(max(u, 0.0), 1.0)
+            x, y, z = r0x + u * vx, r0y + u * vy, r0z + u * vz
+            d = math.sqrt(x * x + y * y + z * z)
+            if d < best[0]:
+                best[0] = d
+                bi[0], bk[0], bt[0] = i, k, t
+
+
+def min_separation_continuous(traj: np.ndarray, window: int = 16) -> tuple[float, int, int, int]:
+    """Exact smallest distance between two drones over a plan flown as straight segments between
+    consecutive frames (all drones together), and where: ``(distance, i, k, frame)``, the frame
+    the segment starts at. ``(inf, -1, -1, -1)`` for fewer than two drones.
+
+    Pairs from a k-d tree per window of frames: a pair closer than the best so far ``U``
+    anywhere in a window was within ``U + 2 D`` at its first frame (``D`` the largest
+    displacement of any drone from that frame within the window). Never an n x n matrix.
+    """
+    traj = np.ascontiguousarray(traj, dtype=np.float64)
+    f, n = traj.shape[0], traj.shape[1]
+    if n < 2:
+        return math.inf, -1, -1, -1
+    dd, ii = KDTree(traj[0]).query(traj[0], k=2)
+    best = np.array([float(dd[:, 1].min())])
+    bi, bk, bt = np.array([-1]), np.array([-1]), np.array([-1])
+    j = int(np.argmin(dd[:, 1]))
+    bi[0], bk[0], bt[0] = min(j, int(ii[j, 1])), max(j, int(ii[j, 1])), 0
+    if f == 1:
+        return float(best[0]), int(bi[0]), int(bk[0]), 0
+    for a in range(0, f - 1, window):
+        b = min(a + window, f - 1)
+        disp = traj[a : b + 1] - traj[a]
+        dmax = float(np.sqrt(np.max(np.einsum("tij,tij->ti", disp, disp))))
+        pr = KDTree(traj[a]).query_pairs(best[0] + 2 * dmax, output_type="ndarray")
+        pr = pr.reshape(-1, 2)
+        if pr.shape[0]:
+            ci = pr[:, 0].astype(np.int64)
+            ck = pr[:, 1].astype(np.int64)
+            _closest_linear(traj, a, b, ci, ck, best, bi, bk, bt)
+    return float(best[0]), int(bi[0]), int(bk[0]), int(bt[0])
+
+
+@njit
+def _segment_clearance(traj, oi, of, poly, floor, best, bi, bj, bt, loose):
+    """Lower bound of the clearance of every drone's straight segment from every solid; only
+    segments whose Lipschitz bound falls below ``floor`` are minimised (golden section: the
+    distance to a convex solid is convex along a line; the result is the bracket's value minus
+    the bracket's length, so a rigorous lower bound)."""
+    f, n, m = traj.shape[0], traj.shape[1], oi.shape[0]
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+    for t in range(f - 1):
+        for i in range(n):
+            ax, ay, az = traj[t, i, 0], traj[t, i, 1], traj[t, i, 2]
+            ux = traj[t + 1, i, 0] - ax
+            uy = traj[t + 1, i, 1] - ay
+            uz = traj[t + 1, i, 2] - az
+            L = math.sqrt(ux * ux + uy * uy + uz * uz)
+            for j in range(m):
+                ca = clearance_normal_one(oi, of, poly, j, ax, ay, az)[0]
+                cb = clearance_normal_one(oi, of, poly, j, ax + ux, ay + uy, az + uz)[0]
+                low = 0.5 * (ca + cb - L)
+                if low >= min(floor, best[0]):
+                    if low < loose[0]:  # not resolved: its chord bound stands for it
+                        loose[0] = low
+                        loose[1], loose[2], loose[3] = i, j, t
+                    continue
+                lo, hi = 0.0, 1.0
+                x1 = hi - gr * (hi - lo)
+                x2 = lo + gr * (hi - lo)
+                f1 = clearance_normal_one(
+                    oi, of, poly, j, ax + x1 * ux, ay + x1 * uy, az + x1 * uz
+                )[0]
+                f2 = clearance_normal_one(
+                    oi, of, poly, j, ax + x2 * ux, ay + x2 * uy, az + x2 * uz
+                )[0]
+                for _ in range(60):
+                    if f1 <= f2:
+                        hi, x2, f2 = x2, x1, f1
+                        x1 = hi - gr * (hi - lo)
+                        f1 = clearance_normal_one(
+                            oi, of, poly, j, ax + x1 * ux, ay + x1 * uy, az + x1 * uz
+                        )[0]
+                    else:
+                        lo, x1, f1 = x1, x2, f2
+                        x2 = lo + gr * (hi - lo)
+                        f2 = clearance_normal_one(
+                            oi, of, poly, j, ax + x2 * ux, ay + x2 * uy, az + x2 * uz
+                        )[0]
+                v = min(f1, f2, ca, cb) - L * (hi - lo)
+                if v < best[0]:
+                    best[0] = v
+                    bi[0], bj[0], bt[0] = i, j, t
+
+
+def min_clearance_continuous(
+    traj: np.ndarray, obstacles, floor: float = math.inf
+) -> tuple[float, int, int, int]:
+    """A rigorous lower bound of the smallest clearance [m] of any drone's straight segment from
+    any solid, and where: ``(clearance, drone, obstacle, frame)``. Only values below ``floor``
+    are resolved exactly; above it the result may be a looser bound that is still >= floor.
+    ``(inf, -1, -1, -1)`` without obstacles."""
+    o = ObstacleArrays.of(obstacles)
+    if o.m == 0 or traj.shape[1] == 0:
+        return math.inf, -1, -1, -1
+    traj = np.ascontiguousarray(traj, dtype=np.float64)
+    best = np.array([math.inf])
+    bi, bj, bt = np.array([-1]), np.array([-1]), np.array([-1])
+    if traj.shape[0] == 1:
+        c = clearance(traj[0], o)
+        idx = np.unravel_index(int(np.argmin(c)), c.shape)
+        return float(c[idx]), int(idx[0]), int(idx[1]), 0
+    loose = np.array([math.inf, -1.0, -1.0, -1.0])
+    _segment_clearance(traj, *o.table, float(floor), best, bi, bj, bt, loose)
+    if loose[0] < best[0]:  # nothing resolved (all above floor): the smallest chord bound
+        return float(loose[0]), int(loose[1]), int(loose[2]), int(loose[3])
+    return float(best[0]), int(bi[0]), int(bj[0]), int(bt[0])
+
+
+def plan_safety(result, min_distance: float, min_clearance: float) -> dict:
+    """The plan's verdict, flown as straight segments between iterations: ``safe``, the closest
+    pair and clearance in continuous time, and where the worst are."""
+    traj = result.trajectory
+    names = result.setup.names
+    d, i, k, t = min_separation_continuous(traj)
+    c, ci, cj, ct = min_clearance_continuous(traj, result.setup.obstacles, floor=min_clearance)
+    ground = float(traj[..., 2].min()) if traj.size else 0.0
+    safe = (d >= min_distance - 1e-9) and (c >= min_clearance - 1e-9) and ground >= -1e-12
+    out = {
+        "safe": bool(safe),
+        "min_separation_continuous_m": None if not math.isfinite(d) else round(d, 6),
+        "worst_pair": None if i < 0 else [names[i], names[k], t],
+        "min_clearance_continuous_m": None if not math.isfinite(c) else round(c, 6),
+        "worst_clearance": None if ci < 0 else [names[ci], cj, ct],
+        "min_distance_limit_m": float(min_distance),
+        "min_clearance_limit_m": float(min_clearance),
+    }
+    return out
+
+
+def safety_verdict(m: dict) -> str:
+    """One line for ``skyform run``: the plan's verdict from :func:`plan_safety`'s keys in the
+    metrics ``m`` (rich markup)."""
+    lim = f"{m['min_distance_limit_m']:g} m apart, {m['min_clearance_limit_m']:g} m from solids"
+    if m["safe"]:
+        return (
+            f"[green]safe[/] as planned ({lim}): closest approach "
+            f"{m['min_separation_continuous_m']} m between iterations, "
+            f"layer interventions {m['safety_interventions']}"
+        )
+    wp, wc = m["worst_pair"], m["worst_clearance"]
+    why = []
+    sep = m["min_separation_continuous_m"]
+    if wp is not None and (sep or 0) < m["min_distance_limit_m"]:
+        why.append(f"{wp[0]} and {wp[1]} come within {sep} m between iterations {wp[2]} and "
+                   f"{wp[2] + 1}")  # fmt: skip
+    clr = m["min_clearance_continuous_m"]
+    if wc is not None and clr is not None and clr < m["min_clearance_limit_m"]:
+        why.append(f"{wc[0]} comes within {clr} m of obstacles[{wc[1]}] between iterations "
+                   f"{wc[2]} and {wc[2] + 1}")  # fmt: skip
+    if m["min_altitude_m"] is not None and m["min_altitude_m"] < 0:
+        why.append(f"a drone goes below the ground (z = {m['min_altitude_m']} m)")
+    return f"[red]NOT safe[/] as planned ({lim}): " + "; ".join(why)
