@@ -12,7 +12,7 @@ LAYERS = {
     "apf": ["kernels", "field", "minima", "subgoal", "separation"],
     "flight": ["stepper", "planner", "metrics", "timing", "corridor", "fit", "suites"],
     "io": ["results", "safety", "export", "compare", "viz"],
-    "cli": ["cli", "__main__", "__init__"],
+    "cli": ["cli", "cli_options", "console", "catalog", "__main__", "__init__"],
 }
 LEVEL = {m: i for i, (_, mods) in enumerate(LAYERS.items()) for m in mods}
 IO = list(LAYERS).index("io")

@@ -170,20 +170,22 @@ def test_check_record_passes_a_lone_drone_and_fails_a_close_pass():
     assert x["check_min_separation_m"] == float("inf")  # no pair at all
     # rest to rest over 8 m at <= 8 m/s and 4 m/s^2 takes at least 2 * sqrt(8 / 4) s
     assert x["duration_s"] >= 2 * (8 / 4) ** 0.5
-    # two drones flying side by side 1.2 m apart: below the 2 m the check asks for
+    # two drones crossing, the paper's bare loop with no inter-drone repulsion: at the crossing
+    # they pass 0.5 m apart vertically, below the 2 m the check asks for (starts and goals are
+    # 3 m apart, so the scenario is valid)
     pair = _scn(
         {
             "name": "pair",
-            "params": {"k_rep": 0.0, "rho_rep": 1.0},
+            "params": {"k_rep": 0.0, "safety": False},
             "drones": [
-                {"start": [0, 0, 5], "goal": [8, 0, 5]},
-                {"start": [0, 1.2, 5], "goal": [8, 1.2, 5]},
+                {"start": [0, 0, 5], "goal": [8, 3, 5.5]},
+                {"start": [0, 3, 5], "goal": [8, 0, 5]},
             ],
         }
     )
     y = check_record(plan(pair, "traditional"))
     assert not y["passes_check"] and "separation" in y["failed_checks"].split()
-    assert y["check_min_separation_m"] == pytest.approx(1.2, abs=0.05)
+    assert y["check_min_separation_m"] < 1.0
 
 
 def test_aggregate_counts_shows_passing_check_by_hand():

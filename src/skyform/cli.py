@@ -12,9 +12,25 @@ import typer
 from rich.console import Console
 
 from .atomic import OutputError, check_result_target
+from .cli_options import (
+    DronesOpt,
+    FramesOpt,
+    MaxAccelerationOpt,
+    MaxAltitudeOpt,
+    MaxSpeedXYOpt,
+    MaxSpeedZOpt,
+    MethodOpt,
+    MinClearanceOpt,
+    MinDistanceOpt,
+    RateOpt,
+    ResultArg,
+    SchedulerOpt,
+    ToleranceOpt,
+    WorkersOpt,
+    opt,
+)  # fmt: skip
 from .console import LazyProgress
 from .parallel import ClusterError
-from .params import Method
 from .pipeline import PipelineError, limit_options, with_switches
 from .scenario import ScenarioError
 from .viz._common import VizDependencyError
@@ -30,12 +46,6 @@ out = Console(soft_wrap=True)
 
 class UserError(Exception):
     """Bad input from the user: printed as one line, exit status 2."""
-
-
-MethodOpt = Annotated[
-    Method | None,
-    typer.Option("--method", "-m", help="traditional or improved (default: the scenario's)"),
-]
 
 
 @app.command()
@@ -99,21 +109,6 @@ def run(
         out.print(f"  wrote {out_dir}")
 
 
-WorkersOpt = Annotated[
-    int | None,
-    typer.Option(
-        "--workers",
-        min=1,
-        help="plan on a local Dask cluster of N processes (1: in this process; default: this "
-        "process for a handful of plans, else one worker per core)",
-    ),
-]
-SchedulerOpt = Annotated[
-    str | None,
-    typer.Option("--scheduler", help="plan on a running Dask cluster: tcp://HOST:PORT"),
-]
-
-
 @app.command()
 def compare(
     suite: Annotated[str, typer.Option("--suite", help="seed-10x5 or seed-50")] = "seed-10x5",
@@ -171,25 +166,6 @@ def sweep(
 
 
 # --- check, export, view: one pipeline (load -> time -> check -> write) -----------------------
-
-ResultArg = Annotated[Path, typer.Argument(help="a result folder written by skyform run --out")]
-
-
-def _limit(opt: str, what: str):
-    return Annotated[float | None, typer.Option(opt, help=f"{what} (default: the scenario's)")]
-
-
-MinDistanceOpt = _limit("--min-distance", "smallest drone-drone distance [m]")
-MinClearanceOpt = _limit("--min-clearance", "smallest distance to an obstacle's solid [m]")
-MaxAltitudeOpt = _limit("--max-altitude", "highest Z [m]")
-MaxSpeedXYOpt = _limit("--max-speed-xy", "horizontal speed [m/s]")
-MaxSpeedZOpt = _limit("--max-speed-z", "vertical speed [m/s]")
-MaxAccelerationOpt = _limit("--max-acceleration", "acceleration [m/s^2]")
-RateOpt = Annotated[float, typer.Option("--rate", help="samples per second of the timed show")]
-ToleranceOpt = Annotated[
-    float,
-    typer.Option("--tolerance", min=0.001, max=1.0, help="Bézier fit tolerance [m]"),
-]
 
 
 @app.command()
@@ -280,22 +256,12 @@ def scenarios() -> None:
         print(f"{name:<20} {first}")
 
 
-def _o(kind, *names: str, **kw):
-    return Annotated[kind, typer.Option(*names, **kw)]
-
-
-# fmt: off
-FramesOpt = _o(int, "--max-frames", min=2, max=5000, help="at most this many frames")
-DronesOpt = _o(int, "--max-drones", min=1, help="draw at most this many drones")
-# fmt: on
-
-
 @app.command()
 def plot(
     result_dir: ResultArg,
-    out_dir: _o(Path | None, "--out", "-o", help="folder for the PNGs (default RESULT/plots)") = None,  # noqa: E501
-    min_distance: _o(float | None, "--min-distance", min=0.0, help="limit drawn [m]") = None,
-    max_paths: _o(int, "--max-paths", min=1, help="draw at most this many paths") = 300,
+    out_dir: opt(Path | None, "--out", "-o", help="folder for the PNGs (default RESULT/plots)") = None,  # noqa: E501
+    min_distance: opt(float | None, "--min-distance", min=0.0, help="limit drawn [m]") = None,
+    max_paths: opt(int, "--max-paths", min=1, help="draw at most this many paths") = 300,
 ) -> None:  # fmt: skip
     """Write PNG pictures: 3D view, top view, distance to goal, minimum separation."""
     from .results import load_result
@@ -314,11 +280,11 @@ def plot(
 @app.command()
 def animate(
     result_dir: ResultArg,
-    out: _o(Path | None, "--out", "-o", help="the GIF (default RESULT/show.gif)") = None,
-    fps: _o(int, "--fps", min=1, max=50, help="frames per second") = 10,
+    out: opt(Path | None, "--out", "-o", help="the GIF (default RESULT/show.gif)") = None,
+    fps: opt(int, "--fps", min=1, max=50, help="frames per second") = 10,
     max_frames: FramesOpt = 150,
     max_drones: DronesOpt = 3000,
-    mp4: _o(bool, "--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed") = True,
+    mp4: opt(bool, "--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed") = True,
 ) -> None:  # fmt: skip
     """Write an animated GIF of the timed show (and an MP4 where ffmpeg is installed)."""
     from .pipeline import time_plan
@@ -344,10 +310,10 @@ def animate(
 @app.command()
 def view(
     result_dir: ResultArg,
-    out: _o(Path | None, "--out", "-o", help="the HTML page (default RESULT/show.html)") = None,
+    out: opt(Path | None, "--out", "-o", help="the HTML page (default RESULT/show.html)") = None,
     min_distance: MinDistanceOpt = None,
     max_altitude: MaxAltitudeOpt = None,
-    max_frames: _o(int, "--max-frames", min=2, max=2000, help="at most this many frames") = 120,
+    max_frames: opt(int, "--max-frames", min=2, max=2000, help="at most this many frames") = 120,
     max_drones: DronesOpt = 1000,
 ) -> None:  # fmt: skip
     """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
