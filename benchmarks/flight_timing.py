@@ -7,6 +7,7 @@ shows pass ``check``, and the same for ``seed-triangle``.
 
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --baseline
     python benchmarks/flight_timing.py --suite seed-50 --runs 20 --baseline
+    python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --share 0.5  # before/after
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import statistics
 import time
 
 
-def one(scn, method: str = "improved", baseline: bool = False) -> dict:
+def one(scn, method: str = "improved", baseline: bool = False, share: float | None = None) -> dict:
     from skyform.pipeline import fly
     from skyform.planner import plan
 
@@ -34,6 +35,22 @@ def one(scn, method: str = "improved", baseline: bool = False) -> dict:
 
         old = flight_metrics(res, time_result(res, corridor=False))
         m = {**m, "baseline_duration_ratio": old["duration_ratio"]}
+    if share is not None:
+        # the same plan timed with another curvature share (timing.CURVE_SHARE), e.g. 0.5 before
+        from skyform import timing
+
+        keep, timing.CURVE_SHARE = timing.CURVE_SHARE, share
+        try:
+            g = fly(res)
+        finally:
+            timing.CURVE_SHARE = keep
+        gm = g.report.extra["flight"]
+        m = {
+            **m,
+            "share_duration_ratio": gm["duration_ratio"],
+            "share_path_time_ratio": gm["path_time_ratio"],
+            "share_safe": g.report.safe,
+        }
     return {
         "name": scn.name,
         "arrived": int(res.reached.sum()),
@@ -51,8 +68,18 @@ def summary(rows: list[dict]) -> dict:
     pr = [r["path_time_ratio"] for r in rows if r["path_time_ratio"] is not None]
     base = [r["baseline_duration_ratio"] for r in rows if r.get("baseline_duration_ratio")]
     extra = {}
-    if base:
+    sh = [r["share_duration_ratio"] for r in rows if r.get("share_duration_ratio")]
+    if sh:
         extra = {
+            "share_median_duration_ratio": round(statistics.median(sh), 3),
+            "share_max_duration_ratio": round(max(sh), 3),
+            "share_median_path_time_ratio": round(
+                statistics.median(r["share_path_time_ratio"] for r in rows), 3
+            ),
+            "share_shows_passing_check": sum(r["share_safe"] for r in rows),
+        }
+    if base:
+        extra |= {
             "baseline_median_duration_ratio": round(statistics.median(base), 3),
             "baseline_max_duration_ratio": round(max(base), 3),
         }
@@ -81,9 +108,15 @@ def main() -> None:
     ap.add_argument(
         "--baseline", action="store_true", help="also the timing before issue 11 (one time law)"
     )
+    ap.add_argument(
+        "--share",
+        type=float,
+        default=None,
+        help="also time each plan with this curvature share (timing.CURVE_SHARE; 0.5 before)",
+    )
     a = ap.parse_args()
-    tri = one(load_scenario("seed-triangle"), baseline=a.baseline)
-    rows = [one(s, baseline=a.baseline) for s in suite(a.suite, a.runs, a.seed)]
+    tri = one(load_scenario("seed-triangle"), baseline=a.baseline, share=a.share)
+    rows = [one(s, baseline=a.baseline, share=a.share) for s in suite(a.suite, a.runs, a.seed)]
     out = {
         "machine": platform.machine(),
         "python": platform.python_version(),

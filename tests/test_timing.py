@@ -313,3 +313,21 @@ def test_a_plan_that_never_moves_still_takes_off_and_lands():
     # at most 3 % slower (fill 0.97) and one sample period of rounding
     t_up = f.show.segment("takeoff")[1]
     assert 0.75 * 2 + 2.75 / 3 <= t_up <= (0.75 * 2 + 2.75 / 3) / 0.97 + 0.2 + 1e-9
+
+
+def test_curvature_share_caps_the_speed_on_a_curve():
+    # every segment: |P'| <= 1 m/iteration, |P''| = 1 m/iteration^2; speeds no limit; 4 m/s^2.
+    # On the curve x = (ds/dt)^2 <= share * a_max / |P''| = 0.9 * 4 = 3.6 (the default share),
+    # 0.5 * 4 = 2 with the old share; a long path reaches the cap in the middle
+    from skyform.timing import CURVE_SHARE, speed_profile
+
+    k = 400
+    one = np.ones(k)
+    prof = speed_profile(one, 0 * one, one, one, 1e9, 1e9, 4.0)
+    assert CURVE_SHARE == 0.9
+    assert prof.x.max() == pytest.approx(3.6)
+    assert speed_profile(one, 0 * one, one, one, 1e9, 1e9, 4.0, curve_share=0.5).x.max() == (
+        pytest.approx(2.0)
+    )
+    # and it still starts and ends at rest
+    assert prof.x[0] == 0.0 and prof.x[-1] == 0.0

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from . import curve
+from . import curve, timing
 from .scenario import LimitsSpec
 from .timing import TimedShow, _gaussian_frames, _tangents
 
@@ -86,7 +86,7 @@ def own_path_times(
                 np.where(bxy > 0, (vxy / bxy) ** 2, np.inf),
                 np.where(bz > 0, (vz / bz) ** 2, np.inf),
             ),
-            np.where(acc > 0, 0.5 * amax / acc, np.inf),
+            np.where(acc > 0, timing.CURVE_SHARE * amax / acc, np.inf),
         )
     segs, n = bxy.shape
     # nodes at the frames and the segment midpoints (two grid intervals per segment, ds = 1/2)

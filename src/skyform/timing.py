@@ -38,6 +38,10 @@ from .obstacles import ObstacleArrays, clearance
 from .scenario import LimitsSpec
 from .types import Progress
 
+CURVE_SHARE = 0.9  # share of the acceleration limit that curvature may take at full speed
+# (measured: 0.5 -> 0.9 shortens seed-triangle 1.88 -> 1.72 x ideal, seed-10x5 shows 10-16 %;
+# the forward/backward pass still finds the rest from the bound a x + b |w| <= a_max)
+
 
 def scaled_progress(progress: Progress | None, lo: float, hi: float) -> Progress | None:
     """A progress callback that maps its own (done, total) onto lo..hi of 100 on ``progress``."""
@@ -447,7 +451,7 @@ def speed_profile(
     max_speed_xy: float,
     max_speed_z: float,
     max_acceleration: float,
-    curve_share: float = 0.5,
+    curve_share: float | None = None,
     sub: int = 2,
 ) -> Profile:
     """Fastest ``s(t)`` under the limits, from the per-segment bounds of :func:`_knot_bounds`.
@@ -455,13 +459,16 @@ def speed_profile(
     On segment k every drone's velocity is ``P' ds/dt`` and its acceleration
     ``P'' (ds/dt)^2 + P' d2s/dt2``, so with ``x = (ds/dt)^2`` and ``w = d2s/dt2`` it suffices that
     ``sqrt(x) bxy <= v_xy``, ``sqrt(x) bz <= v_z`` and ``a x + b3 |w| <= a_max``. ``x`` is capped
-    at ``curve_share * a_max / a`` so that some acceleration is always left to change speed. A
-    forward pass (accelerating from rest) and a backward pass (braking to rest) over ``sub`` grid
+    at ``curve_share * a_max / a`` (default :data:`CURVE_SHARE`) so that some acceleration is
+    always left to change speed. A forward pass (accelerating from rest) and a backward pass
+    (braking to rest) over ``sub`` grid
     nodes per segment give the fastest such profile.
     """
     segs = bxy.size
     if segs == 0:
         return Profile(1.0, np.zeros(1), np.zeros(1))
+    if curve_share is None:
+        curve_share = CURVE_SHARE
     cap = np.minimum(
         np.minimum(_div(max_speed_xy, bxy) ** 2, _div(max_speed_z, bz) ** 2),
         _div(curve_share * max_acceleration, a),
@@ -508,7 +515,7 @@ def path_profile(
     max_speed_xy: float,
     max_speed_z: float,
     max_acceleration: float,
-    curve_share: float = 0.5,
+    curve_share: float | None = None,
 ) -> Profile:
     """The fastest common speed profile of (F, n, 3) frames (no smoothing, no sampling)."""
     q = moving_frames(np.asarray(frames, dtype=np.float64))
