@@ -317,15 +317,15 @@ def test_a_plan_that_never_moves_still_takes_off_and_lands():
 
 def test_curvature_share_caps_the_speed_on_a_curve():
     # every segment: |P'| <= 1 m/iteration, |P''| = 1 m/iteration^2; speeds no limit; 4 m/s^2.
-    # On the curve x = (ds/dt)^2 <= share * a_max / |P''| = 0.9 * 4 = 3.6 (the default share),
+    # On the curve x = (ds/dt)^2 <= share * a_max / |P''| = 0.95 * 4 = 3.8 (the default share),
     # 0.5 * 4 = 2 with the old share; a long path reaches the cap in the middle
     from skyform.timing import CURVE_SHARE, speed_profile
 
     k = 400
     one = np.ones(k)
     prof = speed_profile(one, 0 * one, one, one, 1e9, 1e9, 4.0)
-    assert CURVE_SHARE == 0.9
-    assert prof.x.max() == pytest.approx(3.6)
+    assert CURVE_SHARE == 0.95
+    assert prof.x.max() == pytest.approx(3.8)
     assert speed_profile(one, 0 * one, one, one, 1e9, 1e9, 4.0, curve_share=0.5).x.max() == (
         pytest.approx(2.0)
     )

@@ -38,8 +38,8 @@ from .obstacles import ObstacleArrays, clearance
 from .scenario import LimitsSpec
 from .types import Progress
 
-CURVE_SHARE = 0.9  # share of the acceleration limit that curvature may take at full speed
-# (measured: 0.5 -> 0.9 shortens seed-triangle 1.88 -> 1.72 x ideal, seed-10x5 shows 10-16 %;
+CURVE_SHARE = 0.95  # share of the acceleration limit that curvature may take at full speed
+# (measured: 0.5 -> 0.95 shortens seed-triangle 1.88 -> 1.68 x ideal, seed-10x5 10-20 %;
 # the forward/backward pass still finds the rest from the bound a x + b |w| <= a_max)
 
 
