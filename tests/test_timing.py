@@ -331,3 +331,37 @@ def test_curvature_share_caps_the_speed_on_a_curve():
     )
     # and it still starts and ends at rest
     assert prof.x[0] == 0.0 and prof.x[-1] == 0.0
+
+
+def test_slot_warp_puts_a_trailing_follower_on_its_slot_along_its_own_path():
+    # leader along x at 0.1 m per frame; the follower's slot is 2 m behind it, but the follower
+    # flies 3 m behind (1 m = 10 frames late). Shifted by +10 frames along its own path it is
+    # on its slot: at frame 40 the slot is x = 4 - 2 = 2, the follower's path is there at 50.
+    from skyform.retime import slot_warp
+
+    k = np.arange(101) * 0.1
+    q = np.zeros((101, 2, 3))
+    q[:, 0, 0] = k
+    q[:, 1, 0] = k - 3.0
+    leader_of = np.array([-1, 0])
+    offsets = np.array([[0.0, 0.0, 0.0], [-2.0, 0.0, 0.0]])
+    w = slot_warp(q, leader_of, offsets)
+    assert w[40, 1, 0] == pytest.approx(2.0)
+    assert np.array_equal(w[:, 0], q[:, 0])  # the leader is untouched
+    assert np.array_equal(w[0], q[0]) and np.array_equal(w[-1], q[-1])
+    # the path is the follower's own (on its line, within its extent), flown forward only
+    assert np.all(w[:, 1, 1:] == 0.0) and w[:, 1, 0].min() >= -3.0 and w[:, 1, 0].max() <= 7.0
+    assert np.all(np.diff(w[:, 1, 0]) >= -1e-12)
+
+
+def test_within_corridor_never_leaves_the_balls():
+    from skyform.retime import within_corridor
+
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(80, 5, 3))
+    target = q + rng.normal(scale=2.0, size=q.shape)
+    radii = rng.uniform(0.0, 1.0, size=(80, 5))
+    out = within_corridor(q, target, radii, 4.0)
+    assert np.all(curve.norm(out - q) <= radii + 1e-12)
+    # with room everywhere the target is reached
+    assert np.allclose(within_corridor(q, target, np.full((80, 5), 1e3), 4.0), target)

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from . import curve
 from .flight_metrics import own_path_times
 from .safety import SafetyReport, check_show
 from .scenario import LimitsSpec
@@ -85,6 +86,70 @@ def formation_groups(leader_of: np.ndarray) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
+WARP_WINDOW = 60  # [iterations] how far a follower may run ahead of (or behind) the leader
+WARP_SIGMA = 10.0  # [iterations] smoothing of the shift
+WARP_BLEND_SIGMA = 20.0  # [iterations] smoothing of the corridor share of the warp
+
+
+def slot_warp(
+    q: np.ndarray,
+    leader_of: np.ndarray,
+    offsets: np.ndarray,
+    window: int = WARP_WINDOW,
+    sigma: float = WARP_SIGMA,
+) -> np.ndarray:
+    """(F, n, 3) frames where every follower (whose leader is no follower) is re-indexed along
+    its own path: at frame k it stands where its path is at ``u(k) = k + delta(k)``, ``delta``
+    the shift within ``+-window`` that brings it closest to its slot (leader at k + offset),
+    Gaussian-smoothed, ``u`` made non-decreasing, from 0 to the last frame. The path itself is
+    unchanged (linear interpolation between frames); only which point is flown at which frame,
+    so a follower that trails its slot flies ahead along its own path. The result is not argued
+    safe: :func:`time_plan_fast` checks it and keeps it only if it is no worse."""
+    from scipy.ndimage import gaussian_filter1d
+
+    frames = q.shape[0]
+    f = np.nonzero((leader_of >= 0) & (leader_of[np.maximum(leader_of, 0)] < 0))[0]
+    if f.size == 0 or frames < 3:
+        return q
+    slot = q[:, leader_of[f]] + offsets[f]  # (F, nf, 3)
+    best = np.full((frames, f.size), np.inf)
+    shift = np.zeros((frames, f.size))
+    k = np.arange(frames)
+    for d in range(-window, window + 1):
+        idx = np.clip(k + d, 0, frames - 1)
+        err = curve.norm(q[idx][:, f] - slot)
+        better = err < best - 1e-9
+        best = np.where(better, err, best)
+        shift = np.where(better, float(d), shift)
+    shift = gaussian_filter1d(shift, sigma, axis=0, mode="nearest")
+    ramp = np.minimum(1.0, np.minimum(k, frames - 1 - k) / max(1.0, 3 * sigma))
+    u = k[:, None] + shift * ramp[:, None]
+    u = np.clip(np.maximum.accumulate(u, axis=0), 0.0, frames - 1.0)
+    u[0], u[-1] = 0.0, frames - 1.0
+    lo = np.minimum(np.floor(u).astype(np.intp), frames - 2)
+    lam = (u - lo)[..., None]
+    cols = f[None, :]
+    out = q.copy()
+    out[:, f] = (1.0 - lam) * q[lo, cols] + lam * q[lo + 1, cols]
+    return out
+
+
+def within_corridor(q: np.ndarray, target: np.ndarray, radii: np.ndarray, sigma: float):
+    """``q + w~ (target - q)`` with the smooth share ``w~ <= min(1, r / |target - q|)`` of
+    :func:`skyform.corridor.corridor_smooth` (running minimum, then a truncated Gaussian): no
+    frame leaves its corridor ball around ``q``."""
+    from scipy.ndimage import gaussian_filter1d, minimum_filter1d
+
+    d = target - q
+    nd = curve.norm(d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(nd > radii, radii / np.where(nd > 0, nd, 1.0), 1.0)
+    half = max(1, int(3.0 * sigma + 0.5))
+    w = minimum_filter1d(w, size=2 * half + 1, axis=0, mode="nearest")
+    w = gaussian_filter1d(w, sigma, axis=0, mode="nearest", truncate=half / sigma)
+    return q + d * np.minimum(w, 1.0)[..., None]
+
+
 def _new_pairs(report: SafetyReport, baseline: SafetyReport, index: dict) -> np.ndarray:
     """(p, 2) drone pairs too close in ``report`` but not in ``baseline``."""
     old = {tuple(v.drones) for v in baseline.pairs}
@@ -97,6 +162,24 @@ def _no_worse(report: SafetyReport, baseline: SafetyReport) -> bool:
     return all(c.ok or not ok.get(c.name, True) for c in report.checks)
 
 
+def _warped(result, q, lim, rate_hz, sync: TimedShow, base: SafetyReport) -> TimedShow:
+    """The synchronous show with every follower re-indexed toward its slot within the corridor
+    (:func:`slot_warp`, :func:`within_corridor`), if its check is no worse than ``base``."""
+    from .corridor import corridor_radii
+
+    st = result.setup
+    radii = corridor_radii(
+        q, st.obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude
+    )
+    q2 = within_corridor(q, slot_warp(q, st.leader_of, st.offsets), radii, WARP_BLEND_SIGMA)
+    show, _ = time_groups(q2, np.zeros(q.shape[1], np.intp), lim, rate_hz, st.names, st.colors)
+    if not _no_worse(check_show(show, st.obstacles, lim), base):
+        sync.info["why"] = "the followers' warp was not as safe"
+        return sync
+    info = {**sync.info, "method": "warped", "synchronous_duration_s": sync.duration}
+    return show.with_(info=info)
+
+
 def time_plan_fast(
     result,
     limits: LimitsSpec | None = None,
@@ -107,10 +190,13 @@ def time_plan_fast(
     rounds: int = 6,
     max_drones: int = MAX_DRONES,
     fill: float = 0.97,
+    warp_followers: bool = False,
 ) -> TimedShow:
     """Time a plan with per-drone time laws, synchronised in groups where drones interact
     (module docstring). ``info["method"]`` says what was used: ``"grouped"`` (with the number
-    of groups) or ``"synchronous"`` (and why)."""
+    of groups) or ``"synchronous"`` (and why). With ``warp_followers`` (opt-in, ours) every
+    follower is instead re-indexed along its own path toward its slot, within the corridor
+    (:func:`slot_warp`): a smaller formation error for a longer show (docs/method.md)."""
     lim = limits if limits is not None else result.scenario.limits
     n = result.setup.starts.shape[0]
     obstacles = result.setup.obstacles
@@ -139,6 +225,8 @@ def time_plan_fast(
     if n < 2 or q.shape[0] < 3:
         sync.info["why"] = "one drone" if n < 2 else "no motion"
         return sync
+    if warp_followers and (result.setup.leader_of >= 0).any():
+        return _warped(result, q, lim, rate_hz, sync, base)
     index = {nm: i for i, nm in enumerate(result.setup.names)}
     labels = formation_groups(result.setup.leader_of)
     for rnd in range(1, rounds + 1):
