@@ -235,6 +235,9 @@ def obstacle_course(draw, max_drones: int = 4, escapes_off: bool = False) -> dic
         "escape": draw(st.booleans(), label="escape"),
         "weighted": draw(st.booleans(), label="weighted"),
         "goal_scaled": draw(st.booleans(), label="goal_scaled"),
+        # the guard and the escapes are what a course tests: the safety layer (which would act
+        # first) is off; its own guarantees are tests/test_separation.py's
+        "safety": False,
     }
     if escapes_off:
         prm |= {"escape": False, "weighted": False}
@@ -267,6 +270,9 @@ def obstacle_course(draw, max_drones: int = 4, escapes_off: bool = False) -> dic
         "name": "course",
         "params": prm,
         "stop": {"goal_tolerance": 0.1, "max_iterations": draw(st.integers(150, 400))},
+        # lanes and slots are >= rho apart and obstacles keep off starts and goals (below), so
+        # these limits make every drawn course valid input (the layer that keeps them is off)
+        "limits": {"min_distance": min(2.0, rho), "min_clearance": 0.0},
     }
     if formation:
         # the leader in lane 0; followers behind it at distinct slots l >= 1.2 rho apart

@@ -94,7 +94,9 @@ def test_leader_moves_first_then_followers_aim_at_its_new_position():
 @pytest.mark.parametrize("method", ["traditional", "improved"])
 def test_head_on_drones_pass_with_keep_right_and_stall_without(method):
     """Two drones head on along one line: the symmetric repulsion stalls the traditional method
-    for good; the improved method's keep-right (ours, Type 3) takes both past each other."""
+    for good; the improved method's keep-right (ours, Type 3) takes both past each other. Planned
+    without the safety layer (its right-hand deflection would act first and take both methods
+    past: tests/test_separation.py)."""
     goals = np.array([[10.0, 0, 5], [0.0, 0, 5]])
     scn = scenario_from_data(
         {
@@ -103,6 +105,7 @@ def test_head_on_drones_pass_with_keep_right_and_stall_without(method):
                 {"start": [10, 0, 5], "goal": goals[1].tolist()},
             ],
             "stop": {"max_iterations": 3000},
+            "params": {"safety": False},
         }
     )
     r = plan(scn, method)
