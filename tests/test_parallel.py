@@ -199,6 +199,7 @@ def _compare_json(*args: str) -> dict:
     return json.loads(lines[0])
 
 
+@pytest.mark.slow  # 11 s; the default suite keeps the sweep on the same real cluster
 def test_compare_on_a_cluster_equals_in_process_small(dask_cluster, tmp_path):
     common = ("--runs", "2", "--seed", "5", "--no-ablation")
     here = _compare_json(*common, "--workers", "1")

@@ -248,6 +248,7 @@ def test_rows_round_trip_and_a_torn_last_line_is_dropped(tmp_path):
 # --- end to end -----------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # 12 s; the default suite keeps the interrupt-and-resume test on two workers
 def test_sweep_end_to_end_and_resume_of_a_complete_sweep(tmp_path):
     import pyarrow.parquet as pq
 
