@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from .flight_metrics import FLIGHT_KEYS
 from .params import Method
 from .planner import PlanResult, plan
 from .scenario import Scenario
@@ -155,17 +156,6 @@ def run_record(result: PlanResult, collision_distance: float) -> dict:
         "min_obstacle_clearance_m": clear,
         "inside_obstacle": clear < 0,
     }
-
-
-FLIGHT_KEYS = (
-    "duration_s",
-    "ideal_duration_s",
-    "duration_ratio",
-    "path_time_ratio",
-    "formation_error_rms_m",
-    "formation_error_max_m",
-)
-"""Per-show figures of the timed show (issue 11); a record has those its timing gave."""
 
 
 def check_record(result: PlanResult) -> dict:

@@ -94,7 +94,7 @@ class Cylinder:
 
     def mesh(self, sides: int = 48) -> tuple[np.ndarray, np.ndarray]:
         """Closed triangle mesh: vertices (v, 3), faces (f, 3) int."""
-        return _round_mesh(self.x, self.y, self.radius, self.height, False, sides)
+        return round_mesh(self.x, self.y, self.radius, self.height, False, sides)
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,7 +114,7 @@ class Cone:
         return float(self.x), float(self.y), float(self.radius)
 
     def mesh(self, sides: int = 48) -> tuple[np.ndarray, np.ndarray]:
-        return _round_mesh(self.x, self.y, self.radius, self.height, True, sides)
+        return round_mesh(self.x, self.y, self.radius, self.height, True, sides)
 
 
 def polygon_problem(vertices) -> str | None:
@@ -218,7 +218,7 @@ def _check_round(o: Cylinder | Cone) -> None:
         raise ValueError(f"{o.kind} radius and height must be > 0, got {o.radius!r}, {o.height!r}")
 
 
-def _round_mesh(x, y, r, h, cone: bool, sides: int = 48):
+def round_mesh(x, y, r, h, cone: bool, sides: int = 48):
     """Cylinder: a ring at z = 0 and at z = h, their centres, side quads and both caps.
     Cone: a ring at z = 0, its centre and the apex."""
     th = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
@@ -321,7 +321,7 @@ class ObstacleArrays:
         if k == PRISM:
             v = self.poly[self.v0[j] : self.v0[j] + self.nv[j], :2]
             return Prism(tuple(map(tuple, v)), float(self.h[j])).mesh()
-        return _round_mesh(
+        return round_mesh(
             float(self.x[j]), float(self.y[j]), float(self.r[j]), float(self.h[j]), k == CONE, sides
         )
 

@@ -204,32 +204,9 @@ def obstacle_mesh(x, y, r, h, cone: bool, sides: int = 48):
     """
     if getattr(cone, "kind", None) not in (None, "cylinder", "cone"):
         return cone.shape.mesh()
-    th = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
-    ring = np.stack([x + r * np.cos(th), y + r * np.sin(th), np.zeros(sides)], axis=1)
-    k = np.arange(sides)
-    k1 = (k + 1) % sides
-    if cone:
-        verts = np.vstack([ring, [[x, y, h]], [[x, y, 0.0]]])
-        apex, base = sides, sides + 1
-        faces = np.vstack(
-            [
-                np.stack([k, k1, np.full(sides, apex)], axis=1),
-                np.stack([k1, k, np.full(sides, base)], axis=1),
-            ]
-        )
-        return verts, faces
-    top = ring + np.array([0.0, 0.0, h])
-    verts = np.vstack([ring, top, [[x, y, 0.0]], [[x, y, h]]])
-    c0, c1 = 2 * sides, 2 * sides + 1
-    faces = np.vstack(
-        [
-            np.stack([k, k1, k1 + sides], axis=1),
-            np.stack([k, k1 + sides, k + sides], axis=1),
-            np.stack([k1, k, np.full(sides, c0)], axis=1),
-            np.stack([k + sides, k1 + sides, np.full(sides, c1)], axis=1),
-        ]
-    )
-    return verts, faces
+    from ..obstacles import round_mesh
+
+    return round_mesh(x, y, r, h, bool(cone), sides)
 
 
 def obstacles_of(result):
