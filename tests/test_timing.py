@@ -365,3 +365,31 @@ def test_within_corridor_never_leaves_the_balls():
     assert np.all(curve.norm(out - q) <= radii + 1e-12)
     # with room everywhere the target is reached
     assert np.allclose(within_corridor(q, target, np.full((80, 5), 1e3), 4.0), target)
+
+
+def test_clear_columns_moves_a_spot_off_a_solid_base_and_leaves_clear_ones():
+    from skyform.takeoff import clear_columns
+
+    obs = ObstacleArrays.of([Cylinder(0.0, 0.0, 2.0, 5.0)])
+    xy = clear_columns(np.array([[0.5, 0.0], [10.0, 0.0]]), obs, 0.5)
+    np.testing.assert_array_equal(xy[1], [10.0, 0.0])  # clear: where it was
+    d = np.hypot(*xy[0])
+    assert 2.5 <= d <= 2.5 + 0.5 + 1e-9  # the nearest ring whose column clears the base by 0.5
+
+
+def test_a_drone_starting_above_a_lid_takes_off_beside_it_and_passes_check():
+    """Its home below its start would be inside the cylinder, and the climb through it; the
+    home moves off the base and the whole flight, ground to ground, passes the check."""
+    from skyform.pipeline import fly
+    from skyform.scenario import scenario_from_data
+
+    scn = scenario_from_data(
+        {
+            "drones": [{"start": [0, 0, 8], "goal": [12, 0, 8]}],
+            "obstacles": [{"type": "cylinder", "x": 0, "y": 0, "radius": 1, "height": 5}],
+        }
+    )
+    f = fly(plan(scn, "improved"))
+    home = np.asarray(f.show.info["ground"]["homes"][0])
+    assert home[2] == 0.0 and np.hypot(home[0], home[1]) >= 1.0 + 0.2
+    assert f.report.safe, f.report.summary_lines()

@@ -15,6 +15,12 @@ timed show and a landing after it:
   columns never come closer than that; the horizontal legs are judged by the check.
 - **Landing**: the same in reverse, onto landing spots below the last positions (a grid again
   where two would stand too close); all start at the end of the show.
+- **Clear columns** (ours): a home or landing spot whose vertical column would pass within
+  ``min_clearance`` + 0.3 m of a solid (a drone that starts, or ends short of its goal, above
+  or beside an obstacle) moves to the nearest point of rings around it (0.5 m apart, 16
+  directions, up to 50 m) whose column is clear; grid nodes are chosen among clear points too.
+  Every obstacle stands on the ground and is widest at its base, so a column is clear when its
+  foot is clear of the base footprint.
 
 Each phase is timed rest to rest per drone (:func:`skyform.retime.time_groups`, one group per
 drone; above :data:`skyform.retime.MAX_DRONES` drones one group for all, the longest climb at
@@ -35,13 +41,52 @@ from .timing import TimedShow, concat
 
 FRAME_STEP = 0.1  # [m] spacing of the frames of a takeoff or landing path
 GRID_FACTOR = 1.25
+COLUMN_MARGIN = 0.3  # [m] a column's foot keeps min_clearance + this from a base footprint
 
 
-def ground_spots(points: np.ndarray, min_distance: float, spacing: float | None = None):
-    """(n, 2) spots on the ground for the (n, 3) points: below each point where that keeps every
-    two spots ``min_distance`` apart, else the nearest free node of a grid of ``spacing``.
+def _column_clearance(obstacles, xy: np.ndarray) -> np.ndarray:
+    """(k,) horizontal distance from the points ``xy`` (k, 2) to the nearest obstacle base
+    (inf without obstacles): the clearance of the vertical column above each point."""
+    shapes = getattr(obstacles, "shapes", ()) if obstacles is not None else ()
+    if not shapes:
+        return np.full(xy.shape[0], np.inf)
+    from .subgoal import clearance_2d, footprints
+
+    return clearance_2d(xy[:, 0], xy[:, 1], footprints(list(shapes), 0.0))
+
+
+def clear_columns(xy: np.ndarray, obstacles, need: float) -> np.ndarray:
+    """``xy`` (n, 2) with every point whose column is within ``need`` of a solid moved to the
+    nearest clear point of rings around it (module docstring)."""
+    xy = np.asarray(xy, dtype=np.float64).copy()
+    bad = np.nonzero(_column_clearance(obstacles, xy) < need)[0]
+    if bad.size == 0:
+        return xy
+    th = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+    rings = np.arange(0.5, 50.01, 0.5)
+    offs = (rings[:, None, None] * np.stack([np.cos(th), np.sin(th)], axis=1)[None]).reshape(
+        -1, 2
+    )  # nearest rings first
+    for i in bad.tolist():
+        cand = xy[i] + offs
+        ok = _column_clearance(obstacles, cand) >= need
+        if ok.any():
+            xy[i] = cand[np.argmax(ok)]
+    return xy
+
+
+def ground_spots(
+    points: np.ndarray,
+    min_distance: float,
+    spacing: float | None = None,
+    obstacles=None,
+    need: float = 0.0,
+):
+    """(n, 2) spots on the ground for the (n, 3) points: below each point (moved off any solid's
+    base by :func:`clear_columns` with ``obstacles`` and ``need``) where that keeps every two
+    spots ``min_distance`` apart, else the nearest free, clear node of a grid of ``spacing``.
     Returns the spots and a (n,) bool of the drones moved to the grid."""
-    xy = np.asarray(points, dtype=np.float64)[:, :2].copy()
+    xy = clear_columns(np.asarray(points, dtype=np.float64)[:, :2], obstacles, need)
     n = xy.shape[0]
     moved = np.zeros(n, dtype=bool)
     if n < 2:
@@ -66,7 +111,7 @@ def ground_spots(points: np.ndarray, min_distance: float, spacing: float | None 
             cand = (c + np.stack([gx[edge], gy[edge]], axis=1)) * sp
             cand = cand[np.argsort(np.linalg.norm(cand - xy[i], axis=1))]
             d, _ = taken.query(cand)
-            ok = d >= min_distance
+            ok = (d >= min_distance) & (_column_clearance(obstacles, cand) >= need)
             if extra:
                 ok &= np.linalg.norm(cand[:, None] - np.array(extra)[None], axis=2).min(1) >= (
                     min_distance
@@ -117,8 +162,9 @@ def homes_of(result, limits: LimitsSpec, first: np.ndarray) -> tuple[np.ndarray,
         moved = np.any(np.abs(xy - first[:, :2]) > 1e-9, axis=1)
     else:
         xy, moved = ground_spots(
-            first, limits.min_distance, spec.grid_spacing if spec is not None else None
-        )
+            first, limits.min_distance, spec.grid_spacing if spec is not None else None,
+            result.setup.obstacles, limits.min_clearance + COLUMN_MARGIN,
+        )  # fmt: skip
     ground = np.full((xy.shape[0], 1), limits.min_altitude)
     return np.concatenate([xy, ground], axis=1), moved
 
@@ -139,6 +185,8 @@ def with_takeoff_and_landing(
         last,
         limits.min_distance,
         getattr(getattr(result.scenario, "takeoff", None), "grid_spacing", None),
+        result.setup.obstacles,
+        limits.min_clearance + COLUMN_MARGIN,
     )
     spots = np.concatenate([xy_land, np.full((n, 1), limits.min_altitude)], axis=1)
     # each drone on its own time law (each climbs at the limits); a big fleet shares one
