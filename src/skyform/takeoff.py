@@ -17,8 +17,9 @@ timed show and a landing after it:
   where two would stand too close); all start at the end of the show.
 - **Clear columns** (ours): a home or landing spot whose vertical column would pass within
   ``min_clearance`` + 0.3 m of a solid (a drone that starts, or ends short of its goal, above
-  or beside an obstacle) moves to the nearest point of rings around it (0.5 m apart, 16
-  directions, up to 50 m) whose column is clear; grid nodes are chosen among clear points too.
+  or beside an obstacle) moves straight away from the nearest obstacle's axis to the first
+  clear point (0.5 m steps, up to 50 m), else to the nearest clear point of rings around it (16
+  directions); grid nodes are chosen among clear points too.
   Every obstacle stands on the ground and is widest at its base, so a column is clear when its
   foot is clear of the base footprint.
 
@@ -68,10 +69,17 @@ def clear_columns(xy: np.ndarray, obstacles, need: float) -> np.ndarray:
         -1, 2
     )  # nearest rings first
     for i in bad.tolist():
-        cand = xy[i] + offs
-        ok = _column_clearance(obstacles, cand) >= need
-        if ok.any():
-            xy[i] = cand[np.argmax(ok)]
+        # first straight away from the nearest obstacle's axis (the horizontal leg to the spot
+        # then leaves that obstacle instead of crossing it), else the nearest clear ring point
+        j = int(np.argmin(np.hypot(xy[i, 0] - obstacles.x, xy[i, 1] - obstacles.y)))
+        away = xy[i] - np.array([obstacles.x[j], obstacles.y[j]])
+        norm = float(np.hypot(*away))
+        away = away / norm if norm > 0 else np.array([1.0, 0.0])
+        for cand in (xy[i] + rings[:, None] * away, xy[i] + offs):
+            ok = _column_clearance(obstacles, cand) >= need
+            if ok.any():
+                xy[i] = cand[np.argmax(ok)]
+                break
     return xy
 
 
