@@ -437,12 +437,11 @@ def _sort_runs(pi, pk):
 
 
 @njit
-def _pairs_within(P, radius):
-    """Pairs (i < k) within ``radius`` from a cell grid, sorted by i."""
+def _collect_pairs(P, radius, cells, head, order, nb, nbc, kk, dd, verlet):
+    """Pairs (i < k) within ``radius``, sorted by i: through the Verlet candidate lists
+    (``verlet``: :func:`~skyform.neighbours.near`) or the cells alone
+    (:func:`~skyform.neighbours.ball`). Two sweeps: count, then fill."""
     n = P.shape[0]
-    cells, head, order = _grid(P, radius)
-    kk = np.empty(n, np.int64)
-    dd = np.empty(n)
     total = 0
     pi = np.empty(0, np.int64)
     pk = np.empty(0, np.int64)
@@ -452,7 +451,10 @@ def _pairs_within(P, radius):
             pk = np.empty(total, np.int64)
         q = 0
         for i in range(n):
-            c = ball(i, P, radius, cells, head, order, kk, dd)
+            if verlet:
+                c = near(i, P, radius, cells, head, order, nb, nbc, kk, dd)
+            else:
+                c = ball(i, P, radius, cells, head, order, kk, dd)
             for t in range(c):
                 if kk[t] > i:
                     if sweep == 1:
@@ -465,29 +467,22 @@ def _pairs_within(P, radius):
 
 
 @njit
+def _pairs_within(P, radius):
+    """Pairs (i < k) within ``radius`` from a cell grid of their own, sorted by i."""
+    n = P.shape[0]
+    cells, head, order = _grid(P, radius)
+    no_nb = np.empty((0, 0), np.int64)
+    no_nbc = np.empty(0, np.int64)
+    return _collect_pairs(
+        P, radius, cells, head, order, no_nb, no_nbc, np.empty(n, np.int64), np.empty(n), False
+    )
+
+
+@njit
 def _pairs_near(P, radius, grid, kk, dd):
     """Pairs (i < k) within ``radius`` from the planner's Verlet neighbour lists."""
     cells, head, order, nb, nbc = grid
-    n = P.shape[0]
-    total = 0
-    pi = np.empty(0, np.int64)
-    pk = np.empty(0, np.int64)
-    for sweep in range(2):
-        if sweep == 1:
-            pi = np.empty(total, np.int64)
-            pk = np.empty(total, np.int64)
-        q = 0
-        for i in range(n):
-            c = near(i, P, radius, cells, head, order, nb, nbc, kk, dd)
-            for t in range(c):
-                if kk[t] > i:
-                    if sweep == 1:
-                        pi[q] = i
-                        pk[q] = kk[t]
-                    q += 1
-        total = q
-    _sort_runs(pi, pk)
-    return pi, pk
+    return _collect_pairs(P, radius, cells, head, order, nb, nbc, kk, dd, True)
 
 
 @njit
