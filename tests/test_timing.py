@@ -355,7 +355,7 @@ def test_slot_warp_puts_a_trailing_follower_on_its_slot_along_its_own_path():
 
 
 def test_within_corridor_never_leaves_the_balls():
-    from skyform.retime import within_corridor
+    from skyform.corridor import within_corridor
 
     rng = np.random.default_rng(3)
     q = rng.normal(size=(80, 5, 3))

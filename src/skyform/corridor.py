@@ -124,6 +124,22 @@ def corridor_radii(
     return np.maximum(r, 0.0)
 
 
+def within_corridor(q: np.ndarray, target: np.ndarray, radii: np.ndarray, sigma: float):
+    """``q + w~ (target - q)`` with the smooth share ``w~ <= min(1, r / |target - q|)`` (a
+    running minimum over ``W = round(3 sigma)`` frames each side, then a Gaussian truncated at
+    ``W``; see :func:`corridor_smooth`): no frame leaves its corridor ball around ``q``."""
+    from scipy.ndimage import gaussian_filter1d, minimum_filter1d
+
+    d = target - q
+    nd = curve.norm(d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(nd > radii, radii / np.where(nd > 0, nd, 1.0), 1.0)
+    half = max(1, int(3.0 * sigma + 0.5))
+    w = minimum_filter1d(w, size=2 * half + 1, axis=0, mode="nearest")
+    w = gaussian_filter1d(w, sigma, axis=0, mode="nearest", truncate=half / sigma)
+    return q + d * np.minimum(w, 1.0)[..., None]
+
+
 def corridor_smooth(raw: np.ndarray, radii: np.ndarray, sigma: float) -> tuple[np.ndarray, dict]:
     """Gaussian smoothing (``sigma`` frames) of each drone's frames, blended back toward the
     plan so that no frame leaves its corridor ball.
@@ -134,8 +150,6 @@ def corridor_smooth(raw: np.ndarray, radii: np.ndarray, sigma: float) -> tuple[n
     average of values that are all <= w there); the frames are ``raw + w~ d``. A smooth share
     keeps the path smooth where the corridor narrows (a hard projection would put a kink there).
     """
-    from scipy.ndimage import gaussian_filter1d, minimum_filter1d
-
     from .timing import _gaussian_frames
 
     frames = raw.shape[0]
@@ -143,15 +157,7 @@ def corridor_smooth(raw: np.ndarray, radii: np.ndarray, sigma: float) -> tuple[n
     if sigma <= 0 or frames < 3 or not (radii > 0).any():
         stats["max_shift_m"] = 0.0
         return raw, stats
-    d = _gaussian_frames(raw, sigma) - raw
-    nd = curve.norm(d)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.where(nd > radii, radii / np.where(nd > 0, nd, 1.0), 1.0)
-    half = max(1, int(3.0 * sigma + 0.5))
-    w = minimum_filter1d(w, size=2 * half + 1, axis=0, mode="nearest")
-    w = gaussian_filter1d(w, sigma, axis=0, mode="nearest", truncate=half / sigma)
-    w = np.minimum(w, 1.0)
-    q = raw + d * w[..., None]
+    q = within_corridor(raw, _gaussian_frames(raw, sigma), radii, sigma)
     shift = curve.norm(q - raw)
     stats["max_shift_m"] = float(shift.max())
     stats["within_corridor"] = bool((shift <= radii + 1e-9).all())

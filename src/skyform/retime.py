@@ -25,6 +25,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from . import curve
+from .corridor import within_corridor
 from .flight_metrics import own_path_times
 from .safety import SafetyReport, check_show
 from .scenario import LimitsSpec
@@ -134,22 +135,6 @@ def slot_warp(
     return out
 
 
-def within_corridor(q: np.ndarray, target: np.ndarray, radii: np.ndarray, sigma: float):
-    """``q + w~ (target - q)`` with the smooth share ``w~ <= min(1, r / |target - q|)`` of
-    :func:`skyform.corridor.corridor_smooth` (running minimum, then a truncated Gaussian): no
-    frame leaves its corridor ball around ``q``."""
-    from scipy.ndimage import gaussian_filter1d, minimum_filter1d
-
-    d = target - q
-    nd = curve.norm(d)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.where(nd > radii, radii / np.where(nd > 0, nd, 1.0), 1.0)
-    half = max(1, int(3.0 * sigma + 0.5))
-    w = minimum_filter1d(w, size=2 * half + 1, axis=0, mode="nearest")
-    w = gaussian_filter1d(w, sigma, axis=0, mode="nearest", truncate=half / sigma)
-    return q + d * np.minimum(w, 1.0)[..., None]
-
-
 def _new_pairs(report: SafetyReport, baseline: SafetyReport, index: dict) -> np.ndarray:
     """(p, 2) drone pairs too close in ``report`` but not in ``baseline``."""
     old = {tuple(v.drones) for v in baseline.pairs}
@@ -164,7 +149,8 @@ def _no_worse(report: SafetyReport, baseline: SafetyReport) -> bool:
 
 def _warped(result, q, lim, rate_hz, sync: TimedShow, base: SafetyReport) -> TimedShow:
     """The synchronous show with every follower re-indexed toward its slot within the corridor
-    (:func:`slot_warp`, :func:`within_corridor`), if its check is no worse than ``base``."""
+    (:func:`slot_warp`, :func:`skyform.corridor.within_corridor`), if its check is no worse than
+    ``base``."""
     from .corridor import corridor_radii
 
     st = result.setup
