@@ -11,18 +11,14 @@ calls) in this process; a dozen of them, one per layer that can refuse input, al
 
 from __future__ import annotations
 
-import contextlib
-import io
-import subprocess
-import traceback
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 import yaml
 
+from cli_helpers import in_process
 from conftest import run_cli
-from skyform.cli import main
 from skyform.scenario import MAX_DRONES, MAX_FILE_BYTES, MAX_OBSTACLES, one_line
 
 BAD = Path(__file__).parent / "data" / "bad"
@@ -74,19 +70,7 @@ def _generate(folder: Path) -> dict[str, Path]:
     return out
 
 
-def _in_process(*argv: str) -> subprocess.CompletedProcess:
-    """``skyform ARGV`` through cli.main in this process: exit status, stdout, stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(argv))
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 1
-        except BaseException:  # what would have been a traceback
-            err.write(traceback.format_exc())
-            code = 1
-    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+_in_process = in_process
 
 
 @pytest.fixture(scope="module")

@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import base64
-import contextlib
-import io
 import itertools
 import json
 import math
-import subprocess
-import traceback
 import zipfile
 from pathlib import Path
 
@@ -17,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from skyform.cli import main
+from cli_helpers import in_process
 from skyform.export import keyframe_program
 from skyform.scenario import ScenarioError, _closest_pair
 from skyform.show import assign, load_show, plan_show, shapes, show_from_data, time_show
@@ -28,18 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 HELLO = ROOT / "examples" / "show-hello.yaml"
 
 
-def _cli(*argv: str) -> subprocess.CompletedProcess:
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(argv))
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 1
-        except BaseException:
-            err.write(traceback.format_exc())
-            code = 1
-    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+_cli = in_process
 
 
 # --- shapes ---------------------------------------------------------------------------------
