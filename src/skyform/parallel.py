@@ -145,6 +145,8 @@ def _client(engine: Engine):
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # the scheduler's HTTP routes on a free port: never "8787 already in use"
+                scheduler_kwargs={"dashboard_address": ":0"},
                 silence_logs=logging.CRITICAL,
                 # the workers ignore the terminal's Ctrl-C: this process handles it
                 preload=["skyform._dask_worker"],
