@@ -25,9 +25,22 @@ def run_cli(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProce
     )
 
 
+def cli_in_process(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
+    """``skyform ARGS`` through ``cli.main`` in the test process (no interpreter start, the
+    compiled kernels already loaded); a call that needs a real process (``cwd``, ``input``,
+    ``env``) runs one."""
+    if kw:
+        return run_cli(*args, timeout=timeout, **kw)
+    from cli_helpers import in_process
+
+    return in_process(*args)
+
+
 @pytest.fixture
 def cli():
-    return run_cli
+    """The CLI in this process; tests of process behaviour (signals, exit codes of a real
+    interpreter, stderr of imports) call ``run_cli``."""
+    return cli_in_process
 
 
 # --- hypothesis profiles (tests/test_properties.py) ---------------------------------------
