@@ -248,7 +248,7 @@ def test_rows_round_trip_and_a_torn_last_line_is_dropped(tmp_path):
 # --- end to end -----------------------------------------------------------------------------
 
 
-@pytest.mark.slow  # 12 s; the default suite keeps the interrupt-and-resume test on two workers
+@pytest.mark.slow  # 12 s; the default suite keeps the interrupt-and-resume test in process
 def test_sweep_end_to_end_and_resume_of_a_complete_sweep(tmp_path):
     import pyarrow.parquet as pq
 
@@ -384,11 +384,11 @@ def _interrupt_then_resume(tmp_path: Path, engine: tuple[str, ...]) -> None:
             assert x["iterations"] == "1500"
 
 
-@pytest.mark.slow
 def test_sweep_interrupted_and_resumed_in_process(tmp_path):
     _interrupt_then_resume(tmp_path, ("--workers", "1"))
 
 
+@pytest.mark.slow  # 17 s: a cluster's start and stop; the default suite interrupts in process
 def test_sweep_interrupted_and_resumed_on_two_workers(tmp_path):
     _interrupt_then_resume(tmp_path, ("--workers", "2"))
 
