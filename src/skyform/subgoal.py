@@ -470,7 +470,10 @@ class SubgoalEscape:
             self.end_escape(i)  # the drone flies the plain field to its sub-goal
 
     def _leg(self, i: int, p: np.ndarray, G) -> None:
-        self.left[i] = 2.0 * np.linalg.norm(self.path[i][0] - p) / self.step + 50
+        # twice the leg's length in steps, and 50 more; a Python float division (an extreme
+        # scenario, a tiny step: inf, then capped), never a numpy overflow warning
+        steps = float(np.linalg.norm(self.path[i][0] - p)) / self.step
+        self.left[i] = min(2.0 * steps, 1e9) + 50
         G[i] = self.path[i][0]
 
     def _advance(self, i: int, P, G) -> None:
