@@ -267,7 +267,8 @@ def test_grouped_time_laws_beat_a_shared_one_and_stay_checked():
     b[401:700:2, 0] += 0.05  # jitter while stalled
     res = hand_result(np.stack([a, b], axis=1))
     sync = timing.time_result(res, smooth_m=0.0)
-    fast = retime.time_plan_fast(res)
+    fast = retime.time_plan_fast(res, shortcut=False)  # grouping alone (shortcuts would
+    # straighten the stall away, see test_shortcut.py)
     assert fast.info["method"] == "grouped" and fast.info["groups"] == 2
     assert fast.duration < 0.9 * sync.duration
     assert check_show(fast, None, res.scenario.limits).safe

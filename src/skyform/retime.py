@@ -177,12 +177,16 @@ def time_plan_fast(
     max_drones: int = MAX_DRONES,
     fill: float = 0.97,
     warp_followers: bool = False,
+    shortcut: bool = True,
 ) -> TimedShow:
     """Time a plan with per-drone time laws, synchronised in groups where drones interact
     (module docstring). ``info["method"]`` says what was used: ``"grouped"`` (with the number
     of groups) or ``"synchronous"`` (and why). With ``warp_followers`` (opt-in, ours) every
     follower is instead re-indexed along its own path toward its slot, within the corridor
-    (:func:`slot_warp`): a smaller formation error for a longer show (docs/method.md)."""
+    (:func:`slot_warp`): a smaller formation error for a longer show (docs/method.md). With
+    ``shortcut`` (default) the plan's frames are first shortened by time-indexed chords that
+    keep its guarantees (:func:`skyform.shortcut.shortcut`), and everything after is timed on
+    them."""
     lim = limits if limits is not None else result.scenario.limits
     n = result.setup.starts.shape[0]
     obstacles = result.setup.obstacles
@@ -190,6 +194,14 @@ def time_plan_fast(
         sync = time_result(result, lim, rate_hz, progress, smooth_m=smooth_m, corridor=False)
         sync.info["why"] = f"over {max_drones} drones: one synchronous timing"
         return sync
+    frames, sc_stats = None, None
+    if shortcut:
+        from .shortcut import shortcut as _shortcut
+
+        frames, sc_stats = _shortcut(
+            result.trajectory, obstacles, lim.min_distance, lim.min_clearance,
+            lim.min_altitude, lim.max_altitude,
+        )  # fmt: skip
     # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
     # corridor smoothing; the shortest of those that fail least
     best = None
@@ -197,7 +209,7 @@ def time_plan_fast(
         part = scaled_progress(progress, 8 * k, 8 * k + 8)
         show = time_result(
             result, lim, rate_hz, part, smooth_m=sm * smooth_m, corridor=corr,
-            then_corridor_m=then * smooth_m,
+            then_corridor_m=then * smooth_m, frames=frames,
         )  # fmt: skip
         rep = check_show(show, obstacles, lim)
         key = (not rep.safe, rep.total_violations, show.duration)
@@ -205,7 +217,9 @@ def time_plan_fast(
             best = (key, show, rep, corr, sm * smooth_m, then * smooth_m)
     _, sync, base, corr, sm, then = best
     sync.info["candidates"] = len(SYNC_CANDIDATES)
-    q, _ = smoothed_frames(result, lim, sm, corridor=corr, then_corridor_m=then)
+    if sc_stats is not None:
+        sync.info["shortcut"] = sc_stats
+    q, _ = smoothed_frames(result, lim, sm, corridor=corr, then_corridor_m=then, frames=frames)
     own = own_path_times(q, lim, fill=fill)
     sync.info["own_path_time_s"] = float(own.max()) if own.size else 0.0
     if n < 2 or q.shape[0] < 3:

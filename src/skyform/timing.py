@@ -744,13 +744,16 @@ def smoothed_frames(
     progress: Progress | None = None,
     corridor: bool = True,
     then_corridor_m: float = 0.0,
+    frames: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """The plan's frames smoothed for flying: within the safe corridor
     (:mod:`skyform.corridor`, default) or, with ``corridor=False``, by the re-checked Gaussian
     of :func:`smooth_frames` (never closer than the raw plan by more than ``tolerance_m``);
-    with ``then_corridor_m`` > 0 the result is smoothed again within the corridor around it."""
+    with ``then_corridor_m`` > 0 the result is smoothed again within the corridor around it.
+    ``frames`` (F, n, 3) replace the plan's iterations (e.g. shortcut ones,
+    :mod:`skyform.shortcut`); every guarantee is then relative to them."""
     prm = result.params
-    raw = np.asarray(result.trajectory, dtype=np.float64)
+    raw = np.asarray(result.trajectory if frames is None else frames, dtype=np.float64)
     sigma = smooth_m / prm.step if smooth_m > 0 else 0.0
     if corridor:
         from .corridor import corridor_radii, corridor_smooth_multiscale
@@ -794,6 +797,7 @@ def time_result(
     fill: float = 0.97,
     corridor: bool = True,
     then_corridor_m: float = 0.0,
+    frames: np.ndarray | None = None,
 ) -> TimedShow:
     """Time a plan synchronously: one path parameter for all drones, within the flight limits.
 
@@ -813,6 +817,9 @@ def time_result(
         iterations with the planner's step); 0 disables smoothing.
     then_corridor_m : float
         If > 0, smooth the result again within the corridor around it (sigma in m).
+    frames : (F, n, 3), optional
+        Frames to time instead of the plan's iterations (the shortcut ones of
+        :mod:`skyform.shortcut`).
     corridor : bool
         Smooth within the safe corridor of :mod:`skyform.corridor` (default); False: the older
         re-checked Gaussian, with
@@ -837,7 +844,7 @@ def time_result(
     lim = limits if limits is not None else result.scenario.limits
     q, smooth_stats = smoothed_frames(
         result, lim, smooth_m, tolerance_m, guard_m, scaled_progress(progress, 0, 60), corridor,
-        then_corridor_m,
+        then_corridor_m, frames,
     )  # fmt: skip
     raw = result.trajectory
     if progress is not None:
