@@ -8,6 +8,7 @@ shows pass ``check``, and the same for ``seed-triangle``.
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --baseline
     python benchmarks/flight_timing.py --suite seed-50 --runs 20 --baseline
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --share 0.5  # before/after
+    python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --without-shortcut
 """
 
 from __future__ import annotations
@@ -20,7 +21,13 @@ import statistics
 import time
 
 
-def one(scn, method: str = "improved", baseline: bool = False, share: float | None = None) -> dict:
+def one(
+    scn,
+    method: str = "improved",
+    baseline: bool = False,
+    share: float | None = None,
+    unshortcut: bool = False,
+) -> dict:
     from skyform.pipeline import fly
     from skyform.planner import plan
 
@@ -51,6 +58,23 @@ def one(scn, method: str = "improved", baseline: bool = False, share: float | No
             "share_path_time_ratio": gm["path_time_ratio"],
             "share_safe": g.report.safe,
         }
+    if unshortcut:
+        # the same plan timed without the time-indexed shortcuts (retime's shortcut=False)
+        from skyform import retime
+
+        keep = retime.time_plan_fast.__kwdefaults__["shortcut"]
+        retime.time_plan_fast.__kwdefaults__["shortcut"] = False
+        try:
+            g = fly(res)
+        finally:
+            retime.time_plan_fast.__kwdefaults__["shortcut"] = keep
+        gm = g.report.extra["flight"]
+        m = {
+            **m,
+            "unshortcut_duration_ratio": gm["duration_ratio"],
+            "unshortcut_path_time_ratio": gm["path_time_ratio"],
+            "unshortcut_safe": g.report.safe,
+        }
     return {
         "name": scn.name,
         "arrived": int(res.reached.sum()),
@@ -77,6 +101,16 @@ def summary(rows: list[dict]) -> dict:
                 statistics.median(r["share_path_time_ratio"] for r in rows), 3
             ),
             "share_shows_passing_check": sum(r["share_safe"] for r in rows),
+        }
+    us = [r["unshortcut_duration_ratio"] for r in rows if r.get("unshortcut_duration_ratio")]
+    if us:
+        extra |= {
+            "unshortcut_median_duration_ratio": round(statistics.median(us), 3),
+            "unshortcut_max_duration_ratio": round(max(us), 3),
+            "unshortcut_median_path_time_ratio": round(
+                statistics.median(r["unshortcut_path_time_ratio"] for r in rows), 3
+            ),
+            "unshortcut_shows_passing_check": sum(r["unshortcut_safe"] for r in rows),
         }
     if base:
         extra |= {
@@ -114,9 +148,15 @@ def main() -> None:
         default=None,
         help="also time each plan with this curvature share (timing.CURVE_SHARE; 0.5 before)",
     )
+    ap.add_argument(
+        "--without-shortcut",
+        action="store_true",
+        help="also time each plan without the time-indexed shortcuts (before/after)",
+    )
     a = ap.parse_args()
-    tri = one(load_scenario("seed-triangle"), baseline=a.baseline, share=a.share)
-    rows = [one(s, baseline=a.baseline, share=a.share) for s in suite(a.suite, a.runs, a.seed)]
+    kw = {"baseline": a.baseline, "share": a.share, "unshortcut": a.without_shortcut}
+    tri = one(load_scenario("seed-triangle"), **kw)
+    rows = [one(s, **kw) for s in suite(a.suite, a.runs, a.seed)]
     out = {
         "machine": platform.machine(),
         "python": platform.python_version(),

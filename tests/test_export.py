@@ -188,13 +188,13 @@ def test_a_twenty_minute_show_fits_skybrush_size_limit():
     path = np.stack([10 * np.cos(ang), 10 * np.sin(ang), 10 + 2 * np.sin(ang / 7)], axis=1)
     lim = {"max_speed_xy": 1.0, "max_speed_z": 1.0, "max_acceleration": 1.0}
     res = hand_result(path[:, None], limits=lim)
-    f = fly(res)
+    f = fly(res, shortcut=False)  # every planned point in order (shortcuts fly straight)
     assert f.report.safe
     assert f.report.extra["flight"]["duration_s"] >= 1200.0
     size = int(export.check_sizes(f.show).max())
     assert size < export.SKYBRUSH_MAX_TRAJECTORY_BYTES
     # unfitted, one cubic every 0.2 s would not fit: the test can fail
-    unfitted = fly(res, fit_tolerance_m=None)
+    unfitted = fly(res, fit_tolerance_m=None, shortcut=False)
     assert export.trajectory_sizes(unfitted.show).max() > export.SKYBRUSH_MAX_TRAJECTORY_BYTES
     with pytest.raises(export.TooLargeError, match=r"drone d0001: trajectory of [\d,]+ bytes"):
         export.check_sizes(unfitted.show)
@@ -240,9 +240,9 @@ def test_exported_skyc_flies_from_the_ground_to_the_ground(tmp_path):
         times = [p[0] for p in pts]
         assert all(t1 > t0 for t0, t1 in itertools.pairwise(times))
         assert all(len(p[2]) <= 2 for p in pts) and pts[0][2] == []
-        # first point on the ground at the home; last point on the ground
+        # first and last points on the ground at the home
         assert pts[0][1] == s["home"] and s["home"][2] == 0.0
-        assert pts[-1][1][2] == 0.0 and times[-1] == seg["landing"][1]
+        assert pts[-1][1] == s["home"] and times[-1] == seg["landing"][1]
         homes.append(s["home"])
         # the first 2.5 m of climb start at the takeoff time
         t_off = tr["takeoffTime"]

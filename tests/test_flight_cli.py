@@ -32,8 +32,8 @@ def test_run_check_export_seed_triangle(cli, tmp_path):
     assert doc["version"] == 1 and len(drones) == 6
     assert drones[0]["settings"]["name"] == "leader"
     pts = drones[0]["settings"]["trajectory"]["points"]
-    # from the ground below the start to the ground below the goal
-    assert pts[0][1] == [0.0, 0.0, 0.0] and pts[-1][1] == [80.0, 0.0, 0.0]
+    # from the ground below the start back to it (the layered return home)
+    assert pts[0][1] == [0.0, 0.0, 0.0] and pts[-1][1] == [0.0, 0.0, 0.0]
     assert drones[0]["settings"]["home"] == [0.0, 0.0, 0.0]
     assert pts[-1][0] == rep["flight_duration_s"]
     show_t0, show_t1 = doc["meta"]["segments"]["show"]

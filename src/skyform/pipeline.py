@@ -148,13 +148,16 @@ def time_plan(
     *,
     ground: bool = True,
     fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
+    shortcut: bool = True,
 ) -> TimedShow:
     """The time step: a plan's iterations as the show that flies.
 
     ``limits`` are the flight limits (default: the scenario's). With ``ground`` the show starts
     and ends on the ground (takeoff and landing, :mod:`skyform.takeoff`). With
     ``fit_tolerance_m`` the curve is refitted with as few cubic segments as the tolerance
-    allows (:func:`skyform.fit.fit_show`); None keeps the timed samples.
+    allows (:func:`skyform.fit.fit_show`); None keeps the timed samples. With ``shortcut``
+    (default) a plan's paths are first shortened where that keeps its guarantees
+    (:mod:`skyform.shortcut`); False flies every planned point in order.
     """
     lim = limits if limits is not None else result.scenario.limits
     scenes = getattr(result, "scenes", None)
@@ -167,7 +170,7 @@ def time_plan(
     else:
         from .retime import time_plan_fast
 
-        show = time_plan_fast(result, lim, rate_hz=rate_hz, progress=progress)
+        show = time_plan_fast(result, lim, rate_hz=rate_hz, progress=progress, shortcut=shortcut)
     if ground and show.segment("takeoff") is None:
         from .takeoff import with_takeoff_and_landing
 
@@ -187,6 +190,7 @@ def fly(
     *,
     ground: bool = True,
     fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
+    shortcut: bool = True,
     **overrides,
 ) -> Flight:
     """load -> time -> check: a result folder (or a PlanResult) as a checked :class:`Flight`.
@@ -204,6 +208,7 @@ def fly(
         scaled_progress(progress, 0, 50),
         ground=ground,
         fit_tolerance_m=None,
+        shortcut=shortcut,
     )
     show, report = _fit_and_check(
         timed, result, check_lim, fit_tolerance_m, scaled_progress(progress, 50, 100)

@@ -152,6 +152,151 @@ def _legs(a: np.ndarray, b: np.ndarray, vertical_first: bool) -> np.ndarray:
     return f
 
 
+LAND_MARGIN = 0.1  # [m] added to min_distance between layers and legs, and to min_clearance
+LEG_MAX_FRAMES = 400  # frames per return leg at most (the legs are straight: spacing is free)
+
+
+def _closest_linear(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
+    """(p,) closest approach to 0 of the straight motions r0 -> r1 (rows)."""
+    d = r1 - r0
+    dd = np.einsum("ij,ij->i", d, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, -np.einsum("ij,ij->i", r0, d) / np.where(dd > 0, dd, 1.0), 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    return np.linalg.norm(r0 + u[:, None] * d, axis=1)
+
+
+def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray:
+    """(p, 2) pairs i < j whose straight motions ``a -> b`` (n, k) flown with one common
+    progress ``sigma(t)`` (every drone at ``a + sigma (b - a)``) come closer than ``thr``.
+
+    With a common sigma the pair's relative position is linear in sigma, so its closest approach
+    is exact. Candidates: a k-d tree of the positions at K + 1 evenly spaced sigma values with
+    radius ``thr + D / K`` (D the longest leg: within 1 / (2K) of a sample a pair moves by at most
+    D / K relative to it); never an n x n matrix."""
+    n = a.shape[0]
+    if n < 2:
+        return np.empty((0, 2), dtype=np.intp)
+    d = b - a
+    longest = float(np.linalg.norm(d, axis=1).max())
+    k = max(1, math.ceil(longest / max(thr, 1e-9)))
+    found = []
+    for sg in np.linspace(0.0, 1.0, k + 1):
+        pr = KDTree(a + sg * d).query_pairs(thr + longest / k, output_type="ndarray")
+        if pr.size:
+            found.append(pr.reshape(-1, 2))
+    if not found:
+        return np.empty((0, 2), dtype=np.intp)
+    pr = np.unique(np.concatenate(found), axis=0)
+    i, j = pr[:, 0], pr[:, 1]
+    m = _closest_linear(a[i] - a[j], b[i] - b[j])
+    return pr[m < thr]
+
+
+def landing_layers(last: np.ndarray, homes: np.ndarray, thr: float) -> np.ndarray:
+    """(n,) layer index of every drone for the return home (docs/method.md, "Takeoff and
+    landing"): two drones whose horizontal legs (from above their last position to above their
+    home, one common progress) come closer than ``thr`` fly in different layers; and a drone
+    whose last position is horizontally within ``thr`` of a lower one's climbs to a layer at
+    least as much higher as it already is (so the climb never brings the two closer)."""
+    n = last.shape[0]
+    c = np.zeros(n, dtype=np.intp)
+    if n < 2:
+        return c
+    same = common_leg_conflicts(last[:, :2], homes[:, :2], thr)
+    close = KDTree(last[:, :2]).query_pairs(thr, output_type="ndarray").reshape(-1, 2)
+    nb_same: list[list[int]] = [[] for _ in range(n)]
+    for i, j in same.tolist():
+        nb_same[i].append(j)
+        nb_same[j].append(i)
+    nb_below: list[list[int]] = [[] for _ in range(n)]
+    order = np.lexsort((np.arange(n), last[:, 2]))
+    rank = np.empty(n, dtype=np.intp)
+    rank[order] = np.arange(n)
+    for i, j in close.tolist():
+        lo, hi = (i, j) if rank[i] < rank[j] else (j, i)
+        nb_below[hi].append(lo)
+    done = np.zeros(n, dtype=bool)
+    for i in order.tolist():
+        lo = 0
+        for j in nb_below[i]:
+            lo = max(lo, int(c[j]) + math.ceil((last[i, 2] - last[j, 2]) / thr - 1e-9))
+        taken = {int(c[j]) for j in nb_same[i] if done[j]}
+        while lo in taken:
+            lo += 1
+        c[i] = lo
+        done[i] = True
+    return c
+
+
+def _legs_clear(a: np.ndarray, b: np.ndarray, obstacles, need: float) -> bool:
+    """Whether every straight leg a -> b (n, 3) keeps ``need`` from every solid (clearance at
+    points at most 0.5 m apart and its 1-Lipschitz bound between them)."""
+    from .obstacles import ObstacleArrays, clearance
+
+    obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
+    if obs.m == 0:
+        return True
+    length = float(np.linalg.norm(b - a, axis=1).max())
+    k = max(2, math.ceil(length / 0.5) + 1)
+    u = np.linspace(0.0, 1.0, k)[:, None, None]
+    pts = (a[None] + u * (b - a)[None]).reshape(-1, 3)
+    cheap = np.hypot(pts[:, 0:1] - obs.x, pts[:, 1:2] - obs.y) - obs.r
+    near = np.nonzero((cheap < need + 1.0).any(axis=1))[0]
+    c = np.full(pts.shape[0], np.inf)
+    if near.size:
+        c[near] = clearance(pts[near], obs).min(axis=1)
+    c = c.reshape(k, -1)
+    piece = np.linalg.norm(b - a, axis=1)[None] / (k - 1)
+    return bool((0.5 * (c[:-1] + c[1:] - piece)).min() >= need)
+
+
+def return_home_legs(last: np.ndarray, homes: np.ndarray, obstacles, limits: LimitsSpec):
+    """The three legs home from the show's last positions (climb at the last position to the
+    drone's layer, fly level to above its home, descend onto it), each as (a, b) (n, 3), and a
+    dict of how; or (None, why) if the layers would not fit below the ceiling."""
+    thr = limits.min_distance + LAND_MARGIN
+    need = limits.min_clearance + LAND_MARGIN
+    layer = landing_layers(last, homes, thr)
+    base = float(last[:, 2].max())
+    top_layer = float(layer.max()) * thr
+    z = base + layer * thr
+    a2 = np.concatenate([last[:, :2], z[:, None]], axis=1)
+    b2 = np.concatenate([homes[:, :2], z[:, None]], axis=1)
+    above = False
+    if not _legs_clear(a2, b2, obstacles, need):
+        from .obstacles import ObstacleArrays
+
+        obs = ObstacleArrays.of(obstacles)
+        base = max(base, float(obs.h.max()) + need)
+        z = base + layer * thr
+        a2[:, 2] = b2[:, 2] = z
+        above = True
+    if base + top_layer > limits.max_altitude - LAND_MARGIN:
+        return None, (
+            f"{int(layer.max()) + 1} layers from {base:.1f} m would rise above max_altitude "
+            f"{limits.max_altitude:g} m"
+        )
+    legs = [(last, a2), (a2, b2), (b2, homes)]
+    info = {
+        "layers": int(layer.max()) + 1,
+        "layer_base_m": round(base, 3),
+        "above_obstacles": above,
+    }
+    return legs, info
+
+
+def _leg_frames(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K, n, 3) frames evenly in one common progress from a to b (at most FRAME_STEP apart on
+    the longest leg, at most LEG_MAX_FRAMES frames)."""
+    length = float(np.linalg.norm(b - a, axis=1).max()) if a.size else 0.0
+    k = min(LEG_MAX_FRAMES, max(2, math.ceil(length / FRAME_STEP) + 1))
+    u = np.linspace(0.0, 1.0, k)[:, None, None]
+    f = a[None] + u * (b - a)[None]
+    f[-1] = b
+    return f
+
+
 def homes_of(result, limits: LimitsSpec, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n, 3) homes on the ground and a (n,) bool of those on the takeoff grid."""
     spec = getattr(result.scenario, "takeoff", None)
@@ -178,25 +323,24 @@ def homes_of(result, limits: LimitsSpec, first: np.ndarray) -> tuple[np.ndarray,
 
 
 def with_takeoff_and_landing(
-    show: TimedShow, result, limits: LimitsSpec, rate_hz: float = 5.0, hold_s: float = 1.0
+    show: TimedShow,
+    result,
+    limits: LimitsSpec,
+    rate_hz: float = 5.0,
+    hold_s: float = 1.0,
+    home: bool = True,
 ) -> TimedShow:
     """``show`` with a takeoff from the homes before it and a landing after it (module
-    docstring). ``info["ground"]`` records the homes, the landing spots and which drones use a
-    grid."""
+    docstring). With ``home`` (default) every drone lands back at its home by the layered return
+    (:func:`return_home_legs`); else, or if the layers would not fit below the ceiling, below its
+    last position. ``info["ground"]`` records the homes, the landing spots, which drones use a
+    grid and how the landing went."""
     from .retime import time_groups
 
     first = np.asarray(show.positions[0], dtype=np.float64)
     last = np.asarray(show.positions[-1], dtype=np.float64)
     n = first.shape[0]
     homes, on_grid = homes_of(result, limits, first)
-    xy_land, land_grid = ground_spots(
-        last,
-        limits.min_distance,
-        getattr(getattr(result.scenario, "takeoff", None), "grid_spacing", None),
-        result.setup.obstacles,
-        limits.min_clearance + COLUMN_MARGIN,
-    )
-    spots = np.concatenate([xy_land, np.full((n, 1), limits.min_altitude)], axis=1)
     # each drone on its own time law (each climbs at the limits); a big fleet shares one
     from .retime import MAX_DRONES
 
@@ -205,10 +349,34 @@ def with_takeoff_and_landing(
         _legs(homes, first, vertical_first=True), labels, limits, rate_hz, show.names,
         show.colors, exact=True,
     )  # fmt: skip
-    down, _ = time_groups(
-        _legs(last, spots, vertical_first=False), labels, limits, rate_hz, show.names,
-        show.colors, exact=True,
+    legs, how = (None, "not asked") if not home else return_home_legs(
+        last, homes, result.setup.obstacles, limits
     )  # fmt: skip
+    one = np.zeros(n, dtype=np.intp)
+    if legs is not None:
+        # three phases, each with one common progress for all drones (docs/method.md)
+        phases = [
+            time_groups(_leg_frames(a, b), one, limits, rate_hz, show.names, show.colors,
+                        exact=True)[0]
+            for a, b in legs
+        ]  # fmt: skip
+        down = concat(phases, [0.0, 0.0])
+        spots, land_grid = homes, on_grid
+        landing = {"to": "home", **how}
+    else:
+        xy_land, land_grid = ground_spots(
+            last,
+            limits.min_distance,
+            getattr(getattr(result.scenario, "takeoff", None), "grid_spacing", None),
+            result.setup.obstacles,
+            limits.min_clearance + COLUMN_MARGIN,
+        )
+        spots = np.concatenate([xy_land, np.full((n, 1), limits.min_altitude)], axis=1)
+        down, _ = time_groups(
+            _legs(last, spots, vertical_first=False), labels, limits, rate_hz, show.names,
+            show.colors, exact=True,
+        )  # fmt: skip
+        landing = {"to": "below the last positions", "why": how}
     middle = show if show.segments else show.with_(segments=(("show", 0.0, show.duration),))
     up = up.with_(segments=(("takeoff", 0.0, up.duration),))
     down = down.with_(segments=(("landing", 0.0, down.duration),))
@@ -220,6 +388,7 @@ def with_takeoff_and_landing(
         "takeoff_s": up.duration,
         "landing_s": down.duration,
         "hold_s": hold_s,
+        "landing": landing,
         "homes": np.round(homes, 3).tolist(),
         "landing_spots": np.round(spots, 3).tolist(),
     }
