@@ -48,6 +48,7 @@ MIN_SPAN = 4  # [frames] the shortest window tried
 BLOCK = 32  # [frames] per k-d tree of candidate pairs
 SPACING = "uniform"  # chord points evenly in frames ("arc": as the old path's arc length;
 # measured: after the corridor smoothing the own-path time is lower with "uniform")
+SWEEPS = 1  # how many times the levels are swept
 MIN_GAIN = 1e-3  # [m] a chord must shorten the path by this much to be tried
 
 
@@ -117,7 +118,13 @@ def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats) -> None:
     step = curve.norm(np.diff(old, axis=0))  # (span, n)
     length = step.sum(axis=0)
     chord = curve.norm(pb - pa)
-    if SPACING == "arc":
+    if SPACING == "max":
+        # one spacing for every drone: as the largest step of any drone in each frame (the
+        # shared clock's pace), so a chord moves when the show moves
+        mx = step.max(axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(mx)])
+        u = (cum / cum[-1] if cum[-1] > 0 else np.linspace(0, 1, span + 1))[:, None, None]
+    elif SPACING == "arc":
         # the chord point at frame k is as far along the chord as the old path was along itself
         cum = np.concatenate([np.zeros((1, step.shape[1])), np.cumsum(step, axis=0)])
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -174,13 +181,14 @@ def shortcut(
     min_altitude: float = 0.0,
     max_altitude: float = math.inf,
     *,
-    margin: float = MARGIN,
-    min_span: int = MIN_SPAN,
+    margin: float | None = None,
+    min_span: int | None = None,
     block: int = BLOCK,
 ) -> tuple[np.ndarray, dict]:
     """(F, n, 3) frames with every drone's path shortened by chords that keep the guarantees
     (module docstring), and a dict of what happened. The first and last frames never move; the
     input is not modified."""
+    margin = MARGIN if margin is None else margin
     q = np.array(frames, dtype=np.float64, copy=True)
     f = q.shape[0]
     stats = {"tried": 0, "accepted": 0, "conflicts": 0, "saved_m": 0.0, "margin_m": margin}
@@ -191,10 +199,10 @@ def shortcut(
     before = curve.norm(np.diff(q, axis=0)).sum(axis=0)
     span = f - 1
     spans = []
-    while span >= max(2, min_span):
+    while span >= max(2, MIN_SPAN if min_span is None else min_span):
         spans.append(span)
         span //= 2
-    for span in spans:
+    for span in spans * SWEEPS:
         stride = max(1, span // 2)
         a = 0
         while a < f - 1:
