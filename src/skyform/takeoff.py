@@ -13,8 +13,15 @@ timed show and a landing after it:
   all start at t = 0 (each drone's ``takeoffTime``), and a drone that is up early hovers at its
   first position until the show starts. Homes are ``min_distance`` apart, so the vertical
   columns never come closer than that; the horizontal legs are judged by the check.
-- **Landing**: the same in reverse, onto landing spots below the last positions (a grid again
-  where two would stand too close); all start at the end of the show.
+- **Landing: back home by a layered return** (:func:`return_home_legs`): climb vertically at
+  the last position to the drone's layer, fly level to above its home, descend onto it; each
+  phase with one common progress for all drones, so every pair's closest approach is that of
+  two straight motions (exact). Drones whose level legs would meet fly in different layers
+  (``min_distance`` + 0.1 m apart in height), stacked drones climb without closing in, the
+  layers rise above the solids if a leg would pass one (solids are closed downward: climbing
+  never lowers a clearance). If the layers would not fit below the ceiling, the drones land
+  below their last positions (a grid again where two would stand too close) and
+  ``info["ground"]["landing"]`` says why.
 - **Clear columns** (ours): a home or landing spot whose vertical column would pass within
   ``min_clearance`` + 0.3 m of a solid (a drone that starts, or ends short of its goal, above
   or beside an obstacle) moves straight away from the nearest obstacle's axis to the first
