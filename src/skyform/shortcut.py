@@ -49,6 +49,7 @@ BLOCK = 32  # [frames] per k-d tree of candidate pairs
 SPACING = "uniform"  # chord points evenly in frames ("arc": as the old path's arc length;
 # measured: after the corridor smoothing the own-path time is lower with "uniform")
 SWEEPS = 1  # how many times the levels are swept
+LEVEL_RATIO = 0.5  # each level's window length over the previous one's
 MIN_GAIN = 1e-3  # [m] a chord must shorten the path by this much to be tried
 
 
@@ -201,7 +202,7 @@ def shortcut(
     spans = []
     while span >= max(2, MIN_SPAN if min_span is None else min_span):
         spans.append(span)
-        span //= 2
+        span = min(span - 1, int(span * LEVEL_RATIO))
     for span in spans * SWEEPS:
         stride = max(1, span // 2)
         a = 0
