@@ -59,15 +59,8 @@ def one(
             "share_safe": g.report.safe,
         }
     if unshortcut:
-        # the same plan timed without the time-indexed shortcuts (retime's shortcut=False)
-        from skyform import retime
-
-        keep = retime.time_plan_fast.__kwdefaults__["shortcut"]
-        retime.time_plan_fast.__kwdefaults__["shortcut"] = False
-        try:
-            g = fly(res)
-        finally:
-            retime.time_plan_fast.__kwdefaults__["shortcut"] = keep
+        # the same plan timed without the time-indexed shortcuts (every planned point flown)
+        g = fly(res, shortcut=False)
         gm = g.report.extra["flight"]
         m = {
             **m,
