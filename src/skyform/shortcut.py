@@ -49,6 +49,7 @@ BLOCK = 32  # [frames] per k-d tree of candidate pairs
 SPACING = "uniform"  # chord points evenly in frames ("arc": as the old path's arc length;
 # measured: after the corridor smoothing the own-path time is lower with "uniform")
 SWEEPS = 1  # how many times the levels are swept
+BLENDS = (1.0,)  # shares of the way to the chord tried, in order, for drones whose chord failed
 LEVEL_RATIO = 0.5  # each level's window length over the previous one's
 MIN_GAIN = 1e-3  # [m] a chord must shorten the path by this much to be tried
 
@@ -133,20 +134,39 @@ def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats) -> None:
         u = u[..., None]
     else:
         u = (np.arange(span + 1, dtype=np.float64) / span)[:, None, None]
-    new = pa[None] + u * (pb - pa)[None]
-    ok = length - chord > MIN_GAIN
-    zmin = np.minimum(pa[:, 2], pb[:, 2])
-    zmax = np.maximum(pa[:, 2], pb[:, 2])
-    ok &= (zmin >= z_lo) & (zmax <= z_hi)
+    target = pa[None] + u * (pb - pa)[None]
+    ok = (np.minimum(pa[:, 2], pb[:, 2]) >= z_lo) & (np.maximum(pa[:, 2], pb[:, 2]) <= z_hi)
+    todo = ok & (length - chord > MIN_GAIN)
+    for lam in BLENDS:
+        if not todo.any():
+            return
+        old = q[a : b + 1].copy()
+        new = target if lam == 1.0 else old + lam * (target - old)
+        gain = length - curve.norm(np.diff(new, axis=0)).sum(axis=0)
+        cand = todo & (gain > MIN_GAIN)
+        acc = _accept(old, new, cand, obs, thr, thr_c, float(step.max()), block, stats)
+        if acc.any():
+            q[a + 1 : b, acc] = new[1:-1, acc]
+            stats["accepted"] += int(acc.sum())
+            stats["saved_m"] += float(gain[acc].sum())
+        todo &= ~acc
+        length = curve.norm(np.diff(q[a : b + 1], axis=0)).sum(axis=0)
+
+
+def _accept(old, new, ok, obs, thr, thr_c, step_max, block, stats) -> np.ndarray:
+    """(n,) which proposals ``new`` (of the drones in ``ok``) are valid together (module
+    docstring): clear of the solids, and every pair segment kept at ``min(thr, before)``."""
+    ok = ok.copy()
     if not ok.any():
-        return
+        return ok
     stats["tried"] += int(ok.sum())
+    span = old.shape[0] - 1
     if obs.m:
         d = np.nonzero(ok)[0]
         pts = new[:, d]  # (span + 1, p, 3)
         flat = pts.reshape(-1, 3)
         cheap = np.hypot(flat[:, 0:1] - obs.x, flat[:, 1:2] - obs.y) - obs.r  # (P, m)
-        near = np.nonzero((cheap < thr_c + float(step.max()) + 1.0).any(axis=1))[0]
+        near = np.nonzero((cheap < thr_c + step_max + 1.0).any(axis=1))[0]
         c = np.full(flat.shape[0], np.inf)
         if near.size:
             c[near] = clearance(flat[near], obs).min(axis=1)
@@ -155,23 +175,19 @@ def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats) -> None:
         bound = 0.5 * (c[:-1] + c[1:] - piece)
         ok[d[bound.min(axis=0) < thr_c]] = False
         if not ok.any():
-            return
-    n = q.shape[1]
-    if n >= 2:
-        i, j, m_no, m_on, m_nn = _pair_margins(old, new, ok, thr, block)
-        bad = np.zeros(n, dtype=bool)
-        bad[i[ok[i] & (m_no < 0)]] = True
-        bad[j[ok[j] & (m_on < 0)]] = True
-        acc = ok & ~bad
-        both = acc[i] & acc[j] & (m_nn < 0)
-        acc[np.maximum(i[both], j[both])] = False  # of two conflicting chords keep the lower
-        stats["conflicts"] += int(both.sum())
-    else:
-        acc = ok
-    if acc.any():
-        q[a + 1 : b, acc] = new[1:-1, acc]
-        stats["accepted"] += int(acc.sum())
-        stats["saved_m"] += float((length - chord)[acc].sum())
+            return ok
+    n = old.shape[1]
+    if n < 2:
+        return ok
+    i, j, m_no, m_on, m_nn = _pair_margins(old, new, ok, thr, block)
+    bad = np.zeros(n, dtype=bool)
+    bad[i[ok[i] & (m_no < 0)]] = True
+    bad[j[ok[j] & (m_on < 0)]] = True
+    acc = ok & ~bad
+    both = acc[i] & acc[j] & (m_nn < 0)
+    acc[np.maximum(i[both], j[both])] = False  # of two conflicting chords keep the lower
+    stats["conflicts"] += int(both.sum())
+    return acc
 
 
 def shortcut(
