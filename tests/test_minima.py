@@ -315,8 +315,9 @@ def test_no_underflow_step_next_to_the_goal():
 
 
 def test_catch_up_lets_a_follower_that_fell_behind_close_in():
-    """Ours: a follower far behind its moving slot may step up to catch_up d; with the default
-    (1, off) or under paper_only it steps d and trails its slot for most of the flight."""
+    """Ours: a follower far behind its moving slot may step up to catch_up d (its extra length
+    rising by at most catch_up_rate d per iteration, tests/test_formation.py); with catch_up 1
+    (off) or under paper_only it steps d and trails its slot for most of the flight."""
     d = {
         "leader": {"start": [0, 0, 5], "goal": [60, 0, 5]},
         "followers": [{"l": 4, "start": [-30, 0, 5]}],
@@ -325,7 +326,7 @@ def test_catch_up_lets_a_follower_that_fell_behind_close_in():
     runs = {}
     # "off" without the safety layer too: it is compared iteration for iteration with the bare
     # loop of paper_only (the layer, on by default, nudges the follower's steps)
-    for name, prm in (("off", {"safety": False}), ("on", {"catch_up": 3.0}),
+    for name, prm in (("off", {"safety": False, "catch_up": 1.0}), ("on", {"catch_up": 3.0}),
                       ("paper", {"catch_up": 3.0, "paper_only": True})):  # fmt: skip
         r = plan(scenario_from_data({**d, "params": prm}))
         assert r.reached.all()
@@ -333,5 +334,5 @@ def test_catch_up_lets_a_follower_that_fell_behind_close_in():
         runs[name] = (int(np.argmax(r.distance_to_goal()[:, 1] < 3.5)), steps.max())
     assert runs["off"][1] <= 0.1 + 1e-12 and runs["paper"][1] <= 0.1 + 1e-12
     assert 0.1 < runs["on"][1] <= 0.3 + 1e-12
-    assert runs["on"][0] < runs["off"][0] / 3  # in its slot's neighbourhood far sooner
+    assert runs["on"][0] < runs["off"][0] / 1.5  # in its slot's neighbourhood far sooner
     assert runs["paper"][0] == runs["off"][0]

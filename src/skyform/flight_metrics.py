@@ -11,7 +11,11 @@ Metrics (docs/method.md, "Timing"):
   planned path alone at the limits (the same smoothing and speed profile as the timing, but one
   drone at a time): what synchronising the drones costs;
 - ``formation_error_rms_m`` / ``_max_m``: follower distance to its slot (its leader's position
-  plus its offset) over the show samples; None without followers.
+  plus its offset) over the show samples; None without followers;
+- ``formation_error_rms_after_obstacles_m`` / ``formation_error_max_after_obstacles_m``: the
+  same from the first sample after which no drone comes within rho_obs (the paper's distance,
+  E1/E2: where the obstacles stop acting) of any obstacle to the end of the show segment; None
+  without followers or when an obstacle still acts at the end.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ FLIGHT_KEYS = (
     "path_time_ratio",
     "formation_error_rms_m",
     "formation_error_max_m",
+    "formation_error_rms_after_obstacles_m",
+    "formation_error_max_after_obstacles_m",
 )
 
 
@@ -131,6 +137,35 @@ def formation_error(result, show: TimedShow, t0: float = 0.0, t1: float | None =
     return float(np.sqrt(np.mean(err * err))), float(err.max())
 
 
+def obstacles_behind(result, show: TimedShow, t0: float = 0.0, t1: float | None = None):
+    """The first sample time in [t0, t1] from which on no drone is within rho_obs (the paper's
+    distance E1/E2, where the repulsion acts) of any obstacle [s]; None when one is at t1, t0
+    when none ever is. Samples are taken from t1 backwards in blocks (memory: a block, not the
+    show)."""
+    obs = result.setup.obstacles
+    t1 = show.duration if t1 is None else t1
+    idx = np.nonzero((show.times >= t0 - 1e-9) & (show.times <= t1 + 1e-9))[0]
+    if idx.size == 0:
+        return None
+    if obs.m == 0:
+        return float(show.times[idx[0]])
+    from .obstacles import paper_distance
+
+    reach = result.params.rho_obs
+    n = show.positions.shape[1]
+    block = max(1, 200_000 // max(n * obs.m, 1))
+    end = idx.size
+    while end > 0:
+        start = max(0, end - block)
+        rho, _ = paper_distance(show.positions[idx[start:end]], obs)
+        acting = (rho.reshape(end - start, -1) <= reach).any(axis=1)
+        if acting.any():
+            last = start + int(np.nonzero(acting)[0][-1])
+            return None if last == idx.size - 1 else float(show.times[idx[last + 1]])
+        end = start
+    return float(show.times[idx[0]])
+
+
 def formation_error_series(result, show: TimedShow) -> np.ndarray | None:
     """(k,) the largest follower distance to its slot at each sample [m]; None without
     followers (the viewer draws it over time)."""
@@ -160,6 +195,11 @@ def flight_metrics(result, show: TimedShow, limits: LimitsSpec | None = None) ->
         own = own_path_times(q, lim, fill=0.97)
         own_max = float(own.max()) if own.size else 0.0
     rms, mx = formation_error(result, show, *seg)
+    after = (None, None)
+    if rms is not None:
+        free = obstacles_behind(result, show, *seg)
+        if free is not None:
+            after = formation_error(result, show, free, seg[1])
     return {
         "duration_s": _round(duration, 3),
         "ideal_duration_s": _round(ideal, 3),
@@ -167,6 +207,8 @@ def flight_metrics(result, show: TimedShow, limits: LimitsSpec | None = None) ->
         "path_time_ratio": _round(duration / own_max) if own_max > 0 else None,
         "formation_error_rms_m": _round(rms),
         "formation_error_max_m": _round(mx),
+        "formation_error_rms_after_obstacles_m": _round(after[0]),
+        "formation_error_max_after_obstacles_m": _round(after[1]),
     }
 
 

@@ -89,11 +89,19 @@ class Params(BaseModel):
         "keep-right, Type 2 -> tangent escalation, keep-clear, follower catch-up, sub-goals)",
     )
     catch_up: FiniteFloat = Field(
-        1.0,
+        1.5,
         ge=1.0,
-        le=10.0,
-        description="ours: a follower whose slot error exceeds rho_rep may step up to this "
-        "multiple of d (1: off; off under paper_only)",
+        le=4.0,
+        description="ours, both methods: a follower behind its slot may step up to this multiple "
+        "of d, its extra length changing smoothly by catch_up_rate (1: off; off under "
+        "paper_only)",
+    )
+    catch_up_rate: FiniteFloat = Field(
+        0.0025,
+        gt=0.0,
+        le=1.0,
+        description="ours: the most a follower's catch-up extra changes per iteration, as a "
+        "fraction of d (its braking law too: docs/method.md, 'Follower catch-up')",
     )
     safety: bool = Field(
         True,

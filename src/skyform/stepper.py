@@ -24,6 +24,7 @@ import math
 from ._jit import njit
 from .kernels import (
     P_CATCHUP,
+    P_CU_RATE,
     P_RHO_REP,
     P_STEP,
     P_TOL,
@@ -56,14 +57,36 @@ def inside_any(oi, of, poly, X, Y, Z):
 
 
 @njit
-def move(i, fx, fy, fz, P, G, final, oi, of, poly, prm, guard, catch_up, counters):
+def catch_up_extra(reach, extra0, step, k_max, rate):
+    """Ours, the follower catch-up: the length a follower adds to its step d this iteration [m].
+
+    ``reach`` is how far along the step's direction the point nearest the slot lies, ``extra0``
+    what the follower added last iteration; e = reach - d is what lies beyond a plain step.
+    The extra length u aims at the braking law sqrt(delta^2 / 4 + 2 delta e) - delta / 2, the
+    u from which slowing down by delta = ``rate`` d per iteration covers exactly e
+    (u + (u - delta) + ... = e for u a multiple of delta), so it stops adding as it arrives;
+    u changes by at most delta per iteration (the step length, hence the timed speed, changes
+    smoothly), never exceeds e (no overshoot past the slot) and lies in [0, (k_max - 1) d]."""
+    e = reach - step
+    if e <= 0.0:
+        return 0.0
+    delta = rate * step
+    want = min(
+        math.sqrt(0.25 * delta * delta + 2.0 * delta * e) - 0.5 * delta, (k_max - 1.0) * step
+    )
+    u = min(max(want, extra0 - delta), extra0 + delta)
+    return max(0.0, min(u, e))
+
+
+@njit
+def move(i, fx, fy, fz, P, G, final, oi, of, poly, prm, guard, catch_up, extra, counters):
     """Drone i's step: d along the force (fx, fy, fz), landing exactly on a static goal within a
     step when the force points toward it (or vanishes); then the guard (ours): a step ending below
     the ground is lifted to z = 0, and one ending inside or on a solid slides (its horizontal
     part, else its vertical part) or is not taken. Writes P[i].
 
-    Catch-up (ours, ``catch_up`` > 1): a drone chasing a moving goal (a follower) more than
-    rho_rep from it steps d min(catch_up, rho_g / rho_rep) instead of d."""
+    Catch-up (ours, ``catch_up`` > 1, followers only): the step is d + u along the force,
+    u = :func:`catch_up_extra` (``extra[i]`` holds last iteration's u and receives this one's)."""
     step = prm[P_STEP]
     bx, by, bz = P[i, 0], P[i, 1], P[i, 2]
     norm = norm3(fx, fy, fz)
@@ -76,9 +99,16 @@ def move(i, fx, fy, fz, P, G, final, oi, of, poly, prm, guard, catch_up, counter
     dx, dy, dz = bx - G[i, 0], by - G[i, 1], bz - G[i, 2]
     rho_g = norm3(dx, dy, dz)
     static = G[i, 0] == final[i, 0] and G[i, 1] == final[i, 1] and G[i, 2] == final[i, 2]
-    if catch_up > 1.0 and moving and not static and rho_g > prm[P_RHO_REP]:
-        k = min(catch_up, rho_g / prm[P_RHO_REP])
-        mx, my, mz = mx * k, my * k, mz * k
+    if catch_up > 1.0:
+        u = 0.0
+        if moving:
+            # how far along the force the point of its line nearest the slot lies
+            reach = -(fx * dx + fy * dy + fz * dz) / norm
+            u = catch_up_extra(reach, extra[i], step, catch_up, prm[P_CU_RATE])
+        extra[i] = u
+        if u > 0.0:
+            k = 1.0 + u / step
+            mx, my, mz = mx * k, my * k, mz * k
     if rho_g <= step and static:
         # toward the goal: the cosine of unit vectors (a dot product of the raw vectors underflows
         # to 0 near a goal with m > 2: F_att ~ rho_g^(m-1))
@@ -142,11 +172,13 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
             escape_add(i, P, G, oi, of, poly, prm, sw, stuck, kind, obstacle, side, tangent,
                        rho_row, grad_row, fobs_row, parts, kk, dd, cnt, F)  # fmt: skip
     guard = sw[S_GUARD] != 0
-    catch_up = prm[P_CATCHUP] if sw[S_CATCHUP] != 0 else 1.0
+    # the catch-up (ours) for followers only: a leader's or an independent drone's goal is fixed
+    catch_up = prm[P_CATCHUP] if sw[S_CATCHUP] != 0 and followers_pass else 1.0
+    extra = scr[9]
     for t in range(group.shape[0]):
         i = group[t]
         move(i, F[i, 0], F[i, 1], F[i, 2], P, G, final, oi, of, poly, prm, guard, catch_up,
-             counters)  # fmt: skip
+             extra, counters)  # fmt: skip
 
 
 @njit

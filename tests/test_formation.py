@@ -1,0 +1,118 @@
+"""Formations that hold (ours): the follower catch-up (stepper.catch_up_extra, stepper.move).
+
+Hand computations use the default d = 0.1 m and catch_up_rate = 0.0025, so the extra length u a
+follower adds to its step changes by at most delta = 0.0025 * 0.1 = 2.5e-4 m per iteration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skyform.params import Params
+from skyform.planner import Planner
+from skyform.scenario import scenario_from_data
+from skyform.stepper import catch_up_extra
+
+D = 0.1
+DELTA = 0.0025 * D
+
+
+def test_catch_up_extra_by_hand():
+    # 1 m beyond a plain step: it aims at the braking law sqrt(delta^2 / 4 + 2 delta e) -
+    # delta / 2 = sqrt(1.5625e-8 + 5e-4) - 1.25e-4 = 0.0222361 m ...
+    want = math.sqrt(DELTA**2 / 4 + 2 * DELTA * 1.0) - DELTA / 2
+    assert want == pytest.approx(0.0222361, abs=1e-7)
+    # (braking from 4 delta by delta per iteration covers (4 + 3 + 2 + 1) delta = 10 delta)
+    assert catch_up_extra(D + 10 * DELTA, 4 * DELTA, D, 2.0, 0.0025) == pytest.approx(4 * DELTA)
+    # ... but from rest it may add only delta this iteration
+    assert catch_up_extra(D + 1.0, 0.0, D, 2.0, 0.0025) == pytest.approx(DELTA, rel=1e-12)
+    # at speed it brakes by at most delta per iteration (0.03 -> 0.02975, not 0.02224)
+    assert catch_up_extra(D + 1.0, 0.03, D, 2.0, 0.0025) == pytest.approx(0.03 - DELTA)
+    # on its way it reaches the braking law: 0.0221 + delta > want, so it takes want
+    assert catch_up_extra(D + 1.0, 0.0221, D, 2.0, 0.0025) == pytest.approx(want, rel=1e-12)
+    # never past the slot: 0.01 m beyond a plain step, 0.05 m last iteration -> 0.01
+    assert catch_up_extra(D + 0.01, 0.05, D, 2.0, 0.0025) == pytest.approx(0.01)
+    # never above (k - 1) d: 100 m behind, already at 0.05 = (1.5 - 1) d
+    assert catch_up_extra(D + 100.0, 0.05, D, 1.5, 0.0025) == pytest.approx(0.05)
+    # nothing when the slot is within a plain step (or behind)
+    assert catch_up_extra(D, 0.02, D, 2.0, 0.0025) == 0.0
+    assert catch_up_extra(-1.0, 0.02, D, 2.0, 0.0025) == 0.0
+
+
+def _behind(**params):
+    """A leader flying +x at d per iteration and one follower whose slot is 4 m behind it
+    (alpha = beta = 0), starting 5 m behind that slot on the line of flight."""
+    return scenario_from_data(
+        {
+            "leader": {"start": [0, 0, 10], "goal": [60, 0, 10]},
+            "followers": [{"l": 4, "alpha_deg": 0, "beta_deg": 0, "start": [-9, 0, 10]}],
+            "params": params,
+            "stop": {"max_iterations": 2000},
+        }
+    )
+
+
+def _fly(scn, iterations):
+    pl = Planner(scn)
+    err, steps = [], []
+    for _ in range(iterations):
+        before = pl.p[1].copy()
+        pl.step()
+        steps.append(float(np.linalg.norm(pl.p[1] - before)))
+        err.append(float(np.linalg.norm(pl.p[1] - (pl.p[0] + [-4.0, 0, 0]))))
+    return np.array(err), np.array(steps)
+
+
+def test_a_follower_5_m_behind_catches_up_within_a_bounded_number_of_steps():
+    """Straight flight, force along +x: the gap g closes by u per iteration, u rising by at most
+    delta per iteration. Bang-bang with acceleration delta covers 4.5 m (to within 0.5 m) in
+    2 sqrt(4.5 / delta) = 268.3 iterations; the braking law starts braking a little early, so
+    allow 300. And no faster than the rate allows: in 100 iterations at most
+    delta (1 + ... + 100) = 1.2625 m closes."""
+    err, steps = _fly(_behind(), 300)
+    assert err[0] >= 5.0 - DELTA - 1e-9
+    assert err[99] >= 5.0 - DELTA * 100 * 101 / 2 - 1e-9
+    assert err[-1] <= 0.5
+    assert steps.max() <= 1.5 * D + 1e-12  # catch_up 1.5 by default
+    # the step changes smoothly: by at most delta per iteration, but for the one iteration
+    # that lands on the slot (u clipped to what is left, within 2 delta of the last u)
+    jumps = np.abs(np.diff(steps))
+    assert (jumps > DELTA + 1e-12).sum() <= 1 and jumps.max() <= 2 * DELTA + 1e-12
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{"catch_up": 1.0}, {"paper_only": True}, {"catch_up": 3.0, "paper_only": True}],
+    ids=["catch_up_1", "paper_only", "paper_only_catch_up_3"],
+)
+def test_without_catch_up_or_under_paper_only_it_stays_5_m_behind(params):
+    """The paper's step: every follower step is exactly d, straight along +x like the leader's,
+    so the 5 m gap never closes while the leader flies."""
+    err, steps = _fly(_behind(**params), 300)
+    assert np.abs(steps - D).max() <= 1e-12
+    assert err.min() >= 5.0 - 1e-9
+
+
+def test_catch_up_is_on_by_default_and_off_under_paper_only():
+    from skyform.kernels import P_CATCHUP, S_CATCHUP, pack_params
+
+    for improved in (True, False):
+        p, s = pack_params(Params(), improved, 0.1)
+        assert p[P_CATCHUP] == 1.5 and s[S_CATCHUP] == 1
+        p, s = pack_params(Params(paper_only=True), improved, 0.1)
+        assert p[P_CATCHUP] == 1.0 and s[S_CATCHUP] == 0
+
+
+def test_a_leader_never_catches_up():
+    """The catch-up is for followers: a lone drone 50 m from its goal steps exactly d."""
+    scn = scenario_from_data(
+        {"drones": [{"start": [0, 0, 10], "goal": [50, 0, 10]}], "params": {"catch_up": 4.0}}
+    )
+    pl = Planner(scn)
+    for _ in range(20):
+        before = pl.p[0].copy()
+        pl.step()
+        assert np.linalg.norm(pl.p[0] - before) == pytest.approx(D, abs=1e-12)
