@@ -1,7 +1,8 @@
 """Formations that hold (ours): the follower catch-up (stepper.catch_up_extra, stepper.move).
 
-Hand computations use the default d = 0.1 m and catch_up_rate = 0.0025, so the extra length u a
-follower adds to its step changes by at most delta = 0.0025 * 0.1 = 2.5e-4 m per iteration.
+Hand computations use d = 0.1 m; with catch_up_rate r the extra length u a follower adds to its
+step changes by at most delta = r d per iteration (2.5e-4 m for r = 0.0025 in the kernel's
+cases; 3e-4 m for the default r = 0.003 in the flights).
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from skyform.scenario import scenario_from_data
 from skyform.stepper import catch_up_extra
 
 D = 0.1
-DELTA = 0.0025 * D
+DELTA = 0.0025 * D  # the kernel's cases
+DELTA_DEFAULT = 0.003 * D  # the flights: Params().catch_up_rate = 0.003
 
 
 def test_catch_up_extra_by_hand():
@@ -37,6 +39,9 @@ def test_catch_up_extra_by_hand():
     assert catch_up_extra(D + 0.01, 0.05, D, 2.0, 0.0025) == pytest.approx(0.01)
     # never above (k - 1) d: 100 m behind, already at 0.05 = (1.5 - 1) d
     assert catch_up_extra(D + 100.0, 0.05, D, 1.5, 0.0025) == pytest.approx(0.05)
+    # escaping (not free): it only slows down, by delta per iteration, and never starts
+    assert catch_up_extra(D + 1.0, 0.03, D, 2.0, 0.0025, False) == pytest.approx(0.03 - DELTA)
+    assert catch_up_extra(D + 1.0, 0.0, D, 2.0, 0.0025, False) == 0.0
     # nothing when the slot is within a plain step (or behind)
     assert catch_up_extra(D, 0.02, D, 2.0, 0.0025) == 0.0
     assert catch_up_extra(-1.0, 0.02, D, 2.0, 0.0025) == 0.0
@@ -67,20 +72,22 @@ def _fly(scn, iterations):
 
 
 def test_a_follower_5_m_behind_catches_up_within_a_bounded_number_of_steps():
-    """Straight flight, force along +x: the gap g closes by u per iteration, u rising by at most
-    delta per iteration. Bang-bang with acceleration delta covers 4.5 m (to within 0.5 m) in
-    2 sqrt(4.5 / delta) = 268.3 iterations; the braking law starts braking a little early, so
-    allow 300. And no faster than the rate allows: in 100 iterations at most
-    delta (1 + ... + 100) = 1.2625 m closes."""
-    err, steps = _fly(_behind(), 300)
-    assert err[0] >= 5.0 - DELTA - 1e-9
-    assert err[99] >= 5.0 - DELTA * 100 * 101 / 2 - 1e-9
+    """Straight flight, force along +x: the gap g closes by u per iteration, u rising by at
+    most delta = 3e-4 m per iteration and braking by delta at the end. Bang-bang with
+    acceleration delta covers 4.5 m (to within 0.5 m) in 2 sqrt(4.5 / delta) = 244.9
+    iterations, its peak sqrt(4.5 delta) = 0.037 m below the cap (1.5 - 1) d = 0.05 m; the
+    braking law brakes a little early, so allow 270. And no faster than the rate allows: in
+    100 iterations at most delta (1 + ... + 100) = 1.515 m closes."""
+    err, steps = _fly(_behind(), 270)
+    assert err[0] >= 5.0 - DELTA_DEFAULT - 1e-9
+    assert err[99] >= 5.0 - DELTA_DEFAULT * 100 * 101 / 2 - 1e-9
     assert err[-1] <= 0.5
     assert steps.max() <= 1.5 * D + 1e-12  # catch_up 1.5 by default
     # the step changes smoothly: by at most delta per iteration, but for the one iteration
     # that lands on the slot (u clipped to what is left, within 2 delta of the last u)
     jumps = np.abs(np.diff(steps))
-    assert (jumps > DELTA + 1e-12).sum() <= 1 and jumps.max() <= 2 * DELTA + 1e-12
+    assert (jumps > DELTA_DEFAULT + 1e-12).sum() <= 1
+    assert jumps.max() <= 2 * DELTA_DEFAULT + 1e-12
 
 
 @pytest.mark.parametrize(

@@ -97,7 +97,7 @@ class Params(BaseModel):
         "paper_only)",
     )
     catch_up_rate: FiniteFloat = Field(
-        0.0025,
+        0.003,
         gt=0.0,
         le=1.0,
         description="ours: the most a follower's catch-up extra changes per iteration, as a "

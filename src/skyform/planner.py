@@ -114,7 +114,7 @@ class Planner:
             np.empty((n, 3)),  # forces of a pass
             np.empty(3),  # stats of an iteration not recorded
             self._counters,
-            np.zeros(n),  # the followers' catch-up extra step of the last iteration (stepper.move)
+            np.zeros((n, 2)),  # followers' catch-up: last extra step, free to grow (stepper)
         )
         self.last_stats = np.full(3, np.nan)  # of the last step(): min sep, neighbours, active
         # the safety layer (ours; skyform.separation): on unless params.safety is off or

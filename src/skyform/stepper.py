@@ -57,7 +57,7 @@ def inside_any(oi, of, poly, X, Y, Z):
 
 
 @njit
-def catch_up_extra(reach, extra0, step, k_max, rate):
+def catch_up_extra(reach, extra0, step, k_max, rate, free=True):
     """Ours, the follower catch-up: the length a follower adds to its step d this iteration [m].
 
     ``reach`` is how far along the step's direction the point nearest the slot lies, ``extra0``
@@ -66,7 +66,9 @@ def catch_up_extra(reach, extra0, step, k_max, rate):
     u from which slowing down by delta = ``rate`` d per iteration covers exactly e
     (u + (u - delta) + ... = e for u a multiple of delta), so it stops adding as it arrives;
     u changes by at most delta per iteration (the step length, hence the timed speed, changes
-    smoothly), never exceeds e (no overshoot past the slot) and lies in [0, (k_max - 1) d]."""
+    smoothly), never exceeds e (no overshoot past the slot) and lies in [0, (k_max - 1) d].
+    Not ``free`` (the follower is escaping a local minimum), u only falls, by delta per
+    iteration."""
     e = reach - step
     if e <= 0.0:
         return 0.0
@@ -74,6 +76,8 @@ def catch_up_extra(reach, extra0, step, k_max, rate):
     want = min(
         math.sqrt(0.25 * delta * delta + 2.0 * delta * e) - 0.5 * delta, (k_max - 1.0) * step
     )
+    if not free:
+        want = 0.0
     u = min(max(want, extra0 - delta), extra0 + delta)
     return max(0.0, min(u, e))
 
@@ -104,8 +108,9 @@ def move(i, fx, fy, fz, P, G, final, oi, of, poly, prm, guard, catch_up, extra, 
         if moving:
             # how far along the force the point of its line nearest the slot lies
             reach = -(fx * dx + fy * dy + fz * dz) / norm
-            u = catch_up_extra(reach, extra[i], step, catch_up, prm[P_CU_RATE])
-        extra[i] = u
+            u = catch_up_extra(reach, extra[i, 0], step, catch_up, prm[P_CU_RATE],
+                               extra[i, 1] != 0.0)  # fmt: skip
+        extra[i, 0] = u
         if u > 0.0:
             k = 1.0 + u / step
             mx, my, mz = mx * k, my * k, mz * k
@@ -168,6 +173,8 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
             if detected[i]:  # for the complete escape (Planner, skyform.subgoal)
                 counters[4] += 1
         F[i, 0], F[i, 1], F[i, 2] = parts[3, 0], parts[3, 1], parts[3, 2]
+        # the catch-up may not grow while an escape is under way (it would amplify the escape)
+        scr[9][i, 1] = 0.0 if stuck[i] else 1.0
         if stuck[i]:
             escape_add(i, P, G, oi, of, poly, prm, sw, stuck, kind, obstacle, side, tangent,
                        rho_row, grad_row, fobs_row, parts, kk, dd, cnt, F)  # fmt: skip
