@@ -123,3 +123,47 @@ def test_a_leader_never_catches_up():
         before = pl.p[0].copy()
         pl.step()
         assert np.linalg.norm(pl.p[0] - before) == pytest.approx(D, abs=1e-12)
+
+
+def test_the_flight_after_the_last_obstacle_by_hand():
+    """flight_metrics.obstacles_behind: samples t = 0..10 s of a leader at x = 4 t, y = 0 and its
+    follower 4 m behind (2 m more, off its slot, while x <= 12). A cylinder at (10, 3), radius 1:
+    paper distance sqrt((X - 10)^2 + 9) - 1 <= rho_obs = 3 for |X - 10| <= sqrt(7) = 2.65, so
+    the leader is acted on at X = 8, 12 (t = 2, 3) and the follower at X = 12 (t = 4, x = 16);
+    the flight after the last obstacle starts at t = 5, where the follower is in its slot."""
+    from types import SimpleNamespace
+
+    from skyform.flight_metrics import formation_error, obstacles_behind
+    from skyform.obstacles import Cylinder, ObstacleArrays
+    from skyform.timing import TimedShow
+
+    x = np.arange(0.0, 41.0, 4.0)
+    lead = np.stack([x, np.zeros_like(x), np.full_like(x, 10.0)], axis=1)
+    back = np.where(x <= 12, 6.0, 4.0)  # behind the leader
+    fol = lead - back[:, None] * np.array([1.0, 0, 0])
+    show = TimedShow(
+        times=x / 4.0,
+        positions=np.stack([lead, fol], axis=1),
+        names=("l", "f"),
+        colors=("#ffffff", "#ffffff"),
+        duration=10.0,
+    )
+
+    def result(obstacles):
+        setup = SimpleNamespace(
+            obstacles=ObstacleArrays.of(obstacles),
+            leader_of=np.array([-1, 0]),
+            offsets=np.array([[0, 0, 0], [-4.0, 0, 0]]),
+        )
+        return SimpleNamespace(setup=setup, params=Params())
+
+    res = result([Cylinder(x=10.0, y=3.0, radius=1.0, height=30.0)])
+    assert obstacles_behind(res, show) == 5.0
+    assert formation_error(res, show, 5.0, 10.0) == (0.0, 0.0)
+    rms, mx = formation_error(res, show)  # 2 m at 4 of the 11 samples
+    assert mx == pytest.approx(2.0) and rms == pytest.approx(math.sqrt(4 * 4 / 11))
+    assert obstacles_behind(result([]), show) == 0.0  # no obstacle: the whole show
+    # one still acting at the last sample (the leader at x = 40): no such flight
+    assert (
+        obstacles_behind(result([Cylinder(x=40.0, y=3.0, radius=1.0, height=30.0)]), show) is None
+    )
