@@ -32,8 +32,11 @@ def test_run_check_export_seed_triangle(cli, tmp_path):
     assert doc["version"] == 1 and len(drones) == 6
     assert drones[0]["settings"]["name"] == "leader"
     pts = drones[0]["settings"]["trajectory"]["points"]
-    # from the ground below the start to the ground below the goal
-    assert pts[0][1] == [0.0, 0.0, 0.0] and pts[-1][1] == [80.0, 0.0, 0.0]
+    # from the ground below the start to the ground below the goal (the plan ends when every
+    # drone is within goal_tolerance = 0.1 m of its goal; with the followers' catch-up the
+    # leader no longer waits there long enough to land on it exactly)
+    assert pts[0][1] == [0.0, 0.0, 0.0] and pts[-1][1][2] == 0.0
+    assert np.hypot(pts[-1][1][0] - 80.0, pts[-1][1][1]) <= 0.1
     assert drones[0]["settings"]["home"] == [0.0, 0.0, 0.0]
     assert pts[-1][0] == rep["flight_duration_s"]
     show_t0, show_t1 = doc["meta"]["segments"]["show"]
