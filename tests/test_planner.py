@@ -70,7 +70,10 @@ def test_seed_triangle_arrives_at_goals_computed_from_the_file():
 def test_every_step_is_at_most_d():
     r = plan(load_scenario("seed-triangle"), "improved")
     steps = np.linalg.norm(np.diff(r.trajectory, axis=0), axis=-1)
-    assert steps.max() <= r.params.step + 1e-12
+    lead = r.setup.leader_of < 0
+    assert steps[:, lead].max() <= r.params.step + 1e-12
+    # followers: at most catch_up d (ours, tests/test_formation.py; exactly d under paper_only)
+    assert steps.max() <= r.params.catch_up * r.params.step + 1e-12
     assert r.metrics["mean_path_length_m"] == pytest.approx(steps.sum(axis=0).mean(), abs=1e-6)
 
 
