@@ -67,15 +67,18 @@ def check_plan(s: Scenario, method: str):
     assert 0 <= T <= s.stop.max_iterations
     assert np.isfinite(traj).all(), "NaN or infinity in the trajectory"
     np.testing.assert_array_equal(traj[0], setup.starts)
-    # each drone moves at most `step` per iteration (rounding: a few ulps of the coordinates)
+    # each drone moves at most `step` per iteration, a follower at most catch_up steps (ours,
+    # off under paper_only) (rounding: a few ulps of the coordinates)
+    k = 1.0 if s.params.paper_only else s.params.catch_up
+    most = np.where(setup.leader_of < 0, step, k * step)  # (n,)
     moves = np.linalg.norm(np.diff(traj, axis=0), axis=-1)  # (T, n)
     ulps = 4 * np.spacing(np.abs(traj).max() + 1.0)
-    assert (moves <= step * (1 + 1e-12) + ulps).all(), f"moved {moves.max()!r} > step {step!r}"
+    assert (moves <= most * (1 + 1e-12) + ulps).all(), f"moved {moves.max()!r} > {most.max()!r}"
     np.testing.assert_allclose(r.path_length, moves.sum(axis=0), rtol=1e-9, atol=T * ulps)
     span = np.linalg.norm(traj - traj[0], axis=-1).max(axis=0)
-    assert (span <= T * step * (1 + 1e-9) + (T + 1) * ulps).all()
-    # the documented absolute bound: |coordinate| <= MAX_COORD + iterations * step
-    assert np.abs(traj).max() <= MAX_COORD + T * step * (1 + 1e-9) + ulps
+    assert (span <= T * most * (1 + 1e-9) + (T + 1) * ulps).all()
+    # the documented absolute bound: |coordinate| <= MAX_COORD + iterations * catch_up * step
+    assert np.abs(traj).max() <= MAX_COORD + T * k * step * (1 + 1e-9) + ulps
     # reached is exactly "within goal_tolerance of the final goal at the end"
     final = np.linalg.norm(traj[-1] - setup.goals, axis=1)
     np.testing.assert_array_equal(r.reached, final <= tol)
@@ -259,8 +262,9 @@ def test_course_properties_long(data, method):
 def _guard_count(data, method):
     """Every iteration against a plain transcription of the loop with the documented guard
     (tests/guard_ref.py; the escapes are off, they change the force): the same positions, and
-    guard_stops is exactly the number of steps that ended inside a solid."""
-    s = _scenario(data)
+    guard_stops is exactly the number of steps that ended inside a solid. The transcription
+    steps d: the follower catch-up (ours, tests/test_formation.py) is off here."""
+    s = _scenario({**data, "params": {**data.get("params", {}), "catch_up": 1.0}})
     pl = Planner(s, method)
     want_stops = unsure_steps = 0
     for _ in range(s.stop.max_iterations):
