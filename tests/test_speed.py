@@ -99,8 +99,10 @@ SCENARIOS = {
 @pytest.mark.parametrize("kind", sorted(SCENARIOS))
 def test_compiled_step_matches_reference_step(kind, method):
     # the escapes off: this compares the field, the motion and the guard (the escapes are in
-    # tests/test_minima.py; the safety layer off too: tests/test_separation.py)
-    data = {**SCENARIOS[kind], "params": {"escape": False, "weighted": False, "safety": False}}
+    # tests/test_minima.py; the safety layer off too: tests/test_separation.py; and the follower
+    # catch-up: the reference steps d, the catch-up is tests/test_formation.py)
+    prm = {"escape": False, "weighted": False, "safety": False, "catch_up": 1.0}
+    data = {**SCENARIOS[kind], "params": prm}
     scn = scenario_from_data(data)
     pl = Planner(scn, method)
     pairs = active = 0
