@@ -213,3 +213,78 @@ def test_footprints_of_obstacle_arrays_and_lists_agree():
     a, b = footprints(obs, 2.0), footprints(ObstacleArrays.of(obs), 2.0)
     np.testing.assert_array_equal(a.r, b.r)
     np.testing.assert_allclose(a.r, [1.5, 1.5])
+
+
+# --- compare's seed suites: goals beside an obstacle, followers stuck after their leader arrived
+
+# seed-50 case 4 (seed 0): follower f049's slot lies 0.44 m from a cone (its section at the
+# slot's height has radius 3.41 m); the goal-scaled repulsion still holds a drone off it
+NEAR_CONE = {"type": "cone", "x": 57.32, "y": 17.35, "radius": 6.188, "height": 23.471}
+NEAR_GOAL = [61.16, 17.65, 10.54]
+
+
+def _near_cone(angle_deg: float, **params):
+    from skyform.scenario import scenario_from_data
+
+    a = math.radians(angle_deg)
+    start = [NEAR_GOAL[0] + 8 * math.cos(a), NEAR_GOAL[1] + 8 * math.sin(a), NEAR_GOAL[2]]
+    d = {"name": "near-cone", "drones": [{"start": start, "goal": NEAR_GOAL}],
+         "obstacles": [NEAR_CONE], "stop": {"goal_tolerance": 0.1, "max_iterations": 3000},
+         "params": params}  # fmt: skip
+    return scenario_from_data(d, "near-cone")
+
+
+def test_the_goal_beside_a_cone_is_really_that_close():
+    obs = ObstacleArrays.of([Cone(57.32, 17.35, 6.188, 23.471)])
+    c = float(clearance(np.array([NEAR_GOAL]), obs).min())
+    assert 0.3 < c < 0.45  # valid (>= 0.2 m), outside the layer's 0.3 m, inside rho_obs
+
+
+@pytest.mark.parametrize("angle", [0, 90, 180, 270])
+def test_a_goal_beside_a_cone_is_reached_by_the_approach(angle):
+    r = plan(_near_cone(angle), "improved")
+    assert np.linalg.norm(r.trajectory[-1, 0] - np.array(NEAR_GOAL)) <= 0.1
+    assert r.iterations < 400
+    assert [e.escape for e in r.events] == ["approach"]
+    assert clearance(r.trajectory.reshape(-1, 3), r.setup.obstacles).min() >= 0.3 - 1e-6
+
+
+def test_without_the_complete_escape_the_goal_beside_a_cone_is_never_reached():
+    r = plan(_near_cone(0, subgoal=False), "improved")
+    assert r.iterations == 3000
+    assert np.linalg.norm(r.trajectory[-1, 0] - np.array(NEAR_GOAL)) > 1.0
+
+
+def _follower_pocket(**params):
+    """The pocket-arc3 cylinders in a follower's way, its leader 10 m to the side in the open."""
+    from skyform.scenario import scenario_from_data
+
+    d = {"name": "follower-pocket", "leader": {"start": [0, 10, 5], "goal": [30, 10, 5]},
+         "followers": [{"l": 10, "alpha_deg": 90, "beta_deg": 0}],
+         "obstacles": [{"type": "cylinder", "x": 16.75, "y": -3.0311, "radius": 1.6, "height": 20},
+                       {"type": "cylinder", "x": 18.5, "y": 0.0, "radius": 1.6, "height": 20},
+                       {"type": "cylinder", "x": 16.75, "y": 3.0311, "radius": 1.6, "height": 20}],
+         "stop": {"goal_tolerance": 0.1, "max_iterations": 4000}, "params": params}  # fmt: skip
+    return scenario_from_data(d, "follower-pocket")
+
+
+def test_a_follower_left_in_a_pocket_takes_sub_goals_once_its_leader_arrived():
+    pl = Planner(_follower_pocket(), "improved")
+    had_path = False
+    slot = pl._offsets[1].copy()
+    while pl.iteration < 1500 and not pl.arrived().all():
+        pl.step()
+        if 1 in pl.subgoal.path:
+            had_path = True
+            # the sub-goal reaches the follower through its slot while its leader waits
+            np.testing.assert_allclose(pl.goals[1], pl.subgoal.path[1][0])
+    assert had_path and pl.subgoal.plans[1] >= 1
+    assert pl.arrived().all()
+    np.testing.assert_array_equal(pl._offsets[1], slot)  # the slot is restored
+    assert pl.subgoal.plans[0] == 0  # the leader never needed one
+
+
+def test_without_the_complete_escape_the_follower_stays_in_the_pocket():
+    r = plan(_follower_pocket(subgoal=False), "improved")
+    assert r.iterations == 4000 and not r.reached[1]
+    assert abs(r.trajectory[-1, 1, 0] - 16.3) < 2.0  # still in the pocket's mouth

@@ -39,6 +39,7 @@ import numpy as np
 
 from ._jit import njit
 from .kernels import (
+    P_CLEAR,
     P_EP_BALL,
     P_RHO_OBS,
     P_STEP,
@@ -52,7 +53,7 @@ from .kernels import (
     S_WEIGHTED,
     norm3,
 )
-from .obstacles import tangent_one
+from .obstacles import clearance_normal_one, tangent_one
 from .records import Event, EventType
 
 OSC_WINDOW = 8  # [iterations] window of the oscillation test
@@ -61,9 +62,11 @@ TYPE_DRONES = int(EventType.drones)
 TYPE_OTHER = int(EventType.other)
 
 # escape codes (bits), in the order they are named
-ESC_WEIGHTED, ESC_LEFT, ESC_RIGHT, ESC_KEEP_RIGHT = 1, 2, 4, 8
+ESC_WEIGHTED, ESC_LEFT, ESC_RIGHT, ESC_KEEP_RIGHT, ESC_APPROACH = 1, 2, 4, 8, 16
 _ESC_NAMES = ((ESC_WEIGHTED, "weighted"), (ESC_LEFT, "tangent-left"),
-              (ESC_RIGHT, "tangent-right"), (ESC_KEEP_RIGHT, "keep-right"))  # fmt: skip
+              (ESC_RIGHT, "tangent-right"), (ESC_KEEP_RIGHT, "keep-right"),
+              (ESC_APPROACH, "approach"))  # fmt: skip
+KIND_APPROACH = 4  # escape state (not an event type): flying to a goal in plain view (ours)
 
 # event table columns (int64)
 E_IT, E_DRONE, E_TYPE, E_ESC, E_DUR, E_DET = range(6)
@@ -84,7 +87,7 @@ class MinimaState:
         self.history = np.full((OSC_WINDOW, n, 3), np.nan)  # ring buffer of positions
         self.calls = np.zeros(n, np.int64)
         self.stuck = np.zeros(n, np.bool_)
-        self.kind = np.zeros(n, np.int64)  # 0 none / other, 1, 2, 3
+        self.kind = np.zeros(n, np.int64)  # 0 none / other, 1, 2, 3; 4 approach (KIND_APPROACH)
         self.obstacle = np.full(n, -1, np.int64)  # prioritised obstacle (Type 1/2)
         self.side = np.zeros(n)  # +1 turn left (counter-clockwise), -1 right
         self.budget = np.zeros(n)  # path left before the escape ends [m]
@@ -243,6 +246,12 @@ def escape_add(i, P, G, oi, of, poly, prm, sw, stuck, kind, obstacle, side, tang
     if not stuck[i]:
         return
     k = kind[i]
+    if k == KIND_APPROACH:
+        # the goal is in plain view (goal_in_sight): the obstacles' repulsion is dropped, the
+        # attraction and the drones' repulsion remain (the safety layer keeps the clearance)
+        for c in range(3):
+            F[i, c] -= parts[1, c]
+        return
     add = np.zeros(3)
     if k <= 2 and k >= 1 and tangent[i]:
         j = obstacle[i]
@@ -300,9 +309,30 @@ def stalled_test(i, u, P, G, final, prm, prev_u, hist, calls):
 
 
 @njit
-def track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, obstacle, side,
-          budget, tangent, last_stuck, involved, episode, ep_pos, ev_int, ev_pos, ev_obs, count,
-          rho_row, fobs_row, n_near, detected):  # fmt: skip
+def goal_in_sight(oi, of, poly, px, py, pz, gx, gy, gz, clear, spacing):
+    """True when every point of the straight segment from (px, py, pz) to (gx, gy, gz) is at
+    least ``clear`` from every solid (true 3D): samples at most ``spacing`` apart, each at least
+    ``clear`` + half the spacing away (the distance is 1-Lipschitz, so between two samples h apart
+    it is at least (c_a + c_b - h) / 2 >= clear)."""
+    length = norm3(gx - px, gy - py, gz - pz)
+    ns = int(math.ceil(length / spacing)) + 1 if length > 0.0 else 1  # noqa: RUF046 (numba)
+    h = length / (ns - 1) if ns > 1 else 0.0
+    for s in range(ns):
+        t = s / (ns - 1) if ns > 1 else 0.0
+        x = px + t * (gx - px)
+        y = py + t * (gy - py)
+        z = pz + t * (gz - pz)
+        for j in range(of.shape[0]):
+            c, _, _, _ = clearance_normal_one(oi, of, poly, j, x, y, z)
+            if c < clear + 0.5 * h:
+                return False
+    return True
+
+
+@njit
+def track(i, it, stalled, static, rho_g, P, G, oi, of, poly, prm, sw, hist, stuck, kind,
+          obstacle, side, budget, tangent, last_stuck, involved, episode, ep_pos, ev_int, ev_pos,
+          ev_obs, count, rho_row, fobs_row, n_near, detected):  # fmt: skip
     """Episodes, escape state and detection of drone i at iteration ``it`` (before its move),
     given its stall tests (:func:`stalled_test`) and distance to its current goal ``rho_g``;
     ``n_near`` its neighbours within rho_rep; ``detected[i]`` is set at a detection when the
@@ -330,7 +360,7 @@ def track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, o
     if stuck[i]:
         budget[i] -= step
         done = rho_g <= tol or budget[i] <= 0.0 or (math.isinf(budget[i]) and not stalled)
-        if not done and kind[i] != TYPE_DRONES:
+        if not done and kind[i] != TYPE_DRONES and kind[i] != KIND_APPROACH:
             gx = G[i, 0] - px
             gy = G[i, 1] - py
             anyinv = False
@@ -369,6 +399,7 @@ def track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, o
                 if jbest < 0 or rho_row[j] < rho_row[jbest]:
                     jbest = j
     esc = 0
+    approach = False
     if c == 0:
         if n_near > 0:
             k = TYPE_DRONES
@@ -396,13 +427,33 @@ def track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, o
         if tangent[i]:
             esc |= ESC_LEFT if side[i] > 0 else ESC_RIGHT
         budget[i] = math.pi * (of[jbest, 2] + prm[P_RHO_OBS])
+        # ours, with the complete escape: a drone with a static goal held off it by obstacles
+        # while the straight line to it is clear flies that line (the repulsion dropped) for
+        # 2 rho_g + 20 d of path; the event keeps its type. Near its goal (within rho_obs) at
+        # once; farther, only when stuck again in an open episode and not at a Type 2
+        # escalation's first try (the paper's escapes and the escalation come first)
+        e = episode[i]
+        first_tangent = e < 0 or (ev_int[e, E_ESC] & (ESC_LEFT | ESC_RIGHT)) == 0
+        escalating = k == 2 and tangent[i] and first_tangent
+        retry = e >= 0 and not escalating
+        if (
+            sw[S_SUBGOAL]
+            and static
+            and (rho_g <= prm[P_RHO_OBS] or retry)
+            and goal_in_sight(oi, of, poly, px, py, pz, G[i, 0], G[i, 1], G[i, 2],
+                              prm[P_CLEAR], step)
+        ):  # fmt: skip
+            approach = True
+            tangent[i] = False
+            esc = ESC_APPROACH
+            budget[i] = 2.0 * rho_g + 20.0 * step
     stuck[i] = True
-    if sw[S_SUBGOAL]:
+    if sw[S_SUBGOAL] and not approach:
         detected[i] = True  # the complete escape (skyform.subgoal) is told of every detection
     last_stuck[i, 0] = px
     last_stuck[i, 1] = py
     last_stuck[i, 2] = pz
-    kind[i] = k
+    kind[i] = KIND_APPROACH if approach else k
     if esc == 0:
         budget[i] = math.inf  # nothing will get it out: stuck until it moves on by itself
     # the episode: a new one, or one more detection of the open one

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import separation, stepper
 from .field import method_of
-from .kernels import S_SUBGOAL, drone_force, pack_params
+from .kernels import P_CLEAR, S_SUBGOAL, drone_force, pack_params
 from .minima import MinimaState, escape_add
 from .neighbours import Grid
 from .params import Method
@@ -74,6 +74,7 @@ class Planner:
         self._leader_of = np.ascontiguousarray(s.leader_of, np.int64)
         self._is_leader = np.ascontiguousarray(s.leader_of < 0)
         self._offsets = np.ascontiguousarray(s.offsets, np.float64)
+        self._slots = self._offsets.copy()  # the slots (_offsets moves for a follower's sub-goal)
         self._final = np.ascontiguousarray(s.goals, np.float64)
         self.p = np.ascontiguousarray(s.starts, np.float64).copy()
         self.goals = self._final.copy()
@@ -83,6 +84,8 @@ class Planner:
         self.iteration = 0
         self.path_length = np.zeros(n)
         self._prm, self._sw = pack_params(prm, self.method is Method.improved, self.tol)
+        # the clearance the layer keeps: the approach escape (minima.goal_in_sight) asks for it
+        self._prm[P_CLEAR] = scenario.limits.min_clearance + PLAN_MARGIN
         self._geo = self.obs.table
         m = self.obs.m
         self.minima = MinimaState(n, m, capacity=max(64, 2 * n))
@@ -226,12 +229,24 @@ class Planner:
                 return status
 
     def _subgoals(self) -> None:
-        """Hand the drones just detected stuck to the complete escape, and move sub-goals on."""
+        """Hand the drones just detected stuck to the complete escape, and move sub-goals on.
+
+        A follower's goal is recomputed from its leader every iteration (E8), so a follower on a
+        sub-goal path (its leader arrived) gets it through its slot: its offset becomes the
+        sub-goal minus the leader's position, and is restored when the path ends."""
         det = self.minima.detected
         flagged = np.nonzero(det)[0]
         det[:] = False
         self._counters[4] = 0
-        self.subgoal.update(self.p, self.goals, self.leaders, flagged)
+        sg = self.subgoal
+        before = [i for i in sg.path if not self._is_leader[i]]
+        sg.update(self.p, self.goals, np.fromiter(sg.path, np.int64, len(sg.path)), flagged)
+        moved = set(before) | {i for i in sg.path if not self._is_leader[i]}
+        for i in moved:
+            if i in sg.path:
+                self._offsets[i] = self.goals[i] - self.p[self._leader_of[i]]
+            else:
+                self._offsets[i] = self._slots[i]
 
     def step(self) -> float:
         """One iteration of the five-step loop. Returns the smallest pair distance at the

@@ -132,9 +132,9 @@ def _pass(group, followers_pass, it, P, G, final, is_leader, geo, prm, sw, grid,
                 st[ST_MIN_SEP] = min(st[ST_MIN_SEP], dd[s])
         stalled, static = stalled_test(i, u, P, G, final, prm, prev_u, hist, calls)
         if stuck[i] or episode[i] >= 0 or (stalled and rho_g > tol):
-            track(i, it, stalled, static, rho_g, P, G, of, prm, sw, hist, stuck, kind, obstacle,
-                  side, budget, tangent, last_stuck, involved, episode, ep_pos, ev_int, ev_pos,
-                  ev_obs, count, rho_row, fobs_row, cnt, detected)  # fmt: skip
+            track(i, it, stalled, static, rho_g, P, G, oi, of, poly, prm, sw, hist, stuck, kind,
+                  obstacle, side, budget, tangent, last_stuck, involved, episode, ep_pos, ev_int,
+                  ev_pos, ev_obs, count, rho_row, fobs_row, cnt, detected)  # fmt: skip
             if detected[i]:  # for the complete escape (Planner, skyform.subgoal)
                 counters[4] += 1
         F[i, 0], F[i, 1], F[i, 2] = parts[3, 0], parts[3, 1], parts[3, 2]

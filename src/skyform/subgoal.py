@@ -397,9 +397,11 @@ class SubgoalEscape:
       escapes only. So every phase ends, and a drone has finitely many.
 
     Parameters: ``params`` (step, rho_obs), ``final`` (n, 3) final goals, ``static`` (n,) bool
-    (drones whose goal is fixed: independent drones and leaders; followers chase their slot and
-    are left alone), ``obstacles`` (cylinders and cones), ``polygons`` ((vertices, height)
-    pairs: prisms), ``end_escape`` (called with a drone's index when its sub-goals start).
+    (drones whose goal is fixed: independent drones and leaders; a follower chases its slot and
+    is taken only once its goal is its final slot, i.e. its leader has arrived: the planner then
+    keeps its sub-goal by moving its slot, see ``Planner._subgoals``), ``obstacles`` (cylinders
+    and cones), ``polygons`` ((vertices, height) pairs: prisms), ``end_escape`` (called with a
+    drone's index when its sub-goals start).
     """
 
     MAX_PLANS = 6
@@ -436,7 +438,8 @@ class SubgoalEscape:
         their positions, plans for a drone stuck again within ``same`` of a minimum it visited
         before, and moves the sub-goals of the drones of ``idx`` on."""
         for i in np.asarray(entered).tolist():
-            if not self.static[i]:
+            # a follower counts once its goal is its final slot (its leader has arrived)
+            if not (self.static[i] or np.array_equal(G[i], self.final[i])):
                 continue
             p = P[i].copy()
             mem = self.memory.setdefault(i, [])
