@@ -234,3 +234,21 @@ def test_table_shows_every_column_given_and_only_rows_measured():
     assert "traditional, paper only" in text and "improved, paper only" in text
     assert "shows passing skyform check" in text and "1 / 1" in text
     assert "duration / ideal" not in text  # no duration_ratio measured, no row
+
+
+# The compare cases where the improved method left drones short (seed 0, before the approach
+# and the followers' sub-goals): each now reaches every drone and passes the check.
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "suite, index, before",
+    [("seed-10x5", 77, 9), ("seed-50", 1, 47), ("seed-50", 4, 49)],
+)
+def test_suite_cases_the_improved_method_used_to_leave_short(suite, index, before):
+    from skyform.compare import CONFIG_BY_KEY, configured, plan_case
+    from skyform.suites import generate
+
+    cfg = CONFIG_BY_KEY["improved"]
+    scn = configured(generate(suite, 0, index), cfg)
+    rec = plan_case(scn, cfg.method.value, 1.0, True)
+    assert rec["reached"] == rec["drones"] > before
+    assert rec["passes_check"], rec["failed_checks"]

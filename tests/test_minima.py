@@ -335,3 +335,23 @@ def test_catch_up_lets_a_follower_that_fell_behind_close_in():
     assert 0.1 < runs["on"][1] <= 0.3 + 1e-12
     assert runs["on"][0] < runs["off"][0] / 3  # in its slot's neighbourhood far sooner
     assert runs["paper"][0] == runs["off"][0]
+
+
+def test_goal_in_sight_by_hand():
+    """A segment passing a cylinder (r = 1 m, axis at the origin) at 1.5 m from its axis keeps
+    0.5 m from it: in sight for a clearance of 0.3 m or 0.44 m, not for 0.51 m (the samples,
+    0.1 m apart, must clear it by half their spacing more); through it, never; over its lid
+    (h = 4 m) at z = 4.4 m, 0.4 m."""
+    from skyform.minima import goal_in_sight
+    from skyform.obstacles import Cylinder, ObstacleArrays
+
+    oi, of, poly = ObstacleArrays.of([Cylinder(0.0, 0.0, 1.0, 4.0)]).table
+
+    def sight(a, b, clear):
+        return goal_in_sight(oi, of, poly, *a, *b, clear, 0.1)
+
+    assert sight((-3, 1.5, 2), (3, 1.5, 2), 0.3) and sight((-3, 1.5, 2), (3, 1.5, 2), 0.44)
+    assert not sight((-3, 1.5, 2), (3, 1.5, 2), 0.51)
+    assert not sight((-3, 0, 2), (3, 0, 2), 0.0)
+    assert sight((-3, 0, 4.4), (3, 0, 4.4), 0.34) and not sight((-3, 0, 4.4), (3, 0, 4.4), 0.41)
+    assert sight((2, 2, 2), (2, 2, 2), 0.3)  # a point: its own clearance
