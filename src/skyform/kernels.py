@@ -36,13 +36,16 @@ rho <= 0). Only reached on or inside a surface, which a valid plan never does.""
 # float parameter vector
 P_K_ATT, P_K_OBS, P_K_REP, P_RHO_OBS, P_RHO_REP, P_STEP, P_RE, P_M, P_U_MIN, P_TOL = range(10)
 P_EP_BALL, P_CATCHUP = 10, 11
-P_CLEAR = 12  # [m] the clearance the safety layer keeps (limits.min_clearance + its margin)
-N_P = 13
+N_P = 12
 # switches
 S_GOAL_SCALED, S_TANGENT, S_WEIGHTED, S_GUARD, S_KEEP_RIGHT, S_ESCALATE, S_KEEP_CLEAR = range(7)
 S_CATCHUP = 7
 S_SUBGOAL = 8  # ours: the complete escape (skyform.subgoal), driven from Python
 N_S = 9
+# ours, appended to the float vector: the clearance the safety layer keeps (limits.min_clearance
+# + its margin; the Planner sets it), for the approach (minima.goal_in_sight)
+P_CLEAR = N_P
+N_P += 1
 
 
 def pack_params(params, improved: bool, tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -53,12 +56,12 @@ def pack_params(params, improved: bool, tol: float) -> tuple[np.ndarray, np.ndar
     tangent escalation, keep-clear and the follower catch-up."""
     ours = not params.paper_only
     p = np.zeros(N_P)
+    p[P_CLEAR] = 0.3  # the default limits.min_clearance + the layer's margin
     p[P_K_ATT], p[P_K_OBS], p[P_K_REP] = params.k_att, params.k_obs, params.k_rep
     p[P_RHO_OBS], p[P_RHO_REP], p[P_STEP] = params.rho_obs, params.rho_rep, params.step
     p[P_RE], p[P_M], p[P_U_MIN], p[P_TOL] = params.re, params.m, params.u_min, tol
     p[P_EP_BALL] = params.rho_obs
     p[P_CATCHUP] = params.catch_up if ours else 1.0
-    p[P_CLEAR] = 0.3  # the default limits.min_clearance + the layer's margin (the Planner sets it)
     s = np.zeros(N_S, np.int64)
     s[S_GOAL_SCALED] = improved and params.goal_scaled
     tangent = improved and params.escape
