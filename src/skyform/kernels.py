@@ -42,6 +42,10 @@ S_GOAL_SCALED, S_TANGENT, S_WEIGHTED, S_GUARD, S_KEEP_RIGHT, S_ESCALATE, S_KEEP_
 S_CATCHUP = 7
 S_SUBGOAL = 8  # ours: the complete escape (skyform.subgoal), driven from Python
 N_S = 9
+# ours, appended to the float vector: the clearance the safety layer keeps (limits.min_clearance
+# + its margin; the Planner sets it), for the approach (minima.goal_in_sight)
+P_CLEAR = N_P
+N_P += 1
 
 
 def pack_params(params, improved: bool, tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -52,6 +56,7 @@ def pack_params(params, improved: bool, tol: float) -> tuple[np.ndarray, np.ndar
     tangent escalation, keep-clear and the follower catch-up."""
     ours = not params.paper_only
     p = np.zeros(N_P)
+    p[P_CLEAR] = 0.3  # the default limits.min_clearance + the layer's margin
     p[P_K_ATT], p[P_K_OBS], p[P_K_REP] = params.k_att, params.k_obs, params.k_rep
     p[P_RHO_OBS], p[P_RHO_REP], p[P_STEP] = params.rho_obs, params.rho_rep, params.step
     p[P_RE], p[P_M], p[P_U_MIN], p[P_TOL] = params.re, params.m, params.u_min, tol
