@@ -36,16 +36,15 @@ rho <= 0). Only reached on or inside a surface, which a valid plan never does.""
 # float parameter vector
 P_K_ATT, P_K_OBS, P_K_REP, P_RHO_OBS, P_RHO_REP, P_STEP, P_RE, P_M, P_U_MIN, P_TOL = range(10)
 P_EP_BALL, P_CATCHUP, P_CU_RATE = 10, 11, 12
-N_P = 13
+# ours: the clearance the safety layer keeps (limits.min_clearance + its margin; the Planner
+# sets it), for the approach (minima.goal_in_sight)
+P_CLEAR = 13
+N_P = 14
 # switches
 S_GOAL_SCALED, S_TANGENT, S_WEIGHTED, S_GUARD, S_KEEP_RIGHT, S_ESCALATE, S_KEEP_CLEAR = range(7)
 S_CATCHUP = 7
 S_SUBGOAL = 8  # ours: the complete escape (skyform.subgoal), driven from Python
 N_S = 9
-# ours, appended to the float vector: the clearance the safety layer keeps (limits.min_clearance
-# + its margin; the Planner sets it), for the approach (minima.goal_in_sight)
-P_CLEAR = N_P
-N_P += 1
 
 
 def pack_params(params, improved: bool, tol: float) -> tuple[np.ndarray, np.ndarray]:
