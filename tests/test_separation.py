@@ -328,6 +328,7 @@ def test_oncoming_filter_loses_no_deflection():
     from skyform import separation as sp
 
     rng = np.random.default_rng(11)
+    turned = 0
     for case in range(20):
         n = 200
         p = rng.uniform(0, 40, (n, 3))
@@ -337,17 +338,24 @@ def test_oncoming_filter_loses_no_deflection():
         v[flip] *= -1  # some oncoming
         q = p + v
         vlen = np.linalg.norm(v, axis=1)
+        goals = p + rng.uniform(-30, 30, (n, 3))  # some reached within the horizon
+        hz = sp._horizons(p, goals, vlen, vlen.max(), case % 2 == 1)
         ai, ak = sp._candidates(
-            p, v, vlen, sp.CLOSING, sp.ANTICIPATION_RADIUS, *sp.verlet_cache(n, 100 * n)
-        )
+            p, v, vlen, hz, sp.CLOSING, sp.ANTICIPATION_RADIUS, sp.MISS, 0.0,
+            *sp.verlet_cache(n, 100 * n),
+        )  # fmt: skip
         full = KDTree(p).query_pairs(sp.ANTICIPATION_RADIUS, output_type="ndarray")
-        args = (sp.ANTICIPATION_RADIUS, sp.MAX_DEFLECTION, sp.CLOSING, sp.MISS, np.zeros(n), 2.0)
+        assert case % 4 == 0 or ai.shape[0] < full.shape[0]  # it does prune
+        args = (sp.ANTICIPATION_RADIUS, sp.MAX_DEFLECTION, sp.CLOSING, hz, sp.MISS, np.zeros(n),
+                2.0)  # fmt: skip
         a, b = np.empty_like(q), np.empty_like(q)
         na = sp._deflect(p, q, v, ai, ak, *args, a)
         fi, fk = full[:, 0].astype(np.int64), full[:, 1].astype(np.int64)
         nb = sp._deflect(p, q, v, fi, fk, *args, b)
         assert na == nb
+        turned += na
         np.testing.assert_array_equal(a, b)
+    assert turned > 100  # the cases do turn drones
 
 
 def test_head_on_pair_bare_traditional_stalls_layer_passes():

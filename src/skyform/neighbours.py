@@ -96,6 +96,43 @@ def ball(i, P, radius, cells, head, order, out_k, out_d):
 
 
 @njit
+def ball_r(i, P, radius, cell, cells, head, order, out_k):
+    """Drones k != i with |P_k - P_i| <= radius, any radius, from a grid of side ``cell``: the
+    (2 m + 1)^3 cells around i's, m = ceil(radius / cell). Indices into ``out_k`` (size n);
+    returns how many (a drone of another cell sharing a bucket is skipped, so each is seen at
+    most once)."""
+    T = head.shape[0] - 1
+    mask = T - 1
+    cx0 = cells[i, 0]
+    cy0 = cells[i, 1]
+    cz0 = cells[i, 2]
+    px = P[i, 0]
+    py = P[i, 1]
+    pz = P[i, 2]
+    r2 = radius * radius
+    m = np.int64(math.ceil(radius / cell))
+    cnt = 0
+    for ox in range(-m, m + 1):
+        for oy in range(-m, m + 1):
+            for oz in range(-m, m + 1):
+                cx = cx0 + ox
+                cy = cy0 + oy
+                cz = cz0 + oz
+                b = _key(cx, cy, cz, mask)
+                for s in range(head[b], head[b + 1]):
+                    k = order[s]
+                    if k == i or cells[k, 0] != cx or cells[k, 1] != cy or cells[k, 2] != cz:
+                        continue
+                    dx = px - P[k, 0]
+                    dy = py - P[k, 1]
+                    dz = pz - P[k, 2]
+                    if dx * dx + dy * dy + dz * dz <= r2:
+                        out_k[cnt] = k
+                        cnt += 1
+    return cnt
+
+
+@njit
 def near(i, P, radius, cells, head, order, nb, nbc, out_k, out_d):
     """:func:`ball` through the Verlet candidate lists: drone i's candidates ``nb[i, :nbc[i]]``
     (every drone within radius + skin when they were built), or the cells themselves where

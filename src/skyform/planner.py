@@ -162,7 +162,7 @@ class Planner:
         lim = self.scenario.limits
         q, _ = separation.constrain(
             self._P0, self.p, self.obs, lim.min_distance + PLAN_MARGIN,
-            lim.min_clearance + PLAN_MARGIN, self.layer,
+            lim.min_clearance + PLAN_MARGIN, self.layer, targets=self.goals,
         )  # fmt: skip
         self.p[:] = q
 

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from ._jit import njit
-from .neighbours import ball, build_grid, near
+from .neighbours import ball, ball_r, build_grid, near
 from .obstacles import ObstacleArrays, clearance, clearance_normal_one
 
 # [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
@@ -56,6 +56,7 @@ HELD_ANGLE = math.radians(90.0)  # [rad] extra right turn of a drone held back f
 HELD_RISE, HELD_DECAY = 0.1, 0.05  # per iteration held back / free
 MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
 VERLET_SKIN = 2.0  # [m] extra radius of the anticipation's Verlet list (swaps)
+VERLET_SHARE = 0.5  # the anticipation's Verlet list when the search volume is this share of all
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
 DYKSTRA_SWEEPS = 12
@@ -89,9 +90,11 @@ class LayerState:
 
 # --- the layer's kernels -----------------------------------------------------------------------
 @njit
-def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, miss_max, extra, cap, out):
+def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, hz, miss_max, extra, cap, out):
     """Anticipation: turn each drone's desired step right when another drone within ``radius``
-    is ahead on a collision course. Writes the desired points to ``out``; returns the count."""
+    is ahead on a collision course (closing, closest approach within ``min(hz_i, hz_k)``
+    iterations and closer than ``miss_max``). Writes the desired points to ``out``; returns
+    the count."""
     n = P.shape[0]
     w = np.zeros(n)
     for e in range(pi.shape[0]):
@@ -116,6 +119,8 @@ def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, miss_max, extra, c
         if closing / dist < closing_min * max(sa, sb):
             continue
         tc = closing / w2
+        if tc > min(hz[i], hz[k]):
+            continue
         mx, my, mz = dx + tc * wx, dy + tc * wy, dz + tc * wz
         miss = math.sqrt(mx * mx + my * my + mz * mz)
         if miss >= miss_max:
@@ -295,27 +300,21 @@ _EMPTY_I = np.empty(0, np.int64)
 
 
 @njit
-def _flow_flags(v, vlen, closing):
-    """odd, at rest, plain (moving, not odd) flags and their counts; see _candidates."""
-    n = v.shape[0]
-    c0, c1, c2 = np.median(v[:, 0]), np.median(v[:, 1]), np.median(v[:, 2])
-    odd = np.zeros(n, np.bool_)
-    rest = np.zeros(n, np.bool_)
-    plain = np.zeros(n, np.bool_)
-    no = nr = npl = 0
-    for i in range(n):
-        if vlen[i] <= 0.0:
-            rest[i] = True
-            nr += 1
-            continue
-        d = math.sqrt((v[i, 0] - c0) ** 2 + (v[i, 1] - c1) ** 2 + (v[i, 2] - c2) ** 2)
-        if d >= 0.5 * closing * vlen[i]:
-            odd[i] = True
-            no += 1
-        else:
-            plain[i] = True
-            npl += 1
-    return odd, rest, plain, no, nr, npl
+def _horizons(P0, G, vlen, step, use_targets):
+    """Each drone's anticipation horizon [iterations]: the time two drones head on at the
+    longest step ``step`` take to close ANTICIPATION_RADIUS, cut at the drone's own time to its
+    current goal ``G`` at its step (``use_targets``; it stops there, so a collision predicted
+    later is not one). Drones at rest: the full horizon."""
+    n = P0.shape[0]
+    h = ANTICIPATION_RADIUS / (2.0 * step) if step > 0.0 else 0.0
+    hz = np.full(n, h)
+    if use_targets:
+        for i in range(n):
+            if vlen[i] > 0.0:
+                g = math.sqrt((G[i, 0] - P0[i, 0]) ** 2 + (G[i, 1] - P0[i, 1]) ** 2
+                              + (G[i, 2] - P0[i, 2]) ** 2)  # fmt: skip
+                hz[i] = min(h, g / vlen[i])
+    return hz
 
 
 @njit
@@ -369,51 +368,104 @@ def _verlet_pairs(P, radius, aref, abi, abk, ameta):
 
 
 @njit
-def _candidates(P, v, vlen, closing, radius, aref, abi, abk, ameta):
-    """Pairs (i, k) within ``radius`` that can pass the closing test of :func:`_deflect`.
+def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ameta):
+    """Pairs (i, k) that can pass the tests of :func:`_deflect`: within ``radius``, closing at
+    ``closing`` x the faster step ``S`` or more (``-d.w >= closing S |d|``), closest approach
+    ``t_c = -d.w / |w|^2`` within ``min(hz_i, hz_k)`` iterations (``hz``: the horizon, cut at
+    each drone's time to its goal) and closer than ``miss``; ``d`` the relative position, ``w``
+    the relative step. Then ``|d|^2 = miss^2 + t_c^2 |w|^2 < miss^2 + (t_c |w|)^2`` and
+    ``|d| <= t_c |w| |w| / (closing S)``, and:
 
-    That test needs ``|v_i - v_k| >= CLOSING max(|v_i|, |v_k|) > 0``. With ``c`` the median
-    desired step, a moving drone is *odd* when ``|v_i - c| >= CLOSING / 2 |v_i|``. Two moving
-    drones that are not odd have ``|v_i - v_k| < CLOSING / 2 (|v_i| + |v_k|)`` and fail the test;
-    two drones at rest have ``v_i - v_k = 0``. So only the pairs of an odd drone with any other,
-    and of a drone at rest with a moving one that is not odd, are listed (in a formation flying
-    together, few), from a cell grid of side ``radius``. Pairs may come twice; :func:`_deflect`
-    is idempotent for them."""
+    - two moving drones: with ``c`` the median step and ``u = v - c`` (``w = u_k - u_i``),
+      ``t_c |w| <= hz_i |u_i| + hz_k |u_k| <= 2 max(e_i, e_k)``, ``e = hz |u|``, and
+      ``|w| <= 2 S``: each pair is searched from its drone of larger ``e`` (ties: the lower
+      index) within ``min(sqrt(miss^2 + 4 e_i^2), 4 e_i / closing)``;
+    - a moving drone k and one at rest: ``|w| = |v_k| = S``, searched from k within
+      ``min(sqrt(miss^2 + f_k^2), f_k / closing)``, ``f = hz |v|``;
+    - two at rest never close.
+
+    Radii are capped at ``radius``; a radius under ``dmin`` (the pair limit: ``P`` is feasible)
+    finds nothing and is not searched. In a formation flying together (small ``u``) or drones
+    near their goals (small ``hz``), few drones search, over short radii. When every drone is
+    moving and the search volume is at least ``VERLET_SHARE`` of every drone searching the whole
+    radius (a swap), every pair within ``radius`` comes from the Verlet list instead. Pairs may
+    come twice; :func:`_deflect` is idempotent for them."""
     n = P.shape[0]
-    odd, rest, plain, n_odd, n_rest, n_plain = _flow_flags(v, vlen, closing)
-    every = n_odd == n or (n_odd + n_rest == n and n_plain == 0 and n_odd > 0)
+    c0, c1, c2 = np.median(v[:, 0]), np.median(v[:, 1]), np.median(v[:, 2])
+    key = np.zeros(n)  # e, moving drones
+    rad = np.zeros(n)  # moving-moving search radius (0: none)
+    rad2 = np.zeros(n)  # moving-at-rest search radius (0: none)
+    ns = 0
+    n_rest = 0
+    for i in range(n):
+        if vlen[i] <= 0.0:
+            n_rest += 1
+            continue
+        u = math.sqrt((v[i, 0] - c0) ** 2 + (v[i, 1] - c1) ** 2 + (v[i, 2] - c2) ** 2)
+        e = hz[i] * u
+        key[i] = e
+        if e > 0.0:
+            ns += 1
+            r = min(math.sqrt(miss * miss + 4.0 * e * e), 4.0 * e / closing, radius)
+            if r >= dmin:
+                rad[i] = r
+        f = hz[i] * vlen[i]
+        r = min(math.sqrt(miss * miss + f * f), f / closing, radius)
+        if f > 0.0 and r >= dmin:
+            rad2[i] = r
     pi = np.empty(0, np.int64)
     pk = np.empty(0, np.int64)
-    if every:  # a swap: every pair within the radius, from the Verlet list
-        return _verlet_pairs(P, radius, aref, abi, abk, ameta)
-    if n_odd == 0 and (n_rest == 0 or n_plain == 0):
+    sr = np.empty(2 * n)
+    q = 0
+    vol = 0.0
+    for i in range(n):
+        if rad[i] > 0.0:
+            sr[q] = rad[i]
+            vol += rad[i] ** 3
+            q += 1
+        if n_rest > 0 and rad2[i] > 0.0:
+            sr[q] = rad2[i]
+            vol += rad2[i] ** 3
+            q += 1
+    if q == 0:
         return pi, pk
-    cells, head, order = _grid(P, radius)
+    if ns == n and vol >= VERLET_SHARE * n * radius**3:
+        # a swap (every drone moving, most radii near the cap): every pair within the radius,
+        # from the Verlet list
+        return _verlet_pairs(P, radius, aref, abi, abk, ameta)
+    cell = max(np.median(sr[:q]), np.max(sr[:q]) / 3.0, 1e-6)
+    cells, head, order = _grid(P, cell)
     kk = np.empty(n, np.int64)
-    dd = np.empty(n)
-    total = 0
-    for sweep in range(2):  # count, then fill
-        if sweep == 1:
-            pi = np.empty(total, np.int64)
-            pk = np.empty(total, np.int64)
-        q = 0
-        for i in range(n):
-            if not (every or odd[i] or (rest[i] and n_plain > 0)):
+    cap = 1024
+    pi = np.empty(cap, np.int64)
+    pk = np.empty(cap, np.int64)
+    q = 0
+    for i in range(n):
+        for rest in range(2):
+            r = rad2[i] if rest else rad[i]
+            if r <= 0.0 or (rest and n_rest == 0):
                 continue
-            c = ball(i, P, radius, cells, head, order, kk, dd)
-            for t in range(c):
+            cnt = ball_r(i, P, r, cell, cells, head, order, kk)
+            if q + cnt > cap:
+                while q + cnt > cap:
+                    cap *= 2
+                pi2 = np.empty(cap, np.int64)
+                pk2 = np.empty(cap, np.int64)
+                pi2[:q] = pi[:q]
+                pk2[:q] = pk[:q]
+                pi, pk = pi2, pk2
+            ei = key[i]
+            for t in range(cnt):
                 k = kk[t]
-                if every:
-                    if k < i:
+                if rest:  # with drones at rest
+                    if vlen[k] > 0.0:
                         continue
-                elif not odd[i] and not plain[k]:
-                    continue
-                if sweep == 1:
-                    pi[q] = i
-                    pk[q] = k
+                elif vlen[k] <= 0.0 or key[k] > ei or (key[k] == ei and k < i):
+                    continue  # with moving drones of smaller key
+                pi[q] = i
+                pk[q] = k
                 q += 1
-        total = q
-    return pi, pk
+    return pi[:q], pk[:q]
 
 
 @njit
@@ -486,12 +538,13 @@ def _pairs_near(P, radius, grid, kk, dd):
 
 
 @njit
-def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, held, counters,
-                grid, kk, dd, rmax, aref, abi, abk, ameta):  # fmt: skip
+def filter_step(P0, P, G, use_goals, use_targets, D, C, oi, of, poly, anticipate, use_held, held,
+                counters, grid, kk, dd, rmax, aref, abi, abk, ameta):  # fmt: skip
     """The safety layer at the planner's motion filter hook (compiled; :func:`constrain` is its
     array interface). ``P0`` (n, 3) the positions now, feasible; ``P`` the desired next
     positions, replaced in place by safe ones; ``G`` each drone's current goal (the intent of
-    the anticipation when ``use_goals``, else the desired steps). ``held`` (n,) and
+    the anticipation when ``use_goals``, else the desired steps; with ``use_targets`` it cuts
+    each drone's anticipation horizon at its time to the goal, :func:`_horizons`). ``held`` (n,) and
     ``counters`` (3,) = interventions, deflections, held steps are updated (``held`` only when
     ``use_held``). ``grid`` (cells, head, order, nb, nbc) are the planner's neighbour lists,
     valid for pairs within ``rmax`` at ``P0`` (``kk``, ``dd`` (n,) scratch); the constraint pairs
@@ -524,7 +577,9 @@ def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, h
                     vi_len[i] = vlen[i]
         else:
             vi, vi_len = v, vlen
-        ai, ak = _candidates(P0, vi, vi_len, CLOSING, ANTICIPATION_RADIUS, aref, abi, abk, ameta)
+        hz = _horizons(P0, G, vlen, step, use_targets)
+        ai, ak = _candidates(P0, vi, vi_len, hz, CLOSING, ANTICIPATION_RADIUS, MISS,
+                             D - 2.0 * BUFFER, aref, abi, abk, ameta)  # fmt: skip
         any_held = False
         if use_held:
             for i in range(n):
@@ -537,7 +592,7 @@ def filter_step(P0, P, G, use_goals, D, C, oi, of, poly, anticipate, use_held, h
                 for i in range(n):
                     extra[i] = HELD_ANGLE * held[i]
             deflected = _deflect(P0, P, vi, ai, ak, ANTICIPATION_RADIUS, MAX_DEFLECTION, CLOSING,
-                                 MISS, extra, MAX_TURN, Q)  # fmt: skip
+                                 hz, MISS, extra, MAX_TURN, Q)  # fmt: skip
     pi = np.empty(0, np.int64)
     pk = np.empty(0, np.int64)
     radius = D + 2.0 * step + 2 * BUFFER
@@ -583,6 +638,7 @@ def constrain(
     state: LayerState | None = None,
     anticipate: bool = True,
     goals: np.ndarray | None = None,
+    targets: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Next positions ``Q'`` (n, 3) and the number of drones the constraints changed: the array
     interface of :func:`filter_step`, the function the planner's compiled step runs.
@@ -600,6 +656,9 @@ def constrain(
     goals : (n, 3) each drone's current goal [m], optional. When given, "oncoming" is judged
         from the directions to the goals (at the desired step's length) instead of the desired
         steps themselves: drones of a formation bending round a solid together do not count.
+    targets : (n, 3) each drone's current goal [m], optional (the planner passes its goals):
+        a predicted collision later than the drone's time to reach it does not turn it (it
+        stops there). With ``goals`` and no ``targets``, ``goals`` serve for both.
     """
     P = np.ascontiguousarray(P, dtype=np.float64)
     out = np.array(Q, dtype=np.float64, order="C", copy=True)
@@ -610,12 +669,14 @@ def constrain(
         if state.held.shape[0] != n:
             state.held = np.zeros(n)
         held, counters, use_held = state.held, state.counters, True
-    G = P if goals is None else np.ascontiguousarray(goals, dtype=np.float64)
+    tg = goals if goals is not None else targets  # (goals, when given, serve for both)
+    G = P if tg is None else np.ascontiguousarray(tg, dtype=np.float64)
     o = ObstacleArrays.of(obstacles)
     grid = (np.zeros((n, 3), np.int64), np.zeros(2, np.int64), np.zeros(n, np.int64),
             np.zeros((n, 0), np.int64), np.full(n, -1, np.int64))  # fmt: skip
     changed = filter_step(
-        P, out, G, goals is not None, float(min_distance), float(min_clearance), *o.table,
+        P, out, G, goals is not None, tg is not None, float(min_distance), float(min_clearance),
+        *o.table,
         bool(anticipate), use_held, held, counters, grid, np.empty(n, np.int64), np.empty(n),
         -1.0, *verlet_cache(0),
     )  # fmt: skip

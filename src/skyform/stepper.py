@@ -159,14 +159,15 @@ def no_filter(P0, P):
 def motion_filter(P0, P, G, geo, grid, scr, rmax, lay):
     """The motion filter hook: with ``lay = (lprm, held, counters, *verlet)``, ``lprm`` =
     [on, D, C] (the limits with the planning margin), the safety layer
-    (:func:`skyform.separation.filter_step`, the desired steps as the intent, held-back turns)
+    (:func:`skyform.separation.filter_step`, the desired steps as the intent, the current goals
+    ``G`` cutting the anticipation's horizon, held-back turns)
     replaces the desired P(t + 1) in ``P`` by safe next positions, its constraint pairs from the
     step's own neighbour lists (valid within ``rmax`` = rho_rep at P(t)); off, nothing."""
     lprm, held, counters, aref, abi, abk, ameta = lay
     if lprm[0] != 0.0:
         oi, of, poly = geo
-        filter_step(P0, P, G, False, lprm[1], lprm[2], oi, of, poly, True, True, held, counters,
-                    grid, scr[0], scr[1], rmax, aref, abi, abk, ameta)  # fmt: skip
+        filter_step(P0, P, G, False, True, lprm[1], lprm[2], oi, of, poly, True, True, held,
+                    counters, grid, scr[0], scr[1], rmax, aref, abi, abk, ameta)  # fmt: skip
     else:
         no_filter(P0, P)
 
