@@ -97,14 +97,16 @@ def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, hz, miss_max, extr
     the count."""
     n = P.shape[0]
     w = np.zeros(n)
+    r2 = radius * radius
     for e in range(pi.shape[0]):
         i, k = pi[e], pk[e]
         dx = P[k, 0] - P[i, 0]
         dy = P[k, 1] - P[i, 1]
         dz = P[k, 2] - P[i, 2]
-        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if dist >= radius or dist <= 0.0:
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 >= r2 or d2 <= 0.0:
             continue
+        dist = math.sqrt(d2)
         # relative intended velocity (V: the goal directions, or the desired steps)
         wx = V[k, 0] - V[i, 0]
         wy = V[k, 1] - V[i, 1]
@@ -301,12 +303,13 @@ _EMPTY_I = np.empty(0, np.int64)
 
 @njit
 def _horizons(P0, G, vlen, step, use_targets):
-    """Each drone's anticipation horizon [iterations]: the time two drones head on at the
-    longest step ``step`` take to close ANTICIPATION_RADIUS, cut at the drone's own time to its
+    """Each drone's anticipation horizon [iterations]: the time a pair closing at the slowest
+    rate that counts (CLOSING x the longest step ``step``) takes to close ANTICIPATION_RADIUS
+    (so it binds nowhere within the radius by itself), cut at the drone's own time to its
     current goal ``G`` at its step (``use_targets``; it stops there, so a collision predicted
     later is not one). Drones at rest: the full horizon."""
     n = P0.shape[0]
-    h = ANTICIPATION_RADIUS / (2.0 * step) if step > 0.0 else 0.0
+    h = ANTICIPATION_RADIUS / (CLOSING * step) if step > 0.0 else 0.0
     hz = np.full(n, h)
     if use_targets:
         for i in range(n):
@@ -351,7 +354,7 @@ def _verlet_pairs(P, radius, aref, abi, abk, ameta):
                 break
         if not far:
             c = ameta[0]
-            return abi[:c].copy(), abk[:c].copy()
+            return abi[:c], abk[:c]  # views: the callers only read them
     pi, pk = _pairs_within(P, radius + VERLET_SKIN)
     c = pi.shape[0]
     if c <= abi.shape[0] and aref.shape[0] == n:
