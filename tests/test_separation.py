@@ -339,6 +339,8 @@ def test_oncoming_filter_loses_no_deflection():
         q = p + v
         vlen = np.linalg.norm(v, axis=1)
         goals = p + rng.uniform(-30, 30, (n, 3))  # some reached within the horizon
+        near = rng.random(n) < 0.5 * (case % 2)  # and slots a few steps ahead (formations)
+        goals[near] = p[near] + v[near] * rng.uniform(0, 6, (near.sum(), 1))
         hz = sp._horizons(p, goals, vlen, vlen.max(), case % 2 == 1)
         ai, ak = sp._candidates(
             p, v, vlen, hz, sp.CLOSING, sp.ANTICIPATION_RADIUS, sp.MISS, 0.0,

@@ -96,19 +96,17 @@ def ball(i, P, radius, cells, head, order, out_k, out_d):
 
 
 @njit
-def ball_r(i, P, radius, cell, cells, head, order, out_k):
-    """Drones k != i with |P_k - P_i| <= radius, any radius, from a grid of side ``cell``: the
-    (2 m + 1)^3 cells around i's, m = ceil(radius / cell). Indices into ``out_k`` (size n);
-    returns how many (a drone of another cell sharing a bucket is skipped, so each is seen at
-    most once)."""
+def ball_at(x, y, z, P, radius, cell, cells, head, order, out_k):
+    """Drones k with |P_k - (x, y, z)| <= radius, any radius, from a grid of P of side ``cell``
+    (:func:`build_grid`): the (2 m + 1)^3 cells around the point's, m = ceil(radius / cell).
+    Indices into ``out_k`` (size >= len(P)); returns how many (a drone of another cell sharing
+    a bucket is skipped, so each is seen at most once)."""
     T = head.shape[0] - 1
     mask = T - 1
-    cx0 = cells[i, 0]
-    cy0 = cells[i, 1]
-    cz0 = cells[i, 2]
-    px = P[i, 0]
-    py = P[i, 1]
-    pz = P[i, 2]
+    inv = 1.0 / cell
+    cx0 = np.int64(math.floor(x * inv))
+    cy0 = np.int64(math.floor(y * inv))
+    cz0 = np.int64(math.floor(z * inv))
     r2 = radius * radius
     m = np.int64(math.ceil(radius / cell))
     cnt = 0
@@ -121,11 +119,11 @@ def ball_r(i, P, radius, cell, cells, head, order, out_k):
                 b = _key(cx, cy, cz, mask)
                 for s in range(head[b], head[b + 1]):
                     k = order[s]
-                    if k == i or cells[k, 0] != cx or cells[k, 1] != cy or cells[k, 2] != cz:
+                    if cells[k, 0] != cx or cells[k, 1] != cy or cells[k, 2] != cz:
                         continue
-                    dx = px - P[k, 0]
-                    dy = py - P[k, 1]
-                    dz = pz - P[k, 2]
+                    dx = x - P[k, 0]
+                    dy = y - P[k, 1]
+                    dz = z - P[k, 2]
                     if dx * dx + dy * dy + dz * dz <= r2:
                         out_k[cnt] = k
                         cnt += 1

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from ._jit import njit
-from .neighbours import ball, ball_r, build_grid, near
+from .neighbours import ball, ball_at, build_grid, near
 from .obstacles import ObstacleArrays, clearance, clearance_normal_one
 
 # [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
@@ -57,6 +57,7 @@ HELD_RISE, HELD_DECAY = 0.1, 0.05  # per iteration held back / free
 MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
 VERLET_SKIN = 2.0  # [m] extra radius of the anticipation's Verlet list (swaps)
 VERLET_SHARE = 0.5  # the anticipation's Verlet list when the search volume is this share of all
+SHORT_HZ = 4.0  # [iterations] drones with a horizon this short are searched apart (_candidates)
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
 DYKSTRA_SWEEPS = 12
@@ -396,6 +397,7 @@ def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ame
     n = P.shape[0]
     c0, c1, c2 = np.median(v[:, 0]), np.median(v[:, 1]), np.median(v[:, 2])
     key = np.zeros(n)  # e, moving drones
+    ulen = np.zeros(n)
     rad = np.zeros(n)  # moving-moving search radius (0: none)
     rad2 = np.zeros(n)  # moving-at-rest search radius (0: none)
     ns = 0
@@ -405,6 +407,7 @@ def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ame
             n_rest += 1
             continue
         u = math.sqrt((v[i, 0] - c0) ** 2 + (v[i, 1] - c1) ** 2 + (v[i, 2] - c2) ** 2)
+        ulen[i] = u
         e = hz[i] * u
         key[i] = e
         if e > 0.0:
@@ -437,18 +440,51 @@ def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ame
         # from the Verlet list
         return _verlet_pairs(P, radius, aref, abi, abk, ameta)
     cell = max(np.median(sr[:q]), np.max(sr[:q]) / 3.0, 1e-6)
-    cells, head, order = _grid(P, cell)
+    # three grids: moving drones with a long horizon (0), with a short one (1, hz <= SHORT_HZ:
+    # followers a few steps from their slot), drones at rest (2). A pair of a long-horizon drone
+    # i and a short one k has t_c <= SHORT_HZ and |w| <= |u_i| + ub (ub: the largest |u| of the
+    # short ones), so i searches the short ones within a smaller radius.
+    grp = np.empty(n, np.int64)
+    ub = 0.0
+    for i in range(n):
+        if vlen[i] <= 0.0:
+            grp[i] = 2
+        elif hz[i] <= SHORT_HZ:
+            grp[i] = 1
+            ub = max(ub, ulen[i])
+        else:
+            grp[i] = 0
+    i0, P0g, c0g, h0g, o0g = _sub_grid(P, grp, 0, cell)
+    i1, P1g, c1g, h1g, o1g = _sub_grid(P, grp, 1, cell)
+    i2, P2g, c2g, h2g, o2g = _sub_grid(P, grp, 2, cell)
     kk = np.empty(n, np.int64)
     cap = 1024
     pi = np.empty(cap, np.int64)
     pk = np.empty(cap, np.int64)
     q = 0
     for i in range(n):
-        for rest in range(2):
-            r = rad2[i] if rest else rad[i]
-            if r <= 0.0 or (rest and n_rest == 0):
+        x, y, z = P[i, 0], P[i, 1], P[i, 2]
+        ei = key[i]
+        for g in range(3):
+            if g == 2:
+                r = rad2[i]
+            else:
+                r = rad[i]
+                if g == 1 and grp[i] == 0:
+                    wb = ulen[i] + ub
+                    r = min(r, math.sqrt(miss * miss + (SHORT_HZ * wb) ** 2),
+                            2.0 * SHORT_HZ * wb / closing)  # fmt: skip
+            if r <= 0.0 or r < dmin:
                 continue
-            cnt = ball_r(i, P, r, cell, cells, head, order, kk)
+            if g == 0:
+                idx = i0
+                cnt = ball_at(x, y, z, P0g, r, cell, c0g, h0g, o0g, kk)
+            elif g == 1:
+                idx = i1
+                cnt = ball_at(x, y, z, P1g, r, cell, c1g, h1g, o1g, kk)
+            else:
+                idx = i2
+                cnt = ball_at(x, y, z, P2g, r, cell, c2g, h2g, o2g, kk)
             if q + cnt > cap:
                 while q + cnt > cap:
                     cap *= 2
@@ -457,18 +493,36 @@ def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ame
                 pi2[:q] = pi[:q]
                 pk2[:q] = pk[:q]
                 pi, pk = pi2, pk2
-            ei = key[i]
             for t in range(cnt):
-                k = kk[t]
-                if rest:  # with drones at rest
-                    if vlen[k] > 0.0:
-                        continue
-                elif vlen[k] <= 0.0 or key[k] > ei or (key[k] == ei and k < i):
-                    continue  # with moving drones of smaller key
+                k = idx[kk[t]]
+                if k == i:
+                    continue
+                if g < 2 and (key[k] > ei or (key[k] == ei and k < i)):
+                    continue  # moving drones: from the one of larger key
                 pi[q] = i
                 pk[q] = k
                 q += 1
     return pi[:q], pk[:q]
+
+
+@njit
+def _sub_grid(P, grp, g, cell):
+    """The drones of group ``g``: their indices, positions and a cell grid of them."""
+    m = 0
+    for i in range(P.shape[0]):
+        if grp[i] == g:
+            m += 1
+    idx = np.empty(m, np.int64)
+    m = 0
+    for i in range(P.shape[0]):
+        if grp[i] == g:
+            idx[m] = i
+            m += 1
+    Pg = np.empty((m, 3))
+    for t in range(m):
+        Pg[t, 0], Pg[t, 1], Pg[t, 2] = P[idx[t], 0], P[idx[t], 1], P[idx[t], 2]
+    cells, head, order = _grid(Pg, cell)
+    return idx, Pg, cells, head, order
 
 
 @njit
