@@ -304,13 +304,12 @@ _EMPTY_I = np.empty(0, np.int64)
 
 @njit
 def _horizons(P0, G, vlen, step, use_targets):
-    """Each drone's anticipation horizon [iterations]: the time a pair closing at the slowest
-    rate that counts (CLOSING x the longest step ``step``) takes to close ANTICIPATION_RADIUS
-    (so it binds nowhere within the radius by itself), cut at the drone's own time to its
+    """Each drone's anticipation horizon [iterations]: the time two drones head on at the
+    longest step ``step`` take to close ANTICIPATION_RADIUS, cut at the drone's own time to its
     current goal ``G`` at its step (``use_targets``; it stops there, so a collision predicted
     later is not one). Drones at rest: the full horizon."""
     n = P0.shape[0]
-    h = ANTICIPATION_RADIUS / (CLOSING * step) if step > 0.0 else 0.0
+    h = ANTICIPATION_RADIUS / (2.0 * step) if step > 0.0 else 0.0
     hz = np.full(n, h)
     if use_targets:
         for i in range(n):
