@@ -12,7 +12,8 @@ provided ``P`` itself satisfies both (true at the start by the scenario checks, 
 induction). How (proof in docs/method.md, "Safety layer"):
 
 1. **Anticipation** (the way out of gridlock): a drone with another drone within
-   ``ANTICIPATION_RADIUS`` ahead of it on a collision course turns its desired step to the right
+   ``ANTICIPATION_RADIUS`` ahead of it on a collision course (closest approach within a horizon,
+   cut at each drone's time to its goal: :func:`_horizons`) turns its desired step to the right
    (about the vertical), by more the closer that drone is. Everyone keeping right makes opposed
    flows pass each other and a crowd form a roundabout before it jams.
 2. **Constraints** from ``P`` only, so every drone's are its own (they never involve another
