@@ -96,6 +96,41 @@ def ball(i, P, radius, cells, head, order, out_k, out_d):
 
 
 @njit
+def ball_at(x, y, z, P, radius, cell, cells, head, order, out_k):
+    """Drones k with |P_k - (x, y, z)| <= radius, any radius, from a grid of P of side ``cell``
+    (:func:`build_grid`): the (2 m + 1)^3 cells around the point's, m = ceil(radius / cell).
+    Indices into ``out_k`` (size >= len(P)); returns how many (a drone of another cell sharing
+    a bucket is skipped, so each is seen at most once)."""
+    T = head.shape[0] - 1
+    mask = T - 1
+    inv = 1.0 / cell
+    cx0 = np.int64(math.floor(x * inv))
+    cy0 = np.int64(math.floor(y * inv))
+    cz0 = np.int64(math.floor(z * inv))
+    r2 = radius * radius
+    m = np.int64(math.ceil(radius / cell))
+    cnt = 0
+    for ox in range(-m, m + 1):
+        for oy in range(-m, m + 1):
+            for oz in range(-m, m + 1):
+                cx = cx0 + ox
+                cy = cy0 + oy
+                cz = cz0 + oz
+                b = _key(cx, cy, cz, mask)
+                for s in range(head[b], head[b + 1]):
+                    k = order[s]
+                    if cells[k, 0] != cx or cells[k, 1] != cy or cells[k, 2] != cz:
+                        continue
+                    dx = x - P[k, 0]
+                    dy = y - P[k, 1]
+                    dz = z - P[k, 2]
+                    if dx * dx + dy * dy + dz * dz <= r2:
+                        out_k[cnt] = k
+                        cnt += 1
+    return cnt
+
+
+@njit
 def near(i, P, radius, cells, head, order, nb, nbc, out_k, out_d):
     """:func:`ball` through the Verlet candidate lists: drone i's candidates ``nb[i, :nbc[i]]``
     (every drone within radius + skin when they were built), or the cells themselves where
