@@ -83,12 +83,14 @@ def test_blocked_step_slides_along_the_plane():
 
 
 def test_wall_and_ground():
-    p = np.array([[1.25, 0, 5], [5, 5, 0.05]])
-    q = np.array([[1.15, 0, 5], [5, 5, -0.05]])
+    p = np.array([[1.25, 0, 5], [5, 5, 0.05], [9, 9, 0.3]])
+    q = np.array([[1.15, 0, 5], [5, 5, -0.05], [9, 9, 0.0]])
     out, changed = constrain(p, q, CYL, 2.0, 0.2, anticipate=False)
-    assert changed == 2
+    assert changed == 3
     np.testing.assert_allclose(out[0], [1.2, 0, 5], atol=1e-6)  # 0.2 m from the wall
-    np.testing.assert_allclose(out[1], [5, 5, 0], atol=1e-12)  # on the ground
+    # the ground's margin (0.1 m): a drone below it does not descend, one above stops at it
+    np.testing.assert_allclose(out[1], [5, 5, 0.05], atol=1e-12)
+    np.testing.assert_allclose(out[2], [9, 9, 0.1], atol=1e-12)
 
 
 def test_free_steps_untouched_and_counted():
