@@ -43,16 +43,6 @@ BLOCK = 8  # frames per k-d tree
 _CHUNK_POINTS = 1_000_000
 
 
-def _closest(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
-    """Closest approach to 0 of the straight motions ra -> rb (rows), (P,)."""
-    d = rb - ra
-    dd = np.einsum("ij,ij->i", d, d)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where(dd > 0, -np.einsum("ij,ij->i", ra, d) / np.where(dd > 0, dd, 1.0), 0.0)
-    u = np.clip(u, 0.0, 1.0)
-    return curve.norm(ra + u[:, None] * d)
-
-
 def corridor_radii(
     raw: np.ndarray,
     obstacles: ObstacleArrays,
@@ -114,7 +104,7 @@ def corridor_radii(
                 continue
             i, j = pairs[:, 0], pairs[:, 1]
             for k in range(f0, f1):
-                m = _closest(raw[k, i] - raw[k, j], raw[k + 1, i] - raw[k + 1, j])
+                m = curve.closest_approach(raw[k, i] - raw[k, j], raw[k + 1, i] - raw[k + 1, j])
                 sl = 0.5 * (m - min_distance - margin)
                 close = sl < r_max
                 if close.any():

@@ -135,3 +135,15 @@ def segment_bounds(pa, pb, va, vb, h):
     b1, b2 = bezier_controls(pa, pb, va, vb, h)
     zs = np.stack([pa[..., 2], b1[..., 2], b2[..., 2], pb[..., 2]])
     return sxy, sz, acc, zs.max(axis=0), zs.min(axis=0)
+
+
+def closest_approach(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """Closest approach to 0 of the straight motions ``ra -> rb`` (relative positions of two
+    drones at the two ends of a shared interval; (..., 3) -> (...)): the continuous-time minimum
+    distance of a pair moving linearly together."""
+    d = rb - ra
+    dd = np.einsum("...i,...i->...", d, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, -np.einsum("...i,...i->...", ra, d) / np.where(dd > 0, dd, 1.0), 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    return norm(ra + u[..., None] * d)

@@ -54,16 +54,6 @@ LEVEL_RATIO = 0.5  # each level's window length over the previous one's
 MIN_GAIN = 1e-3  # [m] a chord must shorten the path by this much to be tried
 
 
-def _closest(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
-    """Closest approach to 0 of the straight motions ``ra -> rb`` (..., 3) -> (...)."""
-    d = rb - ra
-    dd = np.einsum("...i,...i->...", d, d)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where(dd > 0, -np.einsum("...i,...i->...", ra, d) / np.where(dd > 0, dd, 1.0), 0.0)
-    u = np.clip(u, 0.0, 1.0)
-    return curve.norm(ra + u[..., None] * d)
-
-
 def _pair_margins(old, new, ok, thr, block):
     """For every candidate pair (i, j) over the window's segments: the smallest, over segments,
     of (distance - requirement) for i new / j old, i old / j new, and both new, with the
@@ -89,10 +79,10 @@ def _pair_margins(old, new, ok, thr, block):
             continue
         oi, oj = span_o[:, i], span_o[:, j]
         ni, nj = span_f[:, i], span_f[:, j]
-        req = np.minimum(thr, _closest(oi[:-1] - oj[:-1], oi[1:] - oj[1:]))
-        m_no = (_closest(ni[:-1] - oj[:-1], ni[1:] - oj[1:]) - req).min(axis=0)
-        m_on = (_closest(oi[:-1] - nj[:-1], oi[1:] - nj[1:]) - req).min(axis=0)
-        m_nn = (_closest(ni[:-1] - nj[:-1], ni[1:] - nj[1:]) - req).min(axis=0)
+        req = np.minimum(thr, curve.closest_approach(oi[:-1] - oj[:-1], oi[1:] - oj[1:]))
+        m_no = (curve.closest_approach(ni[:-1] - oj[:-1], ni[1:] - oj[1:]) - req).min(axis=0)
+        m_on = (curve.closest_approach(oi[:-1] - nj[:-1], oi[1:] - nj[1:]) - req).min(axis=0)
+        m_nn = (curve.closest_approach(ni[:-1] - nj[:-1], ni[1:] - nj[1:]) - req).min(axis=0)
         out_i.append(i)
         out_j.append(j)
         out_no.append(m_no)

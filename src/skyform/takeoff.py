@@ -44,6 +44,7 @@ import math
 import numpy as np
 from scipy.spatial import KDTree
 
+from .curve import closest_approach
 from .scenario import LimitsSpec, ScenarioError
 from .timing import TimedShow, concat
 
@@ -163,16 +164,6 @@ LAND_MARGIN = 0.1  # [m] added to min_distance between layers and legs, and to m
 LEG_MAX_FRAMES = 400  # frames per return leg at most (the legs are straight: spacing is free)
 
 
-def _closest_linear(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
-    """(p,) closest approach to 0 of the straight motions r0 -> r1 (rows)."""
-    d = r1 - r0
-    dd = np.einsum("ij,ij->i", d, d)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where(dd > 0, -np.einsum("ij,ij->i", r0, d) / np.where(dd > 0, dd, 1.0), 0.0)
-    u = np.clip(u, 0.0, 1.0)
-    return np.linalg.norm(r0 + u[:, None] * d, axis=1)
-
-
 def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray:
     """(p, 2) pairs i < j whose straight motions ``a -> b`` (n, k) flown with one common
     progress ``sigma(t)`` (every drone at ``a + sigma (b - a)``) come closer than ``thr``.
@@ -196,7 +187,7 @@ def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray
         return np.empty((0, 2), dtype=np.intp)
     pr = np.unique(np.concatenate(found), axis=0)
     i, j = pr[:, 0], pr[:, 1]
-    m = _closest_linear(a[i] - a[j], b[i] - b[j])
+    m = closest_approach(a[i] - a[j], b[i] - b[j])
     return pr[m < thr]
 
 
