@@ -93,6 +93,17 @@ def test_wall_and_ground():
     np.testing.assert_allclose(out[2], [9, 9, 0.1], atol=1e-12)
 
 
+def test_a_goal_on_the_ground_is_reachable_through_the_margin():
+    # a drone 0.3 m up whose goal is on the ground goes down to it; without a goal it stops at
+    # the margin (0.1 m)
+    p = np.array([[9.0, 9, 0.3]])
+    q = np.array([[9.0, 9, 0.0]])
+    out, _ = constrain(p, q, CYL, 2.0, 0.2, anticipate=False, goals=np.array([[9.0, 9, 0.0]]))
+    np.testing.assert_allclose(out[0], [9, 9, 0.0], atol=1e-12)
+    out, _ = constrain(p, q, CYL, 2.0, 0.2, anticipate=False)
+    np.testing.assert_allclose(out[0], [9, 9, 0.1], atol=1e-12)
+
+
 def test_free_steps_untouched_and_counted():
     p = np.array([[5.0, 0, 10], [15.0, 0, 10]])
     q = p + np.array([[0, 0.1, 0], [0, -0.1, 0]])

@@ -22,7 +22,7 @@ induction). How (proof in docs/method.md, "Safety layer"):
    ``n . (x - m) >= min_distance / 2``
    (``n`` the unit vector from the other drone, ``m`` the midpoint); for each solid within
    ``min_clearance + s`` the half-space beyond the supporting plane at the closest point,
-   buffered by ``min_clearance``; the ground ``z >= min(GROUND_MARGIN, z now)``.
+   buffered by ``min_clearance``; the ground ``z >= min(GROUND_MARGIN, z now, the goal's z)``.
 3. **Projection**: the desired point is projected onto the intersection of its half-spaces by a
    few sweeps of Dykstra's algorithm, then pulled back to at most the desired step's length.
 4. **Exact line search** from ``P_i`` (feasible): the largest fraction of the step toward the
@@ -62,8 +62,9 @@ SHORT_HZ = 4.0  # [iterations] drones with a horizon this short are searched apa
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
 GROUND_MARGIN = 0.1
-"""[m] A drone at or above this height stays at or above it; one below it does not descend (the
-half-space z >= min(GROUND_MARGIN, z now) holds P). A plan that kept z >= 0 exactly let a
+"""[m] A drone at or above this height stays at or above it; one below it does not descend, and a
+drone whose current goal is lower may go down to the goal (the half-space z >= min(GROUND_MARGIN,
+z now, the goal's z) holds P). A plan that kept z >= 0 exactly let a
 drone pressed onto the ground fly at z = 0, where the timed curve's rounding dipped below it."""
 DYKSTRA_SWEEPS = 12
 
@@ -170,7 +171,7 @@ def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, hz, miss_max, extr
 
 
 @njit
-def _constrain_kernel(P, Q, pi, pk, D, C, oi, of, poly, sweeps, out):
+def _constrain_kernel(P, Q, G, pi, pk, D, C, oi, of, poly, sweeps, out):
     """Constraints, projection and exact line search (see the module's docstring). Returns the
     number of drones whose step was changed."""
     n = P.shape[0]
@@ -211,10 +212,10 @@ def _constrain_kernel(P, Q, pi, pk, D, C, oi, of, poly, sweeps, out):
     A = np.empty((start[n], 3))
     B = np.empty(start[n])
     fill = start[:n].copy()
-    for i in range(n):  # the ground: z >= min(GROUND_MARGIN, z now), so z >= 0 throughout
+    for i in range(n):  # the ground: z >= min(GROUND_MARGIN, z now, goal's z), so z >= 0
         f = fill[i]
         A[f, 0], A[f, 1], A[f, 2] = 0.0, 0.0, 1.0
-        B[f] = min(GROUND_MARGIN, max(P[i, 2], 0.0))
+        B[f] = min(GROUND_MARGIN, max(P[i, 2], 0.0), max(G[i, 2], 0.0))
         fill[i] += 1
     half = 0.5 * D + BUFFER
     for e in range(pi.shape[0]):
@@ -661,7 +662,7 @@ def filter_step(P0, P, G, use_goals, use_targets, D, C, oi, of, poly, anticipate
         pi, pk = _pairs_near(P0, radius, grid, kk, dd)
     elif n >= 2:
         pi, pk = _pairs_within(P0, radius)
-    changed = _constrain_kernel(P0, Q, pi, pk, D, C, oi, of, poly, DYKSTRA_SWEEPS, P)
+    changed = _constrain_kernel(P0, Q, G, pi, pk, D, C, oi, of, poly, DYKSTRA_SWEEPS, P)
     counters[0] += changed
     counters[1] += deflected
     if use_held and anticipate:
