@@ -686,14 +686,21 @@ def _parse(text: str, suffix: str, source: str) -> Any:
     )
 
 
-def scenario_from_data(data: Any, source: str = "<scenario>") -> Scenario:
-    """Validate parsed data into a Scenario, raising ScenarioError with a one-line message."""
+def require_mapping(data: Any, source: str) -> dict:
+    """The parsed top level of a scenario or show file, which must be a mapping; else one
+    ScenarioError line naming the file."""
     if data is None:
         raise ScenarioError("file is empty", source=source)
     if not isinstance(data, dict):
         raise ScenarioError(
             f"top level must be a mapping of keys, got {type(data).__name__}", source=source
         )
+    return data
+
+
+def scenario_from_data(data: Any, source: str = "<scenario>") -> Scenario:
+    """Validate parsed data into a Scenario, raising ScenarioError with a one-line message."""
+    require_mapping(data, source)
     try:
         return Scenario.model_validate(data)
     except ScenarioError as e:

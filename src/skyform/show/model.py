@@ -36,6 +36,7 @@ from ..scenario import (
     builtin_names,
     format_validation_error,
     read_scenario_text,
+    require_mapping,
 )
 from . import shapes
 
@@ -476,12 +477,7 @@ def build_show(spec: ShowSpec, source: str = "<show>", base: Path | None = None)
 
 def show_from_data(data: Any, source: str = "<show>", base: Path | None = None) -> Show:
     """Validate parsed data into a :class:`Show`, raising ScenarioError with one line."""
-    if data is None:
-        raise ScenarioError("file is empty", source=source)
-    if not isinstance(data, dict):
-        raise ScenarioError(
-            f"top level must be a mapping of keys, got {type(data).__name__}", source=source
-        )
+    require_mapping(data, source)
     try:
         spec = ShowSpec.model_validate(data)
     except ValidationError as e:
