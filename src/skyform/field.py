@@ -110,6 +110,19 @@ def _terms(P, G, oi, of, poly, prm, goal_scaled, pairs, pdist):
     return rho_g, grad_g, u_att, f_att, rho, grad, u_obs, f_obs, u_rep, f_rep
 
 
+def _inputs(positions, goals, obstacles, params, method):
+    """The field's validated inputs: params, positions, goals, obstacle arrays, packed vectors."""
+    params = params or Params()
+    improved = method_of(method) is Method.improved
+    p = as_positions(positions)
+    g = as_positions(goals, "goals")
+    if g.shape != p.shape:
+        raise ValueError(f"goals must have the shape of positions {p.shape}, got {g.shape}")
+    obs = ObstacleArrays.of(obstacles)
+    prm, sw = pack_params(params, improved, 0.0)
+    return params, p, g, obs, prm, sw
+
+
 def field_terms(
     positions,
     goals,
@@ -118,14 +131,7 @@ def field_terms(
     method: str | Method = Method.improved,
 ) -> FieldTerms:
     """All terms of the field; see :func:`field` for the arguments."""
-    params = params or Params()
-    method = method_of(method)
-    p = as_positions(positions)
-    g = as_positions(goals, "goals")
-    if g.shape != p.shape:
-        raise ValueError(f"goals must have the shape of positions {p.shape}, got {g.shape}")
-    obs = ObstacleArrays.of(obstacles)
-    prm, sw = pack_params(params, method is Method.improved, 0.0)
+    params, p, g, obs, prm, sw = _inputs(positions, goals, obstacles, params, method)
     goal_scaled = bool(sw[0])
     pairs, dist = pairs_within(p, params.rho_rep)
     t = _terms(p, g, *obs.table, prm, goal_scaled, pairs, dist)
@@ -157,14 +163,7 @@ def field(
     U : (n,) U_all^i = U_att^i + sum_j U_obs^{i,j} + sum_k U_rep^{i,k}
     F : (n, 3) F_all^i, the negative gradient of U_all^i with respect to drone i's position.
     """
-    params = params or Params()
-    method = method_of(method)
-    p = as_positions(positions)
-    g = as_positions(goals, "goals")
-    if g.shape != p.shape:
-        raise ValueError(f"goals must have the shape of positions {p.shape}, got {g.shape}")
-    obs = ObstacleArrays.of(obstacles)
-    prm, sw = pack_params(params, method is Method.improved, 0.0)
+    params, p, g, obs, prm, sw = _inputs(positions, goals, obstacles, params, method)
     grid = Grid(p.shape[0], params.rho_rep)
     grid.build(p)
     return _totals(p, g, obs.table, prm, bool(sw[0]), grid.arrays)
