@@ -44,7 +44,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from ._jit import njit
-from .neighbours import ball, ball_at, build_grid, near
+from .neighbours import _key, build_grid
 from .obstacles import ObstacleArrays, clearance, clearance_normal_one
 
 # [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
@@ -253,6 +253,10 @@ def _constrain_kernel(P, Q, G, pi, pk, D, C, oi, of, poly, sweeps, out):
                 B[f] = a * cx + b * cy + g * cz + C + BUFFER
                 fill[i] += 1
     changed = 0
+    ncmax = 0
+    for i in range(n):
+        ncmax = max(ncmax, cnt[i])
+    inc = np.empty((ncmax, 3))  # Dykstra's increments (one buffer for all drones)
     for i in range(n):
         a0, a1 = start[i], start[i + 1]
         qx, qy, qz = Q[i, 0], Q[i, 1], Q[i, 2]
@@ -268,8 +272,8 @@ def _constrain_kernel(P, Q, G, pi, pk, D, C, oi, of, poly, sweeps, out):
             continue
         changed += 1
         # Dykstra's projection onto the intersection of the half-spaces
-        nc = a1 - a0
-        inc = np.zeros((nc, 3))
+        for g in range(a1 - a0):
+            inc[g, 0], inc[g, 1], inc[g, 2] = 0.0, 0.0, 0.0
         x0, x1, x2 = qx, qy, qz
         for _ in range(sweeps):
             for f in range(a0, a1):
@@ -459,17 +463,9 @@ def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ame
             ub = max(ub, ulen[i])
         else:
             grp[i] = 0
-    i0, P0g, c0g, h0g, o0g = _sub_grid(P, grp, 0, cell)
-    i1, P1g, c1g, h1g, o1g = _sub_grid(P, grp, 1, cell)
-    i2, P2g, c2g, h2g, o2g = _sub_grid(P, grp, 2, cell)
-    kk = np.empty(n, np.int64)
-    cap = 1024
-    pi = np.empty(cap, np.int64)
-    pk = np.empty(cap, np.int64)
-    q = 0
+    # each drone's search radius per group (0: none)
+    rg = np.zeros((n, 3))
     for i in range(n):
-        x, y, z = P[i, 0], P[i, 1], P[i, 2]
-        ei = key[i]
         for g in range(3):
             if g == 2:
                 r = rad2[i]
@@ -479,35 +475,86 @@ def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ame
                     wb = ulen[i] + ub
                     r = min(r, math.sqrt(miss * miss + (SHORT_HZ * wb) ** 2),
                             2.0 * SHORT_HZ * wb / closing)  # fmt: skip
-            if r <= 0.0 or r < dmin:
-                continue
-            if g == 0:
-                idx = i0
-                cnt = ball_at(x, y, z, P0g, r, cell, c0g, h0g, o0g, kk)
-            elif g == 1:
-                idx = i1
-                cnt = ball_at(x, y, z, P1g, r, cell, c1g, h1g, o1g, kk)
-            else:
-                idx = i2
-                cnt = ball_at(x, y, z, P2g, r, cell, c2g, h2g, o2g, kk)
-            if q + cnt > cap:
-                while q + cnt > cap:
-                    cap *= 2
-                pi2 = np.empty(cap, np.int64)
-                pk2 = np.empty(cap, np.int64)
-                pi2[:q] = pi[:q]
-                pk2[:q] = pk[:q]
-                pi, pk = pi2, pk2
-            for t in range(cnt):
-                k = idx[kk[t]]
-                if k == i:
-                    continue
-                if g < 2 and (key[k] > ei or (key[k] == ei and k < i)):
-                    continue  # moving drones: from the one of larger key
-                pi[q] = i
-                pk[q] = k
-                q += 1
+            if r > 0.0 and r >= dmin:
+                rg[i, g] = r
+    cap = 1024
+    pi = np.empty(cap, np.int64)
+    pk = np.empty(cap, np.int64)
+    q = 0
+    for g in range(3):
+        idx, Pg, cg, hg, og = _sub_grid(P, grp, g, cell)
+        if idx.shape[0] == 0:
+            continue
+        pi, pk, q = _ball_pairs(P, rg, g, key, g < 2, idx, Pg, cell, cg, hg, og, pi, pk, q)
     return pi[:q], pk[:q]
+
+
+@njit
+def _ball_pairs(P, rg, g, key, keyed, idx, Pg, cell, cells, head, order, pi, pk, q):
+    """Append to ``pi, pk`` (``q`` used; grown as needed) the pairs (i, idx[t]) with ``Pg[t]``
+    within ``rg[i, g]`` of ``P[i]``, from the cell grid of ``Pg`` (side ``cell``): the
+    (2 m + 1)^3 cells around i's, m = ceil(r / cell), cells wholly beyond r skipped. With
+    ``keyed``, only from the drone of larger ``key`` (ties: the lower index). As
+    :func:`~skyform.neighbours.ball_at`, written out in one loop over the drones (a call per
+    drone passing the grid's arrays costs more than most searches). Returns (pi, pk, q)."""
+    n = P.shape[0]
+    T = head.shape[0] - 1
+    mask = T - 1
+    inv = 1.0 / cell
+    for i in range(n):
+        r = rg[i, g]
+        if r <= 0.0:
+            continue
+        x, y, z = P[i, 0], P[i, 1], P[i, 2]
+        ei = key[i]
+        r2 = r * r
+        rp = r + 1e-6  # (cells are pruned with a micrometre to spare: binning rounds)
+        rp2 = rp * rp
+        cx0 = np.int64(math.floor(x * inv))
+        cy0 = np.int64(math.floor(y * inv))
+        cz0 = np.int64(math.floor(z * inv))
+        m = np.int64(math.ceil(r / cell))
+        for ox in range(-m, m + 1):
+            cx = cx0 + ox
+            # distance from the point to the slab of cells cx (0 inside)
+            gx = max(cx * cell - x, x - (cx + 1) * cell, 0.0)
+            if gx * gx > rp2:
+                continue
+            for oy in range(-m, m + 1):
+                cy = cy0 + oy
+                gy = max(cy * cell - y, y - (cy + 1) * cell, 0.0)
+                if gx * gx + gy * gy > rp2:
+                    continue
+                for oz in range(-m, m + 1):
+                    cz = cz0 + oz
+                    gz = max(cz * cell - z, z - (cz + 1) * cell, 0.0)
+                    if gx * gx + gy * gy + gz * gz > rp2:
+                        continue
+                    b = _key(cx, cy, cz, mask)
+                    for s in range(head[b], head[b + 1]):
+                        t = order[s]
+                        if cells[t, 0] != cx or cells[t, 1] != cy or cells[t, 2] != cz:
+                            continue
+                        k = idx[t]
+                        if k == i:
+                            continue
+                        if keyed and (key[k] > ei or (key[k] == ei and k < i)):
+                            continue  # moving drones: from the one of larger key
+                        dx = x - Pg[t, 0]
+                        dy = y - Pg[t, 1]
+                        dz = z - Pg[t, 2]
+                        if dx * dx + dy * dy + dz * dz <= r2:
+                            if q == pi.shape[0]:
+                                cap = 2 * q + 1024
+                                pi2 = np.empty(cap, np.int64)
+                                pk2 = np.empty(cap, np.int64)
+                                pi2[:q] = pi[:q]
+                                pk2[:q] = pk[:q]
+                                pi, pk = pi2, pk2
+                            pi[q] = i
+                            pk[q] = k
+                            q += 1
+    return pi, pk, q
 
 
 @njit
@@ -531,53 +578,81 @@ def _sub_grid(P, grp, g, cell):
 
 
 @njit
-def _sort_runs(pi, pk):
-    """Sort pk within each run of equal pi (pi ascending already): one order of the constraints
-    whichever search found them (Dykstra's projection depends on the order)."""
-    a = 0
-    m = pi.shape[0]
-    while a < m:
-        b = a
-        while b + 1 < m and pi[b + 1] == pi[a]:
-            b += 1
-        for x in range(a + 1, b + 1):
+def _collect_pairs(P, radius, cells, head, order, nb, nbc, kk, dd, verlet):
+    """Pairs (i < k) within ``radius``, sorted by i: through the Verlet candidate lists
+    (``verlet``: as :func:`~skyform.neighbours.near`, the cells where ``nbc[i] < 0``) or the
+    cells alone (as :func:`~skyform.neighbours.ball`; ``radius`` <= the grid's cell). One sweep
+    into a growing buffer. The searches are written out here rather than called per drone: a
+    call passing the grid's arrays costs about 80 ns of reference counting, more than the
+    search of a drone with a few candidates (measured: 45 us against 1.5 us for 250 drones).
+    ``kk``, ``dd`` are unused (kept for the callers)."""
+    n = P.shape[0]
+    T = head.shape[0] - 1
+    mask = T - 1
+    r2 = radius * radius
+    cap = 4 * n + 16
+    pi = np.empty(cap, np.int64)
+    pk = np.empty(cap, np.int64)
+    q = 0
+    for i in range(n):
+        if q + n > cap:  # room for every drone of this one's search
+            cap = 2 * cap + n
+            pi2 = np.empty(cap, np.int64)
+            pk2 = np.empty(cap, np.int64)
+            pi2[:q] = pi[:q]
+            pk2[:q] = pk[:q]
+            pi, pk = pi2, pk2
+        px = P[i, 0]
+        py = P[i, 1]
+        pz = P[i, 2]
+        c = nbc[i] if verlet else -1
+        q0 = q
+        if c >= 0:
+            for t in range(c):
+                k = nb[i, t]
+                if k <= i:
+                    continue
+                dx = px - P[k, 0]
+                dy = py - P[k, 1]
+                dz = pz - P[k, 2]
+                if dx * dx + dy * dy + dz * dz <= r2:
+                    pi[q] = i
+                    pk[q] = k
+                    q += 1
+        else:
+            cx0 = cells[i, 0]
+            cy0 = cells[i, 1]
+            cz0 = cells[i, 2]
+            for ox in range(-1, 2):
+                for oy in range(-1, 2):
+                    for oz in range(-1, 2):
+                        cx = cx0 + ox
+                        cy = cy0 + oy
+                        cz = cz0 + oz
+                        b = _key(cx, cy, cz, mask)
+                        for s in range(head[b], head[b + 1]):
+                            k = order[s]
+                            if k <= i or cells[k, 0] != cx or cells[k, 1] != cy:
+                                continue
+                            if cells[k, 2] != cz:
+                                continue
+                            dx = px - P[k, 0]
+                            dy = py - P[k, 1]
+                            dz = pz - P[k, 2]
+                            if dx * dx + dy * dy + dz * dz <= r2:
+                                pi[q] = i
+                                pk[q] = k
+                                q += 1
+        # one order of each drone's constraints whichever search found them (the projection
+        # depends on it): by the other drone's index
+        for x in range(q0 + 1, q):
             v = pk[x]
             y = x - 1
-            while y >= a and pk[y] > v:
+            while y >= q0 and pk[y] > v:
                 pk[y + 1] = pk[y]
                 y -= 1
             pk[y + 1] = v
-        a = b + 1
-
-
-@njit
-def _collect_pairs(P, radius, cells, head, order, nb, nbc, kk, dd, verlet):
-    """Pairs (i < k) within ``radius``, sorted by i: through the Verlet candidate lists
-    (``verlet``: :func:`~skyform.neighbours.near`) or the cells alone
-    (:func:`~skyform.neighbours.ball`). Two sweeps: count, then fill."""
-    n = P.shape[0]
-    total = 0
-    pi = np.empty(0, np.int64)
-    pk = np.empty(0, np.int64)
-    for sweep in range(2):
-        if sweep == 1:
-            pi = np.empty(total, np.int64)
-            pk = np.empty(total, np.int64)
-        q = 0
-        for i in range(n):
-            if verlet:
-                c = near(i, P, radius, cells, head, order, nb, nbc, kk, dd)
-            else:
-                c = ball(i, P, radius, cells, head, order, kk, dd)
-            for t in range(c):
-                if kk[t] > i:
-                    if sweep == 1:
-                        pi[q] = i
-                        pk[q] = kk[t]
-                    q += 1
-        total = q
-    _sort_runs(pi, pk)
-    return pi, pk
+    return pi[:q], pk[:q]
 
 
 @njit
