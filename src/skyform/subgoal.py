@@ -443,7 +443,9 @@ class SubgoalEscape:
                 continue
             p = P[i].copy()
             mem = self.memory.setdefault(i, [])
-            again = any(np.linalg.norm(p - q) <= self.same for q in mem)
+            again = bool(mem) and float(np.min(np.linalg.norm(np.array(mem) - p, axis=1))) <= (
+                self.same
+            )
             mem.append(p)
             if again and self.plans[i] < self.MAX_PLANS:
                 self._plan(i, P, G)
@@ -453,6 +455,11 @@ class SubgoalEscape:
 
     def _plan(self, i: int, P, G) -> None:
         p = P[i]
+        # the final goal in plain view: a path would end at once (``_advance``), and the drone
+        # is not held by a solid (a crowd of drones, say): no plan, none of its plans used
+        fp = footprints(self.obstacles, p[2], self.polygons)
+        if segment_clear(p, self.final[i], fp, self.margin):
+            return
         self.plans[i] += 1
         path = global_path(
             p,
