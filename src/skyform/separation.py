@@ -59,6 +59,7 @@ MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
 VERLET_SKIN = 2.0  # [m] extra radius of the anticipation's Verlet list (swaps)
 VERLET_SHARE = 0.5  # the anticipation's Verlet list when the search volume is this share of all
 SHORT_HZ = 4.0  # [iterations] drones with a horizon this short are searched apart (_candidates)
+REST_ANTICIPATION = False  # whether a drone at rest ahead turns a moving one (see method.md)
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
 GROUND_MARGIN = 0.1
@@ -125,6 +126,8 @@ def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, hz, miss_max, extr
         # only drones closing fast (head-on or crossing; not formation peers flying together)
         sa = math.sqrt(V[i, 0] ** 2 + V[i, 1] ** 2 + V[i, 2] ** 2)
         sb = math.sqrt(V[k, 0] ** 2 + V[k, 1] ** 2 + V[k, 2] ** 2)
+        if not REST_ANTICIPATION and (sa <= 0.0 or sb <= 0.0):
+            continue
         if closing / dist < closing_min * max(sa, sb):
             continue
         tc = closing / w2
@@ -426,7 +429,7 @@ def _candidates(P, v, vlen, hz, closing, radius, miss, dmin, aref, abi, abk, ame
                 rad[i] = r
         f = hz[i] * vlen[i]
         r = min(math.sqrt(miss * miss + f * f), f / closing, radius)
-        if f > 0.0 and r >= dmin:
+        if REST_ANTICIPATION and f > 0.0 and r >= dmin:
             rad2[i] = r
     pi = np.empty(0, np.int64)
     pk = np.empty(0, np.int64)
