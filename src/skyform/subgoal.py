@@ -419,8 +419,14 @@ class SubgoalEscape:
         n = final.shape[0]
         self.final = final
         self.static = static
+        # the shapes split once (footprints() would convert a list of shapes at every call)
+        polys = list(polygons)
+        if not isinstance(obstacles, ObstacleArrays):
+            items = list(obstacles)
+            polys += [(o.vertices, o.height) for o in items if hasattr(o, "vertices")]
+            obstacles = ObstacleArrays.of([o for o in items if not hasattr(o, "vertices")])
         self.obstacles = obstacles
-        self.polygons = tuple(polygons)
+        self.polygons = tuple(polys)
         self.end_escape = end_escape
         self.step = float(params.step)
         self.margin = 0.5 * params.rho_obs
