@@ -167,6 +167,7 @@ class Planner:
         q, _ = separation.constrain(
             self._P0, self.p, self.obs, lim.min_distance + PLAN_MARGIN,
             lim.min_clearance + PLAN_MARGIN, self.layer, targets=self.goals,
+            turns=self._is_leader,
         )  # fmt: skip
         self.p[:] = q
 

@@ -59,6 +59,7 @@ MAX_TURN = math.radians(120.0)  # [rad] cap of the total right turn
 VERLET_SKIN = 2.0  # [m] extra radius of the anticipation's Verlet list (swaps)
 VERLET_SHARE = 0.5  # the anticipation's Verlet list when the search volume is this share of all
 SHORT_HZ = 4.0  # [iterations] drones with a horizon this short are searched apart (_candidates)
+FOLLOWERS_ANTICIPATE = False  # whether formation followers take part in the anticipation
 REST_ANTICIPATION = False  # whether a drone at rest ahead turns a moving one (see method.md)
 MISS = 3.0  # [m] predicted miss distance below which it is on a collision course
 BUFFER = 1e-7  # [m] enforced on top of the limits, against rounding
@@ -679,7 +680,7 @@ def _pairs_near(P, radius, grid, kk, dd):
 
 @njit
 def filter_step(P0, P, G, use_goals, use_targets, D, C, oi, of, poly, anticipate, use_held, held,
-                counters, grid, kk, dd, rmax, aref, abi, abk, ameta):  # fmt: skip
+                counters, grid, kk, dd, rmax, aref, abi, abk, ameta, turns):  # fmt: skip
     """The safety layer at the planner's motion filter hook (compiled; :func:`constrain` is its
     array interface). ``P0`` (n, 3) the positions now, feasible; ``P`` the desired next
     positions, replaced in place by safe ones; ``G`` each drone's current goal (the intent of
@@ -718,6 +719,10 @@ def filter_step(P0, P, G, use_goals, use_targets, D, C, oi, of, poly, anticipate
         else:
             vi, vi_len = v, vlen
         hz = _horizons(P0, G, vlen, step, use_targets)
+        if not FOLLOWERS_ANTICIPATE:
+            for i in range(n):
+                if not turns[i]:
+                    hz[i] = 0.0  # no horizon: never turned, never turns another
         ai, ak = _candidates(P0, vi, vi_len, hz, CLOSING, ANTICIPATION_RADIUS, MISS,
                              D - 2.0 * BUFFER, aref, abi, abk, ameta)  # fmt: skip
         any_held = False
@@ -779,6 +784,7 @@ def constrain(
     anticipate: bool = True,
     goals: np.ndarray | None = None,
     targets: np.ndarray | None = None,
+    turns: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Next positions ``Q'`` (n, 3) and the number of drones the constraints changed: the array
     interface of :func:`filter_step`, the function the planner's compiled step runs.
@@ -799,6 +805,8 @@ def constrain(
     targets : (n, 3) each drone's current goal [m], optional (the planner passes its goals):
         a predicted collision later than the drone's time to reach it does not turn it (it
         stops there). With ``goals`` and no ``targets``, ``goals`` serve for both.
+    turns : (n,) bool, the drones that take part in the anticipation (default all; the planner
+        passes its leaders and independent drones: a formation's followers chase their slots).
     """
     P = np.ascontiguousarray(P, dtype=np.float64)
     out = np.array(Q, dtype=np.float64, order="C", copy=True)
@@ -812,13 +820,14 @@ def constrain(
     tg = goals if goals is not None else targets  # (goals, when given, serve for both)
     G = P if tg is None else np.ascontiguousarray(tg, dtype=np.float64)
     o = ObstacleArrays.of(obstacles)
+    tr = np.ones(n, np.bool_) if turns is None else np.ascontiguousarray(turns, dtype=np.bool_)
     grid = (np.zeros((n, 3), np.int64), np.zeros(2, np.int64), np.zeros(n, np.int64),
             np.zeros((n, 0), np.int64), np.full(n, -1, np.int64))  # fmt: skip
     changed = filter_step(
         P, out, G, goals is not None, tg is not None, float(min_distance), float(min_clearance),
         *o.table,
         bool(anticipate), use_held, held, counters, grid, np.empty(n, np.int64), np.empty(n),
-        -1.0, *verlet_cache(0),
+        -1.0, *verlet_cache(0), tr,
     )  # fmt: skip
     return out, int(changed)
 

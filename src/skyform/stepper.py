@@ -195,7 +195,7 @@ def no_filter(P0, P):
 
 
 @njit
-def motion_filter(P0, P, G, geo, grid, scr, rmax, lay):
+def motion_filter(P0, P, G, geo, grid, scr, rmax, lay, is_leader):
     """The motion filter hook: with ``lay = (lprm, held, counters, *verlet)``, ``lprm`` =
     [on, D, C] (the limits with the planning margin), the safety layer
     (:func:`skyform.separation.filter_step`, the desired steps as the intent, the current goals
@@ -206,7 +206,8 @@ def motion_filter(P0, P, G, geo, grid, scr, rmax, lay):
     if lprm[0] != 0.0:
         oi, of, poly = geo
         filter_step(P0, P, G, False, True, lprm[1], lprm[2], oi, of, poly, True, True, held,
-                    counters, grid, scr[0], scr[1], rmax, aref, abi, abk, ameta)  # fmt: skip
+                    counters, grid, scr[0], scr[1], rmax, aref, abi, abk, ameta,
+                    is_leader)  # fmt: skip
     else:
         no_filter(P0, P)
 
@@ -257,7 +258,7 @@ def iterate(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_lead
     propose(it, P, P0, G, final, leader_of, offsets, leaders, followers, is_leader, geo, prm, sw,
             grid, cell, ms, ev, scr, st)  # fmt: skip
     # motion filter hook: P0 = P(t), P = desired P(t + 1) of all drones (see the docstring)
-    motion_filter(P0, P, G, geo, grid, scr, prm[P_RHO_REP], lay)
+    motion_filter(P0, P, G, geo, grid, scr, prm[P_RHO_REP], lay, is_leader)
     commit(P, P0, path_len)
 
 
