@@ -288,3 +288,23 @@ def test_without_the_complete_escape_the_follower_stays_in_the_pocket():
     r = plan(_follower_pocket(subgoal=False), "improved")
     assert r.iterations == 4000 and not r.reached[1]
     assert abs(r.trajectory[-1, 1, 0] - 16.3) < 2.0  # still in the pocket's mouth
+
+
+def test_no_global_path_for_a_drone_stuck_in_plain_view_of_its_goal():
+    """Stuck twice in the same place with the goal in plain view (a crowd holds it, not a solid):
+    no plan and none of its plans used; with a cylinder in the way, a path."""
+    from skyform.params import Params
+    from skyform.subgoal import SubgoalEscape
+
+    p = np.array([[0.0, 0.0, Z]])
+    final = np.array([[20.0, 0.0, Z]])
+    for obstacles, plans in (([], 0), ([Cylinder(10.0, 0.0, 1.0, 10.0)], 1)):
+        sg = SubgoalEscape(Params(), final.copy(), np.array([True]), obstacles)
+        G = final.copy()
+        for _ in range(2):
+            sg.update(p, G, [0], [0])
+        assert len(sg.memory[0]) == 2
+        assert sg.plans[0] == plans
+        assert (0 in sg.path) == (plans == 1)
+        if plans:
+            assert not np.array_equal(G[0], final[0])  # the first corner
