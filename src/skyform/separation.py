@@ -15,7 +15,9 @@ induction). How (proof in docs/method.md, "Safety layer"):
    ``ANTICIPATION_RADIUS`` ahead of it on a collision course (closest approach within a horizon,
    cut at each drone's time to its goal: :func:`_horizons`) turns its desired step to the right
    (about the vertical), by more the closer that drone is. Everyone keeping right makes opposed
-   flows pass each other and a crowd form a roundabout before it jams.
+   flows pass each other and a crowd form a roundabout before it jams. Only pairs of moving
+   drones that both take part (``turns``: the planner's leaders and independent drones; a
+   follower chases its slot) count.
 2. **Constraints** from ``P`` only, so every drone's are its own (they never involve another
    drone's next position): for each pair within ``min_distance + 2 s`` (``s`` the longest step,
    pairs from the planner's neighbour lists or a cell grid) the buffered Voronoi half-space
