@@ -125,45 +125,85 @@ def test_a_leader_never_catches_up():
         assert np.linalg.norm(pl.p[0] - before) == pytest.approx(D, abs=1e-12)
 
 
-def test_the_flight_after_the_last_obstacle_by_hand():
-    """flight_metrics.obstacles_behind: samples t = 0..10 s of a leader at x = 4 t, y = 0 and its
-    follower 4 m behind (2 m more, off its slot, while x <= 12). A cylinder at (10, 3), radius 1:
-    paper distance sqrt((X - 10)^2 + 9) - 1 <= rho_obs = 3 for |X - 10| <= sqrt(7) = 2.65, so
-    the leader is acted on at X = 8, 12 (t = 2, 3) and the follower at X = 12 (t = 4, x = 16);
-    the flight after the last obstacle starts at t = 5, where the follower is in its slot."""
-    from types import SimpleNamespace
-
-    from skyform.flight_metrics import formation_error, obstacles_behind
-    from skyform.obstacles import Cylinder, ObstacleArrays
+def _two_drones(times, lead, fol, velocities=None):
     from skyform.timing import TimedShow
 
-    x = np.arange(0.0, 41.0, 4.0)
-    lead = np.stack([x, np.zeros_like(x), np.full_like(x, 10.0)], axis=1)
-    back = np.where(x <= 12, 6.0, 4.0)  # behind the leader
-    fol = lead - back[:, None] * np.array([1.0, 0, 0])
-    show = TimedShow(
-        times=x / 4.0,
+    return TimedShow(
+        times=times,
         positions=np.stack([lead, fol], axis=1),
         names=("l", "f"),
         colors=("#ffffff", "#ffffff"),
-        duration=10.0,
+        duration=float(times[-1]),
+        velocities=velocities,
     )
 
-    def result(obstacles):
-        setup = SimpleNamespace(
-            obstacles=ObstacleArrays.of(obstacles),
-            leader_of=np.array([-1, 0]),
-            offsets=np.array([[0, 0, 0], [-4.0, 0, 0]]),
-        )
-        return SimpleNamespace(setup=setup, params=Params())
 
-    res = result([Cylinder(x=10.0, y=3.0, radius=1.0, height=30.0)])
-    assert obstacles_behind(res, show) == 5.0
-    assert formation_error(res, show, 5.0, 10.0) == (0.0, 0.0)
-    rms, mx = formation_error(res, show)  # 2 m at 4 of the 11 samples
-    assert mx == pytest.approx(2.0) and rms == pytest.approx(math.sqrt(4 * 4 / 11))
-    assert obstacles_behind(result([]), show) == 0.0  # no obstacle: the whole show
+def _leader_follower(obstacles):
+    from types import SimpleNamespace
+
+    from skyform.obstacles import ObstacleArrays
+
+    setup = SimpleNamespace(
+        obstacles=ObstacleArrays.of(obstacles),
+        leader_of=np.array([-1, 0]),
+        offsets=np.array([[0, 0, 0], [-4.0, 0, 0]]),
+    )
+    return SimpleNamespace(setup=setup, params=Params())
+
+
+def test_the_flight_after_the_last_obstacle_by_hand():
+    """flight_metrics.obstacles_behind: samples t = k / 5 s (k = 0..50, the metric grid) of a
+    leader at x = 0.8 k, y = 0 and its follower 4 m behind (2 m more, off its slot, while
+    k <= 15). A cylinder at (10, 3), radius 1: paper distance sqrt((X - 10)^2 + 9) - 1 <= rho_obs
+    = 3 for |X - 10| <= sqrt(7) = 2.65, so the leader is acted on at X = 8 .. 12 (k = 10 .. 15)
+    and the follower, X = 0.8 k - 4 from k = 16, up to X = 12 (k = 20); the flight after the last
+    obstacle starts at k = 21 (t = 4.2 s), where the follower is in its slot."""
+    from skyform.flight_metrics import formation_error, obstacles_behind
+    from skyform.obstacles import Cylinder
+
+    k = np.arange(51)
+    x = 0.8 * k
+    lead = np.stack([x, np.zeros_like(x), np.full_like(x, 10.0)], axis=1)
+    back = np.where(k <= 15, 6.0, 4.0)  # behind the leader
+    fol = lead - back[:, None] * np.array([1.0, 0, 0])
+    show = _two_drones(k / 5.0, lead, fol)
+    res = _leader_follower([Cylinder(x=10.0, y=3.0, radius=1.0, height=30.0)])
+    assert obstacles_behind(res, show) == pytest.approx(4.2)
+    assert formation_error(res, show, 4.2, 10.0) == (0.0, 0.0)
+    rms, mx = formation_error(res, show)  # 2 m at 16 of the 51 samples
+    assert mx == pytest.approx(2.0) and rms == pytest.approx(math.sqrt(4 * 16 / 51))
+    assert obstacles_behind(_leader_follower([]), show) == 0.0  # no obstacle: the whole show
     # one still acting at the last sample (the leader at x = 40): no such flight
-    assert (
-        obstacles_behind(result([Cylinder(x=40.0, y=3.0, radius=1.0, height=30.0)]), show) is None
-    )
+    far = _leader_follower([Cylinder(x=40.0, y=3.0, radius=1.0, height=30.0)])
+    assert obstacles_behind(far, show) is None
+
+
+def test_formation_error_is_measured_on_the_curve_not_the_samples():
+    """The same flight as dense samples (5 Hz, as timed) and as three knots with their velocities
+    (as the export fit stores it) gives the same formation error: a cubic Hermite piece
+    reproduces a cubic exactly, and the metric is taken on one 5 Hz grid of the flown curve. The
+    follower is off its slot by e(t) = 0.1 t (10 - t) sideways (0 at both ends, 2.5 m at t = 5):
+    rms over t = k / 5 is sqrt(mean e^2); over the knots alone it would be sqrt(2.5^2 / 3)."""
+    from skyform.flight_metrics import formation_error
+
+    def at(t):
+        t = np.asarray(t, dtype=np.float64)
+        lead = np.stack([4 * t, np.zeros_like(t), np.full_like(t, 10.0)], axis=1)
+        e = 0.1 * t * (10 - t)
+        fol = lead + np.stack([np.full_like(t, -4.0), e, np.zeros_like(t)], axis=1)
+        vl = np.stack([np.full_like(t, 4.0), np.zeros_like(t), np.zeros_like(t)], axis=1)
+        vf = vl + np.stack([np.zeros_like(t), 1.0 - 0.2 * t, np.zeros_like(t)], axis=1)
+        return lead, fol, np.stack([vl, vf], axis=1)
+
+    res = _leader_follower([])
+    td = np.arange(51) / 5.0
+    lead, fol, v = at(td)
+    dense = formation_error(res, _two_drones(td, lead, fol, v))
+    tk = np.array([0.0, 5.0, 10.0])
+    lead, fol, v = at(tk)
+    sparse = formation_error(res, _two_drones(tk, lead, fol, v))
+    e = 0.1 * td * (10 - td)
+    assert dense[0] == pytest.approx(math.sqrt(np.mean(e * e)), abs=1e-12)
+    assert sparse[0] == pytest.approx(dense[0], abs=1e-12)
+    assert sparse[1] == pytest.approx(2.5, abs=1e-12)
+    assert abs(sparse[0] - math.sqrt(2.5**2 / 3)) > 0.1

@@ -123,47 +123,71 @@ def own_path_times(
     return dt.sum(axis=0)
 
 
+METRIC_RATE_HZ = 5.0  # [1/s] the grid the formation metrics are measured on
+
+
+def metric_times(show: TimedShow, t0: float = 0.0, t1: float | None = None) -> np.ndarray:
+    """The times the formation metrics are measured at: ``t0 + k / METRIC_RATE_HZ`` up to ``t1``
+    (and ``t1`` itself). *Choice:* one uniform grid on the flown curve, not the show's own
+    samples, so that the timed show (samples at 5 Hz) and the exported one (the fit's knots,
+    one every few seconds where the curve is smooth) are measured alike."""
+    t1 = show.duration if t1 is None else t1
+    if t1 <= t0:
+        return np.array([t0], dtype=np.float64)
+    k = math.floor((t1 - t0) * METRIC_RATE_HZ + 1e-6)
+    t = t0 + np.arange(k + 1, dtype=np.float64) / METRIC_RATE_HZ
+    if t1 - t[-1] > 1e-6:
+        t = np.append(t, t1)
+    return t
+
+
+def _grid_positions(show: TimedShow, t: np.ndarray) -> np.ndarray:
+    """Positions at ``t``: the show's own samples where they coincide, else the flown curve."""
+    s = show.times
+    if t.size <= s.size:
+        i = np.clip(np.searchsorted(s, t - 1e-9), 0, s.size - 1)
+        if np.all(np.abs(s[i] - t) <= 1e-9):
+            return show.positions[i]
+    return show.at(t)
+
+
 def formation_error(result, show: TimedShow, t0: float = 0.0, t1: float | None = None):
-    """(rms, max) follower distance to its slot over the samples in [t0, t1] [m]; (None, None)
-    without followers."""
+    """(rms, max) follower distance to its slot over the metric grid in [t0, t1]
+    (:func:`metric_times`) [m]; (None, None) without followers."""
     s = result.setup
     f = np.nonzero(s.leader_of >= 0)[0]
     if f.size == 0:
         return None, None
-    t1 = show.duration if t1 is None else t1
-    sel = (show.times >= t0 - 1e-9) & (show.times <= t1 + 1e-9)
-    p = show.positions[sel]
+    p = _grid_positions(show, metric_times(show, t0, t1))
     err = curve.norm(p[:, f] - (p[:, s.leader_of[f]] + s.offsets[f]))
     return float(np.sqrt(np.mean(err * err))), float(err.max())
 
 
 def obstacles_behind(result, show: TimedShow, t0: float = 0.0, t1: float | None = None):
-    """The first sample time in [t0, t1] from which on no drone is within rho_obs (the paper's
-    distance E1/E2, where the repulsion acts) of any obstacle [s]; None when one is at t1, t0
-    when none ever is. Samples are taken from t1 backwards in blocks (memory: a block, not the
-    show)."""
+    """The first time of the metric grid in [t0, t1] (:func:`metric_times`) from which on no
+    drone is within rho_obs (the paper's distance E1/E2, where the repulsion acts) of any
+    obstacle [s]; None when one is at t1, t0 when none ever is. The grid is taken from t1
+    backwards in blocks (memory: a block, not the show)."""
     obs = result.setup.obstacles
-    t1 = show.duration if t1 is None else t1
-    idx = np.nonzero((show.times >= t0 - 1e-9) & (show.times <= t1 + 1e-9))[0]
-    if idx.size == 0:
-        return None
+    times = metric_times(show, t0, t1)
     if obs.m == 0:
-        return float(show.times[idx[0]])
+        return float(times[0])
     from .obstacles import paper_distance
 
     reach = result.params.rho_obs
     n = show.positions.shape[1]
     block = max(1, 200_000 // max(n * obs.m, 1))
-    end = idx.size
+    end = times.size
     while end > 0:
         start = max(0, end - block)
-        rho, _ = paper_distance(show.positions[idx[start:end]], obs)
+        p = _grid_positions(show, times[start:end])
+        rho, _ = paper_distance(p, obs)
         acting = (rho.reshape(end - start, -1) <= reach).any(axis=1)
         if acting.any():
             last = start + int(np.nonzero(acting)[0][-1])
-            return None if last == idx.size - 1 else float(show.times[idx[last + 1]])
+            return None if last == times.size - 1 else float(times[last + 1])
         end = start
-    return float(show.times[idx[0]])
+    return float(times[0])
 
 
 def formation_error_series(result, show: TimedShow) -> np.ndarray | None:
