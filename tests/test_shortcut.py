@@ -112,3 +112,34 @@ def test_a_jittered_straight_show_times_to_its_rest_to_rest_minimum():
     assert 12.0 <= fast.duration <= 1.05 * 12.0
     slow = time_plan_fast(res, shortcut=False)
     assert slow.duration > 113 / 8 + 2 > 1.25 * fast.duration
+
+
+def test_a_follower_keeps_its_slot_where_its_leader_cannot_shortcut():
+    """A leader goes round a cylinder (radius 3 at (10, 0)) on a half circle of radius 5: its
+    chord crosses the solid. Its follower, offset 20 m sideways, flies the same half circle in
+    free space. The plain shortcuts straighten the follower (the leader's arc only loses its
+    corners): 3.5 m off its slot at mid-flight. With
+    ``leader_of`` the follower's rms distance to its slot over a window may reach only
+    max(0.5 m, what it was): it stays within 0.5 m rms; with ``hold_from`` at the last frame
+    (nothing held) it is straightened as before."""
+    obs = [Cylinder(10.0, 0.0, 3.0, 30.0)]
+    frames = 301
+    u = np.linspace(0.0, np.pi, frames)
+    lead = np.stack([10 - 5 * np.cos(u), 5 * np.sin(u), np.full(frames, 10.0)], axis=1)
+    off = np.array([0.0, -20.0, 0.0])
+    raw = np.stack([lead, lead + off], axis=1)
+    leader_of, offsets = np.array([-1, 0]), np.array([[0.0, 0, 0], off])
+
+    def slot_error(q):
+        return np.linalg.norm(q[:, 1] - q[:, 0] - off, axis=1)
+
+    plain, _ = shortcut(raw, obs, 2.0, 0.2)
+    assert slot_error(plain).max() > 3.0  # the follower's chord lies inside its slot's arc
+    held, stats = shortcut(raw, obs, 2.0, 0.2, leader_of=leader_of, offsets=offsets)
+    err = slot_error(held)
+    assert np.sqrt(np.mean(err * err)) <= 0.5 + 1e-9 and stats["formation_drops"] > 0
+    assert _length(held[:, 1]) < _length(raw[:, 1])  # some shortening where it costs little
+    free, _ = shortcut(
+        raw, obs, 2.0, 0.2, leader_of=leader_of, offsets=offsets, hold_from=frames - 1
+    )
+    assert np.array_equal(free, plain)

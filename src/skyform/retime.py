@@ -166,6 +166,49 @@ def _warped(result, q, lim, rate_hz, sync: TimedShow, base: SafetyReport) -> Tim
     return show.with_(info=info)
 
 
+FORMATION_COST = 0.03  # the formation-holding shortcuts are used if their show is at most this
+# much longer (relative) than the plain shortcuts' (docs/method.md, "Timing", layer 0)
+
+
+def _best_synchronous(result, lim, rate_hz, progress, smooth_m, frames):
+    """The synchronous candidates (SYNC_CANDIDATES) of ``frames`` timed and checked; the one
+    that fails least, then the shortest: (key, show, report, corridor?, smooth_m, then_m)."""
+    best = None
+    for k, (sm, corr, then) in enumerate(SYNC_CANDIDATES):
+        part = scaled_progress(progress, 8 * k, 8 * k + 8)
+        show = time_result(
+            result, lim, rate_hz, part, smooth_m=sm * smooth_m, corridor=corr,
+            then_corridor_m=then * smooth_m, frames=frames,
+        )  # fmt: skip
+        rep = check_show(show, result.setup.obstacles, lim)
+        key = (not rep.safe, rep.total_violations, show.duration)
+        if best is None or key < best[0]:
+            best = (key, show, rep, corr, sm * smooth_m, then * smooth_m)
+    return best
+
+
+def _obstacles_behind(result) -> int:
+    """The first frame of the plan from which on no drone is within rho_obs (the paper's
+    distance, where the obstacles act) of any obstacle; the last frame if one acts there."""
+    from .obstacles import paper_distance
+
+    obs = result.setup.obstacles
+    q = np.asarray(result.trajectory, dtype=np.float64)
+    if obs.m == 0:
+        return 0
+    n = q.shape[1]
+    block = max(1, 200_000 // max(n * obs.m, 1))
+    end = q.shape[0]
+    while end > 0:
+        start = max(0, end - block)
+        rho, _ = paper_distance(q[start:end].reshape(-1, 3), obs)
+        acting = (rho.reshape(end - start, -1) <= result.params.rho_obs).any(axis=1)
+        if acting.any():
+            return min(start + int(np.nonzero(acting)[0][-1]) + 1, q.shape[0] - 1)
+        end = start
+    return 0
+
+
 def time_plan_fast(
     result,
     limits: LimitsSpec | None = None,
@@ -178,6 +221,7 @@ def time_plan_fast(
     fill: float = 0.97,
     warp_followers: bool = False,
     shortcut: bool = True,
+    hold_formation: bool = True,
 ) -> TimedShow:
     """Time a plan with per-drone time laws, synchronised in groups where drones interact
     (module docstring). ``info["method"]`` says what was used: ``"grouped"`` (with the number
@@ -186,7 +230,10 @@ def time_plan_fast(
     (:func:`slot_warp`): a smaller formation error for a longer show (docs/method.md). With
     ``shortcut`` (default) the plan's frames are first shortened by time-indexed chords that
     keep its guarantees (:func:`skyform.shortcut.shortcut`), and everything after is timed on
-    them."""
+    them. With ``hold_formation`` (default) and followers, the shortcuts are also computed so
+    that followers keep to their slots after the last obstacle
+    (:func:`skyform.shortcut.shortcut` with ``leader_of``), and those are used where their show
+    is at most ``FORMATION_COST`` longer."""
     lim = limits if limits is not None else result.scenario.limits
     n = result.setup.starts.shape[0]
     obstacles = result.setup.obstacles
@@ -195,26 +242,30 @@ def time_plan_fast(
         sync.info["why"] = f"over {max_drones} drones: one synchronous timing"
         return sync
     frames, sc_stats = None, None
+    held = None
     if shortcut:
         from .shortcut import shortcut as _shortcut
 
-        frames, sc_stats = _shortcut(
-            result.trajectory, obstacles, lim.min_distance, lim.min_clearance,
-            lim.min_altitude, lim.max_altitude,
-        )  # fmt: skip
+        args = (obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
+        frames, sc_stats = _shortcut(result.trajectory, *args)
+        if hold_formation and (result.setup.leader_of >= 0).any():
+            held = _shortcut(
+                result.trajectory, *args, leader_of=result.setup.leader_of,
+                offsets=result.setup.offsets, hold_from=_obstacles_behind(result),
+            )  # fmt: skip
+            if held[1]["formation_drops"] == 0:
+                held = None  # the same chords: nothing to choose
     # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
     # corridor smoothing; the shortest of those that fail least
-    best = None
-    for k, (sm, corr, then) in enumerate(SYNC_CANDIDATES):
-        part = scaled_progress(progress, 8 * k, 8 * k + 8)
-        show = time_result(
-            result, lim, rate_hz, part, smooth_m=sm * smooth_m, corridor=corr,
-            then_corridor_m=then * smooth_m, frames=frames,
-        )  # fmt: skip
-        rep = check_show(show, obstacles, lim)
-        key = (not rep.safe, rep.total_violations, show.duration)
-        if best is None or key < best[0]:
-            best = (key, show, rep, corr, sm * smooth_m, then * smooth_m)
+    best = _best_synchronous(result, lim, rate_hz, progress, smooth_m, frames)
+    if held is not None:
+        # the formation-holding shortcuts, where they cost at most FORMATION_COST of the show
+        alt = _best_synchronous(result, lim, rate_hz, progress, smooth_m, held[0])
+        cost = alt[1].duration / best[1].duration - 1.0
+        keep = alt[0][:2] <= best[0][:2] and cost <= FORMATION_COST
+        if keep:
+            best, frames, sc_stats = alt, held[0], held[1]
+        sc_stats = {**sc_stats, "formation_held": keep, "formation_cost": round(cost, 4)}
     _, sync, base, corr, sm, then = best
     sync.info["candidates"] = len(SYNC_CANDIDATES)
     if sc_stats is not None:

@@ -52,6 +52,8 @@ SWEEPS = 1  # how many times the levels are swept
 BLENDS = (1.0,)  # shares of the way to the chord tried, in order, for drones whose chord failed
 LEVEL_RATIO = 0.5  # each level's window length over the previous one's
 MIN_GAIN = 1e-3  # [m] a chord must shorten the path by this much to be tried
+FORMATION_BOUND = 0.5  # [m] over the held frames of a window, a follower's rms distance to its
+# slot after an edit may reach this (or what it was before, where that is more)
 
 
 def _pair_margins(old, new, ok, thr, block):
@@ -102,7 +104,7 @@ def _pair_margins(old, new, ok, thr, block):
     return (uk // n).astype(np.intp), (uk % n).astype(np.intp), *res
 
 
-def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats) -> None:
+def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats, form) -> None:
     """Try every drone's chord over frames a..b at once; apply the accepted ones in place."""
     old = q[a : b + 1]
     span = b - a
@@ -135,12 +137,42 @@ def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats) -> None:
         gain = length - curve.norm(np.diff(new, axis=0)).sum(axis=0)
         cand = todo & (gain > MIN_GAIN)
         acc = _accept(old, new, cand, obs, thr, thr_c, float(step.max()), block, stats)
+        if form is not None:
+            acc = _keep_formation(old, new, acc, form, stats, a)
         if acc.any():
             q[a + 1 : b, acc] = new[1:-1, acc]
             stats["accepted"] += int(acc.sum())
             stats["saved_m"] += float(gain[acc].sum())
         todo &= ~acc
         length = curve.norm(np.diff(q[a : b + 1], axis=0)).sum(axis=0)
+
+
+def _keep_formation(old, new, acc, form, stats, a: int = 0) -> np.ndarray:
+    """(n,) ``acc`` without the edits that move a follower off its slot. Over the window's
+    *held* frames (those from ``hold_from`` on, the flight after the last obstacle), each
+    follower's rms distance to its slot (its leader's position, as flown after the edits, plus
+    its offset) must stay within ``max(bound, its rms before the edits)``. Where a follower
+    breaks it, its own edit is dropped, else its leader's; repeated until none does (dropping an
+    edit keeps the rest valid: each was tested against the others' old positions too)."""
+    f, lead, off, bound, hold_from = form
+    if f.size == 0 or not acc.any():
+        return acc
+    held = np.arange(a, a + old.shape[0]) >= hold_from
+    if not held.any():
+        return acc
+    old, new = old[held], new[held]
+    acc = acc.copy()
+    e = curve.norm(old[:, f] - old[:, lead] - off)  # (frames, nf)
+    allow = np.maximum(bound, np.sqrt((e * e).mean(axis=0))) + 1e-9
+    while True:
+        fly = np.where(acc[None, :, None], new, old)
+        e = curve.norm(fly[:, f] - fly[:, lead] - off)
+        bad = (np.sqrt((e * e).mean(axis=0)) > allow) & (acc[f] | acc[lead])
+        if not bad.any():
+            return acc
+        drop = np.where(acc[f[bad]], f[bad], lead[bad])
+        stats["formation_drops"] += int(np.unique(drop).size)
+        acc[drop] = False
 
 
 def _accept(old, new, ok, obs, thr, thr_c, step_max, block, stats) -> np.ndarray:
@@ -191,6 +223,10 @@ def shortcut(
     margin: float | None = None,
     min_span: int | None = None,
     block: int = BLOCK,
+    leader_of: np.ndarray | None = None,
+    offsets: np.ndarray | None = None,
+    formation_bound: float | None = None,
+    hold_from: int | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(F, n, 3) frames with every drone's path shortened by chords that keep the guarantees
     (module docstring), and a dict of what happened. The first and last frames never move; the
@@ -198,9 +234,25 @@ def shortcut(
     margin = MARGIN if margin is None else margin
     q = np.array(frames, dtype=np.float64, copy=True)
     f = q.shape[0]
-    stats = {"tried": 0, "accepted": 0, "conflicts": 0, "saved_m": 0.0, "margin_m": margin}
+    stats = {
+        "tried": 0,
+        "accepted": 0,
+        "conflicts": 0,
+        "formation_drops": 0,
+        "saved_m": 0.0,
+        "margin_m": margin,
+    }
     if f < 3 or q.shape[1] == 0:
         return q, stats
+    form = None
+    if leader_of is not None and (np.asarray(leader_of) >= 0).any():
+        lo = np.asarray(leader_of)
+        fol = np.nonzero(lo >= 0)[0]
+        bound = FORMATION_BOUND if formation_bound is None else formation_bound
+        form = (
+            fol, lo[fol], np.asarray(offsets, dtype=np.float64)[fol], bound,
+            0 if hold_from is None else int(hold_from),
+        )  # fmt: skip
     obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
     thr, thr_c = min_distance + margin, min_clearance + margin
     before = curve.norm(np.diff(q, axis=0)).sum(axis=0)
@@ -215,7 +267,7 @@ def shortcut(
         while a < f - 1:
             b = min(a + span, f - 1)
             if b - a >= 2:
-                _window(q, a, b, obs, thr, thr_c, min_altitude, max_altitude, block, stats)
+                _window(q, a, b, obs, thr, thr_c, min_altitude, max_altitude, block, stats, form)
             if b == f - 1:
                 break
             a += stride
