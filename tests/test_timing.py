@@ -334,6 +334,50 @@ def test_curvature_share_caps_the_speed_on_a_curve():
     assert prof.x[0] == 0.0 and prof.x[-1] == 0.0
 
 
+def test_per_drone_bounds_take_a_curving_drone_and_a_fast_one_apart():
+    """speed_profile with every drone's own bounds. Two drones on every segment: one curves
+    (|P''| = 1, |P'| = 0) and one flies straight (|P''| = 0, |P'| = 1 m/iteration); 4 m/s^2,
+    ds = 1/2, so b = |P'| / (2 ds) = 1. The combined bound (largest |P''| and |P'| as if one
+    drone) allows x_{j+1} <= (4 + x_j) / 2: speeding up stalls at x = 4 and is slow. Per drone:
+    the curving one needs x <= 4 / 1 (and the curvature cap 0.95 * 4 = 3.8), the straight one
+    x_{j+1} <= 4 + x_j: the profile reaches the cap 3.8 in one interval."""
+    from skyform.timing import speed_profile
+
+    k = 50
+    one, zero = np.ones(k), np.zeros(k)
+    b3 = np.stack([zero, one], axis=1)  # (segs, n): drone 0 curves, drone 1 is fast
+    a = np.stack([one, zero], axis=1)
+    per = speed_profile(one, zero, b3, a, 1e9, 1e9, 4.0)
+    comb = speed_profile(one, zero, one, one, 1e9, 1e9, 4.0)
+    assert per.x[1] == pytest.approx(3.8) and comb.x[1] == pytest.approx(2.0)
+    assert per.duration < comb.duration
+    # every drone's own bound holds on every interval, forward and backward
+    x = per.x
+    grow = np.maximum(x[1:], x[:-1])
+    w = np.abs(np.diff(x)) / (2 * 0.5)
+    seg = np.repeat(np.arange(k), 2)
+    for i in range(2):
+        assert (a[seg, i] * grow + b3[seg, i] * w <= 4.0 + 1e-9).all()
+
+
+def test_local_fill_lowers_only_the_segments_around_an_excess():
+    """timing._lower_locally: a profile at constant ds/dt = 1 (x = 1, ds = 1/2: one segment per
+    second), samples every 1 s. Interval 5 (t = 5..6 s) is 25 % over its limit: the segments
+    passed from sample 4 to sample 7 (s = 4..7) get fill 0.99 / 1.25, every other one keeps 1."""
+    from skyform.timing import Profile, _lower_locally
+
+    segs = 12
+    prof = Profile(0.5, np.ones(2 * segs + 1), np.arange(2 * segs + 1) * 0.5)
+    ts = np.arange(segs + 1, dtype=np.float64)
+    ratio = np.full(segs, 0.9)
+    ratio[5] = 1.25
+    f = np.ones(segs)
+    _lower_locally(f, ratio, prof, ts)
+    want = np.ones(segs)
+    want[4:7] = 0.99 / 1.25
+    assert np.allclose(f, want)
+
+
 def test_slot_warp_puts_a_trailing_follower_on_its_slot_along_its_own_path():
     # leader along x at 0.1 m per frame; the follower's slot is 2 m behind it, but the follower
     # flies 3 m behind (1 m = 10 frames late). Shifted by +10 frames along its own path it is

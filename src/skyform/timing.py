@@ -386,12 +386,21 @@ def _tangents(q: np.ndarray) -> np.ndarray:
     return m
 
 
-def _knot_bounds(q: np.ndarray, m: np.ndarray):
+PER_DRONE_MAX = 500  # up to this many drones the profile keeps every drone's own curvature
+# and speed per segment (the transition bound of speed_profile); above, the largest over drones
+
+
+def _knot_bounds(q: np.ndarray, m: np.ndarray, per_drone: bool | None = None):
     """Per iteration segment, over all drones: the largest |dP/ds| horizontally, vertically and in
-    3D (bounds from the control points), and the largest |d2P/ds2| (exact: it is linear)."""
+    3D (bounds from the control points), and the largest |d2P/ds2| (exact: it is linear). With
+    ``per_drone`` (default: up to PER_DRONE_MAX drones) the 3D |dP/ds| and |d2P/ds2| are
+    returned per drone, (segs, n)."""
     segs = q.shape[0] - 1
     n = q.shape[1]
-    bxy, bz, b3, a = (np.empty(segs) for _ in range(4))
+    if per_drone is None:
+        per_drone = n <= PER_DRONE_MAX
+    bxy, bz = np.empty(segs), np.empty(segs)
+    b3, a = (np.empty((segs, n)) if per_drone else np.empty(segs) for _ in range(2))
     per = max(1, _CHUNK_POINTS // max(1, n))
     for k0 in range(0, segs, per):
         k1 = min(segs, k0 + per)
@@ -399,9 +408,11 @@ def _knot_bounds(q: np.ndarray, m: np.ndarray):
         c = curve.velocity_controls(pa, pb, va, vb, 1.0)
         bxy[k0:k1] = np.max([np.hypot(x[..., 0], x[..., 1]).max(axis=1) for x in c], axis=0)
         bz[k0:k1] = np.max([np.abs(x[..., 2]).max(axis=1) for x in c], axis=0)
-        b3[k0:k1] = np.max([curve.norm(x).max(axis=1) for x in c], axis=0)
+        v3 = np.max([curve.norm(x) for x in c], axis=0)
         a0, a1 = curve.end_accelerations(pa, pb, va, vb, 1.0)
-        a[k0:k1] = np.maximum(curve.norm(a0).max(axis=1), curve.norm(a1).max(axis=1))
+        ac = np.maximum(curve.norm(a0), curve.norm(a1))
+        b3[k0:k1] = v3 if per_drone else v3.max(axis=1)
+        a[k0:k1] = ac if per_drone else ac.max(axis=1)
     return bxy, bz, b3, a
 
 
@@ -443,6 +454,37 @@ class Profile:
         return np.where((times <= 0) | (times >= self.t[-1]), 0.0, np.maximum(out, 0.0))
 
 
+def _transition_lines(b3, a, seg_of, am, ds, node_cap):
+    """Per grid interval j, a line ``c_j + s_j x`` <= g(x) = min_i (am_j + b_i x) / (A_i + b_i)
+    for x in [0, X_j], X_j the larger node cap of the interval (x never exceeds it there).
+
+    With one bound per segment (1-D ``b3``, ``a``: the largest over drones) the line is that
+    of the largest A and b together (the combined bound, below every drone's). With one per
+    drone (2-D, (segs, n)) g is the minimum of n lines, concave, so it lies above its chord
+    from x = 0 to x = X_j: the chord is the line (exact at both ends, never above g), which is
+    at or above the combined one (a drone that curves and one that moves fast are no longer
+    taken as the same drone)."""
+    bi_seg = b3 / (2 * ds)
+    if b3.ndim == 1:
+        bi, den = bi_seg[seg_of], (a + bi_seg)[seg_of]
+        return (am / den).tolist(), (bi / den).tolist()
+    den_seg = a + bi_seg  # (segs, n)
+    g0 = am / den_seg.max(axis=1)[seg_of]
+    xcap = np.maximum(node_cap[:-1], node_cap[1:])
+    fin = np.isfinite(xcap) & (xcap > 0)
+    xc = np.where(fin, xcap, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lines = (am[:, None] + bi_seg[seg_of] * xc[:, None]) / den_seg[seg_of]
+    gx = np.where(den_seg[seg_of] > 0, lines, np.inf).min(axis=1)
+    slope = np.where(fin, (gx - g0) / xc, 0.0)
+    # without a finite cap fall back to the combined line
+    comb_b = bi_seg.max(axis=1)[seg_of]
+    comb_d = (a.max(axis=1) + bi_seg.max(axis=1))[seg_of]
+    c = np.where(fin, g0, am / comb_d)
+    s = np.where(fin, np.maximum(slope, 0.0), comb_b / comb_d)
+    return c.tolist(), s.tolist()
+
+
 def speed_profile(
     bxy: np.ndarray,
     bz: np.ndarray,
@@ -450,7 +492,7 @@ def speed_profile(
     a: np.ndarray,
     max_speed_xy: float,
     max_speed_z: float,
-    max_acceleration: float,
+    max_acceleration: float | np.ndarray,
     curve_share: float | None = None,
     sub: int = 2,
 ) -> Profile:
@@ -458,9 +500,12 @@ def speed_profile(
 
     On segment k every drone's velocity is ``P' ds/dt`` and its acceleration
     ``P'' (ds/dt)^2 + P' d2s/dt2``, so with ``x = (ds/dt)^2`` and ``w = d2s/dt2`` it suffices that
-    ``sqrt(x) bxy <= v_xy``, ``sqrt(x) bz <= v_z`` and ``a x + b3 |w| <= a_max``. ``x`` is capped
+    ``sqrt(x) bxy <= v_xy``, ``sqrt(x) bz <= v_z`` and ``a x + b3 |w| <= a_max`` (``b3`` and
+    ``a`` one value per segment, the largest over drones, or (segs, n): every drone's own, see
+    :func:`_transition_lines`). ``x`` is capped
     at ``curve_share * a_max / a`` (default :data:`CURVE_SHARE`) so that some acceleration is
-    always left to change speed. A forward pass (accelerating from rest) and a backward pass
+    always left to change speed. ``max_acceleration`` may be one value per segment (the local
+    fill of :func:`_time_path`). A forward pass (accelerating from rest) and a backward pass
     (braking to rest) over ``sub`` grid
     nodes per segment give the fastest such profile.
     """
@@ -469,9 +514,11 @@ def speed_profile(
         return Profile(1.0, np.zeros(1), np.zeros(1))
     if curve_share is None:
         curve_share = CURVE_SHARE
+    amax_seg = np.broadcast_to(np.asarray(max_acceleration, dtype=np.float64), (segs,))
+    a_top = a.max(axis=1) if a.ndim == 2 else a
     cap = np.minimum(
         np.minimum(_div(max_speed_xy, bxy) ** 2, _div(max_speed_z, bz) ** 2),
-        _div(curve_share * max_acceleration, a),
+        np.where(a_top > 0, curve_share * amax_seg / np.where(a_top > 0, a_top, 1.0), np.inf),
     )
     ds = 1.0 / sub
     seg_of = np.repeat(np.arange(segs), sub)  # grid interval -> segment
@@ -480,18 +527,20 @@ def speed_profile(
     node_cap[-1] = cap[-1]
     knots = np.arange(sub, segs * sub, sub)
     node_cap[knots] = np.minimum(cap[:-1], cap[1:])
-    bi = b3[seg_of] / (2 * ds)
-    ai = a[seg_of]
-    amax = float(max_acceleration)
-    # x_{j+1} <= (amax + bi x_j) / (ai + bi): the bound while speeding up over one interval
-    bi_l, den_l, cap_l = bi.tolist(), (ai + bi).tolist(), node_cap.tolist()
+    am = amax_seg[seg_of]
+    # speeding up over one grid interval j, every drone i needs (acceleration of its curve
+    # A_i x + |P'_i| |w|, w = (x_{j+1} - x_j) / (2 ds), at the larger x):
+    # x_{j+1} <= (amax + b_i x_j) / (A_i + b_i), b_i = |P'_i| / (2 ds); braking the same with
+    # j and j + 1 swapped. The bound is g(x) = min_i of those lines (c + s x)
+    c_l, s_l = _transition_lines(b3, a, seg_of, am, ds, node_cap)
+    cap_l = node_cap.tolist()
     nodes = len(cap_l)
     x = [0.0] * nodes
     for j in range(nodes - 1):
-        x[j + 1] = min(cap_l[j + 1], (amax + bi_l[j] * x[j]) / den_l[j])
+        x[j + 1] = min(cap_l[j + 1], c_l[j] + s_l[j] * x[j])
     x[-1] = 0.0
     for j in range(nodes - 2, -1, -1):
-        x[j] = min(x[j], (amax + bi_l[j] * x[j + 1]) / den_l[j])
+        x[j] = min(x[j], c_l[j] + s_l[j] * x[j + 1])
     x[0] = 0.0
     xa = np.asarray(x)
     r = np.sqrt(xa)
@@ -546,15 +595,19 @@ def _sample_velocity(q, m, profile: Profile, times: np.ndarray, stretch: float) 
     return dp * (profile.sdot_at(ts) * stretch)[:, None, None]
 
 
-def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarray):
+def curve_maxima(
+    times: np.ndarray, positions: np.ndarray, velocities: np.ndarray, per_interval: bool = False
+):
     """Largest horizontal speed, vertical speed and acceleration on the flown curve
-    (bounds, see :func:`skyform.curve.segment_bounds`)."""
+    (bounds, see :func:`skyform.curve.segment_bounds`); with ``per_interval`` also the
+    acceleration bound of every sample interval, (k - 1,) the largest over drones."""
     k, n, _ = positions.shape
     if k < 2:
-        return 0.0, 0.0, 0.0
+        return (0.0, 0.0, 0.0, np.zeros(0)) if per_interval else (0.0, 0.0, 0.0)
     h_all = np.diff(times)
     per = max(1, _CHUNK_POINTS // max(1, n))
     sxy = sz = acc = 0.0
+    acc_iv = np.zeros(k - 1)
     for s0 in range(0, k - 1, per):
         s1 = min(k - 1, s0 + per)
         h = h_all[s0:s1, None, None]
@@ -562,12 +615,38 @@ def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarra
             positions[s0:s1], positions[s0 + 1 : s1 + 1], velocities[s0:s1],
             velocities[s0 + 1 : s1 + 1], h,
         )  # fmt: skip
+        acc_iv[s0:s1] = b[2].reshape(s1 - s0, -1).max(axis=1)
         sxy, sz, acc = (
             max(sxy, float(b[0].max())),
             max(sz, float(b[1].max())),
             max(acc, float(b[2].max())),
         )
-    return sxy, sz, acc
+    return (sxy, sz, acc, acc_iv) if per_interval else (sxy, sz, acc)
+
+
+LOCAL_FILL = True  # lower the acceleration fill only around the samples that exceed it
+LOCAL_ROUNDS = 6  # rounds of the local fill; if the curve still exceeds a limit, the timing is
+# redone with the fill of the whole show lowered (as without the local fill)
+
+
+def _lower_locally(f_loc: np.ndarray, ratio: np.ndarray, prof: Profile, ts: np.ndarray) -> None:
+    """Lower ``f_loc`` (per path segment) in place where the sampled curve's acceleration
+    exceeds its limit: for every sample interval i with ``ratio[i] > 1`` (measured / limit),
+    the segments the path parameter passes from sample i - 1 to i + 2 (the spline's
+    acceleration there depends on its neighbours) get ``f_loc / ratio * 0.99``."""
+    bad = np.nonzero(ratio > 1.0)[0]
+    if bad.size == 0:
+        return
+    last = ts.size - 1
+    s0 = prof.s_at(ts[np.clip(bad - 1, 0, last)])
+    s1 = prof.s_at(ts[np.clip(bad + 2, 0, last)])
+    segs = f_loc.size
+    k0 = np.clip(np.floor(s0).astype(np.intp), 0, segs - 1)
+    k1 = np.clip(np.ceil(s1).astype(np.intp), 1, segs)
+    factor = np.ones(segs)
+    for a, b, r in zip(k0.tolist(), k1.tolist(), ratio[bad].tolist(), strict=True):
+        factor[a:b] = np.minimum(factor[a:b], 0.99 / r)
+    f_loc *= factor
 
 
 def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float, exact: bool = False):
@@ -579,12 +658,29 @@ def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float, exact: bool = Fa
     q = moving_frames(q)
     m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
     bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
+    segs = q.shape[0] - 1
+    local = LOCAL_FILL and segs > 0
+    out = _fill_rounds(q, m, bounds, lim, rate_hz, fill, exact, LOCAL_ROUNDS if local else 0)
+    if out is None:
+        # the local fill did not converge: the whole show's fill, as without it
+        out = _fill_rounds(q, m, bounds, lim, rate_hz, fill, exact, 0)
+    return out
+
+
+def _fill_rounds(q, m, bounds, lim, rate_hz, fill, exact, local_rounds):
+    """The rounds of :func:`_time_path`: profile, sample, measure the flown curve, lower the
+    fill where it exceeds a limit. With ``local_rounds`` > 0 the acceleration fill is lowered
+    only around the excess (:func:`_lower_locally`) for that many rounds, and None is returned
+    if the curve still exceeds a limit then; with 0 the fill of the whole show is lowered
+    (at most 7 rounds, the last one returned whatever it measures)."""
     f_xy = f_z = f_a = float(fill)
+    segs = q.shape[0] - 1
+    f_loc = np.ones(max(segs, 0))
     info: dict = {}
-    for rnd in range(1, 8):
-        prof = speed_profile(
-            *bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, lim.max_acceleration * f_a
-        )
+    rounds = local_rounds if local_rounds > 0 else 7
+    for rnd in range(1, rounds + 1):
+        amax = lim.max_acceleration * f_a * (f_loc if local_rounds > 0 else 1.0)
+        prof = speed_profile(*bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, amax)
         k = math.ceil(prof.duration * rate_hz - 1e-9) + 1
         times = np.arange(k, dtype=np.float64) / rate_hz
         if q.shape[0] > 1:
@@ -600,7 +696,7 @@ def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float, exact: bool = Fa
             vel[0] = vel[-1] = 0.0
         else:
             vel = curve.spline_velocities(times, pos)
-        sxy, sz, acc = curve_maxima(times, pos, vel)
+        sxy, sz, acc, acc_iv = curve_maxima(times, pos, vel, per_interval=True)
         r_xy, r_z, r_a = sxy / lim.max_speed_xy, sz / lim.max_speed_z, acc / lim.max_acceleration
         info = {
             "rounds": rnd,
@@ -612,11 +708,20 @@ def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float, exact: bool = Fa
             "max_speed_z": sz,
             "max_acceleration": acc,
         }
+        if local_rounds > 0:
+            info["fill_acceleration_local_min"] = float(f_loc.min())
         if max(r_xy, r_z, r_a) <= 1.0:
-            break
+            return times, pos, vel, info
         f_xy = f_xy / r_xy * 0.995 if r_xy > 1 else f_xy
         f_z = f_z / r_z * 0.995 if r_z > 1 else f_z
-        f_a = f_a / r_a * 0.99 if r_a > 1 else f_a
+        if r_a > 1:
+            if local_rounds > 0:
+                _lower_locally(f_loc, acc_iv / lim.max_acceleration, prof, times * stretch)
+            else:
+                f_a = f_a / r_a * 0.99
+    if local_rounds > 0:
+        return None
+    return times, pos, vel, info
     return times, pos, vel, info
 
 
