@@ -454,35 +454,55 @@ class Profile:
         return np.where((times <= 0) | (times >= self.t[-1]), 0.0, np.maximum(out, 0.0))
 
 
-def _transition_lines(b3, a, seg_of, am, ds, node_cap):
-    """Per grid interval j, a line ``c_j + s_j x`` <= g(x) = min_i (am_j + b_i x) / (A_i + b_i)
-    for x in [0, X_j], X_j the larger node cap of the interval (x never exceeds it there).
+TRANSITION_PIECES = 4  # pieces of the per-drone transition bound on [0, X] (see below)
 
-    With one bound per segment (1-D ``b3``, ``a``: the largest over drones) the line is that
+
+def _transition_lines(b3, a, seg_of, am, ds, node_cap):
+    """Per grid interval j, a concave piecewise-linear bound ``h_j(x) <= g_j(x) = min_i (am_j +
+    b_i x) / (A_i + b_i)`` for x in [0, X_j], X_j the larger node cap of the interval (x never
+    exceeds it there): returns (X_j, and per piece k of [X_j k / K, X_j (k + 1) / K] its
+    intercept and slope), K = TRANSITION_PIECES.
+
+    With one bound per segment (1-D ``b3``, ``a``: the largest over drones) it is one line, that
     of the largest A and b together (the combined bound, below every drone's). With one per
-    drone (2-D, (segs, n)) g is the minimum of n lines, concave, so it lies above its chord
-    from x = 0 to x = X_j: the chord is the line (exact at both ends, never above g), which is
-    at or above the combined one (a drone that curves and one that moves fast are no longer
-    taken as the same drone)."""
+    drone (2-D, (segs, n)) g is the minimum of n lines, concave, so it lies above the polygon
+    through its values at x = X_j k / K: the polygon is the bound (exact at its corners, never
+    above g), at or above the combined line (a drone that curves and one that moves fast are no
+    longer taken as the same drone)."""
     bi_seg = b3 / (2 * ds)
+    nint = seg_of.size
     if b3.ndim == 1:
         bi, den = bi_seg[seg_of], (a + bi_seg)[seg_of]
-        return (am / den).tolist(), (bi / den).tolist()
+        return (
+            np.full(nint, np.inf).tolist(),
+            (am / den)[:, None].tolist(),
+            (bi / den)[:, None].tolist(),
+        )
     den_seg = a + bi_seg  # (segs, n)
-    g0 = am / den_seg.max(axis=1)[seg_of]
     xcap = np.maximum(node_cap[:-1], node_cap[1:])
     fin = np.isfinite(xcap) & (xcap > 0)
     xc = np.where(fin, xcap, 1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lines = (am[:, None] + bi_seg[seg_of] * xc[:, None]) / den_seg[seg_of]
-    gx = np.where(den_seg[seg_of] > 0, lines, np.inf).min(axis=1)
-    slope = np.where(fin, (gx - g0) / xc, 0.0)
-    # without a finite cap fall back to the combined line
-    comb_b = bi_seg.max(axis=1)[seg_of]
+    pieces = TRANSITION_PIECES
+    gk = np.empty((nint, pieces + 1))
+    n = den_seg.shape[1]
+    per = max(1, _CHUNK_POINTS // max(1, n * (pieces + 1)))
+    for j0 in range(0, nint, per):
+        j1 = min(nint, j0 + per)
+        sg = seg_of[j0:j1]
+        d = den_seg[sg]  # (J, n)
+        xs = xc[j0:j1, None] * (np.arange(pieces + 1) / pieces)[None, :]  # (J, K + 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lines = (am[j0:j1, None, None] + bi_seg[sg][:, None, :] * xs[..., None]) / d[:, None, :]
+        gk[j0:j1] = np.where(d[:, None, :] > 0, lines, np.inf).min(axis=2)
+    width = xc / pieces
+    slope = np.maximum(np.diff(gk, axis=1), 0.0) / width[:, None]
+    icpt = gk[:, :-1] - slope * (xc[:, None] * (np.arange(pieces) / pieces)[None, :])
+    # without a finite cap: the combined line
     comb_d = (a.max(axis=1) + bi_seg.max(axis=1))[seg_of]
-    c = np.where(fin, g0, am / comb_d)
-    s = np.where(fin, np.maximum(slope, 0.0), comb_b / comb_d)
-    return c.tolist(), s.tolist()
+    icpt = np.where(fin[:, None], icpt, (am / comb_d)[:, None])
+    slope = np.where(fin[:, None], slope, (bi_seg.max(axis=1)[seg_of] / comb_d)[:, None])
+    xlim = np.where(fin, xc, np.inf)
+    return xlim.tolist(), icpt.tolist(), slope.tolist()
 
 
 def speed_profile(
@@ -532,15 +552,21 @@ def speed_profile(
     # A_i x + |P'_i| |w|, w = (x_{j+1} - x_j) / (2 ds), at the larger x):
     # x_{j+1} <= (amax + b_i x_j) / (A_i + b_i), b_i = |P'_i| / (2 ds); braking the same with
     # j and j + 1 swapped. The bound is g(x) = min_i of those lines (c + s x)
-    c_l, s_l = _transition_lines(b3, a, seg_of, am, ds, node_cap)
+    x_l, c_l, s_l = _transition_lines(b3, a, seg_of, am, ds, node_cap)
     cap_l = node_cap.tolist()
     nodes = len(cap_l)
+    last = len(c_l[0]) - 1 if c_l else 0
+
+    def bound(j: int, xv: float) -> float:
+        k = min(int(xv / x_l[j] * (last + 1)), last) if last else 0
+        return c_l[j][k] + s_l[j][k] * xv
+
     x = [0.0] * nodes
     for j in range(nodes - 1):
-        x[j + 1] = min(cap_l[j + 1], c_l[j] + s_l[j] * x[j])
+        x[j + 1] = min(cap_l[j + 1], bound(j, x[j]))
     x[-1] = 0.0
     for j in range(nodes - 2, -1, -1):
-        x[j] = min(x[j], c_l[j] + s_l[j] * x[j + 1])
+        x[j] = min(x[j], bound(j, x[j + 1]))
     x[0] = 0.0
     xa = np.asarray(x)
     r = np.sqrt(xa)
