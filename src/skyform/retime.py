@@ -35,7 +35,13 @@ from .types import Progress
 MAX_DRONES = 500  # larger shows are timed synchronously (each round costs a full check and
 # one profile per group)
 # (smoothing, corridor?, then within the corridor around that [all x smooth_m])
-SYNC_CANDIDATES = ((0.35, False, 2.0), (0.35, False, 0.0), (1.0, False, 0.0), (1.0, True, 0.0))
+SYNC_CANDIDATES = (
+    (0.35, False, 2.0),
+    (0.2, False, 2.0),
+    (0.35, False, 0.0),
+    (1.0, False, 0.0),
+    (1.0, True, 0.0),
+)
 
 
 def time_groups(
