@@ -9,12 +9,14 @@ shows pass ``check``, and the same for ``seed-triangle``.
     python benchmarks/flight_timing.py --suite seed-50 --runs 20 --baseline
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --share 0.5  # before/after
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --without-shortcut
+    python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --without-formation
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -27,6 +29,7 @@ def one(
     baseline: bool = False,
     share: float | None = None,
     unshortcut: bool = False,
+    unheld: bool = False,
 ) -> dict:
     from skyform.pipeline import fly
     from skyform.planner import plan
@@ -68,6 +71,25 @@ def one(
             "unshortcut_path_time_ratio": gm["path_time_ratio"],
             "unshortcut_safe": g.report.safe,
         }
+    if unheld:
+        # the same plan timed with the plain shortcuts only (no formation-holding ones)
+        from skyform import retime
+
+        keep, retime.FORMATION_COST = retime.FORMATION_COST, -math.inf
+        try:
+            g = fly(res)
+        finally:
+            retime.FORMATION_COST = keep
+        gm = g.report.extra["flight"]
+        m = {
+            **m,
+            "unheld_duration_ratio": gm["duration_ratio"],
+            "unheld_path_time_ratio": gm["path_time_ratio"],
+            "unheld_formation_error_rms_after_obstacles_m": gm[
+                "formation_error_rms_after_obstacles_m"
+            ],
+            "unheld_safe": g.report.safe,
+        }
     return {
         "name": scn.name,
         "arrived": int(res.reached.sum()),
@@ -104,6 +126,16 @@ def summary(rows: list[dict]) -> dict:
                 statistics.median(r["unshortcut_path_time_ratio"] for r in rows), 3
             ),
             "unshortcut_shows_passing_check": sum(r["unshortcut_safe"] for r in rows),
+        }
+    uh = [r["unheld_duration_ratio"] for r in rows if r.get("unheld_duration_ratio")]
+    if uh:
+        extra |= {
+            "unheld_median_duration_ratio": round(statistics.median(uh), 3),
+            "unheld_max_duration_ratio": round(max(uh), 3),
+            "unheld_median_path_time_ratio": round(
+                statistics.median(r["unheld_path_time_ratio"] for r in rows), 3
+            ),
+            "unheld_shows_passing_check": sum(r["unheld_safe"] for r in rows),
         }
     if base:
         extra |= {
@@ -146,8 +178,18 @@ def main() -> None:
         action="store_true",
         help="also time each plan without the time-indexed shortcuts (before/after)",
     )
+    ap.add_argument(
+        "--without-formation",
+        action="store_true",
+        help="also time each plan with the plain shortcuts only (no formation-holding ones)",
+    )
     a = ap.parse_args()
-    kw = {"baseline": a.baseline, "share": a.share, "unshortcut": a.without_shortcut}
+    kw = {
+        "baseline": a.baseline,
+        "share": a.share,
+        "unshortcut": a.without_shortcut,
+        "unheld": a.without_formation,
+    }
     tri = one(load_scenario("seed-triangle"), **kw)
     rows = [one(s, **kw) for s in suite(a.suite, a.runs, a.seed)]
     out = {
