@@ -172,25 +172,37 @@ def _warped(result, q, lim, rate_hz, sync: TimedShow, base: SafetyReport) -> Tim
     return show.with_(info=info)
 
 
+HELD_ONE = False  # the formation-holding shortcuts are timed with the plain ones' best candidate
 FORMATION_COST = 0.03  # the formation-holding shortcuts are used if their show is at most this
 # much longer (relative) than the plain shortcuts' (docs/method.md, "Timing", layer 0)
 
 
-def _best_synchronous(result, lim, rate_hz, progress, smooth_m, frames):
-    """The synchronous candidates (SYNC_CANDIDATES) of ``frames`` timed and checked; the one
-    that fails least, then the shortest: (key, show, report, corridor?, smooth_m, then_m)."""
-    best = None
-    for k, (sm, corr, then) in enumerate(SYNC_CANDIDATES):
+def _best_synchronous(result, lim, rate_hz, progress, smooth_m, frames, only=None):
+    """The synchronous candidates (SYNC_CANDIDATES, or only the one ``only``) of ``frames``
+    timed and checked; the one that fails least, then the shortest: (key, show, report,
+    smoothed frames, candidate). Checked in order of duration until one passes (it is then
+    the best: no shorter one passed), every one if none does."""
+    cands = SYNC_CANDIDATES if only is None else (only,)
+    timed = []
+    for k, cand in enumerate(cands):
+        sm, corr, then = cand
         part = scaled_progress(progress, 8 * k, 8 * k + 8)
-        show = time_result(
-            result, lim, rate_hz, part, smooth_m=sm * smooth_m, corridor=corr,
-            then_corridor_m=then * smooth_m, frames=frames,
+        q, stats = smoothed_frames(
+            result, lim, sm * smooth_m, corridor=corr, then_corridor_m=then * smooth_m,
+            frames=frames,
         )  # fmt: skip
+        show = time_result(result, lim, rate_hz, part, smooth_m=0.0, corridor=False, frames=q)
+        show.info["smoothing"] = stats
+        timed.append((show.duration, k, show, q, cand))
+    best = None
+    for dur, k, show, q, cand in sorted(timed, key=lambda x: (x[0], x[1])):
         rep = check_show(show, result.setup.obstacles, lim)
-        key = (not rep.safe, rep.total_violations, show.duration)
-        if best is None or key < best[0]:
-            best = (key, show, rep, corr, sm * smooth_m, then * smooth_m)
-    return best
+        key = (not rep.safe, rep.total_violations, dur)
+        if best is None or (key, k) < (best[0], best[-1]):
+            best = (key, show, rep, q, cand, k)
+        if rep.safe and rep.total_violations == 0:
+            break
+    return best[:5]
 
 
 def _obstacles_behind(result) -> int:
@@ -266,17 +278,18 @@ def time_plan_fast(
     best = _best_synchronous(result, lim, rate_hz, progress, smooth_m, frames)
     if held is not None:
         # the formation-holding shortcuts, where they cost at most FORMATION_COST of the show
-        alt = _best_synchronous(result, lim, rate_hz, progress, smooth_m, held[0])
+        alt = _best_synchronous(
+            result, lim, rate_hz, progress, smooth_m, held[0], best[4] if HELD_ONE else None
+        )
         cost = alt[1].duration / best[1].duration - 1.0
         keep = alt[0][:2] <= best[0][:2] and cost <= FORMATION_COST
         if keep:
             best, frames, sc_stats = alt, held[0], held[1]
         sc_stats = {**sc_stats, "formation_held": keep, "formation_cost": round(cost, 4)}
-    _, sync, base, corr, sm, then = best
+    _, sync, base, q, _ = best
     sync.info["candidates"] = len(SYNC_CANDIDATES)
     if sc_stats is not None:
         sync.info["shortcut"] = sc_stats
-    q, _ = smoothed_frames(result, lim, sm, corridor=corr, then_corridor_m=then, frames=frames)
     own = own_path_times(q, lim, fill=fill)
     sync.info["own_path_time_s"] = float(own.max()) if own.size else 0.0
     if n < 2 or q.shape[0] < 3:

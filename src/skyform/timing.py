@@ -398,7 +398,7 @@ def _knot_bounds(q: np.ndarray, m: np.ndarray, per_drone: bool | None = None):
     segs = q.shape[0] - 1
     n = q.shape[1]
     if per_drone is None:
-        per_drone = n <= PER_DRONE_MAX
+        per_drone = 1 < n <= PER_DRONE_MAX  # one drone: its own bounds are the largest
     bxy, bz = np.empty(segs), np.empty(segs)
     b3, a = (np.empty((segs, n)) if per_drone else np.empty(segs) for _ in range(2))
     per = max(1, _CHUNK_POINTS // max(1, n))
@@ -460,8 +460,9 @@ TRANSITION_PIECES = 4  # pieces of the per-drone transition bound on [0, X] (see
 def _transition_lines(b3, a, seg_of, am, ds, node_cap):
     """Per grid interval j, a concave piecewise-linear bound ``h_j(x) <= g_j(x) = min_i (am_j +
     b_i x) / (A_i + b_i)`` for x in [0, X_j], X_j the larger node cap of the interval (x never
-    exceeds it there): returns (X_j, and per piece k of [X_j k / K, X_j (k + 1) / K] its
-    intercept and slope), K = TRANSITION_PIECES.
+    exceeds it there): returns (K / X_j, and the intercepts and slopes of the pieces k of
+    [X_j k / K, X_j (k + 1) / K], flat at j K + k), K = TRANSITION_PIECES; for 1-D bounds
+    (None, intercepts, slopes), one line per interval.
 
     With one bound per segment (1-D ``b3``, ``a``: the largest over drones) it is one line, that
     of the largest A and b together (the combined bound, below every drone's). With one per
@@ -473,11 +474,7 @@ def _transition_lines(b3, a, seg_of, am, ds, node_cap):
     nint = seg_of.size
     if b3.ndim == 1:
         bi, den = bi_seg[seg_of], (a + bi_seg)[seg_of]
-        return (
-            np.full(nint, np.inf).tolist(),
-            (am / den)[:, None].tolist(),
-            (bi / den)[:, None].tolist(),
-        )
+        return None, (am / den).tolist(), (bi / den).tolist()
     den_seg = a + bi_seg  # (segs, n)
     xcap = np.maximum(node_cap[:-1], node_cap[1:])
     fin = np.isfinite(xcap) & (xcap > 0)
@@ -501,8 +498,9 @@ def _transition_lines(b3, a, seg_of, am, ds, node_cap):
     comb_d = (a.max(axis=1) + bi_seg.max(axis=1))[seg_of]
     icpt = np.where(fin[:, None], icpt, (am / comb_d)[:, None])
     slope = np.where(fin[:, None], slope, (bi_seg.max(axis=1)[seg_of] / comb_d)[:, None])
-    xlim = np.where(fin, xc, np.inf)
-    return xlim.tolist(), icpt.tolist(), slope.tolist()
+    # x -> piece k = floor(x * pieces / X): the scale per interval (0 without a finite cap)
+    scale = np.where(fin, pieces / xc, 0.0)
+    return scale.tolist(), icpt.ravel().tolist(), slope.ravel().tolist()
 
 
 def speed_profile(
@@ -555,18 +553,25 @@ def speed_profile(
     x_l, c_l, s_l = _transition_lines(b3, a, seg_of, am, ds, node_cap)
     cap_l = node_cap.tolist()
     nodes = len(cap_l)
-    last = len(c_l[0]) - 1 if c_l else 0
-
-    def bound(j: int, xv: float) -> float:
-        k = min(int(xv / x_l[j] * (last + 1)), last) if last else 0
-        return c_l[j][k] + s_l[j][k] * xv
-
     x = [0.0] * nodes
-    for j in range(nodes - 1):
-        x[j + 1] = min(cap_l[j + 1], bound(j, x[j]))
-    x[-1] = 0.0
-    for j in range(nodes - 2, -1, -1):
-        x[j] = min(x[j], bound(j, x[j + 1]))
+    if x_l is None:
+        for j in range(nodes - 1):
+            x[j + 1] = min(cap_l[j + 1], c_l[j] + s_l[j] * x[j])
+        x[-1] = 0.0
+        for j in range(nodes - 2, -1, -1):
+            x[j] = min(x[j], c_l[j] + s_l[j] * x[j + 1])
+    else:
+        pieces = TRANSITION_PIECES
+        top = pieces - 1
+        for j in range(nodes - 1):
+            xv = x[j]
+            i = j * pieces + min(int(xv * x_l[j]), top)
+            x[j + 1] = min(cap_l[j + 1], c_l[i] + s_l[i] * xv)
+        x[-1] = 0.0
+        for j in range(nodes - 2, -1, -1):
+            xv = x[j + 1]
+            i = j * pieces + min(int(xv * x_l[j]), top)
+            x[j] = min(x[j], c_l[i] + s_l[i] * xv)
     x[0] = 0.0
     xa = np.asarray(x)
     r = np.sqrt(xa)
