@@ -690,7 +690,9 @@ def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float, exact: bool = Fa
     m = _tangents(q) if q.shape[0] > 1 else np.zeros_like(q)
     bounds = _knot_bounds(q, m) if q.shape[0] > 1 else (np.empty(0),) * 4
     segs = q.shape[0] - 1
-    local = LOCAL_FILL and segs > 0
+    # the local fill up to PER_DRONE_MAX drones (a bigger show is timed as before: each extra
+    # round samples and measures every drone)
+    local = LOCAL_FILL and segs > 0 and q.shape[1] <= PER_DRONE_MAX
     out = _fill_rounds(q, m, bounds, lim, rate_hz, fill, exact, LOCAL_ROUNDS if local else 0)
     if out is None:
         # the local fill did not converge: the whole show's fill, as without it
