@@ -660,6 +660,20 @@ def clearance(positions: Positions, obstacles) -> np.ndarray:
     return _clearance_normal(_points(positions), *obs.table, False)[0]
 
 
+def clearance_bound(positions: Positions, obstacles) -> np.ndarray:
+    """A cheap lower bound of :func:`clearance` wherever it is > 0, shape (n, m) [m].
+
+    The distance from each point to the vertical cylinder (x, y, r) from the ground to the
+    height ``h`` of each obstacle: every solid lies inside that cylinder (module docstring), so
+    a point at a positive distance from it is outside the solid and at least that far from it.
+    Zero inside the cylinder (the true clearance may be negative there)."""
+    obs = ObstacleArrays.of(obstacles)
+    p = _points(positions)
+    dxy = np.maximum(np.hypot(p[:, 0:1] - obs.x, p[:, 1:2] - obs.y) - obs.r, 0.0)
+    dz = np.maximum(np.maximum(p[:, 2:3] - obs.h, -p[:, 2:3]), 0.0)
+    return np.hypot(dxy, dz)
+
+
 def clearance_normal(positions: Positions, obstacles) -> tuple[np.ndarray, np.ndarray]:
     """:func:`clearance` (n, m) and the outward unit normal at the closest point (n, m, 3)."""
     obs = ObstacleArrays.of(obstacles)
