@@ -22,8 +22,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_banded
 
-# Columns per banded solve (bounds the temporary memory of the spline for big shows).
+# Columns per banded solve, and numbers per solve at most (bound the temporary memory of the
+# spline for big shows: each column is solved alone, so the chunking does not change a result).
 _SOLVE_COLUMNS = 60_000
+_SOLVE_POINTS = 4_000_000
 
 
 def spline_velocities(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -61,11 +63,12 @@ def spline_velocities(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
     out = v.reshape(k, -1)
     w0 = (3.0 * inv[:-1] ** 2)[:, None]
     w1 = (3.0 * inv[1:] ** 2)[:, None]
-    for c0 in range(0, flat.shape[1], _SOLVE_COLUMNS):
-        cols = flat[:, c0 : c0 + _SOLVE_COLUMNS]
+    per = max(16, min(_SOLVE_COLUMNS, _SOLVE_POINTS // k))
+    for c0 in range(0, flat.shape[1], per):
+        cols = flat[:, c0 : c0 + per]
         d = np.diff(cols, axis=0)
         rhs = w0 * d[:-1] + w1 * d[1:]
-        out[1:-1, c0 : c0 + _SOLVE_COLUMNS] = solve_banded(
+        out[1:-1, c0 : c0 + per] = solve_banded(
             (1, 1), ab, rhs, overwrite_b=True, check_finite=False
         )
     return v
