@@ -176,7 +176,9 @@ def _num(x: float) -> float | None:
     return None if not math.isfinite(x) else round(float(x), 6)
 
 
-def compute_metrics(result) -> dict:
+def compute_metrics(result, plan_safety: bool = True) -> dict:
+    """The plan's metrics; with ``plan_safety`` False without the plan's continuous-time verdict
+    (:func:`_safety_metrics`: the keys of :data:`PLAN_SAFETY_KEYS` are then absent)."""
     n = int(result.trajectory.shape[1])
     iters = result.iterations
     reached = int(np.count_nonzero(result.reached))
@@ -208,8 +210,14 @@ def compute_metrics(result) -> dict:
         "turning_rad": _num(float(turn.mean())) if n else 0.0,
         "min_altitude_m": _num(float(result.trajectory[..., 2].min())),
         "guard_stops": int(result.guard_stops),
-        **_safety_metrics(result),
+        **(_safety_metrics(result) if plan_safety else {}),
     }
+
+
+PLAN_SAFETY_KEYS = ("safe", "min_separation_continuous_m", "worst_pair",
+                    "min_clearance_continuous_m", "worst_clearance", "min_distance_limit_m",
+                    "min_clearance_limit_m")  # fmt: skip
+"""The keys of the plan's verdict (:func:`skyform.separation.plan_safety`)."""
 
 
 def _safety_metrics(result) -> dict:
