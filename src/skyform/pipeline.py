@@ -129,10 +129,12 @@ def check_rate(rate_hz: float) -> float:
 
 
 def load(folder: str | Path):
-    """A result folder written by ``skyform run --out`` (ScenarioError if it is not one)."""
+    """A result folder written by ``skyform run --out`` (ScenarioError if it is not one),
+    without the plan's own verdict (the pipeline checks the flown curve itself, see
+    :func:`skyform.results.load_result`)."""
     from .results import load_result
 
-    return load_result(folder)
+    return load_result(folder, plan_safety=False)
 
 
 def limits_of(result, **overrides) -> LimitsSpec:

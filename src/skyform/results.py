@@ -157,7 +157,7 @@ def _count(v) -> int:
     return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else 0
 
 
-def load_result(folder: str | Path) -> PlanResult:
+def load_result(folder: str | Path, plan_safety: bool = True) -> PlanResult:
     """Read a result folder written by :func:`save_result` (or ``skyform run --out``).
 
     Little in the folder is trusted: ``scenario.yaml`` is validated like any scenario file, the
@@ -165,6 +165,12 @@ def load_result(folder: str | Path) -> PlanResult:
     ``allow_pickle=False``), ``reached`` and the metrics are recomputed from the trajectory. Not
     verified: the stored per-iteration ``min_separation`` series (a safety check must compute
     its own from the trajectory).
+
+    With ``plan_safety`` False the plan's continuous-time verdict (``safe``,
+    ``min_separation_continuous_m``, ... of :func:`skyform.separation.plan_safety`; 23 s on
+    ``show-10k``) is not recomputed and not kept from the file either: the metrics then have no
+    such keys. ``check``, ``export`` and ``view`` load so: they judge the flown curve themselves
+    (:func:`skyform.safety.check_show`).
 
     Raises
     ------
@@ -236,7 +242,9 @@ def load_result(folder: str | Path) -> PlanResult:
             result.scenes = read_scenes(folder / "scenes.json", n, traj.shape[0])
         except ValueError as e:
             raise ScenarioError(f"scenes.json: unreadable ({e})", source=src) from None
-    from .metrics import compute_metrics
+    from .metrics import PLAN_SAFETY_KEYS, compute_metrics
 
-    result.metrics = {**metrics, **compute_metrics(result)}
+    if not plan_safety:
+        metrics = {k: v for k, v in metrics.items() if k not in PLAN_SAFETY_KEYS}
+    result.metrics = {**metrics, **compute_metrics(result, plan_safety)}
     return result

@@ -115,29 +115,55 @@ def ground_spots(
     # keep one drone of every clashing pair where it is (the lower index), move the rest
     clash = np.unique(pairs[:, 1])
     moved[clash] = True
-    fixed = [xy[i] for i in range(n) if not moved[i]]
-    taken = KDTree(np.array(fixed))
-    extra: list[np.ndarray] = []
+    taken = KDTree(xy[~moved])
+    extra: dict[tuple[int, int], np.ndarray] = {}  # grid node -> spot of the drones moved so far
+    first_ring: dict[tuple[int, int], int] = {}  # grid centre -> rings below it are all full
+    # with a spacing above min_distance (beyond float rounding) two distinct nodes are always far
+    # enough apart: a node is then free of the moved drones unless one stands on it
+    exact_nodes = sp - min_distance > 1e-9 * (1.0 + float(np.abs(xy).max()) + sp)
     for i in clash.tolist():
         c = np.round(xy[i] / sp)
-        for ring in range(0, 10_000):
+        key = (int(c[0]), int(c[1]))
+        for ring in range(first_ring.get(key, 0), 10_000):
             rng = np.arange(-ring, ring + 1)
             gx, gy = np.meshgrid(rng, rng)
             edge = (np.abs(gx) == ring) | (np.abs(gy) == ring)
-            cand = (c + np.stack([gx[edge], gy[edge]], axis=1)) * sp
-            cand = cand[np.argsort(np.linalg.norm(cand - xy[i], axis=1))]
+            node = np.stack([gx[edge], gy[edge]], axis=1)
+            cand = (c + node) * sp
+            order = np.argsort(np.linalg.norm(cand - xy[i], axis=1))
+            cand, node = cand[order], node[order] + np.array(key)
             d, _ = taken.query(cand)
             ok = (d >= min_distance) & (_column_clearance(obstacles, cand) >= need)
-            if extra:
-                ok &= np.linalg.norm(cand[:, None] - np.array(extra)[None], axis=2).min(1) >= (
-                    min_distance
+            if extra and exact_nodes:
+                ok &= np.fromiter(
+                    ((a, b) not in extra for a, b in node.tolist()), bool, node.shape[0]
                 )
+            elif extra:
+                ok &= _far_from_extra(cand, node, extra, min_distance)
             if ok.any():
-                spot = cand[np.argmax(ok)]
-                extra.append(spot)
-                xy[i] = spot
+                k = int(np.argmax(ok))
+                extra[(int(node[k, 0]), int(node[k, 1]))] = cand[k]
+                xy[i] = cand[k]
+                first_ring[key] = ring
                 break
     return xy, moved
+
+
+def _far_from_extra(cand, node, extra, min_distance) -> np.ndarray:
+    """(k,) bool: each grid candidate is ``min_distance`` or more from every spot in ``extra``
+    (grid node -> spot). Spots are nodes of the same grid, whose spacing is at least
+    ``min_distance``: only the 3 x 3 nodes around a candidate can be closer (the same test as
+    against all of them, without the loop over every spot)."""
+    # (a grid spacing of exactly min_distance: a neighbour may be closer by float rounding)
+    ok = np.ones(cand.shape[0], dtype=bool)
+    for k in range(cand.shape[0]):
+        a, b = int(node[k, 0]), int(node[k, 1])
+        for da in (-1, 0, 1):
+            for db in (-1, 0, 1):
+                e = extra.get((a + da, b + db))
+                if e is not None and np.linalg.norm(cand[k] - e) < min_distance:
+                    ok[k] = False
+    return ok
 
 
 def _legs(a: np.ndarray, b: np.ndarray, vertical_first: bool) -> np.ndarray:

@@ -303,6 +303,142 @@ def _pairs_worse(q, raw, moved, tol, guard, window, bad, progress=None) -> None:
             progress(c, blocks.size)
 
 
+class _Recheck:
+    """The re-check of :func:`smooth_frames`, round after round, recomputing only what changed.
+
+    Round r's verdict is :func:`_worse_than_raw` of ``q = raw + w (s - raw)``: a function, per
+    drone and frame, of that drone's ``q`` (obstacles), and per pair and frame of the two drones'
+    ``q`` and ``w`` in the pair's block of PAIR_BLOCK frames (pairs). Between rounds ``w`` only
+    changes at some drone-frames, so the obstacle verdict is recomputed only at drone-frames whose
+    ``w`` changed, and the pair verdict only in blocks where some ``w`` changed and only for pairs
+    with a drone whose ``w`` changed in that block; everything else is the previous round's,
+    which is what a full recomputation would give (exact, tested against it).
+
+    The obstacle part skips, by :func:`skyform.obstacles.clearance_bound`, every drone-frame
+    and obstacle whose cheap lower bound is at least ``guard_obs - tol``: there the smoothed
+    clearance is at least that, so it cannot be below ``min(raw, guard_obs) - tol`` (docs/method.md,
+    "Timing"); exact clearances are computed only for the rest.
+    """
+
+    def __init__(self, raw, shift, obstacles, tol, guard_sep, guard_obs, window):
+        self.raw, self.shift, self.obstacles = raw, shift, obstacles
+        self.tol, self.guard_sep, self.guard_obs, self.window = tol, guard_sep, guard_obs, window
+        frames, n, _ = raw.shape
+        self.bad_obs = np.zeros((frames, n), dtype=bool)
+        self.hits: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.w_prev: np.ndarray | None = None
+        self.stats = {"obstacle_exact": 0, "obstacle_skipped": 0, "pair_blocks": 0}
+
+    def __call__(self, q: np.ndarray, w: np.ndarray, progress: Progress | None = None):
+        frames, n, _ = q.shape
+        if self.w_prev is None:
+            changed = np.ones((frames, n), dtype=bool)
+        else:
+            changed = w != self.w_prev
+        self.w_prev = w.copy()
+        disp = w * self.shift
+        if self.obstacles.m:
+            self._obstacles(q, disp, changed)
+        bad = self.bad_obs.copy()
+        if n >= 2:
+            self._pairs(q, disp > self.tol / 2, changed, progress)
+            for ff, i, j in self.hits.values():
+                bad[ff, i] = True
+                bad[ff, j] = True
+        return bad
+
+    def _obstacles(self, q, disp, changed) -> None:
+        from .obstacles import clearance_bound, clearance_to
+
+        obs, raw, tol, guard = self.obstacles, self.raw, self.tol, self.guard_obs
+        frames = q.shape[0]
+        fi, di = np.nonzero(changed)
+        self.bad_obs[fi, di] = False
+        keep = disp[fi, di] > tol  # a 1-Lipschitz clearance drops by more than tol only here
+        fi, di = fi[keep], di[keep]
+        per = max(1, _CHUNK_POINTS // obs.m)
+        off = np.arange(-self.window, self.window + 1) if self.window > 0 else None
+        for s0 in range(0, fi.size, per):
+            f, d = fi[s0 : s0 + per], di[s0 : s0 + per]
+            lb = clearance_bound(q[f, d], obs)
+            # a pair (point, obstacle) can only be worse where its lower bound is below
+            # guard - tol (the 1e-9: float rounding of the exact clearance)
+            pt, oj = np.nonzero((lb <= 0.0) | (lb - 1e-9 < guard - tol))
+            self.stats["obstacle_skipped"] += int(lb.size - pt.size)
+            self.stats["obstacle_exact"] += int(pt.size)
+            if pt.size == 0:
+                continue
+            ff, dd = f[pt], d[pt]
+            cq = clearance_to(q[ff, dd], obs, oj)
+            if off is None:
+                cr = clearance_to(raw[ff, dd], obs, oj)
+                worse = cq < np.minimum(cr, guard) - tol
+            else:
+                # the raw plan's smallest clearance near that frame (the frame itself included)
+                fw = np.clip(ff[:, None] + off, 0, frames - 1)
+                crw = clearance_to(
+                    raw[fw, dd[:, None]].reshape(-1, 3), obs, np.repeat(oj, off.size)
+                ).reshape(pt.size, off.size)
+                worse = cq < np.minimum(crw.min(axis=1), guard) - tol
+            self.bad_obs[ff[worse], dd[worse]] = True
+
+    def _pairs(self, q, moved, changed, progress) -> None:
+        raw, tol, guard, window = self.raw, self.tol, self.guard_sep, self.window
+        frames = q.shape[0]
+        nb = -(-frames // PAIR_BLOCK)
+        blk_changed = np.zeros(nb, dtype=bool)
+        rows = np.nonzero(changed.any(axis=1))[0]
+        blk_changed[np.unique(rows // PAIR_BLOCK)] = True
+        todo = np.nonzero(blk_changed)[0]
+        off = np.arange(-window, window + 1) if window > 0 else np.zeros(1, dtype=np.intp)
+        for c, blk in enumerate(todo.tolist()):
+            f0, f1 = blk * PAIR_BLOCK, min(frames, (blk + 1) * PAIR_BLOCK)
+            cd = changed[f0:f1].any(axis=0)
+            old = self.hits.pop(blk, None)
+            if old is not None:
+                ff, i, j = old
+                stay = ~(cd[i] | cd[j])
+                old = (ff[stay], i[stay], j[stay])
+            mv = moved[f0:f1].any(axis=0)
+            new = None
+            if mv.any():
+                self.stats["pair_blocks"] += 1
+                new = _block_worse(q, raw, f0, f1, mv, cd, tol, guard, off)
+            parts = [x for x in (old, new) if x is not None and x[0].size]
+            if parts:
+                self.hits[blk] = tuple(np.concatenate(a) for a in zip(*parts, strict=True))
+            if progress is not None and c % 20 == 0:
+                progress(c, todo.size)
+
+
+def _block_worse(q, raw, f0, f1, mv, cd, tol, guard, off):
+    """(frames, i, j) of the pairs with a drone in ``cd`` that ``q`` brings closer than the raw
+    plan in frames f0..f1 (one k-d tree, see :func:`_pairs_worse`)."""
+    frames = q.shape[0]
+    span = f1 - f0
+    step = curve.norm(np.diff(q[f0:f1], axis=0)).max() if span > 1 else 0.0
+    r = guard - tol + 2.0 * step * (span - 1)
+    pairs = KDTree(q[f0]).query_pairs(r, output_type="ndarray").reshape(-1, 2)
+    pairs = pairs[(mv[pairs[:, 0]] | mv[pairs[:, 1]]) & (cd[pairs[:, 0]] | cd[pairs[:, 1]])]
+    if pairs.shape[0] == 0:
+        return None
+    i, j = pairs[:, 0], pairs[:, 1]
+    dq = curve.norm(q[f0:f1, i] - q[f0:f1, j])  # (span, pairs)
+    dr = curve.norm(raw[f0:f1, i] - raw[f0:f1, j])
+    ff, pp = np.nonzero(dq < np.minimum(dr, guard) - tol)
+    if ff.size and off.size > 1:
+        keep = np.zeros(ff.size, dtype=bool)
+        for s0 in range(0, ff.size, 20_000):
+            fw = np.clip(ff[s0 : s0 + 20_000, None] + f0 + off, 0, frames - 1)
+            ii, jj = i[pp[s0 : s0 + 20_000]], j[pp[s0 : s0 + 20_000]]
+            dmin = curve.norm(raw[fw, ii[:, None]] - raw[fw, jj[:, None]]).min(axis=1)
+            keep[s0 : s0 + 20_000] = dq[ff[s0 : s0 + 20_000], pp[s0 : s0 + 20_000]] < (
+                np.minimum(dmin, guard) - tol
+            )
+        ff, pp = ff[keep], pp[keep]
+    return ff + f0, i[pp], j[pp]
+
+
 def _shift(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(F, n) distances |a - b| frame by frame, in chunks (no full-size temporary)."""
     out = np.empty(a.shape[:2])
@@ -330,6 +466,7 @@ def smooth_frames(
     guard_sep: float = 5.0,
     guard_obs: float = 5.0,
     progress: Progress | None = None,
+    incremental: bool = True,
 ) -> tuple[np.ndarray, dict]:
     """Smooth a (frames, n, 3) path along the frames, never closer than the raw one.
 
@@ -337,6 +474,9 @@ def smooth_frames(
     pair of drones is at least ``min(m, guard_sep) - tolerance_m`` apart, where ``m`` is the
     pair's smallest raw distance within 2 sigma frames, and every drone is as far from every
     obstacle in the same sense (``guard_obs``). The result may be ``raw`` itself (do not modify).
+    ``incremental`` (default) re-checks each round only what changed (:class:`_Recheck`);
+    False recomputes everything every round with :func:`_worse_than_raw` (the reference: the
+    two give the same frames).
     """
     frames, n, _ = raw.shape
     stats = {"sigma_iterations": float(sigma), "rounds": 0, "raw_fraction": 0.0}
@@ -350,12 +490,16 @@ def smooth_frames(
     core_r = math.ceil(0.5 * sigma)
     window = math.ceil(2 * sigma)
     q = s
+    recheck = _Recheck(raw, shift, obstacles, tolerance_m, guard_sep, guard_obs, window)
     for rnd in range(1, 40):
         q = _blend(raw, s, w)
         part = scaled_progress(progress, 100 * (1 - 0.5 ** (rnd - 1)), 100 * (1 - 0.5**rnd))
-        bad = _worse_than_raw(
-            q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift
-        )
+        if incremental:
+            bad = recheck(q, w, part)
+        else:
+            bad = _worse_than_raw(
+                q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift
+            )
         stats["rounds"] = rnd
         if not bad.any():
             break
@@ -532,7 +676,12 @@ def _sample_path(q, m, profile: Profile, times: np.ndarray) -> np.ndarray:
     segs = q.shape[0] - 1
     k = np.clip(np.floor(s).astype(np.intp), 0, segs - 1)
     lam = (s - k)[:, None, None]
-    return curve.hermite(q[k], q[k + 1], m[k], m[k + 1], 1.0, lam)
+    out = np.empty((times.size, q.shape[1], 3))
+    per = max(1, _CHUNK_POINTS // max(1, q.shape[1]))  # samples per chunk (bounds temporaries)
+    for a in range(0, times.size, per):
+        kk, ll = k[a : a + per], lam[a : a + per]
+        out[a : a + per] = curve.hermite(q[kk], q[kk + 1], m[kk], m[kk + 1], 1.0, ll)
+    return out
 
 
 def _sample_velocity(q, m, profile: Profile, times: np.ndarray, stretch: float) -> np.ndarray:

@@ -1,0 +1,112 @@
+"""The fast paths of timing, takeoff and loading at scale give what the slow paths give (issue 10).
+
+Small synthetic shows (a few hundred drones); every comparison is exact (the same frames, the
+same spots, the same verdict), never timed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyform import timing
+from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance, clearance_bound
+
+
+def _zigzag_block(n_side=12, frames=240, spacing=2.6, seed=0):
+    """A block of n_side^2 drones flying 60 m along x with a zig-zag of a few cm per iteration
+    and a slow lateral wobble, so that smoothing moves drones toward each other and the
+    obstacles."""
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(n_side), np.arange(n_side)), -1).reshape(-1, 2) * spacing
+    n = g.shape[0]
+    u = np.linspace(0.0, 1.0, frames)[:, None]
+    x = g[None, :, 0] + 60.0 * u
+    y = g[None, :, 1] + 1.5 * np.sin(2 * np.pi * (3 * u + rng.random(n)[None]))
+    z = np.full((frames, n), 10.0) + 0.5 * np.sin(2 * np.pi * (2 * u + rng.random(n)[None]))
+    raw = np.stack([x, y, z], axis=2)
+    raw[1:-1:2] += rng.normal(0.0, 0.08, size=raw[1:-1:2].shape)
+    return raw
+
+
+OBSTACLES = ObstacleArrays.of(
+    [Cylinder(30.0, 10.0, 1.5, 30.0), Cone(45.0, 20.0, 3.0, 12.0), Cylinder(20.0, 28.0, 1.0, 9.0)]
+)
+
+
+def test_clearance_bound_is_below_the_clearance_wherever_positive():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([0, 0, -1], [60, 40, 35], size=(5000, 3))
+    lb = clearance_bound(pts, OBSTACLES)
+    c = clearance(pts, OBSTACLES)
+    pos = lb > 0
+    assert pos.mean() > 0.5 and np.all(c[pos] >= lb[pos] - 1e-12)
+    # the cone's apex region: above its top the bound is the height difference, exact on the axis
+    assert clearance_bound(np.array([[45.0, 20.0, 15.0]]), OBSTACLES)[0, 1] == 3.0
+
+
+def test_incremental_recheck_gives_the_reference_frames():
+    raw = _zigzag_block(spacing=2.2)
+    rounds = []
+    for guard_sep in (3.0, 0.5):  # pairs and obstacles; obstacles alone
+        q_fast, st_fast = timing.smooth_frames(raw, 10.0, OBSTACLES, 0.005, guard_sep, 3.0)
+        q_ref, st_ref = timing.smooth_frames(
+            raw, 10.0, OBSTACLES, 0.005, guard_sep, 3.0, incremental=False
+        )
+        assert 0 < st_ref["raw_fraction"] < 0.5  # the re-check bites
+        assert st_fast["rounds"] == st_ref["rounds"]
+        assert np.array_equal(q_fast, q_ref)
+        rounds.append(st_ref["rounds"])
+    assert rounds[0] >= 5  # past the windowed rounds, into the drone-by-drone ones
+
+
+def _ground_spots_reference(points, min_distance, spacing=None, obstacles=None, need=0.0):
+    """ground_spots as it was (every moved drone against every spot so far): the reference."""
+    from scipy.spatial import KDTree
+
+    from skyform.takeoff import GRID_FACTOR, _column_clearance, clear_columns
+
+    xy = clear_columns(np.asarray(points, dtype=np.float64)[:, :2], obstacles, need)
+    n = xy.shape[0]
+    moved = np.zeros(n, dtype=bool)
+    pairs = KDTree(xy).query_pairs(min_distance * (1 - 1e-9), output_type="ndarray")
+    if pairs.size == 0:
+        return xy, moved
+    sp = max(float(spacing) if spacing is not None else GRID_FACTOR * min_distance, min_distance)
+    clash = np.unique(pairs[:, 1])
+    moved[clash] = True
+    taken = KDTree(np.array([xy[i] for i in range(n) if not moved[i]]))
+    extra = []
+    for i in clash.tolist():
+        c = np.round(xy[i] / sp)
+        for ring in range(0, 10_000):
+            rng = np.arange(-ring, ring + 1)
+            gx, gy = np.meshgrid(rng, rng)
+            edge = (np.abs(gx) == ring) | (np.abs(gy) == ring)
+            cand = (c + np.stack([gx[edge], gy[edge]], axis=1)) * sp
+            cand = cand[np.argsort(np.linalg.norm(cand - xy[i], axis=1))]
+            d, _ = taken.query(cand)
+            ok = (d >= min_distance) & (_column_clearance(obstacles, cand) >= need)
+            if extra:
+                ok &= np.linalg.norm(cand[:, None] - np.array(extra)[None], axis=2).min(1) >= (
+                    min_distance
+                )
+            if ok.any():
+                extra.append(cand[np.argmax(ok)])
+                xy[i] = extra[-1]
+                break
+    return xy, moved
+
+
+def test_ground_spots_give_the_reference_spots():
+    from skyform.takeoff import ground_spots
+
+    rng = np.random.default_rng(5)
+    # 5 layers of a 7 x 7 block (columns of stacked drones clash) and a few loose drones
+    g = np.stack(np.meshgrid(np.arange(7), np.arange(7), np.arange(5)), -1).reshape(-1, 3) * 3.0
+    loose = rng.uniform([0, 0, 10], [30, 30, 20], (40, 3))
+    pts = np.vstack([g + np.array([0.0, 0.0, 10.0]), loose])
+    obs = ObstacleArrays.of([Cylinder(9.0, 9.0, 2.0, 40.0)])
+    for spacing in (None, 2.0):  # 1.25 x min_distance; exactly min_distance
+        xy, moved = ground_spots(pts, 2.0, spacing, obs, 0.5)
+        ref_xy, ref_moved = _ground_spots_reference(pts, 2.0, spacing, obs, 0.5)
+        assert moved.sum() > 150
+        assert np.array_equal(moved, ref_moved) and np.array_equal(xy, ref_xy)
