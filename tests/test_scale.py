@@ -110,3 +110,52 @@ def test_ground_spots_give_the_reference_spots():
         ref_xy, ref_moved = _ground_spots_reference(pts, 2.0, spacing, obs, 0.5)
         assert moved.sum() > 150
         assert np.array_equal(moved, ref_moved) and np.array_equal(xy, ref_xy)
+
+
+def _formation_show(n_side=10, seed=1, crossers=True):
+    """A block of n_side^2 drones 2.2 m apart cruising 80 m together in long pieces (one every
+    4 s) while every drone wobbles by its own small motion; two drones cross the block."""
+    from skyform.timing import TimedShow
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(n_side), np.arange(n_side)), -1).reshape(-1, 2) * 2.2
+    n = g.shape[0]
+    t = np.arange(0.0, 41.0, 4.0)
+    u = (t / t[-1])[:, None]
+    s = u * u * (3 - 2 * u)
+    x = g[None, :, 0] + 80.0 * s + 0.4 * np.sin(2 * np.pi * (u + rng.random(n)))
+    y = g[None, :, 1] + 0.4 * np.cos(2 * np.pi * (2 * u + rng.random(n)))
+    z = np.full((t.size, n), 20.0) + 0.3 * rng.standard_normal((t.size, n))
+    z[0], z[-1] = 20.0, 20.0
+    pos = np.stack([x, y, z], axis=2)
+    # two crossers through the block's middle, level with it, from opposite sides
+    c = g.mean(axis=0)
+    cross = np.stack(
+        [np.stack([40 + c[0] + 60 * (0.5 - u[:, 0]), np.full(t.size, c[1] + 1.1),
+                   np.full(t.size, 20.0 + 0.5 * k)], axis=1) for k in (0, 1)],
+        axis=1,
+    )  # fmt: skip
+    if crossers:
+        pos = np.concatenate([pos, cross], axis=1)
+    n = pos.shape[1]
+    return TimedShow(t, pos, tuple(f"d{i}" for i in range(n)), ("#ffffff",) * n, float(t[-1]))
+
+
+def test_common_motion_pair_search_gives_the_reference_report():
+    from skyform.safety import SafetyLimits, check_show
+
+    lim = SafetyLimits(max_speed_xy=50, max_speed_z=50, max_acceleration=50)
+    plain, crossed = _formation_show(crossers=False), _formation_show()
+    verdicts = []
+    for show, obs, min_distance in (
+        (plain, None, 1.0),
+        (plain, None, 2.0),
+        (crossed, OBSTACLES, 2.0),
+    ):
+        lim_d = lim.with_overrides(min_distance=min_distance)
+        fast = check_show(show, obs, lim_d).to_dict()
+        ref = check_show(show, obs, lim_d, common_motion=False).to_dict()
+        fast.pop("check_time_s"), ref.pop("check_time_s")
+        assert fast == ref
+        verdicts.append((ref["safe"], ref["total_violations"]))
+    assert verdicts[0] == (True, 0) and not verdicts[1][0] and verdicts[2][1] > 10

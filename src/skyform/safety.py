@@ -258,11 +258,50 @@ def _chord_closest(ra: np.ndarray, rb: np.ndarray):
 # --- separation ---------------------------------------------------------------------------
 
 
-def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None):
+SMALL_SHARE = 0.9  # drones searched together at the radius of this quantile (the rest alone)
+
+
+def _candidate_pairs(mid, rad, thr, common_motion: bool) -> np.ndarray:
+    """(p, 2) pairs i < j of one piece with ``|mid_i - mid_j| <= thr + rad_i + rad_j`` (and
+    possibly some more): every pair whose chord bound can be at most ``thr``.
+
+    ``common_motion`` False: one k-d tree query at ``thr + 2 max(rad)``. True: the drones with
+    ``rad`` up to its SMALL_SHARE quantile ``r0`` are paired at ``thr + 2 r0``, and each of the
+    others searches the tree alone at ``thr + rad_i + max(rad)``; never an n x n matrix."""
+    tree = KDTree(mid, balanced_tree=False, compact_nodes=False)
+    rmax = float(rad.max())
+    r0 = float(np.quantile(rad, SMALL_SHARE)) if common_motion else rmax
+    pairs = tree.query_pairs(thr + 2.0 * r0, output_type="ndarray").reshape(-1, 2)
+    big = np.nonzero(rad > r0)[0]
+    if big.size:
+        hits = tree.query_ball_point(mid[big], thr + rad[big] + rmax, return_sorted=False)
+        cnt = np.fromiter((len(x) for x in hits), np.intp, big.size)
+        if cnt.sum():
+            other = np.concatenate([np.asarray(x, dtype=np.intp) for x in hits if len(x)])
+            me = np.repeat(big, cnt)
+            a, b = np.minimum(me, other), np.maximum(me, other)
+            extra = np.stack([a, b], axis=1)[a != b]
+            pairs = np.unique(np.concatenate([pairs, extra]), axis=0)
+    if pairs.shape[0] and common_motion:
+        i, j = pairs[:, 0], pairs[:, 1]
+        pairs = pairs[curve.norm(mid[i] - mid[j]) <= thr + rad[i] + rad[j]]
+    return pairs
+
+
+def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
+                common_motion: bool = True):  # fmt: skip
     """Per piece and candidate pair, a lower bound of the distance (refined where undecided).
 
     Returns arrays (i, j, seg, lower_bound, time_of_min) of every pair-piece whose bound is
     below ``limit`` (violations), and the smallest bound found overall with its pair and time.
+
+    Candidates: a pair's chord bound is at least ``|mid_i - mid_j| - |d_i - d_j| / 2 - e_i - e_j``
+    (``mid`` the chord's midpoint, ``d`` its displacement, ``e`` the curve's deviation from it),
+    and ``|d_i - d_j| <= |d_i - c| + |d_j - c|`` for any common ``c``. With ``common_motion``
+    (default) ``c`` is the piece's median displacement, so a formation flying together is
+    searched at short radii however long the piece; False: ``c = 0`` (the reference). Both find
+    every pair whose bound can be at most the search threshold, so the verdict and the reported
+    minimum are the same (docs/method.md, "Safety check").
     """
     rows = []  # violations
     best = (math.inf, -1, -1, 0.0)
@@ -273,11 +312,13 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None):
         pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
         e = hh * hh / 8.0 * acc_max[s]  # (n,) deviation of each drone from its chord
         mid = 0.5 * (pa + pb)
-        rad = 0.5 * curve.norm(pb - pa) + e
+        d = pb - pa
+        if common_motion:
+            d = d - np.median(d, axis=0)
+        rad = 0.5 * curve.norm(d) + e
         # pairs that could be too close, or closer than the closest so far (for the report)
-        r = max(limit, min(REPORT_FACTOR * limit, best[0])) + 2.0 * float(rad.max())
-        tree = KDTree(mid, balanced_tree=False, compact_nodes=False)
-        pairs = tree.query_pairs(r, output_type="ndarray").reshape(-1, 2)
+        thr = max(limit, min(REPORT_FACTOR * limit, best[0]))
+        pairs = _candidate_pairs(mid, rad, thr, common_motion)
         i, j = pairs[:, 0], pairs[:, 1]
         if i.size:
             ra, rb = pa[i] - pa[j], pb[i] - pb[j]
@@ -468,6 +509,7 @@ def check_show(
     obstacles=None,
     limits: SafetyLimits | None = None,
     progress: Progress | None = None,
+    common_motion: bool = True,
 ) -> SafetyReport:
     """Check a timed show against the limits over the whole flown curve.
 
@@ -480,6 +522,9 @@ def check_show(
         Default ``SafetyLimits()``.
     progress : callable, optional
         ``progress(done, total)`` while the pairs are searched.
+    common_motion : bool
+        Search candidate pairs relative to each piece's median motion (default; see
+        :func:`_separation`); False: by absolute motion (the reference, same verdict).
 
     Returns
     -------
@@ -559,7 +604,7 @@ def check_show(
                 rr, cc, oo = np.nonzero(bad)
                 cl_rows.append((cc, oo, rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo])))
     pair_rows, pair_best = _separation(
-        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100)
+        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100), common_motion
     )
 
     checks: list[Check] = []
