@@ -34,7 +34,8 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import KDTree
 
 from . import curve
-from .obstacles import ObstacleArrays, clearance
+from ._jit import njit
+from .obstacles import ObstacleArrays, clearance, clearance_normal_one
 from .scenario import LimitsSpec
 from .types import Progress
 
@@ -348,39 +349,23 @@ class _Recheck:
         return bad
 
     def _obstacles(self, q, disp, changed) -> None:
-        from .obstacles import clearance_bound, clearance_to
-
-        obs, raw, tol, guard = self.obstacles, self.raw, self.tol, self.guard_obs
-        frames = q.shape[0]
+        obs, tol = self.obstacles, self.tol
         fi, di = np.nonzero(changed)
         self.bad_obs[fi, di] = False
         keep = disp[fi, di] > tol  # a 1-Lipschitz clearance drops by more than tol only here
-        fi, di = fi[keep], di[keep]
-        per = max(1, _CHUNK_POINTS // obs.m)
-        off = np.arange(-self.window, self.window + 1) if self.window > 0 else None
-        for s0 in range(0, fi.size, per):
-            f, d = fi[s0 : s0 + per], di[s0 : s0 + per]
-            lb = clearance_bound(q[f, d], obs)
-            # a pair (point, obstacle) can only be worse where its lower bound is below
-            # guard - tol (the 1e-9: float rounding of the exact clearance)
-            pt, oj = np.nonzero((lb <= 0.0) | (lb - 1e-9 < guard - tol))
-            self.stats["obstacle_skipped"] += int(lb.size - pt.size)
-            self.stats["obstacle_exact"] += int(pt.size)
-            if pt.size == 0:
-                continue
-            ff, dd = f[pt], d[pt]
-            cq = clearance_to(q[ff, dd], obs, oj)
-            if off is None:
-                cr = clearance_to(raw[ff, dd], obs, oj)
-                worse = cq < np.minimum(cr, guard) - tol
-            else:
-                # the raw plan's smallest clearance near that frame (the frame itself included)
-                fw = np.clip(ff[:, None] + off, 0, frames - 1)
-                crw = clearance_to(
-                    raw[fw, dd[:, None]].reshape(-1, 3), obs, np.repeat(oj, off.size)
-                ).reshape(pt.size, off.size)
-                worse = cq < np.minimum(crw.min(axis=1), guard) - tol
-            self.bad_obs[ff[worse], dd[worse]] = True
+        fi = np.ascontiguousarray(fi[keep], dtype=np.int64)
+        di = np.ascontiguousarray(di[keep], dtype=np.int64)
+        if fi.size == 0:
+            return
+        out = np.zeros(fi.size, dtype=np.bool_)
+        counts = np.zeros(2, dtype=np.int64)
+        _obstacles_closer(
+            q, self.raw, fi, di, *obs.table, float(tol), float(self.guard_obs), self.window,
+            out, counts,
+        )  # fmt: skip
+        self.stats["obstacle_exact"] += int(counts[0])
+        self.stats["obstacle_skipped"] += int(counts[1])
+        self.bad_obs[fi[out], di[out]] = True
 
     def _pairs(self, q, moved, changed, progress) -> None:
         raw, tol, guard, window = self.raw, self.tol, self.guard_sep, self.window
@@ -411,10 +396,40 @@ class _Recheck:
                 progress(c, todo.size)
 
 
+@njit
+def _obstacles_closer(q, raw, fi, di, oi, of, poly, tol, guard, window, out, counts):
+    """out[k]: drone ``di[k]`` at frame ``fi[k]`` is, in ``q``, closer to some obstacle than
+    ``min(raw clearance, guard) - tol`` (the raw one the smallest within ``window`` frames).
+    An obstacle is skipped where the distance to its bounding cylinder (a lower bound of the
+    clearance, :func:`skyform.obstacles.clearance_bound`) is at least ``guard - tol`` (with
+    1e-9 for rounding). counts: exact clearances computed, obstacles skipped."""
+    frames = q.shape[0]
+    m = oi.shape[0]
+    for k in range(fi.shape[0]):
+        f = fi[k]
+        d = di[k]
+        x, y, z = q[f, d, 0], q[f, d, 1], q[f, d, 2]
+        for o in range(m):
+            dxy = max(np.hypot(x - of[o, 0], y - of[o, 1]) - of[o, 2], 0.0)
+            dz = max(z - of[o, 3], -z, 0.0)
+            lb = np.hypot(dxy, dz)
+            if lb > 0.0 and lb - 1e-9 >= guard - tol:
+                counts[1] += 1
+                continue
+            counts[0] += 1
+            cq = clearance_normal_one(oi, of, poly, o, x, y, z)[0]
+            cr = np.inf
+            for g in range(max(0, f - window), min(frames - 1, f + window) + 1):
+                c = clearance_normal_one(oi, of, poly, o, raw[g, d, 0], raw[g, d, 1], raw[g, d, 2])
+                cr = min(cr, c[0])
+            if cq < min(cr, guard) - tol:
+                out[k] = True
+                break
+
+
 def _block_worse(q, raw, f0, f1, mv, cd, tol, guard, off):
     """(frames, i, j) of the pairs with a drone in ``cd`` that ``q`` brings closer than the raw
-    plan in frames f0..f1 (one k-d tree, see :func:`_pairs_worse`)."""
-    frames = q.shape[0]
+    plan in frames f0..f1 (one k-d tree, see :func:`_pairs_worse`; the same test, compiled)."""
     span = f1 - f0
     step = curve.norm(np.diff(q[f0:f1], axis=0)).max() if span > 1 else 0.0
     r = guard - tol + 2.0 * step * (span - 1)
@@ -422,21 +437,49 @@ def _block_worse(q, raw, f0, f1, mv, cd, tol, guard, off):
     pairs = pairs[(mv[pairs[:, 0]] | mv[pairs[:, 1]]) & (cd[pairs[:, 0]] | cd[pairs[:, 1]])]
     if pairs.shape[0] == 0:
         return None
-    i, j = pairs[:, 0], pairs[:, 1]
-    dq = curve.norm(q[f0:f1, i] - q[f0:f1, j])  # (span, pairs)
-    dr = curve.norm(raw[f0:f1, i] - raw[f0:f1, j])
-    ff, pp = np.nonzero(dq < np.minimum(dr, guard) - tol)
-    if ff.size and off.size > 1:
-        keep = np.zeros(ff.size, dtype=bool)
-        for s0 in range(0, ff.size, 20_000):
-            fw = np.clip(ff[s0 : s0 + 20_000, None] + f0 + off, 0, frames - 1)
-            ii, jj = i[pp[s0 : s0 + 20_000]], j[pp[s0 : s0 + 20_000]]
-            dmin = curve.norm(raw[fw, ii[:, None]] - raw[fw, jj[:, None]]).min(axis=1)
-            keep[s0 : s0 + 20_000] = dq[ff[s0 : s0 + 20_000], pp[s0 : s0 + 20_000]] < (
-                np.minimum(dmin, guard) - tol
-            )
-        ff, pp = ff[keep], pp[keep]
-    return ff + f0, i[pp], j[pp]
+    i = np.ascontiguousarray(pairs[:, 0], dtype=np.int64)
+    j = np.ascontiguousarray(pairs[:, 1], dtype=np.int64)
+    window = int(off.size // 2) if off.size > 1 else 0
+    out_f = np.empty(i.size * span, dtype=np.int64)
+    out_p = np.empty(i.size * span, dtype=np.int64)
+    k = _pairs_closer(q, raw, f0, f1, i, j, float(tol), float(guard), window, out_f, out_p)
+    return out_f[:k], i[out_p[:k]], j[out_p[:k]]
+
+
+@njit
+def _pairs_closer(q, raw, f0, f1, i, j, tol, guard, window, out_f, out_p):
+    """Frames f0..f1 and pairs (i, j) where ``|q_i - q_j| < min(raw distance, guard) - tol``,
+    and with ``window`` > 0 also below the raw pair's smallest distance within ``window``
+    frames; written to out_f, out_p (frame, pair index); returns their count."""
+    frames = q.shape[0]
+    k = 0
+    for p in range(i.shape[0]):
+        a = i[p]
+        b = j[p]
+        for f in range(f0, f1):
+            dx = q[f, a, 0] - q[f, b, 0]
+            dy = q[f, a, 1] - q[f, b, 1]
+            dz = q[f, a, 2] - q[f, b, 2]
+            dq = np.sqrt(dx * dx + dy * dy + dz * dz)
+            ex = raw[f, a, 0] - raw[f, b, 0]
+            ey = raw[f, a, 1] - raw[f, b, 1]
+            ez = raw[f, a, 2] - raw[f, b, 2]
+            dr = np.sqrt(ex * ex + ey * ey + ez * ez)
+            if not dq < min(dr, guard) - tol:
+                continue
+            if window > 0:
+                dmin = np.inf
+                for g in range(max(0, f - window), min(frames - 1, f + window) + 1):
+                    ex = raw[g, a, 0] - raw[g, b, 0]
+                    ey = raw[g, a, 1] - raw[g, b, 1]
+                    ez = raw[g, a, 2] - raw[g, b, 2]
+                    dmin = min(dmin, np.sqrt(ex * ex + ey * ey + ez * ez))
+                if not dq < min(dmin, guard) - tol:
+                    continue
+            out_f[k] = f
+            out_p[k] = p
+            k += 1
+    return k
 
 
 def _shift(a: np.ndarray, b: np.ndarray) -> np.ndarray:
