@@ -1,6 +1,14 @@
 """How long timing and the safety check take for big shows. Prints one JSON object.
 
     PYTHONPATH=src python benchmarks/check_scale.py [--drones 10000] [--seconds 60]
+    PYTHONPATH=src python benchmarks/check_scale.py --result DIR [--export]
+
+With ``--result DIR`` (a folder of ``skyform run --out``, e.g. of ``show-10k``) it runs what
+``skyform check DIR`` runs instead, phase by phase (load, timing, takeoff and landing, fit,
+check, flight metrics), and prints each phase's wall time, the verdict, the closest pair and
+clearance, the process's peak RSS and the load average before and after; ``--export`` also
+writes the ``.skyc`` (the CSV ZIP above 5,000 drones, Skybrush's limit per file) to a temporary
+folder and times that.
 
 The show: drones on a square grid (3.5 m spacing) at 20 m fly to a grid rotated by 90 degrees
 and lifted to 40 m, each along a straight line with a smooth start and stop; three cylinders
@@ -12,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -37,6 +46,83 @@ def grid_show(n: int, seconds: float, rate: float = 5.0):
     return TimedShow(t, pos, tuple(f"d{i:05d}" for i in range(n)), ("#ffffff",) * n, t[-1])
 
 
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def _rss_gb() -> float:
+    import resource
+
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 3)
+
+
+def result_benchmark(folder: str, export: bool) -> dict:
+    """``skyform check FOLDER`` (pipeline.fly) phase by phase, then optionally the export."""
+    from skyform import pipeline
+    from skyform.fit import fit_show
+    from skyform.flight_metrics import flight_metrics
+    from skyform.safety import check_show
+    from skyform.takeoff import with_takeoff_and_landing
+
+    out: dict = {"result": folder, "load_before": _load(), "phases_s": {}}
+    ph = out["phases_s"]
+    t_all = time.perf_counter()
+    t0 = time.perf_counter()
+    res = pipeline.load(folder)
+    ph["load"] = round(time.perf_counter() - t0, 2)
+    lim = res.scenario.limits
+    t0 = time.perf_counter()
+    timed = pipeline.time_plan(res, lim, ground=False, fit_tolerance_m=None)
+    ph["timing"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    timed = with_takeoff_and_landing(timed, res, lim)
+    ph["takeoff_landing"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    show = fit_show(timed, pipeline.DEFAULT_FIT_TOLERANCE_M, lim)
+    ph["fit"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    rep = check_show(show, res.setup.obstacles, lim)
+    ph["check"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    fm = flight_metrics(res, show)
+    ph["flight_metrics"] = round(time.perf_counter() - t0, 2)
+    out["total_s"] = round(time.perf_counter() - t_all, 2)
+    sep = next(c for c in rep.checks if c.name == "separation")
+    clr = next(c for c in rep.checks if c.name == "clearance")
+    out.update(
+        drones=rep.drones,
+        samples_timed=int(timed.n_samples),
+        pieces=int(show.n_samples - 1),
+        flight_s=round(show.duration, 2),
+        safe=rep.safe,
+        failed=[c.name for c in rep.failed()],
+        min_separation_m=sep.worst,
+        min_clearance_m=clr.worst,
+        limits={"min_distance": lim.min_distance, "min_clearance": lim.min_clearance},
+        timing=timed.info.get("method"),
+        duration_ratio=fm.get("duration_ratio"),
+    )
+    if export:
+        import tempfile
+
+        from skyform import export as ex
+
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            if show.n_drones <= ex.SKYC_MAX_DRONES:
+                ex.check_sizes(show)
+                path = ex.write_skyc(show, Path(tmp) / "show.skyc", lim, title=res.scenario.name)
+            else:  # Skybrush takes at most SKYC_MAX_DRONES per .skyc: the CSV ZIP
+                path = Path(tmp) / "show.zip"
+                ex.write_csv_zip(show, path, None, pipeline.DEFAULT_RATE_HZ)
+            ph["export_write"] = round(time.perf_counter() - t0, 2)
+            out["export_file"] = path.name
+            out["export_bytes"] = path.stat().st_size
+    out["max_rss_gb"] = _rss_gb()
+    out["load_after"] = _load()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--drones", type=int, default=10_000)
@@ -44,7 +130,12 @@ def main() -> None:
     ap.add_argument(
         "--timing", action="store_true", help="also time time_result and the pipeline on a plan"
     )
+    ap.add_argument("--result", help="a result folder: time `skyform check` on it, phase by phase")
+    ap.add_argument("--export", action="store_true", help="with --result: also write the show file")
     args = ap.parse_args()
+    if args.result:
+        print(json.dumps(result_benchmark(args.result, args.export)))
+        return
     from skyform.obstacles import Cylinder
     from skyform.safety import SafetyLimits, check_show
 

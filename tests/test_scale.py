@@ -159,3 +159,25 @@ def test_common_motion_pair_search_gives_the_reference_report():
         assert fast == ref
         verdicts.append((ref["safe"], ref["total_violations"]))
     assert verdicts[0] == (True, 0) and not verdicts[1][0] and verdicts[2][1] > 10
+
+
+def test_compiled_curve_maxima_equal_the_numpy_bounds():
+    show = _formation_show()
+    v = show.curve_velocities()
+    fast = timing.curve_maxima(show.times, show.positions, v)
+    ref = timing._curve_maxima_numpy(show.times, show.positions, v)
+    assert fast == ref and min(fast) > 0
+
+
+def test_compiled_sampling_equals_the_numpy_hermite():
+    from skyform import curve
+
+    raw = _zigzag_block(n_side=4, frames=60)
+    m = timing._tangents(raw)
+    prof = timing.path_profile(raw, 8.0, 3.0, 4.0)
+    times = np.linspace(0.0, prof.duration, 97)
+    s = prof.s_at(times)
+    k = np.clip(np.floor(s).astype(np.intp), 0, raw.shape[0] - 2)
+    lam = (s - k)[:, None, None]
+    ref = curve.hermite(raw[k], raw[k + 1], m[k], m[k + 1], 1.0, lam)
+    assert np.array_equal(timing._sample_path(raw, m, prof, times), ref)

@@ -718,12 +718,31 @@ def _sample_path(q, m, profile: Profile, times: np.ndarray) -> np.ndarray:
     s = profile.s_at(times)
     segs = q.shape[0] - 1
     k = np.clip(np.floor(s).astype(np.intp), 0, segs - 1)
-    lam = (s - k)[:, None, None]
-    out = np.empty((times.size, q.shape[1], 3))
-    per = max(1, _CHUNK_POINTS // max(1, q.shape[1]))  # samples per chunk (bounds temporaries)
-    for a in range(0, times.size, per):
-        kk, ll = k[a : a + per], lam[a : a + per]
-        out[a : a + per] = curve.hermite(q[kk], q[kk + 1], m[kk], m[kk + 1], 1.0, ll)
+    lam = np.ascontiguousarray(s - k, dtype=np.float64)
+    return _hermite_rows(
+        np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(m, dtype=np.float64),
+        k.astype(np.int64), lam,
+    )  # fmt: skip
+
+
+@njit
+def _hermite_rows(q, m, k, lam):
+    """(len(k), n, 3): :func:`skyform.curve.hermite` of piece ``k[r]`` (h = 1) at ``lam[r]``."""
+    out = np.empty((k.shape[0], q.shape[1], 3))
+    for r in range(k.shape[0]):
+        a = k[r]
+        u = lam[r]
+        u2 = u * u
+        u3 = u2 * u
+        c0 = 2 * u3 - 3 * u2 + 1
+        c1 = (u3 - 2 * u2 + u) * 1.0
+        c2 = -2 * u3 + 3 * u2
+        c3 = (u3 - u2) * 1.0
+        for i in range(q.shape[1]):
+            for c in range(3):
+                out[r, i, c] = (
+                    c0 * q[a, i, c] + c1 * m[a, i, c] + c2 * q[a + 1, i, c] + c3 * m[a + 1, i, c]
+                )
     return out
 
 
@@ -740,7 +759,47 @@ def _sample_velocity(q, m, profile: Profile, times: np.ndarray, stretch: float) 
 
 def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarray):
     """Largest horizontal speed, vertical speed and acceleration on the flown curve
-    (bounds, see :func:`skyform.curve.segment_bounds`)."""
+    (bounds, see :func:`skyform.curve.segment_bounds`; the same arithmetic, compiled)."""
+    if positions.shape[0] < 2:
+        return 0.0, 0.0, 0.0
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    p = np.ascontiguousarray(positions, dtype=np.float64)
+    v = np.ascontiguousarray(velocities, dtype=np.float64)
+    sxy, sz, acc = _curve_maxima(t, p, v)
+    return float(sxy), float(sz), float(acc)
+
+
+@njit
+def _bounds_axis(pa, pb, va, vb, h):
+    c1 = 3.0 * (pb - pa) / h - va - vb
+    d = (pb - pa) / (h * h)
+    a0 = 6.0 * d - (4.0 * va + 2.0 * vb) / h
+    a1 = -6.0 * d + (2.0 * va + 4.0 * vb) / h
+    return c1, a0, a1
+
+
+@njit
+def _curve_maxima(t, p, v):
+    sxy = 0.0
+    sz = 0.0
+    acc = 0.0
+    for s in range(t.shape[0] - 1):
+        h = t[s + 1] - t[s]
+        for i in range(p.shape[1]):
+            cx, ax0, ax1 = _bounds_axis(p[s, i, 0], p[s + 1, i, 0], v[s, i, 0], v[s + 1, i, 0], h)
+            cy, ay0, ay1 = _bounds_axis(p[s, i, 1], p[s + 1, i, 1], v[s, i, 1], v[s + 1, i, 1], h)
+            cz, az0, az1 = _bounds_axis(p[s, i, 2], p[s + 1, i, 2], v[s, i, 2], v[s + 1, i, 2], h)
+            sxy = max(sxy, np.hypot(v[s, i, 0], v[s, i, 1]), np.hypot(cx, cy),
+                      np.hypot(v[s + 1, i, 0], v[s + 1, i, 1]))  # fmt: skip
+            sz = max(sz, abs(v[s, i, 2]), abs(cz), abs(v[s + 1, i, 2]))
+            n0 = np.sqrt(ax0 * ax0 + ay0 * ay0 + az0 * az0)
+            n1 = np.sqrt(ax1 * ax1 + ay1 * ay1 + az1 * az1)
+            acc = max(acc, n0, n1)
+    return sxy, sz, acc
+
+
+def _curve_maxima_numpy(times, positions, velocities):
+    """:func:`curve_maxima` by :func:`skyform.curve.segment_bounds` in chunks (the reference)."""
     k, n, _ = positions.shape
     if k < 2:
         return 0.0, 0.0, 0.0
