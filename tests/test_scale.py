@@ -181,3 +181,25 @@ def test_compiled_sampling_equals_the_numpy_hermite():
     lam = (s - k)[:, None, None]
     ref = curve.hermite(raw[k], raw[k + 1], m[k], m[k + 1], 1.0, lam)
     assert np.array_equal(timing._sample_path(raw, m, prof, times), ref)
+
+
+def test_loading_without_the_plan_verdict_drops_it_rather_than_trusting_the_file(tmp_path):
+    import json
+
+    from flight_helpers import hand_result
+    from skyform import load_result, save_result
+
+    # two drones flying through each other: the plan is not safe
+    a = np.linspace([0.0, 0.0, 10.0], [20.0, 0.0, 10.0], 41)
+    res = hand_result(np.stack([a, a[::-1]], axis=1))
+    assert res.metrics["safe"] is False
+    save_result(res, tmp_path / "R")
+    m = json.loads((tmp_path / "R" / "metrics.json").read_text())
+    m.update(safe=True, min_separation_continuous_m=9.0)  # a hand-edited verdict
+    (tmp_path / "R" / "metrics.json").write_text(json.dumps(m))
+    full = load_result(tmp_path / "R")
+    assert full.metrics["safe"] is False and full.metrics["min_separation_continuous_m"] == 0.0
+    quick = load_result(tmp_path / "R", plan_safety=False)
+    assert "safe" not in quick.metrics and "min_separation_continuous_m" not in quick.metrics
+    assert quick.metrics["reached"] == full.metrics["reached"] == 2
+    assert np.array_equal(quick.trajectory, full.trajectory)
