@@ -66,26 +66,31 @@ def result_benchmark(folder: str, export: bool) -> dict:
 
     out: dict = {"result": folder, "load_before": _load(), "phases_s": {}}
     ph = out["phases_s"]
+
+    def done(name, t0):
+        ph[name] = round(time.perf_counter() - t0, 2)
+        print(f"{name}: {ph[name]} s, peak RSS {_rss_gb()} GB", file=sys.stderr, flush=True)
+
     t_all = time.perf_counter()
     t0 = time.perf_counter()
     res = pipeline.load(folder)
-    ph["load"] = round(time.perf_counter() - t0, 2)
+    done("load", t0)
     lim = res.scenario.limits
     t0 = time.perf_counter()
     timed = pipeline.time_plan(res, lim, ground=False, fit_tolerance_m=None)
-    ph["timing"] = round(time.perf_counter() - t0, 2)
+    done("timing", t0)
     t0 = time.perf_counter()
     timed = with_takeoff_and_landing(timed, res, lim)
-    ph["takeoff_landing"] = round(time.perf_counter() - t0, 2)
+    done("takeoff_landing", t0)
     t0 = time.perf_counter()
     show = fit_show(timed, pipeline.DEFAULT_FIT_TOLERANCE_M, lim)
-    ph["fit"] = round(time.perf_counter() - t0, 2)
+    done("fit", t0)
     t0 = time.perf_counter()
     rep = check_show(show, res.setup.obstacles, lim)
-    ph["check"] = round(time.perf_counter() - t0, 2)
+    done("check", t0)
     t0 = time.perf_counter()
     fm = flight_metrics(res, show)
-    ph["flight_metrics"] = round(time.perf_counter() - t0, 2)
+    done("flight_metrics", t0)
     out["total_s"] = round(time.perf_counter() - t_all, 2)
     sep = next(c for c in rep.checks if c.name == "separation")
     clr = next(c for c in rep.checks if c.name == "clearance")
@@ -115,7 +120,7 @@ def result_benchmark(folder: str, export: bool) -> dict:
             else:  # Skybrush takes at most SKYC_MAX_DRONES per .skyc: the CSV ZIP
                 path = Path(tmp) / "show.zip"
                 ex.write_csv_zip(show, path, None, pipeline.DEFAULT_RATE_HZ)
-            ph["export_write"] = round(time.perf_counter() - t0, 2)
+            done("export_write", t0)
             out["export_file"] = path.name
             out["export_bytes"] = path.stat().st_size
     out["max_rss_gb"] = _rss_gb()
