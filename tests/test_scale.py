@@ -203,3 +203,13 @@ def test_loading_without_the_plan_verdict_drops_it_rather_than_trusting_the_file
     assert "safe" not in quick.metrics and "min_separation_continuous_m" not in quick.metrics
     assert quick.metrics["reached"] == full.metrics["reached"] == 2
     assert np.array_equal(quick.trajectory, full.trajectory)
+
+
+def test_own_path_time_in_chunks_is_the_whole_fleets():
+    from skyform.flight_metrics import own_path_times
+    from skyform.scenario import LimitsSpec
+
+    raw = _zigzag_block(n_side=5, frames=80)
+    lim = LimitsSpec()
+    whole = float(own_path_times(raw, lim, fill=0.97).max())
+    assert timing.own_path_max(raw, lim, 0.97, per=7) == whole > 0

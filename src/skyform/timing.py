@@ -833,6 +833,7 @@ def _time_path(q: np.ndarray, lim, rate_hz: float, fill: float, exact: bool = Fa
     f_xy = f_z = f_a = float(fill)
     info: dict = {}
     for rnd in range(1, 8):
+        pos = vel = None  # the previous round's samples go before the next are made (memory)
         prof = speed_profile(
             *bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, lim.max_acceleration * f_a
         )
@@ -1036,6 +1037,19 @@ def smoothed_frames(
     return q, {**stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m}
 
 
+def own_path_max(q: np.ndarray, limits: LimitsSpec, fill: float, per: int = 1000) -> float:
+    """The longest of the drones' own-path times on the frames ``q`` [s]
+    (:func:`skyform.flight_metrics.own_path_times`, each drone alone, so computed ``per``
+    drones at a time: the memory of a chunk, not of the show)."""
+    from .flight_metrics import own_path_times
+
+    best = 0.0
+    for a in range(0, q.shape[1], per):
+        own = own_path_times(q[:, a : a + per], limits, fill=fill)
+        best = max(best, float(own.max()) if own.size else 0.0)
+    return best
+
+
 def time_result(
     result,
     limits: LimitsSpec | None = None,
@@ -1110,6 +1124,7 @@ def time_result(
     if progress is not None:
         progress(70, 100)
     times, pos, vel, info["profile"] = _time_path(q, lim, rate_hz, fill)
+    info["own_path_time_s"] = own_path_max(q, lim, fill)
     if progress is not None:
         progress(100, 100)
     return TimedShow(
