@@ -213,3 +213,34 @@ def test_own_path_time_in_chunks_is_the_whole_fleets():
     lim = LimitsSpec()
     whole = float(own_path_times(raw, lim, fill=0.97).max())
     assert timing.own_path_max(raw, lim, 0.97, per=7) == whole > 0
+
+
+def test_compiled_fit_keeps_the_reference_knots(monkeypatch):
+    from skyform import fit
+    from skyform.scenario import LimitsSpec
+    from skyform.timing import time_frames
+
+    raw = _zigzag_block(n_side=6, frames=200)
+    show = time_frames(raw[::4], LimitsSpec())
+    lim = LimitsSpec()
+    got = [fit.fit_knots(show, tol, lim) for tol in (0.01, 0.05, 0.3)]
+    monkeypatch.setattr(fit, "_interval_ok", fit._interval_ok_numpy)
+    ref = [fit.fit_knots(show, tol, lim) for tol in (0.01, 0.05, 0.3)]
+    assert all(np.array_equal(g, r) for g, r in zip(got, ref, strict=True))
+    assert len(ref[0]) > len(ref[2]) > 2  # the tolerance decides
+
+
+def test_compiled_profile_velocity_equals_the_numpy_hermite():
+    from skyform import curve
+
+    raw = _zigzag_block(n_side=4, frames=60)
+    m = timing._tangents(raw)
+    prof = timing.path_profile(raw, 8.0, 3.0, 4.0)
+    times = np.linspace(0.0, prof.duration * 0.98, 89)
+    stretch = 1.01
+    ts = times * stretch
+    s = prof.s_at(ts)
+    k = np.clip(np.floor(s).astype(np.intp), 0, raw.shape[0] - 2)
+    dp = curve.hermite_velocity(raw[k], raw[k + 1], m[k], m[k + 1], 1.0, (s - k)[:, None, None])
+    ref = dp * (prof.sdot_at(ts) * stretch)[:, None, None]
+    assert np.array_equal(timing._sample_velocity(raw, m, prof, times, stretch), ref)

@@ -24,12 +24,81 @@ from __future__ import annotations
 import numpy as np
 
 from . import curve
+from ._jit import njit
 from .timing import TimedShow
 
 _U = np.array([0.25, 0.5, 0.75])
 
 
 def _interval_ok(p, v, t, a: int, b: int, tol: float, limits) -> bool:
+    """Whether the one piece from knot ``a`` to knot ``b`` fits (module docstring): the
+    deviation test compiled with an early exit (:func:`_within`, the same points and arithmetic
+    as :func:`_interval_ok_numpy`), then the limits."""
+    if not _within(p, v, t, a, b, float(tol)):
+        return False
+    return _limits_ok(p, v, t, a, b, limits)
+
+
+def _limits_ok(p, v, t, a: int, b: int, limits) -> bool:
+    if limits is None:
+        return True
+    h = t[b] - t[a]
+    pa, pb, va, vb = p[a], p[b], v[a], v[b]
+    sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
+    return not (
+        sxy.max() > limits.max_speed_xy
+        or sz.max() > limits.max_speed_z
+        or acc.max() > limits.max_acceleration
+        or zmin.min() < min(limits.min_altitude, float(np.minimum(pa[:, 2], pb[:, 2]).min()))
+        or zmax.max() > limits.max_altitude
+    )
+
+
+@njit
+def _herm(pa, pb, va, vb, h, u):
+    u2 = u * u
+    u3 = u2 * u
+    return (
+        (2 * u3 - 3 * u2 + 1) * pa
+        + (u3 - 2 * u2 + u) * h * va
+        + (-2 * u3 + 3 * u2) * pb
+        + (u3 - u2) * h * vb
+    )
+
+
+@njit
+def _within(p, v, t, a, b, tol):
+    """Every drone's piece a -> b within ``tol`` of the timed curve at the samples a..b and at
+    the quarter points of every timed piece between them (stops at the first that is not)."""
+    h = t[b] - t[a]
+    n = p.shape[1]
+    for i in range(n):
+        for r in range(a, b + 1):
+            for q in range(4):
+                if q > 0 and r == b:
+                    break
+                if q == 0:
+                    tr = t[r]
+                else:
+                    uq = 0.25 * q
+                    tr = t[r] + uq * (t[r + 1] - t[r])
+                uu = (tr - t[a]) / h
+                d2 = 0.0
+                for c in range(3):
+                    f = _herm(p[a, i, c], p[b, i, c], v[a, i, c], v[b, i, c], h, uu)
+                    if q == 0:
+                        ref = p[r, i, c]
+                    else:
+                        hr = t[r + 1] - t[r]
+                        ref = _herm(p[r, i, c], p[r + 1, i, c], v[r, i, c], v[r + 1, i, c], hr, uq)
+                    d2 += (f - ref) * (f - ref)
+                if np.sqrt(d2) > tol:
+                    return False
+    return True
+
+
+def _interval_ok_numpy(p, v, t, a: int, b: int, tol: float, limits) -> bool:
+    """:func:`_interval_ok` in numpy over all drones at once (the reference)."""
     h = t[b] - t[a]
     pa, pb, va, vb = p[a], p[b], v[a], v[b]
     # the timed curve at the samples a..b and inside each of its pieces

@@ -752,9 +752,35 @@ def _sample_velocity(q, m, profile: Profile, times: np.ndarray, stretch: float) 
     s = profile.s_at(ts)
     segs = q.shape[0] - 1
     k = np.clip(np.floor(s).astype(np.intp), 0, segs - 1)
-    lam = (s - k)[:, None, None]
-    dp = curve.hermite_velocity(q[k], q[k + 1], m[k], m[k + 1], 1.0, lam)
-    return dp * (profile.sdot_at(ts) * stretch)[:, None, None]
+    lam = np.ascontiguousarray(s - k, dtype=np.float64)
+    rate = np.ascontiguousarray(profile.sdot_at(ts) * stretch, dtype=np.float64)
+    return _hermite_velocity_rows(
+        np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(m, dtype=np.float64),
+        k.astype(np.int64), lam, rate,
+    )  # fmt: skip
+
+
+@njit
+def _hermite_velocity_rows(q, m, k, lam, rate):
+    """(len(k), n, 3): :func:`skyform.curve.hermite_velocity` of piece ``k[r]`` (h = 1) at
+    ``lam[r]``, times ``rate[r]``."""
+    out = np.empty((k.shape[0], q.shape[1], 3))
+    for r in range(k.shape[0]):
+        a = k[r]
+        u = lam[r]
+        u2 = u * u
+        c0 = 6 * u2 - 6 * u
+        c1 = 3 * u2 - 4 * u + 1
+        c2 = -6 * u2 + 6 * u
+        c3 = 3 * u2 - 2 * u
+        for i in range(q.shape[1]):
+            for c in range(3):
+                dp = (
+                    c0 * q[a, i, c] / 1.0 + c1 * m[a, i, c] + c2 * q[a + 1, i, c] / 1.0
+                    + c3 * m[a + 1, i, c]
+                )  # fmt: skip
+                out[r, i, c] = dp * rate[r]
+    return out
 
 
 def curve_maxima(times: np.ndarray, positions: np.ndarray, velocities: np.ndarray):
