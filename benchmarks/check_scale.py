@@ -88,6 +88,7 @@ def result_benchmark(folder: str, export: bool) -> dict:
     t0 = time.perf_counter()
     rep = check_show(show, res.setup.obstacles, lim)
     done("check", t0)
+    print(*rep.summary_lines(5), sep="\n", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     fm = flight_metrics(res, show)
     done("flight_metrics", t0)

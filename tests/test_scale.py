@@ -244,3 +244,35 @@ def test_compiled_profile_velocity_equals_the_numpy_hermite():
     dp = curve.hermite_velocity(raw[k], raw[k + 1], m[k], m[k + 1], 1.0, (s - k)[:, None, None])
     ref = dp * (prof.sdot_at(ts) * stretch)[:, None, None]
     assert np.array_equal(timing._sample_velocity(raw, m, prof, times, stretch), ref)
+
+
+def test_a_big_fleet_takes_off_by_the_layered_return_backwards(monkeypatch):
+    from flight_helpers import hand_result
+    from skyform import retime
+    from skyform.safety import check_show
+    from skyform.takeoff import with_takeoff_and_landing
+    from skyform.timing import time_frames
+
+    # a 4 x 4 x 3 block (stacked drones: their homes go on the grid) flying 30 m along x
+    g = np.stack(np.meshgrid(np.arange(4), np.arange(4), np.arange(3)), -1).reshape(-1, 3) * 3.2
+    start = g + np.array([0.0, 0.0, 15.0])
+    traj = start[None] + np.linspace(0.0, 30.0, 61)[:, None, None] * np.array([1.0, 0.0, 0.0])
+    res = hand_result(traj)
+    lim = res.scenario.limits
+    show = time_frames(traj, lim)
+    monkeypatch.setattr(retime, "MAX_DRONES", 10)  # 48 drones count as a big fleet here
+    big = with_takeoff_and_landing(show, res, lim)
+    monkeypatch.setattr(retime, "MAX_DRONES", 500)
+    small = with_takeoff_and_landing(show, res, lim)
+    assert big.info["ground"]["takeoff"]["by"] == "the layered return, backwards"
+    assert big.info["ground"]["homes_on_grid"] > 20
+    t0, t1 = big.segment("takeoff")
+    assert t0 == 0.0 and np.allclose(big.at(t1)[0], traj[0], atol=1e-9)
+    homes = np.array(big.info["ground"]["homes"])
+    assert np.allclose(big.positions[0], homes)
+    assert check_show(big, None, lim).safe
+    # the climb-then-level takeoff of a small fleet fails here: a grid drone's level leg at
+    # its altitude meets a drone of the stack still climbing
+    rep = check_show(small, None, lim)
+    assert [c.name for c in rep.failed()] == ["separation"]
+    assert rep.violations[0].end <= small.segment("takeoff")[1]

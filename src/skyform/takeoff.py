@@ -12,7 +12,10 @@ timed show and a landing after it:
   altitude of its first position, then (if its home is not below it) flies horizontally to it;
   all start at t = 0 (each drone's ``takeoffTime``), and a drone that is up early hovers at its
   first position until the show starts. Homes are ``min_distance`` apart, so the vertical
-  columns never come closer than that; the horizontal legs are judged by the check.
+  columns never come closer than that; the horizontal legs are judged by the check. Above
+  :data:`skyform.retime.MAX_DRONES` drones (one time law for all) the takeoff is instead the
+  layered return below, from the first positions to the homes, flown backwards (safe by
+  construction as the landing is), unless its layers would not fit below the ceiling.
 - **Landing: back home by a layered return** (:func:`return_home_legs`): climb vertically at
   the last position to the drone's layer, fly level to above its home, descend onto it; each
   phase with one common progress for all drones, so every pair's closest approach is that of
@@ -369,14 +372,32 @@ def with_takeoff_and_landing(
     from .retime import MAX_DRONES
 
     labels = np.arange(n) if n <= MAX_DRONES else np.zeros(n, dtype=np.intp)
-    up, _ = time_groups(
-        _legs(homes, first, vertical_first=True), labels, limits, rate_hz, show.names,
-        show.colors, exact=True,
-    )  # fmt: skip
+    one = np.zeros(n, dtype=np.intp)
+    up, takeoff_how = None, "climb, then level to the first position"
+    if n > MAX_DRONES:
+        # a big fleet shares one time law: the two-leg paths would be flown at the pace of
+        # the sharpest corner of any drone at every frame (measured on show-10k: 450 s); it
+        # takes off instead by the layered return flown backwards (safe by construction,
+        # module docstring), if the layers fit below the ceiling
+        rev, why = return_home_legs(first, homes, result.setup.obstacles, limits)
+        if rev is not None:
+            phases = [
+                time_groups(_leg_frames(b, a), one, limits, rate_hz, show.names, show.colors,
+                            exact=True)[0]
+                for a, b in reversed(rev)
+            ]  # fmt: skip
+            up = concat(phases, [0.0, 0.0])
+            takeoff_how = {"by": "the layered return, backwards", **why}
+        else:
+            takeoff_how = {"by": "climb, then level to the first position", "why": why}
+    if up is None:
+        up, _ = time_groups(
+            _legs(homes, first, vertical_first=True), labels, limits, rate_hz, show.names,
+            show.colors, exact=True,
+        )  # fmt: skip
     legs, how = (None, "not asked") if not home else return_home_legs(
         last, homes, result.setup.obstacles, limits
     )  # fmt: skip
-    one = np.zeros(n, dtype=np.intp)
     if legs is not None:
         # three phases, each with one common progress for all drones (docs/method.md)
         phases = [
@@ -413,6 +434,7 @@ def with_takeoff_and_landing(
         "landing_s": down.duration,
         "hold_s": hold_s,
         "landing": landing,
+        "takeoff": takeoff_how,
         "homes": np.round(homes, 3).tolist(),
         "landing_spots": np.round(spots, 3).tolist(),
     }
