@@ -276,3 +276,18 @@ def test_a_big_fleet_takes_off_by_the_layered_return_backwards(monkeypatch):
     rep = check_show(small, None, lim)
     assert [c.name for c in rep.failed()] == ["separation"]
     assert rep.violations[0].end <= small.segment("takeoff")[1]
+
+
+def test_csv_zip_in_drone_chunks_is_the_same_file_content(monkeypatch, tmp_path):
+    import zipfile
+
+    from skyform import export
+
+    show = _formation_show(n_side=4)
+    export.write_csv_zip(show, tmp_path / "a.zip", None, 5.0)
+    monkeypatch.setattr(export, "CSV_CHUNK_POINTS", 3 * 201)  # 3 drones at a time
+    export.write_csv_zip(show, tmp_path / "b.zip", None, 5.0)
+    with zipfile.ZipFile(tmp_path / "a.zip") as a, zipfile.ZipFile(tmp_path / "b.zip") as b:
+        assert a.namelist() == b.namelist() and len(a.namelist()) == show.n_drones
+        assert all(a.read(m) == b.read(m) for m in a.namelist())
+        assert len(a.read(a.namelist()[0]).splitlines()) == 1 + 201  # 40 s at 5 Hz

@@ -308,6 +308,19 @@ def csv_member_names(names) -> list[str]:
 
 
 CSV_HEADER = ("time_s", "x_m", "y_m", "z_m", "r", "g", "b")
+CSV_CHUNK_POINTS = 2_000_000  # samples x drones resampled at a time for the CSV ZIP
+
+
+def _at(show: TimedShow, t: np.ndarray, d0: int, d1: int) -> np.ndarray:
+    """:meth:`TimedShow.at` for the drones d0..d1 only, (k, d1 - d0, 3)."""
+    sub = show.with_(
+        positions=show.positions[:, d0:d1],
+        velocities=None if show.velocities is None else show.velocities[:, d0:d1],
+        names=show.names[d0:d1],
+        colors=show.colors[d0:d1],
+        lights=None,
+    )
+    return sub.at(t)
 
 
 def write_csv_zip(
@@ -320,17 +333,21 @@ def write_csv_zip(
     with ``rate_hz`` the flown curve is sampled at that rate (the last sample at the end)."""
     path = Path(path)
     times = np.asarray(show.times, dtype=np.float64)
-    if rate_hz is not None and show.duration > 0:
+    resample = rate_hz is not None and show.duration > 0
+    if resample:
         k = math.ceil(show.duration * rate_hz - 1e-9)
         times = np.append(np.arange(k, dtype=np.float64) / rate_hz, show.duration)
         times = np.unique(np.round(times, 9))
-        p = show.at(times)
-    else:
-        p = np.asarray(show.positions, dtype=np.float64)
     n = show.n_drones
+    per = max(1, CSV_CHUNK_POINTS // max(1, times.size))  # drones resampled at a time
     with atomic_file(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for i, member in enumerate(csv_member_names(show.names)):
+                if i % per == 0:  # the next drones' samples (memory: a chunk, not the show)
+                    if resample:
+                        p = _at(show, times, i, i + per)
+                    else:
+                        p = np.asarray(show.positions[:, i : i + per], dtype=np.float64)
                 r, g, b = hex_rgb(show.colors[i])
                 buf = io.StringIO()
                 w = csv.writer(buf, lineterminator="\n")
@@ -338,7 +355,7 @@ def write_csv_zip(
                 tail = f",{r},{g},{b}\n"
                 buf.writelines(
                     f"{t:.3f},{x:.3f},{y:.3f},{z:.3f}{tail}"
-                    for t, (x, y, z) in zip(times.tolist(), p[:, i].tolist(), strict=True)
+                    for t, (x, y, z) in zip(times.tolist(), p[:, i % per].tolist(), strict=True)
                 )
                 zf.writestr(member, buf.getvalue())
                 if progress is not None and i % 50 == 0:
