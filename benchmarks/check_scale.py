@@ -88,6 +88,11 @@ def result_benchmark(folder: str, export: bool) -> dict:
     t0 = time.perf_counter()
     rep = check_show(show, res.setup.obstacles, lim)
     done("check", t0)
+    if not rep.safe:  # what `skyform check` does then: the timed curve, tighter fits
+        t0 = time.perf_counter()
+        show, rep = pipeline._fit_and_check(timed, res, lim, pipeline.DEFAULT_FIT_TOLERANCE_M, None)
+        done("fit_and_check_again", t0)
+        out["fit"] = show.info.get("fit")
     print(*rep.summary_lines(5), sep="\n", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     fm = flight_metrics(res, show)
