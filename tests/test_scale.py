@@ -291,3 +291,16 @@ def test_csv_zip_in_drone_chunks_is_the_same_file_content(monkeypatch, tmp_path)
         assert a.namelist() == b.namelist() and len(a.namelist()) == show.n_drones
         assert all(a.read(m) == b.read(m) for m in a.namelist())
         assert len(a.read(a.namelist()[0]).splitlines()) == 1 + 201  # 40 s at 5 Hz
+
+
+def test_common_leg_conflicts_are_the_brute_force_ones():
+    from skyform.curve import closest_approach
+    from skyform.takeoff import common_leg_conflicts
+
+    rng = np.random.default_rng(2)
+    a = rng.uniform(0, 40, (300, 2))
+    b = rng.uniform(0, 40, (300, 2))
+    got = common_leg_conflicts(a, b, 2.1)
+    i, j = np.triu_indices(300, 1)
+    want = np.stack([i, j], axis=1)[closest_approach(a[i] - a[j], b[i] - b[j]) < 2.1]
+    assert got.shape[0] > 100 and np.array_equal(got, want)

@@ -214,7 +214,10 @@ def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray
             found.append(pr.reshape(-1, 2))
     if not found:
         return np.empty((0, 2), dtype=np.intp)
-    pr = np.unique(np.concatenate(found), axis=0)
+    # one key per pair (i n + j, the same order as the rows sorted): a 1-D unique is much
+    # faster than np.unique(axis=0) on millions of rows
+    key = np.unique(np.concatenate([f[:, 0].astype(np.int64) * n + f[:, 1] for f in found]))
+    pr = np.stack([key // n, key % n], axis=1).astype(np.intp)
     i, j = pr[:, 0], pr[:, 1]
     m = closest_approach(a[i] - a[j], b[i] - b[j])
     return pr[m < thr]
