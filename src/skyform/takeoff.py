@@ -210,17 +210,19 @@ def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray
     found = []
     for sg in np.linspace(0.0, 1.0, k + 1):
         pr = KDTree(a + sg * d).query_pairs(thr + longest / k, output_type="ndarray")
+        pr = pr.reshape(-1, 2)
         if pr.size:
-            found.append(pr.reshape(-1, 2))
+            # each tree's candidates are judged at once (exact) and only conflicts are kept:
+            # the same pairs as judging the union, without holding every candidate of every tree
+            i, j = pr[:, 0], pr[:, 1]
+            pr = pr[closest_approach(a[i] - a[j], b[i] - b[j]) < thr]
+        if pr.size:
+            # one key per pair (i n + j: sorted like the rows), deduplicated at the end
+            found.append(pr[:, 0].astype(np.int64) * n + pr[:, 1])
     if not found:
         return np.empty((0, 2), dtype=np.intp)
-    # one key per pair (i n + j, the same order as the rows sorted): a 1-D unique is much
-    # faster than np.unique(axis=0) on millions of rows
-    key = np.unique(np.concatenate([f[:, 0].astype(np.int64) * n + f[:, 1] for f in found]))
-    pr = np.stack([key // n, key % n], axis=1).astype(np.intp)
-    i, j = pr[:, 0], pr[:, 1]
-    m = closest_approach(a[i] - a[j], b[i] - b[j])
-    return pr[m < thr]
+    key = np.unique(np.concatenate(found))
+    return np.stack([key // n, key % n], axis=1).astype(np.intp)
 
 
 def landing_layers(last: np.ndarray, homes: np.ndarray, thr: float) -> np.ndarray:
