@@ -56,6 +56,17 @@ def _rss_gb() -> float:
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 3)
 
 
+def _worst_by_segment(rep, show) -> dict:
+    """{segment: {check: [violation intervals, worst]}} of the listed violations."""
+    out: dict = {}
+    for v in rep.violations:
+        seg = next((nm for nm, a, b in show.segments if a <= v.time <= b), "between")
+        row = out.setdefault(seg, {}).setdefault(v.check, [0, None])
+        row[0] += 1
+        row[1] = v.worst if row[1] is None else min(row[1], v.worst)
+    return out
+
+
 def result_benchmark(folder: str, export: bool) -> dict:
     """``skyform check FOLDER`` (pipeline.fly) phase by phase, then optionally the export."""
     from skyform import pipeline
@@ -111,6 +122,10 @@ def result_benchmark(folder: str, export: bool) -> dict:
         min_clearance_m=clr.worst,
         limits={"min_distance": lim.min_distance, "min_clearance": lim.min_clearance},
         timing=timed.info.get("method"),
+        segments=[[nm, round(a, 1), round(b, 1)] for nm, a, b in show.segments],
+        takeoff=(show.info.get("ground") or {}).get("takeoff"),
+        landing=(show.info.get("ground") or {}).get("landing"),
+        worst_by_segment=_worst_by_segment(rep, show),
         duration_ratio=fm.get("duration_ratio"),
     )
     if export:
