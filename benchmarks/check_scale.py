@@ -59,11 +59,13 @@ def _rss_gb() -> float:
 def _worst_by_segment(rep, show) -> dict:
     """{segment: {check: [violation intervals, worst]}} of the listed violations."""
     out: dict = {}
+    kind = {c.name: c.kind for c in rep.checks}
     for v in rep.violations:
         seg = next((nm for nm, a, b in show.segments if a <= v.time <= b), "between")
         row = out.setdefault(seg, {}).setdefault(v.check, [0, None])
         row[0] += 1
-        row[1] = v.worst if row[1] is None else min(row[1], v.worst)
+        pick = min if kind.get(v.check) == "min" else max
+        row[1] = v.worst if row[1] is None else pick(row[1], v.worst)
     return out
 
 
