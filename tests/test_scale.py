@@ -212,7 +212,9 @@ def test_own_path_time_in_chunks_is_the_whole_fleets():
     raw = _zigzag_block(n_side=5, frames=80)
     lim = LimitsSpec()
     whole = float(own_path_times(raw, lim, fill=0.97).max())
-    assert timing.own_path_max(raw, lim, 0.97, per=7) == whole > 0
+    from skyform.retime import own_path_max
+
+    assert own_path_max(raw, lim, 0.97, per=7) == whole > 0
 
 
 def test_compiled_fit_keeps_the_reference_knots(monkeypatch):

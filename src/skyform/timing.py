@@ -1063,19 +1063,6 @@ def smoothed_frames(
     return q, {**stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m}
 
 
-def own_path_max(q: np.ndarray, limits: LimitsSpec, fill: float, per: int = 1000) -> float:
-    """The longest of the drones' own-path times on the frames ``q`` [s]
-    (:func:`skyform.flight_metrics.own_path_times`, each drone alone, so computed ``per``
-    drones at a time: the memory of a chunk, not of the show)."""
-    from .flight_metrics import own_path_times
-
-    best = 0.0
-    for a in range(0, q.shape[1], per):
-        own = own_path_times(q[:, a : a + per], limits, fill=fill)
-        best = max(best, float(own.max()) if own.size else 0.0)
-    return best
-
-
 def time_result(
     result,
     limits: LimitsSpec | None = None,
@@ -1089,6 +1076,7 @@ def time_result(
     corridor: bool = True,
     then_corridor_m: float = 0.0,
     frames: np.ndarray | None = None,
+    own_path=None,
 ) -> TimedShow:
     """Time a plan synchronously: one path parameter for all drones, within the flight limits.
 
@@ -1123,6 +1111,10 @@ def time_result(
     fill : float
         Fraction of each limit the profile aims at (the spline between samples may exceed the
         profile slightly; a measured excess lowers the fraction further).
+    own_path : callable, optional
+        ``own_path(frames, limits, fill)`` -> the longest own-path time [s] of the smoothed
+        frames (e.g. :func:`skyform.retime.own_path_max`), recorded as
+        ``info["own_path_time_s"]`` (the flight metrics then need not smooth the plan again).
 
     Returns
     -------
@@ -1150,7 +1142,8 @@ def time_result(
     if progress is not None:
         progress(70, 100)
     times, pos, vel, info["profile"] = _time_path(q, lim, rate_hz, fill)
-    info["own_path_time_s"] = own_path_max(q, lim, fill)
+    if own_path is not None:
+        info["own_path_time_s"] = float(own_path(q, lim, fill))
     if progress is not None:
         progress(100, 100)
     return TimedShow(
