@@ -38,6 +38,16 @@ MAX_DRONES = 500  # larger shows are timed synchronously (each round costs a ful
 SYNC_CANDIDATES = ((0.35, False, 2.0), (0.35, False, 0.0), (1.0, False, 0.0), (1.0, True, 0.0))
 
 
+def own_path_max(q: np.ndarray, limits: LimitsSpec, fill: float, per: int = 1000) -> float:
+    """The longest of the drones' own-path times on the frames ``q`` [s] (:func:`own_path_times`;
+    each drone alone, so ``per`` drones at a time: the memory of a chunk, not of the show)."""
+    best = 0.0
+    for a in range(0, q.shape[1], per):
+        own = own_path_times(q[:, a : a + per], limits, fill=fill)
+        best = max(best, float(own.max()) if own.size else 0.0)
+    return best
+
+
 def time_groups(
     frames: np.ndarray,
     labels: np.ndarray,
@@ -191,7 +201,10 @@ def time_plan_fast(
     n = result.setup.starts.shape[0]
     obstacles = result.setup.obstacles
     if n > max_drones:
-        sync = time_result(result, lim, rate_hz, progress, smooth_m=smooth_m, corridor=False)
+        sync = time_result(
+            result, lim, rate_hz, progress, smooth_m=smooth_m, corridor=False,
+            own_path=own_path_max,
+        )  # fmt: skip
         sync.info["why"] = f"over {max_drones} drones: one synchronous timing"
         return sync
     frames, sc_stats = None, None
