@@ -1,6 +1,14 @@
 """How long timing and the safety check take for big shows. Prints one JSON object.
 
     PYTHONPATH=src python benchmarks/check_scale.py [--drones 10000] [--seconds 60]
+    PYTHONPATH=src python benchmarks/check_scale.py --result DIR [--export]
+
+With ``--result DIR`` (a folder of ``skyform run --out``, e.g. of ``show-10k``) it runs what
+``skyform check DIR`` runs instead, phase by phase (load, timing, takeoff and landing, fit,
+check, flight metrics), and prints each phase's wall time, the verdict, the closest pair and
+clearance, the process's peak RSS and the load average before and after; ``--export`` also
+writes the ``.skyc`` (the CSV ZIP above 5,000 drones, Skybrush's limit per file) to a temporary
+folder and times that.
 
 The show: drones on a square grid (3.5 m spacing) at 20 m fly to a grid rotated by 90 degrees
 and lifted to 40 m, each along a straight line with a smooth start and stop; three cylinders
@@ -12,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -37,6 +46,111 @@ def grid_show(n: int, seconds: float, rate: float = 5.0):
     return TimedShow(t, pos, tuple(f"d{i:05d}" for i in range(n)), ("#ffffff",) * n, t[-1])
 
 
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def _rss_gb() -> float:
+    import resource
+
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 3)
+
+
+def _worst_by_segment(rep, show) -> dict:
+    """{segment: {check: [violation intervals, worst]}} of the listed violations."""
+    out: dict = {}
+    kind = {c.name: c.kind for c in rep.checks}
+    for v in rep.violations:
+        seg = next((nm for nm, a, b in show.segments if a <= v.time <= b), "between")
+        row = out.setdefault(seg, {}).setdefault(v.check, [0, None])
+        row[0] += 1
+        pick = min if kind.get(v.check) == "min" else max
+        row[1] = v.worst if row[1] is None else pick(row[1], v.worst)
+    return out
+
+
+def result_benchmark(folder: str, export: bool) -> dict:
+    """``skyform check FOLDER`` (pipeline.fly) phase by phase, then optionally the export."""
+    from skyform import pipeline
+    from skyform.fit import fit_show
+    from skyform.flight_metrics import flight_metrics
+    from skyform.safety import check_show
+    from skyform.takeoff import with_takeoff_and_landing
+
+    out: dict = {"result": folder, "load_before": _load(), "phases_s": {}}
+    ph = out["phases_s"]
+
+    def done(name, t0):
+        ph[name] = round(time.perf_counter() - t0, 2)
+        print(f"{name}: {ph[name]} s, peak RSS {_rss_gb()} GB", file=sys.stderr, flush=True)
+
+    t_all = time.perf_counter()
+    t0 = time.perf_counter()
+    res = pipeline.load(folder)
+    done("load", t0)
+    lim = res.scenario.limits
+    t0 = time.perf_counter()
+    timed = pipeline.time_plan(res, lim, ground=False, fit_tolerance_m=None)
+    done("timing", t0)
+    t0 = time.perf_counter()
+    timed = with_takeoff_and_landing(timed, res, lim)
+    done("takeoff_landing", t0)
+    t0 = time.perf_counter()
+    show = fit_show(timed, pipeline.DEFAULT_FIT_TOLERANCE_M, lim)
+    done("fit", t0)
+    t0 = time.perf_counter()
+    rep = check_show(show, res.setup.obstacles, lim)
+    done("check", t0)
+    if not rep.safe:  # what `skyform check` does then: the timed curve, tighter fits
+        t0 = time.perf_counter()
+        show, rep = pipeline._fit_and_check(timed, res, lim, pipeline.DEFAULT_FIT_TOLERANCE_M, None)
+        done("fit_and_check_again", t0)
+        out["fit"] = show.info.get("fit")
+    print(*rep.summary_lines(5), sep="\n", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    fm = flight_metrics(res, show)
+    done("flight_metrics", t0)
+    out["total_s"] = round(time.perf_counter() - t_all, 2)
+    sep = next(c for c in rep.checks if c.name == "separation")
+    clr = next(c for c in rep.checks if c.name == "clearance")
+    out.update(
+        drones=rep.drones,
+        samples_timed=int(timed.n_samples),
+        pieces=int(show.n_samples - 1),
+        flight_s=round(show.duration, 2),
+        safe=rep.safe,
+        failed=[c.name for c in rep.failed()],
+        min_separation_m=sep.worst,
+        min_clearance_m=clr.worst,
+        limits={"min_distance": lim.min_distance, "min_clearance": lim.min_clearance},
+        timing=timed.info.get("method"),
+        segments=[[nm, round(a, 1), round(b, 1)] for nm, a, b in show.segments],
+        takeoff=(show.info.get("ground") or {}).get("takeoff"),
+        landing=(show.info.get("ground") or {}).get("landing"),
+        worst_by_segment=_worst_by_segment(rep, show),
+        duration_ratio=fm.get("duration_ratio"),
+    )
+    if export:
+        import tempfile
+
+        from skyform import export as ex
+
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            if show.n_drones <= ex.SKYC_MAX_DRONES:
+                ex.check_sizes(show)
+                path = ex.write_skyc(show, Path(tmp) / "show.skyc", lim, title=res.scenario.name)
+            else:  # Skybrush takes at most SKYC_MAX_DRONES per .skyc: the CSV ZIP
+                path = Path(tmp) / "show.zip"
+                ex.write_csv_zip(show, path, None, pipeline.DEFAULT_RATE_HZ)
+            done("export_write", t0)
+            out["export_file"] = path.name
+            out["export_bytes"] = path.stat().st_size
+    out["max_rss_gb"] = _rss_gb()
+    out["load_after"] = _load()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--drones", type=int, default=10_000)
@@ -44,7 +158,12 @@ def main() -> None:
     ap.add_argument(
         "--timing", action="store_true", help="also time time_result and the pipeline on a plan"
     )
+    ap.add_argument("--result", help="a result folder: time `skyform check` on it, phase by phase")
+    ap.add_argument("--export", action="store_true", help="with --result: also write the show file")
     args = ap.parse_args()
+    if args.result:
+        print(json.dumps(result_benchmark(args.result, args.export)))
+        return
     from skyform.obstacles import Cylinder
     from skyform.safety import SafetyLimits, check_show
 

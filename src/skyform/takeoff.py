@@ -12,7 +12,10 @@ timed show and a landing after it:
   altitude of its first position, then (if its home is not below it) flies horizontally to it;
   all start at t = 0 (each drone's ``takeoffTime``), and a drone that is up early hovers at its
   first position until the show starts. Homes are ``min_distance`` apart, so the vertical
-  columns never come closer than that; the horizontal legs are judged by the check.
+  columns never come closer than that; the horizontal legs are judged by the check. Above
+  :data:`skyform.retime.MAX_DRONES` drones (one time law for all) the takeoff is instead the
+  layered return below, from the first positions to the homes, flown backwards (safe by
+  construction as the landing is), unless its layers would not fit below the ceiling.
 - **Landing: back home by a layered return** (:func:`return_home_legs`): climb vertically at
   the last position to the drone's layer, fly level to above its home, descend onto it; each
   phase with one common progress for all drones, so every pair's closest approach is that of
@@ -115,29 +118,55 @@ def ground_spots(
     # keep one drone of every clashing pair where it is (the lower index), move the rest
     clash = np.unique(pairs[:, 1])
     moved[clash] = True
-    fixed = [xy[i] for i in range(n) if not moved[i]]
-    taken = KDTree(np.array(fixed))
-    extra: list[np.ndarray] = []
+    taken = KDTree(xy[~moved])
+    extra: dict[tuple[int, int], np.ndarray] = {}  # grid node -> spot of the drones moved so far
+    first_ring: dict[tuple[int, int], int] = {}  # grid centre -> rings below it are all full
+    # with a spacing above min_distance (beyond float rounding) two distinct nodes are always far
+    # enough apart: a node is then free of the moved drones unless one stands on it
+    exact_nodes = sp - min_distance > 1e-9 * (1.0 + float(np.abs(xy).max()) + sp)
     for i in clash.tolist():
         c = np.round(xy[i] / sp)
-        for ring in range(0, 10_000):
+        key = (int(c[0]), int(c[1]))
+        for ring in range(first_ring.get(key, 0), 10_000):
             rng = np.arange(-ring, ring + 1)
             gx, gy = np.meshgrid(rng, rng)
             edge = (np.abs(gx) == ring) | (np.abs(gy) == ring)
-            cand = (c + np.stack([gx[edge], gy[edge]], axis=1)) * sp
-            cand = cand[np.argsort(np.linalg.norm(cand - xy[i], axis=1))]
+            node = np.stack([gx[edge], gy[edge]], axis=1)
+            cand = (c + node) * sp
+            order = np.argsort(np.linalg.norm(cand - xy[i], axis=1))
+            cand, node = cand[order], node[order] + np.array(key)
             d, _ = taken.query(cand)
             ok = (d >= min_distance) & (_column_clearance(obstacles, cand) >= need)
-            if extra:
-                ok &= np.linalg.norm(cand[:, None] - np.array(extra)[None], axis=2).min(1) >= (
-                    min_distance
+            if extra and exact_nodes:
+                ok &= np.fromiter(
+                    ((a, b) not in extra for a, b in node.tolist()), bool, node.shape[0]
                 )
+            elif extra:
+                ok &= _far_from_extra(cand, node, extra, min_distance)
             if ok.any():
-                spot = cand[np.argmax(ok)]
-                extra.append(spot)
-                xy[i] = spot
+                k = int(np.argmax(ok))
+                extra[(int(node[k, 0]), int(node[k, 1]))] = cand[k]
+                xy[i] = cand[k]
+                first_ring[key] = ring
                 break
     return xy, moved
+
+
+def _far_from_extra(cand, node, extra, min_distance) -> np.ndarray:
+    """(k,) bool: each grid candidate is ``min_distance`` or more from every spot in ``extra``
+    (grid node -> spot). Spots are nodes of the same grid, whose spacing is at least
+    ``min_distance``: only the 3 x 3 nodes around a candidate can be closer (the same test as
+    against all of them, without the loop over every spot)."""
+    # (a grid spacing of exactly min_distance: a neighbour may be closer by float rounding)
+    ok = np.ones(cand.shape[0], dtype=bool)
+    for k in range(cand.shape[0]):
+        a, b = int(node[k, 0]), int(node[k, 1])
+        for da in (-1, 0, 1):
+            for db in (-1, 0, 1):
+                e = extra.get((a + da, b + db))
+                if e is not None and np.linalg.norm(cand[k] - e) < min_distance:
+                    ok[k] = False
+    return ok
 
 
 def _legs(a: np.ndarray, b: np.ndarray, vertical_first: bool) -> np.ndarray:
@@ -181,14 +210,19 @@ def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray
     found = []
     for sg in np.linspace(0.0, 1.0, k + 1):
         pr = KDTree(a + sg * d).query_pairs(thr + longest / k, output_type="ndarray")
+        pr = pr.reshape(-1, 2)
         if pr.size:
-            found.append(pr.reshape(-1, 2))
+            # each tree's candidates are judged at once (exact) and only conflicts are kept:
+            # the same pairs as judging the union, without holding every candidate of every tree
+            i, j = pr[:, 0], pr[:, 1]
+            pr = pr[closest_approach(a[i] - a[j], b[i] - b[j]) < thr]
+        if pr.size:
+            # one key per pair (i n + j: sorted like the rows), deduplicated at the end
+            found.append(pr[:, 0].astype(np.int64) * n + pr[:, 1])
     if not found:
         return np.empty((0, 2), dtype=np.intp)
-    pr = np.unique(np.concatenate(found), axis=0)
-    i, j = pr[:, 0], pr[:, 1]
-    m = closest_approach(a[i] - a[j], b[i] - b[j])
-    return pr[m < thr]
+    key = np.unique(np.concatenate(found))
+    return np.stack([key // n, key % n], axis=1).astype(np.intp)
 
 
 def landing_layers(last: np.ndarray, homes: np.ndarray, thr: float) -> np.ndarray:
@@ -343,14 +377,32 @@ def with_takeoff_and_landing(
     from .retime import MAX_DRONES
 
     labels = np.arange(n) if n <= MAX_DRONES else np.zeros(n, dtype=np.intp)
-    up, _ = time_groups(
-        _legs(homes, first, vertical_first=True), labels, limits, rate_hz, show.names,
-        show.colors, exact=True,
-    )  # fmt: skip
+    one = np.zeros(n, dtype=np.intp)
+    up, takeoff_how = None, "climb, then level to the first position"
+    if n > MAX_DRONES:
+        # a big fleet shares one time law: the two-leg paths would be flown at the pace of
+        # the sharpest corner of any drone at every frame (measured on show-10k: 450 s); it
+        # takes off instead by the layered return flown backwards (safe by construction,
+        # module docstring), if the layers fit below the ceiling
+        rev, why = return_home_legs(first, homes, result.setup.obstacles, limits)
+        if rev is not None:
+            phases = [
+                time_groups(_leg_frames(b, a), one, limits, rate_hz, show.names, show.colors,
+                            exact=True)[0]
+                for a, b in reversed(rev)
+            ]  # fmt: skip
+            up = concat(phases, [0.0, 0.0])
+            takeoff_how = {"by": "the layered return, backwards", **why}
+        else:
+            takeoff_how = {"by": "climb, then level to the first position", "why": why}
+    if up is None:
+        up, _ = time_groups(
+            _legs(homes, first, vertical_first=True), labels, limits, rate_hz, show.names,
+            show.colors, exact=True,
+        )  # fmt: skip
     legs, how = (None, "not asked") if not home else return_home_legs(
         last, homes, result.setup.obstacles, limits
     )  # fmt: skip
-    one = np.zeros(n, dtype=np.intp)
     if legs is not None:
         # three phases, each with one common progress for all drones (docs/method.md)
         phases = [
@@ -387,6 +439,7 @@ def with_takeoff_and_landing(
         "landing_s": down.duration,
         "hold_s": hold_s,
         "landing": landing,
+        "takeoff": takeoff_how,
         "homes": np.round(homes, 3).tolist(),
         "landing_spots": np.round(spots, 3).tolist(),
     }

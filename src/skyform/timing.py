@@ -34,7 +34,8 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import KDTree
 
 from . import curve
-from .obstacles import ObstacleArrays, clearance
+from ._jit import njit
+from .obstacles import ObstacleArrays, clearance, clearance_normal_one
 from .scenario import LimitsSpec
 from .types import Progress
 
@@ -303,6 +304,184 @@ def _pairs_worse(q, raw, moved, tol, guard, window, bad, progress=None) -> None:
             progress(c, blocks.size)
 
 
+class _Recheck:
+    """The re-check of :func:`smooth_frames`, round after round, recomputing only what changed.
+
+    Round r's verdict is :func:`_worse_than_raw` of ``q = raw + w (s - raw)``: a function, per
+    drone and frame, of that drone's ``q`` (obstacles), and per pair and frame of the two drones'
+    ``q`` and ``w`` in the pair's block of PAIR_BLOCK frames (pairs). Between rounds ``w`` only
+    changes at some drone-frames, so the obstacle verdict is recomputed only at drone-frames whose
+    ``w`` changed, and the pair verdict only in blocks where some ``w`` changed and only for pairs
+    with a drone whose ``w`` changed in that block; everything else is the previous round's,
+    which is what a full recomputation would give (exact, tested against it).
+
+    The obstacle part skips, by :func:`skyform.obstacles.clearance_bound`, every drone-frame
+    and obstacle whose cheap lower bound is at least ``guard_obs - tol``: there the smoothed
+    clearance is at least that, so it cannot be below ``min(raw, guard_obs) - tol`` (docs/method.md,
+    "Timing"); exact clearances are computed only for the rest.
+    """
+
+    def __init__(self, raw, shift, obstacles, tol, guard_sep, guard_obs, window):
+        self.raw, self.shift, self.obstacles = raw, shift, obstacles
+        self.tol, self.guard_sep, self.guard_obs, self.window = tol, guard_sep, guard_obs, window
+        frames, n, _ = raw.shape
+        self.bad_obs = np.zeros((frames, n), dtype=bool)
+        self.hits: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.w_prev: np.ndarray | None = None
+        self.stats = {"obstacle_exact": 0, "obstacle_skipped": 0, "pair_blocks": 0}
+
+    def __call__(self, q: np.ndarray, w: np.ndarray, progress: Progress | None = None):
+        frames, n, _ = q.shape
+        if self.w_prev is None:
+            changed = np.ones((frames, n), dtype=bool)
+        else:
+            changed = w != self.w_prev
+        self.w_prev = w.copy()
+        disp = w * self.shift
+        if self.obstacles.m:
+            self._obstacles(q, disp, changed)
+        bad = self.bad_obs.copy()
+        if n >= 2:
+            self._pairs(q, disp > self.tol / 2, changed, progress)
+            for ff, i, j in self.hits.values():
+                bad[ff, i] = True
+                bad[ff, j] = True
+        return bad
+
+    def _obstacles(self, q, disp, changed) -> None:
+        obs, tol = self.obstacles, self.tol
+        fi, di = np.nonzero(changed)
+        self.bad_obs[fi, di] = False
+        keep = disp[fi, di] > tol  # a 1-Lipschitz clearance drops by more than tol only here
+        fi = np.ascontiguousarray(fi[keep], dtype=np.int64)
+        di = np.ascontiguousarray(di[keep], dtype=np.int64)
+        if fi.size == 0:
+            return
+        out = np.zeros(fi.size, dtype=np.bool_)
+        counts = np.zeros(2, dtype=np.int64)
+        _obstacles_closer(
+            q, self.raw, fi, di, *obs.table, float(tol), float(self.guard_obs), self.window,
+            out, counts,
+        )  # fmt: skip
+        self.stats["obstacle_exact"] += int(counts[0])
+        self.stats["obstacle_skipped"] += int(counts[1])
+        self.bad_obs[fi[out], di[out]] = True
+
+    def _pairs(self, q, moved, changed, progress) -> None:
+        raw, tol, guard, window = self.raw, self.tol, self.guard_sep, self.window
+        frames = q.shape[0]
+        nb = -(-frames // PAIR_BLOCK)
+        blk_changed = np.zeros(nb, dtype=bool)
+        rows = np.nonzero(changed.any(axis=1))[0]
+        blk_changed[np.unique(rows // PAIR_BLOCK)] = True
+        todo = np.nonzero(blk_changed)[0]
+        off = np.arange(-window, window + 1) if window > 0 else np.zeros(1, dtype=np.intp)
+        for c, blk in enumerate(todo.tolist()):
+            f0, f1 = blk * PAIR_BLOCK, min(frames, (blk + 1) * PAIR_BLOCK)
+            cd = changed[f0:f1].any(axis=0)
+            old = self.hits.pop(blk, None)
+            if old is not None:
+                ff, i, j = old
+                stay = ~(cd[i] | cd[j])
+                old = (ff[stay], i[stay], j[stay])
+            mv = moved[f0:f1].any(axis=0)
+            new = None
+            if mv.any():
+                self.stats["pair_blocks"] += 1
+                new = _block_worse(q, raw, f0, f1, mv, cd, tol, guard, off)
+            parts = [x for x in (old, new) if x is not None and x[0].size]
+            if parts:
+                self.hits[blk] = tuple(np.concatenate(a) for a in zip(*parts, strict=True))
+            if progress is not None and c % 20 == 0:
+                progress(c, todo.size)
+
+
+@njit
+def _obstacles_closer(q, raw, fi, di, oi, of, poly, tol, guard, window, out, counts):
+    """out[k]: drone ``di[k]`` at frame ``fi[k]`` is, in ``q``, closer to some obstacle than
+    ``min(raw clearance, guard) - tol`` (the raw one the smallest within ``window`` frames).
+    An obstacle is skipped where the distance to its bounding cylinder (a lower bound of the
+    clearance, :func:`skyform.obstacles.clearance_bound`) is at least ``guard - tol`` (with
+    1e-9 for rounding). counts: exact clearances computed, obstacles skipped."""
+    frames = q.shape[0]
+    m = oi.shape[0]
+    for k in range(fi.shape[0]):
+        f = fi[k]
+        d = di[k]
+        x, y, z = q[f, d, 0], q[f, d, 1], q[f, d, 2]
+        for o in range(m):
+            dxy = max(np.hypot(x - of[o, 0], y - of[o, 1]) - of[o, 2], 0.0)
+            dz = max(z - of[o, 3], -z, 0.0)
+            lb = np.hypot(dxy, dz)
+            if lb > 0.0 and lb - 1e-9 >= guard - tol:
+                counts[1] += 1
+                continue
+            counts[0] += 1
+            cq = clearance_normal_one(oi, of, poly, o, x, y, z)[0]
+            cr = np.inf
+            for g in range(max(0, f - window), min(frames - 1, f + window) + 1):
+                c = clearance_normal_one(oi, of, poly, o, raw[g, d, 0], raw[g, d, 1], raw[g, d, 2])
+                cr = min(cr, c[0])
+            if cq < min(cr, guard) - tol:
+                out[k] = True
+                break
+
+
+def _block_worse(q, raw, f0, f1, mv, cd, tol, guard, off):
+    """(frames, i, j) of the pairs with a drone in ``cd`` that ``q`` brings closer than the raw
+    plan in frames f0..f1 (one k-d tree, see :func:`_pairs_worse`; the same test, compiled)."""
+    span = f1 - f0
+    step = curve.norm(np.diff(q[f0:f1], axis=0)).max() if span > 1 else 0.0
+    r = guard - tol + 2.0 * step * (span - 1)
+    pairs = KDTree(q[f0]).query_pairs(r, output_type="ndarray").reshape(-1, 2)
+    pairs = pairs[(mv[pairs[:, 0]] | mv[pairs[:, 1]]) & (cd[pairs[:, 0]] | cd[pairs[:, 1]])]
+    if pairs.shape[0] == 0:
+        return None
+    i = np.ascontiguousarray(pairs[:, 0], dtype=np.int64)
+    j = np.ascontiguousarray(pairs[:, 1], dtype=np.int64)
+    window = int(off.size // 2) if off.size > 1 else 0
+    out_f = np.empty(i.size * span, dtype=np.int64)
+    out_p = np.empty(i.size * span, dtype=np.int64)
+    k = _pairs_closer(q, raw, f0, f1, i, j, float(tol), float(guard), window, out_f, out_p)
+    return out_f[:k], i[out_p[:k]], j[out_p[:k]]
+
+
+@njit
+def _pairs_closer(q, raw, f0, f1, i, j, tol, guard, window, out_f, out_p):
+    """Frames f0..f1 and pairs (i, j) where ``|q_i - q_j| < min(raw distance, guard) - tol``,
+    and with ``window`` > 0 also below the raw pair's smallest distance within ``window``
+    frames; written to out_f, out_p (frame, pair index); returns their count."""
+    frames = q.shape[0]
+    k = 0
+    for p in range(i.shape[0]):
+        a = i[p]
+        b = j[p]
+        for f in range(f0, f1):
+            dx = q[f, a, 0] - q[f, b, 0]
+            dy = q[f, a, 1] - q[f, b, 1]
+            dz = q[f, a, 2] - q[f, b, 2]
+            dq = np.sqrt(dx * dx + dy * dy + dz * dz)
+            ex = raw[f, a, 0] - raw[f, b, 0]
+            ey = raw[f, a, 1] - raw[f, b, 1]
+            ez = raw[f, a, 2] - raw[f, b, 2]
+            dr = np.sqrt(ex * ex + ey * ey + ez * ez)
+            if not dq < min(dr, guard) - tol:
+                continue
+            if window > 0:
+                dmin = np.inf
+                for g in range(max(0, f - window), min(frames - 1, f + window) + 1):
+                    ex = raw[g, a, 0] - raw[g, b, 0]
+                    ey = raw[g, a, 1] - raw[g, b, 1]
+                    ez = raw[g, a, 2] - raw[g, b, 2]
+                    dmin = min(dmin, np.sqrt(ex * ex + ey * ey + ez * ez))
+                if not dq < min(dmin, guard) - tol:
+                    continue
+            out_f[k] = f
+            out_p[k] = p
+            k += 1
+    return k
+
+
 def _shift(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(F, n) distances |a - b| frame by frame, in chunks (no full-size temporary)."""
     out = np.empty(a.shape[:2])
@@ -330,6 +509,7 @@ def smooth_frames(
     guard_sep: float = 5.0,
     guard_obs: float = 5.0,
     progress: Progress | None = None,
+    incremental: bool = True,
 ) -> tuple[np.ndarray, dict]:
     """Smooth a (frames, n, 3) path along the frames, never closer than the raw one.
 
@@ -337,6 +517,9 @@ def smooth_frames(
     pair of drones is at least ``min(m, guard_sep) - tolerance_m`` apart, where ``m`` is the
     pair's smallest raw distance within 2 sigma frames, and every drone is as far from every
     obstacle in the same sense (``guard_obs``). The result may be ``raw`` itself (do not modify).
+    ``incremental`` (default) re-checks each round only what changed (:class:`_Recheck`);
+    False recomputes everything every round with :func:`_worse_than_raw` (the reference: the
+    two give the same frames).
     """
     frames, n, _ = raw.shape
     stats = {"sigma_iterations": float(sigma), "rounds": 0, "raw_fraction": 0.0}
@@ -350,12 +533,16 @@ def smooth_frames(
     core_r = math.ceil(0.5 * sigma)
     window = math.ceil(2 * sigma)
     q = s
+    recheck = _Recheck(raw, shift, obstacles, tolerance_m, guard_sep, guard_obs, window)
     for rnd in range(1, 40):
         q = _blend(raw, s, w)
         part = scaled_progress(progress, 100 * (1 - 0.5 ** (rnd - 1)), 100 * (1 - 0.5**rnd))
-        bad = _worse_than_raw(
-            q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift
-        )
+        if incremental:
+            bad = recheck(q, w, part)
+        else:
+            bad = _worse_than_raw(
+                q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift
+            )
         stats["rounds"] = rnd
         if not bad.any():
             break
@@ -611,8 +798,32 @@ def _sample_path(q, m, profile: Profile, times: np.ndarray) -> np.ndarray:
     s = profile.s_at(times)
     segs = q.shape[0] - 1
     k = np.clip(np.floor(s).astype(np.intp), 0, segs - 1)
-    lam = (s - k)[:, None, None]
-    return curve.hermite(q[k], q[k + 1], m[k], m[k + 1], 1.0, lam)
+    lam = np.ascontiguousarray(s - k, dtype=np.float64)
+    return _hermite_rows(
+        np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(m, dtype=np.float64),
+        k.astype(np.int64), lam,
+    )  # fmt: skip
+
+
+@njit
+def _hermite_rows(q, m, k, lam):
+    """(len(k), n, 3): :func:`skyform.curve.hermite` of piece ``k[r]`` (h = 1) at ``lam[r]``."""
+    out = np.empty((k.shape[0], q.shape[1], 3))
+    for r in range(k.shape[0]):
+        a = k[r]
+        u = lam[r]
+        u2 = u * u
+        u3 = u2 * u
+        c0 = 2 * u3 - 3 * u2 + 1
+        c1 = (u3 - 2 * u2 + u) * 1.0
+        c2 = -2 * u3 + 3 * u2
+        c3 = (u3 - u2) * 1.0
+        for i in range(q.shape[1]):
+            for c in range(3):
+                out[r, i, c] = (
+                    c0 * q[a, i, c] + c1 * m[a, i, c] + c2 * q[a + 1, i, c] + c3 * m[a + 1, i, c]
+                )
+    return out
 
 
 def _sample_velocity(q, m, profile: Profile, times: np.ndarray, stretch: float) -> np.ndarray:
@@ -621,17 +832,87 @@ def _sample_velocity(q, m, profile: Profile, times: np.ndarray, stretch: float) 
     s = profile.s_at(ts)
     segs = q.shape[0] - 1
     k = np.clip(np.floor(s).astype(np.intp), 0, segs - 1)
-    lam = (s - k)[:, None, None]
-    dp = curve.hermite_velocity(q[k], q[k + 1], m[k], m[k + 1], 1.0, lam)
-    return dp * (profile.sdot_at(ts) * stretch)[:, None, None]
+    lam = np.ascontiguousarray(s - k, dtype=np.float64)
+    rate = np.ascontiguousarray(profile.sdot_at(ts) * stretch, dtype=np.float64)
+    return _hermite_velocity_rows(
+        np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(m, dtype=np.float64),
+        k.astype(np.int64), lam, rate,
+    )  # fmt: skip
+
+
+@njit
+def _hermite_velocity_rows(q, m, k, lam, rate):
+    """(len(k), n, 3): :func:`skyform.curve.hermite_velocity` of piece ``k[r]`` (h = 1) at
+    ``lam[r]``, times ``rate[r]``."""
+    out = np.empty((k.shape[0], q.shape[1], 3))
+    for r in range(k.shape[0]):
+        a = k[r]
+        u = lam[r]
+        u2 = u * u
+        c0 = 6 * u2 - 6 * u
+        c1 = 3 * u2 - 4 * u + 1
+        c2 = -6 * u2 + 6 * u
+        c3 = 3 * u2 - 2 * u
+        for i in range(q.shape[1]):
+            for c in range(3):
+                dp = (
+                    c0 * q[a, i, c] / 1.0 + c1 * m[a, i, c] + c2 * q[a + 1, i, c] / 1.0
+                    + c3 * m[a + 1, i, c]
+                )  # fmt: skip
+                out[r, i, c] = dp * rate[r]
+    return out
 
 
 def curve_maxima(
     times: np.ndarray, positions: np.ndarray, velocities: np.ndarray, per_interval: bool = False
 ):
     """Largest horizontal speed, vertical speed and acceleration on the flown curve
-    (bounds, see :func:`skyform.curve.segment_bounds`); with ``per_interval`` also the
-    acceleration bound of every sample interval, (k - 1,) the largest over drones."""
+    (bounds, see :func:`skyform.curve.segment_bounds`; the same arithmetic, compiled); with
+    ``per_interval`` also the acceleration bound of every sample interval, (k - 1,) the largest
+    over drones."""
+    if positions.shape[0] < 2:
+        return (0.0, 0.0, 0.0, np.zeros(0)) if per_interval else (0.0, 0.0, 0.0)
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    p = np.ascontiguousarray(positions, dtype=np.float64)
+    v = np.ascontiguousarray(velocities, dtype=np.float64)
+    sxy, sz, acc_iv = _curve_maxima(t, p, v)
+    acc = float(acc_iv.max())
+    return (float(sxy), float(sz), acc, acc_iv) if per_interval else (float(sxy), float(sz), acc)
+
+
+@njit
+def _bounds_axis(pa, pb, va, vb, h):
+    c1 = 3.0 * (pb - pa) / h - va - vb
+    d = (pb - pa) / (h * h)
+    a0 = 6.0 * d - (4.0 * va + 2.0 * vb) / h
+    a1 = -6.0 * d + (2.0 * va + 4.0 * vb) / h
+    return c1, a0, a1
+
+
+@njit
+def _curve_maxima(t, p, v):
+    sxy = 0.0
+    sz = 0.0
+    acc_iv = np.zeros(t.shape[0] - 1)
+    for s in range(t.shape[0] - 1):
+        h = t[s + 1] - t[s]
+        acc = 0.0
+        for i in range(p.shape[1]):
+            cx, ax0, ax1 = _bounds_axis(p[s, i, 0], p[s + 1, i, 0], v[s, i, 0], v[s + 1, i, 0], h)
+            cy, ay0, ay1 = _bounds_axis(p[s, i, 1], p[s + 1, i, 1], v[s, i, 1], v[s + 1, i, 1], h)
+            cz, az0, az1 = _bounds_axis(p[s, i, 2], p[s + 1, i, 2], v[s, i, 2], v[s + 1, i, 2], h)
+            sxy = max(sxy, np.hypot(v[s, i, 0], v[s, i, 1]), np.hypot(cx, cy),
+                      np.hypot(v[s + 1, i, 0], v[s + 1, i, 1]))  # fmt: skip
+            sz = max(sz, abs(v[s, i, 2]), abs(cz), abs(v[s + 1, i, 2]))
+            n0 = np.sqrt(ax0 * ax0 + ay0 * ay0 + az0 * az0)
+            n1 = np.sqrt(ax1 * ax1 + ay1 * ay1 + az1 * az1)
+            acc = max(acc, n0, n1)
+        acc_iv[s] = acc
+    return sxy, sz, acc_iv
+
+
+def _curve_maxima_numpy(times, positions, velocities, per_interval: bool = False):
+    """:func:`curve_maxima` by :func:`skyform.curve.segment_bounds` in chunks (the reference)."""
     k, n, _ = positions.shape
     if k < 2:
         return (0.0, 0.0, 0.0, np.zeros(0)) if per_interval else (0.0, 0.0, 0.0)
@@ -712,6 +993,7 @@ def _fill_rounds(q, m, bounds, lim, rate_hz, fill, exact, local_rounds):
     info: dict = {}
     rounds = local_rounds if local_rounds > 0 else 7
     for rnd in range(1, rounds + 1):
+        pos = vel = None  # the previous round's samples go before the next are made (memory)
         amax = lim.max_acceleration * f_a * (f_loc if local_rounds > 0 else 1.0)
         prof = speed_profile(*bounds, lim.max_speed_xy * f_xy, lim.max_speed_z * f_z, amax)
         k = math.ceil(prof.duration * rate_hz - 1e-9) + 1
@@ -754,7 +1036,6 @@ def _fill_rounds(q, m, bounds, lim, rate_hz, fill, exact, local_rounds):
                 f_a = f_a / r_a * 0.99
     if local_rounds > 0:
         return None
-    return times, pos, vel, info
     return times, pos, vel, info
 
 
@@ -936,6 +1217,7 @@ def time_result(
     corridor: bool = True,
     then_corridor_m: float = 0.0,
     frames: np.ndarray | None = None,
+    own_path=None,
 ) -> TimedShow:
     """Time a plan synchronously: one path parameter for all drones, within the flight limits.
 
@@ -970,6 +1252,10 @@ def time_result(
     fill : float
         Fraction of each limit the profile aims at (the spline between samples may exceed the
         profile slightly; a measured excess lowers the fraction further).
+    own_path : callable, optional
+        ``own_path(frames, limits, fill)`` -> the longest own-path time [s] of the smoothed
+        frames (e.g. :func:`skyform.retime.own_path_max`), recorded as
+        ``info["own_path_time_s"]`` (the flight metrics then need not smooth the plan again).
 
     Returns
     -------
@@ -997,6 +1283,8 @@ def time_result(
     if progress is not None:
         progress(70, 100)
     times, pos, vel, info["profile"] = _time_path(q, lim, rate_hz, fill)
+    if own_path is not None:
+        info["own_path_time_s"] = float(own_path(q, lim, fill))
     if progress is not None:
         progress(100, 100)
     return TimedShow(
