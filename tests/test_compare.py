@@ -252,3 +252,23 @@ def test_suite_cases_the_improved_method_used_to_leave_short(suite, index, befor
     rec = plan_case(scn, cfg.method.value, 1.0, True)
     assert rec["reached"] == rec["drones"] > before
     assert rec["passes_check"], rec["failed_checks"]
+
+
+def test_first_plan_per_method_is_warmed_once_with_a_short_plan(monkeypatch):
+    """Compiling (or loading) the kernels is not counted in step_time_ms: each process plans a
+    few iterations of its first case once per method before timing it."""
+    from skyform import compare
+
+    calls = []
+    monkeypatch.setattr(compare, "_WARM", set())
+    monkeypatch.setattr(
+        compare, "plan", lambda scn, method: calls.append((method, scn.stop.max_iterations))
+    )
+    scn = generate("seed-10x5", 0, 0)
+    compare._warm(scn, "improved")
+    compare._warm(scn, "improved")
+    compare._warm(scn, "traditional")
+    assert calls == [
+        ("improved", compare.WARM_ITERATIONS),
+        ("traditional", compare.WARM_ITERATIONS),
+    ]

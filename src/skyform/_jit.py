@@ -29,6 +29,8 @@ _SOURCES = (
     "stepper.py",
     "field.py",
     "separation.py",
+    "timing.py",
+    "fit.py",
 )
 
 

@@ -176,8 +176,25 @@ def check_record(result: PlanResult) -> dict:
     }
 
 
+_WARM: set = set()
+WARM_ITERATIONS = 30
+
+
+def _warm(scenario: Scenario, method: str) -> None:
+    """Once per process and method: plan ``scenario`` for a few iterations first, so that
+    compiling the kernels (or loading them from the cache) is not counted in the first show's
+    planning time (``step_time_ms``)."""
+    key = str(method)
+    if key in _WARM:
+        return
+    stop = scenario.stop.model_copy(update={"max_iterations": WARM_ITERATIONS})
+    plan(scenario.model_copy(update={"stop": stop}), method)
+    _WARM.add(key)
+
+
 def plan_case(scenario: Scenario, method: str, collision_distance: float, check: bool) -> dict:
     """One show: plan, record and (``check``) time and check it. The task a worker runs."""
+    _warm(scenario, method)
     res = plan(scenario, method)
     rec = run_record(res, collision_distance)
     if check:
