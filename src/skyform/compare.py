@@ -7,7 +7,9 @@ generated scenarios, with the same parameters.
 ``reachability``            drones that ended within goal_tolerance of their goal / all drones
 ``local_minima_per_show``   local-minimum occurrences (events) per show
 ``mean_path_length_m``      distance flown per drone, averaged over drones and shows [m]
-``step_time_ms``            planning wall time / iterations, over all shows [ms]
+``step_time_ms``            planning wall time / iterations, over all shows [ms] (each
+                            process first plans a few iterations per method, untimed, so
+                            compiling or loading the kernels is not counted)
 ``reversals_per_drone``     heading reversals (consecutive steps turning > 90 deg) per drone
                             per show
 ``turning_rad``             total turning angle per drone per show [rad]
