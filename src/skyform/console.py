@@ -74,6 +74,29 @@ def _interrupt(signum, frame):
 _STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
+def _interrupt_in(e: BaseException) -> Interrupted | None:
+    """The :class:`Interrupted` that ``e`` was raised from, if any. A signal that arrives while
+    numba loads a compiled function (its unpickling runs Python code, our handler raises there)
+    reaches us wrapped in a ``SystemError``."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, Interrupted):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
+
+
+def _say_interrupted(e: Interrupted) -> None:
+    how = (
+        "interrupted"
+        if e.signum == signal.SIGINT
+        else f"stopped by {signal.Signals(e.signum).name}"
+    )
+    print(f"skyform: {how}; nothing half-written was left behind", file=sys.stderr)
+    sys.exit(128 + e.signum)
+
+
 def run_guarded(app, args: list[str], errors: tuple[type[BaseException], ...]) -> None:
     """Run the typer ``app`` on ``args`` and exit: the exceptions in ``errors`` (bad input) and
     usage errors are one line on stderr and exit status 2; SIGINT (Ctrl-C) exits 130, SIGTERM
@@ -105,13 +128,12 @@ def run_guarded(app, args: list[str], errors: tuple[type[BaseException], ...]) -
     except typer.Exit as e:
         sys.exit(e.exit_code)
     except Interrupted as e:
-        how = (
-            "interrupted"
-            if e.signum == signal.SIGINT
-            else f"stopped by {signal.Signals(e.signum).name}"
-        )
-        print(f"skyform: {how}; nothing half-written was left behind", file=sys.stderr)
-        sys.exit(128 + e.signum)
+        _say_interrupted(e)
+    except SystemError as e:
+        stop = _interrupt_in(e)
+        if stop is None:
+            raise
+        _say_interrupted(stop)
     except (KeyboardInterrupt, typer.Abort):
         print("skyform: interrupted; nothing half-written was left behind", file=sys.stderr)
         sys.exit(130)
