@@ -117,6 +117,9 @@ def plain_step(pl, guard: bool | None = None):
     if (~lead).any():
         fol = ~lead
         goals[fol] = p[s.leader_of[fol]] + s.offsets[fol]
+        # a follower aims at its leader's new slot: where the leader's step sat on a boundary,
+        # so does the follower's goal
+        unsure[fol] |= unsure[s.leader_of[fol]]
         t = field_terms(p, goals, s.obstacles, prm, pl.method)
         move(fol, t.f[fol])
     return p, stops, unsure
