@@ -354,6 +354,74 @@ def homes_of(result, limits: LimitsSpec, first: np.ndarray) -> tuple[np.ndarray,
     return np.concatenate([xy, ground], axis=1), moved
 
 
+CAPT_LIFT = 2.5  # [m] the vertical climb before (and descent after) the straight lines
+CAPT_GRID_MARGIN = 0.05  # [m] added to sqrt(2) x (min_distance + LAND_MARGIN) for the grid
+
+
+def _lifted(spots: np.ndarray) -> np.ndarray:
+    """The ground spots (n, 3) lifted by :data:`CAPT_LIFT`."""
+    out = spots.copy()
+    out[:, 2] += CAPT_LIFT
+    return out
+
+
+def _straight_phases(legs, limits: LimitsSpec, rate_hz: float, show: TimedShow) -> TimedShow:
+    """The legs [(a, b), ...] (n, 3) flown one after the other, each as straight lines with one
+    common progress for all drones (one time law), joined rest to rest."""
+    from .retime import time_groups
+
+    one = np.zeros(legs[0][0].shape[0], dtype=np.intp)
+    phases = [
+        time_groups(_leg_frames(a, b), one, limits, rate_hz, show.names, show.colors,
+                    exact=True)[0]
+        for a, b in legs
+    ]  # fmt: skip
+    return concat(phases, [0.0] * (len(phases) - 1))
+
+
+def _capt_args(result, limits: LimitsSpec, spec) -> dict:
+    thr = limits.min_distance + LAND_MARGIN
+    spacing = math.sqrt(2.0) * thr + CAPT_GRID_MARGIN
+    if spec is not None and spec.grid_spacing is not None:
+        spacing = max(spacing, float(spec.grid_spacing))
+    return dict(
+        obstacles=result.setup.obstacles,
+        thr=thr,
+        need=limits.min_clearance + LAND_MARGIN,
+        spacing=spacing,
+        ground_z=limits.min_altitude,
+        lift=CAPT_LIFT,
+        max_altitude=limits.max_altitude,
+    )
+
+
+def _capt_end(points: np.ndarray, result, limits: LimitsSpec, spec, candidates=None):
+    """Ground spots for a CAPT takeoff from them or landing on them (:func:`skyform.capt.
+    plan_end`): ``(spots, info)`` or ``(None, why)``."""
+    from .capt import plan_end
+
+    return plan_end(points, candidates=candidates, **_capt_args(result, limits, spec))
+
+
+def _capt_landing(last: np.ndarray, result, limits: LimitsSpec, grid):
+    """A CAPT landing: on the takeoff grid ``grid`` if its legs are clear, else on a second
+    grid near the last positions. ``(spots, landing info)`` or ``(None, why)``."""
+    spec = getattr(result.scenario, "takeoff", None)
+    why_home = "the takeoff was not by straight lines"
+    if grid is not None:
+        spots, how = _capt_end(last, result, limits, spec, candidates=grid)
+        if spots is not None:
+            how.pop("grid", None)
+            return spots, {"to": "the takeoff grid (CAPT)", **how}
+        why_home = how
+    spots, how = _capt_end(last, result, limits, spec)
+    if spots is None:
+        return None, how
+    how.pop("grid", None)
+    return spots, {"to": "a second grid near the last positions (CAPT)", "why_not_home": why_home,
+                   **how}  # fmt: skip
+
+
 def with_takeoff_and_landing(
     show: TimedShow,
     result,
@@ -379,6 +447,8 @@ def with_takeoff_and_landing(
     labels = np.arange(n) if n <= MAX_DRONES else np.zeros(n, dtype=np.intp)
     one = np.zeros(n, dtype=np.intp)
     up, takeoff_how = None, "climb, then level to the first position"
+    grid = None  # the takeoff grid of a CAPT takeoff (nodes column by column, rows)
+    capt_land = (None, "not tried")
     if n > MAX_DRONES:
         # a big fleet shares one time law: the two-leg paths would be flown at the pace of
         # the sharpest corner of any drone at every frame (measured on show-10k: 450 s); it
@@ -395,6 +465,17 @@ def with_takeoff_and_landing(
             takeoff_how = {"by": "the layered return, backwards", **why}
         else:
             takeoff_how = {"by": "climb, then level to the first position", "why": why}
+            spec = getattr(result.scenario, "takeoff", None)
+            if spec is None or spec.homes is None:
+                got, capt_how = _capt_end(first, result, limits, spec)
+                if got is not None:
+                    homes, on_grid, grid = got, np.ones(n, dtype=bool), capt_how.pop("grid")
+                    up = _straight_phases(
+                        [(homes, _lifted(homes)), (_lifted(homes), first)], limits, rate_hz, show
+                    )
+                    takeoff_how = {**capt_how, "why_not_layered": why}
+                else:
+                    takeoff_how["why_not_capt"] = capt_how
     if up is None:
         up, _ = time_groups(
             _legs(homes, first, vertical_first=True), labels, limits, rate_hz, show.names,
@@ -413,6 +494,12 @@ def with_takeoff_and_landing(
         down = concat(phases, [0.0, 0.0])
         spots, land_grid = homes, on_grid
         landing = {"to": "home", **how}
+    elif n > MAX_DRONES and (capt_land := _capt_landing(last, result, limits, grid))[0] is not None:
+        spots, landing = capt_land
+        down = _straight_phases([(last, _lifted(spots)), (_lifted(spots), spots)], limits,
+                                rate_hz, show)  # fmt: skip
+        land_grid = np.ones(n, dtype=bool)
+        landing["why_not_layered"] = how
     else:
         xy_land, land_grid = ground_spots(
             last,
@@ -427,6 +514,8 @@ def with_takeoff_and_landing(
             show.colors, exact=True,
         )  # fmt: skip
         landing = {"to": "below the last positions", "why": how}
+        if n > MAX_DRONES:
+            landing["why_not_capt"] = capt_land[1]
     middle = show if show.segments else show.with_(segments=(("show", 0.0, show.duration),))
     up = up.with_(segments=(("takeoff", 0.0, up.duration),))
     down = down.with_(segments=(("landing", 0.0, down.duration),))
