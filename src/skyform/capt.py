@@ -104,15 +104,20 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles) -> np.ndarray:
     if obs.m == 0 or n == 0:
         return np.full(n, np.inf)
     c = np.stack([obs.x, obs.y], axis=1)  # (m, 2)
-    p = a[:, None, :2]  # (n, 1, 2)
-    d = (b - a)[:, None, :2]
-    dd = np.einsum("nij,nij->ni", d, d)
-    t = np.einsum("nij,nmj->nm", d, c[None] - p)
-    t = np.clip(np.divide(t, dd, out=np.zeros_like(t), where=dd > 0), 0.0, 1.0)
-    q = p + t[..., None] * d
-    dxy = np.hypot(q[..., 0] - c[None, :, 0], q[..., 1] - c[None, :, 1]) - obs.r[None]
-    dz = np.minimum(a[:, 2], b[:, 2])[:, None] - obs.h[None]
-    return np.maximum(dxy, dz).min(axis=1)
+    out = np.empty(n)
+    per = max(1, 1_000_000 // obs.m)  # drones per chunk: bounded temporaries
+    for k0 in range(0, n, per):
+        ak, bk = a[k0 : k0 + per], b[k0 : k0 + per]
+        p = ak[:, None, :2]  # (k, 1, 2)
+        d = (bk - ak)[:, None, :2]
+        dd = np.einsum("nij,nij->ni", d, d)
+        t = np.einsum("nij,nmj->nm", d, c[None] - p)
+        t = np.clip(np.divide(t, dd, out=np.zeros_like(t), where=dd > 0), 0.0, 1.0)
+        q = p + t[..., None] * d
+        dxy = np.hypot(q[..., 0] - c[None, :, 0], q[..., 1] - c[None, :, 1]) - obs.r[None]
+        dz = np.minimum(ak[:, 2], bk[:, 2])[:, None] - obs.h[None]
+        out[k0 : k0 + per] = np.maximum(dxy, dz).min(axis=1)
+    return out
 
 
 def min_spacing(points: np.ndarray) -> float:

@@ -25,6 +25,12 @@ timed show and a landing after it:
   never lowers a clearance). If the layers would not fit below the ceiling, the drones land
   below their last positions (a grid again where two would stand too close) and
   ``info["ground"]["landing"]`` says why.
+- **A big fleet whose layers do not fit** (above :data:`skyform.retime.MAX_DRONES`, no homes
+  given): synchronised straight lines (:mod:`skyform.capt`): homes on a grid at least
+  sqrt(2) (``min_distance`` + 0.1 m) apart, a vertical 2.5 m climb, then every drone's straight
+  line to its first position with one common progress, the assignment repaired until no pair
+  comes closer than ``min_distance`` + 0.1 m; the landing likewise onto the takeoff grid, or a
+  second grid near the last positions if those lines would pass a solid.
 - **Clear columns** (ours): a home or landing spot whose vertical column would pass within
   ``min_clearance`` + 0.3 m of a solid (a drone that starts, or ends short of its goal, above
   or beside an obstacle) moves straight away from the nearest obstacle's axis to the first
