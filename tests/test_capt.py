@@ -162,3 +162,43 @@ def test_positions_closer_than_the_bound_fall_back_and_say_why():
     pts = np.array([[0.0, 0, 10], [2.5, 0, 10]])  # 2.5 m < sqrt(2) x 2.1 m
     spots, why = plan_end(pts, None, 2.1, 0.3, 3.02, 0.0, 2.5, 150.0)
     assert spots is None and "sqrt(2)" in why
+
+
+def _big_fleet_flight(monkeypatch, obstacles, sp=3.2):
+    import skyform.retime
+    from skyform.pipeline import fly
+
+    monkeypatch.setattr(skyform.retime, "MAX_DRONES", 8)
+    start = _block(3, 3, 3, (0, 0, 10), sp)
+    goal = start + np.array([30.0, 0, 0])
+    traj = np.stack([line(s, g, 301) for s, g in zip(start, goal, strict=True)], axis=1)
+    res = hand_result(
+        traj,
+        obstacles=obstacles,
+        limits={"max_altitude": 10 + 2 * sp + 0.6},
+        params={"rho_rep": min(3.0, sp)},
+    )
+    return fly(res)
+
+
+def test_a_low_solid_under_the_way_back_sends_the_landing_to_a_second_grid(monkeypatch):
+    # an 8 m cylinder under the show's path (flown at 10 m and up): the straight lines from the
+    # end block down to the takeoff grid would pass through it, so the drones land on a second
+    # grid near the end, beyond the solid
+    obstacles = [{"type": "cylinder", "x": 20.0, "y": 3.2, "radius": 1.5, "height": 8.0}]
+    f = _big_fleet_flight(monkeypatch, obstacles)
+    g = f.show.info["ground"]
+    assert g["landing"]["to"] == "a second grid near the last positions (CAPT)", g["landing"]
+    assert "solid" in g["landing"]["why_not_home"]
+    assert np.array(g["landing_spots"])[:, 0].min() > 21.5
+    assert f.report.safe, f.report.summary_lines()
+    assert (f.show.positions[-1, :, 2] == 0).all()
+
+
+def test_a_block_too_dense_for_the_bound_keeps_the_old_takeoff_and_says_why(monkeypatch):
+    # slots 2.5 m apart: at least min_distance, but under sqrt(2) x 2.1 m = 2.97 m
+    f = _big_fleet_flight(monkeypatch, [], sp=2.5)
+    g = f.show.info["ground"]
+    assert g["takeoff"]["by"] == "climb, then level to the first position"
+    assert "sqrt(2)" in g["takeoff"]["why_not_capt"]
+    assert "sqrt(2)" in g["landing"]["why_not_capt"]
