@@ -202,3 +202,40 @@ def test_a_block_too_dense_for_the_bound_keeps_the_old_takeoff_and_says_why(monk
     assert g["takeoff"]["by"] == "climb, then level to the first position"
     assert "sqrt(2)" in g["takeoff"]["why_not_capt"]
     assert "sqrt(2)" in g["landing"]["why_not_capt"]
+
+
+def test_the_timed_straight_lines_keep_one_common_progress_between_samples(monkeypatch):
+    # the lemma needs every drone at s + lam(t) (g - s) with one lam(t) in [0, 1]: on the timed
+    # (unfitted) takeoff, evaluate each cubic piece at 9 inner points and recover lam per drone
+    import skyform.retime
+    from skyform.curve import hermite, spline_velocities
+    from skyform.pipeline import time_plan
+
+    monkeypatch.setattr(skyform.retime, "MAX_DRONES", 8)
+    start = _block(3, 3, 3, (0, 0, 10))
+    traj = np.stack([line(s, s + np.array([30.0, 0, 0]), 301) for s in start], axis=1)
+    res = hand_result(traj, limits={"max_altitude": 17.0})
+    show = time_plan(res, fit_tolerance_m=None)
+    g = show.info["ground"]
+    assert g["takeoff"]["by"] == "synchronised straight lines (CAPT)"
+    t = show.times
+    v = show.velocities if show.velocities is not None else spline_velocities(t, show.positions)
+    home = show.positions[0]  # (info["homes"] is rounded to the mm)
+    s, e = home + np.array([0, 0, 2.5]), start
+    k = np.nonzero((t >= 0) & (t <= show.segment("takeoff")[1] + 1e-9))[0]
+    u = np.linspace(0.1, 0.9, 9)[:, None, None]
+    lams = []
+    for a, b in itertools.pairwise(k):
+        p = hermite(show.positions[a][None], show.positions[b][None], v[a][None], v[b][None],
+                    t[b] - t[a], u)  # fmt: skip
+        if (p[..., 2] < 2.5 - 1e-9).any():
+            # the vertical climb: straight up above the home
+            np.testing.assert_allclose(p[..., :2], np.broadcast_to(home[:, :2], p[..., :2].shape),
+                                       atol=1e-9)  # fmt: skip
+            continue
+        lam = ((p - s) * (e - s)).sum(axis=2) / ((e - s) ** 2).sum(axis=1)
+        np.testing.assert_allclose(p, s + lam[..., None] * (e - s), atol=1e-9)  # on the line
+        np.testing.assert_allclose(lam, np.broadcast_to(lam[:, :1], lam.shape), atol=1e-9)
+        lams.append(lam[:, 0])
+    lams = np.concatenate(lams)
+    assert lams.min() >= -1e-9 and lams.max() <= 1 + 1e-9 and len(lams) > 20
