@@ -439,8 +439,10 @@ def with_takeoff_and_landing(
     """``show`` with a takeoff from the homes before it and a landing after it (module
     docstring). With ``home`` (default) every drone lands back at its home by the layered return
     (:func:`return_home_legs`); else, or if the layers would not fit below the ceiling, below its
-    last position. ``info["ground"]`` records the homes, the landing spots, which drones use a
-    grid and how the landing went."""
+    last position. Above :data:`skyform.retime.MAX_DRONES` drones an end whose layers would not
+    fit flies synchronised straight lines instead (:mod:`skyform.capt`; module docstring) where
+    their conditions hold. ``info["ground"]`` records the homes, the landing spots, which drones
+    use a grid and how the takeoff and the landing went."""
     from .retime import time_groups
 
     first = np.asarray(show.positions[0], dtype=np.float64)
