@@ -302,6 +302,13 @@ def return_home_legs(last: np.ndarray, homes: np.ndarray, obstacles, limits: Lim
     a2 = np.concatenate([last[:, :2], z[:, None]], axis=1)
     b2 = np.concatenate([homes[:, :2], z[:, None]], axis=1)
     above = False
+    if base + top_layer > limits.max_altitude - LAND_MARGIN:
+        # does not fit even at the lowest base (raising it above the solids only adds): the same
+        # answer as below, without judging the level legs against the solids
+        return None, (
+            f"{int(layer.max()) + 1} layers from {base:.1f} m would rise above max_altitude "
+            f"{limits.max_altitude:g} m"
+        )
     if not _legs_clear(a2, b2, obstacles, need):
         from .obstacles import ObstacleArrays
 
