@@ -11,6 +11,7 @@ import pytest
 
 from flight_helpers import hand_result, line
 from skyform.capt import (
+    conflicts_involving,
     grid_nodes,
     pair_conflicts,
     repair,
@@ -60,6 +61,15 @@ def test_the_candidate_search_finds_exactly_the_brute_force_conflicts():
         got = pair_conflicts(a, b, 2.1).tolist()
         assert got == _brute_conflicts(a, b, 2.1)
         assert len(got) > 0
+
+
+def test_the_search_around_some_drones_finds_exactly_their_brute_force_conflicts():
+    rng = np.random.default_rng(12)
+    a = rng.random((70, 3)) * 20.0
+    b = a + rng.normal(size=(70, 3)) * 25.0
+    sub = np.array([3, 7, 8, 40, 69])
+    want = [p for p in _brute_conflicts(a, b, 2.1) if p[0] in sub or p[1] in sub]
+    assert conflicts_involving(a, b, 2.1, sub).tolist() == want and len(want) > 0
 
 
 def test_a_crossing_pair_is_swapped_and_the_sum_of_squares_falls():

@@ -58,6 +58,44 @@ def sweep_assignment(points: np.ndarray, rows: int) -> np.ndarray:
     return node
 
 
+def conflicts_involving(a: np.ndarray, b: np.ndarray, thr: float, sub: np.ndarray) -> np.ndarray:
+    """(p, 2) pairs i < j, one of them in ``sub``, whose straight motions a -> b with one common
+    progress come closer than ``thr`` (exact). Candidates as in :func:`pair_conflicts`: at K + 1
+    evenly spaced progress values, the points of ``sub`` against a k-d tree of all, radius
+    ``thr + D / K``."""
+    n = a.shape[0]
+    sub = np.unique(np.asarray(sub, dtype=np.intp))
+    if n < 2 or sub.size == 0:
+        return np.empty((0, 2), dtype=np.intp)
+    d = b - a
+    longest = float(np.linalg.norm(d, axis=1).max())
+    k = max(1, math.ceil(longest / max(thr, 1e-9)))
+    found = []
+    for sg in np.linspace(0.0, 1.0, k + 1):
+        p = a + sg * d
+        rec = KDTree(p[sub]).sparse_distance_matrix(
+            KDTree(p), thr + longest / k, output_type="ndarray"
+        )
+        i, j = sub[rec["i"]], rec["j"].astype(np.intp)
+        keep = i != j
+        i, j = np.minimum(i[keep], j[keep]), np.maximum(i[keep], j[keep])
+        if i.size:
+            hit = closest_approach_pairs(a, b, i, j) < thr
+            if hit.any():
+                found.append(i[hit].astype(np.int64) * n + j[hit])
+    if not found:
+        return np.empty((0, 2), dtype=np.intp)
+    key = np.unique(np.concatenate(found))
+    return np.stack([key // n, key % n], axis=1).astype(np.intp)
+
+
+def closest_approach_pairs(a, b, i, j) -> np.ndarray:
+    """(p,) exact closest approach of the pairs (i, j) moving a -> b with one common progress."""
+    from .curve import closest_approach
+
+    return closest_approach(a[i] - a[j], b[i] - b[j])
+
+
 def repair(
     starts: np.ndarray, goals: np.ndarray, node: np.ndarray, thr: float, max_rounds: int = 500
 ) -> tuple[np.ndarray, dict]:
@@ -65,30 +103,41 @@ def repair(
     common progress) come closer than ``thr``, until none does. ``starts`` (m, 3) nodes, ``goals``
     (n, 3), ``node`` (n,) distinct indices into ``starts``.
 
+    The first round searches every pair; a later one only the pairs with a drone swapped in the
+    round before (a pair of drones unchanged since it was last searched keeps its legs: if it
+    conflicted then it was swapped, or found swap-stable, which stops the repair). A last search
+    of every pair confirms the end.
+
     Returns the repaired ``node`` and ``{"swaps", "rounds", "ok", "why"}``; ``ok`` is False if a
-    conflicting pair is already swap-stable (starts or goals closer than ``sqrt(2) thr``) or the
-    rounds ran out (never, in theory: every swap lowers the sum of squares)."""
+    conflicting pair is swap-stable (starts or goals closer than ``sqrt(2) thr``) or the rounds
+    ran out (never, in theory: every swap lowers the sum of squares)."""
     node = np.asarray(node, dtype=np.intp).copy()
+    n = node.shape[0]
     swaps = 0
+    pairs = pair_conflicts(starts[node], goals, thr)
     for rounds in range(max_rounds):
-        pairs = pair_conflicts(starts[node], goals, thr)
         if pairs.shape[0] == 0:
-            return node, {"swaps": swaps, "rounds": rounds, "ok": True, "why": ""}
-        done = 0
+            rest = pair_conflicts(starts[node], goals, thr)
+            if rest.shape[0] == 0:
+                return node, {"swaps": swaps, "rounds": rounds, "ok": True, "why": ""}
+            return node, {"swaps": swaps, "rounds": rounds, "ok": False,
+                          "why": f"{rest.shape[0]} pairs left by the repair"}  # fmt: skip
+        changed = np.zeros(n, dtype=bool)
         for i, j in pairs.tolist():
             u = starts[node[i]] - starts[node[j]]
             w = goals[i] - goals[j]
             if float(u @ w) < 0.0:
                 node[i], node[j] = node[j], node[i]
-                done += 1
-        swaps += done
-        if done == 0:
-            return node, {
-                "swaps": swaps,
-                "rounds": rounds + 1,
-                "ok": False,
-                "why": f"{pairs.shape[0]} pairs conflict although swap-stable",
-            }
+                changed[i] = changed[j] = True
+                swaps += 1
+            elif not (changed[i] or changed[j]):
+                return node, {
+                    "swaps": swaps,
+                    "rounds": rounds + 1,
+                    "ok": False,
+                    "why": f"a conflicting pair is swap-stable ({i}, {j})",
+                }
+        pairs = conflicts_involving(starts[node], goals, thr, np.nonzero(changed)[0])
     return node, {"swaps": swaps, "rounds": max_rounds, "ok": False, "why": "rounds ran out"}
 
 
