@@ -142,9 +142,9 @@ def orca_circle(starts, goals) -> dict:
     g = goals[:, :2]
     t0 = time.perf_counter()
     steps, in_step, t_example = 0, 0.0, None
-    traj = [starts[:, :2].copy()]
+    pos = _positions(sim, n)
+    traj = [pos]
     while steps < 20000:
-        pos = _positions(sim, n)
         to = g - pos
         dist = np.linalg.norm(to, axis=1)
         if t_example is None and np.all(dist < 1.5):
@@ -158,9 +158,9 @@ def orca_circle(starts, goals) -> dict:
         sim.do_step()
         in_step += time.perf_counter() - a
         steps += 1
-        traj.append(_positions(sim, n))
+        pos = _positions(sim, n)  # read once per step: the driver's own cost kept to its least
+        traj.append(pos)
     wall = time.perf_counter() - t0
-    pos = _positions(sim, n)
     tr = np.array(traj)
     length = np.linalg.norm(np.diff(tr, axis=0), axis=-1).sum(axis=0)
     tr3 = np.concatenate([tr, np.zeros((*tr.shape[:2], 1))], axis=-1)
