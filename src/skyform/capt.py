@@ -63,15 +63,16 @@ def conflicts_involving(a: np.ndarray, b: np.ndarray, thr: float, sub: np.ndarra
     progress come closer than ``thr`` (exact). Candidates as in :func:`pair_conflicts`: at K + 1
     evenly spaced progress values, the points of ``sub`` against a k-d tree of all, radius
     ``thr + D / K``."""
+    from .takeoff import progress_slices
+
     n = a.shape[0]
     sub = np.unique(np.asarray(sub, dtype=np.intp))
     if n < 2 or sub.size == 0:
         return np.empty((0, 2), dtype=np.intp)
-    d = b - a
-    longest = float(np.linalg.norm(d, axis=1).max())
-    k = max(1, math.ceil(longest / max(thr, 1e-9)))
+    d, longest, sigmas = progress_slices(a, b, thr)
+    k = sigmas.size - 1
     found = []
-    for sg in np.linspace(0.0, 1.0, k + 1):
+    for sg in sigmas:
         p = a + sg * d
         rec = KDTree(p[sub]).sparse_distance_matrix(
             KDTree(p), thr + longest / k, output_type="ndarray"

@@ -199,6 +199,17 @@ LAND_MARGIN = 0.1  # [m] added to min_distance between layers and legs, and to m
 LEG_MAX_FRAMES = 400  # frames per return leg at most (the legs are straight: spacing is free)
 
 
+def progress_slices(a: np.ndarray, b: np.ndarray, thr: float):
+    """The candidate slices of straight motions ``a -> b`` with one common progress: the legs
+    ``b - a``, the longest leg's length D and the progress values at which to look, K + 1 evenly
+    spaced with K = ceil(D / thr) (within 1 / (2K) of one a pair moves by at most D / K
+    relative to it)."""
+    d = b - a
+    longest = float(np.linalg.norm(d, axis=1).max())
+    k = max(1, math.ceil(longest / max(thr, 1e-9)))
+    return d, longest, np.linspace(0.0, 1.0, k + 1)
+
+
 def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray:
     """(p, 2) pairs i < j whose straight motions ``a -> b`` (n, k) flown with one common
     progress ``sigma(t)`` (every drone at ``a + sigma (b - a)``) come closer than ``thr``.
@@ -210,11 +221,10 @@ def common_leg_conflicts(a: np.ndarray, b: np.ndarray, thr: float) -> np.ndarray
     n = a.shape[0]
     if n < 2:
         return np.empty((0, 2), dtype=np.intp)
-    d = b - a
-    longest = float(np.linalg.norm(d, axis=1).max())
-    k = max(1, math.ceil(longest / max(thr, 1e-9)))
+    d, longest, sigmas = progress_slices(a, b, thr)
+    k = sigmas.size - 1
     found = []
-    for sg in np.linspace(0.0, 1.0, k + 1):
+    for sg in sigmas:
         pr = KDTree(a + sg * d).query_pairs(thr + longest / k, output_type="ndarray")
         pr = pr.reshape(-1, 2)
         if pr.size:
