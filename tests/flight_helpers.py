@@ -74,3 +74,26 @@ def constant_velocity_show(p0, v, times, names=None) -> TimedShow:
         duration=float(t[-1]),
         velocities=np.broadcast_to(v, pos.shape).copy(),
     )
+
+
+def segment_min(a0, a1, b0, b1):
+    """(F-1,) closest approach of two drones moving linearly between frames (hand formula, kept
+    apart from skyform.curve.closest_approach so the tests check it)."""
+    r0, d = a0 - b0, (a1 - b1) - (a0 - b0)
+    dd = (d * d).sum(axis=1)
+    u = np.clip(-(r0 * d).sum(axis=1) / np.where(dd > 0, dd, 1.0), 0, 1)
+    return np.linalg.norm(r0 + u[:, None] * d, axis=1)
+
+
+def three_passing(frames: int) -> np.ndarray:
+    """(frames, 3, 3): two drones flying side by side 2.3 m apart at 10 m over 30 m, a third
+    head-on 2.3 m beside the second."""
+    t = np.linspace(0, 1, frames)[:, None]
+    return np.stack(
+        [
+            np.hstack([30 * t, 0 * t, 10 + 0 * t]),
+            np.hstack([30 * t, 2.3 + 0 * t, 10 + 0 * t]),
+            np.hstack([30 - 30 * t, 4.6 + 0 * t, 10 + 0 * t]),
+        ],
+        axis=1,
+    )

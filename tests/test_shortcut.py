@@ -5,18 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from flight_helpers import hand_result, line
+from flight_helpers import hand_result, line, segment_min, three_passing
 from skyform.obstacles import Cylinder, ObstacleArrays, clearance
 from skyform.shortcut import shortcut
-
-
-def _segment_min(a0, a1, b0, b1):
-    """(F-1,) closest approach of two drones moving linearly between frames (hand formula)."""
-    r0, r1 = a0 - b0, a1 - b1
-    d = r1 - r0
-    dd = (d * d).sum(axis=1)
-    u = np.clip(np.where(dd > 0, -(r0 * d).sum(axis=1) / np.where(dd > 0, dd, 1), 0), 0, 1)
-    return np.linalg.norm(r0 + u[:, None] * d, axis=1)
 
 
 def _length(p):
@@ -54,23 +45,15 @@ def test_no_shortcut_through_a_solid_and_clearance_kept():
 def test_pairs_never_closer_than_the_limit_where_there_was_room():
     rng = np.random.default_rng(5)
     frames = 401
-    t = np.linspace(0, 1, frames)[:, None]
     # three drones jittering past each other 2.05-2.6 m apart, one head-on
-    base = np.stack(
-        [
-            np.hstack([30 * t, 0 * t, 10 + 0 * t]),
-            np.hstack([30 * t, 2.3 + 0 * t, 10 + 0 * t]),
-            np.hstack([30 - 30 * t, 4.6 + 0 * t, 10 + 0 * t]),
-        ],
-        axis=1,
-    )
+    base = three_passing(frames)
     raw = base + rng.normal(0, 0.1, base.shape) * [1, 1, 0]
     raw[0], raw[-1] = base[0], base[-1]
     q, stats = shortcut(raw, [], 2.0, 0.2)
     assert stats["accepted"] > 0
     for i, j in ((0, 1), (1, 2), (0, 2)):
-        m_raw = _segment_min(raw[:-1, i], raw[1:, i], raw[:-1, j], raw[1:, j])
-        m_new = _segment_min(q[:-1, i], q[1:, i], q[:-1, j], q[1:, j])
+        m_raw = segment_min(raw[:-1, i], raw[1:, i], raw[:-1, j], raw[1:, j])
+        m_new = segment_min(q[:-1, i], q[1:, i], q[:-1, j], q[1:, j])
         # the guarantee: per segment, min(min_distance + margin, what the plan had)
         assert np.all(m_new >= np.minimum(m_raw, 2.1) - 1e-9)
     assert sum(_length(q[:, i]) for i in range(3)) < 0.8 * sum(_length(raw[:, i]) for i in range(3))
@@ -84,11 +67,11 @@ def test_two_chords_valid_alone_but_not_together_only_one_is_taken():
     a = np.stack([20 * u, 6 * np.sin(np.pi * u), np.full(frames, 10.0)], axis=1)
     b = np.stack([10 - 6 * np.sin(np.pi * u), -10 + 20 * u, np.full(frames, 10.0)], axis=1)
     raw = np.stack([a, b], axis=1)
-    m_raw = _segment_min(a[:-1], a[1:], b[:-1], b[1:]).min()
+    m_raw = segment_min(a[:-1], a[1:], b[:-1], b[1:]).min()
     assert m_raw > 4.0
     q, stats = shortcut(raw, [], 2.0, 0.2)
     assert stats["conflicts"] >= 1
-    m_new = _segment_min(q[:-1, 0], q[1:, 0], q[:-1, 1], q[1:, 1]).min()
+    m_new = segment_min(q[:-1, 0], q[1:, 0], q[:-1, 1], q[1:, 1]).min()
     assert m_new >= 2.1 - 1e-9
     # the lower-numbered drone took the whole chord; the other kept a detour
     assert np.allclose(q[:, 0], line(a[0], a[-1], frames))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flight_helpers import hand_result, line
+from flight_helpers import hand_result, line, segment_min, three_passing
 from skyform import curve, load_scenario, plan, timing
 from skyform.obstacles import Cylinder, ObstacleArrays, clearance
 from skyform.scenario import LimitsSpec
@@ -213,29 +213,13 @@ def test_one_limits_model_validates_overrides():
     assert lim.skyc_validation()["minDistance"] == 3.0
 
 
-def _segment_min(a0, a1, b0, b1):
-    """Closest approach of two straight motions, per segment (hand formula)."""
-    ra, d = a0 - b0, (a1 - b1) - (a0 - b0)
-    dd = np.einsum("ij,ij->i", d, d)
-    u = np.clip(-np.einsum("ij,ij->i", ra, d) / np.where(dd > 0, dd, 1.0), 0, 1)
-    return np.linalg.norm(ra + u[:, None] * d, axis=1)
-
-
 def test_corridor_smoothing_keeps_the_limits_on_every_straight_segment():
     from skyform.corridor import corridor_radii, corridor_smooth, corridor_smooth_multiscale
 
     rng = np.random.default_rng(3)
     frames = 300
     # three drones zig-zagging past each other and a cylinder, 2.0-2.6 m apart at places
-    t = np.linspace(0, 1, frames)[:, None]
-    base = np.stack(
-        [
-            np.hstack([30 * t, 0 * t, 10 + 0 * t]),
-            np.hstack([30 * t, 2.3 + 0 * t, 10 + 0 * t]),
-            np.hstack([30 - 30 * t, 4.6 + 0 * t, 10 + 0 * t]),
-        ],
-        axis=1,
-    )
+    base = three_passing(frames)
     raw = base + rng.normal(0, 0.05, base.shape) * [1, 1, 0]
     raw[0], raw[-1] = base[0], base[-1]
     obs = ObstacleArrays.of([Cylinder(15.0, -2.0, 1.5, 20.0)])
@@ -244,8 +228,8 @@ def test_corridor_smoothing_keeps_the_limits_on_every_straight_segment():
         q, stats = smooth(raw, radii, 10.0)
         assert stats["within_corridor"] and stats["max_shift_m"] > 0.02  # it did smooth
         for i, j in ((0, 1), (1, 2), (0, 2)):
-            m_raw = _segment_min(raw[:-1, i], raw[1:, i], raw[:-1, j], raw[1:, j])
-            m_new = _segment_min(q[:-1, i], q[1:, i], q[:-1, j], q[1:, j])
+            m_raw = segment_min(raw[:-1, i], raw[1:, i], raw[:-1, j], raw[1:, j])
+            m_new = segment_min(q[:-1, i], q[1:, i], q[:-1, j], q[1:, j])
             # never below the limit + margin where the plan was above it, never worse elsewhere
             assert np.all(m_new >= np.minimum(m_raw, 2.1) - 1e-9)
         # clearance: 1-Lipschitz bound on each segment
