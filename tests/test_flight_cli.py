@@ -97,7 +97,20 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path):
     assert r.returncode == 2 and "skyc" in r.stderr
     r = cli("export", str(tmp_path / "R"), "--format", "skyc", "-o", str(tmp_path / "no/a.skyc"))
     assert r.returncode == 2 and "does not exist" in r.stderr
+    r = cli("export", str(tmp_path / "R"), "-o", str(tmp_path / "a.txt"))  # no --format
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "--format" in r.stderr and ".skyc nor .zip" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R"]
+
+
+def test_export_takes_the_format_from_the_suffix(cli, tmp_path):
+    save_result(crossing_result(gap=3.0), tmp_path / "R")
+    r = cli("export", str(tmp_path / "R"), "-o", str(tmp_path / "a.skyc"))
+    assert r.returncode == 0, r.stderr
+    assert zipfile.ZipFile(tmp_path / "a.skyc").namelist()  # a .skyc is a ZIP archive
+    r = cli("export", str(tmp_path / "R"), "-o", str(tmp_path / "a.zip"))
+    assert r.returncode == 0, r.stderr
+    assert any(n.endswith(".csv") for n in zipfile.ZipFile(tmp_path / "a.zip").namelist())
 
 
 def test_export_skyc_refuses_more_than_5000_drones(cli, tmp_path):

@@ -205,10 +205,13 @@ class ExportFormat(StrEnum):
 @app.command()
 def export(
     result_dir: ResultArg,
-    fmt: Annotated[ExportFormat, typer.Option("--format", "-f", help="skyc or csv")],
     output: Annotated[
         Path, typer.Option("--output", "-o", help="file to write (.skyc, or .zip for csv)")
     ],
+    fmt: Annotated[
+        ExportFormat | None,
+        typer.Option("--format", "-f", help="skyc or csv (default: from the output's suffix)"),
+    ] = None,
     force: Annotated[
         bool,
         typer.Option("--force", help="write even if unsafe or over Skybrush's size limit"),
@@ -231,6 +234,14 @@ def export(
     from .export import ExportError, TooLargeError, UnsafeShowError
 
     lim = limit_options(locals())
+    if fmt is None:
+        by_suffix = {".skyc": ExportFormat.skyc, ".zip": ExportFormat.csv}
+        fmt = by_suffix.get(output.suffix.lower())
+        if fmt is None:
+            raise UserError(
+                f"--format: not given, and {output} ends in neither .skyc nor .zip "
+                "(give --format skyc or --format csv)"
+            )
     try:
         with LazyProgress(f"exporting {result_dir}") as bar:
             report = pipeline.export(
