@@ -276,13 +276,23 @@ def test_viewer_shows_the_formation_error_over_time(seed_plan, tmp_path):
     from skyform.viz import write_viewer
 
     show = timing.time_result(seed_plan)
-    err = formation_error_series(seed_plan, show)
-    # by hand at one sample: the largest follower distance to leader + offset
+    t, err = formation_error_series(seed_plan, show)
+    # on the 5 Hz metric grid of the whole flight, whatever the show's own samples
+    assert t[0] == 0.0 and t[-1] == pytest.approx(show.duration)
+    assert np.allclose(np.diff(t)[:-1], 0.2)
+    # by hand at one grid time: the largest follower distance to leader + offset
     s = seed_plan.setup
-    k = show.n_samples // 2
-    p = show.positions[k]
+    k = t.size // 2
+    p = show.at(t[k : k + 1])[0]
     hand = max(np.linalg.norm(p[i] - p[s.leader_of[i]] - s.offsets[i]) for i in range(1, 6))
     assert err[k] == pytest.approx(hand)
+    # a show with ten times fewer samples (as an exported one, at the fit's knots) is drawn on
+    # the same grid, not at its own samples
+    idx = np.unique(np.r_[0 : show.n_samples : 10, show.n_samples - 1])
+    v = None if show.velocities is None else show.velocities[idx]
+    sparse = show.with_(times=show.times[idx], positions=show.positions[idx], velocities=v)
+    t2, _ = formation_error_series(seed_plan, sparse)
+    assert np.array_equal(t2, t)
     text = write_viewer(seed_plan, tmp_path / "v.html", show=show, check=False).read_text()
     assert 'id="formation-error"' in text and f"max {err.max():.2f} m" in text
 

@@ -190,15 +190,17 @@ def obstacles_behind(result, show: TimedShow, t0: float = 0.0, t1: float | None 
     return float(times[0])
 
 
-def formation_error_series(result, show: TimedShow) -> np.ndarray | None:
-    """(k,) the largest follower distance to its slot at each sample [m]; None without
-    followers (the viewer draws it over time)."""
+def formation_error_series(result, show: TimedShow) -> tuple[np.ndarray, np.ndarray] | None:
+    """(times (k,), errors (k,)): the largest follower distance to its slot [m] over the whole
+    flight, on the metric grid (:func:`metric_times`: the flown curve at 5 Hz, so a timed and an
+    exported show are drawn alike); None without followers (the viewer draws it over time)."""
     s = result.setup
     f = np.nonzero(s.leader_of >= 0)[0]
     if f.size == 0:
         return None
-    p = show.positions
-    return curve.norm(p[:, f] - (p[:, s.leader_of[f]] + s.offsets[f])).max(axis=1)
+    t = metric_times(show, 0.0, show.duration)
+    p = _grid_positions(show, t)
+    return t, curve.norm(p[:, f] - (p[:, s.leader_of[f]] + s.offsets[f])).max(axis=1)
 
 
 def _round(x, nd: int = 4):
@@ -259,10 +261,10 @@ def plan_flight_metrics(
 def formation_error_svg(result, show: TimedShow, width: int = 640, height: int = 120) -> str:
     """An inline SVG of the largest follower distance to its slot over the flight (the
     viewer's formation panel); "" without followers. Only numbers go into it."""
-    err = formation_error_series(result, show)
-    if err is None or show.n_samples < 2:
+    series = formation_error_series(result, show)
+    if series is None or show.n_samples < 2:
         return ""
-    t = np.asarray(show.times, dtype=np.float64)
+    t, err = series
     top = max(float(err.max()), 0.5)
     pad = 30
     x = pad + (width - 2 * pad) * t / max(float(t[-1]), 1e-9)
