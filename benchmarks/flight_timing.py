@@ -3,10 +3,12 @@
 Plans each show of a suite with the improved method, times it (:func:`skyform.pipeline.fly`,
 takeoff, landing and the exported fit included, then checked), and prints one JSON object:
 per suite the median and max of ``duration_ratio``, the median ``path_time_ratio``, how many
-shows pass ``check``, and the same for ``seed-triangle``.
+shows pass ``check``, and the same for ``seed-triangle``. Each ``--without-*`` / ``--share``
+option times every plan a second time the other way in the same run (its figures carry the
+variant's name as a prefix).
 
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --baseline
-    python benchmarks/flight_timing.py --suite seed-50 --runs 20 --baseline
+    python benchmarks/flight_timing.py --suite seed-50 --runs 20 --without-elastic
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --share 0.5  # before/after
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --without-shortcut
     python benchmarks/flight_timing.py --suite seed-10x5 --runs 100 --without-formation
@@ -15,6 +17,7 @@ shows pass ``check``, and the same for ``seed-triangle``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -23,120 +26,97 @@ import statistics
 import time
 
 
-def one(
-    scn,
-    method: str = "improved",
-    baseline: bool = False,
-    share: float | None = None,
-    unshortcut: bool = False,
-    unheld: bool = False,
-) -> dict:
+@contextlib.contextmanager
+def _setting(module, name: str, value):
+    keep = getattr(module, name)
+    setattr(module, name, value)
+    try:
+        yield
+    finally:
+        setattr(module, name, keep)
+
+
+def _variants(a) -> dict:
+    """name -> a function of the plan giving the Flight timed that other way."""
+    from skyform import retime, timing
+    from skyform.pipeline import fly
+
+    out = {}
+    if a.share is not None:  # another curvature share (timing.CURVE_SHARE), e.g. 0.5 before
+
+        def share(res):
+            with _setting(timing, "CURVE_SHARE", a.share):
+                return fly(res)
+
+        out["share"] = share
+    if a.without_shortcut:  # every planned point flown (no shortcuts, no relaxation)
+        out["unshortcut"] = lambda res: fly(res, shortcut=False)
+    if a.without_elastic:  # the shortcuts without the elastic relaxation
+        out["unelastic"] = lambda res: fly(res, elastic=False)
+    if a.without_formation:  # the plain shortcuts only (no formation-holding ones)
+
+        def unheld(res):
+            with _setting(retime, "FORMATION_COST", -math.inf):
+                return fly(res)
+
+        out["unheld"] = unheld
+    return out
+
+
+FIGURES = ("duration_ratio", "path_time_ratio", "formation_error_rms_after_obstacles_m")
+
+
+def one(scn, variants: dict, baseline: bool = False, method: str = "improved") -> dict:
     from skyform.pipeline import fly
     from skyform.planner import plan
 
     res = plan(scn, method)
     t0 = time.perf_counter()
     f = fly(res)
-    m = f.report.extra["flight"]
+    wall = time.perf_counter() - t0
+    m = dict(f.report.extra["flight"])
     if baseline:
         # the timing before issue 11: one shared time law, the re-checked Gaussian of 1 m
         from skyform.flight_metrics import flight_metrics
         from skyform.timing import time_result
 
         old = flight_metrics(res, time_result(res, corridor=False))
-        m = {**m, "baseline_duration_ratio": old["duration_ratio"]}
-    if share is not None:
-        # the same plan timed with another curvature share (timing.CURVE_SHARE), e.g. 0.5 before
-        from skyform import timing
-
-        keep, timing.CURVE_SHARE = timing.CURVE_SHARE, share
-        try:
-            g = fly(res)
-        finally:
-            timing.CURVE_SHARE = keep
+        m["baseline_duration_ratio"] = old["duration_ratio"]
+    for name, timed in variants.items():
+        g = timed(res)
         gm = g.report.extra["flight"]
-        m = {
-            **m,
-            "share_duration_ratio": gm["duration_ratio"],
-            "share_path_time_ratio": gm["path_time_ratio"],
-            "share_safe": g.report.safe,
-        }
-    if unshortcut:
-        # the same plan timed without the time-indexed shortcuts (every planned point flown)
-        g = fly(res, shortcut=False)
-        gm = g.report.extra["flight"]
-        m = {
-            **m,
-            "unshortcut_duration_ratio": gm["duration_ratio"],
-            "unshortcut_path_time_ratio": gm["path_time_ratio"],
-            "unshortcut_safe": g.report.safe,
-        }
-    if unheld:
-        # the same plan timed with the plain shortcuts only (no formation-holding ones)
-        from skyform import retime
-
-        keep, retime.FORMATION_COST = retime.FORMATION_COST, -math.inf
-        try:
-            g = fly(res)
-        finally:
-            retime.FORMATION_COST = keep
-        gm = g.report.extra["flight"]
-        m = {
-            **m,
-            "unheld_duration_ratio": gm["duration_ratio"],
-            "unheld_path_time_ratio": gm["path_time_ratio"],
-            "unheld_formation_error_rms_after_obstacles_m": gm[
-                "formation_error_rms_after_obstacles_m"
-            ],
-            "unheld_safe": g.report.safe,
-        }
+        m |= {f"{name}_{k}": gm[k] for k in FIGURES}
+        m[f"{name}_safe"] = g.report.safe
     return {
         "name": scn.name,
         "arrived": int(res.reached.sum()),
         "drones": int(res.reached.size),
         "iterations": res.iterations,
         "safe": f.report.safe,
-        "timing_s": round(time.perf_counter() - t0, 3),
+        "timing_s": round(wall, 3),
         "timing": f.show.info.get("method"),
         **m,
     }
 
 
-def summary(rows: list[dict]) -> dict:
-    dr = [r["duration_ratio"] for r in rows if r["duration_ratio"] is not None]
-    pr = [r["path_time_ratio"] for r in rows if r["path_time_ratio"] is not None]
-    base = [r["baseline_duration_ratio"] for r in rows if r.get("baseline_duration_ratio")]
+def _figures(rows: list[dict], prefix: str = "") -> dict:
+    """Median / max duration_ratio, median path_time_ratio and shows passing, of one variant."""
+    dr = [r[f"{prefix}duration_ratio"] for r in rows if r.get(f"{prefix}duration_ratio")]
+    pr = [r[f"{prefix}path_time_ratio"] for r in rows if r.get(f"{prefix}path_time_ratio")]
+    return {
+        f"{prefix}median_duration_ratio": round(statistics.median(dr), 3) if dr else None,
+        f"{prefix}max_duration_ratio": round(max(dr), 3) if dr else None,
+        f"{prefix}median_path_time_ratio": round(statistics.median(pr), 3) if pr else None,
+        f"{prefix}max_path_time_ratio": round(max(pr), 3) if pr else None,
+        f"{prefix}shows_passing_check": sum(bool(r.get(f"{prefix}safe")) for r in rows),
+    }
+
+
+def summary(rows: list[dict], variants=()) -> dict:
     extra = {}
-    sh = [r["share_duration_ratio"] for r in rows if r.get("share_duration_ratio")]
-    if sh:
-        extra = {
-            "share_median_duration_ratio": round(statistics.median(sh), 3),
-            "share_max_duration_ratio": round(max(sh), 3),
-            "share_median_path_time_ratio": round(
-                statistics.median(r["share_path_time_ratio"] for r in rows), 3
-            ),
-            "share_shows_passing_check": sum(r["share_safe"] for r in rows),
-        }
-    us = [r["unshortcut_duration_ratio"] for r in rows if r.get("unshortcut_duration_ratio")]
-    if us:
-        extra |= {
-            "unshortcut_median_duration_ratio": round(statistics.median(us), 3),
-            "unshortcut_max_duration_ratio": round(max(us), 3),
-            "unshortcut_median_path_time_ratio": round(
-                statistics.median(r["unshortcut_path_time_ratio"] for r in rows), 3
-            ),
-            "unshortcut_shows_passing_check": sum(r["unshortcut_safe"] for r in rows),
-        }
-    uh = [r["unheld_duration_ratio"] for r in rows if r.get("unheld_duration_ratio")]
-    if uh:
-        extra |= {
-            "unheld_median_duration_ratio": round(statistics.median(uh), 3),
-            "unheld_max_duration_ratio": round(max(uh), 3),
-            "unheld_median_path_time_ratio": round(
-                statistics.median(r["unheld_path_time_ratio"] for r in rows), 3
-            ),
-            "unheld_shows_passing_check": sum(r["unheld_safe"] for r in rows),
-        }
+    for name in variants:
+        extra |= _figures(rows, f"{name}_")
+    base = [r["baseline_duration_ratio"] for r in rows if r.get("baseline_duration_ratio")]
     if base:
         extra |= {
             "baseline_median_duration_ratio": round(statistics.median(base), 3),
@@ -145,11 +125,7 @@ def summary(rows: list[dict]) -> dict:
     return {
         **extra,
         "shows": len(rows),
-        "median_duration_ratio": round(statistics.median(dr), 3) if dr else None,
-        "max_duration_ratio": round(max(dr), 3) if dr else None,
-        "median_path_time_ratio": round(statistics.median(pr), 3) if pr else None,
-        "max_path_time_ratio": round(max(pr), 3) if pr else None,
-        "shows_passing_check": sum(r["safe"] for r in rows),
+        **_figures(rows),
         "median_duration_s": round(statistics.median(r["duration_s"] for r in rows), 2),
         "median_timing_wall_s": round(statistics.median(r["timing_s"] for r in rows), 3),
     }
@@ -179,25 +155,25 @@ def main() -> None:
         help="also time each plan without the time-indexed shortcuts (before/after)",
     )
     ap.add_argument(
+        "--without-elastic",
+        action="store_true",
+        help="also time each plan with the shortcuts but without the elastic relaxation",
+    )
+    ap.add_argument(
         "--without-formation",
         action="store_true",
         help="also time each plan with the plain shortcuts only (no formation-holding ones)",
     )
     a = ap.parse_args()
-    kw = {
-        "baseline": a.baseline,
-        "share": a.share,
-        "unshortcut": a.without_shortcut,
-        "unheld": a.without_formation,
-    }
-    tri = one(load_scenario("seed-triangle"), **kw)
-    rows = [one(s, **kw) for s in suite(a.suite, a.runs, a.seed)]
+    variants = _variants(a)
+    tri = one(load_scenario("seed-triangle"), variants, a.baseline)
+    rows = [one(s, variants, a.baseline) for s in suite(a.suite, a.runs, a.seed)]
     out = {
         "machine": platform.machine(),
         "python": platform.python_version(),
         "load": os.getloadavg(),
         "seed-triangle": tri,
-        a.suite: summary(rows),
+        a.suite: summary(rows, variants),
         "args": vars(a),
     }
     if a.rows:
