@@ -10,7 +10,7 @@ LAYERS = {
     "model": ["types", "params", "records", "formation", "curve", "atomic", "_jit"],
     "geometry": ["obstacles", "neighbours", "scenario"],
     "apf": ["kernels", "field", "minima", "subgoal", "separation"],
-    "flight": ["stepper", "planner", "metrics", "timing", "corridor", "fit", "suites"],
+    "flight": ["stepper", "planner", "metrics", "timing", "corridor", "elastic", "fit", "suites"],
     "io": ["results", "safety", "export", "compare", "viz"],
     "cli": ["cli", "cli_options", "console", "catalog", "__main__", "__init__"],
 }

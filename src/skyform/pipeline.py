@@ -151,6 +151,7 @@ def time_plan(
     ground: bool = True,
     fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
     shortcut: bool = True,
+    elastic: bool = True,
 ) -> TimedShow:
     """The time step: a plan's iterations as the show that flies.
 
@@ -159,7 +160,8 @@ def time_plan(
     ``fit_tolerance_m`` the curve is refitted with as few cubic segments as the tolerance
     allows (:func:`skyform.fit.fit_show`); None keeps the timed samples. With ``shortcut``
     (default) a plan's paths are first shortened where that keeps its guarantees
-    (:mod:`skyform.shortcut`); False flies every planned point in order.
+    (:mod:`skyform.shortcut`); False flies every planned point in order. With ``elastic``
+    (default) the shortened frames are then relaxed as a whole (:mod:`skyform.elastic`).
     """
     lim = limits if limits is not None else result.scenario.limits
     scenes = getattr(result, "scenes", None)
@@ -172,7 +174,9 @@ def time_plan(
     else:
         from .retime import time_plan_fast
 
-        show = time_plan_fast(result, lim, rate_hz=rate_hz, progress=progress, shortcut=shortcut)
+        show = time_plan_fast(
+            result, lim, rate_hz=rate_hz, progress=progress, shortcut=shortcut, elastic=elastic
+        )
     if ground and show.segment("takeoff") is None:
         from .takeoff import with_takeoff_and_landing
 
@@ -193,6 +197,7 @@ def fly(
     ground: bool = True,
     fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
     shortcut: bool = True,
+    elastic: bool = True,
     **overrides,
 ) -> Flight:
     """load -> time -> check: a result folder (or a PlanResult) as a checked :class:`Flight`.
@@ -211,6 +216,7 @@ def fly(
         ground=ground,
         fit_tolerance_m=None,
         shortcut=shortcut,
+        elastic=elastic,
     )
     show, report = _fit_and_check(
         timed, result, check_lim, fit_tolerance_m, scaled_progress(progress, 50, 100)

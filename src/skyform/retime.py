@@ -250,6 +250,7 @@ def time_plan_fast(
     warp_followers: bool = False,
     shortcut: bool = True,
     hold_formation: bool = True,
+    elastic: bool = True,
 ) -> TimedShow:
     """Time a plan with per-drone time laws, synchronised in groups where drones interact
     (module docstring). ``info["method"]`` says what was used: ``"grouped"`` (with the number
@@ -261,7 +262,9 @@ def time_plan_fast(
     them. With ``hold_formation`` (default) and followers, the shortcuts are also computed so
     that followers keep to their slots after the last obstacle
     (:func:`skyform.shortcut.shortcut` with ``leader_of``), and those are used where their show
-    is at most ``FORMATION_COST`` longer."""
+    is at most ``FORMATION_COST`` longer. With ``elastic`` (default, after the shortcuts) every
+    set of shortcut frames is then relaxed as a whole, straight and even in time, and verified
+    (:func:`skyform.elastic.relax`)."""
     lim = limits if limits is not None else result.scenario.limits
     n = result.setup.starts.shape[0]
     obstacles = result.setup.obstacles
@@ -273,12 +276,17 @@ def time_plan_fast(
         sync.info["why"] = f"over {max_drones} drones: one synchronous timing"
         return sync
     frames, sc_stats = None, None
-    held = None
+    held = unrelaxed = None
     if shortcut:
+        from .elastic import relax as _relax
         from .shortcut import shortcut as _shortcut
 
         args = (obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
         frames, sc_stats = _shortcut(result.trajectory, *args)
+        unrelaxed = frames
+        if elastic:
+            frames, el_stats = _relax(frames, *args)
+            sc_stats = {**sc_stats, "elastic": el_stats}
         if hold_formation and (result.setup.leader_of >= 0).any():
             held = _shortcut(
                 result.trajectory, *args, leader_of=result.setup.leader_of,
@@ -286,6 +294,12 @@ def time_plan_fast(
             )  # fmt: skip
             if held[1]["formation_drops"] == 0:
                 held = None  # the same chords: nothing to choose
+            elif elastic:
+                q_held, el_stats = _relax(
+                    held[0], *args, leader_of=result.setup.leader_of,
+                    offsets=result.setup.offsets, hold_from=_obstacles_behind(result),
+                )  # fmt: skip
+                held = (q_held, {**held[1], "elastic": el_stats})
     # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
     # corridor smoothing; the shortest of those that fail least
     best = _best_synchronous(result, lim, rate_hz, progress, smooth_m, frames)
@@ -299,6 +313,11 @@ def time_plan_fast(
         if keep:
             best, frames, sc_stats = alt, held[0], held[1]
         sc_stats = {**sc_stats, "formation_held": keep, "formation_cost": round(cost, 4)}
+    if elastic and unrelaxed is not None and best[0][:2] != (False, 0):
+        # a relaxed show that fails a check: the shortcuts as they are, where they fail less
+        alt = _best_synchronous(result, lim, rate_hz, progress, smooth_m, unrelaxed)
+        if alt[0] < best[0]:
+            best, sc_stats = alt, {**sc_stats, "elastic_used": False}
     _, sync, base, q, _ = best
     sync.info["candidates"] = len(SYNC_CANDIDATES)
     if sc_stats is not None:
