@@ -50,10 +50,10 @@ from .obstacles import ObstacleArrays, clearance_normal_one
 LEVELS = (64, 32, 16, 8, 4, 2, 1)  # frame strides, coarse to fine
 ITERATIONS = (400, 400, 300, 300, 200, 200, 200)  # relaxation iterations per level
 LAMBDA = 0.5  # share of the way to the neighbours' middle per Jacobi step
-PASSES = 2  # constraint projections per iteration
+PASSES = 1  # constraint projections per iteration
 MARGIN = 0.1  # [m] over min_distance and min_clearance (the shortcuts' and the corridor's)
-PAIR_EXTRA = 0.01  # [m] the frames' pair target above min_distance + margin
-CLEAR_EXTRA = 0.1  # [m] the frames' clearance target above min_clearance + margin
+PAIR_EXTRA = 0.2  # [m] the frames' pair target above min_distance + margin
+CLEAR_EXTRA = 0.3  # [m] the frames' clearance target above min_clearance + margin
 REFRESH = 10  # iterations between two searches of candidate pairs
 SLACK = 0.5  # [m] extra reach of the candidate pairs (what points move in REFRESH iterations)
 BLOCK = 16  # frames per k-d tree of candidate pairs
@@ -145,7 +145,7 @@ def _relax(
                     for j in range(m):
                         ddx = q[k, i, 0] - of[j, 0]
                         ddy = q[k, i, 1] - of[j, 1]
-                        if math.sqrt(ddx * ddx + ddy * ddy) - of[j, 2] > ck:
+                        if ddx * ddx + ddy * ddy > (of[j, 2] + ck) ** 2:
                             continue  # outside the solid's bounding cylinder by ck
                         c, nx, ny, nz = clearance_normal_one(
                             oi, of, poly, j, q[k, i, 0], q[k, i, 1], q[k, i, 2]
