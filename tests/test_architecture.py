@@ -60,3 +60,12 @@ def test_imports_go_downward_only():
 def test_the_layer_table_names_real_modules():
     names = {p.stem for p in ROOT.glob("*.py")} | {"viz"}
     assert set(LEVEL) <= names
+
+
+def test_every_module_with_compiled_code_keys_the_cache():
+    # skyform._jit names its cache folder after a hash of these files: a compiled function
+    # inlines others from other files, which numba's own check does not see (skyform._jit)
+    from skyform._jit import _SOURCES
+
+    compiled = {p.name for p in ROOT.rglob("*.py") if "@njit" in p.read_text()}
+    assert compiled <= set(_SOURCES), sorted(compiled - set(_SOURCES))

@@ -31,6 +31,7 @@ _SOURCES = (
     "separation.py",
     "timing.py",
     "fit.py",
+    "elastic.py",
 )
 
 
