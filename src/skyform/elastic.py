@@ -342,35 +342,24 @@ def _restrict(q: np.ndarray, idx: np.ndarray, stride: int) -> np.ndarray:
 
 
 def _run(q, fixed, iters, obs, D, C, zlo, zhi, step, form):
-    """``iters`` relaxation iterations in place, the candidate pairs searched every REFRESH."""
+    """``iters`` relaxation iterations in place. Candidate pairs are searched again once some
+    point has moved more than SLACK / 2 since the last search (checked every REFRESH
+    iterations): until then every pair that comes within the projection's reach ``dc`` was
+    within ``dc + SLACK`` at the search, which is the search's reach."""
     done = 0
-    steps = curve.norm(np.diff(q, axis=0))
+    pairs = ptr = at = None
     while done < iters:
-        smax = float(steps.max()) if steps.size else 0.0
-        reach = D + 2.0 * SLACK + 2.0 * smax
-        pairs, ptr = candidate_pairs(q, reach)
+        if at is None or float(curve.norm(q - at).max()) > 0.5 * SLACK:
+            steps = curve.norm(np.diff(q, axis=0))
+            smax = float(steps.max()) if steps.size else 0.0
+            # beyond dc no pair target can reach: sqrt(D^2 + L^2 / 4), L <= 2 smax + 2 SLACK
+            dc = math.sqrt(D * D + (smax + SLACK) ** 2)
+            pairs, ptr = candidate_pairs(q, dc + SLACK)
+            at = q.copy()
         r = min(REFRESH, iters - done)
-        dc = math.sqrt(D * D + (2.0 * smax + 2.0 * SLACK) ** 2)  # beyond: no target can reach
-        _relax(
-            q,
-            fixed,
-            r,
-            LAMBDA,
-            PASSES,
-            D,
-            dc,
-            C,
-            zlo,
-            zhi,
-            step,
-            *obs.table,
-            pairs,
-            ptr,
-            BLOCK,
-            *form,
-        )
+        args = (LAMBDA, PASSES, D, dc, C, zlo, zhi, step, *obs.table, pairs, ptr, BLOCK, *form)
+        _relax(q, fixed, r, *args)
         done += r
-        steps = curve.norm(np.diff(q, axis=0))
 
 
 def relax(
