@@ -170,3 +170,22 @@ def test_degenerate_inputs(n):
     p = np.zeros((2, n, 3))
     q, stats = elastic.relax(p, [], 2.0, 0.2)
     assert q.shape == p.shape and stats["put_back"] == 0
+
+
+def test_the_relaxed_show_is_shorter_and_passes_check():
+    # a seed-10x5 plan (the paper's table setting, improved method, the layer on): the shortcuts
+    # leave its followers' step-scale dodges where neighbours stand in the way of every chord;
+    # relaxed, the show flies in 11.8 s instead of 17.4 s (ideal 11.0 s), and both pass the
+    # continuous-time check
+    from skyform.pipeline import fly
+    from skyform.planner import plan
+    from skyform.suites import generate
+
+    res = plan(generate("seed-10x5", 0, 2), "improved")
+    plain = fly(res, elastic=False, fit_tolerance_m=None)
+    relaxed = fly(res, fit_tolerance_m=None)
+    assert relaxed.report.safe and plain.report.safe
+    d_plain = plain.report.extra["flight"]["duration_s"]
+    d_relaxed = relaxed.report.extra["flight"]["duration_s"]
+    assert d_relaxed < 0.8 * d_plain
+    assert relaxed.show.info["shortcut"]["elastic"]["put_back"] == 0
