@@ -92,8 +92,8 @@ def test_compare_command_json_saves_and_reruns(cli, tmp_path):
     scn_dir, out = tmp_path / "scn", tmp_path / "cmp"
     r = cli(
         "compare", "--suite", "seed-10x5", "--runs", "2", "--seed", "3", "--json",
-        "--no-ablation", "--save-scenarios", str(scn_dir), "--out", str(out),
-    )  # fmt: skip
+        "--no-ablation", "--no-check", "--save-scenarios", str(scn_dir), "--out", str(out),
+    )  # fmt: skip  (the timed check of every show is the slow test's, test_parallel)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert len(lines) == 1
