@@ -90,10 +90,11 @@ def test_run_record_from_a_plan():
 
 def test_compare_command_json_saves_and_reruns(cli, tmp_path):
     scn_dir, out = tmp_path / "scn", tmp_path / "cmp"
+    # --no-check: the timed check of every show is the slow test's (test_parallel)
     r = cli(
         "compare", "--suite", "seed-10x5", "--runs", "2", "--seed", "3", "--json",
         "--no-ablation", "--no-check", "--save-scenarios", str(scn_dir), "--out", str(out),
-    )  # fmt: skip  (the timed check of every show is the slow test's, test_parallel)
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert len(lines) == 1
