@@ -303,13 +303,11 @@ def violations(q: np.ndarray, req: Requirements) -> tuple[np.ndarray, dict]:
     n = q.shape[1]
     bad = np.zeros(n, dtype=bool)
     keys, mins = pair_minima(q, req.thr)
-    pos = np.searchsorted(req.keys, keys)
-    pos = np.minimum(pos, max(req.keys.size - 1, 0))
-    had = np.where(
-        (req.keys.size > 0) & (req.keys[pos] == keys) if req.keys.size else False,
-        req.mins[pos] if req.keys.size else np.inf,
-        np.inf,
-    )
+    had = np.full(keys.size, np.inf)  # each pair's smallest distance in ref, where under thr
+    if req.keys.size:
+        pos = np.minimum(np.searchsorted(req.keys, keys), req.keys.size - 1)
+        hit = req.keys[pos] == keys
+        had[hit] = req.mins[pos[hit]]
     need = np.minimum(req.thr, had) - 1e-9
     worse = mins < need
     bad[keys[worse] // n] = True
