@@ -199,7 +199,7 @@ def _compare_json(*args: str) -> dict:
     return json.loads(lines[0])
 
 
-@pytest.mark.slow  # 11 s; the default suite keeps the sweep on the same real cluster
+@pytest.mark.slow  # 11 s
 def test_compare_on_a_cluster_equals_in_process_small(dask_cluster, tmp_path):
     common = ("--runs", "2", "--seed", "5", "--no-ablation")
     here = _compare_json(*common, "--workers", "1")
@@ -208,6 +208,7 @@ def test_compare_on_a_cluster_equals_in_process_small(dask_cluster, tmp_path):
     assert here["methods"]["improved"]["shows"] == 2  # something was compared
 
 
+@pytest.mark.slow  # 13 s and the cluster's start; the default suite has the local cluster's tests
 def test_sweep_on_a_cluster_writes_the_rows_of_an_in_process_sweep(dask_cluster, tmp_path):
     import csv
 
