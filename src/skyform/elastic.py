@@ -159,8 +159,8 @@ def _relax(
                     if q[k, i, 2] > zhi:
                         q[k, i, 2] = zhi
             # no step longer than smax: a longer one is shortened from both ends (the fixed
-            # first and last frames from the other end only)
-            for i in range(n):
+            # first and last frames from the other end only; two frames are both fixed)
+            for i in range(n if F >= 3 else 0):
                 if fixed[i]:
                     continue
                 for k in range(F - 1):
@@ -168,8 +168,6 @@ def _relax(
                     for a in range(3):
                         l2 += (q[k + 1, i, a] - q[k, i, a]) ** 2
                     if l2 <= smax * smax:
-                        continue
-                    if F < 3:
                         continue
                     w0, w1 = 0.5, 0.5
                     if k == 0:
@@ -194,14 +192,22 @@ def _boxes(q: np.ndarray, blk: int):
         yield k0, 0.5 * (lo + hi), 0.5 * curve.norm(hi - lo)
 
 
+def box_pairs(c: np.ndarray, r: np.ndarray, reach: float) -> np.ndarray:
+    """(P, 2) the pairs (i < j) of boxes, centres ``c`` (n, 3) and half-diagonals ``r`` (n,),
+    whose centres are within ``reach + r_i + r_j``: every pair of points, one in each box, within
+    ``reach`` of each other is among them. One k-d tree query at ``reach + 2 max(r)``, never
+    n x n (also the shortcuts' candidate pairs, :mod:`skyform.shortcut`)."""
+    pr = KDTree(c).query_pairs(reach + 2.0 * float(r.max()), output_type="ndarray")
+    pr = pr.reshape(-1, 2)
+    return pr[curve.norm(c[pr[:, 0]] - c[pr[:, 1]]) <= reach + r[pr[:, 0]] + r[pr[:, 1]]]
+
+
 def candidate_pairs(q: np.ndarray, reach: float, blk: int = BLOCK):
     """(pairs (P, 2) int64, ptr (blocks + 1,)): per block of ``blk`` segments, the pairs whose
-    bounding boxes over the block come within ``reach`` (a k-d tree per block, never n x n)."""
+    bounding boxes over the block come within ``reach`` (:func:`box_pairs`)."""
     out, ptr = [], [0]
     for _, c, r in _boxes(q, blk):
-        pr = KDTree(c).query_pairs(reach + 2.0 * float(r.max()), output_type="ndarray")
-        pr = pr.reshape(-1, 2)
-        pr = pr[curve.norm(c[pr[:, 0]] - c[pr[:, 1]]) <= reach + r[pr[:, 0]] + r[pr[:, 1]]]
+        pr = box_pairs(c, r, reach)
         out.append(pr)
         ptr.append(ptr[-1] + pr.shape[0])
     pairs = np.concatenate(out) if out else np.empty((0, 2), np.int64)

@@ -38,9 +38,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import KDTree
 
 from . import curve
+from .elastic import box_pairs
 from .obstacles import ObstacleArrays, clearance
 
 MARGIN = 0.1  # [m] added to min_distance and min_clearance where a shortcut has room
@@ -68,14 +68,9 @@ def _pair_margins(old, new, ok, thr, block):
         span_o, span_f = old[k0 : k1 + 1], fly[k0 : k1 + 1]
         lo = np.minimum(span_o.min(axis=0), span_f.min(axis=0))
         hi = np.maximum(span_o.max(axis=0), span_f.max(axis=0))
-        c = 0.5 * (lo + hi)
-        r = 0.5 * curve.norm(hi - lo)
-        pairs = KDTree(c).query_pairs(thr + 2.0 * float(r.max()), output_type="ndarray")
-        pairs = pairs.reshape(-1, 2)
-        if pairs.shape[0] == 0:
-            continue
+        pairs = box_pairs(0.5 * (lo + hi), 0.5 * curve.norm(hi - lo), thr)
         i, j = pairs[:, 0], pairs[:, 1]
-        keep = (ok[i] | ok[j]) & (curve.norm(c[i] - c[j]) <= thr + r[i] + r[j])
+        keep = ok[i] | ok[j]
         i, j = i[keep], j[keep]
         if i.size == 0:
             continue
