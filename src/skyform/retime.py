@@ -288,17 +288,15 @@ def time_plan_fast(
             frames, el_stats = _relax(frames, *args)
             sc_stats = {**sc_stats, "elastic": el_stats}
         if hold_formation and (result.setup.leader_of >= 0).any():
-            held = _shortcut(
-                result.trajectory, *args, leader_of=result.setup.leader_of,
-                offsets=result.setup.offsets, hold_from=_obstacles_behind(result),
+            form = dict(
+                leader_of=result.setup.leader_of, offsets=result.setup.offsets,
+                hold_from=_obstacles_behind(result),
             )  # fmt: skip
+            held = _shortcut(result.trajectory, *args, **form)
             if held[1]["formation_drops"] == 0:
                 held = None  # the same chords: nothing to choose
             elif elastic:
-                q_held, el_stats = _relax(
-                    held[0], *args, leader_of=result.setup.leader_of,
-                    offsets=result.setup.offsets, hold_from=_obstacles_behind(result),
-                )  # fmt: skip
+                q_held, el_stats = _relax(held[0], *args, **form)
                 held = (q_held, {**held[1], "elastic": el_stats})
     # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
     # corridor smoothing; the shortest of those that fail least
