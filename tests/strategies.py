@@ -69,21 +69,21 @@ def params(draw) -> dict:
         "m": None,
         "u_min": (1e-6, 1),
     }
-    out = {k: draw(documented(Params, k, t), label=k) for k, t in typical.items()}
+    out = {k: draw(documented(Params, k, t)) for k, t in typical.items()}
     for k in ("escape", "weighted", "goal_scaled"):
-        out[k] = draw(st.booleans(), label=k)
+        out[k] = draw(st.booleans())
     return out
 
 
 def _grid(draw, n: int, spacing: float, label: str) -> np.ndarray:
     """n distinct cells of a small 3D grid (a flat layer or a block), times ``spacing``."""
-    flat = draw(st.booleans(), label=f"{label} flat")
+    flat = draw(st.booleans())
     side = math.ceil(math.sqrt(n)) if flat else math.ceil(n ** (1 / 3))
     nz = 1 if flat else side
     cells = np.array(
         [(i, j, k) for k in range(nz) for j in range(side) for i in range(side)], dtype=float
     )
-    order = draw(st.permutations(range(len(cells))), label=f"{label} order")
+    order = draw(st.permutations(range(len(cells))))
     return cells[list(order[:n])] * spacing
 
 
@@ -92,12 +92,9 @@ def _place(draw, rel: np.ndarray, label: str) -> np.ndarray:
     above the ground: near the origin and low most of the time, anywhere some of the time."""
     lo, hi = rel.min(axis=0), rel.max(axis=0)
     room = MAX_COORD - (hi - lo)
-    ox = draw(st.one_of(st.floats(-200, 200), st.floats(-MAX_COORD, room[0])), label=label + "x")
-    oy = draw(st.one_of(st.floats(-200, 200), st.floats(-MAX_COORD, room[1])), label=label + "y")
-    oz = draw(
-        st.one_of(st.just(0.0), st.floats(0, 50), st.floats(0, room[2])),
-        label=label + "z",
-    )
+    ox = draw(st.one_of(st.floats(-200, 200), st.floats(-MAX_COORD, room[0])))
+    oy = draw(st.one_of(st.floats(-200, 200), st.floats(-MAX_COORD, room[1])))
+    oz = draw(st.one_of(st.just(0.0), st.floats(0, 50), st.floats(0, room[2])))
     box = np.array([min(ox, room[0]), min(oy, room[1]), min(oz, room[2])])
     return rel - lo + box
 
@@ -107,7 +104,7 @@ def obstacles(draw, points: np.ndarray, scale: float) -> list[dict]:
     """0..10 cylinders and cones around ``points``; any whose solid holds a point is dropped."""
     lo, hi = points.min(axis=0), points.max(axis=0)
     pad = 2 * scale
-    k = draw(st.integers(0, MAX_TEST_OBSTACLES), label="obstacles")
+    k = draw(st.integers(0, MAX_TEST_OBSTACLES))
     out = []
     for _ in range(k):
         kind = draw(st.sampled_from(["cylinder", "cone"]))
@@ -137,28 +134,26 @@ def obstacles(draw, points: np.ndarray, scale: float) -> list[dict]:
 def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int = 40) -> dict:
     """A scenario dict that is valid by construction (nearly always; see the module doc)."""
     prm = draw(params())
-    n = draw(st.integers(1, max_drones), label="drones")
-    formation = draw(st.booleans(), label="formation")  # n = 1: a leader without followers
+    n = draw(st.integers(1, max_drones))
+    formation = draw(st.booleans())  # n = 1: a leader without followers
     rho_rep = prm["rho_rep"]
     # Goal spacing: >= rho_rep (1 % margin for rounding) and >= 1 cm so goals stay resolvable.
-    margin = draw(st.floats(0.02, 1.0), label="goal margin")
+    margin = draw(st.floats(0.02, 1.0))
     spacing = max(rho_rep, 0.01) * (1 + margin)
     # jitter per axis keeps every pair >= spacing - 2 sqrt(3) jitter >= rho_rep (1 % to spare)
     jit = (spacing - max(rho_rep, 0.01) * 1.01) / (2 * math.sqrt(3))
-    start_spacing = draw(
-        st.one_of(st.floats(0.01, 2 * spacing), st.just(spacing)), label="start spacing"
-    )
+    start_spacing = draw(st.one_of(st.floats(0.01, 2 * spacing), st.just(spacing)))
     offs = _grid(draw, n, spacing, "goals")
     if jit > 0:
-        js = draw(st.lists(st.floats(-jit, jit), min_size=3 * n, max_size=3 * n), label="jitter")
+        js = draw(st.lists(st.floats(-jit, jit), min_size=3 * n, max_size=3 * n))
         offs = offs + np.array(js).reshape(n, 3)
     starts_rel = _grid(draw, n, start_spacing, "starts")
     stop = {
         "goal_tolerance": draw(documented(StopSpec, "goal_tolerance", (0.01, 1))),
-        "max_iterations": draw(st.integers(1, max_iterations), label="max_iterations"),
+        "max_iterations": draw(st.integers(1, max_iterations)),
     }
     data: dict = {"name": "prop", "params": prm, "stop": stop}
-    if draw(st.booleans(), label="method given"):
+    if draw(st.booleans()):
         data["method"] = draw(st.sampled_from(["traditional", "improved"]))
     if formation:
         # the leader takes the first cell; the followers' slots are the others relative to it
@@ -168,7 +163,7 @@ def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int =
         alpha = np.degrees(np.arctan2(-slots[:, 1], -slots[:, 0]))
         back = np.vstack([np.zeros((1, 3)), slot_offsets(l, alpha, beta)])  # as validation does
         goals = _place(draw, back, "goal")
-        own = draw(st.lists(st.booleans(), min_size=n - 1, max_size=n - 1), label="own start")
+        own = draw(st.lists(st.booleans(), min_size=n - 1, max_size=n - 1))
         # defaulted starts are the slots at the leader's start; explicit ones come from a grid
         starts = _place(draw, np.vstack([back, starts_rel]), "start")
         starts, grid = starts[:n], starts[n:]
@@ -225,44 +220,44 @@ def obstacle_course(draw, max_drones: int = 4, escapes_off: bool = False) -> dic
     (tangent and weighted escapes), some just below a drone's height with its goal low beside
     the obstacle (the drone comes down onto the lid: the guard slides it). Valid by
     construction: obstacles holding a start or a goal are dropped."""
-    step = draw(st.one_of(st.sampled_from([0.1, 0.25, 0.5]), st.floats(0.05, 0.6)), label="d")
-    rho = draw(st.one_of(st.just(3.0), st.floats(1.0, 4.0)), label="rho")
+    step = draw(st.one_of(st.sampled_from([0.1, 0.25, 0.5]), st.floats(0.05, 0.6)))
+    rho = draw(st.one_of(st.just(3.0), st.floats(1.0, 4.0)))
     prm = {
         "step": step,
         "rho_obs": rho,
         "rho_rep": rho,
-        "k_obs": draw(st.one_of(st.just(20.0), st.floats(1.0, 60.0)), label="k_obs"),
-        "escape": draw(st.booleans(), label="escape"),
-        "weighted": draw(st.booleans(), label="weighted"),
-        "goal_scaled": draw(st.booleans(), label="goal_scaled"),
+        "k_obs": draw(st.one_of(st.just(20.0), st.floats(1.0, 60.0))),
+        "escape": draw(st.booleans()),
+        "weighted": draw(st.booleans()),
+        "goal_scaled": draw(st.booleans()),
         # the guard and the escapes are what a course tests: the safety layer (which would act
         # first) is off; its own guarantees are tests/test_separation.py's
         "safety": False,
     }
     if escapes_off:
         prm |= {"escape": False, "weighted": False}
-    n = draw(st.integers(1, max_drones), label="drones")
-    formation = n > 1 and draw(st.booleans(), label="formation")
-    length = draw(st.floats(6.0, 16.0), label="length")
+    n = draw(st.integers(1, max_drones))
+    formation = n > 1 and draw(st.booleans())
+    length = draw(st.floats(6.0, 16.0))
     lane = rho * 1.2
-    z0 = draw(st.floats(0.5, 8.0), label="z")
+    z0 = draw(st.floats(0.5, 8.0))
     starts = np.array([[0.0, i * lane, z0] for i in range(n)])
-    dz = draw(st.one_of(st.floats(-6.0, -0.5), st.floats(-6.0, 1.0)), label="dz")
+    dz = draw(st.one_of(st.floats(-6.0, -0.5), st.floats(-6.0, 1.0)))
     goals = starts + np.array([length, 0.0, 0.0])
     goals[:, 2] = np.maximum(z0 + dz, 0.0)
     # (rounded: a goal a denormal away from a lane would test float underflow, not the guard)
-    goals[:, 1] += round(draw(st.floats(-1.0, 1.0), label="goal y"), 3)
-    k = draw(st.integers(1, 4), label="obstacles")
+    goals[:, 1] += round(draw(st.floats(-1.0, 1.0)), 3)
+    k = draw(st.integers(1, 4))
     obs = []
     for _ in range(k):
-        i = draw(st.integers(0, n - 1), label="on lane")
-        t = draw(st.floats(0.2, 0.8), label="along")
+        i = draw(st.integers(0, n - 1))
+        t = draw(st.floats(0.2, 0.8))
         c = starts[i] + t * (goals[i] - starts[i])
-        radius = draw(st.floats(0.3, 2.5), label="radius")
-        lid = draw(st.sampled_from([True, True, False]), label="lid")
+        radius = draw(st.floats(0.3, 2.5))
+        lid = draw(st.sampled_from([True, True, False]))
         # a lid is a cylinder's, under the line (a cone's top is a point); walls beside it too
-        off = draw(st.floats(-0.6, 0.6) if lid else st.floats(-1.3, 1.3), label="beside") * radius
-        kind = "cylinder" if lid else draw(st.sampled_from(["cylinder", "cone"]), label="kind")
+        off = draw(st.floats(-0.6, 0.6) if lid else st.floats(-1.3, 1.3)) * radius
+        kind = "cylinder" if lid else draw(st.sampled_from(["cylinder", "cone"]))
         # a lid just below the drone's line there (it descends onto it), or a tall wall
         height = max(0.2, c[2] - draw(st.floats(0.0, 0.4))) if lid else c[2] + 5.0
         obs.append({"type": kind, "x": c[0], "y": c[1] + off, "radius": radius, "height": height})
