@@ -269,6 +269,59 @@ def test_an_episode_ends_on_progress_and_records_its_duration():
     assert e.duration == left - e.iteration > 0
 
 
+def test_a_follower_creeping_at_its_slot_is_one_episode():
+    """The compare suite's seed-10x5 case 0 (seed 0), traditional: follower f007 is stuck from
+    iteration 435 to the end, creeping about 0.15 m, touching its slot's tolerance and stuck
+    again every few iterations. It never leaves the ball around where it got stuck: one
+    episode, open to the end of the plan."""
+    from skyform.suites import generate
+
+    r = plan(generate("seed-10x5", 0, 0), "traditional")
+    i = r.names.index("f007")
+    mine = [e for e in r.events if e.drone == i]
+    assert len(mine) == 1
+    (e,) = mine
+    assert e.iteration == 435 and e.detections > 100
+    assert e.duration == r.iterations - e.iteration
+    d = np.linalg.norm(r.trajectory[e.iteration :, i] - np.array(e.position), axis=1)
+    assert d.max() <= r.params.rho_obs
+    # every drone's episodes: each later one begins after the drone left the ball of the
+    # previous one (or that one ended on arrival and the drone left the ball before the next)
+    for k in range(r.setup.starts.shape[0]):
+        es = [e for e in r.events if e.drone == k]
+        for a, b in zip(es, es[1:], strict=False):
+            d = np.linalg.norm(
+                r.trajectory[a.iteration : b.iteration + 1, k] - np.array(a.position), axis=1
+            )
+            assert d.max() > r.params.rho_obs
+
+
+def test_episode_merge_rule_by_hand():
+    """Two detections of drone 0 at iterations 2 and 6, the first ended (arrival) at 3: the
+    drone stays within the ball (radius 1) around where it began, so one episode from 2 to the
+    end with both detections; drone 1 leaves its ball between its two: two episodes."""
+    from skyform.minima import E_DET, E_DRONE, E_DUR, E_ESC, E_IT, E_TYPE, MinimaState
+
+    ms = MinimaState(2, 1)
+    rows = [(2, 0, 1, 0, 1, 1), (6, 0, 1, 4, -1, 2), (1, 1, 2, 0, 2, 1), (7, 1, 2, 0, 1, 1)]
+    for r, (it, d, typ, esc, dur, det) in enumerate(rows):
+        ms.ev_int[r, [E_IT, E_DRONE, E_TYPE, E_ESC, E_DUR, E_DET]] = it, d, typ, esc, dur, det
+    ms.ev_pos[2] = (10.0, 0.0, 0.0)
+    ms.count[0] = 4
+    traj = np.zeros((11, 2, 3))
+    traj[:, 0, 0] = np.linspace(0.0, 0.9, 11)  # drone 0 creeps 0.9 m: inside the ball
+    traj[:, 1, 0] = 10.0
+    traj[4, 1, 0] = 11.5  # drone 1 leaves its ball at iteration 4
+    merged = ms.events(10, traj, 1.0)
+    assert [(e.drone, e.iteration, e.duration, e.detections) for e in merged] == [
+        (0, 2, 8, 3),
+        (1, 1, 2, 1),
+        (1, 7, 1, 1),
+    ]
+    assert merged[0].escape == ms.events(10)[1].escape  # escapes joined
+    assert len(ms.events(10)) == 4  # without the trajectory: the raw table
+
+
 def test_paper_only_is_the_papers_loop():
     """paper_only: the improved method with the paper's two escapes and none of ours. On the
     Type 2 trap the weighting alone never gets the drone through (the tangent escalation is

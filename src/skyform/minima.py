@@ -25,10 +25,12 @@ pi (r_j + rho_obs) of path; Type 3 lasts ``OSC_WINDOW`` steps; with no escape th
 released when it moves on by itself.
 
 **Episodes** (counting, the same rule for every method): an episode begins when a drone is
-detected stuck while not already in one, and ends only on real progress: the drone arrives within
-the goal tolerance of its current goal, or it leaves the ball of radius rho_obs around the point
-where the episode began. One :class:`Event` per episode, with its duration and how often the drone
-was detected stuck during it.
+detected stuck while not already in one, and ends only on real progress: the drone leaves the
+ball of radius rho_obs around the point where the episode began, or it arrives within the goal
+tolerance of its current goal and leaves that ball before it is detected stuck again (a drone
+that touches a moving slot's tolerance and is stuck again inside the ball is still in the same
+stay; :meth:`MinimaState.events` joins such rows). One :class:`Event` per episode, with its
+duration and how often the drone was detected stuck during it.
 """
 
 from __future__ import annotations
@@ -133,12 +135,24 @@ class MinimaState:
             b[:used] = a[:used]
             setattr(self, name, b)
 
-    def events(self, iterations: int) -> list[Event]:
+    def events(
+        self,
+        iterations: int,
+        trajectory: np.ndarray | None = None,
+        ball: float | None = None,
+    ) -> list[Event]:
         """The episodes as :class:`Event` records; an open one's duration runs to
-        ``iterations`` (the end of the plan)."""
+        ``iterations`` (the end of the plan).
+
+        With ``trajectory`` ((iterations + 1, n, 3) [m]) and ``ball`` (the episode ball's radius,
+        rho_obs [m]), an episode that ended on arrival and is followed by the same drone's next
+        one before the drone ever left the ball around where the first began is the same stay:
+        the two are one episode (a drone creeping at the edge of a moving slot's tolerance
+        arrives and is stuck again many times over without making real progress).
+        """
+        rows = self._merged_rows(iterations, trajectory, ball)
         out = []
-        for r in range(int(self.count[0])):
-            it, drone, typ, esc, dur, det = (int(v) for v in self.ev_int[r])
+        for it, drone, typ, esc, dur, det, r in rows:
             out.append(
                 Event(
                     iteration=it,
@@ -151,6 +165,31 @@ class MinimaState:
                     detections=det,
                 )
             )
+        return out
+
+    def _merged_rows(
+        self, iterations: int, trajectory: np.ndarray | None, ball: float | None
+    ) -> list[list[int]]:
+        """The episode table's rows as [iteration, drone, type, escape, duration, detections,
+        row], stays of one drone in one ball joined (see :meth:`events`)."""
+        rows = [[*(int(v) for v in self.ev_int[r]), r] for r in range(int(self.count[0]))]
+        if trajectory is None or ball is None:
+            return rows
+        last: dict[int, list[int]] = {}  # drone -> its latest (merged) row
+        out = []
+        for row in rows:
+            it, drone = row[E_IT], row[E_DRONE]
+            prev = last.get(drone)
+            if prev is not None and prev[E_DUR] >= 0:
+                start = self.ev_pos[prev[6]]
+                d2 = ((trajectory[prev[E_IT] : it + 1, drone] - start) ** 2).sum(axis=1)
+                if d2.size and float(d2.max()) <= ball * ball:
+                    prev[E_ESC] |= row[E_ESC]
+                    prev[E_DET] += row[E_DET]
+                    prev[E_DUR] = -1 if row[E_DUR] < 0 else it + row[E_DUR] - prev[E_IT]
+                    continue
+            last[drone] = row
+            out.append(row)
         return out
 
 

@@ -353,7 +353,7 @@ class Planner:
             reached=self.arrived(),
             min_separation=min_sep,
             path_length=self.path_length.copy(),
-            events=self.events,
+            events=self.minima.events(self.iteration, traj, self.params.rho_obs),
             planning_time_s=elapsed,
             guard_stops=self.guard_stops,
             safety_interventions=self.layer.interventions if self.layer is not None else 0,
