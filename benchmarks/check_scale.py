@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
 def grid_show(n: int, seconds: float, rate: float = 5.0):
-    from skyform.timing import TimedShow
+    from skyform.core.timed import TimedShow
 
     side = int(np.ceil(np.sqrt(n)))
     g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 3.5
@@ -72,10 +72,10 @@ def _worst_by_segment(rep, show) -> dict:
 def result_benchmark(folder: str, export: bool) -> dict:
     """``skyform check FOLDER`` (pipeline.fly) phase by phase, then optionally the export."""
     from skyform import pipeline
-    from skyform.fit import fit_show
-    from skyform.flight_metrics import flight_metrics
-    from skyform.safety import check_show
-    from skyform.takeoff import with_takeoff_and_landing
+    from skyform.flight.fit import fit_show
+    from skyform.flight.metrics import flight_metrics
+    from skyform.flight.takeoff import with_takeoff_and_landing
+    from skyform.safety.check import check_show
 
     out: dict = {"result": folder, "load_before": _load(), "phases_s": {}}
     ph = out["phases_s"]
@@ -133,7 +133,7 @@ def result_benchmark(folder: str, export: bool) -> dict:
     if export:
         import tempfile
 
-        from skyform import export as ex
+        from skyform.io import export as ex
 
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
@@ -156,7 +156,9 @@ def main() -> None:
     ap.add_argument("--drones", type=int, default=10_000)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument(
-        "--timing", action="store_true", help="also time time_result and the pipeline on a plan"
+        "--timing",
+        action="store_true",
+        help="also time time_synchronous and the pipeline on a plan",
     )
     ap.add_argument("--result", help="a result folder: time `skyform check` on it, phase by phase")
     ap.add_argument("--export", action="store_true", help="with --result: also write the show file")
@@ -164,14 +166,15 @@ def main() -> None:
     if args.result:
         print(json.dumps(result_benchmark(args.result, args.export)))
         return
-    from skyform.obstacles import Cylinder
-    from skyform.safety import SafetyLimits, check_show
+    from skyform.geometry.obstacles import Cylinder
+    from skyform.safety.check import check_show
+    from skyform.scenario.model import Limits
 
     show = grid_show(args.drones, args.seconds)
     side = np.sqrt(args.drones) * 3.5
     obs = [Cylinder(-10, side / 2, 3, 30), Cylinder(side + 10, side / 2, 3, 30),
            Cylinder(side / 2, -10, 3, 60)]  # fmt: skip
-    lim = SafetyLimits(max_speed_xy=20, max_speed_z=5, max_acceleration=10)
+    lim = Limits(max_speed_xy=20, max_speed_z=5, max_acceleration=10)
     t0 = time.perf_counter()
     rep = check_show(show, obs, lim)
     out = {
@@ -185,7 +188,7 @@ def main() -> None:
     }
     if args.timing:
         from flight_helpers import hand_result
-        from skyform.timing import time_result
+        from skyform.flight.smooth import time_synchronous
 
         longest = float(np.linalg.norm(show.positions[-1] - show.positions[0], axis=1).max())
         frames = round(longest / 0.1) + 1
@@ -196,12 +199,12 @@ def main() -> None:
             for o in obs
         ])  # fmt: skip
         t0 = time.perf_counter()
-        timed = time_result(res)
+        timed = time_synchronous(res)
         out["timing_frames"] = frames
         out["timing_s"] = round(time.perf_counter() - t0, 3)
         out["timed_duration_s"] = timed.duration
         t0 = time.perf_counter()
-        rep2 = check_show(timed, obs, SafetyLimits())
+        rep2 = check_show(timed, obs, Limits())
         out["timed_check_s"] = round(time.perf_counter() - t0, 3)
         out["timed_safe"] = rep2.safe
         # the whole pipeline of `skyform check`: timing, takeoff and landing, fit, check

@@ -38,11 +38,12 @@ def _setting(module, name: str, value):
 
 def _variants(a) -> dict:
     """name -> a function of the plan giving the Flight timed that other way."""
-    from skyform import retime, timing
+    from skyform.flight import profile as timing
+    from skyform.flight import retime
     from skyform.pipeline import fly
 
     out = {}
-    if a.share is not None:  # another curvature share (timing.CURVE_SHARE), e.g. 0.5 before
+    if a.share is not None:  # another curvature share (profile.CURVE_SHARE), e.g. 0.5 before
 
         def share(res):
             with _setting(timing, "CURVE_SHARE", a.share):
@@ -67,8 +68,8 @@ FIGURES = ("duration_ratio", "path_time_ratio", "formation_error_rms_after_obsta
 
 
 def one(scn, variants: dict, baseline: bool = False, method: str = "improved") -> dict:
+    from skyform.apf.planner import plan
     from skyform.pipeline import fly
-    from skyform.planner import plan
 
     res = plan(scn, method)
     t0 = time.perf_counter()
@@ -77,10 +78,10 @@ def one(scn, variants: dict, baseline: bool = False, method: str = "improved") -
     m = dict(f.report.extra["flight"])
     if baseline:
         # the timing before issue 11: one shared time law, the re-checked Gaussian of 1 m
-        from skyform.flight_metrics import flight_metrics
-        from skyform.timing import time_result
+        from skyform.flight.metrics import flight_metrics
+        from skyform.flight.smooth import time_synchronous
 
-        old = flight_metrics(res, time_result(res, corridor=False))
+        old = flight_metrics(res, time_synchronous(res, corridor=False))
         m["baseline_duration_ratio"] = old["duration_ratio"]
     for name, timed in variants.items():
         g = timed(res)
@@ -133,7 +134,7 @@ def summary(rows: list[dict], variants=()) -> dict:
 
 def main() -> None:
     from skyform import load_scenario
-    from skyform.suites import suite
+    from skyform.analysis.suites import suite
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", default="seed-10x5")
@@ -147,7 +148,7 @@ def main() -> None:
         "--share",
         type=float,
         default=None,
-        help="also time each plan with this curvature share (timing.CURVE_SHARE; 0.5 before)",
+        help="also time each plan with this curvature share (profile.CURVE_SHARE; 0.5 before)",
     )
     ap.add_argument(
         "--without-shortcut",

@@ -12,7 +12,8 @@ import json
 import os
 import time
 
-from skyform.safety import SafetyLimits, check_show
+from skyform.safety.check import check_show
+from skyform.scenario.model import Limits
 from skyform.show import load_show, plan_show, time_show
 
 
@@ -25,7 +26,7 @@ def main() -> None:
     t2 = time.perf_counter()
     timed = time_show(result)
     t3 = time.perf_counter()
-    lim = SafetyLimits.from_scenario(
+    lim = Limits.from_scenario(
         result.scenario.limits,
         min_distance=result.scenario.limits.min_distance,
         min_clearance=result.scenario.limits.min_clearance,

@@ -3,7 +3,8 @@
     python benchmarks/step_time.py            # a table and the targets
     python benchmarks/step_time.py --json     # one JSON object: machine, versions, rows, targets
 
-The scene is :func:`skyform.suites.large_formation` (seed 0): a leader and n - 1 followers in a
+The scene is :func:`skyform.analysis.suites.large_formation` (seed 0): a leader and n - 1 followers
+in a
 block (slots 3.2 m apart) flying into a field of 20 cylinders and cones, method ``improved``, the
 paper's parameters. Two windows per n:
 
@@ -55,9 +56,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from skyform.planner import Planner  # noqa: E402
-from skyform.scenario import scenario_from_data  # noqa: E402
-from skyform.suites import large_formation  # noqa: E402
+from skyform.analysis.suites import large_formation  # noqa: E402
+from skyform.apf.planner import Planner  # noqa: E402
+from skyform.scenario.load import scenario_from_data  # noqa: E402
 
 SIZES = (10, 100, 1000, 10000)
 REFERENCE_SIZES = (10, 100)

@@ -1,4 +1,4 @@
-"""Time the complete escape's global path (skyform.subgoal.global_path) and print JSON.
+"""Time the complete escape's global path (skyform.apf.subgoal.global_path) and print JSON.
 
     python benchmarks/subgoal_time.py
 
@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from skyform import Cone, Cylinder, load_scenario, plan
-from skyform.subgoal import global_path
+from skyform.apf.subgoal import global_path
 
 REPEATS = 200
 

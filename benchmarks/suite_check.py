@@ -10,10 +10,11 @@ import argparse
 import json
 import os
 
-from skyform.planner import plan
-from skyform.safety import SafetyLimits, check_show
-from skyform.suites import suite
-from skyform.timing import time_result
+from skyform.analysis.suites import suite
+from skyform.apf.planner import plan
+from skyform.flight.smooth import time_synchronous
+from skyform.safety.check import check_show
+from skyform.scenario.model import Limits
 
 
 def main() -> None:
@@ -34,8 +35,8 @@ def main() -> None:
                 )
                 r = plan(scn, method)
                 m = r.metrics
-                show = time_result(r)
-                rep = check_show(show, r.setup.obstacles, SafetyLimits())
+                show = time_synchronous(r)
+                rep = check_show(show, r.setup.obstacles, Limits())
                 rows.append(
                     {
                         "reached": m["reached"],

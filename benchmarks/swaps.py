@@ -26,9 +26,9 @@ import time
 import numpy as np
 from scipy.spatial import KDTree
 
-from skyform.planner import plan
-from skyform.scenario import scenario_from_data
-from skyform.separation import min_separation_continuous
+from skyform.apf.planner import plan
+from skyform.safety.verdict import min_separation_continuous
+from skyform.scenario.load import scenario_from_data
 
 
 def circle(n: int = 250, radius: float = 200.0, z: float = 20.0) -> tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,7 @@ import io
 import subprocess
 import traceback
 
-from skyform.cli import main
+from skyform.cli.app import main
 
 
 def in_process(*argv: str) -> subprocess.CompletedProcess:

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from skyform.metrics import compute_metrics
-from skyform.params import Method
-from skyform.planner import PlanResult
-from skyform.scenario import Scenario
-from skyform.timing import TimedShow
+from skyform.apf.metrics import compute_metrics
+from skyform.apf.planner import PlanResult
+from skyform.core.params import Method
+from skyform.core.timed import TimedShow
+from skyform.scenario.model import Scenario
 
 
 def hand_result(trajectory, obstacles=(), names=None, colors=None, **scenario) -> PlanResult:
@@ -78,7 +78,7 @@ def constant_velocity_show(p0, v, times, names=None) -> TimedShow:
 
 def segment_min(a0, a1, b0, b1):
     """(F-1,) closest approach of two drones moving linearly between frames (hand formula, kept
-    apart from skyform.curve.closest_approach so the tests check it)."""
+    apart from skyform.core.curve.closest_approach so the tests check it)."""
     r0, d = a0 - b0, (a1 - b1) - (a0 - b0)
     dd = (d * d).sum(axis=1)
     u = np.clip(-(r0 * d).sum(axis=1) / np.where(dd > 0, dd, 1.0), 0, 1)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from skyform import field_terms
-from skyform.obstacles import ObstacleArrays
+from skyform.geometry.obstacles import ObstacleArrays
 
 SLIDES = (np.array([1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.zeros(3))
 
@@ -117,7 +117,8 @@ def plain_step(pl, guard: bool | None = None):
     if (~lead).any():
         fol = ~lead
         goals[fol] = p[s.leader_of[fol]] + s.offsets[fol]
-        # a follower aims at its leader's new slot: where the leader's step sat on a boundary,
+        # a follower aims at its leader's new slot: where the formation leader's step sat on a
+        # boundary,
         # so does the follower's goal
         unsure[fol] |= unsure[s.leader_of[fol]]
         t = field_terms(p, goals, s.obstacles, prm, pl.method)

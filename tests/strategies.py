@@ -10,7 +10,8 @@ rate low:
   every start and goal (a follower's defaulted start and its slot included) has z >= 0;
 * an obstacle whose solid contains a start or a goal is dropped rather than filtered.
 
-Parameters are drawn anywhere in the ranges ``skyform.params.Params`` documents, with the paper's
+Parameters are drawn anywhere in the ranges ``skyform.core.params.Params`` documents, with the
+paper's
 table and a few typical values mixed in so both the extremes and ordinary shows are covered.
 """
 
@@ -21,10 +22,11 @@ import math
 import numpy as np
 from hypothesis import strategies as st
 
-from skyform.formation import slot_offsets
-from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance
-from skyform.params import Params
-from skyform.scenario import MAX_COORD, MIN_OBSTACLE_SIZE, StopSpec, scenario_from_data
+from skyform.core.formation import slot_offsets
+from skyform.core.params import Params
+from skyform.geometry.obstacles import Cone, Cylinder, ObstacleArrays, clearance
+from skyform.scenario.load import scenario_from_data
+from skyform.scenario.model import MAX_COORD, MIN_OBSTACLE_SIZE, StopSpec
 
 MAX_TEST_DRONES = 60
 MAX_TEST_OBSTACLES = 10
@@ -57,7 +59,7 @@ def documented(model, name: str, typical=None):
 
 @st.composite
 def params(draw) -> dict:
-    """A ``params`` mapping anywhere in the documented ranges (see skyform.params.Params)."""
+    """A ``params`` mapping anywhere in the documented ranges (see skyform.core.params.Params)."""
     typical = {
         "k_att": (0.1, 10),
         "k_obs": (0, 100),
@@ -156,7 +158,8 @@ def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int =
     if draw(st.booleans()):
         data["method"] = draw(st.sampled_from(["traditional", "improved"]))
     if formation:
-        # the leader takes the first cell; the followers' slots are the others relative to it
+        # the formation leader takes the first cell; the followers' slots are the others relative
+        # to it
         slots = offs[1:] - offs[0]
         l = np.linalg.norm(slots, axis=1)
         beta = np.degrees(np.arcsin(np.clip(-slots[:, 2] / l, -1, 1)))
@@ -164,10 +167,12 @@ def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int =
         back = np.vstack([np.zeros((1, 3)), slot_offsets(l, alpha, beta)])  # as validation does
         goals = _place(draw, back, "goal")
         own = draw(st.lists(st.booleans(), min_size=n - 1, max_size=n - 1))
-        # defaulted starts are the slots at the leader's start; explicit ones come from a grid
+        # defaulted starts are the slots at the formation leader's start; explicit ones come from a
+        # grid
         starts = _place(draw, np.vstack([back, starts_rel]), "start")
         starts, grid = starts[:n], starts[n:]
-        # an explicit start is kept only if it is >= 1 cm from every slot at the leader's start
+        # an explicit start is kept only if it is >= 1 cm from every slot at the formation leader's
+        # start
         # (the defaulted starts), so that no two starts coincide
         for i in range(1, n):
             if own[i - 1] and np.linalg.norm(starts - grid[i], axis=1).min() >= 0.01:
@@ -189,7 +194,7 @@ def scenario_data(draw, max_drones: int = MAX_TEST_DRONES, max_iterations: int =
     points = np.vstack([starts, goals])
     scale = max(prm["rho_obs"], spacing, 1.0)
     data["obstacles"] = draw(obstacles(points, min(scale, 1e3)))
-    # the limits the starts and goals keep (issue 10 item 7 refuses closer ones): the defaults
+    # the limits the starts and goals keep (closer ones are refused): the defaults
     # where they hold, else just below what was drawn
     near = min(_closest(starts), _closest(goals))
     limits = {}
@@ -270,7 +275,7 @@ def obstacle_course(draw, max_drones: int = 4, escapes_off: bool = False) -> dic
         "limits": {"min_distance": min(2.0, rho), "min_clearance": 0.0},
     }
     if formation:
-        # the leader in lane 0; followers behind it at distinct slots l >= 1.2 rho apart
+        # the formation leader in lane 0; followers behind it at distinct slots l >= 1.2 rho apart
         data["leader"] = {"start": starts[0].tolist(), "goal": goals[0].tolist()}
         data["followers"] = [
             {"l": float(lane * i), "alpha_deg": float(draw(st.sampled_from([0, 90, -90, 45])))}

@@ -8,8 +8,8 @@ import stat
 
 import pytest
 
-from skyform import atomic
-from skyform.atomic import OutputError, atomic_dir, atomic_file, check_result_target
+from skyform.io import atomic
+from skyform.io.atomic import OutputError, atomic_dir, atomic_file, check_result_target
 
 
 def _result(folder, text):

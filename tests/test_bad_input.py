@@ -4,7 +4,7 @@ Every file, through ``skyform run FILE --out DIR``: exit status 2, exactly one l
 naming the file, the field and the reason, no traceback, nothing on stdout, nothing written to
 DIR or beside it, nothing left beside the input.
 
-Every case runs through the CLI's entry point (``skyform.cli.main``, what the ``skyform`` script
+Every case runs through the CLI's entry point (``skyform.cli.app.main``, what the ``skyform`` script
 calls) in this process; a dozen of them, one per layer that can refuse input, also run as a real
 ``python -m skyform`` process (a process costs ~1 s to start, the whole catalogue would be ~60).
 """
@@ -19,7 +19,8 @@ import yaml
 
 from cli_helpers import in_process
 from conftest import run_cli
-from skyform.scenario import MAX_DRONES, MAX_FILE_BYTES, MAX_OBSTACLES, one_line
+from skyform.scenario.errors import one_line
+from skyform.scenario.model import MAX_DRONES, MAX_FILE_BYTES, MAX_OBSTACLES
 
 BAD = Path(__file__).parent / "data" / "bad"
 TABLE = yaml.safe_load((BAD / "EXPECTED.yaml").read_text())

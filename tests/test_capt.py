@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from flight_helpers import hand_result, line
-from skyform.capt import (
+from skyform.core.curve import closest_approach
+from skyform.flight.straight import (
     conflicts_involving,
     grid_nodes,
     pair_conflicts,
@@ -18,8 +19,7 @@ from skyform.capt import (
     segment_clearance,
     sweep_assignment,
 )
-from skyform.curve import closest_approach
-from skyform.obstacles import clearance
+from skyform.geometry.obstacles import clearance
 
 
 def _brute_conflicts(a, b, thr):
@@ -109,7 +109,7 @@ def test_the_repair_ends_without_conflicts_on_random_assignments():
 
 def test_segment_clearance_is_a_lower_bound_and_exact_beside_a_cylinder():
     obs = [{"type": "cylinder", "x": 0.0, "y": 0.0, "radius": 2.0, "height": 10.0}]
-    from skyform.scenario import Scenario
+    from skyform.scenario.model import Scenario
 
     solids = (
         Scenario.model_validate(
@@ -135,14 +135,14 @@ def _block(nx, ny, nz, origin, sp=3.2):
 
 
 def test_a_big_fleet_without_room_for_layers_takes_off_and_lands_by_straight_lines(monkeypatch):
-    import skyform.retime
+    import skyform.flight.retime
     from skyform.pipeline import fly
 
     # a 3 x 3 x 3 block under a ceiling just above it: the layered return does not fit. With
     # the big-fleet threshold lowered to 8 drones the fleet takes off and lands by CAPT; a
     # cylinder beside the block pushes the takeoff grid away from it (a grid centred under
     # the block would put a home inside it), and the whole flight passes the check
-    monkeypatch.setattr(skyform.retime, "MAX_DRONES", 8)
+    monkeypatch.setattr(skyform.flight.retime, "MAX_DRONES", 8)
     start = _block(3, 3, 3, (0, 0, 10))
     goal = start + np.array([30.0, 0, 0])
     traj = np.stack([line(s, g, 301) for s, g in zip(start, goal, strict=True)], axis=1)
@@ -167,7 +167,7 @@ def test_a_big_fleet_without_room_for_layers_takes_off_and_lands_by_straight_lin
 
 
 def test_positions_closer_than_the_bound_fall_back_and_say_why():
-    from skyform.capt import plan_end
+    from skyform.flight.straight import plan_end
 
     pts = np.array([[0.0, 0, 10], [2.5, 0, 10]])  # 2.5 m < sqrt(2) x 2.1 m
     spots, why = plan_end(pts, None, 2.1, 0.3, 3.02, 0.0, 2.5, 150.0)
@@ -175,10 +175,10 @@ def test_positions_closer_than_the_bound_fall_back_and_say_why():
 
 
 def _big_fleet_flight(monkeypatch, obstacles, sp=3.2):
-    import skyform.retime
+    import skyform.flight.retime
     from skyform.pipeline import fly
 
-    monkeypatch.setattr(skyform.retime, "MAX_DRONES", 8)
+    monkeypatch.setattr(skyform.flight.retime, "MAX_DRONES", 8)
     start = _block(3, 3, 3, (0, 0, 10), sp)
     goal = start + np.array([30.0, 0, 0])
     traj = np.stack([line(s, g, 301) for s, g in zip(start, goal, strict=True)], axis=1)
@@ -217,11 +217,11 @@ def test_a_block_too_dense_for_the_bound_keeps_the_old_takeoff_and_says_why(monk
 def test_the_timed_straight_lines_keep_one_common_progress_between_samples(monkeypatch):
     # the lemma needs every drone at s + lam(t) (g - s) with one lam(t) in [0, 1]: on the timed
     # (unfitted) takeoff, evaluate each cubic piece at 9 inner points and recover lam per drone
-    import skyform.retime
-    from skyform.curve import hermite, spline_velocities
+    import skyform.flight.retime
+    from skyform.core.curve import hermite, spline_velocities
     from skyform.pipeline import time_plan
 
-    monkeypatch.setattr(skyform.retime, "MAX_DRONES", 8)
+    monkeypatch.setattr(skyform.flight.retime, "MAX_DRONES", 8)
     start = _block(3, 3, 3, (0, 0, 10))
     traj = np.stack([line(s, s + np.array([30.0, 0, 0]), 301) for s in start], axis=1)
     res = hand_result(traj, limits={"max_altitude": 17.0})

@@ -6,9 +6,10 @@ import pytest
 from scipy.spatial.distance import pdist
 
 from skyform import load_scenario, plan
-from skyform.compare import CONFIGS, aggregate, configured, run_record
-from skyform.params import Method
-from skyform.suites import generate
+from skyform.analysis import compare
+from skyform.analysis.compare import CONFIGS, aggregate, configured, run_record
+from skyform.analysis.suites import generate
+from skyform.core.params import Method
 
 
 def rec(**kw):
@@ -157,13 +158,13 @@ def test_compare_refuses_a_foreign_out_folder(cli, tmp_path):
 
 
 def _scn(data):
-    from skyform.scenario import scenario_from_data
+    from skyform.scenario.load import scenario_from_data
 
     return scenario_from_data(data)
 
 
 def test_check_record_passes_a_lone_drone_and_fails_a_close_pass():
-    from skyform.compare import check_record
+    from skyform.analysis.compare import check_record
 
     lone = _scn({"name": "lone", "drones": [{"start": [0, 0, 5], "goal": [8, 0, 5]}]})
     x = check_record(plan(lone, "improved"))
@@ -201,8 +202,8 @@ def test_aggregate_counts_shows_passing_check_by_hand():
 
 
 def test_paper_only_columns_are_the_bare_loop_of_each_method():
-    from skyform.compare import CONFIG_BY_KEY, PAPER_ONLY_CONFIGS
-    from skyform.params import Params
+    from skyform.analysis.compare import CONFIG_BY_KEY, PAPER_ONLY_CONFIGS
+    from skyform.core.params import Params
 
     assert [(c.key, c.method, c.switches) for c in PAPER_ONLY_CONFIGS] == [
         ("traditional_paper", Method.traditional, {"paper_only": True}),
@@ -217,7 +218,7 @@ def test_paper_only_columns_are_the_bare_loop_of_each_method():
 def test_table_shows_every_column_given_and_only_rows_measured():
     from rich.console import Console
 
-    from skyform.compare import compare_table
+    from skyform.cli.analysis import compare_table
 
     col = aggregate([rec(passes_check=True, check_min_separation_m=2.5, duration_s=30.0)])
     summary = {
@@ -245,8 +246,8 @@ def test_table_shows_every_column_given_and_only_rows_measured():
     [("seed-10x5", 77, 9), ("seed-50", 1, 47), ("seed-50", 4, 49)],
 )
 def test_suite_cases_the_improved_method_used_to_leave_short(suite, index, before):
-    from skyform.compare import CONFIG_BY_KEY, configured, plan_case
-    from skyform.suites import generate
+    from skyform.analysis.compare import CONFIG_BY_KEY, configured, plan_case
+    from skyform.analysis.suites import generate
 
     cfg = CONFIG_BY_KEY["improved"]
     scn = configured(generate(suite, 0, index), cfg)
@@ -258,7 +259,6 @@ def test_suite_cases_the_improved_method_used_to_leave_short(suite, index, befor
 def test_first_plan_per_method_is_warmed_once_with_a_short_plan(monkeypatch):
     """Compiling (or loading) the kernels is not counted in step_time_ms: each process plans a
     few iterations of its first case once per method before timing it."""
-    from skyform import compare
 
     calls = []
     monkeypatch.setattr(compare, "_WARM", set())

@@ -5,7 +5,7 @@ import signal
 import pytest
 import typer
 
-from skyform.console import Interrupted, run_guarded
+from skyform.cli.console import Interrupted, run_guarded
 
 
 def _app(exc: BaseException) -> typer.Typer:

@@ -1,4 +1,5 @@
-"""Elastic relaxation of the frames (skyform.elastic): straighter paths, flown evenly in time,
+"""Elastic relaxation of the frames (skyform.flight.elastic): straighter paths, flown evenly in
+time,
 and whatever it returns keeps every pair and every solid at the shortcuts' distances in
 continuous time (checked here with the hand formula and dense sampling, not the module's own)."""
 
@@ -10,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flight_helpers import line, segment_min, three_passing
-from skyform import elastic
-from skyform.obstacles import Cylinder, ObstacleArrays, clearance
+from skyform.flight import elastic
+from skyform.geometry.obstacles import Cylinder, ObstacleArrays, clearance
 
 
 def _length(p):
@@ -177,9 +178,9 @@ def test_the_relaxed_show_is_shorter_and_passes_check():
     # leave its followers' step-scale dodges where neighbours stand in the way of every chord;
     # relaxed, the show flies in 11.8 s instead of 17.4 s (ideal 11.0 s), and both pass the
     # continuous-time check
+    from skyform.analysis.suites import generate
+    from skyform.apf.planner import plan
     from skyform.pipeline import fly
-    from skyform.planner import plan
-    from skyform.suites import generate
 
     res = plan(generate("seed-10x5", 0, 2), "improved")
     plain = fly(res, elastic=False, fit_tolerance_m=None)

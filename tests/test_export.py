@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from flight_helpers import constant_velocity_show, crossing_result
-from skyform import export, load_scenario, plan, save_result
-from skyform.safety import SafetyLimits
-from skyform.timing import TimedShow, time_result
+from skyform import load_scenario, pipeline, plan, save_result
+from skyform.core.timed import TimedShow
+from skyform.flight.smooth import time_synchronous
+from skyform.io import export
+from skyform.scenario.model import Limits
 
 
 @pytest.mark.parametrize(
@@ -36,7 +38,7 @@ def test_lights_program_by_hand():
 @pytest.fixture(scope="module")
 def seed():
     res = plan(load_scenario("seed-triangle"))
-    return res, time_result(res)
+    return res, time_synchronous(res)
 
 
 def _bezier(p0, c, p1, u):
@@ -50,7 +52,7 @@ def _bezier(p0, c, p1, u):
 
 def test_skyc_reads_back_to_one_centimetre(seed, tmp_path):
     _, show = seed
-    path = export.write_skyc(show, tmp_path / "show.skyc", SafetyLimits(), title="seed")
+    path = export.write_skyc(show, tmp_path / "show.skyc", Limits(), title="seed")
     with zipfile.ZipFile(path) as zf:
         assert zf.namelist() == ["show.json"]
         doc = json.loads(zf.read("show.json"))
@@ -92,8 +94,8 @@ def test_colours_come_from_the_scenario(tmp_path):
         np.stack([line([0, 0, 5], [100, 0, 5], 1001), line([0, 5, 5], [100, 5, 5], 1001)], axis=1),
         colors=["#ff0000", "#00ff7f"],
     )
-    show = time_result(res)
-    path = export.write_skyc(show, tmp_path / "c.skyc", SafetyLimits())
+    show = time_synchronous(res)
+    path = export.write_skyc(show, tmp_path / "c.skyc", Limits())
     doc = json.loads(zipfile.ZipFile(path).read("show.json"))
     data = [base64.b64decode(d["settings"]["lights"]["data"]) for d in doc["swarm"]["drones"]]
     assert [b[1:4] for b in data] == [bytes([255, 0, 0]), bytes([0, 255, 127])]
@@ -126,7 +128,7 @@ def test_too_many_drones_for_skyc(tmp_path):
         [0.0, 1.0],
     )
     with pytest.raises(export.ExportError, match="5001 drones is more than the 5000"):
-        export.write_skyc(show, tmp_path / "big.skyc", SafetyLimits())
+        export.write_skyc(show, tmp_path / "big.skyc", Limits())
     assert not any(tmp_path.iterdir())
 
 
@@ -134,23 +136,23 @@ def test_unsafe_show_is_refused_and_nothing_is_written(tmp_path):
     save_result(crossing_result(gap=0.5), tmp_path / "R")
     out = tmp_path / "R" / "show.skyc"
     with pytest.raises(export.UnsafeShowError, match="separation") as e:
-        export.export_folder(tmp_path / "R", "skyc", out)
+        pipeline.export(tmp_path / "R", "skyc", out)
     assert not e.value.report.safe
     assert sorted(p.name for p in (tmp_path / "R").iterdir()) == sorted(
         ["trajectory.csv", "trajectory.npz", "metrics.json", "events.csv", "scenario.yaml"]
     )
-    rep = export.export_folder(tmp_path / "R", "skyc", out, force=True)
+    rep = pipeline.export(tmp_path / "R", "skyc", out, force=True)
     assert not rep.safe and out.is_file()
 
 
 def test_file_name_must_match_the_format(tmp_path):
     with pytest.raises(export.ExportError, match=r"\*\.zip"):
-        export.export_folder(tmp_path, "csv", tmp_path / "x.csv")
+        pipeline.export(tmp_path, "csv", tmp_path / "x.csv")
 
 
 def test_a_still_show_exports(tmp_path):
     show = TimedShow(np.zeros(1), np.zeros((1, 1, 3)), ("solo",), ("#123456",), 0.0)
-    path = export.write_skyc(show, tmp_path / "s.skyc", SafetyLimits())
+    path = export.write_skyc(show, tmp_path / "s.skyc", Limits())
     doc = json.loads(zipfile.ZipFile(path).read("show.json"))
     assert doc["swarm"]["drones"][0]["settings"]["trajectory"]["points"] == [[0.0, [0, 0, 0], []]]
 
@@ -199,7 +201,7 @@ def test_a_twenty_minute_show_fits_skybrush_size_limit():
     with pytest.raises(export.TooLargeError, match=r"drone d0001: trajectory of [\d,]+ bytes"):
         export.check_sizes(unfitted.show)
     # the fit stays within its tolerance of the timed curve
-    from skyform.fit import deviation
+    from skyform.flight.fit import deviation
 
     assert deviation(f.show, unfitted.show) <= 0.05 + 1e-9
 
@@ -226,7 +228,7 @@ def test_exported_skyc_flies_from_the_ground_to_the_ground(tmp_path):
     res = hand_result(np.stack([a, b, c, d, e], axis=1))
     save_result(res, tmp_path / "R")
     out = tmp_path / "show.skyc"
-    rep = export.export_folder(tmp_path / "R", "skyc", out)
+    rep = pipeline.export(tmp_path / "R", "skyc", out)
     assert rep.safe
     doc = json.loads(zipfile.ZipFile(out).read("show.json"))
     seg = doc["meta"]["segments"]

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import reference as ref
-from skyform import Cone, Cylinder, Params, Prism, field, field_terms
+from skyform import Cone, Cylinder, Params, Prism, field_terms
+from skyform.apf.field import field
 
 PRISM_V = ((4.0, 2.0), (7.0, 3.0), (6.0, 5.0), (3.5, 4.0))
 OBS = [
@@ -23,7 +24,7 @@ SPEC = [
 
 def random_state(rng, n=8):
     """Positions spread near the obstacles (many inside rho_obs and rho_rep), outside them."""
-    from skyform.obstacles import clearance
+    from skyform.geometry.obstacles import clearance
 
     pts = []
     while len(pts) < n:

@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pytest
 
-from skyform.params import Params
-from skyform.planner import Planner
-from skyform.scenario import scenario_from_data
-from skyform.stepper import catch_up_extra
+from skyform.apf.planner import Planner
+from skyform.apf.stepper import catch_up_extra
+from skyform.core.params import Params
+from skyform.scenario.load import scenario_from_data
 
 D = 0.1
 DELTA = 0.0025 * D  # the kernel's cases
@@ -96,15 +96,16 @@ def test_a_follower_5_m_behind_catches_up_within_a_bounded_number_of_steps():
     ids=["catch_up_1", "paper_only", "paper_only_catch_up_3"],
 )
 def test_without_catch_up_or_under_paper_only_it_stays_5_m_behind(params):
-    """The paper's step: every follower step is exactly d, straight along +x like the leader's,
-    so the 5 m gap never closes while the leader flies."""
+    """The paper's step: every follower step is exactly d, straight along +x like the formation
+    leader's,
+    so the 5 m gap never closes while the formation leader flies."""
     err, steps = _fly(_behind(**params), 300)
     assert np.abs(steps - D).max() <= 1e-12
     assert err.min() >= 5.0 - 1e-9
 
 
 def test_catch_up_is_on_by_default_and_off_under_paper_only():
-    from skyform.kernels import P_CATCHUP, S_CATCHUP, pack_params
+    from skyform.apf.kernels import P_CATCHUP, S_CATCHUP, pack_params
 
     for improved in (True, False):
         p, s = pack_params(Params(), improved, 0.1)
@@ -126,7 +127,7 @@ def test_a_leader_never_catches_up():
 
 
 def _two_drones(times, lead, fol, velocities=None):
-    from skyform.timing import TimedShow
+    from skyform.core.timed import TimedShow
 
     return TimedShow(
         times=times,
@@ -141,7 +142,7 @@ def _two_drones(times, lead, fol, velocities=None):
 def _leader_follower(obstacles):
     from types import SimpleNamespace
 
-    from skyform.obstacles import ObstacleArrays
+    from skyform.geometry.obstacles import ObstacleArrays
 
     setup = SimpleNamespace(
         obstacles=ObstacleArrays.of(obstacles),
@@ -155,16 +156,17 @@ def test_the_flight_after_the_last_obstacle_by_hand():
     """flight_metrics.obstacles_behind: samples t = k / 5 s (k = 0..50, the metric grid) of a
     leader at x = 0.8 k, y = 0 and its follower 4 m behind (2 m more, off its slot, while
     k <= 15). A cylinder at (10, 3), radius 1: paper distance sqrt((X - 10)^2 + 9) - 1 <= rho_obs
-    = 3 for |X - 10| <= sqrt(7) = 2.65, so the leader is acted on at X = 8 .. 12 (k = 10 .. 15)
+    = 3 for |X - 10| <= sqrt(7) = 2.65, so the formation leader is acted on at X = 8 .. 12 (k = 10
+    .. 15)
     and the follower, X = 0.8 k - 4 from k = 16, up to X = 12 (k = 20); the flight after the last
     obstacle starts at k = 21 (t = 4.2 s), where the follower is in its slot."""
-    from skyform.flight_metrics import formation_error, obstacles_behind
-    from skyform.obstacles import Cylinder
+    from skyform.flight.metrics import formation_error, obstacles_behind
+    from skyform.geometry.obstacles import Cylinder
 
     k = np.arange(51)
     x = 0.8 * k
     lead = np.stack([x, np.zeros_like(x), np.full_like(x, 10.0)], axis=1)
-    back = np.where(k <= 15, 6.0, 4.0)  # behind the leader
+    back = np.where(k <= 15, 6.0, 4.0)  # behind the formation leader
     fol = lead - back[:, None] * np.array([1.0, 0, 0])
     show = _two_drones(k / 5.0, lead, fol)
     res = _leader_follower([Cylinder(x=10.0, y=3.0, radius=1.0, height=30.0)])
@@ -173,7 +175,7 @@ def test_the_flight_after_the_last_obstacle_by_hand():
     rms, mx = formation_error(res, show)  # 2 m at 16 of the 51 samples
     assert mx == pytest.approx(2.0) and rms == pytest.approx(math.sqrt(4 * 16 / 51))
     assert obstacles_behind(_leader_follower([]), show) == 0.0  # no obstacle: the whole show
-    # one still acting at the last sample (the leader at x = 40): no such flight
+    # one still acting at the last sample (the formation leader at x = 40): no such flight
     far = _leader_follower([Cylinder(x=40.0, y=3.0, radius=1.0, height=30.0)])
     assert obstacles_behind(far, show) is None
 
@@ -184,7 +186,7 @@ def test_formation_error_is_measured_on_the_curve_not_the_samples():
     reproduces a cubic exactly, and the metric is taken on one 5 Hz grid of the flown curve. The
     follower is off its slot by e(t) = 0.1 t (10 - t) sideways (0 at both ends, 2.5 m at t = 5):
     rms over t = k / 5 is sqrt(mean e^2); over the knots alone it would be sqrt(2.5^2 / 3)."""
-    from skyform.flight_metrics import formation_error
+    from skyform.flight.metrics import formation_error
 
     def at(t):
         t = np.asarray(t, dtype=np.float64)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from flight_helpers import hand_result, line
-from skyform.scenario import LimitsSpec
-from skyform.takeoff import common_leg_conflicts, landing_layers, return_home_legs
+from skyform.flight.takeoff import landing_layers, return_home_legs
+from skyform.geometry.legs import common_leg_conflicts
+from skyform.scenario.model import Limits
 
 
 def _closest(r0, r1):
@@ -33,7 +34,7 @@ def test_a_stacked_pair_climbs_without_closing_in():
     last = np.array([[0.0, 0, 10], [0, 0, 13]])
     homes = np.array([[-10.0, 0, 0], [-10, 3, 0]])
     assert landing_layers(last, homes, 2.1).tolist() == [0, 2]
-    legs, info = return_home_legs(last, homes, None, LimitsSpec())
+    legs, info = return_home_legs(last, homes, None, Limits())
     b3 = legs[2][1]
     # every phase is one common progress: each pair's closest approach is exact
     for a, b in legs:

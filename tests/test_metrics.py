@@ -8,8 +8,8 @@ import pytest
 from scipy.spatial import KDTree
 
 from skyform import Cone, Cylinder, clearance
-from skyform import metrics as M
-from skyform.obstacles import ObstacleArrays
+from skyform.apf import metrics as M
+from skyform.geometry.obstacles import ObstacleArrays
 
 
 def test_oscillation_by_hand():

@@ -1,13 +1,15 @@
 """Local minima: detection, counting, the Type 1 escape, the Type 2 weighting, their safety."""
 
+import itertools
+
 import numpy as np
 import pytest
 
 from skyform import Planner, load_scenario, plan
-from skyform.metrics import separation_series
-from skyform.minima import TYPE_DRONES, keep_clear_drones, keep_clear_obstacles, weighted_add
-from skyform.obstacles import clearance
-from skyform.scenario import scenario_from_data
+from skyform.apf.metrics import separation_series
+from skyform.apf.minima import TYPE_DRONES, keep_clear_drones, keep_clear_obstacles, weighted_add
+from skyform.geometry.obstacles import clearance
+from skyform.scenario.load import scenario_from_data
 
 
 def with_params(scn, **kw):
@@ -233,7 +235,7 @@ def test_escape_does_not_push_toward_another_obstacle_or_drone():
 
 
 FOLLOWER_TRAP = {
-    # the second drone's slot (6 m to the left of the leader) runs into a cylinder
+    # the second drone's slot (6 m to the left of the formation leader) runs into a cylinder
     "leader": {"start": [0, 0, 5], "goal": [40, 0, 5]},
     "followers": [{"l": 6, "alpha_deg": -90}, {"l": 4}],
     "obstacles": [{"type": "cylinder", "x": 30, "y": 6, "radius": 2, "height": 20}],
@@ -274,7 +276,7 @@ def test_a_follower_creeping_at_its_slot_is_one_episode():
     iteration 435 to the end, creeping about 0.15 m, touching its slot's tolerance and stuck
     again every few iterations. It never leaves the ball around where it got stuck: one
     episode, open to the end of the plan."""
-    from skyform.suites import generate
+    from skyform.analysis.suites import generate
 
     r = plan(generate("seed-10x5", 0, 0), "traditional")
     i = r.names.index("f007")
@@ -289,7 +291,7 @@ def test_a_follower_creeping_at_its_slot_is_one_episode():
     # previous one (or that one ended on arrival and the drone left the ball before the next)
     for k in range(r.setup.starts.shape[0]):
         es = [e for e in r.events if e.drone == k]
-        for a, b in zip(es, es[1:], strict=False):
+        for a, b in itertools.pairwise(es):
             d = np.linalg.norm(
                 r.trajectory[a.iteration : b.iteration + 1, k] - np.array(a.position), axis=1
             )
@@ -300,7 +302,7 @@ def test_episode_merge_rule_by_hand():
     """Two detections of drone 0 at iterations 2 and 6, the first ended (arrival) at 3: the
     drone stays within the ball (radius 1) around where it began, so one episode from 2 to the
     end with both detections; drone 1 leaves its ball between its two: two episodes."""
-    from skyform.minima import E_DET, E_DRONE, E_DUR, E_ESC, E_IT, E_TYPE, MinimaState
+    from skyform.apf.minima import E_DET, E_DRONE, E_DUR, E_ESC, E_IT, E_TYPE, MinimaState
 
     ms = MinimaState(2, 1)
     rows = [(2, 0, 1, 0, 1, 1), (6, 0, 1, 4, -1, 2), (1, 1, 2, 0, 2, 1), (7, 1, 2, 0, 1, 1)]
@@ -396,8 +398,8 @@ def test_goal_in_sight_by_hand():
     0.5 m from it: in sight for a clearance of 0.3 m or 0.44 m, not for 0.51 m (the samples,
     0.1 m apart, must clear it by half their spacing more); through it, never; over its lid
     (h = 4 m) at z = 4.4 m, 0.4 m."""
-    from skyform.minima import goal_in_sight
-    from skyform.obstacles import Cylinder, ObstacleArrays
+    from skyform.apf.minima import goal_in_sight
+    from skyform.geometry.obstacles import Cylinder, ObstacleArrays
 
     oi, of, poly = ObstacleArrays.of([Cylinder(0.0, 0.0, 1.0, 4.0)]).table
 

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from skyform.obstacles import (
+from skyform.geometry.obstacles import (
     Cone,
     Cylinder,
     ObstacleArrays,
@@ -204,7 +204,7 @@ def test_bad_polygons_are_refused(vertices, why):
 
 def test_a_prism_wall_traps_traditional_and_the_tangent_escape_gets_round_it():
     from skyform import plan
-    from skyform.scenario import scenario_from_data
+    from skyform.scenario.load import scenario_from_data
 
     d = {
         "drones": [{"start": [0, 0, 5], "goal": [30, 0, 5]}],

@@ -1,4 +1,5 @@
-"""skyform.parallel: the engine chosen, results in order wherever they ran, and compare on a real
+"""skyform.analysis.parallel: the engine chosen, results in order wherever they ran, and compare on
+a real
 Dask cluster (a ``dask scheduler`` and two ``dask worker`` processes) equal to in-process."""
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import time
 import pytest
 
 from conftest import SRC, run_cli
-from skyform import parallel as P
+from skyform.analysis import parallel
 
 distributed = pytest.importorskip("distributed")
 
@@ -22,16 +23,19 @@ distributed = pytest.importorskip("distributed")
 
 
 def test_engine_rules(monkeypatch):
-    monkeypatch.setattr(P, "cores", lambda: 4)
-    assert P.choose(P.INPROCESS_MAX).kind == "in-process"  # a handful: here
-    e = P.choose(P.INPROCESS_MAX + 1)
+    monkeypatch.setattr(parallel, "cores", lambda: 4)
+    assert parallel.choose(parallel.INPROCESS_MAX).kind == "in-process"  # a handful: here
+    e = parallel.choose(parallel.INPROCESS_MAX + 1)
     assert (e.kind, e.workers) == ("local", 4)  # more: one worker per core
-    assert P.choose(2, workers=1).kind == "in-process"
-    assert (P.choose(1, workers=3).kind, P.choose(1, workers=3).workers) == ("local", 3)
-    s = P.choose(100, scheduler=" tcp://127.0.0.1:8786 ")
+    assert parallel.choose(2, workers=1).kind == "in-process"
+    assert (parallel.choose(1, workers=3).kind, parallel.choose(1, workers=3).workers) == (
+        "local",
+        3,
+    )
+    s = parallel.choose(100, scheduler=" tcp://127.0.0.1:8786 ")
     assert (s.kind, s.address) == ("scheduler", "tcp://127.0.0.1:8786")
-    monkeypatch.setattr(P, "cores", lambda: 1)
-    assert P.choose(1000).kind == "in-process"  # one core: no point in processes
+    monkeypatch.setattr(parallel, "cores", lambda: 1)
+    assert parallel.choose(1000).kind == "in-process"  # one core: no point in processes
 
 
 @pytest.mark.parametrize(
@@ -43,16 +47,16 @@ def test_engine_rules(monkeypatch):
     ],
 )
 def test_bad_engine_options(kw, words):
-    with pytest.raises(P.ClusterError, match=words):
-        P.choose(10, **kw)
+    with pytest.raises(parallel.ClusterError, match=words):
+        parallel.choose(10, **kw)
 
 
 def test_without_the_extra(monkeypatch):
-    monkeypatch.setattr(P, "have_dask", lambda: False)
-    assert P.choose(10_000).kind == "in-process"  # compare still runs
+    monkeypatch.setattr(parallel, "have_dask", lambda: False)
+    assert parallel.choose(10_000).kind == "in-process"  # compare still runs
     for kw in ({"workers": 2}, {"scheduler": "tcp://h:1"}):
-        with pytest.raises(P.ClusterError, match=r"skyform\[cluster\]"):
-            P.choose(10, **kw)
+        with pytest.raises(parallel.ClusterError, match=r"skyform\[cluster\]"):
+            parallel.choose(10, **kw)
 
 
 # --- running ------------------------------------------------------------------------------------
@@ -71,10 +75,10 @@ def _fails_on_three(x: int) -> int:
 
 def test_in_process_order_progress_and_callbacks():
     seen, ticks = [], []
-    out = P.run_tasks(
+    out = parallel.run_tasks(
         _square_after,
         [(i, 0.0) for i in range(5)],
-        P.Engine("in-process"),
+        parallel.Engine("in-process"),
         progress=lambda d, t: ticks.append((d, t)),
         on_result=lambda i, r: seen.append((i, r)),
     )
@@ -87,8 +91,11 @@ def test_local_cluster_gathers_in_order_whatever_finishes_first():
     # the first tasks sleep longest, so they finish last; the list is still in input order
     tasks = [(i, 0.3 * (3 - i)) for i in range(4)]
     seen = []
-    out = P.run_tasks(
-        _square_after, tasks, P.Engine("local", workers=2), on_result=lambda i, r: seen.append(i)
+    out = parallel.run_tasks(
+        _square_after,
+        tasks,
+        parallel.Engine("local", workers=2),
+        on_result=lambda i, r: seen.append(i),
     )
     assert out == [0, 1, 4, 9]
     assert sorted(seen) == [0, 1, 2, 3]
@@ -97,7 +104,9 @@ def test_local_cluster_gathers_in_order_whatever_finishes_first():
 @pytest.mark.slow
 def test_a_failing_task_raises_its_own_error_here():
     with pytest.raises(ValueError, match="three is bad"):
-        P.run_tasks(_fails_on_three, [(i,) for i in range(6)], P.Engine("local", workers=2))
+        parallel.run_tasks(
+            _fails_on_three, [(i,) for i in range(6)], parallel.Engine("local", workers=2)
+        )
 
 
 def test_unreachable_scheduler_is_one_clear_error():
@@ -106,9 +115,11 @@ def test_unreachable_scheduler_is_one_clear_error():
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    eng = P.Engine("scheduler", address=f"tcp://127.0.0.1:{port}", timeout=1.0)
-    with pytest.raises(P.ClusterError, match=r"--scheduler: cannot reach tcp://127\.0\.0\.1"):
-        P.run_tasks(_square_after, [(1, 0.0), (2, 0.0)], eng)
+    eng = parallel.Engine("scheduler", address=f"tcp://127.0.0.1:{port}", timeout=1.0)
+    with pytest.raises(
+        parallel.ClusterError, match=r"--scheduler: cannot reach tcp://127\.0\.0\.1"
+    ):
+        parallel.run_tasks(_square_after, [(1, 0.0), (2, 0.0)], eng)
 
 
 # --- a real cluster: dask scheduler + two dask worker processes on 127.0.0.1 --------------------
@@ -122,7 +133,7 @@ def _env() -> dict:
 
 
 def _stop(p: subprocess.Popen) -> None:
-    """End a process we started, and its children (it leads its own session)."""
+    """End a process we started, and its children (it leads its own process group)."""
     if p.poll() is None:
         try:
             os.killpg(p.pid, signal.SIGTERM)
@@ -151,7 +162,7 @@ def dask_cluster(tmp_path_factory):
                 [*dask, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                  "--scheduler-file", str(info)],
                 env=_env(), cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                start_new_session=True,
+                process_group=0,
             )
         )  # fmt: skip
         deadline = time.monotonic() + 60
@@ -168,7 +179,7 @@ def dask_cluster(tmp_path_factory):
                      "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
                      "--host", "127.0.0.1", "--local-directory", str(tmp)],
                     env=_env(), cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                    start_new_session=True,
+                    process_group=0,
                 )
             )  # fmt: skip
         with Client(address, timeout=30) as c:
@@ -259,7 +270,7 @@ def test_compare_out_records_identical_local_cluster(tmp_path):
 
 
 def test_worker_preload_ignores_terminal_signals():
-    from skyform import _dask_worker
+    from skyform.analysis import dask_worker as _dask_worker
 
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGHUP)}
     try:
@@ -289,7 +300,7 @@ def test_a_cluster_without_skyform_is_one_line(tmp_path):
                 [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                  "--port", "0", "--no-dashboard", "--scheduler-file", str(info)],
                 env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                start_new_session=True,
+                process_group=0,
             )
         )  # fmt: skip
         deadline = time.monotonic() + 60
@@ -302,7 +313,7 @@ def test_a_cluster_without_skyform_is_one_line(tmp_path):
                 [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
                  "--nthreads", "1", "--no-dashboard", "--local-directory", str(tmp_path)],
                 env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                start_new_session=True,
+                process_group=0,
             )
         )  # fmt: skip
         with Client(address, timeout=30) as c:

@@ -5,8 +5,8 @@ import pytest
 import yaml
 
 from skyform import Planner, load_scenario, plan
-from skyform.formation import slot_offsets, slots_of
-from skyform.scenario import scenario_from_data
+from skyform.core.formation import slot_offsets, slots_of
+from skyform.scenario.load import scenario_from_data
 
 
 def test_slot_offsets_by_hand():
@@ -24,7 +24,7 @@ def test_seed_triangle_arrives_in_formation():
     assert r.metrics["min_obstacle_clearance_m"] > 0
     s = r.setup
     final = r.trajectory[-1]
-    # followers sit in their slots behind the leader's final position, within tolerance
+    # followers sit in their slots behind the formation leader's final position, within tolerance
     np.testing.assert_allclose(final[1:], final[0] + s.offsets[1:], atol=0.2)
     assert r.trajectory.shape == (r.iterations + 1, 6, 3)
     np.testing.assert_array_equal(r.trajectory[0], s.starts)
@@ -48,7 +48,9 @@ def test_goal_near_obstacle(method):
 def test_seed_triangle_arrives_at_goals_computed_from_the_file():
     """Independent of the planner's own bookkeeping: the goals come from the YAML text and the
     slot formula (E8) written out here, the arrival from the trajectory."""
-    text = (resources.files("skyform") / "scenarios" / "seed-triangle.yaml").read_text("utf-8")
+    text = (resources.files("skyform.scenario") / "builtin" / "seed-triangle.yaml").read_text(
+        "utf-8"
+    )
     data = yaml.safe_load(text)
     lead = np.array(data["leader"]["goal"], dtype=float)
     goals = [lead]
@@ -89,7 +91,8 @@ def test_leader_moves_first_then_followers_aim_at_its_new_position():
     )
     pl = Planner(scn, "improved")
     pl.step()
-    # the leader went one step toward +x; the follower's goal is 4 m behind its new position
+    # the formation leader went one step toward +x; the follower's goal is 4 m behind its new
+    # position
     np.testing.assert_allclose(pl.p[0], [0.1, 0, 5])
     np.testing.assert_allclose(pl.goals[1], [-3.9, 0, 5])
 

@@ -38,8 +38,10 @@ from scipy.spatial.distance import pdist
 
 from guard_ref import guarded, plain_step
 from skyform import Planner, plan
-from skyform.obstacles import clearance, paper_distance
-from skyform.scenario import MAX_COORD, Scenario, ScenarioError, scenario_from_data
+from skyform.geometry.obstacles import clearance, paper_distance
+from skyform.scenario.errors import ScenarioError
+from skyform.scenario.load import scenario_from_data
+from skyform.scenario.model import MAX_COORD, Scenario
 from strategies import obstacle_course, scenario_data
 
 EXAMPLES = settings().max_examples  # from the loaded profile
@@ -281,7 +283,7 @@ def _guard_count(data, method):
         unsure_steps += int(unsure.sum())
         want[unsure] = pl.p[unsure]  # compare one iteration at a time, from the same state
         pl.p[:] = want
-        fol = pl.followers  # their goals from the leaders where they now are, as the step does
+        fol = pl.followers  # their goals from their leaders where they now are, as the step does
         pl.goals[fol] = pl.p[s.setup().leader_of[fol]] + s.setup().offsets[fol]
         pl.reset_neighbours()  # drones were moved by hand
     assert want_stops <= pl.guard_stops <= want_stops + unsure_steps

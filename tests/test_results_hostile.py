@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from skyform import ScenarioError, load_result, load_scenario, plan, save_result
-from skyform.results import NPZ_KEYS
+from skyform.io.results import NPZ_KEYS
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_object_array_is_refused_without_unpickling(copy):
 
 def test_object_array_refused_by_np_load_too(copy, monkeypatch):
     # the header check is the first line of defence; allow_pickle=False is the second
-    from skyform import results
+    from skyform.io import results
 
     a = _arrays(copy)
     a["reached"] = np.array([True, object()], dtype=object)
@@ -174,7 +174,7 @@ def test_check_refuses_a_pickled_result_in_one_line(cli, copy):
     ids=lambda a: " ".join(a[:3]),
 )
 def test_every_command_that_reads_a_result_refuses_pickle(copy, tmp_path, argv, capsys):
-    from skyform.cli import main
+    from skyform.cli.app import main
 
     target = tmp_path / "target"
     target.mkdir()

@@ -9,10 +9,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flight_helpers import constant_velocity_show, crossing_result
-from skyform import curve
-from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance
-from skyform.safety import SafetyLimits, check_show
-from skyform.timing import TimedShow, time_result
+from skyform.core import curve
+from skyform.core.timed import TimedShow
+from skyform.flight.smooth import time_synchronous
+from skyform.geometry.obstacles import Cone, Cylinder, ObstacleArrays, clearance
+from skyform.safety.check import check_show
+from skyform.scenario.model import Limits
 
 
 def _check(report, name):
@@ -28,7 +30,7 @@ def test_pass_between_samples_is_caught_with_both_names_and_the_time():
     )
     d_samples = curve.norm(show.positions[:, 0] - show.positions[:, 1])
     assert d_samples.min() >= 2.0
-    rep = check_show(show, None, SafetyLimits(max_speed_xy=10))
+    rep = check_show(show, None, Limits(max_speed_xy=10))
     assert not rep.safe
     assert [c.name for c in rep.failed()] == ["separation"]
     (pair,) = rep.pairs
@@ -49,7 +51,7 @@ def test_every_violating_pair_is_listed_not_only_the_closest():
     u = np.clip(t / 3.0, 0, 1)[:, None, None]
     pos = p0 + u * (goal - p0)
     show = TimedShow(t, pos, ("a", "b", "c"), ("#ffffff",) * 3, float(t[-1]))
-    rep = check_show(show, None, SafetyLimits(max_speed_xy=100, max_acceleration=100))
+    rep = check_show(show, None, Limits(max_speed_xy=100, max_acceleration=100))
     pairs = {v.drones for v in rep.pairs}
     assert pairs == {("a", "b"), ("a", "c"), ("b", "c")}
     for v in rep.pairs:  # each becomes too close before 3 s and stays so to the end
@@ -60,7 +62,7 @@ def test_every_violating_pair_is_listed_not_only_the_closest():
 def test_consecutive_samples_merge_into_one_interval():
     t = np.arange(0, 10.2, 0.2)
     show = constant_velocity_show([[0, 0, 10]], [[9, 0, 0]], t, ["fast"])
-    rep = check_show(show, None, SafetyLimits())
+    rep = check_show(show, None, Limits())
     (v,) = [v for v in rep.violations if v.check == "speed_xy"]
     assert (v.start, v.end) == (0.0, 10.0) and v.worst == pytest.approx(9.0)
     assert _check(rep, "speed_xy").violations == 1
@@ -72,11 +74,11 @@ def test_clearance_sees_above_the_top_of_a_cylinder_and_a_cone():
     t = np.arange(0, 2.2, 0.2)
     show = constant_velocity_show([[0, 0, 10.1], [50, 0, 20.1]], [[0, 0, 0], [0, 0, 0]], t)
     obs = [Cylinder(0, 0, 3, 10), Cone(50, 0, 6, 20)]
-    rep = check_show(show, obs, SafetyLimits(min_clearance=0.2))
+    rep = check_show(show, obs, Limits(min_clearance=0.2))
     c = _check(rep, "clearance")
     assert not c.ok and c.worst == pytest.approx(0.1, abs=1e-9)
     assert {(v.drones[0], v.obstacle) for v in rep.violations} == {("d0", 0), ("d1", 1)}
-    assert check_show(show, obs, SafetyLimits(min_clearance=0.05)).safe
+    assert check_show(show, obs, Limits(min_clearance=0.05)).safe
 
 
 def test_report_is_json_and_says_safe_only_when_it_is():
@@ -92,12 +94,12 @@ def test_report_is_json_and_says_safe_only_when_it_is():
 
 def _crossing_show():
     res = crossing_result(gap=0.5)
-    return time_result(res), res.setup.obstacles
+    return time_synchronous(res), res.setup.obstacles
 
 
 def test_timed_crossing_time_is_the_middle():
     show, obs = _crossing_show()
-    rep = check_show(show, obs, SafetyLimits())
+    rep = check_show(show, obs, Limits())
     (pair,) = rep.pairs
     assert pair.worst == pytest.approx(0.5, abs=0.01)
     assert pair.time == pytest.approx(show.duration / 2, abs=0.05)
@@ -106,7 +108,7 @@ def test_timed_crossing_time_is_the_middle():
 def test_altitude_and_ground():
     t = np.arange(0, 2.2, 0.2)
     show = constant_velocity_show([[0, 0, 151.0], [10, 0, -0.5]], [[0, 0, 0], [0, 0, 0]], t)
-    rep = check_show(show, None, SafetyLimits())
+    rep = check_show(show, None, Limits())
     assert {c.name for c in rep.failed()} == {"altitude", "ground"}
 
 
@@ -130,7 +132,7 @@ def test_bounds_hold_against_brute_force(seed):
     )
     show = TimedShow(t, pos, tuple(f"d{i}" for i in range(n)), ("#ffffff",) * n, float(t[-1]))
     obs = [Cylinder(0, 0, 2, 5), Cone(5, 5, 3, 6)]
-    lim = SafetyLimits(min_distance=3.0, min_clearance=1.0, max_altitude=9.0, min_altitude=1.0)
+    lim = Limits(min_distance=3.0, min_clearance=1.0, max_altitude=9.0, min_altitude=1.0)
     rep = check_show(show, obs, lim)
     dense = _dense(show)  # (k-1, per+1, n, 3)
     flat = dense.reshape(-1, n, 3)
@@ -171,6 +173,6 @@ def test_many_drones_use_the_tree():
     t = np.arange(0, 10.2, 0.2)
     show = constant_velocity_show(p0, np.tile([[5.0, 0, 0]], (len(g), 1)), t)
     t0 = time.perf_counter()
-    rep = check_show(show, [Cylinder(-30, -30, 2, 10)], SafetyLimits())
+    rep = check_show(show, [Cylinder(-30, -30, 2, 10)], Limits())
     assert rep.safe and _check(rep, "separation").worst == pytest.approx(3.0)
     assert time.perf_counter() - t0 < 20

@@ -1,4 +1,4 @@
-"""The fast paths of timing, takeoff and loading at scale give what the slow paths give (issue 10).
+"""The fast paths of timing, takeoff and loading at scale give what the slow paths give.
 
 Small synthetic shows (a few hundred drones); every comparison is exact (the same frames, the
 same spots, the same verdict), never timed."""
@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from skyform import timing
-from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance, clearance_bound
+from skyform.flight import profile, smooth
+from skyform.geometry.obstacles import Cone, Cylinder, ObstacleArrays, clearance, clearance_bound
 
 
 def _zigzag_block(n_side=12, frames=240, spacing=2.6, seed=0):
@@ -47,8 +47,8 @@ def test_incremental_recheck_gives_the_reference_frames():
     raw = _zigzag_block(spacing=2.2)
     rounds = []
     for guard_sep in (3.0, 0.5):  # pairs and obstacles; obstacles alone
-        q_fast, st_fast = timing.smooth_frames(raw, 10.0, OBSTACLES, 0.005, guard_sep, 3.0)
-        q_ref, st_ref = timing.smooth_frames(
+        q_fast, st_fast = smooth.smooth_frames(raw, 10.0, OBSTACLES, 0.005, guard_sep, 3.0)
+        q_ref, st_ref = smooth.smooth_frames(
             raw, 10.0, OBSTACLES, 0.005, guard_sep, 3.0, incremental=False
         )
         assert 0 < st_ref["raw_fraction"] < 0.5  # the re-check bites
@@ -62,7 +62,7 @@ def _ground_spots_reference(points, min_distance, spacing=None, obstacles=None, 
     """ground_spots as it was (every moved drone against every spot so far): the reference."""
     from scipy.spatial import KDTree
 
-    from skyform.takeoff import GRID_FACTOR, _column_clearance, clear_columns
+    from skyform.flight.takeoff import GRID_FACTOR, _column_clearance, clear_columns
 
     xy = clear_columns(np.asarray(points, dtype=np.float64)[:, :2], obstacles, need)
     n = xy.shape[0]
@@ -97,7 +97,7 @@ def _ground_spots_reference(points, min_distance, spacing=None, obstacles=None, 
 
 
 def test_ground_spots_give_the_reference_spots():
-    from skyform.takeoff import ground_spots
+    from skyform.flight.takeoff import ground_spots
 
     rng = np.random.default_rng(5)
     # 5 layers of a 7 x 7 block (columns of stacked drones clash) and a few loose drones
@@ -115,7 +115,7 @@ def test_ground_spots_give_the_reference_spots():
 def _formation_show(n_side=10, seed=1, crossers=True):
     """A block of n_side^2 drones 2.2 m apart cruising 80 m together in long pieces (one every
     4 s) while every drone wobbles by its own small motion; two drones cross the block."""
-    from skyform.timing import TimedShow
+    from skyform.core.timed import TimedShow
 
     rng = np.random.default_rng(seed)
     g = np.stack(np.meshgrid(np.arange(n_side), np.arange(n_side)), -1).reshape(-1, 2) * 2.2
@@ -142,9 +142,10 @@ def _formation_show(n_side=10, seed=1, crossers=True):
 
 
 def test_common_motion_pair_search_gives_the_reference_report():
-    from skyform.safety import SafetyLimits, check_show
+    from skyform.safety.check import check_show
+    from skyform.scenario.model import Limits
 
-    lim = SafetyLimits(max_speed_xy=50, max_speed_z=50, max_acceleration=50)
+    lim = Limits(max_speed_xy=50, max_speed_z=50, max_acceleration=50)
     plain, crossed = _formation_show(crossers=False), _formation_show()
     verdicts = []
     for show, obs, min_distance in (
@@ -164,23 +165,23 @@ def test_common_motion_pair_search_gives_the_reference_report():
 def test_compiled_curve_maxima_equal_the_numpy_bounds():
     show = _formation_show()
     v = show.curve_velocities()
-    fast = timing.curve_maxima(show.times, show.positions, v)
-    ref = timing._curve_maxima_numpy(show.times, show.positions, v)
+    fast = profile.curve_maxima(show.times, show.positions, v)
+    ref = profile._curve_maxima_numpy(show.times, show.positions, v)
     assert fast == ref and min(fast) > 0
 
 
 def test_compiled_sampling_equals_the_numpy_hermite():
-    from skyform import curve
+    from skyform.core import curve
 
     raw = _zigzag_block(n_side=4, frames=60)
-    m = timing._tangents(raw)
-    prof = timing.path_profile(raw, 8.0, 3.0, 4.0)
+    m = profile.tangents(raw)
+    prof = profile.path_profile(raw, 8.0, 3.0, 4.0)
     times = np.linspace(0.0, prof.duration, 97)
     s = prof.s_at(times)
     k = np.clip(np.floor(s).astype(np.intp), 0, raw.shape[0] - 2)
     lam = (s - k)[:, None, None]
     ref = curve.hermite(raw[k], raw[k + 1], m[k], m[k + 1], 1.0, lam)
-    assert np.array_equal(timing._sample_path(raw, m, prof, times), ref)
+    assert np.array_equal(profile._sample_path(raw, m, prof, times), ref)
 
 
 def test_loading_without_the_plan_verdict_drops_it_rather_than_trusting_the_file(tmp_path):
@@ -206,25 +207,25 @@ def test_loading_without_the_plan_verdict_drops_it_rather_than_trusting_the_file
 
 
 def test_own_path_time_in_chunks_is_the_whole_fleets():
-    from skyform.flight_metrics import own_path_times
-    from skyform.scenario import LimitsSpec
+    from skyform.flight.metrics import own_path_times
+    from skyform.scenario.model import Limits
 
     raw = _zigzag_block(n_side=5, frames=80)
-    lim = LimitsSpec()
+    lim = Limits()
     whole = float(own_path_times(raw, lim, fill=0.97).max())
-    from skyform.retime import own_path_max
+    from skyform.flight.retime import own_path_max
 
     assert own_path_max(raw, lim, 0.97, per=7) == whole > 0
 
 
 def test_compiled_fit_keeps_the_reference_knots(monkeypatch):
-    from skyform import fit
-    from skyform.scenario import LimitsSpec
-    from skyform.timing import time_frames
+    from skyform.flight import fit
+    from skyform.flight.profile import time_frames
+    from skyform.scenario.model import Limits
 
     raw = _zigzag_block(n_side=6, frames=200)
-    show = time_frames(raw[::4], LimitsSpec())
-    lim = LimitsSpec()
+    show = time_frames(raw[::4], Limits())
+    lim = Limits()
     got = [fit.fit_knots(show, tol, lim) for tol in (0.01, 0.05, 0.3)]
     monkeypatch.setattr(fit, "_interval_ok", fit._interval_ok_numpy)
     ref = [fit.fit_knots(show, tol, lim) for tol in (0.01, 0.05, 0.3)]
@@ -233,11 +234,11 @@ def test_compiled_fit_keeps_the_reference_knots(monkeypatch):
 
 
 def test_compiled_profile_velocity_equals_the_numpy_hermite():
-    from skyform import curve
+    from skyform.core import curve
 
     raw = _zigzag_block(n_side=4, frames=60)
-    m = timing._tangents(raw)
-    prof = timing.path_profile(raw, 8.0, 3.0, 4.0)
+    m = profile.tangents(raw)
+    prof = profile.path_profile(raw, 8.0, 3.0, 4.0)
     times = np.linspace(0.0, prof.duration * 0.98, 89)
     stretch = 1.01
     ts = times * stretch
@@ -245,15 +246,15 @@ def test_compiled_profile_velocity_equals_the_numpy_hermite():
     k = np.clip(np.floor(s).astype(np.intp), 0, raw.shape[0] - 2)
     dp = curve.hermite_velocity(raw[k], raw[k + 1], m[k], m[k + 1], 1.0, (s - k)[:, None, None])
     ref = dp * (prof.sdot_at(ts) * stretch)[:, None, None]
-    assert np.array_equal(timing._sample_velocity(raw, m, prof, times, stretch), ref)
+    assert np.array_equal(profile._sample_velocity(raw, m, prof, times, stretch), ref)
 
 
 def test_a_big_fleet_takes_off_by_the_layered_return_backwards(monkeypatch):
     from flight_helpers import hand_result
-    from skyform import retime
-    from skyform.safety import check_show
-    from skyform.takeoff import with_takeoff_and_landing
-    from skyform.timing import time_frames
+    from skyform.flight import retime
+    from skyform.flight.profile import time_frames
+    from skyform.flight.takeoff import with_takeoff_and_landing
+    from skyform.safety.check import check_show
 
     # a 4 x 4 x 3 block (stacked drones: their homes go on the grid) flying 30 m along x
     g = np.stack(np.meshgrid(np.arange(4), np.arange(4), np.arange(3)), -1).reshape(-1, 3) * 3.2
@@ -283,7 +284,7 @@ def test_a_big_fleet_takes_off_by_the_layered_return_backwards(monkeypatch):
 def test_csv_zip_in_drone_chunks_is_the_same_file_content(monkeypatch, tmp_path):
     import zipfile
 
-    from skyform import export
+    from skyform.io import export
 
     show = _formation_show(n_side=4)
     export.write_csv_zip(show, tmp_path / "a.zip", None, 5.0)
@@ -296,8 +297,8 @@ def test_csv_zip_in_drone_chunks_is_the_same_file_content(monkeypatch, tmp_path)
 
 
 def test_common_leg_conflicts_are_the_brute_force_ones():
-    from skyform.curve import closest_approach
-    from skyform.takeoff import common_leg_conflicts
+    from skyform.core.curve import closest_approach
+    from skyform.geometry.legs import common_leg_conflicts
 
     rng = np.random.default_rng(2)
     a = rng.uniform(0, 40, (300, 2))

@@ -3,7 +3,7 @@ import json
 import pytest
 
 from skyform import ScenarioError, builtin_names, load_scenario
-from skyform.scenario import scenario_from_data
+from skyform.scenario.load import scenario_from_data
 
 BASE = {
     "leader": {"start": [0, 0, 5], "goal": [20, 0, 5]},
@@ -26,11 +26,11 @@ def with_(path, value):
 def test_builtins_load():
     names = builtin_names()
     assert {"seed-triangle", "goal-near-obstacle"} <= set(names)
-    from skyform.scenario import builtin_text
+    from skyform.scenario.load import builtin_text
     from skyform.show import load_show
 
     for n in names:
-        if "\nscenes:" in builtin_text(n):  # a show file (issue 12)
+        if "\nscenes:" in builtin_text(n):  # a show file
             assert load_show(n).spec.name == n
         else:
             assert load_scenario(n).name == n

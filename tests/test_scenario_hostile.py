@@ -7,8 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from skyform import Cone, Cylinder, Params, ScenarioError, field, load_scenario, plan
-from skyform.scenario import scenario_from_data
+from skyform import Cone, Cylinder, Params, ScenarioError, load_scenario, plan
+from skyform.apf.field import field
+from skyform.scenario.load import scenario_from_data
 
 ONE = {"drones": [{"start": [0, 0, 1], "goal": [5, 0, 1]}]}
 
@@ -235,8 +236,8 @@ def test_equal_slots_are_reported_as_slots_not_starts():
 
 
 def test_clearance_check_is_chunked_and_exact():
-    from skyform.obstacles import ObstacleArrays, clearance
-    from skyform.scenario import _first_inside
+    from skyform.geometry.obstacles import ObstacleArrays, clearance
+    from skyform.scenario.model import _first_inside
 
     rng = np.random.default_rng(7)
     m = 1000  # 2,000 points per chunk: 2,500 points cross a chunk boundary
@@ -249,8 +250,8 @@ def test_clearance_check_is_chunked_and_exact():
 
 
 def test_nan_clearance_counts_as_inside():
-    from skyform.obstacles import ObstacleArrays
-    from skyform.scenario import _first_inside
+    from skyform.geometry.obstacles import ObstacleArrays
+    from skyform.scenario.model import _first_inside
 
     nan_obs = ObstacleArrays(
         x=np.array([0.0]),

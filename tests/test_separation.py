@@ -1,4 +1,4 @@
-"""The safety layer (skyform.separation): geometry by hand, the layer's guarantees in continuous
+"""The safety layer (skyform.safety.layer): geometry by hand, the layer's guarantees in continuous
 time (hypothesis), the continuous-time metrics against hand-computed cases, and plans."""
 
 import math
@@ -9,14 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from skyform import plan
-from skyform.obstacles import Cone, Cylinder, ObstacleArrays, clearance, clearance_normal
-from skyform.scenario import scenario_from_data
-from skyform.separation import (
-    LayerState,
-    constrain,
-    min_clearance_continuous,
-    min_separation_continuous,
-)
+from skyform.geometry.obstacles import Cone, Cylinder, ObstacleArrays, clearance, clearance_normal
+from skyform.safety import layer
+from skyform.safety.layer import LayerState, constrain
+from skyform.safety.verdict import min_clearance_continuous, min_separation_continuous
+from skyform.scenario.load import scenario_from_data
 
 CYL = ObstacleArrays.of([Cylinder(0.0, 0.0, 1.0, 10.0)])
 CONE = ObstacleArrays.of([Cone(0.0, 0.0, 3.0, 4.0)])  # slant side of length 5
@@ -229,10 +226,10 @@ def test_swap_unsafe_bare_safe_with_layer():
 
 
 def test_paper_only_switches_the_layer_off():
-    from skyform.params import Params
+    from skyform.core.params import Params
 
     if "paper_only" not in Params.model_fields:
-        pytest.skip("Params.paper_only is core's (not on this branch yet)")
+        pytest.skip("Params.paper_only is not available")
     s = _swap(16, 15.0, safety=True)
     s = s.model_copy(update={"params": s.params.model_copy(update={"paper_only": True})})
     assert plan(s).metrics["safety_interventions"] == 0
@@ -338,8 +335,6 @@ def test_oncoming_filter_loses_no_deflection():
     drones that all pairs within the radius would."""
     from scipy.spatial import KDTree
 
-    from skyform import separation as sp
-
     rng = np.random.default_rng(11)
     turned = 0
     for case in range(20):
@@ -354,19 +349,19 @@ def test_oncoming_filter_loses_no_deflection():
         goals = p + rng.uniform(-30, 30, (n, 3))  # some reached within the horizon
         near = rng.random(n) < 0.5 * (case % 2)  # and slots a few steps ahead (formations)
         goals[near] = p[near] + v[near] * rng.uniform(0, 6, (near.sum(), 1))
-        hz = sp._horizons(p, goals, vlen, vlen.max(), case % 2 == 1)
-        ai, ak = sp._candidates(
-            p, v, vlen, hz, sp.CLOSING, sp.ANTICIPATION_RADIUS, sp.MISS, 0.0,
-            *sp.verlet_cache(n, 100 * n),
+        hz = layer._horizons(p, goals, vlen, vlen.max(), case % 2 == 1)
+        ai, ak = layer._candidates(
+            p, v, vlen, hz, layer.CLOSING, layer.ANTICIPATION_RADIUS, layer.MISS, 0.0,
+            *layer.verlet_cache(n, 100 * n),
         )  # fmt: skip
-        full = KDTree(p).query_pairs(sp.ANTICIPATION_RADIUS, output_type="ndarray")
+        full = KDTree(p).query_pairs(layer.ANTICIPATION_RADIUS, output_type="ndarray")
         assert case % 4 == 0 or ai.shape[0] < full.shape[0]  # it does prune
-        args = (sp.ANTICIPATION_RADIUS, sp.MAX_DEFLECTION, sp.CLOSING, hz, sp.MISS, np.zeros(n),
-                2.0)  # fmt: skip
+        args = (layer.ANTICIPATION_RADIUS, layer.MAX_DEFLECTION, layer.CLOSING, hz, layer.MISS,
+                np.zeros(n), 2.0)  # fmt: skip
         a, b = np.empty_like(q), np.empty_like(q)
-        na = sp._deflect(p, q, v, ai, ak, *args, a)
+        na = layer._deflect(p, q, v, ai, ak, *args, a)
         fi, fk = full[:, 0].astype(np.int64), full[:, 1].astype(np.int64)
-        nb = sp._deflect(p, q, v, fi, fk, *args, b)
+        nb = layer._deflect(p, q, v, fi, fk, *args, b)
         assert na == nb
         turned += na
         np.testing.assert_array_equal(a, b)
@@ -395,7 +390,7 @@ def test_head_on_pair_bare_traditional_stalls_layer_passes():
 def test_compiled_hook_runs_the_same_layer_as_python(monkeypatch):
     """The layer inside the compiled step (stepper.motion_filter) plans exactly what the layer
     called from Python between the compiled propose and commit plans (Planner.PYTHON_HOOK)."""
-    from skyform.planner import Planner
+    from skyform.apf.planner import Planner
 
     data = {
         "drones": [

@@ -1,13 +1,13 @@
-"""Pieces of the safety layer (skyform.separation) by hand: who takes part in the anticipation,
+"""Pieces of the safety layer (skyform.safety.layer) by hand: who takes part in the anticipation,
 and the constraint pairs against a k-d tree (both searches: the cells and the Verlet lists)."""
 
 import numpy as np
 from scipy.spatial import KDTree
 
-from skyform import separation as sp
-from skyform.neighbours import Grid, verlet_build
-from skyform.obstacles import ObstacleArrays
-from skyform.separation import LayerState, constrain
+from skyform.geometry.neighbours import Grid, verlet_build
+from skyform.geometry.obstacles import ObstacleArrays
+from skyform.safety import layer
+from skyform.safety.layer import LayerState, constrain
 
 NONE = ObstacleArrays.of([])
 HEAD_ON = np.array([[0.0, 0, 10], [8.0, 0, 10]])
@@ -52,7 +52,7 @@ def test_constraint_pairs_are_those_of_a_kd_tree_in_one_order():
         r = 2.3
         want_i, want_k = _kd_pairs(p, r)
         assert want_i.size > 0
-        gi, gk = sp._pairs_within(p, r)  # a grid of their own
+        gi, gk = layer._pairs_within(p, r)  # a grid of their own
         np.testing.assert_array_equal(gi, want_i)
         np.testing.assert_array_equal(gk, want_k)
         # the planner's Verlet lists (cell 3 m + skin); few candidates kept: some drones search
@@ -61,7 +61,7 @@ def test_constraint_pairs_are_those_of_a_kd_tree_in_one_order():
         verlet_build(p, 4.5, g.arrays, np.empty(n, np.int64), np.empty(n))
         searched += int((g.nbc < 0).sum())
         listed += int((g.nbc >= 0).sum())
-        vi, vk = sp._pairs_near(p, r, g.arrays, np.empty(n, np.int64), np.empty(n))
+        vi, vk = layer._pairs_near(p, r, g.arrays, np.empty(n, np.int64), np.empty(n))
         np.testing.assert_array_equal(vi, want_i)
         np.testing.assert_array_equal(vk, want_k)
     assert searched > 50 and listed > 50  # both searches were exercised

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from flight_helpers import hand_result, line, segment_min, three_passing
-from skyform.obstacles import Cylinder, ObstacleArrays, clearance
-from skyform.shortcut import shortcut
+from skyform.flight.shortcut import shortcut
+from skyform.geometry.obstacles import Cylinder, ObstacleArrays, clearance
 
 
 def _length(p):
@@ -79,7 +79,7 @@ def test_two_chords_valid_alone_but_not_together_only_one_is_taken():
 
 
 def test_a_jittered_straight_show_times_to_its_rest_to_rest_minimum():
-    from skyform.retime import time_plan_fast
+    from skyform.flight.retime import time_grouped
 
     # 80 m along x in 800 frames, zig-zagging 10 m sideways every 10 m (wider than any smoothing
     # corridor): the hand-computed minimum at 8 m/s and 4 m/s^2 is 80 / 8 + 8 / 4 = 12 s. With
@@ -90,17 +90,18 @@ def test_a_jittered_straight_show_times_to_its_rest_to_rest_minimum():
     p = straight.copy()
     p[:, 1] = 10.0 * np.abs(((p[:, 0] / 10.0) % 2.0) - 1.0) - 10.0  # 113 m long
     res = hand_result(p[:, None])
-    fast = time_plan_fast(res)
-    assert fast.duration == time_plan_fast(hand_result(straight[:, None])).duration
+    fast = time_grouped(res)
+    assert fast.duration == time_grouped(hand_result(straight[:, None])).duration
     assert 12.0 <= fast.duration <= 1.05 * 12.0
-    slow = time_plan_fast(res, shortcut=False)
+    slow = time_grouped(res, shortcut=False)
     assert slow.duration > 113 / 8 + 2 > 1.25 * fast.duration
 
 
 def test_a_follower_keeps_its_slot_where_its_leader_cannot_shortcut():
     """A leader goes round a cylinder (radius 3 at (10, 0)) on a half circle of radius 5: its
     chord crosses the solid. Its follower, offset 20 m sideways, flies the same half circle in
-    free space. The plain shortcuts straighten the follower (the leader's arc only loses its
+    free space. The plain shortcuts straighten the follower (the formation leader's arc only loses
+    its
     corners): 3.5 m off its slot at mid-flight. With
     ``leader_of`` the follower's rms distance to its slot over a window may reach only
     max(0.5 m, what it was): it stays within 0.5 m rms; with ``hold_from`` at the last frame

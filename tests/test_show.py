@@ -1,4 +1,4 @@
-"""Shows (issue 12): the show file, shapes, assignment, transitions, one timed result, lights."""
+"""Shows: the show file, shapes, assignment, transitions, one timed result, lights."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ import pytest
 import yaml
 
 from cli_helpers import in_process
-from skyform.export import keyframe_program
-from skyform.scenario import ScenarioError, _closest_pair
+from skyform.io.export import keyframe_program
+from skyform.scenario.errors import ScenarioError
+from skyform.scenario.model import closest_pair
 from skyform.show import assign, load_show, plan_show, shapes, show_from_data, time_show
 from skyform.show.lights import decode
 from skyform.show.transitions import closest_approach, segment_clearance, straight_verdict
@@ -58,7 +59,7 @@ def test_ring_points_are_the_chord_apart():
 def test_grid_points_count_and_spacing():
     p = shapes.grid_points((0.0, 0.0, 0.0), 7, 3.0, 3, "xy")
     assert p.shape == (7, 3)
-    assert _closest_pair(p)[0] == pytest.approx(3.0)
+    assert closest_pair(p)[0] == pytest.approx(3.0)
     np.testing.assert_allclose(p[-1], [0, -3, 0])  # the short last row is centred
 
 
@@ -123,7 +124,7 @@ def test_closest_approach_of_crossing_lines_is_exact():
 
 
 def test_straight_lines_through_a_tree_are_refused_and_beside_it_allowed():
-    from skyform.obstacles import Cone, ObstacleArrays
+    from skyform.geometry.obstacles import Cone, ObstacleArrays
 
     obs = ObstacleArrays.of([Cone(10, 0, 3, 20)])
     a = np.array([[0.0, 0, 5]])
@@ -262,7 +263,7 @@ def test_spare_drones_wait_at_standby_with_lights_off():
     np.testing.assert_allclose(res.trajectory[f1, i], [*res.trajectory[0, i, :2], 5.0])
 
 
-# --- the whole show: the done-when of issue 12 ---------------------------------------------
+# --- the whole show, end to end ----------------------------------------------------------
 
 
 def _estimated_binary_bytes(points) -> int:
@@ -340,7 +341,7 @@ def test_hello_runs_checks_and_exports_a_skyc_that_reads_back(hello):
 
 
 def test_hello_result_folder_round_trips_and_scenes_are_checked(hello, tmp_path):
-    from skyform.results import load_result
+    from skyform.io.results import load_result
 
     res = load_result(hello)
     assert res.scenes is not None and res.scenes[0]["kind"] == "takeoff"
@@ -382,7 +383,7 @@ def test_load_show_refuses_a_scenario():
 
 
 def test_hello_pictures_label_the_scenes_and_play_the_lights(hello, tmp_path):
-    from skyform.results import load_result
+    from skyform.io.results import load_result
     from skyform.viz.plots import figures
     from skyform.viz.viewer import build_figure
 
@@ -395,7 +396,9 @@ def test_hello_pictures_label_the_scenes_and_play_the_lights(hello, tmp_path):
         "3. move (fly_to): 100 lit",
         "4. hi (formation): 100 lit",
     ]
-    fig, notes = build_figure(res, max_frames=60)
+    from skyform.pipeline import time_plan
+
+    fig, notes = build_figure(res, show=time_plan(res), max_frames=60)
     bands = notes["scenes"]
     assert [(b["name"], b["color"]) for b in bands] == [
         ("ring", "#ff3030"),
@@ -418,18 +421,19 @@ def test_hello_pictures_label_the_scenes_and_play_the_lights(hello, tmp_path):
 
 
 def test_the_builtin_show_hello_is_the_example():
-    from skyform.scenario import builtin_text
+    from skyform.scenario.load import builtin_text
 
     assert builtin_text("show-hello") == HELLO.read_text()
 
 
 @pytest.mark.slow
 def test_show_1k_passes_the_check():
-    from skyform.safety import SafetyLimits, check_show
+    from skyform.safety.check import check_show
+    from skyform.scenario.model import Limits
 
     res = plan_show(load_show("show-1k"))
     assert res.trajectory.shape[1] == 1000 and len(res.scenes) == 6
-    report = check_show(time_show(res), res.setup.obstacles, SafetyLimits())
+    report = check_show(time_show(res), res.setup.obstacles, Limits())
     assert report.safe, [c.name for c in report.failed()]
 
 

@@ -6,13 +6,15 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from skyform.planner import Planner
-from skyform.scenario import MAX_TRAJECTORY_BYTES, ScenarioError, scenario_from_data
-from skyform.suites import SHOW_10K, large_formation, show_10k_yaml
+from skyform.analysis.suites import SHOW_10K, large_formation, show_10k_yaml
+from skyform.apf.planner import Planner
+from skyform.scenario.errors import ScenarioError
+from skyform.scenario.load import scenario_from_data
+from skyform.scenario.model import MAX_TRAJECTORY_BYTES
 
 
 def test_file_is_the_generators_output():
-    text = (resources.files("skyform") / "scenarios" / "show-10k.yaml").read_text("utf-8")
+    text = (resources.files("skyform.scenario") / "builtin" / "show-10k.yaml").read_text("utf-8")
     assert text == show_10k_yaml()
     assert sum(1 for line in text.splitlines() if line.startswith("- {l: ")) == 9_999
 

@@ -1,6 +1,7 @@
 """The compiled planner against an independent transcription, and the cell grid against a k-d tree.
 
-There is one implementation of each equation (``skyform.kernels``, ``skyform.obstacles``); what is
+There is one implementation of each equation (``skyform.apf.kernels``,
+``skyform.geometry.obstacles``); what is
 checked here is that implementation, as the compiled step runs it, against the scalar reference of
 ``tests/reference.py`` (plain Python, written from the paper), one iteration at a time, guard
 included.
@@ -11,11 +12,11 @@ import pytest
 from scipy.spatial import KDTree
 
 import reference as ref
-from skyform.neighbours import pairs_within
-from skyform.obstacles import inside
-from skyform.planner import Planner
-from skyform.scenario import scenario_from_data
-from skyform.suites import large_formation
+from skyform.analysis.suites import large_formation
+from skyform.apf.planner import Planner
+from skyform.geometry.neighbours import pairs_within
+from skyform.geometry.obstacles import inside
+from skyform.scenario.load import scenario_from_data
 
 
 def _spec(setup):
@@ -31,7 +32,8 @@ def _spec(setup):
 
 def reference_step(pl: Planner) -> np.ndarray:
     """One iteration as the paper's five steps read, by the scalar reference: leaders' forces,
-    leaders move d (landing on a static goal within a step), followers' goals from the leaders'
+    leaders move d (landing on a static goal within a step), followers' goals from the formation
+    leaders'
     new positions, followers' forces, followers move; the guard (ours) as documented: below the
     ground -> z = 0, inside a solid -> the horizontal part, else the vertical part, else stay.
     Returns the positions after it (the planner is not touched)."""

@@ -1,4 +1,4 @@
-"""The complete escape (ours, skyform.subgoal): the global path by itself against hand-built
+"""The complete escape (ours, skyform.apf.subgoal): the global path by itself against hand-built
 layouts, and end to end on the pocket traps, where the local escapes re-enter one minimum."""
 
 import functools
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from skyform import Cone, Cylinder, load_scenario, plan
-from skyform.obstacles import ObstacleArrays, clearance
-from skyform.planner import Planner
-from skyform.subgoal import footprints, global_path, segment_clear, subgoal
+from skyform.apf.planner import Planner
+from skyform.apf.subgoal import footprints, global_path, segment_clear, subgoal
+from skyform.geometry.obstacles import ObstacleArrays, clearance
 
 Z = 5.0
 
@@ -224,7 +224,7 @@ NEAR_GOAL = [61.16, 17.65, 10.54]
 
 
 def _near_cone(angle_deg: float, **params):
-    from skyform.scenario import scenario_from_data
+    from skyform.scenario.load import scenario_from_data
 
     a = math.radians(angle_deg)
     start = [NEAR_GOAL[0] + 8 * math.cos(a), NEAR_GOAL[1] + 8 * math.sin(a), NEAR_GOAL[2]]
@@ -257,7 +257,7 @@ def test_without_the_complete_escape_the_goal_beside_a_cone_is_never_reached():
 
 def _follower_pocket(**params):
     """The pocket-arc3 cylinders in a follower's way, its leader 10 m to the side in the open."""
-    from skyform.scenario import scenario_from_data
+    from skyform.scenario.load import scenario_from_data
 
     d = {"name": "follower-pocket", "leader": {"start": [0, 10, 5], "goal": [30, 10, 5]},
          "followers": [{"l": 10, "alpha_deg": 90, "beta_deg": 0}],
@@ -281,7 +281,7 @@ def test_a_follower_left_in_a_pocket_takes_sub_goals_once_its_leader_arrived():
     assert had_path and pl.subgoal.plans[1] >= 1
     assert pl.arrived().all()
     np.testing.assert_array_equal(pl._offsets[1], slot)  # the slot is restored
-    assert pl.subgoal.plans[0] == 0  # the leader never needed one
+    assert pl.subgoal.plans[0] == 0  # the formation leader never needed one
 
 
 def test_without_the_complete_escape_the_follower_stays_in_the_pocket():
@@ -293,8 +293,8 @@ def test_without_the_complete_escape_the_follower_stays_in_the_pocket():
 def test_no_global_path_for_a_drone_stuck_in_plain_view_of_its_goal():
     """Stuck twice in the same place with the goal in plain view (a crowd holds it, not a solid):
     no plan and none of its plans used; with a cylinder in the way, a path."""
-    from skyform.params import Params
-    from skyform.subgoal import SubgoalEscape
+    from skyform.apf.subgoal import SubgoalEscape
+    from skyform.core.params import Params
 
     p = np.array([[0.0, 0.0, Z]])
     final = np.array([[20.0, 0.0, Z]])

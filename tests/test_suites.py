@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from skyform import ScenarioError
-from skyform import suites as S
-from skyform.scenario import scenario_from_data
+from skyform.analysis import suites as S
+from skyform.scenario.load import scenario_from_data
 
 
 def test_cases_are_deterministic_and_independent_of_run_count():
@@ -48,7 +48,7 @@ def test_an_invalid_draw_is_redrawn_deterministically(monkeypatch):
     def flaky(rng, name):
         calls.append(name)
         d = real(rng, name)
-        if len(calls) % 2:  # every other draw puts the leader's goal inside an obstacle
+        if len(calls) % 2:  # every other draw puts the formation leader's goal inside an obstacle
             o = d["obstacles"][0]
             d["leader"]["goal"] = [o["x"], o["y"], 1.0]
         return d

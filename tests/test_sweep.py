@@ -15,8 +15,8 @@ import pytest
 import yaml
 
 from conftest import SRC, run_cli
-from skyform import sweep as S
-from skyform.compare import aggregate
+from skyform.analysis import sweep
+from skyform.analysis.compare import aggregate
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -73,10 +73,12 @@ def read_csv(path: Path) -> list[dict]:
 
 
 def test_ranges_by_hand():
-    assert S.Range(start=4, stop=10, step=2).values() == [4, 6, 8, 10]
-    assert S.Range(start=0, stop=1, step=0.3).values() == [0, 0.3, 0.6, 0.9]  # stop not reached
-    assert S.Range(start=0.05, stop=0.2, num=4).values() == pytest.approx([0.05, 0.1, 0.15, 0.2])
-    assert S.Range(start=2, stop=2, num=1).values() == [2]
+    assert sweep.Range(start=4, stop=10, step=2).values() == [4, 6, 8, 10]
+    assert sweep.Range(start=0, stop=1, step=0.3).values() == [0, 0.3, 0.6, 0.9]  # stop not reached
+    assert sweep.Range(start=0.05, stop=0.2, num=4).values() == pytest.approx(
+        [0.05, 0.1, 0.15, 0.2]
+    )
+    assert sweep.Range(start=2, stop=2, num=1).values() == [2]
 
 
 def test_points_are_the_product_methods_outermost(tmp_path):
@@ -87,9 +89,9 @@ def test_points_are_the_product_methods_outermost(tmp_path):
         methods=["traditional", "improved"],
         axes={"params.k_rep": [5, 10], "limits.max_speed_xy": {"start": 4, "stop": 8, "step": 2}},
     )
-    spec, base = S.load_sweep(f)
+    spec, base = sweep.load_sweep(f)
     assert spec.name == "g" and base == tmp_path.resolve()
-    pts = S.points(spec)
+    pts = sweep.points(spec)
     assert len(pts) == 2 * 2 * 3
     assert [p.index for p in pts] == list(range(12))
     assert pts[0].row() == {
@@ -102,8 +104,8 @@ def test_points_are_the_product_methods_outermost(tmp_path):
     assert pts[3].values == {"params.k_rep": 10, "limits.max_speed_xy": 4}
     assert {p.method for p in pts[6:]} == {"improved"}
     # a point's values reach the scenario it plans, and its method's configuration
-    scn = S.shows(spec, base)[0]
-    at = S.at_point(scn, pts[11])
+    scn = sweep.shows(spec, base)[0]
+    at = sweep.at_point(scn, pts[11])
     assert at.params.k_rep == 10 and at.limits.max_speed_xy == 8
     assert at.params.model_copy(update={"k_rep": scn.params.k_rep}) == scn.params
     # an axis over a switch the method's configuration sets wins over the configuration
@@ -111,8 +113,8 @@ def test_points_are_the_product_methods_outermost(tmp_path):
         tmp_path / "sw.yaml", suite="seed-10x5", runs=1, methods=["repulsion_only"],
         axes={"params.escape": [True, False]},
     )  # fmt: skip
-    s2, _ = S.load_sweep(f2)
-    on, off = (S.at_point(scn, p) for p in S.points(s2))
+    s2, _ = sweep.load_sweep(f2)
+    on, off = (sweep.at_point(scn, p) for p in sweep.points(s2))
     assert on.params.escape and not off.params.escape
     assert on.params.goal_scaled and not on.params.weighted  # the rest of repulsion_only
     hm = spec.heatmap_spec()
@@ -180,9 +182,9 @@ def test_points_are_the_product_methods_outermost(tmp_path):
 def test_bad_sweep_is_one_line_naming_file_and_field(tmp_path, spec, field, words):
     f = write_sweep(tmp_path / "bad.yaml", **spec)
     out = tmp_path / "out"
-    with pytest.raises(S.SweepError) as e:
-        loaded, base = S.load_sweep(f)
-        S.run_sweep(loaded, base, out, workers=1, source=str(f))
+    with pytest.raises(sweep.SweepError) as e:
+        loaded, base = sweep.load_sweep(f)
+        sweep.run_sweep(loaded, base, out, workers=1, source=str(f))
     msg = str(e.value)
     assert msg.startswith(f"{f}: ") and "\n" not in msg, msg
     assert field in msg and words in msg, msg
@@ -226,23 +228,23 @@ def test_rows_round_trip_and_a_torn_last_line_is_dropped(tmp_path):
         {"point": 1, "method": "traditional", "show": 2, "x": -1e-300, "ok": False, "sep": 2.5,
          "failed_checks": "separation clearance", "scenario": "a,b", "n": 3},
     ]  # fmt: skip
-    log = S.RowLog(path, list(rows[0]))
+    log = sweep.RowLog(path, list(rows[0]))
     for r in rows:
         log.append(r)
     log.close()
     with open(path, "ab") as fh:
         fh.write(b"2,improved,1,0.5,Tr")  # what a kill -9 in the middle of a write would leave
-    header, back = S.read_rows(path)
+    header, back = sweep.read_rows(path)
     assert header == list(rows[0])
     expect = [dict(r) for r in rows]
     expect[0]["failed_checks"] = None  # an empty text reads back as nothing
     assert back == expect  # every type back as it was, the float to the last bit
     assert path.read_bytes().endswith(b"\n") and path.read_text().count("\n") == 3
     # appending again continues the file with the same header
-    log = S.RowLog(path, header)
+    log = sweep.RowLog(path, header)
     log.append({**rows[1], "point": 5})
     log.close()
-    assert [r["point"] for r in S.read_rows(path)[1]] == [0, 1, 5]
+    assert [r["point"] for r in sweep.read_rows(path)[1]] == [0, 1, 5]
 
 
 # --- end to end -----------------------------------------------------------------------------

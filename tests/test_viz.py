@@ -16,9 +16,9 @@ import pytest
 from PIL import Image
 
 from skyform import load_scenario, plan
-from skyform.minima import Event
-from skyform.scenario import scenario_from_data
-from skyform.viz import _common as common
+from skyform.apf.minima import Event
+from skyform.scenario.load import scenario_from_data
+from skyform.viz import common
 from skyform.viz.animate import animate_result, animation_times
 from skyform.viz.plots import EVENT_STYLE, block_min, figures, plot_result
 from skyform.viz.viewer import build_figure, render_page, write_viewer
@@ -31,9 +31,9 @@ def seed():
 
 @pytest.fixture(scope="module")
 def seed_show(seed):
-    from skyform.timing import time_result
+    from skyform.flight.smooth import time_synchronous
 
-    return time_result(seed)
+    return time_synchronous(seed)
 
 
 def _pixels(path) -> np.ndarray:
@@ -122,10 +122,10 @@ def test_distance_to_goal_subset_matches_full(seed):
     )
 
 
-def test_missing_extra_is_one_line(monkeypatch, seed, tmp_path):
+def test_missing_extra_is_one_line(monkeypatch, seed, seed_show, tmp_path):
     monkeypatch.setitem(sys.modules, "plotly", None)  # import plotly -> ImportError
     with pytest.raises(common.VizDependencyError, match=r"skyform\[viz\]"):
-        write_viewer(seed, tmp_path / "v.html")
+        write_viewer(seed, tmp_path / "v.html", show=seed_show)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -140,7 +140,8 @@ def _python(code: str) -> subprocess.CompletedProcess:
 
 def test_math_layers_do_not_import_viz():
     code = (
-        "import sys, skyform, skyform.planner, skyform.metrics, skyform.timing, skyform.results;"
+        "import sys, skyform, skyform.apf.planner, skyform.apf.metrics, skyform.flight.profile, "
+        "skyform.flight.smooth, skyform.io.results;"
         "bad = [m for m in ('skyform.viz', 'matplotlib', 'plotly') if m in sys.modules];"
         "print(bad)"
     )
@@ -148,7 +149,8 @@ def test_math_layers_do_not_import_viz():
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
     code = (
-        "import sys, skyform.cli;print([m for m in ('matplotlib', 'plotly') if m in sys.modules])"
+        "import sys, skyform.cli.app;"
+        "print([m for m in ('matplotlib', 'plotly') if m in sys.modules])"
     )
     out = _python(code)
     assert out.stdout.strip() == "[]", out.stderr
@@ -215,7 +217,7 @@ def _grid_result(n: int, iterations: int = 3):
             "stop": {"max_iterations": iterations},
         }
     )
-    from skyform.planner import PlanResult
+    from skyform.apf.planner import PlanResult
 
     w = np.linspace(0, 1, iterations + 1)[:, None, None]
     traj = starts + w * (goals - starts)
@@ -346,10 +348,17 @@ def test_viewer_figure_structure(seed, seed_show):
     )
 
 
-def test_viewer_html_offline_and_escaped(hostile, tmp_path):
+@pytest.fixture(scope="module")
+def hostile_show(hostile):
+    from skyform.pipeline import time_plan
+
+    return time_plan(hostile)
+
+
+def test_viewer_html_offline_and_escaped(hostile, hostile_show, tmp_path):
     out = tmp_path / "show.html"
     rep = _Report(False, ["pair <a-1> / b.2 at 0.5 m < 2 m at t = 3.0 s"])
-    write_viewer(hostile, out, report=rep, max_frames=8)
+    write_viewer(hostile, out, show=hostile_show, report=rep, max_frames=8)
     text = out.read_text("utf-8")
     assert [p.name for p in tmp_path.iterdir()] == ["show.html"]
     assert text.startswith("<!DOCTYPE html>")
@@ -383,9 +392,9 @@ def test_viewer_never_claims_safe_without_a_check(seed, seed_show):
 
 def test_viewer_bounds_a_big_show():
     r = _grid_result(1500)
-    from skyform.timing import time_result
+    from skyform.flight.smooth import time_synchronous
 
-    show = time_result(r)
+    show = time_synchronous(r)
     fig, notes = build_figure(r, show=show, max_frames=5, max_drones=300, max_trails=40)
     assert notes["drones_drawn"] == 300 and notes["trails_drawn"] == 40
     assert len(fig.frames) == 5
@@ -405,9 +414,11 @@ def _chromium():
 
 
 @pytest.mark.skipif(_chromium() is None, reason="chromium is not installed (CI installs it)")
-def test_viewer_renders_in_headless_chromium(hostile, tmp_path):
+def test_viewer_renders_in_headless_chromium(hostile, hostile_show, tmp_path):
     out = tmp_path / "show.html"
-    write_viewer(hostile, out, max_frames=10, report=_Report(True, ["all checks passed"]))
+    write_viewer(
+        hostile, out, show=hostile_show, max_frames=10, report=_Report(True, ["all checks passed"])
+    )
     shot = tmp_path / "shot.png"
     profile = tmp_path / "profile"
     cmd = [
@@ -498,7 +509,7 @@ def test_cli_errors_are_one_line(cli, result_dir, tmp_path):
 def test_cli_missing_extra(result_dir, tmp_path):
     code = (
         "import sys; sys.modules['plotly'] = None\n"
-        "from skyform.cli import main\n"
+        "from skyform.cli.app import main\n"
         f"main(['view', {str(result_dir)!r}, '-o', {str(tmp_path / 'v.html')!r}])\n"
     )
     proc = _python(code)
@@ -508,19 +519,18 @@ def test_cli_missing_extra(result_dir, tmp_path):
 
 
 def test_viewer_shows_the_safety_check_by_default(seed, seed_show, tmp_path):
-    from skyform.safety import SafetyLimits, check_show
+    from skyform.safety.check import check_show
+    from skyform.scenario.model import Limits
 
     out = write_viewer(seed, tmp_path / "v.html", show=seed_show, max_frames=4)
     text = out.read_text("utf-8")
-    rep = check_show(
-        seed_show, seed.setup.obstacles, SafetyLimits.from_scenario(seed.scenario.limits)
-    )
+    rep = check_show(seed_show, seed.setup.obstacles, Limits.from_scenario(seed.scenario.limits))
     cls = "safe" if rep.safe else "unsafe"
     assert f'class="verdict {cls}"' in text
     assert html.escape(rep.summary_lines()[0]) in text
     # a stricter limit than the plan's closest approach turns the verdict
     sep = next(c for c in rep.checks if c.name == "separation")
-    strict = SafetyLimits(min_distance=sep.worst + 0.5)
+    strict = Limits(min_distance=sep.worst + 0.5)
     text = write_viewer(
         seed, tmp_path / "w.html", show=seed_show, max_frames=4, limits=strict
     ).read_text("utf-8")
@@ -556,9 +566,10 @@ def test_run_check_plot_view_seed_triangle(cli, tmp_path):
 
 def test_view_of_an_unsafe_show_names_the_pair(tmp_path):
     from flight_helpers import crossing_result
+    from skyform.pipeline import time_plan
 
     r = crossing_result(gap=0.5)
-    text = write_viewer(r, tmp_path / "v.html", max_frames=6).read_text("utf-8")
+    text = write_viewer(r, tmp_path / "v.html", show=time_plan(r), max_frames=6).read_text("utf-8")
     assert 'class="verdict unsafe"' in text and "failed separation" in text
     details = text[text.index('<pre class="summary">') :]
     details = details[: details.index("</pre>")]

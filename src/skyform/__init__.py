@@ -1,19 +1,40 @@
 """skyform: collision-free 3D paths for formation drone light shows.
 
 The paper's artificial potential field planner (traditional and improved) with leader-follower
-formation control. See ``docs/method.md`` for every equation and where it lives.
+formation control, a safety layer that keeps distances in continuous time, flight timing under
+speed and acceleration limits, whole shows from one storyboard file, and Skybrush export.
+
+The way through, for a user::
+
+    scenario = load_scenario("seed-triangle")   # a file or a built-in name
+    result = plan(scenario)                     # PlanResult
+    flight = fly(result)                        # time -> check: Flight(show=TimedShow, report)
+    export(result_folder, "skyc", "show.skyc")  # load -> time -> check -> write
+
+See ``docs/method.md`` for every equation and ``docs/architecture.md`` for the stages.
 """
 
-from .export import write_csv_zip, write_skyc
-from .field import field, field_terms
-from .obstacles import Cone, Cylinder, Prism, clearance, clearance_normal, paper_distance
-from .params import Method, Params
-from .planner import ForceParts, Planner, PlanResult, plan
-from .records import Event, EventType
-from .results import load_result, save_result
-from .safety import SafetyLimits, SafetyReport, check_show
-from .scenario import Scenario, ScenarioError, builtin_names, load_scenario
-from .timing import TimedShow, time_result
+from skyform.apf.field import field, field_terms
+from skyform.apf.planner import ForceParts, Planner, plan
+from skyform.apf.result import Event, EventType, PlanResult
+from skyform.core.params import Method, Params
+from skyform.core.timed import Lights, TimedShow
+from skyform.geometry.obstacles import (
+    Cone,
+    Cylinder,
+    Prism,
+    clearance,
+    clearance_normal,
+    paper_distance,
+)
+from skyform.io.export import write_csv_zip, write_skyc
+from skyform.io.results import load_result, save_result
+from skyform.pipeline import Flight, PipelineError, export, fly, time_plan
+from skyform.safety.check import SafetyReport, check_show
+from skyform.scenario.errors import ScenarioError
+from skyform.scenario.load import builtin_names, load_scenario
+from skyform.scenario.model import Limits, Scenario
+from skyform.show import Show, load_show, plan_show
 
 __version__ = "0.1.0"
 
@@ -22,29 +43,37 @@ __all__ = [
     "Cylinder",
     "Event",
     "EventType",
+    "Flight",
     "ForceParts",
+    "Lights",
+    "Limits",
     "Method",
     "Params",
+    "PipelineError",
     "PlanResult",
     "Planner",
     "Prism",
-    "SafetyLimits",
     "SafetyReport",
     "Scenario",
     "ScenarioError",
+    "Show",
     "TimedShow",
     "builtin_names",
     "check_show",
     "clearance",
     "clearance_normal",
+    "export",
     "field",
     "field_terms",
+    "fly",
     "load_result",
     "load_scenario",
+    "load_show",
     "paper_distance",
     "plan",
+    "plan_show",
     "save_result",
-    "time_result",
+    "time_plan",
     "write_csv_zip",
     "write_skyc",
 ]

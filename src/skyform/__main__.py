@@ -1,3 +1,3 @@
-from .cli import main
+from skyform.cli.app import main
 
 main()

@@ -3,13 +3,13 @@
 ``skyform check``, ``export`` and ``view`` (and the library) go through these functions, so the
 three judge and write the same curve:
 
-1. **load** a result folder (:func:`skyform.results.load_result`), or take a PlanResult;
+1. **load** a result folder (:func:`skyform.io.results.load_result`), or take a PlanResult;
 2. **time** it (:func:`time_plan`): the plan's iterations become seconds within the speed and
-   acceleration limits (:mod:`skyform.timing`), with takeoff from the ground and landing
-   (:mod:`skyform.takeoff`), and the curve fitted with as few cubic segments as the export
-   tolerance allows (:mod:`skyform.fit`);
+   acceleration limits (:mod:`skyform.flight.profile`), with takeoff from the ground and landing
+   (:mod:`skyform.flight.takeoff`), and the curve fitted with as few cubic segments as the export
+   tolerance allows (:mod:`skyform.flight.fit`);
 3. **check** the fitted curve — exactly what is written — against the one limits model
-   (:class:`skyform.scenario.LimitsSpec`: the scenario's ``limits``, single fields overridden);
+   (:class:`skyform.scenario.model.Limits`: the scenario's ``limits``, single fields overridden);
 4. **write** a ``.skyc``, a CSV ZIP, or the viewer page.
 """
 
@@ -19,20 +19,13 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .safety import SafetyReport, check_show
-from .scenario import LimitsSpec
-from .timing import TimedShow, scaled_progress
-from .types import Progress
+from skyform.core.timed import TimedShow, scaled_progress
+from skyform.core.types import Progress
+from skyform.flight.metrics import FLIGHT_KEYS, flight_metrics
+from skyform.flight.retime import MAX_DRONES, time_grouped
+from skyform.safety.check import SafetyReport, check_show
+from skyform.scenario.model import Limits
 
-# CLI option of each limit, for error messages that name what the user typed.
-LIMIT_OPTIONS = {
-    "min_distance": "--min-distance",
-    "min_clearance": "--min-clearance",
-    "max_altitude": "--max-altitude",
-    "max_speed_xy": "--max-speed-xy",
-    "max_speed_z": "--max-speed-z",
-    "max_acceleration": "--max-acceleration",
-}
 DEFAULT_RATE_HZ = 5.0
 DEFAULT_FIT_TOLERANCE_M = 0.05
 
@@ -48,26 +41,49 @@ class Flight:
     result: object  # PlanResult
     show: TimedShow
     report: SafetyReport
-    limits: LimitsSpec
+    limits: Limits
 
 
-def check_overrides(**values) -> dict:
-    """The limit overrides that are not None, each validated alone so that an error names its
-    option (``PipelineError``: ``--min-distance: input should be greater than 0, got -1``)."""
+LIMIT_FIELDS = (
+    "min_distance",
+    "min_clearance",
+    "max_altitude",
+    "max_speed_xy",
+    "max_speed_z",
+    "max_acceleration",
+)
+"""The limits a check may override, one at a time."""
+
+
+def check_overrides(names: dict[str, str] | None = None, **values: float | None) -> dict:
+    """The limit overrides that are not None, each validated alone so that an error names it.
+
+    Parameters
+    ----------
+    names : how an error names each field (the command line passes its options, so that the
+        error reads ``--min-distance: input should be greater than 0, got -1``); default the
+        field's own name.
+    **values : limit fields (:data:`LIMIT_FIELDS`) and their values; None ones are dropped.
+
+    Raises
+    ------
+    PipelineError
+        An unknown field, or a value out of its bounds.
+    """
     from pydantic import ValidationError
 
     out = {}
     for key, v in values.items():
         if v is None:
             continue
-        if key not in LIMIT_OPTIONS:
+        if key not in LIMIT_FIELDS:
             raise PipelineError(f"unknown limit {key!r}")
         try:
-            LimitsSpec(**{key: v})
+            Limits(**{key: v})
         except ValidationError as e:
             msg = e.errors(include_url=False)[0]["msg"]
             raise PipelineError(
-                f"{LIMIT_OPTIONS[key]}: {msg[0].lower()}{msg[1:]}, got {v!r}"
+                f"{(names or {}).get(key, key)}: {msg[0].lower()}{msg[1:]}, got {v!r}"
             ) from None
         out[key] = v
     return out
@@ -96,32 +112,6 @@ def with_switches(scn, **flags: bool):
     return scn.model_copy(update={"params": scn.params.model_copy(update=upd)})
 
 
-def run_summary(m: dict) -> list[str]:
-    """``skyform run``'s lines (rich markup) from a plan's metrics."""
-    from .separation import safety_verdict
-
-    verdict = "all arrived" if m["reached"] == m["drones"] else "NOT all arrived"
-    lines = [
-        f"[bold]{m['scenario']}[/] ({m['method']}): {m['reached']}/{m['drones']} drones "
-        f"reached their goals ({verdict}) in {m['iterations']} iterations",
-        f"  mean path {m['mean_path_length_m']} m, min separation {m['min_separation_m']} m, "
-        f"min obstacle clearance {m['min_obstacle_clearance_m']} m, "
-        f"local minima {m['local_minima']}, {m['step_time_ms']} ms/step",
-    ]
-    if m["duration_s"] is not None:
-        lines.append(
-            f"  flies in {m['duration_s']} s, {m['duration_ratio']} x the straight-line minimum "
-            f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
-        )
-    lines.append("  " + safety_verdict(m))
-    return lines
-
-
-def limit_options(values: dict) -> dict:
-    """The limit options among ``values`` (e.g. a command's ``locals()``), None ones dropped."""
-    return {k: v for k, v in values.items() if k in LIMIT_OPTIONS and v is not None}
-
-
 def check_rate(rate_hz: float) -> float:
     if not (isinstance(rate_hz, int | float) and math.isfinite(rate_hz) and 0 < rate_hz <= 100):
         raise PipelineError(f"--rate: must be > 0 and <= 100 samples per second, got {rate_hz!r}")
@@ -131,20 +121,20 @@ def check_rate(rate_hz: float) -> float:
 def load(folder: str | Path):
     """A result folder written by ``skyform run --out`` (ScenarioError if it is not one),
     without the plan's own verdict (the pipeline checks the flown curve itself, see
-    :func:`skyform.results.load_result`)."""
-    from .results import load_result
+    :func:`skyform.io.results.load_result`)."""
+    from skyform.io.results import load_result
 
     return load_result(folder, plan_safety=False)
 
 
-def limits_of(result, **overrides) -> LimitsSpec:
+def limits_of(result, **overrides) -> Limits:
     """The scenario's limits with the overrides that are not None."""
     return result.scenario.limits.with_overrides(**check_overrides(**overrides))
 
 
 def time_plan(
     result,
-    limits: LimitsSpec | None = None,
+    limits: Limits | None = None,
     rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
     *,
@@ -156,33 +146,33 @@ def time_plan(
     """The time step: a plan's iterations as the show that flies.
 
     ``limits`` are the flight limits (default: the scenario's). With ``ground`` the show starts
-    and ends on the ground (takeoff and landing, :mod:`skyform.takeoff`). With
+    and ends on the ground (takeoff and landing, :mod:`skyform.flight.takeoff`). With
     ``fit_tolerance_m`` the curve is refitted with as few cubic segments as the tolerance
-    allows (:func:`skyform.fit.fit_show`); None keeps the timed samples. With ``shortcut``
+    allows (:func:`skyform.flight.fit.fit_show`); None keeps the timed samples. With ``shortcut``
     (default) a plan's paths are first shortened where that keeps its guarantees
-    (:mod:`skyform.shortcut`); False flies every planned point in order. With ``elastic``
-    (default) the shortened frames are then relaxed as a whole (:mod:`skyform.elastic`).
+    (:mod:`skyform.flight.shortcut`); False flies every planned point in order. With ``elastic``
+    (default) the shortened frames are then relaxed as a whole (:mod:`skyform.flight.elastic`).
     """
     lim = limits if limits is not None else result.scenario.limits
     scenes = getattr(result, "scenes", None)
     if scenes:
-        # a show file's scenes (issue 12) are timed phase by phase by skyform.show.time_show,
+        # a show file's scenes are timed phase by phase by skyform.show.time_show,
         # its own takeoff and landing included
-        from .show import time_show  # type: ignore[import-not-found]
+        from skyform.show import time_show  # type: ignore[import-not-found]
 
         show = time_show(result, lim, rate_hz=rate_hz, progress=progress)
     else:
-        from .retime import time_plan_fast
+        from skyform.flight.retime import time_grouped
 
-        show = time_plan_fast(
+        show = time_grouped(
             result, lim, rate_hz=rate_hz, progress=progress, shortcut=shortcut, elastic=elastic
         )
     if ground and show.segment("takeoff") is None:
-        from .takeoff import with_takeoff_and_landing
+        from skyform.flight.takeoff import with_takeoff_and_landing
 
         show = with_takeoff_and_landing(show, result, lim, rate_hz=rate_hz)
     if fit_tolerance_m is not None:
-        from .fit import fit_show
+        from skyform.flight.fit import fit_show
 
         show = fit_show(show, fit_tolerance_m, lim)
     return show
@@ -190,7 +180,7 @@ def time_plan(
 
 def fly(
     source,
-    limits: LimitsSpec | None = None,
+    limits: Limits | None = None,
     rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
     *,
@@ -225,10 +215,10 @@ def fly(
         report.extra["result"] = str(source)
     report.extra["scenario"] = result.scenario.name
     if getattr(result, "scenes", None) and show.segments:
-        from .show.timed import scene_worst  # a show: the tightest moment of each scene
+        from skyform.show.timed import scene_worst  # a show: the tightest moment of each scene
 
         report.extra["scenes"] = scene_worst(show, result.setup.obstacles)
-    from .flight_metrics import flight_metrics
+    from skyform.flight.metrics import flight_metrics
 
     report.extra["flight"] = {
         **flight_metrics(result, show),
@@ -242,7 +232,7 @@ def fly(
 def _fit_and_check(timed, result, check_lim, tol, progress):
     """Fit (if ``tol``), check what is fitted; if the fit fails a check the timed curve passes,
     fit again 4 and 16 times tighter, then keep the timed curve itself (verify and fall back)."""
-    from .fit import fit_show
+    from skyform.flight.fit import fit_show
 
     obstacles = result.setup.obstacles
     if tol is None:
@@ -286,7 +276,7 @@ def export(
     UnsafeShowError
         The show fails the safety check and ``force`` is False; nothing is written.
     """
-    from . import export as ex
+    from skyform.io import export as ex
 
     out = ex.check_target(source, fmt, out)
     check_overrides(**overrides)
@@ -325,7 +315,7 @@ def view(
     **overrides,
 ) -> tuple[Path, SafetyReport]:
     """load -> time -> check -> the viewer page (default ``RESULT/show.html``)."""
-    from .viz import write_viewer
+    from skyform.viz import write_viewer
 
     if out is None:
         if not isinstance(source, str | Path):
@@ -341,3 +331,22 @@ def view(
         max_drones=max_drones,
     )
     return path, flight.report
+
+
+def plan_flight_metrics(
+    result,
+    limits: Limits | None = None,
+    rate_hz: float = 5.0,
+    progress=None,
+    max_drones: int | None = None,
+) -> dict:
+    """Time ``result`` as the pipeline does (the show part: takeoff, landing and the export
+    fit do not change it) and return its :func:`flight_metrics`. One call per plan, for
+    ``run --json`` and ``compare``. Above ``max_drones`` (default
+    :data:`skyform.flight.retime.MAX_DRONES`) every value is None: timing a big show costs more
+    time and
+    memory than planning it (``skyform check`` measures it)."""
+    if result.setup.starts.shape[0] > (MAX_DRONES if max_drones is None else max_drones):
+        return dict.fromkeys(FLIGHT_KEYS)
+    show = time_grouped(result, limits, rate_hz=rate_hz, progress=progress)
+    return flight_metrics(result, show, limits)

@@ -1,4 +1,4 @@
-"""Reading Skybrush light bytecode back (the writer is :func:`skyform.export.keyframe_program`):
+"""Reading Skybrush light bytecode back (the writer is :func:`skyform.io.export.keyframe_program`):
 SET_COLOR / FADE_TO_COLOR with LEB128 durations in 20 ms ticks, then END."""
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Show files: pydantic models, loading and validation (the scenario loader's strictness).
 
 A show file is a YAML/TOML/JSON mapping recognised by its ``scenes`` key. Every key is documented
-in the README ("Show files"). Bad input raises :class:`~skyform.scenario.ScenarioError` whose line
+in the README ("Show files"). Bad input raises :class:`~skyform.scenario.errors.ScenarioError`
+whose line
 is ``FILE: FIELD: reason``, the field naming the scene (``scenes[2].formation.radius``) and the
 reason ending with the scene's name.
 """
@@ -17,28 +18,30 @@ import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 from pydantic_core import InitErrorDetails
 
-from ..obstacles import clearance
-from ..params import FiniteFloat, Method, Params, not_bool
-from ..scenario import (
+from skyform.core.params import FiniteFloat, Method, Params, not_bool
+from skyform.geometry.obstacles import clearance
+from skyform.scenario.errors import ScenarioError
+from skyform.scenario.load import (
+    builtin_names,
+    format_validation_error,
+    parse_text,
+    read_scenario_text,
+    require_mapping,
+)
+from skyform.scenario.model import (
     MAX_DRONES,
     MAX_OBSTACLES,
     Color,
     Coord,
-    LimitsSpec,
+    Limits,
     Name,
     ObstacleArrays,
     ObstacleSpec,
-    ScenarioError,
     StopSpec,
     Vec3,
-    _closest_pair,
-    _parse,
-    builtin_names,
-    format_validation_error,
-    read_scenario_text,
-    require_mapping,
+    closest_pair,
 )
-from . import shapes
+from skyform.show import shapes
 
 MAX_SCENES = 200
 MAX_HOLD_S = 3600.0
@@ -154,7 +157,7 @@ class ShowSpec(_Model):
     scenes: list[SceneSpec] = Field(min_length=1, max_length=MAX_SCENES)
     landing: Literal["home"] = "home"
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
-    limits: LimitsSpec = Field(default_factory=LimitsSpec)
+    limits: Limits = Field(default_factory=Limits)
     params: Params = Field(default_factory=Params)
     method: Method = Method.improved
     stop: StopSpec = Field(default_factory=StopSpec)
@@ -390,7 +393,7 @@ def _check_points(
     if low.size:
         i = int(low[0])
         raise ScenarioError(f"{what} {i} {_fmt(pts[i])} is below the ground (z >= 0)" + tail, field)
-    d, i, j = _closest_pair(pts)
+    d, i, j = closest_pair(pts)
     if d < lim.min_distance:
         raise ScenarioError(
             f"{what} {i} {_fmt(pts[i])} and {j} {_fmt(pts[j])} are {d:.4g} m apart, closer "
@@ -492,7 +495,7 @@ def show_from_data(data: Any, source: str = "<show>", base: Path | None = None) 
 def read_show_or_scenario(name_or_path: str | Path) -> tuple[Any, str, Path]:
     """(parsed data, display name, base folder for relative files)."""
     text, suffix, source = read_scenario_text(name_or_path)
-    data = _parse(text, suffix, source)
+    data = parse_text(text, suffix, source)
     p = Path(str(name_or_path))
     base = p.parent if p.is_file() else Path(".")
     return data, source, base

@@ -1,6 +1,7 @@
 """The whole show as one plan: takeoff, every transition and hold, landing.
 
-:func:`plan_show` returns a :class:`~skyform.planner.PlanResult` whose ``trajectory`` holds every
+:func:`plan_show` returns a :class:`~skyform.apf.planner.PlanResult` whose ``trajectory`` holds
+every
 moving phase's frames one after the other (consecutive phases share their boundary frame) and
 whose ``scenes`` lists one record per phase (takeoff, each scene, landing): its frames, how it was
 flown (straight lines or the planner), its hold and the colour of every drone. Holds take no
@@ -28,12 +29,12 @@ import time
 
 import numpy as np
 
-from ..metrics import nearest_neighbour_series
-from ..minima import Event
-from ..params import Method
-from . import transitions as tr
-from .assign import assign
-from .model import Show
+from skyform.apf.metrics import nearest_neighbour_series
+from skyform.apf.minima import Event
+from skyform.core.params import Method
+from skyform.show import transitions as tr
+from skyform.show.assign import assign
+from skyform.show.model import Show
 
 OFF = (0, 0, 0)
 DEFAULT_RGB = (255, 255, 255)
@@ -183,7 +184,7 @@ class _Builder:
 
 def plan_show(show: Show, progress=None):
     """Plan a whole show; see the module's docstring. Returns a PlanResult with ``scenes``."""
-    from ..planner import PlanResult
+    from skyform.apf.planner import PlanResult
 
     t0 = time.perf_counter()
     spec = show.spec
@@ -263,7 +264,7 @@ def plan_show(show: Show, progress=None):
         guard_stops=b.guard_stops,
     )
     res.scenes = b.records
-    from ..metrics import compute_metrics
+    from skyform.apf.metrics import compute_metrics
 
     res.metrics = compute_metrics(res)
     res.metrics["show"] = show_summary(res.scenes)
@@ -285,7 +286,7 @@ def envelope_scenario(show: Show, iterations: int):
     """The Scenario a show's result folder carries: independent drones from home to home (the
     show lands where it took off), the show's obstacles, limits and method; ``rho_rep`` at most
     0.95 x the homes' spacing (the scenario check's rule for goals)."""
-    from ..scenario import Scenario
+    from skyform.scenario.model import Scenario
 
     spec = show.spec
     rho = tr._rho(show.homes, spec.params.rho_rep)

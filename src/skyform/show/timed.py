@@ -17,8 +17,10 @@ import math
 import numpy as np
 from scipy.spatial import KDTree
 
-from ..obstacles import clearance
-from ..timing import Lights, TimedShow, concat, smooth_frames, time_frames
+from skyform.core.timed import Lights, TimedShow, concat
+from skyform.flight.profile import time_frames
+from skyform.flight.smooth import smooth_frames
+from skyform.geometry.obstacles import clearance
 
 
 def _rgb(colors: list[str]) -> np.ndarray:

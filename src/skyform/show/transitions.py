@@ -16,8 +16,8 @@ import math
 import numpy as np
 from scipy.spatial import KDTree
 
-from ..formation import slots_of
-from ..obstacles import ObstacleArrays, clearance
+from skyform.core.formation import slots_of
+from skyform.geometry.obstacles import ObstacleArrays, clearance
 
 MARGIN = 0.05  # [m] kept beyond the limits by straight lines (the timed spline's rounding)
 STRAIGHT_STEP = 0.5  # [m] largest distance a drone moves between two frames of a straight line
@@ -138,14 +138,14 @@ def layer_of(a: np.ndarray, b: np.ndarray, min_distance: float) -> np.ndarray:
 def _rho(points: np.ndarray, rho_rep: float) -> float:
     """The planner's rho_rep for a transition: at most 0.95 x the closest two goals (ours: the
     scenario check needs goals rho_rep apart, and show formations may be denser than 3 m)."""
-    from ..scenario import _closest_pair
+    from skyform.scenario.model import closest_pair
 
-    d, _, _ = _closest_pair(points)
+    d, _, _ = closest_pair(points)
     return float(min(rho_rep, 0.95 * d)) if math.isfinite(d) else rho_rep
 
 
 def _scenario(spec, data: dict, rho: float):
-    from ..scenario import Scenario
+    from skyform.scenario.model import Scenario
 
     prm = spec.params.model_copy(update={"rho_rep": rho})
     return Scenario.model_validate(
@@ -163,7 +163,7 @@ def _scenario(spec, data: dict, rho: float):
 
 def planned(spec, a: np.ndarray, b: np.ndarray, progress=None):
     """The paper's planner (the show's method) for independent drones a -> b: (frames, result)."""
-    from ..planner import plan
+    from skyform.apf.planner import plan
 
     rho = _rho(b, spec.params.rho_rep)
     drones = [{"start": a[i].tolist(), "goal": b[i].tolist()} for i in range(a.shape[0])]
@@ -174,11 +174,11 @@ def planned(spec, a: np.ndarray, b: np.ndarray, progress=None):
 
 def formation_flight(spec, pos: np.ndarray, target: np.ndarray, progress=None):
     """A ``fly_to``: the drones ``pos`` (k, 3) fly as one leader-follower formation (the paper's
-    case) so that their centroid ends at ``target``. The leader is the drone nearest the
-    centroid; each follower's slot (l, alpha, beta) is its offset from the leader now
-    (:func:`skyform.formation.slots_of`). Returns (frames (F, k, 3) in the order of ``pos``,
+    case) so that their centroid ends at ``target``. The formation leader is the drone nearest the
+    centroid; each follower's slot (l, alpha, beta) is its offset from the formation leader now
+    (:func:`skyform.core.formation.slots_of`). Returns (frames (F, k, 3) in the order of ``pos``,
     result, leader index)."""
-    from ..planner import plan
+    from skyform.apf.planner import plan
 
     centroid = pos.mean(axis=0)
     lead = int(np.argmin(((pos - centroid) ** 2).sum(axis=1)))

@@ -5,9 +5,9 @@ functions that need them, and a missing one raises :class:`VizDependencyError` (
 the ``viz`` extra).
 """
 
-from ._common import VizDependencyError
-from .animate import animate_result
-from .plots import plot_result
-from .viewer import write_viewer
+from skyform.viz.animate import animate_result
+from skyform.viz.common import VizDependencyError
+from skyform.viz.plots import plot_result
+from skyform.viz.viewer import write_viewer
 
 __all__ = ["VizDependencyError", "animate_result", "plot_result", "write_viewer"]

@@ -1,6 +1,7 @@
 """An animated GIF (and an MP4 where ffmpeg is installed) of a show.
 
-Frames come from the timed trajectory (:func:`skyform.timing.time_result`): evenly spaced in
+Frames come from the timed trajectory (:func:`skyform.flight.smooth.time_synchronous`): evenly
+spaced in
 time, at most ``max_frames`` of them; when the show is longer than ``max_frames / fps`` seconds
 the animation plays faster than real time and its title says by how much. Each frame is drawn
 once on matplotlib's Agg canvas and handed to every writer.
@@ -14,17 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ._common import (
-    agg_figure,
-    drawn,
-    obstacle_grid,
-    obstacles_of,
-    require,
-    rgb,
-    spread,
-)
-from .frames import show_frames
+from skyform.core.timed import TimedShow
+from skyform.io.atomic import atomic_path
+from skyform.viz.common import agg_figure, drawn, obstacle_grid, obstacles_of, require, rgb, spread
+from skyform.viz.frames import show_frames
 
 SKY = "#05070d"
 OBSTACLE_COLOR = "#6b7890"
@@ -56,7 +50,7 @@ def animate_result(
     max_trails: int = 200,
     trail_s: float = 2.0,
     mp4: bool = True,
-    show=None,
+    show: TimedShow,
     progress: Callable[[int, int], None] | None = None,
     dpi: int = 80,
 ) -> list[Path]:
@@ -72,7 +66,7 @@ def animate_result(
     max_drones : at most this many drones drawn (an even spread by index); the title says so
     max_trails : at most this many drones draw a trail
     trail_s : length of a trail [s of show time]
-    show : a :class:`skyform.timing.TimedShow`; default ``time_result(result)``
+    show : the timed show (:func:`skyform.pipeline.time_plan` of ``result``)
     progress : called as ``progress(frames_done, frames_total)``
 
     Returns
@@ -89,7 +83,7 @@ def animate_result(
         raise ValueError(f"{out}: the animation's file name must end in .gif")
     if fps <= 0 or max_frames < 2:
         raise ValueError("fps must be > 0 and max_frames >= 2")
-    fr = show_frames(result, show)
+    fr = show_frames(show)
     n = fr.n
     who = drawn(n, max_drones)
     trail_cols = spread(who.idx.size, max_trails)  # columns of the drawn drones with a trail

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skyform.core.timed import TimedShow
+
 
 @dataclass(frozen=True)
 class Frames:
@@ -15,7 +17,7 @@ class Frames:
     gives positions at any times on the flown curve.
     """
 
-    show: object  # skyform.timing.TimedShow
+    show: TimedShow
 
     @property
     def times(self) -> np.ndarray:
@@ -35,21 +37,11 @@ class Frames:
 
     def sample(self, t: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """(len(t), len(idx), 3) positions of drones ``idx`` at times ``t`` [s] on the flown
-        curve (:meth:`skyform.timing.TimedShow.at`; linear between samples without it)."""
-        at = getattr(self.show, "at", None)
-        if at is not None:
-            return np.asarray(at(t), dtype=np.float64)[:, idx]
-        from ._common import resample
-
-        return resample(self.times, self.positions[:, idx], t)
+        curve (:meth:`skyform.core.timed.TimedShow.at`)."""
+        return np.asarray(self.show.at(t), dtype=np.float64)[:, idx]
 
 
-def show_frames(result, show=None, progress=None) -> Frames:
-    """Frames of ``result``'s timed trajectory: ``show``, or what flies
-    (:func:`skyform.pipeline.time_plan`: the scenario's limits, takeoff and landing; a show's
-    scenes timed as a show)."""
-    if show is None:
-        from ..pipeline import time_plan
-
-        show = time_plan(result, progress=progress)
+def show_frames(show: TimedShow) -> Frames:
+    """The frames of a timed show (the pipeline's :func:`skyform.pipeline.time_plan` makes one:
+    the scenario's limits, takeoff and landing; a show's scenes timed as a show)."""
     return Frames(show)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ._common import (
+from skyform.io.atomic import atomic_path
+from skyform.viz.common import (
     agg_figure,
     distance_to_goal,
     drawn,
@@ -38,9 +38,9 @@ FILES = ("3d.png", "top.png", "distance.png", "separation.png")
 
 def default_min_distance() -> float:
     """The safety check's default minimum distance between drones [m]."""
-    from ..safety import SafetyLimits
+    from skyform.scenario.model import Limits
 
-    return float(SafetyLimits().min_distance)
+    return float(Limits().min_distance)
 
 
 def figures(
@@ -346,7 +346,7 @@ def block_min(series: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _plot_separation(ctx: _Context, limit: float):
-    from ..metrics import separation_series
+    from skyform.apf.metrics import separation_series
 
     fig = agg_figure(figsize=(10, 5.5))
     ax = fig.add_subplot()

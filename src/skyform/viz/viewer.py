@@ -16,9 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ._common import drawn, obstacle_mesh, obstacles_of, require, spread
-from .frames import show_frames
+from skyform.core.timed import TimedShow
+from skyform.flight.metrics import formation_error_series
+from skyform.io.atomic import atomic_path
+from skyform.viz.common import drawn, obstacle_mesh, obstacles_of, require, spread
+from skyform.viz.frames import show_frames
 
 SKY = "#05070d"
 OBSTACLE_COLOR = "#8793ad"
@@ -57,7 +59,7 @@ def _verdict(report) -> tuple[str, str, list[str]]:
 def build_figure(
     result,
     *,
-    show=None,
+    show: TimedShow,
     max_frames: int = 120,
     max_drones: int = 1000,
     max_trails: int = 200,
@@ -67,7 +69,7 @@ def build_figure(
     require("plotly")
     import plotly.graph_objects as go
 
-    fr = show_frames(result, show)
+    fr = show_frames(show)
     n = fr.n
     who = drawn(n, max_drones)
     trail_cols = spread(who.idx.size, max_trails)
@@ -289,7 +291,7 @@ def _show_lights(show, t: np.ndarray, idx: np.ndarray):
     """Per frame the drawn drones' colours as css strings, or None (not a show)."""
     if getattr(show, "lights", None) is None:
         return None
-    from ..show.timed import colors_at
+    from skyform.show.timed import colors_at
 
     rgb = colors_at(show, t)[:, idx]  # (k, d, 3) uint8
     off = (rgb == 0).all(axis=-1)
@@ -306,7 +308,7 @@ def _scene_bands(show) -> list[dict]:
     segs = [s for s in getattr(show, "segments", ()) if s[0].startswith("scene:")]
     if not segs or getattr(show, "lights", None) is None:
         return []
-    from ..show.timed import colors_at
+    from skyform.show.timed import colors_at
 
     out = []
     for name, a, b in segs:
@@ -455,11 +457,12 @@ def render_page(result, fig, notes: dict, report=None) -> str:
 
 def safety_report(result, show, limits=None, progress=None):
     """The safety check of ``show`` (``result``'s timed trajectory) against ``limits``
-    (default: :meth:`skyform.safety.SafetyLimits.from_scenario` of the scenario's limits, as
+    (default: :meth:`skyform.safety.check.Limits.from_scenario` of the scenario's limits, as
     ``skyform check`` uses)."""
-    from ..safety import SafetyLimits, check_show
+    from skyform.safety.check import check_show
+    from skyform.scenario.model import Limits
 
-    lim = limits if limits is not None else SafetyLimits.from_scenario(result.scenario.limits)
+    lim = limits if limits is not None else Limits.from_scenario(result.scenario.limits)
     return check_show(show, result.setup.obstacles, lim, progress=progress)
 
 
@@ -467,7 +470,7 @@ def write_viewer(
     result,
     out: str | Path,
     *,
-    show=None,
+    show: TimedShow,
     report=None,
     check: bool = True,
     limits=None,
@@ -481,12 +484,12 @@ def write_viewer(
     ----------
     result : PlanResult
     out : file name of the page
-    show : the timed show; default :func:`skyform.timing.time_result` of ``result``
+    show : the timed show (:func:`skyform.pipeline.time_plan` of ``result``)
     report : the safety report shown on the page; default :func:`safety_report` of ``show``
         (when ``check``)
     check : run the safety check when no ``report`` is given; if False the page says
         "NOT CHECKED" (it never says safe without a check)
-    limits : :class:`skyform.safety.SafetyLimits` for that check
+    limits : :class:`skyform.safety.check.Limits` for that check
     max_frames, max_drones, max_trails : bounds on what the page animates and draws
 
     Returns
@@ -495,7 +498,7 @@ def write_viewer(
     """
     require("plotly")
     out = Path(out)
-    frames = show_frames(result, show)
+    frames = show_frames(show)
     if report is None and check:
         report = safety_report(result, frames.show, limits)
     fig, notes = build_figure(
@@ -505,10 +508,43 @@ def write_viewer(
         max_drones=max_drones,
         max_trails=max_trails,
     )
-    from ..flight_metrics import formation_error_svg
 
     notes["formation_svg"] = formation_error_svg(result, frames.show)
     text = render_page(result, fig, notes, report)
     with atomic_path(out) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return out
+
+
+def formation_error_svg(result, show: TimedShow, width: int = 640, height: int = 120) -> str:
+    """An inline SVG of the largest follower distance to its slot over the flight (the
+    viewer's formation panel); "" without followers. Only numbers go into it."""
+    series = formation_error_series(result, show)
+    if series is None or show.n_samples < 2:
+        return ""
+    t, err = series
+    top = max(float(err.max()), 0.5)
+    pad = 30
+    x = pad + (width - 2 * pad) * t / max(float(t[-1]), 1e-9)
+    y = height - pad + (2 * pad - height) * err / top
+    pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(x.tolist(), y.tolist(), strict=True))
+    rms = float(np.sqrt(np.mean(err * err)))
+    spans = ""
+    for name, t0, t1 in show.segments:
+        if name in ("takeoff", "landing"):
+            x0 = pad + (width - 2 * pad) * t0 / t[-1]
+            x1 = pad + (width - 2 * pad) * t1 / t[-1]
+            spans += (
+                f'<rect x="{x0:.1f}" y="{pad / 2:.1f}" width="{max(x1 - x0, 0):.1f}" '
+                f'height="{height - 1.5 * pad:.1f}" fill="#ffffff" opacity="0.06"/>'
+            )
+    return (
+        f'<figure class="formation" id="formation-error"><figcaption>formation error: largest '
+        f"follower distance to its slot, max {float(err.max()):.2f} m, rms {rms:.2f} m "
+        f"(0 to {top:.2f} m over {float(t[-1]):.1f} s)</figcaption>"
+        f'<svg width="{width}" height="{height}" viewBox="0 0 {width} {height}" '
+        f'role="img" aria-label="formation error over time">{spans}'
+        f'<line x1="{pad}" y1="{height - pad}" x2="{width - pad}" y2="{height - pad}" '
+        f'stroke="#8793ad"/><polyline fill="none" stroke="#f2c14e" stroke-width="1.5" '
+        f'points="{pts}"/></svg></figure>'
+    )

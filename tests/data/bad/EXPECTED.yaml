@@ -26,7 +26,7 @@ files:
   obstacle-below-ground.yaml:   {field: "obstacles[0].z", reason: "obstacles stand on the ground (z = 0)"}
   start-below-ground.yaml:      {field: "drones[0].start", reason: "start z = -1 is below the ground"}
   start-inside-cylinder.yaml:   {field: "drones[1].start", reason: "lies inside obstacles[0] (cylinder)"}
-  goal-inside-cone.yaml:        {field: "followers[0].l", reason: "slot at the leader's goal (36.5359, -2, 10) lies inside obstacles[0] (cone)"}
+  goal-inside-cone.yaml:        {field: "followers[0].l", reason: "slot at its leader's goal (36.5359, -2, 10) lies inside obstacles[0] (cone)"}
   starts-too-close.yaml:        {field: "drones[1].start", reason: "starts 1.5 m from drones[0]'s start, closer than limits.min_distance = 2 m"}
   start-near-solid.yaml:        {field: "drones[1].start", reason: "start (0, 4, 5) is 0.1 m from the solid of obstacles[0] (cylinder), closer than limits.min_clearance = 0.2 m"}
   goal-near-solid.yaml:         {field: "drones[1].goal", reason: "goal (10, 4, 12.1) is 0.1 m from the solid of obstacles[0] (cylinder), closer than limits.min_clearance = 0.2 m"}
@@ -67,7 +67,7 @@ files:
   control-characters.yaml:      {field: '''evil\nkey\x1b[2J''', reason: 'unknown key ''evil\nkey\x1b[2J'''}
 generated:
   too-many-drones.yaml:         {field: drones, reason: "20001 drones is more than the limit of 20000"}
-  too-many-followers.yaml:      {field: followers, reason: "20000 followers is more than the limit of 19999 (with the leader, 20000 drones)"}
+  too-many-followers.yaml:      {field: followers, reason: "20000 followers is more than the limit of 19999 (with its leader, 20000 drones)"}
   too-many-obstacles.yaml:      {field: obstacles, reason: "1001 obstacles is more than the limit of 1000"}
   too-large.yaml:               {field: null, reason: "file is larger than 20 MiB"}
   a-folder.yaml:                {field: null, reason: "not a regular file"}

@@ -1,0 +1,1 @@
+"""Many plans: the paper's comparison, parameter sweeps, the generated suites, Dask."""

@@ -1,0 +1,414 @@
+"""Export a timed show: a Skybrush ``.skyc`` file, or a ZIP of per-drone CSV files.
+
+``.skyc`` (Skybrush's compiled show, version 1) is a ZIP with ``show.json`` at its root. Each
+drone's trajectory is written as timed points with cubic Bézier segments — exactly the pieces of
+the flown curve (:mod:`skyform.core.curve`, after the fit of :mod:`skyform.flight.fit`) that the
+safety
+check judged — or a straight segment where the piece is one. Each drone's ``home`` is its first
+point (on the ground after the takeoff is added), ``takeoffTime`` and ``landingTime`` the starts
+of the ``takeoff`` and ``landing`` segments, ``meta.segments`` their spans. The lights program
+is the show's keyframes, or one constant colour (the scenario's ``color``, or white)::
+
+    SET_COLOR (opcode 4), r, g, b, duration; FADE_TO_COLOR (8), r, g, b, duration; END (0)
+
+with durations as unsigned LEB128 in 20 ms ticks. Before writing, each drone's size in
+Skybrush's binary trajectory encoding is estimated (:func:`trajectory_sizes`); a show over
+65,535 bytes per drone is refused (:class:`TooLargeError`) unless ``force``.
+
+A show that fails the safety check is refused (:class:`UnsafeShowError`) unless ``force``.
+Every file is written under a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import json
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from skyform.core import curve
+from skyform.core.timed import TimedShow
+from skyform.core.types import Progress
+from skyform.io.atomic import atomic_file
+from skyform.safety.check import SafetyReport
+from skyform.scenario.model import Limits
+
+SKYC_MAX_DRONES = 5000  # the Skybrush loader accepts at most this many drones per file
+TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
+OP_END, OP_SET_COLOR, OP_FADE_TO_COLOR = 0, 4, 8
+FORMATS = ("skyc", "csv")
+SUFFIX = {"skyc": ".skyc", "csv": ".zip"}
+
+
+class ExportError(ValueError):
+    """A show that cannot be written in the requested format. ``str()`` is one line."""
+
+
+class UnsafeShowError(Exception):
+    """The show failed the safety check and ``force`` was not given."""
+
+    def __init__(self, report: SafetyReport):
+        self.report = report
+        names = ", ".join(c.name for c in report.failed())
+        super().__init__(f"the show fails the safety check ({names}); nothing was written")
+
+
+class TooLargeError(Exception):
+    """A drone's trajectory is over Skybrush's size limit and ``force`` was not given."""
+
+
+# --- the size of a trajectory in Skybrush's binary encoding ---------------------------------
+#
+# Read from Skybrush's public trajectory decoder (libskybrush, src/trajectory/trajectory.c): a
+# header byte (yaw flag and coordinate scale) and the start point as four 16-bit integers (x, y,
+# z, yaw); then per segment one format byte (2 bits per axis: constant, linear, Bézier or 7-point
+# polynomial), its duration as an unsigned 16-bit count of milliseconds, and per axis the
+# segment's control points after the start as 16-bit integers: none for a constant axis, 1 for a
+# linear one, 3 for a cubic Bézier. So a cubic segment costs 3 + 3 x 3 x 2 = 21 bytes, a
+# straight one 9, a hover 3, and a segment lasts at most 65.535 s.
+
+SKYBRUSH_MAX_TRAJECTORY_BYTES = 65_535
+_HEADER_BYTES = 1 + 4 * 2
+_SEGMENT_BYTES = 1 + 2
+_MAX_SEGMENT_S = 65.535
+
+
+def _axis_coords(pa, c1, c2, pb, eps: float = 5e-4) -> np.ndarray:
+    """(..., 3) control points per axis that the encoding needs: 0 constant, 1 linear, 3 cubic
+    (to ``eps`` m, half the 1 mm resolution of the encoding at its finest scale)."""
+    const = (np.abs(c1 - pa) < eps) & (np.abs(c2 - pa) < eps) & (np.abs(pb - pa) < eps)
+    d = pb - pa
+    lin = (np.abs(c1 - (pa + d / 3)) < eps) & (np.abs(c2 - (pa + 2 * d / 3)) < eps)
+    return np.where(const, 0, np.where(lin, 1, 3))
+
+
+def trajectory_sizes(show: TimedShow) -> np.ndarray:
+    """(n,) bytes of each drone's trajectory in Skybrush's binary encoding (see above)."""
+    p = np.asarray(show.positions, dtype=np.float64)
+    if p.shape[0] < 2:
+        return np.full(p.shape[1], _HEADER_BYTES)
+    v = show.curve_velocities()
+    h = np.diff(show.times)
+    c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
+    coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, n)
+    # a piece longer than the longest encodable segment is split (a hover or a line: exact)
+    parts = np.ceil(h / _MAX_SEGMENT_S).astype(np.int64)[:, None]
+    seg_bytes = parts * (_SEGMENT_BYTES + 2 * coords)
+    return _HEADER_BYTES + seg_bytes.sum(axis=0)
+
+
+def check_sizes(show: TimedShow, force: bool = False) -> np.ndarray:
+    """The sizes of :func:`trajectory_sizes`; raises :class:`TooLargeError` naming the largest
+    drone over the limit unless ``force``."""
+    sizes = trajectory_sizes(show)
+    over = np.nonzero(sizes > SKYBRUSH_MAX_TRAJECTORY_BYTES)[0]
+    if over.size and not force:
+        w = int(over[np.argmax(sizes[over])])
+        more = f" (and {over.size - 1} more drones)" if over.size > 1 else ""
+        raise TooLargeError(
+            f"drone {show.names[w]}: trajectory of {int(sizes[w]):,} bytes in Skybrush's binary "
+            f"encoding, over its limit of {SKYBRUSH_MAX_TRAJECTORY_BYTES:,} bytes per drone{more}"
+        )
+    return sizes
+
+
+# --- lights --------------------------------------------------------------------------------
+
+
+def leb128(value: int) -> bytes:
+    """Unsigned LEB128: 7 bits per byte, least significant first, high bit = more follows."""
+    if value < 0:
+        raise ValueError(f"LEB128 needs a non-negative integer, got {value}")
+    out = bytearray()
+    while True:
+        byte = value & 0x7F
+        value >>= 7
+        if value:
+            out.append(byte | 0x80)
+        else:
+            out.append(byte)
+            return bytes(out)
+
+
+def hex_rgb(color: str) -> tuple[int, int, int]:
+    """``"#rrggbb"`` -> (r, g, b), 0..255 each."""
+    c = color.lstrip("#")
+    if len(c) != 6:
+        raise ValueError(f"colour must be #rrggbb, got {color!r}")
+    return int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16)
+
+
+def lights_program(color: str, duration_s: float) -> bytes:
+    """Bytecode of a constant colour held for ``duration_s`` (rounded up to whole 20 ms ticks)."""
+    r, g, b = hex_rgb(color)
+    ticks = max(0, math.ceil(round(duration_s * TICKS_PER_SECOND, 6)))
+    return bytes([OP_SET_COLOR, r, g, b]) + leb128(ticks) + bytes([OP_END])
+
+
+def _ticks(t: float) -> int:
+    return max(0, round(t * TICKS_PER_SECOND))
+
+
+def keyframe_program(times: np.ndarray, colors: np.ndarray, duration_s: float) -> bytes:
+    """Bytecode of light keyframes of one drone: the first colour held until the first
+    keyframe (SET_COLOR), a linear FADE_TO_COLOR to each next one, the last colour held to the
+    end (SET_COLOR), END. Durations are differences of times rounded to 20 ms ticks, so the
+    rounding never accumulates."""
+    c = np.asarray(colors, dtype=np.uint8)
+    out = bytearray([OP_SET_COLOR, *c[0].tolist()]) + leb128(_ticks(times[0]))
+    for k in range(1, len(times)):
+        out += bytes([OP_FADE_TO_COLOR, *c[k].tolist()])
+        out += leb128(_ticks(times[k]) - _ticks(times[k - 1]))
+    out += bytes([OP_SET_COLOR, *c[-1].tolist()])
+    out += leb128(max(0, _ticks(duration_s) - _ticks(times[-1])))
+    return bytes(out) + bytes([OP_END])
+
+
+def drone_lights(show: TimedShow, i: int) -> bytes:
+    """The lights bytecode of drone ``i``: its keyframes, or its constant colour."""
+    if show.lights is None:
+        return lights_program(show.colors[i], show.duration)
+    return keyframe_program(show.lights.times, show.lights.colors[:, i], show.duration)
+
+
+# --- trajectories --------------------------------------------------------------------------
+
+
+def bezier_pieces(show: TimedShow):
+    """Inner control points of every piece, (k-1, n, 3) twice, and a (k-1, n) mask of pieces
+    that are straight (control points at the thirds of the chord, to 0.1 mm)."""
+    p = np.asarray(show.positions, dtype=np.float64)
+    v = show.curve_velocities()
+    h = np.diff(show.times)[:, None, None]
+    c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h)
+    d = p[1:] - p[:-1]
+    straight = (curve.norm(c1 - (p[:-1] + d / 3)) < 1e-4) & (
+        curve.norm(c2 - (p[:-1] + 2 * d / 3)) < 1e-4
+    )
+    return c1, c2, straight
+
+
+def _xyz(a) -> str:
+    return f"[{a[0]:.3f},{a[1]:.3f},{a[2]:.3f}]"
+
+
+def _points_json(times, p, c1, c2, straight) -> str:
+    """The ``points`` list of one drone as JSON text (fast path: hand formatting)."""
+    parts = [f"[{times[0]:.3f},{_xyz(p[0])},[]]"]
+    for k in range(1, len(times)):
+        if straight[k - 1]:
+            ctl = "[]"
+        else:
+            ctl = f"[{_xyz(c1[k - 1])},{_xyz(c2[k - 1])}]"
+        parts.append(f"[{times[k]:.3f},{_xyz(p[k])},{ctl}]")
+    return "[" + ",".join(parts) + "]"
+
+
+def show_spans(show: TimedShow) -> dict[str, tuple[float, float]]:
+    """(t0, t1) of ``takeoff``, ``show`` and ``landing`` [s] (empty spans where absent)."""
+    t_end = float(show.duration)
+    sh = show.segment("show") or (0.0, t_end)
+    return {
+        "takeoff": show.segment("takeoff") or (0.0, 0.0),
+        "show": sh,
+        "landing": show.segment("landing") or (sh[1], sh[1]),
+    }
+
+
+def skyc_document_head(show: TimedShow, limits: Limits, title: str) -> dict:
+    """Everything in ``show.json`` except the drones."""
+    spans = show_spans(show)
+    cues = [{"name": "show start", "time": round(spans["show"][0], 3)}]
+    for name, t0, _ in show.segments:
+        if name not in spans:  # scenes of a show
+            cues.append({"name": name.removeprefix("scene:"), "time": round(float(t0), 3)})
+    return {
+        "version": 1,
+        "environment": {"type": "outdoor"},
+        "meta": {
+            "title": title,
+            "generator": "skyform",
+            "segments": {k: [round(a, 3), round(b, 3)] for k, (a, b) in spans.items()},
+        },
+        "settings": {
+            "validation": limits.skyc_validation(),
+            "cues": {"version": 1, "items": cues},
+        },
+    }
+
+
+def write_skyc(
+    show: TimedShow,
+    path: str | Path,
+    limits: Limits,
+    title: str = "skyform show",
+    progress: Progress | None = None,
+) -> Path:
+    """Write ``show`` as a Skybrush ``.skyc`` file (atomically).
+
+    Raises
+    ------
+    ExportError
+        More than :data:`SKYC_MAX_DRONES` drones.
+    """
+    n = show.n_drones
+    if n > SKYC_MAX_DRONES:
+        raise ExportError(
+            f"{n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may hold; "
+            f"use --format csv or split the show"
+        )
+    times = np.round(np.asarray(show.times, dtype=np.float64), 3)
+    p = np.asarray(show.positions, dtype=np.float64)
+    c1, c2, straight = bezier_pieces(show)
+    head = skyc_document_head(show, limits, title)
+    spans = show_spans(show)
+    t_takeoff, t_landing = round(spans["takeoff"][0], 3), round(spans["landing"][0], 3)
+    path = Path(path)
+    with atomic_file(path, "wb") as fh:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            with zf.open("show.json", "w") as raw:
+                out = io.TextIOWrapper(raw, encoding="utf-8")
+                text = json.dumps(head, separators=(",", ":"))
+                out.write(text[:-1] + ',"swarm":{"drones":[')
+                for i in range(n):
+                    settings = {
+                        "name": show.names[i],
+                        "home": [round(float(x), 3) for x in p[0, i]],
+                        "lights": {
+                            "version": 1,
+                            "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
+                        },
+                    }
+                    body = json.dumps(settings, separators=(",", ":"))[:-1]
+                    traj = (
+                        f'"trajectory":{{"version":1,"points":'
+                        f"{_points_json(times, p[:, i], c1[:, i], c2[:, i], straight[:, i])},"
+                        f'"takeoffTime":{t_takeoff},"landingTime":{t_landing}}}'
+                    )
+                    out.write(("," if i else "") + '{"type":"generic","settings":')
+                    out.write(body + "," + traj + "}}")
+                    if progress is not None and i % 50 == 0:
+                        progress(i, n)
+                out.write("]}}")
+                out.flush()
+                out.detach()
+    return path
+
+
+def csv_member_names(names) -> list[str]:
+    """File names inside the CSV ZIP: ``NAME.csv``, or ``00001_NAME.csv`` if two names would
+    clash (names are compared case-insensitively, as some file systems do)."""
+    folded = [nm.casefold() for nm in names]
+    if len(set(folded)) == len(folded):
+        return [f"{nm}.csv" for nm in names]
+    return [f"{i:05d}_{nm}.csv" for i, nm in enumerate(names, start=1)]
+
+
+CSV_HEADER = ("time_s", "x_m", "y_m", "z_m", "r", "g", "b")
+CSV_CHUNK_POINTS = 2_000_000  # samples x drones resampled at a time for the CSV ZIP
+
+
+def _at(show: TimedShow, t: np.ndarray, d0: int, d1: int) -> np.ndarray:
+    """:meth:`TimedShow.at` for the drones d0..d1 only, (k, d1 - d0, 3)."""
+    sub = show.with_(
+        positions=show.positions[:, d0:d1],
+        velocities=None if show.velocities is None else show.velocities[:, d0:d1],
+        names=show.names[d0:d1],
+        colors=show.colors[d0:d1],
+        lights=None,
+    )
+    return sub.at(t)
+
+
+def write_csv_zip(
+    show: TimedShow,
+    path: str | Path,
+    progress: Progress | None = None,
+    rate_hz: float | None = None,
+) -> Path:
+    """A ZIP of one CSV per drone: ``time_s,x_m,y_m,z_m,r,g,b`` per sample (atomically);
+    with ``rate_hz`` the flown curve is sampled at that rate (the last sample at the end)."""
+    path = Path(path)
+    times = np.asarray(show.times, dtype=np.float64)
+    resample = rate_hz is not None and show.duration > 0
+    if resample:
+        k = math.ceil(show.duration * rate_hz - 1e-9)
+        times = np.append(np.arange(k, dtype=np.float64) / rate_hz, show.duration)
+        times = np.unique(np.round(times, 9))
+    n = show.n_drones
+    per = max(1, CSV_CHUNK_POINTS // max(1, times.size))  # drones resampled at a time
+    with atomic_file(path, "wb") as fh:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for i, member in enumerate(csv_member_names(show.names)):
+                if i % per == 0:  # the next drones' samples (memory: a chunk, not the show)
+                    if resample:
+                        p = _at(show, times, i, i + per)
+                    else:
+                        p = np.asarray(show.positions[:, i : i + per], dtype=np.float64)
+                r, g, b = hex_rgb(show.colors[i])
+                buf = io.StringIO()
+                w = csv.writer(buf, lineterminator="\n")
+                w.writerow(CSV_HEADER)
+                tail = f",{r},{g},{b}\n"
+                buf.writelines(
+                    f"{t:.3f},{x:.3f},{y:.3f},{z:.3f}{tail}"
+                    for t, (x, y, z) in zip(times.tolist(), p[:, i % per].tolist(), strict=True)
+                )
+                zf.writestr(member, buf.getvalue())
+                if progress is not None and i % 50 == 0:
+                    progress(i, n)
+    return path
+
+
+# --- from a result folder --------------------------------------------------------------------
+
+
+def _peek_drones(folder: str | Path) -> int | None:
+    """The number of drones in a result folder's trajectory, read from the array header only
+    (None if it cannot be read: the full loading then reports why)."""
+    try:
+        with (
+            zipfile.ZipFile(Path(folder) / "trajectory.npz") as zf,
+            zf.open("trajectory.npy") as f,
+        ):
+            major, _ = np.lib.format.read_magic(f)
+            read = (
+                np.lib.format.read_array_header_1_0
+                if major == 1
+                else np.lib.format.read_array_header_2_0
+            )
+            shape, _, _ = read(f)
+        return int(shape[1]) if len(shape) == 3 else None
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+def check_target(folder, fmt: str, out: str | Path) -> Path:
+    """Refuse, before anything is computed, an unknown format, a file name without the
+    format's suffix, a missing folder, or a result with more drones than a .skyc may hold."""
+    if fmt not in FORMATS:
+        raise ExportError(f"unknown format {fmt!r} (allowed: {', '.join(FORMATS)})")
+    out = Path(out)
+    if out.suffix.lower() != SUFFIX[fmt]:
+        raise ExportError(f"{out}: a {fmt} export must be named *{SUFFIX[fmt]}")
+    if out.is_dir():
+        raise ExportError(f"{out}: is a folder, expected a file name")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise ExportError(f"{out}: folder {parent} does not exist")
+    if fmt == "skyc":
+        if isinstance(folder, str | Path):
+            n = _peek_drones(folder)  # from the array header: refuse before the slow loading
+        else:
+            n = folder.setup.starts.shape[0]
+        if n is not None and n > SKYC_MAX_DRONES:
+            raise ExportError(
+                f"{folder}: {n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may "
+                f"hold; use --format csv or split the show"
+            )
+    return out

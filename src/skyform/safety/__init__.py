@@ -1,0 +1,1 @@
+"""Safety: the layer inside the planning loop, the plan's verdict, and the check of a timed show."""

@@ -1,0 +1,663 @@
+"""The safety check of a timed show: what would fly, judged over every instant, not only samples.
+
+What flies between two samples is the cubic piece of :mod:`skyform.core.curve` (the C2 spline
+through
+the samples, also what the ``.skyc`` export writes). Every check holds for the whole piece:
+
+- **separation**: for two drones on a piece, their relative position is a cubic; its distance
+  from the straight chord between its end values is at most ``h^2/8 (|a_i| + |a_j|)`` (largest
+  accelerations on the piece), so the closest approach of the chord, minus that, is a lower bound
+  and, plus that, an upper bound. Pieces where the bounds straddle the limit are cut in 8 and
+  bounded again (up to 3 times). Candidate pairs come from a k-d tree of the pieces' midpoints
+  (``query_pairs`` at ``min_distance + 2 max radius``), never from an n x n matrix.
+- **clearance** from every obstacle: the true 3D distance to the solid (:func:`obstacles.clearance`)
+  is 1-Lipschitz, so on a chord of length ``L`` between clearances ``c_a, c_b`` it is at least
+  ``(c_a + c_b - L) / 2``; minus the curve's deviation from the chord; refined like separation.
+- **speed** (horizontal and vertical): upper bounds from the Bézier control points of the
+  velocity (convex hull); **acceleration**: exact (linear on a piece); **altitude** and
+  **ground**: bounds from the position's Bézier control points.
+
+So *safe* means every check's bound is within its limit over the whole flown curve. A reported
+worst value is that bound (a lower bound of a distance, an upper bound of a speed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import KDTree
+
+from skyform.core import curve
+from skyform.core.timed import TimedShow, scaled_progress
+from skyform.core.types import Progress
+from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_to
+from skyform.scenario.model import Limits
+
+_CHUNK_POINTS = 1_000_000
+MAX_LISTED = 100_000  # violation intervals kept in a report (the count is always exact)
+REFINE_DEPTH = 3  # times an undecided piece is cut in 8
+REFINE_PARTS = 8
+# Pairs are searched out to REPORT_FACTOR x min_distance, so the smallest separation is known
+# exactly (as a bound) whenever it is below that; otherwise the report says "none closer".
+REPORT_FACTOR = 1.5
+
+
+@dataclass(frozen=True)
+class Check:
+    """One line of the report: ``worst`` against ``limit`` (``kind`` "min": worst >= limit is ok;
+    "max": worst <= limit). ``worst`` is None when nothing came near the limit (see ``note``)."""
+
+    name: str
+    ok: bool
+    worst: float | None
+    limit: float
+    unit: str
+    kind: str
+    drones: tuple[str, ...] = ()
+    time: float | None = None
+    obstacle: int | None = None
+    violations: int = 0
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "ok": self.ok,
+            "worst": _num(self.worst),
+            "limit": self.limit,
+            "unit": self.unit,
+            "kind": self.kind,
+            "drones": list(self.drones),
+            "time_s": _num(self.time),
+            "obstacle": self.obstacle,
+            "violations": self.violations,
+            "note": self.note,
+        }
+
+
+@dataclass(frozen=True)
+class Violation:
+    """A check failed for ``drones`` (one, or a pair for separation) from ``start`` to ``end``
+    [s] (consecutive samples merged into one interval), worst ``worst`` at ``time``."""
+
+    check: str
+    drones: tuple[str, ...]
+    start: float
+    end: float
+    worst: float
+    time: float
+    obstacle: int | None = None
+
+    def to_dict(self) -> dict:
+        return {
+            "check": self.check,
+            "drones": list(self.drones),
+            "start_s": round(self.start, 3),
+            "end_s": round(self.end, 3),
+            "worst": _num(self.worst),
+            "time_s": round(self.time, 3),
+            "obstacle": self.obstacle,
+        }
+
+    def line(self, unit: str = "") -> str:
+        who = " and ".join(self.drones)
+        obs = f" from obstacles[{self.obstacle}]" if self.obstacle is not None else ""
+        span = (
+            f"at t = {self.time:.2f} s"
+            if self.end - self.start < 1e-9
+            else f"from t = {self.start:.2f} to {self.end:.2f} s"
+        )
+        worst = f"worst {self.worst:.3f} {unit} at t = {self.time:.2f} s"
+        return f"{self.check}: {who}{obs} {span}, {worst}"
+
+
+@dataclass
+class SafetyReport:
+    """The verdict. ``safe`` is True only if every check passed."""
+
+    safe: bool
+    checks: list[Check]
+    violations: list[Violation]
+    limits: Limits
+    drones: int
+    samples: int
+    duration: float
+    total_violations: int = 0
+    elapsed_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def pairs(self) -> list[Violation]:
+        """The separation violations: every pair and the interval it is too close."""
+        return [v for v in self.violations if v.check == "separation"]
+
+    def failed(self) -> list[Check]:
+        return [c for c in self.checks if not c.ok]
+
+    def to_dict(self) -> dict:
+        return {
+            "safe": self.safe,
+            "drones": self.drones,
+            "samples": self.samples,
+            "duration_s": round(self.duration, 6),
+            "limits": self.limits.model_dump(),
+            "checks": [c.to_dict() for c in self.checks],
+            "violations": [v.to_dict() for v in self.violations],
+            "total_violations": self.total_violations,
+            "violations_truncated": self.total_violations > len(self.violations),
+            "check_time_s": round(self.elapsed_s, 3),
+            **self.extra,
+        }
+
+    def summary_lines(self, max_violations: int = 20) -> list[str]:
+        """Plain-text summary: the verdict, one line per check, then the first violations."""
+        failed = self.failed()
+        if self.safe:
+            head = f"SAFE: {self.drones} drones, {self.duration:.1f} s, all checks passed"
+        else:
+            head = f"UNSAFE: failed {', '.join(c.name for c in failed)}"
+        lines = [head]
+        for c in self.checks:
+            lines.append(
+                f"  {'ok  ' if c.ok else 'FAIL'} {c.name:<13} worst {_fmt(c.worst)} "
+                f"{'>=' if c.kind == 'min' else '<='} {c.limit:g} {c.unit}"
+                + (f"  ({_where(c)})" if _where(c) else "")
+                + (f"  [{c.violations} intervals]" if c.violations else "")
+            )
+        units = {c.name: c.unit for c in self.checks}
+        for v in self.violations[:max_violations]:
+            lines.append("  " + v.line(units.get(v.check, "")))
+        more = self.total_violations - min(max_violations, len(self.violations))
+        if more > 0:
+            lines.append(f"  ... and {more} more (see --json)")
+        for sc in self.extra.get("scenes", []):  # a show: the tightest moment of each scene
+            sep, cl = sc["min_separation_m"], sc["min_clearance_m"]
+            line = f"  {sc['segment']:16} {sc['start_s']:7.1f}-{sc['end_s']:7.1f} s  closest pair "
+            if sep is not None:
+                who = " and ".join(sc["separation_drones"])
+                line += f"{sep:.2f} m ({who}, t = {sc['separation_time_s']:.1f} s)"
+            else:
+                line += "-"
+            if cl is not None:
+                line += (
+                    f", obstacle clearance {cl:.2f} m "
+                    f"({sc['clearance_drone']}, t = {sc['clearance_time_s']:.1f} s)"
+                )
+            lines.append(line)
+        return lines
+
+
+def _num(x):
+    if x is None or not math.isfinite(x):
+        return None
+    return round(float(x), 6)
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _where(c: Check) -> str:
+    parts = []
+    if c.drones:
+        parts.append(" and ".join(c.drones))
+    if c.obstacle is not None:
+        parts.append(f"obstacles[{c.obstacle}]")
+    if c.time is not None:
+        parts.append(f"t = {c.time:.2f} s")
+    if c.note:
+        parts.append(c.note)
+    return ", ".join(parts)
+
+
+# --- the pieces ---------------------------------------------------------------------------
+
+
+class _Pieces:
+    """Sample pieces of a show with velocities and per-piece largest accelerations."""
+
+    def __init__(self, show: TimedShow):
+        t = np.asarray(show.times, dtype=np.float64)
+        p = np.asarray(show.positions, dtype=np.float64)
+        v = show.curve_velocities()
+        if t.size == 1:  # a show of one instant: a piece of 1 s at rest
+            t = np.array([0.0, 1.0])
+            p = np.repeat(p, 2, axis=0)
+            v = np.zeros_like(p)
+        self.t, self.p, self.v = t, p, v
+        self.h = np.diff(t)
+        self.segs = t.size - 1
+        self.n = p.shape[1]
+        self.duration = float(show.times[-1])
+
+    def chunk(self, s0: int, s1: int):
+        h = self.h[s0:s1, None, None]
+        return self.p[s0:s1], self.p[s0 + 1 : s1 + 1], self.v[s0:s1], self.v[s0 + 1 : s1 + 1], h
+
+    def time(self, seg, u):
+        return np.minimum(self.t[seg] + u * self.h[seg], self.duration)
+
+
+def _chord_closest(ra: np.ndarray, rb: np.ndarray):
+    """Closest approach to 0 of the segment ra -> rb (rows): (distance, u)."""
+    d = rb - ra
+    dd = np.einsum("ij,ij->i", d, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, -np.einsum("ij,ij->i", ra, d) / np.where(dd > 0, dd, 1.0), 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    return curve.norm(ra + u[:, None] * d), u
+
+
+# --- separation ---------------------------------------------------------------------------
+
+
+SMALL_SHARE = 0.9  # drones searched together at the radius of this quantile (the rest alone)
+
+
+def _candidate_pairs(mid, rad, thr, common_motion: bool) -> np.ndarray:
+    """(p, 2) pairs i < j of one piece with ``|mid_i - mid_j| <= thr + rad_i + rad_j`` (and
+    possibly some more): every pair whose chord bound can be at most ``thr``.
+
+    ``common_motion`` False: one k-d tree query at ``thr + 2 max(rad)``. True: the drones with
+    ``rad`` up to its SMALL_SHARE quantile ``r0`` are paired at ``thr + 2 r0``, and each of the
+    others searches the tree alone at ``thr + rad_i + max(rad)``; never an n x n matrix."""
+    tree = KDTree(mid, balanced_tree=False, compact_nodes=False)
+    rmax = float(rad.max())
+    r0 = float(np.quantile(rad, SMALL_SHARE)) if common_motion else rmax
+    pairs = tree.query_pairs(thr + 2.0 * r0, output_type="ndarray").reshape(-1, 2)
+    big = np.nonzero(rad > r0)[0]
+    if big.size:
+        hits = tree.query_ball_point(mid[big], thr + rad[big] + rmax, return_sorted=False)
+        cnt = np.fromiter((len(x) for x in hits), np.intp, big.size)
+        if cnt.sum():
+            other = np.concatenate([np.asarray(x, dtype=np.intp) for x in hits if len(x)])
+            me = np.repeat(big, cnt)
+            a, b = np.minimum(me, other), np.maximum(me, other)
+            extra = np.stack([a, b], axis=1)[a != b]
+            pairs = np.unique(np.concatenate([pairs, extra]), axis=0)
+    if pairs.shape[0] and common_motion:
+        i, j = pairs[:, 0], pairs[:, 1]
+        pairs = pairs[curve.norm(mid[i] - mid[j]) <= thr + rad[i] + rad[j]]
+    return pairs
+
+
+def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
+                common_motion: bool = True):  # fmt: skip
+    """Per piece and candidate pair, a lower bound of the distance (refined where undecided).
+
+    Returns arrays (i, j, seg, lower_bound, time_of_min) of every pair-piece whose bound is
+    below ``limit`` (violations), and the smallest bound found overall with its pair and time.
+
+    Candidates: a pair's chord bound is at least ``|mid_i - mid_j| - |d_i - d_j| / 2 - e_i - e_j``
+    (``mid`` the chord's midpoint, ``d`` its displacement, ``e`` the curve's deviation from it),
+    and ``|d_i - d_j| <= |d_i - c| + |d_j - c|`` for any common ``c``. With ``common_motion``
+    (default) ``c`` is the piece's median displacement, so a formation flying together is
+    searched at short radii however long the piece; False: ``c = 0`` (the reference). Both find
+    every pair whose bound can be at most the search threshold, so the verdict and the reported
+    minimum are the same (docs/method.md, "Safety check").
+    """
+    rows = []  # violations
+    best = (math.inf, -1, -1, 0.0)
+    if pc.n < 2:
+        return rows, best
+    for s in range(pc.segs):
+        pa, pb, va, vb, h = pc.chunk(s, s + 1)
+        pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
+        e = hh * hh / 8.0 * acc_max[s]  # (n,) deviation of each drone from its chord
+        mid = 0.5 * (pa + pb)
+        d = pb - pa
+        if common_motion:
+            d = d - np.median(d, axis=0)
+        rad = 0.5 * curve.norm(d) + e
+        # pairs that could be too close, or closer than the closest so far (for the report)
+        thr = max(limit, min(REPORT_FACTOR * limit, best[0]))
+        pairs = _candidate_pairs(mid, rad, thr, common_motion)
+        i, j = pairs[:, 0], pairs[:, 1]
+        if i.size:
+            ra, rb = pa[i] - pa[j], pb[i] - pb[j]
+            dmin, u = _chord_closest(ra, rb)
+            eij = e[i] + e[j]
+            lb = dmin - eij
+            # refine every piece below the limit: undecided ones, and violations (a tight worst)
+            undecided = lb < limit
+            if undecided.any():
+                k = np.nonzero(undecided)[0]
+                lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc_max[s], i[k], j[k], limit)
+                lb[k], u[k] = lb_k, u_k
+            m = int(np.argmin(lb))
+            if lb[m] < best[0]:
+                best = (float(lb[m]), int(i[m]), int(j[m]), float(pc.time(s, u[m])))
+            bad = lb < limit
+            if bad.any():
+                rows.append(
+                    (i[bad], j[bad], np.full(int(bad.sum()), s), lb[bad], pc.time(s, u[bad]))
+                )
+        if progress is not None and s % 20 == 0:
+            progress(s, pc.segs)
+    return rows, best
+
+
+def _refine_pairs(pa, pb, va, vb, h, acc, i, j, limit):
+    """Cut undecided pair pieces in REFINE_PARTS, REFINE_DEPTH times; lower bound and its u."""
+    # items: (pair index into i/j, u0, du)
+    item = np.arange(i.size)
+    u0 = np.zeros(i.size)
+    du = np.ones(i.size)
+    lb_out = np.full(i.size, np.inf)
+    u_out = np.zeros(i.size)
+    for depth in range(1, REFINE_DEPTH + 1):
+        parts = REFINE_PARTS
+        uu = u0[:, None] + du[:, None] * (np.arange(parts + 1) / parts)  # (c, parts+1)
+        ii, jj = i[item], j[item]
+        pos_i = curve.hermite(
+            pa[ii, None], pb[ii, None], va[ii, None], vb[ii, None], h, uu[..., None]
+        )
+        pos_j = curve.hermite(
+            pa[jj, None], pb[jj, None], va[jj, None], vb[jj, None], h, uu[..., None]
+        )
+        rel = pos_i - pos_j  # (c, parts+1, 3)
+        ra = rel[:, :-1].reshape(-1, 3)
+        rb = rel[:, 1:].reshape(-1, 3)
+        dmin, uc = _chord_closest(ra, rb)
+        dsub = du / parts
+        e = (np.repeat(dsub, parts) * h) ** 2 / 8.0 * np.repeat(acc[ii] + acc[jj], parts)
+        lb = dmin - e
+        usub = uu[:, :-1].reshape(-1) + uc * np.repeat(dsub, parts)
+        owner = np.repeat(item, parts)
+        undecided = (lb < limit) & (dmin + e >= limit)
+        last = depth == REFINE_DEPTH
+        final = ~undecided | last
+        # decided sub-pieces contribute their bound
+        np.minimum.at(lb_out, owner[final], lb[final])
+        # remember u of the smallest bound per owner
+        for_u = final
+        if for_u.any():
+            o, b, uval = owner[for_u], lb[for_u], usub[for_u]
+            order = np.lexsort((b, o))
+            o, b, uval = o[order], b[order], uval[order]
+            first = np.ones(o.size, dtype=bool)
+            first[1:] = o[1:] != o[:-1]
+            better = b[first] <= lb_out[o[first]]
+            u_out[o[first][better]] = uval[first][better]
+        if last or not undecided.any():
+            break
+        item = owner[undecided]
+        u0 = uu[:, :-1].reshape(-1)[undecided]
+        du = np.repeat(dsub, parts)[undecided]
+    return lb_out, u_out
+
+
+# --- clearance ----------------------------------------------------------------------------
+
+
+def _refine_clearance(pc: _Pieces, seg, drone, obs_idx, acc, obstacles: ObstacleArrays, limit):
+    """Lower bound of the clearance of (piece, drone) from obstacle ``obs_idx``, cut in parts."""
+    c = seg.size
+    pa, pb = pc.p[seg, drone], pc.p[seg + 1, drone]
+    va, vb = pc.v[seg, drone], pc.v[seg + 1, drone]
+    h = pc.h[seg]
+    item = np.arange(c)
+    u0 = np.zeros(c)
+    du = np.ones(c)
+    lb_out = np.full(c, np.inf)
+    u_out = np.zeros(c)
+    for depth in range(1, REFINE_DEPTH + 1):
+        parts = REFINE_PARTS
+        uu = u0[:, None] + du[:, None] * (np.arange(parts + 1) / parts)
+        pos = curve.hermite(
+            pa[item, None], pb[item, None], va[item, None], vb[item, None],
+            h[item, None, None], uu[..., None],
+        )  # fmt: skip
+        flat = pos.reshape(-1, 3)
+        oi = np.repeat(obs_idx[item], parts + 1)
+        cl = _clearance_diag(flat, oi, obstacles).reshape(-1, parts + 1)
+        seg_len = curve.norm(pos[:, 1:] - pos[:, :-1])
+        dsub = du / parts
+        e = (dsub[:, None] * h[item, None]) ** 2 / 8.0 * acc[item, None]
+        lb = np.minimum(
+            0.5 * (cl[:, :-1] + cl[:, 1:] - seg_len) - e, np.minimum(cl[:, :-1], cl[:, 1:])
+        )
+        ends = np.minimum(cl[:, :-1], cl[:, 1:])
+        undecided = (lb < limit) & (ends >= limit)
+        last = depth == REFINE_DEPTH
+        final = ~undecided | last
+        owner = np.repeat(item, parts).reshape(-1, parts)
+        np.minimum.at(lb_out, owner[final], lb[final])
+        usub = uu[:, :-1]
+        cand = np.where(final, lb, np.inf)
+        k = np.argmin(cand, axis=1)
+        rowmin = cand[np.arange(cand.shape[0]), k]
+        upd = rowmin <= lb_out[item]
+        u_out[item[upd]] = (usub[np.arange(cand.shape[0]), k] + 0.5 * dsub)[upd]
+        if last or not undecided.any():
+            break
+        rr, cc = np.nonzero(undecided)
+        item = item[rr]
+        u0 = usub[rr, cc]
+        du = dsub[rr]
+    return lb_out, u_out
+
+
+def _clearance_diag(points: np.ndarray, obstacle: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
+    """Clearance of point k from obstacle ``obstacle[k]``, (k,) [m]."""
+    return clearance_to(points, obs, obstacle)
+
+
+def _sample_clearance(points: np.ndarray, obs: ObstacleArrays, near: float) -> np.ndarray:
+    """(k, n, m) lower bounds of the clearance at sample points [m]: exact where the cheap bound
+    (horizontal distance to the obstacle's footprint, the solid lies inside the vertical
+    cylinder over it) is below ``near``, the cheap bound elsewhere."""
+    k, n, _ = points.shape
+    flat = points.reshape(-1, 3)
+    cheap = np.hypot(flat[:, 0:1] - obs.x, flat[:, 1:2] - obs.y) - obs.r
+    rows = np.nonzero((cheap < near).any(axis=1))[0]
+    if rows.size:
+        cheap[rows] = clearance(flat[rows], obs)
+    return cheap.reshape(k, n, obs.m)
+
+
+# --- grouping into intervals --------------------------------------------------------------
+
+
+def _group(check, keys, seg, worst, when, pc: _Pieces, names, kind, obstacle_col=None):
+    """Merge rows (keys..., piece) of consecutive pieces into intervals; one Violation each,
+    sorted by start time. ``keys`` is (N, q) ints (drone indices, then maybe an obstacle)."""
+    if seg.size == 0:
+        return []
+    order = np.lexsort((seg, *keys.T[::-1]))
+    keys, seg, worst, when = keys[order], seg[order], worst[order], when[order]
+    new = np.ones(seg.size, dtype=bool)
+    new[1:] = (keys[1:] != keys[:-1]).any(axis=1) | (seg[1:] != seg[:-1] + 1)
+    gid = np.cumsum(new) - 1
+    starts = np.nonzero(new)[0]
+    ends = np.append(starts[1:], seg.size) - 1
+    sign = 1.0 if kind == "min" else -1.0
+    best = np.lexsort((sign * worst, gid))
+    first = np.ones(best.size, dtype=bool)
+    first[1:] = gid[best][1:] != gid[best][:-1]
+    pick = best[first]  # row of the worst value per group, in group order
+    out = []
+    drone_cols = keys.shape[1] - (1 if obstacle_col is not None else 0)
+    for g, (s0, s1) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+        r = int(pick[g])
+        out.append(
+            Violation(
+                check=check,
+                drones=tuple(names[int(keys[s0, c])] for c in range(drone_cols)),
+                start=float(pc.t[seg[s0]]),
+                end=float(min(pc.t[seg[s1] + 1], pc.duration)),
+                worst=float(worst[r]),
+                time=float(when[r]),
+                obstacle=int(keys[s0, -1]) if obstacle_col is not None else None,
+            )
+        )
+    return out
+
+
+# --- the check ----------------------------------------------------------------------------
+
+
+def check_show(
+    show: TimedShow,
+    obstacles=None,
+    limits: Limits | None = None,
+    progress: Progress | None = None,
+    common_motion: bool = True,
+) -> SafetyReport:
+    """Check a timed show against the limits over the whole flown curve.
+
+    Parameters
+    ----------
+    show : TimedShow
+        From :func:`skyform.flight.smooth.time_synchronous` (or made by hand).
+    obstacles : list of Cylinder/Cone, ObstacleArrays, or None
+    limits : Limits, optional
+        Default ``Limits()``.
+    progress : callable, optional
+        ``progress(done, total)`` while the pairs are searched.
+    common_motion : bool
+        Search candidate pairs relative to each piece's median motion (default; see
+        :func:`_separation`); False: by absolute motion (the reference, same verdict).
+
+    Returns
+    -------
+    SafetyReport
+        ``safe`` is True only if every check passed; ``violations`` lists every drone (or pair)
+        and the time interval of every failure, consecutive samples merged.
+    """
+    import time as _time
+
+    t_start = _time.perf_counter()
+    lim = limits if limits is not None else Limits()
+    obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
+    pc = _Pieces(show)
+    names = show.names
+    n, segs = pc.n, pc.segs
+    acc_all = np.empty((segs, n))
+    per = max(1, _CHUNK_POINTS // max(1, n * max(1, obs.m)))
+    # per-drone maxima: (name, limit, kind, unit)
+    spec = {
+        "altitude": (lim.max_altitude, "max", "m"),
+        "ground": (lim.min_altitude, "min", "m"),
+        "speed_xy": (lim.max_speed_xy, "max", "m/s"),
+        "speed_z": (lim.max_speed_z, "max", "m/s"),
+        "acceleration": (lim.max_acceleration, "max", "m/s^2"),
+    }
+    worst = {k: (-math.inf if v[1] == "max" else math.inf, -1, 0.0) for k, v in spec.items()}
+    rows = {k: [] for k in spec}
+    cl_rows = []
+    cl_best = (math.inf, -1, -1, 0.0)
+    for s0 in range(0, segs, per):
+        if progress is not None:
+            progress(round(30 * s0 / segs), 100)
+        s1 = min(segs, s0 + per)
+        pa, pb, va, vb, h = pc.chunk(s0, s1)
+        sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
+        acc_all[s0:s1] = acc
+        mid_t = pc.t[s0:s1, None] + 0.5 * pc.h[s0:s1, None] + np.zeros((1, n))
+        for name, val in (
+            ("altitude", zmax),
+            ("ground", zmin),
+            ("speed_xy", sxy),
+            ("speed_z", sz),
+            ("acceleration", acc),
+        ):
+            limit, kind, _ = spec[name]
+            flat = int(np.argmax(val) if kind == "max" else np.argmin(val))
+            r, c = divmod(flat, n)
+            v = float(val[r, c])
+            if (kind == "max" and v > worst[name][0]) or (kind == "min" and v < worst[name][0]):
+                worst[name] = (v, c, float(mid_t[r, c]))
+            bad = val > limit if kind == "max" else val < limit
+            if bad.any():
+                rr, cc = np.nonzero(bad)
+                rows[name].append((cc, rr + s0, val[rr, cc], mid_t[rr, cc]))
+        if obs.m:
+            length = curve.norm(pb - pa)[..., None]
+            e = (h * h / 8.0) * acc[..., None]
+            near = REPORT_FACTOR * lim.min_clearance + float(length.max() + e.max()) + 1.0
+            c_all = _sample_clearance(pc.p[s0 : s1 + 1], obs, near)
+            ca, cb = c_all[:-1], c_all[1:]
+            lb = np.minimum(0.5 * (ca + cb - length) - e, np.minimum(ca, cb))
+            u = np.where(ca <= cb, 0.0, 1.0)
+            undecided = (lb < lim.min_clearance) & (np.minimum(ca, cb) >= lim.min_clearance)
+            if undecided.any():
+                rr, cc, oo = np.nonzero(undecided)
+                lb_r, u_r = _refine_clearance(
+                    pc, rr + s0, cc, oo, acc[rr, cc], obs, lim.min_clearance
+                )
+                lb[rr, cc, oo] = lb_r
+                u[rr, cc, oo] = u_r
+            flat = int(np.argmin(lb))
+            r, c, o = np.unravel_index(flat, lb.shape)
+            if lb[r, c, o] < cl_best[0]:
+                cl_best = (float(lb[r, c, o]), int(c), int(o), float(pc.time(r + s0, u[r, c, o])))
+            bad = lb < lim.min_clearance
+            if bad.any():
+                rr, cc, oo = np.nonzero(bad)
+                cl_rows.append((cc, oo, rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo])))
+    pair_rows, pair_best = _separation(
+        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100), common_motion
+    )
+
+    checks: list[Check] = []
+    violations: list[Violation] = []
+    # separation
+    if pair_rows:
+        i, j, sg, val, tm = (np.concatenate(c) for c in zip(*pair_rows, strict=True))
+        v = _group("separation", np.stack([i, j], axis=1), sg, val, tm, pc, names, "min")
+    else:
+        v = []
+    violations += v
+    if pair_best[1] >= 0 and pair_best[0] <= REPORT_FACTOR * lim.min_distance:
+        checks.append(
+            Check("separation", not v, pair_best[0], lim.min_distance, "m", "min",
+                  (names[pair_best[1]], names[pair_best[2]]), pair_best[3], None, len(v))
+        )  # fmt: skip
+    else:
+        far = REPORT_FACTOR * lim.min_distance
+        note = "one drone" if n < 2 else f"no pair ever closer than {far:g} m"
+        checks.append(Check("separation", True, None, lim.min_distance, "m", "min", note=note))
+    # clearance
+    if cl_rows:
+        d, o, sg, val, tm = (np.concatenate(c) for c in zip(*cl_rows, strict=True))
+        v = _group("clearance", np.stack([d, o], axis=1), sg, val, tm, pc, names, "min", 1)
+    else:
+        v = []
+    violations += v
+    if obs.m:
+        checks.append(
+            Check("clearance", not v, cl_best[0], lim.min_clearance, "m", "min",
+                  (names[cl_best[1]],), cl_best[3], cl_best[2], len(v))
+        )  # fmt: skip
+    else:
+        checks.append(
+            Check("clearance", True, None, lim.min_clearance, "m", "min", note="no obstacles")
+        )
+    for name, (limit, kind, unit) in spec.items():
+        if rows[name]:
+            d, sg, val, tm = (np.concatenate(c) for c in zip(*rows[name], strict=True))
+            v = _group(name, d[:, None], sg, val, tm, pc, names, kind)
+        else:
+            v = []
+        violations += v
+        wv, wd, wt = worst[name]
+        checks.append(
+            Check(name, not v, wv, limit, unit, kind, (names[wd],) if wd >= 0 else (), wt,
+                  None, len(v))
+        )  # fmt: skip
+    violations.sort(key=lambda x: (x.start, x.check, x.drones))
+    total = len(violations)
+    return SafetyReport(
+        safe=all(c.ok for c in checks),
+        checks=checks,
+        violations=violations[:MAX_LISTED],
+        limits=lim,
+        drones=n,
+        samples=int(show.times.size),
+        duration=float(show.duration),
+        total_violations=total,
+        elapsed_s=_time.perf_counter() - t_start,
+    )

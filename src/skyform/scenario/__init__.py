@@ -1,0 +1,1 @@
+"""Scenario files: their models and checks, loading, the built-in scenarios."""

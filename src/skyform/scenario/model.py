@@ -1,0 +1,450 @@
+"""Scenario files: pydantic models, loading (YAML/TOML/JSON), and validation with one-line errors.
+
+A scenario is either a formation (``leader`` + ``followers``) or a set of independent ``drones``
+(each planned as a leader of its own). Lengths in metres, angles in degrees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from skyform.core.formation import slot_offsets
+from skyform.core.params import FiniteFloat, Method, Params, not_bool
+from skyform.geometry.obstacles import (
+    Cone,
+    Cylinder,
+    Obstacle,
+    ObstacleArrays,
+    Prism,
+    clearance,
+    polygon_problem,
+)
+from skyform.scenario.errors import ScenarioError
+
+# --- documented limits that protect memory (docs/method.md, "Limits") ---
+MAX_DRONES = 20_000
+MAX_OBSTACLES = 1_000
+MAX_PRISM_VERTICES = 256
+MAX_ITERATIONS = 1_000_000
+MAX_TRAJECTORY_BYTES = 4 * 2**30  # (iterations + 1) x drones x 3 x 8 bytes
+MAX_FILE_BYTES = 20 * 2**20
+MAX_COORD = 1e5  # [m] |x|, |y|, z of any start, goal or obstacle
+SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
+# [m] smallest obstacle radius and height: a cone's slope r / h overflows to inf for a subnormal h,
+# and its force becomes NaN (found by tests/test_properties.py); nothing real is smaller than 1 mm.
+MIN_OBSTACLE_SIZE = 1e-3
+
+Coord = Annotated[FiniteFloat, Field(ge=-MAX_COORD, le=MAX_COORD)]
+Vec3 = tuple[Coord, Coord, Coord]
+COLOR_PATTERN = r"^#[0-9a-fA-F]{6}$"
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+Color = Annotated[str, Field(pattern=COLOR_PATTERN, description="#rrggbb")]
+# A name may become part of a file name (exports): no '/', no leading '.', at most 64 characters.
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LeaderSpec(_Model):
+    start: Vec3 = Field(description="start position [m]")
+    goal: Vec3 = Field(description="goal position [m]")
+    name: Name | None = None
+    color: Color | None = None
+
+
+class FollowerSpec(_Model):
+    l: FiniteFloat = Field(gt=0, le=1e4, description="desired distance to the formation leader [m]")
+    alpha_deg: FiniteFloat = Field(0.0, ge=-360, le=360, description="horizontal angle [deg]")
+    beta_deg: FiniteFloat = Field(0.0, ge=-90, le=90, description="vertical angle [deg]")
+    start: Vec3 | None = Field(
+        None, description="start [m]; default: its slot at the formation leader's start"
+    )
+    name: Name | None = None
+    color: Color | None = None
+
+
+class DroneSpec(_Model):
+    start: Vec3
+    goal: Vec3
+    name: Name | None = None
+    color: Color | None = None
+
+
+class ObstacleSpec(_Model):
+    """One obstacle: ``{type: cylinder | cone, x, y, radius, height}`` or
+    ``{type: prism, vertices: [[x, y], ...], height}`` (convex, counter-clockwise, >= 3)."""
+
+    type: Literal["cylinder", "cone", "prism"]
+    x: Coord | None = None
+    y: Coord | None = None
+    radius: FiniteFloat | None = Field(
+        None, ge=MIN_OBSTACLE_SIZE, le=1e4, description="base radius [m]"
+    )
+    vertices: list[tuple[Coord, Coord]] | None = Field(
+        None, max_length=MAX_PRISM_VERTICES, description="prism footprint [[x, y], ...] [m]"
+    )
+    height: FiniteFloat = Field(
+        ge=MIN_OBSTACLE_SIZE, le=1e4, description="height of the top above the ground [m]"
+    )
+    name: Name | None = None
+
+    @field_validator("vertices")
+    @classmethod
+    def _convex(cls, v):
+        if v is not None:
+            why = polygon_problem(v)
+            if why:
+                raise PydanticCustomError("obstacle_shape", why)
+        return v
+
+    @model_validator(mode="after")
+    def _shape_keys(self) -> ObstacleSpec:
+        if self.type == "prism":
+            for key in ("x", "y", "radius"):
+                if getattr(self, key) is not None:
+                    raise PydanticCustomError(
+                        "obstacle_shape", f"a prism has no {key!r}; give its vertices [[x, y], ...]"
+                    )
+            if self.vertices is None:
+                raise PydanticCustomError("obstacle_shape", "a prism needs vertices [[x, y], ...]")
+        else:
+            if self.vertices is not None:
+                raise PydanticCustomError(
+                    "obstacle_shape", f"a {self.type} has no vertices (only a prism has)"
+                )
+            for key in ("x", "y", "radius"):
+                if getattr(self, key) is None:
+                    raise PydanticCustomError("obstacle_shape", f"a {self.type} needs {key!r}")
+        return self
+
+    def to_obstacle(self) -> Obstacle:
+        if self.type == "prism":
+            return Prism(tuple(self.vertices), self.height)
+        cls = Cylinder if self.type == "cylinder" else Cone
+        return cls(self.x, self.y, self.radius, self.height)
+
+
+class StopSpec(_Model):
+    goal_tolerance: FiniteFloat = Field(0.1, gt=0, le=100, description="arrival radius [m]")
+    max_iterations: Annotated[int, BeforeValidator(not_bool)] = Field(5000, ge=1, le=MAX_ITERATIONS)
+
+
+class Limits(_Model):
+    """The one limits model: what planning keeps (``min_distance``, ``min_clearance``), what
+    timing obeys (speeds, acceleration), and what ``check``, ``export`` and the viewer judge.
+
+    One set of defaults and bounds for all of them; the CLI's limit options override single
+    fields for checking (:meth:`with_overrides`). ``skyform.safety.check.Limits`` is this class.
+    """
+
+    max_speed_xy: FiniteFloat = Field(8.0, gt=0, le=100, description="horizontal speed [m/s]")
+    max_speed_z: FiniteFloat = Field(3.0, gt=0, le=100, description="vertical speed [m/s]")
+    max_acceleration: FiniteFloat = Field(
+        4.0, gt=0, le=1000, description="norm of the 3D acceleration [m/s^2]"
+    )
+    min_distance: FiniteFloat = Field(
+        2.0, gt=0, le=1000, description="smallest drone-drone distance [m]"
+    )
+    min_clearance: FiniteFloat = Field(
+        0.2,
+        ge=0,
+        le=1000,
+        description="smallest true 3D distance from a drone's centre to an obstacle's solid [m]",
+    )
+    max_altitude: FiniteFloat = Field(150.0, gt=0, le=1e5, description="highest Z [m]")
+    min_altitude: FiniteFloat = Field(0.0, ge=-1e5, le=1e5, description="the ground, Z [m]")
+
+    @classmethod
+    def from_scenario(cls, limits: Limits | None = None, **overrides) -> Limits:
+        """``limits`` (default: the defaults) with the overrides that are not None."""
+        base = limits if limits is not None else cls()
+        return base.with_overrides(**overrides)
+
+    def with_overrides(self, **overrides) -> Limits:
+        """A copy with the given fields replaced (None values are ignored), validated."""
+        upd = {k: v for k, v in overrides.items() if v is not None}
+        if not upd:
+            return self
+        return type(self).model_validate({**self.model_dump(), **upd})
+
+    def skyc_validation(self) -> dict:
+        """The limits as Skybrush's ``settings.validation``."""
+        return {
+            "maxAltitude": self.max_altitude,
+            "maxVelocityXY": self.max_speed_xy,
+            "maxVelocityZ": self.max_speed_z,
+            "maxAccelerationXY": self.max_acceleration,
+            "maxAccelerationZ": self.max_acceleration,
+            "minDistance": self.min_distance,
+            "minClearance": self.min_clearance,
+        }
+
+
+class TakeoffSpec(_Model):
+    """Where the drones stand on the ground before the show (their ``.skyc`` homes).
+
+    Default: below each drone's start, or on a takeoff grid (``grid_spacing`` apart, default
+    1.25 x ``limits.min_distance``) for those drones whose homes would stand closer than
+    ``limits.min_distance``. ``homes`` gives every drone's home explicitly ([x, y] on the
+    ground, one per drone in the order of the drones).
+    """
+
+    homes: list[tuple[Coord, Coord]] | None = Field(
+        None, max_length=MAX_DRONES, description="[x, y] of every drone's home [m]"
+    )
+    grid_spacing: FiniteFloat | None = Field(
+        None, gt=0, le=1000, description="spacing of the takeoff grid [m]"
+    )
+
+
+class Scenario(_Model):
+    """A validated scenario. Build with :func:`load_scenario` or ``Scenario.model_validate``."""
+
+    name: Name = "scenario"
+    description: str = Field("", max_length=2000)
+    method: Method = Method.improved
+    params: Params = Field(default_factory=Params)
+    leader: LeaderSpec | None = None
+    followers: list[FollowerSpec] = Field(default_factory=list, max_length=MAX_DRONES - 1)
+    drones: list[DroneSpec] | None = Field(None, max_length=MAX_DRONES)
+    obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
+    stop: StopSpec = Field(default_factory=StopSpec)
+    limits: Limits = Field(default_factory=Limits)
+    takeoff: TakeoffSpec = Field(default_factory=TakeoffSpec)
+
+    @model_validator(mode="after")
+    def _semantics(self) -> Scenario:
+        check_semantics(self)
+        return self
+
+    # --- derived arrays -------------------------------------------------------------------
+    @property
+    def is_formation(self) -> bool:
+        return self.leader is not None
+
+    @property
+    def n_drones(self) -> int:
+        return 1 + len(self.followers) if self.leader is not None else len(self.drones or [])
+
+    def obstacle_list(self) -> list[Obstacle]:
+        return [o.to_obstacle() for o in self.obstacles]
+
+    def setup(self) -> Setup:
+        """The arrays the planner works on."""
+        return _setup(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json", exclude_none=True)
+
+
+@dataclass(frozen=True)
+class Setup:
+    """A scenario as arrays: drone 0 is the formation leader of a formation; followers follow it."""
+
+    starts: np.ndarray  # (n, 3) [m]
+    goals: np.ndarray  # (n, 3) final goals [m]
+    leader_of: np.ndarray  # (n,) int: index of the drone's leader, -1 for a leader
+    offsets: np.ndarray  # (n, 3) slot offset from the formation leader (zeros for leaders) [m]
+    names: tuple[str, ...]
+    colors: tuple[str, ...]
+    obstacles: ObstacleArrays
+
+
+DEFAULT_COLOR = "#ffffff"
+
+
+def _setup(s: Scenario) -> Setup:
+    if s.leader is not None:
+        lead = np.array(s.leader.goal, dtype=np.float64)
+        off = np.vstack([np.zeros((1, 3)), _offsets(s.followers)])
+        start0 = np.array(s.leader.start, dtype=np.float64)
+        starts = start0 + off
+        for i, f in enumerate(s.followers, start=1):
+            if f.start is not None:
+                starts[i] = f.start
+        goals = lead + off
+        leader_of = np.array([-1] + [0] * len(s.followers), dtype=np.intp)
+        specs = [s.leader, *s.followers]
+        default_names = ["leader"] + [f"f{i:03d}" for i in range(1, len(specs))]
+    else:
+        ds = s.drones or []
+        starts = np.array([d.start for d in ds], dtype=np.float64).reshape(-1, 3)
+        goals = np.array([d.goal for d in ds], dtype=np.float64).reshape(-1, 3)
+        off = np.zeros_like(starts)
+        leader_of = np.full(len(ds), -1, dtype=np.intp)
+        specs = ds
+        default_names = [f"d{i:04d}" for i in range(1, len(ds) + 1)]
+    names = tuple(sp.name or dn for sp, dn in zip(specs, default_names, strict=True))
+    colors = tuple(sp.color or DEFAULT_COLOR for sp in specs)
+    return Setup(starts, goals, leader_of, off, names, colors, ObstacleArrays.of(s.obstacle_list()))
+
+
+def _offsets(followers: list[FollowerSpec]) -> np.ndarray:
+    if not followers:
+        return np.zeros((0, 3))
+    return slot_offsets(
+        [f.l for f in followers], [f.alpha_deg for f in followers], [f.beta_deg for f in followers]
+    )
+
+
+def closest_pair(points: np.ndarray) -> tuple[float, int, int]:
+    from scipy.spatial import KDTree
+
+    if points.shape[0] < 2:
+        return np.inf, -1, -1
+    d, idx = KDTree(points).query(points, k=2)
+    i = int(np.argmin(d[:, 1]))
+    j = int(idx[i, 1]) if int(idx[i, 1]) != i else int(idx[i, 0])  # duplicates: either order
+    return float(d[i, 1]), min(i, j), max(i, j)
+
+
+def _first_inside(
+    points: np.ndarray, obstacles: ObstacleArrays, margin: float = 0.0
+) -> tuple[int, int] | None:
+    """(point, obstacle) of the first point not more than ``margin`` outside an obstacle (not
+    strictly outside for margin 0), or None.
+
+    Chunked so that 20,000 points x 1,000 obstacles never holds more than ~2e6 distances at once
+    (an unchunked (n, m) clearance and its temporaries took 1.8 GB at the limits). A NaN
+    clearance counts as inside: what cannot be shown to be outside is refused."""
+    m = obstacles.m
+    per = max(1, 2_000_000 // max(m, 1))
+    for a in range(0, points.shape[0], per):
+        c = clearance(points[a : a + per], obstacles)
+        bad = np.argwhere(~(c > 0) | ~(c >= margin))
+        if bad.size:
+            return a + int(bad[0, 0]), int(bad[0, 1])
+    return None
+
+
+def check_semantics(s: Scenario) -> None:
+    """Checks that need more than one field. Raises ScenarioError naming the field."""
+    if s.leader is not None and s.drones is not None:
+        raise ScenarioError(
+            "give either a formation (leader, followers) or independent drones, not both",
+            "drones",
+        )
+    if s.leader is None and s.drones is None:
+        raise ScenarioError(
+            "no drones: give a formation (leader, followers) or independent drones (drones)",
+            "drones",
+        )
+    if s.drones is not None and s.followers:
+        raise ScenarioError("followers need a leader; independent drones have none", "followers")
+    n = s.n_drones
+    if n == 0:
+        raise ScenarioError("no drones: give at least one", "drones")
+    if n > MAX_DRONES:
+        raise ScenarioError(f"{n} drones is more than the limit of {MAX_DRONES}", "drones")
+    iters = s.stop.max_iterations
+    need = (iters + 1) * n * 3 * 8
+    if need > MAX_TRAJECTORY_BYTES:
+        raise ScenarioError(
+            f"{iters} iterations x {n} drones needs {need / 2**30:.1f} GiB of trajectory "
+            f"(limit {MAX_TRAJECTORY_BYTES / 2**30:.0f} GiB); lower max_iterations",
+            "stop.max_iterations",
+        )
+    if s.takeoff.homes is not None and len(s.takeoff.homes) != n:
+        raise ScenarioError(
+            f"{len(s.takeoff.homes)} homes for {n} drones; give one [x, y] per drone",
+            "takeoff.homes",
+        )
+    setup = _setup(s)
+    if s.leader is not None:
+        where = ["leader"] + [f"followers[{i}]" for i in range(len(s.followers))]
+    else:
+        where = [f"drones[{i}]" for i in range(n)]
+    seen: dict[str, int] = {}
+    for i, name in enumerate(setup.names):
+        first = seen.setdefault(name.lower(), i)
+        if first != i:
+            raise ScenarioError(
+                f"name {name!r} is already used by {where[first]} (names are compared ignoring "
+                "case; each drone needs its own, show files are keyed by it)",
+                f"{where[i]}.name",
+            )
+    p = s.params
+    for what, pts in (("start", setup.starts), ("goal", setup.goals)):
+        low = np.nonzero(pts[:, 2] < 0)[0]
+        if low.size:
+            i = int(low[0])
+            at = "slot at its leader's goal" if what == "goal" and i and s.leader else what
+            raise ScenarioError(
+                f"{at} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
+            )
+        if s.obstacles:
+            hit = _first_inside(pts, setup.obstacles, s.limits.min_clearance)
+            if hit is not None:
+                i, j = hit
+                c = float(clearance(pts[i : i + 1], setup.obstacles)[0, j])
+                at = "slot at its leader's goal" if what == "goal" and i and s.leader else what
+                o = f"obstacles[{j}] ({s.obstacles[j].type})"
+                if not c > 0:
+                    why = f"lies inside {o}"
+                else:  # infeasible for the safety layer and the check
+                    why = (
+                        f"is {c:.3g} m from the solid of {o}, closer than "
+                        f"limits.min_clearance = {s.limits.min_clearance:g} m"
+                    )
+                raise ScenarioError(f"{at} {_fmt(pts[i])} {why}", _f(where[i], what, s))
+    # Goals before starts: a follower's start defaults to its slot, so two equal slots would
+    # otherwise be reported as equal starts.
+    d, i, j = closest_pair(setup.goals)
+    md = s.limits.min_distance
+    if d < md and md > p.rho_rep:  # (else the rho_rep check below covers it)
+        kind = "formation slots" if s.leader is not None else "goals"
+        how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
+        raise ScenarioError(
+            f"{kind} of {where[i]} and {where[j]} {how}, closer than "
+            f"limits.min_distance = {md:g} m",
+            _f(where[j], "goal" if s.leader is None else "l", s),
+        )
+    if d < p.rho_rep:
+        kind = "formation slots" if s.leader is not None else "goals"
+        how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
+        raise ScenarioError(
+            f"{kind} of {where[i]} and {where[j]} {how}, closer than "
+            f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
+            _f(where[j], "goal" if s.leader is None else "l", s),
+        )
+    d, i, j = closest_pair(setup.starts)
+    if d < SAME_POINT:
+        raise ScenarioError(
+            f"starts at the same point as {where[i]} ({_fmt(setup.starts[i])}); drones need "
+            f"distinct starts",
+            _f(where[j], "start", s),
+        )
+    if d < md:  # (infeasible for the layer and the check)
+        raise ScenarioError(
+            f"starts {d:.3g} m from {where[i]}'s start, closer than limits.min_distance = {md:g} m",
+            _f(where[j], "start", s),
+        )
+
+
+def _f(where: str, what: str, s: Scenario) -> str:
+    # A follower's goal is its slot (l, alpha, beta); a defaulted start is its slot too.
+    if where.startswith("followers") and what == "goal":
+        return f"{where}.l"
+    if where.startswith("followers") and what == "start":
+        idx = int(where[len("followers[") : -1])
+        if s.followers[idx].start is None:
+            return f"{where}.l"
+    return f"{where}.{what}"
+
+
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"

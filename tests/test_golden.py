@@ -1,0 +1,19 @@
+"""What a user sees stays the same to the last digit (tests/golden.py lists the outputs).
+
+The recorded outputs were produced before the package was laid out in stages; any change to a
+figure here is a change in behaviour and must be recorded on purpose (``python tests/golden.py``).
+"""
+
+import json
+
+import pytest
+
+from golden import GOLDEN, produce
+
+
+@pytest.mark.slow
+def test_golden_outputs_are_unchanged(tmp_path):
+    got = produce(tmp_path)
+    for key, value in got.items():
+        want = json.loads((GOLDEN / f"{key}.json").read_text())
+        assert json.loads(json.dumps(value)) == want, key
