@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from skyform.core.timed import TimedShow, scaled_progress
 from skyform.core.types import Progress
@@ -25,6 +26,9 @@ from skyform.flight.metrics import FLIGHT_KEYS, flight_metrics
 from skyform.flight.retime import MAX_DRONES, time_grouped
 from skyform.safety.check import SafetyReport, check_show
 from skyform.scenario.model import Limits
+
+if TYPE_CHECKING:
+    from skyform.apf.result import PlanResult
 
 DEFAULT_RATE_HZ = 5.0
 DEFAULT_FIT_TOLERANCE_M = 0.05
@@ -38,7 +42,7 @@ class PipelineError(ValueError):
 class Flight:
     """What the pipeline made: the plan, the show that flies, its check and the limits used."""
 
-    result: object  # PlanResult
+    result: PlanResult
     show: TimedShow
     report: SafetyReport
     limits: Limits

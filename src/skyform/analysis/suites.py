@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -277,7 +277,23 @@ def large_formation(
     }
 
 
-SHOW_10K = {"n": 10_000, "n_obstacles": 20, "seed": 0, "spacing": 3.2, "max_iterations": 4000}
+class LargeFormationArgs(TypedDict):
+    """Keyword arguments of :func:`large_formation` (as in :data:`SHOW_10K`)."""
+
+    n: int
+    n_obstacles: int
+    seed: int
+    spacing: float
+    max_iterations: int
+
+
+SHOW_10K: LargeFormationArgs = {
+    "n": 10_000,
+    "n_obstacles": 20,
+    "seed": 0,
+    "spacing": 3.2,
+    "max_iterations": 4000,
+}
 """The built-in ``show-10k``: (4000 + 1) frames x 10,000 drones x 24 bytes = 0.96 GB of
 trajectory at most (a run that stops early touches only the frames it fills)."""
 

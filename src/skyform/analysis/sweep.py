@@ -141,6 +141,7 @@ class Range(_Spec):
             if self.num == 1:
                 return [self.start]
             return [float(v) for v in np.linspace(self.start, self.stop, self.num)]
+        assert self.step is not None  # _one: exactly one of num and step
         k = math.floor((self.stop - self.start) / self.step + 1e-9)
         return [round(self.start + i * self.step, 12) for i in range(k + 1)]
 
@@ -168,7 +169,7 @@ class SweepSpec(_Spec):
     def _axes(cls, axes: Any) -> Any:
         if not isinstance(axes, dict):
             return axes  # pydantic says it must be a mapping
-        out = {}
+        out: dict[str, Range | list[Any]] = {}
         for key, vals in axes.items():
             where = f"axes.{key}"
             if isinstance(vals, dict):
@@ -340,7 +341,7 @@ def points(spec: SweepSpec) -> list[Point]:
     """Every (method, axis values), methods outermost, axes in the file's order."""
     axes = spec.axis_values()
     combos = list(itertools.product(*axes.values())) if axes else [()]
-    out = []
+    out: list[Point] = []
     for m in spec.methods:
         for combo in combos:
             out.append(Point(len(out), m, dict(zip(axes, combo, strict=True))))

@@ -134,8 +134,12 @@ def field_terms(
     params, p, g, obs, prm, sw = _inputs(positions, goals, obstacles, params, method)
     goal_scaled = bool(sw[0])
     pairs, dist = pairs_within(p, params.rho_rep)
-    t = _terms(p, g, *obs.table, prm, goal_scaled, pairs, dist)
-    return FieldTerms(*t, pairs, dist)
+    rho_g, grad_g, u_att, f_att, rho, grad, u_obs, f_obs, u_rep, f_rep = _terms(
+        p, g, *obs.table, prm, goal_scaled, pairs, dist
+    )
+    return FieldTerms(
+        rho_g, grad_g, u_att, f_att, rho, grad, u_obs, f_obs, u_rep, f_rep, pairs, dist
+    )
 
 
 def field(

@@ -153,11 +153,12 @@ class MinimaState:
         rows = self._merged_rows(iterations, trajectory, ball)
         out = []
         for it, drone, typ, esc, dur, det, r in rows:
+            px, py, pz = self.ev_pos[r]
             out.append(
                 Event(
                     iteration=it,
                     drone=drone,
-                    position=tuple(float(v) for v in self.ev_pos[r]),
+                    position=(float(px), float(py), float(pz)),
                     type=typ,
                     obstacles=tuple(int(j) for j in np.nonzero(self.ev_obs[r])[0]),
                     escape=escape_name(esc),

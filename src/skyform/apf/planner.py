@@ -244,6 +244,7 @@ class Planner:
         det[:] = False
         self._counters[4] = 0
         sg = self.subgoal
+        assert sg is not None  # called only with the sub-goal escape on (see _run)
         before = [i for i in sg.path if not self._is_leader[i]]
         sg.update(self.p, self.goals, np.fromiter(sg.path, np.int64, len(sg.path)), flagged)
         moved = set(before) | {i for i in sg.path if not self._is_leader[i]}

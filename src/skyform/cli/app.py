@@ -30,7 +30,6 @@ from skyform.cli.options import (  # fmt: skip
     ToleranceOpt,
     WorkersOpt,
     limit_options,
-    opt,
 )
 from skyform.io.atomic import OutputError, check_result_target
 from skyform.pipeline import PipelineError, with_switches
@@ -273,10 +272,17 @@ def scenarios() -> None:
 @app.command()
 def plot(
     result_dir: ResultArg,
-    out_dir: opt(Path | None, "--out", "-o", help="folder for the PNGs (default RESULT/plots)") = None,  # noqa: E501
-    min_distance: opt(float | None, "--min-distance", min=0.0, help="limit drawn [m]") = None,
-    max_paths: opt(int, "--max-paths", min=1, help="draw at most this many paths") = 300,
-) -> None:  # fmt: skip
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="folder for the PNGs (default RESULT/plots)"),
+    ] = None,
+    min_distance: Annotated[
+        float | None, typer.Option("--min-distance", min=0.0, help="limit drawn [m]")
+    ] = None,
+    max_paths: Annotated[
+        int, typer.Option("--max-paths", min=1, help="draw at most this many paths")
+    ] = 300,
+) -> None:
     """Write PNG pictures: 3D view, top view, distance to goal, minimum separation."""
     from skyform.io.results import load_result
     from skyform.viz import plot_result
@@ -294,12 +300,16 @@ def plot(
 @app.command()
 def animate(
     result_dir: ResultArg,
-    out: opt(Path | None, "--out", "-o", help="the GIF (default RESULT/show.gif)") = None,
-    fps: opt(int, "--fps", min=1, max=50, help="frames per second") = 10,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="the GIF (default RESULT/show.gif)")
+    ] = None,
+    fps: Annotated[int, typer.Option("--fps", min=1, max=50, help="frames per second")] = 10,
     max_frames: FramesOpt = 150,
     max_drones: DronesOpt = 3000,
-    mp4: opt(bool, "--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed") = True,
-) -> None:  # fmt: skip
+    mp4: Annotated[
+        bool, typer.Option("--mp4/--no-mp4", help="also write an MP4 where ffmpeg is installed")
+    ] = True,
+) -> None:
     """Write an animated GIF of the timed show (and an MP4 where ffmpeg is installed)."""
     from skyform.io.results import load_result
     from skyform.pipeline import time_plan
@@ -324,12 +334,16 @@ def animate(
 @app.command()
 def view(
     result_dir: ResultArg,
-    out: opt(Path | None, "--out", "-o", help="the HTML page (default RESULT/show.html)") = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="the HTML page (default RESULT/show.html)")
+    ] = None,
     min_distance: MinDistanceOpt = None,
     max_altitude: MaxAltitudeOpt = None,
-    max_frames: opt(int, "--max-frames", min=2, max=2000, help="at most this many frames") = 120,
+    max_frames: Annotated[
+        int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
+    ] = 120,
     max_drones: DronesOpt = 1000,
-) -> None:  # fmt: skip
+) -> None:
     """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
     from skyform import pipeline
 

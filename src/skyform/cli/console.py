@@ -7,8 +7,12 @@ import signal
 import sys
 import threading
 import time
+from typing import TYPE_CHECKING, cast
 
 from rich.console import Console
+
+if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
 
 err = Console(stderr=True)
 
@@ -18,8 +22,8 @@ class LazyProgress:
 
     def __init__(self, label: str, delay: float = 1.0):
         self.label, self.delay, self.t0 = label, delay, time.perf_counter()
-        self.bar = None
-        self.task = None
+        self.bar: Progress | None = None
+        self.task: TaskID | None = None
 
     def __call__(self, done: int, total: int, extra: int | None = None) -> None:
         if self.bar is None:
@@ -40,6 +44,7 @@ class LazyProgress:
             )
             self.bar.start()
             self.task = self.bar.add_task(self.label, total=total, extra="")
+        assert self.task is not None  # added with the bar, just above
         label = f"arrived {extra}" if extra is not None else ""
         self.bar.update(self.task, completed=done, total=total, extra=label)
 
@@ -79,11 +84,12 @@ def _interrupt_in(e: BaseException) -> Interrupted | None:
     numba loads a compiled function (its unpickling runs Python code, our handler raises there)
     reaches us wrapped in a ``SystemError``."""
     seen = set()
-    while e is not None and id(e) not in seen:
-        if isinstance(e, Interrupted):
-            return e
-        seen.add(id(e))
-        e = e.__cause__ or e.__context__
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, Interrupted):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
     return None
 
 
@@ -106,8 +112,9 @@ def run_guarded(app, args: list[str], errors: tuple[type[BaseException], ...]) -
     from skyform.scenario.errors import one_line
 
     # typer >= 0.24 vendors its own click; reach its exception classes through typer's names.
-    _UsageError = typer.BadParameter.__mro__[1]
-    _ClickException = _UsageError.__mro__[1]
+    # Both derive from the public typer.TyperException (which has format_message).
+    _UsageError = cast("type[typer.TyperException]", typer.BadParameter.__mro__[1])
+    _ClickException = cast("type[typer.TyperException]", _UsageError.__mro__[1])
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in _STOPS:
@@ -119,7 +126,8 @@ def run_guarded(app, args: list[str], errors: tuple[type[BaseException], ...]) -
         sys.exit(2)
     except _UsageError as e:
         msg = e.format_message().replace("\n", " ")
-        cmd = e.ctx.command_path if getattr(e, "ctx", None) else "skyform"
+        ctx = getattr(e, "ctx", None)  # a click Context, or None
+        cmd = ctx.command_path if ctx else "skyform"
         print(f"{cmd}: error: {msg}", file=sys.stderr)
         sys.exit(2)
     except _ClickException as e:

@@ -33,16 +33,35 @@ SchedulerOpt = Annotated[
 ResultArg = Annotated[Path, typer.Argument(help="a result folder written by skyform run --out")]
 
 
-def _limit(opt: str, what: str):
-    return Annotated[float | None, typer.Option(opt, help=f"{what} (default: the scenario's)")]
-
-
-MinDistanceOpt = _limit("--min-distance", "smallest drone-drone distance [m]")
-MinClearanceOpt = _limit("--min-clearance", "smallest distance to an obstacle's solid [m]")
-MaxAltitudeOpt = _limit("--max-altitude", "highest Z [m]")
-MaxSpeedXYOpt = _limit("--max-speed-xy", "horizontal speed [m/s]")
-MaxSpeedZOpt = _limit("--max-speed-z", "vertical speed [m/s]")
-MaxAccelerationOpt = _limit("--max-acceleration", "acceleration [m/s^2]")
+# the limits, spelled out (not made by a function) so that type checkers read them as types
+MinDistanceOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--min-distance", help="smallest drone-drone distance [m] (default: the scenario's)"
+    ),
+]
+MinClearanceOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--min-clearance",
+        help="smallest distance to an obstacle's solid [m] (default: the scenario's)",
+    ),
+]
+MaxAltitudeOpt = Annotated[
+    float | None, typer.Option("--max-altitude", help="highest Z [m] (default: the scenario's)")
+]
+MaxSpeedXYOpt = Annotated[
+    float | None,
+    typer.Option("--max-speed-xy", help="horizontal speed [m/s] (default: the scenario's)"),
+]
+MaxSpeedZOpt = Annotated[
+    float | None,
+    typer.Option("--max-speed-z", help="vertical speed [m/s] (default: the scenario's)"),
+]
+MaxAccelerationOpt = Annotated[
+    float | None,
+    typer.Option("--max-acceleration", help="acceleration [m/s^2] (default: the scenario's)"),
+]
 RateOpt = Annotated[float, typer.Option("--rate", help="samples per second of the timed show")]
 ToleranceOpt = Annotated[
     float,
@@ -54,10 +73,12 @@ def opt(kind, *names: str, **kw):
     return Annotated[kind, typer.Option(*names, **kw)]
 
 
-# fmt: off
-FramesOpt = opt(int, "--max-frames", min=2, max=5000, help="at most this many frames")
-DronesOpt = opt(int, "--max-drones", min=1, help="draw at most this many drones")
-# fmt: on
+FramesOpt = Annotated[
+    int, typer.Option("--max-frames", min=2, max=5000, help="at most this many frames")
+]
+DronesOpt = Annotated[
+    int, typer.Option("--max-drones", min=1, help="draw at most this many drones")
+]
 
 
 # The option of each limit, for error messages that name what the user typed.

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba.extending import register_jitable
 from scipy.linalg import solve_banded
 from scipy.ndimage import gaussian_filter1d
 
@@ -80,8 +81,10 @@ def spline_velocities(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
     return v
 
 
+@register_jitable
 def hermite(pa, pb, va, vb, h, u):
-    """Position on the cubic piece at parameter ``u`` in [0, 1] (broadcasting) [m]."""
+    """Position on the cubic piece at parameter ``u`` in [0, 1] (broadcasting) [m]; plain numpy
+    from Python, and callable from compiled code (numba's ``register_jitable``)."""
     u2 = u * u
     u3 = u2 * u
     return (

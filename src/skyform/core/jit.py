@@ -16,12 +16,14 @@ import hashlib
 import os
 import tempfile
 from pathlib import Path
+from typing import Literal
 
 import numba
 from numba.core import config
 
 SOURCES = (
     "core/jit.py",
+    "core/curve.py",
     "geometry/obstacles.py",
     "geometry/neighbours.py",
     "safety/layer.py",
@@ -77,13 +79,15 @@ def njit(fn=None, *, inline: bool = False):
     if fn is None:
         return functools.partial(njit, inline=inline)
     d = cache_dir()
-    old = config.CACHE_DIR
+    # numba's config module makes its settings with globals() (one per NUMBA_* variable), so
+    # its stubs list none of them
+    old = config.CACHE_DIR  # type: ignore[attr-defined]
     if d:
-        config.CACHE_DIR = d
+        config.CACHE_DIR = d  # type: ignore[attr-defined]
     try:
-        inl = "always" if inline else "never"
+        inl: Literal["always", "never"] = "always" if inline else "never"
         # error_model="numpy": x / 0 gives inf or nan as in numpy (every division the kernels
         # rely on is guarded); the default "python" model checks every division for zero
         return numba.njit(cache=True, error_model="numpy", inline=inl)(fn)
     finally:
-        config.CACHE_DIR = old
+        config.CACHE_DIR = old  # type: ignore[attr-defined]

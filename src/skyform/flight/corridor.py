@@ -82,7 +82,7 @@ def corridor_radii(
             pts = raw[f0:f1].reshape(-1, 3)
             cheap = np.hypot(pts[:, 0:1] - obstacles.x, pts[:, 1:2] - obstacles.y) - obstacles.r
             near = np.nonzero((cheap < r_max + min_clearance + margin + 1.0).any(axis=1))[0]
-            c = np.full(pts.shape[0], np.inf)
+            c: np.ndarray = np.full(pts.shape[0], np.inf)
             if near.size:
                 c[near] = clearance(pts[near], obstacles).min(axis=1)
             c = c.reshape(f1 - f0, n)

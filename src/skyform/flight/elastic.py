@@ -40,6 +40,7 @@ gives ref, which is valid), so what is returned always passes the verification.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.spatial import KDTree
@@ -389,7 +390,7 @@ def relax(
     ref = np.ascontiguousarray(frames, dtype=np.float64)
     q = ref.copy()
     f, n, _ = q.shape
-    stats = {"relaxed": 0, "put_back": 0, "repair_rounds": 0}
+    stats: dict[str, Any] = {"relaxed": 0, "put_back": 0, "repair_rounds": 0}
     if f < 3 or n == 0:
         return q, stats
     obs = ObstacleArrays.of(obstacles if obstacles is not None else [])

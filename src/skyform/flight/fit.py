@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from skyform.core import curve
+from skyform.core.curve import hermite
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
 
@@ -55,18 +56,6 @@ def _limits_ok(p, v, t, a: int, b: int, limits) -> bool:
 
 
 @njit
-def _herm(pa, pb, va, vb, h, u):
-    u2 = u * u
-    u3 = u2 * u
-    return (
-        (2 * u3 - 3 * u2 + 1) * pa
-        + (u3 - 2 * u2 + u) * h * va
-        + (-2 * u3 + 3 * u2) * pb
-        + (u3 - u2) * h * vb
-    )
-
-
-@njit
 def _within(p, v, t, a, b, tol):
     """Every drone's piece a -> b within ``tol`` of the timed curve at the samples a..b and at
     the quarter points of every timed piece between them (stops at the first that is not)."""
@@ -85,12 +74,13 @@ def _within(p, v, t, a, b, tol):
                 uu = (tr - t[a]) / h
                 d2 = 0.0
                 for c in range(3):
-                    f = _herm(p[a, i, c], p[b, i, c], v[a, i, c], v[b, i, c], h, uu)
+                    f = hermite(p[a, i, c], p[b, i, c], v[a, i, c], v[b, i, c], h, uu)
                     if q == 0:
                         ref = p[r, i, c]
                     else:
                         hr = t[r + 1] - t[r]
-                        ref = _herm(p[r, i, c], p[r + 1, i, c], v[r, i, c], v[r + 1, i, c], hr, uq)
+                        pr, vr = p[r, i, c], v[r, i, c]
+                        ref = hermite(pr, p[r + 1, i, c], vr, v[r + 1, i, c], hr, uq)
                     d2 += (f - ref) * (f - ref)
                 if np.sqrt(d2) > tol:
                     return False

@@ -57,7 +57,9 @@ PER_DRONE_MAX = 500  # up to this many drones the profile keeps every drone's ow
 # and speed per segment (the transition bound of speed_profile); above, the largest over drones
 
 
-def _knot_bounds(q: np.ndarray, m: np.ndarray, per_drone: bool | None = None):
+def _knot_bounds(
+    q: np.ndarray, m: np.ndarray, per_drone: bool | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per iteration segment, over all drones: the largest |dP/ds| horizontally, vertically and in
     3D (bounds from the control points), and the largest |d2P/ds2| (exact: it is linear). With
     ``per_drone`` (default: up to PER_DRONE_MAX drones) the 3D |dP/ds| and |d2P/ds2| are

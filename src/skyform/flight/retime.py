@@ -306,6 +306,7 @@ def time_grouped(
     # corridor smoothing; the shortest of those that fail least
     best = _best_synchronous(result, lim, rate_hz, progress, smooth_m, frames)
     if held is not None:
+        assert sc_stats is not None  # held is made only with the shortcuts, which set sc_stats
         # the formation-holding shortcuts, where they cost at most FORMATION_COST of the show
         alt = _best_synchronous(
             result, lim, rate_hz, progress, smooth_m, held[0], best[4] if HELD_ONE else None
@@ -316,6 +317,7 @@ def time_grouped(
             best, frames, sc_stats = alt, held[0], held[1]
         sc_stats = {**sc_stats, "formation_held": keep, "formation_cost": round(cost, 4)}
     if elastic and unrelaxed is not None and best[0][:2] != (False, 0):
+        assert sc_stats is not None  # unrelaxed is made only with the shortcuts, as sc_stats
         # a relaxed show that fails a check: the shortcuts as they are, where they fail less
         alt = _best_synchronous(result, lim, rate_hz, progress, smooth_m, unrelaxed)
         if alt[0] < best[0]:

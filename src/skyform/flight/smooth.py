@@ -208,7 +208,8 @@ class _Recheck:
                 new = _block_worse(q, raw, f0, f1, mv, cd, tol, guard, off)
             parts = [x for x in (old, new) if x is not None and x[0].size]
             if parts:
-                self.hits[blk] = tuple(np.concatenate(a) for a in zip(*parts, strict=True))
+                hf, hi, hj = (np.concatenate(a) for a in zip(*parts, strict=True))
+                self.hits[blk] = (hf, hi, hj)
             if progress is not None and c % 20 == 0:
                 progress(c, todo.size)
 

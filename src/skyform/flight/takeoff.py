@@ -49,6 +49,7 @@ and ``landing``. The safety check then covers the whole flight, ground to ground
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.spatial import KDTree
@@ -432,7 +433,8 @@ def with_takeoff_and_landing(
 
     labels = np.arange(n) if n <= MAX_DRONES else np.zeros(n, dtype=np.intp)
     one = np.zeros(n, dtype=np.intp)
-    up, takeoff_how = None, "climb, then level to the first position"
+    up = None
+    takeoff_how: str | dict[str, Any] = "climb, then level to the first position"
     grid = None  # the takeoff grid of a CAPT takeoff (nodes column by column, rows)
     capt_land = (None, "not tried")
     if n > MAX_DRONES:
@@ -479,6 +481,7 @@ def with_takeoff_and_landing(
         ]  # fmt: skip
         down = concat(phases, [0.0, 0.0])
         spots, land_grid = homes, on_grid
+        assert isinstance(how, dict)  # return_home_legs gave legs, and with them its dict
         landing = {"to": "home", **how}
     elif n > MAX_DRONES and (capt_land := _capt_landing(last, result, limits, grid))[0] is not None:
         spots, landing = capt_land

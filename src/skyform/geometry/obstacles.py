@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -84,7 +84,7 @@ class Cylinder:
     y: float
     radius: float
     height: float
-    kind: ClassVar[str] = "cylinder"
+    kind: ClassVar[Literal["cylinder"]] = "cylinder"
 
     def __post_init__(self) -> None:
         _check_round(self)
@@ -105,7 +105,7 @@ class Cone:
     y: float
     radius: float
     height: float
-    kind: ClassVar[str] = "cone"
+    kind: ClassVar[Literal["cone"]] = "cone"
 
     def __post_init__(self) -> None:
         _check_round(self)
@@ -160,7 +160,7 @@ class Prism:
 
     vertices: tuple[tuple[float, float], ...]
     height: float
-    kind: ClassVar[str] = "prism"
+    kind: ClassVar[Literal["prism"]] = "prism"
     _circle: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -284,6 +284,12 @@ class ObstacleArrays:
     def m(self) -> int:
         return int(self.x.shape[0])
 
+    def _packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(kind, v0, nv, poly): each an array once :meth:`__post_init__` has run."""
+        kind, v0, nv, poly = self.kind, self.v0, self.nv, self.poly
+        assert kind is not None and v0 is not None and nv is not None and poly is not None
+        return kind, v0, nv, poly
+
     @property
     def has_prism(self) -> bool:
         return bool(np.any(self.kind == PRISM))
@@ -294,32 +300,35 @@ class ObstacleArrays:
         every compiled kernel takes."""
         t = getattr(self, "_table", None)
         if t is None:
-            ints = np.ascontiguousarray(np.stack([self.kind, self.v0, self.nv], axis=1), np.int64)
+            kind, v0, nv, poly = self._packed()
+            ints = np.ascontiguousarray(np.stack([kind, v0, nv], axis=1), np.int64)
             ints = ints.reshape(self.m, 3)
             flt = np.ascontiguousarray(np.stack([self.x, self.y, self.r, self.h], axis=1))
             flt = flt.reshape(self.m, 4).astype(np.float64)
-            t = (ints, flt, np.ascontiguousarray(self.poly, dtype=np.float64).reshape(-1, 4))
+            t = (ints, flt, np.ascontiguousarray(poly, dtype=np.float64).reshape(-1, 4))
             object.__setattr__(self, "_table", t)
         return t
 
     def subset(self, j) -> ObstacleArrays:
         """The obstacles ``j`` (an index array or slice) alone."""
         idx = np.arange(self.m)[j]
-        parts = [self.poly[self.v0[i] : self.v0[i] + self.nv[i]] for i in idx]
-        nv = self.nv[idx]
+        kind, v0_all, nv_all, poly_all = self._packed()
+        parts = [poly_all[v0_all[i] : v0_all[i] + nv_all[i]] for i in idx]
+        nv = nv_all[idx]
         v0 = np.concatenate([[0], np.cumsum(nv)[:-1]]).astype(np.int64) if idx.size else nv
         poly = np.vstack(parts) if parts else np.zeros((0, 4))
         shapes = tuple(self.shapes[i] for i in idx) if self.shapes else ()
         return ObstacleArrays(
             self.x[idx], self.y[idx], self.r[idx], self.h[idx], self.cone[idx],
-            self.kind[idx], v0, nv.copy(), poly, shapes,
+            kind[idx], v0, nv.copy(), poly, shapes,
         )  # fmt: skip
 
     def mesh(self, j: int, sides: int = 48) -> tuple[np.ndarray, np.ndarray]:
         """Closed triangle mesh of obstacle ``j``: vertices (v, 3), faces (f, 3)."""
-        k = int(self.kind[j])
+        kind, v0, nv, poly = self._packed()
+        k = int(kind[j])
         if k == PRISM:
-            v = self.poly[self.v0[j] : self.v0[j] + self.nv[j], :2]
+            v = poly[v0[j] : v0[j] + nv[j], :2]
             return Prism(tuple(map(tuple, v)), float(self.h[j])).mesh()
         return round_mesh(
             float(self.x[j]), float(self.y[j]), float(self.r[j]), float(self.h[j]), k == CONE, sides

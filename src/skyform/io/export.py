@@ -337,6 +337,7 @@ def write_csv_zip(
     times = np.asarray(show.times, dtype=np.float64)
     resample = rate_hz is not None and show.duration > 0
     if resample:
+        assert rate_hz is not None  # resample needs a rate
         k = math.ceil(show.duration * rate_hz - 1e-9)
         times = np.append(np.arange(k, dtype=np.float64) / rate_hz, show.duration)
         times = np.unique(np.round(times, 9))

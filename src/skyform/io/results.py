@@ -77,7 +77,8 @@ def save_result(result: PlanResult, out: str | Path) -> Path:
     with atomic_dir(out) as tmp:
         np.savez(
             tmp / "trajectory.npz",
-            **{k: np.asarray(getattr(result, k)) for k in NPZ_KEYS},
+            # numpy's stubs: an unpacked dict of arrays might also fill allow_pickle (a bool)
+            **{k: np.asarray(getattr(result, k)) for k in NPZ_KEYS},  # type: ignore[arg-type]
             goals=result.goals,
         )
         (tmp / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
@@ -206,9 +207,9 @@ def load_result(folder: str | Path, plan_safety: bool = True) -> PlanResult:
     try:
         events = _read_events(folder / "events.csv")
         frames = arrays["trajectory"].shape[0]
-        for e in events:
-            if not (0 <= e.drone < n and 0 <= e.iteration < frames):
-                raise ValueError(f"event at iteration {e.iteration} of drone {e.drone}")
+        for ev in events:
+            if not (0 <= ev.drone < n and 0 <= ev.iteration < frames):
+                raise ValueError(f"event at iteration {ev.iteration} of drone {ev.drone}")
     except (ValueError, KeyError, TypeError, AttributeError, csv.Error, OSError) as e:
         raise ScenarioError(f"events.csv: unreadable ({e})", source=src) from None
     traj = np.asarray(arrays["trajectory"], dtype=np.float64)

@@ -298,7 +298,7 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
     every pair whose bound can be at most the search threshold, so the verdict and the reported
     minimum are the same (docs/method.md, "Safety check").
     """
-    rows = []  # violations
+    rows: list[tuple[np.ndarray, ...]] = []  # violations
     best = (math.inf, -1, -1, 0.0)
     if pc.n < 2:
         return rows, best
@@ -546,7 +546,7 @@ def check_show(
         "acceleration": (lim.max_acceleration, "max", "m/s^2"),
     }
     worst = {k: (-math.inf if v[1] == "max" else math.inf, -1, 0.0) for k, v in spec.items()}
-    rows = {k: [] for k in spec}
+    rows: dict[str, list[tuple[np.ndarray, ...]]] = {k: [] for k in spec}
     cl_rows = []
     cl_best = (math.inf, -1, -1, 0.0)
     for s0 in range(0, segs, per):
@@ -567,9 +567,11 @@ def check_show(
             limit, kind, _ = spec[name]
             flat = int(np.argmax(val) if kind == "max" else np.argmin(val))
             r, c = divmod(flat, n)
-            v = float(val[r, c])
-            if (kind == "max" and v > worst[name][0]) or (kind == "min" and v < worst[name][0]):
-                worst[name] = (v, c, float(mid_t[r, c]))
+            extreme = float(val[r, c])
+            if (kind == "max" and extreme > worst[name][0]) or (
+                kind == "min" and extreme < worst[name][0]
+            ):
+                worst[name] = (extreme, c, float(mid_t[r, c]))
             bad = val > limit if kind == "max" else val < limit
             if bad.any():
                 rr, cc = np.nonzero(bad)
@@ -622,8 +624,8 @@ def check_show(
         checks.append(Check("separation", True, None, lim.min_distance, "m", "min", note=note))
     # clearance
     if cl_rows:
-        d, o, sg, val, tm = (np.concatenate(c) for c in zip(*cl_rows, strict=True))
-        v = _group("clearance", np.stack([d, o], axis=1), sg, val, tm, pc, names, "min", 1)
+        d, ob, sg, val, tm = (np.concatenate(c) for c in zip(*cl_rows, strict=True))
+        v = _group("clearance", np.stack([d, ob], axis=1), sg, val, tm, pc, names, "min", 1)
     else:
         v = []
     violations += v

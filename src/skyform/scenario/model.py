@@ -6,6 +6,7 @@ A scenario is either a formation (``leader`` + ``followers``) or a set of indepe
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
@@ -132,8 +133,11 @@ class ObstacleSpec(_Model):
         return self
 
     def to_obstacle(self) -> Obstacle:
+        # _shape_keys made sure a prism has its vertices and a round solid its x, y and radius
         if self.type == "prism":
+            assert self.vertices is not None
             return Prism(tuple(self.vertices), self.height)
+        assert self.x is not None and self.y is not None and self.radius is not None
         cls = Cylinder if self.type == "cylinder" else Cone
         return cls(self.x, self.y, self.radius, self.height)
 
@@ -268,6 +272,7 @@ DEFAULT_COLOR = "#ffffff"
 
 
 def _setup(s: Scenario) -> Setup:
+    specs: Sequence[LeaderSpec | FollowerSpec | DroneSpec]
     if s.leader is not None:
         lead = np.array(s.leader.goal, dtype=np.float64)
         off = np.vstack([np.zeros((1, 3)), _offsets(s.followers)])

@@ -211,17 +211,17 @@ def _where(i: int, name: str | None) -> str:
 def _strip_tags(err: ValidationError) -> ValidationError:
     """The error with the discriminator's tag removed from locations
     (``scenes.0.formation.ring.radius`` -> ``scenes.0.formation.radius``)."""
-    out = []
+    out: list[InitErrorDetails] = []
     for e in err.errors(include_url=False):
         loc = list(e["loc"])
         for k in range(len(loc) - 1):
             if loc[k] == "formation" and loc[k + 1] in SHAPES:
                 del loc[k + 1]
                 break
-        d: dict = {"type": e["type"], "loc": tuple(loc), "input": e.get("input")}
+        d = InitErrorDetails(type=e["type"], loc=tuple(loc), input=e.get("input"))
         if e.get("ctx"):
             d["ctx"] = e["ctx"]
-        out.append(InitErrorDetails(**d))
+        out.append(d)
     try:
         return ValidationError.from_exception_data(err.title, out)
     except (TypeError, KeyError, ValueError):  # a custom error type pydantic cannot rebuild
@@ -314,6 +314,7 @@ def _homes(spec: ShowSpec) -> tuple[np.ndarray, str]:
         xy = np.asarray(h.points, dtype=np.float64).reshape(-1, 2)
         return np.column_stack([xy, np.zeros(n)]), "homes.points"
     g = h.grid
+    assert g is not None  # exactly one of grid and points, and points returned above
     cols = g.columns or math.ceil(math.sqrt(n))
     pts = shapes.grid_points((g.origin[0], g.origin[1], 0.0), n, g.spacing, cols, "xy")
     return pts, "homes.grid"

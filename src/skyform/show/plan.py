@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from typing import Any
 
 import numpy as np
 
@@ -208,7 +209,8 @@ def plan_show(show: Show, progress=None):
     for sc in show.scenes:
         rec: dict = {"kind": "formation" if sc.points is not None else "fly_to", "name": sc.name}
         if sc.points is not None:
-            x = assign(b.pos, sc.points, info=(ainfo := {}))
+            ainfo: dict[str, Any] = {}
+            x = assign(b.pos, sc.points, info=ainfo)
             active = x >= 0
             target = show.standby.copy()
             target[active] = sc.points[x[active]]
@@ -231,6 +233,7 @@ def plan_show(show: Show, progress=None):
                 b.colors[active] = np.array(
                     [int(sc.color[k : k + 2], 16) for k in (1, 3, 5)], dtype=np.uint8
                 )
+            assert sc.target is not None  # a scene without points is a fly_to, to its target
             rec.update(b.fly(active, sc.target))
             rec.update(points=int(active.sum()), parked=int(n - active.sum()))
         rec.update(hold_s=float(sc.hold_s), colors=_hexes(b.colors))

@@ -160,7 +160,8 @@ def text_points(text: str, center, height: float, count: int, plane: str) -> np.
             font = ImageFont.load_default()
         probe = ImageDraw.Draw(Image.new("L", (1, 1)))
         left, top, right, bottom = probe.textbbox((0, 0), text, font=font)
-        w, h = max(1, right - left), max(1, bottom - top)
+        # ints at run time (pillow's stubs say float); Image.new takes ints only
+        w, h = max(1, int(right - left)), max(1, int(bottom - top))
         img = Image.new("L", (w + 4, h + 4), 0)
         ImageDraw.Draw(img).text((2 - left, 2 - top), text, fill=255, font=font)
         a = np.asarray(img)

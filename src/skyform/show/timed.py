@@ -145,8 +145,8 @@ def scene_worst(show, obstacles) -> list[dict]:
         if name == "show":
             continue
         s = np.nonzero((times >= t0 - 1e-9) & (times <= t1 + 1e-9))[0]
-        best = (math.inf, None, None)
-        cl_best = (math.inf, None, None, None)
+        best: tuple[float, float | None, tuple[str, str] | None] = (math.inf, None, None)
+        cl_best: tuple[float, float | None, str | None, int | None] = (math.inf, None, None, None)
         step = max(1, s.size // 400)  # at most ~400 samples per scene
         for k in s[::step]:
             d, j = KDTree(pos[k]).query(pos[k], k=2)

@@ -12,6 +12,7 @@ approach is at least ``min_distance + margin`` and every point of every segment 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.spatial import KDTree
@@ -95,7 +96,7 @@ def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_c
     """Whether straight synchronised lines a -> b are safe, and why not (a dict)."""
     pairs, dist, _ = closest_approach(a, b, min_distance + MARGIN)
     cl, which = segment_clearance(a, b, obstacles)
-    out = {
+    out: dict[str, Any] = {
         "min_pair_distance_m": float(dist.min()) if dist.size else None,
         "pairs_too_close": int(pairs.shape[0]),
         "min_clearance_m": float(cl.min()) if np.isfinite(cl).any() else None,

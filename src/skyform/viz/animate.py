@@ -140,10 +140,15 @@ def animate_result(
         trail.set_segments([seg[:, i] for i in range(seg.shape[1])] if k > k0 else [])
         title.set_text(f"{result.scenario.name}: t = {t[k]:.1f} / {fr.duration:.1f} s{fast}{note}")
 
-    writers = [(animation.PillowWriter(fps=fps), out)]
+    # matplotlib's stubs type fps as int; a float is valid (its own Animation.save passes
+    # 1000 / interval), and converting would change the GIF's frame duration
+    writers: list[tuple[animation.AbstractMovieWriter, Path]] = [
+        (animation.PillowWriter(fps=fps), out)  # type: ignore[arg-type]
+    ]
     mp4_path = out.with_suffix(".mp4")
     if mp4 and animation.writers.is_available("ffmpeg"):
-        writers.append((animation.FFMpegWriter(fps=fps, codec="h264"), mp4_path))
+        ffmpeg = animation.FFMpegWriter(fps=fps, codec="h264")  # type: ignore[arg-type]
+        writers.append((ffmpeg, mp4_path))
     with contextlib.ExitStack() as stack:
         targets = [stack.enter_context(atomic_path(p)) for _, p in writers]
         for (w, _), tmp in zip(writers, targets, strict=True):

@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from skyform.geometry.obstacles import Obstacle
 
 EXTRA_HINT = "install the viz extra: pip install 'skyform[viz]'"
 
@@ -156,6 +160,9 @@ class ShapeTag(int):
     (``.shape``, ``.kind``) so that meshes and grids can draw any shape of
     :mod:`skyform.geometry.obstacles` (a prism: its polygon)."""
 
+    shape: Obstacle
+    kind: str
+
     def __new__(cls, shape):
         tag = super().__new__(cls, 1 if shape.kind == "cone" else 0)
         tag.shape = shape
@@ -174,14 +181,14 @@ def _prism_grid(shape):
     return [walls, lid]
 
 
-def obstacle_grid(x, y, r, h, cone: bool, sides: int = 48):
+def obstacle_grid(x, y, r, h, cone: bool | ShapeTag, sides: int = 48):
     """Surfaces of a solid obstacle as (X, Y, Z) grids for a surface plot.
 
     A cylinder gives its side (r at every height up to h) and its lid (a disc at z = h); a cone
     gives its side, narrowing from r at z = 0 to the apex at z = h; a prism (``cone`` a
     :class:`ShapeTag` of one) its walls and lid. Returns a list of grids.
     """
-    if getattr(cone, "kind", None) == "prism":
+    if isinstance(cone, ShapeTag) and cone.kind == "prism":
         return _prism_grid(cone.shape)
     th = np.linspace(0.0, 2.0 * np.pi, sides + 1)
     s = np.linspace(0.0, 1.0, 2 if not cone else 12)
@@ -196,13 +203,13 @@ def obstacle_grid(x, y, r, h, cone: bool, sides: int = 48):
     return [side, lid]
 
 
-def obstacle_mesh(x, y, r, h, cone: bool, sides: int = 48):
+def obstacle_mesh(x, y, r, h, cone: bool | ShapeTag, sides: int = 48):
     """A closed triangle mesh of a solid obstacle: vertices (v, 3) and faces (f, 3) int.
 
     Cylinder: a ring at z = 0 and at z = h, their centres, side quads and both caps.
     Cone: a ring at z = 0, its centre and the apex. Other shapes: their own ``mesh()``.
     """
-    if getattr(cone, "kind", None) not in (None, "cylinder", "cone"):
+    if isinstance(cone, ShapeTag) and cone.kind not in ("cylinder", "cone"):
         return cone.shape.mesh()
     from skyform.geometry.obstacles import round_mesh
 
