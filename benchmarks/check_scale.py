@@ -90,7 +90,9 @@ def result_benchmark(folder: str, export: bool) -> dict:
     done("load", t0)
     lim = res.scenario.limits
     t0 = time.perf_counter()
-    timed = pipeline.time_plan(res, lim, ground=False, fit_tolerance_m=None)
+    timed = pipeline.time_plan(
+        res, lim, timing=pipeline.TimingOptions(ground=False, fit_tolerance_m=None)
+    )
     done("timing", t0)
     t0 = time.perf_counter()
     timed = with_takeoff_and_landing(timed, res, lim)

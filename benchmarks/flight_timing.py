@@ -40,7 +40,7 @@ def _variants(a) -> dict:
     """name -> a function of the plan giving the Flight timed that other way."""
     from skyform.flight import profile as timing
     from skyform.flight import retime
-    from skyform.pipeline import fly
+    from skyform.pipeline import TimingOptions, fly
 
     out = {}
     if a.share is not None:  # another curvature share (profile.CURVE_SHARE), e.g. 0.5 before
@@ -51,9 +51,9 @@ def _variants(a) -> dict:
 
         out["share"] = share
     if a.without_shortcut:  # every planned point flown (no shortcuts, no relaxation)
-        out["unshortcut"] = lambda res: fly(res, shortcut=False)
+        out["unshortcut"] = lambda res: fly(res, timing=TimingOptions(shortcut=False))
     if a.without_elastic:  # the shortcuts without the elastic relaxation
-        out["unelastic"] = lambda res: fly(res, elastic=False)
+        out["unelastic"] = lambda res: fly(res, timing=TimingOptions(elastic=False))
     if a.without_formation:  # the plain shortcuts only (no formation-holding ones)
 
         def unheld(res):

@@ -219,13 +219,13 @@ def test_the_timed_straight_lines_keep_one_common_progress_between_samples(monke
     # (unfitted) takeoff, evaluate each cubic piece at 9 inner points and recover lam per drone
     import skyform.flight.retime
     from skyform.core.curve import hermite, spline_velocities
-    from skyform.pipeline import time_plan
+    from skyform.pipeline import TimingOptions, time_plan
 
     monkeypatch.setattr(skyform.flight.retime, "MAX_DRONES", 8)
     start = _block(3, 3, 3, (0, 0, 10))
     traj = np.stack([line(s, s + np.array([30.0, 0, 0]), 301) for s in start], axis=1)
     res = hand_result(traj, limits={"max_altitude": 17.0})
-    show = time_plan(res, fit_tolerance_m=None)
+    show = time_plan(res, timing=TimingOptions(fit_tolerance_m=None))
     g = show.info["ground"]
     assert g["takeoff"]["by"] == "synchronised straight lines (CAPT)"
     t = show.times

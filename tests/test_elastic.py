@@ -180,11 +180,11 @@ def test_the_relaxed_show_is_shorter_and_passes_check():
     # continuous-time check
     from skyform.analysis.suites import generate
     from skyform.apf.planner import plan
-    from skyform.pipeline import fly
+    from skyform.pipeline import TimingOptions, fly
 
     res = plan(generate("seed-10x5", 0, 2), "improved")
-    plain = fly(res, elastic=False, fit_tolerance_m=None)
-    relaxed = fly(res, fit_tolerance_m=None)
+    plain = fly(res, timing=TimingOptions(elastic=False, fit_tolerance_m=None))
+    relaxed = fly(res, timing=TimingOptions(fit_tolerance_m=None))
     assert relaxed.report.safe and plain.report.safe
     d_plain = plain.report.extra["flight"]["duration_s"]
     d_relaxed = relaxed.report.extra["flight"]["duration_s"]

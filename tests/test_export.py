@@ -181,7 +181,7 @@ def test_keyframe_lights_by_hand():
 
 def test_a_twenty_minute_show_fits_skybrush_size_limit():
     from flight_helpers import hand_result
-    from skyform.pipeline import fly
+    from skyform.pipeline import TimingOptions, fly
 
     # over 20 minutes on circles of 10 m at 1 m/s: 13,500 iterations of 0.1 m (the smoothing
     # may cut the circles a little inside)
@@ -190,13 +190,15 @@ def test_a_twenty_minute_show_fits_skybrush_size_limit():
     path = np.stack([10 * np.cos(ang), 10 * np.sin(ang), 10 + 2 * np.sin(ang / 7)], axis=1)
     lim = {"max_speed_xy": 1.0, "max_speed_z": 1.0, "max_acceleration": 1.0}
     res = hand_result(path[:, None], limits=lim)
-    f = fly(res, shortcut=False)  # every planned point in order (shortcuts fly straight)
+    f = fly(
+        res, timing=TimingOptions(shortcut=False)
+    )  # every planned point in order (shortcuts fly straight)
     assert f.report.safe
     assert f.report.extra["flight"]["duration_s"] >= 1200.0
     size = int(export.check_sizes(f.show).max())
     assert size < export.SKYBRUSH_MAX_TRAJECTORY_BYTES
     # unfitted, one cubic every 0.2 s would not fit: the test can fail
-    unfitted = fly(res, fit_tolerance_m=None, shortcut=False)
+    unfitted = fly(res, timing=TimingOptions(fit_tolerance_m=None, shortcut=False))
     assert export.trajectory_sizes(unfitted.show).max() > export.SKYBRUSH_MAX_TRAJECTORY_BYTES
     with pytest.raises(export.TooLargeError, match=r"drone d0001: trajectory of [\d,]+ bytes"):
         export.check_sizes(unfitted.show)

@@ -29,7 +29,7 @@ from skyform.geometry.obstacles import (
 )
 from skyform.io.export import write_csv_zip, write_skyc
 from skyform.io.results import load_result, save_result
-from skyform.pipeline import Flight, PipelineError, export, fly, time_plan
+from skyform.pipeline import Flight, PipelineError, TimingOptions, export, fly, time_plan
 from skyform.safety.check import SafetyReport, check_show
 from skyform.scenario.errors import ScenarioError
 from skyform.scenario.load import builtin_names, load_scenario
@@ -58,6 +58,7 @@ __all__ = [
     "ScenarioError",
     "Show",
     "TimedShow",
+    "TimingOptions",
     "builtin_names",
     "check_show",
     "clearance",

@@ -16,7 +16,7 @@ three judge and write the same curve:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,6 +32,33 @@ if TYPE_CHECKING:
 
 DEFAULT_RATE_HZ = 5.0
 DEFAULT_FIT_TOLERANCE_M = 0.05
+
+
+@dataclass(frozen=True)
+class TimingOptions:
+    """How a plan is timed into the show that flies (one set for ``time_plan``, ``fly``,
+    ``export`` and ``view``).
+
+    Attributes
+    ----------
+    rate_hz : samples per second of the timed show [1/s], in (0, 100].
+    ground : the show starts and ends on the ground (takeoff and landing,
+        :mod:`skyform.flight.takeoff`).
+    fit_tolerance_m : the curve is refitted with as few cubic segments as this tolerance [m]
+        allows (:func:`skyform.flight.fit.fit_show`); None keeps the timed samples.
+    shortcut : a plan's paths are first shortened where that keeps its guarantees
+        (:mod:`skyform.flight.shortcut`); False flies every planned point in order.
+    elastic : the shortened frames are then relaxed as a whole (:mod:`skyform.flight.elastic`).
+    """
+
+    rate_hz: float = DEFAULT_RATE_HZ
+    ground: bool = True
+    fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M
+    shortcut: bool = True
+    elastic: bool = True
+
+
+DEFAULT_TIMING = TimingOptions()
 
 
 class PipelineError(ValueError):
@@ -59,15 +86,17 @@ LIMIT_FIELDS = (
 """The limits a check may override, one at a time."""
 
 
-def check_overrides(names: dict[str, str] | None = None, **values: float | None) -> dict:
+def check_overrides(
+    values: dict[str, float | None], names: dict[str, str] | None = None
+) -> dict[str, float]:
     """The limit overrides that are not None, each validated alone so that an error names it.
 
     Parameters
     ----------
+    values : limit fields (:data:`LIMIT_FIELDS`) and their values; None ones are dropped.
     names : how an error names each field (the command line passes its options, so that the
         error reads ``--min-distance: input should be greater than 0, got -1``); default the
         field's own name.
-    **values : limit fields (:data:`LIMIT_FIELDS`) and their values; None ones are dropped.
 
     Raises
     ------
@@ -133,30 +162,29 @@ def load(folder: str | Path):
 
 def limits_of(result, **overrides) -> Limits:
     """The scenario's limits with the overrides that are not None."""
-    return result.scenario.limits.with_overrides(**check_overrides(**overrides))
+    return result.scenario.limits.with_overrides(**check_overrides(overrides))
 
 
 def time_plan(
-    result,
+    result: PlanResult,
     limits: Limits | None = None,
-    rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
-    *,
-    ground: bool = True,
-    fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
-    shortcut: bool = True,
-    elastic: bool = True,
+    timing: TimingOptions = DEFAULT_TIMING,
 ) -> TimedShow:
     """The time step: a plan's iterations as the show that flies.
 
-    ``limits`` are the flight limits (default: the scenario's). With ``ground`` the show starts
-    and ends on the ground (takeoff and landing, :mod:`skyform.flight.takeoff`). With
-    ``fit_tolerance_m`` the curve is refitted with as few cubic segments as the tolerance
-    allows (:func:`skyform.flight.fit.fit_show`); None keeps the timed samples. With ``shortcut``
-    (default) a plan's paths are first shortened where that keeps its guarantees
-    (:mod:`skyform.flight.shortcut`); False flies every planned point in order. With ``elastic``
-    (default) the shortened frames are then relaxed as a whole (:mod:`skyform.flight.elastic`).
+    Parameters
+    ----------
+    result : the plan (a show's plan is timed scene by scene, its lights with it).
+    limits : the flight limits; default the scenario's.
+    progress : called as ``progress(done, total)``.
+    timing : :class:`TimingOptions` (rate, takeoff and landing, fit, shortcuts, relaxation).
+
+    Returns
+    -------
+    The :class:`~skyform.core.timed.TimedShow`: samples (k,) [s], positions (k, n, 3) [m].
     """
+    rate_hz = timing.rate_hz
     lim = limits if limits is not None else result.scenario.limits
     scenes = getattr(result, "scenes", None)
     if scenes:
@@ -169,51 +197,48 @@ def time_plan(
         from skyform.flight.retime import time_grouped
 
         show = time_grouped(
-            result, lim, rate_hz=rate_hz, progress=progress, shortcut=shortcut, elastic=elastic
+            result,
+            lim,
+            rate_hz=rate_hz,
+            progress=progress,
+            shortcut=timing.shortcut,
+            elastic=timing.elastic,
         )
-    if ground and show.segment("takeoff") is None:
+    if timing.ground and show.segment("takeoff") is None:
         from skyform.flight.takeoff import with_takeoff_and_landing
 
         show = with_takeoff_and_landing(show, result, lim, rate_hz=rate_hz)
-    if fit_tolerance_m is not None:
+    if timing.fit_tolerance_m is not None:
         from skyform.flight.fit import fit_show
 
-        show = fit_show(show, fit_tolerance_m, lim)
+        show = fit_show(show, timing.fit_tolerance_m, lim)
     return show
 
 
 def fly(
-    source,
+    source: str | Path | PlanResult,
     limits: Limits | None = None,
-    rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
-    *,
-    ground: bool = True,
-    fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
-    shortcut: bool = True,
-    elastic: bool = True,
-    **overrides,
+    timing: TimingOptions = DEFAULT_TIMING,
+    **overrides: float | None,
 ) -> Flight:
     """load -> time -> check: a result folder (or a PlanResult) as a checked :class:`Flight`.
 
-    The show is timed under the scenario's limits; it is checked against ``limits`` (default:
-    the scenario's limits with ``overrides`` such as ``min_distance=3.0``).
+    The show is timed under the scenario's limits (:func:`time_plan` with ``timing``); it is
+    checked against ``limits`` (default: the scenario's limits with ``overrides`` such as
+    ``min_distance=3.0``): the fitted curve, exactly what an export writes.
     """
-    rate_hz = check_rate(rate_hz)
+    check_rate(timing.rate_hz)
     result = load(source) if isinstance(source, str | Path) else source
     check_lim = limits if limits is not None else limits_of(result, **overrides)
     timed = time_plan(
         result,
         result.scenario.limits,
-        rate_hz,
         scaled_progress(progress, 0, 50),
-        ground=ground,
-        fit_tolerance_m=None,
-        shortcut=shortcut,
-        elastic=elastic,
+        replace(timing, fit_tolerance_m=None),
     )
     show, report = _fit_and_check(
-        timed, result, check_lim, fit_tolerance_m, scaled_progress(progress, 50, 100)
+        timed, result, check_lim, timing.fit_tolerance_m, scaled_progress(progress, 50, 100)
     )
     if isinstance(source, str | Path):
         report.extra["result"] = str(source)
@@ -264,11 +289,9 @@ def export(
     fmt: str,
     out: str | Path,
     force: bool = False,
-    rate_hz: float = DEFAULT_RATE_HZ,
     progress: Progress | None = None,
-    *,
-    fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M,
-    **overrides,
+    timing: TimingOptions = DEFAULT_TIMING,
+    **overrides: float | None,
 ) -> SafetyReport:
     """load -> time -> check -> write ``fmt`` (``skyc`` or ``csv``) to ``out``.
 
@@ -283,14 +306,8 @@ def export(
     from skyform.io import export as ex
 
     out = ex.check_target(source, fmt, out)
-    check_overrides(**overrides)
-    flight = fly(
-        source,
-        rate_hz=rate_hz,
-        progress=scaled_progress(progress, 0, 80),
-        fit_tolerance_m=fit_tolerance_m,
-        **overrides,
-    )
+    check_overrides(overrides)
+    flight = fly(source, None, scaled_progress(progress, 0, 80), timing, **overrides)
     report = flight.report
     if not report.safe and not force:
         raise ex.UnsafeShowError(report)
@@ -304,7 +321,7 @@ def export(
             progress=scaled_progress(progress, 80, 100),
         )
     else:
-        ex.write_csv_zip(flight.show, out, scaled_progress(progress, 80, 100), rate_hz)
+        ex.write_csv_zip(flight.show, out, scaled_progress(progress, 80, 100), timing.rate_hz)
     report.extra["written"] = str(out)
     return report
 

@@ -186,9 +186,10 @@ def check(
     Exit 0 when safe, 1 when not."""
     from skyform import pipeline
 
-    lim = pipeline.check_overrides(LIMIT_OPTIONS, **limit_options(locals()))
+    lim = pipeline.check_overrides(limit_options(locals()), LIMIT_OPTIONS)
     with LazyProgress(f"checking {result_dir}") as bar:
-        flight = pipeline.fly(result_dir, None, rate, bar, fit_tolerance_m=tolerance, **lim)
+        timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance)
+        flight = pipeline.fly(result_dir, None, bar, timing, **lim)
     report = flight.report
     if as_json:
         print(json.dumps({**report.to_dict(), **report.extra.get("flight", {})}))
@@ -235,7 +236,7 @@ def export(
     from skyform.io.export import ExportError, TooLargeError, UnsafeShowError
 
     lim = limit_options(locals())
-    pipeline.check_overrides(LIMIT_OPTIONS, **lim)
+    pipeline.check_overrides(lim, LIMIT_OPTIONS)
     if fmt is None:
         by_suffix = {".skyc": ExportFormat.skyc, ".zip": ExportFormat.csv}
         fmt = by_suffix.get(output.suffix.lower())
@@ -246,9 +247,8 @@ def export(
             )
     try:
         with LazyProgress(f"exporting {result_dir}") as bar:
-            report = pipeline.export(
-                result_dir, fmt.value, output, force, rate, bar, fit_tolerance_m=tolerance, **lim
-            )
+            timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance)
+            report = pipeline.export(result_dir, fmt.value, output, force, bar, timing, **lim)
     except ExportError as e:
         raise UserError(str(e)) from None
     except (UnsafeShowError, TooLargeError) as e:
@@ -347,7 +347,7 @@ def view(
     """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
     from skyform import pipeline
 
-    lim = pipeline.check_overrides(LIMIT_OPTIONS, **limit_options(locals()))
+    lim = pipeline.check_overrides(limit_options(locals()), LIMIT_OPTIONS)
     with LazyProgress(f"viewing {result_dir}") as bar:
         path, report = pipeline.view(
             result_dir, out, max_frames=max_frames, max_drones=max_drones, progress=bar, **lim
