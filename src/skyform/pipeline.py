@@ -29,6 +29,8 @@ from skyform.scenario.model import Limits
 
 if TYPE_CHECKING:
     from skyform.apf.result import PlanResult
+    from skyform.contingency.rth import RthPlan
+    from skyform.safety.rth import RthReport
 
 DEFAULT_RATE_HZ = 5.0
 DEFAULT_FIT_TOLERANCE_M = 0.05
@@ -291,6 +293,8 @@ def export(
     force: bool = False,
     progress: Progress | None = None,
     timing: TimingOptions = DEFAULT_TIMING,
+    *,
+    with_rth: bool = False,
     **overrides: float | None,
 ) -> SafetyReport:
     """load -> time -> check -> write ``fmt`` (``skyc`` or ``csv``) to ``out``.
@@ -301,7 +305,11 @@ def export(
         Unknown format, a file name without the format's suffix, too many drones for .skyc
         (before anything is computed), or a drone's trajectory over Skybrush's size limit.
     UnsafeShowError
-        The show fails the safety check and ``force`` is False; nothing is written.
+        The show fails the safety check (or, ``with_rth``, its return-to-home plan fails its
+        check) and ``force`` is False; nothing is written.
+
+    With ``with_rth`` (``.skyc`` only) every drone's ``settings.rthPlan`` is written from
+    :func:`rth`, and the plan's check is in ``report.extra["rth"]``.
     """
     from skyform.io import export as ex
 
@@ -311,6 +319,12 @@ def export(
     report = flight.report
     if not report.safe and not force:
         raise ex.UnsafeShowError(report)
+    plan = None
+    if with_rth and fmt == "skyc":
+        plan, rth_report = rth(flight)
+        report.extra["rth"] = rth_report.to_dict()
+        if not rth_report.safe and not force:
+            raise ex.UnsafeShowError(report, "its return-to-home plan fails its check")
     if fmt == "skyc":
         report.extra["trajectory_bytes_max"] = int(ex.check_sizes(flight.show, force).max())
         ex.write_skyc(
@@ -319,11 +333,27 @@ def export(
             flight.limits,
             title=flight.result.scenario.name,
             progress=scaled_progress(progress, 80, 100),
+            rth_plan=plan,
         )
     else:
         ex.write_csv_zip(flight.show, out, scaled_progress(progress, 80, 100), timing.rate_hz)
     report.extra["written"] = str(out)
     return report
+
+
+def rth(flight: Flight) -> tuple[RthPlan, RthReport]:
+    """The return-to-home plan of a checked flight, and its independent check.
+
+    :func:`skyform.contingency.rth.plan_rth` builds each drone's entry for every whole second
+    of the flight; :func:`skyform.safety.rth.check_rth` re-simulates the plan from every trigger
+    moment (docs/method.md, "Return to home"). Only a plan whose report is safe may be flown.
+    """
+    from skyform.contingency.rth import plan_rth
+    from skyform.safety.rth import check_rth
+
+    obstacles = flight.result.setup.obstacles
+    plan = plan_rth(flight.show, obstacles, flight.limits)
+    return plan, check_rth(flight.show, plan, obstacles, flight.limits)
 
 
 def view(

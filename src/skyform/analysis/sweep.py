@@ -622,6 +622,16 @@ def summarise(rows: list[dict]) -> dict:
     return g
 
 
+def _write_rows(path: Path, fields: list[str], rows: list[dict]) -> Path:
+    """``rows`` as a CSV file with the columns ``fields`` (atomically); returns ``path``."""
+    with atomic_file(path, newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(fields)
+        for r in rows:
+            w.writerow([_cell(r.get(k)) for k in fields])
+    return path
+
+
 def write_outputs(
     out: Path, spec: SweepSpec, pts: list[Point], rows: list[dict], axis_keys: list[str]
 ) -> list[Path]:
@@ -631,12 +641,7 @@ def write_outputs(
 
     fields = list(dict.fromkeys(k for r in rows for k in r))
     written = []
-    with atomic_file(out / "runs.csv", newline="") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(fields)
-        for r in rows:
-            w.writerow([_cell(r.get(k)) for k in fields])
-    written.append(out / "runs.csv")
+    written.append(_write_rows(out / "runs.csv", fields, rows))
     table = pa.Table.from_pylist([{k: r.get(k) for k in fields} for r in rows])
     with atomic_path(out / "runs.parquet") as tmp:
         pq.write_table(table, tmp)
@@ -647,12 +652,7 @@ def write_outputs(
         by_point.setdefault(r["point"], []).append(r)
     summary = [{**p.row(), **summarise(by_point[p.index])} for p in pts]
     names = list(dict.fromkeys(k for s in summary for k in s))
-    with atomic_file(out / "summary.csv", newline="") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(names)
-        for s in summary:
-            w.writerow([_cell(s.get(k)) for k in names])
-    written.append(out / "summary.csv")
+    written.append(_write_rows(out / "summary.csv", names, summary))
 
     hm = spec.heatmap_spec()
     if hm is not None:

@@ -180,23 +180,38 @@ def check(
     max_acceleration: MaxAccelerationOpt = None,
     rate: RateOpt = 5.0,
     tolerance: ToleranceOpt = 0.05,
+    rth: Annotated[
+        bool,
+        typer.Option("--rth", help="also the return-to-home plan from every second (ours)"),
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
     """Time a result and check what would fly (takeoff to landing, the exported curve).
+    With --rth, also build the return-to-home plan and check it from every trigger moment.
     Exit 0 when safe, 1 when not."""
     from skyform import pipeline
+    from skyform.cli.summary import rth_summary
 
     lim = pipeline.check_overrides(limit_options(locals()), LIMIT_OPTIONS)
     with LazyProgress(f"checking {result_dir}") as bar:
         timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance)
         flight = pipeline.fly(result_dir, None, bar, timing, **lim)
     report = flight.report
+    rth_report = None
+    if rth:
+        with LazyProgress(f"return-to-home plan of {result_dir}") as bar:
+            _, rth_report = pipeline.rth(flight)
+    safe = report.safe and (rth_report is None or rth_report.safe)
     if as_json:
-        print(json.dumps({**report.to_dict(), **report.extra.get("flight", {})}))
+        extra = {"rth": rth_report.to_dict()} if rth_report is not None else {}
+        print(json.dumps({**report.to_dict(), **report.extra.get("flight", {}), **extra}))
     else:
         for line in report.summary_lines():
             out.print(line, markup=False, highlight=False)
-    raise typer.Exit(0 if report.safe else 1)
+        if rth_report is not None:
+            for line in rth_summary(rth_report):
+                out.print(line, markup=False, highlight=False)
+    raise typer.Exit(0 if safe else 1)
 
 
 class ExportFormat(StrEnum):
@@ -226,11 +241,16 @@ def export(
     max_acceleration: MaxAccelerationOpt = None,
     rate: RateOpt = 5.0,
     tolerance: ToleranceOpt = 0.05,
+    rth: Annotated[
+        bool,
+        typer.Option("--rth", help="write each drone's return-to-home plan (.skyc; ours)"),
+    ] = False,
 ) -> None:
     """Write a checked show as a Skybrush .skyc or a ZIP of per-drone CSV files.
 
-    A show that fails the safety check, or a .skyc drone over 65,535 bytes in Skybrush's binary
-    trajectory encoding, is refused (exit 1, nothing written) unless --force.
+    A show that fails the safety check (with --rth: or whose return-to-home plan fails its
+    check), or a .skyc drone over 65,535 bytes in Skybrush's binary trajectory encoding, is
+    refused (exit 1, nothing written) unless --force.
     """
     from skyform import pipeline
     from skyform.io.export import ExportError, TooLargeError, UnsafeShowError
@@ -248,7 +268,9 @@ def export(
     try:
         with LazyProgress(f"exporting {result_dir}") as bar:
             timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance)
-            report = pipeline.export(result_dir, fmt.value, output, force, bar, timing, **lim)
+            report = pipeline.export(
+                result_dir, fmt.value, output, force, bar, timing, with_rth=rth, **lim
+            )
     except ExportError as e:
         raise UserError(str(e)) from None
     except (UnsafeShowError, TooLargeError) as e:

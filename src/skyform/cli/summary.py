@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from skyform.safety.rth import RthReport
+
 
 def safety_verdict(m: dict) -> str:
     """One line for ``skyform run``: the plan's verdict from :func:`plan_safety`'s keys in the
@@ -44,4 +49,23 @@ def run_summary(m: dict) -> list[str]:
             f"{m['ideal_duration_s']} s (takeoff and landing not counted)"
         )
     lines.append("  " + safety_verdict(m))
+    return lines
+
+
+def rth_summary(report: RthReport) -> list[str]:
+    """``check --rth``'s lines: the return-to-home plan's verdict and its worst moments."""
+    head = "return-to-home: SAFE" if report.safe else "return-to-home: NOT SAFE"
+    lines = [
+        f"{head} from {report.triggers} trigger moments: closest pair "
+        f"{report.worst_distance:.2f} m ({' / '.join(report.worst_pair) or '-'}), "
+        f"clearance {report.worst_clearance:.2f} m, speed {report.max_speed:.2f} m/s, "
+        f"acceleration {report.max_acceleration:.2f} m/s^2, landing spots "
+        f"{report.spot_distance:.2f} m apart"
+    ]
+    if report.worst_trigger is not None and report.worst_moment is not None:
+        lines.append(
+            f"  worst pair: command at {report.worst_trigger:.2f} s, closest at "
+            f"{report.worst_moment:.2f} s ({' / '.join(report.worst_phases)})"
+        )
+    lines += [f"  {f}" for f in report.failures[:10]]
     return lines

@@ -28,6 +28,8 @@ SOURCES = (
     "geometry/neighbours.py",
     "safety/layer.py",
     "safety/verdict.py",
+    "safety/rth.py",
+    "contingency/rth.py",
     "apf/kernels.py",
     "apf/minima.py",
     "apf/stepper.py",

@@ -33,6 +33,15 @@ def _key(cx, cy, cz, mask):
 
 
 @njit(inline=True)
+def sq_dist(x, y, z, P, k):
+    """|P_k - (x, y, z)|^2 [m^2], in the one order every search uses (bitwise the same)."""
+    dx = x - P[k, 0]
+    dy = y - P[k, 1]
+    dz = z - P[k, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(inline=True)
 def cell_members(cx, cy, cz, cells, head, order, out, cnt):
     """The one scan of a cell: append to ``out`` from ``cnt`` on the drones binned in cell
     (cx, cy, cz) of the grid (``cells``, ``head``, ``order`` of :func:`build_grid`), in bucket
@@ -95,10 +104,7 @@ def ball(i, P, radius, cells, head, order, out_k, out_d):
                     k = out_k[t]
                     if k == i:
                         continue
-                    dx = px - P[k, 0]
-                    dy = py - P[k, 1]
-                    dz = pz - P[k, 2]
-                    d2 = dx * dx + dy * dy + dz * dz
+                    d2 = sq_dist(px, py, pz, P, k)
                     if d2 <= r2:
                         out_k[cnt] = k
                         out_d[cnt] = math.sqrt(d2)
@@ -126,10 +132,7 @@ def ball_at(x, y, z, P, radius, cell, cells, head, order, out_k):
                 end = cell_members(cx0 + ox, cy0 + oy, cz0 + oz, cells, head, order, out_k, c0)
                 for t in range(c0, end):
                     k = out_k[t]
-                    dx = x - P[k, 0]
-                    dy = y - P[k, 1]
-                    dz = z - P[k, 2]
-                    if dx * dx + dy * dy + dz * dz <= r2:
+                    if sq_dist(x, y, z, P, k) <= r2:
                         out_k[cnt] = k
                         cnt += 1
     return cnt
@@ -150,10 +153,7 @@ def near(i, P, radius, cells, head, order, nb, nbc, out_k, out_d):
     cnt = 0
     for t in range(c):
         k = nb[i, t]
-        dx = px - P[k, 0]
-        dy = py - P[k, 1]
-        dz = pz - P[k, 2]
-        d2 = dx * dx + dy * dy + dz * dz
+        d2 = sq_dist(px, py, pz, P, k)
         if d2 <= r2:
             out_k[cnt] = k
             out_d[cnt] = math.sqrt(d2)

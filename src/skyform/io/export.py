@@ -24,6 +24,7 @@ from __future__ import annotations
 import base64
 import csv
 import io
+import itertools
 import json
 import math
 import zipfile
@@ -52,10 +53,12 @@ class ExportError(ValueError):
 class UnsafeShowError(Exception):
     """The show failed the safety check and ``force`` was not given."""
 
-    def __init__(self, report: SafetyReport):
+    def __init__(self, report: SafetyReport, why: str | None = None):
         self.report = report
-        names = ", ".join(c.name for c in report.failed())
-        super().__init__(f"the show fails the safety check ({names}); nothing was written")
+        if why is None:
+            names = ", ".join(c.name for c in report.failed())
+            why = f"the show fails the safety check ({names})"
+        super().__init__(f"{why}; nothing was written")
 
 
 class TooLargeError(Exception):
@@ -248,8 +251,13 @@ def write_skyc(
     limits: Limits,
     title: str = "skyform show",
     progress: Progress | None = None,
+    rth_plan=None,
 ) -> Path:
     """Write ``show`` as a Skybrush ``.skyc`` file (atomically).
+
+    ``rth_plan``: an RTH plan (an object with ``to_json()``, e.g.
+    :class:`skyform.contingency.rth.RthPlan`, or a sequence of per-drone
+    ``{"version": 1, "entries": [...]}``), written as each drone's ``settings.rthPlan``.
 
     Raises
     ------
@@ -268,6 +276,7 @@ def write_skyc(
     head = skyc_document_head(show, limits, title)
     spans = show_spans(show)
     t_takeoff, t_landing = round(spans["takeoff"][0], 3), round(spans["landing"][0], 3)
+    rth = rth_documents(rth_plan, n)
     path = Path(path)
     with atomic_file(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -284,6 +293,8 @@ def write_skyc(
                             "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
                         },
                     }
+                    if rth is not None:
+                        settings["rthPlan"] = rth[i]
                     body = json.dumps(settings, separators=(",", ":"))[:-1]
                     traj = (
                         f'"trajectory":{{"version":1,"points":'
@@ -298,6 +309,30 @@ def write_skyc(
                 out.flush()
                 out.detach()
     return path
+
+
+# --- the RTH plan in show.json -------------------------------------------------------------
+
+
+def rth_documents(plan, n: int) -> list[dict] | None:
+    """(n,) ``settings.rthPlan`` per drone from ``plan`` (see :func:`write_skyc`), checked:
+    ``{"version": 1, "entries": [...]}``, whole seconds, strictly increasing times; None if
+    ``plan`` is None."""
+    if plan is None:
+        return None
+    docs = plan.to_json() if hasattr(plan, "to_json") else list(plan)
+    if len(docs) != n:
+        raise ExportError(f"the RTH plan has {len(docs)} drones, the show {n}")
+    out = []
+    for d in docs:
+        entries = list(d["entries"])
+        times = [e["time"] for e in entries]
+        if any(float(t) != int(t) for t in times) or any(
+            b <= a for a, b in itertools.pairwise(times)
+        ):
+            raise ExportError("RTH entry times must be whole seconds, strictly increasing")
+        out.append({"version": 1, "entries": entries})
+    return out
 
 
 def csv_member_names(names) -> list[str]:

@@ -45,7 +45,7 @@ import math
 import numpy as np
 
 from skyform.core.jit import njit
-from skyform.geometry.neighbours import build_grid, cell_members
+from skyform.geometry.neighbours import build_grid, cell_members, sq_dist
 from skyform.geometry.obstacles import ObstacleArrays, clearance_normal_one
 
 # [m] the planner keeps this much more than the limits, so that the timed curve (a spline through
@@ -542,10 +542,7 @@ def _ball_pairs(P, rg, g, key, keyed, idx, Pg, cell, cells, head, order, pi, pk,
                             continue
                         if keyed and (key[k] > ei or (key[k] == ei and k < i)):
                             continue  # moving drones: from the one of larger key
-                        dx = x - Pg[t, 0]
-                        dy = y - Pg[t, 1]
-                        dz = z - Pg[t, 2]
-                        if dx * dx + dy * dy + dz * dz <= r2:
+                        if sq_dist(x, y, z, Pg, t) <= r2:
                             if q == pi.shape[0]:
                                 cap = 2 * q + 1024
                                 pi2 = np.empty(cap, np.int64)
@@ -615,10 +612,7 @@ def _collect_pairs(P, radius, cells, head, order, nb, nbc, kk, dd, verlet):
                 k = nb[i, t]
                 if k <= i:
                     continue
-                dx = px - P[k, 0]
-                dy = py - P[k, 1]
-                dz = pz - P[k, 2]
-                if dx * dx + dy * dy + dz * dz <= r2:
+                if sq_dist(px, py, pz, P, k) <= r2:
                     pi[q] = i
                     pk[q] = k
                     q += 1
@@ -634,10 +628,7 @@ def _collect_pairs(P, radius, cells, head, order, nb, nbc, kk, dd, verlet):
                             k = buf[u]
                             if k <= i:
                                 continue
-                            dx = px - P[k, 0]
-                            dy = py - P[k, 1]
-                            dz = pz - P[k, 2]
-                            if dx * dx + dy * dy + dz * dz <= r2:
+                            if sq_dist(px, py, pz, P, k) <= r2:
                                 pi[q] = i
                                 pk[q] = k
                                 q += 1

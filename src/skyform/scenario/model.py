@@ -410,22 +410,20 @@ def check_semantics(s: Scenario) -> None:
     # otherwise be reported as equal starts.
     d, i, j = closest_pair(setup.goals)
     md = s.limits.min_distance
-    if d < md and md > p.rho_rep:  # (else the rho_rep check below covers it)
-        kind = "formation slots" if s.leader is not None else "goals"
-        how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
-        raise ScenarioError(
-            f"{kind} of {where[i]} and {where[j]} {how}, closer than "
-            f"limits.min_distance = {md:g} m",
-            _f(where[j], "goal" if s.leader is None else "l", s),
-        )
-    if d < p.rho_rep:
-        kind = "formation slots" if s.leader is not None else "goals"
-        how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
-        raise ScenarioError(
-            f"{kind} of {where[i]} and {where[j]} {how}, closer than "
+    for too_close, limit in (
+        (d < md and md > p.rho_rep, f"limits.min_distance = {md:g} m"),  # (else rho_rep's)
+        (
+            d < p.rho_rep,
             f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
-            _f(where[j], "goal" if s.leader is None else "l", s),
-        )
+        ),
+    ):
+        if too_close:
+            kind = "formation slots" if s.leader is not None else "goals"
+            how = "coincide" if d < SAME_POINT else f"are {d:.3g} m apart"
+            raise ScenarioError(
+                f"{kind} of {where[i]} and {where[j]} {how}, closer than {limit}",
+                _f(where[j], "goal" if s.leader is None else "l", s),
+            )
     d, i, j = closest_pair(setup.starts)
     if d < SAME_POINT:
         raise ScenarioError(

@@ -1,0 +1,1 @@
+"""When something goes wrong during a show: the return-to-home plan (and re-planning)."""

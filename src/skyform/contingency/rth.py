@@ -1,0 +1,832 @@
+"""Smart return to home (RTH): a per-drone plan for every whole second of the flight, safe by
+construction (docs/rth.md).
+
+For each whole second ``T`` of the flight and each drone the plan holds one RTH entry: a ground
+target (the drone's home, or a free spot of an RTH grid where the way home is blocked by a
+solid), a ``duration`` and a ``preDelay`` (``postDelay`` is 0). The entry for ``T`` applies to
+every RTH command at a moment ``t`` in ``[T, T + 1)``.
+
+Execution model (docs/rth.md): at ``t`` the drone brakes along its velocity at
+``max_acceleration`` until it is at rest, waits ``preDelay``, flies level to above the target over
+``duration`` (any monotone progress: constant speed or smoothstep), waits ``postDelay``, then
+descends vertically at 1..3 m/s and stays on the ground.
+
+Construction, per second ``T``:
+
+1. The flown curve at the triggers ``t_k = T + k / K`` (k = 0..K): positions, velocities, the
+   braking stop points; per drone a Lipschitz bound over the second of the stop point in ``t``
+   (``|v| (1 + |a| / a_max)``) inflates every set by half a grid step.
+2. Per drone four phases, each a segment in space and a time window relative to ``t`` (the
+   braking and the hold at the stop point, the level flight, the vertical descent, the spot on
+   the ground), windows that hold for any progress law and any descent speed in [1, 3] m/s.
+3. Pairs of phases closer than ``min_distance`` (sweep and prune of their boxes, exact segment
+   distances at every trigger) must not overlap in time. The drones are ordered (the lower
+   first, a drone whose hold point another's flight passes before that one) and each gets the
+   smallest whole ``preDelay`` that separates all its conflicting phases in time from those of
+   the drones before it.
+
+The verifier is :mod:`skyform.safety.rth` (independent of this module).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial import KDTree
+
+from skyform.core import curve
+from skyform.core.jit import njit
+from skyform.core.timed import TimedShow
+from skyform.geometry.obstacles import ObstacleArrays, clearance
+from skyform.scenario.model import Limits
+
+GRID_STEPS = 20  # triggers per second at which the geometry is evaluated (K)
+MARGIN = 0.05  # [m] added to min_distance and min_clearance in every test of the builder
+TIME_GAP = 0.01  # [s] two windows closer than this in time count as overlapping
+GROUND_Z = 0.05  # [m] a drone at most this high and at rest all second is on the ground
+REST_SPEED = 0.01  # [m/s]
+DESCENT_SLOWEST = 1.0  # [m/s] the slowest descent the windows allow for
+DESCENT_FASTEST = 3.0  # [m/s]
+CLEAR_STEP = 1.0  # [m] sample spacing along a segment in the obstacle test
+DESCENT_BANDS = 6  # the descent's column in this many bands, each with its own time window
+REASSIGN_ROUNDS = 8
+LAND, GOTO = 0, 1
+# phases: braking and hold, level flight, the descent's bands (top first), on the ground
+H, G, C = 0, 1, 2
+L = C + DESCENT_BANDS
+N_PHASES = L + 1
+
+
+@dataclass(frozen=True)
+class RthPlan:
+    """An RTH plan: one entry per drone for every whole second of the flight.
+
+    Attributes
+    ----------
+    times : (S,) int, the whole seconds ``T`` = 0, 1, ..., S - 1 [s].
+    action : (S, n) int8, :data:`LAND` or :data:`GOTO`.
+    target : (S, n, 2) float, the ground target [m] (a ``land`` entry: where the drone is).
+    duration : (S, n) int, the level flight's duration [s].
+    pre_delay : (S, n) int [s].
+    post_delay : (S, n) int [s].
+    info : how the plan was built; JSON-able.
+    """
+
+    times: np.ndarray
+    action: np.ndarray
+    target: np.ndarray
+    duration: np.ndarray
+    pre_delay: np.ndarray
+    post_delay: np.ndarray
+    info: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.action.shape[1])
+
+    def entries(self, i: int) -> list[dict]:
+        """Drone ``i``'s entries in the ``.skyc`` schema, adjacent identical ones merged (the
+        first kept), delays of 0 left out."""
+        out: list[dict] = []
+        last = None
+        for s in range(self.times.shape[0]):
+            e = entry_dict(
+                int(self.times[s]), int(self.action[s, i]), self.target[s, i],
+                int(self.duration[s, i]), int(self.pre_delay[s, i]), int(self.post_delay[s, i]),
+            )  # fmt: skip
+            key = {k: v for k, v in e.items() if k != "time"}
+            if key != last:
+                out.append(e)
+                last = key
+        return out
+
+    def to_json(self) -> list[dict]:
+        """(n,) ``settings.rthPlan`` of every drone: ``{"version": 1, "entries": [...]}``."""
+        return [{"version": 1, "entries": self.entries(i)} for i in range(self.n_drones)]
+
+
+def entry_dict(time: int, action: int, target, duration: int, pre: int, post: int) -> dict:
+    """One entry in the ``.skyc`` schema (whole seconds; ``preDelay``/``postDelay`` left out
+    when 0; the target rounded to 1 mm)."""
+    if action == LAND:
+        return {"time": time, "action": "land"}
+    e: dict = {
+        "time": time,
+        "action": "goTo",
+        "target": [round(float(target[0]), 3), round(float(target[1]), 3)],
+        "duration": duration,
+    }
+    if pre:
+        e["preDelay"] = pre
+    if post:
+        e["postDelay"] = post
+    return e
+
+
+def merge_entries(entries: list[dict]) -> list[dict]:
+    """Adjacent entries that differ only in ``time`` merged into the first of them."""
+    out: list[dict] = []
+    for e in entries:
+        if out and {k: v for k, v in out[-1].items() if k != "time"} == {
+            k: v for k, v in e.items() if k != "time"
+        }:
+            continue
+        out.append(e)
+    return out
+
+
+# --- the flown curve ---------------------------------------------------------------------
+
+
+def curve_state(show: TimedShow, t: np.ndarray, v_samples: np.ndarray | None = None):
+    """Positions and velocities of the flown curve at times ``t`` (clipped to the flight).
+
+    Parameters
+    ----------
+    show : TimedShow
+    t : (k,) [s]
+    v_samples : (K, n, 3) the curve's velocities at the samples (computed if None) [m/s]
+
+    Returns
+    -------
+    p : (k, n, 3) [m]; v : (k, n, 3) [m/s] (zero outside the flight).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    v_s = show.curve_velocities() if v_samples is None else v_samples
+    times = show.times
+    tc = np.clip(t, 0.0, times[-1])
+    if show.n_samples == 1:
+        p = np.repeat(show.positions[:1], t.size, axis=0)
+        return p, np.zeros_like(p)
+    i = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, show.n_samples - 2)
+    h = (times[i + 1] - times[i])[:, None, None]
+    u = ((tc - times[i])[:, None, None]) / h
+    pos = show.positions
+    p = curve.hermite(pos[i], pos[i + 1], v_s[i], v_s[i + 1], h, u)
+    v = curve.hermite_velocity(pos[i], pos[i + 1], v_s[i], v_s[i + 1], h, u)
+    v[(t < 0) | (t > times[-1])] = 0.0
+    return p, v
+
+
+def piece_bounds(show: TimedShow, v_samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per piece of the flown curve and drone: an upper bound of the speed (convex hull of the
+    velocity's control points) and the largest acceleration (exact), both (K - 1, n)."""
+    p = np.asarray(show.positions, dtype=np.float64)
+    if p.shape[0] < 2:
+        z = np.zeros((1, p.shape[1]))
+        return z, z
+    h = np.diff(show.times)[:, None, None]
+    c0, c1, c2 = curve.velocity_controls(p[:-1], p[1:], v_samples[:-1], v_samples[1:], h)
+    speed = np.maximum(np.maximum(curve.norm(c0), curve.norm(c1)), curve.norm(c2))
+    a0, a1 = curve.end_accelerations(p[:-1], p[1:], v_samples[:-1], v_samples[1:], h)
+    return speed, np.maximum(curve.norm(a0), curve.norm(a1))
+
+
+def second_bounds(show: TimedShow, speed, acc, t0: float, t1: float):
+    """(n,) largest speed bound and acceleration of the pieces that overlap [t0, t1]."""
+    times = show.times
+    if speed.shape[0] == 0 or t0 >= times[-1]:
+        z = np.zeros(show.n_drones)
+        return z, z
+    a = max(int(np.searchsorted(times, t0, side="right")) - 1, 0)
+    b = min(int(np.searchsorted(times, t1, side="left")), times.size - 1)
+    b = max(b, a + 1)
+    return speed[a:b].max(axis=0), acc[a:b].max(axis=0)
+
+
+# --- geometry (compiled) -------------------------------------------------------------------
+
+
+@njit(inline=True)
+def seg_seg(p0, p1, q0, q1) -> float:
+    """Distance between the segments p0-p1 and q0-q1 (3D, degenerate ones allowed) [m]."""
+    d1x, d1y, d1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    d2x, d2y, d2z = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+    rx, ry, rz = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    eps = 1e-12
+    if a <= eps and e <= eps:
+        s = 0.0
+        t = 0.0
+    elif a <= eps:
+        s = 0.0
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= eps:
+            t = 0.0
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            den = a * e - b * b
+            s = min(max((b * f - c * e) / den, 0.0), 1.0) if den > eps * a * e else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    dx = rx + d1x * s - d2x * t
+    dy = ry + d1y * s - d2y * t
+    dz = rz + d1z * s - d2z * t
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit
+def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need):
+    """Pairs of phases of two drones that come closer than ``need`` at some trigger.
+
+    Parameters
+    ----------
+    lo, hi : (n * F, 3) box corners of each phase over the second (inflated by ``need / 2``)
+        [m], F phases per drone
+    seg_a, seg_b : (k, n, F, 3) the phases' segment ends at the triggers [m]
+    present : (n, F) bool, the drone has that phase
+    infl : (n,) [m] each drone's inflation
+    skip : (F, F) bool, phase pairs not to test
+    need : float [m]
+
+    Returns
+    -------
+    (c, 5) float: drone i, phase X, drone j, phase Y, the smallest distance less the inflations.
+    """
+    P = lo.shape[0]
+    F = present.shape[1]
+    order = np.argsort(lo[:, 0])
+    out = []
+    nk = seg_a.shape[0]
+    for oi in range(P):
+        u = order[oi]
+        if not present[u // F, u % F]:
+            continue
+        for oj in range(oi + 1, P):
+            w = order[oj]
+            if lo[w, 0] > hi[u, 0]:
+                break
+            i, x = u // F, u % F
+            j, y = w // F, w % F
+            if i == j or not present[j, y] or skip[x, y]:
+                continue
+            if lo[w, 1] > hi[u, 1] or lo[u, 1] > hi[w, 1]:
+                continue
+            if lo[w, 2] > hi[u, 2] or lo[u, 2] > hi[w, 2]:
+                continue
+            best = np.inf
+            for k in range(nk):
+                dd = seg_seg(seg_a[k, i, x], seg_b[k, i, x], seg_a[k, j, y], seg_b[k, j, y])
+                if dd < best:
+                    best = dd
+            best -= infl[i] + infl[j]
+            if best < need:
+                out.append((float(i), float(x), float(j), float(y), best))
+    res = np.empty((len(out), 5))
+    for r in range(len(out)):
+        for c in range(5):
+            res[r, c] = out[r][c]
+    return res
+
+
+@njit
+def precedence_order(n, rank, src, dst):
+    """A topological order of the drones under the edges ``src -> dst`` (src first), the lower
+    ``rank`` first among the ready ones; a cycle is broken at its lowest-ranked drone."""
+    indeg = np.zeros(n, np.int64)
+    for e in range(src.size):
+        indeg[dst[e]] += 1
+    # CSR of the edges by source
+    start = np.zeros(n + 1, np.int64)
+    for e in range(src.size):
+        start[src[e] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    adj = np.empty(src.size, np.int64)
+    for e in range(src.size):
+        adj[fill[src[e]]] = dst[e]
+        fill[src[e]] += 1
+    by_rank = np.argsort(rank)
+    pos = np.empty(n, np.int64)
+    pos[by_rank] = np.arange(n)
+    done = np.zeros(n, np.bool_)
+    out = np.empty(n, np.int64)
+    ptr = 0  # every ready, undone drone has a position >= ptr
+    for c in range(n):
+        pick = -1
+        q = ptr
+        while q < n:
+            d = by_rank[q]
+            if not done[d] and indeg[d] == 0:
+                pick = d
+                break
+            q += 1
+        if pick < 0:  # a cycle: the lowest-ranked drone not done
+            for q in range(n):
+                if not done[by_rank[q]]:
+                    pick = by_rank[q]
+                    break
+        else:
+            ptr = q
+        done[pick] = True
+        out[c] = pick
+        for e in range(start[pick], start[pick + 1]):
+            d = adj[e]
+            indeg[d] -= 1
+            if indeg[d] == 0 and not done[d] and pos[d] < ptr:
+                ptr = pos[d]
+        while ptr < n and done[by_rank[ptr]]:
+            ptr += 1
+    return out
+
+
+@njit
+def assign_delays(order, rec_i, rec_x, rec_j, rec_y, lo0, hi0, alpha, beta, gap, fixed):
+    """Each drone in ``order`` the smallest whole preDelay ``a >= 0`` such that none of its
+    conflicting phases overlaps in time with the conflicting phase of a drone already given one.
+
+    A phase's window is ``[lo0 + alpha a, hi0 + beta a]`` (relative to the trigger).
+    ``rec_*`` list every conflict in both orientations, sorted by ``rec_i``. ``fixed`` (n,) bool:
+    drones whose delay is 0 and who are not scheduled (on the ground). Returns the delays (n,)
+    and (n,) the number of conflicts each drone's delay could not separate.
+    """
+    n = order.size
+    start = np.searchsorted(rec_i, np.arange(n + 1))
+    a = np.zeros(n, np.int64)
+    placed = fixed.copy()
+    unresolved = np.zeros(n, np.int64)
+    for c in range(n):
+        i = order[c]
+        if fixed[i]:
+            continue
+        m = start[i + 1] - start[i]
+        lows = np.empty(m)
+        ups = np.empty(m)
+        hard = np.zeros(m, np.bool_)
+        k = 0
+        for r in range(start[i], start[i + 1]):
+            j = rec_j[r]
+            if not placed[j]:
+                continue
+            x, y = rec_x[r], rec_y[r]
+            y_lo = lo0[j, y] + alpha[j, y] * a[j]
+            y_hi = hi0[j, y] + beta[j, y] * a[j]
+            # overlap iff lo0x + ax a < y_hi + gap and y_lo < hi0x + bx a + gap
+            if alpha[i, x] > 0:
+                upper = y_hi + gap - lo0[i, x]
+            elif lo0[i, x] < y_hi + gap:
+                upper = np.inf
+            else:
+                continue
+            if beta[i, x] > 0:
+                lower = y_lo - gap - hi0[i, x]
+            elif hi0[i, x] + gap > y_lo:
+                lower = -np.inf
+            else:
+                continue
+            if upper <= lower:
+                continue
+            lows[k] = lower
+            ups[k] = upper
+            hard[k] = upper == np.inf
+            k += 1
+        best = _smallest_free(lows[:k], ups[:k], hard[:k], False)
+        if best < 0:
+            best = _smallest_free(lows[:k], ups[:k], hard[:k], True)
+            cnt = 0
+            for q in range(k):
+                if lows[q] < best < ups[q]:
+                    cnt += 1
+            unresolved[i] = cnt
+        a[i] = best
+        placed[i] = True
+    return a, unresolved
+
+
+@njit
+def _smallest_free(lows, ups, hard, drop_hard):
+    """The smallest integer >= 0 in no open interval (lows, ups), or -1 if every one is in some
+    (an interval open upwards); with ``drop_hard`` those intervals are ignored."""
+    idx = np.argsort(lows)
+    a = 0.0
+    for q in idx:
+        if drop_hard and hard[q]:
+            continue
+        if lows[q] < a < ups[q]:
+            if ups[q] == np.inf:
+                return -1
+            a = math.ceil(ups[q])
+    return int(a)
+
+
+# --- targets -------------------------------------------------------------------------------
+
+
+def rth_grid(
+    points_xy: np.ndarray,
+    homes_xy: np.ndarray,
+    spacing: float,
+    min_distance: float,
+    obstacles: ObstacleArrays,
+    need: float,
+    max_nodes: int = 200_000,
+) -> np.ndarray:
+    """(q, 2) free spots of a square grid over the flight's footprint (10 m around it): at
+    least ``min_distance`` from every home and ``need`` from every solid (at the ground, where
+    the solids are widest)."""
+    lo = points_xy.min(axis=0) - 10.0
+    hi = points_xy.max(axis=0) + 10.0
+    area = float(np.prod(hi - lo))
+    sp = max(spacing, math.sqrt(area / max_nodes))
+    xs = np.arange(lo[0], hi[0] + 1e-9, sp)
+    ys = np.arange(lo[1], hi[1] + 1e-9, sp)
+    g = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    if homes_xy.shape[0]:
+        d, _ = KDTree(homes_xy).query(g)
+        g = g[d >= min_distance + MARGIN]
+    if obstacles.m and g.shape[0]:
+        c = clearance(np.column_stack([g, np.zeros(g.shape[0])]), obstacles).min(axis=1)
+        g = g[c >= need]
+    return g
+
+
+def segments_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays) -> np.ndarray:
+    """(s,) a lower bound of the clearance of each segment ``a[s] - b[s]`` (both (s, 3)) to the
+    solids: the clearance at points at most :data:`CLEAR_STEP` apart, less half the spacing
+    (the clearance is 1-Lipschitz)."""
+    if obstacles.m == 0 or a.shape[0] == 0:
+        return np.full(a.shape[0], np.inf)
+    length = curve.norm(b - a)
+    parts = np.maximum(np.ceil(length / CLEAR_STEP).astype(np.int64), 1)
+    seg = np.repeat(np.arange(a.shape[0]), parts + 1)
+    first = np.repeat(np.cumsum(parts + 1) - (parts + 1), parts + 1)
+    u = (np.arange(seg.size) - first) / parts[seg]
+    pts = a[seg] + u[:, None] * (b[seg] - a[seg])
+    c = clearance(pts, obstacles).min(axis=1)
+    out = np.full(a.shape[0], np.inf)
+    np.minimum.at(out, seg, c)
+    return out - 0.5 * length / parts
+
+
+# --- the builder -----------------------------------------------------------------------------
+
+
+def plan_rth(
+    show: TimedShow,
+    obstacles: ObstacleArrays | None,
+    limits: Limits,
+    homes: np.ndarray | None = None,
+    *,
+    grid_steps: int = GRID_STEPS,
+    grid_spacing: float | None = None,
+    max_delay_s: int | None = 10,
+) -> RthPlan:
+    """The RTH plan of a flight (module docstring; docs/rth.md).
+
+    Parameters
+    ----------
+    show : TimedShow
+        The whole flight, ground to ground (t = 0 the start on the ground, the ``.skyc`` clock).
+    obstacles : ObstacleArrays or None
+        The solids.
+    limits : Limits
+        ``min_distance``, ``min_clearance`` [m], ``max_speed_xy`` [m/s], ``max_acceleration``
+        [m/s^2] are kept.
+    homes : (n, 2) or (n, 3), optional
+        Every drone's home [m] (default: the first positions' x, y).
+    grid_steps : int
+        Triggers per second at which the geometry is evaluated (K).
+    grid_spacing : float, optional
+        Spacing of the RTH grid of spots for drones whose way home is blocked [m] (default
+        1.25 x ``min_distance``).
+    max_delay_s : int, optional
+        A drone whose preDelay towards its home would be longer is sent to the nearest free
+        spot of the RTH grid instead (up to :data:`REASSIGN_ROUNDS` rounds); None: always home
+        (where no solid is in the way).
+
+    Returns
+    -------
+    RthPlan
+        Entries for T = 0 .. floor(duration) + 1 (the last one after the landing).
+    """
+    obs = obstacles if obstacles is not None else ObstacleArrays.of([])
+    n = show.n_drones
+    amax = float(limits.max_acceleration)
+    dmin = float(limits.min_distance)
+    need_d = dmin + MARGIN
+    need_c = float(limits.min_clearance) + MARGIN
+    v_s = show.curve_velocities()
+    speed, acc = piece_bounds(show, v_s)
+    home = np.asarray(show.positions[0, :, :2] if homes is None else np.asarray(homes)[:, :2],
+                      dtype=np.float64)  # fmt: skip
+    n_sec = math.floor(show.duration) + 2
+    K = int(grid_steps)
+    dt = 1.0 / K
+    # the RTH grid (spots for drones whose way home is blocked), built when first needed
+    grid: np.ndarray | None = None
+    grid_tree = None
+    sp = grid_spacing if grid_spacing is not None else 1.25 * dmin
+    home_ok = np.ones(n, dtype=bool)
+    if obs.m:
+        hc = clearance(np.column_stack([home, np.zeros(n)]), obs).min(axis=1)
+        home_ok = hc >= need_c
+
+    times = np.arange(n_sec, dtype=np.int64)
+    action = np.full((n_sec, n), GOTO, dtype=np.int8)
+    target = np.zeros((n_sec, n, 2))
+    duration = np.zeros((n_sec, n), dtype=np.int64)
+    pre = np.zeros((n_sec, n), dtype=np.int64)
+    post = np.zeros((n_sec, n), dtype=np.int64)
+    skip = np.zeros((N_PHASES, N_PHASES), dtype=bool)
+    skip[H, H] = True  # both braking: fixed by the flight, judged by the verifier
+    skip[C:, C:] = True  # spots >= min_distance apart: columns never meet
+    stats: dict[str, Any] = {
+        "unresolved": 0,
+        "unresolved_seconds": 0,
+        "unresolved_at": [],
+        "spots_off_home": 0,
+        "max_pre_delay_s": 0,
+        "max_return_s": 0.0,
+        "conflicts": 0,
+        "max_duration_s": 0,
+    }
+    for T in range(n_sec):
+        tk = T + dt * np.arange(K + 1)
+        p, v = curve_state(show, tk, v_s)  # (k, n, 3)
+        vb, ab = second_bounds(show, speed, acc, float(T), float(T + 1))
+        vb = np.maximum(vb, curve.norm(v).max(axis=0))
+        st = {"p": p, "infl": vb * (1.0 + ab / amax) * dt / 2.0, "tbh": vb / amax}
+        sv = curve.norm(v)
+        s = p + v * (sv / (2.0 * amax))[..., None]  # stop points (k, n, 3)
+        st["s"] = s
+        st["ztop"] = np.maximum(s[..., 2].max(axis=0) + st["infl"], 0.0)
+        st["zlow"] = np.maximum(s[..., 2].min(axis=0) - st["infl"], 0.0)
+        ground = (p[..., 2].max(axis=0) <= GROUND_Z) & (vb <= REST_SPEED)
+        st["ground"] = ground
+        # targets: home, or a free grid spot where the level flight or the column is blocked
+        g_xy = home.copy()
+        g_xy[ground] = p[0, ground, :2]
+        near = np.zeros(n, dtype=bool)  # drones sent to a spot near them
+        if obs.m:
+            blocked = ~home_ok | _blocked(s, g_xy, st["ztop"], st["infl"], obs, need_c)
+            blocked &= ~ground
+            if blocked.any():
+                grid, grid_tree = _grid_once(grid, grid_tree, show, home, sp, dmin, obs, need_c)
+                g_xy, got = _spots_for(blocked, st, g_xy, grid, grid_tree, obs, need_c,
+                                       need_d, near, tries=64)  # fmt: skip
+                near |= got
+        for rnd in range(REASSIGN_ROUNDS + 1):
+            D, a, unres, n_conf = _schedule(st, g_xy, limits, skip)
+            if max_delay_s is None or rnd == REASSIGN_ROUNDS:
+                break
+            # late drones go to a near spot; a drone with a conflict no delay separates
+            # (two holds each in the other's way) to another one
+            late = ((a > max_delay_s) & ~near | (unres > 0)) & ~ground
+            if not late.any():
+                break
+            grid, grid_tree = _grid_once(grid, grid_tree, show, home, sp, dmin, obs, need_c)
+            avoid = near & late
+            g_xy, got = _spots_for(late, st, g_xy, grid, grid_tree, obs, need_c, need_d, near,
+                                   avoid)  # fmt: skip
+            if not got.any():
+                break
+            near |= got
+        stats["spots_off_home"] = max(stats["spots_off_home"], int(near.sum()))
+        action[T] = np.where(ground, LAND, GOTO)
+        target[T] = g_xy
+        duration[T] = np.where(ground, 0, D)
+        pre[T] = np.where(ground, 0, a)
+        stats["unresolved"] += int(unres.sum())
+        stats["unresolved_seconds"] += int(unres.any())
+        if unres.any():
+            stats["unresolved_at"].append(T)
+        stats["conflicts"] += n_conf
+        stats["max_pre_delay_s"] = max(stats["max_pre_delay_s"], int(pre[T].max()))
+        stats["max_duration_s"] = max(stats["max_duration_s"], int(duration[T].max()))
+        ret = np.where(ground, 0.0, st["tbh"] + a + D + st["ztop"] / DESCENT_SLOWEST)
+        stats["max_return_s"] = max(stats["max_return_s"], round(float(ret.max()), 3))
+    info = {
+        "grid_steps": K,
+        "margin_m": MARGIN,
+        "seconds": int(n_sec),
+        "grid_spots": 0 if grid is None else int(grid.shape[0]),
+        **stats,
+    }
+    return RthPlan(times, action, target, duration, pre, post, info)
+
+
+BAND_EDGES = np.arange(DESCENT_BANDS + 1) / DESCENT_BANDS  # fractions of the height, from the top
+
+
+def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
+    """Durations, preDelays and the count of unresolved conflicts of one second's entries
+    towards the targets ``g_xy`` (module docstring, steps 2-3)."""
+    p, s, infl, tbh = st["p"], st["s"], st["infl"], st["tbh"]
+    ztop, zlow, ground = st["ztop"], st["zlow"], st["ground"]
+    amax, vxy = float(limits.max_acceleration), float(limits.max_speed_xy)
+    need_d = float(limits.min_distance) + MARGIN
+    k1, n, _ = s.shape
+    gk = np.broadcast_to(g_xy, s[..., :2].shape)
+    top = np.concatenate([gk, s[..., 2:3]], axis=-1)
+    # durations: smoothstep peak speed 1.5 L / D and acceleration 6 L / D^2 within limits
+    lxy = np.hypot(*(s[..., :2] - g_xy).transpose(2, 0, 1)).max(axis=0) + infl
+    D = np.ceil(np.maximum(1.5 * lxy / vxy, np.sqrt(6.0 * lxy / amax)) - 1e-9)
+    D = np.maximum(D, 1).astype(np.int64)
+    # phases: segments (k, n, F, 3); the descent's bands between fixed heights
+    z_edge = ztop[:, None] * (1.0 - BAND_EDGES)  # (n, B + 1), from the top down
+    col = np.concatenate(
+        [np.broadcast_to(g_xy[:, None], (n, DESCENT_BANDS + 1, 2)), z_edge[..., None]], -1
+    )
+    col = np.broadcast_to(col, (k1, *col.shape))
+    seg_a = np.concatenate([p[:, :, None], s[:, :, None], col[:, :, :-1], col[:, :, -1:]], 2)
+    seg_b = np.concatenate([s[:, :, None], top[:, :, None], col[:, :, 1:], col[:, :, -1:]], 2)
+    seg_a[:, :, C] = top  # the first band reaches up to the stop point at each trigger
+    present = np.ones((n, N_PHASES), dtype=bool)
+    present[ground, :L] = False
+    # windows [lo0 + alpha a, hi0 + beta a] relative to the trigger [s]
+    lo0 = np.zeros((n, N_PHASES))
+    hi0 = np.zeros((n, N_PHASES))
+    alpha = np.ones((n, N_PHASES))
+    beta = np.ones((n, N_PHASES))
+    alpha[:, H] = 0.0
+    hi0[:, H] = tbh
+    hi0[:, G] = tbh + D
+    # band b (heights z_edge[b + 1] .. z_edge[b]) is passed between (zlow - z_edge[b]) / 3 and
+    # (ztop - z_edge[b + 1]) / 1 after the descent starts (in [D, D + tbh] after the preDelay)
+    lo0[:, C:L] = D[:, None] + np.maximum(zlow[:, None] - z_edge[:, :-1], 0.0) / DESCENT_FASTEST
+    hi0[:, C:L] = (tbh + D)[:, None] + (ztop[:, None] - z_edge[:, 1:]) / DESCENT_SLOWEST
+    lo0[:, L] = D + zlow / DESCENT_FASTEST
+    hi0[:, L] = np.inf
+    beta[:, L] = 0.0
+    lo0[ground, L] = 0.0
+    alpha[ground, L] = 0.0
+    pad = infl[:, None, None] + need_d / 2
+    bl = np.minimum(seg_a, seg_b).min(axis=0) - pad
+    bh = np.maximum(seg_a, seg_b).max(axis=0) + pad
+    rec = phase_conflicts(bl.reshape(-1, 3), bh.reshape(-1, 3), np.ascontiguousarray(seg_a),
+                          np.ascontiguousarray(seg_b), present, infl, skip, need_d)  # fmt: skip
+    ri, rx, rj, ry = (rec[:, c].astype(np.int64) for c in range(4))
+    # precedence: a drone whose hold another's phase meets goes first
+    first_h = rx == H
+    src = np.concatenate([ri[first_h], rj[ry == H]])
+    dst = np.concatenate([rj[first_h], ri[ry == H]])
+    # the lower first (layers of min_distance); in a layer the longer flight first
+    rank = np.lexsort((np.arange(n), -lxy, np.floor(s[0, :, 2] / need_d)))
+    rk = np.empty(n, np.int64)
+    rk[rank] = np.arange(n)
+    order = precedence_order(n, rk, src, dst)
+    bi = np.concatenate([ri, rj])
+    bx = np.concatenate([rx, ry])
+    bj = np.concatenate([rj, ri])
+    by = np.concatenate([ry, rx])
+    srt = np.argsort(bi, kind="stable")
+    a, unres = assign_delays(order, bi[srt], bx[srt], bj[srt], by[srt], lo0, hi0, alpha, beta,
+                             TIME_GAP, ground)  # fmt: skip
+    return D, a, unres, int(rec.shape[0])
+
+
+def _grid_once(grid, tree, show, home, sp, dmin, obs, need_c):
+    """The RTH grid and its k-d tree, built on the first call."""
+    if grid is None:
+        allxy = np.asarray(show.positions[..., :2]).reshape(-1, 2)
+        grid = rth_grid(allxy, home, sp, dmin, obs, need_c)
+        tree = KDTree(grid) if grid.shape[0] else None
+    return grid, tree
+
+
+def _blocked(s, g_xy, ztop, infl, obs, need_c) -> np.ndarray:
+    """(n,) the level flight from the stop points to above ``g_xy`` or the column down onto it
+    comes within ``need_c`` of a solid at some trigger (inflated by ``infl``)."""
+    k, n, _ = s.shape
+    top = np.concatenate([np.broadcast_to(g_xy, (k, n, 2)), s[..., 2:3]], axis=-1)
+    c_route = segments_clearance(s.reshape(-1, 3), top.reshape(-1, 3), obs).reshape(k, n)
+    foot = np.column_stack([g_xy, np.zeros(n)])
+    col_top = np.column_stack([g_xy, ztop])
+    c_col = segments_clearance(foot, col_top, obs)
+    return (c_route.min(axis=0) - infl < need_c) | (c_col - infl < need_c)
+
+
+@njit
+def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, nb_start, nb, need):
+    """For each drone of ``want`` in order, the first of its candidate spots ``cxy`` (w, c, 2)
+    (``valid`` (w, c)) that keeps ``need`` from the spots picked before it and whose level
+    flight (from the stop points ``s`` (k, n, 3) to above the spot) keeps ``need`` plus both
+    inflations from the braking-and-hold segments ``hold_a -> hold_b`` (k, n, 3) of its
+    neighbours ``nb[nb_start[i]:nb_start[i+1]]`` at every trigger; if none does, its first
+    candidate apart from the others. Returns (w, 2) spots and (w,) bool: one was found."""
+    w = want.size
+    out = np.zeros((w, 2))
+    found = np.zeros(w, np.bool_)
+    k1 = s.shape[0]
+    top = np.empty(3)
+    need2 = need * need
+    for r in range(w):
+        i = want[r]
+        first = -1
+        for c in range(cxy.shape[1]):
+            if not valid[r, c]:
+                continue
+            apart = True
+            for q in range(r):
+                if found[q]:
+                    dx = out[q, 0] - cxy[r, c, 0]
+                    dy = out[q, 1] - cxy[r, c, 1]
+                    if dx * dx + dy * dy < need2:
+                        apart = False
+                        break
+            if not apart:
+                continue
+            if first < 0:
+                first = c
+            ok = True
+            for e in range(nb_start[i], nb_start[i + 1]):
+                j = nb[e]
+                if j == i:
+                    continue
+                for k in range(k1):
+                    top[0] = cxy[r, c, 0]
+                    top[1] = cxy[r, c, 1]
+                    top[2] = s[k, i, 2]
+                    dd = seg_seg(s[k, i], top, hold_a[k, j], hold_b[k, j])
+                    if dd - infl[i] - infl[j] < need:
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if ok:
+                first = c
+                break
+        if first >= 0:
+            out[r, 0] = cxy[r, first, 0]
+            out[r, 1] = cxy[r, first, 1]
+            found[r] = True
+    return out, found
+
+
+def _spots_for(want, st, g_xy, grid, tree, obs, need_c, need_d, taken, avoid=None, tries: int = 16):
+    """``g_xy`` with the target of every drone in ``want`` replaced by a spot near it: below
+    its stop point at the end of the second, else the nearest grid spots (:func:`pick_spots`:
+    the first whose level flight passes no other drone's hold), ``need_d`` from every other drone's
+    target, not ``avoid`` (n,) bool (the drone's own target then), and clear of the solids;
+    also (n,) bool: which drones got one. A drone with no such spot keeps its target (the
+    verifier judges it)."""
+    s, infl, p = st["s"], st["infl"], st["p"]
+    out = g_xy.copy()
+    n = want.shape[0]
+    got = np.zeros(n, dtype=bool)
+    idx = np.nonzero(want)[0]
+    # below the stop point of the second's last trigger: every flight of the second then goes
+    # the way the drone flies (a convoy's flights never cross a hold behind them)
+    centre = s[-1, idx, :2]
+    if tree is not None:
+        k_near = min(tries, grid.shape[0])
+        _, gi = tree.query(centre, k=k_near)
+        gi = np.asarray(gi, dtype=np.int64).reshape(idx.size, k_near)
+        cxy = np.concatenate([centre[:, None], grid[gi]], axis=1)
+    else:
+        cxy = centre[:, None].copy()
+    c = cxy.shape[1]
+    valid = np.ones((idx.size, c), dtype=bool)
+    if avoid is not None:
+        valid &= ~(avoid[idx][:, None] & (np.abs(cxy - g_xy[idx][:, None]).max(axis=-1) < 1e-9))
+    if n > 1:  # apart from every other drone's present target (kept if it finds none)
+        dd, ii = KDTree(g_xy).query(cxy.reshape(-1, 2), k=2)
+        own = np.repeat(idx, c)
+        dd = np.where(ii[:, 0] == own, dd[:, 1], dd[:, 0])
+        valid &= (dd >= need_d).reshape(idx.size, c)
+    if obs.m:
+        # spots whose level flight from some trigger's stop point or whose column passes a
+        # solid: none
+        k1 = s.shape[0]
+        a = np.repeat(s[:, idx][:, :, None], c, axis=2)  # (k, w, c, 3)
+        top = np.concatenate([np.broadcast_to(cxy, a[..., :2].shape), a[..., 2:3]], -1)
+        cr = segments_clearance(a.reshape(-1, 3), top.reshape(-1, 3), obs)
+        cr = cr.reshape(k1, idx.size, c).min(axis=0)
+        foot = np.concatenate([cxy.reshape(-1, 2), np.zeros((idx.size * c, 1))], axis=1)
+        cc = clearance(foot, obs).min(axis=1).reshape(idx.size, c)
+        # a stop point already closer than need_c (the flight's own clearance, which the plan
+        # cannot change): a flight no closer than that, less the sampling's half metre
+        hold = clearance(s[:, idx].reshape(-1, 3), obs).min(axis=1).reshape(k1, idx.size)
+        need_i = np.minimum(need_c, hold.min(axis=0) - infl[idx] - 0.5 * CLEAR_STEP)
+        valid &= (cr - infl[idx][:, None] >= need_i[:, None]) & (cc >= need_c)
+    # neighbours whose hold a flight could pass: within the farthest candidate and the motion
+    mid = s[s.shape[0] // 2]
+    reach = float(np.hypot(*(cxy - centre[:, None]).transpose(2, 0, 1)).max()) + need_d
+    reach += 2.0 * float(infl.max()) * s.shape[0] + 1.0
+    nbl = KDTree(mid).query_ball_point(mid[idx], reach)
+    nb_start = np.zeros(n + 1, np.int64)
+    counts = np.zeros(n, np.int64)
+    counts[idx] = [len(x) for x in nbl]
+    nb_start[1:] = np.cumsum(counts)
+    nb = np.zeros(int(nb_start[-1]), np.int64)
+    for r, i in enumerate(idx.tolist()):
+        nb[nb_start[i] : nb_start[i + 1]] = nbl[r]
+    pick, ok = pick_spots(idx, np.ascontiguousarray(cxy), valid, s, np.ascontiguousarray(p),
+                          np.ascontiguousarray(s), infl, nb_start, nb, need_d)  # fmt: skip
+    out[idx[ok]] = pick[ok]
+    got[idx[ok]] = True
+    return out, got

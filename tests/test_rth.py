@@ -1,0 +1,267 @@
+"""The RTH plan: the builder's entries, the independent check, the export (docs/rth.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+
+import numpy as np
+import pytest
+
+from skyform.contingency.rth import RthPlan, merge_entries, plan_rth
+from skyform.core.timed import TimedShow
+from skyform.io.export import write_skyc
+from skyform.safety.rth import check_rth
+from skyform.scenario.model import Limits
+
+LIM = Limits()
+
+
+def _hover(points, seconds: float = 6.0) -> TimedShow:
+    """Drones hovering at ``points`` (n, 3) for ``seconds`` (no takeoff: t = 0 in the air)."""
+    p = np.asarray(points, dtype=np.float64)
+    n = p.shape[0]
+    return TimedShow(
+        times=np.array([0.0, seconds]),
+        positions=np.stack([p, p]),
+        names=tuple(f"d{i}" for i in range(n)),
+        colors=("#ffffff",) * n,
+        duration=seconds,
+        velocities=np.zeros((2, n, 3)),
+    )
+
+
+def test_two_hovering_drones_go_straight_down_home_at_once():
+    show = _hover([[0, 0, 10], [10, 0, 10]])
+    plan = plan_rth(show, None, LIM)
+    # at rest above home: no level flight to speak of, the shortest whole duration, no delay,
+    # and every second's entry the same, so one entry per drone after merging
+    assert plan.entries(0) == [{"time": 0, "action": "goTo", "target": [0.0, 0.0], "duration": 1}]
+    assert plan.entries(1) == [{"time": 0, "action": "goTo", "target": [10.0, 0.0], "duration": 1}]
+    rep = check_rth(show, plan, None, LIM, search_m=12.0)
+    assert rep.safe, rep.failures
+    assert rep.worst_distance == pytest.approx(10.0)  # the two columns, 10 m apart
+
+
+def _crossing():
+    # A at (0, 0) goes home to (10, 10), B at (10, 0) to (0, 10): the level flights cross at
+    # (5, 5); every hold, column and flight is otherwise >= 5 sqrt(2) m from the other drone's
+    show = _hover([[0, 0, 10], [10, 0, 10]])
+    return show, np.array([[10.0, 10.0], [0.0, 10.0]])
+
+
+def test_crossing_flights_are_separated_in_time_by_hand():
+    show, homes = _crossing()
+    plan = plan_rth(show, None, LIM, homes, max_delay_s=None)
+    e0, e1 = plan.entries(0), plan.entries(1)
+    assert len(e0) == len(e1) == 1
+    # L = 10 sqrt 2: D = 4 gives 6 L / D^2 = 5.3 m/s^2 > 4; D = 5 gives 3.39 and 1.5 L / D = 4.2
+    assert e0[0]["duration"] == e1[0]["duration"] == 5
+    # the first flies at once; the second waits until the first's flight [0, 5] s is over
+    # (and a 0.01 s gap): 6 s
+    assert "preDelay" not in e0[0] and e1[0]["preDelay"] == 6
+    rep = check_rth(show, plan, None, LIM, search_m=8.0)
+    assert rep.safe, rep.failures
+    assert rep.worst_distance == pytest.approx(5 * math.sqrt(2), abs=1e-6)
+    assert rep.max_acceleration == pytest.approx(6 * 10 * math.sqrt(2) / 25)
+
+
+def test_straight_home_without_delays_fails_the_check_and_names_the_pair():
+    show, homes = _crossing()
+    bad = [
+        {"version": 1, "entries": [{"time": 0, "action": "goTo", "target": list(h), "duration": 5}]}
+        for h in homes.tolist()
+    ]
+    rep = check_rth(show, bad, None, LIM)
+    assert not rep.safe
+    assert set(rep.worst_pair) == {"d0", "d1"}
+    assert rep.worst_distance == pytest.approx(0.0, abs=1e-6)  # the flights meet at (5, 5)
+    assert rep.worst_phases == ("level flight", "level flight")
+    assert any("d0 and d1" in f or "d1 and d0" in f for f in rep.failures)
+
+
+def test_too_short_a_duration_fails_the_acceleration_check():
+    show, homes = _crossing()
+    fast = [
+        {
+            "version": 1,
+            "entries": [
+                {"time": 0, "action": "goTo", "target": list(h), "duration": 4, "preDelay": 6 * k}
+            ],
+        }
+        for k, h in enumerate(homes.tolist())
+    ]
+    rep = check_rth(show, fast, None, LIM)
+    assert not rep.safe and rep.max_acceleration == pytest.approx(6 * 10 * math.sqrt(2) / 16)
+
+
+def test_adjacent_identical_entries_merge_into_the_first():
+    a = {"time": 0, "action": "goTo", "target": [1.0, 2.0], "duration": 5}
+    b = {**a, "time": 1}
+    c = {**a, "time": 2, "preDelay": 3}
+    d = {"time": 3, "action": "land"}
+    e = {"time": 4, "action": "land"}
+    assert merge_entries([a, b, c, d, e]) == [a, c, d]
+    plan = RthPlan(
+        times=np.arange(3),
+        action=np.ones((3, 1), np.int8),
+        target=np.array([[[1.0, 2.0]], [[1.0, 2.0]], [[1.0, 2.5]]]),
+        duration=np.full((3, 1), 5),
+        pre_delay=np.zeros((3, 1), np.int64),
+        post_delay=np.zeros((3, 1), np.int64),
+    )
+    assert [x["time"] for x in plan.entries(0)] == [0, 2]
+
+
+def test_export_writes_the_rth_plan_schema(tmp_path):
+    show, homes = _crossing()
+    plan = plan_rth(show, None, LIM, homes, max_delay_s=None)
+    out = write_skyc(show, tmp_path / "s.skyc", LIM, rth_plan=plan)
+    doc = json.loads(zipfile.ZipFile(out).read("show.json"))
+    got = [d["settings"]["rthPlan"] for d in doc["swarm"]["drones"]]
+    assert got == plan.to_json()
+    for rp in got:
+        assert set(rp) == {"version", "entries"} and rp["version"] == 1
+        times = [e["time"] for e in rp["entries"]]
+        assert all(isinstance(t, int) for t in times) and times == sorted(set(times))
+        for e in rp["entries"]:
+            assert e["action"] in ("land", "goTo")
+            if e["action"] == "goTo":
+                assert set(e) <= {"time", "action", "target", "duration", "preDelay", "postDelay"}
+                assert len(e["target"]) == 2 and isinstance(e["duration"], int)
+
+
+def _line_show(n: int = 6):
+    """n drones take off vertically from a line of homes 3 m apart, fly 20 m sideways at 15 m
+    and land below their last positions: a small flight ground to ground."""
+    from skyform.core.timed import concat
+    from skyform.flight.profile import time_frames
+
+    homes = np.column_stack([3.0 * np.arange(n), np.zeros(n), np.zeros(n)])
+    up = homes + np.array([0.0, 0.0, 15.0])
+    over = up + np.array([0.0, 20.0, 0.0])
+    down = over - np.array([0.0, 0.0, 15.0])
+    legs = [time_frames(np.stack([a, b]), LIM) for a, b in ((homes, up), (up, over), (over, down))]
+    return concat(legs, [1.0, 1.0])
+
+
+def test_a_small_flight_ground_to_ground_passes_the_check():
+    show = _line_show()
+    plan = plan_rth(show, None, LIM)
+    rep = check_rth(show, plan, None, LIM)
+    assert rep.safe, rep.failures
+    # before the takeoff and after the landing the drones are on the ground: land
+    assert all(plan.entries(i)[-1]["action"] == "land" for i in range(show.n_drones))
+
+
+@pytest.fixture(scope="module")
+def hello_lite():
+    """show-hello without its formation flight past the trees (the scene that takes the
+    planner a minute): 100 drones, takeoff, ring, ball, text, landing home; timed and checked
+    by the pipeline. The plan and its check once for the tests below."""
+    import yaml
+
+    from skyform.pipeline import fly
+    from skyform.show import plan_show, show_from_data
+    from test_show import HELLO
+
+    data = yaml.safe_load(HELLO.read_text())
+    data["scenes"] = [s for s in data["scenes"] if s["name"] != "move"]
+    flight = fly(plan_show(show_from_data(data)))
+    obs = flight.result.setup.obstacles
+    plan = plan_rth(flight.show, obs, flight.limits)
+    return flight, plan, check_rth(flight.show, plan, obs, flight.limits)
+
+
+@pytest.mark.slow
+def test_hello_plan_covers_the_flight_and_keeps_the_limits(hello_lite):
+    flight, plan, rep = hello_lite
+    show = flight.show
+    assert plan.times[-1] == math.floor(show.duration) + 1
+    # what the builder decides alone holds whatever the conflicts: speeds, accelerations,
+    # spots apart, nothing below the ground
+    assert rep.max_speed <= flight.limits.max_speed_xy + 1e-9
+    assert rep.max_acceleration <= flight.limits.max_acceleration + 1e-9
+    assert rep.spot_distance >= flight.limits.min_distance and rep.min_z >= 0.0
+    # after the landing every drone is on the ground: land
+    assert all(plan.entries(i)[-1]["action"] == "land" for i in range(show.n_drones))
+
+
+@pytest.mark.slow
+def test_hello_check_agrees_with_the_builders_own_account(hello_lite):
+    _, plan, rep = hello_lite
+    unresolved = set(plan.info["unresolved_at"])
+    if rep.worst_distance < 2.0:  # a separation failure lies in a second the builder reported
+        assert math.floor(rep.worst_trigger) in unresolved, (rep.worst_trigger, unresolved)
+    if not unresolved:
+        assert rep.worst_distance >= 2.0
+
+
+RTH_SCENARIO = """
+name: rth-line
+drones:
+  - {start: [0, 0, 10], goal: [0, 20, 10]}
+  - {start: [6, 0, 10], goal: [6, 20, 10]}
+  - {start: [12, 0, 10], goal: [12, 20, 10]}
+stop: {max_iterations: 1000}
+"""
+
+
+@pytest.fixture(scope="module")
+def rth_result(tmp_path_factory):
+    from cli_helpers import in_process
+
+    d = tmp_path_factory.mktemp("rth")
+    (d / "s.yaml").write_text(RTH_SCENARIO)
+    r = in_process("run", str(d / "s.yaml"), "--out", str(d / "R"))
+    assert r.returncode == 0, r.stderr
+    return d / "R"
+
+
+def test_check_rth_and_export_rth_on_the_command_line(rth_result, tmp_path):
+    """Three drones 6 m apart fly side by side: `check --rth` passes and says so in its JSON;
+    `export --rth` writes each drone's plan, and the plan it wrote passes the independent check
+    read back from the file."""
+    from cli_helpers import in_process
+
+    r = in_process("check", str(rth_result), "--rth", "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads(r.stdout)["rth"]
+    assert rep["safe"] is True and rep["worst_distance"] >= 2.0
+    out = tmp_path / "show.skyc"
+    r = in_process("export", str(rth_result), "-o", str(out), "--rth")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(zipfile.ZipFile(out).read("show.json"))
+    plans = [d["settings"]["rthPlan"] for d in doc["swarm"]["drones"]]
+    assert len(plans) == 3 and all(p["entries"] for p in plans)
+    from skyform.pipeline import fly
+
+    flight = fly(rth_result)
+    again = check_rth(flight.show, plans, flight.result.setup.obstacles, flight.limits)
+    assert again.safe
+
+
+def test_export_refuses_a_failing_rth_plan(rth_result, tmp_path, monkeypatch):
+    """A plan whose check fails is refused: exit 1, one line naming the return-to-home plan,
+    nothing written; --force writes it."""
+    import dataclasses
+
+    import skyform.safety.rth as rth_mod
+    from cli_helpers import in_process
+
+    real = rth_mod.check_rth
+
+    def failing(*a, **k):
+        return dataclasses.replace(real(*a, **k), safe=False, failures=["planted failure"])
+
+    monkeypatch.setattr(rth_mod, "check_rth", failing)
+    out = tmp_path / "show.skyc"
+    r = in_process("export", str(rth_result), "-o", str(out), "--rth")
+    assert r.returncode == 1
+    assert "return-to-home plan fails its check" in r.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    r = in_process("check", str(rth_result), "--rth")
+    assert r.returncode == 1 and "return-to-home: NOT SAFE" in r.stdout
+    r = in_process("export", str(rth_result), "-o", str(out), "--rth", "--force")
+    assert r.returncode == 0 and out.exists()
