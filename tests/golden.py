@@ -10,7 +10,7 @@
 - ``skyform run seed-triangle --out R`` then ``skyform export R -o R/show.skyc``: the SHA-256 of
   the archive's ``show.json`` (the archive's own bytes carry the time it was written).
 
-Wall-clock figures (planning and step times) are dropped; every other value is kept as printed.
+Wall-clock figures (planning and step times) and the machine's load are dropped; every other value is kept as printed.
 ``python tests/golden.py`` records them into ``tests/data/golden/``.
 """
 
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "golden"
 # wall-clock figures: they differ run to run
 VOLATILE = {"step_time_ms", "planning_time_s", "wall_s", "seconds", "elapsed_s", "time_s",
-            "orca", "wall_ratio", "planning_s"}  # fmt: skip
+            "orca", "wall_ratio", "planning_s", "load"}  # fmt: skip
 
 
 def _strip(obj: Any) -> Any:

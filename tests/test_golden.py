@@ -14,6 +14,9 @@ from golden import GOLDEN, produce
 @pytest.mark.slow
 def test_golden_outputs_are_unchanged(tmp_path):
     got = produce(tmp_path)
-    for key, value in got.items():
-        want = json.loads((GOLDEN / f"{key}.json").read_text())
-        assert json.loads(json.dumps(value)) == want, key
+    changed = [
+        key
+        for key, value in got.items()
+        if json.loads(json.dumps(value)) != json.loads((GOLDEN / f"{key}.json").read_text())
+    ]
+    assert changed == []
