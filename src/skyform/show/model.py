@@ -153,6 +153,10 @@ class ShowSpec(_Model):
     standby_altitude: FiniteFloat = Field(5.0, ge=1, le=100)
     scenes: list[SceneSpec] = Field(min_length=1, max_length=MAX_SCENES)
     landing: Literal["home"] = "home"
+    # transitions and spares (docs/transitions.md): ``timed`` the timed straight-line planner,
+    # ``straight`` synchronised straight legs where safe else the planner, ``planned`` the planner
+    transition: Literal["timed", "straight", "planned"] = "timed"
+    spares: Literal["stay", "standby", "home"] = "stay"
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     limits: LimitsSpec = Field(default_factory=LimitsSpec)
     params: Params = Field(default_factory=Params)
@@ -455,7 +459,7 @@ def build_show(spec: ShowSpec, source: str = "<show>", base: Path | None = None)
         except shapes.ShapeError as e:
             raise ScenarioError(e.reason + tail, f"{at}.formation.{e.key}") from None
         _check_points(pts, spec, obstacles, f"{at}.formation", "point", tail)
-        if pts.shape[0] < n:
+        if pts.shape[0] < n and spec.spares == "standby":
             # spare drones wait at their standby points: formations keep clear of them
             from scipy.spatial import KDTree
 

@@ -31,9 +31,11 @@ import numpy as np
 from ..metrics import nearest_neighbour_series
 from ..minima import Event
 from ..params import Method
+from . import moves
 from . import transitions as tr
 from .assign import assign
 from .model import Show
+from .spares import spare_targets
 
 OFF = (0, 0, 0)
 DEFAULT_RGB = (255, 255, 255)
@@ -113,10 +115,13 @@ class _Builder:
                 return name, pts, verdicts
         return None, None, verdicts
 
-    def move(self, target: np.ndarray, moving: np.ndarray | None = None) -> dict:
-        """Move every drone to ``target``: straight legs if safe, else the planner."""
+    def move(
+        self, target: np.ndarray, moving: np.ndarray | None = None, planned: bool = False
+    ) -> dict:
+        """Move every drone to ``target``: straight legs if safe, else (or if ``planned``) the
+        planner."""
         spec = self.show.spec
-        name, pts, verdicts = self._straight_plan(target)
+        name, pts, verdicts = (None, None, {}) if planned else self._straight_plan(target)
         how: dict = {"straight_check": verdicts}
         if name is not None:
             legs = []
@@ -147,6 +152,30 @@ class _Builder:
             )
         how["frames"] = [f0, f1]
         return how
+
+    # --- transition: timed (show.straight, docs/transitions.md) ---------------------------------
+
+    def move_timed(self, trans, target: np.ndarray, bound_s: float) -> dict:
+        """Append a timed transition (or, if None, the straight-else-planner move)."""
+        if not trans.ok:  # the straight-else-planner move, and why
+            how = self.move(target)
+            how.update(method=_legacy_method(how["transition"]), bound_s=round(bound_s, 3),
+                       schedule=trans.info)  # fmt: skip
+            return how
+        f0, f1 = self._append(trans.samples)
+        dur = trans.duration
+        return {
+            "transition": _timed_name(trans),
+            "method": trans.method,
+            "legs": [[f0, f1]],
+            "frames": [f0, f1],
+            "reached": self.show.n,
+            "timed_dt": trans.dt,
+            "duration_s": round(dur, 3),
+            "bound_s": round(bound_s, 3),
+            "ratio": round(dur / bound_s, 3) if bound_s > 0 else None,
+            "schedule": trans.info,
+        }
 
     def fly(self, active: np.ndarray, target: np.ndarray) -> dict:
         spec = self.show.spec
@@ -207,16 +236,30 @@ def plan_show(show: Show, progress=None):
     for sc in show.scenes:
         rec: dict = {"kind": "formation" if sc.points is not None else "fly_to", "name": sc.name}
         if sc.points is not None:
-            x = assign(b.pos, sc.points, info=(ainfo := {}))
+            t_scene = time.perf_counter()
+            if spec.transition == "timed":
+                fm = moves.formation_move(show, b.pos, sc.points)
+                x, ainfo, target = fm["x"], fm["assignment"], fm["target"]
+            else:
+                x = assign(b.pos, sc.points, info=(ainfo := {}))
+                goals = np.zeros_like(b.pos)
+                goals[x >= 0] = sc.points[x[x >= 0]]
+                target, _ = spare_targets(spec.spares, b.pos, x >= 0, goals, show.standby,
+                                          show.homes, spec.limits.min_distance)  # fmt: skip
             active = x >= 0
-            target = show.standby.copy()
-            target[active] = sc.points[x[active]]
             colors = np.tile(np.array(OFF, dtype=np.uint8), (n, 1))
             if sc.colors is not None:
                 colors[active] = sc.colors[x[active]]
             else:
                 colors[active] = DEFAULT_RGB
-            rec.update(b.move(target))
+            if spec.transition == "timed":
+                rec.update(b.move_timed(fm["transition"], target, fm["bound_s"]))
+                rec["spares_moved"] = fm["spares_moved"]
+            else:
+                bound = moves.lower_bound(b.pos, sc.points, spec.limits)
+                rec.update(b.move(target, planned=spec.transition == "planned"))
+                rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))
+            rec["planning_s"] = round(time.perf_counter() - t_scene, 3)
             rec.update(
                 points=int(sc.points.shape[0]),
                 parked=int(n - active.sum()),
@@ -236,7 +279,14 @@ def plan_show(show: Show, progress=None):
         b.records.append(rec)
     # landing: back above the homes, then down
     rec = {"kind": "landing", "name": "landing"}
-    rec.update(b.move(show.standby))
+    t_scene = time.perf_counter()
+    bound = moves.own_points_bound(b.pos, show.standby, spec.limits)  # each its own home
+    if spec.transition == "timed":
+        rec.update(b.move_timed(moves.timed_move(show, b.pos, show.standby), show.standby, bound))
+    else:
+        rec.update(b.move(show.standby, planned=spec.transition == "planned"))
+        rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))
+    rec["planning_s"] = round(time.perf_counter() - t_scene, 3)
     down_from = b.pos.copy()
     ground = down_from.copy()
     ground[:, 2] = 0.0
@@ -270,11 +320,27 @@ def plan_show(show: Show, progress=None):
     return res
 
 
+def _timed_name(trans) -> str:
+    """``transition`` of a timed move: straight lines (synchronised, delayed or with some
+    drones layered), or the planner's paths for the drones a solid blocks."""
+    if trans.method == "planned":
+        return f"planned (timed: {trans.info['drones_by_method']['planned']} drones around solids)"
+    return f"straight (timed: {trans.method})"
+
+
+def _legacy_method(transition: str) -> str:
+    """``method`` of a straight-else-planner move (show.straight's names)."""
+    if transition.startswith("planned"):
+        return "planned"
+    return "layered" if "layered" in transition else "synchronised"
+
+
 def show_summary(records: list[dict]) -> list[dict]:
     return [
         {
             k: r[k]
-            for k in ("name", "kind", "transition", "reached", "hold_s", "points", "parked")
+            for k in ("name", "kind", "transition", "reached", "hold_s", "points", "parked",
+                      "method", "duration_s", "bound_s", "ratio")
             if k in r
         }
         for r in records

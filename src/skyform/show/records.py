@@ -24,6 +24,19 @@ def _frames(v, frames: int, what: str) -> list[int]:
     return v
 
 
+def _check_timed(r: dict, legs: list, at: str) -> None:
+    """``timed_dt``: a first leg timed by the planner (show.straight) has samples this far apart
+    [s], an odd number of them (blocks of two intervals)."""
+    dt = r.get("timed_dt")
+    if dt is None:
+        return
+    if not isinstance(dt, int | float) or isinstance(dt, bool) or not (0 < dt <= 1):
+        raise ValueError(f"{at}: timed_dt must be a number of seconds in (0, 1]")
+    count = legs[0][1] - legs[0][0] + 1
+    if count < 3 or count % 2 == 0:
+        raise ValueError(f"{at}: a timed leg needs an odd number >= 3 of frames, got {count}")
+
+
 def read_scenes(path: Path, n: int, frames: int) -> list[dict]:
     """The records of ``scenes.json``, checked against the trajectory (n drones, frames)."""
     if path.stat().st_size > MAX_BYTES:
@@ -55,6 +68,7 @@ def read_scenes(path: Path, n: int, frames: int) -> list[dict]:
             at_frame = b
         if at_frame != f1:
             raise ValueError(f"{at}: legs end at {at_frame}, the phase at {f1}")
+        _check_timed(r, legs, at)
         h = r.get("hold_s", 0.0)
         if not isinstance(h, int | float) or isinstance(h, bool) or not (0 <= h <= 3600):
             raise ValueError(f"{at}: hold_s must be 0..3600 s")

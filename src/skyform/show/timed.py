@@ -28,16 +28,36 @@ def _rgb(colors: list[str]) -> np.ndarray:
 
 
 def _phases(records: list[dict]):
-    """(kind, record index, f0, f1, smooth) of each moving phase in order."""
+    """(record index, f0, f1, smooth, timed_dt) of each moving phase in order; ``timed_dt`` is
+    the sample spacing of a leg already timed by the planner (show.straight), else None."""
     out = []
     for k, r in enumerate(records):
+        timed = r.get("timed_dt")
         planned = not str(r.get("transition", "straight")).startswith("straight")
+        planned = planned and timed is None
         legs = r.get("legs") or [r["frames"]]
         for j, (f0, f1) in enumerate(legs):
             # a landing's last leg is the vertical descent (straight whatever came before)
             smooth = planned and not (r["kind"] == "landing" and j == len(legs) - 1 and j > 0)
-            out.append((k, f0, f1, smooth))
+            out.append((k, f0, f1, smooth, float(timed) if timed is not None and j == 0 else None))
     return out
+
+
+def pretimed(frames: np.ndarray, dt: float, names, colors) -> TimedShow:
+    """A leg the planner timed itself: ``frames`` (k, n, 3) are samples ``dt`` [s] apart, one
+    quadratic per block of two intervals (show.straight), velocities recovered exactly."""
+    from .straight import block_velocities
+
+    times = np.arange(frames.shape[0], dtype=np.float64) * dt
+    return TimedShow(
+        times=times,
+        positions=np.asarray(frames, dtype=np.float64),
+        names=tuple(names),
+        colors=tuple(colors),
+        duration=float(times[-1]),
+        velocities=block_velocities(frames, dt),
+        info={"pretimed_dt": dt},
+    )
 
 
 def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> TimedShow:
@@ -50,10 +70,16 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
     setup = result.setup
     shows, holds, owner = [], [], []
     phases = _phases(records)
-    for c, (k, f0, f1, planned) in enumerate(phases):
+    for c, (k, f0, f1, planned, timed_dt) in enumerate(phases):
         if progress is not None:
             progress(c, len(phases))
         frames = traj[f0 : f1 + 1]
+        if timed_dt is not None and frames.shape[0] >= 3 and frames.shape[0] % 2 == 1:
+            shows.append(pretimed(frames, timed_dt, setup.names, setup.colors))
+            last = c + 1 == len(phases) or phases[c + 1][0] != k
+            holds.append(float(records[k].get("hold_s", 0.0)) if last else 0.0)
+            owner.append(k)
+            continue
         if planned:  # the planner's zig-zags, smoothed never closer than the raw frames
             guard = max(prm.rho_rep, 3.0)
             frames, _ = smooth_frames(frames, 1.0 / prm.step, setup.obstacles, 0.02, guard, guard)
@@ -105,6 +131,7 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
         "limits": lim.model_dump(),
         "rate_hz": float(rate_hz),
         "phases": len(shows),
+        "scenes": scene_figures(records, shows, owner),
     }
     return TimedShow(
         times=whole.times,
@@ -117,6 +144,34 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
         lights=Lights(kt, kc),
         segments=tuple(segments),
     )
+
+
+def scene_figures(records: list[dict], shows: list[TimedShow], owner: list[int]) -> list[dict]:
+    """Per phase record: the transition's flown duration (its first leg, or every leg but a
+    landing's descent) [s], the record's lower bound, their ratio and how it was flown."""
+    dur: dict[int, float] = {}
+    total = {k: owner.count(k) for k in set(owner)}
+    seen: dict[int, int] = {}
+    for sh, k in zip(shows, owner, strict=True):
+        seen[k] = seen.get(k, 0) + 1
+        if records[k]["kind"] == "landing" and seen[k] == total[k] and total[k] > 1:
+            continue  # the vertical descent
+        dur[k] = dur.get(k, 0.0) + float(sh.duration)
+    out = []
+    for k, r in enumerate(records):
+        d = round(dur.get(k, 0.0), 3)
+        b = r.get("bound_s")
+        out.append(
+            {
+                "name": r["name"],
+                "kind": r["kind"],
+                "method": r.get("method"),
+                "duration_s": d,
+                "bound_s": b,
+                "ratio": round(d / b, 3) if isinstance(b, int | float) and b > 0 else None,
+            }
+        )
+    return out
 
 
 def colors_at(show, t) -> np.ndarray:
@@ -139,6 +194,7 @@ def scene_worst(show, obstacles) -> list[dict]:
     out = []
     times = np.asarray(show.times)
     pos = np.asarray(show.positions)
+    figures = {f["name"]: f for f in (show.info or {}).get("scenes", [])}
     for name, t0, t1 in show.segments:
         if name == "show":
             continue
@@ -170,4 +226,7 @@ def scene_worst(show, obstacles) -> list[dict]:
                 "clearance_obstacle": cl_best[3],
             }
         )
+        fig = figures.get(name.removeprefix("scene:"))
+        if fig is not None and (name.startswith("scene:") or name == "landing"):
+            out[-1].update({k: fig[k] for k in ("method", "duration_s", "bound_s", "ratio")})
     return out

@@ -1,0 +1,101 @@
+"""A show's transitions with the timed straight-line planner (``transition: timed``).
+
+:func:`formation_move` takes the drones' positions and the next formation's points: the
+sum-of-squares assignment and, where it shortens the longest move, the bottleneck assignment
+(:mod:`skyform.show.bottleneck`); the spares' end points by the show's policy
+(:mod:`skyform.show.spares`); the schedule (:func:`skyform.show.straight.schedule`), with the
+planner's paths for drones whose corridor a solid blocks. Of the assignments tried, the one whose
+timed transition is shortest is kept. :func:`lower_bound` is the transition's lower bound.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import straight
+from .assign import assign
+from .bottleneck import bottleneck_assign
+from .spares import spare_targets
+
+
+def planner_detour(spec):
+    """A ``detour`` for :func:`skyform.show.straight.schedule`: the show's planner (its method
+    and parameters) for the drones given, around the solids; their paths (k, 3) [m]."""
+
+    def detour(idx, a, b):
+        from .transitions import planned
+
+        frames, _ = planned(spec, a, b)
+        return [frames[:, j] for j in range(a.shape[0])]
+
+    return detour
+
+
+def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None):
+    """The timed transition of every drone from ``pos`` to ``target`` (n, 3) [m] (its ``ok``
+    False when the schedule found no safe option for some drone)."""
+    return straight.schedule(
+        pos, target, show.spec.limits, show.obstacles, planner_detour(show.spec), first
+    )
+
+
+def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) -> dict:
+    """Assignment, spares and the timed transition to a formation's ``points`` (k, 3) [m].
+
+    Returns a dict: ``x`` (n,) each drone's point or -1, ``target`` (n, 3), ``transition``
+    (a :class:`~skyform.show.straight.Transition`), ``assignment`` (info) and
+    ``bound_s``.
+    """
+    spec = show.spec
+    lim = spec.limits
+    ainfo: dict = {}
+    x0 = assign(pos, points, info=ainfo)
+    cands = [("sum of squares", x0)]
+    binfo: dict = {}
+    xb = bottleneck_assign(pos, points, lim, x0, binfo)
+    if xb is not None and binfo.get("longest_s", np.inf) < 0.97 * binfo["longest_s_sum_sq"]:
+        cands.append(("bottleneck", xb))
+    ainfo["bottleneck"] = binfo
+    best = None
+    for name, x in cands:
+        t0 = time.perf_counter()
+        active = x >= 0
+        goals = np.zeros_like(pos)
+        goals[active] = points[x[active]]
+        target, first = spare_targets(
+            spec.spares, pos, active, goals, show.standby, show.homes, lim.min_distance
+        )
+        trans = timed_move(show, pos, target, first)
+        dur = trans.duration
+        ainfo.setdefault("tried", []).append(
+            {"assignment": name, "duration_s": round(dur, 3) if np.isfinite(dur) else None,
+             "seconds": round(time.perf_counter() - t0, 3)}
+        )  # fmt: skip
+        if best is None or dur < best[0]:
+            best = (dur, name, x, target, trans, int(first.sum()))
+    _, name, x, target, trans, moved = best
+    ainfo["used"] = name
+    return {
+        "x": x,
+        "target": target,
+        "transition": trans,
+        "assignment": ainfo,
+        "spares_moved": moved,
+        "bound_s": lower_bound(pos, points, lim),
+    }
+
+
+def lower_bound(pos: np.ndarray, points: np.ndarray, limits) -> float:
+    """max over ``points`` of min over drones ``pos`` of the rest-to-rest time [s]."""
+    return straight.lower_bound(pos, points, limits)
+
+
+def own_points_bound(pos: np.ndarray, points: np.ndarray, limits) -> float:
+    """The lower bound [s] when every drone's point is its own (landing: each drone to its own
+    standby point): max over drones of the rest-to-rest time of its straight move."""
+    t = straight.rest_to_rest_time(
+        points - pos, limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
+    )
+    return float(t.max(initial=0.0))

@@ -1,0 +1,187 @@
+"""Spare drones: where a drone goes that the next formation does not need (``spares:``).
+
+Policies (the show's ``spares`` key):
+
+- ``stay`` (default): a spare moves only as far as it must to keep ``min_distance + MARGIN``
+  from the lit formation's points and from the straight corridors of the drones that move, and
+  rejoins a later formation from there;
+- ``standby``: to its standby point above its home (``standby_altitude``);
+- ``home``: down to its home on the ground.
+
+Spares are dark while spare (the show's lights, :mod:`skyform.show.plan`).
+
+The ``stay`` push (:func:`stay_targets`): for a point p closer than R to a set of capsules
+(segments with radius R; a formation point is a segment of length 0), the smallest move that
+clears one capsule is radial, from the segment's closest point c to c + R (p - c) / |p - c|.
+Capsules are cleared one after another (the deepest first) until none is violated or a round
+limit is reached; a spare that clears a single capsule thus moves exactly R - d, the least
+possible. Candidates come from a k-d tree over points sampled along the corridors (at most R / 2
+apart, so a segment within R of p has a sample within 1.25 R), never an n x m matrix.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import KDTree
+
+from .. import curve
+from .straight import MARGIN
+
+POLICIES = ("stay", "standby", "home")
+ROUNDS = 40
+FLOOR_Z = 1.0  # [m] a pushed spare stays at least this high
+
+
+def _closest_on_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Closest points (q, 3) on segments a -> b (q, 3) to points p (q, 3)."""
+    d = b - a
+    dd = np.einsum("ij,ij->i", d, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, np.einsum("ij,ij->i", p - a, d) / np.where(dd > 0, dd, 1.0), 0.0)
+    return a + np.clip(u, 0.0, 1.0)[:, None] * d
+
+
+def _push_dir(p: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Unit directions (q, 3) from c to p; where p lies on the segment, horizontal and
+    perpendicular to it (x where the segment is vertical or a point)."""
+    v = p - c
+    nv = curve.norm(v)
+    out = np.zeros_like(v)
+    ok = nv > 1e-9
+    out[ok] = v[ok] / nv[ok, None]
+    if (~ok).any():
+        d = (b - a)[~ok]
+        perp = np.column_stack([-d[:, 1], d[:, 0], np.zeros(d.shape[0])])
+        npp = curve.norm(perp)
+        fall = npp < 1e-9
+        perp[fall] = (1.0, 0.0, 0.0)
+        npp[fall] = 1.0
+        out[~ok] = perp / npp[:, None]
+    return out
+
+
+def stay_targets(
+    spares: np.ndarray,
+    seg_a: np.ndarray,
+    seg_b: np.ndarray,
+    radius: float,
+    others: np.ndarray | None = None,
+    other_radius: float | None = None,
+) -> np.ndarray:
+    """Where spares at ``spares`` (s, 3) [m] must go to keep ``radius`` from every segment
+    ``seg_a -> seg_b`` (m, 3) (the moving drones' corridors; a point where a == b) and
+    ``other_radius`` from the points ``others`` (o, 3) (spares that do not move).
+
+    Returns (s, 3) [m]: a spare that is clear stays exactly where it is.
+    """
+    p = np.array(spares, dtype=np.float64, copy=True)
+    s = p.shape[0]
+    if s == 0 or seg_a.shape[0] == 0:
+        return p
+    r = float(radius)
+    # samples along every corridor at most r / 2 apart
+    length = curve.norm(seg_b - seg_a)
+    k = np.maximum(1, np.ceil(length / (0.5 * r)).astype(np.int64)) + 1
+    owner = np.repeat(np.arange(seg_a.shape[0]), k)
+    start = np.concatenate([[0], np.cumsum(k)[:-1]])
+    u = (np.arange(owner.size) - np.repeat(start, k)) / np.repeat(k - 1, k)
+    pts = seg_a[owner] + u[:, None] * (seg_b - seg_a)[owner]
+    tree = KDTree(pts)
+    others = np.empty((0, 3)) if others is None else np.asarray(others, dtype=np.float64)
+    orad = r if other_radius is None else float(other_radius)
+    otree = KDTree(others) if others.shape[0] else None
+    reach = math.hypot(r, 0.25 * r) + 1e-9  # a segment within r has a sample within this
+    moved = np.zeros(s, dtype=bool)
+    live = np.arange(s)
+    for _ in range(ROUNDS):
+        if live.size == 0:
+            break
+        hits = tree.query_ball_point(p[live], reach, return_sorted=False)
+        cnt = np.fromiter((len(h) for h in hits), np.intp, live.size)
+        deficit = np.zeros(live.size)
+        best_dir = np.zeros((live.size, 3))
+        if cnt.sum():
+            who = np.repeat(np.arange(live.size), cnt)
+            seg = owner[np.concatenate([np.asarray(h, np.intp) for h in hits if len(h)])]
+            pair = np.unique(np.stack([who, seg], axis=1), axis=0)
+            who, seg = pair[:, 0], pair[:, 1]
+            q = p[live[who]]
+            c = _closest_on_segments(q, seg_a[seg], seg_b[seg])
+            gap = r - curve.norm(q - c)
+            deep = gap > 1e-9
+            if deep.any():
+                who, seg, c, gap = who[deep], seg[deep], c[deep], gap[deep]
+                order = np.lexsort((-gap, who))
+                first = np.ones(order.size, bool)
+                first[1:] = who[order][1:] != who[order][:-1]
+                pick = order[first]
+                w = who[pick]
+                deficit[w] = gap[pick]
+                best_dir[w] = _push_dir(p[live[w]], c[pick], seg_a[seg[pick]], seg_b[seg[pick]])
+        if otree is not None:
+            d, j = otree.query(p[live], k=1)
+            gap_o = orad - d
+            use = (gap_o > 1e-9) & (gap_o > deficit)
+            if use.any():
+                c = others[j[use]]
+                deficit[use] = gap_o[use]
+                best_dir[use] = _push_dir(p[live[use]], c, c, c)
+        push = deficit > 1e-9
+        if not push.any():
+            break
+        idx = live[push]
+        p[idx] = p[idx] + best_dir[push] * (deficit[push] + 1e-6)[:, None]
+        p[idx, 2] = np.maximum(p[idx, 2], FLOOR_Z)
+        moved[idx] = True
+        live = idx
+    return p
+
+
+def spare_targets(
+    policy: str,
+    pos: np.ndarray,
+    active: np.ndarray,
+    goals: np.ndarray,
+    standby: np.ndarray,
+    homes: np.ndarray,
+    min_distance: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The end point (n, 3) [m] of every drone for a formation scene, and which drones are
+    spares that must move (n,) bool (placed first by the schedule).
+
+    Parameters
+    ----------
+    policy : one of :data:`POLICIES`.
+    pos : (n, 3) [m] positions now.
+    active : (n,) bool, the drones of the formation.
+    goals : (n, 3) [m] their points (rows of spares ignored).
+    standby, homes : (n, 3) [m].
+    min_distance : [m]; spares keep ``min_distance + MARGIN``.
+    """
+    target = np.where(active[:, None], goals, pos)
+    spare = ~active
+    if policy == "standby":
+        target[spare] = standby[spare]
+        return target, np.zeros(pos.shape[0], bool)
+    if policy == "home":
+        target[spare] = homes[spare]
+        return target, np.zeros(pos.shape[0], bool)
+    if policy != "stay":
+        raise ValueError(f"unknown spares policy {policy!r} (allowed: {', '.join(POLICIES)})")
+    r = float(min_distance) + MARGIN
+    act = np.nonzero(active)[0]
+    sp = np.nonzero(spare)[0]
+    if sp.size == 0:
+        return target, np.zeros(pos.shape[0], bool)
+    new = stay_targets(pos[sp], pos[act], goals[act], r)
+    moved = curve.norm(new - pos[sp]) > 1e-9
+    if moved.any():  # moved spares keep clear of the spares that stay
+        fixed = pos[sp[~moved]]
+        new2 = stay_targets(pos[sp[moved]], pos[act], goals[act], r, fixed, r)
+        new[moved] = new2
+    target[sp] = new
+    first = np.zeros(pos.shape[0], bool)
+    first[sp] = curve.norm(new - pos[sp]) > 1e-9
+    return target, first

@@ -1,0 +1,908 @@
+"""Timed straight-line transitions for thousands of drones (docs/transitions.md).
+
+Every drone flies a polyline of waypoints (one segment for a straight line, three for an
+altitude layer, a few for a detour around a solid), each leg rest to rest with a trapezoidal
+speed profile whose breakpoints lie on a common grid of blocks of ``tau`` seconds; a drone may
+start late by a whole number of blocks. Sampled every ``dt = tau / 2`` seconds, each block of
+two samples holds one quadratic piece of every drone's motion, so the cubic Hermite curve the
+show flies between samples (positions and exact velocities) *is* that motion, and the velocities
+can be recovered from the positions alone (:func:`block_velocities`).
+
+Safety of two timed motions is checked exactly on each sample interval: the chords between the
+samples move linearly, so their closest approach has a closed form
+(:func:`skyform.curve.closest_approach`); the true motion of a drone accelerating at ``|acc|``
+deviates from its chord by at most ``|acc| dt^2 / 8``, which is subtracted. Candidate pairs come
+from a k-d tree per sample with a radius grown by the drones' displacement over the interval,
+so no pair is missed and no n x n array is built.
+
+The schedule (:func:`schedule`): synchronised straight lines first (one common progress, the
+CAPT case); drones in conflict are then placed one priority class at a time, each at the
+smallest start delay (on its own fastest profile) whose timed motion keeps ``min_distance +
+MARGIN`` from every drone already placed; drones that no delay places within a budget fly an
+altitude layer, and drones whose straight corridor a solid blocks fly the planner's path,
+reduced to a few legs, and are delayed like the others.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from scipy.spatial import KDTree
+
+from .. import curve
+from ..obstacles import ObstacleArrays
+
+MARGIN = 0.05  # [m] kept beyond min_distance / min_clearance
+FILL = 0.99  # share of each speed / acceleration limit flown
+WINDOW = 24  # candidate delays (blocks) tried per drone and round
+MAX_ROUNDS = 400
+
+
+# --- profiles ---------------------------------------------------------------------------------
+
+
+def line_speed(unit: np.ndarray, vxy: float, vz: float) -> np.ndarray:
+    """Largest speed along unit directions ``unit`` (..., 3) under the horizontal and vertical
+    speed limits [m/s] (inf for a zero direction)."""
+    hxy = np.sqrt(unit[..., 0] ** 2 + unit[..., 1] ** 2)
+    hz = np.abs(unit[..., 2])
+    with np.errstate(divide="ignore"):
+        return np.minimum(np.where(hxy > 0, vxy / hxy, np.inf), np.where(hz > 0, vz / hz, np.inf))
+
+
+def rest_to_rest_time(delta: np.ndarray, vxy: float, vz: float, acc: float) -> np.ndarray:
+    """Minimum rest-to-rest time [s] of straight moves ``delta`` (..., 3) [m]: the trapezoid
+    (or triangle) at the direction's speed limit and acceleration ``acc`` [m/s^2]."""
+    length = np.sqrt((delta * delta).sum(axis=-1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(length[..., None] > 0, delta / np.where(length > 0, length, 1)[..., None], 0)
+    v = line_speed(unit, vxy, vz)
+    full = length >= v * v / acc
+    with np.errstate(invalid="ignore"):
+        t = np.where(full, length / v + v / acc, 2.0 * np.sqrt(length / acc))
+    return np.where(length > 0, t, 0.0)
+
+
+@numba.njit(cache=False, fastmath=False)
+def _bound_kernel(a, p, vxy, vz, acc):  # pragma: no cover - compiled
+    vmax = math.sqrt(vxy * vxy + vz * vz)
+    worst = 0.0
+    arg = -1
+    for k in range(p.shape[0]):
+        best = math.inf
+        for i in range(a.shape[0]):
+            dx = p[k, 0] - a[i, 0]
+            dy = p[k, 1] - a[i, 1]
+            dz = p[k, 2] - a[i, 2]
+            length = math.sqrt(dx * dx + dy * dy + dz * dz)
+            # a lower bound first (speed <= |(vxy, vz)| in every direction)
+            lb = length / vmax if length >= vmax * vmax / acc else 2.0 * math.sqrt(length / acc)
+            if lb >= best:
+                continue
+            if length == 0.0:
+                best = 0.0
+                break
+            hxy = math.sqrt(dx * dx + dy * dy) / length
+            hz = abs(dz) / length
+            v = math.inf
+            if hxy > 0:
+                v = vxy / hxy
+            if hz > 0:
+                v = min(v, vz / hz)
+            if length >= v * v / acc:
+                t = length / v + v / acc
+            else:
+                t = 2.0 * math.sqrt(length / acc)
+            if t < best:
+                best = t
+        if best > worst:
+            worst = best
+            arg = k
+    return worst, arg
+
+
+def lower_bound(drones: np.ndarray, points: np.ndarray, limits) -> float:
+    """The transition's lower bound [s]: every point of the new formation must be reached by some
+    drone, so max over points (k, 3) of min over drones (n, 3) of the rest-to-rest minimum time
+    of the straight move (at the limits' speeds and acceleration)."""
+    if points.shape[0] == 0 or drones.shape[0] == 0:
+        return 0.0
+    w, _ = _bound_kernel(
+        np.ascontiguousarray(drones, dtype=np.float64),
+        np.ascontiguousarray(points, dtype=np.float64),
+        float(limits.max_speed_xy),
+        float(limits.max_speed_z),
+        float(limits.max_acceleration),
+    )
+    return float(w)
+
+
+def fastest_blocks(length: np.ndarray, vcap: np.ndarray, acc: float, tau: float):
+    """Quantised fastest trapezoids of legs of ``length`` (...,) [m] at speed cap ``vcap`` and
+    acceleration ``acc``: acceleration blocks ``na`` and cruise blocks ``nc`` (ints, the
+    deceleration takes ``na`` blocks too), the smallest ``2 na + nc`` of two choices of ``na``."""
+    length = np.asarray(length, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ta_star = np.minimum(vcap / acc, np.sqrt(length / acc))
+    best_na = np.zeros(length.shape, dtype=np.int64)
+    best_nc = np.zeros(length.shape, dtype=np.int64)
+    best = np.full(length.shape, np.iinfo(np.int64).max)
+    base = np.maximum(1, np.ceil(ta_star / tau - 1e-9).astype(np.int64))
+    for extra in (0, 1):
+        na = base + extra
+        ta = na * tau
+        cap = np.minimum(vcap, acc * ta)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tc = np.maximum(0.0, length / cap - ta)
+        nc = np.ceil(tc / tau - 1e-9).astype(np.int64)
+        # the trapezoid must satisfy length / (ta + tc) <= cap after rounding (float guard)
+        nc = np.where(length / ((na + nc) * tau) > cap * (1 + 1e-12), nc + 1, nc)
+        tot = 2 * na + nc
+        better = tot < best
+        best_na = np.where(better, na, best_na)
+        best_nc = np.where(better, nc, best_nc)
+        best = np.where(better, tot, best)
+    zero = length <= 0
+    return np.where(zero, 0, best_na), np.where(zero, 0, best_nc)
+
+
+def common_blocks(length: np.ndarray, vcap: np.ndarray, acc: float, tau: float):
+    """One trapezoid shape (na, nc) shared by every leg (synchronised progress): the fewest
+    total blocks with ``length_i / (ta + tc) <= vcap_i`` and ``length_i / (ta (ta + tc)) <= acc``
+    for every leg."""
+    if length.size == 0 or length.max() <= 0:
+        return 0, 0
+    need_t = float((length / vcap).max())  # ta + tc >= this
+    need_a = float(length.max()) / acc  # ta (ta + tc) >= this
+    best = None
+    na_hi = max(1, math.ceil(math.sqrt(need_a) / tau) + 2)
+    for na in range(1, na_hi + 1):
+        ta = na * tau
+        s = max(need_t, need_a / ta)
+        nc = max(0, math.ceil((s - ta) / tau - 1e-9))
+        while (na + nc) * tau < s * (1 - 1e-12):
+            nc += 1
+        if best is None or 2 * na + nc < 2 * best[0] + best[1]:
+            best = (na, nc)
+    return best
+
+
+# --- timed motions ------------------------------------------------------------------------------
+
+
+@dataclass
+class Motions:
+    """Timed polylines of n drones, legs rest to rest.
+
+    Attributes
+    ----------
+    way : (n, m + 1, 3) waypoints [m] (drones with fewer legs repeat their last point).
+    na, nc : (n, m) acceleration and cruise blocks of each leg.
+    start : (n,) start delay [blocks].
+    tau : block length [s].
+    """
+
+    way: np.ndarray
+    na: np.ndarray
+    nc: np.ndarray
+    start: np.ndarray
+    tau: float
+    kind: np.ndarray = field(default=None)  # (n,) 0 sync, 1 delayed, 2 layered, 3 planned
+
+    @property
+    def n(self) -> int:
+        return int(self.way.shape[0])
+
+    def blocks(self) -> np.ndarray:
+        """(n,) total blocks of each drone's motion after its delay."""
+        return (2 * self.na + self.nc).sum(axis=1)
+
+    def end(self) -> np.ndarray:
+        """(n,) the block at which each drone comes to rest at its last waypoint."""
+        return self.start + self.blocks()
+
+    def positions(self, idx: np.ndarray, j0: int, j1: int, shift: np.ndarray | None = None):
+        """Positions (j1 - j0, len(idx), 3) [m] at samples j0..j1-1 (time j dt, dt = tau / 2) of
+        drones ``idx``, each started ``shift`` blocks later than its own delay (default 0)."""
+        dt = 0.5 * self.tau
+        idx = np.asarray(idx, dtype=np.intp)
+        t = (np.arange(j0, j1, dtype=np.float64) * dt)[:, None]
+        st = self.start[idx] if shift is None else self.start[idx] + shift
+        t0 = st.astype(np.float64)[None, :] * self.tau
+        way = self.way[idx]
+        out = np.broadcast_to(way[:, 0], (t.shape[0], idx.size, 3)).copy()
+        na, nc = self.na[idx], self.nc[idx]
+        for leg in range(self.na.shape[1]):
+            d = way[:, leg + 1] - way[:, leg]
+            length = np.sqrt((d * d).sum(axis=1))
+            moving = length > 0
+            if not moving.any():
+                t0 = t0 + ((2 * na[:, leg] + nc[:, leg]) * self.tau)[None, :]
+                continue
+            ta = na[:, leg] * self.tau
+            tc = nc[:, leg] * self.tau
+            with np.errstate(invalid="ignore", divide="ignore"):
+                v = np.where(moving, length / (ta + tc), 0.0)
+                a = np.where(moving, v / ta, 0.0)
+                unit = np.where(moving[:, None], d / np.where(moving, length, 1.0)[:, None], 0.0)
+            u = t - t0  # time since the leg's start
+            T1, T2 = ta[None], (ta + tc)[None]
+            T3 = T2 + T1
+            s = np.where(
+                u <= 0,
+                0.0,
+                np.where(
+                    u < T1,
+                    0.5 * a * u * u,
+                    np.where(
+                        u < T2,
+                        0.5 * a * T1 * T1 + v * (u - T1),
+                        np.where(u < T3, length - 0.5 * a * (T3 - u) ** 2, length),
+                    ),
+                ),
+            )
+            s = np.where(moving[None], s, 0.0)
+            out += s[..., None] * unit[None]
+            t0 = t0 + T3
+        return out
+
+
+def sample_exact(m: Motions, idx: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Positions (len(times), len(idx), 3) [m] of the exact motions at any times [s] (an
+    independent evaluation of the profile formulas; used to check the sampled curve)."""
+    idx = np.asarray(idx, dtype=np.intp)
+    out = np.empty((times.size, idx.size, 3))
+    for col, i in enumerate(idx.tolist()):  # tests and verification only
+        t0 = m.start[i] * m.tau
+        p = m.way[i, 0].copy()
+        res = np.repeat(p[None], times.size, axis=0)
+        for leg in range(m.na.shape[1]):
+            d = m.way[i, leg + 1] - m.way[i, leg]
+            length = float(np.sqrt(d @ d))
+            ta, tc = m.na[i, leg] * m.tau, m.nc[i, leg] * m.tau
+            if length > 0:
+                v = length / (ta + tc)
+                a = v / ta
+                u = times - t0
+                s = np.piecewise(
+                    u,
+                    [u <= 0, (u > 0) & (u < ta), (u >= ta) & (u < ta + tc),
+                     (u >= ta + tc) & (u < 2 * ta + tc), u >= 2 * ta + tc],
+                    [0.0, lambda x: 0.5 * a * x * x, lambda x: 0.5 * a * ta * ta + v * (x - ta),
+                     lambda x: length - 0.5 * a * (2 * ta + tc - x) ** 2, length],
+                )  # fmt: skip
+                res = res + s[:, None] * (d / length)[None]
+            t0 += 2 * ta + tc
+        out[:, col] = res
+    return out
+
+
+def block_velocities(positions: np.ndarray, dt: float) -> np.ndarray:
+    """Velocities (k, n, 3) [m/s] at samples (k, n, 3) [m] ``dt`` apart whose motion is one
+    quadratic per block of two intervals (k odd): exact for such motions."""
+    p = np.asarray(positions, dtype=np.float64)
+    k = p.shape[0]
+    if k < 3 or k % 2 == 0:
+        raise ValueError(f"block samples need an odd count >= 3, got {k}")
+    v = np.empty_like(p)
+    p0, p1, p2 = p[0:-2:2], p[1:-1:2], p[2::2]
+    v[0:-2:2] = (-3 * p0 + 4 * p1 - p2) / (2 * dt)
+    v[1:-1:2] = (p2 - p0) / (2 * dt)
+    v[-1] = (p0[-1] - 4 * p1[-1] + 3 * p2[-1]) / (2 * dt)
+    v[np.abs(v) < 1e-9] = 0.0
+    return v
+
+
+# --- exact conflicts --------------------------------------------------------------------------
+
+
+def block_acc(p: np.ndarray, j: int, dt: float) -> np.ndarray:
+    """Accelerations (q, 3) [m/s^2] on sample interval j of motions sampled as blocks (p: (k, q,
+    3), k odd, one quadratic per block of two intervals): (p0 - 2 p1 + p2) / dt^2 of the block."""
+    s = j - (j % 2)
+    k = p.shape[0]
+    i0, i1, i2 = min(s, k - 1), min(s + 1, k - 1), min(s + 2, k - 1)
+    return (p[i0] - 2.0 * p[i1] + p[i2]) / (dt * dt)
+
+
+def pair_threshold(lo: float, hi: float, a_i, b_i, a_k, b_k) -> np.ndarray:
+    """Distance (p,) [m] a pair must keep: ``hi`` (min_distance + margin), but no more than the
+    pair's own distance in the start or the end formation (both valid formations), and never
+    less than ``lo`` (min_distance)."""
+    own = np.minimum(curve.norm(a_i - a_k), curve.norm(b_i - b_k))
+    return np.minimum(hi, np.maximum(lo, own)) - 1e-9
+
+
+def interval_bound(q0, q1, f0, f1, acc_q, acc_f, dt):
+    """Lower bound (p,) [m] of the distance of pairs over one sample interval: the exact closest
+    approach of the chords (linear relative motion) minus the relative motion's largest
+    deviation from its chord, |acc_q - acc_f| dt^2 / 8 (both quadratic on the interval)."""
+    return curve.closest_approach(q0 - f0, q1 - f1) - curve.norm(acc_q - acc_f) * dt * dt / 8.0
+
+
+def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None):
+    """Pairs whose timed motions come closer than their threshold (:func:`pair_threshold`).
+
+    Parameters
+    ----------
+    pq : (k, q, 3) [m] query motions sampled every ``dt`` [s] in blocks (k odd).
+    pf : (k', f, 3) [m] reference motions (at rest after their last sample), or None: pairs
+        within ``pq`` (i < j).
+    lo, hi : min_distance and min_distance + margin [m].
+    ends_q, ends_f : ((q, 3), (q, 3)) start and end points of each motion [m].
+
+    Returns
+    -------
+    pairs : (p, 2) int, (query, reference) indices (or (i, j) within pq), unique.
+    dist : (p,) lower bound of the closest approach of each pair [m].
+    """
+    same = pf is None
+    ref = pq if same else pf
+    ends_f = ends_q if same else ends_f
+    if pq.shape[1] == 0 or ref.shape[1] == 0:
+        return np.empty((0, 2), np.intp), np.empty(0)
+    k = max(pq.shape[0], ref.shape[0])
+    out_p, out_d = [], []
+
+    def at(arr, j):
+        return arr[min(j, arr.shape[0] - 1)]
+
+    for j in range(max(1, k - 1)):
+        q0, q1 = at(pq, j), at(pq, j + 1)
+        f0, f1 = at(ref, j), at(ref, j + 1)
+        dq = curve.norm(q1 - q0)
+        df = dq if same else curve.norm(f1 - f0)
+        aq = block_acc(pq, j, dt)
+        amax = float(curve.norm(aq).max())
+        af = aq if same else block_acc(ref, j, dt)
+        slack = (amax + float(curve.norm(af).max())) * dt * dt / 8.0
+        tree = KDTree(f0)
+        if same:
+            pairs = tree.query_pairs(hi + slack + 2 * float(dq.max()), output_type="ndarray")
+            pairs = pairs.reshape(-1, 2)
+        else:
+            hits = tree.query_ball_point(
+                q0, hi + slack + dq + float(df.max()), return_sorted=False
+            )
+            cnt = np.fromiter((len(x) for x in hits), np.intp, len(hits))
+            if cnt.sum() == 0:
+                continue
+            other = np.concatenate([np.asarray(x, dtype=np.intp) for x in hits if len(x)])
+            pairs = np.stack([np.repeat(np.arange(len(hits)), cnt), other], axis=1)
+        if pairs.shape[0] == 0:
+            continue
+        a, b = pairs[:, 0], pairs[:, 1]
+        d = interval_bound(q0[a], q1[a], f0[b], f1[b], aq[a], af[b], dt)
+        thr = pair_threshold(lo, hi, ends_q[0][a], ends_q[1][a], ends_f[0][b], ends_f[1][b])
+        bad = d < thr
+        if bad.any():
+            out_p.append(pairs[bad])
+            out_d.append(d[bad])
+    if not out_p:
+        return np.empty((0, 2), np.intp), np.empty(0)
+    pairs = np.concatenate(out_p)
+    dist = np.concatenate(out_d)
+    order = np.lexsort((dist, pairs[:, 1], pairs[:, 0]))
+    pairs, dist = pairs[order], dist[order]
+    first = np.ones(pairs.shape[0], dtype=bool)
+    first[1:] = (pairs[1:] != pairs[:-1]).any(axis=1)
+    return pairs[first], dist[first]
+
+
+# --- candidate delays against placed drones ----------------------------------------------------
+
+
+def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: float,
+                        ends_q, ends_f) -> np.ndarray:  # fmt: skip
+    """Which of ``m`` start delays of each pending drone conflict with the placed drones.
+
+    Parameters
+    ----------
+    base : (hb, p, 3) [m] each pending drone's motion started at block 0, sampled every ``dt``
+        (at rest at its end after its last sample).
+    first : (p,) the first delay tried [blocks]; delays first .. first + m - 1.
+    m : delays per drone.
+    placed : (h, f, 3) [m] the placed drones' motions (at rest after the last sample).
+    lo, hi, dt : as :func:`conflicts`.
+    ends_q, ends_f : start and end points of the pending and the placed drones.
+
+    Returns
+    -------
+    (p, m) bool, True where the delayed motion comes closer than its threshold to a placed
+    drone on some interval.
+    """
+    hb, p, _ = base.shape
+    h = placed.shape[0]
+    bad = np.zeros((p, m), dtype=bool)
+    if p == 0 or placed.shape[1] == 0:
+        return bad
+    delay = first[:, None] + np.arange(m)[None, :]  # (p, m) blocks
+    who = np.repeat(np.arange(p), m)
+    dflat = delay.ravel()
+    horizon = max(h, int(2 * dflat.max()) + hb)
+    qa, qb = ends_q[0][who], ends_q[1][who]
+    flat = bad.ravel()
+
+    def cand(j):
+        return base[np.clip(j - 2 * dflat, 0, hb - 1), who]
+
+    def ref(j):
+        return placed[min(j, h - 1)]
+
+    def acc_of(fn, j):
+        s = j - (j % 2)
+        return (fn(s) - 2.0 * fn(s + 1) + fn(s + 2)) / (dt * dt)
+
+    for j in range(horizon - 1):
+        live = np.nonzero(~flat)[0]
+        if live.size == 0:
+            break
+        vq0, vq1 = cand(j)[live], cand(j + 1)[live]
+        pf0, pf1 = ref(j), ref(j + 1)
+        aq = acc_of(cand, j)[live]
+        af = acc_of(ref, j)
+        dq = curve.norm(vq1 - vq0)
+        df = curve.norm(pf1 - pf0)
+        slack = (float(curve.norm(aq).max()) + float(curve.norm(af).max())) * dt * dt / 8.0
+        reach = hi + slack + float(dq.max()) + float(df.max())
+        lo_box = np.minimum(vq0.min(axis=0), vq1.min(axis=0)) - reach
+        hi_box = np.maximum(vq0.max(axis=0), vq1.max(axis=0)) + reach
+        near = np.nonzero(((pf0 >= lo_box) & (pf0 <= hi_box)).all(axis=1))[0]
+        if near.size == 0:
+            continue
+        tree = KDTree(pf0[near])
+        hits = tree.query_ball_point(
+            vq0, hi + slack + dq + float(df[near].max()), return_sorted=False
+        )
+        cnt = np.fromiter((len(x) for x in hits), np.intp, len(hits))
+        if cnt.sum() == 0:
+            continue
+        other = near[np.concatenate([np.asarray(x, np.intp) for x in hits if len(x)])]
+        me = np.repeat(np.arange(live.size), cnt)
+        d = interval_bound(vq0[me], vq1[me], pf0[other], pf1[other], aq[me], af[other], dt)
+        g = live[me]
+        thr = pair_threshold(lo, hi, qa[g], qb[g], ends_f[0][other], ends_f[1][other])
+        hit = g[d < thr]
+        if hit.size:
+            flat[hit] = True
+    return bad
+
+
+# --- geometry of the options ------------------------------------------------------------------
+
+
+def polyline_clearance(way: np.ndarray, obstacles: ObstacleArrays) -> np.ndarray:
+    """(n,) lower bound of the clearance [m] along polylines ``way`` (n, m + 1, 3)."""
+    from .transitions import segment_clearance
+
+    n, m1, _ = way.shape
+    if obstacles.m == 0 or n == 0:
+        return np.full(n, np.inf)
+    a = way[:, :-1].reshape(-1, 3)
+    b = way[:, 1:].reshape(-1, 3)
+    cl, _ = segment_clearance(a, b, obstacles)
+    return cl.reshape(n, m1 - 1).min(axis=1)
+
+
+def layered_ways(a, b, obstacles: ObstacleArrays, min_distance: float, ceiling: float):
+    """Altitude layers (n, 4, 3): up (or down) to a layer, level, down to the point. Layers
+    are a greedy colouring of the level flights' conflicts, ``min_distance + 2 MARGIN`` apart
+    from above the highest start, point and solid (plus clearance)."""
+    from .transitions import layer_of
+
+    top = float(max(a[:, 2].max(), b[:, 2].max()))
+    if obstacles.m:
+        top = max(top, float(obstacles.h.max()))
+    layer = layer_of(a, b, min_distance)
+    alt = np.minimum(top + (1 + layer) * (min_distance + 2 * MARGIN), ceiling)
+    way = np.stack(
+        [a, np.column_stack([a[:, :2], alt]), np.column_stack([b[:, :2], alt]), b], axis=1
+    )
+    return way
+
+
+@numba.njit(cache=False)
+def _douglas_peucker(p, tol):  # pragma: no cover - compiled
+    n = p.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    keep[0] = True
+    keep[n - 1] = True
+    stack = [(0, n - 1)]
+    while len(stack):
+        i0, i1 = stack.pop()
+        if i1 <= i0 + 1:
+            continue
+        d = p[i1] - p[i0]
+        dd = (d * d).sum()
+        best, arg = -1.0, -1
+        for k in range(i0 + 1, i1):
+            w = p[k] - p[i0]
+            u = 0.0 if dd == 0 else min(1.0, max(0.0, (w * d).sum() / dd))
+            e = w - u * d
+            dist = math.sqrt((e * e).sum())
+            if dist > best:
+                best, arg = dist, k
+        if best > tol:
+            keep[arg] = True
+            stack.append((i0, arg))
+            stack.append((arg, i1))
+    return keep
+
+
+def reduce_path(path: np.ndarray, tol: float, max_legs: int = 12) -> np.ndarray:
+    """A path (k, 3) [m] reduced to at most ``max_legs`` legs (Douglas-Peucker at ``tol``,
+    doubled until few enough legs)."""
+    p = np.ascontiguousarray(path, dtype=np.float64)
+    step = np.concatenate([[True], (np.abs(np.diff(p, axis=0)) > 1e-9).any(axis=1)])
+    p = p[step]
+    if p.shape[0] <= 2:
+        return p
+    while True:
+        keep = _douglas_peucker(p, tol)
+        if keep.sum() - 1 <= max_legs:
+            return p[keep]
+        tol *= 2
+
+
+# --- the schedule -----------------------------------------------------------------------------
+
+KINDS = ("synchronised", "delayed", "layered", "planned")
+SYNC, DELAYED, LAYERED, PLANNED = range(4)
+
+
+@dataclass
+class Transition:
+    """A timed transition: ``samples`` (k, n, 3) [m] every ``dt`` [s] (k odd, one quadratic per
+    block of two intervals, at rest at both ends), the motions they sample, how each drone flies
+    (``kind`` (n,) index into :data:`KINDS`) and what the schedule did (``info``)."""
+
+    samples: np.ndarray
+    dt: float
+    motions: Motions
+    kind: np.ndarray
+    info: dict
+
+    @property
+    def ok(self) -> bool:
+        return self.samples is not None
+
+    @property
+    def duration(self) -> float:
+        return float((self.samples.shape[0] - 1) * self.dt) if self.ok else math.inf
+
+    @property
+    def method(self) -> str:
+        moving = (np.abs(self.motions.way[:, -1] - self.motions.way[:, 0]).max(axis=1) > 0) | (
+            self.motions.blocks() > 0
+        )
+        used = self.kind[moving]
+        return KINDS[int(used.max())] if used.size else KINDS[SYNC]
+
+
+def _profile(way: np.ndarray, vxy: float, vz: float, acc: float, tau: float):
+    d = np.diff(way, axis=1)
+    length = np.sqrt((d * d).sum(axis=2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(length[..., None] > 0, d / np.where(length > 0, length, 1)[..., None], 0)
+    vcap = line_speed(unit, vxy, vz)
+    return fastest_blocks(length, vcap, acc, tau)
+
+
+class _Plan:
+    """The schedule's state: every drone's path, profile, delay and kind."""
+
+    def __init__(self, a, b, tau, vxy, vz, acc):
+        self.n = a.shape[0]
+        self.a, self.b = a, b
+        self.tau, self.vxy, self.vz, self.acc = tau, vxy, vz, acc
+        way = np.stack([a, b], axis=1)
+        na, nc = _profile(way, vxy, vz, acc, tau)
+        self.m = Motions(way, na, nc, np.zeros(self.n, np.int64), tau)
+        self.kind = np.full(self.n, DELAYED, dtype=np.intp)
+
+    def set_paths(self, idx: np.ndarray, ways: list[np.ndarray] | np.ndarray, kind: int):
+        """Give drones ``idx`` new polylines (each (m_i + 1, 3)), their fastest profiles."""
+        ways = [np.asarray(w, dtype=np.float64) for w in ways]
+        legs = max([self.m.na.shape[1]] + [w.shape[0] - 1 for w in ways])
+        if legs > self.m.na.shape[1]:  # pad every drone with zero legs
+            extra = legs - self.m.na.shape[1]
+            last = self.m.way[:, -1:]
+            self.m.way = np.concatenate([self.m.way, np.repeat(last, extra, axis=1)], axis=1)
+            z = np.zeros((self.n, extra), np.int64)
+            self.m.na = np.concatenate([self.m.na, z], axis=1)
+            self.m.nc = np.concatenate([self.m.nc, z], axis=1)
+        for i, w in zip(np.asarray(idx).tolist(), ways, strict=True):  # few drones: fallbacks
+            full = np.concatenate([w, np.repeat(w[-1:], legs + 1 - w.shape[0], axis=0)])
+            self.m.way[i] = full
+        idx = np.asarray(idx, dtype=np.intp)
+        na, nc = _profile(self.m.way[idx], self.vxy, self.vz, self.acc, self.tau)
+        self.m.na[idx], self.m.nc[idx] = na, nc
+        self.m.start[idx] = 0
+        self.kind[idx] = kind
+
+    def ends(self, idx):
+        return self.m.way[idx, 0], self.m.way[idx, -1]
+
+    def sampled(self, idx, zero_start: bool = False, horizon: int | None = None):
+        """Samples (h, len(idx), 3) of drones ``idx`` to the last one's rest (or ``horizon``)."""
+        idx = np.asarray(idx, dtype=np.intp)
+        if zero_start:
+            end = self.m.blocks()[idx]
+            shift = -self.m.start[idx]
+        else:
+            end = self.m.end()[idx]
+            shift = None
+        h = horizon if horizon is not None else 2 * int(end.max(initial=0)) + 1
+        return self.m.positions(idx, 0, max(h, 3), shift)
+
+
+def _losers(pairs: np.ndarray, rank: np.ndarray) -> np.ndarray:
+    """Indices that lose a conflict: of each pair the one of larger ``rank`` (lower priority)."""
+    if pairs.shape[0] == 0:
+        return np.empty(0, np.intp)
+    ri, rk = rank[pairs[:, 0]], rank[pairs[:, 1]]
+    return np.unique(np.where(ri > rk, pairs[:, 0], pairs[:, 1]))
+
+
+def schedule(
+    a: np.ndarray,
+    b: np.ndarray,
+    limits,
+    obstacles: ObstacleArrays,
+    detour=None,
+    first: np.ndarray | None = None,
+    tau: float | None = None,
+) -> Transition | None:
+    """Time a transition a -> b for every drone (the cheapest safe option per drone).
+
+    Parameters
+    ----------
+    a, b : (n, 3) [m] positions now and at the end (b == a: the drone stays).
+    limits : LimitsSpec (speeds, acceleration, min_distance, min_clearance, max_altitude).
+    obstacles : ObstacleArrays.
+    detour : callable(idx (q,), a (q, 3), b (q, 3)) -> list of (k_i, 3) paths, optional: a path
+        around the solids for drones whose straight corridor a solid blocks (the planner).
+    first : (n,) bool, optional: drones placed before the others when they conflict (spares
+        clearing the way).
+    tau : block length [s]; default from the longest move (1/40 of it, 0.02..0.2 s).
+
+    Returns
+    -------
+    Transition; its ``samples`` are None (and ``info["failed"]`` says why) when some drone
+    found no safe option.
+    """
+    from .transitions import segment_clearance
+
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    n = a.shape[0]
+    lo = float(limits.min_distance)
+    hi = lo + MARGIN
+    need_cl = float(limits.min_clearance) + MARGIN
+    vxy, vz = FILL * limits.max_speed_xy, FILL * limits.max_speed_z
+    acc = FILL * limits.max_acceleration
+    delta = b - a
+    length = np.sqrt((delta * delta).sum(axis=1))
+    moving = length > 1e-9
+    b = np.where(moving[:, None], b, a)
+    t_line = rest_to_rest_time(delta, vxy, vz, acc)
+    longest = float(t_line.max(initial=0.0))
+    if tau is None:
+        tau = float(np.clip(longest / 40.0, 0.02, 0.2))
+    dt = 0.5 * tau
+    plan = _Plan(a, b, tau, vxy, vz, acc)
+    info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}
+    blocked = np.zeros(n, dtype=bool)
+    if obstacles.m and moving.any():
+        cl, _ = segment_clearance(a[moving], b[moving], obstacles)
+        blocked[np.nonzero(moving)[0][cl < need_cl]] = True
+    sync = moving & ~blocked
+    # synchronised: one trapezoid shape for every straight line
+    if sync.any():
+        d = delta[sync] / length[sync, None]
+        na_s, nc_s = common_blocks(length[sync], line_speed(d, vxy, vz), acc, tau)
+        plan.m.na[sync, 0], plan.m.nc[sync, 0] = na_s, nc_s
+        plan.kind[sync] = SYNC
+    info["synchronised_s"] = float((2 * plan.m.na[sync, 0] + plan.m.nc[sync, 0]).max(initial=0)) * tau
+    # priority: drones that stay, then ``first``, then the longest moves
+    prio = t_line.copy()
+    if first is not None:
+        prio = np.where(first, 1e6 + prio, prio)
+    prio = np.where(moving, prio, 1e9)
+    rank = np.empty(n, np.intp)
+    rank[np.argsort(-prio, kind="stable")] = np.arange(n)
+    # round 0: everyone who can fly synchronised straight lines
+    pending = blocked.copy()
+    idx0 = np.nonzero(~blocked)[0]
+    if idx0.size:
+        pos = plan.sampled(idx0)
+        pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(idx0))
+        pairs = idx0[pairs]
+        lose = _losers(pairs, rank)
+        pending[lose] = True
+        info["synchronised_conflicts"] = int(pairs.shape[0])
+    fast = pending & sync
+    if fast.any():
+        idx = np.nonzero(fast)[0]
+        plan.m.na[idx], plan.m.nc[idx] = _profile(plan.m.way[idx], vxy, vz, acc, tau)
+        plan.kind[idx] = DELAYED
+    w0 = np.zeros(n, np.int64)
+    stage = np.zeros(n, np.intp)  # STRAIGHT, DETOUR, LEVEL_FIRST, VERTICAL_FIRST, LAYER, FAILED
+    if blocked.any():
+        idx = np.nonzero(blocked)[0]
+        ok = np.zeros(idx.size, bool)
+        if detour is not None:
+            paths = detour(idx, a[idx], b[idx])
+            ways = [reduce_path(np.vstack([a[i], p, b[i]]), 0.25) for i, p in zip(idx, paths)]
+            padded = _pad(ways)
+            ok = polyline_clearance(padded, obstacles) >= need_cl
+            if ok.any():
+                plan.set_paths(idx[ok], [w for w, o in zip(ways, ok, strict=True) if o], PLANNED)
+                stage[idx[ok]] = DETOUR
+        if (~ok).any():
+            stage[idx[~ok]] = DETOUR
+            _next_shape(plan, idx[~ok], stage, obstacles, lo, limits.max_altitude, need_cl, w0)
+    info["blocked"] = int(blocked.sum())
+    if (stage == FAILED).any():
+        info["failed"] = f"{int((stage == FAILED).sum())} blocked drones found no clear path"
+        return _failed(n, info)
+    demoted = np.zeros(n, np.intp)
+    cap = int(math.ceil(max(2.0, info["synchronised_s"]) / tau))
+    for rnd in range(MAX_ROUNDS):
+        P = np.nonzero(pending)[0]
+        if P.size == 0:
+            break
+        info["rounds"] = rnd + 1
+        F = np.nonzero(~pending)[0]
+        m = int(np.clip(20000 // max(1, P.size), 4, WINDOW))
+        base = plan.sampled(P, zero_start=True)
+        placed = plan.sampled(F) if F.size else np.empty((3, 0, 3))
+        bad = candidate_conflicts(
+            base, w0[P], m, placed, lo, hi, dt, plan.ends(P), plan.ends(F) if F.size else None
+        )
+        ok = ~bad
+        found = ok.any(axis=1)
+        dsel = w0[P] + np.argmax(ok, axis=1)
+        Q = P[found]
+        if Q.size:
+            plan.m.start[Q] = dsel[found]
+            lose = Q[np.isin(Q, _within(plan, Q, lo, hi, dt, rank))]
+            win = Q[~np.isin(Q, lose)]
+            pending[win] = False
+            w0[lose] = plan.m.start[lose]
+        nf = P[~found]
+        w0[nf] += m
+        ex = nf[w0[nf] > cap]
+        if ex.size:
+            _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt,
+                      limits.max_altitude, need_cl, info)  # fmt: skip
+            if (stage[ex] == FAILED).any():
+                info["failed"] = f"{int((stage[ex] == FAILED).sum())} drones found no safe option"
+                return _failed(n, info)
+    if pending.any():
+        info["failed"] = f"{int(pending.sum())} drones unplaced after {MAX_ROUNDS} rounds"
+        return _failed(n, info)
+    samples = plan.sampled(np.arange(n))
+    if samples.shape[0] % 2 == 0:  # pragma: no cover - sampled() gives 2 k + 1
+        samples = np.concatenate([samples, samples[-1:]])
+    counts = {KINDS[k]: int(((plan.kind == k) & moving_any(plan)).sum()) for k in range(4)}
+    info["drones_by_method"] = counts
+    info["longest_line_s"] = longest
+    return Transition(samples, dt, plan.m, plan.kind.copy(), info)
+
+
+def _failed(n: int, info: dict) -> Transition:
+    empty = Motions(np.zeros((n, 2, 3)), np.zeros((n, 1), np.int64), np.zeros((n, 1), np.int64),
+                    np.zeros(n, np.int64), 1.0)  # fmt: skip
+    return Transition(None, 0.0, empty, np.zeros(n, np.intp), info)
+
+
+def moving_any(plan: _Plan) -> np.ndarray:
+    """(n,) whether each drone's path moves at all."""
+    return plan.m.blocks() > 0
+
+
+def _pad(ways: list[np.ndarray]) -> np.ndarray:
+    legs = max(w.shape[0] for w in ways)
+    return np.stack([np.concatenate([w, np.repeat(w[-1:], legs - w.shape[0], axis=0)]) for w in ways])
+
+
+def _within(plan: _Plan, Q: np.ndarray, lo, hi, dt, rank) -> np.ndarray:
+    """The drones of Q that lose a conflict with a drone of Q (at their chosen delays)."""
+    if Q.size < 2:
+        return np.empty(0, np.intp)
+    pos = plan.sampled(Q)
+    pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(Q))
+    return _losers(Q[pairs], rank) if pairs.shape[0] else np.empty(0, np.intp)
+
+
+STRAIGHT, DETOUR, LEVEL_FIRST, VERTICAL_FIRST, LAYER, FAILED = range(6)
+LADDER = (LEVEL_FIRST, VERTICAL_FIRST, LAYER)  # after straight lines (or a planned detour)
+
+
+def _ways(plan: _Plan, idx, shape: int, obstacles, lo, ceiling) -> np.ndarray:
+    """Polylines (q, 4, 3) of one detour shape for drones ``idx``."""
+    a, b = plan.a[idx], plan.b[idx]
+    if shape == LEVEL_FIRST:  # level at the start's altitude, then vertically
+        mid = np.column_stack([b[:, :2], a[:, 2]])
+        return np.stack([a, mid, b, b], axis=1)
+    if shape == VERTICAL_FIRST:  # vertically to the point's altitude, then level
+        mid = np.column_stack([a[:, :2], b[:, 2]])
+        return np.stack([a, mid, b, b], axis=1)
+    return layered_ways(a, b, obstacles, lo, ceiling - 0.5)
+
+
+def _next_shape(plan: _Plan, idx, stage, obstacles, lo, ceiling, need_cl, w0) -> None:
+    """Move drones ``idx`` to the next shape of the ladder whose legs clear the solids (its
+    delays tried from 0 again); past the last, FAILED."""
+    idx = np.asarray(idx, dtype=np.intp)
+    left = idx
+    for shape in LADDER:
+        if left.size == 0:
+            break
+        here = left[stage[left] < shape]
+        if here.size == 0:
+            continue
+        ways = _ways(plan, here, shape, obstacles, lo, ceiling)
+        clear = polyline_clearance(ways, obstacles) >= need_cl
+        go = here[clear]
+        if go.size:
+            plan.set_paths(go, list(ways[clear]), LAYERED)
+            stage[go] = shape
+            w0[go] = 0
+        left = left[~np.isin(left, go)]
+    stage[left] = FAILED
+
+
+def _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt, ceiling,
+              need_cl, info) -> None:  # fmt: skip
+    """Drones ``ex`` found no delay within the budget: straight ones first try to go before
+    the placed drones in their way (those are placed again, at most twice each); the others
+    take the next detour shape (level first, vertical first, an altitude layer); past the last
+    shape a drone is FAILED."""
+    straight = ex[stage[ex] == STRAIGHT]
+    rest = ex[stage[ex] != STRAIGHT]
+    if straight.size:
+        plan.m.start[straight] = 0
+        F = np.nonzero(~pending)[0]
+        pos = plan.sampled(straight)
+        if F.size:
+            placed = plan.sampled(F)
+            pairs, _ = conflicts(pos, placed, lo, hi, dt, plan.ends(straight), plan.ends(F))
+            order = np.argsort(pairs[:, 0], kind="stable")
+            pairs = pairs[order]
+            cut = np.searchsorted(pairs[:, 0], np.arange(straight.size + 1))
+            blockers_of = [F[pairs[cut[k] : cut[k + 1], 1]] for k in range(straight.size)]
+        else:
+            blockers_of = [np.empty(0, np.intp)] * straight.size
+        lose = set(_within(plan, straight, lo, hi, dt, rank).tolist())
+        used: set[int] = set()
+        up = []
+        blocks = plan.m.blocks()
+        for k, i in enumerate(straight.tolist()):  # the few drones out of budget
+            bl = blockers_of[k]
+            can = (
+                i not in lose
+                and demoted[i] == 0
+                and (blocks[bl] > 0).all()
+                and (demoted[bl] < 2).all()
+                and not (set(bl.tolist()) & used)
+            )
+            if can:
+                pending[i] = False
+                pending[bl] = True
+                w0[bl] = 0
+                plan.m.start[bl] = 0
+                demoted[bl] += 1
+                demoted[i] += 1
+                used.update(bl.tolist())
+                used.add(i)
+                info["demoted"] += int(bl.size)
+            else:
+                up.append(i)
+        rest = np.concatenate([rest, np.asarray(up, dtype=np.intp)])
+    if rest.size:
+        _next_shape(plan, rest, stage, obstacles, lo, ceiling, need_cl, w0)
