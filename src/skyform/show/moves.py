@@ -36,9 +36,14 @@ def planner_detour(spec):
 def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None):
     """The timed transition of every drone from ``pos`` to ``target`` (n, 3) [m] (its ``ok``
     False when the schedule found no safe option for some drone)."""
-    return straight.schedule(
-        pos, target, show.spec.limits, show.obstacles, planner_detour(show.spec), first
-    )
+    detour = planner_detour(show.spec)
+    lim, obs = show.spec.limits, show.obstacles
+    trans = straight.schedule(pos, target, lim, obs, detour, first)
+    if not trans.ok and trans.info.get("blocked"):  # the planner's paths for every blocked drone
+        again = straight.schedule(pos, target, lim, obs, detour, first, side=False)
+        again.info["first_try"] = trans.info
+        trans = again
+    return trans
 
 
 def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) -> dict:

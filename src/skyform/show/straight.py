@@ -39,6 +39,9 @@ MARGIN = 0.05  # [m] kept beyond min_distance / min_clearance
 FILL = 0.99  # share of each speed / acceleration limit flown
 WINDOW = 24  # candidate delays (blocks) tried per drone and round
 MAX_ROUNDS = 400
+CAP_FACTOR = 3  # delay budget: this many times the longest path flown
+GO_FIRST = 4  # times a drone out of delays may go before the placed drones in its way
+SENT_BACK = 6  # times a placed drone may be sent back for one
 
 
 # --- profiles ---------------------------------------------------------------------------------
@@ -532,9 +535,11 @@ def _douglas_peucker(p, tol):  # pragma: no cover - compiled
     return keep
 
 
-def reduce_path(path: np.ndarray, tol: float, max_legs: int = 12) -> np.ndarray:
+def reduce_path(path: np.ndarray, tol: float, obstacles=None, need: float = 0.0,
+                max_legs: int = 12) -> np.ndarray:  # fmt: skip
     """A path (k, 3) [m] reduced to at most ``max_legs`` legs (Douglas-Peucker at ``tol``,
-    doubled until few enough legs)."""
+    doubled until few enough legs); with ``obstacles``, halved while the reduced legs come
+    closer than ``need`` to a solid (down to 1 cm)."""
     p = np.ascontiguousarray(path, dtype=np.float64)
     step = np.concatenate([[True], (np.abs(np.diff(p, axis=0)) > 1e-9).any(axis=1)])
     p = p[step]
@@ -542,15 +547,78 @@ def reduce_path(path: np.ndarray, tol: float, max_legs: int = 12) -> np.ndarray:
         return p
     while True:
         keep = _douglas_peucker(p, tol)
-        if keep.sum() - 1 <= max_legs:
-            return p[keep]
-        tol *= 2
+        if keep.sum() - 1 > max_legs:
+            tol *= 2
+            continue
+        out = p[keep]
+        if obstacles is None or obstacles.m == 0 or tol < 0.01:
+            return out
+        if polyline_clearance(out[None], obstacles)[0] >= need:
+            return out
+        tol *= 0.5
+        max_legs = 10**9
+
+
+def side_detours(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, need: float,
+                 spacing: float) -> np.ndarray:  # fmt: skip
+    """Detours (q, 4, 3) a -> w -> p -> b around the solid each straight line a -> b cuts (its
+    bounding circle): w at the line's point nearest the solid's axis, pushed out horizontally
+    to ``r + need + spacing + (r - h)`` from the axis (h: the line's own distance, so the lines
+    keep their order beside the solid); p back on the line where it has cleared the solid by
+    ``need + spacing`` (so the drone reaches its point the way the straight line would). w is
+    tried 1, 1.5, 2.25 and 3.4 times farther out until every leg clears every solid by
+    ``need``."""
+    from .transitions import segment_clearance
+
+    q = a.shape[0]
+    out = np.stack([a, 0.5 * (a + b), b, b], axis=1)
+    if q == 0 or obstacles.m == 0:
+        return out
+    _, which = segment_clearance(a, b, obstacles)
+    which = np.maximum(which, 0)
+    cx, cy, r = obstacles.x[which], obstacles.y[which], obstacles.r[which]
+    c = np.column_stack([cx, cy])
+    dxy = (b - a)[:, :2]
+    dd = (dxy * dxy).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, ((c - a[:, :2]) * dxy).sum(axis=1) / np.where(dd > 0, dd, 1), 0.5)
+    u = np.clip(u, 0.0, 1.0)
+    near = a + u[:, None] * (b - a)
+    off = near[:, :2] - c
+    h = np.sqrt((off * off).sum(axis=1))
+    perp = np.column_stack([-dxy[:, 1], dxy[:, 0]])
+    pn = np.sqrt((perp * perp).sum(axis=1))
+    perp = np.where(pn[:, None] > 0, perp / np.where(pn > 0, pn, 1)[:, None], [1.0, 0.0])
+    side = np.where(h[:, None] > 1e-6, off / np.where(h > 1e-6, h, 1)[:, None], perp)
+    base = r + need + spacing + np.maximum(0.0, r - h)
+    # where the line has cleared the solid again (64 probes along it)
+    from ..obstacles import clearance
+
+    ss = np.linspace(0.0, 1.0, 65)
+    probe = a[:, None] + ss[None, :, None] * (b - a)[:, None]
+    cl = clearance(probe.reshape(-1, 3), obstacles).min(axis=1).reshape(q, ss.size)
+    low = cl < need + spacing
+    last = np.where(low.any(axis=1), ss.size - 1 - np.argmax(low[:, ::-1], axis=1), 0)
+    u_out = ss[np.minimum(last + 1, ss.size - 1)]
+    u_out = np.maximum(u_out, u)
+    p_out = a + u_out[:, None] * (b - a)
+    todo = np.ones(q, bool)
+    for grow in (1.0, 1.5, 2.25, 3.4):
+        w = np.column_stack([c + side * (base * grow)[:, None], near[:, 2]])
+        cand = np.stack([a, w, p_out, b], axis=1)
+        idx = np.nonzero(todo)[0]
+        good = polyline_clearance(cand[idx], obstacles) >= need
+        out[idx] = cand[idx]
+        todo[idx[good]] = False
+        if not todo.any():
+            break
+    return out
 
 
 # --- the schedule -----------------------------------------------------------------------------
 
-KINDS = ("synchronised", "delayed", "layered", "planned")
-SYNC, DELAYED, LAYERED, PLANNED = range(4)
+KINDS = ("synchronised", "delayed", "detour", "layered", "planned")
+SYNC, DELAYED, DETOURED, LAYERED, PLANNED = range(5)
 
 
 @dataclass
@@ -623,6 +691,20 @@ class _Plan:
         self.m.start[idx] = 0
         self.kind[idx] = kind
 
+    def synchronise(self, idx) -> None:
+        """Drones ``idx`` fly each leg in one common window (one trapezoid shape per leg for
+        all of them; a zero-length leg is a rest of the window's length)."""
+        idx = np.asarray(idx, dtype=np.intp)
+        d = np.diff(self.m.way[idx], axis=1)
+        length = np.sqrt((d * d).sum(axis=2))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = np.where(length[..., None] > 0,
+                            d / np.where(length > 0, length, 1)[..., None], 0)  # fmt: skip
+        vcap = line_speed(unit, self.vxy, self.vz)
+        for leg in range(length.shape[1]):
+            na, nc = common_blocks(length[:, leg], vcap[:, leg], self.acc, self.tau)
+            self.m.na[idx, leg], self.m.nc[idx, leg] = na, nc
+
     def ends(self, idx):
         return self.m.way[idx, 0], self.m.way[idx, -1]
 
@@ -637,6 +719,73 @@ class _Plan:
             shift = None
         h = horizon if horizon is not None else 2 * int(end.max(initial=0)) + 1
         return self.m.positions(idx, 0, max(h, 3), shift)
+
+
+def precedence_edges(way: np.ndarray, idx: np.ndarray, a: np.ndarray, b: np.ndarray,
+                     radius: float) -> np.ndarray:  # fmt: skip
+    """Rows (e, 3) (i, k, path): drone i should go before drone k, found on the path of
+    drone ``path``. For the paths ``way[idx]``
+    (polylines (n, m + 1, 3)): i before k when i's path passes within ``radius`` of k's point
+    b_k (k waits there once arrived), k before i when it passes k's start a_k (k waits there
+    until it leaves). Paths are sampled at most radius / 4 apart (a heuristic for the order:
+    safety is verified exactly later)."""
+    idx = np.asarray(idx, dtype=np.intp)
+    sub = way[idx]
+    seg_a = sub[:, :-1].reshape(-1, 3)
+    seg_b = sub[:, 1:].reshape(-1, 3)
+    own = np.repeat(idx, sub.shape[1] - 1)
+    length = np.sqrt(((seg_b - seg_a) ** 2).sum(axis=1))
+    keep = length > 0
+    seg_a, seg_b, own, length = seg_a[keep], seg_b[keep], own[keep], length[keep]
+    if own.size == 0:
+        return np.empty((0, 3), np.intp)
+    k = np.ceil(length / (0.25 * radius)).astype(np.int64) + 1
+    who = np.repeat(own, k)
+    seg = np.repeat(np.arange(own.size), k)
+    first = np.concatenate([[0], np.cumsum(k)[:-1]])
+    u = (np.arange(who.size) - np.repeat(first, k)) / np.repeat(k - 1, k)
+    pts = seg_a[seg] + u[:, None] * (seg_b - seg_a)[seg]
+    edges = []
+    for ends, before in ((b, True), (a, False)):
+        hits = KDTree(ends).query_ball_point(pts, radius, return_sorted=False)
+        cnt = np.fromiter((len(h) for h in hits), np.intp, len(hits))
+        if cnt.sum() == 0:
+            continue
+        other = np.concatenate([np.asarray(h, np.intp) for h in hits if len(h)])
+        me = np.repeat(who, cnt)
+        e = np.unique(np.stack([me, other], axis=1)[me != other], axis=0)
+        e = e if before else e[:, ::-1]
+        src = e[:, 0] if before else e[:, 1]  # whose path made the edge
+        edges.append(np.column_stack([e, src]))
+    return np.concatenate(edges) if edges else np.empty((0, 3), np.intp)
+
+
+def precedence_depth(n: int, edges: np.ndarray, rounds: int = 30) -> np.ndarray:
+    """Depth (n,) of each drone: the longest chain of ``edges`` (i before k) before it
+    (``rounds`` relaxations; a cycle stops growing there)."""
+    depth = np.zeros(n)
+    if edges.shape[0] == 0:
+        return depth
+    for _ in range(rounds):
+        new = depth.copy()
+        np.maximum.at(new, edges[:, 1], depth[edges[:, 0]] + 1)
+        if (new == depth).all():
+            break
+        depth = new
+    return depth
+
+
+def _ranked(edges: np.ndarray, rank: np.ndarray) -> np.ndarray:
+    """The edges that agree with the rank (a total order: no cycles)."""
+    return edges[rank[edges[:, 0]] < rank[edges[:, 1]]] if edges.shape[0] else edges
+
+
+def _hold(edges: np.ndarray, pending: np.ndarray) -> np.ndarray:
+    """(n,) drones with a pending predecessor."""
+    held = np.zeros(pending.size, bool)
+    if edges.shape[0]:
+        held[edges[pending[edges[:, 0]], 1]] = True
+    return held
 
 
 def _losers(pairs: np.ndarray, rank: np.ndarray) -> np.ndarray:
@@ -655,7 +804,8 @@ def schedule(
     detour=None,
     first: np.ndarray | None = None,
     tau: float | None = None,
-) -> Transition | None:
+    side: bool = True,
+) -> Transition:
     """Time a transition a -> b for every drone (the cheapest safe option per drone).
 
     Parameters
@@ -668,6 +818,7 @@ def schedule(
     first : (n,) bool, optional: drones placed before the others when they conflict (spares
         clearing the way).
     tau : block length [s]; default from the longest move (1/40 of it, 0.02..0.2 s).
+    side : try a short detour beside the solid before the planner's path.
 
     Returns
     -------
@@ -707,38 +858,25 @@ def schedule(
         plan.m.na[sync, 0], plan.m.nc[sync, 0] = na_s, nc_s
         plan.kind[sync] = SYNC
     info["synchronised_s"] = float((2 * plan.m.na[sync, 0] + plan.m.nc[sync, 0]).max(initial=0)) * tau
-    # priority: drones that stay, then ``first``, then the longest moves
-    prio = t_line.copy()
-    if first is not None:
-        prio = np.where(first, 1e6 + prio, prio)
-    prio = np.where(moving, prio, 1e9)
-    rank = np.empty(n, np.intp)
-    rank[np.argsort(-prio, kind="stable")] = np.arange(n)
-    # round 0: everyone who can fly synchronised straight lines
-    pending = blocked.copy()
-    idx0 = np.nonzero(~blocked)[0]
-    if idx0.size:
-        pos = plan.sampled(idx0)
-        pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(idx0))
-        pairs = idx0[pairs]
-        lose = _losers(pairs, rank)
-        pending[lose] = True
-        info["synchronised_conflicts"] = int(pairs.shape[0])
-    fast = pending & sync
-    if fast.any():
-        idx = np.nonzero(fast)[0]
-        plan.m.na[idx], plan.m.nc[idx] = _profile(plan.m.way[idx], vxy, vz, acc, tau)
-        plan.kind[idx] = DELAYED
     w0 = np.zeros(n, np.int64)
     stage = np.zeros(n, np.intp)  # STRAIGHT, DETOUR, LEVEL_FIRST, VERTICAL_FIRST, LAYER, FAILED
     if blocked.any():
         idx = np.nonzero(blocked)[0]
+        # a short detour beside the solid first, then the planner's path, then the ladder
+        ways = side_detours(a[idx], b[idx], obstacles, need_cl, lo)
+        ok = polyline_clearance(ways, obstacles) >= need_cl
+        ok &= side
+        if ok.any():
+            plan.set_paths(idx[ok], list(ways[ok]), DETOURED)
+            plan.synchronise(idx[ok])  # side by side around the solid, as straight lines do
+            stage[idx[ok]] = DETOUR
+        idx = idx[~ok]
         ok = np.zeros(idx.size, bool)
-        if detour is not None:
+        if detour is not None and idx.size:
             paths = detour(idx, a[idx], b[idx])
-            ways = [reduce_path(np.vstack([a[i], p, b[i]]), 0.25) for i, p in zip(idx, paths)]
-            padded = _pad(ways)
-            ok = polyline_clearance(padded, obstacles) >= need_cl
+            ways = [reduce_path(np.vstack([a[i], p, b[i]]), 0.5, obstacles, need_cl)
+                    for i, p in zip(idx, paths, strict=True)]  # fmt: skip
+            ok = polyline_clearance(_pad(ways), obstacles) >= need_cl
             if ok.any():
                 plan.set_paths(idx[ok], [w for w, o in zip(ways, ok, strict=True) if o], PLANNED)
                 stage[idx[ok]] = DETOUR
@@ -749,13 +887,46 @@ def schedule(
     if (stage == FAILED).any():
         info["failed"] = f"{int((stage == FAILED).sum())} blocked drones found no clear path"
         return _failed(n, info)
+    # priority: drones that stay, then ``first``, then drones around solids, then by the
+    # precedence of paths over starts and points, then the longest
+    edges = precedence_edges(plan.m.way, np.nonzero(moving)[0], a, b, hi)
+    prio = t_line.copy() - 1e3 * precedence_depth(n, edges)
+    prio = np.where(blocked, 5e5 + prio, prio)
+    if first is not None:
+        prio = np.where(first, 1e6 + prio, prio)
+    prio = np.where(moving, prio, 1e9)
+    rank = np.empty(n, np.intp)
+    rank[np.argsort(-prio, kind="stable")] = np.arange(n)
+    # round 0: synchronised straight lines, the detours at once
+    pending = np.zeros(n, dtype=bool)
+    idx0 = np.arange(n)
+    pos = plan.sampled(idx0)
+    pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(idx0))
+    lose = _losers(pairs, rank)
+    pending[lose] = True
+    info["synchronised_conflicts"] = int(pairs.shape[0])
+    order = _ranked(edges, rank)
+    while True:  # a drone whose predecessor is pending waits for it
+        held = _hold(order, pending) & ~pending & moving
+        if not held.any():
+            break
+        pending |= held
+    fast = pending & (sync | (plan.kind == DETOURED))
+    if fast.any():
+        idx = np.nonzero(fast)[0]
+        plan.m.na[idx], plan.m.nc[idx] = _profile(plan.m.way[idx], vxy, vz, acc, tau)
+        plan.kind[idx] = DELAYED
     demoted = np.zeros(n, np.intp)
-    cap = int(math.ceil(max(2.0, info["synchronised_s"]) / tau))
     for rnd in range(MAX_ROUNDS):
         P = np.nonzero(pending)[0]
         if P.size == 0:
             break
+        # a delay budget as long as the longest path flown (at least 2 s)
+        cap = int(math.ceil(max(2.0, info["synchronised_s"]) / tau))
+        cap = max(cap, int(plan.m.blocks().max())) * CAP_FACTOR
         info["rounds"] = rnd + 1
+        held = _hold(order, pending)
+        P = P[~held[P]]  # the highest ranked pending drone is never held
         F = np.nonzero(~pending)[0]
         m = int(np.clip(20000 // max(1, P.size), 4, WINDOW))
         base = plan.sampled(P, zero_start=True)
@@ -779,6 +950,9 @@ def schedule(
         if ex.size:
             _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt,
                       limits.max_altitude, need_cl, info)  # fmt: skip
+            fresh = precedence_edges(plan.m.way, ex, a, b, hi)
+            edges = np.concatenate([edges[~np.isin(edges[:, 2], ex)], fresh])
+            order = _ranked(edges, rank)
             if (stage[ex] == FAILED).any():
                 info["failed"] = f"{int((stage[ex] == FAILED).sum())} drones found no safe option"
                 return _failed(n, info)
@@ -788,7 +962,7 @@ def schedule(
     samples = plan.sampled(np.arange(n))
     if samples.shape[0] % 2 == 0:  # pragma: no cover - sampled() gives 2 k + 1
         samples = np.concatenate([samples, samples[-1:]])
-    counts = {KINDS[k]: int(((plan.kind == k) & moving_any(plan)).sum()) for k in range(4)}
+    counts = {KINDS[k]: int(((plan.kind == k) & moving_any(plan)).sum()) for k in range(len(KINDS))}
     info["drones_by_method"] = counts
     info["longest_line_s"] = longest
     return Transition(samples, dt, plan.m, plan.kind.copy(), info)
@@ -859,50 +1033,46 @@ def _next_shape(plan: _Plan, idx, stage, obstacles, lo, ceiling, need_cl, w0) ->
 
 def _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt, ceiling,
               need_cl, info) -> None:  # fmt: skip
-    """Drones ``ex`` found no delay within the budget: straight ones first try to go before
-    the placed drones in their way (those are placed again, at most twice each); the others
-    take the next detour shape (level first, vertical first, an altitude layer); past the last
-    shape a drone is FAILED."""
-    straight = ex[stage[ex] == STRAIGHT]
-    rest = ex[stage[ex] != STRAIGHT]
-    if straight.size:
-        plan.m.start[straight] = 0
-        F = np.nonzero(~pending)[0]
-        pos = plan.sampled(straight)
-        if F.size:
-            placed = plan.sampled(F)
-            pairs, _ = conflicts(pos, placed, lo, hi, dt, plan.ends(straight), plan.ends(F))
-            order = np.argsort(pairs[:, 0], kind="stable")
-            pairs = pairs[order]
-            cut = np.searchsorted(pairs[:, 0], np.arange(straight.size + 1))
-            blockers_of = [F[pairs[cut[k] : cut[k + 1], 1]] for k in range(straight.size)]
+    """Drones ``ex`` found no delay within the budget. Each first tries to go before the placed
+    drones in its way, at no delay on its path (those are placed again; a drone may go first
+    GO_FIRST times, be sent back SENT_BACK times); the others take the next detour shape (level first,
+    vertical first, an altitude layer); past the last shape a drone is FAILED."""
+    plan.m.start[ex] = 0
+    F = np.nonzero(~pending)[0]
+    pos = plan.sampled(ex)
+    if F.size:
+        placed = plan.sampled(F)
+        pairs, _ = conflicts(pos, placed, lo, hi, dt, plan.ends(ex), plan.ends(F))
+        pairs = pairs[np.argsort(pairs[:, 0], kind="stable")]
+        cut = np.searchsorted(pairs[:, 0], np.arange(ex.size + 1))
+        blockers_of = [F[pairs[cut[k] : cut[k + 1], 1]] for k in range(ex.size)]
+    else:
+        blockers_of = [np.empty(0, np.intp)] * ex.size
+    lose = set(_within(plan, ex, lo, hi, dt, rank).tolist())
+    used: set[int] = set()
+    up = []
+    blocks = plan.m.blocks()
+    for k, i in enumerate(ex.tolist()):  # the few drones out of budget
+        bl = blockers_of[k]
+        can = (
+            i not in lose
+            and demoted[i] < GO_FIRST
+            and (blocks[bl] > 0).all()
+            and (demoted[bl] < SENT_BACK).all()
+            and not (set(bl.tolist()) & used)
+        )
+        if can:
+            pending[i] = False
+            pending[bl] = True
+            w0[bl] = 0
+            plan.m.start[bl] = 0
+            demoted[bl] += 1
+            demoted[i] += 1
+            used.update(bl.tolist())
+            used.add(i)
+            info["demoted"] += int(bl.size)
         else:
-            blockers_of = [np.empty(0, np.intp)] * straight.size
-        lose = set(_within(plan, straight, lo, hi, dt, rank).tolist())
-        used: set[int] = set()
-        up = []
-        blocks = plan.m.blocks()
-        for k, i in enumerate(straight.tolist()):  # the few drones out of budget
-            bl = blockers_of[k]
-            can = (
-                i not in lose
-                and demoted[i] == 0
-                and (blocks[bl] > 0).all()
-                and (demoted[bl] < 2).all()
-                and not (set(bl.tolist()) & used)
-            )
-            if can:
-                pending[i] = False
-                pending[bl] = True
-                w0[bl] = 0
-                plan.m.start[bl] = 0
-                demoted[bl] += 1
-                demoted[i] += 1
-                used.update(bl.tolist())
-                used.add(i)
-                info["demoted"] += int(bl.size)
-            else:
-                up.append(i)
-        rest = np.concatenate([rest, np.asarray(up, dtype=np.intp)])
-    if rest.size:
-        _next_shape(plan, rest, stage, obstacles, lo, ceiling, need_cl, w0)
+            up.append(i)
+    if up:
+        up = np.asarray(up, np.intp)
+        _next_shape(plan, up, stage, obstacles, lo, ceiling, need_cl, w0)

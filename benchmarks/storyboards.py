@@ -1,0 +1,161 @@
+"""Transitions at scale: storyboards written the way a designer would, flown and checked.
+
+For every storyboard and every transition (each formation scene and the landing) prints, as one
+JSON object per storyboard: drones, ``duration_s`` (as timed), ``bound_s`` (every point of the
+new formation must be reached by some drone: max over points of min over drones of the
+rest-to-rest time; the landing: each drone to its own standby point), ``ratio``, ``method``,
+planning seconds and whether ``check_show`` finds no violation in that transition (and for the
+whole show). ``--before`` also flies today's code path (``transition: straight``,
+``spares: standby``) in the same run, where it is feasible.
+
+    PYTHONPATH=src python benchmarks/storyboards.py                 # every storyboard, after only
+    PYTHONPATH=src python benchmarks/storyboards.py --before tower-400 text-1000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import yaml
+
+from skyform.safety import SafetyLimits, check_show
+from skyform.show import plan_show, show_from_data, time_show
+
+STORYBOARDS = {
+    # a 2,000-drone show: a carpet over the field, a globe, a wall, a word with the rest dark
+    "carpet-2000": """
+name: carpet-2000
+fleet: 2000
+homes: {grid: {spacing: 3}}
+scenes:
+  - name: carpet
+    formation: {shape: grid, center: [0, 0, 30], spacing: 3, plane: xy}
+    hold_s: 5
+    color: "#2040ff"
+  - name: globe
+    formation: {shape: sphere, center: [0, 0, 70], radius: 38}
+    hold_s: 5
+    color: "#20ff60"
+  - name: wall
+    formation: {shape: grid, center: [0, 0, 70], spacing: 2.5, columns: 50, plane: xz}
+    hold_s: 5
+    color: "#ffffff"
+  - name: word
+    formation: {shape: text, text: "SKY", center: [0, 0, 70], height: 30, count: 250}
+    hold_s: 8
+    color: "#ff3030"
+""",
+    # 400 drones: a wall, then a sphere on the other side of a tower
+    "tower-400": """
+name: tower-400
+fleet: 400
+homes: {grid: {spacing: 3, origin: [0, -60]}}
+scenes:
+  - name: wall
+    formation: {shape: grid, center: [0, -40, 45], spacing: 3, columns: 20, plane: xz}
+    hold_s: 5
+  - name: sphere
+    formation: {shape: sphere, center: [0, 40, 45], radius: 18}
+    hold_s: 5
+    color: "#ffa020"
+obstacles:
+  - {type: cylinder, x: 0, y: 0, radius: 10, height: 90, name: tower}
+""",
+    # 1,000 drones: a word of 180 points (820 spares dark), then everyone in a sphere
+    "text-1000": """
+name: text-1000
+fleet: 1000
+homes: {grid: {spacing: 3}}
+scenes:
+  - name: grid
+    formation: {shape: grid, center: [0, 0, 50], spacing: 3, columns: 40, plane: xz}
+    hold_s: 4
+  - name: hello
+    formation: {shape: text, text: "HELLO", center: [0, 0, 50], height: 20, count: 180}
+    hold_s: 6
+    color: "#ff40a0"
+  - name: sphere
+    formation: {shape: sphere, center: [0, 0, 60], radius: 28}
+    hold_s: 5
+    color: "#40c0ff"
+""",
+    # 10,000 drones: a carpet, a sphere, home
+    "sphere-10k": """
+name: sphere-10k
+fleet: 10000
+homes: {grid: {spacing: 3}}
+limits: {max_altitude: 250}
+scenes:
+  - name: carpet
+    formation: {shape: grid, center: [0, 0, 40], spacing: 3, plane: xy}
+    hold_s: 5
+  - name: sphere
+    formation: {shape: sphere, center: [0, 0, 120], radius: 85}
+    hold_s: 5
+    color: "#ff8000"
+""",
+}
+
+
+def _fly(data: dict) -> dict:
+    t0 = time.perf_counter()
+    show = show_from_data(data)
+    result = plan_show(show)
+    t1 = time.perf_counter()
+    timed = time_show(result)
+    t2 = time.perf_counter()
+    report = check_show(timed, result.setup.obstacles, SafetyLimits.from_scenario(show.spec.limits))
+    t3 = time.perf_counter()
+    figures = {f["name"]: f for f in timed.info["scenes"]}
+    spans = {name.removeprefix("scene:"): (a, b) for name, a, b in timed.segments}
+    rows = []
+    for rec in result.scenes:
+        if rec["kind"] not in ("formation", "landing"):
+            continue
+        f = figures[rec["name"]]
+        a, b = spans.get(rec["name"], (0.0, timed.duration))
+        bad = [v for v in report.violations if v.start <= b and v.end >= a]
+        rows.append(
+            {
+                "transition": rec["name"],
+                "drones": show.n,
+                "moving": rec.get("points", show.n),
+                "duration_s": f["duration_s"],
+                "bound_s": f["bound_s"],
+                "ratio": f["ratio"],
+                "method": rec.get("method"),
+                "transition_name": rec["transition"],
+                "planning_s": rec.get("planning_s"),
+                "spares_moved": rec.get("spares_moved"),
+                "check_passes": not bad,
+            }
+        )
+    return {
+        "transitions": rows,
+        "plan_s": round(t1 - t0, 2),
+        "time_s": round(t2 - t1, 2),
+        "check_s": round(t3 - t2, 2),
+        "flight_s": round(timed.duration, 1),
+        "safe": report.safe,
+        "failed_checks": [c.name for c in report.failed()],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("names", nargs="*", help=f"storyboards (default all: {', '.join(STORYBOARDS)})")
+    ap.add_argument("--before", action="store_true", help="also fly today's code path")
+    args = ap.parse_args()
+    for name in args.names or list(STORYBOARDS):
+        data = yaml.safe_load(STORYBOARDS[name])
+        out: dict = {"storyboard": name, "drones": data["fleet"]}
+        out["after"] = _fly(data)
+        if args.before:
+            out["before"] = _fly({**data, "transition": "straight", "spares": "standby"})
+        print(json.dumps(out), flush=True)
+
+
+if __name__ == "__main__":
+    main()
