@@ -43,7 +43,7 @@ scenes:
     hold_s: 5
     color: "#ffffff"
   - name: word
-    formation: {shape: text, text: "SKY", center: [0, 0, 70], height: 30, count: 250}
+    formation: {shape: text, text: "SKY", center: [0, 0, 70], height: 60, count: 250}
     hold_s: 8
     color: "#ff3030"
 """,
@@ -73,7 +73,7 @@ scenes:
     formation: {shape: grid, center: [0, 0, 50], spacing: 3, columns: 40, plane: xz}
     hold_s: 4
   - name: hello
-    formation: {shape: text, text: "HELLO", center: [0, 0, 50], height: 20, count: 180}
+    formation: {shape: text, text: "HELLO", center: [0, 0, 50], height: 36, count: 180}
     hold_s: 6
     color: "#ff40a0"
   - name: sphere

@@ -312,11 +312,11 @@ def block_acc(p: np.ndarray, j: int, dt: float) -> np.ndarray:
 
 
 def pair_threshold(lo: float, hi: float, a_i, b_i, a_k, b_k) -> np.ndarray:
-    """Distance (p,) [m] a pair must keep: ``hi`` (min_distance + margin), but no more than the
-    pair's own distance in the start or the end formation (both valid formations), and never
-    less than ``lo`` (min_distance)."""
+    """Distance (p,) [m] a pair must keep: ``hi`` (min_distance + margin), or ``lo``
+    (min_distance itself) for a pair closer than ``hi`` in the start or the end formation (both
+    valid formations: such a pair has no margin to keep)."""
     own = np.minimum(curve.norm(a_i - a_k), curve.norm(b_i - b_k))
-    return np.minimum(hi, np.maximum(lo, own)) - 1e-9
+    return np.where(own >= hi, hi, lo) - 1e-9
 
 
 def interval_bound(q0, q1, f0, f1, acc_q, acc_f, dt):
@@ -841,8 +841,8 @@ def schedule(
     b = np.where(moving[:, None], b, a)
     t_line = rest_to_rest_time(delta, vxy, vz, acc)
     longest = float(t_line.max(initial=0.0))
-    if tau is None:
-        tau = float(np.clip(longest / 40.0, 0.02, 0.2))
+    if tau is None:  # a multiple of 2 ms: sample times are whole milliseconds
+        tau = float(np.clip(round(longest / 40.0 / 0.002) * 0.002, 0.02, 0.2))
     dt = 0.5 * tau
     plan = _Plan(a, b, tau, vxy, vz, acc)
     info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}

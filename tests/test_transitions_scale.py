@@ -1,0 +1,155 @@
+"""Timed straight-line transitions, spares that stay, the bottleneck pass (docs/transitions.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skyform import curve
+from skyform.scenario import LimitsSpec, ObstacleArrays, ScenarioError
+from skyform.show import straight as st
+from skyform.show.bottleneck import bottleneck_assign
+from skyform.show.spares import spare_targets, stay_targets
+
+LIM = LimitsSpec()
+NONE = ObstacleArrays.of([])
+
+
+def test_interval_bound_agrees_with_dense_sampling_of_the_exact_motions():
+    # two drones on crossing lines, one delayed by 3 blocks: the per-interval bound used by the
+    # schedule against the exact profile formulas evaluated densely (an independent evaluation)
+    a = np.array([[0.0, 0, 10], [10, 0, 10]])
+    b = np.array([[10.0, 10, 10], [0, 10.5, 11]])
+    tau = 0.1
+    plan = st._Plan(a, b, tau, 7.9, 2.9, 3.9)
+    plan.m.start[1] = 3
+    p = plan.sampled(np.arange(2))
+    dt = 0.5 * tau
+    bounds = []
+    for j in range(p.shape[0] - 1):
+        acc = st.block_acc(p, j, dt)
+        bounds.append(
+            st.interval_bound(p[j, :1], p[j + 1, :1], p[j, 1:], p[j + 1, 1:], acc[:1], acc[1:], dt)
+        )
+    bounds = np.concatenate(bounds)
+    times = np.linspace(0.0, (p.shape[0] - 1) * dt, 20001)
+    exact = st.sample_exact(plan.m, np.arange(2), times)
+    dense = curve.norm(exact[:, 0] - exact[:, 1])
+    # per interval: the bound is below the true minimum, and within twice the relative motion's
+    # largest deviation from its chord (|acc_i - acc_k| <= 2 x 3.9 m/s^2) of it
+    j = np.minimum((times / dt + 1e-9).astype(int), p.shape[0] - 2)
+    true_min = np.full(p.shape[0] - 1, np.inf)
+    np.minimum.at(true_min, j, dense)
+    assert (bounds <= true_min + 1e-9).all()
+    slack = 2 * (2 * 3.9) * dt * dt / 8
+    assert (true_min - bounds <= slack + 1e-6).all()
+    assert bounds.min() == pytest.approx(dense.min(), abs=slack + 1e-6)
+    # the samples are the exact motion, and the Hermite curve between them with the block
+    # velocities reproduces it (the flown curve is the verified motion)
+    v = st.block_velocities(p, dt)
+    k = np.minimum((times / dt).astype(int), p.shape[0] - 2)
+    u = ((times - k * dt) / dt)[:, None, None]
+    h = curve.hermite(p[k], p[k + 1], v[k], v[k + 1], np.full((times.size, 1, 1), dt), u)
+    np.testing.assert_allclose(h, exact, atol=1e-9)
+
+
+# four drones whose sum-of-squares assignment still crosses: synchronised lines come 1.81 m
+# close, closer than min_distance (2 m)
+CROSS_A = np.array([[2.5, 1.9, 20], [3.9, 5.6, 20], [5.9, 2.3, 20], [0.3, 3.8, 20]])
+CROSS_B = np.array([[4.1, 2.2, 20], [5.7, 5.7, 20], [3.9, 4.3, 20], [0.5, 2.8, 20]])
+
+
+def test_crossing_fails_synchronised_flies_delayed_and_the_show_passes_the_check():
+    from skyform.safety import check_show
+    from skyform.show import plan_show, show_from_data, time_show
+    from skyform.show.assign import assign
+    from skyform.show.transitions import straight_verdict
+
+    x = assign(CROSS_A, CROSS_B)
+    b = CROSS_B[x]
+    verdict = straight_verdict(CROSS_A, b, NONE, LIM.min_distance, LIM.min_clearance)
+    assert not verdict["safe"] and verdict["min_pair_distance_m"] < LIM.min_distance
+    tr = st.schedule(CROSS_A, b, LIM, NONE)
+    assert tr.ok and tr.method == "delayed" and tr.info["drones_by_method"]["delayed"] >= 1
+    # the same transition in a show: homes under the starts, the starts as a formation first
+    data = {
+        "fleet": 4,
+        "homes": {"points": CROSS_A[:, :2].tolist()},
+        "scenes": [
+            {"name": "start", "formation": {"shape": "points", "points": CROSS_A.tolist()}},
+            {"name": "cross", "formation": {"shape": "points", "points": CROSS_B.tolist()}},
+        ],
+    }
+    res = plan_show(show_from_data(data))
+    rec = res.scenes[2]
+    assert rec["method"] == "delayed" and rec["timed_dt"] > 0
+    assert rec["duration_s"] >= rec["bound_s"] > 0
+    timed = time_show(res)
+    report = check_show(timed, res.setup.obstacles, LIM)
+    assert report.safe, [c.name for c in report.failed()]
+    # what is checked is what was verified: the timed samples of the transition are the plan's
+    seg = timed.segment("scene:cross")
+    assert seg is not None and seg[1] - seg[0] == pytest.approx(rec["duration_s"], abs=1e-3)
+
+
+def test_a_spare_stays_put_when_the_formation_is_elsewhere():
+    pos = np.array([[0.0, 0, 20], [3, 0, 20], [50, 50, 30]])  # two lit, one spare far away
+    active = np.array([True, True, False])
+    goals = np.array([[0.0, 10, 20], [3, 10, 20], [0, 0, 0]])
+    target, moved = spare_targets("stay", pos, active, goals, pos, pos, 2.0)
+    np.testing.assert_array_equal(target[2], pos[2])
+    assert not moved.any()
+
+
+def test_a_spare_moves_only_the_minimum_when_a_line_passes_by():
+    # a line from (0, 0, 20) to (20, 0, 20) passes 0.5 m from the spare at (10, 0.5, 20): the
+    # least move to keep min_distance + margin = 2.05 m is 1.55 m, straight away from the line
+    pos = np.array([[0.0, 0, 20], [10, 0.5, 20]])
+    active = np.array([True, False])
+    goals = np.array([[20.0, 0, 20], [0, 0, 0]])
+    target, moved = spare_targets("stay", pos, active, goals, pos, pos, 2.0)
+    assert moved[1]
+    np.testing.assert_allclose(target[1], [10, 2.05, 20], atol=1e-5)
+    assert curve.norm(target[1] - pos[1]) == pytest.approx(1.55, abs=1e-5)
+    # and a spare on a formation point is pushed out to exactly 2.05 m from it
+    c = np.array([[0.0, 0, 20]])
+    out = stay_targets(np.array([[1.0, 0, 20]]), c, c, 2.05)
+    np.testing.assert_allclose(out, [[2.05, 0, 20]], atol=1e-5)
+
+
+def test_bottleneck_assignment_shortens_the_longest_move_hand_computed():
+    # drone A on point P = (0, 0); drone B = (2, -1.5) and point Q = (2, 1.5), both 2.5 m from A
+    # (all at z = 20, level moves: 2 sqrt(d / 4) s rest to rest below 16 m):
+    #   sum of squares {A->P 0, B->Q 3 m}: 0 + 9 = 9, longest 3 m = 2 sqrt(3 / 4) = 1.732 s
+    #   the other      {A->Q 2.5 m, B->P 2.5 m}: 6.25 + 6.25 = 12.5, longest 1.581 s
+    from skyform.show.assign import assign
+
+    a = np.array([[0.0, 0, 20], [2, -1.5, 20]])
+    p = np.array([[0.0, 0, 20], [2, 1.5, 20]])
+    x0 = assign(a, p)
+    np.testing.assert_array_equal(x0, [0, 1])
+    xb = bottleneck_assign(a, p, LIM, x0, info := {})
+    np.testing.assert_array_equal(xb, [1, 0])
+    assert info["longest_s_sum_sq"] == pytest.approx(2 * np.sqrt(3 / 4), abs=1e-4)
+    assert info["longest_s"] == pytest.approx(2 * np.sqrt(2.5 / 4), rel=0.011)
+    # where the squares already have the least longest move, the pass changes nothing
+    a = np.array([[0.0, 0, 20], [0, 2.2, 20], [0, 4.4, 20]])
+    assert bottleneck_assign(a, a + [2.0, 0, 0], LIM, np.arange(3)) is None
+
+
+@pytest.mark.parametrize("value", ["park", "standby ", 3])
+def test_bad_spares_value_is_a_one_line_error(value):
+    from skyform.show import show_from_data
+
+    data = {
+        "fleet": 2,
+        "spares": value,
+        "scenes": [{"name": "a", "formation": {"shape": "ring", "center": [0, 0, 20],
+                                               "radius": 5}}],
+    }  # fmt: skip
+    with pytest.raises(ScenarioError) as e:
+        show_from_data(data, "my-show.yaml")
+    line = str(e.value)
+    assert "\n" not in line
+    assert line.startswith("my-show.yaml: spares: ")
+    assert "'stay'" in line and "'standby'" in line and "'home'" in line
