@@ -31,6 +31,7 @@ from .straight import MARGIN
 
 POLICIES = ("stay", "standby", "home")
 ROUNDS = 40
+SPREAD_ROUNDS = 8
 FLOOR_Z = 1.0  # [m] a pushed spare stays at least this high
 
 
@@ -181,6 +182,20 @@ def spare_targets(
         fixed = pos[sp[~moved]]
         new2 = stay_targets(pos[sp[moved]], pos[act], goals[act], r, fixed, r)
         new[moved] = new2
+    for _ in range(SPREAD_ROUNDS):  # moved spares keep clear of every other spare's end point
+        moved = curve.norm(new - pos[sp]) > 1e-9
+        pairs = KDTree(new).query_pairs(r, output_type="ndarray")
+        if pairs.shape[0]:
+            pm = moved[pairs]
+            pairs = pairs[pm.any(axis=1)]
+        if pairs.shape[0] == 0:
+            break
+        # of each close pair the moved one (the later one if both moved) moves again
+        i, j = pairs[:, 0], pairs[:, 1]
+        bad = np.unique(np.where(moved[j], j, i))
+        keep = np.ones(sp.size, bool)
+        keep[bad] = False
+        new[bad] = stay_targets(new[bad], pos[act], goals[act], r, new[keep], r)
     target[sp] = new
     first = np.zeros(pos.shape[0], bool)
     first[sp] = curve.norm(new - pos[sp]) > 1e-9
