@@ -140,6 +140,30 @@ def stay_targets(
     return p
 
 
+def _too_close(p: np.ndarray, seg_a, seg_b, r: float, min_distance: float) -> np.ndarray:
+    """(s,) spares at ``p`` closer than ``r`` to a segment or than ``min_distance`` to another
+    spare (corridors sampled r / 4 apart, less the sampling's half step)."""
+    bad = np.zeros(p.shape[0], bool)
+    if p.shape[0] > 1:
+        d, _ = KDTree(p).query(p, k=2)
+        bad |= d[:, 1] < min_distance
+    if seg_a.shape[0]:
+        length = curve.norm(seg_b - seg_a)
+        k = np.maximum(1, np.ceil(length / (0.25 * r)).astype(np.int64)) + 1
+        owner = np.repeat(np.arange(seg_a.shape[0]), k)
+        start = np.concatenate([[0], np.cumsum(k)[:-1]])
+        u = (np.arange(owner.size) - np.repeat(start, k)) / np.repeat(k - 1, k)
+        pts = seg_a[owner] + u[:, None] * (seg_b - seg_a)[owner]
+        hits = KDTree(pts).query_ball_point(p, 1.2 * r, return_sorted=False)
+        for i, h in enumerate(hits):  # only spares near a corridor: few
+            if len(h):
+                seg = np.unique(owner[np.asarray(h, np.intp)])
+                c = _closest_on_segments(np.repeat(p[i : i + 1], seg.size, 0), seg_a[seg], seg_b[seg])
+                if (curve.norm(p[i] - c) < r - 1e-6).any():
+                    bad[i] = True
+    return bad
+
+
 def spare_targets(
     policy: str,
     pos: np.ndarray,
@@ -196,6 +220,10 @@ def spare_targets(
         keep = np.ones(sp.size, bool)
         keep[bad] = False
         new[bad] = stay_targets(new[bad], pos[act], goals[act], r, new[keep], r)
+    # a spare the pushes left too close (to a point, a corridor or a spare) goes to standby
+    bad = _too_close(new, pos[act], goals[act], r, float(min_distance))
+    if bad.any():
+        new[bad] = standby[sp[bad]]
     target[sp] = new
     first = np.zeros(pos.shape[0], bool)
     first[sp] = curve.norm(new - pos[sp]) > 1e-9
