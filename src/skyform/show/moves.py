@@ -19,6 +19,8 @@ from .assign import assign
 from .bottleneck import bottleneck_assign
 from .spares import spare_targets
 
+RETRIES = 1  # schedules tried again with the drones that found no option first
+
 
 def planner_detour(spec):
     """A ``detour`` for :func:`skyform.show.straight.schedule`: the show's planner (its method
@@ -39,10 +41,19 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None):
     detour = planner_detour(show.spec)
     lim, obs = show.spec.limits, show.obstacles
     trans = straight.schedule(pos, target, lim, obs, detour, first)
+    tries = [trans.info]
+    lead = np.zeros(pos.shape[0], bool) if first is None else first.copy()
+    for _ in range(RETRIES):  # the drones that found no option go first next time
+        if trans.ok or not trans.info.get("failed_drones"):
+            break
+        lead[trans.info["failed_drones"]] = True
+        trans = straight.schedule(pos, target, lim, obs, detour, lead)
+        tries.append(trans.info)
     if not trans.ok and trans.info.get("blocked"):  # the planner's paths for every blocked drone
-        again = straight.schedule(pos, target, lim, obs, detour, first, side=False)
-        again.info["first_try"] = trans.info
-        trans = again
+        trans = straight.schedule(pos, target, lim, obs, detour, first, side=False)
+        tries.append(trans.info)
+    if len(tries) > 1:
+        trans.info["earlier_tries"] = tries[:-1]
     return trans
 
 

@@ -955,9 +955,11 @@ def schedule(
             order = _ranked(edges, rank)
             if (stage[ex] == FAILED).any():
                 info["failed"] = f"{int((stage[ex] == FAILED).sum())} drones found no safe option"
+                info["failed_drones"] = np.nonzero(stage == FAILED)[0].tolist()[:100]
                 return _failed(n, info)
     if pending.any():
         info["failed"] = f"{int(pending.sum())} drones unplaced after {MAX_ROUNDS} rounds"
+        info["failed_drones"] = np.nonzero(pending)[0].tolist()[:100]
         return _failed(n, info)
     samples = plan.sampled(np.arange(n))
     if samples.shape[0] % 2 == 0:  # pragma: no cover - sampled() gives 2 k + 1
