@@ -16,15 +16,14 @@ NONE = ObstacleArrays.of([])
 
 
 def test_interval_bound_agrees_with_dense_sampling_of_the_exact_motions():
-    # two drones on crossing lines, one delayed by 3 blocks: the per-interval bound used by the
-    # schedule against the exact profile formulas evaluated densely (an independent evaluation)
+    # two drones on crossing lines: the schedule delays one; the per-interval bound it uses
+    # against the exact profile formulas evaluated densely (an independent evaluation)
     a = np.array([[0.0, 0, 10], [10, 0, 10]])
     b = np.array([[10.0, 10, 10], [0, 10.5, 11]])
-    tau = 0.1
-    plan = st._Plan(a, b, tau, 7.9, 2.9, 3.9)
-    plan.m.start[1] = 3
-    p = plan.sampled(np.arange(2))
-    dt = 0.5 * tau
+    tr = st.schedule(a, b, LIM, NONE, tau=0.1)
+    assert tr.ok and tr.motions.start.max() > 0
+    p = tr.samples
+    dt = tr.dt
     bounds = []
     for j in range(p.shape[0] - 1):
         acc = st.block_acc(p, j, dt)
@@ -33,15 +32,15 @@ def test_interval_bound_agrees_with_dense_sampling_of_the_exact_motions():
         )
     bounds = np.concatenate(bounds)
     times = np.linspace(0.0, (p.shape[0] - 1) * dt, 20001)
-    exact = st.sample_exact(plan.m, np.arange(2), times)
+    exact = st.sample_exact(tr.motions, np.arange(2), times)
     dense = curve.norm(exact[:, 0] - exact[:, 1])
     # per interval: the bound is below the true minimum, and within twice the relative motion's
-    # largest deviation from its chord (|acc_i - acc_k| <= 2 x 3.9 m/s^2) of it
+    # largest deviation from its chord (|acc_i - acc_k| <= 2 x 0.99 x 4 m/s^2) of it
     j = np.minimum((times / dt + 1e-9).astype(int), p.shape[0] - 2)
     true_min = np.full(p.shape[0] - 1, np.inf)
     np.minimum.at(true_min, j, dense)
     assert (bounds <= true_min + 1e-9).all()
-    slack = 2 * (2 * 3.9) * dt * dt / 8
+    slack = 2 * (2 * st.FILL * LIM.max_acceleration) * dt * dt / 8
     assert (true_min - bounds <= slack + 1e-6).all()
     assert bounds.min() == pytest.approx(dense.min(), abs=slack + 1e-6)
     # the samples are the exact motion, and the Hermite curve between them with the block

@@ -42,12 +42,12 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None):
     lim, obs = show.spec.limits, show.obstacles
     trans = straight.schedule(pos, target, lim, obs, detour, first)
     tries = [trans.info]
-    lead = np.zeros(pos.shape[0], bool) if first is None else first.copy()
+    ahead = np.zeros(pos.shape[0], bool) if first is None else first.copy()
     for _ in range(RETRIES):  # the drones that found no option go first next time
         if trans.ok or not trans.info.get("failed_drones"):
             break
-        lead[trans.info["failed_drones"]] = True
-        trans = straight.schedule(pos, target, lim, obs, detour, lead)
+        ahead[trans.info["failed_drones"]] = True
+        trans = straight.schedule(pos, target, lim, obs, detour, ahead)
         tries.append(trans.info)
     if not trans.ok and trans.info.get("blocked"):  # the planner's paths for every blocked drone
         trans = straight.schedule(pos, target, lim, obs, detour, first, side=False)
