@@ -10,7 +10,8 @@
 - ``skyform run seed-triangle --out R`` then ``skyform export R -o R/show.skyc``: the SHA-256 of
   the archive's ``show.json`` (the archive's own bytes carry the time it was written).
 
-Wall-clock figures (planning and step times) and the machine's load are dropped; every other value is kept as printed.
+Wall-clock figures (planning and step times) and the machine's load are dropped; every other
+value is kept as printed.
 ``python tests/golden.py`` records them into ``tests/data/golden/``.
 """
 
