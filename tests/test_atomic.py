@@ -136,6 +136,7 @@ def test_cli_unwritable_out_is_one_line(cli, tmp_path):
     assert len(r.stderr.splitlines()) == 1 and "does not exist" in r.stderr
 
 
+@pytest.mark.slow
 def test_any_file_system_error_is_one_line(cli, tmp_path):
     # plot makes its folder itself; under a regular file that fails with NotADirectoryError
     r = cli("run", "goal-near-obstacle", "--out", str(tmp_path / "R"))

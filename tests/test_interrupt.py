@@ -135,6 +135,7 @@ def test_sigterm_while_planning_writes_nothing(long_plan, tmp_path):
     assert list(out.parent.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_sigint_while_writing_keeps_the_previous_result(tmp_path, previous):
     """1,000 drones x 1,000 iterations: ~60 MB of result, seconds of writing. The signal goes
     as soon as the temporary folder appears, i.e. while the files are being written."""

@@ -221,6 +221,7 @@ def check_guard_promises(r, s: Scenario) -> None:
         assert c.min() > -tol, f"a guarded step ended inside a solid (clearance {c.min()!r})"
 
 
+@pytest.mark.slow
 @settings(max_examples=EXAMPLES)
 @given(scenario_data(), st.sampled_from(["traditional", "improved"]))
 def test_plan_properties(data, method):

@@ -382,6 +382,7 @@ def test_load_show_refuses_a_scenario():
         load_show("seed-triangle")
 
 
+@pytest.mark.slow
 def test_hello_pictures_label_the_scenes_and_play_the_lights(hello, tmp_path):
     from skyform.io.results import load_result
     from skyform.viz.plots import figures

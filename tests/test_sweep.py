@@ -386,6 +386,7 @@ def _interrupt_then_resume(tmp_path: Path, engine: tuple[str, ...]) -> None:
             assert x["iterations"] == "1500"
 
 
+@pytest.mark.slow
 def test_sweep_interrupted_and_resumed_in_process(tmp_path):
     _interrupt_then_resume(tmp_path, ("--workers", "1"))
 
@@ -398,6 +399,7 @@ def test_sweep_interrupted_and_resumed_on_two_workers(tmp_path):
 # --- without the extra ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_without_the_cluster_extra_sweep_stops_compare_runs(tmp_path):
     """With ``distributed`` not importable (a shadowing module), sweep names the extra in one
     line, exit 2; compare runs in this process."""

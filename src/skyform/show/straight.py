@@ -28,11 +28,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.jit import njit
 from skyform.geometry.obstacles import ObstacleArrays
 
 MARGIN = 0.05  # [m] kept beyond min_distance / min_clearance
@@ -71,8 +71,8 @@ def rest_to_rest_time(delta: np.ndarray, vxy: float, vz: float, acc: float) -> n
     return np.where(length > 0, t, 0.0)
 
 
-@numba.njit(cache=False, fastmath=False)
-def _bound_kernel(a, p, vxy, vz, acc):  # pragma: no cover - compiled
+@njit
+def _bound_kernel(a, p, vxy, vz, acc):
     vmax = math.sqrt(vxy * vxy + vz * vz)
     worst = 0.0
     arg = -1
@@ -506,8 +506,8 @@ def layered_ways(a, b, obstacles: ObstacleArrays, min_distance: float, ceiling: 
     return way
 
 
-@numba.njit(cache=False)
-def _douglas_peucker(p, tol):  # pragma: no cover - compiled
+@njit
+def _douglas_peucker(p, tol):
     n = p.shape[0]
     keep = np.zeros(n, dtype=np.bool_)
     keep[0] = True
