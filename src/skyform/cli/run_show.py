@@ -63,9 +63,18 @@ def run_show(
         f"{m['iterations']} frames, planned in {m['planning_time_s']:.1f} s"
     )
     for r in result.scenes:
-        extra = f", {r['parked']} parked at standby" if r.get("parked") else ""
+        extra = f", {r['parked']} spare (dark)" if r.get("parked") else ""
         hold = f", hold {r['hold_s']:g} s" if r.get("hold_s") else ""
-        p(f"  {r['kind']:9} {r['name']:16} {r['transition']}: {r['reached']} arrived{extra}{hold}")
+        flies = ""
+        if r.get("duration_s") is not None and r.get("bound_s"):
+            flies = (
+                f", flies {r['duration_s']:g} s = {r['ratio']:g} x its lower bound "
+                f"{r['bound_s']:g} s"
+            )
+        p(
+            f"  {r['kind']:9} {r['name']:16} {r['transition']}: {r['reached']} arrived"
+            f"{extra}{hold}{flies}"
+        )
     if not arrived:
         p("  NOT every drone reached every formation (see scenes.json)")
     if out_dir is not None:
