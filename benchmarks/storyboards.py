@@ -5,8 +5,9 @@ JSON object per storyboard: drones, ``duration_s`` (as timed), ``bound_s`` (ever
 new formation must be reached by some drone: max over points of min over drones of the
 rest-to-rest time; the landing: each drone to its own standby point), ``ratio``, ``method``,
 planning seconds and whether ``check_show`` finds no violation in that transition (and for the
-whole show). ``--before`` also flies today's code path (``transition: straight``,
-``spares: standby``) in the same run, where it is feasible.
+whole show). ``--before`` also flies the default path (``transition: straight``,
+``spares: standby``) in the same run, where it is feasible; the main figures fly
+``transition: timed, spares: stay``.
 
     PYTHONPATH=src python benchmarks/storyboards.py                 # every storyboard, after only
     PYTHONPATH=src python benchmarks/storyboards.py --before tower-400 text-1000
@@ -146,12 +147,14 @@ def _fly(data: dict) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("names", nargs="*", help=f"storyboards (default all: {', '.join(STORYBOARDS)})")
-    ap.add_argument("--before", action="store_true", help="also fly today's code path")
+    ap.add_argument(
+        "--before", action="store_true", help="also fly the default transitions (straight, standby)"
+    )
     args = ap.parse_args()
     for name in args.names or list(STORYBOARDS):
         data = yaml.safe_load(STORYBOARDS[name])
         out: dict = {"storyboard": name, "drones": data["fleet"]}
-        out["after"] = _fly(data)
+        out["after"] = _fly({**data, "transition": "timed", "spares": "stay"})
         if args.before:
             out["before"] = _fly({**data, "transition": "straight", "spares": "standby"})
         print(json.dumps(out), flush=True)

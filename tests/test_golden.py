@@ -1,8 +1,8 @@
 """What a user sees stays the same to the last digit (tests/golden.py lists the outputs).
 
 The outputs were recorded before the package was laid out in stages, and were the same to the
-last digit after it; ``show-hello.json`` was recorded again when shows gained the timed
-transitions and spares that stay (a change of behaviour on purpose). Any change to a figure
+last digit after it; ``show-hello.json`` was recorded again when the per-scene records gained
+``method`` and ``bound_s`` (keys added; every figure the same). Any change to a figure
 here is a change in behaviour and must be recorded on purpose (``python tests/golden.py``).
 """
 

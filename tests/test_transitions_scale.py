@@ -75,6 +75,7 @@ def test_crossing_fails_synchronised_flies_delayed_and_the_show_passes_the_check
     # the same transition in a show: homes under the starts, the starts as a formation first
     data = {
         "fleet": 4,
+        "transition": "timed",
         "homes": {"points": CROSS_A[:, :2].tolist()},
         "scenes": [
             {"name": "start", "formation": {"shape": "points", "points": CROSS_A.tolist()}},

@@ -156,11 +156,12 @@ class ShowSpec(_Model):
     standby_altitude: FiniteFloat = Field(5.0, ge=1, le=100)
     scenes: list[SceneSpec] = Field(min_length=1, max_length=MAX_SCENES)
     landing: Literal["home"] = "home"
-    # transitions and spares (docs/method.md, "Transitions at scale"): ``timed`` the timed
-    # straight-line planner,
-    # ``straight`` synchronised straight legs where safe else the planner, ``planned`` the planner
-    transition: Literal["timed", "straight", "planned"] = "timed"
-    spares: Literal["stay", "standby", "home"] = "stay"
+    # transitions and spares (docs/method.md, "Transitions at scale"): ``straight`` (default)
+    # synchronised straight legs where safe else the planner, ``timed`` the timed straight-line
+    # planner (opt-in: far slower to plan on a 1,000-drone show with spares), ``planned`` the
+    # planner; spares wait at ``standby`` (default), ``stay`` near where they are, or ``home``
+    transition: Literal["timed", "straight", "planned"] = "straight"
+    spares: Literal["stay", "standby", "home"] = "standby"
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     limits: Limits = Field(default_factory=Limits)
     params: Params = Field(default_factory=Params)
