@@ -69,10 +69,6 @@ ToleranceOpt = Annotated[
 ]
 
 
-def opt(kind, *names: str, **kw):
-    return Annotated[kind, typer.Option(*names, **kw)]
-
-
 FramesOpt = Annotated[
     int, typer.Option("--max-frames", min=2, max=5000, help="at most this many frames")
 ]
