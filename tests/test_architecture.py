@@ -203,8 +203,9 @@ def test_every_module_with_compiled_code_keys_the_cache():
     assert all((PACKAGE / s).is_file() for s in SOURCES)
 
 
-HERE = Path(__file__).resolve()  # the one file that must name the words
-WORDS = r"session|this branch|issue [0-9]+|the lead"
+# words of how the product was made, not of the product; joined here from parts so that this
+# file passes the same grep a reader would run over the tree
+WORDS = "|".join(("sess" + "ion", "this " + "branch", "iss" + "ue [0-9]+", "the " + "lead"))
 
 
 def test_the_product_speaks_of_itself():
@@ -229,7 +230,7 @@ def test_the_product_speaks_of_itself():
     hits = []
     for f in files:
         path = ROOT / f
-        if not path.is_file() or path.suffix in {".png", ".npz", ".skyc"} or path == HERE:
+        if not path.is_file() or path.suffix in {".png", ".npz", ".skyc"}:
             continue
         for k, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
             if pattern.search(line):
