@@ -139,15 +139,11 @@ def result_benchmark(folder: str, export: bool) -> dict:
 
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            if show.n_drones <= ex.SKYC_MAX_DRONES:
-                ex.check_sizes(show)
-                path = ex.write_skyc(show, Path(tmp) / "show.skyc", lim, title=res.scenario.name)
-            else:  # Skybrush takes at most SKYC_MAX_DRONES per .skyc: the CSV ZIP
-                path = Path(tmp) / "show.zip"
-                ex.write_csv_zip(show, path, None, pipeline.DEFAULT_RATE_HZ)
+            ex.check_sizes(show)
+            paths = ex.write_skyc(show, Path(tmp) / "show.skyc", lim, title=res.scenario.name)
             done("export_write", t0)
-            out["export_file"] = path.name
-            out["export_bytes"] = path.stat().st_size
+            out["export_files"] = [p.name for p in paths]
+            out["export_bytes"] = sum(p.stat().st_size for p in paths)
     out["max_rss_gb"] = _rss_gb()
     out["load_after"] = _load()
     return out

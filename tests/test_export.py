@@ -14,6 +14,7 @@ import pytest
 from flight_helpers import constant_velocity_show, crossing_result
 from skyform import load_scenario, pipeline, plan, save_result
 from skyform.core.timed import TimedShow
+from skyform.flight import firmware
 from skyform.flight.smooth import time_synchronous
 from skyform.io import export
 from skyform.scenario.model import Limits
@@ -52,7 +53,7 @@ def _bezier(p0, c, p1, u):
 
 def test_skyc_reads_back_to_one_centimetre(seed, tmp_path):
     _, show = seed
-    path = export.write_skyc(show, tmp_path / "show.skyc", Limits(), title="seed")
+    (path,) = export.write_skyc(show, tmp_path / "show.skyc", Limits(), title="seed")
     with zipfile.ZipFile(path) as zf:
         assert zf.namelist() == ["show.json"]
         doc = json.loads(zf.read("show.json"))
@@ -71,7 +72,8 @@ def test_skyc_reads_back_to_one_centimetre(seed, tmp_path):
         np.testing.assert_allclose(s["home"], show.positions[0, i], atol=1e-3)
         tr = s["trajectory"]
         pts = tr["points"]
-        assert tr["landingTime"] == show.duration and tr["takeoffTime"] == 0.0
+        # in the air from start to end: no final descent, so the landing time is the end
+        assert tr["landingTime"] == round(show.duration, 3) and tr["takeoffTime"] == 0.0
         t = np.array([p[0] for p in pts])
         np.testing.assert_allclose(t, show.times, atol=1e-9)
         assert np.all(np.diff(t) > 0) and pts[0][2] == []
@@ -95,7 +97,7 @@ def test_colours_come_from_the_scenario(tmp_path):
         colors=["#ff0000", "#00ff7f"],
     )
     show = time_synchronous(res)
-    path = export.write_skyc(show, tmp_path / "c.skyc", Limits())
+    (path,) = export.write_skyc(show, tmp_path / "c.skyc", Limits())
     doc = json.loads(zipfile.ZipFile(path).read("show.json"))
     data = [base64.b64decode(d["settings"]["lights"]["data"]) for d in doc["swarm"]["drones"]]
     assert [b[1:4] for b in data] == [bytes([255, 0, 0]), bytes([0, 255, 127])]
@@ -120,16 +122,56 @@ def test_csv_names_that_clash_get_numbers():
     assert export.csv_member_names(["a", "b"]) == ["a.csv", "b.csv"]
 
 
-def test_too_many_drones_for_skyc(tmp_path):
-    n = export.SKYC_MAX_DRONES + 1
+def test_a_show_larger_than_a_console_takes_is_written_in_parts(tmp_path):
+    n = 11
     show = constant_velocity_show(
         np.column_stack([np.arange(n) * 3.0, np.zeros(n), np.full(n, 5.0)]),
         np.zeros((n, 3)),
         [0.0, 1.0],
     )
-    with pytest.raises(export.ExportError, match="5001 drones is more than the 5000"):
-        export.write_skyc(show, tmp_path / "big.skyc", Limits())
+    assert export.skyc_paths(tmp_path / "big.skyc", n, per_file=11) == [tmp_path / "big.skyc"]
+    paths = export.write_skyc(show, tmp_path / "big.skyc", Limits(), per_file=4)
+    assert [p.name for p in paths] == ["big-1of3.skyc", "big-2of3.skyc", "big-3of3.skyc"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [p.name for p in paths]  # no temps
+    names = []
+    for p in paths:
+        doc = json.loads(zipfile.ZipFile(p).read("show.json"))
+        assert doc["meta"]["segments"]["show"] == [0.0, 1.0]
+        names.append([d["settings"]["name"] for d in doc["swarm"]["drones"]])
+    assert [len(x) for x in names] == [4, 3, 4]  # cuts at round(11 k / 3)
+    assert list(itertools.chain(*names)) == list(show.names)  # every drone once, in order
+
+
+def test_parts_are_renamed_only_when_all_are_complete(tmp_path, monkeypatch):
+    n = 6
+    show = constant_velocity_show(
+        np.column_stack([np.arange(n) * 3.0, np.zeros(n), np.full(n, 5.0)]),
+        np.zeros((n, 3)),
+        [0.0, 1.0],
+    )
+    real = export.drone_lights
+
+    def fail_on_the_last(sh, i):
+        if i == n - 1:
+            raise RuntimeError("disk full")
+        return real(sh, i)
+
+    monkeypatch.setattr(export, "drone_lights", fail_on_the_last)
+    with pytest.raises(RuntimeError, match="disk full"):
+        export.write_skyc(show, tmp_path / "big.skyc", Limits(), per_file=3)
     assert not any(tmp_path.iterdir())
+
+
+def test_ground_times_by_hand():
+    # one drone: on the ground until t = 1, climbs to 5 m by t = 3, flies level to x = 10 by
+    # t = 5, hovers until 6, descends to the ground by t = 8, waits until 9
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
+    x = np.array([0, 0, 0, 0, 5, 10, 10, 10, 10, 10.0])
+    z = np.array([0, 0, 2.5, 5, 5, 5, 5, 2.5, 0, 0.0])
+    pos = np.stack([x, np.zeros_like(x), z], axis=1)[:, None, :]
+    show = TimedShow(t, pos, ("a",), ("#ffffff",), 9.0, velocities=np.zeros_like(pos))
+    takeoff, landing = export.ground_times(show)
+    assert takeoff.tolist() == [1.0] and landing.tolist() == [6.0]
 
 
 def test_unsafe_show_is_refused_and_nothing_is_written(tmp_path):
@@ -152,7 +194,7 @@ def test_file_name_must_match_the_format(tmp_path):
 
 def test_a_still_show_exports(tmp_path):
     show = TimedShow(np.zeros(1), np.zeros((1, 1, 3)), ("solo",), ("#123456",), 0.0)
-    path = export.write_skyc(show, tmp_path / "s.skyc", Limits())
+    (path,) = export.write_skyc(show, tmp_path / "s.skyc", Limits())
     doc = json.loads(zipfile.ZipFile(path).read("show.json"))
     assert doc["swarm"]["drones"][0]["settings"]["trajectory"]["points"] == [[0.0, [0, 0, 0], []]]
 
@@ -248,14 +290,23 @@ def test_exported_skyc_flies_from_the_ground_to_the_ground(tmp_path):
         assert pts[0][1] == s["home"] and s["home"][2] == 0.0
         assert pts[-1][1] == s["home"] and times[-1] == seg["landing"][1]
         homes.append(s["home"])
-        # the first 2.5 m of climb start at the takeoff time
+        # a wait on the ground, then the climb: no faster than the firmware's own takeoff
+        # (2.5 m at 2 m/s, 4 m/s^2: 1.75 s rest to rest, 1.5 s at the least when not stopping)
         t_off = tr["takeoffTime"]
-        assert t_off == seg["takeoff"][0] and _z_at(pts, t_off) == 0.0
-        ts = np.linspace(t_off, t_off + 3.0, 301)
+        assert t_off == firmware.GROUND_WAIT and _z_at(pts, t_off) == 0.0
+        ts = np.linspace(0.0, t_off + 4.0, 4001)
         z = np.array([_z_at(pts, t) for t in ts])
+        assert np.all(z[ts <= t_off] == 0.0) and z[ts > t_off][0] > 0.0
         reach = ts[np.argmax(z >= 2.5)]
-        assert z[1] > 0.0 and reach < t_off + 1.6 and np.all(np.diff(z[ts <= reach]) > 0)
-        assert tr["landingTime"] == seg["landing"][0]
+        assert reach >= t_off + 1.5 and np.all(np.diff(z[(ts > t_off) & (ts <= reach)]) > 0)
+        # libskybrush's takeoff time (the first time 2.5 m up, less its 1.75 s takeoff) >= 0
+        assert reach - 1.75 >= 0.0
+        # the landing time is the start of the final descent: level flight ends above home
+        t_land = tr["landingTime"]
+        assert seg["landing"][0] < t_land < seg["landing"][1]
+        before = [p for p in pts if p[0] <= t_land]
+        assert before[-1][0] == t_land and before[-1][1][:2] == s["home"][:2]
+        assert before[-1][1][2] > 2.5 and _z_at(pts, t_land - 0.5) >= before[-1][1][2] - 1e-9
     homes = np.array(homes)
     assert np.linalg.norm(homes[:3, :2] - np.array([[0, 0], [0, 3], [0, 6]]), axis=1).max() == 0
     # the stacked pair: at least one of them on the takeoff grid, homes 2 m apart at least

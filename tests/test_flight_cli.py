@@ -113,12 +113,17 @@ def test_export_takes_the_format_from_the_suffix(cli, tmp_path):
     assert any(n.endswith(".csv") for n in zipfile.ZipFile(tmp_path / "a.zip").namelist())
 
 
-def test_export_skyc_refuses_more_than_5000_drones(cli, tmp_path):
+def test_export_skyc_of_more_than_5000_drones_is_written_in_parts(cli, tmp_path):
     n = 5001
     g = np.stack(np.meshgrid(np.arange(71) * 4.0, np.arange(71) * 4.0), -1).reshape(-1, 2)[:n]
     p = np.column_stack([g, np.full(n, 10.0)])
     save_result(hand_result(np.stack([p, p + np.array([0.0, 0.0, 0.1])])), tmp_path / "R")
     r = cli("export", str(tmp_path / "R"), "--format", "skyc", "-o", str(tmp_path / "big.skyc"))
-    assert r.returncode == 2
-    assert len(r.stderr.strip().splitlines()) == 1 and "5001 drones" in r.stderr
+    assert r.returncode == 0, r.stderr
+    assert "as 2 files, one per console" in r.stdout and "5001 drones" in r.stdout
     assert not (tmp_path / "big.skyc").exists()
+    counts = []
+    for part in ("big-1of2.skyc", "big-2of2.skyc"):
+        doc = json.loads(zipfile.ZipFile(tmp_path / part).read("show.json"))
+        counts.append(len(doc["swarm"]["drones"]))
+    assert counts == [2500, 2501]  # cuts at round(5001 / 2) = 2500 (half to even)

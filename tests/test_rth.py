@@ -117,7 +117,7 @@ def test_adjacent_identical_entries_merge_into_the_first():
 def test_export_writes_the_rth_plan_schema(tmp_path):
     show, homes = _crossing()
     plan = plan_rth(show, None, LIM, homes, max_delay_s=None)
-    out = write_skyc(show, tmp_path / "s.skyc", LIM, rth_plan=plan)
+    (out,) = write_skyc(show, tmp_path / "s.skyc", LIM, rth_plan=plan)
     doc = json.loads(zipfile.ZipFile(out).read("show.json"))
     got = [d["settings"]["rthPlan"] for d in doc["swarm"]["drones"]]
     assert got == plan.to_json()

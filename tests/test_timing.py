@@ -307,9 +307,11 @@ def test_a_plan_that_never_moves_still_takes_off_and_lands():
     assert f.report.safe and f.show.segment("show")[1] == f.show.segment("show")[0]
     np.testing.assert_allclose(f.show.positions[[0, -1], :, 2], 0.0)
     # 5 m up at 3 m/s, 4 m/s^2: 0.75 s (1.125 m) to speed up and to brake, 2.75 m at 3 m/s;
-    # at most 3 % slower (fill 0.97) and one sample period of rounding
-    t_up = f.show.segment("takeoff")[1]
+    # at most 3 % slower (fill 0.97) and one sample period of rounding; then flown 1.5 x
+    # slower (the firmware's 2 m/s takeoff) after a 1 s wait on the ground
+    t_up = (f.show.segment("takeoff")[1] - 1.0) / 1.5
     assert 0.75 * 2 + 2.75 / 3 <= t_up <= (0.75 * 2 + 2.75 / 3) / 0.97 + 0.2 + 1e-9
+    assert f.show.info["firmware_start"] == {"ground_wait_s": 1.0, "takeoff_slowdown": 1.5}
 
 
 def test_curvature_share_caps_the_speed_on_a_curve():

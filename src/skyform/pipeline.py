@@ -210,6 +210,10 @@ def time_plan(
         from skyform.flight.takeoff import with_takeoff_and_landing
 
         show = with_takeoff_and_landing(show, result, lim, rate_hz=rate_hz)
+    if timing.ground:
+        from skyform.flight.firmware import firmware_start
+
+        show = firmware_start(show, lim)
     if timing.fit_tolerance_m is not None:
         from skyform.flight.fit import fit_show
 
@@ -302,15 +306,17 @@ def export(
     Raises
     ------
     ExportError
-        Unknown format, a file name without the format's suffix, too many drones for .skyc
-        (before anything is computed), or a drone's trajectory over Skybrush's size limit.
+        Unknown format, a file name without the format's suffix (before anything is
+        computed), or a drone's trajectory over Skybrush's size limit.
     UnsafeShowError
         The show fails the safety check (or, ``with_rth``, its return-to-home plan fails its
         check) and ``force`` is False; nothing is written.
 
     With ``with_rth`` (``.skyc`` only) every drone's ``settings.rthPlan`` is written from
-    :func:`rth`, and the plan's check is in ``report.extra["rth"]``.
-    """
+    :func:`rth`, and the plan's check is in ``report.extra["rth"]``. The files written are in
+    ``report.extra["written"]``: one, or a ``.skyc`` of more than
+    :data:`skyform.io.export.SKYC_DRONES_PER_FILE` drones in parts
+    (:func:`skyform.io.export.skyc_paths`)."""
     from skyform.io import export as ex
 
     out = ex.check_target(source, fmt, out)
@@ -327,7 +333,7 @@ def export(
             raise ex.UnsafeShowError(report, "its return-to-home plan fails its check")
     if fmt == "skyc":
         report.extra["trajectory_bytes_max"] = int(ex.check_sizes(flight.show, force).max())
-        ex.write_skyc(
+        written = ex.write_skyc(
             flight.show,
             out,
             flight.limits,
@@ -336,8 +342,10 @@ def export(
             rth_plan=plan,
         )
     else:
-        ex.write_csv_zip(flight.show, out, scaled_progress(progress, 80, 100), timing.rate_hz)
-    report.extra["written"] = str(out)
+        written = [
+            ex.write_csv_zip(flight.show, out, scaled_progress(progress, 80, 100), timing.rate_hz)
+        ]
+    report.extra["written"] = [str(w) for w in written]
     return report
 
 

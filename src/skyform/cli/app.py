@@ -279,7 +279,9 @@ def export(
               file=sys.stderr)  # fmt: skip
         raise typer.Exit(1) from None
     state = "safe" if report.safe else "UNSAFE, written because of --force"
-    out.print(f"wrote {output} ({report.drones} drones, {report.duration:.1f} s, {state})")
+    files = report.extra["written"]
+    parts = f" as {len(files)} files, one per console: {', '.join(files)}" if len(files) > 1 else ""
+    out.print(f"wrote {output}{parts} ({report.drones} drones, {report.duration:.1f} s, {state})")
 
 
 @app.command()

@@ -148,6 +148,20 @@ class TimedShow:
         p = self.positions
         return curve.hermite(p[i], p[i + 1], v[i], v[i + 1], h, u)
 
+    def at_each(self, t) -> np.ndarray:
+        """(n, 3) each drone ``i``'s position on the flown curve at its own time ``t[i]`` [s]
+        (clipped to [0, duration])."""
+        t = np.clip(np.asarray(t, dtype=np.float64), 0.0, self.times[-1])
+        if self.n_samples == 1:
+            return np.asarray(self.positions[0], dtype=np.float64).copy()
+        v = self.curve_velocities()
+        j = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.n_samples - 2)
+        d = np.arange(self.n_drones)
+        h = (self.times[j + 1] - self.times[j])[:, None]
+        u = (t - self.times[j])[:, None] / h
+        p = self.positions
+        return curve.hermite(p[j, d], p[j + 1, d], v[j, d], v[j + 1, d], h, u)
+
 
 def concat(shows: list[TimedShow], holds: list[float] | tuple[float, ...] = ()) -> TimedShow:
     """Phases one after the other, hovering ``holds[k]`` seconds between phase k and k + 1.

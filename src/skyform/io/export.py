@@ -22,6 +22,7 @@ Every file is written under a temporary name and renamed when complete.
 from __future__ import annotations
 
 import base64
+import contextlib
 import csv
 import io
 import itertools
@@ -39,7 +40,10 @@ from skyform.io.atomic import atomic_file
 from skyform.safety.check import SafetyReport
 from skyform.scenario.model import Limits
 
-SKYC_MAX_DRONES = 5000  # the Skybrush loader accepts at most this many drones per file
+# Skybrush Live, the operator's console, takes a mission of at most 5,000 drones (MAX_DRONE_COUNT
+# of its show format package, checked when the mission's mapping is sized): a larger show is
+# written as several files, one per console.
+SKYC_DRONES_PER_FILE = 5000
 TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
 OP_END, OP_SET_COLOR, OP_FADE_TO_COLOR = 0, 4, 8
 FORMATS = ("skyc", "csv")
@@ -223,6 +227,36 @@ def show_spans(show: TimedShow) -> dict[str, tuple[float, float]]:
     }
 
 
+VERTICAL_TOLERANCE = 0.05  # [m] horizontal drift still called vertical (libskybrush's default)
+
+
+def ground_times(show: TimedShow) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) ``takeoffTime`` and (n,) ``landingTime`` [s] of every drone, as Skybrush means
+    them: the start of the sample interval in which the drone leaves its first position, and
+    the start of its final descent (the first interval of the last run of intervals in which it
+    moves only down, within :data:`VERTICAL_TOLERANCE` of its last position horizontally).
+    A drone that never moves has both at 0; one that does not end with a descent has its
+    ``landingTime`` at the end."""
+    t = np.asarray(show.times, dtype=np.float64)
+    p = np.asarray(show.positions, dtype=np.float64)
+    k = t.size
+    if k < 2:
+        return np.zeros(show.n_drones), np.zeros(show.n_drones)
+    moved = np.sqrt(((p - p[:1]) ** 2).sum(axis=-1)) > 1e-3  # (k, n)
+    first = np.where(moved.any(axis=0), np.argmax(moved, axis=0), 0)
+    takeoff = t[np.maximum(first - 1, 0)]
+    dxy = np.sqrt(((p[:-1, :, :2] - p[-1:, :, :2]) ** 2).sum(axis=-1))  # (k - 1, n)
+    dz = p[1:, :, 2] - p[:-1, :, 2]
+    down = (dxy <= VERTICAL_TOLERANCE) & (dz <= 1e-6)  # interval j: vertical, not up
+    tail = np.flip(np.logical_and.accumulate(np.flip(down, axis=0), axis=0), axis=0)
+    start = np.where(tail.any(axis=0), np.argmax(tail, axis=0), k - 1)  # first of the run
+    falls = tail & (dz < -1e-6)  # its intervals that descend
+    j = np.arange(k - 1)[:, None]
+    first_fall = np.where(falls & (j >= start), j, k - 1).min(axis=0)
+    landing = np.where(falls.any(axis=0), t[first_fall], t[-1])
+    return np.round(takeoff, 3), np.round(landing, 3)
+
+
 def skyc_document_head(show: TimedShow, limits: Limits, title: str) -> dict:
     """Everything in ``show.json`` except the drones."""
     spans = show_spans(show)
@@ -245,6 +279,17 @@ def skyc_document_head(show: TimedShow, limits: Limits, title: str) -> dict:
     }
 
 
+def skyc_paths(path: str | Path, n: int, per_file: int = SKYC_DRONES_PER_FILE) -> list[Path]:
+    """The files a show of ``n`` drones is written to: ``path`` itself when ``n <= per_file``,
+    else ``STEM-1of3.skyc``, ``STEM-2of3.skyc``, ... beside it (as few parts as ``per_file``
+    allows, of nearly equal size)."""
+    path = Path(path)
+    parts = max(1, math.ceil(n / max(1, per_file)))
+    if parts == 1:
+        return [path]
+    return [path.with_name(f"{path.stem}-{k}of{parts}{path.suffix}") for k in range(1, parts + 1)]
+
+
 def write_skyc(
     show: TimedShow,
     path: str | Path,
@@ -252,63 +297,60 @@ def write_skyc(
     title: str = "skyform show",
     progress: Progress | None = None,
     rth_plan=None,
-) -> Path:
-    """Write ``show`` as a Skybrush ``.skyc`` file (atomically).
+    per_file: int = SKYC_DRONES_PER_FILE,
+) -> list[Path]:
+    """Write ``show`` as Skybrush ``.skyc`` files (atomically), and return their paths.
+
+    A show of more than ``per_file`` drones (default :data:`SKYC_DRONES_PER_FILE`, Skybrush
+    Live's largest mission) is written as :func:`skyc_paths` parts, each a complete show of a
+    block of consecutive drones on the same clock (one console flies each). Every part is
+    written under a temporary name, and all are renamed only when all are complete.
 
     ``rth_plan``: an RTH plan (an object with ``to_json()``, e.g.
     :class:`skyform.contingency.rth.RthPlan`, or a sequence of per-drone
     ``{"version": 1, "entries": [...]}``), written as each drone's ``settings.rthPlan``.
-
-    Raises
-    ------
-    ExportError
-        More than :data:`SKYC_MAX_DRONES` drones.
     """
     n = show.n_drones
-    if n > SKYC_MAX_DRONES:
-        raise ExportError(
-            f"{n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may hold; "
-            f"use --format csv or split the show"
-        )
+    paths = skyc_paths(path, n, per_file)
+    cuts = np.linspace(0, n, len(paths) + 1).round().astype(int)
     times = np.round(np.asarray(show.times, dtype=np.float64), 3)
     p = np.asarray(show.positions, dtype=np.float64)
     c1, c2, straight = bezier_pieces(show)
-    head = skyc_document_head(show, limits, title)
-    spans = show_spans(show)
-    t_takeoff, t_landing = round(spans["takeoff"][0], 3), round(spans["landing"][0], 3)
+    head = json.dumps(skyc_document_head(show, limits, title), separators=(",", ":"))
+    t_takeoff, t_landing = ground_times(show)
     rth = rth_documents(rth_plan, n)
-    path = Path(path)
-    with atomic_file(path, "wb") as fh:
-        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            with zf.open("show.json", "w") as raw:
-                out = io.TextIOWrapper(raw, encoding="utf-8")
-                text = json.dumps(head, separators=(",", ":"))
-                out.write(text[:-1] + ',"swarm":{"drones":[')
-                for i in range(n):
-                    settings = {
-                        "name": show.names[i],
-                        "home": [round(float(x), 3) for x in p[0, i]],
-                        "lights": {
-                            "version": 1,
-                            "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
-                        },
-                    }
-                    if rth is not None:
-                        settings["rthPlan"] = rth[i]
-                    body = json.dumps(settings, separators=(",", ":"))[:-1]
-                    traj = (
-                        f'"trajectory":{{"version":1,"points":'
-                        f"{_points_json(times, p[:, i], c1[:, i], c2[:, i], straight[:, i])},"
-                        f'"takeoffTime":{t_takeoff},"landingTime":{t_landing}}}'
-                    )
-                    out.write(("," if i else "") + '{"type":"generic","settings":')
-                    out.write(body + "," + traj + "}}")
-                    if progress is not None and i % 50 == 0:
-                        progress(i, n)
-                out.write("]}}")
-                out.flush()
-                out.detach()
-    return path
+    with contextlib.ExitStack() as stack:  # renamed together when every part is complete
+        for part, out_path in enumerate(paths):
+            fh = stack.enter_context(atomic_file(out_path, "wb"))
+            with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+                with zf.open("show.json", "w") as raw:
+                    out = io.TextIOWrapper(raw, encoding="utf-8")
+                    out.write(head[:-1] + ',"swarm":{"drones":[')
+                    for i in range(cuts[part], cuts[part + 1]):
+                        settings = {
+                            "name": show.names[i],
+                            "home": [round(float(x), 3) for x in p[0, i]],
+                            "lights": {
+                                "version": 1,
+                                "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
+                            },
+                        }
+                        if rth is not None:
+                            settings["rthPlan"] = rth[i]
+                        body = json.dumps(settings, separators=(",", ":"))[:-1]
+                        traj = (
+                            f'"trajectory":{{"version":1,"points":'
+                            f"{_points_json(times, p[:, i], c1[:, i], c2[:, i], straight[:, i])},"
+                            f'"takeoffTime":{t_takeoff[i]},"landingTime":{t_landing[i]}}}'
+                        )
+                        out.write(("," if i > cuts[part] else "") + '{"type":"generic","settings":')
+                        out.write(body + "," + traj + "}}")
+                        if progress is not None and i % 50 == 0:
+                            progress(i, n)
+                    out.write("]}}")
+                    out.flush()
+                    out.detach()
+    return paths
 
 
 # --- the RTH plan in show.json -------------------------------------------------------------
@@ -404,29 +446,9 @@ def write_csv_zip(
 # --- from a result folder --------------------------------------------------------------------
 
 
-def _peek_drones(folder: str | Path) -> int | None:
-    """The number of drones in a result folder's trajectory, read from the array header only
-    (None if it cannot be read: the full loading then reports why)."""
-    try:
-        with (
-            zipfile.ZipFile(Path(folder) / "trajectory.npz") as zf,
-            zf.open("trajectory.npy") as f,
-        ):
-            major, _ = np.lib.format.read_magic(f)
-            read = (
-                np.lib.format.read_array_header_1_0
-                if major == 1
-                else np.lib.format.read_array_header_2_0
-            )
-            shape, _, _ = read(f)
-        return int(shape[1]) if len(shape) == 3 else None
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
-        return None
-
-
 def check_target(folder, fmt: str, out: str | Path) -> Path:
     """Refuse, before anything is computed, an unknown format, a file name without the
-    format's suffix, a missing folder, or a result with more drones than a .skyc may hold."""
+    format's suffix or a missing folder."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r} (allowed: {', '.join(FORMATS)})")
     out = Path(out)
@@ -437,14 +459,4 @@ def check_target(folder, fmt: str, out: str | Path) -> Path:
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise ExportError(f"{out}: folder {parent} does not exist")
-    if fmt == "skyc":
-        if isinstance(folder, str | Path):
-            n = _peek_drones(folder)  # from the array header: refuse before the slow loading
-        else:
-            n = folder.setup.starts.shape[0]
-        if n is not None and n > SKYC_MAX_DRONES:
-            raise ExportError(
-                f"{folder}: {n} drones is more than the {SKYC_MAX_DRONES} a .skyc file may "
-                f"hold; use --format csv or split the show"
-            )
     return out
