@@ -1,0 +1,676 @@
+"""Re-planning around a lost drone (docs/method.md, "Re-planning around a lost drone").
+
+At ``T`` one drone is lost. The new show is the old one up to ``T`` (the samples before ``T``
+are copied, not recomputed); from ``T``:
+
+1. **the lost drone** brakes along its velocity at the acceleration limit until at rest, then
+   descends vertically to the ground (``descend``: trapezoid at the vertical speed limit and the
+   acceleration limit, after a delay if the drones below need time to step aside) or stays where
+   it stopped (``hover``). Every phase has a constant acceleration, so each piece of the new
+   curve is exactly the motion (a quadratic is a cubic Hermite piece).
+2. **a spare** takes its place: the named one, else the dark drone nearest to the lost drone's
+   point, else none (the formations go on one point short). The spare flies one cubic from its
+   state at ``T`` to the lost drone's state at a join time ``T_j`` and then flies the lost
+   drone's old curve and lights; ``T_j`` is the earliest within the limits whose path keeps
+   clear of everyone.
+3. **every other drone** keeps its curve, except where it would come closer than
+   ``min_distance`` (plus a margin) to the lost drone or the spare: there it side-steps, a
+   constant horizontal offset eased in and out with smoothstep (a cubic in time, so the new
+   curve is again exact cubic pieces), of the smallest length among 16 directions that clears
+   the changed drone and keeps clear of all others.
+
+Inserting a sample inside a piece of an unchanged drone does not change its curve: the cubic
+Hermite through the piece's exact position and velocity at the new time is the same cubic.
+
+The result is judged by :func:`skyform.safety.check.check_show` on the whole new show: the
+check, not this construction, is the final word.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from skyform.contingency.rth import curve_state
+from skyform.core import curve
+from skyform.core.timed import Lights, TimedShow
+from skyform.geometry.obstacles import ObstacleArrays, clearance
+from skyform.safety.check import SafetyReport, check_show
+from skyform.scenario.model import Limits
+from skyform.show.timed import colors_at
+
+MODES = ("descend", "hover")
+MARGIN = 0.1  # [m] added to min_distance in every test of the construction
+SHARE = 1.0 - 1e-6  # the lost drone uses the limits times this (rounding never lifts it over)
+STEP_SHARE = 0.5  # of the speed and acceleration limits a side-step may use
+SUB = 16  # sub-samples per piece in the conflict search
+DIRECTIONS = 16  # horizontal directions a side-step may take
+ROUNDS = 4  # rounds of side-steps (a drone that stepped aside is tested again)
+MIN_PIECE = 1e-3  # [s] no two sample times closer than this
+LIGHT_SWITCH = 0.04  # [s] a light switched off or on takes this long
+JOIN_STEP = 0.5  # [s] spacing of the join times tried
+JOIN_MAX = 60.0  # [s] the latest join time tried after T
+DARK_TRIES = 6  # dark drones tried, nearest first
+
+
+class ReplanInputError(ValueError):
+    """Bad input to :func:`replan` (an unknown drone, a time outside the flight, a lit spare).
+    One line."""
+
+
+@dataclass
+class Replan:
+    """The re-planned show, what was done, and its check (the final word).
+
+    info keys: ``lost``, ``at_s``, ``mode``, ``spare`` (a name or None), ``spare_rule``
+    (``named``, ``dark`` or ``none``), ``join_s``, ``brake_s``, ``brake_m``, ``stop``,
+    ``descent_delay_s``, ``descent_s``, ``landed_s``, ``stepped_aside`` (names), ``compute_s``.
+    """
+
+    show: TimedShow
+    info: dict
+    report: SafetyReport
+    compute_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def safe(self) -> bool:
+        return bool(self.report.safe)
+
+
+# --- the lost drone's motion: phases of constant acceleration ----------------------------
+
+
+@dataclass(frozen=True)
+class Phases:
+    """A motion of constant-acceleration phases: phase k starts at ``t[k]`` at ``p[k]`` with
+    velocity ``v[k]`` and acceleration ``a[k]``; the last lasts for ever."""
+
+    t: np.ndarray  # (m,) [s]
+    p: np.ndarray  # (m, 3)
+    v: np.ndarray  # (m, 3)
+    a: np.ndarray  # (m, 3)
+
+    def state(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (k, 3) at ``times`` (>= t[0])."""
+        k = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.t.size - 1)
+        tau = (times - self.t[k])[:, None]
+        return (
+            self.p[k] + self.v[k] * tau + 0.5 * self.a[k] * tau * tau,
+            self.v[k] + self.a[k] * tau,
+        )
+
+
+def brake_and_descend(p0, v0, t0: float, limits: Limits, mode: str, delay: float = 0.0) -> Phases:
+    """The lost drone's motion from ``t0``: braking along ``v0`` at the acceleration limit to
+    rest (``|v0| / a`` s, ``|v0|^2 / (2 a)`` m), a hold of ``delay`` s, then (``descend``) down
+    to the ground at the vertical speed limit: accelerate, cruise, decelerate at ``a`` (a
+    triangle when the height is below ``vz^2 / a``), and rest there; ``hover``: rest at the stop
+    point."""
+    p0 = np.asarray(p0, dtype=np.float64)
+    v0 = np.asarray(v0, dtype=np.float64)
+    a = float(limits.max_acceleration) * SHARE
+    speed = float(np.linalg.norm(v0))
+    tb = speed / a
+    stop = p0 + v0 * (speed / (2.0 * a))
+    acc_b = -v0 / speed * a if speed > 0 else np.zeros(3)
+    zero = np.zeros(3)
+    ts, ps, vs, accs = [t0], [p0], [v0], [acc_b]
+    t = t0 + tb
+    ts.append(t)
+    ps.append(stop)
+    vs.append(zero)
+    accs.append(zero)
+    h = float(stop[2] - limits.min_altitude)
+    if mode == "descend" and h > 0:
+        t += delay
+        vz = float(limits.max_speed_z) * SHARE
+        if h >= vz * vz / a:  # trapezoid
+            ta, cruise = vz / a, (h - vz * vz / a) / vz
+        else:  # triangle
+            ta, cruise = math.sqrt(h / a), 0.0
+        peak = a * ta
+        down = np.array([0.0, 0.0, -1.0])
+        z = stop.copy()
+        for dur, vel, acc in ((ta, zero, down * a), (cruise, down * peak, zero),
+                              (ta, down * peak, -down * a)):  # fmt: skip
+            if dur <= 0:
+                continue
+            ts.append(t)
+            ps.append(z.copy())
+            vs.append(vel)
+            accs.append(acc)
+            z = z + vel * dur + 0.5 * acc * dur * dur
+            t += dur
+        ground = stop.copy()
+        ground[2] = limits.min_altitude
+        ts.append(t)
+        ps.append(ground)
+        vs.append(zero)
+        accs.append(zero)
+    return Phases(np.array(ts), np.array(ps), np.array(vs), np.array(accs))
+
+
+def descent_seconds(height: float, limits: Limits) -> float:
+    """Time of the vertical descent from rest at ``height`` above the ground to rest on it
+    (``h / vz + vz / a`` for the trapezoid, ``2 sqrt(h / a)`` for the triangle)."""
+    a = float(limits.max_acceleration) * SHARE
+    vz = float(limits.max_speed_z) * SHARE
+    if height >= vz * vz / a:
+        return height / vz + vz / a
+    return 2.0 * math.sqrt(max(height, 0.0) / a)
+
+
+# --- side-steps ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Step:
+    """A side-step of one drone: ``offset`` eased in over [t_a, t_0] and out over [t_1, t_b]
+    (smoothstep; the out-ramp is absent when t_b is None: the offset is kept to the end)."""
+
+    drone: int
+    offset: np.ndarray  # (3,)
+    t_a: float
+    t_0: float
+    t_1: float
+    t_b: float | None
+
+    def times(self) -> list[float]:
+        return [t for t in (self.t_a, self.t_0, self.t_1, self.t_b) if t is not None]
+
+    def weight(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The eased weight and its time derivative at ``t``."""
+        w = np.zeros_like(t)
+        dw = np.zeros_like(t)
+        up = (t > self.t_a) & (t < self.t_0)
+        x = (t[up] - self.t_a) / (self.t_0 - self.t_a)
+        w[up] = x * x * (3.0 - 2.0 * x)
+        dw[up] = 6.0 * x * (1.0 - x) / (self.t_0 - self.t_a)
+        end = np.inf if self.t_b is None else self.t_b
+        w[(t >= self.t_0) & (t <= self.t_1)] = 1.0
+        if self.t_b is None:
+            w[t > self.t_1] = 1.0
+        else:
+            dn = (t > self.t_1) & (t < end)
+            x = (t[dn] - self.t_1) / (end - self.t_1)
+            w[dn] = 1.0 - x * x * (3.0 - 2.0 * x)
+            dw[dn] = -6.0 * x * (1.0 - x) / (end - self.t_1)
+        return w, dw
+
+
+def ramp_seconds(length: float, limits: Limits) -> float:
+    """The smoothstep ramp over ``length`` m within STEP_SHARE of the limits: peak speed
+    ``1.5 L / tau`` and peak acceleration ``6 L / tau^2``."""
+    a = STEP_SHARE * float(limits.max_acceleration)
+    v = STEP_SHARE * float(limits.max_speed_xy)
+    return max(math.sqrt(6.0 * length / a), 1.5 * length / v, 0.1)
+
+
+# --- building the new show -----------------------------------------------------------------
+
+
+class _Builder:
+    """The old show, the changes, and the new show's arrays on the merged sample times."""
+
+    def __init__(self, show: TimedShow, at: float, obstacles, limits: Limits):
+        self.show = show
+        self.v_old = show.curve_velocities()
+        self.at = at
+        self.limits = limits
+        self.need = float(limits.min_distance) + MARGIN
+        self.obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
+        self.lost: int = -1
+        self.lost_motion: Phases | None = None
+        self.spare: int = -1
+        self.join: float = at
+        self.steps: list[Step] = []
+        self.end = float(show.duration)
+
+    def grid(self) -> np.ndarray:
+        """The new sample times: the old ones, T, every change's breakpoints; a breakpoint
+        within MIN_PIECE of a time already there is dropped (the change is exact only at its
+        own breakpoints; the check judges what is built)."""
+        old = self.show.times
+        new = [self.at]
+        if self.lost_motion is not None:
+            new += self.lost_motion.t.tolist()
+        if self.spare >= 0:
+            new.append(self.join)
+        for s in self.steps:
+            new += s.times()
+        new_arr = np.array([t for t in new if self.at <= t], dtype=np.float64)
+        self.end = max(float(old[-1]), float(new_arr.max()) if new_arr.size else 0.0)
+        base = old[old < self.at]
+        rest = np.unique(np.concatenate([old[old >= self.at], new_arr]))
+        keep = [rest[0]]
+        for t in rest[1:]:
+            if t - keep[-1] >= MIN_PIECE:
+                keep.append(t)
+            elif t in old:  # an old sample wins over a new breakpoint
+                keep[-1] = t
+        return np.concatenate([base, np.array(keep)])
+
+    def build(self, times: np.ndarray | None = None):
+        """(times, P, V) of the new show."""
+        times = self.grid() if times is None else times
+        show = self.show
+        old = show.times
+        k_before = int(np.searchsorted(times, self.at, side="left"))
+        after = times[k_before:]
+        p_a, v_a = curve_state(show, after, self.v_old)
+        past = after > old[-1]  # after the old show's end: held where it ended
+        if past.any():
+            p_a[past] = show.positions[-1]
+            v_a[past] = 0.0
+        # exact old samples where the times are old ones
+        idx = np.searchsorted(old, after)
+        hit = (idx < old.size) & (old[np.minimum(idx, old.size - 1)] == after)
+        p_a[hit] = show.positions[idx[hit]]
+        v_a[hit] = self.v_old[idx[hit]]
+        if self.lost_motion is not None:
+            p_a[:, self.lost], v_a[:, self.lost] = self.lost_motion.state(after)
+        if self.spare >= 0:
+            pre = after < self.join
+            ps, vs = self._spare_path(after[pre])
+            p_a[pre, self.spare], v_a[pre, self.spare] = ps, vs
+            post = ~pre
+            p_l, v_l = curve_state(show, after[post], self.v_old)
+            p_a[post, self.spare] = p_l[:, self.lost]
+            v_a[post, self.spare] = v_l[:, self.lost]
+            hl = hit & post
+            p_a[hl, self.spare] = show.positions[idx[hl], self.lost]
+            v_a[hl, self.spare] = self.v_old[idx[hl], self.lost]
+        for s in self.steps:
+            w, dw = s.weight(after)
+            p_a[:, s.drone] += w[:, None] * s.offset
+            v_a[:, s.drone] += dw[:, None] * s.offset
+        P = np.concatenate([show.positions[:k_before], p_a])
+        V = np.concatenate([self.v_old[:k_before], v_a])
+        return times, P, V
+
+    def _spare_path(self, t: np.ndarray):
+        """The spare's cubic from its state at T to the lost drone's old state at the join."""
+        pa, va, pb, vb = self.spare_ends
+        h = self.join - self.at
+        u = ((t - self.at) / h)[:, None]
+        return (
+            curve.hermite(pa, pb, va, vb, h, u),
+            curve.hermite_velocity(pa, pb, va, vb, h, u),
+        )
+
+    def set_spare(self, spare: int, join: float) -> None:
+        self.spare, self.join = spare, join
+        p, v = curve_state(self.show, np.array([self.at, join]), self.v_old)
+        self.spare_ends = (p[0, spare], v[0, spare], p[1, self.lost], v[1, self.lost])
+
+
+# --- the conflict search -------------------------------------------------------------------
+
+
+def conflicts(times, P, V, changed: np.ndarray, t_from: float, need: float) -> np.ndarray:
+    """Pieces after ``t_from`` on which a drone comes closer than ``need`` to a ``changed``
+    drone, by SUB sub-samples of the piece less the curve's deviation between them.
+
+    Candidates: per piece, the drones whose Bézier boxes come within ``need`` of the changed
+    drone's box (the piece lies in the hull of its control points). Returns (c, 5) rows:
+    changed drone, other drone, first time, last time of the close sub-samples [s], the
+    smallest sub-sampled distance [m]."""
+    s0 = max(int(np.searchsorted(times, t_from, side="right")) - 1, 0)
+    pa, pb, va, vb = P[s0:-1], P[s0 + 1 :], V[s0:-1], V[s0 + 1 :]
+    h = np.diff(times[s0:])[:, None, None]
+    b1, b2 = curve.bezier_controls(pa, pb, va, vb, h)
+    lo = np.minimum(np.minimum(pa, pb), np.minimum(b1, b2))
+    hi = np.maximum(np.maximum(pa, pb), np.maximum(b1, b2))
+    a0, a1 = curve.end_accelerations(pa, pb, va, vb, h)
+    acc = np.maximum(curve.norm(a0), curve.norm(a1))  # (S, n)
+    rows = []
+    u = (np.arange(SUB + 1) / SUB)[None, :, None]
+    for c in changed.tolist():
+        gap = np.maximum(lo - hi[:, c : c + 1], lo[:, c : c + 1] - hi).max(axis=-1)  # (S, n)
+        gap[:, c] = np.inf
+        ss, jj = np.nonzero(gap < need)
+        if ss.size == 0:
+            continue
+        hh = h[ss, 0, 0][:, None, None]
+        pj = curve.hermite(pa[ss, jj][:, None], pb[ss, jj][:, None], va[ss, jj][:, None],
+                           vb[ss, jj][:, None], hh, u)  # fmt: skip
+        pc = curve.hermite(pa[ss, c][:, None], pb[ss, c][:, None], va[ss, c][:, None],
+                           vb[ss, c][:, None], hh, u)  # fmt: skip
+        d = curve.norm(pj - pc)  # (q, SUB + 1)
+        err = (hh[:, 0, 0] / SUB) ** 2 / 8.0 * (acc[ss, jj] + acc[ss, c])
+        close = d - err[:, None] < need
+        anyc = close.any(axis=1)
+        if not anyc.any():
+            continue
+        tt = times[s0 + ss][:, None] + hh[:, 0] * u[0, :, 0][None, :]
+        first = np.where(close, tt, np.inf).min(axis=1)
+        last = np.where(close, tt, -np.inf).max(axis=1)
+        q = np.nonzero(anyc)[0]
+        rows.append(np.column_stack([np.full(q.size, c), jj[q], first[q], last[q],
+                                     d[q].min(axis=1)]))  # fmt: skip
+    if not rows:
+        return np.zeros((0, 5))
+    r = np.concatenate(rows)
+    # one row per (changed, other): the union of its windows
+    key = r[:, 0] * (P.shape[1] + 1) + r[:, 1]
+    out = []
+    for k in np.unique(key):
+        m = r[key == k]
+        out.append([m[0, 0], m[0, 1], m[:, 2].min(), m[:, 3].max(), m[:, 4].min()])
+    return np.array(out)
+
+
+# --- the re-plan -----------------------------------------------------------------------------
+
+
+def lit_at(show: TimedShow, t: float) -> np.ndarray:
+    """(n,) bool: the drone's light is on (not black) at ``t``."""
+    if show.lights is None:
+        return np.array([c.lower() != "#000000" for c in show.colors])
+    return colors_at(show, [t])[0].astype(np.int64).sum(axis=1) > 0
+
+
+def dark_after(show: TimedShow, t: float) -> np.ndarray:
+    """(n,) bool: the drone is dark from ``t`` to the end (every keyframe after and at t)."""
+    lit = lit_at(show, t)
+    if show.lights is None:
+        return ~lit
+    later = show.lights.times > t
+    on_later = (show.lights.colors[later].astype(np.int64).sum(axis=2) > 0).any(axis=0)
+    return ~lit & ~on_later
+
+
+def replan(
+    show: TimedShow,
+    obstacles,
+    limits: Limits,
+    lost: str,
+    at: float,
+    spare: str | None = None,
+    mode: str = "descend",
+) -> Replan:
+    """The show re-planned around the drone ``lost`` lost at ``at`` (module docstring).
+
+    Raises
+    ------
+    ReplanInputError
+        An unknown drone, a time outside the flight, a spare that is lit at ``at`` (or is the
+        lost drone), an unknown mode.
+    """
+    t_start = _time.perf_counter()
+    names = list(show.names)
+    if mode not in MODES:
+        raise ReplanInputError(f"--lost-mode: must be 'descend' or 'hover', got {mode!r}")
+    if lost not in names:
+        raise ReplanInputError(f"--lost: no drone {lost!r} in the show ({_some(names)})")
+    if not (isinstance(at, int | float) and math.isfinite(at) and 0 <= at < show.duration):
+        raise ReplanInputError(
+            f"--at: must be within the flight, 0 <= T < {show.duration:g} s, got {at!r}"
+        )
+    li = names.index(lost)
+    lit = lit_at(show, float(at))
+    si = -1
+    rule = "none"
+    if spare is not None:
+        if spare not in names:
+            raise ReplanInputError(f"--spare: no drone {spare!r} in the show ({_some(names)})")
+        si = names.index(spare)
+        if si == li:
+            raise ReplanInputError(f"--spare: {spare} is the lost drone")
+        if lit[si]:
+            raise ReplanInputError(
+                f"--spare: {spare} is lit at t = {at:g} s (a spare must be dark then)"
+            )
+        rule = "named"
+    # T on an old sample when within MIN_PIECE of one (no piece shorter than that)
+    T = float(at)
+    near = np.abs(show.times - T)
+    if near.min() < MIN_PIECE:
+        T = float(show.times[int(np.argmin(near))])
+    b = _Builder(show, T, obstacles, limits)
+    b.lost = li
+    p0, v0 = curve_state(show, np.array([T]), b.v_old)
+    b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode)
+    info: dict = {"lost": lost, "at_s": T, "mode": mode}
+    # the spare
+    candidates = [si] if si >= 0 else []
+    if si < 0:
+        # dark at T; those dark to the end first (a drone lit later has a role of its own,
+        # which it then leaves), each group nearest first
+        dark = np.nonzero(~lit)[0]
+        dark = dark[dark != li]
+        if dark.size:
+            d = np.linalg.norm(p0[0, dark] - p0[0, li], axis=1)
+            later = ~dark_after(show, T)[dark]
+            candidates = dark[np.lexsort((d, later))][:DARK_TRIES].tolist()
+    chosen = -1
+    for c in candidates:
+        join = _join_time(b, c)
+        if join is not None:
+            b.set_spare(c, join)
+            chosen = c
+            break
+    if chosen >= 0:
+        rule = "named" if si >= 0 else "dark"
+    elif si >= 0:
+        rule = "named, no safe way to join found"
+    else:
+        rule = "none" if not candidates else "none (no dark drone could join safely)"
+    # side-steps, and a descent delay when the drones below have no time for them
+    delay = 0.0
+    for _ in range(3):
+        ok = _step_aside(b)
+        if ok or mode != "descend":
+            break
+        delay += ramp_seconds(b.need, limits)
+        b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode, delay)
+        b.steps = []
+    times, P, V = b.build()
+    new = _new_show(show, b, times, P, V)
+    compute_s = _time.perf_counter() - t_start
+    lm = b.lost_motion
+    speed = float(np.linalg.norm(v0[0, li]))
+    amax = float(limits.max_acceleration) * SHARE
+    info.update(
+        {
+            "spare": names[chosen] if chosen >= 0 else None,
+            "spare_rule": rule,
+            "join_s": round(b.join, 6) if chosen >= 0 else None,
+            "brake_s": round(speed / amax, 6),
+            "brake_m": round(speed * speed / (2 * amax), 6),
+            "stop": [round(float(x), 6) for x in lm.p[1]],
+            "descent_delay_s": round(delay, 6) if mode == "descend" else None,
+            "landed_s": round(float(lm.t[-1]), 6) if mode == "descend" else None,
+            "stepped_aside": sorted({names[s.drone] for s in b.steps}),
+            "compute_s": round(compute_s, 4),
+        }
+    )
+    report = check_show(new, obstacles, limits)
+    info["check_s"] = round(report.elapsed_s, 4)
+    new.info["replan"] = info
+    return Replan(new, info, report, compute_s)
+
+
+def _some(names: list[str]) -> str:
+    return f"{len(names)} drones, {names[0]} .. {names[-1]}" if names else "no drones"
+
+
+def _join_time(b: _Builder, c: int) -> float | None:
+    """The earliest join time of spare ``c`` whose cubic keeps the limits and whose path (the
+    cubic, then the lost drone's old curve) keeps ``need`` from the lost drone and from the
+    other drones; None if none within JOIN_MAX s."""
+    show, lim = b.show, b.limits
+    T = b.at
+    tj = T + JOIN_STEP * np.arange(1, int(JOIN_MAX / JOIN_STEP) + 1)
+    tj = tj[tj < show.duration]
+    if tj.size == 0:
+        return None
+    p, v = curve_state(show, np.concatenate([[T], tj]), b.v_old)
+    pa, va = np.broadcast_to(p[0, c], (tj.size, 3)), np.broadcast_to(v[0, c], (tj.size, 3))
+    pb, vb = p[1:, b.lost], v[1:, b.lost]
+    h = (tj - T)[:, None]
+    sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
+    ok = ((sxy <= lim.max_speed_xy * SHARE) & (sz <= lim.max_speed_z * SHARE)
+          & (acc <= lim.max_acceleration * SHARE) & (zmax <= lim.max_altitude)
+          & (zmin >= lim.min_altitude))  # fmt: skip
+    for k in np.nonzero(ok)[0][:12].tolist():
+        b.set_spare(c, float(tj[k]))
+        if b.obs.m and not _clear_of_solids(b):
+            continue
+        times, P, V = b.build()
+        rows = conflicts(times, P, V, np.array([c]), T, b.need)
+        if rows.shape[0] == 0:
+            return float(tj[k])
+    b.spare = -1
+    return None
+
+
+def _clear_of_solids(b: _Builder) -> bool:
+    """The spare's cubic keeps ``min_clearance`` plus the margin from every solid at samples
+    every 0.25 m (less half that: the clearance is 1-Lipschitz)."""
+    h = b.join - b.at
+    pa, _, pb, _ = b.spare_ends
+    length = float(np.linalg.norm(pb - pa)) + 1.0
+    k = max(8, int(length / 0.25) * 2)
+    t = b.at + h * np.arange(k + 1) / k
+    pts, _ = b._spare_path(t)
+    gap = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).max())
+    return bool(clearance(pts, b.obs).min() - gap / 2 >= b.limits.min_clearance + MARGIN)
+
+
+def _step_aside(b: _Builder) -> bool:
+    """Side-steps for the drones that come too close to the lost drone or the spare (rounds:
+    a drone that stepped aside is itself tested against everyone). False when a step needs
+    more time before its conflict than there is after T."""
+    fixed = {b.lost, b.spare} - {-1}
+    changed = np.array(sorted(fixed))
+    stepped: dict[int, Step] = {}
+    for _ in range(ROUNDS):
+        times, P, V = b.build()
+        rows = conflicts(times, P, V, changed, b.at, b.need)
+        if rows.shape[0] == 0:
+            return True
+        movers = []
+        for ci, j, t0, t1, _d in rows.tolist():
+            ci, j = int(ci), int(j)
+            if j in fixed:  # the spare and the lost drone: the join time settles it
+                continue
+            if j in stepped:  # conflicts with two changed drones or again: a longer window
+                continue
+            movers.append((j, ci, t0, t1))
+        if not movers:
+            return True
+        for j, ci, t0, t1 in movers:
+            st = _best_step(b, times, P, V, j, ci, t0, t1)
+            if st is None:
+                return False
+            stepped[j] = st
+            b.steps.append(st)
+        changed = np.array(sorted(fixed | set(stepped)))
+    times, P, V = b.build()
+    return conflicts(times, P, V, changed, b.at, b.need).shape[0] == 0
+
+
+def _best_step(b: _Builder, times, P, V, j: int, c: int, t0: float, t1: float) -> Step | None:
+    """The shortest side-step of drone ``j`` among DIRECTIONS horizontal ones that keeps
+    ``need`` from drone ``c`` over [t0, t1] (sampled every 0.05 s) and, with its ramps, from
+    every other drone; None when its in-ramp cannot start after T."""
+    lim = b.limits
+    pad = 0.25
+    ts = np.arange(t0 - pad, t1 + pad + 1e-9, 0.05)
+    ts = ts[(ts >= b.at) & (ts <= b.end)]
+    if ts.size == 0:
+        ts = np.array([max(t0, b.at)])
+    pos = _positions(times, P, V, ts)
+    r = pos[:, j] - pos[:, c]  # (f, 3)
+    ang = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
+    u = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(DIRECTIONS)])  # (D, 3)
+    ru = r @ u.T  # (f, D)
+    rr = np.einsum("ij,ij->i", r, r)[:, None]
+    need = b.need + 0.05
+    disc = ru * ru - rr + need * need
+    amp = np.where(disc > 0, -ru + np.sqrt(np.maximum(disc, 0.0)), 0.0).max(axis=0)  # (D,)
+    order = np.argsort(amp, kind="stable")
+    best = None
+    late = False
+    for d in order.tolist()[: DIRECTIONS // 2]:
+        A = float(amp[d])
+        if A <= 0:
+            return None
+        for slow in (1.0, 1.6, 2.5):  # longer ramps where the drone's own motion needs room
+            tau = slow * ramp_seconds(A, lim)
+            ta, tb_ = t0 - pad - tau, t1 + pad + tau
+            if ta < b.at:
+                late = True
+                break
+            st = Step(j, A * u[d], ta, t0 - pad, t1 + pad, tb_ if tb_ < b.end else None)
+            b.steps.append(st)
+            tt, PP, VV = b.build()
+            b.steps.pop()
+            if not _within_limits(tt, PP, VV, j, ta, lim):
+                continue
+            rows = conflicts(tt, PP, VV, np.array([j]), ta, b.need)
+            bad = rows[(rows[:, 1] != c)] if rows.shape[0] else rows
+            if bad.shape[0] == 0:
+                return st
+            if best is None:
+                best = st
+            break
+    return None if best is None and late else best
+
+
+def _within_limits(times, P, V, j: int, t_from: float, lim: Limits) -> bool:
+    """Drone ``j``'s pieces after ``t_from`` keep the speed and acceleration limits (the
+    check's bounds, :func:`skyform.core.curve.segment_bounds`)."""
+    s0 = max(int(np.searchsorted(times, t_from, side="right")) - 1, 0)
+    h = np.diff(times[s0:])
+    sxy, sz, acc, _, _ = curve.segment_bounds(P[s0:-1, j], P[s0 + 1 :, j], V[s0:-1, j],
+                                              V[s0 + 1 :, j], h[:, None])  # fmt: skip
+    return bool((sxy <= lim.max_speed_xy).all() and (sz <= lim.max_speed_z).all()
+                and (acc <= lim.max_acceleration).all())  # fmt: skip
+
+
+def _positions(times, P, V, t: np.ndarray) -> np.ndarray:
+    """Positions (k, n, 3) of the curve (times, P, V) at ``t``."""
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+    h = (times[i + 1] - times[i])[:, None, None]
+    u = ((t - times[i])[:, None, None]) / h
+    return curve.hermite(P[i], P[i + 1], V[i], V[i + 1], h, np.clip(u, 0.0, 1.0))
+
+
+def _new_show(show: TimedShow, b: _Builder, times, P, V) -> TimedShow:
+    """The new TimedShow: samples, lights (the lost drone dark from T, the spare dark until it
+    joins and then the lost drone's lights), segments as before."""
+    T = b.at
+    li = show.lights if show.lights is not None else Lights.constant(show.colors)
+    probe = show.with_(lights=li)
+    kt = li.times
+    extra = [T, T + LIGHT_SWITCH]
+    if b.spare >= 0:
+        extra += [max(b.join - LIGHT_SWITCH, T + 2 * LIGHT_SWITCH), b.join]
+    lt = np.unique(np.concatenate([kt, np.array(extra)]))
+    lt = lt[lt <= times[-1]]
+    before = lt < T
+    cols = colors_at(probe, lt)
+    cols[before] = li.colors[np.searchsorted(kt, lt[before])]
+    old_at = cols.copy()
+    off = lt >= T + LIGHT_SWITCH - 1e-12
+    cols[off, b.lost] = 0
+    if b.spare >= 0:
+        cols[off & (lt < b.join), b.spare] = 0
+        cols[lt >= b.join, b.spare] = old_at[lt >= b.join, b.lost]
+    return TimedShow(
+        times=times,
+        positions=P,
+        names=show.names,
+        colors=show.colors,
+        duration=float(times[-1]),
+        velocities=V,
+        info=dict(show.info),
+        lights=Lights(lt, cols),
+        segments=show.segments,
+    )
