@@ -233,15 +233,20 @@ def fly(
     check_rate(timing.rate_hz)
     result = load(source) if isinstance(source, str | Path) else source
     check_lim = limits if limits is not None else limits_of(result, **overrides)
-    timed = time_plan(
-        result,
-        result.scenario.limits,
-        scaled_progress(progress, 0, 50),
-        replace(timing, fit_tolerance_m=None),
-    )
-    show, report = _fit_and_check(
-        timed, result, check_lim, timing.fit_tolerance_m, scaled_progress(progress, 50, 100)
-    )
+    flown = _flown(source, result)
+    if flown is not None:  # a re-planned show: it is what flies, checked as it is
+        show = flown
+        report = check_show(show, result.setup.obstacles, check_lim, progress=progress)
+    else:
+        timed = time_plan(
+            result,
+            result.scenario.limits,
+            scaled_progress(progress, 0, 50),
+            replace(timing, fit_tolerance_m=None),
+        )
+        show, report = _fit_and_check(
+            timed, result, check_lim, timing.fit_tolerance_m, scaled_progress(progress, 50, 100)
+        )
     if isinstance(source, str | Path):
         report.extra["result"] = str(source)
     report.extra["scenario"] = result.scenario.name
@@ -258,6 +263,75 @@ def fly(
         "pieces": int(show.n_samples - 1),
     }
     return Flight(result, show, report, check_lim)
+
+
+def _flown(source, result) -> TimedShow | None:
+    """The flown show a result folder holds (``skyform replan`` writes one), or None."""
+    if not isinstance(source, str | Path):
+        return None
+    from skyform.io.flown import has_flown, read_flown
+
+    if not has_flown(source):
+        return None
+    show, _ = read_flown(source, result.setup.starts.shape[0])
+    return show
+
+
+class ReplanError(ValueError):
+    """No safe re-plan was found (or the show itself fails its check); nothing is written.
+    One line."""
+
+
+def replan(
+    source: str | Path,
+    lost: str,
+    at: float,
+    *,
+    spare: str | None = None,
+    lost_mode: str = "descend",
+    out: str | Path | None = None,
+    progress: Progress | None = None,
+):
+    """load -> time -> check -> re-plan around the drone ``lost`` lost at ``at`` s -> check ->
+    write the new show to the result folder ``out`` (if given).
+
+    The new show is the flown show up to ``at``; from there the lost drone brakes and descends
+    (``lost_mode="descend"``) or hovers (``"hover"``), a spare takes its place (``spare``, else
+    a dark drone, else none) and the others side-step where they must
+    (:func:`skyform.contingency.replan.replan`; docs/method.md, "Re-planning around a lost
+    drone"). Returns the :class:`~skyform.contingency.replan.Replan` (``info`` says which
+    spare, ``report`` is the new show's check).
+
+    Raises
+    ------
+    ReplanInputError (a ValueError)
+        An unknown drone, a time outside the flight, a lit spare, a bad mode.
+    ReplanError
+        The show fails its own check, or the re-planned show fails the check: nothing written.
+    ScenarioError, OutputError
+        ``source`` is not a result folder; ``out`` cannot be written.
+    """
+    from skyform.contingency.replan import replan as replan_show
+    from skyform.io.atomic import check_result_target
+    from skyform.io.flown import save_flown
+
+    if out is not None:
+        check_result_target(out)
+    flight = fly(source, progress=scaled_progress(progress, 0, 80))
+    if not flight.report.safe:
+        raise ReplanError(f"{source}: the show itself fails its check; not re-planning it")
+    rp = replan_show(
+        flight.show, flight.result.setup.obstacles, flight.limits, lost, at, spare, lost_mode
+    )
+    if not rp.safe:
+        failed = ", ".join(c.name for c in rp.report.failed())
+        raise ReplanError(
+            f"no safe re-plan found for {lost} lost at t = {at:g} s (the new show fails {failed})"
+        )
+    if out is not None:
+        save_flown(out, source, rp.show, {"replan": rp.info, "source": str(source)})
+        rp.extra["written"] = str(out)
+    return rp
 
 
 def _fit_and_check(timed, result, check_lim, tol, progress):

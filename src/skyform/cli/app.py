@@ -378,6 +378,72 @@ def view(
     print(report.summary_lines()[0], file=sys.stderr)
 
 
+class LostMode(StrEnum):
+    descend = "descend"
+    hover = "hover"
+
+
+@app.command()
+def replan(
+    result_dir: ResultArg,
+    lost: Annotated[str, typer.Option("--lost", help="the name of the drone that is lost")],
+    at: Annotated[float, typer.Option("--at", help="when it is lost [s from the takeoff]")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", help="the new show's result folder")],
+    spare: Annotated[
+        str | None, typer.Option("--spare", help="the drone that takes its place (dark at T)")
+    ] = None,
+    lost_mode: Annotated[
+        LostMode, typer.Option("--lost-mode", help="the lost drone descends, or hovers")
+    ] = LostMode.descend,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+) -> None:
+    """Re-plan a show around a drone lost at T (ours): identical up to T, the lost drone
+    brakes and descends (or hovers), a spare takes its place, the others step aside where they
+    must; the new show must pass the check. Exit 0 when written, 1 when no safe re-plan."""
+    from skyform import pipeline
+    from skyform.contingency.replan import ReplanInputError
+
+    try:
+        with LazyProgress(f"re-planning {result_dir}") as bar:
+            rp = pipeline.replan(
+                result_dir, lost, at, spare=spare, lost_mode=lost_mode.value, out=out_dir,
+                progress=bar,
+            )  # fmt: skip
+    except ReplanInputError as e:
+        raise UserError(f"{result_dir}: {e}") from None
+    except pipeline.ReplanError as e:
+        print(f"skyform: {e}; nothing written", file=sys.stderr)
+        raise typer.Exit(1) from None
+    info = rp.info
+    if as_json:
+        print(json.dumps({"replan": info, **rp.report.to_dict(), "written": str(out_dir)}))
+        return
+    stop = "descends to the ground" if info["mode"] == "descend" else "hovers where it stops"
+    line = (
+        f"{info['lost']} lost at t = {info['at_s']:g} s: brakes {info['brake_m']:.2f} m in "
+        f"{info['brake_s']:.2f} s, then {stop}"
+    )
+    if info["landed_s"] is not None:
+        line += f" (on the ground at t = {info['landed_s']:.1f} s)"
+    out.print(line, markup=False, highlight=False)
+    if info["spare"] is not None:
+        out.print(
+            f"spare: {info['spare']} ({info['spare_rule']}) takes its place from t = "
+            f"{info['join_s']:.1f} s",
+            markup=False, highlight=False,
+        )  # fmt: skip
+    else:
+        out.print(f"spare: none ({info['spare_rule']}): the formations go on one point short",
+                  markup=False, highlight=False)  # fmt: skip
+    moved = info["stepped_aside"]
+    out.print(f"{len(moved)} other drones step aside" + (f": {', '.join(moved)}" if moved else ""),
+              markup=False, highlight=False)  # fmt: skip
+    out.print(f"computed in {info['compute_s']:.3f} s, checked in {info['check_s']:.2f} s",
+              markup=False, highlight=False)  # fmt: skip
+    out.print(rp.report.summary_lines()[0], markup=False, highlight=False)
+    out.print(f"  wrote {out_dir}", markup=False, highlight=False)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every user error is one line on stderr and exit status 2; SIGINT (Ctrl-C)
     exits 130, SIGTERM 143, SIGHUP 129, each with one line, after removing temporary output."""
