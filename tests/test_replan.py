@@ -1,0 +1,215 @@
+"""Re-planning around a lost drone: the lost drone's motion by hand, identical before T, the
+spare rules, the check of the new show, bad input on the command line."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from skyform.contingency.replan import ReplanInputError, brake_and_descend, replan
+from skyform.core.timed import Lights, TimedShow
+from skyform.safety.check import check_show
+from skyform.scenario.model import Limits
+
+LIM = Limits()  # 8 m/s, 3 m/s, 4 m/s^2, 2 m
+
+
+def _show(start, end, duration=20.0, lit=None) -> TimedShow:
+    """Drones flying straight at constant velocity from ``start`` to ``end`` (n, 3), lit
+    (white) unless ``lit`` is False for them (black)."""
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    n = a.shape[0]
+    v = (b - a) / duration
+    times = np.linspace(0.0, duration, 5)
+    pos = a[None] + times[:, None, None] * v[None]
+    on = np.ones(n, bool) if lit is None else np.asarray(lit)
+    rgb = np.where(on[:, None], 255, 0).astype(np.uint8).repeat(3, axis=1)
+    return TimedShow(
+        times=times,
+        positions=pos,
+        names=tuple(f"d{i}" for i in range(n)),
+        colors=("#ffffff",) * n,
+        duration=duration,
+        velocities=np.repeat(v[None], times.size, axis=0),
+        lights=Lights(np.zeros(1), rgb[None]),
+    )
+
+
+def test_braking_and_descent_by_hand():
+    # 4 m/s along x at 20 m: brakes v^2 / (2 a) = 2 m in v / a = 1 s; then descends 20 m at
+    # 3 m/s with 4 m/s^2 ramps: a trapezoid (20 >= 3^2 / 4) of 20 / 3 + 3 / 4 s
+    ph = brake_and_descend([0, 0, 20], [4, 0, 0], 5.0, LIM, "descend")
+    rel = 1e-5  # the limits times 1 - 1e-6
+    assert ph.t[1] - 5.0 == pytest.approx(1.0, rel=rel)
+    assert ph.p[1] == pytest.approx([2.0, 0.0, 20.0], rel=rel)
+    assert ph.t[-1] - ph.t[1] == pytest.approx(20 / 3 + 3 / 4, rel=rel)
+    p, v = ph.state(np.array([5.5, ph.t[-1] + 1.0]))
+    assert p[0] == pytest.approx([4 * 0.5 - 0.5 * 4 * 0.25, 0, 20], rel=rel)  # x = vt - at^2/2
+    assert v[0] == pytest.approx([2.0, 0, 0], rel=rel)
+    assert p[1] == pytest.approx([2.0, 0.0, 0.0], rel=rel, abs=1e-9) and not v[1].any()
+    # below vz^2 / a = 2.25 m the descent is a triangle: 2 sqrt(h / a)
+    low = brake_and_descend([0, 0, 1], [0, 0, 0], 0.0, LIM, "descend")
+    assert low.t[-1] == pytest.approx(2 * math.sqrt(1 / 4), rel=rel)
+    # hover: at rest at the stop point for ever
+    hv = brake_and_descend([0, 0, 20], [4, 0, 0], 5.0, LIM, "hover")
+    p, v = hv.state(np.array([100.0]))
+    assert p[0] == pytest.approx([2.0, 0.0, 20.0], rel=rel) and not v.any()
+
+
+def _line():
+    # five drones 6 m apart fly 40 m along y at 2 m/s, 20 m up; two dark spares at 5 m
+    start = [[6.0 * i, 0, 20] for i in range(5)] + [[-12, 0, 5], [60, 0, 5]]
+    end = [[6.0 * i, 40, 20] for i in range(5)] + [[-12, 0, 5], [60, 0, 5]]
+    return _show(start, end, 20.0, lit=[True] * 5 + [False, False])
+
+
+def test_identical_before_T_and_the_lost_drone_after_it():
+    show = _line()
+    r = replan(show, None, LIM, "d2", 7.3, mode="descend")
+    new = r.show
+    before = show.times < 7.3
+    k = int(before.sum())
+    assert np.array_equal(new.times[:k], show.times[before])
+    assert np.array_equal(new.positions[:k], show.positions[before])
+    assert np.array_equal(new.velocities[:k], show.velocities[before])
+    # d2 at (12, 14.6, 20) with 2 m/s along y: stops 0.5 m further at 7.8 s, then descends
+    lost = new.at(7.3 + 0.5)[0, 2]
+    assert lost == pytest.approx([12.0, 14.6 + 0.5, 20.0], abs=1e-5)
+    t_land = 7.8 + 20 / 3 + 3 / 4
+    assert r.info["landed_s"] == pytest.approx(t_land, abs=1e-4)
+    assert new.at(t_land + 0.5)[0, 2] == pytest.approx([12.0, 15.1, 0.0], abs=1e-5)
+    # the others fly on unchanged (nobody below d2): the old curve at any later time
+    t = np.linspace(7.3, 20.0, 37)
+    others = [0, 1, 3, 4]
+    assert np.allclose(new.at(t)[:, others], show.at(t)[:, others], atol=1e-9)
+    assert r.safe and check_show(new, None, LIM).safe
+
+
+def test_the_nearest_dark_drone_is_the_spare_and_takes_the_lost_drones_curve_and_lights():
+    show = _line()
+    r = replan(show, None, LIM, "d0", 2.0)
+    assert r.info["spare"] == "d5" and r.info["spare_rule"] == "dark"  # at (-12, 0, 5)
+    tj = r.info["join_s"]
+    t = np.linspace(tj, 20.0, 11)
+    assert np.allclose(r.show.at(t)[:, 5], show.at(t)[:, 0], atol=1e-9)
+    from skyform.show.timed import colors_at
+
+    assert (colors_at(r.show, [tj + 0.01])[0, 5] == 255).all()  # lit as d0 was
+    assert (colors_at(r.show, [2.5])[0, 5] == 0).all()  # dark on its way
+    assert (colors_at(r.show, [3.0])[0, 0] == 0).all()  # the lost drone dark
+    assert r.safe and check_show(r.show, None, LIM).safe
+
+
+def test_the_named_spare_wins_and_a_lit_spare_or_unknown_names_are_refused():
+    show = _line()
+    r = replan(show, None, LIM, "d4", 2.0, spare="d6")
+    assert r.info["spare"] == "d6" and r.info["spare_rule"] == "named"
+    with pytest.raises(ReplanInputError, match="--spare: d1 is lit at t = 2 s"):
+        replan(show, None, LIM, "d0", 2.0, spare="d1")
+    with pytest.raises(ReplanInputError, match="--lost: no drone 'x9'"):
+        replan(show, None, LIM, "x9", 2.0)
+    with pytest.raises(ReplanInputError, match="--at: must be within the flight"):
+        replan(show, None, LIM, "d0", 25.0)
+    with pytest.raises(ReplanInputError, match="--at"):
+        replan(show, None, LIM, "d0", -1.0)
+
+
+def test_no_dark_drone_goes_on_one_point_short():
+    show = _show([[0, 0, 20], [6, 0, 20]], [[0, 40, 20], [6, 40, 20]])
+    r = replan(show, None, LIM, "d0", 5.0)
+    assert r.info["spare"] is None and r.info["spare_rule"] == "none"
+    assert r.safe
+
+
+def test_a_drone_below_the_lost_one_steps_aside_and_the_show_passes_the_check():
+    # a column: d1 hovers 6 m below d0; d0 lost at 1 s descends through d1's place
+    show = _show([[0, 0, 30], [0, 0, 24], [10, 0, 24]], [[0, 0, 30], [0, 0, 24], [10, 0, 24]])
+    r = replan(show, None, LIM, "d0", 1.0)
+    assert "d1" in r.info["stepped_aside"]
+    # d1 is at least min_distance from the falling d0 at every moment (independent sampling)
+    t = np.linspace(1.0, r.show.duration, 4001)
+    p = r.show.at(t)
+    assert np.linalg.norm(p[:, 0] - p[:, 1], axis=1).min() >= LIM.min_distance
+    assert r.safe and check_show(r.show, None, LIM).safe
+    # without the side-step the fall would pass through d1
+    q = show.at(t)[:, 1]
+    assert np.linalg.norm(p[:, 0] - q, axis=1).min() < LIM.min_distance
+
+
+SCENARIO = """
+name: replan-line
+drones:
+  - {start: [0, 0, 10], goal: [0, 20, 10]}
+  - {start: [6, 0, 10], goal: [6, 20, 10]}
+  - {start: [12, 0, 10], goal: [12, 20, 10]}
+stop: {max_iterations: 1000}
+"""
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    from cli_helpers import in_process
+
+    d = tmp_path_factory.mktemp("replan")
+    (d / "s.yaml").write_text(SCENARIO)
+    r = in_process("run", str(d / "s.yaml"), "--out", str(d / "R"))
+    assert r.returncode == 0, r.stderr
+    return d / "R"
+
+
+def test_replan_on_the_command_line_writes_a_show_that_check_passes(result, tmp_path):
+    from cli_helpers import in_process
+
+    from skyform.pipeline import fly
+
+    flight = fly(result)
+    name = flight.show.names[1]
+    at = round(flight.show.duration / 2, 1)
+    out = tmp_path / "R2"
+    r = in_process("replan", str(result), "--lost", name, "--at", str(at), "--out", str(out),
+                   "--json")  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["safe"] and doc["replan"]["lost"] == name and doc["replan"]["spare"] is None
+    r = in_process("check", str(out), "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["safe"]
+    again = fly(out)
+    k = int((flight.show.times < at).sum())
+    assert np.array_equal(again.show.positions[:k], flight.show.positions[:k])
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--lost", "nobody", "--at", "5"], "--lost: no drone 'nobody'"),
+        (["--lost", "FIRST", "--at", "1e6"], "--at: must be within the flight"),
+        (["--lost", "FIRST", "--at", "5", "--spare", "SECOND"], "is lit at t = 5 s"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_nothing_written(result, tmp_path, args, words):
+    from cli_helpers import in_process
+
+    from skyform.pipeline import load
+
+    names = load(result).names
+    args = [a.replace("FIRST", names[0]).replace("SECOND", names[1]) for a in args]
+    out = tmp_path / "R2"
+    r = in_process("replan", str(result), *args, "--out", str(out))
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_folder_that_is_not_a_result_is_exit_2(tmp_path):
+    from cli_helpers import in_process
+
+    (tmp_path / "junk").mkdir()
+    r = in_process("replan", str(tmp_path / "junk"), "--lost", "a", "--at", "1", "--out",
+                   str(tmp_path / "R2"))  # fmt: skip
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "not a skyform result" in r.stderr
+    assert not (tmp_path / "R2").exists()
