@@ -162,7 +162,6 @@ def result(tmp_path_factory):
 
 def test_replan_on_the_command_line_writes_a_show_that_check_passes(result, tmp_path):
     from cli_helpers import in_process
-
     from skyform.pipeline import fly
 
     flight = fly(result)
@@ -191,7 +190,6 @@ def test_replan_on_the_command_line_writes_a_show_that_check_passes(result, tmp_
 )
 def test_bad_input_is_one_line_exit_2_and_nothing_written(result, tmp_path, args, words):
     from cli_helpers import in_process
-
     from skyform.pipeline import load
 
     names = load(result).names

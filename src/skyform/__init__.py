@@ -29,7 +29,16 @@ from skyform.geometry.obstacles import (
 )
 from skyform.io.export import write_csv_zip, write_skyc
 from skyform.io.results import load_result, save_result
-from skyform.pipeline import Flight, PipelineError, TimingOptions, export, fly, time_plan
+from skyform.pipeline import (
+    Flight,
+    PipelineError,
+    ReplanError,
+    TimingOptions,
+    export,
+    fly,
+    replan,
+    time_plan,
+)
 from skyform.safety.check import SafetyReport, check_show
 from skyform.scenario.errors import ScenarioError
 from skyform.scenario.load import builtin_names, load_scenario
@@ -53,6 +62,7 @@ __all__ = [
     "PlanResult",
     "Planner",
     "Prism",
+    "ReplanError",
     "SafetyReport",
     "Scenario",
     "ScenarioError",
@@ -73,6 +83,7 @@ __all__ = [
     "paper_distance",
     "plan",
     "plan_show",
+    "replan",
     "save_result",
     "time_plan",
     "write_csv_zip",

@@ -311,17 +311,21 @@ class _Builder:
 # --- the conflict search -------------------------------------------------------------------
 
 
-def conflicts(times, P, V, changed: np.ndarray, t_from: float, need: float) -> np.ndarray:
-    """Pieces after ``t_from`` on which a drone comes closer than ``need`` to a ``changed``
-    drone, by SUB sub-samples of the piece less the curve's deviation between them.
+def conflicts(
+    times, P, V, changed: np.ndarray, t_from: float, need: float, t_to: float | None = None
+) -> np.ndarray:
+    """Pieces after ``t_from`` (and up to ``t_to``) on which a drone comes closer than
+    ``need`` to a ``changed`` drone, by SUB sub-samples of the piece less the curve's deviation
+    between them.
 
     Candidates: per piece, the drones whose Bézier boxes come within ``need`` of the changed
     drone's box (the piece lies in the hull of its control points). Returns (c, 5) rows:
     changed drone, other drone, first time, last time of the close sub-samples [s], the
     smallest sub-sampled distance [m]."""
     s0 = max(int(np.searchsorted(times, t_from, side="right")) - 1, 0)
-    pa, pb, va, vb = P[s0:-1], P[s0 + 1 :], V[s0:-1], V[s0 + 1 :]
-    h = np.diff(times[s0:])[:, None, None]
+    s1 = times.size if t_to is None else min(int(np.searchsorted(times, t_to)) + 1, times.size)
+    pa, pb, va, vb = P[s0 : s1 - 1], P[s0 + 1 : s1], V[s0 : s1 - 1], V[s0 + 1 : s1]
+    h = np.diff(times[s0:s1])[:, None, None]
     b1, b2 = curve.bezier_controls(pa, pb, va, vb, h)
     lo = np.minimum(np.minimum(pa, pb), np.minimum(b1, b2))
     hi = np.maximum(np.maximum(pa, pb), np.maximum(b1, b2))
@@ -435,7 +439,7 @@ def replan(
     b.lost = li
     p0, v0 = curve_state(show, np.array([T]), b.v_old)
     b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode)
-    info: dict = {"lost": lost, "at_s": T, "mode": mode}
+    info: dict = {"lost": lost, "at_s": round(T, 6), "mode": mode}
     # the spare
     candidates = [si] if si >= 0 else []
     if si < 0:
@@ -462,13 +466,13 @@ def replan(
         rule = "none" if not candidates else "none (no dark drone could join safely)"
     # side-steps, and a descent delay when the drones below have no time for them
     delay = 0.0
-    for _ in range(3):
-        ok = _step_aside(b)
-        if ok or mode != "descend":
+    for attempt in range(3):
+        ok, late = _step_aside(b)
+        if ok or not late or mode != "descend" or attempt == 2:
             break
+        b.steps = []
         delay += ramp_seconds(b.need, limits)
         b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode, delay)
-        b.steps = []
     times, P, V = b.build()
     new = _new_show(show, b, times, P, V)
     compute_s = _time.perf_counter() - t_start
@@ -542,43 +546,50 @@ def _clear_of_solids(b: _Builder) -> bool:
     return bool(clearance(pts, b.obs).min() - gap / 2 >= b.limits.min_clearance + MARGIN)
 
 
-def _step_aside(b: _Builder) -> bool:
+def _step_aside(b: _Builder) -> tuple[bool, bool]:
     """Side-steps for the drones that come too close to the lost drone or the spare (rounds:
-    a drone that stepped aside is itself tested against everyone). False when a step needs
-    more time before its conflict than there is after T."""
+    a drone that stepped aside is itself tested against everyone). Returns (no conflict is
+    left, some step needed more time before its conflict than there is after the lost drone
+    stopped: a descent delay would give it that time)."""
     fixed = {b.lost, b.spare} - {-1}
     changed = np.array(sorted(fixed))
     stepped: dict[int, Step] = {}
+    failed: set[int] = set()
+    late = False
+    stopped = float(b.lost_motion.t[1]) if b.lost_motion is not None else b.at
     for _ in range(ROUNDS):
         times, P, V = b.build()
         rows = conflicts(times, P, V, changed, b.at, b.need)
-        if rows.shape[0] == 0:
-            return True
         movers = []
         for ci, j, t0, t1, _d in rows.tolist():
             ci, j = int(ci), int(j)
-            if j in fixed:  # the spare and the lost drone: the join time settles it
-                continue
-            if j in stepped:  # conflicts with two changed drones or again: a longer window
+            # the spare and the lost drone: the join time settles it; a drone that stepped
+            # aside (or found no step) is not moved twice
+            if j in fixed or j in stepped or j in failed:
                 continue
             movers.append((j, ci, t0, t1))
         if not movers:
-            return True
+            break
         for j, ci, t0, t1 in movers:
-            st = _best_step(b, times, P, V, j, ci, t0, t1)
-            if st is None:
-                return False
-            stepped[j] = st
-            b.steps.append(st)
+            st, clear = _best_step(b, times, P, V, j, ci, t0, t1)
+            if not clear:
+                failed.add(j)
+                late |= t0 >= stopped
+            if st is not None:
+                stepped[j] = st
+                b.steps.append(st)
         changed = np.array(sorted(fixed | set(stepped)))
     times, P, V = b.build()
-    return conflicts(times, P, V, changed, b.at, b.need).shape[0] == 0
+    return conflicts(times, P, V, changed, b.at, b.need).shape[0] == 0 and not failed, late
 
 
-def _best_step(b: _Builder, times, P, V, j: int, c: int, t0: float, t1: float) -> Step | None:
+def _best_step(
+    b: _Builder, times, P, V, j: int, c: int, t0: float, t1: float
+) -> tuple[Step | None, bool]:
     """The shortest side-step of drone ``j`` among DIRECTIONS horizontal ones that keeps
     ``need`` from drone ``c`` over [t0, t1] (sampled every 0.05 s) and, with its ramps, from
-    every other drone; None when its in-ramp cannot start after T."""
+    every other drone; and whether it clears them all (if none does: the first within the
+    limits, or None)."""
     lim = b.limits
     pad = 0.25
     ts = np.arange(t0 - pad, t1 + pad + 1e-9, 0.05)
@@ -596,31 +607,35 @@ def _best_step(b: _Builder, times, P, V, j: int, c: int, t0: float, t1: float) -
     amp = np.where(disc > 0, -ru + np.sqrt(np.maximum(disc, 0.0)), 0.0).max(axis=0)  # (D,)
     order = np.argsort(amp, kind="stable")
     best = None
-    late = False
     for d in order.tolist()[: DIRECTIONS // 2]:
         A = float(amp[d])
         if A <= 0:
-            return None
+            return None, False
         for slow in (1.0, 1.6, 2.5):  # longer ramps where the drone's own motion needs room
             tau = slow * ramp_seconds(A, lim)
             ta, tb_ = t0 - pad - tau, t1 + pad + tau
-            if ta < b.at:
-                late = True
-                break
-            st = Step(j, A * u[d], ta, t0 - pad, t1 + pad, tb_ if tb_ < b.end else None)
+            early = ta < b.at  # no time for the ramp before the conflict: start it at T, and
+            if early:  # the conflict, judged as a whole, decides whether that is enough
+                if slow > 1.0:
+                    break
+                ta = b.at
+                st = Step(j, A * u[d], ta, ta + tau, max(t1 + pad, ta + tau),
+                          tb_ if tb_ < b.end else None)  # fmt: skip
+            else:
+                st = Step(j, A * u[d], ta, t0 - pad, t1 + pad, tb_ if tb_ < b.end else None)
             b.steps.append(st)
             tt, PP, VV = b.build()
             b.steps.pop()
             if not _within_limits(tt, PP, VV, j, ta, lim):
                 continue
-            rows = conflicts(tt, PP, VV, np.array([j]), ta, b.need)
-            bad = rows[(rows[:, 1] != c)] if rows.shape[0] else rows
+            rows = conflicts(tt, PP, VV, np.array([j]), ta, b.need, st.t_b)
+            bad = rows[(rows[:, 1] != c) | early] if rows.shape[0] else rows
             if bad.shape[0] == 0:
-                return st
+                return st, True
             if best is None:
                 best = st
             break
-    return None if best is None and late else best
+    return best, False
 
 
 def _within_limits(times, P, V, j: int, t_from: float, lim: Limits) -> bool:
