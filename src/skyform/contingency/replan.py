@@ -229,6 +229,7 @@ class _Builder:
         self.join: float = at
         self.steps: list[Step] = []
         self.end = float(show.duration)
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def grid(self) -> np.ndarray:
         """The new sample times: the old ones, T, every change's breakpoints; a breakpoint
@@ -261,16 +262,9 @@ class _Builder:
         old = show.times
         k_before = int(np.searchsorted(times, self.at, side="left"))
         after = times[k_before:]
-        p_a, v_a = curve_state(show, after, self.v_old)
-        past = after > old[-1]  # after the old show's end: held where it ended
-        if past.any():
-            p_a[past] = show.positions[-1]
-            v_a[past] = 0.0
-        # exact old samples where the times are old ones
+        p_a, v_a = self._old_states(after)
         idx = np.searchsorted(old, after)
         hit = (idx < old.size) & (old[np.minimum(idx, old.size - 1)] == after)
-        p_a[hit] = show.positions[idx[hit]]
-        v_a[hit] = self.v_old[idx[hit]]
         if self.lost_motion is not None:
             p_a[:, self.lost], v_a[:, self.lost] = self.lost_motion.state(after)
         if self.spare >= 0:
@@ -292,6 +286,28 @@ class _Builder:
         V = np.concatenate([self.v_old[:k_before], v_a])
         return times, P, V
 
+    def _old_states(self, after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every drone's old curve at the times ``after`` (copies; computed once per time):
+        the old samples themselves at old times, held after the old show's end."""
+        miss = [t for t in after.tolist() if t not in self._cache]
+        if miss:
+            show, old = self.show, self.show.times
+            tm = np.array(miss)
+            p, v = curve_state(show, tm, self.v_old)
+            past = tm > old[-1]  # after the old show's end: held where it ended
+            p[past] = show.positions[-1]
+            v[past] = 0.0
+            idx = np.searchsorted(old, tm)
+            hit = (idx < old.size) & (old[np.minimum(idx, old.size - 1)] == tm)
+            p[hit] = show.positions[idx[hit]]  # exact old samples at the old times
+            v[hit] = self.v_old[idx[hit]]
+            for k, t in enumerate(miss):
+                self._cache[t] = (p[k], v[k])
+        return (
+            np.stack([self._cache[t][0] for t in after.tolist()]),
+            np.stack([self._cache[t][1] for t in after.tolist()]),
+        )
+
     def _spare_path(self, t: np.ndarray):
         """The spare's cubic from its state at T to the lost drone's old state at the join."""
         pa, va, pb, vb = self.spare_ends
@@ -312,16 +328,27 @@ class _Builder:
 
 
 def conflicts(
-    times, P, V, changed: np.ndarray, t_from: float, need: float, t_to: float | None = None
+    times,
+    P,
+    V,
+    changed: np.ndarray,
+    t_from: float,
+    need: float,
+    t_to: float | None = None,
+    windows: dict[int, tuple[float, float | None]] | None = None,
 ) -> np.ndarray:
     """Pieces after ``t_from`` (and up to ``t_to``) on which a drone comes closer than
-    ``need`` to a ``changed`` drone, by SUB sub-samples of the piece less the curve's deviation
-    between them.
+    ``need`` to a ``changed`` drone: each piece cut in SUB sub-pieces, on each the closest
+    approach of the chord of the two drones' relative motion less the curve's deviation from
+    it (``(h / SUB)^2 / 8`` times the sum of the largest accelerations: a lower bound, as in
+    :func:`skyform.safety.check.check_show`).
 
     Candidates: per piece, the drones whose Bézier boxes come within ``need`` of the changed
-    drone's box (the piece lies in the hull of its control points). Returns (c, 5) rows:
-    changed drone, other drone, first time, last time of the close sub-samples [s], the
-    smallest sub-sampled distance [m]."""
+    drone's box (the piece lies in the hull of its control points). ``windows`` limits a
+    changed drone's search to the span where its curve is not the old one (two drones on their
+    old curves are as the old show had them). Returns (c, 5) rows:
+    changed drone, other drone, start of the first and end of the last close sub-piece [s],
+    the smallest chord distance [m]."""
     s0 = max(int(np.searchsorted(times, t_from, side="right")) - 1, 0)
     s1 = times.size if t_to is None else min(int(np.searchsorted(times, t_to)) + 1, times.size)
     pa, pb, va, vb = P[s0 : s1 - 1], P[s0 + 1 : s1], V[s0 : s1 - 1], V[s0 + 1 : s1]
@@ -333,26 +360,39 @@ def conflicts(
     acc = np.maximum(curve.norm(a0), curve.norm(a1))  # (S, n)
     rows = []
     u = (np.arange(SUB + 1) / SUB)[None, :, None]
+    starts = times[s0 : s1 - 1]
     for c in changed.tolist():
-        gap = np.maximum(lo - hi[:, c : c + 1], lo[:, c : c + 1] - hi).max(axis=-1)  # (S, n)
+        k0, k1 = 0, starts.size
+        if windows is not None and c in windows:
+            w0, w1 = windows[c]
+            k0 = max(int(np.searchsorted(starts, w0, side="right")) - 1, 0)
+            if w1 is not None:
+                k1 = min(int(np.searchsorted(starts, w1)), starts.size)
+        if k1 <= k0:
+            continue
+        gap = np.maximum(lo[k0:k1] - hi[k0:k1, c : c + 1], lo[k0:k1, c : c + 1] - hi[k0:k1])
+        gap = gap.max(axis=-1)  # (S, n)
         gap[:, c] = np.inf
         ss, jj = np.nonzero(gap < need)
         if ss.size == 0:
             continue
+        ss = ss + k0
         hh = h[ss, 0, 0][:, None, None]
         pj = curve.hermite(pa[ss, jj][:, None], pb[ss, jj][:, None], va[ss, jj][:, None],
                            vb[ss, jj][:, None], hh, u)  # fmt: skip
         pc = curve.hermite(pa[ss, c][:, None], pb[ss, c][:, None], va[ss, c][:, None],
                            vb[ss, c][:, None], hh, u)  # fmt: skip
-        d = curve.norm(pj - pc)  # (q, SUB + 1)
+        rel = pj - pc  # (q, SUB + 1, 3)
+        # per sub-piece: the chord's closest approach less the curve's deviation from it
+        d = curve.closest_approach(rel[:, :-1], rel[:, 1:])  # (q, SUB)
         err = (hh[:, 0, 0] / SUB) ** 2 / 8.0 * (acc[ss, jj] + acc[ss, c])
         close = d - err[:, None] < need
         anyc = close.any(axis=1)
         if not anyc.any():
             continue
         tt = times[s0 + ss][:, None] + hh[:, 0] * u[0, :, 0][None, :]
-        first = np.where(close, tt, np.inf).min(axis=1)
-        last = np.where(close, tt, -np.inf).max(axis=1)
+        first = np.where(close, tt[:, :-1], np.inf).min(axis=1)
+        last = np.where(close, tt[:, 1:], -np.inf).max(axis=1)
         q = np.nonzero(anyc)[0]
         rows.append(np.column_stack([np.full(q.size, c), jj[q], first[q], last[q],
                                      d[q].min(axis=1)]))  # fmt: skip
@@ -557,9 +597,10 @@ def _step_aside(b: _Builder) -> tuple[bool, bool]:
     failed: set[int] = set()
     late = False
     stopped = float(b.lost_motion.t[1]) if b.lost_motion is not None else b.at
+    windows: dict[int, tuple[float, float | None]] = {c: (b.at, None) for c in fixed}
     for _ in range(ROUNDS):
         times, P, V = b.build()
-        rows = conflicts(times, P, V, changed, b.at, b.need)
+        rows = conflicts(times, P, V, changed, b.at, b.need, windows=windows)
         movers = []
         for ci, j, t0, t1, _d in rows.tolist():
             ci, j = int(ci), int(j)
@@ -578,9 +619,11 @@ def _step_aside(b: _Builder) -> tuple[bool, bool]:
             if st is not None:
                 stepped[j] = st
                 b.steps.append(st)
+                windows[j] = (st.t_a, st.t_b)
         changed = np.array(sorted(fixed | set(stepped)))
     times, P, V = b.build()
-    return conflicts(times, P, V, changed, b.at, b.need).shape[0] == 0 and not failed, late
+    left = conflicts(times, P, V, changed, b.at, b.need, windows=windows)
+    return left.shape[0] == 0 and not failed, late
 
 
 def _best_step(
