@@ -53,7 +53,9 @@ MIN_PIECE = 1e-3  # [s] no two sample times closer than this
 LIGHT_SWITCH = 0.04  # [s] a light switched off or on takes this long
 JOIN_STEP = 0.5  # [s] spacing of the join times tried
 JOIN_MAX = 60.0  # [s] the latest join time tried after T
-DARK_TRIES = 6  # dark drones tried, nearest first
+DARK_TRIES = 3  # dark drones tried, nearest first
+JOIN_TRIES = 12  # join times tried per spare (those within the limits, earliest first)
+JOIN_STEPS_ALLOWED = 3  # a join whose way passes this many drones or fewer: they step aside
 
 
 class ReplanInputError(ValueError):
@@ -259,25 +261,17 @@ class _Builder:
         """(times, P, V) of the new show."""
         times = self.grid() if times is None else times
         show = self.show
-        old = show.times
         k_before = int(np.searchsorted(times, self.at, side="left"))
         after = times[k_before:]
         p_a, v_a = self._old_states(after)
-        idx = np.searchsorted(old, after)
-        hit = (idx < old.size) & (old[np.minimum(idx, old.size - 1)] == after)
+        p_lost, v_lost = p_a[:, self.lost].copy(), v_a[:, self.lost].copy()  # its old curve
         if self.lost_motion is not None:
             p_a[:, self.lost], v_a[:, self.lost] = self.lost_motion.state(after)
         if self.spare >= 0:
             pre = after < self.join
             ps, vs = self._spare_path(after[pre])
             p_a[pre, self.spare], v_a[pre, self.spare] = ps, vs
-            post = ~pre
-            p_l, v_l = curve_state(show, after[post], self.v_old)
-            p_a[post, self.spare] = p_l[:, self.lost]
-            v_a[post, self.spare] = v_l[:, self.lost]
-            hl = hit & post
-            p_a[hl, self.spare] = show.positions[idx[hl], self.lost]
-            v_a[hl, self.spare] = self.v_old[idx[hl], self.lost]
+            p_a[~pre, self.spare], v_a[~pre, self.spare] = p_lost[~pre], v_lost[~pre]
         for s in self.steps:
             w, dw = s.weight(after)
             p_a[:, s.drone] += w[:, None] * s.offset
@@ -546,7 +540,8 @@ def _some(names: list[str]) -> str:
 def _join_time(b: _Builder, c: int) -> float | None:
     """The earliest join time of spare ``c`` whose cubic keeps the limits and whose path (the
     cubic, then the lost drone's old curve) keeps ``need`` from the lost drone and from the
-    other drones; None if none within JOIN_MAX s."""
+    other drones; else the one that passes the fewest (at most JOIN_STEPS_ALLOWED) other drones,
+    which then step aside; None if none within JOIN_MAX s."""
     show, lim = b.show, b.limits
     T = b.at
     tj = T + JOIN_STEP * np.arange(1, int(JOIN_MAX / JOIN_STEP) + 1)
@@ -561,16 +556,24 @@ def _join_time(b: _Builder, c: int) -> float | None:
     ok = ((sxy <= lim.max_speed_xy * SHARE) & (sz <= lim.max_speed_z * SHARE)
           & (acc <= lim.max_acceleration * SHARE) & (zmax <= lim.max_altitude)
           & (zmin >= lim.min_altitude))  # fmt: skip
-    for k in np.nonzero(ok)[0][:12].tolist():
+    best: tuple[int, float] | None = None
+    for k in np.nonzero(ok)[0][:JOIN_TRIES].tolist():
         b.set_spare(c, float(tj[k]))
         if b.obs.m and not _clear_of_solids(b):
             continue
         times, P, V = b.build()
-        rows = conflicts(times, P, V, np.array([c]), T, b.need)
+        # on its way: against everyone; from the join on it flies the lost drone's old curve,
+        # which only the lost drone's new motion can come near
+        pair = [c, b.lost]
+        if conflicts(times, P[:, pair], V[:, pair], np.array([0]), T, b.need).shape[0]:
+            continue
+        rows = conflicts(times, P, V, np.array([c]), T, b.need, b.join)
         if rows.shape[0] == 0:
             return float(tj[k])
+        if rows.shape[0] <= JOIN_STEPS_ALLOWED and (best is None or rows.shape[0] < best[0]):
+            best = (rows.shape[0], float(tj[k]))  # the others may step aside
     b.spare = -1
-    return None
+    return None if best is None else best[1]
 
 
 def _clear_of_solids(b: _Builder) -> bool:
