@@ -557,7 +557,9 @@ def _join_time(b: _Builder, c: int) -> float | None:
           & (acc <= lim.max_acceleration * SHARE) & (zmax <= lim.max_altitude)
           & (zmin >= lim.min_altitude))  # fmt: skip
     best: tuple[int, float] | None = None
-    for k in np.nonzero(ok)[0][:JOIN_TRIES].tolist():
+    cand = np.nonzero(ok)[0]  # JOIN_TRIES of them spread over JOIN_MAX, the earliest first
+    cand = cand[:: max(1, math.ceil(cand.size / JOIN_TRIES))][:JOIN_TRIES]
+    for k in cand.tolist():
         b.set_spare(c, float(tj[k]))
         if b.obs.m and not _clear_of_solids(b):
             continue
