@@ -211,3 +211,20 @@ def test_a_folder_that_is_not_a_result_is_exit_2(tmp_path):
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "not a skyform result" in r.stderr
     assert not (tmp_path / "R2").exists()
+
+
+def test_a_tampered_flown_show_is_one_line_exit_2(result, tmp_path):
+    from cli_helpers import in_process
+    from skyform.pipeline import load
+
+    out = tmp_path / "R2"
+    name = load(result).names[0]
+    r = in_process("replan", str(result), "--lost", name, "--at", "3", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "flown.json").read_text())
+    meta["names"] = meta["names"][:-1]
+    (out / "flown.json").write_text(json.dumps(meta))
+    r = in_process("check", str(out))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "flown.json: unreadable" in lines[0]
