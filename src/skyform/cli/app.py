@@ -433,7 +433,8 @@ def replan(
             markup=False, highlight=False,
         )  # fmt: skip
     else:
-        out.print(f"spare: none ({info['spare_rule']}): the formations go on one point short",
+        why = "" if info["spare_rule"] == "none" else f" ({info['spare_rule']})"
+        out.print(f"spare: none{why}: the formations go on one point short",
                   markup=False, highlight=False)  # fmt: skip
     moved = info["stepped_aside"]
     out.print(f"{len(moved)} other drones step aside" + (f": {', '.join(moved)}" if moved else ""),

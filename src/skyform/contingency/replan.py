@@ -68,7 +68,8 @@ class Replan:
     """The re-planned show, what was done, and its check (the final word).
 
     info keys: ``lost``, ``at_s``, ``mode``, ``spare`` (a name or None), ``spare_rule``
-    (``named``, ``dark`` or ``none``), ``join_s``, ``brake_s``, ``brake_m``, ``stop``,
+    (``named``, ``dark``, ``none``; with no spare also ``no dark drone could join safely`` or
+    ``named, no safe way to join found``), ``join_s``, ``brake_s``, ``brake_m``, ``stop``,
     ``descent_delay_s``, ``descent_s``, ``landed_s``, ``stepped_aside`` (names), ``compute_s``.
     """
 
@@ -497,7 +498,7 @@ def replan(
     elif si >= 0:
         rule = "named, no safe way to join found"
     else:
-        rule = "none" if not candidates else "none (no dark drone could join safely)"
+        rule = "none" if not candidates else "no dark drone could join safely"
     # side-steps, and a descent delay when the drones below have no time for them
     delay = 0.0
     for attempt in range(3):
