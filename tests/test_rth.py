@@ -265,3 +265,28 @@ def test_export_refuses_a_failing_rth_plan(rth_result, tmp_path, monkeypatch):
     assert r.returncode == 1 and "return-to-home: NOT SAFE" in r.stdout
     r = in_process("export", str(rth_result), "-o", str(out), "--rth", "--force")
     assert r.returncode == 0 and out.exists()
+
+
+def test_rth_paths_by_hand():
+    """Hovering drones at rest: the stop point is where they are, then above the target at
+    that altitude, then the target on the ground."""
+    from skyform.contingency.rth import rth_paths
+
+    show, homes = _crossing()
+    plan = plan_rth(show, None, LIM, homes, max_delay_s=None)
+    paths = rth_paths(show, plan, LIM, np.array([0.5, 3.2]))
+    assert paths.shape == (2, 2, 4, 3)
+    want0 = [[0, 0, 10], [0, 0, 10], [10, 10, 10], [10, 10, 0]]
+    assert np.allclose(paths[0, 0], want0) and np.allclose(paths[1, 0], want0)
+    assert np.allclose(paths[1, 1], [[10, 0, 10], [10, 0, 10], [0, 10, 10], [0, 10, 0]])
+
+
+def test_the_viewer_draws_the_rth_paths_it_is_given(rth_result, tmp_path):
+    pytest.importorskip("plotly")
+    from skyform.pipeline import view
+
+    out = tmp_path / "v.html"
+    path, report = view(rth_result, out, max_frames=8, with_rth=True)
+    text = path.read_text()
+    assert report.extra["rth"]["safe"] is True
+    assert "return to home (plan passes its check)" in text

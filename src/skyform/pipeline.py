@@ -437,9 +437,13 @@ def view(
     max_frames: int = 120,
     max_drones: int = 1000,
     progress: Progress | None = None,
+    with_rth: bool = False,
     **overrides,
 ) -> tuple[Path, SafetyReport]:
-    """load -> time -> check -> the viewer page (default ``RESULT/show.html``)."""
+    """load -> time -> check -> the viewer page (default ``RESULT/show.html``).
+
+    With ``with_rth`` the page also draws what return to home would fly from the time on its
+    slider (:func:`rth` builds and checks the plan; the label says whether it passes)."""
     from skyform.viz import write_viewer
 
     if out is None:
@@ -447,6 +451,17 @@ def view(
             raise PipelineError("view: give the page's file name")
         out = Path(source) / "show.html"
     flight = fly(source, progress=progress, **overrides)
+    paths, label = None, "return to home"
+    if with_rth:
+        from skyform.contingency.rth import rth_paths
+        from skyform.viz.viewer import viewer_times
+
+        plan, rep = rth(flight)
+        show = flight.show
+        t = viewer_times(show.duration, show.n_samples, max_frames)
+        paths = rth_paths(show, plan, flight.limits, t)
+        label += " (plan passes its check)" if rep.safe else " (plan FAILS its check)"
+        flight.report.extra["rth"] = rep.to_dict()
     path = write_viewer(
         flight.result,
         out,
@@ -454,6 +469,8 @@ def view(
         report=flight.report,
         max_frames=max_frames,
         max_drones=max_drones,
+        rth=paths,
+        rth_label=label,
     )
     return path, flight.report
 

@@ -365,15 +365,21 @@ def view(
         int, typer.Option("--max-frames", min=2, max=2000, help="at most this many frames")
     ] = 120,
     max_drones: DronesOpt = 1000,
+    rth: Annotated[
+        bool,
+        typer.Option("--rth", help="also draw what return to home would fly (ours)"),
+    ] = False,
 ) -> None:
-    """Write the interactive viewer: one HTML file that works offline, with the safety verdict."""
+    """Write the interactive viewer: one HTML file that works offline, with the safety verdict.
+    With --rth it also draws what return to home would fly from the time on its slider."""
     from skyform import pipeline
 
     lim = pipeline.check_overrides(limit_options(locals()), LIMIT_OPTIONS)
     with LazyProgress(f"viewing {result_dir}") as bar:
         path, report = pipeline.view(
-            result_dir, out, max_frames=max_frames, max_drones=max_drones, progress=bar, **lim
-        )
+            result_dir, out, max_frames=max_frames, max_drones=max_drones, progress=bar,
+            with_rth=rth, **lim,
+        )  # fmt: skip
     print(path)
     print(report.summary_lines()[0], file=sys.stderr)
 

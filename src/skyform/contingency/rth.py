@@ -830,3 +830,22 @@ def _spots_for(want, st, g_xy, grid, tree, obs, need_c, need_d, taken, avoid=Non
     out[idx[ok]] = pick[ok]
     got[idx[ok]] = True
     return out, got
+
+
+def rth_paths(show: TimedShow, plan: RthPlan, limits: Limits, t) -> np.ndarray:
+    """What the plan would fly from each moment ``t`` (k,) [s]: per drone four points (k, n, 4,
+    3) [m]: where it is, its stop point after braking, above its target at the stop altitude,
+    its target on the ground (a ``land`` entry: the ground below the stop point). The level
+    flight and the descent are straight between them (the execution model of the module
+    docstring); the delays are not drawn."""
+    t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    p, v = curve_state(show, t)
+    speed = curve.norm(v)
+    s = p + v * (speed / (2.0 * float(limits.max_acceleration)))[..., None]
+    sec = np.clip(np.floor(t).astype(np.int64), 0, plan.times.size - 1)
+    g = plan.target[sec]  # (k, n, 2)
+    land = plan.action[sec] == LAND
+    g = np.where(land[..., None], s[..., :2], g)
+    top = np.concatenate([g, s[..., 2:3]], axis=-1)
+    foot = np.concatenate([g, np.full((*g.shape[:-1], 1), float(limits.min_altitude))], -1)
+    return np.stack([p, s, top, foot], axis=2)

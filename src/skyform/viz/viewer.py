@@ -64,6 +64,8 @@ def build_figure(
     max_drones: int = 1000,
     max_trails: int = 200,
     trail_s: float = 3.0,
+    rth: np.ndarray | None = None,
+    rth_label: str = "return to home",
 ):
     """The plotly Figure of the viewer (see :func:`write_viewer`); returns (figure, notes)."""
     require("plotly")
@@ -153,6 +155,23 @@ def build_figure(
         )
     )
     moving = [i_trail, i_trail + 1, i_trail + 2]
+    rth_lines = None
+    if rth is not None:  # (k, n, 4, 3) at the frame times: one polyline per drawn drone
+        if rth.shape[0] != t.size or rth.shape[1] != n:
+            raise ValueError(f"rth paths of shape {rth.shape}, expected ({t.size}, {n}, 4, 3)")
+        sel = rth[:, who.idx]
+        gap = np.full((*sel.shape[:2], 1, 3), np.nan)
+        rth_lines = np.concatenate([sel, gap], axis=2).reshape(t.size, -1, 3)
+        moving.append(len(traces))
+        traces.append(
+            go.Scatter3d(
+                **_xyz(rth_lines[0]),
+                mode="lines",
+                line={"color": "rgba(255,220,120,0.55)", "width": 2, "dash": "dash"},
+                name=rth_label,
+                hoverinfo="skip",
+            )
+        )
     frames = []
     for k in range(t.size):
         p = _xyz(pos[k])
@@ -164,13 +183,10 @@ def build_figure(
         if lit is not None:  # the lights play: each frame's colours
             halo["marker"] = {"size": size * 3.2, "color": lit[k], "opacity": 0.22}
             core["marker"] = {"size": size, "color": lit[k], "opacity": 1.0}
-        frames.append(
-            go.Frame(
-                name=str(k),
-                data=[go.Scatter3d(**tr), go.Scatter3d(**halo), go.Scatter3d(**core)],
-                traces=moving,
-            )
-        )
+        data = [go.Scatter3d(**tr), go.Scatter3d(**halo), go.Scatter3d(**core)]
+        if rth_lines is not None:
+            data.append(go.Scatter3d(**_xyz(rth_lines[k])))
+        frames.append(go.Frame(name=str(k), data=data, traces=moving))
     scenes = _scene_bands(fr.show)
     labels = [f"{v:.1f}" + _scene_label(scenes, v) for v in t]
     play_ms = max(40, round(1000 * dt))  # real time, unless frames come faster than 25 a second
@@ -477,6 +493,8 @@ def write_viewer(
     max_frames: int = 120,
     max_drones: int = 1000,
     max_trails: int = 200,
+    rth: np.ndarray | None = None,
+    rth_label: str = "return to home",
 ) -> Path:
     """Write the interactive viewer of ``result`` to the HTML file ``out``.
 
@@ -491,6 +509,9 @@ def write_viewer(
         "NOT CHECKED" (it never says safe without a check)
     limits : :class:`skyform.safety.check.Limits` for that check
     max_frames, max_drones, max_trails : bounds on what the page animates and draws
+    rth : (k, n, 4, 3) what return to home would fly from each frame's time (k the frames of
+        :func:`viewer_times`; the points of :func:`skyform.contingency.rth.rth_paths`), drawn
+        as one dashed polyline per drawn drone and labelled ``rth_label``; None: not drawn
 
     Returns
     -------
@@ -507,6 +528,8 @@ def write_viewer(
         max_frames=max_frames,
         max_drones=max_drones,
         max_trails=max_trails,
+        rth=rth,
+        rth_label=rth_label,
     )
 
     notes["formation_svg"] = formation_error_svg(result, frames.show)
