@@ -47,6 +47,7 @@ import numpy as np
 
 from skyform.core.jit import njit
 from skyform.core.types import Positions
+from skyform.geometry.motion import FAR, Motion
 
 
 class Kind(IntEnum):
@@ -256,7 +257,9 @@ class ObstacleArrays:
     ``x, y, r, h, cone`` (m,) as before (``x, y, r``: the bounding circle); ``kind`` (m,) int8
     (:class:`Kind`); ``v0, nv`` (m,) the first row and the count of each prism's vertices in
     ``poly`` (V, 4) = [vx, vy, nx, ny], vertex k and the outward unit normal of the edge from
-    vertex k to k + 1. ``shapes`` keeps the shape objects (for meshes).
+    vertex k to k + 1. ``shapes`` keeps the shape objects (for meshes). ``motions`` is empty
+    (every solid stands still) or one :class:`~skyform.geometry.motion.Motion` or None per
+    obstacle: the packed geometry is where a moving solid stands at offset (0, 0).
     """
 
     x: np.ndarray  # [m]
@@ -269,6 +272,7 @@ class ObstacleArrays:
     nv: np.ndarray | None = None  # int64
     poly: np.ndarray | None = None  # (V, 4) float64
     shapes: tuple = ()
+    motions: tuple[Motion | None, ...] = ()
 
     def __post_init__(self) -> None:
         m = self.x.shape[0]
@@ -279,6 +283,50 @@ class ObstacleArrays:
             object.__setattr__(self, "nv", np.zeros(m, np.int64))
         if self.poly is None:
             object.__setattr__(self, "poly", np.zeros((0, 4)))
+        if self.motions and len(self.motions) != m:
+            raise ValueError(f"{len(self.motions)} motions for {m} obstacles")
+        if not any(mo is not None for mo in self.motions):
+            object.__setattr__(self, "motions", ())
+
+    @property
+    def moving(self) -> np.ndarray:
+        """(m,) bool: the obstacle moves or has an active window."""
+        if not self.motions:
+            return np.zeros(self.m, dtype=bool)
+        return np.array([mo is not None for mo in self.motions], dtype=bool)
+
+    def offsets_at(self, t: float) -> np.ndarray:
+        """(m, 2) each solid's horizontal offset at time ``t`` [s] from its packed position
+        [m]; an absent solid (outside its window) is put ``FAR`` away."""
+        off = np.zeros((self.m, 2))
+        for j, mo in enumerate(self.motions):
+            if mo is not None:
+                off[j] = mo.offset([t])[0] if mo.active([t])[0] else (FAR, FAR)
+        return off
+
+    def shift_into(self, off: np.ndarray, flt: np.ndarray, poly: np.ndarray) -> None:
+        """Write the packed floats and polygon table (:attr:`table`) of the solids translated by
+        ``off`` (m, 2) into ``flt`` (m, 4) and ``poly`` (V, 4), in place (same shapes)."""
+        _, base_f, base_p = self.table
+        _, _, nv, _ = self._packed()
+        flt[:, 0:2] = base_f[:, 0:2] + off
+        if base_p.shape[0]:
+            poly[:, 0:2] = base_p[:, 0:2] + np.repeat(off, nv, axis=0)
+
+    def at(self, t: float) -> ObstacleArrays:
+        """The solids as they stand at time ``t`` [s]: a snapshot that stands still (the
+        absent ones put ``FAR`` away)."""
+        if not self.motions:
+            return self
+        off = self.offsets_at(t)
+        kind, v0, nv, poly = self._packed()
+        new_poly = poly.astype(np.float64, copy=True)
+        if new_poly.shape[0]:
+            new_poly[:, 0:2] += np.repeat(off, nv, axis=0)
+        return ObstacleArrays(
+            self.x + off[:, 0], self.y + off[:, 1], self.r.copy(), self.h.copy(), self.cone.copy(),
+            kind.copy(), v0.copy(), nv.copy(), new_poly, self.shapes,
+        )  # fmt: skip
 
     @property
     def m(self) -> int:
@@ -318,9 +366,10 @@ class ObstacleArrays:
         v0 = np.concatenate([[0], np.cumsum(nv)[:-1]]).astype(np.int64) if idx.size else nv
         poly = np.vstack(parts) if parts else np.zeros((0, 4))
         shapes = tuple(self.shapes[i] for i in idx) if self.shapes else ()
+        motions = tuple(self.motions[i] for i in idx) if self.motions else ()
         return ObstacleArrays(
             self.x[idx], self.y[idx], self.r[idx], self.h[idx], self.cone[idx],
-            kind[idx], v0, nv.copy(), poly, shapes,
+            kind[idx], v0, nv.copy(), poly, shapes, motions,
         )  # fmt: skip
 
     def mesh(self, j: int, sides: int = 48) -> tuple[np.ndarray, np.ndarray]:
@@ -336,8 +385,12 @@ class ObstacleArrays:
 
     @classmethod
     def of(
-        cls, obstacles: ObstacleArrays | list[Obstacle] | tuple[Obstacle, ...]
+        cls,
+        obstacles: ObstacleArrays | list[Obstacle] | tuple[Obstacle, ...],
+        motions: tuple[Motion | None, ...] = (),
     ) -> ObstacleArrays:
+        """The packed form of ``obstacles`` (returned as it is if already packed), with one
+        motion or None per obstacle (default: all stand still)."""
         if isinstance(obstacles, ObstacleArrays):
             return obstacles
         obs = list(obstacles)
@@ -363,6 +416,7 @@ class ObstacleArrays:
             nv=nv,
             poly=np.vstack(rows) if rows else np.zeros((0, 4)),
             shapes=tuple(obs),
+            motions=tuple(motions),
         )
 
 
@@ -709,3 +763,55 @@ def radius_at_height(z: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
     z = np.asarray(z, dtype=np.float64)[:, None]
     r = np.where(obs.cone, obs.r * (obs.h - z) / obs.h, obs.r)
     return np.where(z > obs.h, 0.0, r)
+
+
+def clearance_lower_bound(at, j, dev, obstacles, limit: float, depth: int = 3, parts: int = 8,
+                          min_length: float = 0.0):  # fmt: skip
+    """Lower bounds of the clearance of a point moving on a curve, over the curve's whole
+    parameter range u in [0, 1], one per item (a curve and an obstacle ``j[k]``).
+
+    ``at(items, u)`` gives the positions (c, q, 3) of the items (c,) at the parameters u (c, q);
+    ``dev(items, du)`` (c,) bounds how far the curve strays from its chord on any sub-range of
+    length du (0 for a straight line). Clearance is 1-Lipschitz, so on a sub-range whose chord
+    has length L between clearances c_a and c_b it is at least ``(c_a + c_b - L) / 2 - dev``;
+    sub-ranges whose bound is below ``limit`` while both ends are not are cut in ``parts``, up to
+    ``depth`` times (and not below a chord of ``min_length``). Returns (lower bound (c,), the u
+    of the smallest bound (c,)); the bound of a sub-range is never above its end values."""
+    obs = ObstacleArrays.of(obstacles)
+    c = int(np.asarray(j).size)
+    jj = np.asarray(j, dtype=np.int64).reshape(-1)
+    item = np.arange(c)
+    u0 = np.zeros(c)
+    du = np.ones(c)
+    lb_out = np.full(c, np.inf)
+    u_out = np.zeros(c)
+    for d in range(depth + 1):
+        q = 1 if d == 0 else parts
+        uu = u0[:, None] + du[:, None] * (np.arange(q + 1) / q)
+        pos = at(item, uu)
+        cl = clearance_to(pos.reshape(-1, 3), obs, np.repeat(jj[item], q + 1)).reshape(-1, q + 1)
+        seg = pos[:, 1:] - pos[:, :-1]
+        length = np.sqrt(np.einsum("...i,...i->...", seg, seg))
+        dsub = du / q
+        e = dev(item, dsub)[:, None]
+        ends = np.minimum(cl[:, :-1], cl[:, 1:])
+        lb = np.minimum(0.5 * (cl[:, :-1] + cl[:, 1:] - length) - e, ends)
+        undecided = (lb < limit) & (ends >= limit) & (length + 2 * e > min_length)
+        final = ~undecided | (d == depth)
+        owner = np.repeat(item[:, None], q, axis=1)
+        np.minimum.at(lb_out, owner[final], lb[final])
+        cand = np.where(final, lb, np.inf)
+        k = np.argmin(cand, axis=1)
+        rows = np.arange(cand.shape[0])
+        best = cand[rows, k]
+        # rows of one item: the smallest bound written last (numpy keeps the last write)
+        order = np.argsort(-best, kind="stable")
+        order = order[best[order] <= lb_out[item[order]]]
+        u_out[item[order]] = uu[order, k[order]] + 0.5 * dsub[order]
+        if d == depth or not undecided.any():
+            break
+        rr, cc = np.nonzero(undecided)
+        item = item[rr]
+        u0 = uu[rr, cc]
+        du = dsub[rr]
+    return lb_out, u_out

@@ -23,6 +23,7 @@ from pydantic_core import PydanticCustomError
 
 from skyform.core.formation import slot_offsets
 from skyform.core.params import FiniteFloat, Method, Params, not_bool
+from skyform.geometry.motion import Motion
 from skyform.geometry.obstacles import (
     Cone,
     Cylinder,
@@ -30,6 +31,7 @@ from skyform.geometry.obstacles import (
     ObstacleArrays,
     Prism,
     clearance,
+    clearance_lower_bound,
     polygon_problem,
 )
 from skyform.scenario.errors import ScenarioError
@@ -46,6 +48,11 @@ SAME_POINT = 1e-3  # [m] two starts closer than this are "the same point"
 # [m] smallest obstacle radius and height: a cone's slope r / h overflows to inf for a subnormal h,
 # and its force becomes NaN (found by tests/test_properties.py); nothing real is smaller than 1 mm.
 MIN_OBSTACLE_SIZE = 1e-3
+MAX_MOTION_POINTS = 10_000  # knots of one obstacle's motion path
+MAX_TIME = 1e6  # [s] any time in a motion or an active window
+# [m] how finely a start or home is checked against a moving solid's whole motion (the chord
+# bound decides almost everywhere; where it cannot, the path is cut down to this length)
+MOTION_CHECK_RESOLUTION = 1e-3
 
 Coord = Annotated[FiniteFloat, Field(ge=-MAX_COORD, le=MAX_COORD)]
 Vec3 = tuple[Coord, Coord, Coord]
@@ -85,9 +92,38 @@ class DroneSpec(_Model):
     color: Color | None = None
 
 
+Time = Annotated[FiniteFloat, Field(ge=0, le=MAX_TIME)]
+
+
+class MotionSpec(_Model):
+    """``{path: [[t, x, y], ...]}``: where the solid stands at the times t [s] of the exported
+    show's clock (t = 0 where the flight starts on the ground); piecewise linear, held at the
+    ends. ``x, y`` is a cylinder's or cone's axis; a prism's vertices move with it, as written at
+    the path's first point."""
+
+    path: list[tuple[Time, Coord, Coord]] = Field(
+        min_length=1, max_length=MAX_MOTION_POINTS, description="[[t, x, y], ...] [s, m, m]"
+    )
+
+    @field_validator("path")
+    @classmethod
+    def _increasing(cls, v):
+        for k in range(1, len(v)):
+            if not v[k][0] > v[k - 1][0]:
+                raise PydanticCustomError(
+                    "motion_times",
+                    f"times must increase: point {k} has t = {v[k][0]:g} s after "
+                    f"t = {v[k - 1][0]:g} s at point {k - 1}",
+                )
+        return v
+
+
 class ObstacleSpec(_Model):
     """One obstacle: ``{type: cylinder | cone, x, y, radius, height}`` or
-    ``{type: prism, vertices: [[x, y], ...], height}`` (convex, counter-clockwise, >= 3)."""
+    ``{type: prism, vertices: [[x, y], ...], height}`` (convex, counter-clockwise, >= 3).
+
+    Any obstacle may move (``motion: {path: [[t, x, y], ...]}``; a round solid then needs no
+    ``x, y``) and be there only for a while (``active: [t0, t1]``, seconds)."""
 
     type: Literal["cylinder", "cone", "prism"]
     x: Coord | None = None
@@ -102,6 +138,21 @@ class ObstacleSpec(_Model):
         ge=MIN_OBSTACLE_SIZE, le=1e4, description="height of the top above the ground [m]"
     )
     name: Name | None = None
+    motion: MotionSpec | None = None
+    active: tuple[Time, Time] | None = Field(
+        None, description="[t0, t1]: the solid is there only from t0 to t1 [s]"
+    )
+
+    @field_validator("active")
+    @classmethod
+    def _window(cls, v):
+        if v is not None and not v[1] > v[0]:
+            raise PydanticCustomError(
+                "active_window",
+                f"the window ends (t1 = {v[1]:g} s) {'before' if v[1] < v[0] else 'as'} it "
+                f"starts (t0 = {v[0]:g} s); give [t0, t1] with t1 > t0",
+            )
+        return v
 
     @field_validator("vertices")
     @classmethod
@@ -128,18 +179,43 @@ class ObstacleSpec(_Model):
                     "obstacle_shape", f"a {self.type} has no vertices (only a prism has)"
                 )
             for key in ("x", "y", "radius"):
+                if key != "radius" and self.motion is not None:
+                    continue  # a moving round solid's axis is on its path
                 if getattr(self, key) is None:
                     raise PydanticCustomError("obstacle_shape", f"a {self.type} needs {key!r}")
+            if self.motion is not None and (self.x is not None or self.y is not None):
+                x0, y0 = self.motion.path[0][1:]
+                if (self.x, self.y) != (x0, y0):
+                    raise PydanticCustomError(
+                        "obstacle_shape",
+                        f"a moving {self.type}'s x, y ({self.x}, {self.y}) differ from its "
+                        f"motion.path[0] ({x0:g}, {y0:g}); leave x, y out (the path says where "
+                        "it is)",
+                    )
         return self
+
+    def to_motion(self) -> Motion | None:
+        """The motion as offsets from :meth:`to_obstacle`'s position, or None (it stands still
+        and is always there)."""
+        if self.motion is None and self.active is None:
+            return None
+        window = self.active if self.active is not None else (-np.inf, np.inf)
+        if self.motion is None:
+            return Motion(np.zeros(0), np.zeros((0, 2)), window)
+        pts = np.array(self.motion.path, dtype=np.float64)
+        return Motion(pts[:, 0], pts[:, 1:] - pts[0, 1:], window)
 
     def to_obstacle(self) -> Obstacle:
         # _shape_keys made sure a prism has its vertices and a round solid its x, y and radius
         if self.type == "prism":
             assert self.vertices is not None
             return Prism(tuple(self.vertices), self.height)
-        assert self.x is not None and self.y is not None and self.radius is not None
+        x, y = self.x, self.y
+        if self.motion is not None:
+            x, y = self.motion.path[0][1:]
+        assert x is not None and y is not None and self.radius is not None
         cls = Cylinder if self.type == "cylinder" else Cone
-        return cls(self.x, self.y, self.radius, self.height)
+        return cls(x, y, self.radius, self.height)
 
 
 class StopSpec(_Model):
@@ -247,6 +323,10 @@ class Scenario(_Model):
     def obstacle_list(self) -> list[Obstacle]:
         return [o.to_obstacle() for o in self.obstacles]
 
+    def obstacle_arrays(self) -> ObstacleArrays:
+        """The obstacles packed, with their motions."""
+        return ObstacleArrays.of(self.obstacle_list(), tuple(o.to_motion() for o in self.obstacles))
+
     def setup(self) -> Setup:
         """The arrays the planner works on."""
         return _setup(self)
@@ -295,7 +375,7 @@ def _setup(s: Scenario) -> Setup:
         default_names = [f"d{i:04d}" for i in range(1, len(ds) + 1)]
     names = tuple(sp.name or dn for sp, dn in zip(specs, default_names, strict=True))
     colors = tuple(sp.color or DEFAULT_COLOR for sp in specs)
-    return Setup(starts, goals, leader_of, off, names, colors, ObstacleArrays.of(s.obstacle_list()))
+    return Setup(starts, goals, leader_of, off, names, colors, s.obstacle_arrays())
 
 
 def _offsets(followers: list[FollowerSpec]) -> np.ndarray:
@@ -391,11 +471,14 @@ def check_semantics(s: Scenario) -> None:
             raise ScenarioError(
                 f"{at} z = {pts[i, 2]:g} is below the ground (z >= 0)", _f(where[i], what, s)
             )
-        if s.obstacles:
-            hit = _first_inside(pts, setup.obstacles, s.limits.min_clearance)
+        fixed = np.nonzero(~setup.obstacles.moving)[0]
+        if fixed.size:
+            still = setup.obstacles.subset(fixed)
+            hit = _first_inside(pts, still, s.limits.min_clearance)
             if hit is not None:
                 i, j = hit
-                c = float(clearance(pts[i : i + 1], setup.obstacles)[0, j])
+                c = float(clearance(pts[i : i + 1], still)[0, j])
+                j = int(fixed[j])
                 at = "slot at its leader's goal" if what == "goal" and i and s.leader else what
                 o = f"obstacles[{j}] ({s.obstacles[j].type})"
                 if not c > 0:
@@ -406,6 +489,7 @@ def check_semantics(s: Scenario) -> None:
                         f"limits.min_clearance = {s.limits.min_clearance:g} m"
                     )
                 raise ScenarioError(f"{at} {_fmt(pts[i])} {why}", _f(where[i], what, s))
+    _moving_onto(s, setup, where)
     # Goals before starts: a follower's start defaults to its slot, so two equal slots would
     # otherwise be reported as equal starts.
     d, i, j = closest_pair(setup.goals)
@@ -436,6 +520,78 @@ def check_semantics(s: Scenario) -> None:
             f"starts {d:.3g} m from {where[i]}'s start, closer than limits.min_distance = {md:g} m",
             _f(where[j], "start", s),
         )
+
+
+def _moving_onto(s: Scenario, setup: Setup, where: list[str]) -> None:
+    """Refuse a solid that moves onto (or closer than limits.min_clearance to) a drone's start
+    or its home. A start is occupied from t = 0 until its drone leaves and a home from the
+    landing on, times only the timed show knows, so every start and home is checked against the
+    solid's whole motion, every position on its path whether or not its window is open then
+    (the chord bound of :func:`clearance_lower_bound`, cut down to MOTION_CHECK_RESOLUTION).
+    Homes: ``takeoff.homes`` if given, else the point on the ground below each start."""
+    obs = setup.obstacles
+    moving = np.nonzero(obs.moving)[0]
+    if not moving.size:
+        return
+    if s.takeoff.homes is not None:
+        homes = np.column_stack([np.array(s.takeoff.homes, np.float64), np.zeros(s.n_drones)])
+        home_field = [f"takeoff.homes[{i}]" for i in range(s.n_drones)]
+    else:
+        homes = setup.starts * np.array([1.0, 1.0, 0.0])
+        home_field = [_f(w, "start", s) for w in where]
+    lim = s.limits.min_clearance
+    for j in moving.tolist():
+        mo = obs.motions[j]
+        assert mo is not None
+        knots = mo.xy if mo.xy.shape[0] else np.zeros((1, 2))
+        ka, kb = knots[:-1], knots[1:]
+        if not ka.shape[0]:
+            ka = kb = knots
+        for what, pts, fields in (
+            ("start", setup.starts, [_f(w, "start", s) for w in where]),
+            ("home", homes, home_field),
+        ):
+            n, k = pts.shape[0], ka.shape[0]
+            per = max(1, 200_000 // k)
+            for a in range(0, n, per):
+                p = pts[a : a + per]
+                i = np.repeat(np.arange(p.shape[0]), k)
+                oa = np.tile(ka, (p.shape[0], 1))
+                ob = np.tile(kb, (p.shape[0], 1))
+
+                def at(item, u, p=p, i=i, oa=oa, ob=ob):
+                    off = oa[item, None] + u[..., None] * (ob[item, None] - oa[item, None])
+                    rel = np.repeat(p[i[item], None, :], u.shape[1], axis=1)
+                    rel[..., :2] -= off
+                    return rel
+
+                lb, _ = clearance_lower_bound(
+                    at, np.full(i.size, j), lambda item, du: np.zeros(item.size), obs, lim,
+                    depth=64, min_length=MOTION_CHECK_RESOLUTION,
+                )  # fmt: skip
+                bad = np.nonzero(~(lb >= lim - MOTION_CHECK_RESOLUTION))[0]
+                if bad.size:
+                    b = int(bad[0])
+                    d, seg = a + int(i[b]), b % k
+                    # the message: the closest of 1001 points on the failing leg, exactly
+                    uu = np.linspace(0.0, 1.0, 1001)[None, :]
+                    cl = clearance(at(np.array([b]), uu)[0], obs)[:, j]
+                    w = int(np.argmin(cl))
+                    tk = mo.times if mo.times.size else np.zeros(1)
+                    t = tk[seg] + uu[0, w] * (tk[min(seg + 1, tk.size - 1)] - tk[seg])
+                    c_w = float(cl[w])
+                    kind = s.obstacles[j].type
+                    how = (
+                        "inside"
+                        if not c_w > 0
+                        else f"closer than {lim:g} m (limits.min_clearance) to"
+                    )
+                    raise ScenarioError(
+                        f"this {kind} moves onto {fields[d]} = {_fmt(pts[d])}: at t = {t:.3g} s "
+                        f"the {what} is {how} its solid (a start and a home are checked against "
+                        "the solid's whole motion)",
+                        f"obstacles[{j}].motion" if mo.times.size else f"obstacles[{j}].active",
+                    )
 
 
 def _f(where: str, what: str, s: Scenario) -> str:

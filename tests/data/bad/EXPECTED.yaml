@@ -65,6 +65,12 @@ files:
   alias-bomb.yaml:              {field: description, reason: "must be a valid string, got a list of 9"}
   deep-nesting.json:            {field: null, reason: "nested too deeply"}
   control-characters.yaml:      {field: '''evil\nkey\x1b[2J''', reason: 'unknown key ''evil\nkey\x1b[2J'''}
+  motion-times-not-increasing.yaml: {field: "obstacles[0].motion.path", reason: "times must increase: point 2 has t = 10 s after t = 10 s"}
+  window-ends-before-start.yaml:  {field: "obstacles[0].active", reason: "the window ends (t1 = 20 s) before it starts (t0 = 40 s)"}
+  solid-moves-onto-start.yaml:    {field: "obstacles[0].motion", reason: "moves onto drones[1].start = (0, 5, 5): at t = 20 s the start is inside"}
+  solid-moves-onto-home.yaml:     {field: "obstacles[0].motion", reason: "moves onto takeoff.homes[1] = (15, 28, 0)"}
+  motion-point-malformed.yaml:    {field: "obstacles[0].motion.path[0]", reason: "at most 3 items"}
+  motion-unknown-key.yaml:        {field: "obstacles[0].motion.path", reason: "required key is missing"}
 generated:
   too-many-drones.yaml:         {field: drones, reason: "20001 drones is more than the limit of 20000"}
   too-many-followers.yaml:      {field: followers, reason: "20000 followers is more than the limit of 19999 (with its leader, 20000 drones)"}

@@ -1,0 +1,3 @@
+drones: [{start: [0, 0, 5], goal: [30, 0, 5]}, {start: [0, 5, 5], goal: [30, 5, 5]}]
+obstacles:
+  - {type: cylinder, radius: 1, height: 20, motion: {path: [[0, 15, -20], [20, 0, 5], [30, 0, 40]]}}
