@@ -8,9 +8,13 @@ import numpy as np
 import pytest
 
 from skyform import ScenarioError
+from skyform.core import curve
+from skyform.core.timed import TimedShow
 from skyform.geometry.motion import FAR, Motion
-from skyform.geometry.obstacles import Cylinder, ObstacleArrays, Prism
+from skyform.geometry.obstacles import Cone, Cylinder, ObstacleArrays, Prism, clearance_to
+from skyform.safety.check import check_show
 from skyform.scenario.load import scenario_from_data
+from skyform.scenario.model import Limits
 
 TWO = {
     "drones": [{"start": [0, 0, 5], "goal": [30, 0, 5]}, {"start": [0, 5, 5], "goal": [30, 5, 5]}]
@@ -135,3 +139,101 @@ def test_static_solids_have_no_motions():
     oa = ObstacleArrays.of([Cylinder(0, 0, 1, 1)])
     assert oa.motions == () and not oa.moving.any() and oa.at(3.0) is oa
     assert math.isinf(Motion(np.zeros(0), np.zeros((0, 2))).window[1])
+
+
+# --- the check: drone and solid at the same instant -----------------------------------------
+
+
+def _show(t, pos) -> TimedShow:
+    n = pos.shape[1]
+    return TimedShow(t, pos, tuple(f"d{i}" for i in range(n)), ("#ffffff",) * n, float(t[-1]))
+
+
+def _passing_mast(x: float = 3.0) -> ObstacleArrays:
+    """A cylinder (r 1 m, 20 m high) on the line x = ``x``, from y = -20 to 20 in 40 s."""
+    mo = Motion(np.array([0.0, 40.0]), np.array([[0.0, 0.0], [0.0, 40.0]]))
+    return ObstacleArrays.of([Cylinder(x, -20.0, 1.0, 20.0)], (mo,))
+
+
+def test_a_hovering_drone_and_a_passing_mast_by_hand():
+    # the drone hovers at (0, 0, 5); the mast's axis passes 3 m away at t = 20 s: 2 m clearance
+    t = np.arange(0.0, 40.01, 0.5)
+    pos = np.tile([0.0, 0.0, 5.0], (t.size, 1, 1))
+    obs = _passing_mast()
+    fail = check_show(_show(t, pos), obs, Limits(min_clearance=2.5))
+    c = next(c for c in fail.checks if c.name == "clearance")
+    assert not fail.safe and not c.ok and c.obstacle == 0
+    assert 2.0 - 1e-3 <= c.worst <= 2.0 and c.time == pytest.approx(20.0, abs=0.1)
+    v = [v for v in fail.violations if v.check == "clearance"]
+    # too close while |y_mast| < sqrt(3.5^2 - 3^2) = 1.803 m: t in (18.2, 21.8) s
+    assert len(v) == 1 and v[0].start <= 18.2 and v[0].end >= 21.8 and v[0].end - v[0].start < 5
+    ok = check_show(_show(t, pos), obs, Limits(min_clearance=1.5))
+    c = next(c for c in ok.checks if c.name == "clearance")
+    assert ok.safe and 2.0 - 0.05 <= c.worst <= 2.0
+
+
+def test_the_check_sees_the_solid_where_it_is_then():
+    # the mast's axis sweeps over the hover point (x = 0): inside while |y| < 1, t in (19, 21)
+    t = np.arange(0.0, 40.01, 0.5)
+    pos = np.tile([0.0, 0.0, 5.0], (t.size, 1, 1))
+    rep = check_show(_show(t, pos), _passing_mast(0.0), Limits())
+    assert not rep.safe
+    (v,) = [v for v in rep.violations if v.check == "clearance"]
+    assert v.worst < 0 and v.start <= 19.0 and v.end >= 21.0 and v.end - v.start <= 3.0
+    # a drone that waits 50 m west and flies to the point from t = 22 to 25 s, after the mast's
+    # far edge passed it (y = 1 at t = 21 s): safe, the same place at another time
+    x = np.where(t < 22, -50.0, np.where(t > 25, 0.0, -50.0 + 50.0 * (t - 22) / 3))
+    late = np.stack([x, np.zeros_like(t), np.full_like(t, 5.0)], axis=1)[:, None, :]
+    rep = check_show(
+        _show(t, late), _passing_mast(0.0), Limits(max_speed_xy=100, max_acceleration=1e3)
+    )
+    c = next(c for c in rep.checks if c.name == "clearance")
+    assert c.ok and c.worst > 0.2, c
+    # the mast standing where it starts (y = -20) is never near: a static check sees nothing
+    still = check_show(_show(t, pos), [Cylinder(0.0, -20.0, 1.0, 20.0)], Limits())
+    assert still.safe
+
+
+def test_the_bound_agrees_with_a_dense_evaluation():
+    """Curved flights past a moving cone (three legs, a window) and a static prism: the check's
+    bound is below the clearance at every millisecond (sound) and within 0.05 m of its minimum."""
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 30.0, 61)
+    n = 4
+    base = np.array([[-15.0, -6.0, 4.0], [-15.0, -2.0, 6.0], [-15.0, 2.0, 3.0], [-15.0, 6.0, 8.0]])
+    x = base[None] + np.stack([t, 0.0 * t, 0.0 * t], axis=1)[:, None, :]
+    x[..., 1] += 2.0 * np.sin(0.3 * t)[:, None] + rng.normal(0, 0.05, (t.size, n))
+    x[..., 2] += np.cos(0.2 * t)[:, None]
+    cone = Cone(0.0, -12.0, 3.0, 12.0)
+    mo = Motion(np.array([3.0, 12.0, 20.0, 26.0]), np.array([[0, 0], [1, 12], [-2, 16], [0, 24]]),
+                (5.0, 24.0))  # fmt: skip
+    prism = Prism(((4.0, 9.0), (8.0, 9.0), (8.0, 12.0)), 6.0)
+    obs = ObstacleArrays.of([prism, cone], (None, mo))
+    show = _show(t, x)
+    lim = Limits(min_clearance=0.2, max_speed_xy=100, max_speed_z=100, max_acceleration=1e3)
+    rep = check_show(show, obs, lim)
+    # the independent evaluation: every millisecond, drone and solid at the same time
+    tt = np.arange(0.0, 30.0 + 1e-9, 1e-3)
+    seg = np.clip(np.searchsorted(t, tt, side="right") - 1, 0, t.size - 2)
+    h = (t[seg + 1] - t[seg])[:, None, None]
+    u = ((tt - t[seg]) / (t[seg + 1] - t[seg]))[:, None, None]
+    v = show.curve_velocities()
+    p = curve.hermite(x[seg], x[seg + 1], v[seg], v[seg + 1], h, u)  # (T, n, 3)
+    rel = p.copy()
+    rel[..., :2] -= mo.offset(tt)[:, None, :]
+    present = mo.active(tt)
+    c_cone = clearance_to(rel.reshape(-1, 3), obs, np.ones(rel.shape[0] * n, np.int64))
+    c_cone = np.where(present[:, None], c_cone.reshape(-1, n), np.inf)
+    c_prism = clearance_to(p.reshape(-1, 3), obs, np.zeros(p.shape[0] * n, np.int64))
+    dense = min(float(c_cone.min()), float(c_prism.reshape(-1, n).min()))
+    c = next(c for c in rep.checks if c.name == "clearance")
+    assert c.worst <= dense + 1e-9
+    assert dense - c.worst <= 0.05, (dense, c.worst)
+    # per moving-solid violation interval: the dense evaluation is too close inside it
+    for viol in rep.violations:
+        if viol.check == "clearance" and viol.obstacle == 1:
+            i = int(viol.drones[0][1:])
+            w = (tt >= viol.start) & (tt <= viol.end)
+            assert viol.worst <= c_cone[w, i].min() + 1e-9
+    # and it was a close call: the cone comes within a few metres of some drone
+    assert float(c_cone.min()) < 3.0

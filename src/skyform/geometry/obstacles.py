@@ -766,7 +766,7 @@ def radius_at_height(z: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
 
 
 def clearance_lower_bound(at, j, dev, obstacles, limit: float, depth: int = 3, parts: int = 8,
-                          min_length: float = 0.0):  # fmt: skip
+                          min_length: float = 0.0, tight: float | None = None):  # fmt: skip
     """Lower bounds of the clearance of a point moving on a curve, over the curve's whole
     parameter range u in [0, 1], one per item (a curve and an obstacle ``j[k]``).
 
@@ -775,7 +775,9 @@ def clearance_lower_bound(at, j, dev, obstacles, limit: float, depth: int = 3, p
     length du (0 for a straight line). Clearance is 1-Lipschitz, so on a sub-range whose chord
     has length L between clearances c_a and c_b it is at least ``(c_a + c_b - L) / 2 - dev``;
     sub-ranges whose bound is below ``limit`` while both ends are not are cut in ``parts``, up to
-    ``depth`` times (and not below a chord of ``min_length``). Returns (lower bound (c,), the u
+    ``depth`` times (and not below a chord of ``min_length``); with ``tight`` (a length), also
+    those whose ends are below ``limit`` while the bound is more than ``tight`` below them (a
+    violation's worst value made tight). Returns (lower bound (c,), the u
     of the smallest bound (c,)); the bound of a sub-range is never above its end values."""
     obs = ObstacleArrays.of(obstacles)
     c = int(np.asarray(j).size)
@@ -796,7 +798,8 @@ def clearance_lower_bound(at, j, dev, obstacles, limit: float, depth: int = 3, p
         e = dev(item, dsub)[:, None]
         ends = np.minimum(cl[:, :-1], cl[:, 1:])
         lb = np.minimum(0.5 * (cl[:, :-1] + cl[:, 1:] - length) - e, ends)
-        undecided = (lb < limit) & (ends >= limit) & (length + 2 * e > min_length)
+        open_ = (ends >= limit) if tight is None else (ends >= limit) | (ends - lb > tight)
+        undecided = (lb < limit) & open_ & (length + 2 * e > min_length)
         final = ~undecided | (d == depth)
         owner = np.repeat(item[:, None], q, axis=1)
         np.minimum.at(lb_out, owner[final], lb[final])

@@ -33,6 +33,7 @@ from skyform.core import curve
 from skyform.core.timed import TimedShow, scaled_progress
 from skyform.core.types import Progress
 from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_to
+from skyform.safety.moving import moving_clearance
 from skyform.scenario.model import Limits
 
 _CHUNK_POINTS = 1_000_000
@@ -531,7 +532,10 @@ def check_show(
 
     t_start = _time.perf_counter()
     lim = limits if limits is not None else Limits()
-    obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
+    obs_all = ObstacleArrays.of(obstacles if obstacles is not None else [])
+    # the solids that stand still here; the moving ones by safety.moving after the pieces
+    fixed = np.nonzero(~obs_all.moving)[0]
+    obs = obs_all.subset(fixed) if fixed.size < obs_all.m else obs_all
     pc = _Pieces(show)
     names = show.names
     n, segs = pc.n, pc.segs
@@ -595,11 +599,20 @@ def check_show(
             flat = int(np.argmin(lb))
             r, c, o = np.unravel_index(flat, lb.shape)
             if lb[r, c, o] < cl_best[0]:
-                cl_best = (float(lb[r, c, o]), int(c), int(o), float(pc.time(r + s0, u[r, c, o])))
+                cl_best = (float(lb[r, c, o]), int(c), int(fixed[o]),
+                           float(pc.time(r + s0, u[r, c, o])))  # fmt: skip
             bad = lb < lim.min_clearance
             if bad.any():
                 rr, cc, oo = np.nonzero(bad)
-                cl_rows.append((cc, oo, rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo])))
+                cl_rows.append(
+                    (cc, fixed[oo], rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo]))
+                )
+    if obs_all.motions:  # drone and moving solid at the same instant
+        mv_rows, mv_best = moving_clearance(
+            pc.t, pc.p, pc.v, acc_all, obs_all, lim.min_clearance, REPORT_FACTOR * lim.min_clearance
+        )
+        cl_rows += mv_rows
+        cl_best = min(cl_best, mv_best, key=lambda b: b[0])
     pair_rows, pair_best = _separation(
         pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100), common_motion
     )
@@ -629,7 +642,7 @@ def check_show(
     else:
         v = []
     violations += v
-    if obs.m:
+    if obs_all.m:
         checks.append(
             Check("clearance", not v, cl_best[0], lim.min_clearance, "m", "min",
                   (names[cl_best[1]],), cl_best[3], cl_best[2], len(v))
