@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from skyform import ScenarioError
+from skyform import ScenarioError, load_scenario, pipeline
+from skyform.apf.clock import nominal_clock
+from skyform.apf.planner import Planner, plan
 from skyform.core import curve
 from skyform.core.timed import TimedShow
 from skyform.geometry.motion import FAR, Motion
 from skyform.geometry.obstacles import Cone, Cylinder, ObstacleArrays, Prism, clearance_to
 from skyform.safety.check import check_show
 from skyform.scenario.load import scenario_from_data
-from skyform.scenario.model import Limits
+from skyform.scenario.model import Limits, Scenario
 
 TWO = {
     "drones": [{"start": [0, 0, 5], "goal": [30, 0, 5]}, {"start": [0, 5, 5], "goal": [30, 5, 5]}]
@@ -237,3 +240,51 @@ def test_the_bound_agrees_with_a_dense_evaluation():
             assert viol.worst <= c_cone[w, i].min() + 1e-9
     # and it was a close call: the cone comes within a few metres of some drone
     assert float(c_cone.min()) < 3.0
+
+
+# --- the planner and the mast example --------------------------------------------------------
+
+MAST_FILE = Path(__file__).parent.parent / "examples" / "moving-mast.yaml"
+
+
+def test_the_nominal_clock_by_hand():
+    s = scenario_from_data({**TWO, "obstacles": [{**MAST, "x": 15, "y": 30}]}, "f.yaml")
+    tau = nominal_clock(s, 2000)
+    # t0 = 2 x 1 s + 5 m / 1.5 m/s + 1.5 / 4 s + 1 s; then 0.5 x 4 m/s^2 up to 0.97 x 3 m/s
+    t0 = 2.0 + 5.0 / 1.5 + 1.5 / 4.0 + 1.0
+    assert tau[0] == pytest.approx(t0)
+    v, a = 0.97 * 3.0, 2.0
+    assert tau[10] - t0 == pytest.approx(math.sqrt(2 * 1.0 / a))  # 1 m, still accelerating
+    ramp = v * v / (2 * a)
+    assert tau[1000] - t0 == pytest.approx(v / a + (100.0 - ramp) / v)
+
+
+def test_the_planner_sees_the_solid_where_it_will_be():
+    s = load_scenario(MAST_FILE)
+    pl = Planner(s)
+    assert pl.clock is not None
+    pl.iteration = 400
+    pl.place_obstacles()
+    t = pl.clock[401]
+    want_y = -60.0 + 4.0 * t  # the mast sails north at 4 m/s from y = -60 at t = 0
+    assert pl._geo[1][0, 1] == pytest.approx(want_y)
+    np.testing.assert_allclose(pl.obstacles_now().y, [want_y])
+
+
+def test_the_mast_example_passes_and_a_plan_that_ignores_the_motion_fails():
+    s = load_scenario(MAST_FILE)
+    result = plan(s)
+    assert result.reached.all()
+    flight = pipeline.fly(result)
+    assert flight.report.safe, flight.report.summary_lines()
+    # the same scenario with the mast standing where it starts (y = -60, far from the drones)
+    data = s.to_dict()
+    (mast,) = data["obstacles"]
+    x0, y0 = mast["motion"]["path"][0][1:]
+    still = {k: v for k, v in mast.items() if k != "motion"} | {"x": x0, "y": y0}
+    ignorant = plan(Scenario.model_validate({**data, "obstacles": [still]}))
+    show = pipeline.time_plan(ignorant)
+    assert check_show(show, ignorant.setup.obstacles, s.limits).safe  # against what it assumed
+    real = check_show(show, result.setup.obstacles, s.limits)  # against the moving mast
+    assert not real.safe
+    assert any(v.check == "clearance" and v.worst < 0 for v in real.violations)

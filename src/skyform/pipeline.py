@@ -195,6 +195,9 @@ def time_plan(
         from skyform.show import time_show  # type: ignore[import-not-found]
 
         show = time_show(result, lim, rate_hz=rate_hz, progress=progress)
+    elif result.setup.obstacles.motions:
+        # moving solids: every drone flies iteration k at the planner's tau_k
+        return _time_on_clock(result, lim, rate_hz, timing)
     else:
         from skyform.flight.retime import time_grouped
 
@@ -214,6 +217,42 @@ def time_plan(
         from skyform.flight.firmware import firmware_start
 
         show = firmware_start(show, lim)
+    if timing.fit_tolerance_m is not None:
+        from skyform.flight.fit import fit_show
+
+        show = fit_show(show, timing.fit_tolerance_m, lim)
+    return show
+
+
+def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -> TimedShow:
+    """A plan against moving solids, timed on its clock (:mod:`skyform.flight.clocked`): the
+    plan's iteration 0 at the clock's tau_0 on the show's clock. After the takeoff (and the
+    firmware's start) the show part starts at some t_s <= tau_0 (the nominal clock's tau_0 is
+    an upper bound of the takeoff's length); the drones hover at their starts for tau_0 - t_s
+    first, so that iteration k is flown at tau_k."""
+    from skyform.apf.clock import extend, nominal_clock
+    from skyform.flight.clocked import time_clocked
+    from skyform.flight.firmware import firmware_start
+    from skyform.flight.takeoff import with_takeoff_and_landing
+
+    clock = getattr(result, "clock", None)
+    if clock is None:
+        clock = nominal_clock(result.scenario, result.iterations)
+    clock = extend(clock, result.iterations)
+    show = time_clocked(result, clock, lim, rate_hz=rate_hz)
+    hold = 0.0
+    if timing.ground:
+
+        def grounded(part: TimedShow) -> TimedShow:
+            return firmware_start(with_takeoff_and_landing(part, result, lim, rate_hz=rate_hz), lim)
+
+        full = grounded(show)
+        t_s = (full.segment("show") or (0.0, 0.0))[0]
+        hold = max(0.0, float(clock[0]) - t_s)
+        if hold > 0:  # the takeoff does not depend on the show part: t_s stays
+            full = grounded(time_clocked(result, clock, lim, rate_hz=rate_hz, hold=hold))
+        show = full
+    show.info["clock_hold_s"] = round(hold, 6)
     if timing.fit_tolerance_m is not None:
         from skyform.flight.fit import fit_show
 

@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from skyform.apf import stepper
+from skyform.apf.clock import extend, nominal_clock
 from skyform.apf.field import method_of
 from skyform.apf.kernels import P_CLEAR, S_SUBGOAL, drone_force, pack_params
 from skyform.apf.minima import MinimaState, escape_add
@@ -63,7 +64,12 @@ class Planner:
     ``minima`` (:class:`~skyform.apf.minima.MinimaState`).
     """
 
-    def __init__(self, scenario: Scenario, method: str | Method | None = None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        method: str | Method | None = None,
+        clock: np.ndarray | None = None,
+    ):
         self.scenario = scenario
         self.method = method_of(method if method is not None else scenario.method)
         self.params = prm = scenario.params
@@ -90,6 +96,16 @@ class Planner:
         # the clearance the layer keeps: the approach escape (minima.goal_in_sight) asks for it
         self._prm[P_CLEAR] = scenario.limits.min_clearance + PLAN_MARGIN
         self._geo = self.obs.table
+        # moving solids (docs/method.md, "Moving obstacles"): iteration k plans against where they
+        # stand at the clock's tau_{k+1}, when the step's end is flown; the packed table is this
+        # planner's own copy, updated in place before every iteration
+        self.clock: np.ndarray | None = None
+        if self.obs.motions:
+            ints, flt, poly = self._geo
+            self._geo = (ints, flt.copy(), poly.copy())
+            if clock is None:
+                clock = nominal_clock(scenario, self.max_iterations)
+            self.clock = extend(clock, self.max_iterations + 1)
         m = self.obs.m
         self.minima = MinimaState(n, m, capacity=max(64, 2 * n))
         # Verlet lists: candidates within rho_rep + skin, rebuilt every VERLET_K iterations; no
@@ -150,6 +166,21 @@ class Planner:
     def _grid_arrays(self):
         return self._grid.arrays
 
+    def place_obstacles(self) -> None:
+        """Put the moving solids where they stand at the end of the next iteration's step,
+        tau_{k+1} of the clock (nothing without moving solids)."""
+        if self.clock is None:
+            return
+        t = float(self.clock[min(self.iteration + 1, self.clock.size - 1)])
+        self.obs.shift_into(self.obs.offsets_at(t), self._geo[1], self._geo[2])
+
+    def obstacles_now(self):
+        """The solids as the next iteration plans against them (a snapshot)."""
+        if self.clock is None:
+            return self.obs
+        t = float(self.clock[min(self.iteration + 1, self.clock.size - 1)])
+        return self.obs.at(t)
+
     def reset_neighbours(self) -> None:
         """Rebuild the neighbour lists at the next iteration (call after moving drones by hand
         by more than a tiny amount)."""
@@ -168,7 +199,7 @@ class Planner:
         P(t + 1) of every drone; the layer replaces ``p`` by safe next positions."""
         lim = self.scenario.limits
         q, _ = separation.constrain(
-            self._P0, self.p, self.obs, lim.min_distance + PLAN_MARGIN,
+            self._P0, self.p, self.obstacles_now(), lim.min_distance + PLAN_MARGIN,
             lim.min_clearance + PLAN_MARGIN, self.layer, targets=self.goals,
             turns=self._is_leader,
         )  # fmt: skip
@@ -176,6 +207,7 @@ class Planner:
 
     def _iterate_layered(self, st) -> None:
         """One iteration with the safety layer: compiled propose, the layer, compiled commit."""
+        self.place_obstacles()
         stepper.propose(
             self.iteration, self.p, self._P0, self.goals, self._final, self._leader_of,
             self._offsets, self.leaders, self.followers, self._is_leader, self._geo, self._prm,
@@ -216,6 +248,9 @@ class Planner:
             self.minima.room(self.n)
             if self.subgoal is not None and self.subgoal.path:
                 k = min(k, 1)  # sub-goals move on after every iteration
+            if self.clock is not None:
+                k = min(k, 1)  # moving solids move on before every iteration
+                self.place_obstacles()
             it, status = stepper.run(
                 self.iteration, self.max_iterations, k, traj, min_sep, stats,
                 self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
@@ -266,6 +301,7 @@ class Planner:
             self._iterate_layered(st)
         else:
             self._room_for_layer()
+            self.place_obstacles()
             stepper.iterate(
                 it0, self.p, self._P0, self.goals, self._final, self._leader_of, self._offsets,
                 self.leaders, self.followers, self._is_leader, self.path_length, self._geo,
@@ -364,6 +400,7 @@ class Planner:
             safety_interventions=self.layer.interventions if self.layer is not None else 0,
             safety_deflections=self.layer.deflections if self.layer is not None else 0,
             safety_held=self.layer.held_steps if self.layer is not None else 0,
+            clock=None if self.clock is None else self.clock[: t + 1].copy(),
         )
         from skyform.apf.metrics import compute_metrics
 
@@ -372,7 +409,10 @@ class Planner:
 
 
 def plan(
-    scenario: Scenario, method: str | Method | None = None, progress: Progress | None = None
+    scenario: Scenario,
+    method: str | Method | None = None,
+    progress: Progress | None = None,
+    clock: np.ndarray | None = None,
 ) -> PlanResult:
     """Plan every drone's path with the paper's leader-follower APF.
 
@@ -384,5 +424,8 @@ def plan(
         Defaults to the scenario's ``method`` (itself ``improved`` by default).
     progress : callable, optional
         Called as ``progress(iteration, max_iterations, drones_arrived)`` a few times a second.
+    clock : (k,) array, optional
+        With moving solids: the time [s] at which iteration k's positions are flown (default
+        :func:`skyform.apf.clock.nominal_clock`; continued at its last pace).
     """
-    return Planner(scenario, method).run(progress)
+    return Planner(scenario, method, clock).run(progress)

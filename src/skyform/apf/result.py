@@ -86,6 +86,9 @@ class PlanResult:
     # a show (skyform.show): one record per phase (takeoff, each scene, landing), saved as
     # scenes.json in a result folder; None for a single plan
     scenes: list | None = None
+    # moving solids: the clock the plan was made on, tau_k [s] per iteration (skyform.apf.clock);
+    # not saved with a result (a loaded plan is timed on the nominal clock it was made on)
+    clock: np.ndarray | None = None
 
     @property
     def iterations(self) -> int:

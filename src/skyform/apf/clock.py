@@ -1,0 +1,56 @@
+"""The planner's clock: the time at which each iteration's positions will be flown.
+
+Obstacles move in seconds of the exported show's clock; the planner moves in iterations of one
+step d. To plan against a moving solid, iteration k is given a nominal time tau_k and the solids
+stand where they will be then (docs/method.md, "Moving obstacles"). The nominal clock is the
+one the timing would give a drone flying its path from rest at the limits: ``t0`` (the ground
+wait and the takeoff to the start), then k steps of d along a speed profile that accelerates at
+``max_acceleration`` up to the slower of ``max_speed_xy`` and ``max_speed_z`` (both times
+SHARE), so that a step in any direction is within the limits at that pace. ``t0`` is an upper
+estimate of the takeoff; the timing (:mod:`skyform.flight.clocked`) flies iteration k at tau_k
+and hovers at the starts until tau_0. The timed show is then checked against the solids at the
+real time, which is the final word.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from skyform.scenario.model import Scenario
+
+SHARE = 0.97  # of the speed limits (the timing's own fill)
+ACCEL_SHARE = 0.5  # of max_acceleration, for the ramp up (the flown spline rounds it)
+GROUND_WAIT = 1.0  # [s] the firmware's wait on the ground before the takeoff (flight.firmware)
+# [s] added to the takeoff's estimate so that tau_0 is not before the show part can start (the
+# timing then hovers at the starts until tau_0; skyform.pipeline)
+TAKEOFF_SLACK = 1.0
+
+
+def nominal_clock(scenario: Scenario, iterations: int) -> np.ndarray:
+    """tau_k [s] for k = 0 .. ``iterations``: when iteration k's positions are flown."""
+    lim = scenario.limits
+    st = scenario.setup().starts
+    climb = float(np.max(st[:, 2])) if st.size else 0.0
+    # the takeoff: flown at half the vertical limit, accelerating at the limit
+    vz = 0.5 * lim.max_speed_z
+    t0 = 2.0 * GROUND_WAIT + climb / vz + vz / lim.max_acceleration + TAKEOFF_SLACK
+    v = SHARE * min(lim.max_speed_xy, lim.max_speed_z)
+    a = ACCEL_SHARE * lim.max_acceleration
+    s = scenario.params.step * np.arange(iterations + 1, dtype=np.float64)
+    ramp = v * v / (2.0 * a)  # [m] covered while accelerating to v
+    t = np.where(s < ramp, np.sqrt(2.0 * s / a), v / a + (s - ramp) / v)
+    return t0 + t
+
+
+def extend(clock: np.ndarray, iterations: int) -> np.ndarray:
+    """``clock`` continued to k = ``iterations`` at its last step's pace (at least 1 ms)."""
+    c = np.asarray(clock, dtype=np.float64).reshape(-1)
+    if c.size > iterations:
+        return c[: iterations + 1]
+    if c.size == 0:
+        return np.zeros(iterations + 1)
+    dt = max(float(c[-1] - c[-2]) if c.size > 1 else 0.0, 1e-3)
+    more = c[-1] + dt * np.arange(1, iterations + 2 - c.size)
+    return np.concatenate([c, more]) if math.isfinite(dt) else c

@@ -1,0 +1,100 @@
+"""Timing on the planner's clock: every drone flies iteration k at the clock's tau_k.
+
+A plan against moving solids (docs/method.md, "Moving obstacles") kept its clearance from each
+solid where the solid stands at tau_k; the show keeps it only if the drones fly iteration k then.
+:func:`time_clocked` times the frames so: drone i passes frame k at ``T_i(k) = tau_k - tau_0``
+(the show's clock starts at the show segment), except on the last stretch before its goal,
+where it brakes at ``max_acceleration`` (a drone cannot stop in one step) and so runs behind the
+clock by at most ``v / (2 a)``, and wherever the clock would ask for more than the speed limits
+(``SHARE`` of them), where it falls behind too. A drone that has arrived holds its goal. The
+positions are linear between frames and sampled at ``rate_hz``; the flown curve is the spline
+through those samples. Whether that is close enough to the clock is the check's question: it
+judges the show against the solids at the real time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyform.core.timed import TimedShow
+from skyform.scenario.model import Limits
+
+SHARE = 0.97  # of the speed limits
+# of max_acceleration for the braking: the spline through the samples rounds the linear pieces
+# and overshoots a little where the speed changes
+BRAKE_SHARE = 0.5
+
+
+def frame_times(traj: np.ndarray, clock: np.ndarray, limits: Limits) -> np.ndarray:
+    """(K + 1, n) the time [s] from the clock's tau_0 at which each drone passes each frame.
+
+    ``traj`` (K + 1, n, 3), ``clock`` (K + 1,) increasing [s]. Vectorised over drones."""
+    tau = np.asarray(clock, dtype=np.float64)[: traj.shape[0]]
+    dtau = np.diff(tau)[:, None]  # (K, 1)
+    d = np.diff(traj, axis=0)
+    ds = np.linalg.norm(d, axis=2)  # (K, n)
+    s = np.vstack([np.zeros((1, ds.shape[1])), np.cumsum(ds, axis=0)])
+    v_clock = ds / dtau
+    # the speed limits, horizontal and vertical, per step (its direction's share of each)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cap_xy = np.where(
+            ds > 0, SHARE * limits.max_speed_xy * ds / np.hypot(d[..., 0], d[..., 1]), np.inf
+        )
+        cap_z = np.where(ds > 0, SHARE * limits.max_speed_z * ds / np.abs(d[..., 2]), np.inf)
+    # braking into the goal: the speed at the step's middle from the distance still to go
+    s_mid = 0.5 * (s[:-1] + s[1:])
+    brake = np.sqrt(2.0 * BRAKE_SHARE * limits.max_acceleration * np.maximum(s[-1] - s_mid, 0.0))
+    v = np.minimum(np.minimum(v_clock, np.minimum(cap_xy, cap_z)), brake)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dt = np.where(ds > 0, np.maximum(dtau, ds / np.where(v > 0, v, 1.0)), dtau)
+    return np.vstack([np.zeros((1, ds.shape[1])), np.cumsum(dt, axis=0)])
+
+
+def _sample(T: np.ndarray, traj: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(k, n, 3) positions at ``times`` of drones passing frame j at T[j, i], linear between
+    frames, held after the last. One search over all drones (offset per drone), no loop."""
+    K1, n = T.shape
+    span = float(T[-1].max()) + 1.0
+    flat = (T + span * np.arange(n)[None, :]).T.reshape(-1)  # increasing, drone by drone
+    q = times[:, None] + span * np.arange(n)[None, :]  # (k, n)
+    j = np.searchsorted(flat, q, side="right") - 1 - (K1 * np.arange(n))[None, :]
+    j = np.clip(j, 0, K1 - 2)
+    i = np.broadcast_to(np.arange(n)[None, :], j.shape)
+    t0, t1 = T[j, i], T[j + 1, i]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.clip(np.where(t1 > t0, (times[:, None] - t0) / (t1 - t0), 1.0), 0.0, 1.0)
+    return traj[j, i] + u[..., None] * (traj[j + 1, i] - traj[j, i])
+
+
+def time_clocked(result, clock: np.ndarray, limits: Limits | None = None,
+                 rate_hz: float = 5.0, hold: float = 0.0) -> TimedShow:  # fmt: skip
+    """The plan timed on its clock (module docstring): a show whose time ``hold`` [s] (the
+    drones hovering at their starts until then) is the clock's tau_0."""
+    lim = limits if limits is not None else result.scenario.limits
+    traj = result.trajectory
+    if traj.shape[0] < 2:
+        traj = np.concatenate([traj, traj])
+    clock = np.asarray(clock, dtype=np.float64)
+    T = frame_times(traj, clock, lim)
+    behind = T - (clock[: T.shape[0]] - clock[0])[:, None]
+    T = T + hold
+    if hold > 0:  # the hover at the starts
+        traj = np.concatenate([traj[:1], traj])
+        T = np.vstack([np.zeros((1, T.shape[1])), T])
+    end = float(T[-1].max())
+    k = max(2, int(np.ceil(end * rate_hz)) + 1)
+    times = np.linspace(0.0, max(end, 1.0 / rate_hz), k)
+    pos = _sample(T, traj, times)
+    info = {
+        "limits": lim.model_dump(),
+        "rate_hz": float(rate_hz),
+        "iterations": int(traj.shape[0] - 1),
+        "method": "clocked",
+        "clock_start_s": float(clock[0]),
+        "hold_s": float(hold),
+        "most_behind_clock_s": float(behind.max()),
+    }
+    return TimedShow(
+        times=times, positions=pos, names=tuple(result.setup.names),
+        colors=tuple(result.setup.colors), duration=float(times[-1]), info=info,
+    )  # fmt: skip
