@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from skyform import ScenarioError, load_scenario, pipeline
+from skyform.analysis.suites import suite
 from skyform.apf.clock import nominal_clock
 from skyform.apf.planner import Planner, plan
 from skyform.core import curve
@@ -250,8 +251,8 @@ MAST_FILE = Path(__file__).parent.parent / "examples" / "moving-mast.yaml"
 def test_the_nominal_clock_by_hand():
     s = scenario_from_data({**TWO, "obstacles": [{**MAST, "x": 15, "y": 30}]}, "f.yaml")
     tau = nominal_clock(s, 2000)
-    # t0 = 2 x 1 s + 5 m / 1.5 m/s + 1.5 / 4 s + 1 s; then 0.5 x 4 m/s^2 up to 0.97 x 3 m/s
-    t0 = 2.0 + 5.0 / 1.5 + 1.5 / 4.0 + 1.0
+    # t0 = 2 x 1 s + 5 m / 1.5 m/s + 1.5 / 4 s + 3 s; then 0.5 x 4 m/s^2 up to 0.97 x 3 m/s
+    t0 = 2.0 + 5.0 / 1.5 + 1.5 / 4.0 + 3.0
     assert tau[0] == pytest.approx(t0)
     v, a = 0.97 * 3.0, 2.0
     assert tau[10] - t0 == pytest.approx(math.sqrt(2 * 1.0 / a))  # 1 m, still accelerating
@@ -288,3 +289,15 @@ def test_the_mast_example_passes_and_a_plan_that_ignores_the_motion_fails():
     real = check_show(show, result.setup.obstacles, s.limits)  # against the moving mast
     assert not real.safe
     assert any(v.check == "clearance" and v.worst < 0 for v in real.violations)
+
+
+@pytest.mark.slow
+def test_moving_10_every_case_passes_check_with_every_drone_arriving():
+    for scn in suite("moving-10", 10, 0):
+        m = scn.setup().obstacles.moving.sum()
+        assert 1 <= m <= 3
+        result = plan(scn)
+        assert result.reached.all(), scn.name
+        flight = pipeline.fly(result)
+        assert flight.report.safe, (scn.name, flight.report.summary_lines())
+        assert flight.show.info["method"] == "clocked"

@@ -20,6 +20,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from skyform.core.timed import TimedShow, scaled_progress
 from skyform.core.types import Progress
 from skyform.flight.metrics import FLIGHT_KEYS, flight_metrics
@@ -231,7 +233,7 @@ def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -
     an upper bound of the takeoff's length); the drones hover at their starts for tau_0 - t_s
     first, so that iteration k is flown at tau_k."""
     from skyform.apf.clock import extend, nominal_clock
-    from skyform.flight.clocked import time_clocked
+    from skyform.flight.clocked import SIGMAS_S, time_clocked
     from skyform.flight.firmware import firmware_start
     from skyform.flight.takeoff import with_takeoff_and_landing
 
@@ -239,19 +241,43 @@ def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -
     if clock is None:
         clock = nominal_clock(result.scenario, result.iterations)
     clock = extend(clock, result.iterations)
-    show = time_clocked(result, clock, lim, rate_hz=rate_hz)
+
+    def grounded(part: TimedShow) -> TimedShow:
+        if not timing.ground:
+            return part
+        return firmware_start(with_takeoff_and_landing(part, result, lim, rate_hz=rate_hz), lim)
+
     hold = 0.0
     if timing.ground:
-
-        def grounded(part: TimedShow) -> TimedShow:
-            return firmware_start(with_takeoff_and_landing(part, result, lim, rate_hz=rate_hz), lim)
-
-        full = grounded(show)
+        full = grounded(time_clocked(result, clock, lim, rate_hz=rate_hz))
         t_s = (full.segment("show") or (0.0, 0.0))[0]
-        hold = max(0.0, float(clock[0]) - t_s)
-        if hold > 0:  # the takeoff does not depend on the show part: t_s stays
-            full = grounded(time_clocked(result, clock, lim, rate_hz=rate_hz, hold=hold))
-        show = full
+        pad = full.info["clock_start_in_show_s"]  # the show part's own hover before tau_0
+        hold = max(0.0, float(clock[0]) - t_s - pad)  # (the takeoff does not depend on it)
+    # the Gaussians in time, widest first: the first whose show passes the check (verify and
+    # fall back; none passes: the last, and the check says so)
+    candidates: list[np.ndarray | None] = [None]
+    if timing.shortcut:
+        # the plan's paths shortened by chords that keep the same frames (frame k at tau_k):
+        # they see the solids where they stand at t = 0, the check sees them move
+        from skyform.flight.elastic import relax
+        from skyform.flight.shortcut import shortcut
+
+        obs = result.setup.obstacles
+        args = (obs, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
+        short, _ = shortcut(result.trajectory, *args)
+        if timing.elastic:
+            short, _ = relax(short, *args)
+        candidates.insert(0, short)
+    found = False
+    for frames in candidates:
+        for sigma in SIGMAS_S:
+            show = grounded(time_clocked(result, clock, lim, rate_hz=rate_hz, hold=hold,
+                                         sigma_s=sigma, frames=frames))  # fmt: skip
+            if check_show(show, result.setup.obstacles, lim).safe:
+                found = True
+                break
+        if found:
+            break
     show.info["clock_hold_s"] = round(hold, 6)
     if timing.fit_tolerance_m is not None:
         from skyform.flight.fit import fit_show

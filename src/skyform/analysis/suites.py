@@ -16,6 +16,10 @@ The suites (documented in the README, "Comparing the methods"):
     The paper's oscillation setting ("simulations with up to 50 drones"): a leader and 49
     followers on a 7 x 7 horizontal lattice, 8 obstacles in a corridor as wide as the formation,
     goal 80-120 m away.
+``moving-10``
+    Obstacles that move: a seed-10x5 formation with 3 standing obstacles and one to three
+    cylinders crossing the straight path about when the formation passes (docs/method.md,
+    "Moving obstacles"); the suite of ten is its first ten cases.
 
 Nothing here is tuned per method: both methods plan the very same scenario with the same
 ``Params`` (the paper's table).
@@ -139,9 +143,54 @@ def _draw_50(rng: np.random.Generator, name: str) -> dict[str, Any]:
     }
 
 
+def _draw_moving(rng: np.random.Generator, name: str) -> dict[str, Any]:
+    """A seed-10x5 formation with 3 standing obstacles, and 1-3 cylinders (masts, cranes) that
+    cross the straight line from start to goal, each where and about when the formation gets
+    there on the nominal clock (:func:`skyform.apf.clock.nominal_clock`), at 1.5-4 m/s."""
+    from skyform.apf.clock import SHARE
+
+    base = _draw_10x5(rng, name)
+    base["obstacles"] = base["obstacles"][:3]
+    start = np.array(base["leader"]["start"], float)
+    goal = np.array(base["leader"]["goal"], float)
+    axis = (goal - start)[:2]
+    length = float(np.linalg.norm(axis))
+    axis /= length
+    side = np.array([-axis[1], axis[0]])
+    v_nom = SHARE * 3.0  # the default limits' vertical speed bounds the nominal pace
+    t0 = 2.0 + start[2] / 1.5 + 1.5 / 4.0 + 1.0  # the nominal clock's tau_0 (default limits)
+    k = int(rng.integers(1, 4))
+    for f in rng.uniform(0.25, 0.75, size=k):
+        cross = start[:2] + f * length * axis
+        speed = rng.uniform(1.5, 4.0)
+        t_cross = t0 + f * length / v_nom + rng.uniform(-2.0, 2.0)
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        a = cross - sign * 40.0 * side
+        b = cross + sign * 40.0 * side
+        ta = max(0.0, t_cross - 40.0 / speed)
+        tb = ta + 80.0 / speed
+        base["obstacles"].append(
+            {
+                "type": "cylinder",
+                "radius": round(float(rng.uniform(1.0, 2.5)), 3),
+                "height": round(float(start[2] + rng.uniform(8.0, 20.0)), 3),
+                "motion": {
+                    "path": [
+                        [round(ta, 3), round(float(a[0]), 3), round(float(a[1]), 3)],
+                        [round(tb, 3), round(float(b[0]), 3), round(float(b[1]), 3)],
+                    ]
+                },
+            }
+        )
+    base["description"] = f"moving-10 case: {base['description'][len('seed-10x5 case: ') :]}"
+    base["description"] += f" (3 standing), {k} crossing the path"
+    return base
+
+
 SUITES: dict[str, Callable[[np.random.Generator, str], dict[str, Any]]] = {
     "seed-10x5": _draw_10x5,
     "seed-50": _draw_50,
+    "moving-10": _draw_moving,
 }
 
 

@@ -25,7 +25,7 @@ ACCEL_SHARE = 0.5  # of max_acceleration, for the ramp up (the flown spline roun
 GROUND_WAIT = 1.0  # [s] the firmware's wait on the ground before the takeoff (flight.firmware)
 # [s] added to the takeoff's estimate so that tau_0 is not before the show part can start (the
 # timing then hovers at the starts until tau_0; skyform.pipeline)
-TAKEOFF_SLACK = 1.0
+TAKEOFF_SLACK = 3.0
 
 
 def nominal_clock(scenario: Scenario, iterations: int) -> np.ndarray:

@@ -15,14 +15,19 @@ judges the show against the solids at the real time.
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from skyform.core.timed import TimedShow
+from skyform.flight.smooth import smoothed_frames
 from skyform.scenario.model import Limits
 
 SHARE = 0.97  # of the speed limits
-# of max_acceleration for the braking: the spline through the samples rounds the linear pieces
-# and overshoots a little where the speed changes
-BRAKE_SHARE = 0.5
+TIME_SIGMA_S = 0.5  # [s] the widest Gaussian in time over the sampled positions
+# the Gaussians tried, widest first (skyform.pipeline keeps the first whose show passes check)
+SIGMAS_S = (0.5, 0.4, 0.3, 0.2, 0.1, 0.0)
+PAD_SIGMAS = 3.0  # the hover added before and after, in TIME_SIGMA_S (the Gaussian's reach)
+FINE = 4  # positions sampled FINE x rate_hz for the Gaussian, then every FINE-th kept
+SMOOTH_M = 1.0  # [m] the Gaussian's width along the path (as the other timings' default)
 
 
 def frame_times(traj: np.ndarray, clock: np.ndarray, limits: Limits) -> np.ndarray:
@@ -33,7 +38,6 @@ def frame_times(traj: np.ndarray, clock: np.ndarray, limits: Limits) -> np.ndarr
     dtau = np.diff(tau)[:, None]  # (K, 1)
     d = np.diff(traj, axis=0)
     ds = np.linalg.norm(d, axis=2)  # (K, n)
-    s = np.vstack([np.zeros((1, ds.shape[1])), np.cumsum(ds, axis=0)])
     v_clock = ds / dtau
     # the speed limits, horizontal and vertical, per step (its direction's share of each)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -41,10 +45,7 @@ def frame_times(traj: np.ndarray, clock: np.ndarray, limits: Limits) -> np.ndarr
             ds > 0, SHARE * limits.max_speed_xy * ds / np.hypot(d[..., 0], d[..., 1]), np.inf
         )
         cap_z = np.where(ds > 0, SHARE * limits.max_speed_z * ds / np.abs(d[..., 2]), np.inf)
-    # braking into the goal: the speed at the step's middle from the distance still to go
-    s_mid = 0.5 * (s[:-1] + s[1:])
-    brake = np.sqrt(2.0 * BRAKE_SHARE * limits.max_acceleration * np.maximum(s[-1] - s_mid, 0.0))
-    v = np.minimum(np.minimum(v_clock, np.minimum(cap_xy, cap_z)), brake)
+    v = np.minimum(v_clock, np.minimum(cap_xy, cap_z))
     with np.errstate(invalid="ignore", divide="ignore"):
         dt = np.where(ds > 0, np.maximum(dtau, ds / np.where(v > 0, v, 1.0)), dtau)
     return np.vstack([np.zeros((1, ds.shape[1])), np.cumsum(dt, axis=0)])
@@ -67,24 +68,44 @@ def _sample(T: np.ndarray, traj: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 def time_clocked(result, clock: np.ndarray, limits: Limits | None = None,
-                 rate_hz: float = 5.0, hold: float = 0.0) -> TimedShow:  # fmt: skip
+                 rate_hz: float = 5.0, hold: float = 0.0,
+                 smooth_m: float = SMOOTH_M,
+                 sigma_s: float = TIME_SIGMA_S, frames: np.ndarray | None = None,
+                 ) -> TimedShow:  # fmt: skip
     """The plan timed on its clock (module docstring): a show whose time ``hold`` [s] (the
-    drones hovering at their starts until then) is the clock's tau_0."""
+    drones hovering at their starts until then) is the clock's tau_0. ``frames`` (K + 1, n, 3)
+    replace the plan's iterations (e.g. shortcut ones, frame k still flown at tau_k)."""
     lim = limits if limits is not None else result.scenario.limits
-    traj = result.trajectory
+    traj = result.trajectory if frames is None else frames
+    if smooth_m > 0 and traj.shape[0] > 2:
+        # the re-checked Gaussian along the iterations (the corridor would see the solids
+        # standing still): frame k stays iteration k, moved by at most a few centimetres
+        q, _ = smoothed_frames(result, lim, smooth_m=smooth_m, corridor=False, frames=frames)
+        if q.shape == traj.shape:
+            traj = q
     if traj.shape[0] < 2:
         traj = np.concatenate([traj, traj])
     clock = np.asarray(clock, dtype=np.float64)
     T = frame_times(traj, clock, lim)
     behind = T - (clock[: T.shape[0]] - clock[0])[:, None]
-    T = T + hold
-    if hold > 0:  # the hover at the starts
-        traj = np.concatenate([traj[:1], traj])
-        T = np.vstack([np.zeros((1, T.shape[1])), T])
-    end = float(T[-1].max())
-    k = max(2, int(np.ceil(end * rate_hz)) + 1)
-    times = np.linspace(0.0, max(end, 1.0 / rate_hz), k)
-    pos = _sample(T, traj, times)
+    pad = PAD_SIGMAS * TIME_SIGMA_S  # (the largest sigma's: tau_0 at the same show time)
+    T = T + hold + pad
+    # the hover at the starts (hold + pad), and at the goals after the last arrival (pad)
+    traj = np.concatenate([traj[:1], traj])
+    T = np.vstack([np.zeros((1, T.shape[1])), T])
+    end = float(T[-1].max()) + pad
+    fine = FINE * rate_hz
+    k = max(2, int(np.ceil(end * fine)) + 1)
+    t_fine = np.linspace(0.0, end, k)
+    pos = _sample(T, traj, t_fine)
+    # a Gaussian in time: the pace changes of the steps (held steps, slides, a catch-up) are
+    # spread over about a second, so the acceleration stays bounded; ends held (hovering)
+    if sigma_s > 0:
+        pos = gaussian_filter1d(pos, sigma_s * (k - 1) / end, axis=0, mode="nearest")
+    pos[0], pos[-1] = traj[0], traj[-1]
+    times, pos = t_fine[::FINE], pos[::FINE]
+    if times[-1] < end:
+        times, pos = np.append(times, end), np.concatenate([pos, traj[-1:]])
     info = {
         "limits": lim.model_dump(),
         "rate_hz": float(rate_hz),
@@ -92,6 +113,8 @@ def time_clocked(result, clock: np.ndarray, limits: Limits | None = None,
         "method": "clocked",
         "clock_start_s": float(clock[0]),
         "hold_s": float(hold),
+        "time_sigma_s": float(sigma_s),
+        "clock_start_in_show_s": float(hold + pad),
         "most_behind_clock_s": float(behind.max()),
     }
     return TimedShow(
