@@ -301,3 +301,23 @@ def test_moving_10_every_case_passes_check_with_every_drone_arriving():
         flight = pipeline.fly(result)
         assert flight.report.safe, (scn.name, flight.report.summary_lines())
         assert flight.show.info["method"] == "clocked"
+
+
+@pytest.mark.slow
+def test_the_viewer_draws_the_mast_where_it_is_at_each_frame():
+    pytest.importorskip("plotly")
+    from skyform.viz.viewer import build_figure, viewer_times
+
+    s = load_scenario(MAST_FILE)
+    result = plan(s)
+    show = pipeline.time_plan(result)
+    fig, _ = build_figure(result, show=show, max_frames=20)
+    t = viewer_times(show.duration, show.n_samples, 20)
+    (mesh,) = [d for d in fig.data if type(d).__name__ == "Mesh3d"]
+    for k in (0, 7, 19):
+        solid = fig.frames[k].data[-1]
+        y_axis = -60.0 + 4.0 * min(max(t[k], 0.0), 30.0)  # the mast's axis at the frame's time
+        # the mesh's ring is symmetric about the axis: its mean y is the axis's y
+        assert float(np.mean(solid.y)) == pytest.approx(y_axis, abs=1e-3)
+        assert float(np.mean(solid.x)) == pytest.approx(0.0, abs=1e-3)
+    assert float(np.mean(mesh.y)) == pytest.approx(-60.0 + 4.0 * min(t[0], 30.0), abs=1e-3)

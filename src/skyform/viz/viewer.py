@@ -18,6 +18,7 @@ import numpy as np
 
 from skyform.core.timed import TimedShow
 from skyform.flight.metrics import formation_error_series
+from skyform.geometry.motion import FAR
 from skyform.io.atomic import atomic_path
 from skyform.viz.common import drawn, obstacle_mesh, obstacles_of, require, spread
 from skyform.viz.frames import show_frames
@@ -39,6 +40,14 @@ def _trail_lines(pos: np.ndarray, k0: int, k1: int, cols: np.ndarray) -> np.ndar
     seg = pos[k0 : k1 + 1][:, cols]  # (L, c, 3)
     seg = np.concatenate([seg, np.full((1, seg.shape[1], 3), np.nan)], axis=0)
     return seg.transpose(1, 0, 2).reshape(-1, 3)
+
+
+def _moved(v: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Mesh vertices ``v`` (k, 3) translated by the horizontal offset ``off`` (2,); an absent
+    solid (``FAR`` away) as no vertices."""
+    if not np.all(np.abs(off) < FAR / 2):
+        return np.zeros((0, 3))
+    return v + np.array([off[0], off[1], 0.0])
 
 
 def _xyz(a: np.ndarray) -> dict:
@@ -84,9 +93,21 @@ def build_figure(
     trail_frames = max(1, round(trail_s / dt)) if dt > 0 else 1
 
     traces = []
+    # moving solids (their motions come with the plan's obstacles): drawn where they stand at
+    # each frame's time, absent ones not at all
+    obs = result.setup.obstacles
+    mov = np.nonzero(obs.moving)[0]
+    off = np.stack([obs.offsets_at(float(tk))[mov] for tk in t]) if mov.size else None
+    mov_traces: list[int] = []
+    mov_meshes = []
     for j, x, y, r, h, cone in obstacles_of(result):
         v, f = obstacle_mesh(x, y, r, h, cone)
         kind = getattr(cone, "kind", "cone" if cone else "cylinder")
+        if off is not None and j in mov:
+            mov_traces.append(len(traces))
+            mov_meshes.append((v, f))
+            v = _moved(v, off[0, len(mov_meshes) - 1])
+            kind += ", moving"
         traces.append(
             go.Mesh3d(
                 **_xyz(v),
@@ -152,9 +173,15 @@ def build_figure(
             name="drones" + ("" if who.all else f" ({who.idx.size} of {n})"),
         )
     )
-    moving = [i_trail, i_trail + 1, i_trail + 2]
+    moving = [i_trail, i_trail + 1, i_trail + 2, *mov_traces]
     frames = []
     for k in range(t.size):
+        solids = []
+        for q, (v, f) in enumerate(mov_meshes):
+            assert off is not None
+            w = _moved(v, off[k, q])
+            ff = f if w.shape[0] else f[:0]
+            solids.append(go.Mesh3d(**_xyz(w), i=ff[:, 0], j=ff[:, 1], k=ff[:, 2]))
         p = _xyz(pos[k])
         k0 = max(0, k - trail_frames)
         tr = _xyz(_trail_lines(pos, k0, k, trail_cols))
@@ -167,7 +194,7 @@ def build_figure(
         frames.append(
             go.Frame(
                 name=str(k),
-                data=[go.Scatter3d(**tr), go.Scatter3d(**halo), go.Scatter3d(**core)],
+                data=[go.Scatter3d(**tr), go.Scatter3d(**halo), go.Scatter3d(**core), *solids],
                 traces=moving,
             )
         )
