@@ -63,7 +63,7 @@ def test_an_invalid_draw_is_redrawn_deterministically(monkeypatch):
 
 
 def test_unknown_suite():
-    with pytest.raises(ValueError, match="known: seed-10x5, seed-50"):
+    with pytest.raises(ValueError, match="known: moving-10, seed-10x5, seed-50"):
         S.generate("seed-11", 0, 0)
 
 
