@@ -267,7 +267,7 @@ def test_the_planner_sees_the_solid_where_it_will_be():
     pl.iteration = 400
     pl.place_obstacles()
     t = pl.clock[401]
-    want_y = -60.0 + 4.0 * t  # the mast sails north at 4 m/s from y = -60 at t = 0
+    want_y = -18.0 + 1.0 * t  # the mast sails north at 1 m/s from y = -18 at t = 0
     assert pl._geo[1][0, 1] == pytest.approx(want_y)
     np.testing.assert_allclose(pl.obstacles_now().y, [want_y])
 
@@ -278,7 +278,7 @@ def test_the_mast_example_passes_and_a_plan_that_ignores_the_motion_fails():
     assert result.reached.all()
     flight = pipeline.fly(result)
     assert flight.report.safe, flight.report.summary_lines()
-    # the same scenario with the mast standing where it starts (y = -60, far from the drones)
+    # the same scenario with the mast standing where it starts (y = -18, beside the drones)
     data = s.to_dict()
     (mast,) = data["obstacles"]
     x0, y0 = mast["motion"]["path"][0][1:]
@@ -316,8 +316,29 @@ def test_the_viewer_draws_the_mast_where_it_is_at_each_frame():
     (mesh,) = [d for d in fig.data if type(d).__name__ == "Mesh3d"]
     for k in (0, 7, 19):
         solid = fig.frames[k].data[-1]
-        y_axis = -60.0 + 4.0 * min(max(t[k], 0.0), 30.0)  # the mast's axis at the frame's time
+        y_axis = -18.0 + min(max(t[k], 0.0), 40.0)  # the mast's axis at the frame's time
         # the mesh's ring is symmetric about the axis: its mean y is the axis's y
         assert float(np.mean(solid.y)) == pytest.approx(y_axis, abs=1e-3)
         assert float(np.mean(solid.x)) == pytest.approx(0.0, abs=1e-3)
-    assert float(np.mean(mesh.y)) == pytest.approx(-60.0 + 4.0 * min(t[0], 30.0), abs=1e-3)
+    assert float(np.mean(mesh.y)) == pytest.approx(-18.0 + min(t[0], 40.0), abs=1e-3)
+
+
+def test_the_plans_own_verdict_sees_the_solid_on_the_plans_clock():
+    # frames of a drone hovering at (0, 0, 5), one per 0.1 s; the mast's axis 3 m away at 20 s
+    from skyform.safety.moving import plan_clearance
+
+    clock = np.arange(0.0, 40.0001, 0.1)
+    traj = np.tile([0.0, 0.0, 5.0], (clock.size, 1, 1))
+    c, drone, obstacle, frame = plan_clearance(traj, clock, _passing_mast())
+    assert (drone, obstacle) == (0, 0) and clock[frame] == pytest.approx(20.0, abs=0.11)
+    assert 2.0 - 0.05 <= c <= 2.0  # the chord bound of a 0.1 m relative step: within L / 2
+    # a breakpoint inside the segments: the bound loses at most the solid's step
+    mo = Motion(np.array([0.05, 40.05]), np.array([[0.0, 0.0], [0.0, 40.0]]))
+    obs = ObstacleArrays.of([Cylinder(3.0, -20.0, 1.0, 20.0)], (mo,))
+    c2, *_ = plan_clearance(traj, clock, obs)
+    assert 2.0 - 0.2 <= c2 <= 2.0
+    # and the mast plan's metrics judge it so: safe, and the worst clearance is the mast's
+    result = plan(load_scenario(MAST_FILE))
+    m = result.metrics
+    assert m["safe"] and m["worst_clearance"][1] == 0
+    assert m["min_clearance_continuous_m"] <= m["min_obstacle_clearance_m"] + 1e-9

@@ -200,7 +200,7 @@ def compute_metrics(result, plan_safety: bool = True) -> dict:
         "step_time_ms": _num(1e3 * result.planning_time_s / max(iters, 1)),
         "planning_time_s": _num(result.planning_time_s),
         "min_separation_m": _num(min_sep),
-        "min_obstacle_clearance_m": _num(min_clearance(result.trajectory, result.setup.obstacles)),
+        "min_obstacle_clearance_m": _num(_min_clearance(result)),
         "max_final_goal_distance_m": _num(float(final_d.max())),
         "local_minima": len(result.events),
         "local_minima_by_type": {
@@ -220,13 +220,56 @@ PLAN_SAFETY_KEYS = ("safe", "min_separation_continuous_m", "worst_pair",
 """The keys of the plan's verdict (:func:`skyform.safety.verdict.plan_safety`)."""
 
 
+def _min_clearance(result) -> float:
+    """:func:`min_clearance` at the frames; moving solids where they stand at the plan's clock
+    (the frames themselves, not the segments between them)."""
+    obs = result.setup.obstacles
+    clock = getattr(result, "clock", None)
+    if not obs.motions or clock is None:
+        return min_clearance(result.trajectory, obs)
+    traj = result.trajectory
+    fixed = np.nonzero(~obs.moving)[0]
+    best = min_clearance(traj, obs.subset(fixed)) if fixed.size else math.inf
+    for j in np.nonzero(obs.moving)[0].tolist():
+        mo = obs.motions[j]
+        assert mo is not None
+        tau = np.asarray(clock, dtype=np.float64)[: traj.shape[0]]
+        q = np.array(traj, dtype=np.float64, copy=True)
+        q[..., :2] -= mo.offset(tau)[:, None, :]
+        c = clearance_to(q.reshape(-1, 3), obs, np.full(q.shape[0] * q.shape[1], j))
+        c = np.where(np.repeat(mo.active(tau), q.shape[1]), c, math.inf)
+        best = min(best, float(c.min()) if c.size else math.inf)
+    return best
+
+
 def _safety_metrics(result) -> dict:
     """The plan's continuous-time verdict (skyform.safety.verdict.plan_safety) and the layer's
     counters."""
     from skyform.safety.verdict import plan_safety
 
     lim = result.scenario.limits
-    out = plan_safety(result, lim.min_distance, lim.min_clearance)
+    obs = result.setup.obstacles
+    clock = getattr(result, "clock", None)
+    if not obs.motions or clock is None:
+        out = plan_safety(result, lim.min_distance, lim.min_clearance)
+    else:  # moving solids: the standing ones as always, the moving ones on the plan's clock
+        from dataclasses import replace
+
+        from skyform.safety.moving import plan_clearance
+
+        still = obs.subset(np.nonzero(~obs.moving)[0])
+        out = plan_safety(replace(result, setup=replace(result.setup, obstacles=still)),
+                          lim.min_distance, lim.min_clearance)  # fmt: skip
+        fixed = np.nonzero(~obs.moving)[0]
+        if out["worst_clearance"] is not None:  # the standing solid's index among all
+            out["worst_clearance"][1] = int(fixed[out["worst_clearance"][1]])
+        c, i, j, k = plan_clearance(result.trajectory, clock, obs)
+        old = out["min_clearance_continuous_m"]
+        if i >= 0 and (old is None or c < old):
+            out["min_clearance_continuous_m"] = round(c, 6)
+            out["worst_clearance"] = [result.setup.names[i], j, k]
+        if c < lim.min_clearance - 1e-9:
+            out["safe"] = False
     out["safety_interventions"] = int(getattr(result, "safety_interventions", 0))
     out["safety_deflections"] = int(getattr(result, "safety_deflections", 0))
     out["safety_held"] = int(getattr(result, "safety_held", 0))

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from skyform.core import curve
-from skyform.geometry.obstacles import ObstacleArrays, clearance_lower_bound
+from skyform.geometry.obstacles import ObstacleArrays, clearance_lower_bound, clearance_to
 
 # [m] sub-intervals whose cheap bound (horizontal distance to the bounding circle) is above
 # REPORT_FACTOR x the limit plus this are not computed exactly (their cheap bound is kept)
@@ -135,3 +135,43 @@ def moving_clearance(t, p, v, acc, obs: ObstacleArrays, limit: float, report: fl
         first[1:] = (d[1:] != d[:-1]) | (o[1:] != o[:-1]) | (sg[1:] != sg[:-1])
         rows.append((d[first], o[first], sg[first], val[first], tm[first]))
     return rows, best
+
+
+def plan_clearance(traj: np.ndarray, clock: np.ndarray, obs: ObstacleArrays):
+    """The plan's clearance from its moving solids, flown as straight segments between
+    iterations on the planner's clock (frame k at ``clock[k]``): (lower bound, drone, obstacle,
+    frame), (inf, -1, -1, -1) without moving solids.
+
+    On a segment q = p - o is straight where o is (no breakpoint inside): the chord bound
+    (c_a + c_b - L) / 2 holds; a segment with a breakpoint inside also loses half the solid's
+    largest displacement over it (o strays at most that far from its chord). A window is
+    taken as open over every segment that touches it."""
+    best = (math.inf, -1, -1, -1)
+    k1, n = traj.shape[0], traj.shape[1]
+    tau = np.asarray(clock, dtype=np.float64)[:k1]
+    if k1 == 0 or n == 0 or tau.size < k1:
+        return best
+    for j in np.nonzero(obs.moving)[0].tolist():
+        mo = obs.motions[j]
+        assert mo is not None
+        off = mo.offset(tau)
+        q = np.array(traj, dtype=np.float64, copy=True)
+        q[..., :2] -= off[:, None, :]
+        c = clearance_to(q.reshape(-1, 3), obs, np.full(k1 * n, j)).reshape(k1, n)
+        on = mo.active(tau)
+        if k1 == 1:
+            lb = np.where(on[:, None], c, np.inf)
+        else:
+            length = np.linalg.norm(np.diff(q, axis=0), axis=2)
+            lb = np.minimum(0.5 * (c[:-1] + c[1:] - length), np.minimum(c[:-1], c[1:]))
+            bp = mo.breakpoints()
+            inside = (np.searchsorted(bp, tau[1:], side="left")
+                      - np.searchsorted(bp, tau[:-1], side="right")) > 0  # fmt: skip
+            step = np.linalg.norm(np.diff(off, axis=0), axis=1)
+            lb = lb - np.where(inside, 0.5 * mo.speed * np.diff(tau) + 0.5 * step, 0.0)[:, None]
+            touch = on[:-1] | on[1:] | inside
+            lb = np.where(touch[:, None], lb, np.inf)
+        r, i = np.unravel_index(int(np.argmin(lb)), lb.shape)
+        if lb[r, i] < best[0]:
+            best = (float(lb[r, i]), int(i), j, int(r))
+    return best
