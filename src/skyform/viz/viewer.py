@@ -92,7 +92,7 @@ def build_figure(
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
     trail_frames = max(1, round(trail_s / dt)) if dt > 0 else 1
 
-    traces = []
+    traces: list = []
     # moving solids (their motions come with the plan's obstacles): drawn where they stand at
     # each frame's time, absent ones not at all
     obs = result.setup.obstacles
