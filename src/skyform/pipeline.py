@@ -472,5 +472,9 @@ def plan_flight_metrics(
     memory than planning it (``skyform check`` measures it)."""
     if result.setup.starts.shape[0] > (MAX_DRONES if max_drones is None else max_drones):
         return dict.fromkeys(FLIGHT_KEYS)
-    show = time_grouped(result, limits, rate_hz=rate_hz, progress=progress)
+    if result.setup.obstacles.motions:  # moving solids: the show part on the plan's clock
+        lim = limits if limits is not None else result.scenario.limits
+        show = _time_on_clock(result, lim, rate_hz, replace(DEFAULT_TIMING, ground=False))
+    else:
+        show = time_grouped(result, limits, rate_hz=rate_hz, progress=progress)
     return flight_metrics(result, show, limits)

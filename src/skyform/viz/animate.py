@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from skyform.core.timed import TimedShow
+from skyform.geometry.motion import FAR
 from skyform.io.atomic import atomic_path
 from skyform.viz.common import agg_figure, drawn, obstacle_grid, obstacles_of, require, rgb, spread
 from skyform.viz.frames import show_frames
@@ -93,12 +94,23 @@ def animate_result(
 
     fig = agg_figure(figsize=(8, 6), facecolor=SKY)
     ax = fig.add_subplot(projection="3d", facecolor=SKY)
-    for _, x, y, r, h, cone in obstacles_of(result):
+    obs = result.setup.obstacles
+    moving = obs.moving
+    # a moving solid is drawn where it stands at each frame's time (absent: not at all)
+    off = np.stack([obs.offsets_at(float(tk)) for tk in t]) if moving.any() else None
+    grids: list = []  # (obstacle, its surfaces' grids) of the moving solids
+    for j, x, y, r, h, cone in obstacles_of(result):
+        if moving[j]:
+            grids.append((j, list(obstacle_grid(x, y, r, h, cone, sides=32))))
+            continue
         for X, Y, Z in obstacle_grid(x, y, r, h, cone, sides=32):
             ax.plot_surface(X, Y, Z, color=OBSTACLE_COLOR, alpha=0.6, linewidth=0, shade=True)
+    solids: list = []
     allp = pos.reshape(-1, 3)
     lo, hi = allp.min(axis=0), allp.max(axis=0)
-    for _, x, y, r, h, _ in obstacles_of(result):
+    for j, x, y, r, h, _ in obstacles_of(result):
+        if moving[j]:
+            continue  # (a moving solid may pass far away; the drones set the view)
         lo = np.minimum(lo, [x - r, y - r, 0.0])
         hi = np.maximum(hi, [x + r, y + r, h])
     lo[2] = min(lo[2], 0.0)
@@ -132,6 +144,16 @@ def animate_result(
     title = fig.suptitle("", color="#e6e9f0", fontsize=10)
 
     def draw(k: int) -> None:
+        while solids:
+            solids.pop().remove()
+        for j, grid in grids:
+            assert off is not None
+            dx, dy = off[k, j]
+            if abs(dx) >= FAR / 2:
+                continue
+            for X, Y, Z in grid:
+                solids.append(ax.plot_surface(X + dx, Y + dy, Z, color=OBSTACLE_COLOR, alpha=0.6,
+                                              linewidth=0, shade=True))  # fmt: skip
         p = pos[k]
         for art in lights:
             art._offsets3d = (p[:, 0], p[:, 1], p[:, 2])

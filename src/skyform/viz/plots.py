@@ -237,12 +237,27 @@ def _plot_top(ctx: _Context):
     aspect = (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-9)
     fig = agg_figure(figsize=(10, float(np.clip(9 * aspect + 1.4, 4.0, 10.0))))
     ax = fig.add_subplot()
+    obs = ctx.result.setup.obstacles
+    for j in np.nonzero(obs.moving)[0].tolist():  # a moving solid: its track, dashed
+        mo = obs.motions[j]
+        if mo is not None and mo.times.size > 1:
+            xy = mo.xy + np.array([obs.x[j], obs.y[j]])
+            ax.plot(xy[:, 0], xy[:, 1], ls="--", color="#4a5366", lw=1.2, zorder=1)
+            ax.annotate("", xy[-1], xy[-2], arrowprops={"arrowstyle": "->", "color": "#4a5366"})
+            ax.annotate(f"t = {mo.times[-1]:g} s", xy[-1], fontsize=7, color="#4a5366")
     for j, x, y, r, h, cone in obstacles_of(ctx.result):
         kind = getattr(cone, "kind", "cone" if cone else "cylinder")
+        label = kind
+        if obs.moving[j]:
+            mo = obs.motions[j]
+            t0 = f"{mo.times[0]:g}" if mo is not None and mo.times.size else "0"
+            label += f", moving (here at t = {t0} s)"
         if kind == "prism":  # its polygon, not its bounding circle
             ax.add_patch(Polygon(cone.shape.vertices, facecolor=OBSTACLE_COLOR, alpha=0.6,
                                  edgecolor="#4a5366", zorder=1))  # fmt: skip
-            ax.annotate(f"{j}: {kind}, h {h:g} m", (x, y + r), ha="center", va="bottom", fontsize=8)
+            ax.annotate(
+                f"{j}: {label}, h {h:g} m", (x, y + r), ha="center", va="bottom", fontsize=8
+            )
             continue
         ax.add_patch(
             Circle(
@@ -257,7 +272,7 @@ def _plot_top(ctx: _Context):
         )
         if cone:
             ax.plot([x], [y], marker="^", color="#4a5366", zorder=2)
-        ax.annotate(f"{j}: {kind}, h {h:g} m", (x, y + r), ha="center", va="bottom", fontsize=8)
+        ax.annotate(f"{j}: {label}, h {h:g} m", (x, y + r), ha="center", va="bottom", fontsize=8)
     ax.add_collection(
         LineCollection(
             [ctx.paths[:, i, :2] for i in range(ctx.paths.shape[1])],
