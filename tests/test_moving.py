@@ -342,3 +342,22 @@ def test_the_plans_own_verdict_sees_the_solid_on_the_plans_clock():
     m = result.metrics
     assert m["safe"] and m["worst_clearance"][1] == 0
     assert m["min_clearance_continuous_m"] <= m["min_obstacle_clearance_m"] + 1e-9
+
+
+def test_a_show_file_refuses_moving_obstacles(tmp_path):
+    import yaml
+
+    from cli_helpers import in_process
+
+    data = yaml.safe_load((MAST_FILE.parent / "show-hello.yaml").read_text())
+    data["obstacles"] = [{**MAST, "motion": {"path": [[0, 500, 500], [10, 510, 500]]}}]
+    f = tmp_path / "show.yaml"
+    f.write_text(yaml.safe_dump(data))
+    r = in_process("run", str(f), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and r.stdout == ""
+    (line,) = r.stderr.splitlines()
+    assert line == (
+        f"skyform: error: {f}: obstacles[0].motion: a show file's obstacles stand still: "
+        "motion and active are for scenario files"
+    )
+    assert not (tmp_path / "out").exists()
