@@ -20,6 +20,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from skyform.core.timed import TimedShow, scaled_progress
 from skyform.core.types import Progress
 from skyform.flight.metrics import FLIGHT_KEYS, flight_metrics
@@ -195,6 +197,9 @@ def time_plan(
         from skyform.show import time_show  # type: ignore[import-not-found]
 
         show = time_show(result, lim, rate_hz=rate_hz, progress=progress)
+    elif result.setup.obstacles.motions:
+        # moving solids: every drone flies iteration k at the planner's tau_k
+        return _time_on_clock(result, lim, rate_hz, timing)
     else:
         from skyform.flight.retime import time_grouped
 
@@ -214,6 +219,66 @@ def time_plan(
         from skyform.flight.firmware import firmware_start
 
         show = firmware_start(show, lim)
+    if timing.fit_tolerance_m is not None:
+        from skyform.flight.fit import fit_show
+
+        show = fit_show(show, timing.fit_tolerance_m, lim)
+    return show
+
+
+def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -> TimedShow:
+    """A plan against moving solids, timed on its clock (:mod:`skyform.flight.clocked`): the
+    plan's iteration 0 at the clock's tau_0 on the show's clock. After the takeoff (and the
+    firmware's start) the show part starts at some t_s <= tau_0 (the nominal clock's tau_0 is
+    an upper bound of the takeoff's length); the drones hover at their starts for tau_0 - t_s
+    first, so that iteration k is flown at tau_k."""
+    from skyform.apf.clock import extend, nominal_clock
+    from skyform.flight.clocked import SIGMAS_S, time_clocked
+    from skyform.flight.firmware import firmware_start
+    from skyform.flight.takeoff import with_takeoff_and_landing
+
+    clock = getattr(result, "clock", None)
+    if clock is None:
+        clock = nominal_clock(result.scenario, result.iterations)
+    clock = extend(clock, result.iterations)
+
+    def grounded(part: TimedShow) -> TimedShow:
+        if not timing.ground:
+            return part
+        return firmware_start(with_takeoff_and_landing(part, result, lim, rate_hz=rate_hz), lim)
+
+    hold = 0.0
+    if timing.ground:
+        full = grounded(time_clocked(result, clock, lim, rate_hz=rate_hz))
+        t_s = (full.segment("show") or (0.0, 0.0))[0]
+        pad = full.info["clock_start_in_show_s"]  # the show part's own hover before tau_0
+        hold = max(0.0, float(clock[0]) - t_s - pad)  # (the takeoff does not depend on it)
+    # the Gaussians in time, widest first: the first whose show passes the check (verify and
+    # fall back; none passes: the last, and the check says so)
+    candidates: list[np.ndarray | None] = [None]
+    if timing.shortcut:
+        # the plan's paths shortened by chords that keep the same frames (frame k at tau_k):
+        # they see the solids where they stand at t = 0, the check sees them move
+        from skyform.flight.elastic import relax
+        from skyform.flight.shortcut import shortcut
+
+        obs = result.setup.obstacles
+        args = (obs, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
+        short, _ = shortcut(result.trajectory, *args)
+        if timing.elastic:
+            short, _ = relax(short, *args)
+        candidates.insert(0, short)
+    found = False
+    for frames in candidates:
+        for sigma in SIGMAS_S:
+            show = grounded(time_clocked(result, clock, lim, rate_hz=rate_hz, hold=hold,
+                                         sigma_s=sigma, frames=frames))  # fmt: skip
+            if check_show(show, result.setup.obstacles, lim).safe:
+                found = True
+                break
+        if found:
+            break
+    show.info["clock_hold_s"] = round(hold, 6)
     if timing.fit_tolerance_m is not None:
         from skyform.flight.fit import fit_show
 
@@ -498,5 +563,9 @@ def plan_flight_metrics(
     memory than planning it (``skyform check`` measures it)."""
     if result.setup.starts.shape[0] > (MAX_DRONES if max_drones is None else max_drones):
         return dict.fromkeys(FLIGHT_KEYS)
-    show = time_grouped(result, limits, rate_hz=rate_hz, progress=progress)
+    if result.setup.obstacles.motions:  # moving solids: the show part on the plan's clock
+        lim = limits if limits is not None else result.scenario.limits
+        show = _time_on_clock(result, lim, rate_hz, replace(DEFAULT_TIMING, ground=False))
+    else:
+        show = time_grouped(result, limits, rate_hz=rate_hz, progress=progress)
     return flight_metrics(result, show, limits)
