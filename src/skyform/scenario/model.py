@@ -16,11 +16,13 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
 from pydantic_core import PydanticCustomError
 
+from skyform.core.downwash import squash, vertical_scale
 from skyform.core.formation import slot_offsets
 from skyform.core.params import FiniteFloat, Method, Params, not_bool
 from skyform.geometry.obstacles import (
@@ -163,6 +165,13 @@ class Limits(_Model):
     min_distance: FiniteFloat = Field(
         2.0, gt=0, le=1000, description="smallest drone-drone distance [m]"
     )
+    min_vertical_distance: FiniteFloat | None = Field(
+        None,
+        gt=0,
+        le=1000,
+        description="smallest drone-drone distance straight above or below (downwash) [m]; "
+        "default min_distance (a sphere); larger makes the separation an ellipsoid",
+    )
     min_clearance: FiniteFloat = Field(
         0.2,
         ge=0,
@@ -171,6 +180,24 @@ class Limits(_Model):
     )
     max_altitude: FiniteFloat = Field(150.0, gt=0, le=1e5, description="highest Z [m]")
     min_altitude: FiniteFloat = Field(0.0, ge=-1e5, le=1e5, description="the ground, Z [m]")
+
+    @field_validator("min_vertical_distance")
+    @classmethod
+    def _not_below_horizontal(cls, v, info: ValidationInfo):
+        md = info.data.get("min_distance")
+        if v is not None and md is not None and v < md:
+            raise PydanticCustomError(
+                "vertical_distance",
+                f"{v:g} m is below limits.min_distance = {md:g} m; the vertical distance must be "
+                "at least min_distance (equal: a sphere, larger: an ellipsoid)",
+            )
+        return v
+
+    @property
+    def vertical_scale(self) -> float:
+        """``s = min_distance / min_vertical_distance`` in (0, 1] (1: a sphere): the factor on
+        z that makes the separation ellipsoid a sphere (:mod:`skyform.core.downwash`)."""
+        return vertical_scale(self.min_distance, self.min_vertical_distance)
 
     @classmethod
     def from_scenario(cls, limits: Limits | None = None, **overrides) -> Limits:
@@ -408,10 +435,17 @@ def check_semantics(s: Scenario) -> None:
                 raise ScenarioError(f"{at} {_fmt(pts[i])} {why}", _f(where[i], what, s))
     # Goals before starts: a follower's start defaults to its slot, so two equal slots would
     # otherwise be reported as equal starts.
+    # the drone-drone limit is the ellipsoid of min_vertical_distance: a sphere test of the
+    # squashed points (skyform.core.downwash); the repulsion's rho_rep is a sphere's
+    sv = s.limits.vertical_scale
+    ell = "" if sv == 1.0 else " (with limits.min_vertical_distance, measured as an ellipsoid)"
     d, i, j = closest_pair(setup.goals)
+    de, ie, je = closest_pair(squash(setup.goals, sv))
     md = s.limits.min_distance
+    if de < md and md > p.rho_rep and not d < p.rho_rep:
+        d, i, j = de, ie, je
     for too_close, limit in (
-        (d < md and md > p.rho_rep, f"limits.min_distance = {md:g} m"),  # (else rho_rep's)
+        (d < md and md > p.rho_rep, f"limits.min_distance = {md:g} m{ell}"),  # (else rho_rep's)
         (
             d < p.rho_rep,
             f"params.rho_rep = {p.rho_rep:g} m: the repulsion would never let them arrive",
@@ -431,9 +465,12 @@ def check_semantics(s: Scenario) -> None:
             f"distinct starts",
             _f(where[j], "start", s),
         )
+    if sv != 1.0:
+        d, i, j = closest_pair(squash(setup.starts, sv))
     if d < md:  # (infeasible for the layer and the check)
         raise ScenarioError(
-            f"starts {d:.3g} m from {where[i]}'s start, closer than limits.min_distance = {md:g} m",
+            f"starts {d:.3g} m from {where[i]}'s start, closer than limits.min_distance = "
+            f"{md:g} m{ell}",
             _f(where[j], "start", s),
         )
 

@@ -64,6 +64,8 @@ files:
   tab-indent.yaml:              {field: null, reason: "line 2: not valid YAML"}
   alias-bomb.yaml:              {field: description, reason: "must be a valid string, got a list of 9"}
   deep-nesting.json:            {field: null, reason: "nested too deeply"}
+  vertical-below-min-distance.yaml: {field: limits.min_vertical_distance, reason: "1.5 m is below limits.min_distance = 2 m; the vertical distance must be at least min_distance"}
+  starts-stacked-under-downwash.yaml: {field: "drones[1].start", reason: "starts 1.5 m from drones[0]'s start, closer than limits.min_distance = 2 m (with limits.min_vertical_distance, measured as an ellipsoid)"}
   control-characters.yaml:      {field: '''evil\nkey\x1b[2J''', reason: 'unknown key ''evil\nkey\x1b[2J'''}
 generated:
   too-many-drones.yaml:         {field: drones, reason: "20001 drones is more than the limit of 20000"}

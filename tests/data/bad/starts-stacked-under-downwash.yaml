@@ -1,0 +1,4 @@
+limits: {min_distance: 2, min_vertical_distance: 4}
+drones:
+  - {start: [0, 0, 5], goal: [10, 0, 5]}
+  - {start: [0, 0, 8], goal: [10, 6, 8]}
