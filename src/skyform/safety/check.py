@@ -9,7 +9,11 @@ the samples, also what the ``.skyc`` export writes). Every check holds for the w
   accelerations on the piece), so the closest approach of the chord, minus that, is a lower bound
   and, plus that, an upper bound. Pieces where the bounds straddle the limit are cut in 8 and
   bounded again (up to 3 times). Candidate pairs come from a k-d tree of the pieces' midpoints
-  (``query_pairs`` at ``min_distance + 2 max radius``), never from an n x n matrix.
+  (``query_pairs`` at ``min_distance + 2 max radius``), never from an n x n matrix. With
+  ``limits.min_vertical_distance`` the distance is the downwash ellipsoid's: the same test on
+  the pieces with z squashed (:mod:`skyform.core.downwash`; the squash is linear and shrinks
+  accelerations, so every bound above holds). A violation the plain sphere would pass over its
+  whole interval (its lower bound there >= ``min_distance``) is called *vertical*.
 - **clearance** from every obstacle: the true 3D distance to the solid (:func:`obstacles.clearance`)
   is 1-Lipschitz, so on a chord of length ``L`` between clearances ``c_a, c_b`` it is at least
   ``(c_a + c_b - L) / 2``; minus the curve's deviation from the chord; refined like separation.
@@ -30,6 +34,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.core.timed import TimedShow, scaled_progress
 from skyform.core.types import Progress
 from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_to
@@ -89,9 +94,13 @@ class Violation:
     worst: float
     time: float
     obstacle: int | None = None
+    # separation with an ellipsoid (min_vertical_distance > min_distance): True when the pair
+    # is proven min_distance apart as a sphere over the whole interval, so only the vertical
+    # (downwash) limit is broken; None for a sphere and for the other checks
+    vertical: bool | None = None
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "check": self.check,
             "drones": list(self.drones),
             "start_s": round(self.start, 3),
@@ -100,6 +109,9 @@ class Violation:
             "time_s": round(self.time, 3),
             "obstacle": self.obstacle,
         }
+        if self.vertical is not None:
+            out["vertical"] = self.vertical
+        return out
 
     def line(self, unit: str = "") -> str:
         who = " and ".join(self.drones)
@@ -110,7 +122,8 @@ class Violation:
             else f"from t = {self.start:.2f} to {self.end:.2f} s"
         )
         worst = f"worst {self.worst:.3f} {unit} at t = {self.time:.2f} s"
-        return f"{self.check}: {who}{obs} {span}, {worst}"
+        tail = " (vertical: min_distance apart, too close above or below)" if self.vertical else ""
+        return f"{self.check}: {who}{obs} {span}, {worst}{tail}"
 
 
 @dataclass
@@ -284,11 +297,17 @@ def _candidate_pairs(mid, rad, thr, common_motion: bool) -> np.ndarray:
 
 
 def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
-                common_motion: bool = True):  # fmt: skip
+                common_motion: bool = True, vscale: float = 1.0):  # fmt: skip
     """Per piece and candidate pair, a lower bound of the distance (refined where undecided).
 
-    Returns arrays (i, j, seg, lower_bound, time_of_min) of every pair-piece whose bound is
-    below ``limit`` (violations), and the smallest bound found overall with its pair and time.
+    Returns arrays (i, j, seg, lower_bound, time_of_min, vertical) of every pair-piece whose
+    bound is below ``limit`` (violations), and the smallest bound found overall with its pair
+    and time.
+
+    ``vscale`` < 1 (:mod:`skyform.core.downwash`): the distance is the ellipsoid's, the sphere
+    distance of the pieces with z times ``vscale`` (the same cubic pieces, squashed; the
+    accelerations ``acc_max`` of the unsquashed curve bound theirs). A violating pair-piece is
+    ``vertical`` when the plain sphere distance's lower bound there is at least ``limit``.
 
     Candidates: a pair's chord bound is at least ``|mid_i - mid_j| - |d_i - d_j| / 2 - e_i - e_j``
     (``mid`` the chord's midpoint, ``d`` its displacement, ``e`` the curve's deviation from it),
@@ -305,6 +324,8 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
     for s in range(pc.segs):
         pa, pb, va, vb, h = pc.chunk(s, s + 1)
         pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
+        true = (pa, pb, va, vb)
+        pa, pb, va, vb = (squash(x, vscale) for x in true)
         e = hh * hh / 8.0 * acc_max[s]  # (n,) deviation of each drone from its chord
         mid = 0.5 * (pa + pb)
         d = pb - pa
@@ -331,9 +352,12 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
                 best = (float(lb[m]), int(i[m]), int(j[m]), float(pc.time(s, u[m])))
             bad = lb < limit
             if bad.any():
-                rows.append(
-                    (i[bad], j[bad], np.full(int(bad.sum()), s), lb[bad], pc.time(s, u[bad]))
-                )
+                ib, jb = i[bad], j[bad]
+                if vscale == 1.0:
+                    vert = np.zeros(ib.size, dtype=bool)
+                else:  # the sphere's bound of the same pair-pieces (unsquashed)
+                    vert = _refine_pairs(*true, hh, acc_max[s], ib, jb, limit)[0] >= limit
+                rows.append((ib, jb, np.full(ib.size, s), lb[bad], pc.time(s, u[bad]), vert))
         if progress is not None and s % 20 == 0:
             progress(s, pc.segs)
     return rows, best
@@ -461,13 +485,17 @@ def _sample_clearance(points: np.ndarray, obs: ObstacleArrays, near: float) -> n
 # --- grouping into intervals --------------------------------------------------------------
 
 
-def _group(check, keys, seg, worst, when, pc: _Pieces, names, kind, obstacle_col=None):
+def _group(check, keys, seg, worst, when, pc: _Pieces, names, kind, obstacle_col=None,
+           flag=None):  # fmt: skip
     """Merge rows (keys..., piece) of consecutive pieces into intervals; one Violation each,
-    sorted by start time. ``keys`` is (N, q) ints (drone indices, then maybe an obstacle)."""
+    sorted by start time. ``keys`` is (N, q) ints (drone indices, then maybe an obstacle).
+    ``flag`` (N,) bool, optional: an interval is ``vertical`` when every row of it is."""
     if seg.size == 0:
         return []
     order = np.lexsort((seg, *keys.T[::-1]))
     keys, seg, worst, when = keys[order], seg[order], worst[order], when[order]
+    if flag is not None:
+        flag = flag[order]
     new = np.ones(seg.size, dtype=bool)
     new[1:] = (keys[1:] != keys[:-1]).any(axis=1) | (seg[1:] != seg[:-1] + 1)
     gid = np.cumsum(new) - 1
@@ -491,6 +519,7 @@ def _group(check, keys, seg, worst, when, pc: _Pieces, names, kind, obstacle_col
                 worst=float(worst[r]),
                 time=float(when[r]),
                 obstacle=int(keys[s0, -1]) if obstacle_col is not None else None,
+                vertical=None if flag is None else bool(flag[s0 : s1 + 1].all()),
             )
         )
     return out
@@ -600,27 +629,37 @@ def check_show(
             if bad.any():
                 rr, cc, oo = np.nonzero(bad)
                 cl_rows.append((cc, oo, rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo])))
+    vs = lim.vertical_scale
     pair_rows, pair_best = _separation(
-        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100), common_motion
+        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100), common_motion, vs
     )
 
     checks: list[Check] = []
     violations: list[Violation] = []
-    # separation
+    # separation (with min_vertical_distance: the ellipsoid's distance, docs/method.md)
+    ell = "" if vs == 1.0 else f"ellipsoid, {lim.min_vertical_distance:g} m above or below"
     if pair_rows:
-        i, j, sg, val, tm = (np.concatenate(c) for c in zip(*pair_rows, strict=True))
-        v = _group("separation", np.stack([i, j], axis=1), sg, val, tm, pc, names, "min")
+        i, j, sg, val, tm, vt = (np.concatenate(c) for c in zip(*pair_rows, strict=True))
+        v = _group("separation", np.stack([i, j], axis=1), sg, val, tm, pc, names, "min",
+                   flag=None if vs == 1.0 else vt)  # fmt: skip
     else:
         v = []
     violations += v
     if pair_best[1] >= 0 and pair_best[0] <= REPORT_FACTOR * lim.min_distance:
+        note = ell
+        if v:
+            worst_v = min(v, key=lambda x: x.worst)
+            if worst_v.vertical:
+                note = "vertical; " + ell
         checks.append(
             Check("separation", not v, pair_best[0], lim.min_distance, "m", "min",
-                  (names[pair_best[1]], names[pair_best[2]]), pair_best[3], None, len(v))
+                  (names[pair_best[1]], names[pair_best[2]]), pair_best[3], None, len(v),
+                  note)
         )  # fmt: skip
     else:
         far = REPORT_FACTOR * lim.min_distance
         note = "one drone" if n < 2 else f"no pair ever closer than {far:g} m"
+        note += f" ({ell})" if ell else ""
         checks.append(Check("separation", True, None, lim.min_distance, "m", "min", note=note))
     # clearance
     if cl_rows:

@@ -1,0 +1,133 @@
+"""Downwash-aware separation: ``limits.min_vertical_distance`` makes the drone-drone limit an
+ellipsoid, ``sqrt(dx^2 + dy^2 + (dz d / v)^2) >= d``; every stage that keeps separation keeps it,
+``check`` judges it in continuous time and names a violation that only the vertical limit breaks.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from flight_helpers import constant_velocity_show
+from skyform.core.downwash import ellipsoid_distance, squash, vertical_scale
+from skyform.core.timed import TimedShow
+from skyform.safety.check import check_show
+from skyform.scenario.model import Limits
+
+ELL = Limits(min_distance=2.0, min_vertical_distance=4.0)
+
+
+def _sep(report):
+    return next(c for c in report.checks if c.name == "separation")
+
+
+def test_the_ellipsoid_distance_by_hand():
+    s = vertical_scale(2.0, 4.0)
+    assert s == 0.5
+    # (3, 0, 0): 3; (0, 0, 3): 1.5; (1, 2, 4): sqrt(1 + 4 + 4) = 3
+    rel = np.array([[3.0, 0, 0], [0, 0, 3.0], [1.0, 2.0, 4.0], [0, 0, -4.0]])
+    assert ellipsoid_distance(rel, s).tolist() == [3.0, 1.5, 3.0, 2.0]
+    # the squash makes it the sphere's distance
+    assert np.linalg.norm(squash(rel, s), axis=1).tolist() == [3.0, 1.5, 3.0, 2.0]
+    assert vertical_scale(2.0, None) == 1.0 and vertical_scale(2.0, 2.0) == 1.0
+    same = np.ones((2, 3))
+    assert squash(same, 1.0) is same  # a sphere: nothing is copied, nothing changes
+    assert ELL.vertical_scale == 0.5 and Limits().vertical_scale == 1.0
+
+
+def test_below_the_horizontal_distance_is_refused():
+    with pytest.raises(ValueError, match="below limits.min_distance = 2 m"):
+        Limits(min_distance=2.0, min_vertical_distance=1.0)
+    assert Limits(min_distance=2.0, min_vertical_distance=2.0).vertical_scale == 1.0
+
+
+def _stacked_show(gap: float) -> TimedShow:
+    # two drones fly east together, one gap metres straight above the other
+    t = np.arange(0, 5.25, 0.25)
+    return constant_velocity_show([[0, 0, 10], [0, 0, 10 + gap]], [[2, 0, 0], [2, 0, 0]], t,
+                                  ["low", "high"])  # fmt: skip
+
+
+def test_a_stacked_pair_fails_the_ellipsoid_and_is_called_vertical():
+    show = _stacked_show(3.0)
+    assert check_show(show, None, Limits(min_distance=2.0)).safe  # a sphere: 3 m >= 2 m
+    rep = check_show(show, None, ELL)
+    assert not rep.safe and [c.name for c in rep.failed()] == ["separation"]
+    (v,) = rep.pairs
+    assert v.drones == ("low", "high") and v.vertical is True
+    assert v.worst == pytest.approx(1.5, abs=1e-9)  # 3 m x 2 / 4
+    assert (v.start, v.end) == (0.0, 5.0)
+    c = _sep(rep)
+    assert c.worst == pytest.approx(1.5, abs=1e-9) and c.note.startswith("vertical")
+    text = "\n".join(rep.summary_lines())
+    assert "low and high" in text and "vertical" in text
+    js = json.loads(json.dumps(rep.to_dict()))
+    assert js["violations"][0]["vertical"] is True
+    assert js["limits"]["min_vertical_distance"] == 4.0
+
+
+def test_a_pair_too_close_sideways_is_not_called_vertical():
+    # 1.5 m apart side by side: too close for the sphere as well
+    t = np.arange(0, 2.25, 0.25)
+    show = constant_velocity_show([[0, 0, 10], [0, 1.5, 10]], [[1, 0, 0], [1, 0, 0]], t)
+    (v,) = check_show(show, None, ELL).pairs
+    assert v.vertical is False and v.worst == pytest.approx(1.5, abs=1e-9)
+    # the default (a sphere) says nothing about vertical, in its text or its JSON
+    (w,) = check_show(show, None, Limits()).pairs
+    assert w.vertical is None and "vertical" not in w.to_dict()
+
+
+def test_four_metres_above_passes_the_ellipsoid():
+    assert check_show(_stacked_show(4.0), None, ELL).safe
+    assert _sep(check_show(_stacked_show(4.0), None, ELL)).worst == pytest.approx(2.0, abs=1e-9)
+
+
+def _crossing_show(seed: int) -> TimedShow:
+    """Eight drones on random smooth paths through a 12 m cube, many passing over each other."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 12.0, 25)
+    knots = rng.uniform([0, 0, 5], [12, 12, 17], size=(5, 8, 3))
+    pos = CubicSpline(np.linspace(0, 12, 5), knots, axis=0)(t)
+    return TimedShow(t, pos, tuple(f"d{i}" for i in range(8)), ("#ffffff",) * 8, 12.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_check_agrees_with_a_dense_evaluation_of_the_ellipsoid(seed):
+    show = _crossing_show(seed)
+    # the flown curve evaluated independently: the clamped C2 spline through the samples
+    tt = np.linspace(0.0, 12.0, 24001)
+    dense = CubicSpline(show.times, show.positions, axis=0, bc_type="clamped")(tt)
+    i, j = np.triu_indices(8, 1)
+    rel = dense[:, i] - dense[:, j]
+    ell = ellipsoid_distance(rel, 0.5).min()
+    lim = Limits(min_distance=6.0, min_vertical_distance=12.0, max_speed_xy=100,
+                 max_speed_z=100, max_acceleration=1000)  # fmt: skip
+    rep = check_show(show, None, lim)
+    c = _sep(rep)
+    assert c.worst is not None
+    # a vertical violation: the pair keeps the sphere over its whole interval, densely sampled
+    names = list(show.names)
+    assert any(v.vertical for v in rep.pairs) or seed == 1
+    for v in rep.pairs:
+        a, b = names.index(v.drones[0]), names.index(v.drones[1])
+        inside = (tt >= v.start) & (tt <= v.end)
+        d_true = np.linalg.norm(dense[inside, a] - dense[inside, b], axis=1).min()
+        d_ell = ellipsoid_distance(dense[inside, a] - dense[inside, b], 0.5).min()
+        assert d_ell < 6.0 + 1e-9  # it is a violation
+        if v.vertical:
+            assert d_true >= 6.0 - 1e-9
+    # a lower bound of the flown minimum ...
+    assert c.worst <= ell + 1e-9
+    # ... within its stated slack: 2 h^2 / 8 (|a_i| + |a_j|) on an unrefined piece (h = 0.5 s),
+    # plus what the dense sampling can miss (relative speed x half its step)
+    acc = np.abs(CubicSpline(show.times, show.positions, axis=0, bc_type="clamped")(tt, 2))
+    amax = 2 * np.linalg.norm(acc, axis=2).max()
+    vrel = 2 * np.linalg.norm(
+        CubicSpline(show.times, show.positions, axis=0, bc_type="clamped")(tt, 1), axis=2
+    ).max()
+    assert ell - c.worst <= 2 * 0.5**2 / 8 * amax + vrel * (tt[1] - tt[0]) / 2
+    # the sphere's minimum is larger or equal, and the check's sphere value bounds it the same way
+    sph = np.linalg.norm(rel, axis=2).min()
+    cs = _sep(check_show(show, None, lim.with_overrides(min_vertical_distance=6.0)))
+    assert ell <= sph + 1e-12 and cs.worst <= sph + 1e-9
