@@ -131,3 +131,29 @@ def test_check_agrees_with_a_dense_evaluation_of_the_ellipsoid(seed):
     sph = np.linalg.norm(rel, axis=2).min()
     cs = _sep(check_show(show, None, lim.with_overrides(min_vertical_distance=6.0)))
     assert ell <= sph + 1e-12 and cs.worst <= sph + 1e-9
+
+
+def test_the_layer_keeps_the_ellipsoid_over_every_step():
+    from skyform.core.curve import closest_approach
+    from skyform.geometry.obstacles import ObstacleArrays
+    from skyform.safety.layer import constrain
+
+    rng = np.random.default_rng(4)
+    # a column of drones 4.2 m apart vertically (2.1 m squashed) and a row beside it, each
+    # desiring a random step of up to 3 m: many would close in vertically
+    col = np.array([[0.0, 0.0, 5 + 4.2 * k] for k in range(6)])
+    row = np.array([[2.3 * k + 2.3, 0.0, 5.0] for k in range(6)])
+    P = np.vstack([col, row])
+    Q = P + rng.uniform(-3, 3, P.shape)
+    Q[:, 2] = np.maximum(Q[:, 2], 1.0)
+    obs = ObstacleArrays.of([])
+    out, changed = constrain(P, Q, obs, 2.0, 0.2, anticipate=False, vertical_scale=0.5)
+    assert changed > 0
+    i, j = np.triu_indices(P.shape[0], 1)
+    sq0, sq1 = squash(P, 0.5), squash(out, 0.5)
+    ell = closest_approach(sq0[i] - sq0[j], sq1[i] - sq1[j])
+    assert ell.min() >= 2.0 - 1e-9
+    # the sphere layer lets some pair come closer than that ellipsoid: the test has teeth
+    sph, _ = constrain(P, Q, obs, 2.0, 0.2, anticipate=False)
+    s1 = squash(sph, 0.5)
+    assert closest_approach(sq0[i] - sq0[j], s1[i] - s1[j]).min() < 2.0

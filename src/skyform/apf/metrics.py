@@ -226,7 +226,7 @@ def _safety_metrics(result) -> dict:
     from skyform.safety.verdict import plan_safety
 
     lim = result.scenario.limits
-    out = plan_safety(result, lim.min_distance, lim.min_clearance)
+    out = plan_safety(result, lim.min_distance, lim.min_clearance, lim.vertical_scale)
     out["safety_interventions"] = int(getattr(result, "safety_interventions", 0))
     out["safety_deflections"] = int(getattr(result, "safety_deflections", 0))
     out["safety_held"] = int(getattr(result, "safety_held", 0))

@@ -127,10 +127,11 @@ class Planner:
         # paper_only; it runs at the motion filter hook, between propose and commit
         self.layer: LayerState | None = None
         lim = scenario.limits
-        lprm = np.zeros(3)
+        lprm = np.zeros(4)
+        lprm[3] = lim.vertical_scale
         if prm.safety and not prm.paper_only:
             self.layer = LayerState(n)
-            lprm[:] = (1.0, lim.min_distance + PLAN_MARGIN, lim.min_clearance + PLAN_MARGIN)
+            lprm[:3] = (1.0, lim.min_distance + PLAN_MARGIN, lim.min_clearance + PLAN_MARGIN)
         st = self.layer if self.layer is not None else LayerState(n)
         cap = 64 * n if self.layer is not None else 0
         self._lay = (lprm, st.held, st.counters, *separation.verlet_cache(n, cap))
@@ -170,7 +171,7 @@ class Planner:
         q, _ = separation.constrain(
             self._P0, self.p, self.obs, lim.min_distance + PLAN_MARGIN,
             lim.min_clearance + PLAN_MARGIN, self.layer, targets=self.goals,
-            turns=self._is_leader,
+            turns=self._is_leader, vertical_scale=lim.vertical_scale,
         )  # fmt: skip
         self.p[:] = q
 

@@ -199,7 +199,8 @@ def no_filter(P0, P):
 @njit
 def motion_filter(P0, P, G, geo, grid, scr, rmax, lay, is_leader):
     """The motion filter hook: with ``lay = (lprm, held, counters, *verlet)``, ``lprm`` =
-    [on, D, C] (the limits with the planning margin), the safety layer
+    [on, D, C, sz] (the limits with the planning margin, the downwash ellipsoid's vertical
+    scale), the safety layer
     (:func:`skyform.safety.layer.filter_step`, the desired steps as the intent, the current goals
     ``G`` cutting the anticipation's horizon, held-back turns)
     replaces the desired P(t + 1) in ``P`` by safe next positions, its constraint pairs from the
@@ -209,7 +210,7 @@ def motion_filter(P0, P, G, geo, grid, scr, rmax, lay, is_leader):
         oi, of, poly = geo
         filter_step(P0, P, G, False, True, lprm[1], lprm[2], oi, of, poly, True, True, held,
                     counters, grid, scr[0], scr[1], rmax, aref, abi, abk, ameta,
-                    is_leader)  # fmt: skip
+                    is_leader, lprm[3])  # fmt: skip
     else:
         no_filter(P0, P)
 

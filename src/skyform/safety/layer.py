@@ -176,9 +176,11 @@ def _deflect(P, Q, V, pi, pk, radius, max_angle, closing_min, hz, miss_max, extr
 
 
 @njit
-def _constrain_kernel(P, Q, G, pi, pk, D, C, oi, of, poly, sweeps, out):
+def _constrain_kernel(P, Q, G, pi, pk, D, C, oi, of, poly, sweeps, out, sz):
     """Constraints, projection and exact line search (see the module's docstring). Returns the
-    number of drones whose step was changed."""
+    number of drones whose step was changed. ``sz`` (0, 1]: the pair half-spaces are the
+    buffered Voronoi half-spaces of the positions with z times ``sz`` (the downwash ellipsoid,
+    :mod:`skyform.core.downwash`), written back as unit half-spaces of the true positions."""
     n = P.shape[0]
     m = oi.shape[0]
     # longest step, for the obstacle candidates
@@ -225,9 +227,10 @@ def _constrain_kernel(P, Q, G, pi, pk, D, C, oi, of, poly, sweeps, out):
     half = 0.5 * D + BUFFER
     for e in range(pi.shape[0]):
         i, k = pi[e], pk[e]
+        # in the squashed space (z' = sz z): n' . (x' - m') >= D / 2, the unit normal n'
         ex = P[i, 0] - P[k, 0]
         ey = P[i, 1] - P[k, 1]
-        ez = P[i, 2] - P[k, 2]
+        ez = (P[i, 2] - P[k, 2]) * sz
         L = math.sqrt(ex * ex + ey * ey + ez * ez)
         if L > 0.0:
             ex, ey, ez = ex / L, ey / L, ez / L
@@ -235,15 +238,22 @@ def _constrain_kernel(P, Q, G, pi, pk, D, C, oi, of, poly, sweeps, out):
             ex, ey, ez = 1.0, 0.0, 0.0
         mx = 0.5 * (P[i, 0] + P[k, 0])
         my = 0.5 * (P[i, 1] + P[k, 1])
-        mz = 0.5 * (P[i, 2] + P[k, 2])
+        mz = 0.5 * (P[i, 2] + P[k, 2]) * sz
         nm = ex * mx + ey * my + ez * mz
+        # as a half-space of x: (ex, ey, sz ez) . x >= nm + D / 2, divided by that normal's
+        # length (1 for a sphere) so that every row is a unit half-space (Dykstra's step)
+        ez = ez * sz
+        w = 1.0
+        if sz != 1.0:
+            w = 1.0 / math.sqrt(ex * ex + ey * ey + ez * ez)
+        ex, ey, ez = ex * w, ey * w, ez * w
         f = fill[i]
         A[f, 0], A[f, 1], A[f, 2] = ex, ey, ez
-        B[f] = nm + half
+        B[f] = (nm + half) * w
         fill[i] += 1
         f = fill[k]
         A[f, 0], A[f, 1], A[f, 2] = -ex, -ey, -ez
-        B[f] = -nm + half
+        B[f] = (-nm + half) * w
         fill[k] += 1
     for i in range(n):
         for j in range(m):
@@ -665,7 +675,7 @@ def _pairs_near(P, radius, grid, kk, dd):
 
 @njit
 def filter_step(P0, P, G, use_goals, use_targets, D, C, oi, of, poly, anticipate, use_held, held,
-                counters, grid, kk, dd, rmax, aref, abi, abk, ameta, turns):  # fmt: skip
+                counters, grid, kk, dd, rmax, aref, abi, abk, ameta, turns, sz):  # fmt: skip
     """The safety layer at the planner's motion filter hook (compiled; :func:`constrain` is its
     array interface). ``P0`` (n, 3) the positions now, feasible; ``P`` the desired next
     positions, replaced in place by safe ones; ``G`` each drone's current goal (the intent of
@@ -676,6 +686,9 @@ def filter_step(P0, P, G, use_goals, use_targets, D, C, oi, of, poly, anticipate
     valid for pairs within ``rmax`` at ``P0`` (``kk``, ``dd`` (n,) scratch); the constraint pairs
     come from them when their radius is within ``rmax``, else from a grid of their own.
     ``aref, abi, abk, ameta``: the Verlet list of the anticipation (:func:`_verlet_pairs`).
+    ``sz`` (0, 1]: the vertical scale of the downwash ellipsoid (1: a sphere); the pairs are
+    kept ``D`` apart in the space squashed by it, and searched out to ``1 / sz`` times the
+    sphere's radius (a squashed distance is at least ``sz`` times the true one).
     Returns the number of drones whose step the constraints changed."""
     n = P.shape[0]
     if n == 0:
@@ -725,12 +738,12 @@ def filter_step(P0, P, G, use_goals, use_targets, D, C, oi, of, poly, anticipate
                                  hz, MISS, extra, MAX_TURN, Q)  # fmt: skip
     pi = np.empty(0, np.int64)
     pk = np.empty(0, np.int64)
-    radius = D + 2.0 * step + 2 * BUFFER
+    radius = (D + 2.0 * step + 2 * BUFFER) / sz
     if n >= 2 and radius <= rmax:
         pi, pk = _pairs_near(P0, radius, grid, kk, dd)
     elif n >= 2:
         pi, pk = _pairs_within(P0, radius)
-    changed = _constrain_kernel(P0, Q, G, pi, pk, D, C, oi, of, poly, DYKSTRA_SWEEPS, P)
+    changed = _constrain_kernel(P0, Q, G, pi, pk, D, C, oi, of, poly, DYKSTRA_SWEEPS, P, sz)
     counters[0] += changed
     counters[1] += deflected
     if use_held and anticipate:
@@ -770,6 +783,7 @@ def constrain(
     goals: np.ndarray | None = None,
     targets: np.ndarray | None = None,
     turns: np.ndarray | None = None,
+    vertical_scale: float = 1.0,
 ) -> tuple[np.ndarray, int]:
     """Next positions ``Q'`` (n, 3) and the number of drones the constraints changed: the array
     interface of :func:`filter_step`, the function the planner's compiled step runs.
@@ -792,6 +806,8 @@ def constrain(
         stops there). With ``goals`` and no ``targets``, ``goals`` serve for both.
     turns : (n,) bool, the drones that take part in the anticipation (default all; the planner
         passes its leaders and independent drones: a formation's followers chase their slots).
+    vertical_scale : ``min_distance / min_vertical_distance`` (``Limits.vertical_scale``): the
+        pairs keep the downwash ellipsoid (default 1: a sphere).
     """
     P = np.ascontiguousarray(P, dtype=np.float64)
     out = np.array(Q, dtype=np.float64, order="C", copy=True)
@@ -812,6 +828,6 @@ def constrain(
         P, out, G, goals is not None, tg is not None, float(min_distance), float(min_clearance),
         *o.table,
         bool(anticipate), use_held, held, counters, grid, np.empty(n, np.int64), np.empty(n),
-        -1.0, *verlet_cache(0), tr,
+        -1.0, *verlet_cache(0), tr, float(vertical_scale),
     )  # fmt: skip
     return out, int(changed)

@@ -8,24 +8,26 @@ import math
 import numpy as np
 from scipy.spatial import KDTree
 
+from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_normal_one
 
 
 # --- continuous-time measurements --------------------------------------------------------------
 @njit
-def _closest_linear(traj, t0, t1, ci, ck, best, bi, bk, bt):
+def _closest_linear(traj, t0, t1, ci, ck, best, bi, bk, bt, sz):
     """Closest approach of drones ci[e], ck[e] moving linearly between consecutive frames
-    t0..t1 (segments t0 -> t0+1, ..., t1-1 -> t1); updates best (1,) and its pair/frame."""
+    t0..t1 (segments t0 -> t0+1, ..., t1-1 -> t1), with z times ``sz`` (the downwash
+    ellipsoid's squash, 1 for a sphere); updates best (1,) and its pair/frame."""
     for t in range(t0, t1):
         for e in range(ci.shape[0]):
             i, k = ci[e], ck[e]
             r0x = traj[t, i, 0] - traj[t, k, 0]
             r0y = traj[t, i, 1] - traj[t, k, 1]
-            r0z = traj[t, i, 2] - traj[t, k, 2]
+            r0z = (traj[t, i, 2] - traj[t, k, 2]) * sz
             vx = (traj[t + 1, i, 0] - traj[t + 1, k, 0]) - r0x
             vy = (traj[t + 1, i, 1] - traj[t + 1, k, 1]) - r0y
-            vz = (traj[t + 1, i, 2] - traj[t + 1, k, 2]) - r0z
+            vz = (traj[t + 1, i, 2] - traj[t + 1, k, 2]) * sz - r0z
             v2 = vx * vx + vy * vy + vz * vz
             u = 0.0
             if v2 > 0.0:
@@ -38,10 +40,14 @@ def _closest_linear(traj, t0, t1, ci, ck, best, bi, bk, bt):
                 bi[0], bk[0], bt[0] = i, k, t
 
 
-def min_separation_continuous(traj: np.ndarray, window: int = 16) -> tuple[float, int, int, int]:
+def min_separation_continuous(
+    traj: np.ndarray, window: int = 16, vscale: float = 1.0
+) -> tuple[float, int, int, int]:
     """Exact smallest distance between two drones over a plan flown as straight segments between
     consecutive frames (all drones together), and where: ``(distance, i, k, frame)``, the frame
-    the segment starts at. ``(inf, -1, -1, -1)`` for fewer than two drones.
+    the segment starts at. ``(inf, -1, -1, -1)`` for fewer than two drones. ``vscale`` < 1: the
+    downwash ellipsoid's distance (z times ``vscale``, :mod:`skyform.core.downwash`; the squash
+    maps straight segments to straight segments, so the closest approach stays exact).
 
     Pairs from a k-d tree per window of frames: a pair closer than the best so far ``U``
     anywhere in a window was within ``U + 2 D`` at its first frame (``D`` the largest
@@ -51,7 +57,8 @@ def min_separation_continuous(traj: np.ndarray, window: int = 16) -> tuple[float
     f, n = traj.shape[0], traj.shape[1]
     if n < 2:
         return math.inf, -1, -1, -1
-    dd, ii = KDTree(traj[0]).query(traj[0], k=2)
+    first = squash(traj[0], vscale)
+    dd, ii = KDTree(first).query(first, k=2)
     best = np.array([float(dd[:, 1].min())])
     bi, bk, bt = np.array([-1]), np.array([-1]), np.array([-1])
     j = int(np.argmin(dd[:, 1]))
@@ -62,12 +69,13 @@ def min_separation_continuous(traj: np.ndarray, window: int = 16) -> tuple[float
         b = min(a + window, f - 1)
         disp = traj[a : b + 1] - traj[a]
         dmax = float(np.sqrt(np.max(np.einsum("tij,tij->ti", disp, disp))))
-        pr = KDTree(traj[a]).query_pairs(best[0] + 2 * dmax, output_type="ndarray")
+        # (a squashed displacement is no longer than dmax: the radius still covers every pair)
+        pr = KDTree(squash(traj[a], vscale)).query_pairs(best[0] + 2 * dmax, output_type="ndarray")
         pr = pr.reshape(-1, 2)
         if pr.shape[0]:
             ci = pr[:, 0].astype(np.int64)
             ck = pr[:, 1].astype(np.int64)
-            _closest_linear(traj, a, b, ci, ck, best, bi, bk, bt)
+            _closest_linear(traj, a, b, ci, ck, best, bi, bk, bt, float(vscale))
     return float(best[0]), int(bi[0]), int(bk[0]), int(bt[0])
 
 
@@ -147,12 +155,15 @@ def min_clearance_continuous(
     return float(best[0]), int(bi[0]), int(bj[0]), int(bt[0])
 
 
-def plan_safety(result, min_distance: float, min_clearance: float) -> dict:
+def plan_safety(
+    result, min_distance: float, min_clearance: float, vertical_scale: float = 1.0
+) -> dict:
     """The plan's verdict, flown as straight segments between iterations: ``safe``, the closest
-    pair and clearance in continuous time, and where the worst are."""
+    pair (the downwash ellipsoid's distance with ``vertical_scale`` < 1) and clearance in
+    continuous time, and where the worst are."""
     traj = result.trajectory
     names = result.setup.names
-    d, i, k, t = min_separation_continuous(traj)
+    d, i, k, t = min_separation_continuous(traj, vscale=vertical_scale)
     c, ci, cj, ct = min_clearance_continuous(traj, result.setup.obstacles, floor=min_clearance)
     ground = float(traj[..., 2].min()) if traj.size else 0.0
     safe = (d >= min_distance - 1e-9) and (c >= min_clearance - 1e-9) and ground >= -1e-12
