@@ -37,6 +37,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.geometry.obstacles import ObstacleArrays, clearance
 
 BLOCK = 8  # frames per k-d tree
@@ -52,8 +53,12 @@ def corridor_radii(
     max_altitude: float = math.inf,
     r_max: float = 2.0,
     margin: float = 0.1,
+    vertical_scale: float = 1.0,
 ) -> np.ndarray:
-    """(F, n) corridor radius of every drone at every frame [m] (module docstring)."""
+    """(F, n) corridor radius of every drone at every frame [m] (module docstring). With
+    ``vertical_scale`` < 1 the pair margins are the downwash ellipsoid's (z squashed,
+    :mod:`skyform.core.downwash`): a ball of radius r squashed lies in a ball of radius r, so
+    the same radii argument holds in the squashed space."""
     frames, n, _ = raw.shape
     r = np.full((frames, n), float(r_max))
     r[0] = r[-1] = 0.0
@@ -94,6 +99,7 @@ def corridor_radii(
             r[f0 + 1 : f1] = np.minimum(r[f0 + 1 : f1], sl)
     # pairs
     if n >= 2:
+        raw = squash(raw, vertical_scale)  # (the pairs only: solids and heights are done)
         reach = min_distance + margin + 2.0 * r_max
         for f0 in range(0, segs, BLOCK):
             f1 = min(segs, f0 + BLOCK)  # segments f0 .. f1 - 1, frames f0 .. f1

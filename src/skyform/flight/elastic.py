@@ -46,6 +46,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.geometry.obstacles import ObstacleArrays, clearance_normal_one
 
@@ -68,11 +69,13 @@ REPAIR_ITERATIONS = 100
 @njit
 def _relax(
     q, fixed, iters, lam, passes, D, Dc, C, zlo, zhi, smax, oi, of, poly, pairs, ptr, blk,
-    lead, off, hold_from, pull,
+    lead, off, hold_from, pull, sz,
 ):  # fmt: skip
     """``iters`` iterations in place on q (F, n, 3); drones with ``fixed`` do not move; from
     frame ``hold_from`` on a follower (``lead[i] >= 0``) is also pulled ``pull`` of the way to
-    its slot (its leader's position plus ``off[i]``)."""
+    its slot (its leader's position plus ``off[i]``). Pair distances are the downwash
+    ellipsoid's (z times ``sz``, 1: a sphere); a push by ``s`` times the relative position in the
+    squashed space is ``s`` times the true relative position, so the push is written once."""
     F, n, _ = q.shape
     m = oi.shape[0]
     nb = ptr.shape[0] - 1
@@ -107,7 +110,8 @@ def _relax(
                         dx = q[k, i, 0] - q[k, j, 0]
                         dy = q[k, i, 1] - q[k, j, 1]
                         dz = q[k, i, 2] - q[k, j, 2]
-                        d2 = dx * dx + dy * dy + dz * dz
+                        dzs = dz * sz
+                        d2 = dx * dx + dy * dy + dzs * dzs
                         if d2 >= Dc * Dc:
                             continue
                         # the relative motion over the two adjacent segments raises the target:
@@ -118,6 +122,7 @@ def _relax(
                             ex = (q[kk + 1, i, 0] - q[kk, i, 0]) - (q[kk + 1, j, 0] - q[kk, j, 0])
                             ey = (q[kk + 1, i, 1] - q[kk, i, 1]) - (q[kk + 1, j, 1] - q[kk, j, 1])
                             ez = (q[kk + 1, i, 2] - q[kk, i, 2]) - (q[kk + 1, j, 2] - q[kk, j, 2])
+                            ez = ez * sz
                             dl = max(dl, ex * ex + ey * ey + ez * ez)
                         dk = math.sqrt(D * D + 0.25 * dl)
                         if d2 >= dk * dk:
@@ -292,14 +297,16 @@ def piece_bounds(q: np.ndarray, obstacles, reach: float) -> np.ndarray:
 class Requirements:
     """What :func:`violations` asks of a result, taken from the frames it started from."""
 
-    def __init__(self, ref, obstacles, min_distance, min_clearance, zlo, zhi, margin=MARGIN):
+    def __init__(self, ref, obstacles, min_distance, min_clearance, zlo, zhi, margin=MARGIN,
+                 vertical_scale=1.0):  # fmt: skip
         self.thr = min_distance + margin
+        self.sz = vertical_scale  # pairs: the downwash ellipsoid's distance (core.downwash)
         self.thr_c = min_clearance + margin
         self.obstacles = obstacles
         z = ref[..., 2]  # (F, n): a drone's own frames never fail its height bounds
         self.zlo = np.minimum(zlo, z.min(axis=0)) if z.size else np.zeros(0)
         self.zhi = np.maximum(zhi, z.max(axis=0)) if z.size else np.zeros(0)
-        self.keys, self.mins = pair_minima(ref, self.thr)
+        self.keys, self.mins = pair_minima(squash(ref, vertical_scale), self.thr)
         bounds = piece_bounds(ref, obstacles, self.thr_c + 1.0)
         self.clear = np.minimum(self.thr_c, bounds.min(axis=0)) if bounds.size else None
         self.step_max = float(curve.norm(np.diff(ref, axis=0)).max()) if ref.shape[0] > 1 else 0
@@ -310,7 +317,7 @@ def violations(q: np.ndarray, req: Requirements) -> tuple[np.ndarray, dict]:
     """(n,) the drones of ``q`` in a violation of ``req`` (module docstring), and the figures."""
     n = q.shape[1]
     bad = np.zeros(n, dtype=bool)
-    keys, mins = pair_minima(q, req.thr)
+    keys, mins = pair_minima(squash(q, req.sz), req.thr)
     had = np.full(keys.size, np.inf)  # each pair's smallest distance in ref, where under thr
     if req.keys.size:
         pos = np.minimum(np.searchsorted(req.keys, keys), req.keys.size - 1)
@@ -347,7 +354,7 @@ def _restrict(q: np.ndarray, idx: np.ndarray, stride: int) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
-def _run(q, fixed, iters, obs, D, C, zlo, zhi, step, form):
+def _run(q, fixed, iters, obs, D, C, zlo, zhi, step, form, sz=1.0):
     """``iters`` relaxation iterations in place. Candidate pairs are searched again once some
     point has moved more than SLACK / 2 since the last search (checked every REFRESH
     iterations): until then every pair that comes within the projection's reach ``dc`` was
@@ -360,10 +367,12 @@ def _run(q, fixed, iters, obs, D, C, zlo, zhi, step, form):
             smax = float(steps.max()) if steps.size else 0.0
             # beyond dc no pair target can reach: sqrt(D^2 + L^2 / 4), L <= 2 smax + 2 SLACK
             dc = math.sqrt(D * D + (smax + SLACK) ** 2)
-            pairs, ptr = candidate_pairs(q, dc + SLACK)
+            # (squashed: the kernel's pair distances are; a point moves less squashed)
+            pairs, ptr = candidate_pairs(squash(q, sz), dc + SLACK)
             at = q.copy()
         r = min(REFRESH, iters - done)
-        args = (LAMBDA, PASSES, D, dc, C, zlo, zhi, step, *obs.table, pairs, ptr, BLOCK, *form)
+        args = (LAMBDA, PASSES, D, dc, C, zlo, zhi, step, *obs.table, pairs, ptr, BLOCK, *form,
+                float(sz))  # fmt: skip
         _relax(q, fixed, r, *args)
         done += r
 
@@ -381,12 +390,14 @@ def relax(
     leader_of: np.ndarray | None = None,
     offsets: np.ndarray | None = None,
     hold_from: int | None = None,
+    vertical_scale: float = 1.0,
 ) -> tuple[np.ndarray, dict]:
     """(F, n, 3) ``frames`` relaxed (module docstring), verified against ``frames``, and a dict
     of what happened. The first and last frames never move; the input is not modified. With
     ``leader_of`` (n,) (-1: no leader), ``offsets`` (n, 3) and ``hold_from``, followers are
     also pulled toward their slots from frame ``hold_from`` on (``FORMATION_PULL``): the
-    formation held after the last obstacle."""
+    formation held after the last obstacle. ``vertical_scale`` (``Limits.vertical_scale``):
+    pairs keep, and are verified against, the downwash ellipsoid's distance."""
     ref = np.ascontiguousarray(frames, dtype=np.float64)
     q = ref.copy()
     f, n, _ = q.shape
@@ -397,7 +408,8 @@ def relax(
     zhi = max_altitude if math.isfinite(max_altitude) else 1e9
     D = min_distance + MARGIN + PAIR_EXTRA
     C = min_clearance + MARGIN + CLEAR_EXTRA
-    req = Requirements(ref, obs, min_distance, min_clearance, min_altitude, zhi)
+    req = Requirements(ref, obs, min_distance, min_clearance, min_altitude, zhi,
+                       vertical_scale=vertical_scale)  # fmt: skip
     step = STEP_SHARE * req.step_max  # the relaxation's own step bound, under the requirement
     levels = LEVELS if levels is None else levels
     iterations = ITERATIONS if iterations is None else iterations
@@ -414,7 +426,8 @@ def relax(
         coarse = _restrict(q, idx, stride)
         before = coarse.copy()
         form = (lead, off, int(np.searchsorted(idx, start)), FORMATION_PULL)
-        _run(coarse, free, iters, obs, D, C, min_altitude, zhi, stride * step, form)
+        _run(coarse, free, iters, obs, D, C, min_altitude, zhi, stride * step, form,
+             vertical_scale)  # fmt: skip
         if stride == 1:
             q = coarse
             continue
@@ -430,7 +443,8 @@ def relax(
         held |= bad
         q[:, held] = ref[:, held]
         form = (lead, off, start, FORMATION_PULL)
-        _run(q, held, REPAIR_ITERATIONS, obs, D, C, min_altitude, zhi, step, form)
+        _run(q, held, REPAIR_ITERATIONS, obs, D, C, min_altitude, zhi, step, form,
+             vertical_scale)  # fmt: skip
         bad, figures = violations(q, req)
     while bad.any():  # the last resort: put the offenders back until none is left
         held |= bad

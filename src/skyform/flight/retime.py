@@ -174,7 +174,8 @@ def _warped(result, q, lim, rate_hz, sync: TimedShow, base: SafetyReport) -> Tim
 
     st = result.setup
     radii = corridor_radii(
-        q, st.obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude
+        q, st.obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude,
+        vertical_scale=lim.vertical_scale,
     )
     q2 = within_corridor(q, slot_warp(q, st.leader_of, st.offsets), radii, WARP_BLEND_SIGMA)
     show, _ = time_groups(q2, np.zeros(q.shape[1], np.intp), lim, rate_hz, st.names, st.colors)
@@ -286,21 +287,22 @@ def time_grouped(
         from skyform.flight.shortcut import shortcut as _shortcut
 
         args = (obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
-        frames, sc_stats = _shortcut(result.trajectory, *args)
+        vs = {"vertical_scale": lim.vertical_scale}  # the downwash ellipsoid (core.downwash)
+        frames, sc_stats = _shortcut(result.trajectory, *args, **vs)
         unrelaxed = frames
         if elastic:
-            frames, el_stats = _relax(frames, *args)
+            frames, el_stats = _relax(frames, *args, **vs)
             sc_stats = {**sc_stats, "elastic": el_stats}
         if hold_formation and (result.setup.leader_of >= 0).any():
             form = dict(
                 leader_of=result.setup.leader_of, offsets=result.setup.offsets,
                 hold_from=_obstacles_behind(result),
             )  # fmt: skip
-            held = _shortcut(result.trajectory, *args, **form)
+            held = _shortcut(result.trajectory, *args, **form, **vs)
             if held[1]["formation_drops"] == 0:
                 held = None  # the same chords: nothing to choose
             elif elastic:
-                q_held, el_stats = _relax(held[0], *args, **form)
+                q_held, el_stats = _relax(held[0], *args, **form, **vs)
                 held = (q_held, {**held[1], "elastic": el_stats})
     # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
     # corridor smoothing; the shortest of those that fail least

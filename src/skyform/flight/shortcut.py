@@ -40,6 +40,7 @@ import math
 import numpy as np
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.flight.elastic import box_pairs
 from skyform.geometry.obstacles import ObstacleArrays, clearance
 
@@ -99,7 +100,7 @@ def _pair_margins(old, new, ok, thr, block):
     return (uk // n).astype(np.intp), (uk % n).astype(np.intp), *res
 
 
-def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats, form) -> None:
+def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats, form, sz=1.0) -> None:
     """Try every drone's chord over frames a..b at once; apply the accepted ones in place."""
     old = q[a : b + 1]
     span = b - a
@@ -131,7 +132,7 @@ def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats, form) -> None:
         new = target if lam == 1.0 else old + lam * (target - old)
         gain = length - curve.norm(np.diff(new, axis=0)).sum(axis=0)
         cand = todo & (gain > MIN_GAIN)
-        acc = _accept(old, new, cand, obs, thr, thr_c, float(step.max()), block, stats)
+        acc = _accept(old, new, cand, obs, thr, thr_c, float(step.max()), block, stats, sz)
         if form is not None:
             acc = _keep_formation(old, new, acc, form, stats, a)
         if acc.any():
@@ -170,9 +171,10 @@ def _keep_formation(old, new, acc, form, stats, a: int = 0) -> np.ndarray:
         acc[drop] = False
 
 
-def _accept(old, new, ok, obs, thr, thr_c, step_max, block, stats) -> np.ndarray:
+def _accept(old, new, ok, obs, thr, thr_c, step_max, block, stats, sz=1.0) -> np.ndarray:
     """(n,) which proposals ``new`` (of the drones in ``ok``) are valid together (module
-    docstring): clear of the solids, and every pair segment kept at ``min(thr, before)``."""
+    docstring): clear of the solids, and every pair segment kept at ``min(thr, before)``, the
+    pair distances the downwash ellipsoid's (z times ``sz``, :mod:`skyform.core.downwash`)."""
     ok = ok.copy()
     if not ok.any():
         return ok
@@ -196,7 +198,7 @@ def _accept(old, new, ok, obs, thr, thr_c, step_max, block, stats) -> np.ndarray
     n = old.shape[1]
     if n < 2:
         return ok
-    i, j, m_no, m_on, m_nn = _pair_margins(old, new, ok, thr, block)
+    i, j, m_no, m_on, m_nn = _pair_margins(squash(old, sz), squash(new, sz), ok, thr, block)
     bad = np.zeros(n, dtype=bool)
     bad[i[ok[i] & (m_no < 0)]] = True
     bad[j[ok[j] & (m_on < 0)]] = True
@@ -222,10 +224,12 @@ def shortcut(
     offsets: np.ndarray | None = None,
     formation_bound: float | None = None,
     hold_from: int | None = None,
+    vertical_scale: float = 1.0,
 ) -> tuple[np.ndarray, dict]:
     """(F, n, 3) frames with every drone's path shortened by chords that keep the guarantees
     (module docstring), and a dict of what happened. The first and last frames never move; the
-    input is not modified."""
+    input is not modified. ``vertical_scale`` (``Limits.vertical_scale``): pair distances are
+    the downwash ellipsoid's."""
     margin = MARGIN if margin is None else margin
     q = np.array(frames, dtype=np.float64, copy=True)
     f = q.shape[0]
@@ -262,7 +266,8 @@ def shortcut(
         while a < f - 1:
             b = min(a + span, f - 1)
             if b - a >= 2:
-                _window(q, a, b, obs, thr, thr_c, min_altitude, max_altitude, block, stats, form)
+                _window(q, a, b, obs, thr, thr_c, min_altitude, max_altitude, block, stats, form,
+                        vertical_scale)  # fmt: skip
             if b == f - 1:
                 break
             a += stride

@@ -396,7 +396,7 @@ def smoothed_frames(
 
         radii = corridor_radii(
             raw, result.setup.obstacles, limits.min_distance, limits.min_clearance,
-            limits.min_altitude, limits.max_altitude,
+            limits.min_altitude, limits.max_altitude, vertical_scale=limits.vertical_scale,
         )  # fmt: skip
         q, stats = corridor_smooth_multiscale(raw, radii, sigma)
     else:
@@ -414,7 +414,7 @@ def smoothed_frames(
 
         radii = corridor_radii(
             q, result.setup.obstacles, limits.min_distance, limits.min_clearance,
-            limits.min_altitude, limits.max_altitude,
+            limits.min_altitude, limits.max_altitude, vertical_scale=limits.vertical_scale,
         )  # fmt: skip
         q, st2 = corridor_smooth_multiscale(q, radii, then_corridor_m / prm.step)
         stats = {**stats, "then_corridor": st2}
