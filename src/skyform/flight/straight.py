@@ -21,6 +21,8 @@ import math
 import numpy as np
 from scipy.spatial import KDTree
 
+from skyform.core.downwash import squash
+
 SQRT2 = math.sqrt(2.0)
 
 
@@ -188,6 +190,7 @@ def plan_end(
     max_altitude: float,
     tries: int = 40,
     candidates: tuple | None = None,
+    vertical_scale: float = 1.0,
 ):
     """Ground spots for one end of the show (the takeoff from them, or the landing on them),
     with every straight leg between ``points`` (n, 3) and its lifted spot clear.
@@ -197,11 +200,15 @@ def plan_end(
     (the vertical ``lift`` and the straight line to its point) keeps ``need`` from every solid;
     with ``candidates`` (a grid's (n, 2) nodes column by column and its rows, ``info["grid"]``
     of an earlier call) those nodes are used as they are (a landing back on the homes).
+    With ``vertical_scale`` < 1 the pair tests and the repair are the downwash ellipsoid's (on
+    the squashed points, :mod:`skyform.core.downwash`: the bound and the swap argument hold in
+    any Euclidean space, the squashed one too).
     Returns ``(spots (n, 3) on the ground, info)`` or ``(None, why)``."""
     n = points.shape[0]
-    if min_spacing(points) < SQRT2 * thr:
+    sq_points = squash(points, vertical_scale)
+    if min_spacing(sq_points) < SQRT2 * thr:
         return None, (
-            f"positions {min_spacing(points):.3f} m apart, under sqrt(2) x {thr:g} m "
+            f"positions {min_spacing(sq_points):.3f} m apart, under sqrt(2) x {thr:g} m "
             "(the straight-line bound needs that)"
         )
     if ground_z + lift > float(points[:, 2].min()):
@@ -237,7 +244,7 @@ def plan_end(
         if float(pre.min()) < need:
             last_why = f"a leg passes {float(pre.min()):.2f} m from a solid"
             continue
-        node, rep = repair(lifted, points, node, thr)
+        node, rep = repair(squash(lifted, vertical_scale), sq_points, node, thr)
         if not rep["ok"]:
             last_why = rep["why"]
             continue

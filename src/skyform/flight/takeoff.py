@@ -201,12 +201,17 @@ LAND_MARGIN = 0.1  # [m] added to min_distance between layers and legs, and to m
 LEG_MAX_FRAMES = 400  # frames per return leg at most (the legs are straight: spacing is free)
 
 
-def landing_layers(last: np.ndarray, homes: np.ndarray, thr: float) -> np.ndarray:
+def landing_layers(
+    last: np.ndarray, homes: np.ndarray, thr: float, layer_gap: float | None = None
+) -> np.ndarray:
     """(n,) layer index of every drone for the return home (docs/method.md, "Takeoff and
     landing"): two drones whose horizontal legs (from above their last position to above their
     home, one common progress) come closer than ``thr`` fly in different layers; and a drone
     whose last position is horizontally within ``thr`` of a lower one's climbs to a layer at
-    least as much higher as it already is (so the climb never brings the two closer)."""
+    least as much higher as it already is (so the climb never brings the two closer). Layers
+    are ``layer_gap`` apart in height (default ``thr``; the downwash ellipsoid's vertical
+    distance plus the margin with ``limits.min_vertical_distance``)."""
+    gap = thr if layer_gap is None else layer_gap
     n = last.shape[0]
     c = np.zeros(n, dtype=np.intp)
     if n < 2:
@@ -228,7 +233,7 @@ def landing_layers(last: np.ndarray, homes: np.ndarray, thr: float) -> np.ndarra
     for i in order.tolist():
         lo = 0
         for j in nb_below[i]:
-            lo = max(lo, int(c[j]) + math.ceil((last[i, 2] - last[j, 2]) / thr - 1e-9))
+            lo = max(lo, int(c[j]) + math.ceil((last[i, 2] - last[j, 2]) / gap - 1e-9))
         taken = {int(c[j]) for j in nb_same[i] if done[j]}
         while lo in taken:
             lo += 1
@@ -264,11 +269,14 @@ def return_home_legs(last: np.ndarray, homes: np.ndarray, obstacles, limits: Lim
     drone's layer, fly level to above its home, descend onto it), each as (a, b) (n, 3), and a
     dict of how; or (None, why) if the layers would not fit below the ceiling."""
     thr = limits.min_distance + LAND_MARGIN
+    # layers one above the other: the vertical distance of the downwash ellipsoid (the same as
+    # thr for a sphere); drones in different layers are at least that apart in height
+    gap = limits.min_distance / limits.vertical_scale + LAND_MARGIN
     need = limits.min_clearance + LAND_MARGIN
-    layer = landing_layers(last, homes, thr)
+    layer = landing_layers(last, homes, thr, gap)
     base = float(last[:, 2].max())
-    top_layer = float(layer.max()) * thr
-    z = base + layer * thr
+    top_layer = float(layer.max()) * gap
+    z = base + layer * gap
     a2 = np.concatenate([last[:, :2], z[:, None]], axis=1)
     b2 = np.concatenate([homes[:, :2], z[:, None]], axis=1)
     above = False
@@ -284,7 +292,7 @@ def return_home_legs(last: np.ndarray, homes: np.ndarray, obstacles, limits: Lim
 
         obs = ObstacleArrays.of(obstacles)
         base = max(base, float(obs.h.max()) + need)
-        z = base + layer * thr
+        z = base + layer * gap
         a2[:, 2] = b2[:, 2] = z
         above = True
     if base + top_layer > limits.max_altitude - LAND_MARGIN:
@@ -375,6 +383,7 @@ def _capt_args(result, limits: Limits, spec) -> dict:
         ground_z=limits.min_altitude,
         lift=CAPT_LIFT,
         max_altitude=limits.max_altitude,
+        vertical_scale=limits.vertical_scale,
     )
 
 
