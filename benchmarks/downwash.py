@@ -5,7 +5,11 @@ Prints JSON: per variant the shows whose drones all arrived, the shows passing `
 (which judges the variant's own limits), the median flight time, and per show the ratio of
 the ellipsoid's flight time to the sphere's.
 
+``--show NAME`` does the same for a built-in show (``show-hello``): planned, timed (its
+default straight transitions), and checked with each variant's limits.
+
 Usage: ``python benchmarks/downwash.py --suite seed-10x5 --runs 10 --seed 0 [--vertical 4]``
+       ``python benchmarks/downwash.py --show show-hello``
 """
 
 from __future__ import annotations
@@ -16,17 +20,26 @@ import os
 import statistics
 import time
 
+import yaml
+
 from skyform.analysis.suites import suite
 from skyform.apf.planner import plan
 from skyform.pipeline import fly
+from skyform.safety.check import check_show
+from skyform.scenario.load import builtin_text
+from skyform.scenario.errors import ScenarioError
 from skyform.scenario.model import Scenario
 
 
-def with_vertical(scn: Scenario, vertical: float | None) -> Scenario:
-    """``scn`` with ``limits.min_vertical_distance`` set (validated again, like a file)."""
+def with_vertical(scn: Scenario, vertical: float | None) -> Scenario | str:
+    """``scn`` with ``limits.min_vertical_distance`` set (validated again, like a file), or
+    why it is refused (a formation whose own slots break the ellipsoid, say)."""
     data = scn.model_dump()
     data["limits"] = {**data["limits"], "min_vertical_distance": vertical}
-    return Scenario.model_validate(data)
+    try:
+        return Scenario.model_validate(data)
+    except (ScenarioError, ValueError) as e:
+        return str(e)
 
 
 def one(scn: Scenario) -> dict:
@@ -46,19 +59,66 @@ def one(scn: Scenario) -> dict:
     }
 
 
+def fly_show(data: dict) -> dict:
+    """A show file's data planned, timed and checked against its own limits."""
+    from skyform.show import plan_show, show_from_data, time_show
+
+    t0 = time.perf_counter()
+    try:
+        show = show_from_data(data)
+    except (ScenarioError, ValueError) as e:
+        return {"refused": str(e)}
+    result = plan_show(show)
+    timed = time_show(result)
+    report = check_show(timed, result.setup.obstacles, show.spec.limits)
+    sep = next(c for c in report.checks if c.name == "separation")
+    return {
+        "passes_check": bool(report.safe),
+        "failed": [c.name for c in report.failed()],
+        "flight_s": round(float(timed.duration), 3),
+        "scenes": {f["name"]: f["duration_s"] for f in timed.info["scenes"]},
+        "check_separation_m": sep.worst,
+        "vertical_violations": sum(bool(v.vertical) for v in report.pairs),
+        "wall_s": round(time.perf_counter() - t0, 2),
+    }
+
+
+def main_show(name: str, vertical: float) -> None:
+    data = yaml.safe_load(builtin_text(name))
+    lim = dict(data.get("limits") or {})
+    out: dict = {"show": name, "vertical_m": vertical, "load": os.getloadavg()[0]}
+    out["sphere"] = fly_show(data)
+    out["ellipsoid"] = fly_show({**data, "limits": {**lim, "min_vertical_distance": vertical}})
+    s, e = out["sphere"], out["ellipsoid"]
+    if "flight_s" in s and "flight_s" in e:
+        out["flight_time_ratio"] = round(e["flight_s"] / s["flight_s"], 4)
+    print(json.dumps(out, indent=1))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--suite", default="seed-10x5")
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--vertical", type=float, default=4.0, help="min_vertical_distance [m]")
+    ap.add_argument("--show", default=None, help="a built-in show instead of a suite")
     a = ap.parse_args()
+    if a.show:
+        main_show(a.show, a.vertical)
+        return
     out: dict = {"suite": a.suite, "runs": a.runs, "seed": a.seed, "vertical_m": a.vertical,
                  "load": os.getloadavg()[0]}  # fmt: skip
     rows: dict[str, list[dict]] = {"sphere": [], "ellipsoid": []}
-    for scn in suite(a.suite, a.runs, a.seed):
+    refused = []
+    for k, scn in enumerate(suite(a.suite, a.runs, a.seed)):
+        ell = with_vertical(scn, a.vertical)
+        if isinstance(ell, str):
+            refused.append({"show": k, "why": ell})
+            continue
         rows["sphere"].append(one(scn))
-        rows["ellipsoid"].append(one(with_vertical(scn, a.vertical)))
+        rows["ellipsoid"].append(one(ell))
+    # the shows the ellipsoid refuses at load (their starts or goals break it): not planned
+    out["refused"] = refused
     for key, rs in rows.items():
         out[key] = {
             "shows": len(rs),

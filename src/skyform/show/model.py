@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 from pydantic_core import InitErrorDetails
 
+from skyform.core.downwash import squash
 from skyform.core.params import FiniteFloat, Method, Params, not_bool
 from skyform.geometry.obstacles import clearance
 from skyform.scenario.errors import ScenarioError
@@ -400,11 +401,14 @@ def _check_points(
     if low.size:
         i = int(low[0])
         raise ScenarioError(f"{what} {i} {_fmt(pts[i])} is below the ground (z >= 0)" + tail, field)
-    d, i, j = closest_pair(pts)
+    # the downwash ellipsoid with limits.min_vertical_distance: a sphere of the squashed points
+    vs = lim.vertical_scale
+    d, i, j = closest_pair(squash(pts, vs))
     if d < lim.min_distance:
+        ell = "" if vs == 1.0 else " (with limits.min_vertical_distance, measured as an ellipsoid)"
         raise ScenarioError(
             f"{what} {i} {_fmt(pts[i])} and {j} {_fmt(pts[j])} are {d:.4g} m apart, closer "
-            f"than limits.min_distance = {lim.min_distance:g} m" + tail,
+            f"than limits.min_distance = {lim.min_distance:g} m{ell}" + tail,
             field,
         )
     if obstacles.m:

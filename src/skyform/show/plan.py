@@ -99,7 +99,8 @@ class _Builder:
         obs = self.show.obstacles
         top = float((obs.h).max()) + lim.min_clearance + 1.0 if obs.m else 0.0
         base = max(top, float(min(a[:, 2].min(), target[:, 2].min())))
-        alt = base + layer * (lim.min_distance + 2 * tr.MARGIN)
+        # layers one above the other: the downwash ellipsoid's vertical distance apart
+        alt = base + layer * (lim.min_distance / lim.vertical_scale + 2 * tr.MARGIN)
         ways[f"straight (layered: {int(layer.max()) + 1} altitudes)"] = [
             a,
             np.column_stack([a[:, :2], alt]),
@@ -109,7 +110,8 @@ class _Builder:
         verdicts = {}
         for name, pts in ways.items():
             vs = [
-                tr.straight_verdict(p, q, self.show.obstacles, lim.min_distance, lim.min_clearance)
+                tr.straight_verdict(p, q, self.show.obstacles, lim.min_distance, lim.min_clearance,
+                                    lim.vertical_scale)  # fmt: skip
                 for p, q in itertools.pairwise(pts)
             ]
             verdicts[name] = vs[0] if len(vs) == 1 else {"legs": vs}

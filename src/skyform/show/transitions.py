@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import KDTree
 
+from skyform.core.downwash import squash
 from skyform.core.formation import slots_of
 from skyform.geometry.obstacles import ObstacleArrays, clearance
 
@@ -92,9 +93,13 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, s
     return best - 0.5 * h, which
 
 
-def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_clearance: float):
-    """Whether straight synchronised lines a -> b are safe, and why not (a dict)."""
-    pairs, dist, _ = closest_approach(a, b, min_distance + MARGIN)
+def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_clearance: float,
+                     vertical_scale: float = 1.0):  # fmt: skip
+    """Whether straight synchronised lines a -> b are safe, and why not (a dict). With
+    ``vertical_scale`` < 1 the pairs are judged as the downwash ellipsoid (the lines squashed,
+    :mod:`skyform.core.downwash`: still straight lines with one common progress, so exact)."""
+    sa, sb = squash(a, vertical_scale), squash(b, vertical_scale)
+    pairs, dist, _ = closest_approach(sa, sb, min_distance + MARGIN)
     cl, which = segment_clearance(a, b, obstacles)
     out: dict[str, Any] = {
         "min_pair_distance_m": float(dist.min()) if dist.size else None,
