@@ -157,3 +157,83 @@ def test_the_layer_keeps_the_ellipsoid_over_every_step():
     sph, _ = constrain(P, Q, obs, 2.0, 0.2, anticipate=False)
     s1 = squash(sph, 0.5)
     assert closest_approach(sq0[i] - sq0[j], s1[i] - s1[j]).min() < 2.0
+
+
+def _crossing_scenario(vertical=None):
+    from skyform.scenario.model import Scenario
+
+    lim = {"min_distance": 2.0}
+    if vertical is not None:
+        lim["min_vertical_distance"] = vertical
+    return Scenario.model_validate({
+        "name": "over-and-under",
+        "limits": lim,
+        "drones": [{"start": [0, 0, 6], "goal": [24, 0, 6]},
+                   {"start": [24, 0, 9], "goal": [0, 0, 9]}],
+    })  # fmt: skip
+
+
+def test_a_plan_under_the_ellipsoid_passes_the_check_that_the_sphere_plan_fails():
+    from skyform.apf.planner import plan
+    from skyform.pipeline import fly
+
+    # two drones cross 3 m above each other: the sphere (2 m) lets them, the ellipsoid (4 m) not
+    sphere = plan(_crossing_scenario(), "improved")
+    ell = _crossing_scenario(4.0)
+    assert fly(sphere).report.safe
+    rep = fly(sphere, limits=ell.limits).report  # the sphere's plan judged as the ellipsoid
+    assert not rep.safe and rep.pairs and any(v.vertical for v in rep.pairs)
+    got = plan(ell, "improved")
+    assert got.metrics["reached"] == 2 and got.metrics["safe"]
+    assert got.metrics["min_separation_continuous_m"] >= 2.0
+    f = fly(got)
+    assert f.report.safe, f.report.summary_lines()
+    # independently: the timed show's ellipsoid distance, densely sampled, is at least 2 m
+    tt = np.linspace(0.0, f.show.duration, 20001)
+    pos = CubicSpline(f.show.times, f.show.positions, axis=0, bc_type="clamped")(tt)
+    assert ellipsoid_distance(pos[:, 0] - pos[:, 1], 0.5).min() >= 2.0 - 1e-6
+
+
+def test_the_default_plans_exactly_as_an_explicit_sphere():
+    from skyform.apf.planner import plan
+
+    a = plan(_crossing_scenario(), "improved")
+    b = plan(_crossing_scenario(2.0), "improved")
+    c = plan(_crossing_scenario(4.0), "improved")
+    assert np.array_equal(a.trajectory, b.trajectory)
+    assert not np.array_equal(a.trajectory, c.trajectory)  # the limit reaches the planner
+
+
+def test_starts_stacked_closer_than_the_vertical_distance_are_refused():
+    from skyform.scenario.errors import ScenarioError
+    from skyform.scenario.model import Scenario
+
+    data = {"limits": {"min_distance": 2, "min_vertical_distance": 4},
+            "drones": [{"start": [0, 0, 5], "goal": [10, 0, 5]},
+                       {"start": [0, 0, 8], "goal": [10, 6, 8]}]}  # fmt: skip
+    with pytest.raises(ScenarioError, match="starts 1.5 m from drones"):
+        Scenario.model_validate(data)
+    data["drones"][1]["start"] = [0, 0, 9]  # 4 m above: exactly the ellipsoid
+    Scenario.model_validate(data)
+
+
+def test_straight_transitions_and_landing_layers_use_the_vertical_distance():
+    from skyform.flight.takeoff import LAND_MARGIN, return_home_legs
+    from skyform.show.transitions import straight_verdict
+    from skyform.geometry.obstacles import ObstacleArrays
+
+    # two drones fly straight and level, one 3 m above the other
+    a = np.array([[0.0, 0, 10], [0.0, 0, 13]])
+    b = a + [10.0, 0, 0]
+    none = ObstacleArrays.of([])
+    assert straight_verdict(a, b, none, 2.0, 0.2)["safe"]
+    v = straight_verdict(a, b, none, 2.0, 0.2, 0.5)
+    assert not v["safe"] and v["min_pair_distance_m"] == pytest.approx(1.5)
+    # landing: two drones whose ways home cross fly in layers the vertical distance apart
+    last = np.array([[0.0, 0, 10], [10.0, 0, 10]])
+    homes = np.array([[10.0, 0, 0], [0.0, 0, 0]])
+    for lim, gap in ((Limits(), 2.0), (ELL, 4.0)):
+        legs, info = return_home_legs(last, homes, [], lim)
+        assert info["layers"] == 2
+        z = legs[1][0][:, 2]
+        assert abs(z[0] - z[1]) == pytest.approx(gap + LAND_MARGIN)

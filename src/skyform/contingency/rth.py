@@ -38,6 +38,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance
@@ -665,10 +666,13 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     lo0[ground, L] = 0.0
     alpha[ground, L] = 0.0
     pad = infl[:, None, None] + need_d / 2
-    bl = np.minimum(seg_a, seg_b).min(axis=0) - pad
-    bh = np.maximum(seg_a, seg_b).max(axis=0) + pad
-    rec = phase_conflicts(bl.reshape(-1, 3), bh.reshape(-1, 3), np.ascontiguousarray(seg_a),
-                          np.ascontiguousarray(seg_b), present, infl, skip, need_d)  # fmt: skip
+    # pairs judged as the downwash ellipsoid: the phases squashed in z (core.downwash; segments
+    # stay segments, an inflation ball stays within its radius)
+    sq_a, sq_b = squash(seg_a, limits.vertical_scale), squash(seg_b, limits.vertical_scale)
+    bl = np.minimum(sq_a, sq_b).min(axis=0) - pad
+    bh = np.maximum(sq_a, sq_b).max(axis=0) + pad
+    rec = phase_conflicts(bl.reshape(-1, 3), bh.reshape(-1, 3), np.ascontiguousarray(sq_a),
+                          np.ascontiguousarray(sq_b), present, infl, skip, need_d)  # fmt: skip
     ri, rx, rj, ry = (rec[:, c].astype(np.int64) for c in range(4))
     # precedence: a drone whose hold another's phase meets goes first
     first_h = rx == H

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance
@@ -253,6 +254,7 @@ def check_rth(
     if len(entries) != n:
         raise ValueError(f"the plan has {len(entries)} drones, the show {n}")
     amax, dmin = float(limits.max_acceleration), float(limits.min_distance)
+    vs = limits.vertical_scale  # pairs: the downwash ellipsoid's distance (core.downwash)
     v_s = show.curve_velocities()
     S = math.floor(show.duration) + 2
     seconds = np.arange(S, dtype=np.float64)
@@ -287,8 +289,8 @@ def check_rth(
             lmax = np.maximum(lmax, np.hypot(*(s[:, :2] - np.nan_to_num(tgt)).T) + infl)
             zmin = min(zmin, float(s[:, 2].min()))  # at the triggers (docs/rth.md)
             zmax = max(zmax, float((s[:, 2] + infl).max()))
-            d, pair = _concurrent(a, b, lo, hi, infl, slack, max(dmin, search_m or 0.0), p, v,
-                                  tb, amax)  # fmt: skip
+            d, pair = _concurrent(squash(a, vs), squash(b, vs), lo, hi, infl, slack,
+                                  max(dmin, search_m or 0.0), p, v, tb, amax, vs)  # fmt: skip
             if d < worst[0]:
                 i, x, j, y, when = pair
                 worst = [d, (names[i], names[j]), t, t + when, (PHASE_NAMES[x], PHASE_NAMES[y])]
@@ -376,7 +378,7 @@ def box_pairs(lo, hi, group):
     return res
 
 
-def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax):
+def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax, sz=1.0):
     """The smallest distance (less the inflations) of two drones' phases that overlap in time,
     and (i, phase, j, phase, start of the overlap); two braking phases on their exact motions.
     Candidates: the phases' boxes grown by half of ``reach`` plus the inflation overlap."""
@@ -402,17 +404,18 @@ def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax):
         q = ~hh
         d[q] = segment_distance(a[i[q], x[q]], b[i[q], x[q]], a[j[q], y[q]], b[j[q], y[q]])
     if hh.any():
-        d[hh] = _braking_distance(p, v, tb, amax, i[hh], j[hh])
+        d[hh] = _braking_distance(p, v, tb, amax, i[hh], j[hh], sz)
     d -= infl[i] + infl[j]
     k = int(np.argmin(d))
     when = max(lo[i[k], x[k]], lo[j[k], y[k]])
     return float(d[k]), (int(i[k]), int(x[k]), int(j[k]), int(y[k]), float(when))
 
 
-def _braking_distance(p, v, tb, amax, i, j) -> np.ndarray:
+def _braking_distance(p, v, tb, amax, i, j, sz=1.0) -> np.ndarray:
     """(m,) the smallest distance of drones i and j, both braking from the command until at
     rest and then holding, over [0, max braking time] (sampled every BRAKE_STEP s, less half a
-    step times the relative speed bound)."""
+    step times the relative speed bound); with z times ``sz`` (the downwash ellipsoid; a
+    squashed speed is no larger, so the same sampling bound holds)."""
     horizon = float(np.maximum(tb[i], tb[j]).max())
     tau = np.arange(0.0, horizon + BRAKE_STEP, BRAKE_STEP)[:, None]
 
@@ -422,7 +425,7 @@ def _braking_distance(p, v, tb, amax, i, j) -> np.ndarray:
         tt = np.minimum(tau, tb[k][None])  # (T, m)
         return p[k][None] + unit[None] * (sp[None] * tt - 0.5 * amax * tt * tt)[..., None]
 
-    d = curve.norm(at(i) - at(j)).min(axis=0)
+    d = curve.norm(squash(at(i) - at(j), sz)).min(axis=0)
     return d - 0.5 * BRAKE_STEP * (curve.norm(v[i]) + curve.norm(v[j]))
 
 
