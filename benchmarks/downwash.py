@@ -6,7 +6,8 @@ Prints JSON: per variant the shows whose drones all arrived, the shows passing `
 the ellipsoid's flight time to the sphere's.
 
 ``--show NAME`` does the same for a built-in show (``show-hello``): planned, timed (its
-default straight transitions), and checked with each variant's limits.
+default straight transitions), and checked with each variant's limits; ``--set PATH=VALUE``
+changes the show first (both variants fly the changed show).
 
 Usage: ``python benchmarks/downwash.py --suite seed-10x5 --runs 10 --seed 0 [--vertical 4]``
        ``python benchmarks/downwash.py --show show-hello``
@@ -19,6 +20,7 @@ import json
 import os
 import statistics
 import time
+from typing import Any
 
 import yaml
 
@@ -83,10 +85,28 @@ def fly_show(data: dict) -> dict:
     }
 
 
-def main_show(name: str, vertical: float) -> None:
-    data = yaml.safe_load(builtin_text(name))
+def override(data: dict, assignments: list[str]) -> dict:
+    """``data`` with each ``dotted.path=value`` (list indices as numbers, the value as YAML)
+    set, e.g. ``scenes.0.formation.count=60``."""
+    for a in assignments:
+        path, _, value = a.partition("=")
+        keys = path.split(".")
+        node: Any = data
+        for k in keys[:-1]:
+            node = node[int(k)] if isinstance(node, list) else node[k]
+        last = keys[-1]
+        if isinstance(node, list):
+            node[int(last)] = yaml.safe_load(value)
+        else:
+            node[last] = yaml.safe_load(value)
+    return data
+
+
+def main_show(name: str, vertical: float, assignments: list[str]) -> None:
+    data = override(yaml.safe_load(builtin_text(name)), assignments)
     lim = dict(data.get("limits") or {})
-    out: dict = {"show": name, "vertical_m": vertical, "load": os.getloadavg()[0]}
+    out: dict = {"show": name, "set": assignments, "vertical_m": vertical,
+                 "load": os.getloadavg()[0]}  # fmt: skip
     out["sphere"] = fly_show(data)
     out["ellipsoid"] = fly_show({**data, "limits": {**lim, "min_vertical_distance": vertical}})
     s, e = out["sphere"], out["ellipsoid"]
@@ -102,9 +122,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--vertical", type=float, default=4.0, help="min_vertical_distance [m]")
     ap.add_argument("--show", default=None, help="a built-in show instead of a suite")
+    ap.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                    help="change the show file, e.g. scenes.0.formation.count=60")  # fmt: skip
     a = ap.parse_args()
     if a.show:
-        main_show(a.show, a.vertical)
+        main_show(a.show, a.vertical, a.set)
         return
     out: dict = {"suite": a.suite, "runs": a.runs, "seed": a.seed, "vertical_m": a.vertical,
                  "load": os.getloadavg()[0]}  # fmt: skip

@@ -237,3 +237,23 @@ def test_straight_transitions_and_landing_layers_use_the_vertical_distance():
         assert info["layers"] == 2
         z = legs[1][0][:, 2]
         assert abs(z[0] - z[1]) == pytest.approx(gap + LAND_MARGIN)
+
+
+def test_rth_separates_a_flight_under_a_hold_only_for_the_ellipsoid():
+    from skyform.contingency.rth import plan_rth
+    from skyform.safety.rth import check_rth
+
+    # A flies home along y = 0 at 10 m, under B's hold point (5, 0, 13) 3 m above its path;
+    # B flies home along x = 5 at 13 m
+    p = np.array([[0.0, 0, 10], [5.0, 0, 13]])
+    show = TimedShow(np.array([0.0, 6.0]), np.stack([p, p]), ("A", "B"), ("#ffffff",) * 2, 6.0,
+                     velocities=np.zeros((2, 2, 3)))  # fmt: skip
+    homes = np.array([[10.0, 0.0], [5.0, 20.0]])
+    sphere = plan_rth(show, None, Limits(), homes, max_delay_s=None)
+    assert check_rth(show, sphere, None, Limits(), search_m=8.0).safe
+    rep = check_rth(show, sphere, None, ELL, search_m=8.0)
+    assert not rep.safe and set(rep.worst_pair) == {"A", "B"}
+    assert rep.worst_distance < 2.0
+    ell = plan_rth(show, None, ELL, homes, max_delay_s=None)
+    good = check_rth(show, ell, None, ELL, search_m=8.0)
+    assert good.safe, good.failures

@@ -9,6 +9,7 @@ from scipy.spatial import KDTree
 
 from skyform.core import curve
 from skyform.core.curve import CHUNK_POINTS, frame_distances, gaussian_frames
+from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow, scaled_progress
 from skyform.core.types import Progress
@@ -36,9 +37,11 @@ def _worse_than_raw(
     window: int = 0,
     progress: Progress | None = None,
     disp: np.ndarray | None = None,
+    vertical_scale: float = 1.0,
 ) -> np.ndarray:
     """(F, n) bool: drone and frame where ``q`` is closer to another drone, or to an obstacle,
-    than the raw plan ever is within ``window`` frames, by more than ``tol``.
+    than the raw plan ever is within ``window`` frames, by more than ``tol``. Pair distances are
+    the downwash ellipsoid's with ``vertical_scale`` < 1 (:mod:`skyform.core.downwash`).
 
     Only distances below the guards count: a pair (or a drone and an obstacle) is protected
     down to ``min(raw local minimum, guard) - tol``.
@@ -67,7 +70,9 @@ def _worse_than_raw(
             bad[f[cand], d[cand]] = True
     # A pair's distance can only drop by more than tol if one of the two moved by more than tol/2.
     if n >= 2:
-        _pairs_worse(q, raw, disp > tol / 2, tol, guard_sep, window, bad, progress)
+        # (a squashed distance drops by more than tol only if a drone moved more than tol / 2)
+        _pairs_worse(squash(q, vertical_scale), squash(raw, vertical_scale), disp > tol / 2, tol,
+                     guard_sep, window, bad, progress)  # fmt: skip
     return bad
 
 
@@ -138,8 +143,9 @@ class _Recheck:
     "Timing"); exact clearances are computed only for the rest.
     """
 
-    def __init__(self, raw, shift, obstacles, tol, guard_sep, guard_obs, window):
+    def __init__(self, raw, shift, obstacles, tol, guard_sep, guard_obs, window, sz=1.0):
         self.raw, self.shift, self.obstacles = raw, shift, obstacles
+        self.sz, self.raw_sq = sz, squash(raw, sz)  # pairs: the downwash ellipsoid's distance
         self.tol, self.guard_sep, self.guard_obs, self.window = tol, guard_sep, guard_obs, window
         frames, n, _ = raw.shape
         self.bad_obs = np.zeros((frames, n), dtype=bool)
@@ -185,7 +191,8 @@ class _Recheck:
         self.bad_obs[fi[out], di[out]] = True
 
     def _pairs(self, q, moved, changed, progress) -> None:
-        raw, tol, guard, window = self.raw, self.tol, self.guard_sep, self.window
+        raw, tol, guard, window = self.raw_sq, self.tol, self.guard_sep, self.window
+        q = squash(q, self.sz)
         frames = q.shape[0]
         nb = -(-frames // PAIR_BLOCK)
         blk_changed = np.zeros(nb, dtype=bool)
@@ -319,6 +326,7 @@ def smooth_frames(
     guard_obs: float = 5.0,
     progress: Progress | None = None,
     incremental: bool = True,
+    vertical_scale: float = 1.0,
 ) -> tuple[np.ndarray, dict]:
     """Smooth a (frames, n, 3) path along the frames, never closer than the raw one.
 
@@ -328,7 +336,8 @@ def smooth_frames(
     obstacle in the same sense (``guard_obs``). The result may be ``raw`` itself (do not modify).
     ``incremental`` (default) re-checks each round only what changed (:class:`_Recheck`);
     False recomputes everything every round with :func:`_worse_than_raw` (the reference: the
-    two give the same frames).
+    two give the same frames). ``vertical_scale`` < 1: pair distances are the downwash
+    ellipsoid's (:mod:`skyform.core.downwash`).
     """
     frames, n, _ = raw.shape
     stats = {"sigma_iterations": float(sigma), "rounds": 0, "raw_fraction": 0.0}
@@ -342,7 +351,8 @@ def smooth_frames(
     core_r = math.ceil(0.5 * sigma)
     window = math.ceil(2 * sigma)
     q = s
-    recheck = _Recheck(raw, shift, obstacles, tolerance_m, guard_sep, guard_obs, window)
+    recheck = _Recheck(raw, shift, obstacles, tolerance_m, guard_sep, guard_obs, window,
+                       vertical_scale)  # fmt: skip
     for rnd in range(1, 40):
         q = _blend(raw, s, w)
         part = scaled_progress(progress, 100 * (1 - 0.5 ** (rnd - 1)), 100 * (1 - 0.5**rnd))
@@ -350,7 +360,8 @@ def smooth_frames(
             bad = recheck(q, w, part)
         else:
             bad = _worse_than_raw(
-                q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift
+                q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift,
+                vertical_scale,
             )
         stats["rounds"] = rnd
         if not bad.any():
@@ -408,6 +419,7 @@ def smoothed_frames(
             prm.rho_rep if guard_m is None else guard_m,
             prm.rho_obs if guard_m is None else guard_m,
             progress,
+            vertical_scale=limits.vertical_scale,
         )
     if then_corridor_m > 0:
         from skyform.flight.corridor import corridor_radii, corridor_smooth_multiscale

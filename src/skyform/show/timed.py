@@ -84,7 +84,8 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
             continue
         if planned:  # the planner's zig-zags, smoothed never closer than the raw frames
             guard = max(prm.rho_rep, 3.0)
-            frames, _ = smooth_frames(frames, 1.0 / prm.step, setup.obstacles, 0.02, guard, guard)
+            frames, _ = smooth_frames(frames, 1.0 / prm.step, setup.obstacles, 0.02, guard, guard,
+                                      vertical_scale=lim.vertical_scale)  # fmt: skip
         sh = time_frames(
             frames, lim, names=setup.names, colors=setup.colors, rate_hz=rate_hz, segment=None
         )
