@@ -28,8 +28,8 @@ from skyform.analysis.suites import suite
 from skyform.apf.planner import plan
 from skyform.pipeline import fly
 from skyform.safety.check import check_show
-from skyform.scenario.load import builtin_text
 from skyform.scenario.errors import ScenarioError
+from skyform.scenario.load import builtin_text
 from skyform.scenario.model import Scenario
 
 

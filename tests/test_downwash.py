@@ -37,7 +37,7 @@ def test_the_ellipsoid_distance_by_hand():
 
 
 def test_below_the_horizontal_distance_is_refused():
-    with pytest.raises(ValueError, match="below limits.min_distance = 2 m"):
+    with pytest.raises(ValueError, match=r"below limits\.min_distance = 2 m"):
         Limits(min_distance=2.0, min_vertical_distance=1.0)
     assert Limits(min_distance=2.0, min_vertical_distance=2.0).vertical_scale == 1.0
 
@@ -121,11 +121,9 @@ def test_check_agrees_with_a_dense_evaluation_of_the_ellipsoid(seed):
     assert c.worst <= ell + 1e-9
     # ... within its stated slack: 2 h^2 / 8 (|a_i| + |a_j|) on an unrefined piece (h = 0.5 s),
     # plus what the dense sampling can miss (relative speed x half its step)
-    acc = np.abs(CubicSpline(show.times, show.positions, axis=0, bc_type="clamped")(tt, 2))
-    amax = 2 * np.linalg.norm(acc, axis=2).max()
-    vrel = 2 * np.linalg.norm(
-        CubicSpline(show.times, show.positions, axis=0, bc_type="clamped")(tt, 1), axis=2
-    ).max()
+    spline = CubicSpline(show.times, show.positions, axis=0, bc_type="clamped")
+    amax = 2 * np.linalg.norm(spline(tt, 2), axis=2).max()
+    vrel = 2 * np.linalg.norm(spline(tt, 1), axis=2).max()
     assert ell - c.worst <= 2 * 0.5**2 / 8 * amax + vrel * (tt[1] - tt[0]) / 2
     # the sphere's minimum is larger or equal, and the check's sphere value bounds it the same way
     sph = np.linalg.norm(rel, axis=2).min()
@@ -211,7 +209,7 @@ def test_starts_stacked_closer_than_the_vertical_distance_are_refused():
     data = {"limits": {"min_distance": 2, "min_vertical_distance": 4},
             "drones": [{"start": [0, 0, 5], "goal": [10, 0, 5]},
                        {"start": [0, 0, 8], "goal": [10, 6, 8]}]}  # fmt: skip
-    with pytest.raises(ScenarioError, match="starts 1.5 m from drones"):
+    with pytest.raises(ScenarioError, match=r"starts 1\.5 m from drones"):
         Scenario.model_validate(data)
     data["drones"][1]["start"] = [0, 0, 9]  # 4 m above: exactly the ellipsoid
     Scenario.model_validate(data)
@@ -219,12 +217,12 @@ def test_starts_stacked_closer_than_the_vertical_distance_are_refused():
 
 def test_straight_transitions_and_landing_layers_use_the_vertical_distance():
     from skyform.flight.takeoff import LAND_MARGIN, return_home_legs
-    from skyform.show.transitions import straight_verdict
     from skyform.geometry.obstacles import ObstacleArrays
+    from skyform.show.transitions import straight_verdict
 
     # two drones fly straight and level, one 3 m above the other
     a = np.array([[0.0, 0, 10], [0.0, 0, 13]])
-    b = a + [10.0, 0, 0]
+    b = a + np.array([10.0, 0, 0])
     none = ObstacleArrays.of([])
     assert straight_verdict(a, b, none, 2.0, 0.2)["safe"]
     v = straight_verdict(a, b, none, 2.0, 0.2, 0.5)

@@ -176,7 +176,7 @@ def _warped(result, q, lim, rate_hz, sync: TimedShow, base: SafetyReport) -> Tim
     radii = corridor_radii(
         q, st.obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude,
         vertical_scale=lim.vertical_scale,
-    )
+    )  # fmt: skip
     q2 = within_corridor(q, slot_warp(q, st.leader_of, st.offsets), radii, WARP_BLEND_SIGMA)
     show, _ = time_groups(q2, np.zeros(q.shape[1], np.intp), lim, rate_hz, st.names, st.colors)
     if not _no_worse(check_show(show, st.obstacles, lim), base):
@@ -287,22 +287,22 @@ def time_grouped(
         from skyform.flight.shortcut import shortcut as _shortcut
 
         args = (obstacles, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
-        vs = {"vertical_scale": lim.vertical_scale}  # the downwash ellipsoid (core.downwash)
-        frames, sc_stats = _shortcut(result.trajectory, *args, **vs)
+        vs = lim.vertical_scale  # pairs as the downwash ellipsoid (core.downwash)
+        frames, sc_stats = _shortcut(result.trajectory, *args, vertical_scale=vs)
         unrelaxed = frames
         if elastic:
-            frames, el_stats = _relax(frames, *args, **vs)
+            frames, el_stats = _relax(frames, *args, vertical_scale=vs)
             sc_stats = {**sc_stats, "elastic": el_stats}
         if hold_formation and (result.setup.leader_of >= 0).any():
             form = dict(
                 leader_of=result.setup.leader_of, offsets=result.setup.offsets,
                 hold_from=_obstacles_behind(result),
             )  # fmt: skip
-            held = _shortcut(result.trajectory, *args, **form, **vs)
+            held = _shortcut(result.trajectory, *args, **form, vertical_scale=vs)
             if held[1]["formation_drops"] == 0:
                 held = None  # the same chords: nothing to choose
             elif elastic:
-                q_held, el_stats = _relax(held[0], *args, **form, **vs)
+                q_held, el_stats = _relax(held[0], *args, **form, vertical_scale=vs)
                 held = (q_held, {**held[1], "elastic": el_stats})
     # synchronous candidates: the re-checked Gaussian (light and default smoothing) and the
     # corridor smoothing; the shortest of those that fail least

@@ -359,10 +359,8 @@ def smooth_frames(
         if incremental:
             bad = recheck(q, w, part)
         else:
-            bad = _worse_than_raw(
-                q, raw, obstacles, tolerance_m, guard_sep, guard_obs, window, part, w * shift,
-                vertical_scale,
-            )
+            args = (tolerance_m, guard_sep, guard_obs, window, part, w * shift, vertical_scale)
+            bad = _worse_than_raw(q, raw, obstacles, *args)
         stats["rounds"] = rnd
         if not bad.any():
             break

@@ -108,12 +108,9 @@ class _Builder:
             target,
         ]
         verdicts = {}
+        judge = (self.show.obstacles, lim.min_distance, lim.min_clearance, lim.vertical_scale)
         for name, pts in ways.items():
-            vs = [
-                tr.straight_verdict(p, q, self.show.obstacles, lim.min_distance, lim.min_clearance,
-                                    lim.vertical_scale)  # fmt: skip
-                for p, q in itertools.pairwise(pts)
-            ]
+            vs = [tr.straight_verdict(p, q, *judge) for p, q in itertools.pairwise(pts)]
             verdicts[name] = vs[0] if len(vs) == 1 else {"legs": vs}
             if all(v["safe"] for v in vs):
                 return name, pts, verdicts
