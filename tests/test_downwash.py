@@ -255,3 +255,18 @@ def test_rth_separates_a_flight_under_a_hold_only_for_the_ellipsoid():
     ell = plan_rth(show, None, ELL, homes, max_delay_s=None)
     good = check_rth(show, ell, None, ELL, search_m=8.0)
     assert good.safe, good.failures
+
+
+def test_a_check_override_above_the_vertical_distance_is_one_line_and_exit_2(tmp_path):
+    from cli_helpers import in_process
+
+    src = tmp_path / "ell.yaml"
+    src.write_text(
+        "limits: {min_distance: 2, min_vertical_distance: 4}\ndrones:\n"
+        "  - {start: [0, 0, 6], goal: [8, 0, 6]}\n  - {start: [0, 5, 6], goal: [8, 5, 6]}\n"
+    )
+    assert in_process("run", str(src), "--out", str(tmp_path / "R")).returncode == 0
+    done = in_process("check", str(tmp_path / "R"), "--min-distance", "5")
+    assert done.returncode == 2 and done.stdout == ""
+    (line,) = done.stderr.strip().splitlines()
+    assert "limits.min_vertical_distance: 4 m is below limits.min_distance = 5 m" in line

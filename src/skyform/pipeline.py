@@ -163,8 +163,17 @@ def load(folder: str | Path):
 
 
 def limits_of(result, **overrides) -> Limits:
-    """The scenario's limits with the overrides that are not None."""
-    return result.scenario.limits.with_overrides(**check_overrides(overrides))
+    """The scenario's limits with the overrides that are not None. Raises PipelineError when
+    the overrides, each valid alone, do not fit the scenario's other limits (a ``min_distance``
+    above its ``min_vertical_distance``)."""
+    from pydantic import ValidationError
+
+    try:
+        return result.scenario.limits.with_overrides(**check_overrides(overrides))
+    except ValidationError as e:
+        err = e.errors(include_url=False)[0]
+        where = ".".join(str(x) for x in err["loc"])
+        raise PipelineError(f"limits.{where}: {err['msg']}") from None
 
 
 def time_plan(
