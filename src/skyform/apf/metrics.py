@@ -251,7 +251,7 @@ def _safety_metrics(result) -> dict:
     obs = result.setup.obstacles
     clock = getattr(result, "clock", None)
     if not obs.motions or clock is None:
-        out = plan_safety(result, lim.min_distance, lim.min_clearance)
+        out = plan_safety(result, lim.min_distance, lim.min_clearance, lim.vertical_scale)
     else:  # moving solids: the standing ones as always, the moving ones on the plan's clock
         from dataclasses import replace
 
@@ -259,7 +259,7 @@ def _safety_metrics(result) -> dict:
 
         still = obs.subset(np.nonzero(~obs.moving)[0])
         out = plan_safety(replace(result, setup=replace(result.setup, obstacles=still)),
-                          lim.min_distance, lim.min_clearance)  # fmt: skip
+                          lim.min_distance, lim.min_clearance, lim.vertical_scale)  # fmt: skip
         fixed = np.nonzero(~obs.moving)[0]
         if out["worst_clearance"] is not None:  # the standing solid's index among all
             out["worst_clearance"][1] = int(fixed[out["worst_clearance"][1]])
