@@ -147,7 +147,8 @@ def _draw_moving(rng: np.random.Generator, name: str) -> dict[str, Any]:
     """A seed-10x5 formation with 3 standing obstacles, and 1-3 cylinders (masts, cranes) that
     cross the straight line from start to goal, each where and about when the formation gets
     there on the nominal clock (:func:`skyform.apf.clock.nominal_clock`), at 1.5-4 m/s."""
-    from skyform.apf.clock import SHARE
+    from skyform.apf.clock import pace, start_time
+    from skyform.scenario.model import Limits
 
     base = _draw_10x5(rng, name)
     base["obstacles"] = base["obstacles"][:3]
@@ -157,8 +158,10 @@ def _draw_moving(rng: np.random.Generator, name: str) -> dict[str, Any]:
     length = float(np.linalg.norm(axis))
     axis /= length
     side = np.array([-axis[1], axis[0]])
-    v_nom = SHARE * 3.0  # the default limits' vertical speed bounds the nominal pace
-    t0 = 2.0 + start[2] / 1.5 + 1.5 / 4.0 + 1.0  # the nominal clock's tau_0 (default limits)
+    v_nom = pace(Limits())  # the nominal clock at the default limits
+    # when the formation leaves its start: tau_0 without most of its slack (the crossings are
+    # aimed at the formation's passage, whichever way the slack falls)
+    t0 = start_time(Limits(), float(start[2]), slack=1.0)
     k = int(rng.integers(1, 4))
     for f in rng.uniform(0.25, 0.75, size=k):
         cross = start[:2] + f * length * axis

@@ -18,25 +18,34 @@ import math
 
 import numpy as np
 
+from skyform.core.firmware import GROUND_WAIT
 from skyform.scenario.model import Scenario
 
 SHARE = 0.97  # of the speed limits (the timing's own fill)
 ACCEL_SHARE = 0.5  # of max_acceleration, for the ramp up (the flown spline rounds it)
-GROUND_WAIT = 1.0  # [s] the firmware's wait on the ground before the takeoff (flight.firmware)
 # [s] added to the takeoff's estimate so that tau_0 is not before the show part can start (the
 # timing then hovers at the starts until tau_0; skyform.pipeline)
 TAKEOFF_SLACK = 3.0
+
+
+def start_time(limits, climb: float, slack: float = TAKEOFF_SLACK) -> float:
+    """tau_0 [s]: the ground wait and the takeoff to ``climb`` [m] (flown at half the vertical
+    limit, accelerating at the limit), plus ``slack``."""
+    vz = 0.5 * limits.max_speed_z
+    return 2.0 * GROUND_WAIT + climb / vz + vz / limits.max_acceleration + slack
+
+
+def pace(limits) -> float:
+    """The nominal clock's cruising speed [m/s]: SHARE of the slower speed limit."""
+    return SHARE * min(limits.max_speed_xy, limits.max_speed_z)
 
 
 def nominal_clock(scenario: Scenario, iterations: int) -> np.ndarray:
     """tau_k [s] for k = 0 .. ``iterations``: when iteration k's positions are flown."""
     lim = scenario.limits
     st = scenario.setup().starts
-    climb = float(np.max(st[:, 2])) if st.size else 0.0
-    # the takeoff: flown at half the vertical limit, accelerating at the limit
-    vz = 0.5 * lim.max_speed_z
-    t0 = 2.0 * GROUND_WAIT + climb / vz + vz / lim.max_acceleration + TAKEOFF_SLACK
-    v = SHARE * min(lim.max_speed_xy, lim.max_speed_z)
+    t0 = start_time(lim, float(np.max(st[:, 2])) if st.size else 0.0)
+    v = pace(lim)
     a = ACCEL_SHARE * lim.max_acceleration
     s = scenario.params.step * np.arange(iterations + 1, dtype=np.float64)
     ramp = v * v / (2.0 * a)  # [m] covered while accelerating to v
