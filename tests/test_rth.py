@@ -265,3 +265,21 @@ def test_export_refuses_a_failing_rth_plan(rth_result, tmp_path, monkeypatch):
     assert r.returncode == 1 and "return-to-home: NOT SAFE" in r.stdout
     r = in_process("export", str(rth_result), "-o", str(out), "--rth", "--force")
     assert r.returncode == 0 and out.exists()
+
+
+def test_braking_drones_are_judged_at_their_stop_distance_once_at_rest():
+    """A drone brakes from 8 m/s at 4 m/s^2 (2 s, 8 m) towards a point 2.1 m beside a drone at
+    rest: their distance falls to 2.1 m when it stops and stays so. Around each sample the
+    bound takes half a step times the speeds there off: at most 0.01 s x 0.84 m/s near 1.8 s
+    (x = 7.92 m, 2.1015 m apart), nothing at rest; it used to take 0.01 s x 8 m/s (the speed
+    at the command) off every sample, 2.02 m, below min_distance + 2 cm."""
+    from skyform.safety.rth import braking_distance
+
+    p = np.array([[0.0, 0.0, 10.0], [8.0, 2.1, 10.0]])
+    v = np.array([[8.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    d = braking_distance(p, v, np.array([2.0, 0.0]), 4.0, np.array([0]), np.array([1]))
+    assert d[0] == pytest.approx(2.10152 - 0.0084, abs=2e-4)
+    # a sound bound: never above the true smallest distance of the sampled motions, finely
+    tau = np.linspace(0.0, 3.0, 30001)
+    x = 8.0 * np.minimum(tau, 2.0) - 2.0 * np.minimum(tau, 2.0) ** 2
+    assert d[0] <= np.hypot(8.0 - x, 2.1).min() + 1e-12

@@ -35,16 +35,20 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import KDTree
 
 from skyform.core import curve
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
-from skyform.geometry.obstacles import ObstacleArrays, clearance
+from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_normal_one
 from skyform.scenario.model import Limits
 
 GRID_STEPS = 20  # triggers per second at which the geometry is evaluated (K)
 MARGIN = 0.05  # [m] added to min_distance and min_clearance in every test of the builder
+PAIR_MARGIN = 0.001  # [m] added to min_distance in the tests of two drones' phases (the check's
+# triggers and inflations: only rounding to cover)
 TIME_GAP = 0.01  # [s] two windows closer than this in time count as overlapping
 GROUND_Z = 0.05  # [m] a drone at most this high and at rest all second is on the ground
 REST_SPEED = 0.01  # [m/s]
@@ -485,7 +489,7 @@ def plan_rth(
     grid_spacing: float | None = None,
     max_delay_s: int | None = 10,
 ) -> RthPlan:
-    """The RTH plan of a flight (module docstring; docs/rth.md).
+    """The RTH plan of a flight (module docstring; docs/method.md, "Return to home").
 
     Parameters
     ----------
@@ -504,9 +508,9 @@ def plan_rth(
         Spacing of the RTH grid of spots for drones whose way home is blocked [m] (default
         1.25 x ``min_distance``).
     max_delay_s : int, optional
-        A drone whose preDelay towards its home would be longer is sent to the nearest free
-        spot of the RTH grid instead (up to :data:`REASSIGN_ROUNDS` rounds); None: always home
-        (where no solid is in the way).
+        A drone whose preDelay towards its home would be longer is sent to a spot of the RTH
+        grid instead; None: no drone is moved for its delay alone (a drone in a cycle of holds,
+        or whose way home passes a solid, still is).
 
     Returns
     -------
@@ -517,23 +521,18 @@ def plan_rth(
     n = show.n_drones
     amax = float(limits.max_acceleration)
     dmin = float(limits.min_distance)
-    need_d = dmin + MARGIN
-    need_c = float(limits.min_clearance) + MARGIN
     v_s = show.curve_velocities()
     speed, acc = piece_bounds(show, v_s)
     home = np.asarray(show.positions[0, :, :2] if homes is None else np.asarray(homes)[:, :2],
                       dtype=np.float64)  # fmt: skip
     n_sec = math.floor(show.duration) + 2
     K = int(grid_steps)
-    dt = 1.0 / K
-    # the RTH grid (spots for drones whose way home is blocked), built when first needed
-    grid: np.ndarray | None = None
-    grid_tree = None
-    sp = grid_spacing if grid_spacing is not None else 1.25 * dmin
+    need_c = float(limits.min_clearance) + MARGIN
     home_ok = np.ones(n, dtype=bool)
     if obs.m:
-        hc = clearance(np.column_stack([home, np.zeros(n)]), obs).min(axis=1)
-        home_ok = hc >= need_c
+        home_ok = clearance(np.column_stack([home, np.zeros(n)]), obs).min(axis=1) >= need_c
+    sp = grid_spacing if grid_spacing is not None else 1.25 * dmin
+    ctx = _Context(show, obs, limits, home, home_ok, sp, max_delay_s)
 
     times = np.arange(n_sec, dtype=np.int64)
     action = np.full((n_sec, n), GOTO, dtype=np.int8)
@@ -541,70 +540,34 @@ def plan_rth(
     duration = np.zeros((n_sec, n), dtype=np.int64)
     pre = np.zeros((n_sec, n), dtype=np.int64)
     post = np.zeros((n_sec, n), dtype=np.int64)
-    skip = np.zeros((N_PHASES, N_PHASES), dtype=bool)
-    skip[H, H] = True  # both braking: fixed by the flight, judged by the verifier
-    skip[C:, C:] = True  # spots >= min_distance apart: columns never meet
     stats: dict[str, Any] = {
         "unresolved": 0,
         "unresolved_seconds": 0,
         "unresolved_at": [],
+        "blocked_unresolved": 0,
         "spots_off_home": 0,
         "max_pre_delay_s": 0,
         "max_return_s": 0.0,
         "conflicts": 0,
         "max_duration_s": 0,
+        "max_rounds": 0,
     }
     for T in range(n_sec):
-        tk = T + dt * np.arange(K + 1)
-        p, v = curve_state(show, tk, v_s)  # (k, n, 3)
-        vb, ab = second_bounds(show, speed, acc, float(T), float(T + 1))
-        vb = np.maximum(vb, curve.norm(v).max(axis=0))
-        st = {"p": p, "infl": vb * (1.0 + ab / amax) * dt / 2.0, "tbh": vb / amax}
-        sv = curve.norm(v)
-        s = p + v * (sv / (2.0 * amax))[..., None]  # stop points (k, n, 3)
-        st["s"] = s
-        st["ztop"] = np.maximum(s[..., 2].max(axis=0) + st["infl"], 0.0)
-        st["zlow"] = np.maximum(s[..., 2].min(axis=0) - st["infl"], 0.0)
-        ground = (p[..., 2].max(axis=0) <= GROUND_Z) & (vb <= REST_SPEED)
-        st["ground"] = ground
-        # targets: home, or a free grid spot where the level flight or the column is blocked
-        g_xy = home.copy()
-        g_xy[ground] = p[0, ground, :2]
-        near = np.zeros(n, dtype=bool)  # drones sent to a spot near them
-        if obs.m:
-            blocked = ~home_ok | _blocked(s, g_xy, st["ztop"], st["infl"], obs, need_c)
-            blocked &= ~ground
-            if blocked.any():
-                grid, grid_tree = _grid_once(grid, grid_tree, show, home, sp, dmin, obs, need_c)
-                g_xy, got = _spots_for(blocked, st, g_xy, grid, grid_tree, obs, need_c,
-                                       need_d, near, tries=64)  # fmt: skip
-                near |= got
-        for rnd in range(REASSIGN_ROUNDS + 1):
-            D, a, unres, n_conf = _schedule(st, g_xy, limits, skip)
-            if max_delay_s is None or rnd == REASSIGN_ROUNDS:
-                break
-            # late drones go to a near spot; a drone with a conflict no delay separates
-            # (two holds each in the other's way) to another one
-            late = ((a > max_delay_s) & ~near | (unres > 0)) & ~ground
-            if not late.any():
-                break
-            grid, grid_tree = _grid_once(grid, grid_tree, show, home, sp, dmin, obs, need_c)
-            avoid = near & late
-            g_xy, got = _spots_for(late, st, g_xy, grid, grid_tree, obs, need_c, need_d, near,
-                                   avoid)  # fmt: skip
-            if not got.any():
-                break
-            near |= got
+        st = second_state(show, T, K, v_s, speed, acc, amax)
+        ground = st["ground"]
+        g_xy, near, D, a, unres, bad, n_conf, rounds = _plan_second(st, ctx)
         stats["spots_off_home"] = max(stats["spots_off_home"], int(near.sum()))
         action[T] = np.where(ground, LAND, GOTO)
         target[T] = g_xy
         duration[T] = np.where(ground, 0, D)
         pre[T] = np.where(ground, 0, a)
         stats["unresolved"] += int(unres.sum())
-        stats["unresolved_seconds"] += int(unres.any())
-        if unres.any():
+        stats["blocked_unresolved"] += int(bad.sum())
+        if unres.any() or bad.any():
+            stats["unresolved_seconds"] += 1
             stats["unresolved_at"].append(T)
         stats["conflicts"] += n_conf
+        stats["max_rounds"] = max(stats["max_rounds"], rounds)
         stats["max_pre_delay_s"] = max(stats["max_pre_delay_s"], int(pre[T].max()))
         stats["max_duration_s"] = max(stats["max_duration_s"], int(duration[T].max()))
         ret = np.where(ground, 0.0, st["tbh"] + a + D + st["ztop"] / DESCENT_SLOWEST)
@@ -613,10 +576,120 @@ def plan_rth(
         "grid_steps": K,
         "margin_m": MARGIN,
         "seconds": int(n_sec),
-        "grid_spots": 0 if grid is None else int(grid.shape[0]),
+        "grid_spots": 0 if ctx.grid is None else int(ctx.grid.shape[0]),
         **stats,
     }
     return RthPlan(times, action, target, duration, pre, post, info)
+
+
+class _Context:
+    """What every second of :func:`plan_rth` shares: the limits, the homes, the solids and the
+    RTH grid of spots (built on first use)."""
+
+    def __init__(self, show, obs, limits, home, home_ok, spacing, max_delay_s):
+        self.show, self.obs, self.limits = show, obs, limits
+        self.home, self.home_ok = home, home_ok
+        self.spacing, self.max_delay_s = spacing, max_delay_s
+        self.need_d = float(limits.min_distance) + MARGIN
+        self.need_c = float(limits.min_clearance) + MARGIN
+        self.skip = np.zeros((N_PHASES, N_PHASES), dtype=bool)
+        self.skip[H, H] = True  # both braking: fixed by the flight (the check judges it)
+        self.skip[C:, C:] = True  # spots >= min_distance apart: columns never meet
+        self.grid: np.ndarray | None = None
+        self.tree: KDTree | None = None
+
+    def spots(self):
+        if self.grid is None:
+            allxy = np.asarray(self.show.positions[..., :2]).reshape(-1, 2)
+            dmin = float(self.limits.min_distance)
+            self.grid = rth_grid(allxy, self.home, self.spacing, dmin, self.obs, self.need_c)
+            self.tree = KDTree(self.grid) if self.grid.shape[0] else None
+        return self.grid, self.tree
+
+
+def second_state(show: TimedShow, T: int, K: int, v_s, speed, acc, amax: float) -> dict:
+    """The flown curve over the second ``[T, T + 1]`` at the triggers ``T + (k + 1/2) / K``
+    (k < K, the midpoints of its K slices, the check's triggers): positions ``p`` and stop
+    points ``s`` (K, n, 3), each drone's inflation ``infl`` (every moment of a slice is half a
+    slice from its trigger), the longest braking time ``tbh`` and how far a braking time moves
+    in half a slice ``slack``, the stop altitudes' range ``ztop``/``zlow`` (n,) and which
+    drones stand on the ground all second."""
+    dt = 1.0 / K
+    tk = T + dt * (np.arange(K) + 0.5)
+    p, v = curve_state(show, tk, v_s)  # (k, n, 3)
+    vb, ab = second_bounds(show, speed, acc, float(T), float(T + 1))
+    sv = curve.norm(v)
+    vb = np.maximum(vb, sv.max(axis=0))
+    infl = vb * (1.0 + ab / amax) * dt / 2.0
+    s = p + v * (sv / (2.0 * amax))[..., None]  # stop points (k, n, 3)
+    return {
+        "p": p,
+        "s": s,
+        "infl": infl,
+        "tbh": vb / amax,
+        "slack": ab / amax * dt / 2.0,
+        "ztop": np.maximum(s[..., 2].max(axis=0) + infl, 0.0),
+        "zlow": np.maximum(s[..., 2].min(axis=0) - infl, 0.0),
+        "ground": (p[..., 2].max(axis=0) <= GROUND_Z) & (vb <= REST_SPEED),
+    }
+
+
+SPOT_TRIES = (16, 32, 64, 128, 256)  # candidate spots per drone in a cycle, round by round
+
+
+def _plan_second(st: dict, ctx: _Context):
+    """One second's targets and schedule (docs/method.md, "Construction"): home where its way
+    passes no solid, else a spot; the schedule; while some drones' holds block each other in
+    a cycle (or a delay is too long), those drones move to spots whose level flight and column
+    pass no other drone's hold, with ever more candidates. Returns the targets, who is off
+    home, D, a, the unresolved conflicts per drone, the drones no spot clears of the solids,
+    the conflict count and the rounds taken."""
+    s, ground = st["s"], st["ground"]
+    n = s.shape[1]
+    obs = ctx.obs
+    g_xy = ctx.home.copy()
+    g_xy[ground] = st["p"][0, ground, :2]
+    near = np.zeros(n, dtype=bool)  # drones sent to a spot
+    bad = np.zeros(n, dtype=bool)  # drones whose way to every spot tried passes a solid
+    if obs.m:
+        left = ~ctx.home_ok | _blocked(s, g_xy, st["ztop"], st["infl"], obs, ctx.need_c)
+        left &= ~ground
+        for tries in SPOT_TRIES:
+            if not left.any():
+                break
+            g_xy, got, _ = _spots_for(left, st, g_xy, ctx, tries=tries)
+            near |= got
+            left &= ~got
+        bad = left
+    rounds = 0
+    while True:
+        D, a, unres, n_conf, src, dst = _schedule(st, g_xy, ctx.limits, ctx.skip)
+        cyc, comp = in_cycles(n, src, dst)
+        stuck = (cyc | (unres > 0)) & ~ground & ~bad
+        late = np.zeros(n, dtype=bool)
+        if ctx.max_delay_s is not None:
+            late = (a > ctx.max_delay_s) & ~near & ~stuck & ~ground & ~bad
+        if not (stuck.any() or late.any()) or rounds == len(SPOT_TRIES):
+            return g_xy, near, D, a, unres, bad, n_conf, rounds
+        # drones in a cycle search ever farther, a late one the nearest spots only
+        got = np.zeros(n, dtype=bool)
+        for want, tries in ((stuck, SPOT_TRIES[rounds]), (late, SPOT_TRIES[0])):
+            if want.any():
+                g_xy, got_w, _ = _spots_for(want, st, g_xy, ctx, avoid=near & want,
+                                            tries=tries, comp=comp)  # fmt: skip
+                got |= got_w
+        rounds += 1
+        near |= got
+
+
+def in_cycles(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) bool: the drone lies on a cycle of the precedence edges ``src -> dst`` (a strongly
+    connected component of more than one drone), and (n,) each drone's component."""
+    if src.size == 0:
+        return np.zeros(n, dtype=bool), np.arange(n)
+    g = csr_matrix((np.ones(src.size), (src, dst)), shape=(n, n))
+    _, lab = connected_components(g, directed=True, connection="strong")
+    return np.bincount(lab)[lab] > 1, lab
 
 
 BAND_EDGES = np.arange(DESCENT_BANDS + 1) / DESCENT_BANDS  # fractions of the height, from the top
@@ -624,11 +697,12 @@ BAND_EDGES = np.arange(DESCENT_BANDS + 1) / DESCENT_BANDS  # fractions of the he
 
 def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     """Durations, preDelays and the count of unresolved conflicts of one second's entries
-    towards the targets ``g_xy`` (module docstring, steps 2-3)."""
+    towards the targets ``g_xy`` (module docstring, steps 2-3), the number of conflicts and
+    the precedence edges (src, dst): src must go first."""
     p, s, infl, tbh = st["p"], st["s"], st["infl"], st["tbh"]
     ztop, zlow, ground = st["ztop"], st["zlow"], st["ground"]
     amax, vxy = float(limits.max_acceleration), float(limits.max_speed_xy)
-    need_d = float(limits.min_distance) + MARGIN
+    need_d = float(limits.min_distance) + PAIR_MARGIN
     k1, n, _ = s.shape
     gk = np.broadcast_to(g_xy, s[..., :2].shape)
     top = np.concatenate([gk, s[..., 2:3]], axis=-1)
@@ -670,12 +744,15 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     rec = phase_conflicts(bl.reshape(-1, 3), bh.reshape(-1, 3), np.ascontiguousarray(seg_a),
                           np.ascontiguousarray(seg_b), present, infl, skip, need_d)  # fmt: skip
     ri, rx, rj, ry = (rec[:, c].astype(np.int64) for c in range(4))
-    # precedence: a drone whose hold another's phase meets goes first
-    first_h = rx == H
-    src = np.concatenate([ri[first_h], rj[ry == H]])
-    dst = np.concatenate([rj[first_h], ri[ry == H]])
+    # precedence: a phase that starts at the command (a hold) or never ends (on the ground)
+    # cannot wait for the other one, so its drone goes first: i -> j when i holds or j is on
+    # the ground, j -> i when j holds or i is on the ground
+    i_first = (rx == H) | (ry == L)
+    j_first = (ry == H) | (rx == L)
+    src = np.concatenate([ri[i_first], rj[j_first]])
+    dst = np.concatenate([rj[i_first], ri[j_first]])
     # the lower first (layers of min_distance); in a layer the longer flight first
-    rank = np.lexsort((np.arange(n), -lxy, np.floor(s[0, :, 2] / need_d)))
+    rank = np.lexsort((np.arange(n), -lxy, np.floor(s[0, :, 2] / float(limits.min_distance))))
     rk = np.empty(n, np.int64)
     rk[rank] = np.arange(n)
     order = precedence_order(n, rk, src, dst)
@@ -684,49 +761,95 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     bj = np.concatenate([rj, ri])
     by = np.concatenate([ry, rx])
     srt = np.argsort(bi, kind="stable")
+    # windows closer than the gap overlap: the check widens each by its drone's slack
+    gap = TIME_GAP + 2.0 * float(st["slack"].max(initial=0.0))
     a, unres = assign_delays(order, bi[srt], bx[srt], bj[srt], by[srt], lo0, hi0, alpha, beta,
-                             TIME_GAP, ground)  # fmt: skip
-    return D, a, unres, int(rec.shape[0])
-
-
-def _grid_once(grid, tree, show, home, sp, dmin, obs, need_c):
-    """The RTH grid and its k-d tree, built on the first call."""
-    if grid is None:
-        allxy = np.asarray(show.positions[..., :2]).reshape(-1, 2)
-        grid = rth_grid(allxy, home, sp, dmin, obs, need_c)
-        tree = KDTree(grid) if grid.shape[0] else None
-    return grid, tree
+                             gap, ground)  # fmt: skip
+    return D, a, unres, int(rec.shape[0]), src, dst
 
 
 def _blocked(s, g_xy, ztop, infl, obs, need_c) -> np.ndarray:
     """(n,) the level flight from the stop points to above ``g_xy`` or the column down onto it
     comes within ``need_c`` of a solid at some trigger (inflated by ``infl``)."""
-    k, n, _ = s.shape
-    top = np.concatenate([np.broadcast_to(g_xy, (k, n, 2)), s[..., 2:3]], axis=-1)
-    c_route = segments_clearance(s.reshape(-1, 3), top.reshape(-1, 3), obs).reshape(k, n)
-    foot = np.column_stack([g_xy, np.zeros(n)])
-    col_top = np.column_stack([g_xy, ztop])
-    c_col = segments_clearance(foot, col_top, obs)
-    return (c_route.min(axis=0) - infl < need_c) | (c_col - infl < need_c)
+    oi, of, poly = obs.table
+    return blocked_routes(np.ascontiguousarray(s), np.ascontiguousarray(g_xy), ztop, infl, oi,
+                          of, poly, need_c)  # fmt: skip
 
 
 @njit
-def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, nb_start, nb, need):
-    """For each drone of ``want`` in order, the first of its candidate spots ``cxy`` (w, c, 2)
-    (``valid`` (w, c)) that keeps ``need`` from the spots picked before it and whose level
-    flight (from the stop points ``s`` (k, n, 3) to above the spot) keeps ``need`` plus both
-    inflations from the braking-and-hold segments ``hold_a -> hold_b`` (k, n, 3) of its
-    neighbours ``nb[nb_start[i]:nb_start[i+1]]`` at every trigger; if none does, its first
-    candidate apart from the others. Returns (w, 2) spots and (w,) bool: one was found."""
+def blocked_routes(s, g_xy, ztop, infl, oi, of, poly, need) -> np.ndarray:
+    """(n,) bool: some level flight ``s[k, i] -> (g_xy[i], s[k, i, 2])`` or the column from
+    ``(g_xy[i], 0)`` up to ``ztop[i]`` keeps less than ``need + infl[i]`` from a solid
+    (:func:`segment_clear`)."""
+    k1, n, _ = s.shape
+    out = np.zeros(n, np.bool_)
+    top = np.empty(3)
+    foot = np.empty(3)
+    for i in range(n):
+        foot[0] = top[0] = g_xy[i, 0]
+        foot[1] = top[1] = g_xy[i, 1]
+        foot[2] = 0.0
+        top[2] = ztop[i]
+        if not segment_clear(foot, top, oi, of, poly, need + infl[i]):
+            out[i] = True
+            continue
+        for k in range(k1):
+            top[2] = s[k, i, 2]
+            if not segment_clear(s[k, i], top, oi, of, poly, need + infl[i]):
+                out[i] = True
+                break
+    return out
+
+
+@njit
+def segment_clear(a, b, oi, of, poly, need) -> bool:
+    """Whether the segment ``a -> b`` keeps ``need`` from every solid: a solid whose bounding
+    circle is farther than ``need`` from the segment in plan view is passed; else the clearance
+    at points at most :data:`CLEAR_STEP` apart, less half the spacing (1-Lipschitz)."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    length = math.sqrt(dx * dx + dy * dy + (b[2] - a[2]) ** 2)
+    ll = dx * dx + dy * dy
+    parts = max(math.ceil(length / CLEAR_STEP), 1)
+    half = 0.5 * length / parts
+    for j in range(oi.shape[0]):
+        u = 0.0
+        if ll > 0.0:
+            u = min(max(((of[j, 0] - a[0]) * dx + (of[j, 1] - a[1]) * dy) / ll, 0.0), 1.0)
+        ex, ey = a[0] + u * dx - of[j, 0], a[1] + u * dy - of[j, 1]
+        if math.sqrt(ex * ex + ey * ey) - of[j, 2] >= need:
+            continue
+        for q in range(parts + 1):
+            w = q / parts
+            x, y, z = a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1]), a[2] + w * (b[2] - a[2])
+            if clearance_normal_one(oi, of, poly, j, x, y, z)[0] - half < need:
+                return False
+    return True
+
+
+@njit
+def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, nb, need, apart_m,
+               oi, of, poly, need_fly, need_foot):  # fmt: skip
+    """For each drone ``want[r]`` in order, the candidate spot ``cxy[r]`` (``valid[r]``) whose
+    level flight (from the stop points ``s`` (k, n, 3) to above the spot) and column (the spot
+    up to ``ztop``) meet the fewest braking-and-hold segments ``hold_a -> hold_b`` (k, n, 3) of
+    its neighbours ``nb[nb_start[r]:nb_start[r + 1]]`` (closer than ``need`` plus both
+    inflations at some trigger; a hold of the drone's own component ``comp`` counts more than
+    all others together), the first that meets none; a spot ``apart_m`` from the spots
+    picked before it, whose flights keep ``need_fly[r]`` and whose column ``need_foot`` from
+    the solids. Returns (w, 2) spots, (w,) bool: one was found, and (w,) the holds it meets."""
     w = want.size
     out = np.zeros((w, 2))
     found = np.zeros(w, np.bool_)
+    met = np.zeros(w, np.int64)
     k1 = s.shape[0]
     top = np.empty(3)
-    need2 = need * need
+    c_hi = np.empty(3)
+    c_lo = np.empty(3)
+    need2 = apart_m * apart_m
     for r in range(w):
         i = want[r]
-        first = -1
+        best = -1
+        best_n = 1 << 60
         for c in range(cxy.shape[1]):
             if not valid[r, c]:
                 continue
@@ -740,44 +863,61 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, nb_start, nb, need):
                         break
             if not apart:
                 continue
-            if first < 0:
-                first = c
-            ok = True
-            for e in range(nb_start[i], nb_start[i + 1]):
+            c_hi[0] = c_lo[0] = top[0] = cxy[r, c, 0]
+            c_hi[1] = c_lo[1] = top[1] = cxy[r, c, 1]
+            c_hi[2] = ztop[i]
+            c_lo[2] = 0.0
+            if oi.shape[0]:
+                clear = segment_clear(c_lo, c_hi, oi, of, poly, need_foot)
+                for k in range(k1):
+                    if not clear:
+                        break
+                    top[2] = s[k, i, 2]
+                    clear = segment_clear(s[k, i], top, oi, of, poly, need_fly[r] + infl[i])
+                if not clear:
+                    continue
+            hits = 0
+            for e in range(nb_start[r], nb_start[r + 1]):
                 j = nb[e]
                 if j == i:
                     continue
                 for k in range(k1):
-                    top[0] = cxy[r, c, 0]
-                    top[1] = cxy[r, c, 1]
                     top[2] = s[k, i, 2]
                     dd = seg_seg(s[k, i], top, hold_a[k, j], hold_b[k, j])
+                    dd = min(dd, seg_seg(c_hi, c_lo, hold_a[k, j], hold_b[k, j]))
                     if dd - infl[i] - infl[j] < need:
-                        ok = False
+                        hits += (1 << 20) if comp[j] == comp[i] else 1
                         break
-                if not ok:
+                if hits >= best_n:
                     break
-            if ok:
-                first = c
-                break
-        if first >= 0:
-            out[r, 0] = cxy[r, first, 0]
-            out[r, 1] = cxy[r, first, 1]
+            if hits < best_n:
+                best, best_n = c, hits
+                if hits == 0:
+                    break
+        if best >= 0:
+            out[r, 0] = cxy[r, best, 0]
+            out[r, 1] = cxy[r, best, 1]
             found[r] = True
-    return out, found
+            met[r] = best_n
+    return out, found, met
 
 
-def _spots_for(want, st, g_xy, grid, tree, obs, need_c, need_d, taken, avoid=None, tries: int = 16):
+def _spots_for(want, st, g_xy, ctx: _Context, avoid=None, tries: int = 16, comp=None):
     """``g_xy`` with the target of every drone in ``want`` replaced by a spot near it: below
-    its stop point at the end of the second, else the nearest grid spots (:func:`pick_spots`:
-    the first whose level flight passes no other drone's hold), ``need_d`` from every other drone's
-    target, not ``avoid`` (n,) bool (the drone's own target then), and clear of the solids;
-    also (n,) bool: which drones got one. A drone with no such spot keeps its target (the
-    verifier judges it)."""
+    its stop point at the end of the second, else one of the ``tries`` nearest grid spots
+    (:func:`pick_spots`: the first whose level flight and column pass no other drone's hold,
+    else the one that passes the fewest, those of its own component ``comp`` (n,) of the
+    precedence graph counted first), ``need_d`` from every other drone's target, not its
+    own present one where ``avoid`` (n,) bool, and clear of the solids. Also (n,) bool: which
+    drones got one, and (n,) the holds each one's new way meets. A drone with no such spot
+    keeps its target (and is reported by the caller)."""
     s, infl, p = st["s"], st["infl"], st["p"]
+    obs, need_d, need_c = ctx.obs, ctx.need_d, ctx.need_c
+    grid, tree = ctx.spots()
     out = g_xy.copy()
     n = want.shape[0]
     got = np.zeros(n, dtype=bool)
+    hits = np.zeros(n, dtype=np.int64)
     idx = np.nonzero(want)[0]
     # below the stop point of the second's last trigger: every flight of the second then goes
     # the way the drone flies (a convoy's flights never cross a hold behind them)
@@ -793,40 +933,39 @@ def _spots_for(want, st, g_xy, grid, tree, obs, need_c, need_d, taken, avoid=Non
     valid = np.ones((idx.size, c), dtype=bool)
     if avoid is not None:
         valid &= ~(avoid[idx][:, None] & (np.abs(cxy - g_xy[idx][:, None]).max(axis=-1) < 1e-9))
-    if n > 1:  # apart from every other drone's present target (kept if it finds none)
+    if n > 1:  # apart from every other drone's present target
         dd, ii = KDTree(g_xy).query(cxy.reshape(-1, 2), k=2)
         own = np.repeat(idx, c)
         dd = np.where(ii[:, 0] == own, dd[:, 1], dd[:, 0])
         valid &= (dd >= need_d).reshape(idx.size, c)
+    need_fly = np.full(idx.size, need_c)
     if obs.m:
-        # spots whose level flight from some trigger's stop point or whose column passes a
-        # solid: none
-        k1 = s.shape[0]
-        a = np.repeat(s[:, idx][:, :, None], c, axis=2)  # (k, w, c, 3)
-        top = np.concatenate([np.broadcast_to(cxy, a[..., :2].shape), a[..., 2:3]], -1)
-        cr = segments_clearance(a.reshape(-1, 3), top.reshape(-1, 3), obs)
-        cr = cr.reshape(k1, idx.size, c).min(axis=0)
-        foot = np.concatenate([cxy.reshape(-1, 2), np.zeros((idx.size * c, 1))], axis=1)
-        cc = clearance(foot, obs).min(axis=1).reshape(idx.size, c)
         # a stop point already closer than need_c (the flight's own clearance, which the plan
         # cannot change): a flight no closer than that, less the sampling's half metre
+        k1 = s.shape[0]
         hold = clearance(s[:, idx].reshape(-1, 3), obs).min(axis=1).reshape(k1, idx.size)
-        need_i = np.minimum(need_c, hold.min(axis=0) - infl[idx] - 0.5 * CLEAR_STEP)
-        valid &= (cr - infl[idx][:, None] >= need_i[:, None]) & (cc >= need_c)
-    # neighbours whose hold a flight could pass: within the farthest candidate and the motion
-    mid = s[s.shape[0] // 2]
-    reach = float(np.hypot(*(cxy - centre[:, None]).transpose(2, 0, 1)).max()) + need_d
-    reach += 2.0 * float(infl.max()) * s.shape[0] + 1.0
-    nbl = KDTree(mid).query_ball_point(mid[idx], reach)
-    nb_start = np.zeros(n + 1, np.int64)
-    counts = np.zeros(n, np.int64)
-    counts[idx] = [len(x) for x in nbl]
-    nb_start[1:] = np.cumsum(counts)
-    nb = np.zeros(int(nb_start[-1]), np.int64)
-    for r, i in enumerate(idx.tolist()):
-        nb[nb_start[i] : nb_start[i + 1]] = nbl[r]
-    pick, ok = pick_spots(idx, np.ascontiguousarray(cxy), valid, s, np.ascontiguousarray(p),
-                          np.ascontiguousarray(s), infl, nb_start, nb, need_d)  # fmt: skip
+        need_fly = np.minimum(need_c, hold.min(axis=0) - infl[idx] - 0.5 * CLEAR_STEP)
+    # neighbours whose hold a flight or a column could meet: in plan view, hold boxes within
+    # reach of the region of the drone's stop points and candidates
+    hlo = np.minimum(p, s).min(axis=0)[:, :2]
+    hhi = np.maximum(p, s).max(axis=0)[:, :2]
+    hc, hr = 0.5 * (hlo + hhi), 0.5 * np.hypot(*(hhi - hlo).T)
+    region = np.concatenate([cxy, s[:, idx, :2].transpose(1, 0, 2)], axis=1)
+    rc = 0.5 * (region.min(axis=1) + region.max(axis=1))
+    rr = np.hypot(*(region - rc[:, None]).transpose(2, 0, 1)).max(axis=1)
+    reach = rr + float(hr.max()) + need_d + 2.0 * float(infl.max()) + 1e-6
+    nbl = KDTree(hc).query_ball_point(rc, reach)
+    counts = np.fromiter((len(x) for x in nbl), dtype=np.int64, count=idx.size)
+    nb_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    nb = np.concatenate([np.asarray(x, dtype=np.int64) for x in nbl]) if idx.size else \
+        np.zeros(0, np.int64)  # fmt: skip
+    oi, of, poly = obs.table
+    comp = np.zeros(n, np.int64) if comp is None else np.asarray(comp, np.int64)
+    pick, ok, met = pick_spots(idx, np.ascontiguousarray(cxy), valid, s, np.ascontiguousarray(p),
+                               np.ascontiguousarray(s), infl, st["ztop"], comp, nb_start, nb,
+                               float(ctx.limits.min_distance) + PAIR_MARGIN, need_d, oi, of,
+                               poly, need_fly, need_c)  # fmt: skip
     out[idx[ok]] = pick[ok]
     got[idx[ok]] = True
-    return out, got
+    hits[idx[ok]] = met[ok]
+    return out, got, hits

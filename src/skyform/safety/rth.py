@@ -45,6 +45,7 @@ SLICES = 20  # triggers per second (M)
 BANDS = 12  # bands of a descent
 V_DOWN = (1.0, 3.0)  # [m/s] the slowest and the fastest descent
 BRAKE_STEP = 0.02  # [s] sampling of two braking motions
+FINE_STEPS = (0.1, 0.02)  # [m] samplings of a segment whose clearance the coarser cannot confirm
 
 
 @dataclass
@@ -402,34 +403,42 @@ def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax):
         q = ~hh
         d[q] = segment_distance(a[i[q], x[q]], b[i[q], x[q]], a[j[q], y[q]], b[j[q], y[q]])
     if hh.any():
-        d[hh] = _braking_distance(p, v, tb, amax, i[hh], j[hh])
+        d[hh] = braking_distance(p, v, tb, amax, i[hh], j[hh])
     d -= infl[i] + infl[j]
     k = int(np.argmin(d))
     when = max(lo[i[k], x[k]], lo[j[k], y[k]])
     return float(d[k]), (int(i[k]), int(x[k]), int(j[k]), int(y[k]), float(when))
 
 
-def _braking_distance(p, v, tb, amax, i, j) -> np.ndarray:
-    """(m,) the smallest distance of drones i and j, both braking from the command until at
-    rest and then holding, over [0, max braking time] (sampled every BRAKE_STEP s, less half a
-    step times the relative speed bound)."""
+def braking_distance(p, v, tb, amax, i, j, step: float = BRAKE_STEP) -> np.ndarray:
+    """(m,) a lower bound of the smallest distance of drones i and j, both braking from the
+    command (positions ``p``, velocities ``v``) until at rest and then holding.
+
+    The motions are sampled every ``step`` s over [0, max braking time + step]; around a
+    sample at tau the distance changes by at most half a step times the two speeds, and a
+    braking drone's speed over [tau - step/2, tau + step/2] is at most
+    ``max(|v| - a_max (tau - step/2), 0)``: at rest (after both braking times) nothing is
+    subtracted, so two drones that stop ``d`` apart are judged ``d`` apart there."""
     horizon = float(np.maximum(tb[i], tb[j]).max())
-    tau = np.arange(0.0, horizon + BRAKE_STEP, BRAKE_STEP)[:, None]
+    tau = np.arange(0.0, horizon + step, step)[:, None]
+    pace = np.maximum(tau - 0.5 * step, 0.0)
 
     def at(k):
         sp = curve.norm(v[k])
         unit = v[k] / np.where(sp > 0, sp, 1)[:, None]
         tt = np.minimum(tau, tb[k][None])  # (T, m)
-        return p[k][None] + unit[None] * (sp[None] * tt - 0.5 * amax * tt * tt)[..., None]
+        pos = p[k][None] + unit[None] * (sp[None] * tt - 0.5 * amax * tt * tt)[..., None]
+        return pos, np.maximum(sp[None] - amax * pace, 0.0)
 
-    d = curve.norm(at(i) - at(j)).min(axis=0)
-    return d - 0.5 * BRAKE_STEP * (curve.norm(v[i]) + curve.norm(v[j]))
+    (xi, vi), (xj, vj) = at(i), at(j)
+    return (curve.norm(xi - xj) - 0.5 * step * (vi + vj)).min(axis=0)
 
 
 def _clearance(a, b, obs, infl, need):
     """The smallest clearance of any phase segment to the solids (points at most 1 m apart,
-    less half their spacing and the drone's inflation) and the drone; segments whose box is
-    farther than ``need`` + 1 m from every solid's bounding cylinder count as inf."""
+    less half their spacing and the drone's inflation; a segment that falls short of ``need``
+    so is sampled again at each spacing of :data:`FINE_STEPS`) and the drone; segments whose
+    box is farther than ``need`` + 1 m from every solid's bounding cylinder count as inf."""
     n, F, _ = a.shape
     # a descent's column stands at the fixed target: over a slice its bands lie in the column
     # from the ground to the stop altitude + the inflation, judged without a horizontal one
@@ -448,13 +457,30 @@ def _clearance(a, b, obs, infl, need):
     if near.size == 0:
         return np.inf, 0, 0
     af, bf = af[near], bf[near]
-    length = curve.norm(bf - af)
-    parts = np.maximum(np.ceil(length / 1.0).astype(np.int64), 1)
-    seg = np.repeat(np.arange(near.size), parts + 1)
-    first = np.repeat(np.cumsum(parts + 1) - (parts + 1), parts + 1)
-    u = (np.arange(seg.size) - first) / parts[seg]
-    pts = af[seg] + u[:, None] * (bf[seg] - af[seg])
-    c = clearance(pts, obs).min(axis=1) - 0.5 * (length / parts)[seg]
+    c, seg = _sampled_clearance(af, bf, obs, 1.0)
     c = c - pad.reshape(-1)[near[seg]]
+    # where the bound is short of the need, the same segments again at 10 cm, then at 2 cm
+    # (the bound is then within 1 cm of the true clearance)
+    for step in FINE_STEPS:
+        short = np.unique(seg[c < need])
+        if short.size == 0:
+            break
+        fine, fseg = _sampled_clearance(af[short], bf[short], obs, step)
+        keep = ~np.isin(seg, short)
+        c = np.concatenate([c[keep], fine - pad.reshape(-1)[near[short[fseg]]]])
+        seg = np.concatenate([seg[keep], short[fseg]])
     k = int(np.argmin(c))
     return float(c[k]), int(near[seg[k]] // F), int(near[seg[k]] % F)
+
+
+def _sampled_clearance(a, b, obs, step: float):
+    """Per sample point of the segments ``a -> b`` (m, 3), points at most ``step`` apart: a
+    lower bound of the segment's clearance there (the clearance less half the spacing; it is
+    1-Lipschitz) and the segment's index."""
+    length = curve.norm(b - a)
+    parts = np.maximum(np.ceil(length / step).astype(np.int64), 1)
+    seg = np.repeat(np.arange(a.shape[0]), parts + 1)
+    first = np.repeat(np.cumsum(parts + 1) - (parts + 1), parts + 1)
+    u = (np.arange(seg.size) - first) / parts[seg]
+    pts = a[seg] + u[:, None] * (b[seg] - a[seg])
+    return clearance(pts, obs).min(axis=1) - 0.5 * (length / parts)[seg], seg

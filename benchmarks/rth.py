@@ -1,0 +1,64 @@
+"""The return-to-home plan of a built-in show: build it and check it, timed. Prints one JSON
+object.
+
+Target: computing and verifying the RTH plan of a 1,000-drone show (show-1k) takes <= 60 s on
+the development machine, and the plan passes its check. The show itself is planned, timed and
+checked first (not part of the figure).
+
+    python benchmarks/rth.py [show-1k | show-hello | a result folder]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from skyform.contingency.rth import plan_rth
+from skyform.pipeline import fly
+from skyform.safety.rth import check_rth
+from skyform.show import load_show, plan_show
+
+
+def main() -> None:
+    source = sys.argv[1] if len(sys.argv) > 1 else "show-1k"
+    t0 = time.perf_counter()
+    flight = fly(source if Path(source).is_dir() else plan_show(load_show(source)))
+    t1 = time.perf_counter()
+    obs = flight.result.setup.obstacles
+    load = os.getloadavg()[0]
+    plan = plan_rth(flight.show, obs, flight.limits)
+    t2 = time.perf_counter()
+    rep = check_rth(flight.show, plan, obs, flight.limits)
+    t3 = time.perf_counter()
+    info = plan.info
+    print(
+        json.dumps(
+            {
+                "show": source,
+                "drones": flight.show.n_drones,
+                "flight_s": round(flight.show.duration, 1),
+                "show_plan_s": round(t1 - t0, 2),
+                "rth_plan_s": round(t2 - t1, 2),
+                "rth_check_s": round(t3 - t2, 2),
+                "rth_total_s": round(t3 - t1, 2),
+                "target_s": 60.0,
+                "safe": rep.safe,
+                "failures": rep.failures,
+                "worst_distance_m": round(rep.worst_distance, 3),
+                "worst_clearance_m": round(rep.worst_clearance, 3),
+                "unresolved": info["unresolved"],
+                "unresolved_seconds": info["unresolved_seconds"],
+                "spots_off_home": info["spots_off_home"],
+                "max_pre_delay_s": info["max_pre_delay_s"],
+                "max_return_s": info["max_return_s"],
+                "load_1min": round(load, 2),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
