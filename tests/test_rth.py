@@ -283,3 +283,19 @@ def test_braking_drones_are_judged_at_their_stop_distance_once_at_rest():
     tau = np.linspace(0.0, 3.0, 30001)
     x = 8.0 * np.minimum(tau, 2.0) - 2.0 * np.minimum(tau, 2.0) ** 2
     assert d[0] <= np.hypot(8.0 - x, 2.1).min() + 1e-12
+
+
+def test_a_column_beside_a_solid_is_judged_at_its_true_clearance():
+    """A drone hovers at 10 m above its home, 0.3 m from a 20 m cylinder (clearance 0.3 m >=
+    0.2 m everywhere on its way down). The check's 1 m samples alone take half a band
+    (10 m / 12 / 2 = 0.42 m) off: -0.12 m, a false failure; refined where they fall short (a
+    band in 9 parts of 9.3 cm), 0.3 - 0.046 m, which passes and so is not refined further."""
+    from skyform.geometry.obstacles import Cylinder, ObstacleArrays
+
+    show = _hover([[0.0, 0.0, 10.0]])
+    obs = ObstacleArrays.of([Cylinder(x=1.3, y=0.0, radius=1.0, height=20.0)])
+    plan = [{"version": 1, "entries": [{"time": 0, "action": "goTo", "target": [0.0, 0.0],
+                                        "duration": 1}]}]  # fmt: skip
+    rep = check_rth(show, plan, obs, LIM)
+    assert rep.safe, rep.failures
+    assert rep.worst_clearance == pytest.approx(0.3 - 0.5 * (10.0 / 12) / 9)
