@@ -678,6 +678,8 @@ def _plan_second(st: dict, ctx: _Context):
                 g_xy, got_w, _ = _spots_for(want, st, g_xy, ctx, avoid=near & want,
                                             tries=tries, comp=comp)  # fmt: skip
                 got |= got_w
+        if not got.any():  # nothing moved: the schedule would be the same
+            return g_xy, near, D, a, unres, bad, n_conf, rounds
         rounds += 1
         near |= got
 
