@@ -45,6 +45,7 @@ SLICES = 20  # triggers per second (M)
 BANDS = 12  # bands of a descent
 V_DOWN = (1.0, 3.0)  # [m/s] the slowest and the fastest descent
 BRAKE_STEP = 0.02  # [s] sampling of two braking motions
+REFINE_DEPTH = 4  # two braking drones short of min_distance: judged on up to 2^4 parts of a slice
 FINE_STEPS = (0.1, 0.02)  # [m] samplings of a segment whose clearance the coarser cannot confirm
 
 
@@ -288,8 +289,9 @@ def check_rth(
             lmax = np.maximum(lmax, np.hypot(*(s[:, :2] - np.nan_to_num(tgt)).T) + infl)
             zmin = min(zmin, float(s[:, 2].min()))  # at the triggers (docs/rth.md)
             zmax = max(zmax, float((s[:, 2] + infl).max()))
+            sub = (show, v_s, t, dt, dmin)
             d, pair = _concurrent(a, b, lo, hi, infl, slack, max(dmin, search_m or 0.0), p, v,
-                                  tb, amax)  # fmt: skip
+                                  tb, amax, sub)  # fmt: skip
             if d < worst[0]:
                 i, x, j, y, when = pair
                 worst = [d, (names[i], names[j]), t, t + when, (PHASE_NAMES[x], PHASE_NAMES[y])]
@@ -377,10 +379,12 @@ def box_pairs(lo, hi, group):
     return res
 
 
-def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax):
+def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax, sub=None):
     """The smallest distance (less the inflations) of two drones' phases that overlap in time,
     and (i, phase, j, phase, start of the overlap); two braking phases on their exact motions.
-    Candidates: the phases' boxes grown by half of ``reach`` plus the inflation overlap."""
+    Candidates: the phases' boxes grown by half of ``reach`` plus the inflation overlap.
+    ``sub`` = (show, curve velocities, trigger, slice, need): two braking drones that fall
+    short of the need are judged again on halves of the slice (:func:`refine_braking`)."""
     n, F, _ = a.shape
     grow = (0.5 * reach + infl)[:, None, None]
     blo = (np.minimum(a, b) - grow).reshape(-1, 3)
@@ -405,9 +409,36 @@ def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax):
     if hh.any():
         d[hh] = braking_distance(p, v, tb, amax, i[hh], j[hh])
     d -= infl[i] + infl[j]
+    short = np.nonzero(hh & (d < (sub[4] if sub is not None else -np.inf)))[0]
+    if short.size and sub is not None:
+        show, v_s, t, dt, need = sub
+        d[short] = refine_braking(show, v_s, t, dt, i[short], j[short], infl, amax, need)
     k = int(np.argmin(d))
     when = max(lo[i[k], x[k]], lo[j[k], y[k]])
     return float(d[k]), (int(i[k]), int(x[k]), int(j[k]), int(y[k]), float(when))
+
+
+def refine_braking(show, v_s, t, dt, i, j, infl, amax, need, depth: int = REFINE_DEPTH):
+    """(m,) the braking pairs ``i``, ``j`` that fall short of ``need`` at the trigger ``t``
+    of a slice ``dt`` judged on 2, 4, ... 2^depth equal parts of the slice: at each part's
+    midpoint, less the inflations scaled to the part (every moment of a part is within
+    ``dt / 2^(r+1)`` of its midpoint, so the inflation ``lip dt / 2`` shrinks by 2^r); a pair
+    that passes at some level keeps that level's bound, the others the finest one's."""
+    out = np.full(i.size, -np.inf)
+    todo = np.arange(i.size)
+    for r in range(1, depth + 1):
+        parts = 1 << r
+        best = np.full(todo.size, np.inf)
+        for q in range(parts):
+            pq, vq = _flown(show, t - 0.5 * dt + (q + 0.5) * dt / parts, v_s)
+            tbq = curve.norm(vq) / amax
+            dq = braking_distance(pq, vq, tbq, amax, i[todo], j[todo])
+            best = np.minimum(best, dq - (infl[i[todo]] + infl[j[todo]]) / parts)
+        out[todo] = best
+        todo = todo[best < need]
+        if todo.size == 0:
+            break
+    return out
 
 
 def braking_distance(p, v, tb, amax, i, j, step: float = BRAKE_STEP) -> np.ndarray:
