@@ -325,3 +325,26 @@ def test_two_fast_drones_side_by_side_are_confirmed_on_finer_slices():
     assert braking_distance(p, v, tb, 4.0, i, j)[0] - 0.4 == pytest.approx(1.74)
     d = refine_braking(show, show.curve_velocities(), 2.5, 0.05, i, j, infl, 4.0, 2.0)
     assert d[0] == pytest.approx(2.04)
+
+
+def test_two_spots_are_judged_at_their_distance_whatever_the_speed_before():
+    """Two drones fly at 8 m/s, 20 m apart in height, to spots 2.05 m apart, and descend at
+    the same time. Their columns and spots do not move with the trigger, so they are 2.05 m
+    apart (it used to take both inflations, 0.2 m each at 8 m/s, off them too: 1.65 m)."""
+    p0 = np.array([[0.0, 0.0, 10.0], [0.0, 20.0, 30.0]])
+    vel = np.array([[8.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
+    show = TimedShow(
+        times=np.array([0.0, 6.0]),
+        positions=np.stack([p0, p0 + 6.0 * vel]),
+        names=("a", "b"),
+        colors=("#ffffff",) * 2,
+        duration=6.0,
+        velocities=np.stack([vel, vel]),
+    )
+    plan = [
+        {"version": 1, "entries": [{"time": 0, "action": "goTo", "target": t, "duration": 20}]}
+        for t in ([100.0, 0.0], [100.0, 2.05])
+    ]
+    rep = check_rth(show, plan, None, LIM, search_m=3.0)
+    assert rep.safe, rep.failures
+    assert rep.worst_distance == pytest.approx(2.05)

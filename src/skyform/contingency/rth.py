@@ -45,7 +45,7 @@ from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_normal_one
 from skyform.scenario.model import Limits
 
-GRID_STEPS = 20  # triggers per second at which the geometry is evaluated (K)
+GRID_STEPS = 40  # triggers per second at which the geometry is evaluated (K)
 MARGIN = 0.05  # [m] added to min_distance and min_clearance in every test of the builder
 PAIR_MARGIN = 0.001  # [m] added to min_distance in the tests of two drones' phases (the check's
 # triggers and inflations: only rounding to cover)
@@ -732,9 +732,14 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     hi0[:, H] = tbh
     hi0[:, G] = tbh + D
     # band b (heights z_edge[b + 1] .. z_edge[b]) is passed between (zlow - z_edge[b]) / 3 and
-    # (ztop - z_edge[b + 1]) / 1 after the descent starts (in [D, D + tbh] after the preDelay)
-    lo0[:, C:L] = D[:, None] + np.maximum(zlow[:, None] - z_edge[:, :-1], 0.0) / DESCENT_FASTEST
-    hi0[:, C:L] = (tbh + D)[:, None] + (ztop[:, None] - z_edge[:, 1:]) / DESCENT_SLOWEST
+    # (ztop - z_edge[b + 1]) / 1 after the descent starts (in [D, D + tbh] after the preDelay);
+    # the window is that of the band with its neighbours (heights z_edge[b + 2] .. z_edge[b - 1]),
+    # so that it holds the window of any band no taller than one of these that meets it (the
+    # check's bands, of its own heights)
+    up = z_edge[:, np.maximum(np.arange(DESCENT_BANDS) - 1, 0)]
+    down = z_edge[:, np.minimum(np.arange(DESCENT_BANDS) + 2, DESCENT_BANDS)]
+    lo0[:, C:L] = D[:, None] + np.maximum(zlow[:, None] - up, 0.0) / DESCENT_FASTEST
+    hi0[:, C:L] = (tbh + D)[:, None] + (ztop[:, None] - down) / DESCENT_SLOWEST
     lo0[:, L] = D + zlow / DESCENT_FASTEST
     hi0[:, L] = np.inf
     beta[:, L] = 0.0

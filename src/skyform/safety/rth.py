@@ -41,7 +41,7 @@ from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance
 from skyform.scenario.model import Limits
 
-SLICES = 20  # triggers per second (M)
+SLICES = 40  # triggers per second (M)
 BANDS = 12  # bands of a descent
 V_DOWN = (1.0, 3.0)  # [m/s] the slowest and the fastest descent
 BRAKE_STEP = 0.02  # [s] sampling of two braking motions
@@ -409,6 +409,11 @@ def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax, sub=None):
     if hh.any():
         d[hh] = braking_distance(p, v, tb, amax, i[hh], j[hh])
     d -= infl[i] + infl[j]
+    # two columns or spots: vertical segments at the fixed targets, at least the targets'
+    # distance apart at every moment (no inflation: the targets do not move with the trigger)
+    cc = (x >= 2) & (y >= 2)
+    if cc.any():
+        d[cc] = np.hypot(*(a[i[cc], x[cc], :2] - a[j[cc], y[cc], :2]).T)
     short = np.nonzero(hh & (d < (sub[4] if sub is not None else -np.inf)))[0]
     if short.size and sub is not None:
         show, v_s, t, dt, need = sub
