@@ -1,5 +1,5 @@
 """Smart return to home (RTH): a per-drone plan for every whole second of the flight, safe by
-construction (docs/rth.md).
+construction (docs/method.md, "Return to home").
 
 For each whole second ``T`` of the flight and each drone the plan holds one RTH entry: a ground
 target (the drone's home, or a free spot of an RTH grid where the way home is blocked by a
@@ -13,9 +13,9 @@ descends vertically at 1..3 m/s and stays on the ground.
 
 Construction, per second ``T``:
 
-1. The flown curve at the triggers ``t_k = T + k / K`` (k = 0..K): positions, velocities, the
-   braking stop points; per drone a Lipschitz bound over the second of the stop point in ``t``
-   (``|v| (1 + |a| / a_max)``) inflates every set by half a grid step.
+1. The flown curve at the triggers ``t_k = T + (k + 1/2) / K`` (k < K, the check's triggers):
+   positions, velocities, the braking stop points; per drone a Lipschitz bound over the second
+   of the stop point in ``t`` (``|v| (1 + |a| / a_max)``) inflates every set by half a step.
 2. Per drone four phases, each a segment in space and a time window relative to ``t`` (the
    braking and the hold at the stop point, the level flight, the vertical descent, the spot on
    the ground), windows that hold for any progress law and any descent speed in [1, 3] m/s.
@@ -24,6 +24,9 @@ Construction, per second ``T``:
    first, a drone whose hold point another's flight passes before that one) and each gets the
    smallest whole ``preDelay`` that separates all its conflicting phases in time from those of
    the drones before it.
+4. Drones on a cycle of those precedences (strongly connected components), or whose delay is
+   too long, are sent to spots whose level flight and column meet no other drone's hold, from
+   ever more candidates, and the second is scheduled again.
 
 The verifier is :mod:`skyform.safety.rth` (independent of this module).
 """
