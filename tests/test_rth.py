@@ -290,3 +290,86 @@ def test_the_viewer_draws_the_rth_paths_it_is_given(rth_result, tmp_path):
     text = path.read_text()
     assert report.extra["rth"]["safe"] is True
     assert "return to home (plan passes its check)" in text
+
+
+def test_braking_drones_are_judged_at_their_stop_distance_once_at_rest():
+    """A drone brakes from 8 m/s at 4 m/s^2 (2 s, 8 m) towards a point 2.1 m beside a drone at
+    rest: their distance falls to 2.1 m when it stops and stays so. Around each sample the
+    bound takes half a step times the speeds there off: at most 0.01 s x 0.84 m/s near 1.8 s
+    (x = 7.92 m, 2.1015 m apart), nothing at rest; it used to take 0.01 s x 8 m/s (the speed
+    at the command) off every sample, 2.02 m, below min_distance + 2 cm."""
+    from skyform.safety.rth import braking_distance
+
+    p = np.array([[0.0, 0.0, 10.0], [8.0, 2.1, 10.0]])
+    v = np.array([[8.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    d = braking_distance(p, v, np.array([2.0, 0.0]), 4.0, np.array([0]), np.array([1]))
+    assert d[0] == pytest.approx(2.10152 - 0.0084, abs=2e-4)
+    # a sound bound: never above the true smallest distance of the sampled motions, finely
+    tau = np.linspace(0.0, 3.0, 30001)
+    x = 8.0 * np.minimum(tau, 2.0) - 2.0 * np.minimum(tau, 2.0) ** 2
+    assert d[0] <= np.hypot(8.0 - x, 2.1).min() + 1e-12
+
+
+def test_a_column_beside_a_solid_is_judged_at_its_true_clearance():
+    """A drone hovers at 10 m above its home, 0.3 m from a 20 m cylinder (clearance 0.3 m >=
+    0.2 m everywhere on its way down). The check's 1 m samples alone take half a band
+    (10 m / 12 / 2 = 0.42 m) off: -0.12 m, a false failure; refined where they fall short (a
+    band in 9 parts of 9.3 cm), 0.3 - 0.046 m, which passes and so is not refined further."""
+    from skyform.geometry.obstacles import Cylinder, ObstacleArrays
+
+    show = _hover([[0.0, 0.0, 10.0]])
+    obs = ObstacleArrays.of([Cylinder(x=1.3, y=0.0, radius=1.0, height=20.0)])
+    plan = [{"version": 1, "entries": [{"time": 0, "action": "goTo", "target": [0.0, 0.0],
+                                        "duration": 1}]}]  # fmt: skip
+    rep = check_rth(show, plan, obs, LIM)
+    assert rep.safe, rep.failures
+    assert rep.worst_clearance == pytest.approx(0.3 - 0.5 * (10.0 / 12) / 9)
+
+
+def test_two_fast_drones_side_by_side_are_confirmed_on_finer_slices():
+    """Two drones 2.3 m apart fly side by side at 8 m/s and would brake side by side, 2.3 m
+    apart all the way. On a 1/20 s slice each is inflated by 8 m/s x 0.025 s = 0.2 m and the
+    sampled braking bound takes 0.01 s x 16 m/s off: 2.3 - 0.16 - 0.4 = 1.74 m, short of
+    2 m. On halves: 2.3 - 0.16 - 0.2 = 1.94, still short; on quarters 2.3 - 0.16 - 0.1 =
+    2.04 m, which passes."""
+    from skyform.safety.rth import braking_distance, refine_braking
+
+    p0 = np.array([[0.0, 0.0, 10.0], [0.0, 2.3, 10.0]])
+    vel = np.array([[8.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
+    show = TimedShow(
+        times=np.array([0.0, 6.0]),
+        positions=np.stack([p0, p0 + 6.0 * vel]),
+        names=("a", "b"),
+        colors=("#ffffff",) * 2,
+        duration=6.0,
+        velocities=np.stack([vel, vel]),
+    )
+    i, j, infl = np.array([0]), np.array([1]), np.array([0.2, 0.2])
+    p, v = show.at(2.5)[0], vel
+    tb = np.array([2.0, 2.0])
+    assert braking_distance(p, v, tb, 4.0, i, j)[0] - 0.4 == pytest.approx(1.74)
+    d = refine_braking(show, show.curve_velocities(), 2.5, 0.05, i, j, infl, 4.0, 2.0)
+    assert d[0] == pytest.approx(2.04)
+
+
+def test_two_spots_are_judged_at_their_distance_whatever_the_speed_before():
+    """Two drones fly at 8 m/s, 20 m apart in height, to spots 2.05 m apart, and descend at
+    the same time. Their columns and spots do not move with the trigger, so they are 2.05 m
+    apart (it used to take both inflations, 0.2 m each at 8 m/s, off them too: 1.65 m)."""
+    p0 = np.array([[0.0, 0.0, 10.0], [0.0, 20.0, 30.0]])
+    vel = np.array([[8.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
+    show = TimedShow(
+        times=np.array([0.0, 6.0]),
+        positions=np.stack([p0, p0 + 6.0 * vel]),
+        names=("a", "b"),
+        colors=("#ffffff",) * 2,
+        duration=6.0,
+        velocities=np.stack([vel, vel]),
+    )
+    plan = [
+        {"version": 1, "entries": [{"time": 0, "action": "goTo", "target": t, "duration": 20}]}
+        for t in ([100.0, 0.0], [100.0, 2.05])
+    ]
+    rep = check_rth(show, plan, None, LIM, search_m=3.0)
+    assert rep.safe, rep.failures
+    assert rep.worst_distance == pytest.approx(2.05)

@@ -42,10 +42,12 @@ from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance
 from skyform.scenario.model import Limits
 
-SLICES = 20  # triggers per second (M)
+SLICES = 40  # triggers per second (M)
 BANDS = 12  # bands of a descent
 V_DOWN = (1.0, 3.0)  # [m/s] the slowest and the fastest descent
 BRAKE_STEP = 0.02  # [s] sampling of two braking motions
+REFINE_DEPTH = 4  # two braking drones short of min_distance: judged on up to 2^4 parts of a slice
+FINE_STEPS = (0.1, 0.02)  # [m] samplings of a segment whose clearance the coarser cannot confirm
 
 
 @dataclass
@@ -289,8 +291,9 @@ def check_rth(
             lmax = np.maximum(lmax, np.hypot(*(s[:, :2] - np.nan_to_num(tgt)).T) + infl)
             zmin = min(zmin, float(s[:, 2].min()))  # at the triggers (docs/rth.md)
             zmax = max(zmax, float((s[:, 2] + infl).max()))
+            sub = (show, v_s, t, dt, dmin)
             d, pair = _concurrent(squash(a, vs), squash(b, vs), lo, hi, infl, slack,
-                                  max(dmin, search_m or 0.0), p, v, tb, amax, vs)  # fmt: skip
+                                  max(dmin, search_m or 0.0), p, v, tb, amax, sub, vs)  # fmt: skip
             if d < worst[0]:
                 i, x, j, y, when = pair
                 worst = [d, (names[i], names[j]), t, t + when, (PHASE_NAMES[x], PHASE_NAMES[y])]
@@ -378,10 +381,12 @@ def box_pairs(lo, hi, group):
     return res
 
 
-def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax, sz=1.0):
+def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax, sub=None, sz=1.0):
     """The smallest distance (less the inflations) of two drones' phases that overlap in time,
     and (i, phase, j, phase, start of the overlap); two braking phases on their exact motions.
-    Candidates: the phases' boxes grown by half of ``reach`` plus the inflation overlap."""
+    Candidates: the phases' boxes grown by half of ``reach`` plus the inflation overlap.
+    ``sub`` = (show, curve velocities, trigger, slice, need): two braking drones that fall
+    short of the need are judged again on halves of the slice (:func:`refine_braking`)."""
     n, F, _ = a.shape
     grow = (0.5 * reach + infl)[:, None, None]
     blo = (np.minimum(a, b) - grow).reshape(-1, 3)
@@ -404,35 +409,77 @@ def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax, sz=1.0):
         q = ~hh
         d[q] = segment_distance(a[i[q], x[q]], b[i[q], x[q]], a[j[q], y[q]], b[j[q], y[q]])
     if hh.any():
-        d[hh] = _braking_distance(p, v, tb, amax, i[hh], j[hh], sz)
+        d[hh] = braking_distance(p, v, tb, amax, i[hh], j[hh], sz=sz)
     d -= infl[i] + infl[j]
+    # two columns or spots: vertical segments at the fixed targets, at least the targets'
+    # distance apart at every moment (no inflation: the targets do not move with the trigger)
+    cc = (x >= 2) & (y >= 2)
+    if cc.any():
+        d[cc] = np.hypot(*(a[i[cc], x[cc], :2] - a[j[cc], y[cc], :2]).T)
+    short = np.nonzero(hh & (d < (sub[4] if sub is not None else -np.inf)))[0]
+    if short.size and sub is not None:
+        show, v_s, t, dt, need = sub
+        d[short] = refine_braking(show, v_s, t, dt, i[short], j[short], infl, amax, need, sz=sz)
     k = int(np.argmin(d))
     when = max(lo[i[k], x[k]], lo[j[k], y[k]])
     return float(d[k]), (int(i[k]), int(x[k]), int(j[k]), int(y[k]), float(when))
 
 
-def _braking_distance(p, v, tb, amax, i, j, sz=1.0) -> np.ndarray:
-    """(m,) the smallest distance of drones i and j, both braking from the command until at
-    rest and then holding, over [0, max braking time] (sampled every BRAKE_STEP s, less half a
-    step times the relative speed bound); with z times ``sz`` (the downwash ellipsoid; a
-    squashed speed is no larger, so the same sampling bound holds)."""
+def refine_braking(
+    show, v_s, t, dt, i, j, infl, amax, need, depth: int = REFINE_DEPTH, sz: float = 1.0
+):
+    """(m,) the braking pairs ``i``, ``j`` that fall short of ``need`` at the trigger ``t``
+    of a slice ``dt`` judged on 2, 4, ... 2^depth equal parts of the slice: at each part's
+    midpoint, less the inflations scaled to the part (every moment of a part is within
+    ``dt / 2^(r+1)`` of its midpoint, so the inflation ``lip dt / 2`` shrinks by 2^r); a pair
+    that passes at some level keeps that level's bound, the others the finest one's."""
+    out = np.full(i.size, -np.inf)
+    todo = np.arange(i.size)
+    for r in range(1, depth + 1):
+        parts = 1 << r
+        best = np.full(todo.size, np.inf)
+        for q in range(parts):
+            pq, vq = _flown(show, t - 0.5 * dt + (q + 0.5) * dt / parts, v_s)
+            tbq = curve.norm(vq) / amax
+            dq = braking_distance(pq, vq, tbq, amax, i[todo], j[todo], sz=sz)
+            best = np.minimum(best, dq - (infl[i[todo]] + infl[j[todo]]) / parts)
+        out[todo] = best
+        todo = todo[best < need]
+        if todo.size == 0:
+            break
+    return out
+
+
+def braking_distance(p, v, tb, amax, i, j, step: float = BRAKE_STEP, sz: float = 1.0) -> np.ndarray:
+    """(m,) a lower bound of the smallest distance of drones i and j, both braking from the
+    command (positions ``p``, velocities ``v``) until at rest and then holding.
+
+    The motions are sampled every ``step`` s over [0, max braking time + step]; around a
+    sample at tau the distance changes by at most half a step times the two speeds, and a
+    braking drone's speed over [tau - step/2, tau + step/2] is at most
+    ``max(|v| - a_max (tau - step/2), 0)``: at rest (after both braking times) nothing is
+    subtracted, so two drones that stop ``d`` apart are judged ``d`` apart there. With z times
+    ``sz`` (the downwash ellipsoid; a squashed speed is no larger, so the same bound holds)."""
     horizon = float(np.maximum(tb[i], tb[j]).max())
-    tau = np.arange(0.0, horizon + BRAKE_STEP, BRAKE_STEP)[:, None]
+    tau = np.arange(0.0, horizon + step, step)[:, None]
+    pace = np.maximum(tau - 0.5 * step, 0.0)
 
     def at(k):
         sp = curve.norm(v[k])
         unit = v[k] / np.where(sp > 0, sp, 1)[:, None]
         tt = np.minimum(tau, tb[k][None])  # (T, m)
-        return p[k][None] + unit[None] * (sp[None] * tt - 0.5 * amax * tt * tt)[..., None]
+        pos = p[k][None] + unit[None] * (sp[None] * tt - 0.5 * amax * tt * tt)[..., None]
+        return pos, np.maximum(sp[None] - amax * pace, 0.0)
 
-    d = curve.norm(squash(at(i) - at(j), sz)).min(axis=0)
-    return d - 0.5 * BRAKE_STEP * (curve.norm(v[i]) + curve.norm(v[j]))
+    (xi, vi), (xj, vj) = at(i), at(j)
+    return (curve.norm(squash(xi - xj, sz)) - 0.5 * step * (vi + vj)).min(axis=0)
 
 
 def _clearance(a, b, obs, infl, need):
     """The smallest clearance of any phase segment to the solids (points at most 1 m apart,
-    less half their spacing and the drone's inflation) and the drone; segments whose box is
-    farther than ``need`` + 1 m from every solid's bounding cylinder count as inf."""
+    less half their spacing and the drone's inflation; a segment that falls short of ``need``
+    so is sampled again at each spacing of :data:`FINE_STEPS`) and the drone; segments whose
+    box is farther than ``need`` + 1 m from every solid's bounding cylinder count as inf."""
     n, F, _ = a.shape
     # a descent's column stands at the fixed target: over a slice its bands lie in the column
     # from the ground to the stop altitude + the inflation, judged without a horizontal one
@@ -451,13 +498,30 @@ def _clearance(a, b, obs, infl, need):
     if near.size == 0:
         return np.inf, 0, 0
     af, bf = af[near], bf[near]
-    length = curve.norm(bf - af)
-    parts = np.maximum(np.ceil(length / 1.0).astype(np.int64), 1)
-    seg = np.repeat(np.arange(near.size), parts + 1)
-    first = np.repeat(np.cumsum(parts + 1) - (parts + 1), parts + 1)
-    u = (np.arange(seg.size) - first) / parts[seg]
-    pts = af[seg] + u[:, None] * (bf[seg] - af[seg])
-    c = clearance(pts, obs).min(axis=1) - 0.5 * (length / parts)[seg]
+    c, seg = _sampled_clearance(af, bf, obs, 1.0)
     c = c - pad.reshape(-1)[near[seg]]
+    # where the bound is short of the need, the same segments again at 10 cm, then at 2 cm
+    # (the bound is then within 1 cm of the true clearance)
+    for step in FINE_STEPS:
+        short = np.unique(seg[c < need])
+        if short.size == 0:
+            break
+        fine, fseg = _sampled_clearance(af[short], bf[short], obs, step)
+        keep = ~np.isin(seg, short)
+        c = np.concatenate([c[keep], fine - pad.reshape(-1)[near[short[fseg]]]])
+        seg = np.concatenate([seg[keep], short[fseg]])
     k = int(np.argmin(c))
     return float(c[k]), int(near[seg[k]] // F), int(near[seg[k]] % F)
+
+
+def _sampled_clearance(a, b, obs, step: float):
+    """Per sample point of the segments ``a -> b`` (m, 3), points at most ``step`` apart: a
+    lower bound of the segment's clearance there (the clearance less half the spacing; it is
+    1-Lipschitz) and the segment's index."""
+    length = curve.norm(b - a)
+    parts = np.maximum(np.ceil(length / step).astype(np.int64), 1)
+    seg = np.repeat(np.arange(a.shape[0]), parts + 1)
+    first = np.repeat(np.cumsum(parts + 1) - (parts + 1), parts + 1)
+    u = (np.arange(seg.size) - first) / parts[seg]
+    pts = a[seg] + u[:, None] * (b[seg] - a[seg])
+    return clearance(pts, obs).min(axis=1) - 0.5 * (length / parts)[seg], seg
