@@ -373,3 +373,35 @@ def test_two_spots_are_judged_at_their_distance_whatever_the_speed_before():
     rep = check_rth(show, plan, None, LIM, search_m=3.0)
     assert rep.safe, rep.failures
     assert rep.worst_distance == pytest.approx(2.05)
+
+
+def test_a_plan_among_moving_solids_is_never_called_safe():
+    """The check judges the phases against the solids where they stand; with a moving solid it
+    says so and fails, whatever the distances."""
+    from skyform.geometry.obstacles import ObstacleArrays
+    from skyform.scenario.model import Scenario
+
+    show, homes = _crossing()
+    plan = plan_rth(show, None, LIM, homes, max_delay_s=None)
+    assert check_rth(show, plan, None, LIM).safe  # the same plan, no solid
+    far = (
+        Scenario.model_validate(
+            {
+                "name": "far",
+                "drones": [{"start": [0, 0, 10], "goal": [10, 10, 10]}],
+                "obstacles": [
+                    {
+                        "type": "cylinder",
+                        "radius": 1,
+                        "height": 5,
+                        "motion": {"path": [[0, 500, 500], [10, 520, 500]]},
+                    }
+                ],
+            }
+        )
+        .setup()
+        .obstacles
+    )
+    assert isinstance(far, ObstacleArrays) and far.motions
+    rep = check_rth(show, plan, far, LIM)
+    assert not rep.safe and any("moving solids" in f for f in rep.failures)

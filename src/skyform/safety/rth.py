@@ -335,6 +335,9 @@ def check_rth(
         fails.append(f"descent at {V_DOWN[1]} m/s > {limits.max_speed_z} m/s")
     if spot_min < dmin:
         fails.append(f"two spots {spot_min:.3f} m apart < {dmin} m")
+    if obstacles is not None and any(mo is not None for mo in obstacles.motions):
+        # the phases are judged against the solids where they stand at t = 0 only
+        fails.append("moving solids: the return-to-home plan is not judged against their motion")
     return RthReport(
         safe=not fails,
         worst_distance=float(worst[0]),
