@@ -155,3 +155,70 @@ def test_bad_spares_value_is_a_one_line_error(value):
     assert "\n" not in line
     assert line.startswith("my-show.yaml: spares: ")
     assert "'stay'" in line and "'standby'" in line and "'home'" in line
+
+
+def _brute_conflicts(p, lo, hi, dt, a, b):
+    """Every pair and every sample interval (the vectorised bound, no pruning)."""
+    n = p.shape[1]
+    i, k = np.triu_indices(n, 1)
+    worst = np.full(i.size, np.inf)
+    for j in range(p.shape[0] - 1):
+        acc = st.block_acc(p, j, dt)
+        d = st.interval_bound(p[j, i], p[j + 1, i], p[j, k], p[j + 1, k], acc[i], acc[k], dt)
+        worst = np.minimum(worst, d)
+    thr = st.pair_threshold(lo, hi, a[i], b[i], a[k], b[k])
+    bad = worst < thr
+    return {(int(x), int(y)) for x, y in zip(i[bad], k[bad], strict=True)}, worst
+
+
+def _random_motions(rng, n, tau=0.1):
+    a = rng.uniform([0, 0, 10], [25, 25, 14], (n, 3))
+    b = rng.uniform([0, 0, 10], [25, 25, 14], (n, 3))
+    way = np.stack([a, b], axis=1)
+    na, nc = st._profile(way, 7.9, 2.9, 3.9, tau)
+    start = rng.integers(0, 30, n)
+    return st.Motions(way, na, nc, start, tau), a, b
+
+
+def test_compiled_pair_checks_agree_with_every_pair_on_every_interval():
+    # the windowed k-d tree search and the compiled bound find exactly the pairs (and the
+    # bounds) of the brute-force evaluation of every pair on every interval
+    rng = np.random.default_rng(7)
+    m, a, b = _random_motions(rng, 70)
+    dt = 0.5 * m.tau
+    h = 2 * int(m.end().max()) + 1
+    p = m.positions(np.arange(m.n), 0, h)
+    lo, hi = LIM.min_distance, LIM.min_distance + st.MARGIN
+    pairs, dist = st.conflicts(p, None, lo, hi, dt, (a, b))
+    want, worst = _brute_conflicts(p, lo, hi, dt, a, b)
+    assert len(want) > 10  # the random motions do conflict
+    got = {(int(x), int(y)) for x, y in pairs}
+    assert got == want
+    i, k = np.triu_indices(m.n, 1)
+    lookup = dict(zip(zip(i.tolist(), k.tolist(), strict=True), worst, strict=True))
+    np.testing.assert_allclose(dist, [lookup[q] for q in sorted(got)], atol=1e-9)
+
+
+def test_candidate_delays_agree_with_the_delayed_motions_checked_pair_by_pair():
+    rng = np.random.default_rng(11)
+    m, a, b = _random_motions(rng, 40)
+    dt = 0.5 * m.tau
+    lo, hi = LIM.min_distance, LIM.min_distance + st.MARGIN
+    P, F = np.arange(8), np.arange(8, 40)
+    q = st.Motions(m.way[P], m.na[P], m.nc[P], np.zeros(P.size, np.int64), m.tau)
+    base = q.positions(np.arange(P.size), 0, 2 * int(q.end().max()) + 1)
+    placed = m.positions(F, 0, 2 * int(m.end()[F].max()) + 1)
+    first = rng.integers(0, 5, P.size)
+    bad = st.candidate_conflicts(base, first, 6, placed, lo, hi, dt, (a[P], b[P]), (a[F], b[F]))
+    for r in range(P.size):
+        for c in range(6):
+            q.start[:] = 0
+            q.start[r] = first[r] + c
+            h = max(2 * int(q.end()[r]) + 1, placed.shape[0])
+            mine = q.positions(np.array([r]), 0, h)
+            ref = m.positions(F, 0, h)
+            both = np.concatenate([mine, ref], axis=1)
+            ends = (np.vstack([a[P][r : r + 1], a[F]]), np.vstack([b[P][r : r + 1], b[F]]))
+            want, _ = _brute_conflicts(both, lo, hi, dt, *ends)
+            assert bad[r, c] == any(x == 0 for x, _ in want), (r, c)
+    assert bad.any() and not bad.all()

@@ -40,7 +40,7 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None):
     False when the schedule found no safe option for some drone)."""
     detour = planner_detour(show.spec)
     lim, obs = show.spec.limits, show.obstacles
-    trans = straight.schedule(pos, target, lim, obs, detour, first)
+    trans = straight.waves(pos, target, lim, obs, detour, first)
     tries = [trans.info]
     ahead = np.zeros(pos.shape[0], bool) if first is None else first.copy()
     for _ in range(RETRIES):  # the drones that found no option go first next time

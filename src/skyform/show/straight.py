@@ -300,6 +300,112 @@ def block_velocities(positions: np.ndarray, dt: float) -> np.ndarray:
     return v
 
 
+# --- compiled pair checks on windows of sample intervals ----------------------------------------
+#
+# A "row" is one timed motion read from a sample array: position at sample j is
+# arr[clip(j - sh, 0, h - 1), col] (at rest before its first and after its last sample). Rows of
+# the same array differ by ``col`` (the drone) and ``sh`` (its delay in samples, even).
+
+WIN = 4  # sample intervals per window of the pair search
+
+
+@njit(inline=True)
+def _row(arr, col, sh, j, c):
+    h = arr.shape[0]
+    jj = min(max(j - sh, 0), h - 1)
+    return arr[jj, col, c]
+
+
+@njit
+def _boxes(arr, col, sh, j0, j1, cen, rad):
+    """Centre (g, 3) and half diagonal (g,) of the box of each row's samples j0..j1."""
+    for g in range(col.shape[0]):
+        r2 = 0.0
+        for c in range(3):
+            lo = math.inf
+            hi = -math.inf
+            for j in range(j0, j1 + 1):
+                x = _row(arr, col[g], sh[g], j, c)
+                lo = min(lo, x)
+                hi = max(hi, x)
+            cen[g, c] = 0.5 * (lo + hi)
+            r2 += 0.25 * (hi - lo) * (hi - lo)
+        rad[g] = math.sqrt(r2)
+
+
+@njit
+def _acc_max(arr, dt):
+    """Largest |acceleration| of the block quadratics of a sample array (h, q, 3)."""
+    h = arr.shape[0]
+    best = 0.0
+    for s in range(0, h - 2, 2):
+        for i in range(arr.shape[1]):
+            a2 = 0.0
+            for c in range(3):
+                x = arr[s, i, c] - 2.0 * arr[s + 1, i, c] + arr[s + 2, i, c]
+                a2 += x * x
+            best = max(best, a2)
+    return math.sqrt(best) / (dt * dt)
+
+
+@njit(inline=True)
+def _comp(qarr, qc, qs, farr, fc, fs, j, s, c):
+    """One coordinate of a pair on interval j: relative position at j, its change over the
+    interval, and the difference of the block second differences (block start s)."""
+    a0 = _row(qarr, qc, qs, j, c) - _row(farr, fc, fs, j, c)
+    a1 = _row(qarr, qc, qs, j + 1, c) - _row(farr, fc, fs, j + 1, c)
+    aq = (
+        _row(qarr, qc, qs, s, c) - 2.0 * _row(qarr, qc, qs, s + 1, c) + _row(qarr, qc, qs, s + 2, c)
+    )
+    af = (
+        _row(farr, fc, fs, s, c) - 2.0 * _row(farr, fc, fs, s + 1, c) + _row(farr, fc, fs, s + 2, c)
+    )
+    return a0, a1 - a0, aq - af
+
+
+@njit
+def _pair_min(qarr, qcol, qsh, farr, fcol, fsh, pg, pf, j0, j1, out):
+    """For pairs (row pg[e] of q, row pf[e] of f): the least, over sample intervals j0..j1-1, of
+    the interval bound (:func:`interval_bound`: the chords' closest approach minus
+    |acc_q - acc_f| dt^2 / 8, the accelerations being the block second differences / dt^2),
+    into ``out`` (its minimum with what is there)."""
+    for e in range(pg.shape[0]):
+        g = pg[e]
+        f = pf[e]
+        qc, qs, fc, fs = qcol[g], qsh[g], fcol[f], fsh[f]
+        best = out[e]
+        for j in range(j0, j1):
+            s = j - (j % 2)
+            x0, dx, ax = _comp(qarr, qc, qs, farr, fc, fs, j, s, 0)
+            y0, dy, ay = _comp(qarr, qc, qs, farr, fc, fs, j, s, 1)
+            z0, dz, az = _comp(qarr, qc, qs, farr, fc, fs, j, s, 2)
+            dd = dx * dx + dy * dy + dz * dz
+            u = 0.0
+            if dd > 0:
+                u = min(1.0, max(0.0, -(x0 * dx + y0 * dy + z0 * dz) / dd))
+            x, y, z = x0 + u * dx, y0 + u * dy, z0 + u * dz
+            b = math.sqrt(x * x + y * y + z * z) - math.sqrt(ax * ax + ay * ay + az * az) / 8.0
+            if b < best:
+                best = b
+        out[e] = best
+
+
+def _near_pairs(cq, rq, cf, rf, reach: float, same: bool) -> np.ndarray:
+    """Pairs (p, 2) of rows whose boxes (centres, half diagonals) come within ``reach``."""
+    if cq.shape[0] == 0 or cf.shape[0] == 0:
+        return np.empty((0, 2), np.intp)
+    radius = reach + float(rq.max()) + float(rf.max())
+    if same:
+        pairs = KDTree(cq).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
+    else:
+        sm = KDTree(cq).sparse_distance_matrix(KDTree(cf), radius, output_type="ndarray")
+        pairs = np.column_stack([sm["i"], sm["j"]]).astype(np.intp)
+    if pairs.shape[0] == 0:
+        return pairs.astype(np.intp)
+    gap = curve.norm(cq[pairs[:, 0]] - cf[pairs[:, 1]]) - rq[pairs[:, 0]] - rf[pairs[:, 1]]
+    return pairs[gap < reach].astype(np.intp)
+
+
 # --- exact conflicts --------------------------------------------------------------------------
 
 
@@ -348,36 +454,26 @@ def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None):
     ends_f = ends_q if same else ends_f
     if pq.shape[1] == 0 or ref.shape[1] == 0:
         return np.empty((0, 2), np.intp), np.empty(0)
+    pq = np.ascontiguousarray(pq, dtype=np.float64)
+    ref = pq if same else np.ascontiguousarray(ref, dtype=np.float64)
     k = max(pq.shape[0], ref.shape[0])
+    qcol, fcol = np.arange(pq.shape[1]), np.arange(ref.shape[1])
+    qsh, fsh = np.zeros_like(qcol), np.zeros_like(fcol)
+    slack = (_acc_max(pq, dt) + _acc_max(ref, dt)) * dt * dt / 8.0
+    cq, rq = np.empty((qcol.size, 3)), np.empty(qcol.size)
+    cf, rf = (cq, rq) if same else (np.empty((fcol.size, 3)), np.empty(fcol.size))
     out_p, out_d = [], []
-
-    def at(arr, j):
-        return arr[min(j, arr.shape[0] - 1)]
-
-    for j in range(max(1, k - 1)):
-        q0, q1 = at(pq, j), at(pq, j + 1)
-        f0, f1 = at(ref, j), at(ref, j + 1)
-        dq = curve.norm(q1 - q0)
-        df = dq if same else curve.norm(f1 - f0)
-        aq = block_acc(pq, j, dt)
-        amax = float(curve.norm(aq).max())
-        af = aq if same else block_acc(ref, j, dt)
-        slack = (amax + float(curve.norm(af).max())) * dt * dt / 8.0
-        tree = KDTree(f0)
-        if same:
-            pairs = tree.query_pairs(hi + slack + 2 * float(dq.max()), output_type="ndarray")
-            pairs = pairs.reshape(-1, 2)
-        else:
-            hits = tree.query_ball_point(q0, hi + slack + dq + float(df.max()), return_sorted=False)
-            cnt = np.fromiter((len(x) for x in hits), np.intp, len(hits))
-            if cnt.sum() == 0:
-                continue
-            other = np.concatenate([np.asarray(x, dtype=np.intp) for x in hits if len(x)])
-            pairs = np.stack([np.repeat(np.arange(len(hits)), cnt), other], axis=1)
+    for j0 in range(0, max(1, k - 1), WIN):  # windows of WIN sample intervals
+        j1 = min(j0 + WIN, max(1, k - 1))
+        _boxes(pq, qcol, qsh, j0, j1, cq, rq)
+        if not same:
+            _boxes(ref, fcol, fsh, j0, j1, cf, rf)
+        pairs = _near_pairs(cq, rq, cf, rf, hi + slack, same)
         if pairs.shape[0] == 0:
             continue
+        d = np.full(pairs.shape[0], np.inf)
+        _pair_min(pq, qcol, qsh, ref, fcol, fsh, pairs[:, 0], pairs[:, 1], j0, j1, d)
         a, b = pairs[:, 0], pairs[:, 1]
-        d = interval_bound(q0[a], q1[a], f0[b], f1[b], aq[a], af[b], dt)
         thr = pair_threshold(lo, hi, ends_q[0][a], ends_q[1][a], ends_f[0][b], ends_f[1][b])
         bad = d < thr
         if bad.any():
@@ -421,51 +517,33 @@ def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: f
     bad = np.zeros((p, m), dtype=bool)
     if p == 0 or placed.shape[1] == 0:
         return bad
+    base = np.ascontiguousarray(base, dtype=np.float64)
+    placed = np.ascontiguousarray(placed, dtype=np.float64)
     delay = first[:, None] + np.arange(m)[None, :]  # (p, m) blocks
     who = np.repeat(np.arange(p), m)
-    dflat = delay.ravel()
-    horizon = max(h, int(2 * dflat.max()) + hb)
+    qsh = 2 * delay.ravel().astype(np.int64)  # the delays in samples
+    horizon = max(h, int(qsh.max()) + hb)
     qa, qb = ends_q[0][who], ends_q[1][who]
+    fcol = np.arange(placed.shape[1])
+    fsh = np.zeros_like(fcol)
+    slack = (_acc_max(base, dt) + _acc_max(placed, dt)) * dt * dt / 8.0
     flat = bad.ravel()
-
-    def cand(j):
-        return base[np.clip(j - 2 * dflat, 0, hb - 1), who]
-
-    def ref(j):
-        return placed[min(j, h - 1)]
-
-    def acc_of(fn, j):
-        s = j - (j % 2)
-        return (fn(s) - 2.0 * fn(s + 1) + fn(s + 2)) / (dt * dt)
-
-    for j in range(horizon - 1):
+    cf, rf = np.empty((fcol.size, 3)), np.empty(fcol.size)
+    for j0 in range(0, horizon - 1, WIN):  # windows of WIN sample intervals
+        j1 = min(j0 + WIN, horizon - 1)
         live = np.nonzero(~flat)[0]
         if live.size == 0:
             break
-        vq0, vq1 = cand(j)[live], cand(j + 1)[live]
-        pf0, pf1 = ref(j), ref(j + 1)
-        aq = acc_of(cand, j)[live]
-        af = acc_of(ref, j)
-        dq = curve.norm(vq1 - vq0)
-        df = curve.norm(pf1 - pf0)
-        slack = (float(curve.norm(aq).max()) + float(curve.norm(af).max())) * dt * dt / 8.0
-        reach = hi + slack + float(dq.max()) + float(df.max())
-        lo_box = np.minimum(vq0.min(axis=0), vq1.min(axis=0)) - reach
-        hi_box = np.maximum(vq0.max(axis=0), vq1.max(axis=0)) + reach
-        near = np.nonzero(((pf0 >= lo_box) & (pf0 <= hi_box)).all(axis=1))[0]
-        if near.size == 0:
+        lcol, lsh = who[live], qsh[live]
+        cq, rq = np.empty((live.size, 3)), np.empty(live.size)
+        _boxes(base, lcol, lsh, j0, j1, cq, rq)
+        _boxes(placed, fcol, fsh, j0, j1, cf, rf)
+        pairs = _near_pairs(cq, rq, cf, rf, hi + slack, False)
+        if pairs.shape[0] == 0:
             continue
-        tree = KDTree(pf0[near])
-        hits = tree.query_ball_point(
-            vq0, hi + slack + dq + float(df[near].max()), return_sorted=False
-        )
-        cnt = np.fromiter((len(x) for x in hits), np.intp, len(hits))
-        if cnt.sum() == 0:
-            continue
-        other = near[np.concatenate([np.asarray(x, np.intp) for x in hits if len(x)])]
-        me = np.repeat(np.arange(live.size), cnt)
-        d = interval_bound(vq0[me], vq1[me], pf0[other], pf1[other], aq[me], af[other], dt)
-        g = live[me]
+        d = np.full(pairs.shape[0], np.inf)
+        _pair_min(base, lcol, lsh, placed, fcol, fsh, pairs[:, 0], pairs[:, 1], j0, j1, d)
+        g, other = live[pairs[:, 0]], pairs[:, 1]
         thr = pair_threshold(lo, hi, qa[g], qb[g], ends_f[0][other], ends_f[1][other])
         hit = g[d < thr]
         if hit.size:
@@ -631,6 +709,8 @@ class Transition:
     motions: Motions
     kind: np.ndarray
     info: dict
+    late: np.ndarray | None = None  # (n,) bool: drones that stayed, for a later wave
+    waves: int = 1
 
     @property
     def ok(self) -> bool:
@@ -648,7 +728,8 @@ class Transition:
             self.motions.blocks() > 0
         )
         used = self.kind[moving]
-        return KINDS[int(used.max())] if used.size else KINDS[SYNC]
+        name = KINDS[int(used.max())] if used.size else KINDS[SYNC]
+        return name if self.waves == 1 else f"{name}, {self.waves} waves"
 
 
 def _profile(way: np.ndarray, vxy: float, vz: float, acc: float, tau: float):
@@ -806,6 +887,7 @@ def schedule(
     first: np.ndarray | None = None,
     tau: float | None = None,
     side: bool = True,
+    late: bool = False,
 ) -> Transition:
     """Time a transition a -> b for every drone (the cheapest safe option per drone).
 
@@ -820,6 +902,9 @@ def schedule(
         clearing the way).
     tau : block length [s]; default from the longest move (1/40 of it, 0.02..0.2 s).
     side : try a short detour beside the solid before the planner's path.
+    late : a drone past every option stays where it is (at rest for the whole transition,
+        checked as such against every drone placed) and is marked in ``late``, to fly in a
+        later wave (:func:`waves`), instead of failing the schedule.
 
     Returns
     -------
@@ -887,9 +972,16 @@ def schedule(
             stage[idx[~ok]] = DETOUR
             _next_shape(plan, idx[~ok], stage, obstacles, lo, limits.max_altitude, need_cl, w0)
     info["blocked"] = int(blocked.sum())
+    stay_late = np.zeros(n, dtype=bool)
     if (stage == FAILED).any():
-        info["failed"] = f"{int((stage == FAILED).sum())} blocked drones found no clear path"
-        return _failed(n, info)
+        if not late:
+            info["failed"] = f"{int((stage == FAILED).sum())} blocked drones found no clear path"
+            return _failed(n, info)
+        idx = np.nonzero(stage == FAILED)[0]  # nothing is placed yet: they simply stay
+        _stay(plan, idx)
+        stay_late[idx] = True
+        moving[idx] = False
+        sync[idx] = False
     # priority: drones that stay, then ``first``, then drones around solids, then by the
     # precedence of paths over starts and points, then the longest
     edges = precedence_edges(plan.m.way, np.nonzero(moving)[0], a, b, hi)
@@ -956,7 +1048,21 @@ def schedule(
             fresh = precedence_edges(plan.m.way, ex, a, b, hi)
             edges = np.concatenate([edges[~np.isin(edges[:, 2], ex)], fresh])
             order = _ranked(edges, rank)
-            if (stage[ex] == FAILED).any():
+            if late and (stage[ex] == FAILED).any():
+                out = ex[stage[ex] == FAILED]
+                _stay(plan, out)
+                stay_late[out] = True
+                # the placed drones that come too close to them at rest go back to pending
+                F = np.nonzero(~pending & ~stay_late)[0]
+                if F.size:
+                    pairs, _ = conflicts(plan.sampled(out), plan.sampled(F), lo, hi, dt,
+                                         plan.ends(out), plan.ends(F))  # fmt: skip
+                    back = F[np.unique(pairs[:, 1])] if pairs.shape[0] else F[:0]
+                    pending[back] = True
+                    w0[back] = 0
+                    plan.m.start[back] = 0
+                pending[out] = False
+            if (stage[ex] == FAILED).any() and not late:
                 info["failed"] = f"{int((stage[ex] == FAILED).sum())} drones found no safe option"
                 info["failed_drones"] = np.nonzero(stage == FAILED)[0].tolist()[:100]
                 return _failed(n, info)
@@ -970,7 +1076,77 @@ def schedule(
     counts = {KINDS[k]: int(((plan.kind == k) & moving_any(plan)).sum()) for k in range(len(KINDS))}
     info["drones_by_method"] = counts
     info["longest_line_s"] = longest
-    return Transition(samples, dt, plan.m, plan.kind.copy(), info)
+    if stay_late.any():
+        info["late"] = int(stay_late.sum())
+    return Transition(samples, dt, plan.m, plan.kind.copy(), info, stay_late)
+
+
+def _stay(plan: _Plan, idx: np.ndarray) -> None:
+    """Drones ``idx`` stay at their starts for the whole transition (a later wave moves them)."""
+    idx = np.asarray(idx, dtype=np.intp)
+    plan.set_paths(idx, list(np.repeat(plan.a[idx, None], 2, axis=1)), SYNC)
+    plan.b[idx] = plan.a[idx]
+
+
+WAVES = 3  # waves of one transition at most (the drones of a wave that find no option wait)
+
+
+def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detour=None,
+          first: np.ndarray | None = None, side: bool = True,
+          max_waves: int = WAVES) -> Transition:  # fmt: skip
+    """:func:`schedule` in waves: the drones that find no option stay at rest while the others
+    fly (``late=True``); once every drone of the wave is at rest, the next wave flies them from
+    there against the others at rest at their points, at the same block length. Fails (as
+    :func:`schedule` does) only when drones are left after ``max_waves`` waves.
+
+    The joined transition is one set of timed motions: a drone of wave k starts once wave k - 1
+    has ended (its delay counts the earlier waves' blocks), so the samples are the
+    concatenation of the waves' samples and stay one quadratic per block."""
+    tr = schedule(a, b, limits, obstacles, detour, first, side=side, late=max_waves > 1)
+    parts = [tr]
+    pos = np.asarray(a, dtype=np.float64)
+    while parts[-1].ok and parts[-1].late is not None and parts[-1].late.any():
+        late = parts[-1].late
+        pos = np.where(late[:, None], pos, np.asarray(b, dtype=np.float64))
+        nxt = schedule(pos, b, limits, obstacles, detour, None, tau=tr.motions.tau, side=side,
+                       late=len(parts) + 1 < max_waves)  # fmt: skip
+        nxt.info["wave"] = len(parts) + 1
+        if not nxt.ok:
+            nxt.info["earlier_waves"] = [q.info for q in parts]
+            return nxt
+        parts.append(nxt)
+    return parts[0] if len(parts) == 1 else _join(parts)
+
+
+def _pad_legs(m: Motions, legs: int) -> Motions:
+    extra = legs - m.na.shape[1]
+    if extra <= 0:
+        return m
+    z = np.zeros((m.n, extra), np.int64)
+    way = np.concatenate([m.way, np.repeat(m.way[:, -1:], extra, axis=1)], axis=1)
+    return Motions(way, np.concatenate([m.na, z], axis=1), np.concatenate([m.nc, z], axis=1),
+                   m.start.copy(), m.tau, m.kind)  # fmt: skip
+
+
+def _join(parts: list[Transition]) -> Transition:
+    """One transition of consecutive waves (each drone moves in one wave only)."""
+    legs = max(p.motions.na.shape[1] for p in parts)
+    m = _pad_legs(parts[0].motions, legs)
+    m = Motions(m.way.copy(), m.na.copy(), m.nc.copy(), m.start.copy(), m.tau)
+    kind = parts[0].kind.copy()
+    samples = [parts[0].samples]
+    offset = (parts[0].samples.shape[0] - 1) // 2  # blocks flown so far
+    for prev, p in zip(parts[:-1], parts[1:], strict=True):
+        idx = np.nonzero(prev.late)[0]
+        q = _pad_legs(p.motions, legs)
+        m.way[idx], m.na[idx], m.nc[idx] = q.way[idx], q.na[idx], q.nc[idx]
+        m.start[idx] = q.start[idx] + offset
+        kind[idx] = p.kind[idx]
+        samples.append(p.samples[1:])
+        offset += (p.samples.shape[0] - 1) // 2
+    info = dict(parts[0].info)
+    info["waves"] = [p.info for p in parts[1:]]
+    return Transition(np.concatenate(samples), parts[0].dt, m, kind, info, None, len(parts))
 
 
 def _failed(n: int, info: dict) -> Transition:
