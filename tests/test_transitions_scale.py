@@ -222,3 +222,34 @@ def test_candidate_delays_agree_with_the_delayed_motions_checked_pair_by_pair():
             want, _ = _brute_conflicts(both, lo, hi, dt, *ends)
             assert bad[r, c] == any(x == 0 for x, _ in want), (r, c)
     assert bad.any() and not bad.all()
+
+
+def test_a_drone_with_no_option_flies_in_a_later_wave_and_every_pair_keeps_its_distance(
+    monkeypatch,
+):
+    # a column of ten drones streams across the crossing drone's line for seconds; with a delay
+    # budget of nothing (no going first, no detour shapes) it finds no option, stays at its
+    # start, and flies once the column is at rest
+    monkeypatch.setattr(st, "CAP_FACTOR", 0)
+    monkeypatch.setattr(st, "GO_FIRST", 0)
+    monkeypatch.setattr(st, "WINDOW", 4)
+    monkeypatch.setattr(st, "LADDER", ())
+    col = np.array([[10.0, 5 - 2.5 * k, 20] for k in range(10)])
+    a = np.vstack([[[0.0, 0, 20]], col])
+    b = np.vstack([[[20.0, 0, 20]], col + [0, 45, 0]])
+    assert not st.schedule(a, b, LIM, NONE, first=np.arange(11) > 0).ok
+    tr = st.waves(a, b, LIM, NONE, first=np.arange(11) > 0)
+    assert tr.ok and tr.waves == 2 and tr.method.endswith("2 waves")
+    m = tr.motions
+    # the crossing drone starts once every drone of the first wave is at rest
+    assert m.start[0] >= m.end()[1:].max()
+    times = np.linspace(0.0, tr.duration, 8001)
+    exact = st.sample_exact(m, np.arange(11), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    np.testing.assert_allclose(exact[times <= m.end()[1:].max() * m.tau, 0], a[[0]].repeat(
+        (times <= m.end()[1:].max() * m.tau).sum(), 0), atol=1e-12)  # fmt: skip
+    # the samples are the exact motions (Claim 1), and every pair keeps min_distance
+    k = np.arange(tr.samples.shape[0])
+    np.testing.assert_allclose(st.sample_exact(m, np.arange(11), k * tr.dt), tr.samples, atol=1e-9)
+    i, j = np.triu_indices(11, 1)
+    assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
