@@ -236,7 +236,7 @@ def test_a_drone_with_no_option_flies_in_a_later_wave_and_every_pair_keeps_its_d
     monkeypatch.setattr(st, "LADDER", ())
     col = np.array([[10.0, 5 - 2.5 * k, 20] for k in range(10)])
     a = np.vstack([[[0.0, 0, 20]], col])
-    b = np.vstack([[[20.0, 0, 20]], col + [0, 45, 0]])
+    b = np.vstack([[[20.0, 0, 20]], col + np.array([0, 45, 0])])
     assert not st.schedule(a, b, LIM, NONE, first=np.arange(11) > 0).ok
     tr = st.waves(a, b, LIM, NONE, first=np.arange(11) > 0)
     assert tr.ok and tr.waves == 2 and tr.method.endswith("2 waves")
