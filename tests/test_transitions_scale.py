@@ -253,3 +253,17 @@ def test_a_drone_with_no_option_flies_in_a_later_wave_and_every_pair_keeps_its_d
     np.testing.assert_allclose(st.sample_exact(m, np.arange(11), k * tr.dt), tr.samples, atol=1e-9)
     i, j = np.triu_indices(11, 1)
     assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
+
+
+def test_compiled_positions_equal_the_numpy_profile_formulas():
+    rng = np.random.default_rng(3)
+    m, _, _ = _random_motions(rng, 30)
+    ways = st.layered_ways(m.way[:, 0], m.way[:, 1], NONE, 2.0, 100.0)  # three legs each
+    na, nc = st._profile(ways, 7.9, 2.9, 3.9, m.tau)
+    m3 = st.Motions(ways, na, nc, m.start, m.tau)
+    idx = np.arange(3, 30, 2)
+    shift = rng.integers(0, 4, idx.size)
+    h = 2 * int(m3.end().max()) + 9
+    np.testing.assert_allclose(
+        m3.positions(idx, 2, h, shift), m3.positions_reference(idx, 2, h, shift), atol=1e-9
+    )

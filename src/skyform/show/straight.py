@@ -25,6 +25,7 @@ reduced to a few legs, and are delayed like the others.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -212,6 +213,16 @@ class Motions:
     def positions(self, idx: np.ndarray, j0: int, j1: int, shift: np.ndarray | None = None):
         """Positions (j1 - j0, len(idx), 3) [m] at samples j0..j1-1 (time j dt, dt = tau / 2) of
         drones ``idx``, each started ``shift`` blocks later than its own delay (default 0)."""
+        idx = np.asarray(idx, dtype=np.intp)
+        st = self.start[idx] if shift is None else self.start[idx] + shift
+        out = np.empty((max(0, j1 - j0), idx.size, 3))
+        _positions(np.ascontiguousarray(self.way[idx], dtype=np.float64), self.na[idx],
+                   self.nc[idx], st.astype(np.int64), float(self.tau), j0, out)  # fmt: skip
+        return out
+
+    def positions_reference(self, idx, j0: int, j1: int, shift=None):
+        """:meth:`positions` evaluated with numpy (the reference the compiled one is tested
+        against)."""
         dt = 0.5 * self.tau
         idx = np.asarray(idx, dtype=np.intp)
         t = (np.arange(j0, j1, dtype=np.float64) * dt)[:, None]
@@ -253,6 +264,47 @@ class Motions:
             out += s[..., None] * unit[None]
             t0 = t0 + T3
         return out
+
+
+@njit
+def _positions(way, na, nc, start, tau, j0, out):
+    """The trapezoids of :meth:`Motions.positions`, compiled: out[j, i] at time (j0 + j) tau / 2."""
+    dt = 0.5 * tau
+    for i in range(way.shape[0]):
+        for j in range(out.shape[0]):
+            t = (j0 + j) * dt
+            t0 = start[i] * tau
+            x, y, z = way[i, 0, 0], way[i, 0, 1], way[i, 0, 2]
+            for leg in range(na.shape[1]):
+                dx = way[i, leg + 1, 0] - way[i, leg, 0]
+                dy = way[i, leg + 1, 1] - way[i, leg, 1]
+                dz = way[i, leg + 1, 2] - way[i, leg, 2]
+                length = math.sqrt(dx * dx + dy * dy + dz * dz)
+                ta = na[i, leg] * tau
+                tc = nc[i, leg] * tau
+                t3 = t0 + 2 * ta + tc
+                if length > 0:
+                    u = t - t0
+                    v = length / (ta + tc)
+                    a = v / ta
+                    if u <= 0:
+                        s = 0.0
+                    elif u < ta:
+                        s = 0.5 * a * u * u
+                    elif u < ta + tc:
+                        s = 0.5 * a * ta * ta + v * (u - ta)
+                    elif u < 2 * ta + tc:
+                        w = 2 * ta + tc - u
+                        s = length - 0.5 * a * w * w
+                    else:
+                        s = length
+                    x += s * dx / length
+                    y += s * dy / length
+                    z += s * dz / length
+                t0 = t3
+            out[j, i, 0] = x
+            out[j, i, 1] = y
+            out[j, i, 2] = z
 
 
 def sample_exact(m: Motions, idx: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -306,7 +358,8 @@ def block_velocities(positions: np.ndarray, dt: float) -> np.ndarray:
 # arr[clip(j - sh, 0, h - 1), col] (at rest before its first and after its last sample). Rows of
 # the same array differ by ``col`` (the drone) and ``sh`` (its delay in samples, even).
 
-WIN = 4  # sample intervals per window of the pair search
+WIN = 4  # sample intervals per window of the pair search (within one set of motions)
+WIN_DELAYS = 8  # the same for candidate delays against the placed drones
 
 
 @njit(inline=True)
@@ -390,10 +443,37 @@ def _pair_min(qarr, qcol, qsh, farr, fcol, fsh, pg, pf, j0, j1, out):
         out[e] = best
 
 
+@njit
+def _few_pairs(cq, rq, cf, rf, reach):
+    """The pairs of :func:`_near_pairs` for a few query rows (each scanned against every
+    reference box: linear in the references)."""
+    cnt = 0
+    for g in range(cq.shape[0]):
+        for f in range(cf.shape[0]):
+            d = math.sqrt(((cq[g] - cf[f]) ** 2).sum())
+            if d - rq[g] - rf[f] < reach:
+                cnt += 1
+    out = np.empty((cnt, 2), np.intp)
+    k = 0
+    for g in range(cq.shape[0]):
+        for f in range(cf.shape[0]):
+            d = math.sqrt(((cq[g] - cf[f]) ** 2).sum())
+            if d - rq[g] - rf[f] < reach:
+                out[k, 0] = g
+                out[k, 1] = f
+                k += 1
+    return out
+
+
+FEW = 32  # query rows at most scanned directly against the reference boxes
+
+
 def _near_pairs(cq, rq, cf, rf, reach: float, same: bool) -> np.ndarray:
     """Pairs (p, 2) of rows whose boxes (centres, half diagonals) come within ``reach``."""
     if cq.shape[0] == 0 or cf.shape[0] == 0:
         return np.empty((0, 2), np.intp)
+    if not same and cq.shape[0] <= FEW:
+        return _few_pairs(cq, rq, cf, rf, reach)
     radius = reach + float(rq.max()) + float(rf.max())
     if same:
         pairs = KDTree(cq).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
@@ -529,8 +609,8 @@ def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: f
     slack = (_acc_max(base, dt) + _acc_max(placed, dt)) * dt * dt / 8.0
     flat = bad.ravel()
     cf, rf = np.empty((fcol.size, 3)), np.empty(fcol.size)
-    for j0 in range(0, horizon - 1, WIN):  # windows of WIN sample intervals
-        j1 = min(j0 + WIN, horizon - 1)
+    for j0 in range(0, horizon - 1, WIN_DELAYS):  # windows of sample intervals
+        j1 = min(j0 + WIN_DELAYS, horizon - 1)
         live = np.nonzero(~flat)[0]
         if live.size == 0:
             break
@@ -1136,7 +1216,7 @@ def _join(parts: list[Transition]) -> Transition:
     kind = parts[0].kind.copy()
     samples = [parts[0].samples]
     offset = (parts[0].samples.shape[0] - 1) // 2  # blocks flown so far
-    for prev, p in zip(parts[:-1], parts[1:], strict=True):
+    for prev, p in itertools.pairwise(parts):
         idx = np.nonzero(prev.late)[0]
         q = _pad_legs(p.motions, legs)
         m.way[idx], m.na[idx], m.nc[idx] = q.way[idx], q.na[idx], q.nc[idx]
