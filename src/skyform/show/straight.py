@@ -1168,6 +1168,7 @@ def _stay(plan: _Plan, idx: np.ndarray) -> None:
     plan.b[idx] = plan.a[idx]
 
 
+SIDE_STEP = 2.0  # a side shape's offset, in (min_distance + 2 margin)
 WAVES = 3  # waves of one transition at most (the drones of a wave that find no option wait)
 
 
@@ -1256,8 +1257,9 @@ def _within(plan: _Plan, Q: np.ndarray, lo, hi, dt, rank) -> np.ndarray:
     return _losers(Q[pairs], rank) if pairs.shape[0] else np.empty(0, np.intp)
 
 
-STRAIGHT, DETOUR, LEVEL_FIRST, VERTICAL_FIRST, LAYER, FAILED = range(6)
-LADDER = (LEVEL_FIRST, VERTICAL_FIRST, LAYER)  # after straight lines (or a planned detour)
+STRAIGHT, DETOUR, LEVEL_FIRST, VERTICAL_FIRST, SIDE_LEFT, SIDE_RIGHT, LAYER, FAILED = range(8)
+# after straight lines (or a planned detour), in this order
+LADDER = (LEVEL_FIRST, VERTICAL_FIRST, SIDE_LEFT, SIDE_RIGHT, LAYER)
 
 
 def _ways(plan: _Plan, idx, shape: int, obstacles, lo, ceiling) -> np.ndarray:
@@ -1269,6 +1271,14 @@ def _ways(plan: _Plan, idx, shape: int, obstacles, lo, ceiling) -> np.ndarray:
     if shape == VERTICAL_FIRST:  # vertically to the point's altitude, then level
         mid = np.column_stack([a[:, :2], b[:, 2]])
         return np.stack([a, mid, b, b], axis=1)
+    if shape in (SIDE_LEFT, SIDE_RIGHT):  # out to one side (level, across the line), back in
+        d = (b - a)[:, :2]
+        dn = np.sqrt((d * d).sum(axis=1))
+        side = np.where(dn[:, None] > 1e-9, np.column_stack([-d[:, 1], d[:, 0]])
+                        / np.where(dn > 1e-9, dn, 1.0)[:, None], [1.0, 0.0])  # fmt: skip
+        off = np.column_stack([side, np.zeros(len(idx))]) * SIDE_STEP * (lo + 2 * MARGIN)
+        off = off if shape == SIDE_LEFT else -off
+        return np.stack([a, a + off, b + off, b], axis=1)
     return layered_ways(a, b, obstacles, lo, ceiling - 0.5)
 
 
@@ -1299,7 +1309,8 @@ def _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt
     """Drones ``ex`` found no delay within the budget. Each first tries to go before the placed
     drones in its way, at no delay on its path (those are placed again; a drone may go first
     GO_FIRST times, be sent back SENT_BACK times); the others take the next detour shape (level
-    first, vertical first, an altitude layer); past the last shape a drone is FAILED."""
+    first, vertical first, out to the left or the right, an altitude layer); past the last shape
+    a drone is FAILED."""
     plan.m.start[ex] = 0
     F = np.nonzero(~pending)[0]
     pos = plan.sampled(ex)
