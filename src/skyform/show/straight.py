@@ -1215,9 +1215,12 @@ def _join(parts: list[Transition]) -> Transition:
     m = _pad_legs(parts[0].motions, legs)
     m = Motions(m.way.copy(), m.na.copy(), m.nc.copy(), m.start.copy(), m.tau)
     kind = parts[0].kind.copy()
-    samples = [parts[0].samples]
-    offset = (parts[0].samples.shape[0] - 1) // 2  # blocks flown so far
+    head = parts[0].samples
+    assert head is not None  # every wave joined was scheduled
+    samples = [head]
+    offset = (head.shape[0] - 1) // 2  # blocks flown so far
     for prev, p in itertools.pairwise(parts):
+        assert prev.late is not None and p.samples is not None
         idx = np.nonzero(prev.late)[0]
         q = _pad_legs(p.motions, legs)
         m.way[idx], m.na[idx], m.nc[idx] = q.way[idx], q.na[idx], q.nc[idx]
