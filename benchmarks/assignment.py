@@ -1,4 +1,4 @@
-"""Assignment benchmark (issue 12): drones on a ground grid -> a point cloud in the air.
+"""Assignment benchmark: drones on a ground grid -> a point cloud in the air.
 
 For n = 1,000 / 5,000 / 10,000 drones: a grid 3 m apart at the standby altitude (5 m) to points
 drawn uniformly in a box over the same ground area, 60-120 m up (seeded). Each solver available

@@ -1,4 +1,4 @@
-"""Flight timing of the seeded suites: duration against the kinematic minimum (issue 11).
+"""Flight timing of the seeded suites: duration against the kinematic minimum.
 
 Plans each show of a suite with the improved method, times it (:func:`skyform.pipeline.fly`,
 takeoff, landing and the exported fit included, then checked), and prints one JSON object:
@@ -77,7 +77,7 @@ def one(scn, variants: dict, baseline: bool = False, method: str = "improved") -
     wall = time.perf_counter() - t0
     m = dict(f.report.extra["flight"])
     if baseline:
-        # the timing before issue 11: one shared time law, the re-checked Gaussian of 1 m
+        # the earlier timing: one shared time law, the re-checked Gaussian of 1 m
         from skyform.flight.metrics import flight_metrics
         from skyform.flight.smooth import time_synchronous
 
@@ -142,7 +142,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rows", action="store_true", help="also print every show")
     ap.add_argument(
-        "--baseline", action="store_true", help="also the timing before issue 11 (one time law)"
+        "--baseline", action="store_true", help="also the earlier timing (one time law)"
     )
     ap.add_argument(
         "--share",

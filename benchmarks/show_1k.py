@@ -1,6 +1,6 @@
 """The built-in show-1k (1,000 drones, four scenes, four obstacles): plan, time and check.
 
-Target (issue 12): plan + time + check <= 60 s on the development machine, and the show passes
+Target: plan + time + check <= 60 s on the development machine, and the show passes
 the check. Prints one JSON object.
 
     python benchmarks/show_1k.py

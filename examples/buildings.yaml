@@ -6,7 +6,7 @@ method: improved
 leader:
   start: [0, 0, 12]
   goal: [90, 0, 12]
-followers:          # slots behind the leader: distance l [m], horizontal / vertical angle [deg]
+followers:          # slots behind their leader: distance l [m], horizontal / vertical angle [deg]
   - {l: 4.0, alpha_deg: 30}
   - {l: 4.0, alpha_deg: -30}
   - {l: 8.0, alpha_deg: 30}

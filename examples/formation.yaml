@@ -19,7 +19,7 @@ leader:
   goal: [60, 0, 12]
   color: "#ff3030"          # optional lights colour, #rrggbb
 
-followers:                  # slots behind the leader: X_g = X_0 - l cos(alpha) cos(beta), ...
+followers:                  # slots behind their leader: X_g = X_0 - l cos(alpha) cos(beta), ...
   - {l: 4, alpha_deg: 40, beta_deg: 0}
   - {l: 4, alpha_deg: -40, beta_deg: 0}
   - {l: 6, alpha_deg: 0, beta_deg: 20, start: [-6, 0, 8]}   # start defaults to the slot

@@ -209,9 +209,11 @@ WORDS = "|".join(("sess" + "ion", "this " + "branch", "iss" + "ue [0-9]+", "the 
 
 
 def test_the_product_speaks_of_itself():
-    """README, docs, src and tests speak of the product, not of how it was made."""
+    """README, docs, src, tests, benchmarks and examples speak of the product, not of how it
+    was made."""
+    tracked = ["README.md", "CHANGELOG.md", "docs", "src", "tests", "benchmarks", "examples"]
     files = subprocess.run(
-        ["git", "ls-files", "README.md", "CHANGELOG.md", "docs", "src", "tests"],
+        ["git", "ls-files", *tracked],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -220,7 +222,7 @@ def test_the_product_speaks_of_itself():
     if not files:  # not a git checkout (an unpacked sdist): read the folders
         files = [
             str(p.relative_to(ROOT))
-            for d in ("docs", "src", "tests")
+            for d in ("docs", "src", "tests", "benchmarks", "examples")
             for p in (ROOT / d).rglob("*")
             if p.is_file() and p.suffix in {".md", ".py", ".yaml", ".txt"}
         ] + ["README.md"]

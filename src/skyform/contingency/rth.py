@@ -462,24 +462,6 @@ def rth_grid(
     return g
 
 
-def segments_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays) -> np.ndarray:
-    """(s,) a lower bound of the clearance of each segment ``a[s] - b[s]`` (both (s, 3)) to the
-    solids: the clearance at points at most :data:`CLEAR_STEP` apart, less half the spacing
-    (the clearance is 1-Lipschitz)."""
-    if obstacles.m == 0 or a.shape[0] == 0:
-        return np.full(a.shape[0], np.inf)
-    length = curve.norm(b - a)
-    parts = np.maximum(np.ceil(length / CLEAR_STEP).astype(np.int64), 1)
-    seg = np.repeat(np.arange(a.shape[0]), parts + 1)
-    first = np.repeat(np.cumsum(parts + 1) - (parts + 1), parts + 1)
-    u = (np.arange(seg.size) - first) / parts[seg]
-    pts = a[seg] + u[:, None] * (b[seg] - a[seg])
-    c = clearance(pts, obstacles).min(axis=1)
-    out = np.full(a.shape[0], np.inf)
-    np.minimum.at(out, seg, c)
-    return out - 0.5 * length / parts
-
-
 # --- the builder -----------------------------------------------------------------------------
 
 
