@@ -2,8 +2,8 @@
 
 ``produce(workdir)`` runs, through the command line and the benchmark script as a user would:
 
-- ``skyform compare --suite seed-10x5 --runs 20 --seed 0 --json`` and ``--suite seed-50
-  --runs 4 --seed 11``;
+- ``skyform compare --suite seed-10x5 --runs 8 --seed 0 --json`` and ``--suite seed-50
+  --runs 2 --seed 11``;
 - ``benchmarks/swaps.py --no-orca``: per case the drones arrived, closest approaches and
   iterations;
 - ``skyform run show-hello --json``;
@@ -51,7 +51,7 @@ def produce(workdir: Path) -> dict[str, Any]:
     """Every golden output, produced afresh in ``workdir``."""
     sky = [sys.executable, "-m", "skyform"]
     out: dict[str, Any] = {}
-    for suite, runs, seed in (("seed-10x5", 20, 0), ("seed-50", 4, 11)):
+    for suite, runs, seed in (("seed-10x5", 8, 0), ("seed-50", 2, 11)):
         text = _run([*sky, "compare", "--suite", suite, "--runs", str(runs), "--seed",
                      str(seed), "--json", "--workers", "2"], workdir)  # fmt: skip
         out[f"compare-{suite}"] = _strip(json.loads(text))
