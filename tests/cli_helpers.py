@@ -23,3 +23,25 @@ def in_process(*argv: str) -> subprocess.CompletedProcess:
             err.write(traceback.format_exc())
             code = 1
     return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+
+
+LINE_OF_THREE = """
+name: line-of-three
+drones:
+  - {start: [0, 0, 10], goal: [0, 20, 10]}
+  - {start: [6, 0, 10], goal: [6, 20, 10]}
+  - {start: [12, 0, 10], goal: [12, 20, 10]}
+stop: {max_iterations: 1000}
+"""
+
+
+def planned_line_of_three(folder):
+    """Three drones 6 m apart flying 20 m side by side, planned by ``skyform run`` into
+    ``folder / "R"`` (returned)."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    (folder / "s.yaml").write_text(LINE_OF_THREE)
+    r = in_process("run", str(folder / "s.yaml"), "--out", str(folder / "R"))
+    assert r.returncode == 0, r.stderr
+    return folder / "R"

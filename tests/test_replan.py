@@ -139,25 +139,11 @@ def test_a_drone_below_the_lost_one_steps_aside_and_the_show_passes_the_check():
     assert np.linalg.norm(p[:, 0] - q, axis=1).min() < LIM.min_distance
 
 
-SCENARIO = """
-name: replan-line
-drones:
-  - {start: [0, 0, 10], goal: [0, 20, 10]}
-  - {start: [6, 0, 10], goal: [6, 20, 10]}
-  - {start: [12, 0, 10], goal: [12, 20, 10]}
-stop: {max_iterations: 1000}
-"""
-
-
 @pytest.fixture(scope="module")
 def result(tmp_path_factory):
-    from cli_helpers import in_process
+    from cli_helpers import planned_line_of_three
 
-    d = tmp_path_factory.mktemp("replan")
-    (d / "s.yaml").write_text(SCENARIO)
-    r = in_process("run", str(d / "s.yaml"), "--out", str(d / "R"))
-    assert r.returncode == 0, r.stderr
-    return d / "R"
+    return planned_line_of_three(tmp_path_factory.mktemp("replan"))
 
 
 def test_replan_on_the_command_line_writes_a_show_that_check_passes(result, tmp_path):

@@ -198,25 +198,11 @@ def test_hello_check_agrees_with_the_builders_own_account(hello_lite):
         assert rep.worst_distance >= 2.0
 
 
-RTH_SCENARIO = """
-name: rth-line
-drones:
-  - {start: [0, 0, 10], goal: [0, 20, 10]}
-  - {start: [6, 0, 10], goal: [6, 20, 10]}
-  - {start: [12, 0, 10], goal: [12, 20, 10]}
-stop: {max_iterations: 1000}
-"""
-
-
 @pytest.fixture(scope="module")
 def rth_result(tmp_path_factory):
-    from cli_helpers import in_process
+    from cli_helpers import planned_line_of_three
 
-    d = tmp_path_factory.mktemp("rth")
-    (d / "s.yaml").write_text(RTH_SCENARIO)
-    r = in_process("run", str(d / "s.yaml"), "--out", str(d / "R"))
-    assert r.returncode == 0, r.stderr
-    return d / "R"
+    return planned_line_of_three(tmp_path_factory.mktemp("rth"))
 
 
 def test_check_rth_and_export_rth_on_the_command_line(rth_result, tmp_path):
