@@ -232,11 +232,11 @@ VERTICAL_TOLERANCE = 0.05  # [m] horizontal drift still called vertical (libskyb
 
 def ground_times(show: TimedShow) -> tuple[np.ndarray, np.ndarray]:
     """(n,) ``takeoffTime`` and (n,) ``landingTime`` [s] of every drone, as Skybrush means
-    them: the start of the sample interval in which the drone leaves its first position, and
-    the start of its final descent (the first interval of the last run of intervals in which it
-    moves only down, within :data:`VERTICAL_TOLERANCE` of its last position horizontally).
-    A drone that never moves has both at 0; one that does not end with a descent has its
-    ``landingTime`` at the end."""
+    them: the start of the sample interval at whose end the drone is first more than 1 mm from
+    its first position, and the start of its final descent (the first interval of the last run
+    of intervals in which it moves only down, within :data:`VERTICAL_TOLERANCE` of its last
+    position horizontally). A drone that never moves takes off at 0; one that does not end
+    with a descent (or never moves) has its ``landingTime`` at the end."""
     t = np.asarray(show.times, dtype=np.float64)
     p = np.asarray(show.positions, dtype=np.float64)
     k = t.size
