@@ -9,6 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from flight_helpers import constant_velocity_show
 from skyform.contingency.rth import RthPlan, merge_entries, plan_rth
 from skyform.core.timed import TimedShow
 from skyform.io.export import write_skyc
@@ -322,14 +323,7 @@ def test_two_fast_drones_side_by_side_are_confirmed_on_finer_slices():
 
     p0 = np.array([[0.0, 0.0, 10.0], [0.0, 2.3, 10.0]])
     vel = np.array([[8.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
-    show = TimedShow(
-        times=np.array([0.0, 6.0]),
-        positions=np.stack([p0, p0 + 6.0 * vel]),
-        names=("a", "b"),
-        colors=("#ffffff",) * 2,
-        duration=6.0,
-        velocities=np.stack([vel, vel]),
-    )
+    show = constant_velocity_show(p0, vel, [0.0, 6.0], names=("a", "b"))
     i, j, infl = np.array([0]), np.array([1]), np.array([0.2, 0.2])
     p, v = show.at(2.5)[0], vel
     tb = np.array([2.0, 2.0])
@@ -344,14 +338,7 @@ def test_two_spots_are_judged_at_their_distance_whatever_the_speed_before():
     apart (it used to take both inflations, 0.2 m each at 8 m/s, off them too: 1.65 m)."""
     p0 = np.array([[0.0, 0.0, 10.0], [0.0, 20.0, 30.0]])
     vel = np.array([[8.0, 0.0, 0.0], [8.0, 0.0, 0.0]])
-    show = TimedShow(
-        times=np.array([0.0, 6.0]),
-        positions=np.stack([p0, p0 + 6.0 * vel]),
-        names=("a", "b"),
-        colors=("#ffffff",) * 2,
-        duration=6.0,
-        velocities=np.stack([vel, vel]),
-    )
+    show = constant_velocity_show(p0, vel, [0.0, 6.0], names=("a", "b"))
     plan = [
         {"version": 1, "entries": [{"time": 0, "action": "goTo", "target": t, "duration": 20}]}
         for t in ([100.0, 0.0], [100.0, 2.05])
