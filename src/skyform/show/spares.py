@@ -35,6 +35,17 @@ SPREAD_ROUNDS = 8
 FLOOR_Z = 1.0  # [m] a pushed spare stays at least this high
 
 
+def corridor_points(seg_a: np.ndarray, seg_b: np.ndarray, spacing: float):
+    """Points along every segment ``seg_a[c] -> seg_b[c]`` (c, 3), both ends included and at
+    most ``spacing`` [m] apart, and (m,) the segment each belongs to."""
+    length = curve.norm(seg_b - seg_a)
+    k = np.maximum(1, np.ceil(length / spacing).astype(np.int64)) + 1
+    owner = np.repeat(np.arange(seg_a.shape[0]), k)
+    start = np.concatenate([[0], np.cumsum(k)[:-1]])
+    u = (np.arange(owner.size) - np.repeat(start, k)) / np.repeat(k - 1, k)
+    return seg_a[owner] + u[:, None] * (seg_b - seg_a)[owner], owner
+
+
 def _closest_on_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Closest points (q, 3) on segments a -> b (q, 3) to points p (q, 3)."""
     d = b - a
@@ -82,13 +93,7 @@ def stay_targets(
     if s == 0 or seg_a.shape[0] == 0:
         return p
     r = float(radius)
-    # samples along every corridor at most r / 2 apart
-    length = curve.norm(seg_b - seg_a)
-    k = np.maximum(1, np.ceil(length / (0.5 * r)).astype(np.int64)) + 1
-    owner = np.repeat(np.arange(seg_a.shape[0]), k)
-    start = np.concatenate([[0], np.cumsum(k)[:-1]])
-    u = (np.arange(owner.size) - np.repeat(start, k)) / np.repeat(k - 1, k)
-    pts = seg_a[owner] + u[:, None] * (seg_b - seg_a)[owner]
+    pts, owner = corridor_points(seg_a, seg_b, 0.5 * r)  # at most r / 2 apart
     tree = KDTree(pts)
     others = np.empty((0, 3)) if others is None else np.asarray(others, dtype=np.float64)
     orad = r if other_radius is None else float(other_radius)
@@ -148,12 +153,7 @@ def _too_close(p: np.ndarray, seg_a, seg_b, r: float, min_distance: float) -> np
         d, _ = KDTree(p).query(p, k=2)
         bad |= d[:, 1] < min_distance
     if seg_a.shape[0]:
-        length = curve.norm(seg_b - seg_a)
-        k = np.maximum(1, np.ceil(length / (0.25 * r)).astype(np.int64)) + 1
-        owner = np.repeat(np.arange(seg_a.shape[0]), k)
-        start = np.concatenate([[0], np.cumsum(k)[:-1]])
-        u = (np.arange(owner.size) - np.repeat(start, k)) / np.repeat(k - 1, k)
-        pts = seg_a[owner] + u[:, None] * (seg_b - seg_a)[owner]
+        pts, owner = corridor_points(seg_a, seg_b, 0.25 * r)
         hits = KDTree(pts).query_ball_point(p, 1.2 * r, return_sorted=False)
         for i, h in enumerate(hits):  # only spares near a corridor: few
             if len(h):
