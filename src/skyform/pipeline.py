@@ -467,7 +467,7 @@ def export(
     (:func:`skyform.io.export.skyc_paths`)."""
     from skyform.io import export as ex
 
-    out = ex.check_target(source, fmt, out)
+    out = ex.check_target(fmt, out)
     check_overrides(overrides)
     flight = fly(source, None, scaled_progress(progress, 0, 80), timing, **overrides)
     report = flight.report

@@ -446,7 +446,7 @@ def write_csv_zip(
 # --- from a result folder --------------------------------------------------------------------
 
 
-def check_target(folder, fmt: str, out: str | Path) -> Path:
+def check_target(fmt: str, out: str | Path) -> Path:
     """Refuse, before anything is computed, an unknown format, a file name without the
     format's suffix or a missing folder."""
     if fmt not in FORMATS:
