@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 
 import yaml
@@ -98,6 +99,52 @@ scenes:
     color: "#ff8000"
 """,
 }
+
+
+def scale_storyboard(n: int) -> str:
+    """The five-scene storyboard at show scale (n = 10,000 or 20,000 drones): a carpet, a
+    sphere, a wall beyond the carpet's edge, a word on the wall lit by a tenth of the fleet (the
+    rest dark), and the landing, with two towers just in front of the wall, in the straight
+    paths to it and from it."""
+    side = math.ceil(math.sqrt(n)) * 3.0  # the carpet's width at 3 m
+    radius = round(math.sqrt(n * 9.0 / (4 * math.pi)) + 1, 1)  # about 3 m between points
+    columns = 160 if n <= 10000 else 220
+    rows = math.ceil(n / columns)
+    wall_z = 30 + rows * 2.5 / 2
+    wall_y = round(side / 2 + 20, 1)
+    tower_x = round(side / 5, 1)
+    tower = f"y: {wall_y - 10}, radius: 4, height: {round(wall_z, 1)}"
+    return f"""
+name: scale-{n // 1000}k
+fleet: {n}
+homes: {{grid: {{spacing: 3}}}}
+limits: {{max_altitude: {math.ceil(max(wall_z + rows * 1.25, 30 + 2 * radius) + 30)}}}
+scenes:
+  - name: carpet
+    formation: {{shape: grid, center: [0, 0, 40], spacing: 3, plane: xy}}
+    hold_s: 5
+  - name: sphere
+    formation: {{shape: sphere, center: [0, 0, {round(50 + radius, 1)}], radius: {radius}}}
+    hold_s: 5
+    color: "#ff8000"
+  - name: wall
+    formation: {{shape: grid, center: [0, {wall_y}, {wall_z}], spacing: 2.5,
+                columns: {columns}, plane: xz}}
+    hold_s: 5
+    color: "#ffffff"
+  - name: word
+    formation: {{shape: text, text: "SKYFORM", center: [0, {wall_y}, {wall_z}],
+                height: {round(rows * 2.5 * 0.6, 1)}, count: {n // 10}}}
+    hold_s: 8
+    color: "#ff3030"
+obstacles:
+  - {{type: cylinder, x: {tower_x}, {tower}, name: east}}
+  - {{type: cylinder, x: {-tower_x}, {tower}, name: west}}
+"""
+
+
+STORYBOARDS["scale-10k"] = scale_storyboard(10000)
+STORYBOARDS["scale-20k"] = scale_storyboard(20000)
 
 
 def _fly(data: dict) -> dict:
