@@ -247,8 +247,13 @@ def seg_seg(p0, p1, q0, q1) -> float:
 
 
 @njit
-def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need):
+def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need, step):
     """Pairs of phases of two drones that come closer than ``need`` at some trigger.
+
+    From one trigger to the next every segment end of drone i moves by at most ``step[i]``
+    (the stop point's Lipschitz bound times the slice), so a distance ``d`` at trigger k
+    bounds every trigger up to ``(d - need) / (step[i] + step[j])`` later from below: those
+    are skipped (a pair is found at its first trigger short of ``need``).
 
     Parameters
     ----------
@@ -257,12 +262,14 @@ def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need):
     seg_a, seg_b : (k, n, F, 3) the phases' segment ends at the triggers [m]
     present : (n, F) bool, the drone has that phase
     infl : (n,) [m] each drone's inflation
+    step : (n,) [m] how far each drone's segment ends move from one trigger to the next
     skip : (F, F) bool, phase pairs not to test
     need : float [m]
 
     Returns
     -------
-    (c, 5) float: drone i, phase X, drone j, phase Y, the smallest distance less the inflations.
+    (c, 5) float: drone i, phase X, drone j, phase Y, the distance less the inflations at the
+    first trigger short of ``need``.
     """
     P = lo.shape[0]
     F = present.shape[1]
@@ -285,14 +292,18 @@ def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need):
                 continue
             if lo[w, 2] > hi[u, 2] or lo[u, 2] > hi[w, 2]:
                 continue
-            best = np.inf
-            for k in range(nk):
+            pad = infl[i] + infl[j]
+            rate = step[i] + step[j]
+            k = 0
+            while k < nk:
                 dd = seg_seg(seg_a[k, i, x], seg_b[k, i, x], seg_a[k, j, y], seg_b[k, j, y])
-                if dd < best:
-                    best = dd
-            best -= infl[i] + infl[j]
-            if best < need:
-                out.append((float(i), float(x), float(j), float(y), best))
+                spare = dd - pad - need
+                if spare < 0.0:
+                    out.append((float(i), float(x), float(j), float(y), dd - pad))
+                    break
+                if rate <= 0.0:
+                    break
+                k += 1 + int(spare / rate)
     res = np.empty((len(out), 5))
     for r in range(len(out)):
         for c in range(5):
@@ -585,10 +596,13 @@ class _Context:
         self.tree: KDTree | None = None
 
     def spots(self):
+        """The spots (q, 2): the homes clear of the solids (any drone may land on another's
+        home that no one else takes in that second), then the RTH grid; and their k-d tree."""
         if self.grid is None:
             allxy = np.asarray(self.show.positions[..., :2]).reshape(-1, 2)
             dmin = float(self.limits.min_distance)
-            self.grid = rth_grid(allxy, self.home, self.spacing, dmin, self.obs, self.need_c)
+            extra = rth_grid(allxy, self.home, self.spacing, dmin, self.obs, self.need_c)
+            self.grid = np.concatenate([self.home[self.home_ok], extra])
             self.tree = KDTree(self.grid) if self.grid.shape[0] else None
         return self.grid, self.tree
 
@@ -738,7 +752,8 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     bl = np.minimum(sq_a, sq_b).min(axis=0) - pad
     bh = np.maximum(sq_a, sq_b).max(axis=0) + pad
     rec = phase_conflicts(bl.reshape(-1, 3), bh.reshape(-1, 3), np.ascontiguousarray(sq_a),
-                          np.ascontiguousarray(sq_b), present, infl, skip, need_d)  # fmt: skip
+                          np.ascontiguousarray(sq_b), present, infl, skip, need_d,
+                          2.0 * infl * max(1.0, limits.vertical_scale))  # fmt: skip
     ri, rx, rj, ry = (rec[:, c].astype(np.int64) for c in range(4))
     # precedence: a phase that starts at the command (a hold) or never ends (on the ground)
     # cannot wait for the other one, so its drone goes first: i -> j when i holds or j is on
@@ -877,13 +892,19 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
                 j = nb[e]
                 if j == i:
                     continue
-                for k in range(k1):
+                rate = 2.0 * (infl[i] + infl[j])  # segment ends' motion per trigger
+                k = 0
+                while k < k1:
                     top[2] = s[k, i, 2]
                     dd = seg_seg(s[k, i], top, hold_a[k, j], hold_b[k, j])
                     dd = min(dd, seg_seg(c_hi, c_lo, hold_a[k, j], hold_b[k, j]))
-                    if dd - infl[i] - infl[j] < need:
+                    spare = dd - infl[i] - infl[j] - need
+                    if spare < 0.0:
                         hits += (1 << 20) if comp[j] == comp[i] else 1
                         break
+                    if rate <= 0.0:
+                        break
+                    k += 1 + int(spare / rate)
                 if hits >= best_n:
                     break
             if hits < best_n:

@@ -114,41 +114,6 @@ def entry_arrays(entries: list[list[dict]], seconds: np.ndarray):
     return goto, tgt, dur, pre, post
 
 
-def segment_distance(p0, p1, q0, q1) -> np.ndarray:
-    """Distances between the segments ``p0-p1`` and ``q0-q1`` (each (m, 3)) [m], (m,).
-
-    The closest points: minimise over the square [0, 1]^2; the minimum is either interior
-    (the common normal) or on an edge, where it is a point-segment distance; all four edges
-    and the interior candidate are evaluated and the smallest taken."""
-
-    def point_seg(x, a, b):
-        d = b - a
-        dd = np.einsum("ij,ij->i", d, d)
-        u = np.where(dd > 0, np.einsum("ij,ij->i", x - a, d) / np.where(dd > 0, dd, 1), 0)
-        u = np.clip(u, 0, 1)
-        return curve.norm(x - (a + u[:, None] * d))
-
-    best = np.minimum.reduce([point_seg(p0, q0, q1), point_seg(p1, q0, q1),
-                              point_seg(q0, p0, p1), point_seg(q1, p0, p1)])  # fmt: skip
-    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
-    a = np.einsum("ij,ij->i", d1, d1)
-    e = np.einsum("ij,ij->i", d2, d2)
-    b = np.einsum("ij,ij->i", d1, d2)
-    c = np.einsum("ij,ij->i", d1, r)
-    f = np.einsum("ij,ij->i", d2, r)
-    den = a * e - b * b
-    ok = den > 1e-12 * np.maximum(a * e, 1e-300)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = (b * f - c * e) / np.where(ok, den, 1)
-        t = (a * f - b * c) / np.where(ok, den, 1)
-    inside = ok & (s >= 0) & (s <= 1) & (t >= 0) & (t <= 1)
-    if inside.any():
-        x = p0[inside] + s[inside, None] * d1[inside]
-        y = q0[inside] + t[inside, None] * d2[inside]
-        best[inside] = np.minimum(best[inside], curve.norm(x - y))
-    return best
-
-
 def _flown(show: TimedShow, t: float, v_s: np.ndarray):
     """Position and velocity of every drone on the flown curve at ``t``, (n, 3) each."""
     times = show.times
@@ -160,6 +125,25 @@ def _flown(show: TimedShow, t: float, v_s: np.ndarray):
     u = (t - times[k]) / h
     pa, pb, va, vb = show.positions[k], show.positions[k + 1], v_s[k], v_s[k + 1]
     return curve.hermite(pa, pb, va, vb, h, u), curve.hermite_velocity(pa, pb, va, vb, h, u)
+
+
+def _flown_many(show: TimedShow, t: np.ndarray, v_s: np.ndarray):
+    """Positions and velocities of every drone on the flown curve at the times ``t`` (k,),
+    (k, n, 3) each (at rest at the end after the flight)."""
+    times = show.times
+    k = t.size
+    if show.n_samples < 2:
+        p = np.repeat(np.asarray(show.positions[:1], dtype=np.float64), k, axis=0)
+        return p, np.zeros_like(p)
+    tc = np.clip(t, 0.0, times[-1])
+    q = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, times.size - 2)
+    h = (times[q + 1] - times[q])[:, None, None]
+    u = ((tc - times[q]) / (times[q + 1] - times[q]))[:, None, None]
+    pa, pb, va, vb = show.positions[q], show.positions[q + 1], v_s[q], v_s[q + 1]
+    p = curve.hermite(pa, pb, va, vb, h, u)
+    v = curve.hermite_velocity(pa, pb, va, vb, h, u)
+    v[t >= times[-1]] = 0.0
+    return p, v
 
 
 def _second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
@@ -181,35 +165,76 @@ def _second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
     return sp, ac
 
 
-def _phases(p, v, goto, tgt, dur, pre, post, amax):
-    """Every drone's phases after a command: segment ends (n, F, 3) twice, windows (n, F) lo
-    and hi after the command [s], and (n, F) names; F = 3 + BANDS."""
-    n = p.shape[0]
-    sp = curve.norm(v)
-    tb = sp / amax
-    s = p + v * (sp / (2 * amax))[:, None]
-    g = np.where(goto[:, None], tgt, s[:, :2])
-    go = tb + np.where(goto, pre, 0.0)  # the level flight starts
-    down = go + np.where(goto, dur + post, 0.0)  # the descent starts
-    zs = np.maximum(s[:, 2], 0.0)
-    top = np.column_stack([g, s[:, 2]])
-    F = 3 + BANDS
-    a = np.empty((n, F, 3))
-    b = np.empty((n, F, 3))
-    lo = np.zeros((n, F))
-    hi = np.zeros((n, F))
-    a[:, 0], b[:, 0], hi[:, 0] = p, s, go  # braking and hold
-    a[:, 1], b[:, 1], lo[:, 1], hi[:, 1] = s, top, go, down  # level flight, hold at the end
-    edges = zs[:, None] * (1 - np.arange(BANDS + 1) / BANDS)  # from the top down
-    for k in range(BANDS):
-        a[:, 2 + k] = np.column_stack([g, edges[:, k]])
-        b[:, 2 + k] = np.column_stack([g, edges[:, k + 1]])
-        lo[:, 2 + k] = down + (zs - edges[:, k]) / V_DOWN[1]
-        hi[:, 2 + k] = down + (zs - edges[:, k + 1]) / V_DOWN[0]
-    a[:, 2] = top  # the first band from the stop point's own altitude
-    a[:, -1] = b[:, -1] = np.column_stack([g, np.zeros(n)])
-    lo[:, -1], hi[:, -1] = down + zs / V_DOWN[1], np.inf
+@njit
+def phases_at(p, v, goto, tgt, dur, pre, post, amax, bands, v_slow, v_fast):
+    """Every drone's phases after a command at each trigger: segment ends (M, n, F, 3) twice,
+    windows (M, n, F) lo and hi after the command [s], the stop points (M, n, 3) and the
+    braking times (M, n); F = 3 + ``bands``, in the order of :data:`PHASE_NAMES` (positions
+    ``p`` and velocities ``v`` (M, n, 3); the entry (n,) of the second)."""
+    M, n = p.shape[0], p.shape[1]
+    F = 3 + bands
+    a = np.empty((M, n, F, 3))
+    b = np.empty((M, n, F, 3))
+    lo = np.zeros((M, n, F))
+    hi = np.zeros((M, n, F))
+    s = np.empty((M, n, 3))
+    tb = np.empty((M, n))
+    for m in range(M):
+        for i in range(n):
+            sp = math.sqrt(v[m, i, 0] ** 2 + v[m, i, 1] ** 2 + v[m, i, 2] ** 2)
+            t = sp / amax
+            f = sp / (2.0 * amax)
+            for c in range(3):
+                s[m, i, c] = p[m, i, c] + v[m, i, c] * f
+            tb[m, i] = t
+            if goto[i]:
+                gx, gy = tgt[i, 0], tgt[i, 1]
+                go = t + pre[i]  # the level flight starts
+                down = go + dur[i] + post[i]  # the descent starts
+            else:
+                gx, gy = s[m, i, 0], s[m, i, 1]
+                go = t
+                down = t
+            sz = s[m, i, 2]
+            zs = max(sz, 0.0)
+            for c in range(3):  # braking and hold
+                a[m, i, 0, c] = p[m, i, c]
+                b[m, i, 0, c] = s[m, i, c]
+                a[m, i, 1, c] = s[m, i, c]  # level flight, hold at the end
+            hi[m, i, 0] = go
+            b[m, i, 1, 0], b[m, i, 1, 1], b[m, i, 1, 2] = gx, gy, sz
+            lo[m, i, 1], hi[m, i, 1] = go, down
+            for k in range(bands):  # the descent's bands, from the top down
+                z1 = zs * (1.0 - k / bands)
+                z2 = zs * (1.0 - (k + 1) / bands)
+                a[m, i, 2 + k, 0], a[m, i, 2 + k, 1], a[m, i, 2 + k, 2] = gx, gy, z1
+                b[m, i, 2 + k, 0], b[m, i, 2 + k, 1], b[m, i, 2 + k, 2] = gx, gy, z2
+                lo[m, i, 2 + k] = down + (zs - z1) / v_fast
+                hi[m, i, 2 + k] = down + (zs - z2) / v_slow
+            a[m, i, 2, 2] = sz  # the first band from the stop point's own altitude
+            for c in range(2):
+                a[m, i, F - 1, c] = b[m, i, F - 1, c] = b[m, i, 1, c]
+            a[m, i, F - 1, 2] = b[m, i, F - 1, 2] = 0.0
+            lo[m, i, F - 1], hi[m, i, F - 1] = down + zs / v_fast, np.inf
     return a, b, lo, hi, s, tb
+
+
+@njit
+def group_boxes(a, b):
+    """(n, 3, 3) twice: per drone the box over all triggers of each group of its phases
+    (braking and hold; level flight; descent bands and spot), lower and upper corners."""
+    M, n, F = a.shape[0], a.shape[1], a.shape[2]
+    lo = np.full((n, 3, 3), np.inf)
+    hi = np.full((n, 3, 3), -np.inf)
+    for m in range(M):
+        for i in range(n):
+            for x in range(F):
+                g = 0 if x == 0 else (1 if x == 1 else 2)
+                for c in range(3):
+                    u, w = a[m, i, x, c], b[m, i, x, c]
+                    lo[i, g, c] = min(lo[i, g, c], u, w)
+                    hi[i, g, c] = max(hi[i, g, c], u, w)
+    return lo, hi
 
 
 PHASE_NAMES = (
@@ -244,7 +269,7 @@ def check_rth(
         Triggers per second (M).
     search_m : float, optional
         Pairs are searched out to this distance (default ``min_distance``): the reported worst
-        distance is exact when below it, else inf (nothing closer).
+        distance is exact when below it, else inf or a distance above it (nothing closer).
 
     Returns
     -------
@@ -257,14 +282,14 @@ def check_rth(
         raise ValueError(f"the plan has {len(entries)} drones, the show {n}")
     amax, dmin = float(limits.max_acceleration), float(limits.min_distance)
     vs = limits.vertical_scale  # pairs: the downwash ellipsoid's distance (core.downwash)
+    reach = max(dmin, search_m or 0.0)
     v_s = show.curve_velocities()
     S = math.floor(show.duration) + 2
     seconds = np.arange(S, dtype=np.float64)
     goto_a, tgt_a, dur_a, pre_a, post_a = entry_arrays(entries, seconds)
     fails: list[str] = []
     missing = np.isnan(tgt_a[..., 0]) & goto_a
-    no_entry = np.array([[not es or float(es[0]["time"]) > T for es in entries] for T in [0.0]])
-    if no_entry.any():
+    if any(not es or float(es[0]["time"]) > 0.0 for es in entries):
         fails.append("a drone has no entry at t = 0")
     if missing.any():
         fails.append("a goTo entry without a target")
@@ -275,33 +300,55 @@ def check_rth(
     vmax_goto, amax_goto = 0.0, 0.0
     spot_min = np.inf
     dt = 1.0 / slices
-    triggers = 0
     names = show.names
+    M = slices
     for T in range(S):
-        goto, tgt, dur, pre, post = goto_a[T], tgt_a[T], dur_a[T], pre_a[T], post_a[T]
+        goto, dur, pre, post = goto_a[T], dur_a[T], pre_a[T], post_a[T]
+        tgt = np.nan_to_num(tgt_a[T])
         vb, ab = _second_bounds(show, v_s, float(T), float(T + 1))
         infl = vb * (1 + ab / amax) * dt / 2
         slack = ab / amax * dt / 2 + 1e-6
-        lmax = np.zeros(n)
-        for m in range(slices):
-            t = T + (m + 0.5) * dt
-            triggers += 1
-            p, v = _flown(show, t, v_s)
-            a, b, lo, hi, s, tb = _phases(p, v, goto, np.nan_to_num(tgt), dur, pre, post, amax)
-            lmax = np.maximum(lmax, np.hypot(*(s[:, :2] - np.nan_to_num(tgt)).T) + infl)
-            zmin = min(zmin, float(s[:, 2].min()))  # at the triggers (docs/rth.md)
-            zmax = max(zmax, float((s[:, 2] + infl).max()))
-            sub = (show, v_s, t, dt, dmin)
-            d, pair = _concurrent(squash(a, vs), squash(b, vs), lo, hi, infl, slack,
-                                  max(dmin, search_m or 0.0), p, v, tb, amax, sub, vs)  # fmt: skip
-            if d < worst[0]:
-                i, x, j, y, when = pair
-                worst = [d, (names[i], names[j]), t, t + when, (PHASE_NAMES[x], PHASE_NAMES[y])]
-            if obs.m:
-                c, who, ph = _clearance(a, b, obs, infl, float(limits.min_clearance))
+        tm = T + (np.arange(M) + 0.5) * dt
+        p, v = _flown_many(show, tm, v_s)  # (M, n, 3)
+        a, b, lo, hi, s, tb = phases_at(p, v, goto, tgt, dur, pre, post, amax, BANDS,
+                                        V_DOWN[0], V_DOWN[1])  # fmt: skip
+        F = a.shape[2]
+        box_lo, box_hi = group_boxes(a, b)
+        lmax = (np.hypot(*(s[..., :2] - tgt).transpose(2, 0, 1)) + infl).max(axis=0)
+        zmin = min(zmin, float(s[..., 2].min()))  # at the triggers (docs/method.md)
+        zmax = max(zmax, float((s[..., 2] + infl).max()))
+        d, rec, shorts = _second_worst(a, b, lo, hi, p, v, tb, infl, slack, reach, dmin, amax,
+                                       vs, goto, tgt, box_lo, box_hi)  # fmt: skip
+        if shorts.shape[0]:  # braking pairs short of min_distance: finer parts of the slice
+            for m in np.unique(shorts[:, 2]).astype(np.int64).tolist():
+                q = shorts[:, 2] == m
+                i, j = shorts[q, 0].astype(np.int64), shorts[q, 1].astype(np.int64)
+                dq = refine_braking(show, v_s, float(tm[m]), dt, i, j, infl, amax, dmin, sz=vs)
+                k = int(np.argmin(dq))
+                if dq[k] < d:
+                    d, rec = float(dq[k]), (int(i[k]), 0, int(j[k]), 0, int(m))
+        if d < worst[0]:
+            i, x, j, y, m = rec
+            when = max(lo[m, i, x], lo[m, j, y])
+            worst = [d, (names[i], names[j]), float(tm[m]), float(tm[m] + when),
+                     (PHASE_NAMES[x], PHASE_NAMES[y])]  # fmt: skip
+        if obs.m:
+            # drones whose phases over the second come within reach of a solid's bounding
+            # cylinder, then every phase of theirs at every trigger
+            need_c = float(limits.min_clearance)
+            ulo, uhi = box_lo.min(axis=1), box_hi.max(axis=1)  # (n, 3)
+            dx = np.maximum(np.maximum(ulo[:, :1] - obs.x, obs.x - uhi[:, :1]), 0.0)
+            dy = np.maximum(np.maximum(ulo[:, 1:2] - obs.y, obs.y - uhi[:, 1:2]), 0.0)
+            low = np.maximum(np.hypot(dx, dy) - obs.r, ulo[:, 2:3] - obs.h).min(axis=1)
+            idx = np.nonzero(low - infl <= need_c + 1.0)[0]
+            if idx.size:
+                k = idx.size
+                c, who, ph = _clearance(a[:, idx].reshape(M * k, F, 3),
+                                        b[:, idx].reshape(M * k, F, 3), obs,
+                                        np.tile(infl[idx], M), need_c)  # fmt: skip
                 if c < worst_c:
-                    worst_c, worst_c_drone = c, names[who]
-                    worst_c_at = (t, PHASE_NAMES[ph])
+                    worst_c, worst_c_drone = c, names[idx[who % k]]
+                    worst_c_at = (float(tm[who // k]), PHASE_NAMES[ph])
         # speeds and accelerations of the level flights, both progress laws
         fly = goto & (dur > 0)
         if fly.any():
@@ -309,7 +356,7 @@ def check_rth(
             amax_goto = max(amax_goto, float((6 * lmax[fly] / dur[fly] ** 2).max()))
         if (goto & (dur <= 0) & (lmax > 1e-6)).any():
             vmax_goto = math.inf
-        spots = np.where(goto[:, None], np.nan_to_num(tgt), show.at(T)[0, :, :2])
+        spots = np.where(goto[:, None], tgt, show.at(T)[0, :, :2])
         close = KDTree(spots).query_pairs(dmin, output_type="ndarray")
         if close.shape[0]:
             spot_min = min(spot_min, float(curve.norm(spots[close[:, 0]] - spots[close[:, 1]])
@@ -352,80 +399,210 @@ def check_rth(
         max_speed=float(vmax_goto),
         max_acceleration=float(amax_goto),
         spot_distance=float(spot_min),
-        triggers=triggers,
+        triggers=S * slices,
         failures=fails,
     )
 
 
-@njit
-def box_pairs(lo, hi, group):
-    """(c, 2) index pairs of boxes ``lo``/``hi`` (m, 3) that overlap, of different ``group``
-    (m,); a sweep along y."""
-    m = lo.shape[0]
-    order = np.argsort(lo[:, 1])
-    out = []
-    for p in range(m):
-        u = order[p]
-        for q in range(p + 1, m):
-            w = order[q]
-            if lo[w, 1] > hi[u, 1]:
-                break
-            if group[u] == group[w]:
-                continue
-            if lo[w, 0] > hi[u, 0] or lo[u, 0] > hi[w, 0]:
-                continue
-            if lo[w, 2] > hi[u, 2] or lo[u, 2] > hi[w, 2]:
-                continue
-            out.append((min(u, w), max(u, w)))
-    res = np.empty((len(out), 2), np.int64)
-    for r in range(len(out)):
-        res[r, 0] = out[r][0]
-        res[r, 1] = out[r][1]
-    return res
+def _second_worst(
+    a, b, lo, hi, p, v, tb, infl, slack, reach, need, amax, sz, goto, tgt, box_lo, box_hi
+):
+    """One second's smallest distance of two drones' phases that overlap in time (less the
+    inflations), its record (i, phase, j, phase, trigger), and (c, 4) the braking pairs that
+    fall short of ``need`` (i, j, trigger, bound) for :func:`refine_braking` (not in the
+    distance).
 
-
-def _concurrent(a, b, lo, hi, infl, slack, reach, p, v, tb, amax, sub=None, sz=1.0):
-    """The smallest distance (less the inflations) of two drones' phases that overlap in time,
-    and (i, phase, j, phase, start of the overlap); two braking phases on their exact motions.
-    Candidates: the phases' boxes grown by half of ``reach`` plus the inflation overlap.
-    ``sub`` = (show, curve velocities, trigger, slice, need): two braking drones that fall
-    short of the need are judged again on halves of the slice (:func:`refine_braking`)."""
-    n, F, _ = a.shape
+    Candidates: per drone three boxes over all the second's triggers (``box_lo``/``box_hi``
+    (n, 3, 3), :func:`group_boxes`), its braking and hold, its level flight, its descent and
+    spot, squashed and grown by half of ``reach`` plus the inflation (a sweep,
+    :func:`second_pairs`)."""
+    sa, sb = squash(a, sz), squash(b, sz)
     grow = (0.5 * reach + infl)[:, None, None]
-    blo = (np.minimum(a, b) - grow).reshape(-1, 3)
-    bhi = (np.maximum(a, b) + grow).reshape(-1, 3)
-    pp = box_pairs(blo, bhi, np.repeat(np.arange(n), F))
-    best = (np.inf, (0, 0, 0, 0, 0.0))
-    if pp.shape[0] == 0:
-        return best
-    i, x = pp[:, 0] // F, pp[:, 0] % F
-    j, y = pp[:, 1] // F, pp[:, 1] % F
-    # time overlap, windows widened by both slacks
-    w = slack[i] + slack[j]
-    both = (lo[i, x] < hi[j, y] + w) & (lo[j, y] < hi[i, x] + w)
-    i, x, j, y = i[both], x[both], j[both], y[both]
-    if i.size == 0:
-        return best
-    hh = (x == 0) & (y == 0)
-    d = np.empty(i.size)
-    if (~hh).any():
-        q = ~hh
-        d[q] = segment_distance(a[i[q], x[q]], b[i[q], x[q]], a[j[q], y[q]], b[j[q], y[q]])
-    if hh.any():
-        d[hh] = braking_distance(p, v, tb, amax, i[hh], j[hh], sz=sz)
-    d -= infl[i] + infl[j]
-    # two columns or spots: vertical segments at the fixed targets, at least the targets'
-    # distance apart at every moment (no inflation: the targets do not move with the trigger)
-    cc = (x >= 2) & (y >= 2)
-    if cc.any():
-        d[cc] = np.hypot(*(a[i[cc], x[cc], :2] - a[j[cc], y[cc], :2]).T)
-    short = np.nonzero(hh & (d < (sub[4] if sub is not None else -np.inf)))[0]
-    if short.size and sub is not None:
-        show, v_s, t, dt, need = sub
-        d[short] = refine_braking(show, v_s, t, dt, i[short], j[short], infl, amax, need, sz=sz)
-    k = int(np.argmin(d))
-    when = max(lo[i[k], x[k]], lo[j[k], y[k]])
-    return float(d[k]), (int(i[k]), int(x[k]), int(j[k]), int(y[k]), float(when))
+    blo = squash(box_lo, sz) - grow  # squashing scales z by sz > 0: boxes stay boxes
+    bhi = squash(box_hi, sz) + grow
+    # from one trigger to the next a segment end moves by at most the inflation's double
+    step = 2.0 * infl * max(1.0, sz)
+    best, rec, shorts = second_pairs(
+        blo.reshape(-1, 3), bhi.reshape(-1, 3), np.ascontiguousarray(sa),
+        np.ascontiguousarray(sb), lo, hi, p, v, tb, infl, slack, step, reach, need, amax, sz,
+        goto, tgt,
+    )  # fmt: skip
+    return float(best), tuple(int(r) for r in rec), shorts
+
+
+@njit(inline=True)
+def seg_dist(p0, p1, q0, q1) -> float:
+    """Distance between the segments p0-p1 and q0-q1 (3D, degenerate ones allowed) [m]: the
+    closest points of the unit square of parameters (the interior stationary point, else an
+    edge: a point-segment distance)."""
+    d1x, d1y, d1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    d2x, d2y, d2z = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+    rx, ry, rz = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    c = d1x * rx + d1y * ry + d1z * rz
+    b = d1x * d2x + d1y * d2y + d1z * d2z
+    best = np.inf
+    # the four edges: an end of one segment against the other segment
+    for k in range(4):
+        if k == 0:  # p0 against q: t = f / e
+            s, t = 0.0, (min(max(f / e, 0.0), 1.0) if e > 0.0 else 0.0)
+        elif k == 1:  # p1 against q: t = (f + b) / e
+            s, t = 1.0, (min(max((f + b) / e, 0.0), 1.0) if e > 0.0 else 0.0)
+        elif k == 2:  # q0 against p: s = -c / a
+            s, t = (min(max(-c / a, 0.0), 1.0) if a > 0.0 else 0.0), 0.0
+        else:  # q1 against p: s = (b - c) / a
+            s, t = (min(max((b - c) / a, 0.0), 1.0) if a > 0.0 else 0.0), 1.0
+        dx = rx + d1x * s - d2x * t
+        dy = ry + d1y * s - d2y * t
+        dz = rz + d1z * s - d2z * t
+        dd = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if dd < best:
+            best = dd
+    den = a * e - b * b
+    if den > 1e-12 * max(a * e, 1e-300):
+        s = (b * f - c * e) / den
+        t = (a * f - b * c) / den
+        if 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0:
+            dx = rx + d1x * s - d2x * t
+            dy = ry + d1y * s - d2y * t
+            dz = rz + d1z * s - d2z * t
+            dd = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if dd < best:
+                best = dd
+    return best
+
+
+@njit
+def second_pairs(blo, bhi, a, b, lo, hi, p, v, tb, infl, slack, step, reach, need, amax, sz,
+                 goto, tgt):  # fmt: skip
+    """The smallest distance (less both inflations) of two drones' phases whose windows,
+    widened by both slacks, overlap at some trigger of the second.
+
+    ``blo``/``bhi`` (3 n, 3): per drone the boxes of its three groups of phases (braking and
+    hold; level flight; descent bands and spot) over the second; a sweep along x pairs
+    the groups of two drones whose boxes meet. Each pair of their phases is then judged at
+    every trigger, except those that the distance at an earlier trigger bounds below
+    ``reach``: segment ends move by at most ``step`` (n,) from one trigger to the next. Two
+    descents or spots of two ``goTo`` drones: their targets' distance (vertical segments at
+    targets that do not move with the trigger; their spots are on the ground for ever, so
+    their windows always overlap). Two braking phases: the larger of their sets' distance and
+    :func:`braking_pair` on their exact motions. Returns the distance, (i, phase, j, phase,
+    trigger) and (c, 4) the braking pairs short of ``need`` (i, j, trigger, bound)."""
+    M, F = a.shape[0], a.shape[2]
+    G = blo.shape[0]
+    order = np.argsort(blo[:, 0])
+    best = np.inf
+    rec = np.zeros(5, np.int64)
+    shorts = []
+    for oi in range(G):
+        u = order[oi]
+        for oj in range(oi + 1, G):
+            w = order[oj]
+            if blo[w, 0] > bhi[u, 0]:
+                break
+            i, gu = u // 3, u % 3
+            j, gw = w // 3, w % 3
+            if i == j:
+                continue
+            if blo[w, 1] > bhi[u, 1] or blo[u, 1] > bhi[w, 1]:
+                continue
+            if blo[w, 2] > bhi[u, 2] or blo[u, 2] > bhi[w, 2]:
+                continue
+            if gu > gw:  # i's group first in the order of the phases
+                i, j, gu, gw = j, i, gw, gu
+            if gu == 2 and gw == 2 and goto[i] and goto[j]:
+                dd = math.hypot(tgt[i, 0] - tgt[j, 0], tgt[i, 1] - tgt[j, 1])
+                if dd < best:
+                    best = dd
+                    rec[0], rec[1], rec[2], rec[3], rec[4] = i, F - 1, j, F - 1, 0
+                continue
+            x0, x1 = (0, 1) if gu == 0 else ((1, 2) if gu == 1 else (2, F))
+            y0, y1 = (0, 1) if gw == 0 else ((1, 2) if gw == 1 else (2, F))
+            pad = infl[i] + infl[j]
+            rate = step[i] + step[j]
+            wid = slack[i] + slack[j]
+            for x in range(x0, x1):
+                for y in range(y0, y1):
+                    m = 0
+                    while m < M:
+                        d_set = seg_dist(a[m, i, x], b[m, i, x], a[m, j, y], b[m, j, y]) - pad
+                        if lo[m, i, x] < hi[m, j, y] + wid and lo[m, j, y] < hi[m, i, x] + wid:
+                            dd = d_set
+                            if x == 0 and y == 0:
+                                if d_set < reach:
+                                    dd = max(
+                                        d_set,
+                                        braking_pair(
+                                            p[m, i],
+                                            v[m, i],
+                                            tb[m, i],
+                                            p[m, j],
+                                            v[m, j],
+                                            tb[m, j],
+                                            amax,
+                                            BRAKE_STEP,
+                                            sz,
+                                        )
+                                        - pad,
+                                    )
+                                if dd < need:  # judged again on finer parts of the slice
+                                    shorts.append((i, j, m, dd))
+                                    dd = np.inf
+                            if dd < best:
+                                best = dd
+                                rec[0], rec[1], rec[2], rec[3], rec[4] = i, x, j, y, m
+                        spare = d_set - reach
+                        if spare < 0.0:
+                            m += 1
+                        elif rate <= 0.0:
+                            break
+                        else:
+                            m += 1 + int(spare / rate)
+    out = np.empty((len(shorts), 4))
+    for r in range(len(shorts)):
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = shorts[r]
+    return best, rec, out
+
+
+@njit
+def braking_pair(pi, vi, tbi, pj, vj, tbj, amax, step, sz) -> float:
+    """A lower bound of the smallest distance of two drones both braking from the command
+    (positions ``p``, velocities ``v``, braking times ``tb``) until at rest and then holding
+    (:func:`braking_distance`)."""
+    si = math.sqrt(vi[0] * vi[0] + vi[1] * vi[1] + vi[2] * vi[2])
+    sj = math.sqrt(vj[0] * vj[0] + vj[1] * vj[1] + vj[2] * vj[2])
+    ui = vi / si if si > 0.0 else vi * 0.0
+    uj = vj / sj if sj > 0.0 else vj * 0.0
+    horizon = max(tbi, tbj)
+    count = math.ceil((horizon + step) / step)
+    best = np.inf
+    for k in range(count):
+        tau = k * step
+        pace = max(tau - 0.5 * step, 0.0)
+        ti = min(tau, tbi)
+        tj = min(tau, tbj)
+        gi = si * ti - 0.5 * amax * ti * ti
+        gj = sj * tj - 0.5 * amax * tj * tj
+        dx = pi[0] + ui[0] * gi - pj[0] - uj[0] * gj
+        dy = pi[1] + ui[1] * gi - pj[1] - uj[1] * gj
+        dz = (pi[2] + ui[2] * gi - pj[2] - uj[2] * gj) * sz
+        dd = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dd -= 0.5 * step * (max(si - amax * pace, 0.0) + max(sj - amax * pace, 0.0))
+        if dd < best:
+            best = dd
+    return best
+
+
+@njit
+def braking_pairs(p, v, tb, amax, i, j, step, sz):
+    """(m,) :func:`braking_pair` of the pairs ``i``, ``j``."""
+    out = np.empty(i.size)
+    for r in range(i.size):
+        a, c = i[r], j[r]
+        out[r] = braking_pair(p[a], v[a], tb[a], p[c], v[c], tb[c], amax, step, sz)
+    return out
 
 
 def refine_braking(
@@ -436,6 +613,8 @@ def refine_braking(
     midpoint, less the inflations scaled to the part (every moment of a part is within
     ``dt / 2^(r+1)`` of its midpoint, so the inflation ``lip dt / 2`` shrinks by 2^r); a pair
     that passes at some level keeps that level's bound, the others the finest one's."""
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
     out = np.full(i.size, -np.inf)
     todo = np.arange(i.size)
     for r in range(1, depth + 1):
@@ -457,25 +636,17 @@ def braking_distance(p, v, tb, amax, i, j, step: float = BRAKE_STEP, sz: float =
     """(m,) a lower bound of the smallest distance of drones i and j, both braking from the
     command (positions ``p``, velocities ``v``) until at rest and then holding.
 
-    The motions are sampled every ``step`` s over [0, max braking time + step]; around a
-    sample at tau the distance changes by at most half a step times the two speeds, and a
-    braking drone's speed over [tau - step/2, tau + step/2] is at most
+    The motions are sampled every ``step`` s over [0, the pair's longer braking time + step];
+    around a sample at tau the distance changes by at most half a step times the two speeds,
+    and a braking drone's speed over [tau - step/2, tau + step/2] is at most
     ``max(|v| - a_max (tau - step/2), 0)``: at rest (after both braking times) nothing is
     subtracted, so two drones that stop ``d`` apart are judged ``d`` apart there. With z times
     ``sz`` (the downwash ellipsoid; a squashed speed is no larger, so the same bound holds)."""
-    horizon = float(np.maximum(tb[i], tb[j]).max())
-    tau = np.arange(0.0, horizon + step, step)[:, None]
-    pace = np.maximum(tau - 0.5 * step, 0.0)
-
-    def at(k):
-        sp = curve.norm(v[k])
-        unit = v[k] / np.where(sp > 0, sp, 1)[:, None]
-        tt = np.minimum(tau, tb[k][None])  # (T, m)
-        pos = p[k][None] + unit[None] * (sp[None] * tt - 0.5 * amax * tt * tt)[..., None]
-        return pos, np.maximum(sp[None] - amax * pace, 0.0)
-
-    (xi, vi), (xj, vj) = at(i), at(j)
-    return (curve.norm(squash(xi - xj, sz)) - 0.5 * step * (vi + vj)).min(axis=0)
+    return braking_pairs(np.ascontiguousarray(p, dtype=np.float64),
+                         np.ascontiguousarray(v, dtype=np.float64),
+                         np.asarray(tb, dtype=np.float64), float(amax),
+                         np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64),
+                         float(step), float(sz))  # fmt: skip
 
 
 def _clearance(a, b, obs, infl, need):
