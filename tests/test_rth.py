@@ -378,3 +378,82 @@ def test_a_plan_among_moving_solids_is_never_called_safe():
     assert isinstance(far, ObstacleArrays) and far.motions
     rep = check_rth(show, plan, far, LIM)
     assert not rep.safe and any("moving solids" in f for f in rep.failures)
+
+
+def _entry_at(doc: dict, t: float) -> dict:
+    """The entry that applies to a command at ``t``: the last with time <= t."""
+    return [e for e in doc["entries"] if e["time"] <= t][-1]
+
+
+def _resimulate(show, docs, t, smooth: bool, w: float, amax: float, dtau: float):
+    """What every drone flies after a command at ``t``, sampled every ``dtau`` s: (k, n, 3).
+    Written from the execution model alone (docs/method.md, "Return to home"): brake along
+    the velocity at ``amax``, wait preDelay, fly level to above the target over duration
+    (constant speed or smoothstep), wait postDelay, descend at ``w`` m/s, stay down."""
+    eps = 1e-6
+    p = show.at(t)[0]
+    if t < show.duration:
+        t0, t1 = max(t - eps, 0.0), min(t + eps, show.duration)
+        v = (show.at(t1)[0] - show.at(t0)[0]) / (t1 - t0)
+    else:
+        v = np.zeros_like(p)
+    plans = []
+    for i in range(show.n_drones):
+        sp = float(np.linalg.norm(v[i]))
+        tb = sp / amax
+        s = p[i] + v[i] * sp / (2 * amax)
+        e = _entry_at(docs[i], t)
+        if e["action"] == "goTo":
+            pre, dur, post = e.get("preDelay", 0), e["duration"], e.get("postDelay", 0)
+            g = np.array(e["target"], dtype=float)
+        else:
+            pre, dur, post, g = 0, 0, 0, s[:2].copy()
+        plans.append((sp, tb, s, pre, dur, post, g))
+    end = max(tb + pre + dur + post + max(s[2], 0) / w for sp, tb, s, pre, dur, post, g in plans)
+    tau = np.arange(0.0, end + 1.0, dtau)
+    out = np.empty((tau.size, show.n_drones, 3))
+    for i, (sp, tb, s, pre, dur, post, g) in enumerate(plans):
+        unit = v[i] / sp if sp > 0 else np.zeros(3)
+        tt = np.minimum(tau, tb)
+        pos = p[i] + unit * (sp * tt - 0.5 * amax * tt * tt)[:, None]
+        top = np.array([g[0], g[1], s[2]])
+        if dur > 0:
+            sig = np.clip((tau - tb - pre) / dur, 0.0, 1.0)
+            u = 3 * sig**2 - 2 * sig**3 if smooth else sig
+            fly = tau > tb + pre
+            pos[fly] = s + u[fly, None] * (top - s)
+        down = tau > tb + pre + dur + post
+        z = np.maximum(s[2] - w * (tau - (tb + pre + dur + post)), 0.0)
+        pos[down] = np.column_stack([np.full(down.sum(), g[0]), np.full(down.sum(), g[1]),
+                                     z[down]])  # fmt: skip
+        out[:, i] = pos
+    return out
+
+
+def test_the_check_bounds_a_dense_resimulation_from_below():
+    """Three drones in motion (two pass each other 2.5 m apart at 6 m/s, a third crosses
+    their way), homes that make their ways cross: the builder's plan, re-simulated from the
+    model alone for commands every 0.1 s (not the check's triggers), both progress laws,
+    descents at 1 and 3 m/s, every 5 ms. The check's worst distance is a lower bound of every
+    distance the re-simulation sees (less its sampling, 16 m/s x 2.5 ms), and a plan the check
+    passes keeps min_distance in it."""
+    p0 = np.array([[0.0, 0.0, 10.0], [30.0, 2.5, 10.0], [0.0, 10.0, 11.0]])
+    vel = np.array([[6.0, 0.0, 0.0], [-6.0, 0.0, 0.0], [0.0, -3.0, 0.0]])
+    show = constant_velocity_show(p0, vel, [0.0, 5.0])
+    homes = np.array([[20.0, -6.0], [5.0, 6.0], [12.0, -3.0]])
+    plan = plan_rth(show, None, LIM, homes, max_delay_s=None)
+    rep = check_rth(show, plan, None, LIM, search_m=40.0)
+    docs = plan.to_json()
+    amax = float(LIM.max_acceleration)
+    seen = np.inf
+    for t in np.arange(0.013, math.floor(show.duration) + 2, 0.1):
+        for smooth in (False, True):
+            for w in (1.0, 3.0):
+                x = _resimulate(show, docs, float(t), smooth, w, amax, 0.005)
+                for i in range(3):
+                    for j in range(i + 1, 3):
+                        seen = min(seen, float(np.linalg.norm(x[:, i] - x[:, j], axis=1).min()))
+    assert rep.worst_distance <= seen + 0.04
+    assert seen < 40.0  # the bound was searched that far: the comparison is not vacuous
+    if rep.safe:
+        assert seen >= LIM.min_distance - 0.04

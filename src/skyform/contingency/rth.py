@@ -709,7 +709,8 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     gk = np.broadcast_to(g_xy, s[..., :2].shape)
     top = np.concatenate([gk, s[..., 2:3]], axis=-1)
     # durations: smoothstep peak speed 1.5 L / D and acceleration 6 L / D^2 within limits
-    lxy = np.hypot(*(s[..., :2] - g_xy).transpose(2, 0, 1)).max(axis=0) + infl
+    # (+ 1 mm: the entries carry the targets rounded to 1 mm)
+    lxy = np.hypot(*(s[..., :2] - g_xy).transpose(2, 0, 1)).max(axis=0) + infl + 1e-3
     D = np.ceil(np.maximum(1.5 * lxy / vxy, np.sqrt(6.0 * lxy / amax)) - 1e-9)
     D = np.maximum(D, 1).astype(np.int64)
     # phases: segments (k, n, F, 3); the descent's bands between fixed heights
