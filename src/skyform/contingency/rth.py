@@ -596,13 +596,10 @@ class _Context:
         self.tree: KDTree | None = None
 
     def spots(self):
-        """The spots (q, 2): the homes clear of the solids (any drone may land on another's
-        home that no one else takes in that second), then the RTH grid; and their k-d tree."""
         if self.grid is None:
             allxy = np.asarray(self.show.positions[..., :2]).reshape(-1, 2)
             dmin = float(self.limits.min_distance)
-            extra = rth_grid(allxy, self.home, self.spacing, dmin, self.obs, self.need_c)
-            self.grid = np.concatenate([self.home[self.home_ok], extra])
+            self.grid = rth_grid(allxy, self.home, self.spacing, dmin, self.obs, self.need_c)
             self.tree = KDTree(self.grid) if self.grid.shape[0] else None
         return self.grid, self.tree
 
