@@ -6,6 +6,9 @@ the development machine, and the plan passes its check. The show itself is plann
 checked first (not part of the figure).
 
     python benchmarks/rth.py [show-1k | show-hello | a result folder]
+
+A built-in scenario that is not a show (trap-type1, ...) is measured from its result folder:
+``skyform run trap-type1 --out R`` first, then ``python benchmarks/rth.py R``.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ def main() -> None:
                 "worst_clearance_m": round(rep.worst_clearance, 3),
                 "unresolved": info["unresolved"],
                 "unresolved_seconds": info["unresolved_seconds"],
+                "unresolved_at": info["unresolved_at"],
                 "spots_off_home": info["spots_off_home"],
                 "max_pre_delay_s": info["max_pre_delay_s"],
                 "max_return_s": info["max_return_s"],
