@@ -20,7 +20,8 @@ Construction, per second ``T``:
    braking and the hold at the stop point, the level flight, the vertical descent, the spot on
    the ground), windows that hold for any progress law and any descent speed in [1, 3] m/s.
 3. Pairs of phases closer than ``min_distance`` (sweep and prune of their boxes, exact segment
-   distances at every trigger) must not overlap in time. The drones are ordered (the lower
+   distances at the triggers, those the Lipschitz bound proves clear skipped) must not overlap
+   in time. The drones are ordered (the lower
    first, a drone whose hold point another's flight passes before that one) and each gets the
    smallest whole ``preDelay`` that separates all its conflicting phases in time from those of
    the drones before it.

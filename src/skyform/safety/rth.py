@@ -17,8 +17,10 @@ judged less both drones' inflation and windows widened by that slack, so a pass 
 covers every moment of the flight.
 
 Checks: two phases of two drones whose windows overlap stay ``min_distance`` apart (exact
-segment distances; candidates by a sweep over the segments' boxes, never n x n); two
-braking drones likewise, on their exact braking motions; every phase ``min_clearance`` from
+segment distances; one second at once, compiled: candidates by a sweep over three boxes per
+drone over the second, never n x n, and triggers skipped where the distance at an earlier one,
+less how far the segment ends can move in between, stays clear); two braking drones likewise,
+on their exact braking motions; every phase ``min_clearance`` from
 every solid, ``z >= 0`` and ``<= max_altitude``; every level flight within the speed and the
 acceleration limits for constant and smoothstep progress; the spots of each second
 ``min_distance`` apart.
