@@ -457,3 +457,42 @@ def test_the_check_bounds_a_dense_resimulation_from_below():
     assert seen < 40.0  # the bound was searched that far: the comparison is not vacuous
     if rep.safe:
         assert seen >= LIM.min_distance - 0.04
+
+
+def test_skipped_triggers_lose_no_conflict():
+    """The builder's conflict search skips triggers where the distance at an earlier one,
+    less how far the segment ends may move in between, stays clear. On random segments whose
+    ends move at most ``step`` per trigger it finds exactly the pairs that a brute-force
+    evaluation of every trigger finds (the check's own segment distance)."""
+    from skyform.contingency.rth import phase_conflicts
+    from skyform.safety.rth import seg_dist
+
+    rng = np.random.default_rng(7)
+    n, F, K, need = 24, 2, 40, 2.0
+    step = rng.uniform(0.0, 0.3, n)
+    a0 = rng.uniform(0.0, 20.0, (n, F, 3))
+    b0 = a0 + rng.normal(0.0, 3.0, (n, F, 3))
+    da = rng.normal(0.0, 1.0, (n, F, 3))
+    db = rng.normal(0.0, 1.0, (n, F, 3))
+    da *= (step / np.linalg.norm(da, axis=-1).max(axis=1))[:, None, None]
+    db *= (step / np.linalg.norm(db, axis=-1).max(axis=1))[:, None, None]
+    k = np.arange(K)[:, None, None, None]
+    seg_a, seg_b = a0[None] + k * da[None], b0[None] + k * db[None]
+    infl = rng.uniform(0.0, 0.1, n)
+    pad = (need / 2 + infl)[:, None, None]
+    lo = (np.minimum(seg_a, seg_b).min(axis=0) - pad).reshape(-1, 3)
+    hi = (np.maximum(seg_a, seg_b).max(axis=0) + pad).reshape(-1, 3)
+    rec = phase_conflicts(lo, hi, seg_a, seg_b, np.ones((n, F), bool), infl,
+                          np.zeros((F, F), bool), need, step)  # fmt: skip
+    got = {frozenset({(int(r[0]), int(r[1])), (int(r[2]), int(r[3]))}) for r in rec}
+    want = set()
+    for i in range(n):
+        for j in range(i + 1, n):
+            for x in range(F):
+                for y in range(F):
+                    d = min(seg_dist(seg_a[q, i, x], seg_b[q, i, x], seg_a[q, j, y],
+                                     seg_b[q, j, y]) for q in range(K))  # fmt: skip
+                    if d - infl[i] - infl[j] < need:
+                        want.add(frozenset({(i, x), (j, y)}))
+    assert len(want) > 5  # the random scene has conflicts to find
+    assert got == want
