@@ -20,7 +20,8 @@ Construction, per second ``T``:
    braking and the hold at the stop point, the level flight, the vertical descent, the spot on
    the ground), windows that hold for any progress law and any descent speed in [1, 3] m/s.
 3. Pairs of phases closer than ``min_distance`` (sweep and prune of their boxes, exact segment
-   distances at every trigger) must not overlap in time. The drones are ordered (the lower
+   distances at the triggers, those the Lipschitz bound proves clear skipped) must not overlap
+   in time. The drones are ordered (the lower
    first, a drone whose hold point another's flight passes before that one) and each gets the
    smallest whole ``preDelay`` that separates all its conflicting phases in time from those of
    the drones before it.
@@ -247,8 +248,13 @@ def seg_seg(p0, p1, q0, q1) -> float:
 
 
 @njit
-def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need):
+def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need, step):
     """Pairs of phases of two drones that come closer than ``need`` at some trigger.
+
+    From one trigger to the next every segment end of drone i moves by at most ``step[i]``
+    (the stop point's Lipschitz bound times the slice), so a distance ``d`` at trigger k
+    bounds every trigger up to ``(d - need) / (step[i] + step[j])`` later from below: those
+    are skipped (a pair is found at its first trigger short of ``need``).
 
     Parameters
     ----------
@@ -257,12 +263,14 @@ def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need):
     seg_a, seg_b : (k, n, F, 3) the phases' segment ends at the triggers [m]
     present : (n, F) bool, the drone has that phase
     infl : (n,) [m] each drone's inflation
+    step : (n,) [m] how far each drone's segment ends move from one trigger to the next
     skip : (F, F) bool, phase pairs not to test
     need : float [m]
 
     Returns
     -------
-    (c, 5) float: drone i, phase X, drone j, phase Y, the smallest distance less the inflations.
+    (c, 5) float: drone i, phase X, drone j, phase Y, the distance less the inflations at the
+    first trigger short of ``need``.
     """
     P = lo.shape[0]
     F = present.shape[1]
@@ -285,14 +293,18 @@ def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need):
                 continue
             if lo[w, 2] > hi[u, 2] or lo[u, 2] > hi[w, 2]:
                 continue
-            best = np.inf
-            for k in range(nk):
+            pad = infl[i] + infl[j]
+            rate = step[i] + step[j]
+            k = 0
+            while k < nk:
                 dd = seg_seg(seg_a[k, i, x], seg_b[k, i, x], seg_a[k, j, y], seg_b[k, j, y])
-                if dd < best:
-                    best = dd
-            best -= infl[i] + infl[j]
-            if best < need:
-                out.append((float(i), float(x), float(j), float(y), best))
+                spare = dd - pad - need
+                if spare < 0.0:
+                    out.append((float(i), float(x), float(j), float(y), dd - pad))
+                    break
+                if rate <= 0.0:
+                    break
+                k += 1 + int(spare / rate)
     res = np.empty((len(out), 5))
     for r in range(len(out)):
         for c in range(5):
@@ -695,7 +707,8 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     gk = np.broadcast_to(g_xy, s[..., :2].shape)
     top = np.concatenate([gk, s[..., 2:3]], axis=-1)
     # durations: smoothstep peak speed 1.5 L / D and acceleration 6 L / D^2 within limits
-    lxy = np.hypot(*(s[..., :2] - g_xy).transpose(2, 0, 1)).max(axis=0) + infl
+    # (+ 1 mm: the entries carry the targets rounded to 1 mm)
+    lxy = np.hypot(*(s[..., :2] - g_xy).transpose(2, 0, 1)).max(axis=0) + infl + 1e-3
     D = np.ceil(np.maximum(1.5 * lxy / vxy, np.sqrt(6.0 * lxy / amax)) - 1e-9)
     D = np.maximum(D, 1).astype(np.int64)
     # phases: segments (k, n, F, 3); the descent's bands between fixed heights
@@ -738,7 +751,8 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     bl = np.minimum(sq_a, sq_b).min(axis=0) - pad
     bh = np.maximum(sq_a, sq_b).max(axis=0) + pad
     rec = phase_conflicts(bl.reshape(-1, 3), bh.reshape(-1, 3), np.ascontiguousarray(sq_a),
-                          np.ascontiguousarray(sq_b), present, infl, skip, need_d)  # fmt: skip
+                          np.ascontiguousarray(sq_b), present, infl, skip, need_d,
+                          2.0 * infl * max(1.0, limits.vertical_scale))  # fmt: skip
     ri, rx, rj, ry = (rec[:, c].astype(np.int64) for c in range(4))
     # precedence: a phase that starts at the command (a hold) or never ends (on the ground)
     # cannot wait for the other one, so its drone goes first: i -> j when i holds or j is on
@@ -877,13 +891,19 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
                 j = nb[e]
                 if j == i:
                     continue
-                for k in range(k1):
+                rate = 2.0 * (infl[i] + infl[j])  # segment ends' motion per trigger
+                k = 0
+                while k < k1:
                     top[2] = s[k, i, 2]
                     dd = seg_seg(s[k, i], top, hold_a[k, j], hold_b[k, j])
                     dd = min(dd, seg_seg(c_hi, c_lo, hold_a[k, j], hold_b[k, j]))
-                    if dd - infl[i] - infl[j] < need:
+                    spare = dd - infl[i] - infl[j] - need
+                    if spare < 0.0:
                         hits += (1 << 20) if comp[j] == comp[i] else 1
                         break
+                    if rate <= 0.0:
+                        break
+                    k += 1 + int(spare / rate)
                 if hits >= best_n:
                     break
             if hits < best_n:
