@@ -6,7 +6,7 @@ target (the drone's home, or a free spot of an RTH grid where the way home is bl
 solid), a ``duration`` and a ``preDelay`` (``postDelay`` is 0). The entry for ``T`` applies to
 every RTH command at a moment ``t`` in ``[T, T + 1)``.
 
-Execution model (docs/rth.md): at ``t`` the drone brakes along its velocity at
+Execution model (docs/method.md, "Return to home"): at ``t`` the drone brakes along its velocity at
 ``max_acceleration`` until it is at rest, waits ``preDelay``, flies level to above the target over
 ``duration`` (any monotone progress: constant speed or smoothstep), waits ``postDelay``, then
 descends vertically at 1..3 m/s and stays on the ground.

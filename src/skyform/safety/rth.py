@@ -1,4 +1,4 @@
-"""The independent check of an RTH plan (docs/rth.md, "The check").
+"""The independent check of an RTH plan (docs/method.md, "Return to home").
 
 It reads the plan as the ``.skyc`` carries it (per drone ``{"version": 1, "entries": [...]}``)
 and re-derives, from the execution model alone, what every drone does after an RTH command at a
