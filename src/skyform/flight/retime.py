@@ -255,6 +255,7 @@ def time_grouped(
     shortcut: bool = True,
     hold_formation: bool = True,
     elastic: bool = True,
+    block: bool = False,
 ) -> TimedShow:
     """Time a plan with per-drone time laws, synchronised in groups where drones interact
     (module docstring). ``info["method"]`` says what was used: ``"grouped"`` (with the number
@@ -269,16 +270,36 @@ def time_grouped(
     show
     is at most ``FORMATION_COST`` longer. With ``elastic`` (default, after the shortcuts) every
     set of shortcut frames is then relaxed as a whole, straight and even in time, and verified
-    (:func:`skyform.flight.elastic.relax`)."""
+    (:func:`skyform.flight.elastic.relax`). With ``block`` (opt-in, ours) a formation of more than
+    ``max_drones`` that flies one horizontal translation is first tried as a block
+    (:mod:`skyform.flight.block`: one body, only the drones near a solid stepping aside),
+    checked, and used if its check passes; otherwise (and under ``paper_only``, whose shows fly
+    the planned paths) the synchronous timing as before, ``info["block_why"]`` saying why."""
     lim = limits if limits is not None else result.scenario.limits
     n = result.setup.starts.shape[0]
     obstacles = result.setup.obstacles
     if n > max_drones:
+        why = None
+        if block and not result.params.paper_only:
+            from skyform.flight.block import time_block
+
+            out = time_block(result, lim, rate_hz, fill)
+            if isinstance(out, str):
+                why = out
+            else:
+                shown, q_block = out
+                rep = check_show(shown, obstacles, lim)
+                if rep.safe and rep.total_violations == 0:
+                    shown.info["own_path_time_s"] = own_path_max(q_block, lim, fill)
+                    return shown
+                why = "the block's show fails its check"
         sync = time_synchronous(
             result, lim, rate_hz, progress, smooth_m=smooth_m, corridor=False,
             own_path=own_path_max,
         )  # fmt: skip
         sync.info["why"] = f"over {max_drones} drones: one synchronous timing"
+        if why is not None:
+            sync.info["block_why"] = why
         return sync
     frames, sc_stats = None, None
     held = unrelaxed = None
