@@ -52,6 +52,7 @@ STEP = 0.25  # [m] along-track distance between frames
 SIGMA = 1.0  # [m] the Gaussian in time (along-track metres) that smooths the sideways moves
 PLATEAU = 3.0 * SIGMA  # [m] the full requirement holds this much before and after a solid
 RAMP = 12.0  # [m] the longest ramp of a requirement before and after its plateau
+FREE = 6.0  # [m] how far beyond a drone's start a requirement begins (module docstring)
 RAMP_MIN = 0.5  # [m] a ramp shorter than this (a solid right at the block): not a block
 LINE_TOL = 1e-3  # [m] drones whose (a0, z) agree within this form one line
 SAMPLE_SLACK = 0.04  # [m] per drone: the spline through the 5 Hz samples against the cubic
@@ -139,14 +140,16 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
-ROUNDS = 4  # at most this many rounds of shortening the ramps where a line cannot pass
+ROUNDS = 20  # at most this many rounds of moving sides or shortening ramps where a line
+# cannot pass, on all frames, after at most COARSE_ROUNDS on every COARSE-th frame
+COARSE, COARSE_ROUNDS = 4, 40
 
 
-def _bounds(blk: Block, a: np.ndarray, re, ac, yc, touch, split, fac):
+def _bounds(blk: Block, a: np.ndarray, re, ac, yc, touch, right_of, fac):
     """(F, n) lower and upper bounds of every drone's across position, and (F, n) the solid
-    that sets each (-1: none). A drone at or right of ``split[j]`` (m, n), its line's split of
-    solid j, passes j on the right (a lower bound), the others on the left; ``fac`` (m, n) scales
-    the ramps of each solid for each drone's line."""
+    that sets each (-1: none). A drone with ``right_of[j]`` (m, n) passes solid j on the right
+    (a lower bound), the others on the left; ``fac`` (m, n) scales the ramps of each solid for
+    each drone's line."""
     F, n = a.shape
     lo = np.full((F, n), -np.inf)
     hi = np.full((F, n), np.inf)
@@ -165,10 +168,13 @@ def _bounds(blk: Block, a: np.ndarray, re, ac, yc, touch, split, fac):
         e = np.where(delta < 0, -delta - (rj + pf)[None, :], delta - (rj + pb)[None, :])
         ramp = np.where(delta < 0, front, back)
         rho = _smoothstep(1.0 - e / ramp)  # (F, n): 0 far from the solid, 1 alongside it
-        right = (blk.y0 >= split[j])[None, :]
-        # from no bound at all (rho = 0: the drone's own start is within it) to the full one
-        b_lo = (1.0 - rho) * np.minimum(blk.y0, yc[j])[None, :] + rho * (yc[j] + rj)[None, :]
-        b_hi = (1.0 - rho) * np.maximum(blk.y0, yc[j])[None, :] + rho * (yc[j] - rj)[None, :]
+        right = right_of[j][None, :]
+        # from no bound at all (rho = 0: FREE below the lower of the drone's start and the
+        # centre, where nothing else can push it) to the full one (rho = 1)
+        b_lo = np.minimum(blk.y0, yc[j])[None, :] - FREE
+        b_lo = (1.0 - rho) * b_lo + rho * (yc[j] + rj)[None, :]
+        b_hi = np.maximum(blk.y0, yc[j])[None, :] + FREE
+        b_hi = (1.0 - rho) * b_hi + rho * (yc[j] - rj)[None, :]
         up = right & (b_lo > lo)
         dn = ~right & (b_hi < hi)
         lo = np.where(up, b_lo, lo)
@@ -178,25 +184,15 @@ def _bounds(blk: Block, a: np.ndarray, re, ac, yc, touch, split, fac):
     return lo, hi, lo_src, hi_src
 
 
-def _clusters(lo, hi, ylo, yhi, gap: float) -> np.ndarray:
-    """(m,) a label per solid: solids whose along extents [lo, hi] overlap and whose across
-    extents [ylo, yhi] come within ``gap`` share one (transitively; m is small)."""
-    m = lo.size
-    lab = np.arange(m)
-    for i in range(m):
-        for j in range(i + 1, m):
-            along = lo[i] <= hi[j] and lo[j] <= hi[i]
-            if along and ylo[i] <= yhi[j] + gap and ylo[j] <= yhi[i] + gap:
-                lab[lab == lab[j]] = lab[i]
-    return lab
-
-
 def sideways(blk: Block, obstacles: ObstacleArrays, u: np.ndarray, dd: float, clear: float):
     """(F, n) every drone's across-track position at the progress values ``u`` (F,) [m], or a
     sentence saying why the block cannot pass (module docstring: the requirements, then the
     bounded isotonic regression per line, exactly). A drone passes a solid on the side of the
-    solid's centre it starts on; where a line cannot pass between two solids with its gaps,
-    the two solids' ramps for that line are halved and the bounds recomputed (``ROUNDS``)."""
+    solid's centre it starts on, except where more drones of a line would pass between two
+    solids alongside it at once than fit: then the one that moves less goes round the other
+    side. Where a line still cannot pass between two solids with its gaps, one drone fewer goes
+    between them, or, none being between them, their ramps for that line are halved, and the
+    bounds are recomputed (``ROUNDS``)."""
     n = blk.a0.size
     F = u.size
     if obstacles.m == 0:
@@ -217,42 +213,77 @@ def sideways(blk: Block, obstacles: ObstacleArrays, u: np.ndarray, dd: float, cl
     nl, m = lines.shape[0], obstacles.m
     line_of = np.empty(n, dtype=np.intp)
     line_of[lines[~pad]] = np.nonzero(~pad)[0]
-    # a drone passes a solid on the side of its centre; solids side by side, too close for a
-    # drone to pass between them while both are alongside, are passed as one, split in the
-    # middle of their extent (transitively)
-    span = rmax + PLATEAU
-    lab = _clusters(ac - span, ac + span, yc - rmax, yc + rmax, dd)
-    lo_c = np.full(m, np.inf)
-    hi_c = np.full(m, -np.inf)
-    np.minimum.at(lo_c, lab, yc - rmax)
-    np.maximum.at(hi_c, lab, yc + rmax)
-    mid = np.where(np.bincount(lab, minlength=m)[lab] > 1, 0.5 * (lo_c[lab] + hi_c[lab]), yc)
-    split = np.broadcast_to(mid[:, None], (m, n))
+    # sides: the drones of line l of rank >= sr[l, j] pass solid j on the right; at first those
+    # right of its centre
+    y_line = np.where(pad, np.inf, blk.y0[idx])  # (L, M), sorted
+    count = (~pad).sum(axis=1)
+    sr = np.stack([np.searchsorted(y_line[ln], yc) for ln in range(nl)])  # (L, m)
+    re_line = re[:, idx[:, 0]].T  # (L, m): each solid's requirement at each line's height
+
+    moved = np.zeros((nl, m), dtype=np.int8)  # the way each split has moved (never back)
+
+    def move(ln: int, j: int, k: int) -> bool:
+        """One drone fewer between solids j (left) and k (right) in line ln: the first of them
+        passes j on the left, or the last passes k on the right, whichever moves less (a
+        split never moves back, so that two pairs cannot undo each other's moves)."""
+        lo_r, hi_r = int(sr[ln, j]), int(sr[ln, k])
+        if hi_r <= lo_r:
+            return False
+        cost_a = y_line[ln, lo_r] - (yc[j] - re_line[ln, j])
+        cost_b = (yc[k] + re_line[ln, k]) - y_line[ln, hi_r - 1]
+        back_a, back_b = moved[ln, j] < 0, moved[ln, k] > 0
+        if back_a != back_b:  # the one that does not undo an earlier move
+            cost_a, cost_b = (np.inf, cost_b) if back_a else (cost_a, np.inf)
+        if cost_a <= cost_b:
+            sr[ln, j], moved[ln, j] = lo_r + 1, 1
+        else:
+            sr[ln, k], moved[ln, k] = hi_r - 1, -1
+        return True
+
+    # two solids alongside a line at once: at most as many drones between them as fit
+    near = np.abs(ac[:, None] - ac[None, :]) <= rmax[:, None] + rmax[None, :] + 2 * PLATEAU
+    left = yc[:, None] <= yc[None, :]
+    pj, pk = np.nonzero(near & left & ~np.eye(m, dtype=bool))
+    for _ in range(3):
+        for j, k in zip(pj, pk, strict=True):
+            gap = (yc[k] - re_line[:, k]) - (yc[j] + re_line[:, j])  # (L,)
+            cap = np.where(gap >= 0, np.floor(gap / dd) + 1, 0).astype(np.intp)
+            for ln in np.nonzero(sr[:, k] - sr[:, j] > cap)[0]:
+                while sr[ln, k] - sr[ln, j] > cap[ln] and move(int(ln), int(j), int(k)):
+                    pass
+    np.clip(sr, 0, count[:, None], out=sr)
     fac = np.ones((nl, m))  # per line and solid: the share of RAMP its ramps may take
-    for _ in range(ROUNDS):
-        lo, hi, lo_src, hi_src = _bounds(blk, a, re, ac, yc, touch, split, fac[line_of].T)
-        # per line: z_i = y_i - rank_i D must be non-decreasing, within the bounds
-        lo_l = np.where(pad, -np.inf, lo[:, idx] - shift)  # (F, L, M)
-        hi_l = np.where(pad, np.inf, hi[:, idx] - shift)
-        lo_run = np.maximum.accumulate(lo_l, axis=2)
-        hi_run = np.minimum.accumulate(hi_l[:, :, ::-1], axis=2)[:, :, ::-1]
-        bad = (lo_run > hi_run + 1e-9) & ~pad
-        if not bad.any():
-            zz = np.clip(t[None], lo_run, hi_run) + shift
-            out = np.empty((F, n))
-            out[:, lines[~pad]] = zz[:, ~pad]
-            return out
-        # two solids a line cannot pass between: their ramps for that line halved (the two
-        # may meet only in a ramp); where they meet alongside, the block cannot pass
-        f, ln, i = np.nonzero(bad)
-        ks = np.arange(lines.shape[1])[None, :]
-        k_lo = np.argmax(np.where(ks <= i[:, None], lo_l[f, ln], -np.inf), axis=1)
-        k_hi = np.argmin(np.where(ks >= i[:, None], hi_l[f, ln], np.inf), axis=1)
-        for l_, j in np.unique(np.concatenate([
-            np.stack([ln, lo_src[f, lines[ln, k_lo]]], axis=1),
-            np.stack([ln, hi_src[f, lines[ln, k_hi]]], axis=1),
-        ]), axis=0):  # fmt: skip
-            fac[l_, j] *= 0.5
+    # the sides are searched on every COARSE-th frame first (cheaper rounds), then settled on
+    # all frames; only the last, on all frames, is returned
+    for aa, rounds in ((a[::COARSE], COARSE_ROUNDS), (a[::2], COARSE_ROUNDS), (a, ROUNDS)):
+        for _ in range(rounds):
+            right_of = blk.rank[None, :] >= sr[line_of].T  # (m, n)
+            lo, hi, lo_src, hi_src = _bounds(blk, aa, re, ac, yc, touch, right_of, fac[line_of].T)
+            # per line: z_i = y_i - rank_i D must be non-decreasing, within the bounds
+            lo_l = np.where(pad, -np.inf, lo[:, idx] - shift)  # (F, L, M)
+            hi_l = np.where(pad, np.inf, hi[:, idx] - shift)
+            lo_run = np.maximum.accumulate(lo_l, axis=2)
+            hi_run = np.minimum.accumulate(hi_l[:, :, ::-1], axis=2)[:, :, ::-1]
+            bad = (lo_run > hi_run + 1e-9) & ~pad
+            if not bad.any():
+                if aa is a:
+                    zz = np.clip(t[None], lo_run, hi_run) + shift
+                    out = np.empty((F, n))
+                    out[:, lines[~pad]] = zz[:, ~pad]
+                    return out
+                break
+            # two solids a line cannot pass between: one drone fewer between them; where none
+            # is between (they meet in a ramp) their ramps for that line are halved
+            f, ln, i = np.nonzero(bad)
+            ks = np.arange(lines.shape[1])[None, :]
+            k_lo = np.argmax(np.where(ks <= i[:, None], lo_l[f, ln], -np.inf), axis=1)
+            k_hi = np.argmin(np.where(ks >= i[:, None], hi_l[f, ln], np.inf), axis=1)
+            s_lo = lo_src[f, lines[ln, k_lo]]
+            s_hi = hi_src[f, lines[ln, k_hi]]
+            for l_, j, k in np.unique(np.stack([ln, s_lo, s_hi], axis=1), axis=0):
+                if not move(int(l_), int(j), int(k)):
+                    fac[l_, j] *= 0.5
+                    fac[l_, k] *= 0.5
     return "a line of the block cannot pass between two solids, sideways, with its gaps"
 
 
@@ -311,10 +342,12 @@ def curve_slack(q: np.ndarray) -> np.ndarray:
 
 
 def verify(q: np.ndarray, obstacles, limits: Limits) -> dict:
-    """Exact checks of the frames, with room for the flown curve: every pair's segments (their
-    exact closest approach, in the downwash metric) at least ``min_distance`` + both drones'
-    :func:`curve_slack`; every piece's Lipschitz bound from the solids at least
-    ``min_clearance`` + the drone's slack. Returns ``{"ok", "closest_m", "clearance_m"}``."""
+    """Exact checks of the frames: every pair's segments (their exact closest approach, in the
+    downwash metric) at least ``min_distance``, every piece's Lipschitz bound from the solids at
+    least ``min_clearance`` (``ok``). Also how much room that leaves for the flown curve:
+    ``pair_room_m`` (the smallest closest approach less ``min_distance`` and both drones'
+    :func:`curve_slack`) and ``clearance_room_m`` (likewise); where it is negative the curve is
+    not argued and the show check decides (docs/method.md, "The block flight")."""
     from skyform.core.downwash import squash
 
     slack = curve_slack(q)
@@ -323,15 +356,25 @@ def verify(q: np.ndarray, obstacles, limits: Limits) -> dict:
     keys, best = pair_minima(qs, reach)
     n = q.shape[1]
     i, j = keys // n, keys % n
-    pair_ok = bool((best >= limits.min_distance + slack[i] + slack[j]).all())
+    pair_room = best - limits.min_distance - slack[i] - slack[j]
+    pair_ok = bool((best >= limits.min_distance).all())
     closest = float(best.min()) if best.size else math.inf
     obs = ObstacleArrays.of(obstacles)
-    clear_ok, clear = True, math.inf
+    clear_ok, clear, clear_room = True, math.inf, math.inf
     if obs.m:
         pb = piece_bounds(q, obs, limits.min_clearance + 5.0)
         clear = float(pb.min())
-        clear_ok = bool((pb >= limits.min_clearance + slack[None, :]).all())
-    return {"ok": pair_ok and clear_ok, "closest_m": closest, "clearance_m": clear}
+        room = pb - limits.min_clearance - slack[None, :]
+        clear_room = float(room.min())
+        clear_ok = bool(clear >= limits.min_clearance)
+    return {
+        "ok": pair_ok and clear_ok,
+        "closest_m": closest,
+        "clearance_m": clear,
+        "pair_room_m": float(pair_room.min()) if pair_room.size else math.inf,
+        "clearance_room_m": clear_room,
+        "largest_slack_m": float(slack.max()),
+    }
 
 
 def time_block(result, limits: Limits, rate_hz: float = 5.0, fill: float = 0.97):
@@ -344,7 +387,10 @@ def time_block(result, limits: Limits, rate_hz: float = 5.0, fill: float = 0.97)
         return q
     ver = verify(q, st.obstacles, limits)
     if not ver["ok"]:
-        return "the block's frames do not keep the limits with room for the curve"
+        return (
+            f"the block's frames come closer than the limits (closest pair {ver['closest_m']:.3f}"
+            f" m, clearance {ver['clearance_m']:.3f} m)"
+        )
     times, pos, vel, prof = time_path(q, limits, rate_hz, fill)
     moved = np.abs(q - q[0] - (q[-1] - q[0])[None] * np.linspace(0, 1, q.shape[0])[:, None, None])
     info = {
@@ -358,6 +404,8 @@ def time_block(result, limits: Limits, rate_hz: float = 5.0, fill: float = 0.97)
             "deviating": int((moved.max(axis=(0, 2)) > 1e-6).sum()),
             "closest_m": round(ver["closest_m"], 4),
             "clearance_m": round(ver["clearance_m"], 4),
+            "pair_room_m": round(ver["pair_room_m"], 4),
+            "clearance_room_m": round(ver["clearance_room_m"], 4),
         },
     }
     return TimedShow(
