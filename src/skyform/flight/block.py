@@ -50,9 +50,11 @@ PAIR_MARGIN = 0.2  # [m] gaps within a line are at least min_distance + this
 CLEAR_MARGIN = 0.2  # [m] drones pass a solid at least min_clearance + this from it
 STEP = 0.25  # [m] along-track distance between frames
 SIGMA = 1.0  # [m] the Gaussian in time (along-track metres) that smooths the sideways moves
+PRE_PASSES = 8  # alternations of the wide smoothing and the clip
+PRE_SIGMA = 6.0  # [m] the wide smoothing of the clipped positions, before they are clipped again
 PLATEAU = 3.0 * SIGMA  # [m] the full requirement holds this much before and after a solid
 RAMP = 12.0  # [m] the longest ramp of a requirement before and after its plateau
-FREE = 6.0  # [m] how far beyond a drone's start a requirement begins (module docstring)
+FREE = 3.0  # [m] how far beyond a drone's start a requirement begins (module docstring)
 RAMP_MIN = 0.5  # [m] a ramp shorter than this (a solid right at the block): not a block
 LINE_TOL = 1e-3  # [m] drones whose (a0, z) agree within this form one line
 SAMPLE_SLACK = 0.04  # [m] per drone: the spline through the 5 Hz samples against the cubic
@@ -267,7 +269,15 @@ def sideways(blk: Block, obstacles: ObstacleArrays, u: np.ndarray, dd: float, cl
             bad = (lo_run > hi_run + 1e-9) & ~pad
             if not bad.any():
                 if aa is a:
-                    zz = np.clip(t[None], lo_run, hi_run) + shift
+                    zz = np.clip(t[None], lo_run, hi_run)
+                    # the kinks where a bound starts to act: smoothed wide, put back within the
+                    # bounds (still in order, a smoothed gap being a mean of gaps), then the
+                    # narrow smoothing of block_frames keeps the plateau argument
+                    wide = PRE_SIGMA * (F - 1) / max(blk.length, 1e-9)
+                    for _pass in range(PRE_PASSES):
+                        zz = smooth_in_time(zz.reshape(F, -1), wide).reshape(zz.shape)
+                        zz = np.clip(zz, lo_run, hi_run)
+                    zz = zz + shift
                     out = np.empty((F, n))
                     out[:, lines[~pad]] = zz[:, ~pad]
                     return out

@@ -255,7 +255,7 @@ def time_grouped(
     shortcut: bool = True,
     hold_formation: bool = True,
     elastic: bool = True,
-    block: bool = False,
+    block: bool = True,
 ) -> TimedShow:
     """Time a plan with per-drone time laws, synchronised in groups where drones interact
     (module docstring). ``info["method"]`` says what was used: ``"grouped"`` (with the number
@@ -270,7 +270,7 @@ def time_grouped(
     show
     is at most ``FORMATION_COST`` longer. With ``elastic`` (default, after the shortcuts) every
     set of shortcut frames is then relaxed as a whole, straight and even in time, and verified
-    (:func:`skyform.flight.elastic.relax`). With ``block`` (opt-in, ours) a formation of more than
+    (:func:`skyform.flight.elastic.relax`). With ``block`` (default, ours) a formation of more than
     ``max_drones`` that flies one horizontal translation is first tried as a block
     (:mod:`skyform.flight.block`: one body, only the drones near a solid stepping aside),
     checked, and used if its check passes; otherwise (and under ``paper_only``, whose shows fly
