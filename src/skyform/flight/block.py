@@ -284,13 +284,13 @@ def sideways(blk: Block, obstacles: ObstacleArrays, u: np.ndarray, dd: float, cl
                 break
             # two solids a line cannot pass between: one drone fewer between them; where none
             # is between (they meet in a ramp) their ramps for that line are halved
-            f, ln, i = np.nonzero(bad)
+            f, lb, i = np.nonzero(bad)
             ks = np.arange(lines.shape[1])[None, :]
-            k_lo = np.argmax(np.where(ks <= i[:, None], lo_l[f, ln], -np.inf), axis=1)
-            k_hi = np.argmin(np.where(ks >= i[:, None], hi_l[f, ln], np.inf), axis=1)
-            s_lo = lo_src[f, lines[ln, k_lo]]
-            s_hi = hi_src[f, lines[ln, k_hi]]
-            for l_, j, k in np.unique(np.stack([ln, s_lo, s_hi], axis=1), axis=0):
+            k_lo = np.argmax(np.where(ks <= i[:, None], lo_l[f, lb], -np.inf), axis=1)
+            k_hi = np.argmin(np.where(ks >= i[:, None], hi_l[f, lb], np.inf), axis=1)
+            s_lo = lo_src[f, lines[lb, k_lo]]
+            s_hi = hi_src[f, lines[lb, k_hi]]
+            for l_, j, k in np.unique(np.stack([lb, s_lo, s_hi], axis=1), axis=0):
                 if not move(int(l_), int(j), int(k)):
                     fac[l_, j] *= 0.5
                     fac[l_, k] *= 0.5
