@@ -35,13 +35,14 @@ from scipy.spatial import KDTree
 
 from skyform.core import curve
 from skyform.core.downwash import squash
-from skyform.core.timed import TimedShow, scaled_progress
+from skyform.core.timed import TimedShow
 from skyform.core.types import Progress
 from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_to
 from skyform.safety.moving import moving_clearance
 from skyform.scenario.model import Limits
 
 _CHUNK_POINTS = 1_000_000
+WINDOW_POINTS = 2_000_000  # samples x drones read together by the streaming check
 MAX_LISTED = 100_000  # violation intervals kept in a report (the count is always exact)
 REFINE_DEPTH = 3  # times an undecided piece is cut in 8
 REFINE_PARTS = 8
@@ -230,28 +231,58 @@ def _where(c: Check) -> str:
 
 
 class _Pieces:
-    """Sample pieces of a show with velocities and per-piece largest accelerations."""
+    """The sample pieces of a show, read one window of consecutive pieces at a time.
+
+    The show's ``positions`` and ``velocities`` are only ever sliced, a window at a time (a
+    memory-mapped show is read window by window, never converted whole). A show without
+    velocities gets its spline velocities first (the clamped C2 spline couples every sample),
+    so only that one is held twice."""
 
     def __init__(self, show: TimedShow):
         t = np.asarray(show.times, dtype=np.float64)
-        p = np.asarray(show.positions, dtype=np.float64)
-        v = show.curve_velocities()
+        p = show.positions
+        v = show.velocities if show.velocities is not None else show.curve_velocities()
         if t.size == 1:  # a show of one instant: a piece of 1 s at rest
             t = np.array([0.0, 1.0])
-            p = np.repeat(p, 2, axis=0)
+            p = np.repeat(np.asarray(p, dtype=np.float64), 2, axis=0)
             v = np.zeros_like(p)
         self.t, self.p, self.v = t, p, v
         self.h = np.diff(t)
         self.segs = t.size - 1
-        self.n = p.shape[1]
+        self.n = int(p.shape[1])
         self.duration = float(show.times[-1])
 
-    def chunk(self, s0: int, s1: int):
-        h = self.h[s0:s1, None, None]
-        return self.p[s0:s1], self.p[s0 + 1 : s1 + 1], self.v[s0:s1], self.v[s0 + 1 : s1 + 1], h
+    def window(self, s0: int, s1: int) -> _Window:
+        """Pieces s0..s1 - 1: their samples s0..s1 (the join sample s1 is also the first of
+        the next window, each piece belongs to exactly one window)."""
+        return _Window(
+            s0,
+            np.asarray(self.p[s0 : s1 + 1], dtype=np.float64),
+            np.asarray(self.v[s0 : s1 + 1], dtype=np.float64),
+            self.h[s0:s1],
+        )
 
     def time(self, seg, u):
         return np.minimum(self.t[seg] + u * self.h[seg], self.duration)
+
+
+@dataclass(frozen=True)
+class _Window:
+    """Consecutive pieces s0.. of a show: samples ``p``, ``v`` (w + 1, n, 3), lengths ``h``
+    (w,) [s]. Indices into a window are local; ``s0 + local`` is the piece of the show."""
+
+    s0: int
+    p: np.ndarray
+    v: np.ndarray
+    h: np.ndarray
+
+    @property
+    def w(self) -> int:
+        return int(self.h.size)
+
+    def chunk(self, c0: int, c1: int):
+        h = self.h[c0:c1, None, None]
+        return self.p[c0:c1], self.p[c0 + 1 : c1 + 1], self.v[c0:c1], self.v[c0 + 1 : c1 + 1], h
 
 
 def _chord_closest(ra: np.ndarray, rb: np.ndarray):
@@ -297,13 +328,16 @@ def _candidate_pairs(mid, rad, thr, common_motion: bool) -> np.ndarray:
     return pairs
 
 
-def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
-                common_motion: bool = True, vscale: float = 1.0):  # fmt: skip
-    """Per piece and candidate pair, a lower bound of the distance (refined where undecided).
+def _separation(pc: _Pieces, win: _Window, acc_max: np.ndarray, limit: float, best, rows,
+                common_motion: bool = True, vscale: float = 1.0, progress=None):  # fmt: skip
+    """Per piece of the window ``win`` and candidate pair, a lower bound of the distance
+    (refined where undecided).
 
-    Returns arrays (i, j, seg, lower_bound, time_of_min, vertical) of every pair-piece whose
-    bound is below ``limit`` (violations), and the smallest bound found overall with its pair
-    and time.
+    Appends to ``rows`` arrays (i, j, seg, lower_bound, time_of_min, vertical) of every
+    pair-piece whose bound is below ``limit`` (violations; ``seg`` the piece of the show), and
+    returns the smallest bound found so far with its pair and time, ``best`` (as passed in from
+    the windows before) updated. ``acc_max`` (w, n): the largest acceleration of each drone on
+    each piece of the window.
 
     ``vscale`` < 1 (:mod:`skyform.core.downwash`): the distance is the ellipsoid's, the sphere
     distance of the pieces with z times ``vscale`` (the same cubic pieces, squashed; the
@@ -318,16 +352,15 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
     every pair whose bound can be at most the search threshold, so the verdict and the reported
     minimum are the same (docs/method.md, "Safety check").
     """
-    rows: list[tuple[np.ndarray, ...]] = []  # violations
-    best = (math.inf, -1, -1, 0.0)
     if pc.n < 2:
-        return rows, best
-    for s in range(pc.segs):
-        pa, pb, va, vb, h = pc.chunk(s, s + 1)
+        return best
+    for c in range(win.w):
+        s = win.s0 + c  # the piece of the show
+        pa, pb, va, vb, h = win.chunk(c, c + 1)
         pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
         true = (pa, pb, va, vb)
         pa, pb, va, vb = (squash(x, vscale) for x in true)
-        e = hh * hh / 8.0 * acc_max[s]  # (n,) deviation of each drone from its chord
+        e = hh * hh / 8.0 * acc_max[c]  # (n,) deviation of each drone from its chord
         mid = 0.5 * (pa + pb)
         d = pb - pa
         if common_motion:
@@ -346,7 +379,7 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
             undecided = lb < limit
             if undecided.any():
                 k = np.nonzero(undecided)[0]
-                lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc_max[s], i[k], j[k], limit)
+                lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc_max[c], i[k], j[k], limit)
                 lb[k], u[k] = lb_k, u_k
             m = int(np.argmin(lb))
             if lb[m] < best[0]:
@@ -357,11 +390,11 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
                 if vscale == 1.0:
                     vert = np.zeros(ib.size, dtype=bool)
                 else:  # the sphere's bound of the same pair-pieces (unsquashed)
-                    vert = _refine_pairs(*true, hh, acc_max[s], ib, jb, limit)[0] >= limit
+                    vert = _refine_pairs(*true, hh, acc_max[c], ib, jb, limit)[0] >= limit
                 rows.append((ib, jb, np.full(ib.size, s), lb[bad], pc.time(s, u[bad]), vert))
         if progress is not None and s % 20 == 0:
             progress(s, pc.segs)
-    return rows, best
+    return best
 
 
 def _refine_pairs(pa, pb, va, vb, h, acc, i, j, limit):
@@ -417,12 +450,13 @@ def _refine_pairs(pa, pb, va, vb, h, acc, i, j, limit):
 # --- clearance ----------------------------------------------------------------------------
 
 
-def _refine_clearance(pc: _Pieces, seg, drone, obs_idx, acc, obstacles: ObstacleArrays, limit):
-    """Lower bound of the clearance of (piece, drone) from obstacle ``obs_idx``, cut in parts."""
+def _refine_clearance(win: _Window, seg, drone, obs_idx, acc, obstacles: ObstacleArrays, limit):
+    """Lower bound of the clearance of (piece, drone) from obstacle ``obs_idx``, cut in parts
+    (``seg`` the pieces in the window ``win``)."""
     c = seg.size
-    pa, pb = pc.p[seg, drone], pc.p[seg + 1, drone]
-    va, vb = pc.v[seg, drone], pc.v[seg + 1, drone]
-    h = pc.h[seg]
+    pa, pb = win.p[seg, drone], win.p[seg + 1, drone]
+    va, vb = win.v[seg, drone], win.v[seg + 1, drone]
+    h = win.h[seg]
     item = np.arange(c)
     u0 = np.zeros(c)
     du = np.ones(c)
@@ -535,6 +569,7 @@ def check_show(
     limits: Limits | None = None,
     progress: Progress | None = None,
     common_motion: bool = True,
+    window: int | None = None,
 ) -> SafetyReport:
     """Check a timed show against the limits over the whole flown curve.
 
@@ -550,6 +585,12 @@ def check_show(
     common_motion : bool
         Search candidate pairs relative to each piece's median motion (default; see
         :func:`_separation`); False: by absolute motion (the reference, same verdict).
+    window : int, optional
+        Pieces checked together (default: about :data:`WINDOW_POINTS` samples x drones). The
+        check streams over windows of consecutive pieces: only one window's samples are read
+        at a time, every piece belongs to exactly one window, and what is carried from window
+        to window (the worst values so far, the violating rows) does not depend on the
+        window, so the report is the same for every ``window``.
 
     Returns
     -------
@@ -568,7 +609,11 @@ def check_show(
     pc = _Pieces(show)
     names = show.names
     n, segs = pc.n, pc.segs
-    acc_all = np.empty((segs, n))
+    # the windows: consecutive pieces read together (memory: one window's samples, not the
+    # show's); inside a window the clearance is taken in chunks of about _CHUNK_POINTS
+    per_window = window if window is not None else max(1, WINDOW_POINTS // max(1, n))
+    if per_window < 1:
+        raise ValueError(f"window must be at least 1 piece, got {per_window}")
     per = max(1, _CHUNK_POINTS // max(1, n * max(1, obs.m)))
     # per-drone maxima: (name, limit, kind, unit)
     spec = {
@@ -582,70 +627,78 @@ def check_show(
     rows: dict[str, list[tuple[np.ndarray, ...]]] = {k: [] for k in spec}
     cl_rows = []
     cl_best = (math.inf, -1, -1, 0.0)
-    for s0 in range(0, segs, per):
-        if progress is not None:
-            progress(round(30 * s0 / segs), 100)
-        s1 = min(segs, s0 + per)
-        pa, pb, va, vb, h = pc.chunk(s0, s1)
-        sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
-        acc_all[s0:s1] = acc
-        mid_t = pc.t[s0:s1, None] + 0.5 * pc.h[s0:s1, None] + np.zeros((1, n))
-        for name, val in (
-            ("altitude", zmax),
-            ("ground", zmin),
-            ("speed_xy", sxy),
-            ("speed_z", sz),
-            ("acceleration", acc),
-        ):
-            limit, kind, _ = spec[name]
-            flat = int(np.argmax(val) if kind == "max" else np.argmin(val))
-            r, c = divmod(flat, n)
-            extreme = float(val[r, c])
-            if (kind == "max" and extreme > worst[name][0]) or (
-                kind == "min" and extreme < worst[name][0]
-            ):
-                worst[name] = (extreme, c, float(mid_t[r, c]))
-            bad = val > limit if kind == "max" else val < limit
-            if bad.any():
-                rr, cc = np.nonzero(bad)
-                rows[name].append((cc, rr + s0, val[rr, cc], mid_t[rr, cc]))
-        if obs.m:
-            length = curve.norm(pb - pa)[..., None]
-            e = (h * h / 8.0) * acc[..., None]
-            near = REPORT_FACTOR * lim.min_clearance + float(length.max() + e.max()) + 1.0
-            c_all = _sample_clearance(pc.p[s0 : s1 + 1], obs, near)
-            ca, cb = c_all[:-1], c_all[1:]
-            lb = np.minimum(0.5 * (ca + cb - length) - e, np.minimum(ca, cb))
-            u = np.where(ca <= cb, 0.0, 1.0)
-            undecided = (lb < lim.min_clearance) & (np.minimum(ca, cb) >= lim.min_clearance)
-            if undecided.any():
-                rr, cc, oo = np.nonzero(undecided)
-                lb_r, u_r = _refine_clearance(
-                    pc, rr + s0, cc, oo, acc[rr, cc], obs, lim.min_clearance
-                )
-                lb[rr, cc, oo] = lb_r
-                u[rr, cc, oo] = u_r
-            flat = int(np.argmin(lb))
-            r, c, o = np.unravel_index(flat, lb.shape)
-            if lb[r, c, o] < cl_best[0]:
-                cl_best = (float(lb[r, c, o]), int(c), int(fixed[o]),
-                           float(pc.time(r + s0, u[r, c, o])))  # fmt: skip
-            bad = lb < lim.min_clearance
-            if bad.any():
-                rr, cc, oo = np.nonzero(bad)
-                cl_rows.append(
-                    (cc, fixed[oo], rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo]))
-                )
-    if obs_all.motions:  # drone and moving solid at the same instant
-        mv_rows, mv_best = moving_clearance(
-            pc.t, pc.p, pc.v, acc_all, obs_all, lim.min_clearance, REPORT_FACTOR * lim.min_clearance
-        )
-        cl_rows += mv_rows
-        cl_best = min(cl_best, mv_best, key=lambda b: b[0])
     vs = lim.vertical_scale
-    pair_rows, pair_best = _separation(
-        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100), common_motion, vs
-    )
+    pair_rows: list[tuple[np.ndarray, ...]] = []
+    pair_best = (math.inf, -1, -1, 0.0)
+    for w0 in range(0, segs, per_window):
+        w1 = min(segs, w0 + per_window)
+        win = pc.window(w0, w1)
+        acc_win = np.empty((w1 - w0, n))
+        for c0 in range(0, w1 - w0, per):
+            c1 = min(w1 - w0, c0 + per)
+            s0 = w0 + c0  # the first piece of the chunk in the show
+            pa, pb, va, vb, h = win.chunk(c0, c1)
+            sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
+            acc_win[c0:c1] = acc
+            mid_t = pc.t[s0 : s0 + c1 - c0, None] + 0.5 * h[:, :, 0] + np.zeros((1, n))
+            for name, val in (
+                ("altitude", zmax),
+                ("ground", zmin),
+                ("speed_xy", sxy),
+                ("speed_z", sz),
+                ("acceleration", acc),
+            ):
+                limit, kind, _ = spec[name]
+                flat = int(np.argmax(val) if kind == "max" else np.argmin(val))
+                r, c = divmod(flat, n)
+                extreme = float(val[r, c])
+                if (kind == "max" and extreme > worst[name][0]) or (
+                    kind == "min" and extreme < worst[name][0]
+                ):
+                    worst[name] = (extreme, c, float(mid_t[r, c]))
+                bad = val > limit if kind == "max" else val < limit
+                if bad.any():
+                    rr, cc = np.nonzero(bad)
+                    rows[name].append((cc, rr + s0, val[rr, cc], mid_t[rr, cc]))
+            if obs.m:
+                length = curve.norm(pb - pa)[..., None]
+                e = (h * h / 8.0) * acc[..., None]
+                near = REPORT_FACTOR * lim.min_clearance + float(length.max() + e.max()) + 1.0
+                c_all = _sample_clearance(win.p[c0 : c1 + 1], obs, near)
+                ca, cb = c_all[:-1], c_all[1:]
+                lb = np.minimum(0.5 * (ca + cb - length) - e, np.minimum(ca, cb))
+                u = np.where(ca <= cb, 0.0, 1.0)
+                undecided = (lb < lim.min_clearance) & (np.minimum(ca, cb) >= lim.min_clearance)
+                if undecided.any():
+                    rr, cc, oo = np.nonzero(undecided)
+                    lb_r, u_r = _refine_clearance(
+                        win, rr + c0, cc, oo, acc[rr, cc], obs, lim.min_clearance
+                    )
+                    lb[rr, cc, oo] = lb_r
+                    u[rr, cc, oo] = u_r
+                flat = int(np.argmin(lb))
+                r, c, o = np.unravel_index(flat, lb.shape)
+                if lb[r, c, o] < cl_best[0]:
+                    cl_best = (float(lb[r, c, o]), int(c), int(fixed[o]),
+                               float(pc.time(r + s0, u[r, c, o])))  # fmt: skip
+                bad = lb < lim.min_clearance
+                if bad.any():
+                    rr, cc, oo = np.nonzero(bad)
+                    cl_rows.append(
+                        (cc, fixed[oo], rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo]))
+                    )
+        if obs_all.motions:  # drone and moving solid at the same instant
+            mv_rows, mv_best = moving_clearance(
+                pc.t[w0 : w1 + 1], win.p, win.v, acc_win, obs_all, lim.min_clearance,
+                REPORT_FACTOR * lim.min_clearance,
+            )  # fmt: skip
+            cl_rows += [(d, o, sg + w0, val, tm) for d, o, sg, val, tm in mv_rows]
+            cl_best = min(cl_best, mv_best, key=lambda b: b[0])
+        pair_best = _separation(
+            pc, win, acc_win, lim.min_distance, pair_best, pair_rows, common_motion, vs, progress
+        )
+        if progress is not None:
+            progress(w1, segs)
 
     checks: list[Check] = []
     violations: list[Violation] = []
