@@ -300,6 +300,7 @@ def fly(
     limits: Limits | None = None,
     progress: Progress | None = None,
     timing: TimingOptions = DEFAULT_TIMING,
+    figures: bool = True,
     **overrides: float | None,
 ) -> Flight:
     """load -> time -> check: a result folder (or a PlanResult) as a checked :class:`Flight`.
@@ -307,6 +308,14 @@ def fly(
     The show is timed under the scenario's limits (:func:`time_plan` with ``timing``); it is
     checked against ``limits`` (default: the scenario's limits with ``overrides`` such as
     ``min_distance=3.0``): the fitted curve, exactly what an export writes.
+
+    ``figures`` (default): the report's ``extra`` also gets how the show flies
+    (``extra["flight"]``, and for a show file the tightest moment of each scene,
+    ``extra["scenes"]``); :func:`export` does without them. A show file's flight figures are
+    its scenes' (each transition against its own lower bound, in ``extra["scenes"]``): the
+    figures of one plan from start to goal (:func:`skyform.flight.metrics.flight_metrics`:
+    the ideal straight line from home to home, each drone's own path smoothed over the whole
+    show) are None for it.
     """
     check_rate(timing.rate_hz)
     result = load(source) if isinstance(source, str | Path) else source
@@ -328,14 +337,23 @@ def fly(
     if isinstance(source, str | Path):
         report.extra["result"] = str(source)
     report.extra["scenario"] = result.scenario.name
-    if getattr(result, "scenes", None) and show.segments:
+    if not figures:
+        return Flight(result, show, report, check_lim)
+    is_show = bool(getattr(result, "scenes", None))
+    if is_show and show.segments:
         from skyform.show.timed import scene_worst  # a show: the tightest moment of each scene
 
         report.extra["scenes"] = scene_worst(show, result.setup.obstacles)
-    from skyform.flight.metrics import flight_metrics
-
+    if is_show:
+        sh = show.segment("show") or (0.0, show.duration)
+        metrics = {
+            **dict.fromkeys(FLIGHT_KEYS),
+            "duration_s": round(sh[1] - sh[0], 3),
+        }
+    else:
+        metrics = flight_metrics(result, show)
     report.extra["flight"] = {
-        **flight_metrics(result, show),
+        **metrics,
         "show_start_s": round((show.segment("show") or (0.0, 0.0))[0], 3),
         "flight_duration_s": round(show.duration, 3),
         "pieces": int(show.n_samples - 1),
@@ -469,7 +487,7 @@ def export(
 
     out = ex.check_target(fmt, out)
     check_overrides(overrides)
-    flight = fly(source, None, scaled_progress(progress, 0, 80), timing, **overrides)
+    flight = fly(source, None, scaled_progress(progress, 0, 80), timing, False, **overrides)
     report = flight.report
     if not report.safe and not force:
         raise ex.UnsafeShowError(report)

@@ -44,6 +44,7 @@ from skyform.scenario.model import Limits
 # of its show format package, checked when the mission's mapping is sized): a larger show is
 # written as several files, one per console.
 SKYC_DRONES_PER_FILE = 5000
+DRONES_PER_BLOCK = 500  # drones whose pieces the .skyc writer computes together
 TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
 OP_END, OP_SET_COLOR, OP_FADE_TO_COLOR = 0, 4, 8
 FORMATS = ("skyc", "csv")
@@ -186,11 +187,16 @@ def drone_lights(show: TimedShow, i: int) -> bytes:
 # --- trajectories --------------------------------------------------------------------------
 
 
-def bezier_pieces(show: TimedShow):
+def bezier_pieces(show: TimedShow, drones: slice | None = None):
     """Inner control points of every piece, (k-1, n, 3) twice, and a (k-1, n) mask of pieces
-    that are straight (control points at the thirds of the chord, to 0.1 mm)."""
-    p = np.asarray(show.positions, dtype=np.float64)
-    v = show.curve_velocities()
+    that are straight (control points at the thirds of the chord, to 0.1 mm); with ``drones``
+    only those drones' (the export takes a block of drones at a time)."""
+    sel = slice(None) if drones is None else drones
+    p = np.asarray(show.positions[:, sel], dtype=np.float64)
+    if show.velocities is not None:
+        v = np.asarray(show.velocities[:, sel], dtype=np.float64)
+    else:
+        v = show.curve_velocities()[:, sel]
     h = np.diff(show.times)[:, None, None]
     c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h)
     d = p[1:] - p[:-1]
@@ -200,20 +206,29 @@ def bezier_pieces(show: TimedShow):
     return c1, c2, straight
 
 
-def _xyz(a) -> str:
-    return f"[{a[0]:.3f},{a[1]:.3f},{a[2]:.3f}]"
+# one point of ``points``: [t, [x, y, z], []] after a straight piece (and for the first point),
+# [t, [x, y, z], [[control 1], [control 2]]] after a cubic one
+_POINT_STRAIGHT = "[%.3f,[%.3f,%.3f,%.3f],[]]"
+_POINT_CUBIC = "[%.3f,[%.3f,%.3f,%.3f],[[%.3f,%.3f,%.3f],[%.3f,%.3f,%.3f]]]"
 
 
-def _points_json(times, p, c1, c2, straight) -> str:
-    """The ``points`` list of one drone as JSON text (fast path: hand formatting)."""
-    parts = [f"[{times[0]:.3f},{_xyz(p[0])},[]]"]
-    for k in range(1, len(times)):
-        if straight[k - 1]:
-            ctl = "[]"
-        else:
-            ctl = f"[{_xyz(c1[k - 1])},{_xyz(c2[k - 1])}]"
-        parts.append(f"[{times[k]:.3f},{_xyz(p[k])},{ctl}]")
-    return "[" + ",".join(parts) + "]"
+def points_json(times, p, c1, c2, straight) -> str:
+    """The ``points`` list of one drone as JSON text (``p`` (k, 3), ``c1``, ``c2`` (k - 1,
+    3), ``straight`` (k - 1,)), at 1 ms and 1 mm: the numbers laid out by numpy in the order
+    they are written, the text made by one ``%`` formatting of the whole list from a template
+    of its points (no Python loop over the samples)."""
+    k = len(times)
+    vals = np.empty((k, 10))
+    vals[:, 0] = times
+    vals[:, 1:4] = p
+    vals[1:, 4:7] = c1
+    vals[1:, 7:10] = c2
+    cubic = np.zeros(k, dtype=bool)
+    cubic[1:] = ~np.asarray(straight, dtype=bool)
+    take = np.ones((k, 10), dtype=bool)
+    take[~cubic, 4:] = False  # a straight piece writes no control points
+    template = ",".join(np.where(cubic, _POINT_CUBIC, _POINT_STRAIGHT).tolist())
+    return "[" + template % tuple(vals[take].tolist()) + "]"
 
 
 def show_spans(show: TimedShow) -> dict[str, tuple[float, float]]:
@@ -314,8 +329,6 @@ def write_skyc(
     paths = skyc_paths(path, n, per_file)
     cuts = np.linspace(0, n, len(paths) + 1).round().astype(int)
     times = np.round(np.asarray(show.times, dtype=np.float64), 3)
-    p = np.asarray(show.positions, dtype=np.float64)
-    c1, c2, straight = bezier_pieces(show)
     head = json.dumps(skyc_document_head(show, limits, title), separators=(",", ":"))
     t_takeoff, t_landing = ground_times(show)
     rth = rth_documents(rth_plan, n)
@@ -327,9 +340,14 @@ def write_skyc(
                     out = io.TextIOWrapper(raw, encoding="utf-8")
                     out.write(head[:-1] + ',"swarm":{"drones":[')
                     for i in range(cuts[part], cuts[part + 1]):
+                        b = (i - cuts[part]) % DRONES_PER_BLOCK
+                        if b == 0:  # the next block's pieces (memory: a block, not the show)
+                            block = slice(i, min(i + DRONES_PER_BLOCK, int(cuts[part + 1])))
+                            p = np.asarray(show.positions[:, block], dtype=np.float64)
+                            c1, c2, straight = bezier_pieces(show, block)
                         settings = {
                             "name": show.names[i],
-                            "home": [round(float(x), 3) for x in p[0, i]],
+                            "home": [round(float(x), 3) for x in p[0, b]],
                             "lights": {
                                 "version": 1,
                                 "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
@@ -340,7 +358,7 @@ def write_skyc(
                         body = json.dumps(settings, separators=(",", ":"))[:-1]
                         traj = (
                             f'"trajectory":{{"version":1,"points":'
-                            f"{_points_json(times, p[:, i], c1[:, i], c2[:, i], straight[:, i])},"
+                            f"{points_json(times, p[:, b], c1[:, b], c2[:, b], straight[:, b])},"
                             f'"takeoffTime":{t_takeoff[i]},"landingTime":{t_landing[i]}}}'
                         )
                         out.write(("," if i > cuts[part] else "") + '{"type":"generic","settings":')

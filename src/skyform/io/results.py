@@ -19,6 +19,7 @@ import yaml
 from skyform.apf.minima import Event
 from skyform.apf.planner import PlanResult
 from skyform.core.params import Method
+from skyform.io import text
 from skyform.io.atomic import atomic_dir
 from skyform.scenario.errors import ScenarioError
 from skyform.scenario.load import load_scenario
@@ -26,25 +27,31 @@ from skyform.scenario.load import load_scenario
 NPZ_KEYS = ("trajectory", "reached", "min_separation", "path_length")
 
 
+_XYZ_ENDS = np.frombuffer(b",,\n", dtype=np.uint8).reshape(3, 1)  # after x, y and z
+
+
 def write_trajectory_csv(path: Path, trajectory: np.ndarray, names) -> None:
+    """``iteration,drone,name,x,y,z`` per iteration and drone, coordinates with 6 decimals
+    [m]. The text of a block of frames is made by numpy (:mod:`skyform.io.text`), no Python
+    loop over the rows; the trajectory is read a block at a time (it may be memory-mapped)."""
     frames, n, _ = trajectory.shape
-    it = np.repeat(np.arange(frames), n)
-    drone = np.tile(np.arange(n), frames)
-    flat = trajectory.reshape(-1, 3)
-    with open(path, "w", newline="") as fh:
-        fh.write("iteration,drone,name,x,y,z\n")
-        name_arr = np.asarray(names, dtype=object)[drone]
-        chunk = 200_000
-        for s in range(0, flat.shape[0], chunk):
-            e = s + chunk
-            rows = zip(
-                it[s:e].tolist(),
-                drone[s:e].tolist(),
-                name_arr[s:e].tolist(),
-                *(np.round(flat[s:e, c], 6).tolist() for c in range(3)),
-                strict=True,
-            )
-            fh.writelines(f"{a},{b},{c},{x!r},{y!r},{z!r}\n" for a, b, c, x, y, z in rows)
+    who = text.join_rows([text.constant(",", n), text.integers(np.arange(n)),
+                          text.constant(",", n), text.strings(names),
+                          text.constant(",", n)])  # fmt: skip
+    per = max(1, 500_000 // max(1, n))  # frames at a time
+    with open(path, "wb") as fh:
+        fh.write(b"iteration,drone,name,x,y,z\n")
+        for f0 in range(0, frames, per):
+            block = np.asarray(trajectory[f0 : f0 + per], dtype=np.float64)
+            fb = block.shape[0]
+            rows = fb * n
+            w = text.fixed(block.reshape(-1), 6)  # x, y, z of every row, one width
+            nums = np.concatenate(
+                [w.reshape(rows, 3, -1), np.broadcast_to(_XYZ_ENDS, (rows, 3, 1))], axis=2
+            ).reshape(rows, -1)
+            its = text.integers(np.repeat(np.arange(f0, f0 + fb), n))
+            mat = text.join_rows([its, np.tile(who, (fb, 1)), nums])
+            fh.write(text.to_bytes(mat))
 
 
 EVENT_FIELDS = ("iteration", "drone", "name", "x", "y", "z", "type", "obstacles", "escape",
