@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -58,19 +59,27 @@ def parse_time_v(text: str) -> tuple[float, float]:
     return seconds, int(rss.group(1)) / 2**20
 
 
-def stage(name: str, args: list[str], log: Path) -> dict:
-    """One CLI call under ``/usr/bin/time -v``: its wall time, peak RSS, exit status, stdout."""
+def stage(name: str, args: list[str], log: Path, timeout_s: float) -> dict:
+    """One CLI call under ``/usr/bin/time -v``: its wall time, peak RSS, exit status, stdout.
+    Past ``timeout_s`` the whole process group is ended and the stage reported as timed out."""
     cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "skyform", *args]
     print(f"{name}: {' '.join(args)}", file=sys.stderr, flush=True)
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=os.environ.copy())
-    log.write_text(proc.stderr)
-    wall, rss = parse_time_v(proc.stderr)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=os.environ.copy(), start_new_session=True)  # fmt: skip
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return {"s": None, "rss_gb": None, "exit": None, "error": f"over {timeout_s:g} s"}
+    log.write_text(stderr)
+    wall, rss = parse_time_v(stderr)
     out = {"s": round(wall, 1), "rss_gb": round(rss, 3), "exit": proc.returncode}
     print(f"{name}: {out}", file=sys.stderr, flush=True)
     if proc.returncode not in (0, 1):  # 1 is check's "unsafe"; anything else is a failure
-        tail = [ln for ln in proc.stderr.splitlines() if ln.strip()][-25:]
+        tail = [ln for ln in stderr.splitlines() if ln.strip()][-25:]
         out["error"] = "\n".join(ln for ln in tail if not ln.startswith("\t"))
-    out["stdout"] = proc.stdout
+    out["stdout"] = stdout
     return out
 
 
@@ -81,6 +90,7 @@ def main() -> None:
     ap.add_argument("--spares", choices=("stay", "standby", "home"), default="stay")
     ap.add_argument("--keep", help="run in this folder and keep it (default: a temporary one)")
     ap.add_argument("--skip-run", action="store_true", help="with --keep: reuse its result")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="per stage [s]")
     args = ap.parse_args()
     data = yaml.safe_load(storyboard(args.name))
     data.update(transition=args.transition, spares=args.spares)
@@ -100,13 +110,20 @@ def main() -> None:
         }
         st = out["stages"]
         if not args.skip_run:
-            st["run"] = stage("run", ["run", str(sb), "--out", str(res)], work / "run.log")
+            st["run"] = stage(
+                "run", ["run", str(sb), "--out", str(res)], work / "run.log", args.timeout
+            )
             if st["run"]["exit"] != 0:
                 print(json.dumps(out))
                 return
-        st["check"] = stage("check", ["check", str(res), "--json"], work / "check.log")
+        st["check"] = stage(
+            "check", ["check", str(res), "--json"], work / "check.log", args.timeout
+        )
         st["export"] = stage(
-            "export", ["export", str(res), "-o", str(res / "show.skyc")], work / "export.log"
+            "export",
+            ["export", str(res), "-o", str(res / "show.skyc")],
+            work / "export.log",
+            args.timeout,
         )
         check_stdout = st["check"].get("stdout", "")
         for v in st.values():
@@ -126,6 +143,9 @@ def main() -> None:
             out["check"] = None
         if (res / "show.skyc").exists():
             out["skyc_mb"] = round((res / "show.skyc").stat().st_size / 2**20, 1)
+        if any(v["s"] is None for v in st.values()):
+            print(json.dumps(out))
+            return
         total = sum(v["s"] for v in st.values())
         peak = max(v["rss_gb"] for v in st.values())
         out["total_s"] = round(total, 1)

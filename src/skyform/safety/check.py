@@ -354,46 +354,94 @@ def _separation(pc: _Pieces, win: _Window, acc_max: np.ndarray, limit: float, be
     """
     if pc.n < 2:
         return best
-    for c in range(win.w):
-        s = win.s0 + c  # the piece of the show
-        pa, pb, va, vb, h = win.chunk(c, c + 1)
-        pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
-        true = (pa, pb, va, vb)
-        pa, pb, va, vb = (squash(x, vscale) for x in true)
-        e = hh * hh / 8.0 * acc_max[c]  # (n,) deviation of each drone from its chord
-        mid = 0.5 * (pa + pb)
-        d = pb - pa
-        if common_motion:
-            d = d - np.median(d, axis=0)
-        rad = 0.5 * curve.norm(d) + e
+    c0 = 0
+    while c0 < win.w:
+        # a group of consecutive pieces searched with one k-d tree: each drone's motion
+        # relative to the group's common motion stays in a small ball over all its pieces
+        c1, centre, rad = _group_balls(win, c0, acc_max, vscale, common_motion)
         # pairs that could be too close, or closer than the closest so far (for the report)
         thr = max(limit, min(REPORT_FACTOR * limit, best[0]))
-        pairs = _candidate_pairs(mid, rad, thr, common_motion)
+        pairs = _candidate_pairs(centre, rad, thr, common_motion)
         i, j = pairs[:, 0], pairs[:, 1]
-        if i.size:
-            ra, rb = pa[i] - pa[j], pb[i] - pb[j]
-            dmin, u = _chord_closest(ra, rb)
-            eij = e[i] + e[j]
-            lb = dmin - eij
-            # refine every piece below the limit: undecided ones, and violations (a tight worst)
-            undecided = lb < limit
-            if undecided.any():
-                k = np.nonzero(undecided)[0]
-                lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc_max[c], i[k], j[k], limit)
-                lb[k], u[k] = lb_k, u_k
-            m = int(np.argmin(lb))
-            if lb[m] < best[0]:
-                best = (float(lb[m]), int(i[m]), int(j[m]), float(pc.time(s, u[m])))
-            bad = lb < limit
-            if bad.any():
-                ib, jb = i[bad], j[bad]
-                if vscale == 1.0:
-                    vert = np.zeros(ib.size, dtype=bool)
-                else:  # the sphere's bound of the same pair-pieces (unsquashed)
-                    vert = _refine_pairs(*true, hh, acc_max[c], ib, jb, limit)[0] >= limit
-                rows.append((ib, jb, np.full(ib.size, s), lb[bad], pc.time(s, u[bad]), vert))
-        if progress is not None and s % 20 == 0:
-            progress(s, pc.segs)
+        for c in range(c0, c1):
+            s = win.s0 + c  # the piece of the show
+            if i.size:
+                best = _pair_piece(pc, win, c, acc_max[c], vscale, i, j, limit, best, rows)
+            if progress is not None and s % 20 == 0:
+                progress(s, pc.segs)
+        c0 = c1
+    return best
+
+
+GROUP_PIECES = 64  # pieces searched with one k-d tree at most
+GROUP_RADIUS = 0.5  # [m] a group grows while its drones' relative balls stay this small
+
+
+def _group_balls(win: _Window, c0: int, acc_max: np.ndarray, vscale: float,
+                 common_motion: bool):  # fmt: skip
+    """Pieces c0..c1 - 1 of the window searched together, and for each drone a ball (centre,
+    radius) that holds its chords on every one of them relative to a motion ``m`` common to
+    all drones, widened by its curve's largest deviation from a chord.
+
+    Why it is enough: ``m`` (the median displacement since the group's first sample, per
+    sample) is subtracted from every drone alike, so a pair's relative chord on a piece,
+    ``(1 - u)(q_ia - q_ja) + u (q_ib - q_jb)`` with ``q = p - m``, is the difference of two
+    points of the segments ``q_ia q_ib`` and ``q_ja q_jb``, each inside its drone's bounding
+    box of ``q`` over the group. So the pair's chord bound on any piece of the group is at
+    least ``|centre_i - centre_j| - rad_i - rad_j``. One piece alone: the ball of
+    :func:`_separation`'s candidate test. Without ``common_motion`` every group is one piece
+    (the reference)."""
+    q0 = squash(win.p[c0], vscale)
+    lo, hi = q0.copy(), q0.copy()
+    emax = np.zeros(q0.shape[0])
+    limit_r = None
+    c = c0
+    while c < win.w and c - c0 < GROUP_PIECES:
+        qb = squash(win.p[c + 1], vscale)
+        if common_motion:
+            qb = qb - np.median(qb - q0, axis=0)
+        lo2, hi2 = np.minimum(lo, qb), np.maximum(hi, qb)
+        e2 = np.maximum(emax, win.h[c] * win.h[c] / 8.0 * acc_max[c])
+        rad2 = 0.5 * curve.norm(hi2 - lo2) + e2
+        r0 = float(np.quantile(rad2, SMALL_SHARE))
+        if limit_r is None:  # the first piece: always taken
+            limit_r = max(r0, GROUP_RADIUS)
+        elif not common_motion or r0 > limit_r:
+            break
+        lo, hi, emax, rad = lo2, hi2, e2, rad2
+        c += 1
+    return c, 0.5 * (lo + hi), rad
+
+
+def _pair_piece(pc: _Pieces, win: _Window, c: int, acc, vscale, i, j, limit, best, rows):
+    """The candidate pairs (i, j) on piece ``c`` of the window: bounds, refined below the
+    limit; violations appended to ``rows``; ``best`` updated and returned."""
+    s = win.s0 + c
+    pa, pb, va, vb, h = win.chunk(c, c + 1)
+    pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
+    true = (pa, pb, va, vb)
+    pa, pb, va, vb = (squash(x, vscale) for x in true)
+    e = hh * hh / 8.0 * acc  # (n,) deviation of each drone from its chord
+    ra, rb = pa[i] - pa[j], pb[i] - pb[j]
+    dmin, u = _chord_closest(ra, rb)
+    lb = dmin - (e[i] + e[j])
+    # refine every piece below the limit: undecided ones, and violations (a tight worst)
+    undecided = lb < limit
+    if undecided.any():
+        k = np.nonzero(undecided)[0]
+        lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc, i[k], j[k], limit)
+        lb[k], u[k] = lb_k, u_k
+    m = int(np.argmin(lb))
+    if lb[m] < best[0]:
+        best = (float(lb[m]), int(i[m]), int(j[m]), float(pc.time(s, u[m])))
+    bad = lb < limit
+    if bad.any():
+        ib, jb = i[bad], j[bad]
+        if vscale == 1.0:
+            vert = np.zeros(ib.size, dtype=bool)
+        else:  # the sphere's bound of the same pair-pieces (unsquashed)
+            vert = _refine_pairs(*true, hh, acc, ib, jb, limit)[0] >= limit
+        rows.append((ib, jb, np.full(ib.size, s), lb[bad], pc.time(s, u[bad]), vert))
     return best
 
 
