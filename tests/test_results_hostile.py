@@ -189,3 +189,23 @@ def test_every_command_that_reads_a_result_refuses_pickle(copy, tmp_path, argv, 
         "expected numbers (no objects, no pickle))"
     ]
     assert list(target.iterdir()) == []
+
+
+def test_without_plan_metrics_nothing_judged_is_kept_from_the_file(good, copy):
+    m = json.loads((copy / "metrics.json").read_text())
+    m.update(reached=999, safe=True, mean_path_length_m=-1.0, min_separation_m=50.0)
+    (copy / "metrics.json").write_text(json.dumps(m))
+    r = load_result(copy, plan_safety=False, plan_metrics=False)
+    n = r.trajectory.shape[1]
+    goals = r.setup.goals
+    arrived = int(
+        (np.linalg.norm(r.trajectory[-1] - goals, axis=1) <= r.scenario.stop.goal_tolerance).sum()
+    )
+    assert r.metrics == {
+        "scenario": r.scenario.name,
+        "method": good[0].method.value,
+        "drones": n,
+        "reached": arrived,
+        "iterations": good[0].trajectory.shape[0] - 1,
+        "planning_time_s": m["planning_time_s"],
+    }

@@ -157,11 +157,11 @@ def check_rate(rate_hz: float) -> float:
 
 def load(folder: str | Path):
     """A result folder written by ``skyform run --out`` (ScenarioError if it is not one),
-    without the plan's own verdict (the pipeline checks the flown curve itself, see
-    :func:`skyform.io.results.load_result`)."""
+    without the plan's own verdict and metrics (the pipeline checks and measures the flown
+    curve itself, see :func:`skyform.io.results.load_result`)."""
     from skyform.io.results import load_result
 
-    return load_result(folder, plan_safety=False)
+    return load_result(folder, plan_safety=False, plan_metrics=False)
 
 
 def limits_of(result, **overrides) -> Limits:

@@ -167,7 +167,9 @@ def _count(v) -> int:
     return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else 0
 
 
-def load_result(folder: str | Path, plan_safety: bool = True) -> PlanResult:
+def load_result(
+    folder: str | Path, plan_safety: bool = True, plan_metrics: bool = True
+) -> PlanResult:
     """Read a result folder written by :func:`save_result` (or ``skyform run --out``).
 
     Little in the folder is trusted: ``scenario.yaml`` is validated like any scenario file, the
@@ -181,6 +183,11 @@ def load_result(folder: str | Path, plan_safety: bool = True) -> PlanResult:
     ``show-10k``) is not recomputed and not kept from the file either: the metrics then have no
     such keys. ``check``, ``export`` and ``view`` load so: they judge the flown curve themselves
     (:func:`skyform.safety.check.check_show`).
+
+    With ``plan_metrics`` False no plan metric is recomputed (path lengths, oscillation,
+    clearances of the raw plan: a pass over every frame, 20 s at 3,000 drones) and none is kept
+    from the file: ``metrics`` then holds only the scenario, the method, the drones, how many
+    arrived (recomputed), the iterations and the planning time. The pipeline loads so.
 
     Raises
     ------
@@ -254,6 +261,16 @@ def load_result(folder: str | Path, plan_safety: bool = True) -> PlanResult:
             raise ScenarioError(f"scenes.json: unreadable ({e})", source=src) from None
     from skyform.apf.metrics import PLAN_SAFETY_KEYS, compute_metrics
 
+    if not plan_metrics:
+        result.metrics = {
+            "scenario": scenario.name,
+            "method": method.value,
+            "drones": n,
+            "reached": int(np.count_nonzero(result.reached)),
+            "iterations": int(traj.shape[0] - 1),
+            "planning_time_s": planning_time_s,
+        }
+        return result
     if not plan_safety:
         metrics = {k: v for k, v in metrics.items() if k not in PLAN_SAFETY_KEYS}
     result.metrics = {**metrics, **compute_metrics(result, plan_safety)}
