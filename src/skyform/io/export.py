@@ -96,18 +96,25 @@ def _axis_coords(pa, c1, c2, pb, eps: float = 5e-4) -> np.ndarray:
 
 
 def trajectory_sizes(show: TimedShow) -> np.ndarray:
-    """(n,) bytes of each drone's trajectory in Skybrush's binary encoding (see above)."""
-    p = np.asarray(show.positions, dtype=np.float64)
-    if p.shape[0] < 2:
-        return np.full(p.shape[1], _HEADER_BYTES)
-    v = show.curve_velocities()
+    """(n,) bytes of each drone's trajectory in Skybrush's binary encoding (see above),
+    computed for a block of drones at a time (memory: a block's pieces, not the show's)."""
+    n = show.n_drones
+    if show.n_samples < 2:
+        return np.full(n, _HEADER_BYTES)
+    if show.velocities is None:  # the spline couples every sample: once, not per block
+        show = show.with_(velocities=show.curve_velocities())
     h = np.diff(show.times)
-    c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
-    coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, n)
     # a piece longer than the longest encodable segment is split (a hover or a line: exact)
     parts = np.ceil(h / _MAX_SEGMENT_S).astype(np.int64)[:, None]
-    seg_bytes = parts * (_SEGMENT_BYTES + 2 * coords)
-    return _HEADER_BYTES + seg_bytes.sum(axis=0)
+    out = np.empty(n, dtype=np.int64)
+    for d0 in range(0, n, DRONES_PER_BLOCK):
+        block = slice(d0, min(n, d0 + DRONES_PER_BLOCK))
+        p = np.asarray(show.positions[:, block], dtype=np.float64)
+        v = np.asarray(show.velocities[:, block], dtype=np.float64)
+        c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
+        coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, block)
+        out[block] = _HEADER_BYTES + (parts * (_SEGMENT_BYTES + 2 * coords)).sum(axis=0)
+    return out
 
 
 def check_sizes(show: TimedShow, force: bool = False) -> np.ndarray:
@@ -326,6 +333,8 @@ def write_skyc(
     ``{"version": 1, "entries": [...]}``), written as each drone's ``settings.rthPlan``.
     """
     n = show.n_drones
+    if show.velocities is None:  # the spline couples every sample: once, not per block
+        show = show.with_(velocities=show.curve_velocities())
     paths = skyc_paths(path, n, per_file)
     cuts = np.linspace(0, n, len(paths) + 1).round().astype(int)
     times = np.round(np.asarray(show.times, dtype=np.float64), 3)
