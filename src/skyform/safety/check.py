@@ -374,7 +374,7 @@ def _separation(pc: _Pieces, win: _Window, acc_max: np.ndarray, limit: float, be
 
 
 GROUP_PIECES = 64  # pieces searched with one k-d tree at most
-GROUP_RADIUS = 0.5  # [m] a group grows while its drones' relative balls stay this small
+GROUP_RADIUS = 0.1  # [m] a group grows while its drones' relative balls stay this small
 
 
 def _group_balls(win: _Window, c0: int, acc_max: np.ndarray, vscale: float,
