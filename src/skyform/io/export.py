@@ -45,6 +45,9 @@ from skyform.scenario.model import Limits
 # written as several files, one per console.
 SKYC_DRONES_PER_FILE = 5000
 DRONES_PER_BLOCK = 500  # drones whose pieces the .skyc writer computes together
+# deflate level of show.json: 1, the fastest (measured at 3,000 drones: 18 s of a 38 s write
+# at the default 6); any level reads the same
+SKYC_DEFLATE = 1
 TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
 OP_END, OP_SET_COLOR, OP_FADE_TO_COLOR = 0, 4, 8
 FORMATS = ("skyc", "csv")
@@ -344,7 +347,7 @@ def write_skyc(
     with contextlib.ExitStack() as stack:  # renamed together when every part is complete
         for part, out_path in enumerate(paths):
             fh = stack.enter_context(atomic_file(out_path, "wb"))
-            with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=SKYC_DEFLATE) as zf:
                 with zf.open("show.json", "w") as raw:
                     out = io.TextIOWrapper(raw, encoding="utf-8")
                     out.write(head[:-1] + ',"swarm":{"drones":[')
