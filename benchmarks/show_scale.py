@@ -65,7 +65,7 @@ def stage(name: str, args: list[str], log: Path, timeout_s: float) -> dict:
     cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "skyform", *args]
     print(f"{name}: {' '.join(args)}", file=sys.stderr, flush=True)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=os.environ.copy(), start_new_session=True)  # fmt: skip
+                            env=os.environ.copy(), process_group=0)  # fmt: skip
     try:
         stdout, stderr = proc.communicate(timeout=timeout_s)
     except subprocess.TimeoutExpired:
