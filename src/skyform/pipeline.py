@@ -300,7 +300,6 @@ def fly(
     limits: Limits | None = None,
     progress: Progress | None = None,
     timing: TimingOptions = DEFAULT_TIMING,
-    figures: bool = True,
     **overrides: float | None,
 ) -> Flight:
     """load -> time -> check: a result folder (or a PlanResult) as a checked :class:`Flight`.
@@ -309,14 +308,19 @@ def fly(
     checked against ``limits`` (default: the scenario's limits with ``overrides`` such as
     ``min_distance=3.0``): the fitted curve, exactly what an export writes.
 
-    ``figures`` (default): the report's ``extra`` also gets how the show flies
-    (``extra["flight"]``, and for a show file the tightest moment of each scene,
-    ``extra["scenes"]``); :func:`export` does without them. A show file's flight figures are
+    The report's ``extra`` also gets how the show flies (``extra["flight"]``, and for a show
+    file the tightest moment of each scene, ``extra["scenes"]``); :func:`export` does without
+    them (:func:`_fly` with ``figures`` False). A show file's flight figures are
     its scenes' (each transition against its own lower bound, in ``extra["scenes"]``): the
     figures of one plan from start to goal (:func:`skyform.flight.metrics.flight_metrics`:
     the ideal straight line from home to home, each drone's own path smoothed over the whole
     show) are None for it.
     """
+    return _fly(source, limits, progress, timing, True, overrides)
+
+
+def _fly(source, limits, progress, timing: TimingOptions, figures: bool, overrides) -> Flight:
+    """:func:`fly`; without the figures when ``figures`` is False."""
     check_rate(timing.rate_hz)
     result = load(source) if isinstance(source, str | Path) else source
     check_lim = limits if limits is not None else limits_of(result, **overrides)
@@ -487,7 +491,7 @@ def export(
 
     out = ex.check_target(fmt, out)
     check_overrides(overrides)
-    flight = fly(source, None, scaled_progress(progress, 0, 80), timing, False, **overrides)
+    flight = _fly(source, None, scaled_progress(progress, 0, 80), timing, False, overrides)
     report = flight.report
     if not report.safe and not force:
         raise ex.UnsafeShowError(report)

@@ -104,8 +104,7 @@ def trajectory_sizes(show: TimedShow) -> np.ndarray:
     n = show.n_drones
     if show.n_samples < 2:
         return np.full(n, _HEADER_BYTES)
-    if show.velocities is None:  # the spline couples every sample: once, not per block
-        show = show.with_(velocities=show.curve_velocities())
+    vel = show.curve_velocities()  # the spline couples every sample: once, not per block
     h = np.diff(show.times)
     # a piece longer than the longest encodable segment is split (a hover or a line: exact)
     parts = np.ceil(h / _MAX_SEGMENT_S).astype(np.int64)[:, None]
@@ -113,7 +112,7 @@ def trajectory_sizes(show: TimedShow) -> np.ndarray:
     for d0 in range(0, n, DRONES_PER_BLOCK):
         block = slice(d0, min(n, d0 + DRONES_PER_BLOCK))
         p = np.asarray(show.positions[:, block], dtype=np.float64)
-        v = np.asarray(show.velocities[:, block], dtype=np.float64)
+        v = np.asarray(vel[:, block], dtype=np.float64)
         c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
         coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, block)
         out[block] = _HEADER_BYTES + (parts * (_SEGMENT_BYTES + 2 * coords)).sum(axis=0)

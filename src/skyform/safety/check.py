@@ -35,7 +35,7 @@ from scipy.spatial import KDTree
 
 from skyform.core import curve
 from skyform.core.downwash import squash
-from skyform.core.timed import TimedShow
+from skyform.core.timed import TimedShow, scaled_progress
 from skyform.core.types import Progress
 from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_to
 from skyform.safety.moving import moving_clearance
@@ -629,7 +629,7 @@ def check_show(
     limits : Limits, optional
         Default ``Limits()``.
     progress : callable, optional
-        ``progress(done, total)`` while the pairs are searched.
+        ``progress(done, 100)`` while the windows are checked (done from 0 to 100).
     common_motion : bool
         Search candidate pairs relative to each piece's median motion (default; see
         :func:`_separation`); False: by absolute motion (the reference, same verdict).
@@ -657,6 +657,7 @@ def check_show(
     pc = _Pieces(show)
     names = show.names
     n, segs = pc.n, pc.segs
+    prog = scaled_progress(progress, 0, 100)  # (pieces done, pieces) as (0..100, 100)
     # the windows: consecutive pieces read together (memory: one window's samples, not the
     # show's); inside a window the clearance is taken in chunks of about _CHUNK_POINTS
     per_window = window if window is not None else max(1, WINDOW_POINTS // max(1, n))
@@ -725,7 +726,7 @@ def check_show(
                     lb[rr, cc, oo] = lb_r
                     u[rr, cc, oo] = u_r
                 flat = int(np.argmin(lb))
-                r, c, o = np.unravel_index(flat, lb.shape)
+                r, c, o = (int(x) for x in np.unravel_index(flat, lb.shape))
                 if lb[r, c, o] < cl_best[0]:
                     cl_best = (float(lb[r, c, o]), int(c), int(fixed[o]),
                                float(pc.time(r + s0, u[r, c, o])))  # fmt: skip
@@ -743,10 +744,10 @@ def check_show(
             cl_rows += [(d, o, sg + w0, val, tm) for d, o, sg, val, tm in mv_rows]
             cl_best = min(cl_best, mv_best, key=lambda b: b[0])
         pair_best = _separation(
-            pc, win, acc_win, lim.min_distance, pair_best, pair_rows, common_motion, vs, progress
+            pc, win, acc_win, lim.min_distance, pair_best, pair_rows, common_motion, vs, prog
         )
-        if progress is not None:
-            progress(w1, segs)
+        if prog is not None:
+            prog(w1, segs)
 
     checks: list[Check] = []
     violations: list[Violation] = []
