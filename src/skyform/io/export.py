@@ -44,6 +44,10 @@ from skyform.scenario.model import Limits
 # of its show format package, checked when the mission's mapping is sized): a larger show is
 # written as several files, one per console.
 SKYC_DRONES_PER_FILE = 5000
+DRONES_PER_BLOCK = 500  # drones whose pieces the .skyc writer computes together
+# deflate level of show.json: 1, the fastest (measured at 3,000 drones: 18 s of a 38 s write
+# at the default 6); any level reads the same
+SKYC_DEFLATE = 1
 TICKS_PER_SECOND = 50  # lights durations are counted in 20 ms ticks
 OP_END, OP_SET_COLOR, OP_FADE_TO_COLOR = 0, 4, 8
 FORMATS = ("skyc", "csv")
@@ -95,18 +99,24 @@ def _axis_coords(pa, c1, c2, pb, eps: float = 5e-4) -> np.ndarray:
 
 
 def trajectory_sizes(show: TimedShow) -> np.ndarray:
-    """(n,) bytes of each drone's trajectory in Skybrush's binary encoding (see above)."""
-    p = np.asarray(show.positions, dtype=np.float64)
-    if p.shape[0] < 2:
-        return np.full(p.shape[1], _HEADER_BYTES)
-    v = show.curve_velocities()
+    """(n,) bytes of each drone's trajectory in Skybrush's binary encoding (see above),
+    computed for a block of drones at a time (memory: a block's pieces, not the show's)."""
+    n = show.n_drones
+    if show.n_samples < 2:
+        return np.full(n, _HEADER_BYTES)
+    vel = show.curve_velocities()  # the spline couples every sample: once, not per block
     h = np.diff(show.times)
-    c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
-    coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, n)
     # a piece longer than the longest encodable segment is split (a hover or a line: exact)
     parts = np.ceil(h / _MAX_SEGMENT_S).astype(np.int64)[:, None]
-    seg_bytes = parts * (_SEGMENT_BYTES + 2 * coords)
-    return _HEADER_BYTES + seg_bytes.sum(axis=0)
+    out = np.empty(n, dtype=np.int64)
+    for d0 in range(0, n, DRONES_PER_BLOCK):
+        block = slice(d0, min(n, d0 + DRONES_PER_BLOCK))
+        p = np.asarray(show.positions[:, block], dtype=np.float64)
+        v = np.asarray(vel[:, block], dtype=np.float64)
+        c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h[:, None, None])
+        coords = _axis_coords(p[:-1], c1, c2, p[1:]).sum(axis=-1)  # (k-1, block)
+        out[block] = _HEADER_BYTES + (parts * (_SEGMENT_BYTES + 2 * coords)).sum(axis=0)
+    return out
 
 
 def check_sizes(show: TimedShow, force: bool = False) -> np.ndarray:
@@ -186,11 +196,16 @@ def drone_lights(show: TimedShow, i: int) -> bytes:
 # --- trajectories --------------------------------------------------------------------------
 
 
-def bezier_pieces(show: TimedShow):
+def bezier_pieces(show: TimedShow, drones: slice | None = None):
     """Inner control points of every piece, (k-1, n, 3) twice, and a (k-1, n) mask of pieces
-    that are straight (control points at the thirds of the chord, to 0.1 mm)."""
-    p = np.asarray(show.positions, dtype=np.float64)
-    v = show.curve_velocities()
+    that are straight (control points at the thirds of the chord, to 0.1 mm); with ``drones``
+    only those drones' (the export takes a block of drones at a time)."""
+    sel = slice(None) if drones is None else drones
+    p = np.asarray(show.positions[:, sel], dtype=np.float64)
+    if show.velocities is not None:
+        v = np.asarray(show.velocities[:, sel], dtype=np.float64)
+    else:
+        v = show.curve_velocities()[:, sel]
     h = np.diff(show.times)[:, None, None]
     c1, c2 = curve.bezier_controls(p[:-1], p[1:], v[:-1], v[1:], h)
     d = p[1:] - p[:-1]
@@ -200,20 +215,29 @@ def bezier_pieces(show: TimedShow):
     return c1, c2, straight
 
 
-def _xyz(a) -> str:
-    return f"[{a[0]:.3f},{a[1]:.3f},{a[2]:.3f}]"
+# one point of ``points``: [t, [x, y, z], []] after a straight piece (and for the first point),
+# [t, [x, y, z], [[control 1], [control 2]]] after a cubic one
+_POINT_STRAIGHT = "[%.3f,[%.3f,%.3f,%.3f],[]]"
+_POINT_CUBIC = "[%.3f,[%.3f,%.3f,%.3f],[[%.3f,%.3f,%.3f],[%.3f,%.3f,%.3f]]]"
 
 
-def _points_json(times, p, c1, c2, straight) -> str:
-    """The ``points`` list of one drone as JSON text (fast path: hand formatting)."""
-    parts = [f"[{times[0]:.3f},{_xyz(p[0])},[]]"]
-    for k in range(1, len(times)):
-        if straight[k - 1]:
-            ctl = "[]"
-        else:
-            ctl = f"[{_xyz(c1[k - 1])},{_xyz(c2[k - 1])}]"
-        parts.append(f"[{times[k]:.3f},{_xyz(p[k])},{ctl}]")
-    return "[" + ",".join(parts) + "]"
+def points_json(times, p, c1, c2, straight) -> str:
+    """The ``points`` list of one drone as JSON text (``p`` (k, 3), ``c1``, ``c2`` (k - 1,
+    3), ``straight`` (k - 1,)), at 1 ms and 1 mm: the numbers laid out by numpy in the order
+    they are written, the text made by one ``%`` formatting of the whole list from a template
+    of its points (no Python loop over the samples)."""
+    k = len(times)
+    vals = np.empty((k, 10))
+    vals[:, 0] = times
+    vals[:, 1:4] = p
+    vals[1:, 4:7] = c1
+    vals[1:, 7:10] = c2
+    cubic = np.zeros(k, dtype=bool)
+    cubic[1:] = ~np.asarray(straight, dtype=bool)
+    take = np.ones((k, 10), dtype=bool)
+    take[~cubic, 4:] = False  # a straight piece writes no control points
+    template = ",".join(np.where(cubic, _POINT_CUBIC, _POINT_STRAIGHT).tolist())
+    return "[" + template % tuple(vals[take].tolist()) + "]"
 
 
 def show_spans(show: TimedShow) -> dict[str, tuple[float, float]]:
@@ -311,25 +335,30 @@ def write_skyc(
     ``{"version": 1, "entries": [...]}``), written as each drone's ``settings.rthPlan``.
     """
     n = show.n_drones
+    if show.velocities is None:  # the spline couples every sample: once, not per block
+        show = show.with_(velocities=show.curve_velocities())
     paths = skyc_paths(path, n, per_file)
     cuts = np.linspace(0, n, len(paths) + 1).round().astype(int)
     times = np.round(np.asarray(show.times, dtype=np.float64), 3)
-    p = np.asarray(show.positions, dtype=np.float64)
-    c1, c2, straight = bezier_pieces(show)
     head = json.dumps(skyc_document_head(show, limits, title), separators=(",", ":"))
     t_takeoff, t_landing = ground_times(show)
     rth = rth_documents(rth_plan, n)
     with contextlib.ExitStack() as stack:  # renamed together when every part is complete
         for part, out_path in enumerate(paths):
             fh = stack.enter_context(atomic_file(out_path, "wb"))
-            with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=SKYC_DEFLATE) as zf:
                 with zf.open("show.json", "w") as raw:
                     out = io.TextIOWrapper(raw, encoding="utf-8")
                     out.write(head[:-1] + ',"swarm":{"drones":[')
                     for i in range(cuts[part], cuts[part + 1]):
+                        b = (i - cuts[part]) % DRONES_PER_BLOCK
+                        if b == 0:  # the next block's pieces (memory: a block, not the show)
+                            block = slice(i, min(i + DRONES_PER_BLOCK, int(cuts[part + 1])))
+                            p = np.asarray(show.positions[:, block], dtype=np.float64)
+                            c1, c2, straight = bezier_pieces(show, block)
                         settings = {
                             "name": show.names[i],
-                            "home": [round(float(x), 3) for x in p[0, i]],
+                            "home": [round(float(x), 3) for x in p[0, b]],
                             "lights": {
                                 "version": 1,
                                 "data": base64.b64encode(drone_lights(show, i)).decode("ascii"),
@@ -340,7 +369,7 @@ def write_skyc(
                         body = json.dumps(settings, separators=(",", ":"))[:-1]
                         traj = (
                             f'"trajectory":{{"version":1,"points":'
-                            f"{_points_json(times, p[:, i], c1[:, i], c2[:, i], straight[:, i])},"
+                            f"{points_json(times, p[:, b], c1[:, b], c2[:, b], straight[:, b])},"
                             f'"takeoffTime":{t_takeoff[i]},"landingTime":{t_landing[i]}}}'
                         )
                         out.write(("," if i > cuts[part] else "") + '{"type":"generic","settings":')

@@ -42,6 +42,7 @@ from skyform.safety.moving import moving_clearance
 from skyform.scenario.model import Limits
 
 _CHUNK_POINTS = 1_000_000
+WINDOW_POINTS = 2_000_000  # samples x drones read together by the streaming check
 MAX_LISTED = 100_000  # violation intervals kept in a report (the count is always exact)
 REFINE_DEPTH = 3  # times an undecided piece is cut in 8
 REFINE_PARTS = 8
@@ -230,28 +231,58 @@ def _where(c: Check) -> str:
 
 
 class _Pieces:
-    """Sample pieces of a show with velocities and per-piece largest accelerations."""
+    """The sample pieces of a show, read one window of consecutive pieces at a time.
+
+    The show's ``positions`` and ``velocities`` are only ever sliced, a window at a time (a
+    memory-mapped show is read window by window, never converted whole). A show without
+    velocities gets its spline velocities first (the clamped C2 spline couples every sample),
+    so only that one is held twice."""
 
     def __init__(self, show: TimedShow):
         t = np.asarray(show.times, dtype=np.float64)
-        p = np.asarray(show.positions, dtype=np.float64)
-        v = show.curve_velocities()
+        p = show.positions
+        v = show.velocities if show.velocities is not None else show.curve_velocities()
         if t.size == 1:  # a show of one instant: a piece of 1 s at rest
             t = np.array([0.0, 1.0])
-            p = np.repeat(p, 2, axis=0)
+            p = np.repeat(np.asarray(p, dtype=np.float64), 2, axis=0)
             v = np.zeros_like(p)
         self.t, self.p, self.v = t, p, v
         self.h = np.diff(t)
         self.segs = t.size - 1
-        self.n = p.shape[1]
+        self.n = int(p.shape[1])
         self.duration = float(show.times[-1])
 
-    def chunk(self, s0: int, s1: int):
-        h = self.h[s0:s1, None, None]
-        return self.p[s0:s1], self.p[s0 + 1 : s1 + 1], self.v[s0:s1], self.v[s0 + 1 : s1 + 1], h
+    def window(self, s0: int, s1: int) -> _Window:
+        """Pieces s0..s1 - 1: their samples s0..s1 (the join sample s1 is also the first of
+        the next window, each piece belongs to exactly one window)."""
+        return _Window(
+            s0,
+            np.asarray(self.p[s0 : s1 + 1], dtype=np.float64),
+            np.asarray(self.v[s0 : s1 + 1], dtype=np.float64),
+            self.h[s0:s1],
+        )
 
     def time(self, seg, u):
         return np.minimum(self.t[seg] + u * self.h[seg], self.duration)
+
+
+@dataclass(frozen=True)
+class _Window:
+    """Consecutive pieces s0.. of a show: samples ``p``, ``v`` (w + 1, n, 3), lengths ``h``
+    (w,) [s]. Indices into a window are local; ``s0 + local`` is the piece of the show."""
+
+    s0: int
+    p: np.ndarray
+    v: np.ndarray
+    h: np.ndarray
+
+    @property
+    def w(self) -> int:
+        return int(self.h.size)
+
+    def chunk(self, c0: int, c1: int):
+        h = self.h[c0:c1, None, None]
+        return self.p[c0:c1], self.p[c0 + 1 : c1 + 1], self.v[c0:c1], self.v[c0 + 1 : c1 + 1], h
 
 
 def _chord_closest(ra: np.ndarray, rb: np.ndarray):
@@ -297,13 +328,16 @@ def _candidate_pairs(mid, rad, thr, common_motion: bool) -> np.ndarray:
     return pairs
 
 
-def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
-                common_motion: bool = True, vscale: float = 1.0):  # fmt: skip
-    """Per piece and candidate pair, a lower bound of the distance (refined where undecided).
+def _separation(pc: _Pieces, win: _Window, acc_max: np.ndarray, limit: float, best, rows,
+                common_motion: bool = True, vscale: float = 1.0, progress=None):  # fmt: skip
+    """Per piece of the window ``win`` and candidate pair, a lower bound of the distance
+    (refined where undecided).
 
-    Returns arrays (i, j, seg, lower_bound, time_of_min, vertical) of every pair-piece whose
-    bound is below ``limit`` (violations), and the smallest bound found overall with its pair
-    and time.
+    Appends to ``rows`` arrays (i, j, seg, lower_bound, time_of_min, vertical) of every
+    pair-piece whose bound is below ``limit`` (violations; ``seg`` the piece of the show), and
+    returns the smallest bound found so far with its pair and time, ``best`` (as passed in from
+    the windows before) updated. ``acc_max`` (w, n): the largest acceleration of each drone on
+    each piece of the window.
 
     ``vscale`` < 1 (:mod:`skyform.core.downwash`): the distance is the ellipsoid's, the sphere
     distance of the pieces with z times ``vscale`` (the same cubic pieces, squashed; the
@@ -318,50 +352,97 @@ def _separation(pc: _Pieces, acc_max: np.ndarray, limit: float, progress=None,
     every pair whose bound can be at most the search threshold, so the verdict and the reported
     minimum are the same (docs/method.md, "Safety check").
     """
-    rows: list[tuple[np.ndarray, ...]] = []  # violations
-    best = (math.inf, -1, -1, 0.0)
     if pc.n < 2:
-        return rows, best
-    for s in range(pc.segs):
-        pa, pb, va, vb, h = pc.chunk(s, s + 1)
-        pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
-        true = (pa, pb, va, vb)
-        pa, pb, va, vb = (squash(x, vscale) for x in true)
-        e = hh * hh / 8.0 * acc_max[s]  # (n,) deviation of each drone from its chord
-        mid = 0.5 * (pa + pb)
-        d = pb - pa
-        if common_motion:
-            d = d - np.median(d, axis=0)
-        rad = 0.5 * curve.norm(d) + e
+        return best
+    c0 = 0
+    while c0 < win.w:
+        # a group of consecutive pieces searched with one k-d tree: each drone's motion
+        # relative to the group's common motion stays in a small ball over all its pieces
+        c1, centre, rad = _group_balls(win, c0, acc_max, vscale, common_motion)
         # pairs that could be too close, or closer than the closest so far (for the report)
         thr = max(limit, min(REPORT_FACTOR * limit, best[0]))
-        pairs = _candidate_pairs(mid, rad, thr, common_motion)
+        pairs = _candidate_pairs(centre, rad, thr, common_motion)
         i, j = pairs[:, 0], pairs[:, 1]
-        if i.size:
-            ra, rb = pa[i] - pa[j], pb[i] - pb[j]
-            dmin, u = _chord_closest(ra, rb)
-            eij = e[i] + e[j]
-            lb = dmin - eij
-            # refine every piece below the limit: undecided ones, and violations (a tight worst)
-            undecided = lb < limit
-            if undecided.any():
-                k = np.nonzero(undecided)[0]
-                lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc_max[s], i[k], j[k], limit)
-                lb[k], u[k] = lb_k, u_k
-            m = int(np.argmin(lb))
-            if lb[m] < best[0]:
-                best = (float(lb[m]), int(i[m]), int(j[m]), float(pc.time(s, u[m])))
-            bad = lb < limit
-            if bad.any():
-                ib, jb = i[bad], j[bad]
-                if vscale == 1.0:
-                    vert = np.zeros(ib.size, dtype=bool)
-                else:  # the sphere's bound of the same pair-pieces (unsquashed)
-                    vert = _refine_pairs(*true, hh, acc_max[s], ib, jb, limit)[0] >= limit
-                rows.append((ib, jb, np.full(ib.size, s), lb[bad], pc.time(s, u[bad]), vert))
-        if progress is not None and s % 20 == 0:
-            progress(s, pc.segs)
-    return rows, best
+        for c in range(c0, c1):
+            s = win.s0 + c  # the piece of the show
+            if i.size:
+                best = _pair_piece(pc, win, c, acc_max[c], vscale, i, j, limit, best, rows)
+            if progress is not None and s % 20 == 0:
+                progress(s, pc.segs)
+        c0 = c1
+    return best
+
+
+GROUP_PIECES = 64  # pieces searched with one k-d tree at most
+GROUP_RADIUS = 0.1  # [m] a group grows while its drones' relative balls stay this small
+
+
+def _group_balls(win: _Window, c0: int, acc_max: np.ndarray, vscale: float,
+                 common_motion: bool):  # fmt: skip
+    """Pieces c0..c1 - 1 of the window searched together, and for each drone a ball (centre,
+    radius) that holds its chords on every one of them relative to a motion ``m`` common to
+    all drones, widened by its curve's largest deviation from a chord.
+
+    Why it is enough: ``m`` (the median displacement since the group's first sample, per
+    sample) is subtracted from every drone alike, so a pair's relative chord on a piece,
+    ``(1 - u)(q_ia - q_ja) + u (q_ib - q_jb)`` with ``q = p - m``, is the difference of two
+    points of the segments ``q_ia q_ib`` and ``q_ja q_jb``, each inside its drone's bounding
+    box of ``q`` over the group. So the pair's chord bound on any piece of the group is at
+    least ``|centre_i - centre_j| - rad_i - rad_j``. One piece alone: the ball of
+    :func:`_separation`'s candidate test. Without ``common_motion`` every group is one piece
+    (the reference)."""
+    q0 = squash(win.p[c0], vscale)
+    lo, hi = q0.copy(), q0.copy()
+    emax = np.zeros(q0.shape[0])
+    limit_r = None
+    c = c0
+    while c < win.w and c - c0 < GROUP_PIECES:
+        qb = squash(win.p[c + 1], vscale)
+        if common_motion:
+            qb = qb - np.median(qb - q0, axis=0)
+        lo2, hi2 = np.minimum(lo, qb), np.maximum(hi, qb)
+        e2 = np.maximum(emax, win.h[c] * win.h[c] / 8.0 * acc_max[c])
+        rad2 = 0.5 * curve.norm(hi2 - lo2) + e2
+        r0 = float(np.quantile(rad2, SMALL_SHARE))
+        if limit_r is None:  # the first piece: always taken
+            limit_r = max(r0, GROUP_RADIUS)
+        elif not common_motion or r0 > limit_r:
+            break
+        lo, hi, emax, rad = lo2, hi2, e2, rad2
+        c += 1
+    return c, 0.5 * (lo + hi), rad
+
+
+def _pair_piece(pc: _Pieces, win: _Window, c: int, acc, vscale, i, j, limit, best, rows):
+    """The candidate pairs (i, j) on piece ``c`` of the window: bounds, refined below the
+    limit; violations appended to ``rows``; ``best`` updated and returned."""
+    s = win.s0 + c
+    pa, pb, va, vb, h = win.chunk(c, c + 1)
+    pa, pb, va, vb, hh = pa[0], pb[0], va[0], vb[0], float(h.ravel()[0])
+    true = (pa, pb, va, vb)
+    pa, pb, va, vb = (squash(x, vscale) for x in true)
+    e = hh * hh / 8.0 * acc  # (n,) deviation of each drone from its chord
+    ra, rb = pa[i] - pa[j], pb[i] - pb[j]
+    dmin, u = _chord_closest(ra, rb)
+    lb = dmin - (e[i] + e[j])
+    # refine every piece below the limit: undecided ones, and violations (a tight worst)
+    undecided = lb < limit
+    if undecided.any():
+        k = np.nonzero(undecided)[0]
+        lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc, i[k], j[k], limit)
+        lb[k], u[k] = lb_k, u_k
+    m = int(np.argmin(lb))
+    if lb[m] < best[0]:
+        best = (float(lb[m]), int(i[m]), int(j[m]), float(pc.time(s, u[m])))
+    bad = lb < limit
+    if bad.any():
+        ib, jb = i[bad], j[bad]
+        if vscale == 1.0:
+            vert = np.zeros(ib.size, dtype=bool)
+        else:  # the sphere's bound of the same pair-pieces (unsquashed)
+            vert = _refine_pairs(*true, hh, acc, ib, jb, limit)[0] >= limit
+        rows.append((ib, jb, np.full(ib.size, s), lb[bad], pc.time(s, u[bad]), vert))
+    return best
 
 
 def _refine_pairs(pa, pb, va, vb, h, acc, i, j, limit):
@@ -417,12 +498,13 @@ def _refine_pairs(pa, pb, va, vb, h, acc, i, j, limit):
 # --- clearance ----------------------------------------------------------------------------
 
 
-def _refine_clearance(pc: _Pieces, seg, drone, obs_idx, acc, obstacles: ObstacleArrays, limit):
-    """Lower bound of the clearance of (piece, drone) from obstacle ``obs_idx``, cut in parts."""
+def _refine_clearance(win: _Window, seg, drone, obs_idx, acc, obstacles: ObstacleArrays, limit):
+    """Lower bound of the clearance of (piece, drone) from obstacle ``obs_idx``, cut in parts
+    (``seg`` the pieces in the window ``win``)."""
     c = seg.size
-    pa, pb = pc.p[seg, drone], pc.p[seg + 1, drone]
-    va, vb = pc.v[seg, drone], pc.v[seg + 1, drone]
-    h = pc.h[seg]
+    pa, pb = win.p[seg, drone], win.p[seg + 1, drone]
+    va, vb = win.v[seg, drone], win.v[seg + 1, drone]
+    h = win.h[seg]
     item = np.arange(c)
     u0 = np.zeros(c)
     du = np.ones(c)
@@ -535,6 +617,7 @@ def check_show(
     limits: Limits | None = None,
     progress: Progress | None = None,
     common_motion: bool = True,
+    window: int | None = None,
 ) -> SafetyReport:
     """Check a timed show against the limits over the whole flown curve.
 
@@ -546,10 +629,16 @@ def check_show(
     limits : Limits, optional
         Default ``Limits()``.
     progress : callable, optional
-        ``progress(done, total)`` while the pairs are searched.
+        ``progress(done, 100)`` while the windows are checked (done from 0 to 100).
     common_motion : bool
         Search candidate pairs relative to each piece's median motion (default; see
         :func:`_separation`); False: by absolute motion (the reference, same verdict).
+    window : int, optional
+        Pieces checked together (default: about :data:`WINDOW_POINTS` samples x drones). The
+        check streams over windows of consecutive pieces: only one window's samples are read
+        at a time, every piece belongs to exactly one window, and what is carried from window
+        to window (the worst values so far, the violating rows) does not depend on the
+        window, so the report is the same for every ``window``.
 
     Returns
     -------
@@ -568,7 +657,12 @@ def check_show(
     pc = _Pieces(show)
     names = show.names
     n, segs = pc.n, pc.segs
-    acc_all = np.empty((segs, n))
+    prog = scaled_progress(progress, 0, 100)  # (pieces done, pieces) as (0..100, 100)
+    # the windows: consecutive pieces read together (memory: one window's samples, not the
+    # show's); inside a window the clearance is taken in chunks of about _CHUNK_POINTS
+    per_window = window if window is not None else max(1, WINDOW_POINTS // max(1, n))
+    if per_window < 1:
+        raise ValueError(f"window must be at least 1 piece, got {per_window}")
     per = max(1, _CHUNK_POINTS // max(1, n * max(1, obs.m)))
     # per-drone maxima: (name, limit, kind, unit)
     spec = {
@@ -582,70 +676,78 @@ def check_show(
     rows: dict[str, list[tuple[np.ndarray, ...]]] = {k: [] for k in spec}
     cl_rows = []
     cl_best = (math.inf, -1, -1, 0.0)
-    for s0 in range(0, segs, per):
-        if progress is not None:
-            progress(round(30 * s0 / segs), 100)
-        s1 = min(segs, s0 + per)
-        pa, pb, va, vb, h = pc.chunk(s0, s1)
-        sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
-        acc_all[s0:s1] = acc
-        mid_t = pc.t[s0:s1, None] + 0.5 * pc.h[s0:s1, None] + np.zeros((1, n))
-        for name, val in (
-            ("altitude", zmax),
-            ("ground", zmin),
-            ("speed_xy", sxy),
-            ("speed_z", sz),
-            ("acceleration", acc),
-        ):
-            limit, kind, _ = spec[name]
-            flat = int(np.argmax(val) if kind == "max" else np.argmin(val))
-            r, c = divmod(flat, n)
-            extreme = float(val[r, c])
-            if (kind == "max" and extreme > worst[name][0]) or (
-                kind == "min" and extreme < worst[name][0]
-            ):
-                worst[name] = (extreme, c, float(mid_t[r, c]))
-            bad = val > limit if kind == "max" else val < limit
-            if bad.any():
-                rr, cc = np.nonzero(bad)
-                rows[name].append((cc, rr + s0, val[rr, cc], mid_t[rr, cc]))
-        if obs.m:
-            length = curve.norm(pb - pa)[..., None]
-            e = (h * h / 8.0) * acc[..., None]
-            near = REPORT_FACTOR * lim.min_clearance + float(length.max() + e.max()) + 1.0
-            c_all = _sample_clearance(pc.p[s0 : s1 + 1], obs, near)
-            ca, cb = c_all[:-1], c_all[1:]
-            lb = np.minimum(0.5 * (ca + cb - length) - e, np.minimum(ca, cb))
-            u = np.where(ca <= cb, 0.0, 1.0)
-            undecided = (lb < lim.min_clearance) & (np.minimum(ca, cb) >= lim.min_clearance)
-            if undecided.any():
-                rr, cc, oo = np.nonzero(undecided)
-                lb_r, u_r = _refine_clearance(
-                    pc, rr + s0, cc, oo, acc[rr, cc], obs, lim.min_clearance
-                )
-                lb[rr, cc, oo] = lb_r
-                u[rr, cc, oo] = u_r
-            flat = int(np.argmin(lb))
-            r, c, o = np.unravel_index(flat, lb.shape)
-            if lb[r, c, o] < cl_best[0]:
-                cl_best = (float(lb[r, c, o]), int(c), int(fixed[o]),
-                           float(pc.time(r + s0, u[r, c, o])))  # fmt: skip
-            bad = lb < lim.min_clearance
-            if bad.any():
-                rr, cc, oo = np.nonzero(bad)
-                cl_rows.append(
-                    (cc, fixed[oo], rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo]))
-                )
-    if obs_all.motions:  # drone and moving solid at the same instant
-        mv_rows, mv_best = moving_clearance(
-            pc.t, pc.p, pc.v, acc_all, obs_all, lim.min_clearance, REPORT_FACTOR * lim.min_clearance
-        )
-        cl_rows += mv_rows
-        cl_best = min(cl_best, mv_best, key=lambda b: b[0])
     vs = lim.vertical_scale
-    pair_rows, pair_best = _separation(
-        pc, acc_all, lim.min_distance, scaled_progress(progress, 30, 100), common_motion, vs
-    )
+    pair_rows: list[tuple[np.ndarray, ...]] = []
+    pair_best = (math.inf, -1, -1, 0.0)
+    for w0 in range(0, segs, per_window):
+        w1 = min(segs, w0 + per_window)
+        win = pc.window(w0, w1)
+        acc_win = np.empty((w1 - w0, n))
+        for c0 in range(0, w1 - w0, per):
+            c1 = min(w1 - w0, c0 + per)
+            s0 = w0 + c0  # the first piece of the chunk in the show
+            pa, pb, va, vb, h = win.chunk(c0, c1)
+            sxy, sz, acc, zmax, zmin = curve.segment_bounds(pa, pb, va, vb, h)
+            acc_win[c0:c1] = acc
+            mid_t = pc.t[s0 : s0 + c1 - c0, None] + 0.5 * h[:, :, 0] + np.zeros((1, n))
+            for name, val in (
+                ("altitude", zmax),
+                ("ground", zmin),
+                ("speed_xy", sxy),
+                ("speed_z", sz),
+                ("acceleration", acc),
+            ):
+                limit, kind, _ = spec[name]
+                flat = int(np.argmax(val) if kind == "max" else np.argmin(val))
+                r, c = divmod(flat, n)
+                extreme = float(val[r, c])
+                if (kind == "max" and extreme > worst[name][0]) or (
+                    kind == "min" and extreme < worst[name][0]
+                ):
+                    worst[name] = (extreme, c, float(mid_t[r, c]))
+                bad = val > limit if kind == "max" else val < limit
+                if bad.any():
+                    rr, cc = np.nonzero(bad)
+                    rows[name].append((cc, rr + s0, val[rr, cc], mid_t[rr, cc]))
+            if obs.m:
+                length = curve.norm(pb - pa)[..., None]
+                e = (h * h / 8.0) * acc[..., None]
+                near = REPORT_FACTOR * lim.min_clearance + float(length.max() + e.max()) + 1.0
+                c_all = _sample_clearance(win.p[c0 : c1 + 1], obs, near)
+                ca, cb = c_all[:-1], c_all[1:]
+                lb = np.minimum(0.5 * (ca + cb - length) - e, np.minimum(ca, cb))
+                u = np.where(ca <= cb, 0.0, 1.0)
+                undecided = (lb < lim.min_clearance) & (np.minimum(ca, cb) >= lim.min_clearance)
+                if undecided.any():
+                    rr, cc, oo = np.nonzero(undecided)
+                    lb_r, u_r = _refine_clearance(
+                        win, rr + c0, cc, oo, acc[rr, cc], obs, lim.min_clearance
+                    )
+                    lb[rr, cc, oo] = lb_r
+                    u[rr, cc, oo] = u_r
+                flat = int(np.argmin(lb))
+                r, c, o = (int(x) for x in np.unravel_index(flat, lb.shape))
+                if lb[r, c, o] < cl_best[0]:
+                    cl_best = (float(lb[r, c, o]), int(c), int(fixed[o]),
+                               float(pc.time(r + s0, u[r, c, o])))  # fmt: skip
+                bad = lb < lim.min_clearance
+                if bad.any():
+                    rr, cc, oo = np.nonzero(bad)
+                    cl_rows.append(
+                        (cc, fixed[oo], rr + s0, lb[rr, cc, oo], pc.time(rr + s0, u[rr, cc, oo]))
+                    )
+        if obs_all.motions:  # drone and moving solid at the same instant
+            mv_rows, mv_best = moving_clearance(
+                pc.t[w0 : w1 + 1], win.p, win.v, acc_win, obs_all, lim.min_clearance,
+                REPORT_FACTOR * lim.min_clearance,
+            )  # fmt: skip
+            cl_rows += [(d, o, sg + w0, val, tm) for d, o, sg, val, tm in mv_rows]
+            cl_best = min(cl_best, mv_best, key=lambda b: b[0])
+        pair_best = _separation(
+            pc, win, acc_win, lim.min_distance, pair_best, pair_rows, common_motion, vs, prog
+        )
+        if prog is not None:
+            prog(w1, segs)
 
     checks: list[Check] = []
     violations: list[Violation] = []
