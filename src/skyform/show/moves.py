@@ -14,12 +14,14 @@ import time
 
 import numpy as np
 
-from skyform.show import straight
+from skyform.core import curve
+from skyform.show import layers, straight
 from skyform.show.assign import assign
 from skyform.show.bottleneck import bottleneck_assign
-from skyform.show.spares import spare_targets
+from skyform.show.spares import normal_targets, spare_targets
 
 RETRIES = 1  # schedules tried again with the drones that found no option first
+LAYERS_FIRST = 1.15  # normal layers within this share of the longest line (+ 1 s) are kept
 
 
 def planner_detour(spec):
@@ -35,12 +37,15 @@ def planner_detour(spec):
     return detour
 
 
-def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None):
+def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None, quick: bool = False):
     """The timed transition of every drone from ``pos`` to ``target`` (n, 3) [m] (its ``ok``
-    False when the schedule found no safe option for some drone)."""
+    False when the schedule found no safe option for some drone). ``quick``: one wave and no
+    second try (another transition is at hand)."""
     detour = planner_detour(show.spec)
     lim, obs = show.spec.limits, show.obstacles
-    trans = straight.waves(pos, target, lim, obs, detour, first)
+    trans = straight.waves(pos, target, lim, obs, detour, first, max_waves=1 if quick else 3)
+    if quick:
+        return trans
     tries = [trans.info]
     ahead = np.zeros(pos.shape[0], bool) if first is None else first.copy()
     for _ in range(RETRIES):  # the drones that found no option go first next time
@@ -55,6 +60,34 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None):
     if len(tries) > 1:
         trans.info["earlier_tries"] = tries[:-1]
     return trans
+
+
+def best_move(
+    show, pos: np.ndarray, target: np.ndarray, first=None, layer_target=None, normal=None
+):
+    """The shorter of two timed transitions: the three-phase layers along the normal
+    (:func:`skyform.show.layers.normal_layers`, to ``layer_target``, default ``target``) and the
+    schedule of straight lines, delays, detours and waves (:func:`timed_move`, to ``target``).
+    The layers go along ``normal`` (the formation's plane, if given) and z, else along the
+    normal of the starts and end points where they are planar, and z. The schedule is not
+    tried when the layers fly within ``LAYERS_FIRST`` x the longest straight line + 1 s.
+    Returns (transition, the end points it flies to)."""
+    lim, obs = show.spec.limits, show.obstacles
+    lt = target if layer_target is None else layer_target
+    lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
+    t_line = straight.rest_to_rest_time(
+        target - pos, lim.max_speed_xy, lim.max_speed_z, lim.max_acceleration
+    )
+    longest = float(t_line.max(initial=0.0))
+    if lay.ok and lay.duration <= LAYERS_FIRST * longest + 1.0:
+        return lay, lt
+    trans = timed_move(show, pos, target, first, quick=lay.ok)
+    trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
+    if lay.ok and (not trans.ok or lay.duration < trans.duration):
+        lay.info["schedule"] = {"duration_s": trans.duration if trans.ok else None,
+                                "failed": trans.info.get("failed")}  # fmt: skip
+        return lay, lt
+    return trans, target
 
 
 def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) -> dict:
@@ -75,6 +108,7 @@ def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) 
         cands.append(("bottleneck", xb))
     ainfo["bottleneck"] = binfo
     best = None
+    normal = layers.plane_normal(np.vstack([pos, points]), layers.PLANAR_TOL * lim.min_distance)
     for name, x in cands:
         t0 = time.perf_counter()
         active = x >= 0
@@ -83,14 +117,26 @@ def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) 
         target, first = spare_targets(
             spec.spares, pos, active, goals, show.standby, show.homes, lim.min_distance
         )
-        trans = timed_move(show, pos, target, first)
+        layer_target = None
+        if spec.spares == "stay":  # layers leave the plane: spares clear the points only
+            if normal is not None:
+                layer_target = normal_targets(pos, active, goals, normal, lim.min_distance,
+                                              lim.vertical_scale)  # fmt: skip
+            else:
+                layer_target, _ = spare_targets(
+                    spec.spares, pos, active, goals, show.standby, show.homes,
+                    lim.min_distance, corridors=False,
+                )  # fmt: skip
+        trans, target = best_move(show, pos, target, first, layer_target, normal)
         dur = trans.duration
         ainfo.setdefault("tried", []).append(
             {"assignment": name, "duration_s": round(dur, 3) if np.isfinite(dur) else None,
+             "method": trans.method if trans.ok else None,
              "seconds": round(time.perf_counter() - t0, 3)}
         )  # fmt: skip
         if best is None or dur < best[0]:
-            best = (dur, name, x, target, trans, int(first.sum()))
+            moved = int((curve.norm(target - pos) > 1e-9)[~active].sum())
+            best = (dur, name, x, target, trans, moved)
     assert best is not None  # the loop above ran at least once
     _, name, x, target, trans, moved = best
     ainfo["used"] = name

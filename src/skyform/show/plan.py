@@ -286,7 +286,8 @@ def plan_show(show: Show, progress=None):
     t_scene = time.perf_counter()
     bound = moves.own_points_bound(b.pos, show.standby, spec.limits)  # each its own home
     if spec.transition == "timed":
-        rec.update(b.move_timed(moves.timed_move(show, b.pos, show.standby), show.standby, bound))
+        trans, _ = moves.best_move(show, b.pos, show.standby)
+        rec.update(b.move_timed(trans, show.standby, bound))
     else:
         rec.update(b.move(show.standby, planned=spec.transition == "planned"))
         rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))

@@ -174,6 +174,7 @@ def spare_targets(
     standby: np.ndarray,
     homes: np.ndarray,
     min_distance: float,
+    corridors: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The end point (n, 3) [m] of every drone for a formation scene, and which drones are
     spares that must move (n,) bool (placed first by the schedule).
@@ -186,6 +187,9 @@ def spare_targets(
     goals : (n, 3) [m] their points (rows of spares ignored).
     standby, homes : (n, 3) [m].
     min_distance : [m]; spares keep ``min_distance + MARGIN``.
+    corridors : ``stay`` keeps the spares off the moving drones' straight corridors too (False:
+        off the formation's points only, for a transition whose drones leave the spares'
+        plane, :mod:`skyform.show.layers`).
     """
     target = np.where(active[:, None], goals, pos)
     spare = ~active
@@ -202,6 +206,9 @@ def spare_targets(
     sp = np.nonzero(spare)[0]
     if sp.size == 0:
         return target, np.zeros(pos.shape[0], bool)
+    if not corridors:  # the corridors as points: the formation's own
+        pos = np.array(pos, dtype=np.float64, copy=True)
+        pos[act] = goals[act]
     new = stay_targets(pos[sp], pos[act], goals[act], r)
     moved = curve.norm(new - pos[sp]) > 1e-9
     if moved.any():  # moved spares keep clear of the spares that stay
@@ -230,3 +237,30 @@ def spare_targets(
     first = np.zeros(pos.shape[0], bool)
     first[sp] = curve.norm(new - pos[sp]) > 1e-9
     return target, first
+
+
+def normal_targets(
+    pos: np.ndarray,
+    active: np.ndarray,
+    goals: np.ndarray,
+    normal: np.ndarray,
+    min_distance: float,
+    vertical_scale: float = 1.0,
+) -> np.ndarray:
+    """``stay`` for a planar formation flown by layers along its normal ``normal`` (3,): a
+    spare closer than ``min_distance + MARGIN`` to a lit point moves straight out of the
+    plane along the normal by ``(min_distance + 2 MARGIN) / vertical_scale`` (the next level,
+    at least as far in the squashed metric of the downwash ellipsoid); every other spare stays
+    exactly where it is. A spare so moved is at least that far from every point of the plane,
+    and two moved spares keep the distance they had. Returns the end points (n, 3) [m]."""
+    target = np.where(active[:, None], goals, pos)
+    sp = np.nonzero(~active)[0]
+    act = np.nonzero(active)[0]
+    if sp.size == 0 or act.size == 0:
+        return target
+    r = float(min_distance) + MARGIN
+    d, _ = KDTree(goals[act]).query(pos[sp], k=1)
+    out = sp[d < r]
+    step = (float(min_distance) + 2 * MARGIN) / float(vertical_scale)
+    target[out] = pos[out] + step * np.asarray(normal, dtype=np.float64)
+    return target

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.geometry.obstacles import ObstacleArrays
 
@@ -664,6 +665,55 @@ def layered_ways(a, b, obstacles: ObstacleArrays, min_distance: float, ceiling: 
     return way
 
 
+NO_LEVEL = -(1 << 40)  # a drone the greedy levels found no level for
+
+
+@njit
+def greedy_levels(order, pref, level, nb_ptr, nb_idx, below_ptr, below_idx, above_ptr,
+                  above_idx, jlo, jhi, gmin, gmax, gap):  # fmt: skip
+    """Lattice levels for the drones ``order`` (in that order), into ``level`` (entries already
+    set are fixed): each takes the free level nearest its preferred one ``pref`` (upward first)
+    less than ``gap`` from no level a neighbour (``nb``, CSR) already holds, at least ``gap``
+    above every drone of ``below`` and beneath every drone of ``above`` already placed, within
+    [jlo, jhi] (and the global [gmin, gmax]). A drone with no such level gets
+    :data:`NO_LEVEL`. Greedy colouring, one pass."""
+    stamp = np.zeros(gmax - gmin + 1, np.int64)
+    for t in range(order.shape[0]):
+        i = order[t]
+        lo = max(jlo[i], gmin)
+        hi = min(jhi[i], gmax)
+        for e in range(below_ptr[i], below_ptr[i + 1]):
+            k = below_idx[e]
+            if level[k] != NO_LEVEL:
+                lo = max(lo, level[k] + gap)
+        for e in range(above_ptr[i], above_ptr[i + 1]):
+            k = above_idx[e]
+            if level[k] != NO_LEVEL:
+                hi = min(hi, level[k] - gap)
+        for e in range(nb_ptr[i], nb_ptr[i + 1]):
+            k = nb_idx[e]
+            if level[k] != NO_LEVEL:
+                for q in range(max(gmin, level[k] - gap + 1), min(gmax, level[k] + gap - 1) + 1):
+                    stamp[q - gmin] = t + 1
+        found = NO_LEVEL
+        if lo <= hi:
+            p = min(max(pref[i], lo), hi)
+            for step in range(2 * (hi - lo) + 2):
+                if step == 0:
+                    j = p
+                elif step % 2 == 1:
+                    j = p + (step + 1) // 2
+                else:
+                    j = p - step // 2
+                if j < lo or j > hi:
+                    continue
+                if stamp[j - gmin] != t + 1:
+                    found = j
+                    break
+        level[i] = found
+    return level
+
+
 @njit
 def _douglas_peucker(p, tol):
     n = p.shape[0]
@@ -824,10 +874,11 @@ def _profile(way: np.ndarray, vxy: float, vz: float, acc: float, tau: float):
 class _Plan:
     """The schedule's state: every drone's path, profile, delay and kind."""
 
-    def __init__(self, a, b, tau, vxy, vz, acc):
+    def __init__(self, a, b, tau, vxy, vz, acc, s: float = 1.0):
         self.n = a.shape[0]
         self.a, self.b = a, b
         self.tau, self.vxy, self.vz, self.acc = tau, vxy, vz, acc
+        self.s = s  # the downwash ellipsoid's vertical scale: pairs are checked squashed
         way = np.stack([a, b], axis=1)
         na, nc = _profile(way, vxy, vz, acc, tau)
         self.m = Motions(way, na, nc, np.zeros(self.n, np.int64), tau)
@@ -868,7 +919,14 @@ class _Plan:
             self.m.na[idx, leg], self.m.nc[idx, leg] = na, nc
 
     def ends(self, idx):
-        return self.m.way[idx, 0], self.m.way[idx, -1]
+        """Start and end points of drones ``idx`` as the pair checks see them (squashed by the
+        ellipsoid's vertical scale, :mod:`skyform.core.downwash`)."""
+        return squash(self.m.way[idx, 0], self.s), squash(self.m.way[idx, -1], self.s)
+
+    def checked(self, idx, zero_start: bool = False):
+        """:meth:`sampled` as the pair checks see it: squashed (the ellipsoid made a sphere;
+        a linear map, so every chord and deviation bound holds)."""
+        return squash(self.sampled(idx, zero_start=zero_start), self.s)
 
     def sampled(self, idx, zero_start: bool = False, horizon: int | None = None):
         """Samples (h, len(idx), 3) of drones ``idx`` to the last one's rest (or ``horizon``)."""
@@ -1010,7 +1068,7 @@ def schedule(
     if tau is None:  # a multiple of 2 ms: sample times are whole milliseconds
         tau = float(np.clip(round(longest / 40.0 / 0.002) * 0.002, 0.02, 0.2))
     dt = 0.5 * tau
-    plan = _Plan(a, b, tau, vxy, vz, acc)
+    plan = _Plan(a, b, tau, vxy, vz, acc, float(limits.vertical_scale))
     info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}
     blocked = np.zeros(n, dtype=bool)
     if obstacles.m and moving.any():
@@ -1075,7 +1133,7 @@ def schedule(
     # round 0: synchronised straight lines, the detours at once
     pending = np.zeros(n, dtype=bool)
     idx0 = np.arange(n)
-    pos = plan.sampled(idx0)
+    pos = plan.checked(idx0)
     pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(idx0))
     lose = _losers(pairs, rank)
     pending[lose] = True
@@ -1104,8 +1162,8 @@ def schedule(
         P = P[~held[P]]  # the highest ranked pending drone is never held
         F = np.nonzero(~pending)[0]
         m = int(np.clip(20000 // max(1, P.size), 4, WINDOW))
-        base = plan.sampled(P, zero_start=True)
-        placed = plan.sampled(F) if F.size else np.empty((3, 0, 3))
+        base = plan.checked(P, zero_start=True)
+        placed = plan.checked(F) if F.size else np.empty((3, 0, 3))
         bad = candidate_conflicts(
             base, w0[P], m, placed, lo, hi, dt, plan.ends(P), plan.ends(F) if F.size else None
         )
@@ -1135,7 +1193,7 @@ def schedule(
                 # the placed drones that come too close to them at rest go back to pending
                 F = np.nonzero(~pending & ~stay_late)[0]
                 if F.size:
-                    pairs, _ = conflicts(plan.sampled(out), plan.sampled(F), lo, hi, dt,
+                    pairs, _ = conflicts(plan.checked(out), plan.checked(F), lo, hi, dt,
                                          plan.ends(out), plan.ends(F))  # fmt: skip
                     back = F[np.unique(pairs[:, 1])] if pairs.shape[0] else F[:0]
                     pending[back] = True
@@ -1255,7 +1313,7 @@ def _within(plan: _Plan, Q: np.ndarray, lo, hi, dt, rank) -> np.ndarray:
     """The drones of Q that lose a conflict with a drone of Q (at their chosen delays)."""
     if Q.size < 2:
         return np.empty(0, np.intp)
-    pos = plan.sampled(Q)
+    pos = plan.checked(Q)
     pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(Q))
     return _losers(Q[pairs], rank) if pairs.shape[0] else np.empty(0, np.intp)
 
@@ -1316,9 +1374,9 @@ def _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt
     a drone is FAILED."""
     plan.m.start[ex] = 0
     F = np.nonzero(~pending)[0]
-    pos = plan.sampled(ex)
+    pos = plan.checked(ex)
     if F.size:
-        placed = plan.sampled(F)
+        placed = plan.checked(F)
         pairs, _ = conflicts(pos, placed, lo, hi, dt, plan.ends(ex), plan.ends(F))
         pairs = pairs[np.argsort(pairs[:, 0], kind="stable")]
         cut = np.searchsorted(pairs[:, 0], np.arange(ex.size + 1))

@@ -1,0 +1,337 @@
+"""Layers along a normal: a transition in three synchronised phases (docs/method.md,
+"Transitions at scale", "Layers along the normal").
+
+For a unit direction ``n`` (the normal of a planar formation, or z) every moving drone i takes
+a level ``l_i = c0 + j_i h`` on a lattice ``h = min_distance + 2 MARGIN`` apart along n:
+
+1. every moving drone flies along n from its start a_i to ``P(a_i) + l_i n`` (P: the part
+   across n), all with one common progress;
+2. every moving drone flies across n, at its level, to ``P(b_i) + l_i n``, one common progress;
+3. every moving drone flies along n to its point b_i, one common progress.
+
+Drones that do not move rest throughout. The levels (:func:`skyform.show.straight.
+greedy_levels`, a greedy colouring) keep, for two drones of one level, their phase-2 lines
+(synchronised, across n) ``min_distance + MARGIN`` apart, keep a level off a drone at rest whose
+position a phase-2 line passes, and keep the order along n of two drones closer than that across
+n at the start (phase 1) or at the end (phase 3). Every pair then keeps its distance in each
+phase (the proof is in method.md); the exact pair check of the sampled motions
+(:func:`skyform.show.straight.conflicts`) stays the final word, with the solids' clearance and
+the altitude limits, since starts and points are planar only up to rounding in general.
+
+The separation is the downwash ellipsoid's (``limits.min_vertical_distance``): the levels are
+built for the squashed positions (:mod:`skyform.core.downwash`), where it is a sphere, and the
+waypoints mapped back (a linear map: the phases stay straight, synchronised legs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+from scipy.spatial import KDTree
+
+from skyform.core.downwash import squash
+from skyform.geometry.obstacles import ObstacleArrays
+from skyform.show import straight as st
+from skyform.show.transitions import closest_approach
+
+PLANAR_TOL = 0.25  # [m] (times min_distance) largest distance from the plane for the normal
+MAX_LEVELS = 400  # levels on either side at most
+AXES = ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+GAPS = (1, 2, 3)  # lattices h, h / 2, h / 3 apart (pairs that must differ: g steps apart)
+# levels a drone may be moved off its own, tried in turn (the last: any)
+REACH = (1, 2, 3, 4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 2 * MAX_LEVELS + 1)
+VARIANTS = (("three phases", [0, 1, 2, 3]), ("out and across as one leg", [0, 2, 3]),
+            ("across and in as one leg", [0, 1, 3]))  # fmt: skip
+
+
+def plane_normal(points: np.ndarray, tol: float) -> np.ndarray | None:
+    """The unit normal (3,) of the plane through ``points`` (k, 3) [m] (the least singular
+    direction, its z made >= 0, else its x), or None when some point is farther than ``tol``
+    [m] from that plane (or the points are collinear or fewer than 3)."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.shape[0] < 3:
+        return None
+    c = p - p.mean(axis=0)
+    _, sv, vt = np.linalg.svd(c, full_matrices=False)
+    if sv.size < 3 or sv[1] <= 1e-9 * max(1.0, sv[0]):
+        return None
+    n = vt[2]
+    if float(np.abs(c @ n).max()) > tol:
+        return None
+    flip = n[2] < -1e-12 or (abs(n[2]) <= 1e-12 and n[0] < 0)
+    return -n if flip else n
+
+
+def candidate_normals(A: np.ndarray, B: np.ndarray, min_distance: float, first=None):
+    """Directions to try the layers along: ``first`` (given), the normal of the starts and
+    points together, of the starts, of the points (where they are planar), then z, x and y;
+    each once."""
+    out: list[np.ndarray] = [np.asarray(v, dtype=np.float64) for v in (first or [])]
+    tol = PLANAR_TOL * min_distance
+    for pts in (np.vstack([A, B]), A, B):
+        pn = plane_normal(pts, tol)
+        if pn is not None:
+            out.append(pn)
+    out += [np.array(v, dtype=np.float64) for v in AXES]
+    uniq: list[np.ndarray] = []
+    for v in out:
+        if all(abs(float(v @ u)) < 1 - 1e-6 for u in uniq):
+            uniq.append(v / np.linalg.norm(v))
+    return uniq
+
+
+def _csr(n: int, rows: np.ndarray, cols: np.ndarray):
+    order = np.argsort(rows, kind="stable")
+    ptr = np.searchsorted(rows[order], np.arange(n + 1)).astype(np.int64)
+    return ptr, cols[order].astype(np.int64)
+
+
+def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi: float,
+                 zrange: tuple[float, float] | None = None):  # fmt: skip
+    """Levels along ``normal`` for the three-phase transition A -> B (squashed positions).
+
+    The lattice is ``h / g`` apart for g in :data:`GAPS`; two drones whose phase-2 lines come
+    within ``hi`` (or that keep their order, phases 1 and 3) are then at least g steps (h)
+    apart. Returns (levels (n,) [m] along the normal, NaN for a drone at rest; or None when no
+    lattice gives every drone a level) and the lattice's step [m]; of the lattices the one
+    whose phases along n are shortest (the largest move off the own level, out and back in).
+    """
+    n = A.shape[0]
+    nrm = np.asarray(normal, dtype=np.float64)
+    u, w = A @ nrm, B @ nrm
+    PA, PB = A - u[:, None] * nrm, B - w[:, None] * nrm
+    moving = np.sqrt(((B - A) ** 2).sum(axis=1)) > 1e-9
+    mov = np.nonzero(moving)[0]
+    rest = np.nonzero(~moving)[0]
+    c0 = float(np.median(u[mov]))
+    # phase 2: lines across n, synchronised; pairs that come within hi
+    pairs, _, _ = closest_approach(PA, PB, hi)
+    i, k = (pairs[:, 0], pairs[:, 1]) if pairs.size else (np.empty(0, np.intp),) * 2
+    # a drone at rest forbids the lattice levels within hi of its own position along n to a
+    # moving drone whose line passes it: two pseudo-drones n + r, n + R + r hold levels whose
+    # stamps cover those
+    N = n + 2 * rest.size
+    rpos = np.full(n, -1, np.int64)
+    rpos[rest] = np.arange(rest.size)
+    mm = moving[i] & moving[k]
+    mr = moving[i] & ~moving[k]
+    rm = ~moving[i] & moving[k]
+    src = [i[mm], k[mm]]
+    dst = [k[mm], i[mm]]
+    for mv, rs in ((i[mr], k[mr]), (k[rm], i[rm])):
+        for slot in (0, rest.size):
+            src.append(mv)
+            dst.append(n + slot + rpos[rs])
+    # phases 1 and 3: pairs closer than hi across n at the start (or the end) keep their order
+    # along n (a drone at rest bounds the levels of a moving one instead)
+    below_r, below_c = [], []
+    rest_lo: list[tuple[np.ndarray, np.ndarray]] = []  # (moving drone, bound along n)
+    rest_hi: list[tuple[np.ndarray, np.ndarray]] = []
+    for P, x in ((PA, u), (PB, w)):
+        sp = KDTree(P).query_pairs(hi, output_type="ndarray").reshape(-1, 2)
+        if sp.shape[0] == 0:
+            continue
+        p, q = sp[:, 0], sp[:, 1]
+        both = moving[p] & moving[q]
+        same = both & (np.abs(x[p] - x[q]) <= 1e-9)
+        src += [p[same], q[same]]  # level with each other: distinct levels
+        dst += [q[same], p[same]]
+        order = both & ~same
+        below_r.append(np.where(x[p] < x[q], q, p)[order])  # its level is above ...
+        below_c.append(np.where(x[p] < x[q], p, q)[order])  # ... this one's
+        for mv, rs in ((p, q), (q, p)):
+            sel = moving[mv] & ~moving[rs]
+            mv_, rs_ = mv[sel], rs[sel]
+            up = x[mv_] >= u[rs_]  # the moving drone stays on its side of the drone at rest
+            rest_lo.append((mv_[up], u[rs_[up]] + hi))
+            rest_hi.append((mv_[~up], u[rs_[~up]] - hi))
+    src_a = np.concatenate(src).astype(np.int64) if src else np.empty(0, np.int64)
+    dst_a = np.concatenate(dst).astype(np.int64) if dst else np.empty(0, np.int64)
+    nb_ptr, nb_idx = _csr(N, src_a, dst_a)
+    br = np.concatenate(below_r).astype(np.int64) if below_r else np.empty(0, np.int64)
+    bc = np.concatenate(below_c).astype(np.int64) if below_c else np.empty(0, np.int64)
+    below_ptr, below_idx = _csr(N, br, bc)
+    above_ptr, above_idx = _csr(N, bc, br)
+    degree = np.diff(nb_ptr)[:n]
+    pad = np.zeros(N - n, np.int64)
+    best = None
+    for gap in GAPS:
+        hs = h / gap
+        lev = (u - c0) / hs
+        pref = np.rint(lev).astype(np.int64)
+        if zrange is not None:  # n is z: the levels keep within the altitude range
+            gmin = max(-MAX_LEVELS * gap, math.ceil((zrange[0] - c0) / hs))
+            gmax = min(MAX_LEVELS * gap, math.floor((zrange[1] - c0) / hs))
+        else:
+            gmin, gmax = -MAX_LEVELS * gap, MAX_LEVELS * gap
+        if gmin > gmax:
+            continue
+        jlo = np.full(n, gmin, np.int64)
+        jhi = np.full(n, gmax, np.int64)
+        for mv_, bound in rest_lo:
+            np.maximum.at(jlo, mv_, np.ceil((bound - c0) / hs).astype(np.int64))
+        for mv_, bound in rest_hi:
+            np.minimum.at(jhi, mv_, np.floor((bound - c0) / hs).astype(np.int64))
+        level = np.full(N, st.NO_LEVEL, np.int64)
+        xr, r = (u[rest] - c0) / hs, hi / hs
+        f_lo = np.floor(xr - r).astype(np.int64) + 1  # the levels within hi: f_lo .. f_hi
+        f_hi = np.ceil(xr + r).astype(np.int64) - 1
+        q1 = np.minimum(f_lo + gap - 1, f_hi)
+        q2 = np.maximum(f_hi - gap + 1, f_lo)
+        level[n : n + rest.size] = q1
+        level[n + rest.size :] = np.where(q2 != q1, q2, st.NO_LEVEL)
+        # three orders of the greedy pass (the lowest first, the highest first, the most
+        # conflicted first); kept: the one whose phases along n are shortest
+        orders = [mov[np.lexsort((-degree[mov], lev[mov]))],
+                  mov[np.lexsort((-degree[mov], -lev[mov]))],
+                  mov[np.lexsort((lev[mov], -degree[mov]))]]  # fmt: skip
+        pref_x = np.concatenate([pref, pad])
+        found = None
+        for reach in REACH:  # the fewest steps a drone is moved off its own level
+            lo_r = np.concatenate([np.maximum(jlo, pref - reach * gap), pad])
+            hi_r = np.concatenate([np.minimum(jhi, pref + reach * gap), pad])
+            for order in orders:
+                got = st.greedy_levels(order.astype(np.int64), pref_x, level.copy(), nb_ptr,
+                                       nb_idx, below_ptr, below_idx, above_ptr, above_idx, lo_r,
+                                       hi_r, int(gmin), int(gmax), int(gap))[:n]  # fmt: skip
+                if (got[mov] == st.NO_LEVEL).any():
+                    continue
+                ell = c0 + got[mov] * hs
+                cost = float(np.abs(ell - u[mov]).max() + np.abs(ell - w[mov]).max())
+                if found is None or cost < found[0]:
+                    found = (cost, got)
+            if found is not None:
+                break
+        if found is not None and (best is None or found[0] < best[0] - 1e-9):
+            best = (found[0], found[1], hs)
+    if best is None:
+        return None, h
+    out = np.full(n, np.nan)
+    out[mov] = c0 + best[1][mov] * best[2]
+    return out, best[2]
+
+
+def layer_ways(A: np.ndarray, B: np.ndarray, normal: np.ndarray, levels: np.ndarray):
+    """Waypoints (n, 4, 3) of the three phases (squashed): a, P(a) + l n, P(b) + l n, b; a
+    drone at rest (level NaN) stays at a."""
+    nrm = np.asarray(normal, dtype=np.float64)
+    u, w = A @ nrm, B @ nrm
+    rest = np.isnan(levels)
+    lv = np.where(rest, 0.0, levels)
+    m1 = A + (lv - u)[:, None] * nrm
+    m2 = B + (lv - w)[:, None] * nrm
+    m1[rest], m2[rest] = A[rest], A[rest]
+    return np.stack([A, m1, m2, B], axis=1)
+
+
+def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays,
+                  normals=None) -> st.Transition:  # fmt: skip
+    """The three-phase transition a -> b (n, 3) [m] with levels along the formation's normal
+    (when every start and point lies in one plane) and along z; the shortest that passes the
+    exact pair check, the solids' clearance and the altitude limits. Its ``ok`` is False
+    (``info["failed"]`` says why) when none does."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    n = a.shape[0]
+    lo = float(limits.min_distance)
+    hi = lo + st.MARGIN
+    h = lo + 2 * st.MARGIN
+    s = float(limits.vertical_scale)
+    need_cl = float(limits.min_clearance) + st.MARGIN
+    vxy, vz = st.FILL * limits.max_speed_xy, st.FILL * limits.max_speed_z
+    acc = st.FILL * limits.max_acceleration
+    ceiling = float(limits.max_altitude) - 0.5
+    floor = float(getattr(limits, "min_altitude", 0.0)) + 1.0
+    A, B = squash(a, s), squash(b, s)
+    info: dict = {"method": "normal layers", "tried": []}
+    moving = np.sqrt(((b - a) ** 2).sum(axis=1)) > 1e-9
+    if not moving.any():
+        info["failed"] = "no drone moves"
+        return st.Transition(None, 0.0, _empty(n), np.zeros(n, np.intp), info)
+    if normals is not None and s != 1.0:  # a plane's normal in the squashed space
+        normals = [np.array([v[0], v[1], v[2] / s]) / math.hypot(v[0], v[1], v[2] / s)
+                   for v in normals]  # fmt: skip
+    normals = candidate_normals(A, B, lo, normals)
+    best: st.Transition | None = None
+    for nrm in normals:
+        rec: dict = {"normal": [round(float(x), 6) for x in nrm]}
+        info["tried"].append(rec)
+        vertical = abs(abs(float(nrm[2])) - 1.0) < 1e-12
+        lo_z = max(floor, float(min(a[:, 2].min(), b[:, 2].min())) - 4 * h / s)
+        zr = (s * lo_z, s * ceiling) if vertical else None
+        levels, _ = levels_along(A, B, nrm, h, hi, zr)
+        if levels is None:
+            rec["failed"] = "some drone found no level"
+            continue
+        way4 = layer_ways(A, B, nrm, levels)
+        if s != 1.0:
+            way4 = way4.copy()
+            way4[..., 2] /= s
+        rec["levels"] = int(np.unique(levels[moving]).size)
+        # the three phases (the guarantee), and each pair of consecutive phases flown as one
+        # leg (shorter; kept only when the exact check passes)
+        variants = {name: _timed(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
+                    for name, cols in VARIANTS}  # fmt: skip
+        for name, tr in sorted(variants.items(), key=lambda kv: kv[1].duration):
+            if best is not None and tr.duration >= best.duration:
+                break
+            way = tr.motions.way
+            z = way[..., 2]
+            if z.max() > ceiling + 0.5 or z.min() < float(getattr(limits, "min_altitude", 0.0)):
+                rec[name] = "a level leaves the altitude limits"
+                continue
+            if obstacles.m and (st.polyline_clearance(way, obstacles) < need_cl).any():
+                rec[name] = "a level passes too close to a solid"
+                continue
+            assert tr.samples is not None
+            ends = (squash(a, s), squash(b, s))
+            pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends)
+            if pairs.shape[0]:
+                rec[name] = f"{pairs.shape[0]} pairs too close (closest {dist.min():.3f} m)"
+                continue
+            rec[name] = round(tr.duration, 3)
+            best = tr
+            tr.info.update(info)
+            tr.info.update(normal=rec["normal"], levels=rec["levels"], phases=name)
+            break
+    if best is None:
+        info["failed"] = "no level assignment passes: " + json.dumps(info["tried"])
+        return st.Transition(None, 0.0, _empty(n), np.zeros(n, np.intp), info)
+    return best
+
+
+def _empty(n: int) -> st.Motions:
+    return st.Motions(np.zeros((n, 2, 3)), np.zeros((n, 1), np.int64),
+                      np.zeros((n, 1), np.int64), np.zeros(n, np.int64), 1.0)  # fmt: skip
+
+
+def _timed(way: np.ndarray, moving: np.ndarray, vxy: float, vz: float,
+           acc: float) -> st.Transition:  # fmt: skip
+    """The three legs of every drone, each leg one trapezoid shape for all drones (one common
+    progress per phase; a zero leg rests for the phase), sampled."""
+    d = np.diff(way, axis=1)
+    length = np.sqrt((d * d).sum(axis=2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(length[..., None] > 0, d / np.where(length > 0, length, 1)[..., None], 0)
+    vcap = st.line_speed(unit, vxy, vz)
+    t_leg = st.rest_to_rest_time(d, vxy, vz, acc).max(axis=0)
+    tau = float(np.clip(round(float(t_leg.sum()) / 40.0 / 0.002) * 0.002, 0.02, 0.2))
+    n, legs = length.shape
+    na = np.zeros((n, legs), np.int64)
+    nc = np.zeros((n, legs), np.int64)
+    for leg in range(legs):  # three phases
+        na[:, leg], nc[:, leg] = st.common_blocks(length[:, leg], vcap[:, leg], acc, tau)
+    m = st.Motions(np.ascontiguousarray(way), na, nc, np.zeros(n, np.int64), tau)
+    kind = np.where(moving, st.LAYERED, st.SYNC).astype(np.intp)
+    m.kind = kind
+    samples = m.positions(np.arange(n), 0, 2 * int(m.end().max(initial=0)) + 1)
+    if samples.shape[0] < 3:
+        samples = np.concatenate([samples, np.repeat(samples[-1:], 3 - samples.shape[0], 0)])
+    phases = [round(float((2 * na[0, k] + nc[0, k]) * tau), 3) for k in range(legs)]
+    tr = st.Transition(samples, 0.5 * tau, m, kind, {"tau_s": tau, "phases_s": phases})
+    tr.info["drones_by_method"] = {
+        st.KINDS[k]: int(((kind == k) & moving).sum()) for k in range(len(st.KINDS))
+    }
+    return tr
