@@ -267,3 +267,114 @@ def test_compiled_positions_equal_the_numpy_profile_formulas():
     np.testing.assert_allclose(
         m3.positions(idx, 2, h, shift), m3.positions_reference(idx, 2, h, shift), atol=1e-9
     )
+
+
+def _wall(plane: str, cols: int = 6, rows: int = 5, spacing: float = 3.0) -> np.ndarray:
+    """A grid of cols x rows points 3 m apart in the plane xz (a vertical wall at y = 0) or xy
+    (a carpet at z = 30)."""
+    u, v = np.meshgrid(np.arange(cols) * spacing, np.arange(rows) * spacing, indexing="ij")
+    u, v = u.ravel(), v.ravel()
+    if plane == "xz":
+        return np.column_stack([u, np.zeros(u.size), 20.0 + v])
+    return np.column_stack([u, v, np.full(u.size, 30.0)])
+
+
+@pytest.mark.parametrize(("plane", "normal"), [("xz", [0, 1, 0]), ("xy", [0, 0, 1])])
+def test_layers_along_the_normal_pass_drones_at_rest_in_their_plane(plane, normal):
+    # a wall (or a carpet) of 30 drones 3 m apart: the four corners swap diagonally across the
+    # grid, every other drone rests; in the plane each corner's straight line passes within
+    # 2 m of drones at rest (0 m: it runs through them), so the corners must leave the plane
+    from skyform.show import layers
+    from skyform.show.transitions import closest_approach
+
+    a = _wall(plane)
+    corners = np.array([0, 4, 25, 29])
+    b = a.copy()
+    b[corners] = a[corners[::-1]]
+    pairs, dist, _ = closest_approach(a, b, LIM.min_distance)
+    assert pairs.shape[0] and dist.min() < 1e-9
+    tr = layers.normal_layers(a, b, LIM, NONE)
+    assert tr.ok and tr.method == "layered"
+    np.testing.assert_allclose(tr.info["normal"], normal, atol=1e-12)
+    m = tr.motions
+    # the corners leave the plane along its normal and come back; the others never move
+    off = (m.way[corners, 1] - a[corners]) @ np.asarray(normal, float)
+    assert (np.abs(off) >= LIM.min_distance + 2 * st.MARGIN - 1e-9).all()
+    rest = np.setdiff1d(np.arange(30), corners)
+    assert (m.blocks()[rest] == m.blocks()[0]).all()
+    np.testing.assert_allclose(m.way[rest], np.repeat(a[rest, None], 4, axis=1))
+    # continuous time, an independent evaluation: the profile formulas densely, every pair
+    times = np.linspace(0.0, tr.duration, 6001)
+    exact = st.sample_exact(m, np.arange(30), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    i, j = np.triu_indices(30, 1)
+    assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
+    # and the samples the show flies are that motion
+    k = np.arange(tr.samples.shape[0])
+    np.testing.assert_allclose(st.sample_exact(m, np.arange(30), k * tr.dt), tr.samples, atol=1e-9)
+
+
+def test_greedy_levels_keep_conflicting_drones_apart_and_stacked_drones_in_order():
+    # four drones: 0-1 and 1-2 conflict in phase 2 (no shared level), 3 is stacked above 0
+    # (its level above 0's by two steps with gap 2); all prefer level 0; hand-worked: 0 takes
+    # 0, 1 takes 2 (1 is within the gap of 0), 2 takes 0, 3 takes 2
+    nb_r = np.array([0, 1, 1, 2])
+    nb_c = np.array([1, 0, 2, 1])
+    order = np.argsort(nb_r, kind="stable")
+    nb_ptr = np.searchsorted(nb_r[order], np.arange(5)).astype(np.int64)
+    nb_idx = nb_c[order].astype(np.int64)
+    below_ptr = np.array([0, 0, 0, 0, 1], np.int64)  # drone 3 is above drone 0
+    below_idx = np.array([0], np.int64)
+    above_ptr = np.array([0, 1, 1, 1, 1], np.int64)
+    above_idx = np.array([3], np.int64)
+    level = np.full(4, st.NO_LEVEL, np.int64)
+    got = st.greedy_levels(np.arange(4, dtype=np.int64), np.zeros(4, np.int64), level, nb_ptr,
+                           nb_idx, below_ptr, below_idx, above_ptr, above_idx,
+                           np.full(4, -5, np.int64), np.full(4, 5, np.int64), -5, 5, 2)  # fmt: skip
+    np.testing.assert_array_equal(got, [0, 2, 0, 2])
+
+
+def test_a_spare_near_a_lit_point_steps_out_of_the_plane_by_one_level():
+    # a wall at y = 0: the spare 1 m from a lit point moves 2.1 m along y; the spare 4 m away
+    # stays; with the downwash ellipsoid's scale 2/3 the step is 2.1 / (2/3) = 3.15 m
+    from skyform.show.spares import normal_targets
+
+    pos = np.array([[0.0, 0, 20], [5, 0, 20], [1, 0, 20], [9, 0, 20]])
+    active = np.array([True, True, False, False])
+    goals = np.array([[0.0, 0, 21.5], [5, 0, 20], [0, 0, 0], [0, 0, 0]])
+    t = normal_targets(pos, active, goals, np.array([0.0, 1, 0]), 2.0)
+    np.testing.assert_allclose(t, [[0, 0, 21.5], [5, 0, 20], [1, 2.1, 20], [9, 0, 20]])
+    t = normal_targets(pos, active, goals, np.array([0.0, 1, 0]), 2.0, 2.0 / 3.0)
+    np.testing.assert_allclose(t[2], [1, 3.15, 20])
+
+
+def test_a_schedule_keeps_the_downwash_ellipsoid_when_it_is_taller_than_min_distance():
+    # a drone flies level 2.5 m below a drone at rest: as a sphere (2 m) the straight line is
+    # safe; with min_vertical_distance 3 m it is not (the ellipsoid's distance 2.5 x 2/3 =
+    # 1.67 m), and the schedule must keep the ellipsoid in continuous time
+    from skyform.core.downwash import ellipsoid_distance
+
+    a = np.array([[0.0, 0, 10], [5, 0, 12.5]])
+    b = np.array([[10.0, 0, 10], [5, 0, 12.5]])
+    sphere = st.schedule(a, b, LIM, NONE)
+    assert sphere.ok and sphere.method == "synchronised"
+    lim = Limits(min_vertical_distance=3.0)
+    s = lim.vertical_scale
+    times = np.linspace(0.0, sphere.duration, 4001)
+    ex = st.sample_exact(sphere.motions, np.arange(2), times)
+    assert ellipsoid_distance(ex[:, 0] - ex[:, 1], s).min() < lim.min_distance  # it can fail
+    tr = st.schedule(a, b, lim, NONE)
+    assert tr.ok and tr.method != "synchronised"
+    times = np.linspace(0.0, tr.duration, 8001)
+    ex = st.sample_exact(tr.motions, np.arange(2), times)
+    np.testing.assert_allclose(ex[-1], b, atol=1e-9)
+    assert ellipsoid_distance(ex[:, 0] - ex[:, 1], s).min() >= lim.min_distance
+    # the layers keep it too
+    from skyform.show import layers
+
+    lay = layers.normal_layers(a, b, lim, NONE)
+    assert lay.ok
+    times = np.linspace(0.0, lay.duration, 8001)
+    ex = st.sample_exact(lay.motions, np.arange(2), times)
+    np.testing.assert_allclose(ex[-1], b, atol=1e-9)
+    assert ellipsoid_distance(ex[:, 0] - ex[:, 1], s).min() >= lim.min_distance

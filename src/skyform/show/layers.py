@@ -48,8 +48,9 @@ VARIANTS = (("three phases", [0, 1, 2, 3]), ("out and across as one leg", [0, 2,
 
 def plane_normal(points: np.ndarray, tol: float) -> np.ndarray | None:
     """The unit normal (3,) of the plane through ``points`` (k, 3) [m] (the least singular
-    direction, its z made >= 0, else its x), or None when some point is farther than ``tol``
-    [m] from that plane (or the points are collinear or fewer than 3)."""
+    direction), or None when some point is farther than ``tol``
+    [m] from that plane (or the points are collinear or fewer than 3). Its sign: z > 0, else
+    y > 0, else x > 0."""
     p = np.asarray(points, dtype=np.float64)
     if p.shape[0] < 3:
         return None
@@ -60,8 +61,8 @@ def plane_normal(points: np.ndarray, tol: float) -> np.ndarray | None:
     n = vt[2]
     if float(np.abs(c @ n).max()) > tol:
         return None
-    flip = n[2] < -1e-12 or (abs(n[2]) <= 1e-12 and n[0] < 0)
-    return -n if flip else n
+    lead = next((c for c in (n[2], n[1], n[0]) if abs(c) > 1e-9), 1.0)
+    return -n if lead < 0 else n
 
 
 def candidate_normals(A: np.ndarray, B: np.ndarray, min_distance: float, first=None):
