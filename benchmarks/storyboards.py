@@ -5,9 +5,12 @@ JSON object per storyboard: drones, ``duration_s`` (as timed), ``bound_s`` (ever
 new formation must be reached by some drone: max over points of min over drones of the
 rest-to-rest time; the landing: each drone to its own standby point), ``ratio``, ``method``,
 planning seconds and whether ``check_show`` finds no violation in that transition (and for the
-whole show). ``--before`` also flies the default path (``transition: straight``,
-``spares: standby``) in the same run, where it is feasible; the main figures fly
-``transition: timed, spares: stay``.
+whole show), and ``straight_lines``: the same transition flown as Skybrush flies it
+(synchronised straight lines from skyform's assignment, each lasting the slowest drone's
+minimum, no obstacle avoidance) with its duration, ratio, smallest pair separation and solid
+clearance, which may be below the limits (reported, not refused). ``--before`` also flies the
+default path (``transition: straight``, ``spares: standby``) in the same run, where it is
+feasible; the main figures fly ``transition: timed, spares: stay``.
 
     PYTHONPATH=src python benchmarks/storyboards.py                 # every storyboard, after only
     PYTHONPATH=src python benchmarks/storyboards.py --before tower-400 text-1000
@@ -20,10 +23,13 @@ import json
 import math
 import time
 
+import numpy as np
 import yaml
 
 from skyform.safety.check import Limits, check_show
 from skyform.show import plan_show, show_from_data, time_show
+from skyform.show.straight import rest_to_rest_time
+from skyform.show.transitions import closest_approach, segment_clearance
 
 STORYBOARDS = {
     # a 2,000-drone show: a carpet over the field, a globe, a wall, a word with the rest dark
@@ -147,6 +153,27 @@ STORYBOARDS["scale-10k"] = scale_storyboard(10000)
 STORYBOARDS["scale-20k"] = scale_storyboard(20000)
 
 
+SEPARATION_REACH = 4.0  # [m] pairs farther than this apart all the way are not measured
+
+
+def straight_lines(a, b, limits, obstacles) -> dict:
+    """The same transition as Skybrush flies it: every drone on its straight line a_i -> b_i
+    (skyform's assignment and end points), all with one common progress lasting the slowest
+    drone's minimum (rest to rest at the limits), no obstacle avoidance; its duration, its
+    smallest pair separation (exact for synchronised lines; which may be below min_distance)
+    and smallest solid clearance (may be < 0)."""
+    lim = limits
+    t = rest_to_rest_time(b - a, lim.max_speed_xy, lim.max_speed_z, lim.max_acceleration)
+    _, dist, _ = closest_approach(a, b, SEPARATION_REACH)
+    cl, _ = segment_clearance(a, b, obstacles)
+    return {
+        "duration_s": round(float(t.max(initial=0.0)), 3),
+        "min_pair_distance_m": round(float(dist.min()), 3) if dist.size else None,
+        "pairs_below_min_distance": int((dist < limits.min_distance).sum()),
+        "min_clearance_m": round(float(cl.min()), 3) if np.isfinite(cl).any() else None,
+    }
+
+
 def _fly(data: dict) -> dict:
     t0 = time.perf_counter()
     show = show_from_data(data)
@@ -165,6 +192,12 @@ def _fly(data: dict) -> dict:
         f = figures[rec["name"]]
         a, b = spans.get(rec["name"], (0.0, timed.duration))
         bad = [v for v in report.violations if v.start <= b and v.end >= a]
+        f0, f1 = rec["legs"][0]
+        sky = straight_lines(
+            result.trajectory[f0], result.trajectory[f1], show.spec.limits, show.obstacles
+        )
+        if f["bound_s"]:
+            sky["ratio"] = round(sky["duration_s"] / f["bound_s"], 3)
         rows.append(
             {
                 "transition": rec["name"],
@@ -178,6 +211,7 @@ def _fly(data: dict) -> dict:
                 "planning_s": rec.get("planning_s"),
                 "spares_moved": rec.get("spares_moved"),
                 "check_passes": not bad,
+                "straight_lines": sky,
             }
         )
     return {
