@@ -90,7 +90,7 @@ def _csr(n: int, rows: np.ndarray, cols: np.ndarray):
 
 
 def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi: float,
-                 zrange: tuple[float, float] | None = None):  # fmt: skip
+                 zrange: tuple[float, float] | None = None, solid=None):  # fmt: skip
     """Levels along ``normal`` for the three-phase transition A -> B (squashed positions).
 
     The lattice is ``h / g`` apart for g in :data:`GAPS`; two drones whose phase-2 lines come
@@ -98,6 +98,10 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     apart. Returns (levels (n,) [m] along the normal, NaN for a drone at rest; or None when no
     lattice gives every drone a level) and the lattice's step [m]; of the lattices the one
     whose phases along n are shortest (the largest move off the own level, out and back in).
+    ``solid``: (blocked, reach): ``blocked(idx (q,), levels (L,) [m])`` -> (q, L) bool, the
+    levels at which a drone's three legs would pass too close to a solid (those levels are
+    forbidden to it; only the lattice h apart is tried, within ``reach`` [m] of the starts
+    and points along n).
     """
     n = A.shape[0]
     nrm = np.asarray(normal, dtype=np.float64)
@@ -150,15 +154,11 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
             rest_hi.append((mv_[~up], u[rs_[~up]] - hi))
     src_a = np.concatenate(src).astype(np.int64) if src else np.empty(0, np.int64)
     dst_a = np.concatenate(dst).astype(np.int64) if dst else np.empty(0, np.int64)
-    nb_ptr, nb_idx = _csr(N, src_a, dst_a)
     br = np.concatenate(below_r).astype(np.int64) if below_r else np.empty(0, np.int64)
     bc = np.concatenate(below_c).astype(np.int64) if below_c else np.empty(0, np.int64)
-    below_ptr, below_idx = _csr(N, br, bc)
-    above_ptr, above_idx = _csr(N, bc, br)
-    degree = np.diff(nb_ptr)[:n]
-    pad = np.zeros(N - n, np.int64)
+    degree = np.diff(_csr(N, src_a, dst_a)[0])
     best = None
-    for gap in GAPS:
+    for gap in GAPS if solid is None else GAPS[:1]:
         hs = h / gap
         lev = (u - c0) / hs
         pref = np.rint(lev).astype(np.int64)
@@ -167,22 +167,44 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
             gmax = min(MAX_LEVELS * gap, math.floor((zrange[1] - c0) / hs))
         else:
             gmin, gmax = -MAX_LEVELS * gap, MAX_LEVELS * gap
+        src_g, dst_g, fixed = [src_a], [dst_a], [np.empty(0, np.int64)]
+        if solid is not None:  # levels whose legs pass too close to a solid: pseudo-drones
+            span = (
+                float(np.concatenate([u[mov], w[mov]]).min()),
+                float(np.concatenate([u[mov], w[mov]]).max()),
+            )
+            gmin = max(gmin, math.floor((span[0] - solid[1] - c0) / hs))
+            gmax = min(gmax, math.ceil((span[1] + solid[1] - c0) / hs))
+            js = np.arange(gmin, gmax + 1, dtype=np.int64)
+            bad = solid[0](mov, c0 + js * hs) if js.size else np.zeros((mov.size, 0), bool)
+            di, dj = np.nonzero(bad)
+            pseudo = N + np.arange(di.size, dtype=np.int64)
+            src_g.append(mov[di].astype(np.int64))
+            dst_g.append(pseudo)
+            fixed.append(js[dj])
         if gmin > gmax:
             continue
+        fx = np.concatenate(fixed)
+        NG = N + fx.size
+        nb_ptr, nb_idx = _csr(NG, np.concatenate(src_g), np.concatenate(dst_g))
+        below_ptr, below_idx = _csr(NG, br, bc)
+        above_ptr, above_idx = _csr(NG, bc, br)
+        pad = np.zeros(NG - n, np.int64)
         jlo = np.full(n, gmin, np.int64)
         jhi = np.full(n, gmax, np.int64)
         for mv_, bound in rest_lo:
             np.maximum.at(jlo, mv_, np.ceil((bound - c0) / hs).astype(np.int64))
         for mv_, bound in rest_hi:
             np.minimum.at(jhi, mv_, np.floor((bound - c0) / hs).astype(np.int64))
-        level = np.full(N, st.NO_LEVEL, np.int64)
+        level = np.full(NG, st.NO_LEVEL, np.int64)
         xr, r = (u[rest] - c0) / hs, hi / hs
         f_lo = np.floor(xr - r).astype(np.int64) + 1  # the levels within hi: f_lo .. f_hi
         f_hi = np.ceil(xr + r).astype(np.int64) - 1
         q1 = np.minimum(f_lo + gap - 1, f_hi)
         q2 = np.maximum(f_hi - gap + 1, f_lo)
         level[n : n + rest.size] = q1
-        level[n + rest.size :] = np.where(q2 != q1, q2, st.NO_LEVEL)
+        level[n + rest.size : N] = np.where(q2 != q1, q2, st.NO_LEVEL)
+        level[N:] = fx
         # three orders of the greedy pass (the lowest first, the highest first, the most
         # conflicted first); kept: the one whose phases along n are shortest
         orders = [mov[np.lexsort((-degree[mov], lev[mov]))],
@@ -262,7 +284,11 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         vertical = abs(abs(float(nrm[2])) - 1.0) < 1e-12
         lo_z = max(floor, float(min(a[:, 2].min(), b[:, 2].min())) - 4 * h / s)
         zr = (s * lo_z, s * ceiling) if vertical else None
-        levels, _ = levels_along(A, B, nrm, h, hi, zr)
+        solid = None
+        if obstacles.m:
+            solid = (_blocked_levels(A, B, nrm, s, obstacles, need_cl),
+                     2.0 * float(obstacles.r.max()) + 5.0)  # fmt: skip
+        levels, _ = levels_along(A, B, nrm, h, hi, zr, solid)
         if levels is None:
             rec["failed"] = "some drone found no level"
             continue
@@ -301,6 +327,32 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         info["failed"] = "no level assignment passes: " + json.dumps(info["tried"])
         return st.Transition(None, 0.0, _empty(n), np.zeros(n, np.intp), info)
     return best
+
+
+def _blocked_levels(A, B, nrm, s: float, obstacles: ObstacleArrays, need: float):
+    """``blocked(idx, levels)`` for :func:`levels_along`: (q, L) bool, the levels [m] along
+    ``nrm`` at which drone idx's three legs (squashed A, B; unsquashed by ``s`` for the
+    solids) come closer than ``need`` [m] to a solid."""
+    u, w = A @ nrm, B @ nrm
+
+    def blocked(idx: np.ndarray, lv: np.ndarray) -> np.ndarray:
+        out = np.zeros((idx.size, lv.size), bool)
+        per = max(1, 200_000 // max(1, lv.size))
+        for c in range(0, idx.size, per):  # chunks of drones
+            ii = idx[c : c + per]
+            m1 = A[ii, None] + (lv[None, :] - u[ii, None])[..., None] * nrm
+            m2 = B[ii, None] + (lv[None, :] - w[ii, None])[..., None] * nrm
+            a = np.broadcast_to(A[ii, None], m1.shape)
+            b = np.broadcast_to(B[ii, None], m1.shape)
+            way = np.stack([a, m1, m2, b], axis=2).reshape(-1, 4, 3)
+            if s != 1.0:
+                way = way.copy()
+                way[..., 2] /= s
+            cl = st.polyline_clearance(way, obstacles).reshape(ii.size, lv.size)
+            out[c : c + ii.size] = cl < need
+        return out
+
+    return blocked
 
 
 def _empty(n: int) -> st.Motions:

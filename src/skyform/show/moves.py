@@ -19,6 +19,7 @@ from skyform.show import layers, straight
 from skyform.show.assign import assign
 from skyform.show.bottleneck import bottleneck_assign
 from skyform.show.spares import normal_targets, spare_targets
+from skyform.show.transitions import straight_verdict
 
 RETRIES = 1  # schedules tried again with the drones that found no option first
 LAYERS_FIRST = 1.15  # normal layers within this share of the longest line (+ 1 s) are kept
@@ -68,11 +69,16 @@ def best_move(
     """The shorter of two timed transitions: the three-phase layers along the normal
     (:func:`skyform.show.layers.normal_layers`, to ``layer_target``, default ``target``) and the
     schedule of straight lines, delays, detours and waves (:func:`timed_move`, to ``target``).
-    The layers go along ``normal`` (the formation's plane, if given) and z, else along the
+    Where the synchronised straight lines are safe they are flown (the schedule finds them
+    first). The layers go along ``normal`` (the formation's plane, if given) and z, else along the
     normal of the starts and end points where they are planar, and z. The schedule is not
     tried when the layers fly within ``LAYERS_FIRST`` x the longest straight line + 1 s.
     Returns (transition, the end points it flies to)."""
     lim, obs = show.spec.limits, show.obstacles
+    safe = straight_verdict(pos, target, obs, lim.min_distance, lim.min_clearance,
+                            lim.vertical_scale)["safe"]  # fmt: skip
+    if safe:  # synchronised straight lines: nothing is shorter
+        return timed_move(show, pos, target, first), target
     lt = target if layer_target is None else layer_target
     lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     t_line = straight.rest_to_rest_time(
