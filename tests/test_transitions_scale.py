@@ -378,3 +378,28 @@ def test_a_schedule_keeps_the_downwash_ellipsoid_when_it_is_taller_than_min_dist
     ex = st.sample_exact(lay.motions, np.arange(2), times)
     np.testing.assert_allclose(ex[-1], b, atol=1e-9)
     assert ellipsoid_distance(ex[:, 0] - ex[:, 1], s).min() >= lim.min_distance
+
+
+def test_layers_avoid_a_level_that_a_solid_blocks():
+    # the wall's corners swap as above; a post stands where level +1 (y = 2.1 m) would cross
+    # the wall's middle: that level is forbidden to the drones whose lines pass it, and the
+    # flight keeps min_clearance from the post and min_distance between every pair, densely
+    from skyform.geometry.obstacles import Cylinder, clearance
+    from skyform.show import layers
+
+    a = _wall("xz")
+    corners = np.array([0, 4, 25, 29])
+    b = a.copy()
+    b[corners] = a[corners[::-1]]
+    post = ObstacleArrays.of([Cylinder(7.5, 2.1, 0.3, 60.0)])
+    free = layers.normal_layers(a, b, LIM, NONE, [np.array([0.0, 1, 0])])
+    assert free.ok and np.isclose(free.motions.way[corners, 1, 1], 2.1).any()  # it can fail
+    tr = layers.normal_layers(a, b, LIM, post, [np.array([0.0, 1, 0])])
+    assert tr.ok and tr.method == "layered"
+    assert not np.isclose(tr.motions.way[corners, 1, 1], 2.1).any()
+    times = np.linspace(0.0, tr.duration, 6001)
+    exact = st.sample_exact(tr.motions, np.arange(30), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    assert clearance(exact.reshape(-1, 3), post).min() >= LIM.min_clearance
+    i, j = np.triu_indices(30, 1)
+    assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
