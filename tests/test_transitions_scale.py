@@ -403,3 +403,31 @@ def test_layers_avoid_a_level_that_a_solid_blocks():
     assert clearance(exact.reshape(-1, 3), post).min() >= LIM.min_clearance
     i, j = np.triu_indices(30, 1)
     assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
+
+
+def test_a_landing_in_layers_descends_in_phase_two_and_keeps_every_pair_apart(monkeypatch):
+    # three columns of five drones, 3 m apart one above the other, land on a 5 x 3 carpet of
+    # standby points 3 m apart, each column spread across the carpet's rows (straight lines
+    # cross); no drone rests, so phase 2 may descend by a common shift: the relative motions
+    # are the level flight's
+    from skyform.show import layers
+
+    a = np.array([[x, 0.0, 20 + 3 * k] for x in (0.0, 3, 6) for k in range(5)])
+    b = np.array([[3.0 * k, 3.0 * (x / 3) - 3, 5] for x in (0.0, 3, 6) for k in range(5)])
+    b = b[np.r_[4, 3, 2, 1, 0, 9, 8, 7, 6, 5, 14, 13, 12, 11, 10]]
+    monkeypatch.setattr(layers, "VARIANTS", layers.VARIANTS[:1])  # the three phases only
+    monkeypatch.setattr(layers, "SHIFTS", (0.0,))
+    level = layers.normal_layers(a, b, LIM, NONE, [np.array([0.0, 0, 1])])
+    assert level.ok
+    monkeypatch.setattr(layers, "SHIFTS", (0.0, 1.0))
+    tr = layers.normal_layers(a, b, LIM, NONE, [np.array([0.0, 0, 1])])
+    assert tr.ok and "shifted" in tr.info["phases"] and tr.duration < level.duration
+    assert tr.ok and tr.method == "layered"
+    times = np.linspace(0.0, tr.duration, 6001)
+    exact = st.sample_exact(tr.motions, np.arange(15), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    i, j = np.triu_indices(15, 1)
+    assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
+    # phase 2 descends by one common amount for every drone
+    drop = tr.motions.way[:, 2, 2] - tr.motions.way[:, 1, 2]
+    assert drop.max() - drop.min() < 1e-9 and drop.max() < 0

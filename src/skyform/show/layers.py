@@ -40,6 +40,7 @@ PLANAR_TOL = 0.25  # [m] (times min_distance) largest distance from the plane fo
 MAX_LEVELS = 400  # levels on either side at most
 AXES = ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 GAPS = (1, 2, 3)  # lattices h, h / 2, h / 3 apart (pairs that must differ: g steps apart)
+SHIFTS = (0.0, 0.25, 0.5, 0.75, 1.0)  # shares of the room for a common shift in phase 2
 # levels a drone may be moved off its own, tried in turn (the last: any)
 REACH = (1, 2, 3, 4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 2 * MAX_LEVELS + 1)
 VARIANTS = (("three phases", [0, 1, 2, 3]), ("out and across as one leg", [0, 2, 3]),
@@ -236,15 +237,17 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     return out, best[2]
 
 
-def layer_ways(A: np.ndarray, B: np.ndarray, normal: np.ndarray, levels: np.ndarray):
-    """Waypoints (n, 4, 3) of the three phases (squashed): a, P(a) + l n, P(b) + l n, b; a
-    drone at rest (level NaN) stays at a."""
+def layer_ways(A: np.ndarray, B: np.ndarray, normal: np.ndarray, levels: np.ndarray,
+               shift: float = 0.0):  # fmt: skip
+    """Waypoints (n, 4, 3) of the three phases (squashed): a, P(a) + l n, P(b) + (l + shift)
+    n, b; a drone at rest (level NaN) stays at a. ``shift``: every drone's phase 2 also moves
+    ``shift`` [m] along n (the same for all: their relative motions are the level flight's)."""
     nrm = np.asarray(normal, dtype=np.float64)
     u, w = A @ nrm, B @ nrm
     rest = np.isnan(levels)
     lv = np.where(rest, 0.0, levels)
     m1 = A + (lv - u)[:, None] * nrm
-    m2 = B + (lv - w)[:, None] * nrm
+    m2 = B + (lv + shift - w)[:, None] * nrm
     m1[rest], m2[rest] = A[rest], A[rest]
     return np.stack([A, m1, m2, B], axis=1)
 
@@ -292,15 +295,18 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         if levels is None:
             rec["failed"] = "some drone found no level"
             continue
-        way4 = layer_ways(A, B, nrm, levels)
-        if s != 1.0:
-            way4 = way4.copy()
-            way4[..., 2] /= s
         rec["levels"] = int(np.unique(levels[moving]).size)
-        # the three phases (the guarantee), and each pair of consecutive phases flown as one
-        # leg (shorter; kept only when the exact check passes)
-        variants = {name: _timed(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
-                    for name, cols in VARIANTS}  # fmt: skip
+        # the three phases (the guarantee), with phase 2 shifted along n toward the points
+        # when no drone rests (the same shift for all); and each pair of consecutive phases
+        # flown as one leg (shorter; kept only when the exact check passes)
+        variants = {}
+        for f in SHIFTS if moving.all() else (0.0,):
+            way4 = layer_ways(A, B, nrm, levels, f * _shift_room(levels, B @ nrm))
+            if s != 1.0:
+                way4[..., 2] /= s
+            for name, cols in VARIANTS if f == 0.0 else VARIANTS[:1]:
+                key = name if f == 0.0 else f"{name}, shifted {f:g}"
+                variants[key] = _timed(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
         for name, tr in sorted(variants.items(), key=lambda kv: kv[1].duration):
             if best is not None and tr.duration >= best.duration:
                 break
@@ -327,6 +333,18 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         info["failed"] = "no level assignment passes: " + json.dumps(info["tried"])
         return st.Transition(None, 0.0, _empty(n), np.zeros(n, np.intp), info)
     return best
+
+
+def _shift_room(levels: np.ndarray, w: np.ndarray) -> float:
+    """The largest common shift [m] of phase 2 along n toward the points that takes no drone
+    past its point: (w - l) of the smallest size when every drone's point lies on the same
+    side of its level, else 0."""
+    d = w - levels
+    if (d > 0).all():
+        return float(d.min())
+    if (d < 0).all():
+        return float(d.max())
+    return 0.0
 
 
 def _blocked_levels(A, B, nrm, s: float, obstacles: ObstacleArrays, need: float):
