@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 
 from skyform.safety.check import Limits, check_show
+from skyform.scenario.load import builtin_text
 from skyform.show import plan_show, show_from_data, time_show
 from skyform.show.straight import rest_to_rest_time
 from skyform.show.transitions import closest_approach, segment_clearance
@@ -149,6 +150,7 @@ obstacles:
 """
 
 
+STORYBOARDS["show-1k"] = builtin_text("show-1k")  # the built-in show (a fly_to scene too)
 STORYBOARDS["scale-10k"] = scale_storyboard(10000)
 STORYBOARDS["scale-20k"] = scale_storyboard(20000)
 

@@ -23,6 +23,7 @@ from skyform.show.transitions import straight_verdict
 
 RETRIES = 1  # schedules tried again with the drones that found no option first
 LAYERS_FIRST = 1.15  # normal layers within this share of the longest line (+ 1 s) are kept
+FEW_PAIRS = 20  # with layers at hand the schedule is tried only for this many conflicts (or n/20)
 
 
 def planner_detour(spec):
@@ -70,14 +71,16 @@ def best_move(
     (:func:`skyform.show.layers.normal_layers`, to ``layer_target``, default ``target``) and the
     schedule of straight lines, delays, detours and waves (:func:`timed_move`, to ``target``).
     Where the synchronised straight lines are safe they are flown (the schedule finds them
-    first). The layers go along ``normal`` (the formation's plane, if given) and z, else along the
-    normal of the starts and end points where they are planar, and z. The schedule is not
-    tried when the layers fly within ``LAYERS_FIRST`` x the longest straight line + 1 s.
+    first). The layers go along ``normal`` (the formation's plane, if given), then the
+    directions of :func:`skyform.show.layers.candidate_normals`. The schedule is not
+    tried when the layers fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor
+    when the straight lines have more than ``FEW_PAIRS`` (or n / 20) pairs too close (delays
+    resolve a few conflicts cheaply, many slowly).
     Returns (transition, the end points it flies to)."""
     lim, obs = show.spec.limits, show.obstacles
-    safe = straight_verdict(pos, target, obs, lim.min_distance, lim.min_clearance,
-                            lim.vertical_scale)["safe"]  # fmt: skip
-    if safe:  # synchronised straight lines: nothing is shorter
+    verdict = straight_verdict(pos, target, obs, lim.min_distance, lim.min_clearance,
+                               lim.vertical_scale)  # fmt: skip
+    if verdict["safe"]:  # synchronised straight lines: nothing is shorter
         return timed_move(show, pos, target, first), target
     lt = target if layer_target is None else layer_target
     lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
@@ -85,7 +88,8 @@ def best_move(
         target - pos, lim.max_speed_xy, lim.max_speed_z, lim.max_acceleration
     )
     longest = float(t_line.max(initial=0.0))
-    if lay.ok and lay.duration <= LAYERS_FIRST * longest + 1.0:
+    few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
+    if lay.ok and (lay.duration <= LAYERS_FIRST * longest + 1.0 or not few):
         return lay, lt
     trans = timed_move(show, pos, target, first, quick=lay.ok)
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
