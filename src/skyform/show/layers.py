@@ -43,6 +43,7 @@ GAPS = (1, 2, 3)  # lattices h, h / 2, h / 3 apart (pairs that must differ: g st
 SHIFTS = (0.0, 0.25, 0.5, 0.75, 1.0)  # shares of the room for a common shift in phase 2
 # levels a drone may be moved off its own, tried in turn (the last: any)
 REACH = (1, 2, 3, 4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 2 * MAX_LEVELS + 1)
+MERGE_MAX = 3000  # drones at most for which the merged (unproven) variants are tried
 VARIANTS = (("three phases", [0, 1, 2, 3]), ("out and across as one leg", [0, 2, 3]),
             ("across and in as one leg", [0, 1, 3]))  # fmt: skip
 
@@ -280,7 +281,7 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         normals = [np.array([v[0], v[1], v[2] / s]) / math.hypot(v[0], v[1], v[2] / s)
                    for v in normals]  # fmt: skip
     normals = candidate_normals(A, B, lo, normals)
-    best: st.Transition | None = None
+    cands = []  # (duration, record, variant, motions): timed first, checked shortest first
     for nrm in normals:
         rec: dict = {"normal": [round(float(x), 6) for x in nrm]}
         info["tried"].append(rec)
@@ -298,37 +299,38 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         rec["levels"] = int(np.unique(levels[moving]).size)
         # the three phases (the guarantee), with phase 2 shifted along n toward the points
         # when no drone rests (the same shift for all); and each pair of consecutive phases
-        # flown as one leg (shorter; kept only when the exact check passes)
-        variants = {}
+        # flown as one leg (shorter; kept only when the exact check passes; up to MERGE_MAX
+        # drones, as they mostly fail it)
+        merged = VARIANTS if n <= MERGE_MAX else VARIANTS[:1]
         for f in SHIFTS if moving.all() else (0.0,):
             way4 = layer_ways(A, B, nrm, levels, f * _shift_room(levels, B @ nrm))
             if s != 1.0:
                 way4[..., 2] /= s
-            for name, cols in VARIANTS if f == 0.0 else VARIANTS[:1]:
+            for name, cols in merged if f == 0.0 else VARIANTS[:1]:
                 key = name if f == 0.0 else f"{name}, shifted {f:g}"
-                variants[key] = _timed(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
-        for name, tr in sorted(variants.items(), key=lambda kv: kv[1].duration):
-            if best is not None and tr.duration >= best.duration:
-                break
-            way = tr.motions.way
-            z = way[..., 2]
-            if z.max() > ceiling + 0.5 or z.min() < float(getattr(limits, "min_altitude", 0.0)):
-                rec[name] = "a level leaves the altitude limits"
-                continue
-            if obstacles.m and (st.polyline_clearance(way, obstacles) < need_cl).any():
-                rec[name] = "a level passes too close to a solid"
-                continue
-            assert tr.samples is not None
-            ends = (squash(a, s), squash(b, s))
-            pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends)
-            if pairs.shape[0]:
-                rec[name] = f"{pairs.shape[0]} pairs too close (closest {dist.min():.3f} m)"
-                continue
-            rec[name] = round(tr.duration, 3)
-            best = tr
-            tr.info.update(info)
-            tr.info.update(normal=rec["normal"], levels=rec["levels"], phases=name)
-            break
+                m = _legs(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
+                cands.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
+    best: st.Transition | None = None
+    ends = (squash(a, s), squash(b, s))
+    for _, rec, name, m in sorted(cands, key=lambda c: c[0]):
+        z = m.way[..., 2]
+        if z.max() > ceiling + 0.5 or z.min() < float(getattr(limits, "min_altitude", 0.0)):
+            rec[name] = "a level leaves the altitude limits"
+            continue
+        if obstacles.m and (st.polyline_clearance(m.way, obstacles) < need_cl).any():
+            rec[name] = "a level passes too close to a solid"
+            continue
+        tr = _sampled(m, moving)
+        assert tr.samples is not None
+        pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends)
+        if pairs.shape[0]:
+            rec[name] = f"{pairs.shape[0]} pairs too close (closest {dist.min():.3f} m)"
+            continue
+        rec[name] = round(tr.duration, 3)
+        best = tr
+        tr.info.update(info)
+        tr.info.update(normal=rec["normal"], levels=rec["levels"], phases=name)
+        break
     if best is None:
         info["failed"] = "no level assignment passes: " + json.dumps(info["tried"])
         return st.Transition(None, 0.0, _empty(n), np.zeros(n, np.intp), info)
@@ -378,10 +380,9 @@ def _empty(n: int) -> st.Motions:
                       np.zeros((n, 1), np.int64), np.zeros(n, np.int64), 1.0)  # fmt: skip
 
 
-def _timed(way: np.ndarray, moving: np.ndarray, vxy: float, vz: float,
-           acc: float) -> st.Transition:  # fmt: skip
-    """The three legs of every drone, each leg one trapezoid shape for all drones (one common
-    progress per phase; a zero leg rests for the phase), sampled."""
+def _legs(way: np.ndarray, moving: np.ndarray, vxy: float, vz: float, acc: float) -> st.Motions:
+    """The legs of every drone, each leg one trapezoid shape for all drones (one common
+    progress per phase; a zero leg rests for the phase)."""
     d = np.diff(way, axis=1)
     length = np.sqrt((d * d).sum(axis=2))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -392,16 +393,20 @@ def _timed(way: np.ndarray, moving: np.ndarray, vxy: float, vz: float,
     n, legs = length.shape
     na = np.zeros((n, legs), np.int64)
     nc = np.zeros((n, legs), np.int64)
-    for leg in range(legs):  # three phases
+    for leg in range(legs):  # the phases
         na[:, leg], nc[:, leg] = st.common_blocks(length[:, leg], vcap[:, leg], acc, tau)
     m = st.Motions(np.ascontiguousarray(way), na, nc, np.zeros(n, np.int64), tau)
-    kind = np.where(moving, st.LAYERED, st.SYNC).astype(np.intp)
-    m.kind = kind
-    samples = m.positions(np.arange(n), 0, 2 * int(m.end().max(initial=0)) + 1)
-    if samples.shape[0] < 3:
-        samples = np.concatenate([samples, np.repeat(samples[-1:], 3 - samples.shape[0], 0)])
-    phases = [round(float((2 * na[0, k] + nc[0, k]) * tau), 3) for k in range(legs)]
-    tr = st.Transition(samples, 0.5 * tau, m, kind, {"tau_s": tau, "phases_s": phases})
+    m.kind = np.where(moving, st.LAYERED, st.SYNC).astype(np.intp)
+    return m
+
+
+def _sampled(m: st.Motions, moving: np.ndarray) -> st.Transition:
+    """The transition of motions ``m``, sampled."""
+    n = m.n
+    samples = m.positions(np.arange(n), 0, max(3, 2 * int(m.end().max(initial=0)) + 1))
+    kind = m.kind if m.kind is not None else np.zeros(n, np.intp)
+    phases = [round(float((2 * m.na[0, k] + m.nc[0, k]) * m.tau), 3) for k in range(m.na.shape[1])]
+    tr = st.Transition(samples, 0.5 * m.tau, m, kind, {"tau_s": m.tau, "phases_s": phases})
     tr.info["drones_by_method"] = {
         st.KINDS[k]: int(((kind == k) & moving).sum()) for k in range(len(st.KINDS))
     }
