@@ -317,7 +317,8 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         if z.max() > ceiling + 0.5 or z.min() < float(getattr(limits, "min_altitude", 0.0)):
             rec[name] = "a level leaves the altitude limits"
             continue
-        if obstacles.m and (st.polyline_clearance(m.way, obstacles) < need_cl).any():
+        near = _near_solid(m.way, obstacles, need_cl) if obstacles.m else None
+        if near is not None and (st.polyline_clearance(m.way[near], obstacles) < need_cl).any():
             rec[name] = "a level passes too close to a solid"
             continue
         tr = _sampled(m, moving)
@@ -368,11 +369,28 @@ def _blocked_levels(A, B, nrm, s: float, obstacles: ObstacleArrays, need: float)
             if s != 1.0:
                 way = way.copy()
                 way[..., 2] /= s
-            cl = st.polyline_clearance(way, obstacles).reshape(ii.size, lv.size)
-            out[c : c + ii.size] = cl < need
+            near = _near_solid(way, obstacles, need)  # only these can be too close
+            bad = np.zeros(way.shape[0], bool)
+            if near.any():
+                bad[near] = st.polyline_clearance(way[near], obstacles) < need
+            out[c : c + ii.size] = bad.reshape(ii.size, lv.size)
         return out
 
     return blocked
+
+
+def _near_solid(way: np.ndarray, obstacles: ObstacleArrays, need: float) -> np.ndarray:
+    """(q,) polylines ``way`` (q, k, 3) whose bounding box comes within ``need`` [m] of some
+    solid's bounding cylinder (every polyline when a solid moves): the others clear every solid
+    by more than ``need``."""
+    if obstacles.motions:
+        return np.ones(way.shape[0], bool)
+    lo, hi = way.min(axis=1), way.max(axis=1)
+    ox, oy = obstacles.x[None, :], obstacles.y[None, :]
+    dx = np.maximum(np.maximum(lo[:, :1] - ox, ox - hi[:, :1]), 0.0)
+    dy = np.maximum(np.maximum(lo[:, 1:2] - oy, oy - hi[:, 1:2]), 0.0)
+    gap = np.maximum(np.hypot(dx, dy) - obstacles.r[None, :], lo[:, 2:3] - obstacles.h[None, :])
+    return (gap < need + 1e-9).any(axis=1)
 
 
 def _empty(n: int) -> st.Motions:
