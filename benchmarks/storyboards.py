@@ -14,6 +14,7 @@ feasible; the main figures fly ``transition: timed, spares: stay``.
 
     PYTHONPATH=src python benchmarks/storyboards.py                 # every storyboard, after only
     PYTHONPATH=src python benchmarks/storyboards.py --before tower-400 text-1000
+    PYTHONPATH=src python benchmarks/storyboards.py --plan-only scale-10k    # planning only
 """
 
 from __future__ import annotations
@@ -176,24 +177,30 @@ def straight_lines(a, b, limits, obstacles) -> dict:
     }
 
 
-def _fly(data: dict) -> dict:
+def _fly(data: dict, plan_only: bool = False) -> dict:
     t0 = time.perf_counter()
     show = show_from_data(data)
     result = plan_show(show)
     t1 = time.perf_counter()
-    timed = time_show(result)
+    if plan_only:  # the plan's own figures; neither timed nor checked
+        timed = report = None
+        figures = {r["name"]: r for r in result.scenes}
+        spans: dict = {}
+    else:
+        timed = time_show(result)
+        report = check_show(timed, result.setup.obstacles, Limits.from_scenario(show.spec.limits))
+        figures = {f["name"]: f for f in timed.info["scenes"]}
+        spans = {name.removeprefix("scene:"): (a, b) for name, a, b in timed.segments}
     t2 = time.perf_counter()
-    report = check_show(timed, result.setup.obstacles, Limits.from_scenario(show.spec.limits))
-    t3 = time.perf_counter()
-    figures = {f["name"]: f for f in timed.info["scenes"]}
-    spans = {name.removeprefix("scene:"): (a, b) for name, a, b in timed.segments}
     rows = []
     for rec in result.scenes:
         if rec["kind"] not in ("formation", "landing"):
             continue
         f = figures[rec["name"]]
-        a, b = spans.get(rec["name"], (0.0, timed.duration))
-        bad = [v for v in report.violations if v.start <= b and v.end >= a]
+        bad = None
+        if timed is not None and report is not None:
+            a, b = spans.get(rec["name"], (0.0, timed.duration))
+            bad = [v for v in report.violations if v.start <= b and v.end >= a]
         f0, f1 = rec["legs"][0]
         sky = straight_lines(
             result.trajectory[f0], result.trajectory[f1], show.spec.limits, show.obstacles
@@ -212,19 +219,19 @@ def _fly(data: dict) -> dict:
                 "transition_name": rec["transition"],
                 "planning_s": rec.get("planning_s"),
                 "spares_moved": rec.get("spares_moved"),
-                "check_passes": not bad,
+                "check_passes": None if bad is None else not bad,
                 "straight_lines": sky,
             }
         )
-    return {
-        "transitions": rows,
-        "plan_s": round(t1 - t0, 2),
-        "time_s": round(t2 - t1, 2),
-        "check_s": round(t3 - t2, 2),
-        "flight_s": round(timed.duration, 1),
-        "safe": report.safe,
-        "failed_checks": [c.name for c in report.failed()],
-    }
+    out = {"transitions": rows, "plan_s": round(t1 - t0, 2)}
+    if timed is not None and report is not None:
+        out.update(
+            time_and_check_s=round(t2 - t1, 2),
+            flight_s=round(timed.duration, 1),
+            safe=report.safe,
+            failed_checks=[c.name for c in report.failed()],
+        )
+    return out
 
 
 def main() -> None:
@@ -233,11 +240,16 @@ def main() -> None:
     ap.add_argument(
         "--before", action="store_true", help="also fly the default transitions (straight, standby)"
     )
+    ap.add_argument(
+        "--plan-only",
+        action="store_true",
+        help="plan only (no timing, no check): the transitions' planned figures",
+    )
     args = ap.parse_args()
     for name in args.names or list(STORYBOARDS):
         data = yaml.safe_load(STORYBOARDS[name])
         out: dict = {"storyboard": name, "drones": data["fleet"]}
-        out["after"] = _fly({**data, "transition": "timed", "spares": "stay"})
+        out["after"] = _fly({**data, "transition": "timed", "spares": "stay"}, args.plan_only)
         if args.before:
             out["before"] = _fly({**data, "transition": "straight", "spares": "standby"})
         print(json.dumps(out), flush=True)
