@@ -205,16 +205,16 @@ def _fly(data: dict, plan_only: bool = False) -> dict:
         sky = straight_lines(
             result.trajectory[f0], result.trajectory[f1], show.spec.limits, show.obstacles
         )
-        if f["bound_s"]:
+        if f.get("bound_s") and sky["duration_s"]:
             sky["ratio"] = round(sky["duration_s"] / f["bound_s"], 3)
         rows.append(
             {
                 "transition": rec["name"],
                 "drones": show.n,
                 "moving": rec.get("points", show.n),
-                "duration_s": f["duration_s"],
-                "bound_s": f["bound_s"],
-                "ratio": f["ratio"],
+                "duration_s": f.get("duration_s"),
+                "bound_s": f.get("bound_s"),
+                "ratio": f.get("ratio"),
                 "method": rec.get("method"),
                 "transition_name": rec["transition"],
                 "planning_s": rec.get("planning_s"),
