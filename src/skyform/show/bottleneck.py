@@ -24,6 +24,8 @@ from skyform.show.straight import rest_to_rest_time
 
 MAX_EDGES = 8_000_000
 REL_TOL = 0.01  # bisection stops within 1 % of the longest move
+GAIN = 0.97  # the pass is worth it only if it can shorten the longest move below this share
+MAX_MATCH_EDGES = 1_500_000  # the min-weight matching is skipped above this many moves
 
 
 def reach(theta: float, v: float, acc: float) -> float:
@@ -91,7 +93,7 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
     best = np.full(k, np.inf)
     np.minimum.at(best, row, t)
     lo = float(best.max())
-    if hi - lo <= REL_TOL * hi:
+    if hi - lo <= REL_TOL * hi or lo >= GAIN * hi:  # nothing (worth it) to gain
         info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3))
         return None
     if _covers(row, col, t, lo, k, n):
@@ -103,6 +105,11 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
         else:
             lo = mid
     m = t <= hi
+    big = int(m.sum()) > MAX_MATCH_EDGES
+    if hi >= GAIN * info["longest_s_sum_sq"] or big:
+        why = "too many moves" if big else "no gain"
+        info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3), skipped=why)
+        return None
     r, c = row[m], col[m]
     d2 = ((goals[r] - starts[c]) ** 2).sum(axis=1) + 1e-6  # explicit zeros would be no edge
     g = csr_matrix((d2, (r, c)), shape=(k, n))
