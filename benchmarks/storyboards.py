@@ -5,12 +5,16 @@ JSON object per storyboard: drones, ``duration_s`` (as timed), ``bound_s`` (ever
 new formation must be reached by some drone: max over points of min over drones of the
 rest-to-rest time; the landing: each drone to its own standby point), ``ratio``, ``method``,
 planning seconds and whether ``check_show`` finds no violation in that transition (and for the
-whole show). ``--before`` also flies the default path (``transition: straight``,
-``spares: standby``) in the same run, where it is feasible; the main figures fly
-``transition: timed, spares: stay``.
+whole show), and ``straight_lines``: the same transition flown as Skybrush flies it
+(synchronised straight lines from skyform's assignment, each lasting the slowest drone's
+minimum, no obstacle avoidance) with its duration, ratio, smallest pair separation and solid
+clearance, which may be below the limits (reported, not refused). ``--before`` also flies the
+default path (``transition: straight``, ``spares: standby``) in the same run, where it is
+feasible; the main figures fly ``transition: timed, spares: stay``.
 
     PYTHONPATH=src python benchmarks/storyboards.py                 # every storyboard, after only
     PYTHONPATH=src python benchmarks/storyboards.py --before tower-400 text-1000
+    PYTHONPATH=src python benchmarks/storyboards.py --plan-only scale-10k    # planning only
 """
 
 from __future__ import annotations
@@ -20,10 +24,14 @@ import json
 import math
 import time
 
+import numpy as np
 import yaml
 
 from skyform.safety.check import Limits, check_show
+from skyform.scenario.load import builtin_text
 from skyform.show import plan_show, show_from_data, time_show
+from skyform.show.straight import rest_to_rest_time
+from skyform.show.transitions import closest_approach, segment_clearance
 
 STORYBOARDS = {
     # a 2,000-drone show: a carpet over the field, a globe, a wall, a word with the rest dark
@@ -143,52 +151,87 @@ obstacles:
 """
 
 
+STORYBOARDS["show-1k"] = builtin_text("show-1k")  # the built-in show (a fly_to scene too)
 STORYBOARDS["scale-10k"] = scale_storyboard(10000)
 STORYBOARDS["scale-20k"] = scale_storyboard(20000)
 
 
-def _fly(data: dict) -> dict:
+SEPARATION_REACH = 4.0  # [m] pairs farther than this apart all the way are not measured
+
+
+def straight_lines(a, b, limits, obstacles) -> dict:
+    """The same transition as Skybrush flies it: every drone on its straight line a_i -> b_i
+    (skyform's assignment and end points), all with one common progress lasting the slowest
+    drone's minimum (rest to rest at the limits), no obstacle avoidance; its duration, its
+    smallest pair separation (exact for synchronised lines; which may be below min_distance)
+    and smallest solid clearance (may be < 0)."""
+    lim = limits
+    t = rest_to_rest_time(b - a, lim.max_speed_xy, lim.max_speed_z, lim.max_acceleration)
+    _, dist, _ = closest_approach(a, b, SEPARATION_REACH)
+    cl, _ = segment_clearance(a, b, obstacles)
+    return {
+        "duration_s": round(float(t.max(initial=0.0)), 3),
+        "min_pair_distance_m": round(float(dist.min()), 3) if dist.size else None,
+        "pairs_below_min_distance": int((dist < limits.min_distance).sum()),
+        "min_clearance_m": round(float(cl.min()), 3) if np.isfinite(cl).any() else None,
+    }
+
+
+def _fly(data: dict, plan_only: bool = False) -> dict:
     t0 = time.perf_counter()
     show = show_from_data(data)
     result = plan_show(show)
     t1 = time.perf_counter()
-    timed = time_show(result)
+    if plan_only:  # the plan's own figures; neither timed nor checked
+        timed = report = None
+        figures = {r["name"]: r for r in result.scenes}
+        spans: dict = {}
+    else:
+        timed = time_show(result)
+        report = check_show(timed, result.setup.obstacles, Limits.from_scenario(show.spec.limits))
+        figures = {f["name"]: f for f in timed.info["scenes"]}
+        spans = {name.removeprefix("scene:"): (a, b) for name, a, b in timed.segments}
     t2 = time.perf_counter()
-    report = check_show(timed, result.setup.obstacles, Limits.from_scenario(show.spec.limits))
-    t3 = time.perf_counter()
-    figures = {f["name"]: f for f in timed.info["scenes"]}
-    spans = {name.removeprefix("scene:"): (a, b) for name, a, b in timed.segments}
     rows = []
     for rec in result.scenes:
         if rec["kind"] not in ("formation", "landing"):
             continue
         f = figures[rec["name"]]
-        a, b = spans.get(rec["name"], (0.0, timed.duration))
-        bad = [v for v in report.violations if v.start <= b and v.end >= a]
+        bad = None
+        if timed is not None and report is not None:
+            a, b = spans.get(rec["name"], (0.0, timed.duration))
+            bad = [v for v in report.violations if v.start <= b and v.end >= a]
+        f0, f1 = rec["legs"][0]
+        sky = straight_lines(
+            result.trajectory[f0], result.trajectory[f1], show.spec.limits, show.obstacles
+        )
+        if f.get("bound_s") and sky["duration_s"]:
+            sky["ratio"] = round(sky["duration_s"] / f["bound_s"], 3)
         rows.append(
             {
                 "transition": rec["name"],
                 "drones": show.n,
                 "moving": rec.get("points", show.n),
-                "duration_s": f["duration_s"],
-                "bound_s": f["bound_s"],
-                "ratio": f["ratio"],
+                "duration_s": f.get("duration_s"),
+                "bound_s": f.get("bound_s"),
+                "ratio": f.get("ratio"),
                 "method": rec.get("method"),
                 "transition_name": rec["transition"],
                 "planning_s": rec.get("planning_s"),
                 "spares_moved": rec.get("spares_moved"),
-                "check_passes": not bad,
+                "check_passes": None if bad is None else not bad,
+                "straight_lines": sky,
             }
         )
-    return {
-        "transitions": rows,
-        "plan_s": round(t1 - t0, 2),
-        "time_s": round(t2 - t1, 2),
-        "check_s": round(t3 - t2, 2),
-        "flight_s": round(timed.duration, 1),
-        "safe": report.safe,
-        "failed_checks": [c.name for c in report.failed()],
-    }
+    out = {"transitions": rows, "plan_s": round(t1 - t0, 2)}
+    if timed is not None and report is not None:
+        out.update(
+            time_and_check_s=round(t2 - t1, 2),
+            flight_s=round(timed.duration, 1),
+            safe=report.safe,
+            failed_checks=[c.name for c in report.failed()],
+        )
+    return out
 
 
 def main() -> None:
@@ -197,11 +240,16 @@ def main() -> None:
     ap.add_argument(
         "--before", action="store_true", help="also fly the default transitions (straight, standby)"
     )
+    ap.add_argument(
+        "--plan-only",
+        action="store_true",
+        help="plan only (no timing, no check): the transitions' planned figures",
+    )
     args = ap.parse_args()
     for name in args.names or list(STORYBOARDS):
         data = yaml.safe_load(STORYBOARDS[name])
         out: dict = {"storyboard": name, "drones": data["fleet"]}
-        out["after"] = _fly({**data, "transition": "timed", "spares": "stay"})
+        out["after"] = _fly({**data, "transition": "timed", "spares": "stay"}, args.plan_only)
         if args.before:
             out["before"] = _fly({**data, "transition": "straight", "spares": "standby"})
         print(json.dumps(out), flush=True)
