@@ -258,7 +258,6 @@ def _validation_line(data: dict, err: ValidationError) -> tuple[str, str]:
             allowed = ", ".join(model.model_fields)
             reason = f"unknown key {raw_loc[-1]!r} (allowed: {allowed})"
     if first["type"] in ("union_tag_invalid", "union_tag_not_found"):
-        reason = f"unknown shape {first.get('input')!r}" if False else reason
         shape = (first.get("ctx") or {}).get("tag")
         if first["type"] == "union_tag_invalid":
             reason = f"unknown shape {shape!r} (allowed: {', '.join(SHAPES)})"
