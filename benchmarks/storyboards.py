@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from skyform.safety.check import Limits, check_show
+from skyform.scenario.errors import ScenarioError
 from skyform.scenario.load import builtin_text
 from skyform.show import plan_show, show_from_data, time_show
 from skyform.show.straight import rest_to_rest_time
@@ -88,6 +89,25 @@ scenes:
     color: "#ff40a0"
   - name: sphere
     formation: {shape: sphere, center: [0, 0, 60], radius: 28}
+    hold_s: 5
+    color: "#40c0ff"
+""",
+    # text-1000 with its wall's rows 4 m apart, a taller word and a wider sphere: a storyboard
+    # that a downwash limit of 4 m (--vertical 4) accepts as written
+    "text-1000-tall": """
+name: text-1000-tall
+fleet: 1000
+homes: {grid: {spacing: 3}}
+scenes:
+  - name: grid
+    formation: {shape: grid, center: [0, 0, 62], spacing: 4, columns: 40, plane: xz}
+    hold_s: 4
+  - name: hello
+    formation: {shape: text, text: "HELLO", center: [0, 0, 62], height: 48, count: 180}
+    hold_s: 6
+    color: "#ff40a0"
+  - name: sphere
+    formation: {shape: sphere, center: [0, 0, 58], radius: 38}
     hold_s: 5
     color: "#40c0ff"
 """,
@@ -245,11 +265,26 @@ def main() -> None:
         action="store_true",
         help="plan only (no timing, no check): the transitions' planned figures",
     )
+    ap.add_argument(
+        "--vertical",
+        type=float,
+        default=None,
+        metavar="V",
+        help="also fly it with limits.min_vertical_distance = V [m] (downwash), in the same run",
+    )
     args = ap.parse_args()
     for name in args.names or list(STORYBOARDS):
         data = yaml.safe_load(STORYBOARDS[name])
         out: dict = {"storyboard": name, "drones": data["fleet"]}
-        out["after"] = _fly({**data, "transition": "timed", "spares": "stay"}, args.plan_only)
+        timed = {**data, "transition": "timed", "spares": "stay"}
+        out["after"] = _fly(timed, args.plan_only)
+        if args.vertical is not None:
+            limits = {**data.get("limits", {}), "min_vertical_distance": args.vertical}
+            out["vertical"] = {"min_vertical_distance": args.vertical}
+            try:
+                out["vertical"].update(_fly({**timed, "limits": limits}, args.plan_only))
+            except ScenarioError as e:  # a formation whose own points break the ellipsoid
+                out["vertical"]["refused"] = str(e)
         if args.before:
             out["before"] = _fly({**data, "transition": "straight", "spares": "standby"})
         print(json.dumps(out), flush=True)

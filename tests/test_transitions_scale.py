@@ -348,6 +348,31 @@ def test_a_spare_near_a_lit_point_steps_out_of_the_plane_by_one_level():
     np.testing.assert_allclose(t[2], [1, 3.15, 20])
 
 
+def test_spares_that_stay_keep_the_downwash_ellipsoid_hand_computed():
+    # a lit drone resting at (0, 0, 20), a spare 3 m below it: clear of a 2 m sphere, but with
+    # min_vertical_distance 4 (scale s = 1/2) it is 1.5 m away in the ellipsoid's metric. In
+    # squashed z the point is at 10, the spare at 8.5; pushed straight down to 2.05 m: squashed
+    # z 7.95, so z = 15.9, and then sqrt((s * 4.1)^2) = 2.05 m as an ellipsoid
+    from skyform.core.downwash import ellipsoid_distance
+    from skyform.show.spares import normal_targets
+
+    pos = np.array([[0.0, 0, 20], [0, 0, 17]])
+    active = np.array([True, False])
+    goals = np.array([[0.0, 0, 20], [0, 0, 0]])
+    target, moved = spare_targets("stay", pos, active, goals, pos, pos, 2.0)
+    assert not moved.any()
+    np.testing.assert_array_equal(target, pos)
+    target, moved = spare_targets("stay", pos, active, goals, pos, pos, 2.0, vertical_scale=0.5)
+    assert moved[1] and not moved[0]
+    np.testing.assert_allclose(target[1], [0, 0, 15.9], atol=1e-5)
+    assert ellipsoid_distance(target[1] - target[0], 0.5) == pytest.approx(2.05, abs=1e-5)
+    # the layers' spares: the same spare in a wall at y = 0 steps out along y by 2.1 / s = 4.2 m
+    t = normal_targets(pos, active, goals, np.array([0.0, 1, 0]), 2.0)
+    np.testing.assert_array_equal(t[1], pos[1])
+    t = normal_targets(pos, active, goals, np.array([0.0, 1, 0]), 2.0, 0.5)
+    np.testing.assert_allclose(t[1], [0, 4.2, 17])
+
+
 def test_a_schedule_keeps_the_downwash_ellipsoid_when_it_is_taller_than_min_distance():
     # a drone flies level 2.5 m below a drone at rest: as a sphere (2 m) the straight line is
     # safe; with min_vertical_distance 3 m it is not (the ellipsoid's distance 2.5 x 2/3 =

@@ -125,7 +125,14 @@ def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) 
         goals = np.zeros_like(pos)
         goals[active] = points[x[active]]
         target, first = spare_targets(
-            spec.spares, pos, active, goals, show.standby, show.homes, lim.min_distance
+            spec.spares,
+            pos,
+            active,
+            goals,
+            show.standby,
+            show.homes,
+            lim.min_distance,
+            vertical_scale=lim.vertical_scale,
         )
         layer_target = None
         if spec.spares == "stay":  # layers leave the plane: spares clear the points only
@@ -135,7 +142,7 @@ def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) 
             else:
                 layer_target, _ = spare_targets(
                     spec.spares, pos, active, goals, show.standby, show.homes,
-                    lim.min_distance, corridors=False,
+                    lim.min_distance, corridors=False, vertical_scale=lim.vertical_scale,
                 )  # fmt: skip
         trans, target = best_move(show, pos, target, first, layer_target, normal)
         dur = trans.duration

@@ -248,7 +248,8 @@ def plan_show(show: Show, progress=None):
                 goals = np.zeros_like(b.pos)
                 goals[x >= 0] = sc.points[x[x >= 0]]
                 target, _ = spare_targets(spec.spares, b.pos, x >= 0, goals, show.standby,
-                                          show.homes, spec.limits.min_distance)  # fmt: skip
+                                          show.homes, spec.limits.min_distance,
+                                          vertical_scale=spec.limits.vertical_scale)  # fmt: skip
             active = x >= 0
             colors = np.tile(np.array(OFF, dtype=np.uint8), (n, 1))
             if sc.colors is not None:

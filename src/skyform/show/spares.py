@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial import KDTree
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.show.straight import MARGIN
 
 POLICIES = ("stay", "standby", "home")
@@ -175,6 +176,7 @@ def spare_targets(
     homes: np.ndarray,
     min_distance: float,
     corridors: bool = True,
+    vertical_scale: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The end point (n, 3) [m] of every drone for a formation scene, and which drones are
     spares that must move (n,) bool (placed first by the schedule).
@@ -190,7 +192,18 @@ def spare_targets(
     corridors : ``stay`` keeps the spares off the moving drones' straight corridors too (False:
         off the formation's points only, for a transition whose drones leave the spares'
         plane, :mod:`skyform.show.layers`).
+    vertical_scale : ``limits.vertical_scale`` (``min_distance / min_vertical_distance``):
+        ``stay`` keeps the downwash ellipsoid, by pushing the spares in the coordinates where
+        it is a sphere (z times the scale, :mod:`skyform.core.downwash`) and mapping back.
     """
+    if policy == "stay" and vertical_scale != 1.0:
+        sc = float(vertical_scale)
+        sq, first = spare_targets(policy, squash(pos, sc), active, squash(goals, sc),
+                                  squash(standby, sc), squash(homes, sc), min_distance,
+                                  corridors)  # fmt: skip
+        target = np.where(active[:, None], goals, pos)
+        target[first] = sq[first] / np.array([1.0, 1.0, sc])  # back from the squashed metric
+        return target, first
     target = np.where(active[:, None], goals, pos)
     spare = ~active
     if policy == "standby":
@@ -248,7 +261,8 @@ def normal_targets(
     vertical_scale: float = 1.0,
 ) -> np.ndarray:
     """``stay`` for a planar formation flown by layers along its normal ``normal`` (3,): a
-    spare closer than ``min_distance + MARGIN`` to a lit point moves straight out of the
+    spare closer than ``min_distance + MARGIN`` to a lit point (in the downwash ellipsoid's
+    metric) moves straight out of the
     plane along the normal by ``(min_distance + 2 MARGIN) / vertical_scale`` (the next level,
     at least as far in the squashed metric of the downwash ellipsoid); every other spare stays
     exactly where it is. A spare so moved is at least that far from every point of the plane,
@@ -259,7 +273,8 @@ def normal_targets(
     if sp.size == 0 or act.size == 0:
         return target
     r = float(min_distance) + MARGIN
-    d, _ = KDTree(goals[act]).query(pos[sp], k=1)
+    sc = float(vertical_scale)  # measured as the downwash ellipsoid: z squashed
+    d, _ = KDTree(squash(goals[act], sc)).query(squash(pos[sp], sc), k=1)
     out = sp[d < r]
     step = (float(min_distance) + 2 * MARGIN) / float(vertical_scale)
     target[out] = pos[out] + step * np.asarray(normal, dtype=np.float64)
