@@ -33,7 +33,7 @@ import numpy as np
 from skyform.apf.metrics import nearest_neighbour_series
 from skyform.apf.minima import Event
 from skyform.core.params import Method
-from skyform.show import moves
+from skyform.show import moves, straight
 from skyform.show import transitions as tr
 from skyform.show.assign import assign
 from skyform.show.model import Show
@@ -74,8 +74,7 @@ class _Builder:
         self.chunks.append(frames)
         self.seps.append(sep)
         self.frames += frames.shape[0]
-        steps = np.diff(np.concatenate([self.pos[None], frames]), axis=0)
-        self.path += np.sqrt((steps**2).sum(axis=-1)).sum(axis=0)
+        self.path += path_lengths(self.pos, frames)
         self.pos = frames[-1].copy()
         return f0, self.frames - 1
 
@@ -95,7 +94,7 @@ class _Builder:
             "straight (level, then vertical)": [a, mid_level, target],
             "straight (vertical, then level)": [a, mid_vertical, target],
         }
-        layer = tr.layer_of(a, target, lim.min_distance)
+        layer = straight.layer_of(a, target, lim.min_distance)
         obs = self.show.obstacles
         top = float((obs.h).max()) + lim.min_clearance + 1.0 if obs.m else 0.0
         base = max(top, float(min(a[:, 2].min(), target[:, 2].min())))
@@ -300,7 +299,7 @@ def plan_show(show: Show, progress=None):
     rec["legs"] = [*rec["legs"], [f0, f1]]
     rec.update(hold_s=0.0, colors=_hexes(b.colors))
     b.records.append(rec)
-    traj = np.concatenate(b.chunks)
+    traj = _join(b.chunks)
     sep = np.concatenate(b.seps)
     elapsed = time.perf_counter() - t0
     scn = envelope_scenario(show, traj.shape[0] - 1)
@@ -323,6 +322,39 @@ def plan_show(show: Show, progress=None):
     res.metrics = compute_metrics(res)
     res.metrics["show"] = show_summary(res.scenes)
     return res
+
+
+PATH_BLOCK = 256  # frames per block of :func:`path_lengths` (bounds its temporary arrays)
+
+
+def path_lengths(start: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(n,) length [m] of each drone's polyline start -> frames[0] -> ... -> frames[-1],
+    summed over blocks of frames (no copy of the whole phase)."""
+    out = np.zeros(start.shape[0])
+    prev = start
+    for t0 in range(0, frames.shape[0], PATH_BLOCK):
+        blk = frames[t0 : t0 + PATH_BLOCK]
+        out += np.sqrt(((blk[0] - prev) ** 2).sum(axis=-1))
+        if blk.shape[0] > 1:
+            out += np.sqrt((np.diff(blk, axis=0) ** 2).sum(axis=-1)).sum(axis=0)
+        prev = blk[-1]
+    return out
+
+
+def _join(chunks: list[np.ndarray]) -> np.ndarray:
+    """The phases' frames one after the other, (F, n, 3); ``chunks`` is emptied as it is
+    copied, so the plan is not held twice (the output's pages are touched only as each phase
+    is copied in, and each phase is released right after)."""
+    total = sum(c.shape[0] for c in chunks)
+    out = np.empty((total, *chunks[0].shape[1:]), dtype=np.result_type(*chunks))
+    at = 0
+    chunks.reverse()
+    while chunks:
+        c = chunks.pop()
+        out[at : at + c.shape[0]] = c
+        at += c.shape[0]
+        del c
+    return out
 
 
 def _timed_name(trans) -> str:

@@ -652,8 +652,6 @@ def layered_ways(a, b, obstacles: ObstacleArrays, min_distance: float, ceiling: 
     """Altitude layers (n, 4, 3): up (or down) to a layer, level, down to the point. Layers
     are a greedy colouring of the level flights' conflicts, ``min_distance + 2 MARGIN`` apart
     from above the highest start, point and solid (plus clearance)."""
-    from skyform.show.transitions import layer_of
-
     top = float(max(a[:, 2].max(), b[:, 2].max()))
     if obstacles.m:
         top = max(top, float(obstacles.h.max()))
@@ -712,6 +710,35 @@ def greedy_levels(order, pref, level, nb_ptr, nb_idx, below_ptr, below_idx, abov
                     break
         level[i] = found
     return level
+
+
+def layer_of(a: np.ndarray, b: np.ndarray, min_distance: float) -> np.ndarray:
+    """A layer (0, 1, ...) per drone such that no two drones of one layer come closer than
+    ``min_distance + MARGIN`` horizontally when all fly level, synchronised, from a to b
+    (greedy colouring of the conflict graph, most-conflicted drones first)."""
+    from skyform.show.transitions import closest_approach
+
+    n = a.shape[0]
+    flat_a = np.column_stack([a[:, :2], np.zeros(n)])
+    flat_b = np.column_stack([b[:, :2], np.zeros(n)])
+    pairs, _, _ = closest_approach(flat_a, flat_b, min_distance + MARGIN)
+    layer = np.zeros(n, dtype=np.intp)
+    if pairs.shape[0] == 0:
+        return layer
+    both = np.concatenate([pairs, pairs[:, ::-1]])
+    both = both[np.argsort(both[:, 0], kind="stable")]
+    start = np.searchsorted(both[:, 0], np.arange(n + 1)).astype(np.int64)
+    degree = np.diff(start)
+    top = int(degree.max())  # a drone's colour is at most its degree
+    # the compiled greedy pass with gap 1 and preferred level 0: each drone, most conflicted
+    # first, takes the smallest layer none of its neighbours already holds
+    none = np.zeros(n + 1, np.int64)
+    empty = np.empty(0, np.int64)
+    level = greedy_levels(np.argsort(-degree, kind="stable").astype(np.int64),
+                          np.zeros(n, np.int64), np.full(n, NO_LEVEL, np.int64), start,
+                          both[:, 1].astype(np.int64), none, empty, none, empty,
+                          np.zeros(n, np.int64), np.full(n, top, np.int64), 0, top, 1)  # fmt: skip
+    return level.astype(np.intp)
 
 
 @njit

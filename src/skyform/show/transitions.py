@@ -83,14 +83,26 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, s
         s = ss[c0 : c0 + per]
         p = (a[None] + s[:, None, None] * (b - a)[None]).reshape(-1, 3)
         c = clearance(p, obstacles).reshape(s.size, n, obstacles.m)
-        cm = c.min(axis=2)
-        arg = c.argmin(axis=2)
+        cm, arg = _min_over_obstacles(c)
         f = cm.argmin(axis=0)
         v = cm[f, np.arange(n)]
         better = v < best
         best[better] = v[better]
         which[better] = arg[f, np.arange(n)][better]
     return best - 0.5 * h, which
+
+
+def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``c.min(axis=2)`` and ``c.argmin(axis=2)`` (the first smallest) of (s, n, m) clearances,
+    one comparison per obstacle (a few) rather than numpy's reductions over a short last axis."""
+    cm = c[:, :, 0].copy()
+    arg = np.zeros(cm.shape, dtype=np.intp)
+    for j in range(1, c.shape[2]):
+        cj = c[:, :, j]
+        better = cj < cm
+        cm[better] = cj[better]
+        arg[better] = j
+    return cm, arg
 
 
 def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_clearance: float,
@@ -115,30 +127,6 @@ def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_c
     if bad.size:
         out["obstacle"] = int(which[bad[np.argmin(cl[bad])]])
     return out
-
-
-def layer_of(a: np.ndarray, b: np.ndarray, min_distance: float) -> np.ndarray:
-    """A layer (0, 1, ...) per drone such that no two drones of one layer come closer than
-    ``min_distance + MARGIN`` horizontally when all fly level, synchronised, from a to b
-    (greedy colouring of the conflict graph, most-conflicted drones first)."""
-    n = a.shape[0]
-    flat_a = np.column_stack([a[:, :2], np.zeros(n)])
-    flat_b = np.column_stack([b[:, :2], np.zeros(n)])
-    pairs, _, _ = closest_approach(flat_a, flat_b, min_distance + MARGIN)
-    layer = np.zeros(n, dtype=np.intp)
-    if pairs.shape[0] == 0:
-        return layer
-    both = np.concatenate([pairs, pairs[:, ::-1]])
-    both = both[np.argsort(both[:, 0], kind="stable")]
-    start = np.searchsorted(both[:, 0], np.arange(n + 1))
-    degree = np.diff(start)
-    layer[:] = -1
-    for i in np.argsort(-degree, kind="stable").tolist():  # one pass per drone, not a hot path
-        nb = layer[both[start[i] : start[i + 1], 1]]
-        used = np.unique(nb[nb >= 0])
-        free = np.nonzero(np.arange(used.size + 1) != np.append(used, -1)[: used.size + 1])[0]
-        layer[i] = int(free[0]) if free.size else used.size
-    return layer
 
 
 def _rho(points: np.ndarray, rho_rep: float) -> float:
