@@ -257,6 +257,7 @@ def plan_show(show: Show, progress=None):
             if spec.transition == "timed":
                 rec.update(b.move_timed(fm["transition"], target, fm["bound_s"]))
                 rec["spares_moved"] = fm["spares_moved"]
+                del fm  # its samples are the builder's now (released as they are joined)
             else:
                 bound = moves.lower_bound(b.pos, sc.points, spec.limits)
                 rec.update(b.move(target, planned=spec.transition == "planned"))
@@ -287,6 +288,7 @@ def plan_show(show: Show, progress=None):
     if spec.transition == "timed":
         trans, _ = moves.best_move(show, b.pos, show.standby)
         rec.update(b.move_timed(trans, show.standby, bound))
+        del trans
     else:
         rec.update(b.move(show.standby, planned=spec.transition == "planned"))
         rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))
