@@ -48,6 +48,12 @@ VARIANTS = (("three phases", [0, 1, 2, 3]), ("out and across as one leg", [0, 2,
             ("across and in as one leg", [0, 1, 3]))  # fmt: skip
 
 
+PARTED_VARIANTS = (("three phases, the second parted", [0, 1, 2, 3, 4, 5]),
+                   ("parted, out and the first part as one leg", [0, 2, 3, 4, 5]),
+                   ("parted, the last part and in as one leg", [0, 1, 2, 3, 5]),
+                   ("parted, out and in merged with it", [0, 2, 3, 5]))  # fmt: skip
+
+
 def plane_normal(points: np.ndarray, tol: float) -> np.ndarray | None:
     """The unit normal (3,) of the plane through ``points`` (k, 3) [m] (the least singular
     direction), or None when some point is farther than ``tol``
@@ -310,6 +316,8 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
                 key = name if f == 0.0 else f"{name}, shifted {f:g}"
                 m = _legs(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
                 cands.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
+    if obstacles.m:  # along z, phase 2 parted around the solid it crosses (no rule (C))
+        cands += _parted_layers(a, A, B, moving, limits, obstacles, info)
     best: st.Transition | None = None
     ends = (squash(a, s), squash(b, s))
     for _, rec, name, m in sorted(cands, key=lambda c: c[0]):
@@ -336,6 +344,53 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         info["failed"] = "no level assignment passes: " + json.dumps(info["tried"])
         return st.Transition(None, 0.0, _empty(n), np.zeros(n, np.intp), info)
     return best
+
+
+def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dict) -> list:
+    """Candidates of :func:`normal_layers` along z whose phase 2 (level, across) is parted
+    around the solid it crosses (:func:`part_ways`): the levels without rule (C), then phase 2
+    flown as three legs, each with one common progress (five legs in all). Returns (duration,
+    record, variant, motions) tuples; the final check decides."""
+    lo = float(limits.min_distance)
+    hi = lo + st.MARGIN
+    h = lo + 2 * st.MARGIN
+    s = float(limits.vertical_scale)
+    need_cl = float(limits.min_clearance) + st.MARGIN
+    vxy, vz = st.FILL * limits.max_speed_xy, st.FILL * limits.max_speed_z
+    acc = st.FILL * limits.max_acceleration
+    nrm = np.array(AXES[0])
+    floor = float(getattr(limits, "min_altitude", 0.0)) + 1.0
+    lo_z = max(floor, float(a[:, 2].min()) - 4 * h / s, float(B[:, 2].min() / s) - 4 * h / s)
+    zr = (s * lo_z, s * (float(limits.max_altitude) - 0.5))
+    rec: dict = {"normal": [0.0, 0.0, 1.0], "parted": True}
+    info["tried"].append(rec)
+    levels, _ = levels_along(A, B, nrm, h, hi, zr, None)
+    if levels is None:
+        rec["failed"] = "some drone found no level"
+        return []
+    rec["levels"] = int(np.unique(levels[moving]).size)
+    out = []
+    for f in SHIFTS if moving.all() else (0.0,):
+        way4 = layer_ways(A, B, nrm, levels, f * _shift_room(levels, B @ nrm))
+        if s != 1.0:
+            way4[..., 2] /= s
+        m1, m2 = way4[:, 1], way4[:, 2]
+        across = np.sqrt(((m2 - m1) ** 2).sum(axis=1)) > 1e-9
+        pw, prec = part_ways(m1, m2, across, obstacles, need_cl, lo)
+        if pw is None:
+            rec[f"shifted {f:g}"] = prec["failed"]
+            continue
+        way = np.concatenate([way4[:, :1], pw, way4[:, 3:]], axis=1)
+        rec["parting"] = prec
+        # the proven five legs; and (unproven, kept only when the check passes, up to
+        # MERGE_MAX drones) the step out to the level and the first parted leg as one leg,
+        # the last parted leg and the step in as one, or both
+        merged = PARTED_VARIANTS if a.shape[0] <= MERGE_MAX else PARTED_VARIANTS[:1]
+        for name, cols in merged:
+            m = _legs(np.ascontiguousarray(way[:, cols]), moving, vxy, vz, acc)
+            key = name + (f", shifted {f:g}" if f else "")
+            out.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
+    return out
 
 
 def _shift_room(levels: np.ndarray, w: np.ndarray) -> float:
@@ -429,3 +484,127 @@ def _sampled(m: st.Motions, moving: np.ndarray) -> st.Transition:
         st.KINDS[k]: int(((kind == k) & moving).sum()) for k in range(len(st.KINDS))
     }
     return tr
+
+
+# --- parting around a solid ---------------------------------------------------------------------
+
+PART_MARGIN = 0.5  # [m] beyond min_clearance + MARGIN kept by the shifted lines (probe rounding)
+PART_TRIES = (1.0, 1.25, 1.6, 2.0)  # the shift and the shifted span grown, tried in turn
+PART_PROBES = 64  # probes along each line finding where it passes the solid
+
+
+def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: ObstacleArrays,
+              need: float, spacing: float, grow: float = 1.0):  # fmt: skip
+    """Synchronised lines A -> B (n, 3) [m] parted around the one solid that blocks them: every
+    moving drone flies A, A + s1 (B - A) + c_i p, A + s2 (B - A) + c_i p, B (n, 4, 3), p the
+    horizontal unit across the blocked lines' mean direction, c_i = +-D by the side of the
+    solid's axis its line passes (D = (r + need + PART_MARGIN) x ``grow``, r the solid's
+    bounding radius), [s1, s2] the span of progress where some line comes within
+    ``need + spacing`` of the solid (widened by ``grow``). The drones of one side keep, leg by
+    leg with one common progress, exactly the relative motions of the synchronised lines (the
+    shift cancels); docs/method.md, "Parting around a solid". Returns (way, info), way None
+    (info["failed"] says why) when no single solid blocks the lines."""
+    from skyform.geometry.obstacles import clearance
+    from skyform.show.transitions import segment_clearance
+
+    n = A.shape[0]
+    info: dict = {}
+    way = np.stack([A, A, B, B], axis=1)
+    mov = np.nonzero(moving)[0]
+    if obstacles.m == 0 or mov.size == 0:
+        info["failed"] = "no solid or no drone moves"
+        return None, info
+    cl, which = segment_clearance(A[mov], B[mov], obstacles)
+    blk = cl < need
+    solids = np.unique(which[blk])
+    if solids.size != 1:
+        info["failed"] = f"{solids.size} solids block the lines"
+        return None, info
+    j = int(solids[0])
+    if obstacles.motions:
+        info["failed"] = "the solids move"
+        return None, info
+    c = np.array([obstacles.x[j], obstacles.y[j]])
+    d = (B - A)[mov, :2]
+    t = d[blk].mean(axis=0)
+    tn = float(np.hypot(t[0], t[1]))
+    if tn < 1e-9:
+        info["failed"] = "the blocked lines have no common horizontal direction"
+        return None, info
+    t = t / tn
+    p = np.array([-t[1], t[0]])
+    dd = (d * d).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, ((c - A[mov, :2]) * d).sum(axis=1) / np.where(dd > 0, dd, 1), 0.0)
+    near = A[mov, :2] + np.clip(u, 0.0, 1.0)[:, None] * d
+    side = np.where((near - c) @ p >= 0.0, 1.0, -1.0)
+    # where the lines pass the solid: the span of progress every shifted line must cover
+    ss = np.linspace(0.0, 1.0, PART_PROBES + 1)
+    probe = A[mov, None] + ss[None, :, None] * (B - A)[mov, None]
+    pc = clearance(probe.reshape(-1, 3), obstacles)[:, j].reshape(mov.size, ss.size)
+    low = pc < need + spacing
+    if not low.any():  # pragma: no cover - a blocked line has a probe below need + spacing
+        info["failed"] = "no line passes the solid"
+        return None, info
+    rows = low.any(axis=1)
+    first = np.argmax(low, axis=1)[rows]
+    last = (ss.size - 1 - np.argmax(low[:, ::-1], axis=1))[rows]
+    lo_s, hi_s = float(ss[first.min()]), float(ss[last.max()])
+    mid, half = 0.5 * (lo_s + hi_s), 0.5 * (hi_s - lo_s) + 1.0 / PART_PROBES
+    s1, s2 = max(0.0, mid - grow * half), min(1.0, mid + grow * half)
+    shift = float(obstacles.r[j] + need + PART_MARGIN) * grow
+    off = np.zeros((n, 3))
+    off[mov, :2] = (side * shift)[:, None] * p[None, :]
+    way[:, 1] = A + s1 * (B - A) + off
+    way[:, 2] = A + s2 * (B - A) + off
+    way[~moving, 1:] = A[~moving, None]
+    info.update(solid=j, shift_m=round(shift, 3), span=[round(s1, 4), round(s2, 4)],
+                left=int((side < 0).sum()), right=int((side > 0).sum()))  # fmt: skip
+    return way, info
+
+
+def parted_lines(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays) -> st.Transition:
+    """The synchronised straight lines a -> b (n, 3) [m] parted around the solid that blocks
+    them (:func:`part_ways`: three legs, each flown by every moving drone with one common
+    progress), the shift grown until every leg clears the solids; kept only when the exact pair
+    check of the sampled motions, the solids' clearance and the altitude limits pass (else
+    ``ok`` is False and ``info["failed"]`` says why)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    n = a.shape[0]
+    lo = float(limits.min_distance)
+    hi = lo + st.MARGIN
+    s = float(limits.vertical_scale)
+    need_cl = float(limits.min_clearance) + st.MARGIN
+    vxy, vz = st.FILL * limits.max_speed_xy, st.FILL * limits.max_speed_z
+    acc = st.FILL * limits.max_acceleration
+    moving = np.sqrt(((b - a) ** 2).sum(axis=1)) > 1e-9
+    info: dict = {"method": "parted around a solid", "tried": []}
+    ends = (squash(a, s), squash(b, s))
+    for grow in PART_TRIES:
+        way, rec = part_ways(a, b, moving, obstacles, need_cl, lo, grow)
+        info["tried"].append(rec)
+        if way is None:
+            break
+        z = way[..., 2]
+        if z.max() > float(limits.max_altitude) or z.min() < float(limits.min_altitude):
+            rec["failed"] = "a leg leaves the altitude limits"
+            break
+        cl = st.polyline_clearance(way[moving], obstacles)
+        if (cl < need_cl).any():
+            rec["failed"] = f"{int((cl < need_cl).sum())} drones pass too close to a solid"
+            continue
+        m = _legs(way, moving, vxy, vz, acc)
+        m.kind = np.where(moving, st.DETOURED, st.SYNC).astype(np.intp)
+        tr = _sampled(m, moving)
+        assert tr.samples is not None
+        pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends)
+        if pairs.shape[0]:
+            rec["failed"] = f"{pairs.shape[0]} pairs too close (closest {dist.min():.3f} m)"
+            break  # a wider parting moves the sides farther: the same pairs stay close
+        rec["duration_s"] = round(tr.duration, 3)
+        tr.info.update(info)
+        tr.info.update(rec)
+        return tr
+    info["failed"] = "no parting passes: " + json.dumps(info["tried"])
+    return st.Transition(None, 0.0, _empty(n), np.zeros(n, np.intp), info)

@@ -82,22 +82,36 @@ def best_move(
                                lim.vertical_scale)  # fmt: skip
     if verdict["safe"]:  # synchronised straight lines: nothing is shorter
         return timed_move(show, pos, target, first), target
-    lt = target if layer_target is None else layer_target
-    lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     t_line = straight.rest_to_rest_time(
         target - pos, lim.max_speed_xy, lim.max_speed_z, lim.max_acceleration
     )
     longest = float(t_line.max(initial=0.0))
+    parted = None
+    if verdict["drones_too_close_to_obstacles"]:  # the lines parted around the solid
+        parted = layers.parted_lines(pos, target, lim, obs)
+        if parted.ok and parted.duration <= LAYERS_FIRST * longest + 1.0:
+            return parted, target
+    found = [] if parted is None or not parted.ok else [(parted, target)]
+    lt = target if layer_target is None else layer_target
+    lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
     if lay.ok and (lay.duration <= LAYERS_FIRST * longest + 1.0 or not few):
-        return lay, lt
-    trans = timed_move(show, pos, target, first, quick=lay.ok)
+        return _shortest([(lay, lt), *found])
+    trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found))
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
+    if parted is not None:
+        trans.info["parted"] = {k: v for k, v in parted.info.items() if k != "drones_by_method"}
     if lay.ok and (not trans.ok or lay.duration < trans.duration):
         lay.info["schedule"] = {"duration_s": trans.duration if trans.ok else None,
                                 "failed": trans.info.get("failed")}  # fmt: skip
-        return lay, lt
-    return trans, target
+        return _shortest([(lay, lt), *found])
+    return _shortest([(trans, target), *found])
+
+
+def _shortest(cands: list) -> tuple:
+    """Of (transition, end points) pairs, the first whose transition is shortest (a failed
+    one is infinitely long)."""
+    return min(cands, key=lambda c: c[0].duration)
 
 
 def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) -> dict:
