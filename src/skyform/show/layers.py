@@ -48,12 +48,6 @@ VARIANTS = (("three phases", [0, 1, 2, 3]), ("out and across as one leg", [0, 2,
             ("across and in as one leg", [0, 1, 3]))  # fmt: skip
 
 
-PARTED_VARIANTS = (("three phases, the second parted", [0, 1, 2, 3, 4, 5]),
-                   ("parted, out and the first part as one leg", [0, 2, 3, 4, 5]),
-                   ("parted, the last part and in as one leg", [0, 1, 2, 3, 5]),
-                   ("parted, out and in merged with it", [0, 2, 3, 5]))  # fmt: skip
-
-
 def plane_normal(points: np.ndarray, tol: float) -> np.ndarray | None:
     """The unit normal (3,) of the plane through ``points`` (k, 3) [m] (the least singular
     direction), or None when some point is farther than ``tol``
@@ -288,6 +282,7 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
                    for v in normals]  # fmt: skip
     normals = candidate_normals(A, B, lo, normals)
     cands = []  # (duration, record, variant, motions): timed first, checked shortest first
+    z_blocked = False  # along z every level of some drone passes a solid
     for nrm in normals:
         rec: dict = {"normal": [round(float(x), 6) for x in nrm]}
         info["tried"].append(rec)
@@ -301,6 +296,7 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         levels, _ = levels_along(A, B, nrm, h, hi, zr, solid)
         if levels is None:
             rec["failed"] = "some drone found no level"
+            z_blocked |= vertical and solid is not None
             continue
         rec["levels"] = int(np.unique(levels[moving]).size)
         # the three phases (the guarantee), with phase 2 shifted along n toward the points
@@ -316,7 +312,7 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
                 key = name if f == 0.0 else f"{name}, shifted {f:g}"
                 m = _legs(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
                 cands.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
-    if obstacles.m:  # along z, phase 2 parted around the solid it crosses (no rule (C))
+    if z_blocked:  # along z, phase 2 parted around the solid it crosses (no rule (C))
         cands += _parted_layers(a, A, B, moving, limits, obstacles, info)
     best: st.Transition | None = None
     ends = (squash(a, s), squash(b, s))
@@ -360,8 +356,8 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
     acc = st.FILL * limits.max_acceleration
     nrm = np.array(AXES[0])
     floor = float(getattr(limits, "min_altitude", 0.0)) + 1.0
-    lo_z = max(floor, float(a[:, 2].min()) - 4 * h / s, float(B[:, 2].min() / s) - 4 * h / s)
-    zr = (s * lo_z, s * (float(limits.max_altitude) - 0.5))
+    lo_z = max(floor, min(float(a[:, 2].min()), float(B[:, 2].min()) / s) - 4 * h / s)
+    zr = (s * lo_z, s * (float(limits.max_altitude) - 0.5))  # as normal_layers' along z
     rec: dict = {"normal": [0.0, 0.0, 1.0], "parted": True}
     info["tried"].append(rec)
     levels, _ = levels_along(A, B, nrm, h, hi, zr, None)
@@ -376,20 +372,19 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
             way4[..., 2] /= s
         m1, m2 = way4[:, 1], way4[:, 2]
         across = np.sqrt(((m2 - m1) ** 2).sum(axis=1)) > 1e-9
-        pw, prec = part_ways(m1, m2, across, obstacles, need_cl, lo)
-        if pw is None:
+        pw, off, prec = part_ways(m1, m2, across, obstacles, need_cl, lo)
+        if pw is None or off is None:
             rec[f"shifted {f:g}"] = prec["failed"]
             continue
-        way = np.concatenate([way4[:, :1], pw, way4[:, 3:]], axis=1)
         rec["parting"] = prec
-        # the proven five legs; and (unproven, kept only when the check passes, up to
-        # MERGE_MAX drones) the step out to the level and the first parted leg as one leg,
-        # the last parted leg and the step in as one, or both
-        merged = PARTED_VARIANTS if a.shape[0] <= MERGE_MAX else PARTED_VARIANTS[:1]
-        for name, cols in merged:
-            m = _legs(np.ascontiguousarray(way[:, cols]), moving, vxy, vz, acc)
-            key = name + (f", shifted {f:g}" if f else "")
-            out.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
+        # the sides shifted apart while stepping out and back while stepping in (three legs)
+        m = _legs(np.stack([a, m1 + off, m2 + off, way4[:, 3]], axis=1), moving, vxy, vz, acc)
+        key = "three phases, the sides apart in the second" + (f", shifted {f:g}" if f else "")
+        out.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
+        way = np.concatenate([way4[:, :1], pw, way4[:, 3:]], axis=1)  # five legs
+        m = _legs(np.ascontiguousarray(way), moving, vxy, vz, acc)
+        key = "three phases, the second parted" + (f", shifted {f:g}" if f else "")
+        out.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
     return out
 
 
@@ -513,24 +508,24 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     mov = np.nonzero(moving)[0]
     if obstacles.m == 0 or mov.size == 0:
         info["failed"] = "no solid or no drone moves"
-        return None, info
+        return None, None, info
     cl, which = segment_clearance(A[mov], B[mov], obstacles)
     blk = cl < need
     solids = np.unique(which[blk])
     if solids.size != 1:
         info["failed"] = f"{solids.size} solids block the lines"
-        return None, info
+        return None, None, info
     j = int(solids[0])
     if obstacles.motions:
         info["failed"] = "the solids move"
-        return None, info
+        return None, None, info
     c = np.array([obstacles.x[j], obstacles.y[j]])
     d = (B - A)[mov, :2]
     t = d[blk].mean(axis=0)
     tn = float(np.hypot(t[0], t[1]))
     if tn < 1e-9:
         info["failed"] = "the blocked lines have no common horizontal direction"
-        return None, info
+        return None, None, info
     t = t / tn
     p = np.array([-t[1], t[0]])
     dd = (d * d).sum(axis=1)
@@ -545,7 +540,7 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     low = pc < need + spacing
     if not low.any():  # pragma: no cover - a blocked line has a probe below need + spacing
         info["failed"] = "no line passes the solid"
-        return None, info
+        return None, None, info
     rows = low.any(axis=1)
     first = np.argmax(low, axis=1)[rows]
     last = (ss.size - 1 - np.argmax(low[:, ::-1], axis=1))[rows]
@@ -560,7 +555,7 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     way[~moving, 1:] = A[~moving, None]
     info.update(solid=j, shift_m=round(shift, 3), span=[round(s1, 4), round(s2, 4)],
                 left=int((side < 0).sum()), right=int((side > 0).sum()))  # fmt: skip
-    return way, info
+    return way, off, info
 
 
 def parted_lines(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays) -> st.Transition:
@@ -582,7 +577,7 @@ def parted_lines(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays
     info: dict = {"method": "parted around a solid", "tried": []}
     ends = (squash(a, s), squash(b, s))
     for grow in PART_TRIES:
-        way, rec = part_ways(a, b, moving, obstacles, need_cl, lo, grow)
+        way, _, rec = part_ways(a, b, moving, obstacles, need_cl, lo, grow)
         info["tried"].append(rec)
         if way is None:
             break
