@@ -92,7 +92,8 @@ def _csr(n: int, rows: np.ndarray, cols: np.ndarray):
 
 
 def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi: float,
-                 zrange: tuple[float, float] | None = None, solid=None):  # fmt: skip
+                 zrange: tuple[float, float] | None = None, solid=None,
+                 across: list | None = None):  # fmt: skip
     """Levels along ``normal`` for the three-phase transition A -> B (squashed positions).
 
     The lattice is ``h / g`` apart for g in :data:`GAPS`; two drones whose phase-2 lines come
@@ -104,6 +105,9 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     levels at which a drone's three legs would pass too close to a solid (those levels are
     forbidden to it; only the lattice h apart is tried, within ``reach`` [m] of the starts
     and points along n).
+    ``across``: phase 2 flown as the legs [(P0, P1), ...] (n, 3) each instead of PA -> PB
+    (its projection parted around a solid, :func:`part_ways`): rule (A) then holds for the
+    pairs whose lines come within ``hi`` on some leg.
     """
     n = A.shape[0]
     nrm = np.asarray(normal, dtype=np.float64)
@@ -114,7 +118,10 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     rest = np.nonzero(~moving)[0]
     c0 = float(np.median(u[mov]))
     # phase 2: lines across n, synchronised; pairs that come within hi
-    pairs, _, _ = closest_approach(PA, PB, hi)
+    legs = [(PA, PB)] if across is None else across
+    found = [closest_approach(p0 - (p0 @ nrm)[:, None] * nrm, p1 - (p1 @ nrm)[:, None] * nrm,
+                              hi)[0] for p0, p1 in legs]  # fmt: skip
+    pairs = np.unique(np.concatenate(found).reshape(-1, 2), axis=0)
     i, k = (pairs[:, 0], pairs[:, 1]) if pairs.size else (np.empty(0, np.intp),) * 2
     # a drone at rest forbids the lattice levels within hi of its own position along n to a
     # moving drone whose line passes it: two pseudo-drones n + r, n + R + r hold levels whose
@@ -364,27 +371,43 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
     if levels is None:
         rec["failed"] = "some drone found no level"
         return []
-    rec["levels"] = int(np.unique(levels[moving]).size)
+    m1, m2 = layer_ways(A, B, nrm, levels)[:, 1:3].transpose(1, 0, 2)
+    if s != 1.0:
+        m1, m2 = m1 / [1, 1, s], m2 / [1, 1, s]
+    across = np.sqrt(((m2 - m1) ** 2).sum(axis=1)) > 1e-9
+    pw, off, prec = part_ways(m1, m2, across, obstacles, need_cl, lo)
+    rec["parting"] = prec
+    if pw is None or off is None:
+        return []
+    # the parting's horizontal legs are the same at every level: the levels again, rule (A)
+    # for the parted legs (five legs: proven) and for the shifted level flight (three legs)
+    sq = np.array([1.0, 1.0, s])
+    w1, w2 = pw[:, 1] * sq, pw[:, 2] * sq
+    P1, P2 = m1 * sq, m2 * sq
     out = []
-    for f in SHIFTS if moving.all() else (0.0,):
-        way4 = layer_ways(A, B, nrm, levels, f * _shift_room(levels, B @ nrm))
-        if s != 1.0:
-            way4[..., 2] /= s
-        m1, m2 = way4[:, 1], way4[:, 2]
-        across = np.sqrt(((m2 - m1) ** 2).sum(axis=1)) > 1e-9
-        pw, off, prec = part_ways(m1, m2, across, obstacles, need_cl, lo)
-        if pw is None or off is None:
-            rec[f"shifted {f:g}"] = prec["failed"]
+    for key, legs, five in (
+        ("three phases, the second parted", [(P1, w1), (w1, w2), (w2, P2)], True),
+        ("three phases, the sides apart in the second", [(P1 + off, P2 + off)], False),
+    ):
+        lv, _ = levels_along(A, B, nrm, h, hi, zr, None, legs)
+        if lv is None:
+            rec[key] = "some drone found no level"
             continue
-        rec["parting"] = prec
-        # the sides shifted apart while stepping out and back while stepping in (three legs)
-        m = _legs(np.stack([a, m1 + off, m2 + off, way4[:, 3]], axis=1), moving, vxy, vz, acc)
-        key = "three phases, the sides apart in the second" + (f", shifted {f:g}" if f else "")
-        out.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
-        way = np.concatenate([way4[:, :1], pw, way4[:, 3:]], axis=1)  # five legs
-        m = _legs(np.ascontiguousarray(way), moving, vxy, vz, acc)
-        key = "three phases, the second parted" + (f", shifted {f:g}" if f else "")
-        out.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
+        rec[f"levels ({key})"] = rec["levels"] = int(np.unique(lv[moving]).size)
+        for f in SHIFTS if moving.all() else (0.0,):
+            way4 = layer_ways(A, B, nrm, lv, f * _shift_room(lv, B @ nrm))
+            if s != 1.0:
+                way4[..., 2] /= s
+            a1, a2 = way4[:, 1], way4[:, 2]
+            if five:  # the same parting of this level flight (same span, same offsets)
+                q1 = a1 + prec["s1"] * (a2 - a1) + off
+                q2 = a1 + prec["s2"] * (a2 - a1) + off
+                way = np.stack([way4[:, 0], a1, q1, q2, a2, way4[:, 3]], axis=1)
+            else:
+                way = np.stack([way4[:, 0], a1 + off, a2 + off, way4[:, 3]], axis=1)
+            m = _legs(np.ascontiguousarray(way), moving, vxy, vz, acc)
+            name = key + (f", shifted {f:g}" if f else "")
+            out.append((float(m.end().max(initial=0)) * m.tau, rec, name, m))
     return out
 
 
@@ -553,7 +576,7 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     way[:, 1] = A + s1 * (B - A) + off
     way[:, 2] = A + s2 * (B - A) + off
     way[~moving, 1:] = A[~moving, None]
-    info.update(solid=j, shift_m=round(shift, 3), span=[round(s1, 4), round(s2, 4)],
+    info.update(solid=j, shift_m=round(shift, 3), s1=s1, s2=s2,
                 left=int((side < 0).sum()), right=int((side > 0).sum()))  # fmt: skip
     return way, off, info
 
