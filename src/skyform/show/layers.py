@@ -118,10 +118,13 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     rest = np.nonzero(~moving)[0]
     c0 = float(np.median(u[mov]))
     # phase 2: lines across n, synchronised; pairs that come within hi
-    legs = [(PA, PB)] if across is None else across
-    found = [closest_approach(p0 - (p0 @ nrm)[:, None] * nrm, p1 - (p1 @ nrm)[:, None] * nrm,
-                              hi)[0] for p0, p1 in legs]  # fmt: skip
-    pairs = np.unique(np.concatenate(found).reshape(-1, 2), axis=0)
+    if across is None:
+        pairs, _, _ = closest_approach(PA, PB, hi)
+    else:
+        leg_pairs = [closest_approach(p0 - (p0 @ nrm)[:, None] * nrm,
+                                      p1 - (p1 @ nrm)[:, None] * nrm, hi)[0]
+                     for p0, p1 in across]  # fmt: skip
+        pairs = np.unique(np.concatenate(leg_pairs).reshape(-1, 2), axis=0)
     i, k = (pairs[:, 0], pairs[:, 1]) if pairs.size else (np.empty(0, np.intp),) * 2
     # a drone at rest forbids the lattice levels within hi of its own position along n to a
     # moving drone whose line passes it: two pseudo-drones n + r, n + R + r hold levels whose
