@@ -21,6 +21,12 @@ the altitude limits, since starts and points are planar only up to rounding in g
 The separation is the downwash ellipsoid's (``limits.min_vertical_distance``): the levels are
 built for the squashed positions (:mod:`skyform.core.downwash`), where it is a sphere, and the
 waypoints mapped back (a linear map: the phases stay straight, synchronised legs).
+
+Parting around a solid (:func:`part_ways`, :func:`parted_lines`): where one solid blocks the
+synchronised lines, each side of it flies as one body, shifted sideways past the solid and
+back, leg by leg with one common progress, so the drones of one side keep their lines'
+relative motions; along z the layers' level flight is parted the same way when every level of
+some drone crosses the solid (docs/method.md, "Parting around a solid").
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@
 sum-of-squares assignment and, where it shortens the longest move, the bottleneck assignment
 (:mod:`skyform.show.bottleneck`); the spares' end points by the show's policy
 (:mod:`skyform.show.spares`); the schedule (:func:`skyform.show.straight.schedule`), with the
-planner's paths for drones whose corridor a solid blocks. Of the assignments tried, the one whose
+planner's paths for drones whose corridor a solid blocks; the lines parted around a solid that
+blocks them (:func:`skyform.show.layers.parted_lines`). Of the assignments tried, the one whose
 timed transition is shortest is kept. :func:`lower_bound` is the transition's lower bound.
 """
 
