@@ -68,15 +68,18 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None, quick: boo
 def best_move(
     show, pos: np.ndarray, target: np.ndarray, first=None, layer_target=None, normal=None
 ):
-    """The shorter of two timed transitions: the three-phase layers along the normal
-    (:func:`skyform.show.layers.normal_layers`, to ``layer_target``, default ``target``) and the
-    schedule of straight lines, delays, detours and waves (:func:`timed_move`, to ``target``).
-    Where the synchronised straight lines are safe they are flown (the schedule finds them
-    first). The layers go along ``normal`` (the formation's plane, if given), then the
-    directions of :func:`skyform.show.layers.candidate_normals`. The schedule is not
-    tried when the layers fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor
-    when the straight lines have more than ``FEW_PAIRS`` (or n / 20) pairs too close (delays
-    resolve a few conflicts cheaply, many slowly).
+    """The shortest of the timed transitions: the lines parted around the solid that blocks
+    them (:func:`skyform.show.layers.parted_lines`, to ``target``; kept at once when they fly
+    within ``LAYERS_FIRST`` x the longest straight line + 1 s), the three-phase layers along
+    the normal (:func:`skyform.show.layers.normal_layers`, to ``layer_target``, default
+    ``target``) and the schedule of straight lines, delays, detours and waves
+    (:func:`timed_move`, to ``target``). Where the synchronised straight lines are safe they
+    are flown (the schedule finds them first). The layers go along ``normal`` (the
+    formation's plane, if given), then the directions of
+    :func:`skyform.show.layers.candidate_normals`. The schedule is not tried when the layers
+    fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor when the straight lines
+    have more than ``FEW_PAIRS`` (or n / 20) pairs too close (delays resolve a few conflicts
+    cheaply, many slowly).
     Returns (transition, the end points it flies to)."""
     lim, obs = show.spec.limits, show.obstacles
     verdict = straight_verdict(pos, target, obs, lim.min_distance, lim.min_clearance,
