@@ -376,6 +376,14 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
     zr = (s * lo_z, s * (float(limits.max_altitude) - 0.5))  # as normal_layers' along z
     rec: dict = {"normal": [0.0, 0.0, 1.0], "parted": True}
     info["tried"].append(rec)
+    # first, cheaply: the level flights at each drone's own altitude (the same horizontal
+    # tracks) must have one solid to part around
+    own = np.column_stack([B[:, :2], a[:, 2]])
+    flat = np.sqrt(((own - a) ** 2).sum(axis=1)) > 1e-9
+    _, _, pre = part_ways(a, own, flat, obstacles, need_cl, lo)
+    if "failed" in pre:
+        rec["failed"] = pre["failed"]
+        return []
     levels, _ = levels_along(A, B, nrm, h, hi, zr, None)
     if levels is None:
         rec["failed"] = "some drone found no level"
