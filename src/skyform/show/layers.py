@@ -537,8 +537,9 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     bounding radius), [s1, s2] the span of progress where some line comes within
     ``need + spacing`` of the solid (widened by ``grow``). The drones of one side keep, leg by
     leg with one common progress, exactly the relative motions of the synchronised lines (the
-    shift cancels); docs/method.md, "Parting around a solid". Returns (way, info), way None
-    (info["failed"] says why) when no single solid blocks the lines."""
+    shift cancels); docs/method.md, "Parting around a solid". Returns (way, offsets (n, 3)
+    c_i p [m], info); way and offsets are None (info["failed"] says why) when no single solid
+    blocks the lines (or the solids move)."""
     from skyform.geometry.obstacles import clearance
     from skyform.show.transitions import segment_clearance
 
