@@ -13,8 +13,9 @@ from skyform.show import straight as st
 
 # 48 drones: a wall 8 wide, a ball of radius 6 behind a tower of radius 7 (the straight lines
 # to the ball and back to the standby points run through it). At the commit before the
-# parting, the landing of this show found no timed option (layers along z, x and y without a
-# level, the schedule's waves with drones left) and fell back to the planner.
+# parting, the landing of the second test (the ball to the standby points) found no timed
+# option (layers along z, x and y without a level, the schedule's waves with a drone left) and
+# fell back to the planner; so did the show's own landing.
 TOWER_SHOW = {
     "fleet": 48,
     "transition": "timed",
