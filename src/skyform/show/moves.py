@@ -4,7 +4,8 @@
 sum-of-squares assignment and, where it shortens the longest move, the bottleneck assignment
 (:mod:`skyform.show.bottleneck`); the spares' end points by the show's policy
 (:mod:`skyform.show.spares`); the schedule (:func:`skyform.show.straight.schedule`), with the
-planner's paths for drones whose corridor a solid blocks. Of the assignments tried, the one whose
+planner's paths for drones whose corridor a solid blocks; the lines parted around a solid that
+blocks them (:func:`skyform.show.layers.parted_lines`). Of the assignments tried, the one whose
 timed transition is shortest is kept. :func:`lower_bound` is the transition's lower bound.
 """
 
@@ -67,37 +68,54 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None, quick: boo
 def best_move(
     show, pos: np.ndarray, target: np.ndarray, first=None, layer_target=None, normal=None
 ):
-    """The shorter of two timed transitions: the three-phase layers along the normal
-    (:func:`skyform.show.layers.normal_layers`, to ``layer_target``, default ``target``) and the
-    schedule of straight lines, delays, detours and waves (:func:`timed_move`, to ``target``).
-    Where the synchronised straight lines are safe they are flown (the schedule finds them
-    first). The layers go along ``normal`` (the formation's plane, if given), then the
-    directions of :func:`skyform.show.layers.candidate_normals`. The schedule is not
-    tried when the layers fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor
-    when the straight lines have more than ``FEW_PAIRS`` (or n / 20) pairs too close (delays
-    resolve a few conflicts cheaply, many slowly).
+    """The shortest of the timed transitions: the lines parted around the solid that blocks
+    them (:func:`skyform.show.layers.parted_lines`, to ``target``; kept at once when they fly
+    within ``LAYERS_FIRST`` x the longest straight line + 1 s), the three-phase layers along
+    the normal (:func:`skyform.show.layers.normal_layers`, to ``layer_target``, default
+    ``target``) and the schedule of straight lines, delays, detours and waves
+    (:func:`timed_move`, to ``target``). Where the synchronised straight lines are safe they
+    are flown (the schedule finds them first). The layers go along ``normal`` (the
+    formation's plane, if given), then the directions of
+    :func:`skyform.show.layers.candidate_normals`. The schedule is not tried when the layers
+    fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor when the straight lines
+    have more than ``FEW_PAIRS`` (or n / 20) pairs too close (delays resolve a few conflicts
+    cheaply, many slowly).
     Returns (transition, the end points it flies to)."""
     lim, obs = show.spec.limits, show.obstacles
     verdict = straight_verdict(pos, target, obs, lim.min_distance, lim.min_clearance,
                                lim.vertical_scale)  # fmt: skip
     if verdict["safe"]:  # synchronised straight lines: nothing is shorter
         return timed_move(show, pos, target, first), target
-    lt = target if layer_target is None else layer_target
-    lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     t_line = straight.rest_to_rest_time(
         target - pos, lim.max_speed_xy, lim.max_speed_z, lim.max_acceleration
     )
     longest = float(t_line.max(initial=0.0))
+    parted = None
+    if verdict["drones_too_close_to_obstacles"]:  # the lines parted around the solid
+        parted = layers.parted_lines(pos, target, lim, obs)
+        if parted.ok and parted.duration <= LAYERS_FIRST * longest + 1.0:
+            return parted, target
+    found = [] if parted is None or not parted.ok else [(parted, target)]
+    lt = target if layer_target is None else layer_target
+    lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
     if lay.ok and (lay.duration <= LAYERS_FIRST * longest + 1.0 or not few):
-        return lay, lt
-    trans = timed_move(show, pos, target, first, quick=lay.ok)
+        return _shortest([(lay, lt), *found])
+    trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found))
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
+    if parted is not None:
+        trans.info["parted"] = {k: v for k, v in parted.info.items() if k != "drones_by_method"}
     if lay.ok and (not trans.ok or lay.duration < trans.duration):
         lay.info["schedule"] = {"duration_s": trans.duration if trans.ok else None,
                                 "failed": trans.info.get("failed")}  # fmt: skip
-        return lay, lt
-    return trans, target
+        return _shortest([(lay, lt), *found])
+    return _shortest([(trans, target), *found])
+
+
+def _shortest(cands: list) -> tuple:
+    """Of (transition, end points) pairs, the first whose transition is shortest (a failed
+    one is infinitely long)."""
+    return min(cands, key=lambda c: c[0].duration)
 
 
 def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) -> dict:
