@@ -344,20 +344,19 @@ def test_the_plans_own_verdict_sees_the_solid_on_the_plans_clock():
     assert m["min_clearance_continuous_m"] <= m["min_obstacle_clearance_m"] + 1e-9
 
 
-def test_a_show_file_refuses_moving_obstacles(tmp_path):
+def test_a_show_file_refuses_a_solid_that_moves_onto_a_home(tmp_path):
     import yaml
 
     from cli_helpers import in_process
 
     data = yaml.safe_load((MAST_FILE.parent / "show-hello.yaml").read_text())
-    data["obstacles"] = [{**MAST, "motion": {"path": [[0, 500, 500], [10, 510, 500]]}}]
+    # the homes are a 10 x 10 grid 3 m apart around (40, -45): the mast sails over home 0
+    data["obstacles"] = [{**MAST, "motion": {"path": [[0, 26.5, -80], [60, 26.5, 0]]}}]
     f = tmp_path / "show.yaml"
     f.write_text(yaml.safe_dump(data))
     r = in_process("run", str(f), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and r.stdout == ""
     (line,) = r.stderr.splitlines()
-    assert line == (
-        f"skyform: error: {f}: obstacles[0].motion: a show file's obstacles stand still: "
-        "motion and active are for scenario files"
-    )
+    assert line.startswith(f"skyform: error: {f}: obstacles[0].motion: this cylinder moves onto ")
+    assert "the home is inside its solid" in line
     assert not (tmp_path / "out").exists()

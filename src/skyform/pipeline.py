@@ -205,7 +205,7 @@ def time_plan(
         # its own takeoff and landing included
         from skyform.show import time_show  # type: ignore[import-not-found]
 
-        show = time_show(result, lim, rate_hz=rate_hz, progress=progress)
+        show = time_show(result, lim, rate_hz=rate_hz, progress=progress, firmware=timing.ground)
     elif result.setup.obstacles.motions:
         # moving solids: every drone flies iteration k at the planner's tau_k
         return _time_on_clock(result, lim, rate_hz, timing)

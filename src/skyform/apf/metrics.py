@@ -225,8 +225,11 @@ def _min_clearance(result) -> float:
     (the frames themselves, not the segments between them)."""
     obs = result.setup.obstacles
     clock = getattr(result, "clock", None)
-    if not obs.motions or clock is None:
+    if not obs.motions:
         return min_clearance(result.trajectory, obs)
+    if clock is None:  # frames without times (a show's): the standing solids only
+        fixed = np.nonzero(~obs.moving)[0]
+        return min_clearance(result.trajectory, obs.subset(fixed)) if fixed.size else math.inf
     traj = result.trajectory
     fixed = np.nonzero(~obs.moving)[0]
     best = min_clearance(traj, obs.subset(fixed)) if fixed.size else math.inf
@@ -250,8 +253,18 @@ def _safety_metrics(result) -> dict:
     lim = result.scenario.limits
     obs = result.setup.obstacles
     clock = getattr(result, "clock", None)
-    if not obs.motions or clock is None:
+    if not obs.motions:
         out = plan_safety(result, lim.min_distance, lim.min_clearance, lim.vertical_scale)
+    elif clock is None:  # frames without times (a show's): the moving solids are met only
+        # when the show is timed (skyform.show.moving), so the plan judges the standing ones
+        from dataclasses import replace
+
+        fixed = np.nonzero(~obs.moving)[0]
+        out = plan_safety(replace(result, setup=replace(result.setup, obstacles=obs.subset(fixed))),
+                          lim.min_distance, lim.min_clearance, lim.vertical_scale)  # fmt: skip
+        if out["worst_clearance"] is not None:
+            out["worst_clearance"][1] = int(fixed[out["worst_clearance"][1]])
+        out["moving_solids"] = "not judged by the plan: the timed show's check judges them"
     else:  # moving solids: the standing ones as always, the moving ones on the plan's clock
         from dataclasses import replace
 

@@ -29,15 +29,6 @@ def run_show(
     from skyform.io.results import save_result
 
     show = show_from_data(data, source, base)
-    for j, o in enumerate(show.spec.obstacles):  # a show plans and checks standing solids only
-        if o.motion is not None or o.active is not None:
-            from skyform.scenario.errors import ScenarioError
-
-            raise ScenarioError(
-                "a show file's obstacles stand still: motion and active are for scenario files",
-                f"obstacles[{j}].{'motion' if o.motion is not None else 'active'}",
-                source,
-            )
     from skyform.pipeline import switch_updates
 
     off = switch_updates(

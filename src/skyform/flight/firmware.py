@@ -37,6 +37,7 @@ __all__ = [
     "TAKEOFF_SPEED",
     "climb_times",
     "firmware_start",
+    "flown_time",
     "proposed_takeoff_times",
     "slowdown",
     "travel_time",
@@ -54,9 +55,9 @@ def slowdown(limits) -> float:
     )
 
 
-def _warp(t: np.ndarray, t1: float, k: float, wait: float) -> np.ndarray:
-    """Show time ``t`` -> flown time: ``k`` times slower up to ``t1``, then shifted; all after
-    ``wait``."""
+def flown_time(t: np.ndarray, t1: float, k: float, wait: float) -> np.ndarray:
+    """Show time ``t`` -> flown time (:func:`firmware_start`'s time law): ``k`` times slower up
+    to ``t1`` (the takeoff segment's end), then shifted; all after ``wait``."""
     return wait + np.where(t <= t1, k * t, t + (k - 1.0) * t1)
 
 
@@ -83,17 +84,17 @@ def firmware_start(show: TimedShow, limits, wait: float = GROUND_WAIT) -> TimedS
     if not wait >= 0:
         raise ValueError(f"the ground wait must be >= 0 s, got {wait}")
     pad = 1 if wait > 0 else 0  # a first sample at t = 0, on the ground and still
-    times = np.concatenate([[0.0] * pad, _warp(t, t1, k, wait)])
+    times = np.concatenate([[0.0] * pad, flown_time(t, t1, k, wait)])
     vel = np.where(inside[:, None, None], v / k, v)
     vel = np.concatenate([np.zeros_like(v[:pad]), vel])
     pos = np.concatenate([show.positions[:pad], show.positions])
     segments = []
     for name, a, b in show.segments:
-        lo = 0.0 if name == "takeoff" else float(_warp(np.array(a), t1, k, wait))
-        segments.append((name, round(lo, 9), round(float(_warp(np.array(b), t1, k, wait)), 9)))
+        lo = 0.0 if name == "takeoff" else float(flown_time(np.array(a), t1, k, wait))
+        segments.append((name, round(lo, 9), round(float(flown_time(np.array(b), t1, k, wait)), 9)))
     lights = None
     if show.lights is not None:
-        lt = _warp(show.lights.times, t1, k, wait)
+        lt = flown_time(show.lights.times, t1, k, wait)
         lead = 1 if lt[0] > 0 else 0  # the first colour from t = 0
         lights = Lights(
             np.concatenate([[0.0] * lead, lt]),

@@ -561,14 +561,9 @@ def check_semantics(s: Scenario) -> None:
 
 def _moving_onto(s: Scenario, setup: Setup, where: list[str]) -> None:
     """Refuse a solid that moves onto (or closer than limits.min_clearance to) a drone's start
-    or its home. A start is occupied from t = 0 until its drone leaves and a home from the
-    landing on, times only the timed show knows, so every start and home is checked against the
-    solid's whole motion, every position on its path whether or not its window is open then
-    (the chord bound of :func:`clearance_lower_bound`, cut down to MOTION_CHECK_RESOLUTION).
-    Homes: ``takeoff.homes`` if given, else the point on the ground below each start."""
-    obs = setup.obstacles
-    moving = np.nonzero(obs.moving)[0]
-    if not moving.size:
+    or its home (:func:`refuse_moving_onto`). Homes: ``takeoff.homes`` if given, else the point
+    on the ground below each start."""
+    if not setup.obstacles.moving.any():
         return
     if s.takeoff.homes is not None:
         homes = np.column_stack([np.array(s.takeoff.homes, np.float64), np.zeros(s.n_drones)])
@@ -576,7 +571,22 @@ def _moving_onto(s: Scenario, setup: Setup, where: list[str]) -> None:
     else:
         homes = setup.starts * np.array([1.0, 1.0, 0.0])
         home_field = [_f(w, "start", s) for w in where]
-    lim = s.limits.min_clearance
+    groups = (
+        ("start", setup.starts, [_f(w, "start", s) for w in where]),
+        ("home", homes, home_field),
+    )
+    refuse_moving_onto(setup.obstacles, [o.type for o in s.obstacles], groups,
+                       s.limits.min_clearance)  # fmt: skip
+
+
+def refuse_moving_onto(obs: ObstacleArrays, kinds: list[str], groups, lim: float) -> None:
+    """Raise ScenarioError if a moving solid of ``obs`` comes closer than ``lim`` [m] to a point
+    of ``groups`` ((what, points (n, 3), field of each point), ...) at any position on its path,
+    whether or not its window is open then. A start is occupied from t = 0 until its drone leaves
+    and a home from the landing on, times only the timed show knows, so they are checked against
+    the solid's whole motion (the chord bound of :func:`clearance_lower_bound`, cut down to
+    MOTION_CHECK_RESOLUTION). ``kinds`` names each obstacle's type."""
+    moving = np.nonzero(obs.moving)[0]
     for j in moving.tolist():
         mo = obs.motions[j]
         assert mo is not None
@@ -584,10 +594,7 @@ def _moving_onto(s: Scenario, setup: Setup, where: list[str]) -> None:
         ka, kb = knots[:-1], knots[1:]
         if not ka.shape[0]:
             ka = kb = knots
-        for what, pts, fields in (
-            ("start", setup.starts, [_f(w, "start", s) for w in where]),
-            ("home", homes, home_field),
-        ):
+        for what, pts, fields in groups:
             n, k = pts.shape[0], ka.shape[0]
             per = max(1, 200_000 // k)
             for a in range(0, n, per):
@@ -617,7 +624,7 @@ def _moving_onto(s: Scenario, setup: Setup, where: list[str]) -> None:
                     tk = mo.times if mo.times.size else np.zeros(1)
                     t = tk[seg] + uu[0, w] * (tk[min(seg + 1, tk.size - 1)] - tk[seg])
                     c_w = float(cl[w])
-                    kind = s.obstacles[j].type
+                    kind = kinds[j]
                     how = (
                         "inside"
                         if not c_w > 0

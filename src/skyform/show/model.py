@@ -41,6 +41,7 @@ from skyform.scenario.model import (
     StopSpec,
     Vec3,
     closest_pair,
+    refuse_moving_onto,
 )
 from skyform.show import shapes
 
@@ -193,7 +194,13 @@ class Scene:
 @dataclass(frozen=True)
 class Show:
     """A validated show: the spec, the homes (n, 3) on the ground, the standby points (n, 3)
-    above them, and every scene's points."""
+    above them, and every scene's points.
+
+    ``obstacles`` are the solids that stand still and are always there: the ones the straight
+    legs, the layers, the spares and the planner avoid. ``solids`` are all of them, with the
+    motions of those that move or have an active window (in the file's order): the show is
+    timed against those at the same instant (:func:`skyform.show.timed.time_show`, docs/
+    method.md "Moving solids in shows")."""
 
     spec: ShowSpec
     source: str
@@ -201,6 +208,7 @@ class Show:
     standby: np.ndarray
     scenes: tuple[Scene, ...]
     obstacles: ObstacleArrays
+    solids: ObstacleArrays | None = None
 
     @property
     def n(self) -> int:
@@ -390,9 +398,16 @@ def _rgb(color: str) -> tuple[int, int, int]:
     return int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16)
 
 
+def is_moving(o: ObstacleSpec) -> bool:
+    """The obstacle moves or is there only for a while."""
+    return o.motion is not None or o.active is not None
+
+
 def _check_points(
-    pts: np.ndarray, spec: ShowSpec, obstacles: ObstacleArrays, field: str, what: str, tail: str
-) -> None:
+    pts: np.ndarray, spec: ShowSpec, obstacles: ObstacleArrays, field: str, what: str, tail: str,
+    index: list[int],
+) -> None:  # fmt: skip
+    """``obstacles`` are the file's obstacles ``index``."""
     lim = spec.limits
     if not np.isfinite(pts).all() or (np.abs(pts) > 1e5).any():
         raise ScenarioError(f"{what} lie beyond +-100 km" + tail, field)
@@ -418,8 +433,8 @@ def _check_points(
                 i, k = a + int(bad[0, 0]), int(bad[0, 1])
                 how = "inside" if c[bad[0, 0], k] <= 0 else "too close to"
                 raise ScenarioError(
-                    f"{what} {i} {_fmt(pts[i])} lies {how} obstacles[{k}] "
-                    f"({spec.obstacles[k].type}; clearance {c[bad[0, 0], k]:.3g} m, limits."
+                    f"{what} {i} {_fmt(pts[i])} lies {how} obstacles[{index[k]}] "
+                    f"({spec.obstacles[index[k]].type}; clearance {c[bad[0, 0], k]:.3g} m, limits."
                     f"min_clearance = {lim.min_clearance:g} m)" + tail,
                     field,
                 )
@@ -431,12 +446,19 @@ def build_show(spec: ShowSpec, source: str = "<show>", base: Path | None = None)
     Raises ScenarioError (one line: the field names the scene and the key)."""
     base = base if base is not None else Path(".")
     n = spec.fleet
-    obstacles = ObstacleArrays.of([o.to_obstacle() for o in spec.obstacles])
+    standing = [j for j, o in enumerate(spec.obstacles) if not is_moving(o)]
+    obstacles = ObstacleArrays.of([spec.obstacles[j].to_obstacle() for j in standing])
+    solids = ObstacleArrays.of([o.to_obstacle() for o in spec.obstacles],
+                               tuple(o.to_motion() for o in spec.obstacles))  # fmt: skip
     homes, hfield = _homes(spec)
-    _check_points(homes, spec, obstacles, hfield, "home", "")
+    _check_points(homes, spec, obstacles, hfield, "home", "", standing)
+    if solids.moving.any():  # on the ground before the takeoff and after the landing
+        fields = [f"{hfield}[{i}]" if hfield == "homes.points" else f"home {i}" for i in range(n)]
+        refuse_moving_onto(solids, [o.type for o in spec.obstacles],
+                           (("home", homes, fields),), spec.limits.min_clearance)  # fmt: skip
     standby = homes.copy()
     standby[:, 2] = spec.standby_altitude
-    _check_points(standby, spec, obstacles, "standby_altitude", "standby point", "")
+    _check_points(standby, spec, obstacles, "standby_altitude", "standby point", "", standing)
     seen: dict[str, int] = {}
     scenes = []
     have_shape = False
@@ -467,7 +489,7 @@ def build_show(spec: ShowSpec, source: str = "<show>", base: Path | None = None)
             pts, colors = _formation_points(sc.formation, n, base, f"{at}.formation")
         except shapes.ShapeError as e:
             raise ScenarioError(e.reason + tail, f"{at}.formation.{e.key}") from None
-        _check_points(pts, spec, obstacles, f"{at}.formation", "point", tail)
+        _check_points(pts, spec, obstacles, f"{at}.formation", "point", tail, standing)
         if pts.shape[0] < n and spec.spares == "standby":
             # spare drones wait at their standby points: formations keep clear of them
             from scipy.spatial import KDTree
@@ -485,7 +507,7 @@ def build_show(spec: ShowSpec, source: str = "<show>", base: Path | None = None)
             colors = np.tile(np.array(_rgb(sc.color), dtype=np.uint8), (pts.shape[0], 1))
         scenes.append(Scene(i, sc.name, sc.hold_s, sc.color, points=pts, colors=colors))
         have_shape = True
-    return Show(spec, source, homes, standby, tuple(scenes), obstacles)
+    return Show(spec, source, homes, standby, tuple(scenes), obstacles, solids)
 
 
 def show_from_data(data: Any, source: str = "<show>", base: Path | None = None) -> Show:

@@ -62,9 +62,16 @@ def pretimed(frames: np.ndarray, dt: float, names, colors) -> TimedShow:
     )
 
 
-def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> TimedShow:
+def time_show(result, limits=None, rate_hz: float = 5.0, progress=None,
+              firmware: bool = True) -> TimedShow:  # fmt: skip
     """Time a show's PlanResult (``result.scenes`` set) into one TimedShow (with lights and
-    segments)."""
+    segments).
+
+    With moving solids (``result.setup.obstacles`` carries their motions) each phase may wait
+    before it starts, at rest where the previous one ended, until it keeps clear of them at the
+    same instant (:func:`skyform.show.moving.schedule`) on the flown clock: the firmware's start
+    (:func:`skyform.flight.firmware.firmware_start`, a ground wait and a slower takeoff) if
+    ``firmware``, which the pipeline applies when the show starts on the ground."""
     lim = limits if limits is not None else result.scenario.limits
     traj = np.asarray(result.trajectory, dtype=np.float64)
     records = result.scenes
@@ -93,6 +100,23 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
         last = c + 1 == len(phases) or phases[c + 1][0] != k
         holds.append(float(records[k].get("hold_s", 0.0)) if last else 0.0)
         owner.append(k)
+    moving_info = None
+    if setup.obstacles.moving.any():
+        from skyform.show.moving import schedule
+
+        waits, moving_info, _ = schedule(shows, holds, setup.obstacles, lim, firmware=firmware)
+        for c in range(1, len(shows)):
+            holds[c - 1] += waits[c]
+        if waits[0] > 0:  # the takeoff waits on the ground (a phase at rest, the takeoff's)
+            home = np.repeat(np.asarray(shows[0].positions[:1], dtype=np.float64), 2, axis=0)
+            rest = TimedShow(times=np.array([0.0, waits[0]]), positions=home,
+                             names=tuple(setup.names), colors=tuple(setup.colors),
+                             duration=float(waits[0]), velocities=np.zeros_like(home))  # fmt: skip
+            shows.insert(0, rest)
+            holds.insert(0, 0.0)
+            owner.insert(0, owner[0])
+        for rec in moving_info:
+            rec["record"] = records[phases[rec["phase"]][0]]["name"]
     whole = concat(shows, holds[:-1])  # the last phase (landing) has no hold after it
     # phase boundaries in time
     t = 0.0
@@ -136,6 +160,12 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
         "phases": len(shows),
         "scenes": scene_figures(records, shows, owner),
     }
+    if moving_info is not None:
+        info["moving_solids"] = {
+            "clear": all(r["clear"] for r in moving_info),
+            "waited_s": round(float(sum(r["wait_s"] for r in moving_info)), 3),
+            "phases": moving_info,
+        }
     return TimedShow(
         times=whole.times,
         positions=whole.positions,

@@ -139,7 +139,10 @@ def _rho(points: np.ndarray, rho_rep: float) -> float:
 
 
 def _scenario(spec, data: dict, rho: float):
+    """The planner's scenario of a transition: the show's standing solids only (the moving ones
+    are met on the show's clock when it is timed, :func:`skyform.show.timed.time_show`)."""
     from skyform.scenario.model import Scenario
+    from skyform.show.model import is_moving
 
     prm = spec.params.model_copy(update={"rho_rep": rho})
     return Scenario.model_validate(
@@ -148,7 +151,7 @@ def _scenario(spec, data: dict, rho: float):
             "name": spec.name,
             "method": spec.method.value,
             "params": prm.model_dump(),
-            "obstacles": [o.model_dump() for o in spec.obstacles],
+            "obstacles": [o.model_dump() for o in spec.obstacles if not is_moving(o)],
             "stop": spec.stop.model_dump(),
             "limits": spec.limits.model_dump(),
         }

@@ -1,0 +1,25 @@
+# A boat sails across the show area between two scenes: its mast (a cylinder 2 m in radius,
+# 20 m high) crosses the line x = 0 from south to north at 2.5 m/s. The drones form a ring west
+# of it, then fly east across its course at 12 m to a ring east of it: the transition waits
+# until the boat has passed (the show is timed against the boat where it is at each instant).
+#   skyform run examples/show-boat.yaml --out B && skyform check B
+name: show-boat
+description: 16 drones, a ring west of a boat's course, then east of it once it has passed
+fleet: 16
+homes: {grid: {spacing: 3, origin: [-40, 0]}}
+standby_altitude: 5
+scenes:
+  - name: west
+    formation: {shape: grid, center: [-20, 0, 12], spacing: 3, plane: xy}
+    hold_s: 3
+    color: "#ff3030"
+  - name: east
+    formation: {shape: grid, center: [20, 0, 12], spacing: 3, plane: xy}
+    hold_s: 5
+    color: "#3080ff"
+obstacles:
+  - type: cylinder
+    name: boat
+    radius: 2
+    height: 20
+    motion: {path: [[0, 0, -40], [32, 0, 40]]}

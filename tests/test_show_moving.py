@@ -1,0 +1,144 @@
+"""Show storyboards with moving solids: the phases wait on the show's clock until the solid has
+passed, the show passes check, and the same show timed as if the solid stood still fails it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from skyform import pipeline
+from skyform.core.timed import TimedShow
+from skyform.geometry.motion import Motion
+from skyform.geometry.obstacles import Cylinder, ObstacleArrays, Prism, clearance_to
+from skyform.safety.check import check_show
+from skyform.scenario.model import Limits
+from skyform.show import moving
+from skyform.show.model import show_from_data
+from skyform.show.plan import plan_show
+
+BOAT_FILE = Path(__file__).resolve().parents[1] / "examples" / "show-boat.yaml"
+
+
+def boat_data() -> dict:
+    return yaml.safe_load(BOAT_FILE.read_text())
+
+
+def planned(data: dict):
+    return plan_show(show_from_data(data, "show.yaml", BOAT_FILE.parent))
+
+
+def dense_clearance(show: TimedShow, obs: ObstacleArrays, j: int, step: float = 0.005):
+    """The smallest clearance of every drone from moving solid ``j`` at the same instant, on a
+    grid of ``step`` seconds (independent of the check's bound): (value, time)."""
+    mo = obs.motions[j]
+    assert mo is not None
+    t = np.arange(0.0, show.duration, step)
+    on = mo.active(t)
+    t = t[on]
+    q = show.at(t)
+    q[..., :2] -= mo.offset(t)[:, None, :]
+    n = q.shape[1]
+    c = clearance_to(q.reshape(-1, 3), obs, np.full(q.shape[0] * n, j)).reshape(-1, n)
+    k = int(np.argmin(c.min(axis=1)))
+    return float(c[k].min()), float(t[k])
+
+
+def test_the_boat_show_waits_for_the_boat_and_passes_check():
+    result = planned(boat_data())
+    assert all(r["reached"] == 16 for r in result.scenes)
+    fl = pipeline.fly(result)
+    info = fl.show.info["moving_solids"]
+    assert info["clear"] and info["waited_s"] > 0
+    east = [r for r in info["phases"] if r["record"] == "east"]
+    assert east[0]["wait_s"] > 0  # the transition across the boat's course waited
+    assert fl.report.safe
+    # the check's bound is a lower bound of the clearance at the same instant, sampled densely
+    lim = result.scenario.limits
+    obs = result.setup.obstacles
+    got, _ = dense_clearance(fl.show, obs, 0)
+    assert got >= lim.min_clearance
+    cl = next(c for c in fl.report.checks if c.name == "clearance")
+    assert cl.worst <= got + 1e-9
+    # and every drone ends at its home
+    np.testing.assert_allclose(fl.show.positions[-1], fl.show.positions[0], atol=1e-6)
+
+
+def test_the_boat_show_timed_as_if_the_boat_stood_still_fails_check():
+    data = boat_data()
+    boat = data["obstacles"][0]
+    _, x0, y0 = boat["motion"]["path"][0]
+    still = {k: v for k, v in boat.items() if k != "motion"}
+    data["obstacles"] = [{**still, "x": x0, "y": y0}]  # where its path begins, standing
+    result = planned(data)
+    show = pipeline.time_plan(result)
+    assert "moving_solids" not in show.info  # nothing moved, nothing waited
+    moving_obs = planned(boat_data()).setup.obstacles
+    report = check_show(show, moving_obs, result.scenario.limits)
+    assert not report.safe
+    cl = next(c for c in report.checks if c.name == "clearance")
+    assert not cl.ok and cl.obstacle == 0
+    got, _ = dense_clearance(show, moving_obs, 0)
+    assert got < result.scenario.limits.min_clearance  # it really does come too close
+
+
+def _crossing(wait: float, start: float) -> TimedShow:
+    """One drone at rest until ``start + wait`` [s], then flying 20 m east in 4 s
+    (a quintic rest to rest), times on the flown clock."""
+    s = np.linspace(0.0, 1.0, 41)
+    x = -10.0 + 20.0 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    v = 20.0 * (30 * s**2 - 60 * s**3 + 30 * s**4) / 4.0
+    p = np.zeros((41, 1, 3))
+    p[:, 0, 0], p[:, 0, 2] = x, 5.0
+    vel = np.zeros_like(p)
+    vel[:, 0, 0] = v
+    return TimedShow(times=start + wait + 4.0 * s, positions=p, names=("a",), colors=("#ffffff",),
+                     duration=4.0, velocities=vel)  # fmt: skip
+
+
+def test_a_phase_waits_until_a_corridor_closes():
+    # a wall across x = 0, there from t = 0 to 10 s; one drone at rest at x = -10 until its phase
+    wall = Prism(((-1.0, -5.0), (1.0, -5.0), (1.0, 5.0), (-1.0, 5.0)), 20.0)
+    obs = ObstacleArrays.of([wall], (Motion(np.zeros(0), np.zeros((0, 2)), (0.0, 10.0)),))
+    phase = _crossing(0.0, 0.0)
+    phase = phase.with_(times=phase.times - phase.times[0])
+    lim = Limits()
+    lead = TimedShow(times=np.array([0.0, 2.0]), positions=phase.positions[[0, 0]],
+                     names=("a",), colors=("#ffffff",), duration=2.0,
+                     velocities=np.zeros((2, 1, 3)))  # fmt: skip
+    waits, recs, _ = moving.schedule([lead, phase], [0.0, 0.0], obs, lim, firmware=False)
+    assert waits[0] == 0.0 and recs[1]["clear"]
+    w = waits[1]
+    # the drone reaches x = -1 - need (the wall's face less the margin) at some t_a > 0 of its
+    # phase: it must not be there before t = 10 s, so the wait is the first grid step with
+    # 2 + w + t_a > 10, hand-computed from the quintic s(t_a)
+    need = lim.min_clearance + moving.MARGIN
+    u = np.linspace(0.0, 1.0, 400_001)
+    xs = -10.0 + 20.0 * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    t_a = 4.0 * float(u[np.argmax(xs >= -1.0 - need)])
+    want = math.ceil((10.0 - 2.0 - t_a) / moving.WAIT_STEP) * moving.WAIT_STEP
+    assert w == pytest.approx(want)
+    assert recs[1]["start_s"] == pytest.approx(2.0 + w)
+
+
+def test_rest_clearance_is_a_hovering_drone_s_distance_from_a_passing_mast():
+    # a mast 1 m in radius passes 3 m from a hovering drone: the closest is 2 m, at t = 5 s
+    mast = Cylinder(3.0, -10.0, 1.0, 20.0)
+    obs = ObstacleArrays.of([mast], (Motion(np.array([0.0, 10.0]), np.array([[0, 0], [0, 20]])),))
+    lb, drone, j, t = moving.rest_clearance(np.array([[0.0, 0.0, 5.0]]), 0.0, 10.0, obs, 3.0)
+    assert (drone, j) == (0, 0)
+    assert 2.0 - 0.05 <= lb <= 2.0  # a lower bound, refined three times (as the check)
+    assert t == pytest.approx(5.0, abs=0.05)
+
+
+def test_the_flown_clock_is_the_firmware_start():
+    from skyform.flight.firmware import GROUND_WAIT, slowdown
+
+    lim = Limits()
+    c = moving.FlownClock(slowdown(lim), GROUND_WAIT, 4.0)
+    k = slowdown(lim)
+    np.testing.assert_allclose(c([0.0, 4.0, 10.0]), [GROUND_WAIT, GROUND_WAIT + 4 * k,
+                                                     GROUND_WAIT + 4 * k + 6.0])  # fmt: skip
