@@ -142,3 +142,31 @@ def test_the_flown_clock_is_the_firmware_start():
     k = slowdown(lim)
     np.testing.assert_allclose(c([0.0, 4.0, 10.0]), [GROUND_WAIT, GROUND_WAIT + 4 * k,
                                                      GROUND_WAIT + 4 * k + 6.0])  # fmt: skip
+
+
+def test_the_swept_prisms_contain_every_position_of_the_moving_solid():
+    from skyform.geometry.obstacles import clearance
+    from skyform.geometry.swept import SIDES, swept
+
+    mo = Motion(np.array([0.0, 4.0, 10.0]), np.array([[0.0, 0.0], [8.0, 0.0], [8.0, 12.0]]))
+    tri = Prism(((0.0, 0.0), (3.0, 0.0), (0.0, 2.0)), 15.0)
+    still = Cylinder(40.0, 40.0, 2.0, 10.0)
+    for solid in (Cylinder(0.0, 0.0, 1.5, 20.0), tri):
+        obs = ObstacleArrays.of([solid, still], (mo, None))
+        sw = swept(obs)
+        assert sw.m == 3 and not sw.motions  # two legs, and the standing solid as it is
+        rng = np.random.default_rng(7)
+        pts = rng.uniform([-5, -5, 0], [15, 18, 25], size=(400, 3))
+        ts = np.linspace(0.0, 10.0, 2001)
+        q = np.repeat(pts[None], ts.size, axis=0)
+        q[..., :2] -= mo.offset(ts)[:, None, :]
+        moving_min = clearance_to(q.reshape(-1, 3), obs, np.zeros(q.size // 3, np.int64))
+        moving_min = moving_min.reshape(ts.size, -1).min(axis=0)  # over the whole motion
+        got = clearance(pts, sw)[:, :2].min(axis=1)
+        assert (got <= moving_min + 1e-9).all()  # contains every position: never further
+        # outside, the distance to a union is the smallest distance to its parts: no closer
+        # than the polygon's corners and the time grid (5 ms x 3 m/s) allow
+        slack = 1.5 * (1 / math.cos(math.pi / SIDES) - 1) + 0.02
+        out = moving_min > 0
+        assert out.sum() > 300 and (got[out] >= moving_min[out] - slack).all()
+        np.testing.assert_allclose(clearance(pts, sw)[:, 2], clearance(pts, obs)[:, 1])

@@ -267,11 +267,13 @@ def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -
     candidates: list[np.ndarray | None] = [None]
     if timing.shortcut:
         # the plan's paths shortened by chords that keep the same frames (frame k at tau_k):
-        # they see the solids where they stand at t = 0, the check sees them move
+        # they see each moving solid as the standing prisms it sweeps (conservative), the
+        # check sees it move
         from skyform.flight.elastic import relax
         from skyform.flight.shortcut import shortcut
+        from skyform.geometry.swept import swept
 
-        obs = result.setup.obstacles
+        obs = swept(result.setup.obstacles)
         args = (obs, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
         short, _ = shortcut(result.trajectory, *args)
         if timing.elastic:

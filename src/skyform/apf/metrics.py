@@ -265,6 +265,7 @@ def _safety_metrics(result) -> dict:
         if out["worst_clearance"] is not None:
             out["worst_clearance"][1] = int(fixed[out["worst_clearance"][1]])
         out["moving_solids"] = "not judged by the plan: the timed show's check judges them"
+        out["safe"] = None  # not known before the show is timed (never reported as safe)
     else:  # moving solids: the standing ones as always, the moving ones on the plan's clock
         from dataclasses import replace
 

@@ -38,6 +38,7 @@ from skyform.contingency.rth import curve_state
 from skyform.core import curve
 from skyform.core.timed import Lights, TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance
+from skyform.geometry.swept import swept
 from skyform.safety.check import SafetyReport, check_show
 from skyform.scenario.model import Limits
 from skyform.show.timed import colors_at
@@ -225,7 +226,8 @@ class _Builder:
         self.at = at
         self.limits = limits
         self.need = float(limits.min_distance) + MARGIN
-        self.obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
+        # a moving solid as the standing prisms it sweeps (conservative; the check sees it move)
+        self.obs = swept(ObstacleArrays.of(obstacles if obstacles is not None else []))
         self.lost: int = -1
         self.lost_motion: Phases | None = None
         self.spare: int = -1

@@ -433,6 +433,14 @@ def with_takeoff_and_landing(
     use a grid and how the takeoff and the landing went."""
     from skyform.flight.retime import time_groups
 
+    if result.setup.obstacles.motions:  # a moving solid: the prisms it sweeps (conservative)
+        from dataclasses import replace
+
+        from skyform.geometry.swept import swept
+
+        result = replace(
+            result, setup=replace(result.setup, obstacles=swept(result.setup.obstacles))
+        )
     first = np.asarray(show.positions[0], dtype=np.float64)
     last = np.asarray(show.positions[-1], dtype=np.float64)
     n = first.shape[0]
