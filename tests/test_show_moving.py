@@ -55,14 +55,17 @@ def test_the_boat_show_waits_for_the_boat_and_passes_check():
     assert info["clear"] and info["waited_s"] > 0
     east = [r for r in info["phases"] if r["record"] == "east"]
     assert east[0]["wait_s"] > 0  # the transition across the boat's course waited
+    home = [r for r in info["phases"] if r["record"] == "landing"]
+    assert home[0]["start_s"] >= 36.0  # and the flight home until the corridor (to 40 s) opens
     assert fl.report.safe
     # the check's bound is a lower bound of the clearance at the same instant, sampled densely
     lim = result.scenario.limits
     obs = result.setup.obstacles
-    got, _ = dense_clearance(fl.show, obs, 0)
-    assert got >= lim.min_clearance
     cl = next(c for c in fl.report.checks if c.name == "clearance")
-    assert cl.worst <= got + 1e-9
+    for j in (0, 1):
+        got, _ = dense_clearance(fl.show, obs, j)
+        assert got >= lim.min_clearance
+        assert cl.worst <= got + 1e-9
     # and every drone ends at its home
     np.testing.assert_allclose(fl.show.positions[-1], fl.show.positions[0], atol=1e-6)
 
@@ -72,10 +75,11 @@ def test_the_boat_show_timed_as_if_the_boat_stood_still_fails_check():
     boat = data["obstacles"][0]
     _, x0, y0 = boat["motion"]["path"][0]
     still = {k: v for k, v in boat.items() if k != "motion"}
-    data["obstacles"] = [{**still, "x": x0, "y": y0}]  # where its path begins, standing
+    data["obstacles"][0] = {**still, "x": x0, "y": y0}  # where its path begins, standing
     result = planned(data)
     show = pipeline.time_plan(result)
-    assert "moving_solids" not in show.info  # nothing moved, nothing waited
+    east = [r for r in show.info["moving_solids"]["phases"] if r["record"] == "east"]
+    assert east[0]["wait_s"] == 0.0  # the boat stands still far south: nothing to wait for
     moving_obs = planned(boat_data()).setup.obstacles
     report = check_show(show, moving_obs, result.scenario.limits)
     assert not report.safe
@@ -170,3 +174,13 @@ def test_the_swept_prisms_contain_every_position_of_the_moving_solid():
         out = moving_min > 0
         assert out.sum() > 300 and (got[out] >= moving_min[out] - slack).all()
         np.testing.assert_allclose(clearance(pts, sw)[:, 2], clearance(pts, obs)[:, 1])
+
+
+def test_without_the_ground_start_the_waits_follow_the_show_s_own_clock():
+    # no takeoff from the ground, so no firmware start: the flown clock is the show's own
+    result = planned(boat_data())
+    fl = pipeline.fly(result, timing=pipeline.TimingOptions(ground=False))
+    assert "firmware_start" not in fl.show.info
+    assert fl.show.info["moving_solids"]["clear"] and fl.report.safe
+    got, _ = dense_clearance(fl.show, result.setup.obstacles, 0)
+    assert got >= result.scenario.limits.min_clearance

@@ -79,6 +79,10 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None,
     setup = result.setup
     shows, holds, owner = [], [], []
     phases = _phases(records)
+    # the smoothing keeps clear of the standing solids; the moving ones are met on the clock
+    still = setup.obstacles
+    if still.moving.any():
+        still = still.subset(np.nonzero(~still.moving)[0])
     for c, (k, f0, f1, planned, timed_dt) in enumerate(phases):
         if progress is not None:
             progress(c, len(phases))
@@ -91,7 +95,7 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None,
             continue
         if planned:  # the planner's zig-zags, smoothed never closer than the raw frames
             guard = max(prm.rho_rep, 3.0)
-            frames, _ = smooth_frames(frames, 1.0 / prm.step, setup.obstacles, 0.02, guard, guard,
+            frames, _ = smooth_frames(frames, 1.0 / prm.step, still, 0.02, guard, guard,
                                       vertical_scale=lim.vertical_scale)  # fmt: skip
         sh = time_frames(
             frames, lim, names=setup.names, colors=setup.colors, rate_hz=rate_hz, segment=None
@@ -240,8 +244,8 @@ def scene_worst(show, obstacles) -> list[dict]:
             i = int(np.argmin(d[:, 1]))
             if d[i, 1] < best[0]:
                 best = (float(d[i, 1]), float(times[k]), (show.names[i], show.names[int(j[i, 1])]))
-            if obstacles.m:
-                c = clearance(pos[k], obstacles)
+            if obstacles.m:  # moving solids where they are at that sample
+                c = clearance(pos[k], obstacles.at(float(times[k])))
                 a = np.unravel_index(int(np.argmin(c)), c.shape)
                 if c[a] < cl_best[0]:
                     cl_best = (float(c[a]), float(times[k]), show.names[a[0]], int(a[1]))
