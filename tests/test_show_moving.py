@@ -184,3 +184,16 @@ def test_without_the_ground_start_the_waits_follow_the_show_s_own_clock():
     assert fl.show.info["moving_solids"]["clear"] and fl.report.safe
     got, _ = dense_clearance(fl.show, result.setup.obstacles, 0)
     assert got >= result.scenario.limits.min_clearance
+
+
+def test_a_boat_that_stops_in_the_way_cannot_be_waited_out_and_check_says_so():
+    data = boat_data()
+    data["obstacles"][0]["motion"] = {"path": [[0, 0, -40], [16, 0, 0]]}  # then it stays there
+    fl = pipeline.fly(planned(data))
+    info = fl.show.info["moving_solids"]
+    east = next(r for r in info["phases"] if r["record"] == "east")
+    assert not info["clear"] and not east["clear"]
+    assert east["min_clearance_m"] < 0.2  # through the mast: never reported as clear
+    assert not fl.report.safe
+    lines = fl.report.summary_lines()
+    assert any(x.startswith("  NOT clear of moving solids at any wait: east") for x in lines)

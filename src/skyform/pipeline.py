@@ -350,6 +350,8 @@ def _fly(source, limits, progress, timing: TimingOptions, figures: bool, overrid
         from skyform.show.timed import scene_worst  # a show: the tightest moment of each scene
 
         report.extra["scenes"] = scene_worst(show, result.setup.obstacles)
+    if "moving_solids" in show.info:  # a show's waits for its moving solids (skyform.show.moving)
+        report.extra["moving_solids"] = show.info["moving_solids"]
     if is_show:
         sh = show.segment("show") or (0.0, show.duration)
         metrics = {

@@ -201,6 +201,17 @@ class SafetyReport:
                     f"({sc['clearance_drone']}, t = {sc['clearance_time_s']:.1f} s)"
                 )
             lines.append(line)
+        mv = self.extra.get("moving_solids")
+        if mv:  # a show's waits for its moving solids, and the phases no wait cleared
+            waits = [f"{r['record']} {r['wait_s']:g} s (from t = {r['start_s']:g} s)"
+                     for r in mv["phases"] if r["wait_s"] > 0]  # fmt: skip
+            lines.append("  waited for moving solids: " + (", ".join(waits) or "never"))
+            for r in mv["phases"]:
+                if not r["clear"]:
+                    lines.append(
+                        f"  NOT clear of moving solids at any wait: {r['record']} (phase "
+                        f"{r['phase']}, clearance bound {_fmt(r['min_clearance_m'])} m)"
+                    )
         return lines
 
 
