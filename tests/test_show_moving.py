@@ -186,14 +186,51 @@ def test_without_the_ground_start_the_waits_follow_the_show_s_own_clock():
     assert got >= result.scenario.limits.min_clearance
 
 
-def test_a_boat_that_stops_in_the_way_cannot_be_waited_out_and_check_says_so():
+@pytest.mark.slow
+def test_a_boat_that_stops_in_the_way_is_planned_around_where_it_stops():
     data = boat_data()
     data["obstacles"][0]["motion"] = {"path": [[0, 0, -40], [16, 0, 0]]}  # then it stays there
-    fl = pipeline.fly(planned(data))
+    result = planned(data)
+    east = next(r for r in result.scenes if r["name"] == "east")
+    assert east["transition"].startswith("planned") and east["reached"] == 16
+    assert east["moving_fallback"] == "planned around where the moving solids stop"
+    fl = pipeline.fly(result)
     info = fl.show.info["moving_solids"]
-    east = next(r for r in info["phases"] if r["record"] == "east")
-    assert not info["clear"] and not east["clear"]
-    assert east["min_clearance_m"] < 0.2  # through the mast: never reported as clear
+    assert info["clear"] and fl.report.safe
+    got, _ = dense_clearance(fl.show, result.setup.obstacles, 0)
+    assert got >= result.scenario.limits.min_clearance
+
+
+@pytest.mark.slow
+def test_a_boat_that_stops_in_a_formation_cannot_be_waited_out_and_check_says_so():
+    data = boat_data()
+    # it sails into the west grid's middle while the drones hold there, and stays
+    data["obstacles"][0]["motion"] = {"path": [[0, -20, -40], [16, -20, 0]]}
+    result = planned(data)
+    east = next(r for r in result.scenes if r["name"] == "east")
+    assert east["moving_fallback"].startswith("not planned around the stopped solids: ")
+    fl = pipeline.fly(result)
+    info = fl.show.info["moving_solids"]
+    bad = next(r for r in info["phases"] if r["record"] == "east")
+    assert not info["clear"] and not bad["clear"] and bad["rest_hit"]
+    assert bad["min_clearance_m"] < 0.2  # inside the mast: never reported as clear
     assert not fl.report.safe
     lines = fl.report.summary_lines()
     assert any(x.startswith("  NOT clear of moving solids at any wait: east") for x in lines)
+
+
+def test_a_solid_that_passes_through_the_drones_at_rest_is_never_waited_out():
+    # a mast 1 m in radius sails through the drone's resting place at t = 5 s, while it holds
+    # (a hold of 3 s after the first phase, which ends at 2 s): no wait clears the rest
+    phase = _crossing(0.0, 0.0)
+    phase = phase.with_(times=phase.times - phase.times[0])
+    mast = Cylinder(-10.0, -10.0, 1.0, 20.0)
+    obs = ObstacleArrays.of([mast], (Motion(np.array([0.0, 10.0]), np.array([[0, 0], [0, 20]])),))
+    lead = TimedShow(times=np.array([0.0, 2.0]), positions=phase.positions[[0, 0]],
+                     names=("a",), colors=("#ffffff",), duration=2.0,
+                     velocities=np.zeros((2, 1, 3)))  # fmt: skip
+    _, recs, _ = moving.schedule([lead, phase], [3.0, 0.0], obs, Limits(), firmware=False)
+    r = recs[1]
+    assert not r["clear"] and r["rest_hit"]
+    # the first phase is clear: at rest from 0 to 2 s, closest at 2 s, the axis 6 m away: 5 m
+    assert recs[0]["clear"] and 5.0 - 0.05 <= recs[0]["min_clearance_m"] <= 5.0

@@ -208,9 +208,11 @@ class SafetyReport:
             lines.append("  waited for moving solids: " + (", ".join(waits) or "never"))
             for r in mv["phases"]:
                 if not r["clear"]:
+                    rest = ", and a solid meets the drones waiting before it" if r.get(
+                        "rest_hit") else ""  # fmt: skip
                     lines.append(
                         f"  NOT clear of moving solids at any wait: {r['record']} (phase "
-                        f"{r['phase']}, clearance bound {_fmt(r['min_clearance_m'])} m)"
+                        f"{r['phase']}, clearance bound {_fmt(r['min_clearance_m'])} m{rest})"
                     )
         return lines
 

@@ -115,6 +115,7 @@ def schedule(shows: list[TimedShow], holds: list[float], obs: ObstacleArrays, li
         grid = np.append(grid, max(span, 0.0))
         v = sh.curve_velocities()
         best: tuple[float, float, tuple] | None = None  # (bound, wait, where)
+        rest_hit = False  # the search stopped where the drones at rest meet a solid
         for w in grid.tolist():
             if c:  # the drones wait where the previous phase ended (on the ground: homes are
                 # clear of every moving solid at every time, checked when the show is built)
@@ -123,6 +124,7 @@ def schedule(shows: list[TimedShow], holds: list[float], obs: ObstacleArrays, li
                 if r[0] < need:  # a longer wait only adds time at rest there
                     if best is None:
                         best = (r[0], w, r[1:])
+                    rest_hit = True
                     break
             t = float(clock(rest0 + w)) + (k if c == 0 else 1.0) * np.asarray(sh.times)
             vel = v / k if c == 0 else v
@@ -145,9 +147,33 @@ def schedule(shows: list[TimedShow], holds: list[float], obs: ObstacleArrays, li
                 "drone": int(where[0]) if math.isfinite(bound) else None,
                 "obstacle": int(where[1]) if math.isfinite(bound) else None,
                 "clear": bool(bound >= need),
+                "rest_hit": rest_hit and not bound >= need,
             }
         )
         end = start + float(sh.duration)
     if len(shows) == 1:
         clock = FlownClock(k, gw, end)
     return waits, out, clock
+
+
+def stopped_solids(obstacles, t_last: float) -> list[dict]:
+    """The file's moving obstacles (ObstacleSpec) as they stand after ``t_last`` [s], the last
+    breakpoint of every motion: standing obstacle dicts at the end of their paths, without the
+    ones whose window has closed by then."""
+    out = []
+    for o in obstacles:
+        if o.motion is None and o.active is None:
+            continue
+        if o.active is not None and not o.active[1] > t_last:
+            continue  # gone for good
+        d = o.model_dump(exclude_none=True)
+        d.pop("active", None)
+        mo = d.pop("motion", None)
+        if mo is not None:
+            (_, x0, y0), (_, x1, y1) = mo["path"][0], mo["path"][-1]
+            if o.type == "prism":
+                d["vertices"] = [[vx + x1 - x0, vy + y1 - y0] for vx, vy in d["vertices"]]
+            else:
+                d["x"], d["y"] = x1, y1
+        out.append(d)
+    return out

@@ -116,11 +116,29 @@ class _Builder:
         return None, None, verdicts
 
     def move(
-        self, target: np.ndarray, moving: np.ndarray | None = None, planned: bool = False
+        self,
+        target: np.ndarray,
+        moving: np.ndarray | None = None,
+        planned: bool = False,
+        around: dict | None = None,
     ) -> dict:
         """Move every drone to ``target``: straight legs if safe, else (or if ``planned``) the
-        planner."""
+        planner; with ``around`` (:func:`skyform.show.transitions.planned`'s ``extra`` and
+        ``margin``) the planner around those solids too, else as without it if the drones do
+        not fit them."""
         spec = self.show.spec
+        if around is not None:
+            from skyform.scenario.errors import ScenarioError
+
+            try:
+                frames, res = tr.planned(spec, self.pos, target, progress=self.progress, **around)
+            except ScenarioError as e:
+                back = self.move(target, moving, planned)
+                back["moving_fallback"] = f"not planned around the stopped solids: {e}"
+                return back
+            out = self._planned({"straight_check": {}}, frames, res)
+            out["moving_fallback"] = "planned around where the moving solids stop"
+            return out
         name, pts, verdicts = (None, None, {}) if planned else self._straight_plan(target)
         how: dict = {"straight_check": verdicts}
         if name is not None and pts is not None:
@@ -134,22 +152,25 @@ class _Builder:
             how.update(transition=name, reached=self.show.n, legs=legs)
             how["frames"] = [legs[0][0], legs[-1][1]]
             return how
-        else:
-            frames, res = tr.planned(spec, self.pos, target, progress=self.progress)
-            start = max(self.frames - 1, 0)
-            for e in res.events:
-                self.events.append(
-                    Event(e.iteration + start, e.drone, e.position, e.type, e.obstacles, e.escape)
-                )
-            self.guard_stops += res.guard_stops
-            f0, f1 = self._append(frames, np.asarray(res.min_separation, dtype=np.float64))
-            how.update(
-                legs=[[f0, f1]],
-                transition=f"planned ({res.method.value})",
-                reached=int(res.reached.sum()),
-                iterations=res.iterations,
-                local_minima=len(res.events),
+        frames, res = tr.planned(spec, self.pos, target, progress=self.progress)
+        return self._planned(how, frames, res)
+
+    def _planned(self, how: dict, frames: np.ndarray, res) -> dict:
+        """Append the planner's ``frames`` (its result ``res``) as the move ``how``."""
+        start = max(self.frames - 1, 0)
+        for e in res.events:
+            self.events.append(
+                Event(e.iteration + start, e.drone, e.position, e.type, e.obstacles, e.escape)
             )
+        self.guard_stops += res.guard_stops
+        f0, f1 = self._append(frames, np.asarray(res.min_separation, dtype=np.float64))
+        how.update(
+            legs=[[f0, f1]],
+            transition=f"planned ({res.method.value})",
+            reached=int(res.reached.sum()),
+            iterations=res.iterations,
+            local_minima=len(res.events),
+        )
         how["frames"] = [f0, f1]
         return how
 
@@ -211,10 +232,47 @@ class _Builder:
 
 
 def plan_show(show: Show, progress=None):
-    """Plan a whole show; see the module's docstring. Returns a PlanResult with ``scenes``."""
+    """Plan a whole show; see the module's docstring. Returns a PlanResult with ``scenes``.
+
+    With moving solids the plan is timed (:func:`skyform.show.timed.time_show`); a formation's
+    transition (or the landing's way back) that no wait keeps clear of them
+    (:func:`skyform.show.moving.schedule`) is planned again, by the planner, around the solids
+    where they stop (:func:`skyform.show.moving.stopped_solids`; it then waits until they do),
+    one such transition after the other."""
+    t0 = time.perf_counter()
+    res = _plan(show, progress, {}, t0)
+    solids = show.solids
+    if solids is None or not solids.moving.any():
+        return res
+    from skyform.show import moving
+    from skyform.show.timed import time_show
+
+    t_last = moving.last_breakpoint(solids)
+    extra = tuple(moving.stopped_solids(show.spec.obstacles, t_last))
+    around = {"extra": extra, "margin": moving.MARGIN}
+    tried: dict[int, dict] = {}
+    while True:
+        phases = time_show(res, firmware=True).info["moving_solids"]["phases"]
+        kinds = [r["kind"] for r in res.scenes]
+        todo = [
+            r["record_index"]
+            for r in phases
+            if not r["clear"]
+            and r["record_index"] not in tried
+            and (kinds[r["record_index"]] == "formation"
+                 or (kinds[r["record_index"]] == "landing" and not r["last_leg"]))
+        ]  # fmt: skip
+        if not todo:
+            return res
+        tried[todo[0]] = around
+        res = _plan(show, progress, tried, t0)
+
+
+def _plan(show: Show, progress, around: dict[int, dict], t0: float):
+    """:func:`plan_show` with the records ``around`` (record index -> ``Builder.move``'s
+    ``around``) planned around extra solids."""
     from skyform.apf.planner import PlanResult
 
-    t0 = time.perf_counter()
     spec = show.spec
     n = show.n
     b = _Builder(show, progress)
@@ -255,7 +313,14 @@ def plan_show(show: Show, progress=None):
                 colors[active] = sc.colors[x[active]]
             else:
                 colors[active] = DEFAULT_RGB
-            if spec.transition == "timed":
+            r = len(b.records)
+            if r in around:
+                bound = moves.lower_bound(b.pos, sc.points, spec.limits)
+                rec.update(b.move(target, around=around[r]))
+                rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))
+                if spec.transition == "timed":
+                    del fm
+            elif spec.transition == "timed":
                 rec.update(b.move_timed(fm["transition"], target, fm["bound_s"]))
                 rec["spares_moved"] = fm["spares_moved"]
                 del fm  # its samples are the builder's now (released as they are joined)
@@ -286,7 +351,10 @@ def plan_show(show: Show, progress=None):
     rec = {"kind": "landing", "name": "landing"}
     t_scene = time.perf_counter()
     bound = moves.own_points_bound(b.pos, show.standby, spec.limits)  # each its own home
-    if spec.transition == "timed":
+    if len(b.records) in around:
+        rec.update(b.move(show.standby, around=around[len(b.records)]))
+        rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))
+    elif spec.transition == "timed":
         trans, _ = moves.best_move(show, b.pos, show.standby)
         rec.update(b.move_timed(trans, show.standby, bound))
         del trans

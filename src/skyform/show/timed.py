@@ -120,7 +120,9 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None,
             holds.insert(0, 0.0)
             owner.insert(0, owner[0])
         for rec in moving_info:
-            rec["record"] = records[phases[rec["phase"]][0]]["name"]
+            k = phases[rec["phase"]][0]
+            last_leg = rec["phase"] + 1 == len(phases) or phases[rec["phase"] + 1][0] != k
+            rec.update(record=records[k]["name"], record_index=k, last_leg=last_leg)
     whole = concat(shows, holds[:-1])  # the last phase (landing) has no hold after it
     # phase boundaries in time
     t = 0.0

@@ -138,33 +138,39 @@ def _rho(points: np.ndarray, rho_rep: float) -> float:
     return float(min(rho_rep, 0.95 * d)) if math.isfinite(d) else rho_rep
 
 
-def _scenario(spec, data: dict, rho: float):
+def _scenario(spec, data: dict, rho: float, extra: tuple = (), margin: float = 0.0):
     """The planner's scenario of a transition: the show's standing solids only (the moving ones
-    are met on the show's clock when it is timed, :func:`skyform.show.timed.time_show`)."""
+    are met on the show's clock when it is timed, :func:`skyform.show.timed.time_show`), and
+    ``extra`` obstacle dicts; ``margin`` [m] is added to ``limits.min_clearance``."""
     from skyform.scenario.model import Scenario
     from skyform.show.model import is_moving
 
     prm = spec.params.model_copy(update={"rho_rep": rho})
+    lim = spec.limits.model_dump()
+    lim["min_clearance"] += margin
     return Scenario.model_validate(
         {
             **data,
             "name": spec.name,
             "method": spec.method.value,
             "params": prm.model_dump(),
-            "obstacles": [o.model_dump() for o in spec.obstacles if not is_moving(o)],
+            "obstacles": [o.model_dump() for o in spec.obstacles if not is_moving(o)] + list(extra),
             "stop": spec.stop.model_dump(),
-            "limits": spec.limits.model_dump(),
+            "limits": lim,
         }
     )
 
 
-def planned(spec, a: np.ndarray, b: np.ndarray, progress=None):
-    """The paper's planner (the show's method) for independent drones a -> b: (frames, result)."""
+def planned(spec, a: np.ndarray, b: np.ndarray, progress=None, extra: tuple = (),
+            margin: float = 0.0):  # fmt: skip
+    """The paper's planner (the show's method) for independent drones a -> b: (frames, result);
+    ``extra`` standing obstacles (dicts of the file's form) and a ``margin`` [m] on the
+    clearance (:func:`_scenario`). Raises ScenarioError when a or b do not fit them."""
     from skyform.apf.planner import plan
 
     rho = _rho(b, spec.params.rho_rep)
     drones = [{"start": a[i].tolist(), "goal": b[i].tolist()} for i in range(a.shape[0])]
-    scn = _scenario(spec, {"drones": drones}, rho)
+    scn = _scenario(spec, {"drones": drones}, rho, extra, margin)
     res = plan(scn, progress=progress)
     return res.trajectory, res
 
