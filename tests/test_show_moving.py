@@ -234,3 +234,23 @@ def test_a_solid_that_passes_through_the_drones_at_rest_is_never_waited_out():
     assert not r["clear"] and r["rest_hit"]
     # the first phase is clear: at rest from 0 to 2 s, closest at 2 s, the axis 6 m away: 5 m
     assert recs[0]["clear"] and 5.0 - 0.05 <= recs[0]["min_clearance_m"] <= 5.0
+
+
+def test_the_takeoff_waits_on_the_ground_for_a_boat_passing_the_homes():
+    # the boat's side passes 0.3 m east of the homes' east column (x = -35.5) at t = 3 s: the
+    # climbs there would keep 0.3 m, less than min_clearance + MARGIN, so the takeoff waits
+    data = boat_data()
+    data["obstacles"][0]["motion"] = {"path": [[0, -33.2, -7.5], [32, -33.2, 72.5]]}
+    fl = pipeline.fly(planned(data))
+    take = fl.show.info["moving_solids"]["phases"][0]
+    assert take["record"] == "takeoff" and take["wait_s"] > 0 and take["clear"]
+    # the takeoff segment holds the wait, flown k times slower after the ground wait
+    from skyform.flight.firmware import GROUND_WAIT, slowdown
+
+    k = slowdown(fl.limits)
+    assert take["start_s"] == pytest.approx(GROUND_WAIT + k * take["wait_s"])
+    assert fl.report.safe
+    # the closest is on the ground, before the climb: the boat's side 0.3 m from the homes
+    # (homes need min_clearance at every time of the motion)
+    got, when = dense_clearance(fl.show, fl.result.setup.obstacles, 0)
+    assert got == pytest.approx(0.3, abs=0.01) and when < take["start_s"]
