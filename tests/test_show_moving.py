@@ -254,3 +254,22 @@ def test_the_takeoff_waits_on_the_ground_for_a_boat_passing_the_homes():
     # (homes need min_clearance at every time of the motion)
     got, when = dense_clearance(fl.show, fl.result.setup.obstacles, 0)
     assert got == pytest.approx(0.3, abs=0.01) and when < take["start_s"]
+
+
+def test_a_wait_before_the_first_transition_is_flown_in_the_slower_takeoff_segment():
+    # the boat crosses the first transition's way (x = -30) at t = 7 s: the transition waits,
+    # at the standby points, inside the takeoff segment, which the firmware flies k times slower
+    from skyform.flight.firmware import GROUND_WAIT, slowdown
+
+    data = boat_data()
+    data["obstacles"][0]["motion"] = {"path": [[0, -30, -17.5], [32, -30, 62.5]]}
+    fl = pipeline.fly(planned(data))
+    take, west = fl.show.info["moving_solids"]["phases"][:2]
+    assert take["wait_s"] == 0.0 and west["wait_s"] > 0 and west["clear"]
+    # the schedule's start of the transition is where the flown takeoff segment ends: the
+    # ground wait, then k x (the climb and the wait)
+    assert fl.show.segment("takeoff")[1] == pytest.approx(west["start_s"], abs=1e-3)
+    assert take["start_s"] == pytest.approx(GROUND_WAIT) and slowdown(fl.limits) > 1
+    assert fl.report.safe
+    got, _ = dense_clearance(fl.show, fl.result.setup.obstacles, 0)
+    assert got >= fl.limits.min_clearance

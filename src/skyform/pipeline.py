@@ -267,13 +267,14 @@ def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -
     candidates: list[np.ndarray | None] = [None]
     if timing.shortcut:
         # the plan's paths shortened by chords that keep the same frames (frame k at tau_k):
-        # they see each moving solid as the standing prisms it sweeps (conservative), the
-        # check sees it move
+        # a candidate only, kept if the check (the solids at the same instant) passes it; the
+        # chords see the solids where they stand at t = 0 (the swept prisms, conservative, make
+        # the shortened frames keep the planner's steps near a solid's course and lost 2 of the
+        # moving-10 cases to the acceleration limit: docs/method.md, "Moving obstacles")
         from skyform.flight.elastic import relax
         from skyform.flight.shortcut import shortcut
-        from skyform.geometry.swept import swept
 
-        obs = swept(result.setup.obstacles)
+        obs = result.setup.obstacles
         args = (obs, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
         short, _ = shortcut(result.trajectory, *args)
         if timing.elastic:

@@ -107,26 +107,35 @@ def schedule(shows: list[TimedShow], holds: list[float], obs: ObstacleArrays, li
     end = 0.0  # show time at which the previous phase ended (its hold not included)
     for c, sh in enumerate(shows):
         rest0 = end + (holds[c - 1] if c else 0.0)  # the phase's earliest start
-        if c == 1:  # the takeoff segment is decided: its end is the firmware's t1
-            clock = FlownClock(k, gw, rest0)
+        # a wait before the takeoff or the first transition lies in the takeoff segment (the
+        # takeoff record's hold), which the firmware flies k times slower: its end t1 is
+        # known once the first transition's wait is
+        slow = k if c <= 1 else 1.0
+
+        def clock_for(w: float, c=c, rest0=rest0, after=clock) -> FlownClock:
+            if c == 0:
+                return FlownClock(k, gw)
+            return FlownClock(k, gw, rest0 + w) if c == 1 else after
+
         # the waits to try: up to the start at the last breakpoint (nothing changes after it)
-        span = (t_last - float(clock(rest0))) / (k if c == 0 else 1.0)
+        span = (t_last - float(clock_for(0.0)(rest0))) / slow
         grid = np.arange(0.0, span, WAIT_STEP) if span > 0 else np.zeros(0)
         grid = np.append(grid, max(span, 0.0))
         v = sh.curve_velocities()
         best: tuple[float, float, tuple] | None = None  # (bound, wait, where)
         rest_hit = False  # the search stopped where the drones at rest meet a solid
         for w in grid.tolist():
+            cw = clock_for(w)
             if c:  # the drones wait where the previous phase ended (on the ground: homes are
                 # clear of every moving solid at every time, checked when the show is built)
-                r = rest_clearance(shows[c - 1].positions[-1], float(clock(end)),
-                                   float(clock(rest0 + w)), obs, need)  # fmt: skip
+                r = rest_clearance(shows[c - 1].positions[-1], float(cw(end)),
+                                   float(cw(rest0 + w)), obs, need)  # fmt: skip
                 if r[0] < need:  # a longer wait only adds time at rest there
                     if best is None:
                         best = (r[0], w, r[1:])
                     rest_hit = True
                     break
-            t = float(clock(rest0 + w)) + (k if c == 0 else 1.0) * np.asarray(sh.times)
+            t = float(cw(rest0 + w)) + (k if c == 0 else 1.0) * np.asarray(sh.times)
             vel = v / k if c == 0 else v
             b = curve_clearance(t, sh.positions, vel, obs, need)
             if best is None or b[0] > best[0]:
@@ -138,6 +147,7 @@ def schedule(shows: list[TimedShow], holds: list[float], obs: ObstacleArrays, li
         bound, w, where = best
         waits.append(float(w))
         start = rest0 + w
+        clock = clock_for(w)
         out.append(
             {
                 "phase": c,
