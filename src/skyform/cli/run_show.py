@@ -75,6 +75,10 @@ def run_show(
             f"  {r['kind']:9} {r['name']:16} {r['transition']}: {r['reached']} arrived"
             f"{extra}{hold}{flies}"
         )
+        if r.get("moving_fallback"):  # a transition no wait for the moving solids cleared
+            p(f"  {'':9} {'':16} {r['moving_fallback']}")
+    if any(o.motion is not None or o.active is not None for o in show.spec.obstacles):
+        p("  moving solids: each phase waits for them when the show is timed (see check)")
     if not arrived:
         p("  NOT every drone reached every formation (see scenes.json)")
     if out_dir is not None:
