@@ -273,3 +273,13 @@ def test_a_wait_before_the_first_transition_is_flown_in_the_slower_takeoff_segme
     assert fl.report.safe
     got, _ = dense_clearance(fl.show, fl.result.setup.obstacles, 0)
     assert got >= fl.limits.min_clearance
+
+
+def test_the_grouped_timing_refuses_a_plan_against_moving_solids():
+    from skyform import load_scenario
+    from skyform.apf.planner import plan
+    from skyform.flight.retime import time_grouped
+
+    result = plan(load_scenario(BOAT_FILE.parent / "moving-mast.yaml"))
+    with pytest.raises(ValueError, match=r"^time_grouped: a solid moves; time the plan on its"):
+        time_grouped(result)

@@ -241,6 +241,18 @@ def _obstacles_behind(result) -> int:
     return 0
 
 
+def refuse_moving(obstacles, what: str) -> None:
+    """Raise ValueError (one line) when a solid moves: the grouped and the synchronous timing
+    change how fast each drone flies its path, so they would meet a moving solid at other times
+    than the plan did; such a plan is timed on its clock (``pipeline.time_plan``,
+    :func:`skyform.flight.clocked.time_clocked`)."""
+    if obstacles.motions:
+        raise ValueError(
+            f"{what}: a solid moves; time the plan on its clock (pipeline.time_plan, "
+            "flight.clocked.time_clocked)"
+        )
+
+
 def time_grouped(
     result,
     limits: Limits | None = None,
@@ -278,6 +290,7 @@ def time_grouped(
     lim = limits if limits is not None else result.scenario.limits
     n = result.setup.starts.shape[0]
     obstacles = result.setup.obstacles
+    refuse_moving(obstacles, "time_grouped")
     if n > max_drones:
         why = None
         if block and not result.params.paper_only:
