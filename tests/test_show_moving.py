@@ -3,6 +3,7 @@ passed, the show passes check, and the same show timed as if the solid stood sti
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -283,3 +284,29 @@ def test_the_grouped_timing_refuses_a_plan_against_moving_solids():
     result = plan(load_scenario(BOAT_FILE.parent / "moving-mast.yaml"))
     with pytest.raises(ValueError, match=r"^time_grouped: a solid moves; time the plan on its"):
         time_grouped(result)
+
+
+def test_each_phase_s_bound_is_below_its_dense_clearance_on_the_flown_clock():
+    # the schedule's bound of every phase, against the timed (unfitted) show sampled every 5 ms
+    # between the phase's start and end on the flown clock, drone and solids at the same instant
+    result = planned(boat_data())
+    show = pipeline.time_plan(result, timing=pipeline.TimingOptions(fit_tolerance_m=None))
+    obs = result.setup.obstacles
+    t_all = np.arange(0.0, show.duration, 0.005)
+    for rec in show.info["moving_solids"]["phases"]:
+        t = t_all[(t_all >= rec["start_s"]) & (t_all <= rec["end_s"])]
+        q_all = show.at(t)
+        best = math.inf
+        for j in (0, 1):
+            mo = obs.motions[j]
+            on = mo.active(t)
+            q = q_all[on]
+            q[..., :2] -= mo.offset(t[on])[:, None, :]
+            if q.size:
+                c = clearance_to(q.reshape(-1, 3), obs, np.full(q.shape[0] * q.shape[1], j))
+                best = min(best, float(c.min()))
+        assert rec["min_clearance_m"] <= best + 1e-3, rec  # rounded to 1 mm
+    # and the phases tile the flown show: each starts after the previous one ends
+    ph = show.info["moving_solids"]["phases"]
+    assert all(b["start_s"] >= a["end_s"] - 1e-9 for a, b in itertools.pairwise(ph))
+    assert ph[-1]["end_s"] == pytest.approx(show.duration, abs=1e-3)

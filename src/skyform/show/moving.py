@@ -153,6 +153,7 @@ def schedule(shows: list[TimedShow], holds: list[float], obs: ObstacleArrays, li
                 "phase": c,
                 "wait_s": round(float(w), 3),
                 "start_s": round(float(clock(start)), 3),
+                "end_s": round(float(clock(start + float(sh.duration))), 3),
                 "min_clearance_m": None if not math.isfinite(bound) else round(float(bound), 3),
                 "drone": int(where[0]) if math.isfinite(bound) else None,
                 "obstacle": int(where[1]) if math.isfinite(bound) else None,
