@@ -310,3 +310,18 @@ def test_each_phase_s_bound_is_below_its_dense_clearance_on_the_flown_clock():
     ph = show.info["moving_solids"]["phases"]
     assert all(b["start_s"] >= a["end_s"] - 1e-9 for a, b in itertools.pairwise(ph))
     assert ph[-1]["end_s"] == pytest.approx(show.duration, abs=1e-3)
+
+
+@pytest.mark.slow
+def test_a_fly_to_past_a_boat_that_stops_in_its_way_is_flown_around_where_it_stops():
+    data = boat_data()
+    data["scenes"][1] = {"name": "east", "fly_to": [20, 0, 12], "hold_s": 5}
+    data["obstacles"][0]["motion"] = {"path": [[0, 0, -40], [16, 0, 0]]}
+    result = planned(data)
+    east = next(r for r in result.scenes if r["name"] == "east")
+    assert east["transition"].startswith("formation") and east["reached"] == 16
+    assert east["moving_fallback"] == "planned around where the moving solids stop"
+    fl = pipeline.fly(result)
+    assert fl.show.info["moving_solids"]["clear"] and fl.report.safe
+    got, _ = dense_clearance(fl.show, result.setup.obstacles, 0)
+    assert got >= result.scenario.limits.min_clearance

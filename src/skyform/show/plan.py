@@ -198,12 +198,27 @@ class _Builder:
             "schedule": trans.info,
         }
 
-    def fly(self, active: np.ndarray, target: np.ndarray) -> dict:
+    def fly(self, active: np.ndarray, target: np.ndarray, around: dict | None = None) -> dict:
+        """The ``active`` drones fly as one formation to ``target``; with ``around`` (as in
+        :meth:`move`) around those solids too, else as without it if the drones do not fit."""
         spec = self.show.spec
         idx = np.nonzero(active)[0]
-        frames_k, res, lead, order = tr.formation_flight(
-            spec, self.pos[idx], target, progress=self.progress
-        )
+        if around is not None:
+            from skyform.scenario.errors import ScenarioError
+
+            try:
+                got = tr.formation_flight(spec, self.pos[idx], target, self.progress, **around)
+            except ScenarioError as e:
+                back = self.fly(active, target)
+                back["moving_fallback"] = f"not planned around the stopped solids: {e}"
+                return back
+            out = self._fly(idx, *got)
+            out["moving_fallback"] = "planned around where the moving solids stop"
+            return out
+        return self._fly(idx, *tr.formation_flight(spec, self.pos[idx], target, self.progress))
+
+    def _fly(self, idx: np.ndarray, frames_k: np.ndarray, res, lead: int, order) -> dict:
+        """Append the formation flight of the drones ``idx`` (:func:`tr.formation_flight`)."""
         frames = np.repeat(self.pos[None], frames_k.shape[0], axis=0)
         frames[:, idx] = frames_k
         start = max(self.frames - 1, 0)
@@ -235,7 +250,7 @@ def plan_show(show: Show, progress=None):
     """Plan a whole show; see the module's docstring. Returns a PlanResult with ``scenes``.
 
     With moving solids the plan is timed (:func:`skyform.show.timed.time_show`); a formation's
-    transition (or the landing's way back) that no wait keeps clear of them
+    transition, a ``fly_to`` (or the landing's way back) that no wait keeps clear of them
     (:func:`skyform.show.moving.schedule`) is planned again, by the planner, around the solids
     where they stop (:func:`skyform.show.moving.stopped_solids`; it then waits until they do),
     one such transition after the other."""
@@ -259,7 +274,7 @@ def plan_show(show: Show, progress=None):
             for r in phases
             if not r["clear"]
             and r["record_index"] not in tried
-            and (kinds[r["record_index"]] == "formation"
+            and (kinds[r["record_index"]] in ("formation", "fly_to")
                  or (kinds[r["record_index"]] == "landing" and not r["last_leg"]))
         ]  # fmt: skip
         if not todo:
@@ -343,7 +358,7 @@ def _plan(show: Show, progress, around: dict[int, dict], t0: float):
                     [int(sc.color[k : k + 2], 16) for k in (1, 3, 5)], dtype=np.uint8
                 )
             assert sc.target is not None  # a scene without points is a fly_to, to its target
-            rec.update(b.fly(active, sc.target))
+            rec.update(b.fly(active, sc.target, around.get(len(b.records))))
             rec.update(points=int(active.sum()), parked=int(n - active.sum()))
         rec.update(hold_s=float(sc.hold_s), colors=_hexes(b.colors))
         b.records.append(rec)

@@ -175,12 +175,13 @@ def planned(spec, a: np.ndarray, b: np.ndarray, progress=None, extra: tuple = ()
     return res.trajectory, res
 
 
-def formation_flight(spec, pos: np.ndarray, target: np.ndarray, progress=None):
+def formation_flight(spec, pos: np.ndarray, target: np.ndarray, progress=None,
+                     extra: tuple = (), margin: float = 0.0):  # fmt: skip
     """A ``fly_to``: the drones ``pos`` (k, 3) fly as one leader-follower formation (the paper's
     case) so that their centroid ends at ``target``. The formation leader is the drone nearest the
     centroid; each follower's slot (l, alpha, beta) is its offset from the formation leader now
-    (:func:`skyform.core.formation.slots_of`). Returns (frames (F, k, 3) in the order of ``pos``,
-    result, leader index)."""
+    (:func:`skyform.core.formation.slots_of`); ``extra`` and ``margin`` as in :func:`planned`.
+    Returns (frames (F, k, 3) in the order of ``pos``, result, leader index)."""
     from skyform.apf.planner import plan
 
     centroid = pos.mean(axis=0)
@@ -202,7 +203,7 @@ def formation_flight(spec, pos: np.ndarray, target: np.ndarray, progress=None):
         "leader": {"start": pos[lead].tolist(), "goal": (pos[lead] + shift).tolist()},
         "followers": followers,
     }
-    res = plan(_scenario(spec, data, rho), progress=progress)
+    res = plan(_scenario(spec, data, rho, extra, margin), progress=progress)
     order = np.concatenate([[lead], others])  # the planner's drone k is pos[order[k]]
     frames = np.empty_like(res.trajectory)
     frames[:, order] = res.trajectory
