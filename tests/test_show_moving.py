@@ -325,3 +325,31 @@ def test_a_fly_to_past_a_boat_that_stops_in_its_way_is_flown_around_where_it_sto
     assert fl.show.info["moving_solids"]["clear"] and fl.report.safe
     got, _ = dense_clearance(fl.show, result.setup.obstacles, 0)
     assert got >= result.scenario.limits.min_clearance
+
+
+def _bump() -> np.ndarray:
+    """(101, 1, 3) one drone from x = 0 to 20 at 5 m, detouring to y = 4 around x = 10."""
+    x = np.linspace(0.0, 20.0, 101)
+    y = 4.0 * np.exp(-(((x - 10.0) / 2.0) ** 2))
+    return np.stack([x, y, np.full_like(x, 5.0)], axis=1)[:, None, :]
+
+
+def test_a_clocked_shortcut_keeps_the_detour_only_while_the_mast_is_there():
+    from skyform.flight.shortcut import shortcut
+    from skyform.safety.moving import plan_clearance
+
+    frames, tau = _bump(), np.linspace(0.0, 10.0, 101)  # frame k at 0.1 k s
+    mast = Cylinder(10.0, 0.0, 1.0, 20.0)
+    length = float(np.linalg.norm(np.diff(frames, axis=0), axis=2).sum())
+    for window, kept in (((4.0, 6.0), True), ((20.0, 30.0), False)):
+        mo = Motion(np.zeros(0), np.zeros((0, 2)), window)
+        obs = ObstacleArrays.of([mast], (mo,))
+        q, _ = shortcut(frames, obs, 2.0, 0.2, clock=tau)
+        new = float(np.linalg.norm(np.diff(q, axis=0), axis=2).sum())
+        c, *_ = plan_clearance(q, tau, obs)
+        if kept:  # the mast stands at x = 10 while the drone passes: the bump stays clear of it
+            assert c >= 0.2 + 0.1 - 1e-9 and np.abs(q[40:61, 0, 1]).max() > 1.2
+        else:  # it comes after the drone has passed: the chord goes straight through its place
+            assert new < length - 1.0 and np.abs(q[:, 0, 1]).max() < 1.0
+    with pytest.raises(ValueError, match="shortcut: a solid moves; give the frames' clock"):
+        shortcut(frames, obs, 2.0, 0.2)

@@ -266,18 +266,19 @@ def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -
     # fall back; none passes: the last, and the check says so)
     candidates: list[np.ndarray | None] = [None]
     if timing.shortcut:
-        # the plan's paths shortened by chords that keep the same frames (frame k at tau_k):
-        # a candidate only, kept if the check (the solids at the same instant) passes it; the
-        # chords see the solids where they stand at t = 0 (the swept prisms, conservative, make
-        # the shortened frames keep the planner's steps near a solid's course and lost 2 of the
-        # moving-10 cases to the acceleration limit: docs/method.md, "Moving obstacles")
-        from skyform.flight.elastic import relax
+        # the plan's paths shortened by chords that keep the same frames (frame k at tau_k),
+        # each chord piece judged against the moving solids where they are when it is flown
+        # (docs/method.md, "Moving obstacles"); the relaxation, which cannot see the motion,
+        # is not applied
         from skyform.flight.shortcut import shortcut
 
         obs = result.setup.obstacles
         args = (obs, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
-        short, _ = shortcut(result.trajectory, *args)
+        traj = result.trajectory
+        short, _ = shortcut(traj, *args, clock=np.asarray(clock)[: traj.shape[0]])
         if timing.elastic:
+            from skyform.flight.elastic import relax
+
             short, _ = relax(short, *args)
         candidates.insert(0, short)
     found = False

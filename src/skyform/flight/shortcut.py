@@ -100,8 +100,10 @@ def _pair_margins(old, new, ok, thr, block):
     return (uk // n).astype(np.intp), (uk % n).astype(np.intp), *res
 
 
-def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats, form, sz=1.0) -> None:
-    """Try every drone's chord over frames a..b at once; apply the accepted ones in place."""
+def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats, form, sz=1.0,
+            moving=None) -> None:  # fmt: skip
+    """Try every drone's chord over frames a..b at once; apply the accepted ones in place.
+    ``moving``: (every solid, the moving ones' indices, the frames' clock) or None."""
     old = q[a : b + 1]
     span = b - a
     pa, pb = q[a], q[b]
@@ -132,7 +134,8 @@ def _window(q, a, b, obs, thr, thr_c, z_lo, z_hi, block, stats, form, sz=1.0) ->
         new = target if lam == 1.0 else old + lam * (target - old)
         gain = length - curve.norm(np.diff(new, axis=0)).sum(axis=0)
         cand = todo & (gain > MIN_GAIN)
-        acc = _accept(old, new, cand, obs, thr, thr_c, float(step.max()), block, stats, sz)
+        mv = None if moving is None else (moving[0], moving[1], moving[2][a : b + 1])
+        acc = _accept(old, new, cand, obs, thr, thr_c, float(step.max()), block, stats, sz, mv)
         if form is not None:
             acc = _keep_formation(old, new, acc, form, stats, a)
         if acc.any():
@@ -171,15 +174,29 @@ def _keep_formation(old, new, acc, form, stats, a: int = 0) -> np.ndarray:
         acc[drop] = False
 
 
-def _accept(old, new, ok, obs, thr, thr_c, step_max, block, stats, sz=1.0) -> np.ndarray:
+def _accept(old, new, ok, obs, thr, thr_c, step_max, block, stats, sz=1.0,
+            moving=None) -> np.ndarray:  # fmt: skip
     """(n,) which proposals ``new`` (of the drones in ``ok``) are valid together (module
     docstring): clear of the solids, and every pair segment kept at ``min(thr, before)``, the
-    pair distances the downwash ellipsoid's (z times ``sz``, :mod:`skyform.core.downwash`)."""
+    pair distances the downwash ellipsoid's (z times ``sz``, :mod:`skyform.core.downwash`).
+    ``obs`` are the standing solids; ``moving`` = (every solid, the moving ones' indices, the
+    window's clock): each chord piece is also judged against every moving solid where it is
+    when the piece is flown (:func:`skyform.safety.moving.segment_bounds`)."""
     ok = ok.copy()
     if not ok.any():
         return ok
     stats["tried"] += int(ok.sum())
     span = old.shape[0] - 1
+    if moving is not None:
+        from skyform.safety.moving import segment_bounds
+
+        every, idx, tau = moving
+        d = np.nonzero(ok)[0]
+        for j in idx.tolist():
+            lb = segment_bounds(new[:, d], tau, every, j)
+            ok[d[lb.min(axis=0) < thr_c]] = False
+        if not ok.any():
+            return ok
     if obs.m:
         d = np.nonzero(ok)[0]
         pts = new[:, d]  # (span + 1, p, 3)
@@ -225,11 +242,14 @@ def shortcut(
     formation_bound: float | None = None,
     hold_from: int | None = None,
     vertical_scale: float = 1.0,
+    clock: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(F, n, 3) frames with every drone's path shortened by chords that keep the guarantees
     (module docstring), and a dict of what happened. The first and last frames never move; the
     input is not modified. ``vertical_scale`` (``Limits.vertical_scale``): pair distances are
-    the downwash ellipsoid's."""
+    the downwash ellipsoid's. Moving solids need ``clock`` (F,) [s], frame k's time: a chord
+    piece is judged against each where it stands while the piece is flown (the plan's own
+    guarantee on its clock, ``safety.moving.plan_clearance``); without it ValueError."""
     margin = MARGIN if margin is None else margin
     q = np.array(frames, dtype=np.float64, copy=True)
     f = q.shape[0]
@@ -253,6 +273,13 @@ def shortcut(
             0 if hold_from is None else int(hold_from),
         )  # fmt: skip
     obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
+    moving = None
+    if obs.motions:
+        if clock is None or np.asarray(clock).shape[0] < f:
+            raise ValueError("shortcut: a solid moves; give the frames' clock (clock=...)")
+        idx = np.nonzero(obs.moving)[0]
+        moving = (obs, idx, np.asarray(clock, dtype=np.float64)[:f])
+        obs = obs.subset(np.nonzero(~obs.moving)[0])
     thr, thr_c = min_distance + margin, min_clearance + margin
     before = curve.norm(np.diff(q, axis=0)).sum(axis=0)
     span = f - 1
@@ -267,7 +294,7 @@ def shortcut(
             b = min(a + span, f - 1)
             if b - a >= 2:
                 _window(q, a, b, obs, thr, thr_c, min_altitude, max_altitude, block, stats, form,
-                        vertical_scale)  # fmt: skip
+                        vertical_scale, moving)  # fmt: skip
             if b == f - 1:
                 break
             a += stride

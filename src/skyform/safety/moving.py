@@ -137,6 +137,31 @@ def moving_clearance(t, p, v, acc, obs: ObstacleArrays, limit: float, report: fl
     return rows, best
 
 
+def segment_bounds(traj: np.ndarray, tau: np.ndarray, obs: ObstacleArrays, j: int) -> np.ndarray:
+    """Lower bounds of the clearance from moving solid ``j`` of frames ``traj`` (k, n, 3) flown
+    as straight segments, frame k at time ``tau[k]``: (k - 1, n) one per segment ((1, n) at the
+    frame itself when k = 1), inf where the solid is absent (:func:`plan_clearance`)."""
+    mo = obs.motions[j]
+    assert mo is not None
+    k1, n = traj.shape[0], traj.shape[1]
+    off = mo.offset(tau)
+    q = np.array(traj, dtype=np.float64, copy=True)
+    q[..., :2] -= off[:, None, :]
+    c = clearance_to(q.reshape(-1, 3), obs, np.full(k1 * n, j)).reshape(k1, n)
+    on = mo.active(tau)
+    if k1 == 1:
+        return np.where(on[:, None], c, np.inf)
+    length = np.linalg.norm(np.diff(q, axis=0), axis=2)
+    lb = np.minimum(0.5 * (c[:-1] + c[1:] - length), np.minimum(c[:-1], c[1:]))
+    bp = mo.breakpoints()
+    inside = (np.searchsorted(bp, tau[1:], side="left")
+              - np.searchsorted(bp, tau[:-1], side="right")) > 0  # fmt: skip
+    step = np.linalg.norm(np.diff(off, axis=0), axis=1)
+    lb = lb - np.where(inside, 0.5 * mo.speed * np.diff(tau) + 0.5 * step, 0.0)[:, None]
+    touch = on[:-1] | on[1:] | inside
+    return np.where(touch[:, None], lb, np.inf)
+
+
 def plan_clearance(traj: np.ndarray, clock: np.ndarray, obs: ObstacleArrays):
     """The plan's clearance from its moving solids, flown as straight segments between
     iterations on the planner's clock (frame k at ``clock[k]``): (lower bound, drone, obstacle,
@@ -152,25 +177,7 @@ def plan_clearance(traj: np.ndarray, clock: np.ndarray, obs: ObstacleArrays):
     if k1 == 0 or n == 0 or tau.size < k1:
         return best
     for j in np.nonzero(obs.moving)[0].tolist():
-        mo = obs.motions[j]
-        assert mo is not None
-        off = mo.offset(tau)
-        q = np.array(traj, dtype=np.float64, copy=True)
-        q[..., :2] -= off[:, None, :]
-        c = clearance_to(q.reshape(-1, 3), obs, np.full(k1 * n, j)).reshape(k1, n)
-        on = mo.active(tau)
-        if k1 == 1:
-            lb = np.where(on[:, None], c, np.inf)
-        else:
-            length = np.linalg.norm(np.diff(q, axis=0), axis=2)
-            lb = np.minimum(0.5 * (c[:-1] + c[1:] - length), np.minimum(c[:-1], c[1:]))
-            bp = mo.breakpoints()
-            inside = (np.searchsorted(bp, tau[1:], side="left")
-                      - np.searchsorted(bp, tau[:-1], side="right")) > 0  # fmt: skip
-            step = np.linalg.norm(np.diff(off, axis=0), axis=1)
-            lb = lb - np.where(inside, 0.5 * mo.speed * np.diff(tau) + 0.5 * step, 0.0)[:, None]
-            touch = on[:-1] | on[1:] | inside
-            lb = np.where(touch[:, None], lb, np.inf)
+        lb = segment_bounds(traj, tau, obs, j)
         r, i = np.unravel_index(int(np.argmin(lb)), lb.shape)
         if lb[r, i] < best[0]:
             best = (float(lb[r, i]), int(i), j, int(r))
