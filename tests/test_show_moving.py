@@ -353,3 +353,22 @@ def test_a_clocked_shortcut_keeps_the_detour_only_while_the_mast_is_there():
             assert new < length - 1.0 and np.abs(q[:, 0, 1]).max() < 1.0
     with pytest.raises(ValueError, match="shortcut: a solid moves; give the frames' clock"):
         shortcut(frames, obs, 2.0, 0.2)
+
+
+def test_the_swept_prisms_of_a_span_contain_the_places_passed_then_only():
+    from skyform.geometry.obstacles import clearance
+    from skyform.geometry.swept import swept
+
+    mo = Motion(np.array([0.0, 10.0]), np.array([[0.0, 0.0], [20.0, 0.0]]))  # 2 m/s east
+    obs = ObstacleArrays.of([Cylinder(0.0, 0.0, 1.0, 10.0)], (mo,))
+    sw = swept(obs, 5.0, 7.5)  # from x = 10 to 15
+    assert sw.m == 1
+    pts = np.array([[10.0, 0.0, 5.0], [15.0, 0.0, 5.0], [5.0, 0.0, 5.0], [20.0, 0.0, 5.0]])
+    c = clearance(pts, sw)[:, 0]
+    assert c[0] < 0 and c[1] < 0  # inside: passed then
+    # outside: the places before 5 s and after 7.5 s are not in it (4 m and 4 m from the ends)
+    np.testing.assert_allclose(c[2:], [4.0, 4.0], atol=0.01)
+    # a window that misses the span: left out; one that meets it: kept
+    gone = ObstacleArrays.of([Cylinder(0.0, 0.0, 1.0, 10.0)],
+                             (Motion(np.zeros(0), np.zeros((0, 2)), (0.0, 4.0)),))  # fmt: skip
+    assert swept(gone, 5.0, 7.5).m == 0 and swept(gone, 3.0, 7.5).m == 1

@@ -433,14 +433,19 @@ def with_takeoff_and_landing(
     use a grid and how the takeoff and the landing went."""
     from skyform.flight.retime import time_groups
 
-    if result.setup.obstacles.motions:  # a moving solid: the prisms it sweeps (conservative)
+    landing_res = result
+    if result.setup.obstacles.motions:
+        # a moving solid: the prisms it sweeps (conservative); for the landing only from the
+        # show part's length on (the landing starts at least that late on the flown clock)
         from dataclasses import replace
 
         from skyform.geometry.swept import swept
 
-        result = replace(
-            result, setup=replace(result.setup, obstacles=swept(result.setup.obstacles))
+        obs = result.setup.obstacles
+        landing_res = replace(
+            result, setup=replace(result.setup, obstacles=swept(obs, float(show.duration)))
         )
+        result = replace(result, setup=replace(result.setup, obstacles=swept(obs)))
     first = np.asarray(show.positions[0], dtype=np.float64)
     last = np.asarray(show.positions[-1], dtype=np.float64)
     n = first.shape[0]
@@ -487,7 +492,7 @@ def with_takeoff_and_landing(
             show.colors, exact=True,
         )  # fmt: skip
     legs, how = (None, "not asked") if not home else return_home_legs(
-        last, homes, result.setup.obstacles, limits
+        last, homes, landing_res.setup.obstacles, limits
     )  # fmt: skip
     if legs is not None:
         # three phases, each with one common progress for all drones (docs/method.md)
@@ -500,7 +505,10 @@ def with_takeoff_and_landing(
         spots, land_grid = homes, on_grid
         assert isinstance(how, dict)  # return_home_legs gave legs, and with them its dict
         landing = {"to": "home", **how}
-    elif n > MAX_DRONES and (capt_land := _capt_landing(last, result, limits, grid))[0] is not None:
+    elif (
+        n > MAX_DRONES
+        and (capt_land := _capt_landing(last, landing_res, limits, grid))[0] is not None
+    ):
         spots, landing = capt_land
         down = _straight_phases([(last, _lifted(spots)), (_lifted(spots), spots)], limits,
                                 rate_hz, show)  # fmt: skip
@@ -511,7 +519,7 @@ def with_takeoff_and_landing(
             last,
             limits.min_distance,
             getattr(getattr(result.scenario, "takeoff", None), "grid_spacing", None),
-            result.setup.obstacles,
+            landing_res.setup.obstacles,
             limits.min_clearance + COLUMN_MARGIN,
         )
         spots = np.concatenate([xy_land, np.full((n, 1), limits.min_altitude)], axis=1)

@@ -8,7 +8,8 @@ cylinder's or a cone's is a disc, inside the regular ``SIDES``-gon circumscribed
 bounding circle (a cone lies inside the cylinder of its base and height), so the hull of the two
 translated polygons contains the swept disc. Each leg of the motion's path gives one standing
 prism; a solid with only an active window stands where it is; the window is ignored (present all
-the time: conservative).
+the time: conservative), except that a span of time may be given: then only the places the solid
+passes during it count, and a solid absent during it is left out.
 """
 
 from __future__ import annotations
@@ -35,10 +36,23 @@ def footprint(shape, sides: int = SIDES) -> np.ndarray:
     return np.column_stack([x + big * np.cos(a), y + big * np.sin(a)])
 
 
-def swept(obs: ObstacleArrays, sides: int = SIDES) -> ObstacleArrays:
+def offsets_during(mo, t0: float = -math.inf, t1: float = math.inf) -> np.ndarray:
+    """(k, 2) the offsets of motion ``mo`` at its path's points inside [t0, t1] [s] and at both
+    ends of that span: the polyline of every place it passes then (held at the path's ends)."""
+    ts = mo.times
+    if ts.size == 0:
+        return np.zeros((1, 2))
+    ends = np.clip(np.array([t0, t1]), ts[0], ts[-1])
+    inner = ts[(ts > ends[0]) & (ts < ends[1])]
+    return mo.offset(np.concatenate([ends[:1], inner, ends[1:]]))
+
+
+def swept(obs: ObstacleArrays, t0: float = -math.inf, t1: float = math.inf,
+          sides: int = SIDES) -> ObstacleArrays:  # fmt: skip
     """``obs`` with every moving solid replaced by standing prisms that contain every position of
-    its motion (one per leg of its path); standing solids are kept as they are. Returned as it
-    is without moving solids."""
+    its motion from ``t0`` to ``t1`` [s] (one per leg of its path then; a solid whose window
+    misses that span is left out); standing solids are kept as they are. Returned as it is
+    without moving solids."""
     if not obs.motions:
         return obs
     if len(obs.shapes) != obs.m:
@@ -49,10 +63,12 @@ def swept(obs: ObstacleArrays, sides: int = SIDES) -> ObstacleArrays:
         if mo is None:
             out.append(shape)
             continue
-        knots = mo.xy if mo.xy.shape[0] else np.zeros((1, 2))
+        if mo.window[1] < t0 or mo.window[0] > t1:
+            continue  # not there during the span
+        knots = offsets_during(mo, t0, t1)
         legs = list(itertools.pairwise(knots)) or [(knots[0], knots[0])]
-        if mo.xy.shape[0] <= 1 and not np.any(knots):
-            out.append(shape)  # a window only: it stands where it is
+        if not np.any(knots):
+            out.append(shape)  # it stands where it is (a window only, or held there)
             continue
         fp = footprint(shape, sides)
         for a, b in legs:
