@@ -205,7 +205,7 @@ def time_plan(
         # its own takeoff and landing included
         from skyform.show import time_show  # type: ignore[import-not-found]
 
-        show = time_show(result, lim, rate_hz=rate_hz, progress=progress)
+        show = time_show(result, lim, rate_hz=rate_hz, progress=progress, firmware=timing.ground)
     elif result.setup.obstacles.motions:
         # moving solids: every drone flies iteration k at the planner's tau_k
         return _time_on_clock(result, lim, rate_hz, timing)
@@ -266,15 +266,19 @@ def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -
     # fall back; none passes: the last, and the check says so)
     candidates: list[np.ndarray | None] = [None]
     if timing.shortcut:
-        # the plan's paths shortened by chords that keep the same frames (frame k at tau_k):
-        # they see the solids where they stand at t = 0, the check sees them move
-        from skyform.flight.elastic import relax
+        # the plan's paths shortened by chords that keep the same frames (frame k at tau_k),
+        # each chord piece judged against the moving solids where they are when it is flown
+        # (docs/method.md, "Moving obstacles"); the relaxation, which cannot see the motion,
+        # is not applied
         from skyform.flight.shortcut import shortcut
 
         obs = result.setup.obstacles
         args = (obs, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
-        short, _ = shortcut(result.trajectory, *args)
+        traj = result.trajectory
+        short, _ = shortcut(traj, *args, clock=np.asarray(clock)[: traj.shape[0]])
         if timing.elastic:
+            from skyform.flight.elastic import relax
+
             short, _ = relax(short, *args)
         candidates.insert(0, short)
     found = False
@@ -348,6 +352,8 @@ def _fly(source, limits, progress, timing: TimingOptions, figures: bool, overrid
         from skyform.show.timed import scene_worst  # a show: the tightest moment of each scene
 
         report.extra["scenes"] = scene_worst(show, result.setup.obstacles)
+    if "moving_solids" in show.info:  # a show's waits for its moving solids (skyform.show.moving)
+        report.extra["moving_solids"] = show.info["moving_solids"]
     if is_show:
         sh = show.segment("show") or (0.0, show.duration)
         metrics = {

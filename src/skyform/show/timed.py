@@ -62,9 +62,16 @@ def pretimed(frames: np.ndarray, dt: float, names, colors) -> TimedShow:
     )
 
 
-def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> TimedShow:
+def time_show(result, limits=None, rate_hz: float = 5.0, progress=None,
+              firmware: bool = True) -> TimedShow:  # fmt: skip
     """Time a show's PlanResult (``result.scenes`` set) into one TimedShow (with lights and
-    segments)."""
+    segments).
+
+    With moving solids (``result.setup.obstacles`` carries their motions) each phase may wait
+    before it starts, at rest where the previous one ended, until it keeps clear of them at the
+    same instant (:func:`skyform.show.moving.schedule`) on the flown clock: the firmware's start
+    (:func:`skyform.flight.firmware.firmware_start`, a ground wait and a slower takeoff) if
+    ``firmware``, which the pipeline applies when the show starts on the ground."""
     lim = limits if limits is not None else result.scenario.limits
     traj = np.asarray(result.trajectory, dtype=np.float64)
     records = result.scenes
@@ -72,6 +79,10 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
     setup = result.setup
     shows, holds, owner = [], [], []
     phases = _phases(records)
+    # the smoothing keeps clear of the standing solids; the moving ones are met on the clock
+    still = setup.obstacles
+    if still.moving.any():
+        still = still.subset(np.nonzero(~still.moving)[0])
     for c, (k, f0, f1, planned, timed_dt) in enumerate(phases):
         if progress is not None:
             progress(c, len(phases))
@@ -84,7 +95,7 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
             continue
         if planned:  # the planner's zig-zags, smoothed never closer than the raw frames
             guard = max(prm.rho_rep, 3.0)
-            frames, _ = smooth_frames(frames, 1.0 / prm.step, setup.obstacles, 0.02, guard, guard,
+            frames, _ = smooth_frames(frames, 1.0 / prm.step, still, 0.02, guard, guard,
                                       vertical_scale=lim.vertical_scale)  # fmt: skip
         sh = time_frames(
             frames, lim, names=setup.names, colors=setup.colors, rate_hz=rate_hz, segment=None
@@ -93,6 +104,25 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
         last = c + 1 == len(phases) or phases[c + 1][0] != k
         holds.append(float(records[k].get("hold_s", 0.0)) if last else 0.0)
         owner.append(k)
+    moving_info = None
+    if setup.obstacles.moving.any():
+        from skyform.show.moving import schedule
+
+        waits, moving_info, _ = schedule(shows, holds, setup.obstacles, lim, firmware=firmware)
+        for c in range(1, len(shows)):
+            holds[c - 1] += waits[c]
+        if waits[0] > 0:  # the takeoff waits on the ground (a phase at rest, the takeoff's)
+            home = np.repeat(np.asarray(shows[0].positions[:1], dtype=np.float64), 2, axis=0)
+            rest = TimedShow(times=np.array([0.0, waits[0]]), positions=home,
+                             names=tuple(setup.names), colors=tuple(setup.colors),
+                             duration=float(waits[0]), velocities=np.zeros_like(home))  # fmt: skip
+            shows.insert(0, rest)
+            holds.insert(0, 0.0)
+            owner.insert(0, owner[0])
+        for rec in moving_info:
+            k = phases[rec["phase"]][0]
+            last_leg = rec["phase"] + 1 == len(phases) or phases[rec["phase"] + 1][0] != k
+            rec.update(record=records[k]["name"], record_index=k, last_leg=last_leg)
     whole = concat(shows, holds[:-1])  # the last phase (landing) has no hold after it
     # phase boundaries in time
     t = 0.0
@@ -136,6 +166,12 @@ def time_show(result, limits=None, rate_hz: float = 5.0, progress=None) -> Timed
         "phases": len(shows),
         "scenes": scene_figures(records, shows, owner),
     }
+    if moving_info is not None:
+        info["moving_solids"] = {
+            "clear": all(r["clear"] for r in moving_info),
+            "waited_s": round(float(sum(r["wait_s"] for r in moving_info)), 3),
+            "phases": moving_info,
+        }
     return TimedShow(
         times=whole.times,
         positions=whole.positions,
@@ -210,8 +246,8 @@ def scene_worst(show, obstacles) -> list[dict]:
             i = int(np.argmin(d[:, 1]))
             if d[i, 1] < best[0]:
                 best = (float(d[i, 1]), float(times[k]), (show.names[i], show.names[int(j[i, 1])]))
-            if obstacles.m:
-                c = clearance(pos[k], obstacles)
+            if obstacles.m:  # moving solids where they are at that sample
+                c = clearance(pos[k], obstacles.at(float(times[k])))
                 a = np.unravel_index(int(np.argmin(c)), c.shape)
                 if c[a] < cl_best[0]:
                     cl_best = (float(c[a]), float(times[k]), show.names[a[0]], int(a[1]))
