@@ -26,19 +26,14 @@ BAD = Path(__file__).parent / "data" / "bad"
 TABLE = yaml.safe_load((BAD / "EXPECTED.yaml").read_text())
 FILES, GENERATED = TABLE["files"], TABLE["generated"]
 ALL = {**FILES, **GENERATED}
+# every file also goes through the CLI in this process (test_bad_input_through_the_cli); these
+# few go through a real interpreter too, for what only a process shows: the parser's and the
+# reader's errors at start-up, the recursion limit, and stderr as the terminal gets it
 IN_A_PROCESS = [
     "yaml-syntax.yaml",  # the parser
     "binary-junk.yaml",  # reading bytes
-    "python-tag.yaml",  # the safe loader
-    "toml-syntax.toml",
     "deep-nesting.json",  # RecursionError
-    "alias-bomb.yaml",  # message formatting
     "unknown-key.yaml",  # the schema
-    "goal-inside-cone.yaml",  # the semantic checks
-    "memory-product.yaml",  # limits
-    "wrong-extension.txt",
-    "a-folder.yaml",
-    "too-many-drones.yaml",
     "control-characters.yaml",  # one line whatever the file holds
 ]
 
