@@ -161,6 +161,38 @@ def closest_approach(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
     return norm(ra + u[..., None] * d)
 
 
+def across_bound(ra: np.ndarray, rb: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Lower bound (...) of ``|r(u)|`` over u in [0, 1] for the relative motion
+    ``r(u) = c(u) + u (1 - u) (a + u b)``, ``c(u) = (1 - u) ra + u rb`` its chord ((..., 3)
+    each), exact across the deviation's main direction ``w = a / |a|`` (``b / |b|`` if a = 0):
+    the parts of ``r`` across w are ``c_perp(u) + u^2 (1 - u) b_perp``, so
+    ``|r(u)| >= min |c_perp| - 4/27 |b_perp|`` (``max u^2 (1 - u) = 4/27``), ``c_perp`` a linear
+    motion (:func:`closest_approach`). A pair whose relative acceleration points across the
+    offset between them (one drone above the other, both flying in side by side) keeps its exact
+    distance, where ``|c| - max |deviation|`` would lose the deviation. The chord alone when
+    a = b = 0."""
+    na, nb = norm(a), norm(b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where((na > 0)[..., None], a / np.where(na > 0, na, 1.0)[..., None],
+                     np.where((nb > 0)[..., None], b / np.where(nb > 0, nb, 1.0)[..., None],
+                              0.0))  # fmt: skip
+
+    def across(x):
+        return x - np.einsum("...i,...i->...", x, w)[..., None] * w
+
+    return closest_approach(across(ra), across(rb)) - 4.0 / 27.0 * norm(across(b))
+
+
+def hermite_across_bound(pa, pb, va, vb, h) -> np.ndarray:
+    """:func:`across_bound` of the cubic Hermite pieces (relative positions ``pa, pb`` and
+    velocities ``va, vb`` at the ends, duration ``h``): the Hermite curve minus its chord is
+    ``u (1 - u) (a + u b)`` with ``a = pa - pb + h va`` and ``b = 2 (pb - pa) - h (va + vb)``
+    (b = 0 for a quadratic piece)."""
+    a = pa - pb + h * va
+    b = 2.0 * (pb - pa) - h * (va + vb)
+    return across_bound(pa, pb, a, b)
+
+
 # --- 1. smoothing with a re-check ------------------------------------------------------------
 
 

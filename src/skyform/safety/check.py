@@ -431,6 +431,11 @@ def _pair_piece(pc: _Pieces, win: _Window, c: int, acc, vscale, i, j, limit, bes
         k = np.nonzero(undecided)[0]
         lb_k, u_k = _refine_pairs(pa, pb, va, vb, hh, acc, i[k], j[k], limit)
         lb[k], u[k] = lb_k, u_k
+    if vscale != 1.0 and (lb < limit).any():  # exact across the relative deviation
+        k = np.nonzero(lb < limit)[0]
+        ik, jk = i[k], j[k]
+        lb[k] = np.maximum(lb[k], curve.hermite_across_bound(
+            pa[ik] - pa[jk], pb[ik] - pb[jk], va[ik] - va[jk], vb[ik] - vb[jk], hh))  # fmt: skip
     m = int(np.argmin(lb))
     if lb[m] < best[0]:
         best = (float(lb[m]), int(i[m]), int(j[m]), float(pc.time(s, u[m])))

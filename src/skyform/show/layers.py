@@ -99,7 +99,7 @@ def _csr(n: int, rows: np.ndarray, cols: np.ndarray):
 
 def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi: float,
                  zrange: tuple[float, float] | None = None, solid=None,
-                 across: list | None = None):  # fmt: skip
+                 across: list | None = None, stacked: bool = False):  # fmt: skip
     """Levels along ``normal`` for the three-phase transition A -> B (squashed positions).
 
     The lattice is ``h / g`` apart for g in :data:`GAPS`; two drones whose phase-2 lines come
@@ -114,6 +114,11 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     ``across``: phase 2 flown as the legs [(P0, P1), ...] (n, 3) each instead of PA -> PB
     (its projection parted around a solid, :func:`part_ways`): rule (A) then holds for the
     pairs whose lines come within ``hi`` on some leg.
+    ``stacked``: a fourth order of the greedy pass, every drone after the drones whose level
+    must be below its own (the depth of the phase-1/3 order, then as the first order): with a
+    floor on many drones' levels (a start beside drones at rest, as in a wall whose rows are
+    ``min_vertical_distance`` apart under the downwash ellipsoid) a drone placed at the floor
+    before a drone that must be below it leaves that one no level.
     """
     n = A.shape[0]
     nrm = np.asarray(normal, dtype=np.float64)
@@ -175,6 +180,7 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     br = np.concatenate(below_r).astype(np.int64) if below_r else np.empty(0, np.int64)
     bc = np.concatenate(below_c).astype(np.int64) if below_c else np.empty(0, np.int64)
     degree = np.diff(_csr(N, src_a, dst_a)[0])
+    depth = st.precedence_depth(n, np.column_stack([bc, br])) if stacked else None
     best = None
     for gap in GAPS if solid is None else GAPS[:1]:
         hs = h / gap
@@ -228,6 +234,8 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
         orders = [mov[np.lexsort((-degree[mov], lev[mov]))],
                   mov[np.lexsort((-degree[mov], -lev[mov]))],
                   mov[np.lexsort((lev[mov], -degree[mov]))]]  # fmt: skip
+        if stacked:
+            orders.append(mov[np.lexsort((-degree[mov], lev[mov], depth[mov]))])
         pref_x = np.concatenate([pref, pad])
         found = None
         for reach in REACH:  # the fewest steps a drone is moved off its own level
@@ -309,7 +317,7 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         if obstacles.m:
             solid = (_blocked_levels(A, B, nrm, s, obstacles, need_cl),
                      2.0 * float(obstacles.r.max()) + 5.0)  # fmt: skip
-        levels, _ = levels_along(A, B, nrm, h, hi, zr, solid)
+        levels, _ = levels_along(A, B, nrm, h, hi, zr, solid, stacked=s != 1.0)
         if levels is None:
             rec["failed"] = "some drone found no level"
             z_blocked |= vertical and solid is not None
@@ -343,7 +351,7 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
             continue
         tr = _sampled(m, moving)
         assert tr.samples is not None
-        pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends)
+        pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends, perp=s != 1.0)
         if pairs.shape[0]:
             rec[name] = f"{pairs.shape[0]} pairs too close (closest {dist.min():.3f} m)"
             continue
@@ -384,7 +392,7 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
     if "failed" in pre:
         rec["failed"] = pre["failed"]
         return []
-    levels, _ = levels_along(A, B, nrm, h, hi, zr, None)
+    levels, _ = levels_along(A, B, nrm, h, hi, zr, None, stacked=s != 1.0)
     if levels is None:
         rec["failed"] = "some drone found no level"
         return []
@@ -406,7 +414,7 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
         ("three phases, the second parted", [(P1, w1), (w1, w2), (w2, P2)], True),
         ("three phases, the sides apart in the second", [(P1 + off, P2 + off)], False),
     ):
-        lv, _ = levels_along(A, B, nrm, h, hi, zr, None, legs)
+        lv, _ = levels_along(A, B, nrm, h, hi, zr, None, legs, stacked=s != 1.0)
         if lv is None:
             rec[key] = "some drone found no level"
             continue
@@ -634,7 +642,7 @@ def parted_lines(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays
         m.kind = np.where(moving, st.DETOURED, st.SYNC).astype(np.intp)
         tr = _sampled(m, moving)
         assert tr.samples is not None
-        pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends)
+        pairs, dist = st.conflicts(squash(tr.samples, s), None, lo, hi, tr.dt, ends, perp=s != 1.0)
         if pairs.shape[0]:
             rec["failed"] = f"{pairs.shape[0]} pairs too close (closest {dist.min():.3f} m)"
             break  # a wider parting moves the sides farther: the same pairs stay close

@@ -418,11 +418,14 @@ def _comp(qarr, qc, qs, farr, fc, fs, j, s, c):
 
 
 @njit
-def _pair_min(qarr, qcol, qsh, farr, fcol, fsh, pg, pf, j0, j1, out):
+def _pair_min(qarr, qcol, qsh, farr, fcol, fsh, pg, pf, j0, j1, out, perp=False):
     """For pairs (row pg[e] of q, row pf[e] of f): the least, over sample intervals j0..j1-1, of
     the interval bound (:func:`interval_bound`: the chords' closest approach minus
     |acc_q - acc_f| dt^2 / 8, the accelerations being the block second differences / dt^2),
-    into ``out`` (its minimum with what is there)."""
+    into ``out`` (its minimum with what is there). ``perp``: on each interval the larger of
+    that and the closest approach of the chord with its component along the relative
+    acceleration removed (:func:`skyform.core.curve.across_bound`, its
+    quadratic case)."""
     for e in range(pg.shape[0]):
         g = pg[e]
         f = pf[e]
@@ -438,7 +441,21 @@ def _pair_min(qarr, qcol, qsh, farr, fcol, fsh, pg, pf, j0, j1, out):
             if dd > 0:
                 u = min(1.0, max(0.0, -(x0 * dx + y0 * dy + z0 * dz) / dd))
             x, y, z = x0 + u * dx, y0 + u * dy, z0 + u * dz
-            b = math.sqrt(x * x + y * y + z * z) - math.sqrt(ax * ax + ay * ay + az * az) / 8.0
+            ww = ax * ax + ay * ay + az * az
+            b = math.sqrt(x * x + y * y + z * z) - math.sqrt(ww) / 8.0
+            if perp and ww > 0.0 and b < best:
+                w = 1.0 / math.sqrt(ww)
+                ux, uy, uz = ax * w, ay * w, az * w
+                p0 = x0 * ux + y0 * uy + z0 * uz
+                pd = dx * ux + dy * uy + dz * uz
+                px, py, pz = x0 - p0 * ux, y0 - p0 * uy, z0 - p0 * uz
+                qx, qy, qz = dx - pd * ux, dy - pd * uy, dz - pd * uz
+                qq = qx * qx + qy * qy + qz * qz
+                v = 0.0
+                if qq > 0:
+                    v = min(1.0, max(0.0, -(px * qx + py * qy + pz * qz) / qq))
+                px, py, pz = px + v * qx, py + v * qy, pz + v * qz
+                b = max(b, math.sqrt(px * px + py * py + pz * pz))
             if b < best:
                 best = b
         out[e] = best
@@ -514,7 +531,7 @@ def interval_bound(q0, q1, f0, f1, acc_q, acc_f, dt):
     return curve.closest_approach(q0 - f0, q1 - f1) - curve.norm(acc_q - acc_f) * dt * dt / 8.0
 
 
-def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None):
+def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None, perp: bool = False):
     """Pairs whose timed motions come closer than their threshold (:func:`pair_threshold`).
 
     Parameters
@@ -524,6 +541,10 @@ def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None):
         within ``pq`` (i < j).
     lo, hi : min_distance and min_distance + margin [m].
     ends_q, ends_f : ((q, 3), (q, 3)) start and end points of each motion [m].
+    perp : on each interval also the bound across the relative acceleration (the larger is
+        kept; :func:`skyform.core.curve.across_bound`, on one interval a quadratic); set with
+        the downwash ellipsoid (a formation's rows exactly ``min_vertical_distance`` apart sit
+        at ``min_distance`` in the squashed metric, with no margin for the deviation).
 
     Returns
     -------
@@ -553,7 +574,7 @@ def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None):
         if pairs.shape[0] == 0:
             continue
         d = np.full(pairs.shape[0], np.inf)
-        _pair_min(pq, qcol, qsh, ref, fcol, fsh, pairs[:, 0], pairs[:, 1], j0, j1, d)
+        _pair_min(pq, qcol, qsh, ref, fcol, fsh, pairs[:, 0], pairs[:, 1], j0, j1, d, perp)
         a, b = pairs[:, 0], pairs[:, 1]
         thr = pair_threshold(lo, hi, ends_q[0][a], ends_q[1][a], ends_f[0][b], ends_f[1][b])
         bad = d < thr
@@ -575,7 +596,7 @@ def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None):
 
 
 def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: float,
-                        ends_q, ends_f) -> np.ndarray:  # fmt: skip
+                        ends_q, ends_f, perp: bool = False) -> np.ndarray:  # fmt: skip
     """Which of ``m`` start delays of each pending drone conflict with the placed drones.
 
     Parameters
@@ -585,7 +606,7 @@ def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: f
     first : (p,) the first delay tried [blocks]; delays first .. first + m - 1.
     m : delays per drone.
     placed : (h, f, 3) [m] the placed drones' motions (at rest after the last sample).
-    lo, hi, dt : as :func:`conflicts`.
+    lo, hi, dt, perp : as :func:`conflicts`.
     ends_q, ends_f : start and end points of the pending and the placed drones.
 
     Returns
@@ -623,7 +644,7 @@ def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: f
         if pairs.shape[0] == 0:
             continue
         d = np.full(pairs.shape[0], np.inf)
-        _pair_min(base, lcol, lsh, placed, fcol, fsh, pairs[:, 0], pairs[:, 1], j0, j1, d)
+        _pair_min(base, lcol, lsh, placed, fcol, fsh, pairs[:, 0], pairs[:, 1], j0, j1, d, perp)
         g, other = live[pairs[:, 0]], pairs[:, 1]
         thr = pair_threshold(lo, hi, qa[g], qb[g], ends_f[0][other], ends_f[1][other])
         hit = g[d < thr]
@@ -1161,7 +1182,7 @@ def schedule(
     pending = np.zeros(n, dtype=bool)
     idx0 = np.arange(n)
     pos = plan.checked(idx0)
-    pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(idx0))
+    pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(idx0), perp=plan.s != 1.0)
     lose = _losers(pairs, rank)
     pending[lose] = True
     info["synchronised_conflicts"] = int(pairs.shape[0])
@@ -1191,8 +1212,9 @@ def schedule(
         m = int(np.clip(20000 // max(1, P.size), 4, WINDOW))
         base = plan.checked(P, zero_start=True)
         placed = plan.checked(F) if F.size else np.empty((3, 0, 3))
+        ends_f = plan.ends(F) if F.size else None
         bad = candidate_conflicts(
-            base, w0[P], m, placed, lo, hi, dt, plan.ends(P), plan.ends(F) if F.size else None
+            base, w0[P], m, placed, lo, hi, dt, plan.ends(P), ends_f, perp=plan.s != 1.0
         )
         ok = ~bad
         found = ok.any(axis=1)
@@ -1221,7 +1243,7 @@ def schedule(
                 F = np.nonzero(~pending & ~stay_late)[0]
                 if F.size:
                     pairs, _ = conflicts(plan.checked(out), plan.checked(F), lo, hi, dt,
-                                         plan.ends(out), plan.ends(F))  # fmt: skip
+                                         plan.ends(out), plan.ends(F), plan.s != 1.0)  # fmt: skip
                     back = F[np.unique(pairs[:, 1])] if pairs.shape[0] else F[:0]
                     pending[back] = True
                     w0[back] = 0
@@ -1341,7 +1363,7 @@ def _within(plan: _Plan, Q: np.ndarray, lo, hi, dt, rank) -> np.ndarray:
     if Q.size < 2:
         return np.empty(0, np.intp)
     pos = plan.checked(Q)
-    pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(Q))
+    pairs, _ = conflicts(pos, None, lo, hi, dt, plan.ends(Q), perp=plan.s != 1.0)
     return _losers(Q[pairs], rank) if pairs.shape[0] else np.empty(0, np.intp)
 
 
@@ -1404,7 +1426,7 @@ def _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt
     pos = plan.checked(ex)
     if F.size:
         placed = plan.checked(F)
-        pairs, _ = conflicts(pos, placed, lo, hi, dt, plan.ends(ex), plan.ends(F))
+        pairs, _ = conflicts(pos, placed, lo, hi, dt, plan.ends(ex), plan.ends(F), plan.s != 1.0)
         pairs = pairs[np.argsort(pairs[:, 0], kind="stable")]
         cut = np.searchsorted(pairs[:, 0], np.arange(ex.size + 1))
         blockers_of = [F[pairs[cut[k] : cut[k + 1], 1]] for k in range(ex.size)]
