@@ -180,7 +180,7 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
     br = np.concatenate(below_r).astype(np.int64) if below_r else np.empty(0, np.int64)
     bc = np.concatenate(below_c).astype(np.int64) if below_c else np.empty(0, np.int64)
     degree = np.diff(_csr(N, src_a, dst_a)[0])
-    depth = st.precedence_depth(n, np.column_stack([bc, br])) if stacked else None
+    depth = st.precedence_depth(n, np.column_stack([bc, br])) if stacked else np.zeros(n)
     best = None
     for gap in GAPS if solid is None else GAPS[:1]:
         hs = h / gap
