@@ -262,7 +262,8 @@ class Motions:
                 ),
             )
             s = np.where(moving[None], s, 0.0)
-            out += s[..., None] * unit[None]
+            done = (u >= T3) & moving[None]  # the leg flown: exactly at its waypoint
+            out = np.where(done[..., None], way[None, :, leg + 1], out + s[..., None] * unit[None])
             t0 = t0 + T3
         return out
 
@@ -297,11 +298,13 @@ def _positions(way, na, nc, start, tau, j0, out):
                     elif u < 2 * ta + tc:
                         w = 2 * ta + tc - u
                         s = length - 0.5 * a * w * w
-                    else:
-                        s = length
-                    x += s * dx / length
-                    y += s * dy / length
-                    z += s * dz / length
+                    else:  # the leg flown: exactly at its waypoint (no rounding left over)
+                        s = -1.0
+                        x, y, z = way[i, leg + 1, 0], way[i, leg + 1, 1], way[i, leg + 1, 2]
+                    if s >= 0.0:
+                        x += s * dx / length
+                        y += s * dy / length
+                        z += s * dz / length
                 t0 = t3
             out[j, i, 0] = x
             out[j, i, 1] = y
