@@ -53,6 +53,9 @@ class TimingOptions:
     shortcut : a plan's paths are first shortened where that keeps its guarantees
         (:mod:`skyform.flight.shortcut`); False flies every planned point in order.
     elastic : the shortened frames are then relaxed as a whole (:mod:`skyform.flight.elastic`).
+    brake : the show's clock is slowed where a straight stop on a return-to-home command would
+        come too close to a solid (:mod:`skyform.flight.brake`); set when a return-to-home
+        plan is asked for (``check --rth``, ``export --rth``, ``view --rth``).
     """
 
     rate_hz: float = DEFAULT_RATE_HZ
@@ -60,6 +63,7 @@ class TimingOptions:
     fit_tolerance_m: float | None = DEFAULT_FIT_TOLERANCE_M
     shortcut: bool = True
     elastic: bool = True
+    brake: bool = False
 
 
 DEFAULT_TIMING = TimingOptions()
@@ -338,6 +342,8 @@ def _fly(source, limits, progress, timing: TimingOptions, figures: bool, overrid
         show, report = _fit_and_check(
             timed, result, check_lim, timing.fit_tolerance_m, scaled_progress(progress, 50, 100)
         )
+    if timing.brake:
+        show, report = _braked(show, report, result, check_lim)
     if isinstance(source, str | Path):
         report.extra["result"] = str(source)
     report.extra["scenario"] = result.scenario.name
@@ -363,6 +369,27 @@ def _fly(source, limits, progress, timing: TimingOptions, figures: bool, overrid
         "pieces": int(show.n_samples - 1),
     }
     return Flight(result, show, report, check_lim)
+
+
+def _braked(show: TimedShow, report: SafetyReport, result, check_lim: Limits):
+    """The show slowed beside walls (:func:`skyform.flight.brake.brake_near_walls`) and its
+    check; the given show if the slowed one fails a check the given one passes (verify and fall
+    back). ``report.extra["brake"]`` says what was done."""
+    from skyform.flight.brake import brake_near_walls
+
+    obstacles = result.setup.obstacles
+    slowed = brake_near_walls(show, obstacles, check_lim)
+    info = dict(slowed.info.get("brake", {}))
+    if slowed is show:
+        report.extra["brake"] = {**info, "used": False}
+        return show, report
+    rep = check_show(slowed, obstacles, check_lim)
+    if report.safe and not rep.safe:
+        report.extra["brake"] = {**info, "used": False, "why": "the slowed show fails its check"}
+        return show, report
+    rep.extra.update(report.extra)
+    rep.extra["brake"] = {**info, "used": True}
+    return slowed, rep
 
 
 def _flown(source, result) -> TimedShow | None:
@@ -491,6 +518,8 @@ def export(
 
     out = ex.check_target(fmt, out)
     check_overrides(overrides)
+    if with_rth and fmt == "skyc":
+        timing = replace(timing, brake=True)  # the show that flies with an RTH plan
     flight = _fly(source, None, scaled_progress(progress, 0, 80), timing, False, overrides)
     report = flight.report
     if not report.safe and not force:
@@ -554,7 +583,8 @@ def view(
         if not isinstance(source, str | Path):
             raise PipelineError("view: give the page's file name")
         out = Path(source) / "show.html"
-    flight = fly(source, progress=progress, **overrides)
+    timing = replace(DEFAULT_TIMING, brake=with_rth)
+    flight = fly(source, progress=progress, timing=timing, **overrides)
     paths, label = None, "return to home"
     if with_rth:
         from skyform.contingency.rth import rth_paths

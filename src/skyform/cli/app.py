@@ -194,7 +194,7 @@ def check(
 
     lim = pipeline.check_overrides(limit_options(locals()), LIMIT_OPTIONS)
     with LazyProgress(f"checking {result_dir}") as bar:
-        timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance)
+        timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance, brake=rth)
         flight = pipeline.fly(result_dir, None, bar, timing, **lim)
     report = flight.report
     rth_report = None

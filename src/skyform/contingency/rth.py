@@ -48,6 +48,7 @@ from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_normal_one
+from skyform.safety.rth import slice_bounds
 from skyform.scenario.model import Limits
 
 GRID_STEPS = 40  # triggers per second at which the geometry is evaluated (K)
@@ -60,6 +61,8 @@ REST_SPEED = 0.01  # [m/s]
 DESCENT_SLOWEST = 1.0  # [m/s] the slowest descent the windows allow for
 DESCENT_FASTEST = 3.0  # [m/s]
 CLEAR_STEP = 1.0  # [m] sample spacing along a segment in the obstacle test
+FINE_STEP = 0.02  # [m] the same for a flight from a stop point nearer than the need
+CHECK_EPS = 0.011  # [m] the check's sampled clearance is within 1 cm of the true one
 DESCENT_BANDS = 6  # the descent's column in this many bands, each with its own time window
 REASSIGN_ROUNDS = 8
 LAND, GOTO = 0, 1
@@ -620,10 +623,12 @@ def second_state(show: TimedShow, T: int, K: int, v_s, speed, acc, amax: float) 
     vb = np.maximum(vb, sv.max(axis=0))
     infl = vb * (1.0 + ab / amax) * dt / 2.0
     s = p + v * (sv / (2.0 * amax))[..., None]  # stop points (k, n, 3)
+    vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), K)
     return {
         "p": p,
         "s": s,
         "infl": infl,
+        "infl_k": np.ascontiguousarray(vq * (1.0 + aq / amax) * dt / 2.0),  # each slice's own
         "tbh": vb / amax,
         "slack": ab / amax * dt / 2.0,
         "ztop": np.maximum(s[..., 2].max(axis=0) + infl, 0.0),
@@ -816,10 +821,16 @@ def segment_clear(a, b, oi, of, poly, need) -> bool:
     """Whether the segment ``a -> b`` keeps ``need`` from every solid: a solid whose bounding
     circle is farther than ``need`` from the segment in plan view is passed; else the clearance
     at points at most :data:`CLEAR_STEP` apart, less half the spacing (1-Lipschitz)."""
+    return segment_clear_at(a, b, oi, of, poly, need, CLEAR_STEP)
+
+
+@njit
+def segment_clear_at(a, b, oi, of, poly, need, step) -> bool:
+    """:func:`segment_clear` with points at most ``step`` apart."""
     dx, dy = b[0] - a[0], b[1] - a[1]
     length = math.sqrt(dx * dx + dy * dy + (b[2] - a[2]) ** 2)
     ll = dx * dx + dy * dy
-    parts = max(math.ceil(length / CLEAR_STEP), 1)
+    parts = max(math.ceil(length / step), 1)
     half = 0.5 * length / parts
     for j in range(oi.shape[0]):
         u = 0.0
@@ -838,15 +849,15 @@ def segment_clear(a, b, oi, of, poly, need) -> bool:
 
 @njit
 def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, nb, need, apart_m,
-               oi, of, poly, need_fly, need_foot):  # fmt: skip
+               oi, of, poly, need_fly, need_foot, infl_k):  # fmt: skip
     """For each drone ``want[r]`` in order, the candidate spot ``cxy[r]`` (``valid[r]``) whose
     level flight (from the stop points ``s`` (k, n, 3) to above the spot) and column (the spot
     up to ``ztop``) meet the fewest braking-and-hold segments ``hold_a -> hold_b`` (k, n, 3) of
     its neighbours ``nb[nb_start[r]:nb_start[r + 1]]`` (closer than ``need`` plus both
     inflations at some trigger; a hold of the drone's own component ``comp`` counts more than
     all others together), the first that meets none; a spot ``apart_m`` from the spots
-    picked before it, whose flights keep ``need_fly[r]`` and whose column ``need_foot`` from
-    the solids. Returns (w, 2) spots, (w,) bool: one was found, and (w,) the holds it meets."""
+    picked before it, whose flights keep ``need_fly[r]`` plus the trigger's own inflation
+    ``infl_k`` (k, n) and whose column ``need_foot`` from the solids. Returns (w, 2) spots, (w,) bool: one was found, and (w,) the holds it meets."""
     w = want.size
     out = np.zeros((w, 2))
     found = np.zeros(w, np.bool_)
@@ -883,7 +894,11 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
                     if not clear:
                         break
                     top[2] = s[k, i, 2]
-                    clear = segment_clear(s[k, i], top, oi, of, poly, need_fly[r] + infl[i])
+                    need_k = need_fly[r] + infl_k[k, i]
+                    if need_fly[r] < need_foot:  # as near as the stop point: finely sampled
+                        clear = segment_clear_at(s[k, i], top, oi, of, poly, need_k, FINE_STEP)
+                    else:
+                        clear = segment_clear(s[k, i], top, oi, of, poly, need_k)
                 if not clear:
                     continue
             hits = 0
@@ -956,11 +971,13 @@ def _spots_for(want, st, g_xy, ctx: _Context, avoid=None, tries: int = 16, comp=
         valid &= (dd >= need_d).reshape(idx.size, c)
     need_fly = np.full(idx.size, need_c)
     if obs.m:
-        # a stop point already closer than need_c (the flight's own clearance, which the plan
-        # cannot change): a flight no closer than that, less the sampling's half metre
+        # a stop point already closer than need_c: a flight no closer than it (less the fine
+        # sampling's half step), but never nearer than the check's own need (min_clearance
+        # plus the trigger's inflation plus its sampling's centimetre)
         k1 = s.shape[0]
         hold = clearance(s[:, idx].reshape(-1, 3), obs).min(axis=1).reshape(k1, idx.size)
-        need_fly = np.minimum(need_c, hold.min(axis=0) - infl[idx] - 0.5 * CLEAR_STEP)
+        need_fly = np.minimum(need_c, hold.min(axis=0) - infl[idx] - 0.5 * FINE_STEP)
+        need_fly = np.maximum(need_fly, float(ctx.limits.min_clearance) + CHECK_EPS)
     # neighbours whose hold a flight or a column could meet: in plan view, hold boxes within
     # reach of the region of the drone's stop points and candidates
     hlo = np.minimum(p, s).min(axis=0)[:, :2]
@@ -980,7 +997,7 @@ def _spots_for(want, st, g_xy, ctx: _Context, avoid=None, tries: int = 16, comp=
     pick, ok, met = pick_spots(idx, np.ascontiguousarray(cxy), valid, s, np.ascontiguousarray(p),
                                np.ascontiguousarray(s), infl, st["ztop"], comp, nb_start, nb,
                                float(ctx.limits.min_distance) + PAIR_MARGIN, need_d, oi, of,
-                               poly, need_fly, need_c)  # fmt: skip
+                               poly, need_fly, need_c, st["infl_k"])  # fmt: skip
     out[idx[ok]] = pick[ok]
     got[idx[ok]] = True
     hits[idx[ok]] = met[ok]

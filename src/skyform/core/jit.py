@@ -38,6 +38,7 @@ SOURCES = (
     "flight/profile.py",
     "flight/fit.py",
     "flight/elastic.py",
+    "flight/brake.py",
     "show/straight.py",
 )
 """The files that hold compiled code, relative to the package folder."""

@@ -129,7 +129,7 @@ def _flown(show: TimedShow, t: float, v_s: np.ndarray):
     return curve.hermite(pa, pb, va, vb, h, u), curve.hermite_velocity(pa, pb, va, vb, h, u)
 
 
-def _flown_many(show: TimedShow, t: np.ndarray, v_s: np.ndarray):
+def flown_many(show: TimedShow, t: np.ndarray, v_s: np.ndarray):
     """Positions and velocities of every drone on the flown curve at the times ``t`` (k,),
     (k, n, 3) each (at rest at the end after the flight)."""
     times = show.times
@@ -148,7 +148,7 @@ def _flown_many(show: TimedShow, t: np.ndarray, v_s: np.ndarray):
     return p, v
 
 
-def _second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
+def second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
     """(n,) bounds over [t0, t1] of the speed (velocity control points) and the acceleration
     (ends of each piece: it is linear on a piece)."""
     times = show.times
@@ -165,6 +165,35 @@ def _second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
     a0, a1 = curve.end_accelerations(p[:-1], p[1:], v[:-1], v[1:], h)
     ac = np.maximum(curve.norm(a0), curve.norm(a1)).max(axis=0)
     return sp, ac
+
+
+def slice_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float, parts: int):
+    """(parts, n) twice: :func:`second_bounds` over each of ``parts`` equal slices of [t0, t1]
+    (the pieces each slice meets)."""
+    times = show.times
+    n = show.n_drones
+    if t0 >= times[-1] or show.n_samples < 2:
+        return np.zeros((parts, n)), np.zeros((parts, n))
+    k0 = max(int(np.searchsorted(times, t0, side="right")) - 1, 0)
+    k1 = max(min(int(np.searchsorted(times, t1, side="left")), times.size - 1), k0 + 1)
+    tt = times[k0 : k1 + 1]
+    p = show.positions[k0 : k1 + 1]
+    v = v_s[k0 : k1 + 1]
+    h = np.diff(tt)[:, None, None]
+    c0, c1, c2 = curve.velocity_controls(p[:-1], p[1:], v[:-1], v[1:], h)
+    sp = np.maximum.reduce([curve.norm(c0), curve.norm(c1), curve.norm(c2)])  # (P, n)
+    a0, a1 = curve.end_accelerations(p[:-1], p[1:], v[:-1], v[1:], h)
+    ac = np.maximum(curve.norm(a0), curve.norm(a1))
+    edges = t0 + np.arange(parts + 1) * ((t1 - t0) / parts)
+    last = tt.size - 2
+    a = np.clip(np.searchsorted(tt, edges[:-1], side="right") - 1, 0, last)
+    b = np.maximum(np.clip(np.searchsorted(tt, edges[1:], side="left") - 1, 0, last), a)
+    vs, acc = sp[a], ac[a]
+    for d in range(1, int((b - a).max()) + 1):
+        k = np.minimum(a + d, b)
+        vs = np.maximum(vs, sp[k])
+        acc = np.maximum(acc, ac[k])
+    return vs, acc
 
 
 @njit
@@ -307,18 +336,21 @@ def check_rth(
     for T in range(S):
         goto, dur, pre, post = goto_a[T], dur_a[T], pre_a[T], post_a[T]
         tgt = np.nan_to_num(tgt_a[T])
-        vb, ab = _second_bounds(show, v_s, float(T), float(T + 1))
+        vb, ab = second_bounds(show, v_s, float(T), float(T + 1))
         infl = vb * (1 + ab / amax) * dt / 2
         slack = ab / amax * dt / 2 + 1e-6
+        # the clearance and the ceiling: each trigger's own slice (docs/method.md)
+        vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), M)
+        infl_q = vq * (1 + aq / amax) * dt / 2  # (M, n)
         tm = T + (np.arange(M) + 0.5) * dt
-        p, v = _flown_many(show, tm, v_s)  # (M, n, 3)
+        p, v = flown_many(show, tm, v_s)  # (M, n, 3)
         a, b, lo, hi, s, tb = phases_at(p, v, goto, tgt, dur, pre, post, amax, BANDS,
                                         V_DOWN[0], V_DOWN[1])  # fmt: skip
         F = a.shape[2]
         box_lo, box_hi = group_boxes(a, b)
         lmax = (np.hypot(*(s[..., :2] - tgt).transpose(2, 0, 1)) + infl).max(axis=0)
         zmin = min(zmin, float(s[..., 2].min()))  # at the triggers (docs/method.md)
-        zmax = max(zmax, float((s[..., 2] + infl).max()))
+        zmax = max(zmax, float((s[..., 2] + infl_q).max()))
         d, rec, shorts = _second_worst(a, b, lo, hi, p, v, tb, infl, slack, reach, dmin, amax,
                                        vs, goto, tgt, box_lo, box_hi)  # fmt: skip
         if shorts.shape[0]:  # braking pairs short of min_distance: finer parts of the slice
@@ -347,7 +379,8 @@ def check_rth(
                 k = idx.size
                 c, who, ph = _clearance(a[:, idx].reshape(M * k, F, 3),
                                         b[:, idx].reshape(M * k, F, 3), obs,
-                                        np.tile(infl[idx], M), need_c)  # fmt: skip
+                                        np.ascontiguousarray(infl_q[:, idx]).reshape(-1),
+                                        need_c)  # fmt: skip
                 if c < worst_c:
                     worst_c, worst_c_drone = c, names[idx[who % k]]
                     worst_c_at = (float(tm[who // k]), PHASE_NAMES[ph])

@@ -1,0 +1,364 @@
+"""A speed cap near walls: the show's clock slowed where a straight stop would come too close to
+a solid (docs/method.md, "Return to home", "Braking beside a wall").
+
+On a return-to-home command at ``t`` a drone brakes straight along its velocity ``v(t)`` at
+``max_acceleration`` a: its braking set is the segment ``p(t) -> p(t) + v |v| / (2 a)``. Where
+the flown curve bends away from a wall, that segment goes on towards it. :func:`brake_near_walls`
+slows the show there until, at every moment, the segment keeps ``min_clearance`` plus the
+return-to-home check's inflation from every solid and its end stays between the ground and the
+ceiling.
+
+**One warp of the clock for every drone.** Old time ``t`` (of the given show) against new time
+``tau`` with ``dt/dtau = r(t) = sqrt(x(t))``, ``0 < x <= 1`` piecewise linear in ``t`` on a grid
+of :data:`WARP_STEP`. The drones pass the same configurations in the same order, so the flight's
+separation and clearance are the given show's; each drone's velocity becomes ``r c'(t)`` (its
+stop distance ``x |c'|^2 / (2 a)``) and its acceleration ``x c''(t) + x'(t) c'(t) / 2``. ``x`` is
+the largest under the caps such that ``x A + |x'| V / 2 <= a`` on every grid interval (``A``,
+``V`` the given curve's largest acceleration and speed there, over all drones): a forward and a
+backward pass, as the speed profile's (:mod:`skyform.flight.profile`).
+
+**The caps.** The stop segments are tested every :data:`EVAL_STEP` of the current show (every
+trigger of the check among them): the free run along ``v`` from ``p`` (:func:`free_runs`: sphere
+tracing of the exact clearance, which is 1-Lipschitz, so a step as long as the clearance beyond
+the need never passes the need) must reach the stop point, with the need ``min_clearance`` plus
+the check's inflation, plus how far a segment end can move in half a grid step, plus the check's
+sampling (1 cm). Where it does not, ``x`` is capped around that moment so that the stop
+distance, which scales with ``x``, fits in the free run; the show is warped again from the given
+one and tested again, at most :data:`ROUNDS` times.
+
+**Samples.** The new show has the given show's samples, and every warp node where the clock is
+slowed, with the exact positions ``c(t)`` and velocities ``r c'(t)``; outside the slowed spans
+its pieces are the given ones. Between the new samples it flies their cubic Hermite pieces (the
+warp's own curve is of degree 6 there): the pipeline checks the new show as it is, and falls back
+to the given one if that check is worse.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from skyform.core import curve
+from skyform.core.jit import njit
+from skyform.core.timed import Lights, TimedShow
+from skyform.flight.profile import curve_maxima
+from skyform.geometry.obstacles import ObstacleArrays, clearance_normal_one
+from skyform.safety.rth import SLICES, flown_many, slice_bounds
+from skyform.scenario.model import Limits
+
+WARP_STEP = 1.0 / 40.0  # [s] grid of x in the given show's time
+SAMPLE_EPS = 0.011  # [m] the check's sampled clearance is within 1 cm of the true one
+ROUNDS = 12
+SAFETY = 0.95  # a capped stop distance aims at this share of the free run
+SHARES = (1.0, 0.8, 0.6, 0.4, 0.2)  # shares of the inflation tried for a short stop
+MIN_RATIO = 0.05  # the clock is never slowed below this rate
+TRACE_ITERATIONS = 400
+TRACE_TOL = 1e-5  # [m]
+
+
+@njit
+def free_runs(p, u, length, need, zlo, zhi, oi, of, poly):
+    """Per row (k,) how far the segment ``p -> p + s u`` (unit ``u``) keeps clearance >=
+    ``need[r]`` from every solid, for s up to ``length[r]`` [m], with the stop point's height
+    within [``zlo``, ``zhi[r]``] (the altitude test of the check is the stop point's): -1 when
+    ``p`` itself is nearer than ``need``, the full length when the segment is clear; and (k,)
+    the clearance of ``p``.
+
+    Sphere tracing: at distance s the clearance c is exact and 1-Lipschitz, so every point of the
+    next ``c - need`` is at least ``need`` away; the trace stops at the length, where the margin
+    falls below ``TRACE_TOL``, or after ``TRACE_ITERATIONS`` steps (what it traced is clear)."""
+    k = p.shape[0]
+    m = oi.shape[0]
+    out = np.empty(k)
+    c0 = np.full(k, np.inf)
+    for r in range(k):
+        lim = length[r]
+        if u[r, 2] < 0.0:  # the stop point must stay at or above zlo
+            lim = min(lim, max((p[r, 2] - zlo) / -u[r, 2], 0.0))
+        elif u[r, 2] > 0.0:
+            lim = min(lim, max((zhi[r] - p[r, 2]) / u[r, 2], 0.0))
+        s = 0.0
+        for it in range(TRACE_ITERATIONS):
+            x = p[r, 0] + s * u[r, 0]
+            y = p[r, 1] + s * u[r, 1]
+            z = p[r, 2] + s * u[r, 2]
+            c = np.inf
+            for j in range(m):
+                d = clearance_normal_one(oi, of, poly, j, x, y, z)[0]
+                if d < c:
+                    c = d
+            if it == 0:
+                c0[r] = c
+            g = c - need[r]
+            if g < 0.0 and s == 0.0:
+                s = -1.0  # the drone itself is nearer than the need
+                break
+            if g < TRACE_TOL or s >= lim:
+                break
+            s = min(s + g, lim)
+        out[r] = min(s, lim) if s >= 0.0 else -1.0
+    return out, c0
+
+
+def check_triggers(duration: float) -> np.ndarray:
+    """The return-to-home check's trigger moments over a flight of ``duration`` [s]: the
+    midpoints of :data:`SLICES` equal slices of every whole second
+    (:func:`skyform.safety.rth.check_rth`)."""
+    S = math.floor(duration) + 2
+    return (np.arange(S)[:, None] + (np.arange(SLICES) + 0.5)[None, :] / SLICES).reshape(-1)
+
+
+def trigger_inflations(show: TimedShow, v_s: np.ndarray, amax: float, times: np.ndarray):
+    """(k, n) the check's inflation ``lip dt / 2`` at each of its triggers ``times``
+    (:func:`check_triggers`), ``lip = |v|max (1 + |a|max / a)`` over the trigger's slice."""
+    S = times.size // SLICES
+    out = np.empty((times.size, show.n_drones))
+    for T in range(S):
+        vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), SLICES)
+        out[T * SLICES : (T + 1) * SLICES] = vq * (1.0 + aq / amax) / (2.0 * SLICES)
+    return out
+
+
+def short_stops(show: TimedShow, obstacles: ObstacleArrays, limits: Limits):
+    """Where ``show`` fails the check's braking test, and by how much to slow it there: (k,)
+    moments [s] and (k,) rates.
+
+    At every trigger of the check each drone's stop segment must keep ``min_clearance`` plus
+    the check's inflation (:func:`trigger_inflations`) plus :data:`SAMPLE_EPS` from every solid,
+    and its stop point the check's altitude range. Slowing the clock there by a rate rho scales
+    the stop distance by rho^2 and the inflation (the slice's speed) by about rho: of the
+    shares f of the inflation (:data:`SHARES`), the rate is the largest ``min(f, rho_f)``,
+    ``rho_f`` the square root of the free run with the need at ``f`` over the stop distance,
+    times :data:`SAFETY`."""
+    obs = obstacles
+    amax = float(limits.max_acceleration)
+    need_c = float(limits.min_clearance) + SAMPLE_EPS
+    v_s = show.curve_velocities()
+    times = check_triggers(show.duration)
+    infl = trigger_inflations(show, v_s, amax, times)  # (k, n)
+    oi, of, poly = obs.table
+    out_t, out_r = [], []
+    n = show.n_drones
+    nf = len(SHARES)
+    f = np.asarray(SHARES)
+    per = max(1, 200_000 // max(n, 1))
+    for a in range(0, times.size, per):
+        tt = times[a : a + per]
+        p, v = flown_many(show, tt, v_s)  # (k, n, 3)
+        w = curve.norm(v)
+        length = w * w / (2.0 * amax)
+        s = p + v * (w / (2.0 * amax))[..., None]
+        nd = need_c + infl[a : a + per]
+        zhi = float(limits.max_altitude) - infl[a : a + per]
+        # rows near a solid's bounding cylinder (the clearance is at least the distance to it)
+        lo, hi = np.minimum(p, s), np.maximum(p, s)
+        if obs.m:
+            dx = np.maximum(np.maximum(lo[..., :1] - obs.x, obs.x - hi[..., :1]), 0.0)
+            dy = np.maximum(np.maximum(lo[..., 1:2] - obs.y, obs.y - hi[..., 1:2]), 0.0)
+            low = np.maximum(np.hypot(dx, dy) - obs.r, lo[..., 2:3] - obs.h).min(axis=-1)
+            near = low <= nd + 1e-6
+        else:
+            near = np.zeros(w.shape, dtype=bool)
+        alt = (s[..., 2] < limits.min_altitude - 1e-9) | (s[..., 2] > zhi)
+        rows = np.nonzero((near | alt).reshape(-1))[0]
+        if rows.size == 0:
+            continue
+        pr, vr, wr = p.reshape(-1, 3)[rows], v.reshape(-1, 3)[rows], w.reshape(-1)[rows]
+        ur = np.where(wr[:, None] > 0, vr / np.where(wr > 0, wr, 1.0)[:, None], 0.0)
+        zr = zhi.reshape(-1)[rows]
+        lr = length.reshape(-1)[rows]
+        ir = infl[a : a + per].reshape(-1)[rows]
+        # every row at every share at once (the share 1 first: the test itself)
+        run, _ = free_runs(np.repeat(pr, nf, axis=0), np.repeat(ur, nf, axis=0),
+                           np.repeat(lr, nf), (need_c + ir[:, None] * f).reshape(-1),
+                           float(limits.min_altitude), np.repeat(zr, nf), oi, of,
+                           poly)  # fmt: skip
+        run = run.reshape(rows.size, nf)
+        bad = (run[:, 0] < 0.0) | (run[:, 0] < lr - 1e-9)
+        if not bad.any():
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = np.where(run >= 0.0, np.sqrt(np.clip(run / lr[:, None], 0.0, 1.0)), 0.0)
+        rho = np.where(lr[:, None] > 0, rho, np.where(run >= 0.0, 1.0, 0.0))
+        rate = np.minimum(rho, f[None, :]).max(axis=1)[bad]
+        out_t.append(tt[rows[bad] // n])
+        out_r.append(np.clip(rate * SAFETY, MIN_RATIO, 0.98))
+    if not out_t:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(out_t), np.concatenate(out_r)
+
+
+def interval_bounds(show: TimedShow, v_s: np.ndarray, nodes: np.ndarray):
+    """(J - 1,) twice: the largest speed (velocity control points) and acceleration (exact: at
+    a piece's ends) of any drone over each interval of ``nodes`` [s] (the pieces it meets)."""
+    t = show.times
+    if show.n_samples < 2:
+        z = np.zeros(nodes.size - 1)
+        return z, z
+    p = show.positions
+    h = np.diff(t)[:, None, None]
+    c0, c1, c2 = curve.velocity_controls(p[:-1], p[1:], v_s[:-1], v_s[1:], h)
+    sp = np.maximum.reduce([curve.norm(c0), curve.norm(c1), curve.norm(c2)]).max(axis=1)
+    a0, a1 = curve.end_accelerations(p[:-1], p[1:], v_s[:-1], v_s[1:], h)
+    ac = np.maximum(curve.norm(a0), curve.norm(a1)).max(axis=1)
+    last = t.size - 2
+    k0 = np.clip(np.searchsorted(t, nodes[:-1], side="right") - 1, 0, last)
+    k1 = np.clip(np.searchsorted(t, nodes[1:], side="left") - 1, 0, last)
+    k1 = np.maximum(k1, k0)
+    # the largest over pieces k0..k1: a sparse table would do; intervals meet few pieces
+    V = np.empty(k0.size)
+    A = np.empty(k0.size)
+    span = int((k1 - k0).max()) if k0.size else 0
+    V[:] = sp[k0]
+    A[:] = ac[k0]
+    for d in range(1, span + 1):
+        k = np.minimum(k0 + d, k1)
+        V = np.maximum(V, sp[k])
+        A = np.maximum(A, ac[k])
+    return V, A
+
+
+def warp_profile(cap: np.ndarray, V: np.ndarray, A: np.ndarray, amax: float) -> np.ndarray:
+    """The largest x (J,) at the grid nodes with ``x <= cap`` and, on every interval j,
+    ``x A_j + |x_{j+1} - x_j| / WARP_STEP * V_j / 2 <= amax`` at the larger of its ends (so
+    the warped acceleration ``x c'' + x' c' / 2`` stays within ``amax``); a forward and a
+    backward pass. The given show keeps ``A <= amax``, so x = 1 is always allowed where
+    nothing caps it."""
+    x = np.minimum(cap, 1.0).tolist()
+    h = WARP_STEP
+    gain = [2.0 * h * amax / vv if vv > 0 else math.inf for vv in V.tolist()]
+    loss = [2.0 * h * aa / vv if vv > 0 else 0.0 for aa, vv in zip(A.tolist(), V.tolist(), strict=True)]
+    J = len(x)
+    for j in range(J - 1):  # speeding up: x_{j+1} (1 + 2 h A / V) <= x_j + 2 h amax / V
+        if math.isfinite(gain[j]):
+            x[j + 1] = min(x[j + 1], (x[j] + gain[j]) / (1.0 + loss[j]))
+    for j in range(J - 2, -1, -1):
+        if math.isfinite(gain[j]):
+            x[j] = min(x[j], (x[j + 1] + gain[j]) / (1.0 + loss[j]))
+    return np.asarray(x)
+
+
+def new_times(t: np.ndarray, nodes: np.ndarray, x: np.ndarray, tau_nodes: np.ndarray):
+    """The new time of each old time ``t``: on a node interval x is linear, and
+    ``tau(t) - tau_j = 2 (t - t_j) / (sqrt(x_j) + sqrt(x(t)))``."""
+    j = np.clip(np.searchsorted(nodes, t, side="right") - 1, 0, nodes.size - 2)
+    lam = np.clip((t - nodes[j]) / WARP_STEP, 0.0, 1.0)
+    xt = x[j] + (x[j + 1] - x[j]) * lam
+    return tau_nodes[j] + 2.0 * (t - nodes[j]) / (np.sqrt(x[j]) + np.sqrt(xt)), np.sqrt(xt)
+
+
+def warp(show: TimedShow, x: np.ndarray, nodes: np.ndarray, v_s: np.ndarray) -> TimedShow:
+    """``show`` on the clock ``dt/dtau = sqrt(x)`` (module docstring): its own samples and the
+    warp nodes where the clock is slowed, exact positions and velocities ``r c'``."""
+    rs = np.sqrt(x)
+    tau_nodes = np.concatenate([[0.0], np.cumsum(2.0 * WARP_STEP / (rs[:-1] + rs[1:]))])
+    s0 = x < 1.0
+    slow = s0.copy()
+    slow[:-1] |= s0[1:]
+    slow[1:] |= s0[:-1]
+    extra = nodes[slow & (nodes < show.duration)]
+    t_old = np.unique(np.concatenate([show.times, extra]))
+    keep = np.concatenate([[True], np.diff(t_old) > 1e-9])
+    t_old = t_old[keep]
+    t_old[-1] = show.duration
+    tau, r = new_times(t_old, nodes, x, tau_nodes)
+    tau[0] = 0.0
+    p, v = flown_many(show, t_old, v_s)
+    ends = np.isin(t_old, show.times)
+    at = np.searchsorted(show.times, t_old[ends])
+    p[ends] = show.positions[at]  # the given samples exactly
+    v[ends] = v_s[at]
+    v *= r[:, None, None]
+
+    def remap(ts):
+        ts = np.asarray(ts, dtype=np.float64)
+        return new_times(np.clip(ts, 0.0, show.duration), nodes, x, tau_nodes)[0] + np.maximum(
+            ts - show.duration, 0.0
+        )
+
+    lights = show.lights
+    if lights is not None:
+        lt = remap(lights.times)
+        keep_l = np.concatenate([[True], np.diff(lt) > 0])
+        lights = Lights(lt[keep_l], lights.colors[keep_l])
+    segs = tuple(
+        (nm, float(min(remap(a), tau[-1])), float(min(remap(b), tau[-1])))
+        for nm, a, b in show.segments
+    )
+    return show.with_(times=tau, positions=p, velocities=v, duration=float(tau[-1]),
+                      lights=lights, segments=segs, info=dict(show.info))  # fmt: skip
+
+
+def brake_near_walls(
+    show: TimedShow, obstacles: ObstacleArrays | None, limits: Limits, rounds: int = ROUNDS
+) -> TimedShow:
+    """``show`` slowed where a straight stop would come too close to a solid or leave the
+    altitude range (module docstring); the same show when nothing is short. ``info["brake"]``:
+    the rounds, the duration before and the time added, the slowest rate of the clock and how
+    many tested moments are still short (0: the check's braking test passes at every trigger).
+    The warped show's speeds and acceleration are measured on its own pieces; where the
+    resampling took them over a limit, the warp is built again with the acceleration budget
+    lowered (:data:`ACC_SHARES`)."""
+    obs = obstacles if obstacles is not None else ObstacleArrays.of([])
+    found = short_stops(show, obs, limits)
+    before = float(show.duration)
+    if found[0].size == 0:
+        show.info["brake"] = {"rounds": 0, "duration_s": round(before, 3), "added_s": 0.0,
+                              "min_rate": 1.0, "short_left": 0}  # fmt: skip
+        return show
+    out = show
+    for share in ACC_SHARES:
+        out = _braked(show, obs, limits, rounds, found, share)
+        sxy, sz, acc = curve_maxima(out.times, out.positions, out.curve_velocities())
+        if (sxy <= limits.max_speed_xy and sz <= limits.max_speed_z
+                and acc <= limits.max_acceleration):  # fmt: skip
+            break
+        out.info["brake"]["over_limits"] = True
+    return out
+
+
+ACC_SHARES = (1.0, 0.9, 0.75)  # shares of max_acceleration the warp may use, tried in order
+
+
+def _braked(show, obs, limits, rounds, found, share) -> TimedShow:
+    """The rounds of :func:`brake_near_walls` with the acceleration budget ``share``."""
+    amax = float(limits.max_acceleration) * share
+    v_s = show.curve_velocities()
+    J = math.ceil(show.duration / WARP_STEP) + 1
+    nodes = np.arange(J + 1) * WARP_STEP
+    V, A = interval_bounds(show, v_s, nodes)
+    # a lower budget than the given show's own use bounds only the slowed spans (x = 1 elsewhere
+    # is the given curve); what the warp makes is measured after
+    A = np.minimum(A, amax)
+    cap = np.ones(J + 1)
+    x = cap.copy()
+    tau_nodes = nodes.copy()
+    cur = show
+    short = 0
+    rnd = 0
+    for rnd in range(1, rounds + 1):
+        t_end, r_end = found
+        # the short moments of the current show, back on the given show's clock
+        t_old = np.interp(t_end, tau_nodes, nodes)
+        j = np.clip(np.searchsorted(nodes, t_old, side="right") - 1, 0, J - 1)
+        for d in (-1, 0, 1, 2):
+            jj = np.clip(j + d, 0, J)
+            np.minimum.at(cap, jj, np.maximum(x[jj] * r_end**2, MIN_RATIO**2))
+        x = warp_profile(cap, V, A, amax)
+        rs = np.sqrt(x)
+        tau_nodes = np.concatenate([[0.0], np.cumsum(2.0 * WARP_STEP / (rs[:-1] + rs[1:]))])
+        cur = warp(show, x, nodes, v_s)
+        found = short_stops(cur, obs, limits)
+        short = int(found[0].size)
+        if short == 0:
+            break
+    cur.info["brake"] = {
+        "rounds": rnd,
+        "duration_s": round(float(show.duration), 3),
+        "added_s": round(cur.duration - float(show.duration), 3),
+        "min_rate": round(float(np.sqrt(x.min())), 4),
+        "short_left": short,
+        "acceleration_share": share,
+    }
+    return cur
