@@ -61,8 +61,8 @@ REST_SPEED = 0.01  # [m/s]
 DESCENT_SLOWEST = 1.0  # [m/s] the slowest descent the windows allow for
 DESCENT_FASTEST = 3.0  # [m/s]
 CLEAR_STEP = 1.0  # [m] sample spacing along a segment in the obstacle test
-FINE_STEP = 0.02  # [m] the same for a flight from a stop point nearer than the need
-CHECK_EPS = 0.011  # [m] the check's sampled clearance is within 1 cm of the true one
+FINE_STEP = 0.02  # [m] the same for a spot's level flight (the check's finest)
+CHECK_EPS = 0.001  # [m] over the check's own need for a spot's level flight
 DESCENT_BANDS = 6  # the descent's column in this many bands, each with its own time window
 REASSIGN_ROUNDS = 8
 LAND, GOTO = 0, 1
@@ -895,10 +895,7 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
                         break
                     top[2] = s[k, i, 2]
                     need_k = need_fly[r] + infl_k[k, i]
-                    if need_fly[r] < need_foot:  # as near as the stop point: finely sampled
-                        clear = segment_clear_at(s[k, i], top, oi, of, poly, need_k, FINE_STEP)
-                    else:
-                        clear = segment_clear(s[k, i], top, oi, of, poly, need_k)
+                    clear = segment_clear_at(s[k, i], top, oi, of, poly, need_k, FINE_STEP)
                 if not clear:
                     continue
             hits = 0
@@ -969,15 +966,10 @@ def _spots_for(want, st, g_xy, ctx: _Context, avoid=None, tries: int = 16, comp=
         own = np.repeat(idx, c)
         dd = np.where(ii[:, 0] == own, dd[:, 1], dd[:, 0])
         valid &= (dd >= need_d).reshape(idx.size, c)
-    need_fly = np.full(idx.size, need_c)
-    if obs.m:
-        # a stop point already closer than need_c: a flight no closer than it (less the fine
-        # sampling's half step), but never nearer than the check's own need (min_clearance
-        # plus the trigger's inflation plus its sampling's centimetre)
-        k1 = s.shape[0]
-        hold = clearance(s[:, idx].reshape(-1, 3), obs).min(axis=1).reshape(k1, idx.size)
-        need_fly = np.minimum(need_c, hold.min(axis=0) - infl[idx] - 0.5 * FINE_STEP)
-        need_fly = np.maximum(need_fly, float(ctx.limits.min_clearance) + CHECK_EPS)
+    # a spot's level flights are judged as the check judges them: min_clearance plus the
+    # trigger's own inflation, sampled every FINE_STEP (its lower bound within 1 cm of the
+    # true clearance, as the check's), plus CHECK_EPS
+    need_fly = np.full(idx.size, float(ctx.limits.min_clearance) + CHECK_EPS)
     # neighbours whose hold a flight or a column could meet: in plan view, hold boxes within
     # reach of the region of the drone's stop points and candidates
     hlo = np.minimum(p, s).min(axis=0)[:, :2]
