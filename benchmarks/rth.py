@@ -5,10 +5,14 @@ Target: computing and verifying the RTH plan of a 1,000-drone show (show-1k) tak
 the development machine, and the plan passes its check. The show itself is planned, timed and
 checked first (not part of the figure).
 
-    python benchmarks/rth.py [show-1k | show-hello | a result folder]
+    python benchmarks/rth.py [show-1k | show-hello | a result folder] [--no-brake]
 
 A built-in scenario that is not a show (trap-type1, ...) is measured from its result folder:
 ``skyform run trap-type1 --out R`` first, then ``python benchmarks/rth.py R``.
+
+The flight is slowed beside walls first, as ``skyform check --rth`` does
+(:mod:`skyform.flight.brake`); ``flight_s`` is the slowed flight, ``flight_unbraked_s`` the same
+run's flight before the slowing. ``--no-brake`` plans and checks the flight as it is.
 """
 
 from __future__ import annotations
@@ -20,16 +24,22 @@ import time
 from pathlib import Path
 
 from skyform.contingency.rth import plan_rth
-from skyform.pipeline import fly
+from skyform.pipeline import TimingOptions, fly
 from skyform.safety.rth import check_rth
 from skyform.show import load_show, plan_show
 
 
 def main() -> None:
-    source = sys.argv[1] if len(sys.argv) > 1 else "show-1k"
+    args = [a for a in sys.argv[1:] if a != "--no-brake"]
+    brake = "--no-brake" not in sys.argv[1:]
+    source = args[0] if args else "show-1k"
     t0 = time.perf_counter()
-    flight = fly(source if Path(source).is_dir() else plan_show(load_show(source)))
+    flight = fly(
+        source if Path(source).is_dir() else plan_show(load_show(source)),
+        timing=TimingOptions(brake=brake),
+    )
     t1 = time.perf_counter()
+    braked = flight.report.extra.get("brake", {})
     obs = flight.result.setup.obstacles
     load = os.getloadavg()[0]
     plan = plan_rth(flight.show, obs, flight.limits)
@@ -42,7 +52,9 @@ def main() -> None:
             {
                 "show": source,
                 "drones": flight.show.n_drones,
-                "flight_s": round(flight.show.duration, 1),
+                "flight_s": round(flight.show.duration, 3),
+                "flight_unbraked_s": braked.get("duration_s", round(flight.show.duration, 3)),
+                "brake": braked or None,
                 "show_plan_s": round(t1 - t0, 2),
                 "rth_plan_s": round(t2 - t1, 2),
                 "rth_check_s": round(t3 - t2, 2),

@@ -127,7 +127,7 @@ def test_a_stop_beside_a_wall_fails_the_check_before_and_passes_after(arc):
 def test_the_warp_flies_the_same_path_within_the_limits(arc):
     """The slowed show passes the same points in the same order, slower, within the speed and
     acceleration limits; before the first slowed moment it is the given show exactly."""
-    show, obs, braked = arc
+    show, _, braked = arc
     dense = show.at(np.linspace(0.0, show.duration, 20001))[:, 0]
     got = braked.at(np.linspace(0.0, braked.duration, 4001))[:, 0]
     gap, _ = KDTree(dense).query(got)

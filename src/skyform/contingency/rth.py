@@ -857,7 +857,9 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
     inflations at some trigger; a hold of the drone's own component ``comp`` counts more than
     all others together), the first that meets none; a spot ``apart_m`` from the spots
     picked before it, whose flights keep ``need_fly[r]`` plus the trigger's own inflation
-    ``infl_k`` (k, n) and whose column ``need_foot`` from the solids. Returns (w, 2) spots, (w,) bool: one was found, and (w,) the holds it meets."""
+    ``infl_k`` (k, n) (sampled every :data:`FINE_STEP`) and whose column ``need_foot`` from
+    the solids. Returns (w, 2) spots, (w,) bool: one was found, and (w,) the holds it
+    meets."""
     w = want.size
     out = np.zeros((w, 2))
     found = np.zeros(w, np.bool_)

@@ -228,7 +228,9 @@ def warp_profile(cap: np.ndarray, V: np.ndarray, A: np.ndarray, amax: float) -> 
     x = np.minimum(cap, 1.0).tolist()
     h = WARP_STEP
     gain = [2.0 * h * amax / vv if vv > 0 else math.inf for vv in V.tolist()]
-    loss = [2.0 * h * aa / vv if vv > 0 else 0.0 for aa, vv in zip(A.tolist(), V.tolist(), strict=True)]
+    loss = [
+        2.0 * h * aa / vv if vv > 0 else 0.0 for aa, vv in zip(A.tolist(), V.tolist(), strict=True)
+    ]
     J = len(x)
     for j in range(J - 1):  # speeding up: x_{j+1} (1 + 2 h A / V) <= x_j + 2 h amax / V
         if math.isfinite(gain[j]):
@@ -336,8 +338,9 @@ def _braked(show, obs, limits, rounds, found, share) -> TimedShow:
     tau_nodes = nodes.copy()
     cur = show
     short = 0
-    rnd = 0
+    done = 0
     for rnd in range(1, rounds + 1):
+        done = rnd
         t_end, r_end = found
         # the short moments of the current show, back on the given show's clock
         t_old = np.interp(t_end, tau_nodes, nodes)
@@ -354,7 +357,7 @@ def _braked(show, obs, limits, rounds, found, share) -> TimedShow:
         if short == 0:
             break
     cur.info["brake"] = {
-        "rounds": rnd,
+        "rounds": done,
         "duration_s": round(float(show.duration), 3),
         "added_s": round(cur.duration - float(show.duration), 3),
         "min_rate": round(float(np.sqrt(x.min())), 4),
