@@ -147,3 +147,24 @@ def test_a_show_with_nothing_short_is_returned_as_it_is():
     far = ObstacleArrays.of([Cylinder(x=40.0, y=0.0, radius=1.0, height=20.0)])
     out = brake_near_walls(show, far, LIM)
     assert out is show and out.info["brake"]["added_s"] == 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["trap-type1", "pocket-arc5", "pocket-cones"])
+def test_the_builtins_beside_walls_pass_check_rth_slowed(name, tmp_path):
+    """`check --rth` slows the flight and passes (it failed before on the stop lines); `check`
+    without it judges the flight as timed, shorter."""
+    import json
+
+    from cli_helpers import in_process
+
+    out = tmp_path / name
+    assert in_process("run", name, "--out", str(out)).returncode == 0
+    r = in_process("check", str(out), "--rth", "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["rth"]["safe"] and doc["brake"]["used"] and doc["brake"]["short_left"] == 0
+    plain = json.loads(in_process("check", str(out), "--json").stdout)
+    assert "brake" not in plain
+    assert plain["duration_s"] + doc["brake"]["added_s"] == pytest.approx(doc["duration_s"])
+    assert doc["brake"]["added_s"] > 0

@@ -208,6 +208,14 @@ def check(
     else:
         for line in report.summary_lines():
             out.print(line, markup=False, highlight=False)
+        brake = report.extra.get("brake", {})
+        if brake.get("used"):
+            out.print(
+                f"slowed beside walls for the return to home: {brake['duration_s']:.1f} s -> "
+                f"{report.duration:.1f} s (+{brake['added_s']:.2f} s)",
+                markup=False,
+                highlight=False,
+            )
         if rth_report is not None:
             for line in rth_summary(rth_report):
                 out.print(line, markup=False, highlight=False)

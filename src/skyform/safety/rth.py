@@ -12,9 +12,10 @@ descent is cut into bands, each passed within a window that holds for every desc
 Triggers: the midpoints of ``M`` equal slices of every whole second. Between a trigger and any
 moment of its slice (half a slice away) every segment end moves by at most ``lip * dt / 2``
 with ``lip = |v| (1 + |a| / a_max)`` (the stop point's speed in ``t``; bounds of the flown curve
-over the second) and a braking time changes by at most ``|a| / a_max * dt / 2``: distances are
-judged less both drones' inflation and windows widened by that slack, so a pass at the triggers
-covers every moment of the flight.
+over the second, or for the clearance and the ceiling over the trigger's own slice,
+:func:`slice_bounds`) and a braking time changes by at most ``|a| / a_max * dt / 2``: distances
+are judged less both drones' inflation and windows widened by that slack, so a pass at the
+triggers covers every moment of the flight.
 
 Checks: two phases of two drones whose windows overlap stay ``min_distance`` apart (exact
 segment distances; one second at once, compiled: candidates by a sweep over three boxes per
