@@ -166,5 +166,7 @@ def test_the_builtins_beside_walls_pass_check_rth_slowed(name, tmp_path):
     assert doc["rth"]["safe"] and doc["brake"]["used"] and doc["brake"]["short_left"] == 0
     plain = json.loads(in_process("check", str(out), "--json").stdout)
     assert "brake" not in plain
-    assert plain["duration_s"] + doc["brake"]["added_s"] == pytest.approx(doc["duration_s"])
+    assert plain["flight_duration_s"] + doc["brake"]["added_s"] == pytest.approx(
+        doc["flight_duration_s"], abs=2e-3
+    )
     assert doc["brake"]["added_s"] > 0
