@@ -17,14 +17,15 @@ the largest under the caps such that ``x A + |x'| V / 2 <= a`` on every grid int
 ``V`` the given curve's largest acceleration and speed there, over all drones): a forward and a
 backward pass, as the speed profile's (:mod:`skyform.flight.profile`).
 
-**The caps.** The stop segments are tested every :data:`EVAL_STEP` of the current show (every
-trigger of the check among them): the free run along ``v`` from ``p`` (:func:`free_runs`: sphere
-tracing of the exact clearance, which is 1-Lipschitz, so a step as long as the clearance beyond
-the need never passes the need) must reach the stop point, with the need ``min_clearance`` plus
-the check's inflation, plus how far a segment end can move in half a grid step, plus the check's
-sampling (1 cm). Where it does not, ``x`` is capped around that moment so that the stop
-distance, which scales with ``x``, fits in the free run; the show is warped again from the given
-one and tested again, at most :data:`ROUNDS` times.
+**The caps.** At every trigger of the check (:func:`check_triggers`) each drone's stop segment
+is traced against the solids (:func:`free_runs`: sphere tracing of the exact clearance, which is
+1-Lipschitz, so a step as long as the clearance beyond the need never passes the need): its free
+run along ``v`` must reach the stop point, at the need ``min_clearance`` plus the check's
+inflation over the trigger's slice plus the check's sampling (:data:`SAMPLE_EPS`). Where it does
+not, ``x`` is capped around that moment so that the stop distance, which scales with ``x``, and
+the inflation, which scales about with ``sqrt(x)``, fit (:func:`short_stops`); the show is warped
+again from the given one and tested again, at most :data:`ROUNDS` times. The check's verdict,
+not this search, is the guarantee (docs/method.md).
 
 **Samples.** The new show has the given show's samples, and every warp node where the clock is
 slowed, with the exact positions ``c(t)`` and velocities ``r c'(t)``; outside the slowed spans
@@ -50,7 +51,7 @@ from skyform.scenario.model import Limits
 WARP_STEP = 1.0 / 40.0  # [s] grid of x in the given show's time
 SAMPLE_EPS = 0.011  # [m] the check's sampled clearance is within 1 cm of the true one
 ROUNDS = 12
-SAFETY = 0.95  # a capped stop distance aims at this share of the free run
+SAFETY = 0.95  # the rate found for a short trigger, times this
 SHARES = (1.0, 0.8, 0.6, 0.4, 0.2)  # shares of the inflation tried for a short stop
 MIN_RATIO = 0.05  # the clock is never slowed below this rate
 TRACE_ITERATIONS = 400
