@@ -14,8 +14,9 @@ of :data:`WARP_STEP`. The drones pass the same configurations in the same order,
 separation and clearance are the given show's; each drone's velocity becomes ``r c'(t)`` (its
 stop distance ``x |c'|^2 / (2 a)``) and its acceleration ``x c''(t) + x'(t) c'(t) / 2``. ``x`` is
 the largest under the caps such that ``x A + |x'| V / 2 <= a`` on every grid interval (``A``,
-``V`` the given curve's largest acceleration and speed there, over all drones): a forward and a
-backward pass, as the speed profile's (:mod:`skyform.flight.profile`).
+``V`` the given curve's largest acceleration and speed there, over all drones), the warp's own
+part ``|x'| V / 2`` within :data:`RAMP` of it: a forward and a backward pass, as the speed
+profile's (:mod:`skyform.flight.profile`).
 
 **The caps.** At every trigger of the check (:func:`check_triggers`) each drone's stop segment
 is traced against the solids (:func:`free_runs`: sphere tracing of the exact clearance, which is
@@ -51,8 +52,9 @@ from skyform.scenario.model import Limits
 WARP_STEP = 1.0 / 40.0  # [s] grid of x in the given show's time
 SAMPLE_EPS = 0.011  # [m] the check's sampled clearance is within 1 cm of the true one
 ROUNDS = 12
-SAFETY = 0.95  # the rate found for a short trigger, times this
+SAFETY = 0.98  # the rate found for a short trigger, times this
 SHARES = (1.0, 0.8, 0.6, 0.4, 0.2)  # shares of the inflation tried for a short stop
+RAMP = 0.5  # the warp's own change of speed takes at most this share of max_acceleration
 MIN_RATIO = 0.05  # the clock is never slowed below this rate
 TRACE_ITERATIONS = 400
 TRACE_TOL = 1e-5  # [m]
@@ -220,25 +222,29 @@ def interval_bounds(show: TimedShow, v_s: np.ndarray, nodes: np.ndarray):
     return V, A
 
 
-def warp_profile(cap: np.ndarray, V: np.ndarray, A: np.ndarray, amax: float) -> np.ndarray:
+def warp_profile(
+    cap: np.ndarray, V: np.ndarray, A: np.ndarray, amax: float, ramp: float = math.inf
+) -> np.ndarray:
     """The largest x (J,) at the grid nodes with ``x <= cap`` and, on every interval j,
     ``x A_j + |x_{j+1} - x_j| / WARP_STEP * V_j / 2 <= amax`` at the larger of its ends (so
-    the warped acceleration ``x c'' + x' c' / 2`` stays within ``amax``); a forward and a
-    backward pass. The given show keeps ``A <= amax``, so x = 1 is always allowed where
-    nothing caps it."""
+    the warped acceleration ``x c'' + x' c' / 2`` stays within ``amax``) and the warp's own
+    part ``|x'| V_j / 2 <= ramp``; a forward and a backward pass. The given show keeps
+    ``A <= amax``, so x = 1 is always allowed where nothing caps it. A gentle ramp keeps the
+    slice's acceleration, and with it the check's inflation, small where the clock slows."""
     x = np.minimum(cap, 1.0).tolist()
     h = WARP_STEP
     gain = [2.0 * h * amax / vv if vv > 0 else math.inf for vv in V.tolist()]
     loss = [
         2.0 * h * aa / vv if vv > 0 else 0.0 for aa, vv in zip(A.tolist(), V.tolist(), strict=True)
     ]
+    step = [2.0 * h * ramp / vv if vv > 0 else math.inf for vv in V.tolist()]
     J = len(x)
     for j in range(J - 1):  # speeding up: x_{j+1} (1 + 2 h A / V) <= x_j + 2 h amax / V
         if math.isfinite(gain[j]):
-            x[j + 1] = min(x[j + 1], (x[j] + gain[j]) / (1.0 + loss[j]))
+            x[j + 1] = min(x[j + 1], (x[j] + gain[j]) / (1.0 + loss[j]), x[j] + step[j])
     for j in range(J - 2, -1, -1):
         if math.isfinite(gain[j]):
-            x[j] = min(x[j], (x[j + 1] + gain[j]) / (1.0 + loss[j]))
+            x[j] = min(x[j], (x[j + 1] + gain[j]) / (1.0 + loss[j]), x[j + 1] + step[j])
     return np.asarray(x)
 
 
@@ -346,10 +352,10 @@ def _braked(show, obs, limits, rounds, found, share) -> TimedShow:
         # the short moments of the current show, back on the given show's clock
         t_old = np.interp(t_end, tau_nodes, nodes)
         j = np.clip(np.searchsorted(nodes, t_old, side="right") - 1, 0, J - 1)
-        for d in (-1, 0, 1, 2):
+        for d in (0, 1):
             jj = np.clip(j + d, 0, J)
             np.minimum.at(cap, jj, np.maximum(x[jj] * r_end**2, MIN_RATIO**2))
-        x = warp_profile(cap, V, A, amax)
+        x = warp_profile(cap, V, A, amax, RAMP * amax)
         rs = np.sqrt(x)
         tau_nodes = np.concatenate([[0.0], np.cumsum(2.0 * WARP_STEP / (rs[:-1] + rs[1:]))])
         cur = warp(show, x, nodes, v_s)

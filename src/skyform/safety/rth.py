@@ -169,8 +169,11 @@ def second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
 
 
 def slice_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float, parts: int):
-    """(parts, n) twice: :func:`second_bounds` over each of ``parts`` equal slices of [t0, t1]
-    (the pieces each slice meets)."""
+    """(parts, n) twice: bounds of the speed and the acceleration over each of ``parts`` equal
+    slices of [t0, t1], from each piece's part within the slice: the acceleration is linear
+    on a piece, so its largest norm there is at an end of the part (exact); the velocity is
+    quadratic, so its norm is at most the largest of its three Bézier control points over
+    the part, ``v(a)``, ``v(a) + (b - a) acc(a) / 2`` and ``v(b)``."""
     times = show.times
     n = show.n_drones
     if t0 >= times[-1] or show.n_samples < 2:
@@ -178,22 +181,32 @@ def slice_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float, parts: 
     k0 = max(int(np.searchsorted(times, t0, side="right")) - 1, 0)
     k1 = max(min(int(np.searchsorted(times, t1, side="left")), times.size - 1), k0 + 1)
     tt = times[k0 : k1 + 1]
-    p = show.positions[k0 : k1 + 1]
-    v = v_s[k0 : k1 + 1]
-    h = np.diff(tt)[:, None, None]
-    c0, c1, c2 = curve.velocity_controls(p[:-1], p[1:], v[:-1], v[1:], h)
-    sp = np.maximum.reduce([curve.norm(c0), curve.norm(c1), curve.norm(c2)])  # (P, n)
-    a0, a1 = curve.end_accelerations(p[:-1], p[1:], v[:-1], v[1:], h)
-    ac = np.maximum(curve.norm(a0), curve.norm(a1))
     edges = t0 + np.arange(parts + 1) * ((t1 - t0) / parts)
     last = tt.size - 2
     a = np.clip(np.searchsorted(tt, edges[:-1], side="right") - 1, 0, last)
     b = np.maximum(np.clip(np.searchsorted(tt, edges[1:], side="left") - 1, 0, last), a)
-    vs, acc = sp[a], ac[a]
-    for d in range(1, int((b - a).max()) + 1):
-        k = np.minimum(a + d, b)
-        vs = np.maximum(vs, sp[k])
-        acc = np.maximum(acc, ac[k])
+    vs = np.zeros((parts, n))
+    acc = np.zeros((parts, n))
+    for d in range(int((b - a).max()) + 1):
+        k = np.minimum(a + d, b)  # (parts,) a piece each slice meets
+        q = k0 + k
+        h = (times[q + 1] - times[q])[:, None, None]
+        lo = np.clip(np.maximum(edges[:-1], times[q]), times[q], times[q + 1])
+        hi = np.clip(np.minimum(edges[1:], times[q + 1]), times[q], times[q + 1])
+        hi = np.maximum(hi, lo)
+        pa, pb = show.positions[q], show.positions[q + 1]
+        va, vb = v_s[q], v_s[q + 1]
+        ends = []
+        for t in (lo, hi):
+            u = ((t - times[q]) / (times[q + 1] - times[q]))[:, None, None]
+            vel = curve.hermite_velocity(pa, pb, va, vb, h, u)
+            ac = ((12 * u - 6) * (pa - pb) + (6 * u - 4) * h * va + (6 * u - 2) * h * vb) / h**2
+            ends.append((vel, ac))
+        (v0, a0), (v1, a1) = ends
+        mid = v0 + ((hi - lo) / 2)[:, None, None] * a0
+        sp = np.maximum.reduce([curve.norm(v0), curve.norm(mid), curve.norm(v1)])
+        vs = np.maximum(vs, sp)
+        acc = np.maximum(acc, np.maximum(curve.norm(a0), curve.norm(a1)))
     return vs, acc
 
 
