@@ -170,3 +170,31 @@ def test_the_builtins_beside_walls_pass_check_rth_slowed(name, tmp_path):
         doc["flight_duration_s"], abs=2e-3
     )
     assert doc["brake"]["added_s"] > 0
+
+
+def test_the_slice_bounds_hold_a_dense_resampling():
+    """The check's bounds of speed and acceleration over each 1/40 s slice (each piece's part
+    within the slice) are never exceeded by the curve resampled every 1/4000 s: speeds from
+    position differences, accelerations from second differences (away from the knots, where
+    the acceleration jumps)."""
+    from skyform.core.timed import TimedShow
+    from skyform.safety.rth import slice_bounds
+
+    rng = np.random.default_rng(3)
+    times = np.concatenate([[0.0], np.cumsum(rng.uniform(0.15, 0.7, 9))])
+    pos = np.cumsum(rng.normal(0.0, 1.5, (10, 2, 3)), axis=0)
+    show = TimedShow(times=times, positions=pos, names=("a", "b"), colors=("#ffffff",) * 2,
+                     duration=float(times[-1]))  # fmt: skip
+    v_s = show.curve_velocities()
+    h = 1e-4
+    for T in range(int(times[-1])):
+        vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), SLICES)
+        for m in range(SLICES):
+            t = T + (m + np.linspace(0.0, 1.0, 101)[1:-1]) / SLICES
+            t = t[np.min(np.abs(t[:, None] - times[None, :]), axis=1) > 2 * h]
+            p0, p1, p2 = show.at(t - h), show.at(t), show.at(t + h)
+            speed = np.linalg.norm((p2 - p0) / (2 * h), axis=-1).max(axis=0)
+            acc = np.linalg.norm((p2 - 2 * p1 + p0) / h**2, axis=-1).max(axis=0)
+            assert np.all(speed <= vq[m] + 1e-6)
+            assert np.all(acc <= aq[m] + 1e-3)
+            assert np.all(aq[m] <= 1.01 * acc + 0.05)  # and tight: exact at the part's ends
