@@ -192,34 +192,19 @@ def short_stops(show: TimedShow, obstacles: ObstacleArrays, limits: Limits):
     return np.concatenate(out_t), np.concatenate(out_r)
 
 
-def interval_bounds(show: TimedShow, v_s: np.ndarray, nodes: np.ndarray):
-    """(J - 1,) twice: the largest speed (velocity control points) and acceleration (exact: at
-    a piece's ends) of any drone over each interval of ``nodes`` [s] (the pieces it meets)."""
-    t = show.times
-    if show.n_samples < 2:
-        z = np.zeros(nodes.size - 1)
-        return z, z
-    p = show.positions
-    h = np.diff(t)[:, None, None]
-    c0, c1, c2 = curve.velocity_controls(p[:-1], p[1:], v_s[:-1], v_s[1:], h)
-    sp = np.maximum.reduce([curve.norm(c0), curve.norm(c1), curve.norm(c2)]).max(axis=1)
-    a0, a1 = curve.end_accelerations(p[:-1], p[1:], v_s[:-1], v_s[1:], h)
-    ac = np.maximum(curve.norm(a0), curve.norm(a1)).max(axis=1)
-    last = t.size - 2
-    k0 = np.clip(np.searchsorted(t, nodes[:-1], side="right") - 1, 0, last)
-    k1 = np.clip(np.searchsorted(t, nodes[1:], side="left") - 1, 0, last)
-    k1 = np.maximum(k1, k0)
-    # the largest over pieces k0..k1: a sparse table would do; intervals meet few pieces
-    V = np.empty(k0.size)
-    A = np.empty(k0.size)
-    span = int((k1 - k0).max()) if k0.size else 0
-    V[:] = sp[k0]
-    A[:] = ac[k0]
-    for d in range(1, span + 1):
-        k = np.minimum(k0 + d, k1)
-        V = np.maximum(V, sp[k])
-        A = np.maximum(A, ac[k])
-    return V, A
+def interval_bounds(show: TimedShow, v_s: np.ndarray, J: int):
+    """(J,) twice: the largest speed and acceleration of any drone over each of the first J
+    intervals of :data:`WARP_STEP` (:func:`skyform.safety.rth.slice_bounds`, a second at a
+    time)."""
+    per = round(1.0 / WARP_STEP)
+    S = -(-J // per)
+    V = np.zeros(S * per)
+    A = np.zeros(S * per)
+    for T in range(S):
+        vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), per)
+        V[T * per : (T + 1) * per] = vq.max(axis=1)
+        A[T * per : (T + 1) * per] = aq.max(axis=1)
+    return V[:J], A[:J]
 
 
 def warp_profile(
@@ -336,7 +321,7 @@ def _braked(show, obs, limits, rounds, found, share) -> TimedShow:
     v_s = show.curve_velocities()
     J = math.ceil(show.duration / WARP_STEP) + 1
     nodes = np.arange(J + 1) * WARP_STEP
-    V, A = interval_bounds(show, v_s, nodes)
+    V, A = interval_bounds(show, v_s, J)
     # a lower budget than the given show's own use bounds only the slowed spans (x = 1 elsewhere
     # is the given curve); what the warp makes is measured after
     A = np.minimum(A, amax)
