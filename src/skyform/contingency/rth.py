@@ -825,6 +825,17 @@ def segment_clear(a, b, oi, of, poly, need) -> bool:
 
 
 @njit
+def segment_clear_fine(a, b, oi, of, poly, need) -> bool:
+    """:func:`segment_clear` with points 1 m, then 10 cm, then :data:`FINE_STEP` apart, as the
+    check samples: each is a lower bound of the true clearance, so the first that passes is a
+    pass, and only a segment that the coarser cannot confirm is sampled finer."""
+    for step in (CLEAR_STEP, 0.1, FINE_STEP):
+        if segment_clear_at(a, b, oi, of, poly, need, step):
+            return True
+    return False
+
+
+@njit
 def segment_clear_at(a, b, oi, of, poly, need, step) -> bool:
     """:func:`segment_clear` with points at most ``step`` apart."""
     dx, dy = b[0] - a[0], b[1] - a[1]
@@ -897,7 +908,7 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
                         break
                     top[2] = s[k, i, 2]
                     need_k = need_fly[r] + infl_k[k, i]
-                    clear = segment_clear_at(s[k, i], top, oi, of, poly, need_k, FINE_STEP)
+                    clear = segment_clear_fine(s[k, i], top, oi, of, poly, need_k)
                 if not clear:
                     continue
             hits = 0
