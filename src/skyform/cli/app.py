@@ -194,7 +194,7 @@ def check(
 
     lim = pipeline.check_overrides(limit_options(locals()), LIMIT_OPTIONS)
     with LazyProgress(f"checking {result_dir}") as bar:
-        timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance)
+        timing = pipeline.TimingOptions(rate_hz=rate, fit_tolerance_m=tolerance, brake=rth)
         flight = pipeline.fly(result_dir, None, bar, timing, **lim)
     report = flight.report
     rth_report = None
@@ -208,6 +208,14 @@ def check(
     else:
         for line in report.summary_lines():
             out.print(line, markup=False, highlight=False)
+        brake = report.extra.get("brake", {})
+        if brake.get("used"):
+            out.print(
+                f"slowed beside walls for the return to home: {brake['duration_s']:.1f} s -> "
+                f"{report.duration:.1f} s (+{brake['added_s']:.2f} s)",
+                markup=False,
+                highlight=False,
+            )
         if rth_report is not None:
             for line in rth_summary(rth_report):
                 out.print(line, markup=False, highlight=False)

@@ -12,9 +12,10 @@ descent is cut into bands, each passed within a window that holds for every desc
 Triggers: the midpoints of ``M`` equal slices of every whole second. Between a trigger and any
 moment of its slice (half a slice away) every segment end moves by at most ``lip * dt / 2``
 with ``lip = |v| (1 + |a| / a_max)`` (the stop point's speed in ``t``; bounds of the flown curve
-over the second) and a braking time changes by at most ``|a| / a_max * dt / 2``: distances are
-judged less both drones' inflation and windows widened by that slack, so a pass at the triggers
-covers every moment of the flight.
+over the second, or for the clearance and the ceiling over the trigger's own slice,
+:func:`slice_bounds`) and a braking time changes by at most ``|a| / a_max * dt / 2``: distances
+are judged less both drones' inflation and windows widened by that slack, so a pass at the
+triggers covers every moment of the flight.
 
 Checks: two phases of two drones whose windows overlap stay ``min_distance`` apart (exact
 segment distances; one second at once, compiled: candidates by a sweep over three boxes per
@@ -129,7 +130,7 @@ def _flown(show: TimedShow, t: float, v_s: np.ndarray):
     return curve.hermite(pa, pb, va, vb, h, u), curve.hermite_velocity(pa, pb, va, vb, h, u)
 
 
-def _flown_many(show: TimedShow, t: np.ndarray, v_s: np.ndarray):
+def flown_many(show: TimedShow, t: np.ndarray, v_s: np.ndarray):
     """Positions and velocities of every drone on the flown curve at the times ``t`` (k,),
     (k, n, 3) each (at rest at the end after the flight)."""
     times = show.times
@@ -148,7 +149,7 @@ def _flown_many(show: TimedShow, t: np.ndarray, v_s: np.ndarray):
     return p, v
 
 
-def _second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
+def second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
     """(n,) bounds over [t0, t1] of the speed (velocity control points) and the acceleration
     (ends of each piece: it is linear on a piece)."""
     times = show.times
@@ -165,6 +166,48 @@ def _second_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float):
     a0, a1 = curve.end_accelerations(p[:-1], p[1:], v[:-1], v[1:], h)
     ac = np.maximum(curve.norm(a0), curve.norm(a1)).max(axis=0)
     return sp, ac
+
+
+def slice_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float, parts: int):
+    """(parts, n) twice: bounds of the speed and the acceleration over each of ``parts`` equal
+    slices of [t0, t1], from each piece's part within the slice: the acceleration is linear
+    on a piece, so its largest norm there is at an end of the part (exact); the velocity is
+    quadratic, so its norm is at most the largest of its three Bézier control points over
+    the part, ``v(a)``, ``v(a) + (b - a) acc(a) / 2`` and ``v(b)``."""
+    times = show.times
+    n = show.n_drones
+    if t0 >= times[-1] or show.n_samples < 2:
+        return np.zeros((parts, n)), np.zeros((parts, n))
+    k0 = max(int(np.searchsorted(times, t0, side="right")) - 1, 0)
+    k1 = max(min(int(np.searchsorted(times, t1, side="left")), times.size - 1), k0 + 1)
+    tt = times[k0 : k1 + 1]
+    edges = t0 + np.arange(parts + 1) * ((t1 - t0) / parts)
+    last = tt.size - 2
+    a = np.clip(np.searchsorted(tt, edges[:-1], side="right") - 1, 0, last)
+    b = np.maximum(np.clip(np.searchsorted(tt, edges[1:], side="left") - 1, 0, last), a)
+    vs = np.zeros((parts, n))
+    acc = np.zeros((parts, n))
+    for d in range(int((b - a).max()) + 1):
+        k = np.minimum(a + d, b)  # (parts,) a piece each slice meets
+        q = k0 + k
+        h = (times[q + 1] - times[q])[:, None, None]
+        lo = np.clip(np.maximum(edges[:-1], times[q]), times[q], times[q + 1])
+        hi = np.clip(np.minimum(edges[1:], times[q + 1]), times[q], times[q + 1])
+        hi = np.maximum(hi, lo)
+        pa, pb = show.positions[q], show.positions[q + 1]
+        va, vb = v_s[q], v_s[q + 1]
+        ends = []
+        for t in (lo, hi):
+            u = ((t - times[q]) / (times[q + 1] - times[q]))[:, None, None]
+            vel = curve.hermite_velocity(pa, pb, va, vb, h, u)
+            ac = ((12 * u - 6) * (pa - pb) + (6 * u - 4) * h * va + (6 * u - 2) * h * vb) / h**2
+            ends.append((vel, ac))
+        (v0, a0), (v1, a1) = ends
+        mid = v0 + ((hi - lo) / 2)[:, None, None] * a0
+        sp = np.maximum.reduce([curve.norm(v0), curve.norm(mid), curve.norm(v1)])
+        vs = np.maximum(vs, sp)
+        acc = np.maximum(acc, np.maximum(curve.norm(a0), curve.norm(a1)))
+    return vs, acc
 
 
 @njit
@@ -307,18 +350,21 @@ def check_rth(
     for T in range(S):
         goto, dur, pre, post = goto_a[T], dur_a[T], pre_a[T], post_a[T]
         tgt = np.nan_to_num(tgt_a[T])
-        vb, ab = _second_bounds(show, v_s, float(T), float(T + 1))
+        vb, ab = second_bounds(show, v_s, float(T), float(T + 1))
         infl = vb * (1 + ab / amax) * dt / 2
         slack = ab / amax * dt / 2 + 1e-6
+        # the clearance and the ceiling: each trigger's own slice (docs/method.md)
+        vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), M)
+        infl_q = vq * (1 + aq / amax) * dt / 2  # (M, n)
         tm = T + (np.arange(M) + 0.5) * dt
-        p, v = _flown_many(show, tm, v_s)  # (M, n, 3)
+        p, v = flown_many(show, tm, v_s)  # (M, n, 3)
         a, b, lo, hi, s, tb = phases_at(p, v, goto, tgt, dur, pre, post, amax, BANDS,
                                         V_DOWN[0], V_DOWN[1])  # fmt: skip
         F = a.shape[2]
         box_lo, box_hi = group_boxes(a, b)
         lmax = (np.hypot(*(s[..., :2] - tgt).transpose(2, 0, 1)) + infl).max(axis=0)
         zmin = min(zmin, float(s[..., 2].min()))  # at the triggers (docs/method.md)
-        zmax = max(zmax, float((s[..., 2] + infl).max()))
+        zmax = max(zmax, float((s[..., 2] + infl_q).max()))
         d, rec, shorts = _second_worst(a, b, lo, hi, p, v, tb, infl, slack, reach, dmin, amax,
                                        vs, goto, tgt, box_lo, box_hi)  # fmt: skip
         if shorts.shape[0]:  # braking pairs short of min_distance: finer parts of the slice
@@ -347,7 +393,8 @@ def check_rth(
                 k = idx.size
                 c, who, ph = _clearance(a[:, idx].reshape(M * k, F, 3),
                                         b[:, idx].reshape(M * k, F, 3), obs,
-                                        np.tile(infl[idx], M), need_c)  # fmt: skip
+                                        np.ascontiguousarray(infl_q[:, idx]).reshape(-1),
+                                        need_c)  # fmt: skip
                 if c < worst_c:
                     worst_c, worst_c_drone = c, names[idx[who % k]]
                     worst_c_at = (float(tm[who // k]), PHASE_NAMES[ph])
