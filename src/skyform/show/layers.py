@@ -277,6 +277,17 @@ def layer_ways(A: np.ndarray, B: np.ndarray, normal: np.ndarray, levels: np.ndar
     return np.stack([A, m1, m2, B], axis=1)
 
 
+def _scales(limits):
+    """The layers' distances and speeds from ``limits``: the pair limit ``lo``, the schedule's
+    ``hi`` and level spacing ``h``, the vertical scale ``s``, the solids' need, the flown speeds
+    and acceleration (``FILL`` of the limits) and the lowest level's floor."""
+    lo = float(limits.min_distance)
+    return (lo, lo + st.MARGIN, lo + 2 * st.MARGIN, float(limits.vertical_scale),
+            float(limits.min_clearance) + st.MARGIN, st.FILL * limits.max_speed_xy,
+            st.FILL * limits.max_speed_z, st.FILL * limits.max_acceleration,
+            float(getattr(limits, "min_altitude", 0.0)) + 1.0)  # fmt: skip
+
+
 def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays,
                   normals=None) -> st.Transition:  # fmt: skip
     """The three-phase transition a -> b (n, 3) [m] with levels along the formation's normal
@@ -286,15 +297,8 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     n = a.shape[0]
-    lo = float(limits.min_distance)
-    hi = lo + st.MARGIN
-    h = lo + 2 * st.MARGIN
-    s = float(limits.vertical_scale)
-    need_cl = float(limits.min_clearance) + st.MARGIN
-    vxy, vz = st.FILL * limits.max_speed_xy, st.FILL * limits.max_speed_z
-    acc = st.FILL * limits.max_acceleration
+    lo, hi, h, s, need_cl, vxy, vz, acc, floor = _scales(limits)
     ceiling = float(limits.max_altitude) - 0.5
-    floor = float(getattr(limits, "min_altitude", 0.0)) + 1.0
     A, B = squash(a, s), squash(b, s)
     info: dict = {"method": "normal layers", "tried": []}
     moving = np.sqrt(((b - a) ** 2).sum(axis=1)) > 1e-9
@@ -371,15 +375,8 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
     around the solid it crosses (:func:`part_ways`): the levels without rule (C), then phase 2
     flown as three legs, each with one common progress (five legs in all). Returns (duration,
     record, variant, motions) tuples; the final check decides."""
-    lo = float(limits.min_distance)
-    hi = lo + st.MARGIN
-    h = lo + 2 * st.MARGIN
-    s = float(limits.vertical_scale)
-    need_cl = float(limits.min_clearance) + st.MARGIN
-    vxy, vz = st.FILL * limits.max_speed_xy, st.FILL * limits.max_speed_z
-    acc = st.FILL * limits.max_acceleration
+    lo, hi, h, s, need_cl, vxy, vz, acc, floor = _scales(limits)
     nrm = np.array(AXES[0])
-    floor = float(getattr(limits, "min_altitude", 0.0)) + 1.0
     lo_z = max(floor, min(float(a[:, 2].min()), float(B[:, 2].min()) / s) - 4 * h / s)
     zr = (s * lo_z, s * (float(limits.max_altitude) - 0.5))  # as normal_layers' along z
     rec: dict = {"normal": [0.0, 0.0, 1.0], "parted": True}

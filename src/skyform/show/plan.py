@@ -33,6 +33,7 @@ import numpy as np
 from skyform.apf.metrics import nearest_neighbour_series
 from skyform.apf.minima import Event
 from skyform.core.params import Method
+from skyform.scenario.errors import ScenarioError
 from skyform.show import moves, straight
 from skyform.show import transitions as tr
 from skyform.show.assign import assign
@@ -128,8 +129,6 @@ class _Builder:
         not fit them."""
         spec = self.show.spec
         if around is not None:
-            from skyform.scenario.errors import ScenarioError
-
             try:
                 frames, res = tr.planned(spec, self.pos, target, progress=self.progress, **around)
             except ScenarioError as e:
