@@ -63,3 +63,35 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+# --- compiling on the second core ---------------------------------------------------------
+# A fresh checkout has no compiled kernels: the first tests that plan would compile them one
+# after the other (about 100 s on this 2-core machine). tests/warm_kernels.py compiles the
+# common ones in a second process meanwhile; SKYFORM_NO_WARMUP=1 turns it off.
+_warm: list[subprocess.Popen] = []
+
+
+def pytest_configure(config) -> None:
+    if os.environ.get("SKYFORM_NO_WARMUP"):
+        return
+    from skyform.core.jit import cache_dir
+
+    d = cache_dir()
+    if d is None or any(Path(d).rglob("*.nbi")):
+        return  # numba's own folder, or kernels already cached
+    env = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    _warm.append(
+        subprocess.Popen(
+            [sys.executable, str(ROOT / "tests" / "warm_kernels.py")],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    )
+
+
+def pytest_unconfigure(config) -> None:
+    for p in _warm:
+        p.kill()
+        p.wait()
