@@ -43,6 +43,15 @@ def test_two_hovering_drones_go_straight_down_home_at_once():
     rep = check_rth(show, plan, None, LIM, search_m=12.0)
     assert rep.safe, rep.failures
     assert rep.worst_distance == pytest.approx(10.0)  # the two columns, 10 m apart
+    assert rep.spot_distance == pytest.approx(10.0)  # and their homes
+
+
+def test_one_drone_has_no_pair_and_no_other_spot_in_json():
+    rep = check_rth(_hover([[0, 0, 10]]), plan_rth(_hover([[0, 0, 10]]), None, LIM), None, LIM)
+    assert rep.safe, rep.failures
+    d = rep.to_dict()
+    assert d["worst_distance"] is None and d["spot_distance"] is None
+    json.dumps(d, allow_nan=False)  # strict JSON: no Infinity
 
 
 def _crossing():
@@ -215,7 +224,9 @@ def test_check_rth_and_export_rth_on_the_command_line(rth_result, tmp_path):
     r = in_process("check", str(rth_result), "--rth", "--json")
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout)["rth"]
-    assert rep["safe"] is True and rep["worst_distance"] >= 2.0
+    # 6 m apart all the way home: no two phases come within min_distance (the search), none
+    assert rep["safe"] is True and rep["worst_distance"] is None
+    assert rep["spot_distance"] == pytest.approx(6.0)
     out = tmp_path / "show.skyc"
     r = in_process("export", str(rth_result), "-o", str(out), "--rth")
     assert r.returncode == 0, r.stderr
@@ -346,6 +357,7 @@ def test_two_spots_are_judged_at_their_distance_whatever_the_speed_before():
     rep = check_rth(show, plan, None, LIM, search_m=3.0)
     assert rep.safe, rep.failures
     assert rep.worst_distance == pytest.approx(2.05)
+    assert rep.spot_distance == pytest.approx(2.05)
 
 
 def test_a_plan_among_moving_solids_is_never_called_safe():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -55,12 +56,16 @@ def run_summary(m: dict) -> list[str]:
 def rth_summary(report: RthReport) -> list[str]:
     """``check --rth``'s lines: the return-to-home plan's verdict and its worst moments."""
     head = "return-to-home: SAFE" if report.safe else "return-to-home: NOT SAFE"
+
+    def fig(x: float, unit: str) -> str:  # a figure, or "-" where there is none (one drone)
+        return f"{x:.2f} {unit}" if math.isfinite(x) else "-"
+
     lines = [
         f"{head} from {report.triggers} trigger moments: closest pair "
-        f"{report.worst_distance:.2f} m ({' / '.join(report.worst_pair) or '-'}), "
-        f"clearance {report.worst_clearance:.2f} m, speed {report.max_speed:.2f} m/s, "
+        f"{fig(report.worst_distance, 'm')} ({' / '.join(report.worst_pair) or '-'}), "
+        f"clearance {fig(report.worst_clearance, 'm')}, speed {report.max_speed:.2f} m/s, "
         f"acceleration {report.max_acceleration:.2f} m/s^2, landing spots "
-        f"{report.spot_distance:.2f} m apart"
+        f"{fig(report.spot_distance, 'm')} apart"
     ]
     if report.worst_trigger is not None and report.worst_moment is not None:
         lines.append(

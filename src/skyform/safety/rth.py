@@ -80,7 +80,11 @@ class RthReport:
     failures: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+        """The fields for JSON: tuples as lists, a figure without a value (one drone: no pair,
+        no other spot) as None."""
+        return {k: (list(v) if isinstance(v, tuple)
+                    else None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in self.__dict__.items()}  # fmt: skip
 
 
 def plan_entries(plan) -> list[list[dict]]:
@@ -406,10 +410,9 @@ def check_rth(
         if (goto & (dur <= 0) & (lmax > 1e-6)).any():
             vmax_goto = math.inf
         spots = np.where(goto[:, None], tgt, show.at(T)[0, :, :2])
-        close = KDTree(spots).query_pairs(dmin, output_type="ndarray")
-        if close.shape[0]:
-            spot_min = min(spot_min, float(curve.norm(spots[close[:, 0]] - spots[close[:, 1]])
-                                           .min()))  # fmt: skip
+        if n > 1:  # the nearest other spot of every spot
+            gap, _ = KDTree(spots).query(spots, k=2)
+            spot_min = min(spot_min, float(gap[:, 1].min()))
     if worst[0] < dmin:
         fails.append(f"separation {worst[0]:.3f} m < {dmin} m: {' and '.join(worst[1])} "
                      f"(command at t = {worst[2]:.2f} s, from t = {worst[3]:.2f} s; "
