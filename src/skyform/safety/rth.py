@@ -496,33 +496,30 @@ def seg_dist(p0, p1, q0, q1) -> float:
     c = d1x * rx + d1y * ry + d1z * rz
     b = d1x * d2x + d1y * d2y + d1z * d2z
     best = np.inf
-    # the four edges: an end of one segment against the other segment
-    for k in range(4):
+    den = a * e - b * b
+    # the four edges (an end of one segment against the other segment), then the interior
+    # stationary point where the segments are not parallel and it lies in the square
+    for k in range(5):
         if k == 0:  # p0 against q: t = f / e
             s, t = 0.0, (min(max(f / e, 0.0), 1.0) if e > 0.0 else 0.0)
         elif k == 1:  # p1 against q: t = (f + b) / e
             s, t = 1.0, (min(max((f + b) / e, 0.0), 1.0) if e > 0.0 else 0.0)
         elif k == 2:  # q0 against p: s = -c / a
             s, t = (min(max(-c / a, 0.0), 1.0) if a > 0.0 else 0.0), 0.0
-        else:  # q1 against p: s = (b - c) / a
+        elif k == 3:  # q1 against p: s = (b - c) / a
             s, t = (min(max((b - c) / a, 0.0), 1.0) if a > 0.0 else 0.0), 1.0
+        else:
+            if not den > 1e-12 * max(a * e, 1e-300):
+                break
+            s, t = (b * f - c * e) / den, (a * f - b * c) / den
+            if not (0.0 <= s <= 1.0 and 0.0 <= t <= 1.0):
+                break
         dx = rx + d1x * s - d2x * t
         dy = ry + d1y * s - d2y * t
         dz = rz + d1z * s - d2z * t
         dd = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dd < best:
             best = dd
-    den = a * e - b * b
-    if den > 1e-12 * max(a * e, 1e-300):
-        s = (b * f - c * e) / den
-        t = (a * f - b * c) / den
-        if 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0:
-            dx = rx + d1x * s - d2x * t
-            dy = ry + d1y * s - d2y * t
-            dz = rz + d1z * s - d2z * t
-            dd = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if dd < best:
-                best = dd
     return best
 
 
