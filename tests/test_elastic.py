@@ -81,6 +81,61 @@ def test_a_detour_round_a_cylinder_is_tightened_but_never_cut():
     assert np.allclose(q[[0, -1], 0], p[[0, -1]])
 
 
+def _arc_round(x0: float = 10.0) -> np.ndarray:
+    """(401, 3) from (0, 0, 10) to (20, 0, 10), a half circle of 5 m round (x0, 0) between."""
+    th = np.linspace(np.pi, 0.0, 301)
+    arc = np.stack([x0 + 5 * np.cos(th), 5 * np.sin(th), np.full(301, 10.0)], axis=1)
+    head, tail = line([0, 0, 10], [5, 0, 10], 51)[:-1], line([15, 0, 10], [20, 0, 10], 51)[1:]
+    return np.concatenate([head, arc, tail])
+
+
+def _moving_clearance(q, tau, knots_t, knots_y, per=8):
+    """The smallest horizontal clearance of the path ``q`` (F, 3), frame k at ``tau[k]`` and
+    straight between frames, from a 3 m cylinder at (10, y(t)) with y piecewise linear in t
+    through the knots, at the same instant, sampled ``per`` times per piece."""
+    u = np.linspace(0, 1, per + 1)[:, None]
+    t = ((1 - u) * tau[None, :-1] + u * tau[None, 1:]).ravel()
+    x = ((1 - u) * q[None, :-1, 0] + u * q[None, 1:, 0]).ravel()
+    y = ((1 - u) * q[None, :-1, 1] + u * q[None, 1:, 1]).ravel()
+    return float((np.hypot(x - 10.0, y - np.interp(t, knots_t, knots_y)) - 3.0).min())
+
+
+def test_the_relaxation_sees_a_moving_solid_where_it_is_when_each_piece_is_flown():
+    from skyform.geometry.motion import Motion
+
+    p = _arc_round()[:, None]
+    tau = np.arange(p.shape[0]) * 0.1  # 40 s
+    # a mast that comes in from y = -30 by t = 5 s and stays on the straight line: the arc is
+    # what keeps the drone clear of it, and the relaxation, which pushes only from standing
+    # solids, would cut it; the verification at the same instant puts the drone back
+    kt, ky = np.array([0.0, 5.0]), np.array([-30.0, 0.0])
+    stays = ObstacleArrays.of([Cylinder(10.0, 0.0, 3.0, 30.0)], (Motion(kt, ky[:, None] * [0, 1]),))
+    with pytest.raises(ValueError, match=r"^relax: a solid moves; give the frames' clock"):
+        elastic.relax(p, stays, 2.0, 0.2)
+    q, stats = elastic.relax(p, stays, 2.0, 0.2, clock=tau)
+    assert stats["put_back"] == 1 and np.array_equal(q, p)
+    assert _moving_clearance(q[:, 0], tau, kt, ky) >= 0.3 - 1e-6
+    # the same mast passing x = 10 before the drone is near (gone south at 10 m/s from t = 0):
+    # the detour is straightened, and the straight flight is clear of the mast at every instant
+    kt, ky = np.array([0.0, 6.0]), np.array([0.0, -60.0])
+    gone = ObstacleArrays.of([Cylinder(10.0, 0.0, 3.0, 30.0)], (Motion(kt, ky[:, None] * [0, 1]),))
+    q, stats = elastic.relax(p, gone, 2.0, 0.2, clock=tau)
+    assert stats["put_back"] == 0 and _length(q[:, 0]) < _length(p[:, 0]) - 5.0
+    assert np.abs(q[:, 0, 1]).max() < 0.5  # near the straight line
+    assert _moving_clearance(q[:, 0], tau, kt, ky) >= 0.3 - 1e-6
+
+
+def test_the_coarse_moves_are_interpolated_as_np_interp_does():
+    rng = np.random.default_rng(2)
+    idx = np.array([0, 3, 4, 10, 17])
+    vals = rng.normal(size=(idx.size, 4, 3))
+    k = np.arange(18)
+    got = elastic.interpolate_frames(k, idx, vals)
+    for i in range(4):
+        for a in range(3):
+            assert np.allclose(got[:, i, a], np.interp(k, idx, vals[:, i, a]))
+
+
 def test_followers_are_pulled_to_their_slots_where_the_formation_is_held():
     # a leader flying straight and a follower 1.5 m off its slot (4 m behind) for the whole way
     frames = 201

@@ -276,14 +276,17 @@ def test_a_wait_before_the_first_transition_is_flown_in_the_slower_takeoff_segme
     assert got >= fl.limits.min_clearance
 
 
-def test_the_grouped_timing_refuses_a_plan_against_moving_solids():
+def test_the_grouped_and_the_synchronous_timing_refuse_a_plan_against_moving_solids():
     from skyform import load_scenario
     from skyform.apf.planner import plan
     from skyform.flight.retime import time_grouped
+    from skyform.flight.smooth import time_synchronous
 
     result = plan(load_scenario(BOAT_FILE.parent / "moving-mast.yaml"))
-    with pytest.raises(ValueError, match=r"^time_grouped: a solid moves; time the plan on its"):
-        time_grouped(result)
+    for timing in (time_grouped, time_synchronous):
+        name = timing.__name__
+        with pytest.raises(ValueError, match=rf"^{name}: a solid moves; time the plan on its"):
+            timing(result)
 
 
 def test_each_phase_s_bound_is_below_its_dense_clearance_on_the_flown_clock():

@@ -271,19 +271,19 @@ def _time_on_clock(result, lim: Limits, rate_hz: float, timing: TimingOptions) -
     candidates: list[np.ndarray | None] = [None]
     if timing.shortcut:
         # the plan's paths shortened by chords that keep the same frames (frame k at tau_k),
-        # each chord piece judged against the moving solids where they are when it is flown
-        # (docs/method.md, "Moving obstacles"); the relaxation, which cannot see the motion,
-        # is not applied
+        # then relaxed; each piece of either judged against the moving solids where they are
+        # when it is flown (docs/method.md, "Moving obstacles")
         from skyform.flight.shortcut import shortcut
 
         obs = result.setup.obstacles
         args = (obs, lim.min_distance, lim.min_clearance, lim.min_altitude, lim.max_altitude)
         traj = result.trajectory
-        short, _ = shortcut(traj, *args, clock=np.asarray(clock)[: traj.shape[0]])
+        tau = np.asarray(clock)[: traj.shape[0]]
+        short, _ = shortcut(traj, *args, clock=tau)
         if timing.elastic:
             from skyform.flight.elastic import relax
 
-            short, _ = relax(short, *args)
+            short, _ = relax(short, *args, clock=tau)
         candidates.insert(0, short)
     found = False
     for frames in candidates:

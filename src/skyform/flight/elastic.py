@@ -27,7 +27,9 @@ started from (``ref``):
 - every pair segment (the exact closest approach of two straight motions) keeps
   ``min(min_distance + margin, the smallest distance that pair had in ref)``;
 - every piece keeps ``min(min_clearance + margin, the smallest bound that drone had in ref)``
-  from every solid by the 1-Lipschitz bound ``(c_a + c_b - L) / 2``;
+  from every solid by the 1-Lipschitz bound ``(c_a + c_b - L) / 2``; from a moving solid, where
+  it is while the piece is flown on the frames' clock (``clock``; the projection itself pushes
+  only from the standing solids);
 - every frame lies between ``min_altitude`` and ``max_altitude`` (a segment lies between its end
   heights), and no step is longer than ref's longest.
 
@@ -49,6 +51,7 @@ from skyform.core import curve
 from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.geometry.obstacles import ObstacleArrays, clearance_normal_one
+from skyform.safety.moving import segment_bounds
 
 LEVELS = (64, 32, 16, 8, 4, 2, 1)  # frame strides, coarse to fine
 ITERATIONS = (400, 400, 300, 300, 200, 200, 200)  # relaxation iterations per level
@@ -295,10 +298,13 @@ def piece_bounds(q: np.ndarray, obstacles, reach: float) -> np.ndarray:
 
 
 class Requirements:
-    """What :func:`violations` asks of a result, taken from the frames it started from."""
+    """What :func:`violations` asks of a result, taken from the frames it started from.
+    ``obstacles`` are the standing solids; ``moving`` = (every solid, the moving ones' indices,
+    the frames' clock) or None: each piece is then also judged against every moving solid where
+    it is when the piece is flown (:func:`skyform.safety.moving.segment_bounds`)."""
 
     def __init__(self, ref, obstacles, min_distance, min_clearance, zlo, zhi, margin=MARGIN,
-                 vertical_scale=1.0):  # fmt: skip
+                 vertical_scale=1.0, moving=None):  # fmt: skip
         self.thr = min_distance + margin
         self.sz = vertical_scale  # pairs: the downwash ellipsoid's distance (core.downwash)
         self.thr_c = min_clearance + margin
@@ -309,8 +315,22 @@ class Requirements:
         self.keys, self.mins = pair_minima(squash(ref, vertical_scale), self.thr)
         bounds = piece_bounds(ref, obstacles, self.thr_c + 1.0)
         self.clear = np.minimum(self.thr_c, bounds.min(axis=0)) if bounds.size else None
+        self.moving = moving
+        # (k, n): each drone's smallest bound from moving solid idx[k] in ref, up to thr_c
+        self.clear_moving = moving_bounds(ref, moving, self.thr_c)
         self.step_max = float(curve.norm(np.diff(ref, axis=0)).max()) if ref.shape[0] > 1 else 0
         self.step_max += 1e-9
+
+
+def moving_bounds(q: np.ndarray, moving, cap: float) -> np.ndarray:
+    """(k, n) each drone's smallest clearance bound over its pieces of ``q`` from each of the
+    k moving solids of ``moving`` (see :class:`Requirements`), at most ``cap``; (0, n) without."""
+    n = q.shape[1]
+    if moving is None:
+        return np.zeros((0, n))
+    every, idx, tau = moving
+    rows = [segment_bounds(q, tau, every, j).min(axis=0) for j in idx.tolist()]
+    return np.minimum(cap, np.array(rows).reshape(len(rows), n))
 
 
 def violations(q: np.ndarray, req: Requirements) -> tuple[np.ndarray, dict]:
@@ -333,6 +353,11 @@ def violations(q: np.ndarray, req: Requirements) -> tuple[np.ndarray, dict]:
         bad |= (bounds < req.clear[None, :] - 1e-9).any(axis=0)
         low = bounds.min() if bounds.size else math.inf
         figures["clearance_bound_m"] = round(float(low), 4) if math.isfinite(low) else None
+    if req.clear_moving.shape[0]:
+        now = moving_bounds(q, req.moving, math.inf)
+        bad |= (now < req.clear_moving - 1e-9).any(axis=0)
+        low = float(now.min())
+        figures["moving_clearance_bound_m"] = round(low, 4) if math.isfinite(low) else None
     z = q[..., 2]
     bad |= ((z < req.zlo[None] - 1e-9) | (z > req.zhi[None] + 1e-9)).any(axis=0)
     bad |= (curve.norm(np.diff(q, axis=0)) > req.step_max).any(axis=0)
@@ -352,6 +377,16 @@ def _restrict(q: np.ndarray, idx: np.ndarray, stride: int) -> np.ndarray:
     out = (cum[hi] - cum[lo]) / (hi - lo)[:, None, None]
     out[0], out[-1] = q[0], q[-1]
     return np.ascontiguousarray(out)
+
+
+def interpolate_frames(k: np.ndarray, idx: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(len(k), ...) ``values`` (len(idx), ...) given at the increasing frame indices ``idx``,
+    linear in the frame index at ``k`` (within ``idx[0]..idx[-1]``): every drone and axis at
+    once, as ``np.interp`` does one at a time."""
+    hi = np.clip(np.searchsorted(idx, k, side="right"), 1, idx.size - 1)
+    lo = hi - 1
+    w = ((k - idx[lo]) / (idx[hi] - idx[lo])).reshape(-1, *([1] * (values.ndim - 1)))
+    return (1.0 - w) * values[lo] + w * values[hi]
 
 
 def _run(q, fixed, iters, obs, D, C, zlo, zhi, step, form, sz=1.0):
@@ -391,13 +426,18 @@ def relax(
     offsets: np.ndarray | None = None,
     hold_from: int | None = None,
     vertical_scale: float = 1.0,
+    clock: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """(F, n, 3) ``frames`` relaxed (module docstring), verified against ``frames``, and a dict
     of what happened. The first and last frames never move; the input is not modified. With
     ``leader_of`` (n,) (-1: no leader), ``offsets`` (n, 3) and ``hold_from``, followers are
     also pulled toward their slots from frame ``hold_from`` on (``FORMATION_PULL``): the
     formation held after the last obstacle. ``vertical_scale`` (``Limits.vertical_scale``):
-    pairs keep, and are verified against, the downwash ellipsoid's distance."""
+    pairs keep, and are verified against, the downwash ellipsoid's distance. Moving solids need
+    ``clock`` (F,) [s], frame k's time (without it ValueError): the relaxation pushes only from
+    the standing solids, and every piece is verified against each moving solid where it is when
+    the piece is flown, a drone that comes nearer to it than in ``frames`` (or than
+    ``min_clearance`` + margin) being put back."""
     ref = np.ascontiguousarray(frames, dtype=np.float64)
     q = ref.copy()
     f, n, _ = q.shape
@@ -405,11 +445,17 @@ def relax(
     if f < 3 or n == 0:
         return q, stats
     obs = ObstacleArrays.of(obstacles if obstacles is not None else [])
+    moving = None
+    if obs.motions:
+        if clock is None or np.asarray(clock).shape[0] < f:
+            raise ValueError("relax: a solid moves; give the frames' clock (clock=...)")
+        moving = (obs, np.nonzero(obs.moving)[0], np.asarray(clock, dtype=np.float64)[:f])
+        obs = obs.subset(np.nonzero(~obs.moving)[0])
     zhi = max_altitude if math.isfinite(max_altitude) else 1e9
     D = min_distance + MARGIN + PAIR_EXTRA
     C = min_clearance + MARGIN + CLEAR_EXTRA
     req = Requirements(ref, obs, min_distance, min_clearance, min_altitude, zhi,
-                       vertical_scale=vertical_scale)  # fmt: skip
+                       vertical_scale=vertical_scale, moving=moving)  # fmt: skip
     step = STEP_SHARE * req.step_max  # the relaxation's own step bound, under the requirement
     levels = LEVELS if levels is None else levels
     iterations = ITERATIONS if iterations is None else iterations
@@ -432,9 +478,7 @@ def relax(
             q = coarse
             continue
         move = coarse - before  # interpolated in the frame index onto every frame
-        for i in range(n):
-            for a in range(3):
-                q[:, i, a] += np.interp(k, idx, move[:, i, a])
+        q += interpolate_frames(k, idx, move)
     bad, figures = violations(q, req)
     held = np.zeros(n, dtype=bool)
     rounds = 0

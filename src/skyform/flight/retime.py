@@ -30,7 +30,7 @@ from skyform.core.types import Progress
 from skyform.flight.corridor import within_corridor
 from skyform.flight.metrics import own_path_times
 from skyform.flight.profile import time_path
-from skyform.flight.smooth import smoothed_frames, time_synchronous
+from skyform.flight.smooth import refuse_moving, smoothed_frames, time_synchronous
 from skyform.safety.check import SafetyReport, check_show
 from skyform.scenario.model import Limits
 
@@ -239,18 +239,6 @@ def _obstacles_behind(result) -> int:
             return min(start + int(np.nonzero(acting)[0][-1]) + 1, q.shape[0] - 1)
         end = start
     return 0
-
-
-def refuse_moving(obstacles, what: str) -> None:
-    """Raise ValueError (one line) when a solid moves: the grouped and the synchronous timing
-    change how fast each drone flies its path, so they would meet a moving solid at other times
-    than the plan did; such a plan is timed on its clock (``pipeline.time_plan``,
-    :func:`skyform.flight.clocked.time_clocked`)."""
-    if obstacles.motions:
-        raise ValueError(
-            f"{what}: a solid moves; time the plan on its clock (pipeline.time_plan, "
-            "flight.clocked.time_clocked)"
-        )
 
 
 def time_grouped(

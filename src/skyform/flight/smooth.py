@@ -431,6 +431,18 @@ def smoothed_frames(
     return q, {**stats, "smooth_m": smooth_m, "tolerance_m": tolerance_m}
 
 
+def refuse_moving(obstacles, what: str) -> None:
+    """Raise ValueError (one line) when a solid moves: the grouped and the synchronous timing
+    change how fast each drone flies its path, so they would meet a moving solid at other times
+    than the plan did; such a plan is timed on its clock (``pipeline.time_plan``,
+    :func:`skyform.flight.clocked.time_clocked`)."""
+    if obstacles.motions:
+        raise ValueError(
+            f"{what}: a solid moves; time the plan on its clock (pipeline.time_plan, "
+            "flight.clocked.time_clocked)"
+        )
+
+
 def time_synchronous(
     result,
     limits: Limits | None = None,
@@ -493,6 +505,7 @@ def time_synchronous(
         raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
     if not (0 < fill <= 1):
         raise ValueError(f"fill must be in (0, 1], got {fill!r}")
+    refuse_moving(result.setup.obstacles, "time_synchronous")
     lim = limits if limits is not None else result.scenario.limits
     q, smooth_stats = smoothed_frames(
         result, lim, smooth_m, tolerance_m, guard_m, scaled_progress(progress, 0, 60), corridor,
