@@ -161,9 +161,9 @@ class ShowSpec(_Model):
     # transitions and spares (docs/method.md, "Transitions at scale"): ``straight`` (default)
     # synchronised straight legs where safe else the planner, ``timed`` the timed straight-line
     # planner (opt-in: far slower to plan on a 1,000-drone show with spares), ``planned`` the
-    # planner; spares wait at ``standby`` (default), ``stay`` near where they are, or ``home``
+    # planner; spares ``stay`` near where they are (default), wait at ``standby``, or ``home``
     transition: Literal["timed", "straight", "planned"] = "straight"
-    spares: Literal["stay", "standby", "home"] = "standby"
+    spares: Literal["stay", "standby", "home"] = "stay"
     obstacles: list[ObstacleSpec] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     limits: Limits = Field(default_factory=Limits)
     params: Params = Field(default_factory=Params)
