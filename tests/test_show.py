@@ -263,6 +263,46 @@ def test_spare_drones_wait_at_standby_with_lights_off():
     np.testing.assert_allclose(res.trajectory[f1, i], [*res.trajectory[0, i, :2], 5.0])
 
 
+def test_staying_spares_step_aside_before_a_fly_to_through_them():
+    # a wall of 3 rows (z = 17, 20, 23), then its middle row alone: 16 spares stay in the wall;
+    # the row then rises 6 m as one formation, straight through the top row's spares (each
+    # right above a lit drone, at distance 0 on the way); the 8 of the top row step aside
+    # first, the 8 of the bottom row (3 m below the way) stay
+    from skyform.safety.check import check_show
+
+    grid = {"shape": "grid", "center": [0, 0, 20], "spacing": 3, "columns": 8}
+    data = {
+        "name": "rise", "fleet": 24, "standby_altitude": 5,
+        "homes": {"grid": {"spacing": 3, "origin": [-10.5, -20]}},
+        "scenes": [{"name": "wall", "formation": grid, "hold_s": 1},
+                   {"name": "row", "formation": {**grid, "count": 8}, "hold_s": 1},
+                   {"name": "rise", "fly_to": [0, 0, 26]}],
+    }  # fmt: skip
+    show = show_from_data(data)
+    assert show.spec.spares == "stay"  # the default
+    res = plan_show(show)
+    row, rise = res.scenes[2], res.scenes[3]
+    at = res.trajectory[row["frames"][1]]
+    lit = np.array([c != "#000000" for c in row["colors"]])
+    top = ~lit & (np.abs(at[:, 2] - 23.0) < 1e-6)
+    assert lit.sum() == 8 and top.sum() == 8
+    for p in at[top]:  # each top spare sits on a lit drone's way up
+        assert np.min(np.hypot(*(at[lit, :2] - p[:2]).T)) < 1e-6
+    assert rise["spares_aside"]["moved"] == 8
+    before = res.trajectory[rise["frames"][0]]
+    after = res.trajectory[rise["legs"][0][1] if len(rise["legs"]) == 2 else rise["legs"][-2][1]]
+    moved = np.linalg.norm(after - before, axis=1) > 1e-6
+    assert np.array_equal(moved, top)
+    # the least move off a 2.05 m capsule round a vertical way: 2.05 m sideways
+    np.testing.assert_allclose(np.linalg.norm((after - before)[top], axis=1), 2.05, atol=1e-3)
+    timed = time_show(res, show.spec.limits)
+    assert check_show(timed, show.obstacles, show.spec.limits).safe
+    t = np.arange(0.0, timed.duration, 0.005)  # an independent dense look at every pair
+    q = timed.at(t)
+    i, j = np.triu_indices(q.shape[1], 1)
+    assert np.linalg.norm(q[:, i] - q[:, j], axis=2).min() >= 2.0 - 1e-3
+
+
 # --- the whole show, end to end ----------------------------------------------------------
 
 

@@ -64,6 +64,8 @@ def run_show(
     )
     for r in result.scenes:
         extra = f", {r['parked']} spare (dark)" if r.get("parked") else ""
+        if r.get("spares_aside"):
+            extra += f", {r['spares_aside']['moved']} of them stepped aside first"
         hold = f", hold {r['hold_s']:g} s" if r.get("hold_s") else ""
         flies = ""
         if r.get("duration_s") is not None and r.get("bound_s"):

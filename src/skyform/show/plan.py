@@ -13,11 +13,11 @@ Phases:
   point ``standby_altitude`` above it (parallel vertical lines at the same speed: the homes'
   spacing holds throughout);
 - **a formation scene**: the drones are assigned to the formation's points (minimum sum of
-  squared distances, :func:`skyform.show.assign.assign`); spare drones go to (or stay at) their
-  standby points, lights off; the transition is straight lines where they are safe, else the
-  planner; then the hold;
+  squared distances, :func:`skyform.show.assign.assign`); spare drones, lights off, stay near
+  where they are (or go to their standby points, or home: ``spares``); the transition is
+  straight lines where they are safe, else the planner; then the hold;
 - **a fly_to scene**: the drones of the current formation fly as one leader-follower formation
-  (the planner's formation mode, the paper's case); spare drones stay at standby;
+  (the planner's formation mode, the paper's case); staying spares in its way step aside first;
 - **landing**: every drone back to its standby point (straight lines where safe, else the
   planner), then vertically down to its home.
 """
@@ -357,7 +357,17 @@ def _plan(show: Show, progress, around: dict[int, dict], t0: float):
                     [int(sc.color[k : k + 2], 16) for k in (1, 3, 5)], dtype=np.uint8
                 )
             assert sc.target is not None  # a scene without points is a fly_to, to its target
+            aside = _spares_aside(show, b.pos, active, sc.target)
+            legs: list = []
+            if aside is not None:  # staying spares in the formation's way step aside first
+                moved = int((aside != b.pos).any(axis=1).sum())
+                step = b.move(aside)
+                legs = step["legs"]
+                rec["spares_aside"] = {"moved": moved, "transition": step["transition"]}
             rec.update(b.fly(active, sc.target, around.get(len(b.records))))
+            if legs:
+                rec["legs"] = legs + rec["legs"]
+                rec["frames"] = [legs[0][0], rec["legs"][-1][1]]
             rec.update(points=int(active.sum()), parked=int(n - active.sum()))
         rec.update(hold_s=float(sc.hold_s), colors=_hexes(b.colors))
         b.records.append(rec)
@@ -448,6 +458,25 @@ def _timed_name(trans) -> str:
     if trans.method == "planned":
         return f"planned (timed: {trans.info['drones_by_method']['planned']} drones around solids)"
     return f"straight (timed: {trans.method})"
+
+
+def _spares_aside(show: Show, pos: np.ndarray, active: np.ndarray, target) -> np.ndarray | None:
+    """Where every drone is to be before a ``fly_to`` of the ``active`` drones to ``target``
+    (their centroid's end): with ``spares: stay``, the spares within ``min_distance`` + margin
+    of the formation's straight corridors (each drone shifted by ``target`` - centroid) moved
+    off them the least way (:func:`skyform.show.spares.spare_targets`), every other drone where
+    it is; None when no spare is in the way (or the policy keeps them at standby or home)."""
+    spec = show.spec
+    if spec.spares != "stay" or active.all() or not active.any():
+        return None
+    goals = pos + (np.asarray(target, dtype=np.float64) - pos[active].mean(axis=0))
+    goals = np.where(active[:, None], goals, pos)
+    aside, moved = spare_targets("stay", pos, active, goals, show.standby, show.homes,
+                                 spec.limits.min_distance,
+                                 vertical_scale=spec.limits.vertical_scale)  # fmt: skip
+    if not moved.any():
+        return None
+    return np.where(active[:, None], pos, aside)
 
 
 def _legacy_method(transition: str) -> str:

@@ -56,9 +56,14 @@ def _closest_on_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndar
     return a + np.clip(u, 0.0, 1.0)[:, None] * d
 
 
-def _push_dir(p: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Unit directions (q, 3) from c to p; where p lies on the segment, horizontal and
-    perpendicular to it (x where the segment is vertical or a point)."""
+def _push_dir(
+    p: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray, step: np.ndarray, tree: KDTree
+) -> np.ndarray:
+    """Unit directions (q, 3) from c to p. Where p lies on the segment a -> b there is no such
+    direction: a horizontal one perpendicular to the segment, of its two the one whose point
+    ``step`` (q,) [m] away is farther from the corridor samples of ``tree``; where the segment
+    is vertical or a point, of the 8 horizontal directions 45 degrees apart likewise (a spare
+    on a wall's vertical way steps out of the wall, not into its neighbour's way)."""
     v = p - c
     nv = curve.norm(v)
     out = np.zeros_like(v)
@@ -68,10 +73,17 @@ def _push_dir(p: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.
         d = (b - a)[~ok]
         perp = np.column_stack([-d[:, 1], d[:, 0], np.zeros(d.shape[0])])
         npp = curve.norm(perp)
-        fall = npp < 1e-9
-        perp[fall] = (1.0, 0.0, 0.0)
-        npp[fall] = 1.0
-        out[~ok] = perp / npp[:, None]
+        flat = npp < 1e-9
+        perp[~flat] /= npp[~flat, None]
+        ang = np.arange(8) * (np.pi / 4)
+        ring = np.stack([np.cos(ang), np.sin(ang), np.zeros(8)], axis=1)  # (8, 3)
+        cand = np.where(flat[:, None, None], ring[None], 0.0)  # (k, 8, 3)
+        cand[~flat, 0], cand[~flat, 1] = perp[~flat], -perp[~flat]
+        valid = np.where(flat[:, None], True, np.arange(8)[None] < 2)  # (k, 8)
+        at = p[~ok][:, None, :] + cand * step[~ok][:, None, None]
+        far, _ = tree.query(at.reshape(-1, 3), k=1)
+        far = np.where(valid, far.reshape(at.shape[:2]), -np.inf)
+        out[~ok] = cand[np.arange(cand.shape[0]), np.argmax(far, axis=1)]
     return out
 
 
@@ -126,7 +138,8 @@ def stay_targets(
                 pick = order[first]
                 w = who[pick]
                 deficit[w] = gap[pick]
-                best_dir[w] = _push_dir(p[live[w]], c[pick], seg_a[seg[pick]], seg_b[seg[pick]])
+                best_dir[w] = _push_dir(p[live[w]], c[pick], seg_a[seg[pick]], seg_b[seg[pick]],
+                                        gap[pick], tree)  # fmt: skip
         if otree is not None:
             d, j = otree.query(p[live], k=1)
             gap_o = orad - d
@@ -134,7 +147,7 @@ def stay_targets(
             if use.any():
                 c = others[j[use]]
                 deficit[use] = gap_o[use]
-                best_dir[use] = _push_dir(p[live[use]], c, c, c)
+                best_dir[use] = _push_dir(p[live[use]], c, c, c, gap_o[use], tree)
         push = deficit > 1e-9
         if not push.any():
             break
