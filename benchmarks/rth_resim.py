@@ -702,8 +702,9 @@ def check_worst(path: str | Path) -> tuple[float | None, bool | None]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("skyc", nargs="+")
-    ap.add_argument("--result", action="append", default=[],
-                    help="each SKYC's result folder, in order (its scenario.yaml's solids)")  # fmt: skip
+    ap.add_argument(
+        "--result", action="append", default=[], help="each SKYC's result folder, in order"
+    )
     ap.add_argument("--min-distance", type=float, default=None)
     ap.add_argument("--step", type=float, default=0.25, help="trigger spacing [s]")
     ap.add_argument("--search", type=float, default=None,
