@@ -20,22 +20,27 @@ motion after t is then piecewise polynomial in time: braking quadratic, holds co
 level flight linear or cubic (smoothstep 3 s^2 - 2 s^3), the descent linear.
 
 Pairs: the drones whose boxes of their whole motion after t (the hull of p, the stop point,
-(target, stop altitude) and (target, 0)) come within the search distance of each other (a
-sweep over the boxes sorted along x, never n x n). For each such pair, each profile and each
-descent speed, the **exact** closest approach: on every interval between the two drones'
-breakpoints their relative position is a polynomial of degree <= 3 in time, its squared norm
-one of degree <= 6, whose minimum on the interval is at an end or at a real root of its
-derivative (companion-matrix eigenvalues, batched). With ``min_vertical_distance`` in the
-scenario the pair distance is the downwash ellipsoid's, sqrt(dx^2 + dy^2 + (s dz)^2).
+(target, stop altitude) and (target, 0)) come within the search distance of each other
+(``--search``, default 1.5 ``min_distance``; a sweep over the boxes sorted along x, never
+n x n). For each such pair, each profile and each descent speed, the **exact** closest
+approach: on every interval between the two drones' breakpoints their relative position is a
+polynomial of degree <= 3 in time, its squared norm one of degree <= 6, whose minimum on the
+interval is at an end or at a real root of its derivative (companion-matrix eigenvalues,
+batched); an interval whose Bézier control points' box keeps the relative position the search
+distance from the origin is passed over. So the worst distance is exact when below the search
+distance, and reported as null when no pair comes that near. With ``min_vertical_distance``
+in the scenario the pair distance is the downwash ellipsoid's, sqrt(dx^2 + dy^2 + (s dz)^2).
 
 Solids (``--result DIR``: its ``scenario.yaml``; the ``.skyc`` does not carry them): vertical
-cylinders and cones, true 3D clearance of the points of every drone's path after t (the braking
-segment, the level flight, the column), sampled every <= 1 cm of path (the clearance is
-1-Lipschitz, so the sampled minimum less 5 mm is a lower bound, which decides the verdict). The
-path does not depend on the progress profile nor on the descent speed. Also: z >= 0 and
-<= ``maxAltitude`` (the path's lowest and highest points), the level flights' speeds (L / D
-constant, 1.5 L / D smoothstep) and accelerations (6 L / D^2 smoothstep) against the limits,
-braking at the acceleration limit, the descent speed against ``maxVelocityZ``.
+cylinders and cones, true 3D clearance of the points of every drone's path after t (the
+braking segment, the level flight, the column), sampled every <= 1 cm of path where it
+matters (every 25 cm first, every 1 cm where those samples cannot exclude a lower value; the
+clearance is 1-Lipschitz, so the sampled minimum less 5 mm is a lower bound, which decides
+the verdict). The path does not depend on the progress profile nor on the descent speed.
+Also: z >= 0 and <= ``maxAltitude`` (the path's lowest and highest points), the level
+flights' speeds (L / D constant, 1.5 L / D smoothstep) and accelerations (6 L / D^2
+smoothstep) against the limits, braking at the acceleration limit, the descent speed against
+``maxVelocityZ``.
 
 ``--check-json FILE`` (one per SKYC, in order): the output of ``skyform check R --rth --json``
 for the same show; its worst distance is reported beside the re-simulation's (the check is a
@@ -64,6 +69,7 @@ DESCENT_SPEEDS = (1.0, 3.0)  # [m/s]
 CLEARANCE_STEP = 0.01  # [m] path sampling for the clearance
 AGREE_TOL = 0.02  # [m] the check's worst may exceed ours by the file's rounding, no more
 DEFAULT_MIN_DISTANCE = 2.0
+SEARCH_FACTOR = 1.5  # pairs judged out to this times min_distance unless --search
 ROOT_IMAG = 1e-6  # near-real roots of the derivative (on [0, 1]) are evaluated too
 DEG_TOL = 1e-12  # relative size below which a leading coefficient is taken as zero
 CHUNK = 20000  # pair intervals per batch
@@ -352,25 +358,42 @@ def roots_in_unit(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def closest_approach(brk_i, c_i, brk_j, c_j, zscale: float = 1.0):
+def closest_approach(brk_i, c_i, brk_j, c_j, zscale: float = 1.0, reach: float = np.inf):
     """The exact smallest distance of pairs of piecewise-polynomial motions and when.
 
     ``brk_*`` (m, P + 1) breakpoints (the same first and last for both drones of a pair),
     ``c_*`` (m, P, 3, D) coefficients of each piece in powers of (tau - its start). On every
     interval between the union of both drones' breakpoints the relative position is one
     polynomial; its squared norm (z times ``zscale``) is minimal at an end of the interval or
-    at a real root of its derivative. Returns the distance (m,) and its time tau (m,)."""
+    at a real root of its derivative. An interval whose relative motion stays ``reach`` or
+    more from the origin (the box of its Bézier control points, which holds the curve) is
+    passed over. Returns the distance (m,) (exact where below ``reach``; inf where every
+    interval was passed over) and its time tau (m,)."""
     m = brk_i.shape[0]
     dist = np.full(m, np.inf)
     when = np.zeros(m)
-    for lo in range(0, m, max(CHUNK // (2 * brk_i.shape[1]), 1)):
-        hi = min(lo + max(CHUNK // (2 * brk_i.shape[1]), 1), m)
-        d, t = _closest_chunk(brk_i[lo:hi], c_i[lo:hi], brk_j[lo:hi], c_j[lo:hi], zscale)
+    size = max(CHUNK // (2 * brk_i.shape[1]), 1)
+    for lo in range(0, m, size):
+        hi = min(lo + size, m)
+        d, t = _closest_chunk(brk_i[lo:hi], c_i[lo:hi], brk_j[lo:hi], c_j[lo:hi], zscale, reach)
         dist[lo:hi], when[lo:hi] = d, t
     return dist, when
 
 
-def _closest_chunk(brk_i, c_i, brk_j, c_j, zscale):
+def _bernstein_gap(r):
+    """(...) a lower bound of |r(s)| over s in [0, 1] for polynomials ``r`` (..., 3, D) in
+    powers of s: the distance from the origin to the box of their Bézier control points
+    (b_k = sum over q <= k of C(k, q) / C(D - 1, q) a_q)."""
+    D = r.shape[-1]
+    conv = np.array([[math.comb(k, q) / math.comb(D - 1, q) if q <= k else 0.0
+                      for q in range(D)] for k in range(D)])  # fmt: skip
+    b = r @ conv.T  # (..., 3, D) control points per axis
+    lo, hi = b.min(axis=-1), b.max(axis=-1)
+    gap = np.where(lo > 0, lo, np.where(hi < 0, -hi, 0.0))
+    return np.sqrt((gap * gap).sum(axis=-1))
+
+
+def _closest_chunk(brk_i, c_i, brk_j, c_j, zscale, reach):
     m, P = c_i.shape[0], c_i.shape[1]
     edges = np.sort(np.concatenate([brk_i, brk_j], axis=1), axis=1)  # (m, 2 P + 2)
     a, b = edges[:, :-1], edges[:, 1:]
@@ -384,24 +407,33 @@ def _closest_chunk(brk_i, c_i, brk_j, c_j, zscale):
         polys.append(_rebase(c[rows, k], a - start, h))  # (m, I, 3, D) on s in [0, 1]
     r = polys[0] - polys[1]
     r[..., 2, :] *= zscale
+    # empty intervals (their ends are their neighbours') and far ones are passed over
+    live = (h > 0) & (_bernstein_gap(r) < reach)
+    w_row, w_int = np.nonzero(live)
+    rl = r[w_row, w_int]  # (L, 3, D)
     D = r.shape[-1]
-    sq = np.zeros((*r.shape[:2], 2 * D - 1))
+    sq = np.zeros((rl.shape[0], 2 * D - 1))
     for x in range(D):
         for y in range(D):
-            sq[..., x + y] += (r[..., x] * r[..., y]).sum(axis=-1)
-    der = sq[..., 1:] * np.arange(1, 2 * D - 1)
-    roots = roots_in_unit(der.reshape(-1, der.shape[-1])).reshape(m, a.shape[1], -1)
-    cand = np.concatenate([np.zeros((*a.shape, 1)), np.ones((*a.shape, 1)), roots], axis=-1)
+            sq[:, x + y] += (rl[..., x] * rl[..., y]).sum(axis=-1)
+    der = sq[:, 1:] * np.arange(1, 2 * D - 1)
+    cand = np.concatenate([np.zeros((rl.shape[0], 1)), np.ones((rl.shape[0], 1)),
+                           roots_in_unit(der)], axis=1)  # fmt: skip
     cand = np.where(np.isnan(cand), 0.0, cand)
     val = np.zeros(cand.shape)
     for q in range(sq.shape[-1] - 1, -1, -1):
-        val = val * cand + sq[..., q : q + 1]
+        val = val * cand + sq[:, q : q + 1]
     val = np.maximum(val, 0.0)
-    flat = val.reshape(m, -1)
-    best = np.argmin(flat, axis=1)
-    ii, kk = np.divmod(best, cand.shape[-1])
-    tau = a[np.arange(m), ii] + cand[np.arange(m), ii, kk] * h[np.arange(m), ii]
-    return np.sqrt(flat[np.arange(m), best]), tau
+    kk = np.argmin(val, axis=1)
+    best_val = val[np.arange(val.shape[0]), kk]
+    full = np.full(a.shape, np.inf)
+    full[w_row, w_int] = best_val
+    s_at = np.zeros(a.shape)
+    s_at[w_row, w_int] = cand[np.arange(cand.shape[0]), kk]
+    ii = np.argmin(full, axis=1)
+    r_ = np.arange(m)
+    tau = a[r_, ii] + s_at[r_, ii] * h[r_, ii]
+    return np.sqrt(full[r_, ii]), tau
 
 
 def piece_name(brk, tau) -> str:
@@ -509,22 +541,43 @@ def path_clearance(p, s, top, ground, solids, need: float, step: float = CLEARAN
     return out
 
 
-def _sampled_min(ends, solids, step):
-    """(n,) the smallest clearance of the points <= ``step`` apart on the polylines ``ends``
-    (n, 4, 3)."""
-    n = ends.shape[0]
-    a = ends[:, :-1].reshape(-1, 3)
-    b = ends[:, 1:].reshape(-1, 3)
+def _samples(a, b, step):
+    """Points <= ``step`` apart on the segments ``a -> b`` (m, 3), both ends included: the
+    points (k, 3) and the segment of each (k,)."""
     length = np.sqrt(((b - a) ** 2).sum(axis=1))
     parts = np.maximum(np.ceil(length / step).astype(np.int64), 1)
     seg = np.repeat(np.arange(a.shape[0]), parts + 1)
     first = np.repeat(np.cumsum(parts + 1) - (parts + 1), parts + 1)
     u = (np.arange(seg.size) - first) / parts[seg]
-    pts = a[seg] + u[:, None] * (b[seg] - a[seg])
+    return a[seg] + u[:, None] * (b[seg] - a[seg]), seg
+
+
+COARSE_STEP = 0.25  # [m] first sampling of a path; only what could be lower is sampled finer
+
+
+def _sampled_min(ends, solids, step):
+    """(n,) the smallest clearance of points <= ``step`` apart on the polylines ``ends``
+    (n, 4, 3), at least where it matters: the paths are sampled every
+    :data:`COARSE_STEP` first; a piece between two samples c_a, c_b a length l apart keeps
+    at least (c_a + c_b - l) / 2 (the clearance is 1-Lipschitz), so only the pieces whose
+    bound is below the drone's smallest sample are sampled every ``step``. The result is
+    then at most the true minimum plus nothing and at least it less ``step`` / 2."""
+    n = ends.shape[0]
+    a = ends[:, :-1].reshape(-1, 3)
+    b = ends[:, 1:].reshape(-1, 3)
+    pts, seg = _samples(a, b, COARSE_STEP)
     c = solid_clearance(pts, solids)
-    best = np.full(a.shape[0], np.inf)
-    np.minimum.at(best, seg, c)
-    return best.reshape(n, 3).min(axis=1)
+    drone = seg // 3
+    best = np.full(n, np.inf)
+    np.minimum.at(best, drone, c)
+    same = seg[1:] == seg[:-1]
+    gap = np.sqrt(((pts[1:] - pts[:-1]) ** 2).sum(axis=1))
+    bound = 0.5 * (c[1:] + c[:-1] - gap)
+    fine = np.nonzero(same & (bound < best[drone[:-1]]))[0]
+    if fine.size:
+        fp, fseg = _samples(pts[fine], pts[fine + 1], step)
+        np.minimum.at(best, drone[fine][fseg], solid_clearance(fp, solids))
+    return best
 
 
 # --- one file --------------------------------------------------------------------------------
@@ -544,7 +597,7 @@ def resimulate(show: dict, solids: list[dict], limits: dict, *, step: float = 0.
     dmin = float(limits["min_distance"])
     amax = float(limits["max_acceleration"])
     sz = float(limits.get("vertical_scale", 1.0))
-    reach = max(float(search) if search is not None else dmin, dmin)
+    reach = max(float(search) if search is not None else SEARCH_FACTOR * dmin, dmin)
     triggers = np.arange(0.0, flight.duration + 1e-9, step)
     P, V = flight.state(triggers)
     worst = {"d": np.inf}
@@ -582,7 +635,7 @@ def resimulate(show: dict, solids: list[dict], limits: dict, *, step: float = 0.
         pairs_judged += i.size
         if i.size:
             for (prof, w), (brk, c, _, _) in motions.items():
-                d, tau = closest_approach(brk[i], c[i], brk[j], c[j], sz)
+                d, tau = closest_approach(brk[i], c[i], brk[j], c[j], sz, reach)
                 short_rows += int((d < dmin).sum())
                 x = int(np.argmin(d))
                 if d[x] < worst["d"]:
@@ -633,7 +686,7 @@ def resimulate(show: dict, solids: list[dict], limits: dict, *, step: float = 0.
         "search_m": reach,
         "pairs_judged": pairs_judged * len(profiles) * len(speeds),
         "pair_motions_short": short_rows,
-        "worst_distance_m": num(worst["d"]),
+        "worst_distance_m": num(worst["d"]) if worst["d"] < reach else None,
         "worst_pair": list(worst.get("pair", ())),
         "worst_trigger_s": worst.get("trigger"),
         "worst_moment_s": num(worst["moment"], 3) if "moment" in worst else None,
@@ -708,7 +761,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-distance", type=float, default=None)
     ap.add_argument("--step", type=float, default=0.25, help="trigger spacing [s]")
     ap.add_argument("--search", type=float, default=None,
-                    help="pairs judged out to this distance (default min_distance)")  # fmt: skip
+                    help="pairs judged out to this distance [m]")  # fmt: skip
     ap.add_argument("--check-json", action="append", default=[],
                     help="skyform check R --rth --json output of each SKYC, in order")  # fmt: skip
     args = ap.parse_args(argv)
@@ -737,9 +790,9 @@ def main(argv: list[str] | None = None) -> int:
             cw, csafe = chk
             rec["check_worst_distance_m"] = cw
             rec["check_safe"] = csafe
-            ours = rec["worst_distance_m"]
-            rec["check_below_resim"] = (None if cw is None or ours is None
-                                        else bool(cw <= ours + AGREE_TOL))  # fmt: skip
+            ours = rec["worst_distance_m"]  # None: no pair nearer than the search distance
+            bound = rec["search_m"] if ours is None else ours
+            rec["check_below_resim"] = None if cw is None else bool(cw <= bound + AGREE_TOL)
             rec["resim_minus_check_m"] = (None if cw is None or ours is None
                                           else round(ours - cw, 4))  # fmt: skip
         out.append(rec)

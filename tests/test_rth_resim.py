@@ -86,6 +86,15 @@ def test_closest_approach_is_the_minimum_of_a_dense_evaluation(zscale):
     at[:, 2] *= zscale
     assert np.allclose(np.linalg.norm(at, axis=1), d, atol=1e-9)
     assert (d < 0.5).sum() >= 3  # close approaches are among the cases
+    # passing over the intervals whose control-point box stays ``reach`` away: the same
+    # distances below it, and nothing reported below it that is not
+    reach = float(np.median(d))
+    d_far, tau_far = R.closest_approach(bi, ci, bj, cj, zscale, reach=reach)
+    near = d < reach
+    assert 0 < near.sum() < m
+    assert np.allclose(d_far[near], d[near], atol=1e-12)
+    assert np.allclose(tau_far[near], tau[near], atol=1e-12)
+    assert np.all(d_far[~near] >= reach)
 
 
 def _model(p, v, goto, g, dur, pre, post, smooth, w, tau):
@@ -206,6 +215,24 @@ def test_solid_clearance_is_the_geometry_s():
         ref = clearance(pts, [solid])[:, 0]
         assert (ref < 0).sum() > 100 and (ref > 0).sum() > 100
         assert np.allclose(mine, ref, atol=1e-9)
+
+
+def test_path_clearance_coarse_then_fine_is_the_fine_sampling():
+    """Paths past a cylinder and a cone: sampled every 25 cm and then every 1 cm only where
+    the coarse samples cannot exclude a lower value, the smallest clearance is within 5 mm of
+    every path sampled every 1 cm throughout and of a 1 mm sampling, and never below the
+    latter by more than its own sampling can hide (0.5 mm)."""
+    rng = np.random.default_rng(8)
+    solids = [{"type": "cylinder", "x": 0.0, "y": 0.0, "radius": 3.0, "height": 9.0},
+              {"type": "cone", "x": 12.0, "y": 0.0, "radius": 4.0, "height": 10.0}]  # fmt: skip
+    n = 30
+    ends = np.cumsum(rng.normal(0.0, 4.0, (n, 4, 3)), axis=1) + np.array([6.0, 0.0, 6.0])
+    got = R.path_clearance(*(ends[:, k] for k in range(4)), solids, need=50.0)
+    for i in range(n):
+        cm, mm = (R.solid_clearance(R._samples(ends[i, :-1], ends[i, 1:], step)[0], solids).min()
+                  for step in (0.01, 0.001))  # fmt: skip
+        assert abs(got[i] - cm) <= 0.005
+        assert mm - 0.0005 <= got[i] <= mm + 0.005
 
 
 def _three_in_motion():
