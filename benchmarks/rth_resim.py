@@ -764,7 +764,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="pairs judged out to this distance [m]")  # fmt: skip
     ap.add_argument("--check-json", action="append", default=[],
                     help="skyform check R --rth --json output of each SKYC, in order")  # fmt: skip
-    args = ap.parse_args(argv)
+    args = ap.parse_intermixed_args(argv)
     try:
         if args.result and len(args.result) != len(args.skyc):
             raise BadInput("give one --result per SKYC, or none")
