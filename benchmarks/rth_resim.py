@@ -2,7 +2,7 @@
 one JSON object.
 
     python benchmarks/rth_resim.py SKYC [SKYC ...] [--result DIR ...] [--min-distance M]
-        [--step 0.25] [--search M] [--check-json FILE ...]
+        [--step 0.25] [--search M] [--window T0 T1] [--check-json FILE ...]
 
 It reads each file with ``zipfile`` and ``json`` only (the trajectory's Bézier segments, every
 drone's ``settings.rthPlan``, ``settings.validation``) and shares no code with skyform's RTH
@@ -584,11 +584,12 @@ def _sampled_min(ends, solids, step):
 
 
 def resimulate(show: dict, solids: list[dict], limits: dict, *, step: float = 0.25,
-               search: float | None = None, profiles=PROFILES,
-               speeds=DESCENT_SPEEDS) -> dict:  # fmt: skip
+               search: float | None = None, profiles=PROFILES, speeds=DESCENT_SPEEDS,
+               window: tuple[float, float] | None = None) -> dict:  # fmt: skip
     """The re-simulation of one show (:func:`read_skyc`) against ``limits`` (``min_distance``,
     ``min_clearance``, ``max_acceleration``, ``max_speed_xy``, ``max_speed_z``,
-    ``max_altitude``, ``vertical_scale``): a JSON-ready dict (module docstring)."""
+    ``max_altitude``, ``vertical_scale``): a JSON-ready dict (module docstring). Triggers
+    every ``step`` from 0 to the end of the flight, those within ``window`` only if given."""
     t_start = time.perf_counter()
     flight = Flight(show["trajectories"])
     plan = Plan(show["plans"])
@@ -599,6 +600,8 @@ def resimulate(show: dict, solids: list[dict], limits: dict, *, step: float = 0.
     sz = float(limits.get("vertical_scale", 1.0))
     reach = max(float(search) if search is not None else SEARCH_FACTOR * dmin, dmin)
     triggers = np.arange(0.0, flight.duration + 1e-9, step)
+    if window is not None:
+        triggers = triggers[(triggers >= window[0] - 1e-9) & (triggers <= window[1] + 1e-9)]
     P, V = flight.state(triggers)
     worst = {"d": np.inf}
     worst_c = {"c": np.inf}
@@ -740,8 +743,8 @@ def file_limits(show: dict, scenario_limits: dict, min_distance: float | None) -
     return lim
 
 
-def check_worst(path: str | Path) -> tuple[float | None, bool | None]:
-    """The worst RTH distance and verdict in the output of ``skyform check R --rth --json``."""
+def check_worst(path: str | Path) -> dict:
+    """The RTH section of the output of ``skyform check R --rth --json``."""
     try:
         doc = json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
@@ -749,7 +752,7 @@ def check_worst(path: str | Path) -> tuple[float | None, bool | None]:
     rth = doc.get("rth") if isinstance(doc, dict) else None
     if not isinstance(rth, dict):
         raise BadInput(f"{path}: no rth section (was it run with --rth?)")
-    return rth.get("worst_distance"), rth.get("safe")
+    return rth
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -762,6 +765,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--step", type=float, default=0.25, help="trigger spacing [s]")
     ap.add_argument("--search", type=float, default=None,
                     help="pairs judged out to this distance [m]")  # fmt: skip
+    ap.add_argument("--window", type=float, nargs=2, default=None, metavar=("T0", "T1"),
+                    help="only the triggers from T0 to T1 [s]")  # fmt: skip
     ap.add_argument("--check-json", action="append", default=[],
                     help="skyform check R --rth --json output of each SKYC, in order")  # fmt: skip
     args = ap.parse_intermixed_args(argv)
@@ -785,16 +790,21 @@ def main(argv: list[str] | None = None) -> int:
     for f, show, solids, lim, chk in jobs:
         rec = {"file": str(f)}
         rec.update(resimulate(show, solids, file_limits(show, lim, args.min_distance),
-                              step=args.step, search=args.search))  # fmt: skip
+                              step=args.step, search=args.search, window=args.window))  # fmt: skip
         if chk is not None:
-            cw, csafe = chk
+            cw = chk.get("worst_distance")
             rec["check_worst_distance_m"] = cw
-            rec["check_safe"] = csafe
+            rec["check_worst_trigger_s"] = chk.get("worst_trigger")
+            rec["check_worst_clearance_m"] = chk.get("worst_clearance")
+            rec["check_safe"] = chk.get("safe")
             ours = rec["worst_distance_m"]  # None: no pair nearer than the search distance
             bound = rec["search_m"] if ours is None else ours
             rec["check_below_resim"] = None if cw is None else bool(cw <= bound + AGREE_TOL)
             rec["resim_minus_check_m"] = (None if cw is None or ours is None
                                           else round(ours - cw, 4))  # fmt: skip
+            cc, oc = chk.get("worst_clearance"), rec["worst_clearance_m"]
+            rec["check_clearance_below_resim"] = (None if cc is None or oc is None
+                                                  else bool(cc <= oc + AGREE_TOL))  # fmt: skip
         out.append(rec)
     print(json.dumps({"results": out}))
     return 0

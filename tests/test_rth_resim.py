@@ -265,6 +265,8 @@ def test_the_exported_plan_agrees_with_the_check(tmp_path):
     assert rep.safe and res["safe"], (rep.failures, res["failures"])
     assert rep.worst_distance <= res["worst_distance_m"] + R.AGREE_TOL
     assert res["triggers"] == 21 and res["worst_distance_m"] < 40.0
+    part = R.resimulate(sk, [], R.file_limits(sk, {}, None), search=40.0, window=(1.0, 2.0))
+    assert part["triggers"] == 5 and part["worst_distance_m"] >= res["worst_distance_m"]
 
     swap = _hover([[0.0, 0.0, 10.0], [10.0, 0.0, 10.0]])
     bad = [{"version": 1, "entries": [{"time": 0, "action": "goTo", "target": t, "duration": 4}]}
