@@ -643,14 +643,14 @@ def resimulate(show: dict, solids: list[dict], limits: dict, *, step: float = 0.
                 x = int(np.argmin(d))
                 if d[x] < worst["d"]:
                     worst = {"d": float(d[x]), "pair": (names[i[x]], names[j[x]]),
-                             "trigger": t, "moment": t + float(tau[x]), "profile": prof,
+                             "trigger": round(t, 4), "moment": t + float(tau[x]), "profile": prof,
                              "descent": w, "phases": (piece_name(brk[i[x]], tau[x]),
                                                       piece_name(brk[j[x]], tau[x]))}  # fmt: skip
         if solids:
             cl = path_clearance(p, s, top, ground, solids, float(limits["min_clearance"]))
             x = int(np.argmin(cl))
             if cl[x] < worst_c["c"]:
-                worst_c = {"c": float(cl[x]), "drone": names[x], "trigger": t}
+                worst_c = {"c": float(cl[x]), "drone": names[x], "trigger": round(t, 4)}
     need_c = float(limits["min_clearance"])
     if no_entry:
         fails.append(f"{no_entry} drone-triggers without an applicable entry")
