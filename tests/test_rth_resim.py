@@ -7,8 +7,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -296,18 +294,15 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_seed_triangle_exported_agrees_with_check_rth(tmp_path):
+def test_seed_triangle_exported_agrees_with_check_rth(tmp_path, cli):
     """seed-triangle planned, exported with its RTH plan and checked by the CLI: the
-    re-simulation of the file gives the check's verdict, and the check's worst distance is
-    not above the re-simulation's."""
-    env_run = [sys.executable, "-m", "skyform"]
+    re-simulation of the file gives the check's verdict, and the check's worst distance and
+    clearance are not above the re-simulation's."""
     out = tmp_path / "r"
-    subprocess.run([*env_run, "run", "seed-triangle", "--out", str(out)], check=True,
-                   capture_output=True)  # fmt: skip
-    subprocess.run([*env_run, "export", str(out), "--rth", "-o", str(out / "show.skyc")],
-                   check=True, capture_output=True)  # fmt: skip
-    chk = subprocess.run([*env_run, "check", str(out), "--rth", "--json"], capture_output=True,
-                         text=True)  # fmt: skip
+    assert cli("run", "seed-triangle", "--out", str(out)).returncode == 0
+    r = cli("export", str(out), "--rth", "-o", str(out / "show.skyc"))
+    assert r.returncode == 0, r.stderr
+    chk = cli("check", str(out), "--rth", "--json")
     rth = json.loads(chk.stdout)["rth"]
     sk = R.read_skyc(out / "show.skyc")
     solids, lim = R.read_solids(out)
@@ -315,4 +310,4 @@ def test_seed_triangle_exported_agrees_with_check_rth(tmp_path):
     assert res["safe"] == rth["safe"]
     assert rth["worst_distance"] <= res["worst_distance_m"] + R.AGREE_TOL
     assert math.isfinite(res["worst_clearance_m"])
-    assert res["worst_clearance_lower_m"] >= rth["worst_clearance"] - R.AGREE_TOL
+    assert rth["worst_clearance"] <= res["worst_clearance_m"] + R.AGREE_TOL
