@@ -57,6 +57,13 @@ JOIN_MAX = 60.0  # [s] the latest join time tried after T
 DARK_TRIES = 3  # dark drones tried, nearest first
 JOIN_TRIES = 12  # join times tried per spare (those within the limits, earliest first)
 JOIN_STEPS_ALLOWED = 3  # a join whose way passes this many drones or fewer: they step aside
+WARP_SHARE = SHARE  # of the acceleration limit a group's braking clock may use (with its own)
+WARP_PROBE = 0.02  # [s] spacing of the braking's acceleration probes
+WARP_TAU_FACTORS = tuple(np.geomspace(1.0, 3.2, 40).tolist())  # of |v| / a, tried in turn
+WARP_SPACING = 0.1  # [s] samples in the clock's ramps
+WARP_HOLDS = (1.0, 3.0)  # [s] stops of the group's clock tried, shortest first
+WARP_ROUNDS = 6  # rounds of the cascade (a drone a slowed one would hit joins the group)
+WARP_GROUP_MAX = 64  # drones on the slowed clock at most
 
 
 class ReplanInputError(ValueError):
@@ -206,12 +213,115 @@ class Step:
         return w, dw
 
 
-def ramp_seconds(length: float, limits: Limits) -> float:
-    """The smoothstep ramp over ``length`` m within STEP_SHARE of the limits: peak speed
-    ``1.5 L / tau`` and peak acceleration ``6 L / tau^2``."""
+def ramp_seconds(length: float, limits: Limits, vertical: bool = False) -> float:
+    """The smoothstep ramp over ``length`` m within STEP_SHARE of the limits (the vertical
+    speed limit for a ``vertical`` step): peak speed ``1.5 L / tau`` and peak acceleration
+    ``6 L / tau^2``."""
     a = STEP_SHARE * float(limits.max_acceleration)
-    v = STEP_SHARE * float(limits.max_speed_xy)
+    v = STEP_SHARE * float(limits.max_speed_z if vertical else limits.max_speed_xy)
     return max(math.sqrt(6.0 * length / a), 1.5 * length / v, 0.1)
+
+
+# --- the followers' time law: one common clock for a group ---------------------------------
+
+
+@dataclass(frozen=True)
+class Warp:
+    """A time law for the drones ``group``: each flies its own old path on the clock
+    ``sigma(t)`` (path-velocity decomposition: the same points, a new timing). From ``t0`` the
+    clock brakes at a constant rate to a stop in ``tau`` s (sigma' from 1 to 0), holds for
+    ``hold`` s, starts again in ``tau`` s (sigma' from 0 to 1) and then runs ``lag`` = tau + hold
+    s behind the show; at ``rest`` = (s_a, s_b), an interval of the old clock in which every
+    drone of the group is at rest, it catches up (the points are the same whatever the clock
+    does there) and is the show's clock again from s_b. With no such interval the lag is kept.
+
+    Drones on one clock keep between them exactly the distances the old show had at one
+    moment: x_i(sigma) - x_j(sigma)."""
+
+    group: np.ndarray  # (g,) drone indices
+    t0: float
+    tau: float
+    hold: float
+    rest: tuple[float, float] | None
+
+    @property
+    def lag(self) -> float:
+        return self.tau + self.hold
+
+    @property
+    def end(self) -> float | None:
+        """The time from which the clock is the show's again (None: never)."""
+        return None if self.rest is None else self.rest[1]
+
+    def clock(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """sigma(t) and sigma'(t)."""
+        t = np.asarray(t, dtype=np.float64)
+        u = t - self.t0
+        tau, hold, lag = self.tau, self.hold, self.lag
+        s = t.copy()
+        ds = np.ones_like(t)
+        m1 = (u > 0) & (u <= tau)
+        s[m1] = self.t0 + u[m1] - u[m1] ** 2 / (2 * tau)
+        ds[m1] = 1 - u[m1] / tau
+        m2 = (u > tau) & (u <= tau + hold)
+        s[m2] = self.t0 + tau / 2
+        ds[m2] = 0.0
+        w = u - tau - hold
+        m3 = (w > 0) & (w <= tau)
+        s[m3] = self.t0 + tau / 2 + w[m3] ** 2 / (2 * tau)
+        ds[m3] = w[m3] / tau
+        m4 = w > tau
+        s[m4] = t[m4] - lag
+        if self.rest is not None:
+            sa, sb = self.rest
+            tr = sa + lag  # the group reaches the rest on the late clock
+            m5 = m4 & (t > tr) & (t < sb)
+            s[m5] = sa + (t[m5] - tr) * (sb - sa) / (sb - tr)
+            ds[m5] = (sb - sa) / (sb - tr)  # at rest: no motion whatever the rate
+            m6 = t >= sb
+            s[m6] = t[m6]
+            ds[m6] = 1.0
+        return s, ds
+
+    def times(self, old: np.ndarray, spacing: float) -> list[float]:
+        """The new show's breakpoints for the law: its phase ends, samples every ``spacing``
+        s in the two ramps, the old sample times moved by the lag (so that the late curve is
+        the old cubic pieces themselves) and the ends of the catch-up."""
+        t0, tau, hold, lag = self.t0, self.tau, self.hold, self.lag
+        k = max(2, math.ceil(tau / spacing))
+        ramp = t0 + tau * np.arange(k + 1) / k
+        out = ramp.tolist() + (ramp + tau + hold).tolist()
+        s_end = t0 + tau  # the old clock when the late phase begins
+        last = np.inf if self.rest is None else self.rest[0]
+        late = old[(old > s_end) & (old <= last)] + lag
+        out += late.tolist()
+        if self.rest is not None:
+            out += [self.rest[0] + lag, self.rest[1]]
+        return out
+
+
+def common_rest(show: TimedShow, group: np.ndarray, after: float, length: float):
+    """The first interval (s_a, s_b) of the old clock, s_a >= ``after`` and s_b - s_a >
+    ``length``, in which every drone of ``group`` is at rest (two samples with the same
+    position and zero velocity at both); None if there is none."""
+    times = show.times
+    P = show.positions[:, group]
+    V = show.curve_velocities()[:, group]
+    still = (np.abs(P[1:] - P[:-1]).max(axis=(1, 2)) == 0) & (np.abs(V[1:]).max(axis=(1, 2)) == 0)
+    still &= np.abs(V[:-1]).max(axis=(1, 2)) == 0
+    k = 0
+    m = still.size
+    while k < m:
+        if not still[k] or times[k] < after:
+            k += 1
+            continue
+        e = k
+        while e + 1 < m and still[e + 1]:
+            e += 1
+        if times[e + 1] - times[k] > length:
+            return float(times[k]), float(times[e + 1])
+        k = e + 1
+    return None
 
 
 # --- building the new show -----------------------------------------------------------------
@@ -233,6 +343,7 @@ class _Builder:
         self.spare: int = -1
         self.join: float = at
         self.steps: list[Step] = []
+        self.warp: Warp | None = None
         self.end = float(show.duration)
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -248,6 +359,8 @@ class _Builder:
             new.append(self.join)
         for s in self.steps:
             new += s.times()
+        if self.warp is not None:
+            new += self.warp.times(old, WARP_SPACING)
         new_arr = np.array([t for t in new if self.at <= t], dtype=np.float64)
         self.end = max(float(old[-1]), float(new_arr.max()) if new_arr.size else 0.0)
         base = old[old < self.at]
@@ -268,6 +381,12 @@ class _Builder:
         after = times[k_before:]
         p_a, v_a = self._old_states(after)
         p_lost, v_lost = p_a[:, self.lost].copy(), v_a[:, self.lost].copy()  # its old curve
+        if self.warp is not None:  # the group's old paths on its own clock
+            g = self.warp.group
+            sig, dsig = self.warp.clock(after)
+            pw, vw = curve_state(show, sig, self.v_old)
+            p_a[:, g] = pw[:, g]
+            v_a[:, g] = vw[:, g] * dsig[:, None, None]
         if self.lost_motion is not None:
             p_a[:, self.lost], v_a[:, self.lost] = self.lost_motion.state(after)
         if self.spare >= 0:
@@ -502,14 +621,26 @@ def replan(
     else:
         rule = "none" if not candidates else "no dark drone could join safely"
     # side-steps, and a descent delay when the drones below have no time for them
-    delay = 0.0
-    for attempt in range(3):
-        ok, late = _step_aside(b)
-        if ok or not late or mode != "descend" or attempt == 2:
-            break
-        b.steps = []
-        delay += ramp_seconds(b.need, limits)
-        b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode, delay)
+    start = (p0[0, li], v0[0, li])
+    ok, delay, failed, worst = _settle(b, start, mode)
+    # the followers' time law: the drones no step cleared, whose conflict begins too soon
+    # for a step, slow down along their paths
+    soon = float(b.lost_motion.t[1]) + 2.0 * ramp_seconds(b.need, limits)
+    seeds = {j for j, t0 in failed.items() if t0 < soon}
+    if not ok and seeds:
+        best = (worst, b.steps, b.lost_motion, delay, None)
+        for hold in WARP_HOLDS:
+            b.steps = []
+            b.lost_motion = brake_and_descend(*start, T, limits, mode)
+            if not _follow(b, seeds, hold):
+                break
+            ok, delay, _, worst = _settle(b, start, mode)
+            if ok or worst > best[0]:
+                best = (worst, b.steps, b.lost_motion, delay, b.warp)
+            if ok or worst >= float(limits.min_distance) + MARGIN / 2:
+                break
+        _, b.steps, b.lost_motion, delay, b.warp = best
+
     times, P, V = b.build()
     new = _new_show(show, b, times, P, V)
     compute_s = _time.perf_counter() - t_start
@@ -527,6 +658,12 @@ def replan(
             "descent_delay_s": round(delay, 6) if mode == "descend" else None,
             "landed_s": round(float(lm.t[-1]), 6) if mode == "descend" else None,
             "stepped_aside": sorted({names[s.drone] for s in b.steps}),
+            "slowed": [names[i] for i in b.warp.group] if b.warp is not None else [],
+            "slowed_brake_s": round(b.warp.tau, 6) if b.warp is not None else None,
+            "slowed_hold_s": round(b.warp.hold, 6) if b.warp is not None else None,
+            "slowed_caught_up_s": (
+                round(b.warp.end, 6) if b.warp is not None and b.warp.end is not None else None
+            ),
             "compute_s": round(compute_s, 4),
         }
     )
@@ -594,18 +731,96 @@ def _clear_of_solids(b: _Builder) -> bool:
     return bool(clearance(pts, b.obs).min() - gap / 2 >= b.limits.min_clearance + MARGIN)
 
 
-def _step_aside(b: _Builder) -> tuple[bool, bool]:
+def _settle(b: _Builder, start, mode: str) -> tuple[bool, float, dict[int, float], float]:
+    """Side-steps, and a descent delay (up to twice) when a step had no time before its
+    conflict after the lost drone stopped. Returns (clear, the delay, the drones no step
+    cleared with the start of their conflict, the smallest distance left [m])."""
+    delay = 0.0
+    for attempt in range(3):
+        ok, late, failed, worst = _step_aside(b)
+        if ok or not late or mode != "descend" or attempt == 2:
+            break
+        b.steps = []
+        delay += ramp_seconds(b.need, b.limits)
+        b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay)
+    return ok, delay, failed, worst
+
+
+def _brake_seconds(b: _Builder, group: np.ndarray) -> float | None:
+    """The shortest braking time tau of a clock that ``group`` can follow: along a path
+    x(sigma) the acceleration is x''(sigma) sigma'^2 + x'(sigma) sigma'' with sigma' = 1 - u / tau,
+    sigma'' = -1 / tau; it is evaluated every WARP_PROBE s of the braking for every drone of the
+    group (on the old cubic pieces, exactly) and must stay within WARP_SHARE of the limit.
+    Candidates from |v| / a (as fast as the lost drone brakes) up; None if none is within it."""
+    show = b.show
+    times = show.times
+    g = group
+    a = WARP_SHARE * float(b.limits.max_acceleration)
+    p0, v0 = curve_state(show, np.array([b.at]), b.v_old)
+    fastest = float(curve.norm(v0[0, g]).max())
+    if fastest == 0.0:
+        return WARP_SPACING * 2
+    for f in WARP_TAU_FACTORS:
+        tau = max(f * fastest / a, 2 * WARP_SPACING)
+        u = np.arange(0.0, tau + 1e-12, WARP_PROBE)
+        sig = b.at + u - u * u / (2 * tau)
+        ds = 1.0 - u / tau
+        i = np.clip(np.searchsorted(times, sig, side="right") - 1, 0, times.size - 2)
+        h = (times[i + 1] - times[i])[:, None, None]
+        x = ((sig - times[i])[:, None, None]) / h
+        pa, pb = show.positions[i][:, g], show.positions[i + 1][:, g]
+        va, vb = b.v_old[i][:, g], b.v_old[i + 1][:, g]
+        a0, a1 = curve.end_accelerations(pa, pb, va, vb, h)
+        acc = a0 * (1 - x) + a1 * x  # linear along a cubic piece
+        vel = curve.hermite_velocity(pa, pb, va, vb, h, x)
+        new = acc * (ds * ds)[:, None, None] - vel / tau
+        if float(curve.norm(new).max()) <= a:
+            return tau
+    return None
+
+
+def _follow(b: _Builder, seeds: set[int], hold: float) -> bool:
+    """Put the drones ``seeds`` on one slowed clock (:class:`Warp`, stopping for ``hold`` s),
+    and with them every drone a slowed one would come within ``need`` of (a cascade, up to
+    WARP_ROUNDS rounds and WARP_GROUP_MAX drones). Sets ``b.warp``; False when no clock can
+    be followed."""
+    keep = {b.lost, b.spare} - {-1}
+    group = set(seeds) - keep
+    for _ in range(WARP_ROUNDS):
+        if not group or len(group) > WARP_GROUP_MAX:
+            return False
+        g = np.array(sorted(group))
+        tau = _brake_seconds(b, g)
+        if tau is None:
+            return False
+        rest = common_rest(b.show, g, b.at + tau, tau + hold + WARP_SPACING)
+        b.warp = Warp(g, b.at, tau, hold, rest)
+        times, P, V = b.build()
+        win: dict[int, tuple[float, float | None]] = {int(i): (b.at, b.warp.end) for i in g}
+        rows = conflicts(times, P, V, g, b.at, b.need, windows=win)
+        new = {int(j) for j in rows[:, 1]} - group - keep
+        if not new:
+            break
+        group |= new
+    return True
+
+
+def _step_aside(b: _Builder) -> tuple[bool, bool, dict[int, float], float]:
     """Side-steps for the drones that come too close to the lost drone or the spare (rounds:
     a drone that stepped aside is itself tested against everyone). Returns (no conflict is
     left, some step needed more time before its conflict than there is after the lost drone
-    stopped: a descent delay would give it that time)."""
+    stopped: a descent delay would give it that time, the drones no step cleared with the
+    start of their conflict, the smallest distance of a conflict left [m])."""
     fixed = {b.lost, b.spare} - {-1}
-    changed = np.array(sorted(fixed))
+    group = set(b.warp.group.tolist()) if b.warp is not None else set()
+    changed = np.array(sorted(fixed | group))
     stepped: dict[int, Step] = {}
-    failed: set[int] = set()
+    failed: dict[int, float] = {}  # drone -> start of its conflict
     late = False
     stopped = float(b.lost_motion.t[1]) if b.lost_motion is not None else b.at
     windows: dict[int, tuple[float, float | None]] = {c: (b.at, None) for c in fixed}
+    if b.warp is not None:  # a slowed drone: where its clock is not the show's
+        windows.update({g: (b.at, b.warp.end) for g in group})
     for _ in range(ROUNDS):
         times, P, V = b.build()
         rows = conflicts(times, P, V, changed, b.at, b.need, windows=windows)
@@ -622,16 +837,19 @@ def _step_aside(b: _Builder) -> tuple[bool, bool]:
         for j, ci, t0, t1 in movers:
             st, clear = _best_step(b, times, P, V, j, ci, t0, t1)
             if not clear:
-                failed.add(j)
+                failed.setdefault(j, t0)
                 late |= t0 >= stopped
             if st is not None:
                 stepped[j] = st
                 b.steps.append(st)
                 windows[j] = (st.t_a, st.t_b)
-        changed = np.array(sorted(fixed | set(stepped)))
+        changed = np.array(sorted(fixed | group | set(stepped)))
     times, P, V = b.build()
     left = conflicts(times, P, V, changed, b.at, b.need, windows=windows)
-    return left.shape[0] == 0 and not failed, late
+    for row in left.tolist():
+        failed.setdefault(int(row[1]), row[2])
+    worst = float(left[:, 4].min()) if left.shape[0] else np.inf
+    return left.shape[0] == 0 and not failed, late, failed, worst
 
 
 def _best_step(
@@ -651,19 +869,23 @@ def _best_step(
     r = pos[:, j] - pos[:, c]  # (f, 3)
     ang = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
     u = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(DIRECTIONS)])  # (D, 3)
+    if b.warp is not None and j in b.warp.group:  # a slowed drone may also step down or up
+        u = np.concatenate([u, [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]])
     ru = r @ u.T  # (f, D)
     rr = np.einsum("ij,ij->i", r, r)[:, None]
     need = b.need + 0.05
     disc = ru * ru - rr + need * need
     amp = np.where(disc > 0, -ru + np.sqrt(np.maximum(disc, 0.0)), 0.0).max(axis=0)  # (D,)
     order = np.argsort(amp, kind="stable")
+
     best = None
     for d in order.tolist()[: DIRECTIONS // 2]:
         A = float(amp[d])
         if A <= 0:
             return None, False
         for slow in (1.0, 1.6, 2.5):  # longer ramps where the drone's own motion needs room
-            tau = slow * ramp_seconds(A, lim)
+            tau = slow * ramp_seconds(A, lim, d >= DIRECTIONS)
+
             ta, tb_ = t0 - pad - tau, t1 + pad + tau
             early = ta < b.at  # no time for the ramp before the conflict: start it at T, and
             if early:  # the conflict, judged as a whole, decides whether that is enough
