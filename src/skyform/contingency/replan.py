@@ -59,8 +59,8 @@ JOIN_TRIES = 12  # join times tried per spare (those within the limits, earliest
 JOIN_STEPS_ALLOWED = 3  # a join whose way passes this many drones or fewer: they step aside
 WARP_SHARE = SHARE  # of the acceleration limit a group's braking clock may use (with its own)
 WARP_PROBE = 0.02  # [s] spacing of the braking's acceleration probes
-WARP_TAU_FACTORS = tuple(np.geomspace(1.0, 3.2, 40).tolist())  # of |v| / a, tried in turn
-WARP_SPACING = 0.1  # [s] samples in the clock's ramps
+WARP_TAU_MAX = 3.0  # the longest braking tried, times |v| / a
+WARP_SPACING = 0.05  # [s] samples in the clocks' ramps; every braking time a multiple of it
 WARP_HOLDS = (1.0, 3.0)  # [s] stops of the group's clock tried, shortest first
 WARP_ROUNDS = 6  # rounds of the cascade (a drone a slowed one would hit joins the group)
 WARP_GROUP_MAX = 64  # drones on the slowed clock at most
@@ -227,71 +227,72 @@ def ramp_seconds(length: float, limits: Limits, vertical: bool = False) -> float
 
 @dataclass(frozen=True)
 class Warp:
-    """A time law for the drones ``group``: each flies its own old path on the clock
-    ``sigma(t)`` (path-velocity decomposition: the same points, a new timing). From ``t0`` the
-    clock brakes at a constant rate to a stop in ``tau`` s (sigma' from 1 to 0), holds for
-    ``hold`` s, starts again in ``tau`` s (sigma' from 0 to 1) and then runs ``lag`` = tau + hold
-    s behind the show; at ``rest`` = (s_a, s_b), an interval of the old clock in which every
-    drone of the group is at rest, it catches up (the points are the same whatever the clock
-    does there) and is the show's clock again from s_b. With no such interval the lag is kept.
-
-    Drones on one clock keep between them exactly the distances the old show had at one
-    moment: x_i(sigma) - x_j(sigma)."""
+    """A time law for the drones ``group``: each flies its own old path on a clock
+    ``sigma(t)`` of its own (path-velocity decomposition: the same points, a new timing). From
+    ``t0`` drone k's clock brakes at a constant rate to a stop in ``tau[k]`` s (sigma' from 1
+    to 0), holds, starts again at ``t0 + lag`` (the same moment for all) in ``tau[k]`` s
+    (sigma' from 0 to 1) and from then runs ``lag`` s behind the show, the same for all: from
+    there on drones of the group keep between them exactly the distances the old show had at
+    one moment, x_i(sigma) - x_j(sigma). At ``rest`` = (s_a, s_b), an interval of the old
+    clock in which every drone of the group is at rest, the clocks catch up (the points are
+    the same whatever the clock does there) and are the show's clock again from s_b. With no
+    such interval the lag is kept."""
 
     group: np.ndarray  # (g,) drone indices
     t0: float
-    tau: float
-    hold: float
+    tau: np.ndarray  # (g,) [s]
+    lag: float  # [s], >= tau[k] + 0 for every k: the hold of drone k is lag - tau[k]
     rest: tuple[float, float] | None
 
     @property
-    def lag(self) -> float:
-        return self.tau + self.hold
-
-    @property
     def end(self) -> float | None:
-        """The time from which the clock is the show's again (None: never)."""
+        """The time from which the clocks are the show's again (None: never)."""
         return None if self.rest is None else self.rest[1]
 
     def clock(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """sigma(t) and sigma'(t)."""
-        t = np.asarray(t, dtype=np.float64)
-        u = t - self.t0
-        tau, hold, lag = self.tau, self.hold, self.lag
-        s = t.copy()
-        ds = np.ones_like(t)
+        """sigma(t) and sigma'(t), (k, g)."""
+        t = np.asarray(t, dtype=np.float64)[:, None]
+        tau = self.tau[None, :]
+        lag = self.lag
+        u = np.broadcast_to(t - self.t0, (t.shape[0], tau.shape[1]))
+        tt = np.broadcast_to(t, u.shape)
+        s = tt.copy()
+        ds = np.ones_like(s)
         m1 = (u > 0) & (u <= tau)
-        s[m1] = self.t0 + u[m1] - u[m1] ** 2 / (2 * tau)
-        ds[m1] = 1 - u[m1] / tau
-        m2 = (u > tau) & (u <= tau + hold)
-        s[m2] = self.t0 + tau / 2
+        us, ts_ = u[m1], np.broadcast_to(tau, u.shape)[m1]
+        s[m1] = self.t0 + us - us * us / (2 * ts_)
+        ds[m1] = 1 - us / ts_
+        taub = np.broadcast_to(tau, u.shape)
+        m2 = (u > taub) & (u <= lag)
+        s[m2] = self.t0 + taub[m2] / 2
         ds[m2] = 0.0
-        w = u - tau - hold
-        m3 = (w > 0) & (w <= tau)
-        s[m3] = self.t0 + tau / 2 + w[m3] ** 2 / (2 * tau)
-        ds[m3] = w[m3] / tau
-        m4 = w > tau
-        s[m4] = t[m4] - lag
+        w = u - lag
+        m3 = (w > 0) & (w <= taub)
+        s[m3] = self.t0 + taub[m3] / 2 + w[m3] ** 2 / (2 * taub[m3])
+        ds[m3] = w[m3] / taub[m3]
+        m4 = w > taub
+        s[m4] = tt[m4] - lag
         if self.rest is not None:
             sa, sb = self.rest
             tr = sa + lag  # the group reaches the rest on the late clock
-            m5 = m4 & (t > tr) & (t < sb)
-            s[m5] = sa + (t[m5] - tr) * (sb - sa) / (sb - tr)
+            m5 = m4 & (tt > tr) & (tt < sb)
+            s[m5] = sa + (tt[m5] - tr) * (sb - sa) / (sb - tr)
             ds[m5] = (sb - sa) / (sb - tr)  # at rest: no motion whatever the rate
-            m6 = t >= sb
-            s[m6] = t[m6]
+            m6 = tt >= sb
+            s[m6] = tt[m6]
             ds[m6] = 1.0
         return s, ds
 
-    def times(self, old: np.ndarray, spacing: float) -> list[float]:
-        """The new show's breakpoints for the law: its phase ends, samples every ``spacing``
-        s in the two ramps, the old sample times moved by the lag (so that the late curve is
-        the old cubic pieces themselves) and the ends of the catch-up."""
-        t0, tau, hold, lag = self.t0, self.tau, self.hold, self.lag
-        k = max(2, math.ceil(tau / spacing))
-        ramp = t0 + tau * np.arange(k + 1) / k
-        out = ramp.tolist() + (ramp + tau + hold).tolist()
-        s_end = t0 + tau  # the old clock when the late phase begins
+    def times(self, old: np.ndarray) -> list[float]:
+        """The new show's breakpoints for the law: samples every WARP_SPACING s over the
+        braking and the start (every tau[k] is a multiple of it, so each phase's end is a
+        sample), the old sample times moved by the lag (so that the late curve is the old
+        cubic pieces themselves) and the ends of the catch-up."""
+        t0, lag = self.t0, self.lag
+        k = int(round(float(self.tau.max()) / WARP_SPACING))
+        ramp = t0 + WARP_SPACING * np.arange(k + 1)
+        out = ramp.tolist() + (ramp + lag).tolist()
+        s_end = t0 + float(self.tau.min())  # the old clock when a late phase begins
         last = np.inf if self.rest is None else self.rest[0]
         late = old[(old > s_end) & (old <= last)] + lag
         out += late.tolist()
@@ -345,7 +346,12 @@ class _Builder:
         self.steps: list[Step] = []
         self.warp: Warp | None = None
         self.end = float(show.duration)
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        # the old curve at the times asked for so far (sorted), computed once per time
+        self._ct = np.zeros(0)
+        self._cr = np.zeros(0, dtype=np.int64)  # the row of each time in the store
+
+        self._cp = np.zeros((0, show.n_drones, 3))
+        self._cv = np.zeros((0, show.n_drones, 3))
 
     def grid(self) -> np.ndarray:
         """The new sample times: the old ones, T, every change's breakpoints; a breakpoint
@@ -360,7 +366,7 @@ class _Builder:
         for s in self.steps:
             new += s.times()
         if self.warp is not None:
-            new += self.warp.times(old, WARP_SPACING)
+            new += self.warp.times(old)
         new_arr = np.array([t for t in new if self.at <= t], dtype=np.float64)
         self.end = max(float(old[-1]), float(new_arr.max()) if new_arr.size else 0.0)
         base = old[old < self.at]
@@ -373,42 +379,59 @@ class _Builder:
                 keep[-1] = t
         return np.concatenate([base, np.array(keep)])
 
-    def build(self, times: np.ndarray | None = None):
-        """(times, P, V) of the new show."""
+    def build(self, times: np.ndarray | None = None, cols: np.ndarray | None = None):
+        """(times, P, V) of the new show; of the drones ``cols`` only (in that order) if
+        given."""
         times = self.grid() if times is None else times
         show = self.show
+        n = show.n_drones
+        sel = np.arange(n) if cols is None else np.asarray(cols)
+        col = np.full(n, -1)  # a drone's column in the result, -1 if absent
+        col[sel] = np.arange(sel.size)
         k_before = int(np.searchsorted(times, self.at, side="left"))
         after = times[k_before:]
-        p_a, v_a = self._old_states(after)
-        p_lost, v_lost = p_a[:, self.lost].copy(), v_a[:, self.lost].copy()  # its old curve
+        p_a, v_a = self._old_states(after, None if cols is None else sel)
+        lost, spare = int(col[self.lost]), (int(col[self.spare]) if self.spare >= 0 else -1)
+        if spare >= 0:  # the spare inherits the lost drone's old curve
+            p_lost, v_lost = self._old_states(after, np.array([self.lost]))
+            p_lost, v_lost = p_lost[:, 0], v_lost[:, 0]
         if self.warp is not None:  # the group's old paths on its own clock
             g = self.warp.group
-            sig, dsig = self.warp.clock(after)
-            pw, vw = curve_state(show, sig, self.v_old)
-            p_a[:, g] = pw[:, g]
-            v_a[:, g] = vw[:, g] * dsig[:, None, None]
-        if self.lost_motion is not None:
-            p_a[:, self.lost], v_a[:, self.lost] = self.lost_motion.state(after)
-        if self.spare >= 0:
+            inside = col[g] >= 0
+            if inside.any():
+                sig, dsig = self.warp.clock(after)  # (k, g)
+                pw, vw = _old_paths(show, sig[:, inside], g[inside], self.v_old)
+                p_a[:, col[g[inside]]] = pw
+                v_a[:, col[g[inside]]] = vw * dsig[:, inside, None]
+        if self.lost_motion is not None and lost >= 0:
+            p_a[:, lost], v_a[:, lost] = self.lost_motion.state(after)
+        if spare >= 0:
             pre = after < self.join
             ps, vs = self._spare_path(after[pre])
-            p_a[pre, self.spare], v_a[pre, self.spare] = ps, vs
-            p_a[~pre, self.spare], v_a[~pre, self.spare] = p_lost[~pre], v_lost[~pre]
+            p_a[pre, spare], v_a[pre, spare] = ps, vs
+            p_a[~pre, spare], v_a[~pre, spare] = p_lost[~pre], v_lost[~pre]
         for s in self.steps:
+            if col[s.drone] < 0:
+                continue
             w, dw = s.weight(after)
-            p_a[:, s.drone] += w[:, None] * s.offset
-            v_a[:, s.drone] += dw[:, None] * s.offset
-        P = np.concatenate([show.positions[:k_before], p_a])
-        V = np.concatenate([self.v_old[:k_before], v_a])
+            p_a[:, col[s.drone]] += w[:, None] * s.offset
+            v_a[:, col[s.drone]] += dw[:, None] * s.offset
+        P = np.concatenate([show.positions[:k_before, sel], p_a])
+        V = np.concatenate([self.v_old[:k_before, sel], v_a])
         return times, P, V
 
-    def _old_states(self, after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _old_states(
+        self, after: np.ndarray, cols: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Every drone's old curve at the times ``after`` (copies; computed once per time):
         the old samples themselves at old times, held after the old show's end."""
-        miss = [t for t in after.tolist() if t not in self._cache]
-        if miss:
+        j = np.searchsorted(self._ct, after)
+        known = np.zeros(after.size, dtype=bool)
+        if self._ct.size:
+            known = (j < self._ct.size) & (self._ct[np.minimum(j, self._ct.size - 1)] == after)
+        if not known.all():
             show, old = self.show, self.show.times
-            tm = np.array(miss)
+            tm = np.unique(after[~known])
             p, v = curve_state(show, tm, self.v_old)
             past = tm > old[-1]  # after the old show's end: held where it ended
             p[past] = show.positions[-1]
@@ -417,12 +440,23 @@ class _Builder:
             hit = (idx < old.size) & (old[np.minimum(idx, old.size - 1)] == tm)
             p[hit] = show.positions[idx[hit]]  # exact old samples at the old times
             v[hit] = self.v_old[idx[hit]]
-            for k, t in enumerate(miss):
-                self._cache[t] = (p[k], v[k])
-        return (
-            np.stack([self._cache[t][0] for t in after.tolist()]),
-            np.stack([self._cache[t][1] for t in after.tolist()]),
-        )
+            m = self._cr.size
+            if m + tm.size > self._cp.shape[0]:  # grow the store (amortised doubling)
+                cap = max(2 * self._cp.shape[0], m + tm.size, 64)
+                grow = np.zeros((cap - self._cp.shape[0],) + self._cp.shape[1:])
+                self._cp = np.concatenate([self._cp, grow])
+                self._cv = np.concatenate([self._cv, grow])
+            self._cp[m : m + tm.size] = p
+            self._cv[m : m + tm.size] = v
+            ct = np.concatenate([self._ct, tm])
+            order = np.argsort(ct, kind="stable")
+            self._ct = ct[order]
+            self._cr = np.concatenate([self._cr, m + np.arange(tm.size)])[order]
+            j = np.searchsorted(self._ct, after)
+        rows = self._cr[j]
+        if cols is None:
+            return self._cp[rows], self._cv[rows]
+        return self._cp[np.ix_(rows, cols)], self._cv[np.ix_(rows, cols)]
 
     def _spare_path(self, t: np.ndarray):
         """The spare's cubic from its state at T to the lost drone's old state at the join."""
@@ -472,8 +506,11 @@ def conflicts(
     b1, b2 = curve.bezier_controls(pa, pb, va, vb, h)
     lo = np.minimum(np.minimum(pa, pb), np.minimum(b1, b2))
     hi = np.maximum(np.maximum(pa, pb), np.maximum(b1, b2))
-    a0, a1 = curve.end_accelerations(pa, pb, va, vb, h)
-    acc = np.maximum(curve.norm(a0), curve.norm(a1))  # (S, n)
+
+    def acc(s, j):  # the largest acceleration on the pieces s of drones j (at an end)
+        a0, a1 = curve.end_accelerations(pa[s, j], pb[s, j], va[s, j], vb[s, j], h[s, 0])
+        return np.maximum(curve.norm(a0), curve.norm(a1))
+
     rows = []
     u = (np.arange(SUB + 1) / SUB)[None, :, None]
     starts = times[s0 : s1 - 1]
@@ -487,7 +524,7 @@ def conflicts(
         if k1 <= k0:
             continue
         gap = np.maximum(lo[k0:k1] - hi[k0:k1, c : c + 1], lo[k0:k1, c : c + 1] - hi[k0:k1])
-        gap = gap.max(axis=-1)  # (S, n)
+        gap = np.maximum(np.maximum(gap[..., 0], gap[..., 1]), gap[..., 2])  # (S, n)
         gap[:, c] = np.inf
         ss, jj = np.nonzero(gap < need)
         if ss.size == 0:
@@ -501,7 +538,8 @@ def conflicts(
         rel = pj - pc  # (q, SUB + 1, 3)
         # per sub-piece: the chord's closest approach less the curve's deviation from it
         d = curve.closest_approach(rel[:, :-1], rel[:, 1:])  # (q, SUB)
-        err = (hh[:, 0, 0] / SUB) ** 2 / 8.0 * (acc[ss, jj] + acc[ss, c])
+        err = (hh[:, 0, 0] / SUB) ** 2 / 8.0 * (acc(ss, jj) + acc(ss, np.full_like(jj, c)))
+
         close = d - err[:, None] < need
         anyc = close.any(axis=1)
         if not anyc.any():
@@ -635,6 +673,8 @@ def replan(
             if not _follow(b, seeds, hold):
                 break
             ok, delay, _, worst = _settle(b, start, mode)
+
+
             if ok or worst > best[0]:
                 best = (worst, b.steps, b.lost_motion, delay, b.warp)
             if ok or worst >= float(limits.min_distance) + MARGIN / 2:
@@ -659,8 +699,8 @@ def replan(
             "landed_s": round(float(lm.t[-1]), 6) if mode == "descend" else None,
             "stepped_aside": sorted({names[s.drone] for s in b.steps}),
             "slowed": [names[i] for i in b.warp.group] if b.warp is not None else [],
-            "slowed_brake_s": round(b.warp.tau, 6) if b.warp is not None else None,
-            "slowed_hold_s": round(b.warp.hold, 6) if b.warp is not None else None,
+            "slowed_brake_s": round(float(b.warp.tau.max()), 6) if b.warp is not None else None,
+            "slowed_lag_s": round(b.warp.lag, 6) if b.warp is not None else None,
             "slowed_caught_up_s": (
                 round(b.warp.end, 6) if b.warp is not None and b.warp.end is not None else None
             ),
@@ -731,11 +771,14 @@ def _clear_of_solids(b: _Builder) -> bool:
     return bool(clearance(pts, b.obs).min() - gap / 2 >= b.limits.min_clearance + MARGIN)
 
 
-def _settle(b: _Builder, start, mode: str) -> tuple[bool, float, dict[int, float], float]:
-    """Side-steps, and a descent delay (up to twice) when a step had no time before its
-    conflict after the lost drone stopped. Returns (clear, the delay, the drones no step
-    cleared with the start of their conflict, the smallest distance left [m])."""
-    delay = 0.0
+def _settle(
+    b: _Builder, start, mode: str, delay: float = 0.0
+) -> tuple[bool, float, dict[int, float], float]:
+    """Side-steps, and a descent delay (from ``delay``, up to twice more) when a step had no
+    time before its conflict after the lost drone stopped. Returns (clear, the delay, the
+    drones no step cleared with the start of their conflict, the smallest distance left
+    [m])."""
+    b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay)
     for attempt in range(3):
         ok, late, failed, worst = _step_aside(b)
         if ok or not late or mode != "descend" or attempt == 2:
@@ -746,37 +789,48 @@ def _settle(b: _Builder, start, mode: str) -> tuple[bool, float, dict[int, float
     return ok, delay, failed, worst
 
 
-def _brake_seconds(b: _Builder, group: np.ndarray) -> float | None:
-    """The shortest braking time tau of a clock that ``group`` can follow: along a path
-    x(sigma) the acceleration is x''(sigma) sigma'^2 + x'(sigma) sigma'' with sigma' = 1 - u / tau,
-    sigma'' = -1 / tau; it is evaluated every WARP_PROBE s of the braking for every drone of the
-    group (on the old cubic pieces, exactly) and must stay within WARP_SHARE of the limit.
-    Candidates from |v| / a (as fast as the lost drone brakes) up; None if none is within it."""
+def _brake_seconds(b: _Builder, group: np.ndarray) -> np.ndarray | None:
+    """Each drone's shortest braking time tau (a multiple of WARP_SPACING) of a clock it can
+    follow: along its path x(sigma) the acceleration is x''(sigma) sigma'^2 + x'(sigma) sigma''
+    with sigma' = 1 - u / tau, sigma'' = -1 / tau; it is evaluated every WARP_PROBE s of the
+    braking (on the old cubic pieces, exactly) and must stay within WARP_SHARE of the limit.
+    Tried from |v| / a (as fast as the lost drone brakes) up to WARP_TAU_MAX times that; None
+    if a drone has none."""
     show = b.show
     times = show.times
     g = group
     a = WARP_SHARE * float(b.limits.max_acceleration)
-    p0, v0 = curve_state(show, np.array([b.at]), b.v_old)
-    fastest = float(curve.norm(v0[0, g]).max())
-    if fastest == 0.0:
-        return WARP_SPACING * 2
-    for f in WARP_TAU_FACTORS:
-        tau = max(f * fastest / a, 2 * WARP_SPACING)
-        u = np.arange(0.0, tau + 1e-12, WARP_PROBE)
-        sig = b.at + u - u * u / (2 * tau)
-        ds = 1.0 - u / tau
+    _, v0 = curve_state(show, np.array([b.at]), b.v_old)
+    speed = curve.norm(v0[0, g])  # (g,)
+    tau = np.full(g.size, np.nan)
+    k0 = max(1, math.floor(float(speed.min()) / a / WARP_SPACING))
+    k1 = max(k0 + 1, math.ceil(WARP_TAU_MAX * float(speed.max()) / a / WARP_SPACING))
+    for k in range(k0, k1 + 1):
+        todo = np.isnan(tau)
+        if not todo.any():
+            break
+        t = k * WARP_SPACING
+        m = np.nonzero(todo & (speed <= a * t * (1 + 1e-9)))[0]
+        if m.size == 0:
+            continue
+        u = np.arange(0.0, t + 1e-12, WARP_PROBE)
+        sig = b.at + u - u * u / (2 * t)
+        ds = 1.0 - u / t
         i = np.clip(np.searchsorted(times, sig, side="right") - 1, 0, times.size - 2)
         h = (times[i + 1] - times[i])[:, None, None]
         x = ((sig - times[i])[:, None, None]) / h
-        pa, pb = show.positions[i][:, g], show.positions[i + 1][:, g]
-        va, vb = b.v_old[i][:, g], b.v_old[i + 1][:, g]
+        gm = g[m]
+        pa, pb = show.positions[i][:, gm], show.positions[i + 1][:, gm]
+        va, vb = b.v_old[i][:, gm], b.v_old[i + 1][:, gm]
         a0, a1 = curve.end_accelerations(pa, pb, va, vb, h)
         acc = a0 * (1 - x) + a1 * x  # linear along a cubic piece
         vel = curve.hermite_velocity(pa, pb, va, vb, h, x)
-        new = acc * (ds * ds)[:, None, None] - vel / tau
-        if float(curve.norm(new).max()) <= a:
-            return tau
-    return None
+        new = acc * (ds * ds)[:, None, None] - vel / t
+        ok = curve.norm(new).max(axis=0) <= a
+        tau[m[ok]] = t
+    if np.isnan(tau).any():
+        return None
+    return tau
 
 
 def _follow(b: _Builder, seeds: set[int], hold: float) -> bool:
@@ -793,8 +847,9 @@ def _follow(b: _Builder, seeds: set[int], hold: float) -> bool:
         tau = _brake_seconds(b, g)
         if tau is None:
             return False
-        rest = common_rest(b.show, g, b.at + tau, tau + hold + WARP_SPACING)
-        b.warp = Warp(g, b.at, tau, hold, rest)
+        lag = float(tau.max()) + hold
+        rest = common_rest(b.show, g, b.at + float(tau.max()), lag + WARP_SPACING)
+        b.warp = Warp(g, b.at, tau, lag, rest)
         times, P, V = b.build()
         win: dict[int, tuple[float, float | None]] = {int(i): (b.at, b.warp.end) for i in g}
         rows = conflicts(times, P, V, g, b.at, b.need, windows=win)
@@ -818,6 +873,7 @@ def _step_aside(b: _Builder) -> tuple[bool, bool, dict[int, float], float]:
     failed: dict[int, float] = {}  # drone -> start of its conflict
     late = False
     stopped = float(b.lost_motion.t[1]) if b.lost_motion is not None else b.at
+    landed = float(b.lost_motion.t[-1]) if b.lost_motion is not None else b.at
     windows: dict[int, tuple[float, float | None]] = {c: (b.at, None) for c in fixed}
     if b.warp is not None:  # a slowed drone: where its clock is not the show's
         windows.update({g: (b.at, b.warp.end) for g in group})
@@ -838,7 +894,7 @@ def _step_aside(b: _Builder) -> tuple[bool, bool, dict[int, float], float]:
             st, clear = _best_step(b, times, P, V, j, ci, t0, t1)
             if not clear:
                 failed.setdefault(j, t0)
-                late |= t0 >= stopped
+                late |= stopped <= t0 < landed  # during the descent: a delay gives it time
             if st is not None:
                 stepped[j] = st
                 b.steps.append(st)
@@ -877,7 +933,12 @@ def _best_step(
     disc = ru * ru - rr + need * need
     amp = np.where(disc > 0, -ru + np.sqrt(np.maximum(disc, 0.0)), 0.0).max(axis=0)  # (D,)
     order = np.argsort(amp, kind="stable")
-
+    tried = order[: DIRECTIONS // 2]
+    # the drones a step of j can come near: boxes over the widest window any candidate spans
+    reach = float(amp[tried][np.isfinite(amp[tried])].max(initial=0.0))
+    span = 2.5 * ramp_seconds(reach, lim, True) + pad
+    cols = np.union1d(_near(times, P, V, j, t0 - span, t1 + span, b.need + reach + 0.5), [j, c])
+    jc = int(np.searchsorted(cols, j))
     best = None
     for d in order.tolist()[: DIRECTIONS // 2]:
         A = float(amp[d])
@@ -897,12 +958,12 @@ def _best_step(
             else:
                 st = Step(j, A * u[d], ta, t0 - pad, t1 + pad, tb_ if tb_ < b.end else None)
             b.steps.append(st)
-            tt, PP, VV = b.build()
+            tt, PP, VV = b.build(cols=cols)
             b.steps.pop()
-            if not _within_limits(tt, PP, VV, j, ta, lim):
+            if not _within_limits(tt, PP, VV, jc, ta, lim):
                 continue
-            rows = conflicts(tt, PP, VV, np.array([j]), ta, b.need, st.t_b)
-            bad = rows[(rows[:, 1] != c) | early] if rows.shape[0] else rows
+            rows = conflicts(tt, PP, VV, np.array([jc]), ta, b.need, st.t_b)
+            bad = rows[(cols[rows[:, 1].astype(int)] != c) | early] if rows.shape[0] else rows
             if bad.shape[0] == 0:
                 return st, True
             if best is None:
@@ -911,7 +972,22 @@ def _best_step(
     return best, False
 
 
+def _near(times, P, V, j: int, t0: float, t1: float, reach: float) -> np.ndarray:
+    """The drones whose curve over [t0, t1] comes within ``reach`` of drone ``j``'s: their
+    boxes over the pieces of the span (each piece lies in the hull of its control points)."""
+    s0 = max(int(np.searchsorted(times, t0, side="right")) - 1, 0)
+    s1 = min(max(int(np.searchsorted(times, t1)), s0 + 1), times.size - 1)
+    pa, pb, va, vb = P[s0:s1], P[s0 + 1 : s1 + 1], V[s0:s1], V[s0 + 1 : s1 + 1]
+    h = np.diff(times[s0 : s1 + 1])[:, None, None]
+    b1, b2 = curve.bezier_controls(pa, pb, va, vb, h)
+    lo = np.minimum(np.minimum(pa, pb), np.minimum(b1, b2)).min(axis=0)  # (n, 3)
+    hi = np.maximum(np.maximum(pa, pb), np.maximum(b1, b2)).max(axis=0)
+    gap = np.maximum(lo - hi[j], lo[j] - hi).max(axis=1)
+    return np.nonzero(gap < reach)[0]
+
+
 def _within_limits(times, P, V, j: int, t_from: float, lim: Limits) -> bool:
+
     """Drone ``j``'s pieces after ``t_from`` keep the speed and acceleration limits (the
     check's bounds, :func:`skyform.core.curve.segment_bounds`)."""
     s0 = max(int(np.searchsorted(times, t_from, side="right")) - 1, 0)
@@ -920,6 +996,19 @@ def _within_limits(times, P, V, j: int, t_from: float, lim: Limits) -> bool:
                                               V[s0 + 1 :, j], h[:, None])  # fmt: skip
     return bool((sxy <= lim.max_speed_xy).all() and (sz <= lim.max_speed_z).all()
                 and (acc <= lim.max_acceleration).all())  # fmt: skip
+
+
+def _old_paths(show: TimedShow, sig: np.ndarray, g: np.ndarray, v_old: np.ndarray):
+    """Positions and velocities (k, g, 3) of drones ``g`` on the old curve, drone ``g[m]`` at
+    its own old time ``sig[:, m]`` (clipped to the flight)."""
+    times = show.times
+    sc = np.clip(sig, 0.0, times[-1])
+    i = np.clip(np.searchsorted(times, sc, side="right") - 1, 0, times.size - 2)  # (k, g)
+    h = (times[i + 1] - times[i])[..., None]
+    u = ((sc - times[i])[..., None]) / h
+    pa, pb = show.positions[i, g[None, :]], show.positions[i + 1, g[None, :]]
+    va, vb = v_old[i, g[None, :]], v_old[i + 1, g[None, :]]
+    return curve.hermite(pa, pb, va, vb, h, u), curve.hermite_velocity(pa, pb, va, vb, h, u)
 
 
 def _positions(times, P, V, t: np.ndarray) -> np.ndarray:
