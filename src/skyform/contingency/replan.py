@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +58,9 @@ JOIN_MAX = 60.0  # [s] the latest join time tried after T
 DARK_TRIES = 3  # dark drones tried, nearest first
 JOIN_TRIES = 12  # join times tried per spare (those within the limits, earliest first)
 JOIN_STEPS_ALLOWED = 3  # a join whose way passes this many drones or fewer: they step aside
+SHIFT_STEP = 0.5  # [m] spacing of the level moves tried before a descent
+SHIFT_MAX = 30.0  # [m] the longest level move tried
+SHIFT_PROBE = 0.25  # [m] spacing of the clearance probes of a column and its way
 WARP_SHARE = SHARE  # of the acceleration limit a group's braking clock may use (with its own)
 WARP_PROBE = 0.02  # [s] spacing of the braking's acceleration probes
 WARP_TAU_MAX = 3.0  # the longest braking tried, times |v| / a
@@ -115,12 +119,15 @@ class Phases:
         )
 
 
-def brake_and_descend(p0, v0, t0: float, limits: Limits, mode: str, delay: float = 0.0) -> Phases:
+def brake_and_descend(
+    p0, v0, t0: float, limits: Limits, mode: str, delay: float = 0.0, shift=None
+) -> Phases:
     """The lost drone's motion from ``t0``: braking along ``v0`` at the acceleration limit to
-    rest (``|v0| / a`` s, ``|v0|^2 / (2 a)`` m), a hold of ``delay`` s, then (``descend``) down
-    to the ground at the vertical speed limit: accelerate, cruise, decelerate at ``a`` (a
-    triangle when the height is below ``vz^2 / a``), and rest there; ``hover``: rest at the stop
-    point."""
+    rest (``|v0| / a`` s, ``|v0|^2 / (2 a)`` m), a hold of ``delay`` s, then (``descend``) a
+    level move by ``shift`` when given (rest to rest at the horizontal speed limit: where the
+    column below the stop point meets a solid) and down to the ground at the vertical speed
+    limit: accelerate, cruise, decelerate at ``a`` (a triangle when the height is below
+    ``vz^2 / a``), and rest there; ``hover``: rest at the stop point."""
     p0 = np.asarray(p0, dtype=np.float64)
     v0 = np.asarray(v0, dtype=np.float64)
     a = float(limits.max_acceleration) * SHARE
@@ -138,31 +145,80 @@ def brake_and_descend(p0, v0, t0: float, limits: Limits, mode: str, delay: float
     h = float(stop[2] - limits.min_altitude)
     if mode == "descend" and h > 0:
         t += delay
-        vz = float(limits.max_speed_z) * SHARE
-        if h >= vz * vz / a:  # trapezoid
-            ta, cruise = vz / a, (h - vz * vz / a) / vz
-        else:  # triangle
-            ta, cruise = math.sqrt(h / a), 0.0
-        peak = a * ta
-        down = np.array([0.0, 0.0, -1.0])
+        moves = []
+        if shift is not None and float(np.linalg.norm(shift)) > 0:
+            moves.append((np.asarray(shift, dtype=np.float64), float(limits.max_speed_xy)))
+        moves.append((np.array([0.0, 0.0, -h]), float(limits.max_speed_z)))
         z = stop.copy()
-        for dur, vel, acc in ((ta, zero, down * a), (cruise, down * peak, zero),
-                              (ta, down * peak, -down * a)):  # fmt: skip
-            if dur <= 0:
-                continue
+        for move, vmax in moves:
+            for dur, vel, acc in _rest_to_rest(move, vmax * SHARE, a):
+                ts.append(t)
+                ps.append(z.copy())
+                vs.append(vel)
+                accs.append(acc)
+                z = z + vel * dur + 0.5 * acc * dur * dur
+                t += dur
             ts.append(t)
             ps.append(z.copy())
-            vs.append(vel)
-            accs.append(acc)
-            z = z + vel * dur + 0.5 * acc * dur * dur
-            t += dur
-        ground = stop.copy()
-        ground[2] = limits.min_altitude
-        ts.append(t)
-        ps.append(ground)
-        vs.append(zero)
-        accs.append(zero)
+            vs.append(zero)
+            accs.append(zero)
+        ps[-1] = np.array([z[0], z[1], limits.min_altitude])  # on the ground, exactly
     return Phases(np.array(ts), np.array(ps), np.array(vs), np.array(accs))
+
+
+def _rest_to_rest(move: np.ndarray, vmax: float, a: float) -> list[tuple[float, Any, Any]]:
+    """The phases (duration, velocity at its start, acceleration) of a straight move by
+    ``move`` from rest to rest: accelerate at ``a`` to ``vmax``, cruise, decelerate (a
+    triangle when the move is shorter than ``vmax^2 / a``)."""
+    length = float(np.linalg.norm(move))
+    e = move / length
+    if length >= vmax * vmax / a:  # trapezoid
+        ta, cruise = vmax / a, (length - vmax * vmax / a) / vmax
+    else:  # triangle
+        ta, cruise = math.sqrt(length / a), 0.0
+    peak = a * ta
+    zero = np.zeros(3)
+    out = [(ta, zero, e * a), (cruise, e * peak, zero), (ta, e * peak, -e * a)]
+    return [p for p in out if p[0] > 0]
+
+
+def descent_shift(stop, obs, limits: Limits) -> np.ndarray | None:
+    """Where the lost drone descends when the column below its stop point meets a solid: the
+    shortest level move (among DIRECTIONS directions, SHIFT_STEP m apart up to SHIFT_MAX m)
+    after which the column down to the ground, and the level way to it, keep
+    ``min_clearance`` plus the margin from every solid (probes SHIFT_PROBE m apart, less half
+    that: the clearance is 1-Lipschitz). Zero when the column below the stop point is clear;
+    None when no move within SHIFT_MAX clears it."""
+    stop = np.asarray(stop, dtype=np.float64)
+    if not obs.m:
+        return np.zeros(3)
+    need = float(limits.min_clearance) + MARGIN + SHIFT_PROBE / 2
+    h = float(stop[2] - limits.min_altitude)
+    z = stop[2] - np.linspace(0.0, h, max(2, math.ceil(h / SHIFT_PROBE) + 1))  # (c,)
+    ang = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
+    u = np.column_stack([np.cos(ang), np.sin(ang)])  # (D, 2)
+    d = SHIFT_STEP * np.arange(int(SHIFT_MAX / SHIFT_STEP) + 1)  # (k,), 0 first
+    xy = stop[:2] + d[None, :, None] * u[:, None, :]  # (D, k, 2)
+    pts = np.concatenate([np.broadcast_to(xy[:, :, None, :], xy.shape[:2] + (z.size, 2)),
+                          np.broadcast_to(z[None, None, :, None], xy.shape[:2] + (z.size, 1))],
+                         axis=-1)  # fmt: skip
+    clear = clearance(pts.reshape(-1, 3), obs).min(axis=1).reshape(pts.shape[:3]) >= need
+    column = clear.all(axis=2)  # (D, k): the whole column clear
+    # the level way: every probe from the stop point to the column's top (SHIFT_PROBE apart)
+    fine = SHIFT_PROBE * np.arange(int(SHIFT_MAX / SHIFT_PROBE) + 1)
+    top = np.concatenate([stop[:2] + fine[None, :, None] * u[:, None, :],
+                          np.full((DIRECTIONS, fine.size, 1), stop[2])], axis=-1)  # fmt: skip
+    way = clearance(top.reshape(-1, 3), obs).min(axis=1).reshape(top.shape[:2]) >= need
+    way_ok = np.logical_and.accumulate(way, axis=1)  # clear all the way out to fine[i]
+    reach = way_ok[:, np.minimum(np.searchsorted(fine, d - 1e-9), fine.size - 1)]  # (D, k)
+    ok = column & reach
+    if ok[:, 0].any():
+        return np.zeros(3)
+    if not ok.any():
+        return None
+    k = np.where(ok.any(axis=0))[0][0]  # the shortest distance, then the first direction
+    di = int(np.argmax(ok[:, k]))
+    return np.array([d[k] * u[di, 0], d[k] * u[di, 1], 0.0])
 
 
 def descent_seconds(height: float, limits: Limits) -> float:
@@ -345,6 +401,7 @@ class _Builder:
         self.join: float = at
         self.steps: list[Step] = []
         self.warp: Warp | None = None
+        self.shift: np.ndarray | None = None  # the lost drone's level move before its descent
         self.end = float(show.duration)
         # the old curve at the times asked for so far (sorted), computed once per time
         self._ct = np.zeros(0)
@@ -633,6 +690,9 @@ def replan(
     b.lost = li
     p0, v0 = curve_state(show, np.array([T]), b.v_old)
     b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode)
+    if mode == "descend":  # a column below the stop point that meets a solid: move it
+        b.shift = descent_shift(b.lost_motion.p[1], b.obs, limits)
+        b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode, shift=b.shift)
     info: dict = {"lost": lost, "at_s": round(T, 6), "mode": mode}
     # the spare
     candidates = [si] if si >= 0 else []
@@ -669,7 +729,7 @@ def replan(
         best = (worst, b.steps, b.lost_motion, delay, None)
         for hold in WARP_HOLDS:
             b.steps = []
-            b.lost_motion = brake_and_descend(*start, T, limits, mode)
+            b.lost_motion = brake_and_descend(*start, T, limits, mode, shift=b.shift)
             if not _follow(b, seeds, hold):
                 break
             ok, delay, _, worst = _settle(b, start, mode)
@@ -696,6 +756,9 @@ def replan(
             "brake_m": round(speed * speed / (2 * amax), 6),
             "stop": [round(float(x), 6) for x in lm.p[1]],
             "descent_delay_s": round(delay, 6) if mode == "descend" else None,
+            "descent_moved_m": (
+                round(float(np.linalg.norm(b.shift)), 6) if b.shift is not None else None
+            ),
             "landed_s": round(float(lm.t[-1]), 6) if mode == "descend" else None,
             "stepped_aside": sorted({names[s.drone] for s in b.steps}),
             "slowed": [names[i] for i in b.warp.group] if b.warp is not None else [],
@@ -778,14 +841,14 @@ def _settle(
     time before its conflict after the lost drone stopped. Returns (clear, the delay, the
     drones no step cleared with the start of their conflict, the smallest distance left
     [m])."""
-    b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay)
+    b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay, b.shift)
     for attempt in range(3):
         ok, late, failed, worst = _step_aside(b)
         if ok or not late or mode != "descend" or attempt == 2:
             break
         b.steps = []
         delay += ramp_seconds(b.need, b.limits)
-        b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay)
+        b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay, b.shift)
     return ok, delay, failed, worst
 
 
