@@ -214,3 +214,102 @@ def test_a_tampered_flown_show_is_one_line_exit_2(result, tmp_path):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "flown.json: unreadable" in lines[0]
+
+
+def _lane(gap=2.3, speed=3.0):
+    """Three drones in one lane 20 m up, ``gap`` m apart along y, flying at ``speed`` m/s for
+    10 s, braking at 1.5 m/s^2 to rest in 2 s, resting to 20 s; a bystander 10 m aside. The
+    samples are the motion exactly (each piece a polynomial of degree <= 2)."""
+    times = np.array([0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 11.0, 12.0, 14.0, 20.0])
+    y = np.where(times <= 10, speed * times, 0.0)
+    dec = speed / 2.0
+    late = (times > 10) & (times <= 12)
+    y[late] = speed * 10 + speed * (times[late] - 10) - dec / 2 * (times[late] - 10) ** 2
+    y[times > 12] = speed * 10 + speed * 2 - dec / 2 * 4
+    vy = np.where(times <= 10, speed, 0.0)
+    vy[late] = speed - dec * (times[late] - 10)
+    x0 = np.array([0.0, 0.0, 0.0, 10.0])
+    y0 = np.array([0.0, -gap, -2 * gap, 0.0])
+    pos = np.zeros((times.size, 4, 3))
+    pos[:, :, 0] = x0
+    pos[:, :, 1] = y0[None] + y[:, None]
+    pos[:, :, 2] = 20.0
+    vel = np.zeros_like(pos)
+    vel[:, :, 1] = vy[:, None]
+    return TimedShow(
+        times=times,
+        positions=pos,
+        names=tuple(f"d{i}" for i in range(4)),
+        colors=("#ffffff",) * 4,
+        duration=20.0,
+        velocities=vel,
+        lights=Lights(np.zeros(1), np.full((1, 4, 3), 255, np.uint8)),
+    )
+
+
+def _dense_min_distance(show, t0, step=0.005):
+    t = np.arange(t0, show.duration, step)
+    p = show.at(t)
+    i, j = np.triu_indices(p.shape[1], 1)
+    return float(np.linalg.norm(p[:, i] - p[:, j], axis=2).min())
+
+
+def test_the_drones_behind_a_braking_lost_drone_slow_down_along_their_own_paths(monkeypatch):
+    import skyform.contingency.replan as rp
+
+    show = _lane()
+    # d0 is lost at 3 s and brakes at 4 m/s^2: the drone 2.3 m behind it, at 3 m/s, would
+    # close 3 * 0.75 - 1.125 = 1.125 m in the 0.75 s of braking, far too soon for a step aside
+    monkeypatch.setattr(rp, "WARP_HOLDS", ())
+    before = replan(show, None, LIM, "d0", 3.0)
+    assert not before.safe and not check_show(before.show, None, LIM).safe
+    monkeypatch.undo()
+    r = replan(show, None, LIM, "d0", 3.0)
+    new = r.show
+    assert r.safe and check_show(new, None, LIM).safe
+    assert r.info["slowed"] == ["d1", "d2"]  # the one behind, and the cascade behind it
+    # braking about as fast as the lost drone: |v| / a = 0.75 s at the limit times 1 - 1e-6,
+    # rounded up to the 0.05-s samples of the clock's ramps
+    assert r.info["slowed_brake_s"] == pytest.approx(math.ceil(3.0 / (4.0 * (1 - 1e-6)) / 0.05) * 0.05)
+    # independent: every pair at least min_distance apart, sampled every 5 ms
+    assert _dense_min_distance(new, 3.0) >= LIM.min_distance
+    # the same path, a new timing: x and z unchanged, y never goes back, the old y values
+    t = np.arange(3.0, 20.0, 0.005)
+    p, q = new.at(t), show.at(t)
+    for k in (1, 2):
+        assert np.allclose(p[:, k, [0, 2]], q[:, k, [0, 2]], atol=1e-9)
+        assert (np.diff(p[:, k, 1]) >= -1e-9).all()
+        assert q[0, k, 1] - 1e-9 <= p[:, k, 1].min() and p[:, k, 1].max() <= q[-1, k, 1] + 1e-9
+    # the lag is caught up while the lane rests (from 12 s): the old show again by 15 s
+    late = t >= 15.0
+    assert np.allclose(p[late][:, 1:3], q[late][:, 1:3], atol=1e-9)
+    # within the limits, by finite differences of the dense samples
+    dt = 0.005
+    v = np.diff(p[:, 1:3], axis=0) / dt
+    a = np.diff(v, axis=0) / dt
+    assert np.linalg.norm(v, axis=2).max() <= 3.0 + 1e-6  # never faster than the old 3 m/s
+    assert np.linalg.norm(a, axis=2).max() <= LIM.max_acceleration * (1 + 1e-3)
+    # before T the show is the old one, and the bystander flies its old curve
+    k = int((show.times < 3.0).sum())
+    assert np.array_equal(new.positions[:k], show.positions[:k])
+    assert np.allclose(p[:, 3], q[:, 3], atol=1e-9)
+
+
+def test_a_lost_drone_above_a_solid_moves_level_to_a_clear_column_before_it_descends():
+    from skyform.geometry.obstacles import Cylinder, clearance
+
+    # d0 hovers 12 m above the top of a mast of radius 1 m (10 m high); d1 far away
+    show = _show([[0, 0, 22], [30, 0, 22]], [[0, 0, 22], [30, 0, 22]])
+    mast = [Cylinder(0.0, 0.0, 1.0, 10.0)]
+    r = replan(show, mast, LIM, "d0", 2.0)
+    # the shortest move (0.5 m steps) whose column keeps min_clearance + 0.1 m + half the
+    # 0.25-m probe spacing from the mast: d - 1 >= 0.425, so d = 1.5 m
+    assert r.info["descent_moved_m"] == pytest.approx(1.5)
+    t = np.arange(2.0, r.show.duration, 0.005)
+    p = r.show.at(t)[:, 0]
+    assert clearance(p, mast).min() >= LIM.min_clearance
+    assert np.hypot(*p[-1, :2]) == pytest.approx(1.5) and p[-1, 2] == pytest.approx(0.0)
+    assert r.safe and check_show(r.show, mast, LIM).safe
+    # straight down it would land on the mast
+    hv = brake_and_descend([0, 0, 22], [0, 0, 0], 2.0, LIM, "descend")
+    assert clearance(hv.state(np.linspace(2.0, hv.t[-1], 200))[0], mast).min() < 0

@@ -422,9 +422,14 @@ class _Builder:
             new.append(self.join)
         for s in self.steps:
             new += s.times()
-        if self.warp is not None:
-            new += self.warp.times(old)
+        if self.warp is not None:  # its samples give way to every exact breakpoint
+            exact = np.sort(np.concatenate([old, np.array(new)]))
+            w = np.array(self.warp.times(old))
+            k = np.clip(np.searchsorted(exact, w), 1, exact.size - 1)
+            gap = np.minimum(np.abs(w - exact[k - 1]), np.abs(exact[k] - w))
+            new += w[gap >= MIN_PIECE].tolist()
         new_arr = np.array([t for t in new if self.at <= t], dtype=np.float64)
+
         self.end = max(float(old[-1]), float(new_arr.max()) if new_arr.size else 0.0)
         base = old[old < self.at]
         rest = np.unique(np.concatenate([old[old >= self.at], new_arr]))
