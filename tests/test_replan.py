@@ -270,7 +270,9 @@ def test_the_drones_behind_a_braking_lost_drone_slow_down_along_their_own_paths(
     assert r.info["slowed"] == ["d1", "d2"]  # the one behind, and the cascade behind it
     # braking about as fast as the lost drone: |v| / a = 0.75 s at the limit times 1 - 1e-6,
     # rounded up to the 0.05-s samples of the clock's ramps
-    assert r.info["slowed_brake_s"] == pytest.approx(math.ceil(3.0 / (4.0 * (1 - 1e-6)) / 0.05) * 0.05)
+    assert r.info["slowed_brake_s"] == pytest.approx(
+        math.ceil(3.0 / (4.0 * (1 - 1e-6)) / 0.05) * 0.05
+    )
     # independent: every pair at least min_distance apart, sampled every 5 ms
     assert _dense_min_distance(new, 3.0) >= LIM.min_distance
     # the same path, a new timing: x and z unchanged, y never goes back, the old y values

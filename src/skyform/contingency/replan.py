@@ -195,12 +195,16 @@ def descent_shift(stop, obs, limits: Limits) -> np.ndarray | None:
     need = float(limits.min_clearance) + MARGIN + SHIFT_PROBE / 2
     h = float(stop[2] - limits.min_altitude)
     z = stop[2] - np.linspace(0.0, h, max(2, math.ceil(h / SHIFT_PROBE) + 1))  # (c,)
+    below = np.column_stack([np.full(z.size, stop[0]), np.full(z.size, stop[1]), z])
+    if clearance(below, obs).min() >= need:  # the column below the stop point is clear
+        return np.zeros(3)
+
     ang = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
     u = np.column_stack([np.cos(ang), np.sin(ang)])  # (D, 2)
     d = SHIFT_STEP * np.arange(int(SHIFT_MAX / SHIFT_STEP) + 1)  # (k,), 0 first
     xy = stop[:2] + d[None, :, None] * u[:, None, :]  # (D, k, 2)
-    pts = np.concatenate([np.broadcast_to(xy[:, :, None, :], xy.shape[:2] + (z.size, 2)),
-                          np.broadcast_to(z[None, None, :, None], xy.shape[:2] + (z.size, 1))],
+    pts = np.concatenate([np.broadcast_to(xy[:, :, None, :], (*xy.shape[:2], z.size, 2)),
+                          np.broadcast_to(z[None, None, :, None], (*xy.shape[:2], z.size, 1))],
                          axis=-1)  # fmt: skip
     clear = clearance(pts.reshape(-1, 3), obs).min(axis=1).reshape(pts.shape[:3]) >= need
     column = clear.all(axis=2)  # (D, k): the whole column clear
@@ -345,7 +349,7 @@ class Warp:
         sample), the old sample times moved by the lag (so that the late curve is the old
         cubic pieces themselves) and the ends of the catch-up."""
         t0, lag = self.t0, self.lag
-        k = int(round(float(self.tau.max()) / WARP_SPACING))
+        k = round(float(self.tau.max()) / WARP_SPACING)
         ramp = t0 + WARP_SPACING * np.arange(k + 1)
         out = ramp.tolist() + (ramp + lag).tolist()
         s_end = t0 + float(self.tau.min())  # the old clock when a late phase begins
@@ -478,8 +482,12 @@ class _Builder:
             w, dw = s.weight(after)
             p_a[:, col[s.drone]] += w[:, None] * s.offset
             v_a[:, col[s.drone]] += dw[:, None] * s.offset
-        P = np.concatenate([show.positions[:k_before, sel], p_a])
-        V = np.concatenate([self.v_old[:k_before, sel], v_a])
+        if cols is None:
+            P = np.concatenate([show.positions[:k_before], p_a])
+            V = np.concatenate([self.v_old[:k_before], v_a])
+        else:
+            P = np.concatenate([show.positions[:k_before, sel], p_a])
+            V = np.concatenate([self.v_old[:k_before, sel], v_a])
         return times, P, V
 
     def _old_states(
@@ -505,7 +513,7 @@ class _Builder:
             m = self._cr.size
             if m + tm.size > self._cp.shape[0]:  # grow the store (amortised doubling)
                 cap = max(2 * self._cp.shape[0], m + tm.size, 64)
-                grow = np.zeros((cap - self._cp.shape[0],) + self._cp.shape[1:])
+                grow = np.zeros((cap - self._cp.shape[0], *self._cp.shape[1:]))
                 self._cp = np.concatenate([self._cp, grow])
                 self._cv = np.concatenate([self._cv, grow])
             self._cp[m : m + tm.size] = p
@@ -731,14 +739,19 @@ def replan(
     soon = float(b.lost_motion.t[1]) + 2.0 * ramp_seconds(b.need, limits)
     seeds = {j for j, t0 in failed.items() if t0 < soon}
     if not ok and seeds:
-        best = (worst, b.steps, b.lost_motion, delay, None)
+        best: tuple[float, list[Step], Phases | None, float, Warp | None] = (
+            worst,
+            b.steps,
+            b.lost_motion,
+            delay,
+            None,
+        )
         for hold in WARP_HOLDS:
             b.steps = []
-            b.lost_motion = brake_and_descend(*start, T, limits, mode, shift=b.shift)
+            b.lost_motion = brake_and_descend(start[0], start[1], T, limits, mode, shift=b.shift)
             if not _follow(b, seeds, hold):
                 break
             ok, delay, _, worst = _settle(b, start, mode)
-
 
             if ok or worst > best[0]:
                 best = (worst, b.steps, b.lost_motion, delay, b.warp)
@@ -750,6 +763,7 @@ def replan(
     new = _new_show(show, b, times, P, V)
     compute_s = _time.perf_counter() - t_start
     lm = b.lost_motion
+    assert lm is not None  # set above
     speed = float(np.linalg.norm(v0[0, li]))
     amax = float(limits.max_acceleration) * SHARE
     info.update(
@@ -846,14 +860,14 @@ def _settle(
     time before its conflict after the lost drone stopped. Returns (clear, the delay, the
     drones no step cleared with the start of their conflict, the smallest distance left
     [m])."""
-    b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay, b.shift)
+    b.lost_motion = brake_and_descend(start[0], start[1], b.at, b.limits, mode, delay, b.shift)
     for attempt in range(3):
         ok, late, failed, worst = _step_aside(b)
         if ok or not late or mode != "descend" or attempt == 2:
             break
         b.steps = []
         delay += ramp_seconds(b.need, b.limits)
-        b.lost_motion = brake_and_descend(*start, b.at, b.limits, mode, delay, b.shift)
+        b.lost_motion = brake_and_descend(start[0], start[1], b.at, b.limits, mode, delay, b.shift)
     return ok, delay, failed, worst
 
 
@@ -1055,7 +1069,6 @@ def _near(times, P, V, j: int, t0: float, t1: float, reach: float) -> np.ndarray
 
 
 def _within_limits(times, P, V, j: int, t_from: float, lim: Limits) -> bool:
-
     """Drone ``j``'s pieces after ``t_from`` keep the speed and acceleration limits (the
     check's bounds, :func:`skyform.core.curve.segment_bounds`)."""
     s0 = max(int(np.searchsorted(times, t_from, side="right")) - 1, 0)
