@@ -5,7 +5,9 @@
 Plans the built-in show (cached in a temporary folder for this run), times and checks it once
 (:func:`skyform.pipeline.fly`), then re-plans it for several lost drones and times T
 (:func:`skyform.contingency.replan.replan`) and prints one JSON object: the replan's seconds
-(median, max), the check's seconds, and how many re-planned shows pass ``check_show``.
+(median, max), the check's seconds, and how many re-planned shows pass ``check_show``; per run
+how many drones stepped aside and how many were slowed (the followers' time law), and how far
+the lost drone moved before its descent.
 """
 
 from __future__ import annotations
@@ -56,7 +58,9 @@ def main() -> None:
         runs.append({"lost": lost, "at_s": at, "compute_s": round(r.compute_s, 4),
                      "check_s": round(r.report.elapsed_s, 3), "safe": r.safe,
                      "spare": r.info["spare"],
-                     "stepped_aside": len(r.info["stepped_aside"])})  # fmt: skip
+                     "stepped_aside": len(r.info["stepped_aside"]),
+                     "slowed": len(r.info.get("slowed", [])),
+                     "descent_moved_m": r.info.get("descent_moved_m")})  # fmt: skip
     comp = [r["compute_s"] for r in runs]
     print(json.dumps({
         "show": args.show, "spares": args.spares, "drones": n, "mode": args.mode, "runs": len(runs),

@@ -435,6 +435,8 @@ def replan(
         print(json.dumps({"replan": info, **rp.report.to_dict(), "written": str(out_dir)}))
         return
     stop = "descends to the ground" if info["mode"] == "descend" else "hovers where it stops"
+    if info.get("descent_moved_m"):
+        stop = f"moves {info['descent_moved_m']:.1f} m level (a solid below) and {stop}"
     line = (
         f"{info['lost']} lost at t = {info['at_s']:g} s: brakes {info['brake_m']:.2f} m in "
         f"{info['brake_s']:.2f} s, then {stop}"
@@ -455,6 +457,15 @@ def replan(
     moved = info["stepped_aside"]
     out.print(f"{len(moved)} other drones step aside" + (f": {', '.join(moved)}" if moved else ""),
               markup=False, highlight=False)  # fmt: skip
+    slowed = info.get("slowed") or []
+    if slowed:
+        back = info["slowed_caught_up_s"]
+        out.print(
+            f"{len(slowed)} drones slow down along their paths, {info['slowed_lag_s']:.2f} s late"
+            + (f" until t = {back:.1f} s" if back is not None else " to the end")
+            + f": {', '.join(slowed)}",
+            markup=False, highlight=False,
+        )  # fmt: skip
     out.print(f"computed in {info['compute_s']:.3f} s, checked in {info['check_s']:.2f} s",
               markup=False, highlight=False)  # fmt: skip
     out.print(rp.report.summary_lines()[0], markup=False, highlight=False)

@@ -5,8 +5,9 @@ are copied, not recomputed); from ``T``:
 
 1. **the lost drone** brakes along its velocity at the acceleration limit until at rest, then
    descends vertically to the ground (``descend``: trapezoid at the vertical speed limit and the
-   acceleration limit, after a delay if the drones below need time to step aside) or stays where
-   it stopped (``hover``). Every phase has a constant acceleration, so each piece of the new
+   acceleration limit, after a delay if the drones below need time to step aside; first a level
+   move to the nearest clear column when the one below it meets a solid) or stays where it
+   stopped (``hover``). Every phase has a constant acceleration, so each piece of the new
    curve is exactly the motion (a quadratic is a cubic Hermite piece).
 2. **a spare** takes its place: the named one, else the dark drone nearest to the lost drone's
    point, else none (the formations go on one point short). The spare flies one cubic from its
@@ -18,6 +19,11 @@ are copied, not recomputed); from ``T``:
    constant horizontal offset eased in and out with smoothstep (a cubic in time, so the new
    curve is again exact cubic pieces), of the smallest length among 16 directions that clears
    the changed drone and keeps clear of all others.
+4. **the followers' time law**: drones whose conflict begins too soon for a side-step (the
+   drones behind a braking lost drone) slow down along their own paths, each on a clock that
+   brakes to a stop as fast as its path allows, holds, and starts again with one common lag,
+   caught up where the group rests in the old show; a drone a slowed one would hit joins it
+   (a cascade). Side-steps are then planned on top of the slowed curves.
 
 Inserting a sample inside a piece of an unchanged drone does not change its curve: the cubic
 Hermite through the piece's exact position and velocity at the new time is the same cubic.
@@ -733,7 +739,7 @@ def replan(
         rule = "none" if not candidates else "no dark drone could join safely"
     # side-steps, and a descent delay when the drones below have no time for them
     start = (p0[0, li], v0[0, li])
-    ok, delay, failed, worst = _settle(b, start, mode)
+    ok, delay, failed, worst, late = _settle(b, start, mode)
     # the followers' time law: the drones no step cleared, whose conflict begins too soon
     # for a step, slow down along their paths
     soon = float(b.lost_motion.t[1]) + 2.0 * ramp_seconds(b.need, limits)
@@ -746,13 +752,14 @@ def replan(
             delay,
             None,
         )
+        # the steps alone wanted a delay: the slowed attempts start with one ramp of it
+        first = ramp_seconds(b.need, limits) if late and mode == "descend" else 0.0
         for hold in WARP_HOLDS:
             b.steps = []
-            b.lost_motion = brake_and_descend(start[0], start[1], T, limits, mode, shift=b.shift)
+            b.lost_motion = brake_and_descend(start[0], start[1], T, limits, mode, first, b.shift)
             if not _follow(b, seeds, hold):
                 break
-            ok, delay, _, worst = _settle(b, start, mode)
-
+            ok, delay, _, worst, _ = _settle(b, start, mode, first)
             if ok or worst > best[0]:
                 best = (worst, b.steps, b.lost_motion, delay, b.warp)
             if ok or worst >= float(limits.min_distance) + MARGIN / 2:
@@ -855,20 +862,25 @@ def _clear_of_solids(b: _Builder) -> bool:
 
 def _settle(
     b: _Builder, start, mode: str, delay: float = 0.0
-) -> tuple[bool, float, dict[int, float], float]:
+) -> tuple[bool, float, dict[int, float], float, bool]:
     """Side-steps, and a descent delay (from ``delay``, up to twice more) when a step had no
     time before its conflict after the lost drone stopped. Returns (clear, the delay, the
-    drones no step cleared with the start of their conflict, the smallest distance left
-    [m])."""
+    drones no step cleared with the start of their conflict, the smallest distance left [m],
+    whether the last attempt wanted more delay)."""
     b.lost_motion = brake_and_descend(start[0], start[1], b.at, b.limits, mode, delay, b.shift)
     for attempt in range(3):
         ok, late, failed, worst = _step_aside(b)
         if ok or not late or mode != "descend" or attempt == 2:
             break
+        stopped = float(b.lost_motion.t[1])
+        if b.warp is None and any(t0 < stopped for t0 in failed.values()):
+            break  # a conflict during the braking: no delay helps it, the time law may
+        if b.warp is not None and worst >= float(b.limits.min_distance) + MARGIN / 2:
+            break  # slowed: what is left keeps min_distance by the bound; the check judges
         b.steps = []
         delay += ramp_seconds(b.need, b.limits)
         b.lost_motion = brake_and_descend(start[0], start[1], b.at, b.limits, mode, delay, b.shift)
-    return ok, delay, failed, worst
+    return ok, delay, failed, worst, late
 
 
 def _brake_seconds(b: _Builder, group: np.ndarray) -> np.ndarray | None:
