@@ -67,13 +67,13 @@ JOIN_STEPS_ALLOWED = 3  # a join whose way passes this many drones or fewer: the
 SHIFT_STEP = 0.5  # [m] spacing of the level moves tried before a descent
 SHIFT_MAX = 30.0  # [m] the longest level move tried
 SHIFT_PROBE = 0.25  # [m] spacing of the clearance probes of a column and its way
-WARP_SHARE = SHARE  # of the acceleration limit a group's braking clock may use (with its own)
+WARP_SHARE = SHARE  # of the acceleration limit a slowed drone may use (braking and its own)
 WARP_PROBE = 0.02  # [s] spacing of the braking's acceleration probes
 WARP_TAU_MAX = 3.0  # the longest braking tried, times |v| / a
 WARP_SPACING = 0.05  # [s] samples in the clocks' ramps; every braking time a multiple of it
-WARP_HOLDS = (1.0, 3.0)  # [s] stops of the group's clock tried, shortest first
+WARP_HOLDS = (1.0, 3.0)  # [s] holds of the slowest-braking drone tried, shortest first
 WARP_ROUNDS = 6  # rounds of the cascade (a drone a slowed one would hit joins the group)
-WARP_GROUP_MAX = 64  # drones on the slowed clock at most
+WARP_GROUP_MAX = 64  # slowed drones at most
 
 
 class ReplanInputError(ValueError):
@@ -928,10 +928,11 @@ def _brake_seconds(b: _Builder, group: np.ndarray) -> np.ndarray | None:
 
 
 def _follow(b: _Builder, seeds: set[int], hold: float) -> bool:
-    """Put the drones ``seeds`` on one slowed clock (:class:`Warp`, stopping for ``hold`` s),
-    and with them every drone a slowed one would come within ``need`` of (a cascade, up to
-    WARP_ROUNDS rounds and WARP_GROUP_MAX drones). Sets ``b.warp``; False when no clock can
-    be followed."""
+    """Slow the drones ``seeds`` down (:class:`Warp`: each brakes as fast as its path allows,
+    the slowest-braking one holds ``hold`` s, one common lag), and with them every drone a
+    slowed one would come within ``need`` of (a cascade, up to WARP_ROUNDS rounds and
+    WARP_GROUP_MAX drones). Sets ``b.warp``; False when a drone has no clock it can follow or
+    the group grows too large."""
     keep = {b.lost, b.spare} - {-1}
     group = set(seeds) - keep
     for _ in range(WARP_ROUNDS):
