@@ -5,8 +5,9 @@ are copied, not recomputed); from ``T``:
 
 1. **the lost drone** brakes along its velocity at the acceleration limit until at rest, then
    descends vertically to the ground (``descend``: trapezoid at the vertical speed limit and the
-   acceleration limit, after a delay if the drones below need time to step aside) or stays where
-   it stopped (``hover``). Every phase has a constant acceleration, so each piece of the new
+   acceleration limit, after a delay if the drones below need time to step aside; first a level
+   move to the nearest clear column when the one below it meets a solid) or stays where it
+   stopped (``hover``). Every phase has a constant acceleration, so each piece of the new
    curve is exactly the motion (a quadratic is a cubic Hermite piece).
 2. **a spare** takes its place: the named one, else the dark drone nearest to the lost drone's
    point, else none (the formations go on one point short). The spare flies one cubic from its
@@ -18,6 +19,11 @@ are copied, not recomputed); from ``T``:
    constant horizontal offset eased in and out with smoothstep (a cubic in time, so the new
    curve is again exact cubic pieces), of the smallest length among 16 directions that clears
    the changed drone and keeps clear of all others.
+4. **the followers' time law**: drones whose conflict begins too soon for a side-step (the
+   drones behind a braking lost drone) slow down along their own paths, each on a clock that
+   brakes to a stop as fast as its path allows, holds, and starts again with one common lag,
+   caught up where the group rests in the old show; a drone a slowed one would hit joins it
+   (a cascade). Side-steps are then planned on top of the slowed curves.
 
 Inserting a sample inside a piece of an unchanged drone does not change its curve: the cubic
 Hermite through the piece's exact position and velocity at the new time is the same cubic.
@@ -31,6 +37,7 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +64,16 @@ JOIN_MAX = 60.0  # [s] the latest join time tried after T
 DARK_TRIES = 3  # dark drones tried, nearest first
 JOIN_TRIES = 12  # join times tried per spare (those within the limits, earliest first)
 JOIN_STEPS_ALLOWED = 3  # a join whose way passes this many drones or fewer: they step aside
+SHIFT_STEP = 0.5  # [m] spacing of the level moves tried before a descent
+SHIFT_MAX = 30.0  # [m] the longest level move tried
+SHIFT_PROBE = 0.25  # [m] spacing of the clearance probes of a column and its way
+WARP_SHARE = SHARE  # of the acceleration limit a slowed drone may use (braking and its own)
+WARP_PROBE = 0.02  # [s] spacing of the braking's acceleration probes
+WARP_TAU_MAX = 3.0  # the longest braking tried, times |v| / a
+WARP_SPACING = 0.05  # [s] samples in the clocks' ramps; every braking time a multiple of it
+WARP_HOLDS = (1.0, 3.0)  # [s] holds of the slowest-braking drone tried, shortest first
+WARP_ROUNDS = 6  # rounds of the cascade (a drone a slowed one would hit joins the group)
+WARP_GROUP_MAX = 64  # slowed drones at most
 
 
 class ReplanInputError(ValueError):
@@ -108,12 +125,15 @@ class Phases:
         )
 
 
-def brake_and_descend(p0, v0, t0: float, limits: Limits, mode: str, delay: float = 0.0) -> Phases:
+def brake_and_descend(
+    p0, v0, t0: float, limits: Limits, mode: str, delay: float = 0.0, shift=None
+) -> Phases:
     """The lost drone's motion from ``t0``: braking along ``v0`` at the acceleration limit to
-    rest (``|v0| / a`` s, ``|v0|^2 / (2 a)`` m), a hold of ``delay`` s, then (``descend``) down
-    to the ground at the vertical speed limit: accelerate, cruise, decelerate at ``a`` (a
-    triangle when the height is below ``vz^2 / a``), and rest there; ``hover``: rest at the stop
-    point."""
+    rest (``|v0| / a`` s, ``|v0|^2 / (2 a)`` m), a hold of ``delay`` s, then (``descend``) a
+    level move by ``shift`` when given (rest to rest at the horizontal speed limit: where the
+    column below the stop point meets a solid) and down to the ground at the vertical speed
+    limit: accelerate, cruise, decelerate at ``a`` (a triangle when the height is below
+    ``vz^2 / a``), and rest there; ``hover``: rest at the stop point."""
     p0 = np.asarray(p0, dtype=np.float64)
     v0 = np.asarray(v0, dtype=np.float64)
     a = float(limits.max_acceleration) * SHARE
@@ -131,31 +151,84 @@ def brake_and_descend(p0, v0, t0: float, limits: Limits, mode: str, delay: float
     h = float(stop[2] - limits.min_altitude)
     if mode == "descend" and h > 0:
         t += delay
-        vz = float(limits.max_speed_z) * SHARE
-        if h >= vz * vz / a:  # trapezoid
-            ta, cruise = vz / a, (h - vz * vz / a) / vz
-        else:  # triangle
-            ta, cruise = math.sqrt(h / a), 0.0
-        peak = a * ta
-        down = np.array([0.0, 0.0, -1.0])
+        moves = []
+        if shift is not None and float(np.linalg.norm(shift)) > 0:
+            moves.append((np.asarray(shift, dtype=np.float64), float(limits.max_speed_xy)))
+        moves.append((np.array([0.0, 0.0, -h]), float(limits.max_speed_z)))
         z = stop.copy()
-        for dur, vel, acc in ((ta, zero, down * a), (cruise, down * peak, zero),
-                              (ta, down * peak, -down * a)):  # fmt: skip
-            if dur <= 0:
-                continue
+        for move, vmax in moves:
+            for dur, vel, acc in _rest_to_rest(move, vmax * SHARE, a):
+                ts.append(t)
+                ps.append(z.copy())
+                vs.append(vel)
+                accs.append(acc)
+                z = z + vel * dur + 0.5 * acc * dur * dur
+                t += dur
             ts.append(t)
             ps.append(z.copy())
-            vs.append(vel)
-            accs.append(acc)
-            z = z + vel * dur + 0.5 * acc * dur * dur
-            t += dur
-        ground = stop.copy()
-        ground[2] = limits.min_altitude
-        ts.append(t)
-        ps.append(ground)
-        vs.append(zero)
-        accs.append(zero)
+            vs.append(zero)
+            accs.append(zero)
+        ps[-1] = np.array([z[0], z[1], limits.min_altitude])  # on the ground, exactly
     return Phases(np.array(ts), np.array(ps), np.array(vs), np.array(accs))
+
+
+def _rest_to_rest(move: np.ndarray, vmax: float, a: float) -> list[tuple[float, Any, Any]]:
+    """The phases (duration, velocity at its start, acceleration) of a straight move by
+    ``move`` from rest to rest: accelerate at ``a`` to ``vmax``, cruise, decelerate (a
+    triangle when the move is shorter than ``vmax^2 / a``)."""
+    length = float(np.linalg.norm(move))
+    e = move / length
+    if length >= vmax * vmax / a:  # trapezoid
+        ta, cruise = vmax / a, (length - vmax * vmax / a) / vmax
+    else:  # triangle
+        ta, cruise = math.sqrt(length / a), 0.0
+    peak = a * ta
+    zero = np.zeros(3)
+    out = [(ta, zero, e * a), (cruise, e * peak, zero), (ta, e * peak, -e * a)]
+    return [p for p in out if p[0] > 0]
+
+
+def descent_shift(stop, obs, limits: Limits) -> np.ndarray | None:
+    """Where the lost drone descends when the column below its stop point meets a solid: the
+    shortest level move (among DIRECTIONS directions, SHIFT_STEP m apart up to SHIFT_MAX m)
+    after which the column down to the ground, and the level way to it, keep
+    ``min_clearance`` plus the margin from every solid (probes SHIFT_PROBE m apart, less half
+    that: the clearance is 1-Lipschitz). Zero when the column below the stop point is clear;
+    None when no move within SHIFT_MAX clears it."""
+    stop = np.asarray(stop, dtype=np.float64)
+    if not obs.m:
+        return np.zeros(3)
+    need = float(limits.min_clearance) + MARGIN + SHIFT_PROBE / 2
+    h = float(stop[2] - limits.min_altitude)
+    z = stop[2] - np.linspace(0.0, h, max(2, math.ceil(h / SHIFT_PROBE) + 1))  # (c,)
+    below = np.column_stack([np.full(z.size, stop[0]), np.full(z.size, stop[1]), z])
+    if clearance(below, obs).min() >= need:  # the column below the stop point is clear
+        return np.zeros(3)
+
+    ang = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
+    u = np.column_stack([np.cos(ang), np.sin(ang)])  # (D, 2)
+    d = SHIFT_STEP * np.arange(int(SHIFT_MAX / SHIFT_STEP) + 1)  # (k,), 0 first
+    xy = stop[:2] + d[None, :, None] * u[:, None, :]  # (D, k, 2)
+    pts = np.concatenate([np.broadcast_to(xy[:, :, None, :], (*xy.shape[:2], z.size, 2)),
+                          np.broadcast_to(z[None, None, :, None], (*xy.shape[:2], z.size, 1))],
+                         axis=-1)  # fmt: skip
+    clear = clearance(pts.reshape(-1, 3), obs).min(axis=1).reshape(pts.shape[:3]) >= need
+    column = clear.all(axis=2)  # (D, k): the whole column clear
+    # the level way: every probe from the stop point to the column's top (SHIFT_PROBE apart)
+    fine = SHIFT_PROBE * np.arange(int(SHIFT_MAX / SHIFT_PROBE) + 1)
+    top = np.concatenate([stop[:2] + fine[None, :, None] * u[:, None, :],
+                          np.full((DIRECTIONS, fine.size, 1), stop[2])], axis=-1)  # fmt: skip
+    way = clearance(top.reshape(-1, 3), obs).min(axis=1).reshape(top.shape[:2]) >= need
+    way_ok = np.logical_and.accumulate(way, axis=1)  # clear all the way out to fine[i]
+    reach = way_ok[:, np.minimum(np.searchsorted(fine, d - 1e-9), fine.size - 1)]  # (D, k)
+    ok = column & reach
+    if ok[:, 0].any():
+        return np.zeros(3)
+    if not ok.any():
+        return None
+    k = np.where(ok.any(axis=0))[0][0]  # the shortest distance, then the first direction
+    di = int(np.argmax(ok[:, k]))
+    return np.array([d[k] * u[di, 0], d[k] * u[di, 1], 0.0])
 
 
 def descent_seconds(height: float, limits: Limits) -> float:
@@ -206,12 +279,116 @@ class Step:
         return w, dw
 
 
-def ramp_seconds(length: float, limits: Limits) -> float:
-    """The smoothstep ramp over ``length`` m within STEP_SHARE of the limits: peak speed
-    ``1.5 L / tau`` and peak acceleration ``6 L / tau^2``."""
+def ramp_seconds(length: float, limits: Limits, vertical: bool = False) -> float:
+    """The smoothstep ramp over ``length`` m within STEP_SHARE of the limits (the vertical
+    speed limit for a ``vertical`` step): peak speed ``1.5 L / tau`` and peak acceleration
+    ``6 L / tau^2``."""
     a = STEP_SHARE * float(limits.max_acceleration)
-    v = STEP_SHARE * float(limits.max_speed_xy)
+    v = STEP_SHARE * float(limits.max_speed_z if vertical else limits.max_speed_xy)
     return max(math.sqrt(6.0 * length / a), 1.5 * length / v, 0.1)
+
+
+# --- the followers' time law: one common clock for a group ---------------------------------
+
+
+@dataclass(frozen=True)
+class Warp:
+    """A time law for the drones ``group``: each flies its own old path on a clock
+    ``sigma(t)`` of its own (path-velocity decomposition: the same points, a new timing). From
+    ``t0`` drone k's clock brakes at a constant rate to a stop in ``tau[k]`` s (sigma' from 1
+    to 0), holds, starts again at ``t0 + lag`` (the same moment for all) in ``tau[k]`` s
+    (sigma' from 0 to 1) and from then runs ``lag`` s behind the show, the same for all: from
+    there on drones of the group keep between them exactly the distances the old show had at
+    one moment, x_i(sigma) - x_j(sigma). At ``rest`` = (s_a, s_b), an interval of the old
+    clock in which every drone of the group is at rest, the clocks catch up (the points are
+    the same whatever the clock does there) and are the show's clock again from s_b. With no
+    such interval the lag is kept."""
+
+    group: np.ndarray  # (g,) drone indices
+    t0: float
+    tau: np.ndarray  # (g,) [s]
+    lag: float  # [s], >= tau[k] + 0 for every k: the hold of drone k is lag - tau[k]
+    rest: tuple[float, float] | None
+
+    @property
+    def end(self) -> float | None:
+        """The time from which the clocks are the show's again (None: never)."""
+        return None if self.rest is None else self.rest[1]
+
+    def clock(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """sigma(t) and sigma'(t), (k, g)."""
+        t = np.asarray(t, dtype=np.float64)[:, None]
+        tau = self.tau[None, :]
+        lag = self.lag
+        u = np.broadcast_to(t - self.t0, (t.shape[0], tau.shape[1]))
+        tt = np.broadcast_to(t, u.shape)
+        s = tt.copy()
+        ds = np.ones_like(s)
+        m1 = (u > 0) & (u <= tau)
+        us, ts_ = u[m1], np.broadcast_to(tau, u.shape)[m1]
+        s[m1] = self.t0 + us - us * us / (2 * ts_)
+        ds[m1] = 1 - us / ts_
+        taub = np.broadcast_to(tau, u.shape)
+        m2 = (u > taub) & (u <= lag)
+        s[m2] = self.t0 + taub[m2] / 2
+        ds[m2] = 0.0
+        w = u - lag
+        m3 = (w > 0) & (w <= taub)
+        s[m3] = self.t0 + taub[m3] / 2 + w[m3] ** 2 / (2 * taub[m3])
+        ds[m3] = w[m3] / taub[m3]
+        m4 = w > taub
+        s[m4] = tt[m4] - lag
+        if self.rest is not None:
+            sa, sb = self.rest
+            tr = sa + lag  # the group reaches the rest on the late clock
+            m5 = m4 & (tt > tr) & (tt < sb)
+            s[m5] = sa + (tt[m5] - tr) * (sb - sa) / (sb - tr)
+            ds[m5] = (sb - sa) / (sb - tr)  # at rest: no motion whatever the rate
+            m6 = tt >= sb
+            s[m6] = tt[m6]
+            ds[m6] = 1.0
+        return s, ds
+
+    def times(self, old: np.ndarray) -> list[float]:
+        """The new show's breakpoints for the law: samples every WARP_SPACING s over the
+        braking and the start (every tau[k] is a multiple of it, so each phase's end is a
+        sample), the old sample times moved by the lag (so that the late curve is the old
+        cubic pieces themselves) and the ends of the catch-up."""
+        t0, lag = self.t0, self.lag
+        k = round(float(self.tau.max()) / WARP_SPACING)
+        ramp = t0 + WARP_SPACING * np.arange(k + 1)
+        out = ramp.tolist() + (ramp + lag).tolist()
+        s_end = t0 + float(self.tau.min())  # the old clock when a late phase begins
+        last = np.inf if self.rest is None else self.rest[0]
+        late = old[(old > s_end) & (old <= last)] + lag
+        out += late.tolist()
+        if self.rest is not None:
+            out += [self.rest[0] + lag, self.rest[1]]
+        return out
+
+
+def common_rest(show: TimedShow, group: np.ndarray, after: float, length: float):
+    """The first interval (s_a, s_b) of the old clock, s_a >= ``after`` and s_b - s_a >
+    ``length``, in which every drone of ``group`` is at rest (two samples with the same
+    position and zero velocity at both); None if there is none."""
+    times = show.times
+    P = show.positions[:, group]
+    V = show.curve_velocities()[:, group]
+    still = (np.abs(P[1:] - P[:-1]).max(axis=(1, 2)) == 0) & (np.abs(V[1:]).max(axis=(1, 2)) == 0)
+    still &= np.abs(V[:-1]).max(axis=(1, 2)) == 0
+    k = 0
+    m = still.size
+    while k < m:
+        if not still[k] or times[k] < after:
+            k += 1
+            continue
+        e = k
+        while e + 1 < m and still[e + 1]:
+            e += 1
+        if times[e + 1] - times[k] > length:
+            return float(times[k]), float(times[e + 1])
+        k = e + 1
+    return None
 
 
 # --- building the new show -----------------------------------------------------------------
@@ -233,8 +410,15 @@ class _Builder:
         self.spare: int = -1
         self.join: float = at
         self.steps: list[Step] = []
+        self.warp: Warp | None = None
+        self.shift: np.ndarray | None = None  # the lost drone's level move before its descent
         self.end = float(show.duration)
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        # the old curve at the times asked for so far (sorted), computed once per time
+        self._ct = np.zeros(0)
+        self._cr = np.zeros(0, dtype=np.int64)  # the row of each time in the store
+
+        self._cp = np.zeros((0, show.n_drones, 3))
+        self._cv = np.zeros((0, show.n_drones, 3))
 
     def grid(self) -> np.ndarray:
         """The new sample times: the old ones, T, every change's breakpoints; a breakpoint
@@ -248,7 +432,14 @@ class _Builder:
             new.append(self.join)
         for s in self.steps:
             new += s.times()
+        if self.warp is not None:  # its samples give way to every exact breakpoint
+            exact = np.sort(np.concatenate([old, np.array(new)]))
+            w = np.array(self.warp.times(old))
+            k = np.clip(np.searchsorted(exact, w), 1, exact.size - 1)
+            gap = np.minimum(np.abs(w - exact[k - 1]), np.abs(exact[k] - w))
+            new += w[gap >= MIN_PIECE].tolist()
         new_arr = np.array([t for t in new if self.at <= t], dtype=np.float64)
+
         self.end = max(float(old[-1]), float(new_arr.max()) if new_arr.size else 0.0)
         base = old[old < self.at]
         rest = np.unique(np.concatenate([old[old >= self.at], new_arr]))
@@ -260,36 +451,63 @@ class _Builder:
                 keep[-1] = t
         return np.concatenate([base, np.array(keep)])
 
-    def build(self, times: np.ndarray | None = None):
-        """(times, P, V) of the new show."""
+    def build(self, times: np.ndarray | None = None, cols: np.ndarray | None = None):
+        """(times, P, V) of the new show; of the drones ``cols`` only (in that order) if
+        given."""
         times = self.grid() if times is None else times
         show = self.show
+        n = show.n_drones
+        sel = np.arange(n) if cols is None else np.asarray(cols)
+        col = np.full(n, -1)  # a drone's column in the result, -1 if absent
+        col[sel] = np.arange(sel.size)
         k_before = int(np.searchsorted(times, self.at, side="left"))
         after = times[k_before:]
-        p_a, v_a = self._old_states(after)
-        p_lost, v_lost = p_a[:, self.lost].copy(), v_a[:, self.lost].copy()  # its old curve
-        if self.lost_motion is not None:
-            p_a[:, self.lost], v_a[:, self.lost] = self.lost_motion.state(after)
-        if self.spare >= 0:
+        p_a, v_a = self._old_states(after, None if cols is None else sel)
+        lost, spare = int(col[self.lost]), (int(col[self.spare]) if self.spare >= 0 else -1)
+        if spare >= 0:  # the spare inherits the lost drone's old curve
+            p_lost, v_lost = self._old_states(after, np.array([self.lost]))
+            p_lost, v_lost = p_lost[:, 0], v_lost[:, 0]
+        if self.warp is not None:  # the group's old paths on its own clock
+            g = self.warp.group
+            inside = col[g] >= 0
+            if inside.any():
+                sig, dsig = self.warp.clock(after)  # (k, g)
+                pw, vw = _old_paths(show, sig[:, inside], g[inside], self.v_old)
+                p_a[:, col[g[inside]]] = pw
+                v_a[:, col[g[inside]]] = vw * dsig[:, inside, None]
+        if self.lost_motion is not None and lost >= 0:
+            p_a[:, lost], v_a[:, lost] = self.lost_motion.state(after)
+        if spare >= 0:
             pre = after < self.join
             ps, vs = self._spare_path(after[pre])
-            p_a[pre, self.spare], v_a[pre, self.spare] = ps, vs
-            p_a[~pre, self.spare], v_a[~pre, self.spare] = p_lost[~pre], v_lost[~pre]
+            p_a[pre, spare], v_a[pre, spare] = ps, vs
+            p_a[~pre, spare], v_a[~pre, spare] = p_lost[~pre], v_lost[~pre]
         for s in self.steps:
+            if col[s.drone] < 0:
+                continue
             w, dw = s.weight(after)
-            p_a[:, s.drone] += w[:, None] * s.offset
-            v_a[:, s.drone] += dw[:, None] * s.offset
-        P = np.concatenate([show.positions[:k_before], p_a])
-        V = np.concatenate([self.v_old[:k_before], v_a])
+            p_a[:, col[s.drone]] += w[:, None] * s.offset
+            v_a[:, col[s.drone]] += dw[:, None] * s.offset
+        if cols is None:
+            P = np.concatenate([show.positions[:k_before], p_a])
+            V = np.concatenate([self.v_old[:k_before], v_a])
+        else:
+            P = np.concatenate([show.positions[:k_before, sel], p_a])
+            V = np.concatenate([self.v_old[:k_before, sel], v_a])
         return times, P, V
 
-    def _old_states(self, after: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _old_states(
+        self, after: np.ndarray, cols: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Every drone's old curve at the times ``after`` (copies; computed once per time):
         the old samples themselves at old times, held after the old show's end."""
-        miss = [t for t in after.tolist() if t not in self._cache]
-        if miss:
+        j = np.searchsorted(self._ct, after)
+        known = np.zeros(after.size, dtype=bool)
+        if self._ct.size:
+            known = (j < self._ct.size) & (self._ct[np.minimum(j, self._ct.size - 1)] == after)
+        if not known.all():
             show, old = self.show, self.show.times
-            tm = np.array(miss)
+            tm = np.unique(after[~known])
             p, v = curve_state(show, tm, self.v_old)
             past = tm > old[-1]  # after the old show's end: held where it ended
             p[past] = show.positions[-1]
@@ -298,12 +516,23 @@ class _Builder:
             hit = (idx < old.size) & (old[np.minimum(idx, old.size - 1)] == tm)
             p[hit] = show.positions[idx[hit]]  # exact old samples at the old times
             v[hit] = self.v_old[idx[hit]]
-            for k, t in enumerate(miss):
-                self._cache[t] = (p[k], v[k])
-        return (
-            np.stack([self._cache[t][0] for t in after.tolist()]),
-            np.stack([self._cache[t][1] for t in after.tolist()]),
-        )
+            m = self._cr.size
+            if m + tm.size > self._cp.shape[0]:  # grow the store (amortised doubling)
+                cap = max(2 * self._cp.shape[0], m + tm.size, 64)
+                grow = np.zeros((cap - self._cp.shape[0], *self._cp.shape[1:]))
+                self._cp = np.concatenate([self._cp, grow])
+                self._cv = np.concatenate([self._cv, grow])
+            self._cp[m : m + tm.size] = p
+            self._cv[m : m + tm.size] = v
+            ct = np.concatenate([self._ct, tm])
+            order = np.argsort(ct, kind="stable")
+            self._ct = ct[order]
+            self._cr = np.concatenate([self._cr, m + np.arange(tm.size)])[order]
+            j = np.searchsorted(self._ct, after)
+        rows = self._cr[j]
+        if cols is None:
+            return self._cp[rows], self._cv[rows]
+        return self._cp[np.ix_(rows, cols)], self._cv[np.ix_(rows, cols)]
 
     def _spare_path(self, t: np.ndarray):
         """The spare's cubic from its state at T to the lost drone's old state at the join."""
@@ -353,8 +582,11 @@ def conflicts(
     b1, b2 = curve.bezier_controls(pa, pb, va, vb, h)
     lo = np.minimum(np.minimum(pa, pb), np.minimum(b1, b2))
     hi = np.maximum(np.maximum(pa, pb), np.maximum(b1, b2))
-    a0, a1 = curve.end_accelerations(pa, pb, va, vb, h)
-    acc = np.maximum(curve.norm(a0), curve.norm(a1))  # (S, n)
+
+    def acc(s, j):  # the largest acceleration on the pieces s of drones j (at an end)
+        a0, a1 = curve.end_accelerations(pa[s, j], pb[s, j], va[s, j], vb[s, j], h[s, 0])
+        return np.maximum(curve.norm(a0), curve.norm(a1))
+
     rows = []
     u = (np.arange(SUB + 1) / SUB)[None, :, None]
     starts = times[s0 : s1 - 1]
@@ -368,7 +600,7 @@ def conflicts(
         if k1 <= k0:
             continue
         gap = np.maximum(lo[k0:k1] - hi[k0:k1, c : c + 1], lo[k0:k1, c : c + 1] - hi[k0:k1])
-        gap = gap.max(axis=-1)  # (S, n)
+        gap = np.maximum(np.maximum(gap[..., 0], gap[..., 1]), gap[..., 2])  # (S, n)
         gap[:, c] = np.inf
         ss, jj = np.nonzero(gap < need)
         if ss.size == 0:
@@ -382,7 +614,8 @@ def conflicts(
         rel = pj - pc  # (q, SUB + 1, 3)
         # per sub-piece: the chord's closest approach less the curve's deviation from it
         d = curve.closest_approach(rel[:, :-1], rel[:, 1:])  # (q, SUB)
-        err = (hh[:, 0, 0] / SUB) ** 2 / 8.0 * (acc[ss, jj] + acc[ss, c])
+        err = (hh[:, 0, 0] / SUB) ** 2 / 8.0 * (acc(ss, jj) + acc(ss, np.full_like(jj, c)))
+
         close = d - err[:, None] < need
         anyc = close.any(axis=1)
         if not anyc.any():
@@ -476,6 +709,9 @@ def replan(
     b.lost = li
     p0, v0 = curve_state(show, np.array([T]), b.v_old)
     b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode)
+    if mode == "descend":  # a column below the stop point that meets a solid: move it
+        b.shift = descent_shift(b.lost_motion.p[1], b.obs, limits)
+        b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode, shift=b.shift)
     info: dict = {"lost": lost, "at_s": round(T, 6), "mode": mode}
     # the spare
     candidates = [si] if si >= 0 else []
@@ -502,18 +738,39 @@ def replan(
     else:
         rule = "none" if not candidates else "no dark drone could join safely"
     # side-steps, and a descent delay when the drones below have no time for them
-    delay = 0.0
-    for attempt in range(3):
-        ok, late = _step_aside(b)
-        if ok or not late or mode != "descend" or attempt == 2:
-            break
-        b.steps = []
-        delay += ramp_seconds(b.need, limits)
-        b.lost_motion = brake_and_descend(p0[0, li], v0[0, li], T, limits, mode, delay)
+    start = (p0[0, li], v0[0, li])
+    ok, delay, failed, worst, late = _settle(b, start, mode)
+    # the followers' time law: the drones no step cleared, whose conflict begins too soon
+    # for a step, slow down along their paths
+    soon = float(b.lost_motion.t[1]) + 2.0 * ramp_seconds(b.need, limits)
+    seeds = {j for j, t0 in failed.items() if t0 < soon}
+    if not ok and seeds:
+        best: tuple[float, list[Step], Phases | None, float, Warp | None] = (
+            worst,
+            b.steps,
+            b.lost_motion,
+            delay,
+            None,
+        )
+        # the steps alone wanted a delay: the slowed attempts start with one ramp of it
+        first = ramp_seconds(b.need, limits) if late and mode == "descend" else 0.0
+        for hold in WARP_HOLDS:
+            b.steps = []
+            b.lost_motion = brake_and_descend(start[0], start[1], T, limits, mode, first, b.shift)
+            if not _follow(b, seeds, hold):
+                break
+            ok, delay, _, worst, _ = _settle(b, start, mode, first)
+            if ok or worst > best[0]:
+                best = (worst, b.steps, b.lost_motion, delay, b.warp)
+            if ok or worst >= float(limits.min_distance) + MARGIN / 2:
+                break
+        _, b.steps, b.lost_motion, delay, b.warp = best
+
     times, P, V = b.build()
     new = _new_show(show, b, times, P, V)
     compute_s = _time.perf_counter() - t_start
     lm = b.lost_motion
+    assert lm is not None  # set above
     speed = float(np.linalg.norm(v0[0, li]))
     amax = float(limits.max_acceleration) * SHARE
     info.update(
@@ -525,8 +782,17 @@ def replan(
             "brake_m": round(speed * speed / (2 * amax), 6),
             "stop": [round(float(x), 6) for x in lm.p[1]],
             "descent_delay_s": round(delay, 6) if mode == "descend" else None,
+            "descent_moved_m": (
+                round(float(np.linalg.norm(b.shift)), 6) if b.shift is not None else None
+            ),
             "landed_s": round(float(lm.t[-1]), 6) if mode == "descend" else None,
             "stepped_aside": sorted({names[s.drone] for s in b.steps}),
+            "slowed": [names[i] for i in b.warp.group] if b.warp is not None else [],
+            "slowed_brake_s": round(float(b.warp.tau.max()), 6) if b.warp is not None else None,
+            "slowed_lag_s": round(b.warp.lag, 6) if b.warp is not None else None,
+            "slowed_caught_up_s": (
+                round(b.warp.end, 6) if b.warp is not None and b.warp.end is not None else None
+            ),
             "compute_s": round(compute_s, 4),
         }
     )
@@ -594,18 +860,118 @@ def _clear_of_solids(b: _Builder) -> bool:
     return bool(clearance(pts, b.obs).min() - gap / 2 >= b.limits.min_clearance + MARGIN)
 
 
-def _step_aside(b: _Builder) -> tuple[bool, bool]:
+def _settle(
+    b: _Builder, start, mode: str, delay: float = 0.0
+) -> tuple[bool, float, dict[int, float], float, bool]:
+    """Side-steps, and a descent delay (from ``delay``, up to twice more) when a step had no
+    time before its conflict after the lost drone stopped. Returns (clear, the delay, the
+    drones no step cleared with the start of their conflict, the smallest distance left [m],
+    whether the last attempt wanted more delay)."""
+    b.lost_motion = brake_and_descend(start[0], start[1], b.at, b.limits, mode, delay, b.shift)
+    for attempt in range(3):
+        ok, late, failed, worst = _step_aside(b)
+        if ok or not late or mode != "descend" or attempt == 2:
+            break
+        stopped = float(b.lost_motion.t[1])
+        if b.warp is None and any(t0 < stopped for t0 in failed.values()):
+            break  # a conflict during the braking: no delay helps it, the time law may
+        if b.warp is not None and worst >= float(b.limits.min_distance) + MARGIN / 2:
+            break  # slowed: what is left keeps min_distance by the bound; the check judges
+        b.steps = []
+        delay += ramp_seconds(b.need, b.limits)
+        b.lost_motion = brake_and_descend(start[0], start[1], b.at, b.limits, mode, delay, b.shift)
+    return ok, delay, failed, worst, late
+
+
+def _brake_seconds(b: _Builder, group: np.ndarray) -> np.ndarray | None:
+    """Each drone's shortest braking time tau (a multiple of WARP_SPACING) of a clock it can
+    follow: along its path x(sigma) the acceleration is x''(sigma) sigma'^2 + x'(sigma) sigma''
+    with sigma' = 1 - u / tau, sigma'' = -1 / tau; it is evaluated every WARP_PROBE s of the
+    braking (on the old cubic pieces, exactly) and must stay within WARP_SHARE of the limit.
+    Tried from |v| / a (as fast as the lost drone brakes) up to WARP_TAU_MAX times that; None
+    if a drone has none."""
+    show = b.show
+    times = show.times
+    g = group
+    a = WARP_SHARE * float(b.limits.max_acceleration)
+    _, v0 = curve_state(show, np.array([b.at]), b.v_old)
+    speed = curve.norm(v0[0, g])  # (g,)
+    tau = np.full(g.size, np.nan)
+    k0 = max(1, math.floor(float(speed.min()) / a / WARP_SPACING))
+    k1 = max(k0 + 1, math.ceil(WARP_TAU_MAX * float(speed.max()) / a / WARP_SPACING))
+    for k in range(k0, k1 + 1):
+        todo = np.isnan(tau)
+        if not todo.any():
+            break
+        t = k * WARP_SPACING
+        m = np.nonzero(todo & (speed <= a * t * (1 + 1e-9)))[0]
+        if m.size == 0:
+            continue
+        u = np.arange(0.0, t + 1e-12, WARP_PROBE)
+        sig = b.at + u - u * u / (2 * t)
+        ds = 1.0 - u / t
+        i = np.clip(np.searchsorted(times, sig, side="right") - 1, 0, times.size - 2)
+        h = (times[i + 1] - times[i])[:, None, None]
+        x = ((sig - times[i])[:, None, None]) / h
+        gm = g[m]
+        pa, pb = show.positions[i][:, gm], show.positions[i + 1][:, gm]
+        va, vb = b.v_old[i][:, gm], b.v_old[i + 1][:, gm]
+        a0, a1 = curve.end_accelerations(pa, pb, va, vb, h)
+        acc = a0 * (1 - x) + a1 * x  # linear along a cubic piece
+        vel = curve.hermite_velocity(pa, pb, va, vb, h, x)
+        new = acc * (ds * ds)[:, None, None] - vel / t
+        ok = curve.norm(new).max(axis=0) <= a
+        tau[m[ok]] = t
+    if np.isnan(tau).any():
+        return None
+    return tau
+
+
+def _follow(b: _Builder, seeds: set[int], hold: float) -> bool:
+    """Slow the drones ``seeds`` down (:class:`Warp`: each brakes as fast as its path allows,
+    the slowest-braking one holds ``hold`` s, one common lag), and with them every drone a
+    slowed one would come within ``need`` of (a cascade, up to WARP_ROUNDS rounds and
+    WARP_GROUP_MAX drones). Sets ``b.warp``; False when a drone has no clock it can follow or
+    the group grows too large."""
+    keep = {b.lost, b.spare} - {-1}
+    group = set(seeds) - keep
+    for _ in range(WARP_ROUNDS):
+        if not group or len(group) > WARP_GROUP_MAX:
+            return False
+        g = np.array(sorted(group))
+        tau = _brake_seconds(b, g)
+        if tau is None:
+            return False
+        lag = float(tau.max()) + hold
+        rest = common_rest(b.show, g, b.at + float(tau.max()), lag + WARP_SPACING)
+        b.warp = Warp(g, b.at, tau, lag, rest)
+        times, P, V = b.build()
+        win: dict[int, tuple[float, float | None]] = {int(i): (b.at, b.warp.end) for i in g}
+        rows = conflicts(times, P, V, g, b.at, b.need, windows=win)
+        new = {int(j) for j in rows[:, 1]} - group - keep
+        if not new:
+            break
+        group |= new
+    return True
+
+
+def _step_aside(b: _Builder) -> tuple[bool, bool, dict[int, float], float]:
     """Side-steps for the drones that come too close to the lost drone or the spare (rounds:
     a drone that stepped aside is itself tested against everyone). Returns (no conflict is
     left, some step needed more time before its conflict than there is after the lost drone
-    stopped: a descent delay would give it that time)."""
+    stopped: a descent delay would give it that time, the drones no step cleared with the
+    start of their conflict, the smallest distance of a conflict left [m])."""
     fixed = {b.lost, b.spare} - {-1}
-    changed = np.array(sorted(fixed))
+    group = set(b.warp.group.tolist()) if b.warp is not None else set()
+    changed = np.array(sorted(fixed | group))
     stepped: dict[int, Step] = {}
-    failed: set[int] = set()
+    failed: dict[int, float] = {}  # drone -> start of its conflict
     late = False
     stopped = float(b.lost_motion.t[1]) if b.lost_motion is not None else b.at
+    landed = float(b.lost_motion.t[-1]) if b.lost_motion is not None else b.at
     windows: dict[int, tuple[float, float | None]] = {c: (b.at, None) for c in fixed}
+    if b.warp is not None:  # a slowed drone: where its clock is not the show's
+        windows.update({g: (b.at, b.warp.end) for g in group})
     for _ in range(ROUNDS):
         times, P, V = b.build()
         rows = conflicts(times, P, V, changed, b.at, b.need, windows=windows)
@@ -622,16 +988,19 @@ def _step_aside(b: _Builder) -> tuple[bool, bool]:
         for j, ci, t0, t1 in movers:
             st, clear = _best_step(b, times, P, V, j, ci, t0, t1)
             if not clear:
-                failed.add(j)
-                late |= t0 >= stopped
+                failed.setdefault(j, t0)
+                late |= stopped <= t0 < landed  # during the descent: a delay gives it time
             if st is not None:
                 stepped[j] = st
                 b.steps.append(st)
                 windows[j] = (st.t_a, st.t_b)
-        changed = np.array(sorted(fixed | set(stepped)))
+        changed = np.array(sorted(fixed | group | set(stepped)))
     times, P, V = b.build()
     left = conflicts(times, P, V, changed, b.at, b.need, windows=windows)
-    return left.shape[0] == 0 and not failed, late
+    for row in left.tolist():
+        failed.setdefault(int(row[1]), row[2])
+    worst = float(left[:, 4].min()) if left.shape[0] else np.inf
+    return left.shape[0] == 0 and not failed, late, failed, worst
 
 
 def _best_step(
@@ -651,19 +1020,28 @@ def _best_step(
     r = pos[:, j] - pos[:, c]  # (f, 3)
     ang = 2 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
     u = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(DIRECTIONS)])  # (D, 3)
+    if b.warp is not None and j in b.warp.group:  # a slowed drone may also step down or up
+        u = np.concatenate([u, [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]])
     ru = r @ u.T  # (f, D)
     rr = np.einsum("ij,ij->i", r, r)[:, None]
     need = b.need + 0.05
     disc = ru * ru - rr + need * need
     amp = np.where(disc > 0, -ru + np.sqrt(np.maximum(disc, 0.0)), 0.0).max(axis=0)  # (D,)
     order = np.argsort(amp, kind="stable")
+    tried = order[: DIRECTIONS // 2]
+    # the drones a step of j can come near: boxes over the widest window any candidate spans
+    reach = float(amp[tried][np.isfinite(amp[tried])].max(initial=0.0))
+    span = 2.5 * ramp_seconds(reach, lim, True) + pad
+    cols = np.union1d(_near(times, P, V, j, t0 - span, t1 + span, b.need + reach + 0.5), [j, c])
+    jc = int(np.searchsorted(cols, j))
     best = None
     for d in order.tolist()[: DIRECTIONS // 2]:
         A = float(amp[d])
         if A <= 0:
             return None, False
         for slow in (1.0, 1.6, 2.5):  # longer ramps where the drone's own motion needs room
-            tau = slow * ramp_seconds(A, lim)
+            tau = slow * ramp_seconds(A, lim, d >= DIRECTIONS)
+
             ta, tb_ = t0 - pad - tau, t1 + pad + tau
             early = ta < b.at  # no time for the ramp before the conflict: start it at T, and
             if early:  # the conflict, judged as a whole, decides whether that is enough
@@ -675,18 +1053,32 @@ def _best_step(
             else:
                 st = Step(j, A * u[d], ta, t0 - pad, t1 + pad, tb_ if tb_ < b.end else None)
             b.steps.append(st)
-            tt, PP, VV = b.build()
+            tt, PP, VV = b.build(cols=cols)
             b.steps.pop()
-            if not _within_limits(tt, PP, VV, j, ta, lim):
+            if not _within_limits(tt, PP, VV, jc, ta, lim):
                 continue
-            rows = conflicts(tt, PP, VV, np.array([j]), ta, b.need, st.t_b)
-            bad = rows[(rows[:, 1] != c) | early] if rows.shape[0] else rows
+            rows = conflicts(tt, PP, VV, np.array([jc]), ta, b.need, st.t_b)
+            bad = rows[(cols[rows[:, 1].astype(int)] != c) | early] if rows.shape[0] else rows
             if bad.shape[0] == 0:
                 return st, True
             if best is None:
                 best = st
             break
     return best, False
+
+
+def _near(times, P, V, j: int, t0: float, t1: float, reach: float) -> np.ndarray:
+    """The drones whose curve over [t0, t1] comes within ``reach`` of drone ``j``'s: their
+    boxes over the pieces of the span (each piece lies in the hull of its control points)."""
+    s0 = max(int(np.searchsorted(times, t0, side="right")) - 1, 0)
+    s1 = min(max(int(np.searchsorted(times, t1)), s0 + 1), times.size - 1)
+    pa, pb, va, vb = P[s0:s1], P[s0 + 1 : s1 + 1], V[s0:s1], V[s0 + 1 : s1 + 1]
+    h = np.diff(times[s0 : s1 + 1])[:, None, None]
+    b1, b2 = curve.bezier_controls(pa, pb, va, vb, h)
+    lo = np.minimum(np.minimum(pa, pb), np.minimum(b1, b2)).min(axis=0)  # (n, 3)
+    hi = np.maximum(np.maximum(pa, pb), np.maximum(b1, b2)).max(axis=0)
+    gap = np.maximum(lo - hi[j], lo[j] - hi).max(axis=1)
+    return np.nonzero(gap < reach)[0]
 
 
 def _within_limits(times, P, V, j: int, t_from: float, lim: Limits) -> bool:
@@ -698,6 +1090,19 @@ def _within_limits(times, P, V, j: int, t_from: float, lim: Limits) -> bool:
                                               V[s0 + 1 :, j], h[:, None])  # fmt: skip
     return bool((sxy <= lim.max_speed_xy).all() and (sz <= lim.max_speed_z).all()
                 and (acc <= lim.max_acceleration).all())  # fmt: skip
+
+
+def _old_paths(show: TimedShow, sig: np.ndarray, g: np.ndarray, v_old: np.ndarray):
+    """Positions and velocities (k, g, 3) of drones ``g`` on the old curve, drone ``g[m]`` at
+    its own old time ``sig[:, m]`` (clipped to the flight)."""
+    times = show.times
+    sc = np.clip(sig, 0.0, times[-1])
+    i = np.clip(np.searchsorted(times, sc, side="right") - 1, 0, times.size - 2)  # (k, g)
+    h = (times[i + 1] - times[i])[..., None]
+    u = ((sc - times[i])[..., None]) / h
+    pa, pb = show.positions[i, g[None, :]], show.positions[i + 1, g[None, :]]
+    va, vb = v_old[i, g[None, :]], v_old[i + 1, g[None, :]]
+    return curve.hermite(pa, pb, va, vb, h, u), curve.hermite_velocity(pa, pb, va, vb, h, u)
 
 
 def _positions(times, P, V, t: np.ndarray) -> np.ndarray:
