@@ -111,6 +111,29 @@ scenes:
     hold_s: 5
     color: "#40c0ff"
 """,
+    # 240 drones as a designer writes them, untuned: a ring of 60 over the field, a ball, the
+    # word "OK" of 90 points in the ball's middle plane, a 60 m mast at the field's edge
+    # (0.3 m beside one drone's standby point, so that drone lands right past it)
+    "designer-240": """
+name: designer-240
+fleet: 240
+homes: {grid: {spacing: 3}}
+scenes:
+  - name: ring
+    formation: {shape: ring, center: [0, 0, 30], radius: 20, count: 60, plane: xy}
+    hold_s: 5
+    color: "#ffd040"
+  - name: ball
+    formation: {shape: sphere, center: [0, 0, 40], radius: 16}
+    hold_s: 5
+    color: "#40a0ff"
+  - name: ok
+    formation: {shape: text, text: "OK", center: [0, 0, 40], height: 24, count: 90}
+    hold_s: 6
+    color: "#ff4060"
+obstacles:
+  - {type: cylinder, x: 24, y: 8, radius: 1.5, height: 60, name: mast}
+""",
     # 10,000 drones: a carpet, a sphere, home
     "sphere-10k": """
 name: sphere-10k

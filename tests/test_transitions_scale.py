@@ -456,3 +456,23 @@ def test_a_landing_in_layers_descends_in_phase_two_and_keeps_every_pair_apart(mo
     # phase 2 descends by one common amount for every drone
     drop = tr.motions.way[:, 2, 2] - tr.motions.way[:, 1, 2]
     assert drop.max() - drop.min() < 1e-9 and drop.max() < 0
+
+
+def test_an_undecided_segment_is_probed_again_and_stays_a_lower_bound():
+    # a landing line that ends 0.30 m beside a mast (1.8 m from its axis, radius 1.5): the
+    # probes 0.5 m apart leave it undecided against 0.25 m (the bound loses half a spacing);
+    # probed again it clears 0.25 m, and stays below the true clearance (dense sampling)
+    from skyform.geometry.obstacles import Cylinder, clearance
+    from skyform.show.transitions import segment_clearance
+
+    mast = ObstacleArrays.of([Cylinder(24.0, 8.0, 1.5, 60.0)])
+    a = np.array([[10.91, 0.0, 37.82], [10.0, 8.0, 30.0]])
+    b = np.array([[22.5, 9.0, 5.0], [30.0, 8.0, 30.0]])  # the second goes through the mast
+    u = np.linspace(0.0, 1.0, 200001)[:, None, None]
+    true = clearance((a[None] + u * (b - a)[None]).reshape(-1, 3), mast).reshape(-1, 2).min(0)
+    assert true[0] == pytest.approx(np.hypot(1.5, 1.0) - 1.5, abs=1e-6) and true[1] < 0
+    coarse, _ = segment_clearance(a, b, mast)
+    fine, which = segment_clearance(a, b, mast, need=0.25)
+    assert coarse[0] < 0.25 <= fine[0] <= true[0] + 1e-9
+    assert fine[1] == coarse[1] < 0  # decided by its probes: not probed again
+    assert (which == 0).all()

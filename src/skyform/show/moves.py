@@ -83,7 +83,7 @@ def best_move(
     Returns (transition, the end points it flies to)."""
     lim, obs = show.spec.limits, show.obstacles
     verdict = straight_verdict(pos, target, obs, lim.min_distance, lim.min_clearance,
-                               lim.vertical_scale)  # fmt: skip
+                               lim.vertical_scale, fine=True)  # fmt: skip
     if verdict["safe"]:  # synchronised straight lines: nothing is shorter
         return timed_move(show, pos, target, first), target
     t_line = straight.rest_to_rest_time(

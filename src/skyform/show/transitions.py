@@ -23,6 +23,7 @@ from skyform.geometry.obstacles import ObstacleArrays, clearance
 
 MARGIN = 0.05  # [m] kept beyond the limits by straight lines (the timed spline's rounding)
 STRAIGHT_STEP = 0.5  # [m] largest distance a drone moves between two frames of a straight line
+FINE = 16  # an undecided segment is probed again this many times denser (segment_clearance)
 
 
 def straight_frames(a: np.ndarray, b: np.ndarray, step: float = STRAIGHT_STEP) -> np.ndarray:
@@ -65,10 +66,18 @@ def closest_approach(a: np.ndarray, b: np.ndarray, radius: float):
     return pairs[keep], dist[keep], s[keep]
 
 
-def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, step: float = 0.5):
+def segment_clearance(
+    a: np.ndarray,
+    b: np.ndarray,
+    obstacles: ObstacleArrays,
+    step: float = 0.5,
+    need: float | None = None,
+):
     """A lower bound of the smallest clearance along every segment a_i -> b_i, (n,) [m], and
     the obstacle of it (-1 without obstacles). Clearance is 1-Lipschitz: probes ``step`` apart,
-    minus step / 2."""
+    minus step / 2. With ``need`` [m], a segment whose bound is below ``need`` while every
+    probe of it clears ``need`` (undecided by the probes) is probed again ``FINE`` times denser
+    and keeps the larger of its two bounds."""
     n = a.shape[0]
     if obstacles.m == 0 or n == 0:
         return np.full(n, np.inf), np.full(n, -1)
@@ -89,7 +98,13 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, s
         better = v < best
         best[better] = v[better]
         which[better] = arg[f, np.arange(n)][better]
-    return best - 0.5 * h, which
+    out = best - 0.5 * h
+    if need is not None:
+        redo = np.nonzero((out < need) & (best >= need) & (h > 0))[0]
+        if redo.size:
+            fine, _ = segment_clearance(a[redo], b[redo], obstacles, step / FINE)
+            out[redo] = np.maximum(out[redo], fine)
+    return out, which
 
 
 def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,13 +121,16 @@ def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_clearance: float,
-                     vertical_scale: float = 1.0):  # fmt: skip
+                     vertical_scale: float = 1.0, fine: bool = False):  # fmt: skip
     """Whether straight synchronised lines a -> b are safe, and why not (a dict). With
     ``vertical_scale`` < 1 the pairs are judged as the downwash ellipsoid (the lines squashed,
-    :mod:`skyform.core.downwash`: still straight lines with one common progress, so exact)."""
+    :mod:`skyform.core.downwash`: still straight lines with one common progress, so exact).
+    ``fine``: the segments the probes leave undecided are probed again (:func:`segment_clearance`
+    with ``need``)."""
     sa, sb = squash(a, vertical_scale), squash(b, vertical_scale)
     pairs, dist, _ = closest_approach(sa, sb, min_distance + MARGIN)
-    cl, which = segment_clearance(a, b, obstacles)
+    need = min_clearance + MARGIN if fine else None
+    cl, which = segment_clearance(a, b, obstacles, need=need)
     out: dict[str, Any] = {
         "min_pair_distance_m": float(dist.min()) if dist.size else None,
         "pairs_too_close": int(pairs.shape[0]),
