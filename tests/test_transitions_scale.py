@@ -476,3 +476,25 @@ def test_an_undecided_segment_is_probed_again_and_stays_a_lower_bound():
     assert coarse[0] < 0.25 <= fine[0] <= true[0] + 1e-9
     assert fine[1] == coarse[1] < 0  # decided by its probes: not probed again
     assert (which == 0).all()
+
+
+def test_a_drone_enters_a_wall_square_to_it_when_nothing_else_passes():
+    # a wall (plane y = 0) of drones at rest 2.5 m apart with a gap at the origin, and one
+    # drone coming in at 45 degrees: its straight line passes 1.80 m from a neighbour at rest,
+    # and so do the level, vertical, side and altitude-layer shapes (the gap has neighbours on
+    # all four sides); across the wall's normal first, then along it, it keeps 2.5 m
+    wall = np.array([[-2.5, 0, 30], [2.5, 0, 30], [0, 0, 32.5], [0, 0, 27.5]])
+    a = np.vstack([wall, [[10.0, 10.0, 30.0]]])
+    b = np.vstack([wall, [[0.0, 0.0, 30.0]]])
+    assert not st.schedule(a, b, LIM, NONE).ok
+    tr = st.schedule(a, b, LIM, NONE, normal=np.array([0.0, 1.0, 0.0]))
+    assert tr.ok and tr.method == "layered"
+    way = tr.motions.way[4]
+    np.testing.assert_allclose(way[1], [0.0, 10.0, 30.0])  # across first, then along y
+    times = np.linspace(0.0, tr.duration, 4001)
+    exact = st.sample_exact(tr.motions, np.arange(5), times)
+    gaps = curve.norm(exact[:, 4, None] - exact[:, :4]).min()
+    assert gaps >= LIM.min_distance and gaps == pytest.approx(2.5, abs=1e-6)
+    np.testing.assert_allclose(exact[-1, 4], [0.0, 0.0, 30.0], atol=1e-9)
+    # a vertical normal adds nothing (level and vertical first are its shapes)
+    assert not st.schedule(a, b, LIM, NONE, normal=np.array([0.0, 0.0, 1.0])).ok

@@ -40,13 +40,17 @@ def planner_detour(spec):
     return detour
 
 
-def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None, quick: bool = False):
+def timed_move(
+    show, pos: np.ndarray, target: np.ndarray, first=None, quick: bool = False, normal=None
+):
     """The timed transition of every drone from ``pos`` to ``target`` (n, 3) [m] (its ``ok``
     False when the schedule found no safe option for some drone). ``quick``: one wave and no
-    second try (another transition is at hand)."""
+    second try (another transition is at hand); ``normal``: the points' plane normal (the
+    schedule's shapes across and along it)."""
     detour = planner_detour(show.spec)
     lim, obs = show.spec.limits, show.obstacles
-    trans = straight.waves(pos, target, lim, obs, detour, first, max_waves=1 if quick else 3)
+    trans = straight.waves(pos, target, lim, obs, detour, first, max_waves=1 if quick else 3,
+                           normal=normal)  # fmt: skip
     if quick:
         return trans
     tries = [trans.info]
@@ -55,10 +59,10 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None, quick: boo
         if trans.ok or not trans.info.get("failed_drones"):
             break
         ahead[trans.info["failed_drones"]] = True
-        trans = straight.schedule(pos, target, lim, obs, detour, ahead)
+        trans = straight.schedule(pos, target, lim, obs, detour, ahead, normal=normal)
         tries.append(trans.info)
     if not trans.ok and trans.info.get("blocked"):  # the planner's paths for every blocked drone
-        trans = straight.schedule(pos, target, lim, obs, detour, first, side=False)
+        trans = straight.schedule(pos, target, lim, obs, detour, first, side=False, normal=normal)
         tries.append(trans.info)
     if len(tries) > 1:
         trans.info["earlier_tries"] = tries[:-1]
@@ -66,7 +70,13 @@ def timed_move(show, pos: np.ndarray, target: np.ndarray, first=None, quick: boo
 
 
 def best_move(
-    show, pos: np.ndarray, target: np.ndarray, first=None, layer_target=None, normal=None
+    show,
+    pos: np.ndarray,
+    target: np.ndarray,
+    first=None,
+    layer_target=None,
+    normal=None,
+    points_normal=None,
 ):
     """The shortest of the timed transitions: the lines parted around the solid that blocks
     them (:func:`skyform.show.layers.parted_lines`, to ``target``; kept at once when they fly
@@ -79,13 +89,14 @@ def best_move(
     :func:`skyform.show.layers.candidate_normals`. The schedule is not tried when the layers
     fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor when the straight lines
     have more than ``FEW_PAIRS`` (or n / 20) pairs too close (delays resolve a few conflicts
-    cheaply, many slowly).
+    cheaply, many slowly). ``points_normal``: the new formation's plane normal, for the
+    schedule's shapes across and along it (:func:`skyform.show.straight.schedule`).
     Returns (transition, the end points it flies to)."""
     lim, obs = show.spec.limits, show.obstacles
     verdict = straight_verdict(pos, target, obs, lim.min_distance, lim.min_clearance,
                                lim.vertical_scale, fine=True)  # fmt: skip
     if verdict["safe"]:  # synchronised straight lines: nothing is shorter
-        return timed_move(show, pos, target, first), target
+        return timed_move(show, pos, target, first, normal=points_normal), target
     t_line = straight.rest_to_rest_time(
         target - pos, lim.max_speed_xy, lim.max_speed_z, lim.max_acceleration
     )
@@ -101,7 +112,7 @@ def best_move(
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
     if lay.ok and (lay.duration <= LAYERS_FIRST * longest + 1.0 or not few):
         return _shortest([(lay, lt), *found])
-    trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found))
+    trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found), normal=points_normal)
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
     if parted is not None:
         trans.info["parted"] = {k: v for k, v in parted.info.items() if k != "drones_by_method"}
@@ -137,6 +148,7 @@ def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) 
     ainfo["bottleneck"] = binfo
     best = None
     normal = layers.plane_normal(np.vstack([pos, points]), layers.PLANAR_TOL * lim.min_distance)
+    points_normal = layers.plane_normal(points, layers.PLANAR_TOL * lim.min_distance)
     for name, x in cands:
         t0 = time.perf_counter()
         active = x >= 0
@@ -162,7 +174,7 @@ def formation_move(show, pos: np.ndarray, points: np.ndarray, prev_active=None) 
                     spec.spares, pos, active, goals, show.standby, show.homes,
                     lim.min_distance, corridors=False, vertical_scale=lim.vertical_scale,
                 )  # fmt: skip
-        trans, target = best_move(show, pos, target, first, layer_target, normal)
+        trans, target = best_move(show, pos, target, first, layer_target, normal, points_normal)
         dur = trans.duration
         ainfo.setdefault("tried", []).append(
             {"assignment": name, "duration_s": round(dur, 3) if np.isfinite(dur) else None,

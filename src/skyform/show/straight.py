@@ -929,8 +929,9 @@ def _profile(way: np.ndarray, vxy: float, vz: float, acc: float, tau: float):
 class _Plan:
     """The schedule's state: every drone's path, profile, delay and kind."""
 
-    def __init__(self, a, b, tau, vxy, vz, acc, s: float = 1.0):
+    def __init__(self, a, b, tau, vxy, vz, acc, s: float = 1.0, normal=None):
         self.n = a.shape[0]
+        self.normal = normal  # the points' plane normal (3,), for the shapes along it
         self.a, self.b = a, b
         self.tau, self.vxy, self.vz, self.acc = tau, vxy, vz, acc
         self.s = s  # the downwash ellipsoid's vertical scale: pairs are checked squashed
@@ -1081,6 +1082,7 @@ def schedule(
     tau: float | None = None,
     side: bool = True,
     late: bool = False,
+    normal: np.ndarray | None = None,
 ) -> Transition:
     """Time a transition a -> b for every drone (the cheapest safe option per drone).
 
@@ -1098,6 +1100,9 @@ def schedule(
     late : a drone past every option stays where it is (at rest for the whole transition,
         checked as such against every drone placed) and is marked in ``late``, to fly in a
         later wave (:func:`waves`), instead of failing the schedule.
+    normal : (3,) unit normal of the points' plane, optional: the ladder then also tries the
+        shapes across it first and along it first (into a wall square to it), when it is not
+        vertical (level first and vertical first are those shapes for a horizontal plane).
 
     Returns
     -------
@@ -1123,7 +1128,7 @@ def schedule(
     if tau is None:  # a multiple of 2 ms: sample times are whole milliseconds
         tau = float(np.clip(round(longest / 40.0 / 0.002) * 0.002, 0.02, 0.2))
     dt = 0.5 * tau
-    plan = _Plan(a, b, tau, vxy, vz, acc, float(limits.vertical_scale))
+    plan = _Plan(a, b, tau, vxy, vz, acc, float(limits.vertical_scale), _tilted(normal))
     info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}
     blocked = np.zeros(n, dtype=bool)
     if obstacles.m and moving.any():
@@ -1140,7 +1145,7 @@ def schedule(
         float((2 * plan.m.na[sync, 0] + plan.m.nc[sync, 0]).max(initial=0)) * tau
     )
     w0 = np.zeros(n, np.int64)
-    stage = np.zeros(n, np.intp)  # STRAIGHT, DETOUR, LEVEL_FIRST, VERTICAL_FIRST, LAYER, FAILED
+    stage = np.zeros(n, np.intp)  # STRAIGHT, DETOUR, the LADDER's shapes, FAILED
     if blocked.any():
         idx = np.nonzero(blocked)[0]
         # a short detour beside the solid first, then the planner's path, then the ladder
@@ -1288,7 +1293,7 @@ WAVES = 3  # waves of one transition at most (the drones of a wave that find no 
 
 def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detour=None,
           first: np.ndarray | None = None, side: bool = True,
-          max_waves: int = WAVES) -> Transition:  # fmt: skip
+          max_waves: int = WAVES, normal: np.ndarray | None = None) -> Transition:  # fmt: skip
     """:func:`schedule` in waves: the drones that find no option stay at rest while the others
     fly (``late=True``); once every drone of the wave is at rest, the next wave flies them from
     there against the others at rest at their points, at the same block length. Fails (as
@@ -1297,14 +1302,15 @@ def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detou
     The joined transition is one set of timed motions: a drone of wave k starts once wave k - 1
     has ended (its delay counts the earlier waves' blocks), so the samples are the
     concatenation of the waves' samples and stay one quadratic per block."""
-    tr = schedule(a, b, limits, obstacles, detour, first, side=side, late=max_waves > 1)
+    tr = schedule(a, b, limits, obstacles, detour, first, side=side, late=max_waves > 1,
+                  normal=normal)  # fmt: skip
     parts = [tr]
     pos = np.asarray(a, dtype=np.float64)
     while parts[-1].ok and parts[-1].late is not None and parts[-1].late.any():
         late = parts[-1].late
         pos = np.where(late[:, None], pos, np.asarray(b, dtype=np.float64))
         nxt = schedule(pos, b, limits, obstacles, detour, None, tau=tr.motions.tau, side=side,
-                       late=len(parts) + 1 < max_waves)  # fmt: skip
+                       late=len(parts) + 1 < max_waves, normal=normal)  # fmt: skip
         nxt.info["wave"] = len(parts) + 1
         if not nxt.ok:
             nxt.info["earlier_waves"] = [q.info for q in parts]
@@ -1374,14 +1380,33 @@ def _within(plan: _Plan, Q: np.ndarray, lo, hi, dt, rank) -> np.ndarray:
     return _losers(Q[pairs], rank) if pairs.shape[0] else np.empty(0, np.intp)
 
 
-STRAIGHT, DETOUR, LEVEL_FIRST, VERTICAL_FIRST, SIDE_LEFT, SIDE_RIGHT, LAYER, FAILED = range(8)
-# after straight lines (or a planned detour), in this order
-LADDER = (LEVEL_FIRST, VERTICAL_FIRST, SIDE_LEFT, SIDE_RIGHT, LAYER)
+(STRAIGHT, DETOUR, ACROSS_FIRST, NORMAL_FIRST, LEVEL_FIRST, VERTICAL_FIRST, SIDE_LEFT, SIDE_RIGHT,
+ LAYER, FAILED) = range(10)  # fmt: skip
+# after straight lines (or a planned detour), in this order (the two along the points' normal
+# only where it is tilted: into a wall square to it before level and vertical moves)
+LADDER = (ACROSS_FIRST, NORMAL_FIRST, LEVEL_FIRST, VERTICAL_FIRST, SIDE_LEFT, SIDE_RIGHT, LAYER)
+TILTED = 0.1  # a plane normal with |z| above 1 - this is vertical (its shapes are level/vertical)
 
 
-def _ways(plan: _Plan, idx, shape: int, obstacles, lo, ceiling) -> np.ndarray:
-    """Polylines (q, 4, 3) of one detour shape for drones ``idx``."""
+def _tilted(normal) -> np.ndarray | None:
+    """``normal`` as a unit (3,) array, or None when absent or vertical."""
+    if normal is None:
+        return None
+    nrm = np.asarray(normal, dtype=np.float64)
+    nrm = nrm / float(np.linalg.norm(nrm))
+    return None if abs(float(nrm[2])) > 1.0 - TILTED else nrm
+
+
+def _ways(plan: _Plan, idx, shape: int, obstacles, lo, ceiling) -> np.ndarray | None:
+    """Polylines (q, 4, 3) of one detour shape for drones ``idx`` (None: the shape does not
+    apply, a shape along the points' normal without a tilted normal)."""
     a, b = plan.a[idx], plan.b[idx]
+    if shape in (ACROSS_FIRST, NORMAL_FIRST):  # the level / vertical shapes along the normal
+        if plan.normal is None:
+            return None
+        along = ((b - a) @ plan.normal)[:, None] * plan.normal
+        mid = b - along if shape == ACROSS_FIRST else a + along
+        return np.stack([a, mid, b, b], axis=1)
     if shape == LEVEL_FIRST:  # level at the start's altitude, then vertically
         mid = np.column_stack([b[:, :2], a[:, 2]])
         return np.stack([a, mid, b, b], axis=1)
@@ -1411,6 +1436,8 @@ def _next_shape(plan: _Plan, idx, stage, obstacles, lo, ceiling, need_cl, w0) ->
         if here.size == 0:
             continue
         ways = _ways(plan, here, shape, obstacles, lo, ceiling)
+        if ways is None:
+            continue
         clear = polyline_clearance(ways, obstacles, need_cl) >= need_cl
         go = here[clear]
         if go.size:
@@ -1425,9 +1452,9 @@ def _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt
               need_cl, info) -> None:  # fmt: skip
     """Drones ``ex`` found no delay within the budget. Each first tries to go before the placed
     drones in its way, at no delay on its path (those are placed again; a drone may go first
-    GO_FIRST times, be sent back SENT_BACK times); the others take the next detour shape (level
-    first, vertical first, out to the left or the right, an altitude layer); past the last shape
-    a drone is FAILED."""
+    GO_FIRST times, be sent back SENT_BACK times); the others take the next detour shape (across
+    the points' normal first, along it first, level first, vertical first, out to the left or
+    the right, an altitude layer); past the last shape a drone is FAILED."""
     plan.m.start[ex] = 0
     F = np.nonzero(~pending)[0]
     pos = plan.checked(ex)
