@@ -8,7 +8,10 @@ planning seconds and whether ``check_show`` finds no violation in that transitio
 whole show), and ``straight_lines``: the same transition flown as Skybrush flies it
 (synchronised straight lines from skyform's assignment, each lasting the slowest drone's
 minimum, no obstacle avoidance) with its duration, ratio, smallest pair separation and solid
-clearance, which may be below the limits (reported, not refused). ``--before`` also flies the
+clearance, which may be below the limits (reported, not refused); ``assignment_floor_s``: no
+transition is shorter whatever its assignment (the least, over one-to-one assignments, of the
+longest rest-to-rest move; the landing's assignment is fixed: its bound), and
+``ratio_to_floor``. ``--before`` also flies the
 default path (``transition: straight``, ``spares: standby``) in the same run, where it is
 feasible; the main figures fly ``transition: timed, spares: stay``.
 
@@ -31,6 +34,7 @@ from skyform.safety.check import Limits, check_show
 from skyform.scenario.errors import ScenarioError
 from skyform.scenario.load import builtin_text
 from skyform.show import plan_show, show_from_data, time_show
+from skyform.show.bottleneck import assignment_floor
 from skyform.show.straight import rest_to_rest_time
 from skyform.show.transitions import closest_approach, segment_clearance
 
@@ -236,6 +240,7 @@ def _fly(data: dict, plan_only: bool = False) -> dict:
         spans = {name.removeprefix("scene:"): (a, b) for name, a, b in timed.segments}
     t2 = time.perf_counter()
     rows = []
+    points = {sc.name: sc.points for sc in show.scenes}
     for rec in result.scenes:
         if rec["kind"] not in ("formation", "landing"):
             continue
@@ -250,6 +255,12 @@ def _fly(data: dict, plan_only: bool = False) -> dict:
         )
         if f.get("bound_s") and sky["duration_s"]:
             sky["ratio"] = round(sky["duration_s"] / f["bound_s"], 3)
+        # no assignment does better: the landing's is fixed (its bound), a formation's is the
+        # least longest move over one-to-one assignments
+        floor = f.get("bound_s")
+        if rec["kind"] == "formation":
+            floor = assignment_floor(result.trajectory[f0], points[rec["name"]], show.spec.limits)
+        dur = f.get("duration_s")
         rows.append(
             {
                 "transition": rec["name"],
@@ -263,6 +274,8 @@ def _fly(data: dict, plan_only: bool = False) -> dict:
                 "planning_s": rec.get("planning_s"),
                 "spares_moved": rec.get("spares_moved"),
                 "check_passes": None if bad is None else not bad,
+                "assignment_floor_s": None if floor is None else round(floor, 3),
+                "ratio_to_floor": round(dur / floor, 3) if dur and floor else None,
                 "straight_lines": sky,
             }
         )

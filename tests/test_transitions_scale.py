@@ -498,3 +498,26 @@ def test_a_drone_enters_a_wall_square_to_it_when_nothing_else_passes():
     np.testing.assert_allclose(exact[-1, 4], [0.0, 0.0, 30.0], atol=1e-9)
     # a vertical normal adds nothing (level and vertical first are its shapes)
     assert not st.schedule(a, b, LIM, NONE, normal=np.array([0.0, 0.0, 1.0])).ok
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_assignment_floor_is_the_brute_force_bottleneck(seed):
+    # every one-to-one map of 6 drones to 4 points enumerated: the least longest rest-to-rest
+    # time over them, against the bisection's floor; the per-point bound is below it (two
+    # points share their nearest drone, so strictly below)
+    import itertools
+
+    from skyform.show.bottleneck import assignment_floor
+
+    rng = np.random.default_rng(seed)
+    a = rng.uniform([-20, -20, 5], [20, 20, 40], (6, 3))
+    b = rng.uniform([-20, -20, 5], [20, 20, 40], (4, 3))
+    b[:2] = a[0] + np.array([[3.0, 0, 0], [-3.0, 0, 0]])  # their nearest drone is the same
+    b[2:] = a[2:4] + np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    t = st.rest_to_rest_time(
+        b[None] - a[:, None], LIM.max_speed_xy, LIM.max_speed_z, LIM.max_acceleration
+    )
+    brute = min(max(t[i, j] for j, i in enumerate(p)) for p in itertools.permutations(range(6), 4))
+    got = assignment_floor(a, b, LIM, rel_tol=1e-6)
+    assert got == pytest.approx(brute, rel=2e-6)
+    assert st.lower_bound(a, b, LIM) < got - 0.1

@@ -20,6 +20,8 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching, min_weight_full_bipartite_matching
 from scipy.spatial import KDTree
 
+from skyform.show.assign import assign
+from skyform.show.straight import lower_bound as straight_lower_bound
 from skyform.show.straight import rest_to_rest_time
 
 MAX_EDGES = 8_000_000
@@ -121,3 +123,31 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
     x[cc] = rr
     info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3))
     return x
+
+
+def assignment_floor(starts, goals, limits, rel_tol: float = 1e-3) -> float | None:
+    """The smallest ``theta`` [s] (to ``rel_tol``) for which some one-to-one assignment of the
+    drones ``starts`` (n, 3) to the points ``goals`` (k, 3), k <= n, has every move's
+    rest-to-rest time at most ``theta``: a lower bound of any transition to the points (each
+    point needs its own drone, each drone at least its straight rest-to-rest time), at least
+    :func:`skyform.show.straight.lower_bound`. None when the candidate moves are too many."""
+    bound = float(straight_lower_bound(starts, goals, limits))
+    vxy, vz, acc = limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
+    x0 = assign(starts, goals)
+    act = np.nonzero(x0 >= 0)[0]
+    hi = float(rest_to_rest_time(goals[x0[act]] - starts[act], vxy, vz, acc).max(initial=0.0))
+    e = _edges(starts, goals, hi, limits)
+    if e is None:
+        return None
+    row, col, t = e
+    k, n = goals.shape[0], starts.shape[0]
+    lo = bound
+    if _covers(row, col, t, lo, k, n):
+        return lo
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        if _covers(row, col, t, mid, k, n):
+            hi = mid
+        else:
+            lo = mid
+    return hi
