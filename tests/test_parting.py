@@ -72,7 +72,9 @@ def test_parted_lines_keep_each_sides_relative_motions_and_clear_the_tower():
     # the waypoints: each drone's line at s1 and s2, shifted by +-D horizontally across the
     # blocked lines' mean direction, D = r + clearance + 5 cm + 0.5 m
     d_shift = 7.0 + lim.min_clearance + st.MARGIN + layers.PART_MARGIN
-    t = (b - a)[cl < lim.min_clearance + st.MARGIN, :2].mean(axis=0)
+    need = lim.min_clearance + st.MARGIN  # the blocked lines: undecided ones probed again
+    blk = segment_clearance(a, b, obs, need=need)[0] < need
+    t = (b - a)[blk, :2].mean(axis=0)
     across = np.array([-t[1], t[0], 0.0]) / np.hypot(t[0], t[1])
     off = m.way[:, 1] - (a + s1 * (b - a))
     np.testing.assert_allclose(np.abs(off @ across), d_shift, atol=1e-9)

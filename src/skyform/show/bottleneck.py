@@ -126,11 +126,13 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
 
 
 def assignment_floor(starts, goals, limits, rel_tol: float = 1e-3) -> float | None:
-    """The smallest ``theta`` [s] (to ``rel_tol``) for which some one-to-one assignment of the
-    drones ``starts`` (n, 3) to the points ``goals`` (k, 3), k <= n, has every move's
-    rest-to-rest time at most ``theta``: a lower bound of any transition to the points (each
-    point needs its own drone, each drone at least its straight rest-to-rest time), at least
-    :func:`skyform.show.straight.lower_bound`. None when the candidate moves are too many."""
+    """The smallest ``theta`` [s] for which some one-to-one assignment of the drones ``starts``
+    (n, 3) to the points ``goals`` (k, 3), k <= n, has every move's rest-to-rest time at most
+    ``theta``: no transition to the points is shorter (each point needs its own drone, each
+    drone at least its straight rest-to-rest time), and it is at least
+    :func:`skyform.show.straight.lower_bound`. Returned is the bisection's feasible end, at
+    most ``rel_tol`` above the least theta (exactly the bound when that is feasible). None when
+    the candidate moves are too many."""
     bound = float(straight_lower_bound(starts, goals, limits))
     vxy, vz, acc = limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
     x0 = assign(starts, goals)
