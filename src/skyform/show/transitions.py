@@ -77,7 +77,7 @@ def segment_clearance(
     the obstacle of it (-1 without obstacles). Clearance is 1-Lipschitz: probes ``step`` apart,
     minus step / 2. With ``need`` [m], a segment whose bound is below ``need`` while every
     probe of it clears ``need`` (undecided by the probes) is probed again ``FINE`` times denser
-    and keeps the larger of its two bounds."""
+    where it is undecided (:func:`_probed_again`) and keeps the larger of its two bounds."""
     n = a.shape[0]
     if obstacles.m == 0 or n == 0:
         return np.full(n, np.inf), np.full(n, -1)
@@ -102,9 +102,32 @@ def segment_clearance(
     if need is not None:
         redo = np.nonzero((out < need) & (best >= need) & (h > 0))[0]
         if redo.size:
-            fine, _ = segment_clearance(a[redo], b[redo], obstacles, step / FINE)
-            out[redo] = np.maximum(out[redo], fine)
+            out[redo] = np.maximum(out[redo], _probed_again(a[redo], b[redo], obstacles, k, need))
     return out, which
+
+
+def _probed_again(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, k: int, need: float):
+    """(r,) lower bounds of the segments a_i -> b_i: their ``k`` probes again (c_j, spacing
+    h_i), each interval's bound (c_j + c_j+1 - h_i) / 2 (1-Lipschitz from both ends), and the
+    intervals whose bound is below ``need`` probed ``FINE`` times denser (their own bound, from
+    :func:`segment_clearance` on the interval); the least over the intervals."""
+    r = a.shape[0]
+    ss = np.linspace(0.0, 1.0, k)
+    c = np.empty((k, r))
+    per = max(1, 2_000_000 // max(1, r * obstacles.m))
+    for c0 in range(0, k, per):
+        s = ss[c0 : c0 + per]
+        p = (a[None] + s[:, None, None] * (b - a)[None]).reshape(-1, 3)
+        c[c0 : c0 + s.size] = clearance(p, obstacles).reshape(s.size, r, obstacles.m).min(axis=2)
+    h = np.sqrt(((b - a) ** 2).sum(axis=1)) / (k - 1)
+    lo = 0.5 * (c[:-1] + c[1:] - h[None])  # (k - 1, r)
+    j, i = np.nonzero(lo < need)
+    if j.size:
+        u = b[i] - a[i]
+        fine, _ = segment_clearance(a[i] + ss[j, None] * u, a[i] + ss[j + 1, None] * u,
+                                    obstacles, float(h[i].max()) / FINE)  # fmt: skip
+        lo[j, i] = np.maximum(lo[j, i], fine)
+    return lo.min(axis=0)
 
 
 def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
