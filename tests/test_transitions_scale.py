@@ -456,3 +456,68 @@ def test_a_landing_in_layers_descends_in_phase_two_and_keeps_every_pair_apart(mo
     # phase 2 descends by one common amount for every drone
     drop = tr.motions.way[:, 2, 2] - tr.motions.way[:, 1, 2]
     assert drop.max() - drop.min() < 1e-9 and drop.max() < 0
+
+
+def test_an_undecided_segment_is_probed_again_and_stays_a_lower_bound():
+    # a landing line that ends 0.30 m beside a mast (1.8 m from its axis, radius 1.5): the
+    # probes 0.5 m apart leave it undecided against 0.25 m (the bound loses half a spacing);
+    # probed again it clears 0.25 m, and stays below the true clearance (dense sampling)
+    from skyform.geometry.obstacles import Cylinder, clearance
+    from skyform.show.transitions import segment_clearance
+
+    mast = ObstacleArrays.of([Cylinder(24.0, 8.0, 1.5, 60.0)])
+    a = np.array([[10.91, 0.0, 37.82], [10.0, 8.0, 30.0]])
+    b = np.array([[22.5, 9.0, 5.0], [30.0, 8.0, 30.0]])  # the second goes through the mast
+    u = np.linspace(0.0, 1.0, 200001)[:, None, None]
+    true = clearance((a[None] + u * (b - a)[None]).reshape(-1, 3), mast).reshape(-1, 2).min(0)
+    assert true[0] == pytest.approx(np.hypot(1.5, 1.0) - 1.5, abs=1e-6) and true[1] < 0
+    coarse, _ = segment_clearance(a, b, mast)
+    fine, which = segment_clearance(a, b, mast, need=0.25)
+    assert coarse[0] < 0.25 <= fine[0] <= true[0] + 1e-9
+    assert fine[1] == coarse[1] < 0  # decided by its probes: not probed again
+    assert (which == 0).all()
+
+
+def test_a_drone_enters_a_wall_square_to_it_when_nothing_else_passes():
+    # a wall (plane y = 0) of drones at rest 2.5 m apart with a gap at the origin, and one
+    # drone coming in at 45 degrees: its straight line passes 1.80 m from a neighbour at rest,
+    # and so do the level, vertical, side and altitude-layer shapes (the gap has neighbours on
+    # all four sides); across the wall's normal first, then along it, it keeps 2.5 m
+    wall = np.array([[-2.5, 0, 30], [2.5, 0, 30], [0, 0, 32.5], [0, 0, 27.5]])
+    a = np.vstack([wall, [[10.0, 10.0, 30.0]]])
+    b = np.vstack([wall, [[0.0, 0.0, 30.0]]])
+    assert not st.schedule(a, b, LIM, NONE).ok
+    tr = st.schedule(a, b, LIM, NONE, normal=np.array([0.0, 1.0, 0.0]))
+    assert tr.ok and tr.method == "layered"
+    way = tr.motions.way[4]
+    np.testing.assert_allclose(way[1], [0.0, 10.0, 30.0])  # across first, then along y
+    times = np.linspace(0.0, tr.duration, 4001)
+    exact = st.sample_exact(tr.motions, np.arange(5), times)
+    gaps = curve.norm(exact[:, 4, None] - exact[:, :4]).min()
+    assert gaps >= LIM.min_distance and gaps == pytest.approx(2.5, abs=1e-6)
+    np.testing.assert_allclose(exact[-1, 4], [0.0, 0.0, 30.0], atol=1e-9)
+    # a vertical normal adds nothing (level and vertical first are its shapes)
+    assert not st.schedule(a, b, LIM, NONE, normal=np.array([0.0, 0.0, 1.0])).ok
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_assignment_floor_is_the_brute_force_bottleneck(seed):
+    # every one-to-one map of 6 drones to 4 points enumerated: the least longest rest-to-rest
+    # time over them, against the bisection's floor; the per-point bound is below it (two
+    # points share their nearest drone, so strictly below)
+    import itertools
+
+    from skyform.show.bottleneck import assignment_floor
+
+    rng = np.random.default_rng(seed)
+    a = rng.uniform([-20, -20, 5], [20, 20, 40], (6, 3))
+    b = rng.uniform([-20, -20, 5], [20, 20, 40], (4, 3))
+    b[:2] = a[0] + np.array([[3.0, 0, 0], [-3.0, 0, 0]])  # their nearest drone is the same
+    b[2:] = a[2:4] + np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    t = st.rest_to_rest_time(
+        b[None] - a[:, None], LIM.max_speed_xy, LIM.max_speed_z, LIM.max_acceleration
+    )
+    brute = min(max(t[i, j] for j, i in enumerate(p)) for p in itertools.permutations(range(6), 4))
+    got = assignment_floor(a, b, LIM, rel_tol=1e-6)
+    assert got == pytest.approx(brute, rel=2e-6)
+    assert st.lower_bound(a, b, LIM) < got - 0.1

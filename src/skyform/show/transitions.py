@@ -23,6 +23,7 @@ from skyform.geometry.obstacles import ObstacleArrays, clearance
 
 MARGIN = 0.05  # [m] kept beyond the limits by straight lines (the timed spline's rounding)
 STRAIGHT_STEP = 0.5  # [m] largest distance a drone moves between two frames of a straight line
+FINE = 16  # an undecided segment is probed again this many times denser (segment_clearance)
 
 
 def straight_frames(a: np.ndarray, b: np.ndarray, step: float = STRAIGHT_STEP) -> np.ndarray:
@@ -65,10 +66,18 @@ def closest_approach(a: np.ndarray, b: np.ndarray, radius: float):
     return pairs[keep], dist[keep], s[keep]
 
 
-def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, step: float = 0.5):
+def segment_clearance(
+    a: np.ndarray,
+    b: np.ndarray,
+    obstacles: ObstacleArrays,
+    step: float = 0.5,
+    need: float | None = None,
+):
     """A lower bound of the smallest clearance along every segment a_i -> b_i, (n,) [m], and
     the obstacle of it (-1 without obstacles). Clearance is 1-Lipschitz: probes ``step`` apart,
-    minus step / 2."""
+    minus step / 2. With ``need`` [m], a segment whose bound is below ``need`` while every
+    probe of it clears ``need`` (undecided by the probes) is probed again ``FINE`` times denser
+    where it is undecided (:func:`_probed_again`) and keeps the larger of its two bounds."""
     n = a.shape[0]
     if obstacles.m == 0 or n == 0:
         return np.full(n, np.inf), np.full(n, -1)
@@ -89,7 +98,36 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, s
         better = v < best
         best[better] = v[better]
         which[better] = arg[f, np.arange(n)][better]
-    return best - 0.5 * h, which
+    out = best - 0.5 * h
+    if need is not None:
+        redo = np.nonzero((out < need) & (best >= need) & (h > 0))[0]
+        if redo.size:
+            out[redo] = np.maximum(out[redo], _probed_again(a[redo], b[redo], obstacles, k, need))
+    return out, which
+
+
+def _probed_again(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, k: int, need: float):
+    """(r,) lower bounds of the segments a_i -> b_i: their ``k`` probes again (c_j, spacing
+    h_i), each interval's bound (c_j + c_j+1 - h_i) / 2 (1-Lipschitz from both ends), and the
+    intervals whose bound is below ``need`` probed ``FINE`` times denser (their own bound, from
+    :func:`segment_clearance` on the interval); the least over the intervals."""
+    r = a.shape[0]
+    ss = np.linspace(0.0, 1.0, k)
+    c = np.empty((k, r))
+    per = max(1, 2_000_000 // max(1, r * obstacles.m))
+    for c0 in range(0, k, per):
+        s = ss[c0 : c0 + per]
+        p = (a[None] + s[:, None, None] * (b - a)[None]).reshape(-1, 3)
+        c[c0 : c0 + s.size] = clearance(p, obstacles).reshape(s.size, r, obstacles.m).min(axis=2)
+    h = np.sqrt(((b - a) ** 2).sum(axis=1)) / (k - 1)
+    lo = 0.5 * (c[:-1] + c[1:] - h[None])  # (k - 1, r)
+    j, i = np.nonzero(lo < need)
+    if j.size:
+        u = b[i] - a[i]
+        fine, _ = segment_clearance(a[i] + ss[j, None] * u, a[i] + ss[j + 1, None] * u,
+                                    obstacles, float(h[i].max()) / FINE)  # fmt: skip
+        lo[j, i] = np.maximum(lo[j, i], fine)
+    return lo.min(axis=0)
 
 
 def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,13 +144,16 @@ def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_clearance: float,
-                     vertical_scale: float = 1.0):  # fmt: skip
+                     vertical_scale: float = 1.0, fine: bool = False):  # fmt: skip
     """Whether straight synchronised lines a -> b are safe, and why not (a dict). With
     ``vertical_scale`` < 1 the pairs are judged as the downwash ellipsoid (the lines squashed,
-    :mod:`skyform.core.downwash`: still straight lines with one common progress, so exact)."""
+    :mod:`skyform.core.downwash`: still straight lines with one common progress, so exact).
+    ``fine``: the segments the probes leave undecided are probed again (:func:`segment_clearance`
+    with ``need``)."""
     sa, sb = squash(a, vertical_scale), squash(b, vertical_scale)
     pairs, dist, _ = closest_approach(sa, sb, min_distance + MARGIN)
-    cl, which = segment_clearance(a, b, obstacles)
+    need = min_clearance + MARGIN if fine else None
+    cl, which = segment_clearance(a, b, obstacles, need=need)
     out: dict[str, Any] = {
         "min_pair_distance_m": float(dist.min()) if dist.size else None,
         "pairs_too_close": int(pairs.shape[0]),
