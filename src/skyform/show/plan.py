@@ -516,7 +516,7 @@ def envelope_scenario(show: Show, iterations: int):
     from skyform.scenario.model import Scenario
 
     spec = show.spec
-    rho = tr._rho(show.homes, spec.params.rho_rep)
+    rho = tr.transition_rho(show.homes, spec.params.rho_rep)
     homes = show.homes.tolist()
     return Scenario.model_validate(
         {

@@ -170,7 +170,7 @@ def straight_verdict(a, b, obstacles: ObstacleArrays, min_distance: float, min_c
     return out
 
 
-def _rho(points: np.ndarray, rho_rep: float) -> float:
+def transition_rho(points: np.ndarray, rho_rep: float) -> float:
     """The planner's rho_rep for a transition: at most 0.95 x the closest two goals (ours: the
     scenario check needs goals rho_rep apart, and show formations may be denser than 3 m)."""
     from skyform.scenario.model import closest_pair
@@ -209,7 +209,7 @@ def planned(spec, a: np.ndarray, b: np.ndarray, progress=None, extra: tuple = ()
     clearance (:func:`_scenario`). Raises ScenarioError when a or b do not fit them."""
     from skyform.apf.planner import plan
 
-    rho = _rho(b, spec.params.rho_rep)
+    rho = transition_rho(b, spec.params.rho_rep)
     drones = [{"start": a[i].tolist(), "goal": b[i].tolist()} for i in range(a.shape[0])]
     scn = _scenario(spec, {"drones": drones}, rho, extra, margin)
     res = plan(scn, progress=progress)
@@ -239,7 +239,7 @@ def formation_flight(spec, pos: np.ndarray, target: np.ndarray, progress=None,
         }
         for k in range(others.size)
     ]
-    rho = _rho(pos, spec.params.rho_rep)
+    rho = transition_rho(pos, spec.params.rho_rep)
     data = {
         "leader": {"start": pos[lead].tolist(), "goal": (pos[lead] + shift).tolist()},
         "followers": followers,
