@@ -508,3 +508,96 @@ def test_skipped_triggers_lose_no_conflict():
                         want.add(frozenset({(i, x), (j, y)}))
     assert len(want) > 5  # the random scene has conflicts to find
     assert got == want
+
+
+def _dense_convoy():
+    """36 drones in three layers 2.1 m apart (4 x 3 each, 2.2 m apart, every other layer
+    shifted by half a spacing) flying at 7 m/s diagonally for 1 s, homes 20 m behind them: a
+    dense formation in fast motion whose ways home cross the holds of the drones behind.
+    The construction before the ranked one left 17 conflicts of its second 0 unresolved
+    (-0.175 m, a hold against a level flight)."""
+    xs, ys = np.meshgrid(np.arange(3) * 2.2, np.arange(4) * 2.2, indexing="ij")
+    lay = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 10.0)])
+    p0 = np.concatenate([lay + [(k % 2) * 1.1, (k % 2) * 1.1, 2.1 * k] for k in range(3)])
+    u = np.array([2.0, 1.0, 0.0]) / math.sqrt(5.0)
+    show = constant_velocity_show(p0, np.tile(7.0 * u, (36, 1)), [0.0, 1.0])
+    g = np.stack(np.meshgrid(np.arange(6) * 3.0 - 20.0, np.arange(6) * 3.0 - 10.0,
+                             indexing="ij"), -1).reshape(-1, 2)  # fmt: skip
+    return show, g
+
+
+def test_a_dense_formation_in_fast_motion_is_resolved_and_passes_the_check():
+    show, homes = _dense_convoy()
+    plan = plan_rth(show, None, LIM, homes)
+    assert plan.info["unresolved"] == 0 and plan.info["unresolved_seconds"] == 0
+    assert plan.info["ranked_seconds"] >= 1  # the home targets alone leave conflicts
+    rep = check_rth(show, plan, None, LIM)
+    assert rep.safe, rep.failures
+    # the layers are 2.1 m apart: the check measures pairs down to min_distance, no closer
+    assert LIM.min_distance <= rep.worst_distance < 2.1
+    assert rep.spot_distance >= LIM.min_distance
+
+
+@pytest.mark.slow
+def test_the_dense_formation_keeps_min_distance_in_a_resimulation():
+    """The plan of the dense formation re-simulated from the model alone (commands every
+    0.1 s, both progress laws, descents at 1 and 3 m/s, every 5 ms): every two drones keep
+    min_distance (less the sampling, 14 m/s x 2.5 ms), and the check's worst distance is a
+    lower bound of what the re-simulation sees."""
+    show, homes = _dense_convoy()
+    plan = plan_rth(show, None, LIM, homes)
+    rep = check_rth(show, plan, None, LIM)
+    docs = plan.to_json()
+    amax = float(LIM.max_acceleration)
+    eye = np.eye(show.n_drones, dtype=bool)
+    seen = np.inf
+    for t in np.arange(0.013, math.floor(show.duration) + 2, 0.1):
+        for smooth in (False, True):
+            for w in (1.0, 3.0):
+                x = _resimulate(show, docs, float(t), smooth, w, amax, 0.005)
+                for c in range(0, x.shape[0], 400):
+                    q = x[c : c + 400]
+                    d2 = ((q[:, :, None] - q[:, None, :]) ** 2).sum(axis=-1)
+                    d2[:, eye] = np.inf
+                    seen = min(seen, math.sqrt(float(d2.min())))
+    assert seen >= LIM.min_distance - 0.04
+    assert rep.worst_distance <= seen + 0.04
+
+
+def test_a_pair_short_at_the_coarse_trigger_is_judged_on_finer_parts():
+    """Two drones one above the other, 2.1 m apart, flying side by side at 8 m/s: their
+    brakings, holds and level flights stay 2.1 m apart, but the inflation of the check's 1/40 s
+    slice (8 m/s x 1/80 s = 0.1 m each) alone would make them 1.9 m; judged on finer parts of
+    the slice (the inflation halved with each halving) and on the relative speed of their
+    braking (zero here), the builder's plan passes, at a distance between min_distance and
+    2.1 m."""
+    show = constant_velocity_show([[0.0, 0.0, 10.0], [0.0, 0.0, 12.1]],
+                                  [[8.0, 0.0, 0.0], [8.0, 0.0, 0.0]], [0.0, 2.0])  # fmt: skip
+    plan = plan_rth(show, None, LIM, np.array([[40.0, 0.0], [40.0, 3.0]]))
+    rep = check_rth(show, plan, None, LIM)
+    assert rep.safe, rep.failures
+    assert LIM.min_distance <= rep.worst_distance < 2.1
+
+
+def test_the_braking_ends_when_at_rest_whatever_the_delay():
+    """A at 8 m/s along y = 0 (for 1 s, then at rest at x = 8) brakes over x in [8 t, 8 t + 8];
+    C hovers 3 m beside that segment at x = 4 and flies across it to the other side. C's level flight meets A's braking
+    (window [0, 2 s]) but not A's hold point (4 m away): with C's preDelay 3 s it flies after
+    the braking, whatever A's preDelay (10 s); with none, it crosses A's braking."""
+    show = constant_velocity_show([[0.0, 0.0, 10.0], [4.0, 3.0, 10.0]],
+                                  [[8.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [0.0, 1.0])  # fmt: skip
+
+    def plan(pre_c: int):
+        a = [{"time": 0, "action": "goTo", "target": [12.0, 0.0], "duration": 3,
+              "preDelay": 10}]  # fmt: skip
+        c = [{"time": 0, "action": "goTo", "target": [4.0, -3.0], "duration": 4}]
+        if pre_c:
+            c[0]["preDelay"] = pre_c
+        return [{"version": 1, "entries": a}, {"version": 1, "entries": c}]
+
+    ok = check_rth(show, plan(3), None, LIM)
+    assert ok.safe, ok.failures
+    bad = check_rth(show, plan(0), None, LIM)
+    assert not bad.safe
+    assert set(bad.worst_phases) == {"braking", "level flight"}
+    assert bad.worst_distance < 0.1  # the flight crosses the braking segment

@@ -66,8 +66,8 @@ CHECK_EPS = 0.001  # [m] over the check's own need for a spot's level flight
 DESCENT_BANDS = 6  # the descent's column in this many bands, each with its own time window
 REASSIGN_ROUNDS = 8
 LAND, GOTO = 0, 1
-# phases: braking and hold, level flight, the descent's bands (top first), on the ground
-H, G, C = 0, 1, 2
+# phases: braking, hold, level flight, the descent's bands (top first), on the ground
+H, S, G, C = 0, 1, 2, 3
 L = C + DESCENT_BANDS
 N_PHASES = L + 1
 
@@ -370,7 +370,8 @@ def precedence_order(n, rank, src, dst):
 @njit
 def assign_delays(order, rec_i, rec_x, rec_j, rec_y, lo0, hi0, alpha, beta, gap, fixed):
     """Each drone in ``order`` the smallest whole preDelay ``a >= 0`` such that none of its
-    conflicting phases overlaps in time with the conflicting phase of a drone already given one.
+    conflicting phases overlaps in time with the conflicting phase of a drone already given one,
+    or with a phase whose window does not depend on the delay (the braking; a landed drone).
 
     A phase's window is ``[lo0 + alpha a, hi0 + beta a]`` (relative to the trigger).
     ``rec_*`` list every conflict in both orientations, sorted by ``rec_i``. ``fixed`` (n,) bool:
@@ -393,9 +394,13 @@ def assign_delays(order, rec_i, rec_x, rec_j, rec_y, lo0, hi0, alpha, beta, gap,
         k = 0
         for r in range(start[i], start[i + 1]):
             j = rec_j[r]
-            if not placed[j]:
-                continue
             x, y = rec_x[r], rec_y[r]
+            fixed_x = alpha[i, x] == 0.0 and beta[i, x] == 0.0
+            fixed_y = alpha[j, y] == 0.0 and beta[j, y] == 0.0
+            # a window that does not move with the delay is known before its drone is placed;
+            # a fixed one of i's is the other drone's to miss (unless both are fixed)
+            if not (placed[j] or fixed_y) or (fixed_x and not fixed_y):
+                continue
             y_lo = lo0[j, y] + alpha[j, y] * a[j]
             y_hi = hi0[j, y] + beta[j, y] * a[j]
             # overlap iff lo0x + ax a < y_hi + gap and y_lo < hi0x + bx a + gap
@@ -489,6 +494,7 @@ def plan_rth(
     grid_steps: int = GRID_STEPS,
     grid_spacing: float | None = None,
     max_delay_s: int | None = 10,
+    ranked: bool = True,
 ) -> RthPlan:
     """The RTH plan of a flight (module docstring; docs/method.md, "Return to home").
 
@@ -512,6 +518,10 @@ def plan_rth(
         A drone whose preDelay towards its home would be longer is sent to a spot of the RTH
         grid instead; None: no drone is moved for its delay alone (a drone in a cycle of holds,
         or whose way home passes a solid, still is).
+    ranked : bool
+        A second that home targets leave unresolved is built by the ranked construction
+        (docs/method.md, "Construction"); False: by the spot rounds alone (the construction
+        before it, for comparison).
 
     Returns
     -------
@@ -552,11 +562,21 @@ def plan_rth(
         "conflicts": 0,
         "max_duration_s": 0,
         "max_rounds": 0,
+        "ranked_seconds": 0,
     }
     for T in range(n_sec):
         st = second_state(show, T, K, v_s, speed, acc, amax)
         ground = st["ground"]
-        g_xy, near, D, a, unres, bad, n_conf, rounds = _plan_second(st, ctx)
+        got = _plan_second(st, ctx, max_rounds=0)  # home, one schedule
+        if _left(got, ctx.max_delay_s, ground) and (not ranked or not _left(got, None, ground)):
+            got = _plan_second(st, ctx)  # only delays too long: the spot rounds
+        if ranked and _left(got, ctx.max_delay_s, ground):
+            stf = second_state(show, T, FINE * K, v_s, speed, acc, amax)
+            by_rank = _ranked_second(st, stf, ctx)
+            if _left(by_rank, None, ground) <= _left(got, None, ground):
+                got = by_rank
+                stats["ranked_seconds"] += 1
+        g_xy, near, D, a, unres, bad, n_conf, rounds = got
         stats["spots_off_home"] = max(stats["spots_off_home"], int(near.sum()))
         action[T] = np.where(ground, LAND, GOTO)
         target[T] = g_xy
@@ -583,6 +603,14 @@ def plan_rth(
     return RthPlan(times, action, target, duration, pre, post, info)
 
 
+def _left(got, max_delay_s, ground) -> int:
+    """What a second's plan leaves undone: its unresolved conflicts plus its drones that no
+    spot clears of the solids, plus (with ``max_delay_s``) its drones delayed longer."""
+    _, _, _, a, unres, bad, _, _ = got
+    late = 0 if max_delay_s is None else int(((a > max_delay_s) & ~ground).sum())
+    return int(unres.sum()) + int(bad.sum()) + late
+
+
 class _Context:
     """What every second of :func:`plan_rth` shares: the limits, the homes, the solids and the
     RTH grid of spots (built on first use)."""
@@ -594,7 +622,8 @@ class _Context:
         self.need_d = float(limits.min_distance) + MARGIN
         self.need_c = float(limits.min_clearance) + MARGIN
         self.skip = np.zeros((N_PHASES, N_PHASES), dtype=bool)
-        self.skip[H, H] = True  # both braking: fixed by the flight (the check judges it)
+        self.skip[H:G, H:G] = True  # both braking or holding: fixed by the flight (the check
+        # judges the exact motions)
         self.skip[C:, C:] = True  # spots >= min_distance apart: columns never meet
         self.grid: np.ndarray | None = None
         self.tree: KDTree | None = None
@@ -638,9 +667,74 @@ def second_state(show: TimedShow, T: int, K: int, v_s, speed, acc, amax: float) 
 
 
 SPOT_TRIES = (16, 32, 64, 128, 256)  # candidate spots per drone in a cycle, round by round
+FINE = 4  # the ranked construction judges pairs on FINE x K triggers (the check's refinement)
+RANK_TILT = 0.95  # [m/m] the rank's key: stop altitude less this times the way along the flow
+DEFERRALS = 3  # a drone with no spot that meets no later stop point chooses again this often
+SPOT_RADIUS = 20.0  # [m] candidate spots of the ranked construction: grid points within this
+# of the stop point at the end of the second
 
 
-def _plan_second(st: dict, ctx: _Context):
+def spot_offsets(cells: int) -> np.ndarray:
+    """(c, 2) int: the steps of a square grid within ``cells`` of the origin, nearest first."""
+    r = np.arange(-cells, cells + 1)
+    o = np.stack(np.meshgrid(r, r, indexing="ij"), -1).reshape(-1, 2)
+    d = np.hypot(o[:, 0], o[:, 1])
+    o, d = o[d <= cells], d[d <= cells]
+    return np.ascontiguousarray(o[np.argsort(d, kind="stable")].astype(np.int64))
+
+
+def _ranked_second(st: dict, stf: dict, ctx: _Context):
+    """One second by the ranked construction (docs/method.md, "Construction"): the drones
+    ranked by their stop altitude less :data:`RANK_TILT` times their way along the fleet's
+    flow (the lower first, in a layer the one ahead first), each in that order a spot near
+    its stop point at the end of the second whose way meets no stop point of a later drone
+    (:func:`pick_ranked`), then the schedule on the fine triggers ``stf`` in that order, the
+    durations from the check's triggers ``st``. Returns what :func:`_plan_second` returns."""
+    s, p, infl, ground = stf["s"], stf["p"], stf["infl"], stf["ground"]
+    limits = ctx.limits
+    n = s.shape[1]
+    vs = float(limits.vertical_scale)
+    sq_s = np.ascontiguousarray(squash(s, vs))
+    flow = (s[-1] - s[0])[:, :2].sum(axis=0)
+    norm = math.hypot(float(flow[0]), float(flow[1]))
+    ahead = s[-1, :, :2] @ (flow / norm) if norm > 1e-9 else np.zeros(n)
+    key = stf["zlow"] - RANK_TILT * ahead
+    order = np.lexsort((np.arange(n), key, ~ground))  # landed drones first (fixed)
+    # the grid of spots over the stop points' footprint and SPOT_RADIUS around it
+    h = ctx.need_d
+    origin = s[-1, :, :2].min(axis=0) - SPOT_RADIUS - h
+    dims = (np.ceil((s[-1, :, :2].max(axis=0) + SPOT_RADIUS + h - origin) / h) + 1).astype(np.int64)
+    offs = spot_offsets(math.ceil(SPOT_RADIUS / h))
+    # neighbours: drones whose stop points can come within reach of a way to a candidate
+    reg = np.concatenate([s[..., :2].transpose(1, 0, 2), p[..., :2].transpose(1, 0, 2)], 1)
+    lo, hi = reg.min(axis=1), reg.max(axis=1)
+    cc, rr = 0.5 * (lo + hi), 0.5 * np.hypot(*(hi - lo).T)
+    reach = rr + SPOT_RADIUS + h + float(rr.max()) + ctx.need_d + 2.0 * float(infl.max()) + 1e-6
+    nbl = KDTree(cc).query_ball_point(cc, reach)
+    counts = np.fromiter((len(x) for x in nbl), dtype=np.int64, count=n)
+    nb_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    nb = np.concatenate([np.asarray(x, dtype=np.int64) for x in nbl])
+    oi, of, poly = ctx.obs.table
+    g_xy, _, clear_any, rank = pick_ranked(order.astype(np.int64), sq_s,
+                                     np.ascontiguousarray(squash(p, vs)), infl, nb_start, nb,
+                                     ground, float(limits.min_distance) + PAIR_MARGIN, h,
+                                     origin, dims, offs, np.ascontiguousarray(st["s"]),
+                                     st["ztop"], oi, of, poly,
+                                     float(limits.min_clearance) + CHECK_EPS, ctx.need_c,
+                                     st["infl_k"])  # fmt: skip
+    bad = ~clear_any & ~ground
+    for tries in SPOT_TRIES:  # no free spot within reach clear of the solids: the grid's
+        if not bad.any():  # nearest ones, as the spot rounds choose them (apart, clear)
+            break
+        g_xy, got, _ = _spots_for(bad, st, g_xy, ctx, tries=tries)
+        bad &= ~got
+    D, _ = durations(st, g_xy, limits)
+    D, a, unres, n_conf, _, _ = _schedule(stf, g_xy, limits, ctx.skip, rank=rank, D=D)
+    near = ~ground
+    return g_xy, near, D, a, unres, bad, n_conf, 0
+
+
+def _plan_second(st: dict, ctx: _Context, max_rounds: int = len(SPOT_TRIES)):
     """One second's targets and schedule (docs/method.md, "Construction"): home where its way
     passes no solid, else a spot; the schedule; while some drones' holds block each other in
     a cycle (or a delay is too long), those drones move to spots whose level flight and column
@@ -672,7 +766,7 @@ def _plan_second(st: dict, ctx: _Context):
         late = np.zeros(n, dtype=bool)
         if ctx.max_delay_s is not None:
             late = (a > ctx.max_delay_s) & ~near & ~stuck & ~ground & ~bad
-        if not (stuck.any() or late.any()) or rounds == len(SPOT_TRIES):
+        if not (stuck.any() or late.any()) or rounds == max_rounds:
             return g_xy, near, D, a, unres, bad, n_conf, rounds
         # drones in a cycle search ever farther, a late one the nearest spots only
         got = np.zeros(n, dtype=bool)
@@ -700,30 +794,42 @@ def in_cycles(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.
 BAND_EDGES = np.arange(DESCENT_BANDS + 1) / DESCENT_BANDS  # fractions of the height, from the top
 
 
-def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
+def durations(st: dict, g_xy: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) the level flights' durations D towards ``g_xy`` and (n,) their longest length L
+    over the second [m]: smoothstep's peak speed 1.5 L / D and acceleration 6 L / D^2 within
+    the limits (L + 1 mm: the entries carry the targets rounded to 1 mm)."""
+    s, infl = st["s"], st["infl"]
+    amax, vxy = float(limits.max_acceleration), float(limits.max_speed_xy)
+    lxy = np.hypot(*(s[..., :2] - g_xy).transpose(2, 0, 1)).max(axis=0) + infl + 1e-3
+    D = np.ceil(np.maximum(1.5 * lxy / vxy, np.sqrt(6.0 * lxy / amax)) - 1e-9)
+    return np.maximum(D, 1).astype(np.int64), lxy
+
+
+def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray, rank=None,
+              D=None):  # fmt: skip
     """Durations, preDelays and the count of unresolved conflicts of one second's entries
     towards the targets ``g_xy`` (module docstring, steps 2-3), the number of conflicts and
-    the precedence edges (src, dst): src must go first."""
+    the precedence edges (src, dst): src must go first. ``rank`` (n,): the order among the
+    drones ready to go (default: the lower first, in a layer the longer flight first); ``D``
+    (n,): the durations (default :func:`durations` of ``st``)."""
     p, s, infl, tbh = st["p"], st["s"], st["infl"], st["tbh"]
     ztop, zlow, ground = st["ztop"], st["zlow"], st["ground"]
-    amax, vxy = float(limits.max_acceleration), float(limits.max_speed_xy)
     need_d = float(limits.min_distance) + PAIR_MARGIN
     k1, n, _ = s.shape
     gk = np.broadcast_to(g_xy, s[..., :2].shape)
     top = np.concatenate([gk, s[..., 2:3]], axis=-1)
-    # durations: smoothstep peak speed 1.5 L / D and acceleration 6 L / D^2 within limits
-    # (+ 1 mm: the entries carry the targets rounded to 1 mm)
-    lxy = np.hypot(*(s[..., :2] - g_xy).transpose(2, 0, 1)).max(axis=0) + infl + 1e-3
-    D = np.ceil(np.maximum(1.5 * lxy / vxy, np.sqrt(6.0 * lxy / amax)) - 1e-9)
-    D = np.maximum(D, 1).astype(np.int64)
+    D_own, lxy = durations(st, g_xy, limits)
+    D = D_own if D is None else D
     # phases: segments (k, n, F, 3); the descent's bands between fixed heights
     z_edge = ztop[:, None] * (1.0 - BAND_EDGES)  # (n, B + 1), from the top down
     col = np.concatenate(
         [np.broadcast_to(g_xy[:, None], (n, DESCENT_BANDS + 1, 2)), z_edge[..., None]], -1
     )
     col = np.broadcast_to(col, (k1, *col.shape))
-    seg_a = np.concatenate([p[:, :, None], s[:, :, None], col[:, :, :-1], col[:, :, -1:]], 2)
-    seg_b = np.concatenate([s[:, :, None], top[:, :, None], col[:, :, 1:], col[:, :, -1:]], 2)
+    seg_a = np.concatenate([p[:, :, None], s[:, :, None], s[:, :, None], col[:, :, :-1],
+                            col[:, :, -1:]], 2)  # fmt: skip
+    seg_b = np.concatenate([s[:, :, None], s[:, :, None], top[:, :, None], col[:, :, 1:],
+                            col[:, :, -1:]], 2)  # fmt: skip
     seg_a[:, :, C] = top  # the first band reaches up to the stop point at each trigger
     present = np.ones((n, N_PHASES), dtype=bool)
     present[ground, :L] = False
@@ -732,8 +838,12 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
     hi0 = np.zeros((n, N_PHASES))
     alpha = np.ones((n, N_PHASES))
     beta = np.ones((n, N_PHASES))
+    # the braking ends when at rest, whatever the delay: a fixed window (alpha = beta = 0)
     alpha[:, H] = 0.0
+    beta[:, H] = 0.0
     hi0[:, H] = tbh
+    alpha[:, S] = 0.0
+    hi0[:, S] = tbh
     hi0[:, G] = tbh + D
     # band b (heights z_edge[b + 1] .. z_edge[b]) is passed between (zlow - z_edge[b]) / 3 and
     # (ztop - z_edge[b + 1]) / 1 after the descent starts (in [D, D + tbh] after the preDelay);
@@ -759,15 +869,17 @@ def _schedule(st: dict, g_xy: np.ndarray, limits: Limits, skip: np.ndarray):
                           np.ascontiguousarray(sq_b), present, infl, skip, need_d,
                           2.0 * infl * max(1.0, limits.vertical_scale))  # fmt: skip
     ri, rx, rj, ry = (rec[:, c].astype(np.int64) for c in range(4))
-    # precedence: a phase that starts at the command (a hold) or never ends (on the ground)
-    # cannot wait for the other one, so its drone goes first: i -> j when i holds or j is on
-    # the ground, j -> i when j holds or i is on the ground
-    i_first = (rx == H) | (ry == L)
-    j_first = (ry == H) | (rx == L)
+    # precedence: a phase that starts at the command and lasts as long as the delay (the
+    # hold) or never ends (on the ground) cannot wait for the other one, so its drone goes
+    # first: i -> j when i holds or j is on the ground, j -> i when j holds or i is on the
+    # ground (the braking's window does not depend on the delay: it only bounds the other's
+    # delay from below, assign_delays)
+    i_first = (rx == S) | (ry == L)
+    j_first = (ry == S) | (rx == L)
     src = np.concatenate([ri[i_first], rj[j_first]])
     dst = np.concatenate([rj[i_first], ri[j_first]])
-    # the lower first (layers of min_distance); in a layer the longer flight first
-    rank = np.lexsort((np.arange(n), -lxy, np.floor(s[0, :, 2] / float(limits.min_distance))))
+    if rank is None:  # the lower first (layers of min_distance); in a layer the longer flight
+        rank = np.lexsort((np.arange(n), -lxy, np.floor(s[0, :, 2] / float(limits.min_distance))))
     rk = np.empty(n, np.int64)
     rk[rank] = np.arange(n)
     order = precedence_order(n, rk, src, dst)
@@ -859,6 +971,251 @@ def segment_clear_at(a, b, oi, of, poly, need, step) -> bool:
 
 
 @njit
+def way_clear(i, cx, cy, s, ztop, oi, of, poly, need_fly, need_foot, infl_k) -> bool:
+    """Whether drone ``i``'s way to the spot (cx, cy) keeps clear of the solids: its column
+    (the ground up to ``ztop[i]``) ``need_foot``, its level flight from the stop point
+    ``s[k, i]`` at every trigger ``need_fly`` plus that trigger's own inflation ``infl_k[k,
+    i]``, sampled as the check samples (:func:`segment_clear_fine`)."""
+    c_lo = np.array([cx, cy, 0.0])
+    top = np.array([cx, cy, ztop[i]])
+    if not segment_clear(c_lo, top, oi, of, poly, need_foot):
+        return False
+    for k in range(s.shape[0]):
+        top[2] = s[k, i, 2]
+        if not segment_clear_fine(s[k, i], top, oi, of, poly, need_fly + infl_k[k, i]):
+            return False
+    return True
+
+
+@njit
+def pick_ranked(order, s, p, infl, nb_start, nb, ground, need, apart, origin, dims, offs, s_c,
+                ztop, oi, of, poly, need_fly, need_foot, infl_k):  # fmt: skip
+    """Each drone in ``order`` (the rank: lowest first) a spot among its candidates, in their
+    order (docs/method.md, "Construction", the ranked targets): the point below its stop
+    point at the end of the second, then the points ``offs`` (c, 2) (integer steps, nearest
+    first) around it of a square grid of spots (``origin`` (2,), ``dims`` (2,), spacing
+    ``apart``: its points are apart from each other). A spot must be ``apart`` from the spots
+    taken before it (and from every landed drone); its level flight
+    (from the stop points ``s`` (k, n, 3) at every trigger, squashed) and column (the ground
+    up to the stop altitude) come within ``need`` plus both inflations of no stop point of a
+    drone after it in the order (nor of a landed drone, ``ground``), and whose level flight
+    passes no spot of a drone before it: the precedences a hold or a spot on the ground
+    imposes then all point forward along the order, so they make no cycle. Of those the first
+    that passes no stop point of a drone before it (each such one delays this drone), else the
+    one that passes the fewest; every spot's way clear of the solids (:func:`way_clear`, from
+    the check's triggers' stop points ``s_c``). ``nb[nb_start[i]:nb_start[i + 1]]``: the
+    drones whose stop points or spot can be that near. A drone with no such spot chooses
+    again after the others (:data:`DEFERRALS` times at most). Returns (n, 2) spots, (n,) bool:
+    such a spot was found (else the first one clear of the solids), (n,) bool: some
+    candidate's way is clear of the solids, and (n,) the order in which the drones chose (the
+    landed ones first)."""
+    k1, n, _ = s.shape
+    C = offs.shape[0] + 1
+    nx, ny = dims[0], dims[1]
+    taken = np.zeros((nx, ny), np.bool_)  # grid points taken
+    CAP = 8
+    loose = np.zeros((nx, ny, CAP, 2))  # spots off the grid, by the grid cell nearest them
+    n_loose = np.zeros((nx, ny), np.int64)
+    g = np.zeros((n, 2))
+    chosen = np.zeros(n, np.bool_)
+    legal = np.ones(n, np.bool_)
+    clear_any = np.ones(n, np.bool_)
+    a2 = apart * apart
+    solids = oi.shape[0] > 0
+    top = np.empty(3)
+    foot = np.empty(3)
+    spot = np.zeros(3)
+    # per drone the box of its stop points over the second (squashed z), for a cheap prune
+    blo = np.empty((n, 3))
+    bhi = np.empty((n, 3))
+    for i in range(n):
+        for c in range(3):
+            blo[i, c] = s[0, i, c]
+            bhi[i, c] = s[0, i, c]
+        for k in range(1, k1):
+            for c in range(3):
+                blo[i, c] = min(blo[i, c], s[k, i, c])
+                bhi[i, c] = max(bhi[i, c], s[k, i, c])
+    # every drone's point below its stop point is kept for it while it has not chosen: a grid
+    # spot near it is not taken from it (where its way is clear of the solids)
+    held = np.zeros((nx, ny, CAP, 2))
+    held_by = np.zeros((nx, ny, CAP), np.int64)
+    n_held = np.zeros((nx, ny), np.int64)
+    for i in range(n):
+        if ground[i]:
+            continue
+        if solids and not way_clear(i, s[k1 - 1, i, 0], s[k1 - 1, i, 1], s_c, ztop, oi, of, poly,
+                                    need_fly, need_foot, infl_k):  # fmt: skip
+            continue
+        ix = min(max(int(np.floor((s[k1 - 1, i, 0] - origin[0]) / apart + 0.5)), 0), nx - 1)
+        iy = min(max(int(np.floor((s[k1 - 1, i, 1] - origin[1]) / apart + 0.5)), 0), ny - 1)
+        if n_held[ix, iy] < CAP:
+            held[ix, iy, n_held[ix, iy], 0] = s[k1 - 1, i, 0]
+            held[ix, iy, n_held[ix, iy], 1] = s[k1 - 1, i, 1]
+            held_by[ix, iy, n_held[ix, iy]] = i
+            n_held[ix, iy] += 1
+    for i in range(n):
+        if ground[i]:
+            g[i, 0], g[i, 1] = p[0, i, 0], p[0, i, 1]
+            chosen[i] = True
+            ix = min(max(int(np.floor((g[i, 0] - origin[0]) / apart + 0.5)), 0), nx - 1)
+            iy = min(max(int(np.floor((g[i, 1] - origin[1]) / apart + 0.5)), 0), ny - 1)
+            if n_loose[ix, iy] < CAP:
+                loose[ix, iy, n_loose[ix, iy], 0] = g[i, 0]
+                loose[ix, iy, n_loose[ix, iy], 1] = g[i, 1]
+                n_loose[ix, iy] += 1
+    # the queue: a drone with no such spot is put back at its end (up to DEFERRALS times), so
+    # that the drones whose stop points stood in its way choose before it: the rank is the
+    # order in which the drones choose, and every drone chose against the stop points of the
+    # drones still to choose
+    queue = np.empty(n * (DEFERRALS + 1), np.int64)
+    queue[:n] = order
+    tail = n
+    deferred = np.zeros(n, np.int64)
+    rank = np.empty(n, np.int64)
+    placed = 0
+    for i in range(n):
+        if ground[i]:
+            rank[placed] = i
+            placed += 1
+    head = 0
+    while head < tail:
+        i = queue[head]
+        head += 1
+        if ground[i]:
+            continue
+        best, best_m = -1, 1 << 60
+        worst = -1
+        bx, by = -1, -1
+        wx, wy = -1, -1
+        ix0 = int(np.floor((s[k1 - 1, i, 0] - origin[0]) / apart + 0.5))
+        iy0 = int(np.floor((s[k1 - 1, i, 1] - origin[1]) / apart + 0.5))
+        for strict in (True, False):  # the held points kept, else not
+            if not strict and best >= 0:
+                break
+            for c in range(C):
+                if c == 0:
+                    cx, cy = s[k1 - 1, i, 0], s[k1 - 1, i, 1]
+                    ix = min(max(ix0, 0), nx - 1)
+                    iy = min(max(iy0, 0), ny - 1)
+                else:
+                    ix, iy = ix0 + offs[c - 1, 0], iy0 + offs[c - 1, 1]
+                    if ix < 0 or iy < 0 or ix >= nx or iy >= ny or taken[ix, iy]:
+                        continue
+                    cx, cy = origin[0] + ix * apart, origin[1] + iy * apart
+                ok = True
+                for u in range(max(ix - 2, 0), min(ix + 3, nx)):
+                    for w in range(max(iy - 2, 0), min(iy + 3, ny)):
+                        if c == 0 and taken[u, w]:
+                            dx, dy = origin[0] + u * apart - cx, origin[1] + w * apart - cy
+                            if dx * dx + dy * dy < a2:
+                                ok = False
+                        for q in range(n_loose[u, w]):
+                            dx, dy = loose[u, w, q, 0] - cx, loose[u, w, q, 1] - cy
+                            if dx * dx + dy * dy < a2:
+                                ok = False
+                        if c > 0 and strict:
+                            for q in range(n_held[u, w]):
+                                if chosen[held_by[u, w, q]]:
+                                    continue
+                                dx, dy = held[u, w, q, 0] - cx, held[u, w, q, 1] - cy
+                                if dx * dx + dy * dy < a2:
+                                    ok = False
+                if not ok:
+                    continue
+                top[0] = foot[0] = cx
+                top[1] = foot[1] = cy
+                foot[2] = 0.0
+                # the way's box: the stop points and the column
+                wlo0, whi0 = min(blo[i, 0], cx), max(bhi[i, 0], cx)
+                wlo1, whi1 = min(blo[i, 1], cy), max(bhi[i, 1], cy)
+                met = 0
+                ill = 0
+                for e in range(nb_start[i], nb_start[i + 1]):
+                    j = nb[e]
+                    if j == i:
+                        continue
+                    later = ground[j] or not chosen[j]
+                    reach = need + infl[i] + infl[j]
+                    near_j = not (blo[j, 0] - whi0 > reach or wlo0 - bhi[j, 0] > reach
+                                  or blo[j, 1] - whi1 > reach or wlo1 - bhi[j, 1] > reach
+                                  or blo[j, 2] - bhi[i, 2] > reach)  # fmt: skip
+                    if near_j:
+                        rate = 2.0 * (infl[i] + infl[j])
+                        k = 0
+                        hit = False
+                        while k < k1:
+                            top[2] = s[k, i, 2]
+                            dd = min(seg_seg(s[k, i], top, s[k, j], s[k, j]),
+                                     seg_seg(foot, top, s[k, j], s[k, j]))  # fmt: skip
+                            spare = dd - reach
+                            if spare < 0.0:
+                                hit = True
+                                break
+                            if rate <= 0.0:
+                                break
+                            k += 1 + int(spare / rate)
+                        if hit:
+                            if later:
+                                ill += 1
+                                break
+                            met += 1
+                    if not later and blo[i, 2] < need + infl[i]:
+                        # a low flight over the spot of a drone before it
+                        spot[0], spot[1] = g[j, 0], g[j, 1]
+                        k = 0
+                        while k < k1:
+                            top[2] = s[k, i, 2]
+                            spare = seg_seg(s[k, i], top, spot, spot) - infl[i] - need
+                            if spare < 0.0:
+                                ill += 1
+                                break
+                            if infl[i] <= 0.0:
+                                break
+                            k += 1 + int(spare / (2.0 * infl[i]))
+                        if ill:
+                            break
+                if (ill and worst >= 0) or met >= best_m:
+                    continue
+                if solids and not way_clear(i, cx, cy, s_c, ztop, oi, of, poly, need_fly, need_foot,
+                                            infl_k):  # fmt: skip
+                    continue
+                if ill:
+                    worst, wx, wy = c, ix, iy
+                    continue
+                best, best_m, bx, by = c, met, ix, iy
+                if met == 0:
+                    break
+        if best < 0 and deferred[i] < DEFERRALS:
+            deferred[i] += 1
+            queue[tail] = i
+            tail += 1
+            continue
+        if best < 0:
+            legal[i] = False
+            best, bx, by = worst, wx, wy
+            if best < 0:  # nothing free and clear: below the stop point (reported)
+                best = 0
+                clear_any[i] = False
+                g[i, 0], g[i, 1] = s[k1 - 1, i, 0], s[k1 - 1, i, 1]
+                bx = min(max(ix0, 0), nx - 1)
+                by = min(max(iy0, 0), ny - 1)
+        if best > 0:
+            taken[bx, by] = True
+            g[i, 0], g[i, 1] = origin[0] + bx * apart, origin[1] + by * apart
+        else:
+            g[i, 0], g[i, 1] = s[k1 - 1, i, 0], s[k1 - 1, i, 1]
+            if n_loose[bx, by] < CAP:
+                loose[bx, by, n_loose[bx, by], 0] = g[i, 0]
+                loose[bx, by, n_loose[bx, by], 1] = g[i, 1]
+                n_loose[bx, by] += 1
+        chosen[i] = True
+        rank[placed] = i
+        placed += 1
+    return g, legal, clear_any, rank
+
+
+@njit
 def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, nb, need, apart_m,
                oi, of, poly, need_fly, need_foot, infl_k):  # fmt: skip
     """For each drone ``want[r]`` in order, the candidate spot ``cxy[r]`` (``valid[r]``) whose
@@ -901,16 +1258,9 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
             c_hi[1] = c_lo[1] = top[1] = cxy[r, c, 1]
             c_hi[2] = ztop[i]
             c_lo[2] = 0.0
-            if oi.shape[0]:
-                clear = segment_clear(c_lo, c_hi, oi, of, poly, need_foot)
-                for k in range(k1):
-                    if not clear:
-                        break
-                    top[2] = s[k, i, 2]
-                    need_k = need_fly[r] + infl_k[k, i]
-                    clear = segment_clear_fine(s[k, i], top, oi, of, poly, need_k)
-                if not clear:
-                    continue
+            if oi.shape[0] and not way_clear(i, cxy[r, c, 0], cxy[r, c, 1], s, ztop, oi, of, poly,
+                                             need_fly[r], need_foot, infl_k):  # fmt: skip
+                continue
             hits = 0
             for e in range(nb_start[r], nb_start[r + 1]):
                 j = nb[e]

@@ -49,7 +49,8 @@ SLICES = 40  # triggers per second (M)
 BANDS = 12  # bands of a descent
 V_DOWN = (1.0, 3.0)  # [m/s] the slowest and the fastest descent
 BRAKE_STEP = 0.02  # [s] sampling of two braking motions
-REFINE_DEPTH = 4  # two braking drones short of min_distance: judged on up to 2^4 parts of a slice
+REFINE_DEPTH = 4  # two phases short of min_distance: judged on up to 2^4 parts of a slice
+BRAKE, HOLD, LEVEL, BAND0 = 0, 1, 2, 3  # the phases' order (PHASE_NAMES)
 FINE_STEPS = (0.1, 0.02)  # [m] samplings of a segment whose clearance the coarser cannot confirm
 
 
@@ -218,10 +219,12 @@ def slice_bounds(show: TimedShow, v_s: np.ndarray, t0: float, t1: float, parts: 
 def phases_at(p, v, goto, tgt, dur, pre, post, amax, bands, v_slow, v_fast):
     """Every drone's phases after a command at each trigger: segment ends (M, n, F, 3) twice,
     windows (M, n, F) lo and hi after the command [s], the stop points (M, n, 3) and the
-    braking times (M, n); F = 3 + ``bands``, in the order of :data:`PHASE_NAMES` (positions
-    ``p`` and velocities ``v`` (M, n, 3); the entry (n,) of the second)."""
+    braking times (M, n); F = 4 + ``bands``, in the order of :data:`PHASE_NAMES` (positions
+    ``p`` and velocities ``v`` (M, n, 3); the entry (n,) of the second): the braking (the
+    segment to the stop point, until at rest), the hold (the stop point, from then until the
+    level flight starts), the level flight, the descent's bands, on the ground."""
     M, n = p.shape[0], p.shape[1]
-    F = 3 + bands
+    F = 4 + bands
     a = np.empty((M, n, F, 3))
     b = np.empty((M, n, F, 3))
     lo = np.zeros((M, n, F))
@@ -246,23 +249,25 @@ def phases_at(p, v, goto, tgt, dur, pre, post, amax, bands, v_slow, v_fast):
                 down = t
             sz = s[m, i, 2]
             zs = max(sz, 0.0)
-            for c in range(3):  # braking and hold
-                a[m, i, 0, c] = p[m, i, c]
-                b[m, i, 0, c] = s[m, i, c]
-                a[m, i, 1, c] = s[m, i, c]  # level flight, hold at the end
-            hi[m, i, 0] = go
-            b[m, i, 1, 0], b[m, i, 1, 1], b[m, i, 1, 2] = gx, gy, sz
-            lo[m, i, 1], hi[m, i, 1] = go, down
+            for c in range(3):  # braking, hold
+                a[m, i, BRAKE, c] = p[m, i, c]
+                b[m, i, BRAKE, c] = s[m, i, c]
+                a[m, i, HOLD, c] = b[m, i, HOLD, c] = s[m, i, c]
+                a[m, i, LEVEL, c] = s[m, i, c]  # level flight, hold at the end
+            hi[m, i, BRAKE] = t
+            lo[m, i, HOLD], hi[m, i, HOLD] = t, go
+            b[m, i, LEVEL, 0], b[m, i, LEVEL, 1], b[m, i, LEVEL, 2] = gx, gy, sz
+            lo[m, i, LEVEL], hi[m, i, LEVEL] = go, down
             for k in range(bands):  # the descent's bands, from the top down
                 z1 = zs * (1.0 - k / bands)
                 z2 = zs * (1.0 - (k + 1) / bands)
-                a[m, i, 2 + k, 0], a[m, i, 2 + k, 1], a[m, i, 2 + k, 2] = gx, gy, z1
-                b[m, i, 2 + k, 0], b[m, i, 2 + k, 1], b[m, i, 2 + k, 2] = gx, gy, z2
-                lo[m, i, 2 + k] = down + (zs - z1) / v_fast
-                hi[m, i, 2 + k] = down + (zs - z2) / v_slow
-            a[m, i, 2, 2] = sz  # the first band from the stop point's own altitude
+                a[m, i, BAND0 + k, 0], a[m, i, BAND0 + k, 1], a[m, i, BAND0 + k, 2] = gx, gy, z1
+                b[m, i, BAND0 + k, 0], b[m, i, BAND0 + k, 1], b[m, i, BAND0 + k, 2] = gx, gy, z2
+                lo[m, i, BAND0 + k] = down + (zs - z1) / v_fast
+                hi[m, i, BAND0 + k] = down + (zs - z2) / v_slow
+            a[m, i, BAND0, 2] = sz  # the first band from the stop point's own altitude
             for c in range(2):
-                a[m, i, F - 1, c] = b[m, i, F - 1, c] = b[m, i, 1, c]
+                a[m, i, F - 1, c] = b[m, i, F - 1, c] = b[m, i, LEVEL, c]
             a[m, i, F - 1, 2] = b[m, i, F - 1, 2] = 0.0
             lo[m, i, F - 1], hi[m, i, F - 1] = down + zs / v_fast, np.inf
     return a, b, lo, hi, s, tb
@@ -278,7 +283,7 @@ def group_boxes(a, b):
     for m in range(M):
         for i in range(n):
             for x in range(F):
-                g = 0 if x == 0 else (1 if x == 1 else 2)
+                g = 0 if x <= HOLD else (1 if x == LEVEL else 2)
                 for c in range(3):
                     u, w = a[m, i, x, c], b[m, i, x, c]
                     lo[i, g, c] = min(lo[i, g, c], u, w)
@@ -287,7 +292,8 @@ def group_boxes(a, b):
 
 
 PHASE_NAMES = (
-    "braking and hold",
+    "braking",
+    "hold",
     "level flight",
     *(f"descent band {k + 1}" for k in range(BANDS)),
     "on the ground",
@@ -369,8 +375,18 @@ def check_rth(
         lmax = (np.hypot(*(s[..., :2] - tgt).transpose(2, 0, 1)) + infl).max(axis=0)
         zmin = min(zmin, float(s[..., 2].min()))  # at the triggers (docs/method.md)
         zmax = max(zmax, float((s[..., 2] + infl_q).max()))
-        d, rec, shorts = _second_worst(a, b, lo, hi, p, v, tb, infl, slack, reach, dmin, amax,
-                                       vs, goto, tgt, box_lo, box_hi)  # fmt: skip
+        d, rec, shorts, others = _second_worst(a, b, lo, hi, p, v, tb, infl, slack, reach, dmin,
+                                               amax, vs, goto, tgt, box_lo, box_hi)  # fmt: skip
+        if others.shape[0]:  # other phases short of min_distance: finer parts of the slice
+            ent = (goto, tgt, dur, pre, post)
+            for m in np.unique(others[:, 4]).astype(np.int64).tolist():
+                q = others[:, 4] == m
+                r4 = others[q, :4].astype(np.int64)
+                dq = refine_pairs(show, v_s, float(tm[m]), dt, r4, ent, infl, slack, amax, dmin,
+                                  vs)  # fmt: skip
+                k = int(np.argmin(dq))
+                if dq[k] < d:
+                    d, rec = float(dq[k]), (*(int(c) for c in r4[k]), int(m))
         if shorts.shape[0]:  # braking pairs short of min_distance: finer parts of the slice
             for m in np.unique(shorts[:, 2]).astype(np.int64).tolist():
                 q = shorts[:, 2] == m
@@ -474,12 +490,12 @@ def _second_worst(
     bhi = squash(box_hi, sz) + grow
     # from one trigger to the next a segment end moves by at most the inflation's double
     step = 2.0 * infl * max(1.0, sz)
-    best, rec, shorts = second_pairs(
+    best, rec, shorts, others = second_pairs(
         blo.reshape(-1, 3), bhi.reshape(-1, 3), np.ascontiguousarray(sa),
         np.ascontiguousarray(sb), lo, hi, p, v, tb, infl, slack, step, reach, need, amax, sz,
         goto, tgt,
     )  # fmt: skip
-    return float(best), tuple(int(r) for r in rec), shorts
+    return float(best), tuple(int(r) for r in rec), shorts, others
 
 
 @njit(inline=True)
@@ -545,6 +561,7 @@ def second_pairs(blo, bhi, a, b, lo, hi, p, v, tb, infl, slack, step, reach, nee
     best = np.inf
     rec = np.zeros(5, np.int64)
     shorts = []
+    others = []
     for oi in range(G):
         u = order[oi]
         for oj in range(oi + 1, G):
@@ -567,17 +584,24 @@ def second_pairs(blo, bhi, a, b, lo, hi, p, v, tb, infl, slack, step, reach, nee
                     best = dd
                     rec[0], rec[1], rec[2], rec[3], rec[4] = i, F - 1, j, F - 1, 0
                 continue
-            x0, x1 = (0, 1) if gu == 0 else ((1, 2) if gu == 1 else (2, F))
-            y0, y1 = (0, 1) if gw == 0 else ((1, 2) if gw == 1 else (2, F))
+            x0, x1 = (0, 2) if gu == 0 else ((2, 3) if gu == 1 else (3, F))
+            y0, y1 = (0, 2) if gw == 0 else ((2, 3) if gw == 1 else (3, F))
             pad = infl[i] + infl[j]
             rate = step[i] + step[j]
             wid = slack[i] + slack[j]
             for x in range(x0, x1):
                 for y in range(y0, y1):
+                    if x <= HOLD and y <= HOLD and x + y > 0:
+                        # braking and hold against braking and hold: the braking pair below
+                        # (the two segments to the stop points, the exact motions until at
+                        # rest and then at rest)
+                        continue
                     m = 0
                     while m < M:
                         d_set = seg_dist(a[m, i, x], b[m, i, x], a[m, j, y], b[m, j, y]) - pad
-                        if lo[m, i, x] < hi[m, j, y] + wid and lo[m, j, y] < hi[m, i, x] + wid:
+                        if (x == 0 and y == 0) or (
+                            lo[m, i, x] < hi[m, j, y] + wid and lo[m, j, y] < hi[m, i, x] + wid
+                        ):
                             dd = d_set
                             if x == 0 and y == 0:
                                 if d_set < reach:
@@ -599,6 +623,10 @@ def second_pairs(blo, bhi, a, b, lo, hi, p, v, tb, infl, slack, step, reach, nee
                                 if dd < need:  # judged again on finer parts of the slice
                                     shorts.append((i, j, m, dd))
                                     dd = np.inf
+                            elif dd < need:  # likewise (refine_pairs)
+                                others.append((float(i), float(x), float(j), float(y),
+                                               float(m), dd))  # fmt: skip
+                                dd = np.inf
                             if dd < best:
                                 best = dd
                                 rec[0], rec[1], rec[2], rec[3], rec[4] = i, x, j, y, m
@@ -612,7 +640,10 @@ def second_pairs(blo, bhi, a, b, lo, hi, p, v, tb, infl, slack, step, reach, nee
     out = np.empty((len(shorts), 4))
     for r in range(len(shorts)):
         out[r, 0], out[r, 1], out[r, 2], out[r, 3] = shorts[r]
-    return best, rec, out
+    rest = np.empty((len(others), 6))
+    for r in range(len(others)):
+        rest[r, 0], rest[r, 1], rest[r, 2], rest[r, 3], rest[r, 4], rest[r, 5] = others[r]
+    return best, rec, out, rest
 
 
 @njit
@@ -638,7 +669,16 @@ def braking_pair(pi, vi, tbi, pj, vj, tbj, amax, step, sz) -> float:
         dy = pi[1] + ui[1] * gi - pj[1] - uj[1] * gj
         dz = (pi[2] + ui[2] * gi - pj[2] - uj[2] * gj) * sz
         dd = math.sqrt(dx * dx + dy * dy + dz * dz)
-        dd -= 0.5 * step * (max(si - amax * pace, 0.0) + max(sj - amax * pace, 0.0))
+        # around the sample the distance changes by at most half a step times the relative
+        # speed there: at most both speeds, or the relative speed at the sample plus what two
+        # decelerations of at most amax change it by in half a step each
+        wi = max(si - amax * tau, 0.0)
+        wj = max(sj - amax * tau, 0.0)
+        rx, ry = ui[0] * wi - uj[0] * wj, ui[1] * wi - uj[1] * wj
+        rz = (ui[2] * wi - uj[2] * wj) * sz
+        rel = math.sqrt(rx * rx + ry * ry + rz * rz) + amax * step
+        both = max(si - amax * pace, 0.0) + max(sj - amax * pace, 0.0)
+        dd -= 0.5 * step * min(both, rel)
         if dd < best:
             best = dd
     return best
@@ -681,16 +721,78 @@ def refine_braking(
     return out
 
 
+def refine_pairs(show, v_s, t, dt, rec, entry, infl, slack, amax, need, sz: float = 1.0,
+                 depth: int = REFINE_DEPTH):  # fmt: skip
+    """(m,) the phase pairs ``rec`` (m, 4: i, phase, j, phase) that fall short of ``need`` at
+    the trigger ``t`` of a slice ``dt`` with overlapping windows, judged on 2, 4, ... 2^depth
+    equal parts of the slice (as :func:`refine_braking`): at each part's midpoint the phases
+    from the model again (``entry``: the second's goto, target, duration, preDelay,
+    postDelay), the distance less the inflations scaled to the part, the windows widened by
+    the slacks scaled to the part (every moment of a part is within ``dt / 2^(r+1)`` of its
+    midpoint: a segment end moves by at most ``lip dt / 2^(r+1)``, a braking time by at most
+    ``|a| / a_max dt / 2^(r+1)``); a part whose windows miss each other is clear. A pair that
+    passes at some level keeps that level's bound, the others the finest one's."""
+    goto, tgt, dur, pre, post = entry
+    i, x, j, y = (np.ascontiguousarray(rec[:, c]) for c in range(4))
+    out = np.full(i.size, -np.inf)
+    todo = np.arange(i.size)
+    for r in range(1, depth + 1):
+        parts = 1 << r
+        best = np.full(todo.size, np.inf)
+        idx = np.unique(np.concatenate([i[todo], j[todo]]))
+        pi, pj = np.searchsorted(idx, i[todo]), np.searchsorted(idx, j[todo])
+        for q in range(parts):
+            pq, vq = _flown(show, t - 0.5 * dt + (q + 0.5) * dt / parts, v_s)
+            a, b, lo, hi, _, _ = phases_at(pq[None, idx], vq[None, idx], goto[idx], tgt[idx],
+                                           dur[idx], pre[idx], post[idx], amax, BANDS,
+                                           V_DOWN[0], V_DOWN[1])  # fmt: skip
+            dq = pair_distances(
+                squash(a[0], sz),
+                squash(b[0], sz),
+                lo[0],
+                hi[0],
+                pi,
+                x[todo],
+                pj,
+                y[todo],
+                (slack[i[todo]] + slack[j[todo]]) / parts,
+            )
+            best = np.minimum(best, dq - (infl[i[todo]] + infl[j[todo]]) / parts)
+        out[todo] = best
+        todo = todo[best < need]
+        if todo.size == 0:
+            break
+    return out
+
+
+@njit
+def pair_distances(a, b, lo, hi, i, x, j, y, wid):
+    """(m,) the distance of phase ``x[r]`` of drone ``i[r]`` and phase ``y[r]`` of drone
+    ``j[r]`` (segment ends ``a``/``b`` (n, F, 3), windows ``lo``/``hi`` (n, F)), inf where
+    their windows widened by ``wid[r]`` miss each other."""
+    out = np.empty(i.size)
+    for r in range(i.size):
+        u, xu, w, yw = i[r], x[r], j[r], y[r]
+        if lo[u, xu] < hi[w, yw] + wid[r] and lo[w, yw] < hi[u, xu] + wid[r]:
+            out[r] = seg_dist(a[u, xu], b[u, xu], a[w, yw], b[w, yw])
+        else:
+            out[r] = np.inf
+    return out
+
+
 def braking_distance(p, v, tb, amax, i, j, step: float = BRAKE_STEP, sz: float = 1.0) -> np.ndarray:
     """(m,) a lower bound of the smallest distance of drones i and j, both braking from the
     command (positions ``p``, velocities ``v``) until at rest and then holding.
 
     The motions are sampled every ``step`` s over [0, the pair's longer braking time + step];
-    around a sample at tau the distance changes by at most half a step times the two speeds,
-    and a braking drone's speed over [tau - step/2, tau + step/2] is at most
-    ``max(|v| - a_max (tau - step/2), 0)``: at rest (after both braking times) nothing is
-    subtracted, so two drones that stop ``d`` apart are judged ``d`` apart there. With z times
-    ``sz`` (the downwash ellipsoid; a squashed speed is no larger, so the same bound holds)."""
+    around a sample at tau the distance changes by at most half a step times the largest
+    relative speed there, which is at most the two speeds (a braking drone's speed over [tau -
+    step/2, tau + step/2] is at most ``max(|v| - a_max (tau - step/2), 0)``) and at most the
+    relative speed at tau plus ``a_max step`` (each velocity changes by at most ``a_max`` times
+    half a step): at rest (after both braking times) nothing is subtracted, so two drones that
+    stop ``d`` apart are judged ``d`` apart there, and two drones braking side by side alike
+    are judged at their distance less ``a_max step^2 / 2``. With z times ``sz`` (the downwash
+    ellipsoid; a squashed speed is no larger, so the same bound holds)."""
     return braking_pairs(np.ascontiguousarray(p, dtype=np.float64),
                          np.ascontiguousarray(v, dtype=np.float64),
                          np.asarray(tb, dtype=np.float64), float(amax),
@@ -707,9 +809,9 @@ def _clearance(a, b, obs, infl, need):
     # a descent's column stands at the fixed target: over a slice its bands lie in the column
     # from the ground to the stop altitude + the inflation, judged without a horizontal one
     a = a.copy()
-    a[:, 2, 2] += infl
+    a[:, BAND0, 2] += infl
     pad = np.zeros((n, F))
-    pad[:, :2] = infl[:, None]
+    pad[:, :BAND0] = infl[:, None]
     af, bf = a.reshape(-1, 3), b.reshape(-1, 3)
     blo, bhi = np.minimum(af, bf), np.maximum(af, bf)
     dx = np.maximum(np.maximum(blo[:, :1] - obs.x, obs.x - bhi[:, :1]), 0.0)
