@@ -518,7 +518,8 @@ def _dense_convoy():
     (-0.175 m, a hold against a level flight)."""
     xs, ys = np.meshgrid(np.arange(3) * 2.2, np.arange(4) * 2.2, indexing="ij")
     lay = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 10.0)])
-    p0 = np.concatenate([lay + [(k % 2) * 1.1, (k % 2) * 1.1, 2.1 * k] for k in range(3)])
+    shift = [np.array([k % 2 * 1.1, k % 2 * 1.1, 2.1 * k]) for k in range(3)]
+    p0 = np.concatenate([lay + d for d in shift])
     u = np.array([2.0, 1.0, 0.0]) / math.sqrt(5.0)
     show = constant_velocity_show(p0, np.tile(7.0 * u, (36, 1)), [0.0, 1.0])
     g = np.stack(np.meshgrid(np.arange(6) * 3.0 - 20.0, np.arange(6) * 3.0 - 10.0,
@@ -581,9 +582,10 @@ def test_a_pair_short_at_the_coarse_trigger_is_judged_on_finer_parts():
 
 def test_the_braking_ends_when_at_rest_whatever_the_delay():
     """A at 8 m/s along y = 0 (for 1 s, then at rest at x = 8) brakes over x in [8 t, 8 t + 8];
-    C hovers 3 m beside that segment at x = 4 and flies across it to the other side. C's level flight meets A's braking
-    (window [0, 2 s]) but not A's hold point (4 m away): with C's preDelay 3 s it flies after
-    the braking, whatever A's preDelay (10 s); with none, it crosses A's braking."""
+    C hovers 3 m beside that segment at x = 4 and flies across it to the other side. C's level
+    flight meets A's braking (window [0, 2 s]) but not A's hold point (4 m away): with C's
+    preDelay 3 s it flies after the braking, whatever A's preDelay (10 s); with none, it
+    crosses A's braking."""
     show = constant_velocity_show([[0.0, 0.0, 10.0], [4.0, 3.0, 10.0]],
                                   [[8.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [0.0, 1.0])  # fmt: skip
 

@@ -570,7 +570,7 @@ def plan_rth(
         got = _plan_second(st, ctx, max_rounds=0)  # home, one schedule
         if _left(got, ctx.max_delay_s, ground) and (not ranked or not _left(got, None, ground)):
             got = _plan_second(st, ctx)  # only delays too long: the spot rounds
-        if ranked and _left(got, ctx.max_delay_s, ground):
+        if ranked and _left(got, None, ground):  # conflicts left (delays alone are kept)
             stf = second_state(show, T, FINE * K, v_s, speed, acc, amax)
             by_rank = _ranked_second(st, stf, ctx)
             if _left(by_rank, None, ground) <= _left(got, None, ground):
