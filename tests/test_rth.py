@@ -326,10 +326,11 @@ def test_a_column_beside_a_solid_is_judged_at_its_true_clearance():
 
 def test_two_fast_drones_side_by_side_are_confirmed_on_finer_slices():
     """Two drones 2.3 m apart fly side by side at 8 m/s and would brake side by side, 2.3 m
-    apart all the way. On a 1/20 s slice each is inflated by 8 m/s x 0.025 s = 0.2 m and the
-    sampled braking bound takes 0.01 s x 16 m/s off: 2.3 - 0.16 - 0.4 = 1.74 m, short of
-    2 m. On halves: 2.3 - 0.16 - 0.2 = 1.94, still short; on quarters 2.3 - 0.16 - 0.1 =
-    2.04 m, which passes."""
+    apart all the way. On a 1/20 s slice each is inflated by 8 m/s x 0.025 s = 0.2 m, and the
+    sampled braking bound takes 0.01 s times their relative speed (0) plus 4 m/s^2 x 0.02 s
+    off, 0.0008 m: 2.3 - 0.0008 - 0.4 = 1.8992 m, short of 2 m. On halves: 2.3 - 0.0008 - 0.2
+    = 2.0992 m, which passes (the two speeds, 0.01 s x 16 m/s, would have taken 0.16 m off:
+    passing on quarters only)."""
     from skyform.safety.rth import braking_distance, refine_braking
 
     p0 = np.array([[0.0, 0.0, 10.0], [0.0, 2.3, 10.0]])
@@ -338,9 +339,9 @@ def test_two_fast_drones_side_by_side_are_confirmed_on_finer_slices():
     i, j, infl = np.array([0]), np.array([1]), np.array([0.2, 0.2])
     p, v = show.at(2.5)[0], vel
     tb = np.array([2.0, 2.0])
-    assert braking_distance(p, v, tb, 4.0, i, j)[0] - 0.4 == pytest.approx(1.74)
+    assert braking_distance(p, v, tb, 4.0, i, j)[0] - 0.4 == pytest.approx(1.8992)
     d = refine_braking(show, show.curve_velocities(), 2.5, 0.05, i, j, infl, 4.0, 2.0)
-    assert d[0] == pytest.approx(2.04)
+    assert d[0] == pytest.approx(2.0992)
 
 
 def test_two_spots_are_judged_at_their_distance_whatever_the_speed_before():

@@ -570,10 +570,16 @@ def plan_rth(
         got = _plan_second(st, ctx, max_rounds=0)  # home, one schedule
         if _left(got, ctx.max_delay_s, ground) and (not ranked or not _left(got, None, ground)):
             got = _plan_second(st, ctx)  # only delays too long: the spot rounds
-        if ranked and _left(got, None, ground):  # conflicts left (delays alone are kept)
+        # conflicts left, or delays far beyond max_delay_s: the ranked construction, kept
+        # where it leaves fewer conflicts, or as few with shorter delays
+        long_s = LONG_DELAYS * (ctx.max_delay_s or 10)
+        if ranked and (_left(got, None, ground) or int(got[3].max(initial=0)) > long_s):
             stf = second_state(show, T, FINE * K, v_s, speed, acc, amax)
             by_rank = _ranked_second(st, stf, ctx)
-            if _left(by_rank, None, ground) <= _left(got, None, ground):
+            left, left_r = _left(got, None, ground), _left(by_rank, None, ground)
+            if left_r < left or (
+                left_r == left and by_rank[3].max(initial=0) < got[3].max(initial=0)
+            ):
                 got = by_rank
                 stats["ranked_seconds"] += 1
         g_xy, near, D, a, unres, bad, n_conf, rounds = got
@@ -667,6 +673,8 @@ def second_state(show: TimedShow, T: int, K: int, v_s, speed, acc, amax: float) 
 
 
 SPOT_TRIES = (16, 32, 64, 128, 256)  # candidate spots per drone in a cycle, round by round
+LONG_DELAYS = 6  # a second whose longest delay is this many times max_delay_s tries the ranked
+# construction too
 FINE = 4  # the ranked construction judges pairs on FINE x K triggers (the check's refinement)
 RANK_TILT = 0.95  # [m/m] the rank's key: stop altitude less this times the way along the flow
 DEFERRALS = 3  # a drone with no spot that meets no later stop point chooses again this often
