@@ -16,8 +16,8 @@ Construction, per second ``T``:
 1. The flown curve at the triggers ``t_k = T + (k + 1/2) / K`` (k < K, the check's triggers):
    positions, velocities, the braking stop points; per drone a Lipschitz bound over the second
    of the stop point in ``t`` (``|v| (1 + |a| / a_max)``) inflates every set by half a step.
-2. Per drone four phases, each a segment in space and a time window relative to ``t`` (the
-   braking and the hold at the stop point, the level flight, the vertical descent, the spot on
+2. Per drone its phases, each a segment in space and a time window relative to ``t`` (the
+   braking, the hold at the stop point, the level flight, the vertical descent, the spot on
    the ground), windows that hold for any progress law and any descent speed in [1, 3] m/s.
 3. Pairs of phases closer than ``min_distance`` (sweep and prune of their boxes, exact segment
    distances at the triggers, those the Lipschitz bound proves clear skipped) must not overlap
@@ -28,6 +28,12 @@ Construction, per second ``T``:
 4. Drones on a cycle of those precedences (strongly connected components), or whose delay is
    too long, are sent to spots whose level flight and column meet no other drone's hold, from
    ever more candidates, and the second is scheduled again.
+5. Where conflicts are left (dense seconds), the ranked construction: the drones in an order
+   (the lower first, in a layer the one ahead along the fleet's flight first), each a spot near
+   its stop point whose way meets no stop point of a drone after it (a drone with none chooses
+   again after the others), so that every precedence points forward along the order and none
+   makes a cycle; the schedule in that order, pairs judged on 4 x finer triggers (the check's
+   refinement).
 
 The verifier is :mod:`skyform.safety.rth` (independent of this module).
 """

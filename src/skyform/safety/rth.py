@@ -3,7 +3,8 @@
 It reads the plan as the ``.skyc`` carries it (per drone ``{"version": 1, "entries": [...]}``)
 and re-derives, from the execution model alone, what every drone does after an RTH command at a
 moment ``t``: it brakes along its velocity at ``max_acceleration`` (a straight segment, exact
-kinematics), holds at the stop point for ``preDelay``, flies level to above the target over
+kinematics; the braking's window ends when at rest), holds at the stop point for ``preDelay``
+(a phase of its own), flies level to above the target over
 ``duration`` (any monotone progress), holds ``postDelay``, descends vertically at 1..3 m/s and
 stays on the ground. Each phase is a segment in space with a time window after ``t``; the
 descent is cut into bands, each passed within a window that holds for every descent speed in
@@ -20,11 +21,12 @@ triggers covers every moment of the flight.
 Checks: two phases of two drones whose windows overlap stay ``min_distance`` apart (exact
 segment distances; one second at once, compiled: candidates by a sweep over three boxes per
 drone over the second, never n x n, and triggers skipped where the distance at an earlier one,
-less how far the segment ends can move in between, stays clear); two braking drones likewise,
-on their exact braking motions; every phase ``min_clearance`` from
-every solid, ``z >= 0`` and ``<= max_altitude``; every level flight within the speed and the
-acceleration limits for constant and smoothstep progress; the spots of each second
-``min_distance`` apart.
+less how far the segment ends can move in between, stays clear; a pair short at a trigger is
+judged again on 2, 4, 8, 16 parts of its slice, the inflations and slacks scaled to the part);
+two drones braking or holding likewise, on their exact braking motions; every phase
+``min_clearance`` from every solid, ``z >= 0`` and ``<= max_altitude``; every level flight
+within the speed and the acceleration limits for constant and smoothstep progress; the spots
+of each second ``min_distance`` apart.
 
 This module does not import the builder (:mod:`skyform.contingency.rth`).
 """
