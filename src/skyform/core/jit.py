@@ -40,6 +40,7 @@ SOURCES = (
     "flight/elastic.py",
     "flight/brake.py",
     "show/straight.py",
+    "show/bottleneck.py",
 )
 """The files that hold compiled code, relative to the package folder."""
 

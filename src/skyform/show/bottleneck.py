@@ -2,30 +2,39 @@
 
 The CAPT assignment (:func:`skyform.show.assign.assign`) minimises the sum of squared
 distances; its longest move, in time, sets the transition's duration when the moves are flown
-straight. :func:`bottleneck_assign` finds (by bisection over the move times) the smallest time
-``theta`` for which every point can still be given its own drone using only moves of at most
-``theta`` (a maximum bipartite matching on the sparse graph of those moves covers every point),
-then minimises the sum of squared distances among those moves only (a sparse min-weight full
-matching). Candidate moves come from a k-d tree at the distance reachable in ``theta``; the
-graph is never n x k when ``theta`` is small, and the pass is skipped when it would be too
-large.
+straight. :func:`bottleneck_assign` finds the smallest time ``theta`` (to 1 %) for which every
+point can still be given its own drone using only moves of at most ``theta`` (a maximum
+bipartite matching on the sparse graph of those moves covers every point), then minimises the
+sum of squared distances among those moves only (a sparse min-weight full matching).
+
+Speed (docs/method.md, "Assignment: the bottleneck pass"): ``theta`` is searched upwards from
+the lower bound (every point's fastest drone), growing geometrically, then by bisection between
+the last theta that fails and the first that covers, so the candidate moves are only those of
+the covering theta, never those of the squares' longest move; candidates come from a compiled
+cell grid at the distance reachable in ``theta`` (counted before they are stored: the pass is
+skipped above ``MAX_EDGES``); every matching is a compiled Hopcroft-Karp started from the
+squares' assignment restricted to the moves of at most ``theta`` (usually all but a few points
+are matched before the first search).
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import maximum_bipartite_matching, min_weight_full_bipartite_matching
-from scipy.spatial import KDTree
+from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
-from skyform.show.straight import rest_to_rest_time
+from skyform.core.jit import njit
+from skyform.geometry.neighbours import Grid, ball_at
+from skyform.show.straight import lower_bound, rest_to_rest_time
 
 MAX_EDGES = 8_000_000
-REL_TOL = 0.01  # bisection stops within 1 % of the longest move
+REL_TOL = 0.01  # the search stops within 1 % of the longest move
 GAIN = 0.97  # the pass is worth it only if it can shorten the longest move below this share
 MAX_MATCH_EDGES = 1_500_000  # the min-weight matching is skipped above this many moves
+GROW = 0.04  # the upward search's first step (share of the bound), doubled every step
 
 
 def reach(theta: float, v: float, acc: float) -> float:
@@ -36,30 +45,140 @@ def reach(theta: float, v: float, acc: float) -> float:
     return acc * theta * theta / 4.0
 
 
-def _edges(starts, goals, theta, limits):
+@njit
+def _ball_pairs(starts, goals, radius, cells, head, order, cap):
+    """(goal, start) pairs within ``radius`` from a grid of ``starts`` of cell ``radius``: the
+    count alone (rows empty) when it passes ``cap``."""
+    n = starts.shape[0]
+    buf = np.empty(n, np.int64)
+    total = 0
+    for g in range(goals.shape[0]):
+        total += ball_at(goals[g, 0], goals[g, 1], goals[g, 2], starts, radius, radius,
+                         cells, head, order, buf)  # fmt: skip
+    if total > cap:
+        return np.empty(0, np.int64), np.empty(0, np.int64), total
+    row = np.empty(total, np.int64)
+    col = np.empty(total, np.int64)
+    q = 0
+    for g in range(goals.shape[0]):
+        c = ball_at(goals[g, 0], goals[g, 1], goals[g, 2], starts, radius, radius,
+                    cells, head, order, buf)  # fmt: skip
+        for t in range(c):
+            row[q] = g
+            col[q] = buf[t]
+            q += 1
+    return row, col, total
+
+
+def candidate_moves(starts, goals, theta: float, limits, cap: int = MAX_EDGES):
+    """The moves (goal row, drone col, time t) with rest-to-rest time t <= ``theta`` [s], rows
+    sorted by goal and within a goal by time; None when more than ``cap`` drones lie within the
+    distance reachable in ``theta`` of the goals (counted before anything is stored)."""
     vxy, vz, acc = limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
     r = reach(theta, float(np.hypot(vxy, vz)), acc) + 1e-9
-    tree = KDTree(starts)
-    hits = tree.query_ball_point(goals, r, return_sorted=False)
-    cnt = np.fromiter((len(h) for h in hits), np.int64, len(hits))
-    if cnt.sum() > MAX_EDGES:
+    starts = np.ascontiguousarray(starts, dtype=np.float64)
+    goals = np.ascontiguousarray(goals, dtype=np.float64)
+    g = Grid(starts.shape[0], r)
+    g.build(starts)
+    row, col, total = _ball_pairs(starts, goals, r, g.cells, g.head, g.order, cap)
+    if total > cap:
         return None
-    col = (
-        np.concatenate([np.asarray(h, np.intp) for h in hits])
-        if cnt.sum()
-        else np.empty(0, np.intp)
-    )
-    row = np.repeat(np.arange(goals.shape[0]), cnt)
     t = rest_to_rest_time(goals[row] - starts[col], vxy, vz, acc)
     keep = t <= theta
-    return row[keep], col[keep], t[keep]
+    row, col, t = row[keep], col[keep], t[keep]
+    o = np.lexsort((t, row))
+    return row[o], col[o], t[o]
 
 
-def _covers(row, col, t, theta, k, n) -> bool:
-    m = t <= theta
-    g = csr_matrix((np.ones(int(m.sum()), np.int8), (row[m], col[m])), shape=(k, n))
-    match = maximum_bipartite_matching(g, perm_type="column")
-    return bool((match >= 0).all())
+@njit
+def _hopcroft_karp(ptr, col, t, theta, mr, mc):
+    """Maximum matching of rows (goals) to columns (drones) over the edges ``ptr``/``col`` whose
+    time ``t`` (sorted within each row) is at most ``theta``, grown in place from the matching
+    ``mr`` (row -> column or -1) / ``mc`` (column -> row or -1); returns the matched rows."""
+    k = mr.shape[0]
+    inf = 1 << 60
+    dist = np.empty(k, np.int64)
+    queue = np.empty(k, np.int64)
+    nxt = np.empty(k, np.int64)
+    stack = np.empty(k, np.int64)
+    via = np.empty(k, np.int64)
+    while True:
+        qt = 0
+        for r in range(k):
+            if mr[r] < 0:
+                dist[r] = 0
+                queue[qt] = r
+                qt += 1
+            else:
+                dist[r] = inf
+        if qt == 0:
+            break
+        found = False
+        qh = 0
+        while qh < qt:
+            r = queue[qh]
+            qh += 1
+            for e in range(ptr[r], ptr[r + 1]):
+                if t[e] > theta:
+                    break
+                r2 = mc[col[e]]
+                if r2 < 0:
+                    found = True
+                elif dist[r2] == inf:
+                    dist[r2] = dist[r] + 1
+                    queue[qt] = r2
+                    qt += 1
+        if not found:
+            break
+        for r in range(k):
+            nxt[r] = ptr[r]
+        for r0 in range(k):
+            if mr[r0] >= 0:
+                continue
+            d = 0
+            stack[0] = r0
+            while d >= 0:
+                r = stack[d]
+                e = nxt[r]
+                if e >= ptr[r + 1] or t[e] > theta:
+                    dist[r] = inf  # exhausted: no augmenting path through r in this phase
+                    d -= 1
+                    continue
+                nxt[r] = e + 1
+                c = col[e]
+                r2 = mc[c]
+                if r2 < 0:  # a free drone: augment along the stack
+                    mr[r] = c
+                    mc[c] = r
+                    for lv in range(d - 1, -1, -1):
+                        cc = via[lv]
+                        mr[stack[lv]] = cc
+                        mc[cc] = stack[lv]
+                    break
+                if dist[r2] == dist[r] + 1:
+                    via[d] = c
+                    d += 1
+                    stack[d] = r2
+    cnt = 0
+    for r in range(k):
+        if mr[r] >= 0:
+            cnt += 1
+    return cnt
+
+
+def max_matching(row, col, t, theta: float, k: int, n: int, start=None) -> np.ndarray:
+    """Maximum matching (k,) goal -> drone (or -1) over the moves of time at most ``theta``
+    (``row``/``col``/``t`` as :func:`candidate_moves` gives them), grown from ``start`` (k,), a
+    matching over those moves, if given."""
+    ptr = np.zeros(k + 1, np.int64)
+    np.cumsum(np.bincount(row, minlength=k), out=ptr[1:])
+    mr = np.full(k, -1, np.int64) if start is None else np.asarray(start, np.int64).copy()
+    mc = np.full(n, -1, np.int64)
+    ok = mr >= 0
+    mc[mr[ok]] = np.nonzero(ok)[0]
+    _hopcroft_karp(ptr, np.asarray(col, np.int64), np.asarray(t, np.float64), float(theta),
+                   mr, mc)  # fmt: skip
+    return mr
 
 
 def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np.ndarray | None:
@@ -82,33 +201,62 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
     vxy, vz, acc = limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
     n, k = starts.shape[0], goals.shape[0]
     act = np.nonzero(x0 >= 0)[0]
-    hi = float(rest_to_rest_time(goals[x0[act]] - starts[act], vxy, vz, acc).max(initial=0.0))
+    t_sq = np.full(k, np.inf)  # each point's move in the squares' assignment
+    t_sq[x0[act]] = rest_to_rest_time(goals[x0[act]] - starts[act], vxy, vz, acc)
+    by_point = np.full(k, -1, np.int64)
+    by_point[x0[act]] = act
+    hi = float(t_sq.max(initial=0.0))
     info["longest_s_sum_sq"] = round(hi, 4)
-    e = _edges(starts, goals, hi, limits)
-    if e is None:
-        info.update(skipped="too many candidate moves", seconds=round(time.perf_counter() - t0, 3))
-        return None
-    row, col, t = e
     # every point's fastest drone: no assignment is faster than the slowest of those
-    best = np.full(k, np.inf)
-    np.minimum.at(best, row, t)
-    lo = float(best.max())
-    if hi - lo <= REL_TOL * hi or lo >= GAIN * hi:  # nothing (worth it) to gain
+    lo = lower_bound(starts, goals, limits)
+    if k == 0 or hi - lo <= REL_TOL * hi or lo >= GAIN * hi:  # nothing (worth it) to gain
         info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3))
         return None
-    if _covers(row, col, t, lo, k, n):
-        hi = lo
-    while hi - lo > REL_TOL * hi:
-        mid = 0.5 * (lo + hi)
-        if _covers(row, col, t, mid, k, n):
-            hi = mid
-        else:
-            lo = mid
+    moves = None
+    last = -1.0  # the theta the moves were found for
+
+    def covers(theta: float) -> bool:
+        nonlocal moves, last
+        if theta > last:  # the moves of a larger theta (a superset) are found once
+            moves = candidate_moves(starts, goals, theta, limits)
+            last = theta
+            if moves is None:
+                raise _TooMany
+        assert moves is not None
+        start = np.where(t_sq <= theta, by_point, -1)
+        return bool((max_matching(*moves, theta, k, n, start) >= 0).all())
+
+    try:
+        # upwards from the bound: steps of 4 %, 8 %, 16 %, ... of it, then bisection
+        fail, step = lo, GROW * lo
+        ok_at = lo if covers(lo) else None
+        while ok_at is None and fail < GAIN * hi:  # above it: too little left to gain
+            theta = min(fail + step, GAIN * hi)
+            if covers(theta):
+                ok_at = theta
+            else:
+                fail, step = theta, 2 * step
+        if ok_at is not None:
+            while ok_at - fail > REL_TOL * ok_at:
+                mid = 0.5 * (fail + ok_at)
+                if covers(mid):
+                    ok_at = mid
+                else:
+                    fail = mid
+    except _TooMany:
+        info.update(skipped="too many candidate moves", seconds=round(time.perf_counter() - t0, 3))
+        return None
+    if ok_at is None:
+        info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3),
+                    skipped="no gain")  # fmt: skip
+        return None
+    hi = ok_at
+    assert moves is not None
+    row, col, t = moves
     m = t <= hi
-    big = int(m.sum()) > MAX_MATCH_EDGES
-    if hi >= GAIN * info["longest_s_sum_sq"] or big:
-        why = "too many moves" if big else "no gain"
-        info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3), skipped=why)
+    if int(m.sum()) > MAX_MATCH_EDGES:
+        info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3),
+                    skipped="too many moves")  # fmt: skip
         return None
     r, c = row[m], col[m]
     d2 = ((goals[r] - starts[c]) ** 2).sum(axis=1) + 1e-6  # explicit zeros would be no edge
@@ -121,3 +269,7 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
     x[cc] = rr
     info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3))
     return x
+
+
+class _TooMany(Exception):
+    """More candidate moves than :data:`MAX_EDGES`."""
