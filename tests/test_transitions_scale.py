@@ -139,6 +139,96 @@ def test_bottleneck_assignment_shortens_the_longest_move_hand_computed():
     assert bottleneck_assign(a, a + np.array([2.0, 0, 0]), LIM, np.arange(3)) is None
 
 
+def _move_times(a, b):
+    return st.rest_to_rest_time(
+        b[:, None] - a[None], LIM.max_speed_xy, LIM.max_speed_z, LIM.max_acceleration
+    )
+
+
+def test_bottleneck_candidate_moves_are_those_of_a_brute_force_search():
+    # the cell grid's moves of time <= theta against every (point, drone) pair's own time
+    from skyform.show.bottleneck import candidate_moves
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        a = rng.uniform(0, 60, (rng.integers(1, 80), 3))
+        b = rng.uniform(0, 60, (rng.integers(1, 40), 3))
+        T = _move_times(a, b)
+        theta = float(rng.uniform(T.min(), T.max()))
+        row, col, t = candidate_moves(a, b, theta, LIM)
+        rr, cc = np.nonzero(T <= theta)
+        assert sorted(zip(row.tolist(), col.tolist(), strict=True)) == sorted(
+            zip(rr.tolist(), cc.tolist(), strict=True)
+        )
+        np.testing.assert_allclose(t, T[row, col])
+        # sorted by point, then by time
+        assert (np.diff(row) >= 0).all() and (np.diff(t)[np.diff(row) == 0] >= 0).all()
+    assert candidate_moves(a, b, float(T.max()), LIM, cap=5) is None  # counted, not stored
+
+
+def test_bottleneck_matching_is_as_large_as_scipys_from_any_start():
+    # the compiled Hopcroft-Karp against scipy's maximum_bipartite_matching on random graphs,
+    # from nothing and from a partial matching (a random subset of a maximum one)
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    from skyform.show.bottleneck import candidate_moves, max_matching
+
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        k = int(rng.integers(1, 30))
+        n = k + int(rng.integers(0, 10))
+        a, b = rng.uniform(0, 40, (n, 3)), rng.uniform(0, 40, (k, 3))
+        T = _move_times(a, b)
+        theta = float(rng.uniform(T.min(), T.max()))
+        moves = candidate_moves(a, b, theta, LIM)
+        ref = maximum_bipartite_matching(csr_matrix((T <= theta).astype(np.int8)), "column")
+        size = int((ref >= 0).sum())
+        part = np.where(rng.random(k) < 0.5, ref, -1)
+        for start in (None, part):
+            mr = max_matching(*moves, theta, k, n, start)
+            got = np.nonzero(mr >= 0)[0]
+            assert got.size == size
+            assert np.unique(mr[got]).size == got.size  # one point per drone
+            assert (T[got, mr[got]] <= theta).all()
+
+
+def test_bottleneck_longest_move_is_the_brute_force_optimum_to_one_percent():
+    # the smallest threshold of the move times with a matching covering every point, found
+    # by trying every threshold in turn; the pass's longest move lies within 1 % above it
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    from skyform.show import bottleneck as bn
+    from skyform.show.assign import assign
+
+    rng = np.random.default_rng(3)
+    improved = 0
+    for _ in range(60):
+        k = int(rng.integers(2, 12))
+        n = k + int(rng.integers(0, 4))
+        a, b = rng.uniform(0, 30, (n, 3)), rng.uniform(0, 30, (k, 3))
+        T = _move_times(a, b)
+        best = next(
+            th
+            for th in np.unique(T)
+            if (maximum_bipartite_matching(csr_matrix((T <= th).astype(np.int8)), "column")
+                >= 0).all()
+        )  # fmt: skip
+        x0 = assign(a, b)
+        xb = bn.bottleneck_assign(a, b, LIM, x0, info := {})
+        hi = info["longest_s_sum_sq"]
+        if xb is None:  # nothing worth it: the optimum is within the pass's threshold
+            assert best >= bn.GAIN * hi - 1e-3 or hi - best <= bn.REL_TOL * hi + 1e-3
+            continue
+        improved += 1
+        got = np.nonzero(xb >= 0)[0]
+        assert np.array_equal(np.sort(xb[got]), np.arange(k))
+        longest = T[xb[got], got].max()
+        assert best - 1e-9 <= longest <= best * (1 + bn.REL_TOL) + 1e-9
+    assert improved >= 10
+
+
 @pytest.mark.parametrize("value", ["park", "standby ", 3])
 def test_bad_spares_value_is_a_one_line_error(value):
     from skyform.show import show_from_data
