@@ -546,3 +546,41 @@ def test_a_landing_in_layers_descends_in_phase_two_and_keeps_every_pair_apart(mo
     # phase 2 descends by one common amount for every drone
     drop = tr.motions.way[:, 2, 2] - tr.motions.way[:, 1, 2]
     assert drop.max() - drop.min() < 1e-9 and drop.max() < 0
+
+
+def test_segment_clearance_with_a_floor_is_a_lower_bound_and_probes_every_near_segment():
+    # random segments around a cylinder, a cone and a prism: against dense sampling of the
+    # true clearance, the floored values are lower bounds; below the floor they are within
+    # half a probe spacing (<= 0.25 m) of the truth, and the unprobed ones are clear of it
+    from skyform.geometry.obstacles import Cone, Cylinder, Prism, clearance
+    from skyform.show.transitions import cylinder_gap, segment_clearance
+
+    obs = ObstacleArrays.of([Cylinder(0.0, 0.0, 3.0, 12.0), Cone(20.0, 5.0, 4.0, 10.0),
+                             Prism(((-20.0, -5.0), (-14.0, -5.0), (-14.0, 2.0)), 8.0)])  # fmt: skip
+    rng = np.random.default_rng(5)
+    a = rng.uniform([-40, -25, 0], [40, 25, 20], (300, 3))
+    b = a + rng.normal(0.0, 12.0, (300, 3))
+    b[:, 2] = np.abs(b[:, 2])
+    floor = 2.5
+    got, which = segment_clearance(a, b, obs, floor=floor)
+    u = np.linspace(0.0, 1.0, 1201)[:, None, None]
+    c = clearance((a[None] + u * (b - a)[None]).reshape(-1, 3), obs).reshape(1201, 300, 3)
+    true = c.min(axis=(0, 2))
+    assert (got <= true + 1e-9).all()
+    near = got < floor
+    assert 20 < near.sum() < 280  # both kinds are exercised
+    assert (true[near] - got[near] <= 0.25 + 1e-6).all()
+    # the obstacle named is the one nearest at the segment's closest probe (ties aside)
+    per = c.min(axis=0)
+    assert (per[near.nonzero()[0], which[near]] <= true[near] + 0.25 + 1e-6).all()
+    # far segments: the gap to the bounding cylinders, below the truth wherever it is > 0
+    gap = cylinder_gap(a, b, obs)
+    assert (gap[gap > 0] <= per[gap > 0] + 1e-9).all()
+    far = gap.min(axis=1) >= floor  # not probed: their gap is their value
+    assert far.sum() > 20
+    np.testing.assert_allclose(got[far], gap[far].min(axis=1))
+    # the threshold test agrees with the unfloored function wherever the truth is not within
+    # one probe spacing of the floor
+    plain, _ = segment_clearance(a, b, obs)
+    firm = np.abs(true - floor) > 0.5
+    np.testing.assert_array_equal((got < floor)[firm], (plain < floor)[firm])

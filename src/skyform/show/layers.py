@@ -350,7 +350,7 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
             rec[name] = "a level leaves the altitude limits"
             continue
         near = _near_solid(m.way, obstacles, need_cl) if obstacles.m else None
-        if near is not None and (st.polyline_clearance(m.way[near], obstacles) < need_cl).any():
+        if near is not None and (st.polyline_clearance(m.way[near], obstacles, need_cl) < need_cl).any():
             rec[name] = "a level passes too close to a solid"
             continue
         tr = _sampled(m, moving)
@@ -467,7 +467,7 @@ def _blocked_levels(A, B, nrm, s: float, obstacles: ObstacleArrays, need: float)
             near = _near_solid(way, obstacles, need)  # only these can be too close
             bad = np.zeros(way.shape[0], bool)
             if near.any():
-                bad[near] = st.polyline_clearance(way[near], obstacles) < need
+                bad[near] = st.polyline_clearance(way[near], obstacles, need) < need
             out[c : c + ii.size] = bad.reshape(ii.size, lv.size)
         return out
 
@@ -631,7 +631,7 @@ def parted_lines(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays
         if z.max() > float(limits.max_altitude) or z.min() < float(limits.min_altitude):
             rec["failed"] = "a leg leaves the altitude limits"
             break
-        cl = st.polyline_clearance(way[moving], obstacles)
+        cl = st.polyline_clearance(way[moving], obstacles, need_cl)
         if (cl < need_cl).any():
             rec["failed"] = f"{int((cl < need_cl).sum())} drones pass too close to a solid"
             continue

@@ -659,8 +659,9 @@ def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: f
 # --- geometry of the options ------------------------------------------------------------------
 
 
-def polyline_clearance(way: np.ndarray, obstacles: ObstacleArrays) -> np.ndarray:
-    """(n,) lower bound of the clearance [m] along polylines ``way`` (n, m + 1, 3)."""
+def polyline_clearance(way: np.ndarray, obstacles: ObstacleArrays, floor: float | None = None):
+    """(n,) lower bound of the clearance [m] along polylines ``way`` (n, m + 1, 3); with
+    ``floor``, for a test ``< floor`` only (:func:`skyform.show.transitions.segment_clearance`)."""
     from skyform.show.transitions import segment_clearance
 
     n, m1, _ = way.shape
@@ -668,7 +669,7 @@ def polyline_clearance(way: np.ndarray, obstacles: ObstacleArrays) -> np.ndarray
         return np.full(n, np.inf)
     a = way[:, :-1].reshape(-1, 3)
     b = way[:, 1:].reshape(-1, 3)
-    cl, _ = segment_clearance(a, b, obstacles)
+    cl, _ = segment_clearance(a, b, obstacles, floor=floor)
     return cl.reshape(n, m1 - 1).min(axis=1)
 
 
@@ -811,7 +812,7 @@ def reduce_path(path: np.ndarray, tol: float, obstacles=None, need: float = 0.0,
         out = p[keep]
         if obstacles is None or obstacles.m == 0 or tol < 0.01:
             return out
-        if polyline_clearance(out[None], obstacles)[0] >= need:
+        if polyline_clearance(out[None], obstacles, need)[0] >= need:
             return out
         tol *= 0.5
         max_legs = 10**9
@@ -865,7 +866,7 @@ def side_detours(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, need: 
         w = np.column_stack([c + side * (base * grow)[:, None], near[:, 2]])
         cand = np.stack([a, w, p_out, b], axis=1)
         idx = np.nonzero(todo)[0]
-        good = polyline_clearance(cand[idx], obstacles) >= need
+        good = polyline_clearance(cand[idx], obstacles, need) >= need
         out[idx] = cand[idx]
         todo[idx[good]] = False
         if not todo.any():
@@ -1123,7 +1124,7 @@ def schedule(
     info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}
     blocked = np.zeros(n, dtype=bool)
     if obstacles.m and moving.any():
-        cl, _ = segment_clearance(a[moving], b[moving], obstacles)
+        cl, _ = segment_clearance(a[moving], b[moving], obstacles, floor=need_cl)
         blocked[np.nonzero(moving)[0][cl < need_cl]] = True
     sync = moving & ~blocked
     # synchronised: one trapezoid shape for every straight line
@@ -1141,7 +1142,7 @@ def schedule(
         idx = np.nonzero(blocked)[0]
         # a short detour beside the solid first, then the planner's path, then the ladder
         ways = side_detours(a[idx], b[idx], obstacles, need_cl, lo)
-        ok = polyline_clearance(ways, obstacles) >= need_cl
+        ok = polyline_clearance(ways, obstacles, need_cl) >= need_cl
         ok &= side
         if ok.any():
             plan.set_paths(idx[ok], list(ways[ok]), DETOURED)
@@ -1153,7 +1154,7 @@ def schedule(
             paths = detour(idx, a[idx], b[idx])
             reduced = [reduce_path(np.vstack([a[i], p, b[i]]), 0.5, obstacles, need_cl)
                        for i, p in zip(idx, paths, strict=True)]  # fmt: skip
-            ok = polyline_clearance(_pad(reduced), obstacles) >= need_cl
+            ok = polyline_clearance(_pad(reduced), obstacles, need_cl) >= need_cl
             if ok.any():
                 plan.set_paths(idx[ok], [w for w, o in zip(reduced, ok, strict=True) if o], PLANNED)
                 stage[idx[ok]] = DETOUR
@@ -1407,7 +1408,7 @@ def _next_shape(plan: _Plan, idx, stage, obstacles, lo, ceiling, need_cl, w0) ->
         if here.size == 0:
             continue
         ways = _ways(plan, here, shape, obstacles, lo, ceiling)
-        clear = polyline_clearance(ways, obstacles) >= need_cl
+        clear = polyline_clearance(ways, obstacles, need_cl) >= need_cl
         go = here[clear]
         if go.size:
             plan.set_paths(go, list(ways[clear]), LAYERED)

@@ -65,13 +65,21 @@ def closest_approach(a: np.ndarray, b: np.ndarray, radius: float):
     return pairs[keep], dist[keep], s[keep]
 
 
-def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, step: float = 0.5):
+def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, step: float = 0.5,
+                      floor: float | None = None):  # fmt: skip
     """A lower bound of the smallest clearance along every segment a_i -> b_i, (n,) [m], and
     the obstacle of it (-1 without obstacles). Clearance is 1-Lipschitz: probes ``step`` apart,
-    minus step / 2."""
+    minus step / 2.
+
+    ``floor`` (for a test ``clearance < floor`` only): a segment whose distance to every solid's
+    bounding cylinder is at least ``floor`` is not probed (that distance is its value and the
+    nearest such cylinder its obstacle), and every other one is probed at its own spacing (at
+    most ``step``, :func:`segment_clearance_near`)."""
     n = a.shape[0]
     if obstacles.m == 0 or n == 0:
         return np.full(n, np.inf), np.full(n, -1)
+    if floor is not None:
+        return segment_clearance_near(a, b, obstacles, float(floor), step)
     length = np.sqrt(((b - a) ** 2).sum(axis=1))
     k = max(2, math.ceil(float(length.max()) / step) + 1)
     h = length / (k - 1)  # the probe spacing of each drone
@@ -90,6 +98,67 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, s
         best[better] = v[better]
         which[better] = arg[f, np.arange(n)][better]
     return best - 0.5 * h, which
+
+
+def cylinder_gap(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays) -> np.ndarray:
+    """(n, m) lower bound [m] of the distance from each segment a_i -> b_i to each solid: the
+    distance to its bounding vertical cylinder (x, y, r) from the ground to its height h (which
+    holds the solid). Any point P of the segment and Q of the cylinder are at least the
+    horizontal gap (the segment's ground track to the circle's centre, less r) and the vertical
+    gap (the segment's lowest z above h) apart at once, so at least their hypotenuse apart
+    (0 where the segment meets the cylinder: no bound there, the solid may be entered)."""
+    c = np.stack([obstacles.x, obstacles.y], axis=1)  # (m, 2)
+    p0, d = a[:, None, :2], (b - a)[:, None, :2]
+    dd = (d * d).sum(axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, ((c[None] - p0) * d).sum(axis=2) / np.where(dd > 0, dd, 1.0), 0.0)
+    q = p0 + np.clip(u, 0.0, 1.0)[..., None] * d
+    dxy = np.maximum(np.sqrt(((q - c[None]) ** 2).sum(axis=2)) - obstacles.r[None], 0.0)
+    dz = np.maximum(np.minimum(a[:, 2], b[:, 2])[:, None] - obstacles.h[None], 0.0)
+    return np.hypot(dxy, dz)
+
+
+PROBES_PER_CALL = 2_000_000  # probe points of one clearance call at most
+
+
+def segment_clearance_near(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays,
+                           floor: float, step: float = 0.5):  # fmt: skip
+    """:func:`segment_clearance` with its ``floor``: (n,) lower bounds [m] and obstacles. A
+    segment with :func:`cylinder_gap` >= ``floor`` to every solid keeps that gap; the others
+    are probed, each at k_i = ceil(L_i / step) + 1 evenly spaced points (spacing h_i <= step),
+    their least clearance less h_i / 2 (1-Lipschitz)."""
+    gap = cylinder_gap(a, b, obstacles)
+    which = gap.argmin(axis=1)
+    best = gap[np.arange(a.shape[0]), which]
+    near = np.nonzero((best < floor) | (best <= 0.0))[0]  # a gap of 0 bounds nothing
+    if near.size == 0:
+        return best, which
+    length = np.sqrt(((b[near] - a[near]) ** 2).sum(axis=1))
+    k = np.maximum(2, np.ceil(length / step).astype(np.int64) + 1)
+    h = length / (k - 1)
+    ends = np.cumsum(k)
+    start = 0
+    while start < near.size:  # groups of segments of at most PROBES_PER_CALL probes
+        base = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, base + PROBES_PER_CALL, "right")))
+        g = np.arange(start, stop)
+        kk = k[g]
+        seg = np.repeat(g, kk)
+        first = np.cumsum(kk) - kk
+        s = (np.arange(seg.size) - np.repeat(first, kk)) / np.repeat(kk - 1, kk)
+        i = near[seg]
+        p = a[i] + s[:, None] * (b[i] - a[i])
+        c = clearance(p, obstacles)
+        arg = c.argmin(axis=1)
+        v = c[np.arange(c.shape[0]), arg]
+        low = np.minimum.reduceat(v, first)
+        # the obstacle of each segment's least probe
+        o = np.lexsort((v, seg))
+        pick = o[np.searchsorted(seg[o], g)]
+        best[near[g]] = low - 0.5 * h[g]
+        which[near[g]] = arg[pick]
+        start = stop
+    return best, which
 
 
 def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
