@@ -19,7 +19,6 @@ are matched before the first search).
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np

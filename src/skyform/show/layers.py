@@ -350,7 +350,10 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
             rec[name] = "a level leaves the altitude limits"
             continue
         near = _near_solid(m.way, obstacles, need_cl) if obstacles.m else None
-        if near is not None and (st.polyline_clearance(m.way[near], obstacles, need_cl) < need_cl).any():
+        if (
+            near is not None
+            and (st.polyline_clearance(m.way[near], obstacles, need_cl) < need_cl).any()
+        ):
             rec[name] = "a level passes too close to a solid"
             continue
         tr = _sampled(m, moving)
