@@ -15,10 +15,10 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.spatial import KDTree
 
 from skyform.core.downwash import squash
 from skyform.core.formation import slots_of
+from skyform.geometry.legs import common_leg_conflicts
 from skyform.geometry.obstacles import ObstacleArrays, clearance
 
 MARGIN = 0.05  # [m] kept beyond the limits by straight lines (the timed spline's rounding)
@@ -35,24 +35,16 @@ def straight_frames(a: np.ndarray, b: np.ndarray, step: float = STRAIGHT_STEP) -
 
 def closest_approach(a: np.ndarray, b: np.ndarray, radius: float):
     """Pairs (q, 2) whose synchronised straight lines come within ``radius`` of each other, and
-    their closest distances (q,) and progress s (q,), exactly (candidates from k-d trees at
-    progress steps small enough that no pair can be missed)."""
+    their closest distances (q,) and progress s (q,), exactly (the candidates of
+    :func:`skyform.geometry.legs.common_leg_conflicts`, judged at a hair above ``radius`` so
+    that none is lost to rounding, then again here)."""
     n = a.shape[0]
     if n < 2:
         return np.empty((0, 2), np.intp), np.empty(0), np.empty(0)
     d = b - a
-    longest = float(np.sqrt((d * d).sum(axis=1)).max())
-    # between two probes each drone moves <= radius / 2, so a pair closer than radius at some s
-    # is within 1.5 radius at the nearest probe
-    k = max(2, math.ceil(longest / (0.5 * radius)) + 1)
-    found = []
-    for s in np.linspace(0.0, 1.0, k):
-        p = a + s * d
-        found.append(KDTree(p).query_pairs(1.5 * radius, output_type="ndarray"))
-    pairs = np.concatenate(found).reshape(-1, 2)
+    pairs = common_leg_conflicts(a, b, radius * (1.0 + 1e-9) + 1e-12)
     if pairs.shape[0] == 0:
         return np.empty((0, 2), np.intp), np.empty(0), np.empty(0)
-    pairs = np.unique(np.sort(pairs, axis=1), axis=0)
     i, j = pairs[:, 0], pairs[:, 1]
     d0 = a[i] - a[j]
     dv = d[i] - d[j]
