@@ -584,3 +584,24 @@ def test_segment_clearance_with_a_floor_is_a_lower_bound_and_probes_every_near_s
     plain, _ = segment_clearance(a, b, obs)
     firm = np.abs(true - floor) > 0.5
     np.testing.assert_array_equal((got < floor)[firm], (plain < floor)[firm])
+
+
+def test_spares_too_close_are_those_of_a_brute_force_search():
+    # every spare against every corridor (exact point-segment distance) and every other spare
+    from skyform.show.spares import too_close
+
+    rng = np.random.default_rng(9)
+    p = rng.uniform(0, 40, (400, 3))
+    sa = rng.uniform(0, 40, (60, 3))
+    sb = sa + rng.normal(0, 8, (60, 3))
+    sb[:5] = sa[:5]  # points (a formation's own) as well as lines
+    r, md = 2.05, 2.0
+    d = sb - sa
+    u = np.clip(((p[:, None] - sa[None]) * d[None]).sum(-1)
+                / np.maximum((d * d).sum(-1), 1e-300)[None], 0, 1)  # fmt: skip
+    seg = curve.norm(p[:, None] - (sa[None] + u[..., None] * d[None])).min(axis=1)
+    pp = curve.norm(p[:, None] - p[None])
+    np.fill_diagonal(pp, np.inf)
+    want = (seg < r - 1e-6) | (pp.min(axis=1) < md)
+    assert 10 < want.sum() < 390
+    np.testing.assert_array_equal(too_close(p, sa, sb, r, md), want)

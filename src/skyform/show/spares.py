@@ -146,7 +146,7 @@ def stay_targets(
     return p
 
 
-def _too_close(p: np.ndarray, seg_a, seg_b, r: float, min_distance: float) -> np.ndarray:
+def too_close(p: np.ndarray, seg_a, seg_b, r: float, min_distance: float) -> np.ndarray:
     """(s,) spares at ``p`` closer than ``r`` to a segment or than ``min_distance`` to another
     spare (corridors sampled r / 4 apart, less the sampling's half step)."""
     bad = np.zeros(p.shape[0], bool)
@@ -155,15 +155,12 @@ def _too_close(p: np.ndarray, seg_a, seg_b, r: float, min_distance: float) -> np
         bad |= d[:, 1] < min_distance
     if seg_a.shape[0]:
         pts, owner = corridor_points(seg_a, seg_b, 0.25 * r)
-        hits = KDTree(pts).query_ball_point(p, 1.2 * r, return_sorted=False)
-        for i, h in enumerate(hits):  # only spares near a corridor: few
-            if len(h):
-                seg = np.unique(owner[np.asarray(h, np.intp)])
-                c = _closest_on_segments(
-                    np.repeat(p[i : i + 1], seg.size, 0), seg_a[seg], seg_b[seg]
-                )
-                if (curve.norm(p[i] - c) < r - 1e-6).any():
-                    bad[i] = True
+        near = KDTree(pts).sparse_distance_matrix(KDTree(p), 1.2 * r, output_type="ndarray")
+        if near.shape[0]:  # each (spare, segment) pair once, judged exactly
+            key = np.unique(near["j"].astype(np.int64) * seg_a.shape[0] + owner[near["i"]])
+            who, seg = key // seg_a.shape[0], key % seg_a.shape[0]
+            c = _closest_on_segments(p[who], seg_a[seg], seg_b[seg])
+            bad[who[curve.norm(p[who] - c) < r - 1e-6]] = True
     return bad
 
 
@@ -243,7 +240,7 @@ def spare_targets(
         keep[bad] = False
         new[bad] = stay_targets(new[bad], pos[act], goals[act], r, new[keep], r)
     # a spare the pushes left too close (to a point, a corridor or a spare) goes to standby
-    bad = _too_close(new, pos[act], goals[act], r, float(min_distance))
+    bad = too_close(new, pos[act], goals[act], r, float(min_distance))
     if bad.any():
         new[bad] = standby[sp[bad]]
     target[sp] = new
