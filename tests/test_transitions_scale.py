@@ -605,3 +605,18 @@ def test_spares_too_close_are_those_of_a_brute_force_search():
     want = (seg < r - 1e-6) | (pp.min(axis=1) < md)
     assert 10 < want.sum() < 390
     np.testing.assert_array_equal(too_close(p, sa, sb, r, md), want)
+
+
+def test_cross_pairs_of_the_cell_grid_are_those_of_a_brute_force_search():
+    from skyform.geometry.neighbours import cross_pairs
+
+    rng = np.random.default_rng(2)
+    P = rng.uniform(-30, 30, (500, 3))
+    Q = rng.uniform(-30, 30, (300, 3))
+    for radius in (0.5, 3.0, 11.0):
+        qi, pi = cross_pairs(P, Q, radius)
+        d = curve.norm(Q[:, None] - P[None])
+        want = set(zip(*np.nonzero(d <= radius), strict=True))
+        assert set(zip(qi.tolist(), pi.tolist(), strict=True)) == want
+        assert qi.size == len(want)  # each pair once
+    assert cross_pairs(P, Q, 11.0, cap=10) is None

@@ -231,3 +231,39 @@ def pairs_within(P: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     g = Grid(P.shape[0], max(radius, 1e-9))
     g.build(P)
     return _pairs(P, float(radius), g.cells, g.head, g.order)
+
+
+@njit
+def _cross_pairs(P, Q, radius, cells, head, order, cap):
+    buf = np.empty(P.shape[0], np.int64)
+    total = 0
+    for g in range(Q.shape[0]):
+        total += ball_at(Q[g, 0], Q[g, 1], Q[g, 2], P, radius, radius, cells, head, order, buf)
+    if total > cap:
+        return np.empty(0, np.int64), np.empty(0, np.int64), total
+    qi = np.empty(total, np.int64)
+    pi = np.empty(total, np.int64)
+    k = 0
+    for g in range(Q.shape[0]):
+        c = ball_at(Q[g, 0], Q[g, 1], Q[g, 2], P, radius, radius, cells, head, order, buf)
+        for t in range(c):
+            qi[k] = g
+            pi[k] = buf[t]
+            k += 1
+    return qi, pi, total
+
+
+def cross_pairs(P: np.ndarray, Q: np.ndarray, radius: float, cap: int = 1 << 62):
+    """Every pair (q, p) with |P_p - Q_q| <= ``radius``, from a cell grid of P of cell
+    ``radius`` (the 27 cells around each point of Q): (q indices, p indices), int64, by q then
+    in bucket order; None when there are more than ``cap`` (counted before they are stored)."""
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    Q = np.ascontiguousarray(Q, dtype=np.float64)
+    if P.shape[0] == 0 or Q.shape[0] == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    g = Grid(P.shape[0], max(float(radius), 1e-9))
+    g.build(P)
+    qi, pi, total = _cross_pairs(P, Q, float(radius), g.cells, g.head, g.order, cap)
+    if total > cap:
+        return None
+    return qi, pi

@@ -26,7 +26,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
 from skyform.core.jit import njit
-from skyform.geometry.neighbours import Grid, ball_at
+from skyform.geometry.neighbours import cross_pairs
 from skyform.show.straight import lower_bound, rest_to_rest_time
 
 MAX_EDGES = 8_000_000
@@ -44,44 +44,16 @@ def reach(theta: float, v: float, acc: float) -> float:
     return acc * theta * theta / 4.0
 
 
-@njit
-def _ball_pairs(starts, goals, radius, cells, head, order, cap):
-    """(goal, start) pairs within ``radius`` from a grid of ``starts`` of cell ``radius``: the
-    count alone (rows empty) when it passes ``cap``."""
-    n = starts.shape[0]
-    buf = np.empty(n, np.int64)
-    total = 0
-    for g in range(goals.shape[0]):
-        total += ball_at(goals[g, 0], goals[g, 1], goals[g, 2], starts, radius, radius,
-                         cells, head, order, buf)  # fmt: skip
-    if total > cap:
-        return np.empty(0, np.int64), np.empty(0, np.int64), total
-    row = np.empty(total, np.int64)
-    col = np.empty(total, np.int64)
-    q = 0
-    for g in range(goals.shape[0]):
-        c = ball_at(goals[g, 0], goals[g, 1], goals[g, 2], starts, radius, radius,
-                    cells, head, order, buf)  # fmt: skip
-        for t in range(c):
-            row[q] = g
-            col[q] = buf[t]
-            q += 1
-    return row, col, total
-
-
 def candidate_moves(starts, goals, theta: float, limits, cap: int = MAX_EDGES):
     """The moves (goal row, drone col, time t) with rest-to-rest time t <= ``theta`` [s], rows
     sorted by goal and within a goal by time; None when more than ``cap`` drones lie within the
     distance reachable in ``theta`` of the goals (counted before anything is stored)."""
     vxy, vz, acc = limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
     r = reach(theta, float(np.hypot(vxy, vz)), acc) + 1e-9
-    starts = np.ascontiguousarray(starts, dtype=np.float64)
-    goals = np.ascontiguousarray(goals, dtype=np.float64)
-    g = Grid(starts.shape[0], r)
-    g.build(starts)
-    row, col, total = _ball_pairs(starts, goals, r, g.cells, g.head, g.order, cap)
-    if total > cap:
+    found = cross_pairs(starts, goals, r, cap)
+    if found is None:
         return None
+    row, col = found
     t = rest_to_rest_time(goals[row] - starts[col], vxy, vz, acc)
     keep = t <= theta
     row, col, t = row[keep], col[keep], t[keep]

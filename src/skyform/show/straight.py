@@ -35,6 +35,7 @@ from scipy.spatial import KDTree
 from skyform.core import curve
 from skyform.core.downwash import squash
 from skyform.core.jit import njit
+from skyform.geometry.neighbours import cross_pairs
 from skyform.geometry.obstacles import ObstacleArrays
 
 MARGIN = 0.05  # [m] kept beyond min_distance / min_clearance
@@ -1002,6 +1003,7 @@ def precedence_edges(way: np.ndarray, idx: np.ndarray, a: np.ndarray, b: np.ndar
     until it leaves). Paths are sampled at most radius / 4 apart (a heuristic for the order:
     safety is verified exactly later)."""
     idx = np.asarray(idx, dtype=np.intp)
+    n = np.int64(a.shape[0])
     sub = way[idx]
     seg_a = sub[:, :-1].reshape(-1, 3)
     seg_b = sub[:, 1:].reshape(-1, 3)
@@ -1019,13 +1021,14 @@ def precedence_edges(way: np.ndarray, idx: np.ndarray, a: np.ndarray, b: np.ndar
     pts = seg_a[seg] + u[:, None] * (seg_b - seg_a)[seg]
     edges = []
     for ends, before in ((b, True), (a, False)):
-        hits = KDTree(ends).query_ball_point(pts, radius, return_sorted=False)
-        cnt = np.fromiter((len(h) for h in hits), np.intp, len(hits))
-        if cnt.sum() == 0:
+        found = cross_pairs(ends, pts, radius)
+        assert found is not None  # no cap
+        at, other = found
+        if at.size == 0:
             continue
-        other = np.concatenate([np.asarray(h, np.intp) for h in hits if len(h)])
-        me = np.repeat(who, cnt)
-        e = np.unique(np.stack([me, other], axis=1)[me != other], axis=0)
+        me = who[at]
+        key = np.unique((me * n + other)[me != other])  # sorted as the rows (me, other)
+        e = np.stack([key // n, key % n], axis=1).astype(np.intp)
         e = e if before else e[:, ::-1]
         src = e[:, 0] if before else e[:, 1]  # whose path made the edge
         edges.append(np.column_stack([e, src]))
