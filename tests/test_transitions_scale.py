@@ -620,3 +620,17 @@ def test_cross_pairs_of_the_cell_grid_are_those_of_a_brute_force_search():
         assert set(zip(qi.tolist(), pi.tolist(), strict=True)) == want
         assert qi.size == len(want)  # each pair once
     assert cross_pairs(P, Q, 11.0, cap=10) is None
+
+
+def test_nearest_neighbour_series_equals_a_k_d_tree_per_frame():
+    # the cell grid's closest pair per frame, dense and sparse frames (the latter through the
+    # k-d tree), against a k-d tree's nearest neighbours frame by frame, to the last digit
+    from scipy.spatial import KDTree
+
+    from skyform.apf.metrics import nearest_neighbour_series
+
+    rng = np.random.default_rng(4)
+    for n, spread in ((2, 3.0), (40, 10.0), (300, 30.0), (300, 900.0)):
+        tr = rng.uniform(-spread, spread, (12, n, 3))
+        want = [KDTree(f).query(f, k=2)[0][:, 1].min() for f in tr]
+        np.testing.assert_array_equal(nearest_neighbour_series(tr), want)

@@ -11,19 +11,25 @@ import math
 import numpy as np
 from scipy.spatial import KDTree
 
+from skyform.geometry.neighbours import closest_pair_series
 from skyform.geometry.obstacles import clearance, clearance_to
 
 # Frames per chunk when scanning a whole trajectory (bounds temporary memory).
 _CHUNK_POINTS = 2_000_000
 
 
+NEAR_CELL = 5.0  # [m] the cell grid's side: frames with no pair this close use a k-d tree
+
+
 def nearest_neighbour_series(trajectory: np.ndarray) -> np.ndarray:
-    """Exact smallest pair distance at every frame, (frames,) [m]; inf with fewer than 2 drones."""
+    """Exact smallest pair distance at every frame, (frames,) [m]; inf with fewer than 2 drones.
+    A compiled cell grid per frame (:func:`skyform.geometry.neighbours.closest_pair_series`),
+    a k-d tree for a frame with no pair within ``NEAR_CELL``."""
     frames, n, _ = trajectory.shape
-    out = np.full(frames, np.inf)
     if n < 2:
-        return out
-    for t in range(frames):
+        return np.full(frames, np.inf)
+    out = closest_pair_series(trajectory, NEAR_CELL)
+    for t in np.nonzero(~np.isfinite(out))[0]:
         d, _ = KDTree(trajectory[t]).query(trajectory[t], k=2)
         out[t] = d[:, 1].min()
     return out

@@ -267,3 +267,40 @@ def cross_pairs(P: np.ndarray, Q: np.ndarray, radius: float, cap: int = 1 << 62)
     if total > cap:
         return None
     return qi, pi
+
+
+@njit
+def _closest_pair_series(traj, cell, cells, head, order, out):
+    n = traj.shape[1]
+    buf = np.empty(n, np.int64)
+    for t in range(traj.shape[0]):
+        P = traj[t]
+        build_grid(P, cell, cells, head, order)
+        best = math.inf
+        for i in range(n):
+            px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+            for ox in range(-1, 2):
+                for oy in range(-1, 2):
+                    for oz in range(-1, 2):
+                        c = cell_members(cells[i, 0] + ox, cells[i, 1] + oy, cells[i, 2] + oz,
+                                         cells, head, order, buf, 0)  # fmt: skip
+                        for s in range(c):
+                            k = buf[s]
+                            if k > i:
+                                d2 = sq_dist(px, py, pz, P, k)
+                                if d2 < best:
+                                    best = d2
+        out[t] = math.sqrt(best) if best <= cell * cell else math.inf
+
+
+def closest_pair_series(trajectory: np.ndarray, cell: float) -> np.ndarray:
+    """(frames,) the smallest pair distance [m] of every frame (F, n, 3) where some pair is
+    within ``cell`` (every such pair lies in neighbouring cells of a grid of that side, so the
+    least of them is the frame's own least), inf where none is."""
+    traj = np.ascontiguousarray(trajectory, dtype=np.float64)
+    out = np.full(traj.shape[0], np.inf)
+    if traj.shape[1] < 2:
+        return out
+    g = Grid(traj.shape[1], float(cell))
+    _closest_pair_series(traj, float(cell), g.cells, g.head, g.order, out)
+    return out
