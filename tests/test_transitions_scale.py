@@ -634,3 +634,11 @@ def test_nearest_neighbour_series_equals_a_k_d_tree_per_frame():
         tr = rng.uniform(-spread, spread, (12, n, 3))
         want = [KDTree(f).query(f, k=2)[0][:, 1].min() for f in tr]
         np.testing.assert_array_equal(nearest_neighbour_series(tr), want)
+    # the pair named is one at that distance
+    from skyform.geometry.neighbours import closest_pair_series
+
+    tr = rng.uniform(-20.0, 20.0, (12, 200, 3))
+    d, i, k = closest_pair_series(tr, 5.0)
+    ok = np.isfinite(d)
+    assert ok.all() and (i < k).all()
+    np.testing.assert_array_equal(d[ok], curve.norm(tr[ok, i[ok]] - tr[ok, k[ok]]))

@@ -28,7 +28,7 @@ def nearest_neighbour_series(trajectory: np.ndarray) -> np.ndarray:
     frames, n, _ = trajectory.shape
     if n < 2:
         return np.full(frames, np.inf)
-    out = closest_pair_series(trajectory, NEAR_CELL)
+    out, _, _ = closest_pair_series(trajectory, NEAR_CELL)
     for t in np.nonzero(~np.isfinite(out))[0]:
         d, _ = KDTree(trajectory[t]).query(trajectory[t], k=2)
         out[t] = d[:, 1].min()

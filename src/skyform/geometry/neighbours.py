@@ -270,13 +270,15 @@ def cross_pairs(P: np.ndarray, Q: np.ndarray, radius: float, cap: int = 1 << 62)
 
 
 @njit
-def _closest_pair_series(traj, cell, cells, head, order, out):
+def _closest_pair_series(traj, cell, cells, head, order, out, oi, ok):
     n = traj.shape[1]
     buf = np.empty(n, np.int64)
     for t in range(traj.shape[0]):
         P = traj[t]
         build_grid(P, cell, cells, head, order)
         best = math.inf
+        bi = -1
+        bk = -1
         for i in range(n):
             px, py, pz = P[i, 0], P[i, 1], P[i, 2]
             for ox in range(-1, 2):
@@ -290,17 +292,24 @@ def _closest_pair_series(traj, cell, cells, head, order, out):
                                 d2 = sq_dist(px, py, pz, P, k)
                                 if d2 < best:
                                     best = d2
-        out[t] = math.sqrt(best) if best <= cell * cell else math.inf
+                                    bi = i
+                                    bk = k
+        if best <= cell * cell:
+            out[t] = math.sqrt(best)
+            oi[t] = bi
+            ok[t] = bk
 
 
-def closest_pair_series(trajectory: np.ndarray, cell: float) -> np.ndarray:
-    """(frames,) the smallest pair distance [m] of every frame (F, n, 3) where some pair is
-    within ``cell`` (every such pair lies in neighbouring cells of a grid of that side, so the
-    least of them is the frame's own least), inf where none is."""
+def closest_pair_series(trajectory: np.ndarray, cell: float):
+    """The smallest pair distance [m] of every frame (F, n, 3) where some pair is within
+    ``cell`` (every such pair lies in neighbouring cells of a grid of that side, so the least of
+    them is the frame's own least), inf where none is; and that pair (i < k; -1 where none)."""
     traj = np.ascontiguousarray(trajectory, dtype=np.float64)
-    out = np.full(traj.shape[0], np.inf)
+    f = traj.shape[0]
+    out = np.full(f, np.inf)
+    oi, ok = np.full(f, -1, np.int64), np.full(f, -1, np.int64)
     if traj.shape[1] < 2:
-        return out
+        return out, oi, ok
     g = Grid(traj.shape[1], float(cell))
-    _closest_pair_series(traj, float(cell), g.cells, g.head, g.order, out)
-    return out
+    _closest_pair_series(traj, float(cell), g.cells, g.head, g.order, out, oi, ok)
+    return out, oi, ok

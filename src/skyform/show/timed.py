@@ -20,6 +20,7 @@ from scipy.spatial import KDTree
 from skyform.core.timed import Lights, TimedShow, concat
 from skyform.flight.profile import time_frames
 from skyform.flight.smooth import smooth_frames
+from skyform.geometry.neighbours import closest_pair_series
 from skyform.geometry.obstacles import clearance
 
 
@@ -226,6 +227,28 @@ def colors_at(show, t) -> np.ndarray:
     return np.round(kc[j] * (1 - w) + kc[j1] * w).astype(np.uint8)
 
 
+WORST_CELL = 5.0  # [m] the cell grid's side (a sample with no pair this close: a k-d tree)
+WORST_CHUNK = 64  # samples per call of the compiled closest pair
+
+
+def _closest_pairs(pos: np.ndarray, samples: np.ndarray):
+    """(sample, distance [m], i, k) of the closest pair at each of ``samples`` of ``pos``
+    (F, n, 3): the compiled cell grid (:func:`skyform.geometry.neighbours.closest_pair_series`),
+    a k-d tree for a sample with no pair within ``WORST_CELL``."""
+    if pos.shape[1] < 2:
+        return
+    for c0 in range(0, samples.size, WORST_CHUNK):
+        ks = samples[c0 : c0 + WORST_CHUNK]
+        d, pi, pk = closest_pair_series(pos[ks], WORST_CELL)
+        for t, k in enumerate(ks.tolist()):
+            if np.isfinite(d[t]):
+                yield k, float(d[t]), int(pi[t]), int(pk[t])
+                continue
+            dd, j = KDTree(pos[k]).query(pos[k], k=2)
+            i = int(np.argmin(dd[:, 1]))
+            yield k, float(dd[i, 1]), i, int(j[i, 1])
+
+
 def scene_worst(show, obstacles) -> list[dict]:
     """Per segment of the show (takeoff, each scene, landing): the smallest distance between two
     drones and to an obstacle at the samples, and when. (The safety check itself covers the whole
@@ -241,11 +264,9 @@ def scene_worst(show, obstacles) -> list[dict]:
         best: tuple[float, float | None, tuple[str, str] | None] = (math.inf, None, None)
         cl_best: tuple[float, float | None, str | None, int | None] = (math.inf, None, None, None)
         step = max(1, s.size // 400)  # at most ~400 samples per scene
-        for k in s[::step]:
-            d, j = KDTree(pos[k]).query(pos[k], k=2)
-            i = int(np.argmin(d[:, 1]))
-            if d[i, 1] < best[0]:
-                best = (float(d[i, 1]), float(times[k]), (show.names[i], show.names[int(j[i, 1])]))
+        for k, d, i, j in _closest_pairs(pos, s[::step]):
+            if d < best[0]:
+                best = (d, float(times[k]), (show.names[i], show.names[j]))
             if obstacles.m:  # moving solids where they are at that sample
                 c = clearance(pos[k], obstacles.at(float(times[k])))
                 a = np.unravel_index(int(np.argmin(c)), c.shape)
