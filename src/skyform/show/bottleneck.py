@@ -195,7 +195,11 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
                 raise _TooMany
         assert moves is not None
         start = np.where(t_sq <= theta, by_point, -1)
-        return bool((max_matching(*moves, theta, k, n, start) >= 0).all())
+        if bool((max_matching(*moves, theta, k, n, start) >= 0).all()):
+            return True
+        if int((moves[2] <= theta).sum()) > MAX_MATCH_EDGES:  # the answer has more moves still
+            raise _TooManyMoves
+        return False
 
     try:
         # upwards from the bound: steps of 4 %, 8 %, 16 %, ... of it, then bisection
@@ -216,6 +220,9 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
                     fail = mid
     except _TooMany:
         info.update(skipped="too many candidate moves", seconds=round(time.perf_counter() - t0, 3))
+        return None
+    except _TooManyMoves:  # known as soon as a theta that fails has too many
+        info.update(seconds=round(time.perf_counter() - t0, 3), skipped="too many moves")
         return None
     if ok_at is None:
         info.update(longest_s=round(hi, 4), seconds=round(time.perf_counter() - t0, 3),
@@ -244,3 +251,7 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
 
 class _TooMany(Exception):
     """More candidate moves than :data:`MAX_EDGES`."""
+
+
+class _TooManyMoves(Exception):
+    """More moves of at most the optimal theta than :data:`MAX_MATCH_EDGES`."""
