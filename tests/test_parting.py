@@ -142,16 +142,56 @@ def test_the_show_past_the_tower_is_timed_near_its_bound_and_passes_the_check():
 
 
 @pytest.mark.parametrize("blocked", [False, True])
-def test_part_ways_refuses_without_exactly_one_blocking_solid(blocked):
+def test_part_ways_refuses_solids_too_close_together_or_none_in_the_way(blocked):
     from skyform.geometry.obstacles import Cylinder
     from skyform.scenario.model import ObstacleArrays
 
     a = np.array([[0.0, -20, 20], [3, -20, 20]])
     b = a + np.array([0.0, 40, 0])
-    # two posts, each in one line's way; or none in the way at all
+    # two posts, each in one line's way, 3 m apart (no room to part between them); or none in
+    # the way at all
     posts = [Cylinder(0.0, 0.0, 1.0, 60.0), Cylinder(3.0, 0.0, 1.0, 60.0)]
     if not blocked:
         posts = [Cylinder(50.0, 0.0, 1.0, 60.0)]
     way, off, info = layers.part_ways(a, b, np.ones(2, bool), ObstacleArrays.of(posts), 0.25, 2.0)
     assert way is None and off is None
-    assert info["failed"] == f"{2 if blocked else 0} solids block the lines"
+    want = "two solids too close across the lines to part between them"
+    assert info["failed"] == (want if blocked else "no solid blocks the lines")
+
+
+def test_lines_parted_around_two_towers_hand_computed_and_in_continuous_time():
+    # a row of 21 drones 3 m apart along x flies 40 m along +y past two towers of radius 2 at
+    # x = -15 and x = +15: the lines at x = -15 and +15 run through them. Across p = (-1, 0)
+    # (the left of +y) the towers sit at q = +15 (west) and -15 (east); D = 2 + 0.25 + 0.5 =
+    # 2.75 m. Shifts across p: beyond the towers -D and +D; between them linear in the offset,
+    # from +D at one axis to -D at the other, so a line at x = 0 stays put and every shifted
+    # line lies at least D from both axes
+    from skyform.geometry.obstacles import Cylinder
+    from skyform.scenario.model import Limits, ObstacleArrays
+
+    lim = Limits(min_clearance=0.2)
+    towers = ObstacleArrays.of([Cylinder(-15.0, 0.0, 2.0, 60.0), Cylinder(15.0, 0.0, 2.0, 60.0)])
+    x = np.arange(-30.0, 31.0, 3.0)
+    a = np.column_stack([x, np.full(x.size, -20.0), np.full(x.size, 20.0)])
+    b = a + np.array([0.0, 40.0, 0.0])
+    need = lim.min_clearance + st.MARGIN
+    way, off, info = layers.part_ways(a, b, np.ones(x.size, bool), towers, need, 2.0)
+    d = 2.0 + need + layers.PART_MARGIN
+    assert info["shift_m"] == [pytest.approx(d, abs=1e-3)] * 2
+    w = -x  # offsets across p
+    # (a line through an axis goes to the side of +p, as with one solid)
+    want = np.where(w < -15, -d, np.where(w >= 15, d, d - 2 * d * (w - (-15)) / 30))
+    # across p = (-1, 0): x shifts by -f
+    np.testing.assert_allclose(off[:, 0], -want, atol=1e-9)
+    np.testing.assert_allclose(off[:, 1:], 0.0, atol=1e-12)
+    assert off[x == 0.0, 0] == pytest.approx(0.0, abs=1e-9)
+    shifted = x + off[:, 0]
+    assert (np.diff(shifted) > 0).all()  # the order across the lines is kept
+    assert (np.abs(shifted[:, None] - np.array([-15.0, 15.0])[None]) >= d - 1e-9).all()
+    # the whole transition: the parted lines pass the exact checks; independently, dense
+    # sampling of the exact motions keeps every pair and the towers' clearance
+    tr = layers.parted_lines(a, b, lim, towers)
+    assert tr.ok and tr.method == "detour"
+    _, pair, clr = _dense_pairs_and_clearance(tr.motions, tr.duration, towers)
+    assert pair >= lim.min_distance
+    assert clr >= lim.min_clearance

@@ -400,10 +400,13 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
     if s != 1.0:
         m1, m2 = m1 / [1, 1, s], m2 / [1, 1, s]
     across = np.sqrt(((m2 - m1) ** 2).sum(axis=1)) > 1e-9
-    pw, off, prec = part_ways(m1, m2, across, obstacles, need_cl, lo)
-    rec["parting"] = prec
-    if pw is None or off is None:
-        return []
+    for grow in PART_TRIES:  # grown while a parted leg passes too close to a solid
+        pw, off, prec = part_ways(m1, m2, across, obstacles, need_cl, lo, grow)
+        rec["parting"] = prec
+        if pw is None or off is None:
+            return []
+        if not (st.polyline_clearance(pw[across], obstacles, need_cl) < need_cl).any():
+            break
     # the parting's horizontal legs are the same at every level: the levels again, rule (A)
     # for the parted legs (five legs: proven) and for the shifted level flight (three legs)
     sq = np.array([1.0, 1.0, s])
@@ -414,7 +417,9 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
         ("three phases, the second parted", [(P1, w1), (w1, w2), (w2, P2)], True),
         ("three phases, the sides apart in the second", [(P1 + off, P2 + off)], False),
     ):
-        lv, _ = levels_along(A, B, nrm, h, hi, zr, None, legs, stacked=s != 1.0)
+        # rule (A) for the parted legs at (hi + h) / 2: a pair left on one level keeps the
+        # samples' bound (Claim 2: less |acc_i - acc_k| dt^2 / 8, about 1 cm) above hi
+        lv, _ = levels_along(A, B, nrm, h, 0.5 * (hi + h), zr, None, legs, stacked=s != 1.0)
         if lv is None:
             rec[key] = "some drone found no level"
             continue
@@ -561,14 +566,12 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     cl, which = segment_clearance(A[mov], B[mov], obstacles)
     blk = cl < need
     solids = np.unique(which[blk])
-    if solids.size != 1:
-        info["failed"] = f"{solids.size} solids block the lines"
+    if solids.size == 0:
+        info["failed"] = "no solid blocks the lines"
         return None, None, info
-    j = int(solids[0])
     if obstacles.motions:
         info["failed"] = "the solids move"
         return None, None, info
-    c = np.array([obstacles.x[j], obstacles.y[j]])
     d = (B - A)[mov, :2]
     t = d[blk].mean(axis=0)
     tn = float(np.hypot(t[0], t[1]))
@@ -578,14 +581,17 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     t = t / tn
     p = np.array([-t[1], t[0]])
     dd = (d * d).sum(axis=1)
+    # each line's point nearest each blocking solid's axis, and its offset across p from it
+    cs = np.column_stack([obstacles.x[solids], obstacles.y[solids]])  # (J, 2)
     with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where(dd > 0, ((c - A[mov, :2]) * d).sum(axis=1) / np.where(dd > 0, dd, 1), 0.0)
-    near = A[mov, :2] + np.clip(u, 0.0, 1.0)[:, None] * d
-    side = np.where((near - c) @ p >= 0.0, 1.0, -1.0)
-    # where the lines pass the solid: the span of progress every shifted line must cover
+        u = np.where(dd[:, None] > 0, ((cs[None] - A[mov, None, :2]) * d[:, None]).sum(axis=2)
+                     / np.where(dd > 0, dd, 1)[:, None], 0.0)  # fmt: skip
+    near = A[mov, None, :2] + np.clip(u, 0.0, 1.0)[..., None] * d[:, None]  # (q, J, 2)
+    # where the lines pass the solids: the span of progress every shifted line must cover
     ss = np.linspace(0.0, 1.0, PART_PROBES + 1)
     probe = A[mov, None] + ss[None, :, None] * (B - A)[mov, None]
-    pc = clearance(probe.reshape(-1, 3), obstacles)[:, j].reshape(mov.size, ss.size)
+    pc = clearance(probe.reshape(-1, 3), obstacles)[:, solids].min(axis=1)
+    pc = pc.reshape(mov.size, ss.size)
     low = pc < need + spacing
     if not low.any():  # pragma: no cover - a blocked line has a probe below need + spacing
         info["failed"] = "no line passes the solid"
@@ -596,15 +602,57 @@ def part_ways(A: np.ndarray, B: np.ndarray, moving: np.ndarray, obstacles: Obsta
     lo_s, hi_s = float(ss[first.min()]), float(ss[last.max()])
     mid, half = 0.5 * (lo_s + hi_s), 0.5 * (hi_s - lo_s) + 1.0 / PART_PROBES
     s1, s2 = max(0.0, mid - grow * half), min(1.0, mid + grow * half)
-    shift = float(obstacles.r[j] + need + PART_MARGIN) * grow
+    shifts = (obstacles.r[solids] + need + PART_MARGIN) * grow  # (J,) D_j
+    if solids.size == 1:
+        j = int(solids[0])
+        shift = float(shifts[0])
+        side = np.where((near[:, 0] - cs[0]) @ p >= 0.0, 1.0, -1.0)
+        across = side * shift
+        info.update(solid=j, shift_m=round(shift, 3),
+                    left=int((side < 0).sum()), right=int((side > 0).sum()))  # fmt: skip
+    else:  # several solids side by side across p: a piecewise-linear parting between them
+        across, rec = _parting_shifts(near, cs, shifts, p, spacing, solids)
+        info.update(rec)
+        if across is None:
+            return None, None, info
     off = np.zeros((n, 3))
-    off[mov, :2] = (side * shift)[:, None] * p[None, :]
+    off[mov, :2] = across[:, None] * p[None, :]
     way[:, 1] = A + s1 * (B - A) + off
     way[:, 2] = A + s2 * (B - A) + off
     way[~moving, 1:] = A[~moving, None]
-    info.update(solid=j, shift_m=round(shift, 3), s1=s1, s2=s2,
-                left=int((side < 0).sum()), right=int((side > 0).sum()))  # fmt: skip
+    info.update(s1=s1, s2=s2)
     return way, off, info
+
+
+def _parting_shifts(near, cs, shifts, p, spacing: float, ids):
+    """Shifts (q,) [m] across p of the lines parted around several solids (docs/method.md,
+    "Parting around a solid"): the solids' axes at q_1 < ... < q_J across p, each line's offset
+    w_i across p at its point nearest its nearest solid's axis; f(w) = -D_1 left of q_1, +D_J
+    right of q_J, and between q_j and q_(j+1) linear from +D_j to -D_(j+1), so the shifted
+    offsets w + f(w) keep their order and lie at least D from every axis. None (and why) when
+    two axes are too close across p for the drones between them (q_(j+1) - q_j <= D_j +
+    D_(j+1) + spacing)."""
+    qj = cs @ p
+    order = np.argsort(qj)
+    qs, ds = qj[order], shifts[order]
+    rec: dict = {"solid": [int(ids[k]) for k in order],
+                 "shift_m": [round(float(x), 3) for x in ds]}  # fmt: skip
+    gap = np.diff(qs)
+    if (gap <= ds[:-1] + ds[1:] + spacing).any():
+        rec["failed"] = "two solids too close across the lines to part between them"
+        return None, rec
+    dist = np.sqrt(((near - cs[None]) ** 2).sum(axis=2))  # (q, J) line to each axis
+    own = dist.argmin(axis=1)
+    w = (near[np.arange(near.shape[0]), own] * p).sum(axis=1)  # offset across p
+    z = np.searchsorted(qs, w, side="right")  # 0: left of q_1, J: right of q_J
+    f = np.where(z == 0, -ds[0], ds[-1])
+    mid = (z > 0) & (z < qs.size)
+    k = z[mid] - 1
+    frac = (w[mid] - qs[k]) / (qs[k + 1] - qs[k])
+    f[mid] = ds[k] - (ds[k] + ds[k + 1]) * frac
+    rec.update(left=int((z == 0).sum()), right=int((z == qs.size).sum()),
+               between=int(mid.sum()))  # fmt: skip
+    return f, rec
 
 
 def parted_lines(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays) -> st.Transition:
