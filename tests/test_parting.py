@@ -176,6 +176,7 @@ def test_lines_parted_around_two_towers_hand_computed_and_in_continuous_time():
     b = a + np.array([0.0, 40.0, 0.0])
     need = lim.min_clearance + st.MARGIN
     way, off, info = layers.part_ways(a, b, np.ones(x.size, bool), towers, need, 2.0)
+    assert way is not None
     d = 2.0 + need + layers.PART_MARGIN
     assert info["shift_m"] == [pytest.approx(d, abs=1e-3)] * 2
     w = -x  # offsets across p
