@@ -195,7 +195,8 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
                 raise _TooMany
         assert moves is not None
         start = np.where(t_sq <= theta, by_point, -1)
-        if bool((max_matching(*moves, theta, k, n, start) >= 0).all()):
+        row, col, t = moves
+        if bool((max_matching(row, col, t, theta, k, n, start) >= 0).all()):
             return True
         if int((moves[2] <= theta).sum()) > MAX_MATCH_EDGES:  # the answer has more moves still
             raise _TooManyMoves
