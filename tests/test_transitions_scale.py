@@ -642,3 +642,30 @@ def test_nearest_neighbour_series_equals_a_k_d_tree_per_frame():
     ok = np.isfinite(d)
     assert ok.all() and (i < k).all()
     np.testing.assert_array_equal(d[ok], curve.norm(tr[ok, i[ok]] - tr[ok, k[ok]]))
+
+
+def test_a_few_motions_against_many_find_the_pairs_of_every_pair_on_every_interval():
+    # conflicts of a few query motions against the others (the references pre-filtered by
+    # their boxes over the whole horizon) are the cross pairs of the brute-force evaluation
+    rng = np.random.default_rng(7)
+    m, a, b = _random_motions(rng, 70)
+    dt = 0.5 * m.tau
+    h = 2 * int(m.end().max()) + 1
+    p = m.positions(np.arange(m.n), 0, h)
+    lo, hi = LIM.min_distance, LIM.min_distance + st.MARGIN
+    want, worst = _brute_conflicts(p, lo, hi, dt, a, b)
+    i, k = np.triu_indices(m.n, 1)
+    lookup = dict(zip(zip(i.tolist(), k.tolist(), strict=True), worst, strict=True))
+    found = 0
+    for q in (np.array([3]), np.arange(0, 12), np.array([5, 40, 41])):
+        f = np.setdiff1d(np.arange(m.n), q)
+        pairs, dist = st.conflicts(p[:, q], p[:, f], lo, hi, dt, (a[q], b[q]), (a[f], b[f]))
+        got = {(int(q[x]), int(f[y])) for x, y in pairs}
+        cross = {(x, y) for x, y in ((u, v) for u, v in want) if x in q and y in f}
+        cross |= {(y, x) for x, y in want if y in q and x in f}
+        assert got == cross
+        np.testing.assert_allclose(
+            dist, [lookup[tuple(sorted((int(q[x]), int(f[y]))))] for x, y in pairs], atol=1e-9
+        )
+        found += len(got)
+    assert found > 3

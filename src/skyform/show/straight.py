@@ -566,6 +566,19 @@ def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None, perp
     qcol, fcol = np.arange(pq.shape[1]), np.arange(ref.shape[1])
     qsh, fsh = np.zeros_like(qcol), np.zeros_like(fcol)
     slack = (_acc_max(pq, dt) + _acc_max(ref, dt)) * dt * dt / 8.0
+    if not same and qcol.size <= FEW < fcol.size:
+        # a few query motions: only the references whose box over the whole horizon comes
+        # within reach of one of theirs can conflict (every window's box lies inside it)
+        cq, rq = np.empty((qcol.size, 3)), np.empty(qcol.size)
+        cf, rf = np.empty((fcol.size, 3)), np.empty(fcol.size)
+        _boxes(pq, qcol, qsh, 0, k - 1, cq, rq)
+        _boxes(ref, fcol, fsh, 0, k - 1, cf, rf)
+        keep = np.unique(_few_pairs(cq, rq, cf, rf, hi + slack)[:, 1])
+        if keep.size < fcol.size:
+            pairs, dist = conflicts(pq, ref[:, keep], lo, hi, dt, ends_q,
+                                    (ends_f[0][keep], ends_f[1][keep]), perp)  # fmt: skip
+            pairs[:, 1] = keep[pairs[:, 1]]  # keep is sorted: the rows' order holds
+            return pairs, dist
     cq, rq = np.empty((qcol.size, 3)), np.empty(qcol.size)
     cf, rf = (cq, rq) if same else (np.empty((fcol.size, 3)), np.empty(fcol.size))
     out_p, out_d = [], []
