@@ -139,6 +139,96 @@ def test_bottleneck_assignment_shortens_the_longest_move_hand_computed():
     assert bottleneck_assign(a, a + np.array([2.0, 0, 0]), LIM, np.arange(3)) is None
 
 
+def _move_times(a, b):
+    return st.rest_to_rest_time(
+        b[:, None] - a[None], LIM.max_speed_xy, LIM.max_speed_z, LIM.max_acceleration
+    )
+
+
+def test_bottleneck_candidate_moves_are_those_of_a_brute_force_search():
+    # the cell grid's moves of time <= theta against every (point, drone) pair's own time
+    from skyform.show.bottleneck import candidate_moves
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        a = rng.uniform(0, 60, (rng.integers(1, 80), 3))
+        b = rng.uniform(0, 60, (rng.integers(1, 40), 3))
+        T = _move_times(a, b)
+        theta = float(rng.uniform(T.min(), T.max()))
+        row, col, t = candidate_moves(a, b, theta, LIM)
+        rr, cc = np.nonzero(T <= theta)
+        assert sorted(zip(row.tolist(), col.tolist(), strict=True)) == sorted(
+            zip(rr.tolist(), cc.tolist(), strict=True)
+        )
+        np.testing.assert_allclose(t, T[row, col])
+        # sorted by point, then by time
+        assert (np.diff(row) >= 0).all() and (np.diff(t)[np.diff(row) == 0] >= 0).all()
+    assert candidate_moves(a, b, float(T.max()), LIM, cap=5) is None  # counted, not stored
+
+
+def test_bottleneck_matching_is_as_large_as_scipys_from_any_start():
+    # the compiled Hopcroft-Karp against scipy's maximum_bipartite_matching on random graphs,
+    # from nothing and from a partial matching (a random subset of a maximum one)
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    from skyform.show.bottleneck import candidate_moves, max_matching
+
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        k = int(rng.integers(1, 30))
+        n = k + int(rng.integers(0, 10))
+        a, b = rng.uniform(0, 40, (n, 3)), rng.uniform(0, 40, (k, 3))
+        T = _move_times(a, b)
+        theta = float(rng.uniform(T.min(), T.max()))
+        moves = candidate_moves(a, b, theta, LIM)
+        ref = maximum_bipartite_matching(csr_matrix((T <= theta).astype(np.int8)), "column")
+        size = int((ref >= 0).sum())
+        part = np.where(rng.random(k) < 0.5, ref, -1)
+        for start in (None, part):
+            mr = max_matching(*moves, theta, k, n, start)
+            got = np.nonzero(mr >= 0)[0]
+            assert got.size == size
+            assert np.unique(mr[got]).size == got.size  # one point per drone
+            assert (T[got, mr[got]] <= theta).all()
+
+
+def test_bottleneck_longest_move_is_the_brute_force_optimum_to_one_percent():
+    # the smallest threshold of the move times with a matching covering every point, found
+    # by trying every threshold in turn; the pass's longest move lies within 1 % above it
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    from skyform.show import bottleneck as bn
+    from skyform.show.assign import assign
+
+    rng = np.random.default_rng(3)
+    improved = 0
+    for _ in range(60):
+        k = int(rng.integers(2, 12))
+        n = k + int(rng.integers(0, 4))
+        a, b = rng.uniform(0, 30, (n, 3)), rng.uniform(0, 30, (k, 3))
+        T = _move_times(a, b)
+        best = next(
+            th
+            for th in np.unique(T)
+            if (maximum_bipartite_matching(csr_matrix((T <= th).astype(np.int8)), "column")
+                >= 0).all()
+        )  # fmt: skip
+        x0 = assign(a, b)
+        xb = bn.bottleneck_assign(a, b, LIM, x0, info := {})
+        hi = info["longest_s_sum_sq"]
+        if xb is None:  # nothing worth it: the optimum is within the pass's threshold
+            assert best >= bn.GAIN * hi - 1e-3 or hi - best <= bn.REL_TOL * hi + 1e-3
+            continue
+        improved += 1
+        got = np.nonzero(xb >= 0)[0]
+        assert np.array_equal(np.sort(xb[got]), np.arange(k))
+        longest = T[xb[got], got].max()
+        assert best - 1e-9 <= longest <= best * (1 + bn.REL_TOL) + 1e-9
+    assert improved >= 10
+
+
 @pytest.mark.parametrize("value", ["park", "standby ", 3])
 def test_bad_spares_value_is_a_one_line_error(value):
     from skyform.show import show_from_data
@@ -521,3 +611,126 @@ def test_the_assignment_floor_is_the_brute_force_bottleneck(seed):
     got = assignment_floor(a, b, LIM, rel_tol=1e-6)
     assert got == pytest.approx(brute, rel=2e-6)
     assert st.lower_bound(a, b, LIM) < got - 0.1
+
+
+def test_segment_clearance_with_a_floor_is_a_lower_bound_and_probes_every_near_segment():
+    # random segments around a cylinder, a cone and a prism: against dense sampling of the
+    # true clearance, the floored values are lower bounds; below the floor they are within
+    # half a probe spacing (<= 0.25 m) of the truth, and the unprobed ones are clear of it
+    from skyform.geometry.obstacles import Cone, Cylinder, Prism, clearance
+    from skyform.show.transitions import cylinder_gap, segment_clearance
+
+    obs = ObstacleArrays.of([Cylinder(0.0, 0.0, 3.0, 12.0), Cone(20.0, 5.0, 4.0, 10.0),
+                             Prism(((-20.0, -5.0), (-14.0, -5.0), (-14.0, 2.0)), 8.0)])  # fmt: skip
+    rng = np.random.default_rng(5)
+    a = rng.uniform([-40, -25, 0], [40, 25, 20], (300, 3))
+    b = a + rng.normal(0.0, 12.0, (300, 3))
+    b[:, 2] = np.abs(b[:, 2])
+    floor = 2.5
+    got, which = segment_clearance(a, b, obs, floor=floor)
+    u = np.linspace(0.0, 1.0, 1201)[:, None, None]
+    c = clearance((a[None] + u * (b - a)[None]).reshape(-1, 3), obs).reshape(1201, 300, 3)
+    true = c.min(axis=(0, 2))
+    assert (got <= true + 1e-9).all()
+    near = got < floor
+    assert 20 < near.sum() < 280  # both kinds are exercised
+    assert (true[near] - got[near] <= 0.25 + 1e-6).all()
+    # the obstacle named is the one nearest at the segment's closest probe (ties aside)
+    per = c.min(axis=0)
+    assert (per[near.nonzero()[0], which[near]] <= true[near] + 0.25 + 1e-6).all()
+    # far segments: the gap to the bounding cylinders, below the truth wherever it is > 0
+    gap = cylinder_gap(a, b, obs)
+    assert (gap[gap > 0] <= per[gap > 0] + 1e-9).all()
+    far = gap.min(axis=1) >= floor  # not probed: their gap is their value
+    assert far.sum() > 20
+    np.testing.assert_allclose(got[far], gap[far].min(axis=1))
+    # the threshold test agrees with the unfloored function wherever the truth is not within
+    # one probe spacing of the floor
+    plain, _ = segment_clearance(a, b, obs)
+    firm = np.abs(true - floor) > 0.5
+    np.testing.assert_array_equal((got < floor)[firm], (plain < floor)[firm])
+
+
+def test_spares_too_close_are_those_of_a_brute_force_search():
+    # every spare against every corridor (exact point-segment distance) and every other spare
+    from skyform.show.spares import too_close
+
+    rng = np.random.default_rng(9)
+    p = rng.uniform(0, 40, (400, 3))
+    sa = rng.uniform(0, 40, (60, 3))
+    sb = sa + rng.normal(0, 8, (60, 3))
+    sb[:5] = sa[:5]  # points (a formation's own) as well as lines
+    r, md = 2.05, 2.0
+    d = sb - sa
+    u = np.clip(((p[:, None] - sa[None]) * d[None]).sum(-1)
+                / np.maximum((d * d).sum(-1), 1e-300)[None], 0, 1)  # fmt: skip
+    seg = curve.norm(p[:, None] - (sa[None] + u[..., None] * d[None])).min(axis=1)
+    pp = curve.norm(p[:, None] - p[None])
+    np.fill_diagonal(pp, np.inf)
+    want = (seg < r - 1e-6) | (pp.min(axis=1) < md)
+    assert 10 < want.sum() < 390
+    np.testing.assert_array_equal(too_close(p, sa, sb, r, md), want)
+
+
+def test_cross_pairs_of_the_cell_grid_are_those_of_a_brute_force_search():
+    from skyform.geometry.neighbours import cross_pairs
+
+    rng = np.random.default_rng(2)
+    P = rng.uniform(-30, 30, (500, 3))
+    Q = rng.uniform(-30, 30, (300, 3))
+    for radius in (0.5, 3.0, 11.0):
+        qi, pi = cross_pairs(P, Q, radius)
+        d = curve.norm(Q[:, None] - P[None])
+        want = set(zip(*np.nonzero(d <= radius), strict=True))
+        assert set(zip(qi.tolist(), pi.tolist(), strict=True)) == want
+        assert qi.size == len(want)  # each pair once
+    assert cross_pairs(P, Q, 11.0, cap=10) is None
+
+
+def test_nearest_neighbour_series_equals_a_k_d_tree_per_frame():
+    # the cell grid's closest pair per frame, dense and sparse frames (the latter through the
+    # k-d tree), against a k-d tree's nearest neighbours frame by frame, to the last digit
+    from scipy.spatial import KDTree
+
+    from skyform.apf.metrics import nearest_neighbour_series
+
+    rng = np.random.default_rng(4)
+    for n, spread in ((2, 3.0), (40, 10.0), (300, 30.0), (300, 900.0)):
+        tr = rng.uniform(-spread, spread, (12, n, 3))
+        want = [KDTree(f).query(f, k=2)[0][:, 1].min() for f in tr]
+        np.testing.assert_array_equal(nearest_neighbour_series(tr), want)
+    # the pair named is one at that distance
+    from skyform.geometry.neighbours import closest_pair_series
+
+    tr = rng.uniform(-20.0, 20.0, (12, 200, 3))
+    d, i, k = closest_pair_series(tr, 5.0)
+    ok = np.isfinite(d)
+    assert ok.all() and (i < k).all()
+    np.testing.assert_array_equal(d[ok], curve.norm(tr[ok, i[ok]] - tr[ok, k[ok]]))
+
+
+def test_a_few_motions_against_many_find_the_pairs_of_every_pair_on_every_interval():
+    # conflicts of a few query motions against the others (the references pre-filtered by
+    # their boxes over the whole horizon) are the cross pairs of the brute-force evaluation
+    rng = np.random.default_rng(7)
+    m, a, b = _random_motions(rng, 70)
+    dt = 0.5 * m.tau
+    h = 2 * int(m.end().max()) + 1
+    p = m.positions(np.arange(m.n), 0, h)
+    lo, hi = LIM.min_distance, LIM.min_distance + st.MARGIN
+    want, worst = _brute_conflicts(p, lo, hi, dt, a, b)
+    i, k = np.triu_indices(m.n, 1)
+    lookup = dict(zip(zip(i.tolist(), k.tolist(), strict=True), worst, strict=True))
+    found = 0
+    for q in (np.array([3]), np.arange(0, 12), np.array([5, 40, 41])):
+        f = np.setdiff1d(np.arange(m.n), q)
+        pairs, dist = st.conflicts(p[:, q], p[:, f], lo, hi, dt, (a[q], b[q]), (a[f], b[f]))
+        got = {(int(q[x]), int(f[y])) for x, y in pairs}
+        cross = {(x, y) for x, y in ((u, v) for u, v in want) if x in q and y in f}
+        cross |= {(y, x) for x, y in want if y in q and x in f}
+        assert got == cross
+        np.testing.assert_allclose(
+            dist, [lookup[tuple(sorted((int(q[x]), int(f[y]))))] for x, y in pairs], atol=1e-9
+        )
+        found += len(got)
+    assert found > 3

@@ -231,3 +231,85 @@ def pairs_within(P: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     g = Grid(P.shape[0], max(radius, 1e-9))
     g.build(P)
     return _pairs(P, float(radius), g.cells, g.head, g.order)
+
+
+@njit
+def _cross_pairs(P, Q, radius, cells, head, order, cap):
+    buf = np.empty(P.shape[0], np.int64)
+    total = 0
+    for g in range(Q.shape[0]):
+        total += ball_at(Q[g, 0], Q[g, 1], Q[g, 2], P, radius, radius, cells, head, order, buf)
+    if total > cap:
+        return np.empty(0, np.int64), np.empty(0, np.int64), total
+    qi = np.empty(total, np.int64)
+    pi = np.empty(total, np.int64)
+    k = 0
+    for g in range(Q.shape[0]):
+        c = ball_at(Q[g, 0], Q[g, 1], Q[g, 2], P, radius, radius, cells, head, order, buf)
+        for t in range(c):
+            qi[k] = g
+            pi[k] = buf[t]
+            k += 1
+    return qi, pi, total
+
+
+def cross_pairs(P: np.ndarray, Q: np.ndarray, radius: float, cap: int = 1 << 62):
+    """Every pair (q, p) with |P_p - Q_q| <= ``radius``, from a cell grid of P of cell
+    ``radius`` (the 27 cells around each point of Q): (q indices, p indices), int64, by q then
+    in bucket order; None when there are more than ``cap`` (counted before they are stored)."""
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    Q = np.ascontiguousarray(Q, dtype=np.float64)
+    if P.shape[0] == 0 or Q.shape[0] == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    g = Grid(P.shape[0], max(float(radius), 1e-9))
+    g.build(P)
+    qi, pi, total = _cross_pairs(P, Q, float(radius), g.cells, g.head, g.order, cap)
+    if total > cap:
+        return None
+    return qi, pi
+
+
+@njit
+def _closest_pair_series(traj, cell, cells, head, order, out, oi, ok):
+    n = traj.shape[1]
+    buf = np.empty(n, np.int64)
+    for t in range(traj.shape[0]):
+        P = traj[t]
+        build_grid(P, cell, cells, head, order)
+        best = math.inf
+        bi = -1
+        bk = -1
+        for i in range(n):
+            px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+            for ox in range(-1, 2):
+                for oy in range(-1, 2):
+                    for oz in range(-1, 2):
+                        c = cell_members(cells[i, 0] + ox, cells[i, 1] + oy, cells[i, 2] + oz,
+                                         cells, head, order, buf, 0)  # fmt: skip
+                        for s in range(c):
+                            k = buf[s]
+                            if k > i:
+                                d2 = sq_dist(px, py, pz, P, k)
+                                if d2 < best:
+                                    best = d2
+                                    bi = i
+                                    bk = k
+        if best <= cell * cell:
+            out[t] = math.sqrt(best)
+            oi[t] = bi
+            ok[t] = bk
+
+
+def closest_pair_series(trajectory: np.ndarray, cell: float):
+    """The smallest pair distance [m] of every frame (F, n, 3) where some pair is within
+    ``cell`` (every such pair lies in neighbouring cells of a grid of that side, so the least of
+    them is the frame's own least), inf where none is; and that pair (i < k; -1 where none)."""
+    traj = np.ascontiguousarray(trajectory, dtype=np.float64)
+    f = traj.shape[0]
+    out = np.full(f, np.inf)
+    oi, ok = np.full(f, -1, np.int64), np.full(f, -1, np.int64)
+    if traj.shape[1] < 2:
+        return out, oi, ok
+    g = Grid(traj.shape[1], float(cell))
+    _closest_pair_series(traj, float(cell), g.cells, g.head, g.order, out, oi, ok)
+    return out, oi, ok

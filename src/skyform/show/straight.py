@@ -35,6 +35,7 @@ from scipy.spatial import KDTree
 from skyform.core import curve
 from skyform.core.downwash import squash
 from skyform.core.jit import njit
+from skyform.geometry.neighbours import cross_pairs
 from skyform.geometry.obstacles import ObstacleArrays
 
 MARGIN = 0.05  # [m] kept beyond min_distance / min_clearance
@@ -565,6 +566,19 @@ def conflicts(pq, pf, lo: float, hi: float, dt: float, ends_q, ends_f=None, perp
     qcol, fcol = np.arange(pq.shape[1]), np.arange(ref.shape[1])
     qsh, fsh = np.zeros_like(qcol), np.zeros_like(fcol)
     slack = (_acc_max(pq, dt) + _acc_max(ref, dt)) * dt * dt / 8.0
+    if not same and qcol.size <= FEW < fcol.size:
+        # a few query motions: only the references whose box over the whole horizon comes
+        # within reach of one of theirs can conflict (every window's box lies inside it)
+        cq, rq = np.empty((qcol.size, 3)), np.empty(qcol.size)
+        cf, rf = np.empty((fcol.size, 3)), np.empty(fcol.size)
+        _boxes(pq, qcol, qsh, 0, k - 1, cq, rq)
+        _boxes(ref, fcol, fsh, 0, k - 1, cf, rf)
+        keep = np.unique(_few_pairs(cq, rq, cf, rf, hi + slack)[:, 1])
+        if keep.size < fcol.size:
+            pairs, dist = conflicts(pq, ref[:, keep], lo, hi, dt, ends_q,
+                                    (ends_f[0][keep], ends_f[1][keep]), perp)  # fmt: skip
+            pairs[:, 1] = keep[pairs[:, 1]]  # keep is sorted: the rows' order holds
+            return pairs, dist
     cq, rq = np.empty((qcol.size, 3)), np.empty(qcol.size)
     cf, rf = (cq, rq) if same else (np.empty((fcol.size, 3)), np.empty(fcol.size))
     out_p, out_d = [], []
@@ -662,8 +676,9 @@ def candidate_conflicts(base, first, m: int, placed, lo: float, hi: float, dt: f
 def polyline_clearance(
     way: np.ndarray, obstacles: ObstacleArrays, need: float | None = None
 ) -> np.ndarray:
-    """(n,) lower bound of the clearance [m] along polylines ``way`` (n, m + 1, 3); ``need``:
-    the legs the probes leave undecided against it are probed again
+    """(n,) lower bound of the clearance [m] along polylines ``way`` (n, m + 1, 3); with
+    ``need``, for a test ``< need`` only: legs far from every solid are not probed and the legs
+    the probes leave undecided against it are probed again
     (:func:`skyform.show.transitions.segment_clearance`)."""
     from skyform.show.transitions import segment_clearance
 
@@ -672,7 +687,7 @@ def polyline_clearance(
         return np.full(n, np.inf)
     a = way[:, :-1].reshape(-1, 3)
     b = way[:, 1:].reshape(-1, 3)
-    cl, _ = segment_clearance(a, b, obstacles, need=need)
+    cl, _ = segment_clearance(a, b, obstacles, need=need, floor=need)
     return cl.reshape(n, m1 - 1).min(axis=1)
 
 
@@ -1006,6 +1021,7 @@ def precedence_edges(way: np.ndarray, idx: np.ndarray, a: np.ndarray, b: np.ndar
     until it leaves). Paths are sampled at most radius / 4 apart (a heuristic for the order:
     safety is verified exactly later)."""
     idx = np.asarray(idx, dtype=np.intp)
+    n = np.int64(a.shape[0])
     sub = way[idx]
     seg_a = sub[:, :-1].reshape(-1, 3)
     seg_b = sub[:, 1:].reshape(-1, 3)
@@ -1023,13 +1039,14 @@ def precedence_edges(way: np.ndarray, idx: np.ndarray, a: np.ndarray, b: np.ndar
     pts = seg_a[seg] + u[:, None] * (seg_b - seg_a)[seg]
     edges = []
     for ends, before in ((b, True), (a, False)):
-        hits = KDTree(ends).query_ball_point(pts, radius, return_sorted=False)
-        cnt = np.fromiter((len(h) for h in hits), np.intp, len(hits))
-        if cnt.sum() == 0:
+        found = cross_pairs(ends, pts, radius)
+        assert found is not None  # no cap
+        at, other = found
+        if at.size == 0:
             continue
-        other = np.concatenate([np.asarray(h, np.intp) for h in hits if len(h)])
-        me = np.repeat(who, cnt)
-        e = np.unique(np.stack([me, other], axis=1)[me != other], axis=0)
+        me = who[at]
+        key = np.unique((me * n + other)[me != other])  # sorted as the rows (me, other)
+        e = np.stack([key // n, key % n], axis=1).astype(np.intp)
         e = e if before else e[:, ::-1]
         src = e[:, 0] if before else e[:, 1]  # whose path made the edge
         edges.append(np.column_stack([e, src]))
@@ -1132,7 +1149,7 @@ def schedule(
     info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}
     blocked = np.zeros(n, dtype=bool)
     if obstacles.m and moving.any():
-        cl, _ = segment_clearance(a[moving], b[moving], obstacles, need=need_cl)
+        cl, _ = segment_clearance(a[moving], b[moving], obstacles, need=need_cl, floor=need_cl)
         blocked[np.nonzero(moving)[0][cl < need_cl]] = True
     sync = moving & ~blocked
     # synchronised: one trapezoid shape for every straight line

@@ -15,10 +15,10 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.spatial import KDTree
 
 from skyform.core.downwash import squash
 from skyform.core.formation import slots_of
+from skyform.geometry.legs import common_leg_conflicts
 from skyform.geometry.obstacles import ObstacleArrays, clearance
 
 MARGIN = 0.05  # [m] kept beyond the limits by straight lines (the timed spline's rounding)
@@ -36,24 +36,16 @@ def straight_frames(a: np.ndarray, b: np.ndarray, step: float = STRAIGHT_STEP) -
 
 def closest_approach(a: np.ndarray, b: np.ndarray, radius: float):
     """Pairs (q, 2) whose synchronised straight lines come within ``radius`` of each other, and
-    their closest distances (q,) and progress s (q,), exactly (candidates from k-d trees at
-    progress steps small enough that no pair can be missed)."""
+    their closest distances (q,) and progress s (q,), exactly (the candidates of
+    :func:`skyform.geometry.legs.common_leg_conflicts`, judged at a hair above ``radius`` so
+    that none is lost to rounding, then again here)."""
     n = a.shape[0]
     if n < 2:
         return np.empty((0, 2), np.intp), np.empty(0), np.empty(0)
     d = b - a
-    longest = float(np.sqrt((d * d).sum(axis=1)).max())
-    # between two probes each drone moves <= radius / 2, so a pair closer than radius at some s
-    # is within 1.5 radius at the nearest probe
-    k = max(2, math.ceil(longest / (0.5 * radius)) + 1)
-    found = []
-    for s in np.linspace(0.0, 1.0, k):
-        p = a + s * d
-        found.append(KDTree(p).query_pairs(1.5 * radius, output_type="ndarray"))
-    pairs = np.concatenate(found).reshape(-1, 2)
+    pairs = common_leg_conflicts(a, b, radius * (1.0 + 1e-9) + 1e-12)
     if pairs.shape[0] == 0:
         return np.empty((0, 2), np.intp), np.empty(0), np.empty(0)
-    pairs = np.unique(np.sort(pairs, axis=1), axis=0)
     i, j = pairs[:, 0], pairs[:, 1]
     d0 = a[i] - a[j]
     dv = d[i] - d[j]
@@ -72,15 +64,28 @@ def segment_clearance(
     obstacles: ObstacleArrays,
     step: float = 0.5,
     need: float | None = None,
+    floor: float | None = None,
 ):
     """A lower bound of the smallest clearance along every segment a_i -> b_i, (n,) [m], and
     the obstacle of it (-1 without obstacles). Clearance is 1-Lipschitz: probes ``step`` apart,
-    minus step / 2. With ``need`` [m], a segment whose bound is below ``need`` while every
-    probe of it clears ``need`` (undecided by the probes) is probed again ``FINE`` times denser
-    where it is undecided (:func:`_probed_again`) and keeps the larger of its two bounds."""
+    minus step / 2.
+
+    ``floor`` (for a test ``clearance < floor`` only): a segment whose distance to every solid's
+    bounding cylinder is at least ``floor`` is not probed (that distance is its value and the
+    nearest such cylinder its obstacle), and every other one is probed at its own spacing (at
+    most ``step``, :func:`segment_clearance_near`).
+
+    With ``need`` [m], a segment whose bound is below ``need`` while every probe of it clears
+    ``need`` (undecided by the probes) is probed again ``FINE`` times denser where it is
+    undecided (:func:`_probed_again`) and keeps the larger of its two bounds."""
     n = a.shape[0]
     if obstacles.m == 0 or n == 0:
         return np.full(n, np.inf), np.full(n, -1)
+    if floor is not None:
+        out, which, h = segment_clearance_near(a, b, obstacles, float(floor), step)
+        length = np.sqrt(((b - a) ** 2).sum(axis=1))
+        k = max(2, math.ceil(float(length.max()) / step) + 1)
+        return _undecided_again(a, b, obstacles, out, h, k, need), which
     length = np.sqrt(((b - a) ** 2).sum(axis=1))
     k = max(2, math.ceil(float(length.max()) / step) + 1)
     h = length / (k - 1)  # the probe spacing of each drone
@@ -98,12 +103,20 @@ def segment_clearance(
         better = v < best
         best[better] = v[better]
         which[better] = arg[f, np.arange(n)][better]
-    out = best - 0.5 * h
-    if need is not None:
-        redo = np.nonzero((out < need) & (best >= need) & (h > 0))[0]
-        if redo.size:
-            out[redo] = np.maximum(out[redo], _probed_again(a[redo], b[redo], obstacles, k, need))
-    return out, which
+    return _undecided_again(a, b, obstacles, best - 0.5 * h, h, k, need), which
+
+
+def _undecided_again(a, b, obstacles: ObstacleArrays, out: np.ndarray, h: np.ndarray, k: int,
+                     need: float | None) -> np.ndarray:  # fmt: skip
+    """``out`` (n,), the segments' bounds from probes ``h`` (n,) apart (0: not probed), with
+    the ones below ``need`` whose every probe clears it probed again (:func:`_probed_again`,
+    ``k`` probes each) where that gives more."""
+    if need is None:
+        return out
+    redo = np.nonzero((out < need) & (out + 0.5 * h >= need) & (h > 0))[0]
+    if redo.size:
+        out[redo] = np.maximum(out[redo], _probed_again(a[redo], b[redo], obstacles, k, need))
+    return out
 
 
 def _probed_again(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, k: int, need: float):
@@ -128,6 +141,69 @@ def _probed_again(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays, k: in
                                     obstacles, float(h[i].max()) / FINE)  # fmt: skip
         lo[j, i] = np.maximum(lo[j, i], fine)
     return lo.min(axis=0)
+
+
+def cylinder_gap(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays) -> np.ndarray:
+    """(n, m) lower bound [m] of the distance from each segment a_i -> b_i to each solid: the
+    distance to its bounding vertical cylinder (x, y, r) from the ground to its height h (which
+    holds the solid). Any point P of the segment and Q of the cylinder are at least the
+    horizontal gap (the segment's ground track to the circle's centre, less r) and the vertical
+    gap (the segment's lowest z above h) apart at once, so at least their hypotenuse apart
+    (0 where the segment meets the cylinder: no bound there, the solid may be entered)."""
+    c = np.stack([obstacles.x, obstacles.y], axis=1)  # (m, 2)
+    p0, d = a[:, None, :2], (b - a)[:, None, :2]
+    dd = (d * d).sum(axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dd > 0, ((c[None] - p0) * d).sum(axis=2) / np.where(dd > 0, dd, 1.0), 0.0)
+    q = p0 + np.clip(u, 0.0, 1.0)[..., None] * d
+    dxy = np.maximum(np.sqrt(((q - c[None]) ** 2).sum(axis=2)) - obstacles.r[None], 0.0)
+    dz = np.maximum(np.minimum(a[:, 2], b[:, 2])[:, None] - obstacles.h[None], 0.0)
+    return np.hypot(dxy, dz)
+
+
+PROBES_PER_CALL = 2_000_000  # probe points of one clearance call at most
+
+
+def segment_clearance_near(a: np.ndarray, b: np.ndarray, obstacles: ObstacleArrays,
+                           floor: float, step: float = 0.5):  # fmt: skip
+    """:func:`segment_clearance` with its ``floor``: (n,) lower bounds [m], obstacles and probe
+    spacings [m] (0 where not probed). A segment with :func:`cylinder_gap` >= ``floor`` to every
+    solid keeps that gap; the others are probed, each at k_i = ceil(L_i / step) + 1 evenly
+    spaced points (spacing h_i <= step), their least clearance less h_i / 2 (1-Lipschitz)."""
+    gap = cylinder_gap(a, b, obstacles)
+    which = gap.argmin(axis=1)
+    best = gap[np.arange(a.shape[0]), which]
+    spacing = np.zeros(a.shape[0])
+    near = np.nonzero((best < floor) | (best <= 0.0))[0]  # a gap of 0 bounds nothing
+    if near.size == 0:
+        return best, which, spacing
+    length = np.sqrt(((b[near] - a[near]) ** 2).sum(axis=1))
+    k = np.maximum(2, np.ceil(length / step).astype(np.int64) + 1)
+    h = length / (k - 1)
+    ends = np.cumsum(k)
+    start = 0
+    while start < near.size:  # groups of segments of at most PROBES_PER_CALL probes
+        base = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, base + PROBES_PER_CALL, "right")))
+        g = np.arange(start, stop)
+        kk = k[g]
+        seg = np.repeat(g, kk)
+        first = np.cumsum(kk) - kk
+        s = (np.arange(seg.size) - np.repeat(first, kk)) / np.repeat(kk - 1, kk)
+        i = near[seg]
+        p = a[i] + s[:, None] * (b[i] - a[i])
+        c = clearance(p, obstacles)
+        arg = c.argmin(axis=1)
+        v = c[np.arange(c.shape[0]), arg]
+        low = np.minimum.reduceat(v, first)
+        # the obstacle of each segment's least probe
+        o = np.lexsort((v, seg))
+        pick = o[np.searchsorted(seg[o], g)]
+        best[near[g]] = low - 0.5 * h[g]
+        which[near[g]] = arg[pick]
+        spacing[near[g]] = h[g]
+        start = stop
+    return best, which, spacing
 
 
 def _min_over_obstacles(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
