@@ -270,15 +270,19 @@ def _random_motions(rng, n, tau=0.1):
     return st.Motions(way, na, nc, start, tau), a, b
 
 
+def _seventy_motions():
+    """70 random timed motions (seed 7), their sample spacing, positions over the whole
+    horizon and the pair thresholds: (motions, a, b, dt, positions, lo, hi)."""
+    m, a, b = _random_motions(np.random.default_rng(7), 70)
+    h = 2 * int(m.end().max()) + 1
+    p = m.positions(np.arange(m.n), 0, h)
+    return m, a, b, 0.5 * m.tau, p, LIM.min_distance, LIM.min_distance + st.MARGIN
+
+
 def test_compiled_pair_checks_agree_with_every_pair_on_every_interval():
     # the windowed k-d tree search and the compiled bound find exactly the pairs (and the
     # bounds) of the brute-force evaluation of every pair on every interval
-    rng = np.random.default_rng(7)
-    m, a, b = _random_motions(rng, 70)
-    dt = 0.5 * m.tau
-    h = 2 * int(m.end().max()) + 1
-    p = m.positions(np.arange(m.n), 0, h)
-    lo, hi = LIM.min_distance, LIM.min_distance + st.MARGIN
+    m, a, b, dt, p, lo, hi = _seventy_motions()
     pairs, dist = st.conflicts(p, None, lo, hi, dt, (a, b))
     want, worst = _brute_conflicts(p, lo, hi, dt, a, b)
     assert len(want) > 10  # the random motions do conflict
@@ -712,12 +716,7 @@ def test_nearest_neighbour_series_equals_a_k_d_tree_per_frame():
 def test_a_few_motions_against_many_find_the_pairs_of_every_pair_on_every_interval():
     # conflicts of a few query motions against the others (the references pre-filtered by
     # their boxes over the whole horizon) are the cross pairs of the brute-force evaluation
-    rng = np.random.default_rng(7)
-    m, a, b = _random_motions(rng, 70)
-    dt = 0.5 * m.tau
-    h = 2 * int(m.end().max()) + 1
-    p = m.positions(np.arange(m.n), 0, h)
-    lo, hi = LIM.min_distance, LIM.min_distance + st.MARGIN
+    m, a, b, dt, p, lo, hi = _seventy_motions()
     want, worst = _brute_conflicts(p, lo, hi, dt, a, b)
     i, k = np.triu_indices(m.n, 1)
     lookup = dict(zip(zip(i.tolist(), k.tolist(), strict=True), worst, strict=True))

@@ -706,21 +706,14 @@ def refine_braking(
     that passes at some level keeps that level's bound, the others the finest one's."""
     i = np.asarray(i, dtype=np.int64)
     j = np.asarray(j, dtype=np.int64)
-    out = np.full(i.size, -np.inf)
-    todo = np.arange(i.size)
-    for r in range(1, depth + 1):
-        parts = 1 << r
-        best = np.full(todo.size, np.inf)
-        for q in range(parts):
-            pq, vq = _flown(show, t - 0.5 * dt + (q + 0.5) * dt / parts, v_s)
-            tbq = curve.norm(vq) / amax
-            dq = braking_distance(pq, vq, tbq, amax, i[todo], j[todo], sz=sz)
-            best = np.minimum(best, dq - (infl[i[todo]] + infl[j[todo]]) / parts)
-        out[todo] = best
-        todo = todo[best < need]
-        if todo.size == 0:
-            break
-    return out
+
+    def part(todo: np.ndarray, parts: int, q: int) -> np.ndarray:
+        pq, vq = _flown(show, t - 0.5 * dt + (q + 0.5) * dt / parts, v_s)
+        tbq = curve.norm(vq) / amax
+        dq = braking_distance(pq, vq, tbq, amax, i[todo], j[todo], sz=sz)
+        return dq - (infl[i[todo]] + infl[j[todo]]) / parts
+
+    return by_parts(i.size, need, depth, part)
 
 
 def refine_pairs(show, v_s, t, dt, rec, entry, infl, slack, amax, need, sz: float = 1.0,
@@ -736,30 +729,33 @@ def refine_pairs(show, v_s, t, dt, rec, entry, infl, slack, amax, need, sz: floa
     passes at some level keeps that level's bound, the others the finest one's."""
     goto, tgt, dur, pre, post = entry
     i, x, j, y = (np.ascontiguousarray(rec[:, c]) for c in range(4))
-    out = np.full(i.size, -np.inf)
-    todo = np.arange(i.size)
+
+    def part(todo: np.ndarray, parts: int, q: int) -> np.ndarray:
+        idx = np.unique(np.concatenate([i[todo], j[todo]]))
+        pi, pj = np.searchsorted(idx, i[todo]), np.searchsorted(idx, j[todo])
+        pq, vq = _flown(show, t - 0.5 * dt + (q + 0.5) * dt / parts, v_s)
+        a, b, lo, hi, _, _ = phases_at(pq[None, idx], vq[None, idx], goto[idx], tgt[idx],
+                                       dur[idx], pre[idx], post[idx], amax, BANDS,
+                                       V_DOWN[0], V_DOWN[1])  # fmt: skip
+        dq = pair_distances(squash(a[0], sz), squash(b[0], sz), lo[0], hi[0], pi, x[todo], pj,
+                            y[todo], (slack[i[todo]] + slack[j[todo]]) / parts)  # fmt: skip
+        return dq - (infl[i[todo]] + infl[j[todo]]) / parts
+
+    return by_parts(i.size, need, depth, part)
+
+
+def by_parts(count: int, need: float, depth: int, part) -> np.ndarray:
+    """(count,) bounds refined on 2, 4, ... 2^depth equal parts of a slice: at level r the
+    least over its parts q of ``part(todo, 2^r, q)`` (the bounds of the rows ``todo`` on part
+    q); a row that reaches ``need`` at some level keeps that level's bound and is not refined
+    further, the others the finest level's (-inf where never judged)."""
+    out = np.full(count, -np.inf)
+    todo = np.arange(count)
     for r in range(1, depth + 1):
         parts = 1 << r
         best = np.full(todo.size, np.inf)
-        idx = np.unique(np.concatenate([i[todo], j[todo]]))
-        pi, pj = np.searchsorted(idx, i[todo]), np.searchsorted(idx, j[todo])
         for q in range(parts):
-            pq, vq = _flown(show, t - 0.5 * dt + (q + 0.5) * dt / parts, v_s)
-            a, b, lo, hi, _, _ = phases_at(pq[None, idx], vq[None, idx], goto[idx], tgt[idx],
-                                           dur[idx], pre[idx], post[idx], amax, BANDS,
-                                           V_DOWN[0], V_DOWN[1])  # fmt: skip
-            dq = pair_distances(
-                squash(a[0], sz),
-                squash(b[0], sz),
-                lo[0],
-                hi[0],
-                pi,
-                x[todo],
-                pj,
-                y[todo],
-                (slack[i[todo]] + slack[j[todo]]) / parts,
-            )
-            best = np.minimum(best, dq - (infl[i[todo]] + infl[j[todo]]) / parts)
+            best = np.minimum(best, part(todo, parts, q))
         out[todo] = best
         todo = todo[best < need]
         if todo.size == 0:

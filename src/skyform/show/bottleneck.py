@@ -214,12 +214,7 @@ def bottleneck_assign(starts, goals, limits, x0, info: dict | None = None) -> np
             else:
                 fail, step = theta, 2 * step
         if ok_at is not None:
-            while ok_at - fail > REL_TOL * ok_at:
-                mid = 0.5 * (fail + ok_at)
-                if covers(mid):
-                    ok_at = mid
-                else:
-                    fail = mid
+            ok_at = least_covering(covers, fail, ok_at, REL_TOL)
     except _TooMany:
         info.update(skipped="too many candidate moves", seconds=round(time.perf_counter() - t0, 3))
         return None
@@ -273,16 +268,21 @@ def assignment_floor(starts, goals, limits, rel_tol: float = 1e-3) -> float | No
     def covers(theta: float) -> bool:
         return bool((max_matching(row, col, t, theta, k, n) >= 0).all())
 
-    lo = bound
-    if covers(lo):
-        return lo
-    while hi - lo > rel_tol * hi:
-        mid = 0.5 * (lo + hi)
+    if covers(bound):
+        return bound
+    return least_covering(covers, bound, hi, rel_tol)
+
+
+def least_covering(covers, fail: float, ok: float, rel_tol: float) -> float:
+    """Bisection between ``fail`` (``covers`` is false there) and ``ok`` (true) until they are
+    within ``rel_tol`` of ``ok``: the covering end [s]."""
+    while ok - fail > rel_tol * ok:
+        mid = 0.5 * (fail + ok)
         if covers(mid):
-            hi = mid
+            ok = mid
         else:
-            lo = mid
-    return hi
+            fail = mid
+    return ok
 
 
 class _TooMany(Exception):
