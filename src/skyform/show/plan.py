@@ -360,10 +360,9 @@ def _plan(show: Show, progress, around: dict[int, dict], t0: float):
             aside = _spares_aside(show, b.pos, active, sc.target)
             legs: list = []
             if aside is not None:  # staying spares in the formation's way step aside first
-                moved = int((aside != b.pos).any(axis=1).sum())
-                step = b.move(aside)
+                step = b.move(aside[0])
                 legs = step["legs"]
-                rec["spares_aside"] = {"moved": moved, "transition": step["transition"]}
+                rec["spares_aside"] = {"moved": aside[1], "transition": step["transition"]}
             rec.update(b.fly(active, sc.target, around.get(len(b.records))))
             if legs:
                 rec["legs"] = legs + rec["legs"]
@@ -460,12 +459,13 @@ def _timed_name(trans) -> str:
     return f"straight (timed: {trans.method})"
 
 
-def _spares_aside(show: Show, pos: np.ndarray, active: np.ndarray, target) -> np.ndarray | None:
+def _spares_aside(show: Show, pos: np.ndarray, active: np.ndarray, target):
     """Where every drone is to be before a ``fly_to`` of the ``active`` drones to ``target``
-    (their centroid's end): with ``spares: stay``, the spares within ``min_distance`` + margin
-    of the formation's straight corridors (each drone shifted by ``target`` - centroid) moved
-    off them the least way (:func:`skyform.show.spares.spare_targets`), every other drone where
-    it is; None when no spare is in the way (or the policy keeps them at standby or home)."""
+    (their centroid's end), and how many spares move: with ``spares: stay``, the spares within
+    ``min_distance`` + margin of the formation's straight corridors (each drone shifted by
+    ``target`` - centroid) moved off them the least way
+    (:func:`skyform.show.spares.spare_targets`), every other drone where it is; None when no
+    spare is in the way (or the policy keeps them at standby or home)."""
     spec = show.spec
     if spec.spares != "stay" or active.all() or not active.any():
         return None
@@ -476,7 +476,7 @@ def _spares_aside(show: Show, pos: np.ndarray, active: np.ndarray, target) -> np
                                  vertical_scale=spec.limits.vertical_scale)  # fmt: skip
     if not moved.any():
         return None
-    return np.where(active[:, None], pos, aside)
+    return np.where(active[:, None], pos, aside), int(moved.sum())
 
 
 def _legacy_method(transition: str) -> str:
