@@ -216,10 +216,11 @@ def test_a_tampered_flown_show_is_one_line_exit_2(result, tmp_path):
     assert len(lines) == 1 and "flown.json: unreadable" in lines[0]
 
 
-def _lane(gap=2.3, speed=3.0):
+def _lane(gap=2.3, speed=3.0, lights=None):
     """Three drones in one lane 20 m up, ``gap`` m apart along y, flying at ``speed`` m/s for
     10 s, braking at 1.5 m/s^2 to rest in 2 s, resting to 20 s; a bystander 10 m aside. The
-    samples are the motion exactly (each piece a polynomial of degree <= 2)."""
+    samples are the motion exactly (each piece a polynomial of degree <= 2). Lights: white, or
+    ``lights``."""
     times = np.array([0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 11.0, 12.0, 14.0, 20.0])
     y = np.where(times <= 10, speed * times, 0.0)
     dec = speed / 2.0
@@ -243,7 +244,9 @@ def _lane(gap=2.3, speed=3.0):
         colors=("#ffffff",) * 4,
         duration=20.0,
         velocities=vel,
-        lights=Lights(np.zeros(1), np.full((1, 4, 3), 255, np.uint8)),
+        lights=lights
+        if lights is not None
+        else Lights(np.zeros(1), np.full((1, 4, 3), 255, np.uint8)),
     )
 
 
@@ -295,6 +298,37 @@ def test_the_drones_behind_a_braking_lost_drone_slow_down_along_their_own_paths(
     k = int((show.times < 3.0).sum())
     assert np.array_equal(new.positions[:k], show.positions[:k])
     assert np.allclose(p[:, 3], q[:, 3], atol=1e-9)
+
+
+def test_a_slowed_drone_shows_the_colours_of_the_points_it_flies_through():
+    from skyform.show.timed import colors_at
+
+    # red until 4 s, fading to blue by 9 s while the lane flies at 3 m/s, green from 16 s
+    kt = np.array([0.0, 4.0, 9.0, 16.0])
+    rgb = np.array([[255, 0, 0], [255, 0, 0], [0, 0, 255], [0, 255, 0]], np.uint8)
+    show = _lane(lights=Lights(kt, np.repeat(rgb[:, None], 4, axis=1)))
+    r = replan(show, None, LIM, "d0", 3.0)
+    assert r.safe and r.info["slowed"] == ["d1", "d2"]
+    new = r.show
+    t = np.append(np.arange(3.0, 20.0, 0.01), 20.0)
+    p, q = new.at(t), show.at(t)
+    got, old_now = colors_at(new, t).astype(int), colors_at(show, t).astype(int)
+    y0 = show.positions[0, :, 1]
+    for k in (1, 2):
+        # independent: the old time of each point from the old lane's y = y0 + 3 s (4 <= s <= 9)
+        s = (p[:, k, 1] - y0[k]) / 3.0
+        on = (s >= 4.0) & (s <= 9.0)
+        want = colors_at(show, s[on])[:, k].astype(int)
+        assert np.abs(got[on, k] - want).max() <= 1
+        assert np.abs(got[on, k] - old_now[on, k]).max() > 20  # not the show's clock
+    # the bystander keeps its lights (to the rounding of the keyframes added inside a fade);
+    # after the catch-up every drone is on the show's clock
+    assert np.abs(got[:, 3] - old_now[:, 3]).max() <= 1
+    back = t >= r.info["slowed_caught_up_s"]  # the lane's rest ends with the show, at 20 s
+    assert back.sum() == 1
+    assert np.abs(got[back][:, 1:] - old_now[back][:, 1:]).max() <= 1
+    assert np.allclose(p[back][:, 1:3], q[back][:, 1:3], atol=1e-9)
+    assert (got[t >= 3.05, 0] == 0).all()  # the lost drone dark
 
 
 def test_a_lost_drone_above_a_solid_moves_level_to_a_clear_column_before_it_descends():

@@ -48,7 +48,7 @@ from skyform.geometry.obstacles import ObstacleArrays, clearance
 from skyform.geometry.swept import swept
 from skyform.safety.check import SafetyReport, check_show
 from skyform.scenario.model import Limits
-from skyform.show.timed import colors_at
+from skyform.show.timed import colors_along, colors_at
 
 MODES = ("descend", "hover")
 MARGIN = 0.1  # [m] added to min_distance in every test of the construction
@@ -348,6 +348,21 @@ class Warp:
             s[m6] = tt[m6]
             ds[m6] = 1.0
         return s, ds
+
+    def late_times(self, s: np.ndarray) -> np.ndarray:
+        """The new times at which the group's clocks read the old times ``s``, for ``s`` in
+        the late phase and the catch-up (where every drone of the group has one clock:
+        ``s + lag``, then the catch-up's line); ``s`` outside that (the ramps, the hold, after
+        the catch-up) is left out."""
+        s = np.asarray(s, dtype=np.float64)
+        s = s[s > self.t0 + float(self.tau.max())]  # every drone's clock past its start ramp
+        if self.rest is None:
+            return s + self.lag
+        sa, sb = self.rest
+        tr = sa + self.lag
+        late = s[s <= sa] + self.lag
+        up = s[(s > sa) & (s < sb)]
+        return np.concatenate([late, tr + (up - sa) * (sb - tr) / (sb - sa)])
 
     def times(self, old: np.ndarray) -> list[float]:
         """The new show's breakpoints for the law: samples every WARP_SPACING s over the
@@ -1113,6 +1128,30 @@ def _positions(times, P, V, t: np.ndarray) -> np.ndarray:
     return curve.hermite(P[i], P[i + 1], V[i], V[i + 1], h, np.clip(u, 0.0, 1.0))
 
 
+def _warped_lights(probe: TimedShow, w: Warp, lt, cols, T: float, end: float):
+    """The keyframes with the group of ``w`` lit as its clocks read the old show: drone k
+    shows at t the old colour at sigma_k(t) (the same points, the same colours, a new timing).
+    Keyframes are added where a clock reads an old keyframe (the late phase and the catch-up:
+    one clock for the group) and at the ramps' samples; between them the fade is linear."""
+    assert probe.lights is not None
+    kt = probe.lights.times
+    ramp = w.t0 + WARP_SPACING * np.arange(round(float(w.tau.max()) / WARP_SPACING) + 1)
+    add = [ramp, ramp + w.lag, w.late_times(kt)]
+    if w.rest is not None:
+        add.append(np.array([w.rest[0] + w.lag, w.rest[1]]))
+    new = np.concatenate(add)
+    new = new[(new >= T) & (new <= end)]
+    lt2 = np.unique(np.concatenate([lt, new]))
+    keep = np.searchsorted(lt, lt2)
+    at_old = (keep < lt.size) & (lt[np.minimum(keep, lt.size - 1)] == lt2)
+    cols2 = colors_at(probe, lt2)
+    cols2[at_old] = cols[keep[at_old]]  # the keyframes already built (and those before T)
+    later = lt2 >= T
+    sig, _ = w.clock(lt2[later])
+    cols2[np.ix_(later, w.group)] = colors_along(probe, sig, w.group)
+    return lt2, cols2, cols2.copy()
+
+
 def _new_show(show: TimedShow, b: _Builder, times, P, V) -> TimedShow:
     """The new TimedShow: samples, lights (the lost drone dark from T, the spare dark until it
     joins and then the lost drone's lights), segments as before."""
@@ -1129,6 +1168,8 @@ def _new_show(show: TimedShow, b: _Builder, times, P, V) -> TimedShow:
     cols = colors_at(probe, lt)
     cols[before] = li.colors[np.searchsorted(kt, lt[before])]
     old_at = cols.copy()
+    if b.warp is not None:  # the slowed drones' lights on their own clocks
+        lt, cols, old_at = _warped_lights(probe, b.warp, lt, cols, T, float(times[-1]))
     off = lt >= T + LIGHT_SWITCH - 1e-12
     cols[off, b.lost] = 0
     if b.spare >= 0:

@@ -217,14 +217,26 @@ def scene_figures(records: list[dict], shows: list[TimedShow], owner: list[int])
 def colors_at(show, t) -> np.ndarray:
     """The lights at times ``t``: (k, n, 3) uint8 (linear between keyframes)."""
     t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    return colors_along(show, t[:, None], None)
+
+
+def colors_along(show, s: np.ndarray, drones: np.ndarray | None) -> np.ndarray:
+    """The lights of ``drones`` (g,), each at its own times: drone ``drones[m]`` at
+    ``s[:, m]`` ((k, g), or (k, 1) for one time per row); (k, g, 3) uint8, linear between
+    keyframes. ``drones`` None: every drone, ``s`` of shape (k, 1)."""
     kt, kc = show.lights.times, show.lights.colors
-    j = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, kt.size - 1)
+    s = np.asarray(s, dtype=np.float64)
+    j = np.clip(np.searchsorted(kt, s, side="right") - 1, 0, kt.size - 1)
     j1 = np.minimum(j + 1, kt.size - 1)
     span = kt[j1] - kt[j]
     with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.where(span > 0, (t - kt[j]) / np.where(span > 0, span, 1.0), 0.0)
-    w = np.clip(w, 0.0, 1.0)[:, None, None]
-    return np.round(kc[j] * (1 - w) + kc[j1] * w).astype(np.uint8)
+        w = np.where(span > 0, (s - kt[j]) / np.where(span > 0, span, 1.0), 0.0)
+    w = np.clip(w, 0.0, 1.0)[..., None]
+    if drones is None:  # one time per row: whole rows of keyframes
+        a, b = kc[j[:, 0]], kc[j1[:, 0]]
+    else:
+        a, b = kc[j, drones[None, :]], kc[j1, drones[None, :]]
+    return np.round(a * (1 - w) + b * w).astype(np.uint8)
 
 
 WORST_CELL = 5.0  # [m] the cell grid's side (a sample with no pair this close: a k-d tree)
