@@ -6,7 +6,7 @@ name: show-hello
 description: 100 drones, ring to sphere to text, past two trees
 fleet: 100
 homes: {grid: {spacing: 3, origin: [40, -45]}}  # 10 x 10 on the ground, 3 m apart
-standby_altitude: 5                           # climb to 5 m first; spare drones wait there
+standby_altitude: 5                           # every drone climbs to 5 m first
 scenes:                                       # in order; each formation is reached, then held
   - name: ring
     formation: {shape: ring, center: [0, 0, 50], radius: 40, count: 80}   # 20 spares wait

@@ -604,3 +604,67 @@ def test_the_braking_ends_when_at_rest_whatever_the_delay():
     assert not bad.safe
     assert set(bad.worst_phases) == {"braking", "level flight"}
     assert bad.worst_distance < 0.1  # the flight crosses the braking segment
+
+
+def _two_segments(gap0: float, closing: float, k: int):
+    """Two drones, one phase each: parallel unit segments ``gap0 - closing * m`` m apart at
+    trigger m (m < k), and their boxes over the second."""
+    m = np.arange(k, dtype=np.float64)
+    a = np.zeros((k, 2, 1, 3))
+    a[:, 1, 0, 0] = gap0 - closing * m
+    b = a.copy()
+    b[..., 2] += 1.0
+    lo = np.minimum(a, b).min(axis=0).reshape(-1, 3) - 1.0
+    hi = np.maximum(a, b).max(axis=0).reshape(-1, 3) + 1.0
+    return lo, hi, a, b
+
+
+def test_the_lipschitz_skip_is_exact_and_ends_where_an_integer_would_overflow():
+    from numba import njit
+
+    from skyform.core.curve import next_index
+
+    @njit
+    def compiled(k, spare, rate, end):
+        return next_index(k, spare, rate, end)
+
+    assert compiled(0, 8.0, 0.25, 45) == 33  # 8 m of spare at 0.25 m per index
+    assert compiled(0, 8.0, 0.25, 33) == 33 and compiled(0, 8.0, 0.25, 20) == 20
+    assert compiled(0, 8.0, 1e-20, 40) == 40  # 8e20 indices: past any 64-bit integer
+    assert compiled(5, 8.0, 0.0, 40) == 40  # nothing moves: nothing left to test
+    assert compiled(5, math.nan, 0.25, 40) == 6  # a NaN skips nothing
+
+
+def test_the_phase_search_skips_by_its_lipschitz_bound_and_never_overflows():
+    from skyform.contingency.rth import phase_conflicts
+
+    present = np.ones((2, 1), dtype=bool)
+    skip = np.zeros((1, 1), dtype=bool)
+    infl = np.zeros(2)
+    # closing 0.25 m per trigger (0.125 m each): the first trigger short of 2 m is the 33rd
+    # (10 - 0.25 * 33 = 1.75 m), found in one skip of 8 / 0.25 = 32 triggers
+    lo, hi, a, b = _two_segments(10.0, 0.25, 45)
+    rec = phase_conflicts(lo, hi, a, b, present, infl, skip, 2.0, np.full(2, 0.125))
+    assert rec.shape == (1, 5) and sorted(rec[0, [0, 2]].tolist()) == [0.0, 1.0]
+    assert rec[0, 4] == pytest.approx(1.75, abs=1e-12)
+    # drones all but at rest (a bound of 1e-20 m per trigger): 8 m / 1e-20 m triggers is past
+    # any 64-bit integer. Sixty drones, half of them so still: the compiled search finds exactly
+    # the pairs of the same search run by Python (whose integers do not overflow); with the
+    # quotient converted unchecked it read out of its arrays (97 pairs for 58 in one run)
+    rng = np.random.default_rng(0)
+    n, F, k = 60, 3, 40
+    base = rng.uniform(0.0, 30.0, (n, F, 3))
+    drift = rng.normal(0.0, 0.02, (n, F, 3))
+    step = np.where(np.arange(n) % 2 == 0, 1e-20, 0.05)
+    drift *= (step > 1e-10)[:, None, None]
+    a = base[None] + np.arange(k)[:, None, None, None] * drift[None]
+    b = a + rng.normal(0.0, 1.0, (n, F, 3))[None]
+    lo = np.minimum(a, b).min(axis=0).reshape(-1, 3) - 1.5
+    hi = np.maximum(a, b).max(axis=0).reshape(-1, 3) + 1.5
+    args = (lo, hi, a, b, np.ones((n, F), bool), np.zeros(n), np.zeros((F, F), bool), 2.0, step)
+    got, want = phase_conflicts(*args), phase_conflicts.py_func(*args)
+
+    def rows(r):
+        return sorted(map(tuple, np.round(r, 9).tolist()))
+
+    assert len(want) == 58 and rows(got) == rows(want)

@@ -311,9 +311,7 @@ def phase_conflicts(lo, hi, seg_a, seg_b, present, infl, skip, need, step):
                 if spare < 0.0:
                     out.append((float(i), float(x), float(j), float(y), dd - pad))
                     break
-                if rate <= 0.0:
-                    break
-                k += 1 + int(spare / rate)
+                k = curve.next_index(k, spare, rate, nk)
     res = np.empty((len(out), 5))
     for r in range(len(out)):
         for c in range(5):
@@ -1166,9 +1164,7 @@ def pick_ranked(order, s, p, infl, nb_start, nb, ground, need, apart, origin, di
                             if spare < 0.0:
                                 hit = True
                                 break
-                            if rate <= 0.0:
-                                break
-                            k += 1 + int(spare / rate)
+                            k = curve.next_index(k, spare, rate, k1)
                         if hit:
                             if later:
                                 ill += 1
@@ -1184,9 +1180,7 @@ def pick_ranked(order, s, p, infl, nb_start, nb, ground, need, apart, origin, di
                             if spare < 0.0:
                                 ill += 1
                                 break
-                            if infl[i] <= 0.0:
-                                break
-                            k += 1 + int(spare / (2.0 * infl[i]))
+                            k = curve.next_index(k, spare, 2.0 * infl[i], k1)
                         if ill:
                             break
                 if (ill and worst >= 0) or met >= best_m:
@@ -1290,9 +1284,7 @@ def pick_spots(want, cxy, valid, s, hold_a, hold_b, infl, ztop, comp, nb_start, 
                     if spare < 0.0:
                         hits += (1 << 20) if comp[j] == comp[i] else 1
                         break
-                    if rate <= 0.0:
-                        break
-                    k += 1 + int(spare / rate)
+                    k = curve.next_index(k, spare, rate, k1)
                 if hits >= best_n:
                     break
             if hits < best_n:

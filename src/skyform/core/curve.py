@@ -32,6 +32,20 @@ _SOLVE_COLUMNS = 60_000
 _SOLVE_POINTS = 4_000_000
 
 
+@register_jitable
+def next_index(k: int, spare: float, rate: float, end: int) -> int:
+    """The next index a Lipschitz search tests after ``k``: the distance at ``k`` exceeds what
+    is needed by ``spare`` >= 0 [m] and changes by at most ``rate`` [m] per index, so no index
+    before ``k + 1 + floor(spare / rate)`` can fall short; ``end`` when that is at or beyond it
+    (also for ``rate`` <= 0). The quotient is compared before it becomes an integer, so a tiny
+    ``rate`` never overflows; a NaN ``spare`` steps by one (nothing is skipped on it)."""
+    if spare != spare:
+        return k + 1
+    if not spare < (end - k) * rate:
+        return end
+    return k + 1 + int(spare / rate)
+
+
 CHUNK_POINTS = 1_000_000  # points per chunk when scanning frames (bounds temporary memory)
 
 

@@ -633,12 +633,7 @@ def second_pairs(blo, bhi, a, b, lo, hi, p, v, tb, infl, slack, step, reach, nee
                                 best = dd
                                 rec[0], rec[1], rec[2], rec[3], rec[4] = i, x, j, y, m
                         spare = d_set - reach
-                        if spare < 0.0:
-                            m += 1
-                        elif rate <= 0.0:
-                            break
-                        else:
-                            m += 1 + int(spare / rate)
+                        m = m + 1 if spare < 0.0 else curve.next_index(m, spare, rate, M)
     out = np.empty((len(shorts), 4))
     for r in range(len(shorts)):
         out[r, 0], out[r, 1], out[r, 2], out[r, 3] = shorts[r]
