@@ -300,6 +300,64 @@ def test_the_drones_behind_a_braking_lost_drone_slow_down_along_their_own_paths(
     assert np.allclose(p[:, 3], q[:, 3], atol=1e-9)
 
 
+def _speeding_lane(gap=2.3):
+    """The lane of :func:`_lane`, but from 3.5 s the drones speed up at 1 m/s^2 to 5 m/s (by
+    5.5 s), cruise, brake at 2 m/s^2 to rest by 12.5 s and rest to 20 s; the samples are the
+    motion exactly (polynomial pieces of degree <= 2 between them)."""
+    times = np.array([0.0, 1.0, 2.0, 3.0, 3.5, 4.5, 5.5, 7.0, 8.5, 10.0, 11.0, 12.5, 14.0, 20.0])
+
+    def y_v(t):
+        if t <= 3.5:
+            return 3.0 * t, 3.0
+        if t <= 5.5:
+            u = t - 3.5
+            return 10.5 + 3.0 * u + 0.5 * u * u, 3.0 + u
+        if t <= 10.0:
+            return 18.5 + 5.0 * (t - 5.5), 5.0
+        u = min(t, 12.5) - 10.0
+        return 41.0 + 5.0 * u - u * u, 5.0 - 2.0 * u
+
+    yv = np.array([y_v(t) for t in times])
+    x0 = np.array([0.0, 0.0, 0.0, 10.0])
+    y0 = np.array([0.0, -gap, -2 * gap, 0.0])
+    pos = np.zeros((times.size, 4, 3))
+    pos[:, :, 0] = x0
+    pos[:, :, 1] = y0[None] + yv[:, :1]
+    pos[:, :, 2] = 20.0
+    vel = np.zeros_like(pos)
+    vel[:, :, 1] = yv[:, 1:]
+    return TimedShow(
+        times=times,
+        positions=pos,
+        names=tuple(f"d{i}" for i in range(4)),
+        colors=("#ffffff",) * 4,
+        duration=20.0,
+        velocities=vel,
+        lights=Lights(np.zeros(1), np.full((1, 4, 3), 255, np.uint8)),
+    )
+
+
+def test_a_slowed_drone_starts_again_within_the_acceleration_limit():
+    # d0 lost at 3 s: d1 and d2 behind it slow down. Braking alone allows tau = 0.8 s, but the
+    # start again runs through the stretch where the old show speeds up at 1 m/s^2: along the
+    # path x'' sigma'^2 + x' sigma'' reaches 1 + v / tau there (at the ramp's end sigma' = 1,
+    # sigma'' = 1 / tau, v = 2.5 + tau m/s), within 4 m/s^2 from tau = 1.30 s (a multiple of
+    # 0.05 s; 1.25 s gives 4.0, over 4 (1 - 1e-6)). 3 m apart: d1 then stops 1.95 - 1.125 m
+    # nearer d0, 2.18 m from it
+    show = _speeding_lane(gap=3.0)
+    assert check_show(show, None, LIM).safe
+    r = replan(show, None, LIM, "d0", 3.0)
+    assert r.safe and check_show(r.show, None, LIM).safe
+    assert r.info["slowed"] == ["d1", "d2"]
+    assert r.info["slowed_brake_s"] == pytest.approx(1.30)
+    # independent: finite differences of dense samples of the slowed drones
+    dt = 0.002
+    t = np.arange(3.0, 20.0, dt)
+    p = r.show.at(t)[:, 1:3]
+    a = np.diff(p, n=2, axis=0) / dt**2
+    assert np.linalg.norm(a, axis=2).max() <= LIM.max_acceleration * (1 + 1e-3)
+
+
 def test_a_slowed_drone_shows_the_colours_of_the_points_it_flies_through():
     from skyform.show.timed import colors_at
 

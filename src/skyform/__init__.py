@@ -37,6 +37,7 @@ from skyform.pipeline import (
     export,
     fly,
     replan,
+    rth,
     time_plan,
 )
 from skyform.safety.check import SafetyReport, check_show
@@ -84,6 +85,7 @@ __all__ = [
     "plan",
     "plan_show",
     "replan",
+    "rth",
     "save_result",
     "time_plan",
     "write_csv_zip",

@@ -373,6 +373,18 @@ class Warp:
         k = round(float(self.tau.max()) / WARP_SPACING)
         ramp = t0 + WARP_SPACING * np.arange(k + 1)
         out = ramp.tolist() + (ramp + lag).tolist()
+        # where a drone's clock crosses an old sample inside its ramps (its path's acceleration
+        # jumps there): a sample, so that no new piece straddles it. Braking: s = t0 + u -
+        # u^2 / (2 tau) for s - t0 in [0, tau / 2]; the start: s = t0 + tau / 2 + w^2 / (2 tau)
+        # for s - t0 in [tau / 2, tau]
+        tau = self.tau[None, :]
+        d = (old - t0)[:, None]
+        brake = (d > 0) & (d < tau / 2)
+        u = tau * (1.0 - np.sqrt(np.clip(1.0 - 2.0 * d / tau, 0.0, None)))
+        out += (t0 + u[brake]).tolist()
+        start = (d > tau / 2) & (d < tau)
+        w = np.sqrt(np.clip(2.0 * tau * (d - tau / 2), 0.0, None))
+        out += (t0 + lag + w[start]).tolist()
         s_end = t0 + float(self.tau.min())  # the old clock when a late phase begins
         last = np.inf if self.rest is None else self.rest[0]
         late = old[(old > s_end) & (old <= last)] + lag
@@ -901,8 +913,10 @@ def _settle(
 def _brake_seconds(b: _Builder, group: np.ndarray) -> np.ndarray | None:
     """Each drone's shortest braking time tau (a multiple of WARP_SPACING) of a clock it can
     follow: along its path x(sigma) the acceleration is x''(sigma) sigma'^2 + x'(sigma) sigma''
-    with sigma' = 1 - u / tau, sigma'' = -1 / tau; it is evaluated every WARP_PROBE s of the
-    braking (on the old cubic pieces, exactly) and must stay within WARP_SHARE of the limit.
+    with sigma' = 1 - u / tau, sigma'' = -1 / tau while braking and sigma' = u / tau, sigma'' =
+    1 / tau while starting again (the next stretch of the path); it is evaluated every
+    WARP_PROBE s of both (on the old cubic pieces, exactly) and must stay within WARP_SHARE of
+    the limit.
     Tried from |v| / a (as fast as the lost drone brakes) up to WARP_TAU_MAX times that; None
     if a drone has none."""
     show = b.show
@@ -922,9 +936,13 @@ def _brake_seconds(b: _Builder, group: np.ndarray) -> np.ndarray | None:
         m = np.nonzero(todo & (speed <= a * t * (1 + 1e-9)))[0]
         if m.size == 0:
             continue
-        u = np.arange(0.0, t + 1e-12, WARP_PROBE)
-        sig = b.at + u - u * u / (2 * t)
-        ds = 1.0 - u / t
+        u = np.linspace(0.0, t, math.ceil(t / WARP_PROBE - 1e-9) + 1)  # both ends probed
+        # the braking (sigma from T to T + t/2, sigma' 1 -> 0, sigma'' = -1/t) and the start
+        # (sigma from T + t/2 to T + t, sigma' 0 -> 1, sigma'' = +1/t): different stretches of
+        # the path, both judged
+        sig = np.concatenate([b.at + u - u * u / (2 * t), b.at + t / 2 + u * u / (2 * t)])
+        ds = np.concatenate([1.0 - u / t, u / t])
+        dds = np.concatenate([np.full(u.size, -1.0 / t), np.full(u.size, 1.0 / t)])
         i = np.clip(np.searchsorted(times, sig, side="right") - 1, 0, times.size - 2)
         h = (times[i + 1] - times[i])[:, None, None]
         x = ((sig - times[i])[:, None, None]) / h
@@ -934,7 +952,7 @@ def _brake_seconds(b: _Builder, group: np.ndarray) -> np.ndarray | None:
         a0, a1 = curve.end_accelerations(pa, pb, va, vb, h)
         acc = a0 * (1 - x) + a1 * x  # linear along a cubic piece
         vel = curve.hermite_velocity(pa, pb, va, vb, h, x)
-        new = acc * (ds * ds)[:, None, None] - vel / t
+        new = acc * (ds * ds)[:, None, None] + vel * dds[:, None, None]
         ok = curve.norm(new).max(axis=0) <= a
         tau[m[ok]] = t
     if np.isnan(tau).any():
