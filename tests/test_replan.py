@@ -407,3 +407,21 @@ def test_a_lost_drone_above_a_solid_moves_level_to_a_clear_column_before_it_desc
     # straight down it would land on the mast
     hv = brake_and_descend([0, 0, 22], [0, 0, 0], 2.0, LIM, "descend")
     assert clearance(hv.state(np.linspace(2.0, hv.t[-1], 200))[0], mast).min() < 0
+
+
+def test_the_paper_formation_re_planned_where_a_clock_crosses_an_old_sample():
+    # seed-triangle, f003 lost at 37 s: the leader and f001 slow down; the start of their
+    # clocks runs across an old sample where the path's acceleration jumps (the end of the
+    # formation flight). With no new sample there, the cubic piece across it overshot:
+    # 4.5 m/s^2 against the limit of 4
+    import skyform
+
+    flight = skyform.fly(skyform.plan(skyform.load_scenario("seed-triangle"), method="improved"))
+    show, lim = flight.show, flight.limits
+    r = replan(show, flight.result.setup.obstacles, lim, "f003", 37.0)
+    assert r.info["slowed"] == ["leader", "f001"]
+    assert r.safe and check_show(r.show, flight.result.setup.obstacles, lim).safe
+    dt = 0.002  # independent: finite differences of dense samples of the slowed drones
+    t = np.arange(37.0, r.show.duration, dt)
+    a = np.diff(r.show.at(t)[:, :2], n=2, axis=0) / dt**2
+    assert np.linalg.norm(a, axis=2).max() <= lim.max_acceleration * (1 + 1e-3)
