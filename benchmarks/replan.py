@@ -1,6 +1,6 @@
 """Re-planning around a lost drone at show scale: the replan's seconds and the check's verdict.
 
-    PYTHONPATH=src python benchmarks/replan.py [--show show-1k] [--runs 9]
+    PYTHONPATH=src python benchmarks/replan.py [--show show-1k] [--runs 9] [--every-drone]
 
 Plans the built-in show (cached in a temporary folder for this run), times and checks it once
 (:func:`skyform.pipeline.fly`), then re-plans it for several lost drones and times T
@@ -28,6 +28,8 @@ def main() -> None:
     ap.add_argument("--show", default="show-1k")
     ap.add_argument("--runs", type=int, default=9)
     ap.add_argument("--mode", default="descend", choices=("descend", "hover"))
+    ap.add_argument("--every-drone", action="store_true",
+                    help="lose every drone at each of the --runs moments")  # fmt: skip
     ap.add_argument("--spares", type=int, default=0,
                     help="the built-in show with this many more drones, dark spares")  # fmt: skip
     args = ap.parse_args()
@@ -51,9 +53,13 @@ def main() -> None:
     n = show.n_drones
     lo, hi = show.segment("show") or (0.0, show.duration)
     runs = []
-    for k in range(args.runs):
-        at = round(lo + (hi - lo) * (k + 0.5) / args.runs, 1)
-        lost = show.names[(k * 337 + 11) % n]
+    cases = [
+        (round(lo + (hi - lo) * (k + 0.5) / args.runs, 1), show.names[(k * 337 + 11) % n])
+        for k in range(args.runs)
+    ]
+    if args.every_drone:
+        cases = [(at, name) for at, _ in cases for name in show.names]
+    for at, lost in cases:
         r = replan(show, flight.result.setup.obstacles, flight.limits, lost, at, None, args.mode)
         runs.append({"lost": lost, "at_s": at, "compute_s": round(r.compute_s, 4),
                      "check_s": round(r.report.elapsed_s, 3), "safe": r.safe,
