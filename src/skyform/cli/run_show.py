@@ -73,6 +73,8 @@ def run_show(
                 f", flies {r['duration_s']:g} s = {r['ratio']:g} x its lower bound "
                 f"{r['bound_s']:g} s"
             )
+        elif r.get("bound_s"):  # timed with the show: check and scenes.json give the seconds
+            flies = f", lower bound {r['bound_s']:g} s (check gives its flown seconds)"
         p(
             f"  {r['kind']:9} {r['name']:16} {r['transition']}: {r['reached']} arrived"
             f"{extra}{hold}{flies}"
