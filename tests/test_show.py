@@ -321,7 +321,18 @@ def hello(tmp_path_factory):
     out = tmp_path_factory.mktemp("hello") / "S"
     r = _cli("run", str(HELLO), "--out", str(out))
     assert r.returncode == 0, r.stderr
+    (out.parent / "run.txt").write_text(r.stdout)
     return out
+
+
+def test_run_prints_each_formations_lower_bound_as_scenes_json_has_it(hello):
+    lines = (hello.parent / "run.txt").read_text().splitlines()
+    scenes = json.loads((hello / "scenes.json").read_text())
+    bounded = [s for s in scenes if s.get("bound_s")]
+    assert {s["name"] for s in bounded} >= {"ring", "ball", "hi"}
+    for s in bounded:
+        (line,) = [ln for ln in lines if ln.split()[1:2] == [s["name"]]]
+        assert f"lower bound {s['bound_s']:g} s" in line, line
 
 
 def test_hello_runs_checks_and_exports_a_skyc_that_reads_back(hello):
