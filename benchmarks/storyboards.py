@@ -138,6 +138,67 @@ scenes:
 obstacles:
   - {type: cylinder, x: 24, y: 8, radius: 1.5, height: 60, name: mast}
 """,
+    # the storyboards above with every formation's vertical neighbours at least 4 m apart (walls
+    # in the xz plane at 4 m, words taller, spheres wider): what a downwash limit of 4 m
+    # (--vertical 4) accepts as written; the originals are refused there (docs/benchmarks.md)
+    "tower-400-tall": """
+name: tower-400-tall
+fleet: 400
+homes: {grid: {spacing: 3, origin: [0, -60]}}
+scenes:
+  - name: wall
+    formation: {shape: grid, center: [0, -40, 45], spacing: 4, columns: 20, plane: xz}
+    hold_s: 5
+  - name: sphere
+    formation: {shape: sphere, center: [0, 44, 45], radius: 24}
+    hold_s: 5
+    color: "#ffa020"
+obstacles:
+  - {type: cylinder, x: 0, y: 0, radius: 10, height: 90, name: tower}
+""",
+    "carpet-2000-tall": """
+name: carpet-2000-tall
+fleet: 2000
+homes: {grid: {spacing: 3}}
+limits: {max_altitude: 200}
+scenes:
+  - name: carpet
+    formation: {shape: grid, center: [0, 0, 30], spacing: 3, plane: xy}
+    hold_s: 5
+    color: "#2040ff"
+  - name: globe
+    formation: {shape: sphere, center: [0, 0, 80], radius: 52}
+    hold_s: 5
+    color: "#20ff60"
+  - name: wall
+    formation: {shape: grid, center: [0, 0, 92], spacing: 4, columns: 50, plane: xz}
+    hold_s: 5
+    color: "#ffffff"
+  - name: word
+    formation: {shape: text, text: "SKY", center: [0, 0, 92], height: 80, count: 250}
+    hold_s: 8
+    color: "#ff3030"
+""",
+    "designer-240-tall": """
+name: designer-240-tall
+fleet: 240
+homes: {grid: {spacing: 3}}
+scenes:
+  - name: ring
+    formation: {shape: ring, center: [0, 0, 30], radius: 20, count: 60, plane: xy}
+    hold_s: 5
+    color: "#ffd040"
+  - name: ball
+    formation: {shape: sphere, center: [0, 0, 42], radius: 20}
+    hold_s: 5
+    color: "#40a0ff"
+  - name: ok
+    formation: {shape: text, text: "OK", center: [0, 0, 42], height: 48, count: 90}
+    hold_s: 6
+    color: "#ff4060"
+obstacles:
+  - {type: cylinder, x: 24, y: 8, radius: 1.5, height: 60, name: mast}
+""",
     # 10,000 drones: a carpet, a sphere, home
     "sphere-10k": """
 name: sphere-10k
@@ -199,6 +260,12 @@ obstacles:
 
 
 STORYBOARDS["show-1k"] = builtin_text("show-1k")  # the built-in show (a fly_to scene too)
+STORYBOARDS["show-1k-tall"] = (
+    STORYBOARDS["show-1k"]
+    .replace("name: show-1k", "name: show-1k-tall")
+    .replace("center: [0, 60, 50], rows: 25, columns: 40, spacing: 3, plane: xz",
+             "center: [0, 60, 62], rows: 25, columns: 40, spacing: 4, plane: xz")
+)  # fmt: skip
 STORYBOARDS["scale-10k"] = scale_storyboard(10000)
 STORYBOARDS["scale-20k"] = scale_storyboard(20000)
 
