@@ -361,9 +361,9 @@ def test_two_spots_are_judged_at_their_distance_whatever_the_speed_before():
     assert rep.spot_distance == pytest.approx(2.05)
 
 
-def test_a_plan_among_moving_solids_is_never_called_safe():
-    """The check judges the phases against the solids where they stand; with a moving solid it
-    says so and fails, whatever the distances."""
+def test_a_plan_among_far_moving_solids_passes_as_without_them():
+    """The check judges the phases against a moving solid where it is at the same instant: a
+    solid that sails 500 m away changes nothing (before, any moving solid failed the plan)."""
     from skyform.geometry.obstacles import ObstacleArrays
     from skyform.scenario.model import Scenario
 
@@ -390,7 +390,8 @@ def test_a_plan_among_moving_solids_is_never_called_safe():
     )
     assert isinstance(far, ObstacleArrays) and far.motions
     rep = check_rth(show, plan, far, LIM)
-    assert not rep.safe and any("moving solids" in f for f in rep.failures)
+    assert rep.safe, rep.failures
+    assert rep.worst_clearance == math.inf  # nothing came within reach of it
 
 
 def _entry_at(doc: dict, t: float) -> dict:
@@ -604,3 +605,82 @@ def test_the_braking_ends_when_at_rest_whatever_the_delay():
     assert not bad.safe
     assert set(bad.worst_phases) == {"braking", "level flight"}
     assert bad.worst_distance < 0.1  # the flight crosses the braking segment
+
+
+# --- a moving solid (docs/method.md, "Return to home", "Moving solids") ---------------------
+
+
+def _mast(moving: bool = True):
+    """A mast (radius 1.5 m, 25 m high) sailing north along x = -10 at 1 m/s, from y = -30 at
+    t = 0; ``moving=False``: standing where its path begins."""
+    from skyform.geometry.motion import Motion
+    from skyform.geometry.obstacles import Cylinder, ObstacleArrays
+
+    mast = Cylinder(-10.0, -30.0, 1.5, 25.0)
+    if not moving:
+        return ObstacleArrays.of([mast])
+    return ObstacleArrays.of([mast], (Motion(np.array([0.0, 60.0]), np.array([[0, 0], [0, 60]])),))
+
+
+def _dense_mast_clearance(show, plan, t_cmd, dtau: float = 0.005) -> float:
+    """The smallest true clearance of every drone from the mast at the same instant, for RTH
+    commands at the times ``t_cmd``, both progress laws, descents at 1 and 3 m/s, every
+    ``dtau`` s (:func:`_resimulate`); the mast's position computed here (x = -10, y = -30 + t,
+    held after t = 60), its clearance by hand (the side, the top)."""
+    docs = plan.to_json()
+    amax = float(LIM.max_acceleration)
+    seen = np.inf
+    for t in t_cmd:
+        for smooth in (False, True):
+            for w in (1.0, 3.0):
+                x = _resimulate(show, docs, float(t), smooth, w, amax, dtau)
+                tau = float(t) + dtau * np.arange(x.shape[0])
+                yc = -30.0 + np.minimum(tau, 60.0)
+                rho = np.hypot(x[..., 0] + 10.0, x[..., 1] - yc[:, None])
+                dr, dz = rho - 1.5, x[..., 2] - 25.0
+                c = np.where((dr > 0) | (dz > 0),
+                             np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)),
+                             np.maximum(dr, dz))  # fmt: skip
+                seen = min(seen, float(c.min()))
+    return seen
+
+
+@pytest.fixture(scope="module")
+def mast_case():
+    """One drone hovering at (0, 0, 10) for 40 s, its home at (-20, 0): its way home crosses
+    the mast's course, which the mast crosses at t = 30 s."""
+    show = _hover([[0.0, 0.0, 10.0]], seconds=40.0)
+    return show, np.array([[-20.0, 0.0]])
+
+
+def test_a_plan_as_if_the_mast_stood_still_flies_through_it(mast_case):
+    """Planned against the mast standing where its path begins, every entry flies home across
+    the course: the check against the moving mast fails it, by the mast's radius (the level
+    flight passes through its axis), and the dense re-simulation finds the same collision."""
+    show, homes = mast_case
+    plan = plan_rth(show, _mast(moving=False), LIM, homes)
+    assert (plan.target[:, 0] == homes[0]).all()
+    rep = check_rth(show, plan, _mast(), LIM)
+    assert not rep.safe
+    assert any("moving" in f and "clearance" in f for f in rep.failures), rep.failures
+    assert rep.worst_clearance == pytest.approx(-1.5, abs=0.01)  # through the axis
+    seen = _dense_mast_clearance(show, plan, np.arange(20.0, 32.0, 0.1))
+    assert rep.worst_clearance <= seen + 1e-3  # a lower bound of what flies
+    assert seen == pytest.approx(-1.5, abs=0.05)  # and what flies is that close
+
+
+def test_the_plan_against_the_moving_mast_keeps_clear_of_it(mast_case):
+    """The builder sees the mast swept over each second's return flights: while it crosses the
+    way home the drone lands where it is (a spot below itself, off the course for ever), before
+    and after it flies home. The check passes it, and the dense re-simulation from the model
+    alone, commands every 0.1 s, keeps min_clearance and is never below the check's bound."""
+    show, homes = mast_case
+    plan = plan_rth(show, _mast(), LIM, homes)
+    home = (np.abs(plan.target[:, 0] - homes[0]).max(axis=1) < 1e-9) & (plan.action[:, 0] == 1)
+    assert home[:10].all() and home[36:].all()  # far from the crossing: home
+    assert not home[26:31].any()  # the mast crosses the way home then
+    rep = check_rth(show, plan, _mast(), LIM)
+    assert rep.safe, rep.failures
+    seen = _dense_mast_clearance(show, plan, np.arange(0.013, 41.0, 0.1))
+    assert seen >= LIM.min_clearance - 1e-3
+    assert rep.worst_clearance <= seen + 1e-3

@@ -53,7 +53,8 @@ from skyform.core import curve
 from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
-from skyform.geometry.obstacles import ObstacleArrays, clearance, clearance_normal_one
+from skyform.geometry.obstacles import ObstacleArrays, Prism, clearance, clearance_normal_one
+from skyform.geometry.swept import footprint, swept
 from skyform.safety.rth import slice_bounds
 from skyform.scenario.model import Limits
 
@@ -71,6 +72,9 @@ FINE_STEP = 0.02  # [m] the same for a spot's level flight (the check's finest)
 CHECK_EPS = 0.001  # [m] over the check's own need for a spot's level flight
 DESCENT_BANDS = 6  # the descent's column in this many bands, each with its own time window
 REASSIGN_ROUNDS = 8
+SPAN_PAD = 1.0  # [s] a second's sweep of the moving solids starts this early, ends this late
+SPAN_ROUNDS = 4  # a second's span of return flights is grown this often at most
+SPAN_GROWTH = 1.5  # the span grows at least by this factor when a plan flies past it
 LAND, GOTO = 0, 1
 # phases: braking, hold, level flight, the descent's bands (top first), on the ground
 H, S, G, C = 0, 1, 2, 3
@@ -546,8 +550,9 @@ def plan_rth(
     K = int(grid_steps)
     need_c = float(limits.min_clearance) + MARGIN
     home_ok = np.ones(n, dtype=bool)
-    if obs.m:
-        home_ok = clearance(np.column_stack([home, np.zeros(n)]), obs).min(axis=1) >= need_c
+    if obs.m:  # a moving solid: every place it passes (the drone stays there for ever)
+        c_home = clearance(np.column_stack([home, np.zeros(n)]), swept(obs))
+        home_ok = c_home.min(axis=1) >= need_c
     sp = grid_spacing if grid_spacing is not None else 1.25 * dmin
     ctx = _Context(show, obs, limits, home, home_ok, sp, max_delay_s)
 
@@ -570,8 +575,13 @@ def plan_rth(
         "max_rounds": 0,
         "ranked_seconds": 0,
     }
-    for T in range(n_sec):
-        st = second_state(show, T, K, v_s, speed, acc, amax)
+    moving = bool(obs.moving.any())
+    if moving:
+        stats["max_moving_span_s"] = 0.0
+        stats["moving_span_short"] = 0
+
+    def solve(T: int, st: dict):
+        """One second's plan against the solids of ``ctx.obs``, and whether it is ranked."""
         ground = st["ground"]
         got = _plan_second(st, ctx, max_rounds=0)  # home, one schedule
         if _left(got, ctx.max_delay_s, ground) and (not ranked or not _left(got, None, ground)):
@@ -586,8 +596,28 @@ def plan_rth(
             if left_r < left or (
                 left_r == left and by_rank[3].max(initial=0) < got[3].max(initial=0)
             ):
-                got = by_rank
-                stats["ranked_seconds"] += 1
+                return by_rank, True
+        return got, False
+
+    for T in range(n_sec):
+        st = second_state(show, T, K, v_s, speed, acc, amax)
+        ground = st["ground"]
+        if moving:  # the moving solids swept over the second's return flights (docs/method.md)
+            span = float(np.max(st["tbh"] + durations(st, home, limits)[0]
+                                + st["ztop"] / DESCENT_SLOWEST, initial=0.0))  # fmt: skip
+            for _ in range(SPAN_ROUNDS):
+                ctx.obs = solids_during(obs, T - SPAN_PAD, T + 1 + span + SPAN_PAD)
+                got, by_rank = solve(T, st)
+                back = return_times(st, got[2], got[3])
+                if back <= span:
+                    break
+                span = max(back, SPAN_GROWTH * span)
+            else:
+                stats["moving_span_short"] += 1
+            stats["max_moving_span_s"] = max(stats["max_moving_span_s"], round(span, 3))
+        else:
+            got, by_rank = solve(T, st)
+        stats["ranked_seconds"] += int(by_rank)
         g_xy, near, D, a, unres, bad, n_conf, rounds = got
         stats["spots_off_home"] = max(stats["spots_off_home"], int(near.sum()))
         action[T] = np.where(ground, LAND, GOTO)
@@ -603,8 +633,7 @@ def plan_rth(
         stats["max_rounds"] = max(stats["max_rounds"], rounds)
         stats["max_pre_delay_s"] = max(stats["max_pre_delay_s"], int(pre[T].max()))
         stats["max_duration_s"] = max(stats["max_duration_s"], int(duration[T].max()))
-        ret = np.where(ground, 0.0, st["tbh"] + a + D + st["ztop"] / DESCENT_SLOWEST)
-        stats["max_return_s"] = max(stats["max_return_s"], round(float(ret.max()), 3))
+        stats["max_return_s"] = max(stats["max_return_s"], round(return_times(st, D, a), 3))
     info = {
         "grid_steps": K,
         "margin_m": MARGIN,
@@ -613,6 +642,29 @@ def plan_rth(
         **stats,
     }
     return RthPlan(times, action, target, duration, pre, post, info)
+
+
+def return_times(st: dict, D: np.ndarray, a: np.ndarray) -> float:
+    """[s] the latest end, after the second's start, of any return flight of a drone in the
+    air (the braking, the delay, the level flight, the descent at the slowest)."""
+    ret = np.where(st["ground"], 0.0, st["tbh"] + a + D + st["ztop"] / DESCENT_SLOWEST)
+    return float(ret.max(initial=0.0))
+
+
+def solids_during(obs: ObstacleArrays, t0: float, t1: float) -> ObstacleArrays:
+    """The solids a second's return flights keep clear of (docs/method.md, "Return to home",
+    "Moving solids"): the standing ones, every moving one as the standing prisms it sweeps
+    from ``t0`` to ``t1`` [s] (:func:`skyform.geometry.swept.swept`), and, for the spots on
+    the ground where a drone stays for ever, each moving solid's sweep from ``t0`` on as a
+    flat prism :data:`GROUND_Z` high (it touches only what stands on the ground)."""
+    if not obs.moving.any():
+        return obs
+    flying = swept(obs, t0, t1)
+    moving = ObstacleArrays.of([obs.shapes[j] for j in range(obs.m) if obs.moving[j]],
+                               tuple(mo for mo in obs.motions if mo is not None))  # fmt: skip
+    ever = swept(moving, t0, math.inf)
+    flat = [Prism(tuple(map(tuple, footprint(sh))), GROUND_Z) for sh in ever.shapes]
+    return ObstacleArrays.of([*flying.shapes, *flat])
 
 
 def _left(got, max_delay_s, ground) -> int:

@@ -28,6 +28,7 @@ SOURCES = (
     "geometry/neighbours.py",
     "safety/layer.py",
     "safety/verdict.py",
+    "safety/moving.py",
     "safety/rth.py",
     "contingency/rth.py",
     "apf/kernels.py",

@@ -22,7 +22,13 @@ import math
 import numpy as np
 
 from skyform.core import curve
-from skyform.geometry.obstacles import ObstacleArrays, clearance_lower_bound, clearance_to
+from skyform.core.jit import njit
+from skyform.geometry.obstacles import (
+    ObstacleArrays,
+    clearance_lower_bound,
+    clearance_normal_one,
+    clearance_to,
+)
 
 # [m] sub-intervals whose cheap bound (horizontal distance to the bounding circle) is above
 # REPORT_FACTOR x the limit plus this are not computed exactly (their cheap bound is kept)
@@ -182,3 +188,102 @@ def plan_clearance(traj: np.ndarray, clock: np.ndarray, obs: ObstacleArrays):
         if lb[r, i] < best[0]:
             best = (float(lb[r, i]), int(i), j, int(r))
     return best
+
+
+CELL_CAP = 4096  # cells a window's branch and bound keeps at once (more: taken at their bound)
+EVAL_CAP = 200_000  # clearance evaluations per item; beyond it, the open cells at their bound
+
+
+@njit
+def offset_at(times, offs, t):
+    """The offset (dx, dy) of a motion with knots ``times`` (K,) and offsets ``offs`` (K, 2) at
+    ``t`` [s]: piecewise linear, held at the ends (zero without knots)."""
+    K = times.shape[0]
+    if K == 0:
+        return 0.0, 0.0
+    if t <= times[0]:
+        return offs[0, 0], offs[0, 1]
+    if t >= times[K - 1]:
+        return offs[K - 1, 0], offs[K - 1, 1]
+    k = np.searchsorted(times, t, side="right") - 1
+    w = (t - times[k]) / (times[k + 1] - times[k])
+    return (offs[k, 0] + w * (offs[k + 1, 0] - offs[k, 0]),
+            offs[k, 1] + w * (offs[k + 1, 1] - offs[k, 1]))  # fmt: skip
+
+
+@njit
+def window_clearance(a, b, pad, t0, t1, times, offs, oi, of, poly, j, need, tight):
+    """Lower bounds of the clearance of the segments ``a[k] -> b[k]`` (k, 3), less ``pad[k]``,
+    from moving solid ``j`` at every instant of the windows ``[t0[k], t1[k]]`` [s] (``t1`` may
+    be inf; an empty window gives inf): a drone somewhere on the segment at an unknown moment
+    of its window (docs/method.md, "Return to home", "Moving solids").
+
+    The solid stands at offset o(tau) (knots ``times``, ``offs``), so the clearance of x at
+    tau is that of q = x - o(tau) from the solid where it is packed, and over the window the
+    q are the segment minus the polyline of the offsets (held at the ends). Per leg of the
+    polyline, a branch and bound over (u along the segment, w along the leg): on a cell the
+    clearance is at least its value at the centre less half the cell's extent in q (``du L_x +
+    dw L_o`` over 2; the clearance is 1-Lipschitz). A cell is taken at that bound when it is at
+    least ``need``, or within ``tight`` of the smallest value seen at a centre, or smaller
+    than ``tight``; else it is cut in two along its longer side. The minimum of the bounds of
+    a partition is a lower bound of the minimum. Returns (bounds (k,), the time of each
+    one's worst cell (k,))."""
+    k = a.shape[0]
+    out = np.full(k, np.inf)
+    when = np.zeros(k)
+    K = times.shape[0]
+    cells = np.empty((CELL_CAP, 4))
+    for it in range(k):
+        lo, hi = t0[it], t1[it]
+        if not hi >= lo:
+            continue
+        # the offsets' polyline over [lo, hi]: its ends (held) and the knots inside
+        ts = [lo]
+        for q in range(K):
+            if times[q] > lo and times[q] < hi:
+                ts.append(times[q])
+        ts.append(hi if hi < np.inf else max(lo, times[K - 1] if K else lo))
+        lx = math.sqrt((b[it, 0] - a[it, 0]) ** 2 + (b[it, 1] - a[it, 1]) ** 2
+                       + (b[it, 2] - a[it, 2]) ** 2)  # fmt: skip
+        best_c = np.inf  # the smallest value at a centre
+        res = np.inf
+        res_t = lo
+        evals = 0
+        for g in range(len(ts) - 1):
+            ta, tb = ts[g], ts[g + 1]
+            oax, oay = offset_at(times, offs, ta)
+            obx, oby = offset_at(times, offs, tb)
+            lo_ = math.sqrt((obx - oax) ** 2 + (oby - oay) ** 2)
+            top = 0
+            cells[0, 0], cells[0, 1], cells[0, 2], cells[0, 3] = 0.0, 1.0, 0.0, 1.0
+            top = 1
+            while top > 0:
+                top -= 1
+                u0, u1, w0, w1 = cells[top, 0], cells[top, 1], cells[top, 2], cells[top, 3]
+                u, w = 0.5 * (u0 + u1), 0.5 * (w0 + w1)
+                x = a[it, 0] + u * (b[it, 0] - a[it, 0]) - (oax + w * (obx - oax))
+                y = a[it, 1] + u * (b[it, 1] - a[it, 1]) - (oay + w * (oby - oay))
+                z = a[it, 2] + u * (b[it, 2] - a[it, 2])
+                c = clearance_normal_one(oi, of, poly, j, x, y, z)[0] - pad[it]
+                evals += 1
+                best_c = min(best_c, c)
+                ext_u, ext_w = (u1 - u0) * lx, (w1 - w0) * lo_
+                lb = c - 0.5 * (ext_u + ext_w)
+                done = (lb >= need or lb >= best_c - tight or ext_u + ext_w <= tight
+                        or top + 2 > CELL_CAP or evals >= EVAL_CAP)  # fmt: skip
+                if done:
+                    if lb < res:
+                        res, res_t = lb, ta + w * (tb - ta)
+                    continue
+                if ext_u >= ext_w:
+                    cells[top, 0], cells[top, 1], cells[top, 2], cells[top, 3] = u0, u, w0, w1
+                    cells[top + 1, 0], cells[top + 1, 1] = u, u1
+                    cells[top + 1, 2], cells[top + 1, 3] = w0, w1
+                else:
+                    cells[top, 0], cells[top, 1], cells[top, 2], cells[top, 3] = u0, u1, w0, w
+                    cells[top + 1, 0], cells[top + 1, 1] = u0, u1
+                    cells[top + 1, 2], cells[top + 1, 3] = w, w1
+                top += 2
+        out[it] = res
+        when[it] = res_t
+    return out, when

@@ -45,6 +45,8 @@ from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, clearance
+from skyform.geometry.swept import offsets_during
+from skyform.safety.moving import TIGHT, window_clearance
 from skyform.scenario.model import Limits
 
 SLICES = 40  # triggers per second (M)
@@ -53,6 +55,7 @@ V_DOWN = (1.0, 3.0)  # [m/s] the slowest and the fastest descent
 BRAKE_STEP = 0.02  # [s] sampling of two braking motions
 REFINE_DEPTH = 4  # two phases short of min_distance: judged on up to 2^4 parts of a slice
 BRAKE, HOLD, LEVEL, BAND0 = 0, 1, 2, 3  # the phases' order (PHASE_NAMES)
+REFINE_ABOVE = 0.1  # [m] a moving solid's clearance is refined while below min_clearance + this
 FINE_STEPS = (0.1, 0.02)  # [m] samplings of a segment whose clearance the coarser cannot confirm
 
 
@@ -359,6 +362,10 @@ def check_rth(
     dt = 1.0 / slices
     names = show.names
     M = slices
+    # the solids that stand still (as packed) and the moving ones (at the same instant)
+    moving = np.nonzero(obs.moving)[0].tolist()
+    standing = obs if not moving else ObstacleArrays.of(
+        [obs.shapes[j] for j in range(obs.m) if not obs.moving[j]])  # fmt: skip
     for T in range(S):
         goto, dur, pre, post = goto_a[T], dur_a[T], pre_a[T], post_a[T]
         tgt = np.nan_to_num(tgt_a[T])
@@ -404,7 +411,8 @@ def check_rth(
                      (PHASE_NAMES[x], PHASE_NAMES[y])]  # fmt: skip
         if obs.m:
             # drones whose phases over the second come within reach of a solid's bounding
-            # cylinder, then every phase of theirs at every trigger
+            # cylinder, then every phase of theirs at every trigger (the moving solids where
+            # their motion puts them during each phase's window: below)
             need_c = float(limits.min_clearance)
             ulo, uhi = box_lo.min(axis=1), box_hi.max(axis=1)  # (n, 3)
             dx = np.maximum(np.maximum(ulo[:, :1] - obs.x, obs.x - uhi[:, :1]), 0.0)
@@ -414,12 +422,21 @@ def check_rth(
             if idx.size:
                 k = idx.size
                 c, who, ph = _clearance(a[:, idx].reshape(M * k, F, 3),
-                                        b[:, idx].reshape(M * k, F, 3), obs,
+                                        b[:, idx].reshape(M * k, F, 3), standing,
                                         np.ascontiguousarray(infl_q[:, idx]).reshape(-1),
                                         need_c)  # fmt: skip
                 if c < worst_c:
                     worst_c, worst_c_drone = c, names[idx[who % k]]
                     worst_c_at = (float(tm[who // k]), PHASE_NAMES[ph])
+            for jm in moving:
+                wid = dt / 2 + slack + infl / V_DOWN[0]  # (n,) docs/method.md
+                c, who, ph, at = _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo, box_hi,
+                                                   obs, jm, need_c, float(T))  # fmt: skip
+                if c < worst_c:
+                    worst_c, worst_c_drone = c, names[who]
+                    worst_c_at = (float(tm[at[0]]),
+                                  f"{PHASE_NAMES[ph]}; obstacles[{jm}] moving, "
+                                  f"where it is at t = {at[1]:.2f} s")  # fmt: skip
         # speeds and accelerations of the level flights, both progress laws
         fly = goto & (dur > 0)
         if fly.any():
@@ -452,9 +469,6 @@ def check_rth(
         fails.append(f"descent at {V_DOWN[1]} m/s > {limits.max_speed_z} m/s")
     if spot_min < dmin:
         fails.append(f"two spots {spot_min:.3f} m apart < {dmin} m")
-    if obstacles is not None and any(mo is not None for mo in obstacles.motions):
-        # the phases are judged against the solids where they stand at t = 0 only
-        fails.append("moving solids: the return-to-home plan is not judged against their motion")
     return RthReport(
         safe=not fails,
         worst_distance=float(worst[0]),
@@ -835,6 +849,49 @@ def _clearance(a, b, obs, infl, need):
         seg = np.concatenate([seg[keep], short[fseg]])
     k = int(np.argmin(c))
     return float(c[k]), int(near[seg[k]] // F), int(near[seg[k]] % F)
+
+
+def _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo, box_hi, obs, j, need, T):
+    """The smallest clearance of any phase of any trigger of the second from moving solid
+    ``j`` at every instant of the phase's window (:func:`skyform.safety.moving.window_clearance`):
+    the window after the trigger ``tm[m]``, widened by ``wid`` (n,) (half a slice, the braking
+    time's slack and the descent's shift by the inflation), within the solid's own window; the
+    segments inflated as for the standing solids. Only drones whose boxes over the second come
+    within ``need`` + 1 m of the solid's bounding circle anywhere on its path from ``T`` - 1 on.
+    Returns (clearance, drone, phase, (trigger index, the solid's time))."""
+    mo = obs.motions[j]
+    assert mo is not None
+    M, _, F, _ = a.shape
+    off = offsets_during(mo, T - 1.0, math.inf)  # the path's polyline from then on
+    legs = np.linspace(0.0, 1.0, 9)
+    pts = (off[:-1, None] + legs[None, :, None] * (off[1:] - off[:-1])[:, None]).reshape(-1, 2) \
+        if off.shape[0] > 1 else off  # fmt: skip
+    steps = np.linalg.norm(np.diff(off, axis=0), axis=1)
+    half = float(steps.max(initial=0.0)) / 16  # the samples are 1/8 of a leg apart
+    ulo, uhi = box_lo.min(axis=1), box_hi.max(axis=1)  # (n, 3)
+    cx, cy = obs.x[j] + pts[:, 0], obs.y[j] + pts[:, 1]
+    dx = np.maximum(np.maximum(ulo[:, :1] - cx, cx - uhi[:, :1]), 0.0)
+    dy = np.maximum(np.maximum(ulo[:, 1:2] - cy, cy - uhi[:, 1:2]), 0.0)
+    low = np.maximum(np.hypot(dx, dy).min(axis=1) - half - obs.r[j], ulo[:, 2] - obs.h[j])
+    idx = np.nonzero(low - infl_q.max(axis=0) <= need + 1.0)[0]
+    if idx.size == 0:
+        return math.inf, 0, 0, (0, 0.0)
+    k = idx.size
+    aa = a[:, idx].copy()  # (M, k, F, 3)
+    # a descent's column stands at the fixed target (as for the standing solids)
+    aa[:, :, BAND0, 2] += infl_q[:, idx]
+    pad = np.zeros((M, k, F))
+    pad[:, :, :BAND0] = infl_q[:, idx, None]
+    t0 = tm[:, None, None] + lo[:, idx] - wid[idx][None, :, None]
+    t1 = tm[:, None, None] + hi[:, idx] + wid[idx][None, :, None]
+    t0, t1 = np.maximum(t0, mo.window[0]), np.minimum(t1, mo.window[1])
+    oi, of, poly = obs.table
+    c, when = window_clearance(aa.reshape(-1, 3), np.ascontiguousarray(b[:, idx]).reshape(-1, 3),
+                               pad.reshape(-1), t0.reshape(-1), t1.reshape(-1), mo.times,
+                               mo.xy, oi, of, poly, j, need + REFINE_ABOVE, TIGHT)  # fmt: skip
+    q = int(np.argmin(c))
+    m, r, ph = np.unravel_index(q, (M, k, F))
+    return float(c[q]), int(idx[r]), int(ph), (int(m), float(when[q]))
 
 
 def _sampled_clearance(a, b, obs, step: float):
