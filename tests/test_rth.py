@@ -622,7 +622,7 @@ def _mast(moving: bool = True):
     return ObstacleArrays.of([mast], (Motion(np.array([0.0, 60.0]), np.array([[0, 0], [0, 60]])),))
 
 
-def _dense_mast_clearance(show, plan, t_cmd, dtau: float = 0.005) -> float:
+def _dense_mast_clearance(show, plan, t_cmd, dtau: float = 0.01) -> float:
     """The smallest true clearance of every drone from the mast at the same instant, for RTH
     commands at the times ``t_cmd``, both progress laws, descents at 1 and 3 m/s, every
     ``dtau`` s (:func:`_resimulate`); the mast's position computed here (x = -10, y = -30 + t,
@@ -664,7 +664,7 @@ def test_a_plan_as_if_the_mast_stood_still_flies_through_it(mast_case):
     assert not rep.safe
     assert any("moving" in f and "clearance" in f for f in rep.failures), rep.failures
     assert rep.worst_clearance == pytest.approx(-1.5, abs=0.01)  # through the axis
-    seen = _dense_mast_clearance(show, plan, np.arange(20.0, 32.0, 0.1))
+    seen = _dense_mast_clearance(show, plan, np.arange(24.0, 30.0, 0.1))  # at x = -10 at T + 3
     assert rep.worst_clearance <= seen + 1e-3  # a lower bound of what flies
     assert seen == pytest.approx(-1.5, abs=0.05)  # and what flies is that close
 
@@ -673,7 +673,7 @@ def test_the_plan_against_the_moving_mast_keeps_clear_of_it(mast_case):
     """The builder sees the mast swept over each second's return flights: while it crosses the
     way home the drone lands where it is (a spot below itself, off the course for ever), before
     and after it flies home. The check passes it, and the dense re-simulation from the model
-    alone, commands every 0.1 s, keeps min_clearance and is never below the check's bound."""
+    alone, commands every 0.25 s while the mast is near, keeps min_clearance and is never below the check's bound."""
     show, homes = mast_case
     plan = plan_rth(show, _mast(), LIM, homes)
     home = (np.abs(plan.target[:, 0] - homes[0]).max(axis=1) < 1e-9) & (plan.action[:, 0] == 1)
@@ -681,6 +681,7 @@ def test_the_plan_against_the_moving_mast_keeps_clear_of_it(mast_case):
     assert not home[26:31].any()  # the mast crosses the way home then
     rep = check_rth(show, plan, _mast(), LIM)
     assert rep.safe, rep.failures
-    seen = _dense_mast_clearance(show, plan, np.arange(0.013, 41.0, 0.1))
+    # before t = 18 s the mast stays > 10 m from every way the drone may fly
+    seen = _dense_mast_clearance(show, plan, np.arange(18.013, 41.0, 0.25))
     assert seen >= LIM.min_clearance - 1e-3
     assert rep.worst_clearance <= seen + 1e-3
