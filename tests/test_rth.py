@@ -673,7 +673,8 @@ def test_the_plan_against_the_moving_mast_keeps_clear_of_it(mast_case):
     """The builder sees the mast swept over each second's return flights: while it crosses the
     way home the drone lands where it is (a spot below itself, off the course for ever), before
     and after it flies home. The check passes it, and the dense re-simulation from the model
-    alone, commands every 0.25 s while the mast is near, keeps min_clearance and is never below the check's bound."""
+    alone, commands every 0.25 s while the mast is near, keeps min_clearance and is never
+    below the check's bound."""
     show, homes = mast_case
     plan = plan_rth(show, _mast(), LIM, homes)
     home = (np.abs(plan.target[:, 0] - homes[0]).max(axis=1) < 1e-9) & (plan.action[:, 0] == 1)

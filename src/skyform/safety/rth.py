@@ -419,7 +419,7 @@ def check_rth(
             dy = np.maximum(np.maximum(ulo[:, 1:2] - obs.y, obs.y - uhi[:, 1:2]), 0.0)
             low = np.maximum(np.hypot(dx, dy) - obs.r, ulo[:, 2:3] - obs.h).min(axis=1)
             idx = np.nonzero(low - infl <= need_c + 1.0)[0]
-            if idx.size:
+            if idx.size and standing.m:
                 k = idx.size
                 c, who, ph = _clearance(a[:, idx].reshape(M * k, F, 3),
                                         b[:, idx].reshape(M * k, F, 3), standing,
