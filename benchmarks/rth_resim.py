@@ -32,15 +32,20 @@ distance, and reported as null when no pair comes that near. With ``min_vertical
 in the scenario the pair distance is the downwash ellipsoid's, sqrt(dx^2 + dy^2 + (s dz)^2).
 
 Solids (``--result DIR``: its ``scenario.yaml``; the ``.skyc`` does not carry them): vertical
-cylinders and cones, true 3D clearance of the points of every drone's path after t (the
-braking segment, the level flight, the column), sampled every <= 1 cm of path where it
-matters (every 25 cm first, every 1 cm where those samples cannot exclude a lower value; the
-clearance is 1-Lipschitz, so the sampled minimum less 5 mm is a lower bound, which decides
-the verdict). The path does not depend on the progress profile nor on the descent speed.
-Also: z >= 0 and <= ``maxAltitude`` (the path's lowest and highest points), the level
-flights' speeds (L / D constant, 1.5 L / D smoothstep) and accelerations (6 L / D^2
-smoothstep) against the limits, braking at the acceleration limit, the descent speed against
+cylinders and cones, standing or moving. A standing one: true 3D clearance of the points of
+every drone's path after t (the braking segment, the level flight, the column), sampled every <=
+1 cm of path where it matters (every 25 cm first, every 1 cm where those samples cannot exclude
+a lower value; the clearance is 1-Lipschitz, so the sampled minimum less 5 mm is a lower bound,
+which decides the verdict). The path does not depend on the progress profile nor on the descent
+speed. Also: z >= 0 and <= ``maxAltitude`` (the path's lowest and highest points), the level
+flights' speeds (L / D constant, 1.5 L / D smoothstep) and accelerations (6 L / D^2 smoothstep)
+against the limits, braking at the acceleration limit, the descent speed against
 ``maxVelocityZ``.
+A moving one (``motion: {path: [[t, x, y], ...]}``, ``active: [t0, t1]``): its position at every
+instant from its own path (linear between the points, held at the ends; absent outside its
+window), and every drone's position at the same instant from its pieces, for each profile and
+descent speed, every 10 ms from the command until everyone is down and every solid has stopped;
+the sampled minimum less (the fastest drone + the fastest solid) x 5 ms is the bound reported.
 
 ``--check-json FILE`` (one per SKYC, in order): the output of ``skyform check R --rth --json``
 for the same show; its worst distance is reported beside the re-simulation's (the check is a
@@ -482,11 +487,64 @@ def read_solids(result: str | Path) -> tuple[list[dict], dict]:
         kind = o.get("type")
         if kind not in ("cylinder", "cone"):
             raise BadInput(f"{path}: a solid of type {kind!r} (only cylinders and cones)")
-        if o.get("motion") is not None:
-            raise BadInput(f"{path}: a moving solid (only standing ones)")
-        solids.append({k: (o[k] if k == "type" else float(o[k]))
-                       for k in ("type", "x", "y", "radius", "height")})  # fmt: skip
+        motion, active = o.get("motion"), o.get("active")
+        if motion is None and active is None:
+            solids.append({k: (o[k] if k == "type" else float(o[k]))
+                           for k in ("type", "x", "y", "radius", "height")})  # fmt: skip
+            continue
+        # a moving solid: its path [[t, x, y], ...] (held at the ends), its window
+        path = np.array(motion["path"] if motion else [[0.0, o["x"], o["y"]]], dtype=np.float64)
+        if path.ndim != 2 or path.shape[1] != 3 or np.any(np.diff(path[:, 0]) <= 0):
+            raise BadInput(f"{path}: a motion path that is not [[t, x, y], ...] in time order")
+        win = (-math.inf, math.inf) if active is None else (float(active[0]), float(active[1]))
+        legs = np.hypot(*np.diff(path[:, 1:], axis=0).T) / np.diff(path[:, 0])
+        solids.append({"type": kind, "radius": float(o["radius"]), "height": float(o["height"]),
+                       "path": path, "active": win,
+                       "speed": float(legs.max(initial=0.0))})  # fmt: skip
     return solids, dict(doc.get("limits") or {})
+
+
+MOVING_DT = 0.01  # [s] time step of the dense evaluation against moving solids
+
+
+def solid_at(o: dict, t: np.ndarray) -> dict:
+    """A moving solid at the times ``t`` (k,): the same dict with ``x``, ``y`` arrays (its path
+    interpolated linearly, held at the ends), far away where it is not active."""
+    path = o["path"]
+    x = np.interp(t, path[:, 0], path[:, 1])
+    y = np.interp(t, path[:, 0], path[:, 2])
+    off = (t < o["active"][0]) | (t > o["active"][1])
+    return {**o, "x": np.where(off, 1e9, x), "y": np.where(off, 1e9, y)}
+
+
+def moving_clearance(brk_c: dict, t: float, solids: list[dict], dt: float = MOVING_DT):
+    """(n,) the smallest sampled clearance of every drone from the moving solids at the same
+    instant after a command at ``t``, over every motion in ``brk_c`` ((profile, descent) ->
+    (breakpoints, coefficients)): the drone's position from its pieces and the solid's from its
+    path, every ``dt`` s from the command until every drone is down and every solid has stopped
+    (then nothing changes). A sampled value, at most the true minimum plus nothing missed
+    between samples: the caller subtracts (fastest drone + fastest solid) ``dt`` / 2."""
+    moving = [o for o in solids if "path" in o]
+    n = next(iter(brk_c.values()))[0].shape[0]
+    best = np.full(n, np.inf)
+    if not moving:
+        return best
+    # the last time any solid moves, appears or goes
+    ends = [float(o["path"][-1, 0]) for o in moving]
+    ends += [x for o in moving for x in o["active"] if math.isfinite(x)]
+    stop = max(*ends, t)
+    for brk, c in brk_c.values():
+        end = max(float(brk[:, 5].max()), stop - t) + dt
+        tau = np.arange(0.0, end + dt, dt)
+        for q0 in range(0, tau.size, 2000):  # a chunk of times at once
+            tq = tau[q0 : q0 + 2000]
+            pos = motion_at(brk, c, tq)  # (Q, n, 3)
+            for o in moving:
+                at = solid_at(o, t + tq)
+                rep = {**at, "x": np.repeat(at["x"], n), "y": np.repeat(at["y"], n)}
+                d = solid_clearance(pos.reshape(-1, 3), [rep]).reshape(tq.size, n)
+                best = np.minimum(best, d.min(axis=0))
+    return best
 
 
 def solid_clearance(pts: np.ndarray, solids: list[dict]) -> np.ndarray:
@@ -646,11 +704,21 @@ def resimulate(show: dict, solids: list[dict], limits: dict, *, step: float = 0.
                              "trigger": round(t, 4), "moment": t + float(tau[x]), "profile": prof,
                              "descent": w, "phases": (piece_name(brk[i[x]], tau[x]),
                                                       piece_name(brk[j[x]], tau[x]))}  # fmt: skip
-        if solids:
-            cl = path_clearance(p, s, top, ground, solids, float(limits["min_clearance"]))
+        standing = [o for o in solids if "path" not in o]
+        if standing:
+            cl = path_clearance(p, s, top, ground, standing, float(limits["min_clearance"]))
             x = int(np.argmin(cl))
             if cl[x] < worst_c["c"]:
                 worst_c = {"c": float(cl[x]), "drone": names[x], "trigger": round(t, 4)}
+        if len(standing) < len(solids):
+            cm = moving_clearance({key: m[:2] for key, m in motions.items()}, t, solids)
+            fast = max(float(np.sqrt((v * v).sum(axis=1)).max(initial=0.0)), v_smooth,
+                       max(speeds)) + max(o.get("speed", 0.0) for o in solids)  # fmt: skip
+            cm = cm - fast * MOVING_DT / 2  # a lower bound between the samples
+            x = int(np.argmin(cm))
+            if cm[x] < worst_c["c"]:
+                worst_c = {"c": float(cm[x]), "drone": names[x], "trigger": round(t, 4),
+                           "moving": True}  # fmt: skip
     need_c = float(limits["min_clearance"])
     if no_entry:
         fails.append(f"{no_entry} drone-triggers without an applicable entry")
