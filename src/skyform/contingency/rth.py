@@ -55,7 +55,7 @@ from skyform.core.jit import njit
 from skyform.core.timed import TimedShow
 from skyform.geometry.obstacles import ObstacleArrays, Prism, clearance, clearance_normal_one
 from skyform.geometry.swept import footprint, swept
-from skyform.safety.rth import slice_bounds
+from skyform.safety.rth import moving_second, slice_bounds
 from skyform.scenario.model import Limits
 
 GRID_STEPS = 40  # triggers per second at which the geometry is evaluated (K)
@@ -75,6 +75,8 @@ REASSIGN_ROUNDS = 8
 SPAN_PAD = 1.0  # [s] a second's sweep of the moving solids starts this early, ends this late
 SPAN_ROUNDS = 4  # a second's span of return flights is grown this often at most
 SPAN_GROWTH = 1.5  # the span grows at least by this factor when a plan flies past it
+MOVING_EPS = 0.01  # [m] over min_clearance in the builder's judgement of the moving solids (the
+# check's own bound; the entries' targets rounded to 1 mm)
 LAND, GOTO = 0, 1
 # phases: braking, hold, level flight, the descent's bands (top first), on the ground
 H, S, G, C = 0, 1, 2, 3
@@ -579,6 +581,7 @@ def plan_rth(
     if moving:
         stats["max_moving_span_s"] = 0.0
         stats["moving_span_short"] = 0
+        stats["moving_free_seconds"] = 0
 
     def solve(T: int, st: dict):
         """One second's plan against the solids of ``ctx.obs``, and whether it is ranked."""
@@ -615,6 +618,16 @@ def plan_rth(
             else:
                 stats["moving_span_short"] += 1
             stats["max_moving_span_s"] = max(stats["max_moving_span_s"], round(span, 3))
+            # the same second with the moving solids left out of the flights (their spots
+            # still clear of them for ever); each judged as the check judges it, at the same
+            # instant, and the one that leaves fewer drones short kept (docs/method.md)
+            got, by_rank = _exact_moving(show, v_s, T, st, got, by_rank, obs, limits)
+            ctx.obs = solids_during(obs, T - SPAN_PAD, T - SPAN_PAD, flying=False)
+            got_f, by_rank_f = solve(T, st)
+            got_f, by_rank_f = _exact_moving(show, v_s, T, st, got_f, by_rank_f, obs, limits)
+            if _left(got_f, None, ground) < _left(got, None, ground):
+                got, by_rank = got_f, by_rank_f
+                stats["moving_free_seconds"] += 1
         else:
             got, by_rank = solve(T, st)
         stats["ranked_seconds"] += int(by_rank)
@@ -651,20 +664,43 @@ def return_times(st: dict, D: np.ndarray, a: np.ndarray) -> float:
     return float(ret.max(initial=0.0))
 
 
-def solids_during(obs: ObstacleArrays, t0: float, t1: float) -> ObstacleArrays:
+def _exact_moving(show, v_s, T, st, got, by_rank, obs, limits):
+    """``got`` with its drones short of the solids (``bad``) judged again against the moving
+    solids as the check judges them (:func:`skyform.safety.rth.moving_second`: every phase at
+    the same instant, the entries as they will be written) and the standing ones as the
+    builder did: a drone is short where the moving solids' bound is below ``min_clearance``
+    plus :data:`MOVING_EPS`, or where the standing solids left it without a clear way."""
+    g_xy, near, D, a, unres, bad, n_conf, rounds = got
+    ground = st["ground"]
+    entry = (~ground, np.round(g_xy, 3), np.where(ground, 0, D).astype(np.float64),
+             np.where(ground, 0, a).astype(np.float64), np.zeros(g_xy.shape[0]))  # fmt: skip
+    c, _ = moving_second(show, v_s, T, entry, obs, limits)
+    short = (c < float(limits.min_clearance) + MOVING_EPS) & ~ground
+    standing = ObstacleArrays.of([obs.shapes[j] for j in range(obs.m) if not obs.moving[j]])
+    if standing.m:  # the standing solids as the builder judges them
+        short |= _blocked(st["s"], g_xy, st["ztop"], st["infl"], standing, float(
+            limits.min_clearance) + MARGIN) & ~ground & bad  # fmt: skip
+    return (g_xy, near, D, a, unres, short, n_conf, rounds), by_rank
+
+
+def solids_during(obs: ObstacleArrays, t0: float, t1: float, flying: bool = True) -> ObstacleArrays:
     """The solids a second's return flights keep clear of (docs/method.md, "Return to home",
     "Moving solids"): the standing ones, every moving one as the standing prisms it sweeps
     from ``t0`` to ``t1`` [s] (:func:`skyform.geometry.swept.swept`), and, for the spots on
     the ground where a drone stays for ever, each moving solid's sweep from ``t0`` on as a
-    flat prism :data:`GROUND_Z` high (it touches only what stands on the ground)."""
+    flat prism :data:`GROUND_Z` high (it touches only what stands on the ground). With
+    ``flying=False`` the moving solids are left out of the flights (the flat prisms stay)."""
     if not obs.moving.any():
         return obs
-    flying = swept(obs, t0, t1)
+    if flying:
+        air = list(swept(obs, t0, t1).shapes)
+    else:  # the moving solids left out of the flights
+        air = [obs.shapes[j] for j in range(obs.m) if not obs.moving[j]]
     moving = ObstacleArrays.of([obs.shapes[j] for j in range(obs.m) if obs.moving[j]],
                                tuple(mo for mo in obs.motions if mo is not None))  # fmt: skip
     ever = swept(moving, t0, math.inf)
     flat = [Prism(tuple(map(tuple, footprint(sh))), GROUND_Z) for sh in ever.shapes]
-    return ObstacleArrays.of([*flying.shapes, *flat])
+    return ObstacleArrays.of([*air, *flat])
 
 
 def _left(got, max_delay_s, ground) -> int:

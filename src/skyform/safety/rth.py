@@ -428,15 +428,14 @@ def check_rth(
                 if c < worst_c:
                     worst_c, worst_c_drone = c, names[idx[who % k]]
                     worst_c_at = (float(tm[who // k]), PHASE_NAMES[ph])
-            for jm in moving:
-                wid = dt / 2 + slack + infl / V_DOWN[0]  # (n,) docs/method.md
-                c, who, ph, at = _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo, box_hi,
-                                                   obs, jm, need_c, float(T))  # fmt: skip
+            if moving:
+                _, (c, who, ph, t_cmd, jm, t_at) = moving_second(
+                    show, v_s, T, (goto, tgt, dur, pre, post), obs, limits, slices
+                )
                 if c < worst_c:
                     worst_c, worst_c_drone = c, names[who]
-                    worst_c_at = (float(tm[at[0]]),
-                                  f"{PHASE_NAMES[ph]}; obstacles[{jm}] moving, "
-                                  f"where it is at t = {at[1]:.2f} s")  # fmt: skip
+                    worst_c_at = (t_cmd, f"{PHASE_NAMES[ph]}; obstacles[{jm}] moving, "
+                                         f"where it is at t = {t_at:.2f} s")  # fmt: skip
         # speeds and accelerations of the level flights, both progress laws
         fly = goto & (dur > 0)
         if fly.any():
@@ -851,6 +850,44 @@ def _clearance(a, b, obs, infl, need):
     return float(c[k]), int(near[seg[k]] // F), int(near[seg[k]] % F)
 
 
+def moving_second(show: TimedShow, v_s, T: int, entry, obs: ObstacleArrays, limits: Limits,
+                  slices: int = SLICES):  # fmt: skip
+    """The clearance of every drone's return flights from the moving solids of ``obs`` for the
+    commands of second ``T`` (docs/method.md, "Return to home", "Moving solids"): the phases at
+    the ``slices`` triggers under the entry ``(goto, target, duration, preDelay, postDelay)``
+    ((n,) each, target (n, 2)), each judged against each moving solid over its window on the
+    show's clock (:func:`_moving_clearance`). Returns (n,) the lower bound per drone (inf where
+    no moving solid comes within ``min_clearance`` + 1 m) and the worst: (bound, drone, phase,
+    command time, solid, the solid's time)."""
+    goto, tgt, dur, pre, post = entry
+    n = show.n_drones
+    amax, need = float(limits.max_acceleration), float(limits.min_clearance)
+    dt = 1.0 / slices
+    vb, ab = second_bounds(show, v_s, float(T), float(T + 1))
+    infl = vb * (1 + ab / amax) * dt / 2
+    slack = ab / amax * dt / 2 + 1e-6
+    vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), slices)
+    infl_q = vq * (1 + aq / amax) * dt / 2
+    tm = T + (np.arange(slices) + 0.5) * dt
+    p, v = flown_many(show, tm, v_s)
+    a, b, lo, hi, _, _ = phases_at(p, v, goto, np.nan_to_num(tgt), dur, pre, post, amax, BANDS,
+                                   V_DOWN[0], V_DOWN[1])  # fmt: skip
+    box_lo, box_hi = group_boxes(a, b)
+    wid = dt / 2 + slack + infl / V_DOWN[0]  # (n,) docs/method.md
+    per = np.full(n, np.inf)
+    worst: tuple[float, int, int, float, int, float] = (math.inf, 0, 0, 0.0, -1, 0.0)
+    for j in np.nonzero(obs.moving)[0].tolist():
+        c, idx, (m, r, ph), when = _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo,
+                                                     box_hi, obs, j, need, float(T))  # fmt: skip
+        if idx.size == 0:
+            continue
+        np.minimum.at(per, idx, c.min(axis=(0, 2)))
+        q = float(c[m, r, ph])
+        if q < worst[0]:
+            worst = (q, int(idx[r]), int(ph), float(tm[m]), j, when)
+    return per, worst
+
+
 def _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo, box_hi, obs, j, need, T):
     """The smallest clearance of any phase of any trigger of the second from moving solid
     ``j`` at every instant of the phase's window (:func:`skyform.safety.moving.window_clearance`):
@@ -858,7 +895,8 @@ def _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo, box_hi, obs, j, nee
     time's slack and the descent's shift by the inflation), within the solid's own window; the
     segments inflated as for the standing solids. Only drones whose boxes over the second come
     within ``need`` + 1 m of the solid's bounding circle anywhere on its path from ``T`` - 1 on.
-    Returns (clearance, drone, phase, (trigger index, the solid's time))."""
+    Returns the bounds (M, k, F) of the drones ``idx`` (k,) judged, the worst's (trigger,
+    drone of ``idx``, phase) and the solid's time there."""
     mo = obs.motions[j]
     assert mo is not None
     M, _, F, _ = a.shape
@@ -875,7 +913,7 @@ def _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo, box_hi, obs, j, nee
     low = np.maximum(np.hypot(dx, dy).min(axis=1) - half - obs.r[j], ulo[:, 2] - obs.h[j])
     idx = np.nonzero(low - infl_q.max(axis=0) <= need + 1.0)[0]
     if idx.size == 0:
-        return math.inf, 0, 0, (0, 0.0)
+        return np.zeros((M, 0, F)), idx, (0, 0, 0), 0.0
     k = idx.size
     aa = a[:, idx].copy()  # (M, k, F, 3)
     # a descent's column stands at the fixed target (as for the standing solids)
@@ -891,7 +929,7 @@ def _moving_clearance(a, b, lo, hi, tm, wid, infl_q, box_lo, box_hi, obs, j, nee
                                mo.xy, oi, of, poly, j, need + REFINE_ABOVE, TIGHT)  # fmt: skip
     q = int(np.argmin(c))
     m, r, ph = np.unravel_index(q, (M, k, F))
-    return float(c[q]), int(idx[r]), int(ph), (int(m), float(when[q]))
+    return c.reshape(M, k, F), idx, (int(m), int(r), int(ph)), float(when[q])
 
 
 def _sampled_clearance(a, b, obs, step: float):
