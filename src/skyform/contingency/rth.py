@@ -606,12 +606,11 @@ def plan_rth(
         st = second_state(show, T, K, v_s, speed, acc, amax)
         ground = st["ground"]
         if moving:  # the moving solids swept over the second's return flights (docs/method.md)
-            span = float(np.max(st["tbh"] + durations(st, home, limits)[0]
-                                + st["ztop"] / DESCENT_SLOWEST, initial=0.0))  # fmt: skip
+            span = float(np.max(st["tbh"] + durations(st, home, limits)[0], initial=0.0))
             for _ in range(SPAN_ROUNDS):
                 ctx.obs = solids_during(obs, T - SPAN_PAD, T + 1 + span + SPAN_PAD)
                 got, by_rank = solve(T, st)
-                back = return_times(st, got[2], got[3])
+                back = return_times(st, got[2], got[3], descent=False)
                 if back <= span:
                     break
                 span = max(back, SPAN_GROWTH * span)
@@ -657,10 +656,12 @@ def plan_rth(
     return RthPlan(times, action, target, duration, pre, post, info)
 
 
-def return_times(st: dict, D: np.ndarray, a: np.ndarray) -> float:
+def return_times(st: dict, D: np.ndarray, a: np.ndarray, descent: bool = True) -> float:
     """[s] the latest end, after the second's start, of any return flight of a drone in the
-    air (the braking, the delay, the level flight, the descent at the slowest)."""
-    ret = np.where(st["ground"], 0.0, st["tbh"] + a + D + st["ztop"] / DESCENT_SLOWEST)
+    air (the braking, the delay, the level flight, with ``descent`` the descent at the
+    slowest)."""
+    down = st["ztop"] / DESCENT_SLOWEST if descent else 0.0
+    ret = np.where(st["ground"], 0.0, st["tbh"] + a + D + down)
     return float(ret.max(initial=0.0))
 
 
