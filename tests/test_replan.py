@@ -410,7 +410,7 @@ def test_a_lost_drone_above_a_solid_moves_level_to_a_clear_column_before_it_desc
 
 
 def test_the_paper_formation_re_planned_where_a_clock_crosses_an_old_sample():
-    # seed-triangle, f003 lost at 37 s: the leader and f001 slow down; the start of their
+    # seed-triangle, f003 lost at 37 s: its leader and f001 slow down; the start of their
     # clocks runs across an old sample where the path's acceleration jumps (the end of the
     # formation flight). With no new sample there, the cubic piece across it overshot:
     # 4.5 m/s^2 against the limit of 4
