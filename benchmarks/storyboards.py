@@ -260,6 +260,8 @@ def _fly(data: dict, plan_only: bool = False) -> dict:
         floor = f.get("bound_s")
         if rec["kind"] == "formation":
             floor = assignment_floor(result.trajectory[f0], points[rec["name"]], show.spec.limits)
+        elif rec.get("landing") == "any":  # the homes assigned like a formation's points
+            floor = assignment_floor(result.trajectory[f0], show.standby, show.spec.limits)
         dur = f.get("duration_s")
         rows.append(
             {

@@ -157,7 +157,9 @@ class ShowSpec(_Model):
     homes: HomesSpec = Field(default_factory=lambda: HomesSpec(grid=HomesGrid()))
     standby_altitude: FiniteFloat = Field(5.0, ge=1, le=100)
     scenes: list[SceneSpec] = Field(min_length=1, max_length=MAX_SCENES)
-    landing: Literal["home"] = "home"
+    # the landing (docs/method.md, "Landing on any home"): every drone back to its own home
+    # (default), or ``any``: the drones assigned to the homes like to a formation's points
+    landing: Literal["home", "any"] = "home"
     # transitions and spares (docs/method.md, "Transitions at scale"): ``straight`` (default)
     # synchronised straight legs where safe else the planner, ``timed`` the timed straight-line
     # planner (opt-in: far slower to plan on a 1,000-drone show with spares), ``planned`` the

@@ -209,3 +209,11 @@ def own_points_bound(pos: np.ndarray, points: np.ndarray, limits) -> float:
         points - pos, limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
     )
     return float(t.max(initial=0.0))
+
+
+def any_home_bound(pos: np.ndarray, above: np.ndarray, limits) -> float:
+    """The lower bound [s] of a landing on any home (``above``: the homes' standby points, as
+    many as drones): every point must be reached by some drone and every drone must reach some
+    point, so the larger of :func:`lower_bound` both ways (the rest-to-rest time of a move and
+    of its reverse are the same)."""
+    return max(lower_bound(pos, above, limits), lower_bound(above, pos, limits))

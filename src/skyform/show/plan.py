@@ -19,7 +19,8 @@ Phases:
 - **a fly_to scene**: the drones of the current formation fly as one leader-follower formation
   (the planner's formation mode, the paper's case); staying spares in its way step aside first;
 - **landing**: every drone back to its standby point (straight lines where safe, else the
-  planner), then vertically down to its home.
+  planner), then vertically down to its home; with ``landing: any`` to the standby point of a
+  home assigned like a formation's point (every home gets one drone), then down onto it.
 """
 
 from __future__ import annotations
@@ -370,19 +371,34 @@ def _plan(show: Show, progress, around: dict[int, dict], t0: float):
             rec.update(points=int(active.sum()), parked=int(n - active.sum()))
         rec.update(hold_s=float(sc.hold_s), colors=_hexes(b.colors))
         b.records.append(rec)
-    # landing: back above the homes, then down
-    rec = {"kind": "landing", "name": "landing"}
+    # landing: back above the homes (each its own, or any: assigned), then down
+    rec = {"kind": "landing", "name": "landing", "landing": spec.landing}
     t_scene = time.perf_counter()
-    bound = moves.own_points_bound(b.pos, show.standby, spec.limits)  # each its own home
+    spot = np.arange(n)  # the home each drone lands on
+    lm: dict | None = None
+    if spec.landing == "any":  # the homes' standby points as a formation's points
+        if spec.transition == "timed" and len(b.records) not in around:
+            lm = moves.formation_move(show, b.pos, show.standby)
+            spot, rec["assignment"] = lm["x"], lm["assignment"]
+        else:
+            rec["assignment"] = {}
+            spot = assign(b.pos, show.standby, info=rec["assignment"])
+        rec["own_home"] = int((spot == np.arange(n)).sum())
+        # every home's standby point reached by some drone, every drone at one
+        bound = moves.any_home_bound(b.pos, show.standby, spec.limits)
+    else:
+        bound = moves.own_points_bound(b.pos, show.standby, spec.limits)  # each its own home
+    above = show.standby[spot]
     if len(b.records) in around:
-        rec.update(b.move(show.standby, around=around[len(b.records)]))
+        rec.update(b.move(above, around=around[len(b.records)]))
         rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))
     elif spec.transition == "timed":
-        trans, _ = moves.best_move(show, b.pos, show.standby)
-        rec.update(b.move_timed(trans, show.standby, bound))
+        trans = lm["transition"] if lm is not None else moves.best_move(show, b.pos, above)[0]
+        del lm
+        rec.update(b.move_timed(trans, above, bound))
         del trans
     else:
-        rec.update(b.move(show.standby, planned=spec.transition == "planned"))
+        rec.update(b.move(above, planned=spec.transition == "planned"))
         rec.update(bound_s=round(bound, 3), method=_legacy_method(rec["transition"]))
     rec["planning_s"] = round(time.perf_counter() - t_scene, 3)
     down_from = b.pos.copy()
@@ -396,14 +412,14 @@ def _plan(show: Show, progress, around: dict[int, dict], t0: float):
     traj = _join(b.chunks)
     sep = np.concatenate(b.seps)
     elapsed = time.perf_counter() - t0
-    scn = envelope_scenario(show, traj.shape[0] - 1)
+    scn = envelope_scenario(show, traj.shape[0] - 1, spot)
     res = PlanResult(
         scenario=scn,
         method=Method(spec.method),
         params=scn.params,
         setup=scn.setup(),
         trajectory=traj,
-        reached=np.linalg.norm(traj[-1] - show.homes, axis=1) <= scn.stop.goal_tolerance,
+        reached=np.linalg.norm(traj[-1] - show.homes[spot], axis=1) <= scn.stop.goal_tolerance,
         min_separation=sep,
         path_length=b.path,
         events=b.events,
@@ -509,22 +525,24 @@ def show_summary(records: list[dict]) -> list[dict]:
     ]
 
 
-def envelope_scenario(show: Show, iterations: int):
-    """The Scenario a show's result folder carries: independent drones from home to home (the
-    show lands where it took off), the show's obstacles, limits and method; ``rho_rep`` at most
-    0.95 x the homes' spacing (the scenario check's rule for goals)."""
+def envelope_scenario(show: Show, iterations: int, spot: np.ndarray | None = None):
+    """The Scenario a show's result folder carries: independent drones from home to the home
+    they land on (``spot`` (n,): its index, default each drone's own), the show's obstacles,
+    limits and method; ``rho_rep`` at most 0.95 x the homes' spacing (the scenario check's
+    rule for goals)."""
     from skyform.scenario.model import Scenario
 
     spec = show.spec
     rho = tr.transition_rho(show.homes, spec.params.rho_rep)
     homes = show.homes.tolist()
+    lands = homes if spot is None else show.homes[spot].tolist()
     return Scenario.model_validate(
         {
             "name": spec.name,
             "description": spec.description,
             "method": spec.method.value,
             "params": spec.params.model_copy(update={"rho_rep": rho}).model_dump(),
-            "drones": [{"start": h, "goal": h} for h in homes],
+            "drones": [{"start": h, "goal": g} for h, g in zip(homes, lands, strict=True)],
             "obstacles": [o.model_dump() for o in spec.obstacles],
             "stop": {
                 "goal_tolerance": spec.stop.goal_tolerance,
