@@ -247,6 +247,17 @@ def test_bad_spares_value_is_a_one_line_error(value):
     assert "'stay'" in line and "'standby'" in line and "'home'" in line
 
 
+def test_bad_landing_value_is_a_one_line_error():
+    from skyform.show import show_from_data
+
+    data = {"fleet": 2, "landing": "nearest",
+            "scenes": [{"name": "a", "formation": {"shape": "ring", "center": [0, 0, 20],
+                                                   "radius": 5}}]}  # fmt: skip
+    with pytest.raises(ScenarioError) as e:
+        show_from_data(data, "my-show.yaml")
+    assert str(e.value) == "my-show.yaml: landing: must be 'home' or 'any', got 'nearest'"
+
+
 def _brute_conflicts(p, lo, hi, dt, a, b):
     """Every pair and every sample interval (the vectorised bound, no pruning)."""
     n = p.shape[1]
@@ -733,3 +744,85 @@ def test_a_few_motions_against_many_find_the_pairs_of_every_pair_on_every_interv
         )
         found += len(got)
     assert found > 3
+
+
+# two formations of six drones whose composed assignments leave the drones over other homes
+# than their own (found by a seeded search; asserted below)
+ANY_A = [[0.9, 4.3, 19.1], [-2.5, 2.5, 21.4], [3.0, -2.1, 21.1], [5.2, 5.7, 13.1],
+         [-3.3, 4.6, 14.7], [-6.8, 2.9, 20.0]]  # fmt: skip
+ANY_B = [[2.3, -2.5, 17.6], [-7.7, 1.0, 20.6], [-6.8, -1.9, 13.6], [-1.9, -7.8, 20.3],
+         [-0.1, -1.0, 18.0], [5.6, -3.3, 14.7]]  # fmt: skip
+
+
+def _any_show(landing: str, transition: str):
+    from skyform.show import show_from_data
+
+    return show_from_data({
+        "fleet": 6, "homes": {"grid": {"spacing": 3, "columns": 3}}, "landing": landing,
+        "transition": transition,
+        "scenes": [{"name": "a", "formation": {"shape": "points", "points": ANY_A}},
+                   {"name": "b", "formation": {"shape": "points", "points": ANY_B}}],
+    })  # fmt: skip
+
+
+def _landing_spots(show, res) -> np.ndarray:
+    """The home each drone ends on (its index), from the plan's last frame."""
+    fin = res.trajectory[-1]
+    d = curve.norm(fin[:, None] - show.homes[None])
+    assert d.min(axis=1).max() < 1e-6  # every drone on a home
+    return d.argmin(axis=1)
+
+
+def test_landing_on_any_home_is_the_brute_force_sum_of_squares_assignment():
+    import itertools
+
+    from skyform.show import plan_show
+
+    show = _any_show("any", "straight")
+    res = plan_show(show)
+    rec = res.scenes[-1]
+    spot = _landing_spots(show, res)
+    assert sorted(spot.tolist()) == list(range(6))  # one drone per home
+    own_home = spot == np.arange(6)
+    assert (~own_home).sum() >= 2 and rec["own_home"] == int(own_home.sum())
+    f0 = rec["legs"][0][0]
+    a, above = res.trajectory[f0], show.standby
+    cost = {p: float(((above[list(p)] - a) ** 2).sum()) for p in itertools.permutations(range(6))}
+    best = min(cost.values())
+    assert cost[tuple(spot.tolist())] == pytest.approx(best, rel=1e-9)
+    # the drones reached where they landed (not their own homes)
+    assert res.reached.all()
+    own = plan_show(_any_show("home", "straight"))
+    np.testing.assert_allclose(own.trajectory[-1], show.homes, atol=1e-9)
+
+
+def test_landing_on_any_home_flies_synchronised_where_the_own_homes_cross():
+    from skyform.safety.check import check_show
+    from skyform.show import plan_show, time_show
+
+    show = _any_show("any", "timed")
+    res = plan_show(show)
+    own = plan_show(_any_show("home", "timed"))
+    rec, rec_own = res.scenes[-1], own.scenes[-1]
+    assert rec_own["method"] == "delayed" and rec["method"] == "synchronised"
+    assert rec["duration_s"] < rec_own["duration_s"]
+    # the bound, recomputed on every pair: every home's standby point reached by some drone,
+    # every drone at one (a move and its reverse take the same time)
+    f0, f1 = rec["legs"][0]
+    a, above = res.trajectory[f0], show.standby
+    T = st.rest_to_rest_time(above[None] - a[:, None], LIM.max_speed_xy, LIM.max_speed_z,
+                             LIM.max_acceleration)  # fmt: skip
+    assert rec["bound_s"] == pytest.approx(max(T.min(0).max(), T.min(1).max()), abs=1e-3)
+    assert rec["bound_s"] <= rec["duration_s"]
+    spot = _landing_spots(show, res)
+    np.testing.assert_allclose(res.trajectory[f1], above[spot], atol=1e-9)
+    # continuous time: the timed show sampled densely keeps every pair apart, and the check
+    timed = time_show(res)
+    report = check_show(timed, res.setup.obstacles, LIM)
+    assert report.safe, [c.name for c in report.failed()]
+    seg = timed.segment("landing")
+    assert seg is not None
+    p = timed.at(np.linspace(seg[0], seg[1], 4001))
+    i, j = np.triu_indices(6, 1)
+    assert curve.norm(p[:, i] - p[:, j]).min() >= LIM.min_distance
+    assert p[-1, :, 2].max() < 1e-6 and res.reached.all()
