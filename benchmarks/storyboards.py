@@ -3,17 +3,20 @@
 For every storyboard and every transition (each formation scene and the landing) prints, as one
 JSON object per storyboard: drones, ``duration_s`` (as timed), ``bound_s`` (every point of the
 new formation must be reached by some drone: max over points of min over drones of the
-rest-to-rest time; the landing: each drone to its own standby point), ``ratio``, ``method``,
+rest-to-rest time; a landing on any home: also every drone at some home's standby point, the
+larger of the two; on its own home: each drone to its own standby point), ``ratio``, ``method``,
 planning seconds and whether ``check_show`` finds no violation in that transition (and for the
 whole show), and ``straight_lines``: the same transition flown as Skybrush flies it
 (synchronised straight lines from skyform's assignment, each lasting the slowest drone's
 minimum, no obstacle avoidance) with its duration, ratio, smallest pair separation and solid
 clearance, which may be below the limits (reported, not refused); ``assignment_floor_s``: no
 transition is shorter whatever its assignment (the least, over one-to-one assignments, of the
-longest rest-to-rest move; the landing's assignment is fixed: its bound), and
+longest rest-to-rest move; a landing on its own homes has its assignment fixed: its bound), and
 ``ratio_to_floor``. ``--before`` also flies the
 default path (``transition: straight``, ``spares: standby``) in the same run, where it is
-feasible; the main figures fly ``transition: timed, spares: stay``.
+feasible; the main figures fly ``transition: timed, spares: stay, landing: any`` (``--landing
+home``: every drone back to its own home, the default of a show file; ``any``: the landing
+bound is then every home reached and every drone at one).
 
     PYTHONPATH=src python benchmarks/storyboards.py                 # every storyboard, after only
     PYTHONPATH=src python benchmarks/storyboards.py --before tower-400 text-1000
@@ -255,8 +258,9 @@ def _fly(data: dict, plan_only: bool = False) -> dict:
         )
         if f.get("bound_s") and sky["duration_s"]:
             sky["ratio"] = round(sky["duration_s"] / f["bound_s"], 3)
-        # no assignment does better: the landing's is fixed (its bound), a formation's is the
-        # least longest move over one-to-one assignments
+        # no assignment does better: a landing on its own homes has it fixed (its bound), a
+        # formation's (and a landing on any home) is the least longest move over one-to-one
+        # assignments
         floor = f.get("bound_s")
         if rec["kind"] == "formation":
             floor = assignment_floor(result.trajectory[f0], points[rec["name"]], show.spec.limits)
@@ -304,6 +308,12 @@ def main() -> None:
         help="plan only (no timing, no check): the transitions' planned figures",
     )
     ap.add_argument(
+        "--landing",
+        choices=("any", "home"),
+        default="any",
+        help="the landing of the main figures: on any home (default) or each on its own",
+    )
+    ap.add_argument(
         "--vertical",
         type=float,
         default=None,
@@ -313,8 +323,8 @@ def main() -> None:
     args = ap.parse_args()
     for name in args.names or list(STORYBOARDS):
         data = yaml.safe_load(STORYBOARDS[name])
-        out: dict = {"storyboard": name, "drones": data["fleet"]}
-        timed = {**data, "transition": "timed", "spares": "stay"}
+        out: dict = {"storyboard": name, "drones": data["fleet"], "landing": args.landing}
+        timed = {**data, "transition": "timed", "spares": "stay", "landing": args.landing}
         out["after"] = _fly(timed, args.plan_only)
         if args.vertical is not None:
             limits = {**data.get("limits", {}), "min_vertical_distance": args.vertical}
