@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -547,6 +549,7 @@ def test_a_landing_in_layers_descends_in_phase_two_and_keeps_every_pair_apart(mo
     b = b[np.r_[4, 3, 2, 1, 0, 9, 8, 7, 6, 5, 14, 13, 12, 11, 10]]
     monkeypatch.setattr(layers, "VARIANTS", layers.VARIANTS[:1])  # the three phases only
     monkeypatch.setattr(layers, "SHIFTS", (0.0,))
+    monkeypatch.setattr(layers, "REACHES", ())  # not each drone toward its point
     level = layers.normal_layers(a, b, LIM, NONE, [np.array([0.0, 0, 1])])
     assert level.ok
     monkeypatch.setattr(layers, "SHIFTS", (0.0, 1.0))
@@ -826,3 +829,48 @@ def test_landing_on_any_home_flies_synchronised_where_the_own_homes_cross():
     i, j = np.triu_indices(6, 1)
     assert curve.norm(p[:, i] - p[:, j]).min() >= LIM.min_distance
     assert p[-1, :, 2].max() < 1e-6 and res.reached.all()
+
+
+def test_each_drone_toward_its_point_keeps_the_layers_rules_and_every_pair_apart(monkeypatch):
+    # three columns of five drones, 3 m apart one above the other, land on a 5 x 3 carpet of
+    # standby points (their lines cross); phase 2 ends on each drone's own level toward its
+    # point: the pairs of rules (A) and (B) keep their order and h, no drone passes its point
+    from skyform.show import layers
+
+    a = np.array([[x, 0.0, 20 + 3 * k] for x in (0.0, 3, 6) for k in range(5)])
+    b = np.array([[3.0 * k, 3.0 * (x / 3) - 3, 5] for x in (0.0, 3, 6) for k in range(5)])
+    b = b[np.r_[4, 3, 2, 1, 0, 9, 8, 7, 6, 5, 14, 13, 12, 11, 10]]
+    hi, h = LIM.min_distance + st.MARGIN, LIM.min_distance + 2 * st.MARGIN
+    z = np.array([0.0, 0, 1])
+    lv, _ = layers.levels_along(a, b, z, h, hi, (1.0, LIM.max_altitude - 0.5))
+    pr = layers.end_pairs(a, b, z, hi)
+    assert pr.shape[0] > 0
+    for reach in (4.0, math.inf):
+        m = layers.end_levels(b, z, lv, pr, h, reach)
+        assert m is not None
+        assert (m >= b[:, 2] - 1e-9).all() and (m <= lv + 1e-9).all()
+        assert (m >= lv - reach - 1e-9).all()
+        dl, dm = lv[pr[:, 0]] - lv[pr[:, 1]], m[pr[:, 0]] - m[pr[:, 1]]
+        assert (np.sign(dl) == np.sign(dm)).all() and (np.abs(dm) >= h - 1e-9).all()
+        # the least such levels: every drone is at its floor or h above a pair's lower drone
+        floor = np.maximum(b[:, 2], lv - reach)
+        low = np.where(dl < 0, pr[:, 0], pr[:, 1])
+        up = np.where(dl < 0, pr[:, 1], pr[:, 0])
+        tight = np.isclose(m, floor)
+        tight[up[np.isclose(m[up], m[low] + h)]] = True
+        assert tight.all()
+    # flown: the variant toward the points alone against the common shift alone
+    monkeypatch.setattr(layers, "VARIANTS", layers.VARIANTS[:1])
+    monkeypatch.setattr(layers, "SHIFTS", (0.0, 1.0))
+    monkeypatch.setattr(layers, "REACHES", ())
+    shifted = layers.normal_layers(a, b, LIM, NONE, [z])
+    monkeypatch.setattr(layers, "SHIFTS", ())
+    monkeypatch.setattr(layers, "REACHES", (math.inf,))
+    tr = layers.normal_layers(a, b, LIM, NONE, [z])
+    assert shifted.ok and tr.ok and tr.info["phases"] == layers.TOWARD
+    assert tr.duration < shifted.duration
+    times = np.linspace(0.0, tr.duration, 6001)
+    exact = st.sample_exact(tr.motions, np.arange(15), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    i, j = np.triu_indices(15, 1)
+    assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance

@@ -52,6 +52,7 @@ REACH = (1, 2, 3, 4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 2 * MAX_LEVELS + 1)
 MERGE_MAX = 3000  # drones at most for which the merged (unproven) variants are tried
 VARIANTS = (("three phases", [0, 1, 2, 3]), ("out and across as one leg", [0, 2, 3]),
             ("across and in as one leg", [0, 1, 3]))  # fmt: skip
+TOWARD = "three phases, each drone toward its point"  # phase 2 ends on end_levels
 
 
 def plane_normal(points: np.ndarray, tol: float) -> np.ndarray | None:
@@ -263,18 +264,65 @@ def levels_along(A: np.ndarray, B: np.ndarray, normal: np.ndarray, h: float, hi:
 
 
 def layer_ways(A: np.ndarray, B: np.ndarray, normal: np.ndarray, levels: np.ndarray,
-               shift: float = 0.0):  # fmt: skip
+               shift: float = 0.0, ends: np.ndarray | None = None):  # fmt: skip
     """Waypoints (n, 4, 3) of the three phases (squashed): a, P(a) + l n, P(b) + (l + shift)
     n, b; a drone at rest (level NaN) stays at a. ``shift``: every drone's phase 2 also moves
-    ``shift`` [m] along n (the same for all: their relative motions are the level flight's)."""
+    ``shift`` [m] along n (the same for all: their relative motions are the level flight's).
+    ``ends`` (n,) [m]: each drone's own level at the end of phase 2 instead (:func:`end_levels`)."""
     nrm = np.asarray(normal, dtype=np.float64)
     u, w = A @ nrm, B @ nrm
     rest = np.isnan(levels)
     lv = np.where(rest, 0.0, levels)
     m1 = A + (lv - u)[:, None] * nrm
-    m2 = B + (lv + shift - w)[:, None] * nrm
+    e = lv + shift if ends is None else np.where(rest, 0.0, ends)
+    m2 = B + (e - w)[:, None] * nrm
     m1[rest], m2[rest] = A[rest], A[rest]
     return np.stack([A, m1, m2, B], axis=1)
+
+
+def end_pairs(A: np.ndarray, B: np.ndarray, normal: np.ndarray, hi: float) -> np.ndarray:
+    """(p, 2) the pairs that :func:`end_levels` keeps in order: their lines across ``normal``
+    come within ``hi`` (rule (A)), or they are closer than ``hi`` across it at the end (rule
+    (B))."""
+    nrm = np.asarray(normal, dtype=np.float64)
+    PA, PB = A - (A @ nrm)[:, None] * nrm, B - (B @ nrm)[:, None] * nrm
+    pairs, _, _ = closest_approach(PA, PB, hi)
+    end = KDTree(PB).query_pairs(hi, output_type="ndarray").reshape(-1, 2)
+    return np.concatenate([np.asarray(pairs, np.intp).reshape(-1, 2), end.astype(np.intp)])
+
+
+def end_levels(B: np.ndarray, normal: np.ndarray, levels: np.ndarray, pr: np.ndarray,
+               h: float, reach: float = math.inf) -> np.ndarray | None:  # fmt: skip
+    """Each moving drone's own level [m] along ``normal`` at the end of phase 2, as near its
+    point as the layers' rules allow and at most ``reach`` [m] from its level (docs/method.md,
+    "Each drone toward its point"): when every point lies on the same side of its drone's
+    level (none at rest), with the points below, m_q = max(w_q, l_q - reach, max over the
+    pairs p below q of m_p + h), the pairs ``pr`` being those bound by rule (A) or by rule (B)
+    at the end (:func:`end_pairs`): each
+    keeps the order of its levels and stays ``h`` apart, and no drone passes its point. The
+    longest path over those pairs in the levels' order, relaxed over the pairs at once (as
+    many rounds as the longest chain). None otherwise."""
+    w = B @ np.asarray(normal, dtype=np.float64)
+    if np.isnan(levels).any():
+        return None
+    d = w - levels
+    sgn = 1.0 if (d < 0).all() else -1.0 if (d > 0).all() else 0.0
+    if sgn == 0.0:
+        return None
+    lv, wy = sgn * levels, sgn * w  # the points below their levels
+    if pr.shape[0] and (np.abs(lv[pr[:, 0]] - lv[pr[:, 1]]) < h - 1e-6).any():
+        return None  # not the layers' levels (rules (A) and (B) keep such pairs h apart)
+    low = np.where(lv[pr[:, 0]] < lv[pr[:, 1]], pr[:, 0], pr[:, 1])
+    up = np.where(lv[pr[:, 0]] < lv[pr[:, 1]], pr[:, 1], pr[:, 0])
+    base = np.maximum(wy, lv - reach)
+    m = base.copy()
+    for _ in range(levels.size + 1):  # a longest path: the levels' order has no cycle
+        new = base.copy()
+        np.maximum.at(new, up, m[low] + h)
+        if (new == m).all():
+            break
+        m = new
+    return sgn * np.minimum(m, lv)
 
 
 def _scales(limits):
@@ -340,6 +388,19 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
                 key = name if f == 0.0 else f"{name}, shifted {f:g}"
                 m = _legs(np.ascontiguousarray(way4[:, cols]), moving, vxy, vz, acc)
                 cands.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
+        # phase 2 ending on each drone's own level toward its point (the same proof), at most
+        # some reach from its level: phase 2 then lasts about its level flight
+        pr = end_pairs(A, B, nrm, hi) if moving.all() else np.empty((0, 2), np.intp)
+        for reach in _reaches(A, B, nrm, levels, s, vxy, vz, acc) if moving.all() else ():
+            own = end_levels(B, nrm, levels, pr, h, reach)
+            if own is None:
+                break
+            way4 = layer_ways(A, B, nrm, levels, ends=own)
+            if s != 1.0:
+                way4[..., 2] /= s
+            m = _legs(np.ascontiguousarray(way4), moving, vxy, vz, acc)
+            key = TOWARD if math.isinf(reach) else f"{TOWARD}, reach {reach:.3g} m"
+            cands.append((float(m.end().max(initial=0)) * m.tau, rec, key, m))
     if z_blocked:  # along z, phase 2 parted around the solid it crosses (no rule (C))
         cands += _parted_layers(a, A, B, moving, limits, obstacles, info)
     best: st.Transition | None = None
@@ -439,6 +500,27 @@ def _parted_layers(a, A, B, moving, limits, obstacles: ObstacleArrays, info: dic
             name = key + (f", shifted {f:g}" if f else "")
             out.append((float(m.end().max(initial=0)) * m.tau, rec, name, m))
     return out
+
+
+REACHES = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, math.inf)  # shares of the level flight's reach
+
+
+def _reaches(A, B, nrm, levels, s: float, vxy: float, vz: float, acc: float) -> list[float]:
+    """Reaches [m] along ``nrm`` (squashed) for :func:`end_levels` to try: shares
+    (:data:`REACHES`) of the distance along n that the speed along n covers while the longest
+    level flight of phase 2 lasts (rest to rest at the limits), the last one unbounded."""
+    nrm = np.asarray(nrm, dtype=np.float64)
+    across = (B - (B @ nrm)[:, None] * nrm) - (A - (A @ nrm)[:, None] * nrm)
+    if s != 1.0:
+        across = across.copy()
+        across[:, 2] /= s
+    t = float(st.rest_to_rest_time(across, vxy, vz, acc).max(initial=0.0))
+    unit = np.abs(nrm) / max(float(np.linalg.norm(nrm)), 1e-12)
+    v = float(st.line_speed(unit[None], vxy, vz)[0])  # the speed cap along n
+    if s != 1.0:
+        v *= s if abs(nrm[2]) > 0.5 else 1.0
+    reach = v * (t - v / acc) if t >= 2.0 * v / acc else 0.25 * acc * t * t
+    return [f * reach for f in REACHES] if reach > 0 else [math.inf]
 
 
 def _shift_room(levels: np.ndarray, w: np.ndarray) -> float:
