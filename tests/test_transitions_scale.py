@@ -802,13 +802,16 @@ def test_landing_on_any_home_is_the_brute_force_sum_of_squares_assignment():
 def test_landing_on_any_home_flies_synchronised_where_the_own_homes_cross():
     from skyform.safety.check import check_show
     from skyform.show import plan_show, time_show
+    from skyform.show.transitions import straight_verdict
 
     show = _any_show("any", "timed")
     res = plan_show(show)
-    own = plan_show(_any_show("home", "timed"))
-    rec, rec_own = res.scenes[-1], own.scenes[-1]
-    assert rec_own["method"] == "delayed" and rec["method"] == "synchronised"
-    assert rec["duration_s"] < rec_own["duration_s"]
+    rec = res.scenes[-1]
+    assert rec["method"] == "synchronised"
+    # the lines back to the own homes cross: not safe as synchronised lines
+    start = res.trajectory[rec["legs"][0][0]]
+    v = straight_verdict(start, show.standby, NONE, LIM.min_distance, LIM.min_clearance)
+    assert not v["safe"] and v["pairs_too_close"] >= 1
     # the bound, recomputed on every pair: every home's standby point reached by some drone,
     # every drone at one (a move and its reverse take the same time)
     f0, f1 = rec["legs"][0]
@@ -874,3 +877,39 @@ def test_each_drone_toward_its_point_keeps_the_layers_rules_and_every_pair_apart
     np.testing.assert_allclose(exact[-1], b, atol=1e-9)
     i, j = np.triu_indices(15, 1)
     assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
+
+
+def test_each_line_at_its_own_pace_is_shorter_than_the_common_shape_and_keeps_apart():
+    # a long level line and a short climb 5 m beside it: the common trapezoid is held back by
+    # the climb's speed and the level line's acceleration (hand computed: 1 / v + v / a with
+    # v = min(7.92 / 16, 2.97 / 10), a = 3.96 / 16: 4.57 s); each on its own fastest profile,
+    # the climb's 10 / 2.97 + 2.97 / 3.96 = 4.12 s is the longest
+    from skyform.safety.check import check_show
+    from skyform.show import plan_show, show_from_data, time_show
+
+    a = np.array([[0.0, 0, 10], [10.0, 5, 10]])
+    b = np.array([[16.0, 0, 10], [10.0, 5, 20]])
+    common = st.schedule(a, b, LIM, NONE)
+    own = st.schedule(a, b, LIM, NONE, pace="own")
+    assert common.ok and own.ok and common.method == "synchronised"
+    v, acc = min(0.99 * 8 / 16, 0.99 * 3 / 10), 0.99 * 4 / 16
+    assert common.duration >= 1 / v + v / acc - 1e-9
+    assert own.duration < 10 / 2.97 + 2.97 / 3.96 + 3 * own.motions.tau < common.duration
+    times = np.linspace(0.0, own.duration, 4001)
+    exact = st.sample_exact(own.motions, np.arange(2), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    assert curve.norm(exact[:, 0] - exact[:, 1]).min() >= LIM.min_distance
+    k = np.arange(own.samples.shape[0])
+    np.testing.assert_allclose(st.sample_exact(own.motions, np.arange(2), k * own.dt),
+                               own.samples, atol=1e-9)  # fmt: skip
+    # in a show the shorter is flown, and the timed show passes the check
+    scenes = [{"name": "start", "formation": {"shape": "points", "points": a.tolist()}},
+              {"name": "go", "formation": {"shape": "points", "points": b.tolist()}}]  # fmt: skip
+    data = {"fleet": 2, "transition": "timed", "homes": {"points": a[:, :2].tolist()},
+            "scenes": scenes}  # fmt: skip
+    res = plan_show(show_from_data(data))
+    rec = res.scenes[2]
+    assert rec["duration_s"] == pytest.approx(own.duration, abs=1e-9)
+    assert rec["schedule"]["pace"]["common"] == pytest.approx(common.duration, abs=1e-3)
+    report = check_show(time_show(res), res.setup.obstacles, LIM)
+    assert report.safe, [c.name for c in report.failed()]

@@ -25,6 +25,7 @@ from skyform.show.transitions import straight_verdict
 RETRIES = 1  # schedules tried again with the drones that found no option first
 LAYERS_FIRST = 1.15  # normal layers within this share of the longest line (+ 1 s) are kept
 FEW_PAIRS = 20  # with layers at hand the schedule is tried only for this many conflicts (or n/20)
+OWN_PACE_MAX = 3000  # drones at most for which the schedule is also tried at each drone's pace
 
 
 def planner_detour(spec):
@@ -51,6 +52,7 @@ def timed_move(
     lim, obs = show.spec.limits, show.obstacles
     trans = straight.waves(pos, target, lim, obs, detour, first, max_waves=1 if quick else 3,
                            normal=normal)  # fmt: skip
+    trans = _own_pace(show, pos, target, first, trans, quick, normal)
     if quick:
         return trans
     tries = [trans.info]
@@ -66,6 +68,26 @@ def timed_move(
         tries.append(trans.info)
     if len(tries) > 1:
         trans.info["earlier_tries"] = tries[:-1]
+    return trans
+
+
+def _own_pace(show, pos, target, first, trans, quick: bool, normal):
+    """``trans`` (the schedule with the synchronised lines' common shape), or the same schedule
+    with each line on its own fastest profile when that is shorter (tried up to
+    ``OWN_PACE_MAX`` drones, when the synchronised lines are not safe as they are: the exact
+    check judges both alike)."""
+    if pos.shape[0] > OWN_PACE_MAX:
+        return trans
+    tau, longest = trans.info.get("tau_s", 0.0), trans.info.get("longest_line_s")
+    if trans.ok and longest is not None and trans.duration <= longest + 2.0 * tau + 1e-9:
+        return trans  # as short as each line's own fastest profile, rounded to blocks
+    lim, obs = show.spec.limits, show.obstacles
+    own = straight.waves(pos, target, lim, obs, planner_detour(show.spec), first,
+                         max_waves=1 if quick else 3, normal=normal, pace="own")  # fmt: skip
+    if own.duration < trans.duration:
+        own.info["pace"] = {"own": round(own.duration, 3),
+                            "common": round(trans.duration, 3) if trans.ok else None}  # fmt: skip
+        return own
     return trans
 
 
@@ -104,13 +126,15 @@ def best_move(
     parted = None
     if verdict["drones_too_close_to_obstacles"]:  # the lines parted around the solid
         parted = layers.parted_lines(pos, target, lim, obs)
-        if parted.ok and parted.duration <= LAYERS_FIRST * longest + 1.0:
+        small = pos.shape[0] <= OWN_PACE_MAX  # small fleets: the schedule is compared too
+        if parted.ok and parted.duration <= LAYERS_FIRST * longest + 1.0 and not small:
             return parted, target
     found = [] if parted is None or not parted.ok else [(parted, target)]
     lt = target if layer_target is None else layer_target
     lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
-    if lay.ok and (lay.duration <= LAYERS_FIRST * longest + 1.0 or not few):
+    at_once = lay.duration <= LAYERS_FIRST * longest + 1.0 and pos.shape[0] > OWN_PACE_MAX
+    if lay.ok and (at_once or not few):
         return _shortest([(lay, lt), *found])
     trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found), normal=points_normal)
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}

@@ -1100,6 +1100,7 @@ def schedule(
     side: bool = True,
     late: bool = False,
     normal: np.ndarray | None = None,
+    pace: str = "common",
 ) -> Transition:
     """Time a transition a -> b for every drone (the cheapest safe option per drone).
 
@@ -1120,6 +1121,10 @@ def schedule(
     normal : (3,) unit normal of the points' plane, optional: the ladder then also tries the
         shapes across it first and along it first (into a wall square to it), when it is not
         vertical (level first and vertical first are those shapes for a horizontal plane).
+    pace : ``common`` (default): the straight lines with one common trapezoid shape (one
+        progress for all, the synchronised lines); ``own``: each on its own fastest profile
+        from the start (no delay), which is shorter where the common shape is held back by
+        lines of other directions and lengths (both are checked by the same exact test).
 
     Returns
     -------
@@ -1152,12 +1157,13 @@ def schedule(
         cl, _ = segment_clearance(a[moving], b[moving], obstacles, need=need_cl, floor=need_cl)
         blocked[np.nonzero(moving)[0][cl < need_cl]] = True
     sync = moving & ~blocked
-    # synchronised: one trapezoid shape for every straight line
+    # synchronised: one trapezoid shape for every straight line (or each its own, at once)
     if sync.any():
         d = delta[sync] / length[sync, None]
-        na_s, nc_s = common_blocks(length[sync], line_speed(d, vxy, vz), acc, tau)
+        shape = common_blocks if pace == "common" else fastest_blocks
+        na_s, nc_s = shape(length[sync], line_speed(d, vxy, vz), acc, tau)
         plan.m.na[sync, 0], plan.m.nc[sync, 0] = na_s, nc_s
-        plan.kind[sync] = SYNC
+        plan.kind[sync] = SYNC if pace == "common" else DELAYED
     info["synchronised_s"] = (
         float((2 * plan.m.na[sync, 0] + plan.m.nc[sync, 0]).max(initial=0)) * tau
     )
@@ -1310,7 +1316,8 @@ WAVES = 3  # waves of one transition at most (the drones of a wave that find no 
 
 def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detour=None,
           first: np.ndarray | None = None, side: bool = True,
-          max_waves: int = WAVES, normal: np.ndarray | None = None) -> Transition:  # fmt: skip
+          max_waves: int = WAVES, normal: np.ndarray | None = None,
+          pace: str = "common") -> Transition:  # fmt: skip
     """:func:`schedule` in waves: the drones that find no option stay at rest while the others
     fly (``late=True``); once every drone of the wave is at rest, the next wave flies them from
     there against the others at rest at their points, at the same block length. Fails (as
@@ -1320,14 +1327,14 @@ def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detou
     has ended (its delay counts the earlier waves' blocks), so the samples are the
     concatenation of the waves' samples and stay one quadratic per block."""
     tr = schedule(a, b, limits, obstacles, detour, first, side=side, late=max_waves > 1,
-                  normal=normal)  # fmt: skip
+                  normal=normal, pace=pace)  # fmt: skip
     parts = [tr]
     pos = np.asarray(a, dtype=np.float64)
     while parts[-1].ok and parts[-1].late is not None and parts[-1].late.any():
         late = parts[-1].late
         pos = np.where(late[:, None], pos, np.asarray(b, dtype=np.float64))
         nxt = schedule(pos, b, limits, obstacles, detour, None, tau=tr.motions.tau, side=side,
-                       late=len(parts) + 1 < max_waves, normal=normal)  # fmt: skip
+                       late=len(parts) + 1 < max_waves, normal=normal, pace=pace)  # fmt: skip
         nxt.info["wave"] = len(parts) + 1
         if not nxt.ok:
             nxt.info["earlier_waves"] = [q.info for q in parts]
