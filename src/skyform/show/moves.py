@@ -26,6 +26,7 @@ RETRIES = 1  # schedules tried again with the drones that found no option first
 LAYERS_FIRST = 1.15  # normal layers within this share of the longest line (+ 1 s) are kept
 FEW_PAIRS = 20  # with layers at hand the schedule is tried only for this many conflicts (or n/20)
 OWN_PACE_MAX = 3000  # drones at most for which the schedule is also tried at each drone's pace
+COMPARE_MAX = 500  # drones at most for which the schedule is compared with layers kept at once
 
 
 def planner_detour(spec):
@@ -126,14 +127,14 @@ def best_move(
     parted = None
     if verdict["drones_too_close_to_obstacles"]:  # the lines parted around the solid
         parted = layers.parted_lines(pos, target, lim, obs)
-        small = pos.shape[0] <= OWN_PACE_MAX  # small fleets: the schedule is compared too
+        small = pos.shape[0] <= COMPARE_MAX  # small fleets: the schedule is compared too
         if parted.ok and parted.duration <= LAYERS_FIRST * longest + 1.0 and not small:
             return parted, target
     found = [] if parted is None or not parted.ok else [(parted, target)]
     lt = target if layer_target is None else layer_target
     lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
-    at_once = lay.duration <= LAYERS_FIRST * longest + 1.0 and pos.shape[0] > OWN_PACE_MAX
+    at_once = lay.duration <= LAYERS_FIRST * longest + 1.0 and pos.shape[0] > COMPARE_MAX
     if lay.ok and (at_once or not few):
         return _shortest([(lay, lt), *found])
     trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found), normal=points_normal)
