@@ -127,8 +127,7 @@ def best_move(
     parted = None
     if verdict["drones_too_close_to_obstacles"]:  # the lines parted around the solid
         parted = layers.parted_lines(pos, target, lim, obs)
-        small = pos.shape[0] <= COMPARE_MAX  # small fleets: the schedule is compared too
-        if parted.ok and parted.duration <= LAYERS_FIRST * longest + 1.0 and not small:
+        if parted.ok and parted.duration <= LAYERS_FIRST * longest + 1.0:
             return parted, target
     found = [] if parted is None or not parted.ok else [(parted, target)]
     lt = target if layer_target is None else layer_target
