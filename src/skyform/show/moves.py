@@ -75,10 +75,10 @@ def timed_move(
 def _own_pace(show, pos, target, first, trans, quick: bool, normal):
     """``trans`` (the schedule with the synchronised lines' common shape), or the same schedule
     with each line on its own fastest profile when that is shorter (tried up to
-    ``OWN_PACE_MAX`` drones, when the synchronised lines are not safe as they are: the exact
-    check judges both alike)."""
-    if pos.shape[0] > OWN_PACE_MAX:
-        return trans
+    ``OWN_PACE_MAX`` drones and ``FEW_PAIRS`` drones blocked by a solid, when the common shape
+    is longer than the longest line: the exact check judges both alike)."""
+    if pos.shape[0] > OWN_PACE_MAX or trans.info.get("blocked", 0) > FEW_PAIRS:
+        return trans  # many drones a solid blocks: their paths again from the planner
     tau, longest = trans.info.get("tau_s", 0.0), trans.info.get("longest_line_s")
     if trans.ok and longest is not None and trans.duration <= longest + 2.0 * tau + 1e-9:
         return trans  # as short as each line's own fastest profile, rounded to blocks
