@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -245,6 +247,17 @@ def test_bad_spares_value_is_a_one_line_error(value):
     assert "\n" not in line
     assert line.startswith("my-show.yaml: spares: ")
     assert "'stay'" in line and "'standby'" in line and "'home'" in line
+
+
+def test_bad_landing_value_is_a_one_line_error():
+    from skyform.show import show_from_data
+
+    data = {"fleet": 2, "landing": "nearest",
+            "scenes": [{"name": "a", "formation": {"shape": "ring", "center": [0, 0, 20],
+                                                   "radius": 5}}]}  # fmt: skip
+    with pytest.raises(ScenarioError) as e:
+        show_from_data(data, "my-show.yaml")
+    assert str(e.value) == "my-show.yaml: landing: must be 'home' or 'any', got 'nearest'"
 
 
 def _brute_conflicts(p, lo, hi, dt, a, b):
@@ -536,6 +549,7 @@ def test_a_landing_in_layers_descends_in_phase_two_and_keeps_every_pair_apart(mo
     b = b[np.r_[4, 3, 2, 1, 0, 9, 8, 7, 6, 5, 14, 13, 12, 11, 10]]
     monkeypatch.setattr(layers, "VARIANTS", layers.VARIANTS[:1])  # the three phases only
     monkeypatch.setattr(layers, "SHIFTS", (0.0,))
+    monkeypatch.setattr(layers, "REACHES", ())  # not each drone toward its point
     level = layers.normal_layers(a, b, LIM, NONE, [np.array([0.0, 0, 1])])
     assert level.ok
     monkeypatch.setattr(layers, "SHIFTS", (0.0, 1.0))
@@ -733,3 +747,169 @@ def test_a_few_motions_against_many_find_the_pairs_of_every_pair_on_every_interv
         )
         found += len(got)
     assert found > 3
+
+
+# two formations of six drones whose composed assignments leave the drones over other homes
+# than their own (found by a seeded search; asserted below)
+ANY_A = [[0.9, 4.3, 19.1], [-2.5, 2.5, 21.4], [3.0, -2.1, 21.1], [5.2, 5.7, 13.1],
+         [-3.3, 4.6, 14.7], [-6.8, 2.9, 20.0]]  # fmt: skip
+ANY_B = [[2.3, -2.5, 17.6], [-7.7, 1.0, 20.6], [-6.8, -1.9, 13.6], [-1.9, -7.8, 20.3],
+         [-0.1, -1.0, 18.0], [5.6, -3.3, 14.7]]  # fmt: skip
+
+
+def _any_show(landing: str, transition: str):
+    from skyform.show import show_from_data
+
+    return show_from_data({
+        "fleet": 6, "homes": {"grid": {"spacing": 3, "columns": 3}}, "landing": landing,
+        "transition": transition,
+        "scenes": [{"name": "a", "formation": {"shape": "points", "points": ANY_A}},
+                   {"name": "b", "formation": {"shape": "points", "points": ANY_B}}],
+    })  # fmt: skip
+
+
+def _landing_spots(show, res) -> np.ndarray:
+    """The home each drone ends on (its index), from the plan's last frame."""
+    fin = res.trajectory[-1]
+    d = curve.norm(fin[:, None] - show.homes[None])
+    assert d.min(axis=1).max() < 1e-6  # every drone on a home
+    return d.argmin(axis=1)
+
+
+def test_landing_on_any_home_is_the_brute_force_sum_of_squares_assignment():
+    import itertools
+
+    from skyform.show import plan_show
+
+    show = _any_show("any", "straight")
+    res = plan_show(show)
+    rec = res.scenes[-1]
+    spot = _landing_spots(show, res)
+    assert sorted(spot.tolist()) == list(range(6))  # one drone per home
+    own_home = spot == np.arange(6)
+    assert (~own_home).sum() >= 2 and rec["own_home"] == int(own_home.sum())
+    f0 = rec["legs"][0][0]
+    a, above = res.trajectory[f0], show.standby
+    cost = {p: float(((above[list(p)] - a) ** 2).sum()) for p in itertools.permutations(range(6))}
+    best = min(cost.values())
+    assert cost[tuple(spot.tolist())] == pytest.approx(best, rel=1e-9)
+    # the drones reached where they landed (not their own homes)
+    assert res.reached.all()
+    own = plan_show(_any_show("home", "straight"))
+    np.testing.assert_allclose(own.trajectory[-1], show.homes, atol=1e-9)
+
+
+def test_landing_on_any_home_flies_synchronised_where_the_own_homes_cross():
+    from skyform.safety.check import check_show
+    from skyform.show import plan_show, time_show
+    from skyform.show.transitions import straight_verdict
+
+    show = _any_show("any", "timed")
+    res = plan_show(show)
+    rec = res.scenes[-1]
+    assert rec["method"] == "synchronised"
+    # the lines back to the own homes cross: not safe as synchronised lines
+    start = res.trajectory[rec["legs"][0][0]]
+    v = straight_verdict(start, show.standby, NONE, LIM.min_distance, LIM.min_clearance)
+    assert not v["safe"] and v["pairs_too_close"] >= 1
+    # the bound, recomputed on every pair: every home's standby point reached by some drone,
+    # every drone at one (a move and its reverse take the same time)
+    f0, f1 = rec["legs"][0]
+    a, above = res.trajectory[f0], show.standby
+    T = st.rest_to_rest_time(above[None] - a[:, None], LIM.max_speed_xy, LIM.max_speed_z,
+                             LIM.max_acceleration)  # fmt: skip
+    assert rec["bound_s"] == pytest.approx(max(T.min(0).max(), T.min(1).max()), abs=1e-3)
+    assert rec["bound_s"] <= rec["duration_s"]
+    spot = _landing_spots(show, res)
+    np.testing.assert_allclose(res.trajectory[f1], above[spot], atol=1e-9)
+    # continuous time: the timed show sampled densely keeps every pair apart, and the check
+    timed = time_show(res)
+    report = check_show(timed, res.setup.obstacles, LIM)
+    assert report.safe, [c.name for c in report.failed()]
+    seg = timed.segment("landing")
+    assert seg is not None
+    p = timed.at(np.linspace(seg[0], seg[1], 4001))
+    i, j = np.triu_indices(6, 1)
+    assert curve.norm(p[:, i] - p[:, j]).min() >= LIM.min_distance
+    assert p[-1, :, 2].max() < 1e-6 and res.reached.all()
+
+
+def test_each_drone_toward_its_point_keeps_the_layers_rules_and_every_pair_apart(monkeypatch):
+    # three columns of five drones, 3 m apart one above the other, land on a 5 x 3 carpet of
+    # standby points (their lines cross); phase 2 ends on each drone's own level toward its
+    # point: the pairs of rules (A) and (B) keep their order and h, no drone passes its point
+    from skyform.show import layers
+
+    a = np.array([[x, 0.0, 20 + 3 * k] for x in (0.0, 3, 6) for k in range(5)])
+    b = np.array([[3.0 * k, 3.0 * (x / 3) - 3, 5] for x in (0.0, 3, 6) for k in range(5)])
+    b = b[np.r_[4, 3, 2, 1, 0, 9, 8, 7, 6, 5, 14, 13, 12, 11, 10]]
+    hi, h = LIM.min_distance + st.MARGIN, LIM.min_distance + 2 * st.MARGIN
+    z = np.array([0.0, 0, 1])
+    lv, _ = layers.levels_along(a, b, z, h, hi, (1.0, LIM.max_altitude - 0.5))
+    pr = layers.end_pairs(a, b, z, hi)
+    assert pr.shape[0] > 0
+    for reach in (4.0, math.inf):
+        m = layers.end_levels(b, z, lv, pr, h, reach)
+        assert m is not None
+        assert (m >= b[:, 2] - 1e-9).all() and (m <= lv + 1e-9).all()
+        assert (m >= lv - reach - 1e-9).all()
+        dl, dm = lv[pr[:, 0]] - lv[pr[:, 1]], m[pr[:, 0]] - m[pr[:, 1]]
+        assert (np.sign(dl) == np.sign(dm)).all() and (np.abs(dm) >= h - 1e-9).all()
+        # the least such levels: every drone is at its floor or h above a pair's lower drone
+        floor = np.maximum(b[:, 2], lv - reach)
+        low = np.where(dl < 0, pr[:, 0], pr[:, 1])
+        up = np.where(dl < 0, pr[:, 1], pr[:, 0])
+        tight = np.isclose(m, floor)
+        tight[up[np.isclose(m[up], m[low] + h)]] = True
+        assert tight.all()
+    # flown: the variant toward the points alone against the common shift alone
+    monkeypatch.setattr(layers, "VARIANTS", layers.VARIANTS[:1])
+    monkeypatch.setattr(layers, "SHIFTS", (0.0, 1.0))
+    monkeypatch.setattr(layers, "REACHES", ())
+    shifted = layers.normal_layers(a, b, LIM, NONE, [z])
+    monkeypatch.setattr(layers, "SHIFTS", ())
+    monkeypatch.setattr(layers, "REACHES", (math.inf,))
+    tr = layers.normal_layers(a, b, LIM, NONE, [z])
+    assert shifted.ok and tr.ok and tr.info["phases"] == layers.TOWARD
+    assert tr.duration < shifted.duration
+    times = np.linspace(0.0, tr.duration, 6001)
+    exact = st.sample_exact(tr.motions, np.arange(15), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    i, j = np.triu_indices(15, 1)
+    assert curve.norm(exact[:, i] - exact[:, j]).min() >= LIM.min_distance
+
+
+def test_each_line_at_its_own_pace_is_shorter_than_the_common_shape_and_keeps_apart():
+    # a long level line and a short climb 5 m beside it: the common trapezoid is held back by
+    # the climb's speed and the level line's acceleration (hand computed: 1 / v + v / a with
+    # v = min(7.92 / 16, 2.97 / 10), a = 3.96 / 16: 4.57 s); each on its own fastest profile,
+    # the climb's 10 / 2.97 + 2.97 / 3.96 = 4.12 s is the longest
+    from skyform.safety.check import check_show
+    from skyform.show import plan_show, show_from_data, time_show
+
+    a = np.array([[0.0, 0, 10], [10.0, 5, 10]])
+    b = np.array([[16.0, 0, 10], [10.0, 5, 20]])
+    common = st.schedule(a, b, LIM, NONE)
+    own = st.schedule(a, b, LIM, NONE, pace="own")
+    assert common.ok and own.ok and common.method == "synchronised"
+    v, acc = min(0.99 * 8 / 16, 0.99 * 3 / 10), 0.99 * 4 / 16
+    assert common.duration >= 1 / v + v / acc - 1e-9
+    assert own.duration < 10 / 2.97 + 2.97 / 3.96 + 3 * own.motions.tau < common.duration
+    times = np.linspace(0.0, own.duration, 4001)
+    exact = st.sample_exact(own.motions, np.arange(2), times)
+    np.testing.assert_allclose(exact[-1], b, atol=1e-9)
+    assert curve.norm(exact[:, 0] - exact[:, 1]).min() >= LIM.min_distance
+    k = np.arange(own.samples.shape[0])
+    np.testing.assert_allclose(st.sample_exact(own.motions, np.arange(2), k * own.dt),
+                               own.samples, atol=1e-9)  # fmt: skip
+    # in a show the shorter is flown, and the timed show passes the check
+    scenes = [{"name": "start", "formation": {"shape": "points", "points": a.tolist()}},
+              {"name": "go", "formation": {"shape": "points", "points": b.tolist()}}]  # fmt: skip
+    data = {"fleet": 2, "transition": "timed", "homes": {"points": a[:, :2].tolist()},
+            "scenes": scenes}  # fmt: skip
+    res = plan_show(show_from_data(data))
+    rec = res.scenes[2]
+    assert rec["duration_s"] == pytest.approx(own.duration, abs=1e-9)
+    assert rec["schedule"]["pace"]["common"] == pytest.approx(common.duration, abs=1e-3)
+    report = check_show(time_show(res), res.setup.obstacles, LIM)
+    assert report.safe, [c.name for c in report.failed()]

@@ -25,6 +25,8 @@ from skyform.show.transitions import straight_verdict
 RETRIES = 1  # schedules tried again with the drones that found no option first
 LAYERS_FIRST = 1.15  # normal layers within this share of the longest line (+ 1 s) are kept
 FEW_PAIRS = 20  # with layers at hand the schedule is tried only for this many conflicts (or n/20)
+OWN_PACE_MAX = 3000  # drones at most for which the schedule is also tried at each drone's pace
+COMPARE_MAX = 500  # drones at most for which the schedule is compared with layers kept at once
 
 
 def planner_detour(spec):
@@ -51,6 +53,7 @@ def timed_move(
     lim, obs = show.spec.limits, show.obstacles
     trans = straight.waves(pos, target, lim, obs, detour, first, max_waves=1 if quick else 3,
                            normal=normal)  # fmt: skip
+    trans = _own_pace(show, pos, target, first, trans, quick, normal)
     if quick:
         return trans
     tries = [trans.info]
@@ -66,6 +69,26 @@ def timed_move(
         tries.append(trans.info)
     if len(tries) > 1:
         trans.info["earlier_tries"] = tries[:-1]
+    return trans
+
+
+def _own_pace(show, pos, target, first, trans, quick: bool, normal):
+    """``trans`` (the schedule with the synchronised lines' common shape), or the same schedule
+    with each line on its own fastest profile when that is shorter (tried up to
+    ``OWN_PACE_MAX`` drones and ``FEW_PAIRS`` drones blocked by a solid, when the common shape
+    is longer than the longest line: the exact check judges both alike)."""
+    if pos.shape[0] > OWN_PACE_MAX or trans.info.get("blocked", 0) > FEW_PAIRS:
+        return trans  # many drones a solid blocks: their paths again from the planner
+    tau, longest = trans.info.get("tau_s", 0.0), trans.info.get("longest_line_s")
+    if trans.ok and longest is not None and trans.duration <= longest + 2.0 * tau + 1e-9:
+        return trans  # as short as each line's own fastest profile, rounded to blocks
+    lim, obs = show.spec.limits, show.obstacles
+    own = straight.waves(pos, target, lim, obs, planner_detour(show.spec), first,
+                         max_waves=1 if quick else 3, normal=normal, pace="own")  # fmt: skip
+    if own.duration < trans.duration:
+        own.info["pace"] = {"own": round(own.duration, 3),
+                            "common": round(trans.duration, 3) if trans.ok else None}  # fmt: skip
+        return own
     return trans
 
 
@@ -110,7 +133,8 @@ def best_move(
     lt = target if layer_target is None else layer_target
     lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
-    if lay.ok and (lay.duration <= LAYERS_FIRST * longest + 1.0 or not few):
+    at_once = lay.duration <= LAYERS_FIRST * longest + 1.0 and pos.shape[0] > COMPARE_MAX
+    if lay.ok and (at_once or not few):
         return _shortest([(lay, lt), *found])
     trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found), normal=points_normal)
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
@@ -209,3 +233,11 @@ def own_points_bound(pos: np.ndarray, points: np.ndarray, limits) -> float:
         points - pos, limits.max_speed_xy, limits.max_speed_z, limits.max_acceleration
     )
     return float(t.max(initial=0.0))
+
+
+def any_home_bound(pos: np.ndarray, above: np.ndarray, limits) -> float:
+    """The lower bound [s] of a landing on any home (``above``: the homes' standby points, as
+    many as drones): every point must be reached by some drone and every drone must reach some
+    point, so the larger of :func:`lower_bound` both ways (the rest-to-rest time of a move and
+    of its reverse are the same)."""
+    return max(lower_bound(pos, above, limits), lower_bound(above, pos, limits))
