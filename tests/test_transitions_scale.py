@@ -442,6 +442,60 @@ def test_a_spare_near_a_lit_point_steps_out_of_the_plane_by_one_level():
     np.testing.assert_allclose(t[2], [1, 3.15, 20])
 
 
+def test_the_layers_keep_the_check_rounding_beside_a_drone_arriving_just_past_the_margin():
+    # a drone flies along a wall (y = 0) to a point 2.0502 m from a spare: just past
+    # min_distance + margin (2.05 m), which the exact check cannot certify for a drone arriving
+    # (it loses |acc| dt^2 / 8 on the last interval). The spare is closer than 2.1 m to the
+    # point: it steps out along y by 2.1 m (brute force below). With the levels' rules at
+    # 2.05 m both keep their own level and the check finds the pair at 2.0486 m; at 2.05 m plus
+    # the check's rounding the spare takes the next level, the check passes, and densely
+    # sampled the pair keeps 2.05 m
+    from skyform.show import layers
+    from skyform.show.spares import normal_targets
+
+    y = np.array([0.0, 1, 0])
+    a = np.array([[-10.0, 0, 20], [2.0502, 0, 20]])
+    active = np.array([True, False])
+    goals = np.array([[0.0, 0, 20], [0, 0, 0]])
+    b = normal_targets(a, active, goals, y, LIM.min_distance)
+    np.testing.assert_allclose(b, [[0, 0, 20], [2.0502, 2.1, 20]])
+    lo, hi, h, _, _, vxy, vz, acc, _ = layers._scales(LIM)
+    moving = np.array([True, True])
+    found = []
+    for reach in (hi, hi + st.check_rounding(acc)):
+        lv, _ = layers.levels_along(a, b, y, h, reach)
+        m = layers._legs(layers.layer_ways(a, b, y, lv), moving, vxy, vz, acc)
+        t = layers._sampled(m, moving)
+        found.append((lv, st.conflicts(t.samples, None, lo, hi, t.dt, (a, b))[1]))
+    np.testing.assert_allclose(found[0][0], [0.0, 0.0])
+    assert found[0][1].size == 1 and found[0][1][0] < hi
+    np.testing.assert_allclose(found[1][0], [0.0, 2.1])
+    assert found[1][1].size == 0
+    tr = layers.normal_layers(a, b, LIM, NONE, [y])
+    assert tr.ok
+    exact = st.sample_exact(tr.motions, np.arange(2), np.linspace(0.0, tr.duration, 20001))
+    assert curve.norm(exact[:, 0] - exact[:, 1]).min() >= hi - 1e-9
+
+
+def test_spares_left_in_the_plane_keep_two_margins_from_every_lit_point_brute_force():
+    # random spares around random lit points in the plane y = 0: a spare moves (by exactly
+    # 2.1 m along y) if and only if some lit point is closer than 2.1 m (every pair measured)
+    from skyform.show.spares import normal_targets
+
+    rng = np.random.default_rng(5)
+    pos = np.column_stack([rng.uniform(0, 20, 300), np.zeros(300), rng.uniform(0, 20, 300)])
+    active = rng.random(300) < 0.3
+    goals = np.where(active[:, None], pos + rng.normal(0, 3, (300, 3)) * [1, 0, 1], 0.0)
+    t = normal_targets(pos, active, goals, np.array([0.0, 1, 0]), 2.0)
+    d = curve.norm(pos[~active, None] - goals[active][None]).min(axis=1)
+    step = t[~active] - pos[~active]
+    moved = curve.norm(step) > 0
+    np.testing.assert_array_equal(moved, d < 2.1)
+    np.testing.assert_allclose(step[moved], np.tile([0, 2.1, 0], (int(moved.sum()), 1)))
+    assert moved.any() and (~moved).any()
+    np.testing.assert_array_equal(t[active], goals[active])
+
+
 def test_spares_that_stay_keep_the_downwash_ellipsoid_hand_computed():
     # a lit drone resting at (0, 0, 20), a spare 3 m below it: clear of a 2 m sphere, but with
     # min_vertical_distance 4 (scale s = 1/2) it is 1.5 m away in the ellipsoid's metric. In

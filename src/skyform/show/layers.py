@@ -321,7 +321,9 @@ def normal_layers(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArray
         if obstacles.m:
             solid = (_blocked_levels(A, B, nrm, s, obstacles, need_cl),
                      2.0 * float(obstacles.r.max()) + 5.0)  # fmt: skip
-        levels, _ = levels_along(A, B, nrm, h, hi, zr, solid, stacked=s != 1.0)
+        # rules (A)-(B) at hi plus the check's rounding: the pairs they keep apart pass it
+        levels, _ = levels_along(A, B, nrm, h, hi + st.check_rounding(acc), zr, solid,
+                                 stacked=s != 1.0)  # fmt: skip
         if levels is None:
             rec["failed"] = "some drone found no level"
             z_blocked |= vertical and solid is not None
@@ -510,7 +512,7 @@ def _legs(way: np.ndarray, moving: np.ndarray, vxy: float, vz: float, acc: float
         unit = np.where(length[..., None] > 0, d / np.where(length > 0, length, 1)[..., None], 0)
     vcap = st.line_speed(unit, vxy, vz)
     t_leg = st.rest_to_rest_time(d, vxy, vz, acc).max(axis=0)
-    tau = float(np.clip(round(float(t_leg.sum()) / 40.0 / 0.002) * 0.002, 0.02, 0.2))
+    tau = float(np.clip(round(float(t_leg.sum()) / 40.0 / 0.002) * 0.002, 0.02, st.TAU_MAX))
     n, legs = length.shape
     na = np.zeros((n, legs), np.int64)
     nc = np.zeros((n, legs), np.int64)

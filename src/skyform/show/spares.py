@@ -271,21 +271,23 @@ def normal_targets(
     vertical_scale: float = 1.0,
 ) -> np.ndarray:
     """``stay`` for a planar formation flown by layers along its normal ``normal`` (3,): a
-    spare closer than ``min_distance + MARGIN`` to a lit point (in the downwash ellipsoid's
-    metric) moves straight out of the
-    plane along the normal by ``(min_distance + 2 MARGIN) / vertical_scale`` (the next level,
-    at least as far in the squashed metric of the downwash ellipsoid); every other spare stays
-    exactly where it is. A spare so moved is at least that far from every point of the plane,
-    and two moved spares keep the distance they had. Returns the end points (n, 3) [m]."""
+    spare closer than ``h = min_distance + 2 MARGIN`` to a lit point (in the downwash
+    ellipsoid's metric) moves straight out of the plane along the normal by
+    ``h / vertical_scale`` (the next level, at least as far in the squashed metric of the
+    downwash ellipsoid); every other spare stays exactly where it is. A spare so moved is at
+    least h from every point of the plane, and two moved spares keep the distance they had.
+    A spare left at rest is thus at least h from every lit point, a margin beyond the pair
+    check's ``min_distance + MARGIN`` that covers the check's rounding of a drone arriving
+    beside it (docs/method.md, "Spares with layers"). Returns the end points (n, 3) [m]."""
     target = np.where(active[:, None], goals, pos)
     sp = np.nonzero(~active)[0]
     act = np.nonzero(active)[0]
     if sp.size == 0 or act.size == 0:
         return target
-    r = float(min_distance) + MARGIN
+    h = float(min_distance) + 2 * MARGIN
     sc = float(vertical_scale)  # measured as the downwash ellipsoid: z squashed
     d, _ = KDTree(squash(goals[act], sc)).query(squash(pos[sp], sc), k=1)
-    out = sp[d < r]
-    step = (float(min_distance) + 2 * MARGIN) / float(vertical_scale)
+    out = sp[d < h]
+    step = h / sc
     target[out] = pos[out] + step * np.asarray(normal, dtype=np.float64)
     return target

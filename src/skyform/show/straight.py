@@ -528,6 +528,17 @@ def pair_threshold(lo: float, hi: float, a_i, b_i, a_k, b_k) -> np.ndarray:
     return np.where(own >= hi, hi, lo) - 1e-9
 
 
+TAU_MAX = 0.2  # [s] the longest block of a timed transition (its sample interval: half of it)
+
+
+def check_rounding(acc: float) -> float:
+    """The most [m] the exact pair check (Claim 2) may lose against a pair's true distance on
+    one sample interval, ``|acc_i - acc_k| dt^2 / 8`` with both accelerations at most ``acc``
+    [m/s^2] and ``dt <= TAU_MAX / 2``: a construction that keeps ``hi`` plus this passes the
+    check wherever its proof holds (docs/method.md, "Layers along the normal")."""
+    return 2.0 * acc * (0.5 * TAU_MAX) ** 2 / 8.0
+
+
 def interval_bound(q0, q1, f0, f1, acc_q, acc_f, dt):
     """Lower bound (p,) [m] of the distance of pairs over one sample interval: the exact closest
     approach of the chords (linear relative motion) minus the relative motion's largest
@@ -1143,7 +1154,7 @@ def schedule(
     t_line = rest_to_rest_time(delta, vxy, vz, acc)
     longest = float(t_line.max(initial=0.0))
     if tau is None:  # a multiple of 2 ms: sample times are whole milliseconds
-        tau = float(np.clip(round(longest / 40.0 / 0.002) * 0.002, 0.02, 0.2))
+        tau = float(np.clip(round(longest / 40.0 / 0.002) * 0.002, 0.02, TAU_MAX))
     dt = 0.5 * tau
     plan = _Plan(a, b, tau, vxy, vz, acc, float(limits.vertical_scale), _tilted(normal))
     info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}
