@@ -94,6 +94,30 @@ def test_crossing_fails_synchronised_flies_delayed_and_the_show_passes_the_check
     assert seg is not None and seg[1] - seg[0] == pytest.approx(rec["duration_s"], abs=1e-3)
 
 
+def test_a_schedule_within_a_flight_time_keeps_it_or_fails_deterministically():
+    # the crossing above: its schedule flies T s (a delayed drone). Within T (or more) the
+    # same motions come out, block for block; within less no drone may end past it, so the
+    # schedule fails (as it does at once within less than the synchronised lines' own time)
+    from skyform.show.assign import assign
+
+    b = CROSS_B[assign(CROSS_A, CROSS_B)]
+    free = st.schedule(CROSS_A, b, LIM, NONE)
+    assert free.ok and free.motions.start.max() > 0
+    T = free.duration
+    for within in (T, T + 5.0):
+        tr = st.schedule(CROSS_A, b, LIM, NONE, within=within)
+        assert tr.ok and tr.duration <= within + 1e-9
+        np.testing.assert_array_equal(tr.motions.start, free.motions.start)
+        np.testing.assert_array_equal(tr.motions.way, free.motions.way)
+    sync = free.info["synchronised_s"]
+    short = st.schedule(CROSS_A, b, LIM, NONE, within=0.5 * (sync + T))
+    assert sync < 0.5 * (sync + T) < T
+    assert not short.ok
+    again = st.schedule(CROSS_A, b, LIM, NONE, within=0.5 * (sync + T))
+    assert again.info == short.info
+    assert "alone" in st.schedule(CROSS_A, b, LIM, NONE, within=0.5 * sync).info["failed"]
+
+
 def test_a_spare_stays_put_when_the_formation_is_elsewhere():
     pos = np.array([[0.0, 0, 20], [3, 0, 20], [50, 50, 30]])  # two lit, one spare far away
     active = np.array([True, True, False])

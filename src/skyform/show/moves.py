@@ -41,16 +41,19 @@ def planner_detour(spec):
 
 
 def timed_move(
-    show, pos: np.ndarray, target: np.ndarray, first=None, quick: bool = False, normal=None
-):
+    show, pos: np.ndarray, target: np.ndarray, first=None, quick: bool = False, normal=None,
+    within: float | None = None,
+):  # fmt: skip
     """The timed transition of every drone from ``pos`` to ``target`` (n, 3) [m] (its ``ok``
     False when the schedule found no safe option for some drone). ``quick``: one wave and no
     second try (another transition is at hand); ``normal``: the points' plane normal (the
-    schedule's shapes across and along it)."""
+    schedule's shapes across and along it); ``within``: with ``quick``, the duration [s] of
+    the transition at hand (no drone of the schedule ends later,
+    :func:`skyform.show.straight.schedule`)."""
     detour = planner_detour(show.spec)
     lim, obs = show.spec.limits, show.obstacles
     trans = straight.waves(pos, target, lim, obs, detour, first, max_waves=1 if quick else 3,
-                           normal=normal)  # fmt: skip
+                           normal=normal, within=within if quick else None)  # fmt: skip
     if quick:
         return trans
     tries = [trans.info]
@@ -112,7 +115,9 @@ def best_move(
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
     if lay.ok and (lay.duration <= LAYERS_FIRST * longest + 1.0 or not few):
         return _shortest([(lay, lt), *found])
-    trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found), normal=points_normal)
+    at_hand = [t.duration for t in (lay, *(f[0] for f in found)) if t.ok]
+    trans = timed_move(show, pos, target, first, quick=bool(at_hand), normal=points_normal,
+                       within=min(at_hand) if at_hand else None)  # fmt: skip
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
     if parted is not None:
         trans.info["parted"] = {k: v for k, v in parted.info.items() if k != "drones_by_method"}

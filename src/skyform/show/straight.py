@@ -1111,6 +1111,7 @@ def schedule(
     side: bool = True,
     late: bool = False,
     normal: np.ndarray | None = None,
+    within: float | None = None,
 ) -> Transition:
     """Time a transition a -> b for every drone (the cheapest safe option per drone).
 
@@ -1131,6 +1132,10 @@ def schedule(
     normal : (3,) unit normal of the points' plane, optional: the ladder then also tries the
         shapes across it first and along it first (into a wall square to it), when it is not
         vertical (level first and vertical first are those shapes for a horizontal plane).
+    within : [s] of flight, optional: another transition at hand flies this long, so no drone
+        is placed to end later (a delay that would is treated as past the delay budget: the
+        drone takes its next option); the schedule fails at once when its synchronised lines
+        alone end later. Deterministic: flight seconds, never the clock.
 
     Returns
     -------
@@ -1172,6 +1177,12 @@ def schedule(
     info["synchronised_s"] = (
         float((2 * plan.m.na[sync, 0] + plan.m.nc[sync, 0]).max(initial=0)) * tau
     )
+    limit = np.iinfo(np.int64).max if within is None else math.floor(within / tau + 1e-9)
+    if within is not None:
+        info["within_s"] = within
+        if info["synchronised_s"] > within:
+            info["failed"] = f"the straight lines alone fly longer than {within:g} s"
+            return _failed(n, info)
     w0 = np.zeros(n, np.int64)
     stage = np.zeros(n, np.intp)  # STRAIGHT, DETOUR, the LADDER's shapes, FAILED
     if blocked.any():
@@ -1257,6 +1268,9 @@ def schedule(
             base, w0[P], m, placed, lo, hi, dt, plan.ends(P), ends_f, perp=plan.s != 1.0
         )
         ok = ~bad
+        if within is not None:  # no delay that ends past the transition at hand
+            late_end = limit - plan.m.blocks()[P]
+            ok &= (w0[P][:, None] + np.arange(ok.shape[1])[None, :]) <= late_end[:, None]
         found = ok.any(axis=1)
         dsel = w0[P] + np.argmax(ok, axis=1)
         Q = P[found]
@@ -1268,7 +1282,10 @@ def schedule(
             w0[lose] = plan.m.start[lose]
         nf = P[~found]
         w0[nf] += m
-        ex = nf[w0[nf] > cap]
+        over = w0[nf] > cap
+        if within is not None:
+            over |= w0[nf] > limit - plan.m.blocks()[nf]
+        ex = nf[over]
         if ex.size:
             _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt,
                       limits.max_altitude, need_cl, info)  # fmt: skip
@@ -1321,7 +1338,8 @@ WAVES = 3  # waves of one transition at most (the drones of a wave that find no 
 
 def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detour=None,
           first: np.ndarray | None = None, side: bool = True,
-          max_waves: int = WAVES, normal: np.ndarray | None = None) -> Transition:  # fmt: skip
+          max_waves: int = WAVES, normal: np.ndarray | None = None,
+          within: float | None = None) -> Transition:  # fmt: skip
     """:func:`schedule` in waves: the drones that find no option stay at rest while the others
     fly (``late=True``); once every drone of the wave is at rest, the next wave flies them from
     there against the others at rest at their points, at the same block length. Fails (as
@@ -1329,9 +1347,10 @@ def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detou
 
     The joined transition is one set of timed motions: a drone of wave k starts once wave k - 1
     has ended (its delay counts the earlier waves' blocks), so the samples are the
-    concatenation of the waves' samples and stay one quadratic per block."""
+    concatenation of the waves' samples and stay one quadratic per block. ``within``: as
+    :func:`schedule`, for one wave only (later waves end later still)."""
     tr = schedule(a, b, limits, obstacles, detour, first, side=side, late=max_waves > 1,
-                  normal=normal)  # fmt: skip
+                  normal=normal, within=within if max_waves == 1 else None)  # fmt: skip
     parts = [tr]
     pos = np.asarray(a, dtype=np.float64)
     while parts[-1].ok and parts[-1].late is not None and parts[-1].late.any():
