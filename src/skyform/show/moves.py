@@ -43,17 +43,20 @@ def planner_detour(spec):
 
 
 def timed_move(
-    show, pos: np.ndarray, target: np.ndarray, first=None, quick: bool = False, normal=None
-):
+    show, pos: np.ndarray, target: np.ndarray, first=None, quick: bool = False, normal=None,
+    within: float | None = None,
+):  # fmt: skip
     """The timed transition of every drone from ``pos`` to ``target`` (n, 3) [m] (its ``ok``
     False when the schedule found no safe option for some drone). ``quick``: one wave and no
     second try (another transition is at hand); ``normal``: the points' plane normal (the
-    schedule's shapes across and along it)."""
+    schedule's shapes across and along it); ``within``: with ``quick``, the duration [s] of
+    the transition at hand (no drone of the schedule ends later,
+    :func:`skyform.show.straight.schedule`)."""
     detour = planner_detour(show.spec)
     lim, obs = show.spec.limits, show.obstacles
     trans = straight.waves(pos, target, lim, obs, detour, first, max_waves=1 if quick else 3,
-                           normal=normal)  # fmt: skip
-    trans = _own_pace(show, pos, target, first, trans, quick, normal)
+                           normal=normal, within=within if quick else None)  # fmt: skip
+    trans = _own_pace(show, pos, target, first, trans, quick, normal, within)
     if quick:
         return trans
     tries = [trans.info]
@@ -72,7 +75,7 @@ def timed_move(
     return trans
 
 
-def _own_pace(show, pos, target, first, trans, quick: bool, normal):
+def _own_pace(show, pos, target, first, trans, quick: bool, normal, within=None):
     """``trans`` (the schedule with the synchronised lines' common shape), or the same schedule
     with each line on its own fastest profile when that is shorter (tried up to
     ``OWN_PACE_MAX`` drones and ``FEW_PAIRS`` drones blocked by a solid, when the common shape
@@ -84,7 +87,8 @@ def _own_pace(show, pos, target, first, trans, quick: bool, normal):
         return trans  # as short as each line's own fastest profile, rounded to blocks
     lim, obs = show.spec.limits, show.obstacles
     own = straight.waves(pos, target, lim, obs, planner_detour(show.spec), first,
-                         max_waves=1 if quick else 3, normal=normal, pace="own")  # fmt: skip
+                         max_waves=1 if quick else 3, normal=normal, pace="own",
+                         within=within if quick else None)  # fmt: skip
     if own.duration < trans.duration:
         own.info["pace"] = {"own": round(own.duration, 3),
                             "common": round(trans.duration, 3) if trans.ok else None}  # fmt: skip
@@ -136,7 +140,9 @@ def best_move(
     at_once = lay.duration <= LAYERS_FIRST * longest + 1.0 and pos.shape[0] > COMPARE_MAX
     if lay.ok and (at_once or not few):
         return _shortest([(lay, lt), *found])
-    trans = timed_move(show, pos, target, first, quick=lay.ok or bool(found), normal=points_normal)
+    at_hand = [t.duration for t in (lay, *(f[0] for f in found)) if t.ok]
+    trans = timed_move(show, pos, target, first, quick=bool(at_hand), normal=points_normal,
+                       within=min(at_hand) if at_hand else None)  # fmt: skip
     trans.info["normal_layers"] = {k: v for k, v in lay.info.items() if k != "drones_by_method"}
     if parted is not None:
         trans.info["parted"] = {k: v for k, v in parted.info.items() if k != "drones_by_method"}

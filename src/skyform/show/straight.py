@@ -528,6 +528,17 @@ def pair_threshold(lo: float, hi: float, a_i, b_i, a_k, b_k) -> np.ndarray:
     return np.where(own >= hi, hi, lo) - 1e-9
 
 
+TAU_MAX = 0.2  # [s] the longest block of a timed transition (its sample interval: half of it)
+
+
+def check_rounding(acc: float) -> float:
+    """The most [m] the exact pair check (Claim 2) may lose against a pair's true distance on
+    one sample interval, ``|acc_i - acc_k| dt^2 / 8`` with both accelerations at most ``acc``
+    [m/s^2] and ``dt <= TAU_MAX / 2``: a construction that keeps ``hi`` plus this passes the
+    check wherever its proof holds (docs/method.md, "Layers along the normal")."""
+    return 2.0 * acc * (0.5 * TAU_MAX) ** 2 / 8.0
+
+
 def interval_bound(q0, q1, f0, f1, acc_q, acc_f, dt):
     """Lower bound (p,) [m] of the distance of pairs over one sample interval: the exact closest
     approach of the chords (linear relative motion) minus the relative motion's largest
@@ -1101,6 +1112,7 @@ def schedule(
     late: bool = False,
     normal: np.ndarray | None = None,
     pace: str = "common",
+    within: float | None = None,
 ) -> Transition:
     """Time a transition a -> b for every drone (the cheapest safe option per drone).
 
@@ -1125,6 +1137,10 @@ def schedule(
         progress for all, the synchronised lines); ``own``: each on its own fastest profile
         from the start (no delay), which is shorter where the common shape is held back by
         lines of other directions and lengths (both are checked by the same exact test).
+    within : [s] of flight, optional: another transition at hand flies this long, so no drone
+        is placed to end later (a delay that would is treated as past the delay budget: the
+        drone takes its next option); the schedule fails at once when its synchronised lines
+        alone end later. Deterministic: flight seconds, never the clock.
 
     Returns
     -------
@@ -1148,7 +1164,7 @@ def schedule(
     t_line = rest_to_rest_time(delta, vxy, vz, acc)
     longest = float(t_line.max(initial=0.0))
     if tau is None:  # a multiple of 2 ms: sample times are whole milliseconds
-        tau = float(np.clip(round(longest / 40.0 / 0.002) * 0.002, 0.02, 0.2))
+        tau = float(np.clip(round(longest / 40.0 / 0.002) * 0.002, 0.02, TAU_MAX))
     dt = 0.5 * tau
     plan = _Plan(a, b, tau, vxy, vz, acc, float(limits.vertical_scale), _tilted(normal))
     info: dict = {"tau_s": tau, "rounds": 0, "demoted": 0}
@@ -1167,6 +1183,12 @@ def schedule(
     info["synchronised_s"] = (
         float((2 * plan.m.na[sync, 0] + plan.m.nc[sync, 0]).max(initial=0)) * tau
     )
+    limit = np.iinfo(np.int64).max if within is None else math.floor(within / tau + 1e-9)
+    if within is not None:
+        info["within_s"] = within
+        if info["synchronised_s"] > within:
+            info["failed"] = f"the straight lines alone fly longer than {within:g} s"
+            return _failed(n, info)
     w0 = np.zeros(n, np.int64)
     stage = np.zeros(n, np.intp)  # STRAIGHT, DETOUR, the LADDER's shapes, FAILED
     if blocked.any():
@@ -1252,6 +1274,9 @@ def schedule(
             base, w0[P], m, placed, lo, hi, dt, plan.ends(P), ends_f, perp=plan.s != 1.0
         )
         ok = ~bad
+        if within is not None:  # no delay that ends past the transition at hand
+            late_end = limit - plan.m.blocks()[P]
+            ok &= (w0[P][:, None] + np.arange(ok.shape[1])[None, :]) <= late_end[:, None]
         found = ok.any(axis=1)
         dsel = w0[P] + np.argmax(ok, axis=1)
         Q = P[found]
@@ -1263,7 +1288,10 @@ def schedule(
             w0[lose] = plan.m.start[lose]
         nf = P[~found]
         w0[nf] += m
-        ex = nf[w0[nf] > cap]
+        over = w0[nf] > cap
+        if within is not None:
+            over |= w0[nf] > limit - plan.m.blocks()[nf]
+        ex = nf[over]
         if ex.size:
             _escalate(plan, ex, pending, w0, stage, demoted, rank, obstacles, lo, hi, dt,
                       limits.max_altitude, need_cl, info)  # fmt: skip
@@ -1317,7 +1345,7 @@ WAVES = 3  # waves of one transition at most (the drones of a wave that find no 
 def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detour=None,
           first: np.ndarray | None = None, side: bool = True,
           max_waves: int = WAVES, normal: np.ndarray | None = None,
-          pace: str = "common") -> Transition:  # fmt: skip
+          pace: str = "common", within: float | None = None) -> Transition:  # fmt: skip
     """:func:`schedule` in waves: the drones that find no option stay at rest while the others
     fly (``late=True``); once every drone of the wave is at rest, the next wave flies them from
     there against the others at rest at their points, at the same block length. Fails (as
@@ -1325,9 +1353,11 @@ def waves(a: np.ndarray, b: np.ndarray, limits, obstacles: ObstacleArrays, detou
 
     The joined transition is one set of timed motions: a drone of wave k starts once wave k - 1
     has ended (its delay counts the earlier waves' blocks), so the samples are the
-    concatenation of the waves' samples and stay one quadratic per block."""
+    concatenation of the waves' samples and stay one quadratic per block. ``within``: as
+    :func:`schedule`, for one wave only (later waves end later still)."""
     tr = schedule(a, b, limits, obstacles, detour, first, side=side, late=max_waves > 1,
-                  normal=normal, pace=pace)  # fmt: skip
+                  normal=normal, pace=pace,
+                  within=within if max_waves == 1 else None)  # fmt: skip
     parts = [tr]
     pos = np.asarray(a, dtype=np.float64)
     while parts[-1].ok and parts[-1].late is not None and parts[-1].late.any():
