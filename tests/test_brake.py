@@ -10,7 +10,7 @@ from scipy.spatial import KDTree
 
 from flight_helpers import constant_velocity_show
 from skyform.contingency.rth import plan_rth
-from skyform.flight.brake import SAFETY, SAMPLE_EPS, brake_near_walls, free_runs, short_stops
+from skyform.flight.brake import SAFETY, SAMPLE_EPS, brake_for_rth, free_runs, short_stops
 from skyform.flight.profile import curve_maxima, time_frames
 from skyform.geometry.obstacles import Cylinder, ObstacleArrays, Prism, clearance
 from skyform.safety.rth import SLICES, check_rth
@@ -83,7 +83,7 @@ def _arc_show():
 @pytest.fixture(scope="module")
 def arc():
     show, obs = _arc_show()
-    return show, obs, brake_near_walls(show, obs, LIM)
+    return show, obs, brake_for_rth(show, obs, LIM)
 
 
 def _dense_stop_clearance(show, obs, step=0.005):
@@ -145,7 +145,7 @@ def test_the_warp_flies_the_same_path_within_the_limits(arc):
 def test_a_show_with_nothing_short_is_returned_as_it_is():
     show = constant_velocity_show([[0.0, 0.0, 5.0]], [[4.0, 0.0, 0.0]], [0.0, 0.5])
     far = ObstacleArrays.of([Cylinder(x=40.0, y=0.0, radius=1.0, height=20.0)])
-    out = brake_near_walls(show, far, LIM)
+    out = brake_for_rth(show, far, LIM)
     assert out is show and out.info["brake"]["added_s"] == 0.0
 
 

@@ -378,13 +378,13 @@ def _fly(source, limits, progress, timing: TimingOptions, figures: bool, overrid
 
 
 def _braked(show: TimedShow, report: SafetyReport, result, check_lim: Limits):
-    """The show slowed beside walls (:func:`skyform.flight.brake.brake_near_walls`) and its
+    """The show slowed beside walls (:func:`skyform.flight.brake.brake_for_rth`) and its
     check; the given show if the slowed one fails a check the given one passes (verify and fall
     back). ``report.extra["brake"]`` says what was done."""
-    from skyform.flight.brake import brake_near_walls
+    from skyform.flight.brake import brake_for_rth
 
     obstacles = result.setup.obstacles
-    slowed = brake_near_walls(show, obstacles, check_lim)
+    slowed = brake_for_rth(show, obstacles, check_lim)
     info = dict(slowed.info.get("brake", {}))
     if slowed is show:
         report.extra["brake"] = {**info, "used": False}

@@ -3,7 +3,7 @@ a solid (docs/method.md, "Return to home", "Braking beside a wall").
 
 On a return-to-home command at ``t`` a drone brakes straight along its velocity ``v(t)`` at
 ``max_acceleration`` a: its braking set is the segment ``p(t) -> p(t) + v |v| / (2 a)``. Where
-the flown curve bends away from a wall, that segment goes on towards it. :func:`brake_near_walls`
+the flown curve bends away from a wall, that segment goes on towards it. :func:`brake_for_rth`
 slows the show there until, at every moment, the segment keeps ``min_clearance`` plus the
 return-to-home check's inflation from every solid and its end stays between the ground and the
 ceiling.
@@ -42,11 +42,19 @@ import math
 import numpy as np
 
 from skyform.core import curve
+from skyform.core.downwash import squash
 from skyform.core.jit import njit
 from skyform.core.timed import Lights, TimedShow
 from skyform.flight.profile import curve_maxima
 from skyform.geometry.obstacles import ObstacleArrays, clearance_normal_one
-from skyform.safety.rth import SLICES, flown_many, slice_bounds
+from skyform.safety.rth import (
+    BRAKE_STEP,
+    SLICES,
+    flown_many,
+    second_bounds,
+    second_pairs,
+    slice_bounds,
+)
 from skyform.scenario.model import Limits
 
 WARP_STEP = 1.0 / 40.0  # [s] grid of x in the given show's time
@@ -58,6 +66,10 @@ RAMP = 0.5  # the warp's own change of speed takes at most this share of max_acc
 MIN_RATIO = 0.05  # the clock is never slowed below this rate
 TRACE_ITERATIONS = 400
 TRACE_TOL = 1e-5  # [m]
+PAIR_PARTS = 4  # two drones' brakings are judged on this many parts of each check slice
+PAIR_EPS = 0.001  # [m] over min_distance, the builder's margin
+SIGMA_STEP = 0.05  # [s] sampling of two braking motions for their cap, at most
+SIGMA_GAP = 0.005  # [m] the most two braking motions close in between two of those samples
 
 
 @njit
@@ -192,6 +204,168 @@ def short_stops(show: TimedShow, obstacles: ObstacleArrays, limits: Limits):
     return np.concatenate(out_t), np.concatenate(out_r)
 
 
+@njit
+def pair_rates(pi, vi, pj, vj, pad, base, amax, sz, shares):
+    """Per row (m,) the rate by which to slow the clock so that drones i and j, both braking
+    from ``pi``/``vi`` and ``pj``/``vj`` at ``amax`` until at rest and then holding, keep
+    ``base`` plus the check's sampling of their braking (``BRAKE_STEP``) plus ``f pad[r]``
+    apart (z times ``sz``): 1 where they do as they fly, else the largest ``min(f, sqrt(x_f))``
+    over the shares f (:data:`SHARES`), 0 where even a drone at rest is too near.
+
+    Slowed by a rate rho, a drone's braking at the moment is ``p + x g(sigma)`` at ``tau = rho
+    sigma`` with ``x = rho^2`` and g its braking at full speed (speed ``rho |v|``, time ``rho
+    tb``): both drones at one sigma, so their offset is ``dp + x dg(sigma)``, whose squared
+    norm is a convex quadratic in x, at least the need at x = 0 (else 0): the x that keep the
+    need at sigma are [0, its smaller root] (all x when the root is negative or absent). x_f is
+    the least of those over sigma, sampled every ``h`` to the longer braking time (at rest
+    after it): between two samples the offset moves by at most ``x |dv| h / 2`` (a braking
+    drone's velocity ``u max(|v| - a tau, 0)`` is the shrinkage of v, which is
+    non-expansive), which the need includes (``h`` so that it is at most :data:`SIGMA_GAP`)."""
+    m = pi.shape[0]
+    nf = shares.size
+    out = np.ones(m)
+    xs = np.empty(nf)
+    zf = max(1.0, sz)
+    for r in range(m):
+        si = math.sqrt(vi[r, 0] ** 2 + vi[r, 1] ** 2 + vi[r, 2] ** 2)
+        sj = math.sqrt(vj[r, 0] ** 2 + vj[r, 1] ** 2 + vj[r, 2] ** 2)
+        tbi, tbj = si / amax, sj / amax
+        tbm = max(tbi, tbj)
+        ki = 1.0 / si if si > 0.0 else 0.0
+        kj = 1.0 / sj if sj > 0.0 else 0.0
+        ux, uy, uz = vi[r, 0] * ki, vi[r, 1] * ki, vi[r, 2] * ki
+        wx, wy, wz = vj[r, 0] * kj, vj[r, 1] * kj, vj[r, 2] * kj
+        dv = zf * math.sqrt((vi[r, 0] - vj[r, 0]) ** 2 + (vi[r, 1] - vj[r, 1]) ** 2
+                            + (vi[r, 2] - vj[r, 2]) ** 2)  # fmt: skip
+        dpx, dpy = pi[r, 0] - pj[r, 0], pi[r, 1] - pj[r, 1]
+        dpz = (pi[r, 2] - pj[r, 2]) * sz
+        c0 = dpx * dpx + dpy * dpy + dpz * dpz
+        # the test itself (share 1) on samples SIGMA_STEP apart first; where that cannot
+        # confirm it, every share on samples close enough for SIGMA_GAP
+        for stage in range(2):
+            h = SIGMA_STEP
+            f1 = 1
+            if stage == 1:
+                f1 = nf
+                if dv * h > 2.0 * SIGMA_GAP:
+                    h = 2.0 * SIGMA_GAP / dv
+            # the check's braking pair subtracts at most half its step times the relative
+            # speed plus amax times its step (safety.rth.braking_pair); slowed speeds are lower
+            slop = 0.5 * BRAKE_STEP * (dv + amax * BRAKE_STEP) + 0.5 * h * dv
+            for f in range(nf):
+                xs[f] = 1.0
+            K = math.ceil(tbm / h) if tbm > 0.0 else 0
+            for k in range(K + 1):
+                sig = min(k * h, tbm)
+                ti, tj = min(sig, tbi), min(sig, tbj)
+                gi = si * ti - 0.5 * amax * ti * ti
+                gj = sj * tj - 0.5 * amax * tj * tj
+                gx = ux * gi - wx * gj
+                gy = uy * gi - wy * gj
+                gz = (uz * gi - wz * gj) * sz
+                A = gx * gx + gy * gy + gz * gz
+                B = dpx * gx + dpy * gy + dpz * gz
+                for f in range(f1):
+                    need = base + slop + shares[f] * pad[r]
+                    C = c0 - need * need
+                    if C < 0.0:
+                        xs[f] = 0.0
+                    elif A > 0.0:
+                        disc = B * B - A * C
+                        if disc > 0.0:
+                            root = (-B - math.sqrt(disc)) / A
+                            if 0.0 <= root < xs[f]:
+                                xs[f] = root
+            if xs[0] >= 1.0:
+                break
+        if xs[0] >= 1.0:
+            continue
+        best = 0.0
+        for f in range(nf):
+            best = max(best, min(shares[f], math.sqrt(xs[f])))
+        out[r] = best
+    return out
+
+
+def short_pairs(show: TimedShow, limits: Limits, seconds: np.ndarray | None = None):
+    """Where two drones' brakings on a return-to-home command come too near each other, and
+    by how much to slow the clock there: (k,) moments [s] and (k,) rates; over the whole
+    seconds ``seconds`` of the flight, or all of them.
+
+    The check judges two braking drones (their exact motions to rest, then at rest: in
+    particular their stop points) at its triggers less both inflations ``lip dt / 2`` over
+    the second, and a pair short there again on 2, 4, ... parts of the slice, less the
+    inflations over the parts; the builder separates holds from level flights on the quarter
+    parts' midpoints, less a quarter of the inflations. So here every pair must keep
+    ``min_distance`` + :data:`PAIR_EPS` + a quarter of both inflations + the check's braking
+    sampling at the midpoints of the quarters (:data:`PAIR_PARTS`) of the check's slices
+    (:func:`pair_rates`). Candidates: the check's own sweep of the braking segments over each
+    second (:func:`skyform.safety.rth.second_pairs` on the braking phases alone) at its
+    triggers, with the need raised so that a pair it passes there passes at the four quarter
+    midpoints around (from a trigger to a quarter midpoint, 3/8 of a slice, each segment end
+    moves by at most 3/4 of its inflation)."""
+    amax = float(limits.max_acceleration)
+    dmin = float(limits.min_distance)
+    sz = float(limits.vertical_scale)
+    n = show.n_drones
+    if n < 2:
+        return np.zeros(0), np.zeros(0)
+    v_s = show.curve_velocities()
+    M = SLICES
+    dt = 1.0 / M
+    S = math.floor(show.duration) + 2
+    goto = np.zeros(n, dtype=np.bool_)
+    tgt = np.zeros((n, 2))
+    shares = np.asarray(SHARES)
+    out_t, out_r = [], []
+    todo = range(S) if seconds is None else np.unique(np.asarray(seconds)).tolist()
+    for T in todo:
+        if T < 0 or T >= show.duration:
+            continue
+        vb, ab = second_bounds(show, v_s, float(T), float(T + 1))
+        infl = vb * (1.0 + ab / amax) * dt / 2.0
+        tm = T + (np.arange(M) + 0.5) * dt
+        p, v = flown_many(show, tm, v_s)
+        w = curve.norm(v)
+        s = p + v * (w / (2.0 * amax))[..., None]
+        ps, ss = squash(p, sz), squash(s, sz)
+        a = np.ascontiguousarray(np.stack([ps, ss], axis=2))
+        b = np.ascontiguousarray(np.stack([ss, ss], axis=2))
+        lo = np.zeros((M, n, 2))
+        # the most the check's braking sampling and the cap's take off (pair_rates) at the
+        # second's largest relative speed
+        dv = 2.0 * float(vb.max()) * max(1.0, sz)
+        need = dmin + PAIR_EPS + 0.5 * BRAKE_STEP * (dv + amax * BRAKE_STEP) + SIGMA_GAP
+        grow = (0.5 * need + infl)[:, None]
+        box = np.full((n, 3, 3), np.inf), np.full((n, 3, 3), -np.inf)
+        box[0][:, 0] = np.minimum(ps, ss).min(axis=0) - grow  # the braking group's box
+        box[1][:, 0] = np.maximum(ps, ss).max(axis=0) + grow
+        _, _, shorts, _ = second_pairs(box[0].reshape(-1, 3), box[1].reshape(-1, 3), a, b, lo,
+                                       lo, p, v, w / amax, infl, np.zeros(n),
+                                       2.0 * infl * max(1.0, sz), need, need, amax, sz, goto,
+                                       tgt)  # fmt: skip
+        if shorts.shape[0] == 0:
+            continue
+        i = shorts[:, 0].astype(np.int64)
+        j = shorts[:, 1].astype(np.int64)
+        ms, at = np.unique(shorts[:, 2].astype(np.int64), return_inverse=True)
+        q = (np.arange(PAIR_PARTS) + 0.5) / PAIR_PARTS
+        tq = (T + (ms[:, None] + q[None, :]) * dt).reshape(-1)  # (|ms| PAIR_PARTS,)
+        pq, vq = flown_many(show, tq, v_s)
+        rows = (at[:, None] * PAIR_PARTS + np.arange(PAIR_PARTS)[None, :]).reshape(-1)
+        ii, jj = np.repeat(i, PAIR_PARTS), np.repeat(j, PAIR_PARTS)
+        rate = pair_rates(pq[rows, ii], vq[rows, ii], pq[rows, jj], vq[rows, jj],
+                          (infl[ii] + infl[jj]) / PAIR_PARTS, dmin + PAIR_EPS, amax, sz,
+                          shares)  # fmt: skip
+        bad = rate < 1.0
+        if bad.any():
+            out_t.append(tq[rows[bad]])
+            out_r.append(np.clip(rate[bad] * SAFETY, MIN_RATIO, 0.98))
+    if not out_t:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(out_t), np.concatenate(out_r)
+
+
 def interval_bounds(show: TimedShow, v_s: np.ndarray, J: int):
     """(J,) twice: the largest speed and acceleration of any drone over each of the first J
     intervals of :data:`WARP_STEP` (:func:`skyform.safety.rth.slice_bounds`, a second at a
@@ -284,18 +458,40 @@ def warp(show: TimedShow, x: np.ndarray, nodes: np.ndarray, v_s: np.ndarray) -> 
                       lights=lights, segments=segs, info=dict(show.info))  # fmt: skip
 
 
-def brake_near_walls(
-    show: TimedShow, obstacles: ObstacleArrays | None, limits: Limits, rounds: int = ROUNDS
+def short_moments(
+    show: TimedShow,
+    obstacles: ObstacleArrays,
+    limits: Limits,
+    pairs: bool = True,
+    seconds: np.ndarray | None = None,
+):
+    """Where ``show`` fails the check's braking tests, beside a solid (:func:`short_stops`) or
+    beside another drone (:func:`short_pairs`, when ``pairs``, over ``seconds`` or all), and
+    the rate to slow it there: (k,) moments [s] and (k,) rates."""
+    t, r = short_stops(show, obstacles, limits)
+    if not pairs:
+        return t, r
+    tp, rp = short_pairs(show, limits, seconds)
+    return np.concatenate([t, tp]), np.concatenate([r, rp])
+
+
+def brake_for_rth(
+    show: TimedShow,
+    obstacles: ObstacleArrays | None,
+    limits: Limits,
+    rounds: int = ROUNDS,
+    pairs: bool = True,
 ) -> TimedShow:
-    """``show`` slowed where a straight stop would come too close to a solid or leave the
-    altitude range (module docstring); the same show when nothing is short. ``info["brake"]``:
-    the rounds, the duration before and the time added, the slowest rate of the clock and how
-    many tested moments are still short (0: the check's braking test passes at every trigger).
-    The warped show's speeds and acceleration are measured on its own pieces; where the
-    resampling took them over a limit, the warp is built again with the acceleration budget
-    lowered (:data:`ACC_SHARES`)."""
+    """``show`` slowed where a straight stop would come too close to a solid, leave the
+    altitude range or (``pairs``) come too near another drone's braking (module docstring);
+    the same show when nothing is short. ``info["brake"]``: the rounds, the duration before
+    and the time added, the slowest rate of the clock and how many tested moments are still
+    short (0: the check's braking tests pass at every trigger, against the solids and, for
+    the pairs, on the quarters of its slices). The warped show's speeds and acceleration are
+    measured on its own pieces; where the resampling took them over a limit, the warp is
+    built again with the acceleration budget lowered (:data:`ACC_SHARES`)."""
     obs = obstacles if obstacles is not None else ObstacleArrays.of([])
-    found = short_stops(show, obs, limits)
+    found = short_moments(show, obs, limits, pairs)
     before = float(show.duration)
     if found[0].size == 0:
         show.info["brake"] = {"rounds": 0, "duration_s": round(before, 3), "added_s": 0.0,
@@ -303,7 +499,7 @@ def brake_near_walls(
         return show
     out = show
     for share in ACC_SHARES:
-        out = _braked(show, obs, limits, rounds, found, share)
+        out = _braked(show, obs, limits, rounds, found, share, pairs)
         sxy, sz, acc = curve_maxima(out.times, out.positions, out.curve_velocities())
         if (sxy <= limits.max_speed_xy and sz <= limits.max_speed_z
                 and acc <= limits.max_acceleration):  # fmt: skip
@@ -315,8 +511,8 @@ def brake_near_walls(
 ACC_SHARES = (1.0, 0.9, 0.75)  # shares of max_acceleration the warp may use, tried in order
 
 
-def _braked(show, obs, limits, rounds, found, share) -> TimedShow:
-    """The rounds of :func:`brake_near_walls` with the acceleration budget ``share``."""
+def _braked(show, obs, limits, rounds, found, share, pairs) -> TimedShow:
+    """The rounds of :func:`brake_for_rth` with the acceleration budget ``share``."""
     amax = float(limits.max_acceleration) * share
     v_s = show.curve_velocities()
     J = math.ceil(show.duration / WARP_STEP) + 1
@@ -344,8 +540,15 @@ def _braked(show, obs, limits, rounds, found, share) -> TimedShow:
         rs = np.sqrt(x)
         tau_nodes = np.concatenate([[0.0], np.cumsum(2.0 * WARP_STEP / (rs[:-1] + rs[1:]))])
         cur = warp(show, x, nodes, v_s)
-        found = short_stops(cur, obs, limits)
+        # the pairs where the clock is slowed (elsewhere the pieces are the given ones), and
+        # everywhere once nothing is short there
+        slowed = np.floor(tau_nodes[x < 1.0]).astype(np.int64)
+        near = np.unique(np.concatenate([slowed - 1, slowed, slowed + 1]))
+        found = short_moments(cur, obs, limits, pairs, near)
         short = int(found[0].size)
+        if short == 0:
+            found = short_moments(cur, obs, limits, pairs)
+            short = int(found[0].size)
         if short == 0:
             break
     cur.info["brake"] = {
