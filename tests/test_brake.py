@@ -198,3 +198,91 @@ def test_the_slice_bounds_hold_a_dense_resampling():
             assert np.all(speed <= vq[m] + 1e-6)
             assert np.all(acc <= aq[m] + 1e-3)
             assert np.all(aq[m] <= 1.01 * acc + 0.05)  # and tight: exact at the part's ends
+
+
+def test_a_pair_cap_by_hand():
+    """Drone i at 4 m/s along +x towards drone j at rest 3 m ahead: i's stop takes 16 / 8 =
+    2 m, so it would come to rest 1 m from j. Slowed by a rate rho its stop takes 2 rho^2, so
+    the largest rate that keeps the need N is sqrt((3 - N) / 2); N is min_distance plus the
+    check's braking sampling (half its step times the relative speed plus a_m times its step)
+    plus the cap's own sampling (half its step times the relative speed, the step 0.01 m /
+    4 m/s) plus the share of the padding. A pair flying apart, or side by side 2.5 m apart
+    at one velocity, needs no cap."""
+    from skyform.flight.brake import SHARES, pair_rates
+    from skyform.safety.rth import BRAKE_STEP
+
+    base = LIM.min_distance
+    slop = 0.5 * BRAKE_STEP * (4.0 + A * BRAKE_STEP) + 0.5 * (0.01 / 4.0) * 4.0
+    p = np.array([[0.0, 0.0, 5.0]])
+    q = np.array([[3.0, 0.0, 5.0]])
+    rest = np.zeros((1, 3))
+    go = np.array([[4.0, 0.0, 0.0]])
+    shares = np.asarray(SHARES)
+    rate = pair_rates(p, go, q, rest, np.zeros(1), base, A, 1.0, shares)
+    assert rate[0] == pytest.approx(np.sqrt((3.0 - base - slop) / 2.0), rel=1e-9)
+    # with a padding of 0.1 m, slowed by rho <= f the padding is at most f 0.1: the largest
+    # min(f, sqrt((3 - N - f 0.1) / 2)) over the shares (0.661 at f = 0.8)
+    rate = pair_rates(p, go, q, rest, np.full(1, 0.1), base, A, 1.0, shares)
+    want = max(min(f, np.sqrt((3.0 - base - slop - f * 0.1) / 2.0)) for f in SHARES)
+    assert rate[0] == pytest.approx(want, rel=1e-9) and 0.66 < want < 0.67
+    away = pair_rates(p, -go, q, rest, np.zeros(1), base, A, 1.0, shares)
+    side = pair_rates(p, go, p + [0.0, 2.5, 0.0], go, np.zeros(1), base, A, 1.0, shares)
+    assert away[0] == 1.0 and side[0] == 1.0
+    # side by side nearer than the need (2 m plus 0.8 mm of the check's sampling at one
+    # velocity): no rate helps
+    near = pair_rates(p, go, p + [0.0, 2.0005, 0.0], go, np.zeros(1), base, A, 1.0, shares)
+    assert near[0] == 0.0
+
+
+def _crossing_pair_show():
+    """Drone a at 8 m/s along +x, drone b at 4 m/s along -y crossing a's line ahead of it:
+    the flight keeps 2.9 m, but their stop points (a's 8 m ahead, b's 2 m) come within 1.2 m."""
+    return constant_velocity_show([[-32.0, 0.0, 5.0], [2.0, 13.75, 5.0]],
+                                  [[8.0, 0.0, 0.0], [0.0, -4.0, 0.0]], [0.0, 5.0, 10.0])  # fmt: skip
+
+
+def _dense_braking_distance(show, step=0.005, tau_step=0.002):
+    """The smallest distance of the two drones braking from commands every ``step`` s,
+    recomputed from positions alone: velocities by central differences of ``show.at``, each
+    braking at max_acceleration along its velocity to rest sampled every ``tau_step`` s."""
+    worst = np.inf
+    for t in np.array_split(np.arange(step, show.duration - step, step), 8):
+        h = 1e-5
+        p = show.at(t)
+        v = (show.at(t + h) - show.at(t - h)) / (2 * h)  # (k, 2, 3)
+        w = np.linalg.norm(v, axis=-1)
+        u = v / np.maximum(w, 1e-12)[..., None]
+        tau = np.arange(0.0, w.max() / A + 2 * tau_step, tau_step)
+        tt = np.minimum(tau[None, None, :], (w / A)[..., None])  # (k, 2, m)
+        g = w[..., None] * tt - 0.5 * A * tt**2
+        rel = (p[:, 0, None, :] + u[:, 0, None, :] * g[:, 0, :, None]
+               - p[:, 1, None, :] - u[:, 1, None, :] * g[:, 1, :, None])  # fmt: skip
+        worst = min(worst, float(np.sqrt((rel * rel).sum(axis=-1)).min()))
+    return worst
+
+
+def test_two_brakings_that_close_in_are_slowed_apart():
+    """The crossing pair's brakings come within 1.2 m as flown; slowed (one clock for both),
+    a re-simulation of their brakings from commands every 5 ms, independent of the cap's
+    formulas, keeps min_distance; the paths are the same, the flight is longer, and the
+    check's braking test finds nothing short."""
+    from skyform.flight.brake import short_pairs
+
+    show = _crossing_pair_show()
+    before = _dense_braking_distance(show, step=0.05)
+    assert before < 1.3
+    braked = brake_for_rth(show, None, LIM)
+    info = braked.info["brake"]
+    assert info["short_left"] == 0 and info["added_s"] > 0
+    assert short_pairs(braked, LIM)[0].size == 0
+    after = _dense_braking_distance(braked)
+    assert after >= LIM.min_distance - 0.009  # 1 ms at 9 m/s of relative speed: 9 mm
+    dense = show.at(np.linspace(0.0, show.duration, 20001))
+    got = braked.at(np.linspace(0.0, braked.duration, 4001))
+    for d in range(2):
+        gap, _ = KDTree(dense[:, d]).query(got[:, d])
+        assert gap.max() < 0.01
+    sxy, sz, acc = curve_maxima(braked.times, braked.positions, braked.curve_velocities())
+    assert sxy <= LIM.max_speed_xy + 1e-9 and acc <= LIM.max_acceleration + 1e-9
+    # without the pairs' cap the same show is not slowed at all
+    assert brake_for_rth(show, None, LIM, pairs=False) is show

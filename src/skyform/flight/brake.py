@@ -116,92 +116,108 @@ def free_runs(p, u, length, need, zlo, zhi, oi, of, poly):
     return out, c0
 
 
-def check_triggers(duration: float) -> np.ndarray:
-    """The return-to-home check's trigger moments over a flight of ``duration`` [s]: the
-    midpoints of :data:`SLICES` equal slices of every whole second
-    (:func:`skyform.safety.rth.check_rth`)."""
-    S = math.floor(duration) + 2
-    return (np.arange(S)[:, None] + (np.arange(SLICES) + 0.5)[None, :] / SLICES).reshape(-1)
+def stop_motion(show: TimedShow, v_s: np.ndarray, T: int, amax: float):
+    """Second ``T``'s triggers of the check (the midpoints of its :data:`SLICES` slices) and,
+    there, every drone's position and velocity on the flown curve, its speed and its stop
+    point ``p + v |v| / (2 a)``: (M,), (M, n, 3) twice, (M, n), (M, n, 3)."""
+    tm = T + (np.arange(SLICES) + 0.5) / SLICES
+    p, v = flown_many(show, tm, v_s)
+    w = curve.norm(v)
+    return tm, p, v, w, p + v * (w / (2.0 * amax))[..., None]
 
 
-def trigger_inflations(show: TimedShow, v_s: np.ndarray, amax: float, times: np.ndarray):
-    """(k, n) the check's inflation ``lip dt / 2`` at each of its triggers ``times``
-    (:func:`check_triggers`), ``lip = |v|max (1 + |a|max / a)`` over the trigger's slice."""
-    S = times.size // SLICES
-    out = np.empty((times.size, show.n_drones))
-    for T in range(S):
-        vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), SLICES)
-        out[T * SLICES : (T + 1) * SLICES] = vq * (1.0 + aq / amax) / (2.0 * SLICES)
-    return out
+def seconds_of(show: TimedShow, seconds: np.ndarray | None) -> list[int]:
+    """The whole seconds of the flight to test: ``seconds`` within it, or all."""
+    S = math.floor(show.duration) + 1
+    if seconds is None:
+        return list(range(S))
+    return [T for T in np.unique(np.asarray(seconds, dtype=np.int64)).tolist() if 0 <= T < S]
 
 
-def short_stops(show: TimedShow, obstacles: ObstacleArrays, limits: Limits):
+def short_stops(
+    show: TimedShow,
+    obstacles: ObstacleArrays,
+    limits: Limits,
+    seconds: np.ndarray | None = None,
+):
     """Where ``show`` fails the check's braking test, and by how much to slow it there: (k,)
-    moments [s] and (k,) rates.
+    moments [s] and (k,) rates; over the whole seconds ``seconds`` of the flight, or all.
 
     At every trigger of the check each drone's stop segment must keep ``min_clearance`` plus
-    the check's inflation (:func:`trigger_inflations`) plus :data:`SAMPLE_EPS` from every solid,
-    and its stop point the check's altitude range. Slowing the clock there by a rate rho scales
-    the stop distance by rho^2 and the inflation (the slice's speed) by about rho: of the
-    shares f of the inflation (:data:`SHARES`), the rate is the largest ``min(f, rho_f)``,
-    ``rho_f`` the square root of the free run with the need at ``f`` over the stop distance,
-    times :data:`SAFETY`."""
-    obs = obstacles
+    the check's inflation (its slice's ``lip dt / 2``) plus :data:`SAMPLE_EPS` from every
+    solid, and its stop point the check's altitude range. Slowing the clock there by a rate
+    rho scales the stop distance by rho^2 and the inflation (the slice's speed) by about rho:
+    of the shares f of the inflation (:data:`SHARES`), the rate is the largest ``min(f,
+    rho_f)``, ``rho_f`` the square root of the free run with the need at ``f`` over the stop
+    distance, times :data:`SAFETY`."""
+    v_s = show.curve_velocities()
+    amax = float(limits.max_acceleration)
+    out = [_stops_second(show, v_s, T, stop_motion(show, v_s, T, amax), obstacles, limits)
+           for T in seconds_of(show, seconds)]  # fmt: skip
+    return _joined(out)
+
+
+def _joined(out):
+    got = [o for o in out if o is not None]
+    if not got:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
+
+
+def _stops_second(show, v_s, T, motion, obs, limits):
+    """:func:`short_stops` over second ``T`` (``motion``: :func:`stop_motion`); None where
+    nothing is short. The slices' inflations are computed only where a stop segment comes
+    near a solid or the ceiling with the second's (no smaller than any slice's)."""
+    tm, p, v, w, s = motion
     amax = float(limits.max_acceleration)
     need_c = float(limits.min_clearance) + SAMPLE_EPS
-    v_s = show.curve_velocities()
-    times = check_triggers(show.duration)
-    infl = trigger_inflations(show, v_s, amax, times)  # (k, n)
-    oi, of, poly = obs.table
-    out_t, out_r = [], []
     n = show.n_drones
-    nf = len(SHARES)
     f = np.asarray(SHARES)
-    per = max(1, 200_000 // max(n, 1))
-    for a in range(0, times.size, per):
-        tt = times[a : a + per]
-        p, v = flown_many(show, tt, v_s)  # (k, n, 3)
-        w = curve.norm(v)
-        length = w * w / (2.0 * amax)
-        s = p + v * (w / (2.0 * amax))[..., None]
-        nd = need_c + infl[a : a + per]
-        zhi = float(limits.max_altitude) - infl[a : a + per]
-        # rows near a solid's bounding cylinder (the clearance is at least the distance to it)
-        lo, hi = np.minimum(p, s), np.maximum(p, s)
-        if obs.m:
+    nf = f.size
+    lo, hi = np.minimum(p, s), np.maximum(p, s)
+
+    def rows_at(infl):
+        nd = need_c + infl
+        if obs.m:  # near a solid's bounding cylinder (the clearance is at least the distance)
             dx = np.maximum(np.maximum(lo[..., :1] - obs.x, obs.x - hi[..., :1]), 0.0)
             dy = np.maximum(np.maximum(lo[..., 1:2] - obs.y, obs.y - hi[..., 1:2]), 0.0)
             low = np.maximum(np.hypot(dx, dy) - obs.r, lo[..., 2:3] - obs.h).min(axis=-1)
             near = low <= nd + 1e-6
         else:
             near = np.zeros(w.shape, dtype=bool)
+        zhi = float(limits.max_altitude) - infl
         alt = (s[..., 2] < limits.min_altitude - 1e-9) | (s[..., 2] > zhi)
-        rows = np.nonzero((near | alt).reshape(-1))[0]
-        if rows.size == 0:
-            continue
-        pr, vr, wr = p.reshape(-1, 3)[rows], v.reshape(-1, 3)[rows], w.reshape(-1)[rows]
-        ur = np.where(wr[:, None] > 0, vr / np.where(wr > 0, wr, 1.0)[:, None], 0.0)
-        zr = zhi.reshape(-1)[rows]
-        lr = length.reshape(-1)[rows]
-        ir = infl[a : a + per].reshape(-1)[rows]
-        # every row at every share at once (the share 1 first: the test itself)
-        run, _ = free_runs(np.repeat(pr, nf, axis=0), np.repeat(ur, nf, axis=0),
-                           np.repeat(lr, nf), (need_c + ir[:, None] * f).reshape(-1),
-                           float(limits.min_altitude), np.repeat(zr, nf), oi, of,
-                           poly)  # fmt: skip
-        run = run.reshape(rows.size, nf)
-        bad = (run[:, 0] < 0.0) | (run[:, 0] < lr - 1e-9)
-        if not bad.any():
-            continue
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rho = np.where(run >= 0.0, np.sqrt(np.clip(run / lr[:, None], 0.0, 1.0)), 0.0)
-        rho = np.where(lr[:, None] > 0, rho, np.where(run >= 0.0, 1.0, 0.0))
-        rate = np.minimum(rho, f[None, :]).max(axis=1)[bad]
-        out_t.append(tt[rows[bad] // n])
-        out_r.append(np.clip(rate * SAFETY, MIN_RATIO, 0.98))
-    if not out_t:
-        return np.zeros(0), np.zeros(0)
-    return np.concatenate(out_t), np.concatenate(out_r)
+        return np.nonzero((near | alt).reshape(-1))[0], zhi
+
+    vb, ab = second_bounds(show, v_s, float(T), float(T + 1))
+    rows, _ = rows_at(np.broadcast_to(vb * (1.0 + ab / amax) / (2.0 * SLICES), w.shape))
+    if rows.size == 0:
+        return None
+    vq, aq = slice_bounds(show, v_s, float(T), float(T + 1), SLICES)
+    infl = vq * (1.0 + aq / amax) / (2.0 * SLICES)  # (M, n), the check's own
+    rows, zhi = rows_at(infl)
+    if rows.size == 0:
+        return None
+    pr, vr, wr = p.reshape(-1, 3)[rows], v.reshape(-1, 3)[rows], w.reshape(-1)[rows]
+    ur = np.where(wr[:, None] > 0, vr / np.where(wr > 0, wr, 1.0)[:, None], 0.0)
+    zr = zhi.reshape(-1)[rows]
+    lr = (wr * wr) / (2.0 * amax)
+    ir = infl.reshape(-1)[rows]
+    oi, of, poly = obs.table
+    # every row at every share at once (the share 1 first: the test itself)
+    run, _ = free_runs(np.repeat(pr, nf, axis=0), np.repeat(ur, nf, axis=0),
+                       np.repeat(lr, nf), (need_c + ir[:, None] * f).reshape(-1),
+                       float(limits.min_altitude), np.repeat(zr, nf), oi, of,
+                       poly)  # fmt: skip
+    run = run.reshape(rows.size, nf)
+    bad = (run[:, 0] < 0.0) | (run[:, 0] < lr - 1e-9)
+    if not bad.any():
+        return None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.where(run >= 0.0, np.sqrt(np.clip(run / lr[:, None], 0.0, 1.0)), 0.0)
+    rho = np.where(lr[:, None] > 0, rho, np.where(run >= 0.0, 1.0, 0.0))
+    rate = np.minimum(rho, f[None, :]).max(axis=1)[bad]
+    return tm[rows[bad] // n], np.clip(rate * SAFETY, MIN_RATIO, 0.98)
 
 
 @njit
@@ -304,66 +320,60 @@ def short_pairs(show: TimedShow, limits: Limits, seconds: np.ndarray | None = No
     triggers, with the need raised so that a pair it passes there passes at the four quarter
     midpoints around (from a trigger to a quarter midpoint, 3/8 of a slice, each segment end
     moves by at most 3/4 of its inflation)."""
+    if show.n_drones < 2:
+        return np.zeros(0), np.zeros(0)
+    v_s = show.curve_velocities()
+    amax = float(limits.max_acceleration)
+    out = [_pairs_second(show, v_s, T, stop_motion(show, v_s, T, amax), limits)
+           for T in seconds_of(show, seconds)]  # fmt: skip
+    return _joined(out)
+
+
+def _pairs_second(show, v_s, T, motion, limits):
+    """:func:`short_pairs` over second ``T`` (``motion``: :func:`stop_motion`); None where
+    nothing is short."""
+    _, p, v, w, s = motion
     amax = float(limits.max_acceleration)
     dmin = float(limits.min_distance)
     sz = float(limits.vertical_scale)
     n = show.n_drones
-    if n < 2:
-        return np.zeros(0), np.zeros(0)
-    v_s = show.curve_velocities()
     M = SLICES
     dt = 1.0 / M
-    S = math.floor(show.duration) + 2
-    goto = np.zeros(n, dtype=np.bool_)
-    tgt = np.zeros((n, 2))
-    shares = np.asarray(SHARES)
-    out_t, out_r = [], []
-    todo = range(S) if seconds is None else np.unique(np.asarray(seconds)).tolist()
-    for T in todo:
-        if T < 0 or T >= show.duration:
-            continue
-        vb, ab = second_bounds(show, v_s, float(T), float(T + 1))
-        infl = vb * (1.0 + ab / amax) * dt / 2.0
-        tm = T + (np.arange(M) + 0.5) * dt
-        p, v = flown_many(show, tm, v_s)
-        w = curve.norm(v)
-        s = p + v * (w / (2.0 * amax))[..., None]
-        ps, ss = squash(p, sz), squash(s, sz)
-        a = np.ascontiguousarray(np.stack([ps, ss], axis=2))
-        b = np.ascontiguousarray(np.stack([ss, ss], axis=2))
-        lo = np.zeros((M, n, 2))
-        # the most the check's braking sampling and the cap's take off (pair_rates) at the
-        # second's largest relative speed
-        dv = 2.0 * float(vb.max()) * max(1.0, sz)
-        need = dmin + PAIR_EPS + 0.5 * BRAKE_STEP * (dv + amax * BRAKE_STEP) + SIGMA_GAP
-        grow = (0.5 * need + infl)[:, None]
-        box = np.full((n, 3, 3), np.inf), np.full((n, 3, 3), -np.inf)
-        box[0][:, 0] = np.minimum(ps, ss).min(axis=0) - grow  # the braking group's box
-        box[1][:, 0] = np.maximum(ps, ss).max(axis=0) + grow
-        _, _, shorts, _ = second_pairs(box[0].reshape(-1, 3), box[1].reshape(-1, 3), a, b, lo,
-                                       lo, p, v, w / amax, infl, np.zeros(n),
-                                       2.0 * infl * max(1.0, sz), need, need, amax, sz, goto,
-                                       tgt)  # fmt: skip
-        if shorts.shape[0] == 0:
-            continue
-        i = shorts[:, 0].astype(np.int64)
-        j = shorts[:, 1].astype(np.int64)
-        ms, at = np.unique(shorts[:, 2].astype(np.int64), return_inverse=True)
-        q = (np.arange(PAIR_PARTS) + 0.5) / PAIR_PARTS
-        tq = (T + (ms[:, None] + q[None, :]) * dt).reshape(-1)  # (|ms| PAIR_PARTS,)
-        pq, vq = flown_many(show, tq, v_s)
-        rows = (at[:, None] * PAIR_PARTS + np.arange(PAIR_PARTS)[None, :]).reshape(-1)
-        ii, jj = np.repeat(i, PAIR_PARTS), np.repeat(j, PAIR_PARTS)
-        rate = pair_rates(pq[rows, ii], vq[rows, ii], pq[rows, jj], vq[rows, jj],
-                          (infl[ii] + infl[jj]) / PAIR_PARTS, dmin + PAIR_EPS, amax, sz,
-                          shares)  # fmt: skip
-        bad = rate < 1.0
-        if bad.any():
-            out_t.append(tq[rows[bad]])
-            out_r.append(np.clip(rate[bad] * SAFETY, MIN_RATIO, 0.98))
-    if not out_t:
-        return np.zeros(0), np.zeros(0)
-    return np.concatenate(out_t), np.concatenate(out_r)
+    vb, ab = second_bounds(show, v_s, float(T), float(T + 1))
+    infl = vb * (1.0 + ab / amax) * dt / 2.0
+    ps, ss = squash(p, sz), squash(s, sz)
+    a = np.ascontiguousarray(np.stack([ps, ss], axis=2))
+    b = np.ascontiguousarray(np.stack([ss, ss], axis=2))
+    lo = np.zeros((M, n, 2))
+    # the most the check's braking sampling and the cap's take off (pair_rates) at the
+    # second's largest relative speed
+    dv = 2.0 * float(vb.max()) * max(1.0, sz)
+    need = dmin + PAIR_EPS + 0.5 * BRAKE_STEP * (dv + amax * BRAKE_STEP) + SIGMA_GAP
+    grow = (0.5 * need + infl)[:, None]
+    box = np.full((n, 3, 3), np.inf), np.full((n, 3, 3), -np.inf)
+    box[0][:, 0] = np.minimum(ps, ss).min(axis=0) - grow  # the braking group's box
+    box[1][:, 0] = np.maximum(ps, ss).max(axis=0) + grow
+    _, _, shorts, _ = second_pairs(box[0].reshape(-1, 3), box[1].reshape(-1, 3), a, b, lo, lo,
+                                   p, v, w / amax, infl, np.zeros(n),
+                                   2.0 * infl * max(1.0, sz), need, need, amax, sz,
+                                   np.zeros(n, dtype=np.bool_), np.zeros((n, 2)))  # fmt: skip
+    if shorts.shape[0] == 0:
+        return None
+    i = shorts[:, 0].astype(np.int64)
+    j = shorts[:, 1].astype(np.int64)
+    ms, at = np.unique(shorts[:, 2].astype(np.int64), return_inverse=True)
+    q = (np.arange(PAIR_PARTS) + 0.5) / PAIR_PARTS
+    tq = (T + (ms[:, None] + q[None, :]) * dt).reshape(-1)  # (|ms| PAIR_PARTS,)
+    pq, vq = flown_many(show, tq, v_s)
+    rows = (at[:, None] * PAIR_PARTS + np.arange(PAIR_PARTS)[None, :]).reshape(-1)
+    ii, jj = np.repeat(i, PAIR_PARTS), np.repeat(j, PAIR_PARTS)
+    rate = pair_rates(pq[rows, ii], vq[rows, ii], pq[rows, jj], vq[rows, jj],
+                      (infl[ii] + infl[jj]) / PAIR_PARTS, dmin + PAIR_EPS, amax, sz,
+                      np.asarray(SHARES))  # fmt: skip
+    bad = rate < 1.0
+    if not bad.any():
+        return None
+    return tq[rows[bad]], np.clip(rate[bad] * SAFETY, MIN_RATIO, 0.98)
 
 
 def interval_bounds(show: TimedShow, v_s: np.ndarray, J: int):
@@ -468,11 +478,15 @@ def short_moments(
     """Where ``show`` fails the check's braking tests, beside a solid (:func:`short_stops`) or
     beside another drone (:func:`short_pairs`, when ``pairs``, over ``seconds`` or all), and
     the rate to slow it there: (k,) moments [s] and (k,) rates."""
-    t, r = short_stops(show, obstacles, limits)
-    if not pairs:
-        return t, r
-    tp, rp = short_pairs(show, limits, seconds)
-    return np.concatenate([t, tp]), np.concatenate([r, rp])
+    v_s = show.curve_velocities()
+    amax = float(limits.max_acceleration)
+    out = []
+    for T in seconds_of(show, seconds):
+        motion = stop_motion(show, v_s, T, amax)
+        out.append(_stops_second(show, v_s, T, motion, obstacles, limits))
+        if pairs and show.n_drones > 1:
+            out.append(_pairs_second(show, v_s, T, motion, limits))
+    return _joined(out)
 
 
 def brake_for_rth(
