@@ -226,19 +226,21 @@ def test_a_pair_cap_by_hand():
     want = max(min(f, np.sqrt((3.0 - base - slop - f * 0.1) / 2.0)) for f in SHARES)
     assert rate[0] == pytest.approx(want, rel=1e-9) and 0.66 < want < 0.67
     away = pair_rates(p, -go, q, rest, np.zeros(1), base, A, 1.0, shares)
-    side = pair_rates(p, go, p + [0.0, 2.5, 0.0], go, np.zeros(1), base, A, 1.0, shares)
+    side = pair_rates(p, go, p + np.array([0.0, 2.5, 0.0]), go, np.zeros(1), base, A, 1.0, shares)
     assert away[0] == 1.0 and side[0] == 1.0
     # side by side nearer than the need (2 m plus 0.8 mm of the check's sampling at one
     # velocity): no rate helps
-    near = pair_rates(p, go, p + [0.0, 2.0005, 0.0], go, np.zeros(1), base, A, 1.0, shares)
+    near = pair_rates(
+        p, go, p + np.array([0.0, 2.0005, 0.0]), go, np.zeros(1), base, A, 1.0, shares
+    )
     assert near[0] == 0.0
 
 
 def _crossing_pair_show():
     """Drone a at 8 m/s along +x, drone b at 4 m/s along -y crossing a's line ahead of it:
     the flight keeps 2.9 m, but their stop points (a's 8 m ahead, b's 2 m) come within 1.2 m."""
-    return constant_velocity_show([[-32.0, 0.0, 5.0], [2.0, 13.75, 5.0]],
-                                  [[8.0, 0.0, 0.0], [0.0, -4.0, 0.0]], [0.0, 5.0, 10.0])  # fmt: skip
+    starts = [[-32.0, 0.0, 5.0], [2.0, 13.75, 5.0]]
+    return constant_velocity_show(starts, [[8.0, 0.0, 0.0], [0.0, -4.0, 0.0]], [0.0, 5.0, 10.0])
 
 
 def _dense_braking_distance(show, step=0.005, tau_step=0.002):
@@ -282,7 +284,7 @@ def test_two_brakings_that_close_in_are_slowed_apart():
     for d in range(2):
         gap, _ = KDTree(dense[:, d]).query(got[:, d])
         assert gap.max() < 0.01
-    sxy, sz, acc = curve_maxima(braked.times, braked.positions, braked.curve_velocities())
+    sxy, _, acc = curve_maxima(braked.times, braked.positions, braked.curve_velocities())
     assert sxy <= LIM.max_speed_xy + 1e-9 and acc <= LIM.max_acceleration + 1e-9
     # without the pairs' cap the same show is not slowed at all
     assert brake_for_rth(show, None, LIM, pairs=False) is show
