@@ -5,7 +5,7 @@ Target: computing and verifying the RTH plan of a 1,000-drone show (show-1k) tak
 the development machine, and the plan passes its check. The show itself is planned, timed and
 checked first (not part of the figure).
 
-    python benchmarks/rth.py [show-1k | show-hello | a result folder] [--no-brake]
+    python benchmarks/rth.py [show-1k | show-hello | a result folder] [--no-brake] [--skyc F]
 
 A built-in scenario that is not a show (trap-type1, ...) is measured from its result folder:
 ``skyform run trap-type1 --out R`` first, then ``python benchmarks/rth.py R``.
@@ -13,6 +13,9 @@ A built-in scenario that is not a show (trap-type1, ...) is measured from its re
 The flight is slowed beside walls first, as ``skyform check --rth`` does
 (:mod:`skyform.flight.brake`); ``flight_s`` is the slowed flight, ``flight_unbraked_s`` the same
 run's flight before the slowing. ``--no-brake`` plans and checks the flight as it is.
+``--skyc F`` also writes the flight with the plan it checked to the Skybrush file F (what
+``skyform export R --rth -o F`` writes, without planning it again), for
+``benchmarks/rth_resim.py``.
 """
 
 from __future__ import annotations
@@ -24,14 +27,21 @@ import time
 from pathlib import Path
 
 from skyform.contingency.rth import plan_rth
+from skyform.io.export import write_skyc
 from skyform.pipeline import TimingOptions, fly
 from skyform.safety.rth import check_rth
 from skyform.show import load_show, plan_show
 
 
 def main() -> None:
-    args = [a for a in sys.argv[1:] if a != "--no-brake"]
-    brake = "--no-brake" not in sys.argv[1:]
+    argv = sys.argv[1:]
+    skyc = None
+    if "--skyc" in argv:
+        k = argv.index("--skyc")
+        skyc = argv[k + 1]
+        argv = argv[:k] + argv[k + 2 :]
+    args = [a for a in argv if a != "--no-brake"]
+    brake = "--no-brake" not in argv
     source = args[0] if args else "show-1k"
     t0 = time.perf_counter()
     flight = fly(
@@ -47,6 +57,9 @@ def main() -> None:
     rep = check_rth(flight.show, plan, obs, flight.limits)
     t3 = time.perf_counter()
     info = plan.info
+    if skyc is not None:
+        write_skyc(flight.show, skyc, flight.limits, title=flight.result.scenario.name,
+                   rth_plan=plan)  # fmt: skip
     print(
         json.dumps(
             {
@@ -71,6 +84,7 @@ def main() -> None:
                 "max_pre_delay_s": info["max_pre_delay_s"],
                 "max_return_s": info["max_return_s"],
                 "load_1min": round(load, 2),
+                "skyc": skyc,
             }
         )
     )
