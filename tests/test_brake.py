@@ -237,10 +237,11 @@ def test_a_pair_cap_by_hand():
 
 
 def _crossing_pair_show():
-    """Drone a at 8 m/s along +x, drone b at 4 m/s along -y crossing a's line ahead of it:
-    the flight keeps 2.9 m, but their stop points (a's 8 m ahead, b's 2 m) come within 1.2 m."""
-    starts = [[-32.0, 0.0, 5.0], [2.0, 13.75, 5.0]]
-    return constant_velocity_show(starts, [[8.0, 0.0, 0.0], [0.0, -4.0, 0.0]], [0.0, 5.0, 10.0])
+    """Drone a at 7.6 m/s along +x, drone b at 4 m/s along -y crossing a's line ahead of it:
+    the flight keeps 2.7 m, but their stop points (a's 7.2 m ahead, b's 2 m) come within
+    1.11 m."""
+    starts = [[-30.4, 0.0, 5.0], [2.0, 14.0, 5.0]]
+    return constant_velocity_show(starts, [[7.6, 0.0, 0.0], [0.0, -4.0, 0.0]], [0.0, 5.0, 10.0])
 
 
 def _dense_braking_distance(show, step=0.005, tau_step=0.002):
@@ -264,7 +265,7 @@ def _dense_braking_distance(show, step=0.005, tau_step=0.002):
 
 
 def test_two_brakings_that_close_in_are_slowed_apart():
-    """The crossing pair's brakings come within 1.2 m as flown; slowed (one clock for both),
+    """The crossing pair's brakings come within 1.11 m as flown; slowed (one clock for both),
     a re-simulation of their brakings from commands every 5 ms, independent of the cap's
     formulas, keeps min_distance; the paths are the same, the flight is longer, and the
     check's braking test finds nothing short."""
@@ -272,19 +273,20 @@ def test_two_brakings_that_close_in_are_slowed_apart():
 
     show = _crossing_pair_show()
     before = _dense_braking_distance(show, step=0.05)
-    assert before < 1.3
+    assert before < 1.2
     braked = brake_for_rth(show, None, LIM)
     info = braked.info["brake"]
     assert info["short_left"] == 0 and info["added_s"] > 0
     assert short_pairs(braked, LIM)[0].size == 0
     after = _dense_braking_distance(braked)
-    assert after >= LIM.min_distance - 0.009  # 1 ms at 9 m/s of relative speed: 9 mm
+    assert after >= LIM.min_distance - 0.009  # 1 ms at 8.6 m/s of relative speed: 9 mm
     dense = show.at(np.linspace(0.0, show.duration, 20001))
     got = braked.at(np.linspace(0.0, braked.duration, 4001))
     for d in range(2):
         gap, _ = KDTree(dense[:, d]).query(got[:, d])
         assert gap.max() < 0.01
     sxy, _, acc = curve_maxima(braked.times, braked.positions, braked.curve_velocities())
-    assert sxy <= LIM.max_speed_xy + 1e-9 and acc <= LIM.max_acceleration + 1e-9
+    assert sxy <= LIM.max_speed_xy and acc <= LIM.max_acceleration
+    assert "over_limits" not in info
     # without the pairs' cap the same show is not slowed at all
     assert brake_for_rth(show, None, LIM, pairs=False) is show

@@ -569,42 +569,44 @@ def plan_rth(
         "max_duration_s": 0,
         "max_rounds": 0,
         "ranked_seconds": 0,
+        "ranked_first": 0,
     }
+    long_s = LONG_DELAYS * (ctx.max_delay_s or 10)
+    was_ranked = False
     for T in range(n_sec):
         st = second_state(show, T, K, v_s, speed, acc, amax)
         ground = st["ground"]
+        by_rank = None
+        if ranked and was_ranked:
+            # the second after a ranked one: the ranked construction first, taken when it
+            # resolves every conflict without delays far beyond max_delay_s (home targets
+            # could not do better than that); else both, as below
+            stf = second_state(show, T, FINE * K, v_s, speed, acc, amax)
+            by_rank = _ranked_second(st, stf, ctx)
+            if not _left(by_rank, None, ground) and int(by_rank[3].max(initial=0)) <= long_s:
+                got = by_rank
+                stats["ranked_seconds"] += 1
+                stats["ranked_first"] += 1
+                _record(T, st, got, ground, action, target, duration, pre, stats)
+                continue
+        was_ranked = False
         got = _plan_second(st, ctx, max_rounds=0)  # home, one schedule
         if _left(got, ctx.max_delay_s, ground) and (not ranked or not _left(got, None, ground)):
             got = _plan_second(st, ctx)  # only delays too long: the spot rounds
         # conflicts left, or delays far beyond max_delay_s: the ranked construction, kept
         # where it leaves fewer conflicts, or as few with shorter delays
-        long_s = LONG_DELAYS * (ctx.max_delay_s or 10)
         if ranked and (_left(got, None, ground) or int(got[3].max(initial=0)) > long_s):
-            stf = second_state(show, T, FINE * K, v_s, speed, acc, amax)
-            by_rank = _ranked_second(st, stf, ctx)
+            if by_rank is None:
+                stf = second_state(show, T, FINE * K, v_s, speed, acc, amax)
+                by_rank = _ranked_second(st, stf, ctx)
             left, left_r = _left(got, None, ground), _left(by_rank, None, ground)
             if left_r < left or (
                 left_r == left and by_rank[3].max(initial=0) < got[3].max(initial=0)
             ):
                 got = by_rank
                 stats["ranked_seconds"] += 1
-        g_xy, near, D, a, unres, bad, n_conf, rounds = got
-        stats["spots_off_home"] = max(stats["spots_off_home"], int(near.sum()))
-        action[T] = np.where(ground, LAND, GOTO)
-        target[T] = g_xy
-        duration[T] = np.where(ground, 0, D)
-        pre[T] = np.where(ground, 0, a)
-        stats["unresolved"] += int(unres.sum())
-        stats["blocked_unresolved"] += int(bad.sum())
-        if unres.any() or bad.any():
-            stats["unresolved_seconds"] += 1
-            stats["unresolved_at"].append(T)
-        stats["conflicts"] += n_conf
-        stats["max_rounds"] = max(stats["max_rounds"], rounds)
-        stats["max_pre_delay_s"] = max(stats["max_pre_delay_s"], int(pre[T].max()))
-        stats["max_duration_s"] = max(stats["max_duration_s"], int(duration[T].max()))
-        ret = np.where(ground, 0.0, st["tbh"] + a + D + st["ztop"] / DESCENT_SLOWEST)
-        stats["max_return_s"] = max(stats["max_return_s"], round(float(ret.max()), 3))
+                was_ranked = True
+        _record(T, st, got, ground, action, target, duration, pre, stats)
     info = {
         "grid_steps": K,
         "margin_m": MARGIN,
@@ -613,6 +615,28 @@ def plan_rth(
         **stats,
     }
     return RthPlan(times, action, target, duration, pre, post, info)
+
+
+def _record(T, st, got, ground, action, target, duration, pre, stats) -> None:
+    """Second ``T``'s entries from its plan ``got`` into the arrays, and its figures into
+    ``stats``."""
+    g_xy, near, D, a, unres, bad, n_conf, rounds = got
+    stats["spots_off_home"] = max(stats["spots_off_home"], int(near.sum()))
+    action[T] = np.where(ground, LAND, GOTO)
+    target[T] = g_xy
+    duration[T] = np.where(ground, 0, D)
+    pre[T] = np.where(ground, 0, a)
+    stats["unresolved"] += int(unres.sum())
+    stats["blocked_unresolved"] += int(bad.sum())
+    if unres.any() or bad.any():
+        stats["unresolved_seconds"] += 1
+        stats["unresolved_at"].append(T)
+    stats["conflicts"] += n_conf
+    stats["max_rounds"] = max(stats["max_rounds"], rounds)
+    stats["max_pre_delay_s"] = max(stats["max_pre_delay_s"], int(pre[T].max()))
+    stats["max_duration_s"] = max(stats["max_duration_s"], int(duration[T].max()))
+    ret = np.where(ground, 0.0, st["tbh"] + a + D + st["ztop"] / DESCENT_SLOWEST)
+    stats["max_return_s"] = max(stats["max_return_s"], round(float(ret.max()), 3))
 
 
 def _left(got, max_delay_s, ground) -> int:

@@ -64,6 +64,8 @@ SAFETY = 0.98  # the rate found for a short trigger, times this
 SHARES = (1.0, 0.8, 0.6, 0.4, 0.2)  # shares of the inflation tried for a short stop
 RAMP = 0.5  # the warp's own change of speed takes at most this share of max_acceleration
 MIN_RATIO = 0.05  # the clock is never slowed below this rate
+NODE_STRIDE = 2  # the slowed show's samples: every this many warp nodes
+MIN_PIECE = 0.025  # [s] of the given clock: no sample added nearer a given one than this
 TRACE_ITERATIONS = 400
 TRACE_TOL = 1e-5  # [m]
 PAIR_PARTS = 4  # two drones' brakings are judged on this many parts of each check slice
@@ -435,7 +437,13 @@ def warp(show: TimedShow, x: np.ndarray, nodes: np.ndarray, v_s: np.ndarray) -> 
     slow = s0.copy()
     slow[:-1] |= s0[1:]
     slow[1:] |= s0[:-1]
-    extra = nodes[slow & (nodes < show.duration)]
+    # every NODE_STRIDE-th node, none within MIN_PIECE of a given sample: the .skyc writes
+    # times to 1 ms and points to 1 mm, so a piece of h seconds is read back with velocities
+    # off by up to 3 mm / h (a 1 ms piece: 3 m/s; its stop point metres off)
+    extra = nodes[slow & (nodes < show.duration) & (np.arange(nodes.size) % NODE_STRIDE == 0)]
+    at = np.clip(np.searchsorted(show.times, extra), 1, show.times.size - 1)
+    gap = np.minimum(extra - show.times[at - 1], show.times[at] - extra)
+    extra = extra[gap >= MIN_PIECE]
     t_old = np.unique(np.concatenate([show.times, extra]))
     keep = np.concatenate([[True], np.diff(t_old) > 1e-9])
     t_old = t_old[keep]
