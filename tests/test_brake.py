@@ -140,6 +140,10 @@ def test_the_warp_flies_the_same_path_within_the_limits(arc):
     np.testing.assert_array_equal(braked.positions[:first], show.positions[:first])
     np.testing.assert_array_equal(braked.velocities[:first], show.velocities[:first])
     np.testing.assert_allclose(braked.positions[-1], show.positions[-1])
+    # no piece shorter than the given ones or MIN_PIECE (the .skyc's 1 ms would skew it)
+    from skyform.flight.brake import MIN_PIECE
+
+    assert np.diff(braked.times).min() >= min(np.diff(show.times).min(), MIN_PIECE) - 1e-9
 
 
 def test_a_show_with_nothing_short_is_returned_as_it_is():
