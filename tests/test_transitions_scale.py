@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from skyform.core import curve
 from skyform.scenario.errors import ScenarioError
@@ -991,3 +993,30 @@ def test_each_line_at_its_own_pace_is_shorter_than_the_common_shape_and_keeps_ap
     assert rec["schedule"]["pace"]["common"] == pytest.approx(common.duration, abs=1e-3)
     report = check_show(time_show(res), res.setup.obstacles, LIM)
     assert report.safe, [c.name for c in report.failed()]
+
+
+def test_a_small_fleet_tries_the_schedule_even_when_the_layers_pass_and_many_lines_conflict():
+    # designer-240's landing on any home: the straight lines conflict in many pairs, the layers
+    # along z pass (three phases, 27.8 s), and the schedule's detours fly shorter (18.0 s): a
+    # fleet of at most COMPARE_MAX drones tries both and keeps the shorter
+    import importlib.util
+
+    from skyform.safety.check import check_show
+    from skyform.show import plan_show, show_from_data, time_show
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location(
+        "storyboards", root / "benchmarks" / "storyboards.py"
+    )
+    assert spec is not None and spec.loader is not None
+    sb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sb)
+    data = yaml.safe_load(sb.STORYBOARDS["designer-240"])
+    show = show_from_data({**data, "transition": "timed", "spares": "stay", "landing": "any"})
+    res = plan_show(show)
+    rec = res.scenes[-1]
+    layered = rec["schedule"]["normal_layers"] if "normal_layers" in rec["schedule"] else None
+    assert rec["method"] != "layered" and layered is not None and layered.get("phases_s")
+    assert rec["duration_s"] < sum(layered["phases_s"])
+    report = check_show(time_show(res), res.setup.obstacles, show.spec.limits)
+    assert report.safe and res.reached.all()

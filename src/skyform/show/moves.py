@@ -114,9 +114,10 @@ def best_move(
     are flown (the schedule finds them first). The layers go along ``normal`` (the
     formation's plane, if given), then the directions of
     :func:`skyform.show.layers.candidate_normals`. The schedule is not tried when the layers
-    fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor when the straight lines
-    have more than ``FEW_PAIRS`` (or n / 20) pairs too close (delays resolve a few conflicts
-    cheaply, many slowly). ``points_normal``: the new formation's plane normal, for the
+    fly within ``LAYERS_FIRST`` x the longest straight line + 1 s, nor, above ``COMPARE_MAX``
+    drones, when the straight lines have more than ``FEW_PAIRS`` (or n / 20) pairs too close
+    (delays resolve a few conflicts cheaply, many slowly; a small fleet tries it anyway).
+    ``points_normal``: the new formation's plane normal, for the
     schedule's shapes across and along it (:func:`skyform.show.straight.schedule`).
     Returns (transition, the end points it flies to)."""
     lim, obs = show.spec.limits, show.obstacles
@@ -138,7 +139,8 @@ def best_move(
     lay = layers.normal_layers(pos, lt, lim, obs, None if normal is None else [normal])
     few = verdict["pairs_too_close"] <= max(FEW_PAIRS, pos.shape[0] // 20)
     at_once = lay.duration <= LAYERS_FIRST * longest + 1.0 and pos.shape[0] > COMPARE_MAX
-    if lay.ok and (at_once or not few):
+    small = pos.shape[0] <= COMPARE_MAX  # a small fleet: the schedule is cheap, try it too
+    if lay.ok and (at_once or (not few and not small)):
         return _shortest([(lay, lt), *found])
     at_hand = [t.duration for t in (lay, *(f[0] for f in found)) if t.ok]
     trans = timed_move(show, pos, target, first, quick=bool(at_hand), normal=points_normal,
