@@ -216,6 +216,30 @@ def test_a_tampered_flown_show_is_one_line_exit_2(result, tmp_path):
     assert len(lines) == 1 and "flown.json: unreadable" in lines[0]
 
 
+def _lane_of(times, y, vy, gap, lights=None):
+    """Three drones in one lane 20 m up, ``gap`` m apart along y, at ``y`` (k,) [m] with
+    velocity ``vy`` (k,) [m/s] at ``times``, and a bystander 10 m aside; white lights, or
+    ``lights``."""
+    x0 = np.array([0.0, 0.0, 0.0, 10.0])
+    y0 = np.array([0.0, -gap, -2 * gap, 0.0])
+    pos = np.zeros((times.size, 4, 3))
+    pos[:, :, 0] = x0
+    pos[:, :, 1] = y0[None] + np.asarray(y)[:, None]
+    pos[:, :, 2] = 20.0
+    vel = np.zeros_like(pos)
+    vel[:, :, 1] = np.asarray(vy)[:, None]
+    white = Lights(np.zeros(1), np.full((1, 4, 3), 255, np.uint8))
+    return TimedShow(
+        times=times,
+        positions=pos,
+        names=tuple(f"d{i}" for i in range(4)),
+        colors=("#ffffff",) * 4,
+        duration=20.0,
+        velocities=vel,
+        lights=lights if lights is not None else white,
+    )
+
+
 def _lane(gap=2.3, speed=3.0, lights=None):
     """Three drones in one lane 20 m up, ``gap`` m apart along y, flying at ``speed`` m/s for
     10 s, braking at 1.5 m/s^2 to rest in 2 s, resting to 20 s; a bystander 10 m aside. The
@@ -229,25 +253,7 @@ def _lane(gap=2.3, speed=3.0, lights=None):
     y[times > 12] = speed * 10 + speed * 2 - dec / 2 * 4
     vy = np.where(times <= 10, speed, 0.0)
     vy[late] = speed - dec * (times[late] - 10)
-    x0 = np.array([0.0, 0.0, 0.0, 10.0])
-    y0 = np.array([0.0, -gap, -2 * gap, 0.0])
-    pos = np.zeros((times.size, 4, 3))
-    pos[:, :, 0] = x0
-    pos[:, :, 1] = y0[None] + y[:, None]
-    pos[:, :, 2] = 20.0
-    vel = np.zeros_like(pos)
-    vel[:, :, 1] = vy[:, None]
-    return TimedShow(
-        times=times,
-        positions=pos,
-        names=tuple(f"d{i}" for i in range(4)),
-        colors=("#ffffff",) * 4,
-        duration=20.0,
-        velocities=vel,
-        lights=lights
-        if lights is not None
-        else Lights(np.zeros(1), np.full((1, 4, 3), 255, np.uint8)),
-    )
+    return _lane_of(times, y, vy, gap, lights)
 
 
 def _dense_min_distance(show, t0, step=0.005):
@@ -318,23 +324,7 @@ def _speeding_lane(gap=2.3):
         return 41.0 + 5.0 * u - u * u, 5.0 - 2.0 * u
 
     yv = np.array([y_v(t) for t in times])
-    x0 = np.array([0.0, 0.0, 0.0, 10.0])
-    y0 = np.array([0.0, -gap, -2 * gap, 0.0])
-    pos = np.zeros((times.size, 4, 3))
-    pos[:, :, 0] = x0
-    pos[:, :, 1] = y0[None] + yv[:, :1]
-    pos[:, :, 2] = 20.0
-    vel = np.zeros_like(pos)
-    vel[:, :, 1] = yv[:, 1:]
-    return TimedShow(
-        times=times,
-        positions=pos,
-        names=tuple(f"d{i}" for i in range(4)),
-        colors=("#ffffff",) * 4,
-        duration=20.0,
-        velocities=vel,
-        lights=Lights(np.zeros(1), np.full((1, 4, 3), 255, np.uint8)),
-    )
+    return _lane_of(times, yv[:, 0], yv[:, 1], gap)
 
 
 def test_a_slowed_drone_starts_again_within_the_acceleration_limit():
