@@ -211,8 +211,9 @@ def check(
         brake = report.extra.get("brake", {})
         if brake.get("used"):
             out.print(
-                f"slowed beside walls for the return to home: {brake['duration_s']:.1f} s -> "
-                f"{report.duration:.1f} s (+{brake['added_s']:.2f} s)",
+                "slowed for the return to home (beside walls, and where two stops close in): "
+                f"{brake['duration_s']:.1f} s -> {report.duration:.1f} s "
+                f"(+{brake['added_s']:.2f} s)",
                 markup=False,
                 highlight=False,
             )
