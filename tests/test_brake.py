@@ -106,6 +106,7 @@ def _dense_stop_clearance(show, obs, step=0.005):
     return worst, low
 
 
+@pytest.mark.slow  # about 28 s: the dense re-check of every stop line every 5 ms
 def test_a_stop_beside_a_wall_fails_the_check_before_and_passes_after(arc):
     show, obs, braked = arc
     plan = plan_rth(show, obs, LIM)
