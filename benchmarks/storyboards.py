@@ -99,25 +99,6 @@ scenes:
     hold_s: 5
     color: "#40c0ff"
 """,
-    # text-1000 with its wall's rows 4 m apart, a taller word and a wider sphere: a storyboard
-    # that a downwash limit of 4 m (--vertical 4) accepts as written
-    "text-1000-tall": """
-name: text-1000-tall
-fleet: 1000
-homes: {grid: {spacing: 3}}
-scenes:
-  - name: grid
-    formation: {shape: grid, center: [0, 0, 62], spacing: 4, columns: 40, plane: xz}
-    hold_s: 4
-  - name: hello
-    formation: {shape: text, text: "HELLO", center: [0, 0, 62], height: 48, count: 180}
-    hold_s: 6
-    color: "#ff40a0"
-  - name: sphere
-    formation: {shape: sphere, center: [0, 0, 58], radius: 38}
-    hold_s: 5
-    color: "#40c0ff"
-""",
     # 240 drones as a designer writes them, untuned: a ring of 60 over the field, a ball, the
     # word "OK" of 90 points in the ball's middle plane, a 60 m mast at the field's edge
     # (0.3 m beside one drone's standby point, so that drone lands right past it)
@@ -141,67 +122,6 @@ scenes:
 obstacles:
   - {type: cylinder, x: 24, y: 8, radius: 1.5, height: 60, name: mast}
 """,
-    # the storyboards above with every formation's vertical neighbours at least 4 m apart (walls
-    # in the xz plane at 4 m, words taller, spheres wider): what a downwash limit of 4 m
-    # (--vertical 4) accepts as written; the originals are refused there (docs/benchmarks.md)
-    "tower-400-tall": """
-name: tower-400-tall
-fleet: 400
-homes: {grid: {spacing: 3, origin: [0, -60]}}
-scenes:
-  - name: wall
-    formation: {shape: grid, center: [0, -40, 45], spacing: 4, columns: 20, plane: xz}
-    hold_s: 5
-  - name: sphere
-    formation: {shape: sphere, center: [0, 44, 45], radius: 24}
-    hold_s: 5
-    color: "#ffa020"
-obstacles:
-  - {type: cylinder, x: 0, y: 0, radius: 10, height: 90, name: tower}
-""",
-    "carpet-2000-tall": """
-name: carpet-2000-tall
-fleet: 2000
-homes: {grid: {spacing: 3}}
-limits: {max_altitude: 200}
-scenes:
-  - name: carpet
-    formation: {shape: grid, center: [0, 0, 30], spacing: 3, plane: xy}
-    hold_s: 5
-    color: "#2040ff"
-  - name: globe
-    formation: {shape: sphere, center: [0, 0, 80], radius: 52}
-    hold_s: 5
-    color: "#20ff60"
-  - name: wall
-    formation: {shape: grid, center: [0, 0, 92], spacing: 4, columns: 50, plane: xz}
-    hold_s: 5
-    color: "#ffffff"
-  - name: word
-    formation: {shape: text, text: "SKY", center: [0, 0, 92], height: 80, count: 250}
-    hold_s: 8
-    color: "#ff3030"
-""",
-    "designer-240-tall": """
-name: designer-240-tall
-fleet: 240
-homes: {grid: {spacing: 3}}
-scenes:
-  - name: ring
-    formation: {shape: ring, center: [0, 0, 30], radius: 20, count: 60, plane: xy}
-    hold_s: 5
-    color: "#ffd040"
-  - name: ball
-    formation: {shape: sphere, center: [0, 0, 42], radius: 20}
-    hold_s: 5
-    color: "#40a0ff"
-  - name: ok
-    formation: {shape: text, text: "OK", center: [0, 0, 42], height: 48, count: 90}
-    hold_s: 6
-    color: "#ff4060"
-obstacles:
-  - {type: cylinder, x: 24, y: 8, radius: 1.5, height: 60, name: mast}
-""",
     # 10,000 drones: a carpet, a sphere, home
     "sphere-10k": """
 name: sphere-10k
@@ -218,6 +138,23 @@ scenes:
     color: "#ff8000"
 """,
 }
+
+
+def _tall(base: str, changes: dict) -> str:
+    """Storyboard ``base`` with the values at the dotted paths of ``changes`` (``scenes.0.
+    formation.spacing``) replaced and ``-tall`` added to its name: its formations' vertical
+    neighbours at least 4 m apart (walls in the xz plane at 4 m, words taller, spheres wider),
+    what a downwash limit of 4 m (``--vertical 4``) accepts as written; the originals are
+    refused there (docs/benchmarks.md)."""
+    data = yaml.safe_load(STORYBOARDS[base])
+    data["name"] = f"{base}-tall"
+    for path, value in changes.items():
+        *head, last = path.split(".")
+        node = data
+        for key in head:
+            node = node[int(key)] if isinstance(node, list) else node[key]
+        node[last] = value
+    return yaml.safe_dump(data, sort_keys=False)
 
 
 def scale_storyboard(n: int) -> str:
@@ -262,13 +199,29 @@ obstacles:
 """
 
 
+STORYBOARDS["text-1000-tall"] = _tall("text-1000", {
+    "scenes.0.formation.center": [0, 0, 62], "scenes.0.formation.spacing": 4,
+    "scenes.1.formation.center": [0, 0, 62], "scenes.1.formation.height": 48,
+    "scenes.2.formation.center": [0, 0, 58], "scenes.2.formation.radius": 38,
+})  # fmt: skip
+STORYBOARDS["tower-400-tall"] = _tall("tower-400", {
+    "scenes.0.formation.spacing": 4,
+    "scenes.1.formation.center": [0, 44, 45], "scenes.1.formation.radius": 24,
+})  # fmt: skip
+STORYBOARDS["carpet-2000-tall"] = _tall("carpet-2000", {
+    "limits": {"max_altitude": 200},
+    "scenes.1.formation.center": [0, 0, 80], "scenes.1.formation.radius": 52,
+    "scenes.2.formation.center": [0, 0, 92], "scenes.2.formation.spacing": 4,
+    "scenes.3.formation.center": [0, 0, 92], "scenes.3.formation.height": 80,
+})  # fmt: skip
+STORYBOARDS["designer-240-tall"] = _tall("designer-240", {
+    "scenes.1.formation.center": [0, 0, 42], "scenes.1.formation.radius": 20,
+    "scenes.2.formation.center": [0, 0, 42], "scenes.2.formation.height": 48,
+})  # fmt: skip
 STORYBOARDS["show-1k"] = builtin_text("show-1k")  # the built-in show (a fly_to scene too)
-STORYBOARDS["show-1k-tall"] = (
-    STORYBOARDS["show-1k"]
-    .replace("name: show-1k", "name: show-1k-tall")
-    .replace("center: [0, 60, 50], rows: 25, columns: 40, spacing: 3, plane: xz",
-             "center: [0, 60, 62], rows: 25, columns: 40, spacing: 4, plane: xz")
-)  # fmt: skip
+STORYBOARDS["show-1k-tall"] = _tall("show-1k", {
+    "scenes.0.formation.center": [0, 60, 62], "scenes.0.formation.spacing": 4,
+})  # fmt: skip
 STORYBOARDS["scale-10k"] = scale_storyboard(10000)
 STORYBOARDS["scale-20k"] = scale_storyboard(20000)
 
