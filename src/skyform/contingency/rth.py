@@ -582,13 +582,13 @@ def plan_rth(
         stats["moving_span_short"] = 0
         stats["moving_free_seconds"] = 0
     long_s = LONG_DELAYS * (ctx.max_delay_s or 10)
-    after_ranked = [False]  # the previous second took the ranked construction
+    after_ranked = False  # the previous second took the ranked construction (read by solve)
 
     def solve(T: int, st: dict):
         """One second's plan against the solids of ``ctx.obs``, and whether it is ranked."""
         ground = st["ground"]
         by_rank = None
-        if ranked and after_ranked[0]:
+        if ranked and after_ranked:
             # the second after a ranked one: the ranked construction first, taken when it
             # resolves every conflict without delays far beyond max_delay_s (home targets
             # could not do better than that); else both, as below
@@ -640,7 +640,7 @@ def plan_rth(
                 stats["moving_free_seconds"] += 1
         else:
             got, by_rank = solve(T, st)
-        after_ranked[0] = bool(by_rank)
+        after_ranked = bool(by_rank)
         stats["ranked_seconds"] += int(by_rank)
         _record(T, st, got, ground, action, target, duration, pre, stats)
     info = {
